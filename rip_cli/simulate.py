@@ -1,0 +1,501 @@
+"""Simulation of the rig: fixed-step RK4, zero-order-hold input, actuator and encoders.
+
+Three entry points share one RK4 step (:func:`rk4_step`), written once for floats and
+for arrays:
+
+* :func:`integrate` — one plant, an input sequence known in advance (open loop), in
+  plain Python floats, which beats NumPy on a single state by an order of magnitude;
+* :func:`integrate_batch` — many plants stepped together as arrays (refinement
+  windows, candidate plants);
+* :func:`closed_loop` — many plants under ``u = -K x`` as it runs on hardware:
+  quantized encoders, velocities from filtered differences, a sample-and-hold
+  controller, saturation and input delay.
+
+Time is the first axis of every result: ``(n_samples, 4)`` or ``(n_samples, n_plants, 4)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .errors import InputError
+from .model import rho_accelerations
+from .rig import Actuator, Rig, Sensors
+
+EXCITATIONS = ("multisine", "chirp", "prbs", "step", "square", "zero")
+#: Longest integration step the default substeps allow [s]; at 1 ms RK4 tracks
+#: DOP853 to ~1e-8 rad over 10 s of full swings of the QUBE pendulum.
+MAX_DEFAULT_STEP = 1e-3
+
+
+def default_substeps(sample_time: float) -> int:
+    """Substeps per sample that keep the RK4 step at or below 1 ms."""
+    return max(1, math.ceil(sample_time / MAX_DEFAULT_STEP - 1e-9))
+
+
+def rk4_step(r, a, b, ad, bd, u, h, sin=np.sin, cos=np.cos):
+    """One classical RK4 step of (9-6)/(9-7) with the input ``u`` held.
+
+    Parameters
+    ----------
+    r : sequence of 7 floats or arrays
+        rho1…rho7.
+    a, b, ad, bd : float or ndarray
+        ``alpha, beta, alpha_dot, beta_dot``.
+    u : float or ndarray
+        Voltage held over the step [V].
+    h : float
+        Step [s].
+    sin, cos : callables
+        ``math`` functions for floats, NumPy ufuncs for arrays.
+
+    Returns
+    -------
+    tuple of 4
+        The state after the step.
+    """
+    hh = 0.5 * h
+    k1a, k1b = rho_accelerations(r, b, ad, bd, u, sin, cos)
+    ad2, bd2 = ad + hh * k1a, bd + hh * k1b
+    k2a, k2b = rho_accelerations(r, b + hh * bd, ad2, bd2, u, sin, cos)
+    ad3, bd3 = ad + hh * k2a, bd + hh * k2b
+    k3a, k3b = rho_accelerations(r, b + hh * bd2, ad3, bd3, u, sin, cos)
+    ad4, bd4 = ad + h * k3a, bd + h * k3b
+    k4a, k4b = rho_accelerations(r, b + h * bd3, ad4, bd4, u, sin, cos)
+    h6 = h / 6.0
+    return (
+        a + h6 * (ad + 2.0 * (ad2 + ad3) + ad4),
+        b + h6 * (bd + 2.0 * (bd2 + bd3) + bd4),
+        ad + h6 * (k1a + 2.0 * (k2a + k3a) + k4a),
+        bd + h6 * (k1b + 2.0 * (k2b + k3b) + k4b),
+    )
+
+
+def integrate(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
+    """Integrate one plant over an input sequence held constant over each sample.
+
+    Parameters
+    ----------
+    rho : array_like, shape (7,)
+    x0 : array_like, shape (4,)
+        State at ``t = 0``.
+    v : array_like, shape (n,)
+        Voltage applied over ``[k dt, (k+1) dt)`` [V].
+    dt : float
+        Sample time [s].
+    substeps : int
+        RK4 steps per sample.
+
+    Returns
+    -------
+    ndarray, shape (n + 1, 4)
+        The state at ``t = 0, dt, …, n dt``.
+    """
+    r = tuple(float(value) for value in np.asarray(rho, dtype=float).reshape(7))
+    a, b, ad, bd = (float(value) for value in np.asarray(x0, dtype=float).reshape(4))
+    h = dt / substeps
+    sin, cos = math.sin, math.cos
+    out = np.empty((len(v) + 1, 4))
+    out[0] = a, b, ad, bd
+    rows = [None] * len(v)
+    for k, u in enumerate(np.asarray(v, dtype=float).tolist()):
+        for _ in range(substeps):
+            a, b, ad, bd = rk4_step(r, a, b, ad, bd, u, h, sin, cos)
+        rows[k] = (a, b, ad, bd)
+    if rows:
+        out[1:] = rows
+    return out
+
+
+def integrate_batch(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
+    """Integrate a batch of plants together, each with its own held input.
+
+    Parameters
+    ----------
+    rho : array_like, shape (n_plants, 7) or (7,)
+    x0 : array_like, shape (n_plants, 4)
+    v : array_like, shape (n, n_plants) or (n,)
+        Voltage over each sample [V]; a 1-D sequence is shared by all plants.
+    dt : float
+    substeps : int
+
+    Returns
+    -------
+    ndarray, shape (n + 1, n_plants, 4)
+    """
+    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+    n_plants = x0.shape[0]
+    rho = np.broadcast_to(np.asarray(rho, dtype=float), (n_plants, 7))
+    r = tuple(np.ascontiguousarray(rho[:, k]) for k in range(7))
+    v = np.asarray(v, dtype=float)
+    if v.ndim == 1:
+        v = np.broadcast_to(v[:, None], (v.shape[0], n_plants))
+    h = dt / substeps
+    out = np.empty((v.shape[0] + 1, n_plants, 4))
+    out[0] = x0
+    state = tuple(x0[:, i].copy() for i in range(4))
+    for k in range(v.shape[0]):
+        u = v[k]
+        for _ in range(substeps):
+            state = rk4_step(r, *state, u, h)
+        out[k + 1] = np.stack(state, axis=-1)
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Excitation signals
+
+
+def excitation(
+    kind: str,
+    n: int,
+    dt: float,
+    amplitude: float,
+    seed: int = 0,
+    band: tuple[float, float] = (0.1, 10.0),
+    frequency: float = 0.5,
+) -> np.ndarray:
+    """An open-loop voltage sequence, shape ``(n,)`` [V].
+
+    Parameters
+    ----------
+    kind : {"multisine", "chirp", "prbs", "step", "square", "zero"}
+        ``multisine``: random-phase sines on the grid ``1/(n dt)`` inside ``band``,
+        scaled to peak ``amplitude``; ``chirp``: logarithmic sweep across ``band``;
+        ``prbs``: maximum-length sequence, each bit held for ``1/(2 band[1])``;
+        ``step``: ``amplitude`` from 10 % of the run (at most 1 s) on; ``square``:
+        square wave at ``frequency``; ``zero``: nothing.
+    n, dt : number of samples and sample time [s].
+    amplitude : peak voltage [V].
+    seed : random seed for the multisine phases and the PRBS.
+    band : (f_low, f_high) [Hz].
+    frequency : square-wave frequency [Hz].
+    """
+    t = np.arange(n) * dt
+    duration = n * dt
+    f_lo, f_hi = band
+    if not (0 < f_lo < f_hi):
+        raise InputError(f"--band must be two frequencies 0 < low < high, got {f_lo:g},{f_hi:g}")
+    rng = np.random.default_rng(seed)
+    if kind == "zero":
+        return np.zeros(n)
+    if kind == "step":
+        return np.where(t >= min(1.0, 0.1 * duration), amplitude, 0.0)
+    if kind == "square":
+        if not frequency > 0:
+            raise InputError(f"--frequency must be positive, got {frequency:g}")
+        return amplitude * np.where(np.floor(2 * frequency * t) % 2 == 0, 1.0, -1.0)
+    if kind == "chirp":
+        from scipy.signal import chirp
+
+        return amplitude * chirp(t, f0=f_lo, t1=max(duration, dt), f1=f_hi, method="logarithmic")
+    if kind == "multisine":
+        f0 = 1.0 / duration
+        harmonics = np.arange(max(1, math.ceil(f_lo / f0)), math.floor(f_hi / f0) + 1)
+        if harmonics.size == 0:
+            harmonics = np.array([max(1, round(f_lo / f0))])
+        # Thin the grid to at most 40 lines so each carries real power.
+        harmonics = harmonics[np.unique(np.linspace(0, harmonics.size - 1, min(40, harmonics.size)).round().astype(int))]
+        phases = rng.uniform(0, 2 * np.pi, harmonics.size)
+        signal = np.sin(2 * np.pi * f0 * np.outer(t, harmonics) + phases).sum(axis=1)
+        peak = np.max(np.abs(signal))
+        return amplitude * signal / peak if peak > 0 else signal
+    if kind == "prbs":
+        from scipy.signal import max_len_seq
+
+        hold = max(1, round(1.0 / (2 * f_hi * dt)))
+        bits = math.ceil(n / hold)
+        nbits = max(4, min(20, math.ceil(math.log2(bits + 1))))
+        state = rng.integers(0, 2, nbits)
+        state[0] = 1  # an all-zero register would emit zeros forever
+        seq = max_len_seq(nbits, state=state)[0]
+        seq = np.resize(seq, bits)
+        return amplitude * (2.0 * np.repeat(seq, hold)[:n] - 1.0)
+    raise InputError(f"unknown excitation '{kind}' (expected one of: {', '.join(EXCITATIONS)}, or a CSV file of t,v)")
+
+
+def replay(data: bytes, where: str, n: int | None, dt: float) -> np.ndarray:
+    """Resample a ``t,v`` CSV onto the sample grid by zero-order hold.
+
+    ``n`` is the number of samples wanted (``None``: as long as the file).
+    """
+    from .logs import check_time, numeric_column, read_csv_bytes
+
+    frame = read_csv_bytes(data, where)
+    t = numeric_column(frame, "t", where)
+    v = numeric_column(frame, "v", where)
+    check_time(t, where, rel_tol=np.inf)
+    if n is None:
+        n = max(1, int(round((t[-1] - t[0]) / dt)) + 1)
+    grid = t[0] + np.arange(n) * dt
+    index = np.clip(np.searchsorted(t, grid + 1e-9 * dt, side="right") - 1, 0, t.size - 1)
+    return v[index]
+
+
+# --------------------------------------------------------------------------------------
+# Sensors and actuator
+
+
+def quantize(angle: np.ndarray, step: float | None) -> np.ndarray:
+    """Encoder reading of ``angle``: the nearest whole count of ``step`` rad."""
+    if step is None:
+        return angle
+    return np.round(angle / step) * step
+
+
+def velocity_filter_coefficient(cutoff_hz: float, dt: float) -> float:
+    """Pole of the discrete first-order low-pass applied to the differences."""
+    return math.exp(-2.0 * math.pi * cutoff_hz * dt)
+
+
+@dataclass
+class LoopResult:
+    """Samples of a run, time first.
+
+    Attributes
+    ----------
+    t : (n,) s
+    x : (n, n_plants, 4) true state at the sample times
+    measured : (n, n_plants, 2) encoder readings of alpha, beta [rad]
+    v : (n, n_plants) command sent (after the amplifier's clamp) [V]
+    saturated : (n, n_plants) bool, the command was clamped
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    measured: np.ndarray
+    v: np.ndarray
+    saturated: np.ndarray
+    diverged: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+
+
+def closed_loop(
+    rho,
+    x0,
+    K,
+    n: int,
+    sensors: Sensors,
+    actuator: Actuator,
+    substeps: int | None = None,
+    velocity_cutoff: float = 50.0,
+    noise_std: float = 0.0,
+    seed: int = 0,
+    quantized: bool = True,
+    progress: Callable[[int, int], None] | None = None,
+) -> LoopResult:
+    """Run ``u = -K x_hat`` on a batch of plants as a digital controller would.
+
+    At each sample the controller reads the encoders (quantized, optional noise),
+    estimates velocities by differences passed through a first-order low-pass at
+    ``velocity_cutoff`` Hz, computes ``u = -K x_hat`` with beta wrapped to
+    (-pi, pi], and the amplifier clamps it to ``±v_max``; the motor sees it
+    ``delay`` samples later, held for one sample.
+
+    Parameters
+    ----------
+    rho : array_like, shape (n_plants, 7) or (7,)
+    x0 : array_like, shape (n_plants, 4)
+    K : array_like, shape (1, 4), (4,) or (n_plants, 4)
+    n : int
+        Samples to run.
+    sensors, actuator : the rig's sections.
+    substeps : RK4 steps per sample (default: :func:`default_substeps`).
+    velocity_cutoff : Hz.
+    noise_std : rad, Gaussian noise added to the angles before quantization.
+    seed : seed of that noise.
+    quantized : False for ideal encoders.
+    progress : called as ``progress(done, total)`` every few hundred samples.
+    """
+    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+    n_plants = x0.shape[0]
+    rho = np.broadcast_to(np.asarray(rho, dtype=float), (n_plants, 7))
+    r = tuple(np.ascontiguousarray(rho[:, k]) for k in range(7))
+    K = np.broadcast_to(np.asarray(K, dtype=float).reshape(-1, 4), (n_plants, 4))
+    dt = sensors.sample_time
+    substeps = substeps or default_substeps(dt)
+    h = dt / substeps
+    steps = (sensors.alpha_step, sensors.beta_step) if quantized else (None, None)
+    pole = velocity_filter_coefficient(velocity_cutoff, dt)
+    rng = np.random.default_rng(seed)
+    v_max = actuator.v_max
+    delay = actuator.delay
+
+    xs = np.empty((n, n_plants, 4))
+    measured = np.empty((n, n_plants, 2))
+    v_log = np.empty((n, n_plants))
+    saturated = np.empty((n, n_plants), dtype=bool)
+    pending = [np.zeros(n_plants) for _ in range(delay)]
+    state = tuple(x0[:, i].copy() for i in range(4))
+    last = None
+    velocity = np.zeros((n_plants, 2))
+    diverged = np.zeros(n_plants, dtype=bool)
+    for k in range(n):
+        x_now = np.stack(state, axis=-1)
+        xs[k] = x_now
+        angles = x_now[:, :2]
+        if noise_std > 0:
+            angles = angles + rng.normal(0.0, noise_std, angles.shape)
+        reading = np.stack([quantize(angles[:, 0], steps[0]), quantize(angles[:, 1], steps[1])], axis=-1)
+        measured[k] = reading
+        if last is not None:
+            velocity = pole * velocity + (1.0 - pole) * (reading - last) / dt
+        last = reading
+        beta_wrapped = np.remainder(reading[:, 1] + np.pi, 2 * np.pi) - np.pi
+        u = -(K[:, 0] * reading[:, 0] + K[:, 1] * beta_wrapped + K[:, 2] * velocity[:, 0] + K[:, 3] * velocity[:, 1])
+        u = np.where(np.isfinite(u), u, 0.0)
+        clipped = np.clip(u, -v_max, v_max)
+        saturated[k] = clipped != u
+        v_log[k] = clipped
+        pending.append(clipped)
+        applied = pending.pop(0)
+        for _ in range(substeps):
+            state = rk4_step(r, *state, applied, h)
+        # A plant that has left the physical range (e.g. a wildly unstable candidate)
+        # is frozen rather than allowed to overflow and poison the batch.
+        bad = ~np.isfinite(state[2]) | (np.abs(state[2]) > 1e4) | (np.abs(state[3]) > 1e4)
+        if bad.any():
+            diverged |= bad
+            state = tuple(np.where(bad, xs[k][:, i], state[i]) for i in range(4))
+            state = (state[0], state[1], np.where(bad, 0.0, state[2]), np.where(bad, 0.0, state[3]))
+        if progress is not None and (k % 250 == 0 or k == n - 1):
+            progress(k + 1, n)
+    return LoopResult(t=np.arange(n) * dt, x=xs, measured=measured, v=v_log, saturated=saturated, diverged=diverged)
+
+
+# --------------------------------------------------------------------------------------
+# One simulated experiment, as `rip simulate` runs it
+
+
+@dataclass
+class Simulation:
+    """A simulated encoder log and what produced it."""
+
+    t: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    v: np.ndarray
+    saturated: np.ndarray
+    x: np.ndarray
+    rig_name: str
+    excitation: str
+    closed_loop: bool
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The log's columns in SPEC order: ``t, alpha, beta, v``."""
+        return {"t": self.t, "alpha": self.alpha, "beta": self.beta, "v": self.v}
+
+    def to_dict(self) -> dict:
+        dt = float(self.t[1] - self.t[0]) if self.t.size > 1 else 0.0
+        return {
+            "rig": self.rig_name,
+            "excitation": self.excitation,
+            "closed_loop": self.closed_loop,
+            "samples": int(self.t.size),
+            "sample_time": dt,
+            "duration": float(self.t.size * dt),
+            "alpha_range": [float(self.alpha.min()), float(self.alpha.max())],
+            "beta_range": [float(self.beta.min()), float(self.beta.max())],
+            "v_range": [float(self.v.min()), float(self.v.max())],
+            "saturation_time": float(self.saturated.sum() * dt),
+            "saturation_fraction": float(self.saturated.mean()),
+        }
+
+
+def n_samples(duration: float, dt: float) -> int:
+    """Samples in a run of ``duration`` seconds at ``dt``; at least two, or an error."""
+    if not (math.isfinite(duration) and duration > 0):
+        raise InputError(f"--duration must be a positive number of seconds, got {duration:g}")
+    n = int(round(duration / dt))
+    if n < 2:
+        raise InputError(f"--duration {duration:g} s is shorter than two samples of {dt:g} s")
+    return n
+
+
+def parse_state(text: str, option: str = "--x0") -> np.ndarray:
+    """Parse ``a,b,ad,bd`` into a state (numbers only; nothing is evaluated)."""
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != 4:
+        raise InputError(f"{option} needs 4 comma-separated numbers alpha,beta,alpha_dot,beta_dot; got {text!r}")
+    try:
+        values = np.array([float(p) for p in parts])
+    except ValueError:
+        raise InputError(f"{option}: {text!r} is not 4 numbers") from None
+    if not np.all(np.isfinite(values)):
+        raise InputError(f"{option}: values must be finite, got {text!r}")
+    return values
+
+
+def simulate_rig(
+    rig: Rig,
+    duration: float,
+    v: np.ndarray | None = None,
+    excitation_name: str = "multisine",
+    x0=(0.0, math.pi, 0.0, 0.0),
+    substeps: int | None = None,
+    quantized: bool = True,
+    noise_std: float = 0.0,
+    seed: int = 0,
+    K=None,
+    velocity_cutoff: float = 50.0,
+    progress: Callable[[int, int], None] | None = None,
+) -> Simulation:
+    """Simulate one experiment on ``rig`` and read it through its encoders.
+
+    Open loop (``K is None``): ``v`` is the commanded voltage, shape ``(n,)``; the
+    amplifier clamps it to ``±v_max`` and delays it. Closed loop: ``u = -K x_hat`` via
+    :func:`closed_loop`, and ``v`` is ignored.
+
+    Returns
+    -------
+    Simulation
+        ``n = round(duration / sample_time)`` samples at ``t = 0, dt, …``.
+    """
+    sensors: Sensors = rig.require("sensors", "simulate")
+    actuator: Actuator = rig.actuator or Actuator()
+    dt = sensors.sample_time
+    n = n_samples(duration, dt)
+    if noise_std < 0 or not math.isfinite(noise_std):
+        raise InputError(f"--noise-std must be zero or positive, got {noise_std:g}")
+    substeps = substeps or default_substeps(dt)
+    if substeps < 1:
+        raise InputError(f"--substeps must be at least 1, got {substeps}")
+    rho = rig.plant.rho()
+    x0 = np.asarray(x0, dtype=float)
+    rng = np.random.default_rng(seed)
+
+    if K is not None:
+        result = closed_loop(
+            rho, x0[None, :], K, n, sensors, actuator, substeps=substeps, velocity_cutoff=velocity_cutoff,
+            noise_std=noise_std, seed=seed, quantized=quantized, progress=progress,
+        )
+        return Simulation(
+            t=result.t, alpha=result.measured[:, 0, 0], beta=result.measured[:, 0, 1], v=result.v[:, 0],
+            saturated=result.saturated[:, 0], x=result.x[:, 0], rig_name=rig.name,
+            excitation="closed-loop", closed_loop=True,
+        )
+
+    v = np.asarray(v, dtype=float)[:n]
+    if v.size < n:
+        v = np.concatenate([v, np.full(n - v.size, v[-1] if v.size else 0.0)])
+    command = np.clip(v, -actuator.v_max, actuator.v_max)
+    applied = np.concatenate([np.zeros(actuator.delay), command])[:n]
+    x = integrate(rho, x0, applied[:-1], dt, substeps)
+    angles = x[:, :2]
+    if noise_std > 0:
+        angles = angles + rng.normal(0.0, noise_std, angles.shape)
+    steps = (sensors.alpha_step, sensors.beta_step) if quantized else (None, None)
+    return Simulation(
+        t=np.arange(n) * dt,
+        alpha=quantize(angles[:, 0], steps[0]),
+        beta=quantize(angles[:, 1], steps[1]),
+        v=command,
+        saturated=command != v,
+        x=x,
+        rig_name=rig.name,
+        excitation=excitation_name,
+        closed_loop=False,
+    )
