@@ -97,3 +97,35 @@ def format_log(columns: dict[str, np.ndarray]) -> bytes:
     frame = pd.DataFrame({name: np.asarray(values) + 0.0 if np.asarray(values).dtype.kind == "f" else values
                           for name, values in columns.items()})
     return frame.to_csv(index=False, float_format="%.10g").encode("utf-8")
+
+
+class Segment:
+    """One continuous experiment, ready for identification.
+
+    Attributes
+    ----------
+    dt : float
+        Sample time [s].
+    alpha, beta : ndarray, shape (n,)
+        Angles [rad], beta = 0 upright, unwrapped (continuous).
+    v : ndarray, shape (n,)
+        Voltage *applied to the motor* over ``[k dt, (k+1) dt)`` [V], i.e. already
+        shifted by the input delay.
+    name : str
+        Where it came from, for messages (``"log.csv segment 2"``).
+    """
+
+    def __init__(self, dt: float, alpha: np.ndarray, beta: np.ndarray, v: np.ndarray, name: str):
+        self.dt = float(dt)
+        self.alpha = np.asarray(alpha, dtype=float)
+        self.beta = np.asarray(beta, dtype=float)
+        self.v = np.asarray(v, dtype=float)
+        self.name = name
+
+    def __len__(self) -> int:
+        return self.alpha.size
+
+    @property
+    def angles(self) -> np.ndarray:
+        """``[alpha, beta]`` stacked time-first, shape (n, 2)."""
+        return np.stack([self.alpha, self.beta], axis=-1)
