@@ -316,7 +316,7 @@ def closed_loop(
     r = tuple(np.ascontiguousarray(rho[:, k]) for k in range(7))
     K = np.broadcast_to(np.asarray(K, dtype=float).reshape(-1, 4), (n_plants, 4))
     dt = sensors.sample_time
-    substeps = substeps or default_substeps(dt)
+    substeps = default_substeps(dt) if substeps is None else substeps
     h = dt / substeps
     steps = (sensors.alpha_step, sensors.beta_step) if quantized else (None, None)
     pole = velocity_filter_coefficient(velocity_cutoff, dt)
@@ -460,7 +460,7 @@ def simulate_rig(
     n = n_samples(duration, dt)
     if noise_std < 0 or not math.isfinite(noise_std):
         raise InputError(f"--noise-std must be zero or positive, got {noise_std:g}")
-    substeps = substeps or default_substeps(dt)
+    substeps = default_substeps(dt) if substeps is None else substeps
     if substeps < 1:
         raise InputError(f"--substeps must be at least 1, got {substeps}")
     rho = rig.plant.rho()

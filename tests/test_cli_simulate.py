@@ -1,0 +1,203 @@
+"""`rip simulate` as a user runs it: outputs, --json, stdout, closed loop, and every bad input."""
+
+from __future__ import annotations
+
+import io
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rip_cli.artefacts import save_artefact
+from rip_cli.model import accelerations
+
+from .conftest import QUBE
+
+
+def test_writes_spec_log(rip, tmp_path):
+    out = tmp_path / "log.csv"
+    res = rip("simulate", QUBE, "-o", out, "--duration", "2", "--seed", "3")
+    assert res.exit_code == 0, res.stderr
+    log = pd.read_csv(out)
+    assert list(log.columns) == ["t", "alpha", "beta", "v"]
+    assert len(log) == 1000
+    assert log["t"].iloc[1] == pytest.approx(0.002)
+    assert log["beta"].iloc[0] == pytest.approx(np.pi, abs=2 * np.pi / 2048)
+    assert "samples" in res.stdout and "1000" in res.stdout
+
+
+def test_json_summary_and_determinism(rip, tmp_path):
+    a = rip("simulate", QUBE, "-o", tmp_path / "a.csv", "--duration", "1", "--json", "--seed", "7")
+    b = rip("simulate", QUBE, "-o", tmp_path / "b.csv", "--duration", "1", "--json", "--seed", "7")
+    summary = a.json()
+    assert summary["samples"] == 500 and summary["duration"] == pytest.approx(1.0)
+    assert set(summary) >= {"alpha_range", "beta_range", "v_range", "saturation_time"}
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    assert a.stdout == b.stdout.replace("b.csv", "a.csv")
+
+
+def test_stdout_output_is_pure_csv(rip):
+    res = rip("simulate", QUBE, "-o", "-", "--duration", "0.2", "--excitation", "chirp")
+    assert res.exit_code == 0
+    log = pd.read_csv(io.StringIO(res.stdout))
+    assert list(log.columns) == ["t", "alpha", "beta", "v"] and len(log) == 100
+    assert "samples" in res.stderr  # the summary went to stderr
+
+
+def test_json_and_stdout_data_conflict(rip):
+    res = rip("simulate", QUBE, "-o", "-", "--json")
+    assert res.exit_code == 2
+
+
+def test_replay_file(rip, tmp_path):
+    replay = tmp_path / "cmd.csv"
+    replay.write_text("t,v\n0,0\n0.5,3\n1.0,-3\n")
+    out = tmp_path / "log.csv"
+    res = rip("simulate", QUBE, "-o", out, "--excitation", replay, "--duration", "1.5", "--json")
+    assert res.exit_code == 0, res.stderr
+    v = pd.read_csv(out)["v"].to_numpy()
+    np.testing.assert_array_equal(v[:250], 0.0)
+    np.testing.assert_array_equal(v[250:500], 3.0)
+    np.testing.assert_array_equal(v[500:], -3.0)
+
+
+def test_no_quantize_and_x0(rip, tmp_path):
+    out = tmp_path / "log.csv"
+    res = rip("simulate", QUBE, "-o", out, "--no-quantize", "--x0", "0,0.3,0,0", "--excitation", "zero",
+              "--duration", "0.1")
+    assert res.exit_code == 0
+    beta = pd.read_csv(out)["beta"].to_numpy()
+    assert beta[0] == pytest.approx(0.3) and beta[-1] > 0.3  # falls away from upright, not quantized
+    assert not np.allclose(beta / (2 * np.pi / 2048), np.round(beta / (2 * np.pi / 2048)))
+
+
+def numerical_lqr_gains(rho):
+    """LQR gains from a finite-difference Jacobian (independent of rip's linearize)."""
+    import control
+
+    x0 = np.zeros(4)
+    A = np.zeros((4, 4))
+    A[0, 2] = A[1, 3] = 1.0
+    eps = 1e-6
+    for j in range(4):
+        dx = np.zeros(4)
+        dx[j] = eps
+        A[2:, j] = (accelerations(rho, x0 + dx, 0.0) - accelerations(rho, x0 - dx, 0.0)) / (2 * eps)
+    B = np.zeros((4, 1))
+    B[2:, 0] = (accelerations(rho, x0, eps) - accelerations(rho, x0, -eps)) / (2 * eps)
+    K, _, _ = control.lqr(A, B, np.diag([5.0, 50.0, 1.0, 1.0]), 1.0)
+    return np.asarray(K)
+
+
+def test_closed_loop_with_gains_balances(rip, tmp_path, qube_rig):
+    gains = tmp_path / "gains.npz"
+    save_artefact(gains, "rip.gains/1", {"K": numerical_lqr_gains(qube_rig.plant.rho()), "dt": np.array(0.0)}, {})
+    out = tmp_path / "log.csv"
+    res = rip("simulate", QUBE, "-o", out, "--gains", gains, "--x0", "0,0.1,0,0", "--duration", "3", "--json")
+    assert res.exit_code == 0, res.stderr
+    assert res.json()["closed_loop"] is True
+    log = pd.read_csv(out)
+    assert np.abs(log["beta"]).max() < 0.2
+    assert np.abs(log["beta"].to_numpy()[-250:]).max() < 0.02  # settled upright
+    # The same gains with the sign flipped drop the pendulum.
+    save_artefact(gains, "rip.gains/1", {"K": -numerical_lqr_gains(qube_rig.plant.rho()), "dt": np.array(0.0)}, {})
+    rip("simulate", QUBE, "-o", out, "--gains", gains, "--x0", "0,0.1,0,0", "--duration", "3", "--quiet")
+    assert np.abs(pd.read_csv(out)["beta"]).max() > 1.0
+
+
+BAD_RIGS = {
+    "missing.yaml": (None, "no such file"),
+    "malformed.yaml": ("plant: {J0: 1\n", "not valid YAML"),
+    "unknown.yaml": (QUBE.read_text().replace("  g: 9.81", "  g: 9.81\n  mass: 3"), "unknown key 'plant.mass'"),
+    "missing_key.yaml": (QUBE.read_text().replace("  R: 8.4 ", "  #R: 8.4 "), "missing required key 'plant.R'"),
+    "negative.yaml": (QUBE.read_text().replace("m1: 0.024", "m1: -0.024"), "'plant.m1' must be positive"),
+    "zero_dt.yaml": (QUBE.read_text().replace("sample_time: 0.002", "sample_time: 0"), "'sensors.sample_time' must be positive"),
+    "no_sensors.yaml": (QUBE.read_text().split("sensors:")[0], "has no 'sensors' section, which simulate needs"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_RIGS))
+def test_bad_rig_files(rip, tmp_path, name):
+    text, message = BAD_RIGS[name]
+    rig = tmp_path / name
+    if text is not None:
+        rig.write_text(text)
+    out = tmp_path / "log.csv"
+    out.write_text("previous contents\n")
+    res = rip("simulate", rig, "-o", out)
+    assert res.exit_code == 1
+    assert message in res.stderr and name in res.stderr
+    assert res.stderr.count("\n") == 1 and "Traceback" not in res.stderr
+    assert out.read_text() == "previous contents\n"  # not destroyed
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted({name, "log.csv"} - ({name} if text is None else set()))
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--duration", "0"], "--duration must be a positive number"),
+        (["--duration", "-3"], "--duration must be a positive number"),
+        (["--duration", "nan"], "--duration must be a positive number"),
+        (["--duration", "0.001"], "shorter than two samples"),
+        (["--excitation", "sine"], "unknown excitation 'sine'"),
+        (["--x0", "0,1,2"], "--x0 needs 4 comma-separated numbers"),
+        (["--x0", "0,1,2,__import__('os')"], "--x0"),
+        (["--substeps", "0"], "--substeps must be at least 1"),
+        (["--noise-std", "-1"], "--noise-std must be zero or positive"),
+        (["--band", "5,1"], "--band must be two frequencies"),
+        (["--gains", "nope.npz"], "no such file"),
+    ],
+)
+def test_bad_options(rip, tmp_path, args, message):
+    out = tmp_path / "log.csv"
+    res = rip("simulate", QUBE, "-o", out, *args)
+    assert res.exit_code == 1, res.stderr
+    assert message in res.stderr
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ("t,u\n0,1\n1,2\n", "missing column 'v'"),
+        ("t,v\n0,1\n1,fast\n", "column 'v', row 3 holds 'fast'"),
+        ("t,v\n0,1\n1,NaN\n", "column 'v', row 3"),
+        ("t,v\n0,1\n1,inf\n", "column 'v', row 3"),
+    ],
+)
+def test_bad_replay_files(rip, tmp_path, content, message):
+    replay = tmp_path / "cmd.csv"
+    replay.write_text(content)
+    out = tmp_path / "log.csv"
+    res = rip("simulate", QUBE, "-o", out, "--excitation", replay)
+    assert res.exit_code == 1
+    assert message in res.stderr and "cmd.csv" in res.stderr
+    assert not out.exists()
+
+
+def test_wrong_artefact_as_gains(rip, tmp_path):
+    rho = tmp_path / "rho.npz"
+    save_artefact(rho, "rip.rho/1", {"rho": np.ones(7), "rho_cov": np.eye(7)}, {})
+    res = rip("simulate", QUBE, "-o", tmp_path / "log.csv", "--gains", rho)
+    assert res.exit_code == 1 and "is a rip.rho/1 artefact; expected rip.gains/1" in res.stderr
+
+
+def test_help_has_example_and_imports_nothing_heavy():
+    code = (
+        "import sys\n"
+        "from rip_cli.cli import app\n"
+        "try:\n"
+        "    app(['--help'])\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "heavy = [m for m in ('scipy', 'pandas', 'control', 'matplotlib') if m in sys.modules]\n"
+        "print('HEAVY', heavy)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "HEAVY []" in out
+    sim_help = subprocess.run([sys.executable, "-m", "rip_cli.cli", "simulate", "--help"],
+                              capture_output=True, text=True, check=True).stdout
+    assert "Example:" in sim_help
