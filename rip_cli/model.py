@@ -47,14 +47,17 @@ def rho_accelerations(r, beta, alpha_dot, beta_dot, u, sin=np.sin, cos=np.cos):
     r1, r2, r3, r4, r5, r6, r7 = r
     s = sin(beta)
     c = cos(beta)
-    # Normalized inertia matrix [[m11, m12], [m12, 1]]; its determinant is
-    # rho1 + rho3 s^2 - rho2^2 c^2 > 0 for any physical rho.
+    sc = s * c
+    # Normalized inertia matrix [[m11, -q], [-q, 1]] with q = rho2 cos(beta); its
+    # determinant rho1 + rho3 s^2 - rho2^2 c^2 is positive for any physical rho.
+    # Terms are grouped to keep the array operations few: this is the hot loop of
+    # every batch simulation.
     m11 = r1 + r3 * s * s
-    m12 = -r2 * c
-    f1 = r6 * u - r4 * alpha_dot - 2.0 * r3 * alpha_dot * beta_dot * s * c - r2 * beta_dot * beta_dot * s
-    f2 = r3 * alpha_dot * alpha_dot * s * c - r5 * beta_dot + r7 * s
-    det = m11 - m12 * m12
-    return (f1 - m12 * f2) / det, (m11 * f2 - m12 * f1) / det
+    q = r2 * c
+    f1 = r6 * u - alpha_dot * (r4 + 2.0 * r3 * sc * beta_dot) - r2 * s * beta_dot * beta_dot
+    f2 = (r3 * sc * alpha_dot) * alpha_dot - r5 * beta_dot + r7 * s
+    inv_det = 1.0 / (m11 - q * q)
+    return (f1 + q * f2) * inv_det, (m11 * f2 + q * f1) * inv_det
 
 
 def accelerations(rho, x, u) -> np.ndarray:
