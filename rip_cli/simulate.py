@@ -286,6 +286,8 @@ def closed_loop(
     seed: int = 0,
     quantized: bool = True,
     progress: Callable[[int, int], None] | None = None,
+    monitor: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
+    record: bool = True,
 ) -> LoopResult:
     """Run ``u = -K x_hat`` on a batch of plants as a digital controller would.
 
@@ -309,6 +311,12 @@ def closed_loop(
     seed : seed of that noise.
     quantized : False for ideal encoders.
     progress : called as ``progress(done, total)`` every few hundred samples.
+    monitor : called as ``monitor(k, x, v, saturated)`` at every sample with the true
+        state ``x`` (n_plants, 4), the clamped command ``v`` (n_plants,) and whether it
+        was clamped (n_plants,), to reduce a run on the fly (e.g. peaks of |beta|).
+    record : False keeps no traces: ``x``, ``measured``, ``v`` and ``saturated`` of the
+        result then have length 0 in time, so a batch of thousands of long runs needs
+        memory for its states only (use ``monitor``).
     """
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
     n_plants = x0.shape[0]
@@ -324,10 +332,11 @@ def closed_loop(
     v_max = actuator.v_max
     delay = actuator.delay
 
-    xs = np.empty((n, n_plants, 4))
-    measured = np.empty((n, n_plants, 2))
-    v_log = np.empty((n, n_plants))
-    saturated = np.empty((n, n_plants), dtype=bool)
+    n_kept = n if record else 0
+    xs = np.empty((n_kept, n_plants, 4))
+    measured = np.empty((n_kept, n_plants, 2))
+    v_log = np.empty((n_kept, n_plants))
+    saturated = np.empty((n_kept, n_plants), dtype=bool)
     pending = [np.zeros(n_plants) for _ in range(delay)]
     state = tuple(x0[:, i].copy() for i in range(4))
     last = None
@@ -335,12 +344,10 @@ def closed_loop(
     diverged = np.zeros(n_plants, dtype=bool)
     for k in range(n):
         x_now = np.stack(state, axis=-1)
-        xs[k] = x_now
         angles = x_now[:, :2]
         if noise_std > 0:
             angles = angles + rng.normal(0.0, noise_std, angles.shape)
         reading = np.stack([quantize(angles[:, 0], steps[0]), quantize(angles[:, 1], steps[1])], axis=-1)
-        measured[k] = reading
         if last is not None:
             velocity = pole * velocity + (1.0 - pole) * (reading - last) / dt
         last = reading
@@ -348,8 +355,11 @@ def closed_loop(
         u = -(K[:, 0] * reading[:, 0] + K[:, 1] * beta_wrapped + K[:, 2] * velocity[:, 0] + K[:, 3] * velocity[:, 1])
         u = np.where(np.isfinite(u), u, 0.0)
         clipped = np.clip(u, -v_max, v_max)
-        saturated[k] = clipped != u
-        v_log[k] = clipped
+        clamped = clipped != u
+        if record:
+            xs[k], measured[k], v_log[k], saturated[k] = x_now, reading, clipped, clamped
+        if monitor is not None:
+            monitor(k, x_now, clipped, clamped)
         pending.append(clipped)
         applied = pending.pop(0)
         for _ in range(substeps):
@@ -359,7 +369,7 @@ def closed_loop(
         bad = ~np.isfinite(state[2]) | (np.abs(state[2]) > 1e4) | (np.abs(state[3]) > 1e4)
         if bad.any():
             diverged |= bad
-            state = tuple(np.where(bad, xs[k][:, i], state[i]) for i in range(4))
+            state = tuple(np.where(bad, x_now[:, i], state[i]) for i in range(4))
             state = (state[0], state[1], np.where(bad, 0.0, state[2]), np.where(bad, 0.0, state[3]))
         if progress is not None and (k % 250 == 0 or k == n - 1):
             progress(k + 1, n)

@@ -1,0 +1,1071 @@
+"""``rip verify``: the closed loop as it will run on the rig, checked against limits.
+
+A gain that balances the linear model can still drop the pendulum on the bench. This
+module runs ``u = -K x_hat`` through :func:`~rip_cli.simulate.closed_loop` — the
+nonlinear model (9-6)/(9-7), quantized encoders, filtered-difference velocities, a
+sample-and-hold controller, saturation at ``v_max`` and the input delay — and checks:
+
+* ``upright``        max |beta| over the run stays below a bound;
+* ``settled``        |beta| stays inside a band after a settling time;
+* ``arm_excursion``  max |alpha| stays below a bound;
+* ``saturation``     the share of samples with the command clamped stays below a fraction;
+* ``discrete_stability``  the sampled linear loop (9-18), zero-order hold at the rig's
+  sample time with its delay states, closed by ``[K, 0…0]``, has spectral radius < 1;
+* ``monte_carlo_success`` (with ``monte_carlo > 0``) the share of plants drawn around
+  the nominal that pass every trajectory check from every initial state;
+* ``region`` (with ``limits.min_region``) the largest initial tilt caught.
+
+The nominal plant from every initial state, every Monte Carlo plant from every initial
+state and the region search's coarse grid of tilts are one batch, one call of
+``closed_loop``: the plants are arrays stepped together, the checks' peaks are reduced
+on the fly (its ``monitor``), and only the nominal runs keep their traces, so thousands
+of long runs need memory for their states only. The region's fine grid is a second,
+small batch.
+
+The core never prints: :func:`verify` returns a :class:`Verification` whose
+:meth:`~Verification.to_dict` is the ``--json`` output.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .errors import EstimationError, InputError
+from .model import RHO_NAMES, consistency_problems
+from .rig import PLANT_KEYS, Actuator, Plant, Rig, Sensors
+from .simulate import closed_loop, default_substeps, n_samples
+
+#: Physical parameters a Monte Carlo draw scales (those that are not zero); gravity is known.
+SPREAD_KEYS = tuple(key for key in PLANT_KEYS if key != "g")
+#: Default initial states: the pendulum at rest, tilted either way [rad].
+DEFAULT_TILTS = (0.05, -0.05, 0.1, -0.1)
+#: A pendulum past the horizontal has fallen (region search) [rad].
+FALLEN = math.pi / 2
+#: Tilts of the region search: a coarse grid, then a fine one inside the first miss.
+REGION_COARSE, REGION_FINE = 48, 24
+#: Draws tried per plant wanted before a covariance is declared too wide to sample.
+MAX_DRAWS_PER_PLANT = 50
+PLOT_FORMATS = ("png", "pdf", "svg")
+
+# The checks on a trajectory: name, metric, limit field, unit, what it means.
+TRAJECTORY_CHECKS = (
+    ("upright", "max_abs_beta", "max_beta", "rad", "max |beta| over the run"),
+    ("settled", "settled_beta", "settle_band", "rad", "max |beta| after the settling time"),
+    ("arm_excursion", "max_abs_alpha", "max_alpha", "rad", "max |alpha| over the run"),
+    ("saturation", "saturation", "max_saturation", "fraction", "share of samples clamped at ±v_max"),
+)
+
+
+# --------------------------------------------------------------------------------------
+# Limits and checks
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Pass/fail limits of the checks.
+
+    Attributes
+    ----------
+    max_beta : rad
+        Bound on |beta| over the run (``upright``).
+    settle_band : rad
+        Band |beta| must stay inside from ``settle_time`` on (``settled``).
+    settle_time : s
+        When the settling band starts to apply.
+    max_alpha : rad
+        Bound on |alpha| over the run (``arm_excursion``).
+    max_saturation : fraction in (0, 1]
+        Largest share of samples with the command clamped (``saturation``).
+    max_spectral_radius : float
+        The sampled linear loop must have its spectral radius below this (1 = stable).
+    min_success : fraction in [0, 1]
+        Smallest share of Monte Carlo plants that must pass.
+    min_region : rad or None
+        Smallest largest-tilt-caught the region search must find (None: no check).
+    """
+
+    max_beta: float = 0.35
+    settle_band: float = 0.02
+    settle_time: float = 3.0
+    max_alpha: float = 1.0
+    max_saturation: float = 0.05
+    max_spectral_radius: float = 1.0
+    min_success: float = 0.95
+    min_region: float | None = None
+
+    def validate(self, duration: float) -> None:
+        """Raise InputError naming the option of the first limit out of range."""
+        for name in ("max_beta", "settle_band", "max_alpha", "max_spectral_radius"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise InputError(f"--{_option(name)} must be a positive number, got {value:g}")
+        if not (0 < self.max_saturation <= 1):
+            raise InputError(f"--max-saturation must be a fraction in (0, 1], got {self.max_saturation:g}")
+        if not (0 <= self.min_success <= 1):
+            raise InputError(f"--min-success must be a fraction in [0, 1], got {self.min_success:g}")
+        if not (math.isfinite(self.settle_time) and 0 <= self.settle_time < duration):
+            raise InputError(
+                f"--settle-time must be at least 0 and shorter than --duration {duration:g} s, "
+                f"got {self.settle_time:g}"
+            )
+        if self.min_region is not None and not (math.isfinite(self.min_region) and self.min_region > 0):
+            raise InputError(f"--min-region must be a positive tilt [rad], got {self.min_region:g}")
+
+
+def _option(name: str) -> str:
+    return name.replace("_", "-")
+
+
+@dataclass
+class Check:
+    """One check: ``passed`` is ``value <comparison> limit``."""
+
+    name: str
+    passed: bool
+    value: float
+    limit: float
+    comparison: str
+    unit: str
+    description: str
+    detail: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """``name, passed, value, limit`` (SPEC), then ``comparison, unit, description`` and details."""
+        out = {
+            "name": self.name,
+            "passed": bool(self.passed),
+            "value": _num(self.value),
+            "limit": _num(self.limit),
+            "comparison": self.comparison,
+            "unit": self.unit,
+            "description": self.description,
+        }
+        out.update(self.detail)
+        return out
+
+
+_COMPARE = {"<=": np.less_equal, "<": np.less, ">=": np.greater_equal}
+
+
+def make_check(name, value, limit, comparison, unit, description, **detail) -> Check:
+    """A :class:`Check` with ``passed`` computed (NaN never passes)."""
+    value = float(value)
+    return Check(name, bool(_COMPARE[comparison](value, limit)), value, float(limit), comparison, unit,
+                 description, detail)
+
+
+def _num(value):
+    """A JSON-safe number: non-finite values become ``None``."""
+    if value is None:
+        return None
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+# --------------------------------------------------------------------------------------
+# Per-run reductions of a batch
+
+
+@dataclass
+class RunMetrics:
+    """What the checks look at, one entry per run of a batch, shape ``(n_runs,)``.
+
+    A run that diverged (``closed_loop`` froze it) gets infinite peaks, so it fails.
+    """
+
+    max_abs_beta: np.ndarray
+    settled_beta: np.ndarray
+    max_abs_alpha: np.ndarray
+    saturation: np.ndarray
+    settling_time: np.ndarray
+    diverged: np.ndarray
+
+    def values(self) -> np.ndarray:
+        """``(n_runs, 4)``: the trajectory checks' values in :data:`TRAJECTORY_CHECKS` order."""
+        return np.stack([getattr(self, metric) for _, metric, *_ in TRAJECTORY_CHECKS], axis=-1)
+
+    def ratios(self, limits: Limits) -> np.ndarray:
+        """``(n_runs, 4)``: value over limit; a run passes a check where this is <= 1."""
+        bounds = np.array([getattr(limits, bound) for _, _, bound, *_ in TRAJECTORY_CHECKS])
+        return self.values() / bounds
+
+    def passed(self, limits: Limits) -> np.ndarray:
+        """``(n_runs, 4)`` bool: each trajectory check passed."""
+        return self.ratios(limits) <= 1.0
+
+    def caught(self, limits: Limits) -> np.ndarray:
+        """``(n_runs,)`` bool: never past the horizontal and settled inside the band."""
+        return ~self.diverged & (self.max_abs_beta < FALLEN) & (self.settled_beta <= limits.settle_band)
+
+    def take(self, index) -> "RunMetrics":
+        """The runs selected by ``index`` (a slice or an index array)."""
+        return RunMetrics(**{f.name: getattr(self, f.name)[index] for f in dataclasses.fields(self)})
+
+    def run(self, i: int) -> dict:
+        return {
+            "max_abs_beta": _num(self.max_abs_beta[i]),
+            "settled_beta": _num(self.settled_beta[i]),
+            "max_abs_alpha": _num(self.max_abs_alpha[i]),
+            "saturation_fraction": _num(self.saturation[i]),
+            "settling_time": _num(self.settling_time[i]),
+            "diverged": bool(self.diverged[i]),
+        }
+
+
+@dataclass
+class Traces:
+    """Samples of the runs kept whole (the nominal ones), time first.
+
+    Attributes
+    ----------
+    t : (n,) s
+    x : (n, n_runs, 4) true state
+    v : (n, n_runs) command after the amplifier's clamp [V]
+    saturated : (n, n_runs) bool
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    v: np.ndarray
+    saturated: np.ndarray
+
+
+class _Peaks:
+    """``closed_loop`` monitor: :class:`RunMetrics` of every run, traces of the first ``keep``."""
+
+    def __init__(self, n_runs: int, n: int, settle_index: int, band: float, keep: int = 0):
+        self.settle_index = settle_index
+        self.band = band
+        self.max_beta = np.zeros(n_runs)
+        self.settled = np.zeros(n_runs)
+        self.max_alpha = np.zeros(n_runs)
+        self.clamped = np.zeros(n_runs, dtype=np.int64)
+        self.last_outside = np.full(n_runs, -1, dtype=np.int64)
+        self.keep = keep
+        self.x = np.empty((n, keep, 4))
+        self.v = np.empty((n, keep))
+        self.saturated = np.empty((n, keep), dtype=bool)
+
+    def __call__(self, k: int, x: np.ndarray, v: np.ndarray, saturated: np.ndarray) -> None:
+        if self.keep:
+            self.x[k], self.v[k], self.saturated[k] = x[: self.keep], v[: self.keep], saturated[: self.keep]
+        beta = np.abs(x[:, 1])
+        np.maximum(self.max_beta, beta, out=self.max_beta)
+        np.maximum(self.max_alpha, np.abs(x[:, 0]), out=self.max_alpha)
+        if k >= self.settle_index:
+            np.maximum(self.settled, beta, out=self.settled)
+        self.clamped += saturated
+        self.last_outside[beta > self.band] = k
+
+    def metrics(self, n: int, dt: float, diverged: np.ndarray) -> RunMetrics:
+        inf = np.where(diverged, np.inf, 0.0)
+        return RunMetrics(
+            max_abs_beta=self.max_beta + inf,
+            settled_beta=self.settled + inf,
+            max_abs_alpha=self.max_alpha + inf,
+            saturation=self.clamped / n,
+            # The time from which |beta| stays in the band; the run's length if it never does.
+            settling_time=np.where(diverged, n * dt, (self.last_outside + 1) * dt),
+            diverged=diverged.copy(),
+        )
+
+
+@dataclass(frozen=True)
+class _Loop:
+    """Everything a batch of runs shares: gains, rig sections, settings."""
+
+    K: np.ndarray
+    sensors: Sensors
+    actuator: Actuator
+    n: int
+    substeps: int
+    velocity_cutoff: float
+    quantized: bool
+    noise_std: float
+    limits: Limits
+
+    @property
+    def settle_index(self) -> int:
+        return int(math.ceil(self.limits.settle_time / self.sensors.sample_time - 1e-9))
+
+    def run(self, rho, x0, seed: int, keep: int = 0, progress=None) -> tuple[RunMetrics, Traces]:
+        """One vectorised batch: run ``i`` is plant ``rho[i]`` from ``x0[i]``.
+
+        Only the first ``keep`` runs are kept whole; the rest are reduced on the fly.
+        """
+        x0 = np.atleast_2d(x0)
+        peaks = _Peaks(x0.shape[0], self.n, self.settle_index, self.limits.settle_band, keep)
+        result = closed_loop(
+            rho, x0, self.K, self.n, self.sensors, self.actuator, substeps=self.substeps,
+            velocity_cutoff=self.velocity_cutoff, noise_std=self.noise_std, seed=seed,
+            quantized=self.quantized, progress=progress, monitor=peaks, record=False,
+        )
+        traces = Traces(t=result.t, x=peaks.x, v=peaks.v, saturated=peaks.saturated)
+        return peaks.metrics(self.n, self.sensors.sample_time, result.diverged), traces
+
+
+class _Progress:
+    """Spreads ``progress(done, total)`` over the batches of a verification.
+
+    Work is counted in run-samples; a batch of ``runs`` runs is announced with
+    :meth:`phase`. The bar reaches its end only at :meth:`finish`.
+    """
+
+    def __init__(self, callback: Callable[[int, int], None] | None, runs: int, n: int):
+        self.callback = callback
+        self.n = n
+        self.total = max(1, runs * n)
+        self.start = 0
+
+    def phase(self, runs: int):
+        if self.callback is None:
+            return None
+        start = self.start
+        self.start += runs * self.n
+
+        def update(k: int, n: int) -> None:
+            self.callback(min(self.total - 1, start + runs * k), self.total)
+
+        return update
+
+    def finish(self) -> None:
+        if self.callback is not None:
+            self.callback(self.total, self.total)
+
+
+# --------------------------------------------------------------------------------------
+# The plants: nominal, and draws around it
+
+
+@dataclass(frozen=True)
+class IdentifiedModel:
+    """An identified ``rho`` (7,) and its covariance ``rho_cov`` (7, 7), from ``rip identify``."""
+
+    rho: np.ndarray
+    rho_cov: np.ndarray
+    source: str = "<model>"
+
+    @classmethod
+    def from_artefact(cls, artefact) -> "IdentifiedModel":
+        """Check a loaded ``rip.rho/1`` artefact: a physical rho and a real covariance."""
+        where = f"model {artefact.path}"
+        rho = artefact.array("rho", (7,))
+        cov = artefact.array("rho_cov", (7, 7))
+        problems = consistency_problems(rho)
+        if problems:
+            raise InputError(f"{where}: rho is not a model of a pendulum: {problems[0]}")
+        scale = max(float(np.abs(cov).max()), 1e-300)
+        if np.abs(cov - cov.T).max() > 1e-8 * scale:
+            raise InputError(f"{where}: 'rho_cov' is not symmetric, so it is not a covariance")
+        cov = 0.5 * (cov + cov.T)
+        lowest = float(np.linalg.eigvalsh(cov).min())
+        if lowest < -1e-9 * scale:
+            raise InputError(
+                f"{where}: 'rho_cov' has a negative eigenvalue ({lowest:.3g}), so it is not a covariance"
+            )
+        return cls(rho=rho, rho_cov=cov, source=str(artefact.path))
+
+
+def physical_mask(rho) -> np.ndarray:
+    """``(n,)`` bool: which rows of ``rho`` (n, 7) are a pendulum.
+
+    :func:`~rip_cli.model.consistency_problems` for a whole batch: finite, ``rho1 >
+    rho2^2``, ``rho3 >= 0``, and ``rho4…rho7 > 0``.
+    """
+    rho = np.atleast_2d(np.asarray(rho, dtype=float))
+    with np.errstate(invalid="ignore"):
+        return (
+            np.all(np.isfinite(rho), axis=1)
+            & (rho[:, 0] > rho[:, 1] ** 2)
+            & (rho[:, 2] >= 0)
+            & np.all(rho[:, 3:7] > 0, axis=1)
+        )
+
+
+def draw_physical(
+    plant: Plant, n: int, spread: float, rng: np.random.Generator
+) -> tuple[np.ndarray, tuple[str, ...], np.ndarray]:
+    """``n`` plants with each non-zero parameter of :data:`SPREAD_KEYS` scaled within ``±spread``.
+
+    A parameter that is zero (often ``B_M``) stays zero under any scaling, so it is
+    not drawn and does not dilute the worst-case report.
+
+    Returns
+    -------
+    rho : ndarray, shape (n, 7)
+    names : tuple of str
+        The parameters drawn.
+    factors : ndarray, shape (n, len(names))
+        The scale factors, uniform in ``[1 - spread, 1 + spread]``.
+    """
+    names = tuple(key for key in SPREAD_KEYS if getattr(plant, key) != 0)
+    factors = rng.uniform(1.0 - spread, 1.0 + spread, size=(n, len(names)))
+    batch = plant.scaled({key: factors[:, j] for j, key in enumerate(names)})
+    return batch.rho().reshape(n, 7), names, factors
+
+
+def draw_rho(model: IdentifiedModel, n: int, rng: np.random.Generator) -> tuple[np.ndarray, int]:
+    """``n`` draws of ``rho ~ N(rho, rho_cov)``, unphysical draws rejected and redrawn.
+
+    Returns
+    -------
+    rho : ndarray, shape (n, 7)
+    rejected : int
+        Draws thrown away as unphysical.
+
+    Raises
+    ------
+    EstimationError
+        Fewer than ``n`` physical draws among ``MAX_DRAWS_PER_PLANT * n``: the
+        identification is too uncertain to say which plants the rig could be.
+    """
+    w, V = np.linalg.eigh(model.rho_cov)
+    root = V * np.sqrt(np.clip(w, 0.0, None))  # root @ root.T == rho_cov, singular ones too
+    kept: list[np.ndarray] = []
+    have = drawn = rejected = 0
+    while have < n:
+        if drawn >= MAX_DRAWS_PER_PLANT * n:
+            raise EstimationError(
+                f"model {model.source}: only {have} of {drawn} draws from 'rho_cov' are physically "
+                f"consistent (rho1 > rho2^2, rho3 >= 0, rho4…rho7 > 0); the identification is too "
+                f"uncertain for a Monte Carlo of {n} plants"
+            )
+        chunk = max(n - have, 16)
+        draws = model.rho + rng.standard_normal((chunk, 7)) @ root.T
+        drawn += chunk
+        good = draws[physical_mask(draws)]
+        kept.append(good)
+        have += good.shape[0]
+        rejected += chunk - good.shape[0]
+    return np.concatenate(kept)[:n], rejected
+
+
+# --------------------------------------------------------------------------------------
+# Monte Carlo and region results
+
+
+@dataclass
+class MonteCarlo:
+    """Plants drawn around the nominal, each run from every initial state.
+
+    Attributes
+    ----------
+    source : "physical" or "rho_cov"
+    rho : (n_plants, 7)
+    parameter_names : names of the columns of ``parameters``
+    parameters : (n_plants, n_params)
+        Physical draws: the scale factors of :data:`SPREAD_KEYS`; covariance draws: rho.
+    deviations : (n_plants, n_params)
+        Physical: ``factor - 1``; covariance: ``(rho - rho_nominal) / std`` (z-scores).
+    metrics : RunMetrics over ``n_plants * n_x0`` runs, plant-major (run ``i * n_x0 + j``).
+    x0 : (n_x0, 4)
+    """
+
+    source: str
+    spread: float | None
+    seed: int
+    rho: np.ndarray
+    parameter_names: tuple[str, ...]
+    parameters: np.ndarray
+    deviations: np.ndarray
+    metrics: RunMetrics
+    x0: np.ndarray
+    limits: Limits
+    rejected: int = 0
+
+    @property
+    def n_plants(self) -> int:
+        return self.rho.shape[0]
+
+    def ratios(self) -> np.ndarray:
+        """``(n_plants, n_x0, 4)``: value over limit of every trajectory check."""
+        return self.metrics.ratios(self.limits).reshape(self.n_plants, self.x0.shape[0], -1)
+
+    @property
+    def plant_passed(self) -> np.ndarray:
+        """``(n_plants,)``: every trajectory check passed from every initial state."""
+        return np.all(self.ratios() <= 1.0, axis=(1, 2))
+
+    @property
+    def success_rate(self) -> float:
+        return float(self.plant_passed.mean())
+
+    def stress_ranks(self) -> np.ndarray:
+        """``(n_plants,)``: 0 for the plant farthest from failing … ``n - 1`` for the worst.
+
+        Plants are ordered by their largest value-over-limit, ties broken by the next
+        largest and so on: the initial tilt alone puts every plant's ``upright`` ratio
+        at the same floor, and the order must still tell them apart.
+        """
+        descending = -np.sort(-self.ratios().reshape(self.n_plants, -1), axis=1)
+        descending = np.where(np.isnan(descending), np.inf, descending)
+        order = np.lexsort(descending.T[::-1])
+        ranks = np.empty(self.n_plants, dtype=np.int64)
+        ranks[order] = np.arange(self.n_plants)
+        return ranks
+
+    def worst(self) -> dict:
+        """The plant closest to failing (or failing worst), its check, state and parameters."""
+        ratios = self.ratios()
+        flat = ratios.reshape(self.n_plants, -1)
+        plant = int(np.argmax(self.stress_ranks()))
+        j, c = np.unravel_index(int(np.argmax(flat[plant])), ratios.shape[1:])
+        name, metric, bound, unit, _ = TRAJECTORY_CHECKS[c]
+        run = plant * self.x0.shape[0] + j
+        order = np.argsort(-np.abs(self.deviations[plant]), kind="stable")
+        if self.source == "physical":
+            parameters = {key: {"factor": float(f)} for key, f in zip(self.parameter_names, self.parameters[plant])}
+            largest = [{"name": self.parameter_names[i], "factor": float(self.parameters[plant, i])} for i in order[:3]]
+        else:
+            parameters = {
+                key: {"value": float(v), "z": float(z)}
+                for key, v, z in zip(self.parameter_names, self.parameters[plant], self.deviations[plant])
+            }
+            largest = [{"name": self.parameter_names[i], "z": float(self.deviations[plant, i])} for i in order[:3]]
+        runs = slice(plant * self.x0.shape[0], (plant + 1) * self.x0.shape[0])
+        return {
+            "plant": plant,
+            "passed": bool(self.plant_passed[plant]),
+            "check": name,
+            "value": _num(getattr(self.metrics, metric)[run]),
+            "limit": float(getattr(self.limits, bound)),
+            "unit": unit,
+            "x0": self.x0[j].tolist(),
+            "values": {check: _num(getattr(self.metrics, m)[runs].max()) for check, m, *_ in TRAJECTORY_CHECKS},
+            "parameters": parameters,
+            "largest_deviations": largest,
+        }
+
+    def sensitivity(self) -> dict[str, float]:
+        """Rank correlation of each parameter with how close its plant comes to failing.
+
+        Positive: plants with more of that parameter come closer to failing (see
+        :meth:`stress_ranks`). Sorted by strength; empty with fewer than 3 plants or
+        when all plants ran alike (nothing to learn).
+        """
+        from scipy.stats import rankdata
+
+        ratios = self.ratios().reshape(self.n_plants, -1)
+        if self.n_plants < 3 or np.all(ratios == ratios[0]):
+            return {}
+        margin = self.stress_ranks().astype(float)
+        out = {}
+        for i, name in enumerate(self.parameter_names):
+            ranks = rankdata(self.parameters[:, i])
+            if np.ptp(ranks) > 0:
+                out[name] = float(np.corrcoef(ranks, margin)[0, 1])
+        return dict(sorted(out.items(), key=lambda item: -abs(item[1])))
+
+    def failures(self) -> dict[str, int]:
+        """Plants failing each trajectory check from at least one initial state."""
+        failed = np.any(self.ratios() > 1.0, axis=1)
+        return {name: int(failed[:, c].sum()) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)}
+
+    def to_dict(self) -> dict:
+        values = self.metrics.values()
+        return {
+            "plants": self.n_plants,
+            "runs": int(values.shape[0]),
+            "source": self.source,
+            "spread": self.spread,
+            "seed": self.seed,
+            "rejected_draws": int(self.rejected),
+            "success_rate": self.success_rate,
+            "passed_plants": int(self.plant_passed.sum()),
+            "failures": self.failures(),
+            "diverged_runs": int(self.metrics.diverged.sum()),
+            "worst_values": {name: _num(values[:, c].max()) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)},
+            "worst": self.worst(),
+            "sensitivity": self.sensitivity(),
+        }
+
+
+@dataclass
+class Region:
+    """The largest initial tilt (from rest, either side) the gains catch.
+
+    Caught: the pendulum never passes the horizontal and |beta| is inside the settling
+    band from the settling time on. ``max_tilt`` is the largest tested tilt such that
+    every smaller one was caught on both sides.
+    """
+
+    max_tilt: float
+    bounded: bool
+    resolution: float
+    grid_max: float
+    runs: int
+
+    def to_dict(self) -> dict:
+        return {
+            "max_tilt": self.max_tilt,
+            "max_tilt_deg": math.degrees(self.max_tilt),
+            "bounded": self.bounded,
+            "resolution": self.resolution,
+            "grid_max": self.grid_max,
+            "runs": self.runs,
+            "criterion": "never past the horizontal, and |beta| inside the settle band after the settle time",
+        }
+
+
+def region_states(tilts: np.ndarray) -> np.ndarray:
+    """At rest, the pendulum tilted by each of ``tilts`` and then by each of ``-tilts``."""
+    x0 = np.zeros((2 * tilts.size, 4))
+    x0[:, 1] = np.concatenate([tilts, -tilts])
+    return x0
+
+
+def _caught_both_sides(metrics: RunMetrics, limits: Limits) -> np.ndarray:
+    ok = metrics.caught(limits)
+    half = ok.size // 2
+    return ok[:half] & ok[half:]
+
+
+def _leading(ok: np.ndarray) -> int:
+    """How many leading tilts were all caught."""
+    return ok.size if ok.all() else int(np.argmin(ok))
+
+
+def coarse_tilts(grid_max: float) -> np.ndarray:
+    return grid_max * np.arange(1, REGION_COARSE + 1) / REGION_COARSE
+
+
+def _region(loop: _Loop, rho, grid_max: float, coarse: RunMetrics, seed: int, progress) -> Region:
+    """Finish the region search from the coarse grid's runs with a fine grid inside the first miss."""
+    tilts = coarse_tilts(grid_max)
+    lead = _leading(_caught_both_sides(coarse, loop.limits))
+    if lead == tilts.size:
+        return Region(grid_max, False, grid_max / REGION_COARSE, grid_max, 2 * tilts.size)
+    lo = tilts[lead - 1] if lead else 0.0
+    hi = tilts[lead]
+    fine = lo + (hi - lo) * np.arange(1, REGION_FINE + 1) / (REGION_FINE + 1)
+    metrics, _ = loop.run(rho, region_states(fine), seed, progress=progress)
+    lead_fine = _leading(_caught_both_sides(metrics, loop.limits))
+    best = fine[lead_fine - 1] if lead_fine else lo
+    return Region(float(best), True, float((hi - lo) / (REGION_FINE + 1)), grid_max, 2 * (tilts.size + fine.size))
+
+
+# --------------------------------------------------------------------------------------
+# The verification
+
+
+@dataclass
+class Verification:
+    """A verification: the checks, the runs behind them, and how they were set up.
+
+    ``nominal`` holds the traces of the nominal runs (one per row of ``x0``);
+    :meth:`to_dict` is the ``--json`` output.
+    """
+
+    checks: list[Check]
+    K: np.ndarray
+    rho: np.ndarray
+    plant: dict
+    x0: np.ndarray
+    limits: Limits
+    loop: dict
+    nominal: Traces
+    nominal_metrics: RunMetrics
+    poles: np.ndarray
+    monte_carlo: MonteCarlo | None = None
+    region: Region | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return all(check.passed for check in self.checks)
+
+    @property
+    def failed(self) -> list[str]:
+        return [check.name for check in self.checks if not check.passed]
+
+    def check(self, name: str) -> Check:
+        for check in self.checks:
+            if check.name == name:
+                return check
+        raise KeyError(name)
+
+    def to_dict(self) -> dict:
+        passed_runs = self.nominal_metrics.passed(self.limits).all(axis=1)
+        return {
+            "passed": self.passed,
+            "checks": [check.to_dict() for check in self.checks],
+            "failed": self.failed,
+            "plant": self.plant,
+            "rho": dict(zip(RHO_NAMES, map(float, self.rho))),
+            "K": [float(v) for v in self.K.ravel()],
+            "loop": self.loop,
+            "limits": dataclasses.asdict(self.limits),
+            "nominal": [
+                {"x0": self.x0[j].tolist(), "passed": bool(passed_runs[j]), **self.nominal_metrics.run(j)}
+                for j in range(self.x0.shape[0])
+            ],
+            "discrete_loop": {
+                "spectral_radius": float(np.abs(self.poles).max()),
+                "poles": [[float(p.real), float(p.imag)] for p in self.poles],
+                "dt": self.loop["sample_time"],
+                "delay": self.loop["delay"],
+            },
+            "monte_carlo": None if self.monte_carlo is None else self.monte_carlo.to_dict(),
+            "region": None if self.region is None else self.region.to_dict(),
+            "warnings": list(self.warnings),
+        }
+
+
+def check_gains(K) -> np.ndarray:
+    """``K`` as a float (1, 4) array for ``u = -K x``, or an InputError."""
+    K = np.asarray(K, dtype=float)
+    if K.shape == (4,):
+        K = K[None, :]
+    if K.shape != (1, 4):
+        raise InputError(f"gains K have shape {K.shape}; expected (1, 4) for u = -K x")
+    if not np.all(np.isfinite(K)):
+        raise InputError("gains K hold NaN or infinite values")
+    return K
+
+
+def check_states(x0, limits: Limits) -> np.ndarray:
+    """Initial states as (n, 4), each inside the bounds the checks hold it to."""
+    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+    if x0.ndim != 2 or x0.shape[1] != 4 or x0.shape[0] == 0:
+        raise InputError(f"--x0: expected states of 4 numbers alpha,beta,alpha_dot,beta_dot, got shape {x0.shape}")
+    if not np.all(np.isfinite(x0)):
+        raise InputError("--x0: values must be finite")
+    for row in x0:
+        if abs(row[1]) >= limits.max_beta:
+            raise InputError(
+                f"--x0 {_state_text(row)}: |beta| = {abs(row[1]):g} rad starts outside --max-beta "
+                f"{limits.max_beta:g}; raise --max-beta or use a smaller tilt"
+            )
+        if abs(row[0]) >= limits.max_alpha:
+            raise InputError(
+                f"--x0 {_state_text(row)}: |alpha| = {abs(row[0]):g} rad starts outside --max-alpha "
+                f"{limits.max_alpha:g}"
+            )
+    return x0
+
+
+def _state_text(row) -> str:
+    return ",".join(f"{v:g}" for v in row)
+
+
+def default_states() -> np.ndarray:
+    """At rest, the pendulum tilted by each of :data:`DEFAULT_TILTS`."""
+    x0 = np.zeros((len(DEFAULT_TILTS), 4))
+    x0[:, 1] = DEFAULT_TILTS
+    return x0
+
+
+def discrete_loop_poles(rho, K, dt: float, delay: int) -> np.ndarray:
+    """Eigenvalues of the sampled linear loop ``Ad_aug - Bd_aug [K, 0…0]``.
+
+    ``Ad_aug, Bd_aug``: (9-18) of ``rho``, zero-order hold at ``dt``, with ``delay``
+    states for the commands on their way to the motor (:func:`linearize.discretize`).
+    """
+    from .linearize import discretize, state_matrices
+
+    A, B = state_matrices(rho)
+    Ad, Bd = discretize(A, B, dt, delay=delay)
+    K_aug = np.zeros((1, Ad.shape[0]))
+    K_aug[0, :4] = np.asarray(K, dtype=float).ravel()
+    return np.linalg.eigvals(Ad - Bd @ K_aug)
+
+
+def _seeds(seed: int) -> tuple[int, int, int]:
+    """Independent seeds for the draws and the encoder noise of each batch."""
+    children = np.random.SeedSequence(seed).spawn(3)
+    return tuple(int(child.generate_state(1)[0]) for child in children)
+
+
+def verify(
+    K,
+    rig: Rig,
+    model: IdentifiedModel | None = None,
+    *,
+    x0=None,
+    duration: float = 10.0,
+    velocity_cutoff: float = 50.0,
+    limits: Limits | None = None,
+    monte_carlo: int = 0,
+    spread: float | None = None,
+    seed: int = 0,
+    region: bool = False,
+    region_max: float = 0.8,
+    gains_dt: float = 0.0,
+    gains_delay: int | None = None,
+    substeps: int | None = None,
+    quantized: bool = True,
+    noise_std: float = 0.0,
+    progress: Callable[[int, int], None] | None = None,
+) -> Verification:
+    """Run the closed loop on the rig (or the identified model) and check it.
+
+    Parameters
+    ----------
+    K : array_like, shape (1, 4)
+        Gains for ``u = -K x``.
+    rig : Rig
+        Its ``sensors`` and ``actuator`` sections are required; its plant is the nominal
+        plant unless ``model`` is given.
+    model : IdentifiedModel, optional
+        Identified ``rho`` to test against instead of the rig's plant; Monte Carlo
+        plants are then drawn from its ``rho_cov``.
+    x0 : array_like, shape (n_x0, 4), optional
+        Initial states; default :func:`default_states`.
+    duration : s
+    velocity_cutoff : Hz
+        Cutoff of the controller's velocity filter.
+    limits : Limits
+    monte_carlo : int
+        Plants drawn around the nominal (0: none); each runs from every ``x0``.
+    spread : fraction in [0, 1)
+        Physical draws scale each parameter within ``±spread`` (default 0.1);
+        ignored, with a warning, for a ``model``.
+    seed : int
+        Seeds the draws and any encoder noise. With ``noise_std > 0`` every run of the
+        batch draws its own noise, so the nominal runs' noise depends on the batch.
+    region : bool
+        Estimate the largest initial tilt caught (also done when
+        ``limits.min_region`` is set).
+    region_max : rad
+        Largest tilt the region search tries.
+    gains_dt : s
+        Sample time the gains were designed for (0: continuous design).
+    gains_delay : int, optional
+        Input delay the gains were designed for [samples], when the artefact says.
+    substeps, quantized, noise_std
+        As in :func:`~rip_cli.simulate.closed_loop`.
+    progress : callable, optional
+        ``progress(done, total)`` while the batches run.
+
+    Returns
+    -------
+    Verification
+
+    Raises
+    ------
+    InputError
+        Bad gains, a rig without sensors or actuator, options out of range.
+    EstimationError
+        A covariance too wide to draw physical plants from.
+    """
+    K = check_gains(K)
+    sensors: Sensors = rig.require("sensors", "verify")
+    actuator: Actuator = rig.require("actuator", "verify")
+    dt = sensors.sample_time
+    n = n_samples(duration, dt)
+    limits = limits or Limits()
+    limits.validate((n - 1) * dt)  # the time of the last sample: the band must see one
+    if not (math.isfinite(velocity_cutoff) and velocity_cutoff > 0):
+        raise InputError(f"--velocity-cutoff must be a positive frequency [Hz], got {velocity_cutoff:g}")
+    if not (math.isfinite(noise_std) and noise_std >= 0):
+        raise InputError(f"--noise-std must be zero or positive, got {noise_std:g}")
+    if substeps is not None and substeps < 1:
+        raise InputError(f"--substeps must be at least 1, got {substeps}")
+    if isinstance(monte_carlo, bool) or int(monte_carlo) != monte_carlo or monte_carlo < 0:
+        raise InputError(f"--monte-carlo must be a whole number of plants >= 0, got {monte_carlo!r}")
+    monte_carlo = int(monte_carlo)
+    if not (0 < region_max < FALLEN):
+        raise InputError(f"--region-max must be a tilt between 0 and pi/2 rad, got {region_max:g}")
+    warnings: list[str] = []
+    if model is None:
+        spread = 0.1 if spread is None else float(spread)
+        if not (math.isfinite(spread) and 0 <= spread < 1):
+            raise InputError(f"--spread must be a fraction in [0, 1), got {spread:g}")
+        rho = rig.plant.rho()
+        plant_info = {"kind": "physical", "rig": rig.name, "rig_file": rig.source}
+    else:
+        if spread is not None and monte_carlo:
+            warnings.append(
+                f"--spread is ignored with --model: Monte Carlo plants are drawn from the "
+                f"identification's rho_cov ({model.source})"
+            )
+        spread = None
+        rho = np.asarray(model.rho, dtype=float)
+        plant_info = {"kind": "identified", "model": model.source, "rig": rig.name, "rig_file": rig.source}
+    x0 = check_states(default_states() if x0 is None else x0, limits)
+    if gains_dt and abs(gains_dt - dt) > 1e-9 * dt:
+        warnings.append(
+            f"the gains were designed for dt = {gains_dt:g} s but the rig samples at {dt:g} s; "
+            f"the checks run at the rig's {dt:g} s"
+        )
+    if gains_delay is not None and gains_dt and gains_delay != actuator.delay:
+        warnings.append(
+            f"the gains were designed for an input delay of {gains_delay} sample(s) but the rig's "
+            f"actuator has {actuator.delay}; the checks run with the rig's"
+        )
+    if model is not None and monte_carlo and not np.any(model.rho_cov):
+        warnings.append(f"rho_cov of {model.source} is zero: every Monte Carlo plant is the nominal model")
+
+    loop = _Loop(
+        K=K, sensors=sensors, actuator=actuator, n=n, substeps=substeps or default_substeps(dt),
+        velocity_cutoff=float(velocity_cutoff), quantized=quantized, noise_std=float(noise_std), limits=limits,
+    )
+    draw_seed, batch_seed, region_seed = _seeds(seed)
+    n_x0 = x0.shape[0]
+    do_region = region or limits.min_region is not None
+
+    # The plants: the nominal one, then the Monte Carlo draws.
+    mc_kw: dict = {}
+    draws = np.zeros((0, 7))
+    if monte_carlo:
+        rng = np.random.default_rng(draw_seed)
+        if model is None:
+            draws, names, parameters = draw_physical(rig.plant, monte_carlo, spread, rng)
+            mc_kw = dict(source="physical", parameter_names=names, parameters=parameters,
+                         deviations=parameters - 1.0, rejected=0)
+        else:
+            draws, rejected = draw_rho(model, monte_carlo, rng)
+            std = np.sqrt(np.diag(model.rho_cov))
+            z = np.divide(draws - rho, std, out=np.zeros_like(draws), where=std > 0)
+            mc_kw = dict(source="rho_cov", parameter_names=RHO_NAMES, parameters=draws, deviations=z,
+                         rejected=rejected)
+
+    # One batch: the nominal plant from every x0 (kept whole), every draw from every x0,
+    # and the region's coarse grid of tilts on the nominal plant.
+    region_x0 = region_states(coarse_tilts(region_max)) if do_region else np.zeros((0, 4))
+    n_mc = monte_carlo * n_x0
+    batch_rho = np.concatenate([np.tile(rho, (n_x0, 1)), np.repeat(draws, n_x0, axis=0),
+                                np.tile(rho, (region_x0.shape[0], 1))])
+    batch_x0 = np.concatenate([x0, np.tile(x0, (monte_carlo, 1)), region_x0])
+    work = _Progress(progress, batch_x0.shape[0] + (2 * REGION_FINE if do_region else 0), n)
+    everything, nominal = loop.run(batch_rho, batch_x0, batch_seed, keep=n_x0,
+                                   progress=work.phase(batch_x0.shape[0]))
+    metrics = everything.take(slice(0, n_x0))
+
+    checks = []
+    values = metrics.values()
+    for c, (name, metric, bound, unit, description) in enumerate(TRAJECTORY_CHECKS):
+        worst = int(np.argmax(values[:, c]))
+        if name == "settled":
+            description = f"max |beta| from t = {limits.settle_time:g} s on"
+        checks.append(make_check(
+            name, values[worst, c], getattr(limits, bound), "<=", unit, description,
+            worst_x0=x0[worst].tolist(), runs=n_x0,
+        ))
+    poles = discrete_loop_poles(rho, K, dt, actuator.delay)
+    checks.append(make_check(
+        "discrete_stability", np.abs(poles).max(), limits.max_spectral_radius, "<", "",
+        f"max |z| of the sampled linear loop (dt {dt:g} s, delay {actuator.delay})",
+    ))
+
+    mc = None
+    if monte_carlo:
+        mc = MonteCarlo(spread=spread, seed=seed, rho=draws, metrics=everything.take(slice(n_x0, n_x0 + n_mc)),
+                        x0=x0, limits=limits, **mc_kw)
+        worst = mc.worst()
+        checks.append(make_check(
+            "monte_carlo_success", mc.success_rate, limits.min_success, ">=", "fraction",
+            f"share of {monte_carlo} plants ({_mc_label(mc)}) passing",
+            plants=monte_carlo, worst_plant=worst["plant"], worst_check=worst["check"],
+        ))
+
+    found = None
+    if do_region:
+        coarse = everything.take(slice(n_x0 + n_mc, None))
+        found = _region(loop, rho, region_max, coarse, region_seed, work.phase(2 * REGION_FINE))
+        if not found.bounded:
+            warnings.append(
+                f"every tilt up to --region-max {region_max:g} rad was caught; the region is at least that"
+            )
+        if limits.min_region is not None:
+            checks.append(make_check(
+                "region", found.max_tilt, limits.min_region, ">=", "rad",
+                "largest tilt caught, from rest, either side",
+            ))
+    work.finish()
+
+    settings = {
+        "sample_time": dt,
+        "duration": n * dt,
+        "samples": n,
+        "substeps": loop.substeps,
+        "velocity_cutoff": loop.velocity_cutoff,
+        "delay": actuator.delay,
+        "v_max": _num(actuator.v_max),
+        "quantized": quantized,
+        "alpha_cpr": sensors.alpha_cpr,
+        "beta_cpr": sensors.beta_cpr,
+        "noise_std": loop.noise_std,
+        "gains_dt": float(gains_dt),
+        "seed": seed,
+    }
+    return Verification(
+        checks=checks, K=K, rho=rho, plant=plant_info, x0=x0, limits=limits, loop=settings, nominal=nominal,
+        nominal_metrics=metrics, poles=poles, monte_carlo=mc, region=found, warnings=warnings,
+    )
+
+
+def _mc_label(mc: MonteCarlo) -> str:
+    return f"±{mc.spread:.0%} parameters" if mc.source == "physical" else "rho from rho_cov"
+
+
+# --------------------------------------------------------------------------------------
+# The plot
+
+
+def plot_format(path: str | Path) -> str:
+    """The image format of ``path`` from its suffix, or an InputError."""
+    suffix = Path(path).suffix.lower().lstrip(".")
+    if suffix not in PLOT_FORMATS:
+        raise InputError(f"--plot {path}: expected a .png, .pdf or .svg file name")
+    return suffix
+
+
+def plot_nominal(result: Verification, path: str | Path) -> None:
+    """Draw beta, alpha and v against time for the nominal runs, with the limits; atomic write."""
+    from .artefacts import atomic_write
+
+    fmt = plot_format(path)
+    fig = nominal_figure(result)
+    atomic_write(path, lambda handle: fig.savefig(handle, format=fmt, dpi=110))
+
+
+def nominal_figure(result: Verification):
+    """A matplotlib Figure (no pyplot state) of beta, alpha and v of the nominal runs."""
+    from matplotlib.figure import Figure
+
+    limits = result.limits
+    run = result.nominal
+    t = run.t
+    fig = Figure(figsize=(9.0, 8.0), layout="constrained")
+    ax_beta, ax_alpha, ax_v = fig.subplots(3, 1, sharex=True)
+    for j, state in enumerate(result.x0):
+        label = f"x0 = ({_state_text(state)})"
+        ax_beta.plot(t, run.x[:, j, 1], lw=1.2, label=label)
+        ax_alpha.plot(t, run.x[:, j, 0], lw=1.2)
+        ax_v.step(t, run.v[:, j], where="post", lw=0.7, alpha=0.8)
+    end = t[-1] if t.size else 0.0
+    ax_beta.fill_between(
+        [limits.settle_time, end], -limits.settle_band, limits.settle_band, color="tab:green", alpha=0.2,
+        label=f"settle band ±{limits.settle_band:g} rad from {limits.settle_time:g} s",
+    )
+    bounds = (
+        (ax_beta, limits.max_beta, f"max |beta| {limits.max_beta:g} rad"),
+        (ax_alpha, limits.max_alpha, f"max |alpha| {limits.max_alpha:g} rad"),
+        (ax_v, result.loop["v_max"], "v_max" if result.loop["v_max"] is None else f"±v_max {result.loop['v_max']:g} V"),
+    )
+    for ax, bound, label in bounds:
+        if bound is not None:
+            ax.axhline(bound, color="tab:red", ls="--", lw=1.0, label=label)
+            ax.axhline(-bound, color="tab:red", ls="--", lw=1.0)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    ax_beta.set_ylabel("beta [rad] (0 = upright)")
+    ax_alpha.set_ylabel("alpha (arm) [rad]")
+    ax_v.set_ylabel("v (command) [V]")
+    ax_v.set_xlabel("time [s]")
+    verdict = "PASSED" if result.passed else "FAILED: " + ", ".join(result.failed)
+    name = result.plant.get("model") or result.plant.get("rig")
+    fig.suptitle(
+        f"rip verify, {name}: {verdict}\n"
+        f"K = [{', '.join(f'{k:.4g}' for k in result.K.ravel())}], dt = {result.loop['sample_time']:g} s, "
+        f"delay = {result.loop['delay']}, velocity cutoff {result.loop['velocity_cutoff']:g} Hz",
+        fontsize=10,
+    )
+    return fig
