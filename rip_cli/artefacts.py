@@ -113,8 +113,11 @@ class Artefact:
         return value
 
 
-def save_artefact(path: str | Path, schema: str, arrays: dict[str, np.ndarray], meta: dict) -> None:
-    """Write an artefact atomically. ``arrays`` must be numeric or string arrays."""
+def save_artefact(path: str | Path, schema: str, arrays: dict[str, np.ndarray], meta: dict) -> str:
+    """Write an artefact atomically; returns the sha256 of the bytes written.
+
+    ``arrays`` must be numeric or string arrays.
+    """
     if schema not in SCHEMAS:
         raise ValueError(f"unknown schema {schema!r}")
     payload = {"schema": np.array(schema), "meta": np.array(json.dumps(meta, sort_keys=True))}
@@ -125,7 +128,9 @@ def save_artefact(path: str | Path, schema: str, arrays: dict[str, np.ndarray], 
         payload[key] = value
     buffer = io.BytesIO()
     np.savez(buffer, **payload)
-    atomic_write(path, buffer.getvalue())
+    data = buffer.getvalue()
+    atomic_write(path, data)
+    return sha256_bytes(data)
 
 
 def load_artefact(path: str | Path, expect: str | tuple[str, ...]) -> Artefact:
@@ -145,6 +150,9 @@ def load_artefact(path: str | Path, expect: str | tuple[str, ...]) -> Artefact:
     expect = (expect,) if isinstance(expect, str) else tuple(expect)
     data = read_input_bytes(path, "artefact")
     where = f"artefact {path}"
+    # Checked first: np.load would take any other file for a pickle or a bare .npy.
+    if not data.startswith(b"PK"):
+        raise InputError(f"{where}: not a .npz artefact")
     try:
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
             arrays = {key: npz[key] for key in npz.files}
@@ -154,8 +162,6 @@ def load_artefact(path: str | Path, expect: str | tuple[str, ...]) -> Artefact:
         raise InputError(f"{where}: not a valid .npz artefact ({exc})") from None
     except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
         raise InputError(f"{where}: not a valid .npz artefact ({type(exc).__name__})") from None
-    if not data.startswith(b"PK"):
-        raise InputError(f"{where}: not a .npz artefact")
     schema_arr = arrays.pop("schema", None)
     meta_arr = arrays.pop("meta", None)
     if schema_arr is None or schema_arr.dtype.kind != "U" or schema_arr.shape != ():

@@ -1,0 +1,393 @@
+"""State feedback: gains against python-control, margins against python-control and the
+eigenvalues they predict, delay states, the C header, and `rip design` / `rip show`."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rip_cli import design as D
+from rip_cli import linearize as lin
+from rip_cli.artefacts import load_gains, save_artefact
+from rip_cli.errors import DesignError, InputError
+
+from .conftest import QUBE, SRV02
+
+DT = 0.002
+Q = np.diag(D.DEFAULT_Q)
+R = np.eye(1)
+
+
+@pytest.fixture(scope="module")
+def plants():
+    from rip_cli.rig import load_rig
+
+    return {name: lin.state_matrices(load_rig(path).plant.rho()) for name, path in (("qube", QUBE), ("srv02", SRV02))}
+
+
+@pytest.fixture(scope="module")
+def control():
+    return pytest.importorskip("control")
+
+
+# --------------------------------------------------------------------------------------
+# Gains against python-control
+
+
+@pytest.mark.parametrize("name", ["qube", "srv02"])
+def test_lqr_and_dlqr_equal_python_control(plants, control, name):
+    A, B = plants[name]
+    design = D.lqr(A, B, Q, R)
+    K_ref, _, poles_ref = control.lqr(A, B, Q, R)
+    np.testing.assert_allclose(design.K, K_ref, rtol=1e-9)
+    np.testing.assert_allclose(np.sort_complex(design.closed_loop_poles), np.sort_complex(poles_ref), rtol=1e-8)
+    assert design.K.shape == (1, 4) and design.method == "lqr" and design.dt == 0.0
+
+    Ad, Bd = lin.zoh(A, B, DT)
+    discrete = D.dlqr(Ad, Bd, Q, R, dt=DT)
+    Kd_ref, _, _ = control.dlqr(Ad, Bd, Q, R)
+    np.testing.assert_allclose(discrete.K, Kd_ref, rtol=1e-9)
+    assert discrete.method == "dlqr" and discrete.dt == DT
+    assert np.all(np.abs(discrete.closed_loop_poles) < 1)
+    # At 500 Hz the DLQR gain is close to the continuous one.
+    np.testing.assert_allclose(discrete.K, design.K, rtol=0.05)
+
+
+@pytest.mark.parametrize("name", ["qube", "srv02"])
+def test_place_equals_python_control(plants, control, name):
+    A, B = plants[name]
+    distinct = [-3 + 2j, -3 - 2j, -10, -20]
+    np.testing.assert_allclose(D.place(A, B, distinct).K, control.place(A, B, distinct), rtol=1e-9)
+    repeated = [-5, -5, -5, -5]
+    with pytest.raises(ValueError, match="repeated more than rank"):  # why we use Ackermann
+        control.place(A, B, repeated)
+    design = D.place(A, B, repeated)
+    np.testing.assert_allclose(design.K[0], np.ravel(control.acker(A, B, repeated)), rtol=1e-9)
+    np.testing.assert_allclose(np.poly(A - B @ design.K), np.poly(repeated), rtol=1e-10)
+
+
+@st.composite
+def pole_sets(draw):
+    """Four poles: 0, 1 or 2 conjugate pairs, the rest real; optionally all repeats of the first."""
+    re = st.floats(-60.0, -0.5)
+    pairs = draw(st.integers(0, 2))
+    poles = []
+    for _ in range(pairs):
+        pole = complex(draw(re), draw(st.floats(0.1, 40.0)))
+        poles += [pole, pole.conjugate()]
+    poles += [complex(draw(re)) for _ in range(4 - 2 * pairs)]
+    if draw(st.booleans()):  # repeated poles, which control.place refuses
+        poles = poles[:2] * 2 if pairs else [poles[0]] * 4
+    return poles
+
+
+@settings(max_examples=60, deadline=None)
+@given(poles=pole_sets())
+def test_ackermann_places_random_pole_sets(plants, poles):
+    A, B = plants["qube"]
+    K = D.ackermann(A, B, poles)
+    # Compare characteristic polynomials: repeated poles make the eigenvalues themselves
+    # ill-conditioned, the polynomial is not.
+    want = np.poly(poles).real
+    got = np.poly(A - B @ K).real
+    np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-9 * np.abs(want).max())
+
+
+def test_place_in_the_z_plane(plants):
+    A, B = plants["srv02"]
+    Ad, Bd = lin.zoh(A, B, DT)
+    s = np.array([-4 + 3j, -4 - 3j, -15, -15])
+    z = np.exp(s * DT)
+    design = D.place(Ad, Bd, z, dt=DT)
+    np.testing.assert_allclose(np.poly(Ad - Bd @ design.K), np.poly(z).real, atol=1e-9)
+    assert design.method == "place-discrete"
+
+
+# --------------------------------------------------------------------------------------
+# Margins
+
+
+@pytest.mark.parametrize("name", ["qube", "srv02"])
+def test_continuous_margins_equal_python_control(plants, control, name):
+    A, B = plants[name]
+    design = D.lqr(A, B, Q, R)
+    m = design.margins
+    loop = control.ss(A, B, design.K, 0)
+    gm, pm, _, _, wgc, _ = control.stability_margins(loop, returnall=True)
+    assert m.gain_lower == pytest.approx(min(gm), rel=1e-6)
+    assert m.phase == pytest.approx(min(pm), rel=1e-6) and m.phase_frequency == pytest.approx(wgc[0], rel=1e-6)
+    dm, dgm, dpm = control.disk_margins(loop, np.logspace(-2, 3, 20000))
+    assert m.disk == pytest.approx(dm, rel=1e-6)
+    assert 20 * math.log10(m.disk_gain[1]) == pytest.approx(dgm, rel=1e-5)
+    assert m.disk_phase == pytest.approx(dpm, rel=1e-5)
+    # LQR's guarantees at the plant input: gain margin [1/2, inf), phase margin >= 60 deg.
+    assert m.gain_lower <= 0.5 and math.isinf(m.gain_upper) and m.phase >= 60.0
+    assert m.delay == pytest.approx(math.radians(m.phase) / m.phase_frequency, rel=1e-9)
+
+
+def _spectral_radius(Aa, Ba, Ka, k):
+    return np.abs(np.linalg.eigvals(Aa - k * Ba @ Ka)).max()
+
+
+@pytest.mark.parametrize("delay", [0, 1, 2])
+def test_discrete_margins_are_where_the_eigenvalues_say(plants, control, delay):
+    A, B = plants["qube"]
+    Ad, Bd = lin.zoh(A, B, DT)
+    design = D.dlqr(Ad, Bd, Q, R, dt=DT, delay=delay)
+    assert design.K.shape == (1, 4) and len(design.closed_loop_poles) == 4 + delay
+    Aa, Ba = lin.augment_delay(Ad, Bd, delay)
+    Ka = np.hstack([design.K, np.zeros((1, delay))])
+    np.testing.assert_allclose(
+        np.sort_complex(design.closed_loop_poles), np.sort_complex(np.linalg.eigvals(Aa - Ba @ Ka)), atol=1e-12
+    )
+    m = design.margins
+    # The gain interval: stable just inside both ends, unstable just outside.
+    for k, inside in ((m.gain_lower, 1.0001), (m.gain_upper, 0.9999)):
+        assert _spectral_radius(Aa, Ba, Ka, k * inside) < 1 < _spectral_radius(Aa, Ba, Ka, k / inside)
+    # The phase margin is the rotation of L that reaches -1 at the gain crossover.
+    z = np.exp(1j * m.phase_frequency * DT)
+    L = (Ka @ np.linalg.solve(z * np.eye(4 + delay) - Aa, Ba))[0, 0]
+    assert abs(L) == pytest.approx(1.0, abs=1e-9)
+    assert m.phase == pytest.approx(abs(math.degrees(np.angle(-L))), abs=1e-6)
+    dm, _, dpm = control.disk_margins(control.ss(Aa, Ba, Ka, 0, DT), np.linspace(1e-3, math.pi / DT, 15000))
+    assert m.disk == pytest.approx(dm, rel=1e-5) and m.disk_phase == pytest.approx(dpm, rel=1e-4)
+
+
+def test_delay_margin_predicts_the_delay_that_destabilises(plants):
+    A, B = plants["qube"]
+    Ad, Bd = lin.zoh(A, B, DT)
+    margin = D.dlqr(Ad, Bd, Q, R, dt=DT).margins.delay
+    critical = math.ceil(margin / DT)
+    assert D.dlqr(Ad, Bd, Q, R, dt=DT, delay=critical - 1).loop.stable
+    with pytest.raises(DesignError, match=f"{critical}-sample input delay included"):
+        D.dlqr(Ad, Bd, Q, R, dt=DT, delay=critical)
+
+
+def test_pole_damping_continuous_and_discrete():
+    zeta, wn = D.pole_damping([-3 + 4j, -2])
+    np.testing.assert_allclose(zeta, [0.6, 1.0])
+    np.testing.assert_allclose(wn, [5.0, 2.0])
+    zeta_d, wn_d = D.pole_damping(np.exp(np.array([-3 + 4j, -2]) * DT), DT)
+    np.testing.assert_allclose(zeta_d, [0.6, 1.0], rtol=1e-12)
+    np.testing.assert_allclose(wn_d, [5.0, 2.0], rtol=1e-12)
+
+
+# --------------------------------------------------------------------------------------
+# Refusals
+
+
+def test_uncontrollable_and_unstable_designs_are_design_errors(plants):
+    model = lin.linearize([3.05, 0.0, 0.75, 9.09, 0.376, 37.6, 114.1])
+    with pytest.raises(DesignError, match="not controllable.*rank 2 of 4"):
+        D.lqr(model.A, model.B, Q, R)
+    A, B = plants["qube"]
+    with pytest.raises(DesignError, match="pole 1\\+0j is not in the open left half-plane"):
+        D.place(A, B, [1, -2, -3, -4])
+    with pytest.raises(DesignError, match="q1 = 0"):
+        D.lqr(A, B, np.diag([0.0, 1.0, 0.0, 0.0]), R)
+
+
+def test_bad_weights_and_poles_are_input_errors(plants):
+    A, B = plants["qube"]
+    with pytest.raises(InputError, match=r"matrix Q has shape \(3, 3\)"):
+        D.lqr(A, B, np.diag([1.0, 1.0, 1.0]), R)
+    with pytest.raises(InputError, match="matrix R = -1 must be positive"):
+        D.lqr(A, B, Q, -1.0)
+    with pytest.raises(InputError, match="not positive semi-definite"):
+        D.lqr(A, B, np.diag([1.0, -1.0, 0.0, 0.0]), R)
+    with pytest.raises(InputError, match="no conjugate partner"):
+        D.place(A, B, [-3 + 2j, -1, -2, -4])
+    with pytest.raises(InputError, match="3 poles given; expected 4"):
+        D.place(A, B, [-1, -2, -3])
+    with pytest.raises(InputError, match="matrix B has 3 rows; expected 4"):
+        D.lqr(A, B[:3], Q, R)
+
+
+# --------------------------------------------------------------------------------------
+# rip design / rip show
+
+
+@pytest.fixture
+def linear(tmp_path, rip):
+    def make(rig=SRV02, *extra):
+        path = tmp_path / f"lin-{len(list(tmp_path.iterdir()))}.npz"
+        res = rip("linearize", rig, "-o", path, *extra)
+        assert res.exit_code == 0, res.stderr
+        return path
+
+    return make
+
+
+def test_cli_lqr_writes_gains_and_checks_the_sampled_loop(rip, tmp_path, linear, plants):
+    gains = tmp_path / "gains.npz"
+    res = rip("design", linear(), "-o", gains, "--q", "5,50,0.1,0.5", "--r", "1", "--json")
+    assert res.exit_code == 0, res.stderr
+    d = res.json()
+    assert d["method"] == "lqr" and len(d["K"]) == 4 and all(len(p) == 2 for p in d["closed_loop_poles"])
+    np.testing.assert_allclose(d["K"], D.lqr(*plants["srv02"], Q, R).K[0], rtol=1e-12)
+    assert d["sampled"]["delay"] == 1 and len(d["sampled"]["poles"]) == 5 and d["sampled"]["stable"]
+    assert {"gain_lower", "gain_upper", "phase_deg", "disk", "disk_phase_deg"} <= set(d["margins"])
+    assert d["margins"]["gain_upper"] is None  # unbounded, as JSON null
+    K, dt, artefact = load_gains(gains)
+    np.testing.assert_array_equal(K[0], d["K"])
+    assert dt == 0.0 and artefact.meta["inputs"][0]["schema"] == "rip.linear/1"
+    assert artefact.meta["lineage"][0]["inputs"][0]["path"].endswith("srv02_rotpen.yaml")
+
+
+def test_cli_tables(rip, tmp_path, linear):
+    res = rip("design", linear(QUBE), "-o", tmp_path / "g.npz")
+    assert res.exit_code == 0, res.stderr
+    for word in ("K  (u = -K x)", "closed-loop poles", "damping", "phase margin", "disk margin", "as run at dt"):
+        assert word in res.stdout, word
+    assert rip("design", linear(QUBE), "-o", tmp_path / "g.npz", "--quiet").stdout == ""
+
+
+def test_cli_discrete_includes_the_delay_states(rip, tmp_path, linear):
+    gains = tmp_path / "gains.npz"
+    res = rip("design", linear(), "-o", gains, "--discrete", "--json")
+    assert res.exit_code == 0, res.stderr
+    d = res.json()
+    assert d["method"] == "dlqr" and d["dt"] == 0.002 and d["delay"] == 1
+    assert len(d["closed_loop_poles"]) == 5 and max(math.hypot(*p) for p in d["closed_loop_poles"]) < 1
+    K, dt, _ = load_gains(gains)
+    assert K.shape == (1, 4) and dt == 0.002
+    res = rip("design", linear(), "-o", gains, "--discrete", "--poles", "-3+2j,-3-2j,-12,-12", "--json")
+    assert res.exit_code == 0, res.stderr
+    assert res.json()["method"] == "place-discrete" and len(res.json()["closed_loop_poles"]) == 5
+    res = rip("design", linear(), "-o", gains, "--discrete", "--dt", "0.005", "--json")
+    assert res.exit_code == 0 and res.json()["dt"] == 0.005
+
+
+def test_cli_refuses_a_digital_loop_that_the_delay_breaks(rip, tmp_path, linear):
+    lin_path = linear(QUBE, "--delay", "25")
+    res = rip("design", lin_path, "-o", tmp_path / "g.npz")
+    assert res.exit_code == 1 and "25-sample input delay" in res.stderr and "--discrete" in res.stderr
+    assert not (tmp_path / "g.npz").exists()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (("--q", "1,2,3"), "--q needs 4 comma-separated numbers"),
+        (("--q", "1,2,3,__import__('os')"), "is not a number"),
+        (("--q", "1,-2,3,4"), "--q weights must be zero or positive"),
+        (("--r", "-1"), "--r must be positive"),
+        (("--r", "0"), "--r must be positive"),
+        (("--poles", "-3+2j,-1,-2,-4"), "no conjugate partner -3-2j"),
+        (("--poles", "-3+2j,-3-2j,-1"), "--poles needs 4"),
+        (("--poles", "1,-2,-3,-4"), "not in the open left half-plane"),
+        (("--poles", "-1,-2,-3,-4", "--q", "1,1,1,1"), "not both"),
+        (("--poles", "-1,-2,-3,-4", "--lqr"), "--lqr and --poles"),
+        (("--export-c", "gains.h"), "--export-c needs --rig"),
+        (("--dt", "-1"), "--dt must be a positive"),
+    ],
+)
+def test_cli_option_errors(rip, tmp_path, linear, args, message):
+    gains = tmp_path / "gains.npz"
+    gains.write_bytes(b"previous")
+    res = rip("design", linear(), "-o", gains, *args)
+    assert res.exit_code == 1, res.stdout
+    assert message in res.stderr and "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+    assert gains.read_bytes() == b"previous"
+
+
+def test_cli_wrong_artefacts(rip, tmp_path, qube_rig):
+    rho_path = tmp_path / "rho.npz"
+    save_artefact(rho_path, "rip.rho/1", {"rho": qube_rig.plant.rho()}, {})
+    res = rip("design", rho_path, "-o", tmp_path / "g.npz")
+    assert res.exit_code == 1 and "is a rip.rho/1 artefact; expected rip.linear/1" in res.stderr
+    bad = tmp_path / "bad.npz"
+    save_artefact(bad, "rip.linear/1", {"A": np.eye(4), "B": np.ones((3, 1))}, {})
+    res = rip("design", bad, "-o", tmp_path / "g.npz")
+    assert res.exit_code == 1 and "'B' has shape (3, 1)" in res.stderr
+    res = rip("design", tmp_path / "g.npz", "-o", tmp_path / "g2.npz")
+    assert res.exit_code == 1 and "no such file" in res.stderr
+    lin_path = tmp_path / "lin.npz"
+    assert rip("linearize", rho_path, "-o", lin_path).exit_code == 0
+    res = rip("design", lin_path, "-o", tmp_path / "g.npz", "--discrete")
+    assert res.exit_code == 1 and "--discrete needs a sample time" in res.stderr
+
+
+def test_cli_export_c_needs_real_encoders(rip, tmp_path, linear):
+    rig = tmp_path / "ideal.yaml"
+    rig.write_text(QUBE.read_text().replace("alpha_cpr: 2048", "alpha_cpr: null"))
+    res = rip("design", linear(), "-o", tmp_path / "g.npz", "--export-c", tmp_path / "g.h", "--rig", rig)
+    assert res.exit_code == 1 and "sensors.alpha_cpr" in res.stderr and "counts per revolution" in res.stderr
+    assert not (tmp_path / "g.npz").exists() and not (tmp_path / "g.h").exists()
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no system C compiler")
+def test_exported_header_compiles_and_carries_the_gains(rip, tmp_path, linear):
+    gains, header = tmp_path / "gains.npz", tmp_path / "gains.h"
+    res = rip("design", linear(), "-o", gains, "--discrete", "--export-c", header, "--rig", SRV02, "--json")
+    assert res.exit_code == 0, res.stderr
+    K, dt, artefact = load_gains(gains)
+    main = tmp_path / "main.c"
+    main.write_text(
+        '#include <stdio.h>\n#include "gains.h"\n'
+        "int main(void) {\n"
+        "    const double x[RIP_N_STATES] = {0.0, 0.01, 0.0, 0.0};\n"
+        '    printf("%.17g %.17g %.17g %.17g\\n", RIP_K[0], RIP_K[1], RIP_K[2], RIP_K[3]);\n'
+        '    printf("%.17g %.17g %.17g %d\\n", RIP_SAMPLE_TIME_S, RIP_ALPHA_RAD_PER_COUNT, RIP_V_MAX_V, RIP_DELAY_SAMPLES);\n'
+        '    printf("%s %.17g\\n", RIP_GAINS_SHA256, rip_voltage(x));\n'
+        "    return 0;\n}\n"
+    )
+    exe = tmp_path / "main"
+    subprocess.run(
+        ["cc", "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-o", exe, main], check=True, cwd=tmp_path
+    )
+    lines = subprocess.run([exe], check=True, capture_output=True, text=True).stdout.splitlines()
+    np.testing.assert_array_equal([float(v) for v in lines[0].split()], K[0])
+    sample_time, scale, v_max, delay = lines[1].split()
+    assert float(sample_time) == dt == 0.002 and float(scale) == 2 * math.pi / 4096
+    assert float(v_max) == 10.0 and int(delay) == 1
+    sha, u = lines[2].split()
+    assert sha == artefact.sha256 == res.json()["gains_sha256"]
+    assert float(u) == pytest.approx(-K[0, 1] * 0.01, rel=1e-15)
+
+
+def test_cli_show_dumps_any_artefact(rip, tmp_path, linear):
+    gains = tmp_path / "gains.npz"
+    lin_path = linear()
+    assert rip("design", lin_path, "-o", gains).exit_code == 0
+    res = rip("show", gains, "--json")
+    assert res.exit_code == 0, res.stderr
+    d = res.json()
+    K, dt, artefact = load_gains(gains)
+    assert d["schema"] == "rip.gains/1" and d["sha256"] == artefact.sha256
+    assert d["arrays"]["K"] == K.tolist() and d["arrays"]["dt"] == dt and d["shapes"]["K"] == [1, 4]
+    assert d["meta"]["inputs"][0]["schema"] == "rip.linear/1"
+    res = rip("show", lin_path)
+    assert res.exit_code == 0 and "rip.linear/1" in res.stdout and "Ad_aug" in res.stdout
+    # non-finite numbers become null, complex numbers [re, im]
+    odd = tmp_path / "odd.npz"
+    save_artefact(odd, "rip.rho/1", {"rho": np.array([1.0, np.inf, 2, 3, 4, 5, 6]), "z": np.array([1 + 2j])}, {})
+    d = rip("show", odd, "--json").json()
+    assert d["arrays"]["rho"][1] is None and d["arrays"]["z"] == [[1.0, 2.0]]
+    res = rip("show", QUBE)
+    assert res.exit_code == 1 and "not a .npz artefact" in res.stderr
+
+
+def test_cli_help_has_examples_and_the_real_defaults(rip):
+    res = rip("design", "--help")
+    assert res.exit_code == 0 and "Example" in res.stdout
+    assert ",".join(f"{v:g}" for v in D.DEFAULT_Q) in res.stdout
+    for command in ("linearize", "show"):
+        assert "Example" in rip(command, "--help").stdout
+
+
+def test_cli_export_c_warns_when_the_rig_differs(rip, tmp_path, linear):
+    # gains checked without delay (QUBE model), header for a rig with one sample of delay
+    res = rip(
+        "design", linear(QUBE), "-o", tmp_path / "g.npz", "--export-c", tmp_path / "g.h", "--rig", SRV02, "--json"
+    )
+    assert res.exit_code == 0, res.stderr
+    assert "input delay of 0 sample(s)" in res.stderr and "actuator.delay = 1" in res.stderr
+    assert res.json()["header"] == str(tmp_path / "g.h")
