@@ -15,6 +15,12 @@ import numpy as np
 
 from .errors import InputError
 
+#: Target std of a second-derivative estimate of pure quantization noise [rad/s^2]
+#: (:meth:`SavitzkyGolay.for_encoder`). Measured on simulated QUBE and SRV02 logs at
+#: 512…4096 counts/rev and 100 Hz…1 kHz: windows meeting it keep the least-squares
+#: bias from products of noisy derivatives below 0.3 %.
+ACCEL_NOISE = 20.0
+
 
 class Differentiator:
     """Interface: ``d(x, dt, order)`` and ``edge(dt)`` (samples lost at each end)."""
@@ -102,6 +108,83 @@ class SavitzkyGolay(Differentiator):
         half = max(polyorder, int(round(span / dt / 2)))
         return cls(window=2 * half + 1, polyorder=polyorder)
 
+    @classmethod
+    def for_encoder(
+        cls,
+        dt: float,
+        step: float | None,
+        passband_hz: float = 10.0,
+        polyorder: int = 4,
+        accel_noise: float | None = None,
+        max_gain_error: float = 0.005,
+    ) -> "SavitzkyGolay":
+        """The window chosen from the sample time and the encoder step.
+
+        The shortest window whose second-derivative estimate of white quantization
+        noise (std ``step / sqrt(12)``) has a std of at most ``accel_noise`` rad/s^2
+        (default :data:`ACCEL_NOISE`), but never so long that its second-derivative
+        gain errs by more than ``max_gain_error`` at ``passband_hz``. Both are computed
+        exactly from the filter's coefficients, so the rule holds at any sample rate
+        and resolution.
+
+        Meant for use before a low-pass that removes the remaining derivative noise
+        (the least-squares identification filters every regressor at a few Hz): the
+        window then only has to keep the noise small enough that products of noisy
+        estimates (``alpha_dot**2``, ``cos(beta) * alpha_ddot``) stay unbiased, and
+        short enough that the derivatives are exact in the band the fit uses.
+
+        Parameters
+        ----------
+        dt : float
+            Sample time [s].
+        step : float or None
+            Encoder resolution [rad] (see :func:`encoder_step`); 0 or ``None`` for
+            noise-free angles, which get the shortest window.
+        passband_hz : float
+            Highest frequency that must be differentiated accurately [Hz].
+        polyorder : int
+            Degree of the local polynomial.
+        accel_noise : float, optional
+            Target noise std of the second derivative [rad/s^2].
+        max_gain_error : float
+            Largest relative error of the second-derivative gain at ``passband_hz``.
+        """
+        from scipy.signal import savgol_coeffs
+
+        accel_noise = ACCEL_NOISE if accel_noise is None else accel_noise
+        sigma = (step or 0.0) / math.sqrt(12.0)
+        omega = 2.0 * math.pi * passband_hz * dt
+
+        def noise(half: int) -> float:
+            return sigma * float(np.linalg.norm(savgol_coeffs(2 * half + 1, polyorder, deriv=2, delta=dt)))
+
+        def gain_error(half: int) -> float:
+            # Symmetric coefficients: the response is real, sum_k c_k cos(k w).
+            c = savgol_coeffs(2 * half + 1, polyorder, deriv=2, delta=dt, use="dot")
+            k = np.arange(-half, half + 1)
+            gain = float(np.sum(c * np.cos(k * omega))) / (-((omega / dt) ** 2))
+            return abs(gain - 1.0)
+
+        low = polyorder // 2 + 1  # window polyorder + 3 (odd): the shortest that averages noise
+        if omega >= math.pi or noise(low) <= accel_noise or gain_error(low) > max_gain_error:
+            return cls(window=2 * low + 1, polyorder=polyorder)
+        # Longest window the passband allows (the gain error grows with the window).
+        ok = low
+        while gain_error(2 * ok) <= max_gain_error and ok < 50_000:
+            ok *= 2
+        bad = 2 * ok
+        while bad - ok > 1:
+            mid = (ok + bad) // 2
+            ok, bad = (mid, bad) if gain_error(mid) <= max_gain_error else (ok, mid)
+        if noise(ok) > accel_noise:
+            return cls(window=2 * ok + 1, polyorder=polyorder)
+        # Shortest window meeting the noise target (the noise falls with the window).
+        bad, good = low, ok
+        while good - bad > 1:
+            mid = (bad + good) // 2
+            bad, good = (bad, mid) if noise(mid) <= accel_noise else (mid, good)
+        return cls(window=2 * good + 1, polyorder=polyorder)
+
 
 class ButterworthDifference(Differentiator):
     """Zero-phase Butterworth low-pass (forward–backward), then central differences.
@@ -121,8 +204,11 @@ class ButterworthDifference(Differentiator):
         self.order = order
 
     def edge(self, dt: float) -> int:
-        # filtfilt's start-up transient has decayed after a few time constants.
-        return max(3, int(math.ceil(3.0 / (self.cutoff_hz * dt))))
+        # The start-up transient of each pass decays with the slowest Butterworth pole,
+        # whose real part is 2 pi fc sin(pi / (2 order)); wait until it has fallen by
+        # 1e4, so that even its second derivative (amplified by (2 pi fc)^2) is small.
+        decay = 2.0 * math.pi * self.cutoff_hz * math.sin(math.pi / (2 * self.order))
+        return max(3, int(math.ceil(math.log(1e4) / (decay * dt))))
 
     def d(self, x, dt, order):
         from scipy.signal import butter, sosfiltfilt
@@ -142,3 +228,50 @@ class ButterworthDifference(Differentiator):
 
 
 DIFFERENTIATORS = {"savgol": SavitzkyGolay, "butterworth": ButterworthDifference}
+
+
+def encoder_step(x: np.ndarray) -> float:
+    """The resolution of sampled angles [rad], read from the samples themselves.
+
+    Quantized angles (every change a whole number of one count, to 1e-3 of it) give
+    the count: the greatest common divisor of the changes, which is the smallest change
+    unless the angle never moved by a single count. Anything else gives the step of
+    a uniform quantizer with the same noise: ``sqrt(12)`` times a robust noise std
+    from the fourth differences, which remove a smooth signal down to
+    ``x'''' * dt**4``. A constant signal gives 0.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n_samples,)
+        Angle samples [rad].
+    """
+    x = np.asarray(x, dtype=float)
+    if x.size < 2:
+        return 0.0
+    change = np.abs(np.diff(x))
+    change = change[change > 1e-12 * (1.0 + float(np.max(np.abs(x))))]
+    if change.size == 0:
+        return 0.0
+    smallest = float(change.min())
+    # The count is the greatest common divisor of the changes (the smallest change
+    # itself, unless the angle never moved by a single count between samples): Euclid
+    # on the distinct changes, with a tolerance for the rounding of a logged decimal.
+    tol = 1e-6 * smallest
+    distinct = np.sort(change)
+    distinct = distinct[np.concatenate([[True], np.diff(distinct) > tol])]
+    q = smallest
+    for value in distinct[:200].tolist():
+        a, b = value, q
+        while b > 1e-3 * smallest:
+            a, b = b, math.fmod(a, b)
+            if b > a - 1e-3 * smallest:
+                b = 0.0
+        q = a
+    ratio = change / q
+    if q > 1e-3 * smallest and np.mean(np.abs(ratio - np.round(ratio)) < 1e-3) > 0.99:
+        return q
+    if x.size < 6:
+        return smallest
+    d4 = np.diff(x, 4)
+    sigma = 1.4826 * float(np.median(np.abs(d4 - np.median(d4)))) / math.sqrt(70.0)
+    return math.sqrt(12.0) * sigma

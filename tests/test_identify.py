@@ -1,0 +1,514 @@
+"""Least-squares identification: simulate -> identify round trips, the filter's linearity,
+the covariance, diagnostics that say what to do, and `rip identify` as a user runs it."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from rip_cli.artefacts import load_artefact
+from rip_cli.differentiate import ButterworthDifference, SavitzkyGolay
+from rip_cli.errors import EstimationError, InputError
+from rip_cli.identify import (
+    LeastSquaresIdentifier,
+    _solve,
+    hac_covariance,
+    lowpass,
+    regressor_table,
+    relative_difference,
+)
+from rip_cli.logs import LogOptions, Segment, format_log, read_log
+from rip_cli.model import RHO_NAMES
+from rip_cli.simulate import excitation, n_samples, quantize, simulate_rig
+
+from .conftest import QUBE
+
+#: The excitation the bench recommends: it swings both pendulums past +-1 rad.
+EXCITATION = ("multisine", 5.0, (0.5, 3.0))
+TARGET = np.array([0.02, 0.02, 0.02, 0.02, 0.10, 0.02, 0.02])  # issue 3 item 6
+#: Tighter guard: what the method achieves on 6 s logs (measured <= 0.35 %).
+GUARD = np.array([0.005, 0.005, 0.005, 0.005, 0.01, 0.005, 0.005])
+
+
+def _rig(rig, dt=None, cpr=None):
+    if dt is None:
+        return rig
+    sensors = dataclasses.replace(rig.sensors, sample_time=dt, alpha_cpr=cpr, beta_cpr=cpr)
+    return dataclasses.replace(rig, sensors=sensors)
+
+
+def _simulate(rig, duration=6.0, kind=EXCITATION[0], amplitude=EXCITATION[1], band=EXCITATION[2], seed=0, x0=None):
+    dt = rig.sensors.sample_time
+    v = excitation(kind, n_samples(duration, dt), dt, amplitude, seed, band)
+    kwargs = {} if x0 is None else {"x0": x0}
+    return simulate_rig(rig, duration, v=v, seed=seed, **kwargs)
+
+
+def _csv(sim) -> bytes:
+    return format_log(sim.columns())
+
+
+def _segments(rig, sim):
+    delay = rig.actuator.delay if rig.actuator else 0
+    return read_log(_csv(sim), "log sim.csv", LogOptions(delay=delay))
+
+
+@pytest.fixture(scope="module")
+def qube_1khz(qube_rig):
+    rig = _rig(qube_rig, 1e-3, 2048)
+    return rig, _simulate(rig)
+
+
+@pytest.fixture(scope="module")
+def srv02_log(srv02_rig):
+    return srv02_rig, _simulate(srv02_rig)
+
+
+@pytest.fixture(scope="module")
+def qube_log(qube_rig):
+    return qube_rig, _simulate(qube_rig, duration=4.0, seed=1)
+
+
+# --------------------------------------------------------------------------------------
+# Round trips: the true rho comes back
+
+
+@pytest.mark.parametrize("case", ["qube_1khz", "srv02_log"])
+def test_recovers_true_rho_from_simulated_logs(case, request):
+    """Issue 3 item 6, on 6 s logs: QUBE at 1 kHz / 2048 counts, SRV02 as shipped (500 Hz,
+    4096 counts, one sample of input delay)."""
+    rig, sim = request.getfixturevalue(case)
+    fit = LeastSquaresIdentifier().fit(_segments(rig, sim))
+    true = rig.plant.rho()
+    error = np.abs(fit.rho_ - true) / true
+    assert np.all(error <= TARGET), error
+    assert np.all(error <= GUARD), error
+    assert fit.consistent_ and fit.problems_ == [] and fit.warnings_ == []
+    assert fit.r2_["E"] > 0.999 and fit.r2_["F"] > 0.999
+    # The truth lies inside the reported intervals, give or take their calibration.
+    assert np.all(np.abs(fit.rho_ - true) < 4 * fit.std_)
+
+
+def test_butterworth_differentiator_is_a_working_alternative(qube_1khz):
+    rig, sim = qube_1khz
+    fit = LeastSquaresIdentifier(ButterworthDifference(cutoff_hz=15.0)).fit(_segments(rig, sim))
+    error = np.abs(fit.rho_ - rig.plant.rho()) / rig.plant.rho()
+    assert np.all(error <= TARGET), error
+    assert fit.differentiators_ == [{"name": "butterworth", "cutoff_hz": 15.0, "order": 4}]
+
+
+def test_without_the_common_filter_the_noise_biases_the_arm_parameters(qube_1khz):
+    """The reason for step 3: skip the filter (a cut-off at Nyquist is refused, so take a
+    short Savitzky-Golay window and a high cut-off) and rho1, rho4, rho6 sink."""
+    rig, sim = qube_1khz
+    segs = _segments(rig, sim)
+    true = rig.plant.rho()
+    good = LeastSquaresIdentifier(SavitzkyGolay(window=11)).fit(segs)
+    bad = LeastSquaresIdentifier(SavitzkyGolay(window=11), cutoff_hz=150.0).fit(segs)
+    err_good = np.abs(good.rho_ - true) / true
+    err_bad = (bad.rho_ - true) / true
+    assert err_good[[0, 3, 5]].max() < 0.01
+    assert np.all(err_bad[[0, 3, 5]] < -0.05)  # attenuated towards zero, errors in variables
+
+
+def test_pooling_segments_and_logs(qube_1khz):
+    rig, sim = qube_1khz
+    (whole,) = _segments(rig, sim)
+    n = len(whole)
+    halves = [Segment(whole.dt, whole.alpha[a:b], whole.beta[a:b], whole.v[a:b], f"half {i}")
+              for i, (a, b) in enumerate(((0, n // 2), (n // 2, n)))]
+    one = LeastSquaresIdentifier().fit([whole])
+    two = LeastSquaresIdentifier().fit(halves)
+    edge = one.differentiators_[0]["window"] // 2
+    assert one.samples_ == n - 2 * edge and two.samples_ == n - 4 * edge
+    assert two.segments_ == ["half 0", "half 1"]
+    # The same data less two edges (and filtered apart at the cut): the same rho.
+    np.testing.assert_allclose(two.rho_, one.rho_, rtol=5e-3)
+
+
+def test_segments_at_different_sample_times_pool(qube_rig):
+    a = _rig(qube_rig, 1e-3, 2048)
+    b = _rig(qube_rig, 2e-3, 4096)
+    segs = _segments(a, _simulate(a, duration=3.0, seed=3)) + _segments(b, _simulate(b, duration=3.0, seed=4))
+    fit = LeastSquaresIdentifier().fit(segs)
+    error = np.abs(fit.rho_ - qube_rig.plant.rho()) / qube_rig.plant.rho()
+    assert np.all(error <= TARGET), error
+    assert [d["window"] for d in fit.differentiators_] == [29, 13]  # each from its own dt and step
+
+
+def test_a_too_short_segment_is_skipped_with_a_warning_and_none_long_enough_is_an_error(qube_1khz):
+    rig, sim = qube_1khz
+    (whole,) = _segments(rig, sim)
+    short = Segment(whole.dt, whole.alpha[:50], whole.beta[:50], whole.v[:50], "log short.csv")
+    fit = LeastSquaresIdentifier().fit([whole, short])
+    assert fit.segments_ == [whole.name]
+    assert any(w.startswith("log short.csv: skipped") and "log longer experiments" in w for w in fit.warnings_)
+    with pytest.raises(InputError, match=r"log short.csv: no experiment is long enough"):
+        LeastSquaresIdentifier().fit([short])
+
+
+# --------------------------------------------------------------------------------------
+# The pieces
+
+
+@given(
+    weights=st.lists(st.floats(-5, 5), min_size=3, max_size=3),
+    cutoff=st.sampled_from([1.0, 3.0, 20.0]),
+    n=st.integers(40, 400),
+)
+@settings(max_examples=30, deadline=None)
+def test_the_common_filter_is_linear_so_filtered_columns_keep_the_equation(weights, cutoff, n):
+    rng = np.random.default_rng(n)
+    X = rng.normal(size=(n, 3))
+    w = np.array(weights)
+    dt = 1e-3
+    np.testing.assert_allclose(lowpass(X @ w, dt, cutoff), lowpass(X, dt, cutoff) @ w, atol=1e-9)
+
+
+@pytest.mark.parametrize("cutoff", [1.0, 3.0, 20.0])
+def test_the_common_filter_is_zero_phase(cutoff):
+    """A slow sine passes unchanged and undelayed once the start-from-rest transient is over."""
+    dt = 1e-3
+    t = np.arange(int(30 / cutoff / dt)) * dt
+    slow = np.sin(2 * np.pi * 0.2 * cutoff * t)
+    settle = int(10 / cutoff / dt)
+    assert np.abs(lowpass(slow, dt, cutoff) - slow)[settle:-settle].max() < 1e-3
+
+
+def test_regressors_satisfy_the_notes_equations_on_exact_derivatives(qube_rig):
+    """With noise-free angles the per-sample table holds (9-8) and (9-9) at the true rho."""
+    rig = _rig(qube_rig, 1e-3, None)
+    sim = _simulate(rig, duration=2.0)
+    seg = Segment(1e-3, sim.alpha, sim.beta, sim.v, "ideal")
+    table = regressor_table(seg, SavitzkyGolay(window=9, polyorder=6))
+    r = rig.plant.rho()
+    E = table[:, 0] - table[:, 1:5] @ r[[1, 2, 4, 6]]
+    F = r[1] * table[:, 5] + r[2] * table[:, 6] - table[:, 7:10] @ r[[0, 3, 5]]
+    inner = slice(5, -5)  # the voltage's steps are not smooth; its half-sample shift is exact away from them
+    assert np.sqrt(np.mean(E[inner] ** 2)) < 5e-3 * np.sqrt(np.mean(table[:, 0] ** 2))
+    assert np.sqrt(np.mean(F[inner] ** 2)) < 5e-3 * np.sqrt(np.mean(table[:, 7] ** 2))
+
+
+def test_hac_covariance_matches_its_definition():
+    rng = np.random.default_rng(0)
+    blocks = [rng.normal(size=(60, 3)), rng.normal(size=(45, 3))]
+    lag = 5
+    expect = np.zeros((3, 3))
+    for z in blocks:
+        for l in range(-lag, lag + 1):
+            w = 1 - abs(l) / (lag + 1)
+            if l >= 0:
+                expect += w * z[l:].T @ z[: len(z) - l]
+            else:
+                expect += w * z[: len(z) + l].T @ z[-l:]
+    np.testing.assert_allclose(hac_covariance(blocks, lag), expect, atol=1e-10)
+    np.testing.assert_allclose(hac_covariance(blocks, 0), sum(z.T @ z for z in blocks), atol=1e-10)
+
+
+def test_standard_errors_match_the_scatter_over_noise_draws(qube_rig):
+    """One trajectory, 12 draws of encoder noise: the reported std is the scatter (RMS z near 1)."""
+    rig = _rig(qube_rig, 2e-3, 4096)
+    sim = _simulate(rig, duration=4.0, seed=5)
+    true = rig.plant.rho()
+    rng = np.random.default_rng(0)
+    q = 2 * np.pi / 4096
+    z, spread = [], []
+    for _ in range(12):
+        angles = sim.x[:, :2] + rng.normal(0, 2e-3, (len(sim.x), 2))
+        seg = Segment(2e-3, quantize(angles[:, 0], q), quantize(angles[:, 1], q), sim.v, "noisy")
+        fit = LeastSquaresIdentifier().fit([seg])
+        z.append((fit.rho_ - true) / fit.std_)
+        spread.append(fit.rho_)
+        np.testing.assert_allclose(fit.rho_cov_, fit.rho_cov_.T)
+        assert np.all(np.linalg.eigvalsh(fit.rho_cov_) > -1e-12 * np.abs(fit.rho_cov_).max())
+        np.testing.assert_allclose(fit.std_, np.sqrt(np.diag(fit.rho_cov_)))
+        np.testing.assert_allclose(fit.ci95_[:, 1] - fit.rho_, 1.959963984540054 * fit.std_)
+    rms_z = np.sqrt(np.mean(np.square(z), axis=0))
+    assert np.all(rms_z > 0.4) and np.all(rms_z < 2.5), rms_z
+
+
+def test_covariance_is_the_delta_method_of_both_stages(qube_log):
+    """Rebuild Cov(rho) from per-sample influence functions: regression 1's error moves
+    F, so rho1, rho4, rho6 carry J Cov(rho2, rho3) J' besides their own noise."""
+    rig, sim = qube_log
+    segs = _segments(rig, sim)
+    fit = LeastSquaresIdentifier().fit(segs)
+    settings = {k: v for k, v in fit.differentiators_[0].items() if k != "name"}
+    X = lowpass(regressor_table(segs[0], SavitzkyGolay(**settings)), segs[0].dt, fit.cutoff_hz)
+    G, E, H = X[:, 1:5], X[:, 0], X[:, 7:10]
+    a = fit.rho_[[1, 2, 4, 6]]
+    b = fit.rho_[[0, 3, 5]]
+    F = X[:, 5:7] @ a[:2]
+    np.testing.assert_allclose(np.linalg.lstsq(G, E, rcond=None)[0], a, rtol=1e-9)
+    np.testing.assert_allclose(np.linalg.lstsq(H, F, rcond=None)[0], b, rtol=1e-9)
+    A1, A2 = np.linalg.inv(G.T @ G), np.linalg.inv(H.T @ H)
+    J = A2 @ H.T @ X[:, 5:7]  # d b / d (rho2, rho3)
+    psi_a = (G * (E - G @ a)[:, None]) @ A1  # influence of each sample on a
+    psi_b = (H * (F - H @ b)[:, None]) @ A2 + psi_a[:, :2] @ J.T
+    psi = np.concatenate([psi_b[:, :1], psi_a[:, :2], psi_b[:, 1:2], psi_a[:, 2:3], psi_b[:, 2:3], psi_a[:, 3:]], 1)
+    np.testing.assert_allclose(hac_covariance([psi], fit.hac_lags_[0]), fit.rho_cov_, rtol=1e-6, atol=1e-14)
+    # The first stage's share is not negligible: without it rho1's std would be too small.
+    alone = hac_covariance([(H * (F - H @ b)[:, None]) @ A2], fit.hac_lags_[0])
+    assert fit.std_[0] > 1.3 * np.sqrt(alone[0, 0])
+
+
+# --------------------------------------------------------------------------------------
+# Data that cannot determine rho, and warnings that say what to do
+
+
+def test_motor_never_moved_is_an_estimation_error(qube_rig):
+    sim = _simulate(qube_rig, duration=2.0, kind="zero")
+    with pytest.raises(EstimationError, match=r"the arm never moved .* rho1, rho4 and rho6"):
+        LeastSquaresIdentifier().fit(_segments(qube_rig, sim))
+
+
+def test_pendulum_never_moved_is_an_estimation_error(qube_log):
+    rig, sim = qube_log
+    (seg,) = _segments(rig, sim)
+    stuck = Segment(seg.dt, seg.alpha, np.full(len(seg), math.pi), seg.v, "log stuck.csv")
+    with pytest.raises(EstimationError, match=r"the pendulum never moved .* rho2, rho3, rho5 and rho7"):
+        LeastSquaresIdentifier().fit([stuck])
+
+
+def test_zero_voltage_is_an_estimation_error(qube_rig):
+    # Released from 1 rad: the pendulum swings and drags the arm, the motor is off.
+    sim = _simulate(qube_rig, duration=2.0, kind="zero", x0=(0.0, math.pi - 1.0, 0.0, 0.0))
+    assert np.ptp(sim.alpha) > 0.05
+    with pytest.raises(EstimationError, match=r"the voltage is zero .* rho6"):
+        LeastSquaresIdentifier().fit(_segments(qube_rig, sim))
+
+
+def test_collinear_regressors_are_named():
+    X = np.random.default_rng(0).normal(size=(100, 3))
+    X[:, 2] = 2.0 * X[:, 0]
+    with pytest.raises(EstimationError, match=r"regressors a, c are \(nearly\) proportional .* r1 and r3"):
+        _solve(X, X[:, 1], ("a", "b", "c"), ("r1", "r2", "r3"))
+    with pytest.raises(EstimationError, match=r"the regressor b \(for r2\) is zero"):
+        _solve(np.stack([X[:, 0], 0 * X[:, 0], X[:, 1]], 1), X[:, 1], ("a", "b", "c"), ("r1", "r2", "r3"))
+
+
+def test_small_swings_warn_that_rho3_needs_wider_swings(qube_rig):
+    sim = _simulate(qube_rig, duration=6.0, kind="multisine", amplitude=2.0, band=(0.1, 10.0))
+    fit = LeastSquaresIdentifier().fit(_segments(qube_rig, sim))
+    (warning,) = [w for w in fit.warnings_ if w.startswith("rho3 is poorly determined")]
+    assert "swing it wider" in warning and f"{fit.swing_:.2f} rad" in warning
+    assert fit.swing_ < 0.4
+
+
+@pytest.mark.parametrize(
+    "transform, problem, advice",
+    [
+        (lambda s: (s.alpha, s.beta - math.pi, s.v), "rho7", "--beta-offset pi"),
+        (lambda s: (s.alpha, -s.beta, s.v), None, "--beta-sign -1"),
+        (lambda s: (-s.alpha, s.beta, s.v), "rho6", "--alpha-sign -1"),
+        (lambda s: (s.alpha, s.beta, -s.v), "rho6", "--v-sign -1"),
+    ],
+)
+def test_sign_and_zero_conventions_are_diagnosed(qube_log, transform, problem, advice):
+    rig, sim = qube_log
+    (seg,) = _segments(rig, sim)
+    alpha, beta, v = transform(seg)
+    fit = LeastSquaresIdentifier().fit([Segment(seg.dt, alpha, beta, v, "log wrong.csv")])
+    assert any(advice in w for w in fit.warnings_), fit.warnings_
+    if problem:
+        assert not fit.consistent_ and any(p.startswith(problem) for p in fit.problems_)
+    else:
+        assert fit.rho_[1] < 0  # rho2 flips; SPEC's consistency does not ask rho2 > 0
+
+
+def test_to_dict_has_the_spec_keys_and_is_json(qube_log):
+    rig, sim = qube_log
+    d = LeastSquaresIdentifier().fit(_segments(rig, sim)).to_dict()
+    assert set(d) >= {"rho", "std", "samples", "fit", "consistent", "warnings"}
+    assert list(d["rho"]) == list(RHO_NAMES) and list(d["std"]) == list(RHO_NAMES)
+    assert isinstance(d["samples"], int) and isinstance(d["consistent"], bool) and isinstance(d["warnings"], list)
+    assert {"r2_E", "r2_F", "cond_G", "cond_H"} <= set(d["fit"])
+    assert np.array(d["rho_cov"]).shape == (7, 7)
+    json.dumps(d, allow_nan=False)
+
+
+def test_bad_settings_are_input_errors(qube_log):
+    rig, sim = qube_log
+    segs = _segments(rig, sim)
+    with pytest.raises(InputError, match="filter cut-off must be a positive"):
+        LeastSquaresIdentifier(cutoff_hz=-1).fit(segs)
+    with pytest.raises(InputError, match=r"well below the Nyquist frequency 250 Hz"):
+        LeastSquaresIdentifier(cutoff_hz=240.0).fit(segs)
+    with pytest.raises(InputError, match="no experiments"):
+        LeastSquaresIdentifier().fit([])
+    with pytest.raises(InputError, match="must be a rip Differentiator"):
+        LeastSquaresIdentifier(differentiator="savgol").fit(segs)
+
+
+def test_relative_difference():
+    np.testing.assert_allclose(relative_difference([1.1, -2.2], [1.0, -2.0]), [0.1, -0.1])
+
+
+# --------------------------------------------------------------------------------------
+# rip identify
+
+
+@pytest.fixture(scope="module")
+def log_file(qube_log, tmp_path_factory):
+    rig, sim = qube_log
+    path = tmp_path_factory.mktemp("logs") / "log.csv"
+    path.write_bytes(_csv(sim))
+    return path
+
+
+def test_cli_writes_the_artefact_and_json(rip, log_file, tmp_path, qube_rig):
+    out = tmp_path / "rho.npz"
+    res = rip("identify", log_file, "-o", out, "--json")
+    assert res.exit_code == 0, res.stderr
+    d = res.json()
+    assert set(d) >= {"rho", "std", "samples", "fit", "consistent", "warnings"} and d["consistent"] is True
+    art = load_artefact(out, "rip.rho/1")
+    rho = art.array("rho", (7,))
+    assert art.array("rho_cov", (7, 7)).shape == (7, 7)
+    np.testing.assert_allclose(rho, [d["rho"][n] for n in RHO_NAMES])
+    assert np.all(np.abs(rho - qube_rig.plant.rho()) / qube_rig.plant.rho() <= TARGET)
+    import hashlib
+
+    (entry,) = art.meta["inputs"]
+    assert entry["sha256"] == hashlib.sha256(log_file.read_bytes()).hexdigest()
+    assert art.meta["method"] == "least-squares" and art.meta["consistent"] is True
+    assert d["output"] == str(out) and d["logs"][0]["sha256"] == entry["sha256"]
+
+
+def test_cli_tables_compare_and_stdin(rip, log_file):
+    res = rip("identify", "-", "--compare", QUBE, input=log_file.read_bytes())
+    assert res.exit_code == 0, res.stderr
+    assert "rho1" in res.stdout and "R² pendulum equation" in res.stdout and "nominal" in res.stdout
+    res = rip("identify", log_file, "--compare", QUBE, "--json")
+    diff = res.json()["compare"]["relative_difference"]
+    assert set(diff) == set(RHO_NAMES) and max(abs(v) for v in diff.values()) < 0.02
+
+
+def test_cli_reads_a_real_loggers_layout(rip, qube_log, tmp_path):
+    """Counts, a pendulum zeroed hanging counting the other way, wrapped angles, no time
+    column, renamed columns, a 2-sample delay, junk rows and two experiments in one file."""
+    import pandas as pd
+
+    rig, sim = qube_log
+    cpr = 2048
+    counts_a = np.round(sim.alpha / (2 * np.pi / cpr)).astype(int)
+    counts_b = np.remainder(-np.round((sim.beta - np.pi) / (2 * np.pi / cpr)).astype(int), cpr)
+    n, d, skip = len(sim.v), 2, 3
+    half = n // 2
+    parts = []
+    for key, rows in (("A", slice(0, half)), ("B", slice(half, n))):
+        a, b, v = counts_a[rows], counts_b[rows], sim.v[rows]
+        m = len(a)
+        parts.append(pd.DataFrame({
+            "enc0": np.concatenate([np.zeros(skip + d, int), a]),
+            "enc1": np.concatenate([np.zeros(skip + d, int), b]),
+            "cmd": np.concatenate([np.zeros(skip), v, np.zeros(d)]),
+            "run": key,
+        }).iloc[: skip + m + d])
+    path = tmp_path / "raw.csv"
+    pd.concat(parts).to_csv(path, index=False)
+    res = rip("identify", path, "--json", "--dt", "0.002", "--alpha-col", "enc0", "--beta-col", "enc1",
+              "--v-col", "cmd", "--segment-col", "run", "--counts", str(cpr), "--beta-offset", "pi",
+              "--beta-sign", "-1", "--delay", str(d), "--skip", str(skip))
+    assert res.exit_code == 0, res.stderr
+    got = res.json()
+    assert got["segments"] == [f"log {path} segment A", f"log {path} segment B"]
+    rho = np.array([got["rho"][n] for n in RHO_NAMES])
+    assert np.all(np.abs(rho - rig.plant.rho()) / rig.plant.rho() <= TARGET)
+    # Without the options the same file is a clear error, not a table of numbers.
+    res = rip("identify", path, "--json")
+    assert res.exit_code == 1 and "missing column 'alpha'" in res.stderr and "--alpha-col" in res.stderr
+
+
+def test_cli_inconsistent_estimate_exits_1_and_writes_nothing(rip, qube_log, tmp_path):
+    rig, sim = qube_log
+    cols = sim.columns()
+    cols["beta"] = cols["beta"] - np.pi  # a pendulum zeroed hanging, read as if zeroed upright
+    path = tmp_path / "hanging0.csv"
+    path.write_bytes(format_log(cols))
+    out = tmp_path / "rho.npz"
+    out.write_bytes(b"previous")
+    res = rip("identify", path, "-o", out)
+    assert res.exit_code == 1
+    assert "not a physical pendulum" in res.stderr and "--allow-inconsistent" in res.stderr
+    assert "nothing was written" in res.stderr and "--beta-offset pi" in res.stderr
+    assert "rho7" in res.stdout  # the table is still shown
+    assert out.read_bytes() == b"previous"
+    res = rip("identify", path, "-o", out, "--json")
+    assert res.exit_code == 1 and res.json()["consistent"] is False
+    res = rip("identify", path, "-o", out, "--allow-inconsistent", "-q")
+    assert res.exit_code == 0 and res.stdout == ""
+    assert load_artefact(out, "rip.rho/1").meta["consistent"] is False
+    # The fix the warning names works.
+    assert rip("identify", path, "--beta-offset", "pi", "-q").exit_code == 0
+
+
+def test_cli_rank_deficient_data_exit_1(rip, qube_rig, tmp_path):
+    path = tmp_path / "still.csv"
+    path.write_bytes(_csv(_simulate(qube_rig, duration=2.0, kind="zero")))
+    out = tmp_path / "rho.npz"
+    res = rip("identify", path, "-o", out)
+    assert res.exit_code == 1 and "the arm never moved" in res.stderr and not out.exists()
+    assert "Traceback" not in res.stderr
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--differentiator", "spline"], "--differentiator: unknown 'spline'"),
+        (["--differentiator", "butterworth", "--window", "31"], "--window sets the Savitzky-Golay window"),
+        (["--beta-offset", "half"], "--beta-offset: 'half' is not an angle"),
+        (["--delay", "-1"], "--delay must be a whole number"),
+        (["--refine-window", "0"], "--refine-window must be a positive"),
+        (["--validate-window", "-2"], "--validate-window must be a positive"),
+        (["--filter-cutoff", "400"], "well below the Nyquist"),
+        (["--alpha-col", "nope"], "missing column 'nope'"),
+    ],
+)
+def test_cli_bad_options_exit_1_with_one_message(rip, log_file, tmp_path, args, message):
+    out = tmp_path / "rho.npz"
+    res = rip("identify", log_file, "-o", out, *args)
+    assert res.exit_code == 1, res.stdout
+    assert message in res.stderr and res.stderr.count("\n") == 1
+    assert not out.exists()
+
+
+def test_cli_bad_files_exit_1(rip, log_file, tmp_path):
+    res = rip("identify", tmp_path / "missing.csv")
+    assert res.exit_code == 1 and "no such file" in res.stderr
+    bad = tmp_path / "bad.csv"
+    bad.write_bytes(b"t,alpha,beta,v\n0,0,3,0\n0.002,0,x,0\n")
+    res = rip("identify", log_file, bad)
+    assert res.exit_code == 1 and f"log {bad}: column 'beta', row 3 holds 'x'" in res.stderr
+    res = rip("identify", "-", "--validate", "-", input=b"")
+    assert res.exit_code == 1 and "standard input ('-') can be read only once" in res.stderr
+
+
+def test_cli_help_has_an_example(rip):
+    res = rip("identify", "--help")
+    assert res.exit_code == 0 and "Example:" in res.stdout and "rip identify log.csv -o rho.npz" in res.stdout
+
+
+def test_cli_refine_and_validate(rip, qube_rig, log_file, tmp_path):
+    """--refine puts the refined rho in the artefact and the JSON; --validate scores it."""
+    other = tmp_path / "other.csv"
+    other.write_bytes(_csv(_simulate(qube_rig, duration=3.0, seed=9)))
+    out = tmp_path / "rho.npz"
+    res = rip("identify", log_file, "-o", out, "--refine", "--validate", other, "--validate-window", "0.5", "--json")
+    assert res.exit_code == 0, res.stderr
+    d = res.json()
+    assert d["method"] == "least-squares + output-error"
+    assert d["rho"] == d["refine"]["rho"] and d["std"] == d["refine"]["std"]
+    assert set(d["least_squares"]["rho"]) == set(RHO_NAMES)
+    art = load_artefact(out, "rip.rho/1")
+    np.testing.assert_allclose(art.array("rho", (7,)), [d["refine"]["rho"][n] for n in RHO_NAMES])
+    np.testing.assert_allclose(art.array("rho_ls", (7,)), [d["least_squares"]["rho"][n] for n in RHO_NAMES])
+    val = d["validation"]
+    assert val["window_s"] == pytest.approx(0.5) and val["beta_nrmse"] < 0.05
+    res = rip("identify", log_file, "--refine", "--validate", other)
+    assert res.exit_code == 0 and "refinement" in res.stdout and "validation" in res.stdout
