@@ -22,6 +22,7 @@ import os
 import sys
 import tempfile
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterator
@@ -32,6 +33,12 @@ from . import __version__
 from .errors import InputError
 
 SCHEMAS = ("rip.rho/1", "rip.linear/1", "rip.gains/1")
+#: The arrays each schema promises (SPEC.md), with their shapes; checked on every load.
+REQUIRED_ARRAYS = {
+    "rip.rho/1": {"rho": (7,), "rho_cov": (7, 7)},
+    "rip.linear/1": {"A": (4, 4), "B": (4, 1)},
+    "rip.gains/1": {"K": (1, 4), "dt": ()},
+}
 
 
 def sha256_bytes(data: bytes) -> str:
@@ -160,7 +167,8 @@ def load_artefact(path: str | Path, expect: str | tuple[str, ...]) -> Artefact:
         if "pickle" in str(exc).lower():
             raise InputError(f"{where}: holds pickled objects, which rip never loads") from None
         raise InputError(f"{where}: not a valid .npz artefact ({exc})") from None
-    except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+    except (OSError, EOFError, zipfile.BadZipFile, KeyError, NotImplementedError, RuntimeError, zlib.error) as exc:
+        # A damaged archive fails in zipfile or zlib in many ways (version, CRC, inflate).
         raise InputError(f"{where}: not a valid .npz artefact ({type(exc).__name__})") from None
     schema_arr = arrays.pop("schema", None)
     meta_arr = arrays.pop("meta", None)
@@ -177,15 +185,24 @@ def load_artefact(path: str | Path, expect: str | tuple[str, ...]) -> Artefact:
         )
     if schema not in expect:
         raise InputError(f"{where}: is a {schema} artefact; expected {accepted}")
-    meta: dict = {}
-    if meta_arr is not None:
-        try:
-            meta = json.loads(str(meta_arr))
-        except json.JSONDecodeError:
-            raise InputError(f"{where}: its 'meta' is not valid JSON") from None
-        if not isinstance(meta, dict):
-            raise InputError(f"{where}: its 'meta' is not a JSON object")
-    return Artefact(schema=schema, arrays=arrays, meta=meta, path=str(path), sha256=sha256_bytes(data))
+    for key, value in arrays.items():
+        # No array rip writes holds NaN or inf; one that does was damaged.
+        if value.dtype.kind in "fc" and not np.all(np.isfinite(value)):
+            raise InputError(f"{where}: array '{key}' holds NaN or infinite values")
+        if value.dtype.kind not in "biufcU":
+            raise InputError(f"{where}: array '{key}' has dtype {value.dtype}; artefacts hold numbers and text only")
+    if meta_arr is None or meta_arr.dtype.kind != "U" or meta_arr.shape != ():
+        raise InputError(f"{where}: has no 'meta' string (its provenance); not a complete rip artefact")
+    try:
+        meta = json.loads(str(meta_arr))
+    except json.JSONDecodeError:
+        raise InputError(f"{where}: its 'meta' is not valid JSON") from None
+    if not isinstance(meta, dict):
+        raise InputError(f"{where}: its 'meta' is not a JSON object")
+    artefact = Artefact(schema=schema, arrays=arrays, meta=meta, path=str(path), sha256=sha256_bytes(data))
+    for key, shape in REQUIRED_ARRAYS[schema].items():
+        artefact.array(key, shape)
+    return artefact
 
 
 def atomic_write(path: str | Path, data: bytes | str | Callable[[io.IOBase], None]) -> None:
@@ -247,3 +264,26 @@ def load_gains(path: str | Path) -> tuple[np.ndarray, float, Artefact]:
     if dt < 0:
         raise InputError(f"artefact {path}: 'dt' must be >= 0 (0 = continuous design), got {dt:g}")
     return K, float(dt), artefact
+
+
+def load_rho(path: str | Path) -> tuple[np.ndarray, np.ndarray, Artefact]:
+    """Load a ``rip.rho/1`` artefact: ``rho`` (7,) and its covariance ``rho_cov`` (7, 7).
+
+    The covariance is checked to be one (symmetric, no negative eigenvalue) and returned
+    symmetrised; physical consistency of ``rho`` is the caller's to judge.
+    """
+    artefact = load_artefact(path, "rip.rho/1")
+    where = f"artefact {path}"
+    rho = artefact.array("rho", (7,))
+    cov = artefact.array("rho_cov", (7, 7))
+    scale = max(float(np.abs(cov).max()), 1e-300)
+    if np.abs(cov - cov.T).max() > 1e-8 * scale:
+        raise InputError(f"{where}: 'rho_cov' is not symmetric, so it is not a covariance")
+    cov = 0.5 * (cov + cov.T)
+    try:
+        lowest = float(np.linalg.eigvalsh(cov / scale).min()) * scale
+    except np.linalg.LinAlgError:
+        raise InputError(f"{where}: 'rho_cov' is not a usable covariance (its eigenvalues do not converge)") from None
+    if lowest < -1e-9 * scale:
+        raise InputError(f"{where}: 'rho_cov' has a negative eigenvalue ({lowest:.3g}), so it is not a covariance")
+    return rho, cov, artefact

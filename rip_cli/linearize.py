@@ -27,6 +27,7 @@ import numpy as np
 
 from .errors import InputError
 from .model import RHO_NAMES, consistency_problems
+from .rig import MAX_DELAY, MAX_SAMPLE_TIME
 
 STATE_NAMES = ("alpha", "beta", "alpha_dot", "beta_dot")
 SIGMA_NAMES = ("sigma2", "sigma3", "sigma4")
@@ -47,6 +48,11 @@ def rho_vector(rho) -> np.ndarray:
     if not np.all(np.isfinite(r)):
         raise InputError("rho holds NaN or infinite values")
     return r
+
+
+#: Largest magnitude of an entry of A or B taken as a model; beyond it the numerics of
+#: LQR and placement fail (a pendulum's entries are below 1e4).
+MAX_ENTRY = 1e10
 
 
 def check_system(A, B, names: tuple[str, str] = ("A", "B"), n: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -75,19 +81,24 @@ def check_system(A, B, names: tuple[str, str] = ("A", "B"), n: int | None = None
     for name, M in ((name_a, A), (name_b, B)):
         if not np.all(np.isfinite(M)):
             raise InputError(f"matrix {name} holds NaN or infinite values")
+        largest = float(np.abs(M).max()) if M.size else 0.0
+        if largest > MAX_ENTRY:
+            raise InputError(
+                f"matrix {name} has an entry of {largest:.3g}; a linearized pendulum has none above {MAX_ENTRY:.0e}"
+            )
     return A, B
 
 
 def _check_dt(dt) -> float:
     dt = float(dt)
-    if not (math.isfinite(dt) and dt > 0):
-        raise InputError(f"sample time dt must be a positive number of seconds, got {dt:g}")
+    if not (math.isfinite(dt) and 0 < dt <= MAX_SAMPLE_TIME):
+        raise InputError(f"sample time dt must be a positive number of seconds up to {MAX_SAMPLE_TIME:g}, got {dt:g}")
     return dt
 
 
 def _check_delay(delay) -> int:
-    if isinstance(delay, bool) or not float(delay).is_integer() or delay < 0:
-        raise InputError(f"input delay must be a whole number of samples >= 0, got {delay!r}")
+    if isinstance(delay, bool) or not float(delay).is_integer() or not 0 <= delay <= MAX_DELAY:
+        raise InputError(f"input delay must be a whole number of samples, 0 to {MAX_DELAY}, got {delay!r}")
     return int(delay)
 
 

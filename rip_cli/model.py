@@ -14,8 +14,6 @@ all go through the same functions.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from .rig import Plant
@@ -160,13 +158,16 @@ def consistency_problems(rho) -> list[str]:
     ``rho1 > rho2^2`` (with ``rho3 >= 0``); damping ``rho4, rho5`` and gains
     ``rho6, rho7`` are positive on any real rig.
     """
-    r = [float(v) for v in np.asarray(rho, dtype=float).reshape(7)]
+    r = np.asarray(rho, dtype=float).reshape(7)
     problems = []
-    if not all(math.isfinite(v) for v in r):
+    if not np.all(np.isfinite(r)):
         return ["rho has non-finite entries"]
-    if not r[0] > r[1] ** 2:
+    with np.errstate(over="ignore"):  # rho2^2 of an absurd rho2 is inf, not an error
+        r = [np.float64(v) for v in r]
+        r2_squared = r[1] ** 2
+    if not r[0] > r2_squared:
         problems.append(
-            f"rho1 = {r[0]:.4g} is not above rho2^2 = {r[1] ** 2:.4g}: the inertia matrix is not "
+            f"rho1 = {r[0]:.4g} is not above rho2^2 = {r2_squared:.4g}: the inertia matrix is not "
             "positive definite"
         )
     if r[2] < 0:

@@ -43,6 +43,10 @@ PLANT_KEYS = tuple(PLANT_UNITS)
 # frictions and the rotor inertia may be zero; B_M takes the sign the notes give it.
 _POSITIVE = {"J0", "J1", "m1", "L0", "l1", "k", "R", "g"}
 _NON_NEGATIVE = {"C0", "C1", "J_M"}
+#: Longest sample time taken for a pendulum controller [s], and longest input delay
+#: [samples]: beyond them a value is a typo (ms for s), not a rig.
+MAX_SAMPLE_TIME = 1.0
+MAX_DELAY = 100
 
 
 @dataclass(frozen=True)
@@ -201,6 +205,7 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
             raise InputError(f"{where}: 'plant.{key}' must be zero or positive, got {value:g}")
         values[key] = value
     plant = Plant(**values)
+    _check_model(plant, where)
 
     sensors = None
     sensors_doc = _section(data, "sensors", where, required=False)
@@ -209,8 +214,10 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
         if "sample_time" not in sensors_doc:
             raise InputError(f"{where}: missing required key 'sensors.sample_time' [s]")
         dt = _number(sensors_doc["sample_time"], where, "sensors.sample_time")
-        if not dt > 0:
-            raise InputError(f"{where}: 'sensors.sample_time' must be positive, got {dt:g}")
+        if not 0 < dt <= MAX_SAMPLE_TIME:
+            raise InputError(
+                f"{where}: 'sensors.sample_time' must be positive and at most {MAX_SAMPLE_TIME:g} s, got {dt:g}"
+            )
         sensors = Sensors(
             sample_time=dt,
             alpha_cpr=_cpr(sensors_doc.get("alpha_cpr"), where, "sensors.alpha_cpr"),
@@ -226,13 +233,27 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
         if not v_max > 0:
             raise InputError(f"{where}: 'actuator.v_max' must be positive, got {v_max:g}")
         delay = actuator_doc.get("delay", 0)
-        if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
+        if isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= MAX_DELAY:
             raise InputError(
-                f"{where}: 'actuator.delay' must be a whole number of samples >= 0, got {delay!r}"
+                f"{where}: 'actuator.delay' must be a whole number of samples, 0 to {MAX_DELAY}, got {delay!r}"
             )
         actuator = Actuator(v_max=v_max, delay=delay)
 
     return Rig(name=str(name), plant=plant, sensors=sensors, actuator=actuator, source=source)
+
+
+def _check_model(plant: Plant, where: str) -> None:
+    """Each value can be in range and the whole still not be a pendulum (overflow, B_M)."""
+    from .model import consistency_problems
+
+    with np.errstate(all="ignore"):
+        rho = plant.rho()
+    problems = consistency_problems(rho)
+    if problems:
+        raise InputError(
+            f"{where}: the plant parameters do not describe a physical pendulum: {problems[0]} "
+            f"(rho from (9-4): {', '.join(f'{v:.4g}' for v in rho)})"
+        )
 
 
 def _section(data: dict, key: str, where: str, required: bool) -> dict | None:
@@ -257,7 +278,10 @@ def _no_unknown(doc: dict, allowed: set[str], where: str, prefix: str) -> None:
 def _number(value: Any, where: str, key: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(f"{where}: '{key}' must be a number, got {value!r}")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:  # a YAML integer with hundreds of digits
+        raise InputError(f"{where}: '{key}' is too large, got {str(value)[:20]}…") from None
     if not math.isfinite(value):
         raise InputError(f"{where}: '{key}' must be finite, got {value}")
     return value

@@ -102,13 +102,31 @@ def integrate(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
     out = np.empty((len(v) + 1, 4))
     out[0] = a, b, ad, bd
     rows = [None] * len(v)
-    for k, u in enumerate(np.asarray(v, dtype=float).tolist()):
-        for _ in range(substeps):
-            a, b, ad, bd = rk4_step(r, a, b, ad, bd, u, h, sin, cos)
-        rows[k] = (a, b, ad, bd)
+    k = 0
+    try:
+        for k, u in enumerate(np.asarray(v, dtype=float).tolist()):
+            for _ in range(substeps):
+                a, b, ad, bd = rk4_step(r, a, b, ad, bd, u, h, sin, cos)
+            rows[k] = (a, b, ad, bd)
+    except (ValueError, OverflowError, ZeroDivisionError):
+        # math.sin(inf) and float overflow raise instead of returning inf/nan.
+        raise SimulationDiverged(k * dt) from None
     if rows:
         out[1:] = rows
+    if not np.all(np.isfinite(out)):
+        raise SimulationDiverged(float(np.argmax(~np.isfinite(out).all(axis=1))) * dt)
     return out
+
+
+class SimulationDiverged(InputError):
+    """The state left the range of floating point: the model is not a physical pendulum."""
+
+    def __init__(self, t: float):
+        super().__init__(
+            f"the simulation diverged at t = {t:.4g} s (the state overflowed); the model's parameters "
+            "are not those of a real pendulum, or the step is far too long for them (--substeps)"
+        )
+        self.t = t
 
 
 def integrate_batch(rho, x0, v, dt: float, substeps: int) -> np.ndarray:

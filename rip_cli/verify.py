@@ -350,26 +350,18 @@ class IdentifiedModel:
     rho: np.ndarray
     rho_cov: np.ndarray
     source: str = "<model>"
+    sha256: str = ""
 
     @classmethod
-    def from_artefact(cls, artefact) -> "IdentifiedModel":
-        """Check a loaded ``rip.rho/1`` artefact: a physical rho and a real covariance."""
-        where = f"model {artefact.path}"
-        rho = artefact.array("rho", (7,))
-        cov = artefact.array("rho_cov", (7, 7))
+    def from_artefact(cls, path) -> "IdentifiedModel":
+        """Load a ``rip.rho/1`` artefact and check it: a physical rho and a real covariance."""
+        from .artefacts import load_rho
+
+        rho, cov, artefact = load_rho(path)
         problems = consistency_problems(rho)
         if problems:
-            raise InputError(f"{where}: rho is not a model of a pendulum: {problems[0]}")
-        scale = max(float(np.abs(cov).max()), 1e-300)
-        if np.abs(cov - cov.T).max() > 1e-8 * scale:
-            raise InputError(f"{where}: 'rho_cov' is not symmetric, so it is not a covariance")
-        cov = 0.5 * (cov + cov.T)
-        lowest = float(np.linalg.eigvalsh(cov).min())
-        if lowest < -1e-9 * scale:
-            raise InputError(
-                f"{where}: 'rho_cov' has a negative eigenvalue ({lowest:.3g}), so it is not a covariance"
-            )
-        return cls(rho=rho, rho_cov=cov, source=str(artefact.path))
+            raise InputError(f"model {path}: rho is not a model of a pendulum: {problems[0]}")
+        return cls(rho=rho, rho_cov=cov, source=str(artefact.path), sha256=artefact.sha256)
 
 
 def physical_mask(rho) -> np.ndarray:

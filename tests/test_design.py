@@ -300,7 +300,7 @@ def test_cli_option_errors(rip, tmp_path, linear, args, message):
 
 def test_cli_wrong_artefacts(rip, tmp_path, qube_rig):
     rho_path = tmp_path / "rho.npz"
-    save_artefact(rho_path, "rip.rho/1", {"rho": qube_rig.plant.rho()}, {})
+    save_artefact(rho_path, "rip.rho/1", {"rho": qube_rig.plant.rho(), "rho_cov": np.eye(7) * 1e-6}, {})
     res = rip("design", rho_path, "-o", tmp_path / "g.npz")
     assert res.exit_code == 1 and "is a rip.rho/1 artefact; expected rip.linear/1" in res.stderr
     bad = tmp_path / "bad.npz"
@@ -366,11 +366,15 @@ def test_cli_show_dumps_any_artefact(rip, tmp_path, linear):
     assert d["meta"]["inputs"][0]["schema"] == "rip.linear/1"
     res = rip("show", lin_path)
     assert res.exit_code == 0 and "rip.linear/1" in res.stdout and "Ad_aug" in res.stdout
-    # non-finite numbers become null, complex numbers [re, im]
+    # complex numbers become [re, im]; non-finite numbers mark a damaged artefact
     odd = tmp_path / "odd.npz"
-    save_artefact(odd, "rip.rho/1", {"rho": np.array([1.0, np.inf, 2, 3, 4, 5, 6]), "z": np.array([1 + 2j])}, {})
+    rho = np.arange(1.0, 8.0)
+    save_artefact(odd, "rip.rho/1", {"rho": rho, "rho_cov": np.eye(7), "z": np.array([1 + 2j])}, {})
     d = rip("show", odd, "--json").json()
-    assert d["arrays"]["rho"][1] is None and d["arrays"]["z"] == [[1.0, 2.0]]
+    assert d["arrays"]["rho"] == rho.tolist() and d["arrays"]["z"] == [[1.0, 2.0]]
+    save_artefact(odd, "rip.rho/1", {"rho": np.array([1.0, np.inf, 2, 3, 4, 5, 6]), "rho_cov": np.eye(7)}, {})
+    res = rip("show", odd, "--json")
+    assert res.exit_code == 1 and "array 'rho' holds NaN or infinite values" in res.stderr
     res = rip("show", QUBE)
     assert res.exit_code == 1 and "not a .npz artefact" in res.stderr
 

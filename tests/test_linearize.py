@@ -222,7 +222,7 @@ def test_cli_errors(rip, tmp_path, qube_rig):
     res = rip("linearize", lin_path, "-o", tmp_path / "x.npz")
     assert res.exit_code == 1 and "rip.linear/1" in res.stderr and "expected rip.rho/1" in res.stderr
     rho_path = tmp_path / "rho.npz"
-    save_artefact(rho_path, "rip.rho/1", {"rho": qube_rig.plant.rho()}, {})
+    save_artefact(rho_path, "rip.rho/1", {"rho": qube_rig.plant.rho(), "rho_cov": np.eye(7) * 1e-6}, {})
     res = rip("linearize", rho_path, "-o", tmp_path / "x.npz", "--delay", "2")
     assert res.exit_code == 1 and "--delay 2 needs a sample time" in res.stderr
     res = rip("linearize", QUBE, "-o", tmp_path / "x.npz", "--dt", "-0.1")
@@ -239,7 +239,7 @@ def test_cli_warns_on_unphysical_rho(rip, tmp_path, qube_rig):
     rho = qube_rig.plant.rho().copy()
     rho[4] = -0.1  # negative pendulum damping
     rho_path = tmp_path / "rho.npz"
-    save_artefact(rho_path, "rip.rho/1", {"rho": rho}, {})
+    save_artefact(rho_path, "rip.rho/1", {"rho": rho, "rho_cov": np.eye(7) * 1e-6}, {})
     res = rip("linearize", rho_path, "-o", tmp_path / "lin.npz", "--json")
     assert res.exit_code == 0
     assert res.json()["consistent"] is False and "rho5" in res.stderr

@@ -1,0 +1,55 @@
+# The lab workflow, end to end, with real file dependencies: `make demo` runs
+# simulate -> identify -> linearize -> design -> verify -> report on the default rig, and
+# a second `make` reruns only what changed (edit the rig file, the weights, ...).
+#
+#   make demo                         the whole chain on configs/qube_servo2.yaml
+#   make demo RIG=configs/srv02_rotpen.yaml OUT=out/srv02 DT=0.002 DELAY=1
+#   make demo LOG=my_rig_log.csv      identify from a real log instead of a simulated one
+#   make clean
+
+RIG     ?= configs/qube_servo2.yaml
+OUT     ?= out
+RIP     ?= rip
+# Controller sample time [s] and input delay [samples] of the rig (its sensors.sample_time
+# and actuator.delay).
+DT      ?= 0.002
+DELAY   ?= 0
+# Identification experiment: 20 s of chirp from the hanging rest swings the pendulum
+# widely (±1.5 rad) without saturating.
+EXCITE  ?= --excitation chirp --amplitude 3 --band 0.2,3 --duration 20
+Q       ?= 5,50,1,1
+R       ?= 1
+MC      ?= 200
+LOG     ?= $(OUT)/log.csv
+
+.PHONY: demo clean
+.DELETE_ON_ERROR:
+
+demo: $(OUT)/report.html
+
+$(OUT):
+	mkdir -p $@
+
+$(OUT)/log.csv: $(RIG) | $(OUT)
+	$(RIP) simulate $(RIG) -o $@ $(EXCITE) --seed 1
+
+$(OUT)/validate.csv: $(RIG) | $(OUT)
+	$(RIP) simulate $(RIG) -o $@ --excitation multisine --amplitude 3 --band 0.2,3 --duration 10 --seed 2
+
+$(OUT)/rho.npz: $(LOG) $(OUT)/validate.csv
+	$(RIP) identify $(LOG) -o $@ --refine --validate $(OUT)/validate.csv --compare $(RIG)
+
+$(OUT)/linear.npz: $(OUT)/rho.npz
+	$(RIP) linearize $< -o $@ --dt $(DT) --delay $(DELAY)
+
+$(OUT)/gains.npz: $(OUT)/linear.npz
+	$(RIP) design $< -o $@ --discrete --q $(Q) --r $(R)
+
+$(OUT)/verify.json: $(OUT)/gains.npz $(OUT)/rho.npz $(RIG)
+	$(RIP) verify $< --rig $(RIG) --model $(OUT)/rho.npz --monte-carlo $(MC) --report $@ --plot $(OUT)/verify.png
+
+$(OUT)/report.html: $(OUT)/verify.json $(LOG)
+	$(RIP) report --gains $(OUT)/gains.npz --rig $(RIG) --model $(OUT)/rho.npz --log $(LOG) -o $@
+
+clean:
+	rm -rf $(OUT)
