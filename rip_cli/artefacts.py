@@ -233,7 +233,18 @@ def atomic_write(path: str | Path, data: bytes | str | Callable[[io.IOBase], Non
         handle.flush()
         os.fsync(handle.fileno())
         handle.close()
+        # mkstemp makes the file private (0600); give it the mode a plain open() would.
+        os.chmod(tmp_name, _output_mode(path))
         os.replace(tmp_name, path)
+
+
+def _output_mode(path: Path) -> int:
+    try:
+        return path.stat().st_mode & 0o7777
+    except FileNotFoundError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
 
 
 @contextlib.contextmanager
@@ -287,3 +298,28 @@ def load_rho(path: str | Path) -> tuple[np.ndarray, np.ndarray, Artefact]:
     if lowest < -1e-9 * scale:
         raise InputError(f"{where}: 'rho_cov' has a negative eigenvalue ({lowest:.3g}), so it is not a covariance")
     return rho, cov, artefact
+
+
+def design_source(gains_meta: dict) -> dict | None:
+    """The model the gains were designed from, as recorded in their lineage.
+
+    Follows ``gains -> linear -> model``: returns the linear artefact's first input
+    (``{"path", "sha256", "schema"?}``; a ``rip.rho/1`` artefact or a rig file), or
+    ``None`` when the gains carry no such record.
+    """
+    for linear_meta in gains_meta.get("lineage", []):
+        if not isinstance(linear_meta, dict):
+            continue
+        for entry in linear_meta.get("inputs", []):
+            if isinstance(entry, dict) and entry.get("sha256") and entry.get("role") is None:
+                return entry
+    return None
+
+
+def provenance_mismatch(gains: Artefact, checked_sha256: str, checked_path: str) -> str | None:
+    """A warning when ``gains`` were designed from another model than the one being checked."""
+    source = design_source(gains.meta)
+    if source is not None and source["sha256"] != checked_sha256:
+        return (f"gains {gains.path} were designed from {source['path']} (sha256 {source['sha256'][:12]}…), "
+                f"not from {checked_path} (sha256 {checked_sha256[:12]}…) that this run checks against")
+    return None

@@ -182,14 +182,25 @@ def _table(title: str, columns: list[str], rows: list[list[Any]]):
     from rich.table import Table
 
     from rich.markup import escape
+    from rich.text import Text
 
-    # Cells are text, not markup: units such as "[V]" must print as written.
-    table = Table(title=escape(title), title_justify="left", show_edge=False, pad_edge=False)
+    def cell(value):
+        # Strings are text, not markup: units such as "[V]" print as written. A rich
+        # Text (a coloured verdict) passes as it is.
+        return value if isinstance(value, Text) else escape(_fmt(value))
+
+    table = Table(title=cell(title), title_justify="left", show_edge=False, pad_edge=False)
     for i, column in enumerate(columns):
-        table.add_column(escape(column), justify="left" if i == 0 else "right")
+        table.add_column(cell(column), justify="left" if i == 0 else "right")
     for row in rows:
-        table.add_row(*[escape(_fmt(cell)) for cell in row])
+        table.add_row(*[cell(value) for value in row])
     return table
+
+
+def _verdict(passed: bool, yes: str = "pass", no: str = "FAIL"):
+    from rich.text import Text
+
+    return Text(yes, style="green") if passed else Text(no, style="bold red")
 
 
 def _fmt(value: Any) -> str:
@@ -223,14 +234,17 @@ def simulate(
         "multisine", metavar="KIND|FILE.csv",
         help="multisine, chirp, prbs, step, square, zero, or a CSV of t,v to replay.",
     ),
-    amplitude: float = typer.Option(2.0, help="Peak excitation voltage (V)."),
-    band: str = typer.Option("0.1,10", metavar="LO,HI", help="Frequency band of multisine/chirp/prbs (Hz)."),
+    amplitude: float = typer.Option(5.0, help="Peak excitation voltage (V)."),
+    band: str = typer.Option(
+        "0.5,3", metavar="LO,HI",
+        help="Frequency band of multisine/chirp/prbs (Hz). The default multisine swings both shipped pendulums ±1.4 rad or more.",
+    ),
     frequency: float = typer.Option(0.5, help="Square-wave frequency (Hz)."),
     seed: int = typer.Option(0, help="Random seed (excitation and noise)."),
     x0: str = typer.Option("0,3.141592653589793,0,0", metavar="A,B,AD,BD", help="Initial state; default hanging rest."),
     substeps: Optional[int] = typer.Option(None, help="RK4 steps per sample (default: steps of at most 1 ms)."),
     gains: Optional[Path] = typer.Option(None, metavar="gains.npz", help="Close the loop u = -K x with these gains."),
-    velocity_cutoff: float = typer.Option(50.0, help="Closed loop: cutoff of the velocity filter (Hz)."),
+    velocity_cutoff: float = typer.Option(8.0, help="Closed loop: cutoff of the velocity filter (Hz); 8 Hz is the QUBE courseware's 50 rad/s."),
     no_quantize: bool = typer.Option(False, "--no-quantize", help="Ideal encoders: no quantization."),
     noise_std: float = typer.Option(0.0, help="Gaussian angle noise before quantization (rad)."),
     json_out: bool = JSON_OPTION,
@@ -497,6 +511,7 @@ def identify(
             problems=result["problems"],
             warnings=warnings,
             log_options={k: getattr(options, k) for k in options.__dataclass_fields__},
+            identifier={"filter_cutoff": filter_cutoff, "differentiator": differentiator, "window": window},
         )
         save_artefact(output, "rip.rho/1", arrays, meta)
         written = True
@@ -962,7 +977,7 @@ def verify(
         help="Initial state; repeat it or separate states with ';'. Default: beta = ±0.05, ±0.1 rad at rest.",
     ),
     duration: float = typer.Option(10.0, help="Length of each run (s)."),
-    velocity_cutoff: float = typer.Option(50.0, help="Cutoff of the controller's velocity filter (Hz)."),
+    velocity_cutoff: float = typer.Option(8.0, help="Cutoff of the controller's velocity filter (Hz); 8 Hz is the QUBE courseware's 50 rad/s."),
     max_beta: float = typer.Option(0.35, help="Check 'upright': bound on |beta| (rad)."),
     settle_band: float = typer.Option(0.02, help="Check 'settled': band for |beta| after --settle-time (rad)."),
     settle_time: float = typer.Option(3.0, help="Check 'settled': when the band starts to apply (s)."),
@@ -996,7 +1011,7 @@ def verify(
 
     Example:  rip verify gains.npz --rig configs/qube_servo2.yaml --monte-carlo 500 --spread 0.1 --region
     """
-    from .artefacts import atomic_write, load_artefact, load_gains
+    from .artefacts import atomic_write, load_gains, provenance_mismatch, read_input_bytes, sha256_bytes
     from .rig import load_rig
     from .simulate import parse_state
     from .verify import IdentifiedModel, Limits, plot_format, plot_nominal, verify as run_verify
@@ -1026,6 +1041,12 @@ def verify(
         gains_dt=gains_dt, gains_delay=gains_delay, substeps=substeps, quantized=not no_quantize, noise_std=noise_std,
         progress=out.progress("verifying"),
     )
+    if identified is not None:
+        mismatch = provenance_mismatch(gains_artefact, identified.sha256, str(model))
+    else:
+        mismatch = provenance_mismatch(gains_artefact, sha256_bytes(read_input_bytes(rig_file, "rig file")), str(rig_file))
+    if mismatch:
+        result.warnings.append(mismatch)
     summary = result.to_dict()
     for message in result.warnings:
         out.warn(message)
@@ -1078,15 +1099,13 @@ def _verify_tables(summary: dict) -> list:
     tables = [checks]
     tables.append(_table(
         "nominal runs (x0 = alpha, beta, rates)",
-        # Units in brackets are escaped: rich would read "[s]" as markup (strike-through).
-        [escape(h) for h in ("x0", "max |beta| [rad]", "settled [rad]", "max |alpha| [rad]", "clamped",
-                             "t_settle [s]", "result")],
+        ["x0", "max |beta| [rad]", "settled [rad]", "max |alpha| [rad]", "clamped", "t_settle [s]", "result"],
         [
             [
                 ",".join(f"{v:g}" for v in run["x0"]), num(run["max_abs_beta"]),
                 num(run["settled_beta"]), num(run["max_abs_alpha"]),
                 num(run["saturation_fraction"], "fraction"), num(run["settling_time"]),
-                ("[green]pass[/]" if run["passed"] else "[red]FAIL[/]") + (" (diverged)" if run["diverged"] else ""),
+                _verdict(run["passed"], no="FAIL (diverged)" if run["diverged"] else "FAIL"),
             ]
             for run in summary["nominal"]
         ],
@@ -1133,6 +1152,69 @@ def _verify_tables(summary: dict) -> list:
 
 
 # --- report ---
+
+
+@app.command()
+@run
+def report(
+    gains: Path = typer.Option(..., "--gains", metavar="gains.npz", help="Gains artefact (rip.gains/1)."),
+    rig_file: Path = typer.Option(..., "--rig", metavar="RIG.yaml", help="Rig file: sensors and actuator for the closed loop."),
+    model: Optional[Path] = typer.Option(None, "--model", metavar="rho.npz", help="Identified model (rip.rho/1) to report and verify against."),
+    logs: Optional[List[str]] = typer.Option(
+        None, "--log", metavar="LOG.csv", help="Identification log for the fit plot, read as rip identify read it; repeatable."
+    ),
+    output: str = typer.Option(..., "-o", "--output", metavar="report.html", help="HTML page to write ('-' = stdout)."),
+    duration: float = typer.Option(10.0, help="Length of the verify runs (s)."),
+    velocity_cutoff: float = typer.Option(8.0, help="Cutoff of the controller's velocity filter (Hz); 8 Hz is the QUBE courseware's 50 rad/s."),
+    json_out: bool = JSON_OPTION,
+    quiet: bool = QUIET_OPTION,
+) -> None:
+    """Write one self-contained HTML page: fit, parameters, poles, closed-loop responses, provenance.
+
+    Example:  rip report --gains gains.npz --rig configs/qube_servo2.yaml --model rho.npz --log log.csv -o report.html
+    """
+    from .artefacts import atomic_write, load_gains, read_input_bytes, sha256_bytes
+    from .identify import CUTOFF_HZ
+    from .logs import LogOptions, read_log
+    from .report import build_report
+    from .rig import load_rig
+    from .verify import IdentifiedModel
+
+    out = Output(json_out, quiet, data_on_stdout=(output == "-"))
+    rig = load_rig(rig_file)
+    gains_loaded = load_gains(gains)
+    identified = IdentifiedModel.from_artefact(model) if model is not None else None
+    segments = []
+    if logs:
+        if identified is None:
+            from .errors import InputError
+
+            raise InputError("--log shows the identification fit of a model: give the model with --model")
+        from .artefacts import load_artefact
+
+        meta = load_artefact(model, "rip.rho/1").meta
+        known = {entry.get("sha256") for entry in meta.get("inputs", [])}
+        stored = meta.get("log_options") or {}
+        options = LogOptions(**{k: v for k, v in stored.items() if k in LogOptions.__dataclass_fields__}).validate()
+        for path in logs:
+            data = read_input_bytes(path, "log")
+            if known and sha256_bytes(data) not in known:
+                out.warn(f"log {path} is not one {model} was identified from (its sha256 is not in the model's meta)")
+            segments += read_log(data, f"log {path}", options)
+        cutoff = (meta.get("identifier") or {}).get("filter_cutoff", CUTOFF_HZ)
+    else:
+        cutoff = CUTOFF_HZ
+    result = build_report(gains_loaded, rig, identified, segments, duration=duration,
+                          velocity_cutoff=velocity_cutoff, filter_cutoff=cutoff)
+    atomic_write(output, result.html)
+    summary = result.to_dict()
+    summary["output"] = output
+    for message in result.warnings:
+        out.warn(message)
+    out.emit(summary)
+    out.show(f"report: {', '.join(result.sections)}; {result.plots} plots; verify "
+             f"{'passed' if result.verify_passed else 'FAILED'}; written: {output}")
+
 
 
 def entry() -> None:

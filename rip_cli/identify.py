@@ -311,28 +311,7 @@ class LeastSquaresIdentifier:
             voltage is zero, or the regressors are collinear.
         """
         segments = self._check_settings(segments)
-        warnings: list[str] = []
-        blocks, used, settings = [], [], []
-        for seg in segments:
-            diff = self._differentiator_for(seg)
-            edge = max(1, diff.edge(seg.dt))
-            rows = len(seg) - 2 * edge
-            if rows < MIN_ROWS:
-                warnings.append(
-                    f"{seg.name}: skipped, {len(seg)} samples leave {max(rows, 0)} after the differentiator's "
-                    f"edges ({edge} at each end), fewer than {MIN_ROWS}; log longer experiments"
-                )
-                continue
-            table = regressor_table(seg, diff)
-            blocks.append(lowpass(table, seg.dt, self.cutoff_hz, self.filter_order))
-            used.append(seg)
-            settings.append(diff.to_dict())
-        if not blocks:
-            names = ", ".join(seg.name for seg in segments)
-            raise InputError(
-                f"{names}: no experiment is long enough to identify from (each needs at least "
-                f"{MIN_ROWS} samples beyond the differentiator's edges)"
-            )
+        blocks, used, settings, warnings, _ = self._filtered_tables(segments)
         self._check_motion(used)
 
         X = np.concatenate(blocks)
@@ -381,6 +360,66 @@ class LeastSquaresIdentifier:
         return self
 
     # ----------------------------------------------------------------------------------
+
+    def _filtered_tables(self, segments):
+        """Filtered regressor tables of the segments long enough to use.
+
+        Returns ``(blocks, used, settings, warnings, times)``: one table per used segment
+        (see :func:`regressor_table`), the segments, their differentiators' settings,
+        warnings for the segments skipped, and each table's sample times [s from the
+        segment's start].
+        """
+        warnings: list[str] = []
+        blocks, used, settings, times = [], [], [], []
+        for seg in segments:
+            diff = self._differentiator_for(seg)
+            edge = max(1, diff.edge(seg.dt))
+            rows = len(seg) - 2 * edge
+            if rows < MIN_ROWS:
+                warnings.append(
+                    f"{seg.name}: skipped, {len(seg)} samples leave {max(rows, 0)} after the differentiator's "
+                    f"edges ({edge} at each end), fewer than {MIN_ROWS}; log longer experiments"
+                )
+                continue
+            table = regressor_table(seg, diff)
+            blocks.append(lowpass(table, seg.dt, self.cutoff_hz, self.filter_order))
+            used.append(seg)
+            settings.append(diff.to_dict())
+            times.append((edge + np.arange(rows)) * seg.dt)
+        if not blocks:
+            names = ", ".join(seg.name for seg in segments)
+            raise InputError(
+                f"{names}: no experiment is long enough to identify from (each needs at least "
+                f"{MIN_ROWS} samples beyond the differentiator's edges)"
+            )
+        return blocks, used, settings, warnings, times
+
+    def equations(self, segments, rho) -> list[dict]:
+        """Both sides of (9-8) and (9-9) on ``segments``, as the fit sees them, for ``rho``.
+
+        The filtered targets ``E`` (= beta'') and ``F`` against the model's
+        predictions ``G [rho2 rho3 rho5 rho7]`` and ``H [rho1 rho4 rho6]``: what a
+        report plots to show how well a model explains a log.
+
+        Returns
+        -------
+        list of dict, one per segment used
+            ``name``, ``t`` (n,) [s], ``E``, ``E_hat`` (n,) [rad/s^2], ``F``, ``F_hat`` (n,).
+        """
+        segments = self._check_settings(segments)
+        rho = np.asarray(rho, dtype=float).reshape(7)
+        blocks, used, _, _, times = self._filtered_tables(segments)
+        out = []
+        for X, seg, t in zip(blocks, used, times):
+            out.append({
+                "name": seg.name,
+                "t": t,
+                "E": X[:, _E],
+                "E_hat": X[:, _G] @ rho[[1, 2, 4, 6]],
+                "F": X[:, [_F2, _F3]] @ rho[[1, 2]],
+                "F_hat": X[:, _H] @ rho[[0, 3, 5]],
+            })
+        return out
 
     @staticmethod
     def _check_motion(segments) -> None:

@@ -46,6 +46,7 @@ _NON_NEGATIVE = {"C0", "C1", "J_M"}
 #: Longest sample time taken for a pendulum controller [s], and longest input delay
 #: [samples]: beyond them a value is a typo (ms for s), not a rig.
 MAX_SAMPLE_TIME = 1.0
+MIN_SAMPLE_TIME = 1e-6
 MAX_DELAY = 100
 
 
@@ -214,9 +215,10 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
         if "sample_time" not in sensors_doc:
             raise InputError(f"{where}: missing required key 'sensors.sample_time' [s]")
         dt = _number(sensors_doc["sample_time"], where, "sensors.sample_time")
-        if not 0 < dt <= MAX_SAMPLE_TIME:
+        if not MIN_SAMPLE_TIME <= dt <= MAX_SAMPLE_TIME:
             raise InputError(
-                f"{where}: 'sensors.sample_time' must be positive and at most {MAX_SAMPLE_TIME:g} s, got {dt:g}"
+                f"{where}: 'sensors.sample_time' must be between {MIN_SAMPLE_TIME:g} and {MAX_SAMPLE_TIME:g} s, "
+                f"got {dt:g}"
             )
         sensors = Sensors(
             sample_time=dt,

@@ -30,6 +30,11 @@ EXCITATIONS = ("multisine", "chirp", "prbs", "step", "square", "zero")
 #: Longest integration step the default substeps allow [s]; at 1 ms RK4 tracks
 #: DOP853 to ~1e-8 rad over 10 s of full swings of the QUBE pendulum.
 MAX_DEFAULT_STEP = 1e-3
+#: Default cut-off of a controller's velocity filter [Hz]: the QUBE courseware's
+#: 50 s / (s + 50) on the encoder differences (50 rad/s).
+VELOCITY_CUTOFF_HZ = 8.0
+#: Most samples in one run (a day at 1 kHz is 8.6e7).
+MAX_SAMPLES = 100_000_000
 
 
 def default_substeps(sample_time: float) -> int:
@@ -174,7 +179,7 @@ def excitation(
     dt: float,
     amplitude: float,
     seed: int = 0,
-    band: tuple[float, float] = (0.1, 10.0),
+    band: tuple[float, float] = (0.5, 3.0),
     frequency: float = 0.5,
 ) -> np.ndarray:
     """An open-loop voltage sequence, shape ``(n,)`` [V].
@@ -299,7 +304,7 @@ def closed_loop(
     sensors: Sensors,
     actuator: Actuator,
     substeps: int | None = None,
-    velocity_cutoff: float = 50.0,
+    velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
     noise_std: float = 0.0,
     seed: int = 0,
     quantized: bool = True,
@@ -440,6 +445,10 @@ def n_samples(duration: float, dt: float) -> int:
     n = int(round(duration / dt))
     if n < 2:
         raise InputError(f"--duration {duration:g} s is shorter than two samples of {dt:g} s")
+    if n > MAX_SAMPLES:
+        raise InputError(
+            f"--duration {duration:g} s at {dt:g} s per sample is {n:.3g} samples; rip runs at most {MAX_SAMPLES:.0e}"
+        )
     return n
 
 
@@ -468,7 +477,7 @@ def simulate_rig(
     noise_std: float = 0.0,
     seed: int = 0,
     K=None,
-    velocity_cutoff: float = 50.0,
+    velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
     progress: Callable[[int, int], None] | None = None,
 ) -> Simulation:
     """Simulate one experiment on ``rig`` and read it through its encoders.

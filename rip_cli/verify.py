@@ -39,7 +39,7 @@ import numpy as np
 from .errors import EstimationError, InputError
 from .model import RHO_NAMES, consistency_problems
 from .rig import PLANT_KEYS, Actuator, Plant, Rig, Sensors
-from .simulate import closed_loop, default_substeps, n_samples
+from .simulate import closed_loop, default_substeps, n_samples, VELOCITY_CUTOFF_HZ
 
 #: Physical parameters a Monte Carlo draw scales (those that are not zero); gravity is known.
 SPREAD_KEYS = tuple(key for key in PLANT_KEYS if key != "g")
@@ -781,7 +781,7 @@ def verify(
     *,
     x0=None,
     duration: float = 10.0,
-    velocity_cutoff: float = 50.0,
+    velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
     limits: Limits | None = None,
     monte_carlo: int = 0,
     spread: float | None = None,

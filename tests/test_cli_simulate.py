@@ -114,7 +114,7 @@ BAD_RIGS = {
     "unknown.yaml": (QUBE.read_text().replace("  g: 9.81", "  g: 9.81\n  mass: 3"), "unknown key 'plant.mass'"),
     "missing_key.yaml": (QUBE.read_text().replace("  R: 8.4 ", "  #R: 8.4 "), "missing required key 'plant.R'"),
     "negative.yaml": (QUBE.read_text().replace("m1: 0.024", "m1: -0.024"), "'plant.m1' must be positive"),
-    "zero_dt.yaml": (QUBE.read_text().replace("sample_time: 0.002", "sample_time: 0"), "'sensors.sample_time' must be positive"),
+    "zero_dt.yaml": (QUBE.read_text().replace("sample_time: 0.002", "sample_time: 0"), "'sensors.sample_time' must be between"),
     "no_sensors.yaml": (QUBE.read_text().split("sensors:")[0], "has no 'sensors' section, which simulate needs"),
 }
 

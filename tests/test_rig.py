@@ -96,8 +96,8 @@ def test_non_positive_values_are_named(key, value):
 @pytest.mark.parametrize(
     "section, key, value, message",
     [
-        ("sensors", "sample_time", 0, "'sensors.sample_time' must be positive"),
-        ("sensors", "sample_time", -0.001, "'sensors.sample_time' must be positive"),
+        ("sensors", "sample_time", 0, "'sensors.sample_time' must be between"),
+        ("sensors", "sample_time", -0.001, "'sensors.sample_time' must be between"),
         ("sensors", "alpha_cpr", 0, "'sensors.alpha_cpr' must be a positive whole number"),
         ("sensors", "beta_cpr", 20.5, "'sensors.beta_cpr' must be a positive whole number"),
         ("actuator", "v_max", -3, "'actuator.v_max' must be positive"),

@@ -128,9 +128,9 @@ def test_saturation_catches_an_aggressive_gain_on_a_low_v_max(qube_rig, qube_K):
     x0 = [[0.0, 0.05, 0.0, 0.0]]
     calm = verify(qube_K, rig, x0=x0, **BRIEF)
     assert calm.passed, calm.failed
-    aggressive = verify(qube_K * 5, rig, x0=x0, **BRIEF)
-    # Still balancing, but the quantization noise through 5x the velocity gains
-    # keeps the amplifier clamped a third of the time.
+    aggressive = verify(qube_K * 5, rig, x0=x0, velocity_cutoff=50.0, **BRIEF)
+    # Still balancing, but the quantization noise through 5x the velocity gains (and a
+    # velocity filter opened to 50 Hz) keeps the amplifier clamped a third of the time.
     assert aggressive.failed == ["saturation"]
     assert aggressive.check("saturation").value > 0.2
 
@@ -371,7 +371,12 @@ def test_cli_defaults_are_the_cores(qube_K):
     for field in dataclasses.fields(Limits):
         if field.name in defaults:
             assert defaults[field.name] == field.default, field.name
-    assert defaults["duration"] == 10.0 and defaults["velocity_cutoff"] == 50.0
+    from rip_cli.simulate import VELOCITY_CUTOFF_HZ
+
+    assert defaults["duration"] == 10.0 and defaults["velocity_cutoff"] == VELOCITY_CUTOFF_HZ
+    for name in ("simulate", "report"):
+        params = {p.name: p.default for p in typer.main.get_command(app).commands[name].params}
+        assert params["velocity_cutoff"] == VELOCITY_CUTOFF_HZ, name
 
 
 def test_cli_errors(rip, tmp_path, qube_rig, qube_K):

@@ -1,0 +1,90 @@
+"""`rip report`: the whole chain into one self-contained page, rendered in headless Chromium."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from .conftest import QUBE
+
+CHROMIUM_FLAGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+]
+
+
+@pytest.fixture(scope="module")
+def chain(tmp_path_factory):
+    """log -> rho -> linear -> gains on the QUBE, each through the CLI."""
+    from .conftest import run_rip
+
+    d = tmp_path_factory.mktemp("chain")
+    steps = [
+        ("simulate", QUBE, "-o", d / "log.csv", "--duration", "8", "--seed", "1"),
+        ("identify", d / "log.csv", "-o", d / "rho.npz"),
+        ("linearize", d / "rho.npz", "-o", d / "linear.npz", "--dt", "0.002"),
+        ("design", d / "linear.npz", "-o", d / "gains.npz", "--discrete"),
+    ]
+    for args in steps:
+        res = run_rip(*args, "--quiet")
+        assert res.exit_code == 0, (args, res.stderr)
+    return d
+
+
+def test_report_has_every_section_and_plot(rip, chain):
+    out = chain / "report.html"
+    res = rip("report", "--gains", chain / "gains.npz", "--rig", QUBE, "--model", chain / "rho.npz",
+              "--log", chain / "log.csv", "-o", out, "--duration", "5", "--json")
+    assert res.exit_code == 0, res.stderr
+    summary = res.json()
+    assert summary["sections"] == ["identification", "poles", "verify", "provenance"]
+    assert summary["plots"] == 3 and summary["verify_passed"] is True
+    page = out.read_text()
+    assert page.count('<img class="plot"') == 3 and page.count("data:image/png;base64,") == 3
+    assert "src=\"http" not in page and "<link" not in page  # self-contained
+    for needle in ("rho1", "95% low", "closed loop (A − B K)", "discrete_stability", "Provenance"):
+        assert needle in page
+    # The provenance chain names the log that gave rho, the rho that gave A, B, and the K.
+    for name in ("gains.npz", "linear.npz", "rho.npz", "log.csv"):
+        assert name in page
+    chain_html = page[page.index("<h2>Provenance</h2>"):]
+    assert chain_html.index("gains.npz") < chain_html.index("linear.npz") < chain_html.index("rho.npz") < chain_html.index("log.csv")
+
+
+def test_report_without_model_or_log(rip, chain):
+    out = chain / "plain.html"
+    res = rip("report", "--gains", chain / "gains.npz", "--rig", QUBE, "-o", out, "--duration", "5", "--json")
+    assert res.exit_code == 0, res.stderr
+    assert res.json()["sections"] == ["poles", "verify", "provenance"]
+    res = rip("report", "--gains", chain / "gains.npz", "--rig", QUBE, "--log", chain / "log.csv", "-o", out)
+    assert res.exit_code == 1 and "give the model with --model" in res.stderr
+
+
+def test_report_errors_leave_no_file(rip, chain, tmp_path):
+    out = tmp_path / "r.html"
+    res = rip("report", "--gains", chain / "rho.npz", "--rig", QUBE, "-o", out)
+    assert res.exit_code == 1 and "expected rip.gains/1" in res.stderr
+    assert not out.exists()
+
+
+def test_report_renders_its_plots_in_chromium(rip, chain, tmp_path):
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    if browser is None:
+        if os.environ.get("CI"):
+            pytest.fail("CI must install Debian's chromium (see .ci/run)")
+        pytest.skip("chromium is not installed")
+    out = chain / "render.html"
+    assert rip("report", "--gains", chain / "gains.npz", "--rig", QUBE, "--model", chain / "rho.npz",
+               "--log", chain / "log.csv", "-o", out, "--duration", "5", "--quiet").exit_code == 0
+    dom = subprocess.run(
+        [browser, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=10000",
+         "--dump-dom", out.as_uri()],
+        capture_output=True, text=True, timeout=120,
+    ).stdout
+    # The page's own script counts the pictures that decoded with a real size.
+    assert re.search(r'data-plots="3/3"', dom), dom[-500:]
+    assert "3 of 3 plots rendered" in dom
