@@ -146,7 +146,8 @@ def run(body: Callable) -> Callable:
         try:
             return body(*args, **kwargs)
         except RipError as exc:
-            message = " ".join(str(exc).split("\n"))
+            # One line, whatever a user's value put in the message (newlines, form feeds).
+            message = " ".join(str(exc).split())
             typer.echo(f"rip: error: {message}", err=True)
             raise typer.Exit(1) from None
         except KeyboardInterrupt:

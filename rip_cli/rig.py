@@ -48,6 +48,7 @@ _NON_NEGATIVE = {"C0", "C1", "J_M"}
 MAX_SAMPLE_TIME = 1.0
 MIN_SAMPLE_TIME = 1e-6
 MAX_DELAY = 100
+MAX_CPR = 10**9
 
 
 @dataclass(frozen=True)
@@ -73,23 +74,30 @@ class Plant:
 
     def phi(self) -> np.ndarray:
         """Lumped parameters phi1…phi7 of (9-4), shape ``(..., 7)``."""
-        return np.stack(
-            np.broadcast_arrays(
-                self.J_M + self.J0 + self.m1 * self.L0**2,
-                self.m1 * self.L0 * self.l1,
-                self.m1 * self.l1**2,
-                self.C0 + self.k**2 / self.R - self.B_M,
-                self.C1,
-                self.k / self.R,
-                self.m1 * self.g * self.l1,
-            ),
-            axis=-1,
-        ).astype(float)
+        # As float64 arrays, so absurd values overflow to inf (and are then refused)
+        # instead of raising from Python float arithmetic.
+        J0, J1, m1, L0, l1, C0, C1, k, R, J_M, B_M, g = (
+            np.asarray(getattr(self, key), dtype=float) for key in PLANT_KEYS
+        )
+        with np.errstate(over="ignore", invalid="ignore"):
+            return np.stack(
+                np.broadcast_arrays(
+                    J_M + J0 + m1 * L0**2,
+                    m1 * L0 * l1,
+                    m1 * l1**2,
+                    C0 + k**2 / R - B_M,
+                    C1,
+                    k / R,
+                    m1 * g * l1,
+                ),
+                axis=-1,
+            )
 
     def rho(self) -> np.ndarray:
         """Normalized parameters ``rho_k = phi_k / (J1 + phi3)``, shape ``(..., 7)``."""
         phi = self.phi()
-        return phi / (np.asarray(self.J1, dtype=float) + phi[..., 2])[..., None]
+        with np.errstate(over="ignore", invalid="ignore"):
+            return phi / (np.asarray(self.J1, dtype=float) + phi[..., 2])[..., None]
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -283,7 +291,7 @@ def _number(value: Any, where: str, key: str) -> float:
     try:
         value = float(value)
     except OverflowError:  # a YAML integer with hundreds of digits
-        raise InputError(f"{where}: '{key}' is too large, got {str(value)[:20]}…") from None
+        raise InputError(f"{where}: '{key}' is too large, got {repr(value)[:20]}…") from None
     if not math.isfinite(value):
         raise InputError(f"{where}: '{key}' must be finite, got {value}")
     return value
@@ -292,9 +300,9 @@ def _number(value: Any, where: str, key: str) -> float:
 def _cpr(value: Any, where: str, key: str) -> int | None:
     if value is None:
         return None
-    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 < value <= MAX_CPR:
         raise InputError(
             f"{where}: '{key}' must be a positive whole number of counts per revolution "
-            f"or null, got {value!r}"
+            f"(at most {MAX_CPR:.0e}) or null, got {repr(value)[:20]}"
         )
     return value

@@ -9,7 +9,7 @@ escapes a command), and the previous output file intact.
 from __future__ import annotations
 
 import io
-import math
+import os
 
 import numpy as np
 import pytest
@@ -24,7 +24,9 @@ from rip_cli.simulate import excitation, simulate_rig
 from .conftest import QUBE, run_rip
 
 PREVIOUS = b"previous output\n"
-FUZZ = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+# RIP_FUZZ_EXAMPLES=500 python -m pytest tests/test_hardening.py  for a deeper search.
+FUZZ = settings(max_examples=int(os.environ.get("RIP_FUZZ_EXAMPLES", "25")), deadline=None,
+                suppress_health_check=[HealthCheck.function_scoped_fixture])
 SHORT_VERIFY = ["--duration", "0.4", "--x0", "0,0.05,0,0", "--settle-time", "0.2"]
 
 

@@ -166,7 +166,8 @@ def test_any_plant_value_is_validated_or_accepted(key, value):
     try:
         rig = rig_from_dict(doc)
     except InputError as exc:
-        assert f"plant.{key}" in str(exc)
+        # Either the value itself is named, or the plant it makes is not a pendulum.
+        assert f"plant.{key}" in str(exc) or "do not describe a physical pendulum" in str(exc)
     else:
         # Accepted values are finite numbers within range.
         got = getattr(rig.plant, key)
