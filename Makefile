@@ -14,10 +14,10 @@ RIP     ?= rip
 # and actuator.delay).
 DT      ?= 0.002
 DELAY   ?= 0
-# Identification experiment: 20 s of chirp from the hanging rest swings the pendulum
-# widely (±1.5 rad) without saturating.
-EXCITE  ?= --excitation chirp --amplitude 3 --band 0.2,3 --duration 20
-Q       ?= 5,50,1,1
+# Identification experiment: 20 s of rip simulate's default multisine (5 V, 0.5-3 Hz)
+# from the hanging rest swings the pendulum ±1.4 rad or more without saturating.
+EXCITE  ?= --duration 20
+Q       ?= 5,50,0.1,0.5
 R       ?= 1
 MC      ?= 200
 LOG     ?= $(OUT)/log.csv
@@ -34,7 +34,7 @@ $(OUT)/log.csv: $(RIG) | $(OUT)
 	$(RIP) simulate $(RIG) -o $@ $(EXCITE) --seed 1
 
 $(OUT)/validate.csv: $(RIG) | $(OUT)
-	$(RIP) simulate $(RIG) -o $@ --excitation multisine --amplitude 3 --band 0.2,3 --duration 10 --seed 2
+	$(RIP) simulate $(RIG) -o $@ --duration 10 --seed 2
 
 $(OUT)/rho.npz: $(LOG) $(OUT)/validate.csv
 	$(RIP) identify $(LOG) -o $@ --refine --validate $(OUT)/validate.csv --compare $(RIG)
