@@ -22,8 +22,12 @@ R       ?= 1
 MC      ?= 200
 LOG     ?= $(OUT)/log.csv
 
-.PHONY: demo clean
+.PHONY: demo clean FORCE
 .DELETE_ON_ERROR:
+
+# The design weights as a file that changes only when they do, so `make Q=...` reruns
+# design, verify and report, and nothing else.
+DESIGN_ARGS = --discrete --q $(Q) --r $(R)
 
 demo: $(OUT)/report.html
 
@@ -42,8 +46,11 @@ $(OUT)/rho.npz: $(LOG) $(OUT)/validate.csv
 $(OUT)/linear.npz: $(OUT)/rho.npz
 	$(RIP) linearize $< -o $@ --dt $(DT) --delay $(DELAY)
 
-$(OUT)/gains.npz: $(OUT)/linear.npz
-	$(RIP) design $< -o $@ --discrete --q $(Q) --r $(R)
+$(OUT)/design.args: FORCE | $(OUT)
+	@echo '$(DESIGN_ARGS)' | cmp -s - $@ || echo '$(DESIGN_ARGS)' > $@
+
+$(OUT)/gains.npz: $(OUT)/linear.npz $(OUT)/design.args
+	$(RIP) design $< -o $@ $(DESIGN_ARGS)
 
 $(OUT)/verify.json: $(OUT)/gains.npz $(OUT)/rho.npz $(RIG)
 	$(RIP) verify $< --rig $(RIG) --model $(OUT)/rho.npz --monte-carlo $(MC) --report $@ --plot $(OUT)/verify.png
