@@ -397,15 +397,11 @@ def identify(
 
     A logger's own layout:  rip identify raw.csv -o rho.npz --dt 0.002 --counts 2048 --beta-offset pi --delay 1 --skip 5
     """
-    import numpy as np
-
     from .artefacts import Provenance, read_input_bytes, save_artefact
     from .differentiate import ButterworthDifference, SavitzkyGolay
     from .errors import EstimationError, InputError
-    from .identify import LeastSquaresIdentifier, relative_difference
-    from .identify import CUTOFF_HZ
+    from .identify import CUTOFF_HZ, identify as run_identify
     from .logs import LogOptions, read_log
-    from .model import RHO_NAMES, consistency_problems
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
     filter_cutoff = CUTOFF_HZ if filter_cutoff is None else filter_cutoff
@@ -427,10 +423,6 @@ def identify(
         diff = ButterworthDifference(cutoff_hz=max(15.0, 3.0 * filter_cutoff))
     else:
         raise InputError(f"--differentiator: unknown '{differentiator}' (expected savgol or butterworth)")
-    if not (math.isfinite(refine_window) and refine_window > 0):
-        raise InputError(f"--refine-window must be a positive number of seconds, got {refine_window:g}")
-    if not (math.isfinite(validate_window) and validate_window > 0):
-        raise InputError(f"--validate-window must be a positive number of seconds, got {validate_window:g}")
 
     provenance = Provenance()
     inputs, segments = [], []
@@ -447,82 +439,41 @@ def identify(
         provenance.add_file(path, data)
         provenance.inputs[-1]["role"] = "validation"
         validation_segments += read_log(data, f"validation log {path}", options)
-    rig = None
+    nominal = None
     if compare is not None:
         from .rig import load_rig
 
         rig = load_rig(compare)
         provenance.add_file(compare, read_input_bytes(compare, "rig file"))
         provenance.inputs[-1]["role"] = "compare"
+        nominal = {"rig": rig.name, "file": str(compare), "rho": rig.plant.rho()}
 
-    ls = LeastSquaresIdentifier(diff, cutoff_hz=filter_cutoff).fit(segments)
-    result = ls.to_dict()
-    result["logs"] = inputs
-    rho, rho_cov, std, ci95 = ls.rho_, ls.rho_cov_, ls.std_, ls.ci95_
-    warnings = list(ls.warnings_)
-    refiner = None
-    if refine:
-        from .refine import OutputErrorRefiner
-
-        refiner = OutputErrorRefiner(window=refine_window).fit(segments, ls.rho_)
-        rho, rho_cov, std, ci95 = refiner.rho_, refiner.rho_cov_, refiner.std_, refiner.ci95_
-        result["least_squares"] = {key: result[key] for key in ("rho", "std", "ci95", "consistent", "problems")}
-        result["refine"] = refiner.to_dict()
-        result["method"] = "least-squares + output-error"
-        result["rho"] = {n: float(v) for n, v in zip(RHO_NAMES, rho)}
-        result["std"] = {n: float(v) for n, v in zip(RHO_NAMES, std)}
-        result["ci95"] = {n: [float(lo), float(hi)] for n, (lo, hi) in zip(RHO_NAMES, ci95)}
-        result["rho_cov"] = np.asarray(rho_cov).tolist()
-        result["problems"] = consistency_problems(rho)
-        result["consistent"] = not result["problems"]
-        # The least-squares consistency notes are about a model the refinement replaced.
-        warnings = [w for w in warnings if not w.startswith("the estimate is not a physical pendulum")]
-        warnings += [f"refine: {w}" for w in refiner.warnings_]
-    result["warnings"] = warnings
-    if validation_segments:
-        from .refine import validate as validate_model
-
-        result["validation"] = validate_model(rho, validation_segments, validate_window).to_dict()
-    if rig is not None:
-        nominal = rig.plant.rho()
-        result["compare"] = {
-            "rig": rig.name,
-            "file": str(compare),
-            "nominal": {n: float(v) for n, v in zip(RHO_NAMES, nominal)},
-            "relative_difference": {n: float(v) for n, v in zip(RHO_NAMES, relative_difference(rho, nominal))},
-        }
-
-    consistent = result["consistent"]
+    found = run_identify(
+        segments, differentiator=diff, cutoff_hz=filter_cutoff, refine=refine, refine_window=refine_window,
+        validation_segments=validation_segments, validate_window=validate_window, nominal=nominal, logs=inputs,
+    )
+    result = found.to_dict()
     written = False
-    if output is not None and (consistent or allow_inconsistent):
-        arrays = {
-            "rho": np.asarray(rho, float),
-            "rho_cov": np.asarray(rho_cov, float),
-            "std": np.asarray(std, float),
-            "ci95": np.asarray(ci95, float),
-            "names": np.array(RHO_NAMES),
-            "rho_ls": ls.rho_,
-            "rho_cov_ls": ls.rho_cov_,
-        }
+    if output is not None and (found.consistent or allow_inconsistent):
         meta = provenance.meta(
             method=result["method"],
             samples=result["samples"],
             fit=result["fit"],
-            consistent=consistent,
+            consistent=found.consistent,
             problems=result["problems"],
-            warnings=warnings,
+            warnings=result["warnings"],
             log_options={k: getattr(options, k) for k in options.__dataclass_fields__},
             identifier={"filter_cutoff": filter_cutoff, "differentiator": differentiator, "window": window},
         )
-        save_artefact(output, "rip.rho/1", arrays, meta)
+        save_artefact(output, "rip.rho/1", found.arrays(), meta)
         written = True
     result["output"] = output if written else None
 
     out.emit(result)
-    out.show(*_identify_tables(result, rho, std, ci95, ls, refiner))
-    for message in warnings:
+    out.show(*_identify_tables(result))
+    for message in result["warnings"]:
         out.warn(message)
-    if not consistent and not allow_inconsistent:
+    if not found.consistent and not allow_inconsistent:
         raise EstimationError(
             "the estimate is not a physical pendulum (" + "; ".join(result["problems"]) + "); "
             + ("nothing was written; " if output is not None else "")
@@ -532,21 +483,22 @@ def identify(
         out.show(f"written: {output}")
 
 
-def _identify_tables(result: dict, rho, std, ci95, ls, refiner) -> list:
-    from .model import RHO_NAMES
-
+def _identify_tables(result: dict) -> list:
     compare = result.get("compare")
+    least_squares = result.get("least_squares")
     columns = ["", "estimate", "std", "rel.", "95% ±"]
-    if refiner is not None:
+    if least_squares is not None:
         columns.insert(1, "least sq.")
     if compare:
         columns += ["nominal", "diff."]
     rows = []
-    for i, name in enumerate(RHO_NAMES):
-        rel = std[i] / abs(rho[i]) if rho[i] != 0 else math.inf
-        row = [name, f"{rho[i]:.6g}", f"{std[i]:.3g}", f"{rel:.2%}", f"{(ci95[i][1] - ci95[i][0]) / 2:.3g}"]
-        if refiner is not None:
-            row.insert(1, f"{ls.rho_[i]:.6g}")
+    for name in result["rho"]:
+        rho, std = result["rho"][name], result["std"][name]
+        low, high = result["ci95"][name]
+        rel = std / abs(rho) if rho != 0 else math.inf
+        row = [name, f"{rho:.6g}", f"{std:.3g}", f"{rel:.2%}", f"{(high - low) / 2:.3g}"]
+        if least_squares is not None:
+            row.insert(1, f"{least_squares['rho'][name]:.6g}")
         if compare:
             row += [f"{compare['nominal'][name]:.6g}", f"{compare['relative_difference'][name]:+.2%}"]
         rows.append(row)
@@ -573,7 +525,7 @@ def _identify_tables(result: dict, rho, std, ci95, ls, refiner) -> list:
             ],
         )
     )
-    if refiner is not None:
+    if "refine" in result:
         before, after = result["refine"]["fit_before"], result["refine"]["fit_after"]
         rows = [
             [f"{angle} {kind}", before.get(f"{angle}_{kind}"), after.get(f"{angle}_{kind}")]

@@ -584,3 +584,162 @@ def relative_difference(rho, nominal) -> np.ndarray:
     rho = np.asarray(rho, dtype=float)
     nominal = np.asarray(nominal, dtype=float)
     return (rho - nominal) / np.abs(nominal)
+
+
+class Identification:
+    """What ``rip identify`` found: least squares, optionally refined and validated.
+
+    Built by :func:`identify`; :meth:`to_dict` is the ``--json`` output and
+    :meth:`arrays` the ``rip.rho/1`` artefact's arrays.
+
+    Attributes
+    ----------
+    least_squares : LeastSquaresIdentifier
+        The fitted least squares.
+    refiner : OutputErrorRefiner or None
+        The fitted refinement (``refine=True``); its rho supersedes the least squares'.
+    validation : Validation or None
+        The prediction fit on the validation logs.
+    nominal : dict or None
+        ``{"rig", "file", "rho"}`` of a rig to compare with.
+    logs : list of dict
+        What was read: path, sha256, segments, samples of each log.
+    """
+
+    def __init__(self, least_squares, refiner=None, validation=None, nominal=None, logs=()):
+        self.least_squares = least_squares
+        self.refiner = refiner
+        self.validation = validation
+        self.nominal = nominal
+        self.logs = list(logs)
+
+    @property
+    def _final(self):
+        return self.refiner if self.refiner is not None else self.least_squares
+
+    @property
+    def rho(self) -> np.ndarray:
+        return self._final.rho_
+
+    @property
+    def rho_cov(self) -> np.ndarray:
+        return self._final.rho_cov_
+
+    @property
+    def std(self) -> np.ndarray:
+        return self._final.std_
+
+    @property
+    def ci95(self) -> np.ndarray:
+        return self._final.ci95_
+
+    @property
+    def problems(self) -> list[str]:
+        return consistency_problems(self.rho)
+
+    @property
+    def consistent(self) -> bool:
+        return not self.problems
+
+    @property
+    def method(self) -> str:
+        return "least-squares + output-error" if self.refiner is not None else "least-squares"
+
+    @property
+    def warnings(self) -> list[str]:
+        warnings = list(self.least_squares.warnings_)
+        if self.refiner is not None:
+            # The least squares' consistency notes are about a model the refinement replaced.
+            warnings = [w for w in warnings if not w.startswith("the estimate is not a physical pendulum")]
+            warnings += [f"refine: {w}" for w in self.refiner.warnings_]
+        return warnings
+
+    def to_dict(self) -> dict:
+        """SPEC's identify keys (``rho``, ``std``, ``samples``, ``fit``, ``consistent``,
+        ``warnings``) for the final model, plus ``least_squares``/``refine``,
+        ``validation``, ``compare`` and ``logs`` when present."""
+        named = lambda values: {name: float(v) for name, v in zip(RHO_NAMES, values)}  # noqa: E731
+        result = self.least_squares.to_dict()
+        result["logs"] = self.logs
+        if self.refiner is not None:
+            result["least_squares"] = {key: result[key] for key in ("rho", "std", "ci95", "consistent", "problems")}
+            result["refine"] = self.refiner.to_dict()
+        result.update(
+            method=self.method,
+            rho=named(self.rho),
+            std=named(self.std),
+            ci95={n: [float(lo), float(hi)] for n, (lo, hi) in zip(RHO_NAMES, self.ci95)},
+            rho_cov=np.asarray(self.rho_cov).tolist(),
+            problems=self.problems,
+            consistent=self.consistent,
+            warnings=self.warnings,
+        )
+        if self.validation is not None:
+            result["validation"] = self.validation.to_dict()
+        if self.nominal is not None:
+            result["compare"] = {
+                "rig": self.nominal["rig"],
+                "file": self.nominal["file"],
+                "nominal": named(self.nominal["rho"]),
+                "relative_difference": named(relative_difference(self.rho, self.nominal["rho"])),
+            }
+        return result
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Arrays of the ``rip.rho/1`` artefact: SPEC's ``rho`` and ``rho_cov``, and more."""
+        return {
+            "rho": np.asarray(self.rho, float),
+            "rho_cov": np.asarray(self.rho_cov, float),
+            "std": np.asarray(self.std, float),
+            "ci95": np.asarray(self.ci95, float),
+            "names": np.array(RHO_NAMES),
+            "rho_ls": self.least_squares.rho_,
+            "rho_cov_ls": self.least_squares.rho_cov_,
+        }
+
+
+def identify(
+    segments,
+    *,
+    differentiator: Differentiator | None = None,
+    cutoff_hz: float = CUTOFF_HZ,
+    refine: bool = False,
+    refine_window: float = 0.5,
+    validation_segments=(),
+    validate_window: float = 1.0,
+    nominal: dict | None = None,
+    logs=(),
+) -> Identification:
+    """The whole identification of ``rip identify``: least squares, refinement, validation.
+
+    Parameters
+    ----------
+    segments : list of Segment
+        The experiments to fit, pooled.
+    differentiator, cutoff_hz : see :class:`LeastSquaresIdentifier`.
+    refine : bool
+        Refine by the output-error fit (:class:`~rip_cli.refine.OutputErrorRefiner`),
+        started from the least squares, with windows of ``refine_window`` s.
+    validation_segments : list of Segment
+        Experiments not fitted, on which the final model's predictions are scored over
+        windows of ``validate_window`` s.
+    nominal : dict, optional
+        ``{"rig", "file", "rho"}``: a rig's nominal rho to compare with.
+    logs : list of dict
+        Descriptions of the logs read, carried into :meth:`Identification.to_dict`.
+    """
+    for value, option in ((refine_window, "--refine-window"), (validate_window, "--validate-window")):
+        if not (math.isfinite(value) and value > 0):
+            raise InputError(f"{option} must be a positive number of seconds, got {value:g}")
+    ls = LeastSquaresIdentifier(differentiator, cutoff_hz=cutoff_hz).fit(segments)
+    refiner = None
+    if refine:
+        from .refine import OutputErrorRefiner
+
+        refiner = OutputErrorRefiner(window=refine_window).fit(segments, ls.rho_)
+    result = Identification(ls, refiner, nominal=nominal, logs=logs)
+    if validation_segments:
+        from .refine import validate
+
+        result.validation = validate(result.rho, list(validation_segments), validate_window)
+    return result

@@ -512,3 +512,23 @@ def test_cli_refine_and_validate(rip, qube_rig, log_file, tmp_path):
     assert val["window_s"] == pytest.approx(0.5) and val["beta_nrmse"] < 0.05
     res = rip("identify", log_file, "--refine", "--validate", other)
     assert res.exit_code == 0 and "refinement" in res.stdout and "validation" in res.stdout
+
+
+def test_identification_orchestrates_the_stages(qube_log, qube_rig):
+    from rip_cli.identify import identify
+
+    segments = _segments(*qube_log)
+    plain = identify(segments)
+    ls = LeastSquaresIdentifier().fit(segments)
+    np.testing.assert_array_equal(plain.rho, ls.rho_)
+    d = plain.to_dict()
+    assert d["method"] == "least-squares" and "refine" not in d and "compare" not in d
+    nominal = {"rig": qube_rig.name, "file": "x.yaml", "rho": qube_rig.plant.rho()}
+    both = identify(segments, validation_segments=segments, nominal=nominal)
+    d = both.to_dict()
+    rel = (both.rho - qube_rig.plant.rho()) / qube_rig.plant.rho()
+    np.testing.assert_allclose([d["compare"]["relative_difference"][n] for n in RHO_NAMES], rel)
+    assert d["validation"]["windows"] >= 1
+    assert set(both.arrays()) >= {"rho", "rho_cov"} and both.arrays()["rho_cov"].shape == (7, 7)
+    with pytest.raises(InputError, match="--refine-window"):
+        identify(segments, refine=True, refine_window=0.0)
