@@ -190,12 +190,16 @@ def _table(title: str, columns: list[str], rows: list[list[Any]]):
         # Text (a coloured verdict) passes as it is.
         return value if isinstance(value, Text) else escape(_fmt(value))
 
-    table = Table(title=cell(title), title_justify="left", show_edge=False, pad_edge=False)
+    from rich.console import Group
+
+    table = Table(show_edge=False, pad_edge=False)
     for i, column in enumerate(columns):
         table.add_column(cell(column), justify="left" if i == 0 else "right")
     for row in rows:
         table.add_row(*[cell(value) for value in row])
-    return table
+    # The title on a line of its own: as a table title it would wrap to the columns' width.
+    title_text = title if isinstance(title, Text) else Text(str(title), style="bold")
+    return Group(title_text, table)
 
 
 def _verdict(passed: bool, yes: str = "pass", no: str = "FAIL"):
