@@ -4,7 +4,8 @@
 #
 #   make demo                         the whole chain on configs/qube_servo2.yaml
 #   make demo RIG=configs/srv02_rotpen.yaml OUT=out/srv02 DT=0.002 DELAY=1
-#   make demo LOG=my_rig_log.csv      identify from a real log instead of a simulated one
+#   make demo LOG=my_log.csv IDENTIFY_OPTS="--counts 2048 --beta-offset pi"
+#                                     identify from a real log (with its logger's options)
 #   make clean
 
 RIG     ?= configs/qube_servo2.yaml
@@ -21,6 +22,8 @@ Q       ?= 5,50,0.1,0.5
 R       ?= 1
 MC      ?= 200
 LOG     ?= $(OUT)/log.csv
+# How identify reads LOG (column names, counts, offsets, delay...; see rip identify --help).
+IDENTIFY_OPTS ?=
 
 .PHONY: demo clean FORCE
 .DELETE_ON_ERROR:
@@ -40,8 +43,11 @@ $(OUT)/log.csv: $(RIG) | $(OUT)
 $(OUT)/validate.csv: $(RIG) | $(OUT)
 	$(RIP) simulate $(RIG) -o $@ --duration 10 --seed 2
 
-$(OUT)/rho.npz: $(LOG) $(OUT)/validate.csv
-	$(RIP) identify $(LOG) -o $@ --refine --validate $(OUT)/validate.csv --compare $(RIG)
+# A simulated log is validated on a second simulated one; a real log has no such twin.
+VALIDATE = $(if $(filter $(OUT)/log.csv,$(LOG)),$(OUT)/validate.csv)
+
+$(OUT)/rho.npz: $(LOG) $(VALIDATE)
+	$(RIP) identify $(LOG) $(IDENTIFY_OPTS) -o $@ --refine --compare $(RIG) $(addprefix --validate ,$(VALIDATE))
 
 $(OUT)/linear.npz: $(OUT)/rho.npz
 	$(RIP) linearize $< -o $@ --dt $(DT) --delay $(DELAY)

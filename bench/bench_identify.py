@@ -44,7 +44,7 @@ SRV02 = ROOT / "configs/srv02_rotpen.yaml"
 DURATION = 20.0
 #: The excitation this bench recommends as `rip simulate`'s default.
 RECOMMENDED = ("multisine", 5.0, (0.5, 3.0))
-CURRENT_DEFAULT = ("multisine", 2.0, (0.1, 10.0))
+SMALL_SWINGS = ("multisine", 2.0, (0.1, 10.0))
 TARGET = np.array([0.02, 0.02, 0.02, 0.02, 0.10, 0.02, 0.02])
 
 
@@ -125,7 +125,7 @@ def accuracy(seeds):
     print(f"2. Accuracy: worst |error| over seeds {list(seeds)} [%], rho1..rho7; targets 2 % (10 % rho5)")
     all_pass = True
     z_scores = {}
-    for exc in (RECOMMENDED, CURRENT_DEFAULT):
+    for exc in (RECOMMENDED, SMALL_SWINGS):
         kind, amp, band = exc
         print(f"   excitation {kind} {amp:g} V, {band[0]:g}-{band[1]:g} Hz")
         for label, make in CASES:
@@ -152,7 +152,7 @@ def excitations(seeds):
     print("3. Excitations on the shipped rigs: pendulum swing from hanging (max |beta - pi|), arm travel,")
     print("   worst least-squares error over rho1..rho7 (rho3 alone in brackets), over seeds", list(seeds))
     candidates = [
-        CURRENT_DEFAULT,
+        SMALL_SWINGS,
         ("multisine", 5.0, (0.1, 10.0)),
         ("multisine", 3.0, (0.5, 3.0)),
         RECOMMENDED,
@@ -177,7 +177,7 @@ def excitations(seeds):
             cells.append(f"{label}: swing {swing:4.2f} rad, arm {arm:5.2f} rad, err {100 * worst:5.2f}% "
                          f"({100 * worst3:5.2f}%){over}")
         mark = "  <- recommended" if (kind, amp, band) == RECOMMENDED else (
-            "  <- current default" if (kind, amp, band) == CURRENT_DEFAULT else "")
+            "  <- small swings (rip's first default)" if (kind, amp, band) == SMALL_SWINGS else "")
         print(f"   {kind:9s} {amp:4.1f} V {band[0]:g}-{band[1]:g} Hz | " + " | ".join(cells) + mark)
     print("   (err: the largest error scaled to the 2 % target, i.e. rho5's 10 % counts as 2 %)")
     print()

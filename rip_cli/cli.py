@@ -455,6 +455,7 @@ def identify(
     found = run_identify(
         segments, differentiator=diff, cutoff_hz=filter_cutoff, refine=refine, refine_window=refine_window,
         validation_segments=validation_segments, validate_window=validate_window, nominal=nominal, logs=inputs,
+        delay=delay, skip=skip,
     )
     result = found.to_dict()
     written = False

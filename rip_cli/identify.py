@@ -604,10 +604,13 @@ class Identification:
         ``{"rig", "file", "rho"}`` of a rig to compare with.
     logs : list of dict
         What was read: path, sha256, segments, samples of each log.
+    advice : list of str
+        Warnings about how the logs were read (junk samples, input delay).
     """
 
-    def __init__(self, least_squares, refiner=None, validation=None, nominal=None, logs=()):
+    def __init__(self, least_squares, refiner=None, validation=None, nominal=None, logs=(), advice=()):
         self.least_squares = least_squares
+        self.advice = list(advice)
         self.refiner = refiner
         self.validation = validation
         self.nominal = nominal
@@ -647,7 +650,8 @@ class Identification:
 
     @property
     def warnings(self) -> list[str]:
-        warnings = list(self.least_squares.warnings_)
+        # Causes (junk, a wrong delay) first: they explain the symptoms that follow.
+        warnings = self.advice + list(self.least_squares.warnings_)
         if self.refiner is not None:
             # The least squares' consistency notes are about a model the refinement replaced.
             warnings = [w for w in warnings if not w.startswith("the estimate is not a physical pendulum")]
@@ -698,6 +702,81 @@ class Identification:
         }
 
 
+#: Input delays tried against the arm equation, in samples either side of the given one.
+DELAY_SEARCH = 3
+#: A delay is suggested when it leaves less than this share of the unexplained variance.
+DELAY_GAIN = 0.5
+#: Junk at an experiment's start: a step between samples this many times the largest
+#: elsewhere (and above JUNK_MIN_STEP rad), within its first tenth.
+JUNK_RATIO = 20.0
+JUNK_MIN_STEP = 0.1
+
+
+def shifted(seg, shift: int):
+    """The segment with its voltage acting ``shift`` samples later (earlier if negative)."""
+    from .logs import Segment
+
+    if shift == 0:
+        return seg
+    if shift > 0:
+        alpha, beta, v = seg.alpha[shift:], seg.beta[shift:], seg.v[:-shift]
+    else:
+        alpha, beta, v = seg.alpha[:shift], seg.beta[:shift], seg.v[-shift:]
+    first = None if seg.first_row is None else seg.first_row + max(shift, 0)
+    return Segment(seg.dt, alpha, beta, v, seg.name, alpha_step=seg.alpha_step, beta_step=seg.beta_step,
+                   first_row=first)
+
+
+def delay_advice(segments, ls: LeastSquaresIdentifier, delay: int = 0) -> list[str]:
+    """Advice when the arm equation fits much better with the command shifted in time.
+
+    A command the motor sees late (or a ``--delay`` too long) biases rho1, rho4 and rho6
+    by percents while every R² stays near 1; the unexplained variance of (9-11) at the
+    right delay is a fraction of that at a wrong one.
+    """
+    base = 1.0 - ls.r2_["F"]
+    best_shift, best = 0, base
+    for shift in range(-min(delay, DELAY_SEARCH), DELAY_SEARCH + 1):
+        if shift == 0:
+            continue
+        try:
+            trial = LeastSquaresIdentifier(ls.differentiator, ls.cutoff_hz, ls.filter_order).fit(
+                [shifted(seg, shift) for seg in segments])
+        except (InputError, EstimationError):
+            continue
+        if 1.0 - trial.r2_["F"] < best:
+            best_shift, best = shift, 1.0 - trial.r2_["F"]
+    if best_shift and best < DELAY_GAIN * base:
+        return [
+            f"the arm equation (9-11) fits {base / max(best, 1e-300):.0f} times better with the command acting "
+            f"{abs(best_shift)} sample(s) {'later' if best_shift > 0 else 'earlier'} (1 - R² {base:.2g} -> "
+            f"{best:.2g}): the motor sees the command {'late' if best_shift > 0 else 'sooner than assumed'}; "
+            f"pass --delay {delay + best_shift}"
+        ]
+    return []
+
+
+def junk_advice(segments, skip: int = 0) -> list[str]:
+    """Advice when an experiment starts with samples that jump far more than the rest."""
+    advice = []
+    for seg in segments:
+        steps = np.abs(np.diff(seg.angles, axis=0)).max(axis=1)
+        head = steps.size // 10
+        if head < 1:
+            continue
+        elsewhere = float(steps[head:].max())
+        jumps = np.nonzero(steps[:head] > max(JUNK_RATIO * elsewhere, JUNK_MIN_STEP))[0]
+        if jumps.size:
+            last = int(jumps[-1])
+            row = f" (row {seg.first_row + last + 1})" if seg.first_row is not None else ""
+            advice.append(
+                f"{seg.name}: the angles jump by {steps[last]:.3g} rad between two samples near its start{row}, "
+                f"against at most {elsewhere:.3g} rad elsewhere: junk samples at the start of the experiment? "
+                f"pass --skip {skip + last + 1} (or a few more)"
+            )
+    return advice
+
+
 def identify(
     segments,
     *,
@@ -709,6 +788,8 @@ def identify(
     validate_window: float = 1.0,
     nominal: dict | None = None,
     logs=(),
+    delay: int = 0,
+    skip: int = 0,
 ) -> Identification:
     """The whole identification of ``rip identify``: least squares, refinement, validation.
 
@@ -727,17 +808,23 @@ def identify(
         ``{"rig", "file", "rho"}``: a rig's nominal rho to compare with.
     logs : list of dict
         Descriptions of the logs read, carried into :meth:`Identification.to_dict`.
+    delay, skip : int
+        The input delay and junk samples the logs were read with, so the advice on a
+        wrong delay (:func:`delay_advice`) or junk at the start (:func:`junk_advice`)
+        can name the option values to use instead.
     """
     for value, option in ((refine_window, "--refine-window"), (validate_window, "--validate-window")):
         if not (math.isfinite(value) and value > 0):
             raise InputError(f"{option} must be a positive number of seconds, got {value:g}")
+    advice = junk_advice(segments, skip)
     ls = LeastSquaresIdentifier(differentiator, cutoff_hz=cutoff_hz).fit(segments)
+    advice += delay_advice(segments, ls, delay)
     refiner = None
     if refine:
         from .refine import OutputErrorRefiner
 
         refiner = OutputErrorRefiner(window=refine_window).fit(segments, ls.rho_)
-    result = Identification(ls, refiner, nominal=nominal, logs=logs)
+    result = Identification(ls, refiner, nominal=nominal, logs=logs, advice=advice)
     if validation_segments:
         from .refine import validate
 

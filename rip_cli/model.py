@@ -156,7 +156,9 @@ def consistency_problems(rho) -> list[str]:
 
     SPEC: the inertia matrix is positive definite for every beta exactly when
     ``rho1 > rho2^2`` (with ``rho3 >= 0``); damping ``rho4, rho5`` and gains
-    ``rho6, rho7`` are positive on any real rig.
+    ``rho6, rho7`` are positive on any real rig. In the notes' sign convention
+    ``rho2 = m1 L0 l1 / (J1 + m1 l1^2)`` is positive too: a negative one is a
+    pendulum encoder counting the other way round.
     """
     r = np.asarray(rho, dtype=float).reshape(7)
     problems = []
@@ -170,9 +172,31 @@ def consistency_problems(rho) -> list[str]:
             f"rho1 = {r[0]:.4g} is not above rho2^2 = {r2_squared:.4g}: the inertia matrix is not "
             "positive definite"
         )
+    if not r[1] > 0:
+        problems.append(
+            f"rho2 = {r[1]:.4g} is not positive: the pendulum angle counts the other way round "
+            "relative to the arm (the notes' convention makes rho2 = m1 L0 l1 / (J1 + m1 l1^2) > 0)"
+        )
     if r[2] < 0:
         problems.append(f"rho3 = {r[2]:.4g} is negative: the arm inertia would shrink with the swing")
     for k, what in ((3, "arm damping"), (4, "pendulum damping"), (5, "motor gain"), (6, "gravity term")):
         if not r[k] > 0:
             problems.append(f"rho{k + 1} = {r[k]:.4g} is not positive ({what})")
     return problems
+
+
+def physical_mask(rho) -> np.ndarray:
+    """``(n,)`` bool: which rows of ``rho`` (n, 7) are a pendulum.
+
+    :func:`consistency_problems` for a whole batch (tests hold the two equal): finite,
+    ``rho1 > rho2^2``, ``rho2 > 0``, ``rho3 >= 0``, and ``rho4…rho7 > 0``.
+    """
+    rho = np.atleast_2d(np.asarray(rho, dtype=float))
+    with np.errstate(invalid="ignore", over="ignore"):
+        return (
+            np.all(np.isfinite(rho), axis=1)
+            & (rho[:, 0] > rho[:, 1] ** 2)
+            & (rho[:, 1] > 0)
+            & (rho[:, 2] >= 0)
+            & np.all(rho[:, 3:7] > 0, axis=1)
+        )

@@ -222,7 +222,7 @@ def build_report(
         f"<h1>rip report: {html.escape(rig.name)}</h1><p class='muted'>rip {__version__}, {created}. "
         f"Gains <code>{html.escape(gains_artefact.path)}</code> checked against "
         f"<code>{html.escape(plant_name)}</code>: verify {verdict}. "
-        f"<span id='render-status'>plots not rendered (JavaScript off?)</span></p>"
+        f"<span id='render-status'></span></p>"
     )
 
     if model is not None:

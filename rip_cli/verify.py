@@ -37,7 +37,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import EstimationError, InputError
-from .model import RHO_NAMES, consistency_problems
+from .model import RHO_NAMES, consistency_problems, physical_mask
 from .rig import PLANT_KEYS, Actuator, Plant, Rig, Sensors
 from .simulate import closed_loop, default_substeps, n_samples, VELOCITY_CUTOFF_HZ
 
@@ -362,22 +362,6 @@ class IdentifiedModel:
         if problems:
             raise InputError(f"model {path}: rho is not a model of a pendulum: {problems[0]}")
         return cls(rho=rho, rho_cov=cov, source=str(artefact.path), sha256=artefact.sha256)
-
-
-def physical_mask(rho) -> np.ndarray:
-    """``(n,)`` bool: which rows of ``rho`` (n, 7) are a pendulum.
-
-    :func:`~rip_cli.model.consistency_problems` for a whole batch: finite, ``rho1 >
-    rho2^2``, ``rho3 >= 0``, and ``rho4…rho7 > 0``.
-    """
-    rho = np.atleast_2d(np.asarray(rho, dtype=float))
-    with np.errstate(invalid="ignore"):
-        return (
-            np.all(np.isfinite(rho), axis=1)
-            & (rho[:, 0] > rho[:, 1] ** 2)
-            & (rho[:, 2] >= 0)
-            & np.all(rho[:, 3:7] > 0, axis=1)
-        )
 
 
 def draw_physical(
@@ -889,7 +873,7 @@ def verify(
     if gains_delay is not None and gains_dt and gains_delay != actuator.delay:
         warnings.append(
             f"the gains were designed for an input delay of {gains_delay} sample(s) but the rig's "
-            f"actuator has {actuator.delay}; the checks run with the rig's"
+            f"actuator has {actuator.delay}; the checks run with the rig's delay of {actuator.delay}"
         )
     if model is not None and monte_carlo and not np.any(model.rho_cov):
         warnings.append(f"rho_cov of {model.source} is zero: every Monte Carlo plant is the nominal model")

@@ -532,3 +532,40 @@ def test_identification_orchestrates_the_stages(qube_log, qube_rig):
     assert set(both.arrays()) >= {"rho", "rho_cov"} and both.arrays()["rho_cov"].shape == (7, 7)
     with pytest.raises(InputError, match="--refine-window"):
         identify(segments, refine=True, refine_window=0.0)
+
+
+@pytest.mark.parametrize("read_delay, advice", [(0, "pass --delay 1"), (1, None), (3, "pass --delay 1")])
+def test_a_wrong_delay_is_found_and_named(srv02_log, read_delay, advice):
+    """The shipped SRV02 has one sample of delay; reading its log with another is named."""
+    from rip_cli.identify import identify
+
+    rig, sim = srv02_log
+    segments = read_log(_csv(sim), "log sim.csv", LogOptions(delay=read_delay))
+    found = identify(segments, delay=read_delay)
+    delay_warnings = [w for w in found.warnings if "--delay" in w]
+    if advice is None:
+        assert delay_warnings == []
+    else:
+        assert len(delay_warnings) == 1 and advice in delay_warnings[0], found.warnings
+
+
+def test_junk_at_the_start_is_found_and_named(qube_log):
+    from rip_cli.identify import identify, junk_advice
+
+    rig, sim = qube_log
+    text = _csv(sim).decode().splitlines()
+    rng = np.random.default_rng(3)
+    junk = [f"{-0.002 * (8 - i):.3f},{rng.uniform(-3, 3):.4f},{rng.uniform(0, 6):.4f},0" for i in range(8)]
+    damaged = "\n".join([text[0], *junk, *text[1:]]).encode()
+    segments = read_log(damaged, "log junk.csv", LogOptions())
+    advice = junk_advice(segments)
+    assert len(advice) == 1 and "pass --skip" in advice[0] and "junk.csv" in advice[0]
+    skip = int(advice[0].split("--skip ")[1].split()[0])
+    assert 1 <= skip <= 8
+    assert junk_advice(read_log(damaged, "log junk.csv", LogOptions(skip=8))) == []
+    assert junk_advice(_segments(rig, sim)) == []
+    try:
+        warnings = identify(segments).warnings
+    except EstimationError:
+        return  # junk may break the fit outright; the advice above still names it
+    assert warnings[0] == advice[0]

@@ -137,6 +137,7 @@ def test_consistency_of_shipped_rigs(qube_rig, srv02_rig):
     "index, value, message",
     [
         (0, 0.5, "rho1 = 0.5 is not above rho2^2"),
+        (1, -0.9, "rho2 = -0.9 is not positive: the pendulum angle counts the other way round"),
         (2, -0.1, "rho3 = -0.1 is negative"),
         (3, -1.0, "rho4 = -1 is not positive"),
         (4, 0.0, "rho5 = 0 is not positive"),
