@@ -430,9 +430,15 @@ def identify(
 
     provenance = Provenance()
     inputs, segments = [], []
+    seen: dict[str, str] = {}
     for path in logs:
         data = read_input_bytes(path, "log")
         provenance.add_file(path, data)
+        digest = provenance.inputs[-1]["sha256"]
+        if digest in seen:
+            # Pooled twice, the same samples would halve the variance the fit reports.
+            raise InputError(f"log {path} holds the same data as log {seen[digest]}; give each experiment once")
+        seen[digest] = path
         found = read_log(data, f"log {path}", options)
         segments += found
         inputs.append({"path": path, "sha256": provenance.inputs[-1]["sha256"], "segments": len(found),

@@ -683,9 +683,29 @@ def place(A, B, poles, dt: float | None = None, delay: int = 0) -> Design:
     _require_stable_poles(p, discrete=bool(dt))
     _require_controllable(A, B, "sampled linear model" if dt else "linear model")
     K = ackermann(A, B, p)
+    # Ackermann's formula is exact in exact arithmetic only: poles far faster than the
+    # plant make the controllability matrix ill-conditioned and the result meaningless.
+    achieved = np.linalg.eigvals(A - B @ K)
+    if not np.all(np.isfinite(achieved)) or _pole_set_error(achieved, p) > 1e-3:
+        _, cond = controllability(A, B)
+        raise DesignError(
+            f"the requested poles cannot be placed accurately on this model (they came out as "
+            f"{', '.join(_cfmt(z) for z in np.sort_complex(achieved))}; controllability matrix condition "
+            f"number {cond:.3g}): ask for slower poles"
+        )
     settings = {"poles": [[float(q.real), float(q.imag)] for q in p]}
     method = "place-discrete" if dt else "place"
     return _finish(K, method, A, B, dt, delay, settings, "the placed gain")
+
+
+def _pole_set_error(achieved: np.ndarray, requested: np.ndarray) -> float:
+    """Relative distance between two pole sets, through their characteristic polynomials.
+
+    Comparing coefficients avoids matching poles one to one, which is ill-posed for
+    repeated poles (a four-fold pole splits by the fourth root of the rounding error).
+    """
+    a, r = np.real_if_close(np.poly(achieved)), np.real(np.poly(requested))
+    return float(np.max(np.abs(a - r) / np.maximum(np.abs(r), 1e-300 + np.abs(r).max() * 1e-12)))
 
 
 def _require_stable_poles(poles: np.ndarray, discrete: bool) -> None:

@@ -387,7 +387,8 @@ class LeastSquaresIdentifier:
             settings.append(diff.to_dict())
             times.append((edge + np.arange(rows)) * seg.dt)
         if not blocks:
-            names = ", ".join(seg.name for seg in segments)
+            names = ", ".join(seg.name for seg in segments[:3]) + (
+                f" and {len(segments) - 3} more" if len(segments) > 3 else "")
             raise InputError(
                 f"{names}: no experiment is long enough to identify from (each needs at least "
                 f"{MIN_ROWS} samples beyond the differentiator's edges)"
@@ -823,7 +824,17 @@ def identify(
     if refine:
         from .refine import OutputErrorRefiner
 
-        refiner = OutputErrorRefiner(window=refine_window).fit(segments, ls.rho_)
+        # Refine on what the least squares used, less experiments shorter than a window.
+        used = [seg for seg in segments if seg.name in set(ls.segments_)]
+        long_enough = [seg for seg in used if len(seg) * seg.dt >= refine_window]
+        for seg in used:
+            if seg not in long_enough:
+                advice.append(f"{seg.name}: {len(seg) * seg.dt:.3g} s is shorter than one refinement window of "
+                              f"{refine_window:g} s; refined without it")
+        if not long_enough:
+            raise InputError(f"no experiment is as long as one refinement window of {refine_window:g} s; "
+                             "give a shorter --refine-window")
+        refiner = OutputErrorRefiner(window=refine_window).fit(long_enough, ls.rho_)
     result = Identification(ls, refiner, nominal=nominal, logs=logs, advice=advice)
     if validation_segments:
         from .refine import validate

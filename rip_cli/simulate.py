@@ -42,6 +42,27 @@ def default_substeps(sample_time: float) -> int:
     return max(1, math.ceil(sample_time / MAX_DEFAULT_STEP - 1e-9))
 
 
+#: Most RK4 steps per sample: beyond it a run costs hours and gains no accuracy.
+MAX_SUBSTEPS = 1000
+
+
+def check_run_options(sample_time: float, substeps: int | None = None, velocity_cutoff: float | None = None,
+                      noise_std: float = 0.0) -> int:
+    """Validate the options of a simulated run once; return the substeps to use.
+
+    Raises :class:`InputError` naming the option (``--substeps``, ``--velocity-cutoff``,
+    ``--noise-std``).
+    """
+    substeps = default_substeps(sample_time) if substeps is None else substeps
+    if isinstance(substeps, bool) or int(substeps) != substeps or not 1 <= substeps <= MAX_SUBSTEPS:
+        raise InputError(f"--substeps must be at least 1 and at most {MAX_SUBSTEPS}, got {substeps}")
+    if velocity_cutoff is not None and not (math.isfinite(velocity_cutoff) and velocity_cutoff > 0):
+        raise InputError(f"--velocity-cutoff must be a positive frequency (Hz), got {velocity_cutoff:g}")
+    if not (math.isfinite(noise_std) and noise_std >= 0):
+        raise InputError(f"--noise-std must be zero or positive, got {noise_std:g}")
+    return int(substeps)
+
+
 def rk4_step(r, a, b, ad, bd, u, h, sin=np.sin, cos=np.cos):
     """One classical RK4 step of (9-6)/(9-7) with the input ``u`` held.
 
@@ -198,6 +219,8 @@ def excitation(
     band : (f_low, f_high) [Hz].
     frequency : square-wave frequency [Hz].
     """
+    if not (math.isfinite(amplitude) and 0 <= amplitude <= 1e3):
+        raise InputError(f"--amplitude must be a voltage from 0 to 1000 V, got {amplitude:g}")
     t = np.arange(n) * dt
     duration = n * dt
     f_lo, f_hi = band
@@ -347,7 +370,7 @@ def closed_loop(
     r = tuple(np.ascontiguousarray(rho[:, k]) for k in range(7))
     K = np.broadcast_to(np.asarray(K, dtype=float).reshape(-1, 4), (n_plants, 4))
     dt = sensors.sample_time
-    substeps = default_substeps(dt) if substeps is None else substeps
+    substeps = check_run_options(dt, substeps, velocity_cutoff, noise_std)
     h = dt / substeps
     steps = (sensors.alpha_step, sensors.beta_step) if quantized else (None, None)
     pole = velocity_filter_coefficient(velocity_cutoff, dt)
@@ -375,8 +398,12 @@ def closed_loop(
             velocity = pole * velocity + (1.0 - pole) * (reading - last) / dt
         last = reading
         beta_wrapped = np.remainder(reading[:, 1] + np.pi, 2 * np.pi) - np.pi
-        u = -(K[:, 0] * reading[:, 0] + K[:, 1] * beta_wrapped + K[:, 2] * velocity[:, 0] + K[:, 3] * velocity[:, 1])
-        u = np.where(np.isfinite(u), u, 0.0)
+        with np.errstate(over="ignore", invalid="ignore"):
+            u = -(K[:, 0] * reading[:, 0] + K[:, 1] * beta_wrapped + K[:, 2] * velocity[:, 0]
+                  + K[:, 3] * velocity[:, 1])
+        # An overflowing command saturates the amplifier (inf is clipped to ±v_max); only
+        # an undefined one (NaN, from a frozen diverged plant) is taken as 0 V.
+        u = np.where(np.isnan(u), 0.0, u)
         clipped = np.clip(u, -v_max, v_max)
         clamped = clipped != u
         if record:
@@ -495,11 +522,7 @@ def simulate_rig(
     actuator: Actuator = rig.actuator or Actuator()
     dt = sensors.sample_time
     n = n_samples(duration, dt)
-    if noise_std < 0 or not math.isfinite(noise_std):
-        raise InputError(f"--noise-std must be zero or positive, got {noise_std:g}")
-    substeps = default_substeps(dt) if substeps is None else substeps
-    if substeps < 1:
-        raise InputError(f"--substeps must be at least 1, got {substeps}")
+    substeps = check_run_options(dt, substeps, velocity_cutoff, noise_std)
     rho = rig.plant.rho()
     x0 = np.asarray(x0, dtype=float)
     rng = np.random.default_rng(seed)

@@ -39,7 +39,7 @@ import numpy as np
 from .errors import EstimationError, InputError
 from .model import RHO_NAMES, consistency_problems, physical_mask
 from .rig import PLANT_KEYS, Actuator, Plant, Rig, Sensors
-from .simulate import closed_loop, default_substeps, n_samples, VELOCITY_CUTOFF_HZ
+from .simulate import VELOCITY_CUTOFF_HZ, check_run_options, closed_loop, default_substeps, n_samples
 
 #: Physical parameters a Monte Carlo draw scales (those that are not zero); gravity is known.
 SPREAD_KEYS = tuple(key for key in PLANT_KEYS if key != "g")
@@ -837,18 +837,15 @@ def verify(
     n = n_samples(duration, dt)
     limits = limits or Limits()
     limits.validate((n - 1) * dt)  # the time of the last sample: the band must see one
-    if not (math.isfinite(velocity_cutoff) and velocity_cutoff > 0):
-        raise InputError(f"--velocity-cutoff must be a positive frequency [Hz], got {velocity_cutoff:g}")
-    if not (math.isfinite(noise_std) and noise_std >= 0):
-        raise InputError(f"--noise-std must be zero or positive, got {noise_std:g}")
-    if substeps is not None and substeps < 1:
-        raise InputError(f"--substeps must be at least 1, got {substeps}")
+    check_run_options(sensors.sample_time, substeps, velocity_cutoff, noise_std)
     if isinstance(monte_carlo, bool) or int(monte_carlo) != monte_carlo or monte_carlo < 0:
         raise InputError(f"--monte-carlo must be a whole number of plants >= 0, got {monte_carlo!r}")
     monte_carlo = int(monte_carlo)
     if not (0 < region_max < FALLEN):
         raise InputError(f"--region-max must be a tilt between 0 and pi/2 rad, got {region_max:g}")
     warnings: list[str] = []
+    if spread is not None and not monte_carlo:
+        warnings.append("--spread only shapes the Monte Carlo draws; without --monte-carlo N it is ignored")
     if model is None:
         spread = 0.1 if spread is None else float(spread)
         if not (math.isfinite(spread) and 0 <= spread < 1):

@@ -146,6 +146,10 @@ def test_bad_rig_files(rip, tmp_path, name):
         (["--x0", "0,1,2"], "--x0 needs 4 comma-separated numbers"),
         (["--x0", "0,1,2,__import__('os')"], "--x0"),
         (["--substeps", "0"], "--substeps must be at least 1"),
+        (["--substeps", "100000000"], "at most 1000"),
+        (["--amplitude", "nan"], "--amplitude must be a voltage"),
+        (["--amplitude", "inf"], "--amplitude must be a voltage"),
+        (["--amplitude", "-1"], "--amplitude must be a voltage"),
         (["--noise-std", "-1"], "--noise-std must be zero or positive"),
         (["--band", "5,1"], "--band must be two frequencies"),
         (["--gains", "nope.npz"], "no such file"),
@@ -201,3 +205,12 @@ def test_help_has_example_and_imports_nothing_heavy():
     sim_help = subprocess.run([sys.executable, "-m", "rip_cli.cli", "simulate", "--help"],
                               capture_output=True, text=True, check=True).stdout
     assert "Example:" in sim_help
+
+
+def test_closed_loop_options_are_checked(rip, tmp_path, qube_rig):
+    gains = tmp_path / "gains.npz"
+    save_artefact(gains, "rip.gains/1", {"K": numerical_lqr_gains(qube_rig.plant.rho()), "dt": np.array(0.0)}, {})
+    for cutoff in ("-1", "0", "nan"):
+        res = rip("simulate", QUBE, "-o", tmp_path / "log.csv", "--gains", gains, "--velocity-cutoff", cutoff)
+        assert res.exit_code == 1 and "--velocity-cutoff must be a positive frequency" in res.stderr
+    assert not (tmp_path / "log.csv").exists()

@@ -395,3 +395,9 @@ def test_cli_export_c_warns_when_the_rig_differs(rip, tmp_path, linear):
     assert res.exit_code == 0, res.stderr
     assert "input delay of 0 sample(s)" in res.stderr and "actuator.delay = 1" in res.stderr
     assert res.json()["header"] == str(tmp_path / "g.h")
+
+
+def test_poles_too_fast_for_the_numerics_are_refused(plants):
+    A, B = plants["qube"]
+    with pytest.raises(DesignError, match="cannot be placed accurately"):
+        D.place(A, B, [-1e4, -2e4, -3e4, -4e4])

@@ -564,8 +564,27 @@ def test_junk_at_the_start_is_found_and_named(qube_log):
     assert 1 <= skip <= 8
     assert junk_advice(read_log(damaged, "log junk.csv", LogOptions(skip=8))) == []
     assert junk_advice(_segments(rig, sim)) == []
-    try:
-        warnings = identify(segments).warnings
-    except EstimationError:
-        return  # junk may break the fit outright; the advice above still names it
-    assert warnings[0] == advice[0]
+    # The cause comes first among the warnings, before the symptoms it produces.
+    assert identify(segments).warnings[0] == advice[0]
+
+
+def test_the_same_log_twice_is_refused(rip, tmp_path, qube_log):
+    rig, sim = qube_log
+    log = tmp_path / "a.csv"
+    log.write_bytes(_csv(sim))
+    copy = tmp_path / "b.csv"
+    copy.write_bytes(_csv(sim))
+    res = rip("identify", log, copy, "-o", tmp_path / "rho.npz")
+    assert res.exit_code == 1 and "holds the same data as log" in res.stderr
+    assert not (tmp_path / "rho.npz").exists()
+
+
+def test_refinement_skips_experiments_shorter_than_a_window(qube_log):
+    from rip_cli.identify import identify
+
+    rig, sim = qube_log
+    long_one = _segments(rig, sim)[0]
+    short = Segment(long_one.dt, long_one.alpha[:200], long_one.beta[:200], long_one.v[:200], "short one")
+    found = identify([long_one, short], refine=True, refine_window=0.5)
+    assert any("short one" in w and "refined without it" in w for w in found.warnings)
+    assert found.refiner is not None and found.refiner.windows_ >= 1

@@ -435,3 +435,8 @@ def test_cli_errors(rip, tmp_path, qube_rig, qube_K):
     assert rip("verify", good, *base, "--report", "-", "--json").exit_code == 2
     assert not (tmp_path / "out.txt").exists()
 
+
+
+def test_spread_without_monte_carlo_warns(qube_rig, qube_K):
+    result = verify(qube_K, qube_rig, x0=[[0.0, 0.05, 0.0, 0.0]], spread=0.2, **BRIEF)
+    assert any("--spread only shapes the Monte Carlo draws" in w for w in result.warnings)
