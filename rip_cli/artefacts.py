@@ -290,7 +290,7 @@ def load_rho(path: str | Path) -> tuple[np.ndarray, np.ndarray, Artefact]:
     scale = max(float(np.abs(cov).max()), 1e-300)
     if np.abs(cov - cov.T).max() > 1e-8 * scale:
         raise InputError(f"{where}: 'rho_cov' is not symmetric, so it is not a covariance")
-    cov = 0.5 * (cov + cov.T)
+    cov = 0.5 * cov + 0.5 * cov.T  # halves first: no overflow for entries near the float limit
     try:
         lowest = float(np.linalg.eigvalsh(cov / scale).min()) * scale
     except np.linalg.LinAlgError:

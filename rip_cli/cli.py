@@ -141,10 +141,17 @@ def run(body: Callable) -> Callable:
 
     @functools.wraps(body)
     def wrapper(*args, **kwargs):
+        import warnings
+
         from .errors import RipError
 
         try:
-            return body(*args, **kwargs)
+            with warnings.catch_warnings():
+                # NumPy/SciPy overflow and invalid-value warnings are not for the user:
+                # every result the core returns is checked (finite, physical, stable)
+                # and a failure is reported as one rip error instead.
+                warnings.simplefilter("ignore", RuntimeWarning)
+                return body(*args, **kwargs)
         except RipError as exc:
             # One line, whatever a user's value put in the message (newlines, form feeds).
             message = " ".join(str(exc).split())

@@ -23,6 +23,9 @@ from rip_cli.simulate import excitation, simulate_rig
 
 from .conftest import QUBE, run_rip
 
+# A numpy RuntimeWarning would reach the user's terminal as a second, unformatted line.
+pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")
+
 PREVIOUS = b"previous output\n"
 # RIP_FUZZ_EXAMPLES=500 python -m pytest tests/test_hardening.py  for a deeper search.
 FUZZ = settings(max_examples=int(os.environ.get("RIP_FUZZ_EXAMPLES", "25")), deadline=None,
@@ -251,3 +254,12 @@ def test_structural_log_damage(tmp_path, inputs, edit):
     if edit == "binary_junk":
         text = text[:500] + b"\x00\xff\xfe" + text[500:]
     run_all(tmp_path, "log", text, inputs, must_fail=True)
+
+
+def test_numeric_warnings_do_not_reach_the_user(inputs, tmp_path):
+    """Absurd weights make SciPy warn (an error under this module's filter) before rip refuses them."""
+    path = tmp_path / "linear.npz"
+    path.write_bytes(inputs["linear"])
+    res = run_rip("design", path, "-o", tmp_path / "g.npz", "--q", "1e300,1,1,1")
+    assert res.exit_code == 1
+    assert res.stderr.count("\n") == 1 and res.stderr.startswith("rip: error: LQR")
