@@ -22,8 +22,9 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
+
+from timing import command_wall
 
 ROOT = Path(__file__).resolve().parents[1]
 SRV02 = ROOT / "configs/srv02_rotpen.yaml"
@@ -52,12 +53,7 @@ def rip_command() -> list[str]:
 
 def wall(command: list[str], runs: int) -> tuple[float, float]:
     """Median and minimum wall time [s] of ``command`` over ``runs`` runs (after one warm-up)."""
-    subprocess.run(command, check=True, capture_output=True)
-    times = []
-    for _ in range(runs):
-        start = time.perf_counter()
-        subprocess.run(command, check=True, capture_output=True)
-        times.append(time.perf_counter() - start)
+    times = command_wall(command, runs)
     return statistics.median(times), min(times)
 
 

@@ -24,9 +24,7 @@ Run as ``python bench/bench_identify.py`` (about 20 s on one core);
 from __future__ import annotations
 
 import dataclasses
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +36,7 @@ from rip_cli.identify import LeastSquaresIdentifier  # noqa: E402
 from rip_cli.logs import LogOptions, format_log, read_log  # noqa: E402
 from rip_cli.rig import load_rig  # noqa: E402
 from rip_cli.simulate import excitation, n_samples, simulate_rig  # noqa: E402
+from timing import median_cpu  # noqa: E402
 
 QUBE = ROOT / "configs/qube_servo2.yaml"
 SRV02 = ROOT / "configs/srv02_rotpen.yaml"
@@ -81,16 +80,6 @@ def naive(seg):
     return np.array([r1, r2, r3, r4, r5, r6, r7])
 
 
-def median_cpu(fn, repeats=9):
-    fn()  # warm-up: imports, caches
-    times = []
-    for _ in range(repeats):
-        start = time.process_time()
-        fn()
-        times.append(time.process_time() - start)
-    return statistics.median(times)
-
-
 def pct(values):
     return " ".join(f"{100 * v:+7.3f}" for v in values)
 
@@ -100,8 +89,9 @@ def speed():
     rig = rig_at(QUBE, 1e-3, 2048)
     segments, _ = log_of(rig, *RECOMMENDED, seed=0)
     true = rig.plant.rho()
-    ours = median_cpu(lambda: LeastSquaresIdentifier().fit(segments))
-    ref = median_cpu(lambda: naive(segments[0]))
+    # warm-up first: imports and caches
+    ours = median_cpu(lambda: LeastSquaresIdentifier().fit(segments), 9, warmup=True)
+    ref = median_cpu(lambda: naive(segments[0]), 9, warmup=True)
     est = LeastSquaresIdentifier().fit(segments).rho_
     ref_est = naive(segments[0])
     print(f"   rip LeastSquaresIdentifier.fit : {ours * 1e3:8.1f} ms   (target <= 200 ms)")

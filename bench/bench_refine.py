@@ -26,7 +26,6 @@ import dataclasses
 import math
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +38,7 @@ from rip_cli.logs import Segment  # noqa: E402
 from rip_cli.model import RHO_NAMES  # noqa: E402
 from rip_cli.refine import OutputErrorRefiner  # noqa: E402
 from rip_cli.rig import Sensors, load_rig  # noqa: E402
+from timing import timed as run_timed  # noqa: E402
 
 EXCITATION = dict(kind="chirp", amplitude=3.0, band=(0.2, 3.0))
 TARGET = 0.2e-2
@@ -83,12 +83,7 @@ def least_squares_start(segment):
 
 
 def timed(fn, repeats):
-    cpu, wall, result = [], [], None
-    for _ in range(repeats):
-        c, w = time.process_time(), time.perf_counter()
-        result = fn()
-        cpu.append(time.process_time() - c)
-        wall.append(time.perf_counter() - w)
+    result, cpu, wall = run_timed(fn, repeats)
     return result, statistics.median(cpu), statistics.median(wall)
 
 

@@ -13,9 +13,7 @@ Prints medians; run as ``python bench/bench_simulate.py``.
 from __future__ import annotations
 
 import statistics
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -26,24 +24,15 @@ sys.path.insert(0, str(ROOT))
 from rip_cli.model import accelerations  # noqa: E402
 from rip_cli.rig import load_rig  # noqa: E402
 from rip_cli.simulate import default_substeps, excitation, integrate, integrate_batch  # noqa: E402
+from timing import command_wall, median_cpu  # noqa: E402
 
 
 def median_time(fn, repeats=5):
-    times = []
-    for _ in range(repeats):
-        start = time.process_time()
-        fn()
-        times.append(time.process_time() - start)
-    return statistics.median(times)
+    return median_cpu(fn, repeats)
 
 
 def median_wall(cmd, repeats=7):
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True)
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    return statistics.median(command_wall(cmd, repeats, warmup=False))
 
 
 def single_run(results):

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +28,7 @@ from rip_cli.linearize import state_matrices  # noqa: E402
 from rip_cli.rig import load_rig  # noqa: E402
 from rip_cli.simulate import closed_loop, n_samples  # noqa: E402
 from rip_cli.verify import draw_physical, verify  # noqa: E402
+from timing import timed  # noqa: E402
 
 RUNS = 1000
 DURATION = 10.0
@@ -36,12 +36,7 @@ TARGET = 10.0
 
 
 def wall(fn, repeats: int) -> list[float]:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return times
+    return timed(fn, repeats)[2]
 
 
 def main() -> None:
@@ -67,11 +62,7 @@ def main() -> None:
           f"target <= {TARGET:g} s: {'met' if batch_median <= TARGET else 'MISSED'}")
 
     plants, _, _ = draw_physical(rig.plant, 5, 0.1, np.random.default_rng(1))
-    single_times = []
-    for rho in plants:
-        start = time.perf_counter()
-        closed_loop(rho, x0, K, n, rig.sensors, rig.actuator)
-        single_times.append(time.perf_counter() - start)
+    single_times = [wall(lambda: closed_loop(rho, x0, K, n, rig.sensors, rig.actuator), 1)[0] for rho in plants]
     single_median = statistics.median(single_times)
     looped = single_median * RUNS
     print(f"single  closed_loop at N = 1: median {single_median:.3f} s per run over {len(single_times)} "
