@@ -607,7 +607,7 @@ def linearize(
     """
     from .artefacts import Provenance, load_rho, read_input_bytes, save_artefact
     from .errors import InputError
-    from .linearize import SIGMA_DEFINITIONS, STATE_NAMES, linearize as linear_model
+    from .linearize import SIGMA_DEFINITIONS, STATE_NAMES, check_dt, linearize as linear_model
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
     provenance = Provenance()
@@ -631,8 +631,8 @@ def linearize(
         origin = f"identified model {source}"
     if delay and dt is None:
         raise InputError(f"--delay {delay} needs a sample time to count samples in: give --dt")
-    if dt is not None and not (math.isfinite(dt) and dt > 0):
-        raise InputError(f"--dt must be a positive number of seconds, got {dt:g}")
+    if dt is not None:
+        dt = check_dt(dt, "--dt")
     model = linear_model(rho, dt=dt, delay=delay or 0, notes=notes)
     save_artefact(output, "rip.linear/1", model.arrays(), provenance.meta(source=source, dt=dt, delay=model.delay))
 
@@ -734,8 +734,10 @@ def design(
     if q_values is not None and min(q_values) < 0:
         raise InputError(f"--q weights must be zero or positive, got {q}")
     pole_values = parse_floats(poles, "--poles", count=4, complex_ok=True) if poles is not None else None
-    if dt is not None and not (math.isfinite(dt) and dt > 0):
-        raise InputError(f"--dt must be a positive number of seconds, got {dt:g}")
+    if dt is not None:
+        from .linearize import check_dt
+
+        dt = check_dt(dt, "--dt")
     rig = None
     if export_c is not None:
         if rig_file is None:

@@ -89,10 +89,11 @@ def check_system(A, B, names: tuple[str, str] = ("A", "B"), n: int | None = None
     return A, B
 
 
-def _check_dt(dt) -> float:
+def check_dt(dt, name: str = "sample time dt") -> float:
+    """``dt`` as a float in (0, MAX_SAMPLE_TIME] s, or an InputError naming ``name``."""
     dt = float(dt)
     if not (math.isfinite(dt) and 0 < dt <= MAX_SAMPLE_TIME):
-        raise InputError(f"sample time dt must be a positive number of seconds up to {MAX_SAMPLE_TIME:g}, got {dt:g}")
+        raise InputError(f"{name} must be a positive number of seconds up to {MAX_SAMPLE_TIME:g}, got {dt:g}")
     return dt
 
 
@@ -196,7 +197,7 @@ def zoh(A, B, dt: float) -> tuple[np.ndarray, np.ndarray]:
     from scipy.linalg import expm
 
     A, B = check_system(A, B)
-    dt = _check_dt(dt)
+    dt = check_dt(dt)
     n = A.shape[0]
     block = np.zeros((n + 1, n + 1))
     block[:n, :n] = A
@@ -307,7 +308,7 @@ class LinearModel:
                 raise InputError("an input delay needs a sample time (dt) to count its samples in")
             self.Ad = self.Bd = None
         else:
-            self.dt = _check_dt(self.dt)
+            self.dt = check_dt(self.dt)
             if self.Ad is None or self.Bd is None:
                 self.Ad, self.Bd = zoh(self.A, self.B, self.dt)
             self.Ad, self.Bd = check_system(self.Ad, self.Bd, ("Ad", "Bd"), n=N_STATES)
