@@ -14,18 +14,21 @@ or destroys the previous one.
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import datetime as _dt
 import hashlib
 import io
 import json
+import math
 import os
+import stat
 import sys
 import tempfile
 import zipfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable
 
 import numpy as np
 
@@ -46,17 +49,150 @@ def sha256_bytes(data: bytes) -> str:
 
 
 def read_input_bytes(path: str | Path, what: str = "input") -> bytes:
-    """The bytes of ``path``, or of standard input for ``-``."""
+    """The bytes of ``path``, or of standard input for ``-``, within the input size limit.
+
+    Reads in chunks, so a device (``/dev/zero``) or a huge file is refused at the limit
+    (:func:`max_input_bytes`) instead of filling memory. A path that is also one of
+    the run's outputs (:meth:`Transaction.claim`) is refused.
+    """
+    limit = max_input_bytes()
+    where = f"{what} {path}"
     if str(path) == "-":
-        return sys.stdin.buffer.read()
+        return _read_limited(sys.stdin.buffer, limit, where)
+    path = Path(path)
+    run = _CURRENT.get()
+    if run is not None:
+        run.check_not_output(path, what)
     try:
-        return Path(path).read_bytes()
+        st = os.stat(path)
+        if stat.S_ISDIR(st.st_mode):
+            raise InputError(f"{where}: is a directory, expected a file")
+        if stat.S_ISREG(st.st_mode) and st.st_size > limit:
+            raise InputError(f"{where}: is {_size_text(st.st_size)}, above the {_size_text(limit)} input limit; "
+                             f"{LIMIT_HINT}")
+        with open(path, "rb") as handle:
+            return _read_limited(handle, limit, where)
     except FileNotFoundError:
-        raise InputError(f"{what} {path}: no such file") from None
+        raise InputError(f"{where}: no such file") from None
     except IsADirectoryError:
-        raise InputError(f"{what} {path}: is a directory, expected a file") from None
+        raise InputError(f"{where}: is a directory, expected a file") from None
     except OSError as exc:
-        raise InputError(f"{what} {path}: cannot be read ({exc.strerror})") from None
+        raise InputError(f"{where}: cannot be read ({_strerror(exc)})") from None
+
+
+#: Default largest input file [bytes]; RIP_MAX_INPUT_MB or --max-input-mb raise it.
+DEFAULT_MAX_INPUT_MB = 512
+LIMIT_HINT = "raise the limit with --max-input-mb N (or RIP_MAX_INPUT_MB=N)"
+
+
+def max_input_bytes() -> int:
+    """The input size limit of this run: --max-input-mb, else RIP_MAX_INPUT_MB, else 512 MB."""
+    run = _CURRENT.get()
+    if run is not None and run.max_input_mb is not None:
+        megabytes = run.max_input_mb
+    else:
+        text = os.environ.get("RIP_MAX_INPUT_MB", "")
+        try:
+            megabytes = float(text) if text.strip() else DEFAULT_MAX_INPUT_MB
+        except ValueError:
+            raise InputError(f"RIP_MAX_INPUT_MB must be a number of megabytes, got {clip(text)}") from None
+    if not (math.isfinite(megabytes) and megabytes > 0):
+        raise InputError(f"the input size limit must be a positive number of megabytes, got {megabytes:g}")
+    return int(min(megabytes, 1e9) * 2**20)
+
+
+def _read_limited(handle, limit: int, where: str) -> bytes:
+    chunks, total = [], 0
+    while True:
+        chunk = handle.read(min(1 << 20, limit + 1 - total))
+        if not chunk:
+            break
+        chunks.append(chunk)
+        total += len(chunk)
+        if total > limit:
+            raise InputError(f"{where}: is larger than the {_size_text(limit)} input limit; {LIMIT_HINT}")
+    return b"".join(chunks)
+
+
+def _size_text(n: float) -> str:
+    for unit in ("bytes", "KB", "MB", "GB", "TB"):
+        if n < 1024 or unit == "TB":
+            return f"{n:.0f} {unit}" if unit == "bytes" else f"{n:.3g} {unit}"
+        n /= 1024
+    return f"{n:.3g} TB"
+
+
+def _strerror(exc: OSError) -> str:
+    if isinstance(exc, OSError):
+        return exc.strerror or type(exc).__name__
+    return clip_path(exc, 60)
+
+
+def clip(value, width: int = 60) -> str:
+    """``repr``-like text of a user's value, never longer than ``width`` characters.
+
+    Containers are described, not printed: formatting a YAML alias bomb or a huge list
+    would take longer than the run.
+    """
+    if isinstance(value, (list, tuple, dict, set)):
+        return f"a {type(value).__name__} of {len(value)} item{'s' if len(value) != 1 else ''}"
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
+        return f"an integer of about {int(value.bit_length() * 0.30103)} digits"
+    if isinstance(value, str) and len(value) > 4 * width:
+        value = value[: 4 * width]
+    text = repr(value)
+    return text if len(text) <= width else text[: width - 1] + "…"
+
+
+def clip_path(path, width: int = 80) -> str:
+    """A path for a message, shortened in the middle beyond ``width`` characters."""
+    text = str(path)
+    if len(text) <= width:
+        return text
+    half = (width - 1) // 2
+    return text[:half] + "…" + text[-half:]
+
+
+def describe_content(data: bytes) -> str | None:
+    """What a file holds when it is not what was expected, for messages; ``None`` if unknown.
+
+    Names the common swaps: an artefact given as a rig file or a log, a rig file or a
+    log given as an artefact.
+    """
+    if data.startswith(b"PK"):
+        match = _SCHEMA_IN_ZIP(data)
+        return f"a .npz artefact ({match})" if match else "a .npz or zip archive"
+    if data.startswith(b"\x93NUMPY"):
+        return "a .npy array"
+    head = data[:4096]
+    if b"\x00" in head:
+        return "a binary file"
+    try:
+        text = head.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        return "a binary file (not UTF-8 text)"
+    lines = [line.strip() for line in text.splitlines() if line.strip() and not line.lstrip().startswith("#")]
+    if not lines:
+        return None
+    if any(line.startswith(("plant:", "sensors:", "actuator:")) for line in lines):
+        return "a YAML rig file"
+    first = lines[0]
+    if any(first.count(sep) >= 1 for sep in (",", ";", "\t")) and ":" not in first:
+        return "CSV text (an encoder log?)"
+    return None
+
+
+def _SCHEMA_IN_ZIP(data: bytes) -> str | None:
+    """The schema string of an npz held in ``data``, if it can be read cheaply."""
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as archive:
+            info = archive.getinfo("schema.npy")
+            if info.file_size > 4096:
+                return None
+            value = np.load(io.BytesIO(archive.read(info)), allow_pickle=False)
+    except Exception:  # noqa: BLE001 - a hint for a message only; any failure means no hint
+        return None
+    return str(value) if value.dtype.kind == "U" and value.shape == () else None
 
 
 @dataclass
@@ -159,14 +295,16 @@ def load_artefact(path: str | Path, expect: str | tuple[str, ...]) -> Artefact:
     where = f"artefact {path}"
     # Checked first: np.load would take any other file for a pickle or a bare .npy.
     if not data.startswith(b"PK"):
-        raise InputError(f"{where}: not a .npz artefact")
+        kind = describe_content(data)
+        raise InputError(f"{where}: not a .npz artefact" + (f"; it is {kind} (arguments swapped?)" if kind else ""))
+    _check_members(data, where)
     try:
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
             arrays = {key: npz[key] for key in npz.files}
     except ValueError as exc:
         if "pickle" in str(exc).lower():
             raise InputError(f"{where}: holds pickled objects, which rip never loads") from None
-        raise InputError(f"{where}: not a valid .npz artefact ({exc})") from None
+        raise InputError(f"{where}: not a valid .npz artefact ({clip_path(exc)})") from None
     except (OSError, EOFError, zipfile.BadZipFile, KeyError, NotImplementedError, RuntimeError, zlib.error) as exc:
         # A damaged archive fails in zipfile or zlib in many ways (version, CRC, inflate).
         raise InputError(f"{where}: not a valid .npz artefact ({type(exc).__name__})") from None
@@ -193,49 +331,364 @@ def load_artefact(path: str | Path, expect: str | tuple[str, ...]) -> Artefact:
             raise InputError(f"{where}: array '{key}' has dtype {value.dtype}; artefacts hold numbers and text only")
     if meta_arr is None or meta_arr.dtype.kind != "U" or meta_arr.shape != ():
         raise InputError(f"{where}: has no 'meta' string (its provenance); not a complete rip artefact")
-    try:
-        meta = json.loads(str(meta_arr))
-    except json.JSONDecodeError:
-        raise InputError(f"{where}: its 'meta' is not valid JSON") from None
-    if not isinstance(meta, dict):
-        raise InputError(f"{where}: its 'meta' is not a JSON object")
+    meta = parse_meta(str(meta_arr), where)
     artefact = Artefact(schema=schema, arrays=arrays, meta=meta, path=str(path), sha256=sha256_bytes(data))
     for key, shape in REQUIRED_ARRAYS[schema].items():
         artefact.array(key, shape)
     return artefact
 
 
+#: Largest array an artefact member may hold [bytes], and most members: rip's own
+#: artefacts hold a few kilobytes; beyond these a file is damaged or hostile.
+MAX_MEMBER_BYTES = 64 * 2**20
+MAX_MEMBERS = 256
+#: Largest ``meta`` JSON [characters] and nesting depth.
+MAX_META_CHARS = 4 * 2**20
+MAX_META_DEPTH = 64
+
+
+def _check_members(data: bytes, where: str) -> None:
+    """Read each member's zip and ``.npy`` headers, before anything is decompressed whole.
+
+    Refuses members that are not ``.npy`` arrays, pickled (object) arrays, arrays whose
+    declared shape and dtype do not match the member's size, and arrays above
+    :data:`MAX_MEMBER_BYTES` (a 4 MB npz can declare a 4 GB array of zeros).
+    """
+    try:
+        archive = zipfile.ZipFile(io.BytesIO(data))
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError, NotImplementedError):
+        raise InputError(f"{where}: not a valid .npz artefact (a damaged zip archive)") from None
+    with archive:
+        members = archive.infolist()
+        if len(members) > MAX_MEMBERS:
+            raise InputError(f"{where}: has {len(members)} members; a rip artefact has at most {MAX_MEMBERS}")
+        for info in members:
+            name = clip(info.filename, 40)
+            if not info.filename.endswith(".npy"):
+                raise InputError(f"{where}: member {name} is not a .npy array; not a rip artefact")
+            if info.file_size > MAX_MEMBER_BYTES:
+                raise InputError(f"{where}: member {name} unpacks to {_size_text(info.file_size)}, above the "
+                                 f"{_size_text(MAX_MEMBER_BYTES)} a rip array may hold")
+            try:
+                with archive.open(info) as handle:
+                    version = np.lib.format.read_magic(handle)
+                    if version == (1, 0):
+                        shape, fortran, dtype = np.lib.format.read_array_header_1_0(handle)
+                    elif version in ((2, 0), (3, 0)):
+                        shape, fortran, dtype = np.lib.format.read_array_header_2_0(handle)
+                    else:
+                        raise ValueError("unknown .npy version")
+                    header = handle.tell() if handle.seekable() else None
+            except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error, NotImplementedError,
+                    RuntimeError, SyntaxError, TypeError, KeyError):
+                raise InputError(f"{where}: member {name} is not a readable .npy array") from None
+            if dtype.hasobject:
+                raise InputError(f"{where}: holds pickled objects, which rip never loads")
+            count = math.prod(shape)
+            declared = count * dtype.itemsize
+            if declared > MAX_MEMBER_BYTES:
+                raise InputError(f"{where}: member {name} declares an array of {_size_text(declared)}, above the "
+                                 f"{_size_text(MAX_MEMBER_BYTES)} a rip array may hold")
+            if header is not None and info.file_size - header != declared:
+                raise InputError(f"{where}: member {name} declares shape {clip(shape, 40)} of {dtype} "
+                                 f"({declared} bytes) but holds {info.file_size - header}; the file is damaged")
+
+
+def parse_meta(text: str, where: str) -> dict:
+    """An artefact's ``meta``: a JSON object, bounded, with the types rip relies on.
+
+    NaN and infinities are refused (rip never writes them, and ``--json`` cannot
+    print them), as is nesting beyond :data:`MAX_META_DEPTH`.
+    """
+    if len(text) > MAX_META_CHARS:
+        raise InputError(f"{where}: its 'meta' is {_size_text(len(text))}; rip writes a few kilobytes")
+
+    def refuse_constant(name):
+        raise ValueError(f"{name} is not a JSON number")
+
+    try:
+        meta = json.loads(text, parse_constant=refuse_constant)
+    except RecursionError:
+        raise InputError(f"{where}: its 'meta' JSON is nested too deeply") from None
+    except ValueError as exc:  # JSONDecodeError included
+        raise InputError(f"{where}: its 'meta' is not valid JSON ({clip_path(exc)})") from None
+    if not isinstance(meta, dict):
+        raise InputError(f"{where}: its 'meta' is not a JSON object")
+    _check_meta(meta, where, "meta", 0)
+    return meta
+
+
+def _check_meta(meta: dict, where: str, key: str, depth: int) -> None:
+    """The keys rip reads from a meta (and from each meta in its lineage) have their types."""
+    if depth > MAX_META_DEPTH:
+        raise InputError(f"{where}: its '{key}' is nested more than {MAX_META_DEPTH} levels deep")
+    stack = [(meta, depth)]
+    while stack:
+        value, level = stack.pop()
+        if level > MAX_META_DEPTH:
+            raise InputError(f"{where}: its '{key}' is nested more than {MAX_META_DEPTH} levels deep")
+        if isinstance(value, dict):
+            stack.extend((v, level + 1) for v in value.values())
+        elif isinstance(value, list):
+            stack.extend((v, level + 1) for v in value)
+    for name in ("tool", "version", "created_utc"):
+        if name in meta and not isinstance(meta[name], str):
+            raise InputError(f"{where}: '{key}.{name}' must be text")
+    if "command" in meta and not (isinstance(meta["command"], list) and all(isinstance(c, str) for c in meta["command"])):
+        raise InputError(f"{where}: '{key}.command' must be a list of strings")
+    for name in ("inputs", "lineage"):
+        if name in meta and not (isinstance(meta[name], list) and all(isinstance(e, dict) for e in meta[name])):
+            raise InputError(f"{where}: '{key}.{name}' must be a list of objects")
+    for entry in meta.get("inputs", []):
+        for field_name in ("path", "sha256", "schema", "role"):
+            if field_name in entry and not isinstance(entry[field_name], str):
+                raise InputError(f"{where}: '{key}.inputs[].{field_name}' must be text")
+    for parent in meta.get("lineage", []):
+        _check_meta(parent, where, f"{key}.lineage[]", depth + 1)
+
+
 def atomic_write(path: str | Path, data: bytes | str | Callable[[io.IOBase], None]) -> None:
     """Write ``data`` to ``path`` (``-`` = standard output) all at once or not at all.
 
-    ``data`` is bytes, text, or a function that writes to a binary file object.
+    ``data`` is bytes, text, or a function that writes to a binary file object. Inside
+    a :class:`Transaction` (every CLI command runs in one) the bytes are staged and
+    written when the whole run has succeeded; outside, they are written now.
     """
+    data = _as_bytes(data)
+    run = _CURRENT.get()
+    if run is not None:
+        run.stage(path, data)
+    else:
+        Transaction().commit_one(path, data)
+
+
+def _as_bytes(data) -> bytes:
     if isinstance(data, str):
-        data = data.encode("utf-8")
+        return data.encode("utf-8")
+    if callable(data):
+        buffer = io.BytesIO()
+        data(buffer)
+        return buffer.getvalue()
+    return bytes(data)
+
+
+# --------------------------------------------------------------------------------------
+# Outputs: one transaction per run
+
+_CURRENT: contextvars.ContextVar["Transaction | None"] = contextvars.ContextVar("rip_transaction", default=None)
+#: Longest path the kernel takes, and longest file name (when the file system says nothing).
+PATH_MAX = 4096
+NAME_MAX = 255
+
+
+@dataclass
+class _Target:
+    """Where an output really goes: ``stdout``, ``in_place`` (device, FIFO, /proc fd) or ``replace``."""
+
+    how: str
+    path: Path | None  # the file to write or replace (a symlink's target)
+
+
+def resolve_output(path: str | Path, option: str = "output") -> _Target:
+    """How an output is written, checked without touching it (see docs: outputs).
+
+    - ``-``: standard output.
+    - a character or block device (``/dev/null``), a FIFO, or a path through
+      ``/proc/self/fd`` (``/dev/stdout``): opened and written in place, never replaced.
+    - a symlink: written through (its target is replaced, the link stays).
+    - anything else: a temporary file beside it, renamed over it at commit.
+
+    Raises
+    ------
+    InputError
+        A path over PATH_MAX or a name over NAME_MAX, a directory, a missing or
+        unwritable parent directory, a symlink loop.
+    """
+    where = f"{option} {clip_path(path)}"
     if str(path) == "-":
-        out = sys.stdout.buffer
-        if callable(data):
-            buffer = io.BytesIO()
-            data(buffer)
-            data = buffer.getvalue()
-        out.write(data)
-        out.flush()
-        return
+        return _Target("stdout", None)
+    raw = os.fsencode(str(path))
+    if len(raw) >= PATH_MAX:
+        raise InputError(f"{where}: the path is {len(raw)} bytes long, beyond the system's limit of {PATH_MAX - 1}")
+    if b"\x00" in raw:
+        raise InputError(f"{where}: the path holds a NUL character")
     path = Path(path)
+    hops = 0
+    through_proc = False
+    while path.is_symlink():
+        hops += 1
+        if hops > 40:
+            raise InputError(f"{where}: too many levels of symbolic links")
+        link = Path(os.readlink(path))
+        path = link if link.is_absolute() else path.parent / link
+        through_proc = through_proc or str(path).startswith("/proc/")
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        raise InputError(f"{where}: cannot be written ({_strerror(exc)})") from None
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        raise InputError(f"{where}: is a directory; give a file name")
+    if st is not None and (not stat.S_ISREG(st.st_mode) or through_proc):
+        if not os.access(path, os.W_OK):
+            raise InputError(f"{where}: cannot be written (permission denied)")
+        return _Target("in_place", path)
+    name_max = _name_max(path.parent)
+    if len(os.fsencode(path.name)) > name_max:
+        raise InputError(f"{where}: the file name is {len(os.fsencode(path.name))} bytes, beyond the "
+                         f"file system's limit of {name_max}")
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
-        raise InputError(f"output {path}: directory {directory} does not exist")
-    with _temporary_beside(path) as (handle, tmp_name):
-        if callable(data):
-            data(handle)
-        else:
+        raise InputError(f"{where}: directory {clip_path(directory)} does not exist")
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise InputError(f"{where}: directory {clip_path(directory)} is not writable")
+    return _Target("replace", path)
+
+
+def _name_max(directory: Path) -> int:
+    try:
+        return int(os.pathconf(directory if str(directory) else ".", "PC_NAME_MAX"))
+    except (OSError, ValueError):
+        return NAME_MAX
+
+
+def _identity(path: Path) -> tuple:
+    """What makes two paths the same file: device and inode if it exists, else its real path."""
+    try:
+        st = os.stat(path)
+        return ("inode", st.st_dev, st.st_ino)
+    except OSError:
+        return ("path", os.path.realpath(path))
+
+
+class Transaction:
+    """The outputs of one run, written together once the run has succeeded.
+
+    ``claim`` checks an output before any computation; ``stage`` holds its bytes;
+    ``commit`` writes temporary files beside every regular-file output, writes
+    in-place outputs (devices, FIFOs, standard output), then renames the temporary
+    files over their targets. ``abort`` (or any error, or SIGTERM, during
+    ``commit``) removes the temporary files: a failed run replaces nothing.
+    """
+
+    def __init__(self, strict: bool = False, max_input_mb: float | None = None):
+        self.strict = strict
+        self.max_input_mb = max_input_mb
+        self.warnings: list[str] = []
+        self._claims: dict[tuple, str] = {}
+        self._staged: list[tuple[str | Path, bytes]] = []
+        self._temps: list[str] = []
+
+    # -- context --------------------------------------------------------------------
+    def __enter__(self) -> "Transaction":
+        self._token = _CURRENT.set(self)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        _CURRENT.reset(self._token)
+        self.abort()
+
+    # -- before the run -------------------------------------------------------------
+    def claim(self, path: str | Path | None, option: str, inputs: tuple = ()) -> None:
+        """Check that ``path`` can be written, is no input and no other output of the run."""
+        if path is None:
+            return
+        target = resolve_output(path, option)
+        key = ("stdout",) if target.how == "stdout" else _identity(target.path)
+        shown = clip_path(path)
+        if key in self._claims and target.how != "in_place":
+            raise InputError(f"{option} {shown}: is also the run's {self._claims[key]}; give each output its own file")
+        for item in inputs:
+            if item is None or str(item) == "-" or target.how == "stdout":
+                continue
+            if _identity(Path(item)) == key and target.how != "in_place":
+                raise InputError(f"{option} {shown}: is also an input of this run ({clip_path(item)}); "
+                                 "writing it would destroy the input")
+        self._claims[key] = option
+
+    def check_not_output(self, path: Path, what: str) -> None:
+        key = _identity(path)
+        if key in self._claims and key[0] == "inode" and stat.S_ISREG(os.stat(path).st_mode):
+            raise InputError(f"{what} {clip_path(path)}: is also this run's {self._claims[key]}; "
+                             "writing it would destroy the input")
+
+    def warn(self, message: str) -> None:
+        self.warnings.append(message)
+
+    # -- the run --------------------------------------------------------------------
+    def stage(self, path: str | Path, data: bytes) -> None:
+        resolve_output(path)  # an unclaimed output is still checked now, not at commit
+        self._staged.append((path, data))
+
+    @property
+    def staged(self) -> list[str]:
+        return [str(path) for path, _ in self._staged]
+
+    # -- after the run --------------------------------------------------------------
+    def commit(self) -> None:
+        """Write every staged output; all regular files are renamed into place last."""
+        staged, self._staged = self._staged, []
+        renames = []
+        current = None
+        try:
+            targets = [(path, resolve_output(path), data) for path, data in staged]
+            for current, target, data in targets:
+                if target.how == "replace":
+                    renames.append((self._write_temp(target.path, data), target.path))
+            for current, target, data in targets:
+                if target.how == "stdout":
+                    sys.stdout.flush()
+                    out = sys.stdout.buffer
+                    out.write(data)
+                    out.flush()
+                elif target.how == "in_place":
+                    with open(target.path, "wb") as handle:
+                        handle.write(data)
+            for tmp_name, final in renames:
+                current = final
+                os.replace(tmp_name, final)
+                self._temps.remove(tmp_name)
+        except (OSError, ValueError) as exc:  # ValueError: standard output was closed
+            name = "standard output" if str(current) == "-" else clip_path(current)
+            raise InputError(f"output {name}: cannot be written ({_strerror(exc)}); no output was replaced") from None
+        finally:
+            self.abort()
+
+    def commit_one(self, path: str | Path, data: bytes) -> None:
+        self._staged.append((path, data))
+        self.commit()
+
+    def abort(self) -> None:
+        """Drop what is staged and remove every temporary file."""
+        self._staged = []
+        while self._temps:
+            name = self._temps.pop()
+            with contextlib.suppress(OSError):
+                os.unlink(name)
+
+    def _write_temp(self, path: Path, data: bytes) -> str:
+        directory = path.parent if str(path.parent) else Path(".")
+        # Within NAME_MAX whatever the output's name: '.' + name + '.' + 8 random + '.tmp'.
+        room = _name_max(directory) - len(".") - len(".XXXXXXXX.tmp")
+        stem = os.fsencode(path.name)[: max(room, 1)].decode("utf-8", "ignore")
+        try:
+            fd, tmp_name = tempfile.mkstemp(prefix=f".{stem}.", suffix=".tmp", dir=directory)
+        except OSError as exc:
+            raise InputError(f"output {clip_path(path)}: cannot be written ({_strerror(exc)})") from None
+        self._temps.append(tmp_name)
+        with os.fdopen(fd, "wb") as handle:
             handle.write(data)
-        handle.flush()
-        os.fsync(handle.fileno())
-        handle.close()
+            handle.flush()
+            os.fsync(handle.fileno())
         # mkstemp makes the file private (0600); give it the mode a plain open() would.
         os.chmod(tmp_name, _output_mode(path))
-        os.replace(tmp_name, path)
+        return tmp_name
+
+
+def current_transaction() -> Transaction | None:
+    """The transaction of the running command, if any."""
+    return _CURRENT.get()
 
 
 def _output_mode(path: Path) -> int:
@@ -245,22 +698,6 @@ def _output_mode(path: Path) -> int:
         umask = os.umask(0)
         os.umask(umask)
         return 0o666 & ~umask
-
-
-@contextlib.contextmanager
-def _temporary_beside(path: Path) -> Iterator[tuple[io.BufferedWriter, str]]:
-    try:
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    except OSError as exc:
-        raise InputError(f"output {path}: cannot be written ({exc.strerror})") from None
-    handle = os.fdopen(fd, "wb")
-    try:
-        yield handle, tmp_name
-    finally:
-        if not handle.closed:
-            handle.close()
-        if os.path.exists(tmp_name):
-            os.unlink(tmp_name)
 
 
 def load_gains(path: str | Path) -> tuple[np.ndarray, float, Artefact]:

@@ -9,6 +9,7 @@ commands, so ``rip --help`` stays fast.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import math
@@ -61,6 +62,9 @@ class Output:
 
     Tables go to stdout, or to stderr when stdout carries data (``-o -``); with
     ``--json`` they are replaced by one JSON object on stdout; ``--quiet`` drops them.
+    Warnings always reach stderr (``--quiet`` included: a warning says whether a
+    result can be trusted) and the JSON's ``warnings``; with ``--strict`` any warning
+    fails the run.
     """
 
     def __init__(self, json_mode: bool, quiet: bool, data_on_stdout: bool = False):
@@ -100,18 +104,42 @@ class Output:
                 self.console.print(item)
 
     def warn(self, message: str) -> None:
-        if not self.quiet:
-            self.err.print(f"[yellow]warning:[/] {message}", markup=True, highlight=False)
+        from rich.markup import escape
+
+        from .artefacts import current_transaction
+
+        run = current_transaction()
+        if run is not None:
+            if message in run.warnings:
+                return
+            run.warn(message)
+        self.err.print(f"[yellow]warning:[/] {escape(message)}", markup=True, highlight=False)
+        if run is not None and run.strict:
+            from .errors import RipError
+
+            raise RipError("--strict: a warning (above) fails the run; nothing was written")
 
     def emit(self, result: dict) -> None:
-        if self.json_mode:
-            sys.stdout.write(json.dumps(result, allow_nan=False, default=_json_default) + "\n")
-            sys.stdout.flush()
+        """The JSON result, printed once the run's outputs are committed (with every warning)."""
+        if not self.json_mode:
+            return
+        from .artefacts import current_transaction
+
+        run = current_transaction()
+        if run is None:
+            _print_json(result, [])
+        else:
+            run.result = result
 
     def progress(self, description: str):
-        """A ``progress(done, total)`` callback drawing a bar on stderr, or ``None``."""
-        if self.quiet or not self.err.is_terminal:
+        """A ``progress(done, total)`` callback on stderr, or ``None`` with --quiet.
+
+        On a terminal a bar; elsewhere (a CI log, a file) one line per ~10 %.
+        """
+        if self.quiet:
             return None
+        if not self.err.is_terminal:
+            return _progress_lines(description)
         from rich.progress import Progress
 
         bar = Progress(console=self.err, transient=True)
@@ -126,6 +154,38 @@ class Output:
         return update
 
 
+def _progress_lines(description: str):
+    state = {"next": 10}
+
+    def update(done: int, total: int) -> None:
+        percent = 100 * done / total if total else 100
+        if percent >= state["next"]:
+            state["next"] = (int(percent) // 10 + 1) * 10
+            sys.stderr.write(f"progress: {description} {int(percent)}% ({done} of {total})\n")
+            sys.stderr.flush()
+
+    return update
+
+
+def _print_json(result: dict, warnings: list[str]) -> None:
+    if warnings:
+        listed = result.setdefault("warnings", [])
+        if isinstance(listed, list):
+            listed.extend(w for w in warnings if w not in listed)
+    sys.stdout.write(json.dumps(result, allow_nan=False, default=_json_default) + "\n")
+    sys.stdout.flush()
+
+
+def _load_rig(path, out: Output):
+    """A rig file, its implausible values warned about."""
+    from .rig import load_rig
+
+    rig = load_rig(path)
+    for message in rig.warnings:
+        out.warn(message)
+    return rig
+
+
 def _json_default(value: Any):
     import numpy as np
 
@@ -136,23 +196,74 @@ def _json_default(value: Any):
     raise TypeError(f"{type(value).__name__} is not JSON serializable")
 
 
+STRICT_HELP = "Fail (exit 1, nothing written) on any warning."
+MAX_INPUT_HELP = "Largest input file rip reads (MB, default 512)."
+
+
 def run(body: Callable) -> Callable:
-    """Run a command body, mapping rip's errors to one line on stderr and exit 1."""
+    """Run a command body in one output transaction, mapping rip's errors to exit codes.
+
+    Adds ``--strict`` and ``--max-input-mb`` to the command. Outputs are written only
+    when the body has returned (or ``verify`` exits 3): a failure, a warning under
+    ``--strict``, Ctrl-C or SIGTERM (exit 130) writes nothing.
+    """
+    import inspect
 
     @functools.wraps(body)
-    def wrapper(*args, **kwargs):
+    def wrapper(*args, strict: bool = False, max_input_mb: Optional[float] = None, **kwargs):
+        import signal
         import warnings
 
+        from .artefacts import Transaction
         from .errors import RipError
 
+        previous = None
+        transaction = None
         try:
-            with warnings.catch_warnings():
-                # NumPy/SciPy overflow and invalid-value warnings are not for the user:
-                # every result the core returns is checked (finite, physical, stable)
-                # and a failure is reported as one rip error instead.
-                warnings.simplefilter("ignore", RuntimeWarning)
-                return body(*args, **kwargs)
+            previous = signal.signal(signal.SIGTERM, _interrupt)
+        except ValueError:  # not the main thread: no handler to install
+            pass
+        try:
+            transaction = Transaction(strict=strict, max_input_mb=max_input_mb)
+            transaction.result = None
+            with transaction:
+                code = 0
+                try:
+                    with warnings.catch_warnings():
+                        # NumPy/SciPy overflow and invalid-value warnings are not for the user:
+                        # every result the core returns is checked (finite, physical, stable)
+                        # and a failure is reported as one rip error instead.
+                        warnings.simplefilter("ignore", RuntimeWarning)
+                        body(*args, **kwargs)
+                except typer.Exit as exc:
+                    if exc.exit_code != EXIT_CHECK_FAILED:
+                        raise
+                    code = exc.exit_code
+                except RecursionError:
+                    from .errors import InputError
+
+                    raise InputError("an input is nested too deeply to be read") from None
+                except MemoryError:
+                    from .errors import InputError
+
+                    raise InputError("the run needs more memory than this machine has; use a shorter "
+                                     "--duration or fewer --monte-carlo plants") from None
+                transaction.commit()
+                if transaction.result is not None:
+                    result, transaction.result = transaction.result, None
+                    try:
+                        _print_json(result, transaction.warnings)
+                    except (BrokenPipeError, ValueError):
+                        raise RipError("standard output is closed; the JSON result could not be printed") from None
+                if code:
+                    raise typer.Exit(code)
         except RipError as exc:
+            # A result computed before the failure (an estimate that is not a pendulum,
+            # a warning under --strict) is still printed; no output file is written.
+            pending = getattr(transaction, "result", None) if transaction is not None else None
+            if pending is not None:
+                with contextlib.suppress(BrokenPipeError, ValueError):
+                    _print_json(pending, transaction.warnings)
             # One line, whatever a user's value put in the message (newlines, form feeds).
             message = " ".join(str(exc).split())
             typer.echo(f"rip: error: {message}", err=True)
@@ -160,8 +271,36 @@ def run(body: Callable) -> Callable:
         except KeyboardInterrupt:
             typer.echo("rip: interrupted; no output written", err=True)
             raise typer.Exit(130) from None
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
 
+    signature = inspect.signature(body)
+    extra = [
+        inspect.Parameter("strict", inspect.Parameter.KEYWORD_ONLY, annotation=bool,
+                          default=typer.Option(False, "--strict", envvar="RIP_STRICT", help=STRICT_HELP)),
+        inspect.Parameter("max_input_mb", inspect.Parameter.KEYWORD_ONLY, annotation=Optional[float],
+                          default=typer.Option(None, "--max-input-mb", metavar="MB", envvar="RIP_MAX_INPUT_MB",
+                                               help=MAX_INPUT_HELP)),
+    ]
+    wrapper.__signature__ = signature.replace(parameters=[*signature.parameters.values(), *extra])
     return wrapper
+
+
+def _interrupt(signum, frame) -> None:
+    """SIGTERM is Ctrl-C: the run stops, temporary files are removed, exit 130."""
+    raise KeyboardInterrupt
+
+
+def claim_outputs(*outputs: tuple[str, Any], inputs: tuple = ()) -> None:
+    """Check every output of a command (option, path) before any computation."""
+    from .artefacts import current_transaction
+
+    run = current_transaction()
+    if run is None:
+        return
+    for option, path in outputs:
+        run.claim(path, option, inputs=tuple(i for i in inputs if i is not None))
 
 
 def parse_floats(text: str, option: str, count: int | None = None, complex_ok: bool = False) -> list:
@@ -229,7 +368,7 @@ def _matrix_table(title: str, matrix, row_names: list[str], col_names: list[str]
 
 
 JSON_OPTION = typer.Option(False, "--json", help="Print one JSON object on stdout instead of tables.")
-QUIET_OPTION = typer.Option(False, "--quiet", "-q", help="Print nothing but errors.")
+QUIET_OPTION = typer.Option(False, "--quiet", "-q", help="Print nothing but warnings and errors (no tables, no progress).")
 
 
 # --------------------------------------------------------------------------------------
@@ -268,11 +407,12 @@ def simulate(
     """
     from .artefacts import atomic_write, load_gains, read_input_bytes
     from .logs import format_log
-    from .rig import load_rig
     from .simulate import EXCITATIONS, excitation as make_excitation, n_samples, parse_state, replay, simulate_rig
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
-    rig = load_rig(rig_file)
+    replay_file = excitation if excitation not in EXCITATIONS else None
+    claim_outputs(("-o", output), inputs=(rig_file, gains, replay_file))
+    rig = _load_rig(rig_file, out)
     sensors = rig.require("sensors", "simulate")
     state0 = parse_state(x0)
     f_lo, f_hi = parse_floats(band, "--band", count=2)
@@ -417,6 +557,7 @@ def identify(
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
     filter_cutoff = CUTOFF_HZ if filter_cutoff is None else filter_cutoff
     validate = list(validate or [])
+    claim_outputs(("-o", output), inputs=(*logs, *validate, compare))
     if [*logs, *validate].count("-") > 1:
         raise InputError("standard input ('-') can be read only once; give the other logs as files")
     options = LogOptions(
@@ -458,9 +599,7 @@ def identify(
         validation_segments += read_log(data, f"validation log {path}", options)
     nominal = None
     if compare is not None:
-        from .rig import load_rig
-
-        rig = load_rig(compare)
+        rig = _load_rig(compare, out)
         provenance.add_file(compare, read_input_bytes(compare, "rig file"))
         provenance.inputs[-1]["role"] = "compare"
         nominal = {"rig": rig.name, "file": str(compare), "rho": rig.plant.rho()}
@@ -610,12 +749,11 @@ def linearize(
     from .linearize import SIGMA_DEFINITIONS, STATE_NAMES, check_dt, linearize as linear_model
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
+    claim_outputs(("-o", output), inputs=(source,))
     provenance = Provenance()
     notes: list[str] = []
     if source.lower().endswith((".yaml", ".yml")):
-        from .rig import load_rig
-
-        rig = load_rig(source)
+        rig = _load_rig(source, out)
         provenance.add_file(source, read_input_bytes(source, "rig file"))
         rho = rig.plant.rho()
         origin = f"rig {rig.name} ({source}), through phi and rho"
@@ -725,6 +863,7 @@ def design(
     from .errors import InputError
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
+    claim_outputs(("-o", output), ("--export-c", export_c), inputs=(linear_file, rig_file))
     if lqr and poles is not None:
         raise InputError("--lqr and --poles ask for different designs; give one of them")
     q_values = parse_floats(q, "--q", count=4) if q is not None else None
@@ -745,13 +884,10 @@ def design(
                 "--export-c needs --rig RIG.yaml: the header carries the encoder counts-to-radian "
                 "scales and v_max of the rig"
             )
-        if not export_c.parent.is_dir():
-            raise InputError(f"--export-c {export_c}: directory {export_c.parent} does not exist")
     if rig_file is not None:
         from .design import export_requirements
-        from .rig import load_rig
 
-        rig = load_rig(rig_file)
+        rig = _load_rig(rig_file, out)
         if export_c is not None:
             export_requirements(rig)
 
@@ -985,14 +1121,14 @@ def verify(
     Example:  rip verify gains.npz --rig configs/qube_servo2.yaml --monte-carlo 500 --spread 0.1 --region
     """
     from .artefacts import atomic_write, load_gains, provenance_mismatch, read_input_bytes, sha256_bytes
-    from .rig import load_rig
     from .simulate import parse_state
     from .verify import IdentifiedModel, Limits, plot_format, plot_nominal, verify as run_verify
 
     out = Output(json_out, quiet, data_on_stdout=(report == "-"))
     if plot is not None:
         plot_format(plot)
-    rig = load_rig(rig_file)
+    claim_outputs(("--report", report), ("--plot", plot), inputs=(gains, rig_file, model))
+    rig = _load_rig(rig_file, out)
     K, gains_dt, gains_artefact = load_gains(gains)
     gains_delay = None
     if "delay" in gains_artefact.arrays:
@@ -1150,11 +1286,11 @@ def report(
     from .identify import CUTOFF_HZ
     from .logs import LogOptions, read_log
     from .report import build_report
-    from .rig import load_rig
     from .verify import IdentifiedModel
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
-    rig = load_rig(rig_file)
+    claim_outputs(("-o", output), inputs=(gains, rig_file, model, *(logs or [])))
+    rig = _load_rig(rig_file, out)
     gains_loaded = load_gains(gains)
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
     segments = []

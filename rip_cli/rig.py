@@ -152,6 +152,8 @@ class Rig:
     sensors: Sensors | None
     actuator: Actuator | None
     source: str = "<rig>"
+    #: Values outside the range of lab pendulums (:data:`PLAUSIBLE`), one message each.
+    warnings: tuple[str, ...] = ()
 
     def require(self, section: str, purpose: str) -> Any:
         """The ``sensors`` or ``actuator`` section, or an error saying ``purpose`` needs it."""
@@ -166,27 +168,85 @@ class Rig:
 def load_rig(path: str | Path) -> Rig:
     """Read and validate a rig file.
 
+    Numbers are read as people type them (``5e-5``, ``1E3``, ``.5``, see
+    :mod:`rip_cli.yamlio`); every bad key is reported at once; values outside the range
+    of lab pendulums are kept but named in :attr:`Rig.warnings`.
+
     Raises
     ------
     InputError
-        The file is missing or not YAML, or a key is unknown, missing or out of range.
+        The file is missing, not YAML (or another kind of file: an artefact, a log),
+        or keys are unknown, missing or out of range (all of them in one message).
     """
-    import yaml
+    from .artefacts import describe_content, read_input_bytes
+    from .yamlio import load_yaml
 
-    path = Path(path)
+    where = f"rig file {path}"
+    data = read_input_bytes(path, "rig file")
+    kind = describe_content(data)
+    if kind is not None and kind not in ("a YAML rig file", "CSV text (an encoder log?)"):
+        raise InputError(f"{where}: is {kind}, not a YAML rig file (arguments swapped?)")
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"rig file {path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"rig file {path}: cannot be read ({exc})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise InputError(f"rig file {path}: not valid YAML{where}") from None
-    return rig_from_dict(data, source=str(path))
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError(f"{where}: is not UTF-8 text, so not a YAML rig file") from None
+    doc = load_yaml(text, where)
+    if not isinstance(doc, dict) and kind == "CSV text (an encoder log?)":
+        raise InputError(f"{where}: is {kind}, not a YAML rig file (arguments swapped?)")
+    return rig_from_dict(doc, source=str(path))
+
+
+class _Problems:
+    """Every problem of one rig file, reported together in one message."""
+
+    def __init__(self, where: str):
+        self.where = where
+        self.items: list[str] = []
+
+    def add(self, message: str) -> None:
+        self.items.append(message)
+
+    def raise_any(self) -> None:
+        if len(self.items) == 1:
+            raise InputError(f"{self.where}: {self.items[0]}")
+        if self.items:
+            listed = "; ".join(f"({i}) {item}" for i, item in enumerate(self.items, 1))
+            raise InputError(f"{self.where}: {len(self.items)} problems: {listed}")
+
+
+#: Values found on lab rotary pendulums, from the QUBE to geared SRV02-class rigs with a
+#: margin either side; outside them a value is more likely a unit slip (mm for m, g for
+#: kg) than a rig, and is warned about (not refused: a new rig may differ).
+PLAUSIBLE = {
+    "plant.J0": (1e-6, 0.1),
+    "plant.J1": (1e-7, 0.1),
+    "plant.m1": (1e-3, 5.0),
+    "plant.L0": (0.02, 1.0),
+    "plant.l1": (0.01, 1.0),
+    "plant.C0": (0.0, 0.5),
+    "plant.C1": (0.0, 0.5),
+    "plant.k": (1e-3, 5.0),
+    "plant.R": (0.1, 100.0),
+    "plant.J_M": (0.0, 0.1),
+    "plant.B_M": (-0.5, 0.5),
+    "plant.g": (9.7, 9.9),
+    "sensors.sample_time": (5e-5, 0.02),
+    "actuator.v_max": (1.0, 60.0),
+}
+
+
+def _plausibility(values: dict[str, float], where: str) -> list[str]:
+    warnings = []
+    for key, value in values.items():
+        low, high = PLAUSIBLE.get(key, (-math.inf, math.inf))
+        if not low <= value <= high:
+            unit = PLANT_UNITS.get(key.partition(".")[2], "") if key.startswith("plant.") else (
+                "s" if key == "sensors.sample_time" else "V")
+            warnings.append(
+                f"{where}: '{key}' = {value:g} {unit} is outside the range of lab pendulums "
+                f"({low:g} to {high:g} {unit}); check its units"
+            )
+    return warnings
 
 
 def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
@@ -194,62 +254,75 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
     where = f"rig file {source}"
     if not isinstance(data, dict):
         raise InputError(f"{where}: expected a mapping with 'plant', 'sensors', 'actuator'")
-    _no_unknown(data, {"name", "plant", "sensors", "actuator"}, where, "")
+    problems = _Problems(where)
+    _no_unknown(data, {"name", "plant", "sensors", "actuator"}, problems, "")
     name = data.get("name", Path(source).stem)
-    if not isinstance(name, (str, int, float)):
-        raise InputError(f"{where}: 'name' must be text")
+    if not isinstance(name, (str, int, float)) or isinstance(name, bool):
+        problems.add("'name' must be text")
+        name = Path(source).stem
+    checked: dict[str, float] = {}
 
-    plant_doc = _section(data, "plant", where, required=True)
-    _no_unknown(plant_doc, set(PLANT_KEYS), where, "plant.")
+    plant_doc = _section(data, "plant", problems, required=True)
     values = {}
-    for key in PLANT_KEYS:
-        if key not in plant_doc:
-            if key == "g":
+    if plant_doc is not None:
+        _no_unknown(plant_doc, set(PLANT_KEYS), problems, "plant.")
+        for key in PLANT_KEYS:
+            if key not in plant_doc:
+                if key != "g":
+                    problems.add(f"missing required key 'plant.{key}' [{PLANT_UNITS[key]}]")
                 continue
-            raise InputError(f"{where}: missing required key 'plant.{key}' [{PLANT_UNITS[key]}]")
-        value = _number(plant_doc[key], where, f"plant.{key}")
-        if key in _POSITIVE and not value > 0:
-            raise InputError(f"{where}: 'plant.{key}' must be positive, got {value:g}")
-        if key in _NON_NEGATIVE and value < 0:
-            raise InputError(f"{where}: 'plant.{key}' must be zero or positive, got {value:g}")
-        values[key] = value
-    plant = Plant(**values)
-    _check_model(plant, where)
+            value = _number(plant_doc[key], problems, f"plant.{key}")
+            if value is None:
+                continue
+            if key in _POSITIVE and not value > 0:
+                problems.add(f"'plant.{key}' must be positive, got {value:g}")
+            elif key in _NON_NEGATIVE and value < 0:
+                problems.add(f"'plant.{key}' must be zero or positive, got {value:g}")
+            else:
+                values[key] = value
+                checked[f"plant.{key}"] = value
 
     sensors = None
-    sensors_doc = _section(data, "sensors", where, required=False)
+    sensors_doc = _section(data, "sensors", problems, required=False)
     if sensors_doc is not None:
-        _no_unknown(sensors_doc, {"sample_time", "alpha_cpr", "beta_cpr"}, where, "sensors.")
+        _no_unknown(sensors_doc, {"sample_time", "alpha_cpr", "beta_cpr"}, problems, "sensors.")
+        dt = None
         if "sample_time" not in sensors_doc:
-            raise InputError(f"{where}: missing required key 'sensors.sample_time' [s]")
-        dt = _number(sensors_doc["sample_time"], where, "sensors.sample_time")
-        if not MIN_SAMPLE_TIME <= dt <= MAX_SAMPLE_TIME:
-            raise InputError(
-                f"{where}: 'sensors.sample_time' must be between {MIN_SAMPLE_TIME:g} and {MAX_SAMPLE_TIME:g} s, "
-                f"got {dt:g}"
-            )
-        sensors = Sensors(
-            sample_time=dt,
-            alpha_cpr=_cpr(sensors_doc.get("alpha_cpr"), where, "sensors.alpha_cpr"),
-            beta_cpr=_cpr(sensors_doc.get("beta_cpr"), where, "sensors.beta_cpr"),
-        )
+            problems.add("missing required key 'sensors.sample_time' [s]")
+        else:
+            dt = _number(sensors_doc["sample_time"], problems, "sensors.sample_time")
+            if dt is not None and not MIN_SAMPLE_TIME <= dt <= MAX_SAMPLE_TIME:
+                problems.add(f"'sensors.sample_time' must be between {MIN_SAMPLE_TIME:g} and {MAX_SAMPLE_TIME:g} s, "
+                             f"got {dt:g}")
+                dt = None
+        cprs = [_cpr(sensors_doc.get(key), problems, f"sensors.{key}") for key in ("alpha_cpr", "beta_cpr")]
+        if dt is not None:
+            checked["sensors.sample_time"] = dt
+            sensors = Sensors(sample_time=dt, alpha_cpr=cprs[0], beta_cpr=cprs[1])
 
     actuator = None
-    actuator_doc = _section(data, "actuator", where, required=False)
+    actuator_doc = _section(data, "actuator", problems, required=False)
     if actuator_doc is not None:
-        _no_unknown(actuator_doc, {"v_max", "delay"}, where, "actuator.")
+        _no_unknown(actuator_doc, {"v_max", "delay"}, problems, "actuator.")
         v_max = actuator_doc.get("v_max")
-        v_max = math.inf if v_max is None else _number(v_max, where, "actuator.v_max")
-        if not v_max > 0:
-            raise InputError(f"{where}: 'actuator.v_max' must be positive, got {v_max:g}")
+        v_max = math.inf if v_max is None else _number(v_max, problems, "actuator.v_max")
+        if v_max is not None and not v_max > 0:
+            problems.add(f"'actuator.v_max' must be positive, got {v_max:g}")
+            v_max = None
+        elif v_max is not None and math.isfinite(v_max):
+            checked["actuator.v_max"] = v_max
         delay = actuator_doc.get("delay", 0)
         if isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= MAX_DELAY:
-            raise InputError(
-                f"{where}: 'actuator.delay' must be a whole number of samples, 0 to {MAX_DELAY}, got {delay!r}"
-            )
-        actuator = Actuator(v_max=v_max, delay=delay)
+            problems.add(f"'actuator.delay' must be a whole number of samples, 0 to {MAX_DELAY}, got {_clip(delay)}")
+            delay = None
+        if v_max is not None and delay is not None:
+            actuator = Actuator(v_max=v_max, delay=delay)
 
-    return Rig(name=str(name), plant=plant, sensors=sensors, actuator=actuator, source=source)
+    problems.raise_any()
+    plant = Plant(**values)
+    _check_model(plant, where)
+    return Rig(name=str(name), plant=plant, sensors=sensors, actuator=actuator, source=source,
+               warnings=tuple(_plausibility(checked, where)))
 
 
 def _check_model(plant: Plant, where: str) -> None:
@@ -266,43 +339,59 @@ def _check_model(plant: Plant, where: str) -> None:
         )
 
 
-def _section(data: dict, key: str, where: str, required: bool) -> dict | None:
+def _clip(value: Any) -> str:
+    from .artefacts import clip
+
+    return clip(value, 40)
+
+
+def _section(data: dict, key: str, problems: _Problems, required: bool) -> dict | None:
     if key not in data or data[key] is None:
         if required:
-            raise InputError(f"{where}: missing required section '{key}'")
+            problems.add(f"missing required section '{key}'")
         return None
     if not isinstance(data[key], dict):
-        raise InputError(f"{where}: '{key}' must be a mapping of keys to values")
+        problems.add(f"'{key}' must be a mapping of keys to values")
+        return None
     return data[key]
 
 
-def _no_unknown(doc: dict, allowed: set[str], where: str, prefix: str) -> None:
-    unknown = [str(k) for k in doc if k not in allowed]
-    if unknown:
-        raise InputError(
-            f"{where}: unknown key '{prefix}{unknown[0]}' (expected one of: "
-            f"{', '.join(sorted(allowed))})"
-        )
+def _no_unknown(doc: dict, allowed: set[str], problems: _Problems, prefix: str) -> None:
+    for key in doc:
+        if key not in allowed:
+            problems.add(f"unknown key '{prefix}{_clip(str(key)).strip(chr(39))}' (expected one of: "
+                         f"{', '.join(sorted(allowed))})")
 
 
-def _number(value: Any, where: str, key: str) -> float:
+def _number(value: Any, problems: _Problems, key: str) -> float | None:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"{where}: '{key}' must be a number, got {value!r}")
+        hint = ""
+        if isinstance(value, str):
+            try:
+                float(value.strip())
+                hint = " (it is quoted: remove the quotes)"
+            except ValueError:
+                pass
+        problems.add(f"'{key}' must be a number, got {_clip(value)}{hint}")
+        return None
     try:
         value = float(value)
     except OverflowError:  # a YAML integer with hundreds of digits
-        raise InputError(f"{where}: '{key}' is too large, got {repr(value)[:20]}…") from None
+        problems.add(f"'{key}' is too large, got {_clip(value)}")
+        return None
     if not math.isfinite(value):
-        raise InputError(f"{where}: '{key}' must be finite, got {value}")
+        problems.add(f"'{key}' must be finite, got {value}")
+        return None
     return value
 
 
-def _cpr(value: Any, where: str, key: str) -> int | None:
+def _cpr(value: Any, problems: _Problems, key: str) -> int | None:
     if value is None:
         return None
     if isinstance(value, bool) or not isinstance(value, int) or not 0 < value <= MAX_CPR:
-        raise InputError(
-            f"{where}: '{key}' must be a positive whole number of counts per revolution "
-            f"(at most {MAX_CPR:.0e}) or null, got {repr(value)[:20]}"
+        problems.add(
+            f"'{key}' must be a positive whole number of counts per revolution "
+            f"(at most {MAX_CPR:.0e}) or null, got {_clip(value)}"
         )
+        return None
     return value
