@@ -515,6 +515,9 @@ def identify(
     delay: int = typer.Option(0, "--delay", metavar="N", help="Samples from a logged command to the motor seeing it."),
     skip: int = typer.Option(0, "--skip", metavar="N", help="Junk samples to drop at the start of each experiment."),
     time_tolerance: float = typer.Option(0.05, "--time-tolerance", metavar="F", help="Allowed relative jitter of the time step."),
+    time_unit: Optional[str] = typer.Option(
+        None, "--time-unit", metavar="s|ms|us", help="Unit of the time column (default: the file's units row, else s)."
+    ),
     differentiator: str = typer.Option("savgol", "--differentiator", help="savgol (Savitzky-Golay) or butterworth."),
     window: Optional[int] = typer.Option(
         None, "--window", metavar="N", help="Savitzky-Golay window (odd number of samples); default: from sample time and encoder step."
@@ -565,7 +568,7 @@ def identify(
         alpha_cpr=alpha_cpr if alpha_cpr is not None else counts,
         beta_cpr=beta_cpr if beta_cpr is not None else counts,
         alpha_sign=alpha_sign, beta_sign=beta_sign, beta_offset=_parse_angle(beta_offset, "--beta-offset"),
-        v_sign=v_sign, delay=delay, skip=skip, time_tolerance=time_tolerance,
+        v_sign=v_sign, delay=delay, skip=skip, time_tolerance=time_tolerance, time_unit=time_unit,
     ).validate()
     if differentiator == "savgol":
         diff = None if window is None else SavitzkyGolay(window=window)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import io
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,29 +21,124 @@ from .errors import InputError
 LOG_COLUMNS = ("t", "alpha", "beta", "v")
 
 
-def read_csv_bytes(data: bytes, where: str):
-    """Parse CSV bytes into a :class:`pandas.DataFrame` of strings-or-numbers.
+#: Field separators a logger may use, in the order preferred when several fit.
+DELIMITERS = ("\t", ";", ",")
+_DELIMITER_NAMES = {",": "comma", ";": "semicolon", "\t": "tab"}
+#: Time units of ``--time-unit`` and of a units row, as factors to seconds.
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6}
+#: Sample times a pendulum logger plausibly uses [s]; a time column whose step falls
+#: outside, but inside once read in another unit, is named as being in that unit.
+PLAUSIBLE_DT = (2e-5, 0.2)
+#: Where a reinterpreted step must land to be named as the likely unit [s]: 20 Hz-10 kHz.
+TYPICAL_DT = (1e-4, 0.05)
 
-    Raises :class:`InputError` for empty, binary or unparseable input.
+
+def read_csv_bytes(data: bytes, where: str):
+    """Parse CSV bytes as loggers write them into a :class:`pandas.DataFrame`.
+
+    - the separator is detected: comma, semicolon (with a decimal comma when the
+      numbers use one) or tab;
+    - blank lines, ``#`` comments and metadata lines before the header (lines with
+      fewer fields than the table: a logger's name, a date) are skipped;
+    - a units row under the header (``s, rad, rad, V`` or ``[s], [rad], ...``) is
+      removed and kept as ``frame.attrs["units"]`` (column -> unit);
+    - ``frame.attrs["lines"]`` holds the file line of every value row, for messages.
+
+    Raises :class:`InputError` for empty, binary or unparseable input, or another kind
+    of file (an artefact, a rig file).
     """
     import pandas as pd
 
+    from .artefacts import describe_content
+
     if not data.strip():
         raise InputError(f"{where}: is empty")
-    if b"\x00" in data[:4096]:
-        raise InputError(f"{where}: is binary, expected CSV text")
+    kind = describe_content(data)
+    if kind is not None and not kind.startswith("CSV"):
+        raise InputError(f"{where}: is {kind}, not a CSV table (arguments swapped?)")
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError:
         raise InputError(f"{where}: is not UTF-8 text, expected CSV") from None
+    content = [(number, line) for number, line in enumerate(text.splitlines(), 1)
+               if line.strip() and not line.lstrip().startswith("#")]
+    if not content:
+        raise InputError(f"{where}: holds only comments and blank lines")
+    sep, fields = _delimiter([line for _, line in content[-200:]])
+    start = next((i for i, (_, line) in enumerate(content) if len(line.split(sep)) == fields), 0)
+    header_line = content[start][1]
+    rows = content[start + 1:]
+    units = {}
+    if len(rows) >= 2 and fields >= 2 and _is_units_row(rows[0][1], sep) and not _is_units_row(rows[1][1], sep):
+        names = [cell.strip() for cell in header_line.split(sep)]
+        units = {name: _unit_text(cell) for name, cell in zip(names, rows[0][1].split(sep))}
+        rows = rows[1:]
+    decimal = "," if sep == ";" and _decimal_comma([line for _, line in rows[:50]]) else "."
+    body = "\n".join([header_line] + [line for _, line in rows]) + "\n"
     try:
         # keep_default_na=False: a cell reading "nan" is reported as such, not as empty.
-        frame = pd.read_csv(io.StringIO(text), comment="#", skipinitialspace=True, keep_default_na=False)
+        frame = pd.read_csv(io.StringIO(body), sep=sep, decimal=decimal, comment="#", skipinitialspace=True,
+                            keep_default_na=False, skip_blank_lines=False)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise InputError(f"{where}: not a valid CSV table ({first})") from None
+        shown = first[:120]
+        raise InputError(f"{where}: not a valid CSV table ({shown}; read as {_DELIMITER_NAMES[sep]}-separated "
+                         f"with its header at line {content[start][0]})") from None
     frame.columns = [str(c).strip() for c in frame.columns]
+    lines = np.array([number for number, _ in rows], dtype=np.int64)
+    frame.attrs["lines"] = lines if lines.size == len(frame) else np.arange(len(frame)) + 2
+    frame.attrs["units"] = units
+    frame.attrs["delimiter"] = _DELIMITER_NAMES[sep]
+    frame.attrs["header_line"] = content[start][0]
     return frame
+
+
+def _delimiter(sample: list[str]) -> tuple[str, int]:
+    """The separator and field count that split ``sample`` (the file's last lines) evenly."""
+    best = None
+    for sep in DELIMITERS:
+        counts = [len(line.split(sep)) for line in sample]
+        values, freq = np.unique(counts, return_counts=True)
+        mode = int(values[np.argmax(freq)])
+        share = freq.max() / len(counts)
+        if mode >= 2 and share >= 0.9:
+            return sep, mode
+        if best is None:
+            best = (sep, mode)
+    return ",", len(sample[-1].split(",")) if sample else 1
+
+
+_NUMBER = re.compile(r"^[-+]?(\d+([.,]\d*)?|[.,]\d+)([eE][-+]?\d+)?$|^[-+]?(nan|inf|infinity)$", re.I)
+
+
+_UNITS = {"s", "sec", "ms", "us", "µs", "rad", "deg", "degree", "degrees", "°", "v", "mv", "a", "ma", "hz",
+          "count", "counts", "cnt", "cnts", "ticks", "rad/s", "deg/s", "-", "1", "n m", "nm", "%"}
+
+
+def _is_units_row(line: str, sep: str) -> bool:
+    """A row of units: every cell empty, bracketed (``[rad]``) or a unit (``s``, ``V``, ``counts``)."""
+    cells = [cell.strip() for cell in line.split(sep)]
+    filled = [cell for cell in cells if cell]
+    if len(filled) < max(1, len(cells) // 2):
+        return False
+    return all(re.fullmatch(r"[\[(][^\])]{0,20}[\])]", cell) or cell.lower() in _UNITS for cell in filled)
+
+
+def _unit_text(cell: str) -> str:
+    return cell.strip().strip("[]()").strip()
+
+
+def _decimal_comma(lines: list[str]) -> bool:
+    cells = [cell.strip() for line in lines for cell in line.split(";")]
+    return any(re.fullmatch(r"[-+]?\d*,\d+([eE][-+]?\d+)?", cell) for cell in cells)
+
+
+def row_label(frame, index: int) -> int:
+    """The file line (header = row 1 in a plain file) of value row ``index``."""
+    lines = frame.attrs.get("lines")
+    if lines is not None and 0 <= index < len(lines):
+        return int(lines[index])
+    return index + 2
 
 
 #: Largest magnitudes a log may hold: beyond them a value is damage, not a measurement
@@ -66,7 +162,7 @@ def numeric_column(
     import pandas as pd
 
     if column not in frame.columns:
-        have = ", ".join(map(str, frame.columns)) or "none"
+        have = _columns_text(frame)
         raise InputError(f"{where}: missing column '{column}' (columns present: {have}){hint}")
     rows = slice(0, len(frame)) if rows is None else rows
     raw = frame[column].iloc[rows]
@@ -77,18 +173,28 @@ def numeric_column(
         shown = raw.iloc[row]
         empty = shown is None or (isinstance(shown, str) and not shown.strip()) or (
             isinstance(shown, float) and math.isnan(shown))
-        what = "is empty" if empty else f"holds {str(shown)!r}"
+        what = "is empty" if empty else f"holds {str(shown)[:40]!r}"
         raise InputError(
-            f"{where}: column '{column}', row {(rows.start or 0) + row + 2} {what}; expected a finite number"
+            f"{where}: column '{column}', row {row_label(frame, (rows.start or 0) + row)} {what}; "
+            "expected a finite number"
         )
     huge = np.abs(values) > limit
     if huge.any():
         row = int(np.argmax(huge))
         raise InputError(
-            f"{where}: column '{column}', row {(rows.start or 0) + row + 2} holds {values[row]:g}; "
+            f"{where}: column '{column}', row {row_label(frame, (rows.start or 0) + row)} holds {values[row]:g}; "
             f"a magnitude above {limit:g}{unit} is not a plausible reading"
         )
     return values
+
+
+def _columns_text(frame) -> str:
+    """The columns of a table for a message, at most a dozen of them."""
+    names = [str(c)[:30] for c in frame.columns[:12]]
+    more = len(frame.columns) - len(names)
+    sep = frame.attrs.get("delimiter")
+    note = f"; read as {sep}-separated" if sep and (sep != "comma" or len(frame.columns) == 1) else ""
+    return (", ".join(names) or "none") + (f" and {more} more" if more > 0 else "") + note
 
 
 def check_time(t: np.ndarray, where: str, column: str = "t", rel_tol: float = 0.05, first_row: int = 2) -> float:
@@ -219,6 +325,8 @@ class LogOptions:
         Junk samples dropped at the start of each experiment.
     time_tolerance : float
         Largest relative deviation of a time step from the median step.
+    time_unit : {"s", "ms", "us"} or None
+        Unit of the time column; ``None``: the units row's, else seconds.
     """
 
     time_col: str = "t"
@@ -236,6 +344,7 @@ class LogOptions:
     delay: int = 0
     skip: int = 0
     time_tolerance: float = 0.05
+    time_unit: str | None = None
 
     def validate(self) -> "LogOptions":
         """Check every option once; raise :class:`InputError` naming the option."""
@@ -252,6 +361,8 @@ class LogOptions:
         for name, count in (("--delay", self.delay), ("--skip", self.skip)):
             if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
                 raise InputError(f"{name} must be a whole number of samples >= 0, got {count!r}")
+        if self.time_unit is not None and self.time_unit not in TIME_UNITS:
+            raise InputError(f"--time-unit must be s, ms or us, got {str(self.time_unit)[:20]!r}")
         if not (self.time_tolerance > 0):
             raise InputError(f"--time-tolerance must be positive, got {self.time_tolerance:g}")
         names = {"--alpha-col": self.alpha_col, "--beta-col": self.beta_col, "--v-col": self.v_col}
@@ -281,7 +392,7 @@ def _experiments(frame, options: LogOptions, where: str) -> list[tuple[str | Non
     if column is None:
         column = "segment" if "segment" in frame.columns else None
     elif column not in frame.columns:
-        have = ", ".join(map(str, frame.columns)) or "none"
+        have = _columns_text(frame)
         raise InputError(f"{where}: missing segment column '{column}' (columns present: {have})")
     if column is None:
         return [(None, 0, len(frame))]
@@ -289,7 +400,8 @@ def _experiments(frame, options: LogOptions, where: str) -> list[tuple[str | Non
     missing = (raw.isna() | (raw.astype(str).str.strip() == "")).to_numpy()
     if missing.any():
         row = int(np.argmax(missing))
-        raise InputError(f"{where}: column '{column}', row {row + 2} is empty; every row needs its experiment's key")
+        raise InputError(f"{where}: column '{column}', row {row_label(frame, row)} is empty; "
+                         "every row needs its experiment's key")
     keys = [str(value).strip() for value in raw.tolist()]
     # A float column reads 1 as "1.0": show keys as written by a logger of integers.
     keys = [key[:-2] if key.endswith(".0") and key[:-2].lstrip("-").isdigit() else key for key in keys]
@@ -303,11 +415,69 @@ def _experiments(frame, options: LogOptions, where: str) -> list[tuple[str | Non
     for key, first, _ in runs:
         if key in seen:
             raise InputError(
-                f"{where}: column '{column}', row {first + 2}: experiment '{key}' continues after other "
-                f"experiments (it began at row {seen[key] + 2}); rows of one experiment must be contiguous"
+                f"{where}: column '{column}', row {row_label(frame, first)}: experiment '{key[:40]}' continues after "
+                f"other experiments (it began at row {row_label(frame, seen[key])}); rows of one experiment must be "
+                "contiguous"
             )
         seen[key] = first
     return runs
+
+
+_UNIT_WORDS = {"s": "s", "sec": "s", "second": "s", "seconds": "s", "ms": "ms", "msec": "ms",
+               "us": "us", "µs": "us", "usec": "us"}
+
+
+def _time_unit(options: LogOptions, units: dict, where: str) -> tuple[str, bool]:
+    """The unit of the time column: --time-unit, else the units row's, else s; and whether it was stated."""
+    written = units.get(options.time_col, "").strip().lower() if options.dt is None else ""
+    from_row = _UNIT_WORDS.get(written)
+    if options.time_unit is not None:
+        unit = "us" if options.time_unit == "µs" else options.time_unit
+        if from_row is not None and from_row != unit:
+            raise InputError(f"{where}: the units row gives column '{options.time_col}' in {written!r} but "
+                             f"--time-unit says {options.time_unit}; drop one")
+        return unit, True
+    if written and from_row is None:
+        raise InputError(f"{where}: the units row gives column '{options.time_col}' in {written[:20]!r}; "
+                         "rip reads time in s, ms or us (--time-unit)")
+    return (from_row or "s"), from_row is not None
+
+
+def _check_units(units: dict, options: LogOptions, where: str) -> None:
+    """A units row that contradicts how the angles and voltage will be read is named."""
+    for column, cpr, option in ((options.alpha_col, options.alpha_cpr, "--alpha-cpr"),
+                                (options.beta_col, options.beta_cpr, "--beta-cpr")):
+        unit = units.get(column, "").strip().lower()
+        if not unit:
+            continue
+        if unit in ("deg", "degree", "degrees", "°"):
+            raise InputError(f"{where}: the units row gives column '{column}' in degrees; rip reads radians or "
+                             "encoder counts (--counts): convert the column to radians")
+        if unit in ("count", "counts", "cnt", "cnts", "ticks") and cpr is None:
+            raise InputError(f"{where}: the units row gives column '{column}' in encoder counts; pass --counts CPR "
+                             f"(or {option}) with the encoder's counts per revolution")
+        if unit in ("rad", "radian", "radians") and cpr is not None:
+            raise InputError(f"{where}: the units row gives column '{column}' in radians, but {option}/--counts "
+                             "reads it as encoder counts; drop the counts option")
+    unit = units.get(options.v_col, "").strip().lower()
+    if unit in ("mv", "millivolt", "millivolts"):
+        raise InputError(f"{where}: the units row gives column '{options.v_col}' in mV; rip reads volts: "
+                         "convert the column to V")
+
+
+def _check_time_unit(dt: float, unit: str, explicit: bool, where: str, column: str) -> None:
+    """A time step far outside a pendulum logger's rates, that another unit explains, is named."""
+    low, high = PLAUSIBLE_DT
+    if low <= dt <= high:
+        return
+    raw = dt / TIME_UNITS[unit]
+    for other in ("s", "ms", "us"):
+        if other != unit and TYPICAL_DT[0] <= raw * TIME_UNITS[other] <= TYPICAL_DT[1]:
+            read_as = "--time-unit " + unit if explicit else "seconds"
+            raise InputError(
+                f"{where}: column '{column}' steps by {raw:g} per sample: {dt:g} s ({1 / dt:.3g} Hz) read as "
+                f"{read_as}, not a pendulum logger's rate; the column looks like {other}: pass --time-unit {other}"
+            )
 
 
 def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list[Segment]:
@@ -346,11 +516,15 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list
         if column not in frame.columns:
             numeric_column(frame, column, where, hint=_column_hint(option, default, column))
     if options.dt is None and options.time_col not in frame.columns:
-        have = ", ".join(map(str, frame.columns)) or "none"
+        have = _columns_text(frame)
         raise InputError(
             f"{where}: missing time column '{options.time_col}' (columns present: {have}); "
             "name it with --time-col, or give the sample time with --dt if the log has none"
         )
+    units = frame.attrs.get("units", {})
+    time_unit, explicit_unit = _time_unit(options, units, where)
+    time_scale = TIME_UNITS[time_unit]
+    _check_units(units, options, where)
     dropped = options.skip + options.delay
     scale_a = 2 * math.pi / options.alpha_cpr if options.alpha_cpr else 1.0
     scale_b = 2 * math.pi / options.beta_cpr if options.beta_cpr else 1.0
@@ -368,14 +542,17 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list
                 detail.append(f"less {options.delay} for the input delay (--delay)")
             extra = f", {' and '.join(detail)}" if detail else ""
             count = stop - first
-            span = f"row {first + 2}" if count == 1 else f"rows {first + 2}-{stop + 1}"
+            span = (f"row {row_label(frame, first)}" if count == 1
+                    else f"rows {row_label(frame, first)}-{row_label(frame, stop - 1)}")
             raise InputError(
                 f"{name}: has {count} sample{'s' if count != 1 else ''} ({span}){extra}; "
                 f"an experiment needs at least {dropped + 2}"
             )
         if options.dt is None:
-            t = numeric_column(frame, options.time_col, name, rows, limit=MAX_TIME, unit=" s")
-            dt = check_time(t, name, options.time_col, options.time_tolerance, first_row=rows.start + 2)
+            t = numeric_column(frame, options.time_col, name, rows, limit=MAX_TIME / time_scale,
+                               unit=f" {time_unit}") * time_scale
+            dt = check_time(t, name, options.time_col, options.time_tolerance,
+                            first_row=row_label(frame, rows.start))
         else:
             dt = float(options.dt)
         a = numeric_column(frame, options.alpha_col, name, rows, limit=MAX_ANGLE / scale_a,
@@ -383,6 +560,8 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list
         b = numeric_column(frame, options.beta_col, name, rows, limit=MAX_ANGLE / scale_b,
                            unit=" counts" if options.beta_cpr else " rad")
         v = numeric_column(frame, options.v_col, name, rows, limit=MAX_VOLTAGE, unit=" V")
+        if options.dt is None:
+            _check_time_unit(dt, time_unit, explicit_unit, name, options.time_col)
         alpha = np.unwrap(options.alpha_sign * scale_a * a)
         beta = np.unwrap(options.beta_offset + options.beta_sign * scale_b * b)
         d = options.delay
@@ -396,7 +575,7 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list
                 name,
                 alpha_step=scale_a if options.alpha_cpr else None,
                 beta_step=scale_b if options.beta_cpr else None,
-                first_row=rows.start + d + 2,
+                first_row=row_label(frame, rows.start + d),
             )
         )
     return segments
