@@ -513,9 +513,13 @@ def resolve_output(path: str | Path, option: str = "output") -> _Target:
     if b"\x00" in raw:
         raise InputError(f"{where}: the path holds a NUL character")
     path = Path(path)
+    longest = max((len(os.fsencode(part)) for part in path.parts), default=0)
+    if longest > NAME_MAX:
+        raise InputError(f"{where}: a name in the path is {longest} bytes, beyond the file system's limit of "
+                         f"{NAME_MAX}")
     hops = 0
     through_proc = False
-    while path.is_symlink():
+    while _is_symlink(path, where):
         hops += 1
         if hops > 40:
             raise InputError(f"{where}: too many levels of symbolic links")
@@ -544,6 +548,15 @@ def resolve_output(path: str | Path, option: str = "output") -> _Target:
     if not os.access(directory, os.W_OK | os.X_OK):
         raise InputError(f"{where}: directory {clip_path(directory)} is not writable")
     return _Target("replace", path)
+
+
+def _is_symlink(path: Path, where: str) -> bool:
+    try:
+        return stat.S_ISLNK(os.lstat(path).st_mode)
+    except FileNotFoundError:
+        return False
+    except OSError as exc:
+        raise InputError(f"{where}: cannot be written ({_strerror(exc)})") from None
 
 
 def _name_max(directory: Path) -> int:
@@ -638,6 +651,8 @@ class Transaction:
                     renames.append((self._write_temp(target.path, data), target.path))
             for current, target, data in targets:
                 if target.how == "stdout":
+                    if sys.stdout is None:  # started with standard output closed
+                        raise ValueError("standard output is closed")
                     sys.stdout.flush()
                     out = sys.stdout.buffer
                     out.write(data)
@@ -650,7 +665,7 @@ class Transaction:
                 os.replace(tmp_name, final)
                 self._temps.remove(tmp_name)
         except (OSError, ValueError) as exc:  # ValueError: standard output was closed
-            name = "standard output" if str(current) == "-" else clip_path(current)
+            name = "- (standard output)" if str(current) == "-" else clip_path(current)
             raise InputError(f"output {name}: cannot be written ({_strerror(exc)}); no output was replaced") from None
         finally:
             self.abort()

@@ -168,10 +168,11 @@ def _progress_lines(description: str):
 
 
 def _print_json(result: dict, warnings: list[str]) -> None:
-    if warnings:
-        listed = result.setdefault("warnings", [])
-        if isinstance(listed, list):
-            listed.extend(w for w in warnings if w not in listed)
+    if sys.stdout is None:  # started with standard output closed
+        raise ValueError("standard output is closed")
+    listed = result.setdefault("warnings", [])
+    if isinstance(listed, list):
+        listed.extend(w for w in warnings if w not in listed)
     sys.stdout.write(json.dumps(result, allow_nan=False, default=_json_default) + "\n")
     sys.stdout.flush()
 
@@ -391,7 +392,7 @@ def simulate(
         help="Frequency band of multisine/chirp/prbs (Hz). The default multisine swings both shipped pendulums ±1.4 rad or more.",
     ),
     frequency: float = typer.Option(0.5, help="Square-wave frequency (Hz)."),
-    seed: int = typer.Option(0, help="Random seed (excitation and noise)."),
+    seed: int = typer.Option(0, min=0, help="Random seed (excitation and noise), >= 0."),
     x0: str = typer.Option("0,3.141592653589793,0,0", metavar="A,B,AD,BD", help="Initial state; default hanging rest."),
     substeps: Optional[int] = typer.Option(None, help="RK4 steps per sample (default: steps of at most 1 ms)."),
     gains: Optional[Path] = typer.Option(None, metavar="gains.npz", help="Close the loop u = -K x with these gains."),
@@ -1011,51 +1012,150 @@ def _nan_to_none(value):
 @app.command()
 @run
 def show(
-    artefact_file: str = typer.Argument(..., metavar="ARTEFACT.npz", help="Any rip artefact (rho, linear, gains; '-' = stdin)."),
+    artefact_file: str = typer.Argument(
+        ..., metavar="ARTEFACT.npz|RIG.yaml", help="Any rip artefact (rho, linear, gains; '-' = stdin) or a rig file."
+    ),
+    get: Optional[str] = typer.Option(
+        None, "--get", metavar="KEY",
+        help="Print one value only, by dotted key: sensors.sample_time, actuator.delay (rig); dt, meta.command (artefact).",
+    ),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
-    """Print what an artefact holds: schema, provenance and every array.
+    """Print what an artefact holds (schema, provenance with its whole lineage, every array) or a rig file's values.
 
     With --json: {"schema", "sha256", "meta", "arrays": {name: value}, "shapes"}; complex
-    numbers as pairs (re, im), non-finite numbers as null.
+    numbers as pairs (re, im), non-finite numbers as null. For a rig file:
+    {"name", "plant", "sensors", "actuator", "warnings"}.
 
     Example:  rip show gains.npz --json
-    """
-    import numpy as np
 
+    In a Makefile or script:  rip show configs/srv02_rotpen.yaml --get actuator.delay
+    """
     from .artefacts import SCHEMAS, load_artefact
 
     out = Output(json_out, quiet)
-    artefact = load_artefact(artefact_file, SCHEMAS)
-    arrays = {key: _json_array(value) for key, value in artefact.arrays.items()}
-    out.emit(
-        {
+    is_rig = artefact_file.lower().endswith((".yaml", ".yml"))
+    if is_rig:
+        rig = _load_rig(artefact_file, out)
+        document = _rig_document(rig)
+    else:
+        artefact = load_artefact(artefact_file, SCHEMAS)
+        document = {
             "path": artefact_file,
             "schema": artefact.schema,
             "sha256": artefact.sha256,
             "meta": artefact.meta,
-            "arrays": arrays,
+            "arrays": {key: _json_array(value) for key, value in artefact.arrays.items()},
             "shapes": {key: list(value.shape) for key, value in artefact.arrays.items()},
         }
-    )
+    if get is not None:
+        value = _dotted(document, get, artefact_file)
+        if json_out:
+            out.emit({"key": get, "value": value})
+        else:
+            # Plain text for $(shell ...) and $(...): a number as Python prints it, text as is.
+            typer.echo(value if isinstance(value, str) else json.dumps(value))
+        return
+    out.emit(document)
     if not out.human:
         return
+    out.show(*(_rig_tables(document, artefact_file) if is_rig else _artefact_tables(artefact, artefact_file)))
+
+
+def _rig_document(rig) -> dict:
+    def finite(value):
+        return None if isinstance(value, float) and not math.isfinite(value) else value
+
+    return {
+        "name": rig.name,
+        "plant": {key: float(value) for key, value in rig.plant.as_dict().items()},
+        "sensors": None if rig.sensors is None else {
+            "sample_time": rig.sensors.sample_time, "alpha_cpr": rig.sensors.alpha_cpr,
+            "beta_cpr": rig.sensors.beta_cpr},
+        "actuator": None if rig.actuator is None else {
+            "v_max": finite(rig.actuator.v_max), "delay": rig.actuator.delay},
+        "warnings": list(rig.warnings),
+    }
+
+
+def _dotted(document: dict, key: str, source: str):
+    """``document[a][b]...`` for ``key = "a.b..."``; an artefact's arrays also answer by bare name."""
+    from .errors import InputError
+
+    if "arrays" in document and key in document["arrays"]:
+        value = document["arrays"][key]
+        return value
+    value = document
+    for i, part in enumerate(key.split(".")):
+        if isinstance(value, dict) and part in value:
+            value = value[part]
+        elif isinstance(value, list) and part.isdigit() and int(part) < len(value):
+            value = value[int(part)]
+        else:
+            have = ", ".join(sorted(map(str, value)))[:200] if isinstance(value, dict) else type(value).__name__
+            raise InputError(f"--get {key[:80]}: {source} has no '{'.'.join(key.split('.')[: i + 1])[:80]}' "
+                             f"(there: {have})")
+    return value
+
+
+def _rig_tables(document: dict, source: str) -> list:
+    rows = [["name", document["name"]]]
+    for section in ("plant", "sensors", "actuator"):
+        values = document[section]
+        if values is None:
+            rows.append([section, "(none)"])
+            continue
+        rows += [[f"{section}.{key}", "null" if value is None else value] for key, value in values.items()]
+    return [_table(f"rig file {source}", ["", "value"], rows)]
+
+
+def _lineage_rows(meta: dict, depth: int = 0) -> list[list[Any]]:
+    """Rows of the chain that made an artefact: each parent's command and its inputs, indented."""
+    from .artefacts import clip_path
+
+    rows = []
+    for parent in meta.get("lineage", [])[:16]:
+        indent = "  " * depth + "← "
+        command = clip_path(" ".join(map(str, parent.get("command", []))) or "?", 160)
+        rows.append([f"{indent}made by", f"{command}  ({parent.get('created_utc', '?')})"])
+        for entry in parent.get("inputs", [])[:16]:
+            rows.append([f"{'  ' * depth}   input", _input_text(entry)])
+        rows += _lineage_rows(parent, depth + 1)
+    return rows
+
+
+def _input_text(entry: dict) -> str:
+    from .artefacts import clip_path
+
+    role = f" ({entry['role']})" if entry.get("role") else ""
+    return (f"{clip_path(entry.get('path'), 100)}{role}  {entry.get('schema', 'file')}  "
+            f"sha256 {str(entry.get('sha256', ''))[:16]}…")
+
+
+def _artefact_tables(artefact, artefact_file: str) -> list:
+    import numpy as np
+
+    from .artefacts import clip_path
+
     meta = artefact.meta
     rows = [
         ["schema", artefact.schema],
         ["sha256", artefact.sha256],
         ["tool", f"{meta.get('tool', '?')} {meta.get('version', '')}".strip()],
         ["created (UTC)", meta.get("created_utc", "?")],
-        ["command", " ".join(map(str, meta.get("command", [])))],
+        ["command", clip_path(" ".join(map(str, meta.get("command", []))), 200)],
     ]
-    for entry in meta.get("inputs", []):
-        rows.append(["input", f"{entry.get('path')}  {entry.get('schema', 'file')}  sha256 {str(entry.get('sha256', ''))[:16]}…"])
+    for entry in meta.get("inputs", [])[:32]:
+        rows.append(["input", _input_text(entry)])
     tables = [_table(f"artefact {artefact_file}", ["", "value"], rows)]
+    lineage = _lineage_rows(meta)
+    if lineage:
+        tables.append(_table("lineage (what made its inputs, back to the logs)", ["", "value"], lineage))
     scalars = []
     for key, value in artefact.arrays.items():
         if value.ndim == 0 or value.dtype.kind == "U":
-            scalars.append([key, str(value) if value.dtype.kind == "U" else value.item()])
+            scalars.append([key, clip_path(str(value), 200) if value.dtype.kind == "U" else value.item()])
         elif value.dtype.kind == "c" or value.ndim > 2 or max(value.shape) > 12:
             finite = value.real[np.isfinite(value.real)] if value.dtype.kind != "b" else value
             span = f"min {finite.min():.4g}, max {finite.max():.4g}" if finite.size else "no finite values"
@@ -1066,7 +1166,7 @@ def show(
             tables.append(_matrix_table(f"{key} {value.shape}", matrix, rows_names, [f"{j}" for j in range(matrix.shape[1])]))
     if scalars:
         tables.insert(1, _table("values", ["", "value"], scalars))
-    out.show(*tables)
+    return tables
 
 
 # --- verify ---
@@ -1102,7 +1202,7 @@ def verify(
         "With --model, plants are drawn from the identification's rho_cov instead.",
     ),
     min_success: float = typer.Option(0.95, help="Check 'monte_carlo_success': smallest share of plants passing."),
-    seed: int = typer.Option(0, help="Random seed (Monte Carlo draws, encoder noise)."),
+    seed: int = typer.Option(0, min=0, help="Random seed (Monte Carlo draws, encoder noise), >= 0."),
     region: bool = typer.Option(False, "--region", help="Estimate the largest initial tilt the gains catch."),
     region_max: float = typer.Option(0.8, help="Largest tilt the region search tries (rad)."),
     min_region: Optional[float] = typer.Option(

@@ -1,0 +1,76 @@
+"""The Makefile as the README uses it, in a fresh copy of the repository's files."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from .conftest import ROOT
+
+pytestmark = pytest.mark.skipif(shutil.which("make") is None, reason="needs GNU make")
+
+
+@pytest.fixture
+def clone(tmp_path):
+    shutil.copy(ROOT / "Makefile", tmp_path / "Makefile")
+    shutil.copytree(ROOT / "configs", tmp_path / "configs")
+    return tmp_path
+
+
+def make(cwd: Path, *args: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    return subprocess.run(["make", *args], cwd=cwd, capture_output=True, text=True, env=env, timeout=300)
+
+
+def test_readme_real_log_line_works_verbatim_on_a_fresh_clone(clone):
+    """README step 6, dry run: out/<rig> is created, DELAY reaches identify, the user's options win."""
+    shutil.copy(clone / "configs" / "srv02_rotpen.yaml", clone / "my_rig.yaml")
+    (clone / "bench_log.csv").write_text("t,alpha,beta,v\n")
+    res = make(clone, "-n", "demo", "RIG=my_rig.yaml", "LOG=bench_log.csv",
+               "IDENTIFY_OPTS=--counts 2048 --beta-offset pi --segment-col run", "DT=0.002", "DELAY=1")
+    assert res.returncode == 0, res.stderr
+    assert (clone / "out" / "my_rig").is_dir()  # the bug: identify wrote into a missing $(OUT)
+    identify = next(line for line in res.stdout.splitlines() if " identify " in line)
+    assert identify.startswith("rip identify bench_log.csv -o out/my_rig/rho.npz --delay 1 --counts 2048")
+    assert "--validate" not in identify  # a real log has no simulated twin
+    assert "rip linearize out/my_rig/rho.npz -o out/my_rig/linear.npz --dt 0.002 --delay 1" in res.stdout
+    assert "rip simulate" not in res.stdout
+
+
+def test_out_dt_and_delay_default_from_the_rig_file(clone):
+    res = make(clone, "-n", "demo", "RIG=configs/srv02_rotpen.yaml")
+    assert res.returncode == 0, res.stderr
+    assert "-o out/srv02_rotpen/log.csv" in res.stdout
+    assert "identify out/srv02_rotpen/log.csv -o out/srv02_rotpen/rho.npz --delay 1 " in res.stdout
+    assert "--dt 0.002 --delay 1" in res.stdout
+    (clone / "configs" / "fast.yaml").write_text(
+        (clone / "configs" / "qube_servo2.yaml").read_text().replace("sample_time: 0.002", "sample_time: 1e-3"))
+    res = make(clone, "-n", "demo", "RIG=configs/fast.yaml")
+    assert "linearize out/fast/rho.npz -o out/fast/linear.npz --dt 0.001 --delay 0" in res.stdout, res.stdout
+
+
+def test_a_broken_rig_file_stops_make_with_rips_message(clone):
+    (clone / "bad.yaml").write_text("plant: {J0: 1\n")
+    res = make(clone, "-n", "demo", "RIG=bad.yaml")
+    assert res.returncode != 0
+    assert "rip: error: rig file bad.yaml: not valid YAML" in res.stderr
+    assert "could not read sensors.sample_time from bad.yaml" in res.stderr
+
+
+def test_chain_runs_then_a_second_make_is_up_to_date_and_options_rerun_only_their_steps(clone):
+    target = "out/qube_servo2/linear.npz"
+    args = [target, "EXCITE=--duration 2", "VALIDATE_EXCITE=--duration 1.5"]
+    res = make(clone, *args)
+    assert res.returncode == 0, res.stderr
+    assert (clone / target).is_file()
+    again = make(clone, *args)
+    assert again.returncode == 0 and f"'{target}' is up to date" in again.stdout, again.stdout
+    assert make(clone, "-q", *args).returncode == 0
+    changed = make(clone, *args, "IDENTIFY_OPTS=--skip 2")
+    assert "rip identify" in changed.stdout and "rip simulate" not in changed.stdout
+    assert "rip linearize" in changed.stdout

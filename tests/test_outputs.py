@@ -1,0 +1,211 @@
+"""Outputs are never destroyed: special files written in place, one commit per run, no leftovers.
+
+See docs (README "Outputs"): ``-``, character devices, FIFOs and ``/dev/stdout`` are
+written in place; a symlink is written through (its target replaced, the link kept);
+every other output is a temporary file renamed over it once the whole run succeeded.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from rip_cli import artefacts
+from rip_cli.artefacts import Transaction, atomic_write
+
+from .conftest import QUBE, run_rip
+
+PREVIOUS = b"previous\n"
+
+
+def rip_process(*args, **kwargs) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "rip_cli.cli", *map(str, args)], **kwargs)
+
+
+@pytest.fixture(scope="module")
+def chain(tmp_path_factory):
+    base = tmp_path_factory.mktemp("chain")
+    assert run_rip("linearize", QUBE, "-o", base / "linear.npz", "-q").exit_code == 0
+    assert run_rip("design", base / "linear.npz", "-o", base / "gains.npz", "-q").exit_code == 0
+    return base
+
+
+def no_temporaries(directory: Path) -> bool:
+    return not [p for p in directory.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_dev_null_is_written_in_place_not_replaced(tmp_path):
+    res = run_rip("linearize", QUBE, "-o", "/dev/null", "-q")
+    assert res.exit_code == 0, res.stderr
+    assert Path("/dev/null").is_char_device()
+
+
+def test_a_fifo_is_written_in_place(tmp_path):
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    received = {}
+
+    def reader():
+        with open(fifo, "rb") as handle:
+            received["data"] = handle.read()
+
+    thread = threading.Thread(target=reader)
+    thread.start()
+    res = run_rip("linearize", QUBE, "-o", fifo, "-q")
+    thread.join(10)
+    assert res.exit_code == 0, res.stderr
+    assert received["data"].startswith(b"PK") and fifo.is_fifo()
+
+
+def test_dev_stdout_is_written_in_place(tmp_path):
+    target = tmp_path / "captured.npz"
+    target.write_bytes(b"")
+    inode = target.stat().st_ino
+    with open(target, "wb") as handle:
+        proc = rip_process("linearize", QUBE, "-o", "/dev/stdout", "-q", stdout=handle, stderr=subprocess.PIPE)
+        _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert target.stat().st_ino == inode and target.read_bytes().startswith(b"PK")
+
+
+def test_a_symlink_is_written_through(tmp_path):
+    real = tmp_path / "real.npz"
+    real.write_bytes(PREVIOUS)
+    link = tmp_path / "link.npz"
+    link.symlink_to(real.name)
+    assert run_rip("linearize", QUBE, "-o", link, "-q").exit_code == 0
+    assert link.is_symlink() and real.read_bytes().startswith(b"PK")
+    dangling = tmp_path / "dangling.npz"
+    dangling.symlink_to("made.npz")
+    assert run_rip("linearize", QUBE, "-o", dangling, "-q").exit_code == 0
+    assert (tmp_path / "made.npz").read_bytes().startswith(b"PK") and dangling.is_symlink()
+
+
+def test_outputs_are_checked_before_any_computation(tmp_path, chain):
+    gains = tmp_path / "g.npz"
+    gains.write_bytes(PREVIOUS)
+    (tmp_path / "adir").mkdir()
+    res = run_rip("design", chain / "linear.npz", "-o", gains, "--export-c", tmp_path / "adir", "--rig", QUBE)
+    assert res.exit_code == 1 and "--export-c" in res.stderr and "is a directory" in res.stderr
+    assert gains.read_bytes() == PREVIOUS
+    plot = tmp_path / "v.png"
+    res = run_rip("verify", chain / "gains.npz", "--rig", QUBE, "--plot", plot, "--report", tmp_path / "nodir" / "v.json",
+                  "--monte-carlo", "100000")
+    assert res.exit_code == 1 and "--report" in res.stderr and "does not exist" in res.stderr
+    assert not plot.exists() and "progress" not in res.stderr  # refused before the Monte Carlo started
+    res = run_rip("linearize", QUBE, "-o", tmp_path)
+    assert res.exit_code == 1 and "is a directory" in res.stderr
+
+
+def test_a_late_failure_replaces_nothing(tmp_path, chain, monkeypatch):
+    """Disk full while the second output is written: the first is not renamed into place either."""
+    gains, header = tmp_path / "g.npz", tmp_path / "g.h"
+    gains.write_bytes(PREVIOUS)
+    header.write_bytes(PREVIOUS)
+    real_fsync = os.fsync
+    calls = []
+
+    def fsync(fd):
+        calls.append(fd)
+        if len(calls) == 2:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        real_fsync(fd)
+
+    monkeypatch.setattr(artefacts.os, "fsync", fsync)
+    res = run_rip("design", chain / "linear.npz", "-o", gains, "--export-c", header, "--rig", QUBE)
+    assert res.exit_code == 1 and "No space left on device" in res.stderr and "no output was replaced" in res.stderr
+    assert gains.read_bytes() == PREVIOUS and header.read_bytes() == PREVIOUS
+    assert no_temporaries(tmp_path)
+
+
+def test_an_output_that_is_an_input_is_refused(tmp_path, chain):
+    log = tmp_path / "log.csv"
+    assert run_rip("simulate", QUBE, "-o", log, "--duration", "1", "-q").exit_code == 0
+    before = log.read_bytes()
+    res = run_rip("identify", log, "-o", log)
+    assert res.exit_code == 1 and "is also an input" in res.stderr and log.read_bytes() == before
+    rig = tmp_path / "rig.yaml"
+    rig.write_bytes(QUBE.read_bytes())
+    res = run_rip("simulate", rig, "-o", rig)
+    assert res.exit_code == 1 and "is also an input" in res.stderr
+    alias = tmp_path / "alias.yaml"
+    alias.symlink_to(rig)
+    res = run_rip("linearize", rig, "-o", alias)
+    assert res.exit_code == 1 and "is also an input" in res.stderr and rig.read_bytes() == QUBE.read_bytes()
+    res = run_rip("verify", chain / "gains.npz", "--rig", QUBE, "--report", tmp_path / "v.png", "--plot", tmp_path / "v.png")
+    assert res.exit_code == 1 and "is also the run's --report" in res.stderr
+    res = run_rip("simulate", QUBE, "-o", log, "--excitation", log)
+    assert res.exit_code == 1 and "is also an input" in res.stderr
+
+
+def test_long_names_within_name_max_work_and_beyond_are_named(tmp_path):
+    name = "g" * 236 + ".npz"  # 240 characters: legal, but '.NAME.XXXXXXXX.tmp' would not be
+    assert run_rip("linearize", QUBE, "-o", tmp_path / name, "-q").exit_code == 0
+    assert (tmp_path / name).is_file() and no_temporaries(tmp_path)
+    res = run_rip("linearize", QUBE, "-o", tmp_path / ("g" * 300))
+    assert res.exit_code == 1 and "beyond the file system's limit of 255" in res.stderr
+    deep = "/".join(["d" * 200] * 25)
+    res = run_rip("linearize", QUBE, "-o", tmp_path / deep)
+    assert res.exit_code == 1 and "beyond the system's limit" in res.stderr and len(res.stderr) < 400
+
+
+def test_sigterm_while_writing_removes_temporaries_and_exits_130(tmp_path, chain):
+    """The header goes to a FIFO nobody reads: the run blocks after staging the gains' temporary file."""
+    fifo = tmp_path / "gains.h"
+    os.mkfifo(fifo)
+    gains = tmp_path / "g.npz"
+    proc = rip_process("design", chain / "linear.npz", "-o", gains, "--export-c", fifo, "--rig", QUBE, "-q",
+                       stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while no_temporaries(tmp_path) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert not no_temporaries(tmp_path), "the run never reached its commit"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err
+    assert b"interrupted; no output written" in err and b"Traceback" not in err
+    assert not gains.exists() and no_temporaries(tmp_path)
+
+
+def test_interrupt_during_a_run_writes_nothing(tmp_path, monkeypatch):
+    from rip_cli import linearize
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(linearize, "linearize", interrupted)
+    out = tmp_path / "l.npz"
+    out.write_bytes(PREVIOUS)
+    res = run_rip("linearize", QUBE, "-o", out)
+    assert res.exit_code == 130 and out.read_bytes() == PREVIOUS
+
+
+def test_closed_stdout_is_one_message(tmp_path, chain):
+    for args in (["show", chain / "gains.npz", "--json"], ["linearize", QUBE, "-o", "-", "-q"]):
+        proc = subprocess.run([sys.executable, "-m", "rip_cli.cli", *map(str, args)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, timeout=60,
+                              preexec_fn=lambda: os.close(1))
+        assert proc.returncode == 1, proc.stderr
+        assert b"standard output is closed" in proc.stderr and b"Traceback" not in proc.stderr
+
+
+def test_library_writes_outside_a_transaction_are_atomic(tmp_path):
+    target = tmp_path / "x.txt"
+    atomic_write(target, "one")
+    assert target.read_text() == "one"
+    with Transaction() as run:
+        atomic_write(target, "two")
+        assert target.read_text() == "one" and run.staged == [str(target)]
+        run.commit()
+    assert target.read_text() == "two"
+    with Transaction():
+        atomic_write(target, "three")  # never committed: dropped
+    assert target.read_text() == "two"
