@@ -363,7 +363,7 @@ def _check_members(data: bytes, where: str) -> None:
         if len(members) > MAX_MEMBERS:
             raise InputError(f"{where}: has {len(members)} members; a rip artefact has at most {MAX_MEMBERS}")
         for info in members:
-            name = clip(info.filename, 40)
+            name = clip_path(info.filename, 40)
             if not info.filename.endswith(".npy"):
                 raise InputError(f"{where}: member {name} is not a .npy array; not a rip artefact")
             if info.file_size > MAX_MEMBER_BYTES:
@@ -390,7 +390,7 @@ def _check_members(data: bytes, where: str) -> None:
                 raise InputError(f"{where}: member {name} declares an array of {_size_text(declared)}, above the "
                                  f"{_size_text(MAX_MEMBER_BYTES)} a rip array may hold")
             if header is not None and info.file_size - header != declared:
-                raise InputError(f"{where}: member {name} declares shape {clip(shape, 40)} of {dtype} "
+                raise InputError(f"{where}: member {name} declares shape {clip_path(shape, 40)} of {dtype} "
                                  f"({declared} bytes) but holds {info.file_size - header}; the file is damaged")
 
 
@@ -775,3 +775,45 @@ def provenance_mismatch(gains: Artefact, checked_sha256: str, checked_path: str)
         return (f"gains {gains.path} were designed from {source['path']} (sha256 {source['sha256'][:12]}…), "
                 f"not from {checked_path} (sha256 {checked_sha256[:12]}…) that this run checks against")
     return None
+
+
+# --------------------------------------------------------------------------------------
+# Memory: runs are refused up front when they cannot fit, instead of dying in MemoryError
+
+#: Peak memory of ``rip simulate`` per logged sample [bytes] (the trajectory, the CSV text
+#: and pandas' frame; measured with tracemalloc at 1e5 samples: ~670 B), with a margin.
+SIMULATE_BYTES_PER_SAMPLE = 1000
+#: Peak memory of ``rip verify`` per closed-loop run of its batch [bytes] (state, filter and
+#: monitor arrays with RK4 temporaries; measured below 1 KB), with a margin; plus the
+#: nominal runs' recorded trajectories per sample.
+VERIFY_BYTES_PER_RUN = 4096
+VERIFY_BYTES_PER_RECORDED_SAMPLE = 400
+
+
+def available_memory() -> int:
+    """Memory this run may use [bytes]: RIP_MAX_MEMORY_MB if set, else the system's MemAvailable."""
+    text = os.environ.get("RIP_MAX_MEMORY_MB", "").strip()
+    if text:
+        try:
+            return int(float(text) * 2**20)
+        except ValueError:
+            raise InputError(f"RIP_MAX_MEMORY_MB must be a number of megabytes, got {clip(text)}") from None
+    try:
+        with open("/proc/meminfo") as handle:
+            for line in handle:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return 8 * 2**30
+
+
+def check_memory(needed: float, what: str, advice: str) -> None:
+    """Refuse a run whose estimated peak memory ``needed`` [bytes] exceeds 80 % of what is available."""
+    available = available_memory()
+    if needed > 0.8 * available:
+        raise InputError(f"{what} needs about {_size_text(needed)} of memory and {_size_text(available)} is "
+                         f"available; {advice} (or set RIP_MAX_MEMORY_MB if the estimate is wrong)")

@@ -27,7 +27,7 @@ app = typer.Typer(
         "verify the loop before it touches hardware.\n\n"
         "Typical run:  rip simulate configs/qube_servo2.yaml -o log.csv && "
         "rip identify log.csv -o rho.npz && rip linearize rho.npz -o linear.npz && "
-        "rip design linear.npz -o gains.npz && rip verify gains.npz --rig configs/qube_servo2.yaml"
+        "rip design linear.npz -o gains.npz && rip verify gains.npz --rig configs/qube_servo2.yaml --model rho.npz"
     ),
     no_args_is_help=True,
     add_completion=False,
@@ -310,16 +310,16 @@ def parse_floats(text: str, option: str, count: int | None = None, complex_ok: b
 
     parts = [p.strip() for p in text.split(",") if p.strip()]
     if count is not None and len(parts) != count:
-        raise InputError(f"{option} needs {count} comma-separated numbers, got {len(parts)} in {text!r}")
+        raise InputError(f"{option} needs {count} comma-separated numbers, got {len(parts)} in {text[:60]!r}")
     values = []
     for part in parts:
         try:
             value = complex(part.replace("i", "j")) if complex_ok else float(part)
         except ValueError:
             kind = "a number (complex as -3+2j)" if complex_ok else "a number"
-            raise InputError(f"{option}: {part!r} is not {kind}") from None
+            raise InputError(f"{option}: {part[:40]!r} is not {kind}") from None
         if not (math.isfinite(value.real) and math.isfinite(value.imag) if complex_ok else math.isfinite(value)):
-            raise InputError(f"{option}: {part!r} is not finite")
+            raise InputError(f"{option}: {part[:40]!r} is not finite")
         values.append(value)
     if not values:
         raise InputError(f"{option}: no numbers given")
@@ -406,7 +406,7 @@ def simulate(
 
     Example:  rip simulate configs/qube_servo2.yaml -o log.csv --duration 20 --excitation multisine
     """
-    from .artefacts import atomic_write, load_gains, read_input_bytes
+    from .artefacts import SIMULATE_BYTES_PER_SAMPLE, atomic_write, check_memory, load_gains, read_input_bytes
     from .logs import format_log
     from .simulate import EXCITATIONS, excitation as make_excitation, n_samples, parse_state, replay, simulate_rig
 
@@ -426,6 +426,8 @@ def simulate(
                 f"{sensors.sample_time:g} s"
             )
     n = n_samples(duration, sensors.sample_time)
+    check_memory(n * SIMULATE_BYTES_PER_SAMPLE, f"--duration {duration:g} s ({n} samples)",
+                 "simulate a shorter run, or several runs with different --seed")
     v = None
     if K is None:
         if excitation in EXCITATIONS:
@@ -481,9 +483,9 @@ def _parse_angle(text: str, option: str) -> float:
     try:
         value = float(word)
     except ValueError:
-        raise InputError(f"{option}: {text!r} is not an angle (a number in rad, or pi)") from None
+        raise InputError(f"{option}: {text[:60]!r} is not an angle (a number in rad, or pi)") from None
     if not math.isfinite(value):
-        raise InputError(f"{option}: {text!r} is not finite")
+        raise InputError(f"{option}: {text[:60]!r} is not finite")
     return value
 
 
@@ -1247,6 +1249,7 @@ def verify(
         max_beta=max_beta, settle_band=settle_band, settle_time=settle_time, max_alpha=max_alpha,
         max_saturation=max_saturation, min_success=min_success, min_region=min_region,
     )
+    _check_verify_memory(rig, duration, monte_carlo, len(states) if states else 4)
     result = run_verify(
         K, rig, identified, x0=states, duration=duration, velocity_cutoff=velocity_cutoff, limits=limits,
         monte_carlo=monte_carlo, spread=spread, seed=seed, region=region, region_max=region_max,
@@ -1270,6 +1273,22 @@ def verify(
     out.show(*_verify_tables(summary))
     if not summary["passed"]:
         raise typer.Exit(EXIT_CHECK_FAILED)
+
+
+def _check_verify_memory(rig, duration: float, monte_carlo: int, n_x0: int) -> None:
+    """Refuse a verification that cannot fit in memory before it starts (estimate: artefacts.py)."""
+    from .artefacts import VERIFY_BYTES_PER_RECORDED_SAMPLE, VERIFY_BYTES_PER_RUN, check_memory
+    from .errors import InputError
+    from .simulate import n_samples
+
+    if monte_carlo < 0:
+        raise InputError(f"--monte-carlo must be 0 or more plants, got {monte_carlo}")
+    sensors = rig.require("sensors", "verify")
+    n = n_samples(duration, sensors.sample_time)
+    runs = (monte_carlo + 1) * n_x0 + 64  # nominal, Monte Carlo, and a region search's batch
+    check_memory(runs * VERIFY_BYTES_PER_RUN + n * n_x0 * VERIFY_BYTES_PER_RECORDED_SAMPLE,
+                 f"--monte-carlo {monte_carlo} with {n_x0} initial states ({runs} runs of {n} samples)",
+                 "verify fewer plants per run")
 
 
 def _verify_tables(summary: dict) -> list:

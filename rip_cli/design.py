@@ -685,7 +685,9 @@ def place(A, B, poles, dt: float | None = None, delay: int = 0) -> Design:
     K = ackermann(A, B, p)
     # Ackermann's formula is exact in exact arithmetic only: poles far faster than the
     # plant make the controllability matrix ill-conditioned and the result meaningless.
-    achieved = np.linalg.eigvals(A - B @ K)
+    closed = A - B @ K
+    # Poles of magnitude 1e300 overflow the gain: no eigenvalues to compute, nothing placed.
+    achieved = np.linalg.eigvals(closed) if np.all(np.isfinite(closed)) else np.full(N_STATES, np.nan + 0j)
     if not np.all(np.isfinite(achieved)) or _pole_set_error(achieved, p) > 1e-3:
         _, cond = controllability(A, B)
         raise DesignError(

@@ -469,6 +469,11 @@ def n_samples(duration: float, dt: float) -> int:
     """Samples in a run of ``duration`` seconds at ``dt``; at least two, or an error."""
     if not (math.isfinite(duration) and duration > 0):
         raise InputError(f"--duration must be a positive number of seconds, got {duration:g}")
+    if duration / dt > 10 * MAX_SAMPLES:  # before int(): 1e308 s is no integer count of samples
+        raise InputError(
+            f"--duration {duration:g} s at {dt:g} s per sample is {duration / dt:.3g} samples; rip runs at most "
+            f"{MAX_SAMPLES:.0e}"
+        )
     n = int(round(duration / dt))
     if n < 2:
         raise InputError(f"--duration {duration:g} s is shorter than two samples of {dt:g} s")
@@ -483,13 +488,13 @@ def parse_state(text: str, option: str = "--x0") -> np.ndarray:
     """Parse ``a,b,ad,bd`` into a state (numbers only; nothing is evaluated)."""
     parts = [p.strip() for p in text.split(",")]
     if len(parts) != 4:
-        raise InputError(f"{option} needs 4 comma-separated numbers alpha,beta,alpha_dot,beta_dot; got {text!r}")
+        raise InputError(f"{option} needs 4 comma-separated numbers alpha,beta,alpha_dot,beta_dot; got {text[:60]!r}")
     try:
         values = np.array([float(p) for p in parts])
     except ValueError:
-        raise InputError(f"{option}: {text!r} is not 4 numbers") from None
+        raise InputError(f"{option}: {text[:60]!r} is not 4 numbers") from None
     if not np.all(np.isfinite(values)):
-        raise InputError(f"{option}: values must be finite, got {text!r}")
+        raise InputError(f"{option}: values must be finite, got {text[:60]!r}")
     return values
 
 
