@@ -6,9 +6,15 @@ An artefact is a ``.npz`` of numeric and string arrays only, always loaded with
 the sha256 of every input file and, for inputs that were artefacts themselves, their
 own meta (``lineage``), so any artefact tells the whole chain that produced it.
 
-Every output goes through :func:`atomic_write`: a temporary file beside the target,
-renamed over it only once complete, so a failed run never leaves a half-written file
-or destroys the previous one.
+Every output goes through :func:`atomic_write`. Inside a :class:`Transaction` (every
+CLI command runs in one) outputs are staged and committed together once the whole run
+has succeeded: a temporary file beside each regular-file target, renamed over it at the
+end; devices, FIFOs and standard output are written in place, never replaced; a symlink
+is written through. A failed or interrupted run never leaves a half-written file, a
+temporary file, or a destroyed previous output.
+
+Inputs are bounded here too: :func:`read_input_bytes` (size limit), :func:`load_artefact`
+(npz member headers, ``meta`` JSON), :func:`check_memory` (a run's estimated peak).
 """
 
 from __future__ import annotations
@@ -589,6 +595,7 @@ class Transaction:
         self.strict = strict
         self.max_input_mb = max_input_mb
         self.warnings: list[str] = []
+        self._noted: list[str] = []
         self._claims: dict[tuple, str] = {}
         self._staged: list[tuple[str | Path, bytes]] = []
         self._temps: list[str] = []
@@ -627,7 +634,14 @@ class Transaction:
                              "writing it would destroy the input")
 
     def warn(self, message: str) -> None:
+        """Record a warning the CLI has printed."""
         self.warnings.append(message)
+
+    def pending_warnings(self) -> list[str]:
+        """Warnings the core noted (:func:`note_warnings`) that the CLI has not printed yet."""
+        pending = [m for m in self._noted if m not in self.warnings]
+        self._noted = []
+        return pending
 
     # -- the run --------------------------------------------------------------------
     def stage(self, path: str | Path, data: bytes) -> None:
@@ -699,6 +713,19 @@ class Transaction:
         # mkstemp makes the file private (0600); give it the mode a plain open() would.
         os.chmod(tmp_name, _output_mode(path))
         return tmp_name
+
+
+def note_warnings(messages) -> None:
+    """Let the running command print (and ``--strict`` refuse) warnings found deep in the core.
+
+    A rig file's implausible values, for one, are found wherever a rig is loaded; the
+    command prints them after its body (or before its error) and counts them for
+    ``--strict`` and the JSON's ``warnings``. Outside a command this does nothing: the
+    warnings stay on the object that carries them (e.g. :attr:`Rig.warnings`).
+    """
+    run = _CURRENT.get()
+    if run is not None:
+        run._noted.extend(m for m in messages if m not in run._noted)
 
 
 def current_transaction() -> Transaction | None:

@@ -19,6 +19,8 @@ from typing import Any, Callable, List, Optional
 
 import typer
 
+from .errors import RipError
+
 app = typer.Typer(
     name="rip",
     help=(
@@ -98,7 +100,17 @@ class Output:
     def human(self) -> bool:
         return not (self.quiet or self.json_mode)
 
+    def _flush(self) -> None:
+        """Warnings the core noted so far come first, before anything else this command prints."""
+        from .artefacts import current_transaction
+
+        run = current_transaction()
+        if run is not None:
+            for message in run.pending_warnings():
+                self.warn(message)
+
     def show(self, *renderables) -> None:
+        self._flush()
         if self.human:
             for item in renderables:
                 self.console.print(item)
@@ -113,14 +125,14 @@ class Output:
             if message in run.warnings:
                 return
             run.warn(message)
+            self._flush()
         self.err.print(f"[yellow]warning:[/] {escape(message)}", markup=True, highlight=False)
         if run is not None and run.strict:
-            from .errors import RipError
-
-            raise RipError("--strict: a warning (above) fails the run; nothing was written")
+            raise _StrictFailure()
 
     def emit(self, result: dict) -> None:
         """The JSON result, printed once the run's outputs are committed (with every warning)."""
+        self._flush()
         if not self.json_mode:
             return
         from .artefacts import current_transaction
@@ -136,6 +148,7 @@ class Output:
 
         On a terminal a bar; elsewhere (a CI log, a file) one line per ~10 %.
         """
+        self._flush()
         if self.quiet:
             return None
         if not self.err.is_terminal:
@@ -175,16 +188,6 @@ def _print_json(result: dict, warnings: list[str]) -> None:
         listed.extend(w for w in warnings if w not in listed)
     sys.stdout.write(json.dumps(result, allow_nan=False, default=_json_default) + "\n")
     sys.stdout.flush()
-
-
-def _load_rig(path, out: Output):
-    """A rig file, its implausible values warned about."""
-    from .rig import load_rig
-
-    rig = load_rig(path)
-    for message in rig.warnings:
-        out.warn(message)
-    return rig
 
 
 def _json_default(value: Any):
@@ -249,6 +252,7 @@ def run(body: Callable) -> Callable:
 
                     raise InputError("the run needs more memory than this machine has; use a shorter "
                                      "--duration or fewer --monte-carlo plants") from None
+                _print_pending(transaction)
                 transaction.commit()
                 if transaction.result is not None:
                     result, transaction.result = transaction.result, None
@@ -259,6 +263,9 @@ def run(body: Callable) -> Callable:
                 if code:
                     raise typer.Exit(code)
         except RipError as exc:
+            if transaction is not None and not isinstance(exc, _StrictFailure):
+                with contextlib.suppress(RipError):
+                    _print_pending(transaction)
             # A result computed before the failure (an estimate that is not a pendulum,
             # a warning under --strict) is still printed; no output file is written.
             pending = getattr(transaction, "result", None) if transaction is not None else None
@@ -286,6 +293,23 @@ def run(body: Callable) -> Callable:
     ]
     wrapper.__signature__ = signature.replace(parameters=[*signature.parameters.values(), *extra])
     return wrapper
+
+
+def _print_pending(transaction) -> None:
+    """Print the warnings the core noted (a rig file's implausible values...); --strict refuses them."""
+    pending = transaction.pending_warnings()
+    for message in pending:
+        transaction.warn(message)
+        typer.echo(f"warning: {message}", err=True)
+    if pending and transaction.strict:
+        raise _StrictFailure()
+
+
+class _StrictFailure(RipError):
+    """A warning under --strict: exit 1, nothing written."""
+
+    def __init__(self):
+        super().__init__("--strict: a warning (above) fails the run; nothing was written")
 
 
 def _interrupt(signum, frame) -> None:
@@ -413,7 +437,9 @@ def simulate(
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
     replay_file = excitation if excitation not in EXCITATIONS else None
     claim_outputs(("-o", output), inputs=(rig_file, gains, replay_file))
-    rig = _load_rig(rig_file, out)
+    from .rig import load_rig
+
+    rig = load_rig(rig_file)
     sensors = rig.require("sensors", "simulate")
     state0 = parse_state(x0)
     f_lo, f_hi = parse_floats(band, "--band", count=2)
@@ -605,7 +631,9 @@ def identify(
         validation_segments += read_log(data, f"validation log {path}", options)
     nominal = None
     if compare is not None:
-        rig = _load_rig(compare, out)
+        from .rig import load_rig
+
+        rig = load_rig(compare)
         provenance.add_file(compare, read_input_bytes(compare, "rig file"))
         provenance.inputs[-1]["role"] = "compare"
         nominal = {"rig": rig.name, "file": str(compare), "rho": rig.plant.rho()}
@@ -759,7 +787,9 @@ def linearize(
     provenance = Provenance()
     notes: list[str] = []
     if source.lower().endswith((".yaml", ".yml")):
-        rig = _load_rig(source, out)
+        from .rig import load_rig
+
+        rig = load_rig(source)
         provenance.add_file(source, read_input_bytes(source, "rig file"))
         rho = rig.plant.rho()
         origin = f"rig {rig.name} ({source}), through phi and rho"
@@ -893,7 +923,9 @@ def design(
     if rig_file is not None:
         from .design import export_requirements
 
-        rig = _load_rig(rig_file, out)
+        from .rig import load_rig
+
+        rig = load_rig(rig_file)
         if export_c is not None:
             export_requirements(rig)
 
@@ -1039,7 +1071,9 @@ def show(
     out = Output(json_out, quiet)
     is_rig = artefact_file.lower().endswith((".yaml", ".yml"))
     if is_rig:
-        rig = _load_rig(artefact_file, out)
+        from .rig import load_rig
+
+        rig = load_rig(artefact_file)
         document = _rig_document(rig)
     else:
         artefact = load_artefact(artefact_file, SCHEMAS)
@@ -1233,7 +1267,9 @@ def verify(
     if plot is not None:
         plot_format(plot)
     claim_outputs(("--report", report), ("--plot", plot), inputs=(gains, rig_file, model))
-    rig = _load_rig(rig_file, out)
+    from .rig import load_rig
+
+    rig = load_rig(rig_file)
     K, gains_dt, gains_artefact = load_gains(gains)
     gains_delay = None
     if "delay" in gains_artefact.arrays:
@@ -1412,7 +1448,9 @@ def report(
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
     claim_outputs(("-o", output), inputs=(gains, rig_file, model, *(logs or [])))
-    rig = _load_rig(rig_file, out)
+    from .rig import load_rig
+
+    rig = load_rig(rig_file)
     gains_loaded = load_gains(gains)
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
     segments = []

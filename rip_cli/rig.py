@@ -49,6 +49,8 @@ MAX_SAMPLE_TIME = 1.0
 MIN_SAMPLE_TIME = 1e-6
 MAX_DELAY = 100
 MAX_CPR = 10**9
+#: Longest rig name [characters]: it titles tables, plots and the report.
+MAX_NAME = 200
 
 
 @dataclass(frozen=True)
@@ -178,7 +180,7 @@ def load_rig(path: str | Path) -> Rig:
         The file is missing, not YAML (or another kind of file: an artefact, a log),
         or keys are unknown, missing or out of range (all of them in one message).
     """
-    from .artefacts import describe_content, read_input_bytes
+    from .artefacts import describe_content, note_warnings, read_input_bytes
     from .yamlio import load_yaml
 
     where = f"rig file {path}"
@@ -193,7 +195,9 @@ def load_rig(path: str | Path) -> Rig:
     doc = load_yaml(text, where)
     if not isinstance(doc, dict) and kind == "CSV text (an encoder log?)":
         raise InputError(f"{where}: is {kind}, not a YAML rig file (arguments swapped?)")
-    return rig_from_dict(doc, source=str(path))
+    rig = rig_from_dict(doc, source=str(path))
+    note_warnings(rig.warnings)
+    return rig
 
 
 class _Problems:
@@ -259,6 +263,9 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
     name = data.get("name", Path(source).stem)
     if not isinstance(name, (str, int, float)) or isinstance(name, bool):
         problems.add("'name' must be text")
+        name = Path(source).stem
+    elif len(str(name)) > MAX_NAME:
+        problems.add(f"'name' is {len(str(name))} characters long; at most {MAX_NAME}")
         name = Path(source).stem
     checked: dict[str, float] = {}
 

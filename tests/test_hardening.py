@@ -100,10 +100,10 @@ def run_all(tmp_path, kind: str, data: bytes, inputs, must_fail: bool) -> None:
             assert out.read_bytes() == PREVIOUS, args  # the previous output is intact
             assert res.stderr.strip(), args
         if res.exit_code == 1:
-            # One error line, last; before it only warnings (one line each) may stand.
+            # One error line, last; before it only warnings and progress lines (one line each).
             lines = res.stderr.strip().splitlines()
             assert lines[-1].startswith("rip: error: "), res.stderr
-            assert all(line.startswith("warning: ") for line in lines[:-1]), res.stderr
+            assert all(line.startswith(("warning: ", "progress: ")) for line in lines[:-1]), res.stderr
         leftovers = [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
         assert not leftovers, leftovers
 
