@@ -1,7 +1,9 @@
-"""The ``rip`` command line: parsing, I/O, rendering and exit codes. No maths here.
+"""The ``rip`` commands: parsing, one call of the core, rendering, exit codes. No maths here.
 
-Exit codes (SPEC.md): 0 success, 1 bad input or untrustworthy estimate (one message on
-stderr), 2 usage error, 3 ``verify`` ran and a check failed.
+Tables are built in :mod:`rip_cli.render`, output and error plumbing is in
+:mod:`rip_cli.output`, option text is parsed by :mod:`rip_cli.validation`. Exit codes
+(``docs/contract.md``): 0 success, 1 bad input or untrustworthy estimate (one message on
+stderr), 2 usage error, 3 ``verify`` ran and a check failed, 130 interrupted.
 
 Imports of the core (and so of NumPy, SciPy, pandas, python-control) happen inside the
 commands, so ``rip --help`` stays fast.
@@ -9,14 +11,15 @@ commands, so ``rip --help`` stays fast.
 
 from __future__ import annotations
 
-import functools
 import json
-import math
-import sys
 from pathlib import Path
-from typing import Any, Callable, List, Optional
+from typing import List, Optional
 
 import typer
+
+from . import render
+from .output import EXIT_CHECK_FAILED, Output, json_default, run
+from .validation import parse_angle, parse_floats, parse_state
 
 app = typer.Typer(
     name="rip",
@@ -33,8 +36,6 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
-
-EXIT_CHECK_FAILED = 3
 
 
 def _version(value: bool) -> None:
@@ -53,179 +54,7 @@ def main(
 
 
 # --------------------------------------------------------------------------------------
-# Shared plumbing
-
-
-class Output:
-    """Where a command's human output, JSON and progress go.
-
-    Tables go to stdout, or to stderr when stdout carries data (``-o -``); with
-    ``--json`` they are replaced by one JSON object on stdout; ``--quiet`` drops them.
-    """
-
-    def __init__(self, json_mode: bool, quiet: bool, data_on_stdout: bool = False):
-        if json_mode and data_on_stdout:
-            raise typer.BadParameter("--json and '-o -' both want standard output; choose one")
-        self.json_mode = json_mode
-        self.quiet = quiet
-        self.data_on_stdout = data_on_stdout
-        self._console = None
-        self._err = None
-
-    @property
-    def console(self):
-        if self._console is None:
-            from rich.console import Console
-
-            to_stderr = self.json_mode or self.data_on_stdout
-            self._console = Console(stderr=to_stderr, highlight=False, soft_wrap=False)
-        return self._console
-
-    @property
-    def err(self):
-        if self._err is None:
-            from rich.console import Console
-
-            # soft_wrap: a warning stays one line, so scripts can grep stderr.
-            self._err = Console(stderr=True, highlight=False, soft_wrap=True)
-        return self._err
-
-    @property
-    def human(self) -> bool:
-        return not (self.quiet or self.json_mode)
-
-    def show(self, *renderables) -> None:
-        if self.human:
-            for item in renderables:
-                self.console.print(item)
-
-    def warn(self, message: str) -> None:
-        if not self.quiet:
-            self.err.print(f"[yellow]warning:[/] {message}", markup=True, highlight=False)
-
-    def emit(self, result: dict) -> None:
-        if self.json_mode:
-            sys.stdout.write(json.dumps(result, allow_nan=False, default=_json_default) + "\n")
-            sys.stdout.flush()
-
-    def progress(self, description: str):
-        """A ``progress(done, total)`` callback drawing a bar on stderr, or ``None``."""
-        if self.quiet or not self.err.is_terminal:
-            return None
-        from rich.progress import Progress
-
-        bar = Progress(console=self.err, transient=True)
-        task = bar.add_task(description, total=None)
-        bar.start()
-
-        def update(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
-            if done >= total:
-                bar.stop()
-
-        return update
-
-
-def _json_default(value: Any):
-    import numpy as np
-
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"{type(value).__name__} is not JSON serializable")
-
-
-def run(body: Callable) -> Callable:
-    """Run a command body, mapping rip's errors to one line on stderr and exit 1."""
-
-    @functools.wraps(body)
-    def wrapper(*args, **kwargs):
-        import warnings
-
-        from .errors import RipError
-
-        try:
-            with warnings.catch_warnings():
-                # NumPy/SciPy overflow and invalid-value warnings are not for the user:
-                # every result the core returns is checked (finite, physical, stable)
-                # and a failure is reported as one rip error instead.
-                warnings.simplefilter("ignore", RuntimeWarning)
-                return body(*args, **kwargs)
-        except RipError as exc:
-            # One line, whatever a user's value put in the message (newlines, form feeds).
-            message = " ".join(str(exc).split())
-            typer.echo(f"rip: error: {message}", err=True)
-            raise typer.Exit(1) from None
-        except KeyboardInterrupt:
-            typer.echo("rip: interrupted; no output written", err=True)
-            raise typer.Exit(130) from None
-
-    return wrapper
-
-
-def parse_floats(text: str, option: str, count: int | None = None, complex_ok: bool = False) -> list:
-    """Parse comma-separated numbers; nothing the user typed is evaluated."""
-    from .errors import InputError
-
-    parts = [p.strip() for p in text.split(",") if p.strip()]
-    if count is not None and len(parts) != count:
-        raise InputError(f"{option} needs {count} comma-separated numbers, got {len(parts)} in {text!r}")
-    values = []
-    for part in parts:
-        try:
-            value = complex(part.replace("i", "j")) if complex_ok else float(part)
-        except ValueError:
-            kind = "a number (complex as -3+2j)" if complex_ok else "a number"
-            raise InputError(f"{option}: {part!r} is not {kind}") from None
-        if not (math.isfinite(value.real) and math.isfinite(value.imag) if complex_ok else math.isfinite(value)):
-            raise InputError(f"{option}: {part!r} is not finite")
-        values.append(value)
-    if not values:
-        raise InputError(f"{option}: no numbers given")
-    return values
-
-
-def _table(title: str, columns: list[str], rows: list[list[Any]]):
-    from rich.table import Table
-
-    from rich.markup import escape
-    from rich.text import Text
-
-    def cell(value):
-        # Strings are text, not markup: units such as "[V]" print as written. A rich
-        # Text (a coloured verdict) passes as it is.
-        return value if isinstance(value, Text) else escape(_fmt(value))
-
-    from rich.console import Group
-
-    table = Table(show_edge=False, pad_edge=False)
-    for i, column in enumerate(columns):
-        table.add_column(cell(column), justify="left" if i == 0 else "right")
-    for row in rows:
-        table.add_row(*[cell(value) for value in row])
-    # The title on a line of its own: as a table title it would wrap to the columns' width.
-    title_text = title if isinstance(title, Text) else Text(str(title), style="bold")
-    return Group(title_text, table)
-
-
-def _verdict(passed: bool, yes: str = "pass", no: str = "FAIL"):
-    from rich.text import Text
-
-    return Text(yes, style="green") if passed else Text(no, style="bold red")
-
-
-def _fmt(value: Any) -> str:
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, float):
-        return f"{value:.6g}"
-    return str(value)
-
-
-def _matrix_table(title: str, matrix, row_names: list[str], col_names: list[str]):
-    rows = [[name] + [float(v) for v in matrix[i]] for i, name in enumerate(row_names)]
-    return _table(title, [""] + col_names, rows)
+# Options several commands share
 
 
 JSON_OPTION = typer.Option(False, "--json", help="Print one JSON object on stdout instead of tables.")
@@ -269,7 +98,7 @@ def simulate(
     from .artefacts import atomic_write, load_gains, read_input_bytes
     from .logs import format_log
     from .rig import load_rig
-    from .simulate import EXCITATIONS, excitation as make_excitation, n_samples, parse_state, replay, simulate_rig
+    from .simulate import EXCITATIONS, excitation as make_excitation, n_samples, replay, simulate_rig
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
     rig = load_rig(rig_file)
@@ -307,43 +136,10 @@ def simulate(
     summary = result.to_dict()
     summary["output"] = output
     out.emit(summary)
-    out.show(
-        _table(
-            f"simulate: {rig.name} ({summary['excitation']})",
-            ["", "value"],
-            [
-                ["duration (s)", summary["duration"]],
-                ["samples", summary["samples"]],
-                ["sample time (s)", summary["sample_time"]],
-                ["alpha range (rad)", f"{summary['alpha_range'][0]:.4g} … {summary['alpha_range'][1]:.4g}"],
-                ["beta range (rad)", f"{summary['beta_range'][0]:.4g} … {summary['beta_range'][1]:.4g}"],
-                ["v range (V)", f"{summary['v_range'][0]:.4g} … {summary['v_range'][1]:.4g}"],
-                ["saturated (s)", f"{summary['saturation_time']:.4g} ({summary['saturation_fraction']:.1%})"],
-                ["written", output],
-            ],
-        )
-    )
+    out.show(*render.simulate_tables(summary, rig.name))
 
 
 # --- identify ---
-
-
-def _parse_angle(text: str, option: str) -> float:
-    """An angle in rad, or ``pi``/``-pi`` (``rad`` suffix allowed); nothing is evaluated."""
-    from .errors import InputError
-
-    word = text.strip().lower().replace("π", "pi").removesuffix("rad").strip()
-    sign = -1.0 if word.startswith("-") else 1.0
-    bare = word.lstrip("+-").strip()
-    if bare == "pi":
-        return sign * math.pi
-    try:
-        value = float(word)
-    except ValueError:
-        raise InputError(f"{option}: {text!r} is not an angle (a number in rad, or pi)") from None
-    if not math.isfinite(value):
-        raise InputError(f"{option}: {text!r} is not finite")
-    return value
 
 
 @app.command()
@@ -423,7 +219,7 @@ def identify(
         time_col=time_col, alpha_col=alpha_col, beta_col=beta_col, v_col=v_col, segment_col=segment_col, dt=dt,
         alpha_cpr=alpha_cpr if alpha_cpr is not None else counts,
         beta_cpr=beta_cpr if beta_cpr is not None else counts,
-        alpha_sign=alpha_sign, beta_sign=beta_sign, beta_offset=_parse_angle(beta_offset, "--beta-offset"),
+        alpha_sign=alpha_sign, beta_sign=beta_sign, beta_offset=parse_angle(beta_offset, "--beta-offset"),
         v_sign=v_sign, delay=delay, skip=skip, time_tolerance=time_tolerance,
     ).validate()
     if differentiator == "savgol":
@@ -488,7 +284,7 @@ def identify(
     result["output"] = output if written else None
 
     out.emit(result)
-    out.show(*_identify_tables(result))
+    out.show(*render.identify_tables(result))
     for message in result["warnings"]:
         out.warn(message)
     if not found.consistent and not allow_inconsistent:
@@ -501,83 +297,7 @@ def identify(
         out.show(f"written: {output}")
 
 
-def _identify_tables(result: dict) -> list:
-    compare = result.get("compare")
-    least_squares = result.get("least_squares")
-    columns = ["", "estimate", "std", "rel.", "95% ±"]
-    if least_squares is not None:
-        columns.insert(1, "least sq.")
-    if compare:
-        columns += ["nominal", "diff."]
-    rows = []
-    for name in result["rho"]:
-        rho, std = result["rho"][name], result["std"][name]
-        low, high = result["ci95"][name]
-        rel = std / abs(rho) if rho != 0 else math.inf
-        row = [name, f"{rho:.6g}", f"{std:.3g}", f"{rel:.2%}", f"{(high - low) / 2:.3g}"]
-        if least_squares is not None:
-            row.insert(1, f"{least_squares['rho'][name]:.6g}")
-        if compare:
-            row += [f"{compare['nominal'][name]:.6g}", f"{compare['relative_difference'][name]:+.2%}"]
-        rows.append(row)
-    count = len(result["segments"])
-    title = (f"identify: rho ({result['method']}; {result['samples']} samples from {count} "
-             f"experiment{'s' if count != 1 else ''})")
-    if compare:
-        title += f"; nominal: {compare['rig']}"
-    tables = [_table(title, columns, rows)]
-    fit = result["fit"]
-    tables.append(
-        _table(
-            "least-squares fit",
-            ["", "value"],
-            [
-                ["R² pendulum equation (9-10)", f"{fit['r2_E']:.6f}"],
-                ["R² arm equation (9-11)", f"{fit['r2_F']:.6f}"],
-                ["cond(G), unit-RMS columns", fit["cond_G"]],
-                ["cond(H), unit-RMS columns", fit["cond_H"]],
-                ["largest swing from rest (rad)", fit["swing"]],
-                ["differentiator", _settings_text(fit["differentiator"])],
-                ["filter", f"{fit['filter']['name']}, {fit['filter']['cutoff_hz']:g} Hz, order {fit['filter']['order']}"],
-                ["consistent", result["consistent"]],
-            ],
-        )
-    )
-    if "refine" in result:
-        before, after = result["refine"]["fit_before"], result["refine"]["fit_after"]
-        rows = [
-            [f"{angle} {kind}", before.get(f"{angle}_{kind}"), after.get(f"{angle}_{kind}")]
-            for angle in ("alpha", "beta") for kind in ("rmse", "nrmse")
-        ]
-        tables.append(_table(f"refinement ({result['refine']['windows']} windows of {result['refine']['window_s']:g} s)",
-                             ["simulation fit", "before", "after"], rows))
-    if "validation" in result:
-        val = result["validation"]
-        rows = [
-            [angle, val.get(f"{angle}_nrmse"), val.get(f"{angle}_nrmse_mean"), val.get(f"{angle}_nrmse_worst"),
-             val.get(f"{angle}_rmse")]
-            for angle in ("alpha", "beta")
-        ]
-        tables.append(_table(f"validation ({val['windows']} windows of {val['window_s']:g} s)",
-                             ["angle", "NRMSE", "mean", "worst window", "RMSE (rad)"], rows))
-    return tables
-
-
-def _settings_text(settings) -> str:
-    items = settings if isinstance(settings, list) else [settings]
-    return "; ".join(", ".join(f"{k} {v}" if k != "name" else str(v) for k, v in item.items()) for item in items)
-
 # --- linearize ---
-
-
-def _complex_rows(values, discrete: bool = False) -> list[list[Any]]:
-    rows = []
-    for i, (re, im) in enumerate(values, 1):
-        row = [f"{i}", re, im]
-        if discrete:
-            row.append(math.hypot(re, im))
-        rows.append(row)
-    return rows
 
 
 @app.command()
@@ -607,7 +327,7 @@ def linearize(
     """
     from .artefacts import Provenance, load_rho, read_input_bytes, save_artefact
     from .errors import InputError
-    from .linearize import SIGMA_DEFINITIONS, STATE_NAMES, check_dt, linearize as linear_model
+    from .linearize import check_dt, linearize as linear_model
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
     provenance = Provenance()
@@ -643,43 +363,7 @@ def linearize(
     out.emit(result)
     if not out.human:
         return
-    states = list(STATE_NAMES)
-    rank = result["controllability"]["rank"]
-    cond = result["controllability"]["condition_number"]
-    tables = [
-        _table(
-            f"linearize: {origin}",
-            ["", "value", "definition"],
-            [[name, value, SIGMA_DEFINITIONS[name]] for name, value in result["sigma"].items()],
-        ),
-        _matrix_table("A  (x' = A x + B u, (9-18))", model.A, states, states),
-        _matrix_table("B", model.B, states, ["u [V]"]),
-        _table("open-loop eigenvalues (1/s)", ["", "re", "im"], _complex_rows(result["eigenvalues"])),
-        _table(
-            "controllability",
-            ["", "value"],
-            [
-                ["rank", f"{rank} of {len(states)}"],
-                ["condition number", "inf" if cond is None else cond],
-                ["controllable", result["controllable"]],
-            ],
-        ),
-    ]
-    discrete = result["discrete"]
-    if discrete is not None:
-        tables += [
-            _matrix_table(f"Ad  (zero-order hold, dt = {discrete['dt']:g} s)", model.Ad, states, states),
-            _matrix_table("Bd", model.Bd, states, ["u [V]"]),
-            _table("discrete eigenvalues", ["", "re", "im", "|z|"], _complex_rows(discrete["eigenvalues"], discrete=True)),
-        ]
-        if model.delay:
-            tables.append(
-                f"input delay: {model.delay} sample(s), as {model.delay} extra state(s) holding the pending "
-                f"commands: Ad_aug is {4 + model.delay}x{4 + model.delay} in {output}"
-            )
-    tables += [f"note: {note}" for note in notes]
-    tables.append(f"written: {output}")
-    out.show(*tables)
+    out.show(*render.linearize_tables(result, model, origin, notes, output))
 
 
 # --- design ---
@@ -778,95 +462,7 @@ def design(
             out.warn(warning)
     out.emit(summary)
     if out.human:
-        out.show(*_design_tables(summary))
-
-
-def _design_tables(summary: dict) -> list:
-    states = summary["states"]
-    discrete = bool(summary["dt"])
-    tables = [
-        _table(
-            f"design: {summary['method']} on {summary['source']}"
-            + (f" (dt = {summary['dt']:g} s)" if discrete else " (continuous time)"),
-            ["", *states],
-            [["K  (u = -K x)", *summary["K"]], ["unit", "V/rad", "V/rad", "V s/rad", "V s/rad"]],
-        ),
-        _poles_table(
-            "closed-loop poles"
-            + ((" (z-plane, delay states included)" if summary["delay"] else " (z-plane)") if discrete else ""),
-            summary,
-        ),
-        _margins_table("margins at the plant input", summary["margins"]),
-    ]
-    sampled = summary["sampled"]
-    if sampled is not None:
-        title = f"as run at dt = {sampled['dt']:g} s"
-        if sampled["delay"]:
-            title += f" with {sampled['delay']} sample(s) of input delay"
-        tables.append(_poles_table(f"{title}: closed-loop poles", sampled))
-        tables.append(_margins_table(f"{title}: margins", sampled["margins"]))
-    tables += [f"note: {note}" for note in summary["notes"]]
-    tables.append(f"written: {summary['output']}" + (f", {summary['header']}" if summary["header"] else ""))
-    return tables
-
-
-def _poles_table(title: str, loop: dict):
-    discrete = bool(loop["dt"])
-    poles = loop.get("closed_loop_poles", loop.get("poles"))
-    rows = []
-    for i, ((re, im), zeta, wn) in enumerate(zip(poles, loop["damping"], loop["natural_frequency"]), 1):
-        row = [f"{i}", re, im]
-        if discrete:
-            row.append(math.hypot(re, im))
-        row += [zeta, "inf" if wn is None else wn]
-        rows.append(row)
-    columns = ["", "re", "im"] + (["|z|"] if discrete else []) + ["damping", "wn (rad/s)"]
-    return _table(title, columns, rows)
-
-
-def _margins_table(title: str, m: dict):
-    def db(value):
-        return "" if value is None else f" ({value:+.3g} dB)"
-
-    upper = "inf" if m["gain_upper"] is None else f"{m['gain_upper']:.4g}"
-    gain = f"x{m['gain_lower']:.4g}{db(m['gain_lower_db'])} … x{upper}{db(m['gain_upper_db'])}"
-    phase = "none (no gain crossover)" if m["phase_deg"] is None else f"{m['phase_deg']:.4g} deg at {m['phase_frequency']:.4g} rad/s"
-    delay = "inf" if m["delay_s"] is None else f"{m['delay_s'] * 1e3:.4g} ms"
-    disk_upper = "inf" if m["disk_gain"][1] is None else f"{m['disk_gain'][1]:.4g}"
-    disk_db = "" if m["disk_gain_db"] is None else f" (±{m['disk_gain_db']:.3g} dB)"
-    return _table(
-        title,
-        ["", "value"],
-        [
-            ["gain margin (stable gain factors)", gain],
-            ["phase margin", phase],
-            ["delay margin", delay],
-            ["disk margin alpha", f"{m['disk']:.4g} at {m['disk_frequency']:.4g} rad/s"],
-            ["disk gain margin", f"x{m['disk_gain'][0]:.4g} … x{disk_upper}" + disk_db],
-            ["disk phase margin", f"{m['disk_phase_deg']:.4g} deg"],
-        ],
-    )
-
-
-def _json_array(value):
-    import numpy as np
-
-    if value.dtype.kind == "U":
-        return value.tolist()
-    if value.dtype.kind == "c":
-        return _json_array(np.stack([value.real, value.imag], axis=-1))
-    if value.dtype.kind == "b":
-        return value.tolist()
-    as_float = value.astype(float)
-    if np.all(np.isfinite(as_float)):
-        return value.tolist()
-    return _nan_to_none(as_float.tolist())  # JSON has no NaN or infinity
-
-
-def _nan_to_none(value):
-    if isinstance(value, list):
-        return [_nan_to_none(v) for v in value]
-    return value if math.isfinite(value) else None
+        out.show(*render.design_tables(summary))
 
 
 @app.command()
@@ -883,13 +479,11 @@ def show(
 
     Example:  rip show gains.npz --json
     """
-    import numpy as np
-
     from .artefacts import SCHEMAS, load_artefact
 
     out = Output(json_out, quiet)
     artefact = load_artefact(artefact_file, SCHEMAS)
-    arrays = {key: _json_array(value) for key, value in artefact.arrays.items()}
+    arrays = {key: render.json_array(value) for key, value in artefact.arrays.items()}
     out.emit(
         {
             "path": artefact_file,
@@ -900,34 +494,8 @@ def show(
             "shapes": {key: list(value.shape) for key, value in artefact.arrays.items()},
         }
     )
-    if not out.human:
-        return
-    meta = artefact.meta
-    rows = [
-        ["schema", artefact.schema],
-        ["sha256", artefact.sha256],
-        ["tool", f"{meta.get('tool', '?')} {meta.get('version', '')}".strip()],
-        ["created (UTC)", meta.get("created_utc", "?")],
-        ["command", " ".join(map(str, meta.get("command", [])))],
-    ]
-    for entry in meta.get("inputs", []):
-        rows.append(["input", f"{entry.get('path')}  {entry.get('schema', 'file')}  sha256 {str(entry.get('sha256', ''))[:16]}…"])
-    tables = [_table(f"artefact {artefact_file}", ["", "value"], rows)]
-    scalars = []
-    for key, value in artefact.arrays.items():
-        if value.ndim == 0 or value.dtype.kind == "U":
-            scalars.append([key, str(value) if value.dtype.kind == "U" else value.item()])
-        elif value.dtype.kind == "c" or value.ndim > 2 or max(value.shape) > 12:
-            finite = value.real[np.isfinite(value.real)] if value.dtype.kind != "b" else value
-            span = f"min {finite.min():.4g}, max {finite.max():.4g}" if finite.size else "no finite values"
-            scalars.append([key, f"{value.dtype} array of shape {value.shape}: {span}"])
-        else:
-            matrix = np.atleast_2d(value).astype(float)
-            rows_names = [f"{i}" for i in range(matrix.shape[0])] if value.ndim == 2 else [""]
-            tables.append(_matrix_table(f"{key} {value.shape}", matrix, rows_names, [f"{j}" for j in range(matrix.shape[1])]))
-    if scalars:
-        tables.insert(1, _table("values", ["", "value"], scalars))
-    out.show(*tables)
+    if out.human:
+        out.show(*render.show_tables(artefact, artefact_file))
 
 
 # --- verify ---
@@ -986,7 +554,6 @@ def verify(
     """
     from .artefacts import atomic_write, load_gains, provenance_mismatch, read_input_bytes, sha256_bytes
     from .rig import load_rig
-    from .simulate import parse_state
     from .verify import IdentifiedModel, Limits, plot_format, plot_nominal, verify as run_verify
 
     out = Output(json_out, quiet, data_on_stdout=(report == "-"))
@@ -1026,102 +593,11 @@ def verify(
     if plot is not None:
         plot_nominal(result, plot)
     if report is not None:
-        atomic_write(report, json.dumps(summary, indent=2, allow_nan=False, default=_json_default) + "\n")
+        atomic_write(report, json.dumps(summary, indent=2, allow_nan=False, default=json_default) + "\n")
     out.emit(summary)
-    out.show(*_verify_tables(summary))
+    out.show(*render.verify_tables(summary))
     if not summary["passed"]:
         raise typer.Exit(EXIT_CHECK_FAILED)
-
-
-def _verify_tables(summary: dict) -> list:
-    """The tables of ``rip verify``, from its JSON summary."""
-    def num(value, unit=""):
-        if value is None:
-            return "inf"
-        if unit == "fraction":
-            return f"{value:.1%}"
-        text = f"{value:.4g}"
-        return f"{text} {unit}" if unit else text
-
-    from rich.markup import escape
-    from rich.table import Table
-
-    verdict = "[green]PASSED[/]" if summary["passed"] else "[red]FAILED[/]"
-    plant = summary["plant"]
-    name = escape(plant.get("model") or plant["rig"])
-    symbols = {"<=": "≤", "<": "<", ">=": "≥"}
-    rows = [
-        [
-            check["name"], num(check["value"], check["unit"]),
-            f"{symbols[check['comparison']]} {num(check['limit'], check['unit'])}",
-            "[green]pass[/]" if check["passed"] else "[red]FAIL[/]", check["description"],
-        ]
-        for check in summary["checks"]
-    ]
-    loop = summary["loop"]
-    checks = Table(
-        title=f"verify: {name} at {loop['sample_time']:g} s, delay {loop['delay']}, "
-        f"v_max {num(loop['v_max'], 'V')}, {loop['duration']:g} s runs: {verdict}",
-        title_justify="left", show_edge=False, pad_edge=False,
-    )
-    for column, justify in (("check", "left"), ("value", "right"), ("limit", "right"), ("result", "center"),
-                            ("what", "left")):
-        checks.add_column(column, justify=justify)
-    for row in rows:
-        checks.add_row(*row)
-    tables = [checks]
-    tables.append(_table(
-        "nominal runs (x0 = alpha, beta, rates)",
-        ["x0", "max |beta| [rad]", "settled [rad]", "max |alpha| [rad]", "clamped", "t_settle [s]", "result"],
-        [
-            [
-                ",".join(f"{v:g}" for v in run["x0"]), num(run["max_abs_beta"]),
-                num(run["settled_beta"]), num(run["max_abs_alpha"]),
-                num(run["saturation_fraction"], "fraction"), num(run["settling_time"]),
-                _verdict(run["passed"], no="FAIL (diverged)" if run["diverged"] else "FAIL"),
-            ]
-            for run in summary["nominal"]
-        ],
-    ))
-    mc = summary["monte_carlo"]
-    if mc is not None:
-        worst = mc["worst"]
-        if mc["source"] == "physical":
-            what = f"parameters scaled within ±{mc['spread']:g}"
-            deviations = ", ".join(f"{d['name']} ×{d['factor']:.3f}" for d in worst["largest_deviations"])
-        else:
-            what = "rho drawn from the identification's rho_cov"
-            deviations = ", ".join(f"{d['name']} {d['z']:+.2f} σ" for d in worst["largest_deviations"])
-        influence = ", ".join(f"{k} ({v:+.2f})" for k, v in list(mc["sensitivity"].items())[:3]) or "none"
-        failures = ", ".join(f"{k} {v}" for k, v in mc["failures"].items() if v) or "none"
-        tables.append(_table(
-            f"Monte Carlo: {mc['plants']} plants ({what}), {mc['runs']} runs, seed {mc['seed']}",
-            ["", "value"],
-            [
-                ["success rate", f"{mc['success_rate']:.1%} ({mc['passed_plants']} of {mc['plants']})"],
-                ["plants failing, by check", failures],
-                ["rejected unphysical draws", mc["rejected_draws"]],
-                [
-                    "worst plant",
-                    f"#{worst['plant']} ({'passes' if worst['passed'] else 'fails'}): {worst['check']} "
-                    f"{num(worst['value'], worst['unit'])} vs {num(worst['limit'], worst['unit'])}",
-                ],
-                ["worst plant's largest deviations", deviations],
-                ["most influential (rank corr.)", influence],
-            ],
-        ))
-    found = summary["region"]
-    if found is not None:
-        at_least = "" if found["bounded"] else "at least "
-        tables.append(_table(
-            "region of attraction (from rest, either side)", ["", "value"],
-            [
-                ["largest tilt caught", f"{at_least}{found['max_tilt']:.4g} rad ({found['max_tilt_deg']:.1f}°)"],
-                ["resolution", f"{found['resolution']:.2g} rad"],
-                ["runs", found["runs"]],
-            ],
-        ))
-    return tables
 
 
 # --- report ---
@@ -1187,7 +663,6 @@ def report(
     out.emit(summary)
     out.show(f"report: {', '.join(result.sections)}; {result.plots} plots; verify "
              f"{'passed' if result.verify_passed else 'FAILED'}; written: {output}")
-
 
 
 def entry() -> None:

@@ -25,6 +25,7 @@ import numpy as np
 from .errors import InputError
 from .model import rho_accelerations
 from .rig import Actuator, Rig, Sensors
+from .validation import parse_state  # noqa: F401  (kept importable from here)
 
 EXCITATIONS = ("multisine", "chirp", "prbs", "step", "square", "zero")
 #: Longest integration step the default substeps allow [s]; at 1 ms RK4 tracks
@@ -477,20 +478,6 @@ def n_samples(duration: float, dt: float) -> int:
             f"--duration {duration:g} s at {dt:g} s per sample is {n:.3g} samples; rip runs at most {MAX_SAMPLES:.0e}"
         )
     return n
-
-
-def parse_state(text: str, option: str = "--x0") -> np.ndarray:
-    """Parse ``a,b,ad,bd`` into a state (numbers only; nothing is evaluated)."""
-    parts = [p.strip() for p in text.split(",")]
-    if len(parts) != 4:
-        raise InputError(f"{option} needs 4 comma-separated numbers alpha,beta,alpha_dot,beta_dot; got {text!r}")
-    try:
-        values = np.array([float(p) for p in parts])
-    except ValueError:
-        raise InputError(f"{option}: {text!r} is not 4 numbers") from None
-    if not np.all(np.isfinite(values)):
-        raise InputError(f"{option}: values must be finite, got {text!r}")
-    return values
 
 
 def simulate_rig(

@@ -1,0 +1,403 @@
+"""Rendering of the commands' results as tables for a terminal.
+
+Each function takes what a command's core call returned (mostly its ``to_dict()``, the
+``--json`` output) and returns rich renderables; nothing here computes a result or
+prints. Rich is imported inside the functions, so ``rip --help`` does not load it.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+
+def table(title, columns: list, rows: list[list[Any]]):
+    """A titled table: the title on a line of its own, then the columns (first left-aligned)."""
+    from rich.console import Group
+    from rich.markup import escape
+    from rich.table import Table
+    from rich.text import Text
+
+    def cell(value):
+        # Strings are text, not markup: units such as "[V]" print as written. A rich
+        # Text (a coloured verdict) passes as it is.
+        return value if isinstance(value, Text) else escape(fmt(value))
+
+    grid = Table(show_edge=False, pad_edge=False)
+    for i, column in enumerate(columns):
+        grid.add_column(cell(column), justify="left" if i == 0 else "right")
+    for row in rows:
+        grid.add_row(*[cell(value) for value in row])
+    # The title on a line of its own: as a table title it would wrap to the columns' width.
+    title_text = title if isinstance(title, Text) else Text(str(title), style="bold")
+    return Group(title_text, grid)
+
+
+def verdict(passed: bool, yes: str = "pass", no: str = "FAIL"):
+    from rich.text import Text
+
+    return Text(yes, style="green") if passed else Text(no, style="bold red")
+
+
+def fmt(value: Any) -> str:
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def matrix_table(title: str, matrix, row_names: list[str], col_names: list[str]):
+    rows = [[name] + [float(v) for v in matrix[i]] for i, name in enumerate(row_names)]
+    return table(title, [""] + col_names, rows)
+
+
+def identify_tables(result: dict) -> list:
+    compare = result.get("compare")
+    least_squares = result.get("least_squares")
+    columns = ["", "estimate", "std", "rel.", "95% ±"]
+    if least_squares is not None:
+        columns.insert(1, "least sq.")
+    if compare:
+        columns += ["nominal", "diff."]
+    rows = []
+    for name in result["rho"]:
+        rho, std = result["rho"][name], result["std"][name]
+        low, high = result["ci95"][name]
+        rel = std / abs(rho) if rho != 0 else math.inf
+        row = [name, f"{rho:.6g}", f"{std:.3g}", f"{rel:.2%}", f"{(high - low) / 2:.3g}"]
+        if least_squares is not None:
+            row.insert(1, f"{least_squares['rho'][name]:.6g}")
+        if compare:
+            row += [f"{compare['nominal'][name]:.6g}", f"{compare['relative_difference'][name]:+.2%}"]
+        rows.append(row)
+    count = len(result["segments"])
+    title = (f"identify: rho ({result['method']}; {result['samples']} samples from {count} "
+             f"experiment{'s' if count != 1 else ''})")
+    if compare:
+        title += f"; nominal: {compare['rig']}"
+    tables = [table(title, columns, rows)]
+    fit = result["fit"]
+    tables.append(
+        table(
+            "least-squares fit",
+            ["", "value"],
+            [
+                ["R² pendulum equation (9-10)", f"{fit['r2_E']:.6f}"],
+                ["R² arm equation (9-11)", f"{fit['r2_F']:.6f}"],
+                ["cond(G), unit-RMS columns", fit["cond_G"]],
+                ["cond(H), unit-RMS columns", fit["cond_H"]],
+                ["largest swing from rest (rad)", fit["swing"]],
+                ["differentiator", settings_text(fit["differentiator"])],
+                ["filter", f"{fit['filter']['name']}, {fit['filter']['cutoff_hz']:g} Hz, order {fit['filter']['order']}"],
+                ["consistent", result["consistent"]],
+            ],
+        )
+    )
+    if "refine" in result:
+        before, after = result["refine"]["fit_before"], result["refine"]["fit_after"]
+        rows = [
+            [f"{angle} {kind}", before.get(f"{angle}_{kind}"), after.get(f"{angle}_{kind}")]
+            for angle in ("alpha", "beta") for kind in ("rmse", "nrmse")
+        ]
+        tables.append(table(f"refinement ({result['refine']['windows']} windows of {result['refine']['window_s']:g} s)",
+                             ["simulation fit", "before", "after"], rows))
+    if "validation" in result:
+        val = result["validation"]
+        rows = [
+            [angle, val.get(f"{angle}_nrmse"), val.get(f"{angle}_nrmse_mean"), val.get(f"{angle}_nrmse_worst"),
+             val.get(f"{angle}_rmse")]
+            for angle in ("alpha", "beta")
+        ]
+        tables.append(table(f"validation ({val['windows']} windows of {val['window_s']:g} s)",
+                             ["angle", "NRMSE", "mean", "worst window", "RMSE (rad)"], rows))
+    return tables
+
+
+def settings_text(settings) -> str:
+    items = settings if isinstance(settings, list) else [settings]
+    return "; ".join(", ".join(f"{k} {v}" if k != "name" else str(v) for k, v in item.items()) for item in items)
+
+
+def complex_rows(values, discrete: bool = False) -> list[list[Any]]:
+    rows = []
+    for i, (re, im) in enumerate(values, 1):
+        row = [f"{i}", re, im]
+        if discrete:
+            row.append(math.hypot(re, im))
+        rows.append(row)
+    return rows
+
+
+def design_tables(summary: dict) -> list:
+    states = summary["states"]
+    discrete = bool(summary["dt"])
+    tables = [
+        table(
+            f"design: {summary['method']} on {summary['source']}"
+            + (f" (dt = {summary['dt']:g} s)" if discrete else " (continuous time)"),
+            ["", *states],
+            [["K  (u = -K x)", *summary["K"]], ["unit", "V/rad", "V/rad", "V s/rad", "V s/rad"]],
+        ),
+        poles_table(
+            "closed-loop poles"
+            + ((" (z-plane, delay states included)" if summary["delay"] else " (z-plane)") if discrete else ""),
+            summary,
+        ),
+        margins_table("margins at the plant input", summary["margins"]),
+    ]
+    sampled = summary["sampled"]
+    if sampled is not None:
+        title = f"as run at dt = {sampled['dt']:g} s"
+        if sampled["delay"]:
+            title += f" with {sampled['delay']} sample(s) of input delay"
+        tables.append(poles_table(f"{title}: closed-loop poles", sampled))
+        tables.append(margins_table(f"{title}: margins", sampled["margins"]))
+    tables += [f"note: {note}" for note in summary["notes"]]
+    tables.append(f"written: {summary['output']}" + (f", {summary['header']}" if summary["header"] else ""))
+    return tables
+
+
+def poles_table(title: str, loop: dict):
+    discrete = bool(loop["dt"])
+    poles = loop.get("closed_loop_poles", loop.get("poles"))
+    rows = []
+    for i, ((re, im), zeta, wn) in enumerate(zip(poles, loop["damping"], loop["natural_frequency"]), 1):
+        row = [f"{i}", re, im]
+        if discrete:
+            row.append(math.hypot(re, im))
+        row += [zeta, "inf" if wn is None else wn]
+        rows.append(row)
+    columns = ["", "re", "im"] + (["|z|"] if discrete else []) + ["damping", "wn (rad/s)"]
+    return table(title, columns, rows)
+
+
+def margins_table(title: str, m: dict):
+    def db(value):
+        return "" if value is None else f" ({value:+.3g} dB)"
+
+    upper = "inf" if m["gain_upper"] is None else f"{m['gain_upper']:.4g}"
+    gain = f"x{m['gain_lower']:.4g}{db(m['gain_lower_db'])} … x{upper}{db(m['gain_upper_db'])}"
+    phase = "none (no gain crossover)" if m["phase_deg"] is None else f"{m['phase_deg']:.4g} deg at {m['phase_frequency']:.4g} rad/s"
+    delay = "inf" if m["delay_s"] is None else f"{m['delay_s'] * 1e3:.4g} ms"
+    disk_upper = "inf" if m["disk_gain"][1] is None else f"{m['disk_gain'][1]:.4g}"
+    disk_db = "" if m["disk_gain_db"] is None else f" (±{m['disk_gain_db']:.3g} dB)"
+    return table(
+        title,
+        ["", "value"],
+        [
+            ["gain margin (stable gain factors)", gain],
+            ["phase margin", phase],
+            ["delay margin", delay],
+            ["disk margin alpha", f"{m['disk']:.4g} at {m['disk_frequency']:.4g} rad/s"],
+            ["disk gain margin", f"x{m['disk_gain'][0]:.4g} … x{disk_upper}" + disk_db],
+            ["disk phase margin", f"{m['disk_phase_deg']:.4g} deg"],
+        ],
+    )
+
+
+def json_array(value):
+    import numpy as np
+
+    if value.dtype.kind == "U":
+        return value.tolist()
+    if value.dtype.kind == "c":
+        return json_array(np.stack([value.real, value.imag], axis=-1))
+    if value.dtype.kind == "b":
+        return value.tolist()
+    as_float = value.astype(float)
+    if np.all(np.isfinite(as_float)):
+        return value.tolist()
+    return nan_to_none(as_float.tolist())  # JSON has no NaN or infinity
+
+
+def nan_to_none(value):
+    if isinstance(value, list):
+        return [nan_to_none(v) for v in value]
+    return value if math.isfinite(value) else None
+
+
+def verify_tables(summary: dict) -> list:
+    """The tables of ``rip verify``, from its JSON summary."""
+    def num(value, unit=""):
+        if value is None:
+            return "inf"
+        if unit == "fraction":
+            return f"{value:.1%}"
+        text = f"{value:.4g}"
+        return f"{text} {unit}" if unit else text
+
+    from rich.markup import escape
+    from rich.table import Table
+
+    overall = "[green]PASSED[/]" if summary["passed"] else "[red]FAILED[/]"
+    plant = summary["plant"]
+    name = escape(plant.get("model") or plant["rig"])
+    symbols = {"<=": "≤", "<": "<", ">=": "≥"}
+    rows = [
+        [
+            check["name"], num(check["value"], check["unit"]),
+            f"{symbols[check['comparison']]} {num(check['limit'], check['unit'])}",
+            "[green]pass[/]" if check["passed"] else "[red]FAIL[/]", check["description"],
+        ]
+        for check in summary["checks"]
+    ]
+    loop = summary["loop"]
+    checks = Table(
+        title=f"verify: {name} at {loop['sample_time']:g} s, delay {loop['delay']}, "
+        f"v_max {num(loop['v_max'], 'V')}, {loop['duration']:g} s runs: {overall}",
+        title_justify="left", show_edge=False, pad_edge=False,
+    )
+    for column, justify in (("check", "left"), ("value", "right"), ("limit", "right"), ("result", "center"),
+                            ("what", "left")):
+        checks.add_column(column, justify=justify)
+    for row in rows:
+        checks.add_row(*row)
+    tables = [checks]
+    tables.append(table(
+        "nominal runs (x0 = alpha, beta, rates)",
+        ["x0", "max |beta| [rad]", "settled [rad]", "max |alpha| [rad]", "clamped", "t_settle [s]", "result"],
+        [
+            [
+                ",".join(f"{v:g}" for v in run["x0"]), num(run["max_abs_beta"]),
+                num(run["settled_beta"]), num(run["max_abs_alpha"]),
+                num(run["saturation_fraction"], "fraction"), num(run["settling_time"]),
+                verdict(run["passed"], no="FAIL (diverged)" if run["diverged"] else "FAIL"),
+            ]
+            for run in summary["nominal"]
+        ],
+    ))
+    mc = summary["monte_carlo"]
+    if mc is not None:
+        worst = mc["worst"]
+        if mc["source"] == "physical":
+            what = f"parameters scaled within ±{mc['spread']:g}"
+            deviations = ", ".join(f"{d['name']} ×{d['factor']:.3f}" for d in worst["largest_deviations"])
+        else:
+            what = "rho drawn from the identification's rho_cov"
+            deviations = ", ".join(f"{d['name']} {d['z']:+.2f} σ" for d in worst["largest_deviations"])
+        influence = ", ".join(f"{k} ({v:+.2f})" for k, v in list(mc["sensitivity"].items())[:3]) or "none"
+        failures = ", ".join(f"{k} {v}" for k, v in mc["failures"].items() if v) or "none"
+        tables.append(table(
+            f"Monte Carlo: {mc['plants']} plants ({what}), {mc['runs']} runs, seed {mc['seed']}",
+            ["", "value"],
+            [
+                ["success rate", f"{mc['success_rate']:.1%} ({mc['passed_plants']} of {mc['plants']})"],
+                ["plants failing, by check", failures],
+                ["rejected unphysical draws", mc["rejected_draws"]],
+                [
+                    "worst plant",
+                    f"#{worst['plant']} ({'passes' if worst['passed'] else 'fails'}): {worst['check']} "
+                    f"{num(worst['value'], worst['unit'])} vs {num(worst['limit'], worst['unit'])}",
+                ],
+                ["worst plant's largest deviations", deviations],
+                ["most influential (rank corr.)", influence],
+            ],
+        ))
+    found = summary["region"]
+    if found is not None:
+        at_least = "" if found["bounded"] else "at least "
+        tables.append(table(
+            "region of attraction (from rest, either side)", ["", "value"],
+            [
+                ["largest tilt caught", f"{at_least}{found['max_tilt']:.4g} rad ({found['max_tilt_deg']:.1f}°)"],
+                ["resolution", f"{found['resolution']:.2g} rad"],
+                ["runs", found["runs"]],
+            ],
+        ))
+    return tables
+
+
+def simulate_tables(summary: dict, rig_name: str) -> list:
+    """The table of ``rip simulate``, from its JSON summary."""
+    return [
+        table(
+            f"simulate: {rig_name} ({summary['excitation']})",
+            ["", "value"],
+            [
+                ["duration (s)", summary["duration"]],
+                ["samples", summary["samples"]],
+                ["sample time (s)", summary["sample_time"]],
+                ["alpha range (rad)", f"{summary['alpha_range'][0]:.4g} … {summary['alpha_range'][1]:.4g}"],
+                ["beta range (rad)", f"{summary['beta_range'][0]:.4g} … {summary['beta_range'][1]:.4g}"],
+                ["v range (V)", f"{summary['v_range'][0]:.4g} … {summary['v_range'][1]:.4g}"],
+                ["saturated (s)", f"{summary['saturation_time']:.4g} ({summary['saturation_fraction']:.1%})"],
+                ["written", summary["output"]],
+            ],
+        )
+    ]
+
+
+def linearize_tables(result: dict, model, origin: str, notes: list[str], output: str) -> list:
+    """The tables of ``rip linearize``: sigmas, A, B, eigenvalues, controllability, sampled model."""
+    from .linearize import SIGMA_DEFINITIONS, STATE_NAMES
+
+    states = list(STATE_NAMES)
+    rank = result["controllability"]["rank"]
+    cond = result["controllability"]["condition_number"]
+    tables = [
+        table(
+            f"linearize: {origin}",
+            ["", "value", "definition"],
+            [[name, value, SIGMA_DEFINITIONS[name]] for name, value in result["sigma"].items()],
+        ),
+        matrix_table("A  (x' = A x + B u, (9-18))", model.A, states, states),
+        matrix_table("B", model.B, states, ["u [V]"]),
+        table("open-loop eigenvalues (1/s)", ["", "re", "im"], complex_rows(result["eigenvalues"])),
+        table(
+            "controllability",
+            ["", "value"],
+            [
+                ["rank", f"{rank} of {len(states)}"],
+                ["condition number", "inf" if cond is None else cond],
+                ["controllable", result["controllable"]],
+            ],
+        ),
+    ]
+    discrete = result["discrete"]
+    if discrete is not None:
+        tables += [
+            matrix_table(f"Ad  (zero-order hold, dt = {discrete['dt']:g} s)", model.Ad, states, states),
+            matrix_table("Bd", model.Bd, states, ["u [V]"]),
+            table("discrete eigenvalues", ["", "re", "im", "|z|"], complex_rows(discrete["eigenvalues"], discrete=True)),
+        ]
+        if model.delay:
+            tables.append(
+                f"input delay: {model.delay} sample(s), as {model.delay} extra state(s) holding the pending "
+                f"commands: Ad_aug is {4 + model.delay}x{4 + model.delay} in {output}"
+            )
+    tables += [f"note: {note}" for note in notes]
+    tables.append(f"written: {output}")
+    return tables
+
+
+def show_tables(artefact, artefact_file: str) -> list:
+    """The tables of ``rip show``: provenance, scalars, and every small array as a matrix."""
+    import numpy as np
+
+    meta = artefact.meta
+    rows = [
+        ["schema", artefact.schema],
+        ["sha256", artefact.sha256],
+        ["tool", f"{meta.get('tool', '?')} {meta.get('version', '')}".strip()],
+        ["created (UTC)", meta.get("created_utc", "?")],
+        ["command", " ".join(map(str, meta.get("command", [])))],
+    ]
+    for entry in meta.get("inputs", []):
+        rows.append(["input", f"{entry.get('path')}  {entry.get('schema', 'file')}  sha256 {str(entry.get('sha256', ''))[:16]}…"])
+    tables = [table(f"artefact {artefact_file}", ["", "value"], rows)]
+    scalars = []
+    for key, value in artefact.arrays.items():
+        if value.ndim == 0 or value.dtype.kind == "U":
+            scalars.append([key, str(value) if value.dtype.kind == "U" else value.item()])
+        elif value.dtype.kind == "c" or value.ndim > 2 or max(value.shape) > 12:
+            finite = value.real[np.isfinite(value.real)] if value.dtype.kind != "b" else value
+            span = f"min {finite.min():.4g}, max {finite.max():.4g}" if finite.size else "no finite values"
+            scalars.append([key, f"{value.dtype} array of shape {value.shape}: {span}"])
+        else:
+            matrix = np.atleast_2d(value).astype(float)
+            rows_names = [f"{i}" for i in range(matrix.shape[0])] if value.ndim == 2 else [""]
+            tables.append(matrix_table(f"{key} {value.shape}", matrix, rows_names, [f"{j}" for j in range(matrix.shape[1])]))
+    if scalars:
+        tables.insert(1, table("values", ["", "value"], scalars))
+    return tables
