@@ -22,7 +22,7 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, SimulationDiverged
 from .model import rho_accelerations
 from .rig import Actuator, Rig, Sensors
 from .validation import parse_state  # noqa: F401  (kept importable from here)
@@ -143,17 +143,6 @@ def integrate(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
     if not np.all(np.isfinite(out)):
         raise SimulationDiverged(float(np.argmax(~np.isfinite(out).all(axis=1))) * dt)
     return out
-
-
-class SimulationDiverged(InputError):
-    """The state left the range of floating point: the model is not a physical pendulum."""
-
-    def __init__(self, t: float):
-        super().__init__(
-            f"the simulation diverged at t = {t:.4g} s (the state overflowed); the model's parameters "
-            "are not those of a real pendulum, or the step is far too long for them (--substeps)"
-        )
-        self.t = t
 
 
 def integrate_batch(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
