@@ -3,9 +3,9 @@
 1. The batch: ``verify(..., monte_carlo=999)`` from one initial state, i.e. the
    nominal QUBE-Servo 2 plus 999 plants drawn within ±10 %, 1000 runs of 10 s at the
    rig's 500 Hz (5000 samples, 2 RK4 substeps each, quantized encoders, filtered
-   velocities, saturation), all stepped together in one ``closed_loop`` batch, checks
+   velocities, saturation), all stepped together in one ``ClosedLoop.run`` batch, checks
    and worst case included. Target (issue 5): at most 10 s on this 2-core machine.
-2. The reference: the single-run simulator, ``closed_loop`` at N = 1 on the same
+2. The reference: the single-run simulator, ``ClosedLoop.run`` at N = 1 on the same
    plants (what ``rip simulate --gains`` runs), timed on a handful of runs and
    extrapolated to 1000 (the loop would take over 20 minutes; it is not run).
 
@@ -26,7 +26,8 @@ sys.path.insert(0, str(ROOT))
 from rip_cli.design import lqr  # noqa: E402
 from rip_cli.linearize import state_matrices  # noqa: E402
 from rip_cli.rig import load_rig  # noqa: E402
-from rip_cli.simulate import closed_loop, n_samples  # noqa: E402
+from rip_cli.loop import ClosedLoop, StateFeedback  # noqa: E402
+from rip_cli.simulate import n_samples  # noqa: E402
 from rip_cli.verify import draw_physical, verify  # noqa: E402
 from timing import timed  # noqa: E402
 
@@ -56,16 +57,17 @@ def main() -> None:
     batch_times = wall(batch, repeats=3)
     batch_median = statistics.median(batch_times)
     mc = result["v"].monte_carlo
-    print(f"batch   verify(monte_carlo={RUNS - 1}) = {mc.n_plants + 1} runs in one closed_loop batch: "
+    print(f"batch   verify(monte_carlo={RUNS - 1}) = {mc.n_plants + 1} runs in one ClosedLoop.run batch: "
           f"median {batch_median:.2f} s over {len(batch_times)} repeats "
           f"({', '.join(f'{t:.2f}' for t in batch_times)}); success rate {mc.success_rate:.1%}; "
           f"target <= {TARGET:g} s: {'met' if batch_median <= TARGET else 'MISSED'}")
 
     plants, _, _ = draw_physical(rig.plant, 5, 0.1, np.random.default_rng(1))
-    single_times = [wall(lambda: closed_loop(rho, x0, K, n, rig.sensors, rig.actuator), 1)[0] for rho in plants]
+    loop = ClosedLoop(rig.sensors, rig.actuator, StateFeedback(K))
+    single_times = [wall(lambda: loop.run(rho, x0, n), 1)[0] for rho in plants]
     single_median = statistics.median(single_times)
     looped = single_median * RUNS
-    print(f"single  closed_loop at N = 1: median {single_median:.3f} s per run over {len(single_times)} "
+    print(f"single  ClosedLoop.run at N = 1: median {single_median:.3f} s per run over {len(single_times)} "
           f"runs; x {RUNS} = {looped:.0f} s (extrapolated, not run)")
     print(f"ratio   looping single runs / batch = {looped / batch_median:.0f}x")
 

@@ -97,6 +97,7 @@ def simulate(
     """
     from .artefacts import atomic_write, load_gains, read_input_bytes
     from .logs import format_log
+    from .loop import gains_timing
     from .rig import load_rig
     from .simulate import EXCITATIONS, excitation as make_excitation, n_samples, replay, simulate_rig
 
@@ -105,14 +106,10 @@ def simulate(
     sensors = rig.require("sensors", "simulate")
     state0 = parse_state(x0)
     f_lo, f_hi = parse_floats(band, "--band", count=2)
-    K = None
+    K = gains_dt = gains_delay = None
     if gains is not None:
-        K, gains_dt, _ = load_gains(gains)
-        if gains_dt and abs(gains_dt - sensors.sample_time) > 1e-12:
-            out.warn(
-                f"gains {gains} were designed for dt = {gains_dt:g} s but the rig samples at "
-                f"{sensors.sample_time:g} s"
-            )
+        K, _, gains_artefact = load_gains(gains)
+        gains_dt, gains_delay = gains_timing(gains_artefact)
     n = n_samples(duration, sensors.sample_time)
     v = None
     if K is None:
@@ -130,8 +127,10 @@ def simulate(
     result = simulate_rig(
         rig, duration, v=v, excitation_name=excitation, x0=state0, substeps=substeps,
         quantized=not no_quantize, noise_std=noise_std, seed=seed, K=K, velocity_cutoff=velocity_cutoff,
-        progress=out.progress("simulating"),
+        progress=out.progress("simulating"), gains_dt=gains_dt, gains_delay=gains_delay,
     )
+    for message in result.warnings:
+        out.warn(message)
     atomic_write(output, format_log(result.columns()))
     summary = result.to_dict()
     summary["output"] = output
@@ -553,6 +552,7 @@ def verify(
     Example:  rip verify gains.npz --rig configs/qube_servo2.yaml --monte-carlo 500 --spread 0.1 --region
     """
     from .artefacts import atomic_write, load_gains, provenance_mismatch, read_input_bytes, sha256_bytes
+    from .loop import gains_timing
     from .rig import load_rig
     from .verify import IdentifiedModel, Limits, plot_format, plot_nominal, verify as run_verify
 
@@ -560,11 +560,8 @@ def verify(
     if plot is not None:
         plot_format(plot)
     rig = load_rig(rig_file)
-    K, gains_dt, gains_artefact = load_gains(gains)
-    gains_delay = None
-    if "delay" in gains_artefact.arrays:
-        delay_value = float(gains_artefact.array("delay", ()))
-        gains_delay = int(delay_value) if delay_value.is_integer() and delay_value >= 0 else None
+    K, _, gains_artefact = load_gains(gains)
+    gains_dt, gains_delay = gains_timing(gains_artefact)
     identified = None
     if model is not None:
         identified = IdentifiedModel.from_artefact(model)

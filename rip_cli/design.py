@@ -846,19 +846,17 @@ def c_header(design: Design, rig, gains_sha256: str | None, source_sha256: str |
     """
     from . import __version__
 
+    from .loop import ClosedLoop
+
     sensors, actuator = export_requirements(rig)
-    warnings = []
-    run_dt = design.dt or (design.sampled.dt if design.sampled else 0.0) or sensors.sample_time
-    if abs(run_dt - sensors.sample_time) > 1e-12 * run_dt:
-        warnings.append(
-            f"the gains are for dt = {run_dt:g} s but rig {rig.source} samples at {sensors.sample_time:g} s"
-        )
-    run_delay = (design.sampled or design.loop).delay
-    if rig.actuator is not None and run_delay != rig.actuator.delay and (design.dt or design.sampled):
-        warnings.append(
-            f"the gains were checked with an input delay of {run_delay} sample(s) but rig "
-            f"{rig.source} has actuator.delay = {rig.actuator.delay}"
-        )
+    # The loop the firmware runs: the rig's sensors and amplifier, at the sample time and
+    # delay the gains were designed (or checked) for; ClosedLoop says where they differ.
+    sampled_dt = design.dt or (design.sampled.dt if design.sampled else 0.0)
+    run_delay = design.run_loop.delay
+    loop = ClosedLoop.from_rig(rig, design.K, gains_dt=sampled_dt, gains_delay=run_delay,
+                               purpose="--export-c")
+    warnings = list(loop.warnings)
+    run_dt = sampled_dt or loop.dt
     K = design.K[0]
 
     def num(value: float) -> str:

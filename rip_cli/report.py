@@ -26,7 +26,7 @@ import numpy as np
 
 from . import __version__
 from .model import RHO_NAMES
-from .simulate import VELOCITY_CUTOFF_HZ
+from .loop import VELOCITY_CUTOFF_HZ
 
 #: Shown in the browser once every embedded picture has decoded; a test reads it.
 _RENDER_CHECK = """
@@ -203,16 +203,19 @@ def build_report(
     """
     from .identify import LeastSquaresIdentifier
     from .linearize import state_matrices
+    from .loop import gains_timing
     from .verify import nominal_figure, verify
 
-    K, gains_dt, gains_artefact = gains
+    K, _, gains_artefact = gains
+    gains_dt, gains_delay = gains_timing(gains_artefact)
     rho = model.rho if model is not None else rig.plant.rho()
     sections: list[str] = []
     body: list[str] = []
     warnings: list[str] = []
     plots = 0
 
-    result = verify(K, rig, model, duration=duration, velocity_cutoff=velocity_cutoff, gains_dt=gains_dt)
+    result = verify(K, rig, model, duration=duration, velocity_cutoff=velocity_cutoff, gains_dt=gains_dt,
+                    gains_delay=gains_delay)
     summary = result.to_dict()
     warnings += summary["warnings"]
     verdict = "<span class='pass'>PASSED</span>" if summary["passed"] else "<span class='fail'>FAILED</span>"

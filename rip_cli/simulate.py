@@ -7,9 +7,9 @@ for arrays:
   plain Python floats, which beats NumPy on a single state by an order of magnitude;
 * :func:`integrate_batch` — many plants stepped together as arrays (refinement
   windows, candidate plants);
-* :func:`closed_loop` — many plants under ``u = -K x`` as it runs on hardware:
-  quantized encoders, velocities from filtered differences, a sample-and-hold
-  controller, saturation and input delay.
+* :meth:`rip_cli.loop.ClosedLoop.run` — many plants under a digital controller as it
+  runs on hardware: quantized encoders, velocities from filtered differences, a
+  sample-and-hold controller, saturation and input delay.
 
 Time is the first axis of every result: ``(n_samples, 4)`` or ``(n_samples, n_plants, 4)``.
 """
@@ -23,6 +23,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import InputError, SimulationDiverged
+from .loop import VELOCITY_CUTOFF_HZ, LoopResult, velocity_filter_coefficient  # noqa: F401  (importable from here)
 from .model import rho_accelerations
 from .rig import Actuator, Rig, Sensors
 from .validation import parse_state  # noqa: F401  (kept importable from here)
@@ -31,9 +32,6 @@ EXCITATIONS = ("multisine", "chirp", "prbs", "step", "square", "zero")
 #: Longest integration step the default substeps allow [s]; at 1 ms RK4 tracks
 #: DOP853 to ~1e-8 rad over 10 s of full swings of the QUBE pendulum.
 MAX_DEFAULT_STEP = 1e-3
-#: Default cut-off of a controller's velocity filter [Hz]: the QUBE courseware's
-#: 50 s / (s + 50) on the encoder differences (50 rad/s).
-VELOCITY_CUTOFF_HZ = 8.0
 #: Most samples in one run (a day at 1 kHz is 8.6e7).
 MAX_SAMPLES = 100_000_000
 
@@ -283,139 +281,6 @@ def quantize(angle: np.ndarray, step: float | None) -> np.ndarray:
     return np.round(angle / step) * step
 
 
-def velocity_filter_coefficient(cutoff_hz: float, dt: float) -> float:
-    """Pole of the discrete first-order low-pass applied to the differences."""
-    return math.exp(-2.0 * math.pi * cutoff_hz * dt)
-
-
-@dataclass
-class LoopResult:
-    """Samples of a run, time first.
-
-    Attributes
-    ----------
-    t : (n,) s
-    x : (n, n_plants, 4) true state at the sample times
-    measured : (n, n_plants, 2) encoder readings of alpha, beta [rad]
-    v : (n, n_plants) command sent (after the amplifier's clamp) [V]
-    saturated : (n, n_plants) bool, the command was clamped
-    """
-
-    t: np.ndarray
-    x: np.ndarray
-    measured: np.ndarray
-    v: np.ndarray
-    saturated: np.ndarray
-    diverged: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
-
-
-def closed_loop(
-    rho,
-    x0,
-    K,
-    n: int,
-    sensors: Sensors,
-    actuator: Actuator,
-    substeps: int | None = None,
-    velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
-    noise_std: float = 0.0,
-    seed: int = 0,
-    quantized: bool = True,
-    progress: Callable[[int, int], None] | None = None,
-    monitor: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
-    record: bool = True,
-) -> LoopResult:
-    """Run ``u = -K x_hat`` on a batch of plants as a digital controller would.
-
-    At each sample the controller reads the encoders (quantized, optional noise),
-    estimates velocities by differences passed through a first-order low-pass at
-    ``velocity_cutoff`` Hz, computes ``u = -K x_hat`` with beta wrapped to
-    (-pi, pi], and the amplifier clamps it to ``±v_max``; the motor sees it
-    ``delay`` samples later, held for one sample.
-
-    Parameters
-    ----------
-    rho : array_like, shape (n_plants, 7) or (7,)
-    x0 : array_like, shape (n_plants, 4)
-    K : array_like, shape (1, 4), (4,) or (n_plants, 4)
-    n : int
-        Samples to run.
-    sensors, actuator : the rig's sections.
-    substeps : RK4 steps per sample (default: :func:`default_substeps`).
-    velocity_cutoff : Hz.
-    noise_std : rad, Gaussian noise added to the angles before quantization.
-    seed : seed of that noise.
-    quantized : False for ideal encoders.
-    progress : called as ``progress(done, total)`` every few hundred samples.
-    monitor : called as ``monitor(k, x, v, saturated)`` at every sample with the true
-        state ``x`` (n_plants, 4), the clamped command ``v`` (n_plants,) and whether it
-        was clamped (n_plants,), to reduce a run on the fly (e.g. peaks of |beta|).
-    record : False keeps no traces: ``x``, ``measured``, ``v`` and ``saturated`` of the
-        result then have length 0 in time, so a batch of thousands of long runs needs
-        memory for its states only (use ``monitor``).
-    """
-    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
-    n_plants = x0.shape[0]
-    rho = np.broadcast_to(np.asarray(rho, dtype=float), (n_plants, 7))
-    r = tuple(np.ascontiguousarray(rho[:, k]) for k in range(7))
-    K = np.broadcast_to(np.asarray(K, dtype=float).reshape(-1, 4), (n_plants, 4))
-    dt = sensors.sample_time
-    substeps = check_run_options(dt, substeps, velocity_cutoff, noise_std)
-    h = dt / substeps
-    steps = (sensors.alpha_step, sensors.beta_step) if quantized else (None, None)
-    pole = velocity_filter_coefficient(velocity_cutoff, dt)
-    rng = np.random.default_rng(seed)
-    v_max = actuator.v_max
-    delay = actuator.delay
-
-    n_kept = n if record else 0
-    xs = np.empty((n_kept, n_plants, 4))
-    measured = np.empty((n_kept, n_plants, 2))
-    v_log = np.empty((n_kept, n_plants))
-    saturated = np.empty((n_kept, n_plants), dtype=bool)
-    pending = [np.zeros(n_plants) for _ in range(delay)]
-    state = tuple(x0[:, i].copy() for i in range(4))
-    last = None
-    velocity = np.zeros((n_plants, 2))
-    diverged = np.zeros(n_plants, dtype=bool)
-    for k in range(n):
-        x_now = np.stack(state, axis=-1)
-        angles = x_now[:, :2]
-        if noise_std > 0:
-            angles = angles + rng.normal(0.0, noise_std, angles.shape)
-        reading = np.stack([quantize(angles[:, 0], steps[0]), quantize(angles[:, 1], steps[1])], axis=-1)
-        if last is not None:
-            velocity = pole * velocity + (1.0 - pole) * (reading - last) / dt
-        last = reading
-        beta_wrapped = np.remainder(reading[:, 1] + np.pi, 2 * np.pi) - np.pi
-        with np.errstate(over="ignore", invalid="ignore"):
-            u = -(K[:, 0] * reading[:, 0] + K[:, 1] * beta_wrapped + K[:, 2] * velocity[:, 0]
-                  + K[:, 3] * velocity[:, 1])
-        # An overflowing command saturates the amplifier (inf is clipped to ±v_max); only
-        # an undefined one (NaN, from a frozen diverged plant) is taken as 0 V.
-        u = np.where(np.isnan(u), 0.0, u)
-        clipped = np.clip(u, -v_max, v_max)
-        clamped = clipped != u
-        if record:
-            xs[k], measured[k], v_log[k], saturated[k] = x_now, reading, clipped, clamped
-        if monitor is not None:
-            monitor(k, x_now, clipped, clamped)
-        pending.append(clipped)
-        applied = pending.pop(0)
-        for _ in range(substeps):
-            state = rk4_step(r, *state, applied, h)
-        # A plant that has left the physical range (e.g. a wildly unstable candidate)
-        # is frozen rather than allowed to overflow and poison the batch.
-        bad = ~np.isfinite(state[2]) | (np.abs(state[2]) > 1e4) | (np.abs(state[3]) > 1e4)
-        if bad.any():
-            diverged |= bad
-            state = tuple(np.where(bad, x_now[:, i], state[i]) for i in range(4))
-            state = (state[0], state[1], np.where(bad, 0.0, state[2]), np.where(bad, 0.0, state[3]))
-        if progress is not None and (k % 250 == 0 or k == n - 1):
-            progress(k + 1, n)
-    return LoopResult(t=np.arange(n) * dt, x=xs, measured=measured, v=v_log, saturated=saturated, diverged=diverged)
-
-
 # --------------------------------------------------------------------------------------
 # One simulated experiment, as `rip simulate` runs it
 
@@ -433,6 +298,10 @@ class Simulation:
     rig_name: str
     excitation: str
     closed_loop: bool
+    #: What the run found worth saying (e.g. gains designed for another sample time).
+    warnings: list[str] = field(default_factory=list)
+    #: (n,) int8: the controller's mode at each sample, for a controller with modes.
+    mode: np.ndarray | None = None
 
     def columns(self) -> dict[str, np.ndarray]:
         """The log's columns in SPEC order: ``t, alpha, beta, v``."""
@@ -482,12 +351,19 @@ def simulate_rig(
     K=None,
     velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
     progress: Callable[[int, int], None] | None = None,
+    *,
+    controller=None,
+    gains_dt: float | None = None,
+    gains_delay: int | None = None,
 ) -> Simulation:
     """Simulate one experiment on ``rig`` and read it through its encoders.
 
-    Open loop (``K is None``): ``v`` is the commanded voltage, shape ``(n,)``; the
-    amplifier clamps it to ``±v_max`` and delays it. Closed loop: ``u = -K x_hat`` via
-    :func:`closed_loop`, and ``v`` is ignored.
+    Open loop (``K`` and ``controller`` None): ``v`` is the commanded voltage, shape
+    ``(n,)``; the amplifier clamps it to ``±v_max`` and delays it. Closed loop: the
+    :class:`~rip_cli.loop.ClosedLoop` of the rig with ``controller`` (default
+    ``u = -K x_hat``), and ``v`` is ignored; ``gains_dt``/``gains_delay`` (what the gains
+    were designed for) are checked against the rig, and a mismatch lands in
+    ``Simulation.warnings``.
 
     Returns
     -------
@@ -498,21 +374,27 @@ def simulate_rig(
     actuator: Actuator = rig.actuator or Actuator()
     dt = sensors.sample_time
     n = n_samples(duration, dt)
-    substeps = check_run_options(dt, substeps, velocity_cutoff, noise_std)
     rho = rig.plant.rho()
     x0 = np.asarray(x0, dtype=float)
     rng = np.random.default_rng(seed)
 
-    if K is not None:
-        result = closed_loop(
-            rho, x0[None, :], K, n, sensors, actuator, substeps=substeps, velocity_cutoff=velocity_cutoff,
-            noise_std=noise_std, seed=seed, quantized=quantized, progress=progress,
+    if K is not None or controller is not None:
+        from .loop import ClosedLoop
+
+        loop = ClosedLoop.from_rig(
+            rig, K if controller is None else controller, gains_dt=gains_dt, gains_delay=gains_delay,
+            velocity_cutoff=velocity_cutoff, substeps=substeps, quantized=quantized, noise_std=noise_std,
+            purpose="simulate", require_actuator=False,
         )
+        result = loop.run(rho, x0[None, :], n, seed=seed, progress=progress)
         return Simulation(
             t=result.t, alpha=result.measured[:, 0, 0], beta=result.measured[:, 0, 1], v=result.v[:, 0],
             saturated=result.saturated[:, 0], x=result.x[:, 0], rig_name=rig.name,
-            excitation="closed-loop", closed_loop=True,
+            excitation="closed-loop", closed_loop=True, warnings=list(loop.warnings),
+            mode=None if result.mode is None else result.mode[:, 0],
         )
+
+    substeps = check_run_options(dt, substeps, velocity_cutoff, noise_std)
 
     v = np.asarray(v, dtype=float)[:n]
     if v.size < n:

@@ -79,3 +79,30 @@ def parse_state(text: str, option: str = "--x0"):
     if not np.all(np.isfinite(values)):
         raise InputError(f"{option}: values must be finite, got {text!r}")
     return values
+
+
+# --------------------------------------------------------------------------------------
+# Arrays
+
+
+def check_gains(K, name: str = "gains K", batch: bool = False):
+    """``K`` as a float array for ``u = -K x``: shape (1, 4), or (n_plants, 4) with ``batch``.
+
+    A flat (4,) is taken as one row.
+
+    Raises
+    ------
+    InputError
+        ``"gains K have shape (2, 3); expected (1, 4) for u = -K x"``, or non-finite values.
+    """
+    import numpy as np
+
+    K = np.asarray(K, dtype=float)
+    if K.shape == (4,):
+        K = K[None, :]
+    if K.ndim != 2 or K.shape[1] != 4 or K.shape[0] == 0 or (not batch and K.shape[0] != 1):
+        expected = "(1, 4) or (n_plants, 4)" if batch else "(1, 4)"
+        raise InputError(f"{name} have shape {K.shape}; expected {expected} for u = -K x")
+    if not np.all(np.isfinite(K)):
+        raise InputError(f"{name} hold NaN or infinite values")
+    return K

@@ -1,7 +1,7 @@
 """``rip verify``: the closed loop as it will run on the rig, checked against limits.
 
 A gain that balances the linear model can still drop the pendulum on the bench. This
-module runs ``u = -K x_hat`` through :func:`~rip_cli.simulate.closed_loop` — the
+module runs ``u = -K x_hat`` through :class:`~rip_cli.loop.ClosedLoop` — the
 nonlinear model (9-6)/(9-7), quantized encoders, filtered-difference velocities, a
 sample-and-hold controller, saturation at ``v_max`` and the input delay — and checks:
 
@@ -16,8 +16,8 @@ sample-and-hold controller, saturation at ``v_max`` and the input delay — and 
 * ``region`` (with ``limits.min_region``) the largest initial tilt caught.
 
 The nominal plant from every initial state, every Monte Carlo plant from every initial
-state and the region search's coarse grid of tilts are one batch, one call of
-``closed_loop``: the plants are arrays stepped together, the checks' peaks are reduced
+state and the region search's coarse grid of tilts are one batch, one
+:meth:`ClosedLoop.run <rip_cli.loop.ClosedLoop.run>`: the plants are arrays stepped together, the checks' peaks are reduced
 on the fly (its ``monitor``), and only the nominal runs keep their traces, so thousands
 of long runs need memory for their states only. The region's fine grid is a second,
 small batch.
@@ -38,8 +38,10 @@ import numpy as np
 
 from .errors import EstimationError, InputError
 from .model import RHO_NAMES, consistency_problems, physical_mask
-from .rig import PLANT_KEYS, Actuator, Plant, Rig, Sensors
-from .simulate import VELOCITY_CUTOFF_HZ, check_run_options, closed_loop, default_substeps, n_samples
+from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, Controller
+from .rig import PLANT_KEYS, Plant, Rig
+from .simulate import n_samples
+from .validation import check_gains
 
 #: Physical parameters a Monte Carlo draw scales (those that are not zero); gravity is known.
 SPREAD_KEYS = tuple(key for key in PLANT_KEYS if key != "g")
@@ -176,7 +178,7 @@ def _num(value):
 class RunMetrics:
     """What the checks look at, one entry per run of a batch, shape ``(n_runs,)``.
 
-    A run that diverged (``closed_loop`` froze it) gets infinite peaks, so it fails.
+    A run that diverged (the loop froze it) gets infinite peaks, so it fails.
     """
 
     max_abs_beta: np.ndarray
@@ -237,7 +239,7 @@ class Traces:
 
 
 class _Peaks:
-    """``closed_loop`` monitor: :class:`RunMetrics` of every run, traces of the first ``keep``."""
+    """Loop monitor: :class:`RunMetrics` of every run, traces of the first ``keep``."""
 
     def __init__(self, n_runs: int, n: int, settle_index: int, band: float, keep: int = 0):
         self.settle_index = settle_index
@@ -252,7 +254,7 @@ class _Peaks:
         self.v = np.empty((n, keep))
         self.saturated = np.empty((n, keep), dtype=bool)
 
-    def __call__(self, k: int, x: np.ndarray, v: np.ndarray, saturated: np.ndarray) -> None:
+    def __call__(self, k: int, x: np.ndarray, v: np.ndarray, saturated: np.ndarray, mode=None) -> None:
         if self.keep:
             self.x[k], self.v[k], self.saturated[k] = x[: self.keep], v[: self.keep], saturated[: self.keep]
         beta = np.abs(x[:, 1])
@@ -277,22 +279,16 @@ class _Peaks:
 
 
 @dataclass(frozen=True)
-class _Loop:
-    """Everything a batch of runs shares: gains, rig sections, settings."""
+class _Batches:
+    """The closed loop, the run length and the limits every batch of a verification shares."""
 
-    K: np.ndarray
-    sensors: Sensors
-    actuator: Actuator
+    loop: ClosedLoop
     n: int
-    substeps: int
-    velocity_cutoff: float
-    quantized: bool
-    noise_std: float
     limits: Limits
 
     @property
     def settle_index(self) -> int:
-        return int(math.ceil(self.limits.settle_time / self.sensors.sample_time - 1e-9))
+        return int(math.ceil(self.limits.settle_time / self.loop.dt - 1e-9))
 
     def run(self, rho, x0, seed: int, keep: int = 0, progress=None) -> tuple[RunMetrics, Traces]:
         """One vectorised batch: run ``i`` is plant ``rho[i]`` from ``x0[i]``.
@@ -301,13 +297,9 @@ class _Loop:
         """
         x0 = np.atleast_2d(x0)
         peaks = _Peaks(x0.shape[0], self.n, self.settle_index, self.limits.settle_band, keep)
-        result = closed_loop(
-            rho, x0, self.K, self.n, self.sensors, self.actuator, substeps=self.substeps,
-            velocity_cutoff=self.velocity_cutoff, noise_std=self.noise_std, seed=seed,
-            quantized=self.quantized, progress=progress, monitor=peaks, record=False,
-        )
+        result = self.loop.run(rho, x0, self.n, seed=seed, record=False, monitor=peaks, progress=progress)
         traces = Traces(t=result.t, x=peaks.x, v=peaks.v, saturated=peaks.saturated)
-        return peaks.metrics(self.n, self.sensors.sample_time, result.diverged), traces
+        return peaks.metrics(self.n, self.loop.dt, result.diverged), traces
 
 
 class _Progress:
@@ -611,7 +603,7 @@ def coarse_tilts(grid_max: float) -> np.ndarray:
     return grid_max * np.arange(1, REGION_COARSE + 1) / REGION_COARSE
 
 
-def _region(loop: _Loop, rho, grid_max: float, coarse: RunMetrics, seed: int, progress) -> Region:
+def _region(loop: _Batches, rho, grid_max: float, coarse: RunMetrics, seed: int, progress) -> Region:
     """Finish the region search from the coarse grid's runs with a fine grid inside the first miss."""
     tilts = coarse_tilts(grid_max)
     lead = _leading(_caught_both_sides(coarse, loop.limits))
@@ -693,18 +685,6 @@ class Verification:
         }
 
 
-def check_gains(K) -> np.ndarray:
-    """``K`` as a float (1, 4) array for ``u = -K x``, or an InputError."""
-    K = np.asarray(K, dtype=float)
-    if K.shape == (4,):
-        K = K[None, :]
-    if K.shape != (1, 4):
-        raise InputError(f"gains K have shape {K.shape}; expected (1, 4) for u = -K x")
-    if not np.all(np.isfinite(K)):
-        raise InputError("gains K hold NaN or infinite values")
-    return K
-
-
 def check_states(x0, limits: Limits) -> np.ndarray:
     """Initial states as (n, 4), each inside the bounds the checks hold it to."""
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
@@ -778,6 +758,7 @@ def verify(
     quantized: bool = True,
     noise_std: float = 0.0,
     progress: Callable[[int, int], None] | None = None,
+    controller: Controller | None = None,
 ) -> Verification:
     """Run the closed loop on the rig (or the identified model) and check it.
 
@@ -815,9 +796,12 @@ def verify(
     gains_delay : int, optional
         Input delay the gains were designed for [samples], when the artefact says.
     substeps, quantized, noise_std
-        As in :func:`~rip_cli.simulate.closed_loop`.
+        As in :class:`~rip_cli.loop.ClosedLoop`.
     progress : callable, optional
         ``progress(done, total)`` while the batches run.
+    controller : Controller, optional
+        The controller the loop runs (default: :class:`~rip_cli.loop.StateFeedback`
+        of ``K``); ``K`` is still the balance gain the linear check looks at.
 
     Returns
     -------
@@ -831,19 +815,21 @@ def verify(
         A covariance too wide to draw physical plants from.
     """
     K = check_gains(K)
-    sensors: Sensors = rig.require("sensors", "verify")
-    actuator: Actuator = rig.require("actuator", "verify")
-    dt = sensors.sample_time
+    closed = ClosedLoop.from_rig(
+        rig, K if controller is None else controller, gains_dt=gains_dt, gains_delay=gains_delay,
+        velocity_cutoff=velocity_cutoff, substeps=substeps, quantized=quantized, noise_std=noise_std,
+        purpose="verify",
+    )
+    actuator, dt = closed.actuator, closed.dt
     n = n_samples(duration, dt)
     limits = limits or Limits()
     limits.validate((n - 1) * dt)  # the time of the last sample: the band must see one
-    check_run_options(sensors.sample_time, substeps, velocity_cutoff, noise_std)
     if isinstance(monte_carlo, bool) or int(monte_carlo) != monte_carlo or monte_carlo < 0:
         raise InputError(f"--monte-carlo must be a whole number of plants >= 0, got {monte_carlo!r}")
     monte_carlo = int(monte_carlo)
     if not (0 < region_max < FALLEN):
         raise InputError(f"--region-max must be a tilt between 0 and pi/2 rad, got {region_max:g}")
-    warnings: list[str] = []
+    warnings: list[str] = list(closed.warnings)
     if spread is not None and not monte_carlo:
         warnings.append("--spread only shapes the Monte Carlo draws; without --monte-carlo N it is ignored")
     if model is None:
@@ -862,23 +848,10 @@ def verify(
         rho = np.asarray(model.rho, dtype=float)
         plant_info = {"kind": "identified", "model": model.source, "rig": rig.name, "rig_file": rig.source}
     x0 = check_states(default_states() if x0 is None else x0, limits)
-    if gains_dt and abs(gains_dt - dt) > 1e-9 * dt:
-        warnings.append(
-            f"the gains were designed for dt = {gains_dt:g} s but the rig samples at {dt:g} s; "
-            f"the checks run at the rig's {dt:g} s"
-        )
-    if gains_delay is not None and gains_dt and gains_delay != actuator.delay:
-        warnings.append(
-            f"the gains were designed for an input delay of {gains_delay} sample(s) but the rig's "
-            f"actuator has {actuator.delay}; the checks run with the rig's delay of {actuator.delay}"
-        )
     if model is not None and monte_carlo and not np.any(model.rho_cov):
         warnings.append(f"rho_cov of {model.source} is zero: every Monte Carlo plant is the nominal model")
 
-    loop = _Loop(
-        K=K, sensors=sensors, actuator=actuator, n=n, substeps=substeps or default_substeps(dt),
-        velocity_cutoff=float(velocity_cutoff), quantized=quantized, noise_std=float(noise_std), limits=limits,
-    )
+    loop = _Batches(closed, n, limits)
     draw_seed, batch_seed, region_seed = _seeds(seed)
     n_x0 = x0.shape[0]
     do_region = region or limits.min_region is not None
@@ -957,14 +930,7 @@ def verify(
         "sample_time": dt,
         "duration": n * dt,
         "samples": n,
-        "substeps": loop.substeps,
-        "velocity_cutoff": loop.velocity_cutoff,
-        "delay": actuator.delay,
-        "v_max": _num(actuator.v_max),
-        "quantized": quantized,
-        "alpha_cpr": sensors.alpha_cpr,
-        "beta_cpr": sensors.beta_cpr,
-        "noise_std": loop.noise_std,
+        **{key: value for key, value in closed.settings().items() if key != "sample_time"},
         "gains_dt": float(gains_dt),
         "seed": seed,
     }

@@ -16,7 +16,7 @@ from rip_cli.artefacts import save_artefact
 from rip_cli.errors import EstimationError, InputError
 from rip_cli.linearize import state_matrices
 from rip_cli.model import consistency_problems
-from rip_cli.simulate import closed_loop
+from rip_cli.loop import ClosedLoop, StateFeedback
 from rip_cli.verify import (
     SPREAD_KEYS,
     IdentifiedModel,
@@ -49,6 +49,11 @@ def lqr_gains(rig):
 @pytest.fixture(scope="module")
 def qube_K(qube_rig):
     return lqr_gains(qube_rig)
+
+
+def _loop(rig, K):
+    """The loop verify runs, with its defaults, for a reference run."""
+    return ClosedLoop(rig.sensors, rig.actuator, StateFeedback(K))
 
 
 def write_gains(path, K, dt=0.0):
@@ -108,9 +113,8 @@ def test_metrics_equal_the_traces(qube_rig, qube_K):
     np.testing.assert_array_equal(m.settled_beta, np.abs(x[settle:, :, 1]).max(axis=0))
     np.testing.assert_array_equal(m.max_abs_alpha, np.abs(x[:, :, 0]).max(axis=0))
     np.testing.assert_array_equal(m.saturation, result.nominal.saturated.mean(axis=0))
-    # And the traces are closed_loop's own.
-    ref = closed_loop(qube_rig.plant.rho(), result.x0, qube_K * 0.6, x.shape[0], qube_rig.sensors,
-                      qube_rig.actuator)
+    # And the traces are the closed loop's own.
+    ref = _loop(qube_rig, qube_K * 0.6).run(qube_rig.plant.rho(), result.x0, x.shape[0])
     np.testing.assert_array_equal(ref.x, x)
     np.testing.assert_array_equal(ref.v, result.nominal.v)
 
@@ -177,7 +181,7 @@ def test_monte_carlo_batch_equals_single_runs(monte_carlo, qube_rig, qube_K):
     # Each plant run alone, one initial state at a time, gives the batch's numbers.
     for i in (0, 7, 23):
         for j, x0 in enumerate(mc.x0):
-            run = closed_loop(mc.rho[i], x0[None], qube_K * 0.5, 1000, qube_rig.sensors, qube_rig.actuator)
+            run = _loop(qube_rig, qube_K * 0.5).run(mc.rho[i], x0[None], 1000)
             k = i * mc.x0.shape[0] + j
             beta, alpha = run.x[:, 0, 1], run.x[:, 0, 0]
             np.testing.assert_allclose(mc.metrics.max_abs_beta[k], np.abs(beta).max(), rtol=1e-12)
@@ -285,7 +289,7 @@ def test_region_is_the_edge_of_what_is_caught(qube_rig, qube_K):
                      -(found.max_tilt + found.resolution)])
     x0 = np.zeros((4, 4))
     x0[:, 1] = edge
-    run = closed_loop(qube_rig.plant.rho(), x0, qube_K, 1500, qube_rig.sensors, qube_rig.actuator)
+    run = _loop(qube_rig, qube_K).run(qube_rig.plant.rho(), x0, 1500)
     beta = np.abs(run.x[:, :, 1])
     caught = (beta.max(axis=0) < np.pi / 2) & (beta[750:].max(axis=0) <= limits.settle_band)
     assert caught[0] and caught[1] and not (caught[2] and caught[3])
@@ -371,7 +375,7 @@ def test_cli_defaults_are_the_cores(qube_K):
     for field in dataclasses.fields(Limits):
         if field.name in defaults:
             assert defaults[field.name] == field.default, field.name
-    from rip_cli.simulate import VELOCITY_CUTOFF_HZ
+    from rip_cli.loop import VELOCITY_CUTOFF_HZ
 
     assert defaults["duration"] == 10.0 and defaults["velocity_cutoff"] == VELOCITY_CUTOFF_HZ
     for name in ("simulate", "report"):

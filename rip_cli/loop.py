@@ -1,0 +1,418 @@
+"""The digital closed loop as it runs on the rig: one object, used by every command.
+
+``rip simulate --gains``, ``rip verify``, ``rip report`` and the C header all run (or
+describe) the same loop: the nonlinear plant (9-6)/(9-7) read through quantized
+encoders, velocities from filtered differences, a sample-and-hold controller, the
+amplifier's clamp at ``±v_max`` and the input delay. :class:`ClosedLoop` holds that
+loop's settings once; :meth:`ClosedLoop.from_rig` builds it from a rig file and checks,
+in one place and with one tolerance, that the gains were designed for the rig's
+sample time and delay (:func:`timing_mismatches`); :meth:`ClosedLoop.run` steps a batch
+of plants together.
+
+The controller is a strategy behind a small protocol (:class:`Controller`), so the
+balance controller (:class:`StateFeedback`, ``u = -K x_hat``) and a swing-up controller
+with modes plug into the same loop. Every array is vectorised over plants, time first.
+
+The sample ``k`` of a run, for every plant at once:
+
+1. the encoders read the true angles (plus optional Gaussian noise), quantized to
+   whole counts;
+2. the velocities are the differences of successive readings through a first-order
+   low-pass at ``velocity_cutoff`` Hz (pole :func:`velocity_filter_coefficient`);
+3. the controller sees ``x_hat = [alpha, beta wrapped to (-pi, pi], alpha_dot,
+   beta_dot]`` and returns ``u`` and its next mode;
+4. the amplifier clamps ``u`` to ``±v_max`` (NaN, from a frozen diverged plant, is 0 V);
+5. the motor sees the command ``delay`` samples later, held for one sample (RK4,
+   ``substeps`` steps per sample).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Protocol, runtime_checkable
+
+import numpy as np
+
+from .rig import Actuator, Rig, Sensors
+
+#: Default cut-off of a controller's velocity filter [Hz]: the QUBE courseware's
+#: 50 s / (s + 50) on the encoder differences (50 rad/s).
+VELOCITY_CUTOFF_HZ = 8.0
+#: Relative tolerance on the gains' sample time against the rig's.
+DT_RTOL = 1e-9
+#: A plant whose rates exceed this [rad/s] has left the physical range and is frozen.
+DIVERGED_RATE = 1e4
+
+
+def velocity_filter_coefficient(cutoff_hz: float, dt: float) -> float:
+    """Pole of the discrete first-order low-pass applied to the differences."""
+    return math.exp(-2.0 * math.pi * cutoff_hz * dt)
+
+
+# --------------------------------------------------------------------------------------
+# Controllers
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What :class:`ClosedLoop` asks of a controller (all arrays over plants).
+
+    Attributes
+    ----------
+    n_modes : int
+        Number of modes (1: a single law; a swing-up controller has more).
+    """
+
+    n_modes: int
+
+    def initial_mode(self, x_hat: np.ndarray) -> np.ndarray:
+        """The mode of each plant at the first sample, shape ``(n_plants,)`` int8."""
+
+    def command(self, k: int, x_hat: np.ndarray, mode: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The command ``u`` (n_plants,) [V], before the amplifier's clamp, and the next mode.
+
+        Parameters
+        ----------
+        k : int
+            Sample index.
+        x_hat : ndarray, shape (n_plants, 4)
+            The controller's estimate: quantized angles, beta wrapped to (-pi, pi],
+            filtered-difference velocities.
+        mode : ndarray, shape (n_plants,) int8
+            The mode each plant's controller is in.
+        """
+
+
+@dataclass(frozen=True, eq=False)
+class StateFeedback:
+    """The balance controller ``u = -K x_hat``: one mode.
+
+    Parameters
+    ----------
+    K : array_like, shape (1, 4), (4,) or (n_plants, 4)
+        Gains [V/rad, V/rad, V s/rad, V s/rad]; one row per plant, or one for all.
+    """
+
+    K: np.ndarray
+    n_modes: int = field(default=1, init=False)
+
+    def __post_init__(self):
+        from .validation import check_gains
+
+        object.__setattr__(self, "K", check_gains(self.K, batch=True))
+
+    def initial_mode(self, x_hat: np.ndarray) -> np.ndarray:
+        return np.zeros(x_hat.shape[0], dtype=np.int8)
+
+    def command(self, k: int, x_hat: np.ndarray, mode: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        K = self.K
+        with np.errstate(over="ignore", invalid="ignore"):
+            u = -(K[:, 0] * x_hat[:, 0] + K[:, 1] * x_hat[:, 1] + K[:, 2] * x_hat[:, 2] + K[:, 3] * x_hat[:, 3])
+        return u, mode
+
+
+# --------------------------------------------------------------------------------------
+# The gains' timing against the rig's
+
+
+def timing_mismatches(sample_time: float, delay: int, gains_dt: float | None, gains_delay: int | None,
+                      where: str = "the rig") -> list[str]:
+    """Warnings when gains were designed for another sample time or delay than the loop's.
+
+    The one place rip compares them (tolerance :data:`DT_RTOL`, relative).
+
+    Parameters
+    ----------
+    sample_time : s
+        The rig's ``sensors.sample_time``.
+    delay : int
+        The rig's ``actuator.delay`` [samples].
+    gains_dt : s or None
+        Sample time the gains were designed (or checked) for; 0 or None: a continuous
+        design, nothing to compare.
+    gains_delay : int or None
+        Input delay the gains were designed for [samples], when known.
+    where : str
+        How the messages name the rig (e.g. ``"rig configs/qube.yaml"``).
+    """
+    warnings = []
+    if gains_dt and abs(gains_dt - sample_time) > DT_RTOL * sample_time:
+        warnings.append(f"the gains were designed for dt = {gains_dt:g} s but {where} samples at {sample_time:g} s; "
+                        f"the loop runs at {sample_time:g} s")
+    if gains_dt and gains_delay is not None and gains_delay != delay:
+        warnings.append(f"the gains were designed for an input delay of {gains_delay} sample(s) but {where} has "
+                        f"actuator.delay = {delay}; the loop runs with {delay}")
+    return warnings
+
+
+def gains_timing(artefact) -> tuple[float, int | None]:
+    """``(dt, delay)`` a ``rip.gains/1`` artefact was designed for.
+
+    ``dt`` is 0 for a continuous design; ``delay`` is ``None`` when the artefact does not
+    record a whole, non-negative number of samples.
+    """
+    dt = float(artefact.array("dt", ())) if "dt" in artefact.arrays else 0.0
+    delay = None
+    if "delay" in artefact.arrays:
+        value = float(artefact.array("delay", ()))
+        delay = int(value) if value.is_integer() and value >= 0 else None
+    return dt, delay
+
+
+# --------------------------------------------------------------------------------------
+# A run's samples
+
+
+@dataclass
+class LoopResult:
+    """Samples of a run, time first.
+
+    Attributes
+    ----------
+    t : (n,) s
+    x : (n, n_plants, 4) true state at the sample times
+    measured : (n, n_plants, 2) encoder readings of alpha, beta [rad]
+    v : (n, n_plants) command sent (after the amplifier's clamp) [V]
+    saturated : (n, n_plants) bool, the command was clamped
+    diverged : (n_plants,) bool, the plant left the physical range and was frozen
+    mode : (n, n_plants) int8, the controller's mode at each sample; ``None`` for a
+        controller with one mode
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    measured: np.ndarray
+    v: np.ndarray
+    saturated: np.ndarray
+    diverged: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    mode: np.ndarray | None = None
+
+
+Monitor = Callable[[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None]
+
+
+# --------------------------------------------------------------------------------------
+# The loop
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoop:
+    """The digital closed loop: rig sections, controller and the controller's settings.
+
+    Build it with :meth:`from_rig`; the settings are checked when it is made.
+
+    Attributes
+    ----------
+    sensors : Sensors
+        Sample time and encoder resolution.
+    actuator : Actuator
+        ``v_max`` and the input delay [samples].
+    controller : Controller
+        E.g. :class:`StateFeedback`.
+    velocity_cutoff : Hz
+        Cut-off of the velocity filter.
+    substeps : int or None
+        RK4 steps per sample; ``None``: steps of at most 1 ms (resolved on creation).
+    quantized : bool
+        False for ideal encoders.
+    noise_std : rad
+        Gaussian noise added to the angles before quantization.
+    warnings : tuple of str
+        What :meth:`from_rig` found (gains designed for another sample time or delay).
+    """
+
+    sensors: Sensors
+    actuator: Actuator
+    controller: Controller
+    velocity_cutoff: float = VELOCITY_CUTOFF_HZ
+    substeps: int | None = None
+    quantized: bool = True
+    noise_std: float = 0.0
+    warnings: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        from .simulate import check_run_options
+
+        substeps = check_run_options(self.sensors.sample_time, self.substeps, self.velocity_cutoff, self.noise_std)
+        object.__setattr__(self, "substeps", substeps)
+        object.__setattr__(self, "velocity_cutoff", float(self.velocity_cutoff))
+        object.__setattr__(self, "noise_std", float(self.noise_std))
+        object.__setattr__(self, "warnings", tuple(self.warnings))
+
+    @classmethod
+    def from_rig(
+        cls,
+        rig: Rig,
+        controller: Controller,
+        *,
+        gains_dt: float | None = None,
+        gains_delay: int | None = None,
+        velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
+        substeps: int | None = None,
+        quantized: bool = True,
+        noise_std: float = 0.0,
+        purpose: str = "the closed loop",
+        require_actuator: bool = True,
+    ) -> "ClosedLoop":
+        """The loop on ``rig``, with the gains' timing checked against the rig's.
+
+        Parameters
+        ----------
+        rig : Rig
+            Its ``sensors`` are required; its ``actuator`` too unless
+            ``require_actuator`` is False (an ideal amplifier is then assumed).
+        controller : Controller, or array_like gains K for :class:`StateFeedback`
+        gains_dt, gains_delay
+            What the gains were designed for (see :func:`gains_timing`); a mismatch
+            is a warning in :attr:`warnings`, never printed here.
+        velocity_cutoff, substeps, quantized, noise_std
+            As the attributes.
+        purpose : str
+            Named in the error when the rig lacks a section.
+
+        Raises
+        ------
+        InputError
+            A missing rig section, bad gains, or a setting out of range (named by its option).
+        """
+        sensors: Sensors = rig.require("sensors", purpose)
+        actuator: Actuator = rig.require("actuator", purpose) if require_actuator else (rig.actuator or Actuator())
+        if not isinstance(controller, Controller):
+            controller = StateFeedback(controller)
+        where = f"rig {rig.source}" if getattr(rig, "source", None) else "the rig"
+        warnings = timing_mismatches(sensors.sample_time, actuator.delay, gains_dt, gains_delay, where)
+        return cls(sensors=sensors, actuator=actuator, controller=controller, velocity_cutoff=velocity_cutoff,
+                   substeps=substeps, quantized=quantized, noise_std=noise_std, warnings=tuple(warnings))
+
+    @property
+    def dt(self) -> float:
+        """Sample time [s]."""
+        return self.sensors.sample_time
+
+    @property
+    def delay(self) -> int:
+        """Input delay [samples]."""
+        return self.actuator.delay
+
+    def settings(self) -> dict:
+        """The loop's settings as plain values (for reports and the ``--json`` output)."""
+        return {
+            "sample_time": self.dt,
+            "substeps": self.substeps,
+            "velocity_cutoff": self.velocity_cutoff,
+            "delay": self.delay,
+            "v_max": float(self.actuator.v_max) if math.isfinite(self.actuator.v_max) else None,
+            "quantized": self.quantized,
+            "alpha_cpr": self.sensors.alpha_cpr,
+            "beta_cpr": self.sensors.beta_cpr,
+            "noise_std": self.noise_std,
+        }
+
+    def run(
+        self,
+        rho,
+        x0,
+        n: int,
+        *,
+        seed: int = 0,
+        record: bool = True,
+        monitor: Monitor | None = None,
+        progress: Callable[[int, int], None] | None = None,
+    ) -> LoopResult:
+        """Run the loop on a batch of plants for ``n`` samples.
+
+        Parameters
+        ----------
+        rho : array_like, shape (n_plants, 7) or (7,)
+        x0 : array_like, shape (n_plants, 4) or (4,)
+            True initial states.
+        n : int
+            Samples to run.
+        seed : int
+            Seed of the encoder noise.
+        record : bool
+            False keeps no traces: ``x``, ``measured``, ``v``, ``saturated`` (and
+            ``mode``) of the result have length 0 in time, so a batch of thousands of
+            long runs needs memory for its states only (use ``monitor``).
+        monitor : callable, optional
+            Called as ``monitor(k, x, v, saturated, mode)`` at every sample with the
+            true state ``x`` (n_plants, 4), the clamped command ``v`` (n_plants,),
+            whether it was clamped (n_plants,) and the controller's mode (n_plants,)
+            int8, to reduce a run on the fly (e.g. peaks of |beta|).
+        progress : callable, optional
+            Called as ``progress(done, total)`` every few hundred samples.
+
+        Returns
+        -------
+        LoopResult
+        """
+        from .simulate import quantize, rk4_step
+
+        x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+        n_plants = x0.shape[0]
+        rho = np.broadcast_to(np.asarray(rho, dtype=float), (n_plants, 7))
+        r = tuple(np.ascontiguousarray(rho[:, k]) for k in range(7))
+        controller = self.controller
+        dt = self.dt
+        h = dt / self.substeps
+        steps = (self.sensors.alpha_step, self.sensors.beta_step) if self.quantized else (None, None)
+        pole = velocity_filter_coefficient(self.velocity_cutoff, dt)
+        rng = np.random.default_rng(seed)
+        noise_std = self.noise_std
+        v_max = self.actuator.v_max
+        modes = controller.n_modes > 1
+
+        n_kept = n if record else 0
+        xs = np.empty((n_kept, n_plants, 4))
+        measured = np.empty((n_kept, n_plants, 2))
+        v_log = np.empty((n_kept, n_plants))
+        saturated = np.empty((n_kept, n_plants), dtype=bool)
+        mode_log = np.empty((n_kept, n_plants), dtype=np.int8) if modes else None
+        pending = [np.zeros(n_plants) for _ in range(self.delay)]
+        state = tuple(x0[:, i].copy() for i in range(4))
+        last = None
+        velocity = np.zeros((n_plants, 2))
+        diverged = np.zeros(n_plants, dtype=bool)
+        mode = None
+        for k in range(n):
+            x_now = np.stack(state, axis=-1)
+            angles = x_now[:, :2]
+            if noise_std > 0:
+                angles = angles + rng.normal(0.0, noise_std, angles.shape)
+            reading = np.stack([quantize(angles[:, 0], steps[0]), quantize(angles[:, 1], steps[1])], axis=-1)
+            if last is not None:
+                velocity = pole * velocity + (1.0 - pole) * (reading - last) / dt
+            last = reading
+            beta_wrapped = np.remainder(reading[:, 1] + np.pi, 2 * np.pi) - np.pi
+            x_hat = np.stack([reading[:, 0], beta_wrapped, velocity[:, 0], velocity[:, 1]], axis=-1)
+            if mode is None:
+                mode = np.asarray(controller.initial_mode(x_hat), dtype=np.int8)
+            with np.errstate(over="ignore", invalid="ignore"):
+                u, mode = controller.command(k, x_hat, mode)
+            # An overflowing command saturates the amplifier (inf is clipped to ±v_max); only
+            # an undefined one (NaN, from a frozen diverged plant) is taken as 0 V.
+            u = np.where(np.isnan(u), 0.0, u)
+            clipped = np.clip(u, -v_max, v_max)
+            clamped = clipped != u
+            if record:
+                xs[k], measured[k], v_log[k], saturated[k] = x_now, reading, clipped, clamped
+                if modes:
+                    mode_log[k] = mode
+            if monitor is not None:
+                monitor(k, x_now, clipped, clamped, mode)
+            pending.append(clipped)
+            applied = pending.pop(0)
+            for _ in range(self.substeps):
+                state = rk4_step(r, *state, applied, h)
+            # A plant that has left the physical range (e.g. a wildly unstable candidate)
+            # is frozen rather than allowed to overflow and poison the batch.
+            bad = ~np.isfinite(state[2]) | (np.abs(state[2]) > DIVERGED_RATE) | (np.abs(state[3]) > DIVERGED_RATE)
+            if bad.any():
+                diverged |= bad
+                state = tuple(np.where(bad, x_now[:, i], state[i]) for i in range(4))
+                state = (state[0], state[1], np.where(bad, 0.0, state[2]), np.where(bad, 0.0, state[3]))
+            if progress is not None and (k % 250 == 0 or k == n - 1):
+                progress(k + 1, n)
+        return LoopResult(t=np.arange(n) * dt, x=xs, measured=measured, v=v_log, saturated=saturated,
+                          diverged=diverged, mode=mode_log)
