@@ -412,10 +412,6 @@ def design(
         raise InputError("--lqr and --poles ask for different designs; give one of them")
     q_values = parse_floats(q, "--q", count=4) if q is not None else None
     r_value = parse_floats(r, "--r", count=1)[0] if r is not None else None
-    if r_value is not None and not r_value > 0:
-        raise InputError(f"--r must be positive (it weights the voltage), got {r_value:g}")
-    if q_values is not None and min(q_values) < 0:
-        raise InputError(f"--q weights must be zero or positive, got {q}")
     pole_values = parse_floats(poles, "--poles", count=4, complex_ok=True) if poles is not None else None
     if dt is not None:
         from .linearize import check_dt

@@ -25,6 +25,7 @@ import numpy as np
 
 from .errors import DesignError, InputError
 from .linearize import N_STATES, STATE_NAMES, augment_delay, check_system, controllability, zoh
+from .validation import check_gains, finite_or_none as _finite
 
 #: Default LQR weights: diag(Q) on [alpha, beta, alpha_dot, beta_dot] and R on the voltage.
 DEFAULT_Q = (5.0, 50.0, 0.1, 0.5)
@@ -35,45 +36,42 @@ DEFAULT_R = 1.0
 
 
 def _check_gain(K, n: int) -> np.ndarray:
-    K = np.asarray(K, dtype=float)
-    if K.ndim == 1:
-        K = K[None, :]
-    if K.shape != (1, n):
-        raise InputError(f"matrix K has shape {K.shape}; expected (1, {n})")
-    if not np.all(np.isfinite(K)):
-        raise InputError("matrix K holds NaN or infinite values")
-    return K
+    return check_gains(K, n=n)
 
 
-def check_weights(Q, R, n: int) -> tuple[np.ndarray, np.ndarray]:
+def check_weights(Q, R, n: int, names: tuple[str, str] = ("matrix Q", "matrix R")) -> tuple[np.ndarray, np.ndarray]:
     """``Q`` (n, n) symmetric positive semi-definite and ``R`` (1, 1) positive.
+
+    ``Q`` may be given as its diagonal. ``names`` are how messages call them (the
+    options ``--q``, ``--r`` when the weights come from the command line).
 
     Raises
     ------
     InputError
         Naming the matrix and what is wrong with it.
     """
+    q_name, r_name = names
     Q = np.asarray(Q, dtype=float)
     R = np.atleast_2d(np.asarray(R, dtype=float))
     if Q.ndim == 1:
         Q = np.diag(Q)
     if Q.shape != (n, n):
-        raise InputError(f"matrix Q has shape {Q.shape}; expected ({n}, {n}), one weight per state")
+        raise InputError(f"{q_name} has shape {Q.shape}; expected ({n}, {n}), one weight per state")
     if R.shape != (1, 1):
-        raise InputError(f"matrix R has shape {R.shape}; expected (1, 1), one weight for the voltage")
-    for name, M in (("Q", Q), ("R", R)):
+        raise InputError(f"{r_name} has shape {R.shape}; expected (1, 1), one weight for the voltage")
+    for name, M in ((q_name, Q), (r_name, R)):
         if not np.all(np.isfinite(M)):
-            raise InputError(f"matrix {name} holds NaN or infinite values")
+            raise InputError(f"{name} holds NaN or infinite values")
     if not np.allclose(Q, Q.T, rtol=1e-12, atol=0.0):
-        raise InputError("matrix Q is not symmetric")
+        raise InputError(f"{q_name} is not symmetric")
     eig = np.linalg.eigvalsh(Q)
     if eig.min() < -1e-12 * max(1.0, abs(eig).max()):
         raise InputError(
-            f"matrix Q is not positive semi-definite (smallest eigenvalue {eig.min():.4g}); "
-            "state weights must be zero or positive"
+            f"{q_name} weights must be zero or positive ({q_name} is not positive semi-definite: "
+            f"smallest eigenvalue {eig.min():.4g})"
         )
     if not R[0, 0] > 0:
-        raise InputError(f"matrix R = {R[0, 0]:.4g} must be positive: it weights the voltage")
+        raise InputError(f"{r_name} must be positive (it weights the voltage), got {R[0, 0]:.4g}")
     return Q, R
 
 
@@ -112,10 +110,6 @@ def _require_controllable(A, B, what: str) -> None:
 
 # --------------------------------------------------------------------------------------
 # Margins at the plant input
-
-
-def _finite(value: float):
-    return float(value) if math.isfinite(value) else None
 
 
 def _db(factor: float):
@@ -781,8 +775,8 @@ def design_for(
         else:
             design = place(model.A, model.B, p)
     else:
-        Q = np.asarray(DEFAULT_Q if q is None else q, dtype=float)  # the diagonal
-        R = DEFAULT_R if r is None else r
+        Q, R = check_weights(DEFAULT_Q if q is None else q, DEFAULT_R if r is None else r, N_STATES,
+                             names=("--q", "--r"))
         design = dlqr(Ad, Bd, Q, R, dt=sample_dt, delay=delay) if discrete else lqr(model.A, model.B, Q, R)
     if not discrete and sample_dt is not None:
         Ad_aug, Bd_aug = augment_delay(Ad, Bd, delay)

@@ -44,6 +44,7 @@ import numpy as np
 from .differentiate import Differentiator, SavitzkyGolay, encoder_step
 from .errors import EstimationError, InputError
 from .model import RHO_NAMES, consistency_problems
+from .validation import check_segments, check_window, spans_window, window_steps
 
 #: Default cut-off of the filter applied to every regressor and target [Hz].
 CUTOFF_HZ = 3.0
@@ -277,26 +278,14 @@ class LeastSquaresIdentifier:
             raise InputError(f"the filter order must be a whole number 1…12, got {self.filter_order!r}")
         if self.differentiator is not None and not isinstance(self.differentiator, Differentiator):
             raise InputError(f"differentiator must be a rip Differentiator, got {type(self.differentiator).__name__}")
-        segments = list(segments) if segments is not None else []
-        if not segments:
-            raise InputError("no experiments to identify from")
+        segments = check_segments(segments, "identify")
         for seg in segments:
-            if not (math.isfinite(seg.dt) and seg.dt > 0):
-                raise InputError(f"{seg.name}: the sample time must be a positive number of seconds, got {seg.dt:g}")
             nyquist = 0.5 / seg.dt
             if not self.cutoff_hz < 0.8 * nyquist:
                 raise InputError(
                     f"{seg.name}: the filter cut-off {self.cutoff_hz:g} Hz must lie well below the Nyquist "
                     f"frequency {nyquist:g} Hz of its sample time {seg.dt:g} s; lower --filter-cutoff"
                 )
-            if not (len(seg.beta) == len(seg.alpha) == len(seg.v)):
-                raise InputError(f"{seg.name}: alpha, beta and v have different lengths")
-            for column in ("alpha", "beta", "v"):
-                finite = np.isfinite(np.asarray(getattr(seg, column), dtype=float))
-                if not finite.all():
-                    raise InputError(
-                        f"{seg.name}: {column} at sample {int(np.argmax(~finite))} is not a finite number"
-                    )
         return segments
 
     def fit(self, segments) -> "LeastSquaresIdentifier":
@@ -814,9 +803,8 @@ def identify(
         wrong delay (:func:`delay_advice`) or junk at the start (:func:`junk_advice`)
         can name the option values to use instead.
     """
-    for value, option in ((refine_window, "--refine-window"), (validate_window, "--validate-window")):
-        if not (math.isfinite(value) and value > 0):
-            raise InputError(f"{option} must be a positive number of seconds, got {value:g}")
+    refine_window = check_window(refine_window, "--refine-window")
+    validate_window = check_window(validate_window, "--validate-window")
     advice = junk_advice(segments, skip)
     ls = LeastSquaresIdentifier(differentiator, cutoff_hz=cutoff_hz).fit(segments)
     advice += delay_advice(segments, ls, delay)
@@ -826,11 +814,14 @@ def identify(
 
         # Refine on what the least squares used, less experiments shorter than a window.
         used = [seg for seg in segments if seg.name in set(ls.segments_)]
-        long_enough = [seg for seg in used if len(seg) * seg.dt >= refine_window]
+        # Counted as the refinement counts them (validation.spans_window), so an experiment
+        # exactly one window long is refined and one a sample shorter is skipped, not refused.
+        long_enough = [seg for seg in used if spans_window(len(seg), refine_window, seg.dt)]
         for seg in used:
             if seg not in long_enough:
-                advice.append(f"{seg.name}: {len(seg) * seg.dt:.3g} s is shorter than one refinement window of "
-                              f"{refine_window:g} s; refined without it")
+                advice.append(f"{seg.name}: {len(seg)} samples ({(len(seg) - 1) * seg.dt:.3g} s) do not span one "
+                              f"refinement window of {refine_window:g} s "
+                              f"({window_steps(refine_window, seg.dt) + 1} samples); refined without it")
         if not long_enough:
             raise InputError(f"no experiment is as long as one refinement window of {refine_window:g} s; "
                              "give a shorter --refine-window")

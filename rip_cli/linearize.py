@@ -27,7 +27,9 @@ import numpy as np
 
 from .errors import InputError
 from .model import RHO_NAMES, consistency_problems
-from .rig import MAX_DELAY, MAX_SAMPLE_TIME
+from .rig import MAX_DELAY
+from .validation import check_sample_time as check_dt  # noqa: F401  (the one sample-time check)
+from .validation import finite_or_none as _finite_or_none
 
 STATE_NAMES = ("alpha", "beta", "alpha_dot", "beta_dot")
 SIGMA_NAMES = ("sigma2", "sigma3", "sigma4")
@@ -87,14 +89,6 @@ def check_system(A, B, names: tuple[str, str] = ("A", "B"), n: int | None = None
                 f"matrix {name} has an entry of {largest:.3g}; a linearized pendulum has none above {MAX_ENTRY:.0e}"
             )
     return A, B
-
-
-def check_dt(dt, name: str = "sample time dt") -> float:
-    """``dt`` as a float in (0, MAX_SAMPLE_TIME] s, or an InputError naming ``name``."""
-    dt = float(dt)
-    if not (math.isfinite(dt) and 0 < dt <= MAX_SAMPLE_TIME):
-        raise InputError(f"{name} must be a positive number of seconds up to {MAX_SAMPLE_TIME:g}, got {dt:g}")
-    return dt
 
 
 def _check_delay(delay) -> int:
@@ -400,10 +394,6 @@ class LinearModel:
         Ad = artefact.array("Ad", (N_STATES, N_STATES))
         Bd = artefact.array("Bd", (N_STATES, 1))
         return cls(A=A, B=B, rho=rho, dt=dt, delay=int(delay), Ad=Ad, Bd=Bd)
-
-
-def _finite_or_none(value: float):
-    return value if math.isfinite(value) else None
 
 
 def linearize(rho, dt: float | None = None, delay: int = 0, notes: list[str] | None = None) -> LinearModel:

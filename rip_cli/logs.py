@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .validation import check_sample_time
 
 LOG_COLUMNS = ("t", "alpha", "beta", "v")
 
@@ -239,8 +240,8 @@ class LogOptions:
 
     def validate(self) -> "LogOptions":
         """Check every option once; raise :class:`InputError` naming the option."""
-        if self.dt is not None and not (math.isfinite(self.dt) and self.dt > 0):
-            raise InputError(f"--dt must be a positive number of seconds, got {self.dt:g}")
+        if self.dt is not None:
+            check_sample_time(self.dt, "--dt")
         for name, cpr in (("--alpha-cpr", self.alpha_cpr), ("--beta-cpr", self.beta_cpr)):
             if cpr is not None and not (math.isfinite(cpr) and cpr > 0):
                 raise InputError(f"{name} must be a positive number of counts per revolution, got {cpr:g}")

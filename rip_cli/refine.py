@@ -47,6 +47,7 @@ import numpy as np
 from .errors import EstimationError, InputError
 from .model import RHO_NAMES, consistency_problems
 from .simulate import default_substeps, integrate_batch
+from .validation import check_segments, check_window, finite_or_none as _number, spans_window, window_steps
 
 #: Fewest samples a window may hold: below this the two free velocities of a window
 #: are fitted to almost nothing.
@@ -172,26 +173,8 @@ class _Windows:
 
 def _check_segments(segments, purpose: str) -> float:
     """Validate the segments once; return their common sample time [s]."""
-    segments = list(segments) if segments is not None else []
-    if not segments:
-        raise InputError(f"{purpose} needs at least one log segment, got none")
-    dts = []
-    for seg in segments:
-        name = getattr(seg, "name", "<segment>")
-        n = len(seg.alpha)
-        if len(seg.beta) != n or len(seg.v) != n:
-            raise InputError(
-                f"{name}: alpha, beta and v have {n}, {len(seg.beta)} and {len(seg.v)} samples; "
-                "expected equal lengths"
-            )
-        for column in ("alpha", "beta", "v"):
-            values = np.asarray(getattr(seg, column), dtype=float)
-            if not np.all(np.isfinite(values)):
-                row = int(np.argmax(~np.isfinite(values)))
-                raise InputError(f"{name}: column '{column}', sample {row} is not a finite number")
-        if not (math.isfinite(seg.dt) and seg.dt > 0):
-            raise InputError(f"{name}: sample time must be a positive number of seconds, got {seg.dt:g}")
-        dts.append(seg.dt)
+    segments = check_segments(segments, purpose)
+    dts = [seg.dt for seg in segments]
     dt = dts[0]
     for seg, other in zip(segments, dts):
         if abs(other - dt) > 1e-9 * dt:
@@ -203,9 +186,8 @@ def _check_segments(segments, purpose: str) -> float:
 
 
 def _window_samples(window: float, dt: float, purpose: str) -> int:
-    if not (isinstance(window, (int, float)) and math.isfinite(window) and window > 0):
-        raise InputError(f"{purpose}: the window must be a positive number of seconds, got {window!r}")
-    length = int(round(window / dt))
+    window = check_window(window, f"{purpose}: the window")
+    length = window_steps(window, dt)
     if length < MIN_WINDOW_SAMPLES:
         raise InputError(
             f"{purpose}: a window of {window:g} s holds {length} samples of {dt:g} s; "
@@ -235,7 +217,7 @@ def _cut_windows(segments, window: float, substeps, purpose: str) -> _Windows:
     x0, v, y, names, starts = [], [], [], [], []
     for seg in segments:
         n = len(seg.alpha)
-        if n - 1 < length:
+        if not spans_window(n, window, dt):
             raise InputError(
                 f"{seg.name}: {n} samples ({n * dt:.4g} s) are shorter than one window of {window:g} s "
                 f"({length + 1} samples) for {purpose}; use a shorter window or a longer log"
@@ -343,12 +325,6 @@ def _fit_initial(rho, win: _Windows, x0: np.ndarray, steps: int, free=(2, 3), it
         trial = x.copy()
         trial[:, free] += step
     return x
-
-
-def _number(value) -> float | None:
-    """A float for JSON, ``None`` for inf/NaN (a diverged simulation, a log that never moves)."""
-    value = float(value)
-    return value if math.isfinite(value) else None
 
 
 def _window_rmse(residual: np.ndarray) -> np.ndarray:

@@ -214,7 +214,9 @@ def json_array(value):
 def nan_to_none(value):
     if isinstance(value, list):
         return [nan_to_none(v) for v in value]
-    return value if math.isfinite(value) else None
+    from .validation import finite_or_none
+
+    return finite_or_none(value)
 
 
 def verify_tables(summary: dict) -> list:

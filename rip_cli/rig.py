@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
+from .validation import MAX_SAMPLE_TIME
 
 #: Plant parameters in the order of SPEC.md, with their units.
 PLANT_UNITS = {
@@ -43,9 +44,8 @@ PLANT_KEYS = tuple(PLANT_UNITS)
 # frictions and the rotor inertia may be zero; B_M takes the sign the notes give it.
 _POSITIVE = {"J0", "J1", "m1", "L0", "l1", "k", "R", "g"}
 _NON_NEGATIVE = {"C0", "C1", "J_M"}
-#: Longest sample time taken for a pendulum controller [s], and longest input delay
-#: [samples]: beyond them a value is a typo (ms for s), not a rig.
-MAX_SAMPLE_TIME = 1.0
+#: Longest input delay [samples] (and, in validation.py, longest sample time): beyond
+#: them a value is a typo (ms for s), not a rig.
 MIN_SAMPLE_TIME = 1e-6
 MAX_DELAY = 100
 MAX_CPR = 10**9

@@ -12,6 +12,62 @@ import math
 
 from .errors import InputError
 
+#: Longest sample time rip accepts for a sampled model or a log's --dt [s].
+MAX_SAMPLE_TIME = 1.0
+
+
+# --------------------------------------------------------------------------------------
+# Numbers
+
+
+def finite_or_none(value) -> float | None:
+    """``value`` as a float for JSON, or ``None`` when it is inf or NaN (JSON has neither)."""
+    if value is None:
+        return None
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def check_sample_time(dt, name: str = "sample time dt", max_dt: float = MAX_SAMPLE_TIME) -> float:
+    """``dt`` as a float in (0, ``max_dt``] s.
+
+    Raises
+    ------
+    InputError
+        ``"--dt must be a positive number of seconds up to 1, got -1"``.
+    """
+    try:
+        dt = float(dt)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a number of seconds, got {dt!r}") from None
+    if not (math.isfinite(dt) and 0 < dt <= max_dt):
+        bound = f" up to {max_dt:g}" if math.isfinite(max_dt) else ""
+        raise InputError(f"{name} must be a positive number of seconds{bound}, got {dt:g}")
+    return dt
+
+
+def check_window(window, name: str) -> float:
+    """A window length as a positive, finite number of seconds (``--refine-window``, …)."""
+    if isinstance(window, bool) or not isinstance(window, (int, float)) or not (math.isfinite(window) and window > 0):
+        shown = f"{window:g}" if isinstance(window, (int, float)) and not isinstance(window, bool) else repr(window)
+        raise InputError(f"{name} must be a positive number of seconds, got {shown}")
+    return float(window)
+
+
+def window_steps(window: float, dt: float) -> int:
+    """Sample steps in a window of ``window`` s at ``dt``: the one unit windows are counted in."""
+    return int(round(window / dt))
+
+
+def spans_window(n_samples: int, window: float, dt: float) -> bool:
+    """Whether an experiment of ``n_samples`` samples holds one window of ``window`` s.
+
+    A window of ``L = window_steps(window, dt)`` steps needs ``L + 1`` samples; an
+    experiment is checked in this unit everywhere, so one that is skipped as too short
+    is never passed on to fail later.
+    """
+    return n_samples - 1 >= window_steps(window, dt)
+
 
 # --------------------------------------------------------------------------------------
 # Option text
@@ -85,24 +141,57 @@ def parse_state(text: str, option: str = "--x0"):
 # Arrays
 
 
-def check_gains(K, name: str = "gains K", batch: bool = False):
-    """``K`` as a float array for ``u = -K x``: shape (1, 4), or (n_plants, 4) with ``batch``.
+def check_gains(K, name: str = "gain matrix K", batch: bool = False, n: int = 4):
+    """``K`` as a float array for ``u = -K x``: shape (1, n), or (n_plants, n) with ``batch``.
 
-    A flat (4,) is taken as one row.
+    A flat (n,) is taken as one row.
 
     Raises
     ------
     InputError
-        ``"gains K have shape (2, 3); expected (1, 4) for u = -K x"``, or non-finite values.
+        ``"gain matrix K has shape (2, 3); expected (1, 4) for u = -K x"``, or non-finite values.
     """
     import numpy as np
 
     K = np.asarray(K, dtype=float)
-    if K.shape == (4,):
+    if K.shape == (n,):
         K = K[None, :]
-    if K.ndim != 2 or K.shape[1] != 4 or K.shape[0] == 0 or (not batch and K.shape[0] != 1):
-        expected = "(1, 4) or (n_plants, 4)" if batch else "(1, 4)"
-        raise InputError(f"{name} have shape {K.shape}; expected {expected} for u = -K x")
+    if K.ndim != 2 or K.shape[1] != n or K.shape[0] == 0 or (not batch and K.shape[0] != 1):
+        expected = f"(1, {n}) or (n_plants, {n})" if batch else f"(1, {n})"
+        raise InputError(f"{name} has shape {K.shape}; expected {expected} for u = -K x")
     if not np.all(np.isfinite(K)):
-        raise InputError(f"{name} hold NaN or infinite values")
+        raise InputError(f"{name} holds NaN or infinite values")
     return K
+
+
+def check_segments(segments, purpose: str) -> list:
+    """Experiments (``Segment``-like: ``name, dt, alpha, beta, v``) checked once.
+
+    Each must have equal-length, finite ``alpha``, ``beta`` and ``v`` and a positive
+    sample time.
+
+    Raises
+    ------
+    InputError
+        ``"log a.csv: column 'beta', sample 7 is not a finite number"``, or no segments.
+    """
+    import numpy as np
+
+    segments = list(segments) if segments is not None else []
+    if not segments:
+        raise InputError(f"{purpose} needs at least one log segment; no experiments were given")
+    for seg in segments:
+        name = getattr(seg, "name", "<segment>")
+        n = len(seg.alpha)
+        if len(seg.beta) != n or len(seg.v) != n:
+            raise InputError(
+                f"{name}: alpha, beta and v have {n}, {len(seg.beta)} and {len(seg.v)} samples; "
+                "expected equal lengths"
+            )
+        for column in ("alpha", "beta", "v"):
+            values = np.asarray(getattr(seg, column), dtype=float)
+            finite = np.isfinite(values)
+            if not finite.all():
+                raise InputError(f"{name}: column '{column}', sample {int(np.argmax(~finite))} is not a finite number")
+        check_sample_time(seg.dt, f"{name}: the sample time", max_dt=math.inf)
+    return segments

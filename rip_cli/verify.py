@@ -41,7 +41,7 @@ from .model import RHO_NAMES, consistency_problems, physical_mask
 from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, Controller
 from .rig import PLANT_KEYS, Plant, Rig
 from .simulate import n_samples
-from .validation import check_gains
+from .validation import check_gains, finite_or_none as _num
 
 #: Physical parameters a Monte Carlo draw scales (those that are not zero); gravity is known.
 SPREAD_KEYS = tuple(key for key in PLANT_KEYS if key != "g")
@@ -160,14 +160,6 @@ def make_check(name, value, limit, comparison, unit, description, **detail) -> C
     value = float(value)
     return Check(name, bool(_COMPARE[comparison](value, limit)), value, float(limit), comparison, unit,
                  description, detail)
-
-
-def _num(value):
-    """A JSON-safe number: non-finite values become ``None``."""
-    if value is None:
-        return None
-    value = float(value)
-    return value if math.isfinite(value) else None
 
 
 # --------------------------------------------------------------------------------------

@@ -197,7 +197,7 @@ def test_bad_weights_and_poles_are_input_errors(plants):
     A, B = plants["qube"]
     with pytest.raises(InputError, match=r"matrix Q has shape \(3, 3\)"):
         D.lqr(A, B, np.diag([1.0, 1.0, 1.0]), R)
-    with pytest.raises(InputError, match="matrix R = -1 must be positive"):
+    with pytest.raises(InputError, match=r"matrix R must be positive \(it weights the voltage\), got -1"):
         D.lqr(A, B, Q, -1.0)
     with pytest.raises(InputError, match="not positive semi-definite"):
         D.lqr(A, B, np.diag([1.0, -1.0, 0.0, 0.0]), R)

@@ -136,7 +136,7 @@ def test_from_rig_names_what_is_missing_or_wrong(qube_rig):
         ClosedLoop.from_rig(no_actuator, K_QUBE, purpose="verify")
     ideal = ClosedLoop.from_rig(no_actuator, K_QUBE, require_actuator=False)
     assert ideal.actuator == Actuator() and ideal.delay == 0
-    with pytest.raises(InputError, match=r"gains K have shape \(1, 3\); expected"):
+    with pytest.raises(InputError, match=r"gain matrix K has shape \(1, 3\); expected"):
         ClosedLoop.from_rig(qube_rig, np.ones((1, 3)))
     with pytest.raises(InputError, match="--velocity-cutoff"):
         ClosedLoop.from_rig(qube_rig, K_QUBE, velocity_cutoff=-1.0)
