@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from .errors import InputError
+from .params import get_params
+
+# NumPy and SciPy are imported inside the methods: the command line reads the registry
+# (names and summaries for ``--differentiator``) without loading them.
 
 #: Target std of a second-derivative estimate of pure quantization noise [rad/s^2]
 #: (:meth:`SavitzkyGolay.for_encoder`). Measured on simulated QUBE and SRV02 logs at
@@ -21,18 +23,49 @@ from .errors import InputError
 #: bias from products of noisy derivatives below 0.3 %.
 ACCEL_NOISE = 20.0
 
+#: The strategies by name: what ``rip identify --differentiator`` offers (its choices and
+#: help are built from this), filled by :func:`register`.
+DIFFERENTIATORS: dict[str, type["Differentiator"]] = {}
+
+
+def register(cls: type["Differentiator"]) -> type["Differentiator"]:
+    """Class decorator: make a strategy available under its ``name``."""
+    DIFFERENTIATORS[cls.name] = cls
+    return cls
+
+
+def differentiator_help() -> str:
+    """``"savgol: …; butterworth: …"``, the summaries of the registered strategies."""
+    return "; ".join(f"{name}: {cls.summary}" for name, cls in DIFFERENTIATORS.items())
+
+
+def make_differentiator(name: str, option: str = "--differentiator", **params) -> "Differentiator":
+    """The strategy registered as ``name``, built with ``params``; an InputError names the choices."""
+    cls = DIFFERENTIATORS.get(name)
+    if cls is None:
+        raise InputError(f"{option}: unknown '{name}' (expected {' or '.join(DIFFERENTIATORS)})")
+    return cls(**params)
+
 
 class Differentiator:
-    """Interface: ``d(x, dt, order)`` and ``edge(dt)`` (samples lost at each end)."""
+    """Interface of a differentiator; subclasses implement :meth:`_d` and :meth:`edge`.
 
+    The public :meth:`d` validates its arguments and the strategy's settings, then calls
+    the strategy's own :meth:`_d` (the template PySINDy's differentiators use), so no
+    strategy can skip the checks. Constructors only store settings (scikit-learn):
+    :meth:`get_params` returns them, and ``type(d)(**d.get_params())`` rebuilds ``d``.
+    """
+
+    #: Registry name, and one line for ``--differentiator``'s help.
     name = "base"
+    summary = ""
 
-    def d(self, x: np.ndarray, dt: float, order: int) -> np.ndarray:
+    def d(self, x, dt: float, order: int):
         """The ``order``-th derivative (0, 1 or 2) of ``x`` sampled every ``dt`` s.
 
         Parameters
         ----------
-        x : ndarray, shape (n_samples,) or (n_samples, n_features)
+        x : array_like, shape (n_samples,) or (n_samples, n_features)
         dt : float
             Sample time [s].
         order : int
@@ -41,26 +74,61 @@ class Differentiator:
         Returns
         -------
         ndarray, same shape as ``x``; units of ``x`` per s**order.
+
+        Raises
+        ------
+        InputError
+            A bad order or sample time, settings the strategy cannot use at ``dt``, or
+            fewer samples than the filter needs.
         """
-        raise NotImplementedError
+        import numpy as np
 
-    def edge(self, dt: float) -> int:
-        """Samples at each end of a segment where the estimate is not valid."""
-        raise NotImplementedError
+        from .validation import check_sample_time
 
-    def to_dict(self) -> dict:
-        return {"name": self.name}
-
-    def _check(self, x: np.ndarray, dt: float) -> np.ndarray:
+        if isinstance(order, bool) or order not in (0, 1, 2):
+            raise InputError(f"the {self.name} differentiator gives derivatives of order 0, 1 or 2, not {order!r}")
+        dt = check_sample_time(dt, f"the {self.name} differentiator's sample time", max_dt=math.inf)
+        self._check_settings(dt)
         x = np.asarray(x, dtype=float)
         if x.shape[0] < 2 * self.edge(dt) + 1:
             raise InputError(
                 f"{x.shape[0]} samples are too few for the {self.name} differentiator, which "
                 f"needs at least {2 * self.edge(dt) + 1}"
             )
-        return x
+        return self._d(x, dt, order)
+
+    def _d(self, x, dt: float, order: int):
+        """The strategy: ``x`` (checked, float, time-first) differentiated ``order`` times."""
+        raise NotImplementedError
+
+    def _check_settings(self, dt: float) -> None:
+        """Raise InputError when the settings cannot be used at sample time ``dt``."""
+
+    def edge(self, dt: float) -> int:
+        """Samples at each end of a segment where the estimate is not valid."""
+        raise NotImplementedError
+
+    def get_params(self) -> dict:
+        """The constructor's settings, by name."""
+        return get_params(self)
+
+    def to_dict(self) -> dict:
+        """``{"name": …, **get_params()}``: what the fit reports and the artefact records."""
+        return {"name": self.name, **self.get_params()}
+
+    @classmethod
+    def for_identification(cls, filter_cutoff_hz: float, window: int | None = None) -> "Differentiator | None":
+        """The strategy as ``rip identify`` uses it before its low-pass at ``filter_cutoff_hz``.
+
+        ``None`` leaves the choice to the identifier, per experiment. ``window`` is
+        ``--window`` (Savitzky–Golay only).
+        """
+        if window is not None:
+            raise InputError(f"--window sets the Savitzky-Golay window; it does not apply to --differentiator {cls.name}")
+        return cls()
 
 
+@register
 class SavitzkyGolay(Differentiator):
     """Local least-squares polynomial fit (Savitzky–Golay), evaluated at the centre.
 
@@ -73,6 +141,7 @@ class SavitzkyGolay(Differentiator):
     """
 
     name = "savgol"
+    summary = "Savitzky-Golay, its window chosen from the sample time and encoder step (or --window)"
 
     def __init__(self, window: int = 31, polyorder: int = 4):
         self.window = window
@@ -81,19 +150,22 @@ class SavitzkyGolay(Differentiator):
     def edge(self, dt: float) -> int:
         return self.window // 2
 
-    def d(self, x, dt, order):
-        from scipy.signal import savgol_filter
-
+    def _check_settings(self, dt: float) -> None:
         if self.window % 2 != 1 or self.window <= self.polyorder or self.polyorder < 2:
             raise InputError(
                 f"Savitzky–Golay window {self.window} must be odd and longer than the polynomial "
                 f"order {self.polyorder} (>= 2)"
             )
-        x = self._check(x, dt)
+
+    def _d(self, x, dt, order):
+        from scipy.signal import savgol_filter
+
         return savgol_filter(x, self.window, self.polyorder, deriv=order, delta=dt, axis=0, mode="interp")
 
-    def to_dict(self) -> dict:
-        return {"name": self.name, "window": self.window, "polyorder": self.polyorder}
+    @classmethod
+    def for_identification(cls, filter_cutoff_hz: float, window: int | None = None) -> "SavitzkyGolay | None":
+        # None: the identifier picks each experiment's window (for_encoder).
+        return None if window is None else cls(window=window)
 
     @classmethod
     def for_signal(cls, dt: float, bandwidth_hz: float = 8.0, polyorder: int = 4) -> "SavitzkyGolay":
@@ -149,6 +221,7 @@ class SavitzkyGolay(Differentiator):
         max_gain_error : float
             Largest relative error of the second-derivative gain at ``passband_hz``.
         """
+        import numpy as np
         from scipy.signal import savgol_coeffs
 
         accel_noise = ACCEL_NOISE if accel_noise is None else accel_noise
@@ -186,6 +259,7 @@ class SavitzkyGolay(Differentiator):
         return cls(window=2 * good + 1, polyorder=polyorder)
 
 
+@register
 class ButterworthDifference(Differentiator):
     """Zero-phase Butterworth low-pass (forward–backward), then central differences.
 
@@ -198,6 +272,7 @@ class ButterworthDifference(Differentiator):
     """
 
     name = "butterworth"
+    summary = "zero-phase Butterworth low-pass, then central differences"
 
     def __init__(self, cutoff_hz: float = 15.0, order: int = 4):
         self.cutoff_hz = cutoff_hz
@@ -210,24 +285,26 @@ class ButterworthDifference(Differentiator):
         decay = 2.0 * math.pi * self.cutoff_hz * math.sin(math.pi / (2 * self.order))
         return max(3, int(math.ceil(math.log(1e4) / (decay * dt))))
 
-    def d(self, x, dt, order):
-        from scipy.signal import butter, sosfiltfilt
-
+    def _check_settings(self, dt: float) -> None:
         nyquist = 0.5 / dt
         if not 0 < self.cutoff_hz < nyquist:
             raise InputError(f"Butterworth cut-off {self.cutoff_hz:g} Hz must lie below Nyquist ({nyquist:g} Hz)")
-        x = self._check(x, dt)
-        sos = butter(self.order, self.cutoff_hz / nyquist, output="sos")
+
+    def _d(self, x, dt, order):
+        import numpy as np
+        from scipy.signal import butter, sosfiltfilt
+
+        sos = butter(self.order, self.cutoff_hz / (0.5 / dt), output="sos")
         y = sosfiltfilt(sos, x, axis=0)
         for _ in range(order):
             y = np.gradient(y, dt, axis=0)
         return y
 
-    def to_dict(self) -> dict:
-        return {"name": self.name, "cutoff_hz": self.cutoff_hz, "order": self.order}
-
-
-DIFFERENTIATORS = {"savgol": SavitzkyGolay, "butterworth": ButterworthDifference}
+    @classmethod
+    def for_identification(cls, filter_cutoff_hz: float, window: int | None = None) -> "ButterworthDifference":
+        super().for_identification(filter_cutoff_hz, window)  # refuses --window
+        # Well above the regression's low-pass, so the differentiator adds no lag in its band.
+        return cls(cutoff_hz=max(15.0, 3.0 * filter_cutoff_hz))
 
 
 def encoder_step(x: np.ndarray) -> float:
@@ -245,6 +322,8 @@ def encoder_step(x: np.ndarray) -> float:
     x : ndarray, shape (n_samples,)
         Angle samples [rad].
     """
+    import numpy as np
+
     x = np.asarray(x, dtype=float)
     if x.size < 2:
         return 0.0

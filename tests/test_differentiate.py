@@ -126,3 +126,60 @@ def test_registry_and_settings():
 def test_bad_settings_or_short_signals_are_input_errors(diff, n, dt, message):
     with pytest.raises(InputError, match=message):
         diff.d(np.zeros(n), dt, 1)
+
+
+class _Doubling(ButterworthDifference):
+    """A strategy that forgets every check: the base class's public ``d`` still makes them."""
+
+    name = "doubling"
+
+    def _check_settings(self, dt):
+        pass
+
+    def _d(self, x, dt, order):
+        self.seen = (x.dtype, dt, order)
+        return 2.0 * x
+
+
+def test_the_public_method_checks_before_any_strategy_runs():
+    diff = _Doubling(cutoff_hz=1e6)  # beyond Nyquist, but this strategy does not look
+    for bad_order in (3, -1, 1.5, True):
+        with pytest.raises(InputError, match="order 0, 1 or 2"):
+            diff.d(np.zeros(100), 1e-3, bad_order)
+    for bad_dt in (0.0, -1e-3, math.nan):
+        with pytest.raises(InputError, match="sample time must be a positive number"):
+            diff.d(np.zeros(100), bad_dt, 1)
+    with pytest.raises(InputError, match="too few for the doubling differentiator"):
+        diff.d(np.zeros(3), 1e-3, 1)
+    out = diff.d([1, 2, 3, 4, 5, 6, 7], 1e-3, 1)
+    assert diff.seen == (np.dtype(float), 1e-3, 1) and out.tolist() == [2, 4, 6, 8, 10, 12, 14]
+
+
+def test_registry_builds_every_strategy_from_its_params():
+    from rip_cli.differentiate import differentiator_help, make_differentiator
+
+    for name, cls in DIFFERENTIATORS.items():
+        made = make_differentiator(name)
+        assert type(made) is cls and type(made)(**made.get_params()).to_dict() == made.to_dict()
+        assert cls.summary and f"{name}: {cls.summary}" in differentiator_help()
+    assert make_differentiator("savgol", window=11).window == 11
+    with pytest.raises(InputError, match=r"--differentiator: unknown 'spline' \(expected savgol or butterworth\)"):
+        make_differentiator("spline")
+
+
+def test_each_strategy_knows_how_identify_uses_it():
+    assert SavitzkyGolay.for_identification(3.0) is None  # the identifier picks a window per experiment
+    assert SavitzkyGolay.for_identification(3.0, window=21).window == 21
+    assert ButterworthDifference.for_identification(3.0).cutoff_hz == 15.0
+    assert ButterworthDifference.for_identification(8.0).cutoff_hz == 24.0
+    with pytest.raises(InputError, match="--window sets the Savitzky-Golay window"):
+        ButterworthDifference.for_identification(3.0, window=21)
+
+
+def test_the_registry_is_readable_without_numpy():
+    import subprocess
+    import sys
+
+    code = "import sys, rip_cli.differentiate as d; print(sorted(d.DIFFERENTIATORS), 'numpy' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "['butterworth', 'savgol'] False"

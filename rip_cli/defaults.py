@@ -1,0 +1,101 @@
+"""Every default rip uses, defined once.
+
+The core's functions and dataclasses take their defaults from here, and the command
+line builds its options from the same names, so ``rip identify --help`` shows the value
+:func:`rip_cli.identify.identify` uses. Plain Python only: the CLI imports this module
+to build its options without loading NumPy (``rip --help`` stays fast).
+
+A test (``tests/test_cli.py``) holds every CLI default to its core default.
+"""
+
+from __future__ import annotations
+
+import math
+
+# --------------------------------------------------------------------------------------
+# Runs: simulate, verify, report
+
+#: Length of a ``rip simulate`` run [s]: 20 s of the default multisine identify well.
+SIMULATE_DURATION_S = 20.0
+#: Length of each ``rip verify`` (and ``rip report``) run [s].
+VERIFY_DURATION_S = 10.0
+#: Excitation of ``rip simulate``: a multisine of 5 V over 0.5–3 Hz swings both shipped
+#: pendulums ±1.4 rad or more (README, benchmarks).
+EXCITATION = "multisine"
+AMPLITUDE_V = 5.0
+BAND_HZ = (0.5, 3.0)
+#: Frequency of the ``square`` excitation [Hz].
+SQUARE_FREQUENCY_HZ = 0.5
+#: Initial state of ``rip simulate``: the hanging rest ``(alpha, beta, alpha_dot, beta_dot)``.
+HANGING_REST = (0.0, math.pi, 0.0, 0.0)
+#: Seed of every random choice (excitation phases, noise, Monte Carlo draws).
+SEED = 0
+#: Gaussian angle noise before quantization [rad].
+NOISE_STD = 0.0
+#: Cut-off of a controller's velocity filter [Hz]: the QUBE courseware's 50 s / (s + 50)
+#: on the encoder differences (50 rad/s).
+VELOCITY_CUTOFF_HZ = 8.0
+
+# --------------------------------------------------------------------------------------
+# Reading logs (identify, report)
+
+#: How a log is read when no option says otherwise (fields of ``logs.LogOptions``).
+LOG_OPTIONS = {
+    "time_col": "t",
+    "alpha_col": "alpha",
+    "beta_col": "beta",
+    "v_col": "v",
+    "segment_col": None,
+    "dt": None,
+    "alpha_cpr": None,
+    "beta_cpr": None,
+    "alpha_sign": 1,
+    "beta_sign": 1,
+    "beta_offset": 0.0,
+    "v_sign": 1,
+    "delay": 0,
+    "skip": 0,
+    "time_tolerance": 0.05,
+}
+
+# --------------------------------------------------------------------------------------
+# Identification
+
+#: Cut-off of the low-pass applied to every regressor and target [Hz].
+FILTER_CUTOFF_HZ = 3.0
+#: Order of that low-pass (Butterworth, run forwards and backwards).
+FILTER_ORDER = 4
+#: The differentiator ``identify`` uses (a name in ``differentiate.DIFFERENTIATORS``).
+DIFFERENTIATOR = "savgol"
+#: Window of the output-error refinement [s].
+REFINE_WINDOW_S = 0.5
+#: Prediction window of ``--validate`` [s].
+VALIDATE_WINDOW_S = 1.0
+
+# --------------------------------------------------------------------------------------
+# Design
+
+#: Default LQR weights: diag(Q) on [alpha, beta, alpha_dot, beta_dot] and R on the voltage.
+LQR_Q = (5.0, 50.0, 0.1, 0.5)
+LQR_R = 1.0
+
+# --------------------------------------------------------------------------------------
+# Verification
+
+#: Pass/fail limits of ``rip verify`` (fields of ``verify.Limits``).
+LIMITS = {
+    "max_beta": 0.35,
+    "settle_band": 0.02,
+    "settle_time": 3.0,
+    "max_alpha": 1.0,
+    "max_saturation": 0.05,
+    "max_spectral_radius": 1.0,
+    "min_success": 0.95,
+    "min_region": None,
+}
+#: Monte Carlo plants drawn around the nominal (0: none).
+MONTE_CARLO = 0
+#: Physical Monte Carlo: each parameter scaled within ±SPREAD.
+SPREAD = 0.1
+#: Largest tilt the region-of-attraction search tries [rad].
+REGION_MAX_RAD = 0.8
