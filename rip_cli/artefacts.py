@@ -67,11 +67,16 @@ class Provenance:
     inputs: list[dict] = field(default_factory=list)
     lineage: list[dict] = field(default_factory=list)
 
-    def add_file(self, path: str | Path, data: bytes, schema: str | None = None) -> None:
+    def add_file(self, path: str | Path, data: bytes, schema: str | None = None, role: str | None = None) -> dict:
+        """Record an input file by its sha256; ``role`` says what it was used for
+        (e.g. ``"validation"``, ``"compare"``). Returns the entry."""
         entry = {"path": str(path), "sha256": sha256_bytes(data)}
         if schema:
             entry["schema"] = schema
+        if role:
+            entry["role"] = role
         self.inputs.append(entry)
+        return entry
 
     def add_artefact(self, artefact: "Artefact") -> None:
         self.inputs.append({"path": artefact.path, "sha256": artefact.sha256, "schema": artefact.schema})

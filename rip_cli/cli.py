@@ -1,9 +1,12 @@
 """The ``rip`` commands: parsing, one call of the core, rendering, exit codes. No maths here.
 
-Tables are built in :mod:`rip_cli.render`, output and error plumbing is in
-:mod:`rip_cli.output`, option text is parsed by :mod:`rip_cli.validation`. Exit codes
-(``docs/contract.md``): 0 success, 1 bad input or untrustworthy estimate (one message on
-stderr), 2 usage error, 3 ``verify`` ran and a check failed, 130 interrupted.
+Each command parses its options, makes one core call, writes what it produced and
+renders the result. Tables are built in :mod:`rip_cli.render`, output and error
+plumbing is in :mod:`rip_cli.output`, option text is parsed by
+:mod:`rip_cli.validation`, and every default comes from :mod:`rip_cli.defaults`, the
+same values the core uses. Exit codes (``docs/contract.md``): 0 success, 1 bad input or
+untrustworthy estimate (one message on stderr), 2 usage error, 3 ``verify`` ran and a
+check failed, 130 interrupted.
 
 Imports of the core (and so of NumPy, SciPy, pandas, python-control) happen inside the
 commands, so ``rip --help`` stays fast.
@@ -17,7 +20,8 @@ from typing import List, Optional
 
 import typer
 
-from . import render
+from . import defaults as D, render
+from .differentiate import DIFFERENTIATORS, differentiator_help
 from .output import EXIT_CHECK_FAILED, Output, json_default, run
 from .validation import parse_angle, parse_floats, parse_state
 
@@ -53,12 +57,27 @@ def main(
     """rip: rotary inverted pendulum toolchain."""
 
 
-# --------------------------------------------------------------------------------------
-# Options several commands share
+def _numbers(values) -> str:
+    return ",".join(f"{v:g}" for v in values)
 
+
+# --------------------------------------------------------------------------------------
+# Options several commands share (each default read from rip_cli.defaults)
 
 JSON_OPTION = typer.Option(False, "--json", help="Print one JSON object on stdout instead of tables.")
 QUIET_OPTION = typer.Option(False, "--quiet", "-q", help="Print nothing but errors.")
+SEED_OPTION = typer.Option(D.SEED, help="Random seed (excitation, encoder noise, Monte Carlo draws).")
+# The closed loop as it runs on the rig: simulate --gains, verify, report.
+VELOCITY_CUTOFF_OPTION = typer.Option(
+    D.VELOCITY_CUTOFF_HZ,
+    help="Closed loop: cutoff of the controller's velocity filter (Hz); 8 Hz is the QUBE courseware's 50 rad/s.",
+)
+SUBSTEPS_OPTION = typer.Option(None, help="RK4 steps per sample (default: steps of at most 1 ms).")
+NO_QUANTIZE_OPTION = typer.Option(False, "--no-quantize", help="Ideal encoders: no quantization.")
+NOISE_STD_OPTION = typer.Option(D.NOISE_STD, help="Gaussian angle noise before quantization (rad).")
+VERIFY_DURATION_OPTION = typer.Option(D.VERIFY_DURATION_S, help="Length of each closed-loop run (s).")
+# How identify reads a log; report reads it again the same way, from the model's meta.
+LOG = D.LOG_OPTIONS
 
 
 # --------------------------------------------------------------------------------------
@@ -70,24 +89,25 @@ QUIET_OPTION = typer.Option(False, "--quiet", "-q", help="Print nothing but erro
 def simulate(
     rig_file: Path = typer.Argument(..., metavar="RIG.yaml", help="Rig file (YAML)."),
     output: str = typer.Option(..., "-o", "--output", metavar="LOG.csv", help="Encoder log to write ('-' = stdout)."),
-    duration: float = typer.Option(20.0, help="Length of the run (s)."),
+    duration: float = typer.Option(D.SIMULATE_DURATION_S, help="Length of the run (s)."),
     excitation: str = typer.Option(
-        "multisine", metavar="KIND|FILE.csv",
+        D.EXCITATION, metavar="KIND|FILE.csv",
         help="multisine, chirp, prbs, step, square, zero, or a CSV of t,v to replay.",
     ),
-    amplitude: float = typer.Option(5.0, help="Peak excitation voltage (V)."),
+    amplitude: float = typer.Option(D.AMPLITUDE_V, help="Peak excitation voltage (V)."),
     band: str = typer.Option(
-        "0.5,3", metavar="LO,HI",
+        _numbers(D.BAND_HZ), metavar="LO,HI",
         help="Frequency band of multisine/chirp/prbs (Hz). The default multisine swings both shipped pendulums ±1.4 rad or more.",
     ),
-    frequency: float = typer.Option(0.5, help="Square-wave frequency (Hz)."),
-    seed: int = typer.Option(0, help="Random seed (excitation and noise)."),
-    x0: str = typer.Option("0,3.141592653589793,0,0", metavar="A,B,AD,BD", help="Initial state; default hanging rest."),
-    substeps: Optional[int] = typer.Option(None, help="RK4 steps per sample (default: steps of at most 1 ms)."),
+    frequency: float = typer.Option(D.SQUARE_FREQUENCY_HZ, help="Square-wave frequency (Hz)."),
+    seed: int = SEED_OPTION,
+    x0: str = typer.Option(",".join(map(repr, D.HANGING_REST)), metavar="A,B,AD,BD",
+                           help="Initial state; default hanging rest."),
+    substeps: Optional[int] = SUBSTEPS_OPTION,
     gains: Optional[Path] = typer.Option(None, metavar="gains.npz", help="Close the loop u = -K x with these gains."),
-    velocity_cutoff: float = typer.Option(8.0, help="Closed loop: cutoff of the velocity filter (Hz); 8 Hz is the QUBE courseware's 50 rad/s."),
-    no_quantize: bool = typer.Option(False, "--no-quantize", help="Ideal encoders: no quantization."),
-    noise_std: float = typer.Option(0.0, help="Gaussian angle noise before quantization (rad)."),
+    velocity_cutoff: float = VELOCITY_CUTOFF_OPTION,
+    no_quantize: bool = NO_QUANTIZE_OPTION,
+    noise_std: float = NOISE_STD_OPTION,
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -95,39 +115,19 @@ def simulate(
 
     Example:  rip simulate configs/qube_servo2.yaml -o log.csv --duration 20 --excitation multisine
     """
-    from .artefacts import atomic_write, load_gains, read_input_bytes
+    from .artefacts import atomic_write
     from .logs import format_log
-    from .loop import gains_timing
     from .rig import load_rig
-    from .simulate import EXCITATIONS, excitation as make_excitation, n_samples, replay, simulate_rig
+    from .simulate import simulate_experiment
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
     rig = load_rig(rig_file)
-    sensors = rig.require("sensors", "simulate")
     state0 = parse_state(x0)
     f_lo, f_hi = parse_floats(band, "--band", count=2)
-    K = gains_dt = gains_delay = None
-    if gains is not None:
-        K, _, gains_artefact = load_gains(gains)
-        gains_dt, gains_delay = gains_timing(gains_artefact)
-    n = n_samples(duration, sensors.sample_time)
-    v = None
-    if K is None:
-        if excitation in EXCITATIONS:
-            v = make_excitation(excitation, n, sensors.sample_time, amplitude, seed, (f_lo, f_hi), frequency)
-        elif excitation.lower().endswith(".csv") or Path(excitation).is_file():
-            v = replay(read_input_bytes(excitation, "replay file"), f"replay file {excitation}", n, sensors.sample_time)
-        else:
-            from .errors import InputError
-
-            raise InputError(
-                f"--excitation: unknown excitation '{excitation}' "
-                f"(expected one of: {', '.join(EXCITATIONS)}, or a CSV file of t,v)"
-            )
-    result = simulate_rig(
-        rig, duration, v=v, excitation_name=excitation, x0=state0, substeps=substeps,
-        quantized=not no_quantize, noise_std=noise_std, seed=seed, K=K, velocity_cutoff=velocity_cutoff,
-        progress=out.progress("simulating"), gains_dt=gains_dt, gains_delay=gains_delay,
+    result = simulate_experiment(
+        rig, duration=duration, excitation_name=excitation, amplitude=amplitude, band=(f_lo, f_hi),
+        frequency=frequency, seed=seed, x0=state0, substeps=substeps, gains=gains, velocity_cutoff=velocity_cutoff,
+        quantized=not no_quantize, noise_std=noise_std, progress=out.progress("simulating"),
     )
     for message in result.warnings:
         out.warn(message)
@@ -138,7 +138,8 @@ def simulate(
     out.show(*render.simulate_tables(summary, rig.name))
 
 
-# --- identify ---
+# --------------------------------------------------------------------------------------
+# identify
 
 
 @app.command()
@@ -148,42 +149,50 @@ def identify(
     output: Optional[str] = typer.Option(
         None, "-o", "--output", metavar="rho.npz", help="rip.rho/1 artefact to write ('-' = stdout); omit to only print."
     ),
-    dt: Optional[float] = typer.Option(None, "--dt", metavar="S", help="Sample time (s) of logs without a time column."),
-    time_col: str = typer.Option("t", "--time-col", metavar="NAME", help="Time column (in s)."),
-    alpha_col: str = typer.Option("alpha", "--alpha-col", metavar="NAME", help="Arm angle column."),
-    beta_col: str = typer.Option("beta", "--beta-col", metavar="NAME", help="Pendulum angle column."),
-    v_col: str = typer.Option("v", "--v-col", metavar="NAME", help="Motor voltage column (in V)."),
+    dt: Optional[float] = typer.Option(LOG["dt"], "--dt", metavar="S", help="Sample time (s) of logs without a time column."),
+    time_col: str = typer.Option(LOG["time_col"], "--time-col", metavar="NAME", help="Time column (in s)."),
+    alpha_col: str = typer.Option(LOG["alpha_col"], "--alpha-col", metavar="NAME", help="Arm angle column."),
+    beta_col: str = typer.Option(LOG["beta_col"], "--beta-col", metavar="NAME", help="Pendulum angle column."),
+    v_col: str = typer.Option(LOG["v_col"], "--v-col", metavar="NAME", help="Motor voltage column (in V)."),
     segment_col: Optional[str] = typer.Option(
-        None, "--segment-col", metavar="NAME", help="Column keying experiments in one file (default: 'segment' if present)."
+        LOG["segment_col"], "--segment-col", metavar="NAME",
+        help="Column keying experiments in one file (default: 'segment' if present).",
     ),
     counts: Optional[float] = typer.Option(
         None, "--counts", metavar="CPR", help="Both angles are raw encoder counts, CPR counts per revolution."
     ),
-    alpha_cpr: Optional[float] = typer.Option(None, "--alpha-cpr", metavar="CPR", help="The arm angle is in counts (overrides --counts)."),
-    beta_cpr: Optional[float] = typer.Option(None, "--beta-cpr", metavar="CPR", help="The pendulum angle is in counts (overrides --counts)."),
-    alpha_sign: int = typer.Option(1, "--alpha-sign", metavar="±1", help="-1: the arm encoder counts the other way."),
-    beta_sign: int = typer.Option(1, "--beta-sign", metavar="±1", help="-1: the pendulum encoder counts the other way."),
+    alpha_cpr: Optional[float] = typer.Option(LOG["alpha_cpr"], "--alpha-cpr", metavar="CPR",
+                                              help="The arm angle is in counts (overrides --counts)."),
+    beta_cpr: Optional[float] = typer.Option(LOG["beta_cpr"], "--beta-cpr", metavar="CPR",
+                                             help="The pendulum angle is in counts (overrides --counts)."),
+    alpha_sign: int = typer.Option(LOG["alpha_sign"], "--alpha-sign", metavar="±1", help="-1: the arm encoder counts the other way."),
+    beta_sign: int = typer.Option(LOG["beta_sign"], "--beta-sign", metavar="±1", help="-1: the pendulum encoder counts the other way."),
     beta_offset: str = typer.Option(
-        "0", "--beta-offset", metavar="RAD|pi", help="Added to the pendulum angle: 'pi' for an encoder reading 0 hanging."
+        f"{LOG['beta_offset']:g}", "--beta-offset", metavar="RAD|pi",
+        help="Added to the pendulum angle: 'pi' for an encoder reading 0 hanging.",
     ),
-    v_sign: int = typer.Option(1, "--v-sign", metavar="±1", help="-1: the voltage is logged with the opposite sign."),
-    delay: int = typer.Option(0, "--delay", metavar="N", help="Samples from a logged command to the motor seeing it."),
-    skip: int = typer.Option(0, "--skip", metavar="N", help="Junk samples to drop at the start of each experiment."),
-    time_tolerance: float = typer.Option(0.05, "--time-tolerance", metavar="F", help="Allowed relative jitter of the time step."),
-    differentiator: str = typer.Option("savgol", "--differentiator", help="savgol (Savitzky-Golay) or butterworth."),
+    v_sign: int = typer.Option(LOG["v_sign"], "--v-sign", metavar="±1", help="-1: the voltage is logged with the opposite sign."),
+    delay: int = typer.Option(LOG["delay"], "--delay", metavar="N", help="Samples from a logged command to the motor seeing it."),
+    skip: int = typer.Option(LOG["skip"], "--skip", metavar="N", help="Junk samples to drop at the start of each experiment."),
+    time_tolerance: float = typer.Option(LOG["time_tolerance"], "--time-tolerance", metavar="F",
+                                         help="Allowed relative jitter of the time step."),
+    differentiator: str = typer.Option(
+        D.DIFFERENTIATOR, "--differentiator", metavar="|".join(DIFFERENTIATORS), help=differentiator_help() + ".",
+    ),
     window: Optional[int] = typer.Option(
         None, "--window", metavar="N", help="Savitzky-Golay window (odd number of samples); default: from sample time and encoder step."
     ),
-    filter_cutoff: Optional[float] = typer.Option(
-        None, "--filter-cutoff", metavar="HZ",
-        help="Cut-off (Hz) of the low-pass applied to every regressor and target; default 3.",
+    filter_cutoff: float = typer.Option(
+        D.FILTER_CUTOFF_HZ, "--filter-cutoff", metavar="HZ",
+        help="Cut-off (Hz) of the low-pass applied to every regressor and target.",
     ),
     refine: bool = typer.Option(False, "--refine", help="Refine by an output-error fit (multiple shooting)."),
-    refine_window: float = typer.Option(0.5, "--refine-window", metavar="S", help="Window of the refinement (s)."),
+    refine_window: float = typer.Option(D.REFINE_WINDOW_S, "--refine-window", metavar="S", help="Window of the refinement (s)."),
     validate: Optional[List[str]] = typer.Option(
         None, "--validate", metavar="LOG.csv", help="Score the model on this log (read with the same options, not fitted); repeatable."
     ),
-    validate_window: float = typer.Option(1.0, "--validate-window", metavar="S", help="Prediction window of --validate (s)."),
+    validate_window: float = typer.Option(D.VALIDATE_WINDOW_S, "--validate-window", metavar="S",
+                                          help="Prediction window of --validate (s)."),
     compare: Optional[Path] = typer.Option(None, "--compare", metavar="RIG.yaml", help="Show the difference from this rig's nominal rho."),
     allow_inconsistent: bool = typer.Option(
         False, "--allow-inconsistent", help="Write the artefact (and exit 0) even if rho is not a physical pendulum."
@@ -203,100 +212,40 @@ def identify(
 
     A logger's own layout:  rip identify raw.csv -o rho.npz --dt 0.002 --counts 2048 --beta-offset pi --delay 1 --skip 5
     """
-    from .artefacts import Provenance, read_input_bytes, save_artefact
-    from .differentiate import ButterworthDifference, SavitzkyGolay
-    from .errors import EstimationError, InputError
-    from .identify import CUTOFF_HZ, identify as run_identify
-    from .logs import LogOptions, read_log
+    from .artefacts import save_artefact
+    from .errors import EstimationError
+    from .identify import identify_logs
+    from .logs import LogOptions
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
-    filter_cutoff = CUTOFF_HZ if filter_cutoff is None else filter_cutoff
-    validate = list(validate or [])
-    if [*logs, *validate].count("-") > 1:
-        raise InputError("standard input ('-') can be read only once; give the other logs as files")
     options = LogOptions(
         time_col=time_col, alpha_col=alpha_col, beta_col=beta_col, v_col=v_col, segment_col=segment_col, dt=dt,
         alpha_cpr=alpha_cpr if alpha_cpr is not None else counts,
         beta_cpr=beta_cpr if beta_cpr is not None else counts,
         alpha_sign=alpha_sign, beta_sign=beta_sign, beta_offset=parse_angle(beta_offset, "--beta-offset"),
         v_sign=v_sign, delay=delay, skip=skip, time_tolerance=time_tolerance,
-    ).validate()
-    if differentiator == "savgol":
-        diff = None if window is None else SavitzkyGolay(window=window)
-    elif differentiator == "butterworth":
-        if window is not None:
-            raise InputError("--window sets the Savitzky-Golay window; it does not apply to --differentiator butterworth")
-        diff = ButterworthDifference(cutoff_hz=max(15.0, 3.0 * filter_cutoff))
-    else:
-        raise InputError(f"--differentiator: unknown '{differentiator}' (expected savgol or butterworth)")
-
-    provenance = Provenance()
-    inputs, segments = [], []
-    seen: dict[str, str] = {}
-    for path in logs:
-        data = read_input_bytes(path, "log")
-        provenance.add_file(path, data)
-        digest = provenance.inputs[-1]["sha256"]
-        if digest in seen:
-            # Pooled twice, the same samples would halve the variance the fit reports.
-            raise InputError(f"log {path} holds the same data as log {seen[digest]}; give each experiment once")
-        seen[digest] = path
-        found = read_log(data, f"log {path}", options)
-        segments += found
-        inputs.append({"path": path, "sha256": provenance.inputs[-1]["sha256"], "segments": len(found),
-                       "samples": int(sum(len(s) for s in found))})
-    validation_segments = []
-    for path in validate:
-        data = read_input_bytes(path, "validation log")
-        provenance.add_file(path, data)
-        provenance.inputs[-1]["role"] = "validation"
-        validation_segments += read_log(data, f"validation log {path}", options)
-    nominal = None
-    if compare is not None:
-        from .rig import load_rig
-
-        rig = load_rig(compare)
-        provenance.add_file(compare, read_input_bytes(compare, "rig file"))
-        provenance.inputs[-1]["role"] = "compare"
-        nominal = {"rig": rig.name, "file": str(compare), "rho": rig.plant.rho()}
-
-    found = run_identify(
-        segments, differentiator=diff, cutoff_hz=filter_cutoff, refine=refine, refine_window=refine_window,
-        validation_segments=validation_segments, validate_window=validate_window, nominal=nominal, logs=inputs,
-        delay=delay, skip=skip,
+    )
+    found, provenance = identify_logs(
+        logs, options, validate=validate or (), compare=compare, differentiator=differentiator, window=window,
+        filter_cutoff=filter_cutoff, refine=refine, refine_window=refine_window, validate_window=validate_window,
     )
     result = found.to_dict()
-    written = False
-    if output is not None and (found.consistent or allow_inconsistent):
-        meta = provenance.meta(
-            method=result["method"],
-            samples=result["samples"],
-            fit=result["fit"],
-            consistent=found.consistent,
-            problems=result["problems"],
-            warnings=result["warnings"],
-            log_options={k: getattr(options, k) for k in options.__dataclass_fields__},
-            identifier={"filter_cutoff": filter_cutoff, "differentiator": differentiator, "window": window},
-        )
-        save_artefact(output, "rip.rho/1", found.arrays(), meta)
-        written = True
+    written = output is not None and (found.consistent or allow_inconsistent)
+    if written:
+        save_artefact(output, "rip.rho/1", found.arrays(), provenance.meta(**found.meta()))
     result["output"] = output if written else None
-
     out.emit(result)
     out.show(*render.identify_tables(result))
     for message in result["warnings"]:
         out.warn(message)
     if not found.consistent and not allow_inconsistent:
-        raise EstimationError(
-            "the estimate is not a physical pendulum (" + "; ".join(result["problems"]) + "); "
-            + ("nothing was written; " if output is not None else "")
-            + "see the warnings for what to change, or pass --allow-inconsistent to write it anyway"
-        )
+        raise EstimationError(found.inconsistency(written=output is not None))
     if written and out.human:
         out.show(f"written: {output}")
 
 
-# --- linearize ---
+# --------------------------------------------------------------------------------------
+# linearize
 
 
 @app.command()
@@ -324,48 +273,23 @@ def linearize(
 
     From a rig file (its sample time and actuator delay):  rip linearize configs/qube_servo2.yaml -o linear.npz
     """
-    from .artefacts import Provenance, load_rho, read_input_bytes, save_artefact
-    from .errors import InputError
-    from .linearize import check_dt, linearize as linear_model
+    from .artefacts import save_artefact
+    from .linearize import linearize_source
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
-    provenance = Provenance()
-    notes: list[str] = []
-    if source.lower().endswith((".yaml", ".yml")):
-        from .rig import load_rig
-
-        rig = load_rig(source)
-        provenance.add_file(source, read_input_bytes(source, "rig file"))
-        rho = rig.plant.rho()
-        origin = f"rig {rig.name} ({source}), through phi and rho"
-        if dt is None and rig.sensors is not None:
-            dt = rig.sensors.sample_time
-            notes.append(f"dt = {dt:g} s is the rig's sensors.sample_time (override with --dt)")
-        if delay is None and rig.actuator is not None and dt is not None:
-            delay = rig.actuator.delay
-            notes.append(f"delay = {delay} sample(s) is the rig's actuator.delay (override with --delay)")
-    else:
-        rho, _, artefact = load_rho(source)
-        provenance.add_artefact(artefact)
-        origin = f"identified model {source}"
-    if delay and dt is None:
-        raise InputError(f"--delay {delay} needs a sample time to count samples in: give --dt")
-    if dt is not None:
-        dt = check_dt(dt, "--dt")
-    model = linear_model(rho, dt=dt, delay=delay or 0, notes=notes)
-    save_artefact(output, "rip.linear/1", model.arrays(), provenance.meta(source=source, dt=dt, delay=model.delay))
-
+    model, provenance, origin, notes = linearize_source(source, dt=dt, delay=delay)
+    save_artefact(output, "rip.linear/1", model.arrays(), provenance.meta(source=source, dt=model.dt, delay=model.delay))
     result = model.to_dict()
     result.update(source=source, output=output)
     for warning in result["warnings"]:
         out.warn(f"{source}: {warning}")
     out.emit(result)
-    if not out.human:
-        return
-    out.show(*render.linearize_tables(result, model, origin, notes, output))
+    if out.human:
+        out.show(*render.linearize_tables(result, model, origin, notes, output))
 
 
-# --- design ---
+# --------------------------------------------------------------------------------------
+# design
 
 
 @app.command()
@@ -376,9 +300,9 @@ def design(
     lqr: bool = typer.Option(False, "--lqr", help="LQR (the default unless --poles is given)."),
     q: Optional[str] = typer.Option(
         None, "--q", metavar="q1,q2,q3,q4",
-        help="LQR: diagonal of Q on alpha, beta, alpha_dot, beta_dot (default 5,50,0.1,0.5).",
+        help=f"LQR: diagonal of Q on alpha, beta, alpha_dot, beta_dot (default {_numbers(D.LQR_Q)}).",
     ),
-    r: Optional[str] = typer.Option(None, "--r", metavar="R", help="LQR: weight on the voltage, > 0 (default 1)."),
+    r: Optional[str] = typer.Option(None, "--r", metavar="R", help=f"LQR: weight on the voltage, > 0 (default {D.LQR_R:g})."),
     poles: Optional[str] = typer.Option(
         None, "--poles", metavar="p1,p2,p3,p4",
         help="Place the closed-loop poles instead (1/s): complex as -3+2j, in conjugate pairs; repeats allowed.",
@@ -404,53 +328,21 @@ def design(
 
     For the firmware:  rip design linear.npz -o gains.npz --export-c gains.h --rig configs/qube_servo2.yaml
     """
-    from .artefacts import Provenance, atomic_write, read_input_bytes, save_artefact
-    from .errors import InputError
+    from .artefacts import atomic_write, save_artefact
+    from .design import design_from_file
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
-    if lqr and poles is not None:
-        raise InputError("--lqr and --poles ask for different designs; give one of them")
-    q_values = parse_floats(q, "--q", count=4) if q is not None else None
-    r_value = parse_floats(r, "--r", count=1)[0] if r is not None else None
-    pole_values = parse_floats(poles, "--poles", count=4, complex_ok=True) if poles is not None else None
-    if dt is not None:
-        from .linearize import check_dt
-
-        dt = check_dt(dt, "--dt")
-    rig = None
-    if export_c is not None:
-        if rig_file is None:
-            raise InputError(
-                "--export-c needs --rig RIG.yaml: the header carries the encoder counts-to-radian "
-                "scales and v_max of the rig"
-            )
-        if not export_c.parent.is_dir():
-            raise InputError(f"--export-c {export_c}: directory {export_c.parent} does not exist")
-    if rig_file is not None:
-        from .design import export_requirements
-        from .rig import load_rig
-
-        rig = load_rig(rig_file)
-        if export_c is not None:
-            export_requirements(rig)
-
-    from .design import c_header, design_for
-    from .linearize import load_linear
-
-    model, artefact = load_linear(linear_file)
-    result = design_for(model, q=q_values, r=r_value, poles=pole_values, discrete=discrete, dt=dt)
-    provenance = Provenance()
-    provenance.add_artefact(artefact)
-    if rig is not None:
-        provenance.add_file(rig_file, read_input_bytes(rig_file, "rig file"))
-    gains_sha256 = save_artefact(
-        output, "rip.gains/1", result.arrays(),
-        provenance.meta(method=result.method, settings=result.settings, dt=result.dt, delay=result.run_loop.delay),
+    job = design_from_file(
+        linear_file, lqr=lqr, discrete=discrete, dt=dt, rig_file=rig_file, export_c=export_c,
+        q=parse_floats(q, "--q", count=4) if q is not None else None,
+        r=parse_floats(r, "--r", count=1)[0] if r is not None else None,
+        poles=parse_floats(poles, "--poles", count=4, complex_ok=True) if poles is not None else None,
     )
-    summary = result.to_dict()
+    gains_sha256 = save_artefact(output, "rip.gains/1", job.design.arrays(), job.meta())
+    summary = job.design.to_dict()
     summary.update(source=linear_file, output=output, gains_sha256=gains_sha256, header=None)
     if export_c is not None:
-        text, warnings = c_header(result, rig, gains_sha256, artefact.sha256)
+        text, warnings = job.header(gains_sha256)
         atomic_write(export_c, text)
         summary["header"] = str(export_c)
         for warning in warnings:
@@ -458,6 +350,10 @@ def design(
     out.emit(summary)
     if out.human:
         out.show(*render.design_tables(summary))
+
+
+# --------------------------------------------------------------------------------------
+# show
 
 
 @app.command()
@@ -478,14 +374,13 @@ def show(
 
     out = Output(json_out, quiet)
     artefact = load_artefact(artefact_file, SCHEMAS)
-    arrays = {key: render.json_array(value) for key, value in artefact.arrays.items()}
     out.emit(
         {
             "path": artefact_file,
             "schema": artefact.schema,
             "sha256": artefact.sha256,
             "meta": artefact.meta,
-            "arrays": arrays,
+            "arrays": {key: render.json_array(value) for key, value in artefact.arrays.items()},
             "shapes": {key: list(value.shape) for key, value in artefact.arrays.items()},
         }
     )
@@ -493,7 +388,8 @@ def show(
         out.show(*render.show_tables(artefact, artefact_file))
 
 
-# --- verify ---
+# --------------------------------------------------------------------------------------
+# verify
 
 
 @app.command()
@@ -512,31 +408,31 @@ def verify(
         None, "--x0", metavar="A,B,AD,BD",
         help="Initial state; repeat it or separate states with ';'. Default: beta = ±0.05, ±0.1 rad at rest.",
     ),
-    duration: float = typer.Option(10.0, help="Length of each run (s)."),
-    velocity_cutoff: float = typer.Option(8.0, help="Cutoff of the controller's velocity filter (Hz); 8 Hz is the QUBE courseware's 50 rad/s."),
-    max_beta: float = typer.Option(0.35, help="Check 'upright': bound on |beta| (rad)."),
-    settle_band: float = typer.Option(0.02, help="Check 'settled': band for |beta| after --settle-time (rad)."),
-    settle_time: float = typer.Option(3.0, help="Check 'settled': when the band starts to apply (s)."),
-    max_alpha: float = typer.Option(1.0, help="Check 'arm_excursion': bound on |alpha| (rad)."),
-    max_saturation: float = typer.Option(0.05, help="Check 'saturation': largest share of samples at ±v_max."),
-    monte_carlo: int = typer.Option(0, "--monte-carlo", metavar="N", help="Plants drawn around the nominal."),
+    duration: float = VERIFY_DURATION_OPTION,
+    velocity_cutoff: float = VELOCITY_CUTOFF_OPTION,
+    max_beta: float = typer.Option(D.LIMITS["max_beta"], help="Check 'upright': bound on |beta| (rad)."),
+    settle_band: float = typer.Option(D.LIMITS["settle_band"], help="Check 'settled': band for |beta| after --settle-time (rad)."),
+    settle_time: float = typer.Option(D.LIMITS["settle_time"], help="Check 'settled': when the band starts to apply (s)."),
+    max_alpha: float = typer.Option(D.LIMITS["max_alpha"], help="Check 'arm_excursion': bound on |alpha| (rad)."),
+    max_saturation: float = typer.Option(D.LIMITS["max_saturation"], help="Check 'saturation': largest share of samples at ±v_max."),
+    monte_carlo: int = typer.Option(D.MONTE_CARLO, "--monte-carlo", metavar="N", help="Plants drawn around the nominal."),
     spread: Optional[float] = typer.Option(
         None, metavar="F",
-        help="Monte Carlo on a rig: each physical parameter scaled within ±F (default 0.1). "
+        help=f"Monte Carlo on a rig: each physical parameter scaled within ±F (default {D.SPREAD:g}). "
         "With --model, plants are drawn from the identification's rho_cov instead.",
     ),
-    min_success: float = typer.Option(0.95, help="Check 'monte_carlo_success': smallest share of plants passing."),
-    seed: int = typer.Option(0, help="Random seed (Monte Carlo draws, encoder noise)."),
+    min_success: float = typer.Option(D.LIMITS["min_success"], help="Check 'monte_carlo_success': smallest share of plants passing."),
+    seed: int = SEED_OPTION,
     region: bool = typer.Option(False, "--region", help="Estimate the largest initial tilt the gains catch."),
-    region_max: float = typer.Option(0.8, help="Largest tilt the region search tries (rad)."),
+    region_max: float = typer.Option(D.REGION_MAX_RAD, help="Largest tilt the region search tries (rad)."),
     min_region: Optional[float] = typer.Option(
-        None, metavar="RAD", help="Check 'region': smallest acceptable largest tilt caught (rad; implies --region).",
+        D.LIMITS["min_region"], metavar="RAD", help="Check 'region': smallest acceptable largest tilt caught (rad; implies --region).",
     ),
     plot: Optional[Path] = typer.Option(None, metavar="OUT.png", help="Plot beta, alpha and v of the nominal runs."),
     report: Optional[str] = typer.Option(None, metavar="FILE.json", help="Write the JSON report to a file."),
-    substeps: Optional[int] = typer.Option(None, help="RK4 steps per sample (default: steps of at most 1 ms)."),
-    no_quantize: bool = typer.Option(False, "--no-quantize", help="Ideal encoders: no quantization."),
-    noise_std: float = typer.Option(0.0, help="Gaussian angle noise before quantization (rad)."),
+    substeps: Optional[int] = SUBSTEPS_OPTION,
+    no_quantize: bool = NO_QUANTIZE_OPTION,
+    noise_std: float = NOISE_STD_OPTION,
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -547,39 +443,22 @@ def verify(
 
     Example:  rip verify gains.npz --rig configs/qube_servo2.yaml --monte-carlo 500 --spread 0.1 --region
     """
-    from .artefacts import atomic_write, load_gains, provenance_mismatch, read_input_bytes, sha256_bytes
-    from .loop import gains_timing
-    from .rig import load_rig
-    from .verify import IdentifiedModel, Limits, plot_format, plot_nominal, verify as run_verify
+    from .artefacts import atomic_write
+    from .verify import Limits, plot_format, plot_nominal, verify_files
 
     out = Output(json_out, quiet, data_on_stdout=(report == "-"))
     if plot is not None:
         plot_format(plot)
-    rig = load_rig(rig_file)
-    K, _, gains_artefact = load_gains(gains)
-    gains_dt, gains_delay = gains_timing(gains_artefact)
-    identified = None
-    if model is not None:
-        identified = IdentifiedModel.from_artefact(model)
-    states = None
-    if x0:
-        states = [parse_state(part) for item in x0 for part in item.split(";") if part.strip()]
+    states = [parse_state(part) for item in x0 for part in item.split(";") if part.strip()] if x0 else None
     limits = Limits(
         max_beta=max_beta, settle_band=settle_band, settle_time=settle_time, max_alpha=max_alpha,
         max_saturation=max_saturation, min_success=min_success, min_region=min_region,
     )
-    result = run_verify(
-        K, rig, identified, x0=states, duration=duration, velocity_cutoff=velocity_cutoff, limits=limits,
+    result = verify_files(
+        gains, rig_file, model, x0=states, duration=duration, velocity_cutoff=velocity_cutoff, limits=limits,
         monte_carlo=monte_carlo, spread=spread, seed=seed, region=region, region_max=region_max,
-        gains_dt=gains_dt, gains_delay=gains_delay, substeps=substeps, quantized=not no_quantize, noise_std=noise_std,
-        progress=out.progress("verifying"),
+        substeps=substeps, quantized=not no_quantize, noise_std=noise_std, progress=out.progress("verifying"),
     )
-    if identified is not None:
-        mismatch = provenance_mismatch(gains_artefact, identified.sha256, str(model))
-    else:
-        mismatch = provenance_mismatch(gains_artefact, sha256_bytes(read_input_bytes(rig_file, "rig file")), str(rig_file))
-    if mismatch:
-        result.warnings.append(mismatch)
     summary = result.to_dict()
     for message in result.warnings:
         out.warn(message)
@@ -593,7 +472,8 @@ def verify(
         raise typer.Exit(EXIT_CHECK_FAILED)
 
 
-# --- report ---
+# --------------------------------------------------------------------------------------
+# report
 
 
 @app.command()
@@ -606,8 +486,8 @@ def report(
         None, "--log", metavar="LOG.csv", help="Identification log for the fit plot, read as rip identify read it; repeatable."
     ),
     output: str = typer.Option(..., "-o", "--output", metavar="report.html", help="HTML page to write ('-' = stdout)."),
-    duration: float = typer.Option(10.0, help="Length of the verify runs (s)."),
-    velocity_cutoff: float = typer.Option(8.0, help="Cutoff of the controller's velocity filter (Hz); 8 Hz is the QUBE courseware's 50 rad/s."),
+    duration: float = VERIFY_DURATION_OPTION,
+    velocity_cutoff: float = VELOCITY_CUTOFF_OPTION,
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -615,39 +495,11 @@ def report(
 
     Example:  rip report --gains gains.npz --rig configs/qube_servo2.yaml --model rho.npz --log log.csv -o report.html
     """
-    from .artefacts import atomic_write, load_gains, read_input_bytes, sha256_bytes
-    from .identify import CUTOFF_HZ
-    from .logs import LogOptions, read_log
-    from .report import build_report
-    from .rig import load_rig
-    from .verify import IdentifiedModel
+    from .artefacts import atomic_write
+    from .report import report_files
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
-    rig = load_rig(rig_file)
-    gains_loaded = load_gains(gains)
-    identified = IdentifiedModel.from_artefact(model) if model is not None else None
-    segments = []
-    if logs:
-        if identified is None:
-            from .errors import InputError
-
-            raise InputError("--log shows the identification fit of a model: give the model with --model")
-        from .artefacts import load_artefact
-
-        meta = load_artefact(model, "rip.rho/1").meta
-        known = {entry.get("sha256") for entry in meta.get("inputs", [])}
-        stored = meta.get("log_options") or {}
-        options = LogOptions(**{k: v for k, v in stored.items() if k in LogOptions.__dataclass_fields__}).validate()
-        for path in logs:
-            data = read_input_bytes(path, "log")
-            if known and sha256_bytes(data) not in known:
-                out.warn(f"log {path} is not one {model} was identified from (its sha256 is not in the model's meta)")
-            segments += read_log(data, f"log {path}", options)
-        cutoff = (meta.get("identifier") or {}).get("filter_cutoff", CUTOFF_HZ)
-    else:
-        cutoff = CUTOFF_HZ
-    result = build_report(gains_loaded, rig, identified, segments, duration=duration,
-                          velocity_cutoff=velocity_cutoff, filter_cutoff=cutoff)
+    result = report_files(gains, rig_file, model, logs or (), duration=duration, velocity_cutoff=velocity_cutoff)
     atomic_write(output, result.html)
     summary = result.to_dict()
     summary["output"] = output

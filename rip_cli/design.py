@@ -23,13 +23,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .defaults import LQR_Q, LQR_R
 from .errors import DesignError, InputError
 from .linearize import N_STATES, STATE_NAMES, augment_delay, check_system, controllability, zoh
 from .validation import check_gains, finite_or_none as _finite
 
 #: Default LQR weights: diag(Q) on [alpha, beta, alpha_dot, beta_dot] and R on the voltage.
-DEFAULT_Q = (5.0, 50.0, 0.1, 0.5)
-DEFAULT_R = 1.0
+DEFAULT_Q, DEFAULT_R = LQR_Q, LQR_R
 
 # --------------------------------------------------------------------------------------
 # Validation
@@ -904,3 +904,91 @@ def c_header(design: Design, rig, gains_sha256: str | None, source_sha256: str |
 
 def _c_string(text: str) -> str:
     return "".join(ch if ch.isalnum() or ch in " -_.:/+" else "_" for ch in str(text))
+
+
+# --------------------------------------------------------------------------------------
+# From files: what ``rip design`` runs
+
+
+@dataclass
+class DesignRun:
+    """A design made from a linear artefact, with what it was made from.
+
+    Attributes
+    ----------
+    design : Design
+    linear : artefacts.Artefact
+        The ``rip.linear/1`` artefact designed on.
+    provenance : artefacts.Provenance
+    rig : Rig or None
+        The rig file given (``--rig``), for the C header.
+    """
+
+    design: Design
+    linear: object
+    provenance: object
+    rig: object = None
+
+    def meta(self) -> dict:
+        """The meta of the ``rip.gains/1`` artefact."""
+        d = self.design
+        return self.provenance.meta(method=d.method, settings=d.settings, dt=d.dt, delay=d.run_loop.delay)
+
+    def header(self, gains_sha256: str | None) -> tuple[str, list[str]]:
+        """The C header of the gains (see :func:`c_header`)."""
+        return c_header(self.design, self.rig, gains_sha256, self.linear.sha256)
+
+
+def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool = False, dt: float | None = None,
+                     lqr: bool = False, rig_file=None, export_c=None) -> DesignRun:
+    """Load a linear artefact and design on it as ``rip design`` does: its one core call.
+
+    Parameters
+    ----------
+    linear_file : path
+        ``rip.linear/1`` artefact (``-`` = standard input).
+    q, r, poles, discrete, dt
+        As in :func:`design_for`.
+    lqr : bool
+        ``--lqr`` was given (it contradicts ``poles``).
+    rig_file : path, optional
+        Rig file for the header (recorded in the provenance).
+    export_c : path, optional
+        Where the header will go: checked before any work is done.
+
+    Raises
+    ------
+    InputError, DesignError
+    """
+    from pathlib import Path
+
+    from .artefacts import Provenance, read_input_bytes
+    from .linearize import check_dt, load_linear
+
+    if lqr and poles is not None:
+        raise InputError("--lqr and --poles ask for different designs; give one of them")
+    if dt is not None:
+        dt = check_dt(dt, "--dt")
+    rig = None
+    if export_c is not None:
+        export_c = Path(export_c)
+        if rig_file is None:
+            raise InputError(
+                "--export-c needs --rig RIG.yaml: the header carries the encoder counts-to-radian "
+                "scales and v_max of the rig"
+            )
+        if not export_c.parent.is_dir():
+            raise InputError(f"--export-c {export_c}: directory {export_c.parent} does not exist")
+    if rig_file is not None:
+        from .rig import load_rig
+
+        rig = load_rig(rig_file)
+        if export_c is not None:
+            export_requirements(rig)
+    model, artefact = load_linear(linear_file)
+    result = design_for(model, q=q, r=r, poles=poles, discrete=discrete, dt=dt)
+    provenance = Provenance()
+    provenance.add_artefact(artefact)
+    if rig is not None:
+        provenance.add_file(rig_file, read_input_bytes(rig_file, "rig file"))
+    return DesignRun(result, artefact, provenance, rig)

@@ -36,20 +36,22 @@ mismatch on the nonlinear products) are not in it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Sequence
 
 import numpy as np
 
-from .differentiate import Differentiator, SavitzkyGolay, encoder_step
+from .defaults import DIFFERENTIATOR, FILTER_CUTOFF_HZ, FILTER_ORDER as _FILTER_ORDER, REFINE_WINDOW_S, VALIDATE_WINDOW_S
+from .differentiate import DIFFERENTIATORS, Differentiator, SavitzkyGolay, encoder_step, make_differentiator
 from .errors import EstimationError, InputError
 from .model import RHO_NAMES, consistency_problems
+from .params import Estimator, json_params
 from .validation import check_segments, check_window, spans_window, window_steps
 
-#: Default cut-off of the filter applied to every regressor and target [Hz].
-CUTOFF_HZ = 3.0
-#: Order of that (Butterworth) filter; forward and backward, so twice in effect.
-FILTER_ORDER = 4
+#: Default cut-off of the filter applied to every regressor and target [Hz], and the
+#: order of that (Butterworth) filter; forward and backward, so twice in effect.
+CUTOFF_HZ, FILTER_ORDER = FILTER_CUTOFF_HZ, _FILTER_ORDER
 #: Newey–West lag in units of ``1 / cutoff``: the filtered residuals decorrelate within it.
 HAC_LAG_PERIODS = 2.0
 #: Rows a segment must keep after the differentiator's edges to be used.
@@ -213,7 +215,7 @@ def hac_covariance(scores: Sequence[np.ndarray], lag) -> np.ndarray:
     return 0.5 * (total + total.T)
 
 
-class LeastSquaresIdentifier:
+class LeastSquaresIdentifier(Estimator):
     """The notes' two-stage least squares (9-8)…(9-13) on pooled segments.
 
     Parameters
@@ -260,6 +262,17 @@ class LeastSquaresIdentifier:
         self.differentiator = differentiator
         self.cutoff_hz = cutoff_hz
         self.filter_order = filter_order
+
+    @classmethod
+    def from_params(cls, params: dict) -> "LeastSquaresIdentifier":
+        """The identifier whose :func:`~rip_cli.params.json_params` are ``params`` (an artefact's meta)."""
+        params = dict(params)
+        diff = params.pop("differentiator", None)
+        if isinstance(diff, dict):
+            settings = {k: v for k, v in diff.items() if k != "name"}
+            diff = make_differentiator(str(diff.get("name")), option="the model's differentiator", **settings)
+        known = {k: v for k, v in params.items() if k in ("cutoff_hz", "filter_order")}
+        return cls(differentiator=diff, **known)
 
     # ----------------------------------------------------------------------------------
 
@@ -605,6 +618,35 @@ class Identification:
         self.validation = validation
         self.nominal = nominal
         self.logs = list(logs)
+        #: How the logs were read (``logs.LogOptions``), when known; recorded in the meta.
+        self.log_options = None
+
+    def settings(self) -> dict:
+        """The estimators' settings, JSON-safe: ``least_squares`` and ``refine`` (or None).
+
+        :meth:`LeastSquaresIdentifier.from_params` rebuilds the identifier from them.
+        """
+        return {
+            "least_squares": json_params(self.least_squares),
+            "refine": None if self.refiner is None else json_params(self.refiner),
+        }
+
+    def meta(self) -> dict:
+        """What the ``rip.rho/1`` artefact's meta records of this identification."""
+        result = self.to_dict()
+        meta = {key: result[key] for key in ("method", "samples", "fit", "consistent", "problems", "warnings")}
+        if self.log_options is not None:
+            meta["log_options"] = dataclasses.asdict(self.log_options)
+        meta["identifier"] = self.settings()
+        return meta
+
+    def inconsistency(self, written: bool) -> str:
+        """The message of the error an unphysical estimate ends ``rip identify`` with."""
+        return (
+            "the estimate is not a physical pendulum (" + "; ".join(self.problems) + "); "
+            + ("nothing was written; " if written else "")
+            + "see the warnings for what to change, or pass --allow-inconsistent to write it anyway"
+        )
 
     @property
     def _final(self):
@@ -773,9 +815,9 @@ def identify(
     differentiator: Differentiator | None = None,
     cutoff_hz: float = CUTOFF_HZ,
     refine: bool = False,
-    refine_window: float = 0.5,
+    refine_window: float = REFINE_WINDOW_S,
     validation_segments=(),
-    validate_window: float = 1.0,
+    validate_window: float = VALIDATE_WINDOW_S,
     nominal: dict | None = None,
     logs=(),
     delay: int = 0,
@@ -832,3 +874,143 @@ def identify(
 
         result.validation = validate(result.rho, list(validation_segments), validate_window)
     return result
+
+
+# --------------------------------------------------------------------------------------
+# From files: what ``rip identify`` and ``rip report`` read
+
+
+def identify_logs(
+    paths: Sequence[str],
+    log_options=None,
+    *,
+    validate: Sequence[str] = (),
+    compare=None,
+    differentiator: str = DIFFERENTIATOR,
+    window: int | None = None,
+    filter_cutoff: float | None = None,
+    refine: bool = False,
+    refine_window: float = REFINE_WINDOW_S,
+    validate_window: float = VALIDATE_WINDOW_S,
+):
+    """Read the logs as ``rip identify`` does and identify: the command's one core call.
+
+    Parameters
+    ----------
+    paths : list of str
+        Logs to fit, pooled (``-`` = standard input, once).
+    log_options : logs.LogOptions, optional
+        How to read every log (validation logs too).
+    validate : list of str
+        Logs scored but not fitted (role ``validation`` in the provenance).
+    compare : path, optional
+        A rig file whose nominal rho the result is compared with (role ``compare``).
+    differentiator : str
+        A name in :data:`~rip_cli.differentiate.DIFFERENTIATORS`.
+    window : int, optional
+        Savitzky–Golay window (``--window``).
+    filter_cutoff : Hz, optional
+        Cut-off of the regressors' low-pass (default :data:`CUTOFF_HZ`).
+    refine, refine_window, validate_window
+        As in :func:`identify`.
+
+    Returns
+    -------
+    (Identification, Provenance)
+        The provenance holds every file read, by sha256 and role; the identification
+        its settings and how the logs were read (:meth:`Identification.meta`).
+
+    Raises
+    ------
+    InputError
+        Unreadable logs, the same data twice, stdin twice, bad options.
+    """
+    from .artefacts import Provenance, read_input_bytes
+    from .logs import LogOptions, read_log
+
+    options = (log_options or LogOptions()).validate()
+    filter_cutoff = CUTOFF_HZ if filter_cutoff is None else filter_cutoff
+    validate = list(validate or [])
+    if [*paths, *validate].count("-") > 1:
+        raise InputError("standard input ('-') can be read only once; give the other logs as files")
+    if differentiator not in DIFFERENTIATORS:
+        make_differentiator(differentiator)  # the error naming the choices
+    diff = DIFFERENTIATORS[differentiator].for_identification(filter_cutoff, window)
+
+    provenance = Provenance()
+    inputs, segments = [], []
+    seen: dict[str, str] = {}
+    for path in paths:
+        data = read_input_bytes(path, "log")
+        entry = provenance.add_file(path, data)
+        if entry["sha256"] in seen:
+            # Pooled twice, the same samples would halve the variance the fit reports.
+            raise InputError(f"log {path} holds the same data as log {seen[entry['sha256']]}; give each experiment once")
+        seen[entry["sha256"]] = path
+        found = read_log(data, f"log {path}", options)
+        segments += found
+        inputs.append({"path": path, "sha256": entry["sha256"], "segments": len(found),
+                       "samples": int(sum(len(s) for s in found))})
+    validation_segments = []
+    for path in validate:
+        data = read_input_bytes(path, "validation log")
+        provenance.add_file(path, data, role="validation")
+        validation_segments += read_log(data, f"validation log {path}", options)
+    nominal = None
+    if compare is not None:
+        from .rig import load_rig
+
+        rig = load_rig(compare)
+        provenance.add_file(compare, read_input_bytes(compare, "rig file"), role="compare")
+        nominal = {"rig": rig.name, "file": str(compare), "rho": rig.plant.rho()}
+
+    result = identify(
+        segments, differentiator=diff, cutoff_hz=filter_cutoff, refine=refine, refine_window=refine_window,
+        validation_segments=validation_segments, validate_window=validate_window, nominal=nominal, logs=inputs,
+        delay=options.delay, skip=options.skip,
+    )
+    result.log_options = options
+    return result, provenance
+
+
+def identifier_from_meta(meta: dict) -> LeastSquaresIdentifier:
+    """The least-squares identifier a ``rip.rho/1`` artefact was made with (from its meta).
+
+    Artefacts written before the settings were recorded in full (``identifier`` holding
+    ``filter_cutoff``, ``differentiator`` and ``window``) are read too.
+    """
+    settings = meta.get("identifier") or {}
+    if isinstance(settings.get("least_squares"), dict):
+        return LeastSquaresIdentifier.from_params(settings["least_squares"])
+    cutoff = settings.get("filter_cutoff", CUTOFF_HZ)
+    name = settings.get("differentiator") or DIFFERENTIATOR
+    if name not in DIFFERENTIATORS:
+        make_differentiator(name, option="the model's differentiator")
+    return LeastSquaresIdentifier(DIFFERENTIATORS[name].for_identification(cutoff, settings.get("window")), cutoff)
+
+
+def read_identified_logs(model_path, paths: Sequence[str]):
+    """Logs read exactly as ``rip identify`` read them for the model at ``model_path``.
+
+    Returns
+    -------
+    segments : list of Segment
+    identifier : LeastSquaresIdentifier
+        With the settings ``identify`` used (:func:`identifier_from_meta`).
+    warnings : list of str
+        Logs that are not among the model's inputs (by sha256).
+    """
+    from .artefacts import load_artefact, read_input_bytes, sha256_bytes
+    from .logs import LogOptions, read_log
+
+    meta = load_artefact(model_path, "rip.rho/1").meta
+    known = {entry.get("sha256") for entry in meta.get("inputs", [])}
+    stored = meta.get("log_options") or {}
+    options = LogOptions(**{k: v for k, v in stored.items() if k in LogOptions.__dataclass_fields__}).validate()
+    segments, warnings = [], []
+    for path in paths:
+        data = read_input_bytes(path, "log")
+        if known and sha256_bytes(data) not in known:
+            warnings.append(f"log {path} is not one {model_path} was identified from (its sha256 is not in the model's meta)")
+        segments += read_log(data, f"log {path}", options)
+    return segments, identifier_from_meta(meta), warnings

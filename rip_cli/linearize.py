@@ -424,3 +424,50 @@ def load_linear(path) -> tuple[LinearModel, "object"]:
 
     artefact = load_artefact(path, "rip.linear/1")
     return LinearModel.from_artefact(artefact), artefact
+
+
+def linearize_source(source: str, dt: float | None = None, delay: int | None = None):
+    """The model ``rip linearize`` builds from a rho artefact or a rig file: its one core call.
+
+    A rig file gives its plant's rho and, unless overridden, its sample time and delay.
+
+    Returns
+    -------
+    model : LinearModel
+    provenance : artefacts.Provenance
+    origin : str
+        What the model was made from, for the table's title.
+    notes : list of str
+        The defaults taken from the rig file.
+
+    Raises
+    ------
+    InputError
+        An unreadable source, ``--delay`` without a sample time, a bad ``--dt``.
+    """
+    from .artefacts import Provenance, load_rho, read_input_bytes
+
+    provenance = Provenance()
+    notes: list[str] = []
+    if source.lower().endswith((".yaml", ".yml")):
+        from .rig import load_rig
+
+        rig = load_rig(source)
+        provenance.add_file(source, read_input_bytes(source, "rig file"))
+        rho = rig.plant.rho()
+        origin = f"rig {rig.name} ({source}), through phi and rho"
+        if dt is None and rig.sensors is not None:
+            dt = rig.sensors.sample_time
+            notes.append(f"dt = {dt:g} s is the rig's sensors.sample_time (override with --dt)")
+        if delay is None and rig.actuator is not None and dt is not None:
+            delay = rig.actuator.delay
+            notes.append(f"delay = {delay} sample(s) is the rig's actuator.delay (override with --delay)")
+    else:
+        rho, _, artefact = load_rho(source)
+        provenance.add_artefact(artefact)
+        origin = f"identified model {source}"
+    if delay and dt is None:
+        raise InputError(f"--delay {delay} needs a sample time to count samples in: give --dt")
+    if dt is not None:
+        dt = check_dt(dt, "--dt")
+    return linearize(rho, dt=dt, delay=delay or 0, notes=notes), provenance, origin, notes

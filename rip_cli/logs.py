@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .defaults import LOG_OPTIONS
 from .errors import InputError
 from .validation import check_sample_time
 
@@ -222,21 +223,22 @@ class LogOptions:
         Largest relative deviation of a time step from the median step.
     """
 
-    time_col: str = "t"
-    alpha_col: str = "alpha"
-    beta_col: str = "beta"
-    v_col: str = "v"
-    segment_col: str | None = None
-    dt: float | None = None
-    alpha_cpr: float | None = None
-    beta_cpr: float | None = None
-    alpha_sign: int = 1
-    beta_sign: int = 1
-    beta_offset: float = 0.0
-    v_sign: int = 1
-    delay: int = 0
-    skip: int = 0
-    time_tolerance: float = 0.05
+    # Defaults: defaults.LOG_OPTIONS, the one place the CLI reads them from too.
+    time_col: str = LOG_OPTIONS["time_col"]
+    alpha_col: str = LOG_OPTIONS["alpha_col"]
+    beta_col: str = LOG_OPTIONS["beta_col"]
+    v_col: str = LOG_OPTIONS["v_col"]
+    segment_col: str | None = LOG_OPTIONS["segment_col"]
+    dt: float | None = LOG_OPTIONS["dt"]
+    alpha_cpr: float | None = LOG_OPTIONS["alpha_cpr"]
+    beta_cpr: float | None = LOG_OPTIONS["beta_cpr"]
+    alpha_sign: int = LOG_OPTIONS["alpha_sign"]
+    beta_sign: int = LOG_OPTIONS["beta_sign"]
+    beta_offset: float = LOG_OPTIONS["beta_offset"]
+    v_sign: int = LOG_OPTIONS["v_sign"]
+    delay: int = LOG_OPTIONS["delay"]
+    skip: int = LOG_OPTIONS["skip"]
+    time_tolerance: float = LOG_OPTIONS["time_tolerance"]
 
     def validate(self) -> "LogOptions":
         """Check every option once; raise :class:`InputError` naming the option."""

@@ -34,11 +34,11 @@ from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
+from .defaults import NOISE_STD, SEED, VELOCITY_CUTOFF_HZ as _VELOCITY_CUTOFF_HZ
 from .rig import Actuator, Rig, Sensors
 
-#: Default cut-off of a controller's velocity filter [Hz]: the QUBE courseware's
-#: 50 s / (s + 50) on the encoder differences (50 rad/s).
-VELOCITY_CUTOFF_HZ = 8.0
+#: Default cut-off of a controller's velocity filter [Hz] (defined in defaults.py).
+VELOCITY_CUTOFF_HZ = _VELOCITY_CUTOFF_HZ
 #: Relative tolerance on the gains' sample time against the rig's.
 DT_RTOL = 1e-9
 #: A plant whose rates exceed this [rad/s] has left the physical range and is frozen.
@@ -228,7 +228,7 @@ class ClosedLoop:
     velocity_cutoff: float = VELOCITY_CUTOFF_HZ
     substeps: int | None = None
     quantized: bool = True
-    noise_std: float = 0.0
+    noise_std: float = NOISE_STD
     warnings: tuple[str, ...] = ()
 
     def __post_init__(self):
@@ -251,7 +251,7 @@ class ClosedLoop:
         velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
         substeps: int | None = None,
         quantized: bool = True,
-        noise_std: float = 0.0,
+        noise_std: float = NOISE_STD,
         purpose: str = "the closed loop",
         require_actuator: bool = True,
     ) -> "ClosedLoop":
@@ -315,7 +315,7 @@ class ClosedLoop:
         x0,
         n: int,
         *,
-        seed: int = 0,
+        seed: int = SEED,
         record: bool = True,
         monitor: Monitor | None = None,
         progress: Callable[[int, int], None] | None = None,

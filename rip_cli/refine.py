@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .defaults import REFINE_WINDOW_S
 from .errors import EstimationError, InputError
 from .model import RHO_NAMES, consistency_problems
 from .simulate import default_substeps, integrate_batch
@@ -411,7 +412,7 @@ class OutputErrorRefiner:
     warnings_ : list of str
     """
 
-    def __init__(self, window: float = 0.5, substeps: int | None = None, max_nfev: int = 100,
+    def __init__(self, window: float = REFINE_WINDOW_S, substeps: int | None = None, max_nfev: int = 100,
                  ftol: float = 1e-8, xtol: float = 1e-8, gtol: float = 1e-8, jacobian: str = "batch",
                  free_angles: bool = True):
         self.window = window

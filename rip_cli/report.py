@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .defaults import VERIFY_DURATION_S
 from . import __version__
 from .model import RHO_NAMES
 from .loop import VELOCITY_CUTOFF_HZ
@@ -180,9 +181,10 @@ def build_report(
     rig,
     model=None,
     segments=None,
-    duration: float = 10.0,
+    duration: float = VERIFY_DURATION_S,
     velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
     filter_cutoff: float | None = None,
+    identifier=None,
 ) -> Report:
     """Render the report of a chain.
 
@@ -200,6 +202,9 @@ def build_report(
     duration : s, length of the verify runs.
     velocity_cutoff : Hz, the controller's velocity filter.
     filter_cutoff : Hz, the identification's regressor filter (default: identify's).
+    identifier : LeastSquaresIdentifier, optional
+        The identifier ``rip identify`` used (:func:`rip_cli.identify.identifier_from_meta`);
+        it rebuilds the fit exactly. Default: one with ``filter_cutoff``.
     """
     from .identify import LeastSquaresIdentifier
     from .linearize import state_matrices
@@ -242,8 +247,9 @@ def build_report(
         if fit:
             body.append("<p class='muted'>least-squares fit: " + html.escape(fit) + "</p>")
         if segments:
-            identifier = LeastSquaresIdentifier() if filter_cutoff is None else LeastSquaresIdentifier(
-                cutoff_hz=filter_cutoff)
+            if identifier is None:
+                identifier = LeastSquaresIdentifier() if filter_cutoff is None else LeastSquaresIdentifier(
+                    cutoff_hz=filter_cutoff)
             equations = identifier.equations(segments, rho)
             r2 = [1 - np.sum((e["E"] - e["E_hat"]) ** 2) / np.sum((e["E"] - e["E"].mean()) ** 2) for e in equations]
             body.append(_png(fit_figure(equations)))
@@ -307,3 +313,36 @@ def gains_lineage_fit(meta: dict) -> str:
                 return ", ".join(f"{k} = {v:.6f}" for k, v in r2.items())
         stack.extend(entry for entry in current.get("lineage", []) if isinstance(entry, dict))
     return ""
+
+
+def report_files(gains, rig_file, model=None, logs=(), duration: float = VERIFY_DURATION_S,
+                 velocity_cutoff: float = VELOCITY_CUTOFF_HZ) -> Report:
+    """Load the chain's files and render the report, as ``rip report`` does: its one core call.
+
+    The logs (``--log``) are read exactly as ``rip identify`` read them for ``model``, and
+    the fit is rebuilt with the identifier's own settings, both from the model's meta
+    (:func:`rip_cli.identify.read_identified_logs`).
+
+    Raises
+    ------
+    InputError
+        ``logs`` without ``model``, unreadable files.
+    """
+    from .artefacts import load_gains
+    from .errors import InputError
+    from .identify import read_identified_logs
+    from .rig import load_rig
+    from .verify import IdentifiedModel
+
+    rig = load_rig(rig_file)
+    gains_loaded = load_gains(gains)
+    identified = IdentifiedModel.from_artefact(model) if model is not None else None
+    segments, identifier, warnings = [], None, []
+    if logs:
+        if identified is None:
+            raise InputError("--log shows the identification fit of a model: give the model with --model")
+        segments, identifier, warnings = read_identified_logs(model, list(logs))
+    result = build_report(gains_loaded, rig, identified, segments, duration=duration,
+                          velocity_cutoff=velocity_cutoff, identifier=identifier)
+    result.warnings[:0] = warnings
+    return result

@@ -22,6 +22,7 @@ from typing import Callable
 
 import numpy as np
 
+from .defaults import AMPLITUDE_V, BAND_HZ, EXCITATION, HANGING_REST, NOISE_STD, SEED, SIMULATE_DURATION_S, SQUARE_FREQUENCY_HZ
 from .errors import InputError, SimulationDiverged
 from .loop import VELOCITY_CUTOFF_HZ, LoopResult, velocity_filter_coefficient  # noqa: F401  (importable from here)
 from .model import rho_accelerations
@@ -186,10 +187,10 @@ def excitation(
     kind: str,
     n: int,
     dt: float,
-    amplitude: float,
-    seed: int = 0,
-    band: tuple[float, float] = (0.5, 3.0),
-    frequency: float = 0.5,
+    amplitude: float = AMPLITUDE_V,
+    seed: int = SEED,
+    band: tuple[float, float] = BAND_HZ,
+    frequency: float = SQUARE_FREQUENCY_HZ,
 ) -> np.ndarray:
     """An open-loop voltage sequence, shape ``(n,)`` [V].
 
@@ -340,14 +341,14 @@ def n_samples(duration: float, dt: float) -> int:
 
 def simulate_rig(
     rig: Rig,
-    duration: float,
+    duration: float = SIMULATE_DURATION_S,
     v: np.ndarray | None = None,
-    excitation_name: str = "multisine",
-    x0=(0.0, math.pi, 0.0, 0.0),
+    excitation_name: str = EXCITATION,
+    x0=HANGING_REST,
     substeps: int | None = None,
     quantized: bool = True,
-    noise_std: float = 0.0,
-    seed: int = 0,
+    noise_std: float = NOISE_STD,
+    seed: int = SEED,
     K=None,
     velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
     progress: Callable[[int, int], None] | None = None,
@@ -416,4 +417,69 @@ def simulate_rig(
         rig_name=rig.name,
         excitation=excitation_name,
         closed_loop=False,
+    )
+
+
+def simulate_experiment(
+    rig: Rig,
+    *,
+    duration: float = SIMULATE_DURATION_S,
+    excitation_name: str = EXCITATION,
+    amplitude: float = AMPLITUDE_V,
+    band: tuple[float, float] = BAND_HZ,
+    frequency: float = SQUARE_FREQUENCY_HZ,
+    seed: int = SEED,
+    x0=HANGING_REST,
+    substeps: int | None = None,
+    gains=None,
+    velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
+    quantized: bool = True,
+    noise_std: float = NOISE_STD,
+    progress: Callable[[int, int], None] | None = None,
+) -> Simulation:
+    """The experiment ``rip simulate`` runs: the command's one core call.
+
+    Parameters
+    ----------
+    rig : Rig
+    excitation_name : str
+        One of :data:`EXCITATIONS`, or a CSV file of ``t,v`` to replay (zero-order hold).
+    amplitude, band, frequency, seed
+        Of the excitation (:func:`excitation`).
+    gains : path, optional
+        A ``rip.gains/1`` artefact: the loop is closed with its ``K`` (the excitation is
+        not used) and the gains' sample time and delay are checked against the rig.
+    x0, substeps, velocity_cutoff, quantized, noise_std, progress
+        As in :func:`simulate_rig`.
+
+    Raises
+    ------
+    InputError
+        An unknown excitation, an unreadable replay file or gains artefact, options out of range.
+    """
+    from pathlib import Path
+
+    from .artefacts import load_gains, read_input_bytes
+    from .loop import gains_timing
+
+    sensors: Sensors = rig.require("sensors", "simulate")
+    dt = sensors.sample_time
+    n = n_samples(duration, dt)
+    K = gains_dt = gains_delay = v = None
+    if gains is not None:
+        K, _, artefact = load_gains(gains)
+        gains_dt, gains_delay = gains_timing(artefact)
+    elif excitation_name in EXCITATIONS:
+        v = excitation(excitation_name, n, dt, amplitude, seed, tuple(band), frequency)
+    elif excitation_name.lower().endswith(".csv") or Path(excitation_name).is_file():
+        v = replay(read_input_bytes(excitation_name, "replay file"), f"replay file {excitation_name}", n, dt)
+    else:
+        raise InputError(
+            f"--excitation: unknown excitation '{excitation_name}' "
+            f"(expected one of: {', '.join(EXCITATIONS)}, or a CSV file of t,v)"
+        )
+    return simulate_rig(
+        rig, duration, v=v, excitation_name=excitation_name, x0=x0, substeps=substeps, quantized=quantized,
+        noise_std=noise_std, seed=seed, K=K, velocity_cutoff=velocity_cutoff, progress=progress,
+        gains_dt=gains_dt, gains_delay=gains_delay,
     )

@@ -36,6 +36,7 @@ from typing import Callable
 
 import numpy as np
 
+from .defaults import LIMITS, MONTE_CARLO, NOISE_STD, REGION_MAX_RAD, SEED, SPREAD, VERIFY_DURATION_S
 from .errors import EstimationError, InputError
 from .model import RHO_NAMES, consistency_problems, physical_mask
 from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, Controller
@@ -92,14 +93,14 @@ class Limits:
         Smallest largest-tilt-caught the region search must find (None: no check).
     """
 
-    max_beta: float = 0.35
-    settle_band: float = 0.02
-    settle_time: float = 3.0
-    max_alpha: float = 1.0
-    max_saturation: float = 0.05
-    max_spectral_radius: float = 1.0
-    min_success: float = 0.95
-    min_region: float | None = None
+    max_beta: float = LIMITS["max_beta"]
+    settle_band: float = LIMITS["settle_band"]
+    settle_time: float = LIMITS["settle_time"]
+    max_alpha: float = LIMITS["max_alpha"]
+    max_saturation: float = LIMITS["max_saturation"]
+    max_spectral_radius: float = LIMITS["max_spectral_radius"]
+    min_success: float = LIMITS["min_success"]
+    min_region: float | None = LIMITS["min_region"]
 
     def validate(self, duration: float) -> None:
         """Raise InputError naming the option of the first limit out of range."""
@@ -736,19 +737,19 @@ def verify(
     model: IdentifiedModel | None = None,
     *,
     x0=None,
-    duration: float = 10.0,
+    duration: float = VERIFY_DURATION_S,
     velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
     limits: Limits | None = None,
-    monte_carlo: int = 0,
+    monte_carlo: int = MONTE_CARLO,
     spread: float | None = None,
-    seed: int = 0,
+    seed: int = SEED,
     region: bool = False,
-    region_max: float = 0.8,
+    region_max: float = REGION_MAX_RAD,
     gains_dt: float = 0.0,
     gains_delay: int | None = None,
     substeps: int | None = None,
     quantized: bool = True,
-    noise_std: float = 0.0,
+    noise_std: float = NOISE_STD,
     progress: Callable[[int, int], None] | None = None,
     controller: Controller | None = None,
 ) -> Verification:
@@ -825,7 +826,7 @@ def verify(
     if spread is not None and not monte_carlo:
         warnings.append("--spread only shapes the Monte Carlo draws; without --monte-carlo N it is ignored")
     if model is None:
-        spread = 0.1 if spread is None else float(spread)
+        spread = SPREAD if spread is None else float(spread)
         if not (math.isfinite(spread) and 0 <= spread < 1):
             raise InputError(f"--spread must be a fraction in [0, 1), got {spread:g}")
         rho = rig.plant.rho()
@@ -930,6 +931,44 @@ def verify(
         checks=checks, K=K, rho=rho, plant=plant_info, x0=x0, limits=limits, loop=settings, nominal=nominal,
         nominal_metrics=metrics, poles=poles, monte_carlo=mc, region=found, warnings=warnings,
     )
+
+
+def verify_files(gains, rig_file, model=None, **options) -> Verification:
+    """Load the gains, the rig and the model, and verify as ``rip verify`` does: its one core call.
+
+    Parameters
+    ----------
+    gains : path
+        ``rip.gains/1`` artefact; the sample time and delay it was designed for are
+        checked against the rig (:meth:`ClosedLoop.from_rig`).
+    rig_file : path
+        The rig: sensors and actuator, and the nominal plant unless ``model`` is given.
+    model : path, optional
+        ``rip.rho/1`` artefact to check against instead of the rig's plant.
+    **options
+        The other arguments of :func:`verify`.
+
+    Returns
+    -------
+    Verification
+        Its warnings include gains designed from another model than the one checked.
+    """
+    from .artefacts import load_gains, provenance_mismatch, read_input_bytes, sha256_bytes
+    from .loop import gains_timing
+    from .rig import load_rig
+
+    rig = load_rig(rig_file)
+    K, _, gains_artefact = load_gains(gains)
+    gains_dt, gains_delay = gains_timing(gains_artefact)
+    identified = IdentifiedModel.from_artefact(model) if model is not None else None
+    result = verify(K, rig, identified, gains_dt=gains_dt, gains_delay=gains_delay, **options)
+    if identified is not None:
+        mismatch = provenance_mismatch(gains_artefact, identified.sha256, str(model))
+    else:
+        mismatch = provenance_mismatch(gains_artefact, sha256_bytes(read_input_bytes(rig_file, "rig file")), str(rig_file))
+    if mismatch:
+        result.warnings.append(mismatch)
+    return result
 
 
 def _mc_label(mc: MonteCarlo) -> str:

@@ -1,0 +1,136 @@
+"""The command line as a whole: every default is the core's, commands stay thin."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+from pathlib import Path
+
+import pytest
+import typer
+
+from rip_cli import cli, defaults as D
+from rip_cli.cli import app
+
+CLI_SOURCE = Path(cli.__file__).read_text()
+
+
+def _cli_defaults(command: str) -> dict:
+    params = typer.main.get_command(app).commands[command].params
+    return {p.name: p.default for p in params}
+
+
+def _signature_defaults(fn) -> dict:
+    return {name: p.default for name, p in inspect.signature(fn).parameters.items()
+            if p.default is not inspect.Parameter.empty}
+
+
+def _core_defaults() -> dict[str, dict]:
+    """What each command's core call uses when an option is not given, by CLI option name."""
+    from rip_cli.differentiate import DIFFERENTIATORS
+    from rip_cli.identify import CUTOFF_HZ, identify, identify_logs
+    from rip_cli.logs import LogOptions
+    from rip_cli.loop import ClosedLoop
+    from rip_cli.report import report_files
+    from rip_cli.simulate import excitation, simulate_experiment
+    from rip_cli.verify import Limits, verify
+
+    sim = _signature_defaults(simulate_experiment)
+    loop = {f.name: f.default for f in dataclasses.fields(ClosedLoop)}
+    log = {f.name: f.default for f in dataclasses.fields(LogOptions)}
+    ident = _signature_defaults(identify) | _signature_defaults(identify_logs)
+    limits = {f.name: f.default for f in dataclasses.fields(Limits)}
+    ver = _signature_defaults(verify)
+    assert set(DIFFERENTIATORS) >= {ident["differentiator"]}
+    assert _signature_defaults(excitation)["band"] == sim["band"]
+    return {
+        "simulate": {
+            "duration": sim["duration"], "excitation": sim["excitation_name"], "amplitude": sim["amplitude"],
+            "band": ",".join(f"{v:g}" for v in sim["band"]), "frequency": sim["frequency"], "seed": sim["seed"],
+            "x0": sim["x0"], "velocity_cutoff": loop["velocity_cutoff"], "noise_std": loop["noise_std"],
+            "substeps": loop["substeps"],
+        },
+        "identify": {
+            **{name: log[name] for name in log},
+            "beta_offset": log["beta_offset"],
+            "differentiator": ident["differentiator"], "filter_cutoff": CUTOFF_HZ,
+            "refine_window": ident["refine_window"], "validate_window": ident["validate_window"],
+        },
+        "verify": {
+            **{name: limits[name] for name in limits},
+            "duration": ver["duration"], "velocity_cutoff": ver["velocity_cutoff"], "monte_carlo": ver["monte_carlo"],
+            "seed": ver["seed"], "region_max": ver["region_max"], "noise_std": ver["noise_std"],
+            "substeps": ver["substeps"],
+        },
+        "report": {"duration": _signature_defaults(report_files)["duration"],
+                   "velocity_cutoff": _signature_defaults(report_files)["velocity_cutoff"]},
+    }
+
+
+def _same(cli, core) -> bool:
+    if isinstance(core, tuple) and isinstance(cli, str):  # a state typed as text
+        return tuple(float(v) for v in cli.split(",")) == core
+    if isinstance(core, float) and isinstance(cli, str):  # an angle typed as text
+        return float(cli) == core
+    return cli == core
+
+
+@pytest.mark.parametrize("command", ["simulate", "identify", "verify", "report"])
+def test_every_cli_default_is_the_core_default(command):
+    cli = _cli_defaults(command)
+    core = _core_defaults()[command]
+    checked = 0
+    for name, value in core.items():
+        if name in cli:
+            assert _same(cli[name], value), f"rip {command} --{name.replace('_', '-')}: CLI {cli[name]!r}, core {value!r}"
+            checked += 1
+    assert checked == len(core) if command == "report" else checked >= 10
+
+
+def test_design_help_shows_the_core_weights():
+    from rip_cli.design import DEFAULT_Q, DEFAULT_R
+
+    params = {p.name: p for p in typer.main.get_command(app).commands["design"].params}
+    assert ",".join(f"{v:g}" for v in DEFAULT_Q) in params["q"].help and f"{DEFAULT_R:g}" in params["r"].help
+
+
+def test_defaults_live_once():
+    """Core modules take their defaults from rip_cli.defaults rather than retyping them."""
+    from rip_cli import design, identify, loop, refine, simulate, verify
+
+    assert loop.VELOCITY_CUTOFF_HZ == D.VELOCITY_CUTOFF_HZ and simulate.VELOCITY_CUTOFF_HZ == D.VELOCITY_CUTOFF_HZ
+    assert identify.CUTOFF_HZ == D.FILTER_CUTOFF_HZ and design.DEFAULT_Q == D.LQR_Q
+    assert inspect.signature(refine.OutputErrorRefiner).parameters["window"].default == D.REFINE_WINDOW_S
+    assert dataclasses.asdict(verify.Limits()) == D.LIMITS
+    # No literal 8.0, 0.5 s window or limit typed again in the command module.
+    tree = ast.parse(CLI_SOURCE)
+    numbers = {node.value for node in ast.walk(tree) if isinstance(node, ast.Constant)
+               and isinstance(node.value, float)}
+    assert not numbers & {8.0, 0.35, 0.02, 3.0, 0.95, 0.8, 20.0, 10.0, 0.05}, numbers
+
+
+def test_commands_are_thin():
+    """Each command parses, calls the core once, renders: no body over ~60 lines."""
+    tree = ast.parse(CLI_SOURCE)
+    names = {c.callback.__name__ for c in app.registered_commands}
+    assert {"simulate", "identify", "linearize", "design", "show", "verify", "report"} <= names
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef) and node.name in names:
+            body = node.body[1:] if isinstance(node.body[0], ast.Expr) else node.body
+            assert body[-1].end_lineno - body[0].lineno + 1 <= 60, node.name
+
+
+def test_differentiator_choices_and_help_come_from_the_registry(rip):
+    from rip_cli.differentiate import DIFFERENTIATORS
+
+    params = {p.name: p for p in typer.main.get_command(app).commands["identify"].params}
+    for name, cls in DIFFERENTIATORS.items():
+        assert name in params["differentiator"].help and cls.summary in params["differentiator"].help
+    res = rip("identify", "x.csv", "--differentiator", "spline")
+    assert res.exit_code == 1 and "expected savgol or butterworth" in res.stderr
+
+
+def test_no_maths_in_the_cli():
+    source = CLI_SOURCE
+    assert "import math" not in source and "import numpy" not in source
