@@ -1,5 +1,5 @@
 # Quanser QUBE-Servo 2 with its rotary pendulum module: the shipped default rig.
-# Figures from Quanser's published QUBE-Servo 2 tables and courseware (SPEC.md).
+# Figures from Quanser's published QUBE-Servo 2 tables and courseware (docs/contract.md, rig file).
 name: qube-servo-2
 plant:
   J0: 2.2879e-4    # arm about the motor axis: m_arm L0^2 / 3 = 0.095 kg * (0.085 m)^2 / 3

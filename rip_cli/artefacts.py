@@ -33,7 +33,7 @@ from . import __version__
 from .errors import InputError
 
 SCHEMAS = ("rip.rho/1", "rip.linear/1", "rip.gains/1")
-#: The arrays each schema promises (SPEC.md), with their shapes; checked on every load.
+#: The arrays each schema promises (docs/contract.md), with their shapes; checked on every load.
 REQUIRED_ARRAYS = {
     "rip.rho/1": {"rho": (7,), "rho_cov": (7, 7)},
     "rip.linear/1": {"A": (4, 4), "B": (4, 1)},

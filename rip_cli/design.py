@@ -470,7 +470,7 @@ class Design:
         return self.sampled or self.loop
 
     def to_dict(self) -> dict:
-        """The ``--json`` object of ``rip design`` (SPEC keys first)."""
+        """The ``--json`` object of ``rip design`` (the keys of docs/contract.md first)."""
         loop = self.loop.to_dict()
         return {
             "K": [float(k) for k in self.K[0]],

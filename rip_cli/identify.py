@@ -522,7 +522,7 @@ class LeastSquaresIdentifier(Estimator):
     def to_dict(self) -> dict:
         """The ``--json`` object of ``rip identify``.
 
-        SPEC keys: ``rho`` and ``std`` (``rho1``…``rho7``), ``samples``, ``fit``,
+        Keys of docs/contract.md: ``rho`` and ``std`` (``rho1``…``rho7``), ``samples``, ``fit``,
         ``consistent``, ``warnings``. Extras: ``method``, ``ci95`` (``[low, high]`` per
         parameter), ``rho_cov`` (7 x 7), ``segments`` (names used), ``problems``
         (what breaks consistency) and, in ``fit``: ``r2_E``/``r2_F`` (R² of (9-10) and
@@ -691,7 +691,7 @@ class Identification:
         return warnings
 
     def to_dict(self) -> dict:
-        """SPEC's identify keys (``rho``, ``std``, ``samples``, ``fit``, ``consistent``,
+        """The identify keys of docs/contract.md (``rho``, ``std``, ``samples``, ``fit``, ``consistent``,
         ``warnings``) for the final model, plus ``least_squares``/``refine``,
         ``validation``, ``compare`` and ``logs`` when present."""
         named = lambda values: {name: float(v) for name, v in zip(RHO_NAMES, values)}  # noqa: E731
@@ -722,7 +722,7 @@ class Identification:
         return result
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """Arrays of the ``rip.rho/1`` artefact: SPEC's ``rho`` and ``rho_cov``, and more."""
+        """Arrays of the ``rip.rho/1`` artefact: ``rho`` and ``rho_cov`` (docs/contract.md), and more."""
         return {
             "rho": np.asarray(self.rho, float),
             "rho_cov": np.asarray(self.rho_cov, float),

@@ -6,7 +6,7 @@ Linearizing (9-6) about ``x = 0`` and dividing by ``rho1`` gives (9-14),
     sigma2 = rho2/rho1,  sigma3 = rho4/rho1,  sigma4 = rho6/rho1,
 
 and linearizing (9-7) gives (9-15). The notes write (9-15) with the symbols
-``rho1, rho2, rho3``, but those are the ``rho2, rho5, rho7`` of (9-7) (SPEC.md). This
+``rho1, rho2, rho3``, but those are the ``rho2, rho5, rho7`` of (9-7) (docs/contract.md). This
 module only ever indexes the ``rho`` vector of (9-6)/(9-7), so the two meanings of
 "rho1" never meet:
 
@@ -33,7 +33,7 @@ from .validation import finite_or_none as _finite_or_none
 
 STATE_NAMES = ("alpha", "beta", "alpha_dot", "beta_dot")
 SIGMA_NAMES = ("sigma2", "sigma3", "sigma4")
-#: What each sigma is, for tables and JSON (SPEC.md: print them under their own names).
+#: What each sigma is, for tables and JSON (docs/contract.md: print them under their own names).
 SIGMA_DEFINITIONS = {"sigma2": "rho2/rho1", "sigma3": "rho4/rho1", "sigma4": "rho6/rho1"}
 N_STATES = 4
 
@@ -131,7 +131,7 @@ def state_matrices(rho) -> tuple[np.ndarray, np.ndarray]:
     Returns
     -------
     A : ndarray, shape (4, 4)
-        With ``a31 = a41 = 0`` (no arm stiffness, SPEC.md).
+        With ``a31 = a41 = 0`` (no arm stiffness, docs/contract.md).
     B : ndarray, shape (4, 1)
         ``[0, 0, b3, b4]``.
 
@@ -330,7 +330,7 @@ class LinearModel:
         return controllability(self.A, self.B)
 
     def to_dict(self) -> dict:
-        """The ``--json`` object of ``rip linearize`` (SPEC keys first)."""
+        """The ``--json`` object of ``rip linearize`` (the keys of docs/contract.md first)."""
         rank, cond = self.controllability()
         out = {
             "sigma": self.sigma,

@@ -1,6 +1,6 @@
 """Encoder logs and other CSV tables: reading with checks that name file, column and row.
 
-A log has the columns of SPEC.md: ``t`` [s], ``alpha`` [rad], ``beta`` [rad, 0 =
+A log has the columns of docs/contract.md: ``t`` [s], ``alpha`` [rad], ``beta`` [rad, 0 =
 upright], ``v`` [V], and optionally ``segment``. Extra columns are ignored. Logs from
 real loggers (other names, counts, a pendulum zeroed hanging, wrapped angles, an input
 delay, junk samples, several experiments) are read through :class:`LogOptions` by
@@ -18,8 +18,6 @@ import numpy as np
 from .defaults import LOG_OPTIONS
 from .errors import InputError
 from .validation import check_sample_time
-
-LOG_COLUMNS = ("t", "alpha", "beta", "v")
 
 
 def read_csv_bytes(data: bytes, where: str):
@@ -188,7 +186,7 @@ class Segment:
 
 @dataclass(frozen=True)
 class LogOptions:
-    """How to read an encoder log that is not in rip's own layout (SPEC.md).
+    """How to read an encoder log that is not in rip's own layout (docs/contract.md).
 
     The angles are ``alpha = alpha_sign * a`` and ``beta = beta_offset + beta_sign * b``
     where ``a``, ``b`` are the logged values in radians, or in counts when a

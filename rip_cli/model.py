@@ -154,7 +154,7 @@ def rho_mass_matrix(rho, beta) -> np.ndarray:
 def consistency_problems(rho) -> list[str]:
     """What stops ``rho`` (shape (7,)) from being a pendulum; empty when it is one.
 
-    SPEC: the inertia matrix is positive definite for every beta exactly when
+    docs/contract.md: the inertia matrix is positive definite for every beta exactly when
     ``rho1 > rho2^2`` (with ``rho3 >= 0``); damping ``rho4, rho5`` and gains
     ``rho6, rho7`` are positive on any real rig. In the notes' sign convention
     ``rho2 = m1 L0 l1 / (J1 + m1 l1^2)`` is positive too: a negative one is a

@@ -18,7 +18,7 @@ with the measured ones instead, so no derivative of the data enters the cost:
   below) and the window states, with a sparse Jacobian: a window's initial state
   touches only its own residuals.
 
-Physical reparametrisation (SPEC: positive, ``rho1 > rho2^2``)::
+Physical reparametrisation (docs/contract.md: positive, ``rho1 > rho2^2``)::
 
     rho2 = exp(theta2), rho1 = rho2^2 + exp(theta1), rho_k = exp(theta_k) (k = 3…7)
 

@@ -1,6 +1,6 @@
 """Rig files: the physical plant, its sensors and its actuator.
 
-A rig file is YAML (read with a safe loader) laid out as in SPEC.md::
+A rig file is YAML (read with a safe loader) laid out as in docs/contract.md::
 
     name: qube-servo-2
     plant:    {J0: ..., J1: ..., m1: ..., L0: ..., l1: ..., C0: ..., C1: ...,
@@ -24,7 +24,7 @@ import numpy as np
 from .errors import InputError
 from .validation import MAX_SAMPLE_TIME
 
-#: Plant parameters in the order of SPEC.md, with their units.
+#: Plant parameters in the order of docs/contract.md, with their units.
 PLANT_UNITS = {
     "J0": "kg m^2",
     "J1": "kg m^2",

@@ -305,7 +305,7 @@ class Simulation:
     mode: np.ndarray | None = None
 
     def columns(self) -> dict[str, np.ndarray]:
-        """The log's columns in SPEC order: ``t, alpha, beta, v``."""
+        """The log's columns in the order of docs/contract.md: ``t, alpha, beta, v``."""
         return {"t": self.t, "alpha": self.alpha, "beta": self.beta, "v": self.v}
 
     def to_dict(self) -> dict:

@@ -139,7 +139,7 @@ class Check:
     detail: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        """``name, passed, value, limit`` (SPEC), then ``comparison, unit, description`` and details."""
+        """``name, passed, value, limit`` (docs/contract.md), then ``comparison, unit, description`` and details."""
         out = {
             "name": self.name,
             "passed": bool(self.passed),

@@ -318,7 +318,7 @@ def test_sign_and_zero_conventions_are_diagnosed(qube_log, transform, problem, a
     if problem:
         assert not fit.consistent_ and any(p.startswith(problem) for p in fit.problems_)
     else:
-        assert fit.rho_[1] < 0  # rho2 flips; SPEC's consistency does not ask rho2 > 0
+        assert fit.rho_[1] < 0  # rho2 flips; the notes' consistency (rho1 > rho2^2) does not ask rho2 > 0
 
 
 def test_to_dict_has_the_spec_keys_and_is_json(qube_log):

@@ -55,7 +55,7 @@ def test_state_matrices_closed_form_of_9_17():
 
 @pytest.mark.parametrize("rig_path", [QUBE, SRV02])
 def test_A_B_equal_jacobian_of_physical_model_9_3(rig_path):
-    """SPEC's exact cross-check: (9-18) from rho of (9-4) is the Jacobian of (9-3) from the physical parameters."""
+    """The exact cross-check of docs/contract.md: (9-18) from rho of (9-4) is the Jacobian of (9-3) from the physical parameters."""
     from rip_cli.rig import load_rig
 
     plant = load_rig(rig_path).plant

@@ -157,7 +157,7 @@ def test_consistency_problems_named(qube_rig, index, value, message):
 @given(r1=st.floats(0.01, 10, **finite), r2=st.floats(0, 3, **finite), r3=st.floats(0, 2, **finite),
        beta=st.floats(-np.pi, np.pi, **finite))
 def test_rho1_above_rho2_squared_is_positive_definiteness(r1, r2, r3, beta):
-    """SPEC: the normalized inertia matrix is PD for all beta exactly when rho1 > rho2^2."""
+    """docs/contract.md: the normalized inertia matrix is PD for all beta exactly when rho1 > rho2^2."""
     rho = np.array([r1, r2, r3, 1, 1, 1, 1.0])
     eig = np.linalg.eigvalsh(rho_mass_matrix(rho, beta))
     if r1 > r2**2 * (1 + 1e-9):
