@@ -823,47 +823,14 @@ def verify(
     if not (0 < region_max < FALLEN):
         raise InputError(f"--region-max must be a tilt between 0 and pi/2 rad, got {region_max:g}")
     warnings: list[str] = list(closed.warnings)
-    if spread is not None and not monte_carlo:
-        warnings.append("--spread only shapes the Monte Carlo draws; without --monte-carlo N it is ignored")
-    if model is None:
-        spread = SPREAD if spread is None else float(spread)
-        if not (math.isfinite(spread) and 0 <= spread < 1):
-            raise InputError(f"--spread must be a fraction in [0, 1), got {spread:g}")
-        rho = rig.plant.rho()
-        plant_info = {"kind": "physical", "rig": rig.name, "rig_file": rig.source}
-    else:
-        if spread is not None and monte_carlo:
-            warnings.append(
-                f"--spread is ignored with --model: Monte Carlo plants are drawn from the "
-                f"identification's rho_cov ({model.source})"
-            )
-        spread = None
-        rho = np.asarray(model.rho, dtype=float)
-        plant_info = {"kind": "identified", "model": model.source, "rig": rig.name, "rig_file": rig.source}
+    rho, plant_info, spread = _nominal(rig, model, monte_carlo, spread, warnings)
     x0 = check_states(default_states() if x0 is None else x0, limits)
-    if model is not None and monte_carlo and not np.any(model.rho_cov):
-        warnings.append(f"rho_cov of {model.source} is zero: every Monte Carlo plant is the nominal model")
 
     loop = _Batches(closed, n, limits)
     draw_seed, batch_seed, region_seed = _seeds(seed)
     n_x0 = x0.shape[0]
     do_region = region or limits.min_region is not None
-
-    # The plants: the nominal one, then the Monte Carlo draws.
-    mc_kw: dict = {}
-    draws = np.zeros((0, 7))
-    if monte_carlo:
-        rng = np.random.default_rng(draw_seed)
-        if model is None:
-            draws, names, parameters = draw_physical(rig.plant, monte_carlo, spread, rng)
-            mc_kw = dict(source="physical", parameter_names=names, parameters=parameters,
-                         deviations=parameters - 1.0, rejected=0)
-        else:
-            draws, rejected = draw_rho(model, monte_carlo, rng)
-            std = np.sqrt(np.diag(model.rho_cov))
-            z = np.divide(draws - rho, std, out=np.zeros_like(draws), where=std > 0)
-            mc_kw = dict(source="rho_cov", parameter_names=RHO_NAMES, parameters=draws, deviations=z,
-                         rejected=rejected)
+    draws, mc_kw = _draws(rig, model, rho, monte_carlo, spread, draw_seed, warnings)
 
     # One batch: the nominal plant from every x0 (kept whole), every draw from every x0,
     # and the region's coarse grid of tilts on the nominal plant.
@@ -877,16 +844,7 @@ def verify(
                                    progress=work.phase(batch_x0.shape[0]))
     metrics = everything.take(slice(0, n_x0))
 
-    checks = []
-    values = metrics.values()
-    for c, (name, metric, bound, unit, description) in enumerate(TRAJECTORY_CHECKS):
-        worst = int(np.argmax(values[:, c]))
-        if name == "settled":
-            description = f"max |beta| from t = {limits.settle_time:g} s on"
-        checks.append(make_check(
-            name, values[worst, c], getattr(limits, bound), "<=", unit, description,
-            worst_x0=x0[worst].tolist(), runs=n_x0,
-        ))
+    checks = trajectory_checks(metrics, x0, limits)
     poles = discrete_loop_poles(rho, K, dt, actuator.delay)
     checks.append(make_check(
         "discrete_stability", np.abs(poles).max(), limits.max_spectral_radius, "<", "",
@@ -931,6 +889,58 @@ def verify(
         checks=checks, K=K, rho=rho, plant=plant_info, x0=x0, limits=limits, loop=settings, nominal=nominal,
         nominal_metrics=metrics, poles=poles, monte_carlo=mc, region=found, warnings=warnings,
     )
+
+
+def _nominal(rig: Rig, model: IdentifiedModel | None, monte_carlo: int, spread, warnings: list[str]):
+    """The nominal plant's rho, its description, and the spread the draws use (None: rho_cov)."""
+    if spread is not None and not monte_carlo:
+        warnings.append("--spread only shapes the Monte Carlo draws; without --monte-carlo N it is ignored")
+    if model is None:
+        spread = SPREAD if spread is None else float(spread)
+        if not (math.isfinite(spread) and 0 <= spread < 1):
+            raise InputError(f"--spread must be a fraction in [0, 1), got {spread:g}")
+        return rig.plant.rho(), {"kind": "physical", "rig": rig.name, "rig_file": rig.source}, spread
+    if spread is not None and monte_carlo:
+        warnings.append(
+            f"--spread is ignored with --model: Monte Carlo plants are drawn from the "
+            f"identification's rho_cov ({model.source})"
+        )
+    info = {"kind": "identified", "model": model.source, "rig": rig.name, "rig_file": rig.source}
+    return np.asarray(model.rho, dtype=float), info, None
+
+
+def _draws(rig: Rig, model: IdentifiedModel | None, rho, monte_carlo: int, spread, seed: int,
+           warnings: list[str]) -> tuple[np.ndarray, dict]:
+    """The Monte Carlo plants (monte_carlo, 7) and the :class:`MonteCarlo` fields describing them."""
+    if not monte_carlo:
+        return np.zeros((0, 7)), {}
+    rng = np.random.default_rng(seed)
+    if model is None:
+        draws, names, parameters = draw_physical(rig.plant, monte_carlo, spread, rng)
+        return draws, dict(source="physical", parameter_names=names, parameters=parameters,
+                           deviations=parameters - 1.0, rejected=0)
+    if not np.any(model.rho_cov):
+        warnings.append(f"rho_cov of {model.source} is zero: every Monte Carlo plant is the nominal model")
+    draws, rejected = draw_rho(model, monte_carlo, rng)
+    std = np.sqrt(np.diag(model.rho_cov))
+    z = np.divide(draws - rho, std, out=np.zeros_like(draws), where=std > 0)
+    return draws, dict(source="rho_cov", parameter_names=RHO_NAMES, parameters=draws, deviations=z,
+                       rejected=rejected)
+
+
+def trajectory_checks(metrics: RunMetrics, x0: np.ndarray, limits: Limits) -> list[Check]:
+    """The trajectory checks of the nominal runs (one per row of ``x0``), each at its worst run."""
+    checks = []
+    values = metrics.values()
+    for c, (name, metric, bound, unit, description) in enumerate(TRAJECTORY_CHECKS):
+        worst = int(np.argmax(values[:, c]))
+        if name == "settled":
+            description = f"max |beta| from t = {limits.settle_time:g} s on"
+        checks.append(make_check(
+            name, values[worst, c], getattr(limits, bound), "<=", unit, description,
+            worst_x0=x0[worst].tolist(), runs=x0.shape[0],
+        ))
+    return checks
 
 
 def verify_files(gains, rig_file, model=None, **options) -> Verification:
