@@ -5,7 +5,7 @@ line builds its options from the same names, so ``rip identify --help`` shows th
 :func:`rip_cli.identify.identify` uses. Plain Python only: the CLI imports this module
 to build its options without loading NumPy (``rip --help`` stays fast).
 
-A test (``tests/test_cli.py``) holds every CLI default to its core default.
+A test (``tests/cli/test_commands.py``) holds every CLI default to its core default.
 """
 
 from __future__ import annotations

@@ -158,17 +158,3 @@ def test_gains_timing_reads_the_artefact(tmp_path):
     assert gains_timing(load_artefact(path, "rip.gains/1")) == (0.002, 1)
     save_artefact(path, "rip.gains/1", {"K": K_QUBE, "dt": np.array(0.0)}, {})
     assert gains_timing(load_artefact(path, "rip.gains/1")) == (0.0, None)
-
-
-def test_simulate_verify_and_the_header_share_the_timing_check(rip, tmp_path, qube_rig):
-    from rip_cli.artefacts import save_artefact
-    from rip_cli.simulate import simulate_rig
-
-    sim = simulate_rig(qube_rig, 0.2, K=K_QUBE, x0=(0, 0.05, 0, 0), gains_dt=0.001)
-    assert sim.closed_loop and any("designed for dt = 0.001 s" in w for w in sim.warnings)
-    gains = tmp_path / "gains.npz"
-    save_artefact(gains, "rip.gains/1", {"K": K_QUBE, "dt": np.array(0.001), "delay": np.array(1)}, {})
-    res = rip("simulate", QUBE, "-o", tmp_path / "log.csv", "--gains", gains, "--x0", "0,0.05,0,0",
-              "--duration", "0.2")
-    assert res.exit_code == 0, res.stderr
-    assert "designed for dt = 0.001 s" in res.stderr and "input delay of 1 sample(s)" in res.stderr

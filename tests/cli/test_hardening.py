@@ -21,13 +21,13 @@ from rip_cli.logs import format_log
 from rip_cli.rig import load_rig
 from rip_cli.simulate import excitation, simulate_rig
 
-from .conftest import QUBE, run_rip
+from ..conftest import QUBE, run_rip
 
 # A numpy RuntimeWarning would reach the user's terminal as a second, unformatted line.
 pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")
 
 PREVIOUS = b"previous output\n"
-# RIP_FUZZ_EXAMPLES=500 python -m pytest tests/test_hardening.py  for a deeper search.
+# RIP_FUZZ_EXAMPLES=500 python -m pytest tests/cli/test_hardening.py  for a deeper search.
 FUZZ = settings(max_examples=int(os.environ.get("RIP_FUZZ_EXAMPLES", "25")), deadline=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture])
 SHORT_VERIFY = ["--duration", "0.4", "--x0", "0,0.05,0,0", "--settle-time", "0.2"]

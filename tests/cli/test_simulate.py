@@ -13,7 +13,7 @@ import pytest
 from rip_cli.artefacts import save_artefact
 from rip_cli.model import accelerations
 
-from .conftest import QUBE
+from ..conftest import QUBE
 
 
 def test_writes_spec_log(rip, tmp_path):
@@ -213,3 +213,19 @@ def test_closed_loop_options_are_checked(rip, tmp_path, qube_rig):
         res = rip("simulate", QUBE, "-o", tmp_path / "log.csv", "--gains", gains, "--velocity-cutoff", cutoff)
         assert res.exit_code == 1 and "--velocity-cutoff must be a positive frequency" in res.stderr
     assert not (tmp_path / "log.csv").exists()
+
+
+def test_gains_for_another_timing_warn(rip, tmp_path, qube_rig):
+    """simulate --gains shares the loop's one timing check (rip_cli.loop.timing_mismatches)."""
+    from rip_cli.simulate import simulate_rig
+
+    K_QUBE = np.array([[-2.236, 49.121, -1.854, 4.294]])
+
+    sim = simulate_rig(qube_rig, 0.2, K=K_QUBE, x0=(0, 0.05, 0, 0), gains_dt=0.001)
+    assert sim.closed_loop and any("designed for dt = 0.001 s" in w for w in sim.warnings)
+    gains = tmp_path / "gains.npz"
+    save_artefact(gains, "rip.gains/1", {"K": K_QUBE, "dt": np.array(0.001), "delay": np.array(1)}, {})
+    res = rip("simulate", QUBE, "-o", tmp_path / "log.csv", "--gains", gains, "--x0", "0,0.05,0,0",
+              "--duration", "0.2")
+    assert res.exit_code == 0, res.stderr
+    assert "designed for dt = 0.001 s" in res.stderr and "input delay of 1 sample(s)" in res.stderr
