@@ -557,18 +557,34 @@ def lqr(A, B, Q, R) -> Design:
         Riccati solution then does not stabilise, e.g. ``q1 = 0`` with the arm's
         integrator).
     """
-    from scipy.linalg import solve_continuous_are
-
-    A, B = check_system(A, B, n=N_STATES)
-    Q, R = check_weights(Q, R, N_STATES)
-    _require_controllable(A, B, "linear model")
-    try:
-        P = solve_continuous_are(A, B, Q, R)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise DesignError(f"LQR: the Riccati equation has no stabilising solution ({exc})") from None
+    A, B, Q, R, P, settings = _riccati(A, B, Q, R, discrete=False)
     K = np.linalg.solve(R, B.T @ P)
-    settings = {"Q": np.diag(Q).tolist() if np.allclose(Q, np.diag(np.diag(Q))) else Q.tolist(), "R": float(R[0, 0])}
     return _finish(K, "lqr", A, B, None, 0, settings, _lqr_what(Q))
+
+
+def _riccati(A, B, Q, R, discrete: bool):
+    """The checked model and weights, the stabilising Riccati solution ``P``, and the settings.
+
+    Raises
+    ------
+    InputError, DesignError
+        Bad matrices or weights; an uncontrollable model; no stabilising solution.
+    """
+    from scipy.linalg import solve_continuous_are, solve_discrete_are
+
+    if discrete:
+        label, names, what = "DLQR", ("Ad", "Bd"), "sampled linear model"
+    else:
+        label, names, what = "LQR", ("A", "B"), "linear model"
+    A, B = check_system(A, B, names, n=N_STATES)
+    Q, R = check_weights(Q, R, N_STATES)
+    _require_controllable(A, B, what)
+    try:
+        P = (solve_discrete_are if discrete else solve_continuous_are)(A, B, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise DesignError(f"{label}: the Riccati equation has no stabilising solution ({exc})") from None
+    settings = {"Q": np.diag(Q).tolist() if np.allclose(Q, np.diag(np.diag(Q))) else Q.tolist(), "R": float(R[0, 0])}
+    return A, B, Q, R, P, settings
 
 
 def dlqr(Ad, Bd, Q, R, dt: float | None = None, delay: int = 0) -> Design:
@@ -590,17 +606,8 @@ def dlqr(Ad, Bd, Q, R, dt: float | None = None, delay: int = 0) -> Design:
     -------
     Design
     """
-    from scipy.linalg import solve_discrete_are
-
-    Ad, Bd = check_system(Ad, Bd, ("Ad", "Bd"), n=N_STATES)
-    Q, R = check_weights(Q, R, N_STATES)
-    _require_controllable(Ad, Bd, "sampled linear model")
-    try:
-        P = solve_discrete_are(Ad, Bd, Q, R)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise DesignError(f"DLQR: the Riccati equation has no stabilising solution ({exc})") from None
+    Ad, Bd, Q, R, P, settings = _riccati(Ad, Bd, Q, R, discrete=True)
     K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
-    settings = {"Q": np.diag(Q).tolist() if np.allclose(Q, np.diag(np.diag(Q))) else Q.tolist(), "R": float(R[0, 0])}
     design = _finish(K, "dlqr", Ad, Bd, dt or 1.0, delay, settings, _lqr_what(Q, "DLQR"))
     if dt is None:
         design.notes.append("no sample time given: frequencies are per sample (as if dt = 1 s)")
