@@ -8,16 +8,12 @@ import subprocess
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from rip_cli import design as D
 from rip_cli import linearize as lin
 from rip_cli.artefacts import load_gains, save_artefact
-from rip_cli.errors import DesignError, InputError
 
 from ..conftest import QUBE, SRV02
-
 from ..test_design import Q, R, plants  # noqa: F401  (helpers and fixtures shared with the core tests)
 
 

@@ -2,35 +2,19 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
-import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import settings
 
 from rip_cli.artefacts import load_artefact
 from rip_cli.differentiate import ButterworthDifference, SavitzkyGolay
-from rip_cli.errors import EstimationError, InputError
-from rip_cli.identify import (
-    LeastSquaresIdentifier,
-    _solve,
-    hac_covariance,
-    lowpass,
-    regressor_table,
-    relative_difference,
-    identifier_from_meta,
-    identify_logs,
-    read_identified_logs,
-)
-from rip_cli.logs import LogOptions, Segment, format_log, read_log
+from rip_cli.identify import LeastSquaresIdentifier, relative_difference, identifier_from_meta, read_identified_logs
+from rip_cli.logs import format_log
 from rip_cli.model import RHO_NAMES
-from rip_cli.simulate import excitation, n_samples, quantize, simulate_rig
 
 from ..conftest import QUBE
-
-#: The excitation the bench recommends: it swings both pendulums past +-1 rad.
 from ..test_identify import TARGET, _csv, _simulate, logs, qube_log  # noqa: F401  (helpers and fixtures shared with the core tests)
 
 

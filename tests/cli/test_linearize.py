@@ -6,17 +6,11 @@ import json
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from rip_cli import linearize as lin
 from rip_cli.artefacts import load_artefact, save_artefact, sha256_bytes
-from rip_cli.errors import InputError
-from rip_cli.model import accelerations, physical_accelerations
 
 from ..conftest import QUBE, SRV02
-
-
 
 
 def test_cli_from_rig_uses_its_sample_time_and_delay(rip, tmp_path):

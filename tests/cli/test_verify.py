@@ -2,29 +2,16 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given
 
 from rip_cli.artefacts import save_artefact
-from rip_cli.errors import EstimationError, InputError
-from rip_cli.linearize import state_matrices
-from rip_cli.model import consistency_problems
-from rip_cli.loop import ClosedLoop, StateFeedback
-from rip_cli.verify import (
-    SPREAD_KEYS,
-    IdentifiedModel,
-    Limits,
-    draw_rho,
-    physical_mask,
-    verify,
-)
+from rip_cli.verify import verify
 
 from ..conftest import QUBE, SRV02
-
 from ..test_verify import qube_K  # noqa: F401  (helpers and fixtures shared with the core tests)
 
 
