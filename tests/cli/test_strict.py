@@ -8,7 +8,7 @@ import shlex
 
 import pytest
 
-from .conftest import QUBE, run_rip
+from ..conftest import QUBE, run_rip
 
 SHORT_VERIFY = ["--duration", "0.4", "--x0", "0,0.05,0,0", "--settle-time", "0.2"]
 

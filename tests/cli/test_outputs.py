@@ -21,7 +21,7 @@ import pytest
 from rip_cli import artefacts
 from rip_cli.artefacts import Transaction, atomic_write
 
-from .conftest import QUBE, run_rip
+from ..conftest import QUBE, run_rip
 
 PREVIOUS = b"previous\n"
 

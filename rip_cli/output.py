@@ -1,0 +1,293 @@
+"""Plumbing every ``rip`` command shares: where its output goes, and its errors' exit codes.
+
+:class:`Output` sends tables to the terminal, one JSON object to stdout (``--json``) or
+nothing (``--quiet``); :func:`run` wraps a command body so that a :class:`RipError`
+becomes one line on stderr and exit 1, and Ctrl-C exit 130. Exit codes:
+``docs/contract.md``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import json
+import sys
+from typing import Any, Callable, Optional
+
+import typer
+
+from .errors import RipError
+
+#: ``rip verify`` ran and a check failed (its JSON is still printed).
+EXIT_CHECK_FAILED = 3
+#: Interrupted (Ctrl-C or SIGTERM); nothing written.
+EXIT_INTERRUPTED = 130
+
+
+class Output:
+    """Where a command's human output, JSON and progress go.
+
+    Tables go to stdout, or to stderr when stdout carries data (``-o -``); with
+    ``--json`` they are replaced by one JSON object on stdout; ``--quiet`` drops them.
+    Warnings always reach stderr (``--quiet`` included: a warning says whether a
+    result can be trusted) and the JSON's ``warnings``; with ``--strict`` any warning
+    fails the run.
+    """
+
+    def __init__(self, json_mode: bool, quiet: bool, data_on_stdout: bool = False):
+        if json_mode and data_on_stdout:
+            raise typer.BadParameter("--json and '-o -' both want standard output; choose one")
+        self.json_mode = json_mode
+        self.quiet = quiet
+        self.data_on_stdout = data_on_stdout
+        self._console = None
+        self._err = None
+
+    @property
+    def console(self):
+        if self._console is None:
+            from rich.console import Console
+
+            to_stderr = self.json_mode or self.data_on_stdout
+            self._console = Console(stderr=to_stderr, highlight=False, soft_wrap=False)
+        return self._console
+
+    @property
+    def err(self):
+        if self._err is None:
+            from rich.console import Console
+
+            # soft_wrap: a warning stays one line, so scripts can grep stderr.
+            self._err = Console(stderr=True, highlight=False, soft_wrap=True)
+        return self._err
+
+    @property
+    def human(self) -> bool:
+        return not (self.quiet or self.json_mode)
+
+    def _flush(self) -> None:
+        """Warnings the core noted so far come first, before anything else this command prints."""
+        from .artefacts import current_transaction
+
+        run = current_transaction()
+        if run is not None:
+            for message in run.pending_warnings():
+                self.warn(message)
+
+    def show(self, *renderables) -> None:
+        self._flush()
+        if self.human:
+            for item in renderables:
+                self.console.print(item)
+
+    def warn(self, message: str) -> None:
+        from rich.markup import escape
+
+        from .artefacts import current_transaction
+
+        run = current_transaction()
+        if run is not None:
+            if message in run.warnings:
+                return
+            run.warn(message)
+            self._flush()
+        self.err.print(f"[yellow]warning:[/] {escape(message)}", markup=True, highlight=False)
+        if run is not None and run.strict:
+            raise _StrictFailure()
+
+    def emit(self, result: dict) -> None:
+        """The JSON result, printed once the run's outputs are committed (with every warning)."""
+        self._flush()
+        if not self.json_mode:
+            return
+        from .artefacts import current_transaction
+
+        run = current_transaction()
+        if run is None:
+            _print_json(result, [])
+        else:
+            run.result = result
+
+    def progress(self, description: str):
+        """A ``progress(done, total)`` callback on stderr, or ``None`` with --quiet.
+
+        On a terminal a bar; elsewhere (a CI log, a file) one line per ~10 %.
+        """
+        self._flush()
+        if self.quiet:
+            return None
+        if not self.err.is_terminal:
+            return _progress_lines(description)
+        from rich.progress import Progress
+
+        bar = Progress(console=self.err, transient=True)
+        task = bar.add_task(description, total=None)
+        bar.start()
+
+        def update(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+            if done >= total:
+                bar.stop()
+
+        return update
+
+
+def _progress_lines(description: str):
+    state = {"next": 10}
+
+    def update(done: int, total: int) -> None:
+        percent = 100 * done / total if total else 100
+        if percent >= state["next"]:
+            state["next"] = (int(percent) // 10 + 1) * 10
+            sys.stderr.write(f"progress: {description} {int(percent)}% ({done} of {total})\n")
+            sys.stderr.flush()
+
+    return update
+
+
+def _print_json(result: dict, warnings: list[str]) -> None:
+    if sys.stdout is None:  # started with standard output closed
+        raise ValueError("standard output is closed")
+    listed = result.setdefault("warnings", [])
+    if isinstance(listed, list):
+        listed.extend(w for w in warnings if w not in listed)
+    sys.stdout.write(json.dumps(result, allow_nan=False, default=json_default) + "\n")
+    sys.stdout.flush()
+
+
+def json_default(value: Any):
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON serializable")
+
+
+STRICT_HELP = "Fail (exit 1, nothing written) on any warning."
+MAX_INPUT_HELP = "Largest input file rip reads (MB, default 512)."
+
+
+def run(body: Callable) -> Callable:
+    """Run a command body in one output transaction, mapping rip's errors to exit codes.
+
+    Adds ``--strict`` and ``--max-input-mb`` to the command. Outputs are written only
+    when the body has returned (or ``verify`` exits 3): a failure, a warning under
+    ``--strict``, Ctrl-C or SIGTERM (exit 130) writes nothing.
+    """
+    import inspect
+
+    @functools.wraps(body)
+    def wrapper(*args, strict: bool = False, max_input_mb: Optional[float] = None, **kwargs):
+        import signal
+        import warnings
+
+        from .artefacts import Transaction
+        from .errors import RipError
+
+        previous = None
+        transaction = None
+        try:
+            previous = signal.signal(signal.SIGTERM, _interrupt)
+        except ValueError:  # not the main thread: no handler to install
+            pass
+        try:
+            transaction = Transaction(strict=strict, max_input_mb=max_input_mb)
+            transaction.result = None
+            with transaction:
+                code = 0
+                try:
+                    with warnings.catch_warnings():
+                        # NumPy/SciPy overflow and invalid-value warnings are not for the user:
+                        # every result the core returns is checked (finite, physical, stable)
+                        # and a failure is reported as one rip error instead.
+                        warnings.simplefilter("ignore", RuntimeWarning)
+                        body(*args, **kwargs)
+                except typer.Exit as exc:
+                    if exc.exit_code != EXIT_CHECK_FAILED:
+                        raise
+                    code = exc.exit_code
+                except RecursionError:
+                    from .errors import InputError
+
+                    raise InputError("an input is nested too deeply to be read") from None
+                except MemoryError:
+                    from .errors import InputError
+
+                    raise InputError("the run needs more memory than this machine has; use a shorter "
+                                     "--duration or fewer --monte-carlo plants") from None
+                _print_pending(transaction)
+                transaction.commit()
+                if transaction.result is not None:
+                    result, transaction.result = transaction.result, None
+                    try:
+                        _print_json(result, transaction.warnings)
+                    except (BrokenPipeError, ValueError):
+                        raise RipError("standard output is closed; the JSON result could not be printed") from None
+                if code:
+                    raise typer.Exit(code)
+        except RipError as exc:
+            if transaction is not None and not isinstance(exc, _StrictFailure):
+                with contextlib.suppress(RipError):
+                    _print_pending(transaction)
+            # A result computed before the failure (an estimate that is not a pendulum,
+            # a warning under --strict) is still printed; no output file is written.
+            pending = getattr(transaction, "result", None) if transaction is not None else None
+            if pending is not None:
+                with contextlib.suppress(BrokenPipeError, ValueError):
+                    _print_json(pending, transaction.warnings)
+            # One line, whatever a user's value put in the message (newlines, form feeds).
+            message = " ".join(str(exc).split())
+            typer.echo(f"rip: error: {message}", err=True)
+            raise typer.Exit(1) from None
+        except KeyboardInterrupt:
+            typer.echo("rip: interrupted; no output written", err=True)
+            raise typer.Exit(EXIT_INTERRUPTED) from None
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
+
+    signature = inspect.signature(body)
+    extra = [
+        inspect.Parameter("strict", inspect.Parameter.KEYWORD_ONLY, annotation=bool,
+                          default=typer.Option(False, "--strict", envvar="RIP_STRICT", help=STRICT_HELP)),
+        inspect.Parameter("max_input_mb", inspect.Parameter.KEYWORD_ONLY, annotation=Optional[float],
+                          default=typer.Option(None, "--max-input-mb", metavar="MB", envvar="RIP_MAX_INPUT_MB",
+                                               help=MAX_INPUT_HELP)),
+    ]
+    wrapper.__signature__ = signature.replace(parameters=[*signature.parameters.values(), *extra])
+    return wrapper
+
+
+def _print_pending(transaction) -> None:
+    """Print the warnings the core noted (a rig file's implausible values...); --strict refuses them."""
+    pending = transaction.pending_warnings()
+    for message in pending:
+        transaction.warn(message)
+        typer.echo(f"warning: {message}", err=True)
+    if pending and transaction.strict:
+        raise _StrictFailure()
+
+
+class _StrictFailure(RipError):
+    """A warning under --strict: exit 1, nothing written."""
+
+    def __init__(self):
+        super().__init__("--strict: a warning (above) fails the run; nothing was written")
+
+
+def _interrupt(signum, frame) -> None:
+    """SIGTERM is Ctrl-C: the run stops, temporary files are removed, exit 130."""
+    raise KeyboardInterrupt
+
+
+def claim_outputs(*outputs: tuple[str, Any], inputs: tuple = ()) -> None:
+    """Check every output of a command (option, path) before any computation."""
+    from .artefacts import current_transaction
+
+    run = current_transaction()
+    if run is None:
+        return
+    for option, path in outputs:
+        run.claim(path, option, inputs=tuple(i for i in inputs if i is not None))
