@@ -531,12 +531,16 @@ def resolve_output(path: str | Path, option: str = "output") -> _Target:
     hops = 0
     through_proc = False
     while _is_symlink(path, where):
+        if str(path).startswith(("/proc/", "/dev/fd/")):
+            # /dev/stdout -> /proc/self/fd/1 -> 'pipe:[123]' or a terminal: the descriptor
+            # itself is the output; never follow it to a name to rename over.
+            through_proc = True
+            break
         hops += 1
         if hops > 40:
             raise InputError(f"{where}: too many levels of symbolic links")
         link = Path(os.readlink(path))
         path = link if link.is_absolute() else path.parent / link
-        through_proc = through_proc or str(path).startswith("/proc/")
     try:
         st = os.stat(path)
     except FileNotFoundError:

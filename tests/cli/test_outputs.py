@@ -76,6 +76,13 @@ def test_dev_stdout_is_written_in_place(tmp_path):
     assert target.stat().st_ino == inode and target.read_bytes().startswith(b"PK")
 
 
+def test_dev_stdout_as_a_pipe_is_written_in_place():
+    proc = rip_process("linearize", QUBE, "-o", "/dev/stdout", "-q", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert out.startswith(b"PK")
+
+
 def test_a_symlink_is_written_through(tmp_path):
     real = tmp_path / "real.npz"
     real.write_bytes(PREVIOUS)
