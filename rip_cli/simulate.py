@@ -144,6 +144,28 @@ def integrate(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
     return out
 
 
+def _integrate_reporting(rho, x0, v, dt: float, substeps: int, progress) -> np.ndarray:
+    """:func:`integrate` in tenths, calling ``progress(done, total)`` after each.
+
+    The same numbers as one call: each tenth starts from the state the previous one
+    ended in, and a sample's step depends on nothing else.
+    """
+    v = np.asarray(v, dtype=float)
+    if progress is None or v.size < 20:
+        return integrate(rho, x0, v, dt, substeps)
+    total = v.size + 1
+    parts = [np.asarray(x0, dtype=float).reshape(1, 4)]
+    step = -(-v.size // 10)
+    for start in range(0, v.size, step):
+        try:
+            piece = integrate(rho, parts[-1][-1], v[start:start + step], dt, substeps)
+        except SimulationDiverged as exc:
+            raise SimulationDiverged(exc.t + start * dt) from None
+        parts.append(piece[1:])
+        progress(start + piece.shape[0], total)
+    return np.concatenate(parts)
+
+
 def integrate_batch(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
     """Integrate a batch of plants together, each with its own held input.
 
@@ -407,7 +429,7 @@ def simulate_rig(
         v = np.concatenate([v, np.full(n - v.size, v[-1] if v.size else 0.0)])
     command = np.clip(v, -actuator.v_max, actuator.v_max)
     applied = np.concatenate([np.zeros(actuator.delay), command])[:n]
-    x = integrate(rho, x0, applied[:-1], dt, substeps)
+    x = _integrate_reporting(rho, x0, applied[:-1], dt, substeps, progress)
     angles = x[:, :2]
     if noise_std > 0:
         angles = angles + rng.normal(0.0, noise_std, angles.shape)

@@ -92,6 +92,15 @@ def test_progress_is_a_line_per_ten_percent_off_a_terminal(chain, tmp_path):
     assert res.stderr == ""
 
 
+def test_simulate_reports_progress_and_the_log_is_the_same(tmp_path):
+    """The open-loop run integrates in tenths to report progress: the numbers do not change."""
+    res = run_rip("simulate", QUBE, "-o", tmp_path / "a.csv", "--duration", "2")
+    lines = [line for line in res.stderr.splitlines() if line.startswith("progress: simulating")]
+    assert len(lines) == 10 and lines[-1] == "progress: simulating 100% (1000 of 1000)", res.stderr
+    assert run_rip("simulate", QUBE, "-o", tmp_path / "b.csv", "--duration", "2", "--quiet").stderr == ""
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+
+
 def test_the_helps_typical_run_gives_no_warning(tmp_path, monkeypatch):
     from rip_cli.cli import app
 
