@@ -1,8 +1,11 @@
 """Plumbing every ``rip`` command shares: where its output goes, and its errors' exit codes.
 
 :class:`Output` sends tables to the terminal, one JSON object to stdout (``--json``) or
-nothing (``--quiet``); :func:`run` wraps a command body so that a :class:`RipError`
-becomes one line on stderr and exit 1, and Ctrl-C exit 130. Exit codes:
+nothing (``--quiet``), warnings always to stderr, progress as a bar or as lines.
+:func:`run` wraps a command body in one output transaction
+(:class:`rip_cli.artefacts.Transaction`: outputs committed together once the body
+succeeded) and adds ``--strict`` and ``--max-input-mb``; a :class:`RipError` becomes one
+line on stderr and exit 1, Ctrl-C or SIGTERM exit 130 with nothing written. Exit codes:
 ``docs/contract.md``.
 """
 
