@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from rip_cli.errors import InputError
 from rip_cli.logs import LogOptions, read_log
@@ -106,3 +109,28 @@ def test_a_semicolon_file_read_as_one_column_is_impossible_and_messages_say_how_
 def test_swapped_files_are_named(make, kind):
     with pytest.raises(InputError, match=f"is a {kind}.*not a CSV table"):
         read_log(make(), "log x.csv")
+
+
+@settings(max_examples=int(os.environ.get("RIP_FUZZ_EXAMPLES", "25")), deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    sep=st.sampled_from([",", ";", "\t"]),
+    decimal_comma=st.booleans(),
+    metadata=st.lists(st.sampled_from(["Logger: QUARC 2.8", "Date: 2026-12-15", "# comment", "", "operator X", "Logger, QUARC 2.8; build 7",
+                                       "sample rate 500 Hz"]), max_size=4),
+    units=st.sampled_from([None, "s,rad,rad,V", "[s],[rad],[rad],[V]", "ms,rad,rad,V"]),
+)
+def test_any_logger_layout_reads_the_same(frame, sep, decimal_comma, metadata, units):
+    """Property: separator, decimal comma, metadata lines and a units row never change what is read."""
+    data = frame.iloc[:300]
+    if units == "ms,rad,rad,V":
+        data = data.assign(t=data["t"] * 1000)
+    decimal = "," if (decimal_comma and sep == ";") else "."
+    lines = data.to_csv(sep=sep, decimal=decimal, index=False, float_format="%.12g").splitlines()
+    if units is not None:
+        lines.insert(1, units.replace(",", sep))
+    text = "\n".join([*metadata, *lines]) + "\n"
+    (seg,) = read_log(text.encode(), "log p.csv")
+    np.testing.assert_allclose(seg.alpha, frame["alpha"].iloc[:300], atol=1e-9)
+    np.testing.assert_allclose(seg.v, frame["v"].iloc[:300], atol=1e-9)
+    assert seg.dt == pytest.approx(0.002)
