@@ -707,9 +707,13 @@ def design(
     dt: Optional[float] = typer.Option(None, "--dt", metavar="S", help="Sample time of the sampled model (s); default: the linear artefact's."),
     export_c: Optional[Path] = typer.Option(
         None, "--export-c", metavar="gains.h",
-        help="Also write a C header with K, sample time, encoder scales, v_max and provenance (needs --rig).",
+        help="Also write the controller as one C99 file for the firmware: counts to radians, velocity filter, "
+        "u = -K x, clamp, one rip_update() (needs --rig).",
     ),
     rig_file: Optional[Path] = typer.Option(None, "--rig", metavar="RIG.yaml", help="Rig file, for --export-c: encoder scales and v_max."),
+    velocity_cutoff: float = typer.Option(
+        8.0, help="For --export-c: cutoff of the controller's velocity filter (Hz), as rip verify assumes it."
+    ),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -748,14 +752,14 @@ def design(
         if not export_c.parent.is_dir():
             raise InputError(f"--export-c {export_c}: directory {export_c.parent} does not exist")
     if rig_file is not None:
-        from .design import export_requirements
+        from .export import export_requirements
         from .rig import load_rig
 
         rig = load_rig(rig_file)
         if export_c is not None:
             export_requirements(rig)
 
-    from .design import c_header, design_for
+    from .design import design_for
     from .linearize import load_linear
 
     model, artefact = load_linear(linear_file)
@@ -771,7 +775,9 @@ def design(
     summary = result.to_dict()
     summary.update(source=linear_file, output=output, gains_sha256=gains_sha256, header=None)
     if export_c is not None:
-        text, warnings = c_header(result, rig, gains_sha256, artefact.sha256)
+        from .export import c_header
+
+        text, warnings = c_header(result, rig, gains_sha256, artefact, velocity_cutoff=velocity_cutoff)
         atomic_write(export_c, text)
         summary["header"] = str(export_c)
         for warning in warnings:
