@@ -990,20 +990,17 @@ def verify(
 
     Example:  rip verify gains.npz --rig configs/qube_servo2.yaml --monte-carlo 500 --spread 0.1 --region
     """
-    from .artefacts import atomic_write, load_gains, provenance_mismatch, read_input_bytes, sha256_bytes
+    from .artefacts import atomic_write, load_gains
     from .rig import load_rig
     from .simulate import parse_state
-    from .verify import IdentifiedModel, Limits, plot_format, plot_nominal, verify as run_verify
+    from .verify import (IdentifiedModel, Limits, gains_delay, lineage_warning, plot_format, plot_nominal,
+                         verify as run_verify)
 
     out = Output(json_out, quiet, data_on_stdout=(report == "-"))
     if plot is not None:
         plot_format(plot)
     rig = load_rig(rig_file)
     K, gains_dt, gains_artefact = load_gains(gains)
-    gains_delay = None
-    if "delay" in gains_artefact.arrays:
-        delay_value = float(gains_artefact.array("delay", ()))
-        gains_delay = int(delay_value) if delay_value.is_integer() and delay_value >= 0 else None
     identified = None
     if model is not None:
         identified = IdentifiedModel.from_artefact(model)
@@ -1017,15 +1014,11 @@ def verify(
     result = run_verify(
         K, rig, identified, x0=states, duration=duration, velocity_cutoff=velocity_cutoff, limits=limits,
         monte_carlo=monte_carlo, spread=spread, seed=seed, region=region, region_max=region_max,
-        gains_dt=gains_dt, gains_delay=gains_delay, substeps=substeps, quantized=not no_quantize, noise_std=noise_std,
+        gains_dt=gains_dt, gains_delay=gains_delay(gains_artefact), substeps=substeps, quantized=not no_quantize,
+        noise_std=noise_std,
         progress=out.progress("verifying"),
     )
-    if identified is not None:
-        mismatch = provenance_mismatch(gains_artefact, identified.sha256, str(model))
-    else:
-        mismatch = provenance_mismatch(gains_artefact, sha256_bytes(read_input_bytes(rig_file, "rig file")), str(rig_file))
-    if mismatch:
-        result.warnings.append(mismatch)
+    result.add_mismatch(lineage_warning(gains_artefact, rig_file, identified))
     summary = result.to_dict()
     for message in result.warnings:
         out.warn(message)
@@ -1136,23 +1129,45 @@ def _verify_tables(summary: dict) -> list:
 @app.command()
 @run
 def report(
+    ctx: typer.Context,
     gains: Path = typer.Option(..., "--gains", metavar="gains.npz", help="Gains artefact (rip.gains/1)."),
     rig_file: Path = typer.Option(..., "--rig", metavar="RIG.yaml", help="Rig file: sensors and actuator for the closed loop."),
     model: Optional[Path] = typer.Option(None, "--model", metavar="rho.npz", help="Identified model (rip.rho/1) to report and verify against."),
     logs: Optional[List[str]] = typer.Option(
-        None, "--log", metavar="LOG.csv", help="Identification log for the fit plot, read as rip identify read it; repeatable."
+        None, "--log", metavar="LOG.csv",
+        help="Identification log for the fit plot, read as rip identify read it; repeatable "
+        "(default: the model's own logs, when found unchanged at their recorded paths).",
+    ),
+    validate: Optional[List[str]] = typer.Option(
+        None, "--validate", metavar="LOG.csv",
+        help="Held-out log (not fitted) for measured vs simulated angles and their fit %; repeatable "
+        "(default: the model's --validate logs, when found unchanged).",
+    ),
+    verify_file: Optional[Path] = typer.Option(
+        None, "--verify", metavar="verify.json",
+        help="rip verify --report JSON to report (its Monte Carlo included); without it verify runs here.",
     ),
     output: str = typer.Option(..., "-o", "--output", metavar="report.html", help="HTML page to write ('-' = stdout)."),
-    duration: float = typer.Option(10.0, help="Length of the verify runs (s)."),
-    velocity_cutoff: float = typer.Option(8.0, help="Cutoff of the controller's velocity filter (Hz); 8 Hz is the QUBE courseware's 50 rad/s."),
+    duration: float = typer.Option(10.0, help="Without --verify: length of the verify runs (s)."),
+    velocity_cutoff: float = typer.Option(
+        8.0, help="Without --verify: cutoff of the controller's velocity filter (Hz); 8 Hz is the QUBE courseware's 50 rad/s."
+    ),
+    monte_carlo: int = typer.Option(
+        100, "--monte-carlo", metavar="N", help="Without --verify: Monte Carlo plants of the verify run."
+    ),
+    spread: Optional[float] = typer.Option(None, metavar="F", help="Without --verify: as rip verify --spread."),
+    seed: int = typer.Option(0, help="Without --verify: as rip verify --seed."),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
-    """Write one self-contained HTML page: fit, parameters, poles, closed-loop responses, provenance.
+    """Write one self-contained HTML page: summary, fit, held-out prediction, margins, responses, poles, verify, provenance.
 
-    Example:  rip report --gains gains.npz --rig configs/qube_servo2.yaml --model rho.npz --log log.csv -o report.html
+    Example:  rip report --gains gains.npz --rig configs/qube_servo2.yaml --model rho.npz --verify verify.json -o report.html
     """
-    from .artefacts import atomic_write, load_gains, read_input_bytes, sha256_bytes
+    import json as _json
+
+    from .artefacts import atomic_write, load_artefact, load_gains, read_input_bytes, sha256_bytes
+    from .errors import InputError
     from .identify import CUTOFF_HZ
     from .logs import LogOptions, read_log
     from .report import build_report
@@ -1160,31 +1175,57 @@ def report(
     from .verify import IdentifiedModel
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
+    given = [f"--{name.replace('_', '-')}" for name in ("duration", "velocity_cutoff", "monte_carlo", "spread", "seed")
+             if getattr(ctx.get_parameter_source(name), "name", "DEFAULT") != "DEFAULT"]
+    if verify_file is not None and given:
+        raise InputError(f"--verify reports that run with its own settings; {', '.join(given)} would not apply "
+                         "(leave them out, or drop --verify to run verify here)")
+    if (logs or validate) and model is None:
+        raise InputError("--log and --validate show the fit of a model: give the model with --model")
     rig = load_rig(rig_file)
     gains_loaded = load_gains(gains)
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
-    segments = []
-    if logs:
-        if identified is None:
-            from .errors import InputError
-
-            raise InputError("--log shows the identification fit of a model: give the model with --model")
-        from .artefacts import load_artefact
-
+    verify_report = None
+    if verify_file is not None:
+        verify_report = _load_verify_report(verify_file, read_input_bytes(verify_file, "verify report"), _json)
+    meta: dict = {}
+    notes: list[str] = []
+    segments, validation_segments = [], []
+    cutoff = CUTOFF_HZ
+    if identified is not None:
         meta = load_artefact(model, "rip.rho/1").meta
-        known = {entry.get("sha256") for entry in meta.get("inputs", [])}
         stored = meta.get("log_options") or {}
         options = LogOptions(**{k: v for k, v in stored.items() if k in LogOptions.__dataclass_fields__}).validate()
-        for path in logs:
-            data = read_input_bytes(path, "log")
-            if known and sha256_bytes(data) not in known:
-                out.warn(f"log {path} is not one {model} was identified from (its sha256 is not in the model's meta)")
-            segments += read_log(data, f"log {path}", options)
         cutoff = (meta.get("identifier") or {}).get("filter_cutoff", CUTOFF_HZ)
-    else:
-        cutoff = CUTOFF_HZ
-    result = build_report(gains_loaded, rig, identified, segments, duration=duration,
-                          velocity_cutoff=velocity_cutoff, filter_cutoff=cutoff)
+        recorded = [entry for entry in meta.get("inputs", []) if isinstance(entry, dict) and not entry.get("schema")]
+        fitted = {entry.get("sha256") for entry in recorded if entry.get("role") is None}
+        for paths, role, target in ((logs, None, segments), (validate, "validation", validation_segments)):
+            what = "log" if role is None else "validation log"
+            if paths:
+                chosen = [(path, read_input_bytes(path, what)) for path in paths]
+            else:  # the model's own logs, if they are still where and what they were
+                chosen = []
+                for entry in recorded:
+                    path = entry.get("path")
+                    if entry.get("role") == role and isinstance(path, str) and path != "-" and Path(path).is_file():
+                        data = read_input_bytes(path, what)
+                        if sha256_bytes(data) == entry.get("sha256"):
+                            chosen.append((path, data))
+                if chosen:
+                    notes.append(f"{what}(s) {', '.join(p for p, _ in chosen)} found from the model's meta")
+            for path, data in chosen:
+                digest = sha256_bytes(data)
+                if role is None and fitted and digest not in fitted:
+                    out.warn(f"log {path} is not one {model} was identified from (its sha256 is not in the model's meta)")
+                if role == "validation" and digest in fitted:
+                    out.warn(f"validation log {path} is one {model} was fitted to: its fit % is not a held-out score")
+                target += read_log(data, f"{what} {path}", options)
+    result = build_report(
+        gains_loaded, rig, identified, segments, model_meta=meta, validation_segments=validation_segments,
+        verify_report=verify_report, verify_report_path=str(verify_file),
+        duration=duration, velocity_cutoff=velocity_cutoff, monte_carlo=monte_carlo, spread=spread, seed=seed,
+        filter_cutoff=cutoff, notes=notes,
+    )
     atomic_write(output, result.html)
     summary = result.to_dict()
     summary["output"] = output
@@ -1192,8 +1233,41 @@ def report(
         out.warn(message)
     out.emit(summary)
     out.show(f"report: {', '.join(result.sections)}; {result.plots} plots; verify "
-             f"{'passed' if result.verify_passed else 'FAILED'}; written: {output}")
+             f"{ {'passed': 'passed', 'failed': 'FAILED', 'mismatch': 'NOT VERIFIED (mismatched artefacts)'}[result.verdict]}; "
+             f"written: {output}")
 
+
+def _load_verify_report(path, data: bytes, json_module) -> dict:
+    """A ``rip verify --report`` JSON object, or an InputError naming the file and what is wrong."""
+    from .errors import InputError
+
+    try:
+        report = json_module.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError):
+        raise InputError(f"--verify {path}: not a JSON file (expected the output of rip verify --report)") from None
+    required = ("passed", "checks", "K", "rho", "loop", "limits", "nominal")
+    if not isinstance(report, dict) or any(key not in report for key in required):
+        raise InputError(f"--verify {path}: not a rip verify report (expected the keys {', '.join(required)})")
+    def well_formed() -> bool:  # no asserts: python -O would skip them
+        loop, checks, nominal, mc = report["loop"], report["checks"], report["nominal"], report.get("monte_carlo")
+        if not (isinstance(checks, list) and isinstance(nominal, list) and nominal and isinstance(loop, dict)
+                and isinstance(report["limits"], dict) and isinstance(report["rho"], dict)):
+            return False
+        if not all(isinstance(c, dict) and isinstance(c.get("name"), str) and isinstance(c.get("passed"), bool)
+                   and c.get("comparison") in ("<=", "<", ">=") for c in checks):
+            return False
+        if not all(isinstance(run, dict) and isinstance(run.get("x0"), list) and len(run["x0"]) == 4 for run in nominal):
+            return False
+        if any(key not in loop for key in ("duration", "velocity_cutoff", "substeps", "quantized", "noise_std",
+                                           "sample_time")):
+            return False
+        return mc is None or (isinstance(mc, dict) and all(
+            key in mc for key in ("plants", "passed_plants", "success_rate", "worst")))
+
+    if not well_formed():
+        raise InputError(f"--verify {path}: a rip verify report with missing or malformed entries; "
+                         "write it again with rip verify --report")
+    return report
 
 
 def entry() -> None:

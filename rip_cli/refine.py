@@ -682,6 +682,9 @@ class Validation:
         Segment of each window.
     t_start : ndarray (W,)
         Start of each window in its segment [s].
+    measured, predicted : ndarray (W, L, 2) or None
+        alpha and beta at the L samples after each window's start [rad]: logged, and
+        simulated by the model (for pictures of the fit).
     """
 
     window_s: float
@@ -694,6 +697,8 @@ class Validation:
     pooled_nrmse: np.ndarray
     names: list
     t_start: np.ndarray
+    measured: np.ndarray | None = None
+    predicted: np.ndarray | None = None
 
     @property
     def diverged(self) -> int:
@@ -769,7 +774,8 @@ def validate(rho, segments, window: float, substeps: int | None = None, head: fl
     win = _cut_windows(segments, window, substeps, "validation")
     steps = max(MIN_WINDOW_SAMPLES // 2, min(win.length, int(round(head * win.length))))
     x0 = _fit_initial(rho, win, win.x0, steps, free=(2, 3))
-    residual = _angles(rho, x0, win.v, win) - win.y
+    predicted = _angles(rho, x0, win.v, win)
+    residual = predicted - win.y
     rmse = _window_rmse(residual)
     pooled = np.sqrt(np.mean(rmse**2, axis=0))
     return Validation(
@@ -783,4 +789,6 @@ def validate(rho, segments, window: float, substeps: int | None = None, head: fl
         pooled_nrmse=_nrmse(pooled, win),
         names=list(win.names),
         t_start=win.starts * win.dt,
+        measured=win.y,
+        predicted=predicted,
     )

@@ -1,15 +1,25 @@
-"""``rip report``: one self-contained HTML page from a finished chain of artefacts.
+"""``rip report``: one self-contained HTML page that answers a lab's questions about a chain.
 
-The page holds, with every picture embedded as a PNG data URI (no external files):
+The page opens with a plain-language summary — what was identified from which logs, how
+well the model predicts data it was not fitted to, the design, and whether ``verify``
+passed and by how much — and the warnings. Then, with every picture embedded as a PNG
+data URI (no external files):
 
-* the identification fit: measured and predicted ``beta''`` (9-8) and the arm equation
-  (9-9) on the log, with their residuals, for the model's rho;
-* the parameter table with standard errors, 95 % intervals and the rig's nominal rho;
-* the poles: open loop (9-18), the continuous closed loop ``A - B K``, and the sampled
-  closed loop with its delay states (z-plane);
-* the closed-loop responses of ``verify`` (the realistic loop) and its checks;
-* the provenance chain read from the artefacts' meta: which log gave which rho, which
-  A and B, which K, with every file's sha256.
+* identification: the parameter table with standard errors and 95 % intervals, and the
+  fit of the equations (9-8), (9-9) on the identification log;
+* held-out prediction: measured and simulated angles on the validation log(s), with the
+  fit % of each angle, ``100 (1 - NRMSE)`` in the windows of ``rip identify --validate``;
+* design: K, the gain, phase, delay and disk margins of the sampled loop at the plant
+  input, step and disturbance responses of that loop, and a pole map readable in both
+  planes (s-plane on log axes; z-plane whole and zoomed on z = 1);
+* verification: the checks, the Monte Carlo success rate with its 95 % Wilson interval and
+  the worst cases, and the nominal runs (with the command's quantization ripple shown);
+* provenance: which log gave which rho, which A and B, which K, with every sha256.
+
+The verification is ``verify``'s own: either its JSON report (``rip verify --report``),
+whose nominal runs are re-run only for the pictures and held to the file's numbers, or a
+run with the same settings, Monte Carlo included. Its warnings are ``verify``'s; gains
+made for another rig or model are never shown as PASSED.
 
 The core builds the page as a string and never prints; the CLI writes it atomically.
 """
@@ -20,13 +30,23 @@ import base64
 import datetime as _dt
 import html
 import io
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import __version__
+from .errors import InputError
 from .model import RHO_NAMES
 from .simulate import VELOCITY_CUTOFF_HZ
+
+#: Windows of the held-out prediction, as ``rip identify --validate-window`` [s].
+VALIDATE_WINDOW_S = 1.0
+#: Arm set-point step of the step response [rad], input pulse of the disturbance response.
+STEP_RAD = 0.1
+PULSE_V, PULSE_S = 1.0, 0.05
+#: Monte Carlo plants when the report runs verify itself.
+DEFAULT_MONTE_CARLO = 100
 
 #: Shown in the browser once every embedded picture has decoded; a test reads it.
 _RENDER_CHECK = """
@@ -41,40 +61,58 @@ window.addEventListener("load", function () {
 """
 
 _STYLE = """
-body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1100px; color: #222; }
-h1 { font-size: 1.6em; } h2 { border-bottom: 1px solid #ccc; padding-bottom: .2em; margin-top: 2em; }
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1100px; color: #222; line-height: 1.4; }
+h1 { font-size: 1.6em; margin-bottom: .2em; } h2 { border-bottom: 1px solid #ccc; padding-bottom: .2em; margin-top: 2em; }
 table { border-collapse: collapse; margin: .8em 0; font-variant-numeric: tabular-nums; }
 th, td { border: 1px solid #ddd; padding: .25em .6em; text-align: right; }
-th:first-child, td:first-child { text-align: left; }
+th:first-child, td:first-child, td.t { text-align: left; }
 th { background: #f3f3f3; }
 .pass { color: #17702a; font-weight: 600; } .fail { color: #b00020; font-weight: 600; }
+.caution { color: #8a5a00; font-weight: 600; }
 .warn { color: #8a5a00; } code { background: #f4f4f4; padding: 0 .25em; }
 img.plot { max-width: 100%; border: 1px solid #eee; }
 .muted { color: #666; font-size: .9em; } ul.chain { list-style: none; padding-left: 1.2em; }
 ul.chain li { margin: .3em 0; }
+.summary { background: #f7f9fc; border: 1px solid #d8e0ea; border-radius: 6px; padding: .6em 1.2em; }
+.summary li { margin: .35em 0; }
+.verdict { font-size: 1.15em; padding: .3em .8em; border-radius: 4px; display: inline-block; margin: .3em 0; }
+.verdict.pass { background: #e6f4ea; } .verdict.fail { background: #fde8ec; } .verdict.caution { background: #fff4e0; }
+.warnings { border-left: 4px solid #e0a000; background: #fffaf0; padding: .4em 1em; }
 """
 
 
 @dataclass
 class Report:
-    """A rendered report: the HTML and what it contains (its ``to_dict`` is the ``--json``)."""
+    """A rendered report: the HTML and what it says (its ``to_dict`` is the ``--json``).
+
+    ``verify_passed`` is true only when every check passed *and* the artefacts belong
+    together (no ``mismatches``); ``verdict`` is ``passed``, ``failed`` or ``mismatch``.
+    """
 
     html: str
     sections: list[str]
     plots: int
     verify_passed: bool
+    verdict: str
+    summary: dict
     warnings: list[str] = field(default_factory=list)
+    mismatches: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return {"sections": self.sections, "plots": self.plots, "verify_passed": self.verify_passed,
-                "warnings": self.warnings}
+                "verdict": self.verdict, "summary": self.summary, "warnings": self.warnings,
+                "mismatches": self.mismatches}
 
 
-def _png(fig) -> str:
+# --------------------------------------------------------------------------------------
+# HTML helpers
+
+
+def _png(fig, alt: str = "plot") -> str:
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=100)
     data = base64.b64encode(buffer.getvalue()).decode("ascii")
-    return f'<img class="plot" alt="plot" src="data:image/png;base64,{data}">'
+    return f'<img class="plot" alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
 
 
 def _table(header: list[str], rows: list[list], classes: list[str] | None = None) -> str:
@@ -82,14 +120,39 @@ def _table(header: list[str], rows: list[list], classes: list[str] | None = None
     body = []
     for i, row in enumerate(rows):
         cls = f' class="{classes[i]}"' if classes and classes[i] else ""
-        body.append(f"<tr{cls}>" + "".join(f"<td>{_cell(c)}</td>" for c in row) + "</tr>")
+        body.append(f"<tr{cls}>" + "".join(f"<td{_align(c)}>{_cell(c)}</td>" for c in row) + "</tr>")
     return f"<table><tr>{head}</tr>{''.join(body)}</table>"
+
+
+def _align(value) -> str:
+    """Words read from the left, numbers line up on the right."""
+    if isinstance(value, str) and value and not value.lstrip("×≤≥<+-−").lstrip()[:1].isdigit():
+        return " class='t'"
+    return ""
 
 
 def _cell(value) -> str:
     if isinstance(value, float):
         return f"{value:.6g}"
+    if value is None:
+        return "—"
     return html.escape(str(value))
+
+
+def _e(text) -> str:
+    return html.escape(str(text))
+
+
+def _pct(value: float | None, digits: int = 1) -> str:
+    return "—" if value is None or not math.isfinite(value) else f"{100 * value:.{digits}f} %"
+
+
+def _short(sha: str | None) -> str:
+    return f"{sha[:12]}…" if sha else "?"
+
+
+# --------------------------------------------------------------------------------------
+# Figures
 
 
 def fit_figure(equations: list[dict]):
@@ -98,15 +161,14 @@ def fit_figure(equations: list[dict]):
 
     fig = Figure(figsize=(10, 7.5), layout="constrained")
     axes = fig.subplots(4, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1.2, 3, 1.2]})
-    for eq in equations:
-        t = eq["t"]
-        axes[0].plot(t, eq["E"], lw=1.0, color="tab:blue", label="measured β'' (filtered)")
-        axes[0].plot(t, eq["E_hat"], lw=1.0, ls="--", color="tab:orange", label="predicted G·[ρ2 ρ3 ρ5 ρ7]")
-        axes[1].plot(t, eq["E"] - eq["E_hat"], lw=0.8, color="tab:red")
-        axes[2].plot(t, eq["F"], lw=1.0, color="tab:blue", label="F of (9-9) (filtered)")
-        axes[2].plot(t, eq["F_hat"], lw=1.0, ls="--", color="tab:orange", label="predicted H·[ρ1 ρ4 ρ6]")
-        axes[3].plot(t, eq["F"] - eq["F_hat"], lw=0.8, color="tab:red")
-        break  # one experiment keeps the picture readable; the R² in the table pools all
+    eq = equations[0]  # one experiment keeps the picture readable; the R² in the text pools all
+    t = eq["t"]
+    axes[0].plot(t, eq["E"], lw=1.0, color="tab:blue", label="measured β'' (filtered)")
+    axes[0].plot(t, eq["E_hat"], lw=1.0, ls="--", color="tab:orange", label="predicted G·[ρ2 ρ3 ρ5 ρ7]")
+    axes[1].plot(t, eq["E"] - eq["E_hat"], lw=0.8, color="tab:red")
+    axes[2].plot(t, eq["F"], lw=1.0, color="tab:blue", label="F of (9-9) (filtered)")
+    axes[2].plot(t, eq["F_hat"], lw=1.0, ls="--", color="tab:orange", label="predicted H·[ρ1 ρ4 ρ6]")
+    axes[3].plot(t, eq["F"] - eq["F_hat"], lw=0.8, color="tab:red")
     axes[0].set_ylabel("β'' [rad/s²]")
     axes[1].set_ylabel("residual")
     axes[2].set_ylabel("F [rad/s²]")
@@ -116,180 +178,240 @@ def fit_figure(equations: list[dict]):
         ax.grid(alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[2].legend(loc="upper right", fontsize=8)
-    fig.suptitle(f"identification fit: {equations[0]['name']}", fontsize=10)
+    fig.suptitle(f"identification fit: {eq['name']}", fontsize=10)
+    return fig
+
+
+def validation_figure(validation, dt: float, fit: np.ndarray, seconds: float = 12.0):
+    """Measured angles and the model's predictions, window by window, on the first validation segment."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 5.8), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
+    first = validation.names[0]
+    windows = [w for w, name in enumerate(validation.names) if name == first]
+    length = validation.measured.shape[1]
+    shown = [w for w in windows if validation.t_start[w] < seconds] or windows[:1]
+    for i, (ax, label) in enumerate(zip(axes, ("alpha (arm)", "beta (pendulum)"))):
+        for n, w in enumerate(shown):
+            t = validation.t_start[w] + dt * np.arange(1, length + 1)
+            ax.plot(t, validation.measured[w, :, i], color="tab:blue", lw=1.1, label="measured" if n == 0 else None)
+            ax.plot(t, validation.predicted[w, :, i], color="tab:orange", lw=1.1, ls="--",
+                    label=f"simulated from each window's start ({validation.window_s:g} s windows)" if n == 0 else None)
+            ax.axvline(validation.t_start[w], color="#bbb", lw=0.6)
+        ax.set_ylabel(f"{label} [rad]")
+        ax.set_title(f"{label}: fit {100 * fit[i]:.1f} % over all held-out windows", fontsize=9, loc="left")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axes[1].set_xlabel(f"time in {first} [s]")
+    fig.suptitle("held-out prediction: the model under the logged voltage, not fitted to this log", fontsize=10)
     return fig
 
 
 def poles_figure(open_loop: np.ndarray, closed_loop: np.ndarray, discrete: np.ndarray | None, dt: float):
-    """s-plane (open and closed loop) and z-plane (sampled closed loop with delay)."""
+    """The poles in both planes, each readable.
+
+    s-plane on symmetric-log axes (open loop, continuous closed loop, and the sampled
+    loop's poles mapped by ``s = ln(z) / dt``); z-plane whole, and zoomed on z = 1 where
+    a loop sampled fast puts all its poles.
+    """
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(10, 4.2), layout="constrained")
-    ax_s, ax_z = fig.subplots(1, 2)
+    fig = Figure(figsize=(11, 5.0), layout="constrained")
+    ax_s, ax_z, ax_zoom = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1.25, 1, 1]})
     ax_s.scatter(open_loop.real, open_loop.imag, marker="x", s=60, color="tab:red", label="open loop (A)")
-    ax_s.scatter(closed_loop.real, closed_loop.imag, marker="o", s=40, facecolors="none", edgecolors="tab:blue",
-                 label="closed loop (A − B K)")
+    ax_s.scatter(closed_loop.real, closed_loop.imag, marker="o", s=46, facecolors="none", edgecolors="tab:blue",
+                 label="continuous closed loop (A − B K)")
+    theta = np.linspace(0, 2 * np.pi, 600)
+    mapped = np.zeros(0, complex)
+    if discrete is not None and discrete.size:
+        nonzero = discrete[np.abs(discrete) > 1e-12]
+        mapped = np.log(nonzero) / dt
+        ax_s.scatter(mapped.real, mapped.imag, marker="+", s=70, color="tab:green",
+                     label="sampled loop, s = ln(z)/dt")
     ax_s.axvline(0, color="k", lw=0.8)
     ax_s.axhline(0, color="k", lw=0.5)
-    ax_s.set_xlabel("Re s [1/s]")
-    ax_s.set_ylabel("Im s [1/s]")
+    ax_s.set_xscale("symlog", linthresh=1.0)
+    ax_s.set_yscale("symlog", linthresh=1.0)
+    every = np.concatenate([open_loop, closed_loop, mapped])
+    every = every[np.isfinite(every)]
+    if every.size:
+        # A decade of room on the log axes, so no pole sits on an edge.
+        reach_re = max(1.0, float(np.abs(every.real).max())) * 3
+        reach_im = max(1.0, float(np.abs(every.imag).max())) * 3
+        ax_s.set_xlim(-reach_re, max(1.0, float(every.real.max()) * 3))
+        ax_s.set_ylim(-reach_im, reach_im)
+    ax_s.set_xlabel("Re s [1/s] (symmetric log)")
+    ax_s.set_ylabel("Im s [1/s] (symmetric log)")
     ax_s.set_title("s-plane", fontsize=10)
-    ax_s.legend(fontsize=8)
-    ax_s.grid(alpha=0.3)
-    theta = np.linspace(0, 2 * np.pi, 400)
-    ax_z.plot(np.cos(theta), np.sin(theta), color="k", lw=0.8)
-    if discrete is not None and discrete.size:
-        ax_z.scatter(discrete.real, discrete.imag, marker="o", s=40, facecolors="none", edgecolors="tab:blue",
-                     label=f"sampled closed loop, dt = {dt:g} s")
-        ax_z.legend(fontsize=8, loc="lower left")
-    ax_z.set_aspect("equal")
-    ax_z.set_xlabel("Re z")
+    ax_s.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=1, frameon=False)
+    ax_s.grid(alpha=0.3, which="both")
+
+    for ax in (ax_z, ax_zoom):
+        ax.plot(np.cos(theta), np.sin(theta), color="k", lw=0.8)
+        ax.axhline(0, color="k", lw=0.4)
+        ax.grid(alpha=0.3)
+        ax.set_xlabel("Re z")
     ax_z.set_ylabel("Im z")
+    ax_z.set_aspect("equal")
     ax_z.set_title("z-plane (unit circle = stability limit)", fontsize=10)
-    ax_z.grid(alpha=0.3)
+    if discrete is not None and discrete.size:
+        for ax in (ax_z, ax_zoom):
+            ax.scatter(discrete.real, discrete.imag, marker="o", s=40, facecolors="none", edgecolors="tab:green",
+                       label=f"sampled closed loop, dt = {dt:g} s")
+        ax_z.legend(fontsize=7, loc="lower left")
+        near = discrete[np.abs(discrete) > 0.5]
+        if near.size:
+            lo = min(float(near.real.min()), 1.0)
+            span = max(1.0 - lo, float(np.abs(near.imag).max()), 1e-3) * 1.25
+            ax_zoom.set_xlim(1.0 - span, 1.0 + 0.25 * span)
+            ax_zoom.set_ylim(-0.75 * span, 0.75 * span)
+            # Circles of constant decay rate |z| = exp(-sigma dt) read the zoom in 1/s.
+            for sigma in _nice_rates(-np.log(np.abs(near)) / dt):
+                r = math.exp(-sigma * dt)
+                ax_zoom.plot(r * np.cos(theta), r * np.sin(theta), color="#aaa", lw=0.6, ls=":")
+                ax_zoom.annotate(f"{sigma:g}/s", (r, 0), xytext=(2, 3), textcoords="offset points", fontsize=6,
+                                 color="#777")
+    ax_zoom.set_title("z-plane near z = 1 (dotted: decay rate)", fontsize=10)
     return fig
+
+
+def _nice_rates(rates: np.ndarray) -> list[float]:
+    """A few round decay rates [1/s] spanning ``rates``."""
+    rates = rates[np.isfinite(rates) & (rates > 0)]
+    if not rates.size:
+        return []
+    out = []
+    for exponent in range(int(math.floor(math.log10(rates.min()))), int(math.ceil(math.log10(rates.max()))) + 1):
+        for mantissa in (1, 3):
+            value = mantissa * 10.0**exponent
+            if rates.min() / 3 <= value <= rates.max() * 3:
+                out.append(value)
+    return out[:6]
+
+
+def responses_figure(step: dict, pulse: dict):
+    """Arm set-point step and input disturbance of the sampled linear loop."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 6.5), layout="constrained")
+    axes = fig.subplots(3, 2, sharex="col")
+    for col, (resp, title) in enumerate(((step, f"arm set-point step of {STEP_RAD:g} rad"),
+                                         (pulse, f"{PULSE_V:g} V pulse of {PULSE_S * 1e3:g} ms at the motor input"))):
+        t = resp["t"]
+        axes[0, col].plot(t, resp["alpha"], color="tab:blue")
+        if col == 0:
+            axes[0, col].axhline(STEP_RAD, color="#999", ls="--", lw=0.8)
+        axes[1, col].plot(t, resp["beta"], color="tab:purple")
+        axes[2, col].step(t, resp["u"], where="post", color="tab:green")
+        axes[0, col].set_title(title, fontsize=10)
+        axes[2, col].set_xlabel("time [s]")
+        for ax in axes[:, col]:
+            ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("alpha [rad]")
+    axes[1, 0].set_ylabel("beta [rad]")
+    axes[2, 0].set_ylabel("u [V]")
+    fig.suptitle("the sampled linear loop (zero-order hold at dt, input delay, u = −K x): no quantization or clamp",
+                 fontsize=10)
+    return fig
+
+
+# --------------------------------------------------------------------------------------
+# The loop's linear analysis
+
+
+def sampled_responses(Ad: np.ndarray, Bd: np.ndarray, K: np.ndarray, dt: float) -> tuple[dict, dict]:
+    """Step and pulse responses of ``x+ = Ad x + Bd (u + d)``, ``u = -K (x - r)``.
+
+    ``Ad``, ``Bd`` may carry delay states (the first four states are the plant's).
+    Returns two dicts of ``t``, ``alpha``, ``beta``, ``u`` and figures of merit.
+    """
+    n_x = Ad.shape[0]
+    K_aug = np.zeros(n_x)
+    K_aug[:4] = np.asarray(K, dtype=float).ravel()
+    radius = np.abs(np.linalg.eigvals(Ad - Bd @ K_aug[None, :]))
+    radius = radius[(radius > 1e-9) & (radius < 1.0)]
+    slowest = float(-np.log(radius.max()) / dt) if radius.size else 1.0
+    n = int(min(max(1.0, 8.0 / max(slowest, 1e-3)), 15.0) / dt)  # 8 time constants of the slowest pole
+
+    def run(reference: float, disturbance: np.ndarray) -> dict:
+        x = np.zeros(n_x)
+        r = np.zeros(n_x)
+        r[0] = reference
+        xs, us = np.empty((n, n_x)), np.empty(n)
+        for k in range(n):
+            u = -K_aug @ (x - r)
+            xs[k], us[k] = x, u
+            x = Ad @ x + Bd[:, 0] * (u + disturbance[k])
+        return {"t": np.arange(n) * dt, "alpha": xs[:, 0], "beta": xs[:, 1], "u": us}
+
+    step = run(STEP_RAD, np.zeros(n))
+    pulse_samples = max(1, int(round(PULSE_S / dt)))
+    disturbance = np.zeros(n)
+    disturbance[:pulse_samples] = PULSE_V
+    pulse = run(0.0, disturbance)
+    step.update(_step_merit(step, STEP_RAD))
+    pulse.update(_pulse_merit(pulse))
+    return step, pulse
+
+
+def _settling_time(t: np.ndarray, error: np.ndarray, band: float) -> float:
+    outside = np.nonzero(np.abs(error) > band)[0]
+    if not outside.size:
+        return 0.0
+    last = int(outside[-1])
+    return float(t[last + 1]) if last + 1 < t.size else math.inf
+
+
+def _step_merit(resp: dict, size: float) -> dict:
+    alpha = resp["alpha"]
+    return {
+        "overshoot": float(max(0.0, alpha.max() - size) / size),
+        "undershoot": float(max(0.0, -alpha.min()) / size),  # the arm first swings the other way
+        "settling_time": _settling_time(resp["t"], alpha - size, 0.02 * size),
+        "peak_beta": float(np.abs(resp["beta"]).max()),
+        "peak_u": float(np.abs(resp["u"]).max()),
+    }
+
+
+def _pulse_merit(resp: dict) -> dict:
+    beta = resp["beta"]
+    peak = float(np.abs(beta).max())
+    return {
+        "peak_beta": peak,
+        "peak_alpha": float(np.abs(resp["alpha"]).max()),
+        "recovery_time": _settling_time(resp["t"], beta, 0.02 * peak) if peak > 0 else 0.0,
+        "peak_u": float(np.abs(resp["u"]).max()),
+    }
+
+
+# --------------------------------------------------------------------------------------
+# Provenance
 
 
 def _chain(meta: dict, name: str, sha256: str, schema: str, depth: int = 0) -> str:
     """The provenance of one artefact, with what it was made from, as nested lists."""
-    command = " ".join(meta.get("command", [])) or "?"
+    command = " ".join(map(str, meta.get("command", []))) or "?"
     parts = [
-        f"<li><b>{html.escape(name)}</b> <span class='muted'>({html.escape(schema)}, sha256 "
-        f"<code>{sha256[:16]}…</code>, {html.escape(str(meta.get('created_utc', '?')))}, rip "
-        f"{html.escape(str(meta.get('version', '?')))})</span><br><code>{html.escape(command)}</code>"
+        f"<li><b>{_e(name)}</b> <span class='muted'>({_e(schema)}, sha256 "
+        f"<code>{_e(sha256[:16])}…</code>, {_e(meta.get('created_utc', '?'))}, rip "
+        f"{_e(meta.get('version', '?'))})</span><br><code>{_e(command)}</code>"
     ]
     children = []
     parents = list(meta.get("lineage", []))
     for entry in meta.get("inputs", []):
-        label = html.escape(str(entry.get("path")))
-        role = f" — {html.escape(entry['role'])}" if entry.get("role") else ""
+        label = _e(entry.get("path"))
+        role = f" — {_e(entry['role'])}" if entry.get("role") else ""
         if entry.get("schema") and parents and depth < 8:
-            children.append(_chain(parents.pop(0), str(entry.get("path")), entry.get("sha256", ""), entry["schema"],
-                                   depth + 1))
+            children.append(_chain(parents.pop(0), str(entry.get("path")), str(entry.get("sha256", "")),
+                                   str(entry["schema"]), depth + 1))
         else:
-            children.append(f"<li>{label}{role} <span class='muted'>(sha256 <code>{str(entry.get('sha256', ''))[:16]}…"
+            children.append(f"<li>{label}{role} <span class='muted'>(sha256 <code>{_e(str(entry.get('sha256', ''))[:16])}…"
                             f"</code>)</span></li>")
     if children:
         parts.append("<ul class='chain'>" + "".join(children) + "</ul>")
     parts.append("</li>")
     return "".join(parts)
-
-
-def build_report(
-    gains,
-    rig,
-    model=None,
-    segments=None,
-    duration: float = 10.0,
-    velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
-    filter_cutoff: float | None = None,
-) -> Report:
-    """Render the report of a chain.
-
-    Parameters
-    ----------
-    gains : tuple (K (1, 4), dt, Artefact)
-        As returned by :func:`rip_cli.artefacts.load_gains`.
-    rig : Rig
-        The rig the gains are for (sensors and actuator used by ``verify``).
-    model : IdentifiedModel, optional
-        The identified model (from ``rip identify``); verify runs against it and its
-        parameter table and fit are shown.
-    segments : list of Segment, optional
-        The identification log(s), for the fit plot.
-    duration : s, length of the verify runs.
-    velocity_cutoff : Hz, the controller's velocity filter.
-    filter_cutoff : Hz, the identification's regressor filter (default: identify's).
-    """
-    from .identify import LeastSquaresIdentifier
-    from .linearize import state_matrices
-    from .verify import nominal_figure, verify
-
-    K, gains_dt, gains_artefact = gains
-    rho = model.rho if model is not None else rig.plant.rho()
-    sections: list[str] = []
-    body: list[str] = []
-    warnings: list[str] = []
-    plots = 0
-
-    result = verify(K, rig, model, duration=duration, velocity_cutoff=velocity_cutoff, gains_dt=gains_dt)
-    summary = result.to_dict()
-    warnings += summary["warnings"]
-    verdict = "<span class='pass'>PASSED</span>" if summary["passed"] else "<span class='fail'>FAILED</span>"
-    plant_name = model.source if model is not None else rig.name
-    created = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    body.append(
-        f"<h1>rip report: {html.escape(rig.name)}</h1><p class='muted'>rip {__version__}, {created}. "
-        f"Gains <code>{html.escape(gains_artefact.path)}</code> checked against "
-        f"<code>{html.escape(plant_name)}</code>: verify {verdict}. "
-        f"<span id='render-status'></span></p>"
-    )
-
-    if model is not None:
-        sections.append("identification")
-        body.append("<h2>Identification</h2>")
-        nominal = rig.plant.rho()
-        std = np.sqrt(np.clip(np.diag(model.rho_cov), 0, None))
-        rows = [
-            [name, float(r), float(s), float(r - 1.96 * s), float(r + 1.96 * s), float(n), f"{(r - n) / n:+.2%}"]
-            for name, r, s, n in zip(RHO_NAMES, rho, std, nominal)
-        ]
-        body.append(_table(["", "estimate", "std", "95% low", "95% high", f"nominal ({rig.name})", "diff."], rows))
-        fit = gains_lineage_fit(gains_artefact.meta)
-        if fit:
-            body.append("<p class='muted'>least-squares fit: " + html.escape(fit) + "</p>")
-        if segments:
-            identifier = LeastSquaresIdentifier() if filter_cutoff is None else LeastSquaresIdentifier(
-                cutoff_hz=filter_cutoff)
-            equations = identifier.equations(segments, rho)
-            r2 = [1 - np.sum((e["E"] - e["E_hat"]) ** 2) / np.sum((e["E"] - e["E"].mean()) ** 2) for e in equations]
-            body.append(_png(fit_figure(equations)))
-            body.append(f"<p class='muted'>R² of (9-8) with this rho on the log: {min(r2):.6f}"
-                        f"{' (worst experiment)' if len(r2) > 1 else ''}.</p>")
-            plots += 1
-        else:
-            body.append("<p class='warn'>No log given (--log): the fit of the equations is not shown.</p>")
-
-    sections.append("poles")
-    body.append("<h2>Linear model and poles</h2>")
-    A, B = state_matrices(rho)
-    open_loop = np.linalg.eigvals(A)
-    closed = np.linalg.eigvals(A - B @ K)
-    discrete = np.array([complex(re, im) for re, im in summary["discrete_loop"]["poles"]])
-    body.append(_table(["", "alpha", "beta", "alpha_dot", "beta_dot"], [["K (u = −K x)", *map(float, K[0])]]))
-    body.append(_table(
-        ["pole", "open loop (A)", "closed loop (A − B K)"],
-        [[i + 1, f"{o.real:.4g}{o.imag:+.4g}j", f"{c.real:.4g}{c.imag:+.4g}j"]
-         for i, (o, c) in enumerate(zip(np.sort_complex(open_loop), np.sort_complex(closed)))],
-    ))
-    body.append(_png(poles_figure(open_loop, closed, discrete, summary["loop"]["sample_time"])))
-    plots += 1
-
-    sections.append("verify")
-    body.append("<h2>Closed loop as it runs on hardware (verify)</h2>")
-    symbols = {"<=": "≤", "<": "<", ">=": "≥"}
-    body.append(_table(
-        ["check", "value", "limit", "result", "what"],
-        [[c["name"], c["value"], f"{symbols[c['comparison']]} {c['limit']:g}", "pass" if c["passed"] else "FAIL",
-          c["description"]] for c in summary["checks"]],
-        ["" if c["passed"] else "fail" for c in summary["checks"]],
-    ))
-    body.append(_png(nominal_figure(result)))
-    plots += 1
-    for message in warnings:
-        body.append(f"<p class='warn'>warning: {html.escape(message)}</p>")
-
-    sections.append("provenance")
-    body.append("<h2>Provenance</h2><p class='muted'>Each artefact with the inputs it was made from "
-                "(read from its meta).</p>")
-    body.append("<ul class='chain'>" + _chain(gains_artefact.meta, gains_artefact.path, gains_artefact.sha256,
-                                              gains_artefact.schema) + "</ul>")
-    page = (
-        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
-        f"<title>rip report: {html.escape(rig.name)}</title><style>{_STYLE}</style></head><body>"
-        + "".join(body) + _RENDER_CHECK + "</body></html>"
-    )
-    return Report(html=page, sections=sections, plots=plots, verify_passed=bool(summary["passed"]), warnings=warnings)
 
 
 def gains_lineage_fit(meta: dict) -> str:
@@ -304,3 +426,487 @@ def gains_lineage_fit(meta: dict) -> str:
                 return ", ".join(f"{k} = {v:.6f}" for k, v in r2.items())
         stack.extend(entry for entry in current.get("lineage", []) if isinstance(entry, dict))
     return ""
+
+
+def _fitted_logs(model_meta: dict) -> tuple[list[dict], list[dict]]:
+    """The logs a model was fitted to and those it was validated on, from its meta."""
+    fitted, held_out = [], []
+    for entry in model_meta.get("inputs", []):
+        if not isinstance(entry, dict) or entry.get("schema"):
+            continue
+        if entry.get("role") == "validation":
+            held_out.append(entry)
+        elif entry.get("role") is None:
+            fitted.append(entry)
+    return fitted, held_out
+
+
+# --------------------------------------------------------------------------------------
+# The verification: verify's JSON, or a run with the same settings
+
+
+def _run_verify(gains, rig, model, settings: dict):
+    from .verify import gains_delay, lineage_warning, verify
+
+    K, gains_dt, artefact = gains
+    result = verify(K, rig, model, gains_dt=gains_dt, gains_delay=gains_delay(artefact), **settings)
+    result.add_mismatch(lineage_warning(artefact, rig.source, model))
+    return result
+
+
+def _settings_of(summary: dict) -> dict:
+    """The settings of a verify JSON report, as :func:`rip_cli.verify.verify` takes them."""
+    from .verify import Limits
+
+    loop, limits = summary["loop"], dict(summary["limits"])
+    return {
+        "x0": np.array([run["x0"] for run in summary["nominal"]], dtype=float),
+        "duration": float(loop["duration"]),
+        "velocity_cutoff": float(loop["velocity_cutoff"]),
+        "limits": Limits(**limits),
+        "substeps": int(loop["substeps"]),
+        "quantized": bool(loop["quantized"]),
+        "noise_std": float(loop["noise_std"]),
+        "seed": int(loop.get("seed", 0)),
+    }
+
+
+def _json_mismatches(saved: dict, rerun: dict, K: np.ndarray, where: str) -> list[str]:
+    """Where a verify JSON report is not a report of these gains on this rig and model."""
+    out = []
+    saved_K = np.asarray(saved.get("K", []), dtype=float)
+    if saved_K.shape != (4,) or not np.allclose(saved_K, K.ravel(), rtol=1e-12, atol=0):
+        out.append(f"{where} checked the gains K = {saved.get('K')}, not these gains K = {K.ravel().tolist()}")
+    rho_saved = np.array([saved.get("rho", {}).get(name, np.nan) for name in RHO_NAMES], dtype=float)
+    rho_now = np.array([rerun["rho"][name] for name in RHO_NAMES])
+    if not np.allclose(rho_saved, rho_now, rtol=1e-12, atol=0):
+        out.append(f"{where} checked another plant (rho differs from the "
+                   f"{'model' if rerun['plant']['kind'] == 'identified' else 'rig'} given here)")
+    for key in ("sample_time", "delay", "v_max", "alpha_cpr", "beta_cpr"):
+        if saved["loop"].get(key) != rerun["loop"].get(key):
+            out.append(f"{where} ran with {key} = {saved['loop'].get(key)}, but the rig here has {rerun['loop'].get(key)}")
+    if not out:
+        # Same gains, plant and loop: the nominal runs must come out the same again.
+        for a, b in zip(saved["checks"], rerun["checks"]):
+            if a["name"] == b["name"] and a["value"] is not None and b["value"] is not None and not math.isclose(
+                    a["value"], b["value"], rel_tol=1e-6, abs_tol=1e-12):
+                out.append(f"{where}: check '{a['name']}' was {a['value']:.6g} there but {b['value']:.6g} when "
+                           "re-run on these artefacts")
+    return out
+
+
+def _ratio(check: dict) -> float | None:
+    """How much of its limit a check uses (< 1 passes for <=; > 1 is a failure)."""
+    value, limit = check.get("value"), check.get("limit")
+    if value is None or limit is None:
+        return math.inf
+    if check["comparison"] in ("<=", "<"):
+        return value / limit if limit else math.inf
+    return limit / value if value > 0 else math.inf
+
+
+# --------------------------------------------------------------------------------------
+# The page
+
+
+def build_report(
+    gains,
+    rig,
+    model=None,
+    segments=None,
+    *,
+    model_meta: dict | None = None,
+    validation_segments=None,
+    verify_report: dict | None = None,
+    verify_report_path: str = "verify.json",
+    duration: float = 10.0,
+    velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
+    monte_carlo: int = DEFAULT_MONTE_CARLO,
+    spread: float | None = None,
+    seed: int = 0,
+    filter_cutoff: float | None = None,
+    notes: list[str] | None = None,
+) -> Report:
+    """Render the report of a chain.
+
+    Parameters
+    ----------
+    gains : tuple (K (1, 4), dt, Artefact)
+        As returned by :func:`rip_cli.artefacts.load_gains`.
+    rig : Rig
+        The rig the gains are for (sensors and actuator used by ``verify``).
+    model : IdentifiedModel, optional
+        The identified model (from ``rip identify``); verify runs against it and its
+        parameter table and fit are shown.
+    segments : list of Segment, optional
+        The identification log(s), for the fit plot.
+    model_meta : dict, optional
+        The model artefact's meta (which logs, method, samples).
+    validation_segments : list of Segment, optional
+        Held-out log(s) the model was not fitted to, for the prediction fit.
+    verify_report : dict, optional
+        ``rip verify --report`` JSON: its checks and Monte Carlo are reported, its
+        nominal runs re-run for the pictures (and held to its numbers). Without it,
+        verify runs here with ``duration``, ``velocity_cutoff``, ``monte_carlo``,
+        ``spread`` and ``seed``.
+    filter_cutoff : Hz, the identification's regressor filter (default: identify's).
+    notes : list of str
+        Remarks of the CLI (e.g. logs found from the model's meta), shown in the summary.
+    """
+    from .design import analyse
+    from .identify import LeastSquaresIdentifier
+    from .linearize import discretize, state_matrices
+    from .verify import TRAJECTORY_CHECKS, nominal_figure, quantization_ripple, wilson_interval
+
+    K, gains_dt, gains_artefact = gains
+    model_meta = model_meta or {}
+    rho = model.rho if model is not None else rig.plant.rho()
+    sections: list[str] = []
+    body: list[str] = []
+    plots = 0
+    facts: dict = {}
+
+    # -- the verification -----------------------------------------------------------
+    if verify_report is not None:
+        try:
+            settings = _settings_of(verify_report)
+        except (KeyError, TypeError, ValueError):
+            raise InputError(f"--verify {verify_report_path}: its loop, limits or initial states are not those of "
+                             "a rip verify report; write it again with rip verify --report") from None
+        result = _run_verify(gains, rig, model, settings)
+        rerun = result.to_dict()
+        json_problems = _json_mismatches(verify_report, rerun, K, verify_report_path)
+        checks = verify_report["checks"]
+        mc = verify_report.get("monte_carlo")
+        warnings = list(dict.fromkeys([*verify_report.get("warnings", []), *rerun["warnings"], *json_problems]))
+        mismatches = list(dict.fromkeys([*verify_report.get("mismatches", []), *rerun["mismatches"], *json_problems]))
+        source = f"from {verify_report_path}, its nominal runs re-run here for the pictures"
+        checks_passed = bool(verify_report.get("passed"))
+    else:
+        result = _run_verify(gains, rig, model, {"duration": duration, "velocity_cutoff": velocity_cutoff,
+                                                 "monte_carlo": monte_carlo, "spread": spread, "seed": seed})
+        rerun = result.to_dict()
+        checks = rerun["checks"]
+        mc = rerun["monte_carlo"]
+        warnings, mismatches = list(rerun["warnings"]), list(rerun["mismatches"])
+        source = f"run here with {monte_carlo} Monte Carlo plants" if monte_carlo else "run here, without Monte Carlo"
+        checks_passed = bool(rerun["passed"])
+    if mismatches:
+        verdict, cls, word = "mismatch", "fail", "NOT VERIFIED: the artefacts do not belong together"
+    elif not checks_passed:
+        verdict, cls, word = "failed", "fail", "FAILED"
+    elif not mc:
+        verdict, cls, word = "passed", "caution", "PASSED on the nominal plant only (no Monte Carlo)"
+    else:
+        verdict, cls, word = "passed", "pass", "PASSED"
+    passed = verdict == "passed"
+
+    # -- what the summary needs -------------------------------------------------------
+    fitted_logs, _ = _fitted_logs(model_meta)
+    validation = None
+    fit_pct = None
+    if model is not None and validation_segments:
+        from .refine import validate
+
+        validation = validate(rho, list(validation_segments), VALIDATE_WINDOW_S)
+        fit_pct = 1.0 - validation.pooled_nrmse
+    dt, delay = float(result.loop["sample_time"]), int(result.loop["delay"])
+    A, B = state_matrices(rho)
+    Ad, Bd = discretize(A, B, dt, delay=delay)
+    sampled = analyse(Ad, Bd, K, dt, delay)
+    margins = sampled.margins.to_dict() if sampled.margins is not None else None
+    step, pulse = sampled_responses(Ad, Bd, K, dt)
+
+    # -- header, summary, warnings ----------------------------------------------------
+    created = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    plant_name = model.source if model is not None else rig.name
+    body.append(
+        f"<h1>rip report: {_e(rig.name)}</h1><p class='muted'>rip {__version__}, {created}. "
+        f"Gains <code>{_e(gains_artefact.path)}</code> checked against <code>{_e(plant_name)}</code>. "
+        f"<span id='render-status'></span></p>"
+        f"<div class='verdict {cls}' id='verdict'>verify: {word}</div>"
+    )
+    sections.append("summary")
+    items = []
+    if model is not None:
+        method = model_meta.get("method", "identification")
+        logs_text = ", ".join(f"<code>{_e(entry.get('path'))}</code>" for entry in fitted_logs) or "logs not recorded"
+        samples = model_meta.get("samples")
+        items.append(
+            f"<b>Model.</b> rho was identified ({_e(method)}) from {logs_text}"
+            + (f", {int(samples)} samples" if isinstance(samples, (int, float)) else "")
+            + f" (<code>{_e(model.source)}</code>); its parameters sit within "
+            + f"{_worst_relative_std(model):.1%} (largest relative standard error)."
+        )
+        facts["identified_from"] = [entry.get("path") for entry in fitted_logs]
+    else:
+        items.append(f"<b>Model.</b> the physical parameters of the rig file <code>{_e(rig.source)}</code> "
+                     "(no identification given: --model).")
+        facts["identified_from"] = []
+    if validation is not None:
+        names = sorted(set(validation.names))
+        items.append(
+            f"<b>Held-out data.</b> On {', '.join(f'<code>{_e(n)}</code>' for n in names)} (not used for fitting), "
+            f"the model predicts the arm angle with a fit of <b>{_pct(fit_pct[0])}</b> and the pendulum angle with "
+            f"<b>{_pct(fit_pct[1])}</b> ({validation.windows} windows of {validation.window_s:g} s, each started "
+            "from the measured state; 100 % is perfect, 0 % is no better than holding the window's first value)."
+        )
+        facts["validation_fit"] = {"alpha": float(fit_pct[0]), "beta": float(fit_pct[1]),
+                                   "windows": int(validation.windows), "logs": names}
+    elif model is not None:
+        items.append("<b>Held-out data.</b> <span class='warn'>none given</span>: the model was not scored on a log "
+                     "it was not fitted to (give --validate LOG.csv).")
+        facts["validation_fit"] = None
+    method = str(gains_artefact.meta.get("method", gains_artefact.arrays.get("method", "?")))
+    margin_text = (
+        f"gain margin ×{margins['gain_lower']:.3g} … ×{_g(margins['gain_upper'])}, phase margin "
+        f"{_g(margins['phase_deg'])}°, delay margin {_ms(margins['delay_s'])}, disk margin {margins['disk']:.3g} "
+        f"(±{_g(margins['disk_gain_db'])} dB with ±{margins['disk_phase_deg']:.3g}° at once)"
+        if margins else "<span class='fail'>the sampled loop is not stable: no margins</span>"
+    )
+    items.append(
+        f"<b>Design.</b> {_e(method)} gains K = [{', '.join(f'{k:.4g}' for k in K.ravel())}] for u = −K x. "
+        f"Run as the digital loop (dt = {dt:g} s, delay {delay}), the largest pole radius is "
+        f"{sampled.stability_measure:.4f}; {margin_text}. An arm step of {STEP_RAD:g} rad settles in "
+        f"{_s(step['settling_time'])} with {_pct(step['overshoot'], 0)} overshoot and a peak of "
+        f"{step['peak_u']:.2g} V."
+    )
+    facts["design"] = {"method": method, "K": K.ravel().tolist(), "spectral_radius": sampled.stability_measure,
+                       "margins": margins, "step": {k: v for k, v in step.items() if np.ndim(v) == 0},
+                       "pulse": {k: v for k, v in pulse.items() if np.ndim(v) == 0}}
+    # The trajectory checks (and the region): how close the runs came to a limit. The
+    # sampled loop's radius sits near 1 for any fast-sampled loop; the margins say more.
+    trajectory = [c for c in checks if c["name"] not in ("monte_carlo_success", "discrete_stability")]
+    closest = max(trajectory, key=lambda c: _ratio(c)) if trajectory else None
+    verify_text = f"<b>Verify</b>, {_e(source)}: <span class='{cls}'>{_e(word)}</span>. "
+    n_passed = sum(bool(c["passed"]) for c in checks)
+    verify_text += f"{n_passed} of {len(checks)} checks pass"
+    if closest is not None:
+        verify_text += (f"; the closest to its limit is <code>{_e(closest['name'])}</code> at "
+                        f"{_g(closest['value'])} against {_SYMBOLS[closest['comparison']]} {closest['limit']:g} "
+                        f"({_pct(_ratio(closest), 0)} of the limit)")
+    verify_text += "."
+    mc_facts = None
+    if mc:
+        lo, hi = mc.get("success_ci95") or wilson_interval(int(mc["passed_plants"]), int(mc["plants"]))
+        need = float(verify_report["limits"]["min_success"] if verify_report else result.limits.min_success)
+        verify_text += (
+            f" Monte Carlo: {mc['passed_plants']} of {mc['plants']} plants pass ({_pct(mc['success_rate'])}, 95 % "
+            f"interval {_pct(lo)} – {_pct(hi)}, Wilson), against the {_pct(need, 0)} required"
+            + ("; the whole interval clears it." if lo >= need else
+               "; <span class='warn'>the interval reaches below it: more plants would tell</span>." if mc[
+                   "success_rate"] >= need else ".")
+        )
+        mc_facts = {"plants": mc["plants"], "passed": mc["passed_plants"], "success_rate": mc["success_rate"],
+                    "ci95": [lo, hi], "min_success": need}
+    items.append(verify_text)
+    if warnings:
+        items.append(f"<b>{len(warnings)} warning{'s' if len(warnings) > 1 else ''}</b>, the same as "
+                     "<code>rip verify</code> gives — see below"
+                     + ("; the gains were made for another rig or model, so this is <b>not</b> a verification "
+                        "of them." if mismatches else "."))
+    for note in notes or []:
+        items.append(f"<span class='muted'>{_e(note)}</span>")
+    body.append("<h2>Summary</h2><ul class='summary'>" + "".join(f"<li>{item}</li>" for item in items) + "</ul>")
+    facts["verify"] = {"verdict": verdict, "checks_passed": checks_passed, "source": source,
+                       "closest": None if closest is None else {"name": closest["name"], "ratio": _ratio(closest)},
+                       "monte_carlo": mc_facts}
+    if warnings:
+        sections.append("warnings")
+        body.append("<div class='warnings' id='warnings'><b>Warnings</b>"
+                    + "".join(f"<p class='warn'>warning: {_e(m)}</p>" for m in warnings) + "</div>")
+
+    # -- identification -------------------------------------------------------------
+    if model is not None:
+        sections.append("identification")
+        body.append("<h2>Identification</h2>")
+        nominal = rig.plant.rho()
+        std = np.sqrt(np.clip(np.diag(model.rho_cov), 0, None))
+        rows = [
+            [name, float(r), float(s), float(r - 1.96 * s), float(r + 1.96 * s), float(n), f"{(r - n) / n:+.2%}"]
+            for name, r, s, n in zip(RHO_NAMES, rho, std, nominal)
+        ]
+        body.append(_table(["", "estimate", "std", "95% low", "95% high", f"nominal ({rig.name})", "diff."], rows))
+        fit = gains_lineage_fit(gains_artefact.meta) or gains_lineage_fit(model_meta)
+        if fit:
+            body.append("<p class='muted'>least-squares fit: " + _e(fit) + "</p>")
+        if segments:
+            identifier = LeastSquaresIdentifier() if filter_cutoff is None else LeastSquaresIdentifier(
+                cutoff_hz=filter_cutoff)
+            equations = identifier.equations(segments, rho)
+            r2 = [1 - np.sum((e["E"] - e["E_hat"]) ** 2) / np.sum((e["E"] - e["E"].mean()) ** 2) for e in equations]
+            body.append(_png(fit_figure(equations), "identification fit"))
+            body.append(f"<p class='muted'>R² of (9-8) with this rho on the log: {min(r2):.6f}"
+                        f"{' (worst experiment)' if len(r2) > 1 else ''}.</p>")
+            plots += 1
+        else:
+            body.append("<p class='warn'>No identification log given (--log): the fit of the equations is not "
+                        "shown.</p>")
+
+        sections.append("validation")
+        body.append("<h2>Prediction on held-out data</h2>")
+        if validation is not None:
+            per_log = []
+            for name in sorted(set(validation.names)):
+                rows_of = [w for w, n in enumerate(validation.names) if n == name]
+                nrmse = np.sqrt(np.mean(validation.nrmse[rows_of] ** 2, axis=0))
+                per_log.append([name, len(rows_of), _pct(1 - nrmse[0]), _pct(1 - nrmse[1]),
+                                float(np.sqrt(np.mean(validation.rmse[rows_of, 0] ** 2))),
+                                float(np.sqrt(np.mean(validation.rmse[rows_of, 1] ** 2)))])
+            per_log.append(["all", validation.windows, _pct(fit_pct[0]), _pct(fit_pct[1]),
+                            float(validation.pooled_rmse[0]), float(validation.pooled_rmse[1])])
+            body.append(_table(["log", "windows", "fit alpha", "fit beta", "RMSE alpha [rad]", "RMSE beta [rad]"],
+                               per_log))
+            body.append(_png(validation_figure(validation, validation_segments[0].dt, fit_pct), "held-out prediction"))
+            body.append(f"<p class='muted'>fit = 100 % × (1 − NRMSE): the RMS error of the simulated angle over the "
+                        f"RMS of the angle's motion within each window, as <code>rip identify --validate</code> "
+                        f"scores it; each window's initial velocities are fitted to its first "
+                        f"{validation.head_s:g} s, the rest is prediction.</p>")
+            plots += 1
+        else:
+            body.append("<p class='warn'>No held-out log given (--validate LOG.csv, a log the model was not "
+                        "fitted to): how well the model predicts is not shown.</p>")
+
+    # -- design ---------------------------------------------------------------------
+    sections.append("design")
+    body.append("<h2>Design, margins and poles</h2>")
+    body.append(_table(["", "alpha", "beta", "alpha_dot", "beta_dot"], [["K (u = −K x)", *map(float, K[0])]]))
+    if margins:
+        body.append(_table(
+            ["margin at the plant input (sampled loop)", "value", "meaning"],
+            [["gain", f"×{margins['gain_lower']:.3g} … ×{_g(margins['gain_upper'])}",
+              "the loop stays stable for u = −k K x with k in this range"],
+             ["gain [dB]", f"{_g(margins['gain_lower_db'])} … {_g(margins['gain_upper_db'])}", ""],
+             ["phase", f"{_g(margins['phase_deg'])}°", f"at {_g(margins['phase_frequency'])} rad/s"],
+             ["delay", _ms(margins["delay_s"]), "extra loop delay before instability"],
+             ["disk", f"{margins['disk']:.4g}",
+              f"gain ×{margins['disk_gain'][0]:.3g} … ×{_g(margins['disk_gain'][1])} and ±{margins['disk_phase_deg']:.3g}° "
+              f"together, at {margins['disk_frequency']:.3g} rad/s"]],
+        ))
+    else:
+        body.append("<p class='fail'>The sampled loop is not stable on this model: margins are undefined.</p>")
+    body.append(_table(
+        ["response (sampled linear loop)", "figure", "value"],
+        [[f"arm step {STEP_RAD:g} rad", "settling time (2 %)", _s(step["settling_time"])],
+         ["", "overshoot / first swing the other way", f"{_pct(step['overshoot'], 0)} / {_pct(step['undershoot'], 0)}"],
+         ["", "peak |beta| / peak |u|", f"{step['peak_beta']:.3g} rad / {step['peak_u']:.3g} V"],
+         [f"{PULSE_V:g} V × {PULSE_S * 1e3:g} ms input pulse", "peak |beta| / peak |alpha|",
+          f"{pulse['peak_beta']:.3g} rad / {pulse['peak_alpha']:.3g} rad"],
+         ["", "recovery (beta within 2 % of its peak)", _s(pulse["recovery_time"])],
+         ["", "peak |u|", f"{pulse['peak_u']:.3g} V"]],
+    ))
+    body.append(_png(responses_figure(step, pulse), "step and disturbance responses"))
+    plots += 1
+    open_loop = np.linalg.eigvals(A)
+    closed = np.linalg.eigvals(A - B @ K)
+    from .design import pole_damping
+
+    zeta, wn = pole_damping(sampled.poles, dt)
+    body.append(_table(
+        ["sampled-loop pole z", "|z|", "s = ln(z)/dt [1/s]", "damping", "natural frequency [rad/s]"],
+        [[f"{p.real:.6f}{p.imag:+.6f}j", float(abs(p)),
+          "delay state (z = 0)" if abs(p) < 1e-12 else f"{np.log(p).real / dt:.4g}{np.log(p).imag / dt:+.4g}j",
+          float(z), None if not math.isfinite(w) else float(w)] for p, z, w in zip(sampled.poles, zeta, wn)],
+    ))
+    body.append(_png(poles_figure(open_loop, closed, np.asarray(sampled.poles), dt), "pole map"))
+    plots += 1
+
+    # -- verification ---------------------------------------------------------------
+    sections.append("verify")
+    body.append("<h2>Closed loop as it runs on hardware (verify)</h2>")
+    body.append(f"<p class='muted'>Checks {_e(source)}: the nonlinear model, quantized encoders, "
+                f"filtered-difference velocities ({result.loop['velocity_cutoff']:g} Hz), sample-and-hold, "
+                f"saturation at ±{_g(result.loop['v_max'])} V, delay {delay}.</p>")
+    body.append(_table(
+        ["check", "value", "limit", "share of limit", "result", "what"],
+        [[c["name"], c["value"], f"{_SYMBOLS[c['comparison']]} {c['limit']:g}", _pct(_ratio(c), 0),
+          "pass" if c["passed"] else "FAIL", c["description"]] for c in checks],
+        ["" if c["passed"] else "fail" for c in checks],
+    ))
+    if mc:
+        sections.append("monte_carlo")
+        lo, hi = mc_facts["ci95"]
+        body.append(f"<h3>Monte Carlo</h3><p>{mc['passed_plants']} of {mc['plants']} plants "
+                    f"({_e(_mc_source(mc))}) pass every check from every initial state: "
+                    f"<b>{_pct(mc['success_rate'])}</b>, 95 % interval {_pct(lo)} – {_pct(hi)} (Wilson score); "
+                    f"required {_pct(mc_facts['min_success'], 0)}. Failures by check: "
+                    + ", ".join(f"{_e(k)} {v}" for k, v in mc.get("failures", {}).items()) + ".</p>")
+        worst = mc.get("worst_cases") or [mc["worst"]]
+        limits_of = verify_report["limits"] if verify_report else rerun["limits"]
+        bounds = {name: limits_of[bound] for name, _, bound, *_ in TRAJECTORY_CHECKS}
+        body.append("<p>The plants closest to failing, worst first, with the share of each limit their worst run "
+                    "used (the initial tilt alone uses part of the upright limit):</p>")
+        body.append(_table(
+            ["plant", "passed", *bounds, "largest deviations from the nominal"],
+            [[w["plant"], "yes" if w["passed"] else "NO",
+              *[_pct(None if w["values"].get(name) is None else w["values"][name] / bound, 0)
+                for name, bound in bounds.items()], _deviations(w)] for w in worst],
+            ["" if w["passed"] else "fail" for w in worst],
+        ))
+        if mc.get("sensitivity"):
+            body.append("<p class='muted'>Parameters that bring a plant closer to failing (rank correlation): "
+                        + ", ".join(f"{_e(k)} {v:+.2f}" for k, v in list(mc["sensitivity"].items())[:4]) + ".</p>")
+    else:
+        body.append("<p class='warn'>No Monte Carlo: the gains were checked on the nominal plant only.</p>")
+    body.append(_png(nominal_figure(result), "nominal runs"))
+    plots += 1
+    ripple = quantization_ripple(K, result.loop)
+    if ripple is not None:
+        body.append(f"<p class='muted'>The command's chatter once balanced is the encoders' quantization through "
+                    f"the velocity filter: one count of the pendulum moves u by {ripple['beta_v']:.2g} V, one of the "
+                    f"arm by {ripple['alpha_v']:.2g} V (bottom panel; the thick line is its average).</p>")
+    facts["verify"]["ripple"] = ripple
+
+    # -- provenance -----------------------------------------------------------------
+    sections.append("provenance")
+    body.append("<h2>Provenance</h2><p class='muted'>Each artefact with the inputs it was made from "
+                "(read from its meta).</p>")
+    body.append("<ul class='chain'>" + _chain(gains_artefact.meta, gains_artefact.path, gains_artefact.sha256,
+                                              gains_artefact.schema) + "</ul>")
+    page = (
+        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+        f"<title>rip report: {_e(rig.name)}</title><style>{_STYLE}</style></head>"
+        f"<body data-verdict='{verdict}'>"
+        + "".join(body) + _RENDER_CHECK + "</body></html>"
+    )
+    return Report(html=page, sections=sections, plots=plots, verify_passed=passed, verdict=verdict,
+                  summary=facts, warnings=warnings, mismatches=mismatches)
+
+
+_SYMBOLS = {"<=": "≤", "<": "<", ">=": "≥"}
+
+
+def _worst_relative_std(model) -> float:
+    std = np.sqrt(np.clip(np.diag(model.rho_cov), 0, None))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.abs(std / model.rho)
+    rel = rel[np.isfinite(rel)]
+    return float(rel.max()) if rel.size else 0.0
+
+
+def _mc_source(mc: dict) -> str:
+    if mc.get("source") == "physical":
+        return f"each physical parameter within ±{mc.get('spread', 0):.0%}"
+    return "rho drawn from the identification's covariance"
+
+
+def _deviations(worst: dict) -> str:
+    parts = []
+    for entry in worst.get("largest_deviations", []):
+        if "factor" in entry:
+            parts.append(f"{entry['name']} ×{entry['factor']:.3f}")
+        else:
+            parts.append(f"{entry['name']} {entry['z']:+.2f}σ")
+    return ", ".join(parts)
+
+
+def _g(value) -> str:
+    return "∞" if value is None or (isinstance(value, float) and not math.isfinite(value)) else f"{value:.3g}"
+
+
+def _s(value: float) -> str:
+    return "never (within the run)" if not math.isfinite(value) else f"{value:.3g} s"
+
+
+def _ms(value) -> str:
+    return "∞" if value is None else f"{value * 1e3:.3g} ms"

@@ -486,11 +486,14 @@ class MonteCarlo:
         ranks[order] = np.arange(self.n_plants)
         return ranks
 
-    def worst(self) -> dict:
-        """The plant closest to failing (or failing worst), its check, state and parameters."""
+    def worst(self, plant: int | None = None) -> dict:
+        """The plant closest to failing (or failing worst), its check, state and parameters.
+
+        ``plant`` names another plant to describe the same way.
+        """
         ratios = self.ratios()
         flat = ratios.reshape(self.n_plants, -1)
-        plant = int(np.argmax(self.stress_ranks()))
+        plant = int(np.argmax(self.stress_ranks())) if plant is None else int(plant)
         j, c = np.unravel_index(int(np.argmax(flat[plant])), ratios.shape[1:])
         name, metric, bound, unit, _ = TRAJECTORY_CHECKS[c]
         run = plant * self.x0.shape[0] + j
@@ -517,6 +520,16 @@ class MonteCarlo:
             "parameters": parameters,
             "largest_deviations": largest,
         }
+
+    def worst_cases(self, count: int = 5) -> list[dict]:
+        """The ``count`` plants closest to failing, worst first (see :meth:`worst`)."""
+        order = np.argsort(-self.stress_ranks(), kind="stable")[:count]
+        return [self.worst(int(plant)) for plant in order]
+
+    @property
+    def success_interval(self) -> tuple[float, float]:
+        """95 % Wilson score interval of the success rate (the share of plants passing)."""
+        return wilson_interval(int(self.plant_passed.sum()), self.n_plants)
 
     def sensitivity(self) -> dict[str, float]:
         """Rank correlation of each parameter with how close its plant comes to failing.
@@ -553,13 +566,31 @@ class MonteCarlo:
             "seed": self.seed,
             "rejected_draws": int(self.rejected),
             "success_rate": self.success_rate,
+            "success_ci95": list(self.success_interval),
+            "success_ci_method": "Wilson score",
             "passed_plants": int(self.plant_passed.sum()),
             "failures": self.failures(),
             "diverged_runs": int(self.metrics.diverged.sum()),
             "worst_values": {name: _num(values[:, c].max()) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)},
             "worst": self.worst(),
+            "worst_cases": self.worst_cases(),
             "sensitivity": self.sensitivity(),
         }
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95 % for the default ``z``).
+
+    Unlike the normal approximation it stays inside [0, 1] and is not empty when every
+    plant (or none) passed: 200 of 200 gives (0.981, 1).
+    """
+    if trials <= 0:
+        return (0.0, 1.0)
+    p = successes / trials
+    z2 = z * z
+    centre = (p + z2 / (2 * trials)) / (1 + z2 / trials)
+    half = z * math.sqrt(p * (1 - p) / trials + z2 / (4 * trials * trials)) / (1 + z2 / trials)
+    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 @dataclass
@@ -651,6 +682,14 @@ class Verification:
     monte_carlo: MonteCarlo | None = None
     region: Region | None = None
     warnings: list[str] = field(default_factory=list)
+    #: The warnings that say the gains were made for another loop or model (also in ``warnings``).
+    mismatches: list[str] = field(default_factory=list)
+
+    def add_mismatch(self, message: str | None) -> None:
+        """Record a mismatch found outside the run (e.g. :func:`lineage_warning`)."""
+        if message:
+            self.warnings.append(message)
+            self.mismatches.append(message)
 
     @property
     def passed(self) -> bool:
@@ -690,7 +729,37 @@ class Verification:
             "monte_carlo": None if self.monte_carlo is None else self.monte_carlo.to_dict(),
             "region": None if self.region is None else self.region.to_dict(),
             "warnings": list(self.warnings),
+            "mismatches": list(self.mismatches),
         }
+
+
+def gains_delay(gains_artefact) -> int | None:
+    """The input delay [samples] the gains were checked with, when their artefact says."""
+    if "delay" not in gains_artefact.arrays:
+        return None
+    value = float(gains_artefact.array("delay", ()))
+    return int(value) if value.is_integer() and value >= 0 else None
+
+
+def lineage_warning(gains_artefact, rig_file, model: IdentifiedModel | None = None) -> str | None:
+    """The warning ``verify`` gives when the gains were designed from another model than
+    the one checked (another rig's gains, another identification), or ``None``.
+
+    Parameters
+    ----------
+    gains_artefact : Artefact
+        The loaded ``rip.gains/1``.
+    rig_file : path
+        The rig file checked against (when ``model`` is None).
+    model : IdentifiedModel, optional
+        The identified model checked against instead.
+    """
+    from .artefacts import provenance_mismatch, read_input_bytes, sha256_bytes
+
+    if model is not None:
+        return provenance_mismatch(gains_artefact, model.sha256, model.source)
+    digest = sha256_bytes(read_input_bytes(rig_file, "rig file"))
+    return provenance_mismatch(gains_artefact, digest, str(rig_file))
 
 
 def check_gains(K) -> np.ndarray:
@@ -862,16 +931,19 @@ def verify(
         rho = np.asarray(model.rho, dtype=float)
         plant_info = {"kind": "identified", "model": model.source, "rig": rig.name, "rig_file": rig.source}
     x0 = check_states(default_states() if x0 is None else x0, limits)
+    # Gains made for another loop than the rig's: warnings, and the report's "not verified".
+    mismatches: list[str] = []
     if gains_dt and abs(gains_dt - dt) > 1e-9 * dt:
-        warnings.append(
+        mismatches.append(
             f"the gains were designed for dt = {gains_dt:g} s but the rig samples at {dt:g} s; "
             f"the checks run at the rig's {dt:g} s"
         )
     if gains_delay is not None and gains_dt and gains_delay != actuator.delay:
-        warnings.append(
+        mismatches.append(
             f"the gains were designed for an input delay of {gains_delay} sample(s) but the rig's "
             f"actuator has {actuator.delay}; the checks run with the rig's delay of {actuator.delay}"
         )
+    warnings += mismatches
     if model is not None and monte_carlo and not np.any(model.rho_cov):
         warnings.append(f"rho_cov of {model.source} is zero: every Monte Carlo plant is the nominal model")
 
@@ -971,6 +1043,7 @@ def verify(
     return Verification(
         checks=checks, K=K, rho=rho, plant=plant_info, x0=x0, limits=limits, loop=settings, nominal=nominal,
         nominal_metrics=metrics, poles=poles, monte_carlo=mc, region=found, warnings=warnings,
+        mismatches=mismatches,
     )
 
 
@@ -999,20 +1072,81 @@ def plot_nominal(result: Verification, path: str | Path) -> None:
     atomic_write(path, lambda handle: fig.savefig(handle, format=fmt, dpi=110))
 
 
+#: Window of the averaged command drawn over the raw one in the plot [s].
+RIPPLE_AVERAGE_S = 0.05
+
+
+def quantization_ripple(K, loop: dict) -> dict | None:
+    """How far one encoder count moves the command, through the angle and the velocity filter.
+
+    A count of ``step = 2 pi / cpr`` moves the filtered-difference velocity by
+    ``(1 - p) step / dt`` at once (``p`` the filter's pole), so ``u = -K x_hat`` jumps by
+    ``|K_angle| step + |K_rate| (1 - p) step / dt``: with fine sampling this is the
+    ±0.5 V chatter of a balanced pendulum's command, not noise in the plant.
+
+    Parameters
+    ----------
+    K : (1, 4)
+    loop : dict
+        ``Verification.loop`` (sample_time, velocity_cutoff, quantized, alpha_cpr, beta_cpr).
+
+    Returns
+    -------
+    dict or None
+        ``alpha_v``, ``beta_v`` [V per count], ``pole``; None for ideal encoders.
+    """
+    from .simulate import velocity_filter_coefficient
+
+    if not loop.get("quantized") or not (loop.get("alpha_cpr") or loop.get("beta_cpr")):
+        return None
+    K = np.asarray(K, dtype=float).ravel()
+    dt = loop["sample_time"]
+    pole = velocity_filter_coefficient(loop["velocity_cutoff"], dt)
+    out = {"pole": pole}
+    for name, cpr, angle, rate in (("alpha", loop.get("alpha_cpr"), K[0], K[2]), ("beta", loop.get("beta_cpr"), K[1], K[3])):
+        step = 2 * math.pi / cpr if cpr else 0.0
+        out[f"{name}_v"] = abs(angle) * step + abs(rate) * (1 - pole) * step / dt
+    return out
+
+
+def _moving_average(values: np.ndarray, span: int) -> np.ndarray:
+    """Centred moving average over ``span`` samples (shorter at the ends)."""
+    kernel = np.ones(span)
+    total = np.convolve(values, kernel, mode="same")
+    count = np.convolve(np.ones_like(values), kernel, mode="same")
+    return total / count
+
+
 def nominal_figure(result: Verification):
-    """A matplotlib Figure (no pyplot state) of beta, alpha and v of the nominal runs."""
+    """A matplotlib Figure (no pyplot state) of beta, alpha and v of the nominal runs.
+
+    With quantized encoders a fourth panel zooms on the command once settled: the
+    chatter there is the encoders' counts through the velocity filter
+    (:func:`quantization_ripple`), drawn with its average.
+    """
     from matplotlib.figure import Figure
 
     limits = result.limits
     run = result.nominal
     t = run.t
-    fig = Figure(figsize=(9.0, 8.0), layout="constrained")
-    ax_beta, ax_alpha, ax_v = fig.subplots(3, 1, sharex=True)
+    dt = result.loop["sample_time"]
+    ripple = quantization_ripple(result.K, result.loop)
+    settled = t >= limits.settle_time
+    zoom = ripple is not None and np.count_nonzero(settled) > 2
+    fig = Figure(figsize=(9.0, 10.0 if zoom else 8.0), layout="constrained")
+    axes = fig.subplots(4 if zoom else 3, 1, sharex=False, gridspec_kw={"height_ratios": [3, 2, 2, 2] if zoom else [3, 2, 2]})
+    ax_beta, ax_alpha, ax_v = axes[:3]
+    for ax in axes[1:3]:
+        ax.sharex(ax_beta)
+    span = max(1, int(round(RIPPLE_AVERAGE_S / dt)))
     for j, state in enumerate(result.x0):
         label = f"x0 = ({_state_text(state)})"
-        ax_beta.plot(t, run.x[:, j, 1], lw=1.2, label=label)
+        (line,) = ax_beta.plot(t, run.x[:, j, 1], lw=1.2, label=label)
         ax_alpha.plot(t, run.x[:, j, 0], lw=1.2)
         ax_v.step(t, run.v[:, j], where="post", lw=0.7, alpha=0.8)
+        if zoom and j == 0:  # one run: the others chatter alike
+            axes[3].step(t[settled], run.v[settled, j], where="post", lw=0.5, alpha=0.45, color=line.get_color())
+            axes[3].plot(t[settled], _moving_average(run.v[:, j], span)[settled], lw=1.6, color=line.get_color())
     end = t[-1] if t.size else 0.0
     ax_beta.fill_between(
         [limits.settle_time, end], -limits.settle_band, limits.settle_band, color="tab:green", alpha=0.2,
@@ -1033,6 +1167,18 @@ def nominal_figure(result: Verification):
     ax_alpha.set_ylabel("alpha (arm) [rad]")
     ax_v.set_ylabel("v (command) [V]")
     ax_v.set_xlabel("time [s]")
+    if zoom:
+        ax_q = axes[3]
+        ax_q.grid(alpha=0.3)
+        ax_q.set_ylabel("v once settled [V]")
+        ax_q.set_xlabel("time [s]")
+        ax_q.set_title(
+            f"The command once settled (first run). Thin: as sent; it jumps by {ripple['beta_v']:.2g} V at each "
+            f"count of the pendulum encoder ({ripple['alpha_v']:.2g} V of the arm's):\nthe encoders' counts "
+            f"through the {result.loop['velocity_cutoff']:g} Hz velocity filter, |K|·(1−p)·(2π/cpr)/dt, not "
+            f"noise in the plant.\nIt averages out: thick, the command averaged over {span * dt * 1e3:.0f} ms.",
+            fontsize=8, loc="left",
+        )
     verdict = "PASSED" if result.passed else "FAILED: " + ", ".join(result.failed)
     name = result.plant.get("model") or result.plant.get("rig")
     fig.suptitle(

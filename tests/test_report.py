@@ -38,15 +38,16 @@ def chain(tmp_path_factory):
 def test_report_has_every_section_and_plot(rip, chain):
     out = chain / "report.html"
     res = rip("report", "--gains", chain / "gains.npz", "--rig", QUBE, "--model", chain / "rho.npz",
-              "--log", chain / "log.csv", "-o", out, "--duration", "5", "--json")
+              "--log", chain / "log.csv", "-o", out, "--duration", "5", "--monte-carlo", "8", "--json")
     assert res.exit_code == 0, res.stderr
     summary = res.json()
-    assert summary["sections"] == ["identification", "poles", "verify", "provenance"]
-    assert summary["plots"] == 3 and summary["verify_passed"] is True
+    assert summary["sections"] == ["summary", "identification", "validation", "design", "verify", "monte_carlo",
+                                   "provenance"]
+    assert summary["plots"] == 4 and summary["verify_passed"] is True
     page = out.read_text()
-    assert page.count('<img class="plot"') == 3 and page.count("data:image/png;base64,") == 3
+    assert page.count('<img class="plot"') == 4 and page.count("data:image/png;base64,") == 4
     assert "src=\"http" not in page and "<link" not in page  # self-contained
-    for needle in ("rho1", "95% low", "closed loop (A − B K)", "discrete_stability", "Provenance"):
+    for needle in ("rho1", "95% low", "sampled-loop pole z", "margin at the plant input", "discrete_stability", "Provenance"):
         assert needle in page
     # The provenance chain names the log that gave rho, the rho that gave A, B, and the K.
     for name in ("gains.npz", "linear.npz", "rho.npz", "log.csv"):
@@ -57,9 +58,12 @@ def test_report_has_every_section_and_plot(rip, chain):
 
 def test_report_without_model_or_log(rip, chain):
     out = chain / "plain.html"
-    res = rip("report", "--gains", chain / "gains.npz", "--rig", QUBE, "-o", out, "--duration", "5", "--json")
+    res = rip("report", "--gains", chain / "gains.npz", "--rig", QUBE, "-o", out, "--duration", "5",
+              "--monte-carlo", "4", "--json")
     assert res.exit_code == 0, res.stderr
-    assert res.json()["sections"] == ["poles", "verify", "provenance"]
+    # The gains were designed from rho.npz, not from the rig's plant checked here: as verify, a mismatch.
+    assert res.json()["sections"] == ["summary", "warnings", "design", "verify", "monte_carlo", "provenance"]
+    assert res.json()["verdict"] == "mismatch" and res.json()["verify_passed"] is False
     res = rip("report", "--gains", chain / "gains.npz", "--rig", QUBE, "--log", chain / "log.csv", "-o", out)
     assert res.exit_code == 1 and "give the model with --model" in res.stderr
 
@@ -79,12 +83,13 @@ def test_report_renders_its_plots_in_chromium(rip, chain, tmp_path):
         pytest.skip("chromium is not installed")
     out = chain / "render.html"
     assert rip("report", "--gains", chain / "gains.npz", "--rig", QUBE, "--model", chain / "rho.npz",
-               "--log", chain / "log.csv", "-o", out, "--duration", "5", "--quiet").exit_code == 0
+               "--log", chain / "log.csv", "-o", out, "--duration", "5", "--monte-carlo", "4",
+               "--quiet").exit_code == 0
     dom = subprocess.run(
         [browser, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=10000",
          "--dump-dom", out.as_uri()],
         capture_output=True, text=True, timeout=120,
     ).stdout
     # The page's own script counts the pictures that decoded with a real size.
-    assert re.search(r'data-plots="3/3"', dom), dom[-500:]
-    assert "3 of 3 plots rendered" in dom
+    assert re.search(r'data-plots="4/4"', dom), dom[-500:]
+    assert "4 of 4 plots rendered" in dom
