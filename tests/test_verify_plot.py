@@ -1,0 +1,46 @@
+"""verify's plot explains the command's chatter: the encoders' counts through the velocity filter."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="module")
+def qube_K(qube_rig):
+    from rip_cli import design as D
+    from rip_cli.linearize import discretize, state_matrices
+
+    A, B = state_matrices(qube_rig.plant.rho())
+    Ad, Bd = discretize(A, B, 0.002)
+    return D.dlqr(Ad, Bd, np.array(D.DEFAULT_Q), D.DEFAULT_R, dt=0.002).K
+
+
+def test_ripple_is_one_count_through_the_filter(qube_rig, qube_K):
+    from rip_cli.verify import quantization_ripple, verify
+
+    result = verify(qube_K, qube_rig, duration=5.0)
+    ripple = quantization_ripple(result.K, result.loop)
+    p = math.exp(-2 * math.pi * 8.0 * 0.002)
+    step = 2 * math.pi / 2048
+    assert ripple["pole"] == pytest.approx(p, rel=1e-15)
+    assert ripple["beta_v"] == pytest.approx(abs(qube_K[0, 1]) * step + abs(qube_K[0, 3]) * (1 - p) * step / 0.002)
+    # It is the chatter seen once balanced: the command's steps are multiples of the
+    # per-count jumps, and the largest is about one pendulum count's.
+    settled = result.nominal.v[result.nominal.t >= 3.0, 0]
+    jumps = np.abs(np.diff(settled))
+    assert 0.5 * ripple["beta_v"] < jumps.max() < 2.5 * ripple["beta_v"]
+    assert quantization_ripple(result.K, {**result.loop, "quantized": False}) is None
+
+
+def test_plot_zooms_on_the_settled_command_only_when_quantized(qube_rig, qube_K):
+    from rip_cli.verify import nominal_figure, verify
+
+    fig = nominal_figure(verify(qube_K, qube_rig, duration=5.0))
+    assert len(fig.axes) == 4
+    title = fig.axes[3].get_title(loc="left")
+    assert "count of the pendulum encoder" in title and "8 Hz velocity filter" in title
+    ideal = nominal_figure(verify(qube_K, qube_rig, duration=5.0, quantized=False))
+    assert len(ideal.axes) == 3
