@@ -147,10 +147,6 @@ def _pct(value: float | None, digits: int = 1) -> str:
     return "—" if value is None or not math.isfinite(value) else f"{100 * value:.{digits}f} %"
 
 
-def _short(sha: str | None) -> str:
-    return f"{sha[:12]}…" if sha else "?"
-
-
 # --------------------------------------------------------------------------------------
 # Figures
 
@@ -509,6 +505,138 @@ def _ratio(check: dict) -> float | None:
 # The page
 
 
+@dataclass
+class Checked:
+    """``verify``'s answer as the report gives it: from its JSON report or run here.
+
+    ``result`` is a :class:`~rip_cli.verify.Verification` of the nominal runs (for the
+    pictures); ``checks``, ``monte_carlo`` and ``limits`` are what is reported, in
+    ``Verification.to_dict`` form.
+    """
+
+    result: object
+    checks: list[dict]
+    monte_carlo: dict | None
+    limits: dict
+    warnings: list[str]
+    mismatches: list[str]
+    source: str
+    checks_passed: bool
+
+    @property
+    def verdict(self) -> str:
+        """``mismatch`` (never PASSED), ``failed`` or ``passed``."""
+        if self.mismatches:
+            return "mismatch"
+        return "passed" if self.checks_passed else "failed"
+
+    @property
+    def headline(self) -> tuple[str, str]:
+        """CSS class and words of the verdict."""
+        if self.verdict == "mismatch":
+            return "fail", "NOT VERIFIED: the artefacts do not belong together"
+        if self.verdict == "failed":
+            return "fail", "FAILED"
+        if not self.monte_carlo:
+            return "caution", "PASSED on the nominal plant only (no Monte Carlo)"
+        return "pass", "PASSED"
+
+    @property
+    def success_interval(self) -> tuple[float, float] | None:
+        """95 % Wilson interval of the Monte Carlo success rate."""
+        from .verify import wilson_interval
+
+        mc = self.monte_carlo
+        if not mc:
+            return None
+        return tuple(mc.get("success_ci95") or wilson_interval(int(mc["passed_plants"]), int(mc["plants"])))
+
+    def closest(self) -> dict | None:
+        """The trajectory check (or region) that came closest to its limit.
+
+        The sampled loop's radius sits near 1 for any fast-sampled loop (the margins say
+        more) and the Monte Carlo has its own interval: neither is a run's headroom.
+        """
+        runs = [c for c in self.checks if c["name"] not in ("monte_carlo_success", "discrete_stability")]
+        return max(runs, key=_ratio) if runs else None
+
+
+def check_chain(gains, rig, model, verify_report: dict | None, verify_report_path: str, settings: dict) -> Checked:
+    """Take ``verify``'s JSON report (re-running its nominal runs, held to its numbers) or run verify."""
+    if verify_report is None:
+        result = _run_verify(gains, rig, model, settings)
+        run = result.to_dict()
+        plants = settings.get("monte_carlo", 0)
+        return Checked(result, run["checks"], run["monte_carlo"], run["limits"], list(run["warnings"]),
+                       list(run["mismatches"]),
+                       f"run here with {plants} Monte Carlo plants" if plants else "run here, without Monte Carlo",
+                       bool(run["passed"]))
+    try:
+        settings = _settings_of(verify_report)
+    except (KeyError, TypeError, ValueError):
+        raise InputError(f"--verify {verify_report_path}: its loop, limits or initial states are not those of "
+                         "a rip verify report; write it again with rip verify --report") from None
+    result = _run_verify(gains, rig, model, settings)
+    rerun = result.to_dict()
+    problems = _json_mismatches(verify_report, rerun, gains[0], verify_report_path)
+    return Checked(
+        result, verify_report["checks"], verify_report.get("monte_carlo"), verify_report["limits"],
+        list(dict.fromkeys([*verify_report.get("warnings", []), *rerun["warnings"], *problems])),
+        list(dict.fromkeys([*verify_report.get("mismatches", []), *rerun["mismatches"], *problems])),
+        f"from {verify_report_path}, its nominal runs re-run here for the pictures",
+        bool(verify_report.get("passed")),
+    )
+
+
+@dataclass
+class SampledLoop:
+    """The loop as the controller runs it, linearized: ZOH at ``dt``, ``delay`` states."""
+
+    dt: float
+    delay: int
+    A: np.ndarray
+    B: np.ndarray
+    analysis: object  # rip_cli.design.LoopAnalysis
+    step: dict
+    pulse: dict
+
+    @property
+    def margins(self) -> dict | None:
+        return None if self.analysis.margins is None else self.analysis.margins.to_dict()
+
+
+def sampled_loop(rho, K, dt: float, delay: int) -> SampledLoop:
+    """Margins, poles and responses of ``u = -K x`` on (9-18) of ``rho`` sampled at ``dt``."""
+    from .design import analyse
+    from .linearize import discretize, state_matrices
+
+    A, B = state_matrices(rho)
+    Ad, Bd = discretize(A, B, dt, delay=delay)
+    step, pulse = sampled_responses(Ad, Bd, K, dt)
+    return SampledLoop(dt, delay, A, B, analyse(Ad, Bd, K, dt, delay), step, pulse)
+
+
+class _Page:
+    """The page as it is built: HTML pieces, the sections and the pictures."""
+
+    def __init__(self):
+        self.body: list[str] = []
+        self.sections: list[str] = []
+        self.plots = 0
+
+    def add(self, *pieces: str) -> None:
+        self.body.extend(pieces)
+
+    def section(self, name: str, title: str | None = None) -> None:
+        self.sections.append(name)
+        if title:
+            self.body.append(f"<h2>{_e(title)}</h2>")
+
+    def picture(self, fig, alt: str) -> None:
+        self.body.append(_png(fig, alt))
+        self.plots += 1
+
+
 def build_report(
     gains,
     rig,
@@ -553,111 +681,90 @@ def build_report(
     notes : list of str
         Remarks of the CLI (e.g. logs found from the model's meta), shown in the summary.
     """
-    from .design import analyse
-    from .identify import LeastSquaresIdentifier
-    from .linearize import discretize, state_matrices
-    from .verify import TRAJECTORY_CHECKS, nominal_figure, quantization_ripple, wilson_interval
-
-    K, gains_dt, gains_artefact = gains
+    K, _, gains_artefact = gains
     model_meta = model_meta or {}
     rho = model.rho if model is not None else rig.plant.rho()
-    sections: list[str] = []
-    body: list[str] = []
-    plots = 0
-    facts: dict = {}
-
-    # -- the verification -----------------------------------------------------------
-    if verify_report is not None:
-        try:
-            settings = _settings_of(verify_report)
-        except (KeyError, TypeError, ValueError):
-            raise InputError(f"--verify {verify_report_path}: its loop, limits or initial states are not those of "
-                             "a rip verify report; write it again with rip verify --report") from None
-        result = _run_verify(gains, rig, model, settings)
-        rerun = result.to_dict()
-        json_problems = _json_mismatches(verify_report, rerun, K, verify_report_path)
-        checks = verify_report["checks"]
-        mc = verify_report.get("monte_carlo")
-        warnings = list(dict.fromkeys([*verify_report.get("warnings", []), *rerun["warnings"], *json_problems]))
-        mismatches = list(dict.fromkeys([*verify_report.get("mismatches", []), *rerun["mismatches"], *json_problems]))
-        source = f"from {verify_report_path}, its nominal runs re-run here for the pictures"
-        checks_passed = bool(verify_report.get("passed"))
-    else:
-        result = _run_verify(gains, rig, model, {"duration": duration, "velocity_cutoff": velocity_cutoff,
-                                                 "monte_carlo": monte_carlo, "spread": spread, "seed": seed})
-        rerun = result.to_dict()
-        checks = rerun["checks"]
-        mc = rerun["monte_carlo"]
-        warnings, mismatches = list(rerun["warnings"]), list(rerun["mismatches"])
-        source = f"run here with {monte_carlo} Monte Carlo plants" if monte_carlo else "run here, without Monte Carlo"
-        checks_passed = bool(rerun["passed"])
-    if mismatches:
-        verdict, cls, word = "mismatch", "fail", "NOT VERIFIED: the artefacts do not belong together"
-    elif not checks_passed:
-        verdict, cls, word = "failed", "fail", "FAILED"
-    elif not mc:
-        verdict, cls, word = "passed", "caution", "PASSED on the nominal plant only (no Monte Carlo)"
-    else:
-        verdict, cls, word = "passed", "pass", "PASSED"
-    passed = verdict == "passed"
-
-    # -- what the summary needs -------------------------------------------------------
-    fitted_logs, _ = _fitted_logs(model_meta)
+    checked = check_chain(gains, rig, model, verify_report, verify_report_path,
+                          {"duration": duration, "velocity_cutoff": velocity_cutoff, "monte_carlo": monte_carlo,
+                           "spread": spread, "seed": seed})
     validation = None
-    fit_pct = None
     if model is not None and validation_segments:
         from .refine import validate
 
         validation = validate(rho, list(validation_segments), VALIDATE_WINDOW_S)
-        fit_pct = 1.0 - validation.pooled_nrmse
-    dt, delay = float(result.loop["sample_time"]), int(result.loop["delay"])
-    A, B = state_matrices(rho)
-    Ad, Bd = discretize(A, B, dt, delay=delay)
-    sampled = analyse(Ad, Bd, K, dt, delay)
-    margins = sampled.margins.to_dict() if sampled.margins is not None else None
-    step, pulse = sampled_responses(Ad, Bd, K, dt)
+    loop = sampled_loop(rho, K, float(checked.result.loop["sample_time"]), int(checked.result.loop["delay"]))
 
-    # -- header, summary, warnings ----------------------------------------------------
+    page = _Page()
+    cls, word = checked.headline
     created = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    plant_name = model.source if model is not None else rig.name
-    body.append(
+    page.add(
         f"<h1>rip report: {_e(rig.name)}</h1><p class='muted'>rip {__version__}, {created}. "
-        f"Gains <code>{_e(gains_artefact.path)}</code> checked against <code>{_e(plant_name)}</code>. "
-        f"<span id='render-status'></span></p>"
+        f"Gains <code>{_e(gains_artefact.path)}</code> checked against "
+        f"<code>{_e(model.source if model is not None else rig.name)}</code>. <span id='render-status'></span></p>"
         f"<div class='verdict {cls}' id='verdict'>verify: {word}</div>"
     )
-    sections.append("summary")
-    items = []
+    items, facts = _summary(K, rig, model, model_meta, gains_artefact, validation, loop, checked)
+    items += [f"<span class='muted'>{_e(note)}</span>" for note in notes or []]
+    page.section("summary", "Summary")
+    page.add("<ul class='summary'>" + "".join(f"<li>{item}</li>" for item in items) + "</ul>")
+    if checked.warnings:
+        page.section("warnings")
+        page.add("<div class='warnings' id='warnings'><b>Warnings</b>"
+                 + "".join(f"<p class='warn'>warning: {_e(m)}</p>" for m in checked.warnings) + "</div>")
     if model is not None:
-        method = model_meta.get("method", "identification")
+        _identification(page, rig, model, model_meta, gains_artefact, segments, filter_cutoff)
+        _held_out(page, validation, validation_segments)
+    _design(page, K, loop)
+    facts["verify"]["ripple"] = _verification(page, K, checked)
+    page.section("provenance", "Provenance")
+    page.add("<p class='muted'>Each artefact with the inputs it was made from (read from its meta).</p>",
+             "<ul class='chain'>" + _chain(gains_artefact.meta, gains_artefact.path, gains_artefact.sha256,
+                                           gains_artefact.schema) + "</ul>")
+    text = (
+        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+        f"<title>rip report: {_e(rig.name)}</title><style>{_STYLE}</style></head>"
+        f"<body data-verdict='{checked.verdict}'>" + "".join(page.body) + _RENDER_CHECK + "</body></html>"
+    )
+    return Report(html=text, sections=page.sections, plots=page.plots, verify_passed=checked.verdict == "passed",
+                  verdict=checked.verdict, summary=facts, warnings=checked.warnings, mismatches=checked.mismatches)
+
+
+def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: SampledLoop,
+             checked: Checked) -> tuple[list[str], dict]:
+    """The summary's sentences (HTML) and the facts behind them (the ``--json`` ``summary``)."""
+    items, facts = [], {}
+    fitted_logs, _ = _fitted_logs(model_meta)
+    if model is not None:
         logs_text = ", ".join(f"<code>{_e(entry.get('path'))}</code>" for entry in fitted_logs) or "logs not recorded"
         samples = model_meta.get("samples")
         items.append(
-            f"<b>Model.</b> rho was identified ({_e(method)}) from {logs_text}"
+            f"<b>Model.</b> rho was identified ({_e(model_meta.get('method', 'identification'))}) from {logs_text}"
             + (f", {int(samples)} samples" if isinstance(samples, (int, float)) else "")
             + f" (<code>{_e(model.source)}</code>); its parameters sit within "
             + f"{_worst_relative_std(model):.1%} (largest relative standard error)."
         )
-        facts["identified_from"] = [entry.get("path") for entry in fitted_logs]
     else:
         items.append(f"<b>Model.</b> the physical parameters of the rig file <code>{_e(rig.source)}</code> "
                      "(no identification given: --model).")
-        facts["identified_from"] = []
+    facts["identified_from"] = [entry.get("path") for entry in fitted_logs] if model is not None else []
     if validation is not None:
+        fit = 1.0 - validation.pooled_nrmse
         names = sorted(set(validation.names))
         items.append(
             f"<b>Held-out data.</b> On {', '.join(f'<code>{_e(n)}</code>' for n in names)} (not used for fitting), "
-            f"the model predicts the arm angle with a fit of <b>{_pct(fit_pct[0])}</b> and the pendulum angle with "
-            f"<b>{_pct(fit_pct[1])}</b> ({validation.windows} windows of {validation.window_s:g} s, each started "
+            f"the model predicts the arm angle with a fit of <b>{_pct(fit[0])}</b> and the pendulum angle with "
+            f"<b>{_pct(fit[1])}</b> ({validation.windows} windows of {validation.window_s:g} s, each started "
             "from the measured state; 100 % is perfect, 0 % is no better than holding the window's first value)."
         )
-        facts["validation_fit"] = {"alpha": float(fit_pct[0]), "beta": float(fit_pct[1]),
+        facts["validation_fit"] = {"alpha": float(fit[0]), "beta": float(fit[1]),
                                    "windows": int(validation.windows), "logs": names}
     elif model is not None:
         items.append("<b>Held-out data.</b> <span class='warn'>none given</span>: the model was not scored on a log "
                      "it was not fitted to (give --validate LOG.csv).")
         facts["validation_fit"] = None
+
     method = str(gains_artefact.meta.get("method", gains_artefact.arrays.get("method", "?")))
+    margins, step = loop.margins, loop.step
     margin_text = (
         f"gain margin ×{margins['gain_lower']:.3g} … ×{_g(margins['gain_upper'])}, phase margin "
         f"{_g(margins['phase_deg'])}°, delay margin {_ms(margins['delay_s'])}, disk margin {margins['disk']:.3g} "
@@ -666,126 +773,115 @@ def build_report(
     )
     items.append(
         f"<b>Design.</b> {_e(method)} gains K = [{', '.join(f'{k:.4g}' for k in K.ravel())}] for u = −K x. "
-        f"Run as the digital loop (dt = {dt:g} s, delay {delay}), the largest pole radius is "
-        f"{sampled.stability_measure:.4f}; {margin_text}. An arm step of {STEP_RAD:g} rad settles in "
+        f"Run as the digital loop (dt = {loop.dt:g} s, delay {loop.delay}), the largest pole radius is "
+        f"{loop.analysis.stability_measure:.4f}; {margin_text}. An arm step of {STEP_RAD:g} rad settles in "
         f"{_s(step['settling_time'])} with {_pct(step['overshoot'], 0)} overshoot and a peak of "
         f"{step['peak_u']:.2g} V."
     )
-    facts["design"] = {"method": method, "K": K.ravel().tolist(), "spectral_radius": sampled.stability_measure,
-                       "margins": margins, "step": {k: v for k, v in step.items() if np.ndim(v) == 0},
-                       "pulse": {k: v for k, v in pulse.items() if np.ndim(v) == 0}}
-    # The trajectory checks (and the region): how close the runs came to a limit. The
-    # sampled loop's radius sits near 1 for any fast-sampled loop; the margins say more.
-    trajectory = [c for c in checks if c["name"] not in ("monte_carlo_success", "discrete_stability")]
-    closest = max(trajectory, key=lambda c: _ratio(c)) if trajectory else None
-    verify_text = f"<b>Verify</b>, {_e(source)}: <span class='{cls}'>{_e(word)}</span>. "
-    n_passed = sum(bool(c["passed"]) for c in checks)
-    verify_text += f"{n_passed} of {len(checks)} checks pass"
+    facts["design"] = {"method": method, "K": K.ravel().tolist(), "spectral_radius": loop.analysis.stability_measure,
+                       "margins": margins, "step": _scalars(loop.step), "pulse": _scalars(loop.pulse)}
+
+    cls, word = checked.headline
+    closest = checked.closest()
+    text = (f"<b>Verify</b>, {_e(checked.source)}: <span class='{cls}'>{_e(word)}</span>. "
+            f"{sum(bool(c['passed']) for c in checked.checks)} of {len(checked.checks)} checks pass")
     if closest is not None:
-        verify_text += (f"; the closest to its limit is <code>{_e(closest['name'])}</code> at "
-                        f"{_g(closest['value'])} against {_SYMBOLS[closest['comparison']]} {closest['limit']:g} "
-                        f"({_pct(_ratio(closest), 0)} of the limit)")
-    verify_text += "."
-    mc_facts = None
+        text += (f"; the closest to its limit is <code>{_e(closest['name'])}</code> at {_g(closest['value'])} "
+                 f"against {_SYMBOLS[closest['comparison']]} {closest['limit']:g} "
+                 f"({_pct(_ratio(closest), 0)} of the limit)")
+    text += "."
+    mc, mc_facts = checked.monte_carlo, None
     if mc:
-        lo, hi = mc.get("success_ci95") or wilson_interval(int(mc["passed_plants"]), int(mc["plants"]))
-        need = float(verify_report["limits"]["min_success"] if verify_report else result.limits.min_success)
-        verify_text += (
-            f" Monte Carlo: {mc['passed_plants']} of {mc['plants']} plants pass ({_pct(mc['success_rate'])}, 95 % "
-            f"interval {_pct(lo)} – {_pct(hi)}, Wilson), against the {_pct(need, 0)} required"
-            + ("; the whole interval clears it." if lo >= need else
-               "; <span class='warn'>the interval reaches below it: more plants would tell</span>." if mc[
-                   "success_rate"] >= need else ".")
-        )
+        lo, hi = checked.success_interval
+        need = float(checked.limits["min_success"])
+        text += (f" Monte Carlo: {mc['passed_plants']} of {mc['plants']} plants pass ({_pct(mc['success_rate'])}, "
+                 f"95 % interval {_pct(lo)} – {_pct(hi)}, Wilson), against the {_pct(need, 0)} required")
+        if lo >= need:
+            text += "; the whole interval clears it."
+        elif mc["success_rate"] >= need:
+            text += "; <span class='warn'>the interval reaches below it: more plants would tell</span>."
+        else:
+            text += "."
         mc_facts = {"plants": mc["plants"], "passed": mc["passed_plants"], "success_rate": mc["success_rate"],
                     "ci95": [lo, hi], "min_success": need}
-    items.append(verify_text)
-    if warnings:
-        items.append(f"<b>{len(warnings)} warning{'s' if len(warnings) > 1 else ''}</b>, the same as "
-                     "<code>rip verify</code> gives — see below"
+    items.append(text)
+    if checked.warnings:
+        n = len(checked.warnings)
+        items.append(f"<b>{n} warning{'s' if n > 1 else ''}</b>, the same as <code>rip verify</code> gives — see below"
                      + ("; the gains were made for another rig or model, so this is <b>not</b> a verification "
-                        "of them." if mismatches else "."))
-    for note in notes or []:
-        items.append(f"<span class='muted'>{_e(note)}</span>")
-    body.append("<h2>Summary</h2><ul class='summary'>" + "".join(f"<li>{item}</li>" for item in items) + "</ul>")
-    facts["verify"] = {"verdict": verdict, "checks_passed": checks_passed, "source": source,
+                        "of them." if checked.mismatches else "."))
+    facts["verify"] = {"verdict": checked.verdict, "checks_passed": checked.checks_passed, "source": checked.source,
                        "closest": None if closest is None else {"name": closest["name"], "ratio": _ratio(closest)},
                        "monte_carlo": mc_facts}
-    if warnings:
-        sections.append("warnings")
-        body.append("<div class='warnings' id='warnings'><b>Warnings</b>"
-                    + "".join(f"<p class='warn'>warning: {_e(m)}</p>" for m in warnings) + "</div>")
+    return items, facts
 
-    # -- identification -------------------------------------------------------------
-    if model is not None:
-        sections.append("identification")
-        body.append("<h2>Identification</h2>")
-        nominal = rig.plant.rho()
-        std = np.sqrt(np.clip(np.diag(model.rho_cov), 0, None))
-        rows = [
-            [name, float(r), float(s), float(r - 1.96 * s), float(r + 1.96 * s), float(n), f"{(r - n) / n:+.2%}"]
-            for name, r, s, n in zip(RHO_NAMES, rho, std, nominal)
-        ]
-        body.append(_table(["", "estimate", "std", "95% low", "95% high", f"nominal ({rig.name})", "diff."], rows))
-        fit = gains_lineage_fit(gains_artefact.meta) or gains_lineage_fit(model_meta)
-        if fit:
-            body.append("<p class='muted'>least-squares fit: " + _e(fit) + "</p>")
-        if segments:
-            identifier = LeastSquaresIdentifier() if filter_cutoff is None else LeastSquaresIdentifier(
-                cutoff_hz=filter_cutoff)
-            equations = identifier.equations(segments, rho)
-            r2 = [1 - np.sum((e["E"] - e["E_hat"]) ** 2) / np.sum((e["E"] - e["E"].mean()) ** 2) for e in equations]
-            body.append(_png(fit_figure(equations), "identification fit"))
-            body.append(f"<p class='muted'>R² of (9-8) with this rho on the log: {min(r2):.6f}"
-                        f"{' (worst experiment)' if len(r2) > 1 else ''}.</p>")
-            plots += 1
-        else:
-            body.append("<p class='warn'>No identification log given (--log): the fit of the equations is not "
-                        "shown.</p>")
 
-        sections.append("validation")
-        body.append("<h2>Prediction on held-out data</h2>")
-        if validation is not None:
-            per_log = []
-            for name in sorted(set(validation.names)):
-                rows_of = [w for w, n in enumerate(validation.names) if n == name]
-                nrmse = np.sqrt(np.mean(validation.nrmse[rows_of] ** 2, axis=0))
-                per_log.append([name, len(rows_of), _pct(1 - nrmse[0]), _pct(1 - nrmse[1]),
-                                float(np.sqrt(np.mean(validation.rmse[rows_of, 0] ** 2))),
-                                float(np.sqrt(np.mean(validation.rmse[rows_of, 1] ** 2)))])
-            per_log.append(["all", validation.windows, _pct(fit_pct[0]), _pct(fit_pct[1]),
-                            float(validation.pooled_rmse[0]), float(validation.pooled_rmse[1])])
-            body.append(_table(["log", "windows", "fit alpha", "fit beta", "RMSE alpha [rad]", "RMSE beta [rad]"],
-                               per_log))
-            body.append(_png(validation_figure(validation, validation_segments[0].dt, fit_pct), "held-out prediction"))
-            body.append(f"<p class='muted'>fit = 100 % × (1 − NRMSE): the RMS error of the simulated angle over the "
-                        f"RMS of the angle's motion within each window, as <code>rip identify --validate</code> "
-                        f"scores it; each window's initial velocities are fitted to its first "
-                        f"{validation.head_s:g} s, the rest is prediction.</p>")
-            plots += 1
-        else:
-            body.append("<p class='warn'>No held-out log given (--validate LOG.csv, a log the model was not "
-                        "fitted to): how well the model predicts is not shown.</p>")
+def _identification(page: _Page, rig, model, model_meta, gains_artefact, segments, filter_cutoff) -> None:
+    from .identify import LeastSquaresIdentifier
 
-    # -- design ---------------------------------------------------------------------
-    sections.append("design")
-    body.append("<h2>Design, margins and poles</h2>")
-    body.append(_table(["", "alpha", "beta", "alpha_dot", "beta_dot"], [["K (u = −K x)", *map(float, K[0])]]))
-    if margins:
-        body.append(_table(
+    page.section("identification", "Identification")
+    rho, nominal = model.rho, rig.plant.rho()
+    std = np.sqrt(np.clip(np.diag(model.rho_cov), 0, None))
+    rows = [[name, float(r), float(s), float(r - 1.96 * s), float(r + 1.96 * s), float(n), f"{(r - n) / n:+.2%}"]
+            for name, r, s, n in zip(RHO_NAMES, rho, std, nominal)]
+    page.add(_table(["", "estimate", "std", "95% low", "95% high", f"nominal ({rig.name})", "diff."], rows))
+    fit = gains_lineage_fit(gains_artefact.meta) or gains_lineage_fit(model_meta)
+    if fit:
+        page.add("<p class='muted'>least-squares fit: " + _e(fit) + "</p>")
+    if not segments:
+        page.add("<p class='warn'>No identification log given (--log): the fit of the equations is not shown.</p>")
+        return
+    identifier = LeastSquaresIdentifier() if filter_cutoff is None else LeastSquaresIdentifier(cutoff_hz=filter_cutoff)
+    equations = identifier.equations(segments, rho)
+    r2 = [1 - np.sum((e["E"] - e["E_hat"]) ** 2) / np.sum((e["E"] - e["E"].mean()) ** 2) for e in equations]
+    page.picture(fit_figure(equations), "identification fit")
+    page.add(f"<p class='muted'>R² of (9-8) with this rho on the log: {min(r2):.6f}"
+             f"{' (worst experiment)' if len(r2) > 1 else ''}.</p>")
+
+
+def _held_out(page: _Page, validation, validation_segments) -> None:
+    page.section("validation", "Prediction on held-out data")
+    if validation is None:
+        page.add("<p class='warn'>No held-out log given (--validate LOG.csv, a log the model was not fitted to): "
+                 "how well the model predicts is not shown.</p>")
+        return
+    fit = 1.0 - validation.pooled_nrmse
+    rows = []
+    for name in sorted(set(validation.names)):
+        of = [w for w, n in enumerate(validation.names) if n == name]
+        nrmse = np.sqrt(np.mean(validation.nrmse[of] ** 2, axis=0))
+        rmse = np.sqrt(np.mean(validation.rmse[of] ** 2, axis=0))
+        rows.append([name, len(of), _pct(1 - nrmse[0]), _pct(1 - nrmse[1]), float(rmse[0]), float(rmse[1])])
+    rows.append(["all", validation.windows, _pct(fit[0]), _pct(fit[1]), float(validation.pooled_rmse[0]),
+                 float(validation.pooled_rmse[1])])
+    page.add(_table(["log", "windows", "fit alpha", "fit beta", "RMSE alpha [rad]", "RMSE beta [rad]"], rows))
+    page.picture(validation_figure(validation, validation_segments[0].dt, fit), "held-out prediction")
+    page.add(f"<p class='muted'>fit = 100 % × (1 − NRMSE): the RMS error of the simulated angle over the RMS of the "
+             f"angle's motion within each window, as <code>rip identify --validate</code> scores it; each window's "
+             f"initial velocities are fitted to its first {validation.head_s:g} s, the rest is prediction.</p>")
+
+
+def _design(page: _Page, K, loop: SampledLoop) -> None:
+    from .design import pole_damping
+
+    page.section("design", "Design, margins and poles")
+    page.add(_table(["", "alpha", "beta", "alpha_dot", "beta_dot"], [["K (u = −K x)", *map(float, K[0])]]))
+    m = loop.margins
+    if m:
+        page.add(_table(
             ["margin at the plant input (sampled loop)", "value", "meaning"],
-            [["gain", f"×{margins['gain_lower']:.3g} … ×{_g(margins['gain_upper'])}",
+            [["gain", f"×{m['gain_lower']:.3g} … ×{_g(m['gain_upper'])}",
               "the loop stays stable for u = −k K x with k in this range"],
-             ["gain [dB]", f"{_g(margins['gain_lower_db'])} … {_g(margins['gain_upper_db'])}", ""],
-             ["phase", f"{_g(margins['phase_deg'])}°", f"at {_g(margins['phase_frequency'])} rad/s"],
-             ["delay", _ms(margins["delay_s"]), "extra loop delay before instability"],
-             ["disk", f"{margins['disk']:.4g}",
-              f"gain ×{margins['disk_gain'][0]:.3g} … ×{_g(margins['disk_gain'][1])} and ±{margins['disk_phase_deg']:.3g}° "
-              f"together, at {margins['disk_frequency']:.3g} rad/s"]],
+             ["gain [dB]", f"{_g(m['gain_lower_db'])} … {_g(m['gain_upper_db'])}", ""],
+             ["phase", f"{_g(m['phase_deg'])}°", f"at {_g(m['phase_frequency'])} rad/s"],
+             ["delay", _ms(m["delay_s"]), "extra loop delay before instability"],
+             ["disk", f"{m['disk']:.4g}", f"gain ×{m['disk_gain'][0]:.3g} … ×{_g(m['disk_gain'][1])} and "
+              f"±{m['disk_phase_deg']:.3g}° together, at {m['disk_frequency']:.3g} rad/s"]],
         ))
     else:
-        body.append("<p class='fail'>The sampled loop is not stable on this model: margins are undefined.</p>")
-    body.append(_table(
+        page.add("<p class='fail'>The sampled loop is not stable on this model: margins are undefined.</p>")
+    step, pulse = loop.step, loop.pulse
+    page.add(_table(
         ["response (sampled linear loop)", "figure", "value"],
         [[f"arm step {STEP_RAD:g} rad", "settling time (2 %)", _s(step["settling_time"])],
          ["", "overshoot / first swing the other way", f"{_pct(step['overshoot'], 0)} / {_pct(step['undershoot'], 0)}"],
@@ -795,48 +891,47 @@ def build_report(
          ["", "recovery (beta within 2 % of its peak)", _s(pulse["recovery_time"])],
          ["", "peak |u|", f"{pulse['peak_u']:.3g} V"]],
     ))
-    body.append(_png(responses_figure(step, pulse), "step and disturbance responses"))
-    plots += 1
-    open_loop = np.linalg.eigvals(A)
-    closed = np.linalg.eigvals(A - B @ K)
-    from .design import pole_damping
-
-    zeta, wn = pole_damping(sampled.poles, dt)
-    body.append(_table(
+    page.picture(responses_figure(step, pulse), "step and disturbance responses")
+    poles = np.asarray(loop.analysis.poles)
+    zeta, wn = pole_damping(poles, loop.dt)
+    page.add(_table(
         ["sampled-loop pole z", "|z|", "s = ln(z)/dt [1/s]", "damping", "natural frequency [rad/s]"],
         [[f"{p.real:.6f}{p.imag:+.6f}j", float(abs(p)),
-          "delay state (z = 0)" if abs(p) < 1e-12 else f"{np.log(p).real / dt:.4g}{np.log(p).imag / dt:+.4g}j",
-          float(z), None if not math.isfinite(w) else float(w)] for p, z, w in zip(sampled.poles, zeta, wn)],
+          "delay state (z = 0)" if abs(p) < 1e-12 else f"{np.log(p).real / loop.dt:.4g}{np.log(p).imag / loop.dt:+.4g}j",
+          float(z), None if not math.isfinite(w) else float(w)] for p, z, w in zip(poles, zeta, wn)],
     ))
-    body.append(_png(poles_figure(open_loop, closed, np.asarray(sampled.poles), dt), "pole map"))
-    plots += 1
+    page.picture(poles_figure(np.linalg.eigvals(loop.A), np.linalg.eigvals(loop.A - loop.B @ K), poles, loop.dt),
+                 "pole map")
 
-    # -- verification ---------------------------------------------------------------
-    sections.append("verify")
-    body.append("<h2>Closed loop as it runs on hardware (verify)</h2>")
-    body.append(f"<p class='muted'>Checks {_e(source)}: the nonlinear model, quantized encoders, "
-                f"filtered-difference velocities ({result.loop['velocity_cutoff']:g} Hz), sample-and-hold, "
-                f"saturation at ±{_g(result.loop['v_max'])} V, delay {delay}.</p>")
-    body.append(_table(
+
+def _verification(page: _Page, K, checked: Checked) -> dict | None:
+    """The verify section; returns the command's quantization ripple (or None)."""
+    from .verify import TRAJECTORY_CHECKS, nominal_figure, quantization_ripple
+
+    loop = checked.result.loop
+    page.section("verify", "Closed loop as it runs on hardware (verify)")
+    page.add(f"<p class='muted'>Checks {_e(checked.source)}: the nonlinear model, quantized encoders, "
+             f"filtered-difference velocities ({loop['velocity_cutoff']:g} Hz), sample-and-hold, saturation at "
+             f"±{_g(loop['v_max'])} V, delay {loop['delay']}.</p>")
+    page.add(_table(
         ["check", "value", "limit", "share of limit", "result", "what"],
         [[c["name"], c["value"], f"{_SYMBOLS[c['comparison']]} {c['limit']:g}", _pct(_ratio(c), 0),
-          "pass" if c["passed"] else "FAIL", c["description"]] for c in checks],
-        ["" if c["passed"] else "fail" for c in checks],
+          "pass" if c["passed"] else "FAIL", c["description"]] for c in checked.checks],
+        ["" if c["passed"] else "fail" for c in checked.checks],
     ))
+    mc = checked.monte_carlo
     if mc:
-        sections.append("monte_carlo")
-        lo, hi = mc_facts["ci95"]
-        body.append(f"<h3>Monte Carlo</h3><p>{mc['passed_plants']} of {mc['plants']} plants "
-                    f"({_e(_mc_source(mc))}) pass every check from every initial state: "
-                    f"<b>{_pct(mc['success_rate'])}</b>, 95 % interval {_pct(lo)} – {_pct(hi)} (Wilson score); "
-                    f"required {_pct(mc_facts['min_success'], 0)}. Failures by check: "
-                    + ", ".join(f"{_e(k)} {v}" for k, v in mc.get("failures", {}).items()) + ".</p>")
+        page.section("monte_carlo")
+        lo, hi = checked.success_interval
+        page.add(f"<h3>Monte Carlo</h3><p>{mc['passed_plants']} of {mc['plants']} plants ({_e(_mc_source(mc))}) pass "
+                 f"every check from every initial state: <b>{_pct(mc['success_rate'])}</b>, 95 % interval "
+                 f"{_pct(lo)} – {_pct(hi)} (Wilson score); required {_pct(checked.limits['min_success'], 0)}. "
+                 "Failures by check: " + ", ".join(f"{_e(k)} {v}" for k, v in mc.get("failures", {}).items()) + ".</p>")
         worst = mc.get("worst_cases") or [mc["worst"]]
-        limits_of = verify_report["limits"] if verify_report else rerun["limits"]
-        bounds = {name: limits_of[bound] for name, _, bound, *_ in TRAJECTORY_CHECKS}
-        body.append("<p>The plants closest to failing, worst first, with the share of each limit their worst run "
-                    "used (the initial tilt alone uses part of the upright limit):</p>")
-        body.append(_table(
+        bounds = {name: checked.limits[bound] for name, _, bound, *_ in TRAJECTORY_CHECKS}
+        page.add("<p>The plants closest to failing, worst first, with the share of each limit their worst run used "
+                 "(the initial tilt alone uses part of the upright limit):</p>")
+        page.add(_table(
             ["plant", "passed", *bounds, "largest deviations from the nominal"],
             [[w["plant"], "yes" if w["passed"] else "NO",
               *[_pct(None if w["values"].get(name) is None else w["values"][name] / bound, 0)
@@ -844,33 +939,22 @@ def build_report(
             ["" if w["passed"] else "fail" for w in worst],
         ))
         if mc.get("sensitivity"):
-            body.append("<p class='muted'>Parameters that bring a plant closer to failing (rank correlation): "
-                        + ", ".join(f"{_e(k)} {v:+.2f}" for k, v in list(mc["sensitivity"].items())[:4]) + ".</p>")
+            page.add("<p class='muted'>Parameters that bring a plant closer to failing (rank correlation): "
+                     + ", ".join(f"{_e(k)} {v:+.2f}" for k, v in list(mc["sensitivity"].items())[:4]) + ".</p>")
     else:
-        body.append("<p class='warn'>No Monte Carlo: the gains were checked on the nominal plant only.</p>")
-    body.append(_png(nominal_figure(result), "nominal runs"))
-    plots += 1
-    ripple = quantization_ripple(K, result.loop)
+        page.add("<p class='warn'>No Monte Carlo: the gains were checked on the nominal plant only.</p>")
+    page.picture(nominal_figure(checked.result), "nominal runs")
+    ripple = quantization_ripple(K, loop)
     if ripple is not None:
-        body.append(f"<p class='muted'>The command's chatter once balanced is the encoders' quantization through "
-                    f"the velocity filter: one count of the pendulum moves u by {ripple['beta_v']:.2g} V, one of the "
-                    f"arm by {ripple['alpha_v']:.2g} V (bottom panel; the thick line is its average).</p>")
-    facts["verify"]["ripple"] = ripple
+        page.add(f"<p class='muted'>The command's chatter once balanced is the encoders' quantization through the "
+                 f"velocity filter: one count of the pendulum moves u by {ripple['beta_v']:.2g} V, one of the arm by "
+                 f"{ripple['alpha_v']:.2g} V (bottom panel; the thick line is its average).</p>")
+    return ripple
 
-    # -- provenance -----------------------------------------------------------------
-    sections.append("provenance")
-    body.append("<h2>Provenance</h2><p class='muted'>Each artefact with the inputs it was made from "
-                "(read from its meta).</p>")
-    body.append("<ul class='chain'>" + _chain(gains_artefact.meta, gains_artefact.path, gains_artefact.sha256,
-                                              gains_artefact.schema) + "</ul>")
-    page = (
-        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
-        f"<title>rip report: {_e(rig.name)}</title><style>{_STYLE}</style></head>"
-        f"<body data-verdict='{verdict}'>"
-        + "".join(body) + _RENDER_CHECK + "</body></html>"
-    )
-    return Report(html=page, sections=sections, plots=plots, verify_passed=passed, verdict=verdict,
-                  summary=facts, warnings=warnings, mismatches=mismatches)
+
+def _scalars(response: dict) -> dict:
+    """The figures of merit of a response (its traces left out)."""
+    return {key: value for key, value in response.items() if np.ndim(value) == 0}
 
 
 _SYMBOLS = {"<=": "≤", "<": "<", ">=": "≥"}
