@@ -151,7 +151,7 @@ class CController:
 
     @property
     def velocity_pole(self) -> float:
-        from .simulate import velocity_filter_coefficient
+        from .loop import velocity_filter_coefficient
 
         return velocity_filter_coefficient(self.velocity_cutoff, self.sample_time)
 
@@ -425,32 +425,25 @@ def c_header(design, rig, gains_sha256: str | None, linear, velocity_cutoff: flo
         The rig lacks what the controller needs; a bad velocity cutoff.
     """
     from . import __version__
-    from .simulate import VELOCITY_CUTOFF_HZ, check_run_options
+    from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop
 
     sensors, actuator = export_requirements(rig)
-    velocity_cutoff = VELOCITY_CUTOFF_HZ if velocity_cutoff is None else float(velocity_cutoff)
-    check_run_options(sensors.sample_time, None, velocity_cutoff)
-    warnings = []
-    run_dt = design.dt or (design.sampled.dt if design.sampled else 0.0) or sensors.sample_time
-    if abs(run_dt - sensors.sample_time) > 1e-12 * run_dt:
-        warnings.append(
-            f"the gains are for dt = {run_dt:g} s but rig {rig.source} samples at {sensors.sample_time:g} s; "
-            f"the controller runs at the rig's {sensors.sample_time:g} s"
-        )
-    run_delay = (design.sampled or design.loop).delay
-    if run_delay != actuator.delay and (design.dt or design.sampled):
-        warnings.append(
-            f"the gains were checked with an input delay of {run_delay} sample(s) but rig "
-            f"{rig.source} has actuator.delay = {actuator.delay}"
-        )
+    # The loop the firmware runs: the rig's sensors and amplifier; ClosedLoop checks the
+    # gains' sample time and delay against them (the one place rip does) and the cutoff.
+    run_delay = design.run_loop.delay
+    loop = ClosedLoop.from_rig(
+        rig, design.K, gains_dt=design.dt or (design.sampled.dt if design.sampled else 0.0), gains_delay=run_delay,
+        velocity_cutoff=VELOCITY_CUTOFF_HZ if velocity_cutoff is None else velocity_cutoff, purpose="--export-c",
+    )
+    warnings = list(loop.warnings)
     encoders, more = encoders_for(sensors, linear.meta)
     warnings += more
     controller = CController(
         modes=tuple(modes) if modes else (balance_mode(design.K),),
         initial_mode=initial_mode,
         encoders=encoders,
-        sample_time=sensors.sample_time,
-        velocity_cutoff=velocity_cutoff,
+        sample_time=loop.dt,
+        velocity_cutoff=loop.velocity_cutoff,
         v_max=actuator.v_max,
         delay=actuator.delay,
         macros=(

@@ -32,21 +32,19 @@ import html
 import io
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from . import __version__
+from .defaults import REPORT_MONTE_CARLO, SEED, VALIDATE_WINDOW_S, VERIFY_DURATION_S
 from .errors import InputError
+from .loop import VELOCITY_CUTOFF_HZ
 from .model import RHO_NAMES
-from .simulate import VELOCITY_CUTOFF_HZ
 
-#: Windows of the held-out prediction, as ``rip identify --validate-window`` [s].
-VALIDATE_WINDOW_S = 1.0
 #: Arm set-point step of the step response [rad], input pulse of the disturbance response.
 STEP_RAD = 0.1
 PULSE_V, PULSE_S = 1.0, 0.05
-#: Monte Carlo plants when the report runs verify itself.
-DEFAULT_MONTE_CARLO = 100
 
 #: Shown in the browser once every embedded picture has decoded; a test reads it.
 _RENDER_CHECK = """
@@ -442,12 +440,9 @@ def _fitted_logs(model_meta: dict) -> tuple[list[dict], list[dict]]:
 
 
 def _run_verify(gains, rig, model, settings: dict):
-    from .verify import gains_delay, lineage_warning, verify
+    from .verify import verify_gains
 
-    K, gains_dt, artefact = gains
-    result = verify(K, rig, model, gains_dt=gains_dt, gains_delay=gains_delay(artefact), **settings)
-    result.add_mismatch(lineage_warning(artefact, rig.source, model))
-    return result
+    return verify_gains(gains, rig, model, **settings)
 
 
 def _settings_of(summary: dict) -> dict:
@@ -647,12 +642,13 @@ def build_report(
     validation_segments=None,
     verify_report: dict | None = None,
     verify_report_path: str = "verify.json",
-    duration: float = 10.0,
+    duration: float = VERIFY_DURATION_S,
     velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
-    monte_carlo: int = DEFAULT_MONTE_CARLO,
+    monte_carlo: int = REPORT_MONTE_CARLO,
     spread: float | None = None,
-    seed: int = 0,
+    seed: int = SEED,
     filter_cutoff: float | None = None,
+    identifier=None,
     notes: list[str] | None = None,
 ) -> Report:
     """Render the report of a chain.
@@ -678,6 +674,9 @@ def build_report(
         verify runs here with ``duration``, ``velocity_cutoff``, ``monte_carlo``,
         ``spread`` and ``seed``.
     filter_cutoff : Hz, the identification's regressor filter (default: identify's).
+    identifier : LeastSquaresIdentifier, optional
+        The identifier ``rip identify`` used (:func:`rip_cli.identify.identifier_from_meta`);
+        it rebuilds the fit exactly. Default: one with ``filter_cutoff``.
     notes : list of str
         Remarks of the CLI (e.g. logs found from the model's meta), shown in the summary.
     """
@@ -712,7 +711,7 @@ def build_report(
         page.add("<div class='warnings' id='warnings'><b>Warnings</b>"
                  + "".join(f"<p class='warn'>warning: {_e(m)}</p>" for m in checked.warnings) + "</div>")
     if model is not None:
-        _identification(page, rig, model, model_meta, gains_artefact, segments, filter_cutoff)
+        _identification(page, rig, model, model_meta, gains_artefact, segments, filter_cutoff, identifier)
         _held_out(page, validation, validation_segments)
     _design(page, K, loop)
     facts["verify"]["ripple"] = _verification(page, K, checked)
@@ -816,7 +815,8 @@ def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: Sample
     return items, facts
 
 
-def _identification(page: _Page, rig, model, model_meta, gains_artefact, segments, filter_cutoff) -> None:
+def _identification(page: _Page, rig, model, model_meta, gains_artefact, segments, filter_cutoff,
+                    identifier=None) -> None:
     from .identify import LeastSquaresIdentifier
 
     page.section("identification", "Identification")
@@ -831,7 +831,9 @@ def _identification(page: _Page, rig, model, model_meta, gains_artefact, segment
     if not segments:
         page.add("<p class='warn'>No identification log given (--log): the fit of the equations is not shown.</p>")
         return
-    identifier = LeastSquaresIdentifier() if filter_cutoff is None else LeastSquaresIdentifier(cutoff_hz=filter_cutoff)
+    if identifier is None:
+        identifier = LeastSquaresIdentifier() if filter_cutoff is None else LeastSquaresIdentifier(
+            cutoff_hz=filter_cutoff)
     equations = identifier.equations(segments, rho)
     r2 = [1 - np.sum((e["E"] - e["E_hat"]) ** 2) / np.sum((e["E"] - e["E"].mean()) ** 2) for e in equations]
     page.picture(fit_figure(equations), "identification fit")
@@ -994,3 +996,135 @@ def _s(value: float) -> str:
 
 def _ms(value) -> str:
     return "∞" if value is None else f"{value * 1e3:.3g} ms"
+
+
+# --------------------------------------------------------------------------------------
+# From files: what ``rip report`` runs
+
+
+def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_file=None,
+                 duration: float = VERIFY_DURATION_S, velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
+                 monte_carlo: int = REPORT_MONTE_CARLO, spread: float | None = None, seed: int = SEED) -> Report:
+    """Load the chain's files and render the report, as ``rip report`` does: its one core call.
+
+    The logs (``logs`` for the identification fit, ``validate`` held out) are read exactly
+    as ``rip identify`` read them for ``model``, and the fit is rebuilt with the
+    identifier's own settings, both from the model's meta. Without logs given, the
+    model's own logs are used when they are still unchanged at their recorded paths.
+
+    Parameters
+    ----------
+    gains, rig_file, model : paths
+    logs, validate : sequences of paths
+    verify_file : path, optional
+        ``rip verify --report`` JSON (see :func:`build_report`'s ``verify_report``).
+    duration, velocity_cutoff, monte_carlo, spread, seed
+        The verify run made here without ``verify_file``.
+
+    Returns
+    -------
+    Report
+        Its warnings start with those about the logs (not among the model's inputs; a
+        validation log the model was fitted to).
+
+    Raises
+    ------
+    InputError
+        Logs without ``model``, unreadable or malformed files.
+    """
+    from .artefacts import load_artefact, load_gains, read_input_bytes
+    from .rig import load_rig
+    from .verify import IdentifiedModel
+
+    if (logs or validate) and model is None:
+        raise InputError("--log and --validate show the fit of a model: give the model with --model")
+    rig = load_rig(rig_file)
+    gains_loaded = load_gains(gains)
+    identified = IdentifiedModel.from_artefact(model) if model is not None else None
+    verify_report = None
+    if verify_file is not None:
+        verify_report = load_verify_report(verify_file, read_input_bytes(verify_file, "verify report"))
+    meta, notes, warnings = {}, [], []
+    segments, validation_segments, identifier = [], [], None
+    if identified is not None:
+        from .identify import identifier_from_meta
+
+        meta = load_artefact(model, "rip.rho/1").meta
+        identifier = identifier_from_meta(meta)
+        segments = _model_logs(model, meta, list(logs), None, notes, warnings)
+        validation_segments = _model_logs(model, meta, list(validate), "validation", notes, warnings)
+    result = build_report(
+        gains_loaded, rig, identified, segments, model_meta=meta, validation_segments=validation_segments,
+        verify_report=verify_report, verify_report_path=str(verify_file), duration=duration,
+        velocity_cutoff=velocity_cutoff, monte_carlo=monte_carlo, spread=spread, seed=seed, identifier=identifier,
+        notes=notes,
+    )
+    result.warnings[:0] = warnings
+    return result
+
+
+def _model_logs(model_path, meta: dict, paths: list, role: str | None, notes: list, warnings: list) -> list:
+    """Segments of the logs given, or of the model's own (fitted, or ``role`` validation) ones."""
+    from .artefacts import read_input_bytes, sha256_bytes
+    from .logs import LogOptions, read_log
+
+    what = "log" if role is None else "validation log"
+    recorded = [entry for entry in meta.get("inputs", []) if isinstance(entry, dict) and not entry.get("schema")]
+    fitted = {entry.get("sha256") for entry in recorded if entry.get("role") is None}
+    if paths:
+        chosen = [(path, read_input_bytes(path, what)) for path in paths]
+    else:  # the model's own logs, if they are still where and what they were
+        chosen = []
+        for entry in recorded:
+            path = entry.get("path")
+            if entry.get("role") == role and isinstance(path, str) and path != "-" and Path(path).is_file():
+                data = read_input_bytes(path, what)
+                if sha256_bytes(data) == entry.get("sha256"):
+                    chosen.append((path, data))
+        if chosen:
+            notes.append(f"{what}(s) {', '.join(p for p, _ in chosen)} found from the model's meta")
+    stored = meta.get("log_options") or {}
+    options = LogOptions(**{k: v for k, v in stored.items() if k in LogOptions.__dataclass_fields__}).validate()
+    segments = []
+    for path, data in chosen:
+        digest = sha256_bytes(data)
+        if role is None and fitted and digest not in fitted:
+            warnings.append(f"log {path} is not one {model_path} was identified from (its sha256 is not in the model's meta)")
+        if role == "validation" and digest in fitted:
+            warnings.append(f"validation log {path} is one {model_path} was fitted to: its fit % is not a held-out score")
+        segments += read_log(data, f"{what} {path}", options)
+    return segments
+
+
+def load_verify_report(path, data: bytes) -> dict:
+    """A ``rip verify --report`` JSON object, or an InputError naming the file and what is wrong."""
+    import json
+
+    try:
+        report = json.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError):
+        raise InputError(f"--verify {path}: not a JSON file (expected the output of rip verify --report)") from None
+    required = ("passed", "checks", "K", "rho", "loop", "limits", "nominal")
+    if not isinstance(report, dict) or any(key not in report for key in required):
+        raise InputError(f"--verify {path}: not a rip verify report (expected the keys {', '.join(required)})")
+    if not _well_formed(report):
+        raise InputError(f"--verify {path}: a rip verify report with missing or malformed entries; "
+                         "write it again with rip verify --report")
+    return report
+
+
+def _well_formed(report: dict) -> bool:
+    loop, checks, nominal, mc = report["loop"], report["checks"], report["nominal"], report.get("monte_carlo")
+    if not (isinstance(checks, list) and isinstance(nominal, list) and nominal and isinstance(loop, dict)
+            and isinstance(report["limits"], dict) and isinstance(report["rho"], dict)):
+        return False
+    if not all(isinstance(c, dict) and isinstance(c.get("name"), str) and isinstance(c.get("passed"), bool)
+               and c.get("comparison") in _SYMBOLS for c in checks):
+        return False
+    if not all(isinstance(run, dict) and isinstance(run.get("x0"), list) and len(run["x0"]) == 4 for run in nominal):
+        return False
+    if any(key not in loop for key in ("duration", "velocity_cutoff", "substeps", "quantized", "noise_std",
+                                       "sample_time")):
+        return False
+    return mc is None or (isinstance(mc, dict) and all(
+        key in mc for key in ("plants", "passed_plants", "success_rate", "worst")))

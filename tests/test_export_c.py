@@ -3,7 +3,8 @@
 The file from ``rip design --export-c`` is built into a shared library and called through
 ctypes once per sample on the simulator's plant: encoder counts in the logger's own
 convention (signs, pendulum offset, voltage sign from the identification) go in, the
-DAC voltage comes out. Its voltages must be the Python closed loop's to 1e-9 V.
+DAC voltage comes out. Its voltages must be those of the Python closed loop
+(:class:`rip_cli.loop.ClosedLoop` with :class:`~rip_cli.loop.StateFeedback`) to 1e-9 V.
 """
 
 from __future__ import annotations
@@ -88,11 +89,12 @@ def chain(tmp_path, rig, cpr, conv, delay):
 
 def c_closed_loop(c, rho, x0, n, rig, conv):
     """The simulator's plant under the compiled controller, sample by sample (the firmware's view)."""
-    from rip_cli.simulate import default_substeps, rk4_step
+    from rip_cli.loop import ClosedLoop
+    from rip_cli.simulate import rk4_step
 
     sensors, actuator = rig.sensors, rig.actuator
     dt = sensors.sample_time
-    substeps = default_substeps(dt)
+    substeps = ClosedLoop.from_rig(rig, np.zeros(4)).substeps  # the Python loop's integration
     h = dt / substeps
     r = tuple(np.array([value]) for value in rho)
     state = tuple(np.array([value], dtype=float) for value in x0)
@@ -119,8 +121,8 @@ def c_closed_loop(c, rho, x0, n, rig, conv):
                          ids=["qube-plain", "srv02-flipped-delayed"])
 def test_compiled_controller_matches_the_python_loop(tmp_path, rig_path, cpr, conv, delay, v_max):
     from rip_cli.artefacts import load_gains
+    from rip_cli.loop import ClosedLoop, StateFeedback
     from rip_cli.rig import load_rig
-    from rip_cli.simulate import closed_loop
 
     # An amplifier limit the second start reaches, so the clamp is exercised.
     rig_file = tmp_path / "rig.yaml"
@@ -135,8 +137,9 @@ def test_compiled_controller_matches_the_python_loop(tmp_path, rig_path, cpr, co
     rho = rig.plant.rho()
     n = 1500
     # From a tilt that saturates the amplifier at first, so the clamp is exercised.
+    loop = ClosedLoop.from_rig(rig, StateFeedback(K))
     for x0 in ([0.05, -0.1, 0.0, 1.0], [0.0, 0.3, 0.0, 0.0]):
-        python = closed_loop(rho, np.array([x0]), K, n, rig.sensors, rig.actuator)
+        python = loop.run(rho, np.array([x0]), n)
         v, s = c_closed_loop(c, rho, x0, n, rig, conv)
         np.testing.assert_allclose(v, python.v[:, 0], rtol=0, atol=1e-9)
         assert np.ptp(v) > 0.5  # the loop did something
@@ -148,7 +151,7 @@ def test_compiled_controller_matches_the_python_loop(tmp_path, rig_path, cpr, co
 def test_estimate_wraps_beta_and_filters_like_the_loop(tmp_path):
     gains, header = chain(tmp_path, SRV02, 4096, FLIPPED, 1)
     c = compile_controller(header, tmp_path)
-    from rip_cli.simulate import velocity_filter_coefficient
+    from rip_cli.loop import velocity_filter_coefficient
 
     scale = 2 * math.pi / 4096
     pole = velocity_filter_coefficient(8.0, 0.002)

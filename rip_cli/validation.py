@@ -1,0 +1,197 @@
+"""The checks rip applies to what its users give it, each written once.
+
+Every helper names the offending input the way python-control's helpers do ("matrix B
+has 3 rows; expected 4") and raises :class:`~rip_cli.errors.InputError`; the core and
+the command line call these instead of writing their own copy. Parsing of option text
+lives here too: nothing a user types is evaluated.
+"""
+
+from __future__ import annotations
+
+import math
+
+from .errors import InputError
+
+#: Longest sample time rip accepts for a sampled model or a log's --dt [s].
+MAX_SAMPLE_TIME = 1.0
+
+
+# --------------------------------------------------------------------------------------
+# Numbers
+
+
+def finite_or_none(value) -> float | None:
+    """``value`` as a float for JSON, or ``None`` when it is inf or NaN (JSON has neither)."""
+    if value is None:
+        return None
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def check_sample_time(dt, name: str = "sample time dt", max_dt: float = MAX_SAMPLE_TIME) -> float:
+    """``dt`` as a float in (0, ``max_dt``] s.
+
+    Raises
+    ------
+    InputError
+        ``"--dt must be a positive number of seconds up to 1, got -1"``.
+    """
+    try:
+        dt = float(dt)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a number of seconds, got {dt!r}") from None
+    if not (math.isfinite(dt) and 0 < dt <= max_dt):
+        bound = f" up to {max_dt:g}" if math.isfinite(max_dt) else ""
+        raise InputError(f"{name} must be a positive number of seconds{bound}, got {dt:g}")
+    return dt
+
+
+def check_window(window, name: str) -> float:
+    """A window length as a positive, finite number of seconds (``--refine-window``, …)."""
+    if isinstance(window, bool) or not isinstance(window, (int, float)) or not (math.isfinite(window) and window > 0):
+        shown = f"{window:g}" if isinstance(window, (int, float)) and not isinstance(window, bool) else repr(window)
+        raise InputError(f"{name} must be a positive number of seconds, got {shown}")
+    return float(window)
+
+
+def window_steps(window: float, dt: float) -> int:
+    """Sample steps in a window of ``window`` s at ``dt``: the one unit windows are counted in."""
+    return int(round(window / dt))
+
+
+def spans_window(n_samples: int, window: float, dt: float) -> bool:
+    """Whether an experiment of ``n_samples`` samples holds one window of ``window`` s.
+
+    A window of ``L = window_steps(window, dt)`` steps needs ``L + 1`` samples; an
+    experiment is checked in this unit everywhere, so one that is skipped as too short
+    is never passed on to fail later.
+    """
+    return n_samples - 1 >= window_steps(window, dt)
+
+
+# --------------------------------------------------------------------------------------
+# Option text
+
+
+def parse_floats(text: str, option: str, count: int | None = None, complex_ok: bool = False) -> list:
+    """Parse comma-separated numbers; nothing the user typed is evaluated.
+
+    Parameters
+    ----------
+    text : str
+        E.g. ``"5,50,0.1,0.5"``, or ``"-3+2j,-3-2j"`` with ``complex_ok``.
+    option : str
+        The option's name for messages, e.g. ``"--q"``.
+    count : int, optional
+        How many numbers are required.
+    complex_ok : bool
+        Accept complex numbers (``j`` or ``i``).
+    """
+    parts = [p.strip() for p in text.split(",") if p.strip()]
+    if count is not None and len(parts) != count:
+        raise InputError(f"{option} needs {count} comma-separated numbers, got {len(parts)} in {text!r}")
+    values = []
+    for part in parts:
+        try:
+            value = complex(part.replace("i", "j")) if complex_ok else float(part)
+        except ValueError:
+            kind = "a number (complex as -3+2j)" if complex_ok else "a number"
+            raise InputError(f"{option}: {part!r} is not {kind}") from None
+        if not (math.isfinite(value.real) and math.isfinite(value.imag) if complex_ok else math.isfinite(value)):
+            raise InputError(f"{option}: {part!r} is not finite")
+        values.append(value)
+    if not values:
+        raise InputError(f"{option}: no numbers given")
+    return values
+
+
+def parse_angle(text: str, option: str) -> float:
+    """An angle in rad, or ``pi``/``-pi`` (``rad`` suffix allowed); nothing is evaluated."""
+    word = text.strip().lower().replace("π", "pi").removesuffix("rad").strip()
+    sign = -1.0 if word.startswith("-") else 1.0
+    bare = word.lstrip("+-").strip()
+    if bare == "pi":
+        return sign * math.pi
+    try:
+        value = float(word)
+    except ValueError:
+        raise InputError(f"{option}: {text!r} is not an angle (a number in rad, or pi)") from None
+    if not math.isfinite(value):
+        raise InputError(f"{option}: {text!r} is not finite")
+    return value
+
+
+def parse_state(text: str, option: str = "--x0"):
+    """Parse ``a,b,ad,bd`` into a state, shape (4,) (numbers only; nothing is evaluated)."""
+    import numpy as np
+
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != 4:
+        raise InputError(f"{option} needs 4 comma-separated numbers alpha,beta,alpha_dot,beta_dot; got {text!r}")
+    try:
+        values = np.array([float(p) for p in parts])
+    except ValueError:
+        raise InputError(f"{option}: {text!r} is not 4 numbers") from None
+    if not np.all(np.isfinite(values)):
+        raise InputError(f"{option}: values must be finite, got {text!r}")
+    return values
+
+
+# --------------------------------------------------------------------------------------
+# Arrays
+
+
+def check_gains(K, name: str = "gain matrix K", batch: bool = False, n: int = 4):
+    """``K`` as a float array for ``u = -K x``: shape (1, n), or (n_plants, n) with ``batch``.
+
+    A flat (n,) is taken as one row.
+
+    Raises
+    ------
+    InputError
+        ``"gain matrix K has shape (2, 3); expected (1, 4) for u = -K x"``, or non-finite values.
+    """
+    import numpy as np
+
+    K = np.asarray(K, dtype=float)
+    if K.shape == (n,):
+        K = K[None, :]
+    if K.ndim != 2 or K.shape[1] != n or K.shape[0] == 0 or (not batch and K.shape[0] != 1):
+        expected = f"(1, {n}) or (n_plants, {n})" if batch else f"(1, {n})"
+        raise InputError(f"{name} has shape {K.shape}; expected {expected} for u = -K x")
+    if not np.all(np.isfinite(K)):
+        raise InputError(f"{name} holds NaN or infinite values")
+    return K
+
+
+def check_segments(segments, purpose: str) -> list:
+    """Experiments (``Segment``-like: ``name, dt, alpha, beta, v``) checked once.
+
+    Each must have equal-length, finite ``alpha``, ``beta`` and ``v`` and a positive
+    sample time.
+
+    Raises
+    ------
+    InputError
+        ``"log a.csv: column 'beta', sample 7 is not a finite number"``, or no segments.
+    """
+    import numpy as np
+
+    segments = list(segments) if segments is not None else []
+    if not segments:
+        raise InputError(f"{purpose} needs at least one log segment; no experiments were given")
+    for seg in segments:
+        name = getattr(seg, "name", "<segment>")
+        n = len(seg.alpha)
+        if len(seg.beta) != n or len(seg.v) != n:
+            raise InputError(
+                f"{name}: alpha, beta and v have {n}, {len(seg.beta)} and {len(seg.v)} samples; "
+                "expected equal lengths"
+            )
+        for column in ("alpha", "beta", "v"):
+            values = np.asarray(getattr(seg, column), dtype=float)
+            finite = np.isfinite(values)
+            if not finite.all():
+                raise InputError(f"{name}: column '{column}', sample {int(np.argmax(~finite))} is not a finite number")
+        check_sample_time(seg.dt, f"{name}: the sample time", max_dt=math.inf)
+    return segments
