@@ -826,11 +826,16 @@ class DesignRun:
         d = self.design
         return self.provenance.meta(method=d.method, settings=d.settings, dt=d.dt, delay=d.run_loop.delay)
 
-    def header(self, gains_sha256: str | None) -> tuple[str, list[str]]:
-        """The C controller of the gains (see :func:`rip_cli.export.c_header`)."""
+    def header(self, gains_sha256: str | None, modes=None, initial_mode: str = "") -> tuple[str, list[str]]:
+        """The C controller of the gains (see :func:`rip_cli.export.c_header`).
+
+        ``modes`` and ``initial_mode`` add controller modes (e.g. a swing-up) to the
+        balance mode; by default the controller is the balance mode alone.
+        """
         from .export import c_header
 
-        return c_header(self.design, self.rig, gains_sha256, self.linear, velocity_cutoff=self.velocity_cutoff)
+        return c_header(self.design, self.rig, gains_sha256, self.linear, velocity_cutoff=self.velocity_cutoff,
+                        modes=modes, initial_mode=initial_mode)
 
 
 def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool = False, dt: float | None = None,
