@@ -787,7 +787,11 @@ def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: Sample
     if closest is not None:
         text += (f"; the closest to its limit is <code>{_e(closest['name'])}</code> at {_g(closest['value'])} "
                  f"against {_SYMBOLS[closest['comparison']]} {closest['limit']:g} "
-                 f"({_pct(_ratio(closest), 0)} of the limit)")
+                 f"({_pct(_ratio(closest), 0)} of the limit")
+        tilt = float(np.abs(checked.result.x0[:, 1]).max())
+        if closest["name"] == "upright" and closest["value"] is not None and closest["value"] <= tilt * 1.01:
+            text += f"; that is the initial tilt of {tilt:g} rad: no run leaned further than it started"
+        text += ")"
     text += "."
     mc, mc_facts = checked.monte_carlo, None
     if mc:
