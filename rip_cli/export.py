@@ -342,11 +342,12 @@ def log_options_of(meta: dict) -> tuple[dict | None, str | None]:
     return None, None
 
 
-def encoders_for(sensors, meta: dict) -> tuple[Encoders, list[str]]:
+def encoders_for(sensors, meta: dict, delay: int | None = None) -> tuple[Encoders, list[str]]:
     """Encoder scales from the rig, signs and offset from the identification's log options.
 
-    Returns the :class:`Encoders` and warnings (e.g. the log was in counts of another
-    resolution than the rig's encoders).
+    Returns the :class:`Encoders` and warnings: the log was in counts of another
+    resolution than the rig's encoders, or read with another command delay than the
+    rig's ``actuator.delay`` (when ``delay`` is given).
     """
     options, where = log_options_of(meta)
     warnings: list[str] = []
@@ -368,6 +369,12 @@ def encoders_for(sensors, meta: dict) -> tuple[Encoders, list[str]]:
                 f"the identification read {key.split('_')[0]} as counts of {logged:g} per revolution but the "
                 f"rig's sensors.{key} is {cpr}; the header converts with the rig's {cpr}"
             )
+    logged_delay = options.get("delay")
+    if delay is not None and isinstance(logged_delay, int) and not isinstance(logged_delay, bool) and logged_delay != delay:
+        warnings.append(
+            f"the identification read the log with a command delay of {logged_delay} sample(s) (--delay) but the "
+            f"rig's actuator.delay is {delay}; the controller was checked with the rig's {delay}"
+        )
     return Encoders(sensors.alpha_cpr, sensors.beta_cpr, source=f"signs and offset of {where}", **values), warnings
 
 
@@ -436,7 +443,7 @@ def c_header(design, rig, gains_sha256: str | None, linear, velocity_cutoff: flo
         velocity_cutoff=VELOCITY_CUTOFF_HZ if velocity_cutoff is None else velocity_cutoff, purpose="--export-c",
     )
     warnings = list(loop.warnings)
-    encoders, more = encoders_for(sensors, linear.meta)
+    encoders, more = encoders_for(sensors, linear.meta, actuator.delay)
     warnings += more
     controller = CController(
         modes=tuple(modes) if modes else (balance_mode(design.K),),

@@ -731,6 +731,8 @@ def build_report(
 def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: SampledLoop,
              checked: Checked) -> tuple[list[str], dict]:
     """The summary's sentences (HTML) and the facts behind them (the ``--json`` ``summary``)."""
+    from .validation import finite_or_none
+
     items, facts = [], {}
     fitted_logs, _ = _fitted_logs(model_meta)
     if model is not None:
@@ -814,7 +816,8 @@ def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: Sample
                      + ("; the gains were made for another rig or model, so this is <b>not</b> a verification "
                         "of them." if checked.mismatches else "."))
     facts["verify"] = {"verdict": checked.verdict, "checks_passed": checked.checks_passed, "source": checked.source,
-                       "closest": None if closest is None else {"name": closest["name"], "ratio": _ratio(closest)},
+                       "closest": None if closest is None else {"name": closest["name"],
+                                                                 "ratio": finite_or_none(_ratio(closest))},
                        "monte_carlo": mc_facts}
     return items, facts
 
@@ -959,8 +962,10 @@ def _verification(page: _Page, K, checked: Checked) -> dict | None:
 
 
 def _scalars(response: dict) -> dict:
-    """The figures of merit of a response (its traces left out)."""
-    return {key: value for key, value in response.items() if np.ndim(value) == 0}
+    """The figures of merit of a response (its traces left out), JSON-safe (inf: None)."""
+    from .validation import finite_or_none
+
+    return {key: finite_or_none(value) for key, value in response.items() if np.ndim(value) == 0}
 
 
 _SYMBOLS = {"<=": "≤", "<": "<", ">=": "≥"}

@@ -215,3 +215,22 @@ def test_export_refuses_what_it_cannot_write(tmp_path):
     with pytest.raises(InputError, match="at least one mode"):
         CController(modes=(), encoders=Encoders(1000, 1000), sample_time=0.002, velocity_cutoff=8.0,
                     v_max=10.0).render("t")
+
+
+def test_the_identifications_conventions_are_checked_against_the_rig(srv02_rig):
+    from rip_cli.errors import InputError
+    from rip_cli.export import encoders_for
+
+    meta = {"lineage": [{"command": ["rip", "identify", "raw.csv"],
+                         "log_options": {**FLIPPED, "alpha_cpr": 2048.0, "beta_cpr": 4096.0, "delay": 0}}]}
+    encoders, warnings = encoders_for(srv02_rig.sensors, meta, srv02_rig.actuator.delay)
+    assert (encoders.alpha_sign, encoders.beta_sign, encoders.beta_offset, encoders.v_sign) == (-1, -1, math.pi, -1)
+    assert encoders.alpha_cpr == 4096 and "rip identify raw.csv" in encoders.source
+    assert len(warnings) == 2
+    assert "counts of 2048 per revolution but the rig's sensors.alpha_cpr is 4096" in warnings[0]
+    assert "command delay of 0 sample(s)" in warnings[1] and "actuator.delay is 1" in warnings[1]
+    # no identification up the lineage (a rig file's model): the plain conventions, no warning
+    assert encoders_for(srv02_rig.sensors, {"lineage": [{}]}) == (encoders_for(srv02_rig.sensors, {})[0], [])
+    bad = {"log_options": {**FLIPPED, "beta_sign": 2}}
+    with pytest.raises(InputError, match="log option 'beta_sign' is 2; expected 1 or -1"):
+        encoders_for(srv02_rig.sensors, bad)

@@ -238,3 +238,19 @@ def test_screenshot_shows_the_verdict_and_the_pictures(lab, tmp_path):
     # another rig's gains: a red badge and the amber warnings box, no green badge
     assert _has_colour(shot, (0xFD, 0xE8, 0xEC)) and _has_colour(shot, (0xFF, 0xFA, 0xF0))
     assert not _has_colour(shot, (0xE6, 0xF4, 0xEA))
+
+
+def test_a_loop_that_never_settles_stays_valid_json():
+    """A marginal sampled loop: settling times are infinite, and the summary says null."""
+    from rip_cli.report import _scalars, sampled_responses
+
+    dt = 0.01
+    Ad = np.eye(4)
+    Ad[0, 2] = dt
+    Bd = np.array([[0.0], [0.0], [dt], [0.0]])
+    K = np.array([[0.0, 0.0, 0.0, 0.0]])  # no feedback: the arm never reaches the set point
+    step, pulse = sampled_responses(Ad, Bd, K, dt)
+    assert math.isinf(step["settling_time"])
+    merits = _scalars(step)
+    assert merits["settling_time"] is None and "alpha" not in merits
+    json.dumps(merits, allow_nan=False)
