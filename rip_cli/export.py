@@ -98,8 +98,14 @@ def _num(value: float) -> str:
 
 
 def c_string(text: str) -> str:
-    """``text`` made safe inside a C string literal or comment."""
+    """``text`` made safe inside a C string literal."""
     return "".join(ch if ch.isalnum() or ch in " -_.:/+" else "_" for ch in str(text))
+
+
+def c_comment(text: str) -> str:
+    """``text`` made safe inside a C comment: printable ASCII on one line, no ``*/`` or ``/*``."""
+    flat = "".join(ch if " " <= ch <= "~" else " " for ch in str(text))
+    return flat.replace("*/", "* /").replace("/*", "/ *")
 
 
 def balance_mode(K) -> CMode:
@@ -172,7 +178,7 @@ class CController:
             " * rip_update() once per sample with the encoders' running counts; write the voltage it",
             " * returns to the amplifier. State x = [alpha, beta, alpha_dot, beta_dot] [rad, rad/s],",
             " * beta = 0 upright. See docs/contract.md, \"The C controller\". */",
-            *[f"/* {c_string(line)} */" for line in self.comments],
+            *[f"/* {c_comment(line)} */" for line in self.comments],
             "#ifndef RIP_GAINS_H",
             "#define RIP_GAINS_H",
             "",
@@ -190,7 +196,7 @@ class CController:
             f"#define RIP_DELAY_SAMPLES {int(self.delay)} /* added by the hardware, not by this code */",
             f"#define RIP_V_MAX_V {_num(self.v_max)}",
             "",
-            f"/* Encoders: {c_string(enc.source)}. */",
+            f"/* Encoders: {c_comment(enc.source)}. */",
             f"#define RIP_ALPHA_COUNTS_PER_REV {int(enc.alpha_cpr)}",
             f"#define RIP_BETA_COUNTS_PER_REV {int(enc.beta_cpr)}",
             f"#define RIP_ALPHA_RAD_PER_COUNT {_num(enc.alpha_scale)}",
@@ -334,7 +340,8 @@ def log_options_of(meta: dict) -> tuple[dict | None, str | None]:
         options = current.get("log_options")
         if isinstance(options, dict):
             command = current.get("command")
-            where = " ".join(map(str, command)) if isinstance(command, list) else "rip identify"
+            # argv[0] is wherever rip was installed; the command as typed starts with rip.
+            where = " ".join(["rip", *map(str, command[1:])]) if isinstance(command, list) and command else "rip identify"
             return options, where
         lineage = current.get("lineage")
         if isinstance(lineage, list):

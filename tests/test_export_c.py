@@ -234,3 +234,15 @@ def test_the_identifications_conventions_are_checked_against_the_rig(srv02_rig):
     bad = {"log_options": {**FLIPPED, "beta_sign": 2}}
     with pytest.raises(InputError, match="log option 'beta_sign' is 2; expected 1 or -1"):
         encoders_for(srv02_rig.sensors, bad)
+
+
+def test_text_from_files_cannot_break_out_of_a_comment(tmp_path):
+    from rip_cli.export import CController, Encoders, balance_mode
+
+    evil = "log */ int broken = ; /* \n#error x"
+    controller = CController(modes=(balance_mode([1, 2, 3, 4]),), encoders=Encoders(1000, 1000, source=evil),
+                             sample_time=0.002, velocity_cutoff=8.0, v_max=10.0, comments=(evil,))
+    header = tmp_path / "evil.h"
+    header.write_text(controller.render("t"))
+    assert "*/ int broken" not in header.read_text() and "\n#error" not in header.read_text()
+    compile_controller(header, tmp_path)  # -Werror: it still compiles cleanly
