@@ -254,3 +254,15 @@ def test_a_loop_that_never_settles_stays_valid_json():
     merits = _scalars(step)
     assert merits["settling_time"] is None and "alpha" not in merits
     json.dumps(merits, allow_nan=False)
+
+
+def test_without_monte_carlo_the_verdict_says_nominal_only(lab):
+    res, out = report(lab, "--gains", lab / "gains.npz", "--model", lab / "rho.npz", "--monte-carlo", "0",
+                      "--duration", "4", name="nomc.html")
+    assert res.exit_code == 0, res.stderr
+    d = res.json()
+    assert d["verdict"] == "passed" and d["summary"]["verify"]["monte_carlo"] is None
+    assert "monte_carlo" not in d["sections"]
+    page = out.read_text()
+    assert "PASSED on the nominal plant only (no Monte Carlo)" in page and "class='verdict caution'" in page
+    assert d["summary"]["verify"]["source"] == "run here, without Monte Carlo"
