@@ -750,7 +750,7 @@ def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: Sample
     facts["identified_from"] = [entry.get("path") for entry in fitted_logs] if model is not None else []
     if validation is not None:
         fit = 1.0 - validation.pooled_nrmse
-        names = sorted(set(validation.names))
+        names = sorted({_log_name(n) for n in validation.names})
         items.append(
             f"<b>Held-out data.</b> On {', '.join(f'<code>{_e(n)}</code>' for n in names)} (not used for fitting), "
             f"the model predicts the arm angle with a fit of <b>{_pct(fit[0])}</b> and the pendulum angle with "
@@ -858,6 +858,7 @@ def _held_out(page: _Page, validation, validation_segments) -> None:
     rows = []
     for name in sorted(set(validation.names)):
         of = [w for w, n in enumerate(validation.names) if n == name]
+        name = _log_name(name)
         nrmse = np.sqrt(np.mean(validation.nrmse[of] ** 2, axis=0))
         rmse = np.sqrt(np.mean(validation.rmse[of] ** 2, axis=0))
         rows.append([name, len(of), _pct(1 - nrmse[0]), _pct(1 - nrmse[1]), float(rmse[0]), float(rmse[1])])
@@ -959,6 +960,11 @@ def _verification(page: _Page, K, checked: Checked) -> dict | None:
                  f"velocity filter: one count of the pendulum moves u by {ripple['beta_v']:.2g} V, one of the arm by "
                  f"{ripple['alpha_v']:.2g} V (bottom panel; the thick line is its average).</p>")
     return ripple
+
+
+def _log_name(segment_name: str) -> str:
+    """A held-out segment's name as the user gave the file (its reading context dropped)."""
+    return segment_name.removeprefix("validation log ")
 
 
 def _scalars(response: dict) -> dict:

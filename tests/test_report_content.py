@@ -54,7 +54,7 @@ def test_summary_answers_the_labs_questions(lab):
     # which logs (found from the model's meta, as they are unchanged), and the held-out fit
     assert s["identified_from"] == [str(lab / "log.csv")]
     fit = s["validation_fit"]
-    assert fit["logs"] == [f"validation log {lab / 'held.csv'}"] and fit["windows"] == 4
+    assert fit["logs"] == [str(lab / "held.csv")] and fit["windows"] == 4
     # The simulated rig is the model's own family: the prediction is close, but not perfect
     # (encoder quantization), and it is identify's own score.
     identify = run_rip("identify", lab / "log.csv", "--validate", lab / "held.csv", "--json").json()["validation"]
