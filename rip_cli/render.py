@@ -284,7 +284,9 @@ def verify_tables(summary: dict) -> list:
             f"Monte Carlo: {mc['plants']} plants ({what}), {mc['runs']} runs, seed {mc['seed']}",
             ["", "value"],
             [
-                ["success rate", f"{mc['success_rate']:.1%} ({mc['passed_plants']} of {mc['plants']})"],
+                ["success rate", f"{mc['success_rate']:.1%} ({mc['passed_plants']} of {mc['plants']})"
+                 + (f", 95% CI {100 * mc['success_ci95'][0]:.1f}–{100 * mc['success_ci95'][1]:.1f}%"
+                    if mc.get("success_ci95") else "")],
                 ["plants failing, by check", failures],
                 ["rejected unphysical draws", mc["rejected_draws"]],
                 [
