@@ -44,3 +44,24 @@ def test_plot_zooms_on_the_settled_command_only_when_quantized(qube_rig, qube_K)
     assert "count of the pendulum encoder" in title and "8 Hz velocity filter" in title
     ideal = nominal_figure(verify(qube_K, qube_rig, duration=5.0, quantized=False))
     assert len(ideal.axes) == 3
+
+
+def test_verify_reports_the_interval_and_the_worst_plants(rip, tmp_path, qube_rig, qube_K):
+    """verify's JSON and table carry the Monte Carlo success's Wilson interval and the worst plants."""
+    from rip_cli.artefacts import save_artefact
+
+    from .conftest import QUBE
+
+    gains = tmp_path / "g.npz"
+    save_artefact(gains, "rip.gains/1", {"K": qube_K, "dt": np.array(0.002)}, {})
+    res = rip("verify", gains, "--rig", QUBE, "--monte-carlo", "6", "--duration", "4", "--json")
+    assert res.exit_code == 0, res.stderr
+    mc = res.json()["monte_carlo"]
+    from rip_cli.verify import wilson_interval
+
+    assert mc["success_ci95"] == list(wilson_interval(mc["passed_plants"], 6)) and mc["success_ci_method"] == "Wilson score"
+    worst = mc["worst_cases"]
+    assert len(worst) == 5 and worst[0] == mc["worst"] and len({w["plant"] for w in worst}) == 5
+    assert res.json()["mismatches"] == []
+    table = rip("verify", gains, "--rig", QUBE, "--monte-carlo", "6", "--duration", "4")
+    assert "95% CI" in table.stdout + table.stderr
