@@ -27,7 +27,7 @@ body of ``rip_initial_mode``. The balance controller is the one mode
 
 Every function is ``RIP_API``, ``static inline`` unless the including file defines it
 (``-DRIP_API=`` builds the file itself into a library with external symbols, as the
-tests do through ``ctypes``).
+tests do through ``ctypes``). The file's names are fixed in docs/contract.md ("The C controller").
 """
 
 from __future__ import annotations

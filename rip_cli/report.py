@@ -22,6 +22,7 @@ run with the same settings, Monte Carlo included. Its warnings are ``verify``'s;
 made for another rig or model are never shown as PASSED.
 
 The core builds the page as a string and never prints; the CLI writes it atomically.
+What the page and its JSON hold is fixed in docs/contract.md (``rip report``).
 """
 
 from __future__ import annotations
@@ -422,17 +423,10 @@ def gains_lineage_fit(meta: dict) -> str:
     return ""
 
 
-def _fitted_logs(model_meta: dict) -> tuple[list[dict], list[dict]]:
-    """The logs a model was fitted to and those it was validated on, from its meta."""
-    fitted, held_out = [], []
-    for entry in model_meta.get("inputs", []):
-        if not isinstance(entry, dict) or entry.get("schema"):
-            continue
-        if entry.get("role") == "validation":
-            held_out.append(entry)
-        elif entry.get("role") is None:
-            fitted.append(entry)
-    return fitted, held_out
+def _fitted_logs(model_meta: dict) -> list[dict]:
+    """The logs a model was fitted to (not its validation logs), from its meta."""
+    return [entry for entry in model_meta.get("inputs", [])
+            if isinstance(entry, dict) and not entry.get("schema") and entry.get("role") is None]
 
 
 # --------------------------------------------------------------------------------------
@@ -734,7 +728,7 @@ def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: Sample
     from .validation import finite_or_none
 
     items, facts = [], {}
-    fitted_logs, _ = _fitted_logs(model_meta)
+    fitted_logs = _fitted_logs(model_meta)
     if model is not None:
         logs_text = ", ".join(f"<code>{_e(entry.get('path'))}</code>" for entry in fitted_logs) or "logs not recorded"
         samples = model_meta.get("samples")
