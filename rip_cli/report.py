@@ -1123,17 +1123,33 @@ def load_verify_report(path, data: bytes) -> dict:
 
 
 def _well_formed(report: dict) -> bool:
+    """Every entry the report reads has the type ``rip verify`` writes."""
+    def number(value, none_ok: bool = False) -> bool:
+        return (value is None and none_ok) or (isinstance(value, (int, float)) and not isinstance(value, bool)
+                                               and math.isfinite(value))
+
     loop, checks, nominal, mc = report["loop"], report["checks"], report["nominal"], report.get("monte_carlo")
     if not (isinstance(checks, list) and isinstance(nominal, list) and nominal and isinstance(loop, dict)
             and isinstance(report["limits"], dict) and isinstance(report["rho"], dict)):
         return False
+    if not (isinstance(report["K"], list) and len(report["K"]) == 4 and all(number(k) for k in report["K"])
+            and all(number(report["rho"].get(name)) for name in RHO_NAMES)):
+        return False
     if not all(isinstance(c, dict) and isinstance(c.get("name"), str) and isinstance(c.get("passed"), bool)
-               and c.get("comparison") in _SYMBOLS for c in checks):
+               and c.get("comparison") in _SYMBOLS and number(c.get("value"), none_ok=True) and number(c.get("limit"))
+               and isinstance(c.get("description", ""), str) for c in checks):
         return False
     if not all(isinstance(run, dict) and isinstance(run.get("x0"), list) and len(run["x0"]) == 4 for run in nominal):
         return False
     if any(key not in loop for key in ("duration", "velocity_cutoff", "substeps", "quantized", "noise_std",
                                        "sample_time")):
         return False
-    return mc is None or (isinstance(mc, dict) and all(
-        key in mc for key in ("plants", "passed_plants", "success_rate", "worst")))
+    if mc is None:
+        return True
+    if not (isinstance(mc, dict) and all(number(mc.get(key)) for key in ("plants", "passed_plants", "success_rate"))
+            and isinstance(mc.get("worst"), dict)):
+        return False
+    cases = mc.get("worst_cases") or [mc["worst"]]
+    return isinstance(cases, list) and all(
+        isinstance(w, dict) and isinstance(w.get("values"), dict) and isinstance(w.get("x0", []), list)
+        and all(number(v, none_ok=True) for v in w["values"].values()) for w in cases)

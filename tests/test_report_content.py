@@ -161,6 +161,9 @@ def test_verify_json_is_held_to_what_it_says(lab, tmp_path):
     (b"[" * 100000, "not a JSON file"),
     ("limits", "its loop, limits or initial states are not those of a rip verify report"),
     ("x0", "its loop, limits or initial states are not those of a rip verify report"),
+    ("K", "a rip verify report with missing or malformed entries"),
+    ("value", "a rip verify report with missing or malformed entries"),
+    ("worst", "a rip verify report with missing or malformed entries"),
 ])
 def test_bad_verify_reports_are_named(lab, tmp_path, content, message):
     bad = tmp_path / "bad.json"
@@ -168,8 +171,14 @@ def test_bad_verify_reports_are_named(lab, tmp_path, content, message):
         saved = json.loads((lab / "verify.json").read_text())
         if content == "limits":
             saved["limits"]["no_such_limit"] = 1
-        else:
+        elif content == "x0":
             saved["nominal"][0]["x0"] = ["a", "b", "c", "d"]
+        elif content == "K":
+            saved["K"] = ["1", 2, 3, 4]
+        elif content == "value":
+            saved["checks"][0]["value"] = "big"
+        else:
+            saved["monte_carlo"]["worst_cases"][0]["values"]["upright"] = [1]
         content = json.dumps(saved).encode()
     bad.write_bytes(content)
     out = tmp_path / "r.html"
