@@ -781,7 +781,8 @@ def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: Sample
     text = (f"<b>Verify</b>, {_e(checked.source)}: <span class='{cls}'>{_e(word)}</span>. "
             f"{sum(bool(c['passed']) for c in checked.checks)} of {len(checked.checks)} checks pass")
     if closest is not None:
-        text += (f"; the closest to its limit is <code>{_e(closest['name'])}</code> at {_g(closest['value'])} "
+        which = "the closest to its limit" if _ratio(closest) <= 1 else "the furthest over its limit"
+        text += (f"; {which} is <code>{_e(closest['name'])}</code> at {_g(closest['value'])} "
                  f"against {_SYMBOLS[closest['comparison']]} {closest['limit']:g} "
                  f"({_pct(_ratio(closest), 0)} of the limit")
         tilt = float(np.abs(checked.result.x0[:, 1]).max())

@@ -275,3 +275,19 @@ def test_without_monte_carlo_the_verdict_says_nominal_only(lab):
     page = out.read_text()
     assert "PASSED on the nominal plant only (no Monte Carlo)" in page and "class='verdict caution'" in page
     assert d["summary"]["verify"]["source"] == "run here, without Monte Carlo"
+
+
+def test_a_failed_verify_report_is_failed_and_says_by_how_much(lab, tmp_path):
+    failed = tmp_path / "failed.json"
+    res = run_rip("verify", lab / "gains.npz", "--rig", QUBE, "--model", lab / "rho.npz", "--duration", "4",
+                  "--settle-band", "0.0005", "--report", failed, "--quiet")
+    assert res.exit_code == 3
+    res, out = report(lab, "--gains", lab / "gains.npz", "--model", lab / "rho.npz", "--verify", failed,
+                      name="failed.html")
+    assert res.exit_code == 0, res.stderr
+    d = res.json()
+    assert d["verdict"] == "failed" and d["verify_passed"] is False and d["mismatches"] == []
+    closest = d["summary"]["verify"]["closest"]
+    assert closest["name"] == "settled" and closest["ratio"] > 1
+    page = out.read_text()
+    assert "verify: FAILED" in page and "the furthest over its limit is <code>settled</code>" in page
