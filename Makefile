@@ -89,7 +89,7 @@ $(OUT)/verify.json: $(OUT)/gains.npz $(OUT)/rho.npz $(RIG) $(OUT)/VERIFY.args
 	$(RIP) verify $< --rig $(RIG) --model $(OUT)/rho.npz $(VERIFY_ARGS) --report $@ --plot $(OUT)/verify.png
 
 $(OUT)/report.html: $(OUT)/verify.json $(LOG)
-	$(RIP) report --gains $(OUT)/gains.npz --rig $(RIG) --model $(OUT)/rho.npz --log $(LOG) -o $@
+	$(RIP) report --gains $(OUT)/gains.npz --rig $(RIG) --model $(OUT)/rho.npz --verify $(OUT)/verify.json -o $@
 
 clean:
 	rm -rf $(OUT)
