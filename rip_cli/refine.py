@@ -60,8 +60,19 @@ ANGLES = ("alpha", "beta")
 RHO1_FLOOR = 4.0 / 3.0
 #: Largest angle error [rad] a residual may report (see ``_residuals``).
 MAX_RESIDUAL = 1e3
-#: Ways to get the refinement's Jacobian (see :class:`OutputErrorRefiner`).
+#: Ways to get the refinement's Jacobian and to solve it (see :class:`OutputErrorRefiner`).
 JACOBIANS = ("batch", "2-point-sparse", "2-point")
+SOLVERS = ("schur", "scipy")
+LOSSES = ("soft_l1", "linear")
+#: Knee of the soft-L1 loss in normal-consistent MADs of the residuals.
+ROBUST_SCALE = 5.0
+#: Largest input delay the refinement estimates [samples beyond the segments' shift],
+#: the commands before each window it keeps (one more), the forward-difference step of
+#: the delay [samples] and the windows its half-sample grid is scored on.
+MAX_DELAY = 4.0
+HISTORY = int(MAX_DELAY) + 1
+DELAY_STEP = 1e-4
+DELAY_GRID_WINDOWS = 256
 
 
 # --------------------------------------------------------------------------------------
@@ -146,8 +157,11 @@ class _Windows:
     """All windows of some segments, laid out for one batch.
 
     ``x0`` (W, 4) initial states (angles measured, velocities estimated); ``v`` (L, W)
-    voltage over each window; ``y`` (W, L, 2) measured angles at the L samples after
-    each start; ``motion`` (2,) pooled RMS of ``y - y(start)`` per angle.
+    logged voltage over each window; ``history`` (H, W) the commands the motor saw in
+    the H samples before each window (what a delay reaches back to; with a feedback,
+    ``v - K (x - x_ref) - v0`` on the estimated states); ``y`` (W, L, 2) measured angles
+    at the L samples after each start; ``motion`` (2,) pooled RMS of ``y - y(start)``
+    per angle.
     """
 
     dt: float
@@ -159,6 +173,8 @@ class _Windows:
     motion: np.ndarray
     names: list = field(default_factory=list)
     starts: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    history: np.ndarray | None = None
+    feedback: object = None
 
     @property
     def count(self) -> int:
@@ -214,7 +230,7 @@ def _window_samples(window: float, dt: float, purpose: str) -> int:
     return length
 
 
-def _cut_windows(segments, window: float, substeps, purpose: str) -> _Windows:
+def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None) -> _Windows:
     """Cut every segment into consecutive windows of ``window`` seconds.
 
     The windows cover every sample: ``ceil((n - 1) / L)`` windows of ``L`` steps, their
@@ -232,7 +248,7 @@ def _cut_windows(segments, window: float, substeps, purpose: str) -> _Windows:
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
         raise InputError(f"{purpose}: substeps must be a whole number >= 1, got {substeps!r}")
     diff = SavitzkyGolay.for_signal(dt)
-    x0, v, y, names, starts = [], [], [], [], []
+    x0, v, y, names, starts, history = [], [], [], [], [], []
     for seg in segments:
         n = len(seg.alpha)
         if n - 1 < length:
@@ -246,13 +262,20 @@ def _cut_windows(segments, window: float, substeps, purpose: str) -> _Windows:
         count = -(-(n - 1) // length)
         begin = np.round(np.linspace(0, n - 1 - length, count)).astype(int) if count > 1 else np.zeros(1, int)
         if n >= 2 * diff.edge(dt) + 1:
-            rates = diff.d(angles, dt, 1)[begin]
+            rates = diff.d(angles, dt, 1)
         else:
-            rates = (angles[begin + 1] - angles[begin]) / dt
-        x0.append(np.concatenate([angles[begin], rates], axis=1))
+            rates = np.concatenate([np.diff(angles, axis=0), np.diff(angles, axis=0)[-1:]]) / dt
+        states = np.concatenate([angles, rates], axis=1)
+        x0.append(states[begin])
+        volts = np.asarray(seg.v, dtype=float)
         idx = begin[:, None] + np.arange(length)[None, :]
-        v.append(np.asarray(seg.v, dtype=float)[idx].T)
+        v.append(volts[idx].T)
         y.append(angles[idx + 1])
+        # What the motor saw before each window: a delay reaches back into it. Before
+        # the log began, its first command is taken to have been held.
+        seen = volts if feedback is None else feedback.applied(volts, states)
+        back = np.clip(begin[:, None] + np.arange(-HISTORY, 0)[None, :], 0, None)
+        history.append(seen[back].T)
         names += [seg.name] * count
         starts.append(begin)
     x0 = np.concatenate(x0)
@@ -260,60 +283,81 @@ def _cut_windows(segments, window: float, substeps, purpose: str) -> _Windows:
     motion = np.sqrt(np.mean((y - x0[:, None, :2]) ** 2, axis=(0, 1)))
     return _Windows(
         dt=dt, length=length, substeps=int(substeps), x0=x0, v=np.concatenate(v, axis=1), y=y,
-        motion=motion, names=names, starts=np.concatenate(starts),
+        motion=motion, names=names, starts=np.concatenate(starts), history=np.concatenate(history, axis=1),
+        feedback=feedback,
     )
 
 
-def _angles(rho, x0, v, win: _Windows, steps: int | None = None) -> np.ndarray:
-    """Simulated angles (N, L, 2) of a batch of N window copies (rho (N, 7) or (7,))."""
+def _angles(rho, x0, win: _Windows, steps: int | None = None, delay=None, idx=None) -> np.ndarray:
+    """Simulated angles (N, steps, 2) of a batch of N window copies.
+
+    Copy ``i`` is window ``idx[i]`` (default: the windows in order, repeated) started
+    from ``x0[i]`` with ``rho`` (N, 7) or (7,) and input delay ``delay`` (N,), a float
+    or None (none) [samples]; the window's feedback, if any, acts on the simulated state.
+    """
     steps = win.length if steps is None else steps
+    x0 = np.atleast_2d(x0)
+    if idx is None:
+        idx = np.arange(x0.shape[0]) % win.count
+    plain = delay is None and win.feedback is None
     with np.errstate(all="ignore"):
-        out = integrate_batch(rho, x0, v[:steps], win.dt, win.substeps)
+        out = integrate_batch(
+            rho, x0, win.v[:steps][:, idx], win.dt, win.substeps,
+            delay=delay, history=None if plain else win.history[:, idx], feedback=win.feedback,
+        )
     return np.transpose(out[1:, :, :2], (1, 0, 2))
 
 
-def _fit_initial(rho, win: _Windows, x0: np.ndarray, steps: int, free=(2, 3), iterations: int = 12) -> np.ndarray:
-    """Least-squares initial states of every window, rho held fixed.
+def _fit_initial(rho, win: _Windows, x0: np.ndarray, steps: int, free=(2, 3), iterations: int = 12,
+                 delay=None, idx=None) -> np.ndarray:
+    """Least-squares initial states of every window copy, the model held fixed.
 
     A small Levenberg–Marquardt per window, all windows in one batch: each iteration
-    integrates the trial point and one perturbed copy per free state (``(1 + f) W``
+    integrates the trial point and one perturbed copy per free state (``(1 + f) N``
     plants) over the first ``steps`` samples, and the ``f × f`` normal equations of all
     windows are solved at once.
 
     Parameters
     ----------
-    rho : ndarray (7,)
+    rho : ndarray (7,) or (N, 7)
     win : _Windows
-    x0 : ndarray (W, 4)
+    x0 : ndarray (N, 4)
         Starting states.
     steps : int
         Samples of each window the states are fitted to.
     free : tuple of int
         Indices of the state entries fitted (2, 3 = the velocities).
+    delay : float or ndarray (N,), optional
+        Input delay of each copy [samples].
+    idx : ndarray (N,) of int, optional
+        Window of each copy (default: all windows, in order).
 
     Returns
     -------
-    ndarray, shape (W, 4)
+    ndarray, shape (N, 4)
         ``x0`` with its free entries fitted.
     """
-    W, f = win.count, len(free)
+    N, f = x0.shape[0], len(free)
+    idx = np.arange(N) % win.count if idx is None else np.asarray(idx)
     free = list(free)
     copies = 1 + f
-    v = np.tile(win.v[:steps], (1, copies))
-    y = win.y[:, :steps].reshape(W, -1)
+    rho_all = np.tile(np.broadcast_to(np.asarray(rho, float), (N, 7)), (copies, 1))
+    delay_all = None if delay is None else np.tile(np.broadcast_to(np.asarray(delay, float), (N,)), copies)
+    idx_all = np.tile(idx, copies)
+    y = win.y[idx, :steps].reshape(N, -1)
     x = x0.copy()
-    lam = np.full(W, 1e-3)
-    cost = np.full(W, np.inf)
-    J = np.zeros((W, steps * 2, f))
-    r = np.zeros((W, steps * 2))
+    lam = np.full(N, 1e-3)
+    cost = np.full(N, np.inf)
+    J = np.zeros((N, steps * 2, f))
+    r = np.zeros((N, steps * 2))
     trial = x.copy()
     eye = np.eye(f)
     for _ in range(iterations + 1):
         h = 1e-6 * np.maximum(1.0, np.abs(trial[:, free]))
         batch = np.tile(trial, (copies, 1))
         for j, i in enumerate(free):
-            batch[(1 + j) * W:(2 + j) * W, i] += h[:, j]
-        sim = _angles(rho, batch, v, win, steps).reshape(copies, W, steps * 2)
+            batch[(1 + j) * N:(2 + j) * N, i] += h[:, j]
+        sim = _angles(rho_all, batch, win, steps, delay_all, idx_all).reshape(copies, N, steps * 2)
         with np.errstate(all="ignore"):
             r_new = sim[0] - y
             cost_new = np.sum(r_new**2, axis=1)
@@ -374,6 +418,28 @@ def _fit_stats(residual: np.ndarray, win: _Windows) -> dict:
     return out
 
 
+def _robust_scale(residual: np.ndarray) -> float:
+    """``ROBUST_SCALE`` normal-consistent MADs of the residuals [rad]: the soft-L1 knee."""
+    r = np.abs(np.asarray(residual, float).ravel())
+    r = r[np.isfinite(r)]
+    mad = 1.4826 * float(np.median(r)) if r.size else 0.0
+    return max(ROBUST_SCALE * mad, 1e-9)
+
+
+def _loss(r: np.ndarray, loss: str, f_scale: float) -> tuple[float, np.ndarray]:
+    """Cost ``sum rho(r)`` and the IRLS weights ``rho'(r) / r`` (the same shape as ``r``).
+
+    ``linear``: ``r^2 / 2``. ``soft_l1`` (SciPy's): ``f^2 (sqrt(1 + (r/f)^2) - 1)``,
+    quadratic within ``f``, linear beyond: a window that a dropped sample ruins pulls on
+    the fit in proportion to its error, not to its square.
+    """
+    if loss == "linear":
+        return 0.5 * float(np.sum(r * r)), np.ones_like(r)
+    z = 1.0 + (r / f_scale) ** 2
+    root = np.sqrt(z)
+    return float(f_scale**2 * np.sum(root - 1.0)), 1.0 / root
+
+
 # --------------------------------------------------------------------------------------
 # The refinement
 
@@ -391,53 +457,86 @@ class OutputErrorRefiner:
         RK4 steps per sample (default :func:`rip_cli.simulate.default_substeps`, i.e.
         steps of at most 1 ms).
     max_nfev : int
-        Most residual evaluations ``least_squares`` may spend.
+        Most cost evaluations (each one batch integration of all windows) per start.
     ftol, xtol, gtol : float
-        Tolerances of ``scipy.optimize.least_squares``.
+        Convergence: relative cost decrease, relative step, scaled gradient.
     jacobian : {"batch", "2-point-sparse", "2-point"}
         ``"batch"`` (default): forward differences of all parameters at once, all
-        perturbed windows in one batch, assembled into a sparse Jacobian.
-        ``"2-point-sparse"``: SciPy's finite differences told the sparsity pattern
-        (one residual evaluation per group of independent columns);
-        ``"2-point"``: SciPy's default, one residual evaluation per column. The last
-        two are the references of ``bench/bench_refine.py``.
+        perturbed windows in one batch. With ``solver="scipy"`` also SciPy's own
+        finite differences: ``"2-point-sparse"`` told the sparsity pattern (one
+        residual evaluation per group of independent columns), ``"2-point"`` one per
+        column; these are the references of the benchmarks.
+    solver : {"schur", "scipy"}
+        ``"schur"`` (default): Levenberg–Marquardt on the block-arrow normal equations,
+        the window states eliminated window by window (Schur complement), so a step
+        costs a few small dense solves whatever the number of windows.
+        ``"scipy"``: ``scipy.optimize.least_squares`` (trf, sparse lsmr steps).
     free_angles : bool
         Fit each window's initial angles too (default), starting from the measured
         ones. With False they stay at the measured, quantized values: up to half a
         count off, which biased rho by up to 0.6 % (20 standard errors) on a 20 s,
         2048-count SRV02 log where freeing them left < 0.02 % (bench_refine.py).
+    feedback : rip_cli.feedback.Feedback, optional
+        A known inner loop that acted on the motor: each window is simulated with
+        ``v - K (x - x_ref) - v0`` from its *simulated* state.
+    delay : float
+        Input delay [samples, >= 0] beyond the whole samples the segments are already
+        shifted by; the start of the estimate when ``fit_delay``.
+    fit_delay : bool
+        Estimate that delay (fractional, 0 … ``MAX_DELAY`` samples) with rho: first on
+        a grid of half samples, then jointly.
+    fit_beta_offset : bool
+        Estimate a constant offset ``eps`` of the pendulum angle (measured beta =
+        beta + eps) [rad].
+    loss : {"soft_l1", "linear"}
+        ``soft_l1`` (default): robust to the few windows a dropped sample or a bump
+        ruins; its knee ``f_scale`` is ``ROBUST_SCALE`` MADs of the residuals (refitted
+        once after the first convergence). ``linear``: plain least squares.
+    f_scale : float, optional
+        Fixed soft-L1 knee [rad] instead.
+    progress : callable, optional
+        ``progress(done, total)`` after each cost evaluation.
 
     Attributes
     ----------
     rho_ : ndarray (7,)
         Refined rho1…rho7.
     rho_cov_ : ndarray (7, 7)
-        Covariance of ``rho_``: ``s^2 (J^T J)^-1`` through the reparametrisation.
-    std_ : ndarray (7,)
-        Standard errors.
-    ci95_ : ndarray (7, 2)
-        95 % intervals ``rho_ ± 1.96 std_``.
+        Covariance of ``rho_``: ``s^2`` times the rho block of ``(J^T W J)^-1``
+        (window states marginalised by the Schur complement), through the
+        reparametrisation.
+    std_, ci95_ : ndarray (7,), (7, 2)
+        Standard errors and 95 % intervals ``rho_ ± 1.96 std_``.
+    delay_, delay_std_ : float
+        Input delay [samples, beyond the segments' own shift] and its standard error
+        (0 and NaN when not fitted).
+    beta_offset_, beta_offset_std_ : float
+        Pendulum zero offset [rad] and its standard error (0 and NaN when not fitted).
+    converged_ : bool
+        The fit met a convergence test; ``verdict_`` (str) says which, or why it stopped.
     rho0_ : ndarray (7,)
-        The (physical) starting point.
+        The (physical) start the kept fit came from; ``start_`` its name and
+        ``starts_`` every start tried: ``{"name", "cost_before", "cost", "verdict"}``.
     fit_before_, fit_after_ : dict
         Simulation fit of rho0_ and of rho_, each with the window states that fit it
         best: ``alpha_rmse``, ``beta_rmse`` [rad], ``alpha_nrmse``, ``beta_nrmse``
         (``None`` for infinite).
-    windows_ : int
-        Windows fitted.
-    samples_ : int
-        Angle samples compared per angle.
+    windows_, samples_ : int
+        Windows fitted; angle samples compared per angle.
     nfev_, njev_ : int
-        Residual and Jacobian evaluations of ``least_squares`` (with the batch
-        Jacobian, each is one batch integration).
+        Cost and Jacobian evaluations of the kept fit (each one batch integration).
     x0_ : ndarray (windows_, 4)
         Fitted initial state of each window.
+    f_scale_ : float or None
+        The soft-L1 knee used [rad].
     warnings_ : list of str
     """
 
     def __init__(self, window: float = 0.5, substeps: int | None = None, max_nfev: int = 100,
                  ftol: float = 1e-8, xtol: float = 1e-8, gtol: float = 1e-8, jacobian: str = "batch",
-                 free_angles: bool = True):
+                 free_angles: bool = True, solver: str = "schur", feedback=None, delay: float = 0.0,
+                 fit_delay: bool = False, fit_beta_offset: bool = False, loss: str = "soft_l1",
+                 f_scale: float | None = None, progress=None):
         self.window = window
         self.free_angles = free_angles
         self.substeps = substeps
@@ -446,114 +545,220 @@ class OutputErrorRefiner:
         self.xtol = xtol
         self.gtol = gtol
         self.jacobian = jacobian
+        self.solver = solver
+        self.feedback = feedback
+        self.delay = delay
+        self.fit_delay = fit_delay
+        self.fit_beta_offset = fit_beta_offset
+        self.loss = loss
+        self.f_scale = f_scale
+        self.progress = progress
 
-    # -- the problem ------------------------------------------------------------------
+    # -- the parameters ---------------------------------------------------------------
+    # Globals q = [theta (7), delay (if fitted), eps (if fitted)]; window states s (W, f).
 
     def _free(self) -> list[int]:
         return [0, 1, 2, 3] if self.free_angles else [2, 3]
 
-    def _residuals(self, p: np.ndarray, win: _Windows) -> np.ndarray:
-        free = self._free()
+    @property
+    def _n_sim(self) -> int:
+        """Globals that change the simulation (theta and the delay), by finite differences."""
+        return 7 + bool(self.fit_delay)
+
+    @property
+    def _n_global(self) -> int:
+        return self._n_sim + bool(self.fit_beta_offset)
+
+    def _delay_of(self, q):
+        """The simulation's delay argument: None for none at all (the fast path)."""
+        if self.fit_delay:
+            return float(q[7])
+        return float(self.delay) if self.delay else None
+
+    def _offset_of(self, q) -> float:
+        return float(q[-1]) if self.fit_beta_offset else 0.0
+
+    def _globals(self, rho, delay: float) -> np.ndarray:
+        q = list(rho_to_theta(rho))
+        if self.fit_delay:
+            q.append(delay)
+        if self.fit_beta_offset:
+            q.append(0.0)
+        return np.array(q)
+
+    def _split(self, p: np.ndarray, win: _Windows):
+        P = self._n_global
+        return p[:P], p[P:].reshape(win.count, len(self._free()))
+
+    # -- the problem ------------------------------------------------------------------
+
+    def _window_residuals(self, q, s, win: _Windows) -> np.ndarray:
+        """Angle errors (W, 2 L) of globals ``q`` and window states ``s`` (W, f)."""
         x0 = win.x0.copy()
-        x0[:, free] = p[7:].reshape(win.count, len(free))
-        sim = _angles(theta_to_rho(p[:7]), x0, win.v, win)
-        r = (sim - win.y).ravel()
-        # A diverging trial (a wild step) must give a large but finite cost, so that
-        # least_squares shrinks its trust region instead of overflowing.
+        x0[:, self._free()] = s
+        sim = _angles(theta_to_rho(q[:7]), x0, win, delay=self._delay_of(q))
+        sim[..., 1] += self._offset_of(q)
+        r = (sim - win.y).reshape(win.count, -1)
+        # A diverging trial (a wild step) must give a large but finite cost, so that the
+        # solver shrinks its step instead of overflowing.
         return np.clip(np.where(np.isfinite(r), r, MAX_RESIDUAL), -MAX_RESIDUAL, MAX_RESIDUAL)
 
-    def _jacobian(self, p: np.ndarray, win: _Windows, base: np.ndarray):
-        """Sparse Jacobian by forward differences, all perturbed copies in one batch.
+    def _residuals(self, p: np.ndarray, win: _Windows) -> np.ndarray:
+        """Flat residuals of the flat parameter vector ``p = [q, s.ravel()]`` (SciPy's view)."""
+        q, s = self._split(p, win)
+        return self._window_residuals(q, s, win).ravel()
 
-        Copies 0…6 perturb one theta each (all windows at once); copy ``7 + j``
-        perturbs free state ``j`` of *every* window at once, which is exact because a
-        window's initial state affects only that window's residuals.
+    def _blocks(self, q, s, win: _Windows, base: np.ndarray):
+        """Jacobian blocks by forward differences, all perturbed copies in one batch.
+
+        Copies ``0 … n_sim - 1`` perturb one simulated global each (all windows at
+        once); copy ``n_sim + j`` perturbs free state ``j`` of *every* window at once,
+        which is exact because a window's initial state affects only that window's
+        residuals. The offset's column is exact (1 on every beta residual).
+
+        Returns ``Jq`` (W, 2L, P) and ``Js`` (W, 2L, f).
         """
-        from scipy.sparse import csr_matrix
-
         free = self._free()
         W, L, f = win.count, win.length, len(free)
-        copies = 7 + f
-        theta = p[:7]
-        state = p[7:].reshape(W, f)
-        h_theta = 1e-7
-        h_state = 1e-6 * np.maximum(1.0, np.abs(state))
-        thetas = np.repeat(theta[None, :], copies, axis=0)
-        thetas[np.arange(7), np.arange(7)] += h_theta
-        rho = np.repeat(theta_to_rho(thetas), W, axis=0)
+        n_sim = self._n_sim
+        copies = n_sim + f
+        h = np.full(n_sim, 1e-7)
+        if self.fit_delay:
+            h[7] = -DELAY_STEP if q[7] + DELAY_STEP > MAX_DELAY else DELAY_STEP
+        qs = np.repeat(q[None, :], copies, axis=0)
+        qs[np.arange(n_sim), np.arange(n_sim)] += h
+        rho = np.repeat(theta_to_rho(qs[:, :7]), W, axis=0)
+        delay = np.repeat(qs[:, 7], W) if self.fit_delay else self._delay_of(q)
+        h_state = 1e-6 * np.maximum(1.0, np.abs(s))
         x0 = win.x0.copy()
-        x0[:, free] = state
+        x0[:, free] = s
         x0 = np.tile(x0, (copies, 1))
         for j, i in enumerate(free):
-            x0[(7 + j) * W:(8 + j) * W, i] += h_state[:, j]
-        sim = _angles(rho, x0, np.tile(win.v, (1, copies)), win).reshape(copies, W * L * 2)
+            x0[(n_sim + j) * W:(n_sim + 1 + j) * W, i] += h_state[:, j]
+        sim = _angles(rho, x0, win, delay=delay).reshape(copies, W, 2 * L)
+        sim[..., 1::2] += self._offset_of(q)
         with np.errstate(all="ignore"):
-            d = (sim - win.y.reshape(1, -1)) - base[None, :]
-        d[:7] /= h_theta
-        d[7:] /= np.repeat(h_state.T, L * 2, axis=1)
-        d = np.where(np.isfinite(d), d, 0.0)
-        pattern = self._sparsity(win)
-        # The pattern lists, row by row, the 7 theta columns then the window's f states:
-        # exactly the order of the copies.
-        return csr_matrix((d.T.ravel(), pattern.indices, pattern.indptr), shape=pattern.shape)
+            d = (sim - win.y.reshape(1, W, 2 * L)) - base[None]
+            Jq = np.moveaxis(d[:n_sim] / h[:, None, None], 0, -1)
+            Js = np.moveaxis(d[n_sim:] / h_state.T[:, :, None], 0, -1)
+        if self.fit_beta_offset:
+            column = np.broadcast_to(np.tile([0.0, 1.0], L), (W, 2 * L))[..., None]
+            Jq = np.concatenate([Jq, column], axis=-1)
+        return np.where(np.isfinite(Jq), Jq, 0.0), np.where(np.isfinite(Js), Js, 0.0)
 
-    def _sparsity(self, win: _Windows):
-        """Non-zero pattern of the Jacobian: theta everywhere, a window's state on its own rows."""
+    def _jacobian(self, p: np.ndarray, win: _Windows, base: np.ndarray):
+        """The batch Jacobian as SciPy's sparse matrix (rows: windows' residuals in order)."""
         from scipy.sparse import csr_matrix
 
-        f = len(self._free())
+        q, s = self._split(p, win)
+        Jq, Js = self._blocks(q, s, win, base.reshape(win.count, -1))
+        pattern = self._sparsity(win)
+        # The pattern lists, row by row, the globals then the window's f states.
+        data = np.concatenate([Jq, Js], axis=-1).ravel()
+        return csr_matrix((data, pattern.indices, pattern.indptr), shape=pattern.shape)
+
+    def _sparsity(self, win: _Windows):
+        """Non-zero pattern of the Jacobian: globals everywhere, a window's state on its own rows."""
+        from scipy.sparse import csr_matrix
+
+        f, P = len(self._free()), self._n_global
         rows = win.count * win.length * 2
         window_of_row = np.arange(rows) // (win.length * 2)
         cols = np.concatenate(
-            [np.broadcast_to(np.arange(7), (rows, 7)), (7 + f * window_of_row)[:, None] + np.arange(f)], axis=1
+            [np.broadcast_to(np.arange(P), (rows, P)), (P + f * window_of_row)[:, None] + np.arange(f)], axis=1
         ).ravel()
-        indptr = np.arange(0, rows * (7 + f) + 1, 7 + f)
-        return csr_matrix((np.ones(cols.size), cols, indptr), shape=(rows, 7 + f * win.count))
+        indptr = np.arange(0, rows * (P + f) + 1, P + f)
+        return csr_matrix((np.ones(cols.size), cols, indptr), shape=(rows, P + f * win.count))
 
-    # -- fitting ----------------------------------------------------------------------
+    # -- the solver ---------------------------------------------------------------------
 
-    def fit(self, segments, rho0) -> "OutputErrorRefiner":
-        """Refine ``rho0`` on ``segments``.
+    @staticmethod
+    def _normal(Jq, Js, w, r):
+        """Weighted normal equations in blocks: ``Ass`` (W,f,f), ``Asq`` (W,f,P), ``Aqq``, ``gs``, ``gq``."""
+        wJs = Js * w[..., None]
+        wJq = Jq * w[..., None]
+        return (np.einsum("wki,wkj->wij", wJs, Js), np.einsum("wki,wkj->wij", wJs, Jq),
+                np.einsum("wki,wkj->ij", wJq, Jq), np.einsum("wki,wk->wi", wJs, r), np.einsum("wki,wk->i", wJq, r))
 
-        Parameters
-        ----------
-        segments : list of rip_cli.logs.Segment
-            Angles [rad] (beta 0 upright, unwrapped) and the applied voltage [V].
-        rho0 : array_like (7,)
-            Starting point, typically the least-squares estimate.
+    @staticmethod
+    def _schur(Ass, Asq, Aqq, gs, gq, lam: float):
+        """Solve the damped block-arrow system ``(A + lam diag A) step = -g``: ``(dq, ds)``."""
+        f, P = Ass.shape[-1], Aqq.shape[0]
+        eye_f, eye_p = np.eye(f), np.eye(P)
+        Ass_d = Ass + (lam * np.einsum("wii->wi", Ass)[:, :, None] + 1e-12 * (1.0 + lam)) * eye_f
+        Aqq_d = Aqq + (lam * np.diag(Aqq) + 1e-12 * (1.0 + lam)) * eye_p
+        Y = np.linalg.solve(Ass_d, np.concatenate([Asq, gs[..., None]], axis=-1))
+        S = Aqq_d - np.einsum("wfi,wfj->ij", Asq, Y[..., :P])
+        b = -gq + np.einsum("wfi,wf->i", Asq, Y[..., P])
+        dq = np.linalg.solve(S, b)
+        ds = -(Y[..., P] + Y[..., :P] @ dq)
+        return dq, ds
 
-        Returns
-        -------
-        self
+    def _clip(self, q):
+        if self.fit_delay:
+            q = q.copy()
+            q[7] = min(max(q[7], 0.0), MAX_DELAY)
+        return q
 
-        Raises
-        ------
-        InputError
-            No segments, a segment shorter than one window, mixed sample times,
-            non-finite data or rho0.
-        EstimationError
-            The fit's Jacobian is rank deficient (the data do not determine rho).
-        """
+    def _levenberg_marquardt(self, q, s, win: _Windows, f_scale: float, budget: int, count: list):
+        """Minimise the (robust) cost from ``(q, s)``; returns a dict of the outcome."""
+        r = self._window_residuals(q, s, win)
+        count[0] += 1
+        cost, w = _loss(r, self.loss, f_scale)
+        nfev, njev, lam = 1, 0, 1e-3
+        verdict, converged = None, False
+        while verdict is None:
+            Jq, Js = self._blocks(q, s, win, r)
+            njev += 1
+            Ass, Asq, Aqq, gs, gq = self._normal(Jq, Js, w, r)
+            scale = np.sqrt(np.concatenate([np.diag(Aqq), np.einsum("wii->wi", Ass).ravel()]))
+            gradient = np.concatenate([gq, gs.ravel()])
+            with np.errstate(all="ignore"):
+                g_scaled = np.max(np.abs(np.where(scale > 0, gradient / scale, 0.0)))
+            if g_scaled <= self.gtol * math.sqrt(max(2.0 * cost, 1e-300)):
+                verdict, converged = "converged: gradient below gtol", True
+                break
+            while True:
+                if nfev >= budget:
+                    verdict = f"stopped at max evaluations ({budget}) before converging"
+                    break
+                if lam > 1e12:
+                    verdict, converged = "converged: no step lowers the cost (finite-difference precision)", True
+                    break
+                try:
+                    with np.errstate(all="ignore"):
+                        dq, ds = self._schur(Ass, Asq, Aqq, gs, gq, lam)
+                except np.linalg.LinAlgError:
+                    dq = ds = None
+                if dq is None or not (np.all(np.isfinite(dq)) and np.all(np.isfinite(ds))):
+                    lam *= 10.0
+                    continue
+                q_new, s_new = self._clip(q + dq), s + ds
+                r_new = self._window_residuals(q_new, s_new, win)
+                nfev += 1
+                count[0] += 1
+                if self.progress is not None:
+                    self.progress(min(count[0], count[1]), count[1])
+                cost_new, w_new = _loss(r_new, self.loss, f_scale)
+                if cost_new < cost:
+                    drop = cost - cost_new
+                    small_step = (np.all(np.abs(q_new - q) <= self.xtol * (1.0 + np.abs(q)))
+                                  and np.all(np.abs(ds) <= self.xtol * (1.0 + np.abs(s))))
+                    q, s, r, w = q_new, s_new, r_new, w_new
+                    previous, cost = cost, cost_new
+                    lam = max(lam / 3.0, 1e-9)
+                    if drop <= self.ftol * previous:
+                        verdict, converged = "converged: cost decrease below ftol", True
+                    elif small_step:
+                        verdict, converged = "converged: step below xtol", True
+                    break
+                lam *= 4.0
+        return dict(q=q, s=s, r=r, cost=cost, nfev=nfev, njev=njev, verdict=verdict, converged=converged)
+
+    def _scipy(self, q, s, win: _Windows, f_scale: float, budget: int):
         from scipy.optimize import least_squares
 
-        if self.jacobian not in JACOBIANS:
-            raise InputError(
-                f"unknown refinement Jacobian {self.jacobian!r} (expected one of: {', '.join(JACOBIANS)})"
-            )
-        if not (isinstance(self.max_nfev, (int, np.integer)) and self.max_nfev >= 1):
-            raise InputError(f"max_nfev must be a whole number >= 1, got {self.max_nfev!r}")
-        start, warnings = physical_start(rho0)
-        win = _cut_windows(segments, self.window, self.substeps, "the refinement")
-        W, L = win.count, win.length
-
-        # Velocities that fit rho0 best: a fair "before", and a start the joint fit
-        # need not waste iterations on.
-        free = self._free()
-        x_start = _fit_initial(start, win, win.x0, L, free)
-        before = _angles(start, x_start, win.v, win) - win.y
-        self.fit_before_ = _fit_stats(before, win)
-
-        p0 = np.concatenate([rho_to_theta(start), x_start[:, free].ravel()])
+        p0 = np.concatenate([q, s.ravel()])
         cache: dict = {}
 
         def fun(p):
@@ -571,67 +776,213 @@ class OutputErrorRefiner:
             options = dict(jac="2-point", jac_sparsity=self._sparsity(win))
         else:
             options = dict(jac="2-point")
+        lower = np.full(p0.size, -np.inf)
+        upper = np.full(p0.size, np.inf)
+        if self.fit_delay:
+            lower[7], upper[7] = 0.0, MAX_DELAY
+            p0[7] = min(max(p0[7], 0.0), MAX_DELAY)
         result = least_squares(
-            fun, p0, method="trf", x_scale="jac", max_nfev=self.max_nfev,
-            ftol=self.ftol, xtol=self.xtol, gtol=self.gtol, **options,
+            fun, p0, method="trf", x_scale="jac", max_nfev=budget, ftol=self.ftol, xtol=self.xtol,
+            gtol=self.gtol, bounds=(lower, upper), loss=self.loss, f_scale=f_scale, **options,
         )
-        p = result.x
-        self.rho0_ = start
-        self.rho_ = theta_to_rho(p[:7])
+        q, s = self._split(result.x, win)
+        r = self._window_residuals(q, s, win)
+        verdicts = {-1: "stopped: improper input", 0: f"stopped at max evaluations ({budget}) before converging",
+                    1: "converged: gradient below gtol", 2: "converged: cost decrease below ftol",
+                    3: "converged: step below xtol", 4: "converged: cost decrease below ftol and step below xtol"}
+        return dict(q=q, s=s, r=r, cost=_loss(r, self.loss, f_scale)[0], nfev=int(result.nfev),
+                    njev=int(result.njev or 0), verdict=verdicts.get(result.status, result.message),
+                    converged=result.status > 0)
+
+    def _delay_grid(self, rho, win: _Windows, x0: np.ndarray) -> float:
+        """The delay on a grid of half samples whose window fits (velocities only) cost least."""
+        grid = np.arange(0.0, MAX_DELAY + 1e-9, 0.5)
+        chosen = np.unique(np.linspace(0, win.count - 1, min(win.count, DELAY_GRID_WINDOWS)).round().astype(int))
+        idx = np.tile(chosen, grid.size)
+        delay = np.repeat(grid, chosen.size)
+        x = _fit_initial(rho, win, x0[idx], win.length, (2, 3), iterations=6, delay=delay, idx=idx)
+        sim = _angles(rho, x, win, delay=delay, idx=idx)
+        with np.errstate(all="ignore"):
+            cost = np.sum(((sim - win.y[idx]) ** 2).reshape(grid.size, -1), axis=1)
+        cost = np.where(np.isfinite(cost), cost, np.inf)
+        return float(grid[int(np.argmin(cost))])
+
+    # -- fitting ----------------------------------------------------------------------
+
+    def _check_settings(self) -> None:
+        if self.jacobian not in JACOBIANS:
+            raise InputError(
+                f"unknown refinement Jacobian {self.jacobian!r} (expected one of: {', '.join(JACOBIANS)})"
+            )
+        if self.solver not in SOLVERS:
+            raise InputError(f"unknown refinement solver {self.solver!r} (expected one of: {', '.join(SOLVERS)})")
+        if self.solver == "schur" and self.jacobian != "batch":
+            raise InputError(f"the Jacobian {self.jacobian!r} is SciPy's: use it with solver='scipy'")
+        if self.loss not in LOSSES:
+            raise InputError(f"unknown refinement loss {self.loss!r} (expected one of: {', '.join(LOSSES)})")
+        if isinstance(self.max_nfev, bool) or not (isinstance(self.max_nfev, (int, np.integer)) and self.max_nfev >= 1):
+            raise InputError(f"max_nfev must be a whole number >= 1, got {self.max_nfev!r}")
+        if not (isinstance(self.delay, (int, float)) and math.isfinite(self.delay) and 0 <= self.delay <= MAX_DELAY):
+            raise InputError(f"the refinement's input delay must be 0 to {MAX_DELAY:g} samples, got {self.delay!r}")
+        if self.f_scale is not None and not (math.isfinite(self.f_scale) and self.f_scale > 0):
+            raise InputError(f"f_scale must be a positive angle in rad, got {self.f_scale!r}")
+
+    def fit(self, segments, rho0, starts=()) -> "OutputErrorRefiner":
+        """Refine ``rho0`` (and the other ``starts``) on ``segments``; keep the best fit.
+
+        Parameters
+        ----------
+        segments : list of rip_cli.logs.Segment
+            Angles [rad] (beta 0 upright, unwrapped) and the logged voltage [V].
+        rho0 : array_like (7,)
+            Starting point, typically the least-squares estimate (projected onto the
+            physical set when it is not a pendulum).
+        starts : sequence of (name, rho) or of rho
+            More starts (e.g. a rig file's nominal rho); each is fitted and the one
+            with the lowest final cost kept.
+
+        Returns
+        -------
+        self
+
+        Raises
+        ------
+        InputError
+            No segments, a segment shorter than one window, mixed sample times,
+            non-finite data or rho0, bad settings.
+        EstimationError
+            The fit's Jacobian is rank deficient (the data do not determine rho), or
+            no start gives a finite fit.
+        """
+        self._check_settings()
+        named = [("start", rho0)] + [item if isinstance(item, tuple) else (f"start {i + 2}", item)
+                                     for i, item in enumerate(starts)]
+        prepared, warnings = [], []
+        for name, rho in named:
+            start, notes = physical_start(rho)
+            prepared.append((name, start))
+            warnings += notes if name == "start" else [f"{name}: {note}" for note in notes]
+        win = _cut_windows(segments, self.window, self.substeps, "the refinement", feedback=self.feedback)
+        W, L = win.count, win.length
+        free = self._free()
+        budget = int(self.max_nfev)
+        count = [0, budget * len(prepared)]
+
+        outcomes = []
+        for name, start in prepared:
+            delay = float(self.delay)
+            if self.fit_delay:
+                delay = self._delay_grid(start, win, win.x0)
+            q0 = self._globals(start, delay)
+            # States that fit the start best: a fair "before", and a start the joint fit
+            # need not waste evaluations on.
+            x_start = _fit_initial(start, win, win.x0, L, free, delay=self._delay_of(q0))
+            s0 = x_start[:, free]
+            before = self._window_residuals(q0, s0, win)
+            f_scale = self.f_scale if self.f_scale is not None else _robust_scale(before)
+            solve = self._levenberg_marquardt if self.solver == "schur" else (
+                lambda q, s, w, f, b, c: self._scipy(q, s, w, f, b))
+            out = solve(q0, s0, win, f_scale, budget, count)
+            if self.loss != "linear" and self.f_scale is None and out["converged"]:
+                # The knee set from the start's errors is too wide once the model fits:
+                # set it again from the fitted errors and finish from there.
+                tight = _robust_scale(out["r"])
+                if tight < 0.5 * f_scale:
+                    f_scale = tight
+                    second = solve(out["q"], out["s"], win, f_scale, budget, count)
+                    second["nfev"] += out["nfev"]
+                    second["njev"] += out["njev"]
+                    out = second
+            out.update(name=name, start=start, before=before, f_scale=f_scale,
+                       cost_before=_loss(before, self.loss, f_scale)[0])
+            outcomes.append(out)
+        if self.progress is not None:
+            self.progress(count[1], count[1])
+        finite = [o for o in outcomes if math.isfinite(o["cost"])]
+        if not finite:
+            raise EstimationError("the refinement diverged from every start; check the logs and the starting rho")
+        # Compare starts on one scale: the plain squared error of their fits.
+        best = min(finite, key=lambda o: float(np.sum(o["r"] ** 2)))
+
+        q, s = best["q"], best["s"]
+        self.rho0_ = best["start"]
+        self.start_ = best["name"]
+        self.starts_ = [{"name": o["name"], "cost_before": _number(0.5 * np.sum(o["before"] ** 2)),
+                         "cost": _number(0.5 * np.sum(o["r"] ** 2)), "verdict": o["verdict"]} for o in outcomes]
+        self.fit_before_ = _fit_stats(best["before"].reshape(W, L, 2), win)
+        self.rho_ = theta_to_rho(q[:7])
         self.x0_ = win.x0.copy()
-        self.x0_[:, free] = p[7:].reshape(W, len(free))
-        residual = result.fun.reshape(W, L, 2)
-        self.fit_after_ = _fit_stats(residual, win)
-        self.nfev_ = int(result.nfev)
-        self.njev_ = int(result.njev or 0)
-        self.status_ = int(result.status)
-        self.message_ = str(result.message)
+        self.x0_[:, free] = s
+        self.fit_after_ = _fit_stats(best["r"].reshape(W, L, 2), win)
+        self.nfev_, self.njev_ = int(best["nfev"]), int(best["njev"])
+        self.converged_ = bool(best["converged"])
+        self.verdict_ = str(best["verdict"])
+        self.status_ = 1 if self.converged_ else 0
+        self.message_ = self.verdict_
         self.windows_ = W
         self.samples_ = win.samples
         self.window_s_ = L * win.dt
-
-        J = result.jac
-        JtJ = (J.T @ J).toarray() if hasattr(J, "toarray") else J.T @ J
-        m, n = result.fun.size, p.size
-        dof = max(m - n, 1)
-        s2 = 2.0 * result.cost / dof
-        # Scale columns before inverting: theta and velocities differ by orders of magnitude.
-        d = np.sqrt(np.diag(JtJ))
-        if not np.all(d > 0):
-            bad = [RHO_NAMES[i] for i in range(7) if not d[i] > 0]
-            raise EstimationError(
-                "the refinement's Jacobian is rank deficient: the logs do not move "
-                + (", ".join(bad) if bad else "some window's velocities")
-                + "; excite the rig more (swing the pendulum, drive the arm)"
-            )
-        scaled = JtJ / np.outer(d, d)
-        cond = np.linalg.cond(scaled)
-        if not np.isfinite(cond) or cond > 1e14:
-            raise EstimationError(
-                f"the refinement's Jacobian is rank deficient (condition number {cond:.3g}): the logs do "
-                "not determine rho; excite the rig more (swing the pendulum, drive the arm)"
-            )
-        cov_p = np.linalg.inv(scaled) / np.outer(d, d) * s2
-        G = theta_jacobian(p[:7])
-        self.rho_cov_ = G @ cov_p[:7, :7] @ G.T
-        self.std_ = np.sqrt(np.diag(self.rho_cov_))
-        self.ci95_ = np.stack([self.rho_ - 1.96 * self.std_, self.rho_ + 1.96 * self.std_], axis=1)
-        self.condition_ = float(cond)
-        if result.status == 0:
+        self.f_scale_ = None if self.loss == "linear" else float(best["f_scale"])
+        self._covariance(q, s, best["r"], win, best["f_scale"])
+        if not self.converged_:
             warnings.append(
-                f"the refinement stopped after {self.nfev_} evaluations before converging; "
-                "raise max_nfev or start from a better rho"
+                f"the refinement {self.verdict_}; raise max_nfev or start from a better rho"
             )
         worst = max((value if value is not None else math.inf) for key, value in self.fit_after_.items()
                     if key.endswith("_nrmse"))
         if worst > 0.2:
             warnings.append(
                 "the refined model still misses the data (NRMSE alpha {:.3g}, beta {:.3g}): check the input "
-                "delay, the sign of the voltage and the angle conventions, or use a shorter window".format(
-                    *(self.fit_after_[f"{a}_nrmse"] or math.inf for a in ANGLES))
+                "delay, the sign of the voltage and the angle conventions, a controller acting on the motor, "
+                "or use a shorter window".format(*(self.fit_after_[f"{a}_nrmse"] or math.inf for a in ANGLES))
             )
         self.warnings_ = warnings
         return self
+
+    def _covariance(self, q, s, r, win: _Windows, f_scale: float) -> None:
+        """Covariance of the globals: ``s^2`` times the inverse Schur complement of ``J^T W J``."""
+        Jq, Js = self._blocks(q, s, win, r)
+        _, w = _loss(r, self.loss, f_scale)
+        Ass, Asq, Aqq, _, _ = self._normal(Jq, Js, w, r)
+        P = Aqq.shape[0]
+        d = np.sqrt(np.diag(Aqq))
+        if not np.all(d > 0):
+            names = list(RHO_NAMES) + (["delay"] if self.fit_delay else []) + (["beta offset"] if self.fit_beta_offset else [])
+            bad = [names[i] for i in range(P) if not d[i] > 0]
+            raise EstimationError(
+                "the refinement's Jacobian is rank deficient: the logs do not move " + ", ".join(bad)
+                + "; excite the rig more (swing the pendulum, drive the arm)"
+            )
+        try:
+            with np.errstate(all="ignore"):
+                eye = np.eye(Ass.shape[-1])
+                Y = np.linalg.solve(Ass + 1e-12 * np.einsum("wii->wi", Ass)[:, :, None] * eye, Asq)
+                S = Aqq - np.einsum("wfi,wfj->ij", Asq, Y)
+                scaled = S / np.outer(d, d)
+                if not np.all(np.isfinite(scaled)):
+                    raise np.linalg.LinAlgError("non-finite")
+                eig = np.linalg.eigvalsh(0.5 * (scaled + scaled.T))
+                cond = float(eig[-1] / eig[0]) if eig[0] > 0 else math.inf
+                inverse = np.linalg.inv(scaled) if math.isfinite(cond) and cond <= 1e14 else None
+        except np.linalg.LinAlgError:
+            cond, inverse = math.inf, None
+        if inverse is None:
+            raise EstimationError(
+                f"the refinement's Jacobian is rank deficient (condition number {cond:.3g}): the logs do "
+                "not determine rho; excite the rig more (swing the pendulum, drive the arm)"
+            )
+        m, n = r.size, P + s.size
+        s2 = float(np.sum(w * r * r)) / max(m - n, 1)
+        cov_q = inverse / np.outer(d, d) * s2
+        G = theta_jacobian(q[:7])
+        self.rho_cov_ = G @ cov_q[:7, :7] @ G.T
+        self.std_ = np.sqrt(np.clip(np.diag(self.rho_cov_), 0.0, None))
+        self.ci95_ = np.stack([self.rho_ - 1.96 * self.std_, self.rho_ + 1.96 * self.std_], axis=1)
+        self.condition_ = cond
+        self.delay_ = float(q[7]) if self.fit_delay else float(self.delay)
+        self.delay_std_ = math.sqrt(max(cov_q[7, 7], 0.0)) if self.fit_delay else math.nan
+        self.beta_offset_ = float(q[-1]) if self.fit_beta_offset else 0.0
+        self.beta_offset_std_ = math.sqrt(max(cov_q[-1, -1], 0.0)) if self.fit_beta_offset else math.nan
 
     def to_dict(self) -> dict:
         """The refinement as JSON-ready data (the ``refine`` object of ``identify --json``)."""
@@ -642,6 +993,8 @@ class OutputErrorRefiner:
             "std": {k: _number(v) for k, v in zip(names, self.std_)},
             "ci95": {k: [_number(lo), _number(hi)] for k, (lo, hi) in zip(names, self.ci95_)},
             "rho0": {k: float(v) for k, v in zip(names, self.rho0_)},
+            "start": self.start_,
+            "starts": list(self.starts_),
             "fit_before": dict(self.fit_before_),
             "fit_after": dict(self.fit_after_),
             "windows": int(self.windows_),
@@ -649,8 +1002,18 @@ class OutputErrorRefiner:
             "samples": int(self.samples_),
             "nfev": int(self.nfev_),
             "njev": int(self.njev_),
-            "converged": self.status_ > 0,
-            "condition": float(self.condition_),
+            "converged": bool(self.converged_),
+            "verdict": self.verdict_,
+            "loss": self.loss,
+            "f_scale": self.f_scale_,
+            "delay": float(self.delay_),
+            "delay_std": _number(self.delay_std_),
+            "delay_fitted": bool(self.fit_delay),
+            "beta_offset": float(self.beta_offset_),
+            "beta_offset_std": _number(self.beta_offset_std_),
+            "feedback": None if self.feedback is None else {
+                "K": [float(k) for k in self.feedback.K], "about": self.feedback.about, "v0": float(self.feedback.v0)},
+            "condition": _number(self.condition_),
             "consistent": not consistency_problems(self.rho_),
             "warnings": list(self.warnings_),
         }
@@ -726,7 +1089,8 @@ class Validation:
         return out
 
 
-def validate(rho, segments, window: float, substeps: int | None = None, head: float = 0.2) -> Validation:
+def validate(rho, segments, window: float, substeps: int | None = None, head: float = 0.2, *,
+             delay: float = 0.0, feedback=None, beta_offset: float = 0.0) -> Validation:
     """Score ``rho`` by simulating every window of ``segments`` from its measured state.
 
     Each segment is cut into consecutive windows of ``window`` seconds; the model runs
@@ -751,6 +1115,12 @@ def validate(rho, segments, window: float, substeps: int | None = None, head: fl
         RK4 steps per sample (default: steps of at most 1 ms).
     head : float
         Fraction of each window, in (0, 1], the initial velocities are fitted to.
+    delay : float
+        Input delay of the model [samples beyond the segments' own shift, fractional].
+    feedback : rip_cli.feedback.Feedback, optional
+        An inner loop the model runs with (it acts on the simulated state).
+    beta_offset : float
+        Pendulum zero offset of the logs [rad]: measured beta = beta + offset.
 
     Returns
     -------
@@ -766,10 +1136,17 @@ def validate(rho, segments, window: float, substeps: int | None = None, head: fl
         raise InputError(f"validation needs rho as 7 finite numbers, got {np.array2string(rho)}")
     if not (isinstance(head, (int, float)) and 0 < head <= 1):
         raise InputError(f"validation: the velocity-fit head must be a fraction in (0, 1], got {head!r}")
-    win = _cut_windows(segments, window, substeps, "validation")
+    if not (isinstance(delay, (int, float)) and math.isfinite(delay) and 0 <= delay <= MAX_DELAY):
+        raise InputError(f"validation: the input delay must be 0 to {MAX_DELAY:g} samples, got {delay!r}")
+    if not (isinstance(beta_offset, (int, float)) and math.isfinite(beta_offset)):
+        raise InputError(f"validation: the pendulum offset must be a finite angle, got {beta_offset!r}")
+    win = _cut_windows(segments, window, substeps, "validation", feedback=feedback)
+    win.y = win.y - np.array([0.0, beta_offset])
+    win.x0 = win.x0 - np.array([0.0, beta_offset, 0.0, 0.0])
     steps = max(MIN_WINDOW_SAMPLES // 2, min(win.length, int(round(head * win.length))))
-    x0 = _fit_initial(rho, win, win.x0, steps, free=(2, 3))
-    residual = _angles(rho, x0, win.v, win) - win.y
+    delay = float(delay) or None
+    x0 = _fit_initial(rho, win, win.x0, steps, free=(2, 3), delay=delay)
+    residual = _angles(rho, x0, win, delay=delay) - win.y
     rmse = _window_rmse(residual)
     pooled = np.sqrt(np.mean(rmse**2, axis=0))
     return Validation(

@@ -101,7 +101,38 @@ def rk4_step(r, a, b, ad, bd, u, h, sin=np.sin, cos=np.cos):
     )
 
 
-def integrate(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
+def substep_weights(fraction, substeps: int) -> np.ndarray:
+    """Share of each RK4 substep during which the *previous* command still acts.
+
+    A fractional input delay ``d = n + f`` (``0 <= f < 1``) makes the motor see the
+    command of sample ``k - n - 1`` for the first ``f dt`` of sample ``k`` and that of
+    sample ``k - n`` for the rest. Over substep ``j`` of ``substeps`` the input is held
+    at its mean, ``w_j u_old + (1 - w_j) u_new`` with ``w_j = clip(f S - j, 0, 1)``: exact
+    when ``f S`` is whole, and continuous in ``f`` (the refinement differentiates it).
+
+    Parameters
+    ----------
+    fraction : float or ndarray (n_plants,)
+        ``f`` in [0, 1).
+    substeps : int
+
+    Returns
+    -------
+    ndarray, shape (substeps,) or (substeps, n_plants)
+    """
+    f = np.asarray(fraction, dtype=float)
+    j = np.arange(substeps, dtype=float).reshape((substeps,) + (1,) * f.ndim)
+    return np.clip(f * substeps - j, 0.0, 1.0)
+
+
+def split_delay(delay) -> tuple[np.ndarray, np.ndarray]:
+    """Whole samples and fraction ``(n, f)`` of an input delay ``d = n + f`` in samples (>= 0)."""
+    d = np.asarray(delay, dtype=float)
+    whole = np.floor(d + 1e-12)
+    return whole.astype(int), np.clip(d - whole, 0.0, 1.0)
+
+
+def integrate(rho, x0, v, dt: float, substeps: int, delay_fraction: float = 0.0, v_before: float = 0.0) -> np.ndarray:
     """Integrate one plant over an input sequence held constant over each sample.
 
     Parameters
@@ -110,11 +141,18 @@ def integrate(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
     x0 : array_like, shape (4,)
         State at ``t = 0``.
     v : array_like, shape (n,)
-        Voltage applied over ``[k dt, (k+1) dt)`` [V].
+        Voltage the motor sees from ``[k dt, (k+1) dt)`` on [V] (whole samples of delay
+        already applied).
     dt : float
         Sample time [s].
     substeps : int
         RK4 steps per sample.
+    delay_fraction : float
+        Fractional part of the input delay [samples, 0 <= f < 1]: ``v[k]`` only takes
+        over ``f dt`` into its sample, ``v[k-1]`` acting until then (see
+        :func:`substep_weights`).
+    v_before : float
+        The command acting before ``t = 0`` (what ``v[-1]`` would be) [V].
 
     Returns
     -------
@@ -128,11 +166,19 @@ def integrate(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
     out = np.empty((len(v) + 1, 4))
     out[0] = a, b, ad, bd
     rows = [None] * len(v)
+    weights = [float(w) for w in substep_weights(float(delay_fraction), substeps)]
+    delayed = any(weights)
+    previous = float(v_before)
     k = 0
     try:
         for k, u in enumerate(np.asarray(v, dtype=float).tolist()):
-            for _ in range(substeps):
-                a, b, ad, bd = rk4_step(r, a, b, ad, bd, u, h, sin, cos)
+            if delayed:
+                for w in weights:
+                    a, b, ad, bd = rk4_step(r, a, b, ad, bd, w * previous + (1.0 - w) * u, h, sin, cos)
+                previous = u
+            else:
+                for _ in range(substeps):
+                    a, b, ad, bd = rk4_step(r, a, b, ad, bd, u, h, sin, cos)
             rows[k] = (a, b, ad, bd)
     except (ValueError, OverflowError, ZeroDivisionError):
         # math.sin(inf) and float overflow raise instead of returning inf/nan.
@@ -155,7 +201,7 @@ class SimulationDiverged(InputError):
         self.t = t
 
 
-def integrate_batch(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
+def integrate_batch(rho, x0, v, dt: float, substeps: int, *, delay=None, history=None, feedback=None) -> np.ndarray:
     """Integrate a batch of plants together, each with its own held input.
 
     Parameters
@@ -163,9 +209,20 @@ def integrate_batch(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
     rho : array_like, shape (n_plants, 7) or (7,)
     x0 : array_like, shape (n_plants, 4)
     v : array_like, shape (n, n_plants) or (n,)
-        Voltage over each sample [V]; a 1-D sequence is shared by all plants.
+        Voltage over each sample [V]; a 1-D sequence is shared by all plants. With
+        ``feedback`` it is the logged excitation, the motor seeing
+        ``c[k] = v[k] - K (x[k] - x_ref) - v0`` from the *simulated* state ``x[k]``.
     dt : float
     substeps : int
+    delay : float or array_like (n_plants,), optional
+        Input delay [samples, >= 0, fractional]: over sample ``k`` the motor sees
+        ``c[k - n - 1]`` for the first fraction ``f`` and ``c[k - n]`` after
+        (``d = n + f``; per substep, see :func:`substep_weights`).
+    history : array_like, shape (H, n_plants) or (H,), optional
+        Commands ``c[-H] … c[-1]`` before the first sample, which a delay reaches back
+        to (default: ``c[0]`` held). Needs ``H >= floor(max delay) + 1``.
+    feedback : rip_cli.feedback.Feedback, optional
+        An inner loop acting on the plant (see above).
 
     Returns
     -------
@@ -179,13 +236,55 @@ def integrate_batch(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
     if v.ndim == 1:
         v = np.broadcast_to(v[:, None], (v.shape[0], n_plants))
     h = dt / substeps
-    out = np.empty((v.shape[0] + 1, n_plants, 4))
+    n = v.shape[0]
+    out = np.empty((n + 1, n_plants, 4))
     out[0] = x0
     state = tuple(x0[:, i].copy() for i in range(4))
-    for k in range(v.shape[0]):
-        u = v[k]
-        for _ in range(substeps):
-            state = rk4_step(r, *state, u, h)
+    if delay is None and feedback is None:
+        for k in range(n):
+            u = v[k]
+            for _ in range(substeps):
+                state = rk4_step(r, *state, u, h)
+            out[k + 1] = np.stack(state, axis=-1)
+        return out
+
+    whole, fraction = split_delay(np.zeros(n_plants) if delay is None else np.broadcast_to(delay, (n_plants,)))
+    depth = int(whole.max()) + 1
+    if history is None:
+        history = np.zeros((0, n_plants))
+    history = np.asarray(history, dtype=float)
+    if history.ndim == 1:
+        history = np.broadcast_to(history[:, None], (history.shape[0], n_plants))
+    # Commands c[-depth] … c[n-1] as issued (index depth + k is sample k); before the
+    # history given, the first known command is taken to have been held.
+    commands = np.empty((depth + n, n_plants))
+    known = min(depth, history.shape[0])
+    commands[depth - known:depth] = history[history.shape[0] - known:]
+    weights = substep_weights(fraction, substeps)  # (substeps, n_plants)
+    uniform = bool(np.all(whole == whole[0]))
+    plants = np.arange(n_plants)
+    if feedback is not None:
+        K, x_ref, v0 = feedback.K, feedback.x_ref, feedback.v0
+    for k in range(n):
+        if feedback is None:
+            c = v[k]
+        else:
+            with np.errstate(all="ignore"):
+                wrapped = np.remainder(state[1] - x_ref[1] + np.pi, 2 * np.pi) - np.pi
+                c = v[k] - (K[0] * (state[0] - x_ref[0]) + K[1] * wrapped + K[2] * (state[2] - x_ref[2])
+                            + K[3] * (state[3] - x_ref[3])) - v0
+        commands[depth + k] = c
+        if k == 0 and known < depth:
+            commands[:depth - known] = commands[depth - known] if known else c
+        if uniform:
+            new = commands[depth + k - whole[0]]
+            old = commands[depth + k - whole[0] - 1]
+        else:
+            new = commands[depth + k - whole, plants]
+            old = commands[depth + k - whole - 1, plants]
+        for j in range(substeps):
+            w = weights[j]
+            state = rk4_step(r, *state, w * old + (1.0 - w) * new, h)
         out[k + 1] = np.stack(state, axis=-1)
     return out
 
