@@ -259,6 +259,10 @@ def simulate(
     velocity_cutoff: float = typer.Option(8.0, help="Closed loop: cutoff of the velocity filter (Hz); 8 Hz is the QUBE courseware's 50 rad/s."),
     no_quantize: bool = typer.Option(False, "--no-quantize", help="Ideal encoders: no quantization."),
     noise_std: float = typer.Option(0.0, help="Gaussian angle noise before quantization (rad)."),
+    input_delay: Optional[float] = typer.Option(
+        None, "--input-delay", metavar="SAMPLES",
+        help="Input delay in samples, fractional (e.g. 1.5); replaces the rig's actuator.delay.",
+    ),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -301,7 +305,7 @@ def simulate(
     result = simulate_rig(
         rig, duration, v=v, excitation_name=excitation, x0=state0, substeps=substeps,
         quantized=not no_quantize, noise_std=noise_std, seed=seed, K=K, velocity_cutoff=velocity_cutoff,
-        progress=out.progress("simulating"),
+        progress=out.progress("simulating"), input_delay=input_delay,
     )
     atomic_write(output, format_log(result.columns()))
     summary = result.to_dict()

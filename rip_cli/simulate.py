@@ -132,6 +132,17 @@ def split_delay(delay) -> tuple[np.ndarray, np.ndarray]:
     return whole.astype(int), np.clip(d - whole, 0.0, 1.0)
 
 
+def check_input_delay(delay) -> tuple[int, float]:
+    """An input delay in samples (fractional, 0 … MAX_DELAY) as ``(whole, fraction)``, or an InputError."""
+    from .rig import MAX_DELAY
+
+    if isinstance(delay, bool) or not (isinstance(delay, (int, float)) and math.isfinite(delay)
+                                       and 0 <= delay <= MAX_DELAY):
+        raise InputError(f"--input-delay must be a number of samples from 0 to {MAX_DELAY}, got {delay!r}")
+    whole, fraction = split_delay(delay)
+    return int(whole), float(fraction)
+
+
 def integrate(rho, x0, v, dt: float, substeps: int, delay_fraction: float = 0.0, v_before: float = 0.0) -> np.ndarray:
     """Integrate one plant over an input sequence held constant over each sample.
 
@@ -605,12 +616,18 @@ def simulate_rig(
     K=None,
     velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
     progress: Callable[[int, int], None] | None = None,
+    input_delay: float | None = None,
 ) -> Simulation:
     """Simulate one experiment on ``rig`` and read it through its encoders.
 
     Open loop (``K is None``): ``v`` is the commanded voltage, shape ``(n,)``; the
     amplifier clamps it to ``±v_max`` and delays it. Closed loop: ``u = -K x_hat`` via
     :func:`closed_loop`, and ``v`` is ignored.
+
+    ``input_delay`` [samples, fractional] replaces the rig's ``actuator.delay``: with
+    ``d = n + f`` the motor sees the command of sample ``k - n - 1`` for the first
+    ``f dt`` of sample ``k`` and that of ``k - n`` after (per RK4 substep, see
+    :func:`substep_weights`).
 
     Returns
     -------
@@ -625,8 +642,15 @@ def simulate_rig(
     rho = rig.plant.rho()
     x0 = np.asarray(x0, dtype=float)
     rng = np.random.default_rng(seed)
+    whole, fraction = actuator.delay, 0.0
+    if input_delay is not None:
+        whole, fraction = check_input_delay(input_delay)
+        actuator = Actuator(v_max=actuator.v_max, delay=whole)
 
     if K is not None:
+        if fraction:
+            raise InputError(f"--input-delay {input_delay:g}: a fractional delay in a closed loop is not supported "
+                             "yet; give a whole number of samples")
         result = closed_loop(
             rho, x0[None, :], K, n, sensors, actuator, substeps=substeps, velocity_cutoff=velocity_cutoff,
             noise_std=noise_std, seed=seed, quantized=quantized, progress=progress,
@@ -641,8 +665,8 @@ def simulate_rig(
     if v.size < n:
         v = np.concatenate([v, np.full(n - v.size, v[-1] if v.size else 0.0)])
     command = np.clip(v, -actuator.v_max, actuator.v_max)
-    applied = np.concatenate([np.zeros(actuator.delay), command])[:n]
-    x = integrate(rho, x0, applied[:-1], dt, substeps)
+    applied = np.concatenate([np.zeros(whole), command])[:n]
+    x = integrate(rho, x0, applied[:-1], dt, substeps, delay_fraction=fraction)
     angles = x[:, :2]
     if noise_std > 0:
         angles = angles + rng.normal(0.0, noise_std, angles.shape)

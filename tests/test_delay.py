@@ -1,0 +1,128 @@
+"""Fractional input delay: the integrators, `rip simulate --input-delay`, and its estimate by the refinement."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rip_cli import refine, simulate
+from rip_cli.feedback import Feedback
+from rip_cli.logs import Segment
+from tests.conftest import QUBE, run_rip
+
+
+def _rho(qube_rig):
+    return qube_rig.plant.rho()
+
+
+def test_substep_weights_known_answers():
+    np.testing.assert_allclose(simulate.substep_weights(0.5, 4), [1, 1, 0, 0])
+    np.testing.assert_allclose(simulate.substep_weights(0.3, 4), [1, 0.2, 0, 0])
+    np.testing.assert_allclose(simulate.substep_weights(0.0, 3), [0, 0, 0])
+    w = simulate.substep_weights(np.array([0.0, 0.75]), 2)
+    assert w.shape == (2, 2)
+    np.testing.assert_allclose(w, [[0, 1], [0, 0.5]])
+    assert simulate.split_delay(1.5)[0] == 1 and simulate.split_delay(1.5)[1] == pytest.approx(0.5)
+    assert simulate.split_delay(2.0)[0] == 2 and simulate.split_delay(2.0)[1] == 0
+
+
+def test_half_sample_delay_equals_the_command_sequence_at_twice_the_rate(qube_rig):
+    """Delay 0.5 with 2 substeps is exactly the log at dt/2 with every command held one half-step late."""
+    rho = _rho(qube_rig)
+    dt, n = 0.002, 400
+    v = simulate.excitation("multisine", n, dt, 4.0, seed=2)
+    x0 = [0.0, math.pi - 0.4, 0.0, 0.0]
+    ours = simulate.integrate(rho, x0, v, dt, 2, delay_fraction=0.5, v_before=0.7)
+    fine = np.concatenate([[0.7], np.repeat(v, 2)[:-1]])
+    ref = simulate.integrate(rho, x0, fine, dt / 2, 1)[::2]
+    np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-12)
+    # ... and differs from no delay by far more than that.
+    assert np.max(np.abs(simulate.integrate(rho, x0, v, dt, 2) - ours)) > 1e-3
+
+
+def test_batch_delay_and_history_match_the_single_plant_integrator(qube_rig):
+    rho = _rho(qube_rig)
+    dt, n = 0.002, 300
+    v = simulate.excitation("prbs", n, dt, 3.0, seed=1)
+    x0 = np.array([[0.0, math.pi - 0.2, 0.0, 0.0], [0.1, math.pi + 0.3, 1.0, -2.0], [0.0, 3.0, 0.0, 0.5]])
+    delays = np.array([0.0, 1.25, 2.5])
+    history = np.array([0.4, -0.3, 0.9])  # c[-3], c[-2], c[-1]
+    batch = simulate.integrate_batch(rho, x0, v, dt, 4, delay=delays, history=history)
+    for i, d in enumerate(delays):
+        whole, frac = simulate.split_delay(d)
+        seen = np.concatenate([history, v])[3 - whole:3 - whole + n]
+        before = np.concatenate([history, v])[2 - whole]
+        ref = simulate.integrate(rho, x0[i], seen, dt, 4, delay_fraction=frac, v_before=before)
+        np.testing.assert_allclose(batch[:, i], ref, rtol=0, atol=1e-10)
+    # A scalar delay shared by the batch takes the same path as the array.
+    shared = simulate.integrate_batch(rho, x0, v, dt, 4, delay=1.25, history=history)
+    np.testing.assert_allclose(shared[:, 1], batch[:, 1], rtol=0, atol=1e-13)
+
+
+def test_feedback_acts_on_the_simulated_state(qube_rig):
+    rho = _rho(qube_rig)
+    dt, n = 0.002, 250
+    v = simulate.excitation("multisine", n, dt, 2.0, seed=3)
+    fb = Feedback(K=[-2.0, 1.0, -0.3, 0.1], about="hanging", v0=0.2)
+    x0 = np.array([0.05, math.pi + 0.4, 0.0, 0.0])
+    batch = simulate.integrate_batch(rho, x0[None], v, dt, 2, feedback=fb)[:, 0]
+    x = x0.copy()
+    ref = [x.copy()]
+    for k in range(n):
+        u = fb.applied(v[k], x)
+        x = simulate.integrate(rho, x, [u], dt, 2)[-1]
+        ref.append(x.copy())
+    np.testing.assert_allclose(batch, np.array(ref), rtol=0, atol=1e-10)
+
+
+def test_simulate_input_delay_option_writes_a_delayed_log(tmp_path):
+    plain, late = tmp_path / "plain.csv", tmp_path / "late.csv"
+    base = ["simulate", str(QUBE), "--duration", "1", "--json"]
+    assert run_rip(*base, "-o", str(plain)).exit_code == 0
+    result = run_rip(*base, "-o", str(late), "--input-delay", "1.5")
+    assert result.exit_code == 0, result.stderr
+    a = np.loadtxt(plain, delimiter=",", skiprows=1)
+    b = np.loadtxt(late, delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(a[:, 3], b[:, 3])  # the logged command is the same
+    assert np.max(np.abs(a[:, 1] - b[:, 1])) > 1e-3  # the arm moves later
+    for bad in ("-1", "nan", "1e9"):
+        result = run_rip(*base, "-o", str(tmp_path / "x.csv"), "--input-delay", bad)
+        assert result.exit_code == 1 and "--input-delay" in result.stderr and "Traceback" not in result.stderr
+        assert not (tmp_path / "x.csv").exists()
+
+
+@pytest.fixture(scope="module")
+def delayed_log(qube_rig):
+    """4 s of the QUBE with 1.3 samples of input delay, simulated with 10 substeps (the switch exact)."""
+    dt = qube_rig.sensors.sample_time
+    n = simulate.n_samples(4.0, dt)
+    v = simulate.excitation("chirp", n, dt, 3.0, band=(0.3, 3.0))
+    sim = simulate.simulate_rig(qube_rig, 4.0, v=v, substeps=10, input_delay=1.3)
+    return [Segment(dt, sim.alpha, sim.beta, sim.v, "delayed.csv")]
+
+
+def test_refinement_recovers_a_fractional_delay(qube_rig, delayed_log):
+    true = _rho(qube_rig)
+    start = true * (1 + 0.05 * np.array([1, -1, 1, -1, 1, -1, 1]))
+    fit = refine.OutputErrorRefiner(fit_delay=True).fit(delayed_log, start)
+    assert fit.converged_, fit.verdict_
+    assert abs(fit.delay_ - 1.3) < 0.1, fit.delay_
+    assert 0 < fit.delay_std_ < 0.05
+    assert abs(fit.delay_ - 1.3) < 6 * fit.delay_std_
+    assert np.all(np.abs(fit.rho_ / true - 1) < 0.01), fit.rho_ / true - 1
+    data = fit.to_dict()
+    assert data["delay"] == pytest.approx(fit.delay_) and data["delay_fitted"] is True
+    # Without the delay the same log fits worse (measured 2.4 times the arm error) and
+    # rho absorbs the delay.
+    blind = refine.OutputErrorRefiner().fit(delayed_log, start)
+    assert blind.fit_after_["alpha_rmse"] > 2 * fit.fit_after_["alpha_rmse"]
+    assert np.max(np.abs(blind.rho_ / true - 1)) > 3 * np.max(np.abs(fit.rho_ / true - 1))
+
+
+def test_validation_with_the_delay_scores_the_delayed_log_better(qube_rig, delayed_log):
+    true = _rho(qube_rig)
+    with_delay = refine.validate(true, delayed_log, 0.5, delay=1.3)
+    without = refine.validate(true, delayed_log, 0.5)
+    assert with_delay.pooled_rmse[0] < 0.5 * without.pooled_rmse[0]
