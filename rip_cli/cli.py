@@ -389,6 +389,21 @@ def identify(
     ),
     refine: bool = typer.Option(False, "--refine", help="Refine by an output-error fit (multiple shooting)."),
     refine_window: float = typer.Option(0.5, "--refine-window", metavar="S", help="Window of the refinement (s)."),
+    refine_delay: bool = typer.Option(
+        False, "--refine-delay", help="Refinement: estimate a fractional input delay beyond --delay (0-4 samples)."
+    ),
+    refine_offset: bool = typer.Option(
+        False, "--refine-offset", help="Refinement: estimate the pendulum's zero offset with rho."
+    ),
+    refine_loss: str = typer.Option(
+        "soft_l1", "--refine-loss", metavar="soft_l1|linear",
+        help="Refinement loss: soft_l1 (robust to windows a dropped sample ruins) or linear (least squares).",
+    ),
+    refine_max_nfev: int = typer.Option(100, "--refine-max-nfev", metavar="N", help="Refinement: most cost evaluations per start."),
+    start: Optional[List[Path]] = typer.Option(
+        None, "--start", metavar="RIG.yaml",
+        help="Refinement: also start from this rig's nominal rho (repeatable); the best fit is kept.",
+    ),
     validate: Optional[List[str]] = typer.Option(
         None, "--validate", metavar="LOG.csv", help="Score the model on this log (read with the same options, not fitted); repeatable."
     ),
@@ -469,10 +484,22 @@ def identify(
         provenance.inputs[-1]["role"] = "compare"
         nominal = {"rig": rig.name, "file": str(compare), "rho": rig.plant.rho()}
 
+    starts = []
+    for path in start or []:
+        from .rig import load_rig
+
+        start_rig = load_rig(path)
+        provenance.add_file(path, read_input_bytes(path, "rig file"))
+        provenance.inputs[-1]["role"] = "start"
+        starts.append((f"{start_rig.name} ({path})", start_rig.plant.rho()))
+    if (starts or refine_delay or refine_offset) and not refine:
+        raise InputError("--start, --refine-delay and --refine-offset set up the refinement: add --refine")
+    refine_options = dict(fit_delay=refine_delay, fit_beta_offset=refine_offset, loss=refine_loss,
+                          max_nfev=refine_max_nfev, progress=out.progress("refining"))
     found = run_identify(
         segments, differentiator=diff, cutoff_hz=filter_cutoff, refine=refine, refine_window=refine_window,
         validation_segments=validation_segments, validate_window=validate_window, nominal=nominal, logs=inputs,
-        delay=delay, skip=skip,
+        delay=delay, skip=skip, refine_options=refine_options, refine_starts=starts,
     )
     result = found.to_dict()
     written = False
@@ -553,7 +580,15 @@ def _identify_tables(result: dict) -> list:
             [f"{angle} {kind}", before.get(f"{angle}_{kind}"), after.get(f"{angle}_{kind}")]
             for angle in ("alpha", "beta") for kind in ("rmse", "nrmse")
         ]
-        tables.append(_table(f"refinement ({result['refine']['windows']} windows of {result['refine']['window_s']:g} s)",
+        refined = result["refine"]
+        rows.append(["verdict", refined["start"], refined["verdict"]])
+        if refined["delay_fitted"]:
+            total = result.get("delay", {})
+            rows.append(["input delay (samples)", "", f"{total.get('samples', refined['delay']):.3f} "
+                         f"± {refined['delay_std']:.2g}"])
+        if refined["beta_offset_std"] is not None:
+            rows.append(["pendulum offset (rad)", "", f"{refined['beta_offset']:.4g} ± {refined['beta_offset_std']:.2g}"])
+        tables.append(_table(f"refinement ({refined['windows']} windows of {refined['window_s']:g} s)",
                              ["simulation fit", "before", "after"], rows))
     if "validation" in result:
         val = result["validation"]

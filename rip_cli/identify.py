@@ -609,8 +609,10 @@ class Identification:
         Warnings about how the logs were read (junk samples, input delay).
     """
 
-    def __init__(self, least_squares, refiner=None, validation=None, nominal=None, logs=(), advice=()):
+    def __init__(self, least_squares, refiner=None, validation=None, nominal=None, logs=(), advice=(),
+                 read_delay: int = 0):
         self.least_squares = least_squares
+        self.read_delay = int(read_delay)
         self.advice = list(advice)
         self.refiner = refiner
         self.validation = validation
@@ -646,6 +648,15 @@ class Identification:
         return not self.problems
 
     @property
+    def model_options(self) -> dict:
+        """What the final model runs with besides rho (refined delay, pendulum offset), for :func:`validate`."""
+        ref = self.refiner
+        if ref is None:
+            return {}
+        return {"delay": getattr(ref, "delay_", None) or 0.0, "beta_offset": getattr(ref, "beta_offset_", None) or 0.0,
+                "feedback": getattr(ref, "feedback", None)}
+
+    @property
     def method(self) -> str:
         return "least-squares + output-error" if self.refiner is not None else "least-squares"
 
@@ -679,6 +690,10 @@ class Identification:
             consistent=self.consistent,
             warnings=self.warnings,
         )
+        refined = self._refined_arrays()
+        if "delay" in refined:
+            result["delay"] = {"samples": float(refined["delay"]), "std": float(refined["delay_std"]),
+                               "source": "refine", "read_delay": self.read_delay}
         if self.validation is not None:
             result["validation"] = self.validation.to_dict()
         if self.nominal is not None:
@@ -700,7 +715,17 @@ class Identification:
             "names": np.array(RHO_NAMES),
             "rho_ls": self.least_squares.rho_,
             "rho_cov_ls": self.least_squares.rho_cov_,
-        }
+        } | self._refined_arrays()
+
+    def _refined_arrays(self) -> dict[str, np.ndarray]:
+        """``delay``/``delay_std`` [samples, total: the logs' --delay plus the refined part] and the
+        refined ``beta_offset``/``beta_offset_std`` [rad], when the refinement estimated them."""
+        ref, out = self.refiner, {}
+        if ref is not None and getattr(ref, "delay_std_", None) is not None:
+            out.update(delay=np.array(self.read_delay + ref.delay_), delay_std=np.array(ref.delay_std_))
+        if ref is not None and getattr(ref, "beta_offset_std_", None) is not None:
+            out.update(beta_offset=np.array(ref.beta_offset_), beta_offset_std=np.array(ref.beta_offset_std_))
+        return out
 
 
 #: Input delays tried against the arm equation, in samples either side of the given one.
@@ -791,6 +816,8 @@ def identify(
     logs=(),
     delay: int = 0,
     skip: int = 0,
+    refine_options: dict | None = None,
+    refine_starts=(),
 ) -> Identification:
     """The whole identification of ``rip identify``: least squares, refinement, validation.
 
@@ -813,6 +840,11 @@ def identify(
         The input delay and junk samples the logs were read with, so the advice on a
         wrong delay (:func:`delay_advice`) or junk at the start (:func:`junk_advice`)
         can name the option values to use instead.
+    refine_options : dict, optional
+        More settings of :class:`~rip_cli.refine.OutputErrorRefiner` (``fit_delay``,
+        ``fit_beta_offset``, ``loss``, ``max_nfev``, ``progress`` …).
+    refine_starts : sequence of (name, rho)
+        Starts tried besides the least squares (e.g. ``--start RIG.yaml``); the best fit is kept.
     """
     for value, option in ((refine_window, "--refine-window"), (validate_window, "--validate-window")):
         if not (math.isfinite(value) and value > 0):
@@ -834,10 +866,12 @@ def identify(
         if not long_enough:
             raise InputError(f"no experiment is as long as one refinement window of {refine_window:g} s; "
                              "give a shorter --refine-window")
-        refiner = OutputErrorRefiner(window=refine_window).fit(long_enough, ls.rho_)
-    result = Identification(ls, refiner, nominal=nominal, logs=logs, advice=advice)
+        refiner = OutputErrorRefiner(window=refine_window, **(refine_options or {})).fit(
+            long_enough, ls.rho_, starts=refine_starts)
+    result = Identification(ls, refiner, nominal=nominal, logs=logs, advice=advice, read_delay=delay)
     if validation_segments:
         from .refine import validate
 
-        result.validation = validate(result.rho, list(validation_segments), validate_window)
+        result.validation = validate(result.rho, list(validation_segments), validate_window,
+                                     **result.model_options)
     return result

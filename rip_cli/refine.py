@@ -40,7 +40,7 @@ over several turns no easier to "fit" than one that stays put.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -66,6 +66,10 @@ SOLVERS = ("schur", "scipy")
 LOSSES = ("soft_l1", "linear")
 #: Knee of the soft-L1 loss in normal-consistent MADs of the residuals.
 ROBUST_SCALE = 5.0
+#: A window is trimmed when its RMS error exceeds TRIM_RATIO times the median window's
+#: and the median by TRIM_Z robust standard deviations.
+TRIM_RATIO = 4.0
+TRIM_Z = 8.0
 #: Largest input delay the refinement estimates [samples beyond the segments' shift],
 #: the commands before each window it keeps (one more), the forward-difference step of
 #: the delay [samples] and the windows its half-sample grid is scored on.
@@ -391,6 +395,8 @@ def _fit_initial(rho, win: _Windows, x0: np.ndarray, steps: int, free=(2, 3), it
 
 def _number(value) -> float | None:
     """A float for JSON, ``None`` for inf/NaN (a diverged simulation, a log that never moves)."""
+    if value is None:
+        return None
     value = float(value)
     return value if math.isfinite(value) else None
 
@@ -426,18 +432,29 @@ def _robust_scale(residual: np.ndarray) -> float:
     return max(ROBUST_SCALE * mad, 1e-9)
 
 
-def _loss(r: np.ndarray, loss: str, f_scale: float) -> tuple[float, np.ndarray]:
-    """Cost ``sum rho(r)`` and the IRLS weights ``rho'(r) / r`` (the same shape as ``r``).
+def _loss(r: np.ndarray, loss: str, f_scale: float, keep=None) -> tuple[float, np.ndarray]:
+    """Cost ``sum rho(r)`` and the IRLS weights ``rho'(r) / r`` (the same shape as ``r`` (W, 2L)).
+
+    ``keep`` (W,) of weights in [0, 1] scales each window's part (trimming).
 
     ``linear``: ``r^2 / 2``. ``soft_l1`` (SciPy's): ``f^2 (sqrt(1 + (r/f)^2) - 1)``,
     quadratic within ``f``, linear beyond: a window that a dropped sample ruins pulls on
     the fit in proportion to its error, not to its square.
     """
+    keep = np.ones(r.shape[0]) if keep is None else keep
     if loss == "linear":
-        return 0.5 * float(np.sum(r * r)), np.ones_like(r)
+        return 0.5 * float(np.sum(keep[:, None] * r * r)), np.broadcast_to(keep[:, None], r.shape).copy()
     z = 1.0 + (r / f_scale) ** 2
     root = np.sqrt(z)
-    return float(f_scale**2 * np.sum(root - 1.0)), 1.0 / root
+    return float(f_scale**2 * np.sum(keep[:, None] * (root - 1.0))), keep[:, None] / root
+
+
+def _outlying_windows(r: np.ndarray) -> np.ndarray:
+    """(W,) bool: windows whose RMS error is far beyond the others' (a dropped sample, a bump)."""
+    rmse = np.sqrt(np.mean(r * r, axis=1))
+    median = float(np.median(rmse))
+    spread = 1.4826 * float(np.median(np.abs(rmse - median)))
+    return rmse > max(TRIM_RATIO * median, median + TRIM_Z * spread)
 
 
 # --------------------------------------------------------------------------------------
@@ -485,9 +502,11 @@ class OutputErrorRefiner:
     fit_delay : bool
         Estimate that delay (fractional, 0 … ``MAX_DELAY`` samples) with rho: first on
         a grid of half samples, then jointly.
+    beta_offset : float
+        Pendulum zero offset [rad]: true beta = logged beta + offset (the least
+        squares' ``beta_offset_``); the start of the estimate when ``fit_beta_offset``.
     fit_beta_offset : bool
-        Estimate a constant offset ``eps`` of the pendulum angle (measured beta =
-        beta + eps) [rad].
+        Estimate that offset with rho.
     loss : {"soft_l1", "linear"}
         ``soft_l1`` (default): robust to the few windows a dropped sample or a bump
         ruins; its knee ``f_scale`` is ``ROBUST_SCALE`` MADs of the residuals (refitted
@@ -507,11 +526,12 @@ class OutputErrorRefiner:
         reparametrisation.
     std_, ci95_ : ndarray (7,), (7, 2)
         Standard errors and 95 % intervals ``rho_ ± 1.96 std_``.
-    delay_, delay_std_ : float
+    delay_, delay_std_ : float or None
         Input delay [samples, beyond the segments' own shift] and its standard error
-        (0 and NaN when not fitted).
-    beta_offset_, beta_offset_std_ : float
-        Pendulum zero offset [rad] and its standard error (0 and NaN when not fitted).
+        (the given delay and None when not fitted; both None without a delay).
+    beta_offset_, beta_offset_std_ : float or None
+        Pendulum zero offset [rad], true beta = logged beta + offset, and its standard
+        error (None when not fitted).
     converged_ : bool
         The fit met a convergence test; ``verdict_`` (str) says which, or why it stopped.
     rho0_ : ndarray (7,)
@@ -535,7 +555,8 @@ class OutputErrorRefiner:
     def __init__(self, window: float = 0.5, substeps: int | None = None, max_nfev: int = 100,
                  ftol: float = 1e-8, xtol: float = 1e-8, gtol: float = 1e-8, jacobian: str = "batch",
                  free_angles: bool = True, solver: str = "schur", feedback=None, delay: float = 0.0,
-                 fit_delay: bool = False, fit_beta_offset: bool = False, loss: str = "soft_l1",
+                 fit_delay: bool = False, beta_offset: float = 0.0, fit_beta_offset: bool = False,
+                 loss: str = "soft_l1",
                  f_scale: float | None = None, progress=None):
         self.window = window
         self.free_angles = free_angles
@@ -549,6 +570,7 @@ class OutputErrorRefiner:
         self.feedback = feedback
         self.delay = delay
         self.fit_delay = fit_delay
+        self.beta_offset = beta_offset
         self.fit_beta_offset = fit_beta_offset
         self.loss = loss
         self.f_scale = f_scale
@@ -576,14 +598,14 @@ class OutputErrorRefiner:
         return float(self.delay) if self.delay else None
 
     def _offset_of(self, q) -> float:
-        return float(q[-1]) if self.fit_beta_offset else 0.0
+        return float(q[-1]) if self.fit_beta_offset else float(self.beta_offset)
 
     def _globals(self, rho, delay: float) -> np.ndarray:
         q = list(rho_to_theta(rho))
         if self.fit_delay:
             q.append(delay)
         if self.fit_beta_offset:
-            q.append(0.0)
+            q.append(float(self.beta_offset))
         return np.array(q)
 
     def _split(self, p: np.ndarray, win: _Windows):
@@ -592,12 +614,18 @@ class OutputErrorRefiner:
 
     # -- the problem ------------------------------------------------------------------
 
+    def _states(self, q, s, win: _Windows) -> np.ndarray:
+        """Initial states (W, 4) in the model's frame: measured (beta corrected by the offset), free entries ``s``."""
+        x0 = win.x0.copy()
+        x0[:, 1] += self._offset_of(q)
+        x0[:, self._free()] = s
+        return x0
+
     def _window_residuals(self, q, s, win: _Windows) -> np.ndarray:
         """Angle errors (W, 2 L) of globals ``q`` and window states ``s`` (W, f)."""
-        x0 = win.x0.copy()
-        x0[:, self._free()] = s
-        sim = _angles(theta_to_rho(q[:7]), x0, win, delay=self._delay_of(q))
-        sim[..., 1] += self._offset_of(q)
+        sim = _angles(theta_to_rho(q[:7]), self._states(q, s, win), win, delay=self._delay_of(q))
+        # The model's beta is the true one; the log reads it less the offset.
+        sim[..., 1] -= self._offset_of(q)
         r = (sim - win.y).reshape(win.count, -1)
         # A diverging trial (a wild step) must give a large but finite cost, so that the
         # solver shrinks its step instead of overflowing.
@@ -630,19 +658,17 @@ class OutputErrorRefiner:
         rho = np.repeat(theta_to_rho(qs[:, :7]), W, axis=0)
         delay = np.repeat(qs[:, 7], W) if self.fit_delay else self._delay_of(q)
         h_state = 1e-6 * np.maximum(1.0, np.abs(s))
-        x0 = win.x0.copy()
-        x0[:, free] = s
-        x0 = np.tile(x0, (copies, 1))
+        x0 = np.tile(self._states(q, s, win), (copies, 1))
         for j, i in enumerate(free):
             x0[(n_sim + j) * W:(n_sim + 1 + j) * W, i] += h_state[:, j]
         sim = _angles(rho, x0, win, delay=delay).reshape(copies, W, 2 * L)
-        sim[..., 1::2] += self._offset_of(q)
+        sim[..., 1::2] -= self._offset_of(q)
         with np.errstate(all="ignore"):
             d = (sim - win.y.reshape(1, W, 2 * L)) - base[None]
             Jq = np.moveaxis(d[:n_sim] / h[:, None, None], 0, -1)
             Js = np.moveaxis(d[n_sim:] / h_state.T[:, :, None], 0, -1)
         if self.fit_beta_offset:
-            column = np.broadcast_to(np.tile([0.0, 1.0], L), (W, 2 * L))[..., None]
+            column = np.broadcast_to(np.tile([0.0, -1.0], L), (W, 2 * L))[..., None]
             Jq = np.concatenate([Jq, column], axis=-1)
         return np.where(np.isfinite(Jq), Jq, 0.0), np.where(np.isfinite(Js), Js, 0.0)
 
@@ -700,11 +726,11 @@ class OutputErrorRefiner:
             q[7] = min(max(q[7], 0.0), MAX_DELAY)
         return q
 
-    def _levenberg_marquardt(self, q, s, win: _Windows, f_scale: float, budget: int, count: list):
+    def _levenberg_marquardt(self, q, s, win: _Windows, f_scale: float, budget: int, count: list, keep=None):
         """Minimise the (robust) cost from ``(q, s)``; returns a dict of the outcome."""
         r = self._window_residuals(q, s, win)
         count[0] += 1
-        cost, w = _loss(r, self.loss, f_scale)
+        cost, w = _loss(r, self.loss, f_scale, keep)
         nfev, njev, lam = 1, 0, 1e-3
         verdict, converged = None, False
         while verdict is None:
@@ -739,7 +765,7 @@ class OutputErrorRefiner:
                 count[0] += 1
                 if self.progress is not None:
                     self.progress(min(count[0], count[1]), count[1])
-                cost_new, w_new = _loss(r_new, self.loss, f_scale)
+                cost_new, w_new = _loss(r_new, self.loss, f_scale, keep)
                 if cost_new < cost:
                     drop = cost - cost_new
                     small_step = (np.all(np.abs(q_new - q) <= self.xtol * (1.0 + np.abs(q)))
@@ -824,6 +850,8 @@ class OutputErrorRefiner:
             raise InputError(f"max_nfev must be a whole number >= 1, got {self.max_nfev!r}")
         if not (isinstance(self.delay, (int, float)) and math.isfinite(self.delay) and 0 <= self.delay <= MAX_DELAY):
             raise InputError(f"the refinement's input delay must be 0 to {MAX_DELAY:g} samples, got {self.delay!r}")
+        if not (isinstance(self.beta_offset, (int, float)) and math.isfinite(self.beta_offset)):
+            raise InputError(f"the refinement's pendulum offset must be a finite angle, got {self.beta_offset!r}")
         if self.f_scale is not None and not (math.isfinite(self.f_scale) and self.f_scale > 0):
             raise InputError(f"f_scale must be a positive angle in rad, got {self.f_scale!r}")
 
@@ -876,24 +904,31 @@ class OutputErrorRefiner:
             q0 = self._globals(start, delay)
             # States that fit the start best: a fair "before", and a start the joint fit
             # need not waste evaluations on.
-            x_start = _fit_initial(start, win, win.x0, L, free, delay=self._delay_of(q0))
+            shift = np.array([0.0, self._offset_of(q0)])
+            in_model_frame = replace(win, y=win.y + shift, x0=win.x0 + np.concatenate([shift, [0.0, 0.0]]))
+            x_start = _fit_initial(start, in_model_frame, in_model_frame.x0, L, free, delay=self._delay_of(q0))
             s0 = x_start[:, free]
             before = self._window_residuals(q0, s0, win)
             f_scale = self.f_scale if self.f_scale is not None else _robust_scale(before)
             solve = self._levenberg_marquardt if self.solver == "schur" else (
-                lambda q, s, w, f, b, c: self._scipy(q, s, w, f, b))
+                lambda q, s, w, f, b, c, keep=None: self._scipy(q, s, w, f, b))
             out = solve(q0, s0, win, f_scale, budget, count)
-            if self.loss != "linear" and self.f_scale is None and out["converged"]:
-                # The knee set from the start's errors is too wide once the model fits:
-                # set it again from the fitted errors and finish from there.
-                tight = _robust_scale(out["r"])
-                if tight < 0.5 * f_scale:
+            keep = None
+            if self.loss != "linear" and self.solver == "schur" and out["converged"]:
+                # Soft-L1 bounds a ruined window's pull but does not remove it: windows far
+                # beyond the rest are trimmed (kept at a token weight, so their states stay
+                # fitted), and the knee set from the start's errors, too wide once the
+                # model fits, is set again from the fitted ones; then finish from there.
+                outlying = _outlying_windows(out["r"])
+                tight = f_scale if self.f_scale is not None else _robust_scale(out["r"][~outlying])
+                if outlying.any() or tight < 0.5 * f_scale:
                     f_scale = tight
-                    second = solve(out["q"], out["s"], win, f_scale, budget, count)
+                    keep = np.where(outlying, 1e-8, 1.0)
+                    second = solve(out["q"], out["s"], win, f_scale, budget, count, keep)
                     second["nfev"] += out["nfev"]
                     second["njev"] += out["njev"]
                     out = second
-            out.update(name=name, start=start, before=before, f_scale=f_scale,
+            out.update(name=name, start=start, before=before, f_scale=f_scale, keep=keep,
                        cost_before=_loss(before, self.loss, f_scale)[0])
             outcomes.append(out)
         if self.progress is not None:
@@ -911,8 +946,7 @@ class OutputErrorRefiner:
                          "cost": _number(0.5 * np.sum(o["r"] ** 2)), "verdict": o["verdict"]} for o in outcomes]
         self.fit_before_ = _fit_stats(best["before"].reshape(W, L, 2), win)
         self.rho_ = theta_to_rho(q[:7])
-        self.x0_ = win.x0.copy()
-        self.x0_[:, free] = s
+        self.x0_ = self._states(q, s, win)
         self.fit_after_ = _fit_stats(best["r"].reshape(W, L, 2), win)
         self.nfev_, self.njev_ = int(best["nfev"]), int(best["njev"])
         self.converged_ = bool(best["converged"])
@@ -923,7 +957,15 @@ class OutputErrorRefiner:
         self.samples_ = win.samples
         self.window_s_ = L * win.dt
         self.f_scale_ = None if self.loss == "linear" else float(best["f_scale"])
-        self._covariance(q, s, best["r"], win, best["f_scale"])
+        keep = best["keep"]
+        self.trimmed_ = [] if keep is None else [
+            {"segment": win.names[i], "t_start": float(win.starts[i] * win.dt)} for i in np.flatnonzero(keep < 1)]
+        if self.trimmed_:
+            places = ", ".join(f"{t['segment']} at {t['t_start']:.3g} s" for t in self.trimmed_[:5])
+            more = f" and {len(self.trimmed_) - 5} more" if len(self.trimmed_) > 5 else ""
+            warnings.append(f"{len(self.trimmed_)} of {W} windows fit far worse than the rest and were left out "
+                            f"(a dropped sample or a bump?): {places}{more}")
+        self._covariance(q, s, best["r"], win, best["f_scale"], keep)
         if not self.converged_:
             warnings.append(
                 f"the refinement {self.verdict_}; raise max_nfev or start from a better rho"
@@ -939,10 +981,10 @@ class OutputErrorRefiner:
         self.warnings_ = warnings
         return self
 
-    def _covariance(self, q, s, r, win: _Windows, f_scale: float) -> None:
+    def _covariance(self, q, s, r, win: _Windows, f_scale: float, keep=None) -> None:
         """Covariance of the globals: ``s^2`` times the inverse Schur complement of ``J^T W J``."""
         Jq, Js = self._blocks(q, s, win, r)
-        _, w = _loss(r, self.loss, f_scale)
+        _, w = _loss(r, self.loss, f_scale, keep)
         Ass, Asq, Aqq, _, _ = self._normal(Jq, Js, w, r)
         P = Aqq.shape[0]
         d = np.sqrt(np.diag(Aqq))
@@ -971,7 +1013,8 @@ class OutputErrorRefiner:
                 f"the refinement's Jacobian is rank deficient (condition number {cond:.3g}): the logs do "
                 "not determine rho; excite the rig more (swing the pendulum, drive the arm)"
             )
-        m, n = r.size, P + s.size
+        kept = win.count if keep is None else int(np.sum(keep == 1))
+        m, n = kept * r.shape[1], P + s.shape[1] * kept
         s2 = float(np.sum(w * r * r)) / max(m - n, 1)
         cov_q = inverse / np.outer(d, d) * s2
         G = theta_jacobian(q[:7])
@@ -979,10 +1022,11 @@ class OutputErrorRefiner:
         self.std_ = np.sqrt(np.clip(np.diag(self.rho_cov_), 0.0, None))
         self.ci95_ = np.stack([self.rho_ - 1.96 * self.std_, self.rho_ + 1.96 * self.std_], axis=1)
         self.condition_ = cond
-        self.delay_ = float(q[7]) if self.fit_delay else float(self.delay)
-        self.delay_std_ = math.sqrt(max(cov_q[7, 7], 0.0)) if self.fit_delay else math.nan
-        self.beta_offset_ = float(q[-1]) if self.fit_beta_offset else 0.0
-        self.beta_offset_std_ = math.sqrt(max(cov_q[-1, -1], 0.0)) if self.fit_beta_offset else math.nan
+        # None where the refinement neither estimated nor was given the quantity.
+        self.delay_ = float(q[7]) if self.fit_delay else (float(self.delay) if self.delay else None)
+        self.delay_std_ = math.sqrt(max(cov_q[7, 7], 0.0)) if self.fit_delay else None
+        self.beta_offset_ = self._offset_of(q) if self.fit_beta_offset else None
+        self.beta_offset_std_ = math.sqrt(max(cov_q[-1, -1], 0.0)) if self.fit_beta_offset else None
 
     def to_dict(self) -> dict:
         """The refinement as JSON-ready data (the ``refine`` object of ``identify --json``)."""
@@ -1006,13 +1050,14 @@ class OutputErrorRefiner:
             "verdict": self.verdict_,
             "loss": self.loss,
             "f_scale": self.f_scale_,
-            "delay": float(self.delay_),
+            "delay": _number(self.delay_),
             "delay_std": _number(self.delay_std_),
             "delay_fitted": bool(self.fit_delay),
-            "beta_offset": float(self.beta_offset_),
+            "beta_offset": _number(self.beta_offset_),
             "beta_offset_std": _number(self.beta_offset_std_),
             "feedback": None if self.feedback is None else {
                 "K": [float(k) for k in self.feedback.K], "about": self.feedback.about, "v0": float(self.feedback.v0)},
+            "trimmed_windows": list(self.trimmed_),
             "condition": _number(self.condition_),
             "consistent": not consistency_problems(self.rho_),
             "warnings": list(self.warnings_),
@@ -1120,7 +1165,7 @@ def validate(rho, segments, window: float, substeps: int | None = None, head: fl
     feedback : rip_cli.feedback.Feedback, optional
         An inner loop the model runs with (it acts on the simulated state).
     beta_offset : float
-        Pendulum zero offset of the logs [rad]: measured beta = beta + offset.
+        Pendulum zero offset of the logs [rad]: true beta = logged beta + offset.
 
     Returns
     -------
@@ -1141,8 +1186,8 @@ def validate(rho, segments, window: float, substeps: int | None = None, head: fl
     if not (isinstance(beta_offset, (int, float)) and math.isfinite(beta_offset)):
         raise InputError(f"validation: the pendulum offset must be a finite angle, got {beta_offset!r}")
     win = _cut_windows(segments, window, substeps, "validation", feedback=feedback)
-    win.y = win.y - np.array([0.0, beta_offset])
-    win.x0 = win.x0 - np.array([0.0, beta_offset, 0.0, 0.0])
+    win.y = win.y + np.array([0.0, beta_offset])
+    win.x0 = win.x0 + np.array([0.0, beta_offset, 0.0, 0.0])
     steps = max(MIN_WINDOW_SAMPLES // 2, min(win.length, int(round(head * win.length))))
     delay = float(delay) or None
     x0 = _fit_initial(rho, win, win.x0, steps, free=(2, 3), delay=delay)
