@@ -97,10 +97,20 @@ def check_dt(dt, name: str = "sample time dt") -> float:
     return dt
 
 
-def _check_delay(delay) -> int:
-    if isinstance(delay, bool) or not float(delay).is_integer() or not 0 <= delay <= MAX_DELAY:
+def _check_delay(delay, fractional: bool = False):
+    """A delay in samples: an int, or (``fractional``) a float when it is not whole."""
+    try:
+        value = float(delay)
+    except (TypeError, ValueError):
+        value = math.nan
+    if isinstance(delay, bool) or not (math.isfinite(value) and 0 <= value <= MAX_DELAY):
+        kind = "a number" if fractional else "a whole number"
+        raise InputError(f"input delay must be {kind} of samples, 0 to {MAX_DELAY}, got {delay!r}")
+    if value.is_integer():
+        return int(value)
+    if not fractional:
         raise InputError(f"input delay must be a whole number of samples, 0 to {MAX_DELAY}, got {delay!r}")
-    return int(delay)
+    return value
 
 
 # --------------------------------------------------------------------------------------
@@ -233,8 +243,65 @@ def augment_delay(Ad, Bd, delay: int) -> tuple[np.ndarray, np.ndarray]:
     return Ad_aug, Bd_aug
 
 
-def discretize(A, B, dt: float, delay: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order hold at ``dt``, then ``delay`` whole samples of input delay as extra states.
+def split_hold(A, B, dt: float, fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """The input matrices of a sample whose command changes ``fraction`` of the way in.
+
+    With the command of the previous sample acting over ``[0, f dt)`` and the new one
+    over ``[f dt, dt)`` (the modified z-transform of a fractional delay),
+    ``x[k+1] = Ad x[k] + B_old u_old + B_new u_new`` with
+    ``B_new = Gamma((1 - f) dt)`` and ``B_old = expm(A (1 - f) dt) Gamma(f dt)``,
+    ``Gamma(t) = int_0^t expm(A s) ds B``; ``B_old + B_new`` is the plain ZOH ``Bd``.
+
+    Returns
+    -------
+    B_new, B_old : ndarray, shape (n, 1)
+    """
+    A, B = check_system(A, B)
+    late = (1.0 - fraction) * dt
+    Ad_late, B_new = zoh(A, B, late) if late > 0 else (np.eye(A.shape[0]), np.zeros_like(B))
+    B_old = Ad_late @ zoh(A, B, fraction * dt)[1] if fraction > 0 else np.zeros_like(B)
+    return B_new, B_old
+
+
+def fractional_delay(A, B, dt: float, delay: float) -> tuple[np.ndarray, np.ndarray]:
+    """The sampled model with an input delay of ``delay = n + f`` samples, ``0 < f < 1``.
+
+    State ``z = [x, u[k-n-1], …, u[k-1]]`` (``n + 1`` delay states): over sample ``k``
+    the plant sees ``u[k-n-1]`` for ``f dt`` and ``u[k-n]`` for the rest (see
+    :func:`split_hold`), so ``x[k+1] = Ad x + B_old u[k-n-1] + B_new u[k-n]`` and the
+    queue moves up one place, ``u[k]`` joining it. ``u = -K x`` acts through ``[K, 0…0]``.
+    A whole ``delay`` gives :func:`augment_delay`'s model.
+    """
+    delay = _check_delay(delay, fractional=True)
+    Ad, Bd = zoh(A, B, dt)
+    if isinstance(delay, int):
+        return augment_delay(Ad, Bd, delay)
+    whole = int(math.floor(delay))
+    B_new, B_old = split_hold(A, B, dt, delay - whole)
+    n, m = Ad.shape[0], whole + 1
+    Ad_aug = np.zeros((n + m, n + m))
+    Ad_aug[:n, :n] = Ad
+    Ad_aug[:n, n] = B_old[:, 0]
+    Bd_aug = np.zeros((n + m, 1))
+    if whole:
+        Ad_aug[:n, n + 1] = B_new[:, 0]
+    else:
+        Bd_aug[:n, 0] = B_new[:, 0]  # no whole sample: the new command acts within this one
+    for i in range(m - 1):
+        Ad_aug[n + i, n + i + 1] = 1.0
+    Bd_aug[-1, 0] = 1.0
+    return Ad_aug, Bd_aug
+
+
+def delay_states(delay) -> int:
+    """Extra states a (fractional) delay of ``delay`` samples adds: ``ceil(delay)``."""
+    return int(math.ceil(_check_delay(delay, fractional=True)))
+
+
+def discretize(A, B, dt: float, delay: float = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order hold at ``dt``, then ``delay`` samples of input delay as extra states.
+
+    A fractional delay adds ``ceil(delay)`` states (:func:`fractional_delay`).
 
     Parameters
     ----------
@@ -252,6 +319,8 @@ def discretize(A, B, dt: float, delay: int = 0) -> tuple[np.ndarray, np.ndarray]
         Without delay, the plain ZOH model; with it, the augmented model of
         :func:`augment_delay` (its top-left block is the plain one).
     """
+    if not float(delay).is_integer():
+        return fractional_delay(A, B, dt, delay)
     Ad, Bd = zoh(A, B, dt)
     return augment_delay(Ad, Bd, delay)
 
@@ -281,11 +350,11 @@ class LinearModel:
         The parameters it came from (None for a model read from matrices only).
     dt : float or None
         Sample time of the discrete model [s].
-    delay : int
-        Input delay of the discrete model [samples].
+    delay : int or float
+        Input delay of the discrete model [samples]; fractional from an identified delay.
     Ad : (4, 4), Bd : (4, 1)
         ZOH model of the plant alone (None without ``dt``).
-    Ad_aug : (4+delay, 4+delay), Bd_aug : (4+delay, 1)
+    Ad_aug : (4+ceil(delay), 4+ceil(delay)), Bd_aug : (4+ceil(delay), 1)
         The same with the delay states (equal to Ad, Bd when ``delay == 0``).
     notes : list of str
         Where ``dt`` and ``delay`` came from, for the user.
@@ -302,7 +371,7 @@ class LinearModel:
 
     def __post_init__(self):
         self.A, self.B = check_system(self.A, self.B, n=N_STATES)
-        self.delay = _check_delay(self.delay)
+        self.delay = _check_delay(self.delay, fractional=True)
         if self.dt is None:
             if self.delay:
                 raise InputError("an input delay needs a sample time (dt) to count its samples in")
@@ -322,6 +391,8 @@ class LinearModel:
         """``(Ad_aug, Bd_aug)``: the discrete model with its delay states."""
         if self.dt is None:
             raise InputError("the linear model has no discrete part (no sample time)")
+        if isinstance(self.delay, float):
+            return fractional_delay(self.A, self.B, self.dt, self.delay)
         return augment_delay(self.Ad, self.Bd, self.delay)
 
     @property
@@ -395,11 +466,12 @@ class LinearModel:
         if not dt > 0:
             raise InputError(f"artefact {artefact.path}: 'dt' must be positive, got {dt:g}")
         delay = float(artefact.array("delay", ())) if "delay" in artefact.arrays else 0.0
-        if not (delay >= 0 and delay.is_integer()):
-            raise InputError(f"artefact {artefact.path}: 'delay' must be a whole number >= 0, got {delay:g}")
+        if not (math.isfinite(delay) and 0 <= delay <= MAX_DELAY):
+            raise InputError(f"artefact {artefact.path}: 'delay' must be a number of samples, 0 to {MAX_DELAY}, "
+                             f"got {delay:g}")
         Ad = artefact.array("Ad", (N_STATES, N_STATES))
         Bd = artefact.array("Bd", (N_STATES, 1))
-        return cls(A=A, B=B, rho=rho, dt=dt, delay=int(delay), Ad=Ad, Bd=Bd)
+        return cls(A=A, B=B, rho=rho, dt=dt, delay=int(delay) if delay.is_integer() else delay, Ad=Ad, Bd=Bd)
 
 
 def _finite_or_none(value: float):

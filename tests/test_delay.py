@@ -126,3 +126,61 @@ def test_validation_with_the_delay_scores_the_delayed_log_better(qube_rig, delay
     with_delay = refine.validate(true, delayed_log, 0.5, delay=1.3)
     without = refine.validate(true, delayed_log, 0.5)
     assert with_delay.pooled_rmse[0] < 0.5 * without.pooled_rmse[0]
+
+
+# --------------------------------------------------------------------------------------
+# The sampled linear model with a fractional delay
+
+
+def test_split_hold_sums_to_the_zero_order_hold_and_reduces_to_whole_delays(qube_rig):
+    from rip_cli import linearize
+
+    A, B = linearize.state_matrices(_rho(qube_rig))
+    dt = 0.008
+    Ad, Bd = linearize.zoh(A, B, dt)
+    B_new, B_old = linearize.split_hold(A, B, dt, 0.3)
+    np.testing.assert_allclose(B_new + B_old, Bd, rtol=1e-10, atol=1e-14)
+    for whole in (0, 2):
+        np.testing.assert_array_equal(linearize.fractional_delay(A, B, dt, whole)[0],
+                                      linearize.augment_delay(Ad, Bd, whole)[0])
+    Ad_aug, Bd_aug = linearize.discretize(A, B, dt, delay=1.5)
+    assert Ad_aug.shape == (6, 6) and Bd_aug.shape == (6, 1)
+    assert linearize.delay_states(1.5) == 2 and linearize.delay_states(2) == 2
+    model = linearize.linearize(_rho(qube_rig), dt=dt, delay=1.5)
+    assert model.delay == 1.5 and model.augmented[0].shape == (6, 6)
+    assert model.arrays()["delay"] == 1.5
+    with pytest.raises(Exception, match="input delay"):
+        linearize.linearize(_rho(qube_rig), dt=dt, delay=-0.5)
+
+
+@pytest.mark.parametrize("delay", [0.4, 1.5, 2.75])
+def test_fractional_delay_model_matches_the_simulated_plant_near_the_upright(qube_rig, delay):
+    """Small inputs about the upright: the sampled model with delay states tracks the nonlinear
+    simulation with the same delay (20 substeps: the switch on a substep boundary)."""
+    from rip_cli import linearize
+
+    rho = _rho(qube_rig)
+    dt, n = 0.002, 60
+    A, B = linearize.state_matrices(rho)
+    Ad_aug, Bd_aug = linearize.discretize(A, B, dt, delay=delay)
+    u = 1e-4 * np.sin(np.arange(n) * 0.7)
+    depth = Ad_aug.shape[0] - 4
+    z = np.zeros(Ad_aug.shape[0])
+    zs = [z]
+    for k in range(n):
+        z = Ad_aug @ z + Bd_aug[:, 0] * u[k]
+        zs.append(z)
+    linear = np.array(zs)[:, :4]
+    sim = simulate.integrate_batch(rho, np.zeros((1, 4)), u, dt, 20, delay=delay, history=np.zeros(depth + 1))[:, 0]
+    scale = np.max(np.abs(sim), axis=0)
+    assert np.all(scale > 0)
+    # Linearization error at these amplitudes is ~1e-8 of the motion; RK4 at 20 substeps less.
+    np.testing.assert_allclose(linear / scale, sim / scale, rtol=0, atol=1e-6)
+    # A model that ignores the fraction misses by far more.
+    whole = linearize.discretize(A, B, dt, delay=int(round(delay)))
+    zz = np.zeros(whole[0].shape[0])
+    errs = []
+    for k in range(n):
+        zz = whole[0] @ zz + whole[1][:, 0] * u[k]
+        errs.append(np.max(np.abs(zz[:4] - sim[k + 1]) / scale))
+    assert max(errs) > 1e-3
