@@ -396,8 +396,8 @@ def identify(
         False, "--refine-offset", help="Refinement: estimate the pendulum's zero offset with rho."
     ),
     refine_loss: str = typer.Option(
-        "soft_l1", "--refine-loss", metavar="soft_l1|linear",
-        help="Refinement loss: soft_l1 (robust to windows a dropped sample ruins) or linear (least squares).",
+        "linear", "--refine-loss", metavar="linear|soft_l1",
+        help="Refinement loss: linear (squared errors; windows far off the rest are trimmed) or soft_l1.",
     ),
     refine_max_nfev: int = typer.Option(100, "--refine-max-nfev", metavar="N", help="Refinement: most cost evaluations per start."),
     start: Optional[List[Path]] = typer.Option(

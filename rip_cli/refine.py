@@ -507,12 +507,19 @@ class OutputErrorRefiner:
         squares' ``beta_offset_``); the start of the estimate when ``fit_beta_offset``.
     fit_beta_offset : bool
         Estimate that offset with rho.
-    loss : {"soft_l1", "linear"}
-        ``soft_l1`` (default): robust to the few windows a dropped sample or a bump
-        ruins; its knee ``f_scale`` is ``ROBUST_SCALE`` MADs of the residuals (refitted
-        once after the first convergence). ``linear``: plain least squares.
+    loss : {"linear", "soft_l1"}
+        ``linear`` (default): the squared angle errors, whose optimum is the
+        output-error fit (with ``trim``, robust to the few windows a dropped sample
+        ruins). ``soft_l1``: SciPy's soft-L1, its knee ``f_scale`` ``ROBUST_SCALE`` MADs
+        of the residuals (set again after the first convergence): bounded pull of every
+        large error, but on an inexact model its optimum predicts held-out logs worse
+        (7 % on the beta error of tests/test_refine_reallogs.py's unmodelled case).
     f_scale : float, optional
         Fixed soft-L1 knee [rad] instead.
+    trim : bool
+        After a first convergence, leave out the windows whose RMS error is far beyond
+        the others' (``TRIM_RATIO`` times the median and ``TRIM_Z`` robust standard
+        deviations above it: a dropped sample, a bump) and finish without them.
     progress : callable, optional
         ``progress(done, total)`` after each cost evaluation.
 
@@ -556,8 +563,8 @@ class OutputErrorRefiner:
                  ftol: float = 1e-8, xtol: float = 1e-8, gtol: float = 1e-8, jacobian: str = "batch",
                  free_angles: bool = True, solver: str = "schur", feedback=None, delay: float = 0.0,
                  fit_delay: bool = False, beta_offset: float = 0.0, fit_beta_offset: bool = False,
-                 loss: str = "soft_l1",
-                 f_scale: float | None = None, progress=None):
+                 loss: str = "linear",
+                 f_scale: float | None = None, trim: bool = True, progress=None):
         self.window = window
         self.free_angles = free_angles
         self.substeps = substeps
@@ -574,6 +581,7 @@ class OutputErrorRefiner:
         self.fit_beta_offset = fit_beta_offset
         self.loss = loss
         self.f_scale = f_scale
+        self.trim = trim
         self.progress = progress
 
     # -- the parameters ---------------------------------------------------------------
@@ -914,13 +922,14 @@ class OutputErrorRefiner:
                 lambda q, s, w, f, b, c, keep=None: self._scipy(q, s, w, f, b))
             out = solve(q0, s0, win, f_scale, budget, count)
             keep = None
-            if self.loss != "linear" and self.solver == "schur" and out["converged"]:
+            if (self.trim or self.loss != "linear") and self.solver == "schur" and out["converged"]:
                 # Soft-L1 bounds a ruined window's pull but does not remove it: windows far
                 # beyond the rest are trimmed (kept at a token weight, so their states stay
                 # fitted), and the knee set from the start's errors, too wide once the
                 # model fits, is set again from the fitted ones; then finish from there.
-                outlying = _outlying_windows(out["r"])
-                tight = f_scale if self.f_scale is not None else _robust_scale(out["r"][~outlying])
+                outlying = _outlying_windows(out["r"]) if self.trim else np.zeros(W, bool)
+                tight = f_scale if self.f_scale is not None or self.loss == "linear" else _robust_scale(
+                    out["r"][~outlying])
                 if outlying.any() or tight < 0.5 * f_scale:
                     f_scale = tight
                     keep = np.where(outlying, 1e-8, 1.0)
