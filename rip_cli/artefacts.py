@@ -33,7 +33,7 @@ from . import __version__
 from .errors import InputError
 
 SCHEMAS = ("rip.rho/1", "rip.linear/1", "rip.gains/1")
-#: The arrays each schema promises (SPEC.md), with their shapes; checked on every load.
+#: The arrays each schema promises (docs/contract.md), with their shapes; checked on every load.
 REQUIRED_ARRAYS = {
     "rip.rho/1": {"rho": (7,), "rho_cov": (7, 7)},
     "rip.linear/1": {"A": (4, 4), "B": (4, 1)},
@@ -67,11 +67,16 @@ class Provenance:
     inputs: list[dict] = field(default_factory=list)
     lineage: list[dict] = field(default_factory=list)
 
-    def add_file(self, path: str | Path, data: bytes, schema: str | None = None) -> None:
+    def add_file(self, path: str | Path, data: bytes, schema: str | None = None, role: str | None = None) -> dict:
+        """Record an input file by its sha256; ``role`` says what it was used for
+        (e.g. ``"validation"``, ``"compare"``). Returns the entry."""
         entry = {"path": str(path), "sha256": sha256_bytes(data)}
         if schema:
             entry["schema"] = schema
+        if role:
+            entry["role"] = role
         self.inputs.append(entry)
+        return entry
 
     def add_artefact(self, artefact: "Artefact") -> None:
         self.inputs.append({"path": artefact.path, "sha256": artefact.sha256, "schema": artefact.schema})
