@@ -336,6 +336,7 @@ class IdentifiedModel:
     rho_cov: np.ndarray
     source: str = "<model>"
     sha256: str = ""
+    delay: float | None = None  # identified input delay [samples], when the artefact has one
 
     @classmethod
     def from_artefact(cls, path) -> "IdentifiedModel":
@@ -346,7 +347,8 @@ class IdentifiedModel:
         problems = consistency_problems(rho)
         if problems:
             raise InputError(f"model {path}: rho is not a model of a pendulum: {problems[0]}")
-        return cls(rho=rho, rho_cov=cov, source=str(artefact.path), sha256=artefact.sha256)
+        delay = float(artefact.array("delay", ())) if "delay" in artefact.arrays else None
+        return cls(rho=rho, rho_cov=cov, source=str(artefact.path), sha256=artefact.sha256, delay=delay)
 
 
 def draw_physical(
@@ -752,6 +754,7 @@ def verify(
     noise_std: float = NOISE_STD,
     progress: Callable[[int, int], None] | None = None,
     controller: Controller | None = None,
+    input_delay: float | None = None,
 ) -> Verification:
     """Run the closed loop on the rig (or the identified model) and check it.
 
@@ -795,6 +798,8 @@ def verify(
     controller : Controller, optional
         The controller the loop runs (default: :class:`~rip_cli.loop.StateFeedback`
         of ``K``); ``K`` is still the balance gain the linear check looks at.
+    input_delay : float, optional
+        Input delay [samples, fractional] replacing the rig's ``actuator.delay`` (an identified one).
 
     Returns
     -------
@@ -811,7 +816,7 @@ def verify(
     closed = ClosedLoop.from_rig(
         rig, K if controller is None else controller, gains_dt=gains_dt, gains_delay=gains_delay,
         velocity_cutoff=velocity_cutoff, substeps=substeps, quantized=quantized, noise_std=noise_std,
-        purpose="verify",
+        purpose="verify", input_delay=input_delay,
     )
     actuator, dt = closed.actuator, closed.dt
     n = n_samples(duration, dt)
@@ -845,10 +850,10 @@ def verify(
     metrics = everything.take(slice(0, n_x0))
 
     checks = trajectory_checks(metrics, x0, limits)
-    poles = discrete_loop_poles(rho, K, dt, actuator.delay)
+    poles = discrete_loop_poles(rho, K, dt, closed.input_delay)
     checks.append(make_check(
         "discrete_stability", np.abs(poles).max(), limits.max_spectral_radius, "<", "",
-        f"max |z| of the sampled linear loop (dt {dt:g} s, delay {actuator.delay})",
+        f"max |z| of the sampled linear loop (dt {dt:g} s, delay {closed.input_delay:g})",
     ))
 
     mc = None
@@ -971,7 +976,13 @@ def verify_files(gains, rig_file, model=None, **options) -> Verification:
     K, _, gains_artefact = load_gains(gains)
     gains_dt, gains_delay = gains_timing(gains_artefact)
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
+    if identified is not None and identified.delay is not None and options.get("input_delay") is None:
+        # The identified delay is the plant's: the loop runs with it instead of the rig's.
+        options["input_delay"] = identified.delay
     result = verify(K, rig, identified, gains_dt=gains_dt, gains_delay=gains_delay, **options)
+    if identified is not None and identified.delay is not None:
+        result.warnings.append(f"the loop ran with the input delay identified in {model}, "
+                               f"{identified.delay:.3g} samples, instead of the rig's actuator.delay")
     if identified is not None:
         mismatch = provenance_mismatch(gains_artefact, identified.sha256, str(model))
     else:

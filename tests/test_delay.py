@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 
 import numpy as np
@@ -184,3 +186,56 @@ def test_fractional_delay_model_matches_the_simulated_plant_near_the_upright(qub
         zz = whole[0] @ zz + whole[1][:, 0] * u[k]
         errs.append(np.max(np.abs(zz[:4] - sim[k + 1]) / scale))
     assert max(errs) > 1e-3
+
+
+# --------------------------------------------------------------------------------------
+# The closed loop (loop.py), verify and simulate with a fractional delay
+
+
+def test_closed_loop_fractional_delay_is_continuous_and_between_the_whole_ones(qube_rig):
+    from rip_cli.loop import ClosedLoop
+
+    K = np.array([[-2.0, 30.0, -1.5, 2.5]])
+    x0 = np.array([[0.0, 0.1, 0.0, 0.0]])
+
+    def run(delay):
+        loop = ClosedLoop.from_rig(qube_rig, K, quantized=False, substeps=10, input_delay=delay)
+        return loop, loop.run(qube_rig.plant.rho(), x0, 300).x[:, 0]
+
+    whole_loop, whole = run(1)
+    assert whole_loop.delay_fraction == 0 and whole_loop.input_delay == 1
+    # The same loop as the rig's own whole delay, bit for bit.
+    rig1 = dataclasses.replace(qube_rig, actuator=dataclasses.replace(qube_rig.actuator, delay=1))
+    same = ClosedLoop.from_rig(rig1, K, quantized=False, substeps=10).run(qube_rig.plant.rho(), x0, 300).x[:, 0]
+    np.testing.assert_array_equal(whole, same)
+    almost_loop, almost = run(0.9999)
+    assert almost_loop.delay == 0 and almost_loop.settings()["delay"] == pytest.approx(0.9999)
+    assert np.max(np.abs(almost - whole)) < 1e-3 * np.max(np.abs(whole))
+    _, none = run(0)
+    _, half = run(0.5)
+    assert np.max(np.abs(half - none)) > 1e-4 and np.max(np.abs(half - whole)) > 1e-4
+
+
+def test_simulate_and_verify_take_a_fractional_delay(tmp_path, qube_rig):
+    from rip_cli.artefacts import save_artefact
+
+    gains = tmp_path / "gains.npz"
+    save_artefact(gains, "rip.gains/1", {"K": np.array([[-2.0, 30.0, -1.5, 2.5]]), "dt": np.array(0.002)}, {})
+    log = tmp_path / "loop.csv"
+    result = run_rip("simulate", str(QUBE), "-o", str(log), "--gains", str(gains), "--duration", "1",
+                     "--x0", "0,0.1,0,0", "--input-delay", "1.5", "--json")
+    assert result.exit_code == 0, result.stderr
+    rho = tmp_path / "rho.npz"
+    save_artefact(rho, "rip.rho/1", {"rho": qube_rig.plant.rho(), "rho_cov": np.eye(7) * 1e-12,
+                                     "delay": np.array(1.5), "delay_std": np.array(0.01)}, {})
+    result = run_rip("verify", str(gains), "--rig", str(QUBE), "--model", str(rho), "--json", "--duration", "4")
+    assert result.exit_code in (0, 3), result.stderr
+    data = result.json()
+    assert any("input delay identified" in w for w in data["warnings"])
+    stability = next(c for c in data["checks"] if c["name"] == "discrete_stability")
+    assert "delay 1.5" in json.dumps(stability)
+    # linearize takes the identified delay into its sampled model.
+    result = run_rip("linearize", str(rho), "--dt", "0.002", "-o", str(tmp_path / "lin.npz"), "--json")
+    assert result.exit_code == 0, result.stderr
+    assert result.json()["discrete"]["delay"] == 1.5
+    assert np.load(tmp_path / "lin.npz")["Ad_aug"].shape == (6, 6)
