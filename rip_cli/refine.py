@@ -78,7 +78,9 @@ TRIM_Z = 8.0
 MAX_DELAY = 4.0
 HISTORY = int(MAX_DELAY) + 1
 DELAY_STEP = 1e-4
-DELAY_GRID_WINDOWS = 256
+DELAY_GRID_WINDOWS = 128
+#: Iterations of the window-state fit at each start (the joint fit finishes the job).
+START_ITERATIONS = 6
 
 
 # --------------------------------------------------------------------------------------
@@ -809,7 +811,7 @@ class OutputErrorRefiner:
         chosen = np.unique(np.linspace(0, win.count - 1, min(win.count, DELAY_GRID_WINDOWS)).round().astype(int))
         idx = np.tile(chosen, grid.size)
         delay = np.repeat(grid, chosen.size)
-        x = _fit_initial(rho, win, x0[idx], win.length, (2, 3), iterations=6, delay=delay, idx=idx)
+        x = _fit_initial(rho, win, x0[idx], win.length, (2, 3), iterations=4, delay=delay, idx=idx)
         sim = _angles(rho, x, win, delay=delay, idx=idx)
         with np.errstate(all="ignore"):
             cost = np.sum(((sim - win.y[idx]) ** 2).reshape(grid.size, -1), axis=1)
@@ -889,7 +891,8 @@ class OutputErrorRefiner:
             # need not waste evaluations on.
             shift = np.array([0.0, self._offset_of(q0)])
             in_model_frame = replace(win, y=win.y + shift, x0=win.x0 + np.concatenate([shift, [0.0, 0.0]]))
-            x_start = _fit_initial(start, in_model_frame, in_model_frame.x0, L, free, delay=self._delay_of(q0))
+            x_start = _fit_initial(start, in_model_frame, in_model_frame.x0, L, free, iterations=START_ITERATIONS,
+                                   delay=self._delay_of(q0))
             s0 = x_start[:, free]
             before = self._window_residuals(q0, s0, win)
             f_scale = self.f_scale if self.f_scale is not None else _robust_scale(before)
