@@ -873,7 +873,7 @@ def identify(
         can name the option values to use instead.
     refine_options : dict, optional
         More settings of :class:`~rip_cli.refine.OutputErrorRefiner` (``fit_delay``,
-        ``fit_beta_offset``, ``loss``, ``max_nfev``, ``progress`` …).
+        ``fit_beta_offset``, ``loss``, ``max_nfev`` …), and ``progress`` for its ``fit``.
     refine_starts : sequence of (name, rho)
         Starts tried besides the least squares (e.g. ``--start RIG.yaml``); the best fit is kept.
     """
@@ -899,8 +899,10 @@ def identify(
         if not long_enough:
             raise InputError(f"no experiment is as long as one refinement window of {refine_window:g} s; "
                              "give a shorter --refine-window")
-        refiner = OutputErrorRefiner(window=refine_window, **(refine_options or {})).fit(
-            long_enough, ls.rho_, starts=refine_starts)
+        options = dict(refine_options or {})
+        progress = options.pop("progress", None)
+        refiner = OutputErrorRefiner(window=refine_window, **options).fit(
+            long_enough, ls.rho_, starts=refine_starts, progress=progress)
     result = Identification(ls, refiner, nominal=nominal, logs=logs, advice=advice, read_delay=delay)
     if validation_segments:
         from .refine import validate

@@ -497,8 +497,6 @@ class OutputErrorRefiner:
         After a first convergence, leave out the windows whose RMS error is far beyond
         the others' (``TRIM_RATIO`` times the median and ``TRIM_Z`` robust standard
         deviations above it: a dropped sample, a bump) and finish without them.
-    progress : callable, optional
-        ``progress(done, total)`` after each cost evaluation.
 
     Attributes
     ----------
@@ -541,7 +539,7 @@ class OutputErrorRefiner:
                  free_angles: bool = True, solver: str = "schur", feedback=None, delay: float = 0.0,
                  fit_delay: bool = False, beta_offset: float = 0.0, fit_beta_offset: bool = False,
                  loss: str = "linear",
-                 f_scale: float | None = None, trim: bool = True, progress=None):
+                 f_scale: float | None = None, trim: bool = True):
         self.window = window
         self.free_angles = free_angles
         self.substeps = substeps
@@ -559,7 +557,6 @@ class OutputErrorRefiner:
         self.loss = loss
         self.f_scale = f_scale
         self.trim = trim
-        self.progress = progress
 
     # -- the parameters ---------------------------------------------------------------
     # Globals q = [theta (7), delay (if fitted), eps (if fitted)]; window states s (W, f).
@@ -748,8 +745,8 @@ class OutputErrorRefiner:
                 r_new = self._window_residuals(q_new, s_new, win)
                 nfev += 1
                 count[0] += 1
-                if self.progress is not None:
-                    self.progress(min(count[0], count[1]), count[1])
+                if self._progress is not None:
+                    self._progress(min(count[0], count[1]), count[1])
                 cost_new, w_new = _loss(r_new, self.loss, f_scale, keep)
                 if cost_new < cost:
                     drop = cost - cost_new
@@ -840,7 +837,7 @@ class OutputErrorRefiner:
         if self.f_scale is not None and not (math.isfinite(self.f_scale) and self.f_scale > 0):
             raise InputError(f"f_scale must be a positive angle in rad, got {self.f_scale!r}")
 
-    def fit(self, segments, rho0, starts=()) -> "OutputErrorRefiner":
+    def fit(self, segments, rho0, starts=(), progress=None) -> "OutputErrorRefiner":
         """Refine ``rho0`` (and the other ``starts``) on ``segments``; keep the best fit.
 
         Parameters
@@ -853,6 +850,8 @@ class OutputErrorRefiner:
         starts : sequence of (name, rho) or of rho
             More starts (e.g. a rig file's nominal rho); each is fitted and the one
             with the lowest final cost kept.
+        progress : callable, optional
+            ``progress(done, total)`` after each cost evaluation (a bar on a terminal).
 
         Returns
         -------
@@ -868,6 +867,7 @@ class OutputErrorRefiner:
             no start gives a finite fit.
         """
         self._check_settings()
+        self._progress = progress
         named = [("start", rho0)] + [item if isinstance(item, tuple) else (f"start {i + 2}", item)
                                      for i, item in enumerate(starts)]
         prepared, warnings = [], []
@@ -918,8 +918,8 @@ class OutputErrorRefiner:
             out.update(name=name, start=start, before=before, f_scale=f_scale, keep=keep,
                        cost_before=_loss(before, self.loss, f_scale)[0])
             outcomes.append(out)
-        if self.progress is not None:
-            self.progress(count[1], count[1])
+        if progress is not None:
+            progress(count[1], count[1])
         finite = [o for o in outcomes if math.isfinite(o["cost"])]
         if not finite:
             raise EstimationError("the refinement diverged from every start; check the logs and the starting rho")
