@@ -685,7 +685,7 @@ class Identification:
         if ref is None:
             return {}
         return {"delay": getattr(ref, "delay_", None) or 0.0, "beta_offset": getattr(ref, "beta_offset_", None) or 0.0,
-                "feedback": getattr(ref, "feedback", None)}
+                "feedback": getattr(ref, "feedback", None), "v_max": getattr(ref, "v_max", None)}
 
     @property
     def method(self) -> str:

@@ -183,6 +183,7 @@ class _Windows:
     starts: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     history: np.ndarray | None = None
     feedback: object = None
+    v_max: float | None = None
 
     @property
     def count(self) -> int:
@@ -219,7 +220,7 @@ def _window_samples(window: float, dt: float, purpose: str) -> int:
     return length
 
 
-def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None) -> _Windows:
+def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None, v_max=None) -> _Windows:
     """Cut every segment into consecutive windows of ``window`` seconds.
 
     The windows cover every sample: ``ceil((n - 1) / L)`` windows of ``L`` steps, their
@@ -263,6 +264,8 @@ def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None)
         # What the motor saw before each window: a delay reaches back into it. Before
         # the log began, its first command is taken to have been held.
         seen = volts if feedback is None else feedback.applied(volts, states)
+        if v_max is not None:
+            seen = np.clip(seen, -v_max, v_max)
         back = np.clip(begin[:, None] + np.arange(-HISTORY, 0)[None, :], 0, None)
         history.append(seen[back].T)
         names += [seg.name] * count
@@ -273,7 +276,7 @@ def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None)
     return _Windows(
         dt=dt, length=length, substeps=int(substeps), x0=x0, v=np.concatenate(v, axis=1), y=y,
         motion=motion, names=names, starts=np.concatenate(starts), history=np.concatenate(history, axis=1),
-        feedback=feedback,
+        feedback=feedback, v_max=v_max,
     )
 
 
@@ -288,11 +291,11 @@ def _angles(rho, x0, win: _Windows, steps: int | None = None, delay=None, idx=No
     x0 = np.atleast_2d(x0)
     if idx is None:
         idx = np.arange(x0.shape[0]) % win.count
-    plain = delay is None and win.feedback is None
+    plain = delay is None and win.feedback is None and win.v_max is None
     with np.errstate(all="ignore"):
         out = integrate_batch(
             rho, x0, win.v[:steps][:, idx], win.dt, win.substeps,
-            delay=delay, history=None if plain else win.history[:, idx], feedback=win.feedback,
+            delay=delay, history=None if plain else win.history[:, idx], feedback=win.feedback, v_max=win.v_max,
         )
     return np.transpose(out[1:, :, :2], (1, 0, 2))
 
@@ -473,6 +476,8 @@ class OutputErrorRefiner:
     feedback : rip_cli.feedback.Feedback, optional
         A known inner loop that acted on the motor: each window is simulated with
         ``v - K (x - x_ref) - v0`` from its *simulated* state.
+    v_max : float, optional
+        The amplifier's clamp [V] on what the motor sees (matters with a feedback).
     delay : float
         Input delay [samples, >= 0] beyond the whole samples the segments are already
         shifted by; the start of the estimate when ``fit_delay``.
@@ -539,7 +544,7 @@ class OutputErrorRefiner:
                  free_angles: bool = True, solver: str = "schur", feedback=None, delay: float = 0.0,
                  fit_delay: bool = False, beta_offset: float = 0.0, fit_beta_offset: bool = False,
                  loss: str = "linear",
-                 f_scale: float | None = None, trim: bool = True):
+                 f_scale: float | None = None, trim: bool = True, v_max: float | None = None):
         self.window = window
         self.free_angles = free_angles
         self.substeps = substeps
@@ -557,6 +562,7 @@ class OutputErrorRefiner:
         self.loss = loss
         self.f_scale = f_scale
         self.trim = trim
+        self.v_max = v_max
 
     # -- the parameters ---------------------------------------------------------------
     # Globals q = [theta (7), delay (if fitted), eps (if fitted)]; window states s (W, f).
@@ -875,7 +881,8 @@ class OutputErrorRefiner:
             start, notes = physical_start(rho)
             prepared.append((name, start))
             warnings += notes if name == "start" else [f"{name}: {note}" for note in notes]
-        win = _cut_windows(segments, self.window, self.substeps, "the refinement", feedback=self.feedback)
+        win = _cut_windows(segments, self.window, self.substeps, "the refinement", feedback=self.feedback,
+                           v_max=self.v_max)
         W, L = win.count, win.length
         free = self._free()
         budget = int(self.max_nfev)
@@ -1122,7 +1129,7 @@ class Validation:
 
 
 def validate(rho, segments, window: float, substeps: int | None = None, head: float = 0.2, *,
-             delay: float = 0.0, feedback=None, beta_offset: float = 0.0) -> Validation:
+             delay: float = 0.0, feedback=None, beta_offset: float = 0.0, v_max: float | None = None) -> Validation:
     """Score ``rho`` by simulating every window of ``segments`` from its measured state.
 
     Each segment is cut into consecutive windows of ``window`` seconds; the model runs
@@ -1153,6 +1160,8 @@ def validate(rho, segments, window: float, substeps: int | None = None, head: fl
         An inner loop the model runs with (it acts on the simulated state).
     beta_offset : float
         Pendulum zero offset of the logs [rad]: true beta = logged beta + offset.
+    v_max : float, optional
+        The amplifier's clamp [V] on what the motor sees.
 
     Returns
     -------
@@ -1172,7 +1181,7 @@ def validate(rho, segments, window: float, substeps: int | None = None, head: fl
         raise InputError(f"validation: the input delay must be 0 to {MAX_DELAY:g} samples, got {delay!r}")
     if not (isinstance(beta_offset, (int, float)) and math.isfinite(beta_offset)):
         raise InputError(f"validation: the pendulum offset must be a finite angle, got {beta_offset!r}")
-    win = _cut_windows(segments, window, substeps, "validation", feedback=feedback)
+    win = _cut_windows(segments, window, substeps, "validation", feedback=feedback, v_max=v_max)
     win.y = win.y + np.array([0.0, beta_offset])
     win.x0 = win.x0 + np.array([0.0, beta_offset, 0.0, 0.0])
     steps = max(MIN_WINDOW_SAMPLES // 2, min(win.length, int(round(head * win.length))))

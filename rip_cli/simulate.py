@@ -201,7 +201,8 @@ def integrate(rho, x0, v, dt: float, substeps: int, delay_fraction: float = 0.0,
     return out
 
 
-def integrate_batch(rho, x0, v, dt: float, substeps: int, *, delay=None, history=None, feedback=None) -> np.ndarray:
+def integrate_batch(rho, x0, v, dt: float, substeps: int, *, delay=None, history=None, feedback=None,
+                    v_max: float | None = None) -> np.ndarray:
     """Integrate a batch of plants together, each with its own held input.
 
     Parameters
@@ -223,6 +224,9 @@ def integrate_batch(rho, x0, v, dt: float, substeps: int, *, delay=None, history
         to (default: ``c[0]`` held). Needs ``H >= floor(max delay) + 1``.
     feedback : rip_cli.feedback.Feedback, optional
         An inner loop acting on the plant (see above).
+    v_max : float, optional
+        The amplifier's clamp [V] on the commands ``c`` (with a feedback, what the inner
+        loop adds can saturate it).
 
     Returns
     -------
@@ -240,7 +244,7 @@ def integrate_batch(rho, x0, v, dt: float, substeps: int, *, delay=None, history
     out = np.empty((n + 1, n_plants, 4))
     out[0] = x0
     state = tuple(x0[:, i].copy() for i in range(4))
-    if delay is None and feedback is None:
+    if delay is None and feedback is None and v_max is None:
         for k in range(n):
             u = v[k]
             for _ in range(substeps):
@@ -273,6 +277,8 @@ def integrate_batch(rho, x0, v, dt: float, substeps: int, *, delay=None, history
                 wrapped = np.remainder(state[1] - x_ref[1] + np.pi, 2 * np.pi) - np.pi
                 c = v[k] - (K[0] * (state[0] - x_ref[0]) + K[1] * wrapped + K[2] * (state[2] - x_ref[2])
                             + K[3] * (state[3] - x_ref[3])) - v0
+        if v_max is not None:
+            c = np.clip(c, -v_max, v_max)
         commands[depth + k] = c
         if k == 0 and known < depth:
             commands[:depth - known] = commands[depth - known] if known else c

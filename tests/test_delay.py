@@ -239,3 +239,20 @@ def test_simulate_and_verify_take_a_fractional_delay(tmp_path, qube_rig):
     assert result.exit_code == 0, result.stderr
     assert result.json()["discrete"]["delay"] == 1.5
     assert np.load(tmp_path / "lin.npz")["Ad_aug"].shape == (6, 6)
+
+
+def test_the_amplifier_clamps_what_the_inner_loop_adds(qube_rig):
+    rho = _rho(qube_rig)
+    dt, n = 0.002, 200
+    v = np.full(n, 6.0)
+    fb = Feedback(K=[-20.0, 0.0, 0.0, 0.0], about="hanging")  # pushes the command far beyond 10 V
+    x0 = np.array([[0.5, math.pi, 0.0, 0.0]])
+    clamped = simulate.integrate_batch(rho, x0, v, dt, 2, feedback=fb, v_max=10.0)[:, 0]
+    ref = [x0[0].copy()]
+    x = x0[0].copy()
+    for k in range(n):
+        x = simulate.integrate(rho, x, [float(np.clip(fb.applied(v[k], x), -10, 10))], dt, 2)[-1]
+        ref.append(x.copy())
+    np.testing.assert_allclose(clamped, np.array(ref), rtol=0, atol=1e-10)
+    free = simulate.integrate_batch(rho, x0, v, dt, 2, feedback=fb)[:, 0]
+    assert np.max(np.abs(free - clamped)) > 1e-2
