@@ -13,8 +13,9 @@ about ±1.6 rad from hanging on both shipped rigs without saturating the amplifi
    in at most 10 s. Time is the median of several runs (process time and wall time).
 2. The same fit with the initial angles held at their measured values (free_angles=False).
 3. Speed against the references, in the same run, on a 5 s log (the references are too
-   slow for 20 s): SciPy's finite differences told the sparsity pattern (one residual
-   evaluation per column group), and SciPy's default dense 2-point differences (one per
+   slow for 20 s): ours (batch Jacobian, Levenberg-Marquardt on the Schur complement)
+   against SciPy's trf with its finite differences told the sparsity pattern (one residual
+   evaluation per column group), and with its default dense 2-point differences (one per
    column).
 
 Run as ``python bench/bench_refine.py [--quick]``.
@@ -130,7 +131,9 @@ def main(quick=False):
     rho0 = perturbed(true)
     runs = {}
     for jacobian, reps in (("batch", max(3, repeats)), ("2-point-sparse", 1 if quick else 3), ("2-point", 1)):
-        ref, cpu, wall = timed(lambda: OutputErrorRefiner(jacobian=jacobian).fit([segment], rho0), reps)
+        # "batch": ours (the Schur-complement Levenberg-Marquardt); the others SciPy's trf.
+        solver = "schur" if jacobian == "batch" else "scipy"
+        ref, cpu, wall = timed(lambda: OutputErrorRefiner(jacobian=jacobian, solver=solver).fit([segment], rho0), reps)
         err = float(np.max(np.abs(ref.rho_ / true - 1)))
         runs[jacobian] = wall
         print(f"  {jacobian:15s} median wall {wall:7.2f} s (cpu {cpu:.2f} s, {reps} run(s)), nfev {ref.nfev_}, "
