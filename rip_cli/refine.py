@@ -695,9 +695,19 @@ class OutputErrorRefiner:
                 np.einsum("wki,wkj->ij", wJq, Jq), np.einsum("wki,wk->wi", wJs, r), np.einsum("wki,wk->i", wJq, r))
 
     @staticmethod
-    def _schur(Ass, Asq, Aqq, gs, gq, lam: float):
-        """Solve the damped block-arrow system ``(A + lam diag A) step = -g``: ``(dq, ds)``."""
+    def _schur(Ass, Asq, Aqq, gs, gq, lam: float, frozen=()):
+        """Solve the damped block-arrow system ``(A + lam diag A) step = -g``: ``(dq, ds)``.
+
+        Globals in ``frozen`` (at a bound, pushed against it) keep a zero step.
+        """
         f, P = Ass.shape[-1], Aqq.shape[0]
+        if len(frozen):
+            Asq, Aqq, gq = Asq.copy(), Aqq.copy(), gq.copy()
+            Asq[..., frozen] = 0.0
+            Aqq[frozen, :] = 0.0
+            Aqq[:, frozen] = 0.0
+            Aqq[frozen, frozen] = 1.0
+            gq[frozen] = 0.0
         eye_f, eye_p = np.eye(f), np.eye(P)
         Ass_d = Ass + (lam * np.einsum("wii->wi", Ass)[:, :, None] + 1e-12 * (1.0 + lam)) * eye_f
         Aqq_d = Aqq + (lam * np.diag(Aqq) + 1e-12 * (1.0 + lam)) * eye_p
@@ -707,6 +717,14 @@ class OutputErrorRefiner:
         dq = np.linalg.solve(S, b)
         ds = -(Y[..., P] + Y[..., :P] @ dq)
         return dq, ds
+
+    def _at_bound(self, q, gq) -> list[int]:
+        """Globals at a bound that the descent direction pushes further out (the delay at 0 or MAX_DELAY)."""
+        if not self.fit_delay:
+            return []
+        if (q[7] <= 0.0 and gq[7] > 0) or (q[7] >= MAX_DELAY and gq[7] < 0):
+            return [7]
+        return []
 
     def _clip(self, q):
         if self.fit_delay:
@@ -741,7 +759,7 @@ class OutputErrorRefiner:
                     break
                 try:
                     with np.errstate(all="ignore"):
-                        dq, ds = self._schur(Ass, Asq, Aqq, gs, gq, lam)
+                        dq, ds = self._schur(Ass, Asq, Aqq, gs, gq, lam, self._at_bound(q, gq))
                 except np.linalg.LinAlgError:
                     dq = ds = None
                 if dq is None or not (np.all(np.isfinite(dq)) and np.all(np.isfinite(ds))):
