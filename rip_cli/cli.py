@@ -108,6 +108,10 @@ def simulate(
     velocity_cutoff: float = VELOCITY_CUTOFF_OPTION,
     no_quantize: bool = NO_QUANTIZE_OPTION,
     noise_std: float = NOISE_STD_OPTION,
+    input_delay: Optional[float] = typer.Option(
+        None, "--input-delay", metavar="SAMPLES",
+        help="Input delay in samples, fractional (e.g. 1.5); replaces the rig's actuator.delay.",
+    ),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -133,6 +137,7 @@ def simulate(
         rig, duration=duration, excitation_name=excitation, amplitude=amplitude, band=(f_lo, f_hi),
         frequency=frequency, seed=seed, x0=state0, substeps=substeps, gains=gains, velocity_cutoff=velocity_cutoff,
         quantized=not no_quantize, noise_std=noise_std, progress=out.progress("simulating"),
+        input_delay=input_delay,
     )
     for message in result.warnings:
         out.warn(message)
@@ -197,6 +202,21 @@ def identify(
     ),
     refine: bool = typer.Option(False, "--refine", help="Refine by an output-error fit (multiple shooting)."),
     refine_window: float = typer.Option(D.REFINE_WINDOW_S, "--refine-window", metavar="S", help="Window of the refinement (s)."),
+    refine_delay: bool = typer.Option(
+        False, "--refine-delay", help="Refinement: estimate a fractional input delay beyond --delay (0-4 samples)."
+    ),
+    refine_offset: bool = typer.Option(
+        False, "--refine-offset", help="Refinement: estimate the pendulum's zero offset with rho."
+    ),
+    refine_loss: str = typer.Option(
+        "linear", "--refine-loss", metavar="linear|soft_l1",
+        help="Refinement loss: linear (squared errors; windows far off the rest are trimmed) or soft_l1.",
+    ),
+    refine_max_nfev: int = typer.Option(100, "--refine-max-nfev", metavar="N", help="Refinement: most cost evaluations per start."),
+    start: Optional[List[Path]] = typer.Option(
+        None, "--start", metavar="RIG.yaml",
+        help="Refinement: also start from this rig's nominal rho (repeatable); the best fit is kept.",
+    ),
     validate: Optional[List[str]] = typer.Option(
         None, "--validate", metavar="LOG.csv", help="Score the model on this log (read with the same options, not fitted); repeatable."
     ),
@@ -235,9 +255,12 @@ def identify(
         v_sign=v_sign, delay=delay, skip=skip, time_tolerance=time_tolerance, time_unit=time_unit,
     )
     claim_outputs(("-o", output), inputs=(*logs, *(validate or ()), compare))
+    refine_options = dict(fit_delay=refine_delay, fit_beta_offset=refine_offset, loss=refine_loss,
+                          max_nfev=refine_max_nfev, progress=out.progress("refining"))
     found, provenance = identify_logs(
         logs, options, validate=validate or (), compare=compare, differentiator=differentiator, window=window,
         filter_cutoff=filter_cutoff, refine=refine, refine_window=refine_window, validate_window=validate_window,
+        refine_options=refine_options, starts=start or (),
     )
     result = found.to_dict()
     written = output is not None and (found.consistent or allow_inconsistent)
@@ -270,9 +293,10 @@ def linearize(
         None, "--dt", metavar="S",
         help="Also give the zero-order-hold model at this sample time (s). Default: the rig's sensors.sample_time; none for a rho artefact.",
     ),
-    delay: Optional[int] = typer.Option(
+    delay: Optional[float] = typer.Option(
         None, "--delay", metavar="D", min=0,
-        help="Input delay of the discrete model (samples), added as D extra states. Default: the rig's actuator.delay, else 0.",
+        help="Input delay of the discrete model (samples, fractional allowed), as ceil(D) extra states. "
+             "Default: the rig's actuator.delay, or the rho artefact's identified delay, else 0.",
     ),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,

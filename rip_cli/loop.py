@@ -35,6 +35,7 @@ from typing import Callable, Protocol, runtime_checkable
 import numpy as np
 
 from .defaults import NOISE_STD, SEED, VELOCITY_CUTOFF_HZ as _VELOCITY_CUTOFF_HZ
+from .errors import InputError
 from .rig import Actuator, Rig, Sensors
 
 #: Default cut-off of a controller's velocity filter [Hz] (defined in defaults.py).
@@ -220,6 +221,10 @@ class ClosedLoop:
         Gaussian noise added to the angles before quantization.
     warnings : tuple of str
         What :meth:`from_rig` found (gains designed for another sample time or delay).
+    delay_fraction : float
+        Fractional part ``f`` of the input delay ``actuator.delay + f`` [samples, 0 <= f < 1]:
+        each command takes over ``f dt`` into its sample, the previous one acting until
+        then (per RK4 substep, :func:`rip_cli.simulate.substep_weights`).
     """
 
     sensors: Sensors
@@ -230,6 +235,7 @@ class ClosedLoop:
     quantized: bool = True
     noise_std: float = NOISE_STD
     warnings: tuple[str, ...] = ()
+    delay_fraction: float = 0.0
 
     def __post_init__(self):
         from .simulate import check_run_options
@@ -239,6 +245,9 @@ class ClosedLoop:
         object.__setattr__(self, "velocity_cutoff", float(self.velocity_cutoff))
         object.__setattr__(self, "noise_std", float(self.noise_std))
         object.__setattr__(self, "warnings", tuple(self.warnings))
+        if not (math.isfinite(self.delay_fraction) and 0 <= self.delay_fraction < 1):
+            raise InputError(f"the fractional part of the input delay must be in [0, 1), got {self.delay_fraction!r}")
+        object.__setattr__(self, "delay_fraction", float(self.delay_fraction))
 
     @classmethod
     def from_rig(
@@ -254,6 +263,7 @@ class ClosedLoop:
         noise_std: float = NOISE_STD,
         purpose: str = "the closed loop",
         require_actuator: bool = True,
+        input_delay: float | None = None,
     ) -> "ClosedLoop":
         """The loop on ``rig``, with the gains' timing checked against the rig's.
 
@@ -270,6 +280,9 @@ class ClosedLoop:
             As the attributes.
         purpose : str
             Named in the error when the rig lacks a section.
+        input_delay : float, optional
+            Input delay [samples, fractional, e.g. an identified 1.5] replacing the
+            rig's ``actuator.delay``.
 
         Raises
         ------
@@ -280,10 +293,17 @@ class ClosedLoop:
         actuator: Actuator = rig.require("actuator", purpose) if require_actuator else (rig.actuator or Actuator())
         if not isinstance(controller, Controller):
             controller = StateFeedback(controller)
+        fraction = 0.0
+        if input_delay is not None:
+            from .simulate import check_input_delay
+
+            whole, fraction = check_input_delay(input_delay)
+            actuator = Actuator(v_max=actuator.v_max, delay=whole)
         where = f"rig {rig.source}" if getattr(rig, "source", None) else "the rig"
         warnings = timing_mismatches(sensors.sample_time, actuator.delay, gains_dt, gains_delay, where)
         return cls(sensors=sensors, actuator=actuator, controller=controller, velocity_cutoff=velocity_cutoff,
-                   substeps=substeps, quantized=quantized, noise_std=noise_std, warnings=tuple(warnings))
+                   substeps=substeps, quantized=quantized, noise_std=noise_std, warnings=tuple(warnings),
+                   delay_fraction=fraction)
 
     @property
     def dt(self) -> float:
@@ -292,8 +312,13 @@ class ClosedLoop:
 
     @property
     def delay(self) -> int:
-        """Input delay [samples]."""
+        """Whole samples of input delay."""
         return self.actuator.delay
+
+    @property
+    def input_delay(self) -> int | float:
+        """The whole input delay [samples]: an int, or a float when it has a fraction."""
+        return self.actuator.delay + self.delay_fraction if self.delay_fraction else self.actuator.delay
 
     def settings(self) -> dict:
         """The loop's settings as plain values (for reports and the ``--json`` output)."""
@@ -301,7 +326,7 @@ class ClosedLoop:
             "sample_time": self.dt,
             "substeps": self.substeps,
             "velocity_cutoff": self.velocity_cutoff,
-            "delay": self.delay,
+            "delay": self.input_delay,
             "v_max": float(self.actuator.v_max) if math.isfinite(self.actuator.v_max) else None,
             "quantized": self.quantized,
             "alpha_cpr": self.sensors.alpha_cpr,
@@ -347,7 +372,7 @@ class ClosedLoop:
         -------
         LoopResult
         """
-        from .simulate import quantize, rk4_step
+        from .simulate import quantize, rk4_step, substep_weights
 
         x0 = np.atleast_2d(np.asarray(x0, dtype=float))
         n_plants = x0.shape[0]
@@ -370,6 +395,8 @@ class ClosedLoop:
         saturated = np.empty((n_kept, n_plants), dtype=bool)
         mode_log = np.empty((n_kept, n_plants), dtype=np.int8) if modes else None
         pending = [np.zeros(n_plants) for _ in range(self.delay)]
+        weights = [float(w) for w in substep_weights(self.delay_fraction, self.substeps)]
+        previous = np.zeros(n_plants)  # the command acting before this sample's takes over
         state = tuple(x0[:, i].copy() for i in range(4))
         last = None
         velocity = np.zeros((n_plants, 2))
@@ -403,8 +430,13 @@ class ClosedLoop:
                 monitor(k, x_now, clipped, clamped, mode)
             pending.append(clipped)
             applied = pending.pop(0)
-            for _ in range(self.substeps):
-                state = rk4_step(r, *state, applied, h)
+            if self.delay_fraction:
+                for w in weights:
+                    state = rk4_step(r, *state, w * previous + (1.0 - w) * applied, h)
+                previous = applied
+            else:
+                for _ in range(self.substeps):
+                    state = rk4_step(r, *state, applied, h)
             # A plant that has left the physical range (e.g. a wildly unstable candidate)
             # is frozen rather than allowed to overflow and poison the batch.
             bad = ~np.isfinite(state[2]) | (np.abs(state[2]) > DIVERGED_RATE) | (np.abs(state[3]) > DIVERGED_RATE)

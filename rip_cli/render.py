@@ -100,8 +100,18 @@ def identify_tables(result: dict) -> list:
             [f"{angle} {kind}", before.get(f"{angle}_{kind}"), after.get(f"{angle}_{kind}")]
             for angle in ("alpha", "beta") for kind in ("rmse", "nrmse")
         ]
-        tables.append(table(f"refinement ({result['refine']['windows']} windows of {result['refine']['window_s']:g} s)",
-                             ["simulation fit", "before", "after"], rows))
+        refined = result["refine"]
+        rows.append(["verdict", refined["start"], refined["verdict"]])
+        if refined["delay_fitted"]:
+            total = result.get("delay", {})
+            rows.append(["input delay (samples)", "", f"{total.get('samples', refined['delay']):.3f} "
+                         f"± {refined['delay_std']:.2g}"])
+        if refined["beta_offset_std"] is not None:
+            rows.append(["pendulum offset (rad)", "", f"{refined['beta_offset']:.4g} ± {refined['beta_offset_std']:.2g}"])
+        if refined["trimmed_windows"]:
+            rows.append(["windows left out", "", len(refined["trimmed_windows"])])
+        tables.append(table(f"refinement ({refined['windows']} windows of {refined['window_s']:g} s)",
+                            ["simulation fit", "before", "after"], rows))
     if "validation" in result:
         val = result["validation"]
         rows = [
@@ -367,8 +377,8 @@ def linearize_tables(result: dict, model, origin: str, notes: list[str], output:
         ]
         if model.delay:
             tables.append(
-                f"input delay: {model.delay} sample(s), as {model.delay} extra state(s) holding the pending "
-                f"commands: Ad_aug is {4 + model.delay}x{4 + model.delay} in {output}"
+                f"input delay: {model.delay:g} sample(s), as {math.ceil(model.delay)} extra state(s) holding the "
+                f"pending commands: Ad_aug is {4 + math.ceil(model.delay)}x{4 + math.ceil(model.delay)} in {output}"
             )
     tables += [f"note: {note}" for note in notes]
     tables.append(f"written: {output}")

@@ -101,7 +101,49 @@ def rk4_step(r, a, b, ad, bd, u, h, sin=np.sin, cos=np.cos):
     )
 
 
-def integrate(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
+def substep_weights(fraction, substeps: int) -> np.ndarray:
+    """Share of each RK4 substep during which the *previous* command still acts.
+
+    A fractional input delay ``d = n + f`` (``0 <= f < 1``) makes the motor see the
+    command of sample ``k - n - 1`` for the first ``f dt`` of sample ``k`` and that of
+    sample ``k - n`` for the rest. Over substep ``j`` of ``substeps`` the input is held
+    at its mean, ``w_j u_old + (1 - w_j) u_new`` with ``w_j = clip(f S - j, 0, 1)``: exact
+    when ``f S`` is whole, and continuous in ``f`` (the refinement differentiates it).
+
+    Parameters
+    ----------
+    fraction : float or ndarray (n_plants,)
+        ``f`` in [0, 1).
+    substeps : int
+
+    Returns
+    -------
+    ndarray, shape (substeps,) or (substeps, n_plants)
+    """
+    f = np.asarray(fraction, dtype=float)
+    j = np.arange(substeps, dtype=float).reshape((substeps,) + (1,) * f.ndim)
+    return np.clip(f * substeps - j, 0.0, 1.0)
+
+
+def split_delay(delay) -> tuple[np.ndarray, np.ndarray]:
+    """Whole samples and fraction ``(n, f)`` of an input delay ``d = n + f`` in samples (>= 0)."""
+    d = np.asarray(delay, dtype=float)
+    whole = np.floor(d + 1e-12)
+    return whole.astype(int), np.clip(d - whole, 0.0, 1.0)
+
+
+def check_input_delay(delay) -> tuple[int, float]:
+    """An input delay in samples (fractional, 0 … MAX_DELAY) as ``(whole, fraction)``, or an InputError."""
+    from .rig import MAX_DELAY
+
+    if isinstance(delay, bool) or not (isinstance(delay, (int, float)) and math.isfinite(delay)
+                                       and 0 <= delay <= MAX_DELAY):
+        raise InputError(f"--input-delay must be a number of samples from 0 to {MAX_DELAY}, got {delay!r}")
+    whole, fraction = split_delay(delay)
+    return int(whole), float(fraction)
+
+
+def integrate(rho, x0, v, dt: float, substeps: int, delay_fraction: float = 0.0, v_before: float = 0.0) -> np.ndarray:
     """Integrate one plant over an input sequence held constant over each sample.
 
     Parameters
@@ -110,11 +152,18 @@ def integrate(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
     x0 : array_like, shape (4,)
         State at ``t = 0``.
     v : array_like, shape (n,)
-        Voltage applied over ``[k dt, (k+1) dt)`` [V].
+        Voltage the motor sees from ``[k dt, (k+1) dt)`` on [V] (whole samples of delay
+        already applied).
     dt : float
         Sample time [s].
     substeps : int
         RK4 steps per sample.
+    delay_fraction : float
+        Fractional part of the input delay [samples, 0 <= f < 1]: ``v[k]`` only takes
+        over ``f dt`` into its sample, ``v[k-1]`` acting until then (see
+        :func:`substep_weights`).
+    v_before : float
+        The command acting before ``t = 0`` (what ``v[-1]`` would be) [V].
 
     Returns
     -------
@@ -128,11 +177,19 @@ def integrate(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
     out = np.empty((len(v) + 1, 4))
     out[0] = a, b, ad, bd
     rows = [None] * len(v)
+    weights = [float(w) for w in substep_weights(float(delay_fraction), substeps)]
+    delayed = any(weights)
+    previous = float(v_before)
     k = 0
     try:
         for k, u in enumerate(np.asarray(v, dtype=float).tolist()):
-            for _ in range(substeps):
-                a, b, ad, bd = rk4_step(r, a, b, ad, bd, u, h, sin, cos)
+            if delayed:
+                for w in weights:
+                    a, b, ad, bd = rk4_step(r, a, b, ad, bd, w * previous + (1.0 - w) * u, h, sin, cos)
+                previous = u
+            else:
+                for _ in range(substeps):
+                    a, b, ad, bd = rk4_step(r, a, b, ad, bd, u, h, sin, cos)
             rows[k] = (a, b, ad, bd)
     except (ValueError, OverflowError, ZeroDivisionError):
         # math.sin(inf) and float overflow raise instead of returning inf/nan.
@@ -144,7 +201,7 @@ def integrate(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
     return out
 
 
-def _integrate_reporting(rho, x0, v, dt: float, substeps: int, progress) -> np.ndarray:
+def _integrate_reporting(rho, x0, v, dt: float, substeps: int, progress, delay_fraction: float = 0.0) -> np.ndarray:
     """:func:`integrate` in tenths, calling ``progress(done, total)`` after each.
 
     The same numbers as one call: each tenth starts from the state the previous one
@@ -152,13 +209,16 @@ def _integrate_reporting(rho, x0, v, dt: float, substeps: int, progress) -> np.n
     """
     v = np.asarray(v, dtype=float)
     if progress is None or v.size < 20:
-        return integrate(rho, x0, v, dt, substeps)
+        return integrate(rho, x0, v, dt, substeps, delay_fraction=delay_fraction)
     total = v.size + 1
     parts = [np.asarray(x0, dtype=float).reshape(1, 4)]
     step = -(-v.size // 10)
     for start in range(0, v.size, step):
         try:
-            piece = integrate(rho, parts[-1][-1], v[start:start + step], dt, substeps)
+            # The command before a tenth acts for the delay's fraction of its first sample.
+            before = v[start - 1] if start else 0.0
+            piece = integrate(rho, parts[-1][-1], v[start:start + step], dt, substeps,
+                              delay_fraction=delay_fraction, v_before=before)
         except SimulationDiverged as exc:
             raise SimulationDiverged(exc.t + start * dt) from None
         parts.append(piece[1:])
@@ -166,7 +226,8 @@ def _integrate_reporting(rho, x0, v, dt: float, substeps: int, progress) -> np.n
     return np.concatenate(parts)
 
 
-def integrate_batch(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
+def integrate_batch(rho, x0, v, dt: float, substeps: int, *, delay=None, history=None, feedback=None,
+                    v_max: float | None = None) -> np.ndarray:
     """Integrate a batch of plants together, each with its own held input.
 
     Parameters
@@ -174,9 +235,23 @@ def integrate_batch(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
     rho : array_like, shape (n_plants, 7) or (7,)
     x0 : array_like, shape (n_plants, 4)
     v : array_like, shape (n, n_plants) or (n,)
-        Voltage over each sample [V]; a 1-D sequence is shared by all plants.
+        Voltage over each sample [V]; a 1-D sequence is shared by all plants. With
+        ``feedback`` it is the logged excitation, the motor seeing
+        ``c[k] = v[k] - K (x[k] - x_ref) - v0`` from the *simulated* state ``x[k]``.
     dt : float
     substeps : int
+    delay : float or array_like (n_plants,), optional
+        Input delay [samples, >= 0, fractional]: over sample ``k`` the motor sees
+        ``c[k - n - 1]`` for the first fraction ``f`` and ``c[k - n]`` after
+        (``d = n + f``; per substep, see :func:`substep_weights`).
+    history : array_like, shape (H, n_plants) or (H,), optional
+        Commands ``c[-H] … c[-1]`` before the first sample, which a delay reaches back
+        to (default: ``c[0]`` held). Needs ``H >= floor(max delay) + 1``.
+    feedback : rip_cli.feedback.Feedback, optional
+        An inner loop acting on the plant (see above).
+    v_max : float, optional
+        The amplifier's clamp [V] on the commands ``c`` (with a feedback, what the inner
+        loop adds can saturate it).
 
     Returns
     -------
@@ -190,13 +265,57 @@ def integrate_batch(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
     if v.ndim == 1:
         v = np.broadcast_to(v[:, None], (v.shape[0], n_plants))
     h = dt / substeps
-    out = np.empty((v.shape[0] + 1, n_plants, 4))
+    n = v.shape[0]
+    out = np.empty((n + 1, n_plants, 4))
     out[0] = x0
     state = tuple(x0[:, i].copy() for i in range(4))
-    for k in range(v.shape[0]):
-        u = v[k]
-        for _ in range(substeps):
-            state = rk4_step(r, *state, u, h)
+    if delay is None and feedback is None and v_max is None:
+        for k in range(n):
+            u = v[k]
+            for _ in range(substeps):
+                state = rk4_step(r, *state, u, h)
+            out[k + 1] = np.stack(state, axis=-1)
+        return out
+
+    whole, fraction = split_delay(np.zeros(n_plants) if delay is None else np.broadcast_to(delay, (n_plants,)))
+    depth = int(whole.max()) + 1
+    if history is None:
+        history = np.zeros((0, n_plants))
+    history = np.asarray(history, dtype=float)
+    if history.ndim == 1:
+        history = np.broadcast_to(history[:, None], (history.shape[0], n_plants))
+    # Commands c[-depth] … c[n-1] as issued (index depth + k is sample k); before the
+    # history given, the first known command is taken to have been held.
+    commands = np.empty((depth + n, n_plants))
+    known = min(depth, history.shape[0])
+    commands[depth - known:depth] = history[history.shape[0] - known:]
+    weights = substep_weights(fraction, substeps)  # (substeps, n_plants)
+    uniform = bool(np.all(whole == whole[0]))
+    plants = np.arange(n_plants)
+    if feedback is not None:
+        K, x_ref, v0 = feedback.K, feedback.x_ref, feedback.v0
+    for k in range(n):
+        if feedback is None:
+            c = v[k]
+        else:
+            with np.errstate(all="ignore"):
+                wrapped = np.remainder(state[1] - x_ref[1] + np.pi, 2 * np.pi) - np.pi
+                c = v[k] - (K[0] * (state[0] - x_ref[0]) + K[1] * wrapped + K[2] * (state[2] - x_ref[2])
+                            + K[3] * (state[3] - x_ref[3])) - v0
+        if v_max is not None:
+            c = np.clip(c, -v_max, v_max)
+        commands[depth + k] = c
+        if k == 0 and known < depth:
+            commands[:depth - known] = commands[depth - known] if known else c
+        if uniform:
+            new = commands[depth + k - whole[0]]
+            old = commands[depth + k - whole[0] - 1]
+        else:
+            new = commands[depth + k - whole, plants]
+            old = commands[depth + k - whole - 1, plants]
+        for j in range(substeps):
+            w = weights[j]
+            state = rk4_step(r, *state, w * old + (1.0 - w) * new, h)
         out[k + 1] = np.stack(state, axis=-1)
     return out
 
@@ -383,6 +502,7 @@ def simulate_rig(
     controller=None,
     gains_dt: float | None = None,
     gains_delay: int | None = None,
+    input_delay: float | None = None,
 ) -> Simulation:
     """Simulate one experiment on ``rig`` and read it through its encoders.
 
@@ -392,6 +512,11 @@ def simulate_rig(
     ``u = -K x_hat``), and ``v`` is ignored; ``gains_dt``/``gains_delay`` (what the gains
     were designed for) are checked against the rig, and a mismatch lands in
     ``Simulation.warnings``.
+
+    ``input_delay`` [samples, fractional] replaces the rig's ``actuator.delay``: with
+    ``d = n + f`` the motor sees the command of sample ``k - n - 1`` for the first
+    ``f dt`` of sample ``k`` and that of ``k - n`` after (per RK4 substep, see
+    :func:`substep_weights`).
 
     Returns
     -------
@@ -412,7 +537,7 @@ def simulate_rig(
         loop = ClosedLoop.from_rig(
             rig, K if controller is None else controller, gains_dt=gains_dt, gains_delay=gains_delay,
             velocity_cutoff=velocity_cutoff, substeps=substeps, quantized=quantized, noise_std=noise_std,
-            purpose="simulate", require_actuator=False,
+            purpose="simulate", require_actuator=False, input_delay=input_delay,
         )
         result = loop.run(rho, x0[None, :], n, seed=seed, progress=progress)
         return Simulation(
@@ -423,13 +548,16 @@ def simulate_rig(
         )
 
     substeps = check_run_options(dt, substeps, velocity_cutoff, noise_std)
+    whole, fraction = actuator.delay, 0.0
+    if input_delay is not None:
+        whole, fraction = check_input_delay(input_delay)
 
     v = np.asarray(v, dtype=float)[:n]
     if v.size < n:
         v = np.concatenate([v, np.full(n - v.size, v[-1] if v.size else 0.0)])
     command = np.clip(v, -actuator.v_max, actuator.v_max)
-    applied = np.concatenate([np.zeros(actuator.delay), command])[:n]
-    x = _integrate_reporting(rho, x0, applied[:-1], dt, substeps, progress)
+    applied = np.concatenate([np.zeros(whole), command])[:n]
+    x = _integrate_reporting(rho, x0, applied[:-1], dt, substeps, progress, delay_fraction=fraction)
     angles = x[:, :2]
     if noise_std > 0:
         angles = angles + rng.normal(0.0, noise_std, angles.shape)
@@ -463,6 +591,7 @@ def simulate_experiment(
     quantized: bool = True,
     noise_std: float = NOISE_STD,
     progress: Callable[[int, int], None] | None = None,
+    input_delay: float | None = None,
 ) -> Simulation:
     """The experiment ``rip simulate`` runs: the command's one core call.
 
@@ -476,7 +605,7 @@ def simulate_experiment(
     gains : path, optional
         A ``rip.gains/1`` artefact: the loop is closed with its ``K`` (the excitation is
         not used) and the gains' sample time and delay are checked against the rig.
-    x0, substeps, velocity_cutoff, quantized, noise_std, progress
+    x0, substeps, velocity_cutoff, quantized, noise_std, progress, input_delay
         As in :func:`simulate_rig`.
 
     Raises
@@ -508,5 +637,5 @@ def simulate_experiment(
     return simulate_rig(
         rig, duration, v=v, excitation_name=excitation_name, x0=x0, substeps=substeps, quantized=quantized,
         noise_std=noise_std, seed=seed, K=K, velocity_cutoff=velocity_cutoff, progress=progress,
-        gains_dt=gains_dt, gains_delay=gains_delay,
+        gains_dt=gains_dt, gains_delay=gains_delay, input_delay=input_delay,
     )

@@ -336,6 +336,7 @@ class IdentifiedModel:
     rho_cov: np.ndarray
     source: str = "<model>"
     sha256: str = ""
+    delay: float | None = None  # identified input delay [samples], when the artefact has one
 
     @classmethod
     def from_artefact(cls, path) -> "IdentifiedModel":
@@ -346,7 +347,8 @@ class IdentifiedModel:
         problems = consistency_problems(rho)
         if problems:
             raise InputError(f"model {path}: rho is not a model of a pendulum: {problems[0]}")
-        return cls(rho=rho, rho_cov=cov, source=str(artefact.path), sha256=artefact.sha256)
+        delay = float(artefact.array("delay", ())) if "delay" in artefact.arrays else None
+        return cls(rho=rho, rho_cov=cov, source=str(artefact.path), sha256=artefact.sha256, delay=delay)
 
 
 def draw_physical(
@@ -813,6 +815,7 @@ def verify(
     noise_std: float = NOISE_STD,
     progress: Callable[[int, int], None] | None = None,
     controller: Controller | None = None,
+    input_delay: float | None = None,
 ) -> Verification:
     """Run the closed loop on the rig (or the identified model) and check it.
 
@@ -856,6 +859,8 @@ def verify(
     controller : Controller, optional
         The controller the loop runs (default: :class:`~rip_cli.loop.StateFeedback`
         of ``K``); ``K`` is still the balance gain the linear check looks at.
+    input_delay : float, optional
+        Input delay [samples, fractional] replacing the rig's ``actuator.delay`` (an identified one).
 
     Returns
     -------
@@ -872,7 +877,7 @@ def verify(
     closed = ClosedLoop.from_rig(
         rig, K if controller is None else controller, gains_dt=gains_dt, gains_delay=gains_delay,
         velocity_cutoff=velocity_cutoff, substeps=substeps, quantized=quantized, noise_std=noise_std,
-        purpose="verify",
+        purpose="verify", input_delay=input_delay,
     )
     actuator, dt = closed.actuator, closed.dt
     n = n_samples(duration, dt)
@@ -908,10 +913,10 @@ def verify(
     metrics = everything.take(slice(0, n_x0))
 
     checks = trajectory_checks(metrics, x0, limits)
-    poles = discrete_loop_poles(rho, K, dt, actuator.delay)
+    poles = discrete_loop_poles(rho, K, dt, closed.input_delay)
     checks.append(make_check(
         "discrete_stability", np.abs(poles).max(), limits.max_spectral_radius, "<", "",
-        f"max |z| of the sampled linear loop (dt {dt:g} s, delay {actuator.delay})",
+        f"max |z| of the sampled linear loop (dt {dt:g} s, delay {closed.input_delay:g})",
     ))
 
     mc = None
@@ -1048,7 +1053,13 @@ def verify_gains(gains, rig: Rig, model: IdentifiedModel | None = None, **option
 
     K, _, gains_artefact = gains
     gains_dt, gains_delay = gains_timing(gains_artefact)
+    if model is not None and model.delay is not None and options.get("input_delay") is None:
+        # The identified delay is the plant's: the loop runs with it instead of the rig's.
+        options["input_delay"] = model.delay
     result = verify(K, rig, model, gains_dt=gains_dt, gains_delay=gains_delay, **options)
+    if model is not None and model.delay is not None:
+        result.warnings.append(f"the loop ran with the input delay identified in {model.source}, "
+                               f"{model.delay:.3g} samples, instead of the rig's actuator.delay")
     result.add_mismatch(lineage_warning(gains_artefact, rig.source, model))
     return result
 
