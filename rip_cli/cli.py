@@ -393,6 +393,23 @@ def identify(
     allow_inconsistent: bool = typer.Option(
         False, "--allow-inconsistent", help="Write the artefact (and exit 0) even if rho is not a physical pendulum."
     ),
+    feedback: Optional[str] = typer.Option(
+        None, "--feedback", metavar="GAINS.npz|k1,k2,k3,k4",
+        help="A known controller acted on the motor: it saw v - K (x - x_ref) (only v logged).",
+    ),
+    feedback_about: str = typer.Option(
+        "upright", "--feedback-about", metavar="upright|hanging", help="Reference state x_ref of the feedback."
+    ),
+    estimate_feedback: bool = typer.Option(
+        False, "--estimate-feedback", help="Estimate a hidden linear feedback (and a voltage offset) with rho."
+    ),
+    feedback_velocity_cutoff: float = typer.Option(
+        8.0, "--feedback-velocity-cutoff", metavar="HZ",
+        help="Cut-off of the logging controller's velocity filter (filtered differences, as rip's loop).",
+    ),
+    v_max: Optional[float] = typer.Option(
+        None, "--v-max", metavar="V", help="The amplifier's clamp: the motor saw the feedback's voltage clamped to ±V."
+    ),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -407,8 +424,10 @@ def identify(
     Example:  rip identify log.csv -o rho.npz --refine --validate other.csv --compare configs/qube_servo2.yaml
 
     A logger's own layout:  rip identify raw.csv -o rho.npz --dt 0.002 --counts 2048 --beta-offset pi --delay 1 --skip 5
+
+    Logs taken under a controller (only the excitation logged):  rip identify log.csv -o rho.npz --estimate-feedback --feedback-about hanging --v-max 10
     """
-    from .artefacts import Provenance, read_input_bytes, save_artefact
+    from .artefacts import Provenance, load_gains, read_input_bytes, save_artefact
     from .differentiate import ButterworthDifference, SavitzkyGolay
     from .errors import EstimationError, InputError
     from .identify import CUTOFF_HZ, identify as run_identify
@@ -465,10 +484,23 @@ def identify(
         provenance.inputs[-1]["role"] = "compare"
         nominal = {"rig": rig.name, "file": str(compare), "rho": rig.plant.rho()}
 
+    known = None
+    if feedback is not None:
+        from .feedback import Feedback, parse_feedback_gains
+
+        if feedback.lower().endswith(".npz") or Path(feedback).is_file():
+            K, _, gains_artefact = load_gains(feedback)
+            provenance.add_artefact(gains_artefact)
+            provenance.inputs[-1]["role"] = "feedback"
+            K = K.reshape(4)
+        else:
+            K = parse_feedback_gains(feedback)
+        known = Feedback(K, about=feedback_about)
     found = run_identify(
         segments, differentiator=diff, cutoff_hz=filter_cutoff, refine=refine, refine_window=refine_window,
         validation_segments=validation_segments, validate_window=validate_window, nominal=nominal, logs=inputs,
-        delay=delay, skip=skip,
+        delay=delay, skip=skip, feedback=known, estimate_feedback=estimate_feedback, feedback_about=feedback_about,
+        feedback_velocity_cutoff=feedback_velocity_cutoff, v_max=v_max,
     )
     result = found.to_dict()
     written = False
@@ -482,6 +514,8 @@ def identify(
             warnings=result["warnings"],
             log_options={k: getattr(options, k) for k in options.__dataclass_fields__},
             identifier={"filter_cutoff": filter_cutoff, "differentiator": differentiator, "window": window},
+            feedback=result.get("feedback"),
+            beta_offset=result.get("beta_offset"),
         )
         save_artefact(output, "rip.rho/1", found.arrays(), meta)
         written = True
@@ -510,11 +544,14 @@ def _identify_tables(result: dict) -> list:
     if compare:
         columns += ["nominal", "diff."]
     rows = []
+    feedback = result.get("feedback")
+    estimated = feedback is not None and feedback["mode"] == "estimated"
     for name in result["rho"]:
         rho, std = result["rho"][name], result["std"][name]
         low, high = result["ci95"][name]
         rel = std / abs(rho) if rho != 0 else math.inf
-        row = [name, f"{rho:.6g}", f"{std:.3g}", f"{rel:.2%}", f"{(high - low) / 2:.3g}"]
+        label = "rho4_eff (arm damping incl. feedback)" if estimated and name == "rho4" else name
+        row = [label, f"{rho:.6g}", f"{std:.3g}", f"{rel:.2%}", f"{(high - low) / 2:.3g}"]
         if least_squares is not None:
             row.insert(1, f"{least_squares['rho'][name]:.6g}")
         if compare:
@@ -540,9 +577,15 @@ def _identify_tables(result: dict) -> list:
                 ["differentiator", _settings_text(fit["differentiator"])],
                 ["filter", f"{fit['filter']['name']}, {fit['filter']['cutoff_hz']:g} Hz, order {fit['filter']['order']}"],
                 ["consistent", result["consistent"]],
-            ],
+            ]
+            + ([["pendulum zero offset (rad)", f"{result['beta_offset']['value']:+.3g} ± "
+                 f"{result['beta_offset']['std']:.2g} ({result['beta_offset']['source']}"
+                 f"{', corrected' if result['beta_offset'].get('corrected') else ''})"]]
+               if result.get("beta_offset") and result["beta_offset"].get("std") is not None else []),
         )
     )
+    if feedback is not None:
+        tables += _feedback_tables(feedback)
     if "refine" in result:
         before, after = result["refine"]["fit_before"], result["refine"]["fit_after"]
         rows = [
@@ -561,6 +604,27 @@ def _identify_tables(result: dict) -> list:
         tables.append(_table(f"validation ({val['windows']} windows of {val['window_s']:g} s)",
                              ["angle", "NRMSE", "mean", "worst window", "RMSE (rad)"], rows))
     return tables
+
+
+def _feedback_tables(feedback: dict, title: str | None = None) -> list:
+    """The inner loop of an identification: gains, offset and what is not identifiable."""
+    std = feedback.get("std", {})
+    rows = []
+    for j, name in enumerate(("k1", "k2", "k3", "k4")):
+        value = feedback["K"][j]
+        if feedback["mode"] == "estimated" and name == "k3":
+            rows.append([name, "not identifiable", "folded into rho4_eff (k3 = 0 by convention)"])
+        else:
+            rows.append([name, f"{value:.6g}", f"± {std[name]:.2g}" if name in std else "known"])
+    rows.append(["v0 (V)", f"{feedback['v0']:.4g}", f"± {std['v0']:.2g}" if "v0" in std else "known"])
+    rows.append(["reference", feedback["about"], "v_applied = v - K (x - x_ref) - v0"])
+    rows.append(["velocity filter (Hz)", f"{feedback['velocity_cutoff_hz']:g}", "filtered differences"])
+    if feedback.get("v_max") is not None:
+        rows.append(["amplifier clamp (V)", f"±{feedback['v_max']:g}", ""])
+    table = _table(title or f"inner loop ({feedback['mode']} feedback on the motor)", ["", "value", "note"], rows)
+    if feedback["mode"] != "estimated":
+        return [table]
+    return [table, f"note: {feedback['arbitrary']}"]
 
 
 def _settings_text(settings) -> str:

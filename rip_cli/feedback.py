@@ -89,3 +89,96 @@ class Feedback:
             State at the same samples.
         """
         return np.asarray(v, dtype=float) - self.error(x) @ self.K - self.v0
+
+
+#: Default cut-off of the velocity filter a logging controller used [Hz]: the loop's own
+#: default (simulate.VELOCITY_CUTOFF_HZ, the QUBE courseware's 50 rad/s).
+VELOCITY_CUTOFF_HZ = 8.0
+
+
+def controller_estimate(alpha, beta, dt: float, velocity_cutoff: float = VELOCITY_CUTOFF_HZ) -> np.ndarray:
+    """The state a digital controller computed from logged encoder readings.
+
+    Angles as read; velocities by first differences through the first-order low-pass of
+    the closed loop (pole ``exp(-2 pi cutoff dt)``), so for a log written by that loop the
+    estimate is exactly what its controller saw. The filter starts from the first
+    difference (a log rarely starts with the controller); its transient decays within
+    :func:`settle_samples`.
+
+    Parameters
+    ----------
+    alpha, beta : array_like, shape (n,)
+        Angles [rad].
+    dt : float
+        Sample time [s].
+    velocity_cutoff : float
+        Cut-off of the controller's velocity filter [Hz].
+
+    Returns
+    -------
+    ndarray, shape (n, 4)
+        ``[alpha, beta, alpha_dot, beta_dot]``.
+    """
+    from scipy.signal import lfilter
+
+    angles = np.stack([np.asarray(alpha, float), np.asarray(beta, float)], axis=-1)
+    n = angles.shape[0]
+    out = np.empty((n, 4))
+    out[:, :2] = angles
+    if n < 2:
+        out[:, 2:] = 0.0
+        return out
+    pole = math.exp(-2.0 * math.pi * velocity_cutoff * dt)
+    diff = np.diff(angles, axis=0) / dt
+    rates = np.empty((n, 2))
+    rates[0] = diff[0]
+    # v[k] = pole v[k-1] + (1 - pole) diff[k-1], started at v[0] = diff[0].
+    rates[1:], _ = lfilter([1.0 - pole], [1.0, -pole], diff, axis=0, zi=pole * diff[:1])
+    out[:, 2:] = rates
+    return out
+
+
+def settle_samples(dt: float, velocity_cutoff: float = VELOCITY_CUTOFF_HZ, tolerance: float = 1e-3) -> int:
+    """Samples after which the velocity filter's unknown start has decayed below ``tolerance``."""
+    pole = math.exp(-2.0 * math.pi * velocity_cutoff * dt)
+    return int(math.ceil(math.log(tolerance) / math.log(pole))) if pole > 0 else 1
+
+
+def parse_feedback_gains(text: str) -> np.ndarray:
+    """``k1,k2,k3,k4`` as 4 finite floats (nothing is evaluated)."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        K = np.array([float(p) for p in parts])
+    except ValueError:
+        raise InputError(f"--feedback: {text!r} is neither a gains artefact (.npz) nor 4 numbers k1,k2,k3,k4") from None
+    if K.shape != (4,) or not np.all(np.isfinite(K)):
+        raise InputError(f"--feedback needs 4 finite comma-separated gains k1,k2,k3,k4; got {text!r}")
+    return K
+
+
+class ExcitedFeedback:
+    """A controller acting on the motor while only its excitation is logged.
+
+    The loop protocol (one mode): ``command(k, x_hat, mode)`` returns
+    ``v[k] - K (x_hat - x_ref) - v0`` for every plant, ``x_hat`` (n_plants, 4) being the
+    controller's estimate (beta wrapped to (-pi, pi]).
+
+    Parameters
+    ----------
+    v : array_like, shape (n,) or (n, n_plants)
+        The excitation added to the feedback [V]; the last value holds beyond its end.
+    feedback : Feedback
+    """
+
+    n_modes = 1
+
+    def __init__(self, v, feedback: Feedback):
+        self.v = np.asarray(v, dtype=float)
+        self.feedback = feedback
+
+    def initial_mode(self, x_hat) -> np.ndarray:
+        return np.zeros(np.atleast_2d(x_hat).shape[0], dtype=np.int8)
+
+    def command(self, k: int, x_hat, mode):
+        v = self.v[min(k, self.v.shape[0] - 1)] if self.v.size else 0.0
+        return self.feedback.applied(v, x_hat), mode

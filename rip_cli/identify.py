@@ -43,6 +43,7 @@ import numpy as np
 
 from .differentiate import Differentiator, SavitzkyGolay, encoder_step
 from .errors import EstimationError, InputError
+from .feedback import REFERENCES, VELOCITY_CUTOFF_HZ, Feedback
 from .model import RHO_NAMES, consistency_problems
 
 #: Default cut-off of the filter applied to every regressor and target [Hz].
@@ -61,6 +62,10 @@ REL_STD_WARN = {"rho5": 0.10}
 REL_STD_WARN_DEFAULT = 0.02
 #: Below this R² an equation is reported as not explaining the data.
 R2_WARN = 0.95
+#: Largest residual pendulum zero offset corrected [rad]; beyond it --beta-offset is wrong.
+MAX_BETA_OFFSET = 0.3
+#: A pendulum zero further off than this (and than 3 standard errors) is worth a warning [rad].
+BETA_OFFSET_NOTE = 2e-3
 Z95 = 1.959963984540054
 
 # Column layout of the per-sample table, shared by both regressions.
@@ -68,28 +73,61 @@ _E = 0
 _G = slice(1, 5)  # g2, g3, g5, g7
 _F2, _F3 = 5, 6  # the rho2 and rho3 parts of F
 _H = slice(7, 10)  # h1, h4, h6
-_G_NAMES = ("cos(beta)*alpha_ddot", "alpha_dot^2*sin(beta)*cos(beta)", "-beta_dot", "sin(beta)")
+_G8 = 10  # cos(beta): the pendulum zero's regressor (coefficient rho7 * beta_offset)
+_FB = slice(11, 15)  # e = x_hat - x_ref of a feedback, half-sample shifted like v
+_ONE = 15  # a constant (the feedback's voltage offset)
+_G_NAMES = ("cos(beta)*alpha_ddot", "alpha_dot^2*sin(beta)*cos(beta)", "-beta_dot", "sin(beta)", "cos(beta)")
 _H_NAMES = ("-alpha_ddot", "-alpha_dot", "v")
-_G_RHO = ("rho2", "rho3", "rho5", "rho7")
+_FB_NAMES = ("-(alpha - alpha_ref)", "-(beta - beta_ref)", "-alpha_dot (controller's)", "-beta_dot (controller's)",
+             "-1")
+_G_RHO = ("rho2", "rho3", "rho5", "rho7", "rho7*beta_offset")
 _H_RHO = ("rho1", "rho4", "rho6")
-# theta = (rho2, rho3, rho5, rho7, rho1, rho4, rho6) -> rho1..rho7
-_ORDER = np.array([4, 0, 1, 5, 2, 6, 3])
+_FB_RHO = ("rho6*k1", "rho6*k2", "rho6*k3", "rho6*k4", "rho6*v0")
+#: Feedback modes of the arm equation.
+FEEDBACK_MODES = (None, "known", "estimated")
+#: Most Gauss-Newton passes of the pendulum-zero estimate, and the step that ends them [rad].
+OFFSET_ITERATIONS = 6
+OFFSET_TOL = 1e-7
 
 
-def regressor_table(seg, differentiator: Differentiator) -> np.ndarray:
+def regressor_table(seg, differentiator: Differentiator, beta_shift: float = 0.0,
+                    feedback: "Feedback | str | None" = None,
+                    velocity_cutoff: float = VELOCITY_CUTOFF_HZ, v_max: float | None = None,
+                    guess: "Feedback | None" = None, feedback_delay: int = 0) -> np.ndarray:
     """Per-sample targets and regressors of (9-8) and (9-9) for one segment, unfiltered.
 
     Parameters
     ----------
     seg : rip_cli.logs.Segment
     differentiator : Differentiator
+    beta_shift : float
+        Added to the logged beta before the model's terms are formed [rad] (the pendulum
+        zero's correction); the feedback error is formed from the logged beta, as the
+        controller saw it.
+    feedback : Feedback, "upright", "hanging" or None
+        A known feedback: ``h6`` becomes the voltage the motor saw,
+        ``v - K (x_hat - x_ref) - v0``. A reference name: the error columns
+        ``e = x_hat - x_ref`` (and a constant) are appended for an estimated feedback.
+        ``x_hat`` is :func:`rip_cli.feedback.controller_estimate` (what the controller
+        computed from the same readings).
+    velocity_cutoff : float
+        Cut-off of that controller's velocity filter [Hz].
+    v_max : float, optional
+        The amplifier's clamp [V]: a known feedback's voltage is clamped to it; with an
+        estimated one and a current estimate ``guess``, the samples ``guess`` puts in
+        saturation get ``±v_max`` in ``h6`` and zeros in the error columns (their
+        feedback did not reach the motor).
+    feedback_delay : int
+        Samples the segment's voltage was shifted by (``--delay``): the feedback that
+        reached the motor with the command of sample ``k`` was computed from the state at
+        ``k - feedback_delay``. Its first ``feedback_delay`` rows are then not valid.
 
     Returns
     -------
-    ndarray, shape (n - 2 * edge, 10)
-        Columns ``E, g2, g3, g5, g7, F_rho2, F_rho3, h1, h4, h6`` where
-        ``F = rho2 * F_rho2 + rho3 * F_rho3``; the samples within the
-        differentiator's edge are dropped.
+    ndarray, shape (n - 2 * edge, 11) or (n - 2 * edge, 16)
+        Columns ``E, g2, g3, g5, g7, F_rho2, F_rho3, h1, h4, h6, g8`` where
+        ``F = rho2 * F_rho2 + rho3 * F_rho3`` and ``g8 = cos(beta)``, then (estimated
+        feedback) ``e1…e4, 1``; the samples within the differentiator's edge are dropped.
     """
     dt = seg.dt
     angles = seg.angles
@@ -97,31 +135,55 @@ def regressor_table(seg, differentiator: Differentiator) -> np.ndarray:
     qd = differentiator.d(angles, dt, 1)
     qdd = differentiator.d(angles, dt, 2)
     v = np.asarray(seg.v, dtype=float)
+    error = None
+    if feedback is not None:
+        from .feedback import Feedback, controller_estimate, reference_state
+
+        x_hat = controller_estimate(seg.alpha, seg.beta, dt, velocity_cutoff)
+        if feedback_delay:
+            x_hat = np.concatenate([np.repeat(x_hat[:1], feedback_delay, axis=0), x_hat[:-feedback_delay]])
+        if isinstance(feedback, Feedback):
+            # The motor saw the excitation less the feedback: that is the input of (9-6).
+            v = feedback.applied(v, x_hat)
+            if v_max is not None:
+                v = np.clip(v, -v_max, v_max)
+        else:
+            error = Feedback(np.zeros(4), about=feedback).error(x_hat)
+            one = np.ones_like(v)
+            if v_max is not None and guess is not None:
+                u = guess.applied(v, x_hat)
+                clamped = np.abs(u) >= v_max
+                v = np.where(clamped, np.clip(u, -v_max, v_max), v)
+                error = np.where(clamped[:, None], 0.0, error)
+                one = np.where(clamped, 0.0, one)
+            error = np.concatenate([error, one[:, None]], axis=1)
     # Zero-order hold: v[k] acts over [t_k, t_k + dt); centred on t_k is the mean of
     # the samples either side.
     v_mid = np.concatenate([v[:1], 0.5 * (v[1:] + v[:-1])])
     edge = max(1, differentiator.edge(dt))
     keep = slice(edge, len(seg) - edge)
-    beta = q[keep, 1]
+    beta = q[keep, 1] + beta_shift
     ad, bd = qd[keep, 0], qd[keep, 1]
     add, bdd = qdd[keep, 0], qdd[keep, 1]
     s, c = np.sin(beta), np.cos(beta)
     sc = s * c
-    return np.stack(
-        [
-            bdd,  # E
-            c * add,  # g2
-            ad * ad * sc,  # g3
-            -bd,  # g5
-            s,  # g7
-            bd * bd * s - c * bdd,  # F, rho2 part
-            s * s * add + 2.0 * ad * bd * sc,  # F, rho3 part
-            -add,  # h1
-            -ad,  # h4
-            v_mid[keep],  # h6
-        ],
-        axis=-1,
-    )
+    columns = [
+        bdd,  # E
+        c * add,  # g2
+        ad * ad * sc,  # g3
+        -bd,  # g5
+        s,  # g7
+        bd * bd * s - c * bdd,  # F, rho2 part
+        s * s * add + 2.0 * ad * bd * sc,  # F, rho3 part
+        -add,  # h1
+        -ad,  # h4
+        v_mid[keep],  # h6
+        c,  # g8
+    ]
+    if error is not None:
+        e_mid = np.concatenate([error[:1], 0.5 * (error[1:] + error[:-1])])[keep]
+        columns += [e_mid[:, j] for j in range(5)]
+    return np.stack(columns, axis=-1)
 
 
 def lowpass(x: np.ndarray, dt: float, cutoff_hz: float, order: int = FILTER_ORDER) -> np.ndarray:
@@ -146,6 +208,11 @@ def _solve(X: np.ndarray, y: np.ndarray, names: Sequence[str], rho_names: Sequen
 
     Raises :class:`EstimationError` when ``X`` is (numerically) rank-deficient.
     """
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(y))):
+        raise EstimationError(
+            f"the regressors for {_list(rho_names, [True] * len(rho_names))} are not finite numbers (the filtered "
+            "derivatives overflowed); check the logs' units (--counts) and the filter (--filter-cutoff)"
+        )
     scale = np.sqrt(np.mean(X * X, axis=0))
     zero = ~(scale > 0)
     if zero.any():
@@ -255,10 +322,32 @@ class LeastSquaresIdentifier:
     """
 
     def __init__(self, differentiator: Differentiator | None = None, cutoff_hz: float = CUTOFF_HZ,
-                 filter_order: int = FILTER_ORDER):
+                 filter_order: int = FILTER_ORDER, feedback: Feedback | None = None,
+                 estimate_feedback: bool = False, feedback_about: str = "upright",
+                 velocity_cutoff: float = VELOCITY_CUTOFF_HZ, fit_beta_offset: bool = True,
+                 v_max: float | None = None, feedback_delay: int = 0):
         self.differentiator = differentiator
         self.cutoff_hz = cutoff_hz
         self.filter_order = filter_order
+        self.feedback = feedback
+        self.estimate_feedback = estimate_feedback
+        self.feedback_about = feedback_about
+        self.velocity_cutoff = velocity_cutoff
+        self.fit_beta_offset = fit_beta_offset
+        self.v_max = v_max
+        self.feedback_delay = feedback_delay
+
+    def get_params(self) -> dict:
+        """The constructor's settings (scikit-learn style), to build a twin."""
+        return {key: getattr(self, key) for key in (
+            "differentiator", "cutoff_hz", "filter_order", "feedback", "estimate_feedback", "feedback_about",
+            "velocity_cutoff", "fit_beta_offset", "v_max", "feedback_delay")}
+
+    def _feedback_argument(self):
+        """What :func:`regressor_table` is given: the known Feedback, a reference name, or None."""
+        if self.estimate_feedback:
+            return self.feedback_about
+        return self.feedback
 
     # ----------------------------------------------------------------------------------
 
@@ -277,6 +366,17 @@ class LeastSquaresIdentifier:
             raise InputError(f"the filter order must be a whole number 1…12, got {self.filter_order!r}")
         if self.differentiator is not None and not isinstance(self.differentiator, Differentiator):
             raise InputError(f"differentiator must be a rip Differentiator, got {type(self.differentiator).__name__}")
+        if self.feedback is not None and not isinstance(self.feedback, Feedback):
+            raise InputError(f"feedback must be a rip Feedback, got {type(self.feedback).__name__}")
+        if self.feedback is not None and self.estimate_feedback:
+            raise InputError("--feedback gives a known feedback and --estimate-feedback estimates one; give one of them")
+        if self.feedback_about not in REFERENCES:
+            raise InputError(f"--feedback-about must be one of {', '.join(REFERENCES)}, got {self.feedback_about!r}")
+        if not (isinstance(self.velocity_cutoff, (int, float)) and math.isfinite(self.velocity_cutoff)
+                and self.velocity_cutoff > 0):
+            raise InputError(f"--feedback-velocity-cutoff must be a positive frequency in Hz, got {self.velocity_cutoff!r}")
+        if self.v_max is not None and not (math.isfinite(self.v_max) and self.v_max > 0):
+            raise InputError(f"--v-max must be a positive voltage, got {self.v_max:g}")
         segments = list(segments) if segments is not None else []
         if not segments:
             raise InputError("no experiments to identify from")
@@ -311,18 +411,57 @@ class LeastSquaresIdentifier:
             voltage is zero, or the regressors are collinear.
         """
         segments = self._check_settings(segments)
-        blocks, used, settings, warnings, _ = self._filtered_tables(segments)
-        self._check_motion(used)
-
-        X = np.concatenate(blocks)
-        G, E = X[:, _G], X[:, _E]
-        a, A1, cond_G, cond_G_raw = _solve(G, E, _G_NAMES, _G_RHO)
+        fb = self._feedback_argument()
+        mode = "estimated" if self.estimate_feedback else ("known" if self.feedback is not None else None)
+        g_cols = [1, 2, 3, 4, _G8] if self.fit_beta_offset else [1, 2, 3, 4]
+        p1 = len(g_cols)
+        shift, step, offset_note = 0.0, 0.0, None
+        saturating = mode == "estimated" and self.v_max is not None
+        guess = None
+        # The pendulum zero: beta = logged + d, sin(beta) ~ sin + d cos, so cos(beta) with
+        # coefficient rho7 d joins (9-10). Gauss-Newton on d: refit with the corrected
+        # beta until the step vanishes (the other terms' O(d) changes then vanish too).
+        # An estimated feedback under a clamped amplifier: the samples the current
+        # estimate puts in saturation see +-v_max, not the feedback; refit until it settles.
+        passes = OFFSET_ITERATIONS if (self.fit_beta_offset or saturating) else 1
+        for iteration in range(passes):
+            blocks, used, settings, warnings, _ = self._filtered_tables(segments, shift, fb, guess)
+            if iteration == 0:
+                self._check_motion(used)
+            X = np.concatenate(blocks)
+            G, E = X[:, g_cols], X[:, _E]
+            a, A1, cond_G, cond_G_raw = _solve(G, E, [_G_NAMES[i - 1] if i != _G8 else _G_NAMES[4] for i in g_cols],
+                                               _G_RHO[:p1])
+            Phi = X[:, [_F2, _F3]]
+            F = Phi @ a[:2]
+            H = X[:, _H]
+            h_names, h_rho = list(_H_NAMES), list(_H_RHO)
+            if mode == "estimated":
+                H = np.concatenate([H, -X[:, _FB], -X[:, _ONE:_ONE + 1]], axis=1)
+                h_names += list(_FB_NAMES)
+                h_rho += list(_FB_RHO)
+            b, A2, cond_H, cond_H_raw = _solve(H, F, h_names, h_rho)
+            settled = True
+            if saturating:
+                new_guess = Feedback(b[3:7] / b[2], about=self.feedback_about, v0=float(b[7] / b[2]))
+                settled = guess is not None and np.allclose(
+                    np.append(new_guess.K, new_guess.v0), np.append(guess.K, guess.v0), rtol=1e-6, atol=1e-9)
+                guess = new_guess
+            if self.fit_beta_offset and offset_note is None:
+                step = a[4] / a[3] if a[3] != 0 else 0.0
+                if not (abs(shift + step) <= MAX_BETA_OFFSET):
+                    offset_note = (
+                        f"the pendulum equation puts beta's zero {shift + step:+.3g} rad off, beyond the "
+                        f"{MAX_BETA_OFFSET:g} rad a residual offset can be; not corrected (check --beta-offset)"
+                    )
+                elif abs(step) >= OFFSET_TOL:
+                    shift += step
+                    settled = False
+            if settled:
+                break
         e1 = E - G @ a
-        Phi = X[:, [_F2, _F3]]
-        F = Phi @ a[:2]
-        H = X[:, _H]
-        b, A2, cond_H, cond_H_raw = _solve(H, F, _H_NAMES, _H_RHO)
         e2 = F - H @ b
+        p2 = H.shape[1]
 
         # The filtered residuals decorrelate over a few 1 / cutoff: the same time at any rate.
         lags = [int(math.ceil(HAC_LAG_PERIODS / (self.cutoff_hz * seg.dt))) for seg in used]
@@ -333,17 +472,52 @@ class LeastSquaresIdentifier:
         ]
         S = hac_covariance(scores, lags)
         J = A2 @ (H.T @ Phi)  # d b / d (rho2, rho3)
-        T = np.zeros((7, 7))
-        T[:4, :4] = A1
-        T[4:, :4] = J @ A1[:2, :]
-        T[4:, 4:] = A2
+        T = np.zeros((p1 + p2, p1 + p2))
+        T[:p1, :p1] = A1
+        T[p1:, :p1] = J @ A1[:2, :]
+        T[p1:, p1:] = A2
         cov_theta = T @ S @ T.T
         theta = np.concatenate([a, b])
 
-        self.rho_ = theta[_ORDER]
-        self.rho_cov_ = cov_theta[np.ix_(_ORDER, _ORDER)]
+        # rho (7,) as a linear map M of theta = (a, b); rho4 is the identifiable arm
+        # damping rho4 + rho6 k3 when the feedback is estimated.
+        M = np.zeros((7, p1 + p2))
+        for row, col in ((0, p1), (1, 0), (2, 1), (3, p1 + 1), (4, 2), (5, p1 + 2), (6, 3)):
+            M[row, col] = 1.0
+        if mode == "estimated":
+            M[3, p1 + 5] = 1.0
+        self.rho_ = M @ theta
+        self.rho_cov_ = M @ cov_theta @ M.T
         self.std_ = np.sqrt(np.clip(np.diag(self.rho_cov_), 0.0, None))
         self.ci95_ = np.stack([self.rho_ - Z95 * self.std_, self.rho_ + Z95 * self.std_], axis=-1)
+
+        if self.fit_beta_offset:
+            # The last pass's own step (below OFFSET_TOL when it converged) completes the estimate.
+            grad = np.zeros(p1 + p2)
+            grad[3], grad[4] = -a[4] / a[3] ** 2, 1.0 / a[3]
+            self.beta_offset_ = float(shift + a[4] / a[3]) if a[3] != 0 else float(shift)
+            self.beta_offset_std_ = float(np.sqrt(max(grad @ cov_theta @ grad, 0.0)))
+            self.beta_offset_applied_ = float(shift)
+        else:
+            self.beta_offset_ = self.beta_offset_std_ = None
+            self.beta_offset_applied_ = 0.0
+        self.feedback_mode_ = mode
+        if mode == "estimated":
+            rho6 = b[2]
+            c = b[3:]
+            # [k1, k2, k3 := 0, k4, v0] = c / rho6, the alpha_dot gain folded into rho4.
+            values = np.array([c[0], c[1], 0.0, c[3], c[4]]) / rho6
+            D = np.zeros((5, p1 + p2))
+            for out_row, c_index in ((0, 0), (1, 1), (3, 3), (4, 4)):
+                D[out_row, p1 + 3 + c_index] = 1.0 / rho6
+                D[out_row, p1 + 2] = -c[c_index] / rho6**2
+            self.feedback_ = Feedback(values[:4], about=self.feedback_about, v0=float(values[4]),
+                                      cov=D @ cov_theta @ D.T)
+            # Cov(rho, [K, v0]) for the artefact's joint use (draws of plant and loop together).
+            self.feedback_rho_cov_ = D @ cov_theta @ M.T
+        else:
+            self.feedback_ = self.feedback
+            self.feedback_rho_cov_ = None
         self.r2_ = {"E": _r2(E, e1), "F": _r2(F, e2)}
         self.rms_ = {"E": float(np.sqrt(np.mean(e1**2))), "F": float(np.sqrt(np.mean(e2**2)))}
         self.cond_ = {"G": cond_G, "H": cond_H}
@@ -356,12 +530,12 @@ class LeastSquaresIdentifier:
         self.problems_ = consistency_problems(self.rho_)
         self.consistent_ = not self.problems_
         self.swing_ = _swing(used)
-        self.warnings_ = warnings + self._advice()
+        self.warnings_ = warnings + ([offset_note] if offset_note else []) + self._advice()
         return self
 
     # ----------------------------------------------------------------------------------
 
-    def _filtered_tables(self, segments):
+    def _filtered_tables(self, segments, beta_shift: float = 0.0, feedback=None, guess=None):
         """Filtered regressor tables of the segments long enough to use.
 
         Returns ``(blocks, used, settings, warnings, times)``: one table per used segment
@@ -374,18 +548,33 @@ class LeastSquaresIdentifier:
         for seg in segments:
             diff = self._differentiator_for(seg)
             edge = max(1, diff.edge(seg.dt))
-            rows = len(seg) - 2 * edge
+            # A controller's velocity filter starts unknown: wait for it to settle.
+            head = 0
+            if feedback is not None:
+                from .feedback import settle_samples
+
+                head = max(0, settle_samples(seg.dt, self.velocity_cutoff) + self.feedback_delay - edge)
+            rows = len(seg) - 2 * edge - head
             if rows < MIN_ROWS:
                 warnings.append(
                     f"{seg.name}: skipped, {len(seg)} samples leave {max(rows, 0)} after the differentiator's "
-                    f"edges ({edge} at each end), fewer than {MIN_ROWS}; log longer experiments"
+                    f"edges ({edge} at each end){' and the feedback filter start' if head else ''}, fewer than "
+                    f"{MIN_ROWS}; log longer experiments"
                 )
                 continue
-            table = regressor_table(seg, diff)
+            table = regressor_table(seg, diff, beta_shift, feedback, self.velocity_cutoff, self.v_max, guess,
+                                    self.feedback_delay)[head:]
             blocks.append(lowpass(table, seg.dt, self.cutoff_hz, self.filter_order))
             used.append(seg)
             settings.append(diff.to_dict())
-            times.append((edge + np.arange(rows)) * seg.dt)
+            times.append((edge + head + np.arange(rows)) * seg.dt)
+        if len(warnings) > 3:
+            # Many short pieces (an experiment split at dropped samples): one line, not a page.
+            shown = "; ".join(w.split(": skipped")[0] for w in warnings[:6])
+            more = f" and {len(warnings) - 6} more" if len(warnings) > 6 else ""
+            warnings = [f"{len(warnings)} experiments or pieces were skipped as too short for the differentiator's "
+                        f"edges{' and the feedback filter start' if feedback is not None else ''} (fewer than "
+                        f"{MIN_ROWS} rows left): {shown}{more}"]
         if not blocks:
             names = ", ".join(seg.name for seg in segments[:3]) + (
                 f" and {len(segments) - 3} more" if len(segments) > 3 else "")
@@ -409,7 +598,9 @@ class LeastSquaresIdentifier:
         """
         segments = self._check_settings(segments)
         rho = np.asarray(rho, dtype=float).reshape(7)
-        blocks, used, _, _, times = self._filtered_tables(segments)
+        fitted = getattr(self, "feedback_", self.feedback)
+        shift = getattr(self, "beta_offset_applied_", 0.0)
+        blocks, used, _, _, times = self._filtered_tables(segments, shift, fitted)
         out = []
         for X, seg, t in zip(blocks, used, times):
             out.append({
@@ -556,6 +747,9 @@ class LeastSquaresIdentifier:
             "consistent": bool(self.consistent_),
             "problems": list(self.problems_),
             "warnings": list(self.warnings_),
+            "beta_offset": None if self.beta_offset_ is None else {
+                "value": self.beta_offset_, "std": self.beta_offset_std_, "source": "least-squares",
+                "corrected": True},
         }
 
 
@@ -653,6 +847,14 @@ class Identification:
     def warnings(self) -> list[str]:
         # Causes (junk, a wrong delay) first: they explain the symptoms that follow.
         warnings = self.advice + list(self.least_squares.warnings_)
+        offset = self.beta_offset
+        if offset is not None and offset["std"] is not None and abs(offset["value"]) > max(
+                BETA_OFFSET_NOTE, 3.0 * offset["std"]):
+            warnings.append(
+                f"the pendulum's zero is off by {offset['value']:+.4f} ± {offset['std']:.2g} rad (true beta = logged "
+                f"+ {offset['value']:+.4f}); {'this fit corrected it, ' if offset['corrected'] else ''}add it to "
+                "--beta-offset (and to the controller's zero) so every tool sees the right upright"
+            )
         if self.refiner is not None:
             # The least squares' consistency notes are about a model the refinement replaced.
             warnings = [w for w in warnings if not w.startswith("the estimate is not a physical pendulum")]
@@ -681,6 +883,15 @@ class Identification:
         )
         if self.validation is not None:
             result["validation"] = self.validation.to_dict()
+        feedback = self.feedback_dict()
+        if feedback is not None:
+            result["feedback"] = feedback
+        offset = self.beta_offset
+        if offset is not None:
+            result["beta_offset"] = offset
+        delay = self.delay
+        if delay is not None:
+            result["delay"] = delay
         if self.nominal is not None:
             result["compare"] = {
                 "rig": self.nominal["rig"],
@@ -691,8 +902,14 @@ class Identification:
         return result
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """Arrays of the ``rip.rho/1`` artefact: SPEC's ``rho`` and ``rho_cov``, and more."""
-        return {
+        """Arrays of the ``rip.rho/1`` artefact: SPEC's ``rho`` and ``rho_cov``, and more.
+
+        Optional (docs/contract.md, "rho artefact"): ``feedback_K`` (4,), ``feedback_about``
+        (str), ``feedback_v0`` (), ``feedback_estimated`` (bool), ``feedback_cov`` (5, 5)
+        of ``[k1, k2, k3, k4, v0]`` (zeros for a known feedback), ``feedback_velocity_cutoff``
+        [Hz]; ``beta_offset``/``beta_offset_std`` [rad]; ``delay``/``delay_std`` [samples].
+        """
+        arrays = {
             "rho": np.asarray(self.rho, float),
             "rho_cov": np.asarray(self.rho_cov, float),
             "std": np.asarray(self.std, float),
@@ -701,6 +918,77 @@ class Identification:
             "rho_ls": self.least_squares.rho_,
             "rho_cov_ls": self.least_squares.rho_cov_,
         }
+        fb = self.feedback
+        if fb is not None:
+            arrays.update(
+                feedback_K=np.asarray(fb.K, float),
+                feedback_about=np.array(fb.about),
+                feedback_v0=np.array(fb.v0),
+                feedback_estimated=np.array(fb.estimated),
+                feedback_cov=np.asarray(fb.cov if fb.cov is not None else np.zeros((5, 5)), float),
+                feedback_velocity_cutoff=np.array(float(self.least_squares.velocity_cutoff)),
+            )
+        offset = self.beta_offset
+        if offset is not None:
+            arrays.update(beta_offset=np.array(offset["value"]), beta_offset_std=np.array(offset["std"]))
+        delay = self.delay
+        if delay is not None:
+            arrays.update(delay=np.array(delay["value"]), delay_std=np.array(delay["std"]))
+        return arrays
+
+    @property
+    def feedback(self) -> Feedback | None:
+        """The feedback the model's inner loop is: known, or estimated by the least squares."""
+        return getattr(self.least_squares, "feedback_", None)
+
+    def feedback_dict(self) -> dict | None:
+        """The ``feedback`` object of ``--json`` (None without a feedback option)."""
+        fb = self.feedback
+        if fb is None:
+            return None
+        ls = self.least_squares
+        out = {
+            "mode": ls.feedback_mode_,
+            "about": fb.about,
+            "K": [float(k) for k in fb.K],
+            "v0": float(fb.v0),
+            "law": "v_applied = v - K (x_hat - x_ref) - v0",
+            "velocity_cutoff_hz": float(ls.velocity_cutoff),
+            "v_max": None if ls.v_max is None else float(ls.v_max),
+        }
+        if fb.estimated:
+            std = np.sqrt(np.clip(np.diag(fb.cov), 0.0, None))
+            out["std"] = {"k1": float(std[0]), "k2": float(std[1]), "k4": float(std[3]), "v0": float(std[4])}
+            out["identifiable"] = {
+                "rho4_eff": {"value": float(self.rho[3]), "std": float(self.std[3]),
+                             "meaning": "rho4 + rho6 k3: arm damping incl. the feedback's alpha_dot gain"},
+                "k1": float(fb.K[0]), "k2": float(fb.K[1]), "k4": float(fb.K[3]), "v0": float(fb.v0),
+            }
+            out["arbitrary"] = ("how rho4_eff splits into arm damping rho4 and the feedback's alpha_dot gain k3 is not "
+                                "determined by closed-loop data; rho4 holds rho4_eff and k3 = 0 by convention, "
+                                "which gives the same closed loop")
+        return out
+
+    @property
+    def beta_offset(self) -> dict | None:
+        """``{"value", "std", "source"}`` of the residual pendulum zero [rad]: true beta = logged + value."""
+        source = self.refiner if getattr(self.refiner, "beta_offset_", None) is not None else self.least_squares
+        value = getattr(source, "beta_offset_", None)
+        if value is None:
+            return None
+        std = getattr(source, "beta_offset_std_", None)
+        return {"value": float(value), "std": None if std is None else float(std),
+                "source": "refine" if source is self.refiner else "least-squares",
+                "corrected": source is self.least_squares}
+
+    @property
+    def delay(self) -> dict | None:
+        """``{"value", "std"}`` of the refinement's input delay [samples], when it estimated one."""
+        value = getattr(self.refiner, "delay_", None)
+        if value is None:
+            return None
+        std = getattr(self.refiner, "delay_std_", None)
+        return {"value": float(value), "std": None if std is None else float(std)}
 
 
 #: Input delays tried against the arm equation, in samples either side of the given one.
@@ -741,7 +1029,7 @@ def delay_advice(segments, ls: LeastSquaresIdentifier, delay: int = 0) -> list[s
         if shift == 0:
             continue
         try:
-            trial = LeastSquaresIdentifier(ls.differentiator, ls.cutoff_hz, ls.filter_order).fit(
+            trial = LeastSquaresIdentifier(**{**ls.get_params(), "feedback_delay": max(0, ls.feedback_delay + shift)}).fit(
                 [shifted(seg, shift) for seg in segments])
         except (InputError, EstimationError):
             continue
@@ -778,6 +1066,104 @@ def junk_advice(segments, skip: int = 0) -> list[str]:
     return advice
 
 
+#: Angles beyond this many turns in one experiment are not radians (a QUBE arm's cable
+#: allows about one turn; a pendulum spun freely for a minute does about a hundred).
+COUNTS_TURNS = 160
+
+
+def counts_advice(segments) -> list[str]:
+    """Advice when angles read in radians reach far beyond any physical number of turns."""
+    for seg in segments:
+        for name, values, known in (("alpha", seg.alpha, seg.alpha_step), ("beta", seg.beta, seg.beta_step)):
+            if known:
+                continue  # read as counts already
+            peak = float(np.max(np.abs(values))) if len(values) else 0.0
+            if peak > COUNTS_TURNS * 2 * math.pi:
+                return [
+                    f"{seg.name}: {name} reaches {peak:.4g} rad ({peak / (2 * math.pi):.0f} turns), far beyond "
+                    "what a rig turns: the angles are probably raw encoder counts; pass --counts CPR (the counts "
+                    "per revolution, e.g. 2048) or --alpha-cpr/--beta-cpr"
+                ]
+    return []
+
+
+def feedback_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
+    """Advice on a controller acting on the motor, from how the two equations fit.
+
+    Without a feedback option: when the pendulum equation (9-10) fits and the arm
+    equation (9-11) does not (or gives no pendulum), a hidden linear feedback is tried
+    about either reference; if it explains the arm, ``--estimate-feedback`` is named with
+    the reference and the fit it gives. With one and no ``--v-max``: the feedback's
+    voltage peak is named, since an amplifier clamp it hits is outside the linear model.
+    """
+    if ls.feedback_mode_ is not None:
+        if ls.v_max is not None:
+            return []
+        from .feedback import controller_estimate
+
+        peak = 0.0
+        for seg in segments:
+            x_hat = controller_estimate(seg.alpha, seg.beta, seg.dt, ls.velocity_cutoff)
+            peak = max(peak, float(np.max(np.abs(ls.feedback_.applied(seg.v, x_hat)))))
+        excitation = max(float(np.max(np.abs(seg.v))) for seg in segments)
+        if peak > 1.05 * excitation:
+            return [
+                f"with the feedback the motor's voltage reaches {peak:.3g} V against at most {excitation:.3g} V "
+                "logged; if the amplifier clamps below that, pass --v-max (its limit in V), or the clamped samples "
+                "bias the fit"
+            ]
+        return []
+    if not (ls.r2_["E"] >= R2_WARN and (ls.r2_["F"] < R2_WARN or not ls.consistent_)):
+        return []
+    base = 1.0 - ls.r2_["F"]
+    best = None
+    for about in REFERENCES:
+        try:
+            trial = LeastSquaresIdentifier(**{**ls.get_params(), "estimate_feedback": True,
+                                              "feedback_about": about}).fit(segments)
+        except (InputError, EstimationError, np.linalg.LinAlgError, ValueError):
+            continue
+        if best is None or trial.r2_["F"] > best.r2_["F"]:
+            best = trial
+    symptom = (f"the pendulum equation (9-10) fits (R² {ls.r2_['E']:.4f}) but the arm equation (9-11) does not "
+               f"(R² {ls.r2_['F']:.3f}{'' if ls.consistent_ else ', and rho is not a pendulum'})")
+    if best is not None and 1.0 - best.r2_["F"] < 0.5 * base and best.consistent_:
+        # The arm-side advice of the plain fit (a wider excitation band) points the wrong way.
+        ls.warnings_ = [w for w in ls.warnings_ if "excite the arm" not in w and "arm equation (9-11) explains" not in w
+                        and not w.startswith("the estimate is not a physical pendulum")]
+        return [
+            f"{symptom}: a controller was probably acting on the motor while only the excitation was logged; "
+            f"with a linear feedback about the {best.feedback_about} position estimated too, the arm equation fits "
+            f"with R² {best.r2_['F']:.4f}: pass --estimate-feedback --feedback-about {best.feedback_about} "
+            "(or --feedback k1,k2,k3,k4 if you know the gains)"
+        ]
+    return [
+        f"{symptom}: a controller may be acting on the motor (try --estimate-feedback, with --feedback-about "
+        "upright or hanging), or the voltage column is not the voltage that reached the motor (--v-col, --v-sign, "
+        "--delay)"
+    ]
+
+
+def _numeric_failures(function):
+    """Report NumPy/SciPy numeric failures of ``function`` as one :class:`EstimationError`."""
+    import functools
+
+    @functools.wraps(function)
+    def wrapper(*args, **kwargs):
+        try:
+            return function(*args, **kwargs)
+        except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError, OverflowError, ValueError) as exc:
+            detail = " ".join(str(exc).split()) or type(exc).__name__
+            raise EstimationError(
+                f"the identification failed numerically ({type(exc).__name__}: {detail}); the logs and options "
+                "leave the model undetermined there: check the angle columns and units (--counts), the filter "
+                "(--filter-cutoff) and the excitation; nothing was written"
+            ) from None
+
+    return wrapper
+
+
+@_numeric_failures
 def identify(
     segments,
     *,
@@ -791,6 +1177,11 @@ def identify(
     logs=(),
     delay: int = 0,
     skip: int = 0,
+    feedback: Feedback | None = None,
+    estimate_feedback: bool = False,
+    feedback_about: str = "upright",
+    feedback_velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
+    v_max: float | None = None,
 ) -> Identification:
     """The whole identification of ``rip identify``: least squares, refinement, validation.
 
@@ -813,13 +1204,39 @@ def identify(
         The input delay and junk samples the logs were read with, so the advice on a
         wrong delay (:func:`delay_advice`) or junk at the start (:func:`junk_advice`)
         can name the option values to use instead.
+    feedback, estimate_feedback, feedback_about, feedback_velocity_cutoff, v_max :
+        A controller acting on the motor during the logs, known or to estimate (see
+        :class:`LeastSquaresIdentifier` and docs/contract.md, "closed-loop logs").
+
+    Every experiment (fitted or validated) is first split where samples were dropped
+    (:func:`rip_cli.logs.split_at_dropouts`). Numeric failures anywhere are reported as
+    :class:`EstimationError`, never as a NumPy or SciPy exception.
     """
     for value, option in ((refine_window, "--refine-window"), (validate_window, "--validate-window")):
         if not (math.isfinite(value) and value > 0):
             raise InputError(f"{option} must be a positive number of seconds, got {value:g}")
-    advice = junk_advice(segments, skip)
-    ls = LeastSquaresIdentifier(differentiator, cutoff_hz=cutoff_hz).fit(segments)
-    advice += delay_advice(segments, ls, delay)
+    from .logs import dropout_warning, split_at_dropouts
+
+    advice = counts_advice(segments) + junk_advice(segments, skip)
+    segments, dropouts = split_at_dropouts(segments)
+    advice += dropout_warning(dropouts, "the fitted logs")
+    if validation_segments:
+        validation_segments, dropped = split_at_dropouts(validation_segments)
+        advice += dropout_warning(dropped, "the validation logs")
+    try:
+        ls = LeastSquaresIdentifier(
+            differentiator, cutoff_hz=cutoff_hz, feedback=feedback, estimate_feedback=estimate_feedback,
+            feedback_about=feedback_about, velocity_cutoff=feedback_velocity_cutoff, v_max=v_max,
+            feedback_delay=delay,
+        ).fit(segments)
+    except EstimationError as exc:
+        if advice:
+            # What is wrong with the logs explains the failure: say it in the one message.
+            raise EstimationError(f"{exc}; note: " + "; ".join(advice)) from None
+        raise
+    advice += feedback_advice(segments, ls)
+    if ls.feedback_mode_ is None:
+        advice += delay_advice(segments, ls, delay)
     refiner = None
     if refine:
         from .refine import OutputErrorRefiner

@@ -400,3 +400,121 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list
             )
         )
     return segments
+
+
+# --------------------------------------------------------------------------------------
+# Dropped samples: jumps no physical motion explains (issue 9; docs/contract.md, "dropped samples")
+
+#: A step is a jump when it exceeds the mean of its neighbours' steps by this many robust
+#: standard deviations of that excess…
+DROPOUT_SIGMAS = 8.0
+#: …and by this many encoder counts (the excess of smooth motion is a jerk times dt^3,
+#: a count or two of quantization; a voltage step adds half its acceleration step dt^2).
+DROPOUT_COUNTS = 6.0
+
+
+@dataclass(frozen=True)
+class Dropout:
+    """A place where a log lost samples: between ``index - 1`` and ``index`` of a segment."""
+
+    segment: str
+    index: int
+    row: int | None
+    jump: float  # the larger excess step of the two angles [rad]
+    angle: str  # "alpha" or "beta"
+
+    def where(self) -> str:
+        return f"row {self.row}" if self.row is not None else f"sample {self.index}"
+
+
+def find_dropouts(seg: Segment) -> list[Dropout]:
+    """Jumps between consecutive samples that no physical motion explains.
+
+    The time column of a logger that drops samples stays regular, so the angles are
+    the only witness: a step ``d_k = y_{k+1} - y_k`` is compared with the mean of its
+    neighbours, ``d_k - (d_{k-1} + d_{k+1}) / 2``, which for any smooth motion is of the
+    order of the jerk times ``dt^3`` (and half an acceleration step times ``dt^2`` at a
+    voltage step), but is about the velocity times the lost time where samples are
+    missing. A step is a jump when that excess beats both :data:`DROPOUT_SIGMAS` robust
+    standard deviations of it and :data:`DROPOUT_COUNTS` encoder counts, in either angle.
+
+    Returns
+    -------
+    list of Dropout
+        In sample order; ``index`` is the first sample after the gap.
+    """
+    from .differentiate import encoder_step
+
+    n = len(seg)
+    if n < 5:
+        return []
+    candidates = np.zeros(n - 3)
+    best_angle = np.zeros(n - 3, dtype=int)
+    excesses = []
+    for j, (values, known) in enumerate(((seg.alpha, seg.alpha_step), (seg.beta, seg.beta_step))):
+        d = np.diff(np.asarray(values, dtype=float))
+        excess = d[1:-1] - 0.5 * (d[:-2] + d[2:])  # step k + 1, k = 0 … n - 4
+        spread = 1.4826 * float(np.median(np.abs(excess - np.median(excess))))
+        step = known or encoder_step(values)
+        threshold = max(DROPOUT_SIGMAS * spread, DROPOUT_COUNTS * (step or 0.0), 1e-9)
+        score = np.abs(excess) / threshold
+        better = score > candidates
+        candidates = np.where(better, score, candidates)
+        best_angle = np.where(better, j, best_angle)
+        excesses.append(excess)
+    flagged = np.flatnonzero(candidates > 1.0)
+    found: list[Dropout] = []
+    # A jump also lifts its two neighbours' excess (by half, the other way): keep the
+    # peak of each run of flagged steps.
+    runs = np.split(flagged, np.flatnonzero(np.diff(flagged) > 2) + 1) if flagged.size else []
+    for run in runs:
+        k = int(run[np.argmax(candidates[run])])
+        angle = int(best_angle[k])
+        index = k + 2  # the excess at k belongs to step k + 1, which ends at sample k + 2
+        found.append(Dropout(
+            segment=seg.name, index=index, row=None if seg.first_row is None else seg.first_row + index,
+            jump=float(abs(excesses[angle][k])), angle=("alpha", "beta")[angle],
+        ))
+    return found
+
+
+def split_at_dropouts(segments) -> tuple[list[Segment], list[Dropout]]:
+    """Split every segment where :func:`find_dropouts` finds samples missing.
+
+    Returns
+    -------
+    pieces : list of Segment
+        Continuous pieces, named ``"<segment> part <i>"`` where a segment was split.
+    dropouts : list of Dropout
+        Every place found, in order.
+    """
+    pieces: list[Segment] = []
+    dropouts: list[Dropout] = []
+    for seg in segments:
+        found = find_dropouts(seg)
+        if not found:
+            pieces.append(seg)
+            continue
+        dropouts += found
+        bounds = [0] + [d.index for d in found] + [len(seg)]
+        for i, (start, stop) in enumerate(zip(bounds[:-1], bounds[1:]), 1):
+            pieces.append(Segment(
+                seg.dt, seg.alpha[start:stop], seg.beta[start:stop], seg.v[start:stop], f"{seg.name} part {i}",
+                alpha_step=seg.alpha_step, beta_step=seg.beta_step,
+                first_row=None if seg.first_row is None else seg.first_row + start,
+            ))
+    return pieces, dropouts
+
+
+def dropout_warning(dropouts: list[Dropout], what: str = "the logs") -> list[str]:
+    """One warning naming how many jumps were found and where (empty when none)."""
+    if not dropouts:
+        return []
+    experiments = len({d.segment for d in dropouts})
+    shown = "; ".join(f"{d.segment} at {d.where()} ({d.angle} jumps {d.jump:.3g} rad)" for d in dropouts[:12])
+    more = f"; and {len(dropouts) - 12} more" if len(dropouts) > 12 else ""
+    return [
+        f"dropped samples: {len(dropouts)} jump{'s' if len(dropouts) != 1 else ''} that no physical motion "
+        f"explains in {experiments} experiment{'s' if experiments != 1 else ''} of {what} (the time column is "
+        f"regular, the angles are not); each experiment was split there: {shown}{more}"
+    ]

@@ -63,7 +63,12 @@ def check_run_options(sample_time: float, substeps: int | None = None, velocity_
     return int(substeps)
 
 
-def rk4_step(r, a, b, ad, bd, u, h, sin=np.sin, cos=np.cos):
+#: Velocity over which the smoothed Coulomb friction ``tanh(alpha_dot / width)`` turns [rad/s]:
+#: sharp enough to act as dry friction, smooth enough for RK4 at 1 ms steps.
+COULOMB_WIDTH = 0.05
+
+
+def rk4_step(r, a, b, ad, bd, u, h, sin=np.sin, cos=np.cos, coulomb=None):
     """One classical RK4 step of (9-6)/(9-7) with the input ``u`` held.
 
     Parameters
@@ -78,6 +83,10 @@ def rk4_step(r, a, b, ad, bd, u, h, sin=np.sin, cos=np.cos):
         Step [s].
     sin, cos : callables
         ``math`` functions for floats, NumPy ufuncs for arrays.
+    coulomb : tuple (c, tanh) or None
+        Coulomb friction on the arm, in volts of motor input: the motor's input is
+        ``u - c tanh(alpha_dot / COULOMB_WIDTH)`` at every stage (a smooth sign, so the
+        step stays fourth-order accurate); ``tanh`` is ``math.tanh`` or ``np.tanh``.
 
     Returns
     -------
@@ -85,13 +94,24 @@ def rk4_step(r, a, b, ad, bd, u, h, sin=np.sin, cos=np.cos):
         The state after the step.
     """
     hh = 0.5 * h
-    k1a, k1b = rho_accelerations(r, b, ad, bd, u, sin, cos)
+    if coulomb is None:
+        u1 = u2 = u3 = u4 = u
+    else:
+        c, tanh = coulomb
+        u1 = u - c * tanh(ad / COULOMB_WIDTH)
+    k1a, k1b = rho_accelerations(r, b, ad, bd, u1, sin, cos)
     ad2, bd2 = ad + hh * k1a, bd + hh * k1b
-    k2a, k2b = rho_accelerations(r, b + hh * bd, ad2, bd2, u, sin, cos)
+    if coulomb is not None:
+        u2 = u - c * tanh(ad2 / COULOMB_WIDTH)
+    k2a, k2b = rho_accelerations(r, b + hh * bd, ad2, bd2, u2, sin, cos)
     ad3, bd3 = ad + hh * k2a, bd + hh * k2b
-    k3a, k3b = rho_accelerations(r, b + hh * bd2, ad3, bd3, u, sin, cos)
+    if coulomb is not None:
+        u3 = u - c * tanh(ad3 / COULOMB_WIDTH)
+    k3a, k3b = rho_accelerations(r, b + hh * bd2, ad3, bd3, u3, sin, cos)
     ad4, bd4 = ad + h * k3a, bd + h * k3b
-    k4a, k4b = rho_accelerations(r, b + h * bd3, ad4, bd4, u, sin, cos)
+    if coulomb is not None:
+        u4 = u - c * tanh(ad4 / COULOMB_WIDTH)
+    k4a, k4b = rho_accelerations(r, b + h * bd3, ad4, bd4, u4, sin, cos)
     h6 = h / 6.0
     return (
         a + h6 * (ad + 2.0 * (ad2 + ad3) + ad4),
@@ -101,7 +121,7 @@ def rk4_step(r, a, b, ad, bd, u, h, sin=np.sin, cos=np.cos):
     )
 
 
-def integrate(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
+def integrate(rho, x0, v, dt: float, substeps: int, coulomb_v: float = 0.0) -> np.ndarray:
     """Integrate one plant over an input sequence held constant over each sample.
 
     Parameters
@@ -115,12 +135,15 @@ def integrate(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
         Sample time [s].
     substeps : int
         RK4 steps per sample.
+    coulomb_v : float
+        Coulomb friction on the arm in volts of motor input (see :func:`rk4_step`).
 
     Returns
     -------
     ndarray, shape (n + 1, 4)
         The state at ``t = 0, dt, …, n dt``.
     """
+    coulomb = (float(coulomb_v), math.tanh) if coulomb_v else None
     r = tuple(float(value) for value in np.asarray(rho, dtype=float).reshape(7))
     a, b, ad, bd = (float(value) for value in np.asarray(x0, dtype=float).reshape(4))
     h = dt / substeps
@@ -132,7 +155,7 @@ def integrate(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
     try:
         for k, u in enumerate(np.asarray(v, dtype=float).tolist()):
             for _ in range(substeps):
-                a, b, ad, bd = rk4_step(r, a, b, ad, bd, u, h, sin, cos)
+                a, b, ad, bd = rk4_step(r, a, b, ad, bd, u, h, sin, cos, coulomb)
             rows[k] = (a, b, ad, bd)
     except (ValueError, OverflowError, ZeroDivisionError):
         # math.sin(inf) and float overflow raise instead of returning inf/nan.
@@ -334,6 +357,8 @@ def closed_loop(
     progress: Callable[[int, int], None] | None = None,
     monitor: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
     record: bool = True,
+    controller=None,
+    coulomb_v: float = 0.0,
 ) -> LoopResult:
     """Run ``u = -K x_hat`` on a batch of plants as a digital controller would.
 
@@ -363,6 +388,11 @@ def closed_loop(
     record : False keeps no traces: ``x``, ``measured``, ``v`` and ``saturated`` of the
         result then have length 0 in time, so a batch of thousands of long runs needs
         memory for its states only (use ``monitor``).
+    controller : object with ``command(k, x_hat, mode) -> (u, mode)``, optional
+        Replaces ``u = -K x_hat`` (``K`` is then ignored), e.g. a
+        :class:`rip_cli.feedback.ExcitedFeedback`.
+    coulomb_v : float
+        Coulomb friction on the arm in volts of motor input (see :func:`rk4_step`).
     """
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
     n_plants = x0.shape[0]
@@ -388,6 +418,10 @@ def closed_loop(
     last = None
     velocity = np.zeros((n_plants, 2))
     diverged = np.zeros(n_plants, dtype=bool)
+    coulomb = (coulomb_v, np.tanh) if coulomb_v else None
+    mode = None
+    if controller is not None:
+        mode = controller.initial_mode(x0)
     for k in range(n):
         x_now = np.stack(state, axis=-1)
         angles = x_now[:, :2]
@@ -399,8 +433,13 @@ def closed_loop(
         last = reading
         beta_wrapped = np.remainder(reading[:, 1] + np.pi, 2 * np.pi) - np.pi
         with np.errstate(over="ignore", invalid="ignore"):
-            u = -(K[:, 0] * reading[:, 0] + K[:, 1] * beta_wrapped + K[:, 2] * velocity[:, 0]
-                  + K[:, 3] * velocity[:, 1])
+            if controller is not None:
+                x_hat = np.stack([reading[:, 0], beta_wrapped, velocity[:, 0], velocity[:, 1]], axis=-1)
+                u, mode = controller.command(k, x_hat, mode)
+                u = np.broadcast_to(np.asarray(u, dtype=float), (n_plants,))
+            else:
+                u = -(K[:, 0] * reading[:, 0] + K[:, 1] * beta_wrapped + K[:, 2] * velocity[:, 0]
+                      + K[:, 3] * velocity[:, 1])
         # An overflowing command saturates the amplifier (inf is clipped to ±v_max); only
         # an undefined one (NaN, from a frozen diverged plant) is taken as 0 V.
         u = np.where(np.isnan(u), 0.0, u)
@@ -413,7 +452,7 @@ def closed_loop(
         pending.append(clipped)
         applied = pending.pop(0)
         for _ in range(substeps):
-            state = rk4_step(r, *state, applied, h)
+            state = rk4_step(r, *state, applied, h, coulomb=coulomb)
         # A plant that has left the physical range (e.g. a wildly unstable candidate)
         # is frozen rather than allowed to overflow and poison the batch.
         bad = ~np.isfinite(state[2]) | (np.abs(state[2]) > 1e4) | (np.abs(state[3]) > 1e4)
@@ -430,6 +469,79 @@ def closed_loop(
 # One simulated experiment, as `rip simulate` runs it
 
 
+@dataclass(frozen=True)
+class DropoutPlan:
+    """Runs of samples a logger lost, its time column left regular.
+
+    Attributes
+    ----------
+    at : ndarray of int, shape (count,)
+        Index in the written log of the first sample after each gap (ascending).
+    lengths : ndarray of int, shape (count,)
+        Samples lost in each gap.
+    """
+
+    at: np.ndarray
+    lengths: np.ndarray
+
+    @property
+    def total(self) -> int:
+        return int(np.sum(self.lengths))
+
+    def keep(self, n_run: int) -> np.ndarray:
+        """Mask (n_run,) of the simulated samples the log keeps."""
+        keep = np.ones(n_run, dtype=bool)
+        before = np.concatenate([[0], np.cumsum(self.lengths)[:-1]]).astype(int)
+        for at, lost, earlier in zip(self.at, self.lengths, before):
+            keep[at + earlier: at + earlier + lost] = False
+        return keep
+
+    def to_list(self) -> list[dict]:
+        return [{"at_sample": int(a), "lost": int(m)} for a, m in zip(self.at, self.lengths)]
+
+
+#: Samples lost in one simulated dropout: "about ten" on the real logger.
+DROPOUT_LENGTHS = (5, 12)
+
+
+def plan_dropouts(n: int, count: int, seed: int = 0, lengths: tuple[int, int] = DROPOUT_LENGTHS) -> DropoutPlan:
+    """``count`` gaps at random places of an ``n``-sample log (none within 5 % of its ends).
+
+    Raises :class:`InputError` (``--dropouts``) when the log is too short for them.
+    """
+    if isinstance(count, bool) or int(count) != count or count < 0:
+        raise InputError(f"--dropouts must be a whole number >= 0, got {count!r}")
+    count = int(count)
+    if count == 0:
+        return DropoutPlan(np.zeros(0, int), np.zeros(0, int))
+    margin = max(2, n // 20)
+    room = n - 2 * margin
+    spacing = 2 * lengths[1]
+    if room < count * spacing:
+        raise InputError(
+            f"--dropouts {count}: a log of {n} samples has room for at most {max(room // spacing, 0)} gaps "
+            f"(each at least {spacing} samples from the next)"
+        )
+    rng = np.random.default_rng([seed, 9])
+    # Sorted draws with a fixed spacing added: distinct, ordered, never adjacent.
+    slots = np.sort(rng.choice(room - count * spacing + count, count, replace=False))
+    at = margin + slots + spacing * np.arange(count) - np.arange(count)
+    return DropoutPlan(at.astype(int), rng.integers(lengths[0], lengths[1] + 1, count))
+
+
+def random_state(seed: int = 0, n: int | None = None) -> np.ndarray:
+    """A state mid-swing: ``alpha`` within ±1 rad, ``beta`` anywhere, rates of a few rad/s.
+
+    ``beta_dot`` up to ±12 rad/s sends a QUBE pendulum over the top now and then, as on
+    a real log that starts without waiting for rest. Shape (4,), or (n, 4) for ``n`` states.
+    """
+    rng = np.random.default_rng([seed, 4])
+    size = 1 if n is None else n
+    x = np.stack([rng.uniform(-1.0, 1.0, size), rng.uniform(-math.pi, math.pi, size),
+                  rng.normal(0.0, 2.0, size), rng.uniform(-12.0, 12.0, size)], axis=-1)
+    return x[0] if n is None else x
+
+
 @dataclass
 class Simulation:
     """A simulated encoder log and what produced it."""
@@ -443,6 +555,9 @@ class Simulation:
     rig_name: str
     excitation: str
     closed_loop: bool
+    dropouts: DropoutPlan | None = None
+    hidden: object = None
+    coulomb: float = 0.0
 
     def columns(self) -> dict[str, np.ndarray]:
         """The log's columns in SPEC order: ``t, alpha, beta, v``."""
@@ -462,6 +577,11 @@ class Simulation:
             "v_range": [float(self.v.min()), float(self.v.max())],
             "saturation_time": float(self.saturated.sum() * dt),
             "saturation_fraction": float(self.saturated.mean()),
+            "x0": [float(value) for value in self.x[0]],
+            "dropouts": self.dropouts.to_list() if self.dropouts is not None else [],
+            "hidden_feedback": None if self.hidden is None else {
+                "K": [float(k) for k in self.hidden.K], "about": self.hidden.about, "v0": self.hidden.v0},
+            "coulomb_nm": float(self.coulomb),
         }
 
 
@@ -506,12 +626,27 @@ def simulate_rig(
     K=None,
     velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
     progress: Callable[[int, int], None] | None = None,
+    hidden=None,
+    coulomb: float = 0.0,
+    dropouts: DropoutPlan | None = None,
 ) -> Simulation:
     """Simulate one experiment on ``rig`` and read it through its encoders.
 
     Open loop (``K is None``): ``v`` is the commanded voltage, shape ``(n,)``; the
     amplifier clamps it to ``±v_max`` and delays it. Closed loop: ``u = -K x_hat`` via
     :func:`closed_loop`, and ``v`` is ignored.
+
+    Real-log effects (see docs/contract.md, "closed-loop logs"):
+
+    hidden : rip_cli.feedback.Feedback, optional
+        A controller on the motor that adds the excitation ``v``: the motor sees
+        ``v - K (x_hat - x_ref) - v0`` (clamped), the log holds ``v`` only.
+    coulomb : float
+        Coulomb friction torque on the arm [N m] (smoothed, see :func:`rk4_step`).
+    dropouts : DropoutPlan, optional
+        Samples the logger loses; the time column stays regular. The run is
+        ``dropouts.total`` samples longer so that ``n`` samples are written, and ``v``
+        should cover them.
 
     Returns
     -------
@@ -526,36 +661,59 @@ def simulate_rig(
     rho = rig.plant.rho()
     x0 = np.asarray(x0, dtype=float)
     rng = np.random.default_rng(seed)
+    if not (math.isfinite(coulomb) and coulomb >= 0):
+        raise InputError(f"--coulomb must be a torque >= 0 in N m, got {coulomb:g}")
+    # A torque in (9-3) is a voltage k/R times smaller in (9-6): c = T_c R / k.
+    coulomb_v = coulomb * rig.plant.R / rig.plant.k if coulomb else 0.0
+    n_run = n + (dropouts.total if dropouts is not None else 0)
+    keep = dropouts.keep(n_run) if dropouts is not None else slice(None)
+    extras = dict(dropouts=dropouts, hidden=hidden, coulomb=coulomb)
 
-    if K is not None:
+    if K is not None or hidden is not None:
+        controller = None
+        if hidden is not None:
+            from .feedback import ExcitedFeedback
+
+            excitation_v = _held(v, n_run)
+            controller = ExcitedFeedback(excitation_v, hidden)
         result = closed_loop(
-            rho, x0[None, :], K, n, sensors, actuator, substeps=substeps, velocity_cutoff=velocity_cutoff,
-            noise_std=noise_std, seed=seed, quantized=quantized, progress=progress,
+            rho, x0[None, :], np.zeros(4) if K is None else K, n_run, sensors, actuator, substeps=substeps,
+            velocity_cutoff=velocity_cutoff, noise_std=noise_std, seed=seed, quantized=quantized,
+            progress=progress, controller=controller, coulomb_v=coulomb_v,
         )
+        logged_v = result.v[:, 0] if hidden is None else excitation_v
         return Simulation(
-            t=result.t, alpha=result.measured[:, 0, 0], beta=result.measured[:, 0, 1], v=result.v[:, 0],
-            saturated=result.saturated[:, 0], x=result.x[:, 0], rig_name=rig.name,
-            excitation="closed-loop", closed_loop=True,
+            t=np.arange(n) * dt, alpha=result.measured[keep, 0, 0], beta=result.measured[keep, 0, 1],
+            v=logged_v[keep], saturated=result.saturated[keep, 0], x=result.x[keep, 0], rig_name=rig.name,
+            excitation="closed-loop" if hidden is None else f"{excitation_name} + hidden feedback",
+            closed_loop=True, **extras,
         )
 
-    v = np.asarray(v, dtype=float)[:n]
-    if v.size < n:
-        v = np.concatenate([v, np.full(n - v.size, v[-1] if v.size else 0.0)])
+    v = _held(v, n_run)
     command = np.clip(v, -actuator.v_max, actuator.v_max)
-    applied = np.concatenate([np.zeros(actuator.delay), command])[:n]
-    x = integrate(rho, x0, applied[:-1], dt, substeps)
+    applied = np.concatenate([np.zeros(actuator.delay), command])[:n_run]
+    x = integrate(rho, x0, applied[:-1], dt, substeps, coulomb_v)
     angles = x[:, :2]
     if noise_std > 0:
         angles = angles + rng.normal(0.0, noise_std, angles.shape)
     steps = (sensors.alpha_step, sensors.beta_step) if quantized else (None, None)
     return Simulation(
         t=np.arange(n) * dt,
-        alpha=quantize(angles[:, 0], steps[0]),
-        beta=quantize(angles[:, 1], steps[1]),
-        v=command,
-        saturated=command != v,
-        x=x,
+        alpha=quantize(angles[:, 0], steps[0])[keep],
+        beta=quantize(angles[:, 1], steps[1])[keep],
+        v=command[keep],
+        saturated=(command != v)[keep],
+        x=x[keep],
         rig_name=rig.name,
         excitation=excitation_name,
         closed_loop=False,
+        **extras,
     )
+
+
+def _held(v, n: int) -> np.ndarray:
+    """``v`` cut or held at its last value to ``n`` samples."""
+    v = np.asarray(v if v is not None else np.zeros(0), dtype=float)[:n]
+    if v.size < n:
+        v = np.concatenate([v, np.full(n - v.size, v[-1] if v.size else 0.0)])
+    return v

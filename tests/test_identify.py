@@ -239,18 +239,20 @@ def test_covariance_is_the_delta_method_of_both_stages(qube_log):
     segs = _segments(rig, sim)
     fit = LeastSquaresIdentifier().fit(segs)
     settings = {k: v for k, v in fit.differentiators_[0].items() if k != "name"}
-    X = lowpass(regressor_table(segs[0], SavitzkyGolay(**settings)), segs[0].dt, fit.cutoff_hz)
-    G, E, H = X[:, 1:5], X[:, 0], X[:, 7:10]
-    a = fit.rho_[[1, 2, 4, 6]]
+    # (9-10) carries the pendulum zero's regressor cos(beta) (column 10), at the corrected beta.
+    table = regressor_table(segs[0], SavitzkyGolay(**settings), beta_shift=fit.beta_offset_applied_)
+    X = lowpass(table, segs[0].dt, fit.cutoff_hz)
+    G, E, H = X[:, [1, 2, 3, 4, 10]], X[:, 0], X[:, 7:10]
+    a = np.linalg.lstsq(G, E, rcond=None)[0]
     b = fit.rho_[[0, 3, 5]]
     F = X[:, 5:7] @ a[:2]
-    np.testing.assert_allclose(np.linalg.lstsq(G, E, rcond=None)[0], a, rtol=1e-9)
+    np.testing.assert_allclose(a[:4], fit.rho_[[1, 2, 4, 6]], rtol=1e-9)
     np.testing.assert_allclose(np.linalg.lstsq(H, F, rcond=None)[0], b, rtol=1e-9)
     A1, A2 = np.linalg.inv(G.T @ G), np.linalg.inv(H.T @ H)
     J = A2 @ H.T @ X[:, 5:7]  # d b / d (rho2, rho3)
     psi_a = (G * (E - G @ a)[:, None]) @ A1  # influence of each sample on a
     psi_b = (H * (F - H @ b)[:, None]) @ A2 + psi_a[:, :2] @ J.T
-    psi = np.concatenate([psi_b[:, :1], psi_a[:, :2], psi_b[:, 1:2], psi_a[:, 2:3], psi_b[:, 2:3], psi_a[:, 3:]], 1)
+    psi = np.concatenate([psi_b[:, :1], psi_a[:, :2], psi_b[:, 1:2], psi_a[:, 2:3], psi_b[:, 2:3], psi_a[:, 3:4]], 1)
     np.testing.assert_allclose(hac_covariance([psi], fit.hac_lags_[0]), fit.rho_cov_, rtol=1e-6, atol=1e-14)
     # The first stage's share is not negligible: without it rho1's std would be too small.
     alone = hac_covariance([(H * (F - H @ b)[:, None]) @ A2], fit.hac_lags_[0])
