@@ -253,28 +253,56 @@ def simulate(
     ),
     frequency: float = typer.Option(0.5, help="Square-wave frequency (Hz)."),
     seed: int = typer.Option(0, help="Random seed (excitation and noise)."),
-    x0: str = typer.Option("0,3.141592653589793,0,0", metavar="A,B,AD,BD", help="Initial state; default hanging rest."),
+    x0: str = typer.Option("0,3.141592653589793,0,0", metavar="A,B,AD,BD|random",
+                           help="Initial state; default hanging rest; 'random': mid-swing, from --seed."),
     substeps: Optional[int] = typer.Option(None, help="RK4 steps per sample (default: steps of at most 1 ms)."),
     gains: Optional[Path] = typer.Option(None, metavar="gains.npz", help="Close the loop u = -K x with these gains."),
     velocity_cutoff: float = typer.Option(8.0, help="Closed loop: cutoff of the velocity filter (Hz); 8 Hz is the QUBE courseware's 50 rad/s."),
     no_quantize: bool = typer.Option(False, "--no-quantize", help="Ideal encoders: no quantization."),
     noise_std: float = typer.Option(0.0, help="Gaussian angle noise before quantization (rad)."),
+    hidden_gains: Optional[str] = typer.Option(
+        None, "--hidden-gains", metavar="GAINS.npz|k1,k2,k3,k4",
+        help="A controller on the motor adds the excitation: the motor sees v - K (x - x_ref) - v0; only v is logged.",
+    ),
+    hidden_about: str = typer.Option("hanging", "--hidden-about", metavar="upright|hanging", help="x_ref of --hidden-gains."),
+    hidden_v0: float = typer.Option(0.0, "--hidden-v0", metavar="V", help="Voltage offset v0 of --hidden-gains."),
+    coulomb: float = typer.Option(0.0, "--coulomb", metavar="NM", help="Coulomb friction torque on the arm (N m), smoothed."),
+    dropouts: int = typer.Option(0, "--dropouts", metavar="N", help="Lose N runs of 5-12 samples; the time column stays regular."),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
     """Simulate an experiment on a rig and write its encoder log.
 
     Example:  rip simulate configs/qube_servo2.yaml -o log.csv --duration 20 --excitation multisine
+
+    A real lab log (hidden controller, dropped samples, start mid-swing):  rip simulate configs/qube_servo2.yaml -o log.csv --duration 4 --excitation prbs --amplitude 7 --hidden-gains 1,-1.2,0.34,-0.11 --dropouts 2 --x0 random
     """
     from .artefacts import atomic_write, load_gains, read_input_bytes
     from .logs import format_log
     from .rig import load_rig
-    from .simulate import EXCITATIONS, excitation as make_excitation, n_samples, parse_state, replay, simulate_rig
+    from .simulate import (
+        EXCITATIONS, excitation as make_excitation, n_samples, parse_state, plan_dropouts, random_state, replay,
+        simulate_rig,
+    )
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
     rig = load_rig(rig_file)
     sensors = rig.require("sensors", "simulate")
-    state0 = parse_state(x0)
+    state0 = random_state(seed) if x0.strip().lower() == "random" else parse_state(x0)
+    hidden = None
+    if hidden_gains is not None:
+        from .feedback import Feedback, parse_feedback_gains
+
+        if gains is not None:
+            from .errors import InputError
+
+            raise InputError("--gains closes the loop u = -K x with no excitation; --hidden-gains adds the excitation "
+                             "to a controller: give one of them")
+        if hidden_gains.lower().endswith(".npz") or Path(hidden_gains).is_file():
+            hidden_K = load_gains(hidden_gains)[0].reshape(4)
+        else:
+            hidden_K = parse_feedback_gains(hidden_gains).copy()
+        hidden = Feedback(hidden_K, about=hidden_about, v0=hidden_v0)
     f_lo, f_hi = parse_floats(band, "--band", count=2)
     K = None
     if gains is not None:
@@ -285,12 +313,15 @@ def simulate(
                 f"{sensors.sample_time:g} s"
             )
     n = n_samples(duration, sensors.sample_time)
+    plan = plan_dropouts(n, dropouts, seed)
+    n_run = n + plan.total
     v = None
     if K is None:
         if excitation in EXCITATIONS:
-            v = make_excitation(excitation, n, sensors.sample_time, amplitude, seed, (f_lo, f_hi), frequency)
+            v = make_excitation(excitation, n_run, sensors.sample_time, amplitude, seed, (f_lo, f_hi), frequency)
         elif excitation.lower().endswith(".csv") or Path(excitation).is_file():
-            v = replay(read_input_bytes(excitation, "replay file"), f"replay file {excitation}", n, sensors.sample_time)
+            v = replay(read_input_bytes(excitation, "replay file"), f"replay file {excitation}", n_run,
+                       sensors.sample_time)
         else:
             from .errors import InputError
 
@@ -301,7 +332,7 @@ def simulate(
     result = simulate_rig(
         rig, duration, v=v, excitation_name=excitation, x0=state0, substeps=substeps,
         quantized=not no_quantize, noise_std=noise_std, seed=seed, K=K, velocity_cutoff=velocity_cutoff,
-        progress=out.progress("simulating"),
+        progress=out.progress("simulating"), hidden=hidden, coulomb=coulomb, dropouts=plan if dropouts else None,
     )
     atomic_write(output, format_log(result.columns()))
     summary = result.to_dict()
@@ -319,6 +350,14 @@ def simulate(
                 ["beta range (rad)", f"{summary['beta_range'][0]:.4g} … {summary['beta_range'][1]:.4g}"],
                 ["v range (V)", f"{summary['v_range'][0]:.4g} … {summary['v_range'][1]:.4g}"],
                 ["saturated (s)", f"{summary['saturation_time']:.4g} ({summary['saturation_fraction']:.1%})"],
+                ["initial state", ", ".join(f"{value:.4g}" for value in summary["x0"])],
+            ]
+            + ([["hidden feedback", f"K = {summary['hidden_feedback']['K']} about {summary['hidden_feedback']['about']}"
+                 f", v0 = {summary['hidden_feedback']['v0']:g} V (not logged)"]] if summary["hidden_feedback"] else [])
+            + ([["Coulomb friction (N m)", summary["coulomb_nm"]]] if summary["coulomb_nm"] else [])
+            + ([["dropped samples", "; ".join(f"{d['lost']} before row {d['at_sample'] + 2}" for d in summary["dropouts"])]]
+               if summary["dropouts"] else [])
+            + [
                 ["written", output],
             ],
         )
@@ -613,7 +652,7 @@ def _feedback_tables(feedback: dict, title: str | None = None) -> list:
     for j, name in enumerate(("k1", "k2", "k3", "k4")):
         value = feedback["K"][j]
         if feedback["mode"] == "estimated" and name == "k3":
-            rows.append([name, "not identifiable", "folded into rho4_eff (k3 = 0 by convention)"])
+            rows.append([name, "0 (convention)", "not identifiable"])
         else:
             rows.append([name, f"{value:.6g}", f"± {std[name]:.2g}" if name in std else "known"])
     rows.append(["v0 (V)", f"{feedback['v0']:.4g}", f"± {std['v0']:.2g}" if "v0" in std else "known"])
@@ -660,6 +699,9 @@ def linearize(
         None, "--delay", metavar="D", min=0,
         help="Input delay of the discrete model (samples), added as D extra states. Default: the rig's actuator.delay, else 0.",
     ),
+    inner_loop: bool = typer.Option(
+        False, "--inner-loop", help="Close the identified inner loop (the rho artefact's feedback): A - B K_inner."
+    ),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -693,12 +735,28 @@ def linearize(
         rho, _, artefact = load_rho(source)
         provenance.add_artefact(artefact)
         origin = f"identified model {source}"
+    inner = None
+    if inner_loop:
+        from .feedback import from_artefact
+
+        inner = None if source.lower().endswith((".yaml", ".yml")) else from_artefact(artefact)
+        if inner is None:
+            raise InputError(f"--inner-loop: {source} holds no inner loop (identify with --feedback or "
+                             "--estimate-feedback to get one)")
+        origin += ", inner loop closed"
     if delay and dt is None:
         raise InputError(f"--delay {delay} needs a sample time to count samples in: give --dt")
     if dt is not None:
         dt = check_dt(dt, "--dt")
     model = linear_model(rho, dt=dt, delay=delay or 0, notes=notes)
-    save_artefact(output, "rip.linear/1", model.arrays(), provenance.meta(source=source, dt=dt, delay=model.delay))
+    if inner is not None:
+        from .feedback import close_inner_loop
+
+        model = close_inner_loop(model, inner)
+        notes[:] = model.notes
+    save_artefact(output, "rip.linear/1", model.arrays(), provenance.meta(
+        source=source, dt=dt, delay=model.delay,
+        inner_loop=None if inner is None else {"K": inner.K.tolist(), "about": inner.about, "v0": inner.v0}))
 
     result = model.to_dict()
     result.update(source=source, output=output)
@@ -991,6 +1049,23 @@ def show(
             tables.append(_matrix_table(f"{key} {value.shape}", matrix, rows_names, [f"{j}" for j in range(matrix.shape[1])]))
     if scalars:
         tables.insert(1, _table("values", ["", "value"], scalars))
+    if artefact.schema == "rip.rho/1" and "feedback_K" in artefact.arrays:
+        from .feedback import from_artefact
+
+        inner = from_artefact(artefact)
+        summary = {"mode": "estimated" if inner.estimated else "known", "about": inner.about,
+                   "K": inner.K.tolist(), "v0": inner.v0,
+                   "velocity_cutoff_hz": float(artefact.arrays.get("feedback_velocity_cutoff", np.array(8.0)))}
+        if inner.estimated:
+            std = np.sqrt(np.clip(np.diag(inner.cov), 0.0, None))
+            summary["std"] = {"k1": std[0], "k2": std[1], "k4": std[3], "v0": std[4]}
+            summary["arbitrary"] = ("rho4 holds rho4_eff = rho4 + rho6 k3 (arm damping incl. the feedback's "
+                                    "alpha_dot gain); how it splits is not identifiable, k3 = 0 by convention")
+        tables += _feedback_tables(summary, f"inner loop ({summary['mode']} feedback on the motor)")
+    if artefact.schema == "rip.rho/1" and "beta_offset" in artefact.arrays:
+        std = float(artefact.arrays["beta_offset_std"]) if "beta_offset_std" in artefact.arrays else float("nan")
+        tables.append(f"pendulum zero offset: {float(artefact.arrays['beta_offset']):+.4g} ± {std:.2g} rad "
+                      "(true beta = logged + offset)")
     out.show(*tables)
 
 

@@ -182,3 +182,74 @@ class ExcitedFeedback:
     def command(self, k: int, x_hat, mode):
         v = self.v[min(k, self.v.shape[0] - 1)] if self.v.size else 0.0
         return self.feedback.applied(v, x_hat), mode
+
+
+def from_artefact(artefact) -> Feedback | None:
+    """The inner loop a ``rip.rho/1`` artefact holds (``feedback_*`` arrays), or None.
+
+    Raises :class:`InputError` naming the array when one is malformed.
+    """
+    arrays = artefact.arrays
+    if "feedback_K" not in arrays:
+        return None
+    K = artefact.array("feedback_K", (4,))
+    about = str(arrays.get("feedback_about", np.array("upright")))
+    v0 = float(artefact.array("feedback_v0", ())) if "feedback_v0" in arrays else 0.0
+    estimated = bool(arrays["feedback_estimated"]) if "feedback_estimated" in arrays else False
+    cov = artefact.array("feedback_cov", (5, 5)) if estimated and "feedback_cov" in arrays else None
+    if about not in REFERENCES:
+        raise InputError(f"artefact {artefact.path}: 'feedback_about' must be one of {', '.join(REFERENCES)}, "
+                         f"got {about!r}")
+    return Feedback(K, about=about, v0=v0, cov=cov)
+
+
+def close_inner_loop(model, feedback: Feedback):
+    """The linear model with the inner loop closed: ``A - B K`` (and ``Ad - Bd K`` when sampled).
+
+    The outer controller designed on it acts on top of the inner loop, as on the rig.
+    The inner loop's constant part, ``K x_ref - v0`` at the upright, is an input offset
+    the linear model cannot hold; :func:`inner_loop_notes` names it.
+
+    Raises :class:`InputError` for a sampled model with an input delay (the delayed
+    inner loop needs the delay states in its loop; not supported).
+    """
+    from .linearize import LinearModel
+
+    K = feedback.K[None, :]
+    if model.delay:
+        raise InputError("--inner-loop with an input delay in the sampled model is not supported: give --delay 0")
+    Ad = None if model.Ad is None else model.Ad - model.Bd @ K
+    return LinearModel(A=model.A - model.B @ K, B=model.B, rho=model.rho, dt=model.dt, delay=model.delay,
+                       Ad=Ad, Bd=model.Bd, notes=list(model.notes) + inner_loop_notes(feedback))
+
+
+def inner_loop_notes(feedback: Feedback) -> list[str]:
+    """What a user must know about an inner loop closed around the upright model."""
+    notes = [f"inner loop closed: A - B K_inner with K_inner = {np.array2string(feedback.K, precision=4)} "
+             f"({'estimated' if feedback.estimated else 'known'}, about {feedback.about}); "
+             "design the outer controller on this model and verify with --inner-loop"]
+    offset = float(feedback.K @ feedback.x_ref) - feedback.v0
+    if abs(offset) > 1e-12:
+        notes.append(f"the inner loop also adds a constant {offset:+.4g} V at the upright (K x_ref - v0), which a "
+                     "linear model about the upright cannot hold"
+                     + ("; a loop about the hanging position works against balancing" if feedback.about == "hanging"
+                        else ""))
+    return notes
+
+
+class InnerLoop:
+    """An outer state feedback ``-K x_hat`` on top of an inner loop: one controller (loop protocol)."""
+
+    n_modes = 1
+
+    def __init__(self, K, feedback: Feedback):
+        self.K = np.asarray(K, dtype=float).reshape(-1, 4)
+        self.feedback = feedback
+
+    def initial_mode(self, x_hat) -> np.ndarray:
+        return np.zeros(np.atleast_2d(x_hat).shape[0], dtype=np.int8)
+
+    def command(self, k: int, x_hat, mode):
+        x_hat = np.asarray(x_hat, dtype=float)
+        outer = -np.sum(self.K * x_hat, axis=-1)
+        return self.feedback.applied(outer, x_hat), mode

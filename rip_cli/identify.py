@@ -1223,6 +1223,17 @@ def identify(
     if validation_segments:
         validation_segments, dropped = split_at_dropouts(validation_segments)
         advice += dropout_warning(dropped, "the validation logs")
+        if dropped:
+            # Pieces shorter than a prediction window cannot be scored; say which were left out.
+            short = [seg for seg in validation_segments if (len(seg) - 1) * seg.dt < validate_window]
+            validation_segments = [seg for seg in validation_segments if seg not in short]
+            if short:
+                advice.append(f"{len(short)} validation piece(s) shorter than one --validate-window of "
+                              f"{validate_window:g} s were not scored: " + ", ".join(seg.name for seg in short[:6])
+                              + (" …" if len(short) > 6 else ""))
+            if not validation_segments:
+                raise InputError("after splitting at dropped samples no validation piece is as long as one "
+                                 f"--validate-window of {validate_window:g} s; give a shorter window")
     try:
         ls = LeastSquaresIdentifier(
             differentiator, cutoff_hz=cutoff_hz, feedback=feedback, estimate_feedback=estimate_feedback,

@@ -1,0 +1,103 @@
+"""Stand-ins for real lab logs (issue 9): what the QUBE data set of the issue holds.
+
+4 s experiments at 125 Hz, 2048-count encoders, a ±7 V random binary excitation, a
+stabilising LQR about the hanging position acting on the motor with only the excitation
+logged, starts mid-swing, a few dropped samples.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from rip_cli.feedback import Feedback
+from rip_cli.logs import format_log
+from rip_cli.model import accelerations
+from rip_cli.simulate import excitation, plan_dropouts, random_state
+
+DT = 0.008
+DURATION = 4.0
+AMPLITUDE = 7.0
+BAND = (0.5, 10.0)  # PRBS bits of 50 ms
+
+
+def at_rate(rig, dt: float = DT, cpr: int | None = 2048):
+    sensors = dataclasses.replace(rig.sensors, sample_time=dt, alpha_cpr=cpr, beta_cpr=cpr)
+    return dataclasses.replace(rig, sensors=sensors)
+
+
+def hanging_lqr(rho, q=(1.0, 1.0, 0.1, 0.1), r: float = 1.0) -> np.ndarray:
+    """LQR gains (4,) about the hanging rest of ``rho`` (Jacobians by central differences)."""
+    from scipy.linalg import solve_continuous_are
+
+    x = np.array([0.0, math.pi, 0.0, 0.0])
+    h = 1e-6
+    A = np.zeros((4, 4))
+    A[0, 2] = A[1, 3] = 1.0
+    for j in range(4):
+        d = np.zeros(4)
+        d[j] = h
+        A[2:, j] = (accelerations(rho, x + d, 0.0) - accelerations(rho, x - d, 0.0)) / (2 * h)
+    B = np.zeros((4, 1))
+    B[2:, 0] = (accelerations(rho, x, h) - accelerations(rho, x, -h)) / (2 * h)
+    P = solve_continuous_are(A, B, np.diag(q), np.array([[r]]))
+    return (B.T @ P / r).ravel()
+
+
+@dataclasses.dataclass
+class Experiment:
+    """One simulated experiment as logged: ``t, alpha, beta, v`` and the truth behind it."""
+
+    t: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    v: np.ndarray
+    x: np.ndarray
+    dropouts: object
+
+    def columns(self) -> dict:
+        return {"t": self.t, "alpha": self.alpha, "beta": self.beta, "v": self.v}
+
+
+def experiments(rig, count: int, hidden: Feedback | None = None, dropouts: int = 0, coulomb: float = 0.0,
+                seed0: int = 0, kind: str = "prbs", x0="random", amplitude: float = AMPLITUDE) -> list[Experiment]:
+    """``count`` experiments simulated as one batch through the closed loop of ``rip simulate``.
+
+    The hidden controller (or, without one, a zero feedback: open loop) runs as
+    :class:`~rip_cli.feedback.ExcitedFeedback` in :func:`rip_cli.simulate.closed_loop`,
+    exactly as ``rip simulate --hidden-gains`` runs it, all experiments stepped together.
+    """
+    from rip_cli.feedback import ExcitedFeedback
+    from rip_cli.rig import Actuator
+    from rip_cli.simulate import closed_loop
+
+    dt = rig.sensors.sample_time
+    n = int(round(DURATION / dt))
+    plans = [plan_dropouts(n, dropouts, seed0 + i) for i in range(count)]
+    n_run = n + max(plan.total for plan in plans)
+    v = np.stack([excitation(kind, n_run, dt, amplitude, seed0 + i, BAND) for i in range(count)], axis=1)
+    starts = np.stack([random_state(seed0 + i) if isinstance(x0, str) else np.asarray(x0, float)
+                       for i in range(count)])
+    controller = ExcitedFeedback(v, hidden if hidden is not None else Feedback(np.zeros(4)))
+    coulomb_v = coulomb * rig.plant.R / rig.plant.k
+    result = closed_loop(rig.plant.rho(), starts, np.zeros(4), n_run, rig.sensors, rig.actuator or Actuator(),
+                         seed=seed0, controller=controller, coulomb_v=coulomb_v)
+    out = []
+    for i, plan in enumerate(plans):
+        keep = plan.keep(n_run)
+        keep[np.flatnonzero(keep)[n:]] = False  # the run is as long as the longest plan needs
+        out.append(Experiment(t=np.arange(n) * dt, alpha=result.measured[keep, i, 0], beta=result.measured[keep, i, 1],
+                              v=v[keep, i], x=result.x[keep, i], dropouts=plan))
+    return out
+
+
+def log_bytes(sims, beta_error: float = 0.0) -> bytes:
+    """One CSV with a ``segment`` column; ``beta_error`` [rad] is added to the logged beta."""
+    columns = {"t": [], "alpha": [], "beta": [], "v": [], "segment": []}
+    for i, sim in enumerate(sims):
+        for key, value in sim.columns().items():
+            columns[key].append(value + (beta_error if key == "beta" else 0.0))
+        columns["segment"].append(np.full(sim.t.size, i))
+    return format_log({key: np.concatenate(value) for key, value in columns.items()})
