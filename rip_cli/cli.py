@@ -268,6 +268,12 @@ def simulate(
     hidden_v0: float = typer.Option(0.0, "--hidden-v0", metavar="V", help="Voltage offset v0 of --hidden-gains."),
     coulomb: float = typer.Option(0.0, "--coulomb", metavar="NM", help="Coulomb friction torque on the arm (N m), smoothed."),
     dropouts: int = typer.Option(0, "--dropouts", metavar="N", help="Lose N runs of 5-12 samples; the time column stays regular."),
+    model: Optional[str] = typer.Option(
+        None, "--model", metavar="rho.npz", help="Simulate an identified plant (rip.rho/1) through the rig's sensors and actuator."
+    ),
+    inner_loop: bool = typer.Option(
+        False, "--inner-loop", help="With --model: its identified inner loop acts too (under --gains, or adding the excitation)."
+    ),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -290,14 +296,34 @@ def simulate(
     sensors = rig.require("sensors", "simulate")
     state0 = random_state(seed) if x0.strip().lower() == "random" else parse_state(x0)
     hidden = None
+    plant_rho = None
+    if model is not None:
+        from .artefacts import load_rho
+
+        plant_rho, _, model_artefact = load_rho(model)
+        if inner_loop:
+            from .feedback import from_artefact
+
+            hidden = from_artefact(model_artefact)
+            if hidden is None:
+                from .errors import InputError
+
+                raise InputError(f"--inner-loop: {model} holds no inner loop (identify with --feedback or "
+                                 "--estimate-feedback to get one)")
+    elif inner_loop:
+        from .errors import InputError
+
+        raise InputError("--inner-loop needs --model rho.npz (an identified plant with its inner loop)")
     if hidden_gains is not None:
         from .feedback import Feedback, parse_feedback_gains
 
-        if gains is not None:
-            from .errors import InputError
+        from .errors import InputError
 
+        if gains is not None:
             raise InputError("--gains closes the loop u = -K x with no excitation; --hidden-gains adds the excitation "
                              "to a controller: give one of them")
+        if hidden is not None:
+            raise InputError("--hidden-gains and --inner-loop both put a controller on the motor: give one of them")
         if hidden_gains.lower().endswith(".npz") or Path(hidden_gains).is_file():
             hidden_K = load_gains(hidden_gains)[0].reshape(4)
         else:
@@ -333,10 +359,13 @@ def simulate(
         rig, duration, v=v, excitation_name=excitation, x0=state0, substeps=substeps,
         quantized=not no_quantize, noise_std=noise_std, seed=seed, K=K, velocity_cutoff=velocity_cutoff,
         progress=out.progress("simulating"), hidden=hidden, coulomb=coulomb, dropouts=plan if dropouts else None,
+        rho=plant_rho,
     )
     atomic_write(output, format_log(result.columns()))
     summary = result.to_dict()
     summary["output"] = output
+    summary["model"] = model
+    summary["inner_loop"] = bool(inner_loop)
     out.emit(summary)
     out.show(
         _table(

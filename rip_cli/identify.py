@@ -1066,9 +1066,10 @@ def junk_advice(segments, skip: int = 0) -> list[str]:
     return advice
 
 
-#: Angles beyond this many turns in one experiment are not radians (a QUBE arm's cable
-#: allows about one turn; a pendulum spun freely for a minute does about a hundred).
-COUNTS_TURNS = 160
+#: Angles beyond this many turns in one experiment are probably not radians (a QUBE arm's
+#: cable allows about one turn); named only when the fit fails or is poor, since a
+#: pendulum spun freely for long can turn that far.
+COUNTS_TURNS = 20
 
 
 def counts_advice(segments) -> list[str]:
@@ -1217,7 +1218,8 @@ def identify(
             raise InputError(f"{option} must be a positive number of seconds, got {value:g}")
     from .logs import dropout_warning, split_at_dropouts
 
-    advice = counts_advice(segments) + junk_advice(segments, skip)
+    counts = counts_advice(segments)
+    advice = junk_advice(segments, skip)
     segments, dropouts = split_at_dropouts(segments)
     advice += dropout_warning(dropouts, "the fitted logs")
     if validation_segments:
@@ -1241,10 +1243,13 @@ def identify(
             feedback_delay=delay,
         ).fit(segments)
     except EstimationError as exc:
-        if advice:
+        if advice or counts:
             # What is wrong with the logs explains the failure: say it in the one message.
-            raise EstimationError(f"{exc}; note: " + "; ".join(advice)) from None
+            raise EstimationError(f"{exc}; note: " + "; ".join(counts + advice)) from None
         raise
+    if counts and (ls.r2_["E"] < R2_WARN or not ls.consistent_):
+        # Counts read as radians: the cause of everything else, so first.
+        advice = counts + advice
     advice += feedback_advice(segments, ls)
     if ls.feedback_mode_ is None:
         advice += delay_advice(segments, ls, delay)

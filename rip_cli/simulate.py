@@ -629,6 +629,7 @@ def simulate_rig(
     hidden=None,
     coulomb: float = 0.0,
     dropouts: DropoutPlan | None = None,
+    rho=None,
 ) -> Simulation:
     """Simulate one experiment on ``rig`` and read it through its encoders.
 
@@ -640,13 +641,18 @@ def simulate_rig(
 
     hidden : rip_cli.feedback.Feedback, optional
         A controller on the motor that adds the excitation ``v``: the motor sees
-        ``v - K (x_hat - x_ref) - v0`` (clamped), the log holds ``v`` only.
+        ``v - K (x_hat - x_ref) - v0`` (clamped), the log holds ``v`` only. With ``K``
+        too, it is an inner loop under the outer ``u = -K x_hat``
+        (:class:`rip_cli.feedback.InnerLoop`).
     coulomb : float
         Coulomb friction torque on the arm [N m] (smoothed, see :func:`rk4_step`).
     dropouts : DropoutPlan, optional
         Samples the logger loses; the time column stays regular. The run is
         ``dropouts.total`` samples longer so that ``n`` samples are written, and ``v``
         should cover them.
+
+    rho : array_like (7,), optional
+        The plant to simulate (an identified one); default the rig's.
 
     Returns
     -------
@@ -658,7 +664,7 @@ def simulate_rig(
     dt = sensors.sample_time
     n = n_samples(duration, dt)
     substeps = check_run_options(dt, substeps, velocity_cutoff, noise_std)
-    rho = rig.plant.rho()
+    rho = rig.plant.rho() if rho is None else np.asarray(rho, dtype=float)
     x0 = np.asarray(x0, dtype=float)
     rng = np.random.default_rng(seed)
     if not (math.isfinite(coulomb) and coulomb >= 0):
@@ -671,7 +677,11 @@ def simulate_rig(
 
     if K is not None or hidden is not None:
         controller = None
-        if hidden is not None:
+        if hidden is not None and K is not None:
+            from .feedback import InnerLoop
+
+            controller = InnerLoop(K, hidden)
+        elif hidden is not None:
             from .feedback import ExcitedFeedback
 
             excitation_v = _held(v, n_run)
@@ -681,11 +691,12 @@ def simulate_rig(
             velocity_cutoff=velocity_cutoff, noise_std=noise_std, seed=seed, quantized=quantized,
             progress=progress, controller=controller, coulomb_v=coulomb_v,
         )
-        logged_v = result.v[:, 0] if hidden is None else excitation_v
+        logged_v = excitation_v if controller is not None and K is None else result.v[:, 0]
         return Simulation(
             t=np.arange(n) * dt, alpha=result.measured[keep, 0, 0], beta=result.measured[keep, 0, 1],
             v=logged_v[keep], saturated=result.saturated[keep, 0], x=result.x[keep, 0], rig_name=rig.name,
-            excitation="closed-loop" if hidden is None else f"{excitation_name} + hidden feedback",
+            excitation=("closed-loop" if hidden is None else "closed-loop + inner loop") if K is not None
+            else f"{excitation_name} + hidden feedback",
             closed_loop=True, **extras,
         )
 

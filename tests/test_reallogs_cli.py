@@ -194,3 +194,25 @@ def test_non_finite_regressors_are_an_estimation_error():
     X[3, 1] = np.inf
     with pytest.raises(EstimationError, match="not finite"):
         _solve(X, np.ones(10), ["a", "b"], ["rho1", "rho4"])
+
+
+def test_simulate_an_identified_plant_with_its_inner_loop(rip, closed_log, tmp_path):
+    """The identified plant + inner loop reproduces the log it was identified from."""
+    log, _ = closed_log
+    rho_file = tmp_path / "rho.npz"
+    assert rip("identify", log, "-o", rho_file, "--estimate-feedback", "--feedback-about", "hanging",
+               "--v-max", "10", "-q").exit_code == 0
+    out, args = _simulate_args(tmp_path, "m.csv", "--model", rho_file, "--inner-loop")
+    result = rip(*args)
+    assert result.exit_code == 0, result.stderr
+    summary = result.json()
+    assert summary["inner_loop"] and summary["hidden_feedback"]["about"] == "hanging"
+    K = load_artefact(rho_file, "rip.rho/1").arrays["feedback_K"]
+    np.testing.assert_allclose(summary["hidden_feedback"]["K"], K)
+    # Against the true plant under the true hidden loop, same excitation: the same motion.
+    truth, args = _simulate_args(tmp_path, "t.csv", "--hidden-gains", K_HANG, "--hidden-about", "hanging")
+    assert rip(*args).exit_code == 0
+    a, b = read_log(out.read_bytes(), "a")[0], read_log(truth.read_bytes(), "b")[0]
+    assert np.sqrt(np.mean((a.beta - b.beta) ** 2)) < 0.05
+    result = rip("simulate", QUBE, "-o", tmp_path / "x.csv", "--inner-loop")
+    assert result.exit_code == 1 and "--model" in result.stderr
