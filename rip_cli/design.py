@@ -23,57 +23,55 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .defaults import LQR_Q, LQR_R
 from .errors import DesignError, InputError
 from .linearize import N_STATES, STATE_NAMES, augment_delay, check_system, controllability, zoh
+from .validation import check_gains, finite_or_none as _finite
 
 #: Default LQR weights: diag(Q) on [alpha, beta, alpha_dot, beta_dot] and R on the voltage.
-DEFAULT_Q = (5.0, 50.0, 0.1, 0.5)
-DEFAULT_R = 1.0
+DEFAULT_Q, DEFAULT_R = LQR_Q, LQR_R
 
 # --------------------------------------------------------------------------------------
 # Validation
 
 
 def _check_gain(K, n: int) -> np.ndarray:
-    K = np.asarray(K, dtype=float)
-    if K.ndim == 1:
-        K = K[None, :]
-    if K.shape != (1, n):
-        raise InputError(f"matrix K has shape {K.shape}; expected (1, {n})")
-    if not np.all(np.isfinite(K)):
-        raise InputError("matrix K holds NaN or infinite values")
-    return K
+    return check_gains(K, n=n)
 
 
-def check_weights(Q, R, n: int) -> tuple[np.ndarray, np.ndarray]:
+def check_weights(Q, R, n: int, names: tuple[str, str] = ("matrix Q", "matrix R")) -> tuple[np.ndarray, np.ndarray]:
     """``Q`` (n, n) symmetric positive semi-definite and ``R`` (1, 1) positive.
+
+    ``Q`` may be given as its diagonal. ``names`` are how messages call them (the
+    options ``--q``, ``--r`` when the weights come from the command line).
 
     Raises
     ------
     InputError
         Naming the matrix and what is wrong with it.
     """
+    q_name, r_name = names
     Q = np.asarray(Q, dtype=float)
     R = np.atleast_2d(np.asarray(R, dtype=float))
     if Q.ndim == 1:
         Q = np.diag(Q)
     if Q.shape != (n, n):
-        raise InputError(f"matrix Q has shape {Q.shape}; expected ({n}, {n}), one weight per state")
+        raise InputError(f"{q_name} has shape {Q.shape}; expected ({n}, {n}), one weight per state")
     if R.shape != (1, 1):
-        raise InputError(f"matrix R has shape {R.shape}; expected (1, 1), one weight for the voltage")
-    for name, M in (("Q", Q), ("R", R)):
+        raise InputError(f"{r_name} has shape {R.shape}; expected (1, 1), one weight for the voltage")
+    for name, M in ((q_name, Q), (r_name, R)):
         if not np.all(np.isfinite(M)):
-            raise InputError(f"matrix {name} holds NaN or infinite values")
+            raise InputError(f"{name} holds NaN or infinite values")
     if not np.allclose(Q, Q.T, rtol=1e-12, atol=0.0):
-        raise InputError("matrix Q is not symmetric")
+        raise InputError(f"{q_name} is not symmetric")
     eig = np.linalg.eigvalsh(Q)
     if eig.min() < -1e-12 * max(1.0, abs(eig).max()):
         raise InputError(
-            f"matrix Q is not positive semi-definite (smallest eigenvalue {eig.min():.4g}); "
-            "state weights must be zero or positive"
+            f"{q_name} weights must be zero or positive ({q_name} is not positive semi-definite: "
+            f"smallest eigenvalue {eig.min():.4g})"
         )
     if not R[0, 0] > 0:
-        raise InputError(f"matrix R = {R[0, 0]:.4g} must be positive: it weights the voltage")
+        raise InputError(f"{r_name} must be positive (it weights the voltage), got {R[0, 0]:.4g}")
     return Q, R
 
 
@@ -112,10 +110,6 @@ def _require_controllable(A, B, what: str) -> None:
 
 # --------------------------------------------------------------------------------------
 # Margins at the plant input
-
-
-def _finite(value: float):
-    return float(value) if math.isfinite(value) else None
 
 
 def _db(factor: float):
@@ -781,8 +775,8 @@ def design_for(
         else:
             design = place(model.A, model.B, p)
     else:
-        Q = np.asarray(DEFAULT_Q if q is None else q, dtype=float)  # the diagonal
-        R = DEFAULT_R if r is None else r
+        Q, R = check_weights(DEFAULT_Q if q is None else q, DEFAULT_R if r is None else r, N_STATES,
+                             names=("--q", "--r"))
         design = dlqr(Ad, Bd, Q, R, dt=sample_dt, delay=delay) if discrete else lqr(model.A, model.B, Q, R)
     if not discrete and sample_dt is not None:
         Ad_aug, Bd_aug = augment_delay(Ad, Bd, delay)
@@ -846,19 +840,17 @@ def c_header(design: Design, rig, gains_sha256: str | None, source_sha256: str |
     """
     from . import __version__
 
+    from .loop import ClosedLoop
+
     sensors, actuator = export_requirements(rig)
-    warnings = []
-    run_dt = design.dt or (design.sampled.dt if design.sampled else 0.0) or sensors.sample_time
-    if abs(run_dt - sensors.sample_time) > 1e-12 * run_dt:
-        warnings.append(
-            f"the gains are for dt = {run_dt:g} s but rig {rig.source} samples at {sensors.sample_time:g} s"
-        )
-    run_delay = (design.sampled or design.loop).delay
-    if rig.actuator is not None and run_delay != rig.actuator.delay and (design.dt or design.sampled):
-        warnings.append(
-            f"the gains were checked with an input delay of {run_delay} sample(s) but rig "
-            f"{rig.source} has actuator.delay = {rig.actuator.delay}"
-        )
+    # The loop the firmware runs: the rig's sensors and amplifier, at the sample time and
+    # delay the gains were designed (or checked) for; ClosedLoop says where they differ.
+    sampled_dt = design.dt or (design.sampled.dt if design.sampled else 0.0)
+    run_delay = design.run_loop.delay
+    loop = ClosedLoop.from_rig(rig, design.K, gains_dt=sampled_dt, gains_delay=run_delay,
+                               purpose="--export-c")
+    warnings = list(loop.warnings)
+    run_dt = sampled_dt or loop.dt
     K = design.K[0]
 
     def num(value: float) -> str:
@@ -912,3 +904,91 @@ def c_header(design: Design, rig, gains_sha256: str | None, source_sha256: str |
 
 def _c_string(text: str) -> str:
     return "".join(ch if ch.isalnum() or ch in " -_.:/+" else "_" for ch in str(text))
+
+
+# --------------------------------------------------------------------------------------
+# From files: what ``rip design`` runs
+
+
+@dataclass
+class DesignRun:
+    """A design made from a linear artefact, with what it was made from.
+
+    Attributes
+    ----------
+    design : Design
+    linear : artefacts.Artefact
+        The ``rip.linear/1`` artefact designed on.
+    provenance : artefacts.Provenance
+    rig : Rig or None
+        The rig file given (``--rig``), for the C header.
+    """
+
+    design: Design
+    linear: object
+    provenance: object
+    rig: object = None
+
+    def meta(self) -> dict:
+        """The meta of the ``rip.gains/1`` artefact."""
+        d = self.design
+        return self.provenance.meta(method=d.method, settings=d.settings, dt=d.dt, delay=d.run_loop.delay)
+
+    def header(self, gains_sha256: str | None) -> tuple[str, list[str]]:
+        """The C header of the gains (see :func:`c_header`)."""
+        return c_header(self.design, self.rig, gains_sha256, self.linear.sha256)
+
+
+def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool = False, dt: float | None = None,
+                     lqr: bool = False, rig_file=None, export_c=None) -> DesignRun:
+    """Load a linear artefact and design on it as ``rip design`` does: its one core call.
+
+    Parameters
+    ----------
+    linear_file : path
+        ``rip.linear/1`` artefact (``-`` = standard input).
+    q, r, poles, discrete, dt
+        As in :func:`design_for`.
+    lqr : bool
+        ``--lqr`` was given (it contradicts ``poles``).
+    rig_file : path, optional
+        Rig file for the header (recorded in the provenance).
+    export_c : path, optional
+        Where the header will go: checked before any work is done.
+
+    Raises
+    ------
+    InputError, DesignError
+    """
+    from pathlib import Path
+
+    from .artefacts import Provenance, read_input_bytes
+    from .linearize import check_dt, load_linear
+
+    if lqr and poles is not None:
+        raise InputError("--lqr and --poles ask for different designs; give one of them")
+    if dt is not None:
+        dt = check_dt(dt, "--dt")
+    rig = None
+    if export_c is not None:
+        export_c = Path(export_c)
+        if rig_file is None:
+            raise InputError(
+                "--export-c needs --rig RIG.yaml: the header carries the encoder counts-to-radian "
+                "scales and v_max of the rig"
+            )
+        if not export_c.parent.is_dir():
+            raise InputError(f"--export-c {export_c}: directory {export_c.parent} does not exist")
+    if rig_file is not None:
+        from .rig import load_rig
+
+        rig = load_rig(rig_file)
+        if export_c is not None:
+            export_requirements(rig)
+    model, artefact = load_linear(linear_file)
+    result = design_for(model, q=q, r=r, poles=poles, discrete=discrete, dt=dt)
+    provenance = Provenance()
+    provenance.add_artefact(artefact)
+    if rig is not None:
+        provenance.add_file(rig_file, read_input_bytes(rig_file, "rig file"))
+    return DesignRun(result, artefact, provenance, rig)

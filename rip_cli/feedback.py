@@ -78,6 +78,10 @@ class Feedback:
         e[..., 1] = np.remainder(e[..., 1] + math.pi, 2 * math.pi) - math.pi
         return e
 
+    def to_dict(self) -> dict:
+        """JSON-ready: ``K``, ``about``, ``v0`` and whether it was estimated."""
+        return {"K": [float(k) for k in self.K], "about": self.about, "v0": self.v0, "estimated": self.estimated}
+
     def applied(self, v, x) -> np.ndarray:
         """Voltage the motor saw: ``v - K (x - x_ref) - v0``.
 
@@ -219,8 +223,10 @@ def close_inner_loop(model, feedback: Feedback):
     if model.delay:
         raise InputError("--inner-loop with an input delay in the sampled model is not supported: give --delay 0")
     Ad = None if model.Ad is None else model.Ad - model.Bd @ K
-    return LinearModel(A=model.A - model.B @ K, B=model.B, rho=model.rho, dt=model.dt, delay=model.delay,
-                       Ad=Ad, Bd=model.Bd, notes=list(model.notes) + inner_loop_notes(feedback))
+    closed = LinearModel(A=model.A - model.B @ K, B=model.B, rho=model.rho, dt=model.dt, delay=model.delay,
+                         Ad=Ad, Bd=model.Bd, notes=list(model.notes) + inner_loop_notes(feedback))
+    closed.inner_loop = feedback.to_dict()  # recorded in the linear artefact's meta
+    return closed
 
 
 def inner_loop_notes(feedback: Feedback) -> list[str]:

@@ -27,7 +27,9 @@ import numpy as np
 
 from .errors import InputError
 from .model import RHO_NAMES, consistency_problems
-from .rig import MAX_DELAY, MAX_SAMPLE_TIME
+from .rig import MAX_DELAY
+from .validation import check_sample_time as check_dt  # noqa: F401  (the one sample-time check)
+from .validation import finite_or_none as _finite_or_none
 
 STATE_NAMES = ("alpha", "beta", "alpha_dot", "beta_dot")
 SIGMA_NAMES = ("sigma2", "sigma3", "sigma4")
@@ -87,14 +89,6 @@ def check_system(A, B, names: tuple[str, str] = ("A", "B"), n: int | None = None
                 f"matrix {name} has an entry of {largest:.3g}; a linearized pendulum has none above {MAX_ENTRY:.0e}"
             )
     return A, B
-
-
-def check_dt(dt, name: str = "sample time dt") -> float:
-    """``dt`` as a float in (0, MAX_SAMPLE_TIME] s, or an InputError naming ``name``."""
-    dt = float(dt)
-    if not (math.isfinite(dt) and 0 < dt <= MAX_SAMPLE_TIME):
-        raise InputError(f"{name} must be a positive number of seconds up to {MAX_SAMPLE_TIME:g}, got {dt:g}")
-    return dt
 
 
 def _check_delay(delay) -> int:
@@ -402,10 +396,6 @@ class LinearModel:
         return cls(A=A, B=B, rho=rho, dt=dt, delay=int(delay), Ad=Ad, Bd=Bd)
 
 
-def _finite_or_none(value: float):
-    return value if math.isfinite(value) else None
-
-
 def linearize(rho, dt: float | None = None, delay: int = 0, notes: list[str] | None = None) -> LinearModel:
     """The linear model (9-18) of ``rho`` about the upright, sampled at ``dt`` if given.
 
@@ -434,3 +424,67 @@ def load_linear(path) -> tuple[LinearModel, "object"]:
 
     artefact = load_artefact(path, "rip.linear/1")
     return LinearModel.from_artefact(artefact), artefact
+
+
+def linearize_source(source: str, dt: float | None = None, delay: int | None = None, inner_loop: bool = False):
+    """The model ``rip linearize`` builds from a rho artefact or a rig file: its one core call.
+
+    A rig file gives its plant's rho and, unless overridden, its sample time and delay.
+    ``inner_loop``: close the rho artefact's identified inner loop
+    (:func:`rip_cli.feedback.close_inner_loop`).
+
+    Returns
+    -------
+    model : LinearModel
+    provenance : artefacts.Provenance
+    origin : str
+        What the model was made from, for the table's title.
+    notes : list of str
+        The defaults taken from the rig file.
+
+    Raises
+    ------
+    InputError
+        An unreadable source, ``--delay`` without a sample time, a bad ``--dt``.
+    """
+    from .artefacts import Provenance, load_rho, read_input_bytes
+
+    provenance = Provenance()
+    notes: list[str] = []
+    if source.lower().endswith((".yaml", ".yml")):
+        from .rig import load_rig
+
+        rig = load_rig(source)
+        provenance.add_file(source, read_input_bytes(source, "rig file"))
+        rho = rig.plant.rho()
+        origin = f"rig {rig.name} ({source}), through phi and rho"
+        if dt is None and rig.sensors is not None:
+            dt = rig.sensors.sample_time
+            notes.append(f"dt = {dt:g} s is the rig's sensors.sample_time (override with --dt)")
+        if delay is None and rig.actuator is not None and dt is not None:
+            delay = rig.actuator.delay
+            notes.append(f"delay = {delay} sample(s) is the rig's actuator.delay (override with --delay)")
+    else:
+        rho, _, artefact = load_rho(source)
+        provenance.add_artefact(artefact)
+        origin = f"identified model {source}"
+    inner = None
+    if inner_loop:
+        from .feedback import from_artefact
+
+        inner = None if source.lower().endswith((".yaml", ".yml")) else from_artefact(artefact)
+        if inner is None:
+            raise InputError(f"--inner-loop: {source} holds no inner loop (identify with --feedback or "
+                             "--estimate-feedback to get one)")
+        origin += ", inner loop closed"
+    if delay and dt is None:
+        raise InputError(f"--delay {delay} needs a sample time to count samples in: give --dt")
+    if dt is not None:
+        dt = check_dt(dt, "--dt")
+    model = linearize(rho, dt=dt, delay=delay or 0, notes=notes)
+    if inner is not None:
+        from .feedback import close_inner_loop
+
+        model = close_inner_loop(model, inner)
+        notes[:] = model.notes
+    return model, provenance, origin, notes

@@ -7,9 +7,9 @@ for arrays:
   plain Python floats, which beats NumPy on a single state by an order of magnitude;
 * :func:`integrate_batch` — many plants stepped together as arrays (refinement
   windows, candidate plants);
-* :func:`closed_loop` — many plants under ``u = -K x`` as it runs on hardware:
-  quantized encoders, velocities from filtered differences, a sample-and-hold
-  controller, saturation and input delay.
+* :meth:`rip_cli.loop.ClosedLoop.run` — many plants under a digital controller as it
+  runs on hardware: quantized encoders, velocities from filtered differences, a
+  sample-and-hold controller, saturation and input delay.
 
 Time is the first axis of every result: ``(n_samples, 4)`` or ``(n_samples, n_plants, 4)``.
 """
@@ -22,17 +22,17 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import InputError
+from .defaults import AMPLITUDE_V, BAND_HZ, EXCITATION, HANGING_REST, NOISE_STD, SEED, SIMULATE_DURATION_S, SQUARE_FREQUENCY_HZ
+from .errors import InputError, SimulationDiverged
+from .loop import VELOCITY_CUTOFF_HZ, LoopResult, velocity_filter_coefficient  # noqa: F401  (importable from here)
 from .model import rho_accelerations
 from .rig import Actuator, Rig, Sensors
+from .validation import parse_state  # noqa: F401  (kept importable from here)
 
 EXCITATIONS = ("multisine", "chirp", "prbs", "step", "square", "zero")
 #: Longest integration step the default substeps allow [s]; at 1 ms RK4 tracks
 #: DOP853 to ~1e-8 rad over 10 s of full swings of the QUBE pendulum.
 MAX_DEFAULT_STEP = 1e-3
-#: Default cut-off of a controller's velocity filter [Hz]: the QUBE courseware's
-#: 50 s / (s + 50) on the encoder differences (50 rad/s).
-VELOCITY_CUTOFF_HZ = 8.0
 #: Most samples in one run (a day at 1 kHz is 8.6e7).
 MAX_SAMPLES = 100_000_000
 
@@ -167,17 +167,6 @@ def integrate(rho, x0, v, dt: float, substeps: int, coulomb_v: float = 0.0) -> n
     return out
 
 
-class SimulationDiverged(InputError):
-    """The state left the range of floating point: the model is not a physical pendulum."""
-
-    def __init__(self, t: float):
-        super().__init__(
-            f"the simulation diverged at t = {t:.4g} s (the state overflowed); the model's parameters "
-            "are not those of a real pendulum, or the step is far too long for them (--substeps)"
-        )
-        self.t = t
-
-
 def integrate_batch(rho, x0, v, dt: float, substeps: int) -> np.ndarray:
     """Integrate a batch of plants together, each with its own held input.
 
@@ -221,10 +210,10 @@ def excitation(
     kind: str,
     n: int,
     dt: float,
-    amplitude: float,
-    seed: int = 0,
-    band: tuple[float, float] = (0.5, 3.0),
-    frequency: float = 0.5,
+    amplitude: float = AMPLITUDE_V,
+    seed: int = SEED,
+    band: tuple[float, float] = BAND_HZ,
+    frequency: float = SQUARE_FREQUENCY_HZ,
 ) -> np.ndarray:
     """An open-loop voltage sequence, shape ``(n,)`` [V].
 
@@ -314,155 +303,6 @@ def quantize(angle: np.ndarray, step: float | None) -> np.ndarray:
     if step is None:
         return angle
     return np.round(angle / step) * step
-
-
-def velocity_filter_coefficient(cutoff_hz: float, dt: float) -> float:
-    """Pole of the discrete first-order low-pass applied to the differences."""
-    return math.exp(-2.0 * math.pi * cutoff_hz * dt)
-
-
-@dataclass
-class LoopResult:
-    """Samples of a run, time first.
-
-    Attributes
-    ----------
-    t : (n,) s
-    x : (n, n_plants, 4) true state at the sample times
-    measured : (n, n_plants, 2) encoder readings of alpha, beta [rad]
-    v : (n, n_plants) command sent (after the amplifier's clamp) [V]
-    saturated : (n, n_plants) bool, the command was clamped
-    """
-
-    t: np.ndarray
-    x: np.ndarray
-    measured: np.ndarray
-    v: np.ndarray
-    saturated: np.ndarray
-    diverged: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
-
-
-def closed_loop(
-    rho,
-    x0,
-    K,
-    n: int,
-    sensors: Sensors,
-    actuator: Actuator,
-    substeps: int | None = None,
-    velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
-    noise_std: float = 0.0,
-    seed: int = 0,
-    quantized: bool = True,
-    progress: Callable[[int, int], None] | None = None,
-    monitor: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
-    record: bool = True,
-    controller=None,
-    coulomb_v: float = 0.0,
-) -> LoopResult:
-    """Run ``u = -K x_hat`` on a batch of plants as a digital controller would.
-
-    At each sample the controller reads the encoders (quantized, optional noise),
-    estimates velocities by differences passed through a first-order low-pass at
-    ``velocity_cutoff`` Hz, computes ``u = -K x_hat`` with beta wrapped to
-    (-pi, pi], and the amplifier clamps it to ``±v_max``; the motor sees it
-    ``delay`` samples later, held for one sample.
-
-    Parameters
-    ----------
-    rho : array_like, shape (n_plants, 7) or (7,)
-    x0 : array_like, shape (n_plants, 4)
-    K : array_like, shape (1, 4), (4,) or (n_plants, 4)
-    n : int
-        Samples to run.
-    sensors, actuator : the rig's sections.
-    substeps : RK4 steps per sample (default: :func:`default_substeps`).
-    velocity_cutoff : Hz.
-    noise_std : rad, Gaussian noise added to the angles before quantization.
-    seed : seed of that noise.
-    quantized : False for ideal encoders.
-    progress : called as ``progress(done, total)`` every few hundred samples.
-    monitor : called as ``monitor(k, x, v, saturated)`` at every sample with the true
-        state ``x`` (n_plants, 4), the clamped command ``v`` (n_plants,) and whether it
-        was clamped (n_plants,), to reduce a run on the fly (e.g. peaks of |beta|).
-    record : False keeps no traces: ``x``, ``measured``, ``v`` and ``saturated`` of the
-        result then have length 0 in time, so a batch of thousands of long runs needs
-        memory for its states only (use ``monitor``).
-    controller : object with ``command(k, x_hat, mode) -> (u, mode)``, optional
-        Replaces ``u = -K x_hat`` (``K`` is then ignored), e.g. a
-        :class:`rip_cli.feedback.ExcitedFeedback`.
-    coulomb_v : float
-        Coulomb friction on the arm in volts of motor input (see :func:`rk4_step`).
-    """
-    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
-    n_plants = x0.shape[0]
-    rho = np.broadcast_to(np.asarray(rho, dtype=float), (n_plants, 7))
-    r = tuple(np.ascontiguousarray(rho[:, k]) for k in range(7))
-    K = np.broadcast_to(np.asarray(K, dtype=float).reshape(-1, 4), (n_plants, 4))
-    dt = sensors.sample_time
-    substeps = check_run_options(dt, substeps, velocity_cutoff, noise_std)
-    h = dt / substeps
-    steps = (sensors.alpha_step, sensors.beta_step) if quantized else (None, None)
-    pole = velocity_filter_coefficient(velocity_cutoff, dt)
-    rng = np.random.default_rng(seed)
-    v_max = actuator.v_max
-    delay = actuator.delay
-
-    n_kept = n if record else 0
-    xs = np.empty((n_kept, n_plants, 4))
-    measured = np.empty((n_kept, n_plants, 2))
-    v_log = np.empty((n_kept, n_plants))
-    saturated = np.empty((n_kept, n_plants), dtype=bool)
-    pending = [np.zeros(n_plants) for _ in range(delay)]
-    state = tuple(x0[:, i].copy() for i in range(4))
-    last = None
-    velocity = np.zeros((n_plants, 2))
-    diverged = np.zeros(n_plants, dtype=bool)
-    coulomb = (coulomb_v, np.tanh) if coulomb_v else None
-    mode = None
-    if controller is not None:
-        mode = controller.initial_mode(x0)
-    for k in range(n):
-        x_now = np.stack(state, axis=-1)
-        angles = x_now[:, :2]
-        if noise_std > 0:
-            angles = angles + rng.normal(0.0, noise_std, angles.shape)
-        reading = np.stack([quantize(angles[:, 0], steps[0]), quantize(angles[:, 1], steps[1])], axis=-1)
-        if last is not None:
-            velocity = pole * velocity + (1.0 - pole) * (reading - last) / dt
-        last = reading
-        beta_wrapped = np.remainder(reading[:, 1] + np.pi, 2 * np.pi) - np.pi
-        with np.errstate(over="ignore", invalid="ignore"):
-            if controller is not None:
-                x_hat = np.stack([reading[:, 0], beta_wrapped, velocity[:, 0], velocity[:, 1]], axis=-1)
-                u, mode = controller.command(k, x_hat, mode)
-                u = np.broadcast_to(np.asarray(u, dtype=float), (n_plants,))
-            else:
-                u = -(K[:, 0] * reading[:, 0] + K[:, 1] * beta_wrapped + K[:, 2] * velocity[:, 0]
-                      + K[:, 3] * velocity[:, 1])
-        # An overflowing command saturates the amplifier (inf is clipped to ±v_max); only
-        # an undefined one (NaN, from a frozen diverged plant) is taken as 0 V.
-        u = np.where(np.isnan(u), 0.0, u)
-        clipped = np.clip(u, -v_max, v_max)
-        clamped = clipped != u
-        if record:
-            xs[k], measured[k], v_log[k], saturated[k] = x_now, reading, clipped, clamped
-        if monitor is not None:
-            monitor(k, x_now, clipped, clamped)
-        pending.append(clipped)
-        applied = pending.pop(0)
-        for _ in range(substeps):
-            state = rk4_step(r, *state, applied, h, coulomb=coulomb)
-        # A plant that has left the physical range (e.g. a wildly unstable candidate)
-        # is frozen rather than allowed to overflow and poison the batch.
-        bad = ~np.isfinite(state[2]) | (np.abs(state[2]) > 1e4) | (np.abs(state[3]) > 1e4)
-        if bad.any():
-            diverged |= bad
-            state = tuple(np.where(bad, x_now[:, i], state[i]) for i in range(4))
-            state = (state[0], state[1], np.where(bad, 0.0, state[2]), np.where(bad, 0.0, state[3]))
-        if progress is not None and (k % 250 == 0 or k == n - 1):
-            progress(k + 1, n)
-    return LoopResult(t=np.arange(n) * dt, x=xs, measured=measured, v=v_log, saturated=saturated, diverged=diverged)
 
 
 # --------------------------------------------------------------------------------------
@@ -558,6 +398,10 @@ class Simulation:
     dropouts: DropoutPlan | None = None
     hidden: object = None
     coulomb: float = 0.0
+    #: What the run found worth saying (e.g. gains designed for another sample time).
+    warnings: list[str] = field(default_factory=list)
+    #: (n,) int8: the controller's mode at each sample, for a controller with modes.
+    mode: np.ndarray | None = None
 
     def columns(self) -> dict[str, np.ndarray]:
         """The log's columns in SPEC order: ``t, alpha, beta, v``."""
@@ -599,33 +443,23 @@ def n_samples(duration: float, dt: float) -> int:
     return n
 
 
-def parse_state(text: str, option: str = "--x0") -> np.ndarray:
-    """Parse ``a,b,ad,bd`` into a state (numbers only; nothing is evaluated)."""
-    parts = [p.strip() for p in text.split(",")]
-    if len(parts) != 4:
-        raise InputError(f"{option} needs 4 comma-separated numbers alpha,beta,alpha_dot,beta_dot; got {text!r}")
-    try:
-        values = np.array([float(p) for p in parts])
-    except ValueError:
-        raise InputError(f"{option}: {text!r} is not 4 numbers") from None
-    if not np.all(np.isfinite(values)):
-        raise InputError(f"{option}: values must be finite, got {text!r}")
-    return values
-
-
 def simulate_rig(
     rig: Rig,
-    duration: float,
+    duration: float = SIMULATE_DURATION_S,
     v: np.ndarray | None = None,
-    excitation_name: str = "multisine",
-    x0=(0.0, math.pi, 0.0, 0.0),
+    excitation_name: str = EXCITATION,
+    x0=HANGING_REST,
     substeps: int | None = None,
     quantized: bool = True,
-    noise_std: float = 0.0,
-    seed: int = 0,
+    noise_std: float = NOISE_STD,
+    seed: int = SEED,
     K=None,
     velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
     progress: Callable[[int, int], None] | None = None,
+    *,
+    controller=None,
+    gains_dt: float | None = None,
+    gains_delay: int | None = None,
     hidden=None,
     coulomb: float = 0.0,
     dropouts: DropoutPlan | None = None,
@@ -633,24 +467,26 @@ def simulate_rig(
 ) -> Simulation:
     """Simulate one experiment on ``rig`` and read it through its encoders.
 
-    Open loop (``K is None``): ``v`` is the commanded voltage, shape ``(n,)``; the
-    amplifier clamps it to ``±v_max`` and delays it. Closed loop: ``u = -K x_hat`` via
-    :func:`closed_loop`, and ``v`` is ignored.
+    Open loop (``K``, ``controller`` and ``hidden`` None): ``v`` is the commanded voltage,
+    shape ``(n,)``; the amplifier clamps it to ``±v_max`` and delays it. Closed loop: the
+    :class:`~rip_cli.loop.ClosedLoop` of the rig with ``controller`` (default
+    ``u = -K x_hat``), and ``v`` is ignored; ``gains_dt``/``gains_delay`` (what the gains
+    were designed for) are checked against the rig, and a mismatch lands in
+    ``Simulation.warnings``.
 
     Real-log effects (see docs/contract.md, "closed-loop logs"):
 
     hidden : rip_cli.feedback.Feedback, optional
         A controller on the motor that adds the excitation ``v``: the motor sees
-        ``v - K (x_hat - x_ref) - v0`` (clamped), the log holds ``v`` only. With ``K``
-        too, it is an inner loop under the outer ``u = -K x_hat``
-        (:class:`rip_cli.feedback.InnerLoop`).
+        ``v - K (x_hat - x_ref) - v0`` (clamped), the log holds ``v`` only
+        (:class:`~rip_cli.feedback.ExcitedFeedback`). With ``K`` too, it is an inner loop
+        under the outer ``u = -K x_hat`` (:class:`~rip_cli.feedback.InnerLoop`).
     coulomb : float
         Coulomb friction torque on the arm [N m] (smoothed, see :func:`rk4_step`).
     dropouts : DropoutPlan, optional
         Samples the logger loses; the time column stays regular. The run is
         ``dropouts.total`` samples longer so that ``n`` samples are written, and ``v``
         should cover them.
-
     rho : array_like (7,), optional
         The plant to simulate (an identified one); default the rig's.
 
@@ -663,7 +499,6 @@ def simulate_rig(
     actuator: Actuator = rig.actuator or Actuator()
     dt = sensors.sample_time
     n = n_samples(duration, dt)
-    substeps = check_run_options(dt, substeps, velocity_cutoff, noise_std)
     rho = rig.plant.rho() if rho is None else np.asarray(rho, dtype=float)
     x0 = np.asarray(x0, dtype=float)
     rng = np.random.default_rng(seed)
@@ -675,31 +510,37 @@ def simulate_rig(
     keep = dropouts.keep(n_run) if dropouts is not None else slice(None)
     extras = dict(dropouts=dropouts, hidden=hidden, coulomb=coulomb)
 
-    if K is not None or hidden is not None:
-        controller = None
-        if hidden is not None and K is not None:
-            from .feedback import InnerLoop
+    if K is not None or controller is not None or hidden is not None:
+        from .loop import ClosedLoop
 
-            controller = InnerLoop(K, hidden)
-        elif hidden is not None:
-            from .feedback import ExcitedFeedback
+        excitation_v = None
+        if hidden is not None and controller is None:
+            from .feedback import ExcitedFeedback, InnerLoop
 
-            excitation_v = _held(v, n_run)
-            controller = ExcitedFeedback(excitation_v, hidden)
-        result = closed_loop(
-            rho, x0[None, :], np.zeros(4) if K is None else K, n_run, sensors, actuator, substeps=substeps,
-            velocity_cutoff=velocity_cutoff, noise_std=noise_std, seed=seed, quantized=quantized,
-            progress=progress, controller=controller, coulomb_v=coulomb_v,
+            if K is not None:
+                controller = InnerLoop(K, hidden)
+            else:
+                excitation_v = _held(v, n_run)
+                controller = ExcitedFeedback(excitation_v, hidden)
+        loop = ClosedLoop.from_rig(
+            rig, K if controller is None else controller, gains_dt=gains_dt, gains_delay=gains_delay,
+            velocity_cutoff=velocity_cutoff, substeps=substeps, quantized=quantized, noise_std=noise_std,
+            purpose="simulate", require_actuator=False, coulomb_v=coulomb_v,
         )
-        logged_v = excitation_v if controller is not None and K is None else result.v[:, 0]
+        result = loop.run(rho, x0[None, :], n_run, seed=seed, progress=progress)
+        logged_v = result.v[:, 0] if excitation_v is None else excitation_v
+        if hidden is None:
+            name = "closed-loop"
+        else:
+            name = "closed-loop + inner loop" if excitation_v is None else f"{excitation_name} + hidden feedback"
         return Simulation(
             t=np.arange(n) * dt, alpha=result.measured[keep, 0, 0], beta=result.measured[keep, 0, 1],
             v=logged_v[keep], saturated=result.saturated[keep, 0], x=result.x[keep, 0], rig_name=rig.name,
-            excitation=("closed-loop" if hidden is None else "closed-loop + inner loop") if K is not None
-            else f"{excitation_name} + hidden feedback",
-            closed_loop=True, **extras,
+            excitation=name, closed_loop=True, warnings=list(loop.warnings),
+            mode=None if result.mode is None else result.mode[keep, 0], **extras,
         )
 
+    substeps = check_run_options(dt, substeps, velocity_cutoff, noise_std)
     v = _held(v, n_run)
     command = np.clip(v, -actuator.v_max, actuator.v_max)
     applied = np.concatenate([np.zeros(actuator.delay), command])[:n_run]
@@ -728,3 +569,129 @@ def _held(v, n: int) -> np.ndarray:
     if v.size < n:
         v = np.concatenate([v, np.full(n - v.size, v[-1] if v.size else 0.0)])
     return v
+
+
+def simulate_experiment(
+    rig: Rig,
+    *,
+    duration: float = SIMULATE_DURATION_S,
+    excitation_name: str = EXCITATION,
+    amplitude: float = AMPLITUDE_V,
+    band: tuple[float, float] = BAND_HZ,
+    frequency: float = SQUARE_FREQUENCY_HZ,
+    seed: int = SEED,
+    x0=HANGING_REST,
+    substeps: int | None = None,
+    gains=None,
+    velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
+    quantized: bool = True,
+    noise_std: float = NOISE_STD,
+    progress: Callable[[int, int], None] | None = None,
+    hidden_gains: str | None = None,
+    hidden_about: str = "hanging",
+    hidden_v0: float = 0.0,
+    coulomb: float = 0.0,
+    dropouts: int = 0,
+    model=None,
+    inner_loop: bool = False,
+) -> Simulation:
+    """The experiment ``rip simulate`` runs: the command's one core call.
+
+    Parameters
+    ----------
+    rig : Rig
+    excitation_name : str
+        One of :data:`EXCITATIONS`, or a CSV file of ``t,v`` to replay (zero-order hold).
+    amplitude, band, frequency, seed
+        Of the excitation (:func:`excitation`).
+    gains : path, optional
+        A ``rip.gains/1`` artefact: the loop is closed with its ``K`` (the excitation is
+        not used) and the gains' sample time and delay are checked against the rig.
+    x0, substeps, velocity_cutoff, quantized, noise_std, progress
+        As in :func:`simulate_rig`; ``x0`` may be ``"random"`` (:func:`random_state` of ``seed``).
+    hidden_gains : str, optional
+        ``k1,k2,k3,k4`` or a gains artefact: a controller on the motor about
+        ``hidden_about`` with offset ``hidden_v0`` that adds the excitation (only the
+        excitation is logged).
+    coulomb : float
+        Coulomb friction on the arm [N m].
+    dropouts : int
+        Runs of samples the logger loses (:func:`plan_dropouts`).
+    model : path, optional
+        A ``rip.rho/1`` artefact: simulate the identified plant through the rig's sensors
+        and actuator; with ``inner_loop`` its inner loop acts too (under ``gains``, or
+        adding the excitation).
+
+    Raises
+    ------
+    InputError
+        An unknown excitation, an unreadable replay file or gains artefact, options out of range.
+    """
+    from pathlib import Path
+
+    from .artefacts import load_gains, read_input_bytes
+    from .loop import gains_timing
+
+    sensors: Sensors = rig.require("sensors", "simulate")
+    dt = sensors.sample_time
+    n = n_samples(duration, dt)
+    if isinstance(x0, str):
+        if x0.strip().lower() != "random":
+            raise InputError(f"--x0 must be 4 numbers or 'random', got {x0!r}")
+        x0 = random_state(seed)
+    plan = plan_dropouts(n, dropouts, seed)
+    n_run = n + plan.total
+    hidden, rho = _hidden_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, gains)
+    K = gains_dt = gains_delay = v = None
+    if gains is not None:
+        K, _, artefact = load_gains(gains)
+        gains_dt, gains_delay = gains_timing(artefact)
+    elif excitation_name in EXCITATIONS:
+        v = excitation(excitation_name, n_run, dt, amplitude, seed, tuple(band), frequency)
+    elif excitation_name.lower().endswith(".csv") or Path(excitation_name).is_file():
+        v = replay(read_input_bytes(excitation_name, "replay file"), f"replay file {excitation_name}", n_run, dt)
+    else:
+        raise InputError(
+            f"--excitation: unknown excitation '{excitation_name}' "
+            f"(expected one of: {', '.join(EXCITATIONS)}, or a CSV file of t,v)"
+        )
+    return simulate_rig(
+        rig, duration, v=v, excitation_name=excitation_name, x0=x0, substeps=substeps, quantized=quantized,
+        noise_std=noise_std, seed=seed, K=K, velocity_cutoff=velocity_cutoff, progress=progress,
+        gains_dt=gains_dt, gains_delay=gains_delay, hidden=hidden, coulomb=coulomb,
+        dropouts=plan if dropouts else None, rho=rho,
+    )
+
+
+def _hidden_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, gains):
+    """The controller hidden on the motor and the plant of ``simulate_experiment``."""
+    from pathlib import Path
+
+    from .feedback import Feedback, from_artefact, parse_feedback_gains
+
+    hidden = rho = None
+    if model is not None:
+        from .artefacts import load_rho
+
+        rho, _, artefact = load_rho(model)
+        if inner_loop:
+            hidden = from_artefact(artefact)
+            if hidden is None:
+                raise InputError(f"--inner-loop: {model} holds no inner loop (identify with --feedback or "
+                                 "--estimate-feedback to get one)")
+    elif inner_loop:
+        raise InputError("--inner-loop needs --model rho.npz (an identified plant with its inner loop)")
+    if hidden_gains is not None:
+        if gains is not None:
+            raise InputError("--gains closes the loop u = -K x with no excitation; --hidden-gains adds the excitation "
+                             "to a controller: give one of them")
+        if hidden is not None:
+            raise InputError("--hidden-gains and --inner-loop both put a controller on the motor: give one of them")
+        if str(hidden_gains).lower().endswith(".npz") or Path(str(hidden_gains)).is_file():
+            from .artefacts import load_gains
+
+            K = load_gains(hidden_gains)[0].reshape(4)
+        else:
+            K = parse_feedback_gains(str(hidden_gains)).copy()
+        hidden = Feedback(K, about=hidden_about, v0=hidden_v0)
+    return hidden, rho

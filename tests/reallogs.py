@@ -66,12 +66,11 @@ def experiments(rig, count: int, hidden: Feedback | None = None, dropouts: int =
     """``count`` experiments simulated as one batch through the closed loop of ``rip simulate``.
 
     The hidden controller (or, without one, a zero feedback: open loop) runs as
-    :class:`~rip_cli.feedback.ExcitedFeedback` in :func:`rip_cli.simulate.closed_loop`,
+    :class:`~rip_cli.feedback.ExcitedFeedback` in :class:`rip_cli.loop.ClosedLoop`,
     exactly as ``rip simulate --hidden-gains`` runs it, all experiments stepped together.
     """
     from rip_cli.feedback import ExcitedFeedback
-    from rip_cli.rig import Actuator
-    from rip_cli.simulate import closed_loop
+    from rip_cli.loop import ClosedLoop
 
     dt = rig.sensors.sample_time
     n = int(round(DURATION / dt))
@@ -82,8 +81,8 @@ def experiments(rig, count: int, hidden: Feedback | None = None, dropouts: int =
                        for i in range(count)])
     controller = ExcitedFeedback(v, hidden if hidden is not None else Feedback(np.zeros(4)))
     coulomb_v = coulomb * rig.plant.R / rig.plant.k
-    result = closed_loop(rig.plant.rho(), starts, np.zeros(4), n_run, rig.sensors, rig.actuator or Actuator(),
-                         seed=seed0, controller=controller, coulomb_v=coulomb_v)
+    loop = ClosedLoop.from_rig(rig, controller, coulomb_v=coulomb_v, require_actuator=False)
+    result = loop.run(rig.plant.rho(), starts, n_run, seed=seed0)
     out = []
     for i, plan in enumerate(plans):
         keep = plan.keep(n_run)
