@@ -447,6 +447,9 @@ def verify(
         None, "--model", metavar="rho.npz",
         help="Test against an identified model (rip.rho/1) instead of the rig's plant.",
     ),
+    inner_loop: bool = typer.Option(
+        False, "--inner-loop", help="With --model: its identified inner loop runs under the gains (designed on A - B K_inner)."
+    ),
     x0: Optional[List[str]] = typer.Option(
         None, "--x0", metavar="A,B,AD,BD",
         help="Initial state; repeat it or separate states with ';'. Default: beta = ±0.05, ±0.1 rad at rest.",
@@ -501,6 +504,7 @@ def verify(
         gains, rig_file, model, x0=states, duration=duration, velocity_cutoff=velocity_cutoff, limits=limits,
         monte_carlo=monte_carlo, spread=spread, seed=seed, region=region, region_max=region_max,
         substeps=substeps, quantized=not no_quantize, noise_std=noise_std, progress=out.progress("verifying"),
+        inner_loop=inner_loop,
     )
     summary = result.to_dict()
     for message in result.warnings:

@@ -336,6 +336,8 @@ class IdentifiedModel:
     rho_cov: np.ndarray
     source: str = "<model>"
     sha256: str = ""
+    #: The identified inner loop (a rip.feedback.Feedback), when the artefact holds one.
+    feedback: object = None
 
     @classmethod
     def from_artefact(cls, path) -> "IdentifiedModel":
@@ -346,7 +348,10 @@ class IdentifiedModel:
         problems = consistency_problems(rho)
         if problems:
             raise InputError(f"model {path}: rho is not a model of a pendulum: {problems[0]}")
-        return cls(rho=rho, rho_cov=cov, source=str(artefact.path), sha256=artefact.sha256)
+        from .feedback import from_artefact
+
+        return cls(rho=rho, rho_cov=cov, source=str(artefact.path), sha256=artefact.sha256,
+                   feedback=from_artefact(artefact))
 
 
 def draw_physical(
@@ -933,7 +938,7 @@ def verify(
     )
 
 
-def verify_files(gains, rig_file, model=None, **options) -> Verification:
+def verify_files(gains, rig_file, model=None, inner_loop: bool = False, **options) -> Verification:
     """Load the gains, the rig and the model, and verify as ``rip verify`` does: its one core call.
 
     Parameters
@@ -945,6 +950,11 @@ def verify_files(gains, rig_file, model=None, **options) -> Verification:
         The rig: sensors and actuator, and the nominal plant unless ``model`` is given.
     model : path, optional
         ``rip.rho/1`` artefact to check against instead of the rig's plant.
+    inner_loop : bool
+        The model's identified inner loop runs under the gains
+        (:class:`~rip_cli.feedback.InnerLoop`): the gains were designed on
+        ``A - B K_inner`` (``linearize --inner-loop``); the linear checks see
+        ``K + K_inner``.
     **options
         The other arguments of :func:`verify`.
 
@@ -961,7 +971,18 @@ def verify_files(gains, rig_file, model=None, **options) -> Verification:
     K, _, gains_artefact = load_gains(gains)
     gains_dt, gains_delay = gains_timing(gains_artefact)
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
+    notes: list[str] = []
+    if inner_loop:
+        from .feedback import InnerLoop, inner_loop_notes
+
+        if identified is None or identified.feedback is None:
+            raise InputError("--inner-loop needs --model rho.npz holding an identified inner loop (identify with "
+                             "--feedback or --estimate-feedback)")
+        options["controller"] = InnerLoop(K, identified.feedback)
+        K = np.asarray(K, dtype=float).reshape(1, 4) + identified.feedback.K[None, :]
+        notes = inner_loop_notes(identified.feedback)[1:]
     result = verify(K, rig, identified, gains_dt=gains_dt, gains_delay=gains_delay, **options)
+    result.warnings.extend(notes)
     if identified is not None:
         mismatch = provenance_mismatch(gains_artefact, identified.sha256, str(model))
     else:

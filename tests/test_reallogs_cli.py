@@ -216,3 +216,26 @@ def test_simulate_an_identified_plant_with_its_inner_loop(rip, closed_log, tmp_p
     assert np.sqrt(np.mean((a.beta - b.beta) ** 2)) < 0.05
     result = rip("simulate", QUBE, "-o", tmp_path / "x.csv", "--inner-loop")
     assert result.exit_code == 1 and "--model" in result.stderr
+
+
+def test_design_on_the_inner_loop_and_verify_with_it(rip, qube_rig, tmp_path):
+    """An arm-centring inner loop (a reference fed to an inner loop) identified from its
+    logs, the balance gains designed on A - B K_inner, verified with the loop running."""
+    from rip_cli.feedback import Feedback
+
+    rig = at_rate(qube_rig)
+    hidden = Feedback([1.5, 0.0, 0.05, 0.0], about="upright")
+    log = tmp_path / "inner.csv"
+    log.write_bytes(log_bytes(experiments(rig, 6, hidden=hidden, seed0=90)))
+    rho_file, lin, gains = tmp_path / "rho.npz", tmp_path / "lin.npz", tmp_path / "gains.npz"
+    found = rip("identify", log, "-o", rho_file, "--estimate-feedback", "--v-max", "10", "--json")
+    assert found.exit_code == 0, found.stderr
+    K = np.array(found.json()["feedback"]["K"])
+    assert abs(K[0] - 1.5) < 0.015 and abs(K[1]) < 0.02 and abs(K[3]) < 0.005
+    assert rip("linearize", rho_file, "-o", lin, "--inner-loop", "--dt", "0.002", "-q").exit_code == 0  # the rig's rate
+    assert rip("design", lin, "-o", gains, "--discrete", "-q").exit_code == 0
+    result = rip("verify", gains, "--rig", QUBE, "--model", rho_file, "--inner-loop", "--json")
+    assert result.exit_code == 0, result.stdout[-2000:] + result.stderr
+    assert result.json()["passed"]
+    missing = rip("verify", gains, "--rig", QUBE, "--inner-loop")
+    assert missing.exit_code == 1 and "--inner-loop needs --model" in missing.stderr
