@@ -37,6 +37,7 @@ mismatch on the nonlinear products) are not in it.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Sequence
 
@@ -96,7 +97,7 @@ OFFSET_TOL = 1e-7
 def regressor_table(seg, differentiator: Differentiator, beta_shift: float = 0.0,
                     feedback: "Feedback | str | None" = None,
                     velocity_cutoff: float = VELOCITY_CUTOFF_HZ, v_max: float | None = None,
-                    guess: "Feedback | None" = None, feedback_delay: int = 0) -> np.ndarray:
+                    guess: "Feedback | None" = None, feedback_delay: int = 0, derivatives=None) -> np.ndarray:
     """Per-sample targets and regressors of (9-8) and (9-9) for one segment, unfiltered.
 
     Parameters
@@ -124,6 +125,8 @@ def regressor_table(seg, differentiator: Differentiator, beta_shift: float = 0.0
         Samples the segment's voltage was shifted by (``--delay``): the feedback that
         reached the motor with the command of sample ``k`` was computed from the state at
         ``k - feedback_delay``. Its first ``feedback_delay`` rows are then not valid.
+    derivatives : tuple of 3 ndarray (n, 2), optional
+        ``differentiator``'s orders 0, 1, 2 of the angles, when already computed.
 
     Returns
     -------
@@ -133,10 +136,9 @@ def regressor_table(seg, differentiator: Differentiator, beta_shift: float = 0.0
         feedback) ``e1…e4, 1``; the samples within the differentiator's edge are dropped.
     """
     dt = seg.dt
-    angles = seg.angles
-    q = differentiator.d(angles, dt, 0)
-    qd = differentiator.d(angles, dt, 1)
-    qdd = differentiator.d(angles, dt, 2)
+    if derivatives is None:
+        derivatives = tuple(differentiator.d(seg.angles, dt, order) for order in range(3))
+    q, qd, qdd = derivatives
     v = np.asarray(seg.v, dtype=float)
     error = None
     if feedback is not None:
@@ -199,11 +201,19 @@ def lowpass(x: np.ndarray, dt: float, cutoff_hz: float, order: int = FILTER_ORDE
     sample: on noisy derivative estimates that made the filtered rows at the ends as
     noisy as unfiltered ones, and biased the fit.)
     """
-    from scipy.signal import butter, sosfilt
+    from scipy.signal import sosfilt
 
-    sos = butter(order, cutoff_hz / (0.5 / dt), output="sos")
+    sos = _butter_sos(order, cutoff_hz / (0.5 / dt)).copy()  # sosfilt wants a writable array
     forward = sosfilt(sos, x, axis=0)
     return sosfilt(sos, forward[::-1], axis=0)[::-1]
+
+
+@functools.lru_cache(maxsize=64)
+def _butter_sos(order: int, normalized_cutoff: float) -> np.ndarray:
+    """The Butterworth sections of :func:`lowpass` (designed once per setting)."""
+    from scipy.signal import butter
+
+    return butter(order, normalized_cutoff, output="sos")
 
 
 def _solve(X: np.ndarray, y: np.ndarray, names: Sequence[str], rho_names: Sequence[str]):
@@ -425,8 +435,9 @@ class LeastSquaresIdentifier(Estimator):
         # An estimated feedback under a clamped amplifier: the samples the current
         # estimate puts in saturation see +-v_max, not the feedback; refit until it settles.
         passes = OFFSET_ITERATIONS if (self.fit_beta_offset or saturating) else 1
+        cache: dict = {}
         for iteration in range(passes):
-            blocks, used, settings, warnings, _ = self._filtered_tables(segments, shift, fb, guess)
+            blocks, used, settings, warnings, _ = self._filtered_tables(segments, shift, fb, guess, cache)
             if iteration == 0:
                 self._check_motion(used)
             X = np.concatenate(blocks)
@@ -536,7 +547,7 @@ class LeastSquaresIdentifier(Estimator):
 
     # ----------------------------------------------------------------------------------
 
-    def _filtered_tables(self, segments, beta_shift: float = 0.0, feedback=None, guess=None):
+    def _filtered_tables(self, segments, beta_shift: float = 0.0, feedback=None, guess=None, cache=None):
         """Filtered regressor tables of the segments long enough to use.
 
         Returns ``(blocks, used, settings, warnings, times)``: one table per used segment
@@ -547,7 +558,12 @@ class LeastSquaresIdentifier(Estimator):
         warnings: list[str] = []
         blocks, used, settings, times = [], [], [], []
         for seg in segments:
-            diff = self._differentiator_for(seg)
+            # The derivatives do not change between the passes of one fit: compute them once.
+            if cache is not None and id(seg) in cache:
+                diff, derivatives = cache[id(seg)]
+            else:
+                diff = self._differentiator_for(seg)
+                derivatives = None
             edge = max(1, diff.edge(seg.dt))
             # A controller's velocity filter starts unknown: wait for it to settle.
             head = 0
@@ -563,8 +579,12 @@ class LeastSquaresIdentifier(Estimator):
                     f"{MIN_ROWS}; log longer experiments"
                 )
                 continue
+            if derivatives is None:
+                derivatives = tuple(diff.d(seg.angles, seg.dt, order) for order in range(3))
+                if cache is not None:
+                    cache[id(seg)] = (diff, derivatives)
             table = regressor_table(seg, diff, beta_shift, feedback, self.velocity_cutoff, self.v_max, guess,
-                                    self.feedback_delay)[head:]
+                                    self.feedback_delay, derivatives)[head:]
             blocks.append(lowpass(table, seg.dt, self.cutoff_hz, self.filter_order))
             used.append(seg)
             settings.append(diff.to_dict())
@@ -1061,8 +1081,9 @@ def delay_advice(segments, ls: LeastSquaresIdentifier, delay: int = 0) -> list[s
         if shift == 0:
             continue
         try:
-            trial = LeastSquaresIdentifier(**{**ls.get_params(), "feedback_delay": max(0, ls.feedback_delay + shift)}).fit(
-                [shifted(seg, shift) for seg in segments])
+            # One pass (no pendulum-zero iterations): only the arm equation's fit is compared.
+            trial = LeastSquaresIdentifier(**{**ls.get_params(), "feedback_delay": max(0, ls.feedback_delay + shift),
+                                              "fit_beta_offset": False}).fit([shifted(seg, shift) for seg in segments])
         except (InputError, EstimationError):
             continue
         if 1.0 - trial.r2_["F"] < best:
@@ -1152,8 +1173,8 @@ def feedback_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
     best = None
     for about in REFERENCES:
         try:
-            trial = LeastSquaresIdentifier(**{**ls.get_params(), "estimate_feedback": True,
-                                              "feedback_about": about}).fit(segments)
+            trial = LeastSquaresIdentifier(**{**ls.get_params(), "estimate_feedback": True, "feedback_about": about,
+                                              "fit_beta_offset": False}).fit(segments)
         except (InputError, EstimationError, np.linalg.LinAlgError, ValueError):
             continue
         if best is None or trial.r2_["F"] > best.r2_["F"]:
@@ -1285,8 +1306,10 @@ def identify(
     if counts and (ls.r2_["E"] < R2_WARN or not ls.consistent_):
         # Counts read as radians: the cause of everything else, so first.
         advice = counts + advice
-    advice += feedback_advice(segments, ls)
-    if ls.feedback_mode_ is None:
+    controller = feedback_advice(segments, ls)
+    advice += controller
+    if ls.feedback_mode_ is None and not controller:
+        # (With a controller suspected, the arm equation is wrong for another reason than a delay.)
         advice += delay_advice(segments, ls, delay)
     refiner = None
     if refine:
