@@ -732,7 +732,7 @@ class LeastSquaresIdentifier(Estimator):
     def to_dict(self) -> dict:
         """The ``--json`` object of ``rip identify``.
 
-        SPEC keys: ``rho`` and ``std`` (``rho1``…``rho7``), ``samples``, ``fit``,
+        Keys of docs/contract.md: ``rho`` and ``std`` (``rho1``…``rho7``), ``samples``, ``fit``,
         ``consistent``, ``warnings``. Extras: ``method``, ``ci95`` (``[low, high]`` per
         parameter), ``rho_cov`` (7 x 7), ``segments`` (names used), ``problems``
         (what breaks consistency) and, in ``fit``: ``r2_E``/``r2_F`` (R² of (9-10) and
@@ -914,7 +914,7 @@ class Identification:
         return warnings
 
     def to_dict(self) -> dict:
-        """SPEC's identify keys (``rho``, ``std``, ``samples``, ``fit``, ``consistent``,
+        """The identify keys of docs/contract.md (``rho``, ``std``, ``samples``, ``fit``, ``consistent``,
         ``warnings``) for the final model, plus ``least_squares``/``refine``,
         ``validation``, ``compare`` and ``logs`` when present."""
         named = lambda values: {name: float(v) for name, v in zip(RHO_NAMES, values)}  # noqa: E731
@@ -956,7 +956,7 @@ class Identification:
     def arrays(self) -> dict[str, np.ndarray]:
         """Arrays of the ``rip.rho/1`` artefact: SPEC's ``rho`` and ``rho_cov``, and more.
 
-        Optional (docs/contract.md, "rho artefact"): ``feedback_K`` (4,), ``feedback_about``
+        ``rho`` and ``rho_cov`` (docs/contract.md); optional: ``feedback_K`` (4,), ``feedback_about``
         (str), ``feedback_v0`` (), ``feedback_estimated`` (bool), ``feedback_cov`` (5, 5)
         of ``[k1, k2, k3, k4, v0]`` (zeros for a known feedback), ``feedback_velocity_cutoff``
         [Hz]; ``beta_offset``/``beta_offset_std`` [rad]; ``delay``/``delay_std`` [samples].
