@@ -108,3 +108,36 @@ def test_cli_warns_about_dropouts(rip, qube_rig, tmp_path):
     assert result.exit_code == 0, result.stderr
     warnings = result.json()["warnings"]
     assert any(w.startswith("dropped samples: 4 jumps") for w in warnings), warnings
+
+
+from hypothesis import given, settings, strategies as st
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    at=st.integers(60, 420),
+    lost=st.integers(3, 15),
+    dt=st.sampled_from([0.001, 0.002, 0.008]),
+)
+def test_a_gap_in_smooth_quantized_motion_is_found_exactly_where_it_is(seed, at, lost, dt):
+    """Random smooth motion (a few sines up to 3 Hz, amplitudes up to 2 rad), 2048 counts:
+    a gap whose jump beats 10 counts is found at its sample, and no gap means no report."""
+    rng = np.random.default_rng(seed)
+    n = 500
+    t = np.arange(n + lost) * dt
+    freqs = rng.uniform(0.2, 3.0, (2, 3))
+    amps = rng.uniform(0.1, 2.0, (2, 3))
+    phase = rng.uniform(0, 2 * np.pi, (2, 3))
+    y = (amps[:, None, :] * np.sin(2 * np.pi * freqs[:, None, :] * t[None, :, None] + phase[:, None, :])).sum(-1)
+    y = np.round(y / STEP) * STEP
+    clean = Segment(dt, y[0, :n], math.pi + y[1, :n], np.zeros(n), "clean", alpha_step=STEP, beta_step=STEP)
+    assert find_dropouts(clean) == []
+    keep = np.ones(n + lost, bool)
+    keep[at:at + lost] = False
+    gapped = Segment(dt, y[0, keep], math.pi + y[1, keep], np.zeros(n), "gap", alpha_step=STEP, beta_step=STEP)
+    jump = np.abs((y[:, at + lost] - y[:, at - 1]) - (y[:, at - 1] - y[:, at - 2])).max()
+    found = [d.index for d in find_dropouts(gapped)]
+    assert set(found) <= {at}
+    if jump > 10 * STEP:
+        assert found == [at], (jump / STEP, found)

@@ -270,3 +270,18 @@ def test_feedback_gains_parse_strictly():
     for bad in ("1,2,3", "1,2,3,x", "1,2,3,nan", "__import__('os')"):
         with pytest.raises(InputError, match="--feedback"):
             parse_feedback_gains(bad)
+
+
+def test_known_feedback_through_an_input_delay(srv02_rig):
+    """SRV02: one sample from command to motor. With --delay 1 the voltage is shifted and
+    the feedback that reached the motor is the one computed a sample earlier."""
+    rig = at_rate(srv02_rig, 0.004, 4096)
+    hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")
+    segs = read_log(log_bytes(experiments(rig, 4, hidden=hidden, seed0=80)), "log srv02.csv", LogOptions(delay=1))
+    found = identify(segs, feedback=hidden, v_max=V_MAX, delay=1)
+    true = rig.plant.rho()
+    error = np.abs(found.rho - true) / true
+    assert np.all(error < 0.01), error
+    # Without the alignment (as if the feedback acted at once) the arm equation fits worse.
+    unaligned = LeastSquaresIdentifier(feedback=hidden, v_max=V_MAX, feedback_delay=0).fit(segs)
+    assert 1 - unaligned.r2_["F"] > 3 * (1 - found.least_squares.r2_["F"])
