@@ -113,7 +113,7 @@ def test_cli_warns_about_dropouts(rip, qube_rig, tmp_path):
 from hypothesis import given, settings, strategies as st
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(
     seed=st.integers(0, 10_000),
     at=st.integers(60, 420),
@@ -121,13 +121,14 @@ from hypothesis import given, settings, strategies as st
     dt=st.sampled_from([0.001, 0.002, 0.008]),
 )
 def test_a_gap_in_smooth_quantized_motion_is_found_exactly_where_it_is(seed, at, lost, dt):
-    """Random smooth motion (a few sines up to 3 Hz, amplitudes up to 2 rad), 2048 counts:
-    a gap whose jump beats 10 counts is found at its sample, and no gap means no report."""
+    """Random smooth motion (three sines of 0.2-1.5 Hz and up to 1 rad each: accelerations up
+    to ~250 rad/s², as a swinging QUBE pendulum), 2048 counts: a gap whose jump beats 10
+    counts is found at its sample, and no gap means no report."""
     rng = np.random.default_rng(seed)
     n = 500
     t = np.arange(n + lost) * dt
-    freqs = rng.uniform(0.2, 3.0, (2, 3))
-    amps = rng.uniform(0.1, 2.0, (2, 3))
+    freqs = rng.uniform(0.2, 1.5, (2, 3))
+    amps = rng.uniform(0.1, 1.0, (2, 3))
     phase = rng.uniform(0, 2 * np.pi, (2, 3))
     y = (amps[:, None, :] * np.sin(2 * np.pi * freqs[:, None, :] * t[None, :, None] + phase[:, None, :])).sum(-1)
     y = np.round(y / STEP) * STEP
