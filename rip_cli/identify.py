@@ -1198,6 +1198,48 @@ def feedback_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
     ]
 
 
+#: Cut-offs tried against the one given, as factors, when a feedback acts (velocity_advice).
+VELOCITY_FACTORS = (0.25, 0.5, 2.0, 4.0)
+#: Experiments the velocity-filter trials use (the first ones): enough to tell, cheap at 150.
+VELOCITY_TRIAL_SEGMENTS = 24
+
+
+def velocity_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
+    """Advice when the arm equation fits much better with another controller velocity filter.
+
+    The feedback's ``alpha_dot``/``beta_dot`` are the controller's filtered differences; a
+    wrong ``--feedback-velocity-cutoff`` biases rho1, rho4, rho6 by percents (16 Hz taken
+    for 8 Hz: rho1 by 4 %) while R² stays near 1, and leaves several times the unexplained
+    variance of the right one. Tried on the first experiments, one pass each.
+    """
+    if ls.feedback_mode_ is None:
+        return []
+    subset = [seg for seg in segments if seg.name in set(ls.segments_)][:VELOCITY_TRIAL_SEGMENTS]
+    params = {**ls.get_params(), "fit_beta_offset": False}
+
+    def unexplained(cutoff):
+        try:
+            trial = LeastSquaresIdentifier(**{**params, "velocity_cutoff": cutoff}).fit(subset)
+        except (InputError, EstimationError):
+            return math.inf
+        return 1.0 - trial.r2_["F"]
+
+    base = unexplained(ls.velocity_cutoff)
+    trials = {cutoff: unexplained(cutoff) for cutoff in (factor * ls.velocity_cutoff for factor in VELOCITY_FACTORS)
+              if cutoff < 0.45 / min(seg.dt for seg in subset)}
+    if not trials:
+        return []
+    best = min(trials, key=trials.get)
+    if trials[best] < DELAY_GAIN * base:
+        return [
+            f"the arm equation fits {base / max(trials[best], 1e-300):.0f} times better with the controller's velocity "
+            f"filter at {best:g} Hz than at {ls.velocity_cutoff:g} Hz (1 - R² {base:.2g} -> {trials[best]:.2g}, on "
+            f"{len(subset)} experiments): pass --feedback-velocity-cutoff {best:g} (or the cut-off your controller "
+            "really uses; try values around it)"
+        ]
+    return []
+
+
 def _numeric_failures(function):
     """Report NumPy/SciPy numeric failures of ``function`` as one :class:`EstimationError`."""
     import functools
@@ -1307,7 +1349,7 @@ def identify(
         # Counts read as radians: the cause of everything else, so first.
         advice = counts + advice
     controller = feedback_advice(segments, ls)
-    advice += controller
+    advice += controller + velocity_advice(segments, ls)
     if ls.feedback_mode_ is None and not controller:
         # (With a controller suspected, the arm equation is wrong for another reason than a delay.)
         advice += delay_advice(segments, ls, delay)

@@ -62,7 +62,8 @@ class Experiment:
 
 
 def experiments(rig, count: int, hidden: Feedback | None = None, dropouts: int = 0, coulomb: float = 0.0,
-                seed0: int = 0, kind: str = "prbs", x0="random", amplitude: float = AMPLITUDE) -> list[Experiment]:
+                seed0: int = 0, kind: str = "prbs", x0="random", amplitude: float = AMPLITUDE,
+                velocity_cutoff: float = 8.0) -> list[Experiment]:
     """``count`` experiments simulated as one batch through the closed loop of ``rip simulate``.
 
     The hidden controller (or, without one, a zero feedback: open loop) runs as
@@ -81,7 +82,8 @@ def experiments(rig, count: int, hidden: Feedback | None = None, dropouts: int =
                        for i in range(count)])
     controller = ExcitedFeedback(v, hidden if hidden is not None else Feedback(np.zeros(4)))
     coulomb_v = coulomb * rig.plant.R / rig.plant.k
-    loop = ClosedLoop.from_rig(rig, controller, coulomb_v=coulomb_v, require_actuator=False)
+    loop = ClosedLoop.from_rig(rig, controller, coulomb_v=coulomb_v, require_actuator=False,
+                               velocity_cutoff=velocity_cutoff)
     result = loop.run(rig.plant.rho(), starts, n_run, seed=seed0)
     out = []
     for i, plan in enumerate(plans):

@@ -285,3 +285,18 @@ def test_known_feedback_through_an_input_delay(srv02_rig):
     # Without the alignment (as if the feedback acted at once) the arm equation fits worse.
     unaligned = LeastSquaresIdentifier(feedback=hidden, v_max=V_MAX, feedback_delay=0).fit(segs)
     assert 1 - unaligned.r2_["F"] > 3 * (1 - found.least_squares.r2_["F"])
+
+
+def test_a_wrong_controller_velocity_filter_is_found_and_named(qube_rig):
+    """The controller filtered its velocities at 16 Hz, not 8: the fit is off by percents
+    at 8 Hz, the advice names 16, and at 16 Hz rho comes back within 0.5 %."""
+    rig = at_rate(qube_rig)
+    hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")
+    segs = read_log(log_bytes(experiments(rig, 8, hidden=hidden, seed0=120, velocity_cutoff=16.0)), "log vc.csv")
+    wrong = identify(segs, feedback=hidden, v_max=V_MAX)
+    assert any("--feedback-velocity-cutoff 16" in w for w in wrong.warnings), wrong.warnings
+    true = rig.plant.rho()
+    assert np.max(np.abs(wrong.rho - true) / true) > 0.01
+    right = identify(segs, feedback=hidden, v_max=V_MAX, feedback_velocity_cutoff=16.0)
+    assert np.all(np.abs(right.rho - true) / true < 0.005)
+    assert not any("--feedback-velocity-cutoff" in w for w in right.warnings)
