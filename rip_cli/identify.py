@@ -1068,26 +1068,46 @@ def shifted(seg, shift: int):
                    first_row=first)
 
 
+#: Experiments the advice trials (delay, velocity filter) refit: the first ones; enough to
+#: tell, and cheap for 150.
+TRIAL_SEGMENTS = 24
+
+
+def _trial_unexplained(segments, ls: LeastSquaresIdentifier, **change) -> float:
+    """``1 - R²`` of the arm equation refitted with ``ls``'s settings changed, one pass."""
+    try:
+        trial = LeastSquaresIdentifier(**{**ls.get_params(), "fit_beta_offset": False, **change}).fit(segments)
+    except (InputError, EstimationError):
+        return math.inf
+    return 1.0 - trial.r2_["F"]
+
+
+def _trial_segments(segments, ls: LeastSquaresIdentifier) -> list:
+    used = set(ls.segments_)
+    return [seg for seg in segments if seg.name in used][:TRIAL_SEGMENTS]
+
+
 def delay_advice(segments, ls: LeastSquaresIdentifier, delay: int = 0) -> list[str]:
     """Advice when the arm equation fits much better with the command shifted in time.
 
     A command the motor sees late (or a ``--delay`` too long) biases rho1, rho4 and rho6
     by percents while every R² stays near 1; the unexplained variance of (9-11) at the
-    right delay is a fraction of that at a wrong one.
+    right delay is a fraction of that at a wrong one. With a feedback, the feedback is
+    shifted with the command (it reached the motor with it). Tried on the first
+    :data:`TRIAL_SEGMENTS` experiments, one pass each.
     """
-    base = 1.0 - ls.r2_["F"]
+    subset = _trial_segments(segments, ls)
+    if not subset:
+        return []
+    base = _trial_unexplained(subset, ls)
     best_shift, best = 0, base
     for shift in range(-min(delay, DELAY_SEARCH), DELAY_SEARCH + 1):
         if shift == 0:
             continue
-        try:
-            # One pass (no pendulum-zero iterations): only the arm equation's fit is compared.
-            trial = LeastSquaresIdentifier(**{**ls.get_params(), "feedback_delay": max(0, ls.feedback_delay + shift),
-                                              "fit_beta_offset": False}).fit([shifted(seg, shift) for seg in segments])
-        except (InputError, EstimationError):
-            continue
-        if 1.0 - trial.r2_["F"] < best:
-            best_shift, best = shift, 1.0 - trial.r2_["F"]
+        value = _trial_unexplained([shifted(seg, shift) for seg in subset], ls,
+                                   feedback_delay=max(0, ls.feedback_delay + shift))
+        if value < best:
+            best_shift, best = shift, value
     if best_shift and best < DELAY_GAIN * base:
         return [
             f"the arm equation (9-11) fits {base / max(best, 1e-300):.0f} times better with the command acting "
@@ -1200,8 +1220,6 @@ def feedback_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
 
 #: Cut-offs tried against the one given, as factors, when a feedback acts (velocity_advice).
 VELOCITY_FACTORS = (0.25, 0.5, 2.0, 4.0)
-#: Experiments the velocity-filter trials use (the first ones): enough to tell, cheap at 150.
-VELOCITY_TRIAL_SEGMENTS = 24
 
 
 def velocity_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
@@ -1210,23 +1228,17 @@ def velocity_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
     The feedback's ``alpha_dot``/``beta_dot`` are the controller's filtered differences; a
     wrong ``--feedback-velocity-cutoff`` biases rho1, rho4, rho6 by percents (16 Hz taken
     for 8 Hz: rho1 by 4 %) while R² stays near 1, and leaves several times the unexplained
-    variance of the right one. Tried on the first experiments, one pass each.
+    variance of the right one. Tried like :func:`delay_advice`.
     """
     if ls.feedback_mode_ is None:
         return []
-    subset = [seg for seg in segments if seg.name in set(ls.segments_)][:VELOCITY_TRIAL_SEGMENTS]
-    params = {**ls.get_params(), "fit_beta_offset": False}
-
-    def unexplained(cutoff):
-        try:
-            trial = LeastSquaresIdentifier(**{**params, "velocity_cutoff": cutoff}).fit(subset)
-        except (InputError, EstimationError):
-            return math.inf
-        return 1.0 - trial.r2_["F"]
-
-    base = unexplained(ls.velocity_cutoff)
-    trials = {cutoff: unexplained(cutoff) for cutoff in (factor * ls.velocity_cutoff for factor in VELOCITY_FACTORS)
-              if cutoff < 0.45 / min(seg.dt for seg in subset)}
+    subset = _trial_segments(segments, ls)
+    if not subset:
+        return []
+    base = _trial_unexplained(subset, ls)
+    nyquist = 0.5 / min(seg.dt for seg in subset)
+    trials = {cutoff: _trial_unexplained(subset, ls, velocity_cutoff=cutoff)
+              for cutoff in (factor * ls.velocity_cutoff for factor in VELOCITY_FACTORS) if cutoff < 0.9 * nyquist}
     if not trials:
         return []
     best = min(trials, key=trials.get)
@@ -1350,7 +1362,7 @@ def identify(
         advice = counts + advice
     controller = feedback_advice(segments, ls)
     advice += controller + velocity_advice(segments, ls)
-    if ls.feedback_mode_ is None and not controller:
+    if not controller:
         # (With a controller suspected, the arm equation is wrong for another reason than a delay.)
         advice += delay_advice(segments, ls, delay)
     refiner = None

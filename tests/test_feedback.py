@@ -285,6 +285,11 @@ def test_known_feedback_through_an_input_delay(srv02_rig):
     # Without the alignment (as if the feedback acted at once) the arm equation fits worse.
     unaligned = LeastSquaresIdentifier(feedback=hidden, v_max=V_MAX, feedback_delay=0).fit(segs)
     assert 1 - unaligned.r2_["F"] > 3 * (1 - found.least_squares.r2_["F"])
+    assert not any("--delay" in w for w in found.warnings)
+    # Read without --delay, the delay is found and named, the feedback shifted with the command.
+    undelayed = read_log(log_bytes(experiments(rig, 4, hidden=hidden, seed0=80)), "log srv02.csv")
+    advice = identify(undelayed, feedback=hidden, v_max=V_MAX).warnings
+    assert any("pass --delay 1" in w for w in advice), advice
 
 
 def test_a_wrong_controller_velocity_filter_is_found_and_named(qube_rig):
