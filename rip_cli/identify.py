@@ -1171,6 +1171,14 @@ def feedback_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
     voltage peak is named, since an amplifier clamp it hits is outside the linear model.
     """
     if ls.feedback_mode_ is not None:
+        if ls.r2_["E"] >= R2_WARN and ls.r2_["F"] < R2_WARN:
+            other = "hanging" if ls.feedback_about == "upright" else "upright"
+            return [
+                f"with the {ls.feedback_mode_} feedback the arm equation (9-11) still explains only "
+                f"{ls.r2_['F']:.1%} of its target while the pendulum equation fits (R² {ls.r2_['E']:.4f}): check "
+                f"the reference (--feedback-about {other}?), the gains' sign (the motor saw v - K (x - x_ref)), "
+                "--feedback-velocity-cutoff and --v-max"
+            ]
         if ls.v_max is not None:
             return []
         from .feedback import controller_estimate

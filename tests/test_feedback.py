@@ -305,3 +305,10 @@ def test_a_wrong_controller_velocity_filter_is_found_and_named(qube_rig):
     right = identify(segs, feedback=hidden, v_max=V_MAX, feedback_velocity_cutoff=16.0)
     assert np.all(np.abs(right.rho - true) / true < 0.005)
     assert not any("--feedback-velocity-cutoff" in w for w in right.warnings)
+
+
+def test_a_wrong_reference_for_known_gains_is_named(stand_in_segments, stand_in):
+    _, hidden, _ = stand_in
+    wrong = Feedback(hidden.K, about="upright", v0=hidden.v0)
+    found = identify(stand_in_segments, feedback=wrong, v_max=V_MAX)
+    assert any("--feedback-about hanging?" in w for w in found.warnings), found.warnings
