@@ -312,3 +312,15 @@ def test_a_wrong_reference_for_known_gains_is_named(stand_in_segments, stand_in)
     wrong = Feedback(hidden.K, about="upright", v0=hidden.v0)
     found = identify(stand_in_segments, feedback=wrong, v_max=V_MAX)
     assert any("--feedback-about hanging?" in w for w in found.warnings), found.warnings
+
+
+def test_estimating_a_feedback_that_is_not_there_finds_none(qube_rig):
+    rig = at_rate(qube_rig)
+    segs = read_log(log_bytes(experiments(rig, 4, seed0=140)), "log open.csv")
+    found = identify(segs, estimate_feedback=True, feedback_about="hanging")
+    fb = found.feedback
+    std = np.sqrt(np.diag(fb.cov))
+    assert np.all(np.abs(fb.K[[0, 1, 3]]) < 4 * std[[0, 1, 3]] + 1e-3), (fb.K, std)
+    assert abs(fb.v0) < 4 * std[4] + 1e-3
+    true = rig.plant.rho()
+    assert np.all(np.abs(found.rho - true) / true < 0.01)
