@@ -510,9 +510,11 @@ class LeastSquaresIdentifier(Estimator):
             self.beta_offset_ = float(shift + a[4] / a[3]) if a[3] != 0 else float(shift)
             self.beta_offset_std_ = float(np.sqrt(max(grad @ cov_theta @ grad, 0.0)))
             self.beta_offset_applied_ = float(shift)
+            self.beta_offset_corrected_ = offset_note is None
         else:
             self.beta_offset_ = self.beta_offset_std_ = None
             self.beta_offset_applied_ = 0.0
+            self.beta_offset_corrected_ = False
         self.feedback_mode_ = mode
         if mode == "estimated":
             rho6 = b[2]
@@ -770,7 +772,7 @@ class LeastSquaresIdentifier(Estimator):
             "warnings": list(self.warnings_),
             "beta_offset": None if self.beta_offset_ is None else {
                 "value": self.beta_offset_, "std": self.beta_offset_std_, "source": "least-squares",
-                "corrected": True},
+                "corrected": bool(self.beta_offset_corrected_)},
         }
 
 
@@ -1031,7 +1033,7 @@ class Identification:
         std = getattr(source, "beta_offset_std_", None)
         return {"value": float(value), "std": None if std is None else float(std),
                 "source": "refine" if source is self.refiner else "least-squares",
-                "corrected": source is self.least_squares}
+                "corrected": source is self.least_squares and bool(self.least_squares.beta_offset_corrected_)}
 
     @property
     def delay(self) -> dict | None:
