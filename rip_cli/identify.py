@@ -1004,7 +1004,9 @@ class Identification:
         out = {
             "mode": ls.feedback_mode_,
             "about": fb.about,
-            "K": [float(k) for k in fb.K],
+            # An estimated k3 is not identifiable: null here, never a number that looks known.
+            "K": [None if fb.estimated and j == 2 else float(k) for j, k in enumerate(fb.K)],
+            "K_loop": [float(k) for k in fb.K],
             "v0": float(fb.v0),
             "law": "v_applied = v - K (x_hat - x_ref) - v0",
             "velocity_cutoff_hz": float(ls.velocity_cutoff),

@@ -131,6 +131,7 @@ def test_estimated_feedback_is_reported_as_the_identifiable_combination(stand_in
     assert fb["identifiable"]["rho4_eff"]["value"] == result["rho"]["rho4"]
     assert "rho4 + rho6 k3" in fb["identifiable"]["rho4_eff"]["meaning"]
     assert "k3" not in fb["std"] and "not determined" in fb["arbitrary"]
+    assert fb["K"][2] is None and fb["K_loop"][2] == 0.0
     arrays = found.arrays()
     assert arrays["feedback_K"].shape == (4,) and arrays["feedback_cov"].shape == (5, 5)
     assert str(arrays["feedback_about"]) == "hanging" and bool(arrays["feedback_estimated"])

@@ -230,7 +230,7 @@ def test_design_on_the_inner_loop_and_verify_with_it(rip, qube_rig, tmp_path):
     rho_file, lin, gains = tmp_path / "rho.npz", tmp_path / "lin.npz", tmp_path / "gains.npz"
     found = rip("identify", log, "-o", rho_file, "--estimate-feedback", "--v-max", "10", "--json")
     assert found.exit_code == 0, found.stderr
-    K = np.array(found.json()["feedback"]["K"])
+    K = np.array(found.json()["feedback"]["K_loop"])
     assert abs(K[0] - 1.5) < 0.015 and abs(K[1]) < 0.02 and abs(K[3]) < 0.005
     assert rip("linearize", rho_file, "-o", lin, "--inner-loop", "--dt", "0.002", "-q").exit_code == 0  # the rig's rate
     assert rip("design", lin, "-o", gains, "--discrete", "-q").exit_code == 0
