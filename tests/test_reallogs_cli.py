@@ -239,3 +239,18 @@ def test_design_on_the_inner_loop_and_verify_with_it(rip, qube_rig, tmp_path):
     assert result.json()["passed"]
     missing = rip("verify", gains, "--rig", QUBE, "--inner-loop")
     assert missing.exit_code == 1 and "--inner-loop needs --model" in missing.stderr
+
+
+def test_a_malformed_inner_loop_in_an_artefact_is_named(rip, tmp_path, qube_rig):
+    rho = qube_rig.plant.rho()
+    bad = tmp_path / "bad.npz"
+    save_artefact(bad, "rip.rho/1", {"rho": rho, "rho_cov": np.eye(7) * 1e-8, "feedback_K": np.ones(3),
+                                     "feedback_about": np.array("hanging")}, {})
+    result = rip("linearize", bad, "-o", tmp_path / "l.npz", "--inner-loop")
+    assert result.exit_code == 1 and "feedback_K" in result.stderr and "Traceback" not in result.stderr
+    wrong = tmp_path / "wrong.npz"
+    save_artefact(wrong, "rip.rho/1", {"rho": rho, "rho_cov": np.eye(7) * 1e-8, "feedback_K": np.ones(4),
+                                       "feedback_about": np.array("sideways")}, {})
+    result = rip("linearize", wrong, "-o", tmp_path / "l.npz", "--inner-loop")
+    assert result.exit_code == 1 and "feedback_about" in result.stderr
+    assert not (tmp_path / "l.npz").exists()
