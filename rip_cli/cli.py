@@ -101,8 +101,8 @@ def simulate(
     ),
     frequency: float = typer.Option(D.SQUARE_FREQUENCY_HZ, help="Square-wave frequency (Hz)."),
     seed: int = SEED_OPTION,
-    x0: str = typer.Option(",".join(map(repr, D.HANGING_REST)), metavar="A,B,AD,BD",
-                           help="Initial state; default hanging rest."),
+    x0: str = typer.Option(",".join(map(repr, D.HANGING_REST)), metavar="A,B,AD,BD|random",
+                           help="Initial state; default hanging rest; 'random': mid-swing, from --seed."),
     substeps: Optional[int] = SUBSTEPS_OPTION,
     gains: Optional[Path] = typer.Option(None, metavar="gains.npz", help="Close the loop u = -K x with these gains."),
     velocity_cutoff: float = VELOCITY_CUTOFF_OPTION,
@@ -112,12 +112,28 @@ def simulate(
         None, "--input-delay", metavar="SAMPLES",
         help="Input delay in samples, fractional (e.g. 1.5); replaces the rig's actuator.delay.",
     ),
+    hidden_gains: Optional[str] = typer.Option(
+        None, "--hidden-gains", metavar="GAINS.npz|k1,k2,k3,k4",
+        help="A controller on the motor adds the excitation: the motor sees v - K (x - x_ref) - v0; only v is logged.",
+    ),
+    hidden_about: str = typer.Option("hanging", "--hidden-about", metavar="upright|hanging", help="x_ref of --hidden-gains."),
+    hidden_v0: float = typer.Option(0.0, "--hidden-v0", metavar="V", help="Voltage offset v0 of --hidden-gains."),
+    coulomb: float = typer.Option(0.0, "--coulomb", metavar="NM", help="Coulomb friction torque on the arm (N m), smoothed."),
+    dropouts: int = typer.Option(0, "--dropouts", metavar="N", help="Lose N runs of 5-12 samples; the time column stays regular."),
+    model: Optional[str] = typer.Option(
+        None, "--model", metavar="rho.npz", help="Simulate an identified plant (rip.rho/1) through the rig's sensors and actuator."
+    ),
+    inner_loop: bool = typer.Option(
+        False, "--inner-loop", help="With --model: its identified inner loop acts too (under --gains, or adding the excitation)."
+    ),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
     """Simulate an experiment on a rig and write its encoder log.
 
     Example:  rip simulate configs/qube_servo2.yaml -o log.csv --duration 20 --excitation multisine
+
+    A real lab log (hidden controller, dropped samples, start mid-swing):  rip simulate configs/qube_servo2.yaml -o log.csv --duration 4 --excitation prbs --amplitude 7 --hidden-gains 1,-1.2,0.34,-0.11 --dropouts 2 --x0 random
     """
     from .artefacts import SIMULATE_BYTES_PER_SAMPLE, atomic_write, check_memory
     from .logs import format_log
@@ -131,19 +147,21 @@ def simulate(
     n = n_samples(duration, rig.require("sensors", "simulate").sample_time)
     check_memory(n * SIMULATE_BYTES_PER_SAMPLE, f"--duration {duration:g} s ({n} samples)",
                  "simulate a shorter run, or several runs with different --seed")
-    state0 = parse_state(x0)
+    state0 = "random" if x0.strip().lower() == "random" else parse_state(x0)
     f_lo, f_hi = parse_floats(band, "--band", count=2)
     result = simulate_experiment(
         rig, duration=duration, excitation_name=excitation, amplitude=amplitude, band=(f_lo, f_hi),
         frequency=frequency, seed=seed, x0=state0, substeps=substeps, gains=gains, velocity_cutoff=velocity_cutoff,
         quantized=not no_quantize, noise_std=noise_std, progress=out.progress("simulating"),
         input_delay=input_delay,
+        hidden_gains=hidden_gains, hidden_about=hidden_about, hidden_v0=hidden_v0, coulomb=coulomb,
+        dropouts=dropouts, model=model, inner_loop=inner_loop,
     )
     for message in result.warnings:
         out.warn(message)
     atomic_write(output, format_log(result.columns()))
     summary = result.to_dict()
-    summary["output"] = output
+    summary.update(output=output, model=model, inner_loop=bool(inner_loop))
     out.emit(summary)
     out.show(*render.simulate_tables(summary, rig.name))
 
@@ -226,6 +244,23 @@ def identify(
     allow_inconsistent: bool = typer.Option(
         False, "--allow-inconsistent", help="Write the artefact (and exit 0) even if rho is not a physical pendulum."
     ),
+    feedback: Optional[str] = typer.Option(
+        None, "--feedback", metavar="GAINS.npz|k1,k2,k3,k4",
+        help="A known controller acted on the motor: it saw v - K (x - x_ref) (only v logged).",
+    ),
+    feedback_about: str = typer.Option(
+        "upright", "--feedback-about", metavar="upright|hanging", help="Reference state x_ref of the feedback."
+    ),
+    estimate_feedback: bool = typer.Option(
+        False, "--estimate-feedback", help="Estimate a hidden linear feedback (and a voltage offset) with rho."
+    ),
+    feedback_velocity_cutoff: float = typer.Option(
+        D.VELOCITY_CUTOFF_HZ, "--feedback-velocity-cutoff", metavar="HZ",
+        help="Cut-off of the logging controller's velocity filter (filtered differences, as rip's loop).",
+    ),
+    v_max: Optional[float] = typer.Option(
+        None, "--v-max", metavar="V", help="The amplifier's clamp: the motor saw the feedback's voltage clamped to ±V."
+    ),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -240,6 +275,8 @@ def identify(
     Example:  rip identify log.csv -o rho.npz --refine --validate other.csv --compare configs/qube_servo2.yaml
 
     A logger's own layout:  rip identify raw.csv -o rho.npz --dt 0.002 --counts 2048 --beta-offset pi --delay 1 --skip 5
+
+    Logs taken under a controller (only the excitation logged):  rip identify log.csv -o rho.npz --estimate-feedback --feedback-about hanging --v-max 10
     """
     from .artefacts import save_artefact
     from .errors import EstimationError
@@ -261,6 +298,8 @@ def identify(
         logs, options, validate=validate or (), compare=compare, differentiator=differentiator, window=window,
         filter_cutoff=filter_cutoff, refine=refine, refine_window=refine_window, validate_window=validate_window,
         refine_options=refine_options, starts=start or (),
+        feedback=feedback, feedback_about=feedback_about, estimate_feedback=estimate_feedback,
+        feedback_velocity_cutoff=feedback_velocity_cutoff, v_max=v_max,
     )
     result = found.to_dict()
     written = output is not None and (found.consistent or allow_inconsistent)
@@ -298,6 +337,9 @@ def linearize(
         help="Input delay of the discrete model (samples, fractional allowed), as ceil(D) extra states. "
              "Default: the rig's actuator.delay, or the rho artefact's identified delay, else 0.",
     ),
+    inner_loop: bool = typer.Option(
+        False, "--inner-loop", help="Close the identified inner loop (the rho artefact's feedback): A - B K_inner."
+    ),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -312,8 +354,9 @@ def linearize(
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
     claim_outputs(("-o", output), inputs=(source,))
-    model, provenance, origin, notes = linearize_source(source, dt=dt, delay=delay)
-    save_artefact(output, "rip.linear/1", model.arrays(), provenance.meta(source=source, dt=model.dt, delay=model.delay))
+    model, provenance, origin, notes = linearize_source(source, dt=dt, delay=delay, inner_loop=inner_loop)
+    save_artefact(output, "rip.linear/1", model.arrays(), provenance.meta(
+        source=source, dt=model.dt, delay=model.delay, inner_loop=getattr(model, "inner_loop", None)))
     result = model.to_dict()
     result.update(source=source, output=output)
     for warning in result["warnings"]:
@@ -470,6 +513,9 @@ def verify(
         None, "--model", metavar="rho.npz",
         help="Test against an identified model (rip.rho/1) instead of the rig's plant.",
     ),
+    inner_loop: bool = typer.Option(
+        False, "--inner-loop", help="With --model: its identified inner loop runs under the gains (designed on A - B K_inner)."
+    ),
     x0: Optional[List[str]] = typer.Option(
         None, "--x0", metavar="A,B,AD,BD",
         help="Initial state; repeat it or separate states with ';'. Default: beta = ±0.05, ±0.1 rad at rest.",
@@ -526,6 +572,7 @@ def verify(
         gains, rig_file, model, x0=states, duration=duration, velocity_cutoff=velocity_cutoff, limits=limits,
         monte_carlo=monte_carlo, spread=spread, seed=seed, region=region, region_max=region_max,
         substeps=substeps, quantized=not no_quantize, noise_std=noise_std, progress=out.progress("verifying"),
+        inner_loop=inner_loop,
     )
     summary = result.to_dict()
     for message in result.warnings:

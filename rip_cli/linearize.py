@@ -500,11 +500,13 @@ def load_linear(path) -> tuple[LinearModel, "object"]:
     return LinearModel.from_artefact(artefact), artefact
 
 
-def linearize_source(source: str, dt: float | None = None, delay: float | None = None):
+def linearize_source(source: str, dt: float | None = None, delay: float | None = None, inner_loop: bool = False):
     """The model ``rip linearize`` builds from a rho artefact or a rig file: its one core call.
 
     A rig file gives its plant's rho and, unless overridden, its sample time and delay; a
     rho artefact with an identified (fractional) ``delay`` gives that delay when ``dt`` is given.
+    ``inner_loop``: close the rho artefact's identified inner loop
+    (:func:`rip_cli.feedback.close_inner_loop`).
 
     Returns
     -------
@@ -544,8 +546,23 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
         if delay is None and dt is not None and "delay" in artefact.arrays:
             delay = _check_delay(float(artefact.array("delay", ())), fractional=True)
             notes.append(f"delay = {delay:.4g} sample(s) is the identified input delay in {source} (override with --delay)")
+    inner = None
+    if inner_loop:
+        from .feedback import from_artefact
+
+        inner = None if source.lower().endswith((".yaml", ".yml")) else from_artefact(artefact)
+        if inner is None:
+            raise InputError(f"--inner-loop: {source} holds no inner loop (identify with --feedback or "
+                             "--estimate-feedback to get one)")
+        origin += ", inner loop closed"
     if delay and dt is None:
         raise InputError(f"--delay {delay:g} needs a sample time to count samples in: give --dt")
     if dt is not None:
         dt = check_dt(dt, "--dt")
-    return linearize(rho, dt=dt, delay=delay or 0, notes=notes), provenance, origin, notes
+    model = linearize(rho, dt=dt, delay=delay or 0, notes=notes)
+    if inner is not None:
+        from .feedback import close_inner_loop
+
+        model = close_inner_loop(model, inner)
+        notes[:] = model.notes
+    return model, provenance, origin, notes

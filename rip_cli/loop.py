@@ -219,6 +219,9 @@ class ClosedLoop:
         False for ideal encoders.
     noise_std : rad
         Gaussian noise added to the angles before quantization.
+    coulomb_v : V
+        Coulomb friction on the arm, in volts of motor input (``rip simulate --coulomb``;
+        see :func:`rip_cli.simulate.rk4_step`).
     warnings : tuple of str
         What :meth:`from_rig` found (gains designed for another sample time or delay).
     delay_fraction : float
@@ -236,6 +239,7 @@ class ClosedLoop:
     noise_std: float = NOISE_STD
     warnings: tuple[str, ...] = ()
     delay_fraction: float = 0.0
+    coulomb_v: float = 0.0
 
     def __post_init__(self):
         from .simulate import check_run_options
@@ -264,6 +268,7 @@ class ClosedLoop:
         purpose: str = "the closed loop",
         require_actuator: bool = True,
         input_delay: float | None = None,
+        coulomb_v: float = 0.0,
     ) -> "ClosedLoop":
         """The loop on ``rig``, with the gains' timing checked against the rig's.
 
@@ -303,7 +308,7 @@ class ClosedLoop:
         warnings = timing_mismatches(sensors.sample_time, actuator.delay, gains_dt, gains_delay, where)
         return cls(sensors=sensors, actuator=actuator, controller=controller, velocity_cutoff=velocity_cutoff,
                    substeps=substeps, quantized=quantized, noise_std=noise_std, warnings=tuple(warnings),
-                   delay_fraction=fraction)
+                   delay_fraction=fraction, coulomb_v=coulomb_v)
 
     @property
     def dt(self) -> float:
@@ -402,6 +407,7 @@ class ClosedLoop:
         velocity = np.zeros((n_plants, 2))
         diverged = np.zeros(n_plants, dtype=bool)
         mode = None
+        coulomb = (self.coulomb_v, np.tanh) if self.coulomb_v else None
         for k in range(n):
             x_now = np.stack(state, axis=-1)
             angles = x_now[:, :2]
@@ -432,11 +438,11 @@ class ClosedLoop:
             applied = pending.pop(0)
             if self.delay_fraction:
                 for w in weights:
-                    state = rk4_step(r, *state, w * previous + (1.0 - w) * applied, h)
+                    state = rk4_step(r, *state, w * previous + (1.0 - w) * applied, h, coulomb=coulomb)
                 previous = applied
             else:
                 for _ in range(self.substeps):
-                    state = rk4_step(r, *state, applied, h)
+                    state = rk4_step(r, *state, applied, h, coulomb=coulomb)
             # A plant that has left the physical range (e.g. a wildly unstable candidate)
             # is frozen rather than allowed to overflow and poison the batch.
             bad = ~np.isfinite(state[2]) | (np.abs(state[2]) > DIVERGED_RATE) | (np.abs(state[3]) > DIVERGED_RATE)

@@ -61,11 +61,14 @@ def identify_tables(result: dict) -> list:
     if compare:
         columns += ["nominal", "diff."]
     rows = []
+    feedback = result.get("feedback")
+    estimated = feedback is not None and feedback["mode"] == "estimated"
     for name in result["rho"]:
         rho, std = result["rho"][name], result["std"][name]
         low, high = result["ci95"][name]
         rel = std / abs(rho) if rho != 0 else math.inf
-        row = [name, f"{rho:.6g}", f"{std:.3g}", f"{rel:.2%}", f"{(high - low) / 2:.3g}"]
+        label = "rho4_eff (arm damping incl. feedback)" if estimated and name == "rho4" else name
+        row = [label, f"{rho:.6g}", f"{std:.3g}", f"{rel:.2%}", f"{(high - low) / 2:.3g}"]
         if least_squares is not None:
             row.insert(1, f"{least_squares['rho'][name]:.6g}")
         if compare:
@@ -91,9 +94,15 @@ def identify_tables(result: dict) -> list:
                 ["differentiator", settings_text(fit["differentiator"])],
                 ["filter", f"{fit['filter']['name']}, {fit['filter']['cutoff_hz']:g} Hz, order {fit['filter']['order']}"],
                 ["consistent", result["consistent"]],
-            ],
+            ]
+            + ([["pendulum zero offset (rad)", f"{result['beta_offset']['value']:+.3g} ± "
+                 f"{result['beta_offset']['std']:.2g} ({result['beta_offset']['source']}"
+                 f"{', corrected' if result['beta_offset'].get('corrected') else ''})"]]
+               if result.get("beta_offset") and result["beta_offset"].get("std") is not None else []),
         )
     )
+    if feedback is not None:
+        tables += feedback_tables(feedback)
     if "refine" in result:
         before, after = result["refine"]["fit_before"], result["refine"]["fit_after"]
         rows = [
@@ -122,6 +131,26 @@ def identify_tables(result: dict) -> list:
         tables.append(table(f"validation ({val['windows']} windows of {val['window_s']:g} s)",
                              ["angle", "NRMSE", "mean", "worst window", "RMSE (rad)"], rows))
     return tables
+
+
+def feedback_tables(feedback: dict, title: str | None = None) -> list:
+    """The inner loop of an identification: gains, offset, and what is not identifiable."""
+    std = feedback.get("std", {})
+    rows = []
+    for j, name in enumerate(("k1", "k2", "k3", "k4")):
+        if feedback["mode"] == "estimated" and name == "k3":
+            rows.append([name, "0 (convention)", "not identifiable"])
+        else:
+            rows.append([name, f"{feedback['K'][j]:.6g}", f"± {std[name]:.2g}" if name in std else "known"])
+    rows.append(["v0 (V)", f"{feedback['v0']:.4g}", f"± {std['v0']:.2g}" if "v0" in std else "known"])
+    rows.append(["reference", feedback["about"], "v_applied = v - K (x - x_ref) - v0"])
+    rows.append(["velocity filter (Hz)", f"{feedback['velocity_cutoff_hz']:g}", "filtered differences"])
+    if feedback.get("v_max") is not None:
+        rows.append(["amplifier clamp (V)", f"±{feedback['v_max']:g}", ""])
+    out = [table(title or f"inner loop ({feedback['mode']} feedback on the motor)", ["", "value", "note"], rows)]
+    if feedback["mode"] == "estimated":
+        out.append(f"note: {feedback['arbitrary']}")
+    return out
 
 
 def settings_text(settings) -> str:
@@ -336,8 +365,15 @@ def simulate_tables(summary: dict, rig_name: str) -> list:
                 ["beta range (rad)", f"{summary['beta_range'][0]:.4g} … {summary['beta_range'][1]:.4g}"],
                 ["v range (V)", f"{summary['v_range'][0]:.4g} … {summary['v_range'][1]:.4g}"],
                 ["saturated (s)", f"{summary['saturation_time']:.4g} ({summary['saturation_fraction']:.1%})"],
-                ["written", summary["output"]],
-            ],
+                ["initial state", ", ".join(f"{value:.4g}" for value in summary["x0"])],
+            ]
+            + ([["plant", f"identified model {summary['model']}"]] if summary.get("model") else [])
+            + ([["hidden feedback", f"K = {summary['hidden_feedback']['K']} about {summary['hidden_feedback']['about']}"
+                 f", v0 = {summary['hidden_feedback']['v0']:g} V (not logged)"]] if summary.get("hidden_feedback") else [])
+            + ([["Coulomb friction (N m)", summary["coulomb_nm"]]] if summary.get("coulomb_nm") else [])
+            + ([["dropped samples", "; ".join(f"{d['lost']} before row {d['at_sample'] + 2}" for d in summary["dropouts"])]]
+               if summary.get("dropouts") else [])
+            + [["written", summary["output"]]],
         )
     ]
 
@@ -453,4 +489,31 @@ def show_tables(artefact, artefact_file: str) -> list:
             tables.append(matrix_table(f"{key} {value.shape}", matrix, rows_names, [f"{j}" for j in range(matrix.shape[1])]))
     if scalars:
         tables.insert(1, table("values", ["", "value"], scalars))
+    if artefact.schema == "rip.rho/1":
+        tables += rho_extras_tables(artefact)
     return tables
+
+
+def rho_extras_tables(artefact) -> list:
+    """A rho artefact's inner loop and pendulum zero, as ``rip identify`` printed them."""
+    import numpy as np
+
+    from .feedback import from_artefact
+
+    out = []
+    inner = from_artefact(artefact)
+    if inner is not None:
+        summary = {"mode": "estimated" if inner.estimated else "known", "about": inner.about,
+                   "K": inner.K.tolist(), "v0": inner.v0,
+                   "velocity_cutoff_hz": float(artefact.arrays.get("feedback_velocity_cutoff", np.array(8.0)))}
+        if inner.estimated:
+            std = np.sqrt(np.clip(np.diag(inner.cov), 0.0, None))
+            summary["std"] = {"k1": std[0], "k2": std[1], "k4": std[3], "v0": std[4]}
+            summary["arbitrary"] = ("rho4 holds rho4_eff = rho4 + rho6 k3 (arm damping incl. the feedback's "
+                                    "alpha_dot gain); how it splits is not identifiable, k3 = 0 by convention")
+        out += feedback_tables(summary)
+    if "beta_offset" in artefact.arrays:
+        std = float(artefact.arrays["beta_offset_std"]) if "beta_offset_std" in artefact.arrays else float("nan")
+        out.append(f"pendulum zero offset: {float(artefact.arrays['beta_offset']):+.4g} ± {std:.2g} rad "
+                   "(true beta = logged + offset)")
+    return out

@@ -63,7 +63,12 @@ def check_run_options(sample_time: float, substeps: int | None = None, velocity_
     return int(substeps)
 
 
-def rk4_step(r, a, b, ad, bd, u, h, sin=np.sin, cos=np.cos):
+#: Velocity over which the smoothed Coulomb friction ``tanh(alpha_dot / width)`` turns [rad/s]:
+#: sharp enough to act as dry friction, smooth enough for RK4 at 1 ms steps.
+COULOMB_WIDTH = 0.05
+
+
+def rk4_step(r, a, b, ad, bd, u, h, sin=np.sin, cos=np.cos, coulomb=None):
     """One classical RK4 step of (9-6)/(9-7) with the input ``u`` held.
 
     Parameters
@@ -78,6 +83,10 @@ def rk4_step(r, a, b, ad, bd, u, h, sin=np.sin, cos=np.cos):
         Step [s].
     sin, cos : callables
         ``math`` functions for floats, NumPy ufuncs for arrays.
+    coulomb : tuple (c, tanh) or None
+        Coulomb friction on the arm, in volts of motor input: the motor's input is
+        ``u - c tanh(alpha_dot / COULOMB_WIDTH)`` at every stage (a smooth sign, so the
+        step stays fourth-order accurate); ``tanh`` is ``math.tanh`` or ``np.tanh``.
 
     Returns
     -------
@@ -85,13 +94,24 @@ def rk4_step(r, a, b, ad, bd, u, h, sin=np.sin, cos=np.cos):
         The state after the step.
     """
     hh = 0.5 * h
-    k1a, k1b = rho_accelerations(r, b, ad, bd, u, sin, cos)
+    if coulomb is None:
+        u1 = u2 = u3 = u4 = u
+    else:
+        c, tanh = coulomb
+        u1 = u - c * tanh(ad / COULOMB_WIDTH)
+    k1a, k1b = rho_accelerations(r, b, ad, bd, u1, sin, cos)
     ad2, bd2 = ad + hh * k1a, bd + hh * k1b
-    k2a, k2b = rho_accelerations(r, b + hh * bd, ad2, bd2, u, sin, cos)
+    if coulomb is not None:
+        u2 = u - c * tanh(ad2 / COULOMB_WIDTH)
+    k2a, k2b = rho_accelerations(r, b + hh * bd, ad2, bd2, u2, sin, cos)
     ad3, bd3 = ad + hh * k2a, bd + hh * k2b
-    k3a, k3b = rho_accelerations(r, b + hh * bd2, ad3, bd3, u, sin, cos)
+    if coulomb is not None:
+        u3 = u - c * tanh(ad3 / COULOMB_WIDTH)
+    k3a, k3b = rho_accelerations(r, b + hh * bd2, ad3, bd3, u3, sin, cos)
     ad4, bd4 = ad + h * k3a, bd + h * k3b
-    k4a, k4b = rho_accelerations(r, b + h * bd3, ad4, bd4, u, sin, cos)
+    if coulomb is not None:
+        u4 = u - c * tanh(ad4 / COULOMB_WIDTH)
+    k4a, k4b = rho_accelerations(r, b + h * bd3, ad4, bd4, u4, sin, cos)
     h6 = h / 6.0
     return (
         a + h6 * (ad + 2.0 * (ad2 + ad3) + ad4),
@@ -143,7 +163,8 @@ def check_input_delay(delay) -> tuple[int, float]:
     return int(whole), float(fraction)
 
 
-def integrate(rho, x0, v, dt: float, substeps: int, delay_fraction: float = 0.0, v_before: float = 0.0) -> np.ndarray:
+def integrate(rho, x0, v, dt: float, substeps: int, delay_fraction: float = 0.0, v_before: float = 0.0,
+              coulomb_v: float = 0.0) -> np.ndarray:
     """Integrate one plant over an input sequence held constant over each sample.
 
     Parameters
@@ -164,12 +185,15 @@ def integrate(rho, x0, v, dt: float, substeps: int, delay_fraction: float = 0.0,
         :func:`substep_weights`).
     v_before : float
         The command acting before ``t = 0`` (what ``v[-1]`` would be) [V].
+    coulomb_v : float
+        Coulomb friction on the arm in volts of motor input (see :func:`rk4_step`).
 
     Returns
     -------
     ndarray, shape (n + 1, 4)
         The state at ``t = 0, dt, …, n dt``.
     """
+    coulomb = (float(coulomb_v), math.tanh) if coulomb_v else None
     r = tuple(float(value) for value in np.asarray(rho, dtype=float).reshape(7))
     a, b, ad, bd = (float(value) for value in np.asarray(x0, dtype=float).reshape(4))
     h = dt / substeps
@@ -185,11 +209,11 @@ def integrate(rho, x0, v, dt: float, substeps: int, delay_fraction: float = 0.0,
         for k, u in enumerate(np.asarray(v, dtype=float).tolist()):
             if delayed:
                 for w in weights:
-                    a, b, ad, bd = rk4_step(r, a, b, ad, bd, w * previous + (1.0 - w) * u, h, sin, cos)
+                    a, b, ad, bd = rk4_step(r, a, b, ad, bd, w * previous + (1.0 - w) * u, h, sin, cos, coulomb)
                 previous = u
             else:
                 for _ in range(substeps):
-                    a, b, ad, bd = rk4_step(r, a, b, ad, bd, u, h, sin, cos)
+                    a, b, ad, bd = rk4_step(r, a, b, ad, bd, u, h, sin, cos, coulomb)
             rows[k] = (a, b, ad, bd)
     except (ValueError, OverflowError, ZeroDivisionError):
         # math.sin(inf) and float overflow raise instead of returning inf/nan.
@@ -201,7 +225,8 @@ def integrate(rho, x0, v, dt: float, substeps: int, delay_fraction: float = 0.0,
     return out
 
 
-def _integrate_reporting(rho, x0, v, dt: float, substeps: int, progress, delay_fraction: float = 0.0) -> np.ndarray:
+def _integrate_reporting(rho, x0, v, dt: float, substeps: int, progress, delay_fraction: float = 0.0,
+                         coulomb_v: float = 0.0) -> np.ndarray:
     """:func:`integrate` in tenths, calling ``progress(done, total)`` after each.
 
     The same numbers as one call: each tenth starts from the state the previous one
@@ -209,7 +234,7 @@ def _integrate_reporting(rho, x0, v, dt: float, substeps: int, progress, delay_f
     """
     v = np.asarray(v, dtype=float)
     if progress is None or v.size < 20:
-        return integrate(rho, x0, v, dt, substeps, delay_fraction=delay_fraction)
+        return integrate(rho, x0, v, dt, substeps, delay_fraction=delay_fraction, coulomb_v=coulomb_v)
     total = v.size + 1
     parts = [np.asarray(x0, dtype=float).reshape(1, 4)]
     step = -(-v.size // 10)
@@ -218,7 +243,7 @@ def _integrate_reporting(rho, x0, v, dt: float, substeps: int, progress, delay_f
             # The command before a tenth acts for the delay's fraction of its first sample.
             before = v[start - 1] if start else 0.0
             piece = integrate(rho, parts[-1][-1], v[start:start + step], dt, substeps,
-                              delay_fraction=delay_fraction, v_before=before)
+                              delay_fraction=delay_fraction, v_before=before, coulomb_v=coulomb_v)
         except SimulationDiverged as exc:
             raise SimulationDiverged(exc.t + start * dt) from None
         parts.append(piece[1:])
@@ -427,6 +452,79 @@ def quantize(angle: np.ndarray, step: float | None) -> np.ndarray:
 # One simulated experiment, as `rip simulate` runs it
 
 
+@dataclass(frozen=True)
+class DropoutPlan:
+    """Runs of samples a logger lost, its time column left regular.
+
+    Attributes
+    ----------
+    at : ndarray of int, shape (count,)
+        Index in the written log of the first sample after each gap (ascending).
+    lengths : ndarray of int, shape (count,)
+        Samples lost in each gap.
+    """
+
+    at: np.ndarray
+    lengths: np.ndarray
+
+    @property
+    def total(self) -> int:
+        return int(np.sum(self.lengths))
+
+    def keep(self, n_run: int) -> np.ndarray:
+        """Mask (n_run,) of the simulated samples the log keeps."""
+        keep = np.ones(n_run, dtype=bool)
+        before = np.concatenate([[0], np.cumsum(self.lengths)[:-1]]).astype(int)
+        for at, lost, earlier in zip(self.at, self.lengths, before):
+            keep[at + earlier: at + earlier + lost] = False
+        return keep
+
+    def to_list(self) -> list[dict]:
+        return [{"at_sample": int(a), "lost": int(m)} for a, m in zip(self.at, self.lengths)]
+
+
+#: Samples lost in one simulated dropout: "about ten" on the real logger.
+DROPOUT_LENGTHS = (5, 12)
+
+
+def plan_dropouts(n: int, count: int, seed: int = 0, lengths: tuple[int, int] = DROPOUT_LENGTHS) -> DropoutPlan:
+    """``count`` gaps at random places of an ``n``-sample log (none within 5 % of its ends).
+
+    Raises :class:`InputError` (``--dropouts``) when the log is too short for them.
+    """
+    if isinstance(count, bool) or int(count) != count or count < 0:
+        raise InputError(f"--dropouts must be a whole number >= 0, got {count!r}")
+    count = int(count)
+    if count == 0:
+        return DropoutPlan(np.zeros(0, int), np.zeros(0, int))
+    margin = max(2, n // 20)
+    room = n - 2 * margin
+    spacing = 2 * lengths[1]
+    if room < count * spacing:
+        raise InputError(
+            f"--dropouts {count}: a log of {n} samples has room for at most {max(room // spacing, 0)} gaps "
+            f"(each at least {spacing} samples from the next)"
+        )
+    rng = np.random.default_rng([seed, 9])
+    # Sorted draws with a fixed spacing added: distinct, ordered, never adjacent.
+    slots = np.sort(rng.choice(room - count * spacing + count, count, replace=False))
+    at = margin + slots + spacing * np.arange(count) - np.arange(count)
+    return DropoutPlan(at.astype(int), rng.integers(lengths[0], lengths[1] + 1, count))
+
+
+def random_state(seed: int = 0, n: int | None = None) -> np.ndarray:
+    """A state mid-swing: ``alpha`` within ±1 rad, ``beta`` anywhere, rates of a few rad/s.
+
+    ``beta_dot`` up to ±12 rad/s sends a QUBE pendulum over the top now and then, as on
+    a real log that starts without waiting for rest. Shape (4,), or (n, 4) for ``n`` states.
+    """
+    rng = np.random.default_rng([seed, 4])
+    size = 1 if n is None else n
+    x = np.stack([rng.uniform(-1.0, 1.0, size), rng.uniform(-math.pi, math.pi, size),
+                  rng.normal(0.0, 2.0, size), rng.uniform(-12.0, 12.0, size)], axis=-1)
+    return x[0] if n is None else x
+
+
 @dataclass
 class Simulation:
     """A simulated encoder log and what produced it."""
@@ -440,6 +538,9 @@ class Simulation:
     rig_name: str
     excitation: str
     closed_loop: bool
+    dropouts: DropoutPlan | None = None
+    hidden: object = None
+    coulomb: float = 0.0
     #: What the run found worth saying (e.g. gains designed for another sample time).
     warnings: list[str] = field(default_factory=list)
     #: (n,) int8: the controller's mode at each sample, for a controller with modes.
@@ -463,6 +564,11 @@ class Simulation:
             "v_range": [float(self.v.min()), float(self.v.max())],
             "saturation_time": float(self.saturated.sum() * dt),
             "saturation_fraction": float(self.saturated.mean()),
+            "x0": [float(value) for value in self.x[0]],
+            "dropouts": self.dropouts.to_list() if self.dropouts is not None else [],
+            "hidden_feedback": None if self.hidden is None else {
+                "K": [float(k) for k in self.hidden.K], "about": self.hidden.about, "v0": self.hidden.v0},
+            "coulomb_nm": float(self.coulomb),
         }
 
 
@@ -503,11 +609,15 @@ def simulate_rig(
     gains_dt: float | None = None,
     gains_delay: int | None = None,
     input_delay: float | None = None,
+    hidden=None,
+    coulomb: float = 0.0,
+    dropouts: DropoutPlan | None = None,
+    rho=None,
 ) -> Simulation:
     """Simulate one experiment on ``rig`` and read it through its encoders.
 
-    Open loop (``K`` and ``controller`` None): ``v`` is the commanded voltage, shape
-    ``(n,)``; the amplifier clamps it to ``±v_max`` and delays it. Closed loop: the
+    Open loop (``K``, ``controller`` and ``hidden`` None): ``v`` is the commanded voltage,
+    shape ``(n,)``; the amplifier clamps it to ``±v_max`` and delays it. Closed loop: the
     :class:`~rip_cli.loop.ClosedLoop` of the rig with ``controller`` (default
     ``u = -K x_hat``), and ``v`` is ignored; ``gains_dt``/``gains_delay`` (what the gains
     were designed for) are checked against the rig, and a mismatch lands in
@@ -517,6 +627,21 @@ def simulate_rig(
     ``d = n + f`` the motor sees the command of sample ``k - n - 1`` for the first
     ``f dt`` of sample ``k`` and that of ``k - n`` after (per RK4 substep, see
     :func:`substep_weights`).
+    Real-log effects (see docs/contract.md, "closed-loop logs"):
+
+    hidden : rip_cli.feedback.Feedback, optional
+        A controller on the motor that adds the excitation ``v``: the motor sees
+        ``v - K (x_hat - x_ref) - v0`` (clamped), the log holds ``v`` only
+        (:class:`~rip_cli.feedback.ExcitedFeedback`). With ``K`` too, it is an inner loop
+        under the outer ``u = -K x_hat`` (:class:`~rip_cli.feedback.InnerLoop`).
+    coulomb : float
+        Coulomb friction torque on the arm [N m] (smoothed, see :func:`rk4_step`).
+    dropouts : DropoutPlan, optional
+        Samples the logger loses; the time column stays regular. The run is
+        ``dropouts.total`` samples longer so that ``n`` samples are written, and ``v``
+        should cover them.
+    rho : array_like (7,), optional
+        The plant to simulate (an identified one); default the rig's.
 
     Returns
     -------
@@ -527,52 +652,80 @@ def simulate_rig(
     actuator: Actuator = rig.actuator or Actuator()
     dt = sensors.sample_time
     n = n_samples(duration, dt)
-    rho = rig.plant.rho()
+    rho = rig.plant.rho() if rho is None else np.asarray(rho, dtype=float)
     x0 = np.asarray(x0, dtype=float)
     rng = np.random.default_rng(seed)
+    if not (math.isfinite(coulomb) and coulomb >= 0):
+        raise InputError(f"--coulomb must be a torque >= 0 in N m, got {coulomb:g}")
+    # A torque in (9-3) is a voltage k/R times smaller in (9-6): c = T_c R / k.
+    coulomb_v = coulomb * rig.plant.R / rig.plant.k if coulomb else 0.0
+    n_run = n + (dropouts.total if dropouts is not None else 0)
+    keep = dropouts.keep(n_run) if dropouts is not None else slice(None)
+    extras = dict(dropouts=dropouts, hidden=hidden, coulomb=coulomb)
 
-    if K is not None or controller is not None:
+    if K is not None or controller is not None or hidden is not None:
         from .loop import ClosedLoop
 
+        excitation_v = None
+        if hidden is not None and controller is None:
+            from .feedback import ExcitedFeedback, InnerLoop
+
+            if K is not None:
+                controller = InnerLoop(K, hidden)
+            else:
+                excitation_v = _held(v, n_run)
+                controller = ExcitedFeedback(excitation_v, hidden)
         loop = ClosedLoop.from_rig(
             rig, K if controller is None else controller, gains_dt=gains_dt, gains_delay=gains_delay,
             velocity_cutoff=velocity_cutoff, substeps=substeps, quantized=quantized, noise_std=noise_std,
-            purpose="simulate", require_actuator=False, input_delay=input_delay,
+            purpose="simulate", require_actuator=False, input_delay=input_delay, coulomb_v=coulomb_v,
         )
-        result = loop.run(rho, x0[None, :], n, seed=seed, progress=progress)
+        result = loop.run(rho, x0[None, :], n_run, seed=seed, progress=progress)
+        logged_v = result.v[:, 0] if excitation_v is None else excitation_v
+        if hidden is None:
+            name = "closed-loop"
+        else:
+            name = "closed-loop + inner loop" if excitation_v is None else f"{excitation_name} + hidden feedback"
         return Simulation(
-            t=result.t, alpha=result.measured[:, 0, 0], beta=result.measured[:, 0, 1], v=result.v[:, 0],
-            saturated=result.saturated[:, 0], x=result.x[:, 0], rig_name=rig.name,
-            excitation="closed-loop", closed_loop=True, warnings=list(loop.warnings),
-            mode=None if result.mode is None else result.mode[:, 0],
+            t=np.arange(n) * dt, alpha=result.measured[keep, 0, 0], beta=result.measured[keep, 0, 1],
+            v=logged_v[keep], saturated=result.saturated[keep, 0], x=result.x[keep, 0], rig_name=rig.name,
+            excitation=name, closed_loop=True, warnings=list(loop.warnings),
+            mode=None if result.mode is None else result.mode[keep, 0], **extras,
         )
 
     substeps = check_run_options(dt, substeps, velocity_cutoff, noise_std)
     whole, fraction = actuator.delay, 0.0
     if input_delay is not None:
         whole, fraction = check_input_delay(input_delay)
-
-    v = np.asarray(v, dtype=float)[:n]
-    if v.size < n:
-        v = np.concatenate([v, np.full(n - v.size, v[-1] if v.size else 0.0)])
+    v = _held(v, n_run)
     command = np.clip(v, -actuator.v_max, actuator.v_max)
-    applied = np.concatenate([np.zeros(whole), command])[:n]
-    x = _integrate_reporting(rho, x0, applied[:-1], dt, substeps, progress, delay_fraction=fraction)
+    applied = np.concatenate([np.zeros(whole), command])[:n_run]
+    x = _integrate_reporting(rho, x0, applied[:-1], dt, substeps, progress, delay_fraction=fraction,
+                             coulomb_v=coulomb_v)
     angles = x[:, :2]
     if noise_std > 0:
         angles = angles + rng.normal(0.0, noise_std, angles.shape)
     steps = (sensors.alpha_step, sensors.beta_step) if quantized else (None, None)
     return Simulation(
         t=np.arange(n) * dt,
-        alpha=quantize(angles[:, 0], steps[0]),
-        beta=quantize(angles[:, 1], steps[1]),
-        v=command,
-        saturated=command != v,
-        x=x,
+        alpha=quantize(angles[:, 0], steps[0])[keep],
+        beta=quantize(angles[:, 1], steps[1])[keep],
+        v=command[keep],
+        saturated=(command != v)[keep],
+        x=x[keep],
         rig_name=rig.name,
         excitation=excitation_name,
         closed_loop=False,
+        **extras,
     )
+
+
+def _held(v, n: int) -> np.ndarray:
+    """``v`` cut or held at its last value to ``n`` samples."""
+    v = np.asarray(v if v is not None else np.zeros(0), dtype=float)[:n]
+    if v.size < n:
+        v = np.concatenate([v, np.full(n - v.size, v[-1] if v.size else 0.0)])
+    return v
 
 
 def simulate_experiment(
@@ -592,6 +745,13 @@ def simulate_experiment(
     noise_std: float = NOISE_STD,
     progress: Callable[[int, int], None] | None = None,
     input_delay: float | None = None,
+    hidden_gains: str | None = None,
+    hidden_about: str = "hanging",
+    hidden_v0: float = 0.0,
+    coulomb: float = 0.0,
+    dropouts: int = 0,
+    model=None,
+    inner_loop: bool = False,
 ) -> Simulation:
     """The experiment ``rip simulate`` runs: the command's one core call.
 
@@ -606,7 +766,19 @@ def simulate_experiment(
         A ``rip.gains/1`` artefact: the loop is closed with its ``K`` (the excitation is
         not used) and the gains' sample time and delay are checked against the rig.
     x0, substeps, velocity_cutoff, quantized, noise_std, progress, input_delay
-        As in :func:`simulate_rig`.
+        As in :func:`simulate_rig`; ``x0`` may be ``"random"`` (:func:`random_state` of ``seed``).
+    hidden_gains : str, optional
+        ``k1,k2,k3,k4`` or a gains artefact: a controller on the motor about
+        ``hidden_about`` with offset ``hidden_v0`` that adds the excitation (only the
+        excitation is logged).
+    coulomb : float
+        Coulomb friction on the arm [N m].
+    dropouts : int
+        Runs of samples the logger loses (:func:`plan_dropouts`).
+    model : path, optional
+        A ``rip.rho/1`` artefact: simulate the identified plant through the rig's sensors
+        and actuator; with ``inner_loop`` its inner loop acts too (under ``gains``, or
+        adding the excitation).
 
     Raises
     ------
@@ -621,14 +793,21 @@ def simulate_experiment(
     sensors: Sensors = rig.require("sensors", "simulate")
     dt = sensors.sample_time
     n = n_samples(duration, dt)
+    if isinstance(x0, str):
+        if x0.strip().lower() != "random":
+            raise InputError(f"--x0 must be 4 numbers or 'random', got {x0!r}")
+        x0 = random_state(seed)
+    plan = plan_dropouts(n, dropouts, seed)
+    n_run = n + plan.total
+    hidden, rho = _hidden_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, gains)
     K = gains_dt = gains_delay = v = None
     if gains is not None:
         K, _, artefact = load_gains(gains)
         gains_dt, gains_delay = gains_timing(artefact)
     elif excitation_name in EXCITATIONS:
-        v = excitation(excitation_name, n, dt, amplitude, seed, tuple(band), frequency)
+        v = excitation(excitation_name, n_run, dt, amplitude, seed, tuple(band), frequency)
     elif excitation_name.lower().endswith(".csv") or Path(excitation_name).is_file():
-        v = replay(read_input_bytes(excitation_name, "replay file"), f"replay file {excitation_name}", n, dt)
+        v = replay(read_input_bytes(excitation_name, "replay file"), f"replay file {excitation_name}", n_run, dt)
     else:
         raise InputError(
             f"--excitation: unknown excitation '{excitation_name}' "
@@ -637,5 +816,40 @@ def simulate_experiment(
     return simulate_rig(
         rig, duration, v=v, excitation_name=excitation_name, x0=x0, substeps=substeps, quantized=quantized,
         noise_std=noise_std, seed=seed, K=K, velocity_cutoff=velocity_cutoff, progress=progress,
-        gains_dt=gains_dt, gains_delay=gains_delay, input_delay=input_delay,
+        gains_dt=gains_dt, gains_delay=gains_delay, input_delay=input_delay, hidden=hidden, coulomb=coulomb,
+        dropouts=plan if dropouts else None, rho=rho,
     )
+
+
+def _hidden_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, gains):
+    """The controller hidden on the motor and the plant of ``simulate_experiment``."""
+    from pathlib import Path
+
+    from .feedback import Feedback, from_artefact, parse_feedback_gains
+
+    hidden = rho = None
+    if model is not None:
+        from .artefacts import load_rho
+
+        rho, _, artefact = load_rho(model)
+        if inner_loop:
+            hidden = from_artefact(artefact)
+            if hidden is None:
+                raise InputError(f"--inner-loop: {model} holds no inner loop (identify with --feedback or "
+                                 "--estimate-feedback to get one)")
+    elif inner_loop:
+        raise InputError("--inner-loop needs --model rho.npz (an identified plant with its inner loop)")
+    if hidden_gains is not None:
+        if gains is not None:
+            raise InputError("--gains closes the loop u = -K x with no excitation; --hidden-gains adds the excitation "
+                             "to a controller: give one of them")
+        if hidden is not None:
+            raise InputError("--hidden-gains and --inner-loop both put a controller on the motor: give one of them")
+        if str(hidden_gains).lower().endswith(".npz") or Path(str(hidden_gains)).is_file():
+            from .artefacts import load_gains
+
+            K = load_gains(hidden_gains)[0].reshape(4)
+        else:
+            K = parse_feedback_gains(str(hidden_gains)).copy()
+        hidden = Feedback(K, about=hidden_about, v0=hidden_v0)
+    return hidden, rho

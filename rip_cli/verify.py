@@ -337,6 +337,8 @@ class IdentifiedModel:
     source: str = "<model>"
     sha256: str = ""
     delay: float | None = None  # identified input delay [samples], when the artefact has one
+    #: The identified inner loop (a rip.feedback.Feedback), when the artefact holds one.
+    feedback: object = None
 
     @classmethod
     def from_artefact(cls, path) -> "IdentifiedModel":
@@ -347,8 +349,11 @@ class IdentifiedModel:
         problems = consistency_problems(rho)
         if problems:
             raise InputError(f"model {path}: rho is not a model of a pendulum: {problems[0]}")
+        from .feedback import from_artefact
+
         delay = float(artefact.array("delay", ())) if "delay" in artefact.arrays else None
-        return cls(rho=rho, rho_cov=cov, source=str(artefact.path), sha256=artefact.sha256, delay=delay)
+        return cls(rho=rho, rho_cov=cov, source=str(artefact.path), sha256=artefact.sha256, delay=delay,
+                   feedback=from_artefact(artefact))
 
 
 def draw_physical(
@@ -1012,7 +1017,7 @@ def trajectory_checks(metrics: RunMetrics, x0: np.ndarray, limits: Limits) -> li
     return checks
 
 
-def verify_files(gains, rig_file, model=None, **options) -> Verification:
+def verify_files(gains, rig_file, model=None, inner_loop: bool = False, **options) -> Verification:
     """Load the gains, the rig and the model, and verify as ``rip verify`` does: its one core call.
 
     Parameters
@@ -1024,6 +1029,11 @@ def verify_files(gains, rig_file, model=None, **options) -> Verification:
         The rig: sensors and actuator, and the nominal plant unless ``model`` is given.
     model : path, optional
         ``rip.rho/1`` artefact to check against instead of the rig's plant.
+    inner_loop : bool
+        The model's identified inner loop runs under the gains
+        (:class:`~rip_cli.feedback.InnerLoop`): the gains were designed on
+        ``A - B K_inner`` (``linearize --inner-loop``); the linear checks see
+        ``K + K_inner``.
     **options
         The other arguments of :func:`verify`.
 
@@ -1038,16 +1048,17 @@ def verify_files(gains, rig_file, model=None, **options) -> Verification:
     rig = load_rig(rig_file)
     gains_loaded = load_gains(gains)
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
-    return verify_gains(gains_loaded, rig, identified, **options)
+    return verify_gains(gains_loaded, rig, identified, inner_loop=inner_loop, **options)
 
 
-def verify_gains(gains, rig: Rig, model: IdentifiedModel | None = None, **options) -> Verification:
+def verify_gains(gains, rig: Rig, model: IdentifiedModel | None = None, inner_loop: bool = False,
+                 **options) -> Verification:
     """Verify loaded gains (as :func:`rip_cli.artefacts.load_gains` returns them) on ``rig``.
 
     The sample time and delay the gains were designed for are checked against the rig
     (:meth:`ClosedLoop.from_rig <rip_cli.loop.ClosedLoop.from_rig>`), and their lineage
     against the model checked (:func:`lineage_warning`): both are warnings and
-    ``mismatches`` of the result.
+    ``mismatches`` of the result. ``inner_loop`` as in :func:`verify_files`.
     """
     from .loop import gains_timing
 
@@ -1056,7 +1067,18 @@ def verify_gains(gains, rig: Rig, model: IdentifiedModel | None = None, **option
     if model is not None and model.delay is not None and options.get("input_delay") is None:
         # The identified delay is the plant's: the loop runs with it instead of the rig's.
         options["input_delay"] = model.delay
+    notes: list[str] = []
+    if inner_loop:
+        from .feedback import InnerLoop, inner_loop_notes
+
+        if model is None or model.feedback is None:
+            raise InputError("--inner-loop needs --model rho.npz holding an identified inner loop (identify with "
+                             "--feedback or --estimate-feedback)")
+        options["controller"] = InnerLoop(K, model.feedback)
+        K = np.asarray(K, dtype=float).reshape(1, 4) + model.feedback.K[None, :]
+        notes = inner_loop_notes(model.feedback)[1:]
     result = verify(K, rig, model, gains_dt=gains_dt, gains_delay=gains_delay, **options)
+    result.warnings.extend(notes)
     if model is not None and model.delay is not None:
         result.warnings.append(f"the loop ran with the input delay identified in {model.source}, "
                                f"{model.delay:.3g} samples, instead of the rig's actuator.delay")
