@@ -108,10 +108,16 @@ class Output:
             sys.stdout.write(json.dumps(result, allow_nan=False, default=_json_default) + "\n")
             sys.stdout.flush()
 
-    def progress(self, description: str):
-        """A ``progress(done, total)`` callback drawing a bar on stderr, or ``None``."""
-        if self.quiet or not self.err.is_terminal:
+    def progress(self, description: str, lines: bool = False):
+        """A ``progress(done, total)`` callback drawing a bar on stderr, or ``None``.
+
+        ``lines``: when stderr is not a terminal, write a line at every tenth of the
+        work instead (long runs in CI logs and batch jobs).
+        """
+        if self.quiet:
             return None
+        if not self.err.is_terminal:
+            return _progress_lines(description) if lines else None
         from rich.progress import Progress
 
         bar = Progress(console=self.err, transient=True)
@@ -124,6 +130,19 @@ class Output:
                 bar.stop()
 
         return update
+
+
+def _progress_lines(description: str):
+    """A ``progress(done, total)`` writing ``description: 30% (done/total)`` at each tenth."""
+    last = [-1]
+
+    def update(done: int, total: int) -> None:
+        tenth = 10 * done // max(1, total)
+        if tenth > last[0]:
+            last[0] = tenth
+            typer.echo(f"{description}: {10 * tenth}%", err=True)
+
+    return update
 
 
 def _json_default(value: Any):
@@ -974,6 +993,12 @@ def verify(
     substeps: Optional[int] = typer.Option(None, help="RK4 steps per sample (default: steps of at most 1 ms)."),
     no_quantize: bool = typer.Option(False, "--no-quantize", help="Ideal encoders: no quantization."),
     noise_std: float = typer.Option(0.0, help="Gaussian angle noise before quantization (rad)."),
+    dask: Optional[str] = typer.Option(
+        None, "--dask", metavar="ADDRESS",
+        help="Run the Monte Carlo chunks on Dask: local, local:W (W worker processes) or tcp://HOST:PORT. "
+        "Same answer as in-process for the same --seed.",
+    ),
+    chunk_size: int = typer.Option(2000, metavar="N", help="Monte Carlo plants per chunk (a multiple of 250); does not change the answer."),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -983,6 +1008,8 @@ def verify(
     velocities, sample-and-hold, saturation and the input delay.
 
     Example:  rip verify gains.npz --rig configs/qube_servo2.yaml --monte-carlo 500 --spread 0.1 --region
+
+    On a cluster:  rip verify gains.npz --rig configs/qube_servo2.yaml --monte-carlo 100000 --dask local:2
     """
     from .artefacts import atomic_write, load_gains, provenance_mismatch, read_input_bytes, sha256_bytes
     from .rig import load_rig
@@ -1008,12 +1035,20 @@ def verify(
         max_beta=max_beta, settle_band=settle_band, settle_time=settle_time, max_alpha=max_alpha,
         max_saturation=max_saturation, min_success=min_success, min_region=min_region,
     )
-    result = run_verify(
-        K, rig, identified, x0=states, duration=duration, velocity_cutoff=velocity_cutoff, limits=limits,
-        monte_carlo=monte_carlo, spread=spread, seed=seed, region=region, region_max=region_max,
-        gains_dt=gains_dt, gains_delay=gains_delay, substeps=substeps, quantized=not no_quantize, noise_std=noise_std,
-        progress=out.progress("verifying"),
-    )
+    from .montecarlo import check_chunk_size
+
+    check_chunk_size(chunk_size)  # before a cluster starts
+    if dask is not None and not monte_carlo:
+        out.warn("--dask runs the Monte Carlo plants; without --monte-carlo N it is ignored")
+        dask = None
+    with _executor(dask, out) as executor:
+        result = run_verify(
+            K, rig, identified, x0=states, duration=duration, velocity_cutoff=velocity_cutoff, limits=limits,
+            monte_carlo=monte_carlo, spread=spread, seed=seed, region=region, region_max=region_max,
+            gains_dt=gains_dt, gains_delay=gains_delay, substeps=substeps, quantized=not no_quantize,
+            noise_std=noise_std, progress=out.progress("verifying", lines=monte_carlo > 0),
+            chunk_size=chunk_size, executor=executor,
+        )
     if identified is not None:
         mismatch = provenance_mismatch(gains_artefact, identified.sha256, str(model))
     else:
@@ -1031,6 +1066,27 @@ def verify(
     out.show(*_verify_tables(summary))
     if not summary["passed"]:
         raise typer.Exit(EXIT_CHECK_FAILED)
+
+
+def _executor(address: Optional[str], out: Output):
+    """A context giving the Monte Carlo executor: in-process (``None``) or the Dask cluster named."""
+    import contextlib
+
+    if address is None:
+        return contextlib.nullcontext(None)
+
+    @contextlib.contextmanager
+    def cluster():
+        from .distributed import connect
+
+        with connect(address) as executor:
+            if not out.quiet:
+                link = executor.dashboard_link
+                out.err.print(f"running on {executor.description}" + (f"; dashboard: {link}" if link else ""),
+                              markup=False, highlight=False)
+            yield executor
+
+    return cluster()
 
 
 def _verify_tables(summary: dict) -> list:
@@ -1098,7 +1154,8 @@ def _verify_tables(summary: dict) -> list:
             f"Monte Carlo: {mc['plants']} plants ({what}), {mc['runs']} runs, seed {mc['seed']}",
             ["", "value"],
             [
-                ["success rate", f"{mc['success_rate']:.1%} ({mc['passed_plants']} of {mc['plants']})"],
+                ["success rate", f"{mc['success_rate']:.1%} ({mc['passed_plants']} of {mc['plants']}; "
+                 f"{mc['confidence']:.0%} interval {mc['success_interval'][0]:.1%} … {mc['success_interval'][1]:.1%})"],
                 ["plants failing, by check", failures],
                 ["rejected unphysical draws", mc["rejected_draws"]],
                 [
@@ -1107,7 +1164,7 @@ def _verify_tables(summary: dict) -> list:
                     f"{num(worst['value'], worst['unit'])} vs {num(worst['limit'], worst['unit'])}",
                 ],
                 ["worst plant's largest deviations", deviations],
-                ["most influential (rank corr.)", influence],
+                ["most influential (corr. with stress)", influence],
             ],
         ))
     found = summary["region"]

@@ -334,6 +334,18 @@ class _Progress:
 
         return update
 
+    def chunks(self, runs: int):
+        """A ``progress(done, total)`` for a phase of ``runs`` runs that advances by chunks."""
+        if self.callback is None:
+            return None
+        start = self.start
+        self.start += runs * self.n
+
+        def update(done: int, total: int) -> None:
+            self.callback(min(self.total - 1, start + runs * self.n * done // max(1, total)), self.total)
+
+        return update
+
     def finish(self) -> None:
         if self.callback is not None:
             self.callback(self.total, self.total)
@@ -423,143 +435,7 @@ def draw_rho(model: IdentifiedModel, n: int, rng: np.random.Generator) -> tuple[
 
 
 # --------------------------------------------------------------------------------------
-# Monte Carlo and region results
-
-
-@dataclass
-class MonteCarlo:
-    """Plants drawn around the nominal, each run from every initial state.
-
-    Attributes
-    ----------
-    source : "physical" or "rho_cov"
-    rho : (n_plants, 7)
-    parameter_names : names of the columns of ``parameters``
-    parameters : (n_plants, n_params)
-        Physical draws: the scale factors of :data:`SPREAD_KEYS`; covariance draws: rho.
-    deviations : (n_plants, n_params)
-        Physical: ``factor - 1``; covariance: ``(rho - rho_nominal) / std`` (z-scores).
-    metrics : RunMetrics over ``n_plants * n_x0`` runs, plant-major (run ``i * n_x0 + j``).
-    x0 : (n_x0, 4)
-    """
-
-    source: str
-    spread: float | None
-    seed: int
-    rho: np.ndarray
-    parameter_names: tuple[str, ...]
-    parameters: np.ndarray
-    deviations: np.ndarray
-    metrics: RunMetrics
-    x0: np.ndarray
-    limits: Limits
-    rejected: int = 0
-
-    @property
-    def n_plants(self) -> int:
-        return self.rho.shape[0]
-
-    def ratios(self) -> np.ndarray:
-        """``(n_plants, n_x0, 4)``: value over limit of every trajectory check."""
-        return self.metrics.ratios(self.limits).reshape(self.n_plants, self.x0.shape[0], -1)
-
-    @property
-    def plant_passed(self) -> np.ndarray:
-        """``(n_plants,)``: every trajectory check passed from every initial state."""
-        return np.all(self.ratios() <= 1.0, axis=(1, 2))
-
-    @property
-    def success_rate(self) -> float:
-        return float(self.plant_passed.mean())
-
-    def stress_ranks(self) -> np.ndarray:
-        """``(n_plants,)``: 0 for the plant farthest from failing … ``n - 1`` for the worst.
-
-        Plants are ordered by their largest value-over-limit, ties broken by the next
-        largest and so on: the initial tilt alone puts every plant's ``upright`` ratio
-        at the same floor, and the order must still tell them apart.
-        """
-        descending = -np.sort(-self.ratios().reshape(self.n_plants, -1), axis=1)
-        descending = np.where(np.isnan(descending), np.inf, descending)
-        order = np.lexsort(descending.T[::-1])
-        ranks = np.empty(self.n_plants, dtype=np.int64)
-        ranks[order] = np.arange(self.n_plants)
-        return ranks
-
-    def worst(self) -> dict:
-        """The plant closest to failing (or failing worst), its check, state and parameters."""
-        ratios = self.ratios()
-        flat = ratios.reshape(self.n_plants, -1)
-        plant = int(np.argmax(self.stress_ranks()))
-        j, c = np.unravel_index(int(np.argmax(flat[plant])), ratios.shape[1:])
-        name, metric, bound, unit, _ = TRAJECTORY_CHECKS[c]
-        run = plant * self.x0.shape[0] + j
-        order = np.argsort(-np.abs(self.deviations[plant]), kind="stable")
-        if self.source == "physical":
-            parameters = {key: {"factor": float(f)} for key, f in zip(self.parameter_names, self.parameters[plant])}
-            largest = [{"name": self.parameter_names[i], "factor": float(self.parameters[plant, i])} for i in order[:3]]
-        else:
-            parameters = {
-                key: {"value": float(v), "z": float(z)}
-                for key, v, z in zip(self.parameter_names, self.parameters[plant], self.deviations[plant])
-            }
-            largest = [{"name": self.parameter_names[i], "z": float(self.deviations[plant, i])} for i in order[:3]]
-        runs = slice(plant * self.x0.shape[0], (plant + 1) * self.x0.shape[0])
-        return {
-            "plant": plant,
-            "passed": bool(self.plant_passed[plant]),
-            "check": name,
-            "value": _num(getattr(self.metrics, metric)[run]),
-            "limit": float(getattr(self.limits, bound)),
-            "unit": unit,
-            "x0": self.x0[j].tolist(),
-            "values": {check: _num(getattr(self.metrics, m)[runs].max()) for check, m, *_ in TRAJECTORY_CHECKS},
-            "parameters": parameters,
-            "largest_deviations": largest,
-        }
-
-    def sensitivity(self) -> dict[str, float]:
-        """Rank correlation of each parameter with how close its plant comes to failing.
-
-        Positive: plants with more of that parameter come closer to failing (see
-        :meth:`stress_ranks`). Sorted by strength; empty with fewer than 3 plants or
-        when all plants ran alike (nothing to learn).
-        """
-        from scipy.stats import rankdata
-
-        ratios = self.ratios().reshape(self.n_plants, -1)
-        if self.n_plants < 3 or np.all(ratios == ratios[0]):
-            return {}
-        margin = self.stress_ranks().astype(float)
-        out = {}
-        for i, name in enumerate(self.parameter_names):
-            ranks = rankdata(self.parameters[:, i])
-            if np.ptp(ranks) > 0:
-                out[name] = float(np.corrcoef(ranks, margin)[0, 1])
-        return dict(sorted(out.items(), key=lambda item: -abs(item[1])))
-
-    def failures(self) -> dict[str, int]:
-        """Plants failing each trajectory check from at least one initial state."""
-        failed = np.any(self.ratios() > 1.0, axis=1)
-        return {name: int(failed[:, c].sum()) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)}
-
-    def to_dict(self) -> dict:
-        values = self.metrics.values()
-        return {
-            "plants": self.n_plants,
-            "runs": int(values.shape[0]),
-            "source": self.source,
-            "spread": self.spread,
-            "seed": self.seed,
-            "rejected_draws": int(self.rejected),
-            "success_rate": self.success_rate,
-            "passed_plants": int(self.plant_passed.sum()),
-            "failures": self.failures(),
-            "diverged_runs": int(self.metrics.diverged.sum()),
-            "worst_values": {name: _num(values[:, c].max()) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)},
-            "worst": self.worst(),
-            "sensitivity": self.sensitivity(),
-        }
+# Region results
 
 
 @dataclass
@@ -778,6 +654,9 @@ def verify(
     quantized: bool = True,
     noise_std: float = 0.0,
     progress: Callable[[int, int], None] | None = None,
+    chunk_size: int | None = None,
+    executor=None,
+    keep_plants: bool = False,
 ) -> Verification:
     """Run the closed loop on the rig (or the identified model) and check it.
 
@@ -803,8 +682,10 @@ def verify(
         Physical draws scale each parameter within ``±spread`` (default 0.1);
         ignored, with a warning, for a ``model``.
     seed : int
-        Seeds the draws and any encoder noise. With ``noise_std > 0`` every run of the
-        batch draws its own noise, so the nominal runs' noise depends on the batch.
+        Seeds the draws and any encoder noise. Monte Carlo plant ``i``, and its noise,
+        come from block ``i // BLOCK``'s own stream (:mod:`rip_cli.montecarlo`), so they
+        do not depend on chunking or on where the chunks run. The nominal runs' noise
+        depends on their batch (nominal states and region grid).
     region : bool
         Estimate the largest initial tilt caught (also done when
         ``limits.min_region`` is set).
@@ -817,7 +698,17 @@ def verify(
     substeps, quantized, noise_std
         As in :func:`~rip_cli.simulate.closed_loop`.
     progress : callable, optional
-        ``progress(done, total)`` while the batches run.
+        ``progress(done, total)`` while the batches run (the Monte Carlo advances it by
+        completed chunks).
+    chunk_size : int, optional
+        Monte Carlo plants per chunk, a multiple of :data:`~rip_cli.montecarlo.BLOCK`
+        (default :data:`~rip_cli.montecarlo.DEFAULT_CHUNK`). The answer does not depend on it.
+    executor : optional
+        Where the chunks run (:class:`~rip_cli.montecarlo.InProcess` by default, or a
+        :class:`~rip_cli.distributed.DaskExecutor`). The answer does not depend on it.
+    keep_plants : bool
+        Keep every Monte Carlo plant's arrays (``MonteCarlo.rho``, ``.metrics``); memory
+        then grows with ``monte_carlo``.
 
     Returns
     -------
@@ -828,7 +719,8 @@ def verify(
     InputError
         Bad gains, a rig without sensors or actuator, options out of range.
     EstimationError
-        A covariance too wide to draw physical plants from.
+        A covariance too wide to draw physical plants from;
+        :class:`~rip_cli.montecarlo.IncompleteMonteCarlo` when chunks never came back.
     """
     K = check_gains(K)
     sensors: Sensors = rig.require("sensors", "verify")
@@ -879,35 +771,26 @@ def verify(
         K=K, sensors=sensors, actuator=actuator, n=n, substeps=substeps or default_substeps(dt),
         velocity_cutoff=float(velocity_cutoff), quantized=quantized, noise_std=float(noise_std), limits=limits,
     )
-    draw_seed, batch_seed, region_seed = _seeds(seed)
+    _, batch_seed, region_seed = _seeds(seed)  # Monte Carlo blocks have streams of their own
     n_x0 = x0.shape[0]
     do_region = region or limits.min_region is not None
 
-    # The plants: the nominal one, then the Monte Carlo draws.
-    mc_kw: dict = {}
-    draws = np.zeros((0, 7))
+    mc_spec = None
     if monte_carlo:
-        rng = np.random.default_rng(draw_seed)
-        if model is None:
-            draws, names, parameters = draw_physical(rig.plant, monte_carlo, spread, rng)
-            mc_kw = dict(source="physical", parameter_names=names, parameters=parameters,
-                         deviations=parameters - 1.0, rejected=0)
-        else:
-            draws, rejected = draw_rho(model, monte_carlo, rng)
-            std = np.sqrt(np.diag(model.rho_cov))
-            z = np.divide(draws - rho, std, out=np.zeros_like(draws), where=std > 0)
-            mc_kw = dict(source="rho_cov", parameter_names=RHO_NAMES, parameters=draws, deviations=z,
-                         rejected=rejected)
+        from .montecarlo import MonteCarloSpec, PlantDraws
 
-    # One batch: the nominal plant from every x0 (kept whole), every draw from every x0,
-    # and the region's coarse grid of tilts on the nominal plant.
+        draws = (PlantDraws("physical", plant=rig.plant, spread=spread) if model is None
+                 else PlantDraws("rho_cov", model=model))
+        mc_spec = MonteCarloSpec(loop=loop, x0=x0, draws=draws, n_plants=monte_carlo, seed=seed, keep=keep_plants)
+        mc_spec.check_draws()
+
+    # One batch: the nominal plant from every x0 (kept whole) and the region's coarse grid
+    # of tilts on the nominal plant; the Monte Carlo plants run in chunks (montecarlo.run).
     region_x0 = region_states(coarse_tilts(region_max)) if do_region else np.zeros((0, 4))
+    batch_x0 = np.concatenate([x0, region_x0])
     n_mc = monte_carlo * n_x0
-    batch_rho = np.concatenate([np.tile(rho, (n_x0, 1)), np.repeat(draws, n_x0, axis=0),
-                                np.tile(rho, (region_x0.shape[0], 1))])
-    batch_x0 = np.concatenate([x0, np.tile(x0, (monte_carlo, 1)), region_x0])
-    work = _Progress(progress, batch_x0.shape[0] + (2 * REGION_FINE if do_region else 0), n)
-    everything, nominal = loop.run(batch_rho, batch_x0, batch_seed, keep=n_x0,
+    work = _Progress(progress, batch_x0.shape[0] + n_mc + (2 * REGION_FINE if do_region else 0), n)
+    everything, nominal = loop.run(np.tile(rho, (batch_x0.shape[0], 1)), batch_x0, batch_seed, keep=n_x0,
                                    progress=work.phase(batch_x0.shape[0]))
     metrics = everything.take(slice(0, n_x0))
 
@@ -929,18 +812,22 @@ def verify(
 
     mc = None
     if monte_carlo:
-        mc = MonteCarlo(spread=spread, seed=seed, rho=draws, metrics=everything.take(slice(n_x0, n_x0 + n_mc)),
-                        x0=x0, limits=limits, **mc_kw)
+        from .montecarlo import run as run_monte_carlo
+
+        from .montecarlo import DEFAULT_CHUNK
+
+        mc = run_monte_carlo([mc_spec], chunk_size or DEFAULT_CHUNK, executor, work.chunks(n_mc))[0]
         worst = mc.worst()
         checks.append(make_check(
             "monte_carlo_success", mc.success_rate, limits.min_success, ">=", "fraction",
             f"share of {monte_carlo} plants ({_mc_label(mc)}) passing",
             plants=monte_carlo, worst_plant=worst["plant"], worst_check=worst["check"],
+            interval=list(mc.interval),
         ))
 
     found = None
     if do_region:
-        coarse = everything.take(slice(n_x0 + n_mc, None))
+        coarse = everything.take(slice(n_x0, None))
         found = _region(loop, rho, region_max, coarse, region_seed, work.phase(2 * REGION_FINE))
         if not found.bounded:
             warnings.append(

@@ -162,7 +162,7 @@ MC = dict(duration=2.0, limits=Limits(settle_time=1.0), x0=[[0, 0.1, 0, 0], [0, 
 @pytest.fixture(scope="module")
 def monte_carlo(qube_rig, qube_K):
     """Half-strength gains on plants within ±30 %: some pass, some do not."""
-    return verify(qube_K * 0.5, qube_rig, monte_carlo=24, spread=0.3, seed=2, **MC)
+    return verify(qube_K * 0.5, qube_rig, monte_carlo=24, spread=0.3, seed=2, keep_plants=True, **MC)
 
 
 def test_monte_carlo_batch_equals_single_runs(monte_carlo, qube_rig, qube_K):
@@ -209,7 +209,7 @@ def test_monte_carlo_reports_success_rate_and_worst_case(monte_carlo):
 
 
 def test_monte_carlo_is_deterministic_per_seed(qube_rig, qube_K):
-    kw = dict(monte_carlo=6, spread=0.2, **MC)
+    kw = dict(monte_carlo=6, spread=0.2, keep_plants=True, **MC)
     a = verify(qube_K, qube_rig, seed=11, **kw)
     b = verify(qube_K, qube_rig, seed=11, **kw)
     c = verify(qube_K, qube_rig, seed=12, **kw)

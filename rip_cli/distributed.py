@@ -1,0 +1,123 @@
+"""Monte Carlo chunks on a Dask cluster (``--dask local|local:W|tcp://HOST:PORT``).
+
+:class:`DaskExecutor` runs :func:`rip_cli.montecarlo.run_chunk` as Dask futures and
+yields their summaries as they complete; :func:`connect` opens the cluster an address
+names. Dask does the scheduling and the fault handling: a task that raises is retried
+(``retries``), and the tasks of a worker that dies are rerun elsewhere, up to the
+scheduler's ``distributed.scheduler.allowed-failures``. A chunk that still fails ends
+the run (every other future cancelled) and :func:`rip_cli.montecarlo.run` reports how
+many plants ran. Ctrl-C cancels the futures too.
+
+``dask.distributed`` is an optional extra (``pip install 'rip-cli[dask]'``); it is
+imported only here, only when ``--dask`` is given.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+from typing import Callable, Iterator, Sequence
+
+from .errors import InputError
+from .montecarlo import ChunkFailed
+
+#: Times a chunk that raised is resubmitted before the run gives up.
+RETRIES = 3
+#: Seconds to wait for a remote scheduler to answer.
+CONNECT_TIMEOUT = 10
+INSTALL_HINT = "--dask needs dask.distributed, which is not installed: pip install 'rip-cli[dask]'"
+ADDRESS_HELP = "expected local, local:W (W worker processes) or a scheduler address such as tcp://host:8786"
+
+
+def parse_address(address: str) -> tuple[str, int | None]:
+    """``("local", W or None)`` or ``("remote", None)`` for an address; an InputError otherwise."""
+    text = address.strip()
+    match = re.fullmatch(r"local(?::(\d+))?", text)
+    if match:
+        workers = None if match.group(1) is None else int(match.group(1))
+        if workers is not None and not 1 <= workers <= 1024:
+            raise InputError(f"--dask {address}: the number of local workers must be 1 to 1024")
+        return "local", workers
+    if re.fullmatch(r"(tcp|tls|ws|wss|inproc|ucx)://[^\s/]+(:\d+)?/?", text):
+        return "remote", None
+    raise InputError(f"--dask {address!r}: {ADDRESS_HELP}")
+
+
+def _import_distributed():
+    try:
+        import distributed
+    except ImportError:
+        raise InputError(INSTALL_HINT) from None
+    return distributed
+
+
+@contextlib.contextmanager
+def connect(address: str) -> Iterator["DaskExecutor"]:
+    """A :class:`DaskExecutor` on the cluster ``address`` names, closed on exit.
+
+    ``local`` starts a LocalCluster of one single-threaded worker process per core
+    (``local:W``: W of them) on 127.0.0.1; anything else is a running scheduler.
+    """
+    kind, workers = parse_address(address)
+    distributed = _import_distributed()
+    with contextlib.ExitStack() as stack:
+        if kind == "local":
+            cluster = stack.enter_context(distributed.LocalCluster(
+                n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                host="127.0.0.1", dashboard_address=":0", silence_logs=50,
+            ))
+            client = stack.enter_context(distributed.Client(cluster))
+        else:
+            try:
+                client = stack.enter_context(distributed.Client(address.strip(), timeout=CONNECT_TIMEOUT))
+            except (OSError, TimeoutError) as exc:
+                raise InputError(f"--dask {address}: no scheduler answered ({exc})") from None
+        yield DaskExecutor(client, address=address.strip())
+
+
+class DaskExecutor:
+    """Runs tasks as Dask futures; ``imap`` yields ``(task index, result)`` as they complete.
+
+    Parameters
+    ----------
+    client : distributed.Client
+    retries : resubmissions of a task that raised (:data:`RETRIES`).
+    """
+
+    def __init__(self, client, retries: int = RETRIES, address: str = ""):
+        self.client = client
+        self.retries = retries
+        self.address = address
+
+    @property
+    def description(self) -> str:
+        workers = len(self.client.scheduler_info().get("workers", {}))
+        return f"dask {self.address or self.client.scheduler.address} ({workers} workers)"
+
+    @property
+    def dashboard_link(self) -> str | None:
+        """The cluster's dashboard, when it serves one (it needs bokeh)."""
+        services = self.client.scheduler_info().get("services", {})
+        return self.client.dashboard_link if "dashboard" in services else None
+
+    def imap(self, fn: Callable, tasks: Sequence[tuple]) -> Iterator[tuple[int, object]]:
+        from distributed import as_completed
+
+        futures = [self.client.submit(fn, *args, retries=self.retries, pure=False) for args in tasks]
+        index = {future.key: i for i, future in enumerate(futures)}
+        try:
+            for future in as_completed(futures, raise_errors=False):
+                i = index[future.key]
+                if future.status != "finished":
+                    cause = future.exception() if future.status == "error" else RuntimeError(future.status)
+                    raise ChunkFailed(i, cause)
+                result = future.result()
+                futures[i] = None  # the cluster may forget it
+                future.release()
+                yield i, result
+        finally:
+            # A failed chunk, Ctrl-C or a consumer that stopped early: nothing keeps running.
+            pending = [f for f in futures if f is not None]
+            if pending:
+                self.client.cancel(pending)

@@ -1,0 +1,619 @@
+"""Monte Carlo verification in chunks: a small spec, a pure chunk function, an ordered reduction.
+
+A Monte Carlo of ``N`` plants is cut into chunks of whole *blocks* of :data:`BLOCK`
+plants. Block ``b`` draws its plants and its encoder noise from its own
+``numpy.random.SeedSequence(seed, spawn_key=(MC_STREAM, b))``, so plant ``i``, its
+initial states and its noise do not depend on how the plants are chunked, nor on where
+or in what order the chunks run: in this process (:class:`InProcess`) or on a Dask
+cluster (:mod:`rip_cli.distributed`), any chunk size gives the same answer.
+
+:func:`run_chunk` is pure: ``(spec, start, stop) -> ChunkSummary``. A summary holds
+counts, per-check failure counts, maxima, histograms, per-block sums and the chunk's
+worst plant, never per-plant arrays (unless :attr:`MonteCarloSpec.keep` asks for them),
+so the client's memory does not grow with ``N``. :class:`Reduction` folds the
+summaries in block order, whatever order they arrive in, so even floating-point sums
+are the same for every chunking.
+
+The core never prints; executors report progress by completed chunks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Iterable, Iterator, Sequence
+
+import numpy as np
+
+from .errors import EstimationError, InputError, RipError
+from .model import RHO_NAMES
+from .rig import Plant
+from .verify import (
+    TRAJECTORY_CHECKS,
+    IdentifiedModel,
+    RunMetrics,
+    _Loop,
+    _num,
+    draw_physical,
+    draw_rho,
+)
+
+#: Plants per seed block. Part of what a seed means: changing it changes every draw.
+BLOCK = 250
+#: Plants per chunk by default (a multiple of BLOCK): a few seconds to minutes of work
+#: per task, and a few MB of state whatever the run length.
+DEFAULT_CHUNK = 2000
+#: Spawn key of the Monte Carlo blocks under the verification's seed (verify's own
+#: nominal and region streams use keys 0, 1, 2).
+MC_STREAM = 3
+#: Confidence of the reported interval on the success rate (Clopper-Pearson, exact).
+CONFIDENCE = 0.95
+#: Value-over-limit a stress score counts at most (diverged runs are infinite).
+STRESS_CAP = 10.0
+#: Edges of the value-over-limit histograms: 0, log-spaced 1e-3 … 10, inf.
+RATIO_EDGES = np.concatenate([[0.0], np.geomspace(1e-3, 10.0, 41), [np.inf]])
+#: Bins of the settling-time histogram over ``[0, duration]``.
+SETTLE_BINS = 50
+
+
+# --------------------------------------------------------------------------------------
+# The spec: everything a chunk needs, small and picklable
+
+
+@dataclass(frozen=True)
+class PlantDraws:
+    """Where the Monte Carlo plants come from: scaled physical parameters or ``rho_cov``.
+
+    Attributes
+    ----------
+    source : "physical" or "rho_cov"
+    plant : Plant, for ``physical``: each non-zero parameter scaled within ``±spread``.
+    spread : fraction, for ``physical``.
+    model : IdentifiedModel, for ``rho_cov``: ``rho ~ N(rho, rho_cov)``, unphysical draws redrawn.
+    """
+
+    source: str
+    plant: Plant | None = None
+    spread: float | None = None
+    model: IdentifiedModel | None = None
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        if self.source == "physical":
+            from .verify import SPREAD_KEYS
+
+            return tuple(key for key in SPREAD_KEYS if getattr(self.plant, key) != 0)
+        return RHO_NAMES
+
+    def draw(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """``n`` plants: ``rho (n, 7)``, ``parameters``, ``deviations`` (n, n_params), rejected draws.
+
+        Physical: parameters are the scale factors, deviations ``factor - 1``;
+        covariance: parameters are rho, deviations the z-scores ``(rho - rho0) / std``.
+        """
+        if self.source == "physical":
+            rho, _, factors = draw_physical(self.plant, n, self.spread, rng)
+            return rho, factors, factors - 1.0, 0
+        rho, rejected = draw_rho(self.model, n, rng)
+        std = np.sqrt(np.diag(self.model.rho_cov))
+        z = np.divide(rho - self.model.rho, std, out=np.zeros_like(rho), where=std > 0)
+        return rho, rho, z, rejected
+
+
+@dataclass(frozen=True)
+class MonteCarloSpec:
+    """One Monte Carlo: the loop, the initial states, the plants and the seed.
+
+    Attributes
+    ----------
+    loop : the closed loop every plant runs in (gains, rig sections, settings, limits).
+    x0 : (n_x0, 4) initial states; every plant runs from each.
+    draws : PlantDraws
+    n_plants : int
+    seed : int
+    keep : bool
+        Chunks also return their per-plant arrays (rho, parameters, metrics), for
+        tests and small studies; memory then grows with ``n_plants``.
+    """
+
+    loop: _Loop
+    x0: np.ndarray
+    draws: PlantDraws
+    n_plants: int
+    seed: int
+    keep: bool = False
+
+    @property
+    def n_blocks(self) -> int:
+        return -(-self.n_plants // BLOCK)
+
+    def chunks(self, chunk_size: int = DEFAULT_CHUNK) -> list[tuple[int, int]]:
+        """``(start, stop)`` plant ranges of whole blocks, ``chunk_size`` plants or fewer."""
+        size = check_chunk_size(chunk_size)
+        return [(start, min(start + size, self.n_plants)) for start in range(0, self.n_plants, size)]
+
+    def block_rngs(self, b: int) -> tuple[np.random.Generator, int]:
+        """Block ``b``'s generator of plant draws and the seed of its encoder noise."""
+        draws, noise = np.random.SeedSequence(self.seed, spawn_key=(MC_STREAM, b)).spawn(2)
+        return np.random.default_rng(draws), int(noise.generate_state(1)[0])
+
+    def check_draws(self) -> None:
+        """Draw block 0 here, so a covariance too wide to sample fails before any work is sent."""
+        rng, _ = self.block_rngs(0)
+        self.draws.draw(min(BLOCK, self.n_plants), rng)
+
+
+def check_chunk_size(chunk_size) -> int:
+    """``chunk_size`` as a positive multiple of :data:`BLOCK`, or an InputError."""
+    if isinstance(chunk_size, bool) or int(chunk_size) != chunk_size or chunk_size < BLOCK or chunk_size % BLOCK:
+        raise InputError(f"--chunk-size must be a multiple of {BLOCK} plants, got {chunk_size!r}")
+    return int(chunk_size)
+
+
+# --------------------------------------------------------------------------------------
+# One chunk
+
+
+@dataclass
+class WorstPlant:
+    """The plant closest to failing (or failing worst) among those summarised.
+
+    ``key`` orders plants: its value-over-limit ratios sorted in descending order (NaN
+    counted as infinite), compared lexicographically, then the plant index.
+    """
+
+    index: int
+    key: tuple
+    ratios: np.ndarray  # (n_x0, 4)
+    values: np.ndarray  # (n_x0, 4) the checks' values
+    parameters: np.ndarray
+    deviations: np.ndarray
+
+    def order(self) -> tuple:
+        return self.key + (self.index,)
+
+
+@dataclass
+class ChunkSummary:
+    """What one chunk of plants sends back: counts, maxima, histograms, sums, its worst plant.
+
+    ``block_sums`` has one row per block: ``[n, S, S2, X (p), X2 (p), XS (p), T]``
+    with ``S`` the plant stress score (mean of value-over-limit capped at
+    :data:`STRESS_CAP`), ``X`` the parameter deviations and ``T`` the summed settling
+    time of the runs. Rows are folded in block order so sums do not depend on chunking.
+    """
+
+    start: int
+    stop: int
+    runs: int
+    passed: int
+    rejected: int
+    failures: np.ndarray  # (4,) plants failing each trajectory check
+    diverged: int
+    caught: int
+    worst_values: np.ndarray  # (4,) run maxima of the checks' values
+    ratio_counts: np.ndarray  # (4, len(RATIO_EDGES) - 1) runs per value-over-limit bin
+    settle_counts: np.ndarray  # (SETTLE_BINS,) runs per settling-time bin
+    settle_max: float
+    block_sums: np.ndarray
+    worst: WorstPlant
+    kept: dict | None = None
+
+    @property
+    def plants(self) -> int:
+        return self.stop - self.start
+
+
+def _concat(parts: Sequence[RunMetrics]) -> RunMetrics:
+    if len(parts) == 1:
+        return parts[0]
+    return RunMetrics(**{name: np.concatenate([getattr(p, name) for p in parts])
+                         for name in RunMetrics.__dataclass_fields__})
+
+
+def run_chunk(spec: MonteCarloSpec, start: int, stop: int) -> ChunkSummary:
+    """Run plants ``start … stop - 1`` of the Monte Carlo, each from every initial state.
+
+    ``start`` is a multiple of :data:`BLOCK`, ``stop`` too unless it is ``n_plants``.
+    Without encoder noise the chunk is one vectorised batch; with noise each block is
+    a batch of its own, so each block's noise comes from its own stream.
+    """
+    if start % BLOCK or not (start < stop <= spec.n_plants) or (stop % BLOCK and stop != spec.n_plants):
+        raise InputError(f"Monte Carlo chunk {start}:{stop} is not made of whole blocks of {BLOCK} plants")
+    loop, x0 = spec.loop, spec.x0
+    n_x0 = x0.shape[0]
+    blocks = range(start // BLOCK, -(-stop // BLOCK))
+    rho, parameters, deviations, noise_seeds, sizes = [], [], [], [], []
+    rejected = 0
+    for b in blocks:
+        size = min(BLOCK, spec.n_plants - b * BLOCK)
+        rng, noise_seed = spec.block_rngs(b)
+        r, p, d, rej = spec.draws.draw(size, rng)
+        rho.append(r), parameters.append(p), deviations.append(d), noise_seeds.append(noise_seed), sizes.append(size)
+        rejected += rej
+    if loop.noise_std > 0:
+        metrics = _concat([
+            loop.run(np.repeat(r, n_x0, axis=0), np.tile(x0, (r.shape[0], 1)), seed)[0]
+            for r, seed in zip(rho, noise_seeds)
+        ])
+    else:
+        everything = np.concatenate(rho)
+        metrics, _ = loop.run(np.repeat(everything, n_x0, axis=0), np.tile(x0, (everything.shape[0], 1)), 0)
+    parameters, deviations = np.concatenate(parameters), np.concatenate(deviations)
+    return summarise(spec, start, stop, metrics, parameters, deviations, sizes, rejected, np.concatenate(rho))
+
+
+def summarise(spec: MonteCarloSpec, start: int, stop: int, metrics: RunMetrics, parameters: np.ndarray,
+              deviations: np.ndarray, sizes: Sequence[int], rejected: int, rho: np.ndarray) -> ChunkSummary:
+    """Reduce a chunk's per-run metrics to a :class:`ChunkSummary`."""
+    limits = spec.loop.limits
+    n_plants, n_x0 = stop - start, spec.x0.shape[0]
+    ratios = metrics.ratios(limits).reshape(n_plants, n_x0, -1)
+    values = metrics.values()
+    passed = np.all(ratios <= 1.0, axis=(1, 2))
+    failures = np.any(ratios > 1.0, axis=1).sum(axis=0)
+
+    # The worst plant: the largest descending-sorted ratios, ties to the highest index.
+    flat = ratios.reshape(n_plants, -1)
+    keys = -np.sort(-np.where(np.isnan(flat), np.inf, flat), axis=1)
+    order = np.lexsort(keys.T[::-1])
+    w = int(order[-1])
+    worst = WorstPlant(
+        index=start + w, key=tuple(float(v) for v in keys[w]), ratios=ratios[w].copy(),
+        values=values.reshape(n_plants, n_x0, -1)[w].copy(), parameters=parameters[w].copy(),
+        deviations=deviations[w].copy(),
+    )
+
+    stress = np.minimum(np.where(np.isnan(flat), np.inf, flat), STRESS_CAP).mean(axis=1)
+    settling = metrics.settling_time.reshape(n_plants, n_x0)
+    rows, offset = [], 0
+    for size in sizes:
+        s, x = stress[offset:offset + size], deviations[offset:offset + size]
+        rows.append(np.concatenate([
+            [size, s.sum(), (s * s).sum()], x.sum(axis=0), (x * x).sum(axis=0), (x * s[:, None]).sum(axis=0),
+            [settling[offset:offset + size].sum()],
+        ]))
+        offset += size
+
+    duration = spec.loop.n * spec.loop.sensors.sample_time
+    run_ratios = np.where(np.isnan(values), np.inf, values) / _bounds(limits)
+    kept = None
+    if spec.keep:
+        kept = {"rho": rho, "parameters": parameters, "deviations": deviations, "metrics": metrics}
+    return ChunkSummary(
+        start=start, stop=stop, runs=int(values.shape[0]), passed=int(passed.sum()), rejected=int(rejected),
+        failures=failures.astype(np.int64), diverged=int(metrics.diverged.sum()),
+        caught=int(metrics.caught(limits).sum()), worst_values=values.max(axis=0),
+        ratio_counts=np.stack([np.histogram(run_ratios[:, c], RATIO_EDGES)[0] for c in range(run_ratios.shape[1])]),
+        settle_counts=np.histogram(np.clip(metrics.settling_time, 0, duration), SETTLE_BINS, (0.0, duration))[0],
+        settle_max=float(metrics.settling_time.max()), block_sums=np.stack(rows), worst=worst, kept=kept,
+    )
+
+
+def _bounds(limits) -> np.ndarray:
+    return np.array([getattr(limits, bound) for _, _, bound, *_ in TRAJECTORY_CHECKS])
+
+
+# --------------------------------------------------------------------------------------
+# The reduction
+
+
+class Reduction:
+    """Folds :class:`ChunkSummary` objects into a :class:`MonteCarlo`, in block order.
+
+    Summaries may arrive in any order; one that is ahead of the next expected start
+    waits, so memory holds only the chunks that arrived early.
+    """
+
+    def __init__(self, spec: MonteCarloSpec, chunk_size: int):
+        self.spec = spec
+        self.chunk_size = chunk_size
+        self.next = 0
+        self.pending: dict[int, ChunkSummary] = {}
+        self.received = 0
+        self.chunks = 0
+        self.total: ChunkSummary | None = None
+        self.sums: np.ndarray | None = None
+        self.kept: list[dict] = []
+
+    @property
+    def plants_run(self) -> int:
+        """Plants whose chunk has come back, folded or waiting."""
+        return self.received
+
+    def add(self, summary: ChunkSummary) -> None:
+        self.pending[summary.start] = summary
+        self.received += summary.plants
+        self.chunks += 1
+        while self.next in self.pending:
+            self._fold(self.pending.pop(self.next))
+
+    def _fold(self, s: ChunkSummary) -> None:
+        self.next = s.stop
+        if s.kept is not None:
+            self.kept.append(s.kept)
+        sums = s.block_sums
+        for row in sums:  # block order: the same additions for every chunking
+            self.sums = row.copy() if self.sums is None else self.sums + row
+        t = self.total
+        if t is None:
+            self.total = ChunkSummary(**{**s.__dict__, "kept": None, "block_sums": np.zeros(0)})
+            return
+        t.stop, t.runs, t.passed, t.rejected = s.stop, t.runs + s.runs, t.passed + s.passed, t.rejected + s.rejected
+        t.failures = t.failures + s.failures
+        t.diverged += s.diverged
+        t.caught += s.caught
+        t.worst_values = np.max(np.stack([t.worst_values, s.worst_values]), axis=0)
+        t.ratio_counts = t.ratio_counts + s.ratio_counts
+        t.settle_counts = t.settle_counts + s.settle_counts
+        t.settle_max = max(t.settle_max, s.settle_max)
+        if s.worst.order() > t.worst.order():
+            t.worst = s.worst
+
+    def result(self) -> "MonteCarlo":
+        """The Monte Carlo over every plant; an :class:`IncompleteMonteCarlo` if any is missing."""
+        if self.next != self.spec.n_plants:
+            raise IncompleteMonteCarlo(self.spec.n_plants, self.plants_run, "not every chunk came back")
+        return MonteCarlo.from_reduction(self)
+
+
+class IncompleteMonteCarlo(EstimationError):
+    """Some chunks never came back: no success rate over a silently smaller sample."""
+
+    def __init__(self, wanted: int, ran: int, why: str):
+        super().__init__(
+            f"Monte Carlo incomplete: {ran} of {wanted} plants ran ({why}); no success rate is reported "
+            f"over a smaller sample"
+        )
+        self.wanted = wanted
+        self.ran = ran
+
+
+def clopper_pearson(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """Exact two-sided interval on a success probability from ``k`` successes in ``n`` trials."""
+    from scipy.stats import beta
+
+    if n == 0:
+        return 0.0, 1.0
+    a = 1.0 - confidence
+    lo = 0.0 if k == 0 else float(beta.ppf(a / 2, k, n - k + 1))
+    hi = 1.0 if k == n else float(beta.ppf(1 - a / 2, k + 1, n - k))
+    return lo, hi
+
+
+# --------------------------------------------------------------------------------------
+# The result
+
+
+@dataclass
+class MonteCarlo:
+    """Plants drawn around the nominal, each run from every initial state: the summary.
+
+    Attributes
+    ----------
+    source : "physical" or "rho_cov"
+    spread : fraction or None
+    seed : int
+    n_plants : int
+    parameter_names : names of the drawn parameters
+    x0 : (n_x0, 4)
+    limits : Limits
+    passed_plants, runs, rejected, diverged_runs, caught_runs : counts
+    failures : plants failing each trajectory check from at least one initial state
+    worst_values : (4,) largest value of each check over every run
+    worst : WorstPlant
+    sensitivity : dict
+        Correlation of each parameter's deviation with the plant's stress score (mean
+        value-over-limit, capped), strongest first.
+    settle_counts, ratio_counts : histograms (see :class:`ChunkSummary`)
+    chunks, chunk_size : how the work was cut (does not change the answer)
+    rho, parameters, deviations, metrics : per-plant arrays, only when kept
+        (``keep_plants``); ``None`` otherwise.
+    """
+
+    source: str
+    spread: float | None
+    seed: int
+    n_plants: int
+    parameter_names: tuple[str, ...]
+    x0: np.ndarray
+    limits: object
+    duration: float
+    passed_plants: int
+    runs: int
+    rejected: int
+    diverged_runs: int
+    caught_runs: int
+    failure_counts: np.ndarray
+    worst_values: np.ndarray
+    worst_plant: WorstPlant
+    sensitivity: dict
+    settle_counts: np.ndarray
+    settle_mean: float
+    settle_max: float
+    ratio_counts: np.ndarray
+    chunks: int
+    chunk_size: int
+    rho: np.ndarray | None = None
+    parameters: np.ndarray | None = None
+    deviations: np.ndarray | None = None
+    metrics: RunMetrics | None = None
+
+    @classmethod
+    def from_reduction(cls, red: Reduction) -> "MonteCarlo":
+        spec, t, sums = red.spec, red.total, red.sums
+        p = len(spec.draws.parameter_names)
+        n, S, S2 = sums[0], sums[1], sums[2]
+        X, X2, XS, T = sums[3:3 + p], sums[3 + p:3 + 2 * p], sums[3 + 2 * p:3 + 3 * p], sums[-1]
+        sensitivity = {}
+        var_s = n * S2 - S * S
+        if n >= 3 and var_s > 1e-12 * max(1.0, n * S2):
+            for name, x, x2, xs in zip(spec.draws.parameter_names, X, X2, XS):
+                var_x = n * x2 - x * x
+                if var_x > 1e-12 * max(1.0, n * x2):
+                    sensitivity[name] = float((n * xs - x * S) / math.sqrt(var_x * var_s))
+        sensitivity = dict(sorted(sensitivity.items(), key=lambda item: -abs(item[1])))
+        kept = {}
+        if red.kept:
+            kept = {key: np.concatenate([k[key] for k in red.kept]) for key in ("rho", "parameters", "deviations")}
+            kept["metrics"] = _concat([k["metrics"] for k in red.kept])
+        return cls(
+            source=spec.draws.source, spread=spec.draws.spread, seed=spec.seed, n_plants=spec.n_plants,
+            parameter_names=spec.draws.parameter_names, x0=spec.x0, limits=spec.loop.limits,
+            duration=spec.loop.n * spec.loop.sensors.sample_time, passed_plants=t.passed, runs=t.runs,
+            rejected=t.rejected, diverged_runs=t.diverged, caught_runs=t.caught, failure_counts=t.failures,
+            worst_values=t.worst_values, worst_plant=t.worst, sensitivity=sensitivity,
+            settle_counts=t.settle_counts, settle_mean=float(T / t.runs), settle_max=t.settle_max,
+            ratio_counts=t.ratio_counts, chunks=red.chunks, chunk_size=red.chunk_size, **kept,
+        )
+
+    @property
+    def success_rate(self) -> float:
+        return self.passed_plants / self.n_plants
+
+    @property
+    def interval(self) -> tuple[float, float]:
+        """Clopper-Pearson :data:`CONFIDENCE` interval on the success rate."""
+        return clopper_pearson(self.passed_plants, self.n_plants)
+
+    def ratios(self) -> np.ndarray:
+        """``(n_plants, n_x0, 4)`` value over limit (kept plants only)."""
+        if self.metrics is None:
+            raise ValueError("per-plant results were not kept (verify(..., keep_plants=True))")
+        return self.metrics.ratios(self.limits).reshape(self.n_plants, self.x0.shape[0], -1)
+
+    @property
+    def plant_passed(self) -> np.ndarray:
+        return np.all(self.ratios() <= 1.0, axis=(1, 2))
+
+    def failures(self) -> dict[str, int]:
+        return {name: int(self.failure_counts[c]) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)}
+
+    def settling_quantile(self, q: float) -> float:
+        """Settling time below which a share ``q`` of the runs settled (to one bin, upper edge)."""
+        counts = np.cumsum(self.settle_counts)
+        i = int(np.searchsorted(counts, q * counts[-1] - 1e-9))
+        return min(self.settle_max, (i + 1) * self.duration / SETTLE_BINS)
+
+    def worst(self) -> dict:
+        """The plant closest to failing (or failing worst), its check, state and parameters."""
+        w = self.worst_plant
+        j, c = np.unravel_index(int(np.argmax(np.where(np.isnan(w.ratios), np.inf, w.ratios))), w.ratios.shape)
+        name, metric, bound, unit, _ = TRAJECTORY_CHECKS[c]
+        order = np.argsort(-np.abs(w.deviations), kind="stable")
+        names = self.parameter_names
+        if self.source == "physical":
+            parameters = {key: {"factor": float(f)} for key, f in zip(names, w.parameters)}
+            largest = [{"name": names[i], "factor": float(w.parameters[i])} for i in order[:3]]
+        else:
+            parameters = {key: {"value": float(v), "z": float(z)} for key, v, z in zip(names, w.parameters, w.deviations)}
+            largest = [{"name": names[i], "z": float(w.deviations[i])} for i in order[:3]]
+        return {
+            "plant": w.index,
+            "passed": bool(np.all(w.ratios <= 1.0)),
+            "check": name,
+            "value": _num(w.values[j, c]),
+            "limit": float(getattr(self.limits, bound)),
+            "unit": unit,
+            "x0": self.x0[j].tolist(),
+            "values": {check: _num(w.values[:, k].max()) for k, (check, *_) in enumerate(TRAJECTORY_CHECKS)},
+            "parameters": parameters,
+            "largest_deviations": largest,
+        }
+
+    def to_dict(self) -> dict:
+        lo, hi = self.interval
+        return {
+            "plants": self.n_plants,
+            "plants_run": self.n_plants,
+            "runs": self.runs,
+            "source": self.source,
+            "spread": self.spread,
+            "seed": self.seed,
+            "rejected_draws": int(self.rejected),
+            "success_rate": self.success_rate,
+            "success_interval": [lo, hi],
+            "confidence": CONFIDENCE,
+            "passed_plants": int(self.passed_plants),
+            "failures": self.failures(),
+            "diverged_runs": int(self.diverged_runs),
+            "caught_runs": int(self.caught_runs),
+            "worst_values": {name: _num(self.worst_values[c]) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)},
+            "worst": self.worst(),
+            "sensitivity": self.sensitivity,
+            "settling_time": {
+                "mean": _num(self.settle_mean), "p50": _num(self.settling_quantile(0.5)),
+                "p95": _num(self.settling_quantile(0.95)), "max": _num(self.settle_max),
+            },
+            "histograms": {
+                "ratio_edges": [_num(e) for e in RATIO_EDGES],
+                **{name: self.ratio_counts[c].tolist() for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)},
+            },
+            "chunks": self.chunks,
+            "chunk_size": self.chunk_size,
+            "block": BLOCK,
+        }
+
+
+# --------------------------------------------------------------------------------------
+# Running the chunks
+
+
+class ChunkFailed(RipError):
+    """A chunk could not be computed (its worker died too often, or it raised)."""
+
+    def __init__(self, task: int, cause: BaseException):
+        super().__init__(f"{type(cause).__name__}: {cause}")
+        self.task = task
+        self.cause = cause
+
+
+class InProcess:
+    """Runs the chunks one after another in this process."""
+
+    description = "in-process"
+
+    def imap(self, fn: Callable, tasks: Sequence[tuple]) -> Iterator[tuple[int, object]]:
+        for i, args in enumerate(tasks):
+            yield i, fn(*args)
+
+
+def run(specs: Sequence[MonteCarloSpec], chunk_size: int = DEFAULT_CHUNK, executor=None,
+        progress: Callable[[int, int], None] | None = None) -> list[MonteCarlo]:
+    """Run every spec's chunks on ``executor`` (default :class:`InProcess`) and reduce them.
+
+    Parameters
+    ----------
+    specs : the Monte Carlos (several for a sweep; their chunks share the executor).
+    chunk_size : plants per chunk, a multiple of :data:`BLOCK`.
+    executor : object with ``imap(fn, tasks) -> iterator of (task index, result)``
+        in completion order (:class:`InProcess`, :class:`rip_cli.distributed.DaskExecutor`).
+    progress : ``progress(done_chunks, total_chunks)`` after each chunk.
+
+    Raises
+    ------
+    IncompleteMonteCarlo
+        A chunk failed for good: the message says how many plants ran.
+    """
+    chunk_size = check_chunk_size(chunk_size)
+    executor = executor or InProcess()
+    reductions = [Reduction(spec, chunk_size) for spec in specs]
+    tasks = [(spec, start, stop) for spec in specs for start, stop in spec.chunks(chunk_size)]
+    owner = [s for s, spec in enumerate(specs) for _ in spec.chunks(chunk_size)]
+    done = 0
+    try:
+        for i, summary in executor.imap(run_chunk, tasks):
+            reductions[owner[i]].add(summary)
+            done += 1
+            if progress is not None:
+                progress(done, len(tasks))
+    except ChunkFailed as exc:
+        if isinstance(exc.cause, RipError):
+            raise exc.cause from None
+        spec = specs[owner[exc.task]]
+        ran = sum(r.plants_run for r in reductions)
+        wanted = sum(s.n_plants for s in specs)
+        start, stop = tasks[exc.task][1:]
+        raise IncompleteMonteCarlo(wanted, ran, f"plants {start}…{stop - 1} of a {spec.n_plants}-plant run "
+                                   f"failed: {exc}") from None
+    return [r.result() for r in reductions]
