@@ -1247,6 +1247,116 @@ def report(
 
 
 
+# --- sweep ---
+
+
+@app.command()
+@run
+def sweep(
+    rig_file: Path = typer.Option(..., "--rig", metavar="RIG.yaml", help="Rig file: the plant, sensors and actuator."),
+    output: str = typer.Option(..., "-o", "--output", metavar="TABLE.csv", help="Table to write: .csv, or .parquet (needs pyarrow); '-' = stdout (CSV)."),
+    model: Optional[Path] = typer.Option(None, "--model", metavar="rho.npz", help="Design and verify on an identified model (rip.rho/1); Monte Carlo from its rho_cov."),
+    q1: Optional[str] = typer.Option(None, "--q1", metavar="RANGE", help="Q weight on alpha: V, a,b,c, START:STOP:N or START:STOP:Nlog (default: rip design's)."),
+    q2: Optional[str] = typer.Option(None, "--q2", metavar="RANGE", help="Q weight on beta (as --q1)."),
+    q3: Optional[str] = typer.Option(None, "--q3", metavar="RANGE", help="Q weight on alpha_dot (as --q1)."),
+    q4: Optional[str] = typer.Option(None, "--q4", metavar="RANGE", help="Q weight on beta_dot (as --q1)."),
+    r: Optional[str] = typer.Option(None, "--r", metavar="RANGE", help="R weight on the voltage (as --q1)."),
+    designs: Optional[Path] = typer.Option(None, "--designs", metavar="DESIGNS.csv", help="Designs from a CSV: columns q1,q2,q3,q4,r or k1,k2,k3,k4 (instead of ranges)."),
+    discrete: bool = typer.Option(False, "--discrete", help="DLQR on the sampled model instead of a continuous LQR."),
+    monte_carlo: int = typer.Option(1000, "--monte-carlo", metavar="N", help="Plants per design (the same plants for every design)."),
+    spread: Optional[float] = typer.Option(None, metavar="F", help="Physical parameters scaled within ±F (default 0.1); ignored with --model."),
+    seed: int = typer.Option(0, help="Random seed of the Monte Carlo plants."),
+    duration: float = typer.Option(10.0, help="Length of each run (s)."),
+    settle_time: float = typer.Option(3.0, help="Check 'settled': when the band starts to apply (s)."),
+    min_success: float = typer.Option(0.95, help="Smallest share of plants passing (marks designs in the table)."),
+    x0: Optional[List[str]] = typer.Option(None, "--x0", metavar="A,B,AD,BD", help="Initial state(s), as for rip verify."),
+    plot: Optional[Path] = typer.Option(None, metavar="PARETO.png", help="Plot success rate against response time, the Pareto front marked."),
+    dask: Optional[str] = typer.Option(None, "--dask", metavar="ADDRESS", help="Run the Monte Carlo chunks on Dask: local, local:W or tcp://HOST:PORT."),
+    chunk_size: int = typer.Option(2000, metavar="N", help="Monte Carlo plants per chunk (a multiple of 250); does not change the answer."),
+    json_out: bool = JSON_OPTION,
+    quiet: bool = QUIET_OPTION,
+) -> None:
+    """Design over a grid of LQR weights and verify each under the same Monte Carlo; rank them.
+
+    The table (one row per design) holds the weights, K, closed-loop poles, margins,
+    the nominal settling time (response time), the Monte Carlo success rate with its
+    95 % interval, worst-case values, the rank (most robust, then fastest) and the
+    Pareto front of robustness against response time.
+
+    Example:  rip sweep --rig configs/qube_servo2.yaml --q1 1:100:5log --q2 10:500:10log --monte-carlo 1000 -o sweep.csv --plot pareto.png
+    """
+    from .errors import InputError
+    from .montecarlo import check_chunk_size
+    from .rig import load_rig
+    from .simulate import parse_state
+    from .sweep import grid, parse_range, plot_pareto, read_designs, sweep as run_sweep, table_format, write_table
+    from .verify import IdentifiedModel, Limits, plot_format
+
+    out = Output(json_out, quiet, data_on_stdout=(output == "-"))
+    table_format(output)
+    if plot is not None:
+        plot_format(plot)
+    check_chunk_size(chunk_size)
+    ranges = {name: parse_range(text, f"--{name}") for name, text in
+              (("q1", q1), ("q2", q2), ("q3", q3), ("q4", q4), ("r", r)) if text is not None}
+    if designs is not None:
+        from .artefacts import read_input_bytes
+
+        if ranges:
+            raise InputError("give either --designs FILE.csv or weight ranges (--q1 … --r), not both")
+        points = read_designs(read_input_bytes(designs, "designs file"), str(designs))
+    else:
+        points = grid(ranges)
+    rig = load_rig(rig_file)
+    identified = IdentifiedModel.from_artefact(model) if model is not None else None
+    states = [parse_state(part) for item in x0 for part in item.split(";") if part.strip()] if x0 else None
+    limits = Limits(settle_time=settle_time, min_success=min_success)
+    with _executor(dask, out) as executor:
+        result = run_sweep(
+            points, rig, identified, discrete=discrete, monte_carlo=monte_carlo, spread=spread, seed=seed,
+            duration=duration, limits=limits, x0=states, chunk_size=chunk_size, executor=executor,
+            progress=out.progress("sweeping", lines=True),
+        )
+    write_table(result, output)
+    if plot is not None:
+        plot_pareto(result, plot)
+    summary = result.to_dict()
+    summary["output"] = output
+    out.emit(summary)
+    out.show(*_sweep_tables(summary, min_success))
+
+
+def _sweep_tables(summary: dict, min_success: float) -> list:
+    """The ranking of ``rip sweep``, best first, from its JSON summary."""
+    rows = sorted((row for row in summary["rows"] if row["rank"] is not None), key=lambda row: row["rank"])
+
+    def g(value):
+        return "K given" if value is None else f"{value:.3g}"
+
+    table = _table(
+        f"sweep: {summary['designs']} designs × {summary['monte_carlo']} plants (seed {summary['seed']}), "
+        f"most robust first; * = Pareto front",
+        ["rank", "#", "q1", "q2", "q3", "q4", "r", "success", "95 % interval", "t_settle [s]", ""],
+        [
+            [
+                row["rank"], row["design"], *(g(row[k]) for k in ("q1", "q2", "q3", "q4", "r")),
+                f"{row['success_rate']:.1%}" + ("" if row["success_rate"] >= min_success else " low"),
+                f"{row['success_lo']:.1%}…{row['success_hi']:.1%}", f"{row['settling_time']:.3g}",
+                "*" if row["pareto"] else "",
+            ]
+            for row in rows[:20]
+        ],
+    )
+    tables = [table]
+    failed = [row for row in summary["rows"] if row["error"] is not None]
+    if failed:
+        tables.append(f"{len(failed)} design(s) refused: " + "; ".join(f"#{row['design']}: {row['error']}" for row in failed[:3]))
+    if len(rows) > 20:
+        tables.append(f"… {len(rows) - 20} more in {summary['output']}")
+    tables.append(f"written: {summary['output']}")
+    return tables
+
+
 def entry() -> None:
     """Console-script entry point."""
     app()
