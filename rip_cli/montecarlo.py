@@ -32,7 +32,7 @@ from .verify import (
     TRAJECTORY_CHECKS,
     IdentifiedModel,
     RunMetrics,
-    _Loop,
+    _Batches,
     _num,
     draw_physical,
     draw_rho,
@@ -106,7 +106,8 @@ class MonteCarloSpec:
 
     Attributes
     ----------
-    loop : the closed loop every plant runs in (gains, rig sections, settings, limits).
+    batches : the closed loop every plant runs in (:class:`~rip_cli.loop.ClosedLoop`),
+        the run length and the limits.
     x0 : (n_x0, 4) initial states; every plant runs from each.
     draws : PlantDraws
     n_plants : int
@@ -116,7 +117,7 @@ class MonteCarloSpec:
         tests and small studies; memory then grows with ``n_plants``.
     """
 
-    loop: _Loop
+    batches: _Batches
     x0: np.ndarray
     draws: PlantDraws
     n_plants: int
@@ -220,7 +221,7 @@ def run_chunk(spec: MonteCarloSpec, start: int, stop: int) -> ChunkSummary:
     """
     if start % BLOCK or not (start < stop <= spec.n_plants) or (stop % BLOCK and stop != spec.n_plants):
         raise InputError(f"Monte Carlo chunk {start}:{stop} is not made of whole blocks of {BLOCK} plants")
-    loop, x0 = spec.loop, spec.x0
+    batches, x0 = spec.batches, spec.x0
     n_x0 = x0.shape[0]
     blocks = range(start // BLOCK, -(-stop // BLOCK))
     rho, parameters, deviations, noise_seeds, sizes = [], [], [], [], []
@@ -231,14 +232,14 @@ def run_chunk(spec: MonteCarloSpec, start: int, stop: int) -> ChunkSummary:
         r, p, d, rej = spec.draws.draw(size, rng)
         rho.append(r), parameters.append(p), deviations.append(d), noise_seeds.append(noise_seed), sizes.append(size)
         rejected += rej
-    if loop.noise_std > 0:
+    if batches.loop.noise_std > 0:
         metrics = _concat([
-            loop.run(np.repeat(r, n_x0, axis=0), np.tile(x0, (r.shape[0], 1)), seed)[0]
+            batches.run(np.repeat(r, n_x0, axis=0), np.tile(x0, (r.shape[0], 1)), seed)[0]
             for r, seed in zip(rho, noise_seeds)
         ])
     else:
         everything = np.concatenate(rho)
-        metrics, _ = loop.run(np.repeat(everything, n_x0, axis=0), np.tile(x0, (everything.shape[0], 1)), 0)
+        metrics, _ = batches.run(np.repeat(everything, n_x0, axis=0), np.tile(x0, (everything.shape[0], 1)), 0)
     parameters, deviations = np.concatenate(parameters), np.concatenate(deviations)
     return summarise(spec, start, stop, metrics, parameters, deviations, sizes, rejected, np.concatenate(rho))
 
@@ -246,7 +247,7 @@ def run_chunk(spec: MonteCarloSpec, start: int, stop: int) -> ChunkSummary:
 def summarise(spec: MonteCarloSpec, start: int, stop: int, metrics: RunMetrics, parameters: np.ndarray,
               deviations: np.ndarray, sizes: Sequence[int], rejected: int, rho: np.ndarray) -> ChunkSummary:
     """Reduce a chunk's per-run metrics to a :class:`ChunkSummary`."""
-    limits = spec.loop.limits
+    limits = spec.batches.limits
     n_plants, n_x0 = stop - start, spec.x0.shape[0]
     ratios = metrics.ratios(limits).reshape(n_plants, n_x0, -1)
     values = metrics.values()
@@ -275,7 +276,7 @@ def summarise(spec: MonteCarloSpec, start: int, stop: int, metrics: RunMetrics, 
         ]))
         offset += size
 
-    duration = spec.loop.n * spec.loop.sensors.sample_time
+    duration = spec.batches.n * spec.batches.loop.dt
     run_ratios = np.where(np.isnan(values), np.inf, values) / _bounds(limits)
     kept = None
     if spec.keep:
@@ -459,8 +460,8 @@ class MonteCarlo:
             kept["metrics"] = _concat([k["metrics"] for k in red.kept])
         return cls(
             source=spec.draws.source, spread=spec.draws.spread, seed=spec.seed, n_plants=spec.n_plants,
-            parameter_names=spec.draws.parameter_names, x0=spec.x0, limits=spec.loop.limits,
-            duration=spec.loop.n * spec.loop.sensors.sample_time, passed_plants=t.passed, runs=t.runs,
+            parameter_names=spec.draws.parameter_names, x0=spec.x0, limits=spec.batches.limits,
+            duration=spec.batches.n * spec.batches.loop.dt, passed_plants=t.passed, runs=t.runs,
             rejected=t.rejected, diverged_runs=t.diverged, caught_runs=t.caught, failure_counts=t.failures,
             worst_values=t.worst_values, worst_plant=t.worst, sensitivity=sensitivity,
             settle_counts=t.settle_counts, settle_mean=float(T / t.runs), settle_max=t.settle_max,

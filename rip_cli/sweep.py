@@ -214,8 +214,10 @@ def sweep(
     from .linearize import augment_delay, linearize
     from .montecarlo import DEFAULT_CHUNK, MonteCarloSpec, PlantDraws, check_chunk_size
     from .montecarlo import run as run_monte_carlo
-    from .simulate import VELOCITY_CUTOFF_HZ, check_run_options, default_substeps, n_samples
-    from .verify import _Loop, check_gains, check_states, default_states, discrete_loop_poles
+    from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, StateFeedback
+    from .simulate import n_samples
+    from .validation import check_gains
+    from .verify import _Batches, check_states, default_states, discrete_loop_poles
 
     if not points:
         raise InputError("rip sweep needs at least one design")
@@ -229,7 +231,8 @@ def sweep(
     limits = limits or Limits()
     limits.validate((n - 1) * dt)
     velocity_cutoff = VELOCITY_CUTOFF_HZ if velocity_cutoff is None else float(velocity_cutoff)
-    check_run_options(dt, None, velocity_cutoff, 0.0)
+    ClosedLoop(sensors=sensors, actuator=actuator, controller=StateFeedback(np.zeros((1, 4))),
+               velocity_cutoff=velocity_cutoff)  # checks the settings before any design
     if model is None:
         spread = 0.1 if spread is None else float(spread)
         if not (math.isfinite(spread) and 0 <= spread < 1):
@@ -263,20 +266,22 @@ def sweep(
         gains.append(K)
     designed = [row for row in rows if row["error"] is None]
 
-    base = dict(sensors=sensors, actuator=actuator, n=n, substeps=default_substeps(dt),
-                velocity_cutoff=velocity_cutoff, quantized=True, noise_std=0.0, limits=limits)
+    def batches(K) -> _Batches:
+        loop = ClosedLoop(sensors=sensors, actuator=actuator, controller=StateFeedback(K),
+                          velocity_cutoff=velocity_cutoff)
+        return _Batches(loop, n, limits)
+
     if designed:
         # Nominal runs of every design from every x0: one batch, one gain per run.
         n_x0 = x0.shape[0]
-        loop = _Loop(K=np.repeat(np.concatenate(gains), n_x0, axis=0), **base)
-        metrics, _ = loop.run(np.tile(rho, (len(designed) * n_x0, 1)), np.tile(x0, (len(designed), 1)), 0)
+        metrics, _ = batches(np.repeat(np.concatenate(gains), n_x0, axis=0)).run(np.tile(rho, (len(designed) * n_x0, 1)), np.tile(x0, (len(designed), 1)), 0)
         passed = metrics.passed(limits).all(axis=1).reshape(len(designed), n_x0)
         settling = metrics.settling_time.reshape(len(designed), n_x0)
         for j, row in enumerate(designed):
             row["nominal_passed"] = bool(passed[j].all())
             row["settling_time"] = float(settling[j].max())
 
-        specs = [MonteCarloSpec(loop=_Loop(K=K, **base), x0=x0, draws=draws, n_plants=int(monte_carlo), seed=seed)
+        specs = [MonteCarloSpec(batches=batches(K), x0=x0, draws=draws, n_plants=int(monte_carlo), seed=seed)
                  for K in gains]
         specs[0].check_draws()
         results = run_monte_carlo(specs, chunk_size, executor, progress)

@@ -114,7 +114,7 @@ def test_noise_per_block_does_not_depend_on_chunking(qube_rig, gains):
 
 def test_reduction_folds_in_block_order_whatever_the_arrival(qube_rig, gains, reference):
     spec = reference.monte_carlo
-    mc_spec = MonteCarloSpec(loop=_loop_of(qube_rig, gains), x0=np.array([[0, 0.1, 0, 0.0]]),
+    mc_spec = MonteCarloSpec(batches=_loop_of(qube_rig, gains), x0=np.array([[0, 0.1, 0, 0.0]]),
                              draws=_draws(qube_rig), n_plants=600, seed=3)
     chunks = [run_chunk(mc_spec, start, stop) for start, stop in mc_spec.chunks(BLOCK)]
     forward, backward = Reduction(mc_spec, BLOCK), Reduction(mc_spec, BLOCK)
@@ -131,12 +131,10 @@ def test_reduction_folds_in_block_order_whatever_the_arrival(qube_rig, gains, re
 
 
 def _loop_of(rig, K):
-    from rip_cli.simulate import default_substeps
-    from rip_cli.verify import _Loop
+    from rip_cli.loop import ClosedLoop
+    from rip_cli.verify import _Batches
 
-    dt = rig.sensors.sample_time
-    return _Loop(K=np.atleast_2d(K), sensors=rig.sensors, actuator=rig.actuator, n=500, substeps=default_substeps(dt),
-                 velocity_cutoff=8.0, quantized=True, noise_std=0.0, limits=SHORT["limits"])
+    return _Batches(ClosedLoop.from_rig(rig, K), 500, SHORT["limits"])
 
 
 def _draws(rig):
@@ -225,7 +223,7 @@ def test_ctrl_c_cancels_the_futures(client, qube_rig, gains):
 
     from rip_cli.montecarlo import run
 
-    spec = MonteCarloSpec(loop=_loop_of(qube_rig, gains), x0=np.array([[0, 0.1, 0, 0.0]]), draws=_draws(qube_rig),
+    spec = MonteCarloSpec(batches=_loop_of(qube_rig, gains), x0=np.array([[0, 0.1, 0, 0.0]]), draws=_draws(qube_rig),
                           n_plants=2000, seed=3)
     with pytest.raises(KeyboardInterrupt):
         run([spec], BLOCK, executor, progress=interrupt)
