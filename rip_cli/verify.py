@@ -316,18 +316,8 @@ class _Progress:
         self.start = 0
 
     def phase(self, runs: int):
-        if self.callback is None:
-            return None
-        start = self.start
-        self.start += runs * self.n
-
-        def update(k: int, n: int) -> None:
-            self.callback(min(self.total - 1, start + runs * k), self.total)
-
-        return update
-
-    def chunks(self, runs: int):
-        """A ``progress(done, total)`` for a phase of ``runs`` runs that advances by chunks."""
+        """A ``progress(done, total)`` for a phase of ``runs`` runs: ``done`` of ``total``
+        samples of a batch, or of chunks of the Monte Carlo."""
         if self.callback is None:
             return None
         start = self.start
@@ -789,7 +779,7 @@ def verify(
 
         from .montecarlo import DEFAULT_CHUNK
 
-        mc = run_monte_carlo([mc_spec], chunk_size or DEFAULT_CHUNK, executor, work.chunks(n_mc))[0]
+        mc = run_monte_carlo([mc_spec], chunk_size or DEFAULT_CHUNK, executor, work.phase(n_mc))[0]
         worst = mc.worst()
         checks.append(make_check(
             "monte_carlo_success", mc.success_rate, limits.min_success, ">=", "fraction",

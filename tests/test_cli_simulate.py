@@ -196,7 +196,7 @@ def test_help_has_example_and_imports_nothing_heavy():
         "    app(['--help'])\n"
         "except SystemExit:\n"
         "    pass\n"
-        "heavy = [m for m in ('scipy', 'pandas', 'control', 'matplotlib') if m in sys.modules]\n"
+        "heavy = [m for m in ('scipy', 'pandas', 'control', 'matplotlib', 'dask', 'distributed') if m in sys.modules]\n"
         "print('HEAVY', heavy)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout

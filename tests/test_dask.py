@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -271,17 +270,3 @@ def test_cli_without_dask_says_how_to_install_it(rip, tmp_path, gains, monkeypat
     assert res.exit_code == 1
     assert res.stderr.strip().splitlines() == ["rip: error: --dask needs dask.distributed, which is not installed: "
                                                "pip install 'rip-cli[dask]'"]
-
-
-def test_help_does_not_import_dask():
-    code = (
-        "import sys\n"
-        "from rip_cli.cli import app\n"
-        "try:\n"
-        "    app(['verify', '--help'])\n"
-        "except SystemExit:\n"
-        "    pass\n"
-        "print('HEAVY', [m for m in ('dask', 'distributed', 'scipy', 'control') if m in sys.modules])\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert "HEAVY []" in out
