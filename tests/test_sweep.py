@@ -142,3 +142,12 @@ def test_cli_sweep_parquet_needs_pyarrow(rip, tmp_path):
         res = rip("sweep", "--rig", QUBE, "-o", tmp_path / "t.parquet", "--monte-carlo", "250", "--duration", "1",
                   "--settle-time", "0.5", "--q1", "1,5")
         assert res.exit_code == 0 and len(pd.read_parquet(tmp_path / "t.parquet")) == 2
+
+
+def test_a_refused_design_keeps_its_row_without_rank(qube_rig):
+    points = [DesignPoint(q=(5.0, 50.0, 0.1, 0.5), r=1.0), DesignPoint(q=(5.0, 50.0, 0.1, 0.5), r=-1.0)]
+    result = sweep(points, qube_rig, monte_carlo=250, **KW)
+    good, bad = result.rows
+    assert good["rank"] == 1 and good["error"] is None and good["pareto"]
+    assert bad["rank"] is None and not bad["pareto"] and "R" in bad["error"] and bad["success_rate"] is None
+    assert result.to_dict()["designed"] == 1
