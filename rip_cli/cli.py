@@ -670,7 +670,7 @@ def sweep(
     95 % interval, worst-case values, the rank (most robust, then fastest) and the
     Pareto front of robustness against response time.
 
-    Example:  rip sweep --rig configs/qube_servo2.yaml --q1 1:100:5log --q2 10:500:10log --monte-carlo 1000 -o sweep.csv --plot pareto.png
+    Example:  rip sweep --rig configs/qube_servo2.yaml --q1 0.5:50:5log --q2 10:500:10log --monte-carlo 1000 -o sweep.csv --plot pareto.png
     """
     from .errors import InputError
     from .montecarlo import check_chunk_size

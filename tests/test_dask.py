@@ -88,6 +88,18 @@ def test_reference_is_a_mixed_sample(reference):
                              for c, name in enumerate(mc.failures())}
 
 
+def test_sensitivity_is_the_correlation_with_the_stress_score(reference):
+    """The streamed sums give numpy's correlation of each deviation with the capped mean ratio."""
+    from rip_cli.montecarlo import STRESS_CAP
+
+    mc = reference.monte_carlo
+    stress = np.minimum(mc.ratios().reshape(mc.n_plants, -1), STRESS_CAP).mean(axis=1)
+    for i, name in enumerate(mc.parameter_names):
+        assert mc.sensitivity[name] == pytest.approx(np.corrcoef(mc.deviations[:, i], stress)[0, 1], abs=1e-9)
+    # A stronger motor (k) helps, more armature resistance (R) hurts.
+    assert mc.sensitivity["k"] < -0.2 and mc.sensitivity["R"] > 0.2
+
+
 @pytest.mark.parametrize("chunk_size", [2 * BLOCK, 4 * BLOCK])
 def test_chunk_size_does_not_change_the_answer(qube_rig, gains, reference, chunk_size):
     other = verify(gains, qube_rig, monte_carlo=600, chunk_size=chunk_size, keep_plants=True, **SHORT)
