@@ -6,7 +6,7 @@ Linearizing (9-6) about ``x = 0`` and dividing by ``rho1`` gives (9-14),
     sigma2 = rho2/rho1,  sigma3 = rho4/rho1,  sigma4 = rho6/rho1,
 
 and linearizing (9-7) gives (9-15). The notes write (9-15) with the symbols
-``rho1, rho2, rho3``, but those are the ``rho2, rho5, rho7`` of (9-7) (SPEC.md). This
+``rho1, rho2, rho3``, but those are the ``rho2, rho5, rho7`` of (9-7) (docs/contract.md). This
 module only ever indexes the ``rho`` vector of (9-6)/(9-7), so the two meanings of
 "rho1" never meet:
 
@@ -27,11 +27,13 @@ import numpy as np
 
 from .errors import InputError
 from .model import RHO_NAMES, consistency_problems
-from .rig import MAX_DELAY, MAX_SAMPLE_TIME
+from .rig import MAX_DELAY
+from .validation import check_sample_time as check_dt  # noqa: F401  (the one sample-time check)
+from .validation import finite_or_none as _finite_or_none
 
 STATE_NAMES = ("alpha", "beta", "alpha_dot", "beta_dot")
 SIGMA_NAMES = ("sigma2", "sigma3", "sigma4")
-#: What each sigma is, for tables and JSON (SPEC.md: print them under their own names).
+#: What each sigma is, for tables and JSON (docs/contract.md: print them under their own names).
 SIGMA_DEFINITIONS = {"sigma2": "rho2/rho1", "sigma3": "rho4/rho1", "sigma4": "rho6/rho1"}
 N_STATES = 4
 
@@ -89,14 +91,6 @@ def check_system(A, B, names: tuple[str, str] = ("A", "B"), n: int | None = None
     return A, B
 
 
-def check_dt(dt, name: str = "sample time dt") -> float:
-    """``dt`` as a float in (0, MAX_SAMPLE_TIME] s, or an InputError naming ``name``."""
-    dt = float(dt)
-    if not (math.isfinite(dt) and 0 < dt <= MAX_SAMPLE_TIME):
-        raise InputError(f"{name} must be a positive number of seconds up to {MAX_SAMPLE_TIME:g}, got {dt:g}")
-    return dt
-
-
 def _check_delay(delay) -> int:
     if isinstance(delay, bool) or not float(delay).is_integer() or not 0 <= delay <= MAX_DELAY:
         raise InputError(f"input delay must be a whole number of samples, 0 to {MAX_DELAY}, got {delay!r}")
@@ -137,7 +131,7 @@ def state_matrices(rho) -> tuple[np.ndarray, np.ndarray]:
     Returns
     -------
     A : ndarray, shape (4, 4)
-        With ``a31 = a41 = 0`` (no arm stiffness, SPEC.md).
+        With ``a31 = a41 = 0`` (no arm stiffness, docs/contract.md).
     B : ndarray, shape (4, 1)
         ``[0, 0, b3, b4]``.
 
@@ -336,7 +330,7 @@ class LinearModel:
         return controllability(self.A, self.B)
 
     def to_dict(self) -> dict:
-        """The ``--json`` object of ``rip linearize`` (SPEC keys first)."""
+        """The ``--json`` object of ``rip linearize`` (the keys of docs/contract.md first)."""
         rank, cond = self.controllability()
         out = {
             "sigma": self.sigma,
@@ -402,10 +396,6 @@ class LinearModel:
         return cls(A=A, B=B, rho=rho, dt=dt, delay=int(delay), Ad=Ad, Bd=Bd)
 
 
-def _finite_or_none(value: float):
-    return value if math.isfinite(value) else None
-
-
 def linearize(rho, dt: float | None = None, delay: int = 0, notes: list[str] | None = None) -> LinearModel:
     """The linear model (9-18) of ``rho`` about the upright, sampled at ``dt`` if given.
 
@@ -434,3 +424,50 @@ def load_linear(path) -> tuple[LinearModel, "object"]:
 
     artefact = load_artefact(path, "rip.linear/1")
     return LinearModel.from_artefact(artefact), artefact
+
+
+def linearize_source(source: str, dt: float | None = None, delay: int | None = None):
+    """The model ``rip linearize`` builds from a rho artefact or a rig file: its one core call.
+
+    A rig file gives its plant's rho and, unless overridden, its sample time and delay.
+
+    Returns
+    -------
+    model : LinearModel
+    provenance : artefacts.Provenance
+    origin : str
+        What the model was made from, for the table's title.
+    notes : list of str
+        The defaults taken from the rig file.
+
+    Raises
+    ------
+    InputError
+        An unreadable source, ``--delay`` without a sample time, a bad ``--dt``.
+    """
+    from .artefacts import Provenance, load_rho, read_input_bytes
+
+    provenance = Provenance()
+    notes: list[str] = []
+    if source.lower().endswith((".yaml", ".yml")):
+        from .rig import load_rig
+
+        rig = load_rig(source)
+        provenance.add_file(source, read_input_bytes(source, "rig file"))
+        rho = rig.plant.rho()
+        origin = f"rig {rig.name} ({source}), through phi and rho"
+        if dt is None and rig.sensors is not None:
+            dt = rig.sensors.sample_time
+            notes.append(f"dt = {dt:g} s is the rig's sensors.sample_time (override with --dt)")
+        if delay is None and rig.actuator is not None and dt is not None:
+            delay = rig.actuator.delay
+            notes.append(f"delay = {delay} sample(s) is the rig's actuator.delay (override with --delay)")
+    else:
+        rho, _, artefact = load_rho(source)
+        provenance.add_artefact(artefact)
+        origin = f"identified model {source}"
+    if delay and dt is None:
+        raise InputError(f"--delay {delay} needs a sample time to count samples in: give --dt")
+    if dt is not None:
+        dt = check_dt(dt, "--dt")
+    return linearize(rho, dt=dt, delay=delay or 0, notes=notes), provenance, origin, notes

@@ -25,6 +25,7 @@ from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
+from . import defaults as D
 from .errors import EstimationError, InputError, RipError
 from .model import RHO_NAMES
 from .rig import Plant
@@ -42,7 +43,7 @@ from .verify import (
 BLOCK = 250
 #: Plants per chunk by default (a multiple of BLOCK): a few seconds to minutes of work
 #: per task, and a few MB of state whatever the run length.
-DEFAULT_CHUNK = 2000
+DEFAULT_CHUNK = D.CHUNK_PLANTS
 #: Spawn key of the Monte Carlo blocks under the verification's seed (verify's own
 #: nominal and region streams use keys 0, 1, 2).
 MC_STREAM = 3

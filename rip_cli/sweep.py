@@ -26,6 +26,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from . import defaults as D
 from .errors import DesignError, InputError
 from .verify import TRAJECTORY_CHECKS, Limits, _num
 
@@ -180,10 +181,10 @@ def sweep(
     model=None,
     *,
     discrete: bool = False,
-    monte_carlo: int = 1000,
+    monte_carlo: int = D.SWEEP_MONTE_CARLO,
     spread: float | None = None,
-    seed: int = 0,
-    duration: float = 10.0,
+    seed: int = D.SEED,
+    duration: float = D.VERIFY_DURATION_S,
     limits: Limits | None = None,
     x0=None,
     velocity_cutoff: float | None = None,
@@ -234,7 +235,7 @@ def sweep(
     ClosedLoop(sensors=sensors, actuator=actuator, controller=StateFeedback(np.zeros((1, 4))),
                velocity_cutoff=velocity_cutoff)  # checks the settings before any design
     if model is None:
-        spread = 0.1 if spread is None else float(spread)
+        spread = D.SPREAD if spread is None else float(spread)
         if not (math.isfinite(spread) and 0 <= spread < 1):
             raise InputError(f"--spread must be a fraction in [0, 1), got {spread:g}")
         rho, draws = rig.plant.rho(), PlantDraws("physical", plant=rig.plant, spread=spread)

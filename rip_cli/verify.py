@@ -32,16 +32,17 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
+from .defaults import LIMITS, MONTE_CARLO, NOISE_STD, REGION_MAX_RAD, SEED, SPREAD, VERIFY_DURATION_S
 from .errors import EstimationError, InputError
 from .model import RHO_NAMES, consistency_problems, physical_mask
 from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, Controller
 from .rig import PLANT_KEYS, Plant, Rig
 from .simulate import n_samples
-from .validation import check_gains
+from .validation import check_gains, finite_or_none as _num
 
 #: Physical parameters a Monte Carlo draw scales (those that are not zero); gravity is known.
 SPREAD_KEYS = tuple(key for key in PLANT_KEYS if key != "g")
@@ -92,14 +93,14 @@ class Limits:
         Smallest largest-tilt-caught the region search must find (None: no check).
     """
 
-    max_beta: float = 0.35
-    settle_band: float = 0.02
-    settle_time: float = 3.0
-    max_alpha: float = 1.0
-    max_saturation: float = 0.05
-    max_spectral_radius: float = 1.0
-    min_success: float = 0.95
-    min_region: float | None = None
+    max_beta: float = LIMITS["max_beta"]
+    settle_band: float = LIMITS["settle_band"]
+    settle_time: float = LIMITS["settle_time"]
+    max_alpha: float = LIMITS["max_alpha"]
+    max_saturation: float = LIMITS["max_saturation"]
+    max_spectral_radius: float = LIMITS["max_spectral_radius"]
+    min_success: float = LIMITS["min_success"]
+    min_region: float | None = LIMITS["min_region"]
 
     def validate(self, duration: float) -> None:
         """Raise InputError naming the option of the first limit out of range."""
@@ -138,7 +139,7 @@ class Check:
     detail: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        """``name, passed, value, limit`` (SPEC), then ``comparison, unit, description`` and details."""
+        """``name, passed, value, limit`` (docs/contract.md), then ``comparison, unit, description`` and details."""
         out = {
             "name": self.name,
             "passed": bool(self.passed),
@@ -160,14 +161,6 @@ def make_check(name, value, limit, comparison, unit, description, **detail) -> C
     value = float(value)
     return Check(name, bool(_COMPARE[comparison](value, limit)), value, float(limit), comparison, unit,
                  description, detail)
-
-
-def _num(value):
-    """A JSON-safe number: non-finite values become ``None``."""
-    if value is None:
-        return None
-    value = float(value)
-    return value if math.isfinite(value) else None
 
 
 # --------------------------------------------------------------------------------------
@@ -610,19 +603,19 @@ def verify(
     model: IdentifiedModel | None = None,
     *,
     x0=None,
-    duration: float = 10.0,
+    duration: float = VERIFY_DURATION_S,
     velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
     limits: Limits | None = None,
-    monte_carlo: int = 0,
+    monte_carlo: int = MONTE_CARLO,
     spread: float | None = None,
-    seed: int = 0,
+    seed: int = SEED,
     region: bool = False,
-    region_max: float = 0.8,
+    region_max: float = REGION_MAX_RAD,
     gains_dt: float = 0.0,
     gains_delay: int | None = None,
     substeps: int | None = None,
     quantized: bool = True,
-    noise_std: float = 0.0,
+    noise_std: float = NOISE_STD,
     progress: Callable[[int, int], None] | None = None,
     controller: Controller | None = None,
     chunk_size: int | None = None,
@@ -712,26 +705,8 @@ def verify(
     if not (0 < region_max < FALLEN):
         raise InputError(f"--region-max must be a tilt between 0 and pi/2 rad, got {region_max:g}")
     warnings: list[str] = list(closed.warnings)
-    if spread is not None and not monte_carlo:
-        warnings.append("--spread only shapes the Monte Carlo draws; without --monte-carlo N it is ignored")
-    if model is None:
-        spread = 0.1 if spread is None else float(spread)
-        if not (math.isfinite(spread) and 0 <= spread < 1):
-            raise InputError(f"--spread must be a fraction in [0, 1), got {spread:g}")
-        rho = rig.plant.rho()
-        plant_info = {"kind": "physical", "rig": rig.name, "rig_file": rig.source}
-    else:
-        if spread is not None and monte_carlo:
-            warnings.append(
-                f"--spread is ignored with --model: Monte Carlo plants are drawn from the "
-                f"identification's rho_cov ({model.source})"
-            )
-        spread = None
-        rho = np.asarray(model.rho, dtype=float)
-        plant_info = {"kind": "identified", "model": model.source, "rig": rig.name, "rig_file": rig.source}
+    rho, plant_info, spread = _nominal(rig, model, monte_carlo, spread, warnings)
     x0 = check_states(default_states() if x0 is None else x0, limits)
-    if model is not None and monte_carlo and not np.any(model.rho_cov):
-        warnings.append(f"rho_cov of {model.source} is zero: every Monte Carlo plant is the nominal model")
 
     loop = _Batches(closed, n, limits)
     _, batch_seed, region_seed = _seeds(seed)  # Monte Carlo blocks have streams of their own
@@ -739,11 +714,10 @@ def verify(
     do_region = region or limits.min_region is not None
 
     mc_spec = None
-    if monte_carlo:
-        from .montecarlo import MonteCarloSpec, PlantDraws
+    draws = _draws(rig, model, monte_carlo, spread, warnings)
+    if draws is not None:
+        from .montecarlo import MonteCarloSpec
 
-        draws = (PlantDraws("physical", plant=rig.plant, spread=spread) if model is None
-                 else PlantDraws("rho_cov", model=model))
         mc_spec = MonteCarloSpec(batches=loop, x0=x0, draws=draws, n_plants=monte_carlo, seed=seed, keep=keep_plants)
         mc_spec.check_draws()
 
@@ -757,16 +731,7 @@ def verify(
                                    progress=work.phase(batch_x0.shape[0]))
     metrics = everything.take(slice(0, n_x0))
 
-    checks = []
-    values = metrics.values()
-    for c, (name, metric, bound, unit, description) in enumerate(TRAJECTORY_CHECKS):
-        worst = int(np.argmax(values[:, c]))
-        if name == "settled":
-            description = f"max |beta| from t = {limits.settle_time:g} s on"
-        checks.append(make_check(
-            name, values[worst, c], getattr(limits, bound), "<=", unit, description,
-            worst_x0=x0[worst].tolist(), runs=n_x0,
-        ))
+    checks = trajectory_checks(metrics, x0, limits)
     poles = discrete_loop_poles(rho, K, dt, actuator.delay)
     checks.append(make_check(
         "discrete_stability", np.abs(poles).max(), limits.max_spectral_radius, "<", "",
@@ -775,9 +740,7 @@ def verify(
 
     mc = None
     if monte_carlo:
-        from .montecarlo import run as run_monte_carlo
-
-        from .montecarlo import DEFAULT_CHUNK
+        from .montecarlo import DEFAULT_CHUNK, run as run_monte_carlo
 
         mc = run_monte_carlo([mc_spec], chunk_size or DEFAULT_CHUNK, executor, work.phase(n_mc))[0]
         worst = mc.worst()
@@ -815,6 +778,90 @@ def verify(
         checks=checks, K=K, rho=rho, plant=plant_info, x0=x0, limits=limits, loop=settings, nominal=nominal,
         nominal_metrics=metrics, poles=poles, monte_carlo=mc, region=found, warnings=warnings,
     )
+
+
+def _nominal(rig: Rig, model: IdentifiedModel | None, monte_carlo: int, spread, warnings: list[str]):
+    """The nominal plant's rho, its description, and the spread the draws use (None: rho_cov)."""
+    if spread is not None and not monte_carlo:
+        warnings.append("--spread only shapes the Monte Carlo draws; without --monte-carlo N it is ignored")
+    if model is None:
+        spread = SPREAD if spread is None else float(spread)
+        if not (math.isfinite(spread) and 0 <= spread < 1):
+            raise InputError(f"--spread must be a fraction in [0, 1), got {spread:g}")
+        return rig.plant.rho(), {"kind": "physical", "rig": rig.name, "rig_file": rig.source}, spread
+    if spread is not None and monte_carlo:
+        warnings.append(
+            f"--spread is ignored with --model: Monte Carlo plants are drawn from the "
+            f"identification's rho_cov ({model.source})"
+        )
+    info = {"kind": "identified", "model": model.source, "rig": rig.name, "rig_file": rig.source}
+    return np.asarray(model.rho, dtype=float), info, None
+
+
+def _draws(rig: Rig, model: IdentifiedModel | None, monte_carlo: int, spread, warnings: list[str]):
+    """Where the Monte Carlo plants come from (:class:`~rip_cli.montecarlo.PlantDraws`); None without any."""
+    if not monte_carlo:
+        return None
+    from .montecarlo import PlantDraws
+
+    if model is None:
+        return PlantDraws("physical", plant=rig.plant, spread=spread)
+    if not np.any(model.rho_cov):
+        warnings.append(f"rho_cov of {model.source} is zero: every Monte Carlo plant is the nominal model")
+    return PlantDraws("rho_cov", model=model)
+
+
+def trajectory_checks(metrics: RunMetrics, x0: np.ndarray, limits: Limits) -> list[Check]:
+    """The trajectory checks of the nominal runs (one per row of ``x0``), each at its worst run."""
+    checks = []
+    values = metrics.values()
+    for c, (name, metric, bound, unit, description) in enumerate(TRAJECTORY_CHECKS):
+        worst = int(np.argmax(values[:, c]))
+        if name == "settled":
+            description = f"max |beta| from t = {limits.settle_time:g} s on"
+        checks.append(make_check(
+            name, values[worst, c], getattr(limits, bound), "<=", unit, description,
+            worst_x0=x0[worst].tolist(), runs=x0.shape[0],
+        ))
+    return checks
+
+
+def verify_files(gains, rig_file, model=None, **options) -> Verification:
+    """Load the gains, the rig and the model, and verify as ``rip verify`` does: its one core call.
+
+    Parameters
+    ----------
+    gains : path
+        ``rip.gains/1`` artefact; the sample time and delay it was designed for are
+        checked against the rig (:meth:`ClosedLoop.from_rig`).
+    rig_file : path
+        The rig: sensors and actuator, and the nominal plant unless ``model`` is given.
+    model : path, optional
+        ``rip.rho/1`` artefact to check against instead of the rig's plant.
+    **options
+        The other arguments of :func:`verify`.
+
+    Returns
+    -------
+    Verification
+        Its warnings include gains designed from another model than the one checked.
+    """
+    from .artefacts import load_gains, provenance_mismatch, read_input_bytes, sha256_bytes
+    from .loop import gains_timing
+    from .rig import load_rig
+
+    rig = load_rig(rig_file)
+    K, _, gains_artefact = load_gains(gains)
+    gains_dt, gains_delay = gains_timing(gains_artefact)
+    identified = IdentifiedModel.from_artefact(model) if model is not None else None
+    result = verify(K, rig, identified, gains_dt=gains_dt, gains_delay=gains_delay, **options)
+    if identified is not None:
+        mismatch = provenance_mismatch(gains_artefact, identified.sha256, str(model))
+    else:
+        mismatch = provenance_mismatch(gains_artefact, sha256_bytes(read_input_bytes(rig_file, "rig file")), str(rig_file))
+    if mismatch:
+        result.warnings.append(mismatch)
+    return result
 
 
 def _mc_label(mc: MonteCarlo) -> str:

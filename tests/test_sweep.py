@@ -149,5 +149,5 @@ def test_a_refused_design_keeps_its_row_without_rank(qube_rig):
     result = sweep(points, qube_rig, monte_carlo=250, **KW)
     good, bad = result.rows
     assert good["rank"] == 1 and good["error"] is None and good["pareto"]
-    assert bad["rank"] is None and not bad["pareto"] and "R" in bad["error"] and bad["success_rate"] is None
+    assert bad["rank"] is None and not bad["pareto"] and "-1" in bad["error"] and bad["success_rate"] is None
     assert result.to_dict()["designed"] == 1
