@@ -416,12 +416,12 @@ def sweep_tables(summary: dict, min_success: float) -> list:
     out = table(
         f"sweep: {summary['designs']} designs × {summary['monte_carlo']} plants (seed {summary['seed']}), "
         f"most robust first; * = Pareto front",
-        ["rank", "#", "q1", "q2", "q3", "q4", "r", "success", "95 % interval", "t_settle [s]", ""],
+        ["rank", "#", "q1", "q2", "q3", "q4", "r", "success", "95 % [%]", "t_settle [s]", ""],
         [
             [
                 row["rank"], row["design"], *(g(row[k]) for k in ("q1", "q2", "q3", "q4", "r")),
                 f"{row['success_rate']:.1%}" + ("" if row["success_rate"] >= min_success else " low"),
-                f"{row['success_lo']:.1%}…{row['success_hi']:.1%}", f"{row['settling_time']:.3g}",
+                f"{100 * row['success_lo']:.1f}–{100 * row['success_hi']:.1f}", f"{row['settling_time']:.3g}",
                 "*" if row["pareto"] else "",
             ]
             for row in rows[:20]
