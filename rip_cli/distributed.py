@@ -68,12 +68,14 @@ def connect(address: str) -> Iterator["DaskExecutor"]:
                 host="127.0.0.1", dashboard_address=":0", silence_logs=50,
             ))
             client = stack.enter_context(distributed.Client(cluster))
+            local = True
         else:
+            local = False
             try:
                 client = stack.enter_context(distributed.Client(address.strip(), timeout=CONNECT_TIMEOUT))
             except (OSError, TimeoutError) as exc:
                 raise InputError(f"--dask {address}: no scheduler answered ({exc})") from None
-        yield DaskExecutor(client, address=address.strip())
+        yield DaskExecutor(client, address=address.strip(), local=local)
 
 
 class DaskExecutor:
@@ -85,10 +87,11 @@ class DaskExecutor:
     retries : resubmissions of a task that raised (:data:`RETRIES`).
     """
 
-    def __init__(self, client, retries: int = RETRIES, address: str = ""):
+    def __init__(self, client, retries: int = RETRIES, address: str = "", local: bool = False):
         self.client = client
         self.retries = retries
         self.address = address
+        self.local = local
 
     @property
     def description(self) -> str:
@@ -97,9 +100,17 @@ class DaskExecutor:
 
     @property
     def dashboard_link(self) -> str | None:
-        """The cluster's dashboard, when it serves one (it needs bokeh)."""
+        """The cluster's dashboard, when it serves one.
+
+        The dashboard needs bokeh where the scheduler runs: in this process for a local
+        cluster (without it the page only says to install bokeh, so no link is given).
+        """
+        import importlib.util
+
         services = self.client.scheduler_info().get("services", {})
-        return self.client.dashboard_link if "dashboard" in services else None
+        if "dashboard" not in services or (self.local and importlib.util.find_spec("bokeh") is None):
+            return None
+        return self.client.dashboard_link
 
     def imap(self, fn: Callable, tasks: Sequence[tuple]) -> Iterator[tuple[int, object]]:
         from distributed import as_completed

@@ -262,6 +262,10 @@ def test_cli_dask_local_matches_in_process(rip, tmp_path, gains):
     assert local.exit_code == dask.exit_code == 3  # a mixed sample fails monte_carlo_success
     assert local.json() == dask.json()
     assert "running on dask local:2 (2 workers)" in dask.stderr
+    # The link only when the dashboard can be served (bokeh beside the local scheduler).
+    import importlib.util
+
+    assert ("; dashboard: http://127.0.0.1:" in dask.stderr) == (importlib.util.find_spec("bokeh") is not None)
 
 
 @pytest.mark.parametrize("address", ["loco", "local:0", "tcp//host", "local:x"])
