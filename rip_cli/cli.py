@@ -76,6 +76,14 @@ SUBSTEPS_OPTION = typer.Option(None, help="RK4 steps per sample (default: steps 
 NO_QUANTIZE_OPTION = typer.Option(False, "--no-quantize", help="Ideal encoders: no quantization.")
 NOISE_STD_OPTION = typer.Option(D.NOISE_STD, help="Gaussian angle noise before quantization (rad).")
 VERIFY_DURATION_OPTION = typer.Option(D.VERIFY_DURATION_S, help="Length of each closed-loop run (s).")
+DASK_OPTION = typer.Option(
+    None, "--dask", metavar="ADDRESS",
+    help="Run the Monte Carlo chunks on Dask: local, local:W (W worker processes) or tcp://HOST:PORT. "
+    "Same answer as in-process for the same --seed.",
+)
+CHUNK_SIZE_OPTION = typer.Option(
+    D.CHUNK_PLANTS, metavar="N", help="Monte Carlo plants per chunk (a multiple of 250); does not change the answer.",
+)
 # How identify reads a log; report reads it again the same way, from the model's meta.
 LOG = D.LOG_OPTIONS
 
@@ -545,6 +553,8 @@ def verify(
     substeps: Optional[int] = SUBSTEPS_OPTION,
     no_quantize: bool = NO_QUANTIZE_OPTION,
     noise_std: float = NOISE_STD_OPTION,
+    dask: Optional[str] = DASK_OPTION,
+    chunk_size: int = CHUNK_SIZE_OPTION,
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -554,6 +564,8 @@ def verify(
     velocities, sample-and-hold, saturation and the input delay.
 
     Example:  rip verify gains.npz --rig configs/qube_servo2.yaml --monte-carlo 500 --spread 0.1 --region
+
+    On a cluster:  rip verify gains.npz --rig configs/qube_servo2.yaml --monte-carlo 100000 --dask local:2
     """
     from .artefacts import atomic_write
     from .verify import Limits, plot_format, plot_nominal, verify_files
@@ -567,13 +579,20 @@ def verify(
         max_beta=max_beta, settle_band=settle_band, settle_time=settle_time, max_alpha=max_alpha,
         max_saturation=max_saturation, min_success=min_success, min_region=min_region,
     )
-    _check_verify_memory(rig_file, duration, monte_carlo, len(states) if states else 4)
-    result = verify_files(
-        gains, rig_file, model, x0=states, duration=duration, velocity_cutoff=velocity_cutoff, limits=limits,
-        monte_carlo=monte_carlo, spread=spread, seed=seed, region=region, region_max=region_max,
-        substeps=substeps, quantized=not no_quantize, noise_std=noise_std, progress=out.progress("verifying"),
-        inner_loop=inner_loop,
-    )
+    from .montecarlo import check_chunk_size
+
+    check_chunk_size(chunk_size)  # before a cluster starts
+    _check_verify_memory(rig_file, duration, monte_carlo, len(states) if states else 4, chunk_size)
+    if dask is not None and not monte_carlo:
+        out.warn("--dask runs the Monte Carlo plants; without --monte-carlo N it is ignored")
+        dask = None
+    with _executor(dask, out) as executor:
+        result = verify_files(
+            gains, rig_file, model, x0=states, duration=duration, velocity_cutoff=velocity_cutoff, limits=limits,
+            monte_carlo=monte_carlo, spread=spread, seed=seed, region=region, region_max=region_max,
+            substeps=substeps, quantized=not no_quantize, noise_std=noise_std,
+            progress=out.progress("verifying"), chunk_size=chunk_size, executor=executor, inner_loop=inner_loop,
+        )
     summary = result.to_dict()
     for message in result.warnings:
         out.warn(message)
@@ -587,8 +606,11 @@ def verify(
         raise typer.Exit(EXIT_CHECK_FAILED)
 
 
-def _check_verify_memory(rig_file, duration: float, monte_carlo: int, n_x0: int) -> None:
-    """Refuse a verification that cannot fit in memory before it starts (estimate: artefacts.py)."""
+def _check_verify_memory(rig_file, duration: float, monte_carlo: int, n_x0: int, chunk_size: int) -> None:
+    """Refuse a verification that cannot fit in memory before it starts (estimate: artefacts.py).
+
+    The Monte Carlo plants run a chunk at a time, so only one chunk's runs are in memory at once.
+    """
     from .artefacts import VERIFY_BYTES_PER_RECORDED_SAMPLE, VERIFY_BYTES_PER_RUN, check_memory
     from .errors import InputError
     from .simulate import n_samples
@@ -599,10 +621,108 @@ def _check_verify_memory(rig_file, duration: float, monte_carlo: int, n_x0: int)
 
     sensors = load_rig(rig_file).require("sensors", "verify")
     n = n_samples(duration, sensors.sample_time)
-    runs = (monte_carlo + 1) * n_x0 + 64  # nominal, Monte Carlo, and a region search's batch
+    runs = (min(monte_carlo, chunk_size) + 1) * n_x0 + 64  # nominal, a Monte Carlo chunk, a region search's batch
     check_memory(runs * VERIFY_BYTES_PER_RUN + n * n_x0 * VERIFY_BYTES_PER_RECORDED_SAMPLE,
                  f"--monte-carlo {monte_carlo} with {n_x0} initial states ({runs} runs of {n} samples)",
                  "verify fewer plants per run")
+def _executor(address: Optional[str], out: Output):
+    """A context giving the Monte Carlo executor: in-process (``None``) or the Dask cluster named."""
+    import contextlib
+
+    if address is None:
+        return contextlib.nullcontext(None)
+
+    @contextlib.contextmanager
+    def cluster():
+        from .distributed import connect
+
+        with connect(address) as executor:
+            if not out.quiet:
+                link = executor.dashboard_link
+                out.err.print(f"running on {executor.description}" + (f"; dashboard: {link}" if link else ""),
+                              markup=False, highlight=False)
+            yield executor
+
+    return cluster()
+
+
+# --------------------------------------------------------------------------------------
+# sweep
+
+
+@app.command()
+@run
+def sweep(
+    rig_file: Path = typer.Option(..., "--rig", metavar="RIG.yaml", help="Rig file: the plant, sensors and actuator."),
+    output: str = typer.Option(..., "-o", "--output", metavar="TABLE.csv", help="Table to write: .csv, or .parquet (needs pyarrow); '-' = stdout (CSV)."),
+    model: Optional[Path] = typer.Option(None, "--model", metavar="rho.npz", help="Design and verify on an identified model (rip.rho/1); Monte Carlo from its rho_cov."),
+    q1: Optional[str] = typer.Option(None, "--q1", metavar="RANGE", help="Q weight on alpha: V, a,b,c, START:STOP:N or START:STOP:Nlog (default: rip design's)."),
+    q2: Optional[str] = typer.Option(None, "--q2", metavar="RANGE", help="Q weight on beta (as --q1)."),
+    q3: Optional[str] = typer.Option(None, "--q3", metavar="RANGE", help="Q weight on alpha_dot (as --q1)."),
+    q4: Optional[str] = typer.Option(None, "--q4", metavar="RANGE", help="Q weight on beta_dot (as --q1)."),
+    r: Optional[str] = typer.Option(None, "--r", metavar="RANGE", help="R weight on the voltage (as --q1)."),
+    designs: Optional[Path] = typer.Option(None, "--designs", metavar="DESIGNS.csv", help="Designs from a CSV: columns q1,q2,q3,q4,r or k1,k2,k3,k4 (instead of ranges)."),
+    discrete: bool = typer.Option(False, "--discrete", help="DLQR on the sampled model instead of a continuous LQR."),
+    monte_carlo: int = typer.Option(D.SWEEP_MONTE_CARLO, "--monte-carlo", metavar="N", help="Plants per design (the same plants for every design)."),
+    spread: Optional[float] = typer.Option(None, metavar="F", help=f"Physical parameters scaled within ±F (default {D.SPREAD:g}); ignored with --model."),
+    seed: int = SEED_OPTION,
+    duration: float = VERIFY_DURATION_OPTION,
+    settle_time: float = typer.Option(D.LIMITS["settle_time"], help="Check 'settled': when the band starts to apply (s)."),
+    min_success: float = typer.Option(D.LIMITS["min_success"], help="Smallest share of plants passing (marks designs in the table)."),
+    x0: Optional[List[str]] = typer.Option(None, "--x0", metavar="A,B,AD,BD", help="Initial state(s), as for rip verify."),
+    plot: Optional[Path] = typer.Option(None, metavar="PARETO.png", help="Plot success rate against response time, the Pareto front marked."),
+    dask: Optional[str] = DASK_OPTION,
+    chunk_size: int = CHUNK_SIZE_OPTION,
+    json_out: bool = JSON_OPTION,
+    quiet: bool = QUIET_OPTION,
+) -> None:
+    """Design over a grid of LQR weights and verify each under the same Monte Carlo; rank them.
+
+    The table (one row per design) holds the weights, K, closed-loop poles, margins,
+    the nominal settling time (response time), the Monte Carlo success rate with its
+    95 % interval, worst-case values, the rank (most robust, then fastest) and the
+    Pareto front of robustness against response time.
+
+    Example:  rip sweep --rig configs/qube_servo2.yaml --q1 0.5:50:5log --q2 10:500:10log --monte-carlo 1000 -o sweep.csv --plot pareto.png
+    """
+    from .errors import InputError
+    from .montecarlo import check_chunk_size
+    from .rig import load_rig
+    from .sweep import grid, parse_range, plot_pareto, read_designs, sweep as run_sweep, table_format, write_table
+    from .verify import IdentifiedModel, Limits, plot_format
+
+    out = Output(json_out, quiet, data_on_stdout=(output == "-"))
+    table_format(output)
+    if plot is not None:
+        plot_format(plot)
+    check_chunk_size(chunk_size)
+    ranges = {name: parse_range(text, f"--{name}") for name, text in
+              (("q1", q1), ("q2", q2), ("q3", q3), ("q4", q4), ("r", r)) if text is not None}
+    if designs is not None:
+        from .artefacts import read_input_bytes
+
+        if ranges:
+            raise InputError("give either --designs FILE.csv or weight ranges (--q1 … --r), not both")
+        points = read_designs(read_input_bytes(designs, "designs file"), str(designs))
+    else:
+        points = grid(ranges)
+    rig = load_rig(rig_file)
+    identified = IdentifiedModel.from_artefact(model) if model is not None else None
+    states = [parse_state(part) for item in x0 for part in item.split(";") if part.strip()] if x0 else None
+    limits = Limits(settle_time=settle_time, min_success=min_success)
+    with _executor(dask, out) as executor:
+        result = run_sweep(
+            points, rig, identified, discrete=discrete, monte_carlo=monte_carlo, spread=spread, seed=seed,
+            duration=duration, limits=limits, x0=states, chunk_size=chunk_size, executor=executor,
+            progress=out.progress("sweeping"),
+        )
+    write_table(result, output)
+    if plot is not None:
+        plot_pareto(result, plot)
+    summary = result.to_dict()
+    summary["output"] = output
+    out.emit(summary)
+    out.show(*render.sweep_tables(summary, min_success))
 
 
 # --------------------------------------------------------------------------------------

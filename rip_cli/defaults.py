@@ -103,3 +103,7 @@ REPORT_MONTE_CARLO = 100
 SPREAD = 0.1
 #: Largest tilt the region-of-attraction search tries [rad].
 REGION_MAX_RAD = 0.8
+#: Monte Carlo plants per chunk (a multiple of ``montecarlo.BLOCK``); never changes the answer.
+CHUNK_PLANTS = 2000
+#: Monte Carlo plants per design of ``rip sweep`` (the same plants for every design).
+SWEEP_MONTE_CARLO = 1000

@@ -323,9 +323,8 @@ def verify_tables(summary: dict) -> list:
             f"Monte Carlo: {mc['plants']} plants ({what}), {mc['runs']} runs, seed {mc['seed']}",
             ["", "value"],
             [
-                ["success rate", f"{mc['success_rate']:.1%} ({mc['passed_plants']} of {mc['plants']})"
-                 + (f", 95% CI {100 * mc['success_ci95'][0]:.1f}–{100 * mc['success_ci95'][1]:.1f}%"
-                    if mc.get("success_ci95") else "")],
+                ["success rate", f"{mc['success_rate']:.1%} ({mc['passed_plants']} of {mc['plants']}; "
+                 f"{mc['confidence']:.0%} interval {mc['success_interval'][0]:.1%} … {mc['success_interval'][1]:.1%})"],
                 ["plants failing, by check", failures],
                 ["rejected unphysical draws", mc["rejected_draws"]],
                 [
@@ -334,7 +333,7 @@ def verify_tables(summary: dict) -> list:
                     f"{num(worst['value'], worst['unit'])} vs {num(worst['limit'], worst['unit'])}",
                 ],
                 ["worst plant's largest deviations", deviations],
-                ["most influential (rank corr.)", influence],
+                ["most influential (corr. with stress)", influence],
             ],
         ))
     found = summary["region"]
@@ -517,3 +516,32 @@ def rho_extras_tables(artefact) -> list:
         out.append(f"pendulum zero offset: {float(artefact.arrays['beta_offset']):+.4g} ± {std:.2g} rad "
                    "(true beta = logged + offset)")
     return out
+def sweep_tables(summary: dict, min_success: float) -> list:
+    """The ranking of ``rip sweep``, best first, from its JSON summary."""
+    rows = sorted((row for row in summary["rows"] if row["rank"] is not None), key=lambda row: row["rank"])
+
+    def g(value):
+        return "K given" if value is None else f"{value:.3g}"
+
+    out = table(
+        f"sweep: {summary['designs']} designs × {summary['monte_carlo']} plants (seed {summary['seed']}), "
+        f"most robust first; * = Pareto front",
+        ["rank", "#", "q1", "q2", "q3", "q4", "r", "success", "95 % [%]", "t_settle [s]", ""],
+        [
+            [
+                row["rank"], row["design"], *(g(row[k]) for k in ("q1", "q2", "q3", "q4", "r")),
+                f"{row['success_rate']:.1%}" + ("" if row["success_rate"] >= min_success else " low"),
+                f"{100 * row['success_lo']:.1f}–{100 * row['success_hi']:.1f}", f"{row['settling_time']:.3g}",
+                "*" if row["pareto"] else "",
+            ]
+            for row in rows[:20]
+        ],
+    )
+    tables = [out]
+    failed = [row for row in summary["rows"] if row["error"] is not None]
+    if failed:
+        tables.append(f"{len(failed)} design(s) refused: " + "; ".join(f"#{row['design']}: {row['error']}" for row in failed[:3]))
+    if len(rows) > 20:
+        tables.append(f"… {len(rows) - 20} more in {summary['output']}")
+    tables.append(f"written: {summary['output']}")
+    return tables

@@ -12,7 +12,7 @@ data URI (no external files):
 * design: K, the gain, phase, delay and disk margins of the sampled loop at the plant
   input, step and disturbance responses of that loop, and a pole map readable in both
   planes (s-plane on log axes; z-plane whole and zoomed on z = 1);
-* verification: the checks, the Monte Carlo success rate with its 95 % Wilson interval and
+* verification: the checks, the Monte Carlo success rate with its exact 95 % (Clopper-Pearson) interval and
   the worst cases, and the nominal runs (with the command's quantization ripple shown);
 * provenance: which log gave which rho, which A and B, which K, with every sha256.
 
@@ -532,13 +532,13 @@ class Checked:
 
     @property
     def success_interval(self) -> tuple[float, float] | None:
-        """95 % Wilson interval of the Monte Carlo success rate."""
-        from .verify import wilson_interval
+        """95 % exact (Clopper-Pearson) interval of the Monte Carlo success rate, as verify gives it."""
+        from .montecarlo import clopper_pearson
 
         mc = self.monte_carlo
         if not mc:
             return None
-        return tuple(mc.get("success_ci95") or wilson_interval(int(mc["passed_plants"]), int(mc["plants"])))
+        return tuple(mc.get("success_interval") or clopper_pearson(int(mc["passed_plants"]), int(mc["plants"])))
 
     def closest(self) -> dict | None:
         """The trajectory check (or region) that came closest to its limit.
@@ -795,7 +795,7 @@ def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: Sample
         lo, hi = checked.success_interval
         need = float(checked.limits["min_success"])
         text += (f" Monte Carlo: {mc['passed_plants']} of {mc['plants']} plants pass ({_pct(mc['success_rate'])}, "
-                 f"95 % interval {_pct(lo)} – {_pct(hi)}, Wilson), against the {_pct(need, 0)} required")
+                 f"95 % interval {_pct(lo)} – {_pct(hi)}, Clopper-Pearson), against the {_pct(need, 0)} required")
         if lo >= need:
             text += "; the whole interval clears it."
         elif mc["success_rate"] >= need:
@@ -930,7 +930,7 @@ def _verification(page: _Page, K, checked: Checked) -> dict | None:
         lo, hi = checked.success_interval
         page.add(f"<h3>Monte Carlo</h3><p>{mc['passed_plants']} of {mc['plants']} plants ({_e(_mc_source(mc))}) pass "
                  f"every check from every initial state: <b>{_pct(mc['success_rate'])}</b>, 95 % interval "
-                 f"{_pct(lo)} – {_pct(hi)} (Wilson score); required {_pct(checked.limits['min_success'], 0)}. "
+                 f"{_pct(lo)} – {_pct(hi)} (exact, Clopper-Pearson); required {_pct(checked.limits['min_success'], 0)}. "
                  "Failures by check: " + ", ".join(f"{_e(k)} {v}" for k, v in mc.get("failures", {}).items()) + ".</p>")
         worst = mc.get("worst_cases") or [mc["worst"]]
         bounds = {name: checked.limits[bound] for name, _, bound, *_ in TRAJECTORY_CHECKS}

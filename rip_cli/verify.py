@@ -32,7 +32,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -309,13 +309,15 @@ class _Progress:
         self.start = 0
 
     def phase(self, runs: int):
+        """A ``progress(done, total)`` for a phase of ``runs`` runs: ``done`` of ``total``
+        samples of a batch, or of chunks of the Monte Carlo."""
         if self.callback is None:
             return None
         start = self.start
         self.start += runs * self.n
 
-        def update(k: int, n: int) -> None:
-            self.callback(min(self.total - 1, start + runs * k), self.total)
+        def update(done: int, total: int) -> None:
+            self.callback(min(self.total - 1, start + runs * self.n * done // max(1, total)), self.total)
 
         return update
 
@@ -415,174 +417,7 @@ def draw_rho(model: IdentifiedModel, n: int, rng: np.random.Generator) -> tuple[
 
 
 # --------------------------------------------------------------------------------------
-# Monte Carlo and region results
-
-
-@dataclass
-class MonteCarlo:
-    """Plants drawn around the nominal, each run from every initial state.
-
-    Attributes
-    ----------
-    source : "physical" or "rho_cov"
-    rho : (n_plants, 7)
-    parameter_names : names of the columns of ``parameters``
-    parameters : (n_plants, n_params)
-        Physical draws: the scale factors of :data:`SPREAD_KEYS`; covariance draws: rho.
-    deviations : (n_plants, n_params)
-        Physical: ``factor - 1``; covariance: ``(rho - rho_nominal) / std`` (z-scores).
-    metrics : RunMetrics over ``n_plants * n_x0`` runs, plant-major (run ``i * n_x0 + j``).
-    x0 : (n_x0, 4)
-    """
-
-    source: str
-    spread: float | None
-    seed: int
-    rho: np.ndarray
-    parameter_names: tuple[str, ...]
-    parameters: np.ndarray
-    deviations: np.ndarray
-    metrics: RunMetrics
-    x0: np.ndarray
-    limits: Limits
-    rejected: int = 0
-
-    @property
-    def n_plants(self) -> int:
-        return self.rho.shape[0]
-
-    def ratios(self) -> np.ndarray:
-        """``(n_plants, n_x0, 4)``: value over limit of every trajectory check."""
-        return self.metrics.ratios(self.limits).reshape(self.n_plants, self.x0.shape[0], -1)
-
-    @property
-    def plant_passed(self) -> np.ndarray:
-        """``(n_plants,)``: every trajectory check passed from every initial state."""
-        return np.all(self.ratios() <= 1.0, axis=(1, 2))
-
-    @property
-    def success_rate(self) -> float:
-        return float(self.plant_passed.mean())
-
-    def stress_ranks(self) -> np.ndarray:
-        """``(n_plants,)``: 0 for the plant farthest from failing … ``n - 1`` for the worst.
-
-        Plants are ordered by their largest value-over-limit, ties broken by the next
-        largest and so on: the initial tilt alone puts every plant's ``upright`` ratio
-        at the same floor, and the order must still tell them apart.
-        """
-        descending = -np.sort(-self.ratios().reshape(self.n_plants, -1), axis=1)
-        descending = np.where(np.isnan(descending), np.inf, descending)
-        order = np.lexsort(descending.T[::-1])
-        ranks = np.empty(self.n_plants, dtype=np.int64)
-        ranks[order] = np.arange(self.n_plants)
-        return ranks
-
-    def worst(self, plant: int | None = None) -> dict:
-        """The plant closest to failing (or failing worst), its check, state and parameters.
-
-        ``plant`` names another plant to describe the same way.
-        """
-        ratios = self.ratios()
-        flat = ratios.reshape(self.n_plants, -1)
-        plant = int(np.argmax(self.stress_ranks())) if plant is None else int(plant)
-        j, c = np.unravel_index(int(np.argmax(flat[plant])), ratios.shape[1:])
-        name, metric, bound, unit, _ = TRAJECTORY_CHECKS[c]
-        run = plant * self.x0.shape[0] + j
-        order = np.argsort(-np.abs(self.deviations[plant]), kind="stable")
-        if self.source == "physical":
-            parameters = {key: {"factor": float(f)} for key, f in zip(self.parameter_names, self.parameters[plant])}
-            largest = [{"name": self.parameter_names[i], "factor": float(self.parameters[plant, i])} for i in order[:3]]
-        else:
-            parameters = {
-                key: {"value": float(v), "z": float(z)}
-                for key, v, z in zip(self.parameter_names, self.parameters[plant], self.deviations[plant])
-            }
-            largest = [{"name": self.parameter_names[i], "z": float(self.deviations[plant, i])} for i in order[:3]]
-        runs = slice(plant * self.x0.shape[0], (plant + 1) * self.x0.shape[0])
-        return {
-            "plant": plant,
-            "passed": bool(self.plant_passed[plant]),
-            "check": name,
-            "value": _num(getattr(self.metrics, metric)[run]),
-            "limit": float(getattr(self.limits, bound)),
-            "unit": unit,
-            "x0": self.x0[j].tolist(),
-            "values": {check: _num(getattr(self.metrics, m)[runs].max()) for check, m, *_ in TRAJECTORY_CHECKS},
-            "parameters": parameters,
-            "largest_deviations": largest,
-        }
-
-    def worst_cases(self, count: int = 5) -> list[dict]:
-        """The ``count`` plants closest to failing, worst first (see :meth:`worst`)."""
-        order = np.argsort(-self.stress_ranks(), kind="stable")[:count]
-        return [self.worst(int(plant)) for plant in order]
-
-    @property
-    def success_interval(self) -> tuple[float, float]:
-        """95 % Wilson score interval of the success rate (the share of plants passing)."""
-        return wilson_interval(int(self.plant_passed.sum()), self.n_plants)
-
-    def sensitivity(self) -> dict[str, float]:
-        """Rank correlation of each parameter with how close its plant comes to failing.
-
-        Positive: plants with more of that parameter come closer to failing (see
-        :meth:`stress_ranks`). Sorted by strength; empty with fewer than 3 plants or
-        when all plants ran alike (nothing to learn).
-        """
-        from scipy.stats import rankdata
-
-        ratios = self.ratios().reshape(self.n_plants, -1)
-        if self.n_plants < 3 or np.all(ratios == ratios[0]):
-            return {}
-        margin = self.stress_ranks().astype(float)
-        out = {}
-        for i, name in enumerate(self.parameter_names):
-            ranks = rankdata(self.parameters[:, i])
-            if np.ptp(ranks) > 0:
-                out[name] = float(np.corrcoef(ranks, margin)[0, 1])
-        return dict(sorted(out.items(), key=lambda item: -abs(item[1])))
-
-    def failures(self) -> dict[str, int]:
-        """Plants failing each trajectory check from at least one initial state."""
-        failed = np.any(self.ratios() > 1.0, axis=1)
-        return {name: int(failed[:, c].sum()) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)}
-
-    def to_dict(self) -> dict:
-        values = self.metrics.values()
-        return {
-            "plants": self.n_plants,
-            "runs": int(values.shape[0]),
-            "source": self.source,
-            "spread": self.spread,
-            "seed": self.seed,
-            "rejected_draws": int(self.rejected),
-            "success_rate": self.success_rate,
-            "success_ci95": list(self.success_interval),
-            "success_ci_method": "Wilson score",
-            "passed_plants": int(self.plant_passed.sum()),
-            "failures": self.failures(),
-            "diverged_runs": int(self.metrics.diverged.sum()),
-            "worst_values": {name: _num(values[:, c].max()) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)},
-            "worst": self.worst(),
-            "worst_cases": self.worst_cases(),
-            "sensitivity": self.sensitivity(),
-        }
-
-
-def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (95 % for the default ``z``).
-
-    Unlike the normal approximation it stays inside [0, 1] and is not empty when every
-    plant (or none) passed: 200 of 200 gives (0.981, 1).
-    """
-    if trials <= 0:
-        return (0.0, 1.0)
-    p = successes / trials
-    z2 = z * z
-    centre = (p + z2 / (2 * trials)) / (1 + z2 / trials)
-    half = z * math.sqrt(p * (1 - p) / trials + z2 / (4 * trials * trials)) / (1 + z2 / trials)
-    return (max(0.0, centre - half), min(1.0, centre + half))
+# Region results
 
 
 @dataclass
@@ -821,6 +656,9 @@ def verify(
     progress: Callable[[int, int], None] | None = None,
     controller: Controller | None = None,
     input_delay: float | None = None,
+    chunk_size: int | None = None,
+    executor=None,
+    keep_plants: bool = False,
 ) -> Verification:
     """Run the closed loop on the rig (or the identified model) and check it.
 
@@ -846,8 +684,10 @@ def verify(
         Physical draws scale each parameter within ``±spread`` (default 0.1);
         ignored, with a warning, for a ``model``.
     seed : int
-        Seeds the draws and any encoder noise. With ``noise_std > 0`` every run of the
-        batch draws its own noise, so the nominal runs' noise depends on the batch.
+        Seeds the draws and any encoder noise. Monte Carlo plant ``i``, and its noise,
+        come from block ``i // BLOCK``'s own stream (:mod:`rip_cli.montecarlo`), so they
+        do not depend on chunking or on where the chunks run. The nominal runs' noise
+        depends on their batch (nominal states and region grid).
     region : bool
         Estimate the largest initial tilt caught (also done when
         ``limits.min_region`` is set).
@@ -860,12 +700,22 @@ def verify(
     substeps, quantized, noise_std
         As in :class:`~rip_cli.loop.ClosedLoop`.
     progress : callable, optional
-        ``progress(done, total)`` while the batches run.
+        ``progress(done, total)`` while the batches run (the Monte Carlo advances it by
+        completed chunks).
     controller : Controller, optional
         The controller the loop runs (default: :class:`~rip_cli.loop.StateFeedback`
         of ``K``); ``K`` is still the balance gain the linear check looks at.
     input_delay : float, optional
         Input delay [samples, fractional] replacing the rig's ``actuator.delay`` (an identified one).
+    chunk_size : int, optional
+        Monte Carlo plants per chunk, a multiple of :data:`~rip_cli.montecarlo.BLOCK`
+        (default :data:`~rip_cli.montecarlo.DEFAULT_CHUNK`). The answer does not depend on it.
+    executor : optional
+        Where the chunks run (:class:`~rip_cli.montecarlo.InProcess` by default, or a
+        :class:`~rip_cli.distributed.DaskExecutor`). The answer does not depend on it.
+    keep_plants : bool
+        Keep every Monte Carlo plant's arrays (``MonteCarlo.rho``, ``.metrics``); memory
+        then grows with ``monte_carlo``.
 
     Returns
     -------
@@ -876,7 +726,8 @@ def verify(
     InputError
         Bad gains, a rig without sensors or actuator, options out of range.
     EstimationError
-        A covariance too wide to draw physical plants from.
+        A covariance too wide to draw physical plants from;
+        :class:`~rip_cli.montecarlo.IncompleteMonteCarlo` when chunks never came back.
     """
     K = check_gains(K)
     closed = ClosedLoop.from_rig(
@@ -900,20 +751,25 @@ def verify(
     mismatches = list(closed.warnings)
 
     loop = _Batches(closed, n, limits)
-    draw_seed, batch_seed, region_seed = _seeds(seed)
+    _, batch_seed, region_seed = _seeds(seed)  # Monte Carlo blocks have streams of their own
     n_x0 = x0.shape[0]
     do_region = region or limits.min_region is not None
-    draws, mc_kw = _draws(rig, model, rho, monte_carlo, spread, draw_seed, warnings)
 
-    # One batch: the nominal plant from every x0 (kept whole), every draw from every x0,
-    # and the region's coarse grid of tilts on the nominal plant.
+    mc_spec = None
+    draws = _draws(rig, model, monte_carlo, spread, warnings)
+    if draws is not None:
+        from .montecarlo import MonteCarloSpec
+
+        mc_spec = MonteCarloSpec(batches=loop, x0=x0, draws=draws, n_plants=monte_carlo, seed=seed, keep=keep_plants)
+        mc_spec.check_draws()
+
+    # One batch: the nominal plant from every x0 (kept whole) and the region's coarse grid
+    # of tilts on the nominal plant; the Monte Carlo plants run in chunks (montecarlo.run).
     region_x0 = region_states(coarse_tilts(region_max)) if do_region else np.zeros((0, 4))
+    batch_x0 = np.concatenate([x0, region_x0])
     n_mc = monte_carlo * n_x0
-    batch_rho = np.concatenate([np.tile(rho, (n_x0, 1)), np.repeat(draws, n_x0, axis=0),
-                                np.tile(rho, (region_x0.shape[0], 1))])
-    batch_x0 = np.concatenate([x0, np.tile(x0, (monte_carlo, 1)), region_x0])
-    work = _Progress(progress, batch_x0.shape[0] + (2 * REGION_FINE if do_region else 0), n)
-    everything, nominal = loop.run(batch_rho, batch_x0, batch_seed, keep=n_x0,
+    work = _Progress(progress, batch_x0.shape[0] + n_mc + (2 * REGION_FINE if do_region else 0), n)
+    everything, nominal = loop.run(np.tile(rho, (batch_x0.shape[0], 1)), batch_x0, batch_seed, keep=n_x0,
                                    progress=work.phase(batch_x0.shape[0]))
     metrics = everything.take(slice(0, n_x0))
 
@@ -926,18 +782,20 @@ def verify(
 
     mc = None
     if monte_carlo:
-        mc = MonteCarlo(spread=spread, seed=seed, rho=draws, metrics=everything.take(slice(n_x0, n_x0 + n_mc)),
-                        x0=x0, limits=limits, **mc_kw)
+        from .montecarlo import DEFAULT_CHUNK, run as run_monte_carlo
+
+        mc = run_monte_carlo([mc_spec], chunk_size or DEFAULT_CHUNK, executor, work.phase(n_mc))[0]
         worst = mc.worst()
         checks.append(make_check(
             "monte_carlo_success", mc.success_rate, limits.min_success, ">=", "fraction",
             f"share of {monte_carlo} plants ({_mc_label(mc)}) passing",
             plants=monte_carlo, worst_plant=worst["plant"], worst_check=worst["check"],
+            interval=list(mc.interval),
         ))
 
     found = None
     if do_region:
-        coarse = everything.take(slice(n_x0 + n_mc, None))
+        coarse = everything.take(slice(n_x0, None))
         found = _region(loop, rho, region_max, coarse, region_seed, work.phase(2 * REGION_FINE))
         if not found.bounded:
             warnings.append(
@@ -983,23 +841,17 @@ def _nominal(rig: Rig, model: IdentifiedModel | None, monte_carlo: int, spread, 
     return np.asarray(model.rho, dtype=float), info, None
 
 
-def _draws(rig: Rig, model: IdentifiedModel | None, rho, monte_carlo: int, spread, seed: int,
-           warnings: list[str]) -> tuple[np.ndarray, dict]:
-    """The Monte Carlo plants (monte_carlo, 7) and the :class:`MonteCarlo` fields describing them."""
+def _draws(rig: Rig, model: IdentifiedModel | None, monte_carlo: int, spread, warnings: list[str]):
+    """Where the Monte Carlo plants come from (:class:`~rip_cli.montecarlo.PlantDraws`); None without any."""
     if not monte_carlo:
-        return np.zeros((0, 7)), {}
-    rng = np.random.default_rng(seed)
+        return None
+    from .montecarlo import PlantDraws
+
     if model is None:
-        draws, names, parameters = draw_physical(rig.plant, monte_carlo, spread, rng)
-        return draws, dict(source="physical", parameter_names=names, parameters=parameters,
-                           deviations=parameters - 1.0, rejected=0)
+        return PlantDraws("physical", plant=rig.plant, spread=spread)
     if not np.any(model.rho_cov):
         warnings.append(f"rho_cov of {model.source} is zero: every Monte Carlo plant is the nominal model")
-    draws, rejected = draw_rho(model, monte_carlo, rng)
-    std = np.sqrt(np.diag(model.rho_cov))
-    z = np.divide(draws - rho, std, out=np.zeros_like(draws), where=std > 0)
-    return draws, dict(source="rho_cov", parameter_names=RHO_NAMES, parameters=draws, deviations=z,
-                       rejected=rejected)
+    return PlantDraws("rho_cov", model=model)
 
 
 def trajectory_checks(metrics: RunMetrics, x0: np.ndarray, limits: Limits) -> list[Check]:

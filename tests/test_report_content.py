@@ -64,15 +64,15 @@ def test_summary_answers_the_labs_questions(lab):
     page = out.read_text()
     assert "fit of <b>" in page and "Held-out data." in page
     assert page.index("Summary") < page.index("Identification")
-    # Monte Carlo taken from verify.json, with its Wilson interval
+    # Monte Carlo taken from verify.json, with its exact (Clopper-Pearson) interval
     saved = json.loads((lab / "verify.json").read_text())
     mc = s["verify"]["monte_carlo"]
     assert mc["plants"] == 12 == saved["monte_carlo"]["plants"] and mc["passed"] == saved["monte_carlo"]["passed_plants"]
     from scipy.stats import binomtest
 
-    ci = binomtest(mc["passed"], mc["plants"]).proportion_ci(confidence_level=0.95, method="wilson")
+    ci = binomtest(mc["passed"], mc["plants"]).proportion_ci(confidence_level=0.95, method="exact")
     assert mc["ci95"] == pytest.approx([ci.low, ci.high], rel=1e-9)
-    assert "Wilson" in page and f"{mc['passed']} of 12 plants pass" in page
+    assert "Clopper-Pearson" in page and f"{mc['passed']} of 12 plants pass" in page
     assert s["verify"]["source"].startswith(f"from {lab / 'verify.json'}")
     # margins of the sampled loop, as design computes them
     from rip_cli.design import analyse
@@ -178,7 +178,7 @@ def test_bad_verify_reports_are_named(lab, tmp_path, content, message):
         elif content == "value":
             saved["checks"][0]["value"] = "big"
         else:
-            saved["monte_carlo"]["worst_cases"][0]["values"]["upright"] = [1]
+            saved["monte_carlo"]["worst"]["values"]["upright"] = [1]
         content = json.dumps(saved).encode()
     bad.write_bytes(content)
     out = tmp_path / "r.html"

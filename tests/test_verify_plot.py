@@ -47,7 +47,7 @@ def test_plot_zooms_on_the_settled_command_only_when_quantized(qube_rig, qube_K)
 
 
 def test_verify_reports_the_interval_and_the_worst_plants(rip, tmp_path, qube_rig, qube_K):
-    """verify's JSON and table carry the Monte Carlo success's Wilson interval and the worst plants."""
+    """verify's JSON and table carry the Monte Carlo success's exact interval and the worst plant."""
     from rip_cli.artefacts import save_artefact
 
     from .conftest import QUBE
@@ -57,11 +57,11 @@ def test_verify_reports_the_interval_and_the_worst_plants(rip, tmp_path, qube_ri
     res = rip("verify", gains, "--rig", QUBE, "--monte-carlo", "6", "--duration", "4", "--json")
     assert res.exit_code == 0, res.stderr
     mc = res.json()["monte_carlo"]
-    from rip_cli.verify import wilson_interval
+    from scipy.stats import binomtest
 
-    assert mc["success_ci95"] == list(wilson_interval(mc["passed_plants"], 6)) and mc["success_ci_method"] == "Wilson score"
-    worst = mc["worst_cases"]
-    assert len(worst) == 5 and worst[0] == mc["worst"] and len({w["plant"] for w in worst}) == 5
+    ci = binomtest(mc["passed_plants"], 6).proportion_ci(confidence_level=0.95, method="exact")
+    assert mc["success_interval"] == pytest.approx([ci.low, ci.high], rel=1e-9)
+    assert 0 <= mc["worst"]["plant"] < 6 and mc["worst"]["check"]
     assert res.json()["mismatches"] == []
     table = rip("verify", gains, "--rig", QUBE, "--monte-carlo", "6", "--duration", "4")
-    assert "95% CI" in table.stdout + table.stderr
+    assert "95% interval" in table.stdout + table.stderr
