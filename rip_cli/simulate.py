@@ -309,6 +309,8 @@ class LoopResult:
     measured : (n, n_plants, 2) encoder readings of alpha, beta [rad]
     v : (n, n_plants) command sent (after the amplifier's clamp) [V]
     saturated : (n, n_plants) bool, the command was clamped
+    mode : (n, n_plants) int8, the controller's mode at each sample (a controller with
+        modes only; otherwise length 0)
     """
 
     t: np.ndarray
@@ -317,6 +319,7 @@ class LoopResult:
     v: np.ndarray
     saturated: np.ndarray
     diverged: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    mode: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.int8))
 
 
 def closed_loop(
@@ -334,6 +337,7 @@ def closed_loop(
     progress: Callable[[int, int], None] | None = None,
     monitor: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
     record: bool = True,
+    controller=None,
 ) -> LoopResult:
     """Run ``u = -K x_hat`` on a batch of plants as a digital controller would.
 
@@ -363,12 +367,16 @@ def closed_loop(
     record : False keeps no traces: ``x``, ``measured``, ``v`` and ``saturated`` of the
         result then have length 0 in time, so a batch of thousands of long runs needs
         memory for its states only (use ``monitor``).
+    controller : object with ``n_modes``, ``initial_mode(x_hat)`` and
+        ``command(k, x_hat, mode) -> (u, mode)``, optional
+        Used instead of ``u = -K x_hat`` (``K`` is then ignored); its mode is recorded.
     """
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
     n_plants = x0.shape[0]
     rho = np.broadcast_to(np.asarray(rho, dtype=float), (n_plants, 7))
     r = tuple(np.ascontiguousarray(rho[:, k]) for k in range(7))
-    K = np.broadcast_to(np.asarray(K, dtype=float).reshape(-1, 4), (n_plants, 4))
+    if controller is None:
+        K = np.broadcast_to(np.asarray(K, dtype=float).reshape(-1, 4), (n_plants, 4))
     dt = sensors.sample_time
     substeps = check_run_options(dt, substeps, velocity_cutoff, noise_std)
     h = dt / substeps
@@ -383,6 +391,8 @@ def closed_loop(
     measured = np.empty((n_kept, n_plants, 2))
     v_log = np.empty((n_kept, n_plants))
     saturated = np.empty((n_kept, n_plants), dtype=bool)
+    modes = np.empty((n_kept if controller is not None else 0, n_plants), dtype=np.int8)
+    mode = None
     pending = [np.zeros(n_plants) for _ in range(delay)]
     state = tuple(x0[:, i].copy() for i in range(4))
     last = None
@@ -399,8 +409,16 @@ def closed_loop(
         last = reading
         beta_wrapped = np.remainder(reading[:, 1] + np.pi, 2 * np.pi) - np.pi
         with np.errstate(over="ignore", invalid="ignore"):
-            u = -(K[:, 0] * reading[:, 0] + K[:, 1] * beta_wrapped + K[:, 2] * velocity[:, 0]
-                  + K[:, 3] * velocity[:, 1])
+            if controller is None:
+                u = -(K[:, 0] * reading[:, 0] + K[:, 1] * beta_wrapped + K[:, 2] * velocity[:, 0]
+                      + K[:, 3] * velocity[:, 1])
+            else:
+                x_hat = np.stack([reading[:, 0], beta_wrapped, velocity[:, 0], velocity[:, 1]], axis=-1)
+                if mode is None:
+                    mode = controller.initial_mode(x_hat)
+                u, mode = controller.command(k, x_hat, mode)
+                if record:
+                    modes[k] = mode
         # An overflowing command saturates the amplifier (inf is clipped to ±v_max); only
         # an undefined one (NaN, from a frozen diverged plant) is taken as 0 V.
         u = np.where(np.isnan(u), 0.0, u)
@@ -423,7 +441,8 @@ def closed_loop(
             state = (state[0], state[1], np.where(bad, 0.0, state[2]), np.where(bad, 0.0, state[3]))
         if progress is not None and (k % 250 == 0 or k == n - 1):
             progress(k + 1, n)
-    return LoopResult(t=np.arange(n) * dt, x=xs, measured=measured, v=v_log, saturated=saturated, diverged=diverged)
+    return LoopResult(t=np.arange(n) * dt, x=xs, measured=measured, v=v_log, saturated=saturated, diverged=diverged,
+                      mode=modes)
 
 
 # --------------------------------------------------------------------------------------

@@ -1,0 +1,1045 @@
+"""Swing-up and catch: from the hanging rest to ``u = -K x`` balancing at the upright.
+
+The controller has two modes, switched per plant inside a vectorised batch:
+
+* ``SWING`` (0): energy pumping after Åström and Furuta. In the normalized units of
+  (9-7) the pendulum's energy is ``E = ½ beta_dot² + rho7 (cos beta − 1)``: 0 at the
+  upright rest, ``−2 rho7`` hanging. With the arm's acceleration ``a`` as the input,
+  (9-7) gives ``dE/dt = beta_dot (rho2 cos beta · a + rho3 alpha_dot² sin beta cos beta
+  − rho5 beta_dot)``, so the desired arm acceleration
+
+      a = sat(k_E (E_up − E) · sign(beta_dot cos beta), a_max) − kp alpha − kd alpha_dot
+
+  raises the energy towards ``E_up = 0`` (``sign(0) = +1``: from exact rest the first
+  command is a full kick of ``a_max``); the PD term keeps the arm near 0. Near the arm
+  limit the pump is not allowed to push further out. The desired acceleration becomes
+  a voltage through the arm equation (9-6) with (9-7) substituted for ``beta_ddot``
+  (the model's own inverse dynamics, in the identified ``rho``).
+* ``BALANCE`` (1): ``u = -K x_hat`` with beta wrapped to (-pi, pi].
+
+``SWING`` hands over to ``BALANCE`` inside the catch region ``|beta| < catch_angle``
+and ``|E − E_up| < catch_energy`` (which bounds ``|beta_dot|``) and
+``|alpha_dot| < catch_rate``; ``BALANCE`` gives up and swings again once ``|beta|``
+exceeds ``fall_angle`` (> ``catch_angle``: hysteresis). ``rip verify --x0 hanging``
+checks that the balance loop holds the whole catch region.
+
+:func:`design_swingup` derives every parameter from ``rho`` and the rig (``v_max``,
+arm travel); the user may override any of them. :class:`SwingUpController` implements
+the closed-loop controller protocol (``n_modes``, ``initial_mode``, ``command``) of
+:mod:`rip_cli.simulate` and the project's loop; everything is arrays over plants.
+The gains artefact stores the parameters as ``swingup_params`` (values) with
+``swingup_names`` (their names, :data:`PARAM_NAMES`) and ``swingup_rho``, the model
+they were designed from (docs/contract.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import DesignError, InputError
+
+SWING, BALANCE = 0, 1
+MODE_NAMES = ("swing", "balance")
+#: Arm travel assumed when neither the user nor the rig gives one [rad].
+DEFAULT_ARM_LIMIT = math.pi / 2
+#: Share of the zero-speed acceleration at ``v_max`` the pump may ask for: the rest of
+#: the voltage is left for the back-emf, the PD term and the coupling.
+VOLTAGE_SHARE = 0.2
+#: Arm swing, as a share of the travel limit, that the pump alone may cause.
+ARM_SHARE = 0.4
+#: Share of the travel limit beyond which the pump may not push the arm further out.
+ARM_SOFT = 0.5
+#: Share of the travel limit inside which the arm must be for a catch.
+CATCH_ARM = 0.4
+#: The pump's bound at rest (the kick), as a share of ``max_accel``, and the share of
+#: the hanging-to-upright energy gap after which the pump may use all of ``max_accel``.
+KICK_SHARE = 0.3
+RAMP_SHARE = 0.25
+
+
+@dataclass(frozen=True)
+class SwingUpParams:
+    """Parameters of the swing-up controller (normalized units of (9-6)/(9-7)).
+
+    Attributes
+    ----------
+    energy_gain : 1/rad
+        ``k_E``: desired arm acceleration [rad/s²] per unit of energy error [rad²/s²].
+    max_accel : rad/s²
+        ``a_max``: bound on the pump's arm acceleration (also the kick from rest).
+    arm_kp : 1/s²
+        Arm position gain of the PD term.
+    arm_kd : 1/s
+        Arm rate gain of the PD term.
+    arm_limit : rad
+        Travel limit of the arm; the pump does not push beyond ``ARM_SOFT`` of it.
+    catch_angle : rad
+        ``|beta|`` below which the balance loop may take over.
+    catch_energy : rad²/s²
+        ``|E − E_up|`` below which the balance loop may take over.
+    catch_rate : rad/s
+        ``|alpha_dot|`` below which the balance loop may take over.
+    fall_angle : rad
+        ``|beta|`` beyond which the balance loop gives up and the pump resumes.
+    energy_target : rad²/s²
+        Energy the pump aims for, a little above ``E_up = 0``: an identified ``rho7``
+        that is off by a few per cent would otherwise leave the swing short of the top.
+    catch_arm : rad
+        ``|alpha|`` below which the balance loop may take over.
+    """
+
+    energy_gain: float
+    max_accel: float
+    arm_kp: float
+    arm_kd: float
+    arm_limit: float
+    catch_angle: float
+    catch_energy: float
+    catch_rate: float
+    fall_angle: float
+    energy_target: float = 0.0
+    catch_arm: float = math.inf
+
+    def validate(self) -> "SwingUpParams":
+        """Raise InputError naming the first parameter out of range; return self."""
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not (isinstance(value, (int, float)) and (math.isfinite(value) or f.name == "catch_arm")):
+                raise InputError(f"swing-up parameter {f.name} must be a finite number, got {value!r}")
+            if f.name in ("arm_kp", "arm_kd", "energy_target"):
+                if value < 0:
+                    raise InputError(f"swing-up parameter {f.name} must be zero or positive, got {value:g}")
+            elif not value > 0:
+                raise InputError(f"--{_option(f.name)} must be positive, got {value:g}")
+        if not self.catch_angle < self.fall_angle:
+            raise InputError(
+                f"--catch-angle {self.catch_angle:g} rad must be below the fall angle {self.fall_angle:g} rad "
+                "(the hysteresis between catching and giving up)"
+            )
+        if self.fall_angle >= math.pi / 2:
+            raise InputError(f"--fall-angle must be below pi/2 rad (past the horizontal), got {self.fall_angle:g}")
+        if self.arm_limit > 2 * math.pi:
+            raise InputError(f"--arm-limit must be at most 2 pi rad, got {self.arm_limit:g}")
+        return self
+
+    def as_array(self) -> np.ndarray:
+        return np.array([getattr(self, name) for name in PARAM_NAMES], dtype=float)
+
+    def to_dict(self) -> dict:
+        return {name: float(getattr(self, name)) for name in PARAM_NAMES}
+
+    @classmethod
+    def from_arrays(cls, names, values, where: str = "gains") -> "SwingUpParams":
+        """Rebuild from the artefact's ``swingup_names`` and ``swingup_params``.
+
+        Raises InputError naming what is missing or malformed.
+        """
+        names = [str(n) for n in np.atleast_1d(names)]
+        values = np.atleast_1d(np.asarray(values, dtype=float))
+        if len(names) != values.size:
+            raise InputError(
+                f"{where}: 'swingup_names' has {len(names)} entries but 'swingup_params' {values.size}"
+            )
+        given = dict(zip(names, values.tolist()))
+        missing = [name for name in PARAM_NAMES if name not in given]
+        if missing:
+            raise InputError(f"{where}: swing-up parameter '{missing[0]}' is missing from 'swingup_names'")
+        try:
+            return cls(**{name: float(given[name]) for name in PARAM_NAMES}).validate()
+        except InputError as exc:
+            raise InputError(f"{where}: {exc}") from None
+
+
+PARAM_NAMES = tuple(f.name for f in dataclasses.fields(SwingUpParams))
+PARAM_UNITS = {
+    "energy_gain": "1/rad", "max_accel": "rad/s^2", "arm_kp": "1/s^2", "arm_kd": "1/s",
+    "arm_limit": "rad", "catch_angle": "rad", "catch_energy": "rad^2/s^2", "catch_rate": "rad/s",
+    "fall_angle": "rad", "energy_target": "rad^2/s^2", "catch_arm": "rad",
+}
+
+
+def _option(name: str) -> str:
+    return name.replace("_", "-")
+
+
+def energy(rho, beta, beta_dot):
+    """Pendulum energy ``½ beta_dot² + rho7 (cos beta − 1)`` of (9-7) [rad²/s²]; 0 upright at rest."""
+    r7 = np.asarray(rho, dtype=float)[..., 6]
+    return 0.5 * np.asarray(beta_dot) ** 2 + r7 * (np.cos(beta) - 1.0)
+
+
+def voltage_for_acceleration(r, beta, alpha_dot, beta_dot, accel):
+    """Voltage that gives the arm the acceleration ``accel`` by (9-6) with (9-7) substituted.
+
+    Parameters
+    ----------
+    r : sequence of 7 floats or arrays, rho1…rho7
+    beta, alpha_dot, beta_dot, accel : arrays (n_plants,) [rad, rad/s, rad/s, rad/s²]
+
+    Returns
+    -------
+    ndarray (n_plants,) [V], before any clamp.
+    """
+    r1, r2, r3, r4, r5, r6, r7 = r
+    s, c = np.sin(beta), np.cos(beta)
+    sc = s * c
+    # beta_ddot from (9-7) with alpha_ddot = accel; then (9-6) solved for v.
+    beta_ddot = r7 * s + r2 * c * accel + r3 * alpha_dot * alpha_dot * sc - r5 * beta_dot
+    return ((r1 + r3 * s * s) * accel - r2 * c * beta_ddot + r4 * alpha_dot
+            + 2.0 * r3 * alpha_dot * beta_dot * sc + r2 * beta_dot * beta_dot * s) / r6
+
+
+@dataclass
+class SwingUpDesign:
+    """What :func:`design_swingup` returns: the parameters and how they were chosen."""
+
+    params: SwingUpParams
+    rho: np.ndarray
+    settings: dict = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The optional arrays it adds to ``rip.gains/1``."""
+        return {
+            "swingup_params": self.params.as_array(),
+            "swingup_names": np.array(PARAM_NAMES),
+            "swingup_rho": np.asarray(self.rho, dtype=float),
+        }
+
+    def to_dict(self) -> dict:
+        return {
+            "params": self.params.to_dict(),
+            "units": dict(PARAM_UNITS),
+            "rho": [float(v) for v in self.rho],
+            "energy_hanging": float(-2.0 * self.rho[6]),
+            "energy_upright": 0.0,
+            "settings": self.settings,
+            "notes": list(self.notes),
+        }
+
+
+def design_swingup(
+    rho,
+    *,
+    v_max: float,
+    arm_limit: float | None = None,
+    energy_gain: float | None = None,
+    max_accel: float | None = None,
+    catch_angle: float | None = None,
+    catch_energy: float | None = None,
+    catch_rate: float | None = None,
+    fall_angle: float | None = None,
+    arm_kp: float | None = None,
+    arm_kd: float | None = None,
+    energy_target: float | None = None,
+) -> SwingUpDesign:
+    """Swing-up parameters from the identified ``rho`` and the rig's limits.
+
+    Parameters
+    ----------
+    rho : array_like (7,)
+        The model the balance gain was designed from.
+    v_max : V
+        The amplifier's saturation voltage.
+    arm_limit : rad, optional
+        Arm travel (default :data:`DEFAULT_ARM_LIMIT`).
+    energy_gain, max_accel, catch_angle, catch_energy, catch_rate, fall_angle : optional
+        Overrides of the defaults below.
+
+    Notes
+    -----
+    With ``w0 = sqrt(rho7)`` the hanging pendulum's frequency [rad/s]:
+
+    * ``max_accel = min(VOLTAGE_SHARE rho6 v_max / rho1, ARM_SHARE · 32 / T0² · arm_limit)``
+      where ``T0 = 2 pi / w0``: a square wave of arm acceleration ``a`` at the pendulum's
+      period swings the arm by ``a T0² / 32``;
+    * ``energy_gain = max_accel / (0.5 rho7)``: the pump works at full strength until the
+      energy is within a quarter of the hanging-to-upright gap;
+    * arm PD at ``w0 / 5`` with damping 0.7;
+    * ``catch_angle = 0.3 rad``, ``catch_energy = 0.04 rho7`` (|beta_dot| ≤ about
+      ``0.42 w0`` at the upright), ``catch_rate = 8 rad/s``, ``fall_angle = 2 catch_angle``
+      capped at 1 rad.
+
+    Raises
+    ------
+    InputError
+        An override out of range, a ``rho`` that is not a pendulum, no finite ``v_max``.
+    """
+    from .model import consistency_problems
+
+    rho = np.asarray(rho, dtype=float).reshape(7)
+    problems = consistency_problems(rho)
+    if problems:
+        raise DesignError(f"swing-up: rho is not a model of a pendulum: {problems[0]}")
+    if not (math.isfinite(v_max) and v_max > 0):
+        raise InputError(
+            f"--swing-up needs the amplifier's finite v_max (rig file 'actuator.v_max'), got {v_max:g}"
+        )
+    notes: list[str] = []
+    if arm_limit is None:
+        arm_limit = DEFAULT_ARM_LIMIT
+        notes.append(f"arm limit ±{arm_limit:.4g} rad (default; set it with --arm-limit)")
+    r1, r6, r7 = rho[0], rho[5], rho[6]
+    w0 = math.sqrt(r7)
+    period = 2 * math.pi / w0
+    a_voltage = VOLTAGE_SHARE * r6 * v_max / r1
+    a_arm = ARM_SHARE * 32.0 / period**2 * arm_limit
+    if max_accel is None:
+        max_accel = min(a_voltage, a_arm)
+        notes.append(
+            f"max arm acceleration {max_accel:.4g} rad/s² ("
+            + ("voltage-limited" if a_voltage <= a_arm else "arm-travel-limited")
+            + f": {a_voltage:.4g} from v_max, {a_arm:.4g} from the arm limit)"
+        )
+    if energy_gain is None:
+        energy_gain = w0
+    wa = w0 / 4.0
+    catch_angle = 0.4 if catch_angle is None else catch_angle
+    params = SwingUpParams(
+        energy_gain=float(energy_gain),
+        max_accel=float(max_accel),
+        arm_kp=float(wa * wa if arm_kp is None else arm_kp),
+        arm_kd=float(2 * 0.7 * wa if arm_kd is None else arm_kd),
+        arm_limit=float(arm_limit),
+        catch_angle=float(catch_angle),
+        catch_energy=float(0.15 * r7 if catch_energy is None else catch_energy),
+        catch_rate=float(3.0 if catch_rate is None else catch_rate),
+        fall_angle=float(min(2 * catch_angle, 1.0) if fall_angle is None else fall_angle),
+        energy_target=float(0.06 * r7 if energy_target is None else energy_target),
+        catch_arm=float(CATCH_ARM * arm_limit),
+    ).validate()
+    settings = {"v_max": float(v_max), "w0": w0, "accel_from_voltage": a_voltage, "accel_from_arm": a_arm}
+    return SwingUpDesign(params=params, rho=rho, settings=settings, notes=notes)
+
+
+class SwingUpController:
+    """Energy swing-up, catch and balance, for a batch of plants.
+
+    Implements the closed-loop controller protocol: ``n_modes``,
+    ``initial_mode(x_hat) -> (n_plants,) int8`` and ``command(k, x_hat, mode) -> (u, mode)``
+    with ``x_hat`` (n_plants, 4) = [alpha, beta wrapped to (-pi, pi], alpha_dot,
+    beta_dot] as the controller estimates them and ``u`` (n_plants,) [V] before the
+    amplifier's clamp.
+
+    Parameters
+    ----------
+    K : array_like (1, 4)
+        Balance gain for ``u = -K x``.
+    params : SwingUpParams
+    rho : array_like (7,)
+        The model the controller inverts (the one it was designed from, not the plant's).
+    """
+
+    n_modes = 2
+
+    def __init__(self, K, params: SwingUpParams, rho):
+        self.K = np.asarray(K, dtype=float).reshape(1, 4)
+        self.params = params
+        self.rho = np.asarray(rho, dtype=float).reshape(7)
+
+    def catchable(self, x_hat: np.ndarray) -> np.ndarray:
+        """(n_plants,) bool: ``x_hat`` is inside the catch region."""
+        p = self.params
+        e = energy(self.rho, x_hat[:, 1], x_hat[:, 3])
+        # Approaching (or at rest): a pendulum leaving the top is left to swing once more.
+        return ((np.abs(x_hat[:, 1]) < p.catch_angle) & (np.abs(e) < p.catch_energy)
+                & (np.abs(x_hat[:, 2]) < p.catch_rate) & (x_hat[:, 1] * x_hat[:, 3] <= 0.0)
+                & (np.abs(x_hat[:, 0]) < p.catch_arm))
+
+    def initial_mode(self, x_hat: np.ndarray) -> np.ndarray:
+        return np.where(self.catchable(x_hat), BALANCE, SWING).astype(np.int8)
+
+    def swing_voltage(self, x_hat: np.ndarray) -> np.ndarray:
+        """(n_plants,) [V]: the pump's command."""
+        p = self.params
+        alpha, beta, alpha_dot, beta_dot = x_hat.T
+        r = self.rho
+        e = energy(r, beta, beta_dot)
+        cos_b = np.cos(beta)
+        # The energy rate wanted, plus what friction and the Coriolis term of (9-7) take,
+        # divided by the pump's lever rho2 cos(beta) beta_dot; where the lever vanishes
+        # (exact rest, turning points, the horizontal) the quotient saturates with
+        # sign(0) = +1, which is the kick from rest.
+        # Energy is only taken out in the upper half (cos beta > 0), where the estimate is
+        # good whatever rho7's error: the estimate errs by (rho7 - rho7_true)(cos beta - 1),
+        # up to twice that at the bottom, where a wrong rho7 would make the pump fight itself.
+        error = p.energy_target - e
+        error = np.where(cos_b < 0.0, np.maximum(error, 0.0), error)
+        wanted = p.energy_gain * error + r[4] * beta_dot * beta_dot \
+            - r[2] * alpha_dot * alpha_dot * np.sin(beta) * cos_b * beta_dot
+        lever = r[1] * cos_b * beta_dot
+        tiny = 1e-9
+        lever = np.where(np.abs(lever) < tiny, np.where(lever < 0, -tiny, tiny), lever)
+        gained = (e + 2.0 * r[6]) / (RAMP_SHARE * 2.0 * r[6])
+        cap = p.max_accel * np.clip(gained, KICK_SHARE, 1.0)
+        pump = np.clip(wanted / lever, -cap, cap)
+        # Travel guard: where the arm, braked at max_accel, would stop beyond ARM_SOFT of
+        # its limit, the pump gives way to braking back towards the middle.
+        stop = alpha + alpha_dot * np.abs(alpha_dot) / (2.0 * p.max_accel)
+        over = np.abs(stop) > ARM_SOFT * p.arm_limit
+        pump = np.where(over, -np.sign(stop) * p.max_accel, pump)
+        accel = pump - p.arm_kp * alpha - p.arm_kd * alpha_dot
+        return voltage_for_acceleration(self.rho, beta, alpha_dot, beta_dot, accel)
+
+    def balance_voltage(self, x_hat: np.ndarray) -> np.ndarray:
+        return -(x_hat @ self.K[0])
+
+    def command(self, k: int, x_hat: np.ndarray, mode: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        fallen = np.abs(x_hat[:, 1]) > self.params.fall_angle
+        mode = np.where(mode == BALANCE, np.where(fallen, SWING, BALANCE),
+                        np.where(self.catchable(x_hat), BALANCE, SWING)).astype(np.int8)
+        u = np.where(mode == BALANCE, self.balance_voltage(x_hat), self.swing_voltage(x_hat))
+        return u, mode
+
+
+def load_swingup(artefact) -> tuple[SwingUpParams, np.ndarray] | None:
+    """The swing-up parameters and design rho of a loaded gains artefact, or None if it has none."""
+    if "swingup_params" not in artefact.arrays:
+        return None
+    where = f"artefact {artefact.path}"
+    if "swingup_names" not in artefact.arrays or artefact.arrays["swingup_names"].dtype.kind != "U":
+        raise InputError(f"{where}: has 'swingup_params' but no 'swingup_names' naming them")
+    values = artefact.arrays["swingup_params"]
+    if values.dtype.kind not in "fiu" or values.ndim != 1:
+        raise InputError(f"{where}: 'swingup_params' must be a 1-D array of numbers, got shape {values.shape}")
+    params = SwingUpParams.from_arrays(artefact.arrays["swingup_names"], values, where)
+    rho = artefact.array("swingup_rho", (7,))
+    return params, rho
+
+
+# --------------------------------------------------------------------------------------
+# Verification from the hanging rest
+
+#: The hanging rest, the pendulum straight down.
+HANGING = (0.0, math.pi, 0.0, 0.0)
+#: Monte Carlo initial states: uniform within these of the hanging rest (alpha, beta
+#: [rad], alpha_dot, beta_dot [rad/s]).
+HANGING_SPREAD = (0.05, 0.05, 0.1, 0.1)
+#: Default time limit to be caught [s], and how long the balance must then be seen.
+CATCH_TIME = 10.0
+BALANCE_TIME = 5.0
+#: Checks on a swing-up run: name, metric, limit field, comparison, unit, description.
+SWINGUP_CHECKS = (
+    ("caught", "catch_time", "catch_time", "<=", "s", "time of the last catch (inf: never balanced at the end)"),
+    ("balanced", "max_beta_after", "max_beta", "<=", "rad", "max |beta| from the last catch on"),
+    ("settled", "settled_beta", "settle_band", "<=", "rad", "max |beta| from settle_time after the last catch on"),
+    ("arm_travel", "max_abs_alpha", "arm_limit", "<=", "rad", "max |alpha| over the whole run"),
+    ("voltage", "saturation", "max_saturation", "<=", "fraction", "share of samples with the command clamped at ±v_max"),
+    ("catch_attempts", "attempts", "max_attempts", "<=", "", "switches from swing-up to balance"),
+)
+
+
+@dataclass(frozen=True)
+class SwingUpLimits:
+    """Pass/fail limits of a swing-up verification.
+
+    Attributes
+    ----------
+    catch_time : s, caught (finally) by then.
+    max_beta : rad, bound on |beta| from the last catch on (default: the fall angle).
+    settle_band : rad, band |beta| must be inside from ``settle_time`` after the catch.
+    settle_time : s after the catch.
+    arm_limit : rad, bound on |alpha| over the run (default: the design's arm limit).
+    max_saturation : fraction of samples clamped at ±v_max.
+    max_attempts : catches allowed (a fall and a new catch count twice).
+    min_success : fraction of Monte Carlo plants that must pass.
+    """
+
+    catch_time: float = CATCH_TIME
+    max_beta: float | None = None
+    settle_band: float = 0.05
+    settle_time: float = 2.0
+    arm_limit: float | None = None
+    max_saturation: float = 0.2
+    max_attempts: int = 2
+    min_success: float = 0.95
+
+    def resolved(self, params: SwingUpParams) -> "SwingUpLimits":
+        return dataclasses.replace(
+            self,
+            max_beta=params.fall_angle if self.max_beta is None else self.max_beta,
+            arm_limit=params.arm_limit if self.arm_limit is None else self.arm_limit,
+        )
+
+    def validate(self, duration: float) -> None:
+        for name in ("catch_time", "settle_band", "settle_time", "max_beta", "arm_limit"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise InputError(f"--{_option(name)} must be a positive number, got {value:g}")
+        if not (0 < self.max_saturation <= 1):
+            raise InputError(f"--max-saturation must be a fraction in (0, 1], got {self.max_saturation:g}")
+        if not (0 <= self.min_success <= 1):
+            raise InputError(f"--min-success must be a fraction in [0, 1], got {self.min_success:g}")
+        if not self.max_attempts >= 1:
+            raise InputError(f"--max-attempts must be at least 1, got {self.max_attempts}")
+        if self.catch_time + self.settle_time >= duration:
+            raise InputError(
+                f"--duration {duration:g} s leaves no time to see the balance: it must exceed the catch "
+                f"time limit {self.catch_time:g} s plus the settle time {self.settle_time:g} s"
+            )
+
+
+@dataclass
+class SwingUpMetrics:
+    """Per-run reductions of a swing-up batch, each ``(n_runs,)``."""
+
+    catch_time: np.ndarray
+    max_beta_after: np.ndarray
+    settled_beta: np.ndarray
+    max_abs_alpha: np.ndarray
+    saturation: np.ndarray
+    attempts: np.ndarray
+    peak_energy: np.ndarray
+    diverged: np.ndarray
+
+    def values(self) -> np.ndarray:
+        return np.stack([getattr(self, metric).astype(float) for _, metric, *_ in SWINGUP_CHECKS], axis=-1)
+
+    def ratios(self, limits: SwingUpLimits) -> np.ndarray:
+        bounds = np.array([float(getattr(limits, bound)) for _, _, bound, *_ in SWINGUP_CHECKS])
+        with np.errstate(invalid="ignore"):
+            return np.nan_to_num(self.values() / bounds, nan=np.inf)
+
+    def passed(self, limits: SwingUpLimits) -> np.ndarray:
+        """(n_runs, n_checks) bool."""
+        return self.ratios(limits) <= 1.0
+
+    def take(self, index) -> "SwingUpMetrics":
+        return SwingUpMetrics(**{f.name: getattr(self, f.name)[index] for f in dataclasses.fields(self)})
+
+    def run(self, i: int) -> dict:
+        out = {metric: _num(getattr(self, metric)[i]) for _, metric, *_ in SWINGUP_CHECKS}
+        out["attempts"] = int(self.attempts[i])
+        out["peak_energy"] = _num(self.peak_energy[i])
+        out["diverged"] = bool(self.diverged[i])
+        return out
+
+
+def _num(value):
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+class _ModeTap:
+    """Wraps a controller so a monitor can see the mode just chosen (protocol unchanged)."""
+
+    def __init__(self, controller):
+        self.controller = controller
+        self.n_modes = controller.n_modes
+        self.mode = None
+
+    def initial_mode(self, x_hat):
+        return self.controller.initial_mode(x_hat)
+
+    def command(self, k, x_hat, mode):
+        u, self.mode = self.controller.command(k, x_hat, mode)
+        return u, self.mode
+
+
+class _SwingPeaks:
+    """Monitor reducing a swing-up batch on the fly (and keeping the first ``keep`` runs whole)."""
+
+    def __init__(self, tap: _ModeTap, rho, n_runs: int, n: int, settle_samples: int, keep: int = 0):
+        self.tap = tap
+        self.r7 = np.broadcast_to(np.asarray(rho, dtype=float), (n_runs, 7))[:, 6]
+        self.settle = settle_samples
+        self.max_alpha = np.zeros(n_runs)
+        self.max_beta_after = np.full(n_runs, np.inf)
+        self.settled = np.full(n_runs, np.inf)
+        self.clamped = np.zeros(n_runs, dtype=np.int64)
+        self.attempts = np.zeros(n_runs, dtype=np.int64)
+        self.caught_at = np.full(n_runs, -1, dtype=np.int64)
+        self.peak_energy = np.full(n_runs, -np.inf)
+        self.previous = np.zeros(n_runs, dtype=np.int8)
+        self.keep = keep
+        self.x = np.empty((n, keep, 4))
+        self.v = np.empty((n, keep))
+        self.mode = np.empty((n, keep), dtype=np.int8)
+
+    def __call__(self, k, x, v, saturated):
+        mode = self.tap.mode
+        if self.keep:
+            self.x[k], self.v[k], self.mode[k] = x[: self.keep], v[: self.keep], mode[: self.keep]
+        beta = np.abs(np.remainder(x[:, 1] + np.pi, 2 * np.pi) - np.pi)
+        np.maximum(self.max_alpha, np.abs(x[:, 0]), out=self.max_alpha)
+        np.maximum(self.peak_energy, 0.5 * x[:, 3] ** 2 + self.r7 * (np.cos(x[:, 1]) - 1.0), out=self.peak_energy)
+        self.clamped += saturated
+        balancing = mode == BALANCE
+        new = balancing & (self.previous != BALANCE)
+        self.attempts += new
+        self.caught_at = np.where(new, k, np.where(balancing, self.caught_at, -1))
+        # Peaks since the latest catch: reset at every new catch, void while swinging.
+        self.max_beta_after = np.where(new, beta, np.where(balancing, np.maximum(self.max_beta_after, beta), np.inf))
+        late = balancing & (k - self.caught_at >= self.settle)
+        self.settled = np.where(new, 0.0, np.where(late, np.maximum(self.settled, beta),
+                                                   np.where(balancing, self.settled, np.inf)))
+        self.previous = mode
+
+    def metrics(self, n: int, dt: float, diverged: np.ndarray) -> SwingUpMetrics:
+        caught = (self.caught_at >= 0) & ~diverged
+        bad = np.where(caught, 0.0, np.inf)
+        return SwingUpMetrics(
+            catch_time=np.where(caught, self.caught_at * dt, np.inf),
+            max_beta_after=self.max_beta_after + bad,
+            settled_beta=np.where(caught & (n - 1 - self.caught_at >= self.settle), self.settled, np.inf),
+            max_abs_alpha=np.where(diverged, np.inf, self.max_alpha),
+            saturation=self.clamped / n,
+            attempts=self.attempts,
+            peak_energy=self.peak_energy,
+            diverged=diverged.copy(),
+        )
+
+
+def catch_region_states(params: SwingUpParams, rho) -> np.ndarray:
+    """States on the edge of the catch region, approaching the upright, shape (n, 4).
+
+    Both sides, the energy at either end of its band, and the arm at the edges and the
+    middle of its position and rate bounds: the balance loop must hold every one.
+    """
+    rho = np.asarray(rho, dtype=float)
+    edge = 0.98  # inside by more than an encoder count
+    theta = edge * params.catch_angle
+    rows = []
+    for side in (1.0, -1.0):
+        for e in (-edge * params.catch_energy, edge * params.catch_energy):
+            speed2 = 2.0 * (e - rho[6] * (math.cos(theta) - 1.0))
+            if speed2 < 0:
+                continue
+            arm = min(params.catch_arm, params.arm_limit)
+            for a in (-edge * arm, 0.0, edge * arm):
+                for ad in (-edge * params.catch_rate, 0.0, edge * params.catch_rate):
+                    rows.append([a, side * theta, ad, -side * math.sqrt(speed2)])
+    return np.array(rows)
+
+
+def region_held(metrics: SwingUpMetrics, params: SwingUpParams, arm_limit: float, settle_band: float,
+                dt: float) -> np.ndarray:
+    """(n,) bool: runs started in the catch region that the balance loop held.
+
+    Held: caught at once (within 10 samples, the encoders' first readings), never lost,
+    the arm within ``arm_limit`` and |beta| settled inside ``settle_band``.
+    """
+    return ((metrics.attempts == 1) & (metrics.catch_time < 10 * dt) & (metrics.max_abs_alpha <= arm_limit)
+            & (metrics.settled_beta <= settle_band) & (metrics.max_beta_after <= params.fall_angle))
+
+
+#: Scales tried on the catch region (energy band, arm rate and position bounds) until the
+#: balance loop holds its edge, largest first.
+REGION_SCALES = (1.0, 0.8, 0.64, 0.5, 0.4, 0.3)
+
+
+def fit_catch_region(design: SwingUpDesign, K, sensors, actuator, *, seconds: float = 4.0,
+                     settle_time: float = 2.0, settle_band: float = 0.05) -> SwingUpDesign:
+    """Shrink the catch region until the balance loop holds every state on its edge.
+
+    All scales of :data:`REGION_SCALES` run as one batch on the design's own model;
+    the largest one held is kept. ``verify --x0 hanging`` checks the same edge again
+    on the plant it verifies against (check ``catch_region``).
+
+    Raises
+    ------
+    DesignError
+        Not even the smallest region is held: the balance gain cannot catch a swing.
+    """
+    from .simulate import closed_loop
+
+    dt = sensors.sample_time
+    n = int(round(seconds / dt))
+    trials = [dataclasses.replace(design.params, catch_energy=design.params.catch_energy * f,
+                                  catch_rate=design.params.catch_rate * f, catch_arm=design.params.catch_arm * f)
+              for f in REGION_SCALES]
+    states = [catch_region_states(p, design.rho) for p in trials]
+    sizes = [s.shape[0] for s in states]
+    # One controller serves every trial: the catch test only decides the first sample, and
+    # each trial's states lie inside its own region, so balance starts at once either way.
+    tap = _ModeTap(SwingUpController(K, design.params, design.rho))
+    x0 = np.concatenate(states)
+    peaks = _SwingPeaks(tap, design.rho, x0.shape[0], n, int(math.ceil(settle_time / dt - 1e-9)))
+    result = closed_loop(design.rho, x0, None, n, sensors, actuator, monitor=peaks, record=False, controller=tap)
+    metrics = peaks.metrics(n, dt, result.diverged)
+    start = 0
+    for f, p, size in zip(REGION_SCALES, trials, sizes):
+        held = region_held(metrics.take(slice(start, start + size)), p, p.arm_limit, settle_band, dt)
+        start += size
+        if held.all():
+            notes = list(design.notes)
+            if f < 1.0:
+                notes.append(f"catch region shrunk to {f:g} of its default so the balance loop holds its edge")
+            return dataclasses.replace(design, params=p, notes=notes,
+                                       settings={**design.settings, "catch_region_scale": f})
+    raise DesignError(
+        f"the balance gain does not hold even the smallest catch region tried ({REGION_SCALES[-1]:g} of the "
+        f"default: |E| < {trials[-1].catch_energy:.3g}, |alpha_dot| < {trials[-1].catch_rate:.3g} rad/s); "
+        "give a smaller --catch-angle or design a stiffer balance gain"
+    )
+
+
+def hanging_states(n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` states drawn uniformly within :data:`HANGING_SPREAD` of the hanging rest."""
+    return np.asarray(HANGING) + rng.uniform(-1.0, 1.0, (n, 4)) * np.asarray(HANGING_SPREAD)
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95 % for z = 1.96)."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+@dataclass
+class SwingUpMonteCarlo:
+    """Plants drawn around the nominal, each swung up from its own state near the hanging rest."""
+
+    source: str
+    spread: float | None
+    seed: int
+    rho: np.ndarray
+    x0: np.ndarray
+    parameter_names: tuple[str, ...]
+    parameters: np.ndarray
+    metrics: SwingUpMetrics
+    limits: SwingUpLimits
+    rejected: int = 0
+
+    @property
+    def passed(self) -> np.ndarray:
+        return self.metrics.passed(self.limits).all(axis=1)
+
+    @property
+    def success_rate(self) -> float:
+        return float(self.passed.mean())
+
+    def worst(self, count: int = 3) -> list[dict]:
+        """The ``count`` plants that failed worst, or came closest to failing."""
+        ratios = self.metrics.ratios(self.limits)
+        order = np.lexsort((-self.metrics.catch_time, -ratios.max(axis=1)))[:count]
+        out = []
+        for i in order:
+            c = int(np.argmax(ratios[i]))
+            entry = {
+                "plant": int(i), "passed": bool(self.passed[i]), "check": SWINGUP_CHECKS[c][0],
+                "x0": self.x0[i].tolist(), **self.metrics.run(int(i)),
+            }
+            if self.source == "physical":
+                entry["factors"] = {k: float(v) for k, v in zip(self.parameter_names, self.parameters[i])}
+            else:
+                entry["rho"] = {k: float(v) for k, v in zip(self.parameter_names, self.parameters[i])}
+            out.append(entry)
+        return out
+
+    def to_dict(self) -> dict:
+        passed = int(self.passed.sum())
+        low, high = wilson_interval(passed, self.rho.shape[0])
+        caught = self.metrics.catch_time[np.isfinite(self.metrics.catch_time)]
+        failed = ~self.metrics.passed(self.limits)
+        return {
+            "plants": int(self.rho.shape[0]),
+            "source": self.source,
+            "spread": self.spread,
+            "seed": self.seed,
+            "initial_states": {"around": list(HANGING), "uniform_halfwidth": list(HANGING_SPREAD)},
+            "rejected_draws": int(self.rejected),
+            "success_rate": self.success_rate,
+            "success_ci95": [low, high],
+            "passed_plants": passed,
+            "failures": {name: int(failed[:, c].sum()) for c, (name, *_) in enumerate(SWINGUP_CHECKS)},
+            "catch_time": {
+                "caught": int(caught.size),
+                "percentiles": {str(q): float(np.percentile(caught, q)) for q in (5, 50, 95)} if caught.size else {},
+                "max": float(caught.max()) if caught.size else None,
+                "histogram": np.histogram(caught, bins=10, range=(0.0, self.limits.catch_time))[0].tolist()
+                if caught.size else [],
+            },
+            "attempts": np.bincount(self.metrics.attempts, minlength=2).tolist(),
+            "diverged_runs": int(self.metrics.diverged.sum()),
+            "worst": self.worst(),
+        }
+
+
+@dataclass
+class SwingUpVerification:
+    """A verification from the hanging rest; :meth:`to_dict` is the ``--json`` output."""
+
+    checks: list
+    K: np.ndarray
+    params: SwingUpParams
+    rho: np.ndarray
+    plant: dict
+    x0: np.ndarray
+    limits: SwingUpLimits
+    loop: dict
+    t: np.ndarray
+    x: np.ndarray
+    v: np.ndarray
+    mode: np.ndarray
+    nominal_metrics: SwingUpMetrics
+    region: dict
+    monte_carlo: SwingUpMonteCarlo | None = None
+    envelope: dict | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return all(check.passed for check in self.checks)
+
+    @property
+    def failed(self) -> list[str]:
+        return [check.name for check in self.checks if not check.passed]
+
+    def to_dict(self) -> dict:
+        passed_runs = self.nominal_metrics.passed(self.limits).all(axis=1)
+        return {
+            "passed": self.passed,
+            "checks": [check.to_dict() for check in self.checks],
+            "failed": self.failed,
+            "mode": "swing-up",
+            "plant": self.plant,
+            "rho": {f"rho{k + 1}": float(v) for k, v in enumerate(self.rho)},
+            "K": [float(v) for v in self.K.ravel()],
+            "swingup": self.params.to_dict(),
+            "loop": self.loop,
+            "limits": dataclasses.asdict(self.limits),
+            "nominal": [
+                {"x0": self.x0[j].tolist(), "passed": bool(passed_runs[j]), **self.nominal_metrics.run(j)}
+                for j in range(self.x0.shape[0])
+            ],
+            "catch_region": self.region,
+            "monte_carlo": None if self.monte_carlo is None else self.monte_carlo.to_dict(),
+            "warnings": list(self.warnings),
+        }
+
+
+def verify_swingup(
+    K,
+    params: SwingUpParams,
+    design_rho,
+    rig,
+    model=None,
+    *,
+    x0=None,
+    duration: float | None = None,
+    velocity_cutoff: float | None = None,
+    limits: SwingUpLimits | None = None,
+    monte_carlo: int = 0,
+    spread: float | None = None,
+    seed: int = 0,
+    substeps: int | None = None,
+    quantized: bool = True,
+    noise_std: float = 0.0,
+    progress=None,
+) -> SwingUpVerification:
+    """Swing up from the hanging rest on the realistic loop, and check the whole experiment.
+
+    Parameters
+    ----------
+    K : (1, 4) balance gain.
+    params : SwingUpParams
+    design_rho : (7,) the model the controller was designed from (and inverts).
+    rig : Rig with sensors and actuator; its plant is the nominal one unless ``model``.
+    model : verify.IdentifiedModel, optional; Monte Carlo then draws from its ``rho_cov``.
+    x0 : (n, 4), optional; default the exact hanging rest.
+    duration : s; default ``limits.catch_time + BALANCE_TIME``.
+    limits : SwingUpLimits
+    monte_carlo : plants drawn around the nominal, each from its own state near hanging.
+    spread : ±fraction of each physical parameter (default 0.1; ignored with ``model``).
+    seed : seeds the draws, the initial states and any noise.
+    substeps, quantized, noise_std, velocity_cutoff, progress : as in ``closed_loop``.
+
+    Returns
+    -------
+    SwingUpVerification
+        Checks (SWINGUP_CHECKS on the nominal runs, ``catch_region``,
+        ``discrete_stability``, ``monte_carlo_success``), the nominal traces with their
+        mode, and the Monte Carlo envelope.
+    """
+    from .simulate import VELOCITY_CUTOFF_HZ, check_run_options, closed_loop, default_substeps, n_samples
+    from .verify import _seeds, check_gains, discrete_loop_poles, draw_physical, draw_rho, make_check
+
+    K = check_gains(K)
+    sensors = rig.require("sensors", "verify")
+    actuator = rig.require("actuator", "verify")
+    dt = sensors.sample_time
+    limits = (limits or SwingUpLimits()).resolved(params)
+    duration = limits.catch_time + BALANCE_TIME if duration is None else duration
+    n = n_samples(duration, dt)
+    limits.validate((n - 1) * dt)
+    velocity_cutoff = VELOCITY_CUTOFF_HZ if velocity_cutoff is None else velocity_cutoff
+    substeps = check_run_options(dt, substeps, velocity_cutoff, noise_std) if substeps else default_substeps(dt)
+    check_run_options(dt, substeps, velocity_cutoff, noise_std)
+    if isinstance(monte_carlo, bool) or int(monte_carlo) != monte_carlo or monte_carlo < 0:
+        raise InputError(f"--monte-carlo must be a whole number of plants >= 0, got {monte_carlo!r}")
+    monte_carlo = int(monte_carlo)
+    warnings: list[str] = []
+    if model is None:
+        spread = 0.1 if spread is None else float(spread)
+        if not (math.isfinite(spread) and 0 <= spread < 1):
+            raise InputError(f"--spread must be a fraction in [0, 1), got {spread:g}")
+        rho = rig.plant.rho()
+        plant_info = {"kind": "physical", "rig": rig.name, "rig_file": rig.source}
+    else:
+        if spread is not None and monte_carlo:
+            warnings.append(f"--spread is ignored with --model: Monte Carlo plants are drawn from {model.source}'s rho_cov")
+        spread = None
+        rho = np.asarray(model.rho, dtype=float)
+        plant_info = {"kind": "identified", "model": model.source, "rig": rig.name, "rig_file": rig.source}
+    x0 = np.atleast_2d(np.asarray(HANGING if x0 is None else x0, dtype=float))
+    if x0.shape[1] != 4 or not np.all(np.isfinite(x0)):
+        raise InputError(f"--x0: expected states of 4 finite numbers, got shape {x0.shape}")
+    if not math.isfinite(actuator.v_max):
+        warnings.append("the rig's actuator has no v_max: the swing-up runs without a voltage limit")
+
+    draw_seed, batch_seed, state_seed = _seeds(seed)
+    draws = np.zeros((0, 7))
+    mc_x0 = np.zeros((0, 4))
+    names: tuple[str, ...] = ()
+    parameters = np.zeros((0, 0))
+    rejected = 0
+    source = "physical"
+    if monte_carlo:
+        rng = np.random.default_rng(draw_seed)
+        if model is None:
+            draws, names, parameters = draw_physical(rig.plant, monte_carlo, spread, rng)
+        else:
+            draws, rejected = draw_rho(model, monte_carlo, rng)
+            names, parameters, source = tuple(f"rho{k}" for k in range(1, 8)), draws, "rho_cov"
+        mc_x0 = hanging_states(monte_carlo, np.random.default_rng(state_seed))
+    corners = catch_region_states(params, design_rho)
+    n_x0 = x0.shape[0]
+    batch_rho = np.concatenate([np.tile(rho, (n_x0, 1)), draws, np.tile(rho, (corners.shape[0], 1))])
+    batch_x0 = np.concatenate([x0, mc_x0, corners])
+    controller = SwingUpController(K, params, design_rho)
+    tap = _ModeTap(controller)
+    settle = int(math.ceil(limits.settle_time / dt - 1e-9))
+    # Every run is kept whole only for the nominal ones; the Monte Carlo envelope is
+    # reduced to quantiles over plants at every sample, on the fly.
+    peaks = _SwingPeaks(tap, batch_rho, batch_x0.shape[0], n, settle, keep=n_x0)
+    envelope = _Envelope(n, slice(n_x0, n_x0 + monte_carlo), design_rho) if monte_carlo else None
+
+    def monitor(k, x, v, saturated):
+        peaks(k, x, v, saturated)
+        if envelope is not None:
+            envelope(k, x, v)
+
+    result = closed_loop(
+        batch_rho, batch_x0, None, n, sensors, actuator, substeps=substeps, velocity_cutoff=velocity_cutoff,
+        noise_std=noise_std, seed=batch_seed, quantized=quantized, progress=progress, monitor=monitor,
+        record=False, controller=tap,
+    )
+    everything = peaks.metrics(n, dt, result.diverged)
+    nominal = everything.take(slice(0, n_x0))
+
+    checks = []
+    values = nominal.values()
+    for c, (name, metric, bound, comparison, unit, description) in enumerate(SWINGUP_CHECKS):
+        worst = int(np.argmax(values[:, c]))
+        detail = {"worst_x0": x0[worst].tolist(), "runs": n_x0}
+        if name == "caught" and not np.isfinite(values[worst, c]):
+            detail["why"] = _why_not_caught(nominal, worst, params, design_rho, actuator.v_max)
+        if name == "settled":
+            description = f"max |beta| from {limits.settle_time:g} s after the last catch on"
+        checks.append(make_check(name, values[worst, c], getattr(limits, bound), comparison, unit, description, **detail))
+
+    region = everything.take(slice(n_x0 + monte_carlo, None))
+    held = region_held(region, params, limits.arm_limit, limits.settle_band, dt)
+    region_info = {
+        "states": int(corners.shape[0]),
+        "held": int(held.sum()),
+        "catch_angle": params.catch_angle, "catch_energy": params.catch_energy, "catch_rate": params.catch_rate,
+        "catch_arm": params.catch_arm,
+        "worst_state": corners[int(np.argmin(held))].tolist() if not held.all() else None,
+        "worst_max_abs_alpha": _num(region.max_abs_alpha.max()),
+        "worst_max_abs_beta": _num(region.max_beta_after.max()),
+    }
+    why = None
+    if not held.all():
+        i = int(np.argmin(held))
+        why = (f"the balance loop alone does not hold the catch region's edge state "
+               f"({', '.join(f'{v:.3g}' for v in corners[i])}): "
+               + ("it falls" if region.attempts[i] != 1 or region.max_beta_after[i] > params.fall_angle
+                  else f"the arm reaches {region.max_abs_alpha[i]:.3g} rad" if region.max_abs_alpha[i] > limits.arm_limit
+                  else "it does not settle")
+               + "; shrink --catch-angle (or the catch energy/rate) or design a stiffer balance gain")
+    checks.append(make_check(
+        "catch_region", held.mean(), 1.0, ">=", "fraction",
+        f"share of {corners.shape[0]} states on the catch region's edge the balance loop holds",
+        **({"why": why} if why else {}),
+    ))
+    poles = discrete_loop_poles(rho, K, dt, actuator.delay)
+    checks.append(make_check("discrete_stability", np.abs(poles).max(), 1.0, "<", "",
+                             f"max |z| of the sampled linear balance loop (dt {dt:g} s, delay {actuator.delay})"))
+    mc = None
+    if monte_carlo:
+        mc = SwingUpMonteCarlo(
+            source=source, spread=spread, seed=seed, rho=draws, x0=mc_x0, parameter_names=names,
+            parameters=parameters, metrics=everything.take(slice(n_x0, n_x0 + monte_carlo)), limits=limits,
+            rejected=rejected,
+        )
+        low, high = wilson_interval(int(mc.passed.sum()), monte_carlo)
+        checks.append(make_check(
+            "monte_carlo_success", mc.success_rate, limits.min_success, ">=", "fraction",
+            f"share of {monte_carlo} plants ({_mc_label(mc)}) swung up and balanced from near hanging",
+            plants=monte_carlo, ci95=[low, high], worst_plant=mc.worst(1)[0]["plant"],
+            worst_check=mc.worst(1)[0]["check"],
+        ))
+    loop = {
+        "sample_time": dt, "duration": n * dt, "samples": n, "substeps": substeps,
+        "velocity_cutoff": float(velocity_cutoff), "delay": actuator.delay, "v_max": _num(actuator.v_max),
+        "quantized": quantized, "noise_std": float(noise_std), "seed": seed,
+    }
+    return SwingUpVerification(
+        checks=checks, K=K, params=params, rho=rho, plant=plant_info, x0=x0, limits=limits, loop=loop,
+        t=np.arange(n) * dt, x=peaks.x, v=peaks.v, mode=peaks.mode, nominal_metrics=nominal, region=region_info,
+        monte_carlo=mc, envelope=None if envelope is None else envelope.result(), warnings=warnings,
+    )
+
+
+def _mc_label(mc: SwingUpMonteCarlo) -> str:
+    return f"±{mc.spread:.0%} parameters" if mc.source == "physical" else "rho from rho_cov"
+
+
+def _why_not_caught(metrics: SwingUpMetrics, i: int, params: SwingUpParams, rho, v_max: float) -> str:
+    """One sentence on why run ``i`` was never caught."""
+    gap = 2.0 * float(rho[6])
+    reached = float(metrics.peak_energy[i]) + gap
+    share = reached / gap
+    if share < 0.9:
+        return (f"the swing reached only {share:.0%} of the energy of the upright; the pump is too weak: "
+                f"v_max {v_max:g} V or the arm limit {params.arm_limit:g} rad leaves too little arm acceleration")
+    return ("the swing reached the upright's energy but never entered the catch region "
+            f"(|beta| < {params.catch_angle:g} rad, |E| < {params.catch_energy:.3g}, |alpha_dot| < "
+            f"{params.catch_rate:g} rad/s, arm within {params.catch_arm:.3g} rad)")
+
+
+class _Envelope:
+    """Quantiles over the Monte Carlo runs at every sample: beta, alpha, v, energy, share balancing."""
+
+    QUANTILES = (0.05, 0.5, 0.95)
+
+    def __init__(self, n: int, runs: slice, rho):
+        self.runs = runs
+        self.r7 = float(np.asarray(rho)[6])
+        self.beta = np.empty((n, 3))
+        self.alpha = np.empty((n, 3))
+        self.v = np.empty((n, 3))
+        self.energy = np.empty((n, 3))
+        self.balancing = np.empty(n)
+        self.tap = None
+
+    def __call__(self, k, x, v):
+        x = x[self.runs]
+        beta = np.remainder(x[:, 1] + np.pi, 2 * np.pi) - np.pi
+        self.beta[k] = np.quantile(np.abs(beta), self.QUANTILES)
+        self.alpha[k] = np.quantile(x[:, 0], self.QUANTILES)
+        self.v[k] = np.quantile(v[self.runs], self.QUANTILES)
+        self.energy[k] = np.quantile(0.5 * x[:, 3] ** 2 + self.r7 * (np.cos(x[:, 1]) - 1.0), self.QUANTILES)
+
+    def result(self) -> dict:
+        return {"quantiles": self.QUANTILES, "abs_beta": self.beta, "alpha": self.alpha, "v": self.v,
+                "energy": self.energy}
