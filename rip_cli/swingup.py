@@ -524,27 +524,10 @@ def _num(value):
     return value if math.isfinite(value) else None
 
 
-class _ModeTap:
-    """Wraps a controller so a monitor can see the mode just chosen (protocol unchanged)."""
-
-    def __init__(self, controller):
-        self.controller = controller
-        self.n_modes = controller.n_modes
-        self.mode = None
-
-    def initial_mode(self, x_hat):
-        return self.controller.initial_mode(x_hat)
-
-    def command(self, k, x_hat, mode):
-        u, self.mode = self.controller.command(k, x_hat, mode)
-        return u, self.mode
-
-
 class _SwingPeaks:
     """Monitor reducing a swing-up batch on the fly (and keeping the first ``keep`` runs whole)."""
 
-    def __init__(self, tap: _ModeTap, rho, n_runs: int, n: int, settle_samples: int, keep: int = 0):
-        self.tap = tap
+    def __init__(self, rho, n_runs: int, n: int, settle_samples: int, keep: int = 0):
         self.r7 = np.broadcast_to(np.asarray(rho, dtype=float), (n_runs, 7))[:, 6]
         self.settle = settle_samples
         self.max_alpha = np.zeros(n_runs)
@@ -560,8 +543,7 @@ class _SwingPeaks:
         self.v = np.empty((n, keep))
         self.mode = np.empty((n, keep), dtype=np.int8)
 
-    def __call__(self, k, x, v, saturated):
-        mode = self.tap.mode
+    def __call__(self, k, x, v, saturated, mode):
         if self.keep:
             self.x[k], self.v[k], self.mode[k] = x[: self.keep], v[: self.keep], mode[: self.keep]
         beta = np.abs(np.remainder(x[:, 1] + np.pi, 2 * np.pi) - np.pi)
@@ -645,7 +627,7 @@ def fit_catch_region(design: SwingUpDesign, K, sensors, actuator, *, seconds: fl
     DesignError
         Not even the smallest region is held: the balance gain cannot catch a swing.
     """
-    from .simulate import closed_loop
+    from .loop import ClosedLoop
 
     dt = sensors.sample_time
     n = int(round(seconds / dt))
@@ -656,10 +638,10 @@ def fit_catch_region(design: SwingUpDesign, K, sensors, actuator, *, seconds: fl
     sizes = [s.shape[0] for s in states]
     # One controller serves every trial: the catch test only decides the first sample, and
     # each trial's states lie inside its own region, so balance starts at once either way.
-    tap = _ModeTap(SwingUpController(K, design.params, design.rho))
+    loop = ClosedLoop(sensors=sensors, actuator=actuator, controller=SwingUpController(K, design.params, design.rho))
     x0 = np.concatenate(states)
-    peaks = _SwingPeaks(tap, design.rho, x0.shape[0], n, int(math.ceil(settle_time / dt - 1e-9)))
-    result = closed_loop(design.rho, x0, None, n, sensors, actuator, monitor=peaks, record=False, controller=tap)
+    peaks = _SwingPeaks(design.rho, x0.shape[0], n, int(math.ceil(settle_time / dt - 1e-9)))
+    result = loop.run(design.rho, x0, n, monitor=peaks, record=False)
     metrics = peaks.metrics(n, dt, result.diverged)
     start = 0
     for f, p, size in zip(REGION_SCALES, trials, sizes):
@@ -830,6 +812,8 @@ def verify_swingup(
     monte_carlo: int = 0,
     spread: float | None = None,
     seed: int = 0,
+    gains_dt: float | None = None,
+    gains_delay: int | None = None,
     substeps: int | None = None,
     quantized: bool = True,
     noise_std: float = 0.0,
@@ -850,7 +834,8 @@ def verify_swingup(
     monte_carlo : plants drawn around the nominal, each from its own state near hanging.
     spread : ±fraction of each physical parameter (default 0.1; ignored with ``model``).
     seed : seeds the draws, the initial states and any noise.
-    substeps, quantized, noise_std, velocity_cutoff, progress : as in ``closed_loop``.
+    gains_dt, gains_delay : what the gains were designed for (:func:`rip_cli.loop.gains_timing`).
+    substeps, quantized, noise_std, velocity_cutoff, progress : as in :class:`~rip_cli.loop.ClosedLoop`.
 
     Returns
     -------
@@ -859,24 +844,28 @@ def verify_swingup(
         ``discrete_stability``, ``monte_carlo_success``), the nominal traces with their
         mode, and the Monte Carlo envelope.
     """
-    from .simulate import VELOCITY_CUTOFF_HZ, check_run_options, closed_loop, default_substeps, n_samples
-    from .verify import _seeds, check_gains, discrete_loop_poles, draw_physical, draw_rho, make_check
+    from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop
+    from .simulate import n_samples
+    from .validation import check_gains
+    from .verify import _seeds, discrete_loop_poles, draw_physical, draw_rho, make_check
 
     K = check_gains(K)
-    sensors = rig.require("sensors", "verify")
-    actuator = rig.require("actuator", "verify")
+    velocity_cutoff = VELOCITY_CUTOFF_HZ if velocity_cutoff is None else velocity_cutoff
+    loop = ClosedLoop.from_rig(
+        rig, SwingUpController(K, params, design_rho), gains_dt=gains_dt, gains_delay=gains_delay,
+        velocity_cutoff=velocity_cutoff, substeps=substeps, quantized=quantized, noise_std=noise_std,
+        purpose="verify",
+    )
+    sensors, actuator = loop.sensors, loop.actuator
     dt = sensors.sample_time
     limits = (limits or SwingUpLimits()).resolved(params)
     duration = limits.catch_time + BALANCE_TIME if duration is None else duration
     n = n_samples(duration, dt)
     limits.validate((n - 1) * dt)
-    velocity_cutoff = VELOCITY_CUTOFF_HZ if velocity_cutoff is None else velocity_cutoff
-    substeps = check_run_options(dt, substeps, velocity_cutoff, noise_std) if substeps else default_substeps(dt)
-    check_run_options(dt, substeps, velocity_cutoff, noise_std)
     if isinstance(monte_carlo, bool) or int(monte_carlo) != monte_carlo or monte_carlo < 0:
         raise InputError(f"--monte-carlo must be a whole number of plants >= 0, got {monte_carlo!r}")
     monte_carlo = int(monte_carlo)
-    warnings: list[str] = []
+    warnings: list[str] = list(loop.warnings)
     if model is None:
         spread = 0.1 if spread is None else float(spread)
         if not (math.isfinite(spread) and 0 <= spread < 1):
@@ -914,24 +903,18 @@ def verify_swingup(
     n_x0 = x0.shape[0]
     batch_rho = np.concatenate([np.tile(rho, (n_x0, 1)), draws, np.tile(rho, (corners.shape[0], 1))])
     batch_x0 = np.concatenate([x0, mc_x0, corners])
-    controller = SwingUpController(K, params, design_rho)
-    tap = _ModeTap(controller)
     settle = int(math.ceil(limits.settle_time / dt - 1e-9))
     # Every run is kept whole only for the nominal ones; the Monte Carlo envelope is
     # reduced to quantiles over plants at every sample, on the fly.
-    peaks = _SwingPeaks(tap, batch_rho, batch_x0.shape[0], n, settle, keep=n_x0)
+    peaks = _SwingPeaks(batch_rho, batch_x0.shape[0], n, settle, keep=n_x0)
     envelope = _Envelope(n, slice(n_x0, n_x0 + monte_carlo), design_rho) if monte_carlo else None
 
-    def monitor(k, x, v, saturated):
-        peaks(k, x, v, saturated)
+    def monitor(k, x, v, saturated, mode):
+        peaks(k, x, v, saturated, mode)
         if envelope is not None:
-            envelope(k, x, v)
+            envelope(k, x, v, mode)
 
-    result = closed_loop(
-        batch_rho, batch_x0, None, n, sensors, actuator, substeps=substeps, velocity_cutoff=velocity_cutoff,
-        noise_std=noise_std, seed=batch_seed, quantized=quantized, progress=progress, monitor=monitor,
-        record=False, controller=tap,
-    )
+    result = loop.run(batch_rho, batch_x0, n, seed=batch_seed, record=False, monitor=monitor, progress=progress)
     everything = peaks.metrics(n, dt, result.diverged)
     nominal = everything.take(slice(0, n_x0))
 
@@ -988,13 +971,9 @@ def verify_swingup(
             plants=monte_carlo, ci95=[low, high], worst_plant=mc.worst(1)[0]["plant"],
             worst_check=mc.worst(1)[0]["check"],
         ))
-    loop = {
-        "sample_time": dt, "duration": n * dt, "samples": n, "substeps": substeps,
-        "velocity_cutoff": float(velocity_cutoff), "delay": actuator.delay, "v_max": _num(actuator.v_max),
-        "quantized": quantized, "noise_std": float(noise_std), "seed": seed,
-    }
+    settings = {**loop.settings(), "duration": n * dt, "samples": n, "seed": seed}
     return SwingUpVerification(
-        checks=checks, K=K, params=params, rho=rho, plant=plant_info, x0=x0, limits=limits, loop=loop,
+        checks=checks, K=K, params=params, rho=rho, plant=plant_info, x0=x0, limits=limits, loop=settings,
         t=np.arange(n) * dt, x=peaks.x, v=peaks.v, mode=peaks.mode, nominal_metrics=nominal, region=region_info,
         monte_carlo=mc, envelope=None if envelope is None else envelope.result(), warnings=warnings,
     )
@@ -1030,9 +1009,9 @@ class _Envelope:
         self.v = np.empty((n, 3))
         self.energy = np.empty((n, 3))
         self.balancing = np.empty(n)
-        self.tap = None
 
-    def __call__(self, k, x, v):
+    def __call__(self, k, x, v, mode):
+        self.balancing[k] = np.mean(mode[self.runs] == BALANCE)
         x = x[self.runs]
         beta = np.remainder(x[:, 1] + np.pi, 2 * np.pi) - np.pi
         self.beta[k] = np.quantile(np.abs(beta), self.QUANTILES)
@@ -1042,4 +1021,4 @@ class _Envelope:
 
     def result(self) -> dict:
         return {"quantiles": self.QUANTILES, "abs_beta": self.beta, "alpha": self.alpha, "v": self.v,
-                "energy": self.energy}
+                "energy": self.energy, "balancing": self.balancing}
