@@ -392,7 +392,15 @@ def design(
         None, "--export-c", metavar="gains.h",
         help="Also write a C header with K, sample time, encoder scales, v_max and provenance (needs --rig).",
     ),
-    rig_file: Optional[Path] = typer.Option(None, "--rig", metavar="RIG.yaml", help="Rig file, for --export-c: encoder scales and v_max."),
+    rig_file: Optional[Path] = typer.Option(None, "--rig", metavar="RIG.yaml", help="Rig file, for --export-c and --swing-up: encoder scales, sample time and v_max."),
+    swing_up: bool = typer.Option(
+        False, "--swing-up",
+        help="Add an energy swing-up and catch (from the hanging rest) to the gains; needs --rig.",
+    ),
+    arm_limit: Optional[float] = typer.Option(None, "--arm-limit", metavar="RAD", help="Swing-up: the arm's travel limit (default pi/2)."),
+    energy_gain: Optional[float] = typer.Option(None, "--energy-gain", metavar="K", help="Swing-up: arm acceleration per unit of energy error (default from rho)."),
+    catch_angle: Optional[float] = typer.Option(None, "--catch-angle", metavar="RAD", help="Swing-up: |beta| below which the balance loop takes over (default: the largest region the balance loop holds, at most 0.4)."),
+    swingup_model: Optional[Path] = typer.Option(None, "--model", metavar="rho.npz", help="Swing-up: the model (rip.rho/1) to take rho from when linear.npz carries none."),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -403,9 +411,19 @@ def design(
     Poles, sampled:  rip design linear.npz -o gains.npz --poles -3+2j,-3-2j,-12,-20 --discrete
 
     For the firmware:  rip design linear.npz -o gains.npz --export-c gains.h --rig configs/qube_servo2.yaml
+
+    Swing-up and catch:  rip design linear.npz -o gains.npz --swing-up --rig configs/qube_servo2.yaml --arm-limit 1.5
     """
     from .artefacts import Provenance, atomic_write, read_input_bytes, save_artefact
     from .errors import InputError
+
+    if not swing_up:
+        for given, option in ((arm_limit, "--arm-limit"), (energy_gain, "--energy-gain"),
+                              (catch_angle, "--catch-angle"), (swingup_model, "--model")):
+            if given is not None:
+                raise InputError(f"{option} shapes the swing-up: give it with --swing-up")
+    elif rig_file is None:
+        raise InputError("--swing-up needs --rig RIG.yaml: the swing-up is tuned to the rig's v_max and sample time")
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
     if lqr and poles is not None:
@@ -443,11 +461,32 @@ def design(
     provenance.add_artefact(artefact)
     if rig is not None:
         provenance.add_file(rig_file, read_input_bytes(rig_file, "rig file"))
+    arrays = result.arrays()
+    swingup = None
+    if swing_up:
+        from .swingup import swingup_for
+
+        rho = model.rho
+        if swingup_model is not None:
+            from .artefacts import load_rho
+
+            rho, _, rho_artefact = load_rho(swingup_model)
+            provenance.add_artefact(rho_artefact)
+        elif rho is None:
+            raise InputError(
+                f"{linear_file} carries no rho (the nonlinear model the swing-up needs): give the identified "
+                "model with --model rho.npz"
+            )
+        swingup = swingup_for(result.K, rho, rig, arm_limit=arm_limit, energy_gain=energy_gain,
+                              catch_angle=catch_angle)
+        arrays.update(swingup.arrays())
     gains_sha256 = save_artefact(
-        output, "rip.gains/1", result.arrays(),
-        provenance.meta(method=result.method, settings=result.settings, dt=result.dt, delay=result.run_loop.delay),
+        output, "rip.gains/1", arrays,
+        provenance.meta(method=result.method, settings=result.settings, dt=result.dt, delay=result.run_loop.delay,
+                        swingup=None if swingup is None else swingup.params.to_dict()),
     )
     summary = result.to_dict()
+    summary["swingup"] = None if swingup is None else swingup.to_dict()
     summary.update(source=linear_file, output=output, gains_sha256=gains_sha256, header=None)
     if export_c is not None:
         text, warnings = c_header(result, rig, gains_sha256, artefact.sha256)
@@ -499,6 +538,7 @@ def show(
 @app.command()
 @run
 def verify(
+    ctx: typer.Context,
     gains: Path = typer.Argument(..., metavar="gains.npz", help="Gains artefact (rip.gains/1) for u = -K x."),
     rig_file: Path = typer.Option(
         ..., "--rig", metavar="RIG.yaml",
@@ -509,10 +549,13 @@ def verify(
         help="Test against an identified model (rip.rho/1) instead of the rig's plant.",
     ),
     x0: Optional[List[str]] = typer.Option(
-        None, "--x0", metavar="A,B,AD,BD",
-        help="Initial state; repeat it or separate states with ';'. Default: beta = ±0.05, ±0.1 rad at rest.",
+        None, "--x0", metavar="A,B,AD,BD|hanging",
+        help="Initial state; repeat it or separate states with ';'. Default: beta = ±0.05, ±0.1 rad at rest. "
+        "'hanging': swing up from the hanging rest (gains from design --swing-up).",
     ),
-    duration: float = typer.Option(10.0, help="Length of each run (s)."),
+    duration: float = typer.Option(10.0, help="Length of each run (s); from hanging, default --catch-time + 5."),
+    catch_time: float = typer.Option(10.0, "--catch-time", metavar="S", help="From hanging, check 'caught': caught (for good) within this time (s)."),
+    max_attempts: int = typer.Option(2, "--max-attempts", metavar="N", help="From hanging, check 'catch_attempts': catches allowed."),
     velocity_cutoff: float = typer.Option(8.0, help="Cutoff of the controller's velocity filter (Hz); 8 Hz is the QUBE courseware's 50 rad/s."),
     max_beta: float = typer.Option(0.35, help="Check 'upright': bound on |beta| (rad)."),
     settle_band: float = typer.Option(0.02, help="Check 'settled': band for |beta| after --settle-time (rad)."),
@@ -546,7 +589,14 @@ def verify(
     velocities, sample-and-hold, saturation and the input delay.
 
     Example:  rip verify gains.npz --rig configs/qube_servo2.yaml --monte-carlo 500 --spread 0.1 --region
+
+    Swing-up from hanging:  rip verify gains.npz --rig configs/qube_servo2.yaml --x0 hanging --monte-carlo 200
     """
+    if x0 and any(part.strip().lower() == "hanging" for item in x0 for part in item.split(";")):
+        return _verify_hanging(ctx, gains, rig_file, model, x0, duration, velocity_cutoff, catch_time, max_attempts,
+                               max_beta, settle_band, settle_time, max_alpha, max_saturation, monte_carlo, spread,
+                               min_success, seed, plot, report, substeps, no_quantize, noise_std, json_out, quiet,
+                               region or min_region is not None)
     from .artefacts import atomic_write, load_gains, provenance_mismatch, read_input_bytes, sha256_bytes
     from .loop import gains_timing
     from .rig import load_rig
@@ -589,6 +639,69 @@ def verify(
         atomic_write(report, json.dumps(summary, indent=2, allow_nan=False, default=json_default) + "\n")
     out.emit(summary)
     out.show(*render.verify_tables(summary))
+    if not summary["passed"]:
+        raise typer.Exit(EXIT_CHECK_FAILED)
+
+
+def _verify_hanging(ctx, gains, rig_file, model, x0, duration, velocity_cutoff, catch_time, max_attempts, max_beta,
+                    settle_band, settle_time, max_alpha, max_saturation, monte_carlo, spread, min_success, seed, plot,
+                    report, substeps, no_quantize, noise_std, json_out, quiet, region) -> None:
+    """``rip verify --x0 hanging``: the swing-up and catch, checked from the hanging rest."""
+    from click.core import ParameterSource
+
+    from .artefacts import atomic_write, load_artefact
+    from .errors import InputError
+    from .loop import gains_timing
+    from .rig import load_rig
+    from .swingup import SwingUpLimits, load_swingup, plot_swingup, verify_swingup
+    from .validation import check_gains
+    from .verify import IdentifiedModel, plot_format
+
+    out = Output(json_out, quiet, data_on_stdout=(report == "-"))
+    if plot is not None:
+        plot_format(plot)
+    parts = [part.strip() for item in x0 for part in item.split(";") if part.strip()]
+    if any(part.lower() != "hanging" for part in parts):
+        raise InputError("--x0 hanging swings up from the hanging rest; it cannot be mixed with other states")
+    if region:
+        raise InputError("--region searches the tilts the balance loop catches; it does not apply to --x0 hanging")
+    rig = load_rig(rig_file)
+    artefact = load_artefact(gains, "rip.gains/1")
+    K = check_gains(artefact.array("K", (1, 4)))
+    found = load_swingup(artefact)
+    if found is None:
+        raise InputError(
+            f"gains {gains} have no swing-up (no 'swingup_params'): design them with "
+            "rip design linear.npz --swing-up --rig RIG.yaml"
+        )
+    params, design_rho = found
+    gains_dt, gains_delay = gains_timing(artefact)
+
+    def given(name: str) -> bool:
+        return ctx is not None and ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE
+
+    limits = SwingUpLimits(
+        catch_time=catch_time, max_attempts=max_attempts, min_success=min_success,
+        **{key: value for key, value, option in (
+            ("max_beta", max_beta, "max_beta"), ("settle_band", settle_band, "settle_band"),
+            ("settle_time", settle_time, "settle_time"), ("arm_limit", max_alpha, "max_alpha"),
+            ("max_saturation", max_saturation, "max_saturation")) if given(option)},
+    )
+    identified = IdentifiedModel.from_artefact(model) if model is not None else None
+    result = verify_swingup(
+        K, params, design_rho, rig, identified, duration=duration if given("duration") else None, velocity_cutoff=velocity_cutoff, limits=limits,
+        monte_carlo=monte_carlo, spread=spread, seed=seed, gains_dt=gains_dt, gains_delay=gains_delay,
+        substeps=substeps, quantized=not no_quantize, noise_std=noise_std, progress=out.progress("swinging up"),
+    )
+    summary = result.to_dict()
+    for message in result.warnings:
+        out.warn(message)
+    if plot is not None:
+        plot_swingup(result, plot)
+    if report is not None:
+        atomic_write(report, json.dumps(summary, indent=2, allow_nan=False, default=json_default) + "\n")
+    out.emit(summary)
+    out.show(*render.swingup_verify_tables(summary))
     if not summary["passed"]:
         raise typer.Exit(EXIT_CHECK_FAILED)
 

@@ -154,8 +154,18 @@ def design_tables(summary: dict) -> list:
         tables.append(poles_table(f"{title}: closed-loop poles", sampled))
         tables.append(margins_table(f"{title}: margins", sampled["margins"]))
     tables += [f"note: {note}" for note in summary["notes"]]
+    if summary.get("swingup"):
+        tables += swingup_tables(summary["swingup"])
     tables.append(f"written: {summary['output']}" + (f", {summary['header']}" if summary["header"] else ""))
     return tables
+
+
+def swingup_tables(swingup: dict) -> list:
+    """The swing-up's parameters (``design --swing-up``) and how they were chosen."""
+    rows = [[name, value, swingup["units"].get(name, "")] for name, value in swingup["params"].items()]
+    rows.append(["energy hanging / upright", f"{swingup['energy_hanging']:.4g} / 0", "rad^2/s^2"])
+    return [table("swing-up (energy pumping, then u = -K x inside the catch region)", ["", "value", "unit"], rows)] + [
+        f"note: {note}" for note in swingup["notes"]]
 
 
 def poles_table(title: str, loop: dict):
@@ -402,4 +412,85 @@ def show_tables(artefact, artefact_file: str) -> list:
             tables.append(matrix_table(f"{key} {value.shape}", matrix, rows_names, [f"{j}" for j in range(matrix.shape[1])]))
     if scalars:
         tables.insert(1, table("values", ["", "value"], scalars))
+    return tables
+
+
+def swingup_verify_tables(summary: dict) -> list:
+    """The tables of ``rip verify --x0 hanging``, from its JSON summary."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    def num(value, unit=""):
+        if value is None:
+            return "inf"
+        if unit == "fraction":
+            return f"{value:.1%}"
+        text = f"{value:.4g}"
+        return f"{text} {unit}" if unit else text
+
+    overall = "[green]PASSED[/]" if summary["passed"] else "[red]FAILED[/]"
+    plant = summary["plant"]
+    loop = summary["loop"]
+    symbols = {"<=": "≤", "<": "<", ">=": "≥"}
+    checks = Table(
+        title=f"verify swing-up from hanging: {escape(plant.get('model') or plant['rig'])} at "
+        f"{loop['sample_time']:g} s, delay {loop['delay']}, v_max {num(loop['v_max'], 'V')}, "
+        f"{loop['duration']:g} s runs: {overall}",
+        title_justify="left", show_edge=False, pad_edge=False,
+    )
+    for column, justify in (("check", "left"), ("value", "right"), ("limit", "right"), ("result", "center"),
+                            ("what", "left")):
+        checks.add_column(column, justify=justify)
+    for check in summary["checks"]:
+        checks.add_row(
+            check["name"], num(check["value"], check["unit"]),
+            f"{symbols[check['comparison']]} {num(check['limit'], check['unit'])}",
+            "[green]pass[/]" if check["passed"] else "[red]FAIL[/]", escape(check["description"]),
+        )
+    tables = [checks]
+    tables += [f"why {check['name']} failed: {check['why']}" for check in summary["checks"]
+               if not check["passed"] and check.get("why")]
+    tables.append(table(
+        "nominal runs (x0 = alpha, beta, rates)",
+        ["x0", "caught at [s]", "catches", "max |beta| after [rad]", "max |alpha| [rad]", "clamped", "result"],
+        [
+            [",".join(f"{v:.4g}" for v in run["x0"]), num(run["catch_time"]), run["attempts"],
+             num(run["max_beta_after"]), num(run["max_abs_alpha"]), num(run["saturation"], "fraction"),
+             verdict(run["passed"])]
+            for run in summary["nominal"]
+        ],
+    ))
+    region = summary["catch_region"]
+    tables.append(table(
+        "catch region (the balance loop alone, from its edge)", ["", "value"],
+        [
+            ["|beta| below", f"{region['catch_angle']:.4g} rad"],
+            ["energy between", f"{-region['catch_energy_below']:.4g} … {region['catch_energy']:.4g} rad²/s²"],
+            ["|alpha_dot| below", f"{region['catch_rate']:.4g} rad/s"],
+            ["|alpha|, |alpha + lead alpha_dot| below", f"{region['catch_arm']:.4g} rad (lead {region['catch_lead']:.3g} s)"],
+            ["edge states held", f"{region['held']} of {region['states']}"],
+            ["worst |alpha| from the edge", f"{num(region['worst_max_abs_alpha'])} rad"],
+        ],
+    ))
+    mc = summary["monte_carlo"]
+    if mc is not None:
+        what = f"parameters scaled within ±{mc['spread']:g}" if mc["source"] == "physical" else "rho from rho_cov"
+        low, high = mc["success_ci95"]
+        times = mc["catch_time"]
+        pct = times["percentiles"]
+        failures = ", ".join(f"{k} {v}" for k, v in mc["failures"].items() if v) or "none"
+        rows = [
+            ["success rate", f"{mc['success_rate']:.1%} ({mc['passed_plants']} of {mc['plants']}), "
+                             f"95% CI {low:.1%} … {high:.1%}"],
+            ["plants failing, by check", failures],
+            ["catch time 5/50/95 %, max", (f"{pct['5']:.3g} / {pct['50']:.3g} / {pct['95']:.3g} s, {times['max']:.3g} s"
+                                          if pct else "never caught")],
+            ["catches per run (0, 1, 2, …)", ", ".join(str(c) for c in mc["attempts"])],
+        ]
+        for w in mc["worst"]:
+            rows.append([f"worst plant #{w['plant']}",
+                         f"{'passes' if w['passed'] else 'fails'} {w['check']}: caught at {num(w['catch_time'])} s, "
+                         f"max |alpha| {num(w['max_abs_alpha'])} rad, {w['attempts']} catch(es)"])
+        tables.append(table(f"Monte Carlo from near hanging: {mc['plants']} plants ({what}), seed {mc['seed']}",
+                            ["", "value"], rows))
     return tables

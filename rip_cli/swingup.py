@@ -53,8 +53,12 @@ VOLTAGE_SHARE = 0.2
 ARM_SHARE = 0.4
 #: Share of the travel limit beyond which the pump may not push the arm further out.
 ARM_SOFT = 0.5
+#: cos(beta) above which the pump may take energy out (within ~45° of the top).
+TRIM_COS = 0.85
+#: Extra energy (share of rho7) the pump aims for below the horizontal.
+LOWER_MARGIN = 0.1
 #: Share of the travel limit inside which the arm must be for a catch.
-CATCH_ARM = 0.4
+CATCH_ARM = 0.55
 #: The pump's bound at rest (the kick), as a share of ``max_accel``, and the share of
 #: the hanging-to-upright energy gap after which the pump may use all of ``max_accel``.
 KICK_SHARE = 0.3
@@ -89,7 +93,15 @@ class SwingUpParams:
         Energy the pump aims for, a little above ``E_up = 0``: an identified ``rho7``
         that is off by a few per cent would otherwise leave the swing short of the top.
     catch_arm : rad
-        ``|alpha|`` below which the balance loop may take over.
+        ``|alpha|`` and ``|alpha + catch_lead alpha_dot|`` (where the arm heads) below
+        which the balance loop may take over.
+    catch_lead : s
+        How far ahead the arm's heading is taken: the time constant of the balance
+        loop's slowest mode.
+    catch_energy_below : rad²/s²
+        How far below ``E_up`` the energy may be for a catch (the band is
+        ``-catch_energy_below < E < catch_energy``): a pendulum creeping up short of the
+        top is harder to hold (the arm must sweep under it) than one arriving with speed.
     """
 
     energy_gain: float
@@ -103,14 +115,16 @@ class SwingUpParams:
     fall_angle: float
     energy_target: float = 0.0
     catch_arm: float = math.inf
+    catch_lead: float = 0.0
+    catch_energy_below: float = math.inf
 
     def validate(self) -> "SwingUpParams":
         """Raise InputError naming the first parameter out of range; return self."""
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            if not (isinstance(value, (int, float)) and (math.isfinite(value) or f.name == "catch_arm")):
+            if not (isinstance(value, (int, float)) and (math.isfinite(value) or f.name in _MAY_BE_INF)):
                 raise InputError(f"swing-up parameter {f.name} must be a finite number, got {value!r}")
-            if f.name in ("arm_kp", "arm_kd", "energy_target"):
+            if f.name in ("arm_kp", "arm_kd", "energy_target", "catch_lead"):
                 if value < 0:
                     raise InputError(f"swing-up parameter {f.name} must be zero or positive, got {value:g}")
             elif not value > 0:
@@ -154,11 +168,12 @@ class SwingUpParams:
             raise InputError(f"{where}: {exc}") from None
 
 
+_MAY_BE_INF = ("catch_arm", "catch_energy_below")
 PARAM_NAMES = tuple(f.name for f in dataclasses.fields(SwingUpParams))
 PARAM_UNITS = {
     "energy_gain": "1/rad", "max_accel": "rad/s^2", "arm_kp": "1/s^2", "arm_kd": "1/s",
     "arm_limit": "rad", "catch_angle": "rad", "catch_energy": "rad^2/s^2", "catch_rate": "rad/s",
-    "fall_angle": "rad", "energy_target": "rad^2/s^2", "catch_arm": "rad",
+    "fall_angle": "rad", "energy_target": "rad^2/s^2", "catch_arm": "rad", "catch_lead": "s", "catch_energy_below": "rad^2/s^2",
 }
 
 
@@ -224,6 +239,7 @@ class SwingUpDesign:
 
 def design_swingup(
     rho,
+    K=None,
     *,
     v_max: float,
     arm_limit: float | None = None,
@@ -243,6 +259,9 @@ def design_swingup(
     ----------
     rho : array_like (7,)
         The model the balance gain was designed from.
+    K : array_like (1, 4), optional
+        The balance gain: the time constant of its slowest mode on (9-18) sets how far
+        ahead the catch test looks at the arm (``catch_lead``); none without it.
     v_max : V
         The amplifier's saturation voltage.
     arm_limit : rad, optional
@@ -296,7 +315,7 @@ def design_swingup(
             + f": {a_voltage:.4g} from v_max, {a_arm:.4g} from the arm limit)"
         )
     if energy_gain is None:
-        energy_gain = w0
+        energy_gain = max_accel / (0.2 * r7)
     wa = w0 / 4.0
     catch_angle = 0.4 if catch_angle is None else catch_angle
     params = SwingUpParams(
@@ -311,9 +330,23 @@ def design_swingup(
         fall_angle=float(min(2 * catch_angle, 1.0) if fall_angle is None else fall_angle),
         energy_target=float(0.06 * r7 if energy_target is None else energy_target),
         catch_arm=float(CATCH_ARM * arm_limit),
+        catch_lead=_slowest_time_constant(rho, K),
+        catch_energy_below=float(0.03 * r7),
     ).validate()
     settings = {"v_max": float(v_max), "w0": w0, "accel_from_voltage": a_voltage, "accel_from_arm": a_arm}
     return SwingUpDesign(params=params, rho=rho, settings=settings, notes=notes)
+
+
+def _slowest_time_constant(rho, K) -> float:
+    """``1 / min |Re p|`` over the poles of (9-18) closed by ``K`` [s]; 0 without ``K``."""
+    if K is None:
+        return 0.0
+    from .linearize import state_matrices
+
+    A, B = state_matrices(rho)
+    poles = np.linalg.eigvals(A - B @ np.asarray(K, dtype=float).reshape(1, 4))
+    slowest = float(np.min(np.abs(poles.real)))
+    return 1.0 / slowest if slowest > 0 else 0.0
 
 
 class SwingUpController:
@@ -346,9 +379,10 @@ class SwingUpController:
         p = self.params
         e = energy(self.rho, x_hat[:, 1], x_hat[:, 3])
         # Approaching (or at rest): a pendulum leaving the top is left to swing once more.
-        return ((np.abs(x_hat[:, 1]) < p.catch_angle) & (np.abs(e) < p.catch_energy)
+        return ((np.abs(x_hat[:, 1]) < p.catch_angle) & (e < p.catch_energy) & (e > -p.catch_energy_below)
                 & (np.abs(x_hat[:, 2]) < p.catch_rate) & (x_hat[:, 1] * x_hat[:, 3] <= 0.0)
-                & (np.abs(x_hat[:, 0]) < p.catch_arm))
+                & (np.abs(x_hat[:, 0]) < p.catch_arm)
+                & (np.abs(x_hat[:, 0] + p.catch_lead * x_hat[:, 2]) < p.catch_arm))
 
     def initial_mode(self, x_hat: np.ndarray) -> np.ndarray:
         return np.where(self.catchable(x_hat), BALANCE, SWING).astype(np.int8)
@@ -360,23 +394,22 @@ class SwingUpController:
         r = self.rho
         e = energy(r, beta, beta_dot)
         cos_b = np.cos(beta)
-        # The energy rate wanted, plus what friction and the Coriolis term of (9-7) take,
-        # divided by the pump's lever rho2 cos(beta) beta_dot; where the lever vanishes
-        # (exact rest, turning points, the horizontal) the quotient saturates with
-        # sign(0) = +1, which is the kick from rest.
-        # Energy is only taken out in the upper half (cos beta > 0), where the estimate is
-        # good whatever rho7's error: the estimate errs by (rho7 - rho7_true)(cos beta - 1),
-        # up to twice that at the bottom, where a wrong rho7 would make the pump fight itself.
+        # Energy is only taken out near the top (cos beta > TRIM_COS), where the estimate
+        # is good whatever rho7's error: it errs by (rho7 - rho7_true)(cos beta - 1), up
+        # to twice that at the bottom, where a wrong rho7 would make the pump fight
+        # itself. Elsewhere it is only added, aiming LOWER_MARGIN rho7 higher below the
+        # horizontal; the top trims the excess.
         error = p.energy_target - e
-        error = np.where(cos_b < 0.0, np.maximum(error, 0.0), error)
-        wanted = p.energy_gain * error + r[4] * beta_dot * beta_dot \
-            - r[2] * alpha_dot * alpha_dot * np.sin(beta) * cos_b * beta_dot
-        lever = r[1] * cos_b * beta_dot
-        tiny = 1e-9
-        lever = np.where(np.abs(lever) < tiny, np.where(lever < 0, -tiny, tiny), lever)
+        error = np.where(cos_b > TRIM_COS, error,
+                         np.maximum(error + np.where(cos_b < 0.0, LOWER_MARGIN * r[6], 0.0), 0.0))
+        # Åström–Furuta: sat(k_E (E_target - E) sign(beta_dot cos beta)), sign(0) = +1 (the
+        # kick from exact rest), plus the share cos²(beta) of the pendulum's friction
+        # rho5 beta_dot² that the arm can return where its lever rho2 cos(beta) is good.
+        direction = np.where(beta_dot * cos_b >= 0.0, 1.0, -1.0)
+        friction = r[4] * beta_dot * cos_b / r[1]
         gained = (e + 2.0 * r[6]) / (RAMP_SHARE * 2.0 * r[6])
         cap = p.max_accel * np.clip(gained, KICK_SHARE, 1.0)
-        pump = np.clip(wanted / lever, -cap, cap)
+        pump = np.clip(p.energy_gain * error * direction + friction, -cap, cap)
         # Travel guard: where the arm, braked at max_accel, would stop beyond ARM_SOFT of
         # its limit, the pump gives way to braking back towards the middle.
         stop = alpha + alpha_dot * np.abs(alpha_dot) / (2.0 * p.max_accel)
@@ -586,68 +619,151 @@ def catch_region_states(params: SwingUpParams, rho) -> np.ndarray:
     edge = 0.98  # inside by more than an encoder count
     theta = edge * params.catch_angle
     rows = []
+    # The slowest entry: at rest on the edge, if the band reaches that low; the fastest:
+    # the top of the band.
+    speeds = sorted({math.sqrt(max(0.0, 2.0 * (e - rho[6] * (math.cos(theta) - 1.0))))
+                     for e in (-edge * min(params.catch_energy_below, params.catch_energy), edge * params.catch_energy)})
     for side in (1.0, -1.0):
-        for e in (-edge * params.catch_energy, edge * params.catch_energy):
-            speed2 = 2.0 * (e - rho[6] * (math.cos(theta) - 1.0))
-            if speed2 < 0:
-                continue
-            arm = min(params.catch_arm, params.arm_limit)
-            for a in (-edge * arm, 0.0, edge * arm):
-                for ad in (-edge * params.catch_rate, 0.0, edge * params.catch_rate):
-                    rows.append([a, side * theta, ad, -side * math.sqrt(speed2)])
+        for speed in speeds:
+            for a, ad in _arm_corners(edge * min(params.catch_arm, params.arm_limit), edge * params.catch_rate,
+                                      params.catch_lead):
+                rows.append([a, side * theta, ad, -side * speed])
     return np.array(rows)
 
 
-def region_held(metrics: SwingUpMetrics, params: SwingUpParams, arm_limit: float, settle_band: float,
-                dt: float) -> np.ndarray:
-    """(n,) bool: runs started in the catch region that the balance loop held.
+def _arm_corners(arm: float, rate: float, lead: float) -> list[tuple[float, float]]:
+    """Vertices (and the centre) of ``|alpha| <= arm, |alpha_dot| <= rate, |alpha + lead alpha_dot| <= arm``."""
+    points = [(0.0, 0.0)]
+    for a, ad in ((arm, 0.0), (-arm, 0.0), (0.0, rate), (0.0, -rate), (arm, -rate), (-arm, rate)):
+        points.append((a, ad))
+    if lead > 0:
+        for sign in (1.0, -1.0):  # where the heading's bound cuts the rate's
+            a = sign * arm - lead * sign * rate
+            points.append((float(np.clip(a, -arm, arm)), sign * rate))
+    else:
+        points += [(arm, rate), (-arm, -rate)]
+    return points
 
-    Held: caught at once (within 10 samples, the encoders' first readings), never lost,
-    the arm within ``arm_limit`` and |beta| settled inside ``settle_band``.
+
+#: How long the balance loop is run from each state on the catch region's edge [s],
+#: and from when |beta| must be inside the band.
+REGION_SECONDS = 4.0
+REGION_SETTLE = 2.0
+
+
+@dataclass
+class RegionHold:
+    """The balance loop alone, run from the catch region's edge (:func:`catch_region_states`)."""
+
+    states: np.ndarray
+    held: np.ndarray
+    max_abs_alpha: np.ndarray
+    max_abs_beta: np.ndarray
+    settled_beta: np.ndarray
+
+    def why(self, params: SwingUpParams, arm_limit: float) -> str | None:
+        """One sentence on the first state not held; None when all are."""
+        if self.held.all():
+            return None
+        i = int(np.argmin(self.held))
+        state = ", ".join(f"{v:.3g}" for v in self.states[i])
+        if self.max_abs_beta[i] > params.fall_angle:
+            what = f"the pendulum falls past the fall angle {params.fall_angle:g} rad"
+        elif self.max_abs_alpha[i] > arm_limit:
+            what = f"the arm swings to {self.max_abs_alpha[i]:.3g} rad, beyond the arm limit {arm_limit:g} rad"
+        else:
+            what = f"|beta| does not settle (still {self.settled_beta[i]:.3g} rad after {REGION_SETTLE:g} s)"
+        return (f"the balance loop alone does not hold the catch region's edge state ({state}): {what}; "
+                "give a smaller --catch-angle or design a stiffer balance gain")
+
+    def to_dict(self) -> dict:
+        return {
+            "states": int(self.states.shape[0]),
+            "held": int(self.held.sum()),
+            "worst_state": None if self.held.all() else self.states[int(np.argmin(self.held))].tolist(),
+            "worst_max_abs_alpha": _num(self.max_abs_alpha.max()),
+            "worst_max_abs_beta": _num(self.max_abs_beta.max()),
+        }
+
+
+def hold_region(K, params_list, design_rho, rho, loop, settle_band: float = 0.05,
+                arm_limit: float | None = None) -> list[RegionHold]:
+    """Run ``u = -K x`` alone from the edge of each catch region in ``params_list``, one batch.
+
+    Held: |beta| never past the fall angle, |alpha| within the arm limit, |beta| inside
+    ``settle_band`` from :data:`REGION_SETTLE` s on. The velocity filter starts from
+    zero, as in every run; that only makes the test stricter.
+
+    Parameters
+    ----------
+    K : (1, 4)
+    params_list : sequence of SwingUpParams
+    design_rho : (7,) the model the regions' energy is measured in.
+    rho : (7,) the plant run.
+    loop : ClosedLoop whose sensors, actuator and settings are used (not its controller).
+    settle_band : rad
+    arm_limit : rad, default each region's own.
     """
-    return ((metrics.attempts == 1) & (metrics.catch_time < 10 * dt) & (metrics.max_abs_alpha <= arm_limit)
-            & (metrics.settled_beta <= settle_band) & (metrics.max_beta_after <= params.fall_angle))
+    from .loop import ClosedLoop, StateFeedback
+
+    balance = ClosedLoop(sensors=loop.sensors, actuator=loop.actuator, controller=StateFeedback(K),
+                         velocity_cutoff=loop.velocity_cutoff, substeps=loop.substeps, quantized=loop.quantized,
+                         noise_std=loop.noise_std)
+    dt = loop.sensors.sample_time
+    n = int(round(REGION_SECONDS / dt))
+    settle = int(round(REGION_SETTLE / dt))
+    states = [catch_region_states(p, design_rho) for p in params_list]
+    x0 = np.concatenate(states)
+    peak_alpha = np.zeros(x0.shape[0])
+    peak_beta = np.zeros(x0.shape[0])
+    settled = np.zeros(x0.shape[0])
+
+    def monitor(k, x, v, saturated, mode):
+        beta = np.abs(np.remainder(x[:, 1] + np.pi, 2 * np.pi) - np.pi)
+        np.maximum(peak_alpha, np.abs(x[:, 0]), out=peak_alpha)
+        np.maximum(peak_beta, beta, out=peak_beta)
+        if k >= settle:
+            np.maximum(settled, beta, out=settled)
+
+    result = balance.run(rho, x0, n, record=False, monitor=monitor)
+    bad = np.where(result.diverged, np.inf, 0.0)
+    out, start = [], 0
+    for p, block in zip(params_list, states):
+        sl = slice(start, start + block.shape[0])
+        start += block.shape[0]
+        limit = p.arm_limit if arm_limit is None else arm_limit
+        a, b, c = peak_alpha[sl] + bad[sl], peak_beta[sl] + bad[sl], settled[sl] + bad[sl]
+        out.append(RegionHold(states=block, held=(b <= p.fall_angle) & (a <= limit) & (c <= settle_band),
+                              max_abs_alpha=a, max_abs_beta=b, settled_beta=c))
+    return out
 
 
-#: Scales tried on the catch region (energy band, arm rate and position bounds) until the
-#: balance loop holds its edge, largest first.
+#: Scales tried on the catch region (angle, energy band, arm rate) until the balance loop
+#: holds its edge, largest first.
 REGION_SCALES = (1.0, 0.8, 0.64, 0.5, 0.4, 0.3)
 
 
-def fit_catch_region(design: SwingUpDesign, K, sensors, actuator, *, seconds: float = 4.0,
-                     settle_time: float = 2.0, settle_band: float = 0.05) -> SwingUpDesign:
+def fit_catch_region(design: SwingUpDesign, K, sensors, actuator) -> SwingUpDesign:
     """Shrink the catch region until the balance loop holds every state on its edge.
 
-    All scales of :data:`REGION_SCALES` run as one batch on the design's own model;
-    the largest one held is kept. ``verify --x0 hanging`` checks the same edge again
-    on the plant it verifies against (check ``catch_region``).
+    All scales of :data:`REGION_SCALES` run as one batch on the design's own model
+    (:func:`hold_region`); the largest one held is kept. ``verify --x0 hanging`` checks
+    the same edge again on the plant it verifies against (check ``catch_region``).
 
     Raises
     ------
     DesignError
         Not even the smallest region is held: the balance gain cannot catch a swing.
     """
-    from .loop import ClosedLoop
+    from .loop import ClosedLoop, StateFeedback
 
-    dt = sensors.sample_time
-    n = int(round(seconds / dt))
-    trials = [dataclasses.replace(design.params, catch_energy=design.params.catch_energy * f,
-                                  catch_rate=design.params.catch_rate * f, catch_arm=design.params.catch_arm * f)
+    loop = ClosedLoop(sensors=sensors, actuator=actuator, controller=StateFeedback(K))
+    base = design.params
+    trials = [dataclasses.replace(base, catch_angle=base.catch_angle * f, catch_energy=base.catch_energy * f,
+                                  catch_energy_below=base.catch_energy_below * f, catch_rate=base.catch_rate * f)
               for f in REGION_SCALES]
-    states = [catch_region_states(p, design.rho) for p in trials]
-    sizes = [s.shape[0] for s in states]
-    # One controller serves every trial: the catch test only decides the first sample, and
-    # each trial's states lie inside its own region, so balance starts at once either way.
-    loop = ClosedLoop(sensors=sensors, actuator=actuator, controller=SwingUpController(K, design.params, design.rho))
-    x0 = np.concatenate(states)
-    peaks = _SwingPeaks(design.rho, x0.shape[0], n, int(math.ceil(settle_time / dt - 1e-9)))
-    result = loop.run(design.rho, x0, n, monitor=peaks, record=False)
-    metrics = peaks.metrics(n, dt, result.diverged)
-    start = 0
-    for f, p, size in zip(REGION_SCALES, trials, sizes):
-        held = region_held(metrics.take(slice(start, start + size)), p, p.arm_limit, settle_band, dt)
-        start += size
-        if held.all():
+    for f, p, hold in zip(REGION_SCALES, trials, hold_region(K, trials, design.rho, design.rho, loop)):
+        if hold.held.all():
             notes = list(design.notes)
             if f < 1.0:
                 notes.append(f"catch region shrunk to {f:g} of its default so the balance loop holds its edge")
@@ -655,9 +771,50 @@ def fit_catch_region(design: SwingUpDesign, K, sensors, actuator, *, seconds: fl
                                        settings={**design.settings, "catch_region_scale": f})
     raise DesignError(
         f"the balance gain does not hold even the smallest catch region tried ({REGION_SCALES[-1]:g} of the "
-        f"default: |E| < {trials[-1].catch_energy:.3g}, |alpha_dot| < {trials[-1].catch_rate:.3g} rad/s); "
-        "give a smaller --catch-angle or design a stiffer balance gain"
+        f"default: |beta| < {trials[-1].catch_angle:.3g} rad, E up to {trials[-1].catch_energy:.3g}, "
+        f"|alpha_dot| < {trials[-1].catch_rate:.3g} rad/s): {hold.why(trials[-1], trials[-1].arm_limit)}"
     )
+
+
+def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: float | None = None,
+                catch_angle: float | None = None) -> SwingUpDesign:
+    """What ``rip design --swing-up`` runs: parameters from ``rho`` and the rig, catch region fitted.
+
+    Parameters
+    ----------
+    K : (1, 4) the balance gain just designed.
+    rho : (7,) the model it was designed from.
+    rig : Rig with ``sensors`` (the loop's sample time and encoders, for the catch-region
+        fit) and ``actuator`` (``v_max``, the delay).
+    arm_limit, energy_gain, catch_angle : the user's overrides. A catch angle given by
+        the user is kept as it is (a note says when the balance loop does not hold the
+        region's edge; ``verify --x0 hanging`` then fails its ``catch_region`` check).
+
+    Raises
+    ------
+    InputError
+        The rig lacks sensors or a finite ``v_max``; an override out of range.
+    DesignError
+        No catch region the balance loop holds.
+    """
+    sensors = rig.require("sensors", "--swing-up (the loop's sample time and encoders)")
+    actuator = rig.require("actuator", "--swing-up (the voltage limit v_max)")
+    if not math.isfinite(actuator.v_max):
+        raise InputError(f"rig file {rig.source}: 'actuator.v_max' is not set; --swing-up needs the voltage limit")
+    if arm_limit is not None and not (math.isfinite(arm_limit) and 0 < arm_limit <= 2 * math.pi):
+        raise InputError(f"--arm-limit must be an angle in (0, 2 pi] rad, got {arm_limit:g}")
+    design = design_swingup(rho, K, v_max=actuator.v_max, arm_limit=arm_limit, energy_gain=energy_gain,
+                            catch_angle=catch_angle)
+    if catch_angle is None:
+        return fit_catch_region(design, K, sensors, actuator)
+    from .loop import ClosedLoop, StateFeedback
+
+    hold = hold_region(K, [design.params], design.rho, design.rho,
+                       ClosedLoop(sensors=sensors, actuator=actuator, controller=StateFeedback(K)))[0]
+    why = hold.why(design.params, design.params.arm_limit)
+    if why:
+        design.notes.append(f"--catch-angle {catch_angle:g} rad: {why}")
+    return design
 
 
 def hanging_states(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -899,10 +1056,9 @@ def verify_swingup(
             draws, rejected = draw_rho(model, monte_carlo, rng)
             names, parameters, source = tuple(f"rho{k}" for k in range(1, 8)), draws, "rho_cov"
         mc_x0 = hanging_states(monte_carlo, np.random.default_rng(state_seed))
-    corners = catch_region_states(params, design_rho)
     n_x0 = x0.shape[0]
-    batch_rho = np.concatenate([np.tile(rho, (n_x0, 1)), draws, np.tile(rho, (corners.shape[0], 1))])
-    batch_x0 = np.concatenate([x0, mc_x0, corners])
+    batch_rho = np.concatenate([np.tile(rho, (n_x0, 1)), draws])
+    batch_x0 = np.concatenate([x0, mc_x0])
     settle = int(math.ceil(limits.settle_time / dt - 1e-9))
     # Every run is kept whole only for the nominal ones; the Monte Carlo envelope is
     # reduced to quantiles over plants at every sample, on the fly.
@@ -929,29 +1085,14 @@ def verify_swingup(
             description = f"max |beta| from {limits.settle_time:g} s after the last catch on"
         checks.append(make_check(name, values[worst, c], getattr(limits, bound), comparison, unit, description, **detail))
 
-    region = everything.take(slice(n_x0 + monte_carlo, None))
-    held = region_held(region, params, limits.arm_limit, limits.settle_band, dt)
-    region_info = {
-        "states": int(corners.shape[0]),
-        "held": int(held.sum()),
-        "catch_angle": params.catch_angle, "catch_energy": params.catch_energy, "catch_rate": params.catch_rate,
-        "catch_arm": params.catch_arm,
-        "worst_state": corners[int(np.argmin(held))].tolist() if not held.all() else None,
-        "worst_max_abs_alpha": _num(region.max_abs_alpha.max()),
-        "worst_max_abs_beta": _num(region.max_beta_after.max()),
-    }
-    why = None
-    if not held.all():
-        i = int(np.argmin(held))
-        why = (f"the balance loop alone does not hold the catch region's edge state "
-               f"({', '.join(f'{v:.3g}' for v in corners[i])}): "
-               + ("it falls" if region.attempts[i] != 1 or region.max_beta_after[i] > params.fall_angle
-                  else f"the arm reaches {region.max_abs_alpha[i]:.3g} rad" if region.max_abs_alpha[i] > limits.arm_limit
-                  else "it does not settle")
-               + "; shrink --catch-angle (or the catch energy/rate) or design a stiffer balance gain")
+    hold = hold_region(K, [params], design_rho, rho, loop, limits.settle_band, limits.arm_limit)[0]
+    region_info = {**hold.to_dict(), "catch_angle": params.catch_angle, "catch_energy": params.catch_energy,
+                   "catch_energy_below": params.catch_energy_below, "catch_rate": params.catch_rate,
+                   "catch_arm": params.catch_arm, "catch_lead": params.catch_lead}
+    why = hold.why(params, limits.arm_limit)
     checks.append(make_check(
-        "catch_region", held.mean(), 1.0, ">=", "fraction",
-        f"share of {corners.shape[0]} states on the catch region's edge the balance loop holds",
+        "catch_region", hold.held.mean(), 1.0, ">=", "fraction",
+        f"share of {hold.states.shape[0]} states on the catch region's edge the balance loop alone holds",
         **({"why": why} if why else {}),
     ))
     poles = discrete_loop_poles(rho, K, dt, actuator.delay)
@@ -1022,3 +1163,78 @@ class _Envelope:
     def result(self) -> dict:
         return {"quantiles": self.QUANTILES, "abs_beta": self.beta, "alpha": self.alpha, "v": self.v,
                 "energy": self.energy, "balancing": self.balancing}
+
+
+# --------------------------------------------------------------------------------------
+# The plot
+
+
+def plot_swingup(result: SwingUpVerification, path) -> None:
+    """Write :func:`swingup_figure` to ``path`` (.png, .pdf or .svg), atomically."""
+    from .artefacts import atomic_write
+    from .verify import plot_format
+
+    fmt = plot_format(path)
+    fig = swingup_figure(result)
+    atomic_write(path, lambda handle: fig.savefig(handle, format=fmt, dpi=110))
+
+
+def swingup_figure(result: SwingUpVerification):
+    """A matplotlib Figure (no pyplot state): |beta|, alpha, v, energy and mode against time.
+
+    The nominal runs are lines; with a Monte Carlo the 5–95 % band over its plants is
+    shaded behind them (and the share of plants balancing is drawn with the mode).
+    """
+    from matplotlib.figure import Figure
+
+    t = result.t
+    p = result.params
+    env = result.envelope
+    fig = Figure(figsize=(9.0, 10.0), layout="constrained")
+    ax_beta, ax_alpha, ax_v, ax_e, ax_mode = fig.subplots(5, 1, sharex=True)
+    r7 = float(result.rho[6])
+    if env is not None:
+        for ax, key in ((ax_beta, "abs_beta"), (ax_alpha, "alpha"), (ax_v, "v"), (ax_e, "energy")):
+            ax.fill_between(t, env[key][:, 0], env[key][:, 2], color="tab:gray", alpha=0.3, lw=0,
+                            label="Monte Carlo 5–95 %")
+        ax_mode.plot(t, env["balancing"], color="tab:gray", lw=1.0, label="share of MC plants balancing")
+    for j, state in enumerate(result.x0):
+        x = result.x[:, j]
+        beta = np.abs(np.remainder(x[:, 1] + np.pi, 2 * np.pi) - np.pi)
+        label = "nominal from " + ",".join(f"{v:.3g}" for v in state)
+        ax_beta.plot(t, beta, lw=1.0, label=label)
+        ax_alpha.plot(t, x[:, 0], lw=1.0)
+        ax_v.step(t, result.v[:, j], where="post", lw=0.6)
+        ax_e.plot(t, 0.5 * x[:, 3] ** 2 + r7 * (np.cos(x[:, 1]) - 1.0), lw=1.0)
+        ax_mode.step(t, result.mode[:, j], where="post", lw=1.2, label=f"mode ({', '.join(MODE_NAMES)})")
+    ax_beta.axhline(p.catch_angle, color="tab:green", ls="--", lw=1.0, label=f"catch angle {p.catch_angle:.3g} rad")
+    ax_beta.axhline(p.fall_angle, color="tab:red", ls=":", lw=1.0, label=f"fall angle {p.fall_angle:.3g} rad")
+    limit = result.limits.arm_limit
+    for sign in (1, -1):
+        ax_alpha.axhline(sign * limit, color="tab:red", ls="--", lw=1.0, label="arm limit" if sign > 0 else None)
+    v_max = result.loop.get("v_max")
+    if v_max is not None:
+        for sign in (1, -1):
+            ax_v.axhline(sign * v_max, color="tab:red", ls="--", lw=1.0, label="±v_max" if sign > 0 else None)
+    ax_e.axhline(0.0, color="tab:green", ls="--", lw=1.0, label="upright (E = 0)")
+    ax_e.axhline(p.energy_target, color="tab:olive", ls=":", lw=1.0, label="pump target")
+    ax_beta.set_ylabel("|beta| [rad] (0 = upright)")
+    ax_alpha.set_ylabel("alpha (arm) [rad]")
+    ax_v.set_ylabel("v [V]")
+    ax_e.set_ylabel("E [rad²/s²] (9-7)")
+    ax_mode.set_ylabel("mode")
+    ax_mode.set_yticks(range(len(MODE_NAMES)), MODE_NAMES)
+    ax_mode.set_xlabel("time [s]")
+    catch = result.limits.catch_time
+    for ax in (ax_beta, ax_alpha, ax_v, ax_e, ax_mode):
+        ax.axvline(catch, color="tab:purple", ls=":", lw=0.8)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=7)
+    verdict = "PASSED" if result.passed else "FAILED: " + ", ".join(result.failed)
+    name = result.plant.get("model") or result.plant.get("rig")
+    mc = result.monte_carlo
+    extra = f", Monte Carlo {mc.success_rate:.1%} of {mc.rho.shape[0]} plants" if mc is not None else ""
+    fig.suptitle(f"rip verify --x0 hanging, {name}: {verdict}{extra}\n"
+                 f"catch by {catch:g} s (dotted), dt = {result.loop['sample_time']:g} s, "
+                 f"delay {result.loop['delay']}", fontsize=10)
+    return fig
