@@ -84,7 +84,7 @@ def simulate(
     seed: int = typer.Option(0, help="Random seed (excitation and noise)."),
     x0: str = typer.Option("0,3.141592653589793,0,0", metavar="A,B,AD,BD", help="Initial state; default hanging rest."),
     substeps: Optional[int] = typer.Option(None, help="RK4 steps per sample (default: steps of at most 1 ms)."),
-    gains: Optional[Path] = typer.Option(None, metavar="gains.npz", help="Close the loop u = -K x with these gains."),
+    gains: Optional[Path] = typer.Option(None, metavar="gains.npz", help="Close the loop u = -K x with these gains (with a swing-up from design --swing-up: the whole swing-up, catch and balance, and a mode column)."),
     velocity_cutoff: float = typer.Option(8.0, help="Closed loop: cutoff of the velocity filter (Hz); 8 Hz is the QUBE courseware's 50 rad/s."),
     no_quantize: bool = typer.Option(False, "--no-quantize", help="Ideal encoders: no quantization."),
     noise_std: float = typer.Option(0.0, help="Gaussian angle noise before quantization (rad)."),
@@ -106,10 +106,18 @@ def simulate(
     sensors = rig.require("sensors", "simulate")
     state0 = parse_state(x0)
     f_lo, f_hi = parse_floats(band, "--band", count=2)
-    K = gains_dt = gains_delay = None
+    K = gains_dt = gains_delay = controller = None
     if gains is not None:
         K, _, gains_artefact = load_gains(gains)
         gains_dt, gains_delay = gains_timing(gains_artefact)
+        from .swingup import load_swingup
+
+        found = load_swingup(gains_artefact)
+        if found is not None:
+            # Gains with a swing-up run the whole controller: swing, catch, balance.
+            from .swingup import SwingUpController
+
+            controller = SwingUpController(K, *found)
     n = n_samples(duration, sensors.sample_time)
     v = None
     if K is None:
@@ -127,7 +135,7 @@ def simulate(
     result = simulate_rig(
         rig, duration, v=v, excitation_name=excitation, x0=state0, substeps=substeps,
         quantized=not no_quantize, noise_std=noise_std, seed=seed, K=K, velocity_cutoff=velocity_cutoff,
-        progress=out.progress("simulating"), gains_dt=gains_dt, gains_delay=gains_delay,
+        progress=out.progress("simulating"), gains_dt=gains_dt, gains_delay=gains_delay, controller=controller,
     )
     for message in result.warnings:
         out.warn(message)

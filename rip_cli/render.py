@@ -334,6 +334,9 @@ def simulate_tables(summary: dict, rig_name: str) -> list:
                 ["beta range (rad)", f"{summary['beta_range'][0]:.4g} … {summary['beta_range'][1]:.4g}"],
                 ["v range (V)", f"{summary['v_range'][0]:.4g} … {summary['v_range'][1]:.4g}"],
                 ["saturated (s)", f"{summary['saturation_time']:.4g} ({summary['saturation_fraction']:.1%})"],
+                *([["mode switches (t s: mode)", ", ".join(f"{t:.3g}: {m}" for t, m in summary["mode_switches"])
+                    or "none"], ["final mode (since s)", f"{summary['final_mode']} ({summary['final_mode_since']:.4g})"]]
+                  if "modes" in summary else []),
                 ["written", summary["output"]],
             ],
         )

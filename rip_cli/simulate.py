@@ -304,8 +304,11 @@ class Simulation:
     mode: np.ndarray | None = None
 
     def columns(self) -> dict[str, np.ndarray]:
-        """The log's columns in SPEC order: ``t, alpha, beta, v``."""
-        return {"t": self.t, "alpha": self.alpha, "beta": self.beta, "v": self.v}
+        """The log's columns in SPEC order: ``t, alpha, beta, v``, then ``mode`` for a controller with modes."""
+        columns = {"t": self.t, "alpha": self.alpha, "beta": self.beta, "v": self.v}
+        if self.mode is not None:
+            columns["mode"] = self.mode
+        return columns
 
     def to_dict(self) -> dict:
         dt = float(self.t[1] - self.t[0]) if self.t.size > 1 else 0.0
@@ -321,7 +324,19 @@ class Simulation:
             "v_range": [float(self.v.min()), float(self.v.max())],
             "saturation_time": float(self.saturated.sum() * dt),
             "saturation_fraction": float(self.saturated.mean()),
+            **({} if self.mode is None else _mode_summary(self.mode, dt)),
         }
+
+
+def _mode_summary(mode: np.ndarray, dt: float) -> dict:
+    """Time in each mode, the switches, and when the last mode began [s]."""
+    changes = np.flatnonzero(np.diff(mode.astype(np.int16)) != 0) + 1
+    return {
+        "modes": {str(int(m)): float((mode == m).sum() * dt) for m in np.unique(mode)},
+        "mode_switches": [[float(k * dt), int(mode[k])] for k in changes],
+        "final_mode": int(mode[-1]) if mode.size else None,
+        "final_mode_since": float(changes[-1] * dt) if changes.size else 0.0,
+    }
 
 
 def n_samples(duration: float, dt: float) -> int:

@@ -57,11 +57,16 @@ ARM_SOFT = 0.5
 TRIM_COS = 0.85
 #: Extra energy (share of rho7) the pump aims for below the horizontal.
 LOWER_MARGIN = 0.1
+#: Excess energy (share of rho7) beyond which the pump takes energy out anywhere.
+REMOVE_MARGIN = 0.25
 #: Share of the travel limit inside which the arm must be for a catch.
 CATCH_ARM = 0.55
 #: The pump's bound at rest (the kick), as a share of ``max_accel``, and the share of
 #: the hanging-to-upright energy gap after which the pump may use all of ``max_accel``.
 KICK_SHARE = 0.3
+VOLTAGE_CLIP = True
+#: The arm PD is tuned to w0 / ARM_PD_DIVISOR with damping 0.7: slow beside the swing.
+ARM_PD_DIVISOR = 4.0
 RAMP_SHARE = 0.25
 
 
@@ -102,6 +107,13 @@ class SwingUpParams:
         How far below ``E_up`` the energy may be for a catch (the band is
         ``-catch_energy_below < E < catch_energy``): a pendulum creeping up short of the
         top is harder to hold (the arm must sweep under it) than one arriving with speed.
+    v_max : V
+        The amplifier's limit: the swing asks only for arm accelerations (9-6) can give
+        within it, so the pump's energy bookkeeping holds even when the pendulum's
+        reaction on the arm is large.
+    pd_lever : rad/s
+        The arm's PD is scaled by ``pd_lever / (pd_lever + |rho2 cos(beta) beta_dot|)``:
+        faded where it would disturb the swing's energy most (``inf``: never faded).
     """
 
     energy_gain: float
@@ -117,6 +129,8 @@ class SwingUpParams:
     catch_arm: float = math.inf
     catch_lead: float = 0.0
     catch_energy_below: float = math.inf
+    v_max: float = math.inf
+    pd_lever: float = math.inf
 
     def validate(self) -> "SwingUpParams":
         """Raise InputError naming the first parameter out of range; return self."""
@@ -168,12 +182,12 @@ class SwingUpParams:
             raise InputError(f"{where}: {exc}") from None
 
 
-_MAY_BE_INF = ("catch_arm", "catch_energy_below")
+_MAY_BE_INF = ("catch_arm", "catch_energy_below", "v_max", "pd_lever")
 PARAM_NAMES = tuple(f.name for f in dataclasses.fields(SwingUpParams))
 PARAM_UNITS = {
     "energy_gain": "1/rad", "max_accel": "rad/s^2", "arm_kp": "1/s^2", "arm_kd": "1/s",
     "arm_limit": "rad", "catch_angle": "rad", "catch_energy": "rad^2/s^2", "catch_rate": "rad/s",
-    "fall_angle": "rad", "energy_target": "rad^2/s^2", "catch_arm": "rad", "catch_lead": "s", "catch_energy_below": "rad^2/s^2",
+    "fall_angle": "rad", "energy_target": "rad^2/s^2", "catch_arm": "rad", "catch_lead": "s", "catch_energy_below": "rad^2/s^2", "v_max": "V", "pd_lever": "rad/s",
 }
 
 
@@ -252,6 +266,9 @@ def design_swingup(
     arm_kp: float | None = None,
     arm_kd: float | None = None,
     energy_target: float | None = None,
+    voltage_share: float = VOLTAGE_SHARE,
+    pd_divisor: float = ARM_PD_DIVISOR,
+    pd_lever: float = math.inf,
 ) -> SwingUpDesign:
     """Swing-up parameters from the identified ``rho`` and the rig's limits.
 
@@ -266,8 +283,9 @@ def design_swingup(
         The amplifier's saturation voltage.
     arm_limit : rad, optional
         Arm travel (default :data:`DEFAULT_ARM_LIMIT`).
-    energy_gain, max_accel, catch_angle, catch_energy, catch_rate, fall_angle : optional
+    energy_gain, max_accel, catch_angle, catch_energy, catch_rate, fall_angle, arm_kp, arm_kd, energy_target : optional
         Overrides of the defaults below.
+    voltage_share, pd_divisor, pd_lever : the tuning :func:`swingup_for` screens.
 
     Notes
     -----
@@ -305,7 +323,7 @@ def design_swingup(
     r1, r6, r7 = rho[0], rho[5], rho[6]
     w0 = math.sqrt(r7)
     period = 2 * math.pi / w0
-    a_voltage = VOLTAGE_SHARE * r6 * v_max / r1
+    a_voltage = voltage_share * r6 * v_max / r1
     a_arm = ARM_SHARE * 32.0 / period**2 * arm_limit
     if max_accel is None:
         max_accel = min(a_voltage, a_arm)
@@ -316,7 +334,7 @@ def design_swingup(
         )
     if energy_gain is None:
         energy_gain = max_accel / (0.2 * r7)
-    wa = w0 / 4.0
+    wa = w0 / pd_divisor
     catch_angle = 0.4 if catch_angle is None else catch_angle
     params = SwingUpParams(
         energy_gain=float(energy_gain),
@@ -332,8 +350,11 @@ def design_swingup(
         catch_arm=float(CATCH_ARM * arm_limit),
         catch_lead=_slowest_time_constant(rho, K),
         catch_energy_below=float(0.03 * r7),
+        v_max=float(v_max),
+        pd_lever=float(pd_lever),
     ).validate()
-    settings = {"v_max": float(v_max), "w0": w0, "accel_from_voltage": a_voltage, "accel_from_arm": a_arm}
+    settings = {"v_max": float(v_max), "w0": w0, "accel_from_voltage": a_voltage, "accel_from_arm": a_arm,
+                "voltage_share": voltage_share, "pd_divisor": pd_divisor}
     return SwingUpDesign(params=params, rho=rho, settings=settings, notes=notes)
 
 
@@ -372,7 +393,11 @@ class SwingUpController:
     def __init__(self, K, params: SwingUpParams, rho):
         self.K = np.asarray(K, dtype=float).reshape(1, 4)
         self.params = params
-        self.rho = np.asarray(rho, dtype=float).reshape(7)
+        self.rho = np.asarray(rho, dtype=float)
+        if self.rho.shape[-1:] != (7,) or self.rho.ndim > 2:
+            raise InputError(f"swing-up: rho must have shape (7,) or (n_plants, 7), got {self.rho.shape}")
+        # rho1…rho7 as floats, or as (n_plants,) arrays for a controller per plant.
+        self._r = tuple(self.rho[..., k] for k in range(7))
 
     def catchable(self, x_hat: np.ndarray) -> np.ndarray:
         """(n_plants,) bool: ``x_hat`` is inside the catch region."""
@@ -391,17 +416,21 @@ class SwingUpController:
         """(n_plants,) [V]: the pump's command."""
         p = self.params
         alpha, beta, alpha_dot, beta_dot = x_hat.T
-        r = self.rho
-        e = energy(r, beta, beta_dot)
+        r = self._r
+        e = energy(self.rho, beta, beta_dot)
         cos_b = np.cos(beta)
         # Energy is only taken out near the top (cos beta > TRIM_COS), where the estimate
         # is good whatever rho7's error: it errs by (rho7 - rho7_true)(cos beta - 1), up
         # to twice that at the bottom, where a wrong rho7 would make the pump fight
         # itself. Elsewhere it is only added, aiming LOWER_MARGIN rho7 higher below the
         # horizontal; the top trims the excess.
+        # Away from the top, energy is taken out only when there is clearly too much (more
+        # than the estimate can err by there, REMOVE_MARGIN rho7): a pendulum circling over
+        # the top; the top alone would have to push the arm the same way on every pass.
         error = p.energy_target - e
-        error = np.where(cos_b > TRIM_COS, error,
-                         np.maximum(error + np.where(cos_b < 0.0, LOWER_MARGIN * r[6], 0.0), 0.0))
+        outside = np.where(error < -REMOVE_MARGIN * r[6], error + REMOVE_MARGIN * r[6],
+                           np.maximum(error + np.where(cos_b < 0.0, LOWER_MARGIN * r[6], 0.0), 0.0))
+        error = np.where(cos_b > TRIM_COS, error, outside)
         # Åström–Furuta: sat(k_E (E_target - E) sign(beta_dot cos beta)), sign(0) = +1 (the
         # kick from exact rest), plus the share cos²(beta) of the pendulum's friction
         # rho5 beta_dot² that the arm can return where its lever rho2 cos(beta) is good.
@@ -415,11 +444,25 @@ class SwingUpController:
         stop = alpha + alpha_dot * np.abs(alpha_dot) / (2.0 * p.max_accel)
         over = np.abs(stop) > ARM_SOFT * p.arm_limit
         pump = np.where(over, -np.sign(stop) * p.max_accel, pump)
-        accel = pump - p.arm_kp * alpha - p.arm_kd * alpha_dot
-        return voltage_for_acceleration(self.rho, beta, alpha_dot, beta_dot, accel)
+        # The arm's PD acts on the pendulum's energy through the same lever as the pump;
+        # it is faded out where the lever rho2 cos(beta) beta_dot is strong, so it steers
+        # the arm where it costs the swing least (turning points, the horizontal).
+        lever = np.abs(r[1] * cos_b * beta_dot)
+        fade = 1.0 / (1.0 + lever / p.pd_lever)
+        accel = pump - fade * (p.arm_kp * alpha + p.arm_kd * alpha_dot)
+        # The voltage is affine in the acceleration asked for: v = v0 + gain accel. Only
+        # what ±v_max allows is asked for, so the energy bookkeeping stays true.
+        v0 = voltage_for_acceleration(r, beta, alpha_dot, beta_dot, 0.0)
+        gain = (r[0] + r[2] * np.sin(beta) ** 2 - (r[1] * cos_b) ** 2) / r[5]
+        if VOLTAGE_CLIP:
+            accel = np.clip(accel, (-p.v_max - v0) / gain, (p.v_max - v0) / gain)
+        return v0 + gain * accel
 
     def balance_voltage(self, x_hat: np.ndarray) -> np.ndarray:
-        return -(x_hat @ self.K[0])
+        """``-K x_hat``, term by term in a fixed order (as the C header computes it): no BLAS
+        summation order, so a plant gets the same command alone or in any batch."""
+        k = self.K[0]
+        return -(k[0] * x_hat[:, 0] + k[1] * x_hat[:, 1] + k[2] * x_hat[:, 2] + k[3] * x_hat[:, 3])
 
     def command(self, k: int, x_hat: np.ndarray, mode: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         fallen = np.abs(x_hat[:, 1]) > self.params.fall_angle
@@ -772,20 +815,65 @@ def fit_catch_region(design: SwingUpDesign, K, sensors, actuator) -> SwingUpDesi
     raise DesignError(
         f"the balance gain does not hold even the smallest catch region tried ({REGION_SCALES[-1]:g} of the "
         f"default: |beta| < {trials[-1].catch_angle:.3g} rad, E up to {trials[-1].catch_energy:.3g}, "
-        f"|alpha_dot| < {trials[-1].catch_rate:.3g} rad/s): {hold.why(trials[-1], trials[-1].arm_limit)}"
+        f"|alpha_dot| < {trials[-1].catch_rate:.3g} rad/s): {hold.why(trials[-1], base.arm_limit)}"
     )
+
+
+#: The tunings :func:`swingup_for` screens: (share of v_max for the pump, arm PD at
+#: w0 / divisor, lever at which the PD fades to half [rad/s]).
+TUNINGS = ((0.2, 4.0, math.inf), (0.35, 4.0, 2.0), (0.35, 8.0, math.inf), (0.2, 8.0, 2.0))
+#: The screen: plants with each rho_k scaled within ±SCREEN_SPREAD, from near hanging.
+SCREEN_PLANTS = 16
+SCREEN_SPREAD = 0.08
+
+
+def screen_tunings(designs: list[SwingUpDesign], K, sensors, actuator, *, seconds: float = CATCH_TIME + 2.0,
+                   seed: int = 0) -> np.ndarray:
+    """Share of a small Monte Carlo each design swings up and holds, shape (len(designs),).
+
+    Every design runs on the same plants (the design model, then ``SCREEN_PLANTS`` with
+    each ``rho_k`` scaled within ±:data:`SCREEN_SPREAD`) from the same states near the
+    hanging rest, all in one batch (the parameters are arrays over the batch). Success:
+    balancing at the end, caught by :data:`CATCH_TIME`, the arm inside its limit, at most
+    two catches. Ties are broken by the median catch time (returned as a small penalty).
+    """
+    from .loop import ClosedLoop
+    from .model import physical_mask
+
+    rho = designs[0].rho
+    rng = np.random.default_rng(seed)
+    draws = rho * rng.uniform(1 - SCREEN_SPREAD, 1 + SCREEN_SPREAD, (4 * SCREEN_PLANTS, 7))
+    draws = np.vstack([rho, draws[physical_mask(draws)][:SCREEN_PLANTS]])
+    x0 = np.vstack([HANGING, hanging_states(draws.shape[0] - 1, rng)])
+    m, c = draws.shape[0], len(designs)
+    stacked = {f.name: np.repeat([getattr(d.params, f.name) for d in designs], m) for f in dataclasses.fields(SwingUpParams)}
+    params = SwingUpParams(**stacked)  # arrays over the batch: not validated, never stored
+    loop = ClosedLoop(sensors=sensors, actuator=actuator, controller=SwingUpController(K, params, rho))
+    dt = sensors.sample_time
+    n = int(round(seconds / dt))
+    peaks = _SwingPeaks(rho, m * c, n, 1)
+    result = loop.run(np.tile(draws, (c, 1)), np.tile(x0, (c, 1)), n, record=False, monitor=peaks)
+    metrics = peaks.metrics(n, dt, result.diverged)
+    ok = ((metrics.catch_time <= CATCH_TIME) & (metrics.max_abs_alpha <= params.arm_limit)
+          & (metrics.attempts <= 2)).reshape(c, m)
+    times = np.where(np.isfinite(metrics.catch_time), metrics.catch_time, 2 * CATCH_TIME).reshape(c, m)
+    return ok.mean(axis=1) - 1e-3 * np.median(times, axis=1) / CATCH_TIME
 
 
 def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: float | None = None,
                 catch_angle: float | None = None) -> SwingUpDesign:
     """What ``rip design --swing-up`` runs: parameters from ``rho`` and the rig, catch region fitted.
 
+    The catch region is fitted to what the balance loop holds (:func:`fit_catch_region`);
+    then the pump's tunings of :data:`TUNINGS` are screened on a small Monte Carlo of the
+    design model (:func:`screen_tunings`) and the best kept.
+
     Parameters
     ----------
     K : (1, 4) the balance gain just designed.
     rho : (7,) the model it was designed from.
-    rig : Rig with ``sensors`` (the loop's sample time and encoders, for the catch-region
-        fit) and ``actuator`` (``v_max``, the delay).
+    rig : Rig with ``sensors`` (the loop's sample time and encoders) and ``actuator``
+        (``v_max``, the delay).
     arm_limit, energy_gain, catch_angle : the user's overrides. A catch angle given by
         the user is kept as it is (a note says when the balance loop does not hold the
         region's edge; ``verify --x0 hanging`` then fails its ``catch_region`` check).
@@ -803,18 +891,36 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
         raise InputError(f"rig file {rig.source}: 'actuator.v_max' is not set; --swing-up needs the voltage limit")
     if arm_limit is not None and not (math.isfinite(arm_limit) and 0 < arm_limit <= 2 * math.pi):
         raise InputError(f"--arm-limit must be an angle in (0, 2 pi] rad, got {arm_limit:g}")
-    design = design_swingup(rho, K, v_max=actuator.v_max, arm_limit=arm_limit, energy_gain=energy_gain,
-                            catch_angle=catch_angle)
+    designs = [design_swingup(rho, K, v_max=actuator.v_max, arm_limit=arm_limit, energy_gain=energy_gain,
+                              catch_angle=catch_angle, voltage_share=share, pd_divisor=divisor, pd_lever=lever)
+               for share, divisor, lever in TUNINGS]
+    region = designs[0]
     if catch_angle is None:
-        return fit_catch_region(design, K, sensors, actuator)
-    from .loop import ClosedLoop, StateFeedback
+        region = fit_catch_region(region, K, sensors, actuator)
+    else:
+        from .loop import ClosedLoop, StateFeedback
 
-    hold = hold_region(K, [design.params], design.rho, design.rho,
-                       ClosedLoop(sensors=sensors, actuator=actuator, controller=StateFeedback(K)))[0]
-    why = hold.why(design.params, design.params.arm_limit)
-    if why:
-        design.notes.append(f"--catch-angle {catch_angle:g} rad: {why}")
-    return design
+        hold = hold_region(K, [region.params], region.rho, region.rho,
+                           ClosedLoop(sensors=sensors, actuator=actuator, controller=StateFeedback(K)))[0]
+        why = hold.why(region.params, region.params.arm_limit)
+        if why:
+            region.notes.append(f"--catch-angle {catch_angle:g} rad: {why}")
+    catch = {name: getattr(region.params, name) for name in
+             ("catch_angle", "catch_energy", "catch_energy_below", "catch_rate")}
+    designs = [dataclasses.replace(d, params=dataclasses.replace(d.params, **catch)) for d in designs]
+    scores = screen_tunings(designs, K, sensors, actuator)
+    best = int(np.argmax(scores))
+    chosen = designs[best]
+    share, divisor, lever = TUNINGS[best]
+    notes = [note for note in region.notes if not note.startswith("max arm acceleration")] + [
+        note for note in chosen.notes if note.startswith("max arm acceleration")]
+    notes.append(f"pump tuning {best + 1} of {len(TUNINGS)} (v_max share {share:g}, arm PD at w0/{divisor:g}, "
+                 f"PD fade {lever:g} rad/s) swung up {scores[best]:.0%} of a {SCREEN_PLANTS + 1}-plant screen "
+                 f"(rho within ±{SCREEN_SPREAD:.0%}); the others: "
+                 + ", ".join(f"{v:.0%}" for i, v in enumerate(scores) if i != best))
+    settings = {**chosen.settings, **{k: v for k, v in region.settings.items() if k == "catch_region_scale"},
+                "screen": [float(v) for v in scores], "tuning": best}
+    return dataclasses.replace(chosen, notes=notes, settings=settings)
 
 
 def hanging_states(n: int, rng: np.random.Generator) -> np.ndarray:
