@@ -23,13 +23,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .defaults import LQR_Q, LQR_R
 from .errors import DesignError, InputError
 from .linearize import N_STATES, STATE_NAMES, augment_delay, check_system, controllability, zoh
 from .validation import check_gains, finite_or_none as _finite
 
 #: Default LQR weights: diag(Q) on [alpha, beta, alpha_dot, beta_dot] and R on the voltage.
-DEFAULT_Q = (5.0, 50.0, 0.1, 0.5)
-DEFAULT_R = 1.0
+DEFAULT_Q, DEFAULT_R = LQR_Q, LQR_R
 
 # --------------------------------------------------------------------------------------
 # Validation
@@ -470,7 +470,7 @@ class Design:
         return self.sampled or self.loop
 
     def to_dict(self) -> dict:
-        """The ``--json`` object of ``rip design`` (SPEC keys first)."""
+        """The ``--json`` object of ``rip design`` (the keys of docs/contract.md first)."""
         loop = self.loop.to_dict()
         return {
             "K": [float(k) for k in self.K[0]],
@@ -557,18 +557,34 @@ def lqr(A, B, Q, R) -> Design:
         Riccati solution then does not stabilise, e.g. ``q1 = 0`` with the arm's
         integrator).
     """
-    from scipy.linalg import solve_continuous_are
-
-    A, B = check_system(A, B, n=N_STATES)
-    Q, R = check_weights(Q, R, N_STATES)
-    _require_controllable(A, B, "linear model")
-    try:
-        P = solve_continuous_are(A, B, Q, R)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise DesignError(f"LQR: the Riccati equation has no stabilising solution ({exc})") from None
+    A, B, Q, R, P, settings = _riccati(A, B, Q, R, discrete=False)
     K = np.linalg.solve(R, B.T @ P)
-    settings = {"Q": np.diag(Q).tolist() if np.allclose(Q, np.diag(np.diag(Q))) else Q.tolist(), "R": float(R[0, 0])}
     return _finish(K, "lqr", A, B, None, 0, settings, _lqr_what(Q))
+
+
+def _riccati(A, B, Q, R, discrete: bool):
+    """The checked model and weights, the stabilising Riccati solution ``P``, and the settings.
+
+    Raises
+    ------
+    InputError, DesignError
+        Bad matrices or weights; an uncontrollable model; no stabilising solution.
+    """
+    from scipy.linalg import solve_continuous_are, solve_discrete_are
+
+    if discrete:
+        label, names, what = "DLQR", ("Ad", "Bd"), "sampled linear model"
+    else:
+        label, names, what = "LQR", ("A", "B"), "linear model"
+    A, B = check_system(A, B, names, n=N_STATES)
+    Q, R = check_weights(Q, R, N_STATES)
+    _require_controllable(A, B, what)
+    try:
+        P = (solve_discrete_are if discrete else solve_continuous_are)(A, B, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise DesignError(f"{label}: the Riccati equation has no stabilising solution ({exc})") from None
+    settings = {"Q": np.diag(Q).tolist() if np.allclose(Q, np.diag(np.diag(Q))) else Q.tolist(), "R": float(R[0, 0])}
+    return A, B, Q, R, P, settings
 
 
 def dlqr(Ad, Bd, Q, R, dt: float | None = None, delay: int = 0) -> Design:
@@ -590,17 +606,8 @@ def dlqr(Ad, Bd, Q, R, dt: float | None = None, delay: int = 0) -> Design:
     -------
     Design
     """
-    from scipy.linalg import solve_discrete_are
-
-    Ad, Bd = check_system(Ad, Bd, ("Ad", "Bd"), n=N_STATES)
-    Q, R = check_weights(Q, R, N_STATES)
-    _require_controllable(Ad, Bd, "sampled linear model")
-    try:
-        P = solve_discrete_are(Ad, Bd, Q, R)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise DesignError(f"DLQR: the Riccati equation has no stabilising solution ({exc})") from None
+    Ad, Bd, Q, R, P, settings = _riccati(Ad, Bd, Q, R, discrete=True)
     K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
-    settings = {"Q": np.diag(Q).tolist() if np.allclose(Q, np.diag(np.diag(Q))) else Q.tolist(), "R": float(R[0, 0])}
     design = _finish(K, "dlqr", Ad, Bd, dt or 1.0, delay, settings, _lqr_what(Q, "DLQR"))
     if dt is None:
         design.notes.append("no sample time given: frequencies are per sample (as if dt = 1 s)")
@@ -904,3 +911,91 @@ def c_header(design: Design, rig, gains_sha256: str | None, source_sha256: str |
 
 def _c_string(text: str) -> str:
     return "".join(ch if ch.isalnum() or ch in " -_.:/+" else "_" for ch in str(text))
+
+
+# --------------------------------------------------------------------------------------
+# From files: what ``rip design`` runs
+
+
+@dataclass
+class DesignRun:
+    """A design made from a linear artefact, with what it was made from.
+
+    Attributes
+    ----------
+    design : Design
+    linear : artefacts.Artefact
+        The ``rip.linear/1`` artefact designed on.
+    provenance : artefacts.Provenance
+    rig : Rig or None
+        The rig file given (``--rig``), for the C header.
+    """
+
+    design: Design
+    linear: object
+    provenance: object
+    rig: object = None
+
+    def meta(self) -> dict:
+        """The meta of the ``rip.gains/1`` artefact."""
+        d = self.design
+        return self.provenance.meta(method=d.method, settings=d.settings, dt=d.dt, delay=d.run_loop.delay)
+
+    def header(self, gains_sha256: str | None) -> tuple[str, list[str]]:
+        """The C header of the gains (see :func:`c_header`)."""
+        return c_header(self.design, self.rig, gains_sha256, self.linear.sha256)
+
+
+def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool = False, dt: float | None = None,
+                     lqr: bool = False, rig_file=None, export_c=None) -> DesignRun:
+    """Load a linear artefact and design on it as ``rip design`` does: its one core call.
+
+    Parameters
+    ----------
+    linear_file : path
+        ``rip.linear/1`` artefact (``-`` = standard input).
+    q, r, poles, discrete, dt
+        As in :func:`design_for`.
+    lqr : bool
+        ``--lqr`` was given (it contradicts ``poles``).
+    rig_file : path, optional
+        Rig file for the header (recorded in the provenance).
+    export_c : path, optional
+        Where the header will go: checked before any work is done.
+
+    Raises
+    ------
+    InputError, DesignError
+    """
+    from pathlib import Path
+
+    from .artefacts import Provenance, read_input_bytes
+    from .linearize import check_dt, load_linear
+
+    if lqr and poles is not None:
+        raise InputError("--lqr and --poles ask for different designs; give one of them")
+    if dt is not None:
+        dt = check_dt(dt, "--dt")
+    rig = None
+    if export_c is not None:
+        export_c = Path(export_c)
+        if rig_file is None:
+            raise InputError(
+                "--export-c needs --rig RIG.yaml: the header carries the encoder counts-to-radian "
+                "scales and v_max of the rig"
+            )
+        if not export_c.parent.is_dir():
+            raise InputError(f"--export-c {export_c}: directory {export_c.parent} does not exist")
+    if rig_file is not None:
+        from .rig import load_rig
+
+        rig = load_rig(rig_file)
+        if export_c is not None:
+            export_requirements(rig)
+    model, artefact = load_linear(linear_file)
+    result = design_for(model, q=q, r=r, poles=poles, discrete=discrete, dt=dt)
+    provenance = Provenance()
+    provenance.add_artefact(artefact)
+    if rig is not None:
+        provenance.add_file(rig_file, read_input_bytes(rig_file, "rig file"))
+    return DesignRun(result, artefact, provenance, rig)

@@ -1,6 +1,6 @@
 """Encoder logs and other CSV tables: reading with checks that name file, column and row.
 
-A log has the columns of SPEC.md: ``t`` [s], ``alpha`` [rad], ``beta`` [rad, 0 =
+A log has the columns of docs/contract.md: ``t`` [s], ``alpha`` [rad], ``beta`` [rad, 0 =
 upright], ``v`` [V], and optionally ``segment``. Extra columns are ignored. Logs from
 real loggers (other names, counts, a pendulum zeroed hanging, wrapped angles, an input
 delay, junk samples, several experiments) are read through :class:`LogOptions` by
@@ -15,10 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .defaults import LOG_OPTIONS
 from .errors import InputError
 from .validation import check_sample_time
-
-LOG_COLUMNS = ("t", "alpha", "beta", "v")
 
 
 def read_csv_bytes(data: bytes, where: str):
@@ -187,7 +186,7 @@ class Segment:
 
 @dataclass(frozen=True)
 class LogOptions:
-    """How to read an encoder log that is not in rip's own layout (SPEC.md).
+    """How to read an encoder log that is not in rip's own layout (docs/contract.md).
 
     The angles are ``alpha = alpha_sign * a`` and ``beta = beta_offset + beta_sign * b``
     where ``a``, ``b`` are the logged values in radians, or in counts when a
@@ -222,21 +221,22 @@ class LogOptions:
         Largest relative deviation of a time step from the median step.
     """
 
-    time_col: str = "t"
-    alpha_col: str = "alpha"
-    beta_col: str = "beta"
-    v_col: str = "v"
-    segment_col: str | None = None
-    dt: float | None = None
-    alpha_cpr: float | None = None
-    beta_cpr: float | None = None
-    alpha_sign: int = 1
-    beta_sign: int = 1
-    beta_offset: float = 0.0
-    v_sign: int = 1
-    delay: int = 0
-    skip: int = 0
-    time_tolerance: float = 0.05
+    # Defaults: defaults.LOG_OPTIONS, the one place the CLI reads them from too.
+    time_col: str = LOG_OPTIONS["time_col"]
+    alpha_col: str = LOG_OPTIONS["alpha_col"]
+    beta_col: str = LOG_OPTIONS["beta_col"]
+    v_col: str = LOG_OPTIONS["v_col"]
+    segment_col: str | None = LOG_OPTIONS["segment_col"]
+    dt: float | None = LOG_OPTIONS["dt"]
+    alpha_cpr: float | None = LOG_OPTIONS["alpha_cpr"]
+    beta_cpr: float | None = LOG_OPTIONS["beta_cpr"]
+    alpha_sign: int = LOG_OPTIONS["alpha_sign"]
+    beta_sign: int = LOG_OPTIONS["beta_sign"]
+    beta_offset: float = LOG_OPTIONS["beta_offset"]
+    v_sign: int = LOG_OPTIONS["v_sign"]
+    delay: int = LOG_OPTIONS["delay"]
+    skip: int = LOG_OPTIONS["skip"]
+    time_tolerance: float = LOG_OPTIONS["time_tolerance"]
 
     def validate(self) -> "LogOptions":
         """Check every option once; raise :class:`InputError` naming the option."""

@@ -18,7 +18,7 @@ with the measured ones instead, so no derivative of the data enters the cost:
   below) and the window states, with a sparse Jacobian: a window's initial state
   touches only its own residuals.
 
-Physical reparametrisation (SPEC: positive, ``rho1 > rho2^2``)::
+Physical reparametrisation (docs/contract.md: positive, ``rho1 > rho2^2``)::
 
     rho2 = exp(theta2), rho1 = rho2^2 + exp(theta1), rho_k = exp(theta_k) (k = 3…7)
 
@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .defaults import REFINE_WINDOW_S
 from .errors import EstimationError, InputError
 from .model import RHO_NAMES, consistency_problems
 from .simulate import default_substeps, integrate_batch
@@ -411,7 +412,7 @@ class OutputErrorRefiner:
     warnings_ : list of str
     """
 
-    def __init__(self, window: float = 0.5, substeps: int | None = None, max_nfev: int = 100,
+    def __init__(self, window: float = REFINE_WINDOW_S, substeps: int | None = None, max_nfev: int = 100,
                  ftol: float = 1e-8, xtol: float = 1e-8, gtol: float = 1e-8, jacobian: str = "batch",
                  free_angles: bool = True):
         self.window = window

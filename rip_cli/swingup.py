@@ -40,12 +40,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import defaults as D
 from .errors import DesignError, InputError
 
 SWING, BALANCE = 0, 1
 MODE_NAMES = ("swing", "balance")
 #: Arm travel assumed when neither the user nor the rig gives one [rad].
-DEFAULT_ARM_LIMIT = math.pi / 2
+DEFAULT_ARM_LIMIT = D.SWINGUP_ARM_LIMIT
 #: Share of the zero-speed acceleration at ``v_max`` the pump may ask for: the rest of
 #: the voltage is left for the back-emf, the PD term and the coupling.
 VOLTAGE_SHARE = 0.2
@@ -111,9 +112,9 @@ class SwingUpParams:
         The amplifier's limit: the swing asks only for arm accelerations (9-6) can give
         within it, so the pump's energy bookkeeping holds even when the pendulum's
         reaction on the arm is large.
-    pd_lever : rad/s
-        The arm's PD is scaled by ``pd_lever / (pd_lever + |rho2 cos(beta) beta_dot|)``:
-        faded where it would disturb the swing's energy most (``inf``: never faded).
+    pd_fade : s/rad
+        The arm's PD is scaled by ``1 / (1 + pd_fade |rho2 cos(beta) beta_dot|)``: faded
+        where it would disturb the swing's energy most (0: never faded).
     """
 
     energy_gain: float
@@ -130,7 +131,7 @@ class SwingUpParams:
     catch_lead: float = 0.0
     catch_energy_below: float = math.inf
     v_max: float = math.inf
-    pd_lever: float = math.inf
+    pd_fade: float = 0.0
 
     def validate(self) -> "SwingUpParams":
         """Raise InputError naming the first parameter out of range; return self."""
@@ -138,7 +139,7 @@ class SwingUpParams:
             value = getattr(self, f.name)
             if not (isinstance(value, (int, float)) and (math.isfinite(value) or f.name in _MAY_BE_INF)):
                 raise InputError(f"swing-up parameter {f.name} must be a finite number, got {value!r}")
-            if f.name in ("arm_kp", "arm_kd", "energy_target", "catch_lead"):
+            if f.name in ("arm_kp", "arm_kd", "energy_target", "catch_lead", "pd_fade"):
                 if value < 0:
                     raise InputError(f"swing-up parameter {f.name} must be zero or positive, got {value:g}")
             elif not value > 0:
@@ -182,12 +183,12 @@ class SwingUpParams:
             raise InputError(f"{where}: {exc}") from None
 
 
-_MAY_BE_INF = ("catch_arm", "catch_energy_below", "v_max", "pd_lever")
+_MAY_BE_INF = ("catch_arm", "catch_energy_below", "v_max")
 PARAM_NAMES = tuple(f.name for f in dataclasses.fields(SwingUpParams))
 PARAM_UNITS = {
     "energy_gain": "1/rad", "max_accel": "rad/s^2", "arm_kp": "1/s^2", "arm_kd": "1/s",
     "arm_limit": "rad", "catch_angle": "rad", "catch_energy": "rad^2/s^2", "catch_rate": "rad/s",
-    "fall_angle": "rad", "energy_target": "rad^2/s^2", "catch_arm": "rad", "catch_lead": "s", "catch_energy_below": "rad^2/s^2", "v_max": "V", "pd_lever": "rad/s",
+    "fall_angle": "rad", "energy_target": "rad^2/s^2", "catch_arm": "rad", "catch_lead": "s", "catch_energy_below": "rad^2/s^2", "v_max": "V", "pd_fade": "s/rad",
 }
 
 
@@ -268,7 +269,7 @@ def design_swingup(
     energy_target: float | None = None,
     voltage_share: float = VOLTAGE_SHARE,
     pd_divisor: float = ARM_PD_DIVISOR,
-    pd_lever: float = math.inf,
+    pd_fade: float = 0.0,
 ) -> SwingUpDesign:
     """Swing-up parameters from the identified ``rho`` and the rig's limits.
 
@@ -285,7 +286,7 @@ def design_swingup(
         Arm travel (default :data:`DEFAULT_ARM_LIMIT`).
     energy_gain, max_accel, catch_angle, catch_energy, catch_rate, fall_angle, arm_kp, arm_kd, energy_target : optional
         Overrides of the defaults below.
-    voltage_share, pd_divisor, pd_lever : the tuning :func:`swingup_for` screens.
+    voltage_share, pd_divisor, pd_fade : the tunings :func:`swingup_for` screens.
 
     Notes
     -----
@@ -351,7 +352,7 @@ def design_swingup(
         catch_lead=_slowest_time_constant(rho, K),
         catch_energy_below=float(0.03 * r7),
         v_max=float(v_max),
-        pd_lever=float(pd_lever),
+        pd_fade=float(pd_fade),
     ).validate()
     settings = {"v_max": float(v_max), "w0": w0, "accel_from_voltage": a_voltage, "accel_from_arm": a_arm,
                 "voltage_share": voltage_share, "pd_divisor": pd_divisor}
@@ -448,7 +449,7 @@ class SwingUpController:
         # it is faded out where the lever rho2 cos(beta) beta_dot is strong, so it steers
         # the arm where it costs the swing least (turning points, the horizontal).
         lever = np.abs(r[1] * cos_b * beta_dot)
-        fade = 1.0 / (1.0 + lever / p.pd_lever)
+        fade = 1.0 / (1.0 + p.pd_fade * lever)
         accel = pump - fade * (p.arm_kp * alpha + p.arm_kd * alpha_dot)
         # The voltage is affine in the acceleration asked for: v = v0 + gain accel. Only
         # what ±v_max allows is asked for, so the energy bookkeeping stays true.
@@ -496,8 +497,8 @@ HANGING = (0.0, math.pi, 0.0, 0.0)
 #: [rad], alpha_dot, beta_dot [rad/s]).
 HANGING_SPREAD = (0.05, 0.05, 0.1, 0.1)
 #: Default time limit to be caught [s], and how long the balance must then be seen.
-CATCH_TIME = 10.0
-BALANCE_TIME = 5.0
+CATCH_TIME = D.SWINGUP_CATCH_TIME_S
+BALANCE_TIME = D.SWINGUP_BALANCE_S
 #: Checks on a swing-up run: name, metric, limit field, comparison, unit, description.
 SWINGUP_CHECKS = (
     ("caught", "catch_time", "catch_time", "<=", "s", "time of the last catch (inf: never balanced at the end)"),
@@ -525,14 +526,14 @@ class SwingUpLimits:
     min_success : fraction of Monte Carlo plants that must pass.
     """
 
-    catch_time: float = CATCH_TIME
-    max_beta: float | None = None
-    settle_band: float = 0.05
-    settle_time: float = 2.0
-    arm_limit: float | None = None
-    max_saturation: float = 0.2
-    max_attempts: int = 2
-    min_success: float = 0.95
+    catch_time: float = D.SWINGUP_LIMITS["catch_time"]
+    max_beta: float | None = D.SWINGUP_LIMITS["max_beta"]
+    settle_band: float = D.SWINGUP_LIMITS["settle_band"]
+    settle_time: float = D.SWINGUP_LIMITS["settle_time"]
+    arm_limit: float | None = D.SWINGUP_LIMITS["arm_limit"]
+    max_saturation: float = D.SWINGUP_LIMITS["max_saturation"]
+    max_attempts: int = D.SWINGUP_LIMITS["max_attempts"]
+    min_success: float = D.SWINGUP_LIMITS["min_success"]
 
     def resolved(self, params: SwingUpParams) -> "SwingUpLimits":
         return dataclasses.replace(
@@ -820,8 +821,8 @@ def fit_catch_region(design: SwingUpDesign, K, sensors, actuator) -> SwingUpDesi
 
 
 #: The tunings :func:`swingup_for` screens: (share of v_max for the pump, arm PD at
-#: w0 / divisor, lever at which the PD fades to half [rad/s]).
-TUNINGS = ((0.2, 4.0, math.inf), (0.35, 4.0, 2.0), (0.35, 8.0, math.inf), (0.2, 8.0, 2.0))
+#: w0 / divisor, the PD's fade [s/rad]: halved where the lever is 1 / fade).
+TUNINGS = ((0.2, 4.0, 0.0), (0.35, 4.0, 0.5), (0.35, 8.0, 0.0), (0.2, 8.0, 0.5))
 #: The screen: plants with each rho_k scaled within ±SCREEN_SPREAD, from near hanging.
 SCREEN_PLANTS = 16
 SCREEN_SPREAD = 0.08
@@ -892,8 +893,8 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
     if arm_limit is not None and not (math.isfinite(arm_limit) and 0 < arm_limit <= 2 * math.pi):
         raise InputError(f"--arm-limit must be an angle in (0, 2 pi] rad, got {arm_limit:g}")
     designs = [design_swingup(rho, K, v_max=actuator.v_max, arm_limit=arm_limit, energy_gain=energy_gain,
-                              catch_angle=catch_angle, voltage_share=share, pd_divisor=divisor, pd_lever=lever)
-               for share, divisor, lever in TUNINGS]
+                              catch_angle=catch_angle, voltage_share=share, pd_divisor=divisor, pd_fade=fade)
+               for share, divisor, fade in TUNINGS]
     region = designs[0]
     if catch_angle is None:
         region = fit_catch_region(region, K, sensors, actuator)
@@ -911,11 +912,11 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
     scores = screen_tunings(designs, K, sensors, actuator)
     best = int(np.argmax(scores))
     chosen = designs[best]
-    share, divisor, lever = TUNINGS[best]
+    share, divisor, fade = TUNINGS[best]
     notes = [note for note in region.notes if not note.startswith("max arm acceleration")] + [
         note for note in chosen.notes if note.startswith("max arm acceleration")]
     notes.append(f"pump tuning {best + 1} of {len(TUNINGS)} (v_max share {share:g}, arm PD at w0/{divisor:g}, "
-                 f"PD fade {lever:g} rad/s) swung up {scores[best]:.0%} of a {SCREEN_PLANTS + 1}-plant screen "
+                 f"PD fade {fade:g} s/rad) swung up {scores[best]:.0%} of a {SCREEN_PLANTS + 1}-plant screen "
                  f"(rho within ±{SCREEN_SPREAD:.0%}); the others: "
                  + ", ".join(f"{v:.0%}" for i, v in enumerate(scores) if i != best))
     settings = {**chosen.settings, **{k: v for k, v in region.settings.items() if k == "catch_region_scale"},
@@ -1344,3 +1345,75 @@ def swingup_figure(result: SwingUpVerification):
                  f"catch by {catch:g} s (dotted), dt = {result.loop['sample_time']:g} s, "
                  f"delay {result.loop['delay']}", fontsize=10)
     return fig
+
+
+# --------------------------------------------------------------------------------------
+# From files: what ``rip design --swing-up`` and ``rip verify --x0 hanging`` run
+
+
+def check_swingup_options(swing_up: bool, rig_file, **given) -> None:
+    """The swing-up's options need ``--swing-up``, and ``--swing-up`` needs ``--rig``."""
+    if not swing_up:
+        for name, value in given.items():
+            if value is not None:
+                raise InputError(f"--{_option(name)} shapes the swing-up: give it with --swing-up")
+    elif rig_file is None:
+        raise InputError("--swing-up needs --rig RIG.yaml: the swing-up is tuned to the rig's v_max and sample time")
+
+
+def swingup_for_run(job, *, arm_limit=None, energy_gain=None, catch_angle=None, model=None) -> SwingUpDesign:
+    """``--swing-up`` on a :class:`~rip_cli.design.DesignRun`: its balance gain, rho and rig.
+
+    ``rho`` is the linear artefact's (``rip linearize`` stores it), or that of ``model``
+    (a ``rip.rho/1`` artefact, recorded in the provenance) when given.
+    """
+    rho = job.linear.arrays.get("rho")
+    if model is not None:
+        from .artefacts import load_rho
+
+        rho, _, rho_artefact = load_rho(model)
+        job.provenance.add_artefact(rho_artefact)
+    elif rho is None:
+        raise InputError(
+            f"{job.linear.path} carries no rho (the nonlinear model the swing-up needs): give the identified "
+            "model with --model rho.npz"
+        )
+    else:
+        rho = job.linear.array("rho", (7,))
+    return swingup_for(job.design.K, rho, job.rig, arm_limit=arm_limit, energy_gain=energy_gain,
+                       catch_angle=catch_angle)
+
+
+def verify_hanging_files(gains, rig_file, model=None, **options) -> SwingUpVerification:
+    """Load the gains (with their swing-up), the rig and the model; :func:`verify_swingup`.
+
+    Raises
+    ------
+    InputError
+        Gains without a swing-up (``design --swing-up`` makes one), or bad files.
+    """
+    from .artefacts import load_artefact, provenance_mismatch, read_input_bytes, sha256_bytes
+    from .loop import gains_timing
+    from .rig import load_rig
+    from .verify import IdentifiedModel
+
+    rig = load_rig(rig_file)
+    artefact = load_artefact(gains, "rip.gains/1")
+    found = load_swingup(artefact)
+    if found is None:
+        raise InputError(
+            f"gains {gains} have no swing-up (no 'swingup_params'): design them with "
+            "rip design linear.npz --swing-up --rig RIG.yaml"
+        )
+    params, design_rho = found
+    gains_dt, gains_delay = gains_timing(artefact)
+    identified = IdentifiedModel.from_artefact(model) if model is not None else None
+    result = verify_swingup(artefact.array("K", (1, 4)), params, design_rho, rig, identified, gains_dt=gains_dt,
+                            gains_delay=gains_delay, **options)
+    if identified is not None:
+        mismatch = provenance_mismatch(artefact, identified.sha256, str(model))
+    else:
+        mismatch = provenance_mismatch(artefact, sha256_bytes(read_input_bytes(rig_file, "rig file")), str(rig_file))
+    if mismatch:
+        result.warnings.append(mismatch)
+    return result
