@@ -324,7 +324,7 @@ def design(
     energy_gain: Optional[float] = typer.Option(None, "--energy-gain", metavar="K", help="Swing-up: arm acceleration per unit of energy error (default from rho)."),
     catch_angle: Optional[float] = typer.Option(
         None, "--catch-angle", metavar="RAD",
-        help="Swing-up: |beta| below which the balance loop takes over (default: at most 0.4, shrunk until the balance loop holds the catch region).",
+        help="Swing-up: |beta| below which the balance loop takes over (default: at most 0.6, shrunk until the balance loop holds the catch region).",
     ),
     model: Optional[Path] = typer.Option(None, "--model", metavar="rho.npz", help="Swing-up: the model (rip.rho/1) to take rho from when linear.npz carries none."),
     json_out: bool = JSON_OPTION,

@@ -62,10 +62,11 @@ LOWER_MARGIN = 0.1
 REMOVE_MARGIN = 0.25
 #: Share of the travel limit inside which the arm must be for a catch.
 CATCH_ARM = 0.55
+#: Largest catch angle tried [rad] (the fit shrinks it until the balance loop holds it).
+CATCH_ANGLE = 0.6
 #: The pump's bound at rest (the kick), as a share of ``max_accel``, and the share of
 #: the hanging-to-upright energy gap after which the pump may use all of ``max_accel``.
 KICK_SHARE = 0.3
-VOLTAGE_CLIP = True
 #: The arm PD is tuned to w0 / ARM_PD_DIVISOR with damping 0.7: slow beside the swing.
 ARM_PD_DIVISOR = 4.0
 RAMP_SHARE = 0.25
@@ -336,7 +337,7 @@ def design_swingup(
     if energy_gain is None:
         energy_gain = max_accel / (0.2 * r7)
     wa = w0 / pd_divisor
-    catch_angle = 0.4 if catch_angle is None else catch_angle
+    catch_angle = CATCH_ANGLE if catch_angle is None else catch_angle
     params = SwingUpParams(
         energy_gain=float(energy_gain),
         max_accel=float(max_accel),
@@ -400,63 +401,63 @@ class SwingUpController:
         # rho1…rho7 as floats, or as (n_plants,) arrays for a controller per plant.
         self._r = tuple(self.rho[..., k] for k in range(7))
 
-    def catchable(self, x_hat: np.ndarray) -> np.ndarray:
-        """(n_plants,) bool: ``x_hat`` is inside the catch region."""
+    def catchable(self, x_hat: np.ndarray, e: np.ndarray | None = None) -> np.ndarray:
+        """(n_plants,) bool: ``x_hat`` is inside the catch region (``e``: its energy, if known)."""
         p = self.params
-        e = energy(self.rho, x_hat[:, 1], x_hat[:, 3])
+        alpha, beta, alpha_dot, beta_dot = x_hat.T
+        if e is None:
+            e = energy(self.rho, beta, beta_dot)
         # Approaching (or at rest): a pendulum leaving the top is left to swing once more.
-        return ((np.abs(x_hat[:, 1]) < p.catch_angle) & (e < p.catch_energy) & (e > -p.catch_energy_below)
-                & (np.abs(x_hat[:, 2]) < p.catch_rate) & (x_hat[:, 1] * x_hat[:, 3] <= 0.0)
-                & (np.abs(x_hat[:, 0]) < p.catch_arm)
-                & (np.abs(x_hat[:, 0] + p.catch_lead * x_hat[:, 2]) < p.catch_arm))
+        return ((np.abs(beta) < p.catch_angle) & (e < p.catch_energy) & (e > -p.catch_energy_below)
+                & (np.abs(alpha_dot) < p.catch_rate) & (beta * beta_dot <= 0.0) & (np.abs(alpha) < p.catch_arm)
+                & (np.abs(alpha + p.catch_lead * alpha_dot) < p.catch_arm))
 
     def initial_mode(self, x_hat: np.ndarray) -> np.ndarray:
         return np.where(self.catchable(x_hat), BALANCE, SWING).astype(np.int8)
 
-    def swing_voltage(self, x_hat: np.ndarray) -> np.ndarray:
-        """(n_plants,) [V]: the pump's command."""
+    def swing_voltage(self, x_hat: np.ndarray, sin_b=None, cos_b=None, e=None) -> np.ndarray:
+        """(n_plants,) [V]: the pump's command (``sin_b``, ``cos_b``, ``e`` of ``x_hat`` if known)."""
         p = self.params
         alpha, beta, alpha_dot, beta_dot = x_hat.T
-        r = self._r
-        e = energy(self.rho, beta, beta_dot)
-        cos_b = np.cos(beta)
+        r1, r2, r3, r4, r5, r6, r7 = self._r
+        if sin_b is None:
+            sin_b, cos_b = np.sin(beta), np.cos(beta)
+            e = 0.5 * beta_dot * beta_dot + r7 * (cos_b - 1.0)
         # Energy is only taken out near the top (cos beta > TRIM_COS), where the estimate
         # is good whatever rho7's error: it errs by (rho7 - rho7_true)(cos beta - 1), up
         # to twice that at the bottom, where a wrong rho7 would make the pump fight
         # itself. Elsewhere it is only added, aiming LOWER_MARGIN rho7 higher below the
-        # horizontal; the top trims the excess.
-        # Away from the top, energy is taken out only when there is clearly too much (more
-        # than the estimate can err by there, REMOVE_MARGIN rho7): a pendulum circling over
-        # the top; the top alone would have to push the arm the same way on every pass.
+        # horizontal, or taken out when there is clearly too much (more than the estimate
+        # can err by there, REMOVE_MARGIN rho7): a pendulum circling over the top, which the
+        # top alone could only slow by pushing the arm the same way on every pass.
         error = p.energy_target - e
-        outside = np.where(error < -REMOVE_MARGIN * r[6], error + REMOVE_MARGIN * r[6],
-                           np.maximum(error + np.where(cos_b < 0.0, LOWER_MARGIN * r[6], 0.0), 0.0))
+        outside = np.where(error < -REMOVE_MARGIN * r7, error + REMOVE_MARGIN * r7,
+                           np.maximum(error + np.where(cos_b < 0.0, LOWER_MARGIN * r7, 0.0), 0.0))
         error = np.where(cos_b > TRIM_COS, error, outside)
         # Åström–Furuta: sat(k_E (E_target - E) sign(beta_dot cos beta)), sign(0) = +1 (the
         # kick from exact rest), plus the share cos²(beta) of the pendulum's friction
         # rho5 beta_dot² that the arm can return where its lever rho2 cos(beta) is good.
-        direction = np.where(beta_dot * cos_b >= 0.0, 1.0, -1.0)
-        friction = r[4] * beta_dot * cos_b / r[1]
-        gained = (e + 2.0 * r[6]) / (RAMP_SHARE * 2.0 * r[6])
-        cap = p.max_accel * np.clip(gained, KICK_SHARE, 1.0)
-        pump = np.clip(p.energy_gain * error * direction + friction, -cap, cap)
+        # The bound grows with the energy already in the swing, from a kick of KICK_SHARE
+        # a_max at rest to a_max RAMP_SHARE of the way up: pushed at full strength from
+        # rest, the arm would drift by a_max T0 / 4 in the first half swing.
+        lever = beta_dot * cos_b
+        direction = np.where(lever >= 0.0, 1.0, -1.0)
+        cap = p.max_accel * np.clip((e + 2.0 * r7) / (RAMP_SHARE * 2.0 * r7), KICK_SHARE, 1.0)
+        pump = np.clip(p.energy_gain * error * direction + (r5 / r2) * lever, -cap, cap)
         # Travel guard: where the arm, braked at max_accel, would stop beyond ARM_SOFT of
         # its limit, the pump gives way to braking back towards the middle.
         stop = alpha + alpha_dot * np.abs(alpha_dot) / (2.0 * p.max_accel)
-        over = np.abs(stop) > ARM_SOFT * p.arm_limit
-        pump = np.where(over, -np.sign(stop) * p.max_accel, pump)
+        pump = np.where(np.abs(stop) > ARM_SOFT * p.arm_limit, -np.sign(stop) * p.max_accel, pump)
         # The arm's PD acts on the pendulum's energy through the same lever as the pump;
-        # it is faded out where the lever rho2 cos(beta) beta_dot is strong, so it steers
-        # the arm where it costs the swing least (turning points, the horizontal).
-        lever = np.abs(r[1] * cos_b * beta_dot)
-        fade = 1.0 / (1.0 + p.pd_fade * lever)
-        accel = pump - fade * (p.arm_kp * alpha + p.arm_kd * alpha_dot)
-        # The voltage is affine in the acceleration asked for: v = v0 + gain accel. Only
-        # what ±v_max allows is asked for, so the energy bookkeeping stays true.
-        v0 = voltage_for_acceleration(r, beta, alpha_dot, beta_dot, 0.0)
-        gain = (r[0] + r[2] * np.sin(beta) ** 2 - (r[1] * cos_b) ** 2) / r[5]
-        if VOLTAGE_CLIP:
-            accel = np.clip(accel, (-p.v_max - v0) / gain, (p.v_max - v0) / gain)
+        # pd_fade fades it where the lever rho2 cos(beta) beta_dot is strong.
+        accel = pump - (p.arm_kp * alpha + p.arm_kd * alpha_dot) / (1.0 + p.pd_fade * np.abs(r2 * lever))
+        # (9-6) with (9-7) substituted is affine in the arm acceleration: v = v0 + gain a.
+        # Only what ±v_max allows is asked for, so the energy bookkeeping stays true.
+        sc = sin_b * cos_b
+        v0 = (-r2 * cos_b * (r7 * sin_b + r3 * alpha_dot * alpha_dot * sc - r5 * beta_dot) + r4 * alpha_dot
+              + 2.0 * r3 * alpha_dot * beta_dot * sc + r2 * beta_dot * beta_dot * sin_b) / r6
+        gain = (r1 + r3 * sin_b * sin_b - r2 * r2 * cos_b * cos_b) / r6
+        accel = np.clip(accel, (-p.v_max - v0) / gain, (p.v_max - v0) / gain)
         return v0 + gain * accel
 
     def balance_voltage(self, x_hat: np.ndarray) -> np.ndarray:
@@ -466,10 +467,13 @@ class SwingUpController:
         return -(k[0] * x_hat[:, 0] + k[1] * x_hat[:, 1] + k[2] * x_hat[:, 2] + k[3] * x_hat[:, 3])
 
     def command(self, k: int, x_hat: np.ndarray, mode: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        fallen = np.abs(x_hat[:, 1]) > self.params.fall_angle
+        beta, beta_dot = x_hat[:, 1], x_hat[:, 3]
+        sin_b, cos_b = np.sin(beta), np.cos(beta)
+        e = 0.5 * beta_dot * beta_dot + self._r[6] * (cos_b - 1.0)
+        fallen = np.abs(beta) > self.params.fall_angle
         mode = np.where(mode == BALANCE, np.where(fallen, SWING, BALANCE),
-                        np.where(self.catchable(x_hat), BALANCE, SWING)).astype(np.int8)
-        u = np.where(mode == BALANCE, self.balance_voltage(x_hat), self.swing_voltage(x_hat))
+                        np.where(self.catchable(x_hat, e), BALANCE, SWING)).astype(np.int8)
+        u = np.where(mode == BALANCE, self.balance_voltage(x_hat), self.swing_voltage(x_hat, sin_b, cos_b, e))
         return u, mode
 
 
@@ -676,16 +680,19 @@ def catch_region_states(params: SwingUpParams, rho) -> np.ndarray:
 
 
 def _arm_corners(arm: float, rate: float, lead: float) -> list[tuple[float, float]]:
-    """Vertices (and the centre) of ``|alpha| <= arm, |alpha_dot| <= rate, |alpha + lead alpha_dot| <= arm``."""
+    """The centre and vertices of ``|alpha| <= arm, |alpha_dot| <= rate, |alpha + lead alpha_dot| <= arm``."""
     points = [(0.0, 0.0)]
-    for a, ad in ((arm, 0.0), (-arm, 0.0), (0.0, rate), (0.0, -rate), (arm, -rate), (-arm, rate)):
-        points.append((a, ad))
+    box = [(a, ad) for a in (-arm, arm) for ad in (-rate, rate)]
+    candidates = list(box)
     if lead > 0:
-        for sign in (1.0, -1.0):  # where the heading's bound cuts the rate's
-            a = sign * arm - lead * sign * rate
-            points.append((float(np.clip(a, -arm, arm)), sign * rate))
-    else:
-        points += [(arm, rate), (-arm, -rate)]
+        for heading in (-arm, arm):  # the slab's edges cut the box's edges
+            candidates += [(heading - lead * ad, ad) for ad in (-rate, rate)]
+            candidates += [(a, (heading - a) / lead) for a in (-arm, arm)]
+    tol = 1e-12 * max(arm, rate, 1.0)
+    for a, ad in candidates:
+        if abs(a) <= arm + tol and abs(ad) <= rate + tol and abs(a + lead * ad) <= arm + tol:
+            if all(abs(a - q) > tol or abs(ad - qd) > tol for q, qd in points):
+                points.append((a, ad))
     return points
 
 
@@ -794,10 +801,8 @@ def fit_catch_region(design: SwingUpDesign, K, sensors, actuator) -> SwingUpDesi
     (:func:`hold_region`); the largest one held is kept. ``verify --x0 hanging`` checks
     the same edge again on the plant it verifies against (check ``catch_region``).
 
-    Raises
-    ------
-    DesignError
-        Not even the smallest region is held: the balance gain cannot catch a swing.
+    When not even the smallest is held, that one is kept with a note saying so (``verify
+    --x0 hanging`` then fails its ``catch_region`` check and says why).
     """
     from .loop import ClosedLoop, StateFeedback
 
@@ -813,19 +818,24 @@ def fit_catch_region(design: SwingUpDesign, K, sensors, actuator) -> SwingUpDesi
                 notes.append(f"catch region shrunk to {f:g} of its default so the balance loop holds its edge")
             return dataclasses.replace(design, params=p, notes=notes,
                                        settings={**design.settings, "catch_region_scale": f})
-    raise DesignError(
+    # Not even the smallest region is held: keep it, say so; verify's catch_region check
+    # fails on it, naming the state and what went wrong.
+    notes = list(design.notes) + [
         f"the balance gain does not hold even the smallest catch region tried ({REGION_SCALES[-1]:g} of the "
-        f"default: |beta| < {trials[-1].catch_angle:.3g} rad, E up to {trials[-1].catch_energy:.3g}, "
-        f"|alpha_dot| < {trials[-1].catch_rate:.3g} rad/s): {hold.why(trials[-1], base.arm_limit)}"
-    )
+        f"default: |beta| < {trials[-1].catch_angle:.3g} rad): {hold.why(trials[-1], base.arm_limit)}"
+    ]
+    return dataclasses.replace(design, params=trials[-1], notes=notes,
+                               settings={**design.settings, "catch_region_scale": REGION_SCALES[-1]})
 
 
-#: The tunings :func:`swingup_for` screens: (share of v_max for the pump, arm PD at
-#: w0 / divisor, the PD's fade [s/rad]: halved where the lever is 1 / fade).
+#: The tunings :func:`swingup_for` screens, gentlest first: (share of v_max for the pump,
+#: arm PD at w0 / divisor, the PD's fade [s/rad]: halved where the lever is 1 / fade).
 TUNINGS = ((0.2, 4.0, 0.0), (0.35, 4.0, 0.5), (0.35, 8.0, 0.0), (0.2, 8.0, 0.5))
 #: The screen: plants with each rho_k scaled within ±SCREEN_SPREAD, from near hanging.
 SCREEN_PLANTS = 16
 SCREEN_SPREAD = 0.08
+#: A tuning within this share of the best screen result counts as good as the best.
+SCREEN_TOLERANCE = 0.15
 
 
 def screen_tunings(designs: list[SwingUpDesign], K, sensors, actuator, *, seconds: float = CATCH_TIME + 2.0,
@@ -910,7 +920,9 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
              ("catch_angle", "catch_energy", "catch_energy_below", "catch_rate")}
     designs = [dataclasses.replace(d, params=dataclasses.replace(d.params, **catch)) for d in designs]
     scores = screen_tunings(designs, K, sensors, actuator)
-    best = int(np.argmax(scores))
+    # The first (gentlest) tuning that does nearly as well as the best: the screen is small,
+    # and a gentler pump arrives at the top more calmly on plants it did not see.
+    best = int(np.flatnonzero(scores >= scores.max() - SCREEN_TOLERANCE)[0])
     chosen = designs[best]
     share, divisor, fade = TUNINGS[best]
     notes = [note for note in region.notes if not note.startswith("max arm acceleration")] + [
@@ -936,7 +948,10 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     p = successes / n
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    # Exactly 0 and 1 at the ends (rounding would put the observed share outside).
+    low = 0.0 if successes == 0 else max(0.0, centre - half)
+    high = 1.0 if successes == n else min(1.0, centre + half)
+    return (low, high)
 
 
 @dataclass
