@@ -314,7 +314,8 @@ def design(
     dt: Optional[float] = typer.Option(None, "--dt", metavar="S", help="Sample time of the sampled model (s); default: the linear artefact's."),
     export_c: Optional[Path] = typer.Option(
         None, "--export-c", metavar="gains.h",
-        help="Also write a C header with K, sample time, encoder scales, v_max and provenance (needs --rig).",
+        help="Also write the controller as one C99 file for the firmware: counts to radians, velocity filter, "
+        "u = -K x, clamp, one rip_update() (needs --rig).",
     ),
     rig_file: Optional[Path] = typer.Option(None, "--rig", metavar="RIG.yaml", help="Rig file, for --export-c and --swing-up: encoder scales, sample time and v_max."),
     swing_up: bool = typer.Option(
@@ -327,6 +328,7 @@ def design(
         help="Swing-up: |beta| below which the balance loop takes over (default: at most 0.6, shrunk until the balance loop holds the catch region).",
     ),
     model: Optional[Path] = typer.Option(None, "--model", metavar="rho.npz", help="Swing-up: the model (rip.rho/1) to take rho from when linear.npz carries none."),
+    velocity_cutoff: float = VELOCITY_CUTOFF_OPTION,
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -349,6 +351,7 @@ def design(
                           model=model)
     job = design_from_file(
         linear_file, lqr=lqr, discrete=discrete, dt=dt, rig_file=rig_file, export_c=export_c,
+        velocity_cutoff=velocity_cutoff,
         q=parse_floats(q, "--q", count=4) if q is not None else None,
         r=parse_floats(r, "--r", count=1)[0] if r is not None else None,
         poles=parse_floats(poles, "--poles", count=4, complex_ok=True) if poles is not None else None,
@@ -365,7 +368,7 @@ def design(
     summary.update(source=linear_file, output=output, gains_sha256=gains_sha256, header=None,
                    swingup=None if swingup is None else swingup.to_dict())
     if export_c is not None:
-        text, warnings = job.header(gains_sha256)
+        text, warnings = job.header(gains_sha256, **({} if swingup is None else swingup.header_modes(job.design.K)))
         atomic_write(export_c, text)
         summary["header"] = str(export_c)
         for warning in warnings:
@@ -552,35 +555,63 @@ def _verify_hanging(ctx, out, parts, options: dict) -> None:
 @app.command()
 @run
 def report(
+    ctx: typer.Context,
     gains: Path = typer.Option(..., "--gains", metavar="gains.npz", help="Gains artefact (rip.gains/1)."),
     rig_file: Path = typer.Option(..., "--rig", metavar="RIG.yaml", help="Rig file: sensors and actuator for the closed loop."),
     model: Optional[Path] = typer.Option(None, "--model", metavar="rho.npz", help="Identified model (rip.rho/1) to report and verify against."),
     logs: Optional[List[str]] = typer.Option(
-        None, "--log", metavar="LOG.csv", help="Identification log for the fit plot, read as rip identify read it; repeatable."
+        None, "--log", metavar="LOG.csv",
+        help="Identification log for the fit plot, read as rip identify read it; repeatable "
+        "(default: the model's own logs, when found unchanged at their recorded paths).",
+    ),
+    validate: Optional[List[str]] = typer.Option(
+        None, "--validate", metavar="LOG.csv",
+        help="Held-out log (not fitted) for measured vs simulated angles and their fit %; repeatable "
+        "(default: the model's --validate logs, when found unchanged).",
+    ),
+    verify_file: Optional[Path] = typer.Option(
+        None, "--verify", metavar="verify.json",
+        help="rip verify --report JSON to report (its Monte Carlo included); without it verify runs here.",
     ),
     output: str = typer.Option(..., "-o", "--output", metavar="report.html", help="HTML page to write ('-' = stdout)."),
     duration: float = VERIFY_DURATION_OPTION,
     velocity_cutoff: float = VELOCITY_CUTOFF_OPTION,
+    monte_carlo: int = typer.Option(
+        D.REPORT_MONTE_CARLO, "--monte-carlo", metavar="N", help="Without --verify: Monte Carlo plants of the verify run."
+    ),
+    spread: Optional[float] = typer.Option(None, metavar="F", help="Without --verify: as rip verify --spread."),
+    seed: int = SEED_OPTION,
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
-    """Write one self-contained HTML page: fit, parameters, poles, closed-loop responses, provenance.
+    """Write one self-contained HTML page: summary, fit, held-out prediction, margins, responses, poles, verify, provenance.
 
-    Example:  rip report --gains gains.npz --rig configs/qube_servo2.yaml --model rho.npz --log log.csv -o report.html
+    Without --verify, verify runs here with --duration, --velocity-cutoff, --monte-carlo, --spread and --seed.
+
+    Example:  rip report --gains gains.npz --rig configs/qube_servo2.yaml --model rho.npz --verify verify.json -o report.html
     """
     from .artefacts import atomic_write
+    from .errors import InputError
     from .report import report_files
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
-    result = report_files(gains, rig_file, model, logs or (), duration=duration, velocity_cutoff=velocity_cutoff)
+    given = [f"--{name.replace('_', '-')}" for name in ("duration", "velocity_cutoff", "monte_carlo", "spread", "seed")
+             if getattr(ctx.get_parameter_source(name), "name", "DEFAULT") != "DEFAULT"]
+    if verify_file is not None and given:
+        raise InputError(f"--verify reports that run with its own settings; {', '.join(given)} would not apply "
+                         "(leave them out, or drop --verify to run verify here)")
+    result = report_files(gains, rig_file, model, logs or (), validate=validate or (), verify_file=verify_file,
+                          duration=duration, velocity_cutoff=velocity_cutoff, monte_carlo=monte_carlo, spread=spread,
+                          seed=seed)
     atomic_write(output, result.html)
     summary = result.to_dict()
     summary["output"] = output
     for message in result.warnings:
         out.warn(message)
     out.emit(summary)
-    out.show(f"report: {', '.join(result.sections)}; {result.plots} plots; verify "
-             f"{'passed' if result.verify_passed else 'FAILED'}; written: {output}")
+    words = {"passed": "passed", "failed": "FAILED", "mismatch": "NOT VERIFIED (mismatched artefacts)"}
+    out.show(f"report: {', '.join(result.sections)}; {result.plots} plots; verify {words[result.verdict]}; "
+             f"written: {output}")
 
 
 def entry() -> None:

@@ -95,6 +95,9 @@ LIMITS = {
 }
 #: Monte Carlo plants drawn around the nominal (0: none).
 MONTE_CARLO = 0
+#: Monte Carlo plants of the verify run ``rip report`` makes without ``--verify``: a report
+#: never states a verdict without robustness unless asked (``--monte-carlo 0``).
+REPORT_MONTE_CARLO = 100
 #: Physical Monte Carlo: each parameter scaled within ±SPREAD.
 SPREAD = 0.1
 #: Largest tilt the region-of-attraction search tries [rad].

@@ -241,6 +241,11 @@ class SwingUpDesign:
             "swingup_rho": np.asarray(self.rho, dtype=float),
         }
 
+    def header_modes(self, K) -> dict:
+        """``modes`` and ``initial_mode`` for :meth:`rip_cli.design.DesignRun.header` (:func:`c_modes`)."""
+        modes, initial = c_modes(K, self.params, self.rho)
+        return {"modes": modes, "initial_mode": initial}
+
     def to_dict(self) -> dict:
         return {
             "params": self.params.to_dict(),
@@ -1432,3 +1437,126 @@ def verify_hanging_files(gains, rig_file, model=None, **options) -> SwingUpVerif
     if mismatch:
         result.warnings.append(mismatch)
     return result
+
+
+# --------------------------------------------------------------------------------------
+# The firmware: the swing-up's modes in the exported C controller (rip_cli.export)
+
+
+def c_modes(K, params: SwingUpParams, rho):
+    """The swing-up as modes of the exported C controller: ``(modes, initial_mode)``.
+
+    Mode ``SWING`` (0) and ``BALANCE`` (1), numbered as :data:`SWING` and :data:`BALANCE`;
+    every expression is written in the order :class:`SwingUpController` evaluates it,
+    with its constants computed here exactly as the Python products are, so the C
+    commands are the Python loop's to rounding of ``sin``/``cos``. ``rip_voltage()`` of
+    the file stays the balance law alone.
+
+    Returns
+    -------
+    modes : tuple of rip_cli.export.CMode
+    initial_mode : str, the C body of ``rip_initial_mode``.
+    """
+    from .export import CMode, _num, balance_mode
+
+    p = params
+    r1, r2, r3, r4, r5, r6, r7 = (float(v) for v in np.asarray(rho, dtype=float).reshape(7))
+    constants = [
+        ("RIP_RHO1", r1), ("RIP_RHO2", r2), ("RIP_RHO3", r3), ("RIP_RHO4", r4), ("RIP_RHO5", r5), ("RIP_RHO6", r6),
+        ("RIP_RHO7", r7),
+        ("RIP_SU_ENERGY_GAIN", p.energy_gain), ("RIP_SU_ENERGY_TARGET", p.energy_target),
+        ("RIP_SU_MAX_ACCEL", p.max_accel), ("RIP_SU_ARM_KP", p.arm_kp), ("RIP_SU_ARM_KD", p.arm_kd),
+        ("RIP_SU_PD_FADE", p.pd_fade), ("RIP_SU_V_MAX", p.v_max),
+        ("RIP_SU_CATCH_ANGLE", p.catch_angle), ("RIP_SU_CATCH_ENERGY", p.catch_energy),
+        ("RIP_SU_CATCH_ENERGY_BELOW", p.catch_energy_below), ("RIP_SU_CATCH_RATE", p.catch_rate),
+        ("RIP_SU_CATCH_ARM", p.catch_arm), ("RIP_SU_CATCH_LEAD", p.catch_lead), ("RIP_SU_FALL_ANGLE", p.fall_angle),
+        # Products the Python controller forms from the same floats, formed the same way.
+        ("RIP_SU_REMOVE", REMOVE_MARGIN * r7), ("RIP_SU_LOWER", LOWER_MARGIN * r7), ("RIP_SU_TRIM_COS", TRIM_COS),
+        ("RIP_SU_RAMP", RAMP_SHARE * 2.0 * r7), ("RIP_SU_TWO_RHO7", 2.0 * r7), ("RIP_SU_KICK", KICK_SHARE),
+        ("RIP_SU_FRICTION", r5 / r2), ("RIP_SU_BRAKE", 2.0 * p.max_accel), ("RIP_SU_SOFT", ARM_SOFT * p.arm_limit),
+    ]
+    for name, value in constants:
+        if not math.isfinite(value):
+            raise InputError(f"--export-c: swing-up parameter {name} is not finite ({value!r})")
+    swing = "\n".join([
+        balance_mode(K).definitions,
+        "",
+        "/* Swing-up (rip_cli/swingup.py): energy pumping in the units of (9-7), then u = -K x. */",
+        *[f"#define {name} {_num(value)}" for name, value in constants],
+        "",
+        "static double rip_clip(double v, double lo, double hi)",
+        "{",
+        "    return v < lo ? lo : (v > hi ? hi : v);",
+        "}",
+        "",
+        "/* E = 1/2 beta_dot^2 + rho7 (cos beta - 1): 0 upright at rest, -2 rho7 hanging. */",
+        "static double rip_energy(const double x[RIP_N_STATES], double cos_b)",
+        "{",
+        "    return 0.5 * x[3] * x[3] + RIP_RHO7 * (cos_b - 1.0);",
+        "}",
+        "",
+        "/* Inside the catch region, approaching the top. */",
+        "static int rip_catchable(const double x[RIP_N_STATES], double e)",
+        "{",
+        "    return fabs(x[1]) < RIP_SU_CATCH_ANGLE && e < RIP_SU_CATCH_ENERGY && e > -RIP_SU_CATCH_ENERGY_BELOW",
+        "        && fabs(x[2]) < RIP_SU_CATCH_RATE && x[1] * x[3] <= 0.0 && fabs(x[0]) < RIP_SU_CATCH_ARM",
+        "        && fabs(x[0] + RIP_SU_CATCH_LEAD * x[2]) < RIP_SU_CATCH_ARM;",
+        "}",
+        "",
+        "/* The pump's command [V]: the desired arm acceleration through (9-6) with (9-7) substituted. */",
+        "static double rip_swing_voltage(const double x[RIP_N_STATES], double sin_b, double cos_b, double e)",
+        "{",
+        "    const double a = x[0], ad = x[2], bd = x[3];",
+        "    double error = RIP_SU_ENERGY_TARGET - e, outside, lever, direction, cap, pump, stop, accel, sc, v0, gain;",
+        "    if (error < -RIP_SU_REMOVE) {",
+        "        outside = error + RIP_SU_REMOVE;",
+        "    } else {",
+        "        outside = error + (cos_b < 0.0 ? RIP_SU_LOWER : 0.0);",
+        "        outside = outside > 0.0 ? outside : 0.0;",
+        "    }",
+        "    error = cos_b > RIP_SU_TRIM_COS ? error : outside;",
+        "    lever = bd * cos_b;",
+        "    direction = lever >= 0.0 ? 1.0 : -1.0; /* sign(0) = +1: the kick from rest */",
+        "    cap = RIP_SU_MAX_ACCEL * rip_clip((e + RIP_SU_TWO_RHO7) / RIP_SU_RAMP, RIP_SU_KICK, 1.0);",
+        "    pump = rip_clip(RIP_SU_ENERGY_GAIN * error * direction + RIP_SU_FRICTION * lever, -cap, cap);",
+        "    stop = a + ad * fabs(ad) / RIP_SU_BRAKE;",
+        "    if (fabs(stop) > RIP_SU_SOFT) {",
+        "        pump = -(stop > 0.0 ? 1.0 : (stop < 0.0 ? -1.0 : 0.0)) * RIP_SU_MAX_ACCEL;",
+        "    }",
+        "    accel = pump - (RIP_SU_ARM_KP * a + RIP_SU_ARM_KD * ad) / (1.0 + RIP_SU_PD_FADE * fabs(RIP_RHO2 * lever));",
+        "    sc = sin_b * cos_b;",
+        "    v0 = (-RIP_RHO2 * cos_b * (RIP_RHO7 * sin_b + RIP_RHO3 * ad * ad * sc - RIP_RHO5 * bd) + RIP_RHO4 * ad",
+        "          + 2.0 * RIP_RHO3 * ad * bd * sc + RIP_RHO2 * bd * bd * sin_b) / RIP_RHO6;",
+        "    gain = (RIP_RHO1 + RIP_RHO3 * sin_b * sin_b - RIP_RHO2 * RIP_RHO2 * cos_b * cos_b) / RIP_RHO6;",
+        "    accel = rip_clip(accel, (-RIP_SU_V_MAX - v0) / gain, (RIP_SU_V_MAX - v0) / gain);",
+        "    return v0 + gain * accel;",
+        "}",
+        "",
+        "/* Swing mode: pump, or hand over to the balance loop inside the catch region. */",
+        "static double rip_command_swing(long k, const double x[RIP_N_STATES], int *mode)",
+        "{",
+        "    const double sin_b = sin(x[1]), cos_b = cos(x[1]);",
+        "    const double e = rip_energy(x, cos_b);",
+        "    if (rip_catchable(x, e)) {",
+        "        *mode = RIP_MODE_BALANCE;",
+        "        return rip_command_balance(k, x, mode);",
+        "    }",
+        "    return rip_swing_voltage(x, sin_b, cos_b, e);",
+        "}",
+    ])
+    hold = "\n".join([
+        "/* Balance mode of the swing-up: u = -K x until |beta| passes the fall angle. */",
+        "static double rip_command_hold(long k, const double x[RIP_N_STATES], int *mode)",
+        "{",
+        "    if (fabs(x[1]) > RIP_SU_FALL_ANGLE) {",
+        "        const double sin_b = sin(x[1]), cos_b = cos(x[1]);",
+        "        *mode = RIP_MODE_SWING;",
+        "        return rip_swing_voltage(x, sin_b, cos_b, rip_energy(x, cos_b));",
+        "    }",
+        "    return rip_command_balance(k, x, mode);",
+        "}",
+    ])
+    initial = "\n".join([
+        "    return rip_catchable(x, rip_energy(x, cos(x[1]))) ? RIP_MODE_BALANCE : RIP_MODE_SWING;",
+    ])
+    return (CMode("SWING", "rip_command_swing", swing), CMode("BALANCE", "rip_command_hold", hold)), initial
