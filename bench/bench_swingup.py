@@ -6,7 +6,7 @@
    filtered velocities, saturation, the mode switching per plant), all stepped together
    in one ``ClosedLoop.run`` with the swing-up checks reduced on the fly (the monitor of
    ``verify --x0 hanging``). Target: at most 10 s on this 2-core machine.
-2. The whole ``verify_swingup(..., monte_carlo=999, duration=12)`` (catch-region runs,
+2. The whole ``verify_swingup(..., monte_carlo=999, duration=12.5)`` (catch-region runs,
    Monte Carlo envelope, checks) for the record.
 3. The reference: ``ClosedLoop.run`` at N = 1 on the same controller (what
    ``rip simulate --gains`` runs), timed on a handful of runs and extrapolated to 1000.
@@ -84,9 +84,9 @@ def main() -> None:
           f"{'met' if median <= TARGET else 'MISSED'}")
 
     full = wall(lambda: result.__setitem__("v", verify_swingup(K, design.params, design.rho, rig,
-                                                             monte_carlo=RUNS - 1, duration=12.0)), 1)[0]
+                                                             monte_carlo=RUNS - 1, duration=12.5)), 1)[0]
     mc = result["v"].monte_carlo
-    print(f"verify  verify_swingup(monte_carlo={RUNS - 1}, duration=12 s) with catch-region runs and the "
+    print(f"verify  verify_swingup(monte_carlo={RUNS - 1}, duration=12.5 s) with catch-region runs and the "
           f"envelope: {full:.2f} s (one run); success {mc.success_rate:.1%}")
 
     single = [wall(lambda: loop.run(plants[i], x0[i], n), 1)[0] for i in range(5)]

@@ -626,6 +626,17 @@ class _Page:
         self.plots += 1
 
 
+def _swingup(page: _Page, K, gains_artefact, rig, model, seed: int) -> None:
+    """Gains with a swing-up (design --swing-up): the whole controller from hanging (rip_cli.swingup)."""
+    from .swingup import report_section
+
+    section = report_section(K, gains_artefact, rig, model, seed=seed)
+    if section is not None:
+        page.section("swingup", "Swing-up from hanging")
+        page.add(section.html)
+        page.picture(section.figure, "swing-up from hanging: angles, voltage, energy, mode")
+
+
 def build_report(
     gains,
     rig,
@@ -709,6 +720,7 @@ def build_report(
         _held_out(page, validation, validation_segments)
     _design(page, K, loop)
     facts["verify"]["ripple"] = _verification(page, K, checked)
+    _swingup(page, K, gains_artefact, rig, model, seed)
     page.section("provenance", "Provenance")
     page.add("<p class='muted'>Each artefact with the inputs it was made from (read from its meta).</p>",
              "<ul class='chain'>" + _chain(gains_artefact.meta, gains_artefact.path, gains_artefact.sha256,

@@ -8,18 +8,18 @@ The controller has two modes, switched per plant inside a vectorised batch:
   (9-7) gives ``dE/dt = beta_dot (rho2 cos beta · a + rho3 alpha_dot² sin beta cos beta
   − rho5 beta_dot)``, so the desired arm acceleration
 
-      a = sat(k_E (E_up − E) · sign(beta_dot cos beta), a_max) − kp alpha − kd alpha_dot
+      a = sat(k_E (E_target − E) · sign(beta_dot cos beta) + friction, a_max) − kp alpha − kd alpha_dot
 
-  raises the energy towards ``E_up = 0`` (``sign(0) = +1``: from exact rest the first
-  command is a full kick of ``a_max``); the PD term keeps the arm near 0. Near the arm
-  limit the pump is not allowed to push further out. The desired acceleration becomes
+  raises the energy towards ``E_target`` a little above ``E_up = 0`` (``sign(0) = +1``:
+  from exact rest the first command is a kick); the PD term keeps the arm near 0 and a
+  travel guard brakes it before half its limit. The desired acceleration becomes
   a voltage through the arm equation (9-6) with (9-7) substituted for ``beta_ddot``
   (the model's own inverse dynamics, in the identified ``rho``).
 * ``BALANCE`` (1): ``u = -K x_hat`` with beta wrapped to (-pi, pi].
 
-``SWING`` hands over to ``BALANCE`` inside the catch region ``|beta| < catch_angle``
-and ``|E − E_up| < catch_energy`` (which bounds ``|beta_dot|``) and
-``|alpha_dot| < catch_rate``; ``BALANCE`` gives up and swings again once ``|beta|``
+``SWING`` hands over to ``BALANCE`` inside the catch region (``|beta| < catch_angle``,
+the energy within a band around ``E_up``, the arm slow and near the middle, the pendulum
+approaching the top); ``BALANCE`` gives up and swings again once ``|beta|``
 exceeds ``fall_angle`` (> ``catch_angle``: hysteresis). ``rip verify --x0 hanging``
 checks that the balance loop holds the whole catch region.
 
@@ -296,17 +296,20 @@ def design_swingup(
 
     Notes
     -----
-    With ``w0 = sqrt(rho7)`` the hanging pendulum's frequency [rad/s]:
+    With ``w0 = sqrt(rho7)`` the hanging pendulum's frequency [rad/s] and ``T0 = 2 pi / w0``:
 
-    * ``max_accel = min(VOLTAGE_SHARE rho6 v_max / rho1, ARM_SHARE · 32 / T0² · arm_limit)``
-      where ``T0 = 2 pi / w0``: a square wave of arm acceleration ``a`` at the pendulum's
-      period swings the arm by ``a T0² / 32``;
-    * ``energy_gain = max_accel / (0.5 rho7)``: the pump works at full strength until the
-      energy is within a quarter of the hanging-to-upright gap;
-    * arm PD at ``w0 / 5`` with damping 0.7;
-    * ``catch_angle = 0.3 rad``, ``catch_energy = 0.04 rho7`` (|beta_dot| ≤ about
-      ``0.42 w0`` at the upright), ``catch_rate = 8 rad/s``, ``fall_angle = 2 catch_angle``
-      capped at 1 rad.
+    * ``max_accel = min(voltage_share rho6 v_max / rho1, ARM_SHARE · 32 / T0² · arm_limit)``:
+      a square wave of arm acceleration ``a`` at the pendulum's period swings the arm by
+      ``a T0² / 32``;
+    * ``energy_gain = max_accel / (0.2 rho7)``: the pump saturates until the energy is
+      within a tenth of the hanging-to-upright gap;
+    * arm PD at ``w0 / pd_divisor`` with damping 0.7;
+    * ``energy_target = 0.06 rho7`` (a little above the upright's 0);
+    * the catch region: ``catch_angle = CATCH_ANGLE``, energy within ``-0.03 rho7`` …
+      ``0.15 rho7``, ``catch_rate = 3 rad/s``, ``catch_arm = CATCH_ARM arm_limit``,
+      ``catch_lead`` the time constant of ``K``'s slowest mode; ``fall_angle = 2
+      catch_angle`` capped at 1 rad (:func:`fit_catch_region` then shrinks the region
+      until the balance loop holds it).
 
     Raises
     ------
@@ -1560,3 +1563,50 @@ def c_modes(K, params: SwingUpParams, rho):
         "    return rip_catchable(x, rip_energy(x, cos(x[1]))) ? RIP_MODE_BALANCE : RIP_MODE_SWING;",
     ])
     return (CMode("SWING", "rip_command_swing", swing), CMode("BALANCE", "rip_command_hold", hold)), initial
+
+
+# --------------------------------------------------------------------------------------
+# The report's section (rip report)
+
+
+@dataclass
+class ReportSection:
+    """What ``rip report`` shows of a swing-up: an HTML table and the figure."""
+
+    html: str
+    figure: object
+    result: SwingUpVerification
+
+
+def report_section(K, gains_artefact, rig, model=None, *, monte_carlo: int = 20, seed: int = 0) -> ReportSection | None:
+    """The swing-up verified from hanging for the report, or None for gains without one.
+
+    Runs :func:`verify_swingup` (the nominal plant from the exact hanging rest and
+    ``monte_carlo`` plants near it) and returns its checks as an HTML table and
+    :func:`swingup_figure` (nominal and the Monte Carlo envelope).
+    """
+    from html import escape
+
+    found = load_swingup(gains_artefact)
+    if found is None:
+        return None
+    params, design_rho = found
+    result = verify_swingup(K, params, design_rho, rig, model, monte_carlo=monte_carlo, seed=seed)
+    rows = "".join(
+        f"<tr><td>{escape(c.name)}</td><td>{'' if not math.isfinite(c.value) else f'{c.value:.4g}'}</td>"
+        f"<td>{c.comparison} {c.limit:.4g}</td><td class='{'pass' if c.passed else 'fail'}'>"
+        f"{'pass' if c.passed else 'FAIL'}</td><td>{escape(c.detail.get('why', c.description))}</td></tr>"
+        for c in result.checks
+    )
+    mc = result.monte_carlo
+    extra = ""
+    if mc is not None:
+        low, high = wilson_interval(int(mc.passed.sum()), mc.rho.shape[0])
+        extra = (f"<p>Monte Carlo: {mc.success_rate:.1%} of {mc.rho.shape[0]} plants swung up and balanced from near "
+                 f"the hanging rest (95 % interval {low:.1%} … {high:.1%}).</p>")
+    html = (f"<p>The whole controller from the hanging rest: swing-up, catch inside the catch region "
+            f"(|beta| &lt; {params.catch_angle:.3g} rad), then u = -K x; verdict "
+            f"<b>{'PASSED' if result.passed else 'FAILED'}</b>.</p>{extra}"
+            "<table><tr><th>check</th><th>value</th><th>limit</th><th>result</th><th>what / why</th></tr>"
+            f"{rows}</table>")
+    return ReportSection(html=html, figure=swingup_figure(result), result=result)
