@@ -355,3 +355,16 @@ def test_limits_validate(qube_rig):
     with pytest.raises(InputError, match="max-attempts"):
         verify_swingup(K, d.params, d.rho, qube_rig, limits=SwingUpLimits(max_attempts=0))
     assert dataclasses.asdict(SwingUpLimits())["catch_time"] == 10.0
+
+
+def test_report_shows_the_swing_up(rip, swing_gains, tmp_path):
+    d, _ = swing_gains
+    res = rip("report", "--gains", d / "gains.npz", "--rig", QUBE, "-o", tmp_path / "r.html", "--json")
+    assert res.exit_code == 0, res.stderr
+    assert "swingup" in res.json()["sections"]
+    html = (tmp_path / "r.html").read_text()
+    assert "Swing-up from hanging" in html and "catch_region" in html
+    # Gains without a swing-up: no such section.
+    assert rip("design", d / "linear.npz", "-o", tmp_path / "plain.npz").exit_code == 0
+    res = rip("report", "--gains", tmp_path / "plain.npz", "--rig", QUBE, "-o", tmp_path / "p.html", "--json")
+    assert res.exit_code == 0 and "swingup" not in res.json()["sections"]
