@@ -161,6 +161,9 @@ def test_verify_json_is_held_to_what_it_says(lab, tmp_path):
     (b"[" * 100000, "not a JSON file"),
     ("limits", "its loop, limits or initial states are not those of a rip verify report"),
     ("x0", "its loop, limits or initial states are not those of a rip verify report"),
+    ("K", "a rip verify report with missing or malformed entries"),
+    ("value", "a rip verify report with missing or malformed entries"),
+    ("worst", "a rip verify report with missing or malformed entries"),
 ])
 def test_bad_verify_reports_are_named(lab, tmp_path, content, message):
     bad = tmp_path / "bad.json"
@@ -168,8 +171,14 @@ def test_bad_verify_reports_are_named(lab, tmp_path, content, message):
         saved = json.loads((lab / "verify.json").read_text())
         if content == "limits":
             saved["limits"]["no_such_limit"] = 1
-        else:
+        elif content == "x0":
             saved["nominal"][0]["x0"] = ["a", "b", "c", "d"]
+        elif content == "K":
+            saved["K"] = ["1", 2, 3, 4]
+        elif content == "value":
+            saved["checks"][0]["value"] = "big"
+        else:
+            saved["monte_carlo"]["worst_cases"][0]["values"]["upright"] = [1]
         content = json.dumps(saved).encode()
     bad.write_bytes(content)
     out = tmp_path / "r.html"
@@ -266,3 +275,19 @@ def test_without_monte_carlo_the_verdict_says_nominal_only(lab):
     page = out.read_text()
     assert "PASSED on the nominal plant only (no Monte Carlo)" in page and "class='verdict caution'" in page
     assert d["summary"]["verify"]["source"] == "run here, without Monte Carlo"
+
+
+def test_a_failed_verify_report_is_failed_and_says_by_how_much(lab, tmp_path):
+    failed = tmp_path / "failed.json"
+    res = run_rip("verify", lab / "gains.npz", "--rig", QUBE, "--model", lab / "rho.npz", "--duration", "4",
+                  "--settle-band", "0.0005", "--report", failed, "--quiet")
+    assert res.exit_code == 3
+    res, out = report(lab, "--gains", lab / "gains.npz", "--model", lab / "rho.npz", "--verify", failed,
+                      name="failed.html")
+    assert res.exit_code == 0, res.stderr
+    d = res.json()
+    assert d["verdict"] == "failed" and d["verify_passed"] is False and d["mismatches"] == []
+    closest = d["summary"]["verify"]["closest"]
+    assert closest["name"] == "settled" and closest["ratio"] > 1
+    page = out.read_text()
+    assert "verify: FAILED" in page and "the furthest over its limit is <code>settled</code>" in page
