@@ -229,16 +229,19 @@ def nan_to_none(value):
     return finite_or_none(value)
 
 
+def check_value(value, unit: str = "") -> str:
+    """A check's value for a table: 4 digits and its unit, a fraction as %, None as inf."""
+    if value is None:
+        return "inf"
+    if unit == "fraction":
+        return f"{value:.1%}"
+    text = f"{value:.4g}"
+    return f"{text} {unit}" if unit else text
+
+
 def verify_tables(summary: dict) -> list:
     """The tables of ``rip verify``, from its JSON summary."""
-    def num(value, unit=""):
-        if value is None:
-            return "inf"
-        if unit == "fraction":
-            return f"{value:.1%}"
-        text = f"{value:.4g}"
-        return f"{text} {unit}" if unit else text
-
+    num = check_value
     from rich.markup import escape
     from rich.table import Table
 
@@ -425,14 +428,7 @@ def swingup_verify_tables(summary: dict) -> list:
     from rich.markup import escape
     from rich.table import Table
 
-    def num(value, unit=""):
-        if value is None:
-            return "inf"
-        if unit == "fraction":
-            return f"{value:.1%}"
-        text = f"{value:.4g}"
-        return f"{text} {unit}" if unit else text
-
+    num = check_value
     overall = "[green]PASSED[/]" if summary["passed"] else "[red]FAILED[/]"
     plant = summary["plant"]
     loop = summary["loop"]

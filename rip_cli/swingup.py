@@ -42,6 +42,7 @@ import numpy as np
 
 from . import defaults as D
 from .errors import DesignError, InputError
+from .verify import Verification as _Verification
 
 SWING, BALANCE = 0, 1
 MODE_NAMES = ("swing", "balance")
@@ -1054,13 +1055,9 @@ class SwingUpVerification:
     envelope: dict | None = None
     warnings: list[str] = field(default_factory=list)
 
-    @property
-    def passed(self) -> bool:
-        return all(check.passed for check in self.checks)
-
-    @property
-    def failed(self) -> list[str]:
-        return [check.name for check in self.checks if not check.passed]
+    # A verification's verdict, as verify's: every check passed; the names of those that did not.
+    passed = _Verification.passed
+    failed = _Verification.failed
 
     def to_dict(self) -> dict:
         passed_runs = self.nominal_metrics.passed(self.limits).all(axis=1)
