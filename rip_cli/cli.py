@@ -112,7 +112,7 @@ def simulate(
     x0: str = typer.Option(",".join(map(repr, D.HANGING_REST)), metavar="A,B,AD,BD|random",
                            help="Initial state; default hanging rest; 'random': mid-swing, from --seed."),
     substeps: Optional[int] = SUBSTEPS_OPTION,
-    gains: Optional[Path] = typer.Option(None, metavar="gains.npz", help="Close the loop u = -K x with these gains."),
+    gains: Optional[Path] = typer.Option(None, metavar="gains.npz", help="Close the loop u = -K x with these gains (gains from design --swing-up: the whole swing-up, catch and balance, with a mode column)."),
     velocity_cutoff: float = VELOCITY_CUTOFF_OPTION,
     no_quantize: bool = NO_QUANTIZE_OPTION,
     noise_std: float = NOISE_STD_OPTION,
@@ -403,7 +403,17 @@ def design(
         help="Also write the controller as one C99 file for the firmware: counts to radians, velocity filter, "
         "u = -K x, clamp, one rip_update() (needs --rig).",
     ),
-    rig_file: Optional[Path] = typer.Option(None, "--rig", metavar="RIG.yaml", help="Rig file, for --export-c: encoder scales and v_max."),
+    rig_file: Optional[Path] = typer.Option(None, "--rig", metavar="RIG.yaml", help="Rig file, for --export-c and --swing-up: encoder scales, sample time and v_max."),
+    swing_up: bool = typer.Option(
+        False, "--swing-up", help="Add an energy swing-up and catch (from the hanging rest) to the gains; needs --rig.",
+    ),
+    arm_limit: Optional[float] = typer.Option(None, "--arm-limit", metavar="RAD", help="Swing-up: the arm's travel limit (default pi/2)."),
+    energy_gain: Optional[float] = typer.Option(None, "--energy-gain", metavar="K", help="Swing-up: arm acceleration per unit of energy error (default from rho)."),
+    catch_angle: Optional[float] = typer.Option(
+        None, "--catch-angle", metavar="RAD",
+        help="Swing-up: |beta| below which the balance loop takes over (default: at most 0.6, shrunk until the balance loop holds the catch region).",
+    ),
+    model: Optional[Path] = typer.Option(None, "--model", metavar="rho.npz", help="Swing-up: the model (rip.rho/1) to take rho from when linear.npz carries none."),
     velocity_cutoff: float = VELOCITY_CUTOFF_OPTION,
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
@@ -415,12 +425,17 @@ def design(
     Poles, sampled:  rip design linear.npz -o gains.npz --poles -3+2j,-3-2j,-12,-20 --discrete
 
     For the firmware:  rip design linear.npz -o gains.npz --export-c gains.h --rig configs/qube_servo2.yaml
+
+    Swing-up and catch:  rip design linear.npz -o gains.npz --swing-up --rig configs/qube_servo2.yaml --arm-limit 1.5
     """
     from .artefacts import atomic_write, save_artefact
     from .design import design_from_file
+    from .swingup import check_swingup_options, swingup_for_run
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
     claim_outputs(("-o", output), ("--export-c", export_c), inputs=(linear_file, rig_file))
+    check_swingup_options(swing_up, rig_file, arm_limit=arm_limit, energy_gain=energy_gain, catch_angle=catch_angle,
+                          model=model)
     job = design_from_file(
         linear_file, lqr=lqr, discrete=discrete, dt=dt, rig_file=rig_file, export_c=export_c,
         velocity_cutoff=velocity_cutoff,
@@ -428,11 +443,19 @@ def design(
         r=parse_floats(r, "--r", count=1)[0] if r is not None else None,
         poles=parse_floats(poles, "--poles", count=4, complex_ok=True) if poles is not None else None,
     )
-    gains_sha256 = save_artefact(output, "rip.gains/1", job.design.arrays(), job.meta())
+    arrays, meta = job.design.arrays(), job.meta()
+    swingup = None
+    if swing_up:
+        swingup = swingup_for_run(job, arm_limit=arm_limit, energy_gain=energy_gain, catch_angle=catch_angle,
+                                  model=model)
+        arrays.update(swingup.arrays())
+        meta = {**job.meta(), "swingup": swingup.params.to_dict()}
+    gains_sha256 = save_artefact(output, "rip.gains/1", arrays, meta)
     summary = job.design.to_dict()
-    summary.update(source=linear_file, output=output, gains_sha256=gains_sha256, header=None)
+    summary.update(source=linear_file, output=output, gains_sha256=gains_sha256, header=None,
+                   swingup=None if swingup is None else swingup.to_dict())
     if export_c is not None:
-        text, warnings = job.header(gains_sha256)
+        text, warnings = job.header(gains_sha256, **({} if swingup is None else swingup.header_modes(job.design.K)))
         atomic_write(export_c, text)
         summary["header"] = str(export_c)
         for warning in warnings:
@@ -512,6 +535,7 @@ def show(
 @app.command()
 @run
 def verify(
+    ctx: typer.Context,
     gains: Path = typer.Argument(..., metavar="gains.npz", help="Gains artefact (rip.gains/1) for u = -K x."),
     rig_file: Path = typer.Option(
         ..., "--rig", metavar="RIG.yaml",
@@ -525,10 +549,13 @@ def verify(
         False, "--inner-loop", help="With --model: its identified inner loop runs under the gains (designed on A - B K_inner)."
     ),
     x0: Optional[List[str]] = typer.Option(
-        None, "--x0", metavar="A,B,AD,BD",
-        help="Initial state; repeat it or separate states with ';'. Default: beta = ±0.05, ±0.1 rad at rest.",
+        None, "--x0", metavar="A,B,AD,BD|hanging",
+        help="Initial state; repeat it or separate states with ';'. Default: beta = ±0.05, ±0.1 rad at rest. "
+        "'hanging': swing up from the hanging rest (gains from design --swing-up).",
     ),
-    duration: float = VERIFY_DURATION_OPTION,
+    duration: float = typer.Option(D.VERIFY_DURATION_S, help="Length of each closed-loop run (s); from hanging, default --catch-time + 5."),
+    catch_time: float = typer.Option(D.SWINGUP_CATCH_TIME_S, "--catch-time", metavar="S", help="From hanging, check 'caught': caught for good within this time (s)."),
+    max_attempts: int = typer.Option(D.SWINGUP_MAX_ATTEMPTS, "--max-attempts", metavar="N", help="From hanging, check 'catch_attempts': catches allowed."),
     velocity_cutoff: float = VELOCITY_CUTOFF_OPTION,
     max_beta: float = typer.Option(D.LIMITS["max_beta"], help="Check 'upright': bound on |beta| (rad)."),
     settle_band: float = typer.Option(D.LIMITS["settle_band"], help="Check 'settled': band for |beta| after --settle-time (rad)."),
@@ -566,6 +593,7 @@ def verify(
     Example:  rip verify gains.npz --rig configs/qube_servo2.yaml --monte-carlo 500 --spread 0.1 --region
 
     On a cluster:  rip verify gains.npz --rig configs/qube_servo2.yaml --monte-carlo 100000 --dask local:2
+    Swing-up from hanging:  rip verify gains.npz --rig configs/qube_servo2.yaml --x0 hanging --monte-carlo 200
     """
     from .artefacts import atomic_write
     from .verify import Limits, plot_format, plot_nominal, verify_files
@@ -574,7 +602,10 @@ def verify(
     if plot is not None:
         plot_format(plot)
     claim_outputs(("--report", report), ("--plot", plot), inputs=(gains, rig_file, model))
-    states = [parse_state(part) for item in x0 for part in item.split(";") if part.strip()] if x0 else None
+    parts = [part.strip() for item in x0 for part in item.split(";") if part.strip()] if x0 else []
+    if any(part.lower() == "hanging" for part in parts):
+        return _verify_hanging(ctx, out, parts, locals())
+    states = [parse_state(part) for part in parts] if parts else None
     limits = Limits(
         max_beta=max_beta, settle_band=settle_band, settle_time=settle_time, max_alpha=max_alpha,
         max_saturation=max_saturation, min_success=min_success, min_region=min_region,
@@ -625,6 +656,8 @@ def _check_verify_memory(rig_file, duration: float, monte_carlo: int, n_x0: int,
     check_memory(runs * VERIFY_BYTES_PER_RUN + n * n_x0 * VERIFY_BYTES_PER_RECORDED_SAMPLE,
                  f"--monte-carlo {monte_carlo} with {n_x0} initial states ({runs} runs of {n} samples)",
                  "verify fewer plants per run")
+
+
 def _executor(address: Optional[str], out: Output):
     """A context giving the Monte Carlo executor: in-process (``None``) or the Dask cluster named."""
     import contextlib
@@ -723,6 +756,47 @@ def sweep(
     summary["output"] = output
     out.emit(summary)
     out.show(*render.sweep_tables(summary, min_success))
+
+
+def _verify_hanging(ctx, out, parts, options: dict) -> None:
+    """``rip verify --x0 hanging``: the swing-up and catch from the hanging rest."""
+    from click.core import ParameterSource
+
+    from .artefacts import atomic_write
+    from .errors import InputError
+    from .swingup import SwingUpLimits, plot_swingup, verify_hanging_files
+
+    o = options
+    if any(part.lower() != "hanging" for part in parts):
+        raise InputError("--x0 hanging swings up from the hanging rest; it cannot be mixed with other states")
+    if o["region"] or o["min_region"] is not None:
+        raise InputError("--region searches the tilts the balance loop catches; it does not apply to --x0 hanging")
+
+    def given(name: str) -> bool:
+        return ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE
+
+    # The swing-up's own defaults (defaults.SWINGUP_LIMITS) unless given on the command line.
+    shared = {"max_beta": "max_beta", "settle_band": "settle_band", "settle_time": "settle_time",
+              "arm_limit": "max_alpha", "max_saturation": "max_saturation"}
+    limits = SwingUpLimits(catch_time=o["catch_time"], max_attempts=o["max_attempts"], min_success=o["min_success"],
+                           **{key: o[option] for key, option in shared.items() if given(option)})
+    result = verify_hanging_files(
+        o["gains"], o["rig_file"], o["model"], duration=o["duration"] if given("duration") else None,
+        velocity_cutoff=o["velocity_cutoff"], limits=limits, monte_carlo=o["monte_carlo"], spread=o["spread"],
+        seed=o["seed"], substeps=o["substeps"], quantized=not o["no_quantize"], noise_std=o["noise_std"],
+        progress=out.progress("swinging up"),
+    )
+    summary = result.to_dict()
+    for message in result.warnings:
+        out.warn(message)
+    if o["plot"] is not None:
+        plot_swingup(result, o["plot"])
+    if o["report"] is not None:
+        atomic_write(o["report"], json.dumps(summary, indent=2, allow_nan=False, default=json_default) + "\n")
+    out.emit(summary)
+    out.show(*render.swingup_verify_tables(summary))
+    if not summary["passed"]:
+        raise typer.Exit(EXIT_CHECK_FAILED)
 
 
 # --------------------------------------------------------------------------------------

@@ -107,3 +107,26 @@ REGION_MAX_RAD = 0.8
 CHUNK_PLANTS = 2000
 #: Monte Carlo plants per design of ``rip sweep`` (the same plants for every design).
 SWEEP_MONTE_CARLO = 1000
+
+# --------------------------------------------------------------------------------------
+# Swing-up and catch (design --swing-up, verify --x0 hanging; rip_cli.swingup)
+
+#: verify --x0 hanging: caught for good within this time [s] (--catch-time) and the
+#: catches allowed (--max-attempts); the runs last SWINGUP_CATCH_TIME_S + SWINGUP_BALANCE_S.
+SWINGUP_CATCH_TIME_S = 10.0
+SWINGUP_MAX_ATTEMPTS = 2
+SWINGUP_BALANCE_S = 5.0
+#: The checks' other limits from hanging (the swing-up's own, not the balance loop's):
+#: None means the design's (its fall angle, its arm limit).
+SWINGUP_LIMITS = {
+    "catch_time": SWINGUP_CATCH_TIME_S,
+    "max_beta": None,
+    "settle_band": 0.05,
+    "settle_time": 2.0,
+    "arm_limit": None,
+    "max_saturation": 0.2,
+    "max_attempts": SWINGUP_MAX_ATTEMPTS,
+    "min_success": 0.95,
+}
+#: Arm travel assumed when neither the user nor the rig gives one [rad].
+SWINGUP_ARM_LIMIT = math.pi / 2

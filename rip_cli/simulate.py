@@ -547,8 +547,12 @@ class Simulation:
     mode: np.ndarray | None = None
 
     def columns(self) -> dict[str, np.ndarray]:
-        """The log's columns in the order of docs/contract.md: ``t, alpha, beta, v``."""
-        return {"t": self.t, "alpha": self.alpha, "beta": self.beta, "v": self.v}
+        """The log's columns in the order of docs/contract.md: ``t, alpha, beta, v``, then ``mode``
+        for a controller with modes (a swing-up)."""
+        columns = {"t": self.t, "alpha": self.alpha, "beta": self.beta, "v": self.v}
+        if self.mode is not None:
+            columns["mode"] = self.mode
+        return columns
 
     def to_dict(self) -> dict:
         dt = float(self.t[1] - self.t[0]) if self.t.size > 1 else 0.0
@@ -569,7 +573,19 @@ class Simulation:
             "hidden_feedback": None if self.hidden is None else {
                 "K": [float(k) for k in self.hidden.K], "about": self.hidden.about, "v0": self.hidden.v0},
             "coulomb_nm": float(self.coulomb),
+            **({} if self.mode is None else _mode_summary(self.mode, dt)),
         }
+
+
+def _mode_summary(mode: np.ndarray, dt: float) -> dict:
+    """Time in each mode, the switches, and when the last mode began [s]."""
+    changes = np.flatnonzero(np.diff(mode.astype(np.int16)) != 0) + 1
+    return {
+        "modes": {str(int(m)): float((mode == m).sum() * dt) for m in np.unique(mode)},
+        "mode_switches": [[float(k * dt), int(mode[k])] for k in changes],
+        "final_mode": int(mode[-1]) if mode.size else None,
+        "final_mode_since": float(changes[-1] * dt) if changes.size else 0.0,
+    }
 
 
 def n_samples(duration: float, dt: float) -> int:
@@ -764,7 +780,9 @@ def simulate_experiment(
         Of the excitation (:func:`excitation`).
     gains : path, optional
         A ``rip.gains/1`` artefact: the loop is closed with its ``K`` (the excitation is
-        not used) and the gains' sample time and delay are checked against the rig.
+        not used) and the gains' sample time and delay are checked against the rig. Gains
+        with a swing-up (``design --swing-up``) run the whole swing-up controller, and the
+        log gets a ``mode`` column.
     x0, substeps, velocity_cutoff, quantized, noise_std, progress, input_delay
         As in :func:`simulate_rig`; ``x0`` may be ``"random"`` (:func:`random_state` of ``seed``).
     hidden_gains : str, optional
@@ -800,10 +818,18 @@ def simulate_experiment(
     plan = plan_dropouts(n, dropouts, seed)
     n_run = n + plan.total
     hidden, rho = _hidden_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, gains)
-    K = gains_dt = gains_delay = v = None
+    K = gains_dt = gains_delay = v = controller = None
     if gains is not None:
         K, _, artefact = load_gains(gains)
         gains_dt, gains_delay = gains_timing(artefact)
+        from .swingup import load_swingup
+
+        found = load_swingup(artefact)
+        if found is not None:
+            # Gains with a swing-up run the whole controller: swing, catch and balance.
+            from .swingup import SwingUpController
+
+            controller = SwingUpController(K, *found)
     elif excitation_name in EXCITATIONS:
         v = excitation(excitation_name, n_run, dt, amplitude, seed, tuple(band), frequency)
     elif excitation_name.lower().endswith(".csv") or Path(excitation_name).is_file():
@@ -816,8 +842,8 @@ def simulate_experiment(
     return simulate_rig(
         rig, duration, v=v, excitation_name=excitation_name, x0=x0, substeps=substeps, quantized=quantized,
         noise_std=noise_std, seed=seed, K=K, velocity_cutoff=velocity_cutoff, progress=progress,
-        gains_dt=gains_dt, gains_delay=gains_delay, input_delay=input_delay, hidden=hidden, coulomb=coulomb,
-        dropouts=plan if dropouts else None, rho=rho,
+        controller=controller, gains_dt=gains_dt, gains_delay=gains_delay, input_delay=input_delay, hidden=hidden,
+        coulomb=coulomb, dropouts=plan if dropouts else None, rho=rho,
     )
 
 
