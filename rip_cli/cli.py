@@ -655,7 +655,7 @@ def _check_verify_memory(rig_file, duration: float, monte_carlo: int, n_x0: int,
     runs = (min(monte_carlo, chunk_size) + 1) * n_x0 + 64  # nominal, a Monte Carlo chunk, a region search's batch
     check_memory(runs * VERIFY_BYTES_PER_RUN + n * n_x0 * VERIFY_BYTES_PER_RECORDED_SAMPLE,
                  f"--monte-carlo {monte_carlo} with {n_x0} initial states ({runs} runs of {n} samples)",
-                 "verify fewer plants per run")
+                 "give a smaller --chunk-size, or verify fewer plants per run")
 
 
 def _executor(address: Optional[str], out: Output):

@@ -75,8 +75,9 @@ def test_input_size_limit_is_named_and_can_be_raised(tmp_path, monkeypatch):
 def test_memory_is_estimated_before_a_run(chain, monkeypatch):
     res = run_rip("simulate", QUBE, "-o", "/dev/null", "--duration", "200000")
     assert res.exit_code == 1 and "needs about 93.1 GB of memory" in res.stderr
-    res = run_rip("verify", chain / "gains.npz", "--rig", QUBE, "--monte-carlo", str(10**9))
-    assert res.exit_code == 1 and "TB of memory" in res.stderr and "fewer plants" in res.stderr
+    # The Monte Carlo runs a chunk at a time: the chunk is what must fit in memory.
+    res = run_rip("verify", chain / "gains.npz", "--rig", QUBE, "--monte-carlo", str(10**9), "--chunk-size", str(10**9))
+    assert res.exit_code == 1 and "TB of memory" in res.stderr and "--chunk-size" in res.stderr
     monkeypatch.setenv("RIP_MAX_MEMORY_MB", "1")
     res = run_rip("simulate", QUBE, "-o", "/dev/null", "--duration", "10")
     assert res.exit_code == 1 and "1 MB is available" in res.stderr
@@ -86,7 +87,10 @@ def test_progress_is_a_line_per_ten_percent_off_a_terminal(chain, tmp_path):
     args = ["verify", chain / "gains.npz", "--rig", QUBE, "--monte-carlo", "5", "--duration", "6", "--x0", "0,0.05,0,0"]
     res = run_rip(*args, "--json")
     lines = [line for line in res.stderr.splitlines() if line.startswith("progress: verifying")]
-    assert 5 <= len(lines) <= 11 and lines[-1].startswith("progress: verifying 100%"), res.stderr
+    # At most a line per tenth; the Monte Carlo advances by completed chunks, so a run of
+    # few chunks may jump several tenths at once.
+    percents = [int(line.split()[2].rstrip("%")) for line in lines]
+    assert 2 <= len(lines) <= 11 and percents == sorted(set(percents)) and percents[-1] == 100, res.stderr
     assert json.loads(res.stdout)["passed"] is True
     res = run_rip(*args, "--quiet")
     assert res.stderr == ""
