@@ -616,7 +616,7 @@ def swingup_verify_tables(summary: dict) -> list:
     mc = summary["monte_carlo"]
     if mc is not None:
         what = f"parameters scaled within ±{mc['spread']:g}" if mc["source"] == "physical" else "rho from rho_cov"
-        low, high = mc["success_ci95"]
+        low, high = mc["success_interval"]
         times = mc["catch_time"]
         pct = times["percentiles"]
         failures = ", ".join(f"{k} {v}" for k, v in mc["failures"].items() if v) or "none"

@@ -42,6 +42,7 @@ import numpy as np
 
 from . import defaults as D
 from .errors import DesignError, InputError
+from .montecarlo import clopper_pearson
 from .verify import Verification as _Verification
 
 SWING, BALANCE = 0, 1
@@ -950,19 +951,6 @@ def hanging_states(n: int, rng: np.random.Generator) -> np.ndarray:
     return np.asarray(HANGING) + rng.uniform(-1.0, 1.0, (n, 4)) * np.asarray(HANGING_SPREAD)
 
 
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (95 % for z = 1.96)."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    # Exactly 0 and 1 at the ends (rounding would put the observed share outside).
-    low = 0.0 if successes == 0 else max(0.0, centre - half)
-    high = 1.0 if successes == n else min(1.0, centre + half)
-    return (low, high)
-
-
 @dataclass
 class SwingUpMonteCarlo:
     """Plants drawn around the nominal, each swung up from its own state near the hanging rest."""
@@ -1006,7 +994,7 @@ class SwingUpMonteCarlo:
 
     def to_dict(self) -> dict:
         passed = int(self.passed.sum())
-        low, high = wilson_interval(passed, self.rho.shape[0])
+        low, high = clopper_pearson(passed, self.rho.shape[0])
         caught = self.metrics.catch_time[np.isfinite(self.metrics.catch_time)]
         failed = ~self.metrics.passed(self.limits)
         return {
@@ -1017,7 +1005,7 @@ class SwingUpMonteCarlo:
             "initial_states": {"around": list(HANGING), "uniform_halfwidth": list(HANGING_SPREAD)},
             "rejected_draws": int(self.rejected),
             "success_rate": self.success_rate,
-            "success_ci95": [low, high],
+            "success_interval": [low, high],
             "passed_plants": passed,
             "failures": {name: int(failed[:, c].sum()) for c, (name, *_) in enumerate(SWINGUP_CHECKS)},
             "catch_time": {
@@ -1232,7 +1220,7 @@ def verify_swingup(
             parameters=parameters, metrics=everything.take(slice(n_x0, n_x0 + monte_carlo)), limits=limits,
             rejected=rejected,
         )
-        low, high = wilson_interval(int(mc.passed.sum()), monte_carlo)
+        low, high = clopper_pearson(int(mc.passed.sum()), monte_carlo)
         checks.append(make_check(
             "monte_carlo_success", mc.success_rate, limits.min_success, ">=", "fraction",
             f"share of {monte_carlo} plants ({_mc_label(mc)}) swung up and balanced from near hanging",
@@ -1598,7 +1586,7 @@ def report_section(K, gains_artefact, rig, model=None, *, monte_carlo: int = 20,
     mc = result.monte_carlo
     extra = ""
     if mc is not None:
-        low, high = wilson_interval(int(mc.passed.sum()), mc.rho.shape[0])
+        low, high = clopper_pearson(int(mc.passed.sum()), mc.rho.shape[0])
         extra = (f"<p>Monte Carlo: {mc.success_rate:.1%} of {mc.rho.shape[0]} plants swung up and balanced from near "
                  f"the hanging rest (95 % interval {low:.1%} … {high:.1%}).</p>")
     html = (f"<p>The whole controller from the hanging rest: swing-up, catch inside the catch region "

@@ -35,7 +35,6 @@ from rip_cli.swingup import (
     swingup_for,
     verify_swingup,
     voltage_for_acceleration,
-    wilson_interval,
 )
 
 from .conftest import QUBE, SRV02
@@ -222,10 +221,13 @@ def test_the_fitted_catch_region_is_held(qube_rig, srv02_rig):
         assert c.catchable(states).all()
 
 
-def test_wilson_interval():
-    low, high = wilson_interval(199, 200)
-    assert 0.97 < low < 0.995 < high <= 1.0
-    assert wilson_interval(0, 0) == (0.0, 1.0)
+def test_success_interval_is_verifys_exact_one():
+    from scipy.stats import binomtest
+
+    from rip_cli.montecarlo import clopper_pearson
+
+    ci = binomtest(199, 200).proportion_ci(confidence_level=0.95, method="exact")
+    assert clopper_pearson(199, 200) == pytest.approx((ci.low, ci.high), rel=1e-9)
 
 
 def test_parameters_validate():
@@ -341,7 +343,7 @@ def test_monte_carlo_is_seeded_and_reports_the_distribution(qube_rig):
     b = verify_swingup(K, d.params, d.rho, qube_rig, monte_carlo=6, seed=5, duration=12.5).to_dict()
     assert a["monte_carlo"] == b["monte_carlo"]
     mc = a["monte_carlo"]
-    assert mc["plants"] == 6 and len(mc["success_ci95"]) == 2 and mc["worst"]
+    assert mc["plants"] == 6 and len(mc["success_interval"]) == 2 and mc["worst"]
     assert sum(mc["attempts"]) == 6
     assert mc["catch_time"]["caught"] <= 6
     c = next(c for c in a["checks"] if c["name"] == "monte_carlo_success")
