@@ -196,7 +196,9 @@ def _SCHEMA_IN_ZIP(data: bytes) -> str | None:
             if info.file_size > 4096:
                 return None
             value = np.load(io.BytesIO(archive.read(info)), allow_pickle=False)
-    except Exception:  # noqa: BLE001 - a hint for a message only; any failure means no hint
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, KeyError, ValueError, OSError, EOFError,
+            NotImplementedError):
+        # A hint for a message only: a file that is not a readable npz gives no hint.
         return None
     return str(value) if value.dtype.kind == "U" and value.shape == () else None
 

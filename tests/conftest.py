@@ -44,6 +44,22 @@ def run_rip(*args, input: str | bytes | None = None) -> CliResult:
     return CliResult(result.exit_code, result.stdout, result.stderr)
 
 
+def numerical_linearization(rho, x, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """``A`` (4, 4), ``B`` (4, 1) of (9-6)/(9-7) at ``x`` by central differences (independent of rip's linearize)."""
+    from rip_cli.model import accelerations
+
+    x = np.asarray(x, dtype=float)
+    A = np.zeros((4, 4))
+    A[0, 2] = A[1, 3] = 1.0
+    for j in range(4):
+        d = np.zeros(4)
+        d[j] = h
+        A[2:, j] = (accelerations(rho, x + d, 0.0) - accelerations(rho, x - d, 0.0)) / (2 * h)
+    B = np.zeros((4, 1))
+    B[2:, 0] = (accelerations(rho, x, h) - accelerations(rho, x, -h)) / (2 * h)
+    return A, B
+
+
 @pytest.fixture
 def rip():
     """``rip(*args, input=None) -> CliResult``; re-raises unexpected exceptions (a traceback is a bug)."""

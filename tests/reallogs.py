@@ -14,8 +14,9 @@ import numpy as np
 
 from rip_cli.feedback import Feedback
 from rip_cli.logs import format_log
-from rip_cli.model import accelerations
 from rip_cli.simulate import excitation, plan_dropouts, random_state
+
+from .conftest import numerical_linearization
 
 DT = 0.008
 DURATION = 4.0
@@ -32,16 +33,7 @@ def hanging_lqr(rho, q=(1.0, 1.0, 0.1, 0.1), r: float = 1.0) -> np.ndarray:
     """LQR gains (4,) about the hanging rest of ``rho`` (Jacobians by central differences)."""
     from scipy.linalg import solve_continuous_are
 
-    x = np.array([0.0, math.pi, 0.0, 0.0])
-    h = 1e-6
-    A = np.zeros((4, 4))
-    A[0, 2] = A[1, 3] = 1.0
-    for j in range(4):
-        d = np.zeros(4)
-        d[j] = h
-        A[2:, j] = (accelerations(rho, x + d, 0.0) - accelerations(rho, x - d, 0.0)) / (2 * h)
-    B = np.zeros((4, 1))
-    B[2:, 0] = (accelerations(rho, x, h) - accelerations(rho, x, -h)) / (2 * h)
+    A, B = numerical_linearization(rho, [0.0, math.pi, 0.0, 0.0])
     P = solve_continuous_are(A, B, np.diag(q), np.array([[r]]))
     return (B.T @ P / r).ravel()
 

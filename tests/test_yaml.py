@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 
 import pytest
 
@@ -85,10 +84,10 @@ def test_an_alias_bomb_is_refused_quickly(tmp_path):
     lines += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 9)}]" for i in range(1, 10)]
     path = tmp_path / "bomb.yaml"
     path.write_text(TEXT.replace("name: qube-servo-2", "\n".join(lines) + "\nname: *a9"))
-    start = time.perf_counter()
-    with pytest.raises(InputError, match="expands to more than"):
+    with pytest.raises(InputError, match="expands to more than") as refused:
         load_rig(path)
-    assert time.perf_counter() - start < 5  # not a timing claim: the unbounded version takes a minute
+    # The unbounded version formatted the expanded value (9^10 items) into its message.
+    assert len(str(refused.value)) < 1000
 
 
 def test_small_aliases_are_fine():

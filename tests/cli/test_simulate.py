@@ -11,9 +11,8 @@ import pandas as pd
 import pytest
 
 from rip_cli.artefacts import save_artefact
-from rip_cli.model import accelerations
 
-from ..conftest import QUBE
+from ..conftest import QUBE, numerical_linearization
 
 
 def test_writes_spec_log(rip, tmp_path):
@@ -77,16 +76,7 @@ def numerical_lqr_gains(rho):
     """LQR gains from a finite-difference Jacobian (independent of rip's linearize)."""
     import control
 
-    x0 = np.zeros(4)
-    A = np.zeros((4, 4))
-    A[0, 2] = A[1, 3] = 1.0
-    eps = 1e-6
-    for j in range(4):
-        dx = np.zeros(4)
-        dx[j] = eps
-        A[2:, j] = (accelerations(rho, x0 + dx, 0.0) - accelerations(rho, x0 - dx, 0.0)) / (2 * eps)
-    B = np.zeros((4, 1))
-    B[2:, 0] = (accelerations(rho, x0, eps) - accelerations(rho, x0, -eps)) / (2 * eps)
+    A, B = numerical_linearization(rho, np.zeros(4))
     K, _, _ = control.lqr(A, B, np.diag([5.0, 50.0, 1.0, 1.0]), 1.0)
     return np.asarray(K)
 
