@@ -79,6 +79,15 @@ MAX_DELAY = 4.0
 HISTORY = int(MAX_DELAY) + 1
 DELAY_STEP = 1e-4
 DELAY_GRID_WINDOWS = 128
+#: A refined delay this close to 0 or MAX_DELAY [samples] is at its bound (warned).
+DELAY_AT_BOUND = 1e-3
+#: Longest RK4 step of the refinement [s] and its fewest substeps per sample (so the
+#: switch of a fractional delay's split hold falls inside a sample). Over its 0.5 s
+#: windows of QUBE logs at 125 Hz, 2 ms steps differ from 0.25 ms ones by 6e-5 rad RMS
+#: (1.7e-3 rad at worst), far below an encoder count (3.1e-3 rad), and move the refined
+#: rho by under 1 % of its standard error, at half the cost of 1 ms steps.
+REFINE_MAX_STEP = 2e-3
+REFINE_MIN_SUBSTEPS = 2
 #: Iterations of the window-state fit at each start (the joint fit finishes the job).
 START_ITERATIONS = 6
 
@@ -207,6 +216,12 @@ def _check_segments(segments, purpose: str) -> float:
                 f"{purpose} pools segments of one sample time (resample, or run them separately)"
             )
     return dt
+
+
+def refine_substeps(dt: float) -> int:
+    """RK4 substeps per sample of the refinement: steps of at most :data:`REFINE_MAX_STEP`,
+    at least :data:`REFINE_MIN_SUBSTEPS`."""
+    return max(REFINE_MIN_SUBSTEPS, math.ceil(dt / REFINE_MAX_STEP - 1e-9))
 
 
 def _window_samples(window: float, dt: float, purpose: str) -> int:
@@ -451,8 +466,8 @@ class OutputErrorRefiner:
         stays near the data (0.5 s is a few swings of a lab pendulum), long enough that
         the dynamics, not the initial velocities, explain the angles.
     substeps : int, optional
-        RK4 steps per sample (default :func:`rip_cli.simulate.default_substeps`, i.e.
-        steps of at most 1 ms).
+        RK4 steps per sample (default :func:`refine_substeps`: steps of at most 2 ms,
+        at least two per sample).
     max_nfev : int
         Most cost evaluations (each one batch integration of all windows) per start.
     ftol, xtol, gtol : float
@@ -899,7 +914,11 @@ class OutputErrorRefiner:
             start, notes = physical_start(rho)
             prepared.append((name, start))
             warnings += notes if name == "start" else [f"{name}: {note}" for note in notes]
-        win = _cut_windows(segments, self.window, self.substeps, "the refinement", feedback=self.feedback,
+        segments = list(segments) if segments is not None else []
+        substeps = self.substeps
+        if substeps is None and segments:
+            substeps = refine_substeps(_check_segments(segments, "the refinement"))
+        win = _cut_windows(segments, self.window, substeps, "the refinement", feedback=self.feedback,
                            v_max=self.v_max)
         W, L = win.count, win.length
         free = self._free()
@@ -978,6 +997,19 @@ class OutputErrorRefiner:
             warnings.append(f"{len(self.trimmed_)} of {W} windows fit far worse than the rest and were left out "
                             f"(a dropped sample or a bump?): {places}{more}")
         self._covariance(q, s, best["r"], win, best["f_scale"], keep)
+        if self.fit_delay and (self.delay_ <= DELAY_AT_BOUND or self.delay_ >= MAX_DELAY - DELAY_AT_BOUND):
+            # A delay held at its bound is not an estimate: the misfit pushed it there (a model
+            # lacking what acts on the motor uses the delay as a knob), and its standard error,
+            # from the curvature at a constrained point, says nothing.
+            low = self.delay_ <= DELAY_AT_BOUND
+            warnings.append(
+                f"the input delay stopped at its bound, {self.delay_:g} samples beyond --delay (the search spans 0 to "
+                f"{MAX_DELAY:g}), where its standard error means nothing: "
+                + ("if the motor sees the command at once, drop --refine-delay; otherwise " if low else
+                   "raise --delay; or ")
+                + "the model lacks what acts on the motor (a controller: --estimate-feedback or --feedback) and the "
+                "delay is no estimate of the rig's"
+            )
         if not self.converged_:
             warnings.append(
                 f"the refinement {self.verdict_}; raise max_nfev or start from a better rho"
@@ -1029,8 +1061,12 @@ class OutputErrorRefiner:
         m, n = kept * r.shape[1], P + s.shape[1] * kept
         s2 = float(np.sum(w * r * r)) / max(m - n, 1)
         cov_q = inverse / np.outer(d, d) * s2
+        # The inverse of an ill-conditioned matrix is symmetric only to its conditioning
+        # (1e-6 relative at scale), more than a covariance reader tolerates: symmetrise.
+        cov_q = 0.5 * (cov_q + cov_q.T)
         G = theta_jacobian(q[:7])
         self.rho_cov_ = G @ cov_q[:7, :7] @ G.T
+        self.rho_cov_ = 0.5 * (self.rho_cov_ + self.rho_cov_.T)
         self.std_ = np.sqrt(np.clip(np.diag(self.rho_cov_), 0.0, None))
         self.ci95_ = np.stack([self.rho_ - 1.96 * self.std_, self.rho_ + 1.96 * self.std_], axis=1)
         self.condition_ = cond
