@@ -834,6 +834,8 @@ class Identification:
         self.refiner = refiner
         self.validation = validation
         self.nominal = nominal
+        #: The nominal model's prediction fit on the validation logs (``--compare`` with ``--validate``).
+        self.nominal_validation = None
         self.logs = list(logs)
         #: How the logs were read (``logs.LogOptions``), when known; recorded in the meta.
         self.log_options = None
@@ -906,6 +908,15 @@ class Identification:
                 "feedback": getattr(ref, "feedback", None), "v_max": getattr(ref, "v_max", None)}
 
     @property
+    def nominal_options(self) -> dict:
+        """What a compared rig's nominal model runs with in :func:`validate`: a known feedback
+        (and its clamp) as given; no estimated inner loop, delay or offset."""
+        fb = self.feedback
+        if fb is None or fb.estimated:
+            return {}
+        return {"feedback": fb, "v_max": getattr(self.least_squares, "v_max", None)}
+
+    @property
     def method(self) -> str:
         return "least-squares + output-error" if self.refiner is not None else "least-squares"
 
@@ -966,6 +977,8 @@ class Identification:
                 "nominal": named(self.nominal["rho"]),
                 "relative_difference": named(relative_difference(self.rho, self.nominal["rho"])),
             }
+            if self.nominal_validation is not None:
+                result["compare"]["validation"] = self.nominal_validation.to_dict()
         return result
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -1070,10 +1083,24 @@ JUNK_RATIO = 20.0
 JUNK_MIN_STEP = 0.1
 
 
-def shifted(seg, shift: int):
-    """The segment with its voltage acting ``shift`` samples later (earlier if negative)."""
+def shifted(seg, shift):
+    """The segment with its voltage acting ``shift`` samples later (earlier if negative).
+
+    A fractional ``shift = n + f`` is the split hold of docs/contract.md (``simulate
+    --input-delay``): over sample ``k`` the motor sees ``v[k-n-1]`` for ``f dt`` and
+    ``v[k-n]`` after, on average ``f v[k-n-1] + (1 - f) v[k-n]`` (the first sample is
+    dropped).
+    """
     from .logs import Segment
 
+    whole = math.floor(shift)
+    fraction = shift - whole
+    if fraction:
+        v = np.asarray(seg.v, dtype=float)
+        seg = Segment(seg.dt, seg.alpha[1:], seg.beta[1:], fraction * v[:-1] + (1.0 - fraction) * v[1:], seg.name,
+                      alpha_step=seg.alpha_step, beta_step=seg.beta_step,
+                      first_row=None if seg.first_row is None else seg.first_row + 1)
+        shift = whole
     if shift == 0:
         return seg
     if shift > 0:
@@ -1116,23 +1143,57 @@ def delay_advice(segments, ls: LeastSquaresIdentifier, delay: int = 0) -> list[s
     subset = _trial_segments(segments, ls)
     if not subset:
         return []
-    base = _trial_unexplained(subset, ls)
-    best_shift, best = 0, base
+    unexplained = {0: _trial_unexplained(subset, ls)}
     for shift in range(-min(delay, DELAY_SEARCH), DELAY_SEARCH + 1):
-        if shift == 0:
-            continue
-        value = _trial_unexplained([shifted(seg, shift) for seg in subset], ls,
-                                   feedback_delay=max(0, ls.feedback_delay + shift))
-        if value < best:
-            best_shift, best = shift, value
+        if shift:
+            unexplained[shift] = _trial_unexplained([shifted(seg, shift) for seg in subset], ls,
+                                                    feedback_delay=max(0, ls.feedback_delay + shift))
+    base = unexplained[0]
+    best_shift = min(unexplained, key=lambda s: (unexplained[s], abs(s)))
+    best = unexplained[best_shift]
+    vertex = fractional_shift(unexplained, best_shift)
+    if not float(vertex).is_integer():
+        # Between two whole shifts: measure the half-sample one (the split hold).
+        unexplained[vertex] = _trial_unexplained([shifted(seg, vertex) for seg in subset], ls,
+                                                 feedback_delay=max(0, ls.feedback_delay + math.floor(vertex)))
+    fraction = vertex != best_shift and unexplained[vertex] < DELAY_GAIN * best
+    if fraction:
+        best_shift, best = vertex, unexplained[vertex]
+    total = delay + best_shift
     if best_shift and best < DELAY_GAIN * base:
+        later = total > delay
+        if float(total).is_integer():
+            what = f"pass --delay {int(total)}"
+        else:
+            # --delay shifts whole samples; the refinement estimates the fraction (and
+            # linearize/verify take it from the rho artefact).
+            what = (f"the input delay is about {total:.1f} samples: pass --delay {math.floor(total)} with "
+                    "--refine --refine-delay, which estimates the fraction")
         return [
             f"the arm equation (9-11) fits {base / max(best, 1e-300):.0f} times better with the command acting "
-            f"{abs(best_shift)} sample(s) {'later' if best_shift > 0 else 'earlier'} (1 - R² {base:.2g} -> "
-            f"{best:.2g}): the motor sees the command {'late' if best_shift > 0 else 'sooner than assumed'}; "
-            f"pass --delay {delay + best_shift}"
+            f"{abs(total - delay):g} sample(s) {'later' if later else 'earlier'} (1 - R² {base:.2g} -> "
+            f"{best:.2g}): the motor sees the command {'late' if later else 'sooner than assumed'}; {what}"
         ]
     return []
+
+
+def fractional_shift(unexplained: dict, best: int) -> float:
+    """The vertex, to half a sample, of the parabola through the best whole shift and its neighbours.
+
+    ``unexplained`` maps a shift [samples] to the arm equation's ``1 - R²``. Near its
+    minimum the misfit grows with the square of the misalignment, so between the two
+    whole shifts of a fractional delay (1.5 samples: 1 and 2 fit alike, both poorly)
+    the vertex tells where to look. ``best`` itself at the search's edge or without a
+    minimum.
+    """
+    mid = unexplained[best]
+    if best - 1 not in unexplained or best + 1 not in unexplained:
+        return best
+    left, right = unexplained[best - 1], unexplained[best + 1]
+    curvature = left - 2.0 * mid + right
+    if not (math.isfinite(curvature) and curvature > 0):
+        return best
+    return round(2.0 * (best + 0.5 * (left - right) / curvature)) / 2.0
 
 
 def junk_advice(segments, skip: int = 0) -> list[str]:
@@ -1277,6 +1338,39 @@ def velocity_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
     return []
 
 
+def shell_glob_advice(paths: Sequence[str], validate: Sequence[str]) -> list[str]:
+    """A warning when ``--validate held/*.csv`` was expanded by the shell.
+
+    The option then got the folder's first file and the rest were fitted. The
+    signature: a folder's one validation log sorts first among its files of that
+    extension, and at least two of the others are fitted.
+    """
+    import os
+
+    fitted = {os.path.abspath(p) for p in paths if p != "-"}
+    folders: dict[str, list[str]] = {}
+    for path in validate:
+        if path != "-":
+            folders.setdefault(os.path.dirname(os.path.abspath(path)), []).append(path)
+    advice = []
+    for folder, held in folders.items():
+        if len(held) != 1:
+            continue
+        suffix = os.path.splitext(held[0])[1]
+        try:
+            names = sorted(n for n in os.listdir(folder) if n.endswith(suffix))
+        except OSError:
+            continue
+        others = [os.path.join(folder, n) for n in names if n != os.path.basename(held[0])]
+        if names and names[0] == os.path.basename(held[0]) and sum(p in fitted for p in others) >= 2:
+            shown = os.path.join(os.path.dirname(held[0]), f"*{suffix}")
+            advice.append(
+                f"--validate got one log of {os.path.dirname(held[0]) or '.'} ({held[0]}) and the folder's other "
+                f"{sum(p in fitted for p in others)} are fitted: if you wrote --validate {shown}, the shell gave "
+                f"--validate only its first file; quote the pattern (--validate '{shown}') or give the folder")
+    return advice
+
+
 def _numeric_failures(function):
     """Report NumPy/SciPy numeric failures of ``function`` as one :class:`EstimationError`."""
     import functools
@@ -1358,26 +1452,13 @@ def identify(
     """
     refine_window = check_window(refine_window, "--refine-window")
     validate_window = check_window(validate_window, "--validate-window")
-    from .logs import dropout_warning, split_at_dropouts
-
     counts = counts_advice(segments)
     advice = junk_advice(segments, skip)
-    segments, dropouts = split_at_dropouts(segments)
-    advice += dropout_warning(dropouts, "the fitted logs")
+    segments, notes = split_logs(segments)
+    advice += notes
     if validation_segments:
-        validation_segments, dropped = split_at_dropouts(validation_segments)
-        advice += dropout_warning(dropped, "the validation logs")
-        if dropped:
-            # Pieces shorter than a prediction window cannot be scored; say which were left out.
-            short = [seg for seg in validation_segments if (len(seg) - 1) * seg.dt < validate_window]
-            validation_segments = [seg for seg in validation_segments if seg not in short]
-            if short:
-                advice.append(f"{len(short)} validation piece(s) shorter than one --validate-window of "
-                              f"{validate_window:g} s were not scored: " + ", ".join(seg.name for seg in short[:6])
-                              + (" …" if len(short) > 6 else ""))
-            if not validation_segments:
-                raise InputError("after splitting at dropped samples no validation piece is as long as one "
-                                 f"--validate-window of {validate_window:g} s; give a shorter window")
+        validation_segments, notes = split_logs(validation_segments, validate_window)
+        advice += notes
     try:
         ls = LeastSquaresIdentifier(
             differentiator, cutoff_hz=cutoff_hz, feedback=feedback, estimate_feedback=estimate_feedback,
@@ -1428,7 +1509,51 @@ def identify(
 
         result.validation = validate(result.rho, list(validation_segments), validate_window,
                                      **result.model_options)
+        if nominal is not None:
+            # The rig file's model on the same windows, with what the user told (a known
+            # controller and its clamp) and nothing estimated: the baseline to beat.
+            result.nominal_validation = validate(nominal["rho"], list(validation_segments), validate_window,
+                                                 **result.nominal_options)
     return result
+
+
+def split_logs(segments, validate_window: float | None = None) -> tuple[list, list[str]]:
+    """Experiments split where samples were dropped, as ``identify`` and ``report`` read them.
+
+    Parameters
+    ----------
+    segments : list of Segment
+    validate_window : s, optional
+        Given for validation logs: pieces shorter than one prediction window cannot be
+        scored and are left out, named.
+
+    Returns
+    -------
+    pieces : list of Segment
+    warnings : list of str
+        The dropouts found (:func:`rip_cli.logs.dropout_warning`) and the pieces left out.
+
+    Raises
+    ------
+    InputError
+        No validation piece is as long as one window.
+    """
+    from .logs import dropout_warning, split_at_dropouts
+
+    pieces, dropped = split_at_dropouts(segments)
+    warnings = dropout_warning(dropped, "the fitted logs" if validate_window is None else "the validation logs")
+    if validate_window is None or not dropped:
+        return pieces, warnings
+    short = [seg for seg in pieces if (len(seg) - 1) * seg.dt < validate_window]
+    pieces = [seg for seg in pieces if seg not in short]
+    if short:
+        warnings.append(f"{len(short)} validation piece(s) shorter than one --validate-window of "
+                        f"{validate_window:g} s were not scored: " + ", ".join(seg.name for seg in short[:6])
+                        + (" …" if len(short) > 6 else ""))
+    if not pieces:
+        raise InputError("after splitting at dropped samples no validation piece is as long as one "
+                         f"--validate-window of {validate_window:g} s; give a shorter window")
+    return pieces, warnings
 
 
 # --------------------------------------------------------------------------------------
@@ -1495,11 +1620,13 @@ def identify_logs(
         Unreadable logs, the same data twice, stdin twice, bad options.
     """
     from .artefacts import Provenance, read_input_bytes
-    from .logs import LogOptions, read_log
+    from .logs import LogOptions, expand_log_paths, read_log
 
     options = (log_options or LogOptions()).validate()
     filter_cutoff = CUTOFF_HZ if filter_cutoff is None else filter_cutoff
-    validate = list(validate or [])
+    paths = expand_log_paths(paths, "log")
+    validate = expand_log_paths(validate or [], "--validate")
+    shell_advice = shell_glob_advice(paths, validate)
     if [*paths, *validate].count("-") > 1:
         raise InputError("standard input ('-') can be read only once; give the other logs as files")
     if differentiator not in DIFFERENTIATORS:
@@ -1567,6 +1694,7 @@ def identify_logs(
         feedback_about=feedback_about, feedback_velocity_cutoff=feedback_velocity_cutoff, v_max=v_max,
     )
     result.log_options = options
+    result.advice = shell_advice + result.advice
     return result, provenance
 
 
@@ -1598,14 +1726,14 @@ def read_identified_logs(model_path, paths: Sequence[str]):
         Logs that are not among the model's inputs (by sha256).
     """
     from .artefacts import load_artefact, read_input_bytes, sha256_bytes
-    from .logs import LogOptions, read_log
+    from .logs import LogOptions, expand_log_paths, read_log
 
     meta = load_artefact(model_path, "rip.rho/1").meta
     known = {entry.get("sha256") for entry in meta.get("inputs", [])}
     stored = meta.get("log_options") or {}
     options = LogOptions(**{k: v for k, v in stored.items() if k in LogOptions.__dataclass_fields__}).validate()
     segments, warnings = [], []
-    for path in paths:
+    for path in expand_log_paths(paths, "log"):
         data = read_input_bytes(path, "log")
         if known and sha256_bytes(data) not in known:
             warnings.append(f"log {path} is not one {model_path} was identified from (its sha256 is not in the model's meta)")

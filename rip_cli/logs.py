@@ -224,6 +224,47 @@ def check_time(t: np.ndarray, where: str, column: str = "t", rel_tol: float = 0.
     return dt
 
 
+#: Characters that make a log path a pattern (``--validate 'held/*.csv'``).
+GLOB_CHARS = "*?["
+
+
+def expand_log_paths(paths, option: str = "log") -> list[str]:
+    """Log paths as given, with a folder read as its ``*.csv`` files and a pattern as its matches.
+
+    A lab's held-out experiments are a folder of files; ``--validate held/*.csv``
+    unquoted would give the option only the first of them (the shell expands the
+    pattern), so a folder (``held/``) or a quoted pattern (``'held/*.csv'``) is expanded
+    here, sorted. ``-`` and existing files are kept as they are.
+
+    Raises
+    ------
+    InputError
+        A folder without ``*.csv`` files, a pattern that matches nothing (named with
+        ``option``).
+    """
+    import glob
+    import os
+
+    out: list[str] = []
+    for path in paths:
+        text = str(path)
+        if text == "-" or os.path.isfile(text):
+            out.append(text)
+        elif os.path.isdir(text):
+            found = sorted(glob.glob(os.path.join(glob.escape(text), "*.csv")))
+            if not found:
+                raise InputError(f"{option} {text}: is a folder without *.csv files")
+            out += found
+        elif any(c in text for c in GLOB_CHARS):
+            found = sorted(p for p in glob.glob(text) if os.path.isfile(p))
+            if not found:
+                raise InputError(f"{option} {text}: no file matches the pattern")
+            out += found
+        else:
+            out.append(text)  # read_input_bytes names a missing file
+    return out
+
+
 def format_log(columns: dict[str, np.ndarray]) -> bytes:
     """CSV bytes of a log with the given columns (in order), full float precision."""
     import pandas as pd

@@ -123,13 +123,16 @@ def identify_tables(result: dict) -> list:
                             ["simulation fit", "before", "after"], rows))
     if "validation" in result:
         val = result["validation"]
+        nominal = (compare or {}).get("validation")
         rows = [
             [angle, val.get(f"{angle}_nrmse"), val.get(f"{angle}_nrmse_mean"), val.get(f"{angle}_nrmse_worst"),
-             val.get(f"{angle}_rmse")]
+             val.get(f"{angle}_rmse")] + ([nominal.get(f"{angle}_rmse")] if nominal else [])
             for angle in ("alpha", "beta")
         ]
-        tables.append(table(f"validation ({val['windows']} windows of {val['window_s']:g} s)",
-                             ["angle", "NRMSE", "mean", "worst window", "RMSE (rad)"], rows))
+        columns = ["angle", "NRMSE", "mean", "worst window", "RMSE (rad)"]
+        if nominal:
+            columns.append(f"RMSE {compare['rig']} (rad)")
+        tables.append(table(f"validation ({val['windows']} windows of {val['window_s']:g} s)", columns, rows))
     return tables
 
 

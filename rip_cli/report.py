@@ -1094,7 +1094,10 @@ def _model_logs(model_path, meta: dict, paths: list, role: str | None, notes: li
     recorded = [entry for entry in meta.get("inputs", []) if isinstance(entry, dict) and not entry.get("schema")]
     fitted = {entry.get("sha256") for entry in recorded if entry.get("role") is None}
     if paths:
-        chosen = [(path, read_input_bytes(path, what)) for path in paths]
+        from .logs import expand_log_paths
+
+        chosen = [(path, read_input_bytes(path, what))
+                  for path in expand_log_paths(paths, "--log" if role is None else "--validate")]
     else:  # the model's own logs, if they are still where and what they were
         chosen = []
         for entry in recorded:
@@ -1115,6 +1118,12 @@ def _model_logs(model_path, meta: dict, paths: list, role: str | None, notes: li
         if role == "validation" and digest in fitted:
             warnings.append(f"validation log {path} is one {model_path} was fitted to: its fit % is not a held-out score")
         segments += read_log(data, f"{what} {path}", options)
+    if segments:
+        from .identify import split_logs
+
+        # Split where samples were dropped, as identify split them (a jump ruins a fit or a window).
+        segments, found = split_logs(segments, VALIDATE_WINDOW_S if role == "validation" else None)
+        warnings += found
     return segments
 
 
