@@ -368,13 +368,14 @@ def pole_damping(poles, dt: float | None = None) -> tuple[np.ndarray, np.ndarray
 class LoopAnalysis:
     """The closed loop ``A - B K`` in one domain: poles, stability and margins.
 
-    ``dt`` is 0 for continuous time; a discrete loop with input delay has ``4 + delay``
-    poles, the delay states included.
+    ``dt`` is 0 for continuous time; a discrete loop with input delay has
+    ``4 + ceil(delay)`` poles, the delay states included (a fractional delay is the
+    split hold of :func:`rip_cli.linearize.fractional_delay`).
     """
 
     poles: np.ndarray
     dt: float
-    delay: int
+    delay: int | float
     margins: Margins | None  # None for a loop that is not stable: margins are undefined
 
     @property
@@ -404,11 +405,12 @@ class LoopAnalysis:
         }
 
 
-def analyse(A, B, K, dt: float | None = None, delay: int = 0) -> LoopAnalysis:
+def analyse(A, B, K, dt: float | None = None, delay: int | float = 0) -> LoopAnalysis:
     """Closed-loop poles and margins of ``u = -K x``.
 
     For a delayed discrete loop, ``A`` and ``B`` are the augmented model of
-    :func:`rip_cli.linearize.augment_delay` and ``K`` acts on the first states only.
+    :func:`rip_cli.linearize.discretize` (whole or fractional ``delay`` [samples]) and
+    ``K`` acts on the first states only.
     Margins are computed for a stable loop only (``None`` otherwise).
     """
     A, B = check_system(A, B)
@@ -418,7 +420,8 @@ def analyse(A, B, K, dt: float | None = None, delay: int = 0) -> LoopAnalysis:
     K = _check_gain(K, A.shape[0])
     poles = np.linalg.eigvals(A - B @ K)
     order = np.lexsort((-poles.imag, -np.abs(poles))) if dt else np.lexsort((-poles.imag, -poles.real))
-    loop = LoopAnalysis(poles=poles[order], dt=float(dt or 0.0), delay=int(delay), margins=None)
+    delay = int(delay) if float(delay).is_integer() else float(delay)
+    loop = LoopAnalysis(poles=poles[order], dt=float(dt or 0.0), delay=delay, margins=None)
     if loop.stable:
         loop.margins = margins(A, B, K, dt)
     return loop
@@ -507,11 +510,15 @@ class Design:
         return arrays
 
 
-def _finish(K, method: str, A, B, dt, delay, settings, what: str) -> Design:
-    """Analyse the loop (delay states included) and refuse one that is not stable."""
+def _finish(K, method: str, A, B, dt, delay, settings, what: str, augmented=None) -> Design:
+    """Analyse the loop (delay states included) and refuse one that is not stable.
+
+    ``augmented`` is the sampled model with its delay states, when the caller has it
+    (a fractional delay needs the continuous model to sample: see :func:`delayed`).
+    """
     K = _check_gain(K, N_STATES)
     if dt and delay:
-        A, B = augment_delay(A, B, delay)
+        A, B = augmented if augmented is not None else augment_delay(A, B, delay)
     loop = analyse(A, B, K, dt, delay)
     design = Design(K=K, method=method, loop=loop, settings=settings)
     if not loop.stable:
@@ -587,7 +594,7 @@ def _riccati(A, B, Q, R, discrete: bool):
     return A, B, Q, R, P, settings
 
 
-def dlqr(Ad, Bd, Q, R, dt: float | None = None, delay: int = 0) -> Design:
+def dlqr(Ad, Bd, Q, R, dt: float | None = None, delay: int | float = 0, augmented=None) -> Design:
     """Discrete-time LQR: minimises the sum of ``x' Q x + u' R u`` over samples.
 
     Parameters
@@ -598,9 +605,12 @@ def dlqr(Ad, Bd, Q, R, dt: float | None = None, delay: int = 0) -> Design:
     dt : float, optional
         Sample time [s], for frequencies and the artefact; without it frequencies are
         per sample.
-    delay : int
+    delay : int or float
         Input delay [samples]. The gain acts on the plant states only (``K`` stays
         (1, 4)); the closed loop is analysed, and must be stable, with the delay states.
+    augmented : (Ad_aug, Bd_aug), optional
+        The sampled model with its delay states (:func:`delayed`); required for a
+        fractional ``delay``, built from ``Ad``, ``Bd`` for a whole one.
 
     Returns
     -------
@@ -608,7 +618,7 @@ def dlqr(Ad, Bd, Q, R, dt: float | None = None, delay: int = 0) -> Design:
     """
     Ad, Bd, Q, R, P, settings = _riccati(Ad, Bd, Q, R, discrete=True)
     K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
-    design = _finish(K, "dlqr", Ad, Bd, dt or 1.0, delay, settings, _lqr_what(Q, "DLQR"))
+    design = _finish(K, "dlqr", Ad, Bd, dt or 1.0, delay, settings, _lqr_what(Q, "DLQR"), augmented)
     if dt is None:
         design.notes.append("no sample time given: frequencies are per sample (as if dt = 1 s)")
     return design
@@ -645,7 +655,7 @@ def ackermann(A, B, poles) -> np.ndarray:
     return (row @ phi_A)[None, :]
 
 
-def place(A, B, poles, dt: float | None = None, delay: int = 0) -> Design:
+def place(A, B, poles, dt: float | None = None, delay: int | float = 0, augmented=None) -> Design:
     """Pole placement by Ackermann's formula (single input).
 
     Parameters
@@ -657,9 +667,11 @@ def place(A, B, poles, dt: float | None = None, delay: int = 0) -> Design:
         conjugate pairs; repeats allowed.
     dt : float, optional
         Discrete design at this sample time [s].
-    delay : int
+    delay : int or float
         Input delay [samples] of a discrete design; the delay states are not placed
         (``K`` acts on the plant states) but the loop is analysed with them.
+    augmented : (Ad_aug, Bd_aug), optional
+        As for :func:`dlqr`.
 
     Notes
     -----
@@ -698,7 +710,7 @@ def place(A, B, poles, dt: float | None = None, delay: int = 0) -> Design:
         )
     settings = {"poles": [[float(q.real), float(q.imag)] for q in p]}
     method = "place-discrete" if dt else "place"
-    return _finish(K, method, A, B, dt, delay, settings, "the placed gain")
+    return _finish(K, method, A, B, dt, delay, settings, "the placed gain", augmented)
 
 
 def _pole_set_error(achieved: np.ndarray, requested: np.ndarray) -> float:
@@ -773,23 +785,24 @@ def design_for(
             "--discrete needs a sample time: the linear model has none; give --dt or run "
             "rip linearize with --dt"
         )
+    augmented = None if sample_dt is None else delayed(model, sample_dt)
     if poles is not None:
         p = check_poles(poles, N_STATES)
         _require_stable_poles(p, discrete=False)  # in the s-plane, as the user gave them
         if discrete:
             z = np.exp(p * sample_dt)
             notes.append(f"s-plane poles placed at z = exp(p dt), dt = {sample_dt:g} s")
-            design = place(Ad, Bd, z, dt=sample_dt, delay=delay)
+            design = place(Ad, Bd, z, dt=sample_dt, delay=delay, augmented=augmented)
             design.settings["s_poles"] = [[float(v.real), float(v.imag)] for v in p]
         else:
             design = place(model.A, model.B, p)
     else:
         Q, R = check_weights(DEFAULT_Q if q is None else q, DEFAULT_R if r is None else r, N_STATES,
                              names=("--q", "--r"))
-        design = dlqr(Ad, Bd, Q, R, dt=sample_dt, delay=delay) if discrete else lqr(model.A, model.B, Q, R)
+        design = (dlqr(Ad, Bd, Q, R, dt=sample_dt, delay=delay, augmented=augmented) if discrete
+                  else lqr(model.A, model.B, Q, R))
     if not discrete and sample_dt is not None:
-        Ad_aug, Bd_aug = augment_delay(Ad, Bd, delay)
-        design.sampled = analyse(Ad_aug, Bd_aug, design.K, sample_dt, delay)
+        design.sampled = analyse(*augmented, design.K, sample_dt, delay)
         if not design.sampled.stable:
             raise DesignError(
                 _unstable_message(f"the continuous {design.method} gain", design.sampled)
@@ -797,6 +810,20 @@ def design_for(
             )
     design.notes.extend(notes)
     return design
+
+
+def delayed(model, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The sampled model of ``model`` at ``dt`` with its input delay's states.
+
+    The linear artefact's own when ``dt`` is its sample time (:attr:`LinearModel.augmented`:
+    its ``Ad``, ``Bd``, and the split hold of a fractional delay); else sampled anew from
+    the continuous ``A``, ``B`` (:func:`rip_cli.linearize.discretize`), the delay kept in samples.
+    """
+    from .linearize import discretize
+
+    if model.dt is not None and abs(dt - model.dt) <= 1e-12 * model.dt:
+        return model.augmented
+    return discretize(model.A, model.B, dt, model.delay)
 
 
 # --------------------------------------------------------------------------------------

@@ -40,8 +40,10 @@ from .rig import Actuator, Rig, Sensors
 
 #: Default cut-off of a controller's velocity filter [Hz] (defined in defaults.py).
 VELOCITY_CUTOFF_HZ = _VELOCITY_CUTOFF_HZ
-#: Relative tolerance on the gains' sample time against the rig's.
+#: Relative tolerance on the gains' sample time against the rig's, and absolute one on
+#: their input delay [samples].
 DT_RTOL = 1e-9
+DELAY_ATOL = 1e-9
 #: A plant whose rates exceed this [rad/s] has left the physical range and is frozen.
 DIVERGED_RATE = 1e4
 
@@ -117,8 +119,8 @@ class StateFeedback:
 # The gains' timing against the rig's
 
 
-def timing_mismatches(sample_time: float, delay: int, gains_dt: float | None, gains_delay: int | None,
-                      where: str = "the rig") -> list[str]:
+def timing_mismatches(sample_time: float, delay: int | float, gains_dt: float | None,
+                      gains_delay: int | float | None, where: str = "the rig") -> list[str]:
     """Warnings when gains were designed for another sample time or delay than the loop's.
 
     The one place rip compares them (tolerance :data:`DT_RTOL`, relative).
@@ -127,13 +129,14 @@ def timing_mismatches(sample_time: float, delay: int, gains_dt: float | None, ga
     ----------
     sample_time : s
         The rig's ``sensors.sample_time``.
-    delay : int
-        The rig's ``actuator.delay`` [samples].
+    delay : int or float
+        The loop's input delay [samples]: the rig's ``actuator.delay``, or an identified
+        fractional one that replaces it.
     gains_dt : s or None
         Sample time the gains were designed (or checked) for; 0 or None: a continuous
         design, nothing to compare.
-    gains_delay : int or None
-        Input delay the gains were designed for [samples], when known.
+    gains_delay : int, float or None
+        Input delay the gains were designed for [samples, possibly fractional], when known.
     where : str
         How the messages name the rig (e.g. ``"rig configs/qube.yaml"``).
     """
@@ -141,23 +144,26 @@ def timing_mismatches(sample_time: float, delay: int, gains_dt: float | None, ga
     if gains_dt and abs(gains_dt - sample_time) > DT_RTOL * sample_time:
         warnings.append(f"the gains were designed for dt = {gains_dt:g} s but {where} samples at {sample_time:g} s; "
                         f"the loop runs at {sample_time:g} s")
-    if gains_dt and gains_delay is not None and gains_delay != delay:
-        warnings.append(f"the gains were designed for an input delay of {gains_delay} sample(s) but {where} has "
-                        f"actuator.delay = {delay}; the loop runs with {delay}")
+    if gains_dt and gains_delay is not None and abs(gains_delay - delay) > DELAY_ATOL:
+        warnings.append(f"the gains were designed for an input delay of {gains_delay:g} sample(s) but {where} has "
+                        f"{'actuator.delay' if float(delay).is_integer() else 'an input delay'} = {delay:g}; "
+                        f"the loop runs with {delay:g}")
     return warnings
 
 
-def gains_timing(artefact) -> tuple[float, int | None]:
+def gains_timing(artefact) -> tuple[float, int | float | None]:
     """``(dt, delay)`` a ``rip.gains/1`` artefact was designed for.
 
-    ``dt`` is 0 for a continuous design; ``delay`` is ``None`` when the artefact does not
-    record a whole, non-negative number of samples.
+    ``dt`` is 0 for a continuous design; ``delay`` [samples] is an int when whole, a
+    float when fractional (designed on an identified delay), ``None`` when the artefact
+    does not record a finite, non-negative one.
     """
     dt = float(artefact.array("dt", ())) if "dt" in artefact.arrays else 0.0
     delay = None
     if "delay" in artefact.arrays:
         value = float(artefact.array("delay", ()))
-        delay = int(value) if value.is_integer() and value >= 0 else None
+        if math.isfinite(value) and value >= 0:
+            delay = int(value) if value.is_integer() else value
     return dt, delay
 
 
@@ -305,7 +311,7 @@ class ClosedLoop:
             whole, fraction = check_input_delay(input_delay)
             actuator = Actuator(v_max=actuator.v_max, delay=whole)
         where = f"rig {rig.source}" if getattr(rig, "source", None) else "the rig"
-        warnings = timing_mismatches(sensors.sample_time, actuator.delay, gains_dt, gains_delay, where)
+        warnings = timing_mismatches(sensors.sample_time, actuator.delay + fraction, gains_dt, gains_delay, where)
         return cls(sensors=sensors, actuator=actuator, controller=controller, velocity_cutoff=velocity_cutoff,
                    substeps=substeps, quantized=quantized, noise_std=noise_std, warnings=tuple(warnings),
                    delay_fraction=fraction, coulomb_v=coulomb_v)

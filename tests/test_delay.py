@@ -256,3 +256,62 @@ def test_the_amplifier_clamps_what_the_inner_loop_adds(qube_rig):
     np.testing.assert_allclose(clamped, np.array(ref), rtol=0, atol=1e-10)
     free = simulate.integrate_batch(rho, x0, v, dt, 2, feedback=fb)[:, 0]
     assert np.max(np.abs(free - clamped)) > 1e-2
+
+
+def _half_step_loop_poles(A, B, K, dt):
+    """Poles of ``u = -K x`` sampled at ``dt`` with 1.5 samples of input delay, built
+    independently of rip's split hold: SciPy's ZOH at ``dt / 2``, where 1.5 samples are 3
+    whole half-steps. State ``[x, u[k-2], u[k-1]]``: over sample k the motor sees
+    ``u[k-2]`` for the first half, ``u[k-1]`` for the second."""
+    from scipy.signal import cont2discrete
+
+    Ah, Bh, *_ = cont2discrete((A, B, np.eye(4), np.zeros((4, 1))), dt / 2, method="zoh")
+    M = np.zeros((6, 6))
+    M[:4, :4] = Ah @ Ah
+    M[:4, 4] = (Ah @ Bh)[:, 0]
+    M[:4, 5] = Bh[:, 0]
+    M[4, 5] = 1.0
+    M[5, :4] = -np.asarray(K).reshape(4)
+    return np.linalg.eigvals(M)
+
+
+@pytest.mark.parametrize("discrete", [True, False])
+def test_design_on_a_fractional_delay_checks_the_loop_that_runs(tmp_path, qube_rig, discrete):
+    """linearize → design → verify with the identified 1.5 samples: the design's poles
+    (4 + 2 delay states) are those of an independent half-rate model of the delayed loop,
+    the gains record 1.5, and verify on a rig without that delay says so."""
+    from rip_cli.artefacts import save_artefact
+    from rip_cli.linearize import discretize
+    from tests.conftest import numerical_linearization
+
+    rho = tmp_path / "rho.npz"
+
+    save_artefact(rho, "rip.rho/1", {"rho": qube_rig.plant.rho(), "rho_cov": np.eye(7) * 1e-12,
+                                     "delay": np.array(1.5), "delay_std": np.array(0.01)}, {})
+    lin, gains = tmp_path / "lin.npz", tmp_path / "gains.npz"
+    assert run_rip("linearize", rho, "--dt", "0.008", "-o", lin, "-q").exit_code == 0
+    result = run_rip("design", lin, "-o", gains, "--json", *(["--discrete"] if discrete else []))
+    assert result.exit_code == 0, result.stderr
+    data = result.json()
+    loop = data if discrete else data["sampled"]
+    assert loop["delay"] == 1.5 and len(loop["poles"] if not discrete else data["closed_loop_poles"]) == 6
+    ours = np.array([complex(*p) for p in (data["closed_loop_poles"] if discrete else loop["poles"])])
+    A, B = numerical_linearization(qube_rig.plant.rho(), np.zeros(4))
+    theirs = _half_step_loop_poles(A, B, data["K"], 0.008)
+    np.testing.assert_allclose(np.sort_complex(ours), np.sort_complex(theirs), atol=1e-6)
+    assert float(np.load(gains)["delay"]) == 1.5
+    # The whole-sample loops differ: the fraction is not rounded away.
+    for whole in (1, 2):
+        Ad, Bd = discretize(A, B, 0.008, whole)
+        K = np.concatenate([data["K"], np.zeros(whole)])
+        other = np.linalg.eigvals(Ad - Bd @ K[None, :])
+        assert abs(np.max(np.abs(other)) - np.max(np.abs(theirs))) > 1e-4
+    rig = tmp_path / "rig125.yaml"
+    rig.write_text(open(QUBE).read().replace("sample_time: 0.002", "sample_time: 0.008"))
+    result = run_rip("verify", gains, "--rig", rig, "--json", "--duration", "5")
+    assert result.exit_code in (0, 3), result.stderr
+    # (A continuous design names no sample time or delay to compare.)
+    assert any("designed for an input delay of 1.5 sample(s)" in w for w in result.json()["warnings"]) == discrete
+    result = run_rip("verify", gains, "--rig", rig, "--model", rho, "--json", "--duration", "5")
+    assert result.exit_code == 0, result.stderr
+    assert not any("designed for an input delay" in w for w in result.json()["warnings"])
