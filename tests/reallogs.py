@@ -53,21 +53,24 @@ class Experiment:
         return {"t": self.t, "alpha": self.alpha, "beta": self.beta, "v": self.v}
 
 
-def experiments(rig, count: int, hidden: Feedback | None = None, dropouts: int = 0, coulomb: float = 0.0,
+def experiments(rig, count: int, hidden: Feedback | None = None, dropouts=0, coulomb: float = 0.0,
                 seed0: int = 0, kind: str = "prbs", x0="random", amplitude: float = AMPLITUDE,
-                velocity_cutoff: float = 8.0) -> list[Experiment]:
+                velocity_cutoff: float = 8.0, input_delay: float | None = None) -> list[Experiment]:
     """``count`` experiments simulated as one batch through the closed loop of ``rip simulate``.
 
     The hidden controller (or, without one, a zero feedback: open loop) runs as
     :class:`~rip_cli.feedback.ExcitedFeedback` in :class:`rip_cli.loop.ClosedLoop`,
     exactly as ``rip simulate --hidden-gains`` runs it, all experiments stepped together.
+    ``dropouts`` is the number of gaps in every experiment, or one number per experiment;
+    ``input_delay`` [samples, fractional] replaces the rig's ``actuator.delay``.
     """
     from rip_cli.feedback import ExcitedFeedback
     from rip_cli.loop import ClosedLoop
 
     dt = rig.sensors.sample_time
     n = int(round(DURATION / dt))
-    plans = [plan_dropouts(n, dropouts, seed0 + i) for i in range(count)]
+    gaps = np.broadcast_to(np.asarray(dropouts, dtype=int), (count,))
+    plans = [plan_dropouts(n, int(gaps[i]), seed0 + i) for i in range(count)]
     n_run = n + max(plan.total for plan in plans)
     v = np.stack([excitation(kind, n_run, dt, amplitude, seed0 + i, BAND) for i in range(count)], axis=1)
     starts = np.stack([random_state(seed0 + i) if isinstance(x0, str) else np.asarray(x0, float)
@@ -75,7 +78,7 @@ def experiments(rig, count: int, hidden: Feedback | None = None, dropouts: int =
     controller = ExcitedFeedback(v, hidden if hidden is not None else Feedback(np.zeros(4)))
     coulomb_v = coulomb * rig.plant.R / rig.plant.k
     loop = ClosedLoop.from_rig(rig, controller, coulomb_v=coulomb_v, require_actuator=False,
-                               velocity_cutoff=velocity_cutoff)
+                               velocity_cutoff=velocity_cutoff, input_delay=input_delay)
     result = loop.run(rig.plant.rho(), starts, n_run, seed=seed0)
     out = []
     for i, plan in enumerate(plans):
@@ -94,3 +97,30 @@ def log_bytes(sims, beta_error: float = 0.0) -> bytes:
             columns[key].append(value + (beta_error if key == "beta" else 0.0))
         columns["segment"].append(np.full(sim.t.size, i))
     return format_log({key: np.concatenate(value) for key, value in columns.items()})
+
+
+#: How ``write_lab_logs`` files are read: the options a user gives ``rip identify``.
+LAB_OPTIONS = ("--time-col", "time", "--alpha-col", "theta", "--beta-col", "alpha", "--v-col", "vm",
+               "--counts", "2048", "--beta-offset", "pi")
+
+
+def write_lab_logs(sims, folder, stem: str = "exp", cpr: int = 2048) -> list:
+    """One CSV per experiment as a QUBE lab logger writes it; returns the paths.
+
+    Quanser's names (``theta`` the arm, ``alpha`` the pendulum, ``vm`` the command),
+    raw encoder counts, the pendulum counting from the hanging rest, a metadata line and
+    a units row before the numbers: read with :data:`LAB_OPTIONS`.
+    """
+    from pathlib import Path
+
+    folder = Path(folder)
+    step = 2 * math.pi / cpr
+    paths = []
+    for i, sim in enumerate(sims):
+        theta = np.rint(sim.alpha / step).astype(np.int64)
+        alpha = np.rint((sim.beta - math.pi) / step).astype(np.int64)
+        rows = "\n".join(f"{t:.3f},{a},{b},{v:.4f}" for t, a, b, v in zip(sim.t, theta, alpha, sim.v))
+        path = folder / f"{stem}_{i:03d}.csv"
+        path.write_text(f"# qube-servo-2 logger, experiment {i}\ntime,theta,alpha,vm\ns,counts,counts,V\n{rows}\n")
+        paths.append(path)
+    return paths

@@ -93,3 +93,19 @@ def test_report_renders_its_plots_in_chromium(rip, chain, tmp_path):
     # The page's own script counts the pictures that decoded with a real size.
     assert re.search(r'data-plots="4/4"', dom), dom[-500:]
     assert "4 of 4 plots rendered" in dom
+
+
+def test_report_splits_its_logs_at_dropped_samples_as_identify_does(rip, chain, tmp_path):
+    """A held-out log that lost samples: the report names the dropouts (identify's
+    warning) and scores the pieces, not a window across the jump."""
+    gappy = tmp_path / "gappy.csv"
+    res = rip("simulate", QUBE, "-o", gappy, "--duration", "6", "--seed", "2", "--dropouts", "2", "--quiet")
+    assert res.exit_code == 0, res.stderr
+    out = tmp_path / "report.html"
+    res = rip("report", "--gains", chain / "gains.npz", "--rig", QUBE, "--model", chain / "rho.npz",
+              "--log", chain / "log.csv", "--validate", gappy, "-o", out, "--duration", "5", "--monte-carlo", "4",
+              "--json")
+    assert res.exit_code == 0, res.stderr
+    dropped = [w for w in res.json()["warnings"] if w.startswith("dropped samples: 2 jumps")]
+    assert len(dropped) == 1 and "validation log" in dropped[0], res.json()["warnings"]
+    assert "gappy.csv" in dropped[0]
