@@ -88,6 +88,12 @@ DELAY_AT_BOUND = 1e-3
 #: rho by under 1 % of its standard error, at half the cost of 1 ms steps.
 REFINE_MAX_STEP = 2e-3
 REFINE_MIN_SUBSTEPS = 2
+#: A failed step whose cost rose only in a few windows (each to more than BROKEN_WINDOW
+#: times its cost, at most BROKEN_SHARE of the windows) while the rest improved damps
+#: those windows' states more instead of the whole step (see ``_levenberg_marquardt``).
+BROKEN_WINDOW = 2.0
+BROKEN_SHARE = 0.05
+MAX_WINDOW_DAMPING = 1e3
 #: Iterations of the window-state fit at each start (the joint fit finishes the job).
 START_ITERATIONS = 6
 
@@ -438,10 +444,16 @@ def _loss(r: np.ndarray, loss: str, f_scale: float, keep=None) -> tuple[float, n
     """
     keep = np.ones(r.shape[0]) if keep is None else keep
     if loss == "linear":
-        return 0.5 * float(np.sum(keep[:, None] * r * r)), np.broadcast_to(keep[:, None], r.shape).copy()
-    z = 1.0 + (r / f_scale) ** 2
-    root = np.sqrt(z)
-    return float(f_scale**2 * np.sum(keep[:, None] * (root - 1.0))), keep[:, None] / root
+        return float(np.sum(_window_loss(r, loss, f_scale, keep))), np.broadcast_to(keep[:, None], r.shape).copy()
+    return float(np.sum(_window_loss(r, loss, f_scale, keep))), keep[:, None] / np.sqrt(1.0 + (r / f_scale) ** 2)
+
+
+def _window_loss(r: np.ndarray, loss: str, f_scale: float, keep=None) -> np.ndarray:
+    """Each window's part (W,) of the cost of :func:`_loss`."""
+    keep = np.ones(r.shape[0]) if keep is None else keep
+    if loss == "linear":
+        return 0.5 * keep * np.sum(r * r, axis=1)
+    return f_scale**2 * keep * np.sum(np.sqrt(1.0 + (r / f_scale) ** 2) - 1.0, axis=1)
 
 
 def _outlying_windows(r: np.ndarray) -> np.ndarray:
@@ -710,10 +722,11 @@ class OutputErrorRefiner:
                 np.einsum("wki,wkj->ij", wJq, Jq), np.einsum("wki,wk->wi", wJs, r), np.einsum("wki,wk->i", wJq, r))
 
     @staticmethod
-    def _schur(Ass, Asq, Aqq, gs, gq, lam: float, frozen=()):
+    def _schur(Ass, Asq, Aqq, gs, gq, lam: float, frozen=(), window_damping=None):
         """Solve the damped block-arrow system ``(A + lam diag A) step = -g``: ``(dq, ds)``.
 
-        Globals in ``frozen`` (at a bound, pushed against it) keep a zero step.
+        Globals in ``frozen`` (at a bound, pushed against it) keep a zero step; window
+        ``w``'s states are damped by ``lam * window_damping[w]`` (default 1).
         """
         f, P = Ass.shape[-1], Aqq.shape[0]
         if len(frozen):
@@ -724,7 +737,8 @@ class OutputErrorRefiner:
             Aqq[frozen, frozen] = 1.0
             gq[frozen] = 0.0
         eye_f, eye_p = np.eye(f), np.eye(P)
-        Ass_d = Ass + (lam * np.einsum("wii->wi", Ass)[:, :, None] + 1e-12 * (1.0 + lam)) * eye_f
+        lam_s = lam if window_damping is None else lam * window_damping[:, None, None]
+        Ass_d = Ass + (lam_s * np.einsum("wii->wi", Ass)[:, :, None] + 1e-12 * (1.0 + lam)) * eye_f
         Aqq_d = Aqq + (lam * np.diag(Aqq) + 1e-12 * (1.0 + lam)) * eye_p
         Y = np.linalg.solve(Ass_d, np.concatenate([Asq, gs[..., None]], axis=-1))
         S = Aqq_d - np.einsum("wfi,wfj->ij", Asq, Y[..., :P])
@@ -753,6 +767,12 @@ class OutputErrorRefiner:
         count[0] += 1
         cost, w = _loss(r, self.loss, f_scale, keep)
         nfev, njev, lam = 1, 0, 1e-3
+        # Extra damping of each window's states. A window whose trajectory flips (a swing
+        # over the top or not) under a long state step makes every trial at a small lam fail
+        # the same way, while the others' steps are good: that window's states alone are
+        # damped more, from then on, instead of the whole step.
+        window_damping = np.ones(win.count)
+        cost_w = _window_loss(r, self.loss, f_scale, keep)
         verdict, converged = None, False
         while verdict is None:
             Jq, Js = self._blocks(q, s, win, r)
@@ -774,7 +794,7 @@ class OutputErrorRefiner:
                     break
                 try:
                     with np.errstate(all="ignore"):
-                        dq, ds = self._schur(Ass, Asq, Aqq, gs, gq, lam, self._at_bound(q, gq))
+                        dq, ds = self._schur(Ass, Asq, Aqq, gs, gq, lam, self._at_bound(q, gq), window_damping)
                 except np.linalg.LinAlgError:
                     dq = ds = None
                 if dq is None or not (np.all(np.isfinite(dq)) and np.all(np.isfinite(ds))):
@@ -787,11 +807,12 @@ class OutputErrorRefiner:
                 if self._progress is not None:
                     self._progress(min(count[0], count[1]), count[1])
                 cost_new, w_new = _loss(r_new, self.loss, f_scale, keep)
+                cost_w_new = _window_loss(r_new, self.loss, f_scale, keep)
                 if cost_new < cost:
                     drop = cost - cost_new
                     small_step = (np.all(np.abs(q_new - q) <= self.xtol * (1.0 + np.abs(q)))
                                   and np.all(np.abs(ds) <= self.xtol * (1.0 + np.abs(s))))
-                    q, s, r, w = q_new, s_new, r_new, w_new
+                    q, s, r, w, cost_w = q_new, s_new, r_new, w_new, cost_w_new
                     previous, cost = cost, cost_new
                     lam = max(lam / 3.0, 1e-9)
                     if drop <= self.ftol * previous:
@@ -799,6 +820,13 @@ class OutputErrorRefiner:
                     elif small_step:
                         verdict, converged = "converged: step below xtol", True
                     break
+                broke = cost_w_new > BROKEN_WINDOW * cost_w + 1e-12 * cost / win.count
+                # (Held back to the limit and still broken: the global step flips it; damp all.)
+                if (broke.any() and broke.sum() <= max(1, BROKEN_SHARE * win.count)
+                        and np.all(window_damping[broke] < MAX_WINDOW_DAMPING)
+                        and np.sum(cost_w_new[~broke]) < np.sum(cost_w[~broke])):
+                    window_damping[broke] *= 10.0  # the same lam, those windows held back
+                    continue
                 lam *= 4.0
         return dict(q=q, s=s, r=r, cost=cost, nfev=nfev, njev=njev, verdict=verdict, converged=converged)
 

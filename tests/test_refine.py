@@ -325,3 +325,42 @@ def test_a_log_where_nothing_moves_is_an_estimation_error(qube_rig):
     still = Segment(0.002, np.zeros(n), np.full(n, math.pi), np.zeros(n), "still.csv")
     with pytest.raises(EstimationError, match="rank deficient.*excite the rig"):
         refine.OutputErrorRefiner().fit([still], qube_rig.plant.rho())
+
+
+def test_schur_step_solves_the_damped_normal_equations_and_window_damping_holds_a_window_back():
+    """The block-arrow solve equals a dense solve of ``(A + lam D) p = -g`` with each
+    window's diagonal damped by its own factor; a window damped without bound keeps its
+    states (a zero step) while the rest solve as if its states were fixed."""
+    rng = np.random.default_rng(3)
+    W, f, P, m = 5, 2, 3, 12
+    Jq, Js, r = rng.normal(size=(W, m, P)), rng.normal(size=(W, m, f)), rng.normal(size=(W, m))
+    w = np.ones((W, m))
+    Ass, Asq, Aqq, gs, gq = refine.OutputErrorRefiner._normal(Jq, Js, w, r)
+    lam, damping = 0.3, np.array([1.0, 1.0, 7.0, 1.0, 1.0])
+    dq, ds = refine.OutputErrorRefiner._schur(Ass, Asq, Aqq, gs, gq, lam, (), damping)
+    J = np.zeros((W * m, P + W * f))
+    for i in range(W):
+        J[i * m:(i + 1) * m, :P] = Jq[i]
+        J[i * m:(i + 1) * m, P + i * f:P + (i + 1) * f] = Js[i]
+    A, g = J.T @ J, J.T @ r.ravel()
+    D = np.diag(A).copy()
+    D[P:] *= np.repeat(damping, f)
+    dense = np.linalg.solve(A + lam * np.diag(D) + 1e-12 * (1 + lam) * np.eye(A.shape[0]), -g)
+    np.testing.assert_allclose(np.concatenate([dq, ds.ravel()]), dense, rtol=1e-9, atol=1e-12)
+    damping[2] = 1e15
+    dq, ds = refine.OutputErrorRefiner._schur(Ass, Asq, Aqq, gs, gq, lam, (), damping)
+    assert np.max(np.abs(ds[2])) < 1e-12
+    keep = np.r_[0:P + 2 * f, P + 3 * f:P + W * f]  # window 2's states fixed
+    A2, g2 = A[np.ix_(keep, keep)], g[keep]
+    fixed = np.linalg.solve(A2 + lam * np.diag(D[keep]) + 1e-12 * (1 + lam) * np.eye(keep.size), -g2)
+    np.testing.assert_allclose(dq, fixed[:P], rtol=1e-6)
+
+
+def test_window_loss_is_each_windows_part_of_the_cost():
+    r = np.random.default_rng(4).normal(size=(6, 10))
+    keep = np.array([1, 1, 0.5, 1, 1e-8, 1])
+    for loss in refine.LOSSES:
+        total, _ = refine._loss(r, loss, 0.7, keep)
+        parts = refine._window_loss(r, loss, 0.7, keep)
+        assert parts.shape == (6,) and np.sum(parts) == pytest.approx(total, rel=1e-12)
+    np.testing.assert_allclose(refine._window_loss(r, "linear", 1.0), 0.5 * np.sum(r * r, axis=1))
