@@ -1501,6 +1501,7 @@ def identify(
         # The refinement starts from the zero the least squares corrected (true = logged + offset).
         options.setdefault("beta_offset", (ls.beta_offset_ or 0.0) if ls.beta_offset_corrected_ else 0.0)
         options.setdefault("v_max", ls.v_max)
+        options.setdefault("velocity_cutoff", ls.velocity_cutoff)
         refiner = OutputErrorRefiner(window=refine_window, **options).fit(
             long_enough, ls.rho_, starts=refine_starts, progress=progress)
     result = Identification(ls, refiner, nominal=nominal, logs=logs, advice=advice, read_delay=delay)

@@ -44,7 +44,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .defaults import REFINE_WINDOW_S
+from .defaults import REFINE_WINDOW_S, VELOCITY_CUTOFF_HZ
 from .errors import EstimationError, InputError
 from .model import RHO_NAMES, consistency_problems
 from .simulate import default_substeps, integrate_batch
@@ -199,6 +199,7 @@ class _Windows:
     history: np.ndarray | None = None
     feedback: object = None
     v_max: float | None = None
+    skipped: list = field(default_factory=list)
 
     @property
     def count(self) -> int:
@@ -241,13 +242,23 @@ def _window_samples(window: float, dt: float, purpose: str) -> int:
     return length
 
 
-def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None, v_max=None) -> _Windows:
+def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None, v_max=None,
+                 logged_feedback: float | None = None) -> _Windows:
     """Cut every segment into consecutive windows of ``window`` seconds.
 
     The windows cover every sample: ``ceil((n - 1) / L)`` windows of ``L`` steps, their
     starts spread evenly from the first sample to the last start that fits, so
     neighbours share a boundary sample or overlap by a few samples. Initial velocities
     are a Savitzky–Golay estimate, only a starting point for the fits that follow.
+
+    With ``logged_feedback`` (the logging controller's velocity cut-off [Hz]) the
+    ``feedback`` acted on what that controller computed from the logged readings
+    (:func:`rip_cli.feedback.controller_estimate`): the voltage the motor saw is then
+    known from the log, ``v - K (x_hat - x_ref) - v0`` clamped to ``v_max``, and is the
+    windows' input (no feedback inside the simulation). The first
+    :func:`~rip_cli.feedback.settle_samples` of each segment, while the filter's unknown
+    start decays, are not windowed; a segment left shorter than a window is skipped
+    (named in ``skipped``). Without it, the feedback acts on the simulated state.
     """
     from .differentiate import SavitzkyGolay
 
@@ -259,9 +270,18 @@ def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None,
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
         raise InputError(f"{purpose}: substeps must be a whole number >= 1, got {substeps!r}")
     diff = SavitzkyGolay.for_signal(dt)
-    x0, v, y, names, starts, history = [], [], [], [], [], []
+    logged = feedback is not None and logged_feedback is not None
+    first = 0
+    if logged:
+        from .feedback import controller_estimate, settle_samples
+
+        first = settle_samples(dt, logged_feedback)
+    x0, v, y, names, starts, history, skipped = [], [], [], [], [], [], []
     for seg in segments:
         n = len(seg.alpha)
+        if logged and not spans_window(n - first, window, dt):
+            skipped.append(seg.name)
+            continue
         if not spans_window(n, window, dt):
             raise InputError(
                 f"{seg.name}: {n} samples ({n * dt:.4g} s) are shorter than one window of {window:g} s "
@@ -270,8 +290,9 @@ def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None,
         angles = np.stack([seg.alpha, seg.beta], axis=-1)
         # Enough windows to cover the whole segment, spread evenly: neighbours overlap
         # by less than a window / count instead of a tail of up to a window being lost.
-        count = -(-(n - 1) // length)
-        begin = np.round(np.linspace(0, n - 1 - length, count)).astype(int) if count > 1 else np.zeros(1, int)
+        count = -(-(n - 1 - first) // length)
+        begin = first + (np.round(np.linspace(0, n - 1 - first - length, count)).astype(int) if count > 1
+                         else np.zeros(1, int))
         if n >= 2 * diff.edge(dt) + 1:
             rates = diff.d(angles, dt, 1)
         else:
@@ -279,25 +300,31 @@ def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None,
         states = np.concatenate([angles, rates], axis=1)
         x0.append(states[begin])
         volts = np.asarray(seg.v, dtype=float)
-        idx = begin[:, None] + np.arange(length)[None, :]
-        v.append(volts[idx].T)
-        y.append(angles[idx + 1])
-        # What the motor saw before each window: a delay reaches back into it. Before
-        # the log began, its first command is taken to have been held.
-        seen = volts if feedback is None else feedback.applied(volts, states)
+        # What the motor saw: a delay reaches back before each window. Before the log
+        # began, its first command is taken to have been held.
+        if logged:
+            seen = feedback.applied(volts, controller_estimate(seg.alpha, seg.beta, dt, logged_feedback))
+        else:
+            seen = volts if feedback is None else feedback.applied(volts, states)
         if v_max is not None:
             seen = np.clip(seen, -v_max, v_max)
+        idx = begin[:, None] + np.arange(length)[None, :]
+        v.append((seen if logged else volts)[idx].T)
+        y.append(angles[idx + 1])
         back = np.clip(begin[:, None] + np.arange(-HISTORY, 0)[None, :], 0, None)
         history.append(seen[back].T)
         names += [seg.name] * count
         starts.append(begin)
+    if not x0:
+        raise InputError(f"{purpose}: no segment spans one window of {window:g} s after the first {first} samples "
+                         "(the controller's velocity filter settling); use a shorter window or longer logs")
     x0 = np.concatenate(x0)
     y = np.concatenate(y)
     motion = np.sqrt(np.mean((y - x0[:, None, :2]) ** 2, axis=(0, 1)))
     return _Windows(
         dt=dt, length=length, substeps=int(substeps), x0=x0, v=np.concatenate(v, axis=1), y=y,
         motion=motion, names=names, starts=np.concatenate(starts), history=np.concatenate(history, axis=1),
-        feedback=feedback, v_max=v_max,
+        feedback=None if logged else feedback, v_max=None if logged else v_max, skipped=skipped,
     )
 
 
@@ -501,8 +528,15 @@ class OutputErrorRefiner:
         count off, which biased rho by up to 0.6 % (20 standard errors) on a 20 s,
         2048-count SRV02 log where freeing them left < 0.02 % (bench_refine.py).
     feedback : rip_cli.feedback.Feedback, optional
-        A known inner loop that acted on the motor: each window is simulated with
-        ``v - K (x - x_ref) - v0`` from its *simulated* state.
+        A known inner loop that acted on the motor. It acted on what the logging
+        controller computed from its readings, which the log holds: the motor saw
+        ``v - K (x_hat - x_ref) - v0`` with ``x_hat`` the readings and their filtered
+        differences (``velocity_cutoff``), so that voltage drives each window. (Acting on
+        the simulated state instead leaves out the filter's lag: with a hanging LQR's
+        velocity gains at 125 Hz that biased rho5 by 20 % and the delay by 0.3 sample.)
+    velocity_cutoff : Hz
+        The logging controller's velocity filter (``identify --feedback-velocity-cutoff``);
+        ``inf`` for plain first differences.
     v_max : float, optional
         The amplifier's clamp [V] on what the motor sees (matters with a feedback).
     delay : float
@@ -571,7 +605,8 @@ class OutputErrorRefiner:
                  free_angles: bool = True, solver: str = "schur", feedback=None, delay: float = 0.0,
                  fit_delay: bool = False, beta_offset: float = 0.0, fit_beta_offset: bool = False,
                  loss: str = "linear",
-                 f_scale: float | None = None, trim: bool = True, v_max: float | None = None):
+                 f_scale: float | None = None, trim: bool = True, v_max: float | None = None,
+                 velocity_cutoff: float = VELOCITY_CUTOFF_HZ):
         self.window = window
         self.free_angles = free_angles
         self.substeps = substeps
@@ -590,6 +625,7 @@ class OutputErrorRefiner:
         self.f_scale = f_scale
         self.trim = trim
         self.v_max = v_max
+        self.velocity_cutoff = velocity_cutoff
 
     # -- the parameters ---------------------------------------------------------------
     # Globals q = [theta (7), delay (if fitted), eps (if fitted)]; window states s (W, f).
@@ -947,7 +983,11 @@ class OutputErrorRefiner:
         if substeps is None and segments:
             substeps = refine_substeps(_check_segments(segments, "the refinement"))
         win = _cut_windows(segments, self.window, substeps, "the refinement", feedback=self.feedback,
-                           v_max=self.v_max)
+                           v_max=self.v_max, logged_feedback=self.velocity_cutoff)
+        if win.skipped:
+            warnings.append(f"{len(win.skipped)} experiment(s) or piece(s) shorter than one window once the "
+                            "controller's velocity filter settled were not refined: " + ", ".join(win.skipped[:6])
+                            + (" …" if len(win.skipped) > 6 else ""))
         W, L = win.count, win.length
         free = self._free()
         budget = int(self.max_nfev)

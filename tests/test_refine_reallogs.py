@@ -69,11 +69,14 @@ def test_known_feedback_recovers_rho_within_half_a_percent(qube_rig):
     rig = rig_125(qube_rig)
     true = rig.plant.rho()
     logs = [real_log(rig, 4.0, seed, K=K_HANG, name=f"run{seed}.csv") for seed in range(3)]
-    fit = refine.OutputErrorRefiner(feedback=Feedback(K=K_HANG, about="hanging")).fit(logs, start_of(true))
+    # The controller differenced its readings without a filter (an infinite cut-off).
+    fit = refine.OutputErrorRefiner(feedback=Feedback(K=K_HANG, about="hanging"),
+                                    velocity_cutoff=math.inf).fit(logs, start_of(true))
     assert fit.converged_, fit.verdict_
     error = fit.rho_ / true - 1
-    # Measured: at most 0.33 % (rho1), the controller's quantized readings and difference
-    # velocities being what the refinement does not model.
+    # The voltage the motor saw is known from the logged readings. Measured: rho5 0.36 %
+    # (2.7 standard errors), the others within 0.07 % (rho1 0.03 %, 0.33 % when the
+    # feedback acted on the simulated state instead).
     assert np.all(np.abs(error) < 0.005), error
     assert fit.to_dict()["feedback"]["about"] == "hanging"
     # Told nothing of the controller, the same fit is far off.
@@ -234,3 +237,24 @@ def test_refine_options_on_the_command_line(tmp_path, qube_rig):
     # Refinement settings without --refine are a usage mistake, said so.
     result = run_rip("identify", str(log), "--refine-delay")
     assert result.exit_code == 1 and "--refine" in result.stderr
+
+
+def test_known_lqr_through_the_controllers_velocity_filter_and_a_fractional_delay(qube_rig):
+    """The issue's controller (a hanging LQR with velocity gains, velocities filtered at
+    8 Hz by rip's own loop) and 1.5 samples of delay: the refinement drives the model with
+    the voltage the controller computed from the logged readings, and recovers rho within
+    0.5 % and the delay within 0.1 sample. (With the feedback on the simulated state, the
+    filter's lag went missing: rho5 came out 20 % low and the delay 1.81.)"""
+    from rip_cli.identify import identify
+    from rip_cli.logs import read_log
+
+    from .reallogs import at_rate, experiments, hanging_lqr, log_bytes
+
+    rig = at_rate(qube_rig)
+    hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")
+    segments = read_log(log_bytes(experiments(rig, 6, hidden=hidden, input_delay=1.5, seed0=90)), "log lqr.csv")
+    found = identify(segments, feedback=hidden, v_max=10.0, refine=True, refine_options={"fit_delay": True})
+    assert found.refiner.converged_, found.refiner.verdict_
+    error = found.rho / rig.plant.rho() - 1
+    assert np.all(np.abs(error) < 0.005), error
+    assert abs(found.refiner.delay_ - 1.5) < 0.1, found.refiner.delay_
