@@ -1,11 +1,11 @@
 """Refinement at the scale of the issue's real data set, and against SciPy's reference.
 
 150 experiments × 4 s at 125 Hz (75 000 samples) of the QUBE (2048 cpr), each started
-mid-swing (pendulum up to ±1 rad from hanging, spinning up to ±3 rad/s), under a ±3 V
-random-binary excitation, with what real logs hold: a controller on the motor about the
-hanging rest (``v − K (x − x_hang)``, only ``v`` logged), 1.5 samples of input delay, and
-a few dropped samples (10 samples missing at 20 places). Simulated in one batch by
-``simulate.integrate_batch`` (10 substeps), quantized.
+mid-swing (``simulate.random_state``), under a ±3 V random-binary excitation, with what
+real logs hold: a controller on the motor about the hanging rest (``v − K (x̂ − x_hang)``
+on its readings and 8 Hz filtered-difference velocities, only ``v`` logged), 1.5 samples
+of input delay, and a few dropped samples (5–12 samples missing in 20 experiments).
+Simulated in one batch through rip's closed loop (``tests/reallogs.py``).
 
 1. Scale: ``OutputErrorRefiner(feedback=K, fit_delay=True)`` on all 150 experiments, from
    the truth perturbed by ±5 %; median wall time of several runs [target ≤ 60 s on this
@@ -23,7 +23,6 @@ Run as ``python bench/bench_refine_reallogs.py [--quick]``.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import statistics
 import sys
@@ -40,6 +39,7 @@ from rip_cli.logs import Segment  # noqa: E402
 from rip_cli.model import RHO_NAMES  # noqa: E402
 from rip_cli.refine import OutputErrorRefiner  # noqa: E402
 from rip_cli.rig import Sensors, load_rig  # noqa: E402
+from tests.reallogs import experiments  # noqa: E402
 from timing import timed  # noqa: E402
 
 EXPERIMENTS, DURATION, DT, DELAY, DROPOUTS = 150, 4.0, 0.008, 1.5, 20
@@ -48,21 +48,13 @@ TARGET_S = 60.0
 
 
 def make_logs(rig, count=EXPERIMENTS, seed=0):
+    """The experiments through rip's closed loop (``tests/reallogs.py``): the controller acts
+    on its quantized readings and filtered-difference velocities, as on the rig."""
     n = simulate.n_samples(DURATION, DT)
-    rng = np.random.default_rng(seed)
-    v = np.stack([simulate.excitation("prbs", n, DT, 3.0, seed=i, band=(0.5, 4.0)) for i in range(count)], axis=1)
-    x0 = np.column_stack([np.zeros(count), math.pi + rng.uniform(-1, 1, count), np.zeros(count),
-                          rng.uniform(-3, 3, count)])
-    x = simulate.integrate_batch(rig.plant.rho(), x0, v[:-1], DT, 10, delay=DELAY, history=np.zeros(3),
-                                 feedback=FEEDBACK)
-    step = 2 * math.pi / 2048
-    angles = np.round(x[:, :, :2] / step) * step
-    logs = [Segment(DT, angles[:, i, 0], angles[:, i, 1], v[:, i], f"run{i:03d}.csv") for i in range(count)]
-    for j, i in enumerate(rng.choice(count, min(DROPOUTS, count), replace=False)):
-        seg, at = logs[i], int(rng.integers(50, n - 60))
-        keep = np.r_[0:at, at + 10:n]
-        logs[i] = Segment(DT, seg.alpha[keep], seg.beta[keep], seg.v[keep], seg.name)
-    return logs
+    gaps = np.zeros(count, int)
+    gaps[np.random.default_rng(seed).choice(count, min(DROPOUTS, count), replace=False)] = 1
+    sims = experiments(rig, count, hidden=FEEDBACK, dropouts=gaps, input_delay=DELAY, amplitude=3.0, seed0=seed)
+    return [Segment(DT, e.alpha[:n], e.beta[:n], e.v[:n], f"run{i:03d}.csv") for i, e in enumerate(sims)]
 
 
 def load():
@@ -78,6 +70,9 @@ def run(label, make, logs, rho0, true, repeats):
     extra = f", delay {fit.delay_:.3f} ± {fit.delay_std_:.3f} samples" if fit.delay_std_ is not None else ""
     print(f"    fit RMSE alpha {fit.fit_after_['alpha_rmse']:.4g}, beta {fit.fit_after_['beta_rmse']:.4g} rad; "
           f"trimmed windows {len(fit.trimmed_)}{extra}")
+    for warning in fit.warnings_:
+        if "its bound" in warning:
+            print(f"    warning: {warning}")
     return fit, statistics.median(wall)
 
 
@@ -97,6 +92,8 @@ def main(quick=False):
     fit, wall = run("known feedback, delay estimated", known, logs, rho0, true, repeats)
     ok = wall <= TARGET_S and fit.converged_ and abs(fit.delay_ - DELAY) < 0.1
     print(f"    [{'PASS' if ok else 'FAIL'} <= {TARGET_S:g} s, converged, delay within 0.1 sample]")
+    # The model then lacks the controller: the delay is a knob the fit uses against that
+    # misfit, not an estimate of the rig's (it may stop at a bound; the refiner says so).
     run("no feedback option (model lacks the controller), delay estimated",
         lambda: OutputErrorRefiner(fit_delay=True), logs, rho0, true, 1)
 
