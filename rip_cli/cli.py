@@ -181,7 +181,8 @@ def simulate(
 @app.command()
 @run
 def identify(
-    logs: List[str] = typer.Argument(..., metavar="LOG.csv...", help="Encoder logs to fit ('-' = standard input)."),
+    logs: List[str] = typer.Argument(..., metavar="LOG.csv...",
+                                     help="Encoder logs to fit ('-' = standard input; a folder or quoted pattern: its *.csv)."),
     output: Optional[str] = typer.Option(
         None, "-o", "--output", metavar="rho.npz", help="rip.rho/1 artefact to write ('-' = stdout); omit to only print."
     ),
@@ -244,7 +245,8 @@ def identify(
         help="Refinement: also start from this rig's nominal rho (repeatable); the best fit is kept.",
     ),
     validate: Optional[List[str]] = typer.Option(
-        None, "--validate", metavar="LOG.csv", help="Score the model on this log (read with the same options, not fitted); repeatable."
+        None, "--validate", metavar="LOG.csv|FOLDER",
+        help="Score the model on this log (read with the same options, not fitted); repeatable; a folder or quoted pattern: its *.csv."
     ),
     validate_window: float = typer.Option(D.VALIDATE_WINDOW_S, "--validate-window", metavar="S",
                                           help="Prediction window of --validate (s)."),
