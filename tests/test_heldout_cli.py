@@ -49,11 +49,18 @@ def _identify(rip, lab, *extra):
     return result.json()
 
 
-def test_held_out_score_of_the_model_and_the_datasheet_has_the_issues_shape(rip, lab):
+def test_held_out_score_of_the_model_and_the_datasheet_has_the_issues_shape(rip, lab, tmp_path):
     """Without a feedback option the refined model is physical and predicts the held-out
-    logs better than the datasheet; with --estimate-feedback much better (the issue's shape)."""
+    logs better than the datasheet; with --estimate-feedback much better (the issue's shape).
+    The artefact written goes on down the chain (its covariance exactly symmetric)."""
     plain = _identify(rip, lab)
-    looped = _identify(rip, lab, "--estimate-feedback", "--feedback-about", "hanging", "--v-max", "10")
+    rho = tmp_path / "rho.npz"
+    looped = _identify(rip, lab, "--estimate-feedback", "--feedback-about", "hanging", "--v-max", "10", "-o", rho)
+    cov = np.load(rho)["rho_cov"]
+    assert np.array_equal(cov, cov.T)
+    result = rip("linearize", rho, "--dt", "0.008", "-o", tmp_path / "lin.npz", "--json")
+    assert result.exit_code == 0, result.stderr
+    assert result.json()["discrete"]["delay"] == pytest.approx(looped["delay"]["samples"])
     datasheet = plain["compare"]["validation"]["beta_rmse"]
     # The datasheet is scored on the same windows whatever the model (nothing estimated).
     assert looped["compare"]["validation"] == plain["compare"]["validation"]
