@@ -407,7 +407,7 @@ def design(
     swing_up: bool = typer.Option(
         False, "--swing-up", help="Add an energy swing-up and catch (from the hanging rest) to the gains; needs --rig.",
     ),
-    arm_limit: Optional[float] = typer.Option(None, "--arm-limit", metavar="RAD", help="Swing-up: the arm's travel limit (default pi/2)."),
+    arm_limit: Optional[float] = typer.Option(None, "--arm-limit", metavar="RAD", help="Swing-up: the arm's travel limit (default: the rig's actuator.arm_limit, else pi/2)."),
     energy_gain: Optional[float] = typer.Option(None, "--energy-gain", metavar="K", help="Swing-up: arm acceleration per unit of energy error (default from rho)."),
     catch_angle: Optional[float] = typer.Option(
         None, "--catch-angle", metavar="RAD",

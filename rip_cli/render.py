@@ -608,7 +608,7 @@ def swingup_verify_tables(summary: dict) -> list:
             ["|beta| below", f"{region['catch_angle']:.4g} rad"],
             ["energy between", f"{-region['catch_energy_below']:.4g} … {region['catch_energy']:.4g} rad²/s²"],
             ["|alpha_dot| below", f"{region['catch_rate']:.4g} rad/s"],
-            ["|alpha|, |alpha + lead alpha_dot| below", f"{region['catch_arm']:.4g} rad (lead {region['catch_lead']:.3g} s)"],
+            ["arm predicted within", f"{region['catch_arm']:.4g} rad over the next {region['catch_horizon']:.3g} s"],
             ["edge states held", f"{region['held']} of {region['states']}"],
             ["worst |alpha| from the edge", f"{num(region['worst_max_abs_alpha'])} rad"],
         ],

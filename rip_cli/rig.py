@@ -139,10 +139,13 @@ class Sensors:
 
 @dataclass(frozen=True)
 class Actuator:
-    """Amplifier: symmetric saturation ``v_max`` [V] and a delay in whole samples."""
+    """Amplifier: symmetric saturation ``v_max`` [V] and a delay in whole samples; and the
+    arm's travel ``arm_limit`` [rad] either side of its zero (None: not given), which the
+    swing-up keeps the arm within."""
 
     v_max: float = math.inf
     delay: int = 0
+    arm_limit: float | None = None
 
 
 @dataclass(frozen=True)
@@ -165,7 +168,7 @@ class Rig:
             "sensors": None if self.sensors is None else dataclasses.asdict(self.sensors),
             "actuator": None if self.actuator is None else {
                 "v_max": self.actuator.v_max if math.isfinite(self.actuator.v_max) else None,
-                "delay": self.actuator.delay},
+                "delay": self.actuator.delay, "arm_limit": self.actuator.arm_limit},
             "warnings": list(self.warnings),
         }
 
@@ -322,7 +325,7 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
     actuator = None
     actuator_doc = _section(data, "actuator", problems, required=False)
     if actuator_doc is not None:
-        _no_unknown(actuator_doc, {"v_max", "delay"}, problems, "actuator.")
+        _no_unknown(actuator_doc, {"v_max", "delay", "arm_limit"}, problems, "actuator.")
         v_max = actuator_doc.get("v_max")
         v_max = math.inf if v_max is None else _number(v_max, problems, "actuator.v_max")
         if v_max is not None and not v_max > 0:
@@ -334,8 +337,17 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
         if isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= MAX_DELAY:
             problems.add(f"'actuator.delay' must be a whole number of samples, 0 to {MAX_DELAY}, got {_clip(delay)}")
             delay = None
-        if v_max is not None and delay is not None:
-            actuator = Actuator(v_max=v_max, delay=delay)
+        arm_limit = actuator_doc.get("arm_limit")
+        if arm_limit is not None:
+            arm_limit = _number(arm_limit, problems, "actuator.arm_limit")
+            if arm_limit is not None and not (math.isfinite(arm_limit) and 0 < arm_limit <= 2 * math.pi):
+                problems.add(f"'actuator.arm_limit' must be an angle in (0, 2 pi] rad, got {arm_limit:g}")
+                arm_limit = None
+            bad_arm = arm_limit is None
+        else:
+            bad_arm = False
+        if v_max is not None and delay is not None and not bad_arm:
+            actuator = Actuator(v_max=v_max, delay=delay, arm_limit=arm_limit)
 
     problems.raise_any()
     plant = Plant(**values)

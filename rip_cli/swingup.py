@@ -18,10 +18,12 @@ The controller has two modes, switched per plant inside a vectorised batch:
 * ``BALANCE`` (1): ``u = -K x_hat`` with beta wrapped to (-pi, pi].
 
 ``SWING`` hands over to ``BALANCE`` inside the catch region (``|beta| < catch_angle``,
-the energy within a band around ``E_up``, the arm slow and near the middle, the pendulum
-approaching the top); ``BALANCE`` gives up and swings again once ``|beta|``
-exceeds ``fall_angle`` (> ``catch_angle``: hysteresis). ``rip verify --x0 hanging``
-checks that the balance loop holds the whole catch region.
+the energy within a band around ``E_up``, the arm slow, the pendulum approaching the
+top, and the balance loop predicted to keep the arm inside its travel: the linear
+closed loop (9-18) with ``K``, run from the catch state for ``catch_horizon`` seconds,
+keeps ``|alpha|`` below ``catch_arm``); ``BALANCE`` gives up and swings again once
+``|beta|`` exceeds ``fall_angle`` (> ``catch_angle``: hysteresis). ``rip verify --x0
+hanging`` checks that the balance loop holds the whole catch region.
 
 :func:`design_swingup` derives every parameter from ``rho`` and the rig (``v_max``,
 arm travel); the user may override any of them. :class:`SwingUpController` implements
@@ -62,8 +64,13 @@ TRIM_COS = 0.85
 LOWER_MARGIN = 0.1
 #: Excess energy (share of rho7) beyond which the pump takes energy out anywhere.
 REMOVE_MARGIN = 0.25
-#: Share of the travel limit inside which the arm must be for a catch.
-CATCH_ARM = 0.55
+#: Share of the travel limit the balance loop may be predicted to swing the arm to, from
+#: a catch state, and the prediction's horizon in time constants of its slowest mode
+#: (at least CATCH_HORIZON_MIN seconds), sampled at PREDICTION_POINTS instants.
+CATCH_ARM = 0.95
+CATCH_HORIZON_TAU = 6.0
+CATCH_HORIZON_MIN = 2.0
+PREDICTION_POINTS = 80
 #: Largest catch angle tried [rad] (the fit shrinks it until the balance loop holds it).
 CATCH_ANGLE = 0.6
 #: The pump's bound at rest (the kick), as a share of ``max_accel``, and the share of
@@ -102,11 +109,13 @@ class SwingUpParams:
         Energy the pump aims for, a little above ``E_up = 0``: an identified ``rho7``
         that is off by a few per cent would otherwise leave the swing short of the top.
     catch_arm : rad
-        ``|alpha|`` and ``|alpha + catch_lead alpha_dot|`` (where the arm heads) below
-        which the balance loop may take over.
-    catch_lead : s
-        How far ahead the arm's heading is taken: the time constant of the balance
-        loop's slowest mode.
+        Bound on the arm's excursion predicted for the balance loop from a catch state:
+        ``max |alpha(t)|`` over ``0 <= t <= catch_horizon`` of the linear closed loop
+        (9-18) with ``K`` (:func:`arm_prediction`), below which it may take over.
+        Where the arm is and where it heads both count, each with the weight the
+        balance loop gives it.
+    catch_horizon : s
+        How far ahead that prediction looks (0: the arm's position alone).
     catch_energy_below : rad²/s²
         How far below ``E_up`` the energy may be for a catch (the band is
         ``-catch_energy_below < E < catch_energy``): a pendulum creeping up short of the
@@ -131,7 +140,7 @@ class SwingUpParams:
     fall_angle: float
     energy_target: float = 0.0
     catch_arm: float = math.inf
-    catch_lead: float = 0.0
+    catch_horizon: float = 0.0
     catch_energy_below: float = math.inf
     v_max: float = math.inf
     pd_fade: float = 0.0
@@ -142,7 +151,7 @@ class SwingUpParams:
             value = getattr(self, f.name)
             if not (isinstance(value, (int, float)) and (math.isfinite(value) or f.name in _MAY_BE_INF)):
                 raise InputError(f"swing-up parameter {f.name} must be a finite number, got {value!r}")
-            if f.name in ("arm_kp", "arm_kd", "energy_target", "catch_lead", "pd_fade"):
+            if f.name in ("arm_kp", "arm_kd", "energy_target", "catch_horizon", "pd_fade"):
                 if value < 0:
                     raise InputError(f"swing-up parameter {f.name} must be zero or positive, got {value:g}")
             elif not value > 0:
@@ -191,7 +200,7 @@ PARAM_NAMES = tuple(f.name for f in dataclasses.fields(SwingUpParams))
 PARAM_UNITS = {
     "energy_gain": "1/rad", "max_accel": "rad/s^2", "arm_kp": "1/s^2", "arm_kd": "1/s",
     "arm_limit": "rad", "catch_angle": "rad", "catch_energy": "rad^2/s^2", "catch_rate": "rad/s",
-    "fall_angle": "rad", "energy_target": "rad^2/s^2", "catch_arm": "rad", "catch_lead": "s", "catch_energy_below": "rad^2/s^2", "v_max": "V", "pd_fade": "s/rad",
+    "fall_angle": "rad", "energy_target": "rad^2/s^2", "catch_arm": "rad", "catch_horizon": "s", "catch_energy_below": "rad^2/s^2", "v_max": "V", "pd_fade": "s/rad",
 }
 
 
@@ -286,8 +295,9 @@ def design_swingup(
     rho : array_like (7,)
         The model the balance gain was designed from.
     K : array_like (1, 4), optional
-        The balance gain: the time constant of its slowest mode on (9-18) sets how far
-        ahead the catch test looks at the arm (``catch_lead``); none without it.
+        The balance gain: the catch test predicts the arm's excursion under it for
+        ``catch_horizon`` (:data:`CATCH_HORIZON_TAU` time constants of its slowest mode on
+        (9-18), at least :data:`CATCH_HORIZON_MIN` s); without it only ``|alpha|`` counts.
     v_max : V
         The amplifier's saturation voltage.
     arm_limit : rad, optional
@@ -308,8 +318,8 @@ def design_swingup(
     * arm PD at ``w0 / pd_divisor`` with damping 0.7;
     * ``energy_target = 0.06 rho7`` (a little above the upright's 0);
     * the catch region: ``catch_angle = CATCH_ANGLE``, energy within ``-0.03 rho7`` …
-      ``0.15 rho7``, ``catch_rate = 3 rad/s``, ``catch_arm = CATCH_ARM arm_limit``,
-      ``catch_lead`` the time constant of ``K``'s slowest mode; ``fall_angle = 2
+      ``0.15 rho7``, ``catch_rate = 3 rad/s``, ``catch_arm = CATCH_ARM arm_limit``
+      for the predicted arm excursion over ``catch_horizon``; ``fall_angle = 2
       catch_angle`` capped at 1 rad (:func:`fit_catch_region` then shrinks the region
       until the balance loop holds it).
 
@@ -360,7 +370,7 @@ def design_swingup(
         fall_angle=float(min(2 * catch_angle, 1.0) if fall_angle is None else fall_angle),
         energy_target=float(0.06 * r7 if energy_target is None else energy_target),
         catch_arm=float(CATCH_ARM * arm_limit),
-        catch_lead=_slowest_time_constant(rho, K),
+        catch_horizon=_catch_horizon(rho, K),
         catch_energy_below=float(0.03 * r7),
         v_max=float(v_max),
         pd_fade=float(pd_fade),
@@ -370,16 +380,65 @@ def design_swingup(
     return SwingUpDesign(params=params, rho=rho, settings=settings, notes=notes)
 
 
-def _slowest_time_constant(rho, K) -> float:
-    """``1 / min |Re p|`` over the poles of (9-18) closed by ``K`` [s]; 0 without ``K``."""
+def _catch_horizon(rho, K) -> float:
+    """How far ahead the catch test predicts the arm [s]: :data:`CATCH_HORIZON_TAU` times
+    ``1 / min |Re p|`` over the poles of (9-18) closed by ``K``, at least
+    :data:`CATCH_HORIZON_MIN`; 0 without ``K`` (or with a loop that does not decay)."""
     if K is None:
         return 0.0
     from .linearize import state_matrices
 
     A, B = state_matrices(rho)
     poles = np.linalg.eigvals(A - B @ np.asarray(K, dtype=float).reshape(1, 4))
-    slowest = float(np.min(np.abs(poles.real)))
-    return 1.0 / slowest if slowest > 0 else 0.0
+    slowest = float(np.min(-poles.real))
+    return max(CATCH_HORIZON_MIN, CATCH_HORIZON_TAU / slowest) if slowest > 0 else 0.0
+
+
+def arm_prediction(rho, K, horizon: float, points: int = PREDICTION_POINTS) -> np.ndarray:
+    """Rows ``c e^{(A - B K) t_i}``, ``c = [1, 0, 0, 0]``: the arm angle of the linear balance loop.
+
+    ``alpha(t_i) = M[i] @ x`` from the state ``x`` at ``t = 0``, for ``t_i`` evenly spaced
+    over ``[0, horizon]``, with ``A``, ``B`` of (9-18) at ``rho``.
+
+    Parameters
+    ----------
+    rho : (7,)
+    K : (1, 4) [V/rad, V/rad, V s/rad, V s/rad]
+    horizon : s; 0 gives the single row ``[1, 0, 0, 0]`` (the arm's position alone).
+    points : number of instants.
+
+    Returns
+    -------
+    ndarray (points, 4), or (1, 4) for a zero horizon [rad per unit of state].
+    """
+    if not horizon > 0:
+        return np.array([[1.0, 0.0, 0.0, 0.0]])
+    from scipy.linalg import expm
+
+    from .linearize import state_matrices
+
+    A, B = state_matrices(np.asarray(rho, dtype=float))
+    step = expm((A - B @ np.asarray(K, dtype=float).reshape(1, 4)) * (horizon / (points - 1)))
+    rows = [np.array([1.0, 0.0, 0.0, 0.0])]
+    for _ in range(points - 1):
+        rows.append(rows[-1] @ step)
+    return np.array(rows)
+
+
+def predicted_arm_peak(M: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``max_i |M[i] @ x|`` per state, term by term in a fixed order (as the C header).
+
+    Parameters
+    ----------
+    M : (points, 4) from :func:`arm_prediction`.
+    x : (n, 4) states.
+
+    Returns
+    -------
+    ndarray (n,) [rad]
+    """
+    alpha = (M[:, 0] * x[:, :1] + M[:, 1] * x[:, 1:2]) + M[:, 2] * x[:, 2:3]
+    return np.abs(alpha + M[:, 3] * x[:, 3:4]).max(axis=1)
 
 
 class SwingUpController:
@@ -410,6 +469,12 @@ class SwingUpController:
             raise InputError(f"swing-up: rho must have shape (7,) or (n_plants, 7), got {self.rho.shape}")
         # rho1…rho7 as floats, or as (n_plants,) arrays for a controller per plant.
         self._r = tuple(self.rho[..., k] for k in range(7))
+        horizon = np.unique(np.asarray(params.catch_horizon, dtype=float))
+        if horizon.size != 1:
+            raise InputError("swing-up: every plant of a batch must share one catch_horizon")
+        design_rho = self.rho if self.rho.ndim == 1 else self.rho[0]
+        #: The balance loop's arm prediction the catch test uses (:func:`arm_prediction`).
+        self.prediction = arm_prediction(design_rho, self.K, float(horizon[0]))
 
     def catchable(self, x_hat: np.ndarray, e: np.ndarray | None = None) -> np.ndarray:
         """(n_plants,) bool: ``x_hat`` is inside the catch region (``e``: its energy, if known)."""
@@ -418,9 +483,14 @@ class SwingUpController:
         if e is None:
             e = energy(self.rho, beta, beta_dot)
         # Approaching (or at rest): a pendulum leaving the top is left to swing once more.
-        return ((np.abs(beta) < p.catch_angle) & (e < p.catch_energy) & (e > -p.catch_energy_below)
-                & (np.abs(alpha_dot) < p.catch_rate) & (beta * beta_dot <= 0.0) & (np.abs(alpha) < p.catch_arm)
-                & (np.abs(alpha + p.catch_lead * alpha_dot) < p.catch_arm))
+        near = ((np.abs(beta) < p.catch_angle) & (e < p.catch_energy) & (e > -p.catch_energy_below)
+                & (np.abs(alpha_dot) < p.catch_rate) & (beta * beta_dot <= 0.0))
+        # The arm's predicted excursion is costly: only for the few states near the top.
+        candidates = np.flatnonzero(near)
+        if candidates.size:
+            arm = np.broadcast_to(np.asarray(p.catch_arm, dtype=float), near.shape)[candidates]
+            near[candidates] = predicted_arm_peak(self.prediction, x_hat[candidates]) < arm
+        return near
 
     def initial_mode(self, x_hat: np.ndarray) -> np.ndarray:
         return np.where(self.catchable(x_hat), BALANCE, SWING).astype(np.int8)
@@ -667,43 +737,50 @@ class _SwingPeaks:
         )
 
 
-def catch_region_states(params: SwingUpParams, rho) -> np.ndarray:
+#: The arm's position and rate are gridded this finely over their box to find the catch
+#: region's edge in them (:func:`catch_region_states`).
+ARM_GRID = 9
+
+
+def catch_region_states(params: SwingUpParams, rho, K) -> np.ndarray:
     """States on the edge of the catch region, approaching the upright, shape (n, 4).
 
-    Both sides, the energy at either end of its band, and the arm at the edges and the
-    middle of its position and rate bounds: the balance loop must hold every one.
+    Both sides and the energy at either end of its band; for each, the arm's position
+    and rate on a grid over ``|alpha| <= catch_arm``, ``|alpha_dot| <= catch_rate``
+    (:data:`ARM_GRID` points a side), keeping the points inside the region (the balance
+    loop predicted to keep the arm within ``catch_arm``, :func:`arm_prediction`) that
+    lie on its edge: on the box's edge or beside a point outside. The balance loop must
+    hold every one.
+
+    Parameters
+    ----------
+    params : SwingUpParams
+    rho : (7,) the design model (the energy and the prediction are measured in it).
+    K : (1, 4) the balance gain.
     """
     rho = np.asarray(rho, dtype=float)
     edge = 0.98  # inside by more than an encoder count
     theta = edge * params.catch_angle
-    rows = []
     # The slowest entry: at rest on the edge, if the band reaches that low; the fastest:
     # the top of the band.
     speeds = sorted({math.sqrt(max(0.0, 2.0 * (e - rho[6] * (math.cos(theta) - 1.0))))
                      for e in (-edge * min(params.catch_energy_below, params.catch_energy), edge * params.catch_energy)})
+    arm = edge * min(params.catch_arm, params.arm_limit)
+    a, ad = np.meshgrid(np.linspace(-arm, arm, ARM_GRID), np.linspace(-edge * params.catch_rate,
+                                                                     edge * params.catch_rate, ARM_GRID), indexing="ij")
+    M = arm_prediction(rho, K, params.catch_horizon)
+    rows = []
     for side in (1.0, -1.0):
         for speed in speeds:
-            for a, ad in _arm_corners(edge * min(params.catch_arm, params.arm_limit), edge * params.catch_rate,
-                                      params.catch_lead):
-                rows.append([a, side * theta, ad, -side * speed])
-    return np.array(rows)
-
-
-def _arm_corners(arm: float, rate: float, lead: float) -> list[tuple[float, float]]:
-    """The centre and vertices of ``|alpha| <= arm, |alpha_dot| <= rate, |alpha + lead alpha_dot| <= arm``."""
-    points = [(0.0, 0.0)]
-    box = [(a, ad) for a in (-arm, arm) for ad in (-rate, rate)]
-    candidates = list(box)
-    if lead > 0:
-        for heading in (-arm, arm):  # the slab's edges cut the box's edges
-            candidates += [(heading - lead * ad, ad) for ad in (-rate, rate)]
-            candidates += [(a, (heading - a) / lead) for a in (-arm, arm)]
-    tol = 1e-12 * max(arm, rate, 1.0)
-    for a, ad in candidates:
-        if abs(a) <= arm + tol and abs(ad) <= rate + tol and abs(a + lead * ad) <= arm + tol:
-            if all(abs(a - q) > tol or abs(ad - qd) > tol for q, qd in points):
-                points.append((a, ad))
-    return points
+            x = np.column_stack([a.ravel(), np.full(a.size, side * theta), ad.ravel(), np.full(a.size, -side * speed)])
+            inside = (predicted_arm_peak(M, x) <= edge * params.catch_arm).reshape(a.shape)
+            padded = np.pad(inside, 1, constant_values=False)
+            interior = padded[:-2, 1:-1] & padded[2:, 1:-1] & padded[1:-1, :-2] & padded[1:-1, 2:]
+            keep = (inside & ~interior).ravel()
+            if not keep.any():  # no arm state at all: the arm at rest in the middle stands
+                keep[a.size // 2] = True  # for the entry (and is not held)
+            rows.append(x[keep])
+    return np.concatenate(rows)
 
 
 #: How long the balance loop is run from each state on the catch region's edge [s],
@@ -773,7 +850,7 @@ def hold_region(K, params_list, design_rho, rho, loop, settle_band: float = 0.05
     dt = loop.sensors.sample_time
     n = int(round(REGION_SECONDS / dt))
     settle = int(round(REGION_SETTLE / dt))
-    states = [catch_region_states(p, design_rho) for p in params_list]
+    states = [catch_region_states(p, design_rho, K) for p in params_list]
     x0 = np.concatenate(states)
     peak_alpha = np.zeros(x0.shape[0])
     peak_beta = np.zeros(x0.shape[0])
@@ -800,16 +877,21 @@ def hold_region(K, params_list, design_rho, rho, loop, settle_band: float = 0.05
 
 
 #: Scales tried on the catch region (angle, energy band, arm rate) until the balance loop
-#: holds its edge, largest first.
+#: holds its edge, largest first; at each, the arm bounds tried (shares of the arm limit
+#: the predicted excursion may reach), largest first.
 REGION_SCALES = (1.0, 0.8, 0.64, 0.5, 0.4, 0.3)
+ARM_SHARES = (CATCH_ARM, 0.85, 0.75, 0.65)
 
 
 def fit_catch_region(design: SwingUpDesign, K, sensors, actuator) -> SwingUpDesign:
     """Shrink the catch region until the balance loop holds every state on its edge.
 
-    All scales of :data:`REGION_SCALES` run as one batch on the design's own model
-    (:func:`hold_region`); the largest one held is kept. ``verify --x0 hanging`` checks
-    the same edge again on the plant it verifies against (check ``catch_region``).
+    The region's angle, energy band and arm rate are scaled by :data:`REGION_SCALES`,
+    largest first; at each scale the arm bounds of :data:`ARM_SHARES` run as one batch
+    on the design's own model (:func:`hold_region`), and the first region held is kept:
+    a tighter bound on the arm costs the swing fewer catches than a smaller angle or
+    energy band. ``verify --x0 hanging`` checks the same edge again on the plant it
+    verifies against (check ``catch_region``).
 
     When not even the smallest is held, that one is kept with a note saying so (``verify
     --x0 hanging`` then fails its ``catch_region`` check and says why).
@@ -818,24 +900,28 @@ def fit_catch_region(design: SwingUpDesign, K, sensors, actuator) -> SwingUpDesi
 
     loop = ClosedLoop(sensors=sensors, actuator=actuator, controller=StateFeedback(K))
     base = design.params
-    trials = [dataclasses.replace(base, catch_angle=base.catch_angle * f, catch_energy=base.catch_energy * f,
-                                  catch_energy_below=base.catch_energy_below * f, catch_rate=base.catch_rate * f)
-              for f in REGION_SCALES]
-    for f, p, hold in zip(REGION_SCALES, trials, hold_region(K, trials, design.rho, design.rho, loop)):
-        if hold.held.all():
-            notes = list(design.notes)
-            if f < 1.0:
-                notes.append(f"catch region shrunk to {f:g} of its default so the balance loop holds its edge")
-            return dataclasses.replace(design, params=p, notes=notes,
-                                       settings={**design.settings, "catch_region_scale": f})
+    for f in REGION_SCALES:
+        trials = [dataclasses.replace(base, catch_angle=base.catch_angle * f, catch_energy=base.catch_energy * f,
+                                      catch_energy_below=base.catch_energy_below * f,
+                                      catch_rate=base.catch_rate * f, catch_arm=share * base.arm_limit)
+                  for share in ARM_SHARES]
+        for share, p, hold in zip(ARM_SHARES, trials, hold_region(K, trials, design.rho, design.rho, loop)):
+            if hold.held.all():
+                notes = list(design.notes)
+                if f < 1.0 or share < ARM_SHARES[0]:
+                    notes.append(f"catch region shrunk to {f:g} of its default, the arm's predicted excursion "
+                                 f"to {share:g} of its limit, so the balance loop holds its edge")
+                return dataclasses.replace(design, params=p, notes=notes,
+                                           settings={**design.settings, "catch_region_scale": f, "catch_arm_share": share})
     # Not even the smallest region is held: keep it, say so; verify's catch_region check
     # fails on it, naming the state and what went wrong.
     notes = list(design.notes) + [
         f"the balance gain does not hold even the smallest catch region tried ({REGION_SCALES[-1]:g} of the "
-        f"default: |beta| < {trials[-1].catch_angle:.3g} rad): {hold.why(trials[-1], base.arm_limit)}"
+        f"default: |beta| < {p.catch_angle:.3g} rad): {hold.why(p, base.arm_limit)}"
     ]
-    return dataclasses.replace(design, params=trials[-1], notes=notes,
-                               settings={**design.settings, "catch_region_scale": REGION_SCALES[-1]})
+    return dataclasses.replace(design, params=p, notes=notes,
+                               settings={**design.settings, "catch_region_scale": REGION_SCALES[-1],
+                                         "catch_arm_share": ARM_SHARES[-1]})
 
 
 #: The tunings :func:`swingup_for` screens, gentlest first: (share of v_max for the pump,
@@ -895,7 +981,8 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
     rho : (7,) the model it was designed from.
     rig : Rig with ``sensors`` (the loop's sample time and encoders) and ``actuator``
         (``v_max``, the delay).
-    arm_limit, energy_gain, catch_angle : the user's overrides. A catch angle given by
+    arm_limit, energy_gain, catch_angle : the user's overrides (the arm limit defaults to
+        the rig's ``actuator.arm_limit``, else :data:`DEFAULT_ARM_LIMIT`). A catch angle given by
         the user is kept as it is (a note says when the balance loop does not hold the
         region's edge; ``verify --x0 hanging`` then fails its ``catch_region`` check).
 
@@ -912,9 +999,15 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
         raise InputError(f"rig file {rig.source}: 'actuator.v_max' is not set; --swing-up needs the voltage limit")
     if arm_limit is not None and not (math.isfinite(arm_limit) and 0 < arm_limit <= 2 * math.pi):
         raise InputError(f"--arm-limit must be an angle in (0, 2 pi] rad, got {arm_limit:g}")
+    rig_arm = arm_limit is None and actuator.arm_limit is not None
+    if rig_arm:
+        arm_limit = actuator.arm_limit
     designs = [design_swingup(rho, K, v_max=actuator.v_max, arm_limit=arm_limit, energy_gain=energy_gain,
                               catch_angle=catch_angle, voltage_share=share, pd_divisor=divisor, pd_fade=fade)
                for share, divisor, fade in TUNINGS]
+    if rig_arm:
+        for d in designs:
+            d.notes.append(f"arm limit ±{arm_limit:.4g} rad (the rig file's actuator.arm_limit)")
     region = designs[0]
     if catch_angle is None:
         region = fit_catch_region(region, K, sensors, actuator)
@@ -927,7 +1020,7 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
         if why:
             region.notes.append(f"--catch-angle {catch_angle:g} rad: {why}")
     catch = {name: getattr(region.params, name) for name in
-             ("catch_angle", "catch_energy", "catch_energy_below", "catch_rate")}
+             ("catch_angle", "catch_energy", "catch_energy_below", "catch_rate", "catch_arm")}
     designs = [dataclasses.replace(d, params=dataclasses.replace(d.params, **catch)) for d in designs]
     scores = screen_tunings(designs, K, sensors, actuator)
     # The first (gentlest) tuning that does nearly as well as the best: the screen is small,
@@ -941,7 +1034,7 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
                  f"PD fade {fade:g} s/rad) swung up {scores[best]:.0%} of a {SCREEN_PLANTS + 1}-plant screen "
                  f"(rho within ±{SCREEN_SPREAD:.0%}); the others: "
                  + ", ".join(f"{v:.0%}" for i, v in enumerate(scores) if i != best))
-    settings = {**chosen.settings, **{k: v for k, v in region.settings.items() if k == "catch_region_scale"},
+    settings = {**chosen.settings, **{k: v for k, v in region.settings.items() if k.startswith("catch_")},
                 "screen": [float(v) for v in scores], "tuning": best}
     return dataclasses.replace(chosen, notes=notes, settings=settings)
 
@@ -1203,7 +1296,7 @@ def verify_swingup(
     hold = hold_region(K, [params], design_rho, rho, loop, limits.settle_band, limits.arm_limit)[0]
     region_info = {**hold.to_dict(), "catch_angle": params.catch_angle, "catch_energy": params.catch_energy,
                    "catch_energy_below": params.catch_energy_below, "catch_rate": params.catch_rate,
-                   "catch_arm": params.catch_arm, "catch_lead": params.catch_lead}
+                   "catch_arm": params.catch_arm, "catch_horizon": params.catch_horizon}
     why = hold.why(params, limits.arm_limit)
     checks.append(make_check(
         "catch_region", hold.held.mean(), 1.0, ">=", "fraction",
@@ -1249,7 +1342,7 @@ def _why_not_caught(metrics: SwingUpMetrics, i: int, params: SwingUpParams, rho,
                 f"v_max {v_max:g} V or the arm limit {params.arm_limit:g} rad leaves too little arm acceleration")
     return ("the swing reached the upright's energy but never entered the catch region "
             f"(|beta| < {params.catch_angle:g} rad, |E| < {params.catch_energy:.3g}, |alpha_dot| < "
-            f"{params.catch_rate:g} rad/s, arm within {params.catch_arm:.3g} rad)")
+            f"{params.catch_rate:g} rad/s, the arm predicted within {params.catch_arm:.3g} rad)")
 
 
 class _Envelope:
@@ -1449,6 +1542,9 @@ def c_modes(K, params: SwingUpParams, rho):
 
     p = params
     r1, r2, r3, r4, r5, r6, r7 = (float(v) for v in np.asarray(rho, dtype=float).reshape(7))
+    M = arm_prediction(rho, K, p.catch_horizon)
+    if not np.all(np.isfinite(M)):
+        raise InputError("--export-c: the balance loop's arm prediction is not finite")
     constants = [
         ("RIP_RHO1", r1), ("RIP_RHO2", r2), ("RIP_RHO3", r3), ("RIP_RHO4", r4), ("RIP_RHO5", r5), ("RIP_RHO6", r6),
         ("RIP_RHO7", r7),
@@ -1457,7 +1553,7 @@ def c_modes(K, params: SwingUpParams, rho):
         ("RIP_SU_PD_FADE", p.pd_fade), ("RIP_SU_V_MAX", p.v_max),
         ("RIP_SU_CATCH_ANGLE", p.catch_angle), ("RIP_SU_CATCH_ENERGY", p.catch_energy),
         ("RIP_SU_CATCH_ENERGY_BELOW", p.catch_energy_below), ("RIP_SU_CATCH_RATE", p.catch_rate),
-        ("RIP_SU_CATCH_ARM", p.catch_arm), ("RIP_SU_CATCH_LEAD", p.catch_lead), ("RIP_SU_FALL_ANGLE", p.fall_angle),
+        ("RIP_SU_CATCH_ARM", p.catch_arm), ("RIP_SU_FALL_ANGLE", p.fall_angle),
         # Products the Python controller forms from the same floats, formed the same way.
         ("RIP_SU_REMOVE", REMOVE_MARGIN * r7), ("RIP_SU_LOWER", LOWER_MARGIN * r7), ("RIP_SU_TRIM_COS", TRIM_COS),
         ("RIP_SU_RAMP", RAMP_SHARE * 2.0 * r7), ("RIP_SU_TWO_RHO7", 2.0 * r7), ("RIP_SU_KICK", KICK_SHARE),
@@ -1483,12 +1579,28 @@ def c_modes(K, params: SwingUpParams, rho):
         "    return 0.5 * x[3] * x[3] + RIP_RHO7 * (cos_b - 1.0);",
         "}",
         "",
-        "/* Inside the catch region, approaching the top. */",
+        "/* The arm angle of the linear balance loop (9-18) at RIP_SU_PREDICTION instants over",
+        f" * the next {_num(p.catch_horizon)} s: alpha(t_i) = rip_su_arm[i] . x (rip_cli.swingup.arm_prediction). */",
+        f"#define RIP_SU_PREDICTION {M.shape[0]}",
+        "static const double rip_su_arm[RIP_SU_PREDICTION][RIP_N_STATES] = {",
+        *[f"    {{{', '.join(_num(v) for v in row)}}}," for row in M],
+        "};",
+        "",
+        "/* Inside the catch region, approaching the top, the arm predicted within its bound. */",
         "static int rip_catchable(const double x[RIP_N_STATES], double e)",
         "{",
-        "    return fabs(x[1]) < RIP_SU_CATCH_ANGLE && e < RIP_SU_CATCH_ENERGY && e > -RIP_SU_CATCH_ENERGY_BELOW",
-        "        && fabs(x[2]) < RIP_SU_CATCH_RATE && x[1] * x[3] <= 0.0 && fabs(x[0]) < RIP_SU_CATCH_ARM",
-        "        && fabs(x[0] + RIP_SU_CATCH_LEAD * x[2]) < RIP_SU_CATCH_ARM;",
+        "    int i;",
+        "    if (!(fabs(x[1]) < RIP_SU_CATCH_ANGLE && e < RIP_SU_CATCH_ENERGY && e > -RIP_SU_CATCH_ENERGY_BELOW",
+        "          && fabs(x[2]) < RIP_SU_CATCH_RATE && x[1] * x[3] <= 0.0)) {",
+        "        return 0;",
+        "    }",
+        "    for (i = 0; i < RIP_SU_PREDICTION; ++i) {",
+        "        const double *m = rip_su_arm[i];",
+        "        if (!(fabs(m[0] * x[0] + m[1] * x[1] + m[2] * x[2] + m[3] * x[3]) < RIP_SU_CATCH_ARM)) {",
+        "            return 0;",
+        "        }",
+        "    }",
+        "    return 1;",
         "}",
         "",
         "/* The pump's command [V]: the desired arm acceleration through (9-6) with (9-7) substituted. */",

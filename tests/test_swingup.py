@@ -197,6 +197,49 @@ def test_too_tight_an_arm_limit_fails():
     assert {"caught", "arm_travel", "catch_region"} & set(result.failed)
 
 
+def test_the_rig_files_arm_limit_is_the_default_and_the_option_overrides_it():
+    rig = rig_variant(QUBE, arm_limit=1.2)
+    assert rig.actuator.arm_limit == 1.2 and rig.to_dict()["actuator"]["arm_limit"] == 1.2
+    K, d = design(rig)
+    assert d.params.arm_limit == 1.2
+    assert any("actuator.arm_limit" in note for note in d.notes)
+    assert design(rig, arm_limit=0.9)[1].params.arm_limit == 0.9
+
+
+def test_the_arm_prediction_is_the_linear_balance_loop(qube_rig):
+    from scipy.integrate import solve_ivp
+
+    from rip_cli.linearize import state_matrices
+    from rip_cli.swingup import arm_prediction, predicted_arm_peak
+
+    rho = qube_rig.plant.rho()
+    K = balance_gain(qube_rig)
+    A, B = state_matrices(rho)
+    x0 = np.array([0.3, 0.2, -1.0, -2.0])
+    t = np.linspace(0.0, 1.5, 31)
+    truth = solve_ivp(lambda _, x: (A - B @ K) @ x, (0.0, 1.5), x0, t_eval=t, rtol=1e-10, atol=1e-12).y[0]
+    M = arm_prediction(rho, K, 1.5, points=31)
+    assert M @ x0 == pytest.approx(truth, abs=1e-7)
+    assert predicted_arm_peak(M, x0[None])[0] == pytest.approx(np.abs(truth).max(), abs=1e-7)
+    # No horizon: the arm's position alone.
+    assert predicted_arm_peak(arm_prediction(rho, K, 0.0), x0[None])[0] == 0.3
+
+
+def test_the_catch_waits_until_the_balance_loop_keeps_the_arm_inside(qube_rig):
+    K, d = design(qube_rig)
+    c = SwingUpController(K, d.params, d.rho)
+    from rip_cli.swingup import predicted_arm_peak
+
+    # Near the top and approaching, energy in the band, the arm slow: only where the arm
+    # sits (and so where the balance loop will swing it) decides.
+    beta = 0.5 * d.params.catch_angle
+    speed = math.sqrt(2.0 * (0.5 * d.params.catch_energy - d.rho[6] * (math.cos(beta) - 1.0)))
+    states = np.array([[a, beta, 0.0, -speed] for a in np.linspace(-1.5, 1.5, 61)])
+    peak = predicted_arm_peak(c.prediction, states)
+    assert (c.catchable(states) == (peak < d.params.catch_arm)).all()
+    assert c.catchable(states).any() and not c.catchable(states).all()
+
+
 def test_a_catch_region_larger_than_the_balance_loop_holds_fails():
     """A catch region reaching far below the upright's energy: the arm cannot sweep under in time."""
     from rip_cli.rig import load_rig
@@ -217,7 +260,7 @@ def test_the_fitted_catch_region_is_held(qube_rig, srv02_rig):
         assert hold_region(K, [d.params], d.rho, d.rho, loop)[0].held.all()
         # Every edge state is inside the region the controller tests (it catches at once).
         c = SwingUpController(K, d.params, d.rho)
-        states = catch_region_states(d.params, d.rho)
+        states = catch_region_states(d.params, d.rho, K)
         assert c.catchable(states).all()
 
 
