@@ -51,6 +51,16 @@ def velocity_filter_coefficient(cutoff_hz: float, dt: float) -> float:
     return math.exp(-2.0 * math.pi * cutoff_hz * dt)
 
 
+def velocity_lag(cutoff_hz: float, dt: float) -> float:
+    """How far behind the true velocity the filtered difference is, at low frequency [s].
+
+    Half a sample for the difference, ``pole / (1 - pole)`` samples for the low-pass
+    (its group delay at zero frequency; none for an infinite ``cutoff_hz``).
+    """
+    pole = velocity_filter_coefficient(cutoff_hz, dt)
+    return dt * (0.5 + pole / (1.0 - pole))
+
+
 # --------------------------------------------------------------------------------------
 # Controllers
 

@@ -10,6 +10,8 @@ The controller has two modes, switched per plant inside a vectorised batch:
 
       a = sat(k_E (E_target − E) · sign(beta_dot cos beta) + friction, a_max) − kp alpha − kd alpha_dot
 
+  (the friction term only while energy is being added)
+
   raises the energy towards ``E_target`` a little above ``E_up = 0`` (``sign(0) = +1``:
   from exact rest the first command is a kick); the PD term keeps the arm near 0 and a
   travel guard brakes it before half its limit. The desired acceleration becomes
@@ -54,6 +56,8 @@ DEFAULT_ARM_LIMIT = D.SWINGUP_ARM_LIMIT
 #: Share of the zero-speed acceleration at ``v_max`` the pump may ask for: the rest of
 #: the voltage is left for the back-emf, the PD term and the coupling.
 VOLTAGE_SHARE = 0.2
+#: Energy error (share of rho7) beyond which the pump asks for all of max_accel.
+ENERGY_SHARE = 0.125
 #: Arm swing, as a share of the travel limit, that the pump alone may cause.
 ARM_SHARE = 0.4
 #: Share of the travel limit beyond which the pump may not push the arm further out.
@@ -127,6 +131,11 @@ class SwingUpParams:
     pd_fade : s/rad
         The arm's PD is scaled by ``1 / (1 + pd_fade |rho2 cos(beta) beta_dot|)``: faded
         where it would disturb the swing's energy most (0: never faded).
+    velocity_lag : s
+        How far behind the controller's filtered-difference velocities are
+        (:func:`velocity_lag`). The catch test takes the angles that far back with them,
+        so its energy and arm prediction are of one consistent (if slightly old) state:
+        a pendulum slowing on its way up reads faster than it is, and its energy high.
     """
 
     energy_gain: float
@@ -144,6 +153,7 @@ class SwingUpParams:
     catch_energy_below: float = math.inf
     v_max: float = math.inf
     pd_fade: float = 0.0
+    velocity_lag: float = 0.0
 
     def validate(self) -> "SwingUpParams":
         """Raise InputError naming the first parameter out of range; return self."""
@@ -151,7 +161,7 @@ class SwingUpParams:
             value = getattr(self, f.name)
             if not (isinstance(value, (int, float)) and (math.isfinite(value) or f.name in _MAY_BE_INF)):
                 raise InputError(f"swing-up parameter {f.name} must be a finite number, got {value!r}")
-            if f.name in ("arm_kp", "arm_kd", "energy_target", "catch_horizon", "pd_fade"):
+            if f.name in ("arm_kp", "arm_kd", "energy_target", "catch_horizon", "pd_fade", "velocity_lag"):
                 if value < 0:
                     raise InputError(f"swing-up parameter {f.name} must be zero or positive, got {value:g}")
             elif not value > 0:
@@ -200,7 +210,7 @@ PARAM_NAMES = tuple(f.name for f in dataclasses.fields(SwingUpParams))
 PARAM_UNITS = {
     "energy_gain": "1/rad", "max_accel": "rad/s^2", "arm_kp": "1/s^2", "arm_kd": "1/s",
     "arm_limit": "rad", "catch_angle": "rad", "catch_energy": "rad^2/s^2", "catch_rate": "rad/s",
-    "fall_angle": "rad", "energy_target": "rad^2/s^2", "catch_arm": "rad", "catch_horizon": "s", "catch_energy_below": "rad^2/s^2", "v_max": "V", "pd_fade": "s/rad",
+    "fall_angle": "rad", "energy_target": "rad^2/s^2", "catch_arm": "rad", "catch_horizon": "s", "catch_energy_below": "rad^2/s^2", "v_max": "V", "pd_fade": "s/rad", "velocity_lag": "s",
 }
 
 
@@ -287,6 +297,7 @@ def design_swingup(
     voltage_share: float = VOLTAGE_SHARE,
     pd_divisor: float = ARM_PD_DIVISOR,
     pd_fade: float = 0.0,
+    velocity_lag: float = 0.0,
 ) -> SwingUpDesign:
     """Swing-up parameters from the identified ``rho`` and the rig's limits.
 
@@ -305,6 +316,8 @@ def design_swingup(
     energy_gain, max_accel, catch_angle, catch_energy, catch_rate, fall_angle, arm_kp, arm_kd, energy_target : optional
         Overrides of the defaults below.
     voltage_share, pd_divisor, pd_fade : the tunings :func:`swingup_for` screens.
+    velocity_lag : s
+        The delay of the loop's velocity estimate (:func:`rip_cli.loop.velocity_lag`).
 
     Notes
     -----
@@ -313,8 +326,10 @@ def design_swingup(
     * ``max_accel = min(voltage_share rho6 v_max / rho1, ARM_SHARE · 32 / T0² · arm_limit)``:
       a square wave of arm acceleration ``a`` at the pendulum's period swings the arm by
       ``a T0² / 32``;
-    * ``energy_gain = max_accel / (0.2 rho7)``: the pump saturates until the energy is
-      within a tenth of the hanging-to-upright gap;
+    * ``energy_gain = max_accel / (ENERGY_SHARE rho7)``: the pump saturates until the
+      energy is within ``ENERGY_SHARE / 2`` of the hanging-to-upright gap (a stiff energy
+      loop: the pendulum's friction, which the model knows only roughly, leaves a smaller
+      shortfall at the top);
     * arm PD at ``w0 / pd_divisor`` with damping 0.7;
     * ``energy_target = 0.06 rho7`` (a little above the upright's 0);
     * the catch region: ``catch_angle = CATCH_ANGLE``, energy within ``-0.03 rho7`` …
@@ -355,7 +370,7 @@ def design_swingup(
             + f": {a_voltage:.4g} from v_max, {a_arm:.4g} from the arm limit)"
         )
     if energy_gain is None:
-        energy_gain = max_accel / (0.2 * r7)
+        energy_gain = max_accel / (ENERGY_SHARE * r7)
     wa = w0 / pd_divisor
     catch_angle = CATCH_ANGLE if catch_angle is None else catch_angle
     params = SwingUpParams(
@@ -374,6 +389,7 @@ def design_swingup(
         catch_energy_below=float(0.03 * r7),
         v_max=float(v_max),
         pd_fade=float(pd_fade),
+        velocity_lag=float(velocity_lag),
     ).validate()
     settings = {"v_max": float(v_max), "w0": w0, "accel_from_voltage": a_voltage, "accel_from_arm": a_arm,
                 "voltage_share": voltage_share, "pd_divisor": pd_divisor}
@@ -476,20 +492,29 @@ class SwingUpController:
         #: The balance loop's arm prediction the catch test uses (:func:`arm_prediction`).
         self.prediction = arm_prediction(design_rho, self.K, float(horizon[0]))
 
-    def catchable(self, x_hat: np.ndarray, e: np.ndarray | None = None) -> np.ndarray:
-        """(n_plants,) bool: ``x_hat`` is inside the catch region (``e``: its energy, if known)."""
+    def catchable(self, x_hat: np.ndarray) -> np.ndarray:
+        """(n_plants,) bool: ``x_hat`` is inside the catch region.
+
+        ``|beta|`` and the approach are judged on ``x_hat``; the energy, the arm's rate
+        and its predicted excursion on the state ``velocity_lag`` back (the angles moved
+        back along the velocities), which the filtered velocities belong to.
+        """
         p = self.params
-        alpha, beta, alpha_dot, beta_dot = x_hat.T
-        if e is None:
-            e = energy(self.rho, beta, beta_dot)
+        lag = np.asarray(p.velocity_lag, dtype=float)
+        x = x_hat.copy()
+        x[:, 0] -= lag * x_hat[:, 2]
+        x[:, 1] -= lag * x_hat[:, 3]
+        alpha, beta, alpha_dot, beta_dot = x.T
+        e = energy(self.rho, beta, beta_dot)
         # Approaching (or at rest): a pendulum leaving the top is left to swing once more.
-        near = ((np.abs(beta) < p.catch_angle) & (e < p.catch_energy) & (e > -p.catch_energy_below)
-                & (np.abs(alpha_dot) < p.catch_rate) & (beta * beta_dot <= 0.0))
+        near = ((np.abs(x_hat[:, 1]) < p.catch_angle) & (x_hat[:, 1] * beta_dot <= 0.0)
+                & (np.abs(beta) < p.catch_angle) & (beta * beta_dot <= 0.0)
+                & (e < p.catch_energy) & (e > -p.catch_energy_below) & (np.abs(alpha_dot) < p.catch_rate))
         # The arm's predicted excursion is costly: only for the few states near the top.
         candidates = np.flatnonzero(near)
         if candidates.size:
             arm = np.broadcast_to(np.asarray(p.catch_arm, dtype=float), near.shape)[candidates]
-            near[candidates] = predicted_arm_peak(self.prediction, x_hat[candidates]) < arm
+            near[candidates] = predicted_arm_peak(self.prediction, x[candidates]) < arm
         return near
 
     def initial_mode(self, x_hat: np.ndarray) -> np.ndarray:
@@ -515,15 +540,19 @@ class SwingUpController:
                            np.maximum(error + np.where(cos_b < 0.0, LOWER_MARGIN * r7, 0.0), 0.0))
         error = np.where(cos_b > TRIM_COS, error, outside)
         # Åström–Furuta: sat(k_E (E_target - E) sign(beta_dot cos beta)), sign(0) = +1 (the
-        # kick from exact rest), plus the share cos²(beta) of the pendulum's friction
-        # rho5 beta_dot² that the arm can return where its lever rho2 cos(beta) is good.
+        # kick from exact rest), plus (while adding energy) the share cos²(beta) of the
+        # pendulum's friction rho5 beta_dot² that the arm can return where its lever
+        # rho2 cos(beta) is good.
         # The bound grows with the energy already in the swing, from a kick of KICK_SHARE
         # a_max at rest to a_max RAMP_SHARE of the way up: pushed at full strength from
         # rest, the arm would drift by a_max T0 / 4 in the first half swing.
         lever = beta_dot * cos_b
         direction = np.where(lever >= 0.0, 1.0, -1.0)
         cap = p.max_accel * np.clip((e + 2.0 * r7) / (RAMP_SHARE * 2.0 * r7), KICK_SHARE, 1.0)
-        pump = np.clip(p.energy_gain * error * direction + (r5 / r2) * lever, -cap, cap)
+        # The friction compensation only while energy is being added: a pendulum with
+        # too much energy is left to its friction.
+        friction = np.where(error >= 0.0, (r5 / r2) * lever, 0.0)
+        pump = np.clip(p.energy_gain * error * direction + friction, -cap, cap)
         # Travel guard: where the arm, braked at max_accel, would stop beyond ARM_SOFT of
         # its limit, the pump gives way to braking back towards the middle.
         stop = alpha + alpha_dot * np.abs(alpha_dot) / (2.0 * p.max_accel)
@@ -552,7 +581,7 @@ class SwingUpController:
         e = 0.5 * beta_dot * beta_dot + self._r[6] * (cos_b - 1.0)
         fallen = np.abs(beta) > self.params.fall_angle
         mode = np.where(mode == BALANCE, np.where(fallen, SWING, BALANCE),
-                        np.where(self.catchable(x_hat, e), BALANCE, SWING)).astype(np.int8)
+                        np.where(self.catchable(x_hat), BALANCE, SWING)).astype(np.int8)
         u = np.where(mode == BALANCE, self.balance_voltage(x_hat), self.swing_voltage(x_hat, sin_b, cos_b, e))
         return u, mode
 
@@ -927,44 +956,49 @@ def fit_catch_region(design: SwingUpDesign, K, sensors, actuator) -> SwingUpDesi
 #: The tunings :func:`swingup_for` screens, gentlest first: (share of v_max for the pump,
 #: arm PD at w0 / divisor, the PD's fade [s/rad]: halved where the lever is 1 / fade).
 TUNINGS = ((0.2, 4.0, 0.0), (0.35, 4.0, 0.5), (0.35, 8.0, 0.0), (0.2, 8.0, 0.5))
-#: The screen: plants with each rho_k scaled within ±SCREEN_SPREAD, from near hanging.
-SCREEN_PLANTS = 16
-SCREEN_SPREAD = 0.08
+#: The screen: SCREEN_PLANTS plants besides the design model, each with the rig's
+#: physical parameters scaled within ±SCREEN_SPREAD (verify's default uncertainty), from
+#: near the hanging rest; their own seed stream (SCREEN_STREAM under the seed).
+SCREEN_PLANTS = 150
+SCREEN_SPREAD = D.SPREAD
+SCREEN_STREAM = 7
 #: A tuning within this share of the best screen result counts as good as the best.
-SCREEN_TOLERANCE = 0.15
+SCREEN_TOLERANCE = 0.005
 
 
-def screen_tunings(designs: list[SwingUpDesign], K, sensors, actuator, *, seconds: float = CATCH_TIME + 2.0,
-                   seed: int = 0) -> np.ndarray:
-    """Share of a small Monte Carlo each design swings up and holds, shape (len(designs),).
+def screen_tunings(designs: list[SwingUpDesign], K, rig, *, seed: int = 0) -> np.ndarray:
+    """Share of a Monte Carlo each design swings up and holds, shape (len(designs),).
 
-    Every design runs on the same plants (the design model, then ``SCREEN_PLANTS`` with
-    each ``rho_k`` scaled within ±:data:`SCREEN_SPREAD`) from the same states near the
-    hanging rest, all in one batch (the parameters are arrays over the batch). Success:
-    balancing at the end, caught by :data:`CATCH_TIME`, the arm inside its limit, at most
-    two catches. Ties are broken by the median catch time (returned as a small penalty).
+    Every design runs on the same plants from the same states, all in one batch (the
+    parameters are arrays over the batch): the design model from the hanging rest, then
+    ``SCREEN_PLANTS`` plants near it from states near the hanging rest. A plant is the
+    design model times the change of ``rho`` that scaling the rig's physical parameters
+    within ±:data:`SCREEN_SPREAD` makes (``verify --x0 hanging``'s default Monte Carlo,
+    around the model the swing-up was designed from). Success: verify's checks at their
+    default limits (:class:`SwingUpLimits`) over a run of verify's default length. Ties
+    are broken by the median catch time (returned as a small penalty).
     """
     from .loop import ClosedLoop
-    from .model import physical_mask
+    from .verify import draw_physical
 
     rho = designs[0].rho
-    rng = np.random.default_rng(seed)
-    draws = rho * rng.uniform(1 - SCREEN_SPREAD, 1 + SCREEN_SPREAD, (4 * SCREEN_PLANTS, 7))
-    draws = np.vstack([rho, draws[physical_mask(draws)][:SCREEN_PLANTS]])
-    x0 = np.vstack([HANGING, hanging_states(draws.shape[0] - 1, rng)])
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(SCREEN_STREAM,)))
+    draws, _, _ = draw_physical(rig.plant, SCREEN_PLANTS, SCREEN_SPREAD, rng)
+    draws = np.vstack([rho, rho * draws / rig.plant.rho()])
+    x0 = np.vstack([HANGING, hanging_states(SCREEN_PLANTS, rng)])
     m, c = draws.shape[0], len(designs)
     stacked = {f.name: np.repeat([getattr(d.params, f.name) for d in designs], m) for f in dataclasses.fields(SwingUpParams)}
     params = SwingUpParams(**stacked)  # arrays over the batch: not validated, never stored
-    loop = ClosedLoop(sensors=sensors, actuator=actuator, controller=SwingUpController(K, params, rho))
-    dt = sensors.sample_time
-    n = int(round(seconds / dt))
-    peaks = _SwingPeaks(rho, m * c, n, 1)
+    loop = ClosedLoop(sensors=rig.sensors, actuator=rig.actuator, controller=SwingUpController(K, params, rho))
+    dt = rig.sensors.sample_time
+    limits = SwingUpLimits().resolved(designs[0].params)  # the designs share their catch and arm limits
+    n = int(round((limits.catch_time + BALANCE_TIME) / dt))
+    peaks = _SwingPeaks(rho, m * c, n, int(math.ceil(limits.settle_time / dt - 1e-9)))
     result = loop.run(np.tile(draws, (c, 1)), np.tile(x0, (c, 1)), n, record=False, monitor=peaks)
     metrics = peaks.metrics(n, dt, result.diverged)
-    ok = ((metrics.catch_time <= CATCH_TIME) & (metrics.max_abs_alpha <= params.arm_limit)
-          & (metrics.attempts <= 2)).reshape(c, m)
-    times = np.where(np.isfinite(metrics.catch_time), metrics.catch_time, 2 * CATCH_TIME).reshape(c, m)
-    return ok.mean(axis=1) - 1e-3 * np.median(times, axis=1) / CATCH_TIME
+    ok = metrics.passed(limits).all(axis=1).reshape(c, m)
+    times = np.where(np.isfinite(metrics.catch_time), metrics.catch_time, 2 * limits.catch_time).reshape(c, m)
+    return ok.mean(axis=1) - 1e-3 * np.median(times, axis=1) / limits.catch_time
 
 
 def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: float | None = None,
@@ -972,7 +1006,7 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
     """What ``rip design --swing-up`` runs: parameters from ``rho`` and the rig, catch region fitted.
 
     The catch region is fitted to what the balance loop holds (:func:`fit_catch_region`);
-    then the pump's tunings of :data:`TUNINGS` are screened on a small Monte Carlo of the
+    then the pump's tunings of :data:`TUNINGS` are screened on a Monte Carlo around the
     design model (:func:`screen_tunings`) and the best kept.
 
     Parameters
@@ -1002,8 +1036,12 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
     rig_arm = arm_limit is None and actuator.arm_limit is not None
     if rig_arm:
         arm_limit = actuator.arm_limit
+    from .loop import VELOCITY_CUTOFF_HZ, velocity_lag
+
+    lag = velocity_lag(VELOCITY_CUTOFF_HZ, sensors.sample_time)
     designs = [design_swingup(rho, K, v_max=actuator.v_max, arm_limit=arm_limit, energy_gain=energy_gain,
-                              catch_angle=catch_angle, voltage_share=share, pd_divisor=divisor, pd_fade=fade)
+                              catch_angle=catch_angle, voltage_share=share, pd_divisor=divisor, pd_fade=fade,
+                              velocity_lag=lag)
                for share, divisor, fade in TUNINGS]
     if rig_arm:
         for d in designs:
@@ -1022,18 +1060,17 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
     catch = {name: getattr(region.params, name) for name in
              ("catch_angle", "catch_energy", "catch_energy_below", "catch_rate", "catch_arm")}
     designs = [dataclasses.replace(d, params=dataclasses.replace(d.params, **catch)) for d in designs]
-    scores = screen_tunings(designs, K, sensors, actuator)
-    # The first (gentlest) tuning that does nearly as well as the best: the screen is small,
-    # and a gentler pump arrives at the top more calmly on plants it did not see.
+    scores = screen_tunings(designs, K, rig)
+    # The first (gentlest) tuning that does as well as the best, to within a plant or so.
     best = int(np.flatnonzero(scores >= scores.max() - SCREEN_TOLERANCE)[0])
     chosen = designs[best]
     share, divisor, fade = TUNINGS[best]
     notes = [note for note in region.notes if not note.startswith("max arm acceleration")] + [
         note for note in chosen.notes if note.startswith("max arm acceleration")]
     notes.append(f"pump tuning {best + 1} of {len(TUNINGS)} (v_max share {share:g}, arm PD at w0/{divisor:g}, "
-                 f"PD fade {fade:g} s/rad) swung up {scores[best]:.0%} of a {SCREEN_PLANTS + 1}-plant screen "
-                 f"(rho within ±{SCREEN_SPREAD:.0%}); the others: "
-                 + ", ".join(f"{v:.0%}" for i, v in enumerate(scores) if i != best))
+                 f"PD fade {fade:g} s/rad) passed {scores[best]:.1%} of a {SCREEN_PLANTS + 1}-plant screen "
+                 f"(the rig's parameters within ±{SCREEN_SPREAD:.0%}); the others: "
+                 + ", ".join(f"{v:.1%}" for i, v in enumerate(scores) if i != best))
     settings = {**chosen.settings, **{k: v for k, v in region.settings.items() if k.startswith("catch_")},
                 "screen": [float(v) for v in scores], "tuning": best}
     return dataclasses.replace(chosen, notes=notes, settings=settings)
@@ -1554,6 +1591,7 @@ def c_modes(K, params: SwingUpParams, rho):
         ("RIP_SU_CATCH_ANGLE", p.catch_angle), ("RIP_SU_CATCH_ENERGY", p.catch_energy),
         ("RIP_SU_CATCH_ENERGY_BELOW", p.catch_energy_below), ("RIP_SU_CATCH_RATE", p.catch_rate),
         ("RIP_SU_CATCH_ARM", p.catch_arm), ("RIP_SU_FALL_ANGLE", p.fall_angle),
+        ("RIP_SU_VELOCITY_LAG", p.velocity_lag),
         # Products the Python controller forms from the same floats, formed the same way.
         ("RIP_SU_REMOVE", REMOVE_MARGIN * r7), ("RIP_SU_LOWER", LOWER_MARGIN * r7), ("RIP_SU_TRIM_COS", TRIM_COS),
         ("RIP_SU_RAMP", RAMP_SHARE * 2.0 * r7), ("RIP_SU_TWO_RHO7", 2.0 * r7), ("RIP_SU_KICK", KICK_SHARE),
@@ -1586,17 +1624,21 @@ def c_modes(K, params: SwingUpParams, rho):
         *[f"    {{{', '.join(_num(v) for v in row)}}}," for row in M],
         "};",
         "",
-        "/* Inside the catch region, approaching the top, the arm predicted within its bound. */",
-        "static int rip_catchable(const double x[RIP_N_STATES], double e)",
+        "/* Inside the catch region, approaching the top, the arm predicted within its bound; the",
+        " * energy and the prediction of the state RIP_SU_VELOCITY_LAG back, the velocities' own. */",
+        "static int rip_catchable(const double x[RIP_N_STATES])",
         "{",
         "    int i;",
-        "    if (!(fabs(x[1]) < RIP_SU_CATCH_ANGLE && e < RIP_SU_CATCH_ENERGY && e > -RIP_SU_CATCH_ENERGY_BELOW",
-        "          && fabs(x[2]) < RIP_SU_CATCH_RATE && x[1] * x[3] <= 0.0)) {",
+        "    const double a = x[0] - RIP_SU_VELOCITY_LAG * x[2], b = x[1] - RIP_SU_VELOCITY_LAG * x[3];",
+        "    const double e = 0.5 * x[3] * x[3] + RIP_RHO7 * (cos(b) - 1.0);",
+        "    if (!(fabs(x[1]) < RIP_SU_CATCH_ANGLE && x[1] * x[3] <= 0.0 && fabs(b) < RIP_SU_CATCH_ANGLE",
+        "          && b * x[3] <= 0.0 && e < RIP_SU_CATCH_ENERGY && e > -RIP_SU_CATCH_ENERGY_BELOW",
+        "          && fabs(x[2]) < RIP_SU_CATCH_RATE)) {",
         "        return 0;",
         "    }",
         "    for (i = 0; i < RIP_SU_PREDICTION; ++i) {",
         "        const double *m = rip_su_arm[i];",
-        "        if (!(fabs(m[0] * x[0] + m[1] * x[1] + m[2] * x[2] + m[3] * x[3]) < RIP_SU_CATCH_ARM)) {",
+        "        if (!(fabs(m[0] * a + m[1] * b + m[2] * x[2] + m[3] * x[3]) < RIP_SU_CATCH_ARM)) {",
         "            return 0;",
         "        }",
         "    }",
@@ -1618,7 +1660,8 @@ def c_modes(K, params: SwingUpParams, rho):
         "    lever = bd * cos_b;",
         "    direction = lever >= 0.0 ? 1.0 : -1.0; /* sign(0) = +1: the kick from rest */",
         "    cap = RIP_SU_MAX_ACCEL * rip_clip((e + RIP_SU_TWO_RHO7) / RIP_SU_RAMP, RIP_SU_KICK, 1.0);",
-        "    pump = rip_clip(RIP_SU_ENERGY_GAIN * error * direction + RIP_SU_FRICTION * lever, -cap, cap);",
+        "    pump = rip_clip(RIP_SU_ENERGY_GAIN * error * direction + (error >= 0.0 ? RIP_SU_FRICTION * lever : 0.0),",
+        "                    -cap, cap);",
         "    stop = a + ad * fabs(ad) / RIP_SU_BRAKE;",
         "    if (fabs(stop) > RIP_SU_SOFT) {",
         "        pump = -(stop > 0.0 ? 1.0 : (stop < 0.0 ? -1.0 : 0.0)) * RIP_SU_MAX_ACCEL;",
@@ -1637,7 +1680,7 @@ def c_modes(K, params: SwingUpParams, rho):
         "{",
         "    const double sin_b = sin(x[1]), cos_b = cos(x[1]);",
         "    const double e = rip_energy(x, cos_b);",
-        "    if (rip_catchable(x, e)) {",
+        "    if (rip_catchable(x)) {",
         "        *mode = RIP_MODE_BALANCE;",
         "        return rip_command_balance(k, x, mode);",
         "    }",
@@ -1657,7 +1700,7 @@ def c_modes(K, params: SwingUpParams, rho):
         "}",
     ])
     initial = "\n".join([
-        "    return rip_catchable(x, rip_energy(x, cos(x[1]))) ? RIP_MODE_BALANCE : RIP_MODE_SWING;",
+        "    return rip_catchable(x) ? RIP_MODE_BALANCE : RIP_MODE_SWING;",
     ])
     return (CMode("SWING", "rip_command_swing", swing), CMode("BALANCE", "rip_command_hold", hold)), initial
 

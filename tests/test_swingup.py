@@ -227,7 +227,6 @@ def test_the_arm_prediction_is_the_linear_balance_loop(qube_rig):
 
 def test_the_catch_waits_until_the_balance_loop_keeps_the_arm_inside(qube_rig):
     K, d = design(qube_rig)
-    c = SwingUpController(K, d.params, d.rho)
     from rip_cli.swingup import predicted_arm_peak
 
     # Near the top and approaching, energy in the band, the arm slow: only where the arm
@@ -235,9 +234,31 @@ def test_the_catch_waits_until_the_balance_loop_keeps_the_arm_inside(qube_rig):
     beta = 0.5 * d.params.catch_angle
     speed = math.sqrt(2.0 * (0.5 * d.params.catch_energy - d.rho[6] * (math.cos(beta) - 1.0)))
     states = np.array([[a, beta, 0.0, -speed] for a in np.linspace(-1.5, 1.5, 61)])
-    peak = predicted_arm_peak(c.prediction, states)
+    unbounded = SwingUpController(K, dataclasses.replace(d.params, catch_arm=math.inf), d.rho)
+    assert unbounded.catchable(states).all()
+    c = SwingUpController(K, d.params, d.rho)
+    # The prediction starts from the state the (lagging) velocities belong to.
+    lagged = states - d.params.velocity_lag * np.column_stack([states[:, 2:], np.zeros((61, 2))])
+    assert d.params.velocity_lag > 0 and not np.allclose(lagged, states)
+    peak = predicted_arm_peak(c.prediction, lagged)
     assert (c.catchable(states) == (peak < d.params.catch_arm)).all()
     assert c.catchable(states).any() and not c.catchable(states).all()
+
+
+def test_the_velocity_lag_is_the_filters_delay():
+    from rip_cli.loop import velocity_filter_coefficient, velocity_lag
+
+    dt, cutoff = 0.002, 8.0
+    pole = velocity_filter_coefficient(cutoff, dt)
+    # A ramp read through the filter: the estimate equals the slope of the reading
+    # velocity_lag seconds back, once the start has died out.
+    t = np.arange(4000) * dt
+    y = 0.5 * 3.0 * t**2  # acceleration 3 rad/s²: the true rate is 3 t
+    v = np.zeros_like(y)
+    for k in range(1, y.size):
+        v[k] = pole * v[k - 1] + (1.0 - pole) * (y[k] - y[k - 1]) / dt
+    assert v[-1] == pytest.approx(3.0 * (t[-1] - velocity_lag(cutoff, dt)), rel=1e-9)
+    assert velocity_lag(math.inf, dt) == pytest.approx(dt / 2)
 
 
 def test_a_catch_region_larger_than_the_balance_loop_holds_fails():
@@ -258,10 +279,12 @@ def test_the_fitted_catch_region_is_held(qube_rig, srv02_rig):
         K, d = design(rig)
         loop = ClosedLoop.from_rig(rig, K)
         assert hold_region(K, [d.params], d.rho, d.rho, loop)[0].held.all()
-        # Every edge state is inside the region the controller tests (it catches at once).
+        # Every edge state is inside the region the controller tests (it catches at once),
+        # read as the state its lagging velocity estimates belong to.
         c = SwingUpController(K, d.params, d.rho)
         states = catch_region_states(d.params, d.rho, K)
-        assert c.catchable(states).all()
+        x_hat = states + d.params.velocity_lag * np.column_stack([states[:, 2:], np.zeros((len(states), 2))])
+        assert c.catchable(x_hat).all()
 
 
 def test_success_interval_is_verifys_exact_one():
