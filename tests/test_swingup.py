@@ -197,6 +197,70 @@ def test_too_tight_an_arm_limit_fails():
     assert {"caught", "arm_travel", "catch_region"} & set(result.failed)
 
 
+def test_the_rig_files_arm_limit_is_the_default_and_the_option_overrides_it():
+    rig = rig_variant(QUBE, arm_limit=1.2)
+    assert rig.actuator.arm_limit == 1.2 and rig.to_dict()["actuator"]["arm_limit"] == 1.2
+    K, d = design(rig)
+    assert d.params.arm_limit == 1.2
+    assert any("actuator.arm_limit" in note for note in d.notes)
+    assert design(rig, arm_limit=0.9)[1].params.arm_limit == 0.9
+
+
+def test_the_arm_prediction_is_the_linear_balance_loop(qube_rig):
+    from scipy.integrate import solve_ivp
+
+    from rip_cli.linearize import state_matrices
+    from rip_cli.swingup import arm_prediction, predicted_arm_peak
+
+    rho = qube_rig.plant.rho()
+    K = balance_gain(qube_rig)
+    A, B = state_matrices(rho)
+    x0 = np.array([0.3, 0.2, -1.0, -2.0])
+    t = np.linspace(0.0, 1.5, 31)
+    truth = solve_ivp(lambda _, x: (A - B @ K) @ x, (0.0, 1.5), x0, t_eval=t, rtol=1e-10, atol=1e-12).y[0]
+    M = arm_prediction(rho, K, 1.5, points=31)
+    assert M @ x0 == pytest.approx(truth, abs=1e-7)
+    assert predicted_arm_peak(M, x0[None])[0] == pytest.approx(np.abs(truth).max(), abs=1e-7)
+    # No horizon: the arm's position alone.
+    assert predicted_arm_peak(arm_prediction(rho, K, 0.0), x0[None])[0] == 0.3
+
+
+def test_the_catch_waits_until_the_balance_loop_keeps_the_arm_inside(qube_rig):
+    K, d = design(qube_rig)
+    from rip_cli.swingup import predicted_arm_peak
+
+    # Near the top and approaching, energy in the band, the arm slow: only where the arm
+    # sits (and so where the balance loop will swing it) decides.
+    beta = 0.5 * d.params.catch_angle
+    speed = math.sqrt(2.0 * (0.5 * d.params.catch_energy - d.rho[6] * (math.cos(beta) - 1.0)))
+    states = np.array([[a, beta, 0.0, -speed] for a in np.linspace(-1.5, 1.5, 61)])
+    unbounded = SwingUpController(K, dataclasses.replace(d.params, catch_arm=math.inf), d.rho)
+    assert unbounded.catchable(states).all()
+    c = SwingUpController(K, d.params, d.rho)
+    # The prediction starts from the state the (lagging) velocities belong to.
+    lagged = states - d.params.velocity_lag * np.column_stack([states[:, 2:], np.zeros((61, 2))])
+    assert d.params.velocity_lag > 0 and not np.allclose(lagged, states)
+    peak = predicted_arm_peak(c.prediction, lagged)
+    assert (c.catchable(states) == (peak < d.params.catch_arm)).all()
+    assert c.catchable(states).any() and not c.catchable(states).all()
+
+
+def test_the_velocity_lag_is_the_filters_delay():
+    from rip_cli.loop import velocity_filter_coefficient, velocity_lag
+
+    dt, cutoff = 0.002, 8.0
+    pole = velocity_filter_coefficient(cutoff, dt)
+    # A ramp read through the filter: the estimate equals the slope of the reading
+    # velocity_lag seconds back, once the start has died out.
+    t = np.arange(4000) * dt
+    y = 0.5 * 3.0 * t**2  # acceleration 3 rad/s²: the true rate is 3 t
+    v = np.zeros_like(y)
+    for k in range(1, y.size):
+        v[k] = pole * v[k - 1] + (1.0 - pole) * (y[k] - y[k - 1]) / dt
+    assert v[-1] == pytest.approx(3.0 * (t[-1] - velocity_lag(cutoff, dt)), rel=1e-9)
+    assert velocity_lag(math.inf, dt) == pytest.approx(dt / 2)
+
+
 def test_a_catch_region_larger_than_the_balance_loop_holds_fails():
     """A catch region reaching far below the upright's energy: the arm cannot sweep under in time."""
     from rip_cli.rig import load_rig
@@ -215,10 +279,12 @@ def test_the_fitted_catch_region_is_held(qube_rig, srv02_rig):
         K, d = design(rig)
         loop = ClosedLoop.from_rig(rig, K)
         assert hold_region(K, [d.params], d.rho, d.rho, loop)[0].held.all()
-        # Every edge state is inside the region the controller tests (it catches at once).
+        # Every edge state is inside the region the controller tests (it catches at once),
+        # read as the state its lagging velocity estimates belong to.
         c = SwingUpController(K, d.params, d.rho)
-        states = catch_region_states(d.params, d.rho)
-        assert c.catchable(states).all()
+        states = catch_region_states(d.params, d.rho, K)
+        x_hat = states + d.params.velocity_lag * np.column_stack([states[:, 2:], np.zeros((len(states), 2))])
+        assert c.catchable(x_hat).all()
 
 
 def test_success_interval_is_verifys_exact_one():
