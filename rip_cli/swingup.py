@@ -198,7 +198,8 @@ class SwingUpParams:
         given = dict(zip(names, values.tolist()))
         missing = [name for name in PARAM_NAMES if name not in given]
         if missing:
-            raise InputError(f"{where}: swing-up parameter '{missing[0]}' is missing from 'swingup_names'")
+            raise InputError(f"{where}: swing-up parameter '{missing[0]}' is missing from 'swingup_names' "
+                             "(a swing-up designed by an earlier rip? design it again with design --swing-up)")
         try:
             return cls(**{name: float(given[name]) for name in PARAM_NAMES}).validate()
         except InputError as exc:

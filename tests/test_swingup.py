@@ -7,6 +7,7 @@ when" are measured by bench/bench_swingup.py and the README walk-through, not he
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -46,8 +47,14 @@ def balance_gain(rig):
 
 
 def design(rig, **overrides):
+    """The balance gain and the swing-up for ``rig``, designed once per rig and overrides."""
+    return _design(rig, tuple(sorted(overrides.items())))
+
+
+@functools.lru_cache(maxsize=None)
+def _design(rig, overrides):
     K = balance_gain(rig)
-    return K, swingup_for(K, rig.plant.rho(), rig, **overrides)
+    return K, swingup_for(K, rig.plant.rho(), rig, **dict(overrides))
 
 
 def rig_variant(path, scale=None, **actuator):
