@@ -105,6 +105,29 @@ def test_voltage_for_acceleration_inverts_the_arm_equation(beta, alpha_dot, beta
 # The controller protocol, vectorised
 
 
+def test_the_pump_compensates_friction_only_while_adding_energy(qube_rig):
+    from rip_cli.swingup import TRIM_COS
+
+    K, d = design(qube_rig)
+    p = dataclasses.replace(d.params, arm_kp=0.0, arm_kd=0.0, max_accel=1e3, v_max=math.inf)
+    rho = d.rho
+    c = SwingUpController(K, p, rho)
+    r1, r2, r3, r4, r5, r6, r7 = rho
+    # Near the top (inside the trim region, where the energy is trusted), the arm still
+    # and centred, the pendulum moving: once short of the target energy, once over it.
+    beta = 0.3
+    assert math.cos(beta) > TRIM_COS
+    for beta_dot, adding in ((2.0, True), (25.0, False)):
+        x = np.array([[0.0, beta, 0.0, beta_dot]])
+        e = float(energy(rho, beta, beta_dot))
+        error = p.energy_target - e
+        assert (error > 0) == adding
+        lever = beta_dot * math.cos(beta)
+        accel = p.energy_gain * error * math.copysign(1.0, lever) + ((r5 / r2) * lever if adding else 0.0)
+        expected = voltage_for_acceleration(rho, beta, 0.0, beta_dot, accel)
+        assert c.swing_voltage(x)[0] == pytest.approx(expected, rel=1e-12)
+
+
 def test_kick_from_exact_rest_and_modes_per_plant(qube_rig):
     K, d = design(qube_rig)
     c = SwingUpController(K, d.params, d.rho)
