@@ -73,7 +73,7 @@ class Feedback:
         return self.cov is not None
 
     def error(self, x) -> np.ndarray:
-        """``x - x_ref`` with the pendulum difference wrapped to (-pi, pi]; shape of ``x`` (..., 4)."""
+        """``x - x_ref`` with the pendulum difference wrapped to [-pi, pi); shape of ``x`` (..., 4)."""
         e = np.asarray(x, dtype=float) - self.x_ref
         e[..., 1] = np.remainder(e[..., 1] + math.pi, 2 * math.pi) - math.pi
         return e
@@ -165,7 +165,7 @@ class ExcitedFeedback:
 
     The loop protocol (one mode): ``command(k, x_hat, mode)`` returns
     ``v[k] - K (x_hat - x_ref) - v0`` for every plant, ``x_hat`` (n_plants, 4) being the
-    controller's estimate (beta wrapped to (-pi, pi]).
+    controller's estimate (beta wrapped to [-pi, pi)).
 
     Parameters
     ----------

@@ -19,7 +19,7 @@ The sample ``k`` of a run, for every plant at once:
    whole counts;
 2. the velocities are the differences of successive readings through a first-order
    low-pass at ``velocity_cutoff`` Hz (pole :func:`velocity_filter_coefficient`);
-3. the controller sees ``x_hat = [alpha, beta wrapped to (-pi, pi], alpha_dot,
+3. the controller sees ``x_hat = [alpha, beta wrapped to [-pi, pi), alpha_dot,
    beta_dot]`` and returns ``u`` and its next mode;
 4. the amplifier clamps ``u`` to ``±v_max`` (NaN, from a frozen diverged plant, is 0 V);
 5. the motor sees the command ``delay`` samples later, held for one sample (RK4,
@@ -90,7 +90,7 @@ class Controller(Protocol):
         k : int
             Sample index.
         x_hat : ndarray, shape (n_plants, 4)
-            The controller's estimate: quantized angles, beta wrapped to (-pi, pi],
+            The controller's estimate: quantized angles, beta wrapped to [-pi, pi),
             filtered-difference velocities.
         mode : ndarray, shape (n_plants,) int8
             The mode each plant's controller is in.

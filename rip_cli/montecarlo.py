@@ -29,12 +29,12 @@ from . import defaults as D
 from .errors import EstimationError, InputError, RipError
 from .model import RHO_NAMES
 from .rig import Plant
+from .validation import finite_or_none as _num
 from .verify import (
     TRAJECTORY_CHECKS,
     IdentifiedModel,
     RunMetrics,
-    _Batches,
-    _num,
+    Batches,
     draw_physical,
     draw_rho,
 )
@@ -118,7 +118,7 @@ class MonteCarloSpec:
         tests and small studies; memory then grows with ``n_plants``.
     """
 
-    batches: _Batches
+    batches: Batches
     x0: np.ndarray
     draws: PlantDraws
     n_plants: int

@@ -28,7 +28,8 @@ import numpy as np
 
 from . import defaults as D
 from .errors import DesignError, InputError
-from .verify import TRAJECTORY_CHECKS, Limits, _num
+from .validation import finite_or_none as _num
+from .verify import TRAJECTORY_CHECKS, Limits
 
 WEIGHT_NAMES = ("q1", "q2", "q3", "q4", "r")
 GAIN_NAMES = ("k1", "k2", "k3", "k4")
@@ -218,7 +219,7 @@ def sweep(
     from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, StateFeedback
     from .simulate import n_samples
     from .validation import check_gains
-    from .verify import _Batches, check_states, default_states, discrete_loop_poles
+    from .verify import Batches, check_states, default_states, discrete_loop_poles
 
     if not points:
         raise InputError("rip sweep needs at least one design")
@@ -267,10 +268,10 @@ def sweep(
         gains.append(K)
     designed = [row for row in rows if row["error"] is None]
 
-    def batches(K) -> _Batches:
+    def batches(K) -> Batches:
         loop = ClosedLoop(sensors=sensors, actuator=actuator, controller=StateFeedback(K),
                           velocity_cutoff=velocity_cutoff)
-        return _Batches(loop, n, limits)
+        return Batches(loop, n, limits)
 
     if designed:
         # Nominal runs of every design from every x0: one batch, one gain per run.

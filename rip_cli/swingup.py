@@ -17,7 +17,7 @@ The controller has two modes, switched per plant inside a vectorised batch:
   travel guard brakes it before half its limit. The desired acceleration becomes
   a voltage through the arm equation (9-6) with (9-7) substituted for ``beta_ddot``
   (the model's own inverse dynamics, in the identified ``rho``).
-* ``BALANCE`` (1): ``u = -K x_hat`` with beta wrapped to (-pi, pi].
+* ``BALANCE`` (1): ``u = -K x_hat`` with beta wrapped to [-pi, pi).
 
 ``SWING`` hands over to ``BALANCE`` inside the catch region (``|beta| < catch_angle``,
 the energy within a band around ``E_up``, the arm slow, the pendulum approaching the
@@ -47,6 +47,7 @@ import numpy as np
 from . import defaults as D
 from .errors import DesignError, InputError
 from .montecarlo import clopper_pearson
+from .validation import finite_or_none as _num
 from .verify import Verification as _Verification
 
 SWING, BALANCE = 0, 1
@@ -463,7 +464,7 @@ class SwingUpController:
 
     Implements the closed-loop controller protocol: ``n_modes``,
     ``initial_mode(x_hat) -> (n_plants,) int8`` and ``command(k, x_hat, mode) -> (u, mode)``
-    with ``x_hat`` (n_plants, 4) = [alpha, beta wrapped to (-pi, pi], alpha_dot,
+    with ``x_hat`` (n_plants, 4) = [alpha, beta wrapped to [-pi, pi), alpha_dot,
     beta_dot] as the controller estimates them and ``u`` (n_plants,) [V] before the
     amplifier's clamp.
 
@@ -708,11 +709,6 @@ class SwingUpMetrics:
         out["peak_energy"] = _num(self.peak_energy[i])
         out["diverged"] = bool(self.diverged[i])
         return out
-
-
-def _num(value):
-    value = float(value)
-    return value if math.isfinite(value) else None
 
 
 class _SwingPeaks:

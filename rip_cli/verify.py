@@ -272,7 +272,7 @@ class _Peaks:
 
 
 @dataclass(frozen=True)
-class _Batches:
+class Batches:
     """The closed loop, the run length and the limits every batch of a verification shares."""
 
     loop: ClosedLoop
@@ -469,7 +469,7 @@ def coarse_tilts(grid_max: float) -> np.ndarray:
     return grid_max * np.arange(1, REGION_COARSE + 1) / REGION_COARSE
 
 
-def _region(loop: _Batches, rho, grid_max: float, coarse: RunMetrics, seed: int, progress) -> Region:
+def _region(loop: Batches, rho, grid_max: float, coarse: RunMetrics, seed: int, progress) -> Region:
     """Finish the region search from the coarse grid's runs with a fine grid inside the first miss."""
     tilts = coarse_tilts(grid_max)
     lead = _leading(_caught_both_sides(coarse, loop.limits))
@@ -750,7 +750,7 @@ def verify(
     # Gains made for another loop than the rig's (ClosedLoop.from_rig found them): the report's "not verified".
     mismatches = list(closed.warnings)
 
-    loop = _Batches(closed, n, limits)
+    loop = Batches(closed, n, limits)
     _, batch_seed, region_seed = _seeds(seed)  # Monte Carlo blocks have streams of their own
     n_x0 = x0.shape[0]
     do_region = region or limits.min_region is not None

@@ -143,9 +143,9 @@ def test_reduction_folds_in_block_order_whatever_the_arrival(qube_rig, gains, re
 
 def _loop_of(rig, K):
     from rip_cli.loop import ClosedLoop
-    from rip_cli.verify import _Batches
+    from rip_cli.verify import Batches
 
-    return _Batches(ClosedLoop.from_rig(rig, K), 500, SHORT["limits"])
+    return Batches(ClosedLoop.from_rig(rig, K), 500, SHORT["limits"])
 
 
 def _draws(rig):

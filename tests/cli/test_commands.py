@@ -34,6 +34,8 @@ def _core_defaults() -> dict[str, dict]:
     from rip_cli.loop import ClosedLoop
     from rip_cli.report import report_files
     from rip_cli.simulate import excitation, simulate_experiment
+    from rip_cli.montecarlo import DEFAULT_CHUNK
+    from rip_cli.sweep import sweep
     from rip_cli.verify import Limits, verify
 
     sim = _signature_defaults(simulate_experiment)
@@ -42,6 +44,7 @@ def _core_defaults() -> dict[str, dict]:
     ident = _signature_defaults(identify) | _signature_defaults(identify_logs)
     limits = {f.name: f.default for f in dataclasses.fields(Limits)}
     ver = _signature_defaults(verify)
+    swept = _signature_defaults(sweep)
     assert set(DIFFERENTIATORS) >= {ident["differentiator"]}
     assert _signature_defaults(excitation)["band"] == sim["band"]
     return {
@@ -65,6 +68,12 @@ def _core_defaults() -> dict[str, dict]:
         },
         "report": {"duration": _signature_defaults(report_files)["duration"],
                    "velocity_cutoff": _signature_defaults(report_files)["velocity_cutoff"]},
+        "sweep": {
+            "discrete": swept["discrete"], "monte_carlo": swept["monte_carlo"], "seed": swept["seed"],
+            "duration": swept["duration"], "settle_time": limits["settle_time"], "min_success": limits["min_success"],
+            # None in the core means the Monte Carlo's own chunk size.
+            "chunk_size": DEFAULT_CHUNK if swept["chunk_size"] is None else swept["chunk_size"],
+        },
     }
 
 
@@ -76,7 +85,7 @@ def _same(cli, core) -> bool:
     return cli == core
 
 
-@pytest.mark.parametrize("command", ["simulate", "identify", "verify", "report"])
+@pytest.mark.parametrize("command", ["simulate", "identify", "verify", "report", "sweep"])
 def test_every_cli_default_is_the_core_default(command):
     cli = _cli_defaults(command)
     core = _core_defaults()[command]
@@ -85,7 +94,7 @@ def test_every_cli_default_is_the_core_default(command):
         if name in cli:
             assert _same(cli[name], value), f"rip {command} --{name.replace('_', '-')}: CLI {cli[name]!r}, core {value!r}"
             checked += 1
-    assert checked == len(core) if command == "report" else checked >= 10
+    assert checked == len(core) if command in ("report", "sweep") else checked >= 10
 
 
 def test_design_help_shows_the_core_weights():
