@@ -904,7 +904,10 @@ class Identification:
         if ref is None:
             # The least squares' own inner loop and clamp still shape what the model predicts.
             return {"feedback": self.feedback, "v_max": getattr(ls, "v_max", None)}
-        return {"delay": getattr(ref, "delay_", None) or 0.0, "beta_offset": getattr(ref, "beta_offset_", None) or 0.0,
+        # The refined delay and zero, or those the refinement was given and held.
+        delay, offset = getattr(ref, "delay_", None), getattr(ref, "beta_offset_", None)
+        return {"delay": float(ref.delay if delay is None else delay),
+                "beta_offset": float(ref.beta_offset if offset is None else offset),
                 "feedback": getattr(ref, "feedback", None), "v_max": getattr(ref, "v_max", None)}
 
     @property
@@ -1713,6 +1716,36 @@ def identifier_from_meta(meta: dict) -> LeastSquaresIdentifier:
     if name not in DIFFERENTIATORS:
         make_differentiator(name, option="the model's differentiator")
     return LeastSquaresIdentifier(DIFFERENTIATORS[name].for_identification(cutoff, settings.get("window")), cutoff)
+
+
+def validation_options(meta: dict, model) -> dict:
+    """What ``identify --validate`` ran a written model with besides rho, rebuilt from its artefact.
+
+    The same as :attr:`Identification.model_options` of the identification that wrote it:
+    its inner loop and clamp; after a refinement, also the refined (or given) delay beyond
+    the logs' own ``--delay`` shift and the refined (or given) pendulum zero.
+
+    Parameters
+    ----------
+    meta : dict
+        The ``rip.rho/1`` artefact's meta (:meth:`Identification.meta`).
+    model : rip_cli.verify.IdentifiedModel
+        The artefact as loaded (its total ``delay`` and ``feedback``).
+
+    Returns
+    -------
+    dict of keyword arguments of :func:`rip_cli.refine.validate`.
+    """
+    settings = meta.get("identifier") or {}
+    refine = settings.get("refine")
+    if not isinstance(refine, dict):
+        return {"feedback": model.feedback, "v_max": (settings.get("least_squares") or {}).get("v_max")}
+    read = float((meta.get("log_options") or {}).get("delay") or 0)
+    delay = float(model.delay) - read if model.delay is not None else float(refine.get("delay") or 0.0)
+    offset = meta.get("beta_offset")
+    refined = isinstance(offset, dict) and offset.get("source") == "refine"
+    beta_offset = float(offset["value"]) if refined else float(refine.get("beta_offset") or 0.0)
+    return {"delay": delay, "beta_offset": beta_offset, "feedback": model.feedback, "v_max": refine.get("v_max")}
 
 
 def read_identified_logs(model_path, paths: Sequence[str]):

@@ -693,9 +693,13 @@ def build_report(
                            "spread": spread, "seed": seed})
     validation = None
     if model is not None and validation_segments:
+        from .identify import validation_options
         from .refine import validate
 
-        validation = validate(rho, list(validation_segments), VALIDATE_WINDOW_S)
+        # With the delay, pendulum zero and inner loop the model was identified with, as
+        # identify --validate scores it.
+        validation = validate(rho, list(validation_segments), VALIDATE_WINDOW_S,
+                              **validation_options(model_meta, model))
     loop = sampled_loop(rho, K, float(checked.result.loop["sample_time"]), int(checked.result.loop["delay"]))
 
     page = _Page()

@@ -97,6 +97,33 @@ def test_the_datasheet_score_is_the_free_run_of_its_model(rip, lab, qube_rig):
     assert result.json()["compare"]["validation"]["beta_rmse"] < 1e-4
 
 
+def test_a_written_model_is_scored_as_identify_scored_it(rip, lab, tmp_path):
+    """``rip report`` rebuilds what ``identify --validate`` ran the model with (its refined
+    delay, pendulum zero and estimated inner loop) from the artefact alone
+    (``identify.validation_options``): the same held-out score, to rounding."""
+    from rip_cli.artefacts import load_artefact
+    from rip_cli.identify import validation_options
+    from rip_cli.verify import IdentifiedModel
+
+    rho = tmp_path / "rho.npz"
+    result = _identify(rip, lab, "--estimate-feedback", "--feedback-about", "hanging", "--v-max", "10", "-o", rho)
+    model = IdentifiedModel.from_artefact(rho)
+    options = validation_options(load_artefact(rho, "rip.rho/1").meta, model)
+    assert options["delay"] == pytest.approx(result["delay"]["samples"]) and options["v_max"] == 10  # read with no --delay
+    assert options["feedback"] is not None and options["feedback"].estimated
+    segments = []
+    for path in sorted((lab / "held").glob("*.csv")):
+        segments += read_log(path.read_bytes(), f"validation log {path}", LogOptions(
+            time_col="time", alpha_col="theta", beta_col="alpha", v_col="vm", alpha_cpr=2048, beta_cpr=2048,
+            beta_offset=math.pi).validate())
+    pieces = [s for s in split_at_dropouts(segments)[0] if (len(s) - 1) * s.dt >= float(WINDOW)]
+    rebuilt = validate(model.rho, pieces, float(WINDOW), **options)
+    assert float(rebuilt.pooled_rmse[1]) == pytest.approx(result["validation"]["beta_rmse"], rel=1e-9)
+    # Without them the score is another one: what report showed before.
+    bare = validate(model.rho, pieces, float(WINDOW))
+    assert float(bare.pooled_rmse[1]) != pytest.approx(result["validation"]["beta_rmse"], rel=1e-3)
+
+
 def test_folders_and_quoted_patterns_are_read_as_their_logs(rip, lab):
     train = sorted((lab / "train").glob("*.csv"))
     by_folder = rip("identify", lab / "train", *LAB_OPTIONS, "--json").json()
