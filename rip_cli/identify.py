@@ -1134,18 +1134,38 @@ def _trial_segments(segments, ls: LeastSquaresIdentifier) -> list:
     return [seg for seg in segments if seg.name in used][:TRIAL_SEGMENTS]
 
 
-def delay_advice(segments, ls: LeastSquaresIdentifier, delay: int = 0) -> list[str]:
-    """Advice when the arm equation fits much better with the command shifted in time.
+@dataclasses.dataclass(frozen=True)
+class DelaySearch:
+    """How the arm equation (9-11) fits with the command shifted: ``1 - R²`` as read
+    (``base``) and at the best shift (``best``, ``shift`` samples, to half a sample)."""
+
+    base: float
+    shift: float
+    best: float
+
+    @property
+    def explains(self) -> bool:
+        """A shift leaves less than :data:`DELAY_GAIN` of the misfit."""
+        return bool(self.shift) and self.best < DELAY_GAIN * self.base
+
+    @property
+    def fits(self) -> bool:
+        """The shift explains the arm equation outright (R² at least :data:`R2_WARN`)."""
+        return self.explains and self.best < 1.0 - R2_WARN
+
+
+def delay_search(segments, ls: LeastSquaresIdentifier, delay: int = 0) -> DelaySearch | None:
+    """The arm equation refitted with the command shifted by up to :data:`DELAY_SEARCH` samples.
 
     A command the motor sees late (or a ``--delay`` too long) biases rho1, rho4 and rho6
     by percents while every R² stays near 1; the unexplained variance of (9-11) at the
     right delay is a fraction of that at a wrong one. With a feedback, the feedback is
     shifted with the command (it reached the motor with it). Tried on the first
-    :data:`TRIAL_SEGMENTS` experiments, one pass each.
+    :data:`TRIAL_SEGMENTS` experiments, one pass each; None without any to try.
     """
     subset = _trial_segments(segments, ls)
     if not subset:
-        return []
+        return None
     unexplained = {0: _trial_unexplained(subset, ls)}
     for shift in range(-min(delay, DELAY_SEARCH), DELAY_SEARCH + 1):
         if shift:
@@ -1154,6 +1174,9 @@ def delay_advice(segments, ls: LeastSquaresIdentifier, delay: int = 0) -> list[s
     base = unexplained[0]
     best_shift = min(unexplained, key=lambda s: (unexplained[s], abs(s)))
     best = unexplained[best_shift]
+    if best_shift == DELAY_SEARCH:  # at the search's edge: one more, to place a fraction below it
+        unexplained[best_shift + 1] = _trial_unexplained([shifted(seg, best_shift + 1) for seg in subset], ls,
+                                                         feedback_delay=max(0, ls.feedback_delay + best_shift + 1))
     vertex = fractional_shift(unexplained, best_shift)
     if not float(vertex).is_integer():
         # Between two whole shifts: measure the half-sample one (the split hold).
@@ -1162,22 +1185,31 @@ def delay_advice(segments, ls: LeastSquaresIdentifier, delay: int = 0) -> list[s
     fraction = vertex != best_shift and unexplained[vertex] < DELAY_GAIN * best
     if fraction:
         best_shift, best = vertex, unexplained[vertex]
-    total = delay + best_shift
-    if best_shift and best < DELAY_GAIN * base:
-        later = total > delay
-        if float(total).is_integer():
-            what = f"pass --delay {int(total)}"
-        else:
-            # --delay shifts whole samples; the refinement estimates the fraction (and
-            # linearize/verify take it from the rho artefact).
-            what = (f"the input delay is about {total:.1f} samples: pass --delay {math.floor(total)} with "
-                    "--refine --refine-delay, which estimates the fraction")
-        return [
-            f"the arm equation (9-11) fits {base / max(best, 1e-300):.0f} times better with the command acting "
-            f"{abs(total - delay):g} sample(s) {'later' if later else 'earlier'} (1 - R² {base:.2g} -> "
-            f"{best:.2g}): the motor sees the command {'late' if later else 'sooner than assumed'}; {what}"
-        ]
-    return []
+    return DelaySearch(base=base, shift=best_shift, best=best)
+
+
+def delay_advice(segments, ls: LeastSquaresIdentifier, delay: int = 0,
+                 search: DelaySearch | None = None) -> list[str]:
+    """Advice when the arm equation fits much better with the command shifted in time
+    (:func:`delay_search`, or its ``search`` already made)."""
+    search = delay_search(segments, ls, delay) if search is None else search
+    if search is None or not search.explains:
+        return []
+    base, best = search.base, search.best
+    total = delay + search.shift
+    later = total > delay
+    if float(total).is_integer():
+        what = f"pass --delay {int(total)}"
+    else:
+        # --delay shifts whole samples; the refinement estimates the fraction (and
+        # linearize/verify take it from the rho artefact).
+        what = (f"the input delay is about {total:.1f} samples: pass --delay {math.floor(total)} with "
+                "--refine --refine-delay, which estimates the fraction")
+    return [
+        f"the arm equation (9-11) fits {base / max(best, 1e-300):.0f} times better with the command acting "
+        f"{abs(total - delay):g} sample(s) {'later' if later else 'earlier'} (1 - R² {base:.2g} -> "
+        f"{best:.2g}): the motor sees the command {'late' if later else 'sooner than assumed'}; {what}"
+    ]
 
 
 def fractional_shift(unexplained: dict, best: int) -> float:
@@ -1242,6 +1274,14 @@ def counts_advice(segments) -> list[str]:
     return []
 
 
+def drop_arm_side_warnings(ls: LeastSquaresIdentifier) -> None:
+    """Drop the plain fit's arm-side advice (excite the arm over a wider band; not a
+    pendulum): once a controller or a late command explains the arm equation, it points
+    the wrong way."""
+    ls.warnings_ = [w for w in ls.warnings_ if "excite the arm" not in w and "arm equation (9-11) explains" not in w
+                    and not w.startswith("the estimate is not a physical pendulum")]
+
+
 def feedback_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
     """Advice on a controller acting on the motor, from how the two equations fit.
 
@@ -1291,9 +1331,7 @@ def feedback_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
     symptom = (f"the pendulum equation (9-10) fits (R² {ls.r2_['E']:.4f}) but the arm equation (9-11) does not "
                f"(R² {ls.r2_['F']:.3f}{'' if ls.consistent_ else ', and rho is not a pendulum'})")
     if best is not None and 1.0 - best.r2_["F"] < 0.5 * base and best.consistent_:
-        # The arm-side advice of the plain fit (a wider excitation band) points the wrong way.
-        ls.warnings_ = [w for w in ls.warnings_ if "excite the arm" not in w and "arm equation (9-11) explains" not in w
-                        and not w.startswith("the estimate is not a physical pendulum")]
+        drop_arm_side_warnings(ls)
         return [
             f"{symptom}: a controller was probably acting on the motor while only the excitation was logged; "
             f"with a linear feedback about the {best.feedback_about} position estimated too, the arm equation fits "
@@ -1476,11 +1514,16 @@ def identify(
     if counts and (ls.r2_["E"] < R2_WARN or not ls.consistent_):
         # Counts read as radians: the cause of everything else, so first.
         advice = counts + advice
-    controller = feedback_advice(segments, ls)
+    # A delay that makes the arm equation fit outright is the cause of its misfit, not a
+    # controller; otherwise a controller explains the misfit, and the delay is not named.
+    search = delay_search(segments, ls, delay)
+    late = search is not None and search.fits
+    if late:
+        drop_arm_side_warnings(ls)
+    controller = [] if late else feedback_advice(segments, ls)
     advice += controller + velocity_advice(segments, ls)
     if not controller:
-        # (With a controller suspected, the arm equation is wrong for another reason than a delay.)
-        advice += delay_advice(segments, ls, delay)
+        advice += delay_advice(segments, ls, delay, search)
     refiner = None
     if refine:
         from .refine import OutputErrorRefiner

@@ -171,3 +171,29 @@ def test_a_fractional_delay_is_advised_as_such(qube_rig, read_delay):
     sims = experiments(at_rate(qube_rig), 4, input_delay=1.0, seed0=30)
     advice = [w for w in identify(read_log(log_bytes(sims), "log d.csv")).warnings if "delay" in w]
     assert len(advice) == 1 and advice[0].endswith("pass --delay 1"), advice
+
+
+@pytest.mark.parametrize("delay, advice", [(2.5, "about 2.5 samples: pass --delay 2 with --refine --refine-delay"),
+                                           (3.0, "pass --delay 3")])
+def test_a_long_delay_is_named_as_a_delay_not_a_controller(qube_rig, delay, advice):
+    """Read without --delay, a command reaching the motor 2.5 or 3 samples late leaves the
+    arm equation unexplained as a hidden controller would; the delay that makes it fit is
+    named, and neither --estimate-feedback nor a wider excitation band."""
+    from rip_cli.identify import identify
+
+    sims = experiments(at_rate(qube_rig), 4, input_delay=delay, seed0=30)
+    warnings = identify(read_log(log_bytes(sims), "log d.csv", LogOptions())).warnings
+    assert any(advice in w for w in warnings), warnings
+    assert not any("--estimate-feedback" in w or "excite the arm" in w for w in warnings), warnings
+
+
+def test_a_hidden_controller_is_still_named_with_a_delay_too(qube_rig):
+    """A controller on the motor (and 1.5 samples of delay): no shift explains the arm
+    equation, the controller does."""
+    from rip_cli.identify import identify
+
+    rig = at_rate(qube_rig)
+    hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")
+    sims = experiments(rig, 4, hidden=hidden, input_delay=1.5, seed0=30)
+    warnings = identify(read_log(log_bytes(sims), "log d.csv", LogOptions())).warnings
+    assert any("--estimate-feedback --feedback-about hanging" in w for w in warnings), warnings
