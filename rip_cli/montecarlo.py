@@ -49,6 +49,8 @@ DEFAULT_CHUNK = D.CHUNK_PLANTS
 MC_STREAM = 3
 #: Confidence of the reported interval on the success rate (Clopper-Pearson, exact).
 CONFIDENCE = 0.95
+#: Plants kept as the worst cases of a Monte Carlo (each chunk keeps as many).
+WORST_KEPT = 5
 #: Value-over-limit a stress score counts at most (diverged runs are infinite).
 STRESS_CAP = 10.0
 #: Edges of the value-over-limit histograms: 0, log-spaced 1e-3 … 10, inf.
@@ -198,8 +200,12 @@ class ChunkSummary:
     settle_counts: np.ndarray  # (SETTLE_BINS,) runs per settling-time bin
     settle_max: float
     block_sums: np.ndarray
-    worst: WorstPlant
+    worst_cases: list  # of WorstPlant, worst first, at most WORST_KEPT
     kept: dict | None = None
+
+    @property
+    def worst(self) -> WorstPlant:
+        return self.worst_cases[0]
 
     @property
     def plants(self) -> int:
@@ -255,16 +261,16 @@ def summarise(spec: MonteCarloSpec, start: int, stop: int, metrics: RunMetrics, 
     passed = np.all(ratios <= 1.0, axis=(1, 2))
     failures = np.any(ratios > 1.0, axis=1).sum(axis=0)
 
-    # The worst plant: the largest descending-sorted ratios, ties to the highest index.
+    # The worst plants: the largest descending-sorted ratios, ties to the highest index.
     flat = ratios.reshape(n_plants, -1)
     keys = -np.sort(-np.where(np.isnan(flat), np.inf, flat), axis=1)
     order = np.lexsort(keys.T[::-1])
-    w = int(order[-1])
-    worst = WorstPlant(
-        index=start + w, key=tuple(float(v) for v in keys[w]), ratios=ratios[w].copy(),
-        values=values.reshape(n_plants, n_x0, -1)[w].copy(), parameters=parameters[w].copy(),
-        deviations=deviations[w].copy(),
-    )
+    worst_cases = [
+        WorstPlant(index=start + int(w), key=tuple(float(v) for v in keys[w]), ratios=ratios[w].copy(),
+                   values=values.reshape(n_plants, n_x0, -1)[w].copy(), parameters=parameters[w].copy(),
+                   deviations=deviations[w].copy())
+        for w in order[::-1][:WORST_KEPT]
+    ]
 
     stress = np.minimum(np.where(np.isnan(flat), np.inf, flat), STRESS_CAP).mean(axis=1)
     settling = metrics.settling_time.reshape(n_plants, n_x0)
@@ -288,7 +294,7 @@ def summarise(spec: MonteCarloSpec, start: int, stop: int, metrics: RunMetrics, 
         caught=int(metrics.caught(limits).sum()), worst_values=values.max(axis=0),
         ratio_counts=np.stack([np.histogram(run_ratios[:, c], RATIO_EDGES)[0] for c in range(run_ratios.shape[1])]),
         settle_counts=np.histogram(np.clip(metrics.settling_time, 0, duration), SETTLE_BINS, (0.0, duration))[0],
-        settle_max=float(metrics.settling_time.max()), block_sums=np.stack(rows), worst=worst, kept=kept,
+        settle_max=float(metrics.settling_time.max()), block_sums=np.stack(rows), worst_cases=worst_cases, kept=kept,
     )
 
 
@@ -349,8 +355,7 @@ class Reduction:
         t.ratio_counts = t.ratio_counts + s.ratio_counts
         t.settle_counts = t.settle_counts + s.settle_counts
         t.settle_max = max(t.settle_max, s.settle_max)
-        if s.worst.order() > t.worst.order():
-            t.worst = s.worst
+        t.worst_cases = sorted(t.worst_cases + s.worst_cases, key=WorstPlant.order, reverse=True)[:WORST_KEPT]
 
     def result(self) -> "MonteCarlo":
         """The Monte Carlo over every plant; an :class:`IncompleteMonteCarlo` if any is missing."""
@@ -403,7 +408,8 @@ class MonteCarlo:
     passed_plants, runs, rejected, diverged_runs, caught_runs : counts
     failures : plants failing each trajectory check from at least one initial state
     worst_values : (4,) largest value of each check over every run
-    worst : WorstPlant
+    worst_cases : list of WorstPlant, worst first (at most :data:`WORST_KEPT`);
+        ``worst_plant`` is the first.
     sensitivity : dict
         Correlation of each parameter's deviation with the plant's stress score (mean
         value-over-limit, capped), strongest first.
@@ -428,7 +434,7 @@ class MonteCarlo:
     caught_runs: int
     failure_counts: np.ndarray
     worst_values: np.ndarray
-    worst_plant: WorstPlant
+    worst_cases: list
     sensitivity: dict
     settle_counts: np.ndarray
     settle_mean: float
@@ -464,10 +470,14 @@ class MonteCarlo:
             parameter_names=spec.draws.parameter_names, x0=spec.x0, limits=spec.batches.limits,
             duration=spec.batches.n * spec.batches.loop.dt, passed_plants=t.passed, runs=t.runs,
             rejected=t.rejected, diverged_runs=t.diverged, caught_runs=t.caught, failure_counts=t.failures,
-            worst_values=t.worst_values, worst_plant=t.worst, sensitivity=sensitivity,
+            worst_values=t.worst_values, worst_cases=list(t.worst_cases), sensitivity=sensitivity,
             settle_counts=t.settle_counts, settle_mean=float(T / t.runs), settle_max=t.settle_max,
             ratio_counts=t.ratio_counts, chunks=red.chunks, chunk_size=red.chunk_size, **kept,
         )
+
+    @property
+    def worst_plant(self) -> WorstPlant:
+        return self.worst_cases[0]
 
     @property
     def success_rate(self) -> float:
@@ -497,9 +507,10 @@ class MonteCarlo:
         i = int(np.searchsorted(counts, q * counts[-1] - 1e-9))
         return min(self.settle_max, (i + 1) * self.duration / SETTLE_BINS)
 
-    def worst(self) -> dict:
-        """The plant closest to failing (or failing worst), its check, state and parameters."""
-        w = self.worst_plant
+    def worst(self, rank: int = 0) -> dict:
+        """The plant closest to failing (or failing worst), its check, state and parameters;
+        ``rank`` 1, 2, … the next ones (of :attr:`worst_cases`)."""
+        w = self.worst_cases[rank]
         j, c = np.unravel_index(int(np.argmax(np.where(np.isnan(w.ratios), np.inf, w.ratios))), w.ratios.shape)
         name, metric, bound, unit, _ = TRAJECTORY_CHECKS[c]
         order = np.argsort(-np.abs(w.deviations), kind="stable")
@@ -542,6 +553,7 @@ class MonteCarlo:
             "caught_runs": int(self.caught_runs),
             "worst_values": {name: _num(self.worst_values[c]) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)},
             "worst": self.worst(),
+            "worst_cases": [self.worst(rank) for rank in range(len(self.worst_cases))],
             "sensitivity": self.sensitivity,
             "settling_time": {
                 "mean": _num(self.settle_mean), "p50": _num(self.settling_quantile(0.5)),

@@ -1175,7 +1175,7 @@ def _well_formed(report: dict) -> bool:
     if not (isinstance(mc, dict) and all(number(mc.get(key)) for key in ("plants", "passed_plants", "success_rate"))
             and isinstance(mc.get("worst"), dict)):
         return False
-    cases = mc.get("worst_cases") or [mc["worst"]]
+    cases = mc.get("worst_cases", [])
     return isinstance(cases, list) and all(
         isinstance(w, dict) and isinstance(w.get("values"), dict) and isinstance(w.get("x0", []), list)
-        and all(number(v, none_ok=True) for v in w["values"].values()) for w in cases)
+        and all(number(v, none_ok=True) for v in w["values"].values()) for w in [mc["worst"], *cases])

@@ -84,6 +84,13 @@ def test_reference_is_a_mixed_sample(reference):
     assert mc.passed_plants == int(mc.plant_passed.sum())
     ratios = mc.ratios()
     assert ratios[mc.worst()["plant"]].max() == ratios.max()
+    # The five worst cases: the largest descending-sorted ratios, ties to the highest index,
+    # as if every plant had been kept (the chunks keep only their own five).
+    flat = np.where(np.isnan(ratios), np.inf, ratios).reshape(600, -1)
+    keys = [tuple(-np.sort(-row)) + (i,) for i, row in enumerate(flat)]
+    expected = [k[-1] for k in sorted(keys, reverse=True)[:5]]
+    assert [w["plant"] for w in mc.to_dict()["worst_cases"]] == expected
+    assert mc.to_dict()["worst_cases"][0] == mc.to_dict()["worst"]
     assert mc.failures() == {name: int(np.any(ratios[:, :, c] > 1, axis=1).sum())
                              for c, name in enumerate(mc.failures())}
 
