@@ -490,9 +490,11 @@ class SwingUpController:
         horizon = np.unique(np.asarray(params.catch_horizon, dtype=float))
         if horizon.size != 1:
             raise InputError("swing-up: every plant of a batch must share one catch_horizon")
-        design_rho = self.rho if self.rho.ndim == 1 else self.rho[0]
+        if self.rho.ndim == 2 and not np.all(self.rho == self.rho[0]):
+            raise InputError("swing-up: the catch test predicts the arm on one design model; "
+                             "a batch of controllers must share rho")
         #: The balance loop's arm prediction the catch test uses (:func:`arm_prediction`).
-        self.prediction = arm_prediction(design_rho, self.K, float(horizon[0]))
+        self.prediction = arm_prediction(self.rho.reshape(-1, 7)[0], self.K, float(horizon[0]))
 
     def catchable(self, x_hat: np.ndarray) -> np.ndarray:
         """(n_plants,) bool: ``x_hat`` is inside the catch region.
