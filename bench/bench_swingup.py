@@ -40,15 +40,11 @@ from rip_cli.swingup import (  # noqa: E402
     verify_swingup,
 )
 from rip_cli.verify import draw_physical  # noqa: E402
-from timing import timed  # noqa: E402
+from timing import wall_times as wall  # noqa: E402
 
 RUNS = 1000
 DURATION = 10.0
 TARGET = 10.0
-
-
-def wall(fn, repeats: int) -> list[float]:
-    return timed(fn, repeats)[2]
 
 
 def main() -> None:

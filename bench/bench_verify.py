@@ -29,15 +29,11 @@ from rip_cli.rig import load_rig  # noqa: E402
 from rip_cli.loop import ClosedLoop, StateFeedback  # noqa: E402
 from rip_cli.simulate import n_samples  # noqa: E402
 from rip_cli.verify import draw_physical, verify  # noqa: E402
-from timing import timed  # noqa: E402
+from timing import wall_times as wall  # noqa: E402
 
 RUNS = 1000
 DURATION = 10.0
 TARGET = 10.0
-
-
-def wall(fn, repeats: int) -> list[float]:
-    return timed(fn, repeats)[2]
 
 
 def main() -> None:

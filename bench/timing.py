@@ -25,6 +25,11 @@ def timed(fn, repeats: int, warmup: bool = False):
     return result, cpu, wall
 
 
+def wall_times(fn, repeats: int) -> list[float]:
+    """Wall times [s] of ``repeats`` runs of ``fn``."""
+    return timed(fn, repeats)[2]
+
+
 def median_cpu(fn, repeats: int, warmup: bool = False) -> float:
     """Median CPU time [s] of ``fn`` over ``repeats`` runs."""
     return statistics.median(timed(fn, repeats, warmup)[1])

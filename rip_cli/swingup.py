@@ -1175,17 +1175,13 @@ class SwingUpVerification:
     # A verification's verdict, as verify's: every check passed; the names of those that did not.
     passed = _Verification.passed
     failed = _Verification.failed
+    verdict_dict = _Verification.verdict_dict
 
     def to_dict(self) -> dict:
         passed_runs = self.nominal_metrics.passed(self.limits).all(axis=1)
         return {
-            "passed": self.passed,
-            "checks": [check.to_dict() for check in self.checks],
-            "failed": self.failed,
+            **self.verdict_dict(),
             "mode": "swing-up",
-            "plant": self.plant,
-            "rho": {f"rho{k + 1}": float(v) for k, v in enumerate(self.rho)},
-            "K": [float(v) for v in self.K.ravel()],
             "swingup": self.params.to_dict(),
             "loop": self.loop,
             "limits": dataclasses.asdict(self.limits),

@@ -532,8 +532,8 @@ class Verification:
                 return check
         raise KeyError(name)
 
-    def to_dict(self) -> dict:
-        passed_runs = self.nominal_metrics.passed(self.limits).all(axis=1)
+    def verdict_dict(self) -> dict:
+        """The head of :meth:`to_dict` every verification shares: verdict, checks, plant, rho, K."""
         return {
             "passed": self.passed,
             "checks": [check.to_dict() for check in self.checks],
@@ -541,6 +541,12 @@ class Verification:
             "plant": self.plant,
             "rho": dict(zip(RHO_NAMES, map(float, self.rho))),
             "K": [float(v) for v in self.K.ravel()],
+        }
+
+    def to_dict(self) -> dict:
+        passed_runs = self.nominal_metrics.passed(self.limits).all(axis=1)
+        return {
+            **self.verdict_dict(),
             "loop": self.loop,
             "limits": dataclasses.asdict(self.limits),
             "nominal": [
