@@ -293,6 +293,8 @@ class Segment:
         Encoder resolution [rad] when known (angles logged in counts), else ``None``.
     first_row : int or None
         File row (header = row 1) of sample 0, for messages.
+    columns : dict of str to ndarray (n,)
+        Other columns read for a controller (references, feedforward), as logged.
     """
 
     def __init__(
@@ -305,6 +307,7 @@ class Segment:
         alpha_step: float | None = None,
         beta_step: float | None = None,
         first_row: int | None = None,
+        columns: dict | None = None,
     ):
         self.dt = float(dt)
         self.alpha = np.asarray(alpha, dtype=float)
@@ -314,6 +317,14 @@ class Segment:
         self.alpha_step = alpha_step
         self.beta_step = beta_step
         self.first_row = first_row
+        self.columns = {name: np.asarray(values, dtype=float) for name, values in (columns or {}).items()}
+
+    def piece(self, start: int, stop: int, name: str) -> "Segment":
+        """Samples ``start:stop`` as a segment of their own (its columns too)."""
+        return Segment(self.dt, self.alpha[start:stop], self.beta[start:stop], self.v[start:stop], name,
+                       alpha_step=self.alpha_step, beta_step=self.beta_step,
+                       first_row=None if self.first_row is None else self.first_row + start,
+                       columns={k: c[start:stop] for k, c in self.columns.items()})
 
     def __len__(self) -> int:
         return self.alpha.size
@@ -368,6 +379,9 @@ class LogOptions:
         Largest relative deviation of a time step from the median step.
     time_unit : {"s", "ms", "us"} or None
         Unit of the time column; ``None``: the units row's, else seconds.
+    columns : tuple of str
+        More numeric columns to read into :attr:`Segment.columns` (a controller's
+        references and feedforward).
     """
 
     # Defaults: defaults.LOG_OPTIONS, the one place the CLI reads them from too.
@@ -387,6 +401,7 @@ class LogOptions:
     skip: int = LOG_OPTIONS["skip"]
     time_tolerance: float = LOG_OPTIONS["time_tolerance"]
     time_unit: str | None = LOG_OPTIONS["time_unit"]
+    columns: tuple = ()
 
     def validate(self) -> "LogOptions":
         """Check every option once; raise :class:`InputError` naming the option."""
@@ -602,6 +617,8 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list
         b = numeric_column(frame, options.beta_col, name, rows, limit=MAX_ANGLE / scale_b,
                            unit=" counts" if options.beta_cpr else " rad")
         v = numeric_column(frame, options.v_col, name, rows, limit=MAX_VOLTAGE, unit=" V")
+        extra = {column: numeric_column(frame, column, name, rows, hint=" (read for the controller)")
+                 for column in options.columns}
         if options.dt is None:
             _check_time_unit(dt, time_unit, explicit_unit, name, options.time_col)
         alpha = np.unwrap(options.alpha_sign * scale_a * a)
@@ -618,6 +635,7 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list
                 alpha_step=scale_a if options.alpha_cpr else None,
                 beta_step=scale_b if options.beta_cpr else None,
                 first_row=row_label(frame, rows.start + d),
+                columns={column: values[: n - d] for column, values in extra.items()},
             )
         )
     return segments
@@ -719,11 +737,7 @@ def split_at_dropouts(segments) -> tuple[list[Segment], list[Dropout]]:
         dropouts += found
         bounds = [0] + [d.index for d in found] + [len(seg)]
         for i, (start, stop) in enumerate(zip(bounds[:-1], bounds[1:]), 1):
-            pieces.append(Segment(
-                seg.dt, seg.alpha[start:stop], seg.beta[start:stop], seg.v[start:stop], f"{seg.name} part {i}",
-                alpha_step=seg.alpha_step, beta_step=seg.beta_step,
-                first_row=None if seg.first_row is None else seg.first_row + start,
-            ))
+            pieces.append(seg.piece(start, stop, f"{seg.name} part {i}"))
     return pieces, dropouts
 
 

@@ -200,6 +200,7 @@ class _Windows:
     feedback: object = None
     v_max: float | None = None
     skipped: list = field(default_factory=list)
+    law: object = None
 
     @property
     def count(self) -> int:
@@ -243,7 +244,7 @@ def _window_samples(window: float, dt: float, purpose: str) -> int:
 
 
 def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None, v_max=None,
-                 logged_feedback: float | None = None) -> _Windows:
+                 logged_feedback: float | None = None, law=None) -> _Windows:
     """Cut every segment into consecutive windows of ``window`` seconds.
 
     The windows cover every sample: ``ceil((n - 1) / L)`` windows of ``L`` steps, their
@@ -259,6 +260,12 @@ def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None,
     :func:`~rip_cli.feedback.settle_samples` of each segment, while the filter's unknown
     start decays, are not windowed; a segment left shorter than a window is skipped
     (named in ``skipped``). Without it, the feedback acts on the simulated state.
+
+    With ``law`` (a :class:`rip_cli.law.LinearLaw`, the controller that ran) each window
+    replays the closed loop: the law acts on the simulated angles with the logged
+    references and feedforward, its rates' filter started from the logged past
+    (:meth:`~rip_cli.law.LinearLaw.replay`); the logged voltage is only the history a
+    delay reaches back to. Windows start once that filter has settled from the log's start.
     """
     from .differentiate import SavitzkyGolay
 
@@ -270,16 +277,18 @@ def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None,
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
         raise InputError(f"{purpose}: substeps must be a whole number >= 1, got {substeps!r}")
     diff = SavitzkyGolay.for_signal(dt)
-    logged = feedback is not None and logged_feedback is not None
+    logged = feedback is not None and logged_feedback is not None and law is None
     first = 0
+    if law is not None:
+        first = int(math.ceil(math.log(1e-3) / math.log(law.pole)))
     if logged:
         from .feedback import controller_estimate, settle_samples
 
         first = settle_samples(dt, logged_feedback)
-    x0, v, y, names, starts, history, skipped = [], [], [], [], [], [], []
+    x0, v, y, names, starts, history, skipped, used = [], [], [], [], [], [], [], []
     for seg in segments:
         n = len(seg.alpha)
-        if logged and not spans_window(n - first, window, dt):
+        if (logged or law is not None) and not spans_window(n - first, window, dt):
             skipped.append(seg.name)
             continue
         if not spans_window(n, window, dt):
@@ -302,7 +311,9 @@ def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None,
         volts = np.asarray(seg.v, dtype=float)
         # What the motor saw: a delay reaches back before each window. Before the log
         # began, its first command is taken to have been held.
-        if logged:
+        if law is not None:
+            seen = volts if law.voltage == "applied" else law.commanded(seg)
+        elif logged:
             seen = feedback.applied(volts, controller_estimate(seg.alpha, seg.beta, dt, logged_feedback))
         else:
             seen = volts if feedback is None else feedback.applied(volts, states)
@@ -315,6 +326,7 @@ def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None,
         history.append(seen[back].T)
         names += [seg.name] * count
         starts.append(begin)
+        used.append((seg, begin))
     if not x0:
         raise InputError(f"{purpose}: no segment spans one window of {window:g} s after the first {first} samples "
                          "(the controller's velocity filter settling); use a shorter window or longer logs")
@@ -324,7 +336,8 @@ def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None,
     return _Windows(
         dt=dt, length=length, substeps=int(substeps), x0=x0, v=np.concatenate(v, axis=1), y=y,
         motion=motion, names=names, starts=np.concatenate(starts), history=np.concatenate(history, axis=1),
-        feedback=None if logged else feedback, v_max=None if logged else v_max, skipped=skipped,
+        feedback=None if logged or law is not None else feedback, v_max=None if logged else v_max,
+        skipped=skipped, law=None if law is None else law.replay(used, length),
     )
 
 
@@ -339,11 +352,13 @@ def _angles(rho, x0, win: _Windows, steps: int | None = None, delay=None, idx=No
     x0 = np.atleast_2d(x0)
     if idx is None:
         idx = np.arange(x0.shape[0]) % win.count
-    plain = delay is None and win.feedback is None and win.v_max is None
+    plain = delay is None and win.feedback is None and win.v_max is None and win.law is None
+    law = None if win.law is None else win.law.take(idx, steps)
     with np.errstate(all="ignore"):
         out = integrate_batch(
             rho, x0, win.v[:steps][:, idx], win.dt, win.substeps,
             delay=delay, history=None if plain else win.history[:, idx], feedback=win.feedback, v_max=win.v_max,
+            law=law,
         )
     return np.transpose(out[1:, :, :2], (1, 0, 2))
 
@@ -606,7 +621,7 @@ class OutputErrorRefiner:
                  fit_delay: bool = False, beta_offset: float = 0.0, fit_beta_offset: bool = False,
                  loss: str = "linear",
                  f_scale: float | None = None, trim: bool = True, v_max: float | None = None,
-                 velocity_cutoff: float = VELOCITY_CUTOFF_HZ):
+                 velocity_cutoff: float = VELOCITY_CUTOFF_HZ, law=None):
         self.window = window
         self.free_angles = free_angles
         self.substeps = substeps
@@ -626,6 +641,7 @@ class OutputErrorRefiner:
         self.trim = trim
         self.v_max = v_max
         self.velocity_cutoff = velocity_cutoff
+        self.law = law
 
     # -- the parameters ---------------------------------------------------------------
     # Globals q = [theta (7), delay (if fitted), eps (if fitted)]; window states s (W, f).
@@ -983,7 +999,7 @@ class OutputErrorRefiner:
         if substeps is None and segments:
             substeps = refine_substeps(_check_segments(segments, "the refinement"))
         win = _cut_windows(segments, self.window, substeps, "the refinement", feedback=self.feedback,
-                           v_max=self.v_max, logged_feedback=self.velocity_cutoff)
+                           v_max=self.v_max, logged_feedback=self.velocity_cutoff, law=self.law)
         if win.skipped:
             warnings.append(f"{len(win.skipped)} experiment(s) or piece(s) shorter than one window once the "
                             "controller's velocity filter settled were not refined: " + ", ".join(win.skipped[:6])

@@ -252,7 +252,7 @@ def _integrate_reporting(rho, x0, v, dt: float, substeps: int, progress, delay_f
 
 
 def integrate_batch(rho, x0, v, dt: float, substeps: int, *, delay=None, history=None, feedback=None,
-                    v_max: float | None = None) -> np.ndarray:
+                    v_max: float | None = None, law=None) -> np.ndarray:
     """Integrate a batch of plants together, each with its own held input.
 
     Parameters
@@ -277,6 +277,10 @@ def integrate_batch(rho, x0, v, dt: float, substeps: int, *, delay=None, history
     v_max : float, optional
         The amplifier's clamp [V] on the commands ``c`` (with a feedback, what the inner
         loop adds can saturate it).
+    law : rip_cli.law.LawReplay, optional
+        The controller that ran, replayed: ``c[k]`` is its command from the simulated
+        angles (its own rates' filter, started from the logged past, and the logged
+        references and feedforward); ``v`` is then unused.
 
     Returns
     -------
@@ -294,7 +298,7 @@ def integrate_batch(rho, x0, v, dt: float, substeps: int, *, delay=None, history
     out = np.empty((n + 1, n_plants, 4))
     out[0] = x0
     state = tuple(x0[:, i].copy() for i in range(4))
-    if delay is None and feedback is None and v_max is None:
+    if delay is None and feedback is None and v_max is None and law is None:
         for k in range(n):
             u = v[k]
             for _ in range(substeps):
@@ -319,8 +323,13 @@ def integrate_batch(rho, x0, v, dt: float, substeps: int, *, delay=None, history
     plants = np.arange(n_plants)
     if feedback is not None:
         K, x_ref, v0 = feedback.K, feedback.x_ref, feedback.v0
+    if law is not None:
+        filt = law.start()
     for k in range(n):
-        if feedback is None:
+        if law is not None:
+            with np.errstate(all="ignore"):
+                c, filt = law.step(k, state, filt)
+        elif feedback is None:
             c = v[k]
         else:
             with np.errstate(all="ignore"):

@@ -1,0 +1,158 @@
+"""Closed-loop replay: a model judged by what matters on the bench (docs/contract.md,
+"Closed-loop validation").
+
+At the upright the open-loop model diverges within a fraction of a second, so a model
+identified there is scored by replaying the closed loop: the model, the controller as it
+ran (:class:`rip_cli.law.LinearLaw`: its gains, its rates' filter, its clamp), and the
+logged references and feedforward. Each window starts at the logged state (angles as
+logged, rates from a Savitzky-Golay derivative) with the controller's filter run over the
+logged past, and runs free for ``window`` seconds. The fit of each angle, pooled over all
+windows, is::
+
+    fit = 100 (1 - |y_sim - y| / |y - mean y|)   [%]
+
+(100 is a perfect prediction, 0 no better than the mean, negative worse). A model
+identified under one controller can be scored on logs taken under another: the law is
+the held-out log's, not the model's.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .validation import finite_or_none
+
+#: The measure's defaults: windows of 2 s from t = 4 s (after the start's transient).
+REPLAY_WINDOW_S = 2.0
+REPLAY_START_S = 4.0
+ANGLES = ("alpha", "beta")
+
+
+@dataclass
+class ReplayFit:
+    """Closed-loop replay fit of a model on some logs.
+
+    Attributes
+    ----------
+    window_s, start_s : float
+        Window length and the time of the first window in each log [s].
+    windows : int
+    fit : ndarray (2,)
+        Fit [%] of alpha and beta, pooled over windows.
+    rmse : ndarray (2,)
+        Pooled RMS error [rad].
+    diverged : int
+        Windows whose simulation left the finite numbers (they count as misses).
+    names, t_start : list, ndarray (W,)
+        Log and start time of each window.
+    measured, predicted : ndarray (W, L, 2)
+    """
+
+    window_s: float
+    start_s: float
+    windows: int
+    fit: np.ndarray
+    rmse: np.ndarray
+    diverged: int
+    names: list
+    t_start: np.ndarray
+    measured: np.ndarray
+    predicted: np.ndarray
+
+    def to_dict(self) -> dict:
+        out = {"method": "closed-loop replay", "window_s": self.window_s, "start_s": self.start_s,
+               "windows": self.windows, "diverged_windows": self.diverged}
+        for i, angle in enumerate(ANGLES):
+            out[f"{angle}_fit"] = finite_or_none(self.fit[i])
+            out[f"{angle}_rmse"] = finite_or_none(self.rmse[i])
+        return out
+
+
+def replay_fit(rho, segments, law, window: float = REPLAY_WINDOW_S, start: float = REPLAY_START_S,
+               substeps: int | None = None, delay: float = 0.0, beta_offset: float = 0.0) -> ReplayFit:
+    """Score ``rho`` by replaying the closed loop of ``law`` over windows of ``segments``.
+
+    Parameters
+    ----------
+    rho : array_like (7,)
+    segments : list of rip_cli.logs.Segment
+        Logs with the columns ``law`` reads.
+    law : rip_cli.law.LinearLaw
+        The controller that ran while they were logged.
+    window, start : float
+        Window length and the first window's start in each log [s]; consecutive windows
+        follow to the end of each log.
+    substeps : int, optional
+        RK4 steps per sample (default: steps of at most 1 ms).
+    delay : float
+        The model's input delay [samples, fractional].
+    beta_offset : float
+        Pendulum zero offset [rad]: true beta = logged beta + offset.
+
+    Raises
+    ------
+    InputError
+        Bad rho or window; no log holds a window after ``start``.
+    """
+    from .differentiate import SavitzkyGolay
+    from .simulate import default_substeps, integrate_batch
+
+    rho = np.asarray(rho, dtype=float)
+    if rho.shape != (7,) or not np.all(np.isfinite(rho)):
+        raise InputError(f"closed-loop validation needs rho as 7 finite numbers, got {np.array2string(rho)}")
+    if not (math.isfinite(window) and window > 0 and math.isfinite(start) and start >= 0):
+        raise InputError(f"closed-loop validation: window {window!r} s and start {start!r} s must be positive")
+    segments = list(segments)
+    if not segments:
+        raise InputError("closed-loop validation needs at least one log")
+    dt = segments[0].dt
+    length = int(round(window / dt))
+    first = int(round(start / dt))
+    x0, y, hist, names, t0, used = [], [], [], [], [], []
+    depth = int(math.floor(delay)) + 1
+    for seg in segments:
+        n = len(seg)
+        starts = np.arange(max(first, depth), n - length, length)
+        if starts.size == 0:
+            continue
+        angles = seg.angles
+        rates = SavitzkyGolay.for_signal(dt).d(angles, dt, 1)
+        states = np.concatenate([angles, rates], axis=1)
+        states[:, 1] += beta_offset
+        x0.append(states[starts])
+        idx = starts[:, None] + np.arange(1, length + 1)[None, :]
+        y.append(angles[idx] + np.array([0.0, beta_offset]))
+        seen = np.asarray(seg.v, float) if law.voltage == "applied" else law.commanded(seg)
+        hist.append(seen[starts[:, None] + np.arange(-depth, 0)[None, :]].T)
+        names += [seg.name] * starts.size
+        t0.append(starts * dt)
+        used.append((seg, starts))
+    if not x0:
+        raise InputError(f"closed-loop validation: no log holds a window of {window:g} s after {start:g} s")
+    x0 = np.concatenate(x0)
+    y = np.concatenate(y)
+    replay = law.replay(used, length)
+    if beta_offset:
+        # The controller read the logged angle, true - offset: its error is the true
+        # angle's against the reference moved by the offset.
+        replay.r = replay.r + np.array([0.0, beta_offset])
+    with np.errstate(all="ignore"):
+        out = integrate_batch(rho, x0, np.zeros((length, x0.shape[0])), dt,
+                              substeps or default_substeps(dt), delay=float(delay) or None,
+                              history=np.concatenate(hist, axis=1), law=replay)
+    predicted = np.transpose(out[1:, :, :2], (1, 0, 2))
+    bad = ~np.all(np.isfinite(predicted), axis=(1, 2))
+    predicted = np.where(np.isfinite(predicted), predicted, 1e3)
+    fit, rmse = np.empty(2), np.empty(2)
+    for i in range(2):
+        err = np.linalg.norm(predicted[..., i] - y[..., i])
+        spread = np.linalg.norm(y[..., i] - y[..., i].mean())
+        fit[i] = 100.0 * (1.0 - err / spread) if spread > 0 else -math.inf
+        rmse[i] = err / math.sqrt(y[..., i].size)
+    return ReplayFit(window_s=length * dt, start_s=first * dt, windows=int(x0.shape[0]), fit=fit, rmse=rmse,
+                     diverged=int(bad.sum()), names=names, t_start=np.concatenate(t0), measured=y,
+                     predicted=predicted)
