@@ -182,6 +182,9 @@ def describe_content(data: bytes) -> str | None:
         return None
     if any(line.startswith(("plant:", "sensors:", "actuator:")) for line in lines):
         return "a YAML rig file"
+    # A controller file (docs/contract.md, Controller file): 'law' or 'sample_time' at top level.
+    if any(line.startswith(("law:", "sample_time:")) for line in text.splitlines()):
+        return "a YAML controller file"
     first = lines[0]
     if any(first.count(sep) >= 1 for sep in (",", ";", "\t")) and ":" not in first:
         return "CSV text (an encoder log?)"

@@ -475,7 +475,8 @@ def design(
 @run
 def show(
     artefact_file: str = typer.Argument(
-        ..., metavar="ARTEFACT.npz|RIG.yaml", help="Any rip artefact (rho, linear, gains; '-' = stdin) or a rig file."
+        ..., metavar="ARTEFACT.npz|RIG.yaml|CTRL.yaml",
+        help="Any rip artefact (rho, linear, gains; '-' = stdin), a rig file or a controller file."
     ),
     get: Optional[str] = typer.Option(
         None, "--get", metavar="KEY",
@@ -488,7 +489,8 @@ def show(
 
     With --json: {"schema", "sha256", "meta", "arrays": {name: value}, "shapes"}; complex
     numbers as pairs (re, im), non-finite numbers as null. For a rig file:
-    {"name", "plant", "sensors", "actuator", "warnings"}.
+    {"name", "plant", "sensors", "actuator", "warnings"}; for a controller file its values
+    (docs/contract.md, Controller file).
 
     Example:  rip show gains.npz --json
 
@@ -498,7 +500,12 @@ def show(
 
     out = Output(json_out, quiet)
     is_rig = artefact_file.lower().endswith((".yaml", ".yml"))
-    if is_rig:
+    from .controller import is_controller_file, load_controller
+
+    is_controller = is_rig and is_controller_file(artefact_file)
+    if is_controller:
+        document = load_controller(artefact_file).to_dict()
+    elif is_rig:
         from .rig import load_rig
 
         rig = load_rig(artefact_file)
@@ -523,6 +530,9 @@ def show(
         return
     out.emit(document)
     if not out.human:
+        return
+    if is_controller:
+        out.show(*render.controller_tables(document, artefact_file))
         return
     out.show(*(render.rig_tables(document, artefact_file) if is_rig else render.show_tables(artefact, artefact_file)))
 

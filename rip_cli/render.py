@@ -450,6 +450,27 @@ def rig_tables(document: dict, source: str) -> list:
     return [table(f"rig file {source}", ["", "value"], rows)]
 
 
+def controller_tables(document: dict, source: str) -> list:
+    """``rip show CTRL.yaml``: the file's values (its ``to_dict()``) and the law in rip's frame."""
+    rows = [["sample_time [s]", document["sample_time"]], ["law", document["law"]]]
+    rows += [[f"angles.{key}", value] for key, value in document["angles"].items()]
+    for key in ("kp", "kd"):
+        if document[key] is not None:
+            rows += [[f"{key}.{angle}", value] for angle, value in document[key].items()]
+    if document["K"] is not None:
+        rows.append(["K", ", ".join(fmt(float(v)) for v in document["K"])])
+    velocity = document["velocity"]
+    rows += [["velocity.filter", velocity["filter"]], ["velocity.tau [rad/s]", velocity["tau"]],
+             ["velocity pole", velocity["pole"]]]
+    rows += [[f"reference.{angle}", value] for angle, value in document["reference"].items()]
+    rows += [["feedforward", document["feedforward"]],
+             ["v_max [V]", "none" if document["v_max"] is None else document["v_max"]],
+             ["delay [samples]", document["delay"]], ["voltage", document["voltage"]]]
+    gains = table("the law as u = -K x in rip's frame (x = [alpha, beta - beta_offset, alpha_dot, beta_dot])",
+                  ["", "alpha", "beta", "alpha_dot", "beta_dot"], [["K"] + [float(v) for v in document["rip_gains"]]])
+    return [table(f"controller file {source}", ["", "value"], rows), gains]
+
+
 def lineage_rows(meta: dict, depth: int = 0) -> list[list[Any]]:
     """Rows of the chain that made an artefact: each parent's command and its inputs, indented."""
     from .artefacts import clip_path

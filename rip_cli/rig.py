@@ -195,24 +195,43 @@ def load_rig(path: str | Path) -> Rig:
         The file is missing, not YAML (or another kind of file: an artefact, a log),
         or keys are unknown, missing or out of range (all of them in one message).
     """
-    from .artefacts import describe_content, note_warnings, read_input_bytes
-    from .yamlio import load_yaml
+    from .artefacts import note_warnings
 
-    where = f"rig file {path}"
-    data = read_input_bytes(path, "rig file")
-    kind = describe_content(data)
-    if kind is not None and kind not in ("a YAML rig file", "CSV text (an encoder log?)"):
-        raise InputError(f"{where}: is {kind}, not a YAML rig file (arguments swapped?)")
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise InputError(f"{where}: is not UTF-8 text, so not a YAML rig file") from None
-    doc = load_yaml(text, where)
-    if not isinstance(doc, dict) and kind == "CSV text (an encoder log?)":
-        raise InputError(f"{where}: is {kind}, not a YAML rig file (arguments swapped?)")
+    doc, _ = read_yaml_file(path, "rig file", "a YAML rig file")
     rig = rig_from_dict(doc, source=str(path))
     note_warnings(rig.warnings)
     return rig
+
+
+def read_yaml_file(path: str | Path, what: str, kind: str, max_bytes: int | None = None) -> tuple[Any, bytes]:
+    """The parsed YAML document of ``path`` and its bytes, for a ``what`` (``"rig file"``)
+    whose :func:`~rip_cli.artefacts.describe_content` is ``kind`` (``"a YAML rig file"``);
+    ``max_bytes`` is a size limit of its own, below the run's input limit.
+
+    Raises
+    ------
+    InputError
+        The file is missing, too large, not UTF-8 or not YAML, or it is another kind of
+        file (an artefact, a log, a rig file for a controller file...), named as such.
+    """
+    from .artefacts import _size_text, describe_content, read_input_bytes
+    from .yamlio import load_yaml
+
+    where = f"{what} {path}"
+    data = read_input_bytes(path, what)
+    if max_bytes is not None and len(data) > max_bytes:
+        raise InputError(f"{where}: is {_size_text(len(data))}, above the {_size_text(max_bytes)} a {what} may have")
+    found = describe_content(data)
+    if found is not None and found not in (kind, "CSV text (an encoder log?)"):
+        raise InputError(f"{where}: is {found}, not {kind} (arguments swapped?)")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError(f"{where}: is not UTF-8 text, so not {kind}") from None
+    doc = load_yaml(text, where)
+    if not isinstance(doc, dict) and found == "CSV text (an encoder log?)":
+        raise InputError(f"{where}: is {found}, not {kind} (arguments swapped?)")
+    return doc, data
 
 
 class _Problems:

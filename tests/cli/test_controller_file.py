@@ -1,0 +1,63 @@
+"""rip show CTRL.yaml (docs/contract.md, Controller file and rip show): tables, --json, --get, errors."""
+
+from __future__ import annotations
+
+from ..conftest import QUBE, ROOT
+
+LAB = ROOT / "configs" / "controllers" / "qube_decar_pd.yaml"
+
+
+def test_show_a_controller_file(rip, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "200")
+    res = rip("show", LAB)
+    assert res.exit_code == 0, res.stderr
+    assert f"controller file {LAB}" in res.stdout
+    for row in ("backward-euler", "target_theta", "target_alpha", "kp.beta", "applied"):
+        assert row in res.stdout
+    assert "u = -K x in rip's frame" in res.stdout
+
+
+def test_show_json_and_get(rip):
+    doc = rip("show", LAB, "--json").json()
+    assert doc["law"] == "pd" and doc["kp"] == {"alpha": 2.0, "beta": 35.0} and doc["kd"] == {"alpha": 2.0, "beta": 3.0}
+    assert doc["angles"] == {"alpha_sign": 1, "beta_sign": -1, "beta_offset": 0.0, "v_sign": 1}
+    assert doc["velocity"]["filter"] == "backward-euler" and doc["velocity"]["pole"] == 1 / 1.1
+    assert doc["rip_gains"] == [-2.0, 35.0, -2.0, 3.0] and doc["gains"] == [2.0, 35.0, 2.0, 3.0]
+    assert doc["columns"] == ["target_theta", "target_alpha", "feedforward"] and doc["warnings"] == []
+    assert rip("show", LAB, "--get", "velocity.tau").stdout == "50.0\n"
+    assert rip("show", LAB, "--get", "reference.alpha").stdout == "target_theta\n"
+    res = rip("show", LAB, "--get", "velocity.cutoff")
+    assert res.exit_code == 1 and "has no 'velocity.cutoff' (there: filter, pole, tau)" in res.stderr
+
+
+def test_a_rig_file_still_shows_as_a_rig(rip):
+    assert rip("show", QUBE, "--json").json()["name"] == "qube-servo-2"
+
+
+def test_a_bad_controller_file_exits_1_naming_every_key(rip, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("sample_time: 0.002\nlaw: pd\nkp: {alpha: 2, beta: 35}\nkd: {alpha: 2}\n"
+                   "velocity: {filter: euler, tau: 50}\nangles: {beta_sign: 0}\nvoltage: commanded\n")
+    res = rip("show", bad)
+    assert res.exit_code == 1 and res.stdout == ""
+    line = res.stderr.strip()
+    assert line.startswith(f"rip: error: controller file {bad}: 4 problems:") and "\n" not in line
+    for key in ("'angles.beta_sign' must be 1 or -1", "'kd.beta'", "'velocity.filter' must be one of",
+                "'voltage' must be one of applied, excitation"):
+        assert key in line
+
+
+def test_warnings_are_printed_and_refused_by_strict(rip, tmp_path):
+    ringing = tmp_path / "ringing.yaml"
+    ringing.write_text("sample_time: 0.002\nK: [1, 2, 3, 4]\nlaw: state-feedback\nvelocity: {filter: tustin, tau: 2000}\n")
+    res = rip("show", ringing, "--json")
+    assert res.exit_code == 0 and "negative pole" in res.stderr
+    assert any("negative pole" in w for w in res.json()["warnings"])
+    assert rip("show", ringing, "--strict").exit_code == 1
+
+
+def test_a_controller_file_given_as_a_rig_is_named(rip, tmp_path):
+    res = rip("simulate", LAB, "-o", tmp_path / "log.csv")
+    assert res.exit_code == 1
+    assert "is a YAML controller file, not a YAML rig file (arguments swapped?)" in res.stderr
+    assert not (tmp_path / "log.csv").exists()
