@@ -50,7 +50,9 @@ def read_csv_bytes(data: bytes, where: str):
     import pandas as pd
 
     from .artefacts import describe_content
+    from .compressed import decompressed
 
+    data = decompressed(data, where)
     if not data.strip():
         raise InputError(f"{where}: is empty")
     kind = describe_content(data)
@@ -224,12 +226,14 @@ def check_time(t: np.ndarray, where: str, column: str = "t", rel_tol: float = 0.
     return dt
 
 
+#: The files a folder of logs is read for: CSV, plain or compressed (rip_cli.compressed).
+LOG_PATTERNS = ("*.csv", "*.csv.gz", "*.csv.bz2", "*.csv.xz")
 #: Characters that make a log path a pattern (``--validate 'held/*.csv'``).
 GLOB_CHARS = "*?["
 
 
 def expand_log_paths(paths, option: str = "log") -> list[str]:
-    """Log paths as given, with a folder read as its ``*.csv`` files and a pattern as its matches.
+    """Log paths as given, with a folder read as its :data:`LOG_PATTERNS` files and a pattern as its matches.
 
     A lab's held-out experiments are a folder of files; ``--validate held/*.csv``
     unquoted would give the option only the first of them (the shell expands the
@@ -239,7 +243,7 @@ def expand_log_paths(paths, option: str = "log") -> list[str]:
     Raises
     ------
     InputError
-        A folder without ``*.csv`` files, a pattern that matches nothing (named with
+        A folder without such files, a pattern that matches nothing (named with
         ``option``).
     """
     import glob
@@ -251,9 +255,9 @@ def expand_log_paths(paths, option: str = "log") -> list[str]:
         if text == "-" or os.path.isfile(text):
             out.append(text)
         elif os.path.isdir(text):
-            found = sorted(glob.glob(os.path.join(glob.escape(text), "*.csv")))
+            found = sorted(p for pattern in LOG_PATTERNS for p in glob.glob(os.path.join(glob.escape(text), pattern)))
             if not found:
-                raise InputError(f"{option} {text}: is a folder without *.csv files")
+                raise InputError(f"{option} {text}: is a folder without *.csv files (plain or .gz, .bz2, .xz)")
             out += found
         elif any(c in text for c in GLOB_CHARS):
             found = sorted(p for p in glob.glob(text) if os.path.isfile(p))

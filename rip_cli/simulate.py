@@ -832,7 +832,7 @@ def simulate_experiment(
             controller = SwingUpController(K, *found)
     elif excitation_name in EXCITATIONS:
         v = excitation(excitation_name, n_run, dt, amplitude, seed, tuple(band), frequency)
-    elif excitation_name.lower().endswith(".csv") or Path(excitation_name).is_file():
+    elif excitation_name.lower().endswith((".csv", ".csv.gz", ".csv.bz2", ".csv.xz")) or Path(excitation_name).is_file():
         v = replay(read_input_bytes(excitation_name, "replay file"), f"replay file {excitation_name}", n_run, dt)
     else:
         raise InputError(

@@ -1,0 +1,73 @@
+"""Compressed inputs: gzip, bzip2 and xz logs read like plain CSV (docs/contract.md, Encoder log).
+
+A file is recognised by its first bytes (its magic number), never by its name alone, and
+decompressed with the standard library in chunks against the run's input limit
+(:func:`rip_cli.artefacts.max_input_bytes`), which applies to the *decompressed* bytes: a
+decompression bomb is refused as soon as it passes the limit, with bounded memory. The
+bytes as stored are what provenance records (their sha256); only the reader sees the
+decompressed ones.
+"""
+
+from __future__ import annotations
+
+import io
+
+from .errors import InputError
+
+#: Name endings of the compressed logs a folder of logs is read for, beside ``.csv``.
+SUFFIXES = (".gz", ".bz2", ".xz")
+
+
+def compression_of(data: bytes) -> str | None:
+    """``"gzip"``, ``"bzip2"`` or ``"xz"`` when ``data`` starts with that format's magic bytes, else None."""
+    if data.startswith(b"\x1f\x8b"):
+        return "gzip"
+    # "BZh", a block size digit, then a block's or the end of stream's magic.
+    if data[:3] == b"BZh" and data[3:4].isdigit() and data[4:10] in (b"1AY&SY", b"\x17rE8P\x90"):
+        return "bzip2"
+    if data.startswith(b"\xfd7zXZ\x00"):
+        return "xz"
+    return None
+
+
+def decompressed(data: bytes, where: str) -> bytes:
+    """``data`` decompressed when it is gzip, bzip2 or xz (by its magic bytes), else as it is.
+
+    Parameters
+    ----------
+    data : bytes
+        A file's bytes as stored.
+    where : str
+        The file in messages (``"log run1.csv.gz"``).
+
+    Raises
+    ------
+    InputError
+        The decompressed bytes pass the input limit (refused there, having held at most
+        the limit in memory); the archive is damaged or truncated; it holds another
+        compressed file.
+    """
+    import bz2
+    import gzip
+    import lzma
+    import zlib
+
+    from .artefacts import _read_limited, max_input_bytes
+
+    kind = compression_of(data)
+    if kind is None:
+        return data
+    opener = {"gzip": gzip.GzipFile, "bzip2": bz2.BZ2File, "xz": lzma.LZMAFile}[kind]
+    try:
+        with opener(fileobj=io.BytesIO(data)) if kind == "gzip" else opener(io.BytesIO(data)) as handle:
+            text = _read_limited(handle, max_input_bytes(), f"{where} (decompressed from {kind})")
+    except EOFError:
+        raise InputError(f"{where}: the {kind} file is truncated (it ends before its end-of-stream marker); "
+                         "copy it again") from None
+    except (OSError, zlib.error, lzma.LZMAError) as exc:
+        detail = str(exc).strip()[:80] or type(exc).__name__
+        raise InputError(f"{where}: is not a readable {kind} file ({detail}); it is damaged") from None
+    inner = compression_of(text)
+    if inner is not None:
+        raise InputError(f"{where}: decompressed, it holds another {inner} file; decompress it once first")
+    return text
