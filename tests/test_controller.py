@@ -257,3 +257,27 @@ def test_spec_is_frozen_and_its_gains_read_only():
         s.tau = 1.0
     with pytest.raises(ValueError):
         s.gains[0] = 0.0
+
+
+_VALUES = st.one_of(st.none(), st.booleans(), st.integers(-10**30, 10**30), st.floats(allow_nan=True),
+                    st.text(max_size=8), st.lists(st.integers(), max_size=5),
+                    st.dictionaries(st.sampled_from(["alpha", "beta", "filter", "tau", "x"]), st.floats(), max_size=3))
+_KEYS = ["sample_time", "law", "kp", "kd", "K", "velocity", "reference", "feedforward", "v_max", "delay", "voltage",
+         "angles", "extra"]
+
+
+@settings(max_examples=200, deadline=None)
+@given(changes=st.dictionaries(st.sampled_from(_KEYS), _VALUES, max_size=4))
+def test_any_document_is_a_spec_or_one_input_error(changes):
+    """Whatever a file holds, reading it gives a spec or an InputError naming the file, never another exception."""
+    from rip_cli.yamlio import load_yaml
+
+    doc = load_yaml(LAB.read_text(), str(LAB))
+    doc.update(changes)
+    try:
+        s = controller_from_dict(doc, "c.yaml")
+    except InputError as exc:
+        assert str(exc).startswith("controller file c.yaml: ")
+    else:
+        assert np.all(np.isfinite(s.gains)) and s.sample_time > 0 and s.tau > 0 and s.v_max > 0
+        s.to_dict()
