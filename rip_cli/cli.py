@@ -223,9 +223,10 @@ def identify(
     window: Optional[int] = typer.Option(
         None, "--window", metavar="N", help="Savitzky-Golay window (odd number of samples); default: from sample time and encoder step."
     ),
-    filter_cutoff: float = typer.Option(
-        D.FILTER_CUTOFF_HZ, "--filter-cutoff", metavar="HZ",
-        help="Cut-off (Hz) of the low-pass applied to every regressor and target.",
+    filter_cutoff: Optional[float] = typer.Option(
+        None, "--filter-cutoff", metavar="HZ",
+        help=f"Cut-off (Hz) of the low-pass applied to every regressor and target (default {D.FILTER_CUTOFF_HZ:g}; "
+             f"{D.CLOSED_LOOP_CUTOFF_HZ:g} with --controller).",
     ),
     refine: bool = typer.Option(False, "--refine", help="Refine by an output-error fit (multiple shooting)."),
     refine_window: float = typer.Option(D.REFINE_WINDOW_S, "--refine-window", metavar="S", help="Window of the refinement (s)."),
@@ -271,6 +272,11 @@ def identify(
     v_max: Optional[float] = typer.Option(
         None, "--v-max", metavar="V", help="The amplifier's clamp: the motor saw the feedback's voltage clamped to ±V."
     ),
+    controller: Optional[Path] = typer.Option(
+        None, "--controller", metavar="CTRL.yaml",
+        help="The controller that ran while the logs were taken (a controller file): instrumental-variable least "
+             "squares, a refinement and --validate that replay the closed loop.",
+    ),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -287,6 +293,8 @@ def identify(
     A logger's own layout:  rip identify raw.csv -o rho.npz --dt 0.002 --counts 2048 --beta-offset pi --delay 1 --skip 5
 
     Logs taken under a controller (only the excitation logged):  rip identify log.csv -o rho.npz --estimate-feedback --feedback-about hanging --v-max 10
+
+    Balancing logs under the lab's own controller:  rip identify data/qube2_decar_upright/ --alpha-col theta --beta-col alpha --v-col plant_input --controller configs/controllers/qube_decar_pd.yaml --refine -o rho.npz
     """
     from .artefacts import save_artefact
     from .errors import EstimationError
@@ -301,7 +309,7 @@ def identify(
         alpha_sign=alpha_sign, beta_sign=beta_sign, beta_offset=parse_angle(beta_offset, "--beta-offset"),
         v_sign=v_sign, delay=delay, skip=skip, time_tolerance=time_tolerance, time_unit=time_unit,
     )
-    claim_outputs(("-o", output), inputs=(*logs, *(validate or ()), compare))
+    claim_outputs(("-o", output), inputs=(*logs, *(validate or ()), compare, controller))
     refine_options = dict(fit_delay=refine_delay, fit_beta_offset=refine_offset, loss=refine_loss,
                           max_nfev=refine_max_nfev, progress=out.progress("refining"))
     found, provenance = identify_logs(
@@ -309,7 +317,7 @@ def identify(
         filter_cutoff=filter_cutoff, refine=refine, refine_window=refine_window, validate_window=validate_window,
         refine_options=refine_options, starts=start or (),
         feedback=feedback, feedback_about=feedback_about, estimate_feedback=estimate_feedback,
-        feedback_velocity_cutoff=feedback_velocity_cutoff, v_max=v_max,
+        feedback_velocity_cutoff=feedback_velocity_cutoff, v_max=v_max, controller=controller,
     )
     result = found.to_dict()
     written = output is not None and (found.consistent or allow_inconsistent)
@@ -548,7 +556,9 @@ def show(
 @run
 def verify(
     ctx: typer.Context,
-    gains: Path = typer.Argument(..., metavar="gains.npz", help="Gains artefact (rip.gains/1) for u = -K x."),
+    gains: Path = typer.Argument(..., metavar="gains.npz|CTRL.yaml",
+                                 help="Gains artefact (rip.gains/1) for u = -K x, or a controller file (the lab's own "
+                                 "controller, run with its own filter, clamp and delay)."),
     rig_file: Path = typer.Option(
         ..., "--rig", metavar="RIG.yaml",
         help="Rig file: the plant, and the sensors and actuator the loop runs through.",
@@ -606,15 +616,29 @@ def verify(
 
     On a cluster:  rip verify gains.npz --rig configs/qube_servo2.yaml --monte-carlo 100000 --dask local:2
     Swing-up from hanging:  rip verify gains.npz --rig configs/qube_servo2.yaml --x0 hanging --monte-carlo 200
+
+    The lab's own controller on an identified model:  rip verify configs/controllers/qube_decar_pd.yaml --rig configs/qube_servo2.yaml --model rho.npz --monte-carlo 200
     """
     from .artefacts import atomic_write
-    from .verify import Limits, plot_format, plot_nominal, verify_files
+    from .controller import is_controller_file
+    from .verify import Limits, plot_format, plot_nominal, verify_controller_file, verify_files
 
     out = Output(json_out, quiet, data_on_stdout=(report == "-"))
     if plot is not None:
         plot_format(plot)
     claim_outputs(("--report", report), ("--plot", plot), inputs=(gains, rig_file, model))
     parts = [part.strip() for item in x0 for part in item.split(";") if part.strip()] if x0 else []
+    lab_controller = is_controller_file(gains)
+    if lab_controller:
+        # The file says its own rates' filter; the options that describe gains do not apply.
+        refused = [flag for flag, given in (("--x0 hanging", any(p.lower() == "hanging" for p in parts)),
+                                            ("--inner-loop", inner_loop),
+                                            ("--velocity-cutoff", _given(ctx, "velocity_cutoff"))) if given]
+        if refused:
+            from .errors import InputError
+
+            raise InputError(f"{', '.join(refused)} with a controller file ({gains}): the file describes the whole "
+                             "controller (its filter in 'velocity'); these options are for gains artefacts")
     if any(part.lower() == "hanging" for part in parts):
         return _verify_hanging(ctx, out, parts, locals())
     states = [parse_state(part) for part in parts] if parts else None
@@ -630,12 +654,15 @@ def verify(
         out.warn("--dask runs the Monte Carlo plants; without --monte-carlo N it is ignored")
         dask = None
     with _executor(dask, out) as executor:
-        result = verify_files(
-            gains, rig_file, model, x0=states, duration=duration, velocity_cutoff=velocity_cutoff, limits=limits,
-            monte_carlo=monte_carlo, spread=spread, seed=seed, region=region, region_max=region_max,
-            substeps=substeps, quantized=not no_quantize, noise_std=noise_std,
-            progress=out.progress("verifying"), chunk_size=chunk_size, executor=executor, inner_loop=inner_loop,
-        )
+        common = dict(x0=states, duration=duration, limits=limits, monte_carlo=monte_carlo, spread=spread, seed=seed,
+                      region=region, region_max=region_max, substeps=substeps, quantized=not no_quantize,
+                      noise_std=noise_std, progress=out.progress("verifying"), chunk_size=chunk_size,
+                      executor=executor)
+        if lab_controller:
+            result = verify_controller_file(gains, rig_file, model, **common)
+        else:
+            result = verify_files(gains, rig_file, model, velocity_cutoff=velocity_cutoff, inner_loop=inner_loop,
+                                  **common)
     summary = result.to_dict()
     for message in result.warnings:
         out.warn(message)
@@ -647,6 +674,11 @@ def verify(
     out.show(*render.verify_tables(summary))
     if not summary["passed"]:
         raise typer.Exit(EXIT_CHECK_FAILED)
+
+
+def _given(ctx, name: str) -> bool:
+    """Whether option ``name`` was given (not left at its default)."""
+    return getattr(ctx.get_parameter_source(name), "name", "DEFAULT") != "DEFAULT"
 
 
 def _check_verify_memory(rig_file, duration: float, monte_carlo: int, n_x0: int, chunk_size: int) -> None:

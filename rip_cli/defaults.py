@@ -64,6 +64,9 @@ LOG_OPTIONS = {
 
 #: Cut-off of the low-pass applied to every regressor and target [Hz].
 FILTER_CUTOFF_HZ = 3.0
+#: The same under a balancing controller (``identify --controller``): the closed loop's
+#: motion lies above 3 Hz, which would filter away what tells the arm equation apart.
+CLOSED_LOOP_CUTOFF_HZ = 10.0
 #: Order of that low-pass (Butterworth, run forwards and backwards).
 FILTER_ORDER = 4
 #: The differentiator ``identify`` uses (a name in ``differentiate.DIFFERENTIATORS``).

@@ -43,7 +43,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .defaults import DIFFERENTIATOR, FILTER_CUTOFF_HZ, FILTER_ORDER as _FILTER_ORDER, REFINE_WINDOW_S, VALIDATE_WINDOW_S
+from .defaults import (CLOSED_LOOP_CUTOFF_HZ as _CLOSED_LOOP_CUTOFF_HZ, DIFFERENTIATOR, FILTER_CUTOFF_HZ,
+                       FILTER_ORDER as _FILTER_ORDER, REFINE_WINDOW_S, VALIDATE_WINDOW_S)
 from .differentiate import DIFFERENTIATORS, Differentiator, SavitzkyGolay, encoder_step, make_differentiator
 from .errors import EstimationError, InputError
 from .feedback import REFERENCES, VELOCITY_CUTOFF_HZ, Feedback
@@ -54,6 +55,8 @@ from .validation import check_segments, check_window, spans_window, window_steps
 #: Default cut-off of the filter applied to every regressor and target [Hz], and the
 #: order of that (Butterworth) filter; forward and backward, so twice in effect.
 CUTOFF_HZ, FILTER_ORDER = FILTER_CUTOFF_HZ, _FILTER_ORDER
+#: The cut-off with a controller file (defaults.CLOSED_LOOP_CUTOFF_HZ).
+CLOSED_LOOP_CUTOFF_HZ = _CLOSED_LOOP_CUTOFF_HZ
 #: Newey–West lag in units of ``1 / cutoff``: the filtered residuals decorrelate within it.
 HAC_LAG_PERIODS = 2.0
 #: Rows a segment must keep after the differentiator's edges to be used.
@@ -216,8 +219,12 @@ def _butter_sos(order: int, normalized_cutoff: float) -> np.ndarray:
     return butter(order, normalized_cutoff, output="sos")
 
 
-def _solve(X: np.ndarray, y: np.ndarray, names: Sequence[str], rho_names: Sequence[str]):
+def _solve(X: np.ndarray, y: np.ndarray, names: Sequence[str], rho_names: Sequence[str], Z: np.ndarray | None = None):
     """Least squares on column-scaled ``X``: coefficients, ``(X'X)^-1``, cond, raw cond.
+
+    With instruments ``Z`` (the shape of ``X``) the instrumental-variable estimate
+    ``(Z'X)^-1 Z'y`` instead, and ``(Z'X)^-1`` in place of ``(X'X)^-1`` (so the
+    sandwich covariance built on it, with scores ``Z e``, is the IV one).
 
     Raises :class:`EstimationError` when ``X`` is (numerically) rank-deficient.
     """
@@ -243,10 +250,32 @@ def _solve(X: np.ndarray, y: np.ndarray, names: Sequence[str], rho_names: Sequen
             f"so {_list(rho_names, involved)} cannot be told apart; log an experiment that excites them "
             "independently (a richer excitation)"
         )
+    raw = np.linalg.svd(X, compute_uv=False)
+    if Z is not None:
+        return _solve_iv(X, y, Z, scale, names, rho_names) + (cond, float(raw[0] / raw[-1]))
     coef = (Vt.T @ ((U.T @ y) / S)) / scale
     inv = ((Vt.T / S**2) @ Vt) / np.outer(scale, scale)
-    raw = np.linalg.svd(X, compute_uv=False)
     return coef, inv, cond, float(raw[0] / raw[-1])
+
+
+def _solve_iv(X, y, Z, scale, names, rho_names):
+    """``(Z'X)^-1 Z'y`` and ``(Z'X)^-1`` on scaled columns (see :func:`_solve`)."""
+    if not np.all(np.isfinite(Z)):
+        raise EstimationError("the instruments (the closed loop replayed on the auxiliary model) are not finite "
+                              "numbers: the replay diverged; give a better --start RIG.yaml")
+    z_scale = np.sqrt(np.mean(Z * Z, axis=0))
+    weak = ~(z_scale > 0)
+    if weak.any():
+        raise EstimationError(f"the instrument for {_list(rho_names, weak)} is zero in every log")
+    M = (Z / z_scale).T @ (X / scale) / X.shape[0]
+    sv = np.linalg.svd(M, compute_uv=False)
+    if not (sv[-1] > 0 and sv[0] / sv[-1] < MAX_COND):
+        raise EstimationError(
+            f"the instruments do not tell {_list(rho_names, [True] * len(rho_names))} apart (condition number "
+            f"{sv[0] / sv[-1] if sv[-1] > 0 else math.inf:.3g}): the references and feedforward excite too little")
+    inv_s = np.linalg.inv(M) / X.shape[0]
+    inv = inv_s / np.outer(scale, z_scale)
+    return inv @ (Z.T @ y), inv
 
 
 def _list(names: Sequence[str], mask) -> str:
@@ -410,8 +439,13 @@ class LeastSquaresIdentifier(Estimator):
                 )
         return segments
 
-    def fit(self, segments) -> "LeastSquaresIdentifier":
+    def fit(self, segments, instruments=None, cache: dict | None = None) -> "LeastSquaresIdentifier":
         """Estimate rho from segments (``rip_cli.logs.Segment``), pooled.
+
+        ``instruments`` (segments aligned one to one with ``segments``, the same lengths)
+        make both regressions instrumental-variable ones: the instruments' regressors,
+        formed the same way, stand in for the data's in the normal equations (see
+        :mod:`rip_cli.instruments`). ``cache`` keeps the data's derivatives between fits.
 
         Raises
         ------
@@ -435,15 +469,18 @@ class LeastSquaresIdentifier(Estimator):
         # An estimated feedback under a clamped amplifier: the samples the current
         # estimate puts in saturation see +-v_max, not the feedback; refit until it settles.
         passes = OFFSET_ITERATIONS if (self.fit_beta_offset or saturating) else 1
-        cache: dict = {}
+        cache = {} if cache is None else cache
         for iteration in range(passes):
             blocks, used, settings, warnings, _ = self._filtered_tables(segments, shift, fb, guess, cache)
             if iteration == 0:
                 self._check_motion(used)
             X = np.concatenate(blocks)
             G, E = X[:, g_cols], X[:, _E]
+            ZX = X if instruments is None else np.concatenate(
+                self._instrument_tables(segments, used, instruments, shift, cache))
+            ZG, ZH = ZX[:, g_cols], ZX[:, _H]
             a, A1, cond_G, cond_G_raw = _solve(G, E, [_G_NAMES[i - 1] if i != _G8 else _G_NAMES[4] for i in g_cols],
-                                               _G_RHO[:p1])
+                                               _G_RHO[:p1], None if instruments is None else ZG)
             Phi = X[:, [_F2, _F3]]
             F = Phi @ a[:2]
             H = X[:, _H]
@@ -452,7 +489,7 @@ class LeastSquaresIdentifier(Estimator):
                 H = np.concatenate([H, -X[:, _FB], -X[:, _ONE:_ONE + 1]], axis=1)
                 h_names += list(_FB_NAMES)
                 h_rho += list(_FB_RHO)
-            b, A2, cond_H, cond_H_raw = _solve(H, F, h_names, h_rho)
+            b, A2, cond_H, cond_H_raw = _solve(H, F, h_names, h_rho, None if instruments is None else ZH)
             settled = True
             if saturating:
                 new_guess = Feedback(b[3:7] / b[2], about=self.feedback_about, v0=float(b[7] / b[2]))
@@ -478,12 +515,14 @@ class LeastSquaresIdentifier(Estimator):
         # The filtered residuals decorrelate over a few 1 / cutoff: the same time at any rate.
         lags = [int(math.ceil(HAC_LAG_PERIODS / (self.cutoff_hz * seg.dt))) for seg in used]
         bounds = np.cumsum([0] + [len(block) for block in blocks])
+        if instruments is None:
+            ZG, ZH = G, H
         scores = [
-            np.concatenate([G[i:j] * e1[i:j, None], H[i:j] * e2[i:j, None]], axis=1)
+            np.concatenate([ZG[i:j] * e1[i:j, None], ZH[i:j] * e2[i:j, None]], axis=1)
             for i, j in zip(bounds[:-1], bounds[1:])
         ]
         S = hac_covariance(scores, lags)
-        J = A2 @ (H.T @ Phi)  # d b / d (rho2, rho3)
+        J = A2 @ (ZH.T @ Phi)  # d b / d (rho2, rho3)
         T = np.zeros((p1 + p2, p1 + p2))
         T[:p1, :p1] = A1
         T[p1:, :p1] = J @ A1[:2, :]
@@ -532,6 +571,7 @@ class LeastSquaresIdentifier(Estimator):
         else:
             self.feedback_ = self.feedback
             self.feedback_rho_cov_ = None
+        self.instruments_ = instruments is not None
         self.r2_ = {"E": _r2(E, e1), "F": _r2(F, e2)}
         self.rms_ = {"E": float(np.sqrt(np.mean(e1**2))), "F": float(np.sqrt(np.mean(e2**2)))}
         self.cond_ = {"G": cond_G, "H": cond_H}
@@ -606,6 +646,18 @@ class LeastSquaresIdentifier(Estimator):
                 f"{MIN_ROWS} samples beyond the differentiator's edges)"
             )
         return blocks, used, settings, warnings, times
+
+    def _instrument_tables(self, segments, used, instruments, beta_shift: float, cache) -> list[np.ndarray]:
+        """Filtered regressor tables of the instruments of the ``used`` segments, each with
+        its segment's own differentiator, so that rows align."""
+        twin = {id(seg): inst for seg, inst in zip(segments, instruments)}
+        tables = []
+        for seg in used:
+            inst = twin[id(seg)]
+            diff = cache[id(seg)][0] if cache is not None and id(seg) in cache else self._differentiator_for(seg)
+            table = regressor_table(inst, diff, beta_shift)
+            tables.append(lowpass(table, seg.dt, self.cutoff_hz, self.filter_order))
+        return tables
 
     def equations(self, segments, rho) -> list[dict]:
         """Both sides of (9-8) and (9-9) on ``segments``, as the fit sees them, for ``rho``.
@@ -839,6 +891,10 @@ class Identification:
         self.logs = list(logs)
         #: How the logs were read (``logs.LogOptions``), when known; recorded in the meta.
         self.log_options = None
+        #: The controller that ran (``law.LinearLaw``, from ``--controller``) and the plain
+        #: least squares its instruments replaced.
+        self.law = None
+        self.plain_least_squares = None
 
     def settings(self) -> dict:
         """The estimators' settings, JSON-safe: ``least_squares`` and ``refine`` (or None).
@@ -859,6 +915,7 @@ class Identification:
         meta["identifier"] = self.settings()
         meta["feedback"] = result.get("feedback")
         meta["beta_offset"] = result.get("beta_offset")
+        meta["controller"] = result.get("controller")
         return meta
 
     def inconsistency(self, written: bool) -> str:
@@ -963,6 +1020,13 @@ class Identification:
         )
         if self.validation is not None:
             result["validation"] = self.validation.to_dict()
+        if self.law is not None:
+            result["controller"] = self.law.to_dict()
+            plain = self.plain_least_squares
+            result["least_squares_estimator"] = "instrumental variables (closed loop replayed)"
+            if plain is not None:
+                result["plain_least_squares"] = {"rho": named(plain.rho_), "consistent": plain.consistent_,
+                                                 "problems": plain.problems_}
         feedback = self.feedback_dict()
         if feedback is not None:
             result["feedback"] = feedback
@@ -1456,6 +1520,7 @@ def identify(
     feedback_about: str = "upright",
     feedback_velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
     v_max: float | None = None,
+    law=None,
 ) -> Identification:
     """The whole identification of ``rip identify``: least squares, refinement, validation.
 
@@ -1486,6 +1551,12 @@ def identify(
     feedback, estimate_feedback, feedback_about, feedback_velocity_cutoff, v_max :
         A controller acting on the motor during the logs, known or to estimate (see
         :class:`LeastSquaresIdentifier` and docs/contract.md, "closed-loop logs").
+    law : rip_cli.law.LinearLaw, optional
+        The controller that ran, from a controller file (docs/contract.md, "Identifying
+        under the lab's controller"): the least squares regresses on the voltage the
+        motor saw, with instruments from the closed loop replayed on an auxiliary model
+        (:mod:`rip_cli.instruments`); the refinement replays the closed loop in each
+        window; validation scores the closed-loop replay (:func:`rip_cli.replay.replay_fit`).
 
     Every experiment (fitted or validated) is first split where samples were dropped
     (:func:`rip_cli.logs.split_at_dropouts`). Numeric failures anywhere are reported as
@@ -1500,12 +1571,25 @@ def identify(
     if validation_segments:
         validation_segments, notes = split_logs(validation_segments, validate_window)
         advice += notes
+    if law is not None:
+        if law.voltage == "excitation":
+            # The least squares needs the voltage the motor saw: the law rebuilds it.
+            segments = [_with_voltage(seg, law.commanded(seg)) for seg in segments]
+    plain = None
     try:
-        ls = LeastSquaresIdentifier(
-            differentiator, cutoff_hz=cutoff_hz, feedback=feedback, estimate_feedback=estimate_feedback,
-            feedback_about=feedback_about, velocity_cutoff=feedback_velocity_cutoff, v_max=v_max,
-            feedback_delay=delay,
-        ).fit(segments)
+        if law is not None:
+            from .instruments import closed_loop_least_squares
+
+            aux = refine_starts[0][1] if refine_starts else (nominal["rho"] if nominal is not None else None)
+            ls, plain, notes = closed_loop_least_squares(
+                lambda: LeastSquaresIdentifier(differentiator, cutoff_hz=cutoff_hz), segments, law, aux)
+            advice += notes
+        else:
+            ls = LeastSquaresIdentifier(
+                differentiator, cutoff_hz=cutoff_hz, feedback=feedback, estimate_feedback=estimate_feedback,
+                feedback_about=feedback_about, velocity_cutoff=feedback_velocity_cutoff, v_max=v_max,
+                feedback_delay=delay,
+            ).fit(segments)
     except EstimationError as exc:
         if advice or counts:
             # What is wrong with the logs explains the failure: say it in the one message.
@@ -1516,20 +1600,23 @@ def identify(
         advice = counts + advice
     # A delay that makes the arm equation fit outright is the cause of its misfit, not a
     # controller; otherwise a controller explains the misfit, and the delay is not named.
-    search = delay_search(segments, ls, delay)
-    late = search is not None and search.fits
-    if late:
-        drop_arm_side_warnings(ls)
-    controller = [] if late else feedback_advice(segments, ls)
-    advice += controller + velocity_advice(segments, ls)
-    if not controller:
-        advice += delay_advice(segments, ls, delay, search)
+    if law is None:
+        # (With the controller given, the advice on a hidden one or on a delay is moot.)
+        search = delay_search(segments, ls, delay)
+        late = search is not None and search.fits
+        if late:
+            drop_arm_side_warnings(ls)
+        controller = [] if late else feedback_advice(segments, ls)
+        advice += controller + velocity_advice(segments, ls)
+        if not controller:
+            advice += delay_advice(segments, ls, delay, search)
     refiner = None
     if refine:
         from .refine import OutputErrorRefiner
 
-        # Refine on what the least squares used, less experiments shorter than a window.
-        used = [seg for seg in segments if seg.name in set(ls.segments_)]
+        # Refine on what the least squares used, less experiments shorter than a window
+        # (under a law the least squares used pieces of every log).
+        used = segments if law is not None else [seg for seg in segments if seg.name in set(ls.segments_)]
         # Counted as the refinement counts them (validation.spans_window), so an experiment
         # exactly one window long is refined and one a sample shorter is skipped, not refused.
         long_enough = [seg for seg in used if spans_window(len(seg), refine_window, seg.dt)]
@@ -1548,10 +1635,27 @@ def identify(
         options.setdefault("beta_offset", (ls.beta_offset_ or 0.0) if ls.beta_offset_corrected_ else 0.0)
         options.setdefault("v_max", ls.v_max)
         options.setdefault("velocity_cutoff", ls.velocity_cutoff)
+        if law is not None:
+            options.setdefault("law", law)
+            options.setdefault("delay", float(law.delay))
         refiner = OutputErrorRefiner(window=refine_window, **options).fit(
             long_enough, ls.rho_, starts=refine_starts, progress=progress)
     result = Identification(ls, refiner, nominal=nominal, logs=logs, advice=advice, read_delay=delay)
-    if validation_segments:
+    result.law = law
+    result.plain_least_squares = plain
+    if validation_segments and law is not None:
+        from .replay import replay_fit
+
+        # Under a controller the model is judged in closed loop: the held-out logs' own
+        # controller replayed on it (docs/contract.md, "Closed-loop validation").
+        model = result.model_options
+        result.validation = replay_fit(result.rho, list(validation_segments), law, validate_window,
+                                       delay=model.get("delay", 0.0) or 0.0,
+                                       beta_offset=model.get("beta_offset", 0.0) or 0.0)
+        if nominal is not None:
+            result.nominal_validation = replay_fit(nominal["rho"], list(validation_segments), law, validate_window,
+                                                   delay=float(law.delay))
+    elif validation_segments:
         from .refine import validate
 
         result.validation = validate(result.rho, list(validation_segments), validate_window,
@@ -1562,6 +1666,13 @@ def identify(
             result.nominal_validation = validate(nominal["rho"], list(validation_segments), validate_window,
                                                  **result.nominal_options)
     return result
+
+
+def _with_voltage(seg, v):
+    """``seg`` with the voltage ``v`` (n,) in place of its logged one."""
+    out = seg.piece(0, len(seg), seg.name)
+    out.v = np.asarray(v, dtype=float)
+    return out
 
 
 def split_logs(segments, validate_window: float | None = None) -> tuple[list, list[str]]:
@@ -1626,6 +1737,7 @@ def identify_logs(
     estimate_feedback: bool = False,
     feedback_velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
     v_max: float | None = None,
+    controller=None,
 ):
     """Read the logs as ``rip identify`` does and identify: the command's one core call.
 
@@ -1654,6 +1766,10 @@ def identify_logs(
         or ``k1,k2,k3,k4``; about ``feedback_about``.
     estimate_feedback, feedback_velocity_cutoff, v_max
         As in :func:`identify`.
+    controller : path, optional
+        The controller file of the controller that ran (role ``controller``): its
+        angles' signs and offset are the logs' (an option that contradicts them is
+        refused), its columns are read, its sample time must be the logs'.
 
     Returns
     -------
@@ -1670,7 +1786,18 @@ def identify_logs(
     from .logs import LogOptions, expand_log_paths, read_log
 
     options = (log_options or LogOptions()).validate()
-    filter_cutoff = CUTOFF_HZ if filter_cutoff is None else filter_cutoff
+    law = spec = None
+    if controller is not None:
+        from .controller import load_controller
+        from .law import LinearLaw
+
+        spec = load_controller(controller)
+        options = controller_log_options(options, spec)
+        law = LinearLaw.from_spec(spec)
+        if feedback is not None or estimate_feedback:
+            raise InputError("--controller says which controller ran; --feedback and --estimate-feedback describe "
+                             "one too: give one of them")
+    filter_cutoff = (CLOSED_LOOP_CUTOFF_HZ if law is not None else CUTOFF_HZ) if filter_cutoff is None else filter_cutoff
     paths = expand_log_paths(paths, "log")
     validate = expand_log_paths(validate or [], "--validate")
     shell_advice = shell_glob_advice(paths, validate)
@@ -1691,6 +1818,11 @@ def identify_logs(
             raise InputError(f"log {path} holds the same data as log {seen[entry['sha256']]}; give each experiment once")
         seen[entry["sha256"]] = path
         found = read_log(data, f"log {path}", options)
+        if spec is not None:
+            from .controller import check_sample_time
+
+            for seg in found:
+                check_sample_time(spec, seg.dt, seg.name)
         segments += found
         inputs.append({"path": path, "sha256": entry["sha256"], "segments": len(found),
                        "samples": int(sum(len(s) for s in found))})
@@ -1706,6 +1838,8 @@ def identify_logs(
         rig = load_rig(compare)
         provenance.add_file(compare, read_input_bytes(compare, "rig file"), role="compare")
         nominal = {"rig": rig.name, "file": str(compare), "rho": rig.plant.rho()}
+    if controller is not None:
+        provenance.add_file(controller, read_input_bytes(controller, "controller file"), role="controller")
     refine_starts = []
     for path in starts:
         from .rig import load_rig
@@ -1739,10 +1873,47 @@ def identify_logs(
         delay=options.delay, skip=options.skip, refine_options=refine_options, refine_starts=refine_starts,
         feedback=known, estimate_feedback=estimate_feedback,
         feedback_about=feedback_about, feedback_velocity_cutoff=feedback_velocity_cutoff, v_max=v_max,
+        law=law,
     )
     result.log_options = options
     result.advice = shell_advice + result.advice
     return result, provenance
+
+
+def controller_log_options(options, spec):
+    """``options`` with the controller file's angles and columns (docs/contract.md, Controller file).
+
+    The file's signs and offset say how the log's angles map to rip's, as
+    ``--alpha-sign``, ``--beta-sign``, ``--beta-offset`` and ``--v-sign`` do: an option
+    left at its default takes the file's value, one given otherwise must agree.
+
+    Raises
+    ------
+    InputError
+        An option contradicting the file (naming both), or ``--delay`` (the file's
+        ``delay`` is the controller's).
+    """
+    from dataclasses import replace
+
+    from .defaults import LOG_OPTIONS
+
+    clash = []
+    for field_name, option, key in (("alpha_sign", "--alpha-sign", "angles.alpha_sign"),
+                                    ("beta_sign", "--beta-sign", "angles.beta_sign"),
+                                    ("beta_offset", "--beta-offset", "angles.beta_offset"),
+                                    ("v_sign", "--v-sign", "angles.v_sign")):
+        given, wanted = getattr(options, field_name), getattr(spec, field_name)
+        if given != LOG_OPTIONS[field_name] and not math.isclose(given, wanted, abs_tol=1e-12):
+            clash.append(f"{option} {given:g} but {key} is {wanted:g}")
+    if clash:
+        raise InputError(f"controller file {spec.source}: " + "; ".join(clash)
+                         + ": the log options contradict how the controller read the angles (drop the option, "
+                         "or correct the file)")
+    if options.delay:
+        raise InputError(f"--delay {options.delay} with --controller: the controller's delay is its file's "
+                         f"'delay' ({spec.delay:g} in {spec.source}); drop --delay")
+    return replace(options, alpha_sign=spec.alpha_sign, beta_sign=spec.beta_sign, beta_offset=spec.beta_offset,
+                   v_sign=spec.v_sign, columns=tuple(spec.columns())).validate()
 
 
 def identifier_from_meta(meta: dict) -> LeastSquaresIdentifier:

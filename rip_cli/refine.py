@@ -96,6 +96,17 @@ BROKEN_SHARE = 0.05
 MAX_WINDOW_DAMPING = 1e3
 #: Iterations of the window-state fit at each start (the joint fit finishes the job).
 START_ITERATIONS = 6
+#: A replayed closed loop whose pendulum stays within this of the top [rad] holds rho3
+#: (``sin(beta)^2 <= 0.09``: its effect is below the encoder's resolution).
+UPRIGHT_TILT = 0.3
+#: rho3 of a uniform rod pivoted at its end (J1 = m1 l1^2 / 3): what a held rho3 takes
+#: when its start is not physical.
+UNIFORM_ROD_RHO3 = 0.75
+#: Floor of the dampings rho4, rho5 in the refinement [1/s]: a time constant of 10^4 s,
+#: no damping on any log's time scale.
+DAMPING_FLOOR = 1e-4
+LOG_DAMPING_FLOOR = math.log(DAMPING_FLOOR)
+DAMPINGS = [3, 4]
 
 
 # --------------------------------------------------------------------------------------
@@ -393,6 +404,8 @@ def _fit_initial(rho, win: _Windows, x0: np.ndarray, steps: int, free=(2, 3), it
         ``x0`` with its free entries fitted.
     """
     N, f = x0.shape[0], len(free)
+    if f == 0:
+        return np.array(x0, dtype=float)
     idx = np.arange(N) % win.count if idx is None else np.asarray(idx)
     free = list(free)
     copies = 1 + f
@@ -647,7 +660,17 @@ class OutputErrorRefiner:
     # Globals q = [theta (7), delay (if fitted), eps (if fitted)]; window states s (W, f).
 
     def _free(self) -> list[int]:
+        # In a replayed closed loop an error in a window's start decays instead of
+        # growing, so the windows start at the logged state, as closed-loop validation
+        # does; free states there let the arm's inertia run off along a valley (rho1 and
+        # rho6 growing together) that the loop's response does not see.
+        if self.law is not None:
+            return []
         return [0, 1, 2, 3] if self.free_angles else [2, 3]
+
+    def _held(self) -> list[int]:
+        """Globals held at their start: rho3 when the pendulum never left the top (set in :meth:`fit`)."""
+        return list(getattr(self, "held_", []))
 
     @property
     def _n_sim(self) -> int:
@@ -800,18 +823,25 @@ class OutputErrorRefiner:
         return dq, ds
 
     def _at_bound(self, q, gq) -> list[int]:
-        """Globals at a bound that the descent direction pushes further out (the delay at 0 or MAX_DELAY)."""
-        if not self.fit_delay:
-            return []
-        if (q[7] <= 0.0 and gq[7] > 0) or (q[7] >= MAX_DELAY and gq[7] < 0):
-            return [7]
-        return []
+        """Globals held (:meth:`_held`) or at a bound the descent direction pushes further
+        out (the delay at 0 or MAX_DELAY)."""
+        frozen = self._held() + [i for i in self._floored(q) if gq[i] > 0]
+        if self.fit_delay and ((q[7] <= 0.0 and gq[7] > 0) or (q[7] >= MAX_DELAY and gq[7] < 0)):
+            frozen.append(7)
+        return frozen
 
     def _clip(self, q):
+        q = q.copy()
         if self.fit_delay:
-            q = q.copy()
             q[7] = min(max(q[7], 0.0), MAX_DELAY)
+        # A damping the fit drives towards zero stops at its floor rather than running to
+        # exp(-inf) (a vanishing column: no curvature, no standard error).
+        q[DAMPINGS] = np.maximum(q[DAMPINGS], LOG_DAMPING_FLOOR)
         return q
+
+    def _floored(self, q) -> list[int]:
+        """The dampings at their floor (:data:`DAMPING_FLOOR`)."""
+        return [i for i in DAMPINGS if q[i] <= LOG_DAMPING_FLOOR + 1e-9]
 
     def _levenberg_marquardt(self, q, s, win: _Windows, f_scale: float, budget: int, count: list, keep=None):
         """Minimise the (robust) cost from ``(q, s)``; returns a dict of the outcome."""
@@ -1006,6 +1036,24 @@ class OutputErrorRefiner:
                             + (" …" if len(win.skipped) > 6 else ""))
         W, L = win.count, win.length
         free = self._free()
+        self.held_ = []
+        if self.law is not None:
+            tilt = max(float(np.max(np.abs(np.remainder(seg.beta + math.pi, 2 * math.pi) - math.pi)))
+                       for seg in segments)
+            if tilt < UPRIGHT_TILT:
+                # rho3 acts through sin(beta)^2 alone: a pendulum that never leaves the top
+                # cannot show it (its column is numerically zero), so it keeps its start.
+                self.held_ = [2]
+                warnings.append(f"the pendulum stayed within {tilt:.2g} rad of the top, where rho3 (a sin(beta)^2 "
+                                "term) does not act: rho3 is held at its start, not estimated (its standard error "
+                                "is 0); identify it from a log that swings the pendulum")
+                for i, (name, start) in enumerate(prepared):
+                    # rho3 = m1 l1^2 / (J1 + m1 l1^2) lies in (0, 1); a start outside (the least
+                    # squares cannot see it either) holds a uniform rod's 3/4 instead.
+                    if not 0.0 < start[2] < 1.0:
+                        prepared[i] = (name, np.concatenate([start[:2], [UNIFORM_ROD_RHO3], start[3:]]))
+                        warnings.append(f"{name}: rho3 = {start[2]:.3g} is outside (0, 1), which m1 l1^2 / "
+                                        f"(J1 + m1 l1^2) cannot leave; held at a uniform rod's {UNIFORM_ROD_RHO3:g}")
         budget = int(self.max_nfev)
         count = [0, budget * len(prepared)]
 
@@ -1094,6 +1142,12 @@ class OutputErrorRefiner:
                 + "the model lacks what acts on the motor (a controller: --estimate-feedback or --feedback) and the "
                 "delay is no estimate of the rig's"
             )
+        for i in self._floored(q):
+            warnings.append(
+                f"{RHO_NAMES[i]} ({'arm' if i == 3 else 'pendulum'} damping) fell to its floor {DAMPING_FLOOR:g}: the "
+                "logs prefer no damping there, so the model lacks something that acts like negative damping "
+                "(an input delay: --refine-delay; friction; a controller filter other than the one given); it has "
+                "no standard error")
         if not self.converged_:
             warnings.append(
                 f"the refinement {self.verdict_}; raise max_nfev or start from a better rho"
@@ -1115,10 +1169,14 @@ class OutputErrorRefiner:
         _, w = _loss(r, self.loss, f_scale, keep)
         Ass, Asq, Aqq, _, _ = self._normal(Jq, Js, w, r)
         P = Aqq.shape[0]
+        # Held globals are not estimated: no variance, and no part in the inversion.
+        fixed = self._held() + self._floored(q)
+        est = np.array([i for i in range(P) if i not in fixed])
+        Aqq, Asq = Aqq[np.ix_(est, est)], Asq[..., est]
         d = np.sqrt(np.diag(Aqq))
         if not np.all(d > 0):
             names = list(RHO_NAMES) + (["delay"] if self.fit_delay else []) + (["beta offset"] if self.fit_beta_offset else [])
-            bad = [names[i] for i in range(P) if not d[i] > 0]
+            bad = [names[est[i]] for i in range(est.size) if not d[i] > 0]
             raise EstimationError(
                 "the refinement's Jacobian is rank deficient: the logs do not move " + ", ".join(bad)
                 + "; excite the rig more (swing the pendulum, drive the arm)"
@@ -1142,9 +1200,10 @@ class OutputErrorRefiner:
                 "not determine rho; excite the rig more (swing the pendulum, drive the arm)"
             )
         kept = win.count if keep is None else int(np.sum(keep == 1))
-        m, n = kept * r.shape[1], P + s.shape[1] * kept
+        m, n = kept * r.shape[1], est.size + s.shape[1] * kept
         s2 = float(np.sum(w * r * r)) / max(m - n, 1)
-        cov_q = inverse / np.outer(d, d) * s2
+        cov_q = np.zeros((P, P))
+        cov_q[np.ix_(est, est)] = inverse / np.outer(d, d) * s2
         # The inverse of an ill-conditioned matrix is symmetric only to its conditioning
         # (1e-6 relative at scale), more than a covariance reader tolerates: symmetrise.
         cov_q = 0.5 * (cov_q + cov_q.T)

@@ -121,7 +121,10 @@ def identify_tables(result: dict) -> list:
             rows.append(["windows left out", "", len(refined["trimmed_windows"])])
         tables.append(table(f"refinement ({refined['windows']} windows of {refined['window_s']:g} s)",
                             ["simulation fit", "before", "after"], rows))
-    if "validation" in result:
+    if "validation" in result and result["validation"].get("method") == "closed-loop replay":
+        tables.append(replay_table(result["validation"], (compare or {}).get("validation"),
+                                   (compare or {}).get("rig")))
+    elif "validation" in result:
         val = result["validation"]
         nominal = (compare or {}).get("validation")
         rows = [
@@ -134,6 +137,20 @@ def identify_tables(result: dict) -> list:
             columns.append(f"RMSE {compare['rig']} (rad)")
         tables.append(table(f"validation ({val['windows']} windows of {val['window_s']:g} s)", columns, rows))
     return tables
+
+
+def replay_table(val: dict, nominal: dict | None = None, nominal_name: str | None = None):
+    """Closed-loop replay fit (docs/contract.md, "Closed-loop validation"), the nominal's beside it."""
+    columns = ["angle", "fit %", "RMSE (rad)"] + ([f"fit % {nominal_name}"] if nominal else [])
+    rows = [[angle, _pct_text(val.get(f"{angle}_fit")), val.get(f"{angle}_rmse")]
+            + ([_pct_text(nominal.get(f"{angle}_fit"))] if nominal else []) for angle in ("alpha", "beta")]
+    title = (f"closed-loop validation ({val['windows']} windows of {val['window_s']:g} s from t = "
+             f"{val['start_s']:g} s; {val['diverged_windows']} diverged)")
+    return table(title, columns, rows)
+
+
+def _pct_text(value) -> str:
+    return "diverged" if value is None else f"{value:.1f}"
 
 
 def feedback_tables(feedback: dict, title: str | None = None) -> list:

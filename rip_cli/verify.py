@@ -511,6 +511,8 @@ class Verification:
     warnings: list[str] = field(default_factory=list)
     #: The warnings that say the gains were made for another loop or model (also in ``warnings``).
     mismatches: list[str] = field(default_factory=list)
+    #: The controller file's law when a lab controller was verified (``rip verify CTRL.yaml``).
+    controller: dict | None = None
 
     def add_mismatch(self, message: str | None) -> None:
         """Record a mismatch found outside the run (e.g. :func:`lineage_warning`)."""
@@ -563,6 +565,7 @@ class Verification:
             "region": None if self.region is None else self.region.to_dict(),
             "warnings": list(self.warnings),
             "mismatches": list(self.mismatches),
+            "controller": self.controller,
         }
 
 
@@ -907,6 +910,42 @@ def verify_files(gains, rig_file, model=None, inner_loop: bool = False, **option
     gains_loaded = load_gains(gains)
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
     return verify_gains(gains_loaded, rig, identified, inner_loop=inner_loop, **options)
+
+
+def verify_controller_file(path, rig_file, model=None, **options) -> Verification:
+    """Verify the controller of a controller file (the lab's own) as ``rip verify CTRL.yaml`` does.
+
+    The law runs in rip's realistic loop with its own rates' filter and clamp
+    (:class:`rip_cli.law.LawController`; references and feedforward 0); the loop's
+    velocity filter is set to the law's pole (``velocity_cutoff`` is its equivalent
+    matched cut-off), so the loop's figures describe the controller. The file's sample
+    time and delay are compared with the rig's (warnings, as for gains); the linear
+    checks see the law as the state feedback ``K_rip`` (docs/contract.md, Controller file).
+
+    Raises
+    ------
+    InputError
+        A bad controller file, or ``velocity_cutoff`` given (the file says its filter).
+    """
+    from .controller import load_controller
+    from .law import LawController, LinearLaw, equivalent_cutoff
+    from .rig import load_rig
+
+    spec = load_controller(path)
+    law = LinearLaw.from_spec(spec)
+    rig = load_rig(rig_file)
+    identified = IdentifiedModel.from_artefact(model) if model is not None else None
+    dt = rig.require("sensors", "verify").sample_time
+    if identified is not None and identified.delay is not None and options.get("input_delay") is None:
+        options["input_delay"] = identified.delay
+    result = verify(law.K.reshape(1, 4), rig, identified, gains_dt=spec.sample_time,
+                    gains_delay=int(spec.delay) if float(spec.delay).is_integer() else spec.delay,
+                    velocity_cutoff=equivalent_cutoff(law.pole, dt), controller=LawController(law), **options)
+    result.controller = law.to_dict()
+    if identified is not None and identified.delay is not None:
+        result.warnings.append(f"the loop ran with the input delay identified in {identified.source}, "
+                               f"{identified.delay:.3g} samples, instead of the rig's actuator.delay")
+    return result
 
 
 def verify_gains(gains, rig: Rig, model: IdentifiedModel | None = None, inner_loop: bool = False,

@@ -1,0 +1,126 @@
+"""Instruments for the least squares of logs taken in closed loop (docs/contract.md,
+"Identifying under the lab's controller").
+
+Under a controller the voltage is almost a function of the measured state, so the
+regressors of (9-10)/(9-11) — estimated derivatives of noisy, quantized angles, and a
+voltage computed from those same angles — are correlated with the equation errors: the
+plain least squares is biased by the feedback (on the real QUBE balancing logs it is not
+even a pendulum, ``rho1 < rho2^2``).
+
+The instruments are the same regressors computed on the closed loop *replayed* on an
+auxiliary model: the model, the controller as it ran, the logged references and
+feedforward, restarted at the logged state every ``window`` seconds
+(:meth:`rip_cli.law.LinearLaw.replay`). What drives them is the external excitation (and
+the logged starts), not the measurement noise of the samples they stand for, so they are
+correlated with the regressors and not with the errors; an auxiliary model that is off
+only weakens them, it does not bias the estimate. The estimate is refined as Young's
+refined instrumental variables are: the first estimate becomes the next auxiliary model,
+a few times. The seed's two-stage structure is kept: (9-10) by IV gives ``rho2, rho3,
+rho5, rho7``, then (9-11) by IV ``rho1, rho4, rho6``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .logs import Segment
+
+#: Length of the replayed pieces [s]: long enough to carry the closed loop's response,
+#: short enough that a poor auxiliary model stays near the data.
+IV_WINDOW_S = 1.0
+#: Refinements of the auxiliary model (the estimate of one pass is the next one's model).
+IV_PASSES = 3
+
+
+def replayed_twins(rho, segments, law, window: float = IV_WINDOW_S, substeps: int | None = None) -> list[Segment]:
+    """Each segment's instrument twin: the closed loop of ``law`` replayed on ``rho``.
+
+    The twin has the segment's length. From the sample where the controller's filter has
+    settled, consecutive pieces of ``window`` seconds (the last one ending at the last
+    sample) each start at the logged state (angles as logged, rates by Savitzky-Golay)
+    with the controller's filter run over the logged past; the twin's angles are the
+    simulated ones and its voltage the law's command on them (clamped). Its regressors
+    are then formed exactly as the data's (the same differentiator and filter). Samples
+    before the first piece, and a piece whose replay diverged, hold the pendulum at rest
+    at the top with no voltage (they add nothing).
+    """
+    import math
+
+    from .differentiate import SavitzkyGolay
+    from .simulate import default_substeps, integrate_batch
+
+    dt = segments[0].dt
+    length = max(2, int(round(window / dt)))
+    first = int(math.ceil(math.log(1e-3) / math.log(law.pole)))
+    cuts, x0 = [], []
+    for seg in segments:
+        n = len(seg)
+        starts = np.arange(first, n - length + 1, length)
+        if starts.size and starts[-1] + length < n:
+            starts = np.append(starts, n - length)
+        cuts.append((seg, starts))
+        if starts.size:
+            rates = SavitzkyGolay.for_signal(dt).d(seg.angles, dt, 1)
+            x0.append(np.concatenate([seg.angles, rates], axis=1)[starts])
+    twins = [np.zeros((len(seg), 3)) for seg in segments]  # alpha, beta, v
+    live = [(seg, starts) for seg, starts in cuts if starts.size]
+    if live:
+        x0 = np.concatenate(x0)
+        replay = law.replay(live, length)
+        with np.errstate(all="ignore"):
+            x = integrate_batch(rho, x0, np.zeros((length - 1, x0.shape[0])), dt, substeps or default_substeps(dt),
+                                law=replay)
+            # The commands the law gave along the replay (as inside the integration).
+            v = np.empty((length, x0.shape[0]))
+            filt = replay.start()
+            for k in range(length):
+                v[k], filt = replay.step(k, tuple(x[k, :, i] for i in range(4)), filt)
+        ok = np.all(np.isfinite(x), axis=(0, 2)) & np.all(np.isfinite(v), axis=0)
+        j = 0
+        for (seg, starts), twin in zip(cuts, twins):
+            for k in starts:
+                if ok[j]:
+                    twin[k:k + length] = np.concatenate([x[:, j, :2], v[:, j, None]], axis=1)
+                j += 1
+    return [Segment(dt, twin[:, 0], twin[:, 1], twin[:, 2], f"{seg.name} (replayed)",
+                    alpha_step=seg.alpha_step, beta_step=seg.beta_step) for seg, twin in zip(segments, twins)]
+
+
+def closed_loop_least_squares(make, segments, law, aux=None, window: float = IV_WINDOW_S,
+                              passes: int = IV_PASSES):
+    """The seed's two-stage least squares by refined instrumental variables (see the module).
+
+    Parameters
+    ----------
+    make : callable
+        ``make()`` returns a fresh :class:`rip_cli.identify.LeastSquaresIdentifier`.
+    segments : list of Segment
+        The logs, ``v`` the voltage the motor saw.
+    law : rip_cli.law.LinearLaw
+    aux : ndarray (7,), optional
+        The first auxiliary model (a rig's nominal rho); default: the plain least
+        squares, moved onto the physical set.
+    window : float
+        Length of the replayed pieces [s].
+    passes : int
+        Instrument passes (each one's estimate is the next one's auxiliary model).
+
+    Returns
+    -------
+    (LeastSquaresIdentifier, LeastSquaresIdentifier, list of str)
+        The IV estimate, the plain least squares, and notes.
+    """
+    from .refine import physical_start
+
+    cache: dict = {}
+    plain = make().fit(segments, cache=cache)
+    rho_aux = np.asarray(aux, dtype=float) if aux is not None else physical_start(plain.rho_)[0]
+    ls = plain
+    for _ in range(passes):
+        ls = make().fit(segments, instruments=replayed_twins(rho_aux, segments, law, window), cache=cache)
+        rho_aux = physical_start(ls.rho_)[0]
+    notes = []
+    if plain.problems_:
+        notes.append("the plain least squares is biased by the controller (" + "; ".join(plain.problems_) + "); "
+                     "rho is the instrumental-variable estimate (instruments from the closed loop replayed)")
+    return ls, plain, notes
