@@ -265,9 +265,10 @@ def identify(
     estimate_feedback: bool = typer.Option(
         False, "--estimate-feedback", help="Estimate a hidden linear feedback (and a voltage offset) with rho."
     ),
-    feedback_velocity_cutoff: float = typer.Option(
-        D.VELOCITY_CUTOFF_HZ, "--feedback-velocity-cutoff", metavar="HZ",
-        help="Cut-off of the logging controller's velocity filter (filtered differences, as rip's loop).",
+    feedback_velocity_cutoff: Optional[float] = typer.Option(
+        None, "--feedback-velocity-cutoff", metavar="HZ",
+        help=f"Cut-off of the logging controller's velocity filter (filtered differences, as rip's loop; default "
+             f"{D.VELOCITY_CUTOFF_HZ:g}; estimated with --estimate-feedback).",
     ),
     v_max: Optional[float] = typer.Option(
         None, "--v-max", metavar="V", help="The amplifier's clamp: the motor saw the feedback's voltage clamped to ±V."

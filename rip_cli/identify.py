@@ -1023,7 +1023,7 @@ class Identification:
         if self.law is not None:
             result["controller"] = self.law.to_dict()
             plain = self.plain_least_squares
-            result["least_squares_estimator"] = "instrumental variables (closed loop replayed)"
+            result["least_squares_estimator"] = getattr(self.least_squares, "estimator_", None)
             if plain is not None:
                 result["plain_least_squares"] = {"rho": named(plain.rho_), "consistent": plain.consistent_,
                                                  "problems": plain.problems_}
@@ -1103,6 +1103,7 @@ class Identification:
             "v0": float(fb.v0),
             "law": "v_applied = v - K (x_hat - x_ref) - v0",
             "velocity_cutoff_hz": float(ls.velocity_cutoff),
+            "velocity_cutoff_estimated": bool(getattr(ls, "velocity_cutoff_estimated_", False)),
             "v_max": None if ls.v_max is None else float(ls.v_max),
         }
         if fb.estimated:
@@ -1443,6 +1444,28 @@ def velocity_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
     return []
 
 
+def estimate_velocity_cutoff(segments, ls: LeastSquaresIdentifier) -> float:
+    """The logging controller's velocity cut-off [Hz] that lets the arm equation fit best.
+
+    With a hidden (estimated) feedback the filter's pole is identifiable with the gains:
+    the feedback's rates are the controller's filtered differences, and any other pole
+    leaves unexplained variance in (9-11) (several times the right one's, see
+    :func:`velocity_advice`). The cut-off of rip's matched filter stands for the pole
+    (``p = exp(-2 pi f_c T)``; a backward-Euler or Tustin filter is the same recursion
+    with another pole, :func:`rip_cli.law.equivalent_cutoff`): bounded Brent on its
+    logarithm, from 0.25 Hz to 0.4 of the Nyquist frequency, over the experiments the
+    advice uses.
+    """
+    from scipy.optimize import minimize_scalar
+
+    subset = _trial_segments(segments, ls) or list(segments)[:TRIAL_SEGMENTS]
+    nyquist = 0.5 / min(seg.dt for seg in subset)
+    result = minimize_scalar(lambda log_fc: _trial_unexplained(subset, ls, velocity_cutoff=math.exp(log_fc)),
+                             bounds=(math.log(0.25), math.log(0.4 * nyquist)), method="bounded",
+                             options={"xatol": 2e-3})
+    return float(math.exp(result.x))
+
+
 def shell_glob_advice(paths: Sequence[str], validate: Sequence[str]) -> list[str]:
     """A warning when ``--validate held/*.csv`` was expanded by the shell.
 
@@ -1518,7 +1541,7 @@ def identify(
     feedback: Feedback | None = None,
     estimate_feedback: bool = False,
     feedback_about: str = "upright",
-    feedback_velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
+    feedback_velocity_cutoff: float | None = None,
     v_max: float | None = None,
     law=None,
 ) -> Identification:
@@ -1585,11 +1608,18 @@ def identify(
                 lambda: LeastSquaresIdentifier(differentiator, cutoff_hz=cutoff_hz), segments, law, aux)
             advice += notes
         else:
-            ls = LeastSquaresIdentifier(
+            estimate_pole = estimate_feedback and feedback_velocity_cutoff is None
+            if feedback_velocity_cutoff is None:
+                feedback_velocity_cutoff = VELOCITY_CUTOFF_HZ
+            make = lambda cutoff: LeastSquaresIdentifier(  # noqa: E731
                 differentiator, cutoff_hz=cutoff_hz, feedback=feedback, estimate_feedback=estimate_feedback,
-                feedback_about=feedback_about, velocity_cutoff=feedback_velocity_cutoff, v_max=v_max,
-                feedback_delay=delay,
-            ).fit(segments)
+                feedback_about=feedback_about, velocity_cutoff=cutoff, v_max=v_max, feedback_delay=delay,
+            )
+            ls = make(feedback_velocity_cutoff).fit(segments)
+            if estimate_pole:
+                # The hidden controller's velocity filter is estimated with its gains.
+                ls = make(estimate_velocity_cutoff(segments, ls)).fit(segments)
+                ls.velocity_cutoff_estimated_ = True
     except EstimationError as exc:
         if advice or counts:
             # What is wrong with the logs explains the failure: say it in the one message.
@@ -1607,7 +1637,8 @@ def identify(
         if late:
             drop_arm_side_warnings(ls)
         controller = [] if late else feedback_advice(segments, ls)
-        advice += controller + velocity_advice(segments, ls)
+        estimated_pole = getattr(ls, "velocity_cutoff_estimated_", False)
+        advice += controller + ([] if estimated_pole else velocity_advice(segments, ls))
         if not controller:
             advice += delay_advice(segments, ls, delay, search)
     refiner = None
@@ -1735,7 +1766,7 @@ def identify_logs(
     feedback: str | None = None,
     feedback_about: str = "upright",
     estimate_feedback: bool = False,
-    feedback_velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
+    feedback_velocity_cutoff: float | None = None,
     v_max: float | None = None,
     controller=None,
 ):
@@ -1783,7 +1814,7 @@ def identify_logs(
         Unreadable logs, the same data twice, stdin twice, bad options.
     """
     from .artefacts import Provenance, read_input_bytes
-    from .logs import LogOptions, expand_log_paths, read_log
+    from .logs import UPRIGHT_TILT, LogOptions, expand_log_paths, max_tilt, read_log
 
     options = (log_options or LogOptions()).validate()
     law = spec = None
@@ -1797,7 +1828,7 @@ def identify_logs(
         if feedback is not None or estimate_feedback:
             raise InputError("--controller says which controller ran; --feedback and --estimate-feedback describe "
                              "one too: give one of them")
-    filter_cutoff = (CLOSED_LOOP_CUTOFF_HZ if law is not None else CUTOFF_HZ) if filter_cutoff is None else filter_cutoff
+
     paths = expand_log_paths(paths, "log")
     validate = expand_log_paths(validate or [], "--validate")
     shell_advice = shell_glob_advice(paths, validate)
@@ -1805,8 +1836,6 @@ def identify_logs(
         raise InputError("standard input ('-') can be read only once; give the other logs as files")
     if differentiator not in DIFFERENTIATORS:
         make_differentiator(differentiator)  # the error naming the choices
-    diff = DIFFERENTIATORS[differentiator].for_identification(filter_cutoff, window)
-
     provenance = Provenance()
     inputs, segments = [], []
     seen: dict[str, str] = {}
@@ -1840,6 +1869,11 @@ def identify_logs(
         nominal = {"rig": rig.name, "file": str(compare), "rho": rig.plant.rho()}
     if controller is not None:
         provenance.add_file(controller, read_input_bytes(controller, "controller file"), role="controller")
+    if filter_cutoff is None:
+        # A balancing loop's motion lies above the 3 Hz that suits swinging logs: filtered
+        # at 3 Hz, what tells the arm equation apart is gone (docs/contract.md, identify).
+        filter_cutoff = CLOSED_LOOP_CUTOFF_HZ if law is not None and max_tilt(segments) < UPRIGHT_TILT else CUTOFF_HZ
+    diff = DIFFERENTIATORS[differentiator].for_identification(filter_cutoff, window)
     refine_starts = []
     for path in starts:
         from .rig import load_rig

@@ -32,6 +32,13 @@ IV_WINDOW_S = 1.0
 IV_PASSES = 3
 
 
+def settle_samples(law, tolerance: float = 1e-3) -> int:
+    """Samples after which the law's rates' filter, started from rest, has forgotten its start."""
+    import math
+
+    return int(math.ceil(math.log(tolerance) / math.log(law.pole)))
+
+
 def replayed_twins(rho, segments, law, window: float = IV_WINDOW_S, substeps: int | None = None) -> list[Segment]:
     """Each segment's instrument twin: the closed loop of ``law`` replayed on ``rho``.
 
@@ -51,7 +58,7 @@ def replayed_twins(rho, segments, law, window: float = IV_WINDOW_S, substeps: in
 
     dt = segments[0].dt
     length = max(2, int(round(window / dt)))
-    first = int(math.ceil(math.log(1e-3) / math.log(law.pole)))
+    first = settle_samples(law)
     cuts, x0 = [], []
     for seg in segments:
         n = len(seg)
@@ -112,15 +119,53 @@ def closed_loop_least_squares(make, segments, law, aux=None, window: float = IV_
     """
     from .refine import physical_start
 
+    # The controller's filter starts unknown (from rest here): its first samples' voltage
+    # is not what the motor saw, so they are not fitted.
+    head = settle_samples(law)
+    segments = [seg.piece(head, len(seg), seg.name) for seg in segments if len(seg) > head + 2]
     cache: dict = {}
     plain = make().fit(segments, cache=cache)
     rho_aux = np.asarray(aux, dtype=float) if aux is not None else physical_start(plain.rho_)[0]
-    ls = plain
+    iv = plain
     for _ in range(passes):
-        ls = make().fit(segments, instruments=replayed_twins(rho_aux, segments, law, window), cache=cache)
-        rho_aux = physical_start(ls.rho_)[0]
+        iv = make().fit(segments, instruments=replayed_twins(rho_aux, segments, law, window), cache=cache)
+        rho_aux = physical_start(iv.rho_)[0]
+    statistic = hausman(iv, plain)
+    # The plain least squares is the efficient one when the controller does not bias it (a
+    # weak loop under a strong excitation): kept unless the IV estimate says otherwise.
+    biased = bool(plain.problems_) or not statistic < HAUSMAN_LIMIT
+    chosen = iv if biased else plain
+    chosen.estimator_ = {"name": "instrumental variables" if biased else "least squares",
+                         "hausman": statistic, "hausman_limit": HAUSMAN_LIMIT,
+                         "instruments": f"the closed loop replayed on an auxiliary model, {window:g} s pieces",
+                         "iv_rho": iv.rho_.tolist(), "plain_rho": plain.rho_.tolist()}
     notes = []
-    if plain.problems_:
-        notes.append("the plain least squares is biased by the controller (" + "; ".join(plain.problems_) + "); "
-                     "rho is the instrumental-variable estimate (instruments from the closed loop replayed)")
-    return ls, plain, notes
+    if biased:
+        why = ("; ".join(plain.problems_) if plain.problems_
+               else f"it differs from the instrumental-variable estimate by {statistic:.3g} (Hausman's statistic; "
+                    f"limit {HAUSMAN_LIMIT:g})")
+        notes.append(f"the plain least squares is biased by the controller ({why}); rho is the "
+                     "instrumental-variable estimate (instruments from the closed loop replayed)")
+    return chosen, plain, notes
+
+
+#: Hausman's statistic beyond which the plain least squares is taken as biased: chi^2 with
+#: 7 degrees of freedom at 0.999.
+HAUSMAN_LIMIT = 24.32
+
+
+def hausman(iv, plain) -> float:
+    """``d' V_iv^-1 d``, ``d = rho_iv - rho_plain``: how far apart the two estimates are.
+
+    The conservative form of the Durbin-Wu-Hausman test (the IV estimate's covariance
+    alone, always positive definite), over the entries the IV estimate determines.
+    """
+    d = np.asarray(iv.rho_, float) - np.asarray(plain.rho_, float)
+    V = np.asarray(iv.rho_cov_, float)
+    keep = np.diag(V) > 0
+    if not keep.any() or not np.all(np.isfinite(d)):
+        return float("inf")
+    try:
+        return float(d[keep] @ np.linalg.solve(V[np.ix_(keep, keep)], d[keep]))
+    except np.linalg.LinAlgError:
+        return float("inf")

@@ -721,6 +721,16 @@ def find_dropouts(seg: Segment) -> list[Dropout]:
     return found
 
 
+#: Largest |beta| [rad] of logs taken while balancing: the pendulum never left the top
+#: (``sin(beta)^2 <= 0.09``, so rho3's term is below what the logs resolve).
+UPRIGHT_TILT = 0.3
+
+
+def max_tilt(segments) -> float:
+    """The largest |beta| from the upright over ``segments`` [rad], beta wrapped to [-pi, pi)."""
+    return max(float(np.max(np.abs(np.remainder(seg.beta + math.pi, 2 * math.pi) - math.pi))) for seg in segments)
+
+
 def split_at_dropouts(segments) -> tuple[list[Segment], list[Dropout]]:
     """Split every segment where :func:`find_dropouts` finds samples missing.
 

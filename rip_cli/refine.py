@@ -46,6 +46,7 @@ import numpy as np
 
 from .defaults import REFINE_WINDOW_S, VELOCITY_CUTOFF_HZ
 from .errors import EstimationError, InputError
+from .logs import UPRIGHT_TILT, max_tilt
 from .model import RHO_NAMES, consistency_problems
 from .simulate import default_substeps, integrate_batch
 from .validation import check_segments, check_window, finite_or_none as _number, spans_window, window_steps
@@ -96,9 +97,6 @@ BROKEN_SHARE = 0.05
 MAX_WINDOW_DAMPING = 1e3
 #: Iterations of the window-state fit at each start (the joint fit finishes the job).
 START_ITERATIONS = 6
-#: A replayed closed loop whose pendulum stays within this of the top [rad] holds rho3
-#: (``sin(beta)^2 <= 0.09``: its effect is below the encoder's resolution).
-UPRIGHT_TILT = 0.3
 #: rho3 of a uniform rod pivoted at its end (J1 = m1 l1^2 / 3): what a held rho3 takes
 #: when its start is not physical.
 UNIFORM_ROD_RHO3 = 0.75
@@ -1038,8 +1036,7 @@ class OutputErrorRefiner:
         free = self._free()
         self.held_ = []
         if self.law is not None:
-            tilt = max(float(np.max(np.abs(np.remainder(seg.beta + math.pi, 2 * math.pi) - math.pi)))
-                       for seg in segments)
+            tilt = max_tilt(segments)
             if tilt < UPRIGHT_TILT:
                 # rho3 acts through sin(beta)^2 alone: a pendulum that never leaves the top
                 # cannot show it (its column is numerically zero), so it keeps its start.
