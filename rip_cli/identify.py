@@ -48,9 +48,10 @@ from .defaults import (CLOSED_LOOP_CUTOFF_HZ as _CLOSED_LOOP_CUTOFF_HZ, DIFFEREN
 from .differentiate import DIFFERENTIATORS, Differentiator, SavitzkyGolay, encoder_step, make_differentiator
 from .errors import EstimationError, InputError
 from .feedback import REFERENCES, VELOCITY_CUTOFF_HZ, Feedback
-from .model import RHO_NAMES, consistency_problems
+from .model import RHO_NAMES, UNIFORM_ROD_RHO3, consistency_problems
 from .params import Estimator, json_params
 from .validation import check_segments, check_window, spans_window, window_steps
+from .logs import UPRIGHT_TILT, max_tilt
 
 #: Default cut-off of the filter applied to every regressor and target [Hz], and the
 #: order of that (Butterworth) filter; forward and backward, so twice in effect.
@@ -335,6 +336,9 @@ class LeastSquaresIdentifier(Estimator):
         target [Hz].
     filter_order : int
         Order of that low-pass.
+    hold_rho3 : float, optional
+        rho3 given, not estimated (logs that never leave the top cannot show its
+        ``sin(beta)^2`` term): (9-10) is solved for ``rho2, rho5, rho7`` alone.
 
     Attributes
     ----------
@@ -367,7 +371,7 @@ class LeastSquaresIdentifier(Estimator):
                  filter_order: int = FILTER_ORDER, feedback: Feedback | None = None,
                  estimate_feedback: bool = False, feedback_about: str = "upright",
                  velocity_cutoff: float = VELOCITY_CUTOFF_HZ, fit_beta_offset: bool = True,
-                 v_max: float | None = None, feedback_delay: int = 0):
+                 v_max: float | None = None, feedback_delay: int = 0, hold_rho3: float | None = None):
         self.differentiator = differentiator
         self.cutoff_hz = cutoff_hz
         self.filter_order = filter_order
@@ -378,6 +382,7 @@ class LeastSquaresIdentifier(Estimator):
         self.fit_beta_offset = fit_beta_offset
         self.v_max = v_max
         self.feedback_delay = feedback_delay
+        self.hold_rho3 = hold_rho3
 
     def _feedback_argument(self):
         """What :func:`regressor_table` is given: the known Feedback, a reference name, or None."""
@@ -395,7 +400,7 @@ class LeastSquaresIdentifier(Estimator):
             diff = make_differentiator(str(diff.get("name")), option="the model's differentiator", **settings)
         known = {k: v for k, v in params.items() if k in (
             "cutoff_hz", "filter_order", "estimate_feedback", "feedback_about", "velocity_cutoff", "fit_beta_offset",
-            "v_max", "feedback_delay")}
+            "v_max", "feedback_delay", "hold_rho3")}
         feedback = params.get("feedback")
         if isinstance(feedback, dict):
             feedback = Feedback(feedback["K"], about=feedback.get("about", "upright"), v0=feedback.get("v0", 0.0))
@@ -479,8 +484,17 @@ class LeastSquaresIdentifier(Estimator):
             ZX = X if instruments is None else np.concatenate(
                 self._instrument_tables(segments, used, instruments, shift, cache))
             ZG, ZH = ZX[:, g_cols], ZX[:, _H]
-            a, A1, cond_G, cond_G_raw = _solve(G, E, [_G_NAMES[i - 1] if i != _G8 else _G_NAMES[4] for i in g_cols],
-                                               _G_RHO[:p1], None if instruments is None else ZG)
+            g_names = [_G_NAMES[i - 1] if i != _G8 else _G_NAMES[4] for i in g_cols]
+            if self.hold_rho3 is None:
+                a, A1, cond_G, cond_G_raw = _solve(G, E, g_names, _G_RHO[:p1], None if instruments is None else ZG)
+            else:
+                # rho3 given (a pendulum that never left the top cannot show it): its
+                # term moves to the target, and its coefficient has no variance.
+                rest = [j for j in range(p1) if j != 1]
+                a, A1, cond_G, cond_G_raw = _solve(G[:, rest], E - self.hold_rho3 * G[:, 1], [g_names[j] for j in rest],
+                                                   [_G_RHO[j] for j in rest], None if instruments is None else ZG[:, rest])
+                a = np.insert(a, 1, self.hold_rho3)
+                A1 = np.insert(np.insert(A1, 1, 0.0, axis=0), 1, 0.0, axis=1)
             Phi = X[:, [_F2, _F3]]
             F = Phi @ a[:2]
             H = X[:, _H]
@@ -1604,8 +1618,17 @@ def identify(
             from .instruments import closed_loop_least_squares
 
             aux = refine_starts[0][1] if refine_starts else (nominal["rho"] if nominal is not None else None)
+            held = None
+            if max_tilt(segments) < UPRIGHT_TILT:
+                # Never off the top: rho3 is the auxiliary model's (a rig's), else a uniform rod's.
+                held = float(aux[2]) if aux is not None else UNIFORM_ROD_RHO3
+                if not refine:  # (the refinement, holding it too, says so)
+                        advice.append(f"the pendulum stayed within {max_tilt(segments):.2g} rad of the top, where rho3 (a "
+                                  f"sin(beta)^2 term) does not act: rho3 is held at {held:.4g} "
+                                  f"({'the rig' if aux is not None else 'a uniform rod'}'s), not estimated (its "
+                                  "standard error is 0); identify it from a log that swings the pendulum")
             ls, plain, notes = closed_loop_least_squares(
-                lambda: LeastSquaresIdentifier(differentiator, cutoff_hz=cutoff_hz), segments, law, aux)
+                lambda: LeastSquaresIdentifier(differentiator, cutoff_hz=cutoff_hz, hold_rho3=held), segments, law, aux)
             advice += notes
         else:
             estimate_pole = estimate_feedback and feedback_velocity_cutoff is None
@@ -1814,7 +1837,7 @@ def identify_logs(
         Unreadable logs, the same data twice, stdin twice, bad options.
     """
     from .artefacts import Provenance, read_input_bytes
-    from .logs import UPRIGHT_TILT, LogOptions, expand_log_paths, max_tilt, read_log
+    from .logs import LogOptions, expand_log_paths, read_log
 
     options = (log_options or LogOptions()).validate()
     law = spec = None

@@ -19,6 +19,9 @@ import numpy as np
 from .rig import Plant
 
 RHO_NAMES = tuple(f"rho{k}" for k in range(1, 8))
+#: rho3 = m1 l1^2 / (J1 + m1 l1^2) of a uniform rod pivoted at its end (J1 = m1 l1^2 / 3):
+#: what rip holds for a rho3 the logs cannot show and nothing else gives.
+UNIFORM_ROD_RHO3 = 0.75
 
 
 def rho_accelerations(r, beta, alpha_dot, beta_dot, u, sin=np.sin, cos=np.cos):

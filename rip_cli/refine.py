@@ -47,7 +47,7 @@ import numpy as np
 from .defaults import REFINE_WINDOW_S, VELOCITY_CUTOFF_HZ
 from .errors import EstimationError, InputError
 from .logs import UPRIGHT_TILT, max_tilt
-from .model import RHO_NAMES, consistency_problems
+from .model import RHO_NAMES, UNIFORM_ROD_RHO3, consistency_problems
 from .simulate import default_substeps, integrate_batch
 from .validation import check_segments, check_window, finite_or_none as _number, spans_window, window_steps
 
@@ -97,9 +97,6 @@ BROKEN_SHARE = 0.05
 MAX_WINDOW_DAMPING = 1e3
 #: Iterations of the window-state fit at each start (the joint fit finishes the job).
 START_ITERATIONS = 6
-#: rho3 of a uniform rod pivoted at its end (J1 = m1 l1^2 / 3): what a held rho3 takes
-#: when its start is not physical.
-UNIFORM_ROD_RHO3 = 0.75
 #: Floor of the dampings rho4, rho5 in the refinement [1/s]: a time constant of 10^4 s,
 #: no damping on any log's time scale.
 DAMPING_FLOOR = 1e-4
