@@ -23,7 +23,8 @@ sys.path.insert(0, str(ROOT))
 
 from rip_cli.model import accelerations  # noqa: E402
 from rip_cli.rig import load_rig  # noqa: E402
-from rip_cli.simulate import default_substeps, excitation, integrate, integrate_batch  # noqa: E402
+from rip_cli.integrate import default_substeps, integrate, integrate_batch  # noqa: E402
+from rip_cli.simulate import excitation  # noqa: E402
 from timing import command_wall, median_cpu  # noqa: E402
 
 

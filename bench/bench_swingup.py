@@ -32,11 +32,17 @@ from rip_cli.linearize import linearize  # noqa: E402
 from rip_cli.loop import ClosedLoop  # noqa: E402
 from rip_cli.rig import load_rig  # noqa: E402
 from rip_cli.swingup import (  # noqa: E402
-    HANGING,
     SwingUpController,
-    _SwingPeaks,
+)
+from rip_cli.swingup_checks import (  # noqa: E402
+    HANGING,
+    SwingPeaks,
     hanging_states,
+)
+from rip_cli.swingup_design import (  # noqa: E402
     swingup_for,
+)
+from rip_cli.swingup_verify import (  # noqa: E402
     verify_swingup,
 )
 from rip_cli.verify import draw_physical  # noqa: E402
@@ -66,7 +72,7 @@ def main() -> None:
     result = {}
 
     def batch():
-        peaks = _SwingPeaks(plants, RUNS, n, int(round(2.0 / dt)))
+        peaks = SwingPeaks(plants, RUNS, n, int(round(2.0 / dt)))
         run = loop.run(plants, x0, n, record=False, monitor=peaks)
         result["m"] = peaks.metrics(n, dt, run.diverged)
 

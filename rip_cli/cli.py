@@ -432,7 +432,7 @@ def design(
     """
     from .artefacts import atomic_write, save_artefact
     from .design import design_from_file
-    from .swingup import check_swingup_options, swingup_for_run
+    from .swingup_design import check_swingup_options, swingup_for_run
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
     claim_outputs(("-o", output), ("--export-c", export_c), inputs=(linear_file, rig_file))
@@ -761,33 +761,48 @@ def sweep(
 
 
 def _verify_hanging(ctx, out, parts, options: dict) -> None:
-    """``rip verify --x0 hanging``: the swing-up and catch from the hanging rest."""
-    from click.core import ParameterSource
+    """``rip verify --x0 hanging``: the swing-up and catch from the hanging rest.
 
+    Every option of verify acts here or is refused (docs/contract.md, rip verify).
+    """
     from .artefacts import atomic_write
     from .errors import InputError
-    from .swingup import SwingUpLimits, plot_swingup, verify_hanging_files
+    from .montecarlo import check_chunk_size
+    from .swingup_checks import BALANCE_TIME, SwingUpLimits
+    from .swingup_verify import plot_swingup, verify_hanging_files
 
     o = options
     if any(part.lower() != "hanging" for part in parts):
         raise InputError("--x0 hanging swings up from the hanging rest; it cannot be mixed with other states")
-    if o["region"] or o["min_region"] is not None:
-        raise InputError("--region searches the tilts the balance loop catches; it does not apply to --x0 hanging")
 
     def given(name: str) -> bool:
-        return ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE
+        # The source's name, not click's enum: click is typer's (vendored) business, not a dependency of ours.
+        return getattr(ctx.get_parameter_source(name), "name", None) == "COMMANDLINE"
 
+    if o["region"] or o["min_region"] is not None or given("region_max"):
+        raise InputError("--region searches the tilts the balance loop catches; it does not apply to --x0 hanging")
+    if o["inner_loop"]:
+        raise InputError("--inner-loop does not apply to --x0 hanging: the swing-up is designed and run on the "
+                         "plant alone, without an identified inner loop")
+    check_chunk_size(o["chunk_size"])  # before a cluster starts
+    duration = o["duration"] if given("duration") else o["catch_time"] + BALANCE_TIME
+    _check_verify_memory(o["rig_file"], duration, o["monte_carlo"], 1, o["chunk_size"])
     # The swing-up's own defaults (defaults.SWINGUP_LIMITS) unless given on the command line.
     shared = {"max_beta": "max_beta", "settle_band": "settle_band", "settle_time": "settle_time",
               "arm_limit": "max_alpha", "max_saturation": "max_saturation"}
     limits = SwingUpLimits(catch_time=o["catch_time"], max_attempts=o["max_attempts"], min_success=o["min_success"],
                            **{key: o[option] for key, option in shared.items() if given(option)})
-    result = verify_hanging_files(
-        o["gains"], o["rig_file"], o["model"], duration=o["duration"] if given("duration") else None,
-        velocity_cutoff=o["velocity_cutoff"], limits=limits, monte_carlo=o["monte_carlo"], spread=o["spread"],
-        seed=o["seed"], substeps=o["substeps"], quantized=not o["no_quantize"], noise_std=o["noise_std"],
-        progress=out.progress("swinging up"),
-    )
+    dask = o["dask"]
+    if dask is not None and not o["monte_carlo"]:
+        out.warn("--dask runs the Monte Carlo plants; without --monte-carlo N it is ignored")
+        dask = None
+    with _executor(dask, out) as executor:
+        result = verify_hanging_files(
+            o["gains"], o["rig_file"], o["model"], duration=o["duration"] if given("duration") else None,
+            velocity_cutoff=o["velocity_cutoff"], limits=limits, monte_carlo=o["monte_carlo"], spread=o["spread"],
+            seed=o["seed"], substeps=o["substeps"], quantized=not o["no_quantize"], noise_std=o["noise_std"],
+            progress=out.progress("swinging up"), chunk_size=o["chunk_size"], executor=executor,
+        )
     summary = result.to_dict()
     for message in result.warnings:
         out.warn(message)

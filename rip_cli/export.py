@@ -89,7 +89,7 @@ class Encoders:
         return 2 * math.pi / self.beta_cpr
 
 
-def _num(value: float) -> str:
+def c_double(value: float) -> str:
     """A C double literal that reads back as exactly ``value``."""
     text = repr(float(value))
     if not math.isfinite(float(value)):
@@ -113,7 +113,7 @@ def balance_mode(K) -> CMode:
     K = np.asarray(K, dtype=float).reshape(4)
     definitions = "\n".join([
         "/* Balance gains, V/rad, V/rad, V s/rad, V s/rad, for u = -K x. */",
-        "static const double RIP_K[RIP_N_STATES] = {" + ", ".join(_num(k) for k in K) + "};",
+        "static const double RIP_K[RIP_N_STATES] = {" + ", ".join(c_double(k) for k in K) + "};",
         "",
         "/* Balance mode: u = -K x (the Python loop's order of terms). */",
         "static double rip_command_balance(long k, const double x[RIP_N_STATES], int *mode)",
@@ -192,24 +192,24 @@ class CController:
             "#endif",
             "",
             "#define RIP_N_STATES 4",
-            f"#define RIP_SAMPLE_TIME_S {_num(self.sample_time)}",
+            f"#define RIP_SAMPLE_TIME_S {c_double(self.sample_time)}",
             f"#define RIP_DELAY_SAMPLES {int(self.delay)} /* added by the hardware, not by this code */",
-            f"#define RIP_V_MAX_V {_num(self.v_max)}",
+            f"#define RIP_V_MAX_V {c_double(self.v_max)}",
             "",
             f"/* Encoders: {c_comment(enc.source)}. */",
             f"#define RIP_ALPHA_COUNTS_PER_REV {int(enc.alpha_cpr)}",
             f"#define RIP_BETA_COUNTS_PER_REV {int(enc.beta_cpr)}",
-            f"#define RIP_ALPHA_RAD_PER_COUNT {_num(enc.alpha_scale)}",
-            f"#define RIP_BETA_RAD_PER_COUNT {_num(enc.beta_scale)}",
-            f"#define RIP_ALPHA_SIGN {_num(enc.alpha_sign)} /* alpha = sign * rad_per_count * counts */",
-            f"#define RIP_BETA_SIGN {_num(enc.beta_sign)}",
-            f"#define RIP_BETA_OFFSET_RAD {_num(enc.beta_offset)} /* beta = offset + sign * rad_per_count * counts */",
-            f"#define RIP_V_SIGN {_num(enc.v_sign)} /* DAC voltage = sign * u */",
+            f"#define RIP_ALPHA_RAD_PER_COUNT {c_double(enc.alpha_scale)}",
+            f"#define RIP_BETA_RAD_PER_COUNT {c_double(enc.beta_scale)}",
+            f"#define RIP_ALPHA_SIGN {c_double(enc.alpha_sign)} /* alpha = sign * rad_per_count * counts */",
+            f"#define RIP_BETA_SIGN {c_double(enc.beta_sign)}",
+            f"#define RIP_BETA_OFFSET_RAD {c_double(enc.beta_offset)} /* beta = offset + sign * rad_per_count * counts */",
+            f"#define RIP_V_SIGN {c_double(enc.v_sign)} /* DAC voltage = sign * u */",
             "",
             f"/* Velocity filter: v = p v + (1 - p) (angle - last) / dt, cutoff {self.velocity_cutoff:g} Hz at dt. */",
-            f"#define RIP_VELOCITY_CUTOFF_HZ {_num(self.velocity_cutoff)}",
-            f"#define RIP_VELOCITY_POLE {_num(pole)}",
-            f"#define RIP_VELOCITY_GAIN {_num(1.0 - pole)} /* 1 - p */",
+            f"#define RIP_VELOCITY_CUTOFF_HZ {c_double(self.velocity_cutoff)}",
+            f"#define RIP_VELOCITY_POLE {c_double(pole)}",
+            f"#define RIP_VELOCITY_GAIN {c_double(1.0 - pole)} /* 1 - p */",
             "",
             "#define RIP_PI 3.141592653589793",
             "#define RIP_TWO_PI 6.283185307179586",
@@ -461,13 +461,13 @@ def c_header(design, rig, gains_sha256: str | None, linear, velocity_cutoff: flo
         v_max=actuator.v_max,
         delay=actuator.delay,
         macros=(
-            ("RIP_DESIGN_DT_S", _num(design.dt)),
+            ("RIP_DESIGN_DT_S", c_double(design.dt)),
             ("RIP_CHECKED_DELAY_SAMPLES", str(int(run_delay))),
             ("RIP_METHOD", f'"{c_string(design.method)}"'),
             ("RIP_GAINS_SHA256", f'"{c_string(gains_sha256 or "")}"'),
             ("RIP_LINEAR_SHA256", f'"{c_string(linear.sha256 or "")}"'),
             ("RIP_RIG_NAME", f'"{c_string(rig.name)}"'),
         ),
-        comments=(f"Method: {design.method}; designed for dt = {_num(design.dt)} s (0 = continuous design).",),
+        comments=(f"Method: {design.method}; designed for dt = {c_double(design.dt)} s (0 = continuous design).",),
     )
     return controller.render(__version__), warnings

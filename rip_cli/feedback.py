@@ -217,13 +217,11 @@ def close_inner_loop(model, feedback: Feedback):
     Raises :class:`InputError` for a sampled model with an input delay (the delayed
     inner loop needs the delay states in its loop; not supported).
     """
-    from .linearize import LinearModel
-
     K = feedback.K[None, :]
     if model.delay:
         raise InputError("--inner-loop with an input delay in the sampled model is not supported: give --delay 0")
     Ad = None if model.Ad is None else model.Ad - model.Bd @ K
-    closed = LinearModel(A=model.A - model.B @ K, B=model.B, rho=model.rho, dt=model.dt, delay=model.delay,
+    closed = type(model)(A=model.A - model.B @ K, B=model.B, rho=model.rho, dt=model.dt, delay=model.delay,
                          Ad=Ad, Bd=model.Bd, notes=list(model.notes) + inner_loop_notes(feedback))
     closed.inner_loop = feedback.to_dict()  # recorded in the linear artefact's meta
     return closed

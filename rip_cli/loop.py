@@ -237,13 +237,13 @@ class ClosedLoop:
         Gaussian noise added to the angles before quantization.
     coulomb_v : V
         Coulomb friction on the arm, in volts of motor input (``rip simulate --coulomb``;
-        see :func:`rip_cli.simulate.rk4_step`).
+        see :func:`rip_cli.integrate.rk4_step`).
     warnings : tuple of str
         What :meth:`from_rig` found (gains designed for another sample time or delay).
     delay_fraction : float
         Fractional part ``f`` of the input delay ``actuator.delay + f`` [samples, 0 <= f < 1]:
         each command takes over ``f dt`` into its sample, the previous one acting until
-        then (per RK4 substep, :func:`rip_cli.simulate.substep_weights`).
+        then (per RK4 substep, :func:`rip_cli.integrate.substep_weights`).
     """
 
     sensors: Sensors
@@ -258,7 +258,7 @@ class ClosedLoop:
     coulomb_v: float = 0.0
 
     def __post_init__(self):
-        from .simulate import check_run_options
+        from .integrate import check_run_options
 
         substeps = check_run_options(self.sensors.sample_time, self.substeps, self.velocity_cutoff, self.noise_std)
         object.__setattr__(self, "substeps", substeps)
@@ -316,7 +316,7 @@ class ClosedLoop:
             controller = StateFeedback(controller)
         fraction = 0.0
         if input_delay is not None:
-            from .simulate import check_input_delay
+            from .integrate import check_input_delay
 
             whole, fraction = check_input_delay(input_delay)
             actuator = Actuator(v_max=actuator.v_max, delay=whole)
@@ -393,7 +393,7 @@ class ClosedLoop:
         -------
         LoopResult
         """
-        from .simulate import quantize, rk4_step, substep_weights
+        from .integrate import quantize, rk4_step, substep_weights
 
         x0 = np.atleast_2d(np.asarray(x0, dtype=float))
         n_plants = x0.shape[0]

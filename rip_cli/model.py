@@ -14,9 +14,12 @@ all go through the same functions.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from .rig import Plant
+if TYPE_CHECKING:  # annotations only: rig imports this module
+    from .rig import Plant
 
 RHO_NAMES = tuple(f"rho{k}" for k in range(1, 8))
 

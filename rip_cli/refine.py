@@ -12,7 +12,7 @@ with the measured ones instead, so no derivative of the data enters the cost:
   the cost smooth even when the pendulum swings chaotically, and need no continuity
   constraints because each window carries its own initial state);
 * all windows — and, for the finite-difference Jacobian, every perturbed copy of them —
-  are stepped together as one batch by :func:`rip_cli.simulate.integrate_batch`;
+  are stepped together as one batch by :func:`rip_cli.integrate.integrate_batch`;
 * ``scipy.optimize.least_squares`` minimises the angle errors (the measurement is the
   quantized angle; no weighting) over ``theta`` (the physical reparametrisation
   below) and the window states, with a sparse Jacobian: a window's initial state
@@ -47,7 +47,7 @@ import numpy as np
 from .defaults import REFINE_WINDOW_S, VELOCITY_CUTOFF_HZ
 from .errors import EstimationError, InputError
 from .model import RHO_NAMES, consistency_problems
-from .simulate import default_substeps, integrate_batch
+from .integrate import default_substeps, integrate_batch
 from .validation import check_segments, check_window, finite_or_none as _number, spans_window, window_steps
 
 #: Fewest samples a window may hold: below this the two free velocities of a window

@@ -628,7 +628,7 @@ class _Page:
 
 def _swingup(page: _Page, K, gains_artefact, rig, model, seed: int) -> None:
     """Gains with a swing-up (design --swing-up): the whole controller from hanging (rip_cli.swingup)."""
-    from .swingup import report_section
+    from .swingup_verify import report_section
 
     section = report_section(K, gains_artefact, rig, model, seed=seed)
     if section is not None:

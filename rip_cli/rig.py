@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
+from .model import consistency_problems
 from .validation import MAX_SAMPLE_TIME
 
 #: Plant parameters in the order of docs/contract.md, with their units.
@@ -358,8 +359,6 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
 
 def _check_model(plant: Plant, where: str) -> None:
     """Each value can be in range and the whole still not be a pendulum (overflow, B_M)."""
-    from .model import consistency_problems
-
     with np.errstate(all="ignore"):
         rho = plant.rho()
     problems = consistency_problems(rho)

@@ -1,16 +1,7 @@
-"""Simulation of the rig: fixed-step RK4, zero-order-hold input, actuator and encoders.
+"""Simulation of the rig: excitations, the open-loop experiment, encoders and dropouts.
 
-Three entry points share one RK4 step (:func:`rk4_step`), written once for floats and
-for arrays:
-
-* :func:`integrate` — one plant, an input sequence known in advance (open loop), in
-  plain Python floats, which beats NumPy on a single state by an order of magnitude;
-* :func:`integrate_batch` — many plants stepped together as arrays (refinement
-  windows, candidate plants);
-* :meth:`rip_cli.loop.ClosedLoop.run` — many plants under a digital controller as it
-  runs on hardware: quantized encoders, velocities from filtered differences, a
-  sample-and-hold controller, saturation and input delay.
-
+The integrator (RK4, the delay schedule, the encoders' quantization) is
+:mod:`rip_cli.integrate`; the closed loop is :class:`rip_cli.loop.ClosedLoop`.
 Time is the first axis of every result: ``(n_samples, 4)`` or ``(n_samples, n_plants, 4)``.
 """
 
@@ -22,327 +13,17 @@ from typing import Callable
 
 import numpy as np
 
-from .defaults import AMPLITUDE_V, BAND_HZ, EXCITATION, HANGING_REST, NOISE_STD, SEED, SIMULATE_DURATION_S, SQUARE_FREQUENCY_HZ
+from .defaults import (
+    AMPLITUDE_V, BAND_HZ, EXCITATION, HANGING_REST, NOISE_STD, SEED, SIMULATE_DURATION_S, SQUARE_FREQUENCY_HZ,
+    VELOCITY_CUTOFF_HZ,
+)
 from .errors import InputError, SimulationDiverged
-from .loop import VELOCITY_CUTOFF_HZ, LoopResult, velocity_filter_coefficient  # noqa: F401  (importable from here)
-from .model import rho_accelerations
+from .integrate import check_input_delay, check_run_options, integrate, quantize
 from .rig import Actuator, Rig, Sensors
-from .validation import parse_state  # noqa: F401  (kept importable from here)
 
 EXCITATIONS = ("multisine", "chirp", "prbs", "step", "square", "zero")
-#: Longest integration step the default substeps allow [s]; at 1 ms RK4 tracks
-#: DOP853 to ~1e-8 rad over 10 s of full swings of the QUBE pendulum.
-MAX_DEFAULT_STEP = 1e-3
 #: Most samples in one run (a day at 1 kHz is 8.6e7).
 MAX_SAMPLES = 100_000_000
-
-
-def default_substeps(sample_time: float) -> int:
-    """Substeps per sample that keep the RK4 step at or below 1 ms."""
-    return max(1, math.ceil(sample_time / MAX_DEFAULT_STEP - 1e-9))
-
-
-#: Most RK4 steps per sample: beyond it a run costs hours and gains no accuracy.
-MAX_SUBSTEPS = 1000
-
-
-def check_run_options(sample_time: float, substeps: int | None = None, velocity_cutoff: float | None = None,
-                      noise_std: float = 0.0) -> int:
-    """Validate the options of a simulated run once; return the substeps to use.
-
-    Raises :class:`InputError` naming the option (``--substeps``, ``--velocity-cutoff``,
-    ``--noise-std``).
-    """
-    substeps = default_substeps(sample_time) if substeps is None else substeps
-    if isinstance(substeps, bool) or int(substeps) != substeps or not 1 <= substeps <= MAX_SUBSTEPS:
-        raise InputError(f"--substeps must be at least 1 and at most {MAX_SUBSTEPS}, got {substeps}")
-    if velocity_cutoff is not None and not (math.isfinite(velocity_cutoff) and velocity_cutoff > 0):
-        raise InputError(f"--velocity-cutoff must be a positive frequency (Hz), got {velocity_cutoff:g}")
-    if not (math.isfinite(noise_std) and noise_std >= 0):
-        raise InputError(f"--noise-std must be zero or positive, got {noise_std:g}")
-    return int(substeps)
-
-
-#: Velocity over which the smoothed Coulomb friction ``tanh(alpha_dot / width)`` turns [rad/s]:
-#: sharp enough to act as dry friction, smooth enough for RK4 at 1 ms steps.
-COULOMB_WIDTH = 0.05
-
-
-def rk4_step(r, a, b, ad, bd, u, h, sin=np.sin, cos=np.cos, coulomb=None):
-    """One classical RK4 step of (9-6)/(9-7) with the input ``u`` held.
-
-    Parameters
-    ----------
-    r : sequence of 7 floats or arrays
-        rho1…rho7.
-    a, b, ad, bd : float or ndarray
-        ``alpha, beta, alpha_dot, beta_dot``.
-    u : float or ndarray
-        Voltage held over the step [V].
-    h : float
-        Step [s].
-    sin, cos : callables
-        ``math`` functions for floats, NumPy ufuncs for arrays.
-    coulomb : tuple (c, tanh) or None
-        Coulomb friction on the arm, in volts of motor input: the motor's input is
-        ``u - c tanh(alpha_dot / COULOMB_WIDTH)`` at every stage (a smooth sign, so the
-        step stays fourth-order accurate); ``tanh`` is ``math.tanh`` or ``np.tanh``.
-
-    Returns
-    -------
-    tuple of 4
-        The state after the step.
-    """
-    hh = 0.5 * h
-    if coulomb is None:
-        u1 = u2 = u3 = u4 = u
-    else:
-        c, tanh = coulomb
-        u1 = u - c * tanh(ad / COULOMB_WIDTH)
-    k1a, k1b = rho_accelerations(r, b, ad, bd, u1, sin, cos)
-    ad2, bd2 = ad + hh * k1a, bd + hh * k1b
-    if coulomb is not None:
-        u2 = u - c * tanh(ad2 / COULOMB_WIDTH)
-    k2a, k2b = rho_accelerations(r, b + hh * bd, ad2, bd2, u2, sin, cos)
-    ad3, bd3 = ad + hh * k2a, bd + hh * k2b
-    if coulomb is not None:
-        u3 = u - c * tanh(ad3 / COULOMB_WIDTH)
-    k3a, k3b = rho_accelerations(r, b + hh * bd2, ad3, bd3, u3, sin, cos)
-    ad4, bd4 = ad + h * k3a, bd + h * k3b
-    if coulomb is not None:
-        u4 = u - c * tanh(ad4 / COULOMB_WIDTH)
-    k4a, k4b = rho_accelerations(r, b + h * bd3, ad4, bd4, u4, sin, cos)
-    h6 = h / 6.0
-    return (
-        a + h6 * (ad + 2.0 * (ad2 + ad3) + ad4),
-        b + h6 * (bd + 2.0 * (bd2 + bd3) + bd4),
-        ad + h6 * (k1a + 2.0 * (k2a + k3a) + k4a),
-        bd + h6 * (k1b + 2.0 * (k2b + k3b) + k4b),
-    )
-
-
-def substep_weights(fraction, substeps: int) -> np.ndarray:
-    """Share of each RK4 substep during which the *previous* command still acts.
-
-    A fractional input delay ``d = n + f`` (``0 <= f < 1``) makes the motor see the
-    command of sample ``k - n - 1`` for the first ``f dt`` of sample ``k`` and that of
-    sample ``k - n`` for the rest. Over substep ``j`` of ``substeps`` the input is held
-    at its mean, ``w_j u_old + (1 - w_j) u_new`` with ``w_j = clip(f S - j, 0, 1)``: exact
-    when ``f S`` is whole, and continuous in ``f`` (the refinement differentiates it).
-
-    Parameters
-    ----------
-    fraction : float or ndarray (n_plants,)
-        ``f`` in [0, 1).
-    substeps : int
-
-    Returns
-    -------
-    ndarray, shape (substeps,) or (substeps, n_plants)
-    """
-    f = np.asarray(fraction, dtype=float)
-    j = np.arange(substeps, dtype=float).reshape((substeps,) + (1,) * f.ndim)
-    return np.clip(f * substeps - j, 0.0, 1.0)
-
-
-def split_delay(delay) -> tuple[np.ndarray, np.ndarray]:
-    """Whole samples and fraction ``(n, f)`` of an input delay ``d = n + f`` in samples (>= 0)."""
-    d = np.asarray(delay, dtype=float)
-    whole = np.floor(d + 1e-12)
-    return whole.astype(int), np.clip(d - whole, 0.0, 1.0)
-
-
-def check_input_delay(delay) -> tuple[int, float]:
-    """An input delay in samples (fractional, 0 … MAX_DELAY) as ``(whole, fraction)``, or an InputError."""
-    from .rig import MAX_DELAY
-
-    if isinstance(delay, bool) or not (isinstance(delay, (int, float)) and math.isfinite(delay)
-                                       and 0 <= delay <= MAX_DELAY):
-        raise InputError(f"--input-delay must be a number of samples from 0 to {MAX_DELAY}, got {delay!r}")
-    whole, fraction = split_delay(delay)
-    return int(whole), float(fraction)
-
-
-def integrate(rho, x0, v, dt: float, substeps: int, delay_fraction: float = 0.0, v_before: float = 0.0,
-              coulomb_v: float = 0.0) -> np.ndarray:
-    """Integrate one plant over an input sequence held constant over each sample.
-
-    Parameters
-    ----------
-    rho : array_like, shape (7,)
-    x0 : array_like, shape (4,)
-        State at ``t = 0``.
-    v : array_like, shape (n,)
-        Voltage the motor sees from ``[k dt, (k+1) dt)`` on [V] (whole samples of delay
-        already applied).
-    dt : float
-        Sample time [s].
-    substeps : int
-        RK4 steps per sample.
-    delay_fraction : float
-        Fractional part of the input delay [samples, 0 <= f < 1]: ``v[k]`` only takes
-        over ``f dt`` into its sample, ``v[k-1]`` acting until then (see
-        :func:`substep_weights`).
-    v_before : float
-        The command acting before ``t = 0`` (what ``v[-1]`` would be) [V].
-    coulomb_v : float
-        Coulomb friction on the arm in volts of motor input (see :func:`rk4_step`).
-
-    Returns
-    -------
-    ndarray, shape (n + 1, 4)
-        The state at ``t = 0, dt, …, n dt``.
-    """
-    coulomb = (float(coulomb_v), math.tanh) if coulomb_v else None
-    r = tuple(float(value) for value in np.asarray(rho, dtype=float).reshape(7))
-    a, b, ad, bd = (float(value) for value in np.asarray(x0, dtype=float).reshape(4))
-    h = dt / substeps
-    sin, cos = math.sin, math.cos
-    out = np.empty((len(v) + 1, 4))
-    out[0] = a, b, ad, bd
-    rows = [None] * len(v)
-    weights = [float(w) for w in substep_weights(float(delay_fraction), substeps)]
-    delayed = any(weights)
-    previous = float(v_before)
-    k = 0
-    try:
-        for k, u in enumerate(np.asarray(v, dtype=float).tolist()):
-            if delayed:
-                for w in weights:
-                    a, b, ad, bd = rk4_step(r, a, b, ad, bd, w * previous + (1.0 - w) * u, h, sin, cos, coulomb)
-                previous = u
-            else:
-                for _ in range(substeps):
-                    a, b, ad, bd = rk4_step(r, a, b, ad, bd, u, h, sin, cos, coulomb)
-            rows[k] = (a, b, ad, bd)
-    except (ValueError, OverflowError, ZeroDivisionError):
-        # math.sin(inf) and float overflow raise instead of returning inf/nan.
-        raise SimulationDiverged(k * dt) from None
-    if rows:
-        out[1:] = rows
-    if not np.all(np.isfinite(out)):
-        raise SimulationDiverged(float(np.argmax(~np.isfinite(out).all(axis=1))) * dt)
-    return out
-
-
-def _integrate_reporting(rho, x0, v, dt: float, substeps: int, progress, delay_fraction: float = 0.0,
-                         coulomb_v: float = 0.0) -> np.ndarray:
-    """:func:`integrate` in tenths, calling ``progress(done, total)`` after each.
-
-    The same numbers as one call: each tenth starts from the state the previous one
-    ended in, and a sample's step depends on nothing else.
-    """
-    v = np.asarray(v, dtype=float)
-    if progress is None or v.size < 20:
-        return integrate(rho, x0, v, dt, substeps, delay_fraction=delay_fraction, coulomb_v=coulomb_v)
-    total = v.size + 1
-    parts = [np.asarray(x0, dtype=float).reshape(1, 4)]
-    step = -(-v.size // 10)
-    for start in range(0, v.size, step):
-        try:
-            # The command before a tenth acts for the delay's fraction of its first sample.
-            before = v[start - 1] if start else 0.0
-            piece = integrate(rho, parts[-1][-1], v[start:start + step], dt, substeps,
-                              delay_fraction=delay_fraction, v_before=before, coulomb_v=coulomb_v)
-        except SimulationDiverged as exc:
-            raise SimulationDiverged(exc.t + start * dt) from None
-        parts.append(piece[1:])
-        progress(start + piece.shape[0], total)
-    return np.concatenate(parts)
-
-
-def integrate_batch(rho, x0, v, dt: float, substeps: int, *, delay=None, history=None, feedback=None,
-                    v_max: float | None = None) -> np.ndarray:
-    """Integrate a batch of plants together, each with its own held input.
-
-    Parameters
-    ----------
-    rho : array_like, shape (n_plants, 7) or (7,)
-    x0 : array_like, shape (n_plants, 4)
-    v : array_like, shape (n, n_plants) or (n,)
-        Voltage over each sample [V]; a 1-D sequence is shared by all plants. With
-        ``feedback`` it is the logged excitation, the motor seeing
-        ``c[k] = v[k] - K (x[k] - x_ref) - v0`` from the *simulated* state ``x[k]``.
-    dt : float
-    substeps : int
-    delay : float or array_like (n_plants,), optional
-        Input delay [samples, >= 0, fractional]: over sample ``k`` the motor sees
-        ``c[k - n - 1]`` for the first fraction ``f`` and ``c[k - n]`` after
-        (``d = n + f``; per substep, see :func:`substep_weights`).
-    history : array_like, shape (H, n_plants) or (H,), optional
-        Commands ``c[-H] … c[-1]`` before the first sample, which a delay reaches back
-        to (default: ``c[0]`` held). Needs ``H >= floor(max delay) + 1``.
-    feedback : rip_cli.feedback.Feedback, optional
-        An inner loop acting on the plant (see above).
-    v_max : float, optional
-        The amplifier's clamp [V] on the commands ``c`` (with a feedback, what the inner
-        loop adds can saturate it).
-
-    Returns
-    -------
-    ndarray, shape (n + 1, n_plants, 4)
-    """
-    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
-    n_plants = x0.shape[0]
-    rho = np.broadcast_to(np.asarray(rho, dtype=float), (n_plants, 7))
-    r = tuple(np.ascontiguousarray(rho[:, k]) for k in range(7))
-    v = np.asarray(v, dtype=float)
-    if v.ndim == 1:
-        v = np.broadcast_to(v[:, None], (v.shape[0], n_plants))
-    h = dt / substeps
-    n = v.shape[0]
-    out = np.empty((n + 1, n_plants, 4))
-    out[0] = x0
-    state = tuple(x0[:, i].copy() for i in range(4))
-    if delay is None and feedback is None and v_max is None:
-        for k in range(n):
-            u = v[k]
-            for _ in range(substeps):
-                state = rk4_step(r, *state, u, h)
-            out[k + 1] = np.stack(state, axis=-1)
-        return out
-
-    whole, fraction = split_delay(np.zeros(n_plants) if delay is None else np.broadcast_to(delay, (n_plants,)))
-    depth = int(whole.max()) + 1
-    if history is None:
-        history = np.zeros((0, n_plants))
-    history = np.asarray(history, dtype=float)
-    if history.ndim == 1:
-        history = np.broadcast_to(history[:, None], (history.shape[0], n_plants))
-    # Commands c[-depth] … c[n-1] as issued (index depth + k is sample k); before the
-    # history given, the first known command is taken to have been held.
-    commands = np.empty((depth + n, n_plants))
-    known = min(depth, history.shape[0])
-    commands[depth - known:depth] = history[history.shape[0] - known:]
-    weights = substep_weights(fraction, substeps)  # (substeps, n_plants)
-    uniform = bool(np.all(whole == whole[0]))
-    plants = np.arange(n_plants)
-    if feedback is not None:
-        K, x_ref, v0 = feedback.K, feedback.x_ref, feedback.v0
-    for k in range(n):
-        if feedback is None:
-            c = v[k]
-        else:
-            with np.errstate(all="ignore"):
-                wrapped = np.remainder(state[1] - x_ref[1] + np.pi, 2 * np.pi) - np.pi
-                c = v[k] - (K[0] * (state[0] - x_ref[0]) + K[1] * wrapped + K[2] * (state[2] - x_ref[2])
-                            + K[3] * (state[3] - x_ref[3])) - v0
-        if v_max is not None:
-            c = np.clip(c, -v_max, v_max)
-        commands[depth + k] = c
-        if k == 0 and known < depth:
-            commands[:depth - known] = commands[depth - known] if known else c
-        if uniform:
-            new = commands[depth + k - whole[0]]
-            old = commands[depth + k - whole[0] - 1]
-        else:
-            new = commands[depth + k - whole, plants]
-            old = commands[depth + k - whole - 1, plants]
-        for j in range(substeps):
-            w = weights[j]
-            state = rk4_step(r, *state, w * old + (1.0 - w) * new, h)
-        out[k + 1] = np.stack(state, axis=-1)
-    return out
 
 
 # --------------------------------------------------------------------------------------
@@ -435,18 +116,6 @@ def replay(data: bytes, where: str, n: int | None, dt: float) -> np.ndarray:
     grid = t[0] + np.arange(n) * dt
     index = np.clip(np.searchsorted(t, grid + 1e-9 * dt, side="right") - 1, 0, t.size - 1)
     return v[index]
-
-
-# --------------------------------------------------------------------------------------
-# Sensors and actuator
-
-
-def quantize(angle: np.ndarray, step: float | None) -> np.ndarray:
-    """Encoder reading of ``angle``: the nearest whole count of ``step`` rad."""
-    if step is None:
-        return angle
-    return np.round(angle / step) * step
-
 
 # --------------------------------------------------------------------------------------
 # One simulated experiment, as `rip simulate` runs it
@@ -734,6 +403,32 @@ def simulate_rig(
         closed_loop=False,
         **extras,
     )
+
+
+def _integrate_reporting(rho, x0, v, dt: float, substeps: int, progress, delay_fraction: float = 0.0,
+                         coulomb_v: float = 0.0) -> np.ndarray:
+    """:func:`integrate` in tenths, calling ``progress(done, total)`` after each.
+
+    The same numbers as one call: each tenth starts from the state the previous one
+    ended in, and a sample's step depends on nothing else.
+    """
+    v = np.asarray(v, dtype=float)
+    if progress is None or v.size < 20:
+        return integrate(rho, x0, v, dt, substeps, delay_fraction=delay_fraction, coulomb_v=coulomb_v)
+    total = v.size + 1
+    parts = [np.asarray(x0, dtype=float).reshape(1, 4)]
+    step = -(-v.size // 10)
+    for start in range(0, v.size, step):
+        try:
+            # The command before a tenth acts for the delay's fraction of its first sample.
+            before = v[start - 1] if start else 0.0
+            piece = integrate(rho, parts[-1][-1], v[start:start + step], dt, substeps,
+                              delay_fraction=delay_fraction, v_before=before, coulomb_v=coulomb_v)
+        except SimulationDiverged as exc:
+            raise SimulationDiverged(exc.t + start * dt) from None
+        parts.append(piece[1:])
+        progress(start + piece.shape[0], total)
+    return np.concatenate(parts)
 
 
 def _held(v, n: int) -> np.ndarray:

@@ -634,7 +634,7 @@ def discrete_loop_poles(rho, K, dt: float, delay: int) -> np.ndarray:
     return np.linalg.eigvals(Ad - Bd @ K_aug)
 
 
-def _seeds(seed: int) -> tuple[int, int, int]:
+def stream_seeds(seed: int) -> tuple[int, int, int]:
     """Independent seeds for the draws and the encoder noise of each batch."""
     children = np.random.SeedSequence(seed).spawn(3)
     return tuple(int(child.generate_state(1)[0]) for child in children)
@@ -757,7 +757,7 @@ def verify(
     mismatches = list(closed.warnings)
 
     loop = Batches(closed, n, limits)
-    _, batch_seed, region_seed = _seeds(seed)  # Monte Carlo blocks have streams of their own
+    _, batch_seed, region_seed = stream_seeds(seed)  # Monte Carlo blocks have streams of their own
     n_x0 = x0.shape[0]
     do_region = region or limits.min_region is not None
 

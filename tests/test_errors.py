@@ -20,7 +20,7 @@ def test_every_error_is_a_rip_error_and_its_builtin(cls, builtin):
 
 
 def test_a_diverged_simulation_is_numerical_not_bad_input():
-    from rip_cli.simulate import integrate
+    from rip_cli.integrate import integrate
 
     # rho1 < rho2^2: no pendulum; the upright is violently unstable and the state overflows.
     rho = np.array([1e-6, 1.0, 0.0, -50.0, -50.0, 1.0, 1.0])

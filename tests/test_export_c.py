@@ -90,7 +90,7 @@ def chain(tmp_path, rig, cpr, conv, delay):
 def c_closed_loop(c, rho, x0, n, rig, conv):
     """The simulator's plant under the compiled controller, sample by sample (the firmware's view)."""
     from rip_cli.loop import ClosedLoop
-    from rip_cli.simulate import rk4_step
+    from rip_cli.integrate import rk4_step
 
     sensors, actuator = rig.sensors, rig.actuator
     dt = sensors.sample_time

@@ -27,7 +27,8 @@ from rip_cli.identify import (
 )
 from rip_cli.logs import LogOptions, Segment, format_log, read_log
 from rip_cli.model import RHO_NAMES
-from rip_cli.simulate import excitation, n_samples, quantize, simulate_rig
+from rip_cli.integrate import quantize
+from rip_cli.simulate import excitation, n_samples, simulate_rig
 
 from .conftest import QUBE
 

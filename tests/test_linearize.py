@@ -103,7 +103,7 @@ def test_check_system_names_the_matrix():
 def test_zoh_matches_python_control_and_the_simulator(qube_rig):
     import control
 
-    from rip_cli.simulate import integrate_batch
+    from rip_cli.integrate import integrate_batch
 
     rho = qube_rig.plant.rho()
     A, B = lin.state_matrices(rho)

@@ -17,7 +17,7 @@ from rip_cli.model import (
     rho_accelerations,
     rho_mass_matrix,
 )
-from rip_cli.simulate import integrate
+from rip_cli.integrate import integrate
 
 finite = dict(allow_nan=False, allow_infinity=False)
 

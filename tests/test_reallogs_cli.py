@@ -11,7 +11,7 @@ import pytest
 
 from rip_cli.artefacts import load_artefact, save_artefact
 from rip_cli.logs import read_log
-from rip_cli.simulate import integrate
+from rip_cli.integrate import integrate
 
 from .conftest import QUBE
 from .reallogs import at_rate, experiments, hanging_lqr, log_bytes

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from rip_cli import refine, simulate
+from rip_cli import integrate, refine, simulate
 from rip_cli.errors import RipError
 from rip_cli.feedback import Feedback
 from rip_cli.logs import Segment
@@ -56,7 +56,7 @@ def real_log(rig, duration, seed, K=None, coulomb=0.0, offset=0.0, name="log.csv
         last = reading
         u = v[k] if fb is None else float(fb.applied(v[k], np.concatenate([reading, rate])))
         for _ in range(substeps):
-            x = simulate.rk4_step(r, *x, u - coulomb * math.tanh(x[2] / 0.05), h, math.sin, math.cos)
+            x = integrate.rk4_step(r, *x, u - coulomb * math.tanh(x[2] / 0.05), h, math.sin, math.cos)
     angles = np.round(states[:, :2] / STEP) * STEP
     return Segment(dt, angles[:, 0], angles[:, 1] - offset, v, name)
 

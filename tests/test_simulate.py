@@ -10,13 +10,15 @@ from scipy.integrate import solve_ivp
 
 from rip_cli.errors import InputError
 from rip_cli.model import accelerations
-from rip_cli.simulate import (
-    EXCITATIONS,
+from rip_cli.integrate import (
     default_substeps,
-    excitation,
     integrate,
     integrate_batch,
     quantize,
+)
+from rip_cli.simulate import (
+    EXCITATIONS,
+    excitation,
     replay,
     simulate_rig,
 )

@@ -23,19 +23,25 @@ from rip_cli.model import accelerations
 from rip_cli.rig import rig_from_dict
 from rip_cli.swingup import (
     BALANCE,
-    HANGING,
     SWING,
     SwingUpController,
-    SwingUpLimits,
     SwingUpParams,
-    catch_region_states,
     energy,
+    load_swingup,
+    voltage_for_acceleration,
+)
+from rip_cli.swingup_checks import (
+    HANGING,
+    SwingUpLimits,
+    catch_region_states,
     hanging_states,
     hold_region,
-    load_swingup,
+)
+from rip_cli.swingup_design import (
     swingup_for,
+)
+from rip_cli.swingup_verify import (
     verify_swingup,
-    voltage_for_acceleration,
 )
 
 from .conftest import QUBE, SRV02
@@ -76,7 +82,7 @@ def test_energy_is_zero_upright_and_minus_two_rho7_hanging(qube_rig):
     assert energy(rho, math.pi, 0.0) == pytest.approx(-2 * rho[6])
     # Conserved by the frictionless pendulum on an arm that cannot move (rho1 -> infinity
     # locks the arm in (9-6); rho5 = 0 removes the friction of (9-7)).
-    from rip_cli.simulate import integrate_batch
+    from rip_cli.integrate import integrate_batch
 
     r = rho.copy()
     r[0], r[4] = 1e9, 0.0

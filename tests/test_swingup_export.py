@@ -26,7 +26,8 @@ def test_compiled_swing_up_matches_the_python_loop(tmp_path, rig_path):
     from rip_cli.artefacts import load_artefact
     from rip_cli.loop import ClosedLoop
     from rip_cli.rig import load_rig
-    from rip_cli.swingup import BALANCE, HANGING, SWING, SwingUpController, load_swingup
+    from rip_cli.swingup import BALANCE, SWING, SwingUpController, load_swingup
+    from rip_cli.swingup_checks import HANGING
 
     assert run_rip("linearize", rig_path, "-o", tmp_path / "linear.npz", "--quiet").exit_code == 0
     res = run_rip("design", tmp_path / "linear.npz", "-o", tmp_path / "gains.npz", "--swing-up", "--rig", rig_path,

@@ -1,0 +1,124 @@
+"""``rip verify --x0 hanging``: every option of verify acts in the mode or is refused (docs/contract.md, rip verify).
+
+The swing-up's Monte Carlo runs in chunks of plants, in this process or on a Dask cluster,
+with the same answer for any chunking (without encoder noise); the memory guard and the
+chunk-size check apply before anything runs; options that have no meaning from hanging
+are refused with a message, never silently ignored.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rip_cli.montecarlo import BLOCK
+from rip_cli.swingup_checks import SwingUpLimits
+from rip_cli.swingup_verify import swingup_figure, verify_swingup
+
+from .conftest import QUBE
+from .test_swingup import design
+
+# A short swing-up: caught within 3 s, balanced for 1 s after. Enough to tell plants apart.
+SHORT = dict(duration=4.0, limits=SwingUpLimits(catch_time=3.0, settle_time=0.5), seed=4)
+
+
+def _mc(result) -> dict:
+    out = result.to_dict()
+    return {"checks": out["checks"], "nominal": out["nominal"], "monte_carlo": out["monte_carlo"]}
+
+
+@pytest.fixture(scope="module")
+def swing(qube_rig):
+    return design(qube_rig)
+
+
+@pytest.fixture(scope="module")
+def reference(qube_rig, swing):
+    """BLOCK + 3 plants in one chunk, in this process."""
+    K, d = swing
+    return verify_swingup(K, d.params, d.rho, qube_rig, monte_carlo=BLOCK + 3, chunk_size=2 * BLOCK, **SHORT)
+
+
+def test_chunking_does_not_change_the_answer(qube_rig, swing, reference):
+    K, d = swing
+    chunked = verify_swingup(K, d.params, d.rho, qube_rig, monte_carlo=BLOCK + 3, chunk_size=BLOCK, **SHORT)
+    assert _mc(chunked) == _mc(reference)
+    # The plot's envelope is the first chunk's, and says so.
+    assert chunked.envelope["plants"] == BLOCK and reference.envelope["plants"] == BLOCK + 3
+    labels = {text.get_text() for ax in swingup_figure(chunked).axes for text in ax.get_legend().get_texts()}
+    assert f"Monte Carlo 5–95 % (first {BLOCK} plants)" in labels
+
+
+def test_a_mixed_sample(reference):
+    """The reference can tell a wrong merge: some plants pass, the counts add up."""
+    mc = reference.to_dict()["monte_carlo"]
+    assert mc["plants"] == BLOCK + 3 and sum(mc["attempts"]) == BLOCK + 3
+    assert 0 < mc["passed_plants"] <= BLOCK + 3
+
+
+def test_the_chunks_run_on_a_dask_cluster(qube_rig, swing, reference):
+    distributed = pytest.importorskip("distributed")
+    from rip_cli.distributed import DaskExecutor
+
+    K, d = swing
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=":0", silence_logs=50) as cluster:
+        with distributed.Client(cluster) as client:
+            client.wait_for_workers(2, timeout=60)
+            with distributed.get_task_stream(client) as stream:
+                result = verify_swingup(K, d.params, d.rho, qube_rig, monte_carlo=BLOCK + 3, chunk_size=BLOCK,
+                                        executor=DaskExecutor(client), **SHORT)
+    assert _mc(result) == _mc(reference)
+    ran = [task["key"] for task in stream.data if "run_swingup_chunk" in str(task["key"])]
+    assert len(ran) == 2  # the two chunks, on the cluster
+
+
+@pytest.fixture(scope="module")
+def swing_gains(tmp_path_factory):
+    from tests.conftest import run_rip
+
+    d = tmp_path_factory.mktemp("hanging")
+    assert run_rip("linearize", QUBE, "-o", d / "linear.npz", "--quiet").exit_code == 0
+    res = run_rip("design", d / "linear.npz", "-o", d / "gains.npz", "--swing-up", "--rig", QUBE, "--quiet")
+    assert res.exit_code == 0, res.stderr
+    return d / "gains.npz"
+
+
+HANGING_ARGS = ("--x0", "hanging", "--duration", "4", "--catch-time", "3", "--settle-time", "0.5", "--json")
+
+
+def test_cli_dask_is_used_from_hanging(rip, swing_gains):
+    pytest.importorskip("distributed")
+    args = ("verify", swing_gains, "--rig", QUBE, *HANGING_ARGS, "--monte-carlo", "3")
+    local = rip(*args)
+    dask = rip(*args, "--dask", "local:1")
+    assert local.exit_code == dask.exit_code
+    assert local.json() == dask.json()
+    assert "running on dask local:1 (1 workers)" in dask.stderr
+
+
+@pytest.mark.parametrize("extra, message", [
+    (("--inner-loop",), "--inner-loop does not apply to --x0 hanging"),
+    (("--region-max", "0.5"), "--region"),
+    (("--region",), "--region"),
+    (("--chunk-size", "100"), "--chunk-size must be a multiple of 250"),
+])
+def test_cli_options_without_meaning_from_hanging_are_refused(rip, swing_gains, tmp_path, extra, message):
+    res = rip("verify", swing_gains, "--rig", QUBE, *HANGING_ARGS, "--report", tmp_path / "v.json", *extra)
+    assert res.exit_code == 1
+    assert res.stderr.strip().splitlines() == [line for line in res.stderr.strip().splitlines()
+                                               if line.startswith("rip: error: ")]
+    assert message in res.stderr and not (tmp_path / "v.json").exists()
+
+
+def test_cli_memory_guard_applies_from_hanging(rip, swing_gains, monkeypatch):
+    monkeypatch.setenv("RIP_MAX_MEMORY_MB", "1")
+    res = rip("verify", swing_gains, "--rig", QUBE, *HANGING_ARGS, "--monte-carlo", "2000")
+    assert res.exit_code == 1 and "--monte-carlo 2000" in res.stderr and "--chunk-size" in res.stderr
+
+
+def test_cli_dask_without_monte_carlo_says_it_is_unused(rip, swing_gains):
+    res = rip("verify", swing_gains, "--rig", QUBE, *HANGING_ARGS, "--dask", "local:1")
+    assert "--dask runs the Monte Carlo plants" in res.stderr
+    assert "running on dask" not in res.stderr
+    assert np.isfinite(res.json()["nominal"][0]["max_abs_alpha"])
