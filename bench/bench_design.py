@@ -1,4 +1,4 @@
-"""Whole-command wall time of ``rip design`` (issue 4 item 5: at most 1.5 s).
+"""Whole-command wall time of ``rip design`` (target: at most 1.5 s).
 
 Everything a user waits for is timed: a fresh interpreter, the imports, reading the
 linear artefact, the design, the margins, writing the gains. Each command runs as a

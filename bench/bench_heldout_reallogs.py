@@ -1,4 +1,4 @@
-"""Issue 9's "Done when", run as a user runs it: ``rip identify`` on a lab's folder of logs.
+"""Held-out logs, run as a user runs it: ``rip identify`` on a lab's folder of logs.
 
 The real data set (200 QUBE-Servo 2 experiments of 4 s at 125 Hz) is not ours, so this is
 its closest stand-in (``tests/reallogs.py``): 2048-count encoders, a ±7 V random binary

@@ -8,7 +8,7 @@ rig's actuator delay, written to CSV and read back through ``rip_cli.logs.read_l
    median CPU time, against the notes' method done naively on the same data
    (``np.gradient`` twice, the regressors of (9-10)/(9-11), ``np.linalg.lstsq``), whose
    error is printed too.
-2. Accuracy (issue 3 item 6): QUBE and SRV02 at 1 kHz / 2048 counts, QUBE at 500 Hz /
+2. Accuracy: QUBE and SRV02 at 1 kHz / 2048 counts, QUBE at 500 Hz /
    4096 counts, and both shipped rig files as they are (the SRV02's is 500 Hz / 4096
    counts with one sample of input delay), over several excitation seeds;
    targets 2 % for rho1…rho4, rho6, rho7 and 10 % for rho5.

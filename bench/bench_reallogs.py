@@ -1,4 +1,4 @@
-"""Least squares on stand-ins for the real QUBE logs of issue 9: recovery and speed.
+"""Least squares on stand-ins for real QUBE logs taken under a controller: recovery and speed.
 
 The data: 150 experiments of 4 s at 125 Hz (74 k samples), 2048-count encoders, a ±7 V
 random binary excitation, a stabilising LQR about the hanging position acting on the

@@ -1,4 +1,4 @@
-"""Swing-up speed: 1000 swing-ups of 10 s at 500 Hz, against looping single runs (issue 12).
+"""Swing-up speed: 1000 swing-ups of 10 s at 500 Hz, against looping single runs.
 
 1. The batch: ``SwingUpController`` on the QUBE-Servo 2, the nominal plant plus 999
    plants drawn within ±10 %, each from its own state near the hanging rest, 1000 runs of

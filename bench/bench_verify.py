@@ -4,7 +4,7 @@
    nominal QUBE-Servo 2 plus 999 plants drawn within ±10 %, 1000 runs of 10 s at the
    rig's 500 Hz (5000 samples, 2 RK4 substeps each, quantized encoders, filtered
    velocities, saturation), all stepped together in one ``ClosedLoop.run`` batch, checks
-   and worst case included. Target (issue 5): at most 10 s on this 2-core machine.
+   and worst case included. Target: at most 10 s on this 2-core machine.
 2. The reference: the single-run simulator, ``ClosedLoop.run`` at N = 1 on the same
    plants (what ``rip simulate --gains`` runs), timed on a handful of runs and
    extrapolated to 1000 (the loop would take over 20 minutes; it is not run).

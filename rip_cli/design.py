@@ -26,7 +26,7 @@ import numpy as np
 from .defaults import LQR_Q, LQR_R
 from .errors import DesignError, InputError
 from .linearize import N_STATES, STATE_NAMES, augment_delay, check_system, controllability, zoh
-from .validation import check_gains, finite_or_none as _finite
+from .validation import check_gains, check_sample_time, finite_or_none
 
 #: Default LQR weights: diag(Q) on [alpha, beta, alpha_dot, beta_dot] and R on the voltage.
 DEFAULT_Q, DEFAULT_R = LQR_Q, LQR_R
@@ -154,15 +154,15 @@ class Margins:
     def to_dict(self) -> dict:
         return {
             "gain_lower": self.gain_lower,
-            "gain_upper": _finite(self.gain_upper),
+            "gain_upper": finite_or_none(self.gain_upper),
             "gain_lower_db": _db(self.gain_lower),
             "gain_upper_db": _db(self.gain_upper),
-            "phase_deg": _finite(self.phase),
+            "phase_deg": finite_or_none(self.phase),
             "phase_frequency": self.phase_frequency,
-            "delay_s": _finite(self.delay),
+            "delay_s": finite_or_none(self.delay),
             "disk": self.disk,
-            "disk_gain": [self.disk_gain[0], _finite(self.disk_gain[1])],
-            "disk_gain_db": _finite(20.0 * math.log10(self.disk_gain[1])) if self.disk_gain[1] > 0 else None,
+            "disk_gain": [self.disk_gain[0], finite_or_none(self.disk_gain[1])],
+            "disk_gain_db": finite_or_none(20.0 * math.log10(self.disk_gain[1])) if self.disk_gain[1] > 0 else None,
             "disk_phase_deg": self.disk_phase,
             "disk_frequency": self.disk_frequency,
             "at": "plant input",
@@ -398,7 +398,7 @@ class LoopAnalysis:
             "delay": self.delay,
             "poles": [[float(p.real), float(p.imag)] for p in self.poles],
             "damping": [float(z) for z in zeta],
-            "natural_frequency": [_finite(w) for w in wn],
+            "natural_frequency": [finite_or_none(w) for w in wn],
             "stable": self.stable,
             "spectral_radius" if self.dt else "max_real_part": self.stability_measure,
             "margins": None if self.margins is None else self.margins.to_dict(),
@@ -894,12 +894,12 @@ def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool 
     from pathlib import Path
 
     from .artefacts import Provenance, read_input_bytes
-    from .linearize import check_dt, load_linear
+    from .linearize import load_linear
 
     if lqr and poles is not None:
         raise InputError("--lqr and --poles ask for different designs; give one of them")
     if dt is not None:
-        dt = check_dt(dt, "--dt")
+        dt = check_sample_time(dt, "--dt")
     rig = None
     if export_c is not None:
         export_c = Path(export_c)

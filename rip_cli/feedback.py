@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .defaults import VELOCITY_CUTOFF_HZ  # a logging controller's filter: the loop's own default
 from .errors import InputError
 
 #: Where the feedback's reference state sits, by name.
@@ -95,9 +96,6 @@ class Feedback:
         return np.asarray(v, dtype=float) - self.error(x) @ self.K - self.v0
 
 
-#: Default cut-off of the velocity filter a logging controller used [Hz]: the loop's own
-#: default (simulate.VELOCITY_CUTOFF_HZ, the QUBE courseware's 50 rad/s).
-VELOCITY_CUTOFF_HZ = 8.0
 
 
 def controller_estimate(alpha, beta, dt: float, velocity_cutoff: float = VELOCITY_CUTOFF_HZ) -> np.ndarray:

@@ -28,8 +28,7 @@ import numpy as np
 from .errors import InputError
 from .model import RHO_NAMES, consistency_problems
 from .rig import MAX_DELAY
-from .validation import check_sample_time as check_dt  # noqa: F401  (the one sample-time check)
-from .validation import finite_or_none as _finite_or_none
+from .validation import check_sample_time, finite_or_none
 
 STATE_NAMES = ("alpha", "beta", "alpha_dot", "beta_dot")
 SIGMA_NAMES = ("sigma2", "sigma3", "sigma4")
@@ -203,7 +202,7 @@ def zoh(A, B, dt: float) -> tuple[np.ndarray, np.ndarray]:
     from scipy.linalg import expm
 
     A, B = check_system(A, B)
-    dt = check_dt(dt)
+    dt = check_sample_time(dt)
     n = A.shape[0]
     block = np.zeros((n + 1, n + 1))
     block[:n, :n] = A
@@ -373,7 +372,7 @@ class LinearModel:
                 raise InputError("an input delay needs a sample time (dt) to count its samples in")
             self.Ad = self.Bd = None
         else:
-            self.dt = check_dt(self.dt)
+            self.dt = check_sample_time(self.dt)
             if self.Ad is None or self.Bd is None:
                 self.Ad, self.Bd = zoh(self.A, self.B, self.dt)
             self.Ad, self.Bd = check_system(self.Ad, self.Bd, ("Ad", "Bd"), n=N_STATES)
@@ -411,7 +410,7 @@ class LinearModel:
             "B": self.B.tolist(),
             "eigenvalues": _pairs(self.eigenvalues),
             "controllable": rank == N_STATES,
-            "controllability": {"rank": rank, "condition_number": _finite_or_none(cond)},
+            "controllability": {"rank": rank, "condition_number": finite_or_none(cond)},
             "sigma_definitions": SIGMA_DEFINITIONS,
             "states": list(STATE_NAMES),
             "rho": None if self.rho is None else dict(zip(RHO_NAMES, map(float, self.rho))),
@@ -430,7 +429,7 @@ class LinearModel:
                 "Bd": self.Bd.tolist(),
                 "eigenvalues": _pairs(_sorted_eigenvalues(self.Ad)),
                 "controllable": d_rank == N_STATES,
-                "controllability": {"rank": d_rank, "condition_number": _finite_or_none(d_cond)},
+                "controllability": {"rank": d_rank, "condition_number": finite_or_none(d_cond)},
                 "Ad_aug": Ad_aug.tolist(),
                 "Bd_aug": Bd_aug.tolist(),
             }
@@ -558,7 +557,7 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
     if delay and dt is None:
         raise InputError(f"--delay {delay:g} needs a sample time to count samples in: give --dt")
     if dt is not None:
-        dt = check_dt(dt, "--dt")
+        dt = check_sample_time(dt, "--dt")
     model = linearize(rho, dt=dt, delay=delay or 0, notes=notes)
     if inner is not None:
         from .feedback import close_inner_loop

@@ -624,7 +624,7 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list
 
 
 # --------------------------------------------------------------------------------------
-# Dropped samples: jumps no physical motion explains (issue 9; docs/contract.md, "dropped samples")
+# Dropped samples: jumps no physical motion explains (docs/contract.md, "dropped samples")
 
 #: A step is a jump when it exceeds the mean of its neighbours' steps by this many robust
 #: standard deviations of that excess…

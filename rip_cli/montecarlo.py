@@ -29,7 +29,7 @@ from . import defaults as D
 from .errors import EstimationError, InputError, RipError
 from .model import RHO_NAMES
 from .rig import Plant
-from .validation import finite_or_none as _num
+from .validation import finite_or_none
 from .verify import (
     TRAJECTORY_CHECKS,
     IdentifiedModel,
@@ -525,11 +525,11 @@ class MonteCarlo:
             "plant": w.index,
             "passed": bool(np.all(w.ratios <= 1.0)),
             "check": name,
-            "value": _num(w.values[j, c]),
+            "value": finite_or_none(w.values[j, c]),
             "limit": float(getattr(self.limits, bound)),
             "unit": unit,
             "x0": self.x0[j].tolist(),
-            "values": {check: _num(w.values[:, k].max()) for k, (check, *_) in enumerate(TRAJECTORY_CHECKS)},
+            "values": {check: finite_or_none(w.values[:, k].max()) for k, (check, *_) in enumerate(TRAJECTORY_CHECKS)},
             "parameters": parameters,
             "largest_deviations": largest,
         }
@@ -551,16 +551,16 @@ class MonteCarlo:
             "failures": self.failures(),
             "diverged_runs": int(self.diverged_runs),
             "caught_runs": int(self.caught_runs),
-            "worst_values": {name: _num(self.worst_values[c]) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)},
+            "worst_values": {name: finite_or_none(self.worst_values[c]) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)},
             "worst": self.worst(),
             "worst_cases": [self.worst(rank) for rank in range(len(self.worst_cases))],
             "sensitivity": self.sensitivity,
             "settling_time": {
-                "mean": _num(self.settle_mean), "p50": _num(self.settling_quantile(0.5)),
-                "p95": _num(self.settling_quantile(0.95)), "max": _num(self.settle_max),
+                "mean": finite_or_none(self.settle_mean), "p50": finite_or_none(self.settling_quantile(0.5)),
+                "p95": finite_or_none(self.settling_quantile(0.95)), "max": finite_or_none(self.settle_max),
             },
             "histograms": {
-                "ratio_edges": [_num(e) for e in RATIO_EDGES],
+                "ratio_edges": [finite_or_none(e) for e in RATIO_EDGES],
                 **{name: self.ratio_counts[c].tolist() for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)},
             },
             "chunks": self.chunks,

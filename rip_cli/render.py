@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from .defaults import VELOCITY_CUTOFF_HZ
+
 
 def table(title, columns: list, rows: list[list[Any]]):
     """A titled table: the title on a line of its own, then the columns (first left-aligned)."""
@@ -523,7 +525,7 @@ def rho_extras_tables(artefact) -> list:
     if inner is not None:
         summary = {"mode": "estimated" if inner.estimated else "known", "about": inner.about,
                    "K": inner.K.tolist(), "v0": inner.v0,
-                   "velocity_cutoff_hz": float(artefact.arrays.get("feedback_velocity_cutoff", np.array(8.0)))}
+                   "velocity_cutoff_hz": float(artefact.arrays.get("feedback_velocity_cutoff", np.array(VELOCITY_CUTOFF_HZ)))}
         if inner.estimated:
             std = np.sqrt(np.clip(np.diag(inner.cov), 0.0, None))
             summary["std"] = {"k1": std[0], "k2": std[1], "k4": std[3], "v0": std[4]}

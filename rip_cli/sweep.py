@@ -28,7 +28,7 @@ import numpy as np
 
 from . import defaults as D
 from .errors import DesignError, InputError
-from .validation import finite_or_none as _num
+from .validation import finite_or_none
 from .verify import TRAJECTORY_CHECKS, Limits
 
 WEIGHT_NAMES = ("q1", "q2", "q3", "q4", "r")
@@ -294,7 +294,7 @@ def sweep(
                 "success_rate": mc.success_rate, "success_lo": lo, "success_hi": hi,
                 "passed_plants": mc.passed_plants, "plants": mc.n_plants,
                 "worst_plant": worst["plant"], "worst_check": worst["check"],
-                **{f"worst_{name}": _num(mc.worst_values[c]) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)},
+                **{f"worst_{name}": finite_or_none(mc.worst_values[c]) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)},
                 "settling_p95": mc.settling_quantile(0.95),
             })
 
@@ -329,11 +329,11 @@ def _design_columns(K, loop, sampled_poles) -> dict:
     out["spectral_radius"] = float(np.abs(sampled_poles).max())
     m = loop.margins
     out.update({
-        "gain_margin_lower": None if m is None else _num(m.gain_lower),
-        "gain_margin_upper": None if m is None else _num(m.gain_upper),
-        "phase_margin_deg": None if m is None else _num(m.phase),
-        "delay_margin_s": None if m is None else _num(m.delay),
-        "disk_margin": None if m is None else _num(m.disk),
+        "gain_margin_lower": None if m is None else finite_or_none(m.gain_lower),
+        "gain_margin_upper": None if m is None else finite_or_none(m.gain_upper),
+        "phase_margin_deg": None if m is None else finite_or_none(m.phase),
+        "delay_margin_s": None if m is None else finite_or_none(m.delay),
+        "disk_margin": None if m is None else finite_or_none(m.disk),
     })
     return out
 

@@ -17,6 +17,18 @@ settings.register_profile("ci", derandomize=True)
 if os.environ.get("CI"):
     settings.load_profile("ci")
 
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_cmdline_main(config):
+    """``-n auto`` when pytest-xdist is installed and no ``-n`` was given: ``python -m pytest``
+    runs on every core with xdist and in one process without it (pyproject.toml cannot say
+    "if installed" in ``addopts``)."""
+    if hasattr(config, "workerinput") or not config.pluginmanager.hasplugin("xdist"):
+        return
+    if getattr(config.option, "numprocesses", 0) is None:
+        config.option.numprocesses = "auto"
+
+
 ROOT = Path(__file__).resolve().parents[1]
 QUBE = ROOT / "configs" / "qube_servo2.yaml"
 SRV02 = ROOT / "configs" / "srv02_rotpen.yaml"

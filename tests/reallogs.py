@@ -1,4 +1,4 @@
-"""Stand-ins for real lab logs (issue 9): what the QUBE data set of the issue holds.
+"""Stand-ins for real lab logs: what a QUBE-Servo 2 data set of closed-loop experiments holds.
 
 4 s experiments at 125 Hz, 2048-count encoders, a ±7 V random binary excitation, a
 stabilising LQR about the hanging position acting on the motor with only the excitation

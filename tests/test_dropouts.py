@@ -1,5 +1,6 @@
-"""Issue 9 item 4: dropped samples are found anywhere in an experiment, the experiment is
-split there, and the user is told how many and where — for fitted and validation logs."""
+"""Dropped samples (docs/contract.md, "dropped samples"): found anywhere in an experiment,
+the experiment split there, and the user told how many and where — for fitted and
+validation logs."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Issue 9, least-squares half: logs taken under a controller acting on the motor (known or
+"""Real logs, least-squares half (docs/contract.md, rip identify): logs taken under a controller acting on the motor (known or
 estimated feedback), the pendulum zero, advice that names the real cause, and no traceback.
 
 The data are stand-ins for the real QUBE logs of the issue (tests/reallogs.py): 4 s at

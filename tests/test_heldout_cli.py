@@ -1,4 +1,4 @@
-"""Issue 9's "Done when" in small, through the command line: a lab's folders of logs
+"""Held-out logs in small, through the command line: a lab's folders of logs
 (``bench/bench_heldout_reallogs.py`` at full scale), the held-out score of the fitted
 model and of the datasheet (``--compare`` with ``--validate``), folders and quoted
 patterns as log arguments, and the advice on a fractional input delay."""

@@ -34,7 +34,7 @@ from .conftest import QUBE
 
 #: The excitation the bench recommends: it swings both pendulums past +-1 rad.
 EXCITATION = ("multisine", 5.0, (0.5, 3.0))
-TARGET = np.array([0.02, 0.02, 0.02, 0.02, 0.10, 0.02, 0.02])  # issue 3 item 6
+TARGET = np.array([0.02, 0.02, 0.02, 0.02, 0.10, 0.02, 0.02])  # the accuracy the README promises
 #: Tighter guard: what the method achieves on 6 s logs (measured <= 0.35 %).
 GUARD = np.array([0.005, 0.005, 0.005, 0.005, 0.01, 0.005, 0.005])
 
@@ -84,7 +84,7 @@ def qube_log(qube_rig):
 
 @pytest.mark.parametrize("case", ["qube_1khz", "srv02_log"])
 def test_recovers_true_rho_from_simulated_logs(case, request):
-    """Issue 3 item 6, on 6 s logs: QUBE at 1 kHz / 2048 counts, SRV02 as shipped (500 Hz,
+    """The promised accuracy, on 6 s logs: QUBE at 1 kHz / 2048 counts, SRV02 as shipped (500 Hz,
     4096 counts, one sample of input delay)."""
     rig, sim = request.getfixturevalue(case)
     fit = LeastSquaresIdentifier().fit(_segments(rig, sim))

@@ -10,7 +10,6 @@ import pytest
 from rip_cli.errors import InputError
 from rip_cli.loop import (
     DT_RTOL,
-    VELOCITY_CUTOFF_HZ,
     ClosedLoop,
     Controller,
     StateFeedback,
@@ -25,12 +24,17 @@ from .conftest import QUBE
 K_QUBE = np.array([[-2.236, 49.121, -1.854, 4.294]])
 
 
-def test_velocity_cutoff_is_defined_once_and_importable_where_it_was():
-    from rip_cli import report, simulate, verify
+def test_the_default_velocity_cutoff_is_the_one_in_defaults(qube_rig):
+    """Every run's default velocity filter is defaults.VELOCITY_CUTOFF_HZ."""
+    import inspect
 
-    assert simulate.VELOCITY_CUTOFF_HZ is VELOCITY_CUTOFF_HZ
-    assert simulate.velocity_filter_coefficient is velocity_filter_coefficient
-    assert verify.VELOCITY_CUTOFF_HZ is VELOCITY_CUTOFF_HZ and report.VELOCITY_CUTOFF_HZ is VELOCITY_CUTOFF_HZ
+    from rip_cli import defaults
+    from rip_cli.feedback import controller_estimate
+    from rip_cli.simulate import simulate_rig
+
+    assert ClosedLoop.from_rig(qube_rig, StateFeedback(K_QUBE)).settings()["velocity_cutoff"] == defaults.VELOCITY_CUTOFF_HZ
+    for fn in (simulate_rig, controller_estimate):
+        assert inspect.signature(fn).parameters["velocity_cutoff"].default == defaults.VELOCITY_CUTOFF_HZ
     # 8 Hz at 2 ms: the pole of the courseware's 50 rad/s filter.
     assert velocity_filter_coefficient(8.0, 0.002) == pytest.approx(np.exp(-2 * np.pi * 8.0 * 0.002), rel=1e-15)
 

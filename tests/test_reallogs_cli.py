@@ -1,4 +1,4 @@
-"""Issue 9 from the command line: `rip simulate`'s real-log effects, `rip identify
+"""Real logs from the command line: `rip simulate`'s real-log effects, `rip identify
 --feedback/--estimate-feedback`, the rho artefact's inner loop in `show` and `linearize
 --inner-loop`, and no traceback from any numeric failure."""
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from rip_cli import integrate, refine, simulate
-from rip_cli.errors import RipError
+from rip_cli.errors import EstimationError
 from rip_cli.feedback import Feedback
 from rip_cli.logs import Segment
 from rip_cli.rig import Sensors
@@ -215,10 +215,10 @@ def test_refiner_numeric_failures_are_rip_errors(qube_rig):
     rig = rig_125(qube_rig)
     seg = real_log(rig, 2.0, 2)
     absurd = np.array([1e150, 1e-150, 1e150, 1e150, 1e-150, 1e150, 1e-150])
-    try:
+    # An EstimationError (exit 1, one message) naming what the logs fail to determine; a
+    # LinAlgError, overflow or a "refined" model out of that start would fail here.
+    with pytest.raises(EstimationError, match="rank deficient|not finite|diverge"):
         refine.OutputErrorRefiner(max_nfev=5).fit([seg], absurd)
-    except RipError:
-        pass
 
 
 def test_refine_options_on_the_command_line(tmp_path, qube_rig):

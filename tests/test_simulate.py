@@ -40,7 +40,7 @@ def test_default_substeps_keep_step_at_most_1ms():
 
 
 def test_rk4_matches_dop853_over_10s_of_large_swings(qube_rig):
-    """Issue 2 accuracy: 1e-6 rad over 10 s of full swings, at the default substeps, 1 kHz."""
+    """Accuracy: 1e-6 rad over 10 s of full swings, at the default substeps, 1 kHz."""
     rho = qube_rig.plant.rho()
     dt = 1e-3
     x0 = np.array([0.0, 0.05, 0.0, 0.0])  # falls from near upright, swings through the bottom

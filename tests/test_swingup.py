@@ -1,6 +1,6 @@
-"""Swing-up and catch (issue 12): the controller, its design, verification from hanging, CLI.
+"""Swing-up and catch: the controller, its design, verification from hanging, CLI.
 
-Runs are nominal-plant runs of 12-15 s; the Monte Carlo figures of the issue's "done
+Runs are nominal-plant runs of 12-15 s; the Monte Carlo figures of the README's "done
 when" are measured by bench/bench_swingup.py and the README walk-through, not here.
 """
 

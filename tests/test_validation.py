@@ -12,18 +12,13 @@ from rip_cli import validation as V
 from rip_cli.errors import InputError
 from rip_cli.logs import Segment
 
+from .conftest import QUBE
+
 
 def test_finite_or_none():
     assert V.finite_or_none(1) == 1.0 and isinstance(V.finite_or_none(np.float32(2.5)), float)
     assert V.finite_or_none(math.inf) is None and V.finite_or_none(float("nan")) is None
     assert V.finite_or_none(None) is None
-
-
-def test_the_modules_share_the_one_finite_or_none():
-    from rip_cli import design, linearize, refine, verify
-
-    assert verify._num is V.finite_or_none and design._finite is V.finite_or_none
-    assert linearize._finite_or_none is V.finite_or_none and refine._number is V.finite_or_none
 
 
 @pytest.mark.parametrize("dt", [0.0, -1.0, math.nan, math.inf, 1.5, "x"])
@@ -37,7 +32,11 @@ def test_every_sample_time_check_is_the_one():
     from rip_cli.logs import LogOptions
     from rip_cli.rig import MAX_SAMPLE_TIME
 
-    assert linearize.check_dt is V.check_sample_time and MAX_SAMPLE_TIME == V.MAX_SAMPLE_TIME
+    assert MAX_SAMPLE_TIME == V.MAX_SAMPLE_TIME
+    # linearize's and design's --dt are the one check: the same message as the logs'.
+    for call in (lambda: linearize.linearize([2.0, 1.0, 0.3, 3.0, 0.01, 40.0, 300.0], dt=2.0), lambda: linearize.linearize_source(str(QUBE), dt=2.0)):
+        with pytest.raises(InputError, match=r"dt must be a positive number of seconds up to 1, got 2"):
+            call()
     assert V.check_sample_time(0.002) == 0.002 and V.check_sample_time(1, max_dt=math.inf) == 1.0
     with pytest.raises(InputError, match=r"--dt must be a positive number of seconds up to 1, got 2"):
         LogOptions(dt=2.0).validate()

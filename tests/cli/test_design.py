@@ -188,7 +188,7 @@ def test_cli_show_dumps_any_artefact(rip, tmp_path, linear):
     save_artefact(odd, "rip.rho/1", {"rho": np.array([1.0, np.inf, 2, 3, 4, 5, 6]), "rho_cov": np.eye(7)}, {})
     res = rip("show", odd, "--json")
     assert res.exit_code == 1 and "array 'rho' holds NaN or infinite values" in res.stderr
-    res = rip("show", QUBE)  # a rig file is shown as one (issue 11: `rip show RIG.yaml --get KEY`)
+    res = rip("show", QUBE)  # a rig file is shown as one (`rip show RIG.yaml --get KEY`)
     assert res.exit_code == 0 and "sensors.sample_time" in res.stdout
     (tmp_path / "log.npz").write_text("t,alpha,beta,v\n0,0,0,0\n")
     res = rip("show", tmp_path / "log.npz")

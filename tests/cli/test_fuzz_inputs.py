@@ -1,4 +1,4 @@
-"""The fuzz suite, extended (issue 11): artefact meta of every shape, npz members, devices,
+"""The fuzz suite, extended: artefact meta of every shape, npz members, devices,
 FIFOs and symlinks as inputs, and hostile option values. Each ends in exit 1 or 2 with one
 message, never a traceback (``run_rip`` re-raises anything that escapes a command)."""
 
