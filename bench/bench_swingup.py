@@ -45,7 +45,7 @@ from rip_cli.swingup_design import (  # noqa: E402
 from rip_cli.swingup_verify import (  # noqa: E402
     verify_swingup,
 )
-from rip_cli.verify import draw_physical  # noqa: E402
+from rip_cli.plants import draw_physical  # noqa: E402
 from timing import wall_times as wall  # noqa: E402
 
 RUNS = 1000

@@ -28,7 +28,8 @@ from rip_cli.linearize import state_matrices  # noqa: E402
 from rip_cli.rig import load_rig  # noqa: E402
 from rip_cli.loop import ClosedLoop, StateFeedback  # noqa: E402
 from rip_cli.simulate import n_samples  # noqa: E402
-from rip_cli.verify import draw_physical, verify  # noqa: E402
+from rip_cli.plants import draw_physical  # noqa: E402
+from rip_cli.verify import verify  # noqa: E402
 from timing import wall_times as wall  # noqa: E402
 
 RUNS = 1000

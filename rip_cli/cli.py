@@ -724,7 +724,8 @@ def sweep(
     from .montecarlo import check_chunk_size
     from .rig import load_rig
     from .sweep import grid, parse_range, plot_pareto, read_designs, sweep as run_sweep, table_format, write_table
-    from .verify import IdentifiedModel, Limits, plot_format
+    from .plants import IdentifiedModel
+    from .verify import Limits, plot_format
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
     table_format(output)

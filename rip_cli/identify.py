@@ -1772,7 +1772,7 @@ def validation_options(meta: dict, model) -> dict:
     ----------
     meta : dict
         The ``rip.rho/1`` artefact's meta (:meth:`Identification.meta`).
-    model : rip_cli.verify.IdentifiedModel
+    model : rip_cli.plants.IdentifiedModel
         The artefact as loaded (its total ``delay`` and ``feedback``).
 
     Returns

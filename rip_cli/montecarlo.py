@@ -19,9 +19,10 @@ The core never prints; executors report progress by completed chunks.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -30,14 +31,10 @@ from .errors import EstimationError, InputError, RipError
 from .model import RHO_NAMES
 from .rig import Plant
 from .validation import finite_or_none
-from .verify import (
-    TRAJECTORY_CHECKS,
-    IdentifiedModel,
-    RunMetrics,
-    Batches,
-    draw_physical,
-    draw_rho,
-)
+from .plants import SPREAD_KEYS, IdentifiedModel, draw_physical, draw_rho
+
+if TYPE_CHECKING:  # annotations only: verify runs the Monte Carlo
+    from .verify import Batches, RunMetrics
 
 #: Plants per seed block. Part of what a seed means: changing it changes every draw.
 BLOCK = 250
@@ -83,8 +80,6 @@ class PlantDraws:
     @property
     def parameter_names(self) -> tuple[str, ...]:
         if self.source == "physical":
-            from .verify import SPREAD_KEYS
-
             return tuple(key for key in SPREAD_KEYS if getattr(self.plant, key) != 0)
         return RHO_NAMES
 
@@ -215,8 +210,8 @@ class ChunkSummary:
 def _concat(parts: Sequence[RunMetrics]) -> RunMetrics:
     if len(parts) == 1:
         return parts[0]
-    return RunMetrics(**{name: np.concatenate([getattr(p, name) for p in parts])
-                         for name in RunMetrics.__dataclass_fields__})
+    return type(parts[0])(**{f.name: np.concatenate([getattr(p, f.name) for p in parts])
+                             for f in dataclasses.fields(parts[0])})
 
 
 def run_chunk(spec: MonteCarloSpec, start: int, stop: int) -> ChunkSummary:
@@ -284,7 +279,7 @@ def summarise(spec: MonteCarloSpec, start: int, stop: int, metrics: RunMetrics, 
         offset += size
 
     duration = spec.batches.n * spec.batches.loop.dt
-    run_ratios = np.where(np.isnan(values), np.inf, values) / _bounds(limits)
+    run_ratios = np.where(np.isnan(values), np.inf, values) / _bounds(limits, spec.batches.checks)
     kept = None
     if spec.keep:
         kept = {"rho": rho, "parameters": parameters, "deviations": deviations, "metrics": metrics}
@@ -298,8 +293,8 @@ def summarise(spec: MonteCarloSpec, start: int, stop: int, metrics: RunMetrics, 
     )
 
 
-def _bounds(limits) -> np.ndarray:
-    return np.array([getattr(limits, bound) for _, _, bound, *_ in TRAJECTORY_CHECKS])
+def _bounds(limits, checks) -> np.ndarray:
+    return np.array([getattr(limits, bound) for _, _, bound, *_ in checks])
 
 
 # --------------------------------------------------------------------------------------
@@ -446,6 +441,7 @@ class MonteCarlo:
     parameters: np.ndarray | None = None
     deviations: np.ndarray | None = None
     metrics: RunMetrics | None = None
+    checks: tuple = ()  # the trajectory checks (name, metric, limit field, unit, meaning), as the runs'
 
     @classmethod
     def from_reduction(cls, red: Reduction) -> "MonteCarlo":
@@ -472,7 +468,8 @@ class MonteCarlo:
             rejected=t.rejected, diverged_runs=t.diverged, caught_runs=t.caught, failure_counts=t.failures,
             worst_values=t.worst_values, worst_cases=list(t.worst_cases), sensitivity=sensitivity,
             settle_counts=t.settle_counts, settle_mean=float(T / t.runs), settle_max=t.settle_max,
-            ratio_counts=t.ratio_counts, chunks=red.chunks, chunk_size=red.chunk_size, **kept,
+            ratio_counts=t.ratio_counts, chunks=red.chunks, chunk_size=red.chunk_size, checks=spec.batches.checks,
+            **kept,
         )
 
     @property
@@ -499,7 +496,7 @@ class MonteCarlo:
         return np.all(self.ratios() <= 1.0, axis=(1, 2))
 
     def failures(self) -> dict[str, int]:
-        return {name: int(self.failure_counts[c]) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)}
+        return {name: int(self.failure_counts[c]) for c, (name, *_) in enumerate(self.checks)}
 
     def settling_quantile(self, q: float) -> float:
         """Settling time below which a share ``q`` of the runs settled (to one bin, upper edge)."""
@@ -512,7 +509,7 @@ class MonteCarlo:
         ``rank`` 1, 2, … the next ones (of :attr:`worst_cases`)."""
         w = self.worst_cases[rank]
         j, c = np.unravel_index(int(np.argmax(np.where(np.isnan(w.ratios), np.inf, w.ratios))), w.ratios.shape)
-        name, metric, bound, unit, _ = TRAJECTORY_CHECKS[c]
+        name, metric, bound, unit, _ = self.checks[c]
         order = np.argsort(-np.abs(w.deviations), kind="stable")
         names = self.parameter_names
         if self.source == "physical":
@@ -529,7 +526,7 @@ class MonteCarlo:
             "limit": float(getattr(self.limits, bound)),
             "unit": unit,
             "x0": self.x0[j].tolist(),
-            "values": {check: finite_or_none(w.values[:, k].max()) for k, (check, *_) in enumerate(TRAJECTORY_CHECKS)},
+            "values": {check: finite_or_none(w.values[:, k].max()) for k, (check, *_) in enumerate(self.checks)},
             "parameters": parameters,
             "largest_deviations": largest,
         }
@@ -551,7 +548,7 @@ class MonteCarlo:
             "failures": self.failures(),
             "diverged_runs": int(self.diverged_runs),
             "caught_runs": int(self.caught_runs),
-            "worst_values": {name: finite_or_none(self.worst_values[c]) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)},
+            "worst_values": {name: finite_or_none(self.worst_values[c]) for c, (name, *_) in enumerate(self.checks)},
             "worst": self.worst(),
             "worst_cases": [self.worst(rank) for rank in range(len(self.worst_cases))],
             "sensitivity": self.sensitivity,
@@ -561,7 +558,7 @@ class MonteCarlo:
             },
             "histograms": {
                 "ratio_edges": [finite_or_none(e) for e in RATIO_EDGES],
-                **{name: self.ratio_counts[c].tolist() for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)},
+                **{name: self.ratio_counts[c].tolist() for c, (name, *_) in enumerate(self.checks)},
             },
             "chunks": self.chunks,
             "chunk_size": self.chunk_size,

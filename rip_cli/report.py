@@ -1060,7 +1060,7 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
     """
     from .artefacts import load_artefact, load_gains, read_input_bytes
     from .rig import load_rig
-    from .verify import IdentifiedModel
+    from .plants import IdentifiedModel
 
     if (logs or validate) and model is None:
         raise InputError("--log and --validate show the fit of a model: give the model with --model")

@@ -29,7 +29,7 @@ from .swingup import (
     REMOVE_MARGIN, TRIM_COS, VOLTAGE_SHARE, SwingUpController, SwingUpParams, arm_prediction, option_flag,
 )
 from .swingup_checks import BALANCE_TIME, HANGING, SwingPeaks, SwingUpLimits, hanging_states, hold_region
-from .verify import draw_physical
+from .plants import draw_physical
 
 @dataclass
 class SwingUpDesign:

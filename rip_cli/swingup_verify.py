@@ -27,9 +27,8 @@ from .swingup_checks import (
     hanging_states, hold_region,
 )
 from .validation import check_gains
-from .verify import (
-    IdentifiedModel, Verification, discrete_loop_poles, draw_physical, draw_rho, make_check, plot_format, stream_seeds,
-)
+from .plants import IdentifiedModel, draw_physical, draw_rho
+from .verify import Verification, discrete_loop_poles, make_check, plot_format, stream_seeds
 
 @dataclass
 class SwingUpMonteCarlo:
@@ -177,7 +176,7 @@ def verify_swingup(
     params : SwingUpParams
     design_rho : (7,) the model the controller was designed from (and inverts).
     rig : Rig with sensors and actuator; its plant is the nominal one unless ``model``.
-    model : verify.IdentifiedModel, optional; Monte Carlo then draws from its ``rho_cov``.
+    model : plants.IdentifiedModel, optional; Monte Carlo then draws from its ``rho_cov``.
     x0 : (n, 4), optional; default the exact hanging rest.
     duration : s; default ``limits.catch_time + BALANCE_TIME``.
     limits : SwingUpLimits

@@ -25,6 +25,9 @@ from rip_cli.verify import Limits, verify
 
 from .conftest import QUBE
 
+#: Long (swing-ups, Monte Carlo, clusters, real-log refinements): left out of the fast subset.
+pytestmark = pytest.mark.slow
+
 distributed = pytest.importorskip("distributed")
 
 # Gains at 60 % on plants within ±30 %: a mixed sample, so counts and worst cases mean something.

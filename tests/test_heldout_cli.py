@@ -18,6 +18,9 @@ from rip_cli.refine import validate
 from .conftest import QUBE
 from .reallogs import LAB_OPTIONS, at_rate, experiments, hanging_lqr, log_bytes, write_lab_logs
 
+#: Long (swing-ups, Monte Carlo, clusters, real-log refinements): left out of the fast subset.
+pytestmark = pytest.mark.slow
+
 WINDOW = "0.256"
 
 
@@ -103,7 +106,7 @@ def test_a_written_model_is_scored_as_identify_scored_it(rip, lab, tmp_path):
     (``identify.validation_options``): the same held-out score, to rounding."""
     from rip_cli.artefacts import load_artefact
     from rip_cli.identify import validation_options
-    from rip_cli.verify import IdentifiedModel
+    from rip_cli.plants import IdentifiedModel
 
     rho = tmp_path / "rho.npz"
     result = _identify(rip, lab, "--estimate-feedback", "--feedback-about", "hanging", "--v-max", "10", "-o", rho)

@@ -16,6 +16,9 @@ from rip_cli.integrate import integrate
 from .conftest import QUBE
 from .reallogs import at_rate, experiments, hanging_lqr, log_bytes
 
+#: Long (swing-ups, Monte Carlo, clusters, real-log refinements): left out of the fast subset.
+pytestmark = pytest.mark.slow
+
 K_HANG = "1,-1.2269,0.34307,-0.11416"  # hanging_lqr of the QUBE, rounded
 
 

@@ -17,6 +17,9 @@ from rip_cli.logs import Segment
 from rip_cli.rig import Sensors
 from tests.conftest import QUBE, run_rip
 
+#: Long (swing-ups, Monte Carlo, clusters, real-log refinements): left out of the fast subset.
+pytestmark = pytest.mark.slow
+
 #: An arm loop about the hanging rest, as in the issue's experiments (u = v - K (x - x_hang)).
 K_HANG = [1.5, 0.0, 0.08, 0.0]
 STEP = 2 * math.pi / 2048

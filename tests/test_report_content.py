@@ -78,7 +78,7 @@ def test_summary_answers_the_labs_questions(lab):
     from rip_cli.design import analyse
     from rip_cli.linearize import discretize, state_matrices
     from rip_cli.artefacts import load_gains
-    from rip_cli.verify import IdentifiedModel
+    from rip_cli.plants import IdentifiedModel
 
     K, _, _ = load_gains(lab / "gains.npz")
     A, B = state_matrices(IdentifiedModel.from_artefact(lab / "rho.npz").rho)

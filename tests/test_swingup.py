@@ -46,6 +46,9 @@ from rip_cli.swingup_verify import (
 
 from .conftest import QUBE, SRV02
 
+#: Long (swing-ups, Monte Carlo, clusters, real-log refinements): left out of the fast subset.
+pytestmark = pytest.mark.slow
+
 
 def balance_gain(rig):
     model = linearize(rig.plant.rho(), dt=rig.sensors.sample_time, delay=rig.actuator.delay, notes=[])

@@ -18,7 +18,7 @@ import pytest
 from .conftest import QUBE, SRV02, run_rip
 from .test_export_c import PLAIN, c_closed_loop, compile_controller
 
-pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="no system C compiler (cc)")
+pytestmark = [pytest.mark.skipif(shutil.which("cc") is None, reason="no system C compiler (cc)"), pytest.mark.slow]
 
 
 @pytest.mark.parametrize("rig_path", [QUBE, SRV02], ids=["qube", "srv02-delayed"])

@@ -15,16 +15,10 @@ from hypothesis import given, settings, strategies as st
 from rip_cli.artefacts import save_artefact
 from rip_cli.errors import EstimationError, InputError
 from rip_cli.linearize import state_matrices
-from rip_cli.model import consistency_problems
 from rip_cli.loop import ClosedLoop, StateFeedback
-from rip_cli.verify import (
-    SPREAD_KEYS,
-    IdentifiedModel,
-    Limits,
-    draw_rho,
-    physical_mask,
-    verify,
-)
+from rip_cli.model import consistency_problems, physical_mask
+from rip_cli.plants import SPREAD_KEYS, IdentifiedModel, draw_rho
+from rip_cli.verify import Limits, verify
 
 from .conftest import QUBE, SRV02
 

@@ -18,6 +18,9 @@ from rip_cli.swingup_verify import swingup_figure, verify_swingup
 from .conftest import QUBE
 from .test_swingup import design
 
+#: Long (swing-ups, Monte Carlo, clusters, real-log refinements): left out of the fast subset.
+pytestmark = pytest.mark.slow
+
 # A short swing-up: caught within 3 s, balanced for 1 s after. Enough to tell plants apart.
 SHORT = dict(duration=4.0, limits=SwingUpLimits(catch_time=3.0, settle_time=0.5), seed=4)
 

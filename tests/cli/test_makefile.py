@@ -12,7 +12,7 @@ import pytest
 
 from ..conftest import ROOT
 
-pytestmark = pytest.mark.skipif(shutil.which("make") is None, reason="needs GNU make")
+pytestmark = [pytest.mark.skipif(shutil.which("make") is None, reason="needs GNU make"), pytest.mark.slow]
 
 
 @pytest.fixture
