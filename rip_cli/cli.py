@@ -20,6 +20,8 @@ from typing import List, Optional
 
 import typer
 
+# Only what parsing needs is imported here; each command imports its core inside its body,
+# so `rip --help` (and every other command) does not load SciPy, Matplotlib or the core.
 from . import defaults as D, render
 from .differentiate import DIFFERENTIATORS, differentiator_help
 from .output import EXIT_CHECK_FAILED, Output, claim_outputs, json_default, run

@@ -23,9 +23,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .artefacts import Provenance, read_input_bytes
 from .defaults import LQR_Q, LQR_R
 from .errors import DesignError, InputError
-from .linearize import N_STATES, STATE_NAMES, augment_delay, check_system, controllability, zoh
+from .export import c_header, export_requirements
+from .linearize import N_STATES, STATE_NAMES, augment_delay, check_system, controllability, discretize, load_linear, zoh
+from .rig import load_rig
 from .validation import check_gains, check_sample_time, finite_or_none
 
 #: Default LQR weights: diag(Q) on [alpha, beta, alpha_dot, beta_dot] and R on the voltage.
@@ -819,8 +822,6 @@ def delayed(model, dt: float) -> tuple[np.ndarray, np.ndarray]:
     its ``Ad``, ``Bd``, and the split hold of a fractional delay); else sampled anew from
     the continuous ``A``, ``B`` (:func:`rip_cli.linearize.discretize`), the delay kept in samples.
     """
-    from .linearize import discretize
-
     if model.dt is not None and abs(dt - model.dt) <= 1e-12 * model.dt:
         return model.augmented
     return discretize(model.A, model.B, dt, model.delay)
@@ -861,8 +862,6 @@ class DesignRun:
         ``modes`` and ``initial_mode`` add controller modes (e.g. a swing-up) to the
         balance mode; by default the controller is the balance mode alone.
         """
-        from .export import c_header
-
         return c_header(self.design, self.rig, gains_sha256, self.linear, velocity_cutoff=self.velocity_cutoff,
                         modes=modes, initial_mode=initial_mode)
 
@@ -893,9 +892,6 @@ def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool 
     """
     from pathlib import Path
 
-    from .artefacts import Provenance, read_input_bytes
-    from .linearize import load_linear
-
     if lqr and poles is not None:
         raise InputError("--lqr and --poles ask for different designs; give one of them")
     if dt is not None:
@@ -911,12 +907,8 @@ def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool 
         if not export_c.parent.is_dir():
             raise InputError(f"--export-c {export_c}: directory {export_c.parent} does not exist")
     if rig_file is not None:
-        from .rig import load_rig
-
         rig = load_rig(rig_file)
         if export_c is not None:
-            from .export import export_requirements
-
             export_requirements(rig)
     model, artefact = load_linear(linear_file)
     result = design_for(model, q=q, r=r, poles=poles, discrete=discrete, dt=dt)

@@ -13,6 +13,7 @@ import math
 
 from .errors import InputError
 from .params import get_params
+from .validation import check_sample_time
 
 # NumPy and SciPy are imported inside the methods: the command line reads the registry
 # (names and summaries for ``--differentiator``) without loading them.
@@ -82,8 +83,6 @@ class Differentiator:
             fewer samples than the filter needs.
         """
         import numpy as np
-
-        from .validation import check_sample_time
 
         if isinstance(order, bool) or order not in (0, 1, 2):
             raise InputError(f"the {self.name} differentiator gives derivatives of order 0, 1 or 2, not {order!r}")

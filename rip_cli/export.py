@@ -37,7 +37,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import __version__
 from .errors import InputError
+from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, velocity_filter_coefficient
 
 #: The log options that say how the rig's encoders and amplifier map onto the model.
 SIGN_OPTIONS = ("alpha_sign", "beta_sign", "beta_offset", "v_sign")
@@ -157,8 +159,6 @@ class CController:
 
     @property
     def velocity_pole(self) -> float:
-        from .loop import velocity_filter_coefficient
-
         return velocity_filter_coefficient(self.velocity_cutoff, self.sample_time)
 
     def render(self, version: str) -> str:
@@ -438,9 +438,6 @@ def c_header(design, rig, gains_sha256: str | None, linear, velocity_cutoff: flo
     InputError
         The rig lacks what the controller needs; a bad velocity cutoff.
     """
-    from . import __version__
-    from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop
-
     sensors, actuator = export_requirements(rig)
     # The loop the firmware runs: the rig's sensors and amplifier; ClosedLoop checks the
     # gains' sample time and delay against them (the one place rip does) and the cutoff.

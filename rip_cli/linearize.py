@@ -25,9 +25,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .artefacts import Provenance, load_artefact, load_rho, read_input_bytes
 from .errors import InputError
+from .feedback import close_inner_loop, from_artefact
 from .model import RHO_NAMES, consistency_problems
-from .rig import MAX_DELAY
+from .rig import MAX_DELAY, load_rig
 from .validation import check_sample_time, finite_or_none
 
 STATE_NAMES = ("alpha", "beta", "alpha_dot", "beta_dot")
@@ -493,8 +495,6 @@ def linearize(rho, dt: float | None = None, delay: int = 0, notes: list[str] | N
 
 def load_linear(path) -> tuple[LinearModel, "object"]:
     """Load a ``rip.linear/1`` artefact: the model and the artefact (for provenance)."""
-    from .artefacts import load_artefact
-
     artefact = load_artefact(path, "rip.linear/1")
     return LinearModel.from_artefact(artefact), artefact
 
@@ -521,13 +521,9 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
     InputError
         An unreadable source, ``--delay`` without a sample time, a bad ``--dt``.
     """
-    from .artefacts import Provenance, load_rho, read_input_bytes
-
     provenance = Provenance()
     notes: list[str] = []
     if source.lower().endswith((".yaml", ".yml")):
-        from .rig import load_rig
-
         rig = load_rig(source)
         provenance.add_file(source, read_input_bytes(source, "rig file"))
         rho = rig.plant.rho()
@@ -547,8 +543,6 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
             notes.append(f"delay = {delay:.4g} sample(s) is the identified input delay in {source} (override with --delay)")
     inner = None
     if inner_loop:
-        from .feedback import from_artefact
-
         inner = None if source.lower().endswith((".yaml", ".yml")) else from_artefact(artefact)
         if inner is None:
             raise InputError(f"--inner-loop: {source} holds no inner loop (identify with --feedback or "
@@ -560,8 +554,6 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
         dt = check_sample_time(dt, "--dt")
     model = linearize(rho, dt=dt, delay=delay or 0, notes=notes)
     if inner is not None:
-        from .feedback import close_inner_loop
-
         model = close_inner_loop(model, inner)
         notes[:] = model.notes
     return model, provenance, origin, notes

@@ -21,9 +21,11 @@ from typing import Any
 
 import numpy as np
 
+from .artefacts import clip, describe_content, note_warnings, read_input_bytes
 from .errors import InputError
 from .model import consistency_problems
 from .validation import MAX_SAMPLE_TIME
+from .yamlio import load_yaml
 
 #: Plant parameters in the order of docs/contract.md, with their units.
 PLANT_UNITS = {
@@ -196,9 +198,6 @@ def load_rig(path: str | Path) -> Rig:
         The file is missing, not YAML (or another kind of file: an artefact, a log),
         or keys are unknown, missing or out of range (all of them in one message).
     """
-    from .artefacts import describe_content, note_warnings, read_input_bytes
-    from .yamlio import load_yaml
-
     where = f"rig file {path}"
     data = read_input_bytes(path, "rig file")
     kind = describe_content(data)
@@ -370,8 +369,6 @@ def _check_model(plant: Plant, where: str) -> None:
 
 
 def _clip(value: Any) -> str:
-    from .artefacts import clip
-
     return clip(value, 40)
 
 

@@ -27,9 +27,16 @@ from typing import Callable, Sequence
 import numpy as np
 
 from . import defaults as D
+from .artefacts import atomic_write
+from .design import DEFAULT_Q, DEFAULT_R, analyse, design_for
 from .errors import DesignError, InputError
-from .validation import finite_or_none
-from .verify import TRAJECTORY_CHECKS, Limits
+from .linearize import augment_delay, linearize
+from .logs import numeric_column, read_csv_bytes
+from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, StateFeedback
+from .montecarlo import DEFAULT_CHUNK, MonteCarloSpec, PlantDraws, check_chunk_size, run as run_monte_carlo
+from .simulate import n_samples
+from .validation import check_gains, finite_or_none
+from .verify import TRAJECTORY_CHECKS, Batches, Limits, check_states, default_states, discrete_loop_poles, plot_format
 
 WEIGHT_NAMES = ("q1", "q2", "q3", "q4", "r")
 GAIN_NAMES = ("k1", "k2", "k3", "k4")
@@ -83,8 +90,6 @@ def parse_range(text: str, option: str) -> np.ndarray:
 
 def grid(ranges: dict[str, np.ndarray]) -> list[DesignPoint]:
     """Every combination of the weights in ``ranges`` (``q1…q4``, ``r``; missing ones default)."""
-    from .design import DEFAULT_Q, DEFAULT_R
-
     defaults = dict(zip(WEIGHT_NAMES, (*DEFAULT_Q, DEFAULT_R)))
     axes = [np.atleast_1d(ranges.get(name, defaults[name])) for name in WEIGHT_NAMES]
     count = math.prod(a.size for a in axes)
@@ -95,8 +100,6 @@ def grid(ranges: dict[str, np.ndarray]) -> list[DesignPoint]:
 
 def read_designs(data: bytes, where: str) -> list[DesignPoint]:
     """Designs from a CSV: columns ``q1,q2,q3,q4,r`` (LQR weights) or ``k1,k2,k3,k4`` (gains)."""
-    from .logs import numeric_column, read_csv_bytes
-
     frame = read_csv_bytes(data, where)
     columns = set(frame.columns)
     if set(GAIN_NAMES) <= columns:
@@ -212,15 +215,6 @@ def sweep(
         Designs that ``design_for`` refuses (an unstable sampled loop) keep a row with
         their ``error`` and no rank.
     """
-    from .design import design_for
-    from .linearize import augment_delay, linearize
-    from .montecarlo import DEFAULT_CHUNK, MonteCarloSpec, PlantDraws, check_chunk_size
-    from .montecarlo import run as run_monte_carlo
-    from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, StateFeedback
-    from .simulate import n_samples
-    from .validation import check_gains
-    from .verify import Batches, check_states, default_states, discrete_loop_poles
-
     if not points:
         raise InputError("rip sweep needs at least one design")
     if isinstance(monte_carlo, bool) or int(monte_carlo) != monte_carlo or monte_carlo < 1:
@@ -252,8 +246,6 @@ def sweep(
         row = {"design": i, **_weights(point), "error": None}
         try:
             if point.K is not None:
-                from .design import analyse
-
                 K = check_gains(point.K)
                 loop = analyse(*augment_delay(linear.Ad, linear.Bd, actuator.delay), K, dt, actuator.delay)
             else:
@@ -368,8 +360,6 @@ def table_format(path: str | Path) -> str:
 
 def write_table(result: Sweep, path: str | Path) -> None:
     """Write the table as CSV or Parquet (by suffix), atomically."""
-    from .artefacts import atomic_write
-
     fmt = table_format(path)
     frame = result.frame()
     if fmt == "parquet":
@@ -406,9 +396,6 @@ def pareto_figure(result: Sweep):
 
 
 def plot_pareto(result: Sweep, path: str | Path) -> None:
-    from .artefacts import atomic_write
-    from .verify import plot_format
-
     fmt = plot_format(path)
     fig = pareto_figure(result)
     atomic_write(path, lambda handle: fig.savefig(handle, format=fmt, dpi=110))

@@ -393,7 +393,8 @@ def test_verify_hanging_exits_3_and_says_why(rip, swing_gains, tmp_path):
     weak = tmp_path / "weak.yaml"
     weak.write_text(yaml.safe_dump(doc))
     assert rip("design", d / "linear.npz", "-o", tmp_path / "g.npz", "--swing-up", "--rig", weak).exit_code == 0
-    res = rip("verify", tmp_path / "g.npz", "--rig", weak, "--x0", "hanging", "--duration", "12")
+    # 13 s: the catch limit (10 s) and the settle time (2 s) must fit inside the run.
+    res = rip("verify", tmp_path / "g.npz", "--rig", weak, "--x0", "hanging", "--duration", "13")
     assert res.exit_code == 3
     assert "why caught failed" in res.stdout and "v_max" in res.stdout
 

@@ -97,6 +97,10 @@ def test_cli_dask_is_used_from_hanging(rip, swing_gains):
     dask = rip(*args, "--dask", "local:1")
     assert local.exit_code == dask.exit_code
     assert local.json() == dask.json()
+    # The options given act (they were once compared with another click's enum, and ignored).
+    limits, loop = local.json()["limits"], local.json()["loop"]
+    assert limits["settle_time"] == 0.5 and limits["catch_time"] == 3.0
+    assert loop["duration"] == pytest.approx(4.0, abs=0.01)
     assert "running on dask local:1 (1 workers)" in dask.stderr
 
 
