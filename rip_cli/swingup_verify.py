@@ -16,6 +16,7 @@ from html import escape
 import numpy as np
 
 from .artefacts import atomic_write, load_artefact, provenance_mismatch, read_input_bytes, sha256_bytes
+from .defaults import SPREAD
 from .errors import InputError, RipError
 from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, gains_timing
 from .montecarlo import DEFAULT_CHUNK, ChunkFailed, IncompleteMonteCarlo, check_chunk_size, clopper_pearson
@@ -181,7 +182,7 @@ def verify_swingup(
     duration : s; default ``limits.catch_time + BALANCE_TIME``.
     limits : SwingUpLimits
     monte_carlo : plants drawn around the nominal, each from its own state near hanging.
-    spread : ±fraction of each physical parameter (default 0.1; ignored with ``model``).
+    spread : ±fraction of each physical parameter (default :data:`~rip_cli.defaults.SPREAD`; ignored with ``model``).
     seed : seeds the draws, the initial states and any noise.
     gains_dt, gains_delay : what the gains were designed for (:func:`rip_cli.loop.gains_timing`).
     substeps, quantized, noise_std, velocity_cutoff, progress : as in :class:`~rip_cli.loop.ClosedLoop`.
@@ -216,7 +217,7 @@ def verify_swingup(
     monte_carlo = int(monte_carlo)
     warnings: list[str] = list(loop.warnings)
     if model is None:
-        spread = 0.1 if spread is None else float(spread)
+        spread = SPREAD if spread is None else float(spread)
         if not (math.isfinite(spread) and 0 <= spread < 1):
             raise InputError(f"--spread must be a fraction in [0, 1), got {spread:g}")
         rho = rig.plant.rho()

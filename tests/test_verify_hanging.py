@@ -77,14 +77,15 @@ def test_the_chunks_run_on_a_dask_cluster(qube_rig, swing, reference):
 
 
 @pytest.fixture(scope="module")
-def swing_gains(tmp_path_factory):
-    from tests.conftest import run_rip
+def swing_gains(tmp_path_factory, swing):
+    """The module's swing-up as a gains artefact, as ``design --swing-up`` writes its arrays."""
+    from rip_cli.artefacts import save_artefact
 
-    d = tmp_path_factory.mktemp("hanging")
-    assert run_rip("linearize", QUBE, "-o", d / "linear.npz", "--quiet").exit_code == 0
-    res = run_rip("design", d / "linear.npz", "-o", d / "gains.npz", "--swing-up", "--rig", QUBE, "--quiet")
-    assert res.exit_code == 0, res.stderr
-    return d / "gains.npz"
+    K, d = swing
+    path = tmp_path_factory.mktemp("hanging") / "gains.npz"
+    save_artefact(path, "rip.gains/1", {"K": np.asarray(K, float), "dt": np.array(0.0), **d.arrays()},
+                  {"tool": "test"})
+    return path
 
 
 HANGING_ARGS = ("--x0", "hanging", "--duration", "4", "--catch-time", "3", "--settle-time", "0.5", "--json")
