@@ -105,6 +105,7 @@ def delayed_log(qube_rig):
     return [Segment(dt, sim.alpha, sim.beta, sim.v, "delayed.csv")]
 
 
+@pytest.mark.slow
 def test_refinement_recovers_a_fractional_delay(qube_rig, delayed_log):
     true = _rho(qube_rig)
     start = true * (1 + 0.05 * np.array([1, -1, 1, -1, 1, -1, 1]))

@@ -47,6 +47,7 @@ def test_every_visible_dropout_is_found_where_it_is(qube_rig, dt):
     assert found_total >= 0.9 * 3 * len(sims)  # measured: 48 of 48 at 125 Hz, 46 of 48 at 500 Hz
 
 
+@pytest.mark.slow
 def test_no_false_alarm_on_logs_without_dropouts(qube_rig, srv02_rig):
     """Fast swings over the top, voltage steps, both rigs: no jump is reported."""
     for rig in (at_rate(qube_rig), at_rate(qube_rig, 0.001), srv02_rig):

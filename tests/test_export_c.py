@@ -119,6 +119,7 @@ def c_closed_loop(c, rho, x0, n, rig, conv):
 @pytest.mark.parametrize("rig_path, cpr, conv, delay, v_max",
                          [(QUBE, 2048, PLAIN, 0, 10.0), (SRV02, 4096, FLIPPED, 1, 4.0)],
                          ids=["qube-plain", "srv02-flipped-delayed"])
+@pytest.mark.slow
 def test_compiled_controller_matches_the_python_loop(tmp_path, rig_path, cpr, conv, delay, v_max):
     from rip_cli.artefacts import load_gains
     from rip_cli.loop import ClosedLoop, StateFeedback

@@ -104,6 +104,7 @@ def test_feedback_in_the_arm_equation_is_the_voltage_the_motor_saw(stand_in):
 # Estimated feedback: the identifiable quantities within 1 %
 
 
+@pytest.mark.slow
 def test_estimated_feedback_recovers_the_identifiable_quantities_within_one_percent(stand_in, stand_in_segments):
     rig, hidden, _ = stand_in
     found = identify(stand_in_segments, estimate_feedback=True, feedback_about="hanging", v_max=V_MAX)
@@ -123,6 +124,7 @@ def test_estimated_feedback_recovers_the_identifiable_quantities_within_one_perc
     assert fb.K[2] == 0.0 and std[2] == 0.0
 
 
+@pytest.mark.slow
 def test_estimated_feedback_is_reported_as_the_identifiable_combination(stand_in, stand_in_segments):
     found = identify(stand_in_segments, estimate_feedback=True, feedback_about="hanging", v_max=V_MAX)
     result = found.to_dict()
@@ -210,6 +212,7 @@ def test_a_residual_pendulum_offset_is_estimated_within_a_milliradian(qube_rig, 
     assert any("pendulum's zero is off" in w and "--beta-offset" in w for w in found.warnings)
 
 
+@pytest.mark.slow
 def test_no_offset_no_warning_and_a_small_standard_error(stand_in_segments):
     found = identify(stand_in_segments, estimate_feedback=True, feedback_about="hanging", v_max=V_MAX)
     assert abs(found.beta_offset["value"]) < 1e-3 and found.beta_offset["std"] < 1e-3
@@ -220,6 +223,7 @@ def test_no_offset_no_warning_and_a_small_standard_error(stand_in_segments):
 # Effects the model lacks: Coulomb friction on the arm
 
 
+@pytest.mark.slow
 def test_coulomb_friction_leaves_a_physical_model_and_sane_advice(qube_rig):
     rig = at_rate(qube_rig)
     hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")

@@ -102,6 +102,7 @@ def test_to_dict_is_json_with_the_contract_keys(qube_fit):
     assert data["windows"] == 8 and data["consistent"] is True and data["converged"] is True
 
 
+@pytest.mark.slow
 def test_unphysical_start_is_moved_into_the_physical_set_and_repaired(qube_rig, qube_log):
     true = qube_rig.plant.rho()
     start = true.copy()

@@ -16,6 +16,9 @@ import pytest
 from .conftest import QUBE, SRV02, run_rip
 from .test_report import CHROMIUM_FLAGS
 
+#: Each test runs verify and renders the report: left out of the fast subset.
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory):

@@ -79,6 +79,7 @@ def test_ranking_and_front(result):
                        for o in rows)
 
 
+@pytest.mark.slow
 def test_cluster_sweep_equals_in_process(result, qube_rig):
     distributed = pytest.importorskip("distributed")
     from rip_cli.distributed import DaskExecutor

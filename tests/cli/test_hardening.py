@@ -175,6 +175,7 @@ NPZ_KEYS = {"rho": ["rho", "rho_cov", "schema", "meta"], "linear": ["A", "B", "A
             "gains": ["K", "dt", "schema", "meta"]}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["rho", "linear", "gains"])
 @FUZZ
 @given(data=st.data(), how=st.one_of(ARRAY_VALUES, st.just("drop")))

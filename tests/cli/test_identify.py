@@ -168,6 +168,7 @@ def test_cli_help_has_an_example(rip):
 
 
 
+@pytest.mark.slow
 def test_cli_refine_and_validate(rip, qube_rig, log_file, tmp_path):
     """--refine puts the refined rho in the artefact and the JSON; --validate scores it."""
     other = tmp_path / "other.csv"

@@ -83,6 +83,7 @@ def test_memory_is_estimated_before_a_run(chain, monkeypatch):
     assert res.exit_code == 1 and "1 MB is available" in res.stderr
 
 
+@pytest.mark.slow
 def test_progress_is_a_line_per_ten_percent_off_a_terminal(chain, tmp_path):
     args = ["verify", chain / "gains.npz", "--rig", QUBE, "--monte-carlo", "5", "--duration", "6", "--x0", "0,0.05,0,0"]
     res = run_rip(*args, "--json")
