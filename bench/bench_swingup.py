@@ -1,4 +1,4 @@
-"""Swing-up speed: 1000 swing-ups of 10 s at 500 Hz, against looping single runs (issue 12).
+"""Swing-up speed: 1000 swing-ups of 10 s at 500 Hz, against looping single runs.
 
 1. The batch: ``SwingUpController`` on the QUBE-Servo 2, the nominal plant plus 999
    plants drawn within ±10 %, each from its own state near the hanging rest, 1000 runs of
@@ -32,14 +32,20 @@ from rip_cli.linearize import linearize  # noqa: E402
 from rip_cli.loop import ClosedLoop  # noqa: E402
 from rip_cli.rig import load_rig  # noqa: E402
 from rip_cli.swingup import (  # noqa: E402
-    HANGING,
     SwingUpController,
-    _SwingPeaks,
+)
+from rip_cli.swingup_checks import (  # noqa: E402
+    HANGING,
+    SwingPeaks,
     hanging_states,
+)
+from rip_cli.swingup_design import (  # noqa: E402
     swingup_for,
+)
+from rip_cli.swingup_verify import (  # noqa: E402
     verify_swingup,
 )
-from rip_cli.verify import draw_physical  # noqa: E402
+from rip_cli.plants import draw_physical  # noqa: E402
 from timing import wall_times as wall  # noqa: E402
 
 RUNS = 1000
@@ -66,7 +72,7 @@ def main() -> None:
     result = {}
 
     def batch():
-        peaks = _SwingPeaks(plants, RUNS, n, int(round(2.0 / dt)))
+        peaks = SwingPeaks(plants, RUNS, n, int(round(2.0 / dt)))
         run = loop.run(plants, x0, n, record=False, monitor=peaks)
         result["m"] = peaks.metrics(n, dt, run.diverged)
 

@@ -4,7 +4,7 @@
    nominal QUBE-Servo 2 plus 999 plants drawn within ±10 %, 1000 runs of 10 s at the
    rig's 500 Hz (5000 samples, 2 RK4 substeps each, quantized encoders, filtered
    velocities, saturation), all stepped together in one ``ClosedLoop.run`` batch, checks
-   and worst case included. Target (issue 5): at most 10 s on this 2-core machine.
+   and worst case included. Target: at most 10 s on this 2-core machine.
 2. The reference: the single-run simulator, ``ClosedLoop.run`` at N = 1 on the same
    plants (what ``rip simulate --gains`` runs), timed on a handful of runs and
    extrapolated to 1000 (the loop would take over 20 minutes; it is not run).
@@ -28,7 +28,8 @@ from rip_cli.linearize import state_matrices  # noqa: E402
 from rip_cli.rig import load_rig  # noqa: E402
 from rip_cli.loop import ClosedLoop, StateFeedback  # noqa: E402
 from rip_cli.simulate import n_samples  # noqa: E402
-from rip_cli.verify import draw_physical, verify  # noqa: E402
+from rip_cli.plants import draw_physical  # noqa: E402
+from rip_cli.verify import verify  # noqa: E402
 from timing import wall_times as wall  # noqa: E402
 
 RUNS = 1000

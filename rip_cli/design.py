@@ -23,10 +23,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .artefacts import Provenance, read_input_bytes
 from .defaults import LQR_Q, LQR_R
 from .errors import DesignError, InputError
-from .linearize import N_STATES, STATE_NAMES, augment_delay, check_system, controllability, zoh
-from .validation import check_gains, finite_or_none as _finite
+from .export import c_header, export_requirements
+from .linearize import N_STATES, STATE_NAMES, augment_delay, check_system, controllability, discretize, load_linear, zoh
+from .rig import load_rig
+from .validation import check_gains, check_sample_time, finite_or_none
 
 #: Default LQR weights: diag(Q) on [alpha, beta, alpha_dot, beta_dot] and R on the voltage.
 DEFAULT_Q, DEFAULT_R = LQR_Q, LQR_R
@@ -154,15 +157,15 @@ class Margins:
     def to_dict(self) -> dict:
         return {
             "gain_lower": self.gain_lower,
-            "gain_upper": _finite(self.gain_upper),
+            "gain_upper": finite_or_none(self.gain_upper),
             "gain_lower_db": _db(self.gain_lower),
             "gain_upper_db": _db(self.gain_upper),
-            "phase_deg": _finite(self.phase),
+            "phase_deg": finite_or_none(self.phase),
             "phase_frequency": self.phase_frequency,
-            "delay_s": _finite(self.delay),
+            "delay_s": finite_or_none(self.delay),
             "disk": self.disk,
-            "disk_gain": [self.disk_gain[0], _finite(self.disk_gain[1])],
-            "disk_gain_db": _finite(20.0 * math.log10(self.disk_gain[1])) if self.disk_gain[1] > 0 else None,
+            "disk_gain": [self.disk_gain[0], finite_or_none(self.disk_gain[1])],
+            "disk_gain_db": finite_or_none(20.0 * math.log10(self.disk_gain[1])) if self.disk_gain[1] > 0 else None,
             "disk_phase_deg": self.disk_phase,
             "disk_frequency": self.disk_frequency,
             "at": "plant input",
@@ -398,7 +401,7 @@ class LoopAnalysis:
             "delay": self.delay,
             "poles": [[float(p.real), float(p.imag)] for p in self.poles],
             "damping": [float(z) for z in zeta],
-            "natural_frequency": [_finite(w) for w in wn],
+            "natural_frequency": [finite_or_none(w) for w in wn],
             "stable": self.stable,
             "spectral_radius" if self.dt else "max_real_part": self.stability_measure,
             "margins": None if self.margins is None else self.margins.to_dict(),
@@ -819,8 +822,6 @@ def delayed(model, dt: float) -> tuple[np.ndarray, np.ndarray]:
     its ``Ad``, ``Bd``, and the split hold of a fractional delay); else sampled anew from
     the continuous ``A``, ``B`` (:func:`rip_cli.linearize.discretize`), the delay kept in samples.
     """
-    from .linearize import discretize
-
     if model.dt is not None and abs(dt - model.dt) <= 1e-12 * model.dt:
         return model.augmented
     return discretize(model.A, model.B, dt, model.delay)
@@ -861,8 +862,6 @@ class DesignRun:
         ``modes`` and ``initial_mode`` add controller modes (e.g. a swing-up) to the
         balance mode; by default the controller is the balance mode alone.
         """
-        from .export import c_header
-
         return c_header(self.design, self.rig, gains_sha256, self.linear, velocity_cutoff=self.velocity_cutoff,
                         modes=modes, initial_mode=initial_mode)
 
@@ -893,13 +892,10 @@ def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool 
     """
     from pathlib import Path
 
-    from .artefacts import Provenance, read_input_bytes
-    from .linearize import check_dt, load_linear
-
     if lqr and poles is not None:
         raise InputError("--lqr and --poles ask for different designs; give one of them")
     if dt is not None:
-        dt = check_dt(dt, "--dt")
+        dt = check_sample_time(dt, "--dt")
     rig = None
     if export_c is not None:
         export_c = Path(export_c)
@@ -911,12 +907,8 @@ def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool 
         if not export_c.parent.is_dir():
             raise InputError(f"--export-c {export_c}: directory {export_c.parent} does not exist")
     if rig_file is not None:
-        from .rig import load_rig
-
         rig = load_rig(rig_file)
         if export_c is not None:
-            from .export import export_requirements
-
             export_requirements(rig)
     model, artefact = load_linear(linear_file)
     result = design_for(model, q=q, r=r, poles=poles, discrete=discrete, dt=dt)

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .defaults import VELOCITY_CUTOFF_HZ  # a logging controller's filter: the loop's own default
 from .errors import InputError
 
 #: Where the feedback's reference state sits, by name.
@@ -95,9 +96,6 @@ class Feedback:
         return np.asarray(v, dtype=float) - self.error(x) @ self.K - self.v0
 
 
-#: Default cut-off of the velocity filter a logging controller used [Hz]: the loop's own
-#: default (simulate.VELOCITY_CUTOFF_HZ, the QUBE courseware's 50 rad/s).
-VELOCITY_CUTOFF_HZ = 8.0
 
 
 def controller_estimate(alpha, beta, dt: float, velocity_cutoff: float = VELOCITY_CUTOFF_HZ) -> np.ndarray:
@@ -217,13 +215,11 @@ def close_inner_loop(model, feedback: Feedback):
     Raises :class:`InputError` for a sampled model with an input delay (the delayed
     inner loop needs the delay states in its loop; not supported).
     """
-    from .linearize import LinearModel
-
     K = feedback.K[None, :]
     if model.delay:
         raise InputError("--inner-loop with an input delay in the sampled model is not supported: give --delay 0")
     Ad = None if model.Ad is None else model.Ad - model.Bd @ K
-    closed = LinearModel(A=model.A - model.B @ K, B=model.B, rho=model.rho, dt=model.dt, delay=model.delay,
+    closed = type(model)(A=model.A - model.B @ K, B=model.B, rho=model.rho, dt=model.dt, delay=model.delay,
                          Ad=Ad, Bd=model.Bd, notes=list(model.notes) + inner_loop_notes(feedback))
     closed.inner_loop = feedback.to_dict()  # recorded in the linear artefact's meta
     return closed

@@ -54,7 +54,7 @@ def replayed_twins(rho, segments, law, window: float = IV_WINDOW_S, substeps: in
     import math
 
     from .differentiate import SavitzkyGolay
-    from .simulate import default_substeps, integrate_batch
+    from .integrate import default_substeps, integrate_batch
 
     dt = segments[0].dt
     length = max(2, int(round(window / dt)))

@@ -99,7 +99,7 @@ def replay_fit(rho, segments, law, window: float = REPLAY_WINDOW_S, start: float
         Bad rho or window; no log holds a window after ``start``.
     """
     from .differentiate import SavitzkyGolay
-    from .simulate import default_substeps, integrate_batch
+    from .integrate import default_substeps, integrate_batch
 
     rho = np.asarray(rho, dtype=float)
     if rho.shape != (7,) or not np.all(np.isfinite(rho)):

@@ -628,7 +628,7 @@ class _Page:
 
 def _swingup(page: _Page, K, gains_artefact, rig, model, seed: int) -> None:
     """Gains with a swing-up (design --swing-up): the whole controller from hanging (rip_cli.swingup)."""
-    from .swingup import report_section
+    from .swingup_verify import report_section
 
     section = report_section(K, gains_artefact, rig, model, seed=seed)
     if section is not None:
@@ -1060,7 +1060,7 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
     """
     from .artefacts import load_artefact, load_gains, read_input_bytes
     from .rig import load_rig
-    from .verify import IdentifiedModel
+    from .plants import IdentifiedModel
 
     if (logs or validate) and model is None:
         raise InputError("--log and --validate show the fit of a model: give the model with --model")

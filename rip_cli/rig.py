@@ -21,8 +21,11 @@ from typing import Any
 
 import numpy as np
 
+from .artefacts import clip, describe_content, note_warnings, read_input_bytes
 from .errors import InputError
+from .model import consistency_problems
 from .validation import MAX_SAMPLE_TIME
+from .yamlio import load_yaml
 
 #: Plant parameters in the order of docs/contract.md, with their units.
 PLANT_UNITS = {
@@ -195,8 +198,6 @@ def load_rig(path: str | Path) -> Rig:
         The file is missing, not YAML (or another kind of file: an artefact, a log),
         or keys are unknown, missing or out of range (all of them in one message).
     """
-    from .artefacts import note_warnings
-
     doc, _ = read_yaml_file(path, "rig file", "a YAML rig file")
     rig = rig_from_dict(doc, source=str(path))
     note_warnings(rig.warnings)
@@ -214,8 +215,7 @@ def read_yaml_file(path: str | Path, what: str, kind: str, max_bytes: int | None
         The file is missing, too large, not UTF-8 or not YAML, or it is another kind of
         file (an artefact, a log, a rig file for a controller file...), named as such.
     """
-    from .artefacts import _size_text, describe_content, read_input_bytes
-    from .yamlio import load_yaml
+    from .artefacts import _size_text
 
     where = f"{what} {path}"
     data = read_input_bytes(path, what)
@@ -377,8 +377,6 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
 
 def _check_model(plant: Plant, where: str) -> None:
     """Each value can be in range and the whole still not be a pendulum (overflow, B_M)."""
-    from .model import consistency_problems
-
     with np.errstate(all="ignore"):
         rho = plant.rho()
     problems = consistency_problems(rho)
@@ -390,8 +388,6 @@ def _check_model(plant: Plant, where: str) -> None:
 
 
 def _clip(value: Any) -> str:
-    from .artefacts import clip
-
     return clip(value, 40)
 
 

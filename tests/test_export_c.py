@@ -90,7 +90,7 @@ def chain(tmp_path, rig, cpr, conv, delay):
 def c_closed_loop(c, rho, x0, n, rig, conv):
     """The simulator's plant under the compiled controller, sample by sample (the firmware's view)."""
     from rip_cli.loop import ClosedLoop
-    from rip_cli.simulate import rk4_step
+    from rip_cli.integrate import rk4_step
 
     sensors, actuator = rig.sensors, rig.actuator
     dt = sensors.sample_time
@@ -119,6 +119,7 @@ def c_closed_loop(c, rho, x0, n, rig, conv):
 @pytest.mark.parametrize("rig_path, cpr, conv, delay, v_max",
                          [(QUBE, 2048, PLAIN, 0, 10.0), (SRV02, 4096, FLIPPED, 1, 4.0)],
                          ids=["qube-plain", "srv02-flipped-delayed"])
+@pytest.mark.slow
 def test_compiled_controller_matches_the_python_loop(tmp_path, rig_path, cpr, conv, delay, v_max):
     from rip_cli.artefacts import load_gains
     from rip_cli.loop import ClosedLoop, StateFeedback

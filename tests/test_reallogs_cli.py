@@ -1,4 +1,4 @@
-"""Issue 9 from the command line: `rip simulate`'s real-log effects, `rip identify
+"""Real logs from the command line: `rip simulate`'s real-log effects, `rip identify
 --feedback/--estimate-feedback`, the rho artefact's inner loop in `show` and `linearize
 --inner-loop`, and no traceback from any numeric failure."""
 
@@ -11,10 +11,13 @@ import pytest
 
 from rip_cli.artefacts import load_artefact, save_artefact
 from rip_cli.logs import read_log
-from rip_cli.simulate import integrate
+from rip_cli.integrate import integrate
 
 from .conftest import QUBE
 from .reallogs import at_rate, experiments, hanging_lqr, log_bytes
+
+#: Long (swing-ups, Monte Carlo, clusters, real-log refinements): left out of the fast subset.
+pytestmark = pytest.mark.slow
 
 K_HANG = "1,-1.2269,0.34307,-0.11416"  # hanging_lqr of the QUBE, rounded
 

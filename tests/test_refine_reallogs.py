@@ -10,12 +10,15 @@ import math
 import numpy as np
 import pytest
 
-from rip_cli import refine, simulate
-from rip_cli.errors import RipError
+from rip_cli import integrate, refine, simulate
+from rip_cli.errors import EstimationError
 from rip_cli.feedback import Feedback
 from rip_cli.logs import Segment
 from rip_cli.rig import Sensors
 from tests.conftest import QUBE, run_rip
+
+#: Long (swing-ups, Monte Carlo, clusters, real-log refinements): left out of the fast subset.
+pytestmark = pytest.mark.slow
 
 #: An arm loop about the hanging rest, as in the issue's experiments (u = v - K (x - x_hang)).
 K_HANG = [1.5, 0.0, 0.08, 0.0]
@@ -56,7 +59,7 @@ def real_log(rig, duration, seed, K=None, coulomb=0.0, offset=0.0, name="log.csv
         last = reading
         u = v[k] if fb is None else float(fb.applied(v[k], np.concatenate([reading, rate])))
         for _ in range(substeps):
-            x = simulate.rk4_step(r, *x, u - coulomb * math.tanh(x[2] / 0.05), h, math.sin, math.cos)
+            x = integrate.rk4_step(r, *x, u - coulomb * math.tanh(x[2] / 0.05), h, math.sin, math.cos)
     angles = np.round(states[:, :2] / STEP) * STEP
     return Segment(dt, angles[:, 0], angles[:, 1] - offset, v, name)
 
@@ -215,10 +218,10 @@ def test_refiner_numeric_failures_are_rip_errors(qube_rig):
     rig = rig_125(qube_rig)
     seg = real_log(rig, 2.0, 2)
     absurd = np.array([1e150, 1e-150, 1e150, 1e150, 1e-150, 1e150, 1e-150])
-    try:
+    # An EstimationError (exit 1, one message) naming what the logs fail to determine; a
+    # LinAlgError, overflow or a "refined" model out of that start would fail here.
+    with pytest.raises(EstimationError, match="rank deficient|not finite|diverge"):
         refine.OutputErrorRefiner(max_nfev=5).fit([seg], absurd)
-    except RipError:
-        pass
 
 
 def test_refine_options_on_the_command_line(tmp_path, qube_rig):

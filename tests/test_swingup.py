@@ -1,6 +1,6 @@
-"""Swing-up and catch (issue 12): the controller, its design, verification from hanging, CLI.
+"""Swing-up and catch: the controller, its design, verification from hanging, CLI.
 
-Runs are nominal-plant runs of 12-15 s; the Monte Carlo figures of the issue's "done
+Runs are nominal-plant runs of 12-15 s; the Monte Carlo figures of the README's "done
 when" are measured by bench/bench_swingup.py and the README walk-through, not here.
 """
 
@@ -23,22 +23,31 @@ from rip_cli.model import accelerations
 from rip_cli.rig import rig_from_dict
 from rip_cli.swingup import (
     BALANCE,
-    HANGING,
     SWING,
     SwingUpController,
-    SwingUpLimits,
     SwingUpParams,
-    catch_region_states,
     energy,
+    load_swingup,
+    voltage_for_acceleration,
+)
+from rip_cli.swingup_checks import (
+    HANGING,
+    SwingUpLimits,
+    catch_region_states,
     hanging_states,
     hold_region,
-    load_swingup,
+)
+from rip_cli.swingup_design import (
     swingup_for,
+)
+from rip_cli.swingup_verify import (
     verify_swingup,
-    voltage_for_acceleration,
 )
 
 from .conftest import QUBE, SRV02
+
+#: Long (swing-ups, Monte Carlo, clusters, real-log refinements): left out of the fast subset.
+pytestmark = pytest.mark.slow
 
 
 def balance_gain(rig):
@@ -76,7 +85,7 @@ def test_energy_is_zero_upright_and_minus_two_rho7_hanging(qube_rig):
     assert energy(rho, math.pi, 0.0) == pytest.approx(-2 * rho[6])
     # Conserved by the frictionless pendulum on an arm that cannot move (rho1 -> infinity
     # locks the arm in (9-6); rho5 = 0 removes the friction of (9-7)).
-    from rip_cli.simulate import integrate_batch
+    from rip_cli.integrate import integrate_batch
 
     r = rho.copy()
     r[0], r[4] = 1e9, 0.0
@@ -384,7 +393,8 @@ def test_verify_hanging_exits_3_and_says_why(rip, swing_gains, tmp_path):
     weak = tmp_path / "weak.yaml"
     weak.write_text(yaml.safe_dump(doc))
     assert rip("design", d / "linear.npz", "-o", tmp_path / "g.npz", "--swing-up", "--rig", weak).exit_code == 0
-    res = rip("verify", tmp_path / "g.npz", "--rig", weak, "--x0", "hanging", "--duration", "12")
+    # 13 s: the catch limit (10 s) and the settle time (2 s) must fit inside the run.
+    res = rip("verify", tmp_path / "g.npz", "--rig", weak, "--x0", "hanging", "--duration", "13")
     assert res.exit_code == 3
     assert "why caught failed" in res.stdout and "v_max" in res.stdout
 
