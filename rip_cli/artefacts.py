@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import datetime as _dt
+import errno
 import hashlib
 import io
 import json
@@ -47,6 +48,16 @@ REQUIRED_ARRAYS = {
     "rip.rho/1": {"rho": (7,), "rho_cov": (7, 7)},
     "rip.linear/1": {"A": (4, 4), "B": (4, 1)},
     "rip.gains/1": {"K": (1, 4), "dt": ()},
+}
+#: Every array each schema names (docs/contract.md, Artefacts): only these members are
+#: loaded; any other member of the file is neither decompressed nor kept.
+SCHEMA_ARRAYS = {
+    "rip.rho/1": ("rho", "rho_cov", "std", "ci95", "names", "rho_ls", "rho_cov_ls", "delay", "delay_std",
+                  "beta_offset", "beta_offset_std", "feedback_K", "feedback_about", "feedback_v0",
+                  "feedback_estimated", "feedback_cov", "feedback_velocity_cutoff"),
+    "rip.linear/1": ("A", "B", "Ad", "Bd", "dt", "rho", "sigma", "delay", "Ad_aug", "Bd_aug"),
+    "rip.gains/1": ("K", "dt", "checked_dt", "delay", "closed_loop_poles", "method", "Q", "R", "requested_poles",
+                    "swingup_params", "swingup_names", "swingup_rho"),
 }
 
 
@@ -105,6 +116,29 @@ def max_input_bytes() -> int:
     if not (math.isfinite(megabytes) and megabytes > 0):
         raise InputError(f"the input size limit must be a positive number of megabytes, got {megabytes:g}")
     return int(min(megabytes, 1e9) * 2**20)
+
+
+def env_limit(name: str, default: float, what: str) -> float:
+    """A bound of this run from the environment variable ``name`` (a positive number), else ``default``.
+
+    One reader for every bound an environment variable overrides (docs/contract.md,
+    Every command), so each refuses a bad value the same way, naming the variable.
+    """
+    text = os.environ.get(name, "").strip()
+    if not text:
+        return default
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(f"{name} must be a positive number ({what}), got {clip(text)}")
+    return value
+
+
+def max_unpacked_bytes() -> int:
+    """The most an artefact's members may unpack to in all: RIP_MAX_UNPACKED_MB, else 64 MB."""
+    return int(min(env_limit("RIP_MAX_UNPACKED_MB", DEFAULT_MAX_UNPACKED_MB, "megabytes"), 1e9) * 2**20)
 
 
 def _read_limited(handle, limit: int, where: str) -> bytes:
@@ -313,7 +347,12 @@ def load_artefact(path: str | Path, expect: str | tuple[str, ...]) -> Artefact:
     _check_members(data, where)
     try:
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
-            arrays = {key: npz[key] for key in npz.files}
+            # The schema first: it says which members are read; the others stay packed.
+            present = set(npz.files)
+            head = {key: npz[key] for key in ("schema", "meta") if key in present}
+            named = head.get("schema")
+            wanted = SCHEMA_ARRAYS.get(str(named), ()) if named is not None and named.dtype.kind == "U" else ()
+            arrays = {**head, **{key: npz[key] for key in wanted if key in present}}
     except ValueError as exc:
         if "pickle" in str(exc).lower():
             raise InputError(f"{where}: holds pickled objects, which rip never loads") from None
@@ -355,6 +394,9 @@ def load_artefact(path: str | Path, expect: str | tuple[str, ...]) -> Artefact:
 #: artefacts hold a few kilobytes; beyond these a file is damaged or hostile.
 MAX_MEMBER_BYTES = 64 * 2**20
 MAX_MEMBERS = 256
+#: Default largest total an artefact's members unpack to [MB]; RIP_MAX_UNPACKED_MB raises it.
+DEFAULT_MAX_UNPACKED_MB = 64
+UNPACKED_HINT = "raise the limit with RIP_MAX_UNPACKED_MB=N"
 #: Largest ``meta`` JSON [characters] and nesting depth.
 MAX_META_CHARS = 4 * 2**20
 MAX_META_DEPTH = 64
@@ -375,6 +417,12 @@ def _check_members(data: bytes, where: str) -> None:
         members = archive.infolist()
         if len(members) > MAX_MEMBERS:
             raise InputError(f"{where}: has {len(members)} members; a rip artefact has at most {MAX_MEMBERS}")
+        # The zip's own sizes, summed before any member is decompressed: 20 members of 64 MB
+        # of zeros pack into 1 MB.
+        total, limit = sum(info.file_size for info in members), max_unpacked_bytes()
+        if total > limit:
+            raise InputError(f"{where}: its members unpack to {_size_text(total)} in all, above the "
+                             f"{_size_text(limit)} limit (rip's artefacts hold kilobytes); {UNPACKED_HINT}")
         for info in members:
             name = clip_path(info.filename, 40)
             if not info.filename.endswith(".npy"):
@@ -392,8 +440,7 @@ def _check_members(data: bytes, where: str) -> None:
                     else:
                         raise ValueError("unknown .npy version")
                     header = handle.tell() if handle.seekable() else None
-            except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error, NotImplementedError,
-                    RuntimeError, SyntaxError, TypeError, KeyError):
+            except Exception:  # noqa: BLE001 - NumPy parses a damaged header with ast/tokenize: any of their errors
                 raise InputError(f"{where}: member {name} is not a readable .npy array") from None
             if dtype.hasobject:
                 raise InputError(f"{where}: holds pickled objects, which rip never loads")
@@ -525,6 +572,9 @@ def resolve_output(path: str | Path, option: str = "output") -> _Target:
         raise InputError(f"{where}: the path is {len(raw)} bytes long, beyond the system's limit of {PATH_MAX - 1}")
     if b"\x00" in raw:
         raise InputError(f"{where}: the path holds a NUL character")
+    if raw.endswith(b"/") and not os.path.isdir(raw):
+        # Path() would drop the slash and write a file of that name.
+        raise InputError(f"{where}: names a folder (it ends in /) that does not exist; give a file name")
     path = Path(path)
     longest = max((len(os.fsencode(part)) for part in path.parts), default=0)
     if longest > NAME_MAX:
@@ -610,6 +660,9 @@ class Transaction:
         self._claims: dict[tuple, str] = {}
         self._staged: list[tuple[str | Path, bytes]] = []
         self._temps: list[str] = []
+        #: Every output is in place (the last rename done), and their paths.
+        self.committed = False
+        self.written: list[str] = []
 
     # -- context --------------------------------------------------------------------
     def __enter__(self) -> "Transaction":
@@ -665,35 +718,88 @@ class Transaction:
 
     # -- after the run --------------------------------------------------------------
     def commit(self) -> None:
-        """Write every staged output; all regular files are renamed into place last."""
+        """Write every staged output, all or nothing (docs/contract.md, Outputs).
+
+        Temporary files first, then the in-place outputs (devices, FIFOs, standard
+        output), then the renames. Before each rename the previous file is kept (a hard
+        link, else a copy); a failure or a signal before the last rename puts every
+        file already replaced back, and the message says what happened.
+        """
         staged, self._staged = self._staged, []
-        renames = []
-        current = None
+        renames, replaced, written = [], [], []
+        current, partly = None, False
         try:
             targets = [(path, resolve_output(path), data) for path, data in staged]
             for current, target, data in targets:
                 if target.how == "replace":
                     renames.append((self._write_temp(target.path, data), target.path))
             for current, target, data in targets:
+                partly = target.how != "replace"
                 if target.how == "stdout":
-                    if sys.stdout is None:  # started with standard output closed
-                        raise ValueError("standard output is closed")
-                    sys.stdout.flush()
-                    out = sys.stdout.buffer
-                    out.write(data)
-                    out.flush()
+                    write_stdout(data)
+                    written.append("- (standard output)")
                 elif target.how == "in_place":
                     with open(target.path, "wb") as handle:
                         handle.write(data)
+                    written.append(clip_path(current))
+            partly = False
             for tmp_name, final in renames:
                 current = final
+                backup = self._keep_previous(final)
                 os.replace(tmp_name, final)
                 self._temps.remove(tmp_name)
-        except (OSError, ValueError) as exc:  # ValueError: standard output was closed
+                replaced.append((final, backup))
+            self.committed = True
+            self.written += [str(path) for path, _ in staged]
+        except BaseException as exc:
+            restored = self._roll_back(replaced)
+            if isinstance(exc, InputError) or not isinstance(exc, (OSError, ValueError)):
+                raise  # a temporary file refused (nothing replaced yet), or Ctrl-C, SIGTERM, SIGHUP
             name = "- (standard output)" if str(current) == "-" else clip_path(current)
-            raise InputError(f"output {name}: cannot be written ({_strerror(exc)}); no output was replaced") from None
+            story = _commit_story(written, replaced, restored)
+            if partly:  # written in place: what reached it before the failure stays
+                story += f"; {name} may hold the start of its output"
+            raise InputError(f"output {name}: cannot be written ({_strerror(exc)}); {story}") from None
         finally:
             self.abort()
+
+    def _keep_previous(self, final: Path) -> str | None:
+        """A copy of the file ``final`` names (a hard link when the file system allows), or None."""
+        if not os.path.lexists(final):
+            return None
+        directory = final.parent if str(final.parent) else Path(".")
+        fd, keep = tempfile.mkstemp(prefix=".rip-previous.", suffix=".tmp", dir=directory)
+        os.close(fd)
+        self._temps.append(keep)
+        try:
+            os.unlink(keep)
+            os.link(final, keep)
+        except OSError:
+            import shutil
+
+            shutil.copy2(final, keep)
+        return keep
+
+    def _roll_back(self, replaced: list) -> list[str]:
+        """Put back every file already replaced (signals held meanwhile); the ones that could not be."""
+        import signal
+
+        failed = []
+        held = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+        try:
+            for final, keep in reversed(replaced):
+                try:
+                    if keep is None:
+                        os.unlink(final)
+                    else:
+                        os.replace(keep, final)
+                        self._temps.remove(keep)
+                except OSError as exc:
+                    failed.append(f"{clip_path(final)} ({_strerror(exc)})")
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        return failed
 
     def commit_one(self, path: str | Path, data: bytes) -> None:
         self._staged.append((path, data))
@@ -724,6 +830,43 @@ class Transaction:
         # mkstemp makes the file private (0600); give it the mode a plain open() would.
         os.chmod(tmp_name, _output_mode(path))
         return tmp_name
+
+
+def _commit_story(written: list[str], replaced: list, failed: list[str]) -> str:
+    """What a failed commit left behind, for its message."""
+    if failed:
+        story = (f"the outputs already replaced were put back except {', '.join(failed)}, "
+                 "which now hold this run's output")
+    elif replaced:
+        story = f"no output was replaced ({len(replaced)} already renamed were put back)"
+    else:
+        story = "no output was replaced"
+    if written:
+        story += f"; {', '.join(written)} had already been written (written in place, it cannot be taken back)"
+    return story
+
+
+def write_stdout(data: bytes) -> None:
+    """Write ``data`` to standard output, every byte or an OSError (a short write is one).
+
+    Written straight to the descriptor, each ``os.write`` checked: a file-size limit
+    (EFBIG under ``ulimit -f``), a full disk or a closed pipe fails the run.
+    """
+    if sys.stdout is None:  # started with standard output closed
+        raise ValueError("standard output is closed")
+    sys.stdout.flush()
+    try:
+        fd = sys.stdout.fileno()
+    except (OSError, ValueError, AttributeError):  # not a descriptor (a test's captured stream)
+        sys.stdout.buffer.write(data)
+        sys.stdout.buffer.flush()
+        return
+    view = memoryview(data)
+    while view:
+        n = os.write(fd, view)
+        if n <= 0:
+            raise OSError(errno.EIO, "short write")
+        view = view[n:]
 
 
 def note_warnings(messages) -> None:

@@ -22,7 +22,7 @@ import typer
 
 from . import defaults as D, render
 from .differentiate import DIFFERENTIATORS, differentiator_help
-from .output import EXIT_CHECK_FAILED, Output, claim_outputs, json_default, run
+from .output import EXIT_CHECK_FAILED, Output, claim_outputs, echo, json_default, run
 from .validation import lookup_key, parse_angle, parse_floats, parse_state
 
 app = typer.Typer(
@@ -519,7 +519,7 @@ def show(
             out.emit({"key": get, "value": value})
         else:
             # Plain text for $(shell ...) and $(...): a number as Python prints it, text as is.
-            typer.echo(value if isinstance(value, str) else json.dumps(value))
+            echo(value if isinstance(value, str) else json.dumps(value))
         return
     out.emit(document)
     if not out.human:
@@ -604,6 +604,9 @@ def verify(
     if plot is not None:
         plot_format(plot)
     claim_outputs(("--report", report), ("--plot", plot), inputs=(gains, rig_file, model))
+    from .montecarlo import check_plants
+
+    check_plants(monte_carlo, f"--monte-carlo {monte_carlo}")  # before any plant is drawn
     parts = [part.strip() for item in x0 for part in item.split(";") if part.strip()] if x0 else []
     if any(part.lower() == "hanging" for part in parts):
         return _verify_hanging(ctx, out, parts, locals())
@@ -854,6 +857,10 @@ def report(
     if verify_file is not None and given:
         raise InputError(f"--verify reports that run with its own settings; {', '.join(given)} would not apply "
                          "(leave them out, or drop --verify to run verify here)")
+    if verify_file is None:
+        from .montecarlo import check_plants
+
+        check_plants(monte_carlo, f"--monte-carlo {monte_carlo}")
     result = report_files(gains, rig_file, model, logs or (), validate=validate or (), verify_file=verify_file,
                           duration=duration, velocity_cutoff=velocity_cutoff, monte_carlo=monte_carlo, spread=spread,
                           seed=seed)
@@ -870,7 +877,12 @@ def report(
 
 def entry() -> None:
     """Console-script entry point."""
-    app()
+    from .output import finish_streams
+
+    try:
+        app()
+    finally:
+        finish_streams()
 
 
 if __name__ == "__main__":

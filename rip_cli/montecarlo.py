@@ -19,9 +19,11 @@ The core never prints; executors report progress by completed chunks.
 
 from __future__ import annotations
 
+import bisect
+import itertools
 import math
 from dataclasses import dataclass
-from typing import Callable, Iterator, Sequence
+from typing import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -131,10 +133,17 @@ class MonteCarloSpec:
     def n_blocks(self) -> int:
         return -(-self.n_plants // BLOCK)
 
-    def chunks(self, chunk_size: int = DEFAULT_CHUNK) -> list[tuple[int, int]]:
-        """``(start, stop)`` plant ranges of whole blocks, ``chunk_size`` plants or fewer."""
+    def chunks(self, chunk_size: int = DEFAULT_CHUNK) -> Iterator[tuple[int, int]]:
+        """``(start, stop)`` plant ranges of whole blocks, ``chunk_size`` plants or fewer, lazily.
+
+        A generator: however large ``n_plants``, nothing is built here.
+        """
         size = check_chunk_size(chunk_size)
-        return [(start, min(start + size, self.n_plants)) for start in range(0, self.n_plants, size)]
+        return ((start, min(start + size, self.n_plants)) for start in range(0, self.n_plants, size))
+
+    def n_chunks(self, chunk_size: int = DEFAULT_CHUNK) -> int:
+        """How many ranges :meth:`chunks` gives."""
+        return -(-self.n_plants // check_chunk_size(chunk_size))
 
     def block_rngs(self, b: int) -> tuple[np.random.Generator, int]:
         """Block ``b``'s generator of plant draws and the seed of its encoder noise."""
@@ -145,6 +154,30 @@ class MonteCarloSpec:
         """Draw block 0 here, so a covariance too wide to sample fails before any work is sent."""
         rng, _ = self.block_rngs(0)
         self.draws.draw(min(BLOCK, self.n_plants), rng)
+
+
+#: Most plants one run simulates by default (all its Monte Carlos together: a sweep's
+#: designs times its plants); RIP_MAX_PLANTS raises it.
+DEFAULT_MAX_PLANTS = 10_000_000
+PLANTS_HINT = "raise the limit with RIP_MAX_PLANTS=N"
+
+
+def max_plants() -> int:
+    """The plant cap of this run: RIP_MAX_PLANTS, else :data:`DEFAULT_MAX_PLANTS`."""
+    from .artefacts import env_limit
+
+    return int(min(env_limit("RIP_MAX_PLANTS", DEFAULT_MAX_PLANTS, "plants"), 2**62))
+
+
+def check_plants(plants: int, what: str) -> int:
+    """Refuse a run of more than :func:`max_plants` plants, before anything is allocated.
+
+    ``what`` names the options the figure comes from (``--monte-carlo 100000 × 20 designs``).
+    """
+    cap = max_plants()
+    if plants > cap:
+        raise InputError(f"{what} is {plants} plants to simulate; a run simulates at most {cap}; {PLANTS_HINT}")
+    return plants
 
 
 def check_chunk_size(chunk_size) -> int:
@@ -587,7 +620,7 @@ class InProcess:
 
     description = "in-process"
 
-    def imap(self, fn: Callable, tasks: Sequence[tuple]) -> Iterator[tuple[int, object]]:
+    def imap(self, fn: Callable, tasks: Iterable[tuple]) -> Iterator[tuple[int, object]]:
         for i, args in enumerate(tasks):
             yield i, fn(*args)
 
@@ -610,24 +643,33 @@ def run(specs: Sequence[MonteCarloSpec], chunk_size: int = DEFAULT_CHUNK, execut
         A chunk failed for good: the message says how many plants ran.
     """
     chunk_size = check_chunk_size(chunk_size)
+    check_plants(sum(spec.n_plants for spec in specs), "the Monte Carlo")
     executor = executor or InProcess()
     reductions = [Reduction(spec, chunk_size) for spec in specs]
-    tasks = [(spec, start, stop) for spec in specs for start, stop in spec.chunks(chunk_size)]
-    owner = [s for s, spec in enumerate(specs) for _ in spec.chunks(chunk_size)]
+    # Tasks are made as the executor takes them; task i belongs to the spec whose chunks
+    # (counted cumulatively in ``firsts``) contain it.
+    tasks = ((spec, start, stop) for spec in specs for start, stop in spec.chunks(chunk_size))
+    firsts = list(itertools.accumulate((spec.n_chunks(chunk_size) for spec in specs), initial=0))
+    total = firsts[-1]
+
+    def owner(i: int) -> int:
+        return bisect.bisect_right(firsts, i) - 1
+
     done = 0
     try:
         for i, summary in executor.imap(run_chunk, tasks):
-            reductions[owner[i]].add(summary)
+            reductions[owner(i)].add(summary)
             done += 1
             if progress is not None:
-                progress(done, len(tasks))
+                progress(done, total)
     except ChunkFailed as exc:
         if isinstance(exc.cause, RipError):
             raise exc.cause from None
-        spec = specs[owner[exc.task]]
+        spec = specs[owner(exc.task)]
         ran = sum(r.plants_run for r in reductions)
         wanted = sum(s.n_plants for s in specs)
-        start, stop = tasks[exc.task][1:]
+        start = (exc.task - firsts[owner(exc.task)]) * chunk_size
+        stop = min(start + chunk_size, spec.n_plants)
         raise IncompleteMonteCarlo(wanted, ran, f"plants {start}…{stop - 1} of a {spec.n_plants}-plant run "
                                    f"failed: {exc}") from None
     return [r.result() for r in reductions]

@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import json
+import re
 import sys
 from typing import Any, Callable, Optional
 
@@ -25,6 +26,99 @@ from .errors import RipError
 EXIT_CHECK_FAILED = 3
 #: Interrupted (Ctrl-C or SIGTERM); nothing written.
 EXIT_INTERRUPTED = 130
+
+
+# C0 controls but tab and newline, DEL, C1 controls, and the bidirectional overrides: what
+# a terminal would obey instead of print.
+_CONTROL = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f\u202a-\u202e\u2066-\u2069]")
+
+
+def printable(text: str) -> str:
+    """``text`` with every control character written as an escape (``\\x1b``), for a terminal.
+
+    A rig's ``name`` or a file name is the user's text: an escape sequence in it must be
+    shown, never obeyed.
+    """
+    return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}" if ord(m.group()) < 0x100
+                        else f"\\u{ord(m.group()):04x}", text)
+
+
+class OutputStreamError(RipError):
+    """Standard output cannot take what the run prints (closed, full, a closed pipe)."""
+
+    def __init__(self, exc: BaseException | None = None):
+        if exc is None:
+            super().__init__("standard output is closed")
+        else:
+            why = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+            super().__init__(f"standard output cannot be written ({why})")
+
+
+class _Guarded:
+    """``sys.stdout`` or ``sys.stderr`` as seen when written, with its failures decided once.
+
+    Standard output that is closed or fails (ENOSPC, EPIPE, EFBIG) fails the run with
+    :class:`OutputStreamError`. Standard error is best effort: a closed or failing stderr
+    drops the message (there is nowhere to report it) and never fails a run by itself.
+    """
+
+    def __init__(self, name: str):
+        self.name = name
+
+    def _stream(self):
+        return sys.stdout if self.name == "stdout" else sys.stderr
+
+    def _call(self, method: str, *args):
+        stream = self._stream()
+        try:
+            if stream is None:
+                raise ValueError("closed")
+            return getattr(stream, method)(*args)
+        except (OSError, ValueError) as exc:
+            if self.name == "stdout":
+                raise OutputStreamError(None if stream is None or str(exc).startswith(("closed", "I/O operation on closed"))
+                                        else exc) from None
+            return None
+
+    def write(self, text: str):
+        return self._call("write", text)
+
+    def flush(self) -> None:
+        self._call("flush")
+
+    def isatty(self) -> bool:
+        stream = self._stream()
+        try:
+            return bool(stream is not None and stream.isatty())
+        except (OSError, ValueError):
+            return False
+
+    def __getattr__(self, name):
+        return getattr(self._stream(), name)
+
+
+STDOUT, STDERR = _Guarded("stdout"), _Guarded("stderr")
+
+
+def echo(text: str, err: bool = False) -> None:
+    """One line on stdout (checked) or stderr (best effort), its control characters escaped."""
+    stream = STDERR if err else STDOUT
+    stream.write(printable(text) + "\n")
+    stream.flush()
+
+
+def _console(to_stderr: bool, **kwargs):
+    """A rich Console on the guarded stream that escapes control characters in what it prints."""
+    from rich.console import Console
+    from rich.segment import Segment
+
+    class SafeConsole(Console):
+        def _render_buffer(self, buffer):
+            # Rich's own escapes are made from styles here; the text segments are the user's.
+            return super()._render_buffer(Segment(printable(text), style, control) if not control and text
+                                          else Segment(text, style, control) for text, style, control in buffer)
+
+    return SafeConsole(file=STDERR if to_stderr else STDOUT, **kwargs)
 
 
 class Output:
@@ -49,19 +143,15 @@ class Output:
     @property
     def console(self):
         if self._console is None:
-            from rich.console import Console
-
             to_stderr = self.json_mode or self.data_on_stdout
-            self._console = Console(stderr=to_stderr, highlight=False, soft_wrap=False)
+            self._console = _console(to_stderr, highlight=False, soft_wrap=False)
         return self._console
 
     @property
     def err(self):
         if self._err is None:
-            from rich.console import Console
-
             # soft_wrap: a warning stays one line, so scripts can grep stderr.
-            self._err = Console(stderr=True, highlight=False, soft_wrap=True)
+            self._err = _console(True, highlight=False, soft_wrap=True)
         return self._err
 
     @property
@@ -142,20 +232,18 @@ def _progress_lines(description: str):
         percent = 100 * done / total if total else 100
         if percent >= state["next"]:
             state["next"] = (int(percent) // 10 + 1) * 10
-            sys.stderr.write(f"progress: {description} {int(percent)}% ({done} of {total})\n")
-            sys.stderr.flush()
+            echo(f"progress: {description} {int(percent)}% ({done} of {total})", err=True)
 
     return update
 
 
 def _print_json(result: dict, warnings: list[str]) -> None:
-    if sys.stdout is None:  # started with standard output closed
-        raise ValueError("standard output is closed")
     listed = result.setdefault("warnings", [])
     if isinstance(listed, list):
         listed.extend(w for w in warnings if w not in listed)
-    sys.stdout.write(json.dumps(result, allow_nan=False, default=json_default) + "\n")
-    sys.stdout.flush()
+    # json.dumps escapes every control character itself.
+    STDOUT.write(json.dumps(result, allow_nan=False, default=json_default) + "\n")
+    STDOUT.flush()
 
 
 def json_default(value: Any):
@@ -189,12 +277,13 @@ def run(body: Callable) -> Callable:
         from .artefacts import Transaction
         from .errors import RipError
 
-        previous = None
+        previous = {}
         transaction = None
-        try:
-            previous = signal.signal(signal.SIGTERM, _interrupt)
-        except ValueError:  # not the main thread: no handler to install
-            pass
+        for signum in (signal.SIGTERM, signal.SIGHUP):
+            try:
+                previous[signum] = signal.signal(signum, _interrupt)
+            except ValueError:  # not the main thread: no handler to install
+                pass
         try:
             transaction = Transaction(strict=strict, max_input_mb=max_input_mb)
             transaction.result = None
@@ -220,14 +309,23 @@ def run(body: Callable) -> Callable:
 
                     raise InputError("the run needs more memory than this machine has; use a shorter "
                                      "--duration or fewer --monte-carlo plants") from None
+                except OSError as exc:
+                    # Every file rip reads or writes names its own failure; one that escapes
+                    # still gets one line, never a traceback.
+                    from .errors import InputError
+
+                    where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+                    raise InputError(f"{where}{exc.strerror or exc}") from None
                 _print_pending(transaction)
                 transaction.commit()
                 if transaction.result is not None:
                     result, transaction.result = transaction.result, None
                     try:
                         _print_json(result, transaction.warnings)
-                    except (BrokenPipeError, ValueError):
-                        raise RipError("standard output is closed; the JSON result could not be printed") from None
+                    except OutputStreamError as exc:
+                        done = transaction.written
+                        written = f" ({', '.join(done)} written all the same)" if done else ""
+                        raise RipError(f"{exc}: the JSON result could not be printed{written}") from None
                 if code:
                     raise typer.Exit(code)
         except RipError as exc:
@@ -237,19 +335,23 @@ def run(body: Callable) -> Callable:
             # A result computed before the failure (an estimate that is not a pendulum,
             # a warning under --strict) is still printed; no output file is written.
             pending = getattr(transaction, "result", None) if transaction is not None else None
-            if pending is not None:
-                with contextlib.suppress(BrokenPipeError, ValueError):
+            if pending is not None and not isinstance(exc, OutputStreamError):
+                with contextlib.suppress(RipError):
                     _print_json(pending, transaction.warnings)
-            # One line, whatever a user's value put in the message (newlines, form feeds).
+            # One line, whatever a user's value put in the message (newlines, form feeds,
+            # escape sequences).
             message = " ".join(str(exc).split())
-            typer.echo(f"rip: error: {message}", err=True)
+            echo(f"rip: error: {message}", err=True)
             raise typer.Exit(1) from None
         except KeyboardInterrupt:
-            typer.echo("rip: interrupted; no output written", err=True)
+            if transaction is not None and transaction.committed:
+                echo("rip: interrupted after its outputs were written", err=True)
+            else:
+                echo("rip: interrupted; no output written", err=True)
             raise typer.Exit(EXIT_INTERRUPTED) from None
         finally:
-            if previous is not None:
-                signal.signal(signal.SIGTERM, previous)
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
 
     signature = inspect.signature(body)
     extra = [
@@ -268,7 +370,7 @@ def _print_pending(transaction) -> None:
     pending = transaction.pending_warnings()
     for message in pending:
         transaction.warn(message)
-        typer.echo(f"warning: {message}", err=True)
+        echo(f"warning: {message}", err=True)
     if pending and transaction.strict:
         raise _StrictFailure()
 
@@ -281,8 +383,26 @@ class _StrictFailure(RipError):
 
 
 def _interrupt(signum, frame) -> None:
-    """SIGTERM is Ctrl-C: the run stops, temporary files are removed, exit 130."""
+    """SIGTERM and SIGHUP are Ctrl-C: the run stops, temporary files are removed, exit 130."""
     raise KeyboardInterrupt
+
+
+def finish_streams() -> None:
+    """At exit: flush stdout once more, so a closed pipe is not reported by the interpreter.
+
+    What a run printed was flushed and checked already (a failure is its exit 1); this
+    only keeps Python's shutdown from printing "Exception ignored … BrokenPipeError".
+    """
+    import os
+
+    for stream in (sys.stdout, sys.stderr):
+        if stream is None:
+            continue
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            with contextlib.suppress(OSError, ValueError):
+                os.dup2(os.open(os.devnull, os.O_WRONLY), stream.fileno())
 
 
 def claim_outputs(*outputs: tuple[str, Any], inputs: tuple = ()) -> None:

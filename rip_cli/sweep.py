@@ -33,8 +33,23 @@ from .verify import TRAJECTORY_CHECKS, Limits
 
 WEIGHT_NAMES = ("q1", "q2", "q3", "q4", "r")
 GAIN_NAMES = ("k1", "k2", "k3", "k4")
-#: Most designs one sweep runs (a grid grows fast).
+#: Most designs one sweep runs by default (a grid grows fast); RIP_MAX_DESIGNS raises it.
 MAX_DESIGNS = 10_000
+DESIGNS_HINT = "raise the limit with RIP_MAX_DESIGNS=N"
+
+
+def max_designs() -> int:
+    """The design cap of this run: RIP_MAX_DESIGNS, else :data:`MAX_DESIGNS`."""
+    from .artefacts import env_limit
+
+    return int(min(env_limit("RIP_MAX_DESIGNS", MAX_DESIGNS, "designs"), 2**62))
+
+
+def _check_designs(count: int, what: str) -> None:
+    """Refuse more than :func:`max_designs` designs, from the counts alone (nothing is built yet)."""
+    cap = max_designs()
+    if count > cap:
+        raise InputError(f"{what} has {count} designs; rip sweep runs at most {cap}; {DESIGNS_HINT}")
 TABLE_FORMATS = ("csv", "parquet")
 
 
@@ -64,6 +79,7 @@ def parse_range(text: str, option: str) -> np.ndarray:
             start, stop, count = float(match.group(1)), float(match.group(2)), int(match.group(3))
             if count < 1:
                 raise InputError(f"{option} {text}: the count after the second ':' must be at least 1")
+            _check_designs(count, f"{option} {text}")  # before linspace allocates the values
             if match.group(4) == "log":
                 if not (start > 0 and stop > 0):
                     raise InputError(f"{option} {text}: a log range needs START and STOP > 0")
@@ -72,6 +88,8 @@ def parse_range(text: str, option: str) -> np.ndarray:
                 values = np.linspace(start, stop, count)
         else:
             values = np.array([float(part) for part in text.split(",") if part.strip()])
+    except InputError:  # an InputError is a ValueError: the messages above are kept
+        raise
     except ValueError:
         raise InputError(
             f"{option} {text!r}: expected a number, a list a,b,c, or a range START:STOP:N or START:STOP:Nlog"
@@ -88,8 +106,7 @@ def grid(ranges: dict[str, np.ndarray]) -> list[DesignPoint]:
     defaults = dict(zip(WEIGHT_NAMES, (*DEFAULT_Q, DEFAULT_R)))
     axes = [np.atleast_1d(ranges.get(name, defaults[name])) for name in WEIGHT_NAMES]
     count = math.prod(a.size for a in axes)
-    if count > MAX_DESIGNS:
-        raise InputError(f"the grid has {count} designs; rip sweep runs at most {MAX_DESIGNS}")
+    _check_designs(count, "the grid")
     return [DesignPoint(q=tuple(float(v) for v in combo[:4]), r=float(combo[4])) for combo in itertools.product(*axes)]
 
 
@@ -112,8 +129,7 @@ def read_designs(data: bytes, where: str) -> list[DesignPoint]:
         )
     if not points:
         raise InputError(f"{where}: no designs (the file has a header but no rows)")
-    if len(points) > MAX_DESIGNS:
-        raise InputError(f"{where}: {len(points)} designs; rip sweep runs at most {MAX_DESIGNS}")
+    _check_designs(len(points), where)
     return points
 
 
@@ -214,7 +230,7 @@ def sweep(
     """
     from .design import design_for
     from .linearize import augment_delay, linearize
-    from .montecarlo import DEFAULT_CHUNK, MonteCarloSpec, PlantDraws, check_chunk_size
+    from .montecarlo import DEFAULT_CHUNK, MonteCarloSpec, PlantDraws, check_chunk_size, check_plants
     from .montecarlo import run as run_monte_carlo
     from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, StateFeedback
     from .simulate import n_samples
@@ -225,6 +241,7 @@ def sweep(
         raise InputError("rip sweep needs at least one design")
     if isinstance(monte_carlo, bool) or int(monte_carlo) != monte_carlo or monte_carlo < 1:
         raise InputError(f"--monte-carlo must be a whole number of plants >= 1, got {monte_carlo!r}")
+    check_plants(len(points) * int(monte_carlo), f"--monte-carlo {monte_carlo} for each of {len(points)} designs")
     chunk_size = check_chunk_size(chunk_size or DEFAULT_CHUNK)
     sensors = rig.require("sensors", "sweep")
     actuator = rig.require("actuator", "sweep")

@@ -5,6 +5,10 @@ needs a dot there); lab users write them as numbers, and YAML 1.2 reads them so.
 :class:`RipLoader` is a ``SafeLoader`` (no Python objects, no code) that also
 
 - reads YAML 1.2 floats: ``5e-5``, ``1E3``, ``+2.5e+3``, ``.5``;
+- reads YAML 1.2 integers: ``04000`` is 4000 (not YAML 1.1's octal 2048; ``0o4000`` is
+  octal), and ``1:00`` is the text it looks like (not YAML 1.1's sexagesimal 60);
+- counts nodes while composing, so a long list is refused after :data:`MAX_NODES`
+  nodes, not once the whole document is built;
 - refuses a duplicate key (the last one would silently win) naming it and its line;
 - refuses aliases that expand beyond :data:`MAX_NODES` nodes (a "billion laughs"
   bomb of 1.6 KB otherwise becomes gigabytes once anything walks it), nesting deeper
@@ -25,6 +29,11 @@ MAX_NODES = 10_000
 MAX_DEPTH = 32
 #: Longest integer literal, in digits.
 MAX_DIGITS = 400
+
+# YAML 1.2 (core schema) integers: decimal (leading zeros too), 0o octal, 0x hex; 0b and
+# '_' as PyYAML has them; no sexagesimal.
+_INT_12 = re.compile(r"^(?:[-+]?[0-9][0-9_]*|[-+]?0o[0-7_]+|[-+]?0x[0-9a-fA-F_]+|[-+]?0b[01_]+)$")
+_INT_BASES = {"0o": 8, "0x": 16, "0b": 2}
 
 # YAML 1.2 (core schema) floats, and YAML 1.1's with a dot, as SafeLoader has them.
 _FLOAT_12 = re.compile(
@@ -49,12 +58,17 @@ class RipLoader(yaml.SafeLoader):
     """``SafeLoader`` with YAML 1.2 floats, no duplicate keys and bounded expansion."""
 
     _depth = 0
+    _nodes = 0
 
     def compose_node(self, parent, index):
         self._depth += 1
+        self._nodes += 1
         try:
             if self._depth > MAX_DEPTH:
                 raise _Refused(f"nested more than {MAX_DEPTH} levels deep", self.peek_event().start_mark)
+            if self._nodes > MAX_NODES:
+                # Counted as the parser goes: a 2-million-item list stops here, not once built.
+                raise _Refused(f"holds more than {MAX_NODES} values; not a rig file", self.peek_event().start_mark)
             return super().compose_node(parent, index)
         finally:
             self._depth -= 1
@@ -81,17 +95,27 @@ class RipLoader(yaml.SafeLoader):
         digits = sum(ch.isdigit() for ch in str(node.value))
         if digits > MAX_DIGITS:
             raise _Refused(f"an integer of {digits} digits; no rig value needs more than {MAX_DIGITS}", node.start_mark)
-        return super().construct_yaml_int(node)
+        text = str(self.construct_scalar(node)).replace("_", "")
+        sign = -1 if text.startswith("-") else 1
+        text = text.lstrip("+-")
+        base = _INT_BASES.get(text[:2].lower(), 10)
+        try:
+            return sign * int(text[2:] if base != 10 else text, base)
+        except ValueError:  # an explicit !!int on text that is none (1:00, 0o9)
+            raise _Refused(f"'{text[:40]}' is tagged !!int but is not a YAML 1.2 integer", node.start_mark) from None
 
 
 RipLoader.add_constructor("tag:yaml.org,2002:int", RipLoader.construct_yaml_int)
-# A resolver list of our own (add_implicit_resolver would append after YAML 1.1's float).
+# A resolver list of our own (add_implicit_resolver would append after YAML 1.1's).
+_OWN = ("tag:yaml.org,2002:float", "tag:yaml.org,2002:int")
 RipLoader.yaml_implicit_resolvers = {
-    first: [(tag, regexp) for tag, regexp in resolvers if tag != "tag:yaml.org,2002:float"]
+    first: [(tag, regexp) for tag, regexp in resolvers if tag not in _OWN]
     for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
 }
 for _first in "-+0123456789.":
     RipLoader.yaml_implicit_resolvers.setdefault(_first, []).insert(0, ("tag:yaml.org,2002:float", _FLOAT_12))
+for _first in "-+0123456789":
+    RipLoader.yaml_implicit_resolvers[_first].insert(1, ("tag:yaml.org,2002:int", _INT_12))
 
 
 def _expanded_size(root) -> int:

@@ -75,9 +75,12 @@ def test_input_size_limit_is_named_and_can_be_raised(tmp_path, monkeypatch):
 def test_memory_is_estimated_before_a_run(chain, monkeypatch):
     res = run_rip("simulate", QUBE, "-o", "/dev/null", "--duration", "200000")
     assert res.exit_code == 1 and "needs about 93.1 GB of memory" in res.stderr
-    # The Monte Carlo runs a chunk at a time: the chunk is what must fit in memory.
+    # The Monte Carlo runs a chunk at a time: the chunk is what must fit in memory (the
+    # plant cap, docs/contract.md, Every command, raised so the memory estimate is reached).
+    monkeypatch.setenv("RIP_MAX_PLANTS", str(10**10))
     res = run_rip("verify", chain / "gains.npz", "--rig", QUBE, "--monte-carlo", str(10**9), "--chunk-size", str(10**9))
     assert res.exit_code == 1 and "TB of memory" in res.stderr and "--chunk-size" in res.stderr
+    monkeypatch.delenv("RIP_MAX_PLANTS")
     monkeypatch.setenv("RIP_MAX_MEMORY_MB", "1")
     res = run_rip("simulate", QUBE, "-o", "/dev/null", "--duration", "10")
     assert res.exit_code == 1 and "1 MB is available" in res.stderr
