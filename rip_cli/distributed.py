@@ -24,8 +24,15 @@ from .montecarlo import ChunkFailed
 
 #: Times a chunk that raised is resubmitted before the run gives up.
 RETRIES = 3
-#: Seconds to wait for a remote scheduler to answer.
+#: Seconds to wait for a remote scheduler to accept the connection.
 CONNECT_TIMEOUT = 10
+#: Seconds the whole connection may take, the Dask handshake included (a service that
+#: accepts but never speaks Dask); RIP_DASK_TIMEOUT changes it.
+HANDSHAKE_TIMEOUT = 30
+#: Memory a local worker process takes at least [bytes] (the interpreter, NumPy, SciPy and
+#: distributed imported: ~250 MB measured), for the check before a LocalCluster starts.
+WORKER_BYTES = 300 * 2**20
+WORKERS_HINT = "raise the limit with RIP_MAX_WORKERS=N"
 INSTALL_HINT = "--dask needs dask.distributed, which is not installed: pip install 'rip-cli[dask]'"
 ADDRESS_HELP = "expected local, local:W (W worker processes) or a scheduler address such as tcp://host:8786"
 
@@ -39,9 +46,62 @@ def parse_address(address: str) -> tuple[str, int | None]:
         if workers is not None and not 1 <= workers <= 1024:
             raise InputError(f"--dask {address}: the number of local workers must be 1 to 1024")
         return "local", workers
-    if re.fullmatch(r"(tcp|tls|ws|wss|inproc|ucx)://[^\s/]+(:\d+)?/?", text):
+    match = re.fullmatch(r"(tcp|tls|ws|wss|inproc|ucx)://([^\s/]+?)(:\d+)?/?", text)
+    if match:
+        if match.group(1) in ("tcp", "tls", "ws", "wss") and match.group(3) is None:
+            raise InputError(f"--dask {address}: no port; give the scheduler's, e.g. {match.group(1)}://"
+                             f"{match.group(2)}:8786")
         return "remote", None
     raise InputError(f"--dask {address!r}: {ADDRESS_HELP}")
+
+
+def usable_cores() -> int:
+    """Cores this process may run on (its affinity, else the machine's)."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def check_local_workers(workers: int) -> None:
+    """Refuse ``local:W`` beyond the cores or the memory of this machine, before any process starts.
+
+    More worker processes than cores only compete for them; each takes
+    :data:`WORKER_BYTES`. RIP_MAX_WORKERS raises the core bound, RIP_MAX_MEMORY_MB the
+    memory figure.
+    """
+    from .artefacts import check_memory, env_limit
+
+    cores = usable_cores()
+    cap = int(env_limit("RIP_MAX_WORKERS", cores, "worker processes"))
+    if workers > cap:
+        raise InputError(f"--dask local:{workers}: {workers} worker processes on {cores} cores "
+                         f"(at most {cap}); {WORKERS_HINT}")
+    check_memory(workers * WORKER_BYTES, f"--dask local:{workers} ({workers} worker processes)",
+                 "give fewer workers")
+
+
+@contextlib.contextmanager
+def _deadline(seconds: float, what: str):
+    """Raise an InputError if the block takes longer than ``seconds`` (main thread only; else no bound)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def expired(signum, frame):
+        raise InputError(f"{what}: no Dask answer within {seconds:g} s (is it a Dask scheduler?); "
+                         "RIP_DASK_TIMEOUT=S waits longer")
+
+    previous = signal.signal(signal.SIGALRM, expired)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
 
 
 def _import_distributed():
@@ -60,21 +120,32 @@ def connect(address: str) -> Iterator["DaskExecutor"]:
     (``local:W``: W of them) on 127.0.0.1; anything else is a running scheduler.
     """
     kind, workers = parse_address(address)
+    if kind == "local":
+        workers = workers or usable_cores()
+        check_local_workers(workers)
     distributed = _import_distributed()
     with contextlib.ExitStack() as stack:
         if kind == "local":
             cluster = stack.enter_context(distributed.LocalCluster(
-                n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                n_workers=workers, threads_per_worker=1, processes=True,
                 host="127.0.0.1", dashboard_address=":0", silence_logs=50,
             ))
             client = stack.enter_context(distributed.Client(cluster))
             local = True
         else:
             local = False
+            from .artefacts import env_limit
+
+            where = f"--dask {address.strip()}"
             try:
-                client = stack.enter_context(distributed.Client(address.strip(), timeout=CONNECT_TIMEOUT))
-            except (OSError, TimeoutError) as exc:
-                raise InputError(f"--dask {address}: no scheduler answered ({exc})") from None
+                with _deadline(env_limit("RIP_DASK_TIMEOUT", HANDSHAKE_TIMEOUT, "seconds"), where):
+                    client = distributed.Client(address.strip(), timeout=CONNECT_TIMEOUT)
+            except InputError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - a peer that is no Dask scheduler fails anywhere in the protocol
+                raise InputError(f"{where}: no Dask scheduler answered ({type(exc).__name__}: "
+                                 f"{str(exc)[:120]})") from None
+            stack.enter_context(client)
         yield DaskExecutor(client, address=address.strip(), local=local)
 
 

@@ -228,35 +228,74 @@ def check_time(t: np.ndarray, where: str, column: str = "t", rel_tol: float = 0.
 GLOB_CHARS = "*?["
 
 
+#: Most log files, and most bytes of logs in all [MB], one option's folders and patterns
+#: expand to by default; RIP_MAX_LOG_FILES and RIP_MAX_LOGS_MB raise them.
+DEFAULT_MAX_LOG_FILES = 1000
+DEFAULT_MAX_LOGS_MB = 1024
+
+
 def expand_log_paths(paths, option: str = "log") -> list[str]:
     """Log paths as given, with a folder read as its ``*.csv`` files and a pattern as its matches.
 
     A lab's held-out experiments are a folder of files; ``--validate held/*.csv``
     unquoted would give the option only the first of them (the shell expands the
     pattern), so a folder (``held/``) or a quoted pattern (``'held/*.csv'``) is expanded
-    here, sorted. ``-`` and existing files are kept as they are.
+    here, sorted. ``-`` and existing files are kept as they are. Only regular files
+    are taken from a folder or a pattern: a FIFO or a device there (which would block or
+    never end) is skipped.
+
+    The expansion is bounded before any file is read (docs/contract.md, Every command):
+    at most RIP_MAX_LOG_FILES files (default 1000) and RIP_MAX_LOGS_MB megabytes in all
+    (default 1024).
 
     Raises
     ------
     InputError
-        A folder without ``*.csv`` files, a pattern that matches nothing (named with
-        ``option``).
+        A folder without ``*.csv`` files, a pattern that matches nothing, too many files
+        or bytes (named with ``option``).
     """
     import glob
+    import itertools
     import os
+    import stat
 
+    from .artefacts import _size_text, env_limit
+
+    most = int(env_limit("RIP_MAX_LOG_FILES", DEFAULT_MAX_LOG_FILES, "log files"))
+    limit = int(min(env_limit("RIP_MAX_LOGS_MB", DEFAULT_MAX_LOGS_MB, "megabytes"), 1e9) * 2**20)
     out: list[str] = []
+    total = 0
+
+    def regular(candidates, text: str) -> list[str]:
+        nonlocal total
+        found = []
+        # One more than the bound is enough to refuse: 100 000 names are never listed.
+        for name in itertools.islice(candidates, most + 1 - len(out)):
+            try:
+                st = os.stat(name)
+            except OSError:
+                continue
+            if stat.S_ISREG(st.st_mode):
+                found.append(name)
+                total += st.st_size
+        if len(out) + len(found) > most:
+            raise InputError(f"{option} {text}: more than {most} log files; RIP_MAX_LOG_FILES=N raises the limit")
+        if total > limit:
+            raise InputError(f"{option} {text}: the logs hold {_size_text(total)}, above the {_size_text(limit)} "
+                             "limit for one run; RIP_MAX_LOGS_MB=N raises it")
+        return sorted(found)
+
     for path in paths:
         text = str(path)
         if text == "-" or os.path.isfile(text):
             out.append(text)
         elif os.path.isdir(text):
-            found = sorted(glob.glob(os.path.join(glob.escape(text), "*.csv")))
+            found = regular(glob.iglob(os.path.join(glob.escape(text), "*.csv")), text)
             if not found:
                 raise InputError(f"{option} {text}: is a folder without *.csv files")
             out += found
         elif any(c in text for c in GLOB_CHARS):
-            found = sorted(p for p in glob.glob(text) if os.path.isfile(p))
+            found = regular(glob.iglob(text), text)
             if not found:
                 raise InputError(f"{option} {text}: no file matches the pattern")
             out += found
