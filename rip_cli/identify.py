@@ -1228,7 +1228,10 @@ def fractional_shift(unexplained: dict, best: int) -> float:
     curvature = left - 2.0 * mid + right
     if not (math.isfinite(curvature) and curvature > 0):
         return best
-    return round(2.0 * (best + 0.5 * (left - right) / curvature)) / 2.0
+    vertex = round(2.0 * (best + 0.5 * (left - right) / curvature)) / 2.0
+    # Within half a sample of ``best``: a neighbour below ``mid`` (the search's edge, a log in
+    # raw counts) would put it at a whole shift nobody measured.
+    return min(max(vertex, best - 0.5), best + 0.5)
 
 
 def junk_advice(segments, skip: int = 0) -> list[str]:

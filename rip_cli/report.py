@@ -568,13 +568,53 @@ def check_chain(gains, rig, model, verify_report: dict | None, verify_report_pat
     result = _run_verify(gains, rig, model, settings)
     rerun = result.to_dict()
     problems = _json_mismatches(verify_report, rerun, gains[0], verify_report_path)
+    derived, forged = _rederived(verify_report, verify_report_path)
+    problems += forged
     return Checked(
         result, verify_report["checks"], verify_report.get("monte_carlo"), verify_report["limits"],
         list(dict.fromkeys([*verify_report.get("warnings", []), *rerun["warnings"], *problems])),
         list(dict.fromkeys([*verify_report.get("mismatches", []), *rerun["mismatches"], *problems])),
         f"from {verify_report_path}, its nominal runs re-run here for the pictures",
-        bool(verify_report.get("passed")),
+        derived,
     )
+
+
+def _rederived(report: dict, where: str) -> tuple[bool, list[str]]:
+    """Pass/fail of a verify JSON re-derived from each check's value, limit and comparison.
+
+    Returns whether every check passes by its own numbers, and where the file's flags say
+    otherwise (a ``passed`` edited to true, ``"yes"``, NaN; a Monte Carlo whose counts and
+    rate disagree): such a file is NOT VERIFIED, whatever it claims (docs/contract.md,
+    rip report).
+    """
+    from .artefacts import clip
+    from .verify import _COMPARE
+
+    problems, verdicts = [], []
+    for check in report["checks"]:
+        value, limit = check["value"], check["limit"]
+        # No value (JSON's null for a non-finite one): nothing to pass on.
+        passes = value is not None and bool(_COMPARE[check["comparison"]](value, limit))
+        verdicts.append(passes)
+        if check.get("passed") is not passes:
+            problems.append(f"{where}: check '{check['name'][:40]}' says passed = {clip(check.get('passed'), 20)}, "
+                            f"but its value {value} against {check['comparison']} {limit:g} "
+                            f"{'passes' if passes else 'fails'}")
+    if report["passed"] is not all(verdicts):
+        problems.append(f"{where}: says passed = {clip(report['passed'], 20)}, but its checks "
+                        f"{'pass' if all(verdicts) else 'do not all pass'} by their own values")
+    mc = report.get("monte_carlo")
+    if mc:
+        rate = mc["passed_plants"] / mc["plants"] if mc["plants"] > 0 else math.nan
+        if not math.isclose(rate, mc["success_rate"], rel_tol=1e-9, abs_tol=1e-12):
+            problems.append(f"{where}: its Monte Carlo says {mc['passed_plants']:g} of {mc['plants']:g} plants "
+                            f"passed but a success rate of {mc['success_rate']:g}")
+        for check in report["checks"]:
+            if check["name"] == "monte_carlo_success" and check["value"] is not None and not math.isclose(
+                    check["value"], mc["success_rate"], rel_tol=1e-9, abs_tol=1e-12):
+                problems.append(f"{where}: check 'monte_carlo_success' is {check['value']:g} but its Monte Carlo's "
+                                f"success rate is {mc['success_rate']:g}")
+    return all(verdicts) and not problems, problems
 
 
 @dataclass
@@ -1161,7 +1201,11 @@ def _well_formed(report: dict) -> bool:
     if not (isinstance(report["K"], list) and len(report["K"]) == 4 and all(number(k) for k in report["K"])
             and all(number(report["rho"].get(name)) for name in RHO_NAMES)):
         return False
-    if not all(isinstance(c, dict) and isinstance(c.get("name"), str) and isinstance(c.get("passed"), bool)
+    if not all(isinstance(report.get(key, []), list) and all(isinstance(m, str) for m in report.get(key, []))
+               for key in ("warnings", "mismatches")):
+        return False
+    # A check's ``passed`` may hold anything: it is re-derived (_rederived), not believed.
+    if not all(isinstance(c, dict) and isinstance(c.get("name"), str)
                and c.get("comparison") in _SYMBOLS and number(c.get("value"), none_ok=True) and number(c.get("limit"))
                and isinstance(c.get("description", ""), str) for c in checks):
         return False
