@@ -17,14 +17,31 @@
 
 RIG     ?= configs/qube_servo2.yaml
 RIP     ?= rip
-OUT     ?= out/$(basename $(notdir $(RIG)))
+
+# Paths reach the shell quoted, and a value holding a character the shell would act on is
+# refused before anything runs (a file named `x; touch pwned #` must not become a command,
+# not even under `make -n`, whose $(shell ...) still run). Spaces are allowed: `esc` writes
+# them as make's targets need them, `q` quotes a path that has one for the recipes.
+empty :=
+sp    := $(empty) $(empty)
+hash  := \#
+lp    := (
+rp    := )
+esc    = $(subst $(sp),\$(sp),$(1))
+q      = $(if $(findstring $(sp),$(1)),'$(1)',$(1))
+SHELL_CHARS := ; & | < > ` ' " \ * ? [ ] { } ! $$ $(lp) $(rp) $(hash)
+unsafe = $(strip $(foreach c,$(SHELL_CHARS),$(if $(findstring $(c),$(1)),$(c))))
+$(foreach v,RIG OUT LOG RIP DT DELAY EXCITE VALIDATE_EXCITE Q R MC VERIFY_OPTS IDENTIFY_OPTS,\
+  $(if $(call unsafe,$(value $(v))),$(error $(v)=$(value $(v)) holds $(call unsafe,$(value $(v))), which the shell would act on; give a name without it)))
+
+OUT     ?= out/$(subst |,$(sp),$(basename $(notdir $(subst $(sp),|,$(RIG)))))
 # Controller sample time [s] and input delay [samples]: the rig's, unless given.
 ifeq ($(filter clean,$(MAKECMDGOALS)),)
 ifeq ($(origin DT),undefined)
-DT      := $(shell $(RIP) show $(RIG) --get sensors.sample_time)
+DT      := $(shell $(RIP) show $(call q,$(RIG)) --get sensors.sample_time)
 endif
 ifeq ($(origin DELAY),undefined)
-DELAY   := $(shell $(RIP) show $(RIG) --get actuator.delay)
+DELAY   := $(shell $(RIP) show $(call q,$(RIG)) --get actuator.delay)
 endif
 endif
 # Identification experiment: 20 s of rip simulate's default multisine (5 V, 0.5-3 Hz)
@@ -43,7 +60,7 @@ IDENTIFY_OPTS ?=
 .PHONY: demo clean
 .DELETE_ON_ERROR:
 
-IDENTIFY_ARGS = --delay $(DELAY) $(IDENTIFY_OPTS) --refine --compare $(RIG)
+IDENTIFY_ARGS = --delay $(DELAY) $(IDENTIFY_OPTS) --refine --compare $(call q,$(RIG))
 LINEARIZE_ARGS = --dt $(DT) --delay $(DELAY)
 DESIGN_ARGS = --discrete --q $(Q) --r $(R)
 VERIFY_ARGS = --monte-carlo $(MC) $(VERIFY_OPTS)
@@ -59,37 +76,41 @@ endif
 ifeq ($(strip $(DELAY)),)
 $(error could not read actuator.delay from $(RIG) (see the message above); give DELAY=...)
 endif
-$(shell mkdir -p $(OUT))
+$(shell mkdir -p $(call q,$(OUT)))
 $(foreach step,IDENTIFY LINEARIZE DESIGN VERIFY,\
   $(if $(call same,$(file < $(OUT)/$(step).args),$($(step)_ARGS)),,\
     $(file > $(OUT)/$(step).args,$(strip $($(step)_ARGS)))))
 endif
 
-demo: $(OUT)/report.html
+# Targets and prerequisites with their spaces escaped (make splits words at them).
+O  = $(call esc,$(OUT))
+RP = $(call esc,$(RIG))
 
-$(OUT)/log.csv: $(RIG)
-	$(RIP) simulate $(RIG) -o $@ $(EXCITE) --seed 1
+demo: $(O)/report.html
 
-$(OUT)/validate.csv: $(RIG)
-	$(RIP) simulate $(RIG) -o $@ $(VALIDATE_EXCITE) --seed 2
+$(O)/log.csv: $(RP)
+	$(RIP) simulate $(call q,$(RIG)) -o $(call q,$@) $(EXCITE) --seed 1
+
+$(O)/validate.csv: $(RP)
+	$(RIP) simulate $(call q,$(RIG)) -o $(call q,$@) $(VALIDATE_EXCITE) --seed 2
 
 # A simulated log is validated on a second simulated one; a real log has no such twin.
-VALIDATE = $(if $(filter $(OUT)/log.csv,$(LOG)),$(OUT)/validate.csv)
+VALIDATE = $(if $(call same,$(OUT)/log.csv,$(LOG)),$(OUT)/validate.csv)
 
-$(OUT)/rho.npz: $(LOG) $(VALIDATE) $(RIG) $(OUT)/IDENTIFY.args
-	$(RIP) identify $(LOG) -o $@ $(IDENTIFY_ARGS) $(addprefix --validate ,$(VALIDATE))
+$(O)/rho.npz: $(call esc,$(LOG)) $(call esc,$(VALIDATE)) $(RP) $(O)/IDENTIFY.args
+	$(RIP) identify $(call q,$(LOG)) -o $(call q,$@) $(IDENTIFY_ARGS) $(if $(VALIDATE),--validate $(call q,$(VALIDATE)))
 
-$(OUT)/linear.npz: $(OUT)/rho.npz $(OUT)/LINEARIZE.args
-	$(RIP) linearize $< -o $@ $(LINEARIZE_ARGS)
+$(O)/linear.npz: $(O)/rho.npz $(O)/LINEARIZE.args
+	$(RIP) linearize $(call q,$<) -o $(call q,$@) $(LINEARIZE_ARGS)
 
-$(OUT)/gains.npz: $(OUT)/linear.npz $(OUT)/DESIGN.args
-	$(RIP) design $< -o $@ $(DESIGN_ARGS)
+$(O)/gains.npz: $(O)/linear.npz $(O)/DESIGN.args
+	$(RIP) design $(call q,$<) -o $(call q,$@) $(DESIGN_ARGS)
 
-$(OUT)/verify.json: $(OUT)/gains.npz $(OUT)/rho.npz $(RIG) $(OUT)/VERIFY.args
-	$(RIP) verify $< --rig $(RIG) --model $(OUT)/rho.npz $(VERIFY_ARGS) --report $@ --plot $(OUT)/verify.png
+$(O)/verify.json: $(O)/gains.npz $(O)/rho.npz $(RP) $(O)/VERIFY.args
+	$(RIP) verify $(call q,$<) --rig $(call q,$(RIG)) --model $(call q,$(OUT)/rho.npz) $(VERIFY_ARGS) --report $(call q,$@) --plot $(call q,$(OUT)/verify.png)
 
-$(OUT)/report.html: $(OUT)/verify.json $(LOG)
-	$(RIP) report --gains $(OUT)/gains.npz --rig $(RIG) --model $(OUT)/rho.npz --verify $(OUT)/verify.json -o $@
+$(O)/report.html: $(O)/verify.json $(call esc,$(LOG))
+	$(RIP) report --gains $(call q,$(OUT)/gains.npz) --rig $(call q,$(RIG)) --model $(call q,$(OUT)/rho.npz) --verify $(call q,$(OUT)/verify.json) -o $(call q,$@)
 
 clean:
-	rm -rf $(OUT)
+	rm -rf -- $(call q,$(OUT))
