@@ -216,3 +216,119 @@ def test_library_writes_outside_a_transaction_are_atomic(tmp_path):
     with Transaction():
         atomic_write(target, "three")  # never committed: dropped
     assert target.read_text() == "two"
+
+
+# --------------------------------------------------------------------------------------
+# All or nothing across several outputs; standard output checked (docs/contract.md, Outputs)
+
+
+def _failing_second_replace(monkeypatch, exc: BaseException):
+    """``os.replace`` in the commit: the first rename happens, the second raises ``exc``."""
+    real = os.replace
+    calls = []
+
+    def replace(src, dst):
+        if str(src).endswith(".tmp") and not os.path.basename(str(src)).startswith(".rip-previous."):
+            calls.append(dst)
+            if len(calls) == 2:
+                raise exc
+        real(src, dst)
+
+    monkeypatch.setattr(artefacts.os, "replace", replace)
+    return calls
+
+
+def test_a_failed_second_rename_puts_the_first_back(tmp_path, chain, monkeypatch):
+    gains, header = tmp_path / "g.npz", tmp_path / "g.h"
+    gains.write_bytes(PREVIOUS)
+    header.write_bytes(PREVIOUS)
+    _failing_second_replace(monkeypatch, OSError(errno.EIO, os.strerror(errno.EIO)))
+    res = run_rip("design", chain / "linear.npz", "-o", gains, "--export-c", header, "--rig", QUBE)
+    assert res.exit_code == 1
+    assert "Input/output error" in res.stderr and "no output was replaced (1 already renamed were put back)" in res.stderr
+    assert gains.read_bytes() == PREVIOUS and header.read_bytes() == PREVIOUS
+    assert no_temporaries(tmp_path)
+
+
+def test_a_new_output_is_removed_again_when_a_later_rename_fails(tmp_path, chain, monkeypatch):
+    gains, header = tmp_path / "g.npz", tmp_path / "g.h"
+    _failing_second_replace(monkeypatch, OSError(errno.EPERM, os.strerror(errno.EPERM)))
+    res = run_rip("design", chain / "linear.npz", "-o", gains, "--export-c", header, "--rig", QUBE)
+    assert res.exit_code == 1 and "put back" in res.stderr
+    assert not gains.exists() and not header.exists() and no_temporaries(tmp_path)
+
+
+def test_a_signal_between_the_renames_replaces_nothing(tmp_path, chain, monkeypatch):
+    gains, header = tmp_path / "g.npz", tmp_path / "g.h"
+    gains.write_bytes(PREVIOUS)
+    header.write_bytes(PREVIOUS)
+    _failing_second_replace(monkeypatch, KeyboardInterrupt())  # what SIGTERM and SIGHUP raise
+    res = run_rip("design", chain / "linear.npz", "-o", gains, "--export-c", header, "--rig", QUBE)
+    assert res.exit_code == 130 and "interrupted; no output written" in res.stderr
+    assert gains.read_bytes() == PREVIOUS and header.read_bytes() == PREVIOUS and no_temporaries(tmp_path)
+
+
+def test_sighup_is_handled_as_sigterm(tmp_path, chain):
+    fifo = tmp_path / "gains.h"
+    os.mkfifo(fifo)
+    gains = tmp_path / "g.npz"
+    proc = rip_process("design", chain / "linear.npz", "-o", gains, "--export-c", fifo, "--rig", QUBE, "-q",
+                       stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while no_temporaries(tmp_path) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert not no_temporaries(tmp_path), "the run never reached its commit"
+    proc.send_signal(signal.SIGHUP)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and b"interrupted; no output written" in err and b"Traceback" not in err
+    assert not gains.exists() and no_temporaries(tmp_path)
+
+
+def test_a_short_write_to_stdout_is_an_error(tmp_path, chain):
+    """``ulimit -f 4``: the npz does not fit; the run says so instead of exiting 0."""
+    import resource
+
+    def small_files():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
+
+    target = tmp_path / "lin.npz"
+    with open(target, "wb") as out:
+        proc = subprocess.run([sys.executable, "-m", "rip_cli.cli", "linearize", str(QUBE), "-o", "-", "-q"],
+                              stdout=out, stderr=subprocess.PIPE, timeout=60, preexec_fn=small_files)
+    assert proc.returncode == 1, proc.stderr
+    assert b"output - (standard output): cannot be written (File too large)" in proc.stderr
+    assert b"may hold the start of its output" in proc.stderr and b"Traceback" not in proc.stderr
+
+
+def test_a_closed_pipe_is_an_error(tmp_path):
+    """``rip simulate ... -o - | head -c 10``: the log did not all arrive."""
+    proc = rip_process("simulate", QUBE, "-o", "-", "-q", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert len(proc.stdout.read(10)) == 10
+    proc.stdout.close()
+    err = proc.stderr.read()
+    assert proc.wait(timeout=60) == 1, err
+    assert b"Broken pipe" in err and b"Traceback" not in err and b"Exception ignored" not in err
+
+
+@pytest.mark.parametrize("json_flag", [[], ["--json"]], ids=["tables", "json"])
+def test_a_full_stdout_is_one_message(chain, json_flag):
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run([sys.executable, "-m", "rip_cli.cli", "show", str(chain / "gains.npz"), *json_flag],
+                              stdout=full, stderr=subprocess.PIPE, timeout=60)
+    assert proc.returncode == 1
+    lines = proc.stderr.decode().strip().splitlines()
+    assert len(lines) == 1 and "No space left on device" in lines[0] and lines[0].startswith("rip: error:")
+
+
+def test_a_closed_stderr_does_not_fail_a_run(tmp_path):
+    """Progress and warnings have nowhere to go; the run itself still succeeds."""
+    out = tmp_path / "log.csv"
+    proc = subprocess.run([sys.executable, "-m", "rip_cli.cli", "simulate", str(QUBE), "-o", str(out), "--duration", "1"],
+                          stdout=subprocess.DEVNULL, timeout=60, preexec_fn=lambda: os.close(2))
+    assert proc.returncode == 0 and out.stat().st_size > 0
+
+
+def test_an_output_folder_that_does_not_exist_is_refused(tmp_path):
+    res = run_rip("linearize", QUBE, "-o", f"{tmp_path}/newname/")
+    assert res.exit_code == 1 and "names a folder (it ends in /) that does not exist" in res.stderr
+    assert not (tmp_path / "newname").exists()
