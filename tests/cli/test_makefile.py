@@ -74,3 +74,29 @@ def test_chain_runs_then_a_second_make_is_up_to_date_and_options_rerun_only_thei
     changed = make(clone, *args, "IDENTIFY_OPTS=--skip 2")
     assert "rip identify" in changed.stdout and "rip simulate" not in changed.stdout
     assert "rip linearize" in changed.stdout
+
+
+@pytest.mark.parametrize("variable, value", [
+    ("RIG", "x; touch pwned #"),
+    ("RIG", "configs/`touch pwned`.yaml"),
+    ("OUT", "out/$$(touch pwned)"),
+    ("LOG", "a|touch pwned"),
+])
+def test_shell_metacharacters_are_refused_before_anything_runs(clone, variable, value):
+    """Even `make -n` runs $(shell ...): the value is refused before any of them."""
+    res = make(clone, "-n", "demo", f"{variable}={value}")
+    assert res.returncode != 0 and f"{variable}=" in res.stderr and "which the shell would act on" in res.stderr
+    assert not (clone / "pwned").exists() and "Traceback" not in res.stderr
+    res = make(clone, "clean", f"{variable}={value}")
+    assert res.returncode != 0 and not (clone / "pwned").exists()
+
+
+def test_a_rig_path_with_spaces_works(clone):
+    (clone / "my rigs").mkdir()
+    shutil.copy(clone / "configs" / "qube_servo2.yaml", clone / "my rigs" / "q 2.yaml")
+    res = make(clone, "-n", "demo", "RIG=my rigs/q 2.yaml")
+    assert res.returncode == 0, res.stderr
+    assert "rip simulate 'my rigs/q 2.yaml' -o 'out/q 2/log.csv'" in res.stdout
+    assert "--compare 'my rigs/q 2.yaml' --validate 'out/q 2/validate.csv'" in res.stdout
+    assert (clone / "out" / "q 2").is_dir()
+    assert "--dt 0.002 --delay 0" in res.stdout  # read from the rig through its quoted path
