@@ -23,8 +23,17 @@ import yaml
 
 from .errors import InputError
 
-#: Most nodes a document may expand to (aliases counted each time they are used).
+#: Most nodes a document may expand to by default (aliases counted each time they are
+#: used); RIP_MAX_YAML_NODES raises it.
 MAX_NODES = 10_000
+NODES_HINT = "RIP_MAX_YAML_NODES=N raises the limit"
+
+
+def max_nodes() -> int:
+    """The node limit of this run: RIP_MAX_YAML_NODES, else :data:`MAX_NODES`."""
+    from .artefacts import env_limit
+
+    return int(min(env_limit("RIP_MAX_YAML_NODES", MAX_NODES, "YAML values"), 2**40))
 #: Deepest nesting of mappings and sequences.
 MAX_DEPTH = 32
 #: Longest integer literal, in digits.
@@ -59,6 +68,7 @@ class RipLoader(yaml.SafeLoader):
 
     _depth = 0
     _nodes = 0
+    _max_nodes = MAX_NODES
 
     def compose_node(self, parent, index):
         self._depth += 1
@@ -66,9 +76,10 @@ class RipLoader(yaml.SafeLoader):
         try:
             if self._depth > MAX_DEPTH:
                 raise _Refused(f"nested more than {MAX_DEPTH} levels deep", self.peek_event().start_mark)
-            if self._nodes > MAX_NODES:
+            if self._nodes > self._max_nodes:
                 # Counted as the parser goes: a 2-million-item list stops here, not once built.
-                raise _Refused(f"holds more than {MAX_NODES} values; not a rig file", self.peek_event().start_mark)
+                raise _Refused(f"holds more than {self._max_nodes} values; not a rig file ({NODES_HINT})",
+                               self.peek_event().start_mark)
             return super().compose_node(parent, index)
         finally:
             self._depth -= 1
@@ -118,7 +129,7 @@ for _first in "-+0123456789":
     RipLoader.yaml_implicit_resolvers[_first].insert(1, ("tag:yaml.org,2002:int", _INT_12))
 
 
-def _expanded_size(root) -> int:
+def _expanded_size(root, most: int) -> int:
     """Nodes of the document with every alias expanded, counted without expanding them."""
     sizes: dict[int, int] = {}
     open_nodes: set[int] = set()
@@ -135,7 +146,7 @@ def _expanded_size(root) -> int:
         elif isinstance(node, yaml.MappingNode):
             children = [item for pair in node.value for item in pair]
         if done:
-            sizes[id(node)] = min(1 + sum(sizes[id(child)] for child in children), 10 * MAX_NODES)
+            sizes[id(node)] = min(1 + sum(sizes[id(child)] for child in children), 10 * most)
             open_nodes.discard(id(node))
             continue
         open_nodes.add(id(node))
@@ -147,15 +158,17 @@ def _expanded_size(root) -> int:
 def load_yaml(text: str, where: str):
     """Parse one YAML document; an :class:`InputError` naming ``where`` and the line if not."""
     loader = None
+    most = max_nodes()
     try:
         loader = RipLoader(text)
+        loader._max_nodes = most
         node = loader.get_single_node()
         if node is None:
             return None
-        size = _expanded_size(node)
-        if size > MAX_NODES:
-            raise _Refused(f"expands to more than {MAX_NODES} values (aliases used over and over); "
-                           "not a rig file")
+        size = _expanded_size(node, most)
+        if size > most:
+            raise _Refused(f"expands to more than {most} values (aliases used over and over); "
+                           f"not a rig file ({NODES_HINT})")
         return loader.construct_document(node)
     except _Refused as exc:
         at = f", line {exc.line}" if exc.line else ""

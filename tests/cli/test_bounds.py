@@ -203,6 +203,18 @@ def test_a_long_yaml_list_is_refused_while_parsing(tmp_path):
     block = tmp_path / "block.yaml"
     block.write_text("plant:\n" + "  - 1\n" * 500_000)
     assert "more than 10000 values" in one_error(rip_limited("show", block, timeout=60))
+    assert "RIP_MAX_YAML_NODES" in one_error(rip_limited("show", block, timeout=60))
+
+
+def test_the_yaml_node_limit_has_its_override(tmp_path, monkeypatch):
+    from rip_cli.yamlio import load_yaml
+
+    text = "a: [" + ",".join(["1"] * 20_000) + "]\n"
+    monkeypatch.setenv("RIP_MAX_YAML_NODES", "30000")
+    assert len(load_yaml(text, "t")["a"]) == 20_000
+    monkeypatch.setenv("RIP_MAX_YAML_NODES", "100")
+    with pytest.raises(ValueError, match="more than 100 values"):
+        load_yaml(text, "t")
 
 
 # --------------------------------------------------------------------------------------
