@@ -449,7 +449,7 @@ def design(
     swingup = None
     if swing_up:
         swingup = swingup_for_run(job, arm_limit=arm_limit, energy_gain=energy_gain, catch_angle=catch_angle,
-                                  model=model)
+                                  model=model, progress=out.progress("designing the swing-up"))
         arrays.update(swingup.arrays())
         meta = {**job.meta(), "swingup": swingup.params.to_dict()}
     gains_sha256 = save_artefact(output, "rip.gains/1", arrays, meta)
@@ -856,7 +856,7 @@ def report(
                          "(leave them out, or drop --verify to run verify here)")
     result = report_files(gains, rig_file, model, logs or (), validate=validate or (), verify_file=verify_file,
                           duration=duration, velocity_cutoff=velocity_cutoff, monte_carlo=monte_carlo, spread=spread,
-                          seed=seed)
+                          seed=seed, progress=out.progress("reporting"))
     atomic_write(output, result.html)
     summary = result.to_dict()
     summary["output"] = output

@@ -219,12 +219,13 @@ def _concat(parts: Sequence[RunMetrics]) -> RunMetrics:
                          for name in RunMetrics.__dataclass_fields__})
 
 
-def run_chunk(spec: MonteCarloSpec, start: int, stop: int) -> ChunkSummary:
+def run_chunk(spec: MonteCarloSpec, start: int, stop: int, progress=None) -> ChunkSummary:
     """Run plants ``start … stop - 1`` of the Monte Carlo, each from every initial state.
 
     ``start`` is a multiple of :data:`BLOCK`, ``stop`` too unless it is ``n_plants``.
     Without encoder noise the chunk is one vectorised batch; with noise each block is
-    a batch of its own, so each block's noise comes from its own stream.
+    a batch of its own, so each block's noise comes from its own stream. ``progress(done,
+    total)``, optional, follows the chunk's samples.
     """
     if start % BLOCK or not (start < stop <= spec.n_plants) or (stop % BLOCK and stop != spec.n_plants):
         raise InputError(f"Monte Carlo chunk {start}:{stop} is not made of whole blocks of {BLOCK} plants")
@@ -241,14 +242,23 @@ def run_chunk(spec: MonteCarloSpec, start: int, stop: int) -> ChunkSummary:
         rejected += rej
     if batches.loop.noise_std > 0:
         metrics = _concat([
-            batches.run(np.repeat(r, n_x0, axis=0), np.tile(x0, (r.shape[0], 1)), seed)[0]
-            for r, seed in zip(rho, noise_seeds)
+            batches.run(np.repeat(r, n_x0, axis=0), np.tile(x0, (r.shape[0], 1)), seed,
+                        progress=_share(progress, j, len(rho)))[0]
+            for j, (r, seed) in enumerate(zip(rho, noise_seeds))
         ])
     else:
         everything = np.concatenate(rho)
-        metrics, _ = batches.run(np.repeat(everything, n_x0, axis=0), np.tile(x0, (everything.shape[0], 1)), 0)
+        metrics, _ = batches.run(np.repeat(everything, n_x0, axis=0), np.tile(x0, (everything.shape[0], 1)), 0,
+                                 progress=progress)
     parameters, deviations = np.concatenate(parameters), np.concatenate(deviations)
     return summarise(spec, start, stop, metrics, parameters, deviations, sizes, rejected, np.concatenate(rho))
+
+
+def _share(progress, part: int, parts: int):
+    """``progress`` for batch ``part`` of ``parts`` equal batches (``None`` stays ``None``)."""
+    if progress is None:
+        return None
+    return lambda done, total: progress(part * total + done, parts * total)
 
 
 def summarise(spec: MonteCarloSpec, start: int, stop: int, metrics: RunMetrics, parameters: np.ndarray,
@@ -602,7 +612,8 @@ def run(specs: Sequence[MonteCarloSpec], chunk_size: int = DEFAULT_CHUNK, execut
     chunk_size : plants per chunk, a multiple of :data:`BLOCK`.
     executor : object with ``imap(fn, tasks) -> iterator of (task index, result)``
         in completion order (:class:`InProcess`, :class:`rip_cli.distributed.DaskExecutor`).
-    progress : ``progress(done_chunks, total_chunks)`` after each chunk.
+    progress : ``progress(done_plants, total_plants)`` after each chunk; in this process
+        (:class:`InProcess`) also while a chunk runs.
 
     Raises
     ------
@@ -614,13 +625,22 @@ def run(specs: Sequence[MonteCarloSpec], chunk_size: int = DEFAULT_CHUNK, execut
     reductions = [Reduction(spec, chunk_size) for spec in specs]
     tasks = [(spec, start, stop) for spec in specs for start, stop in spec.chunks(chunk_size)]
     owner = [s for s, spec in enumerate(specs) for _ in spec.chunks(chunk_size)]
+    total = sum(stop - start for _, start, stop in tasks)
     done = 0
+    chunk = run_chunk
+    if progress is not None and isinstance(executor, InProcess):
+        # A Monte Carlo of one chunk (fewer plants than --chunk-size) would say nothing
+        # until it ends: in this process each chunk reports its samples as it runs.
+        def chunk(spec, start, stop):
+            size = stop - start
+            return run_chunk(spec, start, stop, progress=lambda d, t: progress(
+                done + min(size - 1, size * d // max(1, t)), total))
     try:
-        for i, summary in executor.imap(run_chunk, tasks):
+        for i, summary in executor.imap(chunk, tasks):
             reductions[owner[i]].add(summary)
-            done += 1
+            done += tasks[i][2] - tasks[i][1]
             if progress is not None:
-                progress(done, len(tasks))
+                progress(done, total)
     except ChunkFailed as exc:
         if isinstance(exc.cause, RipError):
             raise exc.cause from None

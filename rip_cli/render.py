@@ -271,12 +271,42 @@ def nan_to_none(value):
     return finite_or_none(value)
 
 
+def percent(value: float, digits: int = 1, rounding: str = "nearest", space: str = "") -> str:
+    """``value`` (a fraction) as a percentage that says what it means.
+
+    At least ``digits`` decimals, more (up to 6) when fewer would print a share short of
+    1 as 100 % or one above 0 as 0 % (9999 of 10000 plants is 99.99 %, not 100.0 %).
+    ``rounding`` ``"down"`` or ``"up"`` rounds the last digit that way, for the bounds of
+    an interval (the printed interval then holds the exact one).
+    """
+    if value is None or not math.isfinite(value):
+        return "—"
+    for d in range(digits, 7):
+        scaled = 100 * value * 10 ** d
+        nearest = round(scaled) / 10 ** d  # the digits are those that tell the value from 0 or 100 %
+        if not ((value < 1 and nearest >= 100) or (value > 0 and nearest <= 0)):
+            break
+    n = {"down": math.floor(scaled + 1e-9), "up": math.ceil(scaled - 1e-9)}.get(rounding, round(scaled))
+    return f"{n / 10 ** d:.{d}f}{space}%"
+
+
+def interval(low: float, high: float, digits: int = 1, space: str = "") -> str:
+    """A confidence interval of a fraction as ``"99.96% … 100.0%"``: the lower bound rounded
+    down, the upper up, each with the digits :func:`percent` needs to tell it from 0 % or
+    100 %, and as many as the two need to differ when they do."""
+    for d in range(digits, 7):
+        lo, hi = percent(low, d, "down", space), percent(high, d, "up", space)
+        if lo != hi or low == high:
+            break
+    return f"{lo} … {hi}"
+
+
 def check_value(value, unit: str = "") -> str:
     """A check's value for a table: 4 digits and its unit, a fraction as %, None as inf."""
     if value is None:
         return "inf"
     if unit == "fraction":
-        return f"{value:.1%}"
+        return percent(value)
     text = f"{value:.4g}"
     return f"{text} {unit}" if unit else text
 
@@ -339,8 +369,8 @@ def verify_tables(summary: dict) -> list:
             f"Monte Carlo: {mc['plants']} plants ({what}), {mc['runs']} runs, seed {mc['seed']}",
             ["", "value"],
             [
-                ["success rate", f"{mc['success_rate']:.1%} ({mc['passed_plants']} of {mc['plants']}; "
-                 f"{mc['confidence']:.0%} interval {mc['success_interval'][0]:.1%} … {mc['success_interval'][1]:.1%})"],
+                ["success rate", f"{percent(mc['success_rate'])} ({mc['passed_plants']} of {mc['plants']}; "
+                 f"{mc['confidence']:.0%} interval {interval(*mc['success_interval'])})"],
                 ["plants failing, by check", failures],
                 ["rejected unphysical draws", mc["rejected_draws"]],
                 [
@@ -549,8 +579,9 @@ def sweep_tables(summary: dict, min_success: float) -> list:
         [
             [
                 row["rank"], row["design"], *(g(row[k]) for k in ("q1", "q2", "q3", "q4", "r")),
-                f"{row['success_rate']:.1%}" + ("" if row["success_rate"] >= min_success else " low"),
-                f"{100 * row['success_lo']:.1f}–{100 * row['success_hi']:.1f}", f"{row['settling_time']:.3g}",
+                percent(row['success_rate']) + ("" if row["success_rate"] >= min_success else " low"),
+                interval(row['success_lo'], row['success_hi']).replace("%", "").replace(" … ", "–"),
+                f"{row['settling_time']:.3g}",
                 "*" if row["pareto"] else "",
             ]
             for row in rows[:20]
@@ -624,8 +655,8 @@ def swingup_verify_tables(summary: dict) -> list:
         pct = times["percentiles"]
         failures = ", ".join(f"{k} {v}" for k, v in mc["failures"].items() if v) or "none"
         rows = [
-            ["success rate", f"{mc['success_rate']:.1%} ({mc['passed_plants']} of {mc['plants']}), "
-                             f"95% CI {low:.1%} … {high:.1%}"],
+            ["success rate", f"{percent(mc['success_rate'])} ({mc['passed_plants']} of {mc['plants']}), "
+                             f"95% CI {interval(low, high)}"],
             ["plants failing, by check", failures],
             ["catch time 5/50/95 %, max", (f"{pct['5']:.3g} / {pct['50']:.3g} / {pct['95']:.3g} s, {times['max']:.3g} s"
                                           if pct else "never caught")],

@@ -42,6 +42,7 @@ from .defaults import REPORT_MONTE_CARLO, SEED, VALIDATE_WINDOW_S, VERIFY_DURATI
 from .errors import InputError
 from .loop import VELOCITY_CUTOFF_HZ
 from .model import RHO_NAMES
+from .render import interval, percent
 
 #: Arm set-point step of the step response [rad], input pulse of the disturbance response.
 STEP_RAD = 0.1
@@ -480,6 +481,41 @@ def _json_mismatches(saved: dict, rerun: dict, K: np.ndarray, where: str) -> lis
     return out
 
 
+#: Headed the checks' column of the margin (:func:`margin`); the report's words for it.
+MARGIN_HEADER = "margin (room left to the limit; below 0 fails)"
+
+
+def margin(check: dict) -> float | None:
+    """How far a check is from failing, as a share of the room its limit leaves: > 0 passes.
+
+    An upper bound (``<=``, ``<``) leaves the room from 0 to the limit: ``(limit - value) /
+    limit``. A lower bound on a fraction (the Monte Carlo's share of plants, ``>=``)
+    leaves the room from the limit up to all of them: ``(value - limit) / (1 - limit)``;
+    on anything else (the region's tilt) ``(value - limit) / limit``. So 1 of 1 plants
+    against 0.95 is 100 % (no plant more could pass), 0.1 rad against <= 0.2 is 50 %. The
+    sampled loop's spectral radius has none (``None``): any fast-sampled loop sits near
+    |z| = 1, so its room says nothing; the design's gain, phase, delay and disk margins do.
+    """
+    value, limit = check.get("value"), check.get("limit")
+    if check.get("name") == "discrete_stability":
+        return None
+    if value is None or limit is None or not (math.isfinite(value) and math.isfinite(limit)):
+        return -math.inf if not check.get("passed") else None
+    if check["comparison"] in ("<=", "<"):
+        return (limit - value) / limit if limit else (0.0 if value <= limit else -math.inf)
+    room = (1.0 - limit) if check.get("unit") == "fraction" and limit < 1 else abs(limit)
+    return (value - limit) / room if room else (0.0 if value >= limit else -math.inf)
+
+
+def _margin_text(check: dict) -> str:
+    m = margin(check)
+    if m is None:
+        return "— (see the design's margins)" if check.get("name") == "discrete_stability" else "—"
+    if m == -math.inf:
+        return "none: over the limit"
+    return f"{100 * m:+.1f} %" if abs(m) < 0.01 else f"{100 * m:+.0f} %"  # a small margin keeps its sign
+
+
 def _ratio(check: dict) -> float | None:
     """How much of its limit a check uses (< 1 passes for <=; > 1 is a failure)."""
     value, limit = check.get("value"), check.get("limit")
@@ -547,13 +583,17 @@ class Checked:
         more) and the Monte Carlo has its own interval: neither is a run's headroom.
         """
         runs = [c for c in self.checks if c["name"] not in ("monte_carlo_success", "discrete_stability")]
-        return max(runs, key=_ratio) if runs else None
+        return min(runs, key=lambda c: -math.inf if margin(c) is None else margin(c)) if runs else None
 
 
-def check_chain(gains, rig, model, verify_report: dict | None, verify_report_path: str, settings: dict) -> Checked:
-    """Take ``verify``'s JSON report (re-running its nominal runs, held to its numbers) or run verify."""
+def check_chain(gains, rig, model, verify_report: dict | None, verify_report_path: str, settings: dict,
+                progress=None) -> Checked:
+    """Take ``verify``'s JSON report (re-running its nominal runs, held to its numbers) or run verify.
+
+    ``progress(done, total)``, optional, follows verify's runs.
+    """
     if verify_report is None:
-        result = _run_verify(gains, rig, model, settings)
+        result = _run_verify(gains, rig, model, {**settings, "progress": progress})
         run = result.to_dict()
         plants = settings.get("monte_carlo", 0)
         return Checked(result, run["checks"], run["monte_carlo"], run["limits"], list(run["warnings"]),
@@ -565,7 +605,7 @@ def check_chain(gains, rig, model, verify_report: dict | None, verify_report_pat
     except (KeyError, TypeError, ValueError):
         raise InputError(f"--verify {verify_report_path}: its loop, limits or initial states are not those of "
                          "a rip verify report; write it again with rip verify --report") from None
-    result = _run_verify(gains, rig, model, settings)
+    result = _run_verify(gains, rig, model, {**settings, "progress": progress})
     rerun = result.to_dict()
     problems = _json_mismatches(verify_report, rerun, gains[0], verify_report_path)
     return Checked(
@@ -637,6 +677,26 @@ def _swingup(page: _Page, K, gains_artefact, rig, model, seed: int) -> None:
         page.picture(section.figure, "swing-up from hanging: angles, voltage, energy, mode")
 
 
+def _report_progress(progress, steps: int):
+    """``(verify_progress, step)`` for a report's ``progress(done, 100)`` (both do nothing without one).
+
+    Verify's runs fill the first half; each of the page's ``steps`` later steps (figures,
+    the swing-up's runs) an equal share of the rest, the last one reaching 100.
+    """
+    if progress is None:
+        return None, lambda: None
+    state = {"steps": 0}
+
+    def verify_progress(done: int, total: int) -> None:
+        progress(min(49, 50 * done // max(1, total)), 100)
+
+    def step() -> None:
+        state["steps"] = min(steps, state["steps"] + 1)
+        progress(50 + 50 * state["steps"] // steps, 100)
+
+    return verify_progress, step
+
+
 def build_report(
     gains,
     rig,
@@ -655,6 +715,7 @@ def build_report(
     filter_cutoff: float | None = None,
     identifier=None,
     notes: list[str] | None = None,
+    progress=None,
 ) -> Report:
     """Render the report of a chain.
 
@@ -684,13 +745,16 @@ def build_report(
         it rebuilds the fit exactly. Default: one with ``filter_cutoff``.
     notes : list of str
         Remarks of the CLI (e.g. logs found from the model's meta), shown in the summary.
+    progress : callable, optional
+        ``progress(done, 100)``: verify's runs fill the first half, the page's steps the rest.
     """
     K, _, gains_artefact = gains
+    verify_progress, step = _report_progress(progress, steps=5)
     model_meta = model_meta or {}
     rho = model.rho if model is not None else rig.plant.rho()
     checked = check_chain(gains, rig, model, verify_report, verify_report_path,
                           {"duration": duration, "velocity_cutoff": velocity_cutoff, "monte_carlo": monte_carlo,
-                           "spread": spread, "seed": seed})
+                           "spread": spread, "seed": seed}, progress=verify_progress)
     validation = None
     if model is not None and validation_segments:
         from .identify import validation_options
@@ -700,6 +764,7 @@ def build_report(
         # identify --validate scores it.
         validation = validate(rho, list(validation_segments), VALIDATE_WINDOW_S,
                               **validation_options(model_meta, model))
+    step()
     loop = sampled_loop(rho, K, float(checked.result.loop["sample_time"]), int(checked.result.loop["delay"]))
 
     page = _Page()
@@ -722,9 +787,13 @@ def build_report(
     if model is not None:
         _identification(page, rig, model, model_meta, gains_artefact, segments, filter_cutoff, identifier)
         _held_out(page, validation, validation_segments)
+    step()
     _design(page, K, loop)
+    step()
     facts["verify"]["ripple"] = _verification(page, K, checked)
+    step()
     _swingup(page, K, gains_artefact, rig, model, seed)
+    step()
     page.section("provenance", "Provenance")
     page.add("<p class='muted'>Each artefact with the inputs it was made from (read from its meta).</p>",
              "<ul class='chain'>" + _chain(gains_artefact.meta, gains_artefact.path, gains_artefact.sha256,
@@ -797,10 +866,10 @@ def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: Sample
     text = (f"<b>Verify</b>, {_e(checked.source)}: <span class='{cls}'>{_e(word)}</span>. "
             f"{sum(bool(c['passed']) for c in checked.checks)} of {len(checked.checks)} checks pass")
     if closest is not None:
-        which = "the closest to its limit" if _ratio(closest) <= 1 else "the furthest over its limit"
+        which = "the closest to its limit" if closest["passed"] else "the furthest over its limit"
         text += (f"; {which} is <code>{_e(closest['name'])}</code> at {_g(closest['value'])} "
                  f"against {_SYMBOLS[closest['comparison']]} {closest['limit']:g} "
-                 f"({_pct(_ratio(closest), 0)} of the limit")
+                 f"(margin {_margin_text(closest)}")
         tilt = float(np.abs(checked.result.x0[:, 1]).max())
         if closest["name"] == "upright" and closest["value"] is not None and closest["value"] <= tilt * 1.01:
             text += f"; that is the initial tilt of {tilt:g} rad: no run leaned further than it started"
@@ -810,8 +879,8 @@ def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: Sample
     if mc:
         lo, hi = checked.success_interval
         need = float(checked.limits["min_success"])
-        text += (f" Monte Carlo: {mc['passed_plants']} of {mc['plants']} plants pass ({_pct(mc['success_rate'])}, "
-                 f"95 % interval {_pct(lo)} – {_pct(hi)}, Clopper-Pearson), against the {_pct(need, 0)} required")
+        text += (f" Monte Carlo: {mc['passed_plants']} of {mc['plants']} plants pass ({percent(mc['success_rate'], space=' ')}, "
+                 f"95 % interval {interval(lo, hi, space=' ')}, Clopper-Pearson), against the {_pct(need, 0)} required")
         if lo >= need:
             text += "; the whole interval clears it."
         elif mc["success_rate"] >= need:
@@ -828,7 +897,8 @@ def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: Sample
                         "of them." if checked.mismatches else "."))
     facts["verify"] = {"verdict": checked.verdict, "checks_passed": checked.checks_passed, "source": checked.source,
                        "closest": None if closest is None else {"name": closest["name"],
-                                                                 "ratio": finite_or_none(_ratio(closest))},
+                                                                 "ratio": finite_or_none(_ratio(closest)),
+                                                                 "margin": finite_or_none(margin(closest))},
                        "monte_carlo": mc_facts}
     return items, facts
 
@@ -935,8 +1005,8 @@ def _verification(page: _Page, K, checked: Checked) -> dict | None:
              f"filtered-difference velocities ({loop['velocity_cutoff']:g} Hz), sample-and-hold, saturation at "
              f"±{_g(loop['v_max'])} V, delay {loop['delay']}.</p>")
     page.add(_table(
-        ["check", "value", "limit", "share of limit", "result", "what"],
-        [[c["name"], c["value"], f"{_SYMBOLS[c['comparison']]} {c['limit']:g}", _pct(_ratio(c), 0),
+        ["check", "value", "limit", MARGIN_HEADER, "result", "what"],
+        [[c["name"], c["value"], f"{_SYMBOLS[c['comparison']]} {c['limit']:g}", _margin_text(c),
           "pass" if c["passed"] else "FAIL", c["description"]] for c in checked.checks],
         ["" if c["passed"] else "fail" for c in checked.checks],
     ))
@@ -945,8 +1015,8 @@ def _verification(page: _Page, K, checked: Checked) -> dict | None:
         page.section("monte_carlo")
         lo, hi = checked.success_interval
         page.add(f"<h3>Monte Carlo</h3><p>{mc['passed_plants']} of {mc['plants']} plants ({_e(_mc_source(mc))}) pass "
-                 f"every check from every initial state: <b>{_pct(mc['success_rate'])}</b>, 95 % interval "
-                 f"{_pct(lo)} – {_pct(hi)} (exact, Clopper-Pearson); required {_pct(checked.limits['min_success'], 0)}. "
+                 f"every check from every initial state: <b>{percent(mc['success_rate'], space=' ')}</b>, 95 % interval "
+                 f"{interval(lo, hi, space=' ')} (exact, Clopper-Pearson); required {_pct(checked.limits['min_success'], 0)}. "
                  "Failures by check: " + ", ".join(f"{_e(k)} {v}" for k, v in mc.get("failures", {}).items()) + ".</p>")
         worst = mc.get("worst_cases") or [mc["worst"]]
         bounds = {name: checked.limits[bound] for name, _, bound, *_ in TRAJECTORY_CHECKS}
@@ -1030,7 +1100,8 @@ def _ms(value) -> str:
 
 def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_file=None,
                  duration: float = VERIFY_DURATION_S, velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
-                 monte_carlo: int = REPORT_MONTE_CARLO, spread: float | None = None, seed: int = SEED) -> Report:
+                 monte_carlo: int = REPORT_MONTE_CARLO, spread: float | None = None, seed: int = SEED,
+                 progress=None) -> Report:
     """Load the chain's files and render the report, as ``rip report`` does: its one core call.
 
     The logs (``logs`` for the identification fit, ``validate`` held out) are read exactly
@@ -1046,6 +1117,7 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
         ``rip verify --report`` JSON (see :func:`build_report`'s ``verify_report``).
     duration, velocity_cutoff, monte_carlo, spread, seed
         The verify run made here without ``verify_file``.
+    progress : ``progress(done, total)``, optional (:func:`build_report`).
 
     Returns
     -------
@@ -1083,7 +1155,7 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
         gains_loaded, rig, identified, segments, model_meta=meta, validation_segments=validation_segments,
         verify_report=verify_report, verify_report_path=str(verify_file), duration=duration,
         velocity_cutoff=velocity_cutoff, monte_carlo=monte_carlo, spread=spread, seed=seed, identifier=identifier,
-        notes=notes,
+        notes=notes, progress=progress,
     )
     result.warnings[:0] = warnings
     return result

@@ -965,7 +965,7 @@ SCREEN_STREAM = 7
 SCREEN_TOLERANCE = 0.005
 
 
-def screen_tunings(designs: list[SwingUpDesign], K, rig, *, seed: int = 0) -> np.ndarray:
+def screen_tunings(designs: list[SwingUpDesign], K, rig, *, seed: int = 0, progress=None) -> np.ndarray:
     """Share of a Monte Carlo each design swings up and holds, shape (len(designs),).
 
     Every design runs on the same plants from the same states, all in one batch (the
@@ -993,7 +993,7 @@ def screen_tunings(designs: list[SwingUpDesign], K, rig, *, seed: int = 0) -> np
     limits = SwingUpLimits().resolved(designs[0].params)  # the designs share their catch and arm limits
     n = int(round((limits.catch_time + BALANCE_TIME) / dt))
     peaks = _SwingPeaks(rho, m * c, n, int(math.ceil(limits.settle_time / dt - 1e-9)))
-    result = loop.run(np.tile(draws, (c, 1)), np.tile(x0, (c, 1)), n, record=False, monitor=peaks)
+    result = loop.run(np.tile(draws, (c, 1)), np.tile(x0, (c, 1)), n, record=False, monitor=peaks, progress=progress)
     metrics = peaks.metrics(n, dt, result.diverged)
     ok = metrics.passed(limits).all(axis=1).reshape(c, m)
     times = np.where(np.isfinite(metrics.catch_time), metrics.catch_time, 2 * limits.catch_time).reshape(c, m)
@@ -1001,7 +1001,7 @@ def screen_tunings(designs: list[SwingUpDesign], K, rig, *, seed: int = 0) -> np
 
 
 def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: float | None = None,
-                catch_angle: float | None = None) -> SwingUpDesign:
+                catch_angle: float | None = None, progress=None) -> SwingUpDesign:
     """What ``rip design --swing-up`` runs: parameters from ``rho`` and the rig, catch region fitted.
 
     The catch region is fitted to what the balance loop holds (:func:`fit_catch_region`);
@@ -1018,6 +1018,7 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
         the rig's ``actuator.arm_limit``, else :data:`DEFAULT_ARM_LIMIT`). A catch angle given by
         the user is kept as it is (a note says when the balance loop does not hold the
         region's edge; ``verify --x0 hanging`` then fails its ``catch_region`` check).
+    progress : ``progress(done, total)``, optional, over the screen's samples.
 
     Raises
     ------
@@ -1059,7 +1060,7 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
     catch = {name: getattr(region.params, name) for name in
              ("catch_angle", "catch_energy", "catch_energy_below", "catch_rate", "catch_arm")}
     designs = [dataclasses.replace(d, params=dataclasses.replace(d.params, **catch)) for d in designs]
-    scores = screen_tunings(designs, K, rig)
+    scores = screen_tunings(designs, K, rig, progress=progress)  # the long part: its samples are the progress
     # The first (gentlest) tuning that does as well as the best, to within a plant or so.
     best = int(np.flatnonzero(scores >= scores.max() - SCREEN_TOLERANCE)[0])
     chosen = designs[best]
@@ -1494,7 +1495,8 @@ def check_swingup_options(swing_up: bool, rig_file, **given) -> None:
         raise InputError("--swing-up needs --rig RIG.yaml: the swing-up is tuned to the rig's v_max and sample time")
 
 
-def swingup_for_run(job, *, arm_limit=None, energy_gain=None, catch_angle=None, model=None) -> SwingUpDesign:
+def swingup_for_run(job, *, arm_limit=None, energy_gain=None, catch_angle=None, model=None,
+                    progress=None) -> SwingUpDesign:
     """``--swing-up`` on a :class:`~rip_cli.design.DesignRun`: its balance gain, rho and rig.
 
     ``rho`` is the linear artefact's (``rip linearize`` stores it), or that of ``model``
@@ -1514,7 +1516,7 @@ def swingup_for_run(job, *, arm_limit=None, energy_gain=None, catch_angle=None, 
     else:
         rho = job.linear.array("rho", (7,))
     return swingup_for(job.design.K, rho, job.rig, arm_limit=arm_limit, energy_gain=energy_gain,
-                       catch_angle=catch_angle)
+                       catch_angle=catch_angle, progress=progress)
 
 
 def verify_hanging_files(gains, rig_file, model=None, **options) -> SwingUpVerification:

@@ -9,6 +9,8 @@ import subprocess
 
 import pytest
 
+from rip_cli.report import MARGIN_HEADER
+
 from .conftest import QUBE
 
 CHROMIUM_FLAGS = [
@@ -40,6 +42,11 @@ def test_report_has_every_section_and_plot(rip, chain):
     res = rip("report", "--gains", chain / "gains.npz", "--rig", QUBE, "--model", chain / "rho.npz",
               "--log", chain / "log.csv", "-o", out, "--duration", "5", "--monte-carlo", "8", "--json")
     assert res.exit_code == 0, res.stderr
+    # Progress while verify runs and the page is drawn (docs/contract.md, Every command).
+    percents = [int(line.split()[2].rstrip("%")) for line in res.stderr.splitlines()
+                if line.startswith("progress: reporting ")]
+    assert percents == sorted(set(percents)) and len(percents) >= 6 and percents[-1] == 100, res.stderr
+    assert any(p < 50 for p in percents) and any(50 < p < 100 for p in percents), res.stderr
     summary = res.json()
     assert summary["sections"] == ["summary", "identification", "validation", "design", "verify", "monte_carlo",
                                    "provenance"]
@@ -47,6 +54,10 @@ def test_report_has_every_section_and_plot(rip, chain):
     page = out.read_text()
     assert page.count('<img class="plot"') == 4 and page.count("data:image/png;base64,") == 4
     assert "src=\"http" not in page and "<link" not in page  # self-contained
+    # The checks' margin reads the same way for both directions: every one of the 8 plants
+    # passing against >= 0.95 is all the room there is (docs/contract.md, rip report).
+    assert MARGIN_HEADER in page and "monte_carlo_success</td><td>1</td><td>≥ 0.95</td><td>+100 %</td>" in page
+    assert "see the design&#x27;s margins" in page
     for needle in ("rho1", "95% low", "sampled-loop pole z", "margin at the plant input", "discrete_stability", "Provenance"):
         assert needle in page
     # The provenance chain names the log that gave rho, the rho that gave A, B, and the K.

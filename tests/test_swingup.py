@@ -348,6 +348,9 @@ def swing_gains(tmp_path_factory):
     assert run_rip("linearize", QUBE, "-o", d / "linear.npz", "--quiet").exit_code == 0
     res = run_rip("design", d / "linear.npz", "-o", d / "gains.npz", "--swing-up", "--rig", QUBE, "--json")
     assert res.exit_code == 0, res.stderr
+    # Progress while the tunings are screened (docs/contract.md, Every command): a line per tenth.
+    lines = [line for line in res.stderr.splitlines() if line.startswith("progress: designing the swing-up ")]
+    assert len(lines) >= 9 and lines[-1].startswith("progress: designing the swing-up 100% "), res.stderr
     return d, res.json()
 
 
