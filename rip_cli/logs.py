@@ -9,6 +9,7 @@ delay, junk samples, several experiments) are read through :class:`LogOptions` b
 
 from __future__ import annotations
 
+import csv
 import io
 import math
 import re
@@ -65,13 +66,13 @@ def read_csv_bytes(data: bytes, where: str):
     if not content:
         raise InputError(f"{where}: holds only comments and blank lines")
     sep, fields = _delimiter([line for _, line in content[-200:]])
-    start = next((i for i, (_, line) in enumerate(content) if len(line.split(sep)) == fields), 0)
+    start = next((i for i, (_, line) in enumerate(content) if len(_fields(line, sep)) == fields), 0)
     header_line = content[start][1]
     rows = content[start + 1:]
     units = {}
     if len(rows) >= 2 and fields >= 2 and _is_units_row(rows[0][1], sep) and not _is_units_row(rows[1][1], sep):
-        names = [cell.strip() for cell in header_line.split(sep)]
-        units = {name: _unit_text(cell) for name, cell in zip(names, rows[0][1].split(sep))}
+        names = [cell.strip() for cell in _fields(header_line, sep)]
+        units = {name: _unit_text(cell) for name, cell in zip(names, _fields(rows[0][1], sep))}
         rows = rows[1:]
     decimal = "," if sep == ";" and _decimal_comma([line for _, line in rows[:50]]) else "."
     body = "\n".join([header_line] + [line for _, line in rows]) + "\n"
@@ -97,7 +98,7 @@ def _delimiter(sample: list[str]) -> tuple[str, int]:
     """The separator and field count that split ``sample`` (the file's last lines) evenly."""
     best = None
     for sep in DELIMITERS:
-        counts = [len(line.split(sep)) for line in sample]
+        counts = [len(_fields(line, sep)) for line in sample]
         values, freq = np.unique(counts, return_counts=True)
         mode = int(values[np.argmax(freq)])
         share = freq.max() / len(counts)
@@ -105,7 +106,17 @@ def _delimiter(sample: list[str]) -> tuple[str, int]:
             return sep, mode
         if best is None:
             best = (sep, mode)
-    return ",", len(sample[-1].split(",")) if sample else 1
+    return ",", len(_fields(sample[-1], ",")) if sample else 1
+
+
+def _fields(line: str, sep: str) -> list[str]:
+    """The cells of one line as a CSV reader splits it: a quoted cell ("ok, fine") is one cell."""
+    if '"' not in line:
+        return line.split(sep)
+    try:
+        return next(csv.reader([line], delimiter=sep), [""])
+    except csv.Error:
+        return line.split(sep)
 
 
 _NUMBER = re.compile(r"^[-+]?(\d+([.,]\d*)?|[.,]\d+)([eE][-+]?\d+)?$|^[-+]?(nan|inf|infinity)$", re.I)
@@ -117,7 +128,7 @@ _UNITS = {"s", "sec", "ms", "us", "µs", "rad", "deg", "degree", "degrees", "°"
 
 def _is_units_row(line: str, sep: str) -> bool:
     """A row of units: every cell empty, bracketed (``[rad]``) or a unit (``s``, ``V``, ``counts``)."""
-    cells = [cell.strip() for cell in line.split(sep)]
+    cells = [cell.strip() for cell in _fields(line, sep)]
     filled = [cell for cell in cells if cell]
     if len(filled) < max(1, len(cells) // 2):
         return False
@@ -422,12 +433,6 @@ class LogOptions:
         return self
 
 
-def _column_hint(option: str, default: str, column: str) -> str:
-    if column == default:
-        return f"; name yours with {option}"
-    return f" (named by {option})"
-
-
 def _experiments(frame, options: LogOptions, where: str) -> list[tuple[str | None, int, int]]:
     """``(key, first, stop)`` value-row ranges of each experiment, in file order."""
     column = options.segment_col
@@ -522,6 +527,33 @@ def _check_time_unit(dt: float, unit: str, explicit: bool, where: str, column: s
             )
 
 
+def _check_columns(frame, options: LogOptions, where: str) -> None:
+    """Every column the options name that the log lacks, named in one message."""
+    missing = []  # (what, the column, how to fix it)
+    for option, default, column in (
+        ("--alpha-col", "alpha", options.alpha_col),
+        ("--beta-col", "beta", options.beta_col),
+        ("--v-col", "v", options.v_col),
+    ):
+        if column not in frame.columns:
+            fix = f"name yours with {option}" if column == default else f"named by {option}"
+            missing.append(("column", column, fix))
+    if options.dt is None and options.time_col not in frame.columns:
+        missing.append(("time column", options.time_col,
+                        "name it with --time-col, or give the sample time with --dt if the log has none"))
+    if options.segment_col is not None and options.segment_col not in frame.columns:
+        missing.append(("segment column", options.segment_col, "named by --segment-col"))
+    if not missing:
+        return
+    have = _columns_text(frame)
+    if len(missing) == 1:
+        what, column, fix = missing[0]
+        fix = f" ({fix})" if fix.startswith("named by") else f"; {fix}"
+        raise InputError(f"{where}: missing {what} '{column}' (columns present: {have}){fix}")
+    listed = "; ".join(f"{what} '{column}' ({fix})" for what, column, fix in missing)
+    raise InputError(f"{where}: missing {len(missing)} columns: {listed} (columns present: {have})")
+
+
 def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list[Segment]:
     """Read an encoder log into one :class:`Segment` per experiment.
 
@@ -550,19 +582,7 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list
     frame = read_csv_bytes(data, where)
     if len(frame) == 0:
         raise InputError(f"{where}: has a header but no data rows")
-    for option, default, column in (
-        ("--alpha-col", "alpha", options.alpha_col),
-        ("--beta-col", "beta", options.beta_col),
-        ("--v-col", "v", options.v_col),
-    ):
-        if column not in frame.columns:
-            numeric_column(frame, column, where, hint=_column_hint(option, default, column))
-    if options.dt is None and options.time_col not in frame.columns:
-        have = _columns_text(frame)
-        raise InputError(
-            f"{where}: missing time column '{options.time_col}' (columns present: {have}); "
-            "name it with --time-col, or give the sample time with --dt if the log has none"
-        )
+    _check_columns(frame, options, where)
     units = frame.attrs.get("units", {})
     time_unit, explicit_unit = _time_unit(options, units, where)
     time_scale = TIME_UNITS[time_unit]

@@ -97,8 +97,8 @@ def test_time_unit_cli_and_bad_value(rip, frame, tmp_path):
 
 def test_a_semicolon_file_read_as_one_column_is_impossible_and_messages_say_how_it_was_read(tmp_path):
     data = b"time;theta;alpha_p;vm\n0;0;0;0\n0.002;0;0;0\n0.004;0;0;0\n"
-    with pytest.raises(InputError, match=r"missing column 'alpha' \(columns present: time, theta, alpha_p, vm; "
-                                         r"read as semicolon-separated\)"):
+    with pytest.raises(InputError, match=r"missing 4 columns: column 'alpha' .*\(columns present: time, theta, "
+                                         r"alpha_p, vm; read as semicolon-separated\)"):
         read_log(data, "log s.csv")
 
 

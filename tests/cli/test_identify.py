@@ -90,7 +90,7 @@ def test_cli_reads_a_real_loggers_layout(rip, qube_log, tmp_path):
     assert np.all(np.abs(rho - rig.plant.rho()) / rig.plant.rho() <= TARGET)
     # Without the options the same file is a clear error, not a table of numbers.
     res = rip("identify", path, "--json")
-    assert res.exit_code == 1 and "missing column 'alpha'" in res.stderr and "--alpha-col" in res.stderr
+    assert res.exit_code == 1 and "column 'alpha'" in res.stderr and "--alpha-col" in res.stderr
 
 
 

@@ -71,3 +71,54 @@ def test_a_success_interval_has_the_digits_that_tell_it_from_100(passed, plants,
     shown_low = float(text.split()[0].rstrip("%")) / 100
     assert shown_low <= low and low - shown_low < 0.001
     assert percent(passed / plants) != "100.0%" or passed == plants
+
+
+# --------------------------------------------------------------------------------------
+# Logs: quoted text, every missing column at once (docs/contract.md, Encoder log)
+
+
+def _log_with_text(notes: list[str], sep: str = ",") -> bytes:
+    import csv
+    import io
+
+    out = io.StringIO()
+    writer = csv.writer(out, delimiter=sep, lineterminator="\n")
+    writer.writerow(["t", "alpha", "beta", "v", "note"])
+    for i, note in enumerate(notes):
+        writer.writerow([f"{0.002 * i:.3f}", f"{0.01 * i:g}", "3.1", f"{0.5 * (-1) ** i:g}", note])
+    return out.getvalue().encode()
+
+
+def test_a_quoted_text_column_with_the_separator_in_it_is_read():
+    from rip_cli.logs import read_log
+
+    segments = read_log(_log_with_text(["ok, fine"] * 12), "log notes.csv")
+    assert len(segments) == 1 and len(segments[0].alpha) == 12 and segments[0].dt == pytest.approx(0.002)
+    assert segments[0].alpha[3] == pytest.approx(0.03) and segments[0].first_row == 2
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None)
+@given(notes=st.lists(st.text(alphabet=st.sampled_from(list('ab ,;"\t.1-')), max_size=12), min_size=4, max_size=12),
+       sep=st.sampled_from([",", ";", "\t"]))
+def test_any_quoted_text_column_leaves_the_header_where_it_is(notes, sep):
+    from rip_cli.logs import read_log
+
+    segments = read_log(_log_with_text(notes, sep), "log notes.csv")
+    assert len(segments[0].alpha) == len(notes)
+    assert list(segments[0].v) == [0.5 * (-1) ** i for i in range(len(notes))]
+
+
+def test_every_missing_column_is_named_in_one_message():
+    from rip_cli.errors import InputError
+    from rip_cli.logs import LogOptions, read_log
+
+    with pytest.raises(InputError) as caught:
+        read_log(b"time,theta\n0,1\n0.002,2\n", "log lab.csv", LogOptions(segment_col="run"))
+    message = str(caught.value)
+    for column, option in (("alpha", "--alpha-col"), ("beta", "--beta-col"), ("v", "--v-col"), ("t", "--time-col"),
+                           ("run", "--segment-col")):
+        assert f"'{column}' (" in message and option in message, message
+    assert message.startswith("log lab.csv: missing 5 columns") and "(columns present: time, theta)" in message
