@@ -19,13 +19,49 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
+from typer.core import TyperGroup
 
 from . import defaults as D, render
 from .differentiate import DIFFERENTIATORS, differentiator_help
 from .output import EXIT_CHECK_FAILED, Output, claim_outputs, json_default, run
 from .validation import lookup_key, parse_angle, parse_floats, parse_state
 
+class _RipGroup(TyperGroup):
+    """rip's command group: one exit-code rule for option values, help whole at any width.
+
+    A value click refuses while parsing (``--seed -1``, ``--seed abc``) is refused like any
+    value rip's own checks refuse (``--q 1,2,3``): one ``rip: error:`` line, exit 1
+    (docs/contract.md, Exit codes). Exit 2 stays for a command line that does not parse:
+    an unknown command or option, a missing argument, an option without its value.
+    """
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except typer.BadParameter as exc:  # click's, or the click typer carries
+            import importlib
+
+            if isinstance(exc, importlib.import_module(type(exc).__module__).MissingParameter):
+                raise
+            names = sorted(getattr(exc.param, "opts", None) or [], key=len)
+            what = names[-1] if names else (exc.param_hint or "")
+            message = " ".join(f"{what}: {exc.message}".split()) if what else exc.format_message()
+            command = f" {ctx.invoked_subcommand}" if ctx.invoked_subcommand else ""
+            typer.echo(f"rip: error: {message} (see rip{command} --help)", err=True)
+            ctx.exit(1)
+
+    def format_commands(self, ctx, formatter) -> None:
+        # Each command's first sentence whole, wrapped to the width: click would cut it at
+        # the column's width with "...".
+        rows = [(name, command.get_short_help_str(limit=1000)) for name in self.list_commands(ctx)
+                if (command := self.get_command(ctx, name)) is not None and not command.hidden]
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+
+
 app = typer.Typer(
+    cls=_RipGroup,
     name="rip",
     help=(
         "Toolchain for the rotary inverted pendulum (Furuta pendulum): simulate a rig, "
@@ -38,6 +74,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 

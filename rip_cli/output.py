@@ -39,7 +39,9 @@ class Output:
 
     def __init__(self, json_mode: bool, quiet: bool, data_on_stdout: bool = False):
         if json_mode and data_on_stdout:
-            raise typer.BadParameter("--json and '-o -' both want standard output; choose one")
+            from .errors import InputError
+
+            raise InputError("--json and '-o -' both want standard output; choose one")
         self.json_mode = json_mode
         self.quiet = quiet
         self.data_on_stdout = data_on_stdout

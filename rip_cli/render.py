@@ -25,7 +25,11 @@ def table(title, columns: list, rows: list[list[Any]]):
 
     grid = Table(show_edge=False, pad_edge=False)
     for i, column in enumerate(columns):
-        grid.add_column(cell(column), justify="left" if i == 0 else "right")
+        # Text (a command line, a path) reads left-aligned; numbers right. A cell wider
+        # than the screen leaves room for wraps onto the next line ("fold"), never cut
+        # with an ellipsis: at 80 columns every character is still there.
+        text = i == 0 or any(isinstance(row[i], str) and len(row[i]) > 24 for row in rows if i < len(row))
+        grid.add_column(cell(column), justify="left" if text else "right", overflow="fold")
     for row in rows:
         grid.add_row(*[cell(value) for value in row])
     # The title on a line of its own: as a table title it would wrap to the columns' width.
@@ -480,6 +484,11 @@ def rig_tables(document: dict, source: str) -> list:
     return [table(f"rig file {source}", ["", "value"], rows)]
 
 
+#: Longest command line ``rip show`` prints whole (a longer one, from a forged or odd meta,
+#: loses its middle); the table wraps it to the screen's width.
+COMMAND_CHARS = 1000
+
+
 def lineage_rows(meta: dict, depth: int = 0) -> list[list[Any]]:
     """Rows of the chain that made an artefact: each parent's command and its inputs, indented."""
     from .artefacts import clip_path
@@ -487,7 +496,7 @@ def lineage_rows(meta: dict, depth: int = 0) -> list[list[Any]]:
     rows = []
     for parent in meta.get("lineage", [])[:16]:
         indent = "  " * depth + "← "
-        command = clip_path(" ".join(map(str, parent.get("command", []))) or "?", 160)
+        command = clip_path(" ".join(map(str, parent.get("command", []))) or "?", COMMAND_CHARS)
         rows.append([f"{indent}made by", f"{command}  ({parent.get('created_utc', '?')})"])
         for entry in parent.get("inputs", [])[:16]:
             rows.append([f"{'  ' * depth}   input", input_text(entry)])
@@ -499,7 +508,7 @@ def input_text(entry: dict) -> str:
     from .artefacts import clip_path
 
     role = f" ({entry['role']})" if entry.get("role") else ""
-    return (f"{clip_path(entry.get('path'), 100)}{role}  {entry.get('schema', 'file')}  "
+    return (f"{clip_path(entry.get('path'), 400)}{role}  {entry.get('schema', 'file')}  "
             f"sha256 {str(entry.get('sha256', ''))[:16]}…")
 
 
@@ -515,7 +524,7 @@ def show_tables(artefact, artefact_file: str) -> list:
         ["sha256", artefact.sha256],
         ["tool", f"{meta.get('tool', '?')} {meta.get('version', '')}".strip()],
         ["created (UTC)", meta.get("created_utc", "?")],
-        ["command", clip_path(" ".join(map(str, meta.get("command", []))), 200)],
+        ["command", clip_path(" ".join(map(str, meta.get("command", []))), COMMAND_CHARS)],
     ]
     for entry in meta.get("inputs", [])[:32]:
         rows.append(["input", input_text(entry)])
@@ -575,7 +584,7 @@ def sweep_tables(summary: dict, min_success: float) -> list:
     out = table(
         f"sweep: {summary['designs']} designs × {summary['monte_carlo']} plants (seed {summary['seed']}), "
         f"most robust first; * = Pareto front",
-        ["rank", "#", "q1", "q2", "q3", "q4", "r", "success", "95 % [%]", "t_settle [s]", ""],
+        ["rank", "#", "q1", "q2", "q3", "q4", "r", "success", "95 % [%]", "t_s [s]", "Pareto"],
         [
             [
                 row["rank"], row["design"], *(g(row[k]) for k in ("q1", "q2", "q3", "q4", "r")),

@@ -153,8 +153,8 @@ def test_symlinks_as_inputs(tmp_path):
 
 
 @pytest.mark.parametrize("args, code, message", [
-    (["simulate", QUBE, "-o", "{out}", "--seed", "-1"], 2, "--seed"),
-    (["verify", "{gains}", "--rig", QUBE, "--seed", "-1"], 2, "--seed"),
+    (["simulate", QUBE, "-o", "{out}", "--seed", "-1"], 1, "rip: error: --seed"),
+    (["verify", "{gains}", "--rig", QUBE, "--seed", "-1"], 1, "rip: error: --seed"),
     (["design", "{linear}", "-o", "{out}", "--poles", "-1e300,-2,-3,-4"], 1, "rip: error:"),
     (["design", "{linear}", "-o", "{out}", "--poles", "-1e300,-1e300,-1e300,-1e300"], 1, "rip: error:"),
     (["design", "{linear}", "-o", "{out}", "--poles", "-1e400,-2,-3,-4"], 1, "is not finite"),
@@ -162,7 +162,7 @@ def test_symlinks_as_inputs(tmp_path):
     (["simulate", QUBE, "-o", "{out}", "--duration", "nan"], 1, "--duration"),
     (["simulate", QUBE, "-o", "{out}", "--duration", "1e308"], 1, "--duration"),
     (["verify", "{gains}", "--rig", QUBE, "--monte-carlo", "-1"], 1, "--monte-carlo"),
-    (["verify", "{gains}", "--rig", QUBE, "--monte-carlo", "1e9"], 2, "--monte-carlo"),
+    (["verify", "{gains}", "--rig", QUBE, "--monte-carlo", "1e9"], 1, "rip: error: --monte-carlo"),
     (["simulate", QUBE, "-o", "{out}", "--x0", "0,0,1e300,0", "--duration", "0.1"], (0, 1), ""),
 ])
 def test_hostile_option_values(tmp_path, inputs, args, code, message):

@@ -122,3 +122,135 @@ def test_every_missing_column_is_named_in_one_message():
                            ("run", "--segment-col")):
         assert f"'{column}' (" in message and option in message, message
     assert message.startswith("log lab.csv: missing 5 columns") and "(columns present: time, theta)" in message
+
+
+# --------------------------------------------------------------------------------------
+# One exit-code rule for option values (docs/contract.md, Exit codes)
+
+
+@pytest.mark.parametrize("option, args", [
+    ("--seed", ["simulate", QUBE, "-o", "{out}.csv", "--seed", "-1"]),      # checked by the parser (range)
+    ("--seed", ["simulate", QUBE, "-o", "{out}.csv", "--seed", "abc"]),     # checked by the parser (type)
+    ("--band", ["simulate", QUBE, "-o", "{out}.csv", "--band", "3,1"]),     # checked by rip
+    ("--duration", ["simulate", QUBE, "-o", "{out}.csv", "--duration", "-2"]),
+    ("--json", ["simulate", QUBE, "-o", "-", "--json"]),                    # a combination refused
+    ("--beta-offset", ["identify", "{log}", "--beta-offset", "up"]),
+    ("--delay", ["identify", "{log}", "--delay", "x"]),
+    ("--delay", ["linearize", QUBE, "-o", "{out}.npz", "--delay", "-1"]),
+    ("--q", ["design", "{linear}", "-o", "{out}.npz", "--q", "1,2,3"]),
+    ("--r", ["design", "{linear}", "-o", "{out}.npz", "--r", "nan"]),
+    ("--monte-carlo", ["verify", "{gains}", "--rig", QUBE, "--monte-carlo", "-5"]),
+    ("--chunk-size", ["verify", "{gains}", "--rig", QUBE, "--chunk-size", "7", "--monte-carlo", "3"]),
+    ("--x0", ["verify", "{gains}", "--rig", QUBE, "--x0", "1,2"]),
+    ("--q1", ["sweep", "--rig", QUBE, "-o", "{out}.csv", "--q1", "1:2:x"]),
+    ("--seed", ["report", "--gains", "{gains}", "--rig", QUBE, "-o", "{out}.html", "--seed", "-3"]),
+])
+def test_a_bad_option_value_is_exit_1_with_one_line_naming_it(chain, tmp_path, option, args):
+    log = tmp_path / "log.csv"
+    log.write_text("t,alpha,beta,v\n" + "".join(f"{0.002 * i},0,3.1,0\n" for i in range(50)))
+    values = {"out": tmp_path / "out", "log": log, "linear": chain / "linear.npz", "gains": chain / "gains.npz"}
+    res = run_rip(*[str(a).format(**values) for a in args])
+    assert res.exit_code == 1, (args, res.exit_code, res.stderr)
+    lines = res.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rip: error:") and option in lines[0], res.stderr
+    assert [p.name for p in tmp_path.iterdir()] == ["log.csv"]
+
+
+@pytest.mark.parametrize("args", [
+    ["simulate", QUBE, "-o", "{out}", "--no-such-option"],
+    ["simulate", QUBE],                     # -o is required
+    ["simulate", QUBE, "-o"],               # an option without its value
+    ["design"],                             # a missing argument
+    ["nonsense"],
+])
+def test_a_command_line_that_does_not_parse_is_exit_2(tmp_path, args):
+    res = run_rip(*[str(a).format(out=tmp_path / "out.file") for a in args])
+    assert res.exit_code == 2, (args, res.exit_code, res.stderr)
+    assert "Error:" in res.stderr and not (tmp_path / "out.file").exists()
+
+
+# --------------------------------------------------------------------------------------
+# Help and tables at 80 columns, off a terminal (COLUMNS=80, output to a pipe)
+
+
+def _at_80(*args, env_extra=None) -> str:
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "COLUMNS": "80", **(env_extra or {})}
+    env.pop("FORCE_COLOR", None)
+    out = subprocess.run([sys.executable, "-m", "rip_cli.cli", *map(str, args)], capture_output=True, text=True,
+                         env=env, timeout=600)
+    return out.stdout + out.stderr
+
+
+COMMANDS = ["simulate", "identify", "linearize", "design", "show", "verify", "sweep", "report"]
+
+
+def test_help_is_whole_at_80_columns():
+    """Every option name appears whole, no line is wider than 80, nothing is cut with an ellipsis."""
+    import re
+
+    from typer.main import get_command
+
+    from rip_cli.cli import app
+
+    group = get_command(app)
+    texts = {"": _at_80("--help")}
+    texts.update({name: _at_80(name, "--help") for name in COMMANDS})
+    for name, text in texts.items():
+        assert all(len(line) <= 80 for line in text.splitlines()), (name, max(text.splitlines(), key=len))
+        # A name or sentence cut short ends in an ellipsis ("--feedback-velocity-c…", "least...").
+        assert not re.search(r"[\w-](…|\.\.\.)(?=\s|$)", text.replace("LOG.csv...", "LOG.csv")), (name, text)
+        if name:
+            command = group.commands[name]
+            for param in command.params:
+                for opt in param.opts:
+                    if opt.startswith("--"):
+                        assert opt in text, (name, opt)
+    # Each command's first sentence whole in rip --help.
+    assert "verify the loop before it touches hardware" in texts[""].replace("\n ", " ").replace("  ", " ")
+    assert "Monte Carlo; rank them." in texts[""]
+
+
+def _column_text(text: str, title: str) -> str:
+    """The value column of a two-column table of ``rip show``, its wrapped lines joined."""
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith(title))
+    rule = next(i for i in range(start, len(lines)) if "━" in lines[i])
+    cells = []
+    for line in lines[rule + 1:]:
+        if "│" not in line:
+            break
+        cells.append(line.split("│", 1)[1].strip())
+    return "".join(cells)
+
+
+def test_show_keeps_a_long_lineage_whole_at_80_columns(tmp_path):
+    folder = tmp_path / "a_long_folder_name_for_the_lab" / "experiments_of_december_2026"
+    folder.mkdir(parents=True)
+    linear, gains = folder / "linear_model_sampled_at_two_milliseconds.npz", folder / "gains_of_the_balance_loop.npz"
+    # In a process of their own: the artefacts record the command line that made them.
+    assert _at_80("linearize", QUBE, "-o", linear, "-q") == "" and linear.exists()
+    assert _at_80("design", linear, "-o", gains, "--q", "1,2,3,4", "-q") == "" and gains.exists()
+    text = _at_80("show", gains)
+    assert all(len(line) <= 80 for line in text.splitlines()), text
+    made_by = _column_text(text, "lineage")
+    assert f"linearize{QUBE}-o{linear}-q".replace(" ", "") in made_by.replace(" ", ""), text
+    own = _column_text(text, "artefact")
+    assert f"design{linear}-o{gains}--q1,2,3,4-q" in own.replace(" ", ""), text
+
+
+def test_the_sweep_table_keeps_its_pareto_column_at_80_columns(tmp_path):
+    text = _at_80("sweep", "--rig", QUBE, "--q1", "1,5", "--r", "1", "--monte-carlo", "250", "--duration", "1",
+                  "--settle-time", "0.5", "-o", tmp_path / "sweep.csv", "--quiet")
+    assert text == ""  # --quiet: nothing
+    text = _at_80("sweep", "--rig", QUBE, "--q1", "1,5", "--r", "1", "--monte-carlo", "250", "--duration", "1",
+                  "--settle-time", "0.5", "-o", tmp_path / "sweep.csv", env_extra={"RIP_NO_PROGRESS": "1"})
+    lines = [line for line in text.splitlines() if not line.startswith("progress:")]
+    assert all(len(line) <= 80 for line in lines), text
+    header = next(line for line in lines if line.startswith("rank"))
+    assert header.rstrip().endswith("Pareto") and "…" not in text, text
+    rows = [line for line in lines if line[:1].isdigit()]
+    assert len(rows) == 2 and sum(line.rstrip().endswith("*") for line in rows) >= 1, text

@@ -47,7 +47,8 @@ def test_stdout_output_is_pure_csv(rip):
 
 def test_json_and_stdout_data_conflict(rip):
     res = rip("simulate", QUBE, "-o", "-", "--json")
-    assert res.exit_code == 2
+    # A combination rip refuses, as every refused value (docs/contract.md, Exit codes).
+    assert res.exit_code == 1 and "--json and '-o -' both want standard output" in res.stderr
 
 
 def test_replay_file(rip, tmp_path):

@@ -142,6 +142,6 @@ def test_cli_errors(rip, tmp_path, qube_rig, qube_K):
         assert res.stderr.startswith("rip: error:") and res.stderr.count("\n") == 1
 
     assert rip("verify", good).exit_code == 2  # --rig is required
-    assert rip("verify", good, *base, "--report", "-", "--json").exit_code == 2
+    assert rip("verify", good, *base, "--report", "-", "--json").exit_code == 1  # both want stdout
     assert not (tmp_path / "out.txt").exists()
 
