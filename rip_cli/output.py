@@ -170,6 +170,19 @@ def json_default(value: Any):
     raise TypeError(f"{type(value).__name__} is not JSON serializable")
 
 
+#: What makes each command need less memory, for its out-of-memory message.
+MEMORY_ADVICE = {
+    "simulate": "simulate a shorter --duration (or several runs with different --seed)",
+    "identify": "fit fewer or shorter logs at once, or a shorter --refine-window",
+    "linearize": "the model file is too large to be a rip artefact",
+    "design": "the linear model file is too large to be a rip artefact",
+    "show": "print single values with --get KEY instead of the whole artefact",
+    "verify": "use a shorter --duration, fewer --monte-carlo plants or a smaller --chunk-size",
+    "sweep": "sweep fewer designs (shorter --q1 … --r ranges), fewer --monte-carlo plants or a smaller --chunk-size",
+    "report": "use a shorter --duration or fewer --monte-carlo plants (or report a verify run with "
+              "--verify verify.json), and fewer or shorter --log/--validate logs",
+}
+
 STRICT_HELP = "Fail (exit 1, nothing written) on any warning."
 MAX_INPUT_HELP = "Largest input file rip reads (MB, default 512)."
 
@@ -220,8 +233,8 @@ def run(body: Callable) -> Callable:
                 except MemoryError:
                     from .errors import InputError
 
-                    raise InputError("the run needs more memory than this machine has; use a shorter "
-                                     "--duration or fewer --monte-carlo plants") from None
+                    advice = MEMORY_ADVICE.get(body.__name__, "give it smaller inputs")
+                    raise InputError(f"the run needs more memory than this machine has; {advice}") from None
                 _print_pending(transaction)
                 transaction.commit()
                 if transaction.result is not None:

@@ -254,3 +254,31 @@ def test_the_sweep_table_keeps_its_pareto_column_at_80_columns(tmp_path):
     assert header.rstrip().endswith("Pareto") and "…" not in text, text
     rows = [line for line in lines if line[:1].isdigit()]
     assert len(rows) == 2 and sum(line.rstrip().endswith("*") for line in rows) >= 1, text
+
+
+# --------------------------------------------------------------------------------------
+# Out of memory: the advice is the command's own
+
+
+@pytest.mark.parametrize("target, args, advice", [
+    ("rip_cli.identify.identify_logs", ["identify", "{log}"], "fewer or shorter logs"),
+    ("rip_cli.artefacts.load_artefact", ["show", "{gains}"], "--get KEY"),
+    ("rip_cli.sweep.grid", ["sweep", "--rig", QUBE, "-o", "{out}.csv"], "sweep fewer designs"),
+    ("rip_cli.simulate.simulate_experiment", ["simulate", QUBE, "-o", "{out}.csv"], "shorter --duration"),
+])
+def test_out_of_memory_says_what_helps_this_command(chain, tmp_path, monkeypatch, target, args, advice):
+    import importlib
+
+    def exhausted(*args, **kwargs):
+        raise MemoryError
+
+    module, name = target.rsplit(".", 1)
+    monkeypatch.setattr(importlib.import_module(module), name, exhausted)
+    log = tmp_path / "log.csv"
+    log.write_text("t,alpha,beta,v\n0,0,3,0\n0.002,0,3,0\n")
+    values = {"out": tmp_path / "out", "log": log, "gains": chain / "gains.npz"}
+    res = run_rip(*[str(a).format(**values) for a in args])
+    assert res.exit_code == 1 and "needs more memory than this machine has" in res.stderr, res.stderr
+    assert advice in res.stderr, res.stderr
+    if args[0] != "simulate":
+        assert "--duration" not in res.stderr, res.stderr
