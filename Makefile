@@ -23,8 +23,11 @@ ifeq ($(filter clean,$(MAKECMDGOALS)),)
 ifeq ($(origin DT),undefined)
 DT      := $(shell $(RIP) show $(RIG) --get sensors.sample_time)
 endif
+# Not read again when the sample time could not be: rip's message is printed once.
 ifeq ($(origin DELAY),undefined)
+ifneq ($(strip $(DT)),)
 DELAY   := $(shell $(RIP) show $(RIG) --get actuator.delay)
+endif
 endif
 endif
 # Identification experiment: 20 s of rip simulate's default multisine (5 V, 0.5-3 Hz)

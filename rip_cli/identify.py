@@ -1084,6 +1084,8 @@ DELAY_GAIN = 0.5
 #: elsewhere (and above JUNK_MIN_STEP rad), within its first tenth.
 JUNK_RATIO = 20.0
 JUNK_MIN_STEP = 0.1
+#: …within the first 1 / JUNK_HEAD of the experiment.
+JUNK_HEAD = 10
 
 
 def shifted(seg, shift):
@@ -1130,8 +1132,24 @@ def _trial_unexplained(segments, ls: LeastSquaresIdentifier, **change) -> float:
 
 
 def _trial_segments(segments, ls: LeastSquaresIdentifier) -> list:
+    """The experiments the advice trials refit, each without its first tenth.
+
+    The first tenth is where :func:`junk_advice` looks for junk: junk left unskipped
+    (found or below its threshold) would otherwise move the delay the trials find, and
+    the advice would change once ``--skip`` is followed (``--delay 2``, then ``--delay 0``).
+    Without it, the trials' answer does not depend on ``--skip``.
+    """
     used = set(ls.segments_)
-    return [seg for seg in segments if seg.name in used][:TRIAL_SEGMENTS]
+    return [_without_head(seg) for seg in segments if seg.name in used][:TRIAL_SEGMENTS]
+
+
+def _without_head(seg):
+    from .logs import Segment
+
+    head = len(seg) // JUNK_HEAD
+    first = None if seg.first_row is None else seg.first_row + head
+    return Segment(seg.dt, seg.alpha[head:], seg.beta[head:], seg.v[head:], seg.name, alpha_step=seg.alpha_step,
+                   beta_step=seg.beta_step, first_row=first)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -1231,12 +1249,17 @@ def fractional_shift(unexplained: dict, best: int) -> float:
     return round(2.0 * (best + 0.5 * (left - right) / curvature)) / 2.0
 
 
-def junk_advice(segments, skip: int = 0) -> list[str]:
-    """Advice when an experiment starts with samples that jump far more than the rest."""
+def junk_advice(segments, skip: int = 0, delay: int = 0) -> list[str]:
+    """Advice when an experiment starts with samples that jump far more than the rest.
+
+    The ``--skip`` named drops the junk from every column: the angles of sample ``i``
+    were logged ``delay`` rows after its voltage (:func:`rip_cli.logs.read_log`), so
+    followed with the same ``--delay`` it leaves no junk, and no advice, behind.
+    """
     advice = []
     for seg in segments:
         steps = np.abs(np.diff(seg.angles, axis=0)).max(axis=1)
-        head = steps.size // 10
+        head = steps.size // JUNK_HEAD
         if head < 1:
             continue
         elsewhere = float(steps[head:].max())
@@ -1247,7 +1270,7 @@ def junk_advice(segments, skip: int = 0) -> list[str]:
             advice.append(
                 f"{seg.name}: the angles jump by {steps[last]:.3g} rad between two samples near its start{row}, "
                 f"against at most {elsewhere:.3g} rad elsewhere: junk samples at the start of the experiment? "
-                f"pass --skip {skip + last + 1} (or a few more)"
+                f"pass --skip {skip + delay + last + 1} (or a few more)"
             )
     return advice
 
@@ -1318,6 +1341,11 @@ def feedback_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
         return []
     if not (ls.r2_["E"] >= R2_WARN and (ls.r2_["F"] < R2_WARN or not ls.consistent_)):
         return []
+    if ls.rho_[1] < 0 or ls.rho_[6] < 0:
+        # rho2 and rho7 come from the pendulum equation (9-10), which no voltage enters: no
+        # controller on the motor flips them. A pendulum zeroed hanging (rho7 < 0) or
+        # counting the other way (rho2 < 0) does, and the fit's own advice names it.
+        return []
     base = 1.0 - ls.r2_["F"]
     best = None
     for about in REFERENCES:
@@ -1328,8 +1356,12 @@ def feedback_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
             continue
         if best is None or trial.r2_["F"] > best.r2_["F"]:
             best = trial
-    symptom = (f"the pendulum equation (9-10) fits (R² {ls.r2_['E']:.4f}) but the arm equation (9-11) does not "
-               f"(R² {ls.r2_['F']:.3f}{'' if ls.consistent_ else ', and rho is not a pendulum'})")
+    if ls.r2_["F"] < R2_WARN:
+        symptom = (f"the pendulum equation (9-10) fits (R² {ls.r2_['E']:.4f}) but the arm equation (9-11) does not "
+                   f"(R² {ls.r2_['F']:.3f}{'' if ls.consistent_ else ', and rho is not a pendulum'})")
+    else:  # both fit: what is wrong is the arm's parameters, not its fit
+        symptom = (f"both equations fit (R² {ls.r2_['E']:.4f} and {ls.r2_['F']:.4f}) but the arm's parameters are "
+                   "not a pendulum's")
     if best is not None and 1.0 - best.r2_["F"] < 0.5 * base and best.consistent_:
         drop_arm_side_warnings(ls)
         return [
@@ -1494,7 +1526,7 @@ def identify(
     refine_window = check_window(refine_window, "--refine-window")
     validate_window = check_window(validate_window, "--validate-window")
     counts = counts_advice(segments)
-    advice = junk_advice(segments, skip)
+    advice = junk_advice(segments, skip, delay)
     segments, notes = split_logs(segments)
     advice += notes
     if validation_segments:

@@ -172,7 +172,11 @@ def consistency_problems(rho) -> list[str]:
             f"rho1 = {r[0]:.4g} is not above rho2^2 = {r2_squared:.4g}: the inertia matrix is not "
             "positive definite"
         )
-    if not r[1] > 0:
+    if not r[1] > 0 and r[6] < 0:
+        # beta read pi off flips sin(beta) and cos(beta): rho2 and rho7 change sign together.
+        problems.append(f"rho2 = {r[1]:.4g} and rho7 = {r[6]:.4g} are both negative: the pendulum angle is "
+                        "zeroed hanging down, not upright (beta = 0 upright)")
+    elif not r[1] > 0:
         problems.append(
             f"rho2 = {r[1]:.4g} is not positive: the pendulum angle counts the other way round "
             "relative to the arm (the notes' convention makes rho2 = m1 L0 l1 / (J1 + m1 l1^2) > 0)"

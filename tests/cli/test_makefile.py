@@ -60,6 +60,9 @@ def test_a_broken_rig_file_stops_make_with_rips_message(clone):
     assert res.returncode != 0
     assert "rip: error: rig file bad.yaml: not valid YAML" in res.stderr
     assert "could not read sensors.sample_time from bad.yaml" in res.stderr
+    # rip's message once, not once per value read from the rig file.
+    res = make(clone, "-n", "demo", "RIG=nope.yaml")
+    assert res.returncode != 0 and res.stderr.count("rip: error: rig file nope.yaml: no such file") == 1, res.stderr
 
 
 def test_chain_runs_then_a_second_make_is_up_to_date_and_options_rerun_only_their_steps(clone):

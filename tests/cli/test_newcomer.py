@@ -282,3 +282,79 @@ def test_out_of_memory_says_what_helps_this_command(chain, tmp_path, monkeypatch
     assert advice in res.stderr, res.stderr
     if args[0] != "simulate":
         assert "--duration" not in res.stderr, res.stderr
+
+
+# --------------------------------------------------------------------------------------
+# identify's advice: true to its own statistics, and stable when followed
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    """Two 8 s QUBE logs (docs/contract.md, Encoder log): read as written, and with a 2-sample input delay."""
+    base = tmp_path_factory.mktemp("advice")
+    assert run_rip("simulate", QUBE, "-o", base / "log.csv", "--duration", "8", "--seed", "1", "-q").exit_code == 0
+    assert run_rip("simulate", QUBE, "-o", base / "late.csv", "--duration", "8", "--seed", "1", "--input-delay", "2",
+                   "-q").exit_code == 0
+    return base
+
+
+def _warnings(*args) -> tuple[int, list[str]]:
+    import json
+
+    res = run_rip("identify", *args, "--json")
+    return res.exit_code, json.loads(res.stdout)["warnings"] if res.stdout.strip() else [res.stderr]
+
+
+def test_a_log_zeroed_hanging_is_told_beta_offset_pi_not_a_controller(simulated, tmp_path):
+    import pandas as pd
+
+    log = pd.read_csv(simulated / "log.csv")
+    log["beta"] = log["beta"] - 3.141592653589793  # an encoder reading 0 hanging
+    path = tmp_path / "hanging0.csv"
+    log.to_csv(path, index=False)
+    code, warnings = _warnings(path)
+    text = " ".join(warnings)
+    assert code == 1 and "--beta-offset pi" in text, warnings
+    assert "--estimate-feedback" not in text and "controller" not in text, warnings
+    assert "counts the other way round" not in text, warnings  # that is --beta-sign's symptom
+    # No advice says an equation does not fit next to an R² that says it does.
+    for warning in warnings:
+        for r2 in __import__("re").findall(r"does not \(R² ([0-9.]+)", warning):
+            assert float(r2) < 0.99, warning
+    assert _warnings(path, "--beta-offset", "pi")[0] == 0
+
+
+def _junk(path_in, path_out, seed: int = 1) -> None:
+    """Ten junk rows at the start: the first samples' readings scattered around the true ones."""
+    import numpy as np
+    import pandas as pd
+
+    log = pd.read_csv(path_in)
+    rng = np.random.default_rng(seed)
+    for column, scale in (("alpha", 0.3), ("beta", 0.3), ("v", 5.0)):
+        log.loc[:9, column] = log.loc[10, column] * (column != "v") + rng.normal(0, scale, 10)
+    log.to_csv(path_out, index=False)
+
+
+@pytest.mark.parametrize("name, delay", [("log.csv", 0), ("late.csv", 2)])
+def test_advice_followed_converges_on_the_truth_and_never_loops(simulated, tmp_path, name, delay):
+    """Following every "pass --skip N" / "pass --delay N" leads, without revisiting a setting,
+    to a run with nothing more to say, at the log's true delay."""
+    import re
+
+    path = tmp_path / f"junk_{name}"
+    _junk(simulated / name, path)
+    options: dict[str, int] = {}
+    tried = []
+    for _ in range(4):
+        tried.append(dict(options))
+        code, warnings = _warnings(path, *[str(a) for k, v in options.items() for a in (k, v)])
+        told = {opt: int(value) for w in warnings for opt, value in re.findall(r"pass (--skip|--delay) (\d+)", w)}
+        if not told:
+            break
+        options.update(told)
+        assert options not in tried, (tried, warnings)
+    else:
+        pytest.fail(f"still advising after {tried}")
+    assert options.get("--delay", 0) == delay, (tried, warnings)
+    assert code == 0
