@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
+from typer.core import TyperGroup
 
 # Only what parsing needs is imported here; each command imports its core inside its body,
 # so `rip --help` (and every other command) does not load SciPy, Matplotlib or the core.
@@ -27,7 +28,42 @@ from .differentiate import DIFFERENTIATORS, differentiator_help
 from .output import EXIT_CHECK_FAILED, Output, claim_outputs, echo, json_default, run
 from .validation import lookup_key, parse_angle, parse_floats, parse_state
 
+class _RipGroup(TyperGroup):
+    """rip's command group: one exit-code rule for option values, help whole at any width.
+
+    A value click refuses while parsing (``--seed -1``, ``--seed abc``) is refused like any
+    value rip's own checks refuse (``--q 1,2,3``): one ``rip: error:`` line, exit 1
+    (docs/contract.md, Exit codes). Exit 2 stays for a command line that does not parse:
+    an unknown command or option, a missing argument, an option without its value.
+    """
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except typer.BadParameter as exc:  # click's, or the click typer carries
+            import importlib
+
+            if isinstance(exc, importlib.import_module(type(exc).__module__).MissingParameter):
+                raise
+            names = sorted(getattr(exc.param, "opts", None) or [], key=len)
+            what = names[-1] if names else (exc.param_hint or "")
+            message = " ".join(f"{what}: {exc.message}".split()) if what else exc.format_message()
+            command = f" {ctx.invoked_subcommand}" if ctx.invoked_subcommand else ""
+            typer.echo(f"rip: error: {message} (see rip{command} --help)", err=True)
+            ctx.exit(1)
+
+    def format_commands(self, ctx, formatter) -> None:
+        # Each command's first sentence whole, wrapped to the width: click would cut it at
+        # the column's width with "...".
+        rows = [(name, command.get_short_help_str(limit=1000)) for name in self.list_commands(ctx)
+                if (command := self.get_command(ctx, name)) is not None and not command.hidden]
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+
+
 app = typer.Typer(
+    cls=_RipGroup,
     name="rip",
     help=(
         "Toolchain for the rotary inverted pendulum (Furuta pendulum): simulate a rig, "
@@ -40,6 +76,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 
@@ -460,7 +497,7 @@ def design(
     swingup = None
     if swing_up:
         swingup = swingup_for_run(job, arm_limit=arm_limit, energy_gain=energy_gain, catch_angle=catch_angle,
-                                  model=model)
+                                  model=model, progress=out.progress("designing the swing-up"))
         arrays.update(swingup.arrays())
         meta = {**job.meta(), "swingup": swingup.params.to_dict()}
     gains_sha256 = save_artefact(output, "rip.gains/1", arrays, meta)
@@ -924,7 +961,7 @@ def report(
         check_plants(monte_carlo, f"--monte-carlo {monte_carlo}")
     result = report_files(gains, rig_file, model, logs or (), validate=validate or (), verify_file=verify_file,
                           duration=duration, velocity_cutoff=velocity_cutoff, monte_carlo=monte_carlo, spread=spread,
-                          seed=seed)
+                          seed=seed, progress=out.progress("reporting"))
     atomic_write(output, result.html)
     summary = result.to_dict()
     summary["output"] = output

@@ -247,12 +247,13 @@ def _concat(parts: Sequence[RunMetrics]) -> RunMetrics:
                              for f in dataclasses.fields(parts[0])})
 
 
-def run_chunk(spec: MonteCarloSpec, start: int, stop: int) -> ChunkSummary:
+def run_chunk(spec: MonteCarloSpec, start: int, stop: int, progress=None) -> ChunkSummary:
     """Run plants ``start … stop - 1`` of the Monte Carlo, each from every initial state.
 
     ``start`` is a multiple of :data:`BLOCK`, ``stop`` too unless it is ``n_plants``.
     Without encoder noise the chunk is one vectorised batch; with noise each block is
-    a batch of its own, so each block's noise comes from its own stream.
+    a batch of its own, so each block's noise comes from its own stream. ``progress(done,
+    total)``, optional, follows the chunk's samples.
     """
     if start % BLOCK or not (start < stop <= spec.n_plants) or (stop % BLOCK and stop != spec.n_plants):
         raise InputError(f"Monte Carlo chunk {start}:{stop} is not made of whole blocks of {BLOCK} plants")
@@ -269,14 +270,23 @@ def run_chunk(spec: MonteCarloSpec, start: int, stop: int) -> ChunkSummary:
         rejected += rej
     if batches.loop.noise_std > 0:
         metrics = _concat([
-            batches.run(np.repeat(r, n_x0, axis=0), np.tile(x0, (r.shape[0], 1)), seed)[0]
-            for r, seed in zip(rho, noise_seeds)
+            batches.run(np.repeat(r, n_x0, axis=0), np.tile(x0, (r.shape[0], 1)), seed,
+                        progress=_share(progress, j, len(rho)))[0]
+            for j, (r, seed) in enumerate(zip(rho, noise_seeds))
         ])
     else:
         everything = np.concatenate(rho)
-        metrics, _ = batches.run(np.repeat(everything, n_x0, axis=0), np.tile(x0, (everything.shape[0], 1)), 0)
+        metrics, _ = batches.run(np.repeat(everything, n_x0, axis=0), np.tile(x0, (everything.shape[0], 1)), 0,
+                                 progress=progress)
     parameters, deviations = np.concatenate(parameters), np.concatenate(deviations)
     return summarise(spec, start, stop, metrics, parameters, deviations, sizes, rejected, np.concatenate(rho))
+
+
+def _share(progress, part: int, parts: int):
+    """``progress`` for batch ``part`` of ``parts`` equal batches (``None`` stays ``None``)."""
+    if progress is None:
+        return None
+    return lambda done, total: progress(part * total + done, parts * total)
 
 
 def summarise(spec: MonteCarloSpec, start: int, stop: int, metrics: RunMetrics, parameters: np.ndarray,
@@ -632,7 +642,8 @@ def run(specs: Sequence[MonteCarloSpec], chunk_size: int = DEFAULT_CHUNK, execut
     chunk_size : plants per chunk, a multiple of :data:`BLOCK`.
     executor : object with ``imap(fn, tasks) -> iterator of (task index, result)``
         in completion order (:class:`InProcess`, :class:`rip_cli.distributed.DaskExecutor`).
-    progress : ``progress(done_chunks, total_chunks)`` after each chunk.
+    progress : ``progress(done_plants, total_plants)`` after each chunk; in this process
+        (:class:`InProcess`) also while a chunk runs.
 
     Raises
     ------
@@ -647,16 +658,30 @@ def run(specs: Sequence[MonteCarloSpec], chunk_size: int = DEFAULT_CHUNK, execut
     # (counted cumulatively in ``firsts``) contain it.
     tasks = ((spec, start, stop) for spec in specs for start, stop in spec.chunks(chunk_size))
     firsts = list(itertools.accumulate((spec.n_chunks(chunk_size) for spec in specs), initial=0))
-    total = firsts[-1]
+    total = sum(spec.n_plants for spec in specs)
 
     def owner(i: int) -> int:
         return bisect.bisect_right(firsts, i) - 1
 
+    def plants_of(i: int) -> tuple[int, int]:
+        """The plants ``start, stop`` of task ``i`` in its spec."""
+        start = (i - firsts[owner(i)]) * chunk_size
+        return start, min(start + chunk_size, specs[owner(i)].n_plants)
+
     done = 0
+    chunk = run_chunk
+    if progress is not None and isinstance(executor, InProcess):
+        # A Monte Carlo of one chunk (fewer plants than --chunk-size) would say nothing
+        # until it ends: in this process each chunk reports its samples as it runs.
+        def chunk(spec, start, stop):
+            size = stop - start
+            return run_chunk(spec, start, stop, progress=lambda d, t: progress(
+                done + min(size - 1, size * d // max(1, t)), total))
     try:
-        for i, summary in executor.imap(run_chunk, tasks):
+        for i, summary in executor.imap(chunk, tasks):
             reductions[owner(i)].add(summary)
-            done += 1
+            start, stop = plants_of(i)
+            done += stop - start
             if progress is not None:
                 progress(done, total)
     except ChunkFailed as exc:
@@ -665,8 +690,7 @@ def run(specs: Sequence[MonteCarloSpec], chunk_size: int = DEFAULT_CHUNK, execut
         spec = specs[owner(exc.task)]
         ran = sum(r.plants_run for r in reductions)
         wanted = sum(s.n_plants for s in specs)
-        start = (exc.task - firsts[owner(exc.task)]) * chunk_size
-        stop = min(start + chunk_size, spec.n_plants)
+        start, stop = plants_of(exc.task)
         raise IncompleteMonteCarlo(wanted, ran, f"plants {start}…{stop - 1} of a {spec.n_plants}-plant run "
                                    f"failed: {exc}") from None
     return [r.result() for r in reductions]

@@ -133,7 +133,9 @@ class Output:
 
     def __init__(self, json_mode: bool, quiet: bool, data_on_stdout: bool = False):
         if json_mode and data_on_stdout:
-            raise typer.BadParameter("--json and '-o -' both want standard output; choose one")
+            from .errors import InputError
+
+            raise InputError("--json and '-o -' both want standard output; choose one")
         self.json_mode = json_mode
         self.quiet = quiet
         self.data_on_stdout = data_on_stdout
@@ -256,6 +258,19 @@ def json_default(value: Any):
     raise TypeError(f"{type(value).__name__} is not JSON serializable")
 
 
+#: What makes each command need less memory, for its out-of-memory message.
+MEMORY_ADVICE = {
+    "simulate": "simulate a shorter --duration (or several runs with different --seed)",
+    "identify": "fit fewer or shorter logs at once, or a shorter --refine-window",
+    "linearize": "the model file is too large to be a rip artefact",
+    "design": "the linear model file is too large to be a rip artefact",
+    "show": "print single values with --get KEY instead of the whole artefact",
+    "verify": "use a shorter --duration, fewer --monte-carlo plants or a smaller --chunk-size",
+    "sweep": "sweep fewer designs (shorter --q1 … --r ranges), fewer --monte-carlo plants or a smaller --chunk-size",
+    "report": "use a shorter --duration or fewer --monte-carlo plants (or report a verify run with "
+              "--verify verify.json), and fewer or shorter --log/--validate logs",
+}
+
 STRICT_HELP = "Fail (exit 1, nothing written) on any warning."
 MAX_INPUT_HELP = "Largest input file rip reads (MB, default 512)."
 
@@ -307,8 +322,8 @@ def run(body: Callable) -> Callable:
                 except MemoryError:
                     from .errors import InputError
 
-                    raise InputError("the run needs more memory than this machine has; use a shorter "
-                                     "--duration or fewer --monte-carlo plants") from None
+                    advice = MEMORY_ADVICE.get(body.__name__, "give it smaller inputs")
+                    raise InputError(f"the run needs more memory than this machine has; {advice}") from None
                 except OSError as exc:
                     # Every file rip reads or writes names its own failure; one that escapes
                     # still gets one line, never a traceback.
