@@ -465,6 +465,10 @@ def design(
     ),
     model: Optional[Path] = typer.Option(None, "--model", metavar="rho.npz", help="Swing-up: the model (rip.rho/1) to take rho from when linear.npz carries none."),
     velocity_cutoff: float = VELOCITY_CUTOFF_OPTION,
+    compare: Optional[Path] = typer.Option(
+        None, "--compare", metavar="CTRL.yaml",
+        help="Show a controller file's law (the lab's own controller) on the same loop, beside the design.",
+    ),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -477,18 +481,20 @@ def design(
     For the firmware:  rip design linear.npz -o gains.npz --export-c gains.h --rig configs/qube_servo2.yaml
 
     Swing-up and catch:  rip design linear.npz -o gains.npz --swing-up --rig configs/qube_servo2.yaml --arm-limit 1.5
+
+    Beside the lab's controller:  rip design linear.npz -o gains.npz --discrete --compare configs/controllers/qube_decar_pd.yaml
     """
     from .artefacts import atomic_write, save_artefact
     from .design import design_from_file
     from .swingup_design import check_swingup_options, swingup_for_run
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
-    claim_outputs(("-o", output), ("--export-c", export_c), inputs=(linear_file, rig_file))
+    claim_outputs(("-o", output), ("--export-c", export_c), inputs=(linear_file, rig_file, compare))
     check_swingup_options(swing_up, rig_file, arm_limit=arm_limit, energy_gain=energy_gain, catch_angle=catch_angle,
                           model=model)
     job = design_from_file(
         linear_file, lqr=lqr, discrete=discrete, dt=dt, rig_file=rig_file, export_c=export_c,
-        velocity_cutoff=velocity_cutoff,
+        velocity_cutoff=velocity_cutoff, compare=compare,
         q=parse_floats(q, "--q", count=4) if q is not None else None,
         r=parse_floats(r, "--r", count=1)[0] if r is not None else None,
         poles=parse_floats(poles, "--poles", count=4, complex_ok=True) if poles is not None else None,
@@ -503,7 +509,7 @@ def design(
     gains_sha256 = save_artefact(output, "rip.gains/1", arrays, meta)
     summary = job.design.to_dict()
     summary.update(source=linear_file, output=output, gains_sha256=gains_sha256, header=None,
-                   swingup=None if swingup is None else swingup.to_dict())
+                   swingup=None if swingup is None else swingup.to_dict(), compare=job.compare)
     if export_c is not None:
         text, warnings = job.header(gains_sha256, **({} if swingup is None else swingup.header_modes(job.design.K)))
         atomic_write(export_c, text)
@@ -935,6 +941,9 @@ def report(
     ),
     spread: Optional[float] = typer.Option(None, metavar="F", help="Without --verify: as rip verify --spread."),
     seed: int = SEED_OPTION,
+    compare: Optional[Path] = typer.Option(
+        None, "--compare", metavar="CTRL.yaml", help="Show a controller file's law (the lab's own) beside the design."
+    ),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -949,7 +958,8 @@ def report(
     from .report import report_files
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
-    claim_outputs(("-o", output), inputs=(gains, rig_file, model, verify_file, *(logs or ()), *(validate or ())))
+    claim_outputs(("-o", output), inputs=(gains, rig_file, model, verify_file, compare, *(logs or ()),
+                                          *(validate or ())))
     given = [f"--{name.replace('_', '-')}" for name in ("duration", "velocity_cutoff", "monte_carlo", "spread", "seed")
              if getattr(ctx.get_parameter_source(name), "name", "DEFAULT") != "DEFAULT"]
     if verify_file is not None and given:
@@ -961,7 +971,7 @@ def report(
         check_plants(monte_carlo, f"--monte-carlo {monte_carlo}")
     result = report_files(gains, rig_file, model, logs or (), validate=validate or (), verify_file=verify_file,
                           duration=duration, velocity_cutoff=velocity_cutoff, monte_carlo=monte_carlo, spread=spread,
-                          seed=seed, progress=out.progress("reporting"))
+                          seed=seed, progress=out.progress("reporting"), compare=compare)
     atomic_write(output, result.html)
     summary = result.to_dict()
     summary["output"] = output

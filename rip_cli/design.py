@@ -827,6 +827,29 @@ def delayed(model, dt: float) -> tuple[np.ndarray, np.ndarray]:
     return discretize(model.A, model.B, dt, model.delay)
 
 
+def compare_controller(model, design: Design, spec) -> dict:
+    """A lab's controller (a controller file) on the loop the new design runs as, beside it.
+
+    The law ``u = -(G . [e, d]) + ff`` is the state feedback ``K_rip`` in rip's frame
+    (:meth:`rip_cli.controller.ControllerSpec.rip_gains`); it is analysed as the design is,
+    with the same sampled model and input delay (docs/contract.md, design), so poles,
+    stability and margins of the two read side by side. Both are state feedback of the
+    same states: the rates' filters are the loop's (verify runs each with its own).
+
+    Returns
+    -------
+    dict
+        ``source``, ``K`` (4,), ``stable``, ``poles``, ``margins``, ``spectral_radius``
+        or ``max_real_part``, ``dt``, ``delay`` (:meth:`LoopAnalysis.to_dict`), and
+        ``sample_time`` (the file's).
+    """
+    run = design.run_loop
+    K = np.asarray(spec.rip_gains(), dtype=float).reshape(1, 4)
+    A, B = delayed(model, run.dt) if run.dt else (model.A, model.B)
+    loop = analyse(A, B, K, run.dt or None, run.delay if run.dt else 0)
+    return {"source": spec.source, "K": [float(k) for k in K[0]], "sample_time": spec.sample_time, **loop.to_dict()}
+
+
 # --------------------------------------------------------------------------------------
 # From files: what ``rip design`` runs
 
@@ -850,6 +873,8 @@ class DesignRun:
     provenance: object
     rig: object = None
     velocity_cutoff: float | None = None
+    #: ``design --compare CTRL.yaml``: the lab's controller on the same loop (:func:`compare_controller`).
+    compare: dict | None = None
 
     def meta(self) -> dict:
         """The meta of the ``rip.gains/1`` artefact."""
@@ -868,7 +893,7 @@ class DesignRun:
 
 def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool = False, dt: float | None = None,
                      lqr: bool = False, rig_file=None, export_c=None,
-                     velocity_cutoff: float | None = None) -> DesignRun:
+                     velocity_cutoff: float | None = None, compare=None) -> DesignRun:
     """Load a linear artefact and design on it as ``rip design`` does: its one core call.
 
     Parameters
@@ -885,6 +910,8 @@ def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool 
         Where the header will go: checked before any work is done.
     velocity_cutoff : Hz, optional
         The controller's velocity filter for the header (default: verify's).
+    compare : path, optional
+        A controller file (the lab's controller) analysed beside the design (role ``compare``).
 
     Raises
     ------
@@ -910,10 +937,23 @@ def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool 
         rig = load_rig(rig_file)
         if export_c is not None:
             export_requirements(rig)
+    spec = None
+    if compare is not None:
+        from .controller import load_controller
+
+        spec = load_controller(compare)
     model, artefact = load_linear(linear_file)
     result = design_for(model, q=q, r=r, poles=poles, discrete=discrete, dt=dt)
     provenance = Provenance()
     provenance.add_artefact(artefact)
     if rig is not None:
         provenance.add_file(rig_file, read_input_bytes(rig_file, "rig file"))
-    return DesignRun(result, artefact, provenance, rig, velocity_cutoff)
+    compared = None
+    if spec is not None:
+        provenance.add_file(compare, read_input_bytes(compare, "controller file"), role="compare")
+        compared = compare_controller(model, result, spec)
+        run_dt = result.run_loop.dt
+        if run_dt and abs(spec.sample_time - run_dt) > 1e-9 * run_dt:
+            result.notes.append(f"the compared controller runs at {spec.sample_time:g} s, the design at {run_dt:g} s: "
+                                "it is analysed at the design's")
+    return DesignRun(result, artefact, provenance, rig, velocity_cutoff, compared)

@@ -166,10 +166,26 @@ class LinearLaw:
         return list(dict.fromkeys(names))
 
     def to_dict(self) -> dict:
+        """Plain values (identify's JSON ``controller``, the model's meta); :meth:`from_dict` reads them back."""
         return {"K": [float(k) for k in self.K], "pole": self.pole, "dt": self.dt,
-                "reference": list(self.reference), "feedforward": self.feedforward, "v_sign": self.v_sign,
+                "reference": list(self.reference), "reference_map": self.reference_map.tolist(),
+                "feedforward": self.feedforward, "v_sign": self.v_sign,
                 "v_max": self.v_max if math.isfinite(self.v_max) else None, "delay": self.delay,
                 "voltage": self.voltage, "source": self.source}
+
+    @classmethod
+    def from_dict(cls, data: dict, where: str = "the model's meta") -> "LinearLaw":
+        """The law :meth:`to_dict` wrote (e.g. into a ``rip.rho/1`` artefact's meta)."""
+        try:
+            v_max = data.get("v_max")
+            return cls(K=data["K"], pole=float(data["pole"]), dt=float(data["dt"]),
+                       reference=tuple(data["reference"]),
+                       reference_map=np.asarray(data.get("reference_map", [[1.0, 0.0], [1.0, 0.0]]), dtype=float),
+                       feedforward=data.get("feedforward", 0.0), v_sign=int(data.get("v_sign", 1)),
+                       v_max=math.inf if v_max is None else float(v_max), delay=float(data.get("delay", 0.0)),
+                       voltage=str(data.get("voltage", "applied")), source=str(data.get("source", where)))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"{where}: the controller it records is malformed ({exc})") from None
 
     # -- the signals of a log ---------------------------------------------------------
 

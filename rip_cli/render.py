@@ -218,11 +218,28 @@ def design_tables(summary: dict) -> list:
             title += f" with {sampled['delay']} sample(s) of input delay"
         tables.append(poles_table(f"{title}: closed-loop poles", sampled))
         tables.append(margins_table(f"{title}: margins", sampled["margins"]))
+    compared = summary.get("compare")
+    if compared is not None:
+        run = sampled or summary
+        tables.append(table(f"beside the controller of {compared['source']} (as state feedback in rip's frame)",
+                            ["", "this design", "that controller"],
+                            [["K", ", ".join(f"{k:.4g}" for k in summary["K"]), ", ".join(f"{k:.4g}" for k in compared["K"])],
+                             ["stable", run["stable"], compared["stable"]],
+                             ["spectral radius" if compared["dt"] else "max real part (1/s)",
+                              _stability_measure(run), _stability_measure(compared)]]))
+        if compared["margins"] is not None:
+            tables.append(margins_table(f"{compared['source']}: margins", compared["margins"]))
     tables += [f"note: {note}" for note in summary["notes"]]
     if summary.get("swingup"):
         tables += swingup_tables(summary["swingup"])
     tables.append(f"written: {summary['output']}" + (f", {summary['header']}" if summary["header"] else ""))
     return tables
+
+
+def _stability_measure(loop: dict) -> float:
+    """Largest |z| of a sampled loop's poles, or largest real part of a continuous one's."""
+    poles = loop.get("closed_loop_poles", loop.get("poles"))
+    return max(math.hypot(re, im) for re, im in poles) if loop["dt"] else max(re for re, _ in poles)
 
 
 def swingup_tables(swingup: dict) -> list:

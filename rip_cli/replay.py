@@ -43,8 +43,11 @@ class ReplayFit:
     windows : int
     fit : ndarray (2,)
         Fit [%] of alpha and beta, pooled over windows.
-    rmse : ndarray (2,)
+    pooled_rmse : ndarray (2,)
         Pooled RMS error [rad].
+    rmse, nrmse : ndarray (W, 2)
+        Each window's RMS error [rad], and over the pooled spread ``|y - mean y|``'s RMS
+        (so that their RMS over windows is ``1 - fit / 100``).
     diverged : int
         Windows whose simulation left the finite numbers (they count as misses).
     names, t_start : list, ndarray (W,)
@@ -56,19 +59,28 @@ class ReplayFit:
     start_s: float
     windows: int
     fit: np.ndarray
+    pooled_rmse: np.ndarray
     rmse: np.ndarray
+    nrmse: np.ndarray
     diverged: int
     names: list
     t_start: np.ndarray
     measured: np.ndarray
     predicted: np.ndarray
 
+    method = "closed-loop replay"
+
+    @property
+    def pooled_nrmse(self) -> np.ndarray:
+        """``|y_sim - y| / |y - mean y|`` of each angle (2,): ``1 - fit / 100``."""
+        return 1.0 - self.fit / 100.0
+
     def to_dict(self) -> dict:
         out = {"method": "closed-loop replay", "window_s": self.window_s, "start_s": self.start_s,
                "windows": self.windows, "diverged_windows": self.diverged}
         for i, angle in enumerate(ANGLES):
             out[f"{angle}_fit"] = finite_or_none(self.fit[i])
-            out[f"{angle}_rmse"] = finite_or_none(self.rmse[i])
+            out[f"{angle}_rmse"] = finite_or_none(self.pooled_rmse[i])
         return out
 
 
@@ -147,12 +159,15 @@ def replay_fit(rho, segments, law, window: float = REPLAY_WINDOW_S, start: float
     predicted = np.transpose(out[1:, :, :2], (1, 0, 2))
     bad = ~np.all(np.isfinite(predicted), axis=(1, 2))
     predicted = np.where(np.isfinite(predicted), predicted, 1e3)
-    fit, rmse = np.empty(2), np.empty(2)
+    fit, pooled = np.empty(2), np.empty(2)
+    window_rmse = np.sqrt(np.mean((predicted - y) ** 2, axis=1))  # (W, 2)
+    spread = np.sqrt(np.mean((y - y.mean(axis=(0, 1))) ** 2, axis=(0, 1)))  # (2,)
     for i in range(2):
         err = np.linalg.norm(predicted[..., i] - y[..., i])
-        spread = np.linalg.norm(y[..., i] - y[..., i].mean())
-        fit[i] = 100.0 * (1.0 - err / spread) if spread > 0 else -math.inf
-        rmse[i] = err / math.sqrt(y[..., i].size)
-    return ReplayFit(window_s=length * dt, start_s=first * dt, windows=int(x0.shape[0]), fit=fit, rmse=rmse,
-                     diverged=int(bad.sum()), names=names, t_start=np.concatenate(t0), measured=y,
-                     predicted=predicted)
+        fit[i] = 100.0 * (1.0 - err / np.linalg.norm(y[..., i] - y[..., i].mean())) if spread[i] > 0 else -math.inf
+        pooled[i] = err / math.sqrt(y[..., i].size)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        nrmse = window_rmse / spread
+    return ReplayFit(window_s=length * dt, start_s=first * dt, windows=int(x0.shape[0]), fit=fit,
+                     pooled_rmse=pooled, rmse=window_rmse, nrmse=nrmse, diverged=int(bad.sum()), names=names,
+                     t_start=np.concatenate(t0), measured=y, predicted=predicted)

@@ -756,6 +756,7 @@ def build_report(
     identifier=None,
     notes: list[str] | None = None,
     progress=None,
+    compare=None,
 ) -> Report:
     """Render the report of a chain.
 
@@ -787,6 +788,8 @@ def build_report(
         Remarks of the CLI (e.g. logs found from the model's meta), shown in the summary.
     progress : callable, optional
         ``progress(done, 100)``: verify's runs fill the first half, the page's steps the rest.
+    compare : rip_cli.controller.ControllerSpec, optional
+        The lab's controller, analysed on the same sampled loop beside the design.
     """
     K, _, gains_artefact = gains
     verify_progress, step = _report_progress(progress, steps=5)
@@ -802,8 +805,18 @@ def build_report(
 
         # With the delay, pendulum zero and inner loop the model was identified with, as
         # identify --validate scores it.
-        validation = validate(rho, list(validation_segments), VALIDATE_WINDOW_S,
-                              **validation_options(model_meta, model))
+        options = validation_options(model_meta, model)
+        if isinstance(model_meta.get("controller"), dict):
+            # Identified under a controller: judged as identify judged it, by replaying
+            # that controller's closed loop (docs/contract.md, "Closed-loop validation").
+            from .law import LinearLaw
+            from .replay import replay_fit
+
+            law = LinearLaw.from_dict(model_meta["controller"])
+            validation = replay_fit(rho, list(validation_segments), law, delay=options.get("delay") or 0.0,
+                                    beta_offset=options.get("beta_offset") or 0.0)
+        else:
+            validation = validate(rho, list(validation_segments), VALIDATE_WINDOW_S, **options)
     step()
     loop = sampled_loop(rho, K, float(checked.result.loop["sample_time"]), int(checked.result.loop["delay"]))
 
@@ -829,6 +842,8 @@ def build_report(
         _held_out(page, validation, validation_segments)
     step()
     _design(page, K, loop)
+    if compare is not None:
+        facts["compare"] = _compared(page, K, loop, compare)
     step()
     facts["verify"]["ripple"] = _verification(page, K, checked)
     step()
@@ -874,7 +889,10 @@ def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: Sample
             f"<b>Held-out data.</b> On {', '.join(f'<code>{_e(n)}</code>' for n in names)} (not used for fitting), "
             f"the model predicts the arm angle with a fit of <b>{_pct(fit[0])}</b> and the pendulum angle with "
             f"<b>{_pct(fit[1])}</b> ({validation.windows} windows of {validation.window_s:g} s, each started "
-            "from the measured state; 100 % is perfect, 0 % is no better than holding the window's first value)."
+            + ("from the logged state with the controller that ran replayed in closed loop; 100 % is perfect, 0 % "
+               "is no better than the angle's mean)." if getattr(validation, "method", None) == "closed-loop replay"
+               else "from the measured state; 100 % is perfect, 0 % is no better than holding the window's first "
+                    "value).")
         )
         facts["validation_fit"] = {"alpha": float(fit[0]), "beta": float(fit[1]),
                                    "windows": int(validation.windows), "logs": names}
@@ -990,6 +1008,36 @@ def _held_out(page: _Page, validation, validation_segments) -> None:
     page.add(f"<p class='muted'>fit = 100 % × (1 − NRMSE): the RMS error of the simulated angle over the RMS of the "
              f"angle's motion within each window, as <code>rip identify --validate</code> scores it; each window's "
              f"initial velocities are fitted to its first {validation.head_s:g} s, the rest is prediction.</p>")
+
+
+def _compared(page: _Page, K, loop: SampledLoop, spec) -> dict:
+    """The lab's controller (a controller file's law as ``u = -K_rip x``) on the design's sampled loop."""
+    from .design import analyse
+    from .linearize import discretize
+
+    K_lab = np.asarray(spec.rip_gains(), dtype=float).reshape(1, 4)
+    Ad, Bd = discretize(loop.A, loop.B, loop.dt, delay=loop.delay)
+    lab = analyse(Ad, Bd, K_lab, loop.dt, loop.delay)
+    ours, theirs = loop.margins or {}, (lab.margins.to_dict() if lab.margins is not None else {})
+
+    def row(name, key, text):
+        return [name, text(ours[key]) if key in ours else "—", text(theirs[key]) if key in theirs else "—"]
+
+    page.add(f"<h3>Beside the lab's controller (<code>{_e(spec.source)}</code>)</h3>")
+    page.add(_table(
+        ["on the same sampled loop", "this design", "the lab's controller"],
+        [["K (u = −K x, rip's frame)", ", ".join(f"{k:.4g}" for k in K[0]), ", ".join(f"{k:.4g}" for k in K_lab[0])],
+         ["spectral radius", f"{float(np.max(np.abs(loop.analysis.poles))):.4f}",
+          f"{float(np.max(np.abs(lab.poles))):.4f}"],
+         row("gain margin", "gain_lower", lambda v: f"×{v:.3g} (lower)"),
+         row("phase margin", "phase_deg", lambda v: f"{_g(v)}°"),
+         row("delay margin", "delay_s", _ms),
+         row("disk margin", "disk", lambda v: f"{v:.3g}")],
+    ))
+    page.add("<p class='muted'>Both as state feedback of the same sampled model and delay; rip verify runs each "
+             "with its own rates' filter (rip verify CTRL.yaml for the lab's).</p>")
+    return {"source": spec.source, "K": K_lab[0].tolist(), "stable": lab.stable,
+            "spectral_radius": float(np.max(np.abs(lab.poles))), "margins": theirs or None}
 
 
 def _design(page: _Page, K, loop: SampledLoop) -> None:
@@ -1141,7 +1189,7 @@ def _ms(value) -> str:
 def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_file=None,
                  duration: float = VERIFY_DURATION_S, velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
                  monte_carlo: int = REPORT_MONTE_CARLO, spread: float | None = None, seed: int = SEED,
-                 progress=None) -> Report:
+                 progress=None, compare=None) -> Report:
     """Load the chain's files and render the report, as ``rip report`` does: its one core call.
 
     The logs (``logs`` for the identification fit, ``validate`` held out) are read exactly
@@ -1158,6 +1206,8 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
     duration, velocity_cutoff, monte_carlo, spread, seed
         The verify run made here without ``verify_file``.
     progress : ``progress(done, total)``, optional (:func:`build_report`).
+    compare : path, optional
+        A controller file (the lab's own controller) shown beside the design.
 
     Returns
     -------
@@ -1179,6 +1229,11 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
     rig = load_rig(rig_file)
     gains_loaded = load_gains(gains)
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
+    spec = None
+    if compare is not None:
+        from .controller import load_controller
+
+        spec = load_controller(compare)
     verify_report = None
     if verify_file is not None:
         verify_report = load_verify_report(verify_file, read_input_bytes(verify_file, "verify report"))
@@ -1195,7 +1250,7 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
         gains_loaded, rig, identified, segments, model_meta=meta, validation_segments=validation_segments,
         verify_report=verify_report, verify_report_path=str(verify_file), duration=duration,
         velocity_cutoff=velocity_cutoff, monte_carlo=monte_carlo, spread=spread, seed=seed, identifier=identifier,
-        notes=notes, progress=progress,
+        notes=notes, progress=progress, compare=spec,
     )
     result.warnings[:0] = warnings
     return result
