@@ -75,6 +75,8 @@ class ControllerSpec:
         The state feedback as written (``state-feedback`` only).
     velocity_filter : {"backward-euler", "matched", "tustin"}
         How the rates' filter ``tau s / (s + tau)`` was discretized (:meth:`pole`).
+        Without a ``velocity`` key rip's own (matched, 8 Hz) is assumed, and ``rip
+        identify`` estimates the pole instead (``velocity_given`` False).
     tau : float
         The filter's corner [rad/s].
     reference : dict
@@ -110,6 +112,8 @@ class ControllerSpec:
     voltage: str = "applied"
     source: str | None = None
     warnings: tuple[str, ...] = ()
+    #: Whether the file gave ``velocity``; without it identify estimates the filter's pole.
+    velocity_given: bool = True
 
     def __post_init__(self):
         gains = np.array(self.gains, dtype=float).reshape(4)
@@ -336,7 +340,7 @@ def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerS
         sample_time=dt, alpha_sign=signs["alpha_sign"], beta_sign=signs["beta_sign"], beta_offset=beta_offset,
         v_sign=signs["v_sign"], law=law, gains=gains, K=K, velocity_filter=velocity_filter, tau=tau,
         reference=reference, feedforward=feedforward, v_max=v_max, delay=float(delay), voltage=voltage,
-        source=source,
+        source=source, velocity_given="velocity" in data,
     )
     return _with_warnings(spec, where)
 

@@ -1515,6 +1515,48 @@ def estimate_velocity_cutoff(segments, ls: LeastSquaresIdentifier) -> float:
     return float(math.exp(result.x))
 
 
+def estimate_law_pole(segments, law, make) -> "LinearLaw":
+    """``law`` with its rates' filter pole estimated from the logs (a file without ``velocity``).
+
+    The gains are known, so the pole is identifiable: with the applied voltage logged, as
+    the pole whose commands match the logged voltage best (least squares over the samples
+    the law does not clamp); with only the excitation logged, as the pole whose rebuilt
+    voltage leaves the least unexplained variance in (9-11) (as
+    :func:`estimate_velocity_cutoff` does for a hidden feedback). Bounded Brent on the
+    matched cut-off's logarithm, 0.25 Hz to 0.4 of the Nyquist frequency.
+    """
+    from scipy.optimize import minimize_scalar
+
+    from .law import equivalent_cutoff
+
+    subset = list(segments)[:TRIAL_SEGMENTS]
+    dt = law.dt
+
+    def with_cutoff(log_fc: float):
+        return dataclasses.replace(law, pole=math.exp(-2.0 * math.pi * math.exp(log_fc) * dt), pole_estimated=True)
+
+    def misfit(log_fc: float) -> float:
+        trial = with_cutoff(log_fc)
+        if law.voltage == "applied":
+            total = 0.0
+            for seg in subset:
+                u = trial.commanded(seg)
+                free = np.abs(u) < trial.v_max
+                total += float(np.sum((u - seg.v)[free] ** 2))
+            return total
+        try:
+            fitted = make().fit([_with_voltage(seg, trial.commanded(seg)) for seg in subset])
+        except (InputError, EstimationError):
+            return math.inf
+        return 1.0 - fitted.r2_["F"]
+
+    result = minimize_scalar(misfit, bounds=(math.log(0.25), math.log(0.2 / dt)), method="bounded",
+                             options={"xatol": 2e-3})
+    found = with_cutoff(float(result.x))
+    found_cutoff = equivalent_cutoff(found.pole, dt)
+    return found if found_cutoff > 0 else law
+
+
 def shell_glob_advice(paths: Sequence[str], validate: Sequence[str]) -> list[str]:
     """A warning when ``--validate held/*.csv`` was expanded by the shell.
 
@@ -1643,6 +1685,11 @@ def identify(
     if validation_segments:
         validation_segments, notes = split_logs(validation_segments, validate_window)
         advice += notes
+    if law is not None and law.pole_estimated:
+        # The controller file gave no rates' filter: its pole is estimated with its gains.
+        law = estimate_law_pole(segments, law, lambda: LeastSquaresIdentifier(differentiator, cutoff_hz=cutoff_hz))
+        advice.append(f"the controller's rates' filter was not given: its pole is estimated, {law.pole:.5g} per sample "
+                      f"(rip's matched filter at {-math.log(law.pole) / (2 * math.pi * law.dt):.4g} Hz)")
     if law is not None:
         if law.voltage == "excitation":
             # The least squares needs the voltage the motor saw: the law rebuilds it.
@@ -1727,6 +1774,10 @@ def identify(
         if law is not None:
             options.setdefault("law", law)
             options.setdefault("delay", float(law.delay))
+            # The replayed loop barely sees the arm's reaction to the pendulum (its inertia
+            # and motor gain can grow together along a valley); the equation error sees it
+            # directly: the least squares, with its covariance, is the refinement's prior.
+            options.setdefault("prior", (ls.rho_, ls.rho_cov_))
         refiner = OutputErrorRefiner(window=refine_window, **options).fit(
             long_enough, ls.rho_, starts=refine_starts, progress=progress)
     result = Identification(ls, refiner, nominal=nominal, logs=logs, advice=advice, read_delay=delay)

@@ -116,6 +116,9 @@ class LinearLaw:
     delay: float = 0.0
     voltage: str = "applied"
     source: str = "the controller"
+    #: The file gave no ``velocity``: the pole is rip's default until ``rip identify``
+    #: estimates it from the logs (:func:`rip_cli.identify.estimate_law_pole`).
+    pole_estimated: bool = False
 
     def __post_init__(self):
         K = np.asarray(self.K, dtype=float).reshape(-1)
@@ -147,6 +150,7 @@ class LinearLaw:
             reference_map=np.array([[spec.alpha_sign, 0.0], [spec.beta_sign, spec.beta_offset]], dtype=float),
             feedforward=spec.feedforward, v_sign=int(spec.v_sign), v_max=float(spec.v_max),
             delay=float(spec.delay), voltage=spec.voltage, source=spec.source or "the controller file",
+            pole_estimated=not getattr(spec, "velocity_given", True),
         )
 
     @classmethod
@@ -171,7 +175,7 @@ class LinearLaw:
                 "reference": list(self.reference), "reference_map": self.reference_map.tolist(),
                 "feedforward": self.feedforward, "v_sign": self.v_sign,
                 "v_max": self.v_max if math.isfinite(self.v_max) else None, "delay": self.delay,
-                "voltage": self.voltage, "source": self.source}
+                "voltage": self.voltage, "source": self.source, "pole_estimated": self.pole_estimated}
 
     @classmethod
     def from_dict(cls, data: dict, where: str = "the model's meta") -> "LinearLaw":
@@ -183,7 +187,8 @@ class LinearLaw:
                        reference_map=np.asarray(data.get("reference_map", [[1.0, 0.0], [1.0, 0.0]]), dtype=float),
                        feedforward=data.get("feedforward", 0.0), v_sign=int(data.get("v_sign", 1)),
                        v_max=math.inf if v_max is None else float(v_max), delay=float(data.get("delay", 0.0)),
-                       voltage=str(data.get("voltage", "applied")), source=str(data.get("source", where)))
+                       voltage=str(data.get("voltage", "applied")), source=str(data.get("source", where)),
+                       pole_estimated=bool(data.get("pole_estimated", False)))
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(f"{where}: the controller it records is malformed ({exc})") from None
 

@@ -560,6 +560,16 @@ class OutputErrorRefiner:
     velocity_cutoff : Hz
         The logging controller's velocity filter (``identify --feedback-velocity-cutoff``);
         ``inf`` for plain first differences.
+    law : rip_cli.law.LinearLaw, optional
+        The controller that ran (a controller file): each window replays the closed loop,
+        the law acting on the simulated angles; the windows start at the logged state and
+        their states are not fitted (docs/contract.md, "Identifying under the lab's
+        controller"); rho3 is held when the pendulum never left the top.
+    prior : (rho (7,), rho_cov (7, 7)), optional
+        An estimate the fit is regularised towards, weighted by its covariance (the
+        least squares under a law): ``0.5 (theta - theta_p)' s^2 C^-1 (theta - theta_p)``
+        joins the cost, ``s^2`` the start's residual variance, ``C`` the prior's
+        covariance mapped to theta; ignored when it is not a pendulum.
     v_max : float, optional
         The amplifier's clamp [V] on what the motor sees (matters with a feedback).
     delay : float
@@ -629,7 +639,7 @@ class OutputErrorRefiner:
                  fit_delay: bool = False, beta_offset: float = 0.0, fit_beta_offset: bool = False,
                  loss: str = "linear",
                  f_scale: float | None = None, trim: bool = True, v_max: float | None = None,
-                 velocity_cutoff: float = VELOCITY_CUTOFF_HZ, law=None):
+                 velocity_cutoff: float = VELOCITY_CUTOFF_HZ, law=None, prior=None):
         self.window = window
         self.free_angles = free_angles
         self.substeps = substeps
@@ -650,6 +660,7 @@ class OutputErrorRefiner:
         self.v_max = v_max
         self.velocity_cutoff = velocity_cutoff
         self.law = law
+        self.prior = prior
 
     # -- the parameters ---------------------------------------------------------------
     # Globals q = [theta (7), delay (if fitted), eps (if fitted)]; window states s (W, f).
@@ -834,6 +845,41 @@ class OutputErrorRefiner:
         q[DAMPINGS] = np.maximum(q[DAMPINGS], LOG_DAMPING_FLOOR)
         return q
 
+    def _prior_cost(self, q) -> float:
+        """``0.5 (theta - theta_p)' P (theta - theta_p)`` of the prior on theta (0 without one)."""
+        if self._prior is None:
+            return 0.0
+        mean, info = self._prior
+        d = q[:7] - mean
+        return 0.5 * float(d @ info @ d)
+
+    def _with_prior(self, q, Aqq, gq):
+        """The normal equations' global block and gradient with the prior added."""
+        if self._prior is None:
+            return Aqq, gq
+        mean, info = self._prior
+        Aqq, gq = Aqq.copy(), gq.copy()
+        Aqq[:7, :7] += info
+        gq[:7] += info @ (q[:7] - mean)
+        return Aqq, gq
+
+    def _prior_in_theta(self, residual_variance: float):
+        """The prior ``(rho, rho_cov)`` as ``(theta mean (7,), information (7, 7))``, scaled to the
+        cost's units (the residual variance), over the globals not held; None without one."""
+        if self.prior is None:
+            return None
+        rho, cov = (np.asarray(v, dtype=float) for v in self.prior)
+        if consistency_problems(rho) or not np.all(np.isfinite(cov)):
+            return None
+        theta = rho_to_theta(rho)
+        J = np.linalg.inv(theta_jacobian(theta))  # d theta / d rho
+        cov_theta = J @ cov @ J.T
+        free = [i for i in range(7) if i not in self._held()]
+        info = np.zeros((7, 7))
+        sub = cov_theta[np.ix_(free, free)]
+        info[np.ix_(free, free)] = np.linalg.pinv(0.5 * (sub + sub.T), rcond=1e-10)
+        return theta, residual_variance * info
+
     def _floored(self, q) -> list[int]:
         """The dampings at their floor (:data:`DAMPING_FLOOR`)."""
         return [i for i in DAMPINGS if q[i] <= LOG_DAMPING_FLOOR + 1e-9]
@@ -843,6 +889,7 @@ class OutputErrorRefiner:
         r = self._window_residuals(q, s, win)
         count[0] += 1
         cost, w = _loss(r, self.loss, f_scale, keep)
+        cost += self._prior_cost(q)
         nfev, njev, lam = 1, 0, 1e-3
         # Extra damping of each window's states. A window whose trajectory flips (a swing
         # over the top or not) under a long state step makes every trial at a small lam fail
@@ -855,6 +902,7 @@ class OutputErrorRefiner:
             Jq, Js = self._blocks(q, s, win, r)
             njev += 1
             Ass, Asq, Aqq, gs, gq = self._normal(Jq, Js, w, r)
+            Aqq, gq = self._with_prior(q, Aqq, gq)
             scale = np.sqrt(np.concatenate([np.diag(Aqq), np.einsum("wii->wi", Ass).ravel()]))
             gradient = np.concatenate([gq, gs.ravel()])
             with np.errstate(all="ignore"):
@@ -884,6 +932,7 @@ class OutputErrorRefiner:
                 if self._progress is not None:
                     self._progress(min(count[0], count[1]), count[1])
                 cost_new, w_new = _loss(r_new, self.loss, f_scale, keep)
+                cost_new += self._prior_cost(q_new)
                 cost_w_new = _window_loss(r_new, self.loss, f_scale, keep)
                 if cost_new < cost:
                     drop = cost - cost_new
@@ -978,6 +1027,8 @@ class OutputErrorRefiner:
             raise InputError(f"the refinement's input delay must be 0 to {MAX_DELAY:g} samples, got {self.delay!r}")
         if not (isinstance(self.beta_offset, (int, float)) and math.isfinite(self.beta_offset)):
             raise InputError(f"the refinement's pendulum offset must be a finite angle, got {self.beta_offset!r}")
+        if self.prior is not None and self.solver != "schur":
+            raise InputError("a prior on rho needs the refinement's own solver (solver='schur')")
         if self.f_scale is not None and not (math.isfinite(self.f_scale) and self.f_scale > 0):
             raise InputError(f"f_scale must be a positive angle in rad, got {self.f_scale!r}")
 
@@ -1012,6 +1063,7 @@ class OutputErrorRefiner:
         """
         self._check_settings()
         self._progress = progress
+        self._prior = None
         named = [("start", rho0)] + [item if isinstance(item, tuple) else (f"start {i + 2}", item)
                                      for i, item in enumerate(starts)]
         prepared, warnings = [], []
@@ -1066,6 +1118,9 @@ class OutputErrorRefiner:
             s0 = x_start[:, free]
             before = self._window_residuals(q0, s0, win)
             f_scale = self.f_scale if self.f_scale is not None else _robust_scale(before)
+            # The cost is in squared radians: the prior's information is scaled by the
+            # residual variance of the start's fit, as the data's own weight would be.
+            self._prior = self._prior_in_theta(float(np.mean(before ** 2)))
             solve = self._levenberg_marquardt if self.solver == "schur" else (
                 lambda q, s, w, f, b, c, keep=None: self._scipy(q, s, w, f, b))
             out = solve(q0, s0, win, f_scale, budget, count)
@@ -1162,6 +1217,7 @@ class OutputErrorRefiner:
         Jq, Js = self._blocks(q, s, win, r)
         _, w = _loss(r, self.loss, f_scale, keep)
         Ass, Asq, Aqq, _, _ = self._normal(Jq, Js, w, r)
+        Aqq, _ = self._with_prior(q, Aqq, np.zeros(Aqq.shape[0]))
         P = Aqq.shape[0]
         # Held globals are not estimated: no variance, and no part in the inversion.
         fixed = self._held() + self._floored(q)

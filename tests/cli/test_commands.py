@@ -29,7 +29,7 @@ def _signature_defaults(fn) -> dict:
 def _core_defaults() -> dict[str, dict]:
     """What each command's core call uses when an option is not given, by CLI option name."""
     from rip_cli.differentiate import DIFFERENTIATORS
-    from rip_cli.identify import CUTOFF_HZ, identify, identify_logs
+    from rip_cli.identify import identify, identify_logs
     from rip_cli.logs import LogOptions
     from rip_cli.loop import ClosedLoop
     from rip_cli.report import report_files
@@ -57,7 +57,8 @@ def _core_defaults() -> dict[str, dict]:
         "identify": {
             **{name: log[name] for name in log},
             "beta_offset": log["beta_offset"],
-            "differentiator": ident["differentiator"], "filter_cutoff": CUTOFF_HZ,
+            # None: resolved in the core (3 Hz, or 10 Hz for balancing logs under a controller file).
+            "differentiator": ident["differentiator"], "filter_cutoff": ident["filter_cutoff"],
             "refine_window": ident["refine_window"], "validate_window": ident["validate_window"],
         },
         "verify": {
