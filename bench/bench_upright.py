@@ -5,8 +5,9 @@ The 31 runs of ``shared/realdata/qube2_decar_upright/controller_20230915/`` (20 
 six of them ship in ``data/qube2_decar_upright/``):
 
 (a) all 31 fitted: ``rip identify RUNS --alpha-col theta --beta-col alpha --v-col plant_input
-    --controller configs/controllers/qube_decar_pd.yaml --refine`` [target: a physical model
-    in <= 60 s on this 2-core machine];
+    --controller configs/controllers/qube_decar_pd.yaml --refine --compare configs/qube_servo2.yaml``
+    (the datasheet seeds the instruments) [target: a physical model in <= 60 s on this 2-core
+    machine];
 (b) every third run held out (21 fitted, 10 held out), scored by closed-loop replay
     (``--validate ... --validate-window 2``: 2 s windows from t = 4 s, the lab's PD replayed on
     the model with the logged references and feedforward), the datasheet
@@ -58,8 +59,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         times_a, times_c = [], []
         for _ in range(args.repeats):
-            wall, done = rip("identify", *runs, *READ, "--controller", CONTROLLER, "--refine", "--json",
-                             "-o", Path(tmp) / "rho.npz")
+            wall, done = rip("identify", *runs, *READ, "--controller", CONTROLLER, "--refine", "--compare", RIG,
+                             "--json", "-o", Path(tmp) / "rho.npz")
             times_a.append(wall)
             if done.returncode != 0:
                 print(done.stderr[-2000:], file=sys.stderr)

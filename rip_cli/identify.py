@@ -58,6 +58,8 @@ from .logs import UPRIGHT_TILT, max_tilt
 CUTOFF_HZ, FILTER_ORDER = FILTER_CUTOFF_HZ, _FILTER_ORDER
 #: The cut-off with a controller file (defaults.CLOSED_LOOP_CUTOFF_HZ).
 CLOSED_LOOP_CUTOFF_HZ = _CLOSED_LOOP_CUTOFF_HZ
+#: The refinement's relative cost decrease that counts as converged under a controller file.
+CLOSED_LOOP_FTOL = 1e-6
 #: Newey–West lag in units of ``1 / cutoff``: the filtered residuals decorrelate within it.
 HAC_LAG_PERIODS = 2.0
 #: Rows a segment must keep after the differentiator's edges to be used.
@@ -1538,11 +1540,13 @@ def estimate_law_pole(segments, law, make) -> "LinearLaw":
     def misfit(log_fc: float) -> float:
         trial = with_cutoff(log_fc)
         if law.voltage == "applied":
+            # Past the filter's start (how a controller starts its filter is its own).
+            head = int(math.ceil(math.log(1e-3) / math.log(trial.pole)))
             total = 0.0
             for seg in subset:
-                u = trial.commanded(seg)
+                u = trial.commanded(seg)[head:]
                 free = np.abs(u) < trial.v_max
-                total += float(np.sum((u - seg.v)[free] ** 2))
+                total += float(np.sum((u - seg.v[head:])[free] ** 2))
             return total
         try:
             fitted = make().fit([_with_voltage(seg, trial.commanded(seg)) for seg in subset])
@@ -1778,6 +1782,9 @@ def identify(
             # and motor gain can grow together along a valley); the equation error sees it
             # directly: the least squares, with its covariance, is the refinement's prior.
             options.setdefault("prior", (ls.rho_, ls.rho_cov_))
+            # Along that valley the cost falls by parts in 1e8 per step for hundreds of
+            # steps while the prediction no longer changes: a part in 1e6 is converged.
+            options.setdefault("ftol", CLOSED_LOOP_FTOL)
         refiner = OutputErrorRefiner(window=refine_window, **options).fit(
             long_enough, ls.rho_, starts=refine_starts, progress=progress)
     result = Identification(ls, refiner, nominal=nominal, logs=logs, advice=advice, read_delay=delay)

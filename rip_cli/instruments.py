@@ -125,7 +125,14 @@ def closed_loop_least_squares(make, segments, law, aux=None, window: float = IV_
     segments = [seg.piece(head, len(seg), seg.name) for seg in segments if len(seg) > head + 2]
     cache: dict = {}
     plain = make().fit(segments, cache=cache)
-    rho_aux = np.asarray(aux, dtype=float) if aux is not None else physical_start(plain.rho_)[0]
+    if aux is None and plain.problems_:
+        from .errors import EstimationError
+
+        raise EstimationError(
+            "the plain least squares is biased by the controller and is not a pendulum ("
+            + "; ".join(plain.problems_) + "), so it cannot be the model the closed loop is replayed on for the "
+            "instruments: give the rig's datasheet model with --compare RIG.yaml (or --start RIG.yaml)")
+    rho_aux = np.asarray(aux, dtype=float) if aux is not None else plain.rho_
     iv = plain
     for _ in range(passes):
         iv = make().fit(segments, instruments=replayed_twins(rho_aux, segments, law, window), cache=cache)

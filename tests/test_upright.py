@@ -101,6 +101,12 @@ def test_log_options_that_contradict_the_controller_are_refused(extra, message):
     assert result.exit_code == 1 and message in result.stderr and "Traceback" not in result.stderr
 
 
+def test_without_a_rig_the_instruments_need_a_pendulum_to_replay_on():
+    """The plain least squares of balancing logs is no pendulum: it cannot seed the replay."""
+    result = run_rip("identify", *FIT, *READ, "--controller", str(CONTROLLER))
+    assert result.exit_code == 1 and "--compare RIG.yaml" in result.stderr and "not a pendulum" in result.stderr
+
+
 def test_a_controller_of_another_sample_time_or_column_is_refused(tmp_path):
     text = CONTROLLER.read_text()
     other_rate = tmp_path / "fast.yaml"
@@ -178,3 +184,16 @@ def test_rips_own_filter_assumed_misses_and_the_controller_file_does_not(backwar
     assert np.max(np.abs(wrong_err)) > 0.015  # rip's 8 Hz filter for 6.7 Hz: rho1, rho4 off by percents
     assert np.all(np.abs(right_err) < 0.005), right_err
     assert json.loads(right.stdout)["least_squares_estimator"]["name"] == "least squares"
+
+
+def test_a_controller_file_without_its_filter_has_the_pole_estimated(backward_euler_log, tmp_path):
+    log, controller, true, cutoff = backward_euler_log
+    text = "\n".join(line for line in controller.read_text().splitlines() if not line.startswith("velocity"))
+    unfiltered = tmp_path / "nofilter.yaml"
+    unfiltered.write_text(text + "\n")
+    result = run_rip("identify", str(log), "--controller", str(unfiltered), "--json")
+    assert result.exit_code == 0, result.stderr
+    d = json.loads(result.stdout)
+    assert d["controller"]["pole_estimated"]
+    assert d["controller"]["pole"] == pytest.approx(1 / (1 + TAU * DT), rel=2e-3)
+    assert np.all(np.abs(_errors(d, true)) < 0.005)
