@@ -51,34 +51,26 @@ def replayed_twins(rho, segments, law, window: float = IV_WINDOW_S, substeps: in
     before the first piece, and a piece whose replay diverged, hold the pendulum at rest
     at the top with no voltage (they add nothing).
     """
-    import math
-
-    from .differentiate import SavitzkyGolay
-    from .integrate import default_substeps, integrate_batch
+    from .replay import replay_windows
 
     dt = segments[0].dt
     length = max(2, int(round(window / dt)))
     first = settle_samples(law)
-    cuts, x0 = [], []
+    cuts = []
     for seg in segments:
         n = len(seg)
         starts = np.arange(first, n - length + 1, length)
         if starts.size and starts[-1] + length < n:
             starts = np.append(starts, n - length)
         cuts.append((seg, starts))
-        if starts.size:
-            rates = SavitzkyGolay.for_signal(dt).d(seg.angles, dt, 1)
-            x0.append(np.concatenate([seg.angles, rates], axis=1)[starts])
     twins = [np.zeros((len(seg), 3)) for seg in segments]  # alpha, beta, v
     live = [(seg, starts) for seg, starts in cuts if starts.size]
     if live:
-        x0 = np.concatenate(x0)
+        x = replay_windows(rho, live, law, length - 1, substeps, delay=law.delay)
         replay = law.replay(live, length)
         with np.errstate(all="ignore"):
-            x = integrate_batch(rho, x0, np.zeros((length - 1, x0.shape[0])), dt, substeps or default_substeps(dt),
-                                law=replay)
             # The commands the law gave along the replay (as inside the integration).
-            v = np.empty((length, x0.shape[0]))
+            v = np.empty((length, x.shape[1]))
             filt = replay.start()
             for k in range(length):
                 v[k], filt = replay.step(k, tuple(x[k, :, i] for i in range(4)), filt)

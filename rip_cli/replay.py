@@ -84,6 +84,49 @@ class ReplayFit:
         return out
 
 
+def replay_windows(rho, cuts, law, length: int, substeps: int | None = None, *, delay: float = 0.0,
+                   beta_offset: float = 0.0) -> np.ndarray:
+    """The closed loop of ``law`` replayed on ``rho`` from each start of ``cuts`` for ``length`` samples.
+
+    Each window starts at the logged state (angles as logged, rates from a Savitzky-Golay
+    derivative) with the law's filter run over the logged past; a ``delay`` reaches back
+    to the voltage the motor saw before the window (logged, or the law's on the readings
+    for an excitation log).
+
+    Parameters
+    ----------
+    cuts : sequence of (Segment, ndarray of int)
+        Each log with its windows' starts (at least ``floor(delay) + 1``).
+    beta_offset : float
+        Pendulum zero offset [rad]: true beta = logged beta + offset.
+
+    Returns
+    -------
+    ndarray, shape (length + 1, W, 4)
+        The simulated states, the logged start first.
+    """
+    from .differentiate import SavitzkyGolay
+    from .integrate import default_substeps, integrate_batch
+
+    dt = cuts[0][0].dt
+    depth = int(math.floor(delay)) + 1
+    x0, history = [], []
+    for seg, starts in cuts:
+        rates = SavitzkyGolay.for_signal(dt).d(seg.angles, dt, 1)
+        x0.append(np.concatenate([seg.angles, rates], axis=1)[starts] + np.array([0.0, beta_offset, 0.0, 0.0]))
+        seen = np.asarray(seg.v, float) if law.voltage == "applied" else law.commanded(seg)
+        history.append(seen[np.clip(starts[:, None] + np.arange(-depth, 0)[None, :], 0, None)].T)
+    replay = law.replay(cuts, length)
+    if beta_offset:
+        # The controller read the logged angle, true - offset: its error is the true
+        # angle's against the reference moved by the offset.
+        replay.r = replay.r + np.array([0.0, beta_offset])
+    x0 = np.concatenate(x0)
+    with np.errstate(all="ignore"):
+        return integrate_batch(rho, x0, np.zeros((length, x0.shape[0])), dt, substeps or default_substeps(dt),
+                               delay=float(delay) or None, history=np.concatenate(history, axis=1), law=replay)
+
+
 def replay_fit(rho, segments, law, window: float = REPLAY_WINDOW_S, start: float = REPLAY_START_S,
                substeps: int | None = None, delay: float = 0.0, beta_offset: float = 0.0) -> ReplayFit:
     """Score ``rho`` by replaying the closed loop of ``law`` over windows of ``segments``.
@@ -110,9 +153,6 @@ def replay_fit(rho, segments, law, window: float = REPLAY_WINDOW_S, start: float
     InputError
         Bad rho or window; no log holds a window after ``start``.
     """
-    from .differentiate import SavitzkyGolay
-    from .integrate import default_substeps, integrate_batch
-
     rho = np.asarray(rho, dtype=float)
     if rho.shape != (7,) or not np.all(np.isfinite(rho)):
         raise InputError(f"closed-loop validation needs rho as 7 finite numbers, got {np.array2string(rho)}")
@@ -123,39 +163,16 @@ def replay_fit(rho, segments, law, window: float = REPLAY_WINDOW_S, start: float
         raise InputError("closed-loop validation needs at least one log")
     dt = segments[0].dt
     length = int(round(window / dt))
-    first = int(round(start / dt))
-    x0, y, hist, names, t0, used = [], [], [], [], [], []
-    depth = int(math.floor(delay)) + 1
-    for seg in segments:
-        n = len(seg)
-        starts = np.arange(max(first, depth), n - length, length)
-        if starts.size == 0:
-            continue
-        angles = seg.angles
-        rates = SavitzkyGolay.for_signal(dt).d(angles, dt, 1)
-        states = np.concatenate([angles, rates], axis=1)
-        states[:, 1] += beta_offset
-        x0.append(states[starts])
-        idx = starts[:, None] + np.arange(1, length + 1)[None, :]
-        y.append(angles[idx] + np.array([0.0, beta_offset]))
-        seen = np.asarray(seg.v, float) if law.voltage == "applied" else law.commanded(seg)
-        hist.append(seen[starts[:, None] + np.arange(-depth, 0)[None, :]].T)
-        names += [seg.name] * starts.size
-        t0.append(starts * dt)
-        used.append((seg, starts))
-    if not x0:
+    first = max(int(round(start / dt)), int(math.floor(delay)) + 1)
+    cuts = [(seg, starts) for seg in segments
+            if (starts := np.arange(first, len(seg) - length, length)).size]
+    if not cuts:
         raise InputError(f"closed-loop validation: no log holds a window of {window:g} s after {start:g} s")
-    x0 = np.concatenate(x0)
-    y = np.concatenate(y)
-    replay = law.replay(used, length)
-    if beta_offset:
-        # The controller read the logged angle, true - offset: its error is the true
-        # angle's against the reference moved by the offset.
-        replay.r = replay.r + np.array([0.0, beta_offset])
-    with np.errstate(all="ignore"):
-        out = integrate_batch(rho, x0, np.zeros((length, x0.shape[0])), dt,
-                              substeps or default_substeps(dt), delay=float(delay) or None,
-                              history=np.concatenate(hist, axis=1), law=replay)
+    out = replay_windows(rho, cuts, law, length, substeps, delay=delay, beta_offset=beta_offset)
+    y = np.concatenate([seg.angles[starts[:, None] + np.arange(1, length + 1)[None, :]] for seg, starts in cuts])
+    y = y + np.array([0.0, beta_offset])
+    names = [seg.name for seg, starts in cuts for _ in starts]
+    t0 = [starts * dt for _, starts in cuts]
     predicted = np.transpose(out[1:, :, :2], (1, 0, 2))
     bad = ~np.all(np.isfinite(predicted), axis=(1, 2))
     predicted = np.where(np.isfinite(predicted), predicted, 1e3)
@@ -168,6 +185,6 @@ def replay_fit(rho, segments, law, window: float = REPLAY_WINDOW_S, start: float
         pooled[i] = err / math.sqrt(y[..., i].size)
     with np.errstate(divide="ignore", invalid="ignore"):
         nrmse = window_rmse / spread
-    return ReplayFit(window_s=length * dt, start_s=first * dt, windows=int(x0.shape[0]), fit=fit,
+    return ReplayFit(window_s=length * dt, start_s=first * dt, windows=int(y.shape[0]), fit=fit,
                      pooled_rmse=pooled, rmse=window_rmse, nrmse=nrmse, diverged=int(bad.sum()), names=names,
                      t_start=np.concatenate(t0), measured=y, predicted=predicted)
