@@ -60,6 +60,9 @@ CUTOFF_HZ, FILTER_ORDER = FILTER_CUTOFF_HZ, _FILTER_ORDER
 CLOSED_LOOP_CUTOFF_HZ = _CLOSED_LOOP_CUTOFF_HZ
 #: The refinement's relative cost decrease that counts as converged under a controller file.
 CLOSED_LOOP_FTOL = 1e-6
+#: The datasheet prior of the refinement under a controller file: each rho's standard
+#: deviation relative to it (0.5: a factor of about 1.6, far wider than a datasheet's error).
+PRIOR_SPREAD = 0.5
 #: Newey–West lag in units of ``1 / cutoff``: the filtered residuals decorrelate within it.
 HAC_LAG_PERIODS = 2.0
 #: Rows a segment must keep after the differentiator's edges to be used.
@@ -1778,10 +1781,17 @@ def identify(
         if law is not None:
             options.setdefault("law", law)
             options.setdefault("delay", float(law.delay))
-            # The replayed loop barely sees the arm's reaction to the pendulum (its inertia
-            # and motor gain can grow together along a valley); the equation error sees it
-            # directly: the least squares, with its covariance, is the refinement's prior.
-            options.setdefault("prior", (ls.rho_, ls.rho_cov_))
+            aux = refine_starts[0][1] if refine_starts else (nominal["rho"] if nominal is not None else None)
+            if aux is not None:
+                # The replayed loop barely sees the arm's reaction to the pendulum: its inertia
+                # and motor gain can grow together along a valley, hundreds of times over. The
+                # rig's datasheet, within a factor of about 1.6 (PRIOR_SPREAD in log terms), is
+                # the refinement's prior there; where the logs speak they outweigh it. The
+                # datasheet is a start too (the IV estimate can be far off on weak excitation).
+                aux = np.asarray(aux, dtype=float)
+                options.setdefault("prior", (aux, np.diag((PRIOR_SPREAD * aux) ** 2)))
+                if not refine_starts:
+                    refine_starts = [(f"{nominal['rig']} (--compare)", aux)]
             # Along that valley the cost falls by parts in 1e8 per step for hundreds of
             # steps while the prediction no longer changes: a part in 1e6 is converged.
             options.setdefault("ftol", CLOSED_LOOP_FTOL)

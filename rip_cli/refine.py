@@ -1104,6 +1104,7 @@ class OutputErrorRefiner:
         count = [0, budget * len(prepared)]
 
         outcomes = []
+        begun = []
         for name, start in prepared:
             delay = float(self.delay)
             if self.fit_delay:
@@ -1116,11 +1117,17 @@ class OutputErrorRefiner:
             x_start = _fit_initial(start, in_model_frame, in_model_frame.x0, L, free, iterations=START_ITERATIONS,
                                    delay=self._delay_of(q0))
             s0 = x_start[:, free]
-            before = self._window_residuals(q0, s0, win)
+            begun.append((name, start, q0, s0, self._window_residuals(q0, s0, win)))
+        if self.law is not None and len(begun) > 1:
+            # A replayed closed loop is smooth in rho: the start that fits best already is
+            # the one to refine (each start costs a whole fit of hundreds of windows).
+            begun = [min(begun, key=lambda b: float(np.sum(np.where(np.isfinite(b[4]), b[4], np.inf) ** 2)))]
+        count[1] = budget * len(begun)
+        # The cost is in squared radians: the prior's information is scaled by the residual
+        # variance of the best start's fit, as the data's own weight would be.
+        self._prior = self._prior_in_theta(min(float(np.mean(b[4] ** 2)) for b in begun))
+        for name, start, q0, s0, before in begun:
             f_scale = self.f_scale if self.f_scale is not None else _robust_scale(before)
-            # The cost is in squared radians: the prior's information is scaled by the
-            # residual variance of the start's fit, as the data's own weight would be.
-            self._prior = self._prior_in_theta(float(np.mean(before ** 2)))
             solve = self._levenberg_marquardt if self.solver == "schur" else (
                 lambda q, s, w, f, b, c, keep=None: self._scipy(q, s, w, f, b))
             out = solve(q0, s0, win, f_scale, budget, count)

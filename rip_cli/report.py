@@ -1005,9 +1005,17 @@ def _held_out(page: _Page, validation, validation_segments) -> None:
                  float(validation.pooled_rmse[1])])
     page.add(_table(["log", "windows", "fit alpha", "fit beta", "RMSE alpha [rad]", "RMSE beta [rad]"], rows))
     page.picture(validation_figure(validation, validation_segments[0].dt, fit), "held-out prediction")
-    page.add(f"<p class='muted'>fit = 100 % × (1 − NRMSE): the RMS error of the simulated angle over the RMS of the "
-             f"angle's motion within each window, as <code>rip identify --validate</code> scores it; each window's "
-             f"initial velocities are fitted to its first {validation.head_s:g} s, the rest is prediction.</p>")
+    if getattr(validation, "method", None) == "closed-loop replay":
+        page.add(f"<p class='muted'>fit = 100 % × (1 − |y_sim − y| / |y − mean y|), pooled over windows, as "
+                 "<code>rip identify --validate --controller</code> scores it: each window starts at the logged "
+                 "state (Savitzky-Golay rates), the controller that ran replayed on the model with the logged "
+                 f"references and feedforward, its filter run over the logged past; windows of "
+                 f"{validation.window_s:g} s from t = {validation.start_s:g} s.</p>")
+    else:
+        page.add(f"<p class='muted'>fit = 100 % × (1 − NRMSE): the RMS error of the simulated angle over the RMS of "
+                 f"the angle's motion within each window, as <code>rip identify --validate</code> scores it; each "
+                 f"window's initial velocities are fitted to its first {validation.head_s:g} s, the rest is "
+                 "prediction.</p>")
 
 
 def _compared(page: _Page, K, loop: SampledLoop, spec) -> dict:

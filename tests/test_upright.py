@@ -197,3 +197,22 @@ def test_a_controller_file_without_its_filter_has_the_pole_estimated(backward_eu
     assert d["controller"]["pole_estimated"]
     assert d["controller"]["pole"] == pytest.approx(1 / (1 + TAU * DT), rel=2e-3)
     assert np.all(np.abs(_errors(d, true)) < 0.005)
+
+
+@pytest.mark.slow
+def test_a_new_design_is_compared_with_the_labs_controller_and_reported(refined, tmp_path):
+    d, model = refined
+    linear, gains, page = tmp_path / "linear.npz", tmp_path / "gains.npz", tmp_path / "report.html"
+    assert run_rip("linearize", str(model), "-o", str(linear), "--dt", "0.002", "--quiet").exit_code == 0
+    designed = run_rip("design", str(linear), "-o", str(gains), "--discrete", "--compare", str(CONTROLLER), "--json")
+    assert designed.exit_code == 0, designed.stderr
+    compared = json.loads(designed.stdout)["compare"]
+    assert compared["K"] == [-2.0, 35.0, -2.0, 3.0] and compared["stable"] and compared["margins"] is not None
+    report = run_rip("report", "--gains", str(gains), "--rig", str(QUBE), "--model", str(model), "--monte-carlo", "5",
+                     "--compare", str(CONTROLLER), "-o", str(page), "--json")
+    assert report.exit_code == 0, report.stderr
+    summary = json.loads(report.stdout)["summary"]
+    # The report replays the closed loop on the model's own held-out logs, as identify scored them.
+    assert summary["validation_fit"]["beta"] == pytest.approx(d["validation"]["beta_fit"] / 100, abs=1e-9)
+    assert summary["compare"]["K"] == [-2.0, 35.0, -2.0, 3.0]
+    assert "Beside the lab's controller" in page.read_text()
