@@ -75,7 +75,7 @@ def read_input_bytes(path: str | Path, what: str = "input") -> bytes:
     limit = max_input_bytes()
     where = f"{what} {path}"
     if str(path) == "-":
-        return _read_limited(sys.stdin.buffer, limit, where)
+        return read_limited(sys.stdin.buffer, limit, where)
     path = Path(path)
     run = _CURRENT.get()
     if run is not None:
@@ -88,7 +88,7 @@ def read_input_bytes(path: str | Path, what: str = "input") -> bytes:
             raise InputError(f"{where}: is {_size_text(st.st_size)}, above the {_size_text(limit)} input limit; "
                              f"{LIMIT_HINT}")
         with open(path, "rb") as handle:
-            return _read_limited(handle, limit, where)
+            return read_limited(handle, limit, where)
     except FileNotFoundError:
         raise InputError(f"{where}: no such file") from None
     except IsADirectoryError:
@@ -141,7 +141,20 @@ def max_unpacked_bytes() -> int:
     return int(min(env_limit("RIP_MAX_UNPACKED_MB", DEFAULT_MAX_UNPACKED_MB, "megabytes"), 1e9) * 2**20)
 
 
-def _read_limited(handle, limit: int, where: str) -> bytes:
+def compression_of(data: bytes) -> str | None:
+    """``"gzip"``, ``"bzip2"`` or ``"xz"`` when ``data`` starts with that format's magic bytes, else None."""
+    if data.startswith(b"\x1f\x8b"):
+        return "gzip"
+    # "BZh", a block size digit, then a block's or the end of stream's magic.
+    if data[:3] == b"BZh" and data[3:4].isdigit() and data[4:10] in (b"1AY&SY", b"\x17rE8P\x90"):
+        return "bzip2"
+    if data.startswith(b"\xfd7zXZ\x00"):
+        return "xz"
+    return None
+
+
+def read_limited(handle, limit: int, where: str) -> bytes:
+    """At most ``limit`` bytes of ``handle``, read in chunks: one more is refused naming ``where``."""
     chunks, total = [], 0
     while True:
         chunk = handle.read(min(1 << 20, limit + 1 - total))
@@ -204,7 +217,6 @@ def describe_content(data: bytes) -> str | None:
         return f"a .npz artefact ({match})" if match else "a .npz or zip archive"
     if data.startswith(b"\x93NUMPY"):
         return "a .npy array"
-    from .compressed import compression_of
 
     if compression_of(data):
         return f"a {compression_of(data)}-compressed file"

@@ -12,22 +12,11 @@ from __future__ import annotations
 
 import io
 
+from .artefacts import compression_of, max_input_bytes, read_limited
 from .errors import InputError
 
 #: Name endings of the compressed logs a folder of logs is read for, beside ``.csv``.
 SUFFIXES = (".gz", ".bz2", ".xz")
-
-
-def compression_of(data: bytes) -> str | None:
-    """``"gzip"``, ``"bzip2"`` or ``"xz"`` when ``data`` starts with that format's magic bytes, else None."""
-    if data.startswith(b"\x1f\x8b"):
-        return "gzip"
-    # "BZh", a block size digit, then a block's or the end of stream's magic.
-    if data[:3] == b"BZh" and data[3:4].isdigit() and data[4:10] in (b"1AY&SY", b"\x17rE8P\x90"):
-        return "bzip2"
-    if data.startswith(b"\xfd7zXZ\x00"):
-        return "xz"
-    return None
 
 
 def decompressed(data: bytes, where: str) -> bytes:
@@ -52,15 +41,13 @@ def decompressed(data: bytes, where: str) -> bytes:
     import lzma
     import zlib
 
-    from .artefacts import _read_limited, max_input_bytes
-
     kind = compression_of(data)
     if kind is None:
         return data
     opener = {"gzip": gzip.GzipFile, "bzip2": bz2.BZ2File, "xz": lzma.LZMAFile}[kind]
     try:
         with opener(fileobj=io.BytesIO(data)) if kind == "gzip" else opener(io.BytesIO(data)) as handle:
-            text = _read_limited(handle, max_input_bytes(), f"{where} (decompressed from {kind})")
+            text = read_limited(handle, max_input_bytes(), f"{where} (decompressed from {kind})")
     except EOFError:
         raise InputError(f"{where}: the {kind} file is truncated (it ends before its end-of-stream marker); "
                          "copy it again") from None

@@ -70,7 +70,7 @@ MIN_ROWS = 64
 #: Largest condition number of a column-scaled regressor matrix still trusted.
 MAX_COND = 1e8
 #: Relative standard error above which a parameter is reported as poorly determined
-#: (rho5, the pendulum's small damping, is allowed more, as issue 3 allows it more error).
+#: (rho5, the pendulum's small damping, is allowed more, as the known-answer tests allow it more error).
 REL_STD_WARN = {"rho5": 0.10}
 REL_STD_WARN_DEFAULT = 0.02
 #: Below this R² an equation is reported as not explaining the data.

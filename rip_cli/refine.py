@@ -49,7 +49,7 @@ from .errors import EstimationError, InputError
 from .integrate import default_substeps, integrate_batch
 from .logs import UPRIGHT_TILT, max_tilt
 from .model import RHO_NAMES, UNIFORM_ROD_RHO3, consistency_problems
-from .validation import check_segments, check_window, finite_or_none as _number, spans_window, window_steps
+from .validation import check_segments, check_window, finite_or_none, spans_window, window_steps
 
 #: Fewest samples a window may hold: below this the two free velocities of a window
 #: are fitted to almost nothing.
@@ -470,8 +470,8 @@ def _fit_stats(residual: np.ndarray, win: _Windows) -> dict:
     nrmse = _nrmse(rmse, win)
     out = {}
     for i, angle in enumerate(ANGLES):
-        out[f"{angle}_rmse"] = _number(rmse[i])
-        out[f"{angle}_nrmse"] = _number(nrmse[i])
+        out[f"{angle}_rmse"] = finite_or_none(rmse[i])
+        out[f"{angle}_nrmse"] = finite_or_none(nrmse[i])
     return out
 
 
@@ -1161,8 +1161,8 @@ class OutputErrorRefiner:
         q, s = best["q"], best["s"]
         self.rho0_ = best["start"]
         self.start_ = best["name"]
-        self.starts_ = [{"name": o["name"], "cost_before": _number(0.5 * np.sum(o["before"] ** 2)),
-                         "cost": _number(0.5 * np.sum(o["r"] ** 2)), "verdict": o["verdict"]} for o in outcomes]
+        self.starts_ = [{"name": o["name"], "cost_before": finite_or_none(0.5 * np.sum(o["before"] ** 2)),
+                         "cost": finite_or_none(0.5 * np.sum(o["r"] ** 2)), "verdict": o["verdict"]} for o in outcomes]
         self.fit_before_ = _fit_stats(best["before"].reshape(W, L, 2), win)
         self.rho_ = theta_to_rho(q[:7])
         self.x0_ = self._states(q, s, win)
@@ -1282,8 +1282,8 @@ class OutputErrorRefiner:
         return {
             "method": "output-error, multiple shooting",
             "rho": {k: float(v) for k, v in zip(names, self.rho_)},
-            "std": {k: _number(v) for k, v in zip(names, self.std_)},
-            "ci95": {k: [_number(lo), _number(hi)] for k, (lo, hi) in zip(names, self.ci95_)},
+            "std": {k: finite_or_none(v) for k, v in zip(names, self.std_)},
+            "ci95": {k: [finite_or_none(lo), finite_or_none(hi)] for k, (lo, hi) in zip(names, self.ci95_)},
             "rho0": {k: float(v) for k, v in zip(names, self.rho0_)},
             "start": self.start_,
             "starts": list(self.starts_),
@@ -1298,15 +1298,15 @@ class OutputErrorRefiner:
             "verdict": self.verdict_,
             "loss": self.loss,
             "f_scale": self.f_scale_,
-            "delay": _number(self.delay_),
-            "delay_std": _number(self.delay_std_),
+            "delay": finite_or_none(self.delay_),
+            "delay_std": finite_or_none(self.delay_std_),
             "delay_fitted": bool(self.fit_delay),
-            "beta_offset": _number(self.beta_offset_),
-            "beta_offset_std": _number(self.beta_offset_std_),
+            "beta_offset": finite_or_none(self.beta_offset_),
+            "beta_offset_std": finite_or_none(self.beta_offset_std_),
             "feedback": None if self.feedback is None else {
                 "K": [float(k) for k in self.feedback.K], "about": self.feedback.about, "v0": float(self.feedback.v0)},
             "trimmed_windows": list(self.trimmed_),
-            "condition": _number(self.condition_),
+            "condition": finite_or_none(self.condition_),
             "consistent": not consistency_problems(self.rho_),
             "warnings": list(self.warnings_),
         }
@@ -1379,10 +1379,10 @@ class Validation:
         }
         for i, angle in enumerate(ANGLES):
             worst = int(np.argmax(self.nrmse[:, i]))
-            out[f"{angle}_nrmse_mean"] = _number(np.mean(self.nrmse[:, i]))
-            out[f"{angle}_nrmse_worst"] = _number(self.nrmse[worst, i])
-            out[f"{angle}_nrmse"] = _number(self.pooled_nrmse[i])
-            out[f"{angle}_rmse"] = _number(self.pooled_rmse[i])
+            out[f"{angle}_nrmse_mean"] = finite_or_none(np.mean(self.nrmse[:, i]))
+            out[f"{angle}_nrmse_worst"] = finite_or_none(self.nrmse[worst, i])
+            out[f"{angle}_nrmse"] = finite_or_none(self.pooled_nrmse[i])
+            out[f"{angle}_rmse"] = finite_or_none(self.pooled_rmse[i])
             out[f"{angle}_worst_window"] = {"segment": self.names[worst], "t_start": float(self.t_start[worst])}
         return out
 

@@ -43,7 +43,7 @@ from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, Controller
 from .plants import IdentifiedModel
 from .rig import Rig
 from .simulate import n_samples
-from .validation import check_gains, finite_or_none as _num
+from .validation import check_gains, finite_or_none
 
 #: Default initial states: the pendulum at rest, tilted either way [rad].
 DEFAULT_TILTS = (0.05, -0.05, 0.1, -0.1)
@@ -140,8 +140,8 @@ class Check:
         out = {
             "name": self.name,
             "passed": bool(self.passed),
-            "value": _num(self.value),
-            "limit": _num(self.limit),
+            "value": finite_or_none(self.value),
+            "limit": finite_or_none(self.limit),
             "comparison": self.comparison,
             "unit": self.unit,
             "description": self.description,
@@ -201,11 +201,11 @@ class RunMetrics:
 
     def run(self, i: int) -> dict:
         return {
-            "max_abs_beta": _num(self.max_abs_beta[i]),
-            "settled_beta": _num(self.settled_beta[i]),
-            "max_abs_alpha": _num(self.max_abs_alpha[i]),
-            "saturation_fraction": _num(self.saturation[i]),
-            "settling_time": _num(self.settling_time[i]),
+            "max_abs_beta": finite_or_none(self.max_abs_beta[i]),
+            "settled_beta": finite_or_none(self.settled_beta[i]),
+            "max_abs_alpha": finite_or_none(self.max_abs_alpha[i]),
+            "saturation_fraction": finite_or_none(self.saturation[i]),
+            "settling_time": finite_or_none(self.settling_time[i]),
             "diverged": bool(self.diverged[i]),
         }
 

@@ -66,7 +66,7 @@ def test_the_refined_model_replays_held_out_balancing_far_better_than_the_datash
     fit, datasheet = d["validation"], d["compare"]["validation"]
     assert fit["method"] == "closed-loop replay" and fit["window_s"] == pytest.approx(2.0)
     assert fit["start_s"] == pytest.approx(4.0) and fit["diverged_windows"] == 0
-    # The bar for logs of another controller, met here on held-out runs of this one.
+    # The bar for logs of another controller (>= 70 %), met here on held-out runs of this one.
     assert fit["alpha_fit"] >= 70 and fit["beta_fit"] >= 70, fit
     # The datasheet balances, but its pendulum's replay is poor: the model adds ~70 points.
     assert fit["beta_fit"] > datasheet["beta_fit"] + 40, (fit, datasheet)

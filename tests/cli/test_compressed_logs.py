@@ -14,7 +14,8 @@ import sys
 import pytest
 from hypothesis import assume, given, settings, strategies as st
 
-from rip_cli.compressed import compression_of, decompressed
+from rip_cli.artefacts import compression_of
+from rip_cli.compressed import decompressed
 from rip_cli.errors import InputError
 
 from ..conftest import QUBE, run_rip
