@@ -58,6 +58,9 @@ from .logs import UPRIGHT_TILT, max_tilt
 CUTOFF_HZ, FILTER_ORDER = FILTER_CUTOFF_HZ, _FILTER_ORDER
 #: The cut-off with a controller file (defaults.CLOSED_LOOP_CUTOFF_HZ).
 CLOSED_LOOP_CUTOFF_HZ = _CLOSED_LOOP_CUTOFF_HZ
+#: The hidden controller's velocity cut-off is searched within this factor of the default
+#: either way (a balancing controller's filter is near its loop's bandwidth).
+POLE_SEARCH = 2.0
 #: The refinement's relative cost decrease that counts as converged under a controller file.
 CLOSED_LOOP_FTOL = 1e-6
 #: The datasheet prior of the refinement under a controller file: each rho's standard
@@ -1507,17 +1510,24 @@ def estimate_velocity_cutoff(segments, ls: LeastSquaresIdentifier) -> float:
     :func:`velocity_advice`). The cut-off of rip's matched filter stands for the pole
     (``p = exp(-2 pi f_c T)``; a backward-Euler or Tustin filter is the same recursion
     with another pole, :func:`rip_cli.law.equivalent_cutoff`): bounded Brent on its
-    logarithm, from 0.25 Hz to 0.4 of the Nyquist frequency, over the experiments the
-    advice uses.
+    logarithm within :data:`POLE_SEARCH` of ``ls.velocity_cutoff`` either way (below 0.4
+    of the Nyquist frequency), over the experiments the advice uses. ``None`` when the
+    best lies at the search's edge (not a filter: see the comment).
     """
     from scipy.optimize import minimize_scalar
 
     subset = _trial_segments(segments, ls) or list(segments)[:TRIAL_SEGMENTS]
     nyquist = 0.5 / min(seg.dt for seg in subset)
+    low, high = ls.velocity_cutoff / POLE_SEARCH, min(ls.velocity_cutoff * POLE_SEARCH, 0.4 * nyquist)
     result = minimize_scalar(lambda log_fc: _trial_unexplained(subset, ls, velocity_cutoff=math.exp(log_fc)),
-                             bounds=(math.log(0.25), math.log(0.4 * nyquist)), method="bounded",
-                             options={"xatol": 2e-3})
-    return float(math.exp(result.x))
+                             bounds=(math.log(low), math.log(high)), method="bounded", options={"xatol": 2e-3})
+    found = float(math.exp(result.x))
+    if not (low * 1.01 < found < high / 1.01):
+        # At the search's edge the arm equation asks for a lag no velocity filter of a
+        # balancing controller has: an input delay or friction the model lacks takes that
+        # shape (a stand-in with 1.5 samples of delay went to 1.5 Hz for 8). Not an estimate.
+        return None
+    return found
 
 
 def estimate_law_pole(segments, law, make) -> "LinearLaw":
@@ -1730,8 +1740,17 @@ def identify(
             ls = make(feedback_velocity_cutoff).fit(segments)
             if estimate_pole:
                 # The hidden controller's velocity filter is estimated with its gains.
-                ls = make(estimate_velocity_cutoff(segments, ls)).fit(segments)
-                ls.velocity_cutoff_estimated_ = True
+                found = estimate_velocity_cutoff(segments, ls)
+                if found is None:
+                    advice.append(
+                        f"the hidden controller's velocity filter could not be estimated: the arm equation asks for a "
+                        f"cut-off beyond {POLE_SEARCH:g} times {feedback_velocity_cutoff:g} Hz either way, which looks "
+                        "like an input delay or friction the model lacks, not a filter; it was taken at "
+                        f"{feedback_velocity_cutoff:g} Hz (--feedback-velocity-cutoff HZ gives it; try --delay or "
+                        "--refine-delay)")
+                else:
+                    ls = make(found).fit(segments)
+                    ls.velocity_cutoff_estimated_ = True
     except EstimationError as exc:
         if advice or counts:
             # What is wrong with the logs explains the failure: say it in the one message.
