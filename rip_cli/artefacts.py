@@ -317,6 +317,11 @@ def save_artefact(path: str | Path, schema: str, arrays: dict[str, np.ndarray], 
     """
     if schema not in SCHEMAS:
         raise ValueError(f"unknown schema {schema!r}")
+    unnamed = sorted(set(arrays) - set(SCHEMA_ARRAYS[schema]))
+    if unnamed:
+        # A reader loads only the arrays its schema names: one written beyond them would be lost.
+        raise ValueError(f"array(s) {', '.join(unnamed)} are not named by {schema} (SCHEMA_ARRAYS, "
+                         "docs/contract.md, Artefacts)")
     payload = {"schema": np.array(schema), "meta": np.array(json.dumps(meta, sort_keys=True))}
     for key, value in arrays.items():
         value = np.asarray(value)

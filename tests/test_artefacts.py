@@ -28,12 +28,12 @@ finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
 @given(K=st.lists(finite, min_size=4, max_size=4), dt=st.floats(1e-4, 1.0))
 def test_round_trip_keeps_every_bit(tmp_path_factory, K, dt):
     path = tmp_path_factory.mktemp("rt") / "gains.npz"
-    arrays = {"K": np.array([K]), "dt": np.array(dt), "names": np.array(["a", "b"])}
+    arrays = {"K": np.array([K]), "dt": np.array(dt), "swingup_names": np.array(["a", "b"])}
     save_artefact(path, "rip.gains/1", arrays, {"tool": "test", "note": "ünïcode"})
     art = load_artefact(path, "rip.gains/1")
     assert art.schema == "rip.gains/1"
     assert art.array("K", (1, 4)).tobytes() == np.array([K]).tobytes()
-    assert float(art.arrays["dt"]) == dt and art.arrays["names"].tolist() == ["a", "b"]
+    assert float(art.arrays["dt"]) == dt and art.arrays["swingup_names"].tolist() == ["a", "b"]
     assert art.meta["note"] == "ünïcode"
 
 
@@ -118,3 +118,11 @@ def test_memory_guard_gives_both_figures(monkeypatch):
         check_memory(50e6, "--monte-carlo 9", "use fewer plants")
     message = str(exc.value)
     assert "--monte-carlo 9" in message and "use fewer plants" in message and "10" in message
+
+
+def test_only_the_arrays_a_schema_names_are_written(tmp_path):
+    """docs/contract.md, Artefacts: a reader loads only those, so no other is written."""
+    with pytest.raises(ValueError, match="z are not named by rip.gains/1"):
+        save_artefact(tmp_path / "g.npz", "rip.gains/1", {"K": np.zeros((1, 4)), "dt": np.array(0.0), "z": np.ones(2)},
+                      {})
+    assert not (tmp_path / "g.npz").exists()

@@ -182,9 +182,9 @@ def test_cli_show_dumps_any_artefact(rip, tmp_path, linear):
     # complex numbers become [re, im]; non-finite numbers mark a damaged artefact
     odd = tmp_path / "odd.npz"
     rho = np.arange(1.0, 8.0)
-    save_artefact(odd, "rip.rho/1", {"rho": rho, "rho_cov": np.eye(7), "z": np.array([1 + 2j])}, {})
+    save_artefact(odd, "rip.rho/1", {"rho": rho, "rho_cov": np.eye(7), "std": np.array([1 + 2j])}, {})
     d = rip("show", odd, "--json").json()
-    assert d["arrays"]["rho"] == rho.tolist() and d["arrays"]["z"] == [[1.0, 2.0]]
+    assert d["arrays"]["rho"] == rho.tolist() and d["arrays"]["std"] == [[1.0, 2.0]]
     save_artefact(odd, "rip.rho/1", {"rho": np.array([1.0, np.inf, 2, 3, 4, 5, 6]), "rho_cov": np.eye(7)}, {})
     res = rip("show", odd, "--json")
     assert res.exit_code == 1 and "array 'rho' holds NaN or infinite values" in res.stderr
