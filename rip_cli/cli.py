@@ -26,6 +26,7 @@ from .differentiate import DIFFERENTIATORS, differentiator_help
 from .output import EXIT_CHECK_FAILED, Output, claim_outputs, json_default, run
 from .validation import lookup_key, parse_angle, parse_floats, parse_state
 
+
 class _RipGroup(TyperGroup):
     """rip's command group: one exit-code rule for option values, help whole at any width.
 

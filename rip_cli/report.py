@@ -583,7 +583,7 @@ class Checked:
         more) and the Monte Carlo has its own interval: neither is a run's headroom.
         """
         runs = [c for c in self.checks if c["name"] not in ("monte_carlo_success", "discrete_stability")]
-        return min(runs, key=lambda c: -math.inf if margin(c) is None else margin(c)) if runs else None
+        return min(runs, key=lambda c: math.inf if margin(c) is None else margin(c)) if runs else None
 
 
 def check_chain(gains, rig, model, verify_report: dict | None, verify_report_path: str, settings: dict,
