@@ -20,7 +20,8 @@ import pytest
 from ..conftest import ROOT
 
 #: Blocks run, by the heading above them.
-RUN = ("The workflow, step by step", "Shell pipelines", "Swing-up and catch: from hanging to balanced")
+RUN = ("The workflow, step by step", "Shell pipelines", "Your lab's balancing logs and controller",
+       "Swing-up and catch: from hanging to balanced")
 #: Blocks not run, and why.
 NOT_RUN = {
     "Quick start": "installs the package and runs make demo (tests/cli/test_makefile.py) and this suite",
@@ -60,6 +61,7 @@ def test_every_sh_block_is_run_or_says_why_not():
 @pytest.mark.parametrize("heading", RUN)
 def test_a_readme_block_runs_as_written_on_a_fresh_clone(tmp_path, heading):
     shutil.copytree(ROOT / "configs", tmp_path / "configs")
+    shutil.copytree(ROOT / "data", tmp_path / "data")
     env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
     env.pop("RIP_STRICT", None)
     (text,) = [text for h, text in sh_blocks() if h == heading]
