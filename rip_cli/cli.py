@@ -318,6 +318,10 @@ def identify(
         help="The controller that ran while the logs were taken (a controller file): instrumental-variable least "
              "squares, a refinement and --validate that replay the closed loop.",
     ),
+    validate_controller: Optional[Path] = typer.Option(
+        None, "--validate-controller", metavar="CTRL.yaml",
+        help="The controller of the --validate logs when another one ran them (default: --controller's).",
+    ),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -350,7 +354,7 @@ def identify(
         alpha_sign=alpha_sign, beta_sign=beta_sign, beta_offset=parse_angle(beta_offset, "--beta-offset"),
         v_sign=v_sign, delay=delay, skip=skip, time_tolerance=time_tolerance, time_unit=time_unit,
     )
-    claim_outputs(("-o", output), inputs=(*logs, *(validate or ()), compare, controller))
+    claim_outputs(("-o", output), inputs=(*logs, *(validate or ()), compare, controller, validate_controller))
     refine_options = dict(fit_delay=refine_delay, fit_beta_offset=refine_offset, loss=refine_loss,
                           max_nfev=refine_max_nfev, progress=out.progress("refining"))
     found, provenance = identify_logs(
@@ -359,6 +363,7 @@ def identify(
         refine_options=refine_options, starts=start or (),
         feedback=feedback, feedback_about=feedback_about, estimate_feedback=estimate_feedback,
         feedback_velocity_cutoff=feedback_velocity_cutoff, v_max=v_max, controller=controller,
+        validate_controller=validate_controller,
     )
     result = found.to_dict()
     written = output is not None and (found.consistent or allow_inconsistent)

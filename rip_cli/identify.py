@@ -1652,6 +1652,7 @@ def identify(
     feedback_velocity_cutoff: float | None = None,
     v_max: float | None = None,
     law=None,
+    validation_law=None,
 ) -> Identification:
     """The whole identification of ``rip identify``: least squares, refinement, validation.
 
@@ -1688,6 +1689,9 @@ def identify(
         motor saw, with instruments from the closed loop replayed on an auxiliary model
         (:mod:`rip_cli.instruments`); the refinement replays the closed loop in each
         window; validation scores the closed-loop replay (:func:`rip_cli.replay.replay_fit`).
+    validation_law : rip_cli.law.LinearLaw, optional
+        The controller of the validation logs when it is another one (default ``law``): a
+        model identified under one controller scored on logs of another.
 
     Every experiment (fitted or validated) is first split where samples were dropped
     (:func:`rip_cli.logs.split_at_dropouts`). Numeric failures anywhere are reported as
@@ -1819,8 +1823,11 @@ def identify(
     result = Identification(ls, refiner, nominal=nominal, logs=logs, advice=advice, read_delay=delay)
     result.law = law
     result.plain_least_squares = plain
-    if validation_segments and law is not None:
+    validation_law = validation_law or law
+    if validation_segments and validation_law is not None:
         from .replay import replay_fit
+
+        law = validation_law
 
         # Under a controller the model is judged in closed loop: the held-out logs' own
         # controller replayed on it (docs/contract.md, "Closed-loop validation").
@@ -1914,6 +1921,7 @@ def identify_logs(
     feedback_velocity_cutoff: float | None = None,
     v_max: float | None = None,
     controller=None,
+    validate_controller=None,
 ):
     """Read the logs as ``rip identify`` does and identify: the command's one core call.
 
@@ -1946,6 +1954,10 @@ def identify_logs(
         The controller file of the controller that ran (role ``controller``): its
         angles' signs and offset are the logs' (an option that contradicts them is
         refused), its columns are read, its sample time must be the logs'.
+    validate_controller : path, optional
+        The controller file of the ``validate`` logs, when another controller ran them
+        (role ``validation-controller``): they are read with its columns and scored by
+        replaying it; its angles must be the fitted logs'.
 
     Returns
     -------
@@ -2001,10 +2013,37 @@ def identify_logs(
         inputs.append({"path": path, "sha256": entry["sha256"], "segments": len(found),
                        "samples": int(sum(len(s) for s in found))})
     validation_segments = []
+    validation_law, validation_options, other = None, options, None
+    if validate_controller is not None:
+        from .controller import load_controller
+        from .defaults import LOG_OPTIONS
+        from .law import LinearLaw
+
+        if law is None:
+            raise InputError("--validate-controller names the controller of the held-out logs; give the fitted "
+                             "logs' with --controller too")
+        if not validate:
+            raise InputError("--validate-controller is the controller of --validate logs: give them")
+        other = load_controller(validate_controller)
+        plain = {name: LOG_OPTIONS[name] for name in ("alpha_sign", "beta_sign", "beta_offset", "v_sign")}
+        validation_options = controller_log_options(dataclasses.replace(options, columns=(), **plain), other)
+        for name in plain:
+            if not math.isclose(getattr(validation_options, name), getattr(options, name), abs_tol=1e-12):
+                raise InputError(f"controller files {controller} and {validate_controller} read the angles "
+                                 f"differently (angles.{name}): the same rig's logs map to rip's angles one way")
+        validation_law = LinearLaw.from_spec(other)
+        provenance.add_file(validate_controller, read_input_bytes(validate_controller, "controller file"),
+                            role="validation-controller")
     for path in validate:
         data = read_input_bytes(path, "validation log")
         provenance.add_file(path, data, role="validation")
-        validation_segments += read_log(data, f"validation log {path}", options)
+        found = read_log(data, f"validation log {path}", validation_options)
+        if other is not None:
+            from .controller import check_sample_time
+
+            for seg in found:
+                check_sample_time(other, seg.dt, seg.name)
+        validation_segments += found
     nominal = None
     if compare is not None:
         from .rig import load_rig
@@ -2052,7 +2091,7 @@ def identify_logs(
         delay=options.delay, skip=options.skip, refine_options=refine_options, refine_starts=refine_starts,
         feedback=known, estimate_feedback=estimate_feedback,
         feedback_about=feedback_about, feedback_velocity_cutoff=feedback_velocity_cutoff, v_max=v_max,
-        law=law,
+        law=law, validation_law=validation_law,
     )
     result.log_options = options
     result.advice = shell_advice + result.advice

@@ -216,3 +216,25 @@ def test_a_new_design_is_compared_with_the_labs_controller_and_reported(refined,
     assert summary["validation_fit"]["beta"] == pytest.approx(d["validation"]["beta_fit"] / 100, abs=1e-9)
     assert summary["compare"]["K"] == [-2.0, 35.0, -2.0, 3.0]
     assert "Beside the lab's controller" in page.read_text()
+
+
+@pytest.mark.slow
+def test_held_out_logs_of_another_controller_are_replayed_with_theirs(tmp_path):
+    """--validate-controller: the held-out logs' own controller is replayed; a different one changes
+    the score, the same one written again does not; angles read otherwise are refused."""
+    args = ["identify", *FIT[:2], *READ, "--controller", str(CONTROLLER), "--compare", str(QUBE),
+            "--refine", "--refine-max-nfev", "5", "--validate", HELD[0], "--validate-window", "2", "--json"]
+    same = tmp_path / "same.yaml"
+    same.write_text(CONTROLLER.read_text())
+    softer = tmp_path / "softer.yaml"
+    softer.write_text(CONTROLLER.read_text().replace("kp: {alpha: 2.0, beta: 35.0}", "kp: {alpha: 1.0, beta: 25.0}"))
+    flipped = tmp_path / "flipped.yaml"
+    flipped.write_text(CONTROLLER.read_text().replace("beta_sign: -1", "beta_sign: 1"))
+    base = json.loads(run_rip(*args).stdout)["validation"]
+    again = run_rip(*args, "--validate-controller", str(same))
+    assert again.exit_code == 0, again.stderr
+    assert json.loads(again.stdout)["validation"]["beta_fit"] == pytest.approx(base["beta_fit"], abs=1e-9)
+    other = json.loads(run_rip(*args, "--validate-controller", str(softer)).stdout)["validation"]
+    assert abs(other["beta_fit"] - base["beta_fit"]) > 1.0  # not the controller that ran: a worse replay
+    refused = run_rip(*args, "--validate-controller", str(flipped))
+    assert refused.exit_code == 1 and "angles.beta_sign" in refused.stderr
