@@ -950,6 +950,10 @@ def report(
     compare: Optional[Path] = typer.Option(
         None, "--compare", metavar="CTRL.yaml", help="Show a controller file's law (the lab's own) beside the design."
     ),
+    validate_controller: Optional[Path] = typer.Option(
+        None, "--validate-controller", metavar="CTRL.yaml",
+        help="The controller of the --validate logs when another one ran them (default: the model's).",
+    ),
     json_out: bool = JSON_OPTION,
     quiet: bool = QUIET_OPTION,
 ) -> None:
@@ -964,8 +968,8 @@ def report(
     from .report import report_files
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
-    claim_outputs(("-o", output), inputs=(gains, rig_file, model, verify_file, compare, *(logs or ()),
-                                          *(validate or ())))
+    claim_outputs(("-o", output), inputs=(gains, rig_file, model, verify_file, compare, validate_controller,
+                                          *(logs or ()), *(validate or ())))
     given = [f"--{name.replace('_', '-')}" for name in ("duration", "velocity_cutoff", "monte_carlo", "spread", "seed")
              if getattr(ctx.get_parameter_source(name), "name", "DEFAULT") != "DEFAULT"]
     if verify_file is not None and given:
@@ -977,7 +981,8 @@ def report(
         check_plants(monte_carlo, f"--monte-carlo {monte_carlo}")
     result = report_files(gains, rig_file, model, logs or (), validate=validate or (), verify_file=verify_file,
                           duration=duration, velocity_cutoff=velocity_cutoff, monte_carlo=monte_carlo, spread=spread,
-                          seed=seed, progress=out.progress("reporting"), compare=compare)
+                          seed=seed, progress=out.progress("reporting"), compare=compare,
+                          validate_controller=validate_controller)
     atomic_write(output, result.html)
     summary = result.to_dict()
     summary["output"] = output

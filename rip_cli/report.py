@@ -757,6 +757,7 @@ def build_report(
     notes: list[str] | None = None,
     progress=None,
     compare=None,
+    validation_controller=None,
 ) -> Report:
     """Render the report of a chain.
 
@@ -790,6 +791,8 @@ def build_report(
         ``progress(done, 100)``: verify's runs fill the first half, the page's steps the rest.
     compare : rip_cli.controller.ControllerSpec, optional
         The lab's controller, analysed on the same sampled loop beside the design.
+    validation_controller : rip_cli.controller.ControllerSpec, optional
+        The controller of the validation logs, when not the model's (its meta's).
     """
     K, _, gains_artefact = gains
     verify_progress, step = _report_progress(progress, steps=5)
@@ -806,13 +809,14 @@ def build_report(
         # With the delay, pendulum zero and inner loop the model was identified with, as
         # identify --validate scores it.
         options = validation_options(model_meta, model)
-        if isinstance(model_meta.get("controller"), dict):
-            # Identified under a controller: judged as identify judged it, by replaying
-            # that controller's closed loop (docs/contract.md, "Closed-loop validation").
+        if isinstance(model_meta.get("controller"), dict) or validation_controller is not None:
+            # Identified under a controller: judged as identify judged it, by replaying the
+            # held-out logs' controller (docs/contract.md, "Closed-loop validation").
             from .law import LinearLaw
             from .replay import replay_fit
 
-            law = LinearLaw.from_dict(model_meta["controller"])
+            law = (LinearLaw.from_spec(validation_controller) if validation_controller is not None
+                   else LinearLaw.from_dict(model_meta["controller"]))
             validation = replay_fit(rho, list(validation_segments), law, delay=options.get("delay") or 0.0,
                                     beta_offset=options.get("beta_offset") or 0.0)
         else:
@@ -1197,7 +1201,7 @@ def _ms(value) -> str:
 def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_file=None,
                  duration: float = VERIFY_DURATION_S, velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
                  monte_carlo: int = REPORT_MONTE_CARLO, spread: float | None = None, seed: int = SEED,
-                 progress=None, compare=None) -> Report:
+                 progress=None, compare=None, validate_controller=None) -> Report:
     """Load the chain's files and render the report, as ``rip report`` does: its one core call.
 
     The logs (``logs`` for the identification fit, ``validate`` held out) are read exactly
@@ -1216,6 +1220,9 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
     progress : ``progress(done, total)``, optional (:func:`build_report`).
     compare : path, optional
         A controller file (the lab's own controller) shown beside the design.
+    validate_controller : path, optional
+        The controller file of the ``validate`` logs when another controller ran them
+        than the one the model was identified under (its meta's).
 
     Returns
     -------
@@ -1253,19 +1260,31 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
         meta = load_artefact(model, "rip.rho/1").meta
         identifier = identifier_from_meta(meta)
         segments = _model_logs(model, meta, list(logs), None, notes, warnings)
-        validation_segments = _model_logs(model, meta, list(validate), "validation", notes, warnings)
+        other = None
+        if validate_controller is not None:
+            from .controller import load_controller
+
+            if not validate:
+                raise InputError("--validate-controller is the controller of --validate logs: give them")
+            other = load_controller(validate_controller)
+        validation_segments = _model_logs(model, meta, list(validate), "validation", notes, warnings,
+                                          columns=None if other is None else other.columns())
     result = build_report(
         gains_loaded, rig, identified, segments, model_meta=meta, validation_segments=validation_segments,
         verify_report=verify_report, verify_report_path=str(verify_file), duration=duration,
         velocity_cutoff=velocity_cutoff, monte_carlo=monte_carlo, spread=spread, seed=seed, identifier=identifier,
-        notes=notes, progress=progress, compare=spec,
+        notes=notes, progress=progress, compare=spec, validation_controller=other,
     )
     result.warnings[:0] = warnings
     return result
 
 
-def _model_logs(model_path, meta: dict, paths: list, role: str | None, notes: list, warnings: list) -> list:
-    """Segments of the logs given, or of the model's own (fitted, or ``role`` validation) ones."""
+def _model_logs(model_path, meta: dict, paths: list, role: str | None, notes: list, warnings: list,
+                columns=None) -> list:
+    """Segments of the logs given, or of the model's own (fitted, or ``role`` validation) ones.
+
+    ``columns``: the controller columns to read instead of the model's (another controller's logs).
+    """
     from .artefacts import read_input_bytes, sha256_bytes
     from .logs import LogOptions, read_log
 
@@ -1288,7 +1307,9 @@ def _model_logs(model_path, meta: dict, paths: list, role: str | None, notes: li
         if chosen:
             notes.append(f"{what}(s) {', '.join(p for p, _ in chosen)} found from the model's meta")
     stored = meta.get("log_options") or {}
-    options = LogOptions(**{k: v for k, v in stored.items() if k in LogOptions.__dataclass_fields__}).validate()
+    fields = {k: v for k, v in stored.items() if k in LogOptions.__dataclass_fields__}
+    fields["columns"] = tuple(fields.get("columns") or ()) if columns is None else tuple(columns)
+    options = LogOptions(**fields).validate()
     segments = []
     for path, data in chosen:
         digest = sha256_bytes(data)

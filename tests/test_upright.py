@@ -238,3 +238,22 @@ def test_held_out_logs_of_another_controller_are_replayed_with_theirs(tmp_path):
     assert abs(other["beta_fit"] - base["beta_fit"]) > 1.0  # not the controller that ran: a worse replay
     refused = run_rip(*args, "--validate-controller", str(flipped))
     assert refused.exit_code == 1 and "angles.beta_sign" in refused.stderr
+
+
+@pytest.mark.slow
+def test_the_report_replays_held_out_logs_with_their_own_controller(refined, tmp_path):
+    d, model = refined
+    linear, gains = tmp_path / "linear.npz", tmp_path / "gains.npz"
+    assert run_rip("linearize", str(model), "-o", str(linear), "--dt", "0.002", "--quiet").exit_code == 0
+    assert run_rip("design", str(linear), "-o", str(gains), "--discrete", "--quiet").exit_code == 0
+    softer = tmp_path / "softer.yaml"
+    softer.write_text(CONTROLLER.read_text().replace("kp: {alpha: 2.0, beta: 35.0}", "kp: {alpha: 1.0, beta: 25.0}"))
+    fits = []
+    for extra in ([], ["--validate-controller", str(CONTROLLER)], ["--validate-controller", str(softer)]):
+        page = tmp_path / f"report{len(fits)}.html"
+        result = run_rip("report", "--gains", str(gains), "--rig", str(QUBE), "--model", str(model), "--monte-carlo",
+                         "3", "--validate", *HELD[:1], *extra, "-o", str(page), "--json")
+        assert result.exit_code == 0, result.stderr
+        fits.append(json.loads(result.stdout)["summary"]["validation_fit"]["beta"])
+    assert fits[0] == pytest.approx(fits[1], abs=1e-12)
+    assert abs(fits[2] - fits[0]) > 0.01
