@@ -98,5 +98,8 @@ def test_json_default_converts_numpy_only():
 
 
 def test_json_and_data_on_stdout_conflict():
-    with pytest.raises(typer.BadParameter):
+    # A refused combination of options is exit 1 with one message (docs/contract.md, Exit codes).
+    from rip_cli.errors import InputError
+
+    with pytest.raises(InputError, match="both want standard output"):
         Output(json_mode=True, quiet=False, data_on_stdout=True)
