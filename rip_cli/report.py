@@ -1239,8 +1239,9 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
     from .rig import load_rig
     from .plants import IdentifiedModel
 
-    if (logs or validate) and model is None:
-        raise InputError("--log and --validate show the fit of a model: give the model with --model")
+    if (logs or validate or validate_controller) and model is None:
+        raise InputError("--log, --validate and --validate-controller show the fit of a model: "
+                         "give the model with --model")
     rig = load_rig(rig_file)
     gains_loaded = load_gains(gains)
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
@@ -1253,14 +1254,13 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
     if verify_file is not None:
         verify_report = load_verify_report(verify_file, read_input_bytes(verify_file, "verify report"))
     meta, notes, warnings = {}, [], []
-    segments, validation_segments, identifier = [], [], None
+    segments, validation_segments, identifier, other = [], [], None, None
     if identified is not None:
         from .identify import identifier_from_meta
 
         meta = load_artefact(model, "rip.rho/1").meta
         identifier = identifier_from_meta(meta)
         segments = _model_logs(model, meta, list(logs), None, notes, warnings)
-        other = None
         if validate_controller is not None:
             from .controller import load_controller
 
