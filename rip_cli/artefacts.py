@@ -217,9 +217,9 @@ def describe_content(data: bytes) -> str | None:
         return f"a .npz artefact ({match})" if match else "a .npz or zip archive"
     if data.startswith(b"\x93NUMPY"):
         return "a .npy array"
-
-    if compression_of(data):
-        return f"a {compression_of(data)}-compressed file"
+    packed = compression_of(data)
+    if packed:
+        return f"a {packed}-compressed file"
     head = data[:4096]
     if b"\x00" in head:
         return "a binary file"
