@@ -98,7 +98,7 @@ def closed_loop_least_squares(make, segments, law, aux=None, window: float = IV_
     law : rip_cli.law.LinearLaw
     aux : ndarray (7,), optional
         The first auxiliary model (a rig's nominal rho); default: the plain least
-        squares, moved onto the physical set.
+        squares, when it is a pendulum.
     window : float
         Length of the replayed pieces [s].
     passes : int
@@ -107,7 +107,13 @@ def closed_loop_least_squares(make, segments, law, aux=None, window: float = IV_
     Returns
     -------
     (LeastSquaresIdentifier, LeastSquaresIdentifier, list of str)
-        The IV estimate, the plain least squares, and notes.
+        The chosen estimate (the IV one, or the plain one when Hausman's test finds no
+        bias), the plain least squares, and notes.
+
+    Raises
+    ------
+    EstimationError
+        No ``aux`` and a plain least squares that is not a pendulum (nothing to replay on).
     """
     from .refine import physical_start
 
