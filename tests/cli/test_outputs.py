@@ -164,8 +164,10 @@ def test_long_names_within_name_max_work_and_beyond_are_named(tmp_path):
     assert res.exit_code == 1 and "beyond the system's limit" in res.stderr and len(res.stderr) < 400
 
 
-def test_sigterm_while_writing_removes_temporaries_and_exits_130(tmp_path, chain):
-    """The header goes to a FIFO nobody reads: the run blocks after staging the gains' temporary file."""
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
+def test_a_signal_while_writing_removes_temporaries_and_exits_130(tmp_path, chain, signum):
+    """The header goes to a FIFO nobody reads: the run blocks after staging the gains' temporary file.
+    SIGHUP is handled as SIGTERM (docs/contract.md, Exit codes)."""
     fifo = tmp_path / "gains.h"
     os.mkfifo(fifo)
     gains = tmp_path / "g.npz"
@@ -175,7 +177,7 @@ def test_sigterm_while_writing_removes_temporaries_and_exits_130(tmp_path, chain
     while no_temporaries(tmp_path) and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.05)
     assert not no_temporaries(tmp_path), "the run never reached its commit"
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(signum)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err
     assert b"interrupted; no output written" in err and b"Traceback" not in err
@@ -266,22 +268,6 @@ def test_a_signal_between_the_renames_replaces_nothing(tmp_path, chain, monkeypa
     res = run_rip("design", chain / "linear.npz", "-o", gains, "--export-c", header, "--rig", QUBE)
     assert res.exit_code == 130 and "interrupted; no output written" in res.stderr
     assert gains.read_bytes() == PREVIOUS and header.read_bytes() == PREVIOUS and no_temporaries(tmp_path)
-
-
-def test_sighup_is_handled_as_sigterm(tmp_path, chain):
-    fifo = tmp_path / "gains.h"
-    os.mkfifo(fifo)
-    gains = tmp_path / "g.npz"
-    proc = rip_process("design", chain / "linear.npz", "-o", gains, "--export-c", fifo, "--rig", QUBE, "-q",
-                       stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 60
-    while no_temporaries(tmp_path) and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.05)
-    assert not no_temporaries(tmp_path), "the run never reached its commit"
-    proc.send_signal(signal.SIGHUP)
-    _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 130 and b"interrupted; no output written" in err and b"Traceback" not in err
-    assert not gains.exists() and no_temporaries(tmp_path)
 
 
 def test_a_short_write_to_stdout_is_an_error(tmp_path, chain):
