@@ -1554,7 +1554,7 @@ def estimate_law_pole(segments, law, make) -> "LinearLaw":
         trial = with_cutoff(log_fc)
         if law.voltage == "applied":
             # Past the filter's start (how a controller starts its filter is its own).
-            head = int(math.ceil(math.log(1e-3) / math.log(trial.pole)))
+            head = trial.settle_samples()
             total = 0.0
             for seg in subset:
                 u = trial.commanded(seg)[head:]

@@ -32,13 +32,6 @@ IV_WINDOW_S = 1.0
 IV_PASSES = 3
 
 
-def settle_samples(law, tolerance: float = 1e-3) -> int:
-    """Samples after which the law's rates' filter, started from rest, has forgotten its start."""
-    import math
-
-    return int(math.ceil(math.log(tolerance) / math.log(law.pole)))
-
-
 def replayed_twins(rho, segments, law, window: float = IV_WINDOW_S, substeps: int | None = None) -> list[Segment]:
     """Each segment's instrument twin: the closed loop of ``law`` replayed on ``rho``.
 
@@ -55,7 +48,7 @@ def replayed_twins(rho, segments, law, window: float = IV_WINDOW_S, substeps: in
 
     dt = segments[0].dt
     length = max(2, int(round(window / dt)))
-    first = settle_samples(law)
+    first = law.settle_samples()
     cuts = []
     for seg in segments:
         n = len(seg)
@@ -119,7 +112,7 @@ def closed_loop_least_squares(make, segments, law, aux=None, window: float = IV_
 
     # The controller's filter starts unknown (from rest here): its first samples' voltage
     # is not what the motor saw, so they are not fitted.
-    head = settle_samples(law)
+    head = law.settle_samples()
     segments = [seg.piece(head, len(seg), seg.name) for seg in segments if len(seg) > head + 2]
     cache: dict = {}
     plain = make().fit(segments, cache=cache)

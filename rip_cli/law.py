@@ -162,6 +162,10 @@ class LinearLaw:
                    reference=(float(x_ref[0]), float(x_ref[1])), feedforward=-float(feedback.v0),
                    v_max=math.inf if v_max is None else float(v_max), voltage=voltage, source="--feedback")
 
+    def settle_samples(self, tolerance: float = 1e-3) -> int:
+        """Samples after which the rates' filter has forgotten how it was started."""
+        return int(math.ceil(math.log(tolerance) / math.log(self.pole)))
+
     def columns(self) -> list[str]:
         """The log columns the law reads (references, feedforward)."""
         names = [r for r in self.reference if isinstance(r, str)]

@@ -286,7 +286,7 @@ def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None,
     logged = feedback is not None and logged_feedback is not None and law is None
     first = 0
     if law is not None:
-        first = int(math.ceil(math.log(1e-3) / math.log(law.pole)))
+        first = law.settle_samples()
     if logged:
         from .feedback import controller_estimate, settle_samples
 
