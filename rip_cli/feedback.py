@@ -170,13 +170,18 @@ class ExcitedFeedback:
     v : array_like, shape (n,) or (n, n_plants)
         The excitation added to the feedback [V]; the last value holds beyond its end.
     feedback : Feedback
+    reads : str
+        ``"estimate"``: the feedback acts on the controller's estimate, as on a rig;
+        ``"state"``: on the true state (the refinement's windows; see
+        :class:`rip_cli.loop.Controller`).
     """
 
     n_modes = 1
 
-    def __init__(self, v, feedback: Feedback):
+    def __init__(self, v, feedback: Feedback, reads: str = "estimate"):
         self.v = np.asarray(v, dtype=float)
         self.feedback = feedback
+        self.reads = reads
 
     def initial_mode(self, x_hat) -> np.ndarray:
         return np.zeros(np.atleast_2d(x_hat).shape[0], dtype=np.int8)

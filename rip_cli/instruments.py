@@ -23,7 +23,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import EstimationError
 from .logs import Segment
+from .refine import physical_start
+from .replay import replay_windows
 
 #: Length of the replayed pieces [s]: long enough to carry the closed loop's response,
 #: short enough that a poor auxiliary model stays near the data.
@@ -44,8 +47,6 @@ def replayed_twins(rho, segments, law, window: float = IV_WINDOW_S, substeps: in
     before the first piece, and a piece whose replay diverged, hold the pendulum at rest
     at the top with no voltage (they add nothing).
     """
-    from .replay import replay_windows
-
     dt = segments[0].dt
     length = max(2, int(round(window / dt)))
     first = law.settle_samples()
@@ -59,14 +60,8 @@ def replayed_twins(rho, segments, law, window: float = IV_WINDOW_S, substeps: in
     twins = [np.zeros((len(seg), 3)) for seg in segments]  # alpha, beta, v
     live = [(seg, starts) for seg, starts in cuts if starts.size]
     if live:
-        x = replay_windows(rho, live, law, length - 1, substeps, delay=law.delay)
-        replay = law.replay(live, length)
-        with np.errstate(all="ignore"):
-            # The commands the law gave along the replay (as inside the integration).
-            v = np.empty((length, x.shape[1]))
-            filt = replay.start()
-            for k in range(length):
-                v[k], filt = replay.step(k, tuple(x[k, :, i] for i in range(4)), filt)
+        run = replay_windows(rho, live, law, length, substeps, delay=law.delay)
+        x, v = run.states()[:length], run.v
         ok = np.all(np.isfinite(x), axis=(0, 2)) & np.all(np.isfinite(v), axis=0)
         j = 0
         for (seg, starts), twin in zip(cuts, twins):
@@ -108,8 +103,6 @@ def closed_loop_least_squares(make, segments, law, aux=None, window: float = IV_
     EstimationError
         No ``aux`` and a plain least squares that is not a pendulum (nothing to replay on).
     """
-    from .refine import physical_start
-
     # The controller's filter starts unknown (from rest here): its first samples' voltage
     # is not what the motor saw, so they are not fitted.
     head = law.settle_samples()
@@ -117,8 +110,6 @@ def closed_loop_least_squares(make, segments, law, aux=None, window: float = IV_
     cache: dict = {}
     plain = make().fit(segments, cache=cache)
     if aux is None and plain.problems_:
-        from .errors import EstimationError
-
         raise EstimationError(
             "the plain least squares is biased by the controller and is not a pendulum ("
             + "; ".join(plain.problems_) + "), so it cannot be the model the closed loop is replayed on for the "

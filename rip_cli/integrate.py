@@ -1,17 +1,10 @@
 """The integrator: fixed-step RK4 of (9-6)/(9-7), the input-delay schedule, the encoders.
 
 Every simulated run steps the same RK4 (:func:`rk4_step`), written once for floats and
-for arrays, below the closed loop (:mod:`rip_cli.loop`) and the experiments
-(:mod:`rip_cli.simulate`) that use it:
-
-* :func:`integrate` — one plant, an input sequence known in advance (open loop), in
-  plain Python floats, which beats NumPy on a single state by an order of magnitude;
-* :func:`integrate_batch` — many plants stepped together as arrays (refinement
-  windows, candidate plants);
-* :meth:`rip_cli.loop.ClosedLoop.run` — many plants under a digital controller.
-
-A fractional input delay is scheduled per substep (:func:`substep_weights`). Time is
-the first axis of every result: ``(n_samples, 4)`` or ``(n_samples, n_plants, 4)``.
+for arrays, through one stepper (:class:`Plants`: the substeps and the input-delay
+schedule, per substep with :func:`substep_weights`), below the one closed loop
+(:class:`rip_cli.loop.ClosedLoop`) through which every run goes: open-loop simulation
+(a replayed input), the refinement's windows, swing-up, sweep and verify.
 """
 
 from __future__ import annotations
@@ -20,7 +13,7 @@ import math
 
 import numpy as np
 
-from .errors import InputError, SimulationDiverged
+from .errors import InputError
 from .model import rho_accelerations
 from .rig import MAX_DELAY
 
@@ -153,169 +146,173 @@ def check_input_delay(delay) -> tuple[int, float]:
     return int(whole), float(fraction)
 
 
-def integrate(rho, x0, v, dt: float, substeps: int, delay_fraction: float = 0.0, v_before: float = 0.0,
-              coulomb_v: float = 0.0) -> np.ndarray:
-    """Integrate one plant over an input sequence held constant over each sample.
-
-    Parameters
-    ----------
-    rho : array_like, shape (7,)
-    x0 : array_like, shape (4,)
-        State at ``t = 0``.
-    v : array_like, shape (n,)
-        Voltage the motor sees from ``[k dt, (k+1) dt)`` on [V] (whole samples of delay
-        already applied).
-    dt : float
-        Sample time [s].
-    substeps : int
-        RK4 steps per sample.
-    delay_fraction : float
-        Fractional part of the input delay [samples, 0 <= f < 1]: ``v[k]`` only takes
-        over ``f dt`` into its sample, ``v[k-1]`` acting until then (see
-        :func:`substep_weights`).
-    v_before : float
-        The command acting before ``t = 0`` (what ``v[-1]`` would be) [V].
-    coulomb_v : float
-        Coulomb friction on the arm in volts of motor input (see :func:`rk4_step`).
-
-    Returns
-    -------
-    ndarray, shape (n + 1, 4)
-        The state at ``t = 0, dt, …, n dt``.
-    """
-    coulomb = (float(coulomb_v), math.tanh) if coulomb_v else None
-    r = tuple(float(value) for value in np.asarray(rho, dtype=float).reshape(7))
-    a, b, ad, bd = (float(value) for value in np.asarray(x0, dtype=float).reshape(4))
-    h = dt / substeps
-    sin, cos = math.sin, math.cos
-    out = np.empty((len(v) + 1, 4))
-    out[0] = a, b, ad, bd
-    rows = [None] * len(v)
-    weights = [float(w) for w in substep_weights(float(delay_fraction), substeps)]
-    delayed = any(weights)
-    previous = float(v_before)
-    k = 0
-    try:
-        for k, u in enumerate(np.asarray(v, dtype=float).tolist()):
-            if delayed:
-                for w in weights:
-                    a, b, ad, bd = rk4_step(r, a, b, ad, bd, w * previous + (1.0 - w) * u, h, sin, cos, coulomb)
-                previous = u
-            else:
-                for _ in range(substeps):
-                    a, b, ad, bd = rk4_step(r, a, b, ad, bd, u, h, sin, cos, coulomb)
-            rows[k] = (a, b, ad, bd)
-    except (ValueError, OverflowError, ZeroDivisionError):
-        # math.sin(inf) and float overflow raise instead of returning inf/nan.
-        raise SimulationDiverged(k * dt) from None
-    if rows:
-        out[1:] = rows
-    if not np.all(np.isfinite(out)):
-        raise SimulationDiverged(float(np.argmax(~np.isfinite(out).all(axis=1))) * dt)
-    return out
+#: Rate beyond which a plant has left the physical range [rad/s]: it is frozen (held at
+#: rest where it was) rather than allowed to overflow and poison its batch.
+DIVERGED_RATE = 1e4
+#: Samples between two calls of a run's progress callback.
+PROGRESS_EVERY = 250
 
 
-def integrate_batch(rho, x0, v, dt: float, substeps: int, *, delay=None, history=None, feedback=None,
-                    v_max: float | None = None, law=None) -> np.ndarray:
-    """Integrate a batch of plants together, each with its own held input.
+class Plants:
+    """A batch of plants (9-6)/(9-7) behind one amplifier's input delay: the one stepper.
+
+    Every run rip makes goes through :meth:`rip_cli.loop.ClosedLoop.run`, which steps its
+    plants here: the delay schedule, the RK4 substeps and the divergence guard are
+    written once.
+
+    Each sample the loop hands over the command it issued (:meth:`step`, or all of them
+    at once to :meth:`drive` when they are known in advance); with an input delay
+    ``d = n + f`` (per plant, fractional) the motor sees, over sample ``k``, the command
+    issued at ``k - n - 1`` for the first ``f dt`` and that of ``k - n`` after (per
+    substep, :func:`substep_weights`). Commands before the first sample are ``history``
+    (default 0 V: nothing was commanded before the run).
+
+    A single plant is stepped in plain Python floats (``math.sin``), which beats NumPy on
+    one state by an order of magnitude; a batch as arrays. A plant whose rates pass
+    :data:`DIVERGED_RATE` (or overflow) is frozen at rest where it was, and
+    :attr:`diverged_at` says from which sample.
 
     Parameters
     ----------
     rho : array_like, shape (n_plants, 7) or (7,)
     x0 : array_like, shape (n_plants, 4)
-    v : array_like, shape (n, n_plants) or (n,)
-        Voltage over each sample [V]; a 1-D sequence is shared by all plants. With
-        ``feedback`` it is the logged excitation, the motor seeing
-        ``c[k] = v[k] - K (x[k] - x_ref) - v0`` from the *simulated* state ``x[k]``.
+        True states at the first sample.
     dt : float
+        Sample time [s].
     substeps : int
-    delay : float or array_like (n_plants,), optional
-        Input delay [samples, >= 0, fractional]: over sample ``k`` the motor sees
-        ``c[k - n - 1]`` for the first fraction ``f`` and ``c[k - n]`` after
-        (``d = n + f``; per substep, see :func:`substep_weights`).
+        RK4 steps per sample.
+    delay : float or array_like (n_plants,)
+        Input delay [samples, >= 0, fractional].
     history : array_like, shape (H, n_plants) or (H,), optional
-        Commands ``c[-H] … c[-1]`` before the first sample, which a delay reaches back
-        to (default: ``c[0]`` held). Needs ``H >= floor(max delay) + 1``.
-    feedback : rip_cli.feedback.Feedback, optional
-        An inner loop acting on the plant (see above).
-    v_max : float, optional
-        The amplifier's clamp [V] on the commands ``c`` (with a feedback, what the inner
-        loop adds can saturate it).
-    law : rip_cli.law.LawReplay, optional
-        The controller that ran, replayed: ``c[k]`` is its command from the simulated
-        angles (its own rates' filter, started from the logged past, and the logged
-        references and feedforward); ``v`` is then unused.
+        Commands issued before the first sample, the last one just before it [V].
+    coulomb_v : float
+        Coulomb friction on the arm in volts of motor input (see :func:`rk4_step`).
 
-    Returns
-    -------
-    ndarray, shape (n + 1, n_plants, 4)
+    Attributes
+    ----------
+    k : int
+        Samples stepped so far.
+    diverged_at : ndarray (n_plants,) int
+        The sample from which each plant was frozen; -1 while it has not diverged.
     """
-    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
-    n_plants = x0.shape[0]
-    rho = np.broadcast_to(np.asarray(rho, dtype=float), (n_plants, 7))
-    r = tuple(np.ascontiguousarray(rho[:, k]) for k in range(7))
-    v = np.asarray(v, dtype=float)
-    if v.ndim == 1:
-        v = np.broadcast_to(v[:, None], (v.shape[0], n_plants))
-    h = dt / substeps
-    n = v.shape[0]
-    out = np.empty((n + 1, n_plants, 4))
-    out[0] = x0
-    state = tuple(x0[:, i].copy() for i in range(4))
-    if delay is None and feedback is None and v_max is None and law is None:
-        for k in range(n):
-            u = v[k]
-            for _ in range(substeps):
-                state = rk4_step(r, *state, u, h)
-            out[k + 1] = np.stack(state, axis=-1)
+
+    def __init__(self, rho, x0, dt: float, substeps: int, *, delay=0.0, history=None, coulomb_v: float = 0.0):
+        x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+        n = x0.shape[0]
+        rho = np.broadcast_to(np.asarray(rho, dtype=float), (n, 7))
+        self.n_plants = n
+        self.scalar = n == 1
+        self.h = dt / substeps
+        self.substeps = int(substeps)
+        self.k = 0
+        self.diverged_at = np.full(n, -1)
+        if self.scalar:
+            self.r = tuple(float(value) for value in rho[0])
+            self.state = tuple(float(value) for value in x0[0])
+            self._trig = (math.sin, math.cos)
+            self._coulomb = (float(coulomb_v), math.tanh) if coulomb_v else None
+        else:
+            self.r = tuple(np.ascontiguousarray(rho[:, k]) for k in range(7))
+            self.state = tuple(x0[:, i].copy() for i in range(4))
+            self._trig = (np.sin, np.cos)
+            self._coulomb = (float(coulomb_v), np.tanh) if coulomb_v else None
+        whole, fraction = split_delay(np.broadcast_to(np.asarray(delay, dtype=float), (n,)))
+        uniform = bool(np.all(whole == whole[0]) and np.all(fraction == fraction[0]))
+        self._whole = int(whole[0]) if uniform else whole
+        self._plants = None if uniform else np.arange(n)
+        self._depth = int(whole.max()) + 1
+        # The issued commands c[k - depth] … c[k - 1]; step() appends c[k].
+        past = np.zeros((self._depth, n))
+        if history is not None:
+            history = np.asarray(history, dtype=float)
+            history = np.broadcast_to(history.reshape(history.shape[0], -1), (history.shape[0], n))
+            known = min(self._depth, history.shape[0])
+            if known:
+                past[self._depth - known:] = history[history.shape[0] - known:]
+        self._issued = [float(row[0]) for row in past] if self.scalar else list(past)
+        if uniform:
+            self._weights = [float(w) for w in substep_weights(float(fraction[0]), self.substeps)] if fraction[0] else None
+        else:
+            self._weights = list(substep_weights(fraction, self.substeps))
+
+    @property
+    def x(self) -> np.ndarray:
+        """The true states now, shape (n_plants, 4)."""
+        return np.reshape(np.stack(self.state, axis=-1), (self.n_plants, 4))
+
+    def step(self, issued) -> None:
+        """Advance one sample with the command issued now, ``issued`` (n_plants,) [V]."""
+        issued = float(np.reshape(issued, -1)[0]) if self.scalar else np.asarray(issued, dtype=float)
+        self._advance(issued)
+
+    def drive(self, issued: np.ndarray, progress=None) -> np.ndarray:
+        """Advance through commands known in advance, ``issued`` (n, n_plants) [V].
+
+        ``progress(done, n)`` is called every :data:`PROGRESS_EVERY` samples and at the end.
+
+        Returns
+        -------
+        ndarray, shape (n + 1, n_plants, 4)
+            The states at each sample before its step, and the last one after.
+        """
+        n = issued.shape[0]
+        out = np.empty((n + 1, self.n_plants, 4))
+        if self.scalar:
+            rows = [self.state]
+            for k, u in enumerate(issued[:, 0].tolist()):
+                self._advance(u)
+                rows.append(self.state)
+                if progress is not None and k % PROGRESS_EVERY == 0:
+                    progress(k + 1, n)
+            out[:, 0] = rows
+        else:
+            out[0] = self.x
+            for k in range(n):
+                self._advance(issued[k])
+                out[k + 1] = self.x
+                if progress is not None and k % PROGRESS_EVERY == 0:
+                    progress(k + 1, n)
+        if progress is not None:
+            progress(n, n)
         return out
 
-    whole, fraction = split_delay(np.zeros(n_plants) if delay is None else np.broadcast_to(delay, (n_plants,)))
-    depth = int(whole.max()) + 1
-    if history is None:
-        history = np.zeros((0, n_plants))
-    history = np.asarray(history, dtype=float)
-    if history.ndim == 1:
-        history = np.broadcast_to(history[:, None], (history.shape[0], n_plants))
-    # Commands c[-depth] … c[n-1] as issued (index depth + k is sample k); before the
-    # history given, the first known command is taken to have been held.
-    commands = np.empty((depth + n, n_plants))
-    known = min(depth, history.shape[0])
-    commands[depth - known:depth] = history[history.shape[0] - known:]
-    weights = substep_weights(fraction, substeps)  # (substeps, n_plants)
-    uniform = bool(np.all(whole == whole[0]))
-    plants = np.arange(n_plants)
-    if feedback is not None:
-        K, x_ref, v0 = feedback.K, feedback.x_ref, feedback.v0
-    if law is not None:
-        filt = law.start()
-    for k in range(n):
-        if law is not None:
-            with np.errstate(all="ignore"):
-                c, filt = law.step(k, state, filt)
-        elif feedback is None:
-            c = v[k]
+    def _advance(self, issued) -> None:
+        self._issued.append(issued)
+        if len(self._issued) > self._depth + 1:
+            del self._issued[0]
+        if self._plants is None:
+            new, old = self._issued[-1 - self._whole], self._issued[-2 - self._whole]
         else:
+            stack = np.stack(self._issued)
+            new = stack[-1 - self._whole, self._plants]
+            old = stack[-2 - self._whole, self._plants]
+        r, h, (sin, cos), coulomb = self.r, self.h, self._trig, self._coulomb
+        before = state = self.state
+        try:
             with np.errstate(all="ignore"):
-                wrapped = np.remainder(state[1] - x_ref[1] + np.pi, 2 * np.pi) - np.pi
-                c = v[k] - (K[0] * (state[0] - x_ref[0]) + K[1] * wrapped + K[2] * (state[2] - x_ref[2])
-                            + K[3] * (state[3] - x_ref[3])) - v0
-        if v_max is not None:
-            c = np.clip(c, -v_max, v_max)
-        commands[depth + k] = c
-        if k == 0 and known < depth:
-            commands[:depth - known] = commands[depth - known] if known else c
-        if uniform:
-            new = commands[depth + k - whole[0]]
-            old = commands[depth + k - whole[0] - 1]
+                if self._weights is None:
+                    for _ in range(self.substeps):
+                        state = rk4_step(r, *state, new, h, sin, cos, coulomb)
+                else:
+                    for w in self._weights:
+                        state = rk4_step(r, *state, w * old + (1.0 - w) * new, h, sin, cos, coulomb)
+        except (ValueError, OverflowError, ZeroDivisionError):
+            # math.sin(inf) and float overflow raise where NumPy would return inf/nan.
+            state = (math.nan,) * 4
+        self.k += 1
+        if self.scalar:
+            if not (abs(state[2]) <= DIVERGED_RATE and abs(state[3]) <= DIVERGED_RATE):
+                if self.diverged_at[0] < 0:
+                    self.diverged_at[0] = self.k
+                state = (before[0], before[1], 0.0, 0.0)
         else:
-            new = commands[depth + k - whole, plants]
-            old = commands[depth + k - whole - 1, plants]
-        for j in range(substeps):
-            w = weights[j]
-            state = rk4_step(r, *state, w * old + (1.0 - w) * new, h)
-        out[k + 1] = np.stack(state, axis=-1)
-    return out
+            with np.errstate(invalid="ignore"):
+                bad = ~((np.abs(state[2]) <= DIVERGED_RATE) & (np.abs(state[3]) <= DIVERGED_RATE))
+            if bad.any():
+                self.diverged_at[bad & (self.diverged_at < 0)] = self.k
+                state = (np.where(bad, before[0], state[0]), np.where(bad, before[1], state[1]),
+                         np.where(bad, 0.0, state[2]), np.where(bad, 0.0, state[3]))
+        self.state = state
 
 
 def quantize(angle: np.ndarray, step: float | None) -> np.ndarray:

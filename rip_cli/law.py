@@ -7,7 +7,7 @@ log's own angles; here it is held in rip's frame, so that one object serves ever
   filtered rates, and the voltage it commanded);
 * replaying the closed loop on a model, the controller acting on the *simulated*
   readings with the logged references and feedforward (the refinement's windows and
-  closed-loop validation, :func:`rip_cli.simulate.integrate_batch`);
+  closed-loop validation, through :class:`rip_cli.loop.ClosedLoop`);
 * running in rip's realistic loop for ``rip verify`` (:class:`LawController`).
 
 In rip's frame (``x = [alpha, beta, alpha_dot, beta_dot]``), with ``r`` the references
@@ -274,11 +274,13 @@ def _column(seg, name: str) -> np.ndarray:
 
 @dataclass(eq=False)
 class LawReplay:
-    """A law's inputs over a batch of windows: ``r`` (L, W, 2), ``w`` (L, W), the filter's start.
+    """A law replayed over a batch of windows, as a :class:`rip_cli.loop.Controller`.
 
-    :meth:`take` picks (and repeats) windows for a batch of copies; :meth:`start` and
-    :meth:`step` run the law on simulated readings inside
-    :func:`rip_cli.simulate.integrate_batch`.
+    Its inputs are ``r`` (L, W, 2), ``w`` (L, W) and the filter's start; :meth:`take`
+    picks (and repeats) windows for a batch of copies. In the loop it reads the true
+    simulated angles (``reads = "state"``) and runs its own rates' filter on them,
+    started from the logged past, with the logged references and feedforward: the
+    command the controller that ran would have issued.
     """
 
     law: LinearLaw
@@ -286,24 +288,21 @@ class LawReplay:
     w: np.ndarray
     e_before: np.ndarray
     d_before: np.ndarray
+    n_modes: int = field(default=1, init=False)
+    reads: str = field(default="state", init=False)
+    _filter: tuple | None = field(default=None, init=False, repr=False)
 
     def take(self, idx, steps: int | None = None) -> "LawReplay":
         steps = self.r.shape[0] if steps is None else steps
         return LawReplay(self.law, self.r[:steps, idx], self.w[:steps, idx], self.e_before[idx], self.d_before[idx])
 
-    def start(self):
-        """The filter's state ``(e_{-1}, d_{-1})`` for a run (copies)."""
-        return self.e_before.copy(), self.d_before.copy()
+    def initial_mode(self, x_hat):
+        self._filter = (self.e_before.copy(), self.d_before.copy())
+        return np.zeros(x_hat.shape[0], dtype=np.int8)
 
-    def step(self, k: int, state, filt):
-        """The command at sample ``k`` from the simulated state; returns ``(u, new filter state)``."""
-        e_last, d = filt
-        e = np.stack([state[0], state[1]], axis=-1) - self.r[k]
-        p = self.law.pole
-        d = p * d + (1.0 - p) * (e - e_last) / self.law.dt
-        e_now = e.copy()
-        e[:, 1] = np.remainder(e[:, 1] + math.pi, TWO_PI) - math.pi
-        return self.law.command(e, d, self.w[k]), (e_now, d)
+    def command(self, k: int, x_hat, mode):
+        u, self._filter = _law_step(self.law, x_hat[:, :2] - self.r[k], self._filter, self.w[k])
+        return u, mode
 
 
 @dataclass(eq=False)
@@ -330,16 +329,24 @@ class LawController:
         e = x_hat[:, :2] - r
         if self._filter is None or k == 0:
             # The controller starts at the first sample: no rate yet.
-            e_last, d = e.copy(), np.zeros_like(e)
-        else:
-            e_last, d = self._filter
-        p = law.pole
-        d = p * d + (1.0 - p) * (e - e_last) / law.dt
-        self._filter = (e.copy(), d)
-        e_w = e.copy()
-        e_w[:, 1] = wrap(e_w[:, 1])
+            self._filter = (e.copy(), np.zeros_like(e))
         # References and feedforward are 0; the loop's amplifier clamps at the rig's v_max.
-        return law.command(e_w, d, 0.0), mode
+        u, self._filter = _law_step(law, e, self._filter, 0.0)
+        return u, mode
+
+
+def _law_step(law: LinearLaw, e: np.ndarray, filt: tuple, w):
+    """One sample of ``law`` on the errors ``e`` (n, 2): its command and its filter's next state.
+
+    ``filt`` is ``(e_{k-1}, d_{k-1})``; the rates' filter runs on the unwrapped errors,
+    the law on beta's error wrapped to [-pi, pi).
+    """
+    e_last, d = filt
+    p = law.pole
+    d = p * d + (1.0 - p) * (e - e_last) / law.dt
+    wrapped = e.copy()
+    wrapped[:, 1] = wrap(wrapped[:, 1])
+    return law.command(wrapped, d, w), (e, d)
 
 
 def _unclamped(law: LinearLaw, e, d) -> np.ndarray:

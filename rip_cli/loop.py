@@ -29,14 +29,16 @@ The sample ``k`` of a run, for every plant at once:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
 from .defaults import NOISE_STD, SEED, VELOCITY_CUTOFF_HZ as _VELOCITY_CUTOFF_HZ
 from .errors import InputError
+from .integrate import PROGRESS_EVERY, Plants, check_input_delay, check_run_options, quantize
 from .rig import Actuator, Rig, Sensors
+from .validation import check_gains
 
 #: Default cut-off of a controller's velocity filter [Hz] (defined in defaults.py).
 VELOCITY_CUTOFF_HZ = _VELOCITY_CUTOFF_HZ
@@ -44,8 +46,6 @@ VELOCITY_CUTOFF_HZ = _VELOCITY_CUTOFF_HZ
 #: their input delay [samples].
 DT_RTOL = 1e-9
 DELAY_ATOL = 1e-9
-#: A plant whose rates exceed this [rad/s] has left the physical range and is frozen.
-DIVERGED_RATE = 1e4
 
 
 def velocity_filter_coefficient(cutoff_hz: float, dt: float) -> float:
@@ -75,6 +75,14 @@ class Controller(Protocol):
     ----------
     n_modes : int
         Number of modes (1: a single law; a swing-up controller has more).
+    reads : str, optional
+        What ``x_hat`` the controller is given: ``"estimate"`` (the default when the
+        attribute is absent) is what a digital controller computes from the encoders;
+        ``"state"`` is the true state (beta not wrapped), for a replay of a logged
+        controller that rebuilds its own rates (:class:`rip_cli.law.LawReplay`), or of a
+        feedback acting on the simulated state in the refinement's windows;
+        ``"nothing"``: the commands are known in advance (open loop, :class:`Replay`),
+        and the controller gives them all at once with ``commands(n, n_plants)``.
     """
 
     n_modes: int
@@ -111,8 +119,6 @@ class StateFeedback:
     n_modes: int = field(default=1, init=False)
 
     def __post_init__(self):
-        from .validation import check_gains
-
         object.__setattr__(self, "K", check_gains(self.K, batch=True))
 
     def initial_mode(self, x_hat: np.ndarray) -> np.ndarray:
@@ -123,6 +129,37 @@ class StateFeedback:
         with np.errstate(over="ignore", invalid="ignore"):
             u = -(K[:, 0] * x_hat[:, 0] + K[:, 1] * x_hat[:, 1] + K[:, 2] * x_hat[:, 2] + K[:, 3] * x_hat[:, 3])
         return u, mode
+
+
+@dataclass(frozen=True, eq=False)
+class Replay:
+    """Open loop as a controller: the commands ``v`` replayed, whatever the loop reads.
+
+    Parameters
+    ----------
+    v : array_like, shape (n,) or (n, n_plants)
+        The command of each sample [V] (one sequence for every plant, or one per plant);
+        the last one holds beyond its end.
+    """
+
+    v: np.ndarray
+    n_modes: int = field(default=1, init=False)
+    reads: str = field(default="nothing", init=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "v", np.asarray(self.v, dtype=float))
+
+    def initial_mode(self, x_hat: np.ndarray) -> np.ndarray:
+        return np.zeros(x_hat.shape[0], dtype=np.int8)
+
+    def commands(self, n: int, n_plants: int) -> np.ndarray:
+        """The commands of ``n`` samples for ``n_plants`` plants, shape (n, n_plants) [V]."""
+        v = self.v if self.v.shape[0] else np.zeros(1)
+        v = v[np.minimum(np.arange(n), v.shape[0] - 1)]
+        return np.broadcast_to(v.reshape(n, -1), (n, n_plants))
+
+    def command(self, k: int, x_hat: np.ndarray, mode: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.commands(k + 1, x_hat.shape[0])[k], mode
 
 
 # --------------------------------------------------------------------------------------
@@ -195,6 +232,9 @@ class LoopResult:
     diverged : (n_plants,) bool, the plant left the physical range and was frozen
     mode : (n, n_plants) int8, the controller's mode at each sample; ``None`` for a
         controller with one mode
+    x_end : (n_plants, 4) true state one sample after the last
+    diverged_at : (n_plants,) int, the sample from which each plant was frozen (``n``:
+        never); the state there had left the physical range
     """
 
     t: np.ndarray
@@ -204,6 +244,17 @@ class LoopResult:
     saturated: np.ndarray
     diverged: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     mode: np.ndarray | None = None
+    x_end: np.ndarray | None = None
+    diverged_at: np.ndarray | None = None
+
+    def states(self) -> np.ndarray:
+        """The true states at the samples and one after, ``(n + 1, n_plants, 4)``: ``x``
+        then ``x_end``, NaN from where a plant diverged (a recorded run)."""
+        out = np.concatenate([self.x, self.x_end[None]], axis=0)
+        n = self.x.shape[0]
+        if self.diverged.any():
+            out[np.arange(n + 1)[:, None] >= self.diverged_at[None, :]] = np.nan
+        return out
 
 
 Monitor = Callable[[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None]
@@ -217,7 +268,10 @@ Monitor = Callable[[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None]
 class ClosedLoop:
     """The digital closed loop: rig sections, controller and the controller's settings.
 
-    Build it with :meth:`from_rig`; the settings are checked when it is made.
+    Every run rip makes goes through it (open loop is a :class:`Replay` controller).
+    The settings are checked when it is made, and so is the gains' timing against the
+    loop's (:func:`timing_mismatches`, the one check): build it from a rig file with
+    :meth:`from_rig`, or from its sections.
 
     Attributes
     ----------
@@ -238,12 +292,17 @@ class ClosedLoop:
     coulomb_v : V
         Coulomb friction on the arm, in volts of motor input (``rip simulate --coulomb``;
         see :func:`rip_cli.integrate.rk4_step`).
-    warnings : tuple of str
-        What :meth:`from_rig` found (gains designed for another sample time or delay).
     delay_fraction : float
         Fractional part ``f`` of the input delay ``actuator.delay + f`` [samples, 0 <= f < 1]:
         each command takes over ``f dt`` into its sample, the previous one acting until
         then (per RK4 substep, :func:`rip_cli.integrate.substep_weights`).
+    gains_dt, gains_delay
+        What the controller's gains were designed for (see :func:`gains_timing`); a
+        mismatch with the loop's sample time or delay is a warning in :attr:`warnings`.
+    where : str
+        How those warnings name the rig.
+    warnings : tuple of str
+        What the timing check found (set on creation, never printed here).
     """
 
     sensors: Sensors
@@ -253,21 +312,25 @@ class ClosedLoop:
     substeps: int | None = None
     quantized: bool = True
     noise_std: float = NOISE_STD
-    warnings: tuple[str, ...] = ()
     delay_fraction: float = 0.0
     coulomb_v: float = 0.0
+    gains_dt: float | None = None
+    gains_delay: int | float | None = None
+    where: str = "the rig"
+    warnings: tuple[str, ...] = field(default=(), init=False)
 
     def __post_init__(self):
-        from .integrate import check_run_options
-
         substeps = check_run_options(self.sensors.sample_time, self.substeps, self.velocity_cutoff, self.noise_std)
         object.__setattr__(self, "substeps", substeps)
         object.__setattr__(self, "velocity_cutoff", float(self.velocity_cutoff))
         object.__setattr__(self, "noise_std", float(self.noise_std))
-        object.__setattr__(self, "warnings", tuple(self.warnings))
+        if not isinstance(self.controller, Controller):
+            object.__setattr__(self, "controller", StateFeedback(self.controller))
         if not (math.isfinite(self.delay_fraction) and 0 <= self.delay_fraction < 1):
             raise InputError(f"the fractional part of the input delay must be in [0, 1), got {self.delay_fraction!r}")
         object.__setattr__(self, "delay_fraction", float(self.delay_fraction))
+        object.__setattr__(self, "warnings", tuple(timing_mismatches(
+            self.dt, self.input_delay, self.gains_dt, self.gains_delay, self.where)))
 
     @classmethod
     def from_rig(
@@ -312,19 +375,28 @@ class ClosedLoop:
         """
         sensors: Sensors = rig.require("sensors", purpose)
         actuator: Actuator = rig.require("actuator", purpose) if require_actuator else (rig.actuator or Actuator())
-        if not isinstance(controller, Controller):
-            controller = StateFeedback(controller)
         fraction = 0.0
         if input_delay is not None:
-            from .integrate import check_input_delay
-
             whole, fraction = check_input_delay(input_delay)
-            actuator = Actuator(v_max=actuator.v_max, delay=whole)
+            actuator = replace(actuator, delay=whole)
         where = f"rig {rig.source}" if getattr(rig, "source", None) else "the rig"
-        warnings = timing_mismatches(sensors.sample_time, actuator.delay + fraction, gains_dt, gains_delay, where)
         return cls(sensors=sensors, actuator=actuator, controller=controller, velocity_cutoff=velocity_cutoff,
-                   substeps=substeps, quantized=quantized, noise_std=noise_std, warnings=tuple(warnings),
-                   delay_fraction=fraction, coulomb_v=coulomb_v)
+                   substeps=substeps, quantized=quantized, noise_std=noise_std, delay_fraction=fraction,
+                   coulomb_v=coulomb_v, gains_dt=gains_dt, gains_delay=gains_delay, where=where)
+
+    @classmethod
+    def ideal(cls, dt: float, controller: Controller, *, v_max: float | None = None, substeps: int | None = None,
+              delay: float = 0.0, coulomb_v: float = 0.0) -> "ClosedLoop":
+        """The loop on ideal sensors (no quantization, no noise) sampling at ``dt``.
+
+        What the refinement and the closed-loop validation simulate a log's windows
+        with (the true states are compared with the logged angles), and
+        :func:`open_loop` a plant under a known input.
+        """
+        whole, fraction = check_input_delay(delay)
+        actuator = Actuator(v_max=math.inf if v_max is None else float(v_max), delay=whole)
+        return cls(sensors=Sensors(sample_time=dt), actuator=actuator, controller=controller, substeps=substeps,
+                   quantized=False, delay_fraction=fraction, coulomb_v=coulomb_v)
 
     @property
     def dt(self) -> float:
@@ -365,6 +437,8 @@ class ClosedLoop:
         record: bool = True,
         monitor: Monitor | None = None,
         progress: Callable[[int, int], None] | None = None,
+        delay=None,
+        history=None,
     ) -> LoopResult:
         """Run the loop on a batch of plants for ``n`` samples.
 
@@ -388,26 +462,30 @@ class ClosedLoop:
             int8, to reduce a run on the fly (e.g. peaks of |beta|).
         progress : callable, optional
             Called as ``progress(done, total)`` every few hundred samples.
+        delay : float or array_like (n_plants,), optional
+            Input delay of this run [samples, fractional], per plant, replacing the
+            loop's (the refinement fits it).
+        history : array_like, shape (H, n_plants) or (H,), optional
+            Commands issued before the first sample [V] (default 0 V), which a delay
+            reaches back to.
 
         Returns
         -------
         LoopResult
         """
-        from .integrate import quantize, rk4_step, substep_weights
-
         x0 = np.atleast_2d(np.asarray(x0, dtype=float))
         n_plants = x0.shape[0]
-        rho = np.broadcast_to(np.asarray(rho, dtype=float), (n_plants, 7))
-        r = tuple(np.ascontiguousarray(rho[:, k]) for k in range(7))
         controller = self.controller
         dt = self.dt
-        h = dt / self.substeps
-        steps = (self.sensors.alpha_step, self.sensors.beta_step) if self.quantized else (None, None)
-        pole = velocity_filter_coefficient(self.velocity_cutoff, dt)
+        plants = Plants(rho, x0, dt, self.substeps, delay=self.input_delay if delay is None else delay,
+                        history=history, coulomb_v=self.coulomb_v)
         rng = np.random.default_rng(seed)
-        noise_std = self.noise_std
-        v_max = self.actuator.v_max
+        reads = getattr(controller, "reads", "estimate")
+        if reads == "nothing":
+            return self._run_open(plants, controller, n, rng, record, monitor, progress)
+        pole = velocity_filter_coefficient(self.velocity_cutoff, dt)
         modes = controller.n_modes > 1
+        estimate = reads == "estimate"
 
         n_kept = n if record else 0
         xs = np.empty((n_kept, n_plants, 4))
@@ -415,58 +493,102 @@ class ClosedLoop:
         v_log = np.empty((n_kept, n_plants))
         saturated = np.empty((n_kept, n_plants), dtype=bool)
         mode_log = np.empty((n_kept, n_plants), dtype=np.int8) if modes else None
-        pending = [np.zeros(n_plants) for _ in range(self.delay)]
-        weights = [float(w) for w in substep_weights(self.delay_fraction, self.substeps)]
-        previous = np.zeros(n_plants)  # the command acting before this sample's takes over
-        state = tuple(x0[:, i].copy() for i in range(4))
         last = None
         velocity = np.zeros((n_plants, 2))
-        diverged = np.zeros(n_plants, dtype=bool)
         mode = None
-        coulomb = (self.coulomb_v, np.tanh) if self.coulomb_v else None
+        x_now = plants.x
         for k in range(n):
-            x_now = np.stack(state, axis=-1)
-            angles = x_now[:, :2]
-            if noise_std > 0:
-                angles = angles + rng.normal(0.0, noise_std, angles.shape)
-            reading = np.stack([quantize(angles[:, 0], steps[0]), quantize(angles[:, 1], steps[1])], axis=-1)
-            if last is not None:
-                velocity = pole * velocity + (1.0 - pole) * (reading - last) / dt
-            last = reading
-            beta_wrapped = np.remainder(reading[:, 1] + np.pi, 2 * np.pi) - np.pi
-            x_hat = np.stack([reading[:, 0], beta_wrapped, velocity[:, 0], velocity[:, 1]], axis=-1)
+            reading = self._read(x_now[:, :2], rng)
+            if estimate:
+                if last is not None:
+                    velocity = pole * velocity + (1.0 - pole) * (reading - last) / dt
+                last = reading
+                beta_wrapped = np.remainder(reading[:, 1] + np.pi, 2 * np.pi) - np.pi
+                x_hat = np.stack([reading[:, 0], beta_wrapped, velocity[:, 0], velocity[:, 1]], axis=-1)
+            else:
+                x_hat = x_now
             if mode is None:
                 mode = np.asarray(controller.initial_mode(x_hat), dtype=np.int8)
             with np.errstate(over="ignore", invalid="ignore"):
                 u, mode = controller.command(k, x_hat, mode)
-            # An overflowing command saturates the amplifier (inf is clipped to ±v_max); only
-            # an undefined one (NaN, from a frozen diverged plant) is taken as 0 V.
-            u = np.where(np.isnan(u), 0.0, u)
-            clipped = np.clip(u, -v_max, v_max)
-            clamped = clipped != u
+            clipped, clamped = self._clamp(u)
             if record:
                 xs[k], measured[k], v_log[k], saturated[k] = x_now, reading, clipped, clamped
                 if modes:
                     mode_log[k] = mode
             if monitor is not None:
                 monitor(k, x_now, clipped, clamped, mode)
-            pending.append(clipped)
-            applied = pending.pop(0)
-            if self.delay_fraction:
-                for w in weights:
-                    state = rk4_step(r, *state, w * previous + (1.0 - w) * applied, h, coulomb=coulomb)
-                previous = applied
-            else:
-                for _ in range(self.substeps):
-                    state = rk4_step(r, *state, applied, h, coulomb=coulomb)
-            # A plant that has left the physical range (e.g. a wildly unstable candidate)
-            # is frozen rather than allowed to overflow and poison the batch.
-            bad = ~np.isfinite(state[2]) | (np.abs(state[2]) > DIVERGED_RATE) | (np.abs(state[3]) > DIVERGED_RATE)
-            if bad.any():
-                diverged |= bad
-                state = tuple(np.where(bad, x_now[:, i], state[i]) for i in range(4))
-                state = (state[0], state[1], np.where(bad, 0.0, state[2]), np.where(bad, 0.0, state[3]))
-            if progress is not None and (k % 250 == 0 or k == n - 1):
+            plants.step(clipped)
+            x_now = plants.x
+            if progress is not None and (k % PROGRESS_EVERY == 0 or k == n - 1):
                 progress(k + 1, n)
-        return LoopResult(t=np.arange(n) * dt, x=xs, measured=measured, v=v_log, saturated=saturated,
-                          diverged=diverged, mode=mode_log)
+        return self._result(plants, n, xs, measured, v_log, saturated, mode_log, x_now)
+
+    def _read(self, angles: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The encoders' readings of true ``angles`` (..., 2): noise, then whole counts."""
+        if self.noise_std > 0:
+            angles = angles + rng.normal(0.0, self.noise_std, angles.shape)
+        if not self.quantized:
+            return angles
+        return np.stack([quantize(angles[..., 0], self.sensors.alpha_step),
+                         quantize(angles[..., 1], self.sensors.beta_step)], axis=-1)
+
+    def _clamp(self, u) -> tuple[np.ndarray, np.ndarray]:
+        """The amplifier: ``u`` clipped to ``±v_max``, and where it was clipped."""
+        # An overflowing command saturates the amplifier (inf is clipped to ±v_max); only
+        # an undefined one (NaN, from a frozen diverged plant) is taken as 0 V.
+        u = np.where(np.isnan(u), 0.0, u)
+        clipped = np.clip(u, -self.actuator.v_max, self.actuator.v_max)
+        return clipped, clipped != u
+
+    def _run_open(self, plants: Plants, controller, n: int, rng, record: bool, monitor, progress) -> LoopResult:
+        """A controller that reads nothing (a :class:`Replay`): its commands are known in
+        advance, so the plants are driven through them in one go and read afterwards
+        (the same numbers, noise included, as sample by sample)."""
+        clipped, clamped = self._clamp(controller.commands(n, plants.n_plants))
+        states = plants.drive(clipped, progress)
+        x = states[:n]
+        if monitor is not None:
+            mode = np.zeros(plants.n_plants, dtype=np.int8)
+            for k in range(n):
+                monitor(k, x[k], clipped[k], clamped[k], mode)
+        if not record:
+            x, clipped, clamped = x[:0], clipped[:0], clamped[:0]
+        return self._result(plants, n, x, self._read(x[:, :, :2], rng), clipped, clamped, None, states[n])
+
+    def _result(self, plants: Plants, n: int, x, measured, v, saturated, mode, x_end) -> LoopResult:
+        diverged_at = np.where(plants.diverged_at < 0, n, plants.diverged_at)
+        return LoopResult(t=np.arange(n) * self.dt, x=x, measured=measured, v=v, saturated=saturated,
+                          diverged=diverged_at < n, mode=mode, x_end=x_end, diverged_at=diverged_at)
+
+
+def open_loop(rho, x0, v, dt: float, substeps: int | None = None, *, delay=0.0, history=None,
+              coulomb_v: float = 0.0) -> np.ndarray:
+    """The true states of plants driven by a known input: the loop with a :class:`Replay`.
+
+    Parameters
+    ----------
+    rho : array_like, shape (7,) or (n_plants, 7)
+    x0 : array_like, shape (4,) or (n_plants, 4)
+    v : array_like, shape (n,) or (n, n_plants)
+        The command of each sample [V], held over the sample (no clamp).
+    dt : float
+        Sample time [s].
+    substeps : int, optional
+        RK4 steps per sample (default: steps of at most 1 ms).
+    delay, history
+        Input delay [samples, fractional; per plant or one] and the commands before the
+        first sample (see :meth:`ClosedLoop.run`).
+    coulomb_v : float
+        Coulomb friction on the arm in volts of motor input.
+
+    Returns
+    -------
+    ndarray, shape (n + 1, 4) for one plant given as (4,), else (n + 1, n_plants, 4)
+        The states at ``t = 0, dt, …, n dt``; NaN from where a plant diverged.
+    """
+    v = np.asarray(v, dtype=float)
+    first = np.asarray(delay, dtype=float).reshape(-1)[0] if np.ndim(delay) else float(delay)
+    loop = ClosedLoop.ideal(dt, Replay(v), substeps=substeps, delay=float(first), coulomb_v=coulomb_v)
+    states = loop.run(rho, x0, v.shape[0], delay=delay, history=history).states()
+    return states[:, 0] if np.ndim(x0) == 1 else states

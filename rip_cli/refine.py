@@ -12,7 +12,7 @@ with the measured ones instead, so no derivative of the data enters the cost:
   the cost smooth even when the pendulum swings chaotically, and need no continuity
   constraints because each window carries its own initial state);
 * all windows — and, for the finite-difference Jacobian, every perturbed copy of them —
-  are stepped together as one batch by :func:`rip_cli.integrate.integrate_batch`;
+  are stepped together as one batch through :class:`rip_cli.loop.ClosedLoop`;
 * ``scipy.optimize.least_squares`` minimises the angle errors (the measurement is the
   quantized angle; no weighting) over ``theta`` (the physical reparametrisation
   below) and the window states, with a sparse Jacobian: a window's initial state
@@ -46,7 +46,9 @@ import numpy as np
 
 from .defaults import REFINE_WINDOW_S, VELOCITY_CUTOFF_HZ
 from .errors import EstimationError, InputError
-from .integrate import default_substeps, integrate_batch
+from .feedback import ExcitedFeedback
+from .integrate import default_substeps
+from .loop import ClosedLoop, Replay
 from .logs import UPRIGHT_TILT, max_tilt
 from .model import RHO_NAMES, UNIFORM_ROD_RHO3, consistency_problems
 from .validation import check_segments, check_window, finite_or_none, spans_window, window_steps
@@ -358,14 +360,16 @@ def _angles(rho, x0, win: _Windows, steps: int | None = None, delay=None, idx=No
     x0 = np.atleast_2d(x0)
     if idx is None:
         idx = np.arange(x0.shape[0]) % win.count
+    v = win.v[:steps][:, idx]
+    if win.law is not None:
+        controller = win.law.take(idx, steps)
+    elif win.feedback is not None:
+        controller = ExcitedFeedback(v, win.feedback, reads="state")
+    else:
+        controller = Replay(v)
     plain = delay is None and win.feedback is None and win.v_max is None and win.law is None
-    law = None if win.law is None else win.law.take(idx, steps)
-    with np.errstate(all="ignore"):
-        out = integrate_batch(
-            rho, x0, win.v[:steps][:, idx], win.dt, win.substeps,
-            delay=delay, history=None if plain else win.history[:, idx], feedback=win.feedback, v_max=win.v_max,
-            law=law,
-        )
+    loop = ClosedLoop.ideal(win.dt, controller, v_max=win.v_max, substeps=win.substeps)
+    out = loop.run(rho, x0, steps, delay=delay, history=None if plain else win.history[:, idx]).states()
     return np.transpose(out[1:, :, :2], (1, 0, 2))
 
 

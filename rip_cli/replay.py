@@ -23,7 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .differentiate import SavitzkyGolay
 from .errors import InputError
+from .loop import ClosedLoop, LoopResult
 from .validation import finite_or_none
 
 #: The measure's defaults: windows of 2 s from t = 4 s (after the start's transient).
@@ -85,7 +87,7 @@ class ReplayFit:
 
 
 def replay_windows(rho, cuts, law, length: int, substeps: int | None = None, *, delay: float = 0.0,
-                   beta_offset: float = 0.0) -> np.ndarray:
+                   beta_offset: float = 0.0) -> LoopResult:
     """The closed loop of ``law`` replayed on ``rho`` from each start of ``cuts`` for ``length`` samples.
 
     Each window starts at the logged state (angles as logged, rates from a Savitzky-Golay
@@ -102,12 +104,10 @@ def replay_windows(rho, cuts, law, length: int, substeps: int | None = None, *, 
 
     Returns
     -------
-    ndarray, shape (length + 1, W, 4)
-        The simulated states, the logged start first.
+    LoopResult
+        The run of the W windows: ``states()`` (length + 1, W, 4), the logged start
+        first, and ``v`` (length, W) the law's commands along it.
     """
-    from .differentiate import SavitzkyGolay
-    from .integrate import default_substeps, integrate_batch
-
     dt = cuts[0][0].dt
     depth = int(math.floor(delay)) + 1
     x0, history = [], []
@@ -121,10 +121,8 @@ def replay_windows(rho, cuts, law, length: int, substeps: int | None = None, *, 
         # The controller read the logged angle, true - offset: its error is the true
         # angle's against the reference moved by the offset.
         replay.r = replay.r + np.array([0.0, beta_offset])
-    x0 = np.concatenate(x0)
-    with np.errstate(all="ignore"):
-        return integrate_batch(rho, x0, np.zeros((length, x0.shape[0])), dt, substeps or default_substeps(dt),
-                               delay=float(delay) or None, history=np.concatenate(history, axis=1), law=replay)
+    loop = ClosedLoop.ideal(dt, replay, substeps=substeps, delay=float(delay))
+    return loop.run(rho, np.concatenate(x0), length, history=np.concatenate(history, axis=1))
 
 
 def replay_fit(rho, segments, law, window: float = REPLAY_WINDOW_S, start: float = REPLAY_START_S,
@@ -168,7 +166,7 @@ def replay_fit(rho, segments, law, window: float = REPLAY_WINDOW_S, start: float
             if (starts := np.arange(first, len(seg) - length, length)).size]
     if not cuts:
         raise InputError(f"closed-loop validation: no log holds a window of {window:g} s after {start:g} s")
-    out = replay_windows(rho, cuts, law, length, substeps, delay=delay, beta_offset=beta_offset)
+    out = replay_windows(rho, cuts, law, length, substeps, delay=delay, beta_offset=beta_offset).states()
     y = np.concatenate([seg.angles[starts[:, None] + np.arange(1, length + 1)[None, :]] for seg, starts in cuts])
     y = y + np.array([0.0, beta_offset])
     names = [seg.name for seg, starts in cuts for _ in starts]

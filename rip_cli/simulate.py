@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -17,9 +18,13 @@ from .defaults import (
     AMPLITUDE_V, BAND_HZ, EXCITATION, HANGING_REST, NOISE_STD, SEED, SIMULATE_DURATION_S, SQUARE_FREQUENCY_HZ,
     VELOCITY_CUTOFF_HZ,
 )
+from .artefacts import load_gains, load_rho, read_input_bytes
 from .errors import InputError, SimulationDiverged
-from .integrate import check_input_delay, check_run_options, integrate, quantize
-from .rig import Actuator, Rig, Sensors
+from .feedback import Feedback, from_artefact, parse_feedback_gains
+from .logs import check_time, numeric_column, read_csv_bytes
+from .loop import ClosedLoop
+from .registry import LoopController, feedback_controller, load_controller_source, replay_controller
+from .rig import Rig, Sensors
 
 EXCITATIONS = ("multisine", "chirp", "prbs", "step", "square", "zero")
 #: Most samples in one run (a day at 1 kHz is 8.6e7).
@@ -105,7 +110,6 @@ def replay(data: bytes, where: str, n: int | None, dt: float) -> np.ndarray:
 
     ``n`` is the number of samples wanted (``None``: as long as the file).
     """
-    from .logs import check_time, numeric_column, read_csv_bytes
 
     frame = read_csv_bytes(data, where)
     t = numeric_column(frame, "t", where)
@@ -276,6 +280,11 @@ def n_samples(duration: float, dt: float) -> int:
     return n
 
 
+#: How a log is described by the kind of controller that ran (rip_cli.registry).
+RUN_NAMES = {"replay": "{excitation}", "feedback": "{excitation} + hidden feedback",
+             "inner loop": "closed-loop + inner loop"}
+
+
 def simulate_rig(
     rig: Rig,
     duration: float = SIMULATE_DURATION_S,
@@ -286,41 +295,32 @@ def simulate_rig(
     quantized: bool = True,
     noise_std: float = NOISE_STD,
     seed: int = SEED,
-    K=None,
+    controller: LoopController | None = None,
     velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
     progress: Callable[[int, int], None] | None = None,
     *,
-    controller=None,
-    gains_dt: float | None = None,
-    gains_delay: int | None = None,
     input_delay: float | None = None,
-    hidden=None,
     coulomb: float = 0.0,
     dropouts: DropoutPlan | None = None,
     rho=None,
 ) -> Simulation:
     """Simulate one experiment on ``rig`` and read it through its encoders.
 
-    Open loop (``K``, ``controller`` and ``hidden`` None): ``v`` is the commanded voltage,
-    shape ``(n,)``; the amplifier clamps it to ``±v_max`` and delays it. Closed loop: the
-    :class:`~rip_cli.loop.ClosedLoop` of the rig with ``controller`` (default
-    ``u = -K x_hat``), and ``v`` is ignored; ``gains_dt``/``gains_delay`` (what the gains
-    were designed for) are checked against the rig, and a mismatch lands in
-    ``Simulation.warnings``.
+    Every run is the rig's :class:`~rip_cli.loop.ClosedLoop`. Open loop (``controller``
+    None) replays ``v``, the commanded voltage of shape ``(n,)``, through the amplifier's
+    clamp and delay. Otherwise ``controller`` (from :mod:`rip_cli.registry`) runs, and a
+    ``feedback`` adds ``v`` (the log then holds ``v`` only); the timing it was designed
+    for is checked against the rig, and a mismatch lands in ``Simulation.warnings``.
 
     ``input_delay`` [samples, fractional] replaces the rig's ``actuator.delay``: with
     ``d = n + f`` the motor sees the command of sample ``k - n - 1`` for the first
     ``f dt`` of sample ``k`` and that of ``k - n`` after (per RK4 substep, see
-    :func:`substep_weights`).
+    :func:`rip_cli.integrate.substep_weights`).
     Real-log effects (see docs/contract.md, "closed-loop logs"):
 
-    hidden : rip_cli.feedback.Feedback, optional
-        A controller on the motor that adds the excitation ``v``: the motor sees
-        ``v - K (x_hat - x_ref) - v0`` (clamped), the log holds ``v`` only
-        (:class:`~rip_cli.feedback.ExcitedFeedback`). With ``K`` too, it is an inner loop
-        under the outer ``u = -K x_hat`` (:class:`~rip_cli.feedback.InnerLoop`).
     coulomb : float
-        Coulomb friction torque on the arm [N m] (smoothed, see :func:`rk4_step`).
+        Coulomb friction torque on the arm [N m] (smoothed, see
+        :func:`rip_cli.integrate.rk4_step`).
     dropouts : DropoutPlan, optional
         Samples the logger loses; the time column stays regular. The run is
         ``dropouts.total`` samples longer so that ``n`` samples are written, and ``v``
@@ -332,103 +332,44 @@ def simulate_rig(
     -------
     Simulation
         ``n = round(duration / sample_time)`` samples at ``t = 0, dt, …``.
+
+    Raises
+    ------
+    SimulationDiverged
+        The plant left the physical range.
     """
     sensors: Sensors = rig.require("sensors", "simulate")
-    actuator: Actuator = rig.actuator or Actuator()
     dt = sensors.sample_time
     n = n_samples(duration, dt)
     rho = rig.plant.rho() if rho is None else np.asarray(rho, dtype=float)
     x0 = np.asarray(x0, dtype=float)
-    rng = np.random.default_rng(seed)
     if not (math.isfinite(coulomb) and coulomb >= 0):
         raise InputError(f"--coulomb must be a torque >= 0 in N m, got {coulomb:g}")
     # A torque in (9-3) is a voltage k/R times smaller in (9-6): c = T_c R / k.
     coulomb_v = coulomb * rig.plant.R / rig.plant.k if coulomb else 0.0
     n_run = n + (dropouts.total if dropouts is not None else 0)
     keep = dropouts.keep(n_run) if dropouts is not None else slice(None)
-    extras = dict(dropouts=dropouts, hidden=hidden, coulomb=coulomb)
-
-    if K is not None or controller is not None or hidden is not None:
-        from .loop import ClosedLoop
-
-        excitation_v = None
-        if hidden is not None and controller is None:
-            from .feedback import ExcitedFeedback, InnerLoop
-
-            if K is not None:
-                controller = InnerLoop(K, hidden)
-            else:
-                excitation_v = _held(v, n_run)
-                controller = ExcitedFeedback(excitation_v, hidden)
-        loop = ClosedLoop.from_rig(
-            rig, K if controller is None else controller, gains_dt=gains_dt, gains_delay=gains_delay,
-            velocity_cutoff=velocity_cutoff, substeps=substeps, quantized=quantized, noise_std=noise_std,
-            purpose="simulate", require_actuator=False, input_delay=input_delay, coulomb_v=coulomb_v,
-        )
-        result = loop.run(rho, x0[None, :], n_run, seed=seed, progress=progress)
-        logged_v = result.v[:, 0] if excitation_v is None else excitation_v
-        if hidden is None:
-            name = "closed-loop"
-        else:
-            name = "closed-loop + inner loop" if excitation_v is None else f"{excitation_name} + hidden feedback"
-        return Simulation(
-            t=np.arange(n) * dt, alpha=result.measured[keep, 0, 0], beta=result.measured[keep, 0, 1],
-            v=logged_v[keep], saturated=result.saturated[keep, 0], x=result.x[keep, 0], rig_name=rig.name,
-            excitation=name, closed_loop=True, warnings=list(loop.warnings),
-            mode=None if result.mode is None else result.mode[keep, 0], **extras,
-        )
-
-    substeps = check_run_options(dt, substeps, velocity_cutoff, noise_std)
-    whole, fraction = actuator.delay, 0.0
-    if input_delay is not None:
-        whole, fraction = check_input_delay(input_delay)
-    v = _held(v, n_run)
-    command = np.clip(v, -actuator.v_max, actuator.v_max)
-    applied = np.concatenate([np.zeros(whole), command])[:n_run]
-    x = _integrate_reporting(rho, x0, applied[:-1], dt, substeps, progress, delay_fraction=fraction,
-                             coulomb_v=coulomb_v)
-    angles = x[:, :2]
-    if noise_std > 0:
-        angles = angles + rng.normal(0.0, noise_std, angles.shape)
-    steps = (sensors.alpha_step, sensors.beta_step) if quantized else (None, None)
-    return Simulation(
-        t=np.arange(n) * dt,
-        alpha=quantize(angles[:, 0], steps[0])[keep],
-        beta=quantize(angles[:, 1], steps[1])[keep],
-        v=command[keep],
-        saturated=(command != v)[keep],
-        x=x[keep],
-        rig_name=rig.name,
-        excitation=excitation_name,
-        closed_loop=False,
-        **extras,
+    if controller is None:
+        controller = replay_controller(_held(v, n_run))
+    loop = ClosedLoop.from_rig(
+        rig, controller.controller, gains_dt=controller.gains_dt, gains_delay=controller.gains_delay,
+        velocity_cutoff=controller.velocity_cutoff(dt, velocity_cutoff), substeps=substeps, quantized=quantized,
+        noise_std=noise_std, purpose="simulate", require_actuator=False, input_delay=input_delay,
+        coulomb_v=coulomb_v,
     )
-
-
-def _integrate_reporting(rho, x0, v, dt: float, substeps: int, progress, delay_fraction: float = 0.0,
-                         coulomb_v: float = 0.0) -> np.ndarray:
-    """:func:`integrate` in tenths, calling ``progress(done, total)`` after each.
-
-    The same numbers as one call: each tenth starts from the state the previous one
-    ended in, and a sample's step depends on nothing else.
-    """
-    v = np.asarray(v, dtype=float)
-    if progress is None or v.size < 20:
-        return integrate(rho, x0, v, dt, substeps, delay_fraction=delay_fraction, coulomb_v=coulomb_v)
-    total = v.size + 1
-    parts = [np.asarray(x0, dtype=float).reshape(1, 4)]
-    step = -(-v.size // 10)
-    for start in range(0, v.size, step):
-        try:
-            # The command before a tenth acts for the delay's fraction of its first sample.
-            before = v[start - 1] if start else 0.0
-            piece = integrate(rho, parts[-1][-1], v[start:start + step], dt, substeps,
-                              delay_fraction=delay_fraction, v_before=before, coulomb_v=coulomb_v)
-        except SimulationDiverged as exc:
-            raise SimulationDiverged(exc.t + start * dt) from None
-        parts.append(piece[1:])
-        progress(start + piece.shape[0], total)
-    return np.concatenate(parts)
+    result = loop.run(rho, x0[None, :], n_run, seed=seed, progress=progress)
+    if result.diverged[0]:
+        raise SimulationDiverged(float(result.diverged_at[0]) * dt)
+    # A feedback adding an excitation logs the excitation only; every other run its commands.
+    logged_v = _held(controller.controller.v, n_run) if controller.kind == "feedback" else result.v[:, 0]
+    return Simulation(
+        t=np.arange(n) * dt, alpha=result.measured[keep, 0, 0], beta=result.measured[keep, 0, 1],
+        v=logged_v[keep], saturated=result.saturated[keep, 0], x=result.x[keep, 0], rig_name=rig.name,
+        excitation=RUN_NAMES.get(controller.kind, "closed-loop").format(excitation=excitation_name),
+        closed_loop=controller.kind != "replay", warnings=list(loop.warnings),
+        mode=None if result.mode is None else result.mode[keep, 0], dropouts=dropouts,
+        hidden=controller.feedback, coulomb=coulomb,
+    )
 
 
 def _held(v, n: int) -> np.ndarray:
@@ -474,10 +415,12 @@ def simulate_experiment(
     amplitude, band, frequency, seed
         Of the excitation (:func:`excitation`).
     gains : path, optional
-        A ``rip.gains/1`` artefact: the loop is closed with its ``K`` (the excitation is
-        not used) and the gains' sample time and delay are checked against the rig. Gains
-        with a swing-up (``design --swing-up``) run the whole swing-up controller, and the
-        log gets a ``mode`` column.
+        A ``rip.gains/1`` artefact, or the lab's controller file (docs/contract.md,
+        "Controller file"): the loop is closed with it (the excitation is not used;
+        :func:`rip_cli.registry.load_controller_source`) and the sample time and delay it
+        was designed for are checked against the rig. Gains with a swing-up
+        (``design --swing-up``) run the whole swing-up controller, and the log gets a
+        ``mode`` column.
     x0, substeps, velocity_cutoff, quantized, noise_std, progress, input_delay
         As in :func:`simulate_rig`; ``x0`` may be ``"random"`` (:func:`random_state` of ``seed``).
     hidden_gains : str, optional
@@ -498,10 +441,6 @@ def simulate_experiment(
     InputError
         An unknown excitation, an unreadable replay file or gains artefact, options out of range.
     """
-    from pathlib import Path
-
-    from .artefacts import load_gains, read_input_bytes
-    from .loop import gains_timing
 
     sensors: Sensors = rig.require("sensors", "simulate")
     dt = sensors.sample_time
@@ -513,18 +452,9 @@ def simulate_experiment(
     plan = plan_dropouts(n, dropouts, seed)
     n_run = n + plan.total
     hidden, rho = _hidden_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, gains)
-    K = gains_dt = gains_delay = v = controller = None
+    v = controller = None
     if gains is not None:
-        K, _, artefact = load_gains(gains)
-        gains_dt, gains_delay = gains_timing(artefact)
-        from .swingup import load_swingup
-
-        found = load_swingup(artefact)
-        if found is not None:
-            # Gains with a swing-up run the whole controller: swing, catch and balance.
-            from .swingup import SwingUpController
-
-            controller = SwingUpController(K, *found)
+        controller = load_controller_source(gains, feedback=hidden)
     elif excitation_name in EXCITATIONS:
         v = excitation(excitation_name, n_run, dt, amplitude, seed, tuple(band), frequency)
     elif excitation_name.lower().endswith((".csv", ".csv.gz", ".csv.bz2", ".csv.xz")) or Path(excitation_name).is_file():
@@ -534,24 +464,20 @@ def simulate_experiment(
             f"--excitation: unknown excitation '{excitation_name}' "
             f"(expected one of: {', '.join(EXCITATIONS)}, or a CSV file of t,v)"
         )
+    if controller is None and hidden is not None:
+        controller = feedback_controller(hidden, _held(v, n_run))
     return simulate_rig(
         rig, duration, v=v, excitation_name=excitation_name, x0=x0, substeps=substeps, quantized=quantized,
-        noise_std=noise_std, seed=seed, K=K, velocity_cutoff=velocity_cutoff, progress=progress,
-        controller=controller, gains_dt=gains_dt, gains_delay=gains_delay, input_delay=input_delay, hidden=hidden,
-        coulomb=coulomb, dropouts=plan if dropouts else None, rho=rho,
+        noise_std=noise_std, seed=seed, controller=controller, velocity_cutoff=velocity_cutoff, progress=progress,
+        input_delay=input_delay, coulomb=coulomb, dropouts=plan if dropouts else None, rho=rho,
     )
 
 
 def _hidden_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, gains):
     """The controller hidden on the motor and the plant of ``simulate_experiment``."""
-    from pathlib import Path
-
-    from .feedback import Feedback, from_artefact, parse_feedback_gains
 
     hidden = rho = None
     if model is not None:
-        from .artefacts import load_rho
-
         rho, _, artefact = load_rho(model)
         if inner_loop:
             hidden = from_artefact(artefact)
@@ -567,8 +493,6 @@ def _hidden_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, 
         if hidden is not None:
             raise InputError("--hidden-gains and --inner-loop both put a controller on the motor: give one of them")
         if str(hidden_gains).lower().endswith(".npz") or Path(str(hidden_gains)).is_file():
-            from .artefacts import load_gains
-
             K = load_gains(hidden_gains)[0].reshape(4)
         else:
             K = parse_feedback_gains(str(hidden_gains)).copy()

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from rip_cli import integrate, refine, simulate
-from rip_cli.feedback import Feedback
+from rip_cli.feedback import ExcitedFeedback, Feedback
 from rip_cli.logs import Segment
+from rip_cli.loop import ClosedLoop, open_loop
 from tests.conftest import QUBE, run_rip
 
 
@@ -36,12 +37,12 @@ def test_half_sample_delay_equals_the_command_sequence_at_twice_the_rate(qube_ri
     dt, n = 0.002, 400
     v = simulate.excitation("multisine", n, dt, 4.0, seed=2)
     x0 = [0.0, math.pi - 0.4, 0.0, 0.0]
-    ours = integrate.integrate(rho, x0, v, dt, 2, delay_fraction=0.5, v_before=0.7)
+    ours = open_loop(rho, x0, v, dt, 2, delay=0.5, history=[0.7])
     fine = np.concatenate([[0.7], np.repeat(v, 2)[:-1]])
-    ref = integrate.integrate(rho, x0, fine, dt / 2, 1)[::2]
+    ref = open_loop(rho, x0, fine, dt / 2, 1)[::2]
     np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-12)
     # ... and differs from no delay by far more than that.
-    assert np.max(np.abs(integrate.integrate(rho, x0, v, dt, 2) - ours)) > 1e-3
+    assert np.max(np.abs(open_loop(rho, x0, v, dt, 2) - ours)) > 1e-3
 
 
 def test_batch_delay_and_history_match_the_single_plant_integrator(qube_rig):
@@ -51,15 +52,15 @@ def test_batch_delay_and_history_match_the_single_plant_integrator(qube_rig):
     x0 = np.array([[0.0, math.pi - 0.2, 0.0, 0.0], [0.1, math.pi + 0.3, 1.0, -2.0], [0.0, 3.0, 0.0, 0.5]])
     delays = np.array([0.0, 1.25, 2.5])
     history = np.array([0.4, -0.3, 0.9])  # c[-3], c[-2], c[-1]
-    batch = integrate.integrate_batch(rho, x0, v, dt, 4, delay=delays, history=history)
+    batch = open_loop(rho, x0, v, dt, 4, delay=delays, history=history)
     for i, d in enumerate(delays):
         whole, frac = integrate.split_delay(d)
         seen = np.concatenate([history, v])[3 - whole:3 - whole + n]
         before = np.concatenate([history, v])[2 - whole]
-        ref = integrate.integrate(rho, x0[i], seen, dt, 4, delay_fraction=frac, v_before=before)
+        ref = open_loop(rho, x0[i], seen, dt, 4, delay=frac, history=[before])
         np.testing.assert_allclose(batch[:, i], ref, rtol=0, atol=1e-10)
     # A scalar delay shared by the batch takes the same path as the array.
-    shared = integrate.integrate_batch(rho, x0, v, dt, 4, delay=1.25, history=history)
+    shared = open_loop(rho, x0, v, dt, 4, delay=1.25, history=history)
     np.testing.assert_allclose(shared[:, 1], batch[:, 1], rtol=0, atol=1e-13)
 
 
@@ -69,12 +70,12 @@ def test_feedback_acts_on_the_simulated_state(qube_rig):
     v = simulate.excitation("multisine", n, dt, 2.0, seed=3)
     fb = Feedback(K=[-2.0, 1.0, -0.3, 0.1], about="hanging", v0=0.2)
     x0 = np.array([0.05, math.pi + 0.4, 0.0, 0.0])
-    batch = integrate.integrate_batch(rho, x0[None], v, dt, 2, feedback=fb)[:, 0]
+    batch = ClosedLoop.ideal(dt, ExcitedFeedback(v, fb, reads="state"), substeps=2).run(rho, x0[None], n).states()[:, 0]
     x = x0.copy()
     ref = [x.copy()]
     for k in range(n):
         u = fb.applied(v[k], x)
-        x = integrate.integrate(rho, x, [u], dt, 2)[-1]
+        x = open_loop(rho, x, [u], dt, 2)[-1]
         ref.append(x.copy())
     np.testing.assert_allclose(batch, np.array(ref), rtol=0, atol=1e-10)
 
@@ -174,7 +175,7 @@ def test_fractional_delay_model_matches_the_simulated_plant_near_the_upright(qub
         z = Ad_aug @ z + Bd_aug[:, 0] * u[k]
         zs.append(z)
     linear = np.array(zs)[:, :4]
-    sim = integrate.integrate_batch(rho, np.zeros((1, 4)), u, dt, 20, delay=delay, history=np.zeros(depth + 1))[:, 0]
+    sim = open_loop(rho, np.zeros((1, 4)), u, dt, 20, delay=delay, history=np.zeros(depth + 1))[:, 0]
     scale = np.max(np.abs(sim), axis=0)
     assert np.all(scale > 0)
     # Linearization error at these amplitudes is ~1e-8 of the motion; RK4 at 20 substeps less.
@@ -248,14 +249,15 @@ def test_the_amplifier_clamps_what_the_inner_loop_adds(qube_rig):
     v = np.full(n, 6.0)
     fb = Feedback(K=[-20.0, 0.0, 0.0, 0.0], about="hanging")  # pushes the command far beyond 10 V
     x0 = np.array([[0.5, math.pi, 0.0, 0.0]])
-    clamped = integrate.integrate_batch(rho, x0, v, dt, 2, feedback=fb, v_max=10.0)[:, 0]
+    clamped = ClosedLoop.ideal(dt, ExcitedFeedback(v, fb, reads="state"), v_max=10.0, substeps=2).run(
+        rho, x0, n).states()[:, 0]
     ref = [x0[0].copy()]
     x = x0[0].copy()
     for k in range(n):
-        x = integrate.integrate(rho, x, [float(np.clip(fb.applied(v[k], x), -10, 10))], dt, 2)[-1]
+        x = open_loop(rho, x, [float(np.clip(fb.applied(v[k], x), -10, 10))], dt, 2)[-1]
         ref.append(x.copy())
     np.testing.assert_allclose(clamped, np.array(ref), rtol=0, atol=1e-10)
-    free = integrate.integrate_batch(rho, x0, v, dt, 2, feedback=fb)[:, 0]
+    free = ClosedLoop.ideal(dt, ExcitedFeedback(v, fb, reads="state"), substeps=2).run(rho, x0, n).states()[:, 0]
     assert np.max(np.abs(free - clamped)) > 1e-2
 
 

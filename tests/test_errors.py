@@ -19,13 +19,13 @@ def test_every_error_is_a_rip_error_and_its_builtin(cls, builtin):
     assert issubclass(cls, RipError) and issubclass(cls, builtin)
 
 
-def test_a_diverged_simulation_is_numerical_not_bad_input():
-    from rip_cli.integrate import integrate
+def test_a_diverged_simulation_is_numerical_not_bad_input(qube_rig):
+    from rip_cli.simulate import simulate_rig
 
     # rho1 < rho2^2: no pendulum; the upright is violently unstable and the state overflows.
     rho = np.array([1e-6, 1.0, 0.0, -50.0, -50.0, 1.0, 1.0])
     with pytest.raises(SimulationDiverged) as caught:
-        integrate(rho, [0.0, 0.1, 0.0, 0.0], np.zeros(20000), 0.01, 1)
+        simulate_rig(qube_rig, 40.0, v=np.zeros(20000), x0=[0.0, 0.1, 0.0, 0.0], rho=rho)
     assert isinstance(caught.value, NumericalError) and not isinstance(caught.value, InputError)
     assert math.isfinite(caught.value.t) and "diverged" in str(caught.value)
 

@@ -15,7 +15,7 @@ from rip_cli.errors import InputError
 from rip_cli.law import LawController, LinearLaw, equivalent_cutoff, filter_rates
 from rip_cli.logs import Segment
 from rip_cli.loop import ClosedLoop, StateFeedback
-from rip_cli.integrate import integrate_batch
+from rip_cli.loop import ClosedLoop, open_loop
 
 DT = 0.002
 PD = dict(K=[-2.0, 35.0, -2.0, 3.0], pole=1.0 / (1.0 + 50.0 * DT), dt=DT)
@@ -89,7 +89,7 @@ def test_a_missing_column_is_named():
 
 
 def test_replay_inside_the_integration_is_the_law_on_the_simulated_readings(qube_rig):
-    """integrate_batch(law=...) runs exactly the law: its commands, rebuilt from the simulated
+    """The law replayed in the loop runs exactly the law: its commands, rebuilt from the simulated
     angles as a log of them, drive the same trajectory open loop."""
     seg, law = synthetic()
     rho = qube_rig.plant.rho()
@@ -97,11 +97,11 @@ def test_replay_inside_the_integration_is_the_law_on_the_simulated_readings(qube
     L = 300
     replay = law.replay([(seg, starts)], L)
     x0 = np.array([[seg.alpha[0], seg.beta[0], 0.0, 0.0]])
-    closed = integrate_batch(rho, x0, np.zeros((L, 1)), DT, 2, law=replay)
+    closed = ClosedLoop.ideal(DT, replay, substeps=2).run(rho, x0, L).states()
     simulated = Segment(DT, closed[:L, 0, 0], closed[:L, 0, 1], np.zeros(L), "simulated",
                         columns={k: v[:L] for k, v in seg.columns.items()})
     u = law.commanded(simulated)
-    opened = integrate_batch(rho, x0, u[:, None], DT, 2)
+    opened = open_loop(rho, x0, u[:, None], DT, 2)
     assert np.max(np.abs(opened - closed)) < 1e-9
 
 

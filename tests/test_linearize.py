@@ -103,7 +103,7 @@ def test_check_system_names_the_matrix():
 def test_zoh_matches_python_control_and_the_simulator(qube_rig):
     import control
 
-    from rip_cli.integrate import integrate_batch
+    from rip_cli.loop import open_loop
 
     rho = qube_rig.plant.rho()
     A, B = lin.state_matrices(rho)
@@ -118,7 +118,7 @@ def test_zoh_matches_python_control_and_the_simulator(qube_rig):
     eps = 1e-6
     x0 = eps * rng.normal(size=(5, 4))
     u = eps * rng.normal(size=5)
-    x1 = integrate_batch(rho, x0, u[None, :], dt, substeps=8)[1]
+    x1 = open_loop(rho, x0, u[None, :], dt, substeps=8)[1]
     predicted = x0 @ Ad.T + u[:, None] * Bd[:, 0]
     np.testing.assert_allclose(x1, predicted, rtol=0, atol=1e-9 * eps)
 

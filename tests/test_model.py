@@ -17,7 +17,7 @@ from rip_cli.model import (
     rho_accelerations,
     rho_mass_matrix,
 )
-from rip_cli.integrate import integrate
+from rip_cli.loop import open_loop
 
 finite = dict(allow_nan=False, allow_infinity=False)
 
@@ -101,7 +101,7 @@ def test_half_mdot_minus_b_is_skew_along_trajectories(qube_rig, rng):
         # A smooth input: a new random value every step would make the third derivative of
         # beta impulsive and the central difference of M only first-order accurate.
         v = 3.0 * np.sin(2 * np.pi * rng.uniform(0.5, 3) * np.arange(2000) * dt)
-        x = integrate(rho, x0, v, dt, 1)
+        x = open_loop(rho, x0, v, dt, 1)
         M = mass_matrix(qube_rig.plant, x[:, 1])
         Mdot = (M[2:] - M[:-2]) / (2 * dt)
         mid = x[1:-1]
@@ -120,7 +120,7 @@ def test_energy_is_conserved_without_friction_and_input(qube_rig):
     frictionless = p.scaled({"C0": 0.0, "C1": 0.0}).__class__(**{**p.as_dict(), "C0": 0.0, "C1": 0.0, "B_M": p.k**2 / p.R})
     rho = frictionless.rho()
     assert rho[3] == pytest.approx(0.0, abs=1e-15) and rho[4] == 0.0
-    x = integrate(rho, [0.0, 0.3, 0.0, 0.0], np.zeros(5000), 1e-3, 2)
+    x = open_loop(rho, [0.0, 0.3, 0.0, 0.0], np.zeros(5000), 1e-3, 2)
     Mn = rho_mass_matrix(rho, x[:, 1])
     qd = x[:, 2:]
     energy = 0.5 * np.einsum("ni,nij,nj->n", qd, Mn, qd) + rho[6] * np.cos(x[:, 1])

@@ -11,7 +11,7 @@ import pytest
 
 from rip_cli.artefacts import load_artefact, save_artefact
 from rip_cli.logs import read_log
-from rip_cli.integrate import integrate
+from rip_cli.loop import open_loop
 
 from .conftest import QUBE
 from .reallogs import at_rate, experiments, hanging_lqr, log_bytes
@@ -75,10 +75,10 @@ def test_coulomb_friction_is_integrated_accurately_and_brakes_the_arm(qube_rig):
     c = 0.002 * qube_rig.plant.R / qube_rig.plant.k
     v = np.zeros(500)
     x0 = (0.0, math.pi, 3.0, 0.0)
-    coarse = integrate(rho, x0, v, 0.002, 2, coulomb_v=c)
-    fine = integrate(rho, x0, v, 0.002, 32, coulomb_v=c)
+    coarse = open_loop(rho, x0, v, 0.002, 2, coulomb_v=c)
+    fine = open_loop(rho, x0, v, 0.002, 32, coulomb_v=c)
     assert np.abs(coarse - fine).max() < 1e-6  # the smooth sign keeps RK4 fourth-order
-    free = integrate(rho, x0, v, 0.002, 2)
+    free = open_loop(rho, x0, v, 0.002, 2)
     assert abs(coarse[-1, 0]) < abs(free[-1, 0]) - 0.05 and abs(coarse[-1, 2]) < 0.05
 
 

@@ -10,12 +10,8 @@ from scipy.integrate import solve_ivp
 
 from rip_cli.errors import InputError
 from rip_cli.model import accelerations
-from rip_cli.integrate import (
-    default_substeps,
-    integrate,
-    integrate_batch,
-    quantize,
-)
+from rip_cli.integrate import default_substeps, quantize
+from rip_cli.loop import open_loop
 from rip_cli.simulate import (
     EXCITATIONS,
     excitation,
@@ -45,7 +41,7 @@ def test_rk4_matches_dop853_over_10s_of_large_swings(qube_rig):
     dt = 1e-3
     x0 = np.array([0.0, 0.05, 0.0, 0.0])  # falls from near upright, swings through the bottom
     t = np.arange(10001) * dt
-    ours = integrate(rho, x0, np.zeros(10000), dt, default_substeps(dt))
+    ours = open_loop(rho, x0, np.zeros(10000), dt, default_substeps(dt))
     ref = dop853(rho, x0, t)
     assert np.ptp(ref[:, 1]) > 5.0 and np.abs(ref[:, 3]).max() > 15  # really large swings
     assert np.abs(ours[:, :2] - ref[:, :2]).max() < 1e-6
@@ -56,7 +52,7 @@ def test_rk4_with_held_input_matches_dop853_per_sample(qube_rig, rng):
     dt = 2e-3
     v = rng.uniform(-6, 6, 500)
     x0 = np.array([0.0, np.pi - 1.0, 0.0, 0.0])
-    ours = integrate(rho, x0, v, dt, default_substeps(dt))
+    ours = open_loop(rho, x0, v, dt, default_substeps(dt))
     x = x0.copy()
     worst = 0.0
     for k, u in enumerate(v):
@@ -71,8 +67,8 @@ def test_rk4_is_fourth_order(qube_rig):
     rho = qube_rig.plant.rho()
     x0 = [0.0, 0.5, 1.0, -2.0]
     v = np.full(50, 2.0)
-    ref = integrate(rho, x0, v, 0.01, 256)
-    errors = [np.abs(integrate(rho, x0, v, 0.01, sub) - ref).max() for sub in (2, 4, 8)]
+    ref = open_loop(rho, x0, v, 0.01, 256)
+    errors = [np.abs(open_loop(rho, x0, v, 0.01, sub) - ref).max() for sub in (2, 4, 8)]
     # Halving the step divides the global error by 2^4.
     assert 13 < errors[0] / errors[1] < 18
     assert 13 < errors[1] / errors[2] < 18
@@ -82,11 +78,11 @@ def test_batch_equals_single_runs(qube_rig, srv02_rig, rng):
     rho = np.stack([qube_rig.plant.rho(), srv02_rig.plant.rho(), qube_rig.plant.scaled({"m1": 1.2}).rho()])
     x0 = np.array([[0, np.pi, 0, 0], [0.1, 0.2, 0, 1], [0, -0.5, 2, 0]], dtype=float)
     v = rng.uniform(-4, 4, (300, 3))
-    batch = integrate_batch(rho, x0, v, 2e-3, 2)
+    batch = open_loop(rho, x0, v, 2e-3, 2)
     assert batch.shape == (301, 3, 4)
     for i in range(3):
-        np.testing.assert_allclose(batch[:, i], integrate(rho[i], x0[i], v[:, i], 2e-3, 2), rtol=1e-12, atol=1e-12)
-    shared = integrate_batch(rho[0], x0[:1], v[:, 0], 2e-3, 2)
+        np.testing.assert_allclose(batch[:, i], open_loop(rho[i], x0[i], v[:, i], 2e-3, 2), rtol=1e-12, atol=1e-12)
+    shared = open_loop(rho[0], x0[:1], v[:, 0], 2e-3, 2)
     np.testing.assert_allclose(shared[:, 0], batch[:, 0], rtol=1e-12, atol=1e-12)
 
 

@@ -85,11 +85,11 @@ def test_energy_is_zero_upright_and_minus_two_rho7_hanging(qube_rig):
     assert energy(rho, math.pi, 0.0) == pytest.approx(-2 * rho[6])
     # Conserved by the frictionless pendulum on an arm that cannot move (rho1 -> infinity
     # locks the arm in (9-6); rho5 = 0 removes the friction of (9-7)).
-    from rip_cli.integrate import integrate_batch
+    from rip_cli.loop import open_loop
 
     r = rho.copy()
     r[0], r[4] = 1e9, 0.0
-    traj = integrate_batch(r, np.array([[0.0, 2.0, 0.0, 1.0]]), np.zeros(2000), 1e-3, 2)
+    traj = open_loop(r, np.array([[0.0, 2.0, 0.0, 1.0]]), np.zeros(2000), 1e-3, 2)
     e = energy(r, traj[:, 0, 1], traj[:, 0, 3])
     assert np.ptp(e) < 1e-6 * np.abs(e).max()
 

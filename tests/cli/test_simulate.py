@@ -208,11 +208,12 @@ def test_closed_loop_options_are_checked(rip, tmp_path, qube_rig):
 
 def test_gains_for_another_timing_warn(rip, tmp_path, qube_rig):
     """simulate --gains shares the loop's one timing check (rip_cli.loop.timing_mismatches)."""
+    from rip_cli.registry import gains_controller
     from rip_cli.simulate import simulate_rig
 
     K_QUBE = np.array([[-2.236, 49.121, -1.854, 4.294]])
 
-    sim = simulate_rig(qube_rig, 0.2, K=K_QUBE, x0=(0, 0.05, 0, 0), gains_dt=0.001)
+    sim = simulate_rig(qube_rig, 0.2, controller=gains_controller(K_QUBE, gains_dt=0.001), x0=(0, 0.05, 0, 0))
     assert sim.closed_loop and any("designed for dt = 0.001 s" in w for w in sim.warnings)
     gains = tmp_path / "gains.npz"
     save_artefact(gains, "rip.gains/1", {"K": K_QUBE, "dt": np.array(0.001), "delay": np.array(1)}, {})
