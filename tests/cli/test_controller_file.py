@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from ..conftest import QUBE, ROOT
 
 LAB = ROOT / "configs" / "controllers" / "qube_decar_pd.yaml"
@@ -61,3 +63,26 @@ def test_a_controller_file_given_as_a_rig_is_named(rip, tmp_path):
     assert res.exit_code == 1
     assert "is a YAML controller file, not a YAML rig file (arguments swapped?)" in res.stderr
     assert not (tmp_path / "log.csv").exists()
+
+
+def test_simulate_runs_the_lab_controller_with_its_own_filter(rip, tmp_path, qube_rig):
+    """simulate --gains CTRL.yaml (docs/contract.md, rip simulate): every logged command is
+    the file's law on the logged readings, its rates through its own filter from rest."""
+    import pandas as pd
+
+    from rip_cli.controller import load_controller
+    from rip_cli.law import LinearLaw, filter_rates
+
+    ctrl = "configs/controllers/qube_decar_pd.yaml"
+    res = rip("simulate", "configs/qube_servo2.yaml", "-o", tmp_path / "lab.csv", "--gains", ctrl,
+              "--x0", "0.1,0.08,0,0", "--duration", "2", "--json")
+    assert res.exit_code == 0, res.stderr
+    log = pd.read_csv(tmp_path / "lab.csv")
+    law = LinearLaw.from_spec(load_controller(ctrl))
+    y = log[["alpha", "beta"]].to_numpy()
+    d = filter_rates(y, law.pole, law.dt)
+    e = y.copy()
+    e[:, 1] = np.remainder(e[:, 1] + np.pi, 2 * np.pi) - np.pi
+    u = np.clip(-(e @ law.K[:2] + d @ law.K[2:]), -law.v_max, law.v_max)
+    np.testing.assert_allclose(log["v"].to_numpy(), u, rtol=1e-8, atol=1e-8)  # CSV: 10 digits
+    assert np.abs(log["beta"].to_numpy()[-100:]).max() < 0.02  # it balances the datasheet rig
