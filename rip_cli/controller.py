@@ -23,6 +23,7 @@ is validated once, here, with one message naming the file and every bad key, as
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,9 +32,11 @@ from typing import Any, Sequence
 import numpy as np
 
 from .defaults import VELOCITY_CUTOFF_HZ
+from .artefacts import describe_content, note_warnings, read_input_bytes
 from .errors import InputError
-from .rig import MAX_DELAY, MIN_SAMPLE_TIME, PLAUSIBLE, _clip, _no_unknown, _number, _Problems
+from .rig import MAX_DELAY, MIN_SAMPLE_TIME, PLAUSIBLE, Problems, clipped, no_unknown_keys, read_number, read_yaml_file
 from .validation import MAX_SAMPLE_TIME, parse_angle
+from .yamlio import load_yaml
 
 LAWS = ("pd", "state-feedback")
 VELOCITY_FILTERS = ("backward-euler", "matched", "tustin")
@@ -211,9 +214,6 @@ def is_controller_file(path: str | Path) -> bool:
     Unreadable or unparseable files answer ``False``: the loader the caller then uses
     names what is wrong with them.
     """
-    from .artefacts import describe_content, read_input_bytes
-    from .yamlio import load_yaml
-
     if str(path) == "-":
         return False  # standard input can be read once: by the loader
     try:
@@ -246,9 +246,6 @@ def load_controller(path: str | Path, *, max_bytes: int | None = None) -> Contro
         artefact, a log: named as such), or keys are unknown, missing or out of range
         (all of them in one message).
     """
-    from .artefacts import note_warnings
-    from .rig import read_yaml_file
-
     doc, _ = read_yaml_file(path, "controller file", "a YAML controller file", max_bytes)
     spec = controller_from_dict(doc, source=str(path))
     note_warnings(spec.warnings)
@@ -263,26 +260,26 @@ def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerS
                          "(arguments swapped?)")
     if not isinstance(data, dict):
         raise InputError(f"{where}: expected a mapping with 'sample_time', 'law' and its gains")
-    problems = _Problems(where)
-    _no_unknown(data, _TOP_KEYS, problems, "")
+    problems = Problems(where)
+    no_unknown_keys(data, _TOP_KEYS, problems, "")
 
     dt = None
     if "sample_time" not in data:
         problems.add("missing required key 'sample_time' [s]")
     else:
-        dt = _number(data["sample_time"], problems, "sample_time")
+        dt = read_number(data["sample_time"], problems, "sample_time")
         if dt is not None and not MIN_SAMPLE_TIME <= dt <= MAX_SAMPLE_TIME:
             problems.add(f"'sample_time' must be between {MIN_SAMPLE_TIME:g} and {MAX_SAMPLE_TIME:g} s, got {dt:g}")
             dt = None
 
     angles = _mapping(data, "angles", problems) or {}
-    _no_unknown(angles, _ANGLE_KEYS, problems, "angles.")
+    no_unknown_keys(angles, _ANGLE_KEYS, problems, "angles.")
     signs = {key: _sign(angles.get(key, 1), problems, f"angles.{key}") for key in ("alpha_sign", "beta_sign", "v_sign")}
     beta_offset = _angle(angles.get("beta_offset", 0.0), problems, "angles.beta_offset")
 
     law = data.get("law", "pd")
     if law not in LAWS:
-        problems.add(f"'law' must be one of {', '.join(LAWS)}, got {_clip(law)}")
+        problems.add(f"'law' must be one of {', '.join(LAWS)}, got {clipped(law)}")
         law = None
     gains = K = None
     if law == "pd":
@@ -300,27 +297,27 @@ def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerS
             gains = -K
 
     velocity = _mapping(data, "velocity", problems) or {}
-    _no_unknown(velocity, {"filter", "tau"}, problems, "velocity.")
+    no_unknown_keys(velocity, {"filter", "tau"}, problems, "velocity.")
     velocity_filter = velocity.get("filter", "matched")
     if velocity_filter not in VELOCITY_FILTERS:
-        problems.add(f"'velocity.filter' must be one of {', '.join(VELOCITY_FILTERS)}, got {_clip(velocity_filter)}")
+        problems.add(f"'velocity.filter' must be one of {', '.join(VELOCITY_FILTERS)}, got {clipped(velocity_filter)}")
         velocity_filter = None
     tau = DEFAULT_TAU
     if "tau" in velocity:
-        tau = _number(velocity["tau"], problems, "velocity.tau")
+        tau = read_number(velocity["tau"], problems, "velocity.tau")
         if tau is not None and not tau > 0:
             problems.add(f"'velocity.tau' must be a positive corner in rad/s, got {tau:g}")
             tau = None
 
     reference_doc = _mapping(data, "reference", problems) or {}
-    _no_unknown(reference_doc, set(ANGLES), problems, "reference.")
+    no_unknown_keys(reference_doc, set(ANGLES), problems, "reference.")
     reference = {angle: _signal(reference_doc.get(angle, 0.0), problems, f"reference.{angle}", "rad")
                  for angle in ANGLES}
     feedforward = _signal(data.get("feedforward", 0.0), problems, "feedforward", "V")
 
     v_max = math.inf
     if data.get("v_max") is not None:
-        v_max = _number(data["v_max"], problems, "v_max")
+        v_max = read_number(data["v_max"], problems, "v_max")
         if v_max is not None and not v_max > 0:
             problems.add(f"'v_max' must be a positive clamp in V (or null: none), got {v_max:g}")
             v_max = None
@@ -328,12 +325,12 @@ def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerS
     if isinstance(delay, bool) or not isinstance(delay, (int, float)) or not (
             math.isfinite(delay) and 0 <= delay <= MAX_DELAY):
         problems.add(f"'delay' must be a number of samples from 0 to {MAX_DELAY} (fractional allowed), "
-                     f"got {_clip(delay)}")
+                     f"got {clipped(delay)}")
         delay = None
     voltage = data.get("voltage", "applied")
     if voltage not in VOLTAGES:
         problems.add(f"'voltage' must be one of {', '.join(VOLTAGES)} (what the log's voltage column holds), "
-                     f"got {_clip(voltage)}")
+                     f"got {clipped(voltage)}")
 
     problems.raise_any()
     spec = ControllerSpec(
@@ -347,8 +344,6 @@ def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerS
 
 def _with_warnings(spec: ControllerSpec, where: str) -> ControllerSpec:
     """Values kept but named: outside lab rigs' ranges, or a filter that is no low-pass."""
-    import dataclasses
-
     warnings = []
     for key, value, unit, plausible in (("sample_time", spec.sample_time, "s", "sensors.sample_time"),
                                         ("v_max", spec.v_max, "V", "actuator.v_max")):
@@ -366,35 +361,35 @@ def _with_warnings(spec: ControllerSpec, where: str) -> ControllerSpec:
     return dataclasses.replace(spec, warnings=tuple(warnings)) if warnings else spec
 
 
-def _mapping(data: dict, key: str, problems: _Problems) -> dict | None:
+def _mapping(data: dict, key: str, problems: Problems) -> dict | None:
     value = data.get(key)
     if value is None:
         return None
     if not isinstance(value, dict):
-        problems.add(f"'{key}' must be a mapping of keys to values, got {_clip(value)}")
+        problems.add(f"'{key}' must be a mapping of keys to values, got {clipped(value)}")
         return None
     return value
 
 
-def _sign(value: Any, problems: _Problems, key: str) -> int:
+def _sign(value: Any, problems: Problems, key: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or value not in (1, -1):
-        problems.add(f"'{key}' must be 1 or -1, got {_clip(value)}")
+        problems.add(f"'{key}' must be 1 or -1, got {clipped(value)}")
         return 1
     return int(value)
 
 
-def _angle(value: Any, problems: _Problems, key: str) -> float:
+def _angle(value: Any, problems: Problems, key: str) -> float:
     if isinstance(value, str):
         try:
             return parse_angle(value, key)
         except InputError as exc:
             problems.add(f"'{key}' must be an angle in rad (or pi): {str(exc).partition(': ')[2]}")
             return 0.0
-    number = _number(value, problems, key)
+    number = read_number(value, problems, key)
     return 0.0 if number is None else number
 
 
-def _pair(data: dict, key: str, problems: _Problems) -> list[float] | None:
+def _pair(data: dict, key: str, problems: Problems) -> list[float] | None:
     """``[alpha, beta]`` of the pd gain ``key``, or None (with the problems added)."""
     if key not in data or data[key] is None:
         problems.add(f"missing required key '{key}' (law pd: {{alpha: ..., beta: ...}} in V/rad"
@@ -402,32 +397,32 @@ def _pair(data: dict, key: str, problems: _Problems) -> list[float] | None:
         return None
     doc = data[key]
     if not isinstance(doc, dict):
-        problems.add(f"'{key}' must be a mapping {{alpha: ..., beta: ...}}, got {_clip(doc)}")
+        problems.add(f"'{key}' must be a mapping {{alpha: ..., beta: ...}}, got {clipped(doc)}")
         return None
-    _no_unknown(doc, set(ANGLES), problems, f"{key}.")
+    no_unknown_keys(doc, set(ANGLES), problems, f"{key}.")
     values = []
     for angle in ANGLES:
         if angle not in doc:
             problems.add(f"missing required key '{key}.{angle}'")
             values.append(None)
         else:
-            values.append(_number(doc[angle], problems, f"{key}.{angle}"))
+            values.append(read_number(doc[angle], problems, f"{key}.{angle}"))
     return None if None in values else values
 
 
-def _four(data: dict, problems: _Problems) -> np.ndarray | None:
+def _four(data: dict, problems: Problems) -> np.ndarray | None:
     if "K" not in data or data["K"] is None:
         problems.add("missing required key 'K' (law state-feedback: [k1, k2, k3, k4] for u = -K (x_hat - reference))")
         return None
     value = data["K"]
     if not isinstance(value, list) or len(value) != 4:
-        problems.add(f"'K' must be a list of 4 numbers [k1, k2, k3, k4], got {_clip(value)}")
+        problems.add(f"'K' must be a list of 4 numbers [k1, k2, k3, k4], got {clipped(value)}")
         return None
-    numbers = [_number(item, problems, f"K.{i}") for i, item in enumerate(value)]
+    numbers = [read_number(item, problems, f"K.{i}") for i, item in enumerate(value)]
     return None if None in numbers else np.array(numbers)
 
 
-def _signal(value: Any, problems: _Problems, key: str, unit: str) -> str | float:
+def _signal(value: Any, problems: Problems, key: str, unit: str) -> str | float:
     """A log column (non-empty text) or a constant [``unit``]."""
     if isinstance(value, str):
         if not value.strip():
@@ -435,9 +430,9 @@ def _signal(value: Any, problems: _Problems, key: str, unit: str) -> str | float
             return 0.0
         return value.strip()
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        problems.add(f"'{key}' must name a log column (text) or be a number [{unit}], got {_clip(value)}")
+        problems.add(f"'{key}' must name a log column (text) or be a number [{unit}], got {clipped(value)}")
         return 0.0
-    number = _number(value, problems, key)
+    number = read_number(value, problems, key)
     return 0.0 if number is None else number
 
 
@@ -463,7 +458,7 @@ def check_columns(spec: ControllerSpec, columns: Sequence[str], where: str) -> N
     if not missing:
         return
     shown = ", ".join(c[:30] for c in have[:12]) + (f" and {len(have) - 12} more" if len(have) > 12 else "")
-    listed = "; ".join(f"{key}: column {_clip(value)} not in {where}" for key, value in missing)
+    listed = "; ".join(f"{key}: column {clipped(value)} not in {where}" for key, value in missing)
     raise InputError(f"controller file {spec.source}: {listed} (columns: {shown or 'none'})")
 
 

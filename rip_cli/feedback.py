@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.signal import lfilter
 
 from .defaults import VELOCITY_CUTOFF_HZ  # a logging controller's filter: the loop's own default
 from .errors import InputError
@@ -121,8 +122,6 @@ def controller_estimate(alpha, beta, dt: float, velocity_cutoff: float = VELOCIT
     ndarray, shape (n, 4)
         ``[alpha, beta, alpha_dot, beta_dot]``.
     """
-    from scipy.signal import lfilter
-
     angles = np.stack([np.asarray(alpha, float), np.asarray(beta, float)], axis=-1)
     n = angles.shape[0]
     out = np.empty((n, 4))

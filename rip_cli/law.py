@@ -29,6 +29,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.signal import lfilter
 
 from .errors import InputError
 
@@ -62,8 +63,6 @@ def filter_rates(e: np.ndarray, pole: float, dt: float, d0=None, e_before=None) 
     -------
     ndarray, shape of ``e``
     """
-    from scipy.signal import lfilter
-
     e = np.asarray(e, dtype=float)
     before = e[:1] if e_before is None else np.asarray(e_before, dtype=float)[None]
     diff = np.diff(np.concatenate([before, e]), axis=0) / dt

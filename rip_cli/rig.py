@@ -234,7 +234,7 @@ def read_yaml_file(path: str | Path, what: str, kind: str, max_bytes: int | None
     return doc, data
 
 
-class _Problems:
+class Problems:
     """Every problem of one rig file, reported together in one message."""
 
     def __init__(self, where: str):
@@ -292,8 +292,8 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
     where = f"rig file {source}"
     if not isinstance(data, dict):
         raise InputError(f"{where}: expected a mapping with 'plant', 'sensors', 'actuator'")
-    problems = _Problems(where)
-    _no_unknown(data, {"name", "plant", "sensors", "actuator"}, problems, "")
+    problems = Problems(where)
+    no_unknown_keys(data, {"name", "plant", "sensors", "actuator"}, problems, "")
     name = data.get("name", Path(source).stem)
     if not isinstance(name, (str, int, float)) or isinstance(name, bool):
         problems.add("'name' must be text")
@@ -306,13 +306,13 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
     plant_doc = _section(data, "plant", problems, required=True)
     values = {}
     if plant_doc is not None:
-        _no_unknown(plant_doc, set(PLANT_KEYS), problems, "plant.")
+        no_unknown_keys(plant_doc, set(PLANT_KEYS), problems, "plant.")
         for key in PLANT_KEYS:
             if key not in plant_doc:
                 if key != "g":
                     problems.add(f"missing required key 'plant.{key}' [{PLANT_UNITS[key]}]")
                 continue
-            value = _number(plant_doc[key], problems, f"plant.{key}")
+            value = read_number(plant_doc[key], problems, f"plant.{key}")
             if value is None:
                 continue
             if key in _POSITIVE and not value > 0:
@@ -326,12 +326,12 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
     sensors = None
     sensors_doc = _section(data, "sensors", problems, required=False)
     if sensors_doc is not None:
-        _no_unknown(sensors_doc, {"sample_time", "alpha_cpr", "beta_cpr"}, problems, "sensors.")
+        no_unknown_keys(sensors_doc, {"sample_time", "alpha_cpr", "beta_cpr"}, problems, "sensors.")
         dt = None
         if "sample_time" not in sensors_doc:
             problems.add("missing required key 'sensors.sample_time' [s]")
         else:
-            dt = _number(sensors_doc["sample_time"], problems, "sensors.sample_time")
+            dt = read_number(sensors_doc["sample_time"], problems, "sensors.sample_time")
             if dt is not None and not MIN_SAMPLE_TIME <= dt <= MAX_SAMPLE_TIME:
                 problems.add(f"'sensors.sample_time' must be between {MIN_SAMPLE_TIME:g} and {MAX_SAMPLE_TIME:g} s, "
                              f"got {dt:g}")
@@ -344,9 +344,9 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
     actuator = None
     actuator_doc = _section(data, "actuator", problems, required=False)
     if actuator_doc is not None:
-        _no_unknown(actuator_doc, {"v_max", "delay", "arm_limit"}, problems, "actuator.")
+        no_unknown_keys(actuator_doc, {"v_max", "delay", "arm_limit"}, problems, "actuator.")
         v_max = actuator_doc.get("v_max")
-        v_max = math.inf if v_max is None else _number(v_max, problems, "actuator.v_max")
+        v_max = math.inf if v_max is None else read_number(v_max, problems, "actuator.v_max")
         if v_max is not None and not v_max > 0:
             problems.add(f"'actuator.v_max' must be positive, got {v_max:g}")
             v_max = None
@@ -354,11 +354,11 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
             checked["actuator.v_max"] = v_max
         delay = actuator_doc.get("delay", 0)
         if isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= MAX_DELAY:
-            problems.add(f"'actuator.delay' must be a whole number of samples, 0 to {MAX_DELAY}, got {_clip(delay)}")
+            problems.add(f"'actuator.delay' must be a whole number of samples, 0 to {MAX_DELAY}, got {clipped(delay)}")
             delay = None
         arm_limit = actuator_doc.get("arm_limit")
         if arm_limit is not None:
-            arm_limit = _number(arm_limit, problems, "actuator.arm_limit")
+            arm_limit = read_number(arm_limit, problems, "actuator.arm_limit")
             if arm_limit is not None and not (math.isfinite(arm_limit) and 0 < arm_limit <= 2 * math.pi):
                 problems.add(f"'actuator.arm_limit' must be an angle in (0, 2 pi] rad, got {arm_limit:g}")
                 arm_limit = None
@@ -387,11 +387,12 @@ def _check_model(plant: Plant, where: str) -> None:
         )
 
 
-def _clip(value: Any) -> str:
+def clipped(value: Any) -> str:
+    """``value`` quoted for a message, cut to 40 characters."""
     return clip(value, 40)
 
 
-def _section(data: dict, key: str, problems: _Problems, required: bool) -> dict | None:
+def _section(data: dict, key: str, problems: Problems, required: bool) -> dict | None:
     if key not in data or data[key] is None:
         if required:
             problems.add(f"missing required section '{key}'")
@@ -402,14 +403,16 @@ def _section(data: dict, key: str, problems: _Problems, required: bool) -> dict 
     return data[key]
 
 
-def _no_unknown(doc: dict, allowed: set[str], problems: _Problems, prefix: str) -> None:
+def no_unknown_keys(doc: dict, allowed: set[str], problems: Problems, prefix: str) -> None:
+    """Add to ``problems`` every key of ``doc`` not in ``allowed`` (named with ``prefix``)."""
     for key in doc:
         if key not in allowed:
-            problems.add(f"unknown key '{prefix}{_clip(str(key)).strip(chr(39))}' (expected one of: "
+            problems.add(f"unknown key '{prefix}{clipped(str(key)).strip(chr(39))}' (expected one of: "
                          f"{', '.join(sorted(allowed))})")
 
 
-def _number(value: Any, problems: _Problems, key: str) -> float | None:
+def read_number(value: Any, problems: Problems, key: str) -> float | None:
+    """``value`` as a finite float, or None with the problem named under ``key``."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         hint = ""
         if isinstance(value, str):
@@ -418,12 +421,12 @@ def _number(value: Any, problems: _Problems, key: str) -> float | None:
                 hint = " (it is quoted: remove the quotes)"
             except ValueError:
                 pass
-        problems.add(f"'{key}' must be a number, got {_clip(value)}{hint}")
+        problems.add(f"'{key}' must be a number, got {clipped(value)}{hint}")
         return None
     try:
         value = float(value)
     except OverflowError:  # a YAML integer with hundreds of digits
-        problems.add(f"'{key}' is too large, got {_clip(value)}")
+        problems.add(f"'{key}' is too large, got {clipped(value)}")
         return None
     if not math.isfinite(value):
         problems.add(f"'{key}' must be finite, got {value}")
@@ -431,13 +434,13 @@ def _number(value: Any, problems: _Problems, key: str) -> float | None:
     return value
 
 
-def _cpr(value: Any, problems: _Problems, key: str) -> int | None:
+def _cpr(value: Any, problems: Problems, key: str) -> int | None:
     if value is None:
         return None
     if isinstance(value, bool) or not isinstance(value, int) or not 0 < value <= MAX_CPR:
         problems.add(
             f"'{key}' must be a positive whole number of counts per revolution "
-            f"(at most {MAX_CPR:.0e}) or null, got {_clip(value)}"
+            f"(at most {MAX_CPR:.0e}) or null, got {clipped(value)}"
         )
         return None
     return value

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+from scipy.signal import chirp, max_len_seq
 
 from .defaults import (
     AMPLITUDE_V, BAND_HZ, EXCITATION, HANGING_REST, NOISE_STD, SEED, SIMULATE_DURATION_S, SQUARE_FREQUENCY_HZ,
@@ -77,8 +78,6 @@ def excitation(
             raise InputError(f"--frequency must be positive, got {frequency:g}")
         return amplitude * np.where(np.floor(2 * frequency * t) % 2 == 0, 1.0, -1.0)
     if kind == "chirp":
-        from scipy.signal import chirp
-
         return amplitude * chirp(t, f0=f_lo, t1=max(duration, dt), f1=f_hi, method="logarithmic")
     if kind == "multisine":
         f0 = 1.0 / duration
@@ -92,8 +91,6 @@ def excitation(
         peak = np.max(np.abs(signal))
         return amplitude * signal / peak if peak > 0 else signal
     if kind == "prbs":
-        from scipy.signal import max_len_seq
-
         hold = max(1, round(1.0 / (2 * f_hi * dt)))
         bits = math.ceil(n / hold)
         nbits = max(4, min(20, math.ceil(math.log2(bits + 1))))
@@ -212,7 +209,8 @@ class Simulation:
     excitation: str
     closed_loop: bool
     dropouts: DropoutPlan | None = None
-    hidden: object = None
+    #: The feedback acting on the motor (``--hidden-gains``, or a model's inner loop).
+    feedback: object = None
     coulomb: float = 0.0
     #: What the run found worth saying (e.g. gains designed for another sample time).
     warnings: list[str] = field(default_factory=list)
@@ -243,8 +241,8 @@ class Simulation:
             "saturation_fraction": float(self.saturated.mean()),
             "x0": [float(value) for value in self.x[0]],
             "dropouts": self.dropouts.to_list() if self.dropouts is not None else [],
-            "hidden_feedback": None if self.hidden is None else {
-                "K": [float(k) for k in self.hidden.K], "about": self.hidden.about, "v0": self.hidden.v0},
+            "hidden_feedback": None if self.feedback is None else {
+                "K": [float(k) for k in self.feedback.K], "about": self.feedback.about, "v0": self.feedback.v0},
             "coulomb_nm": float(self.coulomb),
             **({} if self.mode is None else _mode_summary(self.mode, dt)),
         }
@@ -368,7 +366,7 @@ def simulate_rig(
         excitation=RUN_NAMES.get(controller.kind, "closed-loop").format(excitation=excitation_name),
         closed_loop=controller.kind != "replay", warnings=list(loop.warnings),
         mode=None if result.mode is None else result.mode[keep, 0], dropouts=dropouts,
-        hidden=controller.feedback, coulomb=coulomb,
+        feedback=controller.feedback, coulomb=coulomb,
     )
 
 
@@ -451,10 +449,10 @@ def simulate_experiment(
         x0 = random_state(seed)
     plan = plan_dropouts(n, dropouts, seed)
     n_run = n + plan.total
-    hidden, rho = _hidden_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, gains)
+    feedback, rho = _feedback_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, gains)
     v = controller = None
     if gains is not None:
-        controller = load_controller_source(gains, feedback=hidden)
+        controller = load_controller_source(gains, feedback=feedback)
     elif excitation_name in EXCITATIONS:
         v = excitation(excitation_name, n_run, dt, amplitude, seed, tuple(band), frequency)
     elif excitation_name.lower().endswith((".csv", ".csv.gz", ".csv.bz2", ".csv.xz")) or Path(excitation_name).is_file():
@@ -464,8 +462,8 @@ def simulate_experiment(
             f"--excitation: unknown excitation '{excitation_name}' "
             f"(expected one of: {', '.join(EXCITATIONS)}, or a CSV file of t,v)"
         )
-    if controller is None and hidden is not None:
-        controller = feedback_controller(hidden, _held(v, n_run))
+    if controller is None and feedback is not None:
+        controller = feedback_controller(feedback, _held(v, n_run))
     return simulate_rig(
         rig, duration, v=v, excitation_name=excitation_name, x0=x0, substeps=substeps, quantized=quantized,
         noise_std=noise_std, seed=seed, controller=controller, velocity_cutoff=velocity_cutoff, progress=progress,
@@ -473,15 +471,14 @@ def simulate_experiment(
     )
 
 
-def _hidden_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, gains):
-    """The controller hidden on the motor and the plant of ``simulate_experiment``."""
-
-    hidden = rho = None
+def _feedback_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, gains):
+    """The feedback on the motor (hidden from the log) and the plant of ``simulate_experiment``."""
+    feedback = rho = None
     if model is not None:
         rho, _, artefact = load_rho(model)
         if inner_loop:
-            hidden = from_artefact(artefact)
-            if hidden is None:
+            feedback = from_artefact(artefact)
+            if feedback is None:
                 raise InputError(f"--inner-loop: {model} holds no inner loop (identify with --feedback or "
                                  "--estimate-feedback to get one)")
     elif inner_loop:
@@ -490,11 +487,11 @@ def _hidden_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, 
         if gains is not None:
             raise InputError("--gains closes the loop u = -K x with no excitation; --hidden-gains adds the excitation "
                              "to a controller: give one of them")
-        if hidden is not None:
+        if feedback is not None:
             raise InputError("--hidden-gains and --inner-loop both put a controller on the motor: give one of them")
         if str(hidden_gains).lower().endswith(".npz") or Path(str(hidden_gains)).is_file():
             K = load_gains(hidden_gains)[0].reshape(4)
         else:
             K = parse_feedback_gains(str(hidden_gains)).copy()
-        hidden = Feedback(K, about=hidden_about, v0=hidden_v0)
-    return hidden, rho
+        feedback = Feedback(K, about=hidden_about, v0=hidden_v0)
+    return feedback, rho

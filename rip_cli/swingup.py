@@ -46,6 +46,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import expm
 
 from . import defaults as D
 from .errors import InputError
@@ -269,7 +270,6 @@ def arm_prediction(rho, K, horizon: float, points: int = PREDICTION_POINTS) -> n
     """
     if not horizon > 0:
         return np.array([[1.0, 0.0, 0.0, 0.0]])
-    from scipy.linalg import expm  # lazily: scipy.linalg costs rip --help and simulate a tenth of a second
 
     A, B = state_matrices(np.asarray(rho, dtype=float))
     step = expm((A - B @ np.asarray(K, dtype=float).reshape(1, 4)) * (horizon / (points - 1)))
