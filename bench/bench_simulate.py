@@ -1,10 +1,11 @@
 """Simulator speed, measured against its references in the same run.
 
-1. One run of 20 s at 1 kHz (rip's pure-Python RK4 at the default substeps) against
+1. One open-loop run of 20 s at 1 kHz through rip's loop (``loop.open_loop``: a replayed
+   input; one plant is stepped in pure-Python RK4 at the default substeps) against
    python-control's ``input_output_response`` on the same job at the same accuracy
    (1e-6 rad against a DOP853 reference at rtol = atol = 1e-12).
-2. The batch integrator in plant-substeps per second on one core, against looping the
-   single-run integrator over the same plants.
+2. A batch of plants through the same loop in plant-substeps per second on one core,
+   against looping the single-plant run over the same plants.
 3. ``rip --help`` wall time (lazy imports), against a CLI that imports its stack eagerly.
 
 Prints medians; run as ``python bench/bench_simulate.py``.
@@ -23,7 +24,8 @@ sys.path.insert(0, str(ROOT))
 
 from rip_cli.model import accelerations  # noqa: E402
 from rip_cli.rig import load_rig  # noqa: E402
-from rip_cli.integrate import default_substeps, integrate, integrate_batch  # noqa: E402
+from rip_cli.integrate import default_substeps  # noqa: E402
+from rip_cli.loop import open_loop  # noqa: E402
 from rip_cli.simulate import excitation  # noqa: E402
 from timing import command_wall, median_cpu  # noqa: E402
 
@@ -50,9 +52,9 @@ def single_run(results):
         return np.concatenate([x[2:], accelerations(rho, x, 0.0)])
 
     ref = solve_ivp(rhs, (0, t[-1]), x0, method="DOP853", rtol=1e-12, atol=1e-12, t_eval=t).y.T
-    ours = integrate(rho, x0, np.zeros(n), dt, substeps)
+    ours = open_loop(rho, x0, np.zeros(n), dt, substeps)
     err_ours = np.abs(ours[:, :2] - ref[:, :2]).max()
-    t_ours = median_time(lambda: integrate(rho, x0, np.zeros(n), dt, substeps))
+    t_ours = median_time(lambda: open_loop(rho, x0, np.zeros(n), dt, substeps))
 
     sys_ = control.nlsys(lambda _t, x, u, params: rhs(_t, x), None, inputs=1, states=4, outputs=4)
     # Loosest tolerance at which python-control's default solver reaches the same accuracy.
@@ -65,7 +67,7 @@ def single_run(results):
     t_ctrl = median_time(lambda: control.input_output_response(sys_, t, 0.0, x0, solve_ivp_kwargs=kwargs), 3)
 
     v = excitation("multisine", n, dt, 3.0, seed=0)
-    t_zoh = median_time(lambda: integrate(rho, [0, np.pi, 0, 0], v, dt, substeps))
+    t_zoh = median_time(lambda: open_loop(rho, [0, np.pi, 0, 0], v, dt, substeps))
     results.append(("single run 20 s @ 1 kHz, free swing [s cpu]", t_ours, f"max err {err_ours:.1e} rad"))
     results.append((f"  python-control input_output_response (rtol {tol:g}) [s cpu]", t_ctrl,
                     f"max err {err_ctrl:.1e} rad; rip is {t_ctrl / t_ours:.1f}x faster"))
@@ -79,10 +81,10 @@ def batch(results):
         x0 = np.zeros((n_plants, 4))
         x0[:, 1] = np.linspace(-3, 3, n_plants)
         v = np.zeros((steps, n_plants))
-        t = median_time(lambda: integrate_batch(rho, x0, v, 1e-3, 1), 3)
+        t = median_time(lambda: open_loop(rho, x0, v, 1e-3, 1), 3)
         results.append((f"batch of {n_plants} plants [M plant-substeps/s]", steps * n_plants / t / 1e6, "target >= 5"))
     loop_plants = 20
-    t_loop = median_time(lambda: [integrate(rho, x0[i], v[:, i], 1e-3, 1) for i in range(loop_plants)], 3)
+    t_loop = median_time(lambda: [open_loop(rho, x0[i], v[:, i], 1e-3, 1) for i in range(loop_plants)], 3)
     rate_loop = steps * loop_plants / t_loop / 1e6
     best = max(r[1] for r in results if r[0].startswith("batch"))
     results.append(("  looping the single-run integrator [M plant-substeps/s]", rate_loop,

@@ -243,7 +243,8 @@ class Plants:
     def step(self, issued) -> None:
         """Advance one sample with the command issued now, ``issued`` (n_plants,) [V]."""
         issued = float(np.reshape(issued, -1)[0]) if self.scalar else np.asarray(issued, dtype=float)
-        self._advance(issued)
+        with np.errstate(all="ignore"):
+            self._advance(issued)
 
     def drive(self, issued: np.ndarray, progress=None) -> np.ndarray:
         """Advance through commands known in advance, ``issued`` (n, n_plants) [V].
@@ -257,45 +258,46 @@ class Plants:
         """
         n = issued.shape[0]
         out = np.empty((n + 1, self.n_plants, 4))
-        if self.scalar:
-            rows = [self.state]
-            for k, u in enumerate(issued[:, 0].tolist()):
-                self._advance(u)
-                rows.append(self.state)
-                if progress is not None and k % PROGRESS_EVERY == 0:
-                    progress(k + 1, n)
-            out[:, 0] = rows
-        else:
-            out[0] = self.x
-            for k in range(n):
-                self._advance(issued[k])
-                out[k + 1] = self.x
-                if progress is not None and k % PROGRESS_EVERY == 0:
-                    progress(k + 1, n)
+        with np.errstate(all="ignore"):
+            if self.scalar:
+                rows = [self.state]
+                for k, u in enumerate(issued[:, 0].tolist()):
+                    self._advance(u)
+                    rows.append(self.state)
+                    if progress is not None and k % PROGRESS_EVERY == 0:
+                        progress(k + 1, n)
+                out[:, 0] = rows
+            else:
+                out[0] = self.x
+                for k in range(n):
+                    self._advance(issued[k])
+                    out[k + 1] = self.x
+                    if progress is not None and k % PROGRESS_EVERY == 0:
+                        progress(k + 1, n)
         if progress is not None:
             progress(n, n)
         return out
 
     def _advance(self, issued) -> None:
-        self._issued.append(issued)
-        if len(self._issued) > self._depth + 1:
-            del self._issued[0]
+        issued_list = self._issued
+        issued_list.append(issued)
+        if len(issued_list) > self._depth + 1:
+            del issued_list[0]
         if self._plants is None:
-            new, old = self._issued[-1 - self._whole], self._issued[-2 - self._whole]
+            new, old = issued_list[-1 - self._whole], issued_list[-2 - self._whole]
         else:
-            stack = np.stack(self._issued)
+            stack = np.stack(issued_list)
             new = stack[-1 - self._whole, self._plants]
             old = stack[-2 - self._whole, self._plants]
         r, h, (sin, cos), coulomb = self.r, self.h, self._trig, self._coulomb
         before = state = self.state
         try:
-            with np.errstate(all="ignore"):
-                if self._weights is None:
-                    for _ in range(self.substeps):
-                        state = rk4_step(r, *state, new, h, sin, cos, coulomb)
-                else:
-                    for w in self._weights:
-                        state = rk4_step(r, *state, w * old + (1.0 - w) * new, h, sin, cos, coulomb)
+            if self._weights is None:
+                for _ in range(self.substeps):
+                    state = rk4_step(r, *state, new, h, sin, cos, coulomb)
+            else:
+                for w in self._weights:
+                    state = rk4_step(r, *state, w * old + (1.0 - w) * new, h, sin, cos, coulomb)
         except (ValueError, OverflowError, ZeroDivisionError):
             # math.sin(inf) and float overflow raise where NumPy would return inf/nan.
             state = (math.nan,) * 4
@@ -305,13 +307,11 @@ class Plants:
                 if self.diverged_at[0] < 0:
                     self.diverged_at[0] = self.k
                 state = (before[0], before[1], 0.0, 0.0)
-        else:
-            with np.errstate(invalid="ignore"):
-                bad = ~((np.abs(state[2]) <= DIVERGED_RATE) & (np.abs(state[3]) <= DIVERGED_RATE))
-            if bad.any():
-                self.diverged_at[bad & (self.diverged_at < 0)] = self.k
-                state = (np.where(bad, before[0], state[0]), np.where(bad, before[1], state[1]),
-                         np.where(bad, 0.0, state[2]), np.where(bad, 0.0, state[3]))
+        elif not (np.maximum(np.abs(state[2]), np.abs(state[3])) <= DIVERGED_RATE).all():
+            bad = ~(np.maximum(np.abs(state[2]), np.abs(state[3])) <= DIVERGED_RATE)
+            self.diverged_at[bad & (self.diverged_at < 0)] = self.k
+            state = (np.where(bad, before[0], state[0]), np.where(bad, before[1], state[1]),
+                     np.where(bad, 0.0, state[2]), np.where(bad, 0.0, state[3]))
         self.state = state
 
 
