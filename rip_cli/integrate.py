@@ -1,7 +1,7 @@
 """The integrator: fixed-step RK4 of (9-6)/(9-7), the input-delay schedule, the encoders.
 
 Every simulated run steps the same RK4 (:func:`rk4_step`), written once for floats and
-for arrays, through one stepper (:class:`Plants`: the substeps and the input-delay
+for arrays, through one stepper (:class:`Stepper`: the substeps and the input-delay
 schedule, per substep with :func:`substep_weights`), below the one closed loop
 (:class:`rip_cli.loop.ClosedLoop`) through which every run goes: open-loop simulation
 (a replayed input), the refinement's windows, swing-up, sweep and verify.
@@ -153,7 +153,7 @@ DIVERGED_RATE = 1e4
 PROGRESS_EVERY = 250
 
 
-class Plants:
+class Stepper:
     """A batch of plants (9-6)/(9-7) behind one amplifier's input delay: the one stepper.
 
     Every run rip makes goes through :meth:`rip_cli.loop.ClosedLoop.run`, which steps its

@@ -36,7 +36,7 @@ import numpy as np
 
 from .defaults import NOISE_STD, SEED, VELOCITY_CUTOFF_HZ as _VELOCITY_CUTOFF_HZ
 from .errors import InputError
-from .integrate import PROGRESS_EVERY, Plants, check_input_delay, check_run_options, quantize
+from .integrate import PROGRESS_EVERY, Stepper, check_input_delay, check_run_options, quantize
 from .rig import Actuator, Rig, Sensors
 from .validation import check_gains
 
@@ -477,7 +477,7 @@ class ClosedLoop:
         n_plants = x0.shape[0]
         controller = self.controller
         dt = self.dt
-        plants = Plants(rho, x0, dt, self.substeps, delay=self.input_delay if delay is None else delay,
+        plants = Stepper(rho, x0, dt, self.substeps, delay=self.input_delay if delay is None else delay,
                         history=history, coulomb_v=self.coulomb_v)
         rng = np.random.default_rng(seed)
         reads = getattr(controller, "reads", "estimate")
@@ -541,7 +541,7 @@ class ClosedLoop:
         clipped = np.clip(u, -self.actuator.v_max, self.actuator.v_max)
         return clipped, clipped != u
 
-    def _run_open(self, plants: Plants, controller, n: int, rng, record: bool, monitor, progress) -> LoopResult:
+    def _run_open(self, plants: Stepper, controller, n: int, rng, record: bool, monitor, progress) -> LoopResult:
         """A controller that reads nothing (a :class:`Replay`): its commands are known in
         advance, so the plants are driven through them in one go and read afterwards
         (the same numbers, noise included, as sample by sample)."""
@@ -556,7 +556,7 @@ class ClosedLoop:
             x, clipped, clamped = x[:0], clipped[:0], clamped[:0]
         return self._result(plants, n, x, self._read(x[:, :, :2], rng), clipped, clamped, None, states[n])
 
-    def _result(self, plants: Plants, n: int, x, measured, v, saturated, mode, x_end) -> LoopResult:
+    def _result(self, plants: Stepper, n: int, x, measured, v, saturated, mode, x_end) -> LoopResult:
         diverged_at = np.where(plants.diverged_at < 0, n, plants.diverged_at)
         return LoopResult(t=np.arange(n) * self.dt, x=x, measured=measured, v=v, saturated=saturated,
                           diverged=diverged_at < n, mode=mode, x_end=x_end, diverged_at=diverged_at)
