@@ -253,7 +253,7 @@ class LoopResult:
         out = np.concatenate([self.x, self.x_end[None]], axis=0)
         n = self.x.shape[0]
         if self.diverged.any():
-            out[np.arange(n + 1)[:, None] >= self.diverged_at[None, :]] = np.nan
+            out[(np.arange(n + 1)[:, None] >= self.diverged_at[None, :]) & self.diverged[None, :]] = np.nan
         return out
 
 

@@ -162,3 +162,66 @@ def test_gains_timing_reads_the_artefact(tmp_path):
     assert gains_timing(load_artefact(path, "rip.gains/1")) == (0.002, 1)
     save_artefact(path, "rip.gains/1", {"K": K_QUBE, "dt": np.array(0.0)}, {})
     assert gains_timing(load_artefact(path, "rip.gains/1")) == (0.0, None)
+
+
+# --------------------------------------------------------------------------------------
+# One loop for every run: open loop is a replay, the stepper is one
+
+
+@dataclasses.dataclass
+class _SampleBySample:
+    """The replay of ``v`` as a controller that reads the encoders: the loop's per-sample path."""
+
+    v: np.ndarray
+    n_modes: int = 1
+
+    def initial_mode(self, x_hat):
+        return np.zeros(x_hat.shape[0], dtype=np.int8)
+
+    def command(self, k, x_hat, mode):
+        return np.broadcast_to(self.v[k], (x_hat.shape[0],)), mode
+
+
+@pytest.mark.parametrize("n_plants", [1, 3])
+def test_a_replay_run_in_one_go_is_the_run_sample_by_sample(qube_rig, n_plants):
+    """Open loop is driven in one go (commands known in advance) and read afterwards: the
+    same states, readings (noise drawn in the same order), clamp and delay as the loop
+    stepping sample by sample, to the last bit."""
+    from rip_cli.loop import Replay
+
+    rng = np.random.default_rng(1)
+    n = 400
+    v = rng.uniform(-15, 15, (n, n_plants))  # beyond v_max: the clamp acts
+    rho = qube_rig.plant.rho() * (1 + 0.05 * rng.normal(size=(n_plants, 7)))
+    x0 = np.column_stack([np.zeros(n_plants), np.full(n_plants, np.pi - 0.3), np.zeros((n_plants, 2))])
+    runs = []
+    for controller in (Replay(v), _SampleBySample(v)):
+        loop = ClosedLoop.from_rig(qube_rig, controller, noise_std=1e-3, input_delay=1.4, coulomb_v=0.2)
+        runs.append(loop.run(rho, x0, n, seed=3))
+    one_go, stepped = runs
+    for name in ("x", "measured", "v", "saturated", "x_end", "diverged_at"):
+        np.testing.assert_array_equal(getattr(one_go, name), getattr(stepped, name), err_msg=name)
+    assert one_go.saturated.any()
+
+
+def test_one_plant_in_floats_is_the_batch_in_arrays(qube_rig):
+    """The stepper's float path (one plant) and array path (a batch) are the same RK4, delay
+    schedule and divergence guard."""
+    from rip_cli.loop import open_loop
+
+    rng = np.random.default_rng(2)
+    rho = np.vstack([qube_rig.plant.rho(), [1e-6, 1.0, 0.0, -50.0, -50.0, 1.0, 1.0]])  # the second diverges
+    x0 = np.array([[0.0, 3.0, 0.0, 0.0], [0.0, 0.1, 0.0, 0.0]])
+    v = rng.normal(0, 2, (3000, 2))
+    batch = open_loop(rho, x0, v, 0.002, 2, delay=[0.6, 0.6], history=np.ones((1, 2)))
+    for i in range(2):
+        single = open_loop(rho[i], x0[i], v[:, i], 0.002, 2, delay=0.6, history=[1.0])
+        np.testing.assert_allclose(batch[:, i], single, rtol=1e-13, atol=1e-13, equal_nan=True)
+    assert np.isfinite(batch[:, 0]).all() and np.isnan(batch[-1, 1]).all()
+
+
+def test_every_loop_made_checks_the_gains_timing(qube_rig):
+    """The timing check belongs to the loop itself: a loop built from its sections warns too."""
+    loop = ClosedLoop(sensors=qube_rig.sensors, actuator=qube_rig.actuator, controller=StateFeedback(K_QUBE),
+                      gains_dt=0.001, gains_delay=0)
+    assert len(loop.warnings) == 1 and "designed for dt = 0.001 s" in loop.warnings[0]
