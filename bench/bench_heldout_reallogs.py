@@ -18,7 +18,7 @@ writes it (Quanser's column names, raw counts, the pendulum zeroed hanging, a un
 (b) the same with ``--estimate-feedback --feedback-about hanging --v-max 10`` — what (a)'s
     warnings advise.
 
-Scored with the issue's metric: RMS error of beta predicted by a free run of the model
+Scored as ``identify --validate`` scores (docs/contract.md, rip identify): RMS error of beta predicted by a free run of the model
 over the 0.256 s windows of the held-out experiments, each window started from the
 measured state (angles as read, velocities fitted to the window's head), with the
 identified inner loop when there is one (``validation.beta_rmse``); the datasheet
@@ -27,8 +27,8 @@ For scale, also the true plant with and without its controller (core ``validate`
 
 Prints the wall time of each ``rip identify`` [target ≤ 60 s on this 2-core machine],
 the held-out errors and the load average; with ``--repeats N`` the median wall time.
-The issue's shape is checked: (a) physical, converged and better than the datasheet;
-(b) much better (at most half the datasheet's error). The issue's thresholds for the
+The shape sought is checked: (a) physical, converged and better than the datasheet;
+(b) much better (at most half the datasheet's error). The thresholds aimed at on the
 real logs (≤ 0.26 rad, ≤ 0.08 rad) are printed beside them, for reference only: this
 stand-in is easier than the real rig.
 
@@ -64,8 +64,8 @@ COULOMB_NM = 2e-3
 V_MAX = 10.0
 WINDOW_S = 0.256
 TARGET_S = 60.0
-#: The issue's figures on the real logs, printed for reference.
-ISSUE_LIMITS = {"a": 0.26, "b": 0.08}
+#: The thresholds aimed at on the real logs, printed for reference.
+REAL_LOG_LIMITS = {"a": 0.26, "b": 0.08}
 
 
 def true_rig(rig):
@@ -166,7 +166,7 @@ def main(argv: list[str]) -> int:
                   f"(true {INPUT_DELAY}); physical: {result['consistent']}")
             print(f"    held-out beta error {val['beta_rmse']:.4f} rad over {val['windows']} windows of "
                   f"{val['window_s']:g} s (alpha {val['alpha_rmse']:.4f}); datasheet {datasheet:.4f} rad; "
-                  f"issue's limit on the real logs {ISSUE_LIMITS[key]:g} rad")
+                  f"aimed at on the real logs {REAL_LOG_LIMITS[key]:g} rad")
             ok &= wall <= TARGET_S and result["consistent"] and refine["converged"]
             if key == "a":
                 ok &= val["beta_rmse"] < datasheet

@@ -6,8 +6,8 @@ motor (v0 = 0.3 V) with only the excitation logged, starts mid-swing, one dropou
 samples per experiment — simulated as one batch through rip's closed loop
 (``tests/reallogs.py``), written to CSV and read back.
 
-Figures, each against the reference named in the issue (the plain least squares of
-today, which sees no controller):
+Figures, each against the reference approach (the plain least squares, which sees no
+controller):
 
 1. recovery: the largest relative error of the identifiable quantities (rho with
    ``rho4_eff = rho4 + rho6 k3``, and k1, k2, k4) for the plain fit, the known feedback

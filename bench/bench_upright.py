@@ -12,7 +12,7 @@ six of them ship in ``data/qube2_decar_upright/``):
     (``--validate ... --validate-window 2``: 2 s windows from t = 4 s, the lab's PD replayed on
     the model with the logged references and feedforward), the datasheet
     (``--compare configs/qube_servo2.yaml``) on the same windows;
-(c) the reference approach named in the issue, measured in the same run: the plain
+(c) the reference approach, measured in the same run: the plain
     ``rip identify RUNS ... --beta-sign -1`` without a controller (it refuses: not a pendulum).
 
 Prints each wall time (median of ``--repeats``), the ratio (a) / (c), the held-out fits and the

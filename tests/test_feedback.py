@@ -1,7 +1,7 @@
 """Real logs, least-squares half (docs/contract.md, rip identify): logs taken under a controller acting on the motor (known or
 estimated feedback), the pendulum zero, advice that names the real cause, and no traceback.
 
-The data are stand-ins for the real QUBE logs of the issue (tests/reallogs.py): 4 s at
+The data are stand-ins for a real lab's hanging-side QUBE logs (tests/reallogs.py): 4 s at
 125 Hz, 2048 counts, ±7 V random binary excitation, an LQR about hanging on the motor with
 only the excitation logged, starts mid-swing, two dropouts per experiment.
 """

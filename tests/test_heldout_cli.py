@@ -52,9 +52,9 @@ def _identify(rip, lab, *extra):
     return result.json()
 
 
-def test_held_out_score_of_the_model_and_the_datasheet_has_the_issues_shape(rip, lab, tmp_path):
+def test_held_out_score_beats_the_datasheet_and_more_so_with_the_feedback(rip, lab, tmp_path):
     """Without a feedback option the refined model is physical and predicts the held-out
-    logs better than the datasheet; with --estimate-feedback much better (the issue's shape).
+    logs better than the datasheet; with --estimate-feedback much better (README, Benchmarks).
     The artefact written goes on down the chain (its covariance exactly symmetric)."""
     plain = _identify(rip, lab)
     rho = tmp_path / "rho.npz"
