@@ -1,4 +1,4 @@
-"""Artefacts passed between stages, and atomic output files.
+"""Artefacts passed between stages: their schemas, provenance, writing and checked loading.
 
 An artefact is a ``.npz`` of numeric and string arrays only, always loaded with
 ``allow_pickle=False``. Each carries ``schema`` (``rip.rho/1``, ``rip.linear/1``,
@@ -6,41 +6,32 @@ An artefact is a ``.npz`` of numeric and string arrays only, always loaded with
 the sha256 of every input file and, for inputs that were artefacts themselves, their
 own meta (``lineage``), so any artefact tells the whole chain that produced it.
 
-Every output goes through :func:`atomic_write`. Inside a :class:`Transaction` (every
-CLI command runs in one) outputs are staged and committed together once the whole run
-has succeeded: a temporary file beside each regular-file target, renamed over it at the
-end; devices, FIFOs and standard output are written in place, never replaced; a symlink
-is written through. A failed or interrupted run never leaves a half-written file, a
-temporary file, or a destroyed previous output.
-
-Inputs are bounded here too: :func:`read_input_bytes` (size limit), :func:`load_artefact`
-(npz member headers, ``meta`` JSON), :func:`check_memory` (a run's estimated peak).
+:func:`save_artefact` writes through the run's output transaction
+(:mod:`rip_cli.transaction`); :func:`load_artefact` reads within the input limits
+(:mod:`rip_cli.inputs`) and checks the npz member headers and the ``meta`` JSON before
+anything is decompressed (docs/contract.md, Artefacts).
 """
+
 
 from __future__ import annotations
 
-import contextlib
-import contextvars
 import datetime as _dt
-import errno
-import hashlib
 import io
 import json
 import math
-import os
-import stat
 import sys
-import tempfile
 import zipfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from . import __version__
 from .errors import InputError
+from .inputs import describe_content, env_limit, read_input_bytes, sha256_bytes
+from .messages import clip_path, size_text
+from .transaction import atomic_write
 
 SCHEMAS = ("rip.rho/1", "rip.linear/1", "rip.gains/1")
 #: The arrays each schema promises (docs/contract.md), with their shapes; checked on every load.
@@ -61,199 +52,10 @@ SCHEMA_ARRAYS = {
 }
 
 
-def sha256_bytes(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()
-
-
-def read_input_bytes(path: str | Path, what: str = "input") -> bytes:
-    """The bytes of ``path``, or of standard input for ``-``, within the input size limit.
-
-    Reads in chunks, so a device (``/dev/zero``) or a huge file is refused at the limit
-    (:func:`max_input_bytes`) instead of filling memory. A path that is also one of
-    the run's outputs (:meth:`Transaction.claim`) is refused.
-    """
-    limit = max_input_bytes()
-    where = f"{what} {path}"
-    if str(path) == "-":
-        return read_limited(sys.stdin.buffer, limit, where)
-    path = Path(path)
-    run = _CURRENT.get()
-    if run is not None:
-        run.check_not_output(path, what)
-    try:
-        st = os.stat(path)
-        if stat.S_ISDIR(st.st_mode):
-            raise InputError(f"{where}: is a directory, expected a file")
-        if stat.S_ISREG(st.st_mode) and st.st_size > limit:
-            raise InputError(f"{where}: is {_size_text(st.st_size)}, above the {_size_text(limit)} input limit; "
-                             f"{LIMIT_HINT}")
-        with open(path, "rb") as handle:
-            return read_limited(handle, limit, where)
-    except FileNotFoundError:
-        raise InputError(f"{where}: no such file") from None
-    except IsADirectoryError:
-        raise InputError(f"{where}: is a directory, expected a file") from None
-    except OSError as exc:
-        raise InputError(f"{where}: cannot be read ({_strerror(exc)})") from None
-
-
-#: Default largest input file [bytes]; RIP_MAX_INPUT_MB or --max-input-mb raise it.
-DEFAULT_MAX_INPUT_MB = 512
-LIMIT_HINT = "raise the limit with --max-input-mb N (or RIP_MAX_INPUT_MB=N)"
-
-
-def max_input_bytes() -> int:
-    """The input size limit of this run: --max-input-mb, else RIP_MAX_INPUT_MB, else 512 MB."""
-    run = _CURRENT.get()
-    if run is not None and run.max_input_mb is not None:
-        megabytes = run.max_input_mb
-    else:
-        text = os.environ.get("RIP_MAX_INPUT_MB", "")
-        try:
-            megabytes = float(text) if text.strip() else DEFAULT_MAX_INPUT_MB
-        except ValueError:
-            raise InputError(f"RIP_MAX_INPUT_MB must be a number of megabytes, got {clip(text)}") from None
-    if not (math.isfinite(megabytes) and megabytes > 0):
-        raise InputError(f"the input size limit must be a positive number of megabytes, got {megabytes:g}")
-    return int(min(megabytes, 1e9) * 2**20)
-
-
-def env_limit(name: str, default: float, what: str) -> float:
-    """A bound of this run from the environment variable ``name`` (a positive number), else ``default``.
-
-    One reader for every bound an environment variable overrides (docs/contract.md,
-    Every command), so each refuses a bad value the same way, naming the variable.
-    """
-    text = os.environ.get(name, "").strip()
-    if not text:
-        return default
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise InputError(f"{name} must be a positive number ({what}), got {clip(text)}")
-    return value
-
 
 def max_unpacked_bytes() -> int:
     """The most an artefact's members may unpack to in all: RIP_MAX_UNPACKED_MB, else 64 MB."""
     return int(min(env_limit("RIP_MAX_UNPACKED_MB", DEFAULT_MAX_UNPACKED_MB, "megabytes"), 1e9) * 2**20)
-
-
-def compression_of(data: bytes) -> str | None:
-    """``"gzip"``, ``"bzip2"`` or ``"xz"`` when ``data`` starts with that format's magic bytes, else None."""
-    if data.startswith(b"\x1f\x8b"):
-        return "gzip"
-    # "BZh", a block size digit, then a block's or the end of stream's magic.
-    if data[:3] == b"BZh" and data[3:4].isdigit() and data[4:10] in (b"1AY&SY", b"\x17rE8P\x90"):
-        return "bzip2"
-    if data.startswith(b"\xfd7zXZ\x00"):
-        return "xz"
-    return None
-
-
-def read_limited(handle, limit: int, where: str) -> bytes:
-    """At most ``limit`` bytes of ``handle``, read in chunks: one more is refused naming ``where``."""
-    chunks, total = [], 0
-    while True:
-        chunk = handle.read(min(1 << 20, limit + 1 - total))
-        if not chunk:
-            break
-        chunks.append(chunk)
-        total += len(chunk)
-        if total > limit:
-            raise InputError(f"{where}: is larger than the {_size_text(limit)} input limit; {LIMIT_HINT}")
-    return b"".join(chunks)
-
-
-def _size_text(n: float) -> str:
-    for unit in ("bytes", "KB", "MB", "GB", "TB"):
-        if n < 1024 or unit == "TB":
-            return f"{n:.0f} {unit}" if unit == "bytes" else f"{n:.3g} {unit}"
-        n /= 1024
-    return f"{n:.3g} TB"
-
-
-def _strerror(exc: OSError) -> str:
-    if isinstance(exc, OSError):
-        return exc.strerror or type(exc).__name__
-    return clip_path(exc, 60)
-
-
-def clip(value, width: int = 60) -> str:
-    """``repr``-like text of a user's value, never longer than ``width`` characters.
-
-    Containers are described, not printed: formatting a YAML alias bomb or a huge list
-    would take longer than the run.
-    """
-    if isinstance(value, (list, tuple, dict, set)):
-        return f"a {type(value).__name__} of {len(value)} item{'s' if len(value) != 1 else ''}"
-    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
-        return f"an integer of about {int(value.bit_length() * 0.30103)} digits"
-    if isinstance(value, str) and len(value) > 4 * width:
-        value = value[: 4 * width]
-    text = repr(value)
-    return text if len(text) <= width else text[: width - 1] + "…"
-
-
-def clip_path(path, width: int = 80) -> str:
-    """A path for a message, shortened in the middle beyond ``width`` characters."""
-    text = str(path)
-    if len(text) <= width:
-        return text
-    half = (width - 1) // 2
-    return text[:half] + "…" + text[-half:]
-
-
-def describe_content(data: bytes) -> str | None:
-    """What a file holds when it is not what was expected, for messages; ``None`` if unknown.
-
-    Names the common swaps: an artefact given as a rig file or a log, a rig file or a
-    log given as an artefact.
-    """
-    if data.startswith(b"PK"):
-        match = _SCHEMA_IN_ZIP(data)
-        return f"a .npz artefact ({match})" if match else "a .npz or zip archive"
-    if data.startswith(b"\x93NUMPY"):
-        return "a .npy array"
-    packed = compression_of(data)
-    if packed:
-        return f"a {packed}-compressed file"
-    head = data[:4096]
-    if b"\x00" in head:
-        return "a binary file"
-    try:
-        text = head.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        return "a binary file (not UTF-8 text)"
-    lines = [line.strip() for line in text.splitlines() if line.strip() and not line.lstrip().startswith("#")]
-    if not lines:
-        return None
-    if any(line.startswith(("plant:", "sensors:", "actuator:")) for line in lines):
-        return "a YAML rig file"
-    # A controller file (docs/contract.md, Controller file): 'law' or 'sample_time' at top level.
-    if any(line.startswith(("law:", "sample_time:")) for line in text.splitlines()):
-        return "a YAML controller file"
-    first = lines[0]
-    if any(first.count(sep) >= 1 for sep in (",", ";", "\t")) and ":" not in first:
-        return "CSV text (an encoder log?)"
-    return None
-
-
-def _SCHEMA_IN_ZIP(data: bytes) -> str | None:
-    """The schema string of an npz held in ``data``, if it can be read cheaply."""
-    try:
-        with zipfile.ZipFile(io.BytesIO(data)) as archive:
-            info = archive.getinfo("schema.npy")
-            if info.file_size > 4096:
-                return None
-            value = np.load(io.BytesIO(archive.read(info)), allow_pickle=False)
-    except (zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, KeyError, ValueError, OSError, EOFError,
-            NotImplementedError):
-        # A hint for a message only: a file that is not a readable npz gives no hint.
-        return None
-    return str(value) if value.dtype.kind == "U" and value.shape == () else None
 
 
 @dataclass
@@ -445,15 +247,15 @@ def _check_members(data: bytes, where: str) -> None:
         # of zeros pack into 1 MB.
         total, limit = sum(info.file_size for info in members), max_unpacked_bytes()
         if total > limit:
-            raise InputError(f"{where}: its members unpack to {_size_text(total)} in all, above the "
-                             f"{_size_text(limit)} limit (rip's artefacts hold kilobytes); {UNPACKED_HINT}")
+            raise InputError(f"{where}: its members unpack to {size_text(total)} in all, above the "
+                             f"{size_text(limit)} limit (rip's artefacts hold kilobytes); {UNPACKED_HINT}")
         for info in members:
             name = clip_path(info.filename, 40)
             if not info.filename.endswith(".npy"):
                 raise InputError(f"{where}: member {name} is not a .npy array; not a rip artefact")
             if info.file_size > MAX_MEMBER_BYTES:
-                raise InputError(f"{where}: member {name} unpacks to {_size_text(info.file_size)}, above the "
-                                 f"{_size_text(MAX_MEMBER_BYTES)} a rip array may hold")
+                raise InputError(f"{where}: member {name} unpacks to {size_text(info.file_size)}, above the "
+                                 f"{size_text(MAX_MEMBER_BYTES)} a rip array may hold")
             try:
                 with archive.open(info) as handle:
                     version = np.lib.format.read_magic(handle)
@@ -471,8 +273,8 @@ def _check_members(data: bytes, where: str) -> None:
             count = math.prod(shape)
             declared = count * dtype.itemsize
             if declared > MAX_MEMBER_BYTES:
-                raise InputError(f"{where}: member {name} declares an array of {_size_text(declared)}, above the "
-                                 f"{_size_text(MAX_MEMBER_BYTES)} a rip array may hold")
+                raise InputError(f"{where}: member {name} declares an array of {size_text(declared)}, above the "
+                                 f"{size_text(MAX_MEMBER_BYTES)} a rip array may hold")
             if header is not None and info.file_size - header != declared:
                 raise InputError(f"{where}: member {name} declares shape {clip_path(shape, 40)} of {dtype} "
                                  f"({declared} bytes) but holds {info.file_size - header}; the file is damaged")
@@ -485,7 +287,7 @@ def parse_meta(text: str, where: str) -> dict:
     print them), as is nesting beyond :data:`MAX_META_DEPTH`.
     """
     if len(text) > MAX_META_CHARS:
-        raise InputError(f"{where}: its 'meta' is {_size_text(len(text))}; rip writes a few kilobytes")
+        raise InputError(f"{where}: its 'meta' is {size_text(len(text))}; rip writes a few kilobytes")
 
     def refuse_constant(name):
         raise ValueError(f"{name} is not a JSON number")
@@ -530,394 +332,6 @@ def _check_meta(meta: dict, where: str, key: str, depth: int) -> None:
     for parent in meta.get("lineage", []):
         _check_meta(parent, where, f"{key}.lineage[]", depth + 1)
 
-
-def atomic_write(path: str | Path, data: bytes | str | Callable[[io.IOBase], None]) -> None:
-    """Write ``data`` to ``path`` (``-`` = standard output) all at once or not at all.
-
-    ``data`` is bytes, text, or a function that writes to a binary file object. Inside
-    a :class:`Transaction` (every CLI command runs in one) the bytes are staged and
-    written when the whole run has succeeded; outside, they are written now.
-    """
-    data = _as_bytes(data)
-    run = _CURRENT.get()
-    if run is not None:
-        run.stage(path, data)
-    else:
-        Transaction().commit_one(path, data)
-
-
-def _as_bytes(data) -> bytes:
-    if isinstance(data, str):
-        return data.encode("utf-8")
-    if callable(data):
-        buffer = io.BytesIO()
-        data(buffer)
-        return buffer.getvalue()
-    return bytes(data)
-
-
-# --------------------------------------------------------------------------------------
-# Outputs: one transaction per run
-
-_CURRENT: contextvars.ContextVar["Transaction | None"] = contextvars.ContextVar("rip_transaction", default=None)
-#: Longest path the kernel takes, and longest file name (when the file system says nothing).
-PATH_MAX = 4096
-NAME_MAX = 255
-
-
-@dataclass
-class _Target:
-    """Where an output really goes: ``stdout``, ``in_place`` (device, FIFO, /proc fd) or ``replace``."""
-
-    how: str
-    path: Path | None  # the file to write or replace (a symlink's target)
-
-
-def resolve_output(path: str | Path, option: str = "output") -> _Target:
-    """How an output is written, checked without touching it (see docs: outputs).
-
-    - ``-``: standard output.
-    - a character or block device (``/dev/null``), a FIFO, or a path through
-      ``/proc/self/fd`` (``/dev/stdout``): opened and written in place, never replaced.
-    - a symlink: written through (its target is replaced, the link stays).
-    - anything else: a temporary file beside it, renamed over it at commit.
-
-    Raises
-    ------
-    InputError
-        A path over PATH_MAX or a name over NAME_MAX, a directory, a missing or
-        unwritable parent directory, a symlink loop.
-    """
-    where = f"{option} {clip_path(path)}"
-    if str(path) == "-":
-        return _Target("stdout", None)
-    raw = os.fsencode(str(path))
-    if len(raw) >= PATH_MAX:
-        raise InputError(f"{where}: the path is {len(raw)} bytes long, beyond the system's limit of {PATH_MAX - 1}")
-    if b"\x00" in raw:
-        raise InputError(f"{where}: the path holds a NUL character")
-    if raw.endswith(b"/") and not os.path.isdir(raw):
-        # Path() would drop the slash and write a file of that name.
-        raise InputError(f"{where}: names a folder (it ends in /) that does not exist; give a file name")
-    path = Path(path)
-    longest = max((len(os.fsencode(part)) for part in path.parts), default=0)
-    if longest > NAME_MAX:
-        raise InputError(f"{where}: a name in the path is {longest} bytes, beyond the file system's limit of "
-                         f"{NAME_MAX}")
-    hops = 0
-    through_proc = False
-    while _is_symlink(path, where):
-        if str(path).startswith(("/proc/", "/dev/fd/")):
-            # /dev/stdout -> /proc/self/fd/1 -> 'pipe:[123]' or a terminal: the descriptor
-            # itself is the output; never follow it to a name to rename over.
-            through_proc = True
-            break
-        hops += 1
-        if hops > 40:
-            raise InputError(f"{where}: too many levels of symbolic links")
-        link = Path(os.readlink(path))
-        path = link if link.is_absolute() else path.parent / link
-    try:
-        st = os.stat(path)
-    except FileNotFoundError:
-        st = None
-    except OSError as exc:
-        raise InputError(f"{where}: cannot be written ({_strerror(exc)})") from None
-    if st is not None and stat.S_ISDIR(st.st_mode):
-        raise InputError(f"{where}: is a directory; give a file name")
-    if st is not None and (not stat.S_ISREG(st.st_mode) or through_proc):
-        if not os.access(path, os.W_OK):
-            raise InputError(f"{where}: cannot be written (permission denied)")
-        return _Target("in_place", path)
-    name_max = _name_max(path.parent)
-    if len(os.fsencode(path.name)) > name_max:
-        raise InputError(f"{where}: the file name is {len(os.fsencode(path.name))} bytes, beyond the "
-                         f"file system's limit of {name_max}")
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise InputError(f"{where}: directory {clip_path(directory)} does not exist")
-    if not os.access(directory, os.W_OK | os.X_OK):
-        raise InputError(f"{where}: directory {clip_path(directory)} is not writable")
-    return _Target("replace", path)
-
-
-def _is_symlink(path: Path, where: str) -> bool:
-    try:
-        return stat.S_ISLNK(os.lstat(path).st_mode)
-    except FileNotFoundError:
-        return False
-    except OSError as exc:
-        raise InputError(f"{where}: cannot be written ({_strerror(exc)})") from None
-
-
-def _name_max(directory: Path) -> int:
-    try:
-        return int(os.pathconf(directory if str(directory) else ".", "PC_NAME_MAX"))
-    except (OSError, ValueError):
-        return NAME_MAX
-
-
-def _identity(path: Path) -> tuple:
-    """What makes two paths the same file: device and inode if it exists, else its real path."""
-    try:
-        st = os.stat(path)
-        return ("inode", st.st_dev, st.st_ino)
-    except OSError:
-        return ("path", os.path.realpath(path))
-
-
-class Transaction:
-    """The outputs of one run, written together once the run has succeeded.
-
-    ``claim`` checks an output before any computation; ``stage`` holds its bytes;
-    ``commit`` writes temporary files beside every regular-file output, writes
-    in-place outputs (devices, FIFOs, standard output), then renames the temporary
-    files over their targets. ``abort`` (or any error, or SIGTERM, during
-    ``commit``) removes the temporary files: a failed run replaces nothing.
-    """
-
-    def __init__(self, strict: bool = False, max_input_mb: float | None = None):
-        self.strict = strict
-        self.max_input_mb = max_input_mb
-        self.warnings: list[str] = []
-        self._noted: list[str] = []
-        self._claims: dict[tuple, str] = {}
-        self._staged: list[tuple[str | Path, bytes]] = []
-        self._temps: list[str] = []
-        #: Every output is in place (the last rename done), and their paths.
-        self.committed = False
-        self.written: list[str] = []
-
-    # -- context --------------------------------------------------------------------
-    def __enter__(self) -> "Transaction":
-        self._token = _CURRENT.set(self)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        _CURRENT.reset(self._token)
-        self.abort()
-
-    # -- before the run -------------------------------------------------------------
-    def claim(self, path: str | Path | None, option: str, inputs: tuple = ()) -> None:
-        """Check that ``path`` can be written, is no input and no other output of the run."""
-        if path is None:
-            return
-        target = resolve_output(path, option)
-        key = ("stdout",) if target.how == "stdout" else _identity(target.path)
-        shown = clip_path(path)
-        if key in self._claims and target.how != "in_place":
-            raise InputError(f"{option} {shown}: is also the run's {self._claims[key]}; give each output its own file")
-        for item in inputs:
-            if item is None or str(item) == "-" or target.how == "stdout":
-                continue
-            if _identity(Path(item)) == key and target.how != "in_place":
-                raise InputError(f"{option} {shown}: is also an input of this run ({clip_path(item)}); "
-                                 "writing it would destroy the input")
-        self._claims[key] = option
-
-    def check_not_output(self, path: Path, what: str) -> None:
-        key = _identity(path)
-        if key in self._claims and key[0] == "inode" and stat.S_ISREG(os.stat(path).st_mode):
-            raise InputError(f"{what} {clip_path(path)}: is also this run's {self._claims[key]}; "
-                             "writing it would destroy the input")
-
-    def warn(self, message: str) -> None:
-        """Record a warning the CLI has printed."""
-        self.warnings.append(message)
-
-    def pending_warnings(self) -> list[str]:
-        """Warnings the core noted (:func:`note_warnings`) that the CLI has not printed yet."""
-        pending = [m for m in self._noted if m not in self.warnings]
-        self._noted = []
-        return pending
-
-    # -- the run --------------------------------------------------------------------
-    def stage(self, path: str | Path, data: bytes) -> None:
-        resolve_output(path)  # an unclaimed output is still checked now, not at commit
-        self._staged.append((path, data))
-
-    @property
-    def staged(self) -> list[str]:
-        return [str(path) for path, _ in self._staged]
-
-    # -- after the run --------------------------------------------------------------
-    def commit(self) -> None:
-        """Write every staged output, all or nothing (docs/contract.md, Outputs).
-
-        Temporary files first, then the in-place outputs (devices, FIFOs, standard
-        output), then the renames. Before each rename the previous file is kept (a hard
-        link, else a copy); a failure or a signal before the last rename puts every
-        file already replaced back, and the message says what happened.
-        """
-        staged, self._staged = self._staged, []
-        renames, replaced, written = [], [], []
-        current, partly = None, False
-        try:
-            targets = [(path, resolve_output(path), data) for path, data in staged]
-            for current, target, data in targets:
-                if target.how == "replace":
-                    renames.append((self._write_temp(target.path, data), target.path))
-            for current, target, data in targets:
-                partly = target.how != "replace"
-                if target.how == "stdout":
-                    write_stdout(data)
-                    written.append("- (standard output)")
-                elif target.how == "in_place":
-                    with open(target.path, "wb") as handle:
-                        handle.write(data)
-                    written.append(clip_path(current))
-            partly = False
-            for tmp_name, final in renames:
-                current = final
-                backup = self._keep_previous(final)
-                os.replace(tmp_name, final)
-                self._temps.remove(tmp_name)
-                replaced.append((final, backup))
-            self.committed = True
-            self.written += [str(path) for path, _ in staged]
-        except BaseException as exc:
-            restored = self._roll_back(replaced)
-            if isinstance(exc, InputError) or not isinstance(exc, (OSError, ValueError)):
-                raise  # a temporary file refused (nothing replaced yet), or Ctrl-C, SIGTERM, SIGHUP
-            name = "- (standard output)" if str(current) == "-" else clip_path(current)
-            story = _commit_story(written, replaced, restored)
-            if partly:  # written in place: what reached it before the failure stays
-                story += f"; {name} may hold the start of its output"
-            raise InputError(f"output {name}: cannot be written ({_strerror(exc)}); {story}") from None
-        finally:
-            self.abort()
-
-    def _keep_previous(self, final: Path) -> str | None:
-        """A copy of the file ``final`` names (a hard link when the file system allows), or None."""
-        if not os.path.lexists(final):
-            return None
-        directory = final.parent if str(final.parent) else Path(".")
-        fd, keep = tempfile.mkstemp(prefix=".rip-previous.", suffix=".tmp", dir=directory)
-        os.close(fd)
-        self._temps.append(keep)
-        try:
-            os.unlink(keep)
-            os.link(final, keep)
-        except OSError:
-            import shutil
-
-            shutil.copy2(final, keep)
-        return keep
-
-    def _roll_back(self, replaced: list) -> list[str]:
-        """Put back every file already replaced (signals held meanwhile); the ones that could not be."""
-        import signal
-
-        failed = []
-        held = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
-        previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
-        try:
-            for final, keep in reversed(replaced):
-                try:
-                    if keep is None:
-                        os.unlink(final)
-                    else:
-                        os.replace(keep, final)
-                        self._temps.remove(keep)
-                except OSError as exc:
-                    failed.append(f"{clip_path(final)} ({_strerror(exc)})")
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
-        return failed
-
-    def commit_one(self, path: str | Path, data: bytes) -> None:
-        self._staged.append((path, data))
-        self.commit()
-
-    def abort(self) -> None:
-        """Drop what is staged and remove every temporary file."""
-        self._staged = []
-        while self._temps:
-            name = self._temps.pop()
-            with contextlib.suppress(OSError):
-                os.unlink(name)
-
-    def _write_temp(self, path: Path, data: bytes) -> str:
-        directory = path.parent if str(path.parent) else Path(".")
-        # Within NAME_MAX whatever the output's name: '.' + name + '.' + 8 random + '.tmp'.
-        room = _name_max(directory) - len(".") - len(".XXXXXXXX.tmp")
-        stem = os.fsencode(path.name)[: max(room, 1)].decode("utf-8", "ignore")
-        try:
-            fd, tmp_name = tempfile.mkstemp(prefix=f".{stem}.", suffix=".tmp", dir=directory)
-        except OSError as exc:
-            raise InputError(f"output {clip_path(path)}: cannot be written ({_strerror(exc)})") from None
-        self._temps.append(tmp_name)
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        # mkstemp makes the file private (0600); give it the mode a plain open() would.
-        os.chmod(tmp_name, _output_mode(path))
-        return tmp_name
-
-
-def _commit_story(written: list[str], replaced: list, failed: list[str]) -> str:
-    """What a failed commit left behind, for its message."""
-    if failed:
-        story = (f"the outputs already replaced were put back except {', '.join(failed)}, "
-                 "which now hold this run's output")
-    elif replaced:
-        story = f"no output was replaced ({len(replaced)} already renamed were put back)"
-    else:
-        story = "no output was replaced"
-    if written:
-        story += f"; {', '.join(written)} had already been written (written in place, it cannot be taken back)"
-    return story
-
-
-def write_stdout(data: bytes) -> None:
-    """Write ``data`` to standard output, every byte or an OSError (a short write is one).
-
-    Written straight to the descriptor, each ``os.write`` checked: a file-size limit
-    (EFBIG under ``ulimit -f``), a full disk or a closed pipe fails the run.
-    """
-    if sys.stdout is None:  # started with standard output closed
-        raise ValueError("standard output is closed")
-    sys.stdout.flush()
-    try:
-        fd = sys.stdout.fileno()
-    except (OSError, ValueError, AttributeError):  # not a descriptor (a test's captured stream)
-        sys.stdout.buffer.write(data)
-        sys.stdout.buffer.flush()
-        return
-    view = memoryview(data)
-    while view:
-        n = os.write(fd, view)
-        if n <= 0:
-            raise OSError(errno.EIO, "short write")
-        view = view[n:]
-
-
-def note_warnings(messages) -> None:
-    """Let the running command print (and ``--strict`` refuse) warnings found deep in the core.
-
-    A rig file's implausible values, for one, are found wherever a rig is loaded; the
-    command prints them after its body (or before its error) and counts them for
-    ``--strict`` and the JSON's ``warnings``. Outside a command this does nothing: the
-    warnings stay on the object that carries them (e.g. :attr:`Rig.warnings`).
-    """
-    run = _CURRENT.get()
-    if run is not None:
-        run._noted.extend(m for m in messages if m not in run._noted)
-
-
-def current_transaction() -> Transaction | None:
-    """The transaction of the running command, if any."""
-    return _CURRENT.get()
-
-
-def _output_mode(path: Path) -> int:
-    try:
-        return path.stat().st_mode & 0o7777
-    except FileNotFoundError:
-        umask = os.umask(0)
-        os.umask(umask)
-        return 0o666 & ~umask
 
 
 def load_gains(path: str | Path) -> tuple[np.ndarray, float, Artefact]:
@@ -981,44 +395,3 @@ def provenance_mismatch(gains: Artefact, checked_sha256: str, checked_path: str)
                 f"not from {checked_path} (sha256 {checked_sha256[:12]}…) that this run checks against")
     return None
 
-
-# --------------------------------------------------------------------------------------
-# Memory: runs are refused up front when they cannot fit, instead of dying in MemoryError
-
-#: Peak memory of ``rip simulate`` per logged sample [bytes] (the trajectory, the CSV text
-#: and pandas' frame; measured with tracemalloc at 1e5 samples: ~670 B), with a margin.
-SIMULATE_BYTES_PER_SAMPLE = 1000
-#: Peak memory of ``rip verify`` per closed-loop run of its batch [bytes] (state, filter and
-#: monitor arrays with RK4 temporaries; measured below 1 KB), with a margin; plus the
-#: nominal runs' recorded trajectories per sample.
-VERIFY_BYTES_PER_RUN = 4096
-VERIFY_BYTES_PER_RECORDED_SAMPLE = 400
-
-
-def available_memory() -> int:
-    """Memory this run may use [bytes]: RIP_MAX_MEMORY_MB if set, else the system's MemAvailable."""
-    text = os.environ.get("RIP_MAX_MEMORY_MB", "").strip()
-    if text:
-        try:
-            return int(float(text) * 2**20)
-        except ValueError:
-            raise InputError(f"RIP_MAX_MEMORY_MB must be a number of megabytes, got {clip(text)}") from None
-    try:
-        with open("/proc/meminfo") as handle:
-            for line in handle:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return 8 * 2**30
-
-
-def check_memory(needed: float, what: str, advice: str) -> None:
-    """Refuse a run whose estimated peak memory ``needed`` [bytes] exceeds 80 % of what is available."""
-    available = available_memory()
-    if needed > 0.8 * available:
-        raise InputError(f"{what} needs about {_size_text(needed)} of memory and {_size_text(available)} is "
-                         f"available; {advice} (or set RIP_MAX_MEMORY_MB if the estimate is wrong)")

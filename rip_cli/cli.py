@@ -183,7 +183,8 @@ def simulate(
 
     A real lab log (hidden controller, dropped samples, start mid-swing):  rip simulate configs/qube_servo2.yaml -o log.csv --duration 4 --excitation prbs --amplitude 7 --hidden-gains 1,-1.2,0.34,-0.11 --dropouts 2 --x0 random
     """
-    from .artefacts import SIMULATE_BYTES_PER_SAMPLE, atomic_write, check_memory
+    from .inputs import SIMULATE_BYTES_PER_SAMPLE, check_memory
+    from .transaction import atomic_write
     from .logs import format_log
     from .rig import load_rig
     from .simulate import EXCITATIONS, n_samples, simulate_experiment
@@ -490,7 +491,8 @@ def design(
 
     Beside the lab's controller:  rip design linear.npz -o gains.npz --discrete --compare configs/controllers/qube_decar_pd.yaml
     """
-    from .artefacts import atomic_write, save_artefact
+    from .artefacts import save_artefact
+    from .transaction import atomic_write
     from .design import design_from_file
     from .swingup_design import check_swingup_options, swingup_for_run
 
@@ -671,7 +673,7 @@ def verify(
 
     The lab's own controller on an identified model:  rip verify configs/controllers/qube_decar_pd.yaml --rig configs/qube_servo2.yaml --model rho.npz --monte-carlo 200
     """
-    from .artefacts import atomic_write
+    from .transaction import atomic_write
     from .controller import is_controller_file
     from .verify import Limits, plot_format, plot_nominal, verify_controller_file, verify_files
 
@@ -737,11 +739,11 @@ def _given(ctx, name: str) -> bool:
 
 
 def _check_verify_memory(rig_file, duration: float, monte_carlo: int, n_x0: int, chunk_size: int) -> None:
-    """Refuse a verification that cannot fit in memory before it starts (estimate: artefacts.py).
+    """Refuse a verification that cannot fit in memory before it starts (estimate: inputs.py).
 
     The Monte Carlo plants run a chunk at a time, so only one chunk's runs are in memory at once.
     """
-    from .artefacts import VERIFY_BYTES_PER_RECORDED_SAMPLE, VERIFY_BYTES_PER_RUN, check_memory
+    from .inputs import VERIFY_BYTES_PER_RECORDED_SAMPLE, VERIFY_BYTES_PER_RUN, check_memory
     from .errors import InputError
     from .simulate import n_samples
 
@@ -832,7 +834,7 @@ def sweep(
     ranges = {name: parse_range(text, f"--{name}") for name, text in
               (("q1", q1), ("q2", q2), ("q3", q3), ("q4", q4), ("r", r)) if text is not None}
     if designs is not None:
-        from .artefacts import read_input_bytes
+        from .inputs import read_input_bytes
 
         if ranges:
             raise InputError("give either --designs FILE.csv or weight ranges (--q1 … --r), not both")
@@ -863,7 +865,7 @@ def _verify_hanging(ctx, out, parts, options: dict) -> None:
 
     Every option of verify acts here or is refused (docs/contract.md, rip verify).
     """
-    from .artefacts import atomic_write
+    from .transaction import atomic_write
     from .errors import InputError
     from .montecarlo import check_chunk_size
     from .swingup_checks import BALANCE_TIME, SwingUpLimits
@@ -963,7 +965,7 @@ def report(
 
     Example:  rip report --gains gains.npz --rig configs/qube_servo2.yaml --model rho.npz --verify verify.json -o report.html
     """
-    from .artefacts import atomic_write
+    from .transaction import atomic_write
     from .errors import InputError
     from .report import report_files
 

@@ -2,7 +2,7 @@
 
 A file is recognised by its first bytes (its magic number), never by its name alone, and
 decompressed with the standard library in chunks against the run's input limit
-(:func:`rip_cli.artefacts.max_input_bytes`), which applies to the *decompressed* bytes: a
+(:func:`rip_cli.inputs.max_input_bytes`), which applies to the *decompressed* bytes: a
 decompression bomb is refused as soon as it passes the limit, with bounded memory. The
 bytes as stored are what provenance records (their sha256); only the reader sees the
 decompressed ones.
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import io
 
-from .artefacts import compression_of, max_input_bytes, read_limited
+from .inputs import compression_of, max_input_bytes, read_limited
 from .errors import InputError
 
 #: Name endings of the compressed logs a folder of logs is read for, beside ``.csv``.

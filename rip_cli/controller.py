@@ -211,7 +211,7 @@ def is_controller_file(path: str | Path) -> bool:
     Unreadable or unparseable files answer ``False``: the loader the caller then uses
     names what is wrong with them.
     """
-    from .artefacts import describe_content, read_input_bytes
+    from .inputs import describe_content, read_input_bytes
     from .yamlio import load_yaml
 
     if str(path) == "-":
@@ -246,7 +246,7 @@ def load_controller(path: str | Path, *, max_bytes: int | None = None) -> Contro
         artefact, a log: named as such), or keys are unknown, missing or out of range
         (all of them in one message).
     """
-    from .artefacts import note_warnings
+    from .transaction import note_warnings
     from .rig import read_yaml_file
 
     doc, _ = read_yaml_file(path, "controller file", "a YAML controller file", max_bytes)

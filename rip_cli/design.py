@@ -23,7 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .artefacts import Provenance, read_input_bytes
+from .artefacts import Provenance
+from .inputs import read_input_bytes
 from .defaults import LQR_Q, LQR_R
 from .errors import DesignError, InputError
 from .export import c_header, export_requirements

@@ -70,7 +70,7 @@ def check_local_workers(workers: int) -> None:
     :data:`WORKER_BYTES`. RIP_MAX_WORKERS raises the core bound, RIP_MAX_MEMORY_MB the
     memory figure.
     """
-    from .artefacts import check_memory, env_limit
+    from .inputs import check_memory, env_limit
 
     cores = usable_cores()
     cap = int(env_limit("RIP_MAX_WORKERS", cores, "worker processes"))
@@ -134,7 +134,7 @@ def connect(address: str) -> Iterator["DaskExecutor"]:
             local = True
         else:
             local = False
-            from .artefacts import env_limit
+            from .inputs import env_limit
 
             where = f"--dask {address.strip()}"
             try:

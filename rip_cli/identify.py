@@ -1970,7 +1970,8 @@ def identify_logs(
     InputError
         Unreadable logs, the same data twice, stdin twice, bad options.
     """
-    from .artefacts import Provenance, read_input_bytes
+    from .artefacts import Provenance
+    from .inputs import read_input_bytes
     from .logs import LogOptions, expand_log_paths, read_log
 
     options = (log_options or LogOptions()).validate()
@@ -2191,7 +2192,8 @@ def read_identified_logs(model_path, paths: Sequence[str]):
     warnings : list of str
         Logs that are not among the model's inputs (by sha256).
     """
-    from .artefacts import load_artefact, read_input_bytes, sha256_bytes
+    from .artefacts import load_artefact
+    from .inputs import read_input_bytes, sha256_bytes
     from .logs import LogOptions, expand_log_paths, read_log
 
     meta = load_artefact(model_path, "rip.rho/1").meta

@@ -25,7 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .artefacts import Provenance, load_artefact, load_rho, read_input_bytes
+from .artefacts import Provenance, load_artefact, load_rho
+from .inputs import read_input_bytes
 from .errors import InputError
 from .feedback import close_inner_loop, from_artefact
 from .model import RHO_NAMES, consistency_problems

@@ -50,7 +50,7 @@ def read_csv_bytes(data: bytes, where: str):
     """
     import pandas as pd
 
-    from .artefacts import describe_content
+    from .inputs import describe_content
     from .compressed import decompressed
 
     data = decompressed(data, where)
@@ -274,7 +274,8 @@ def expand_log_paths(paths, option: str = "log") -> list[str]:
     import os
     import stat
 
-    from .artefacts import _size_text, env_limit
+    from .inputs import env_limit
+    from .messages import size_text
 
     most = int(env_limit("RIP_MAX_LOG_FILES", DEFAULT_MAX_LOG_FILES, "log files"))
     limit = int(min(env_limit("RIP_MAX_LOGS_MB", DEFAULT_MAX_LOGS_MB, "megabytes"), 1e9) * 2**20)
@@ -296,7 +297,7 @@ def expand_log_paths(paths, option: str = "log") -> list[str]:
         if len(out) + len(found) > most:
             raise InputError(f"{option} {text}: more than {most} log files; RIP_MAX_LOG_FILES=N raises the limit")
         if total > limit:
-            raise InputError(f"{option} {text}: the logs hold {_size_text(total)}, above the {_size_text(limit)} "
+            raise InputError(f"{option} {text}: the logs hold {size_text(total)}, above the {size_text(limit)} "
                              "limit for one run; RIP_MAX_LOGS_MB=N raises it")
         return sorted(found)
 

@@ -159,7 +159,7 @@ PLANTS_HINT = "raise the limit with RIP_MAX_PLANTS=N"
 
 def max_plants() -> int:
     """The plant cap of this run: RIP_MAX_PLANTS, else :data:`DEFAULT_MAX_PLANTS`."""
-    from .artefacts import env_limit
+    from .inputs import env_limit
 
     return int(min(env_limit("RIP_MAX_PLANTS", DEFAULT_MAX_PLANTS, "plants"), 2**62))
 

@@ -3,7 +3,7 @@
 :class:`Output` sends tables to the terminal, one JSON object to stdout (``--json``) or
 nothing (``--quiet``), warnings always to stderr, progress as a bar or as lines.
 :func:`run` wraps a command body in one output transaction
-(:class:`rip_cli.artefacts.Transaction`: outputs committed together once the body
+(:class:`rip_cli.transaction.Transaction`: outputs committed together once the body
 succeeded) and adds ``--strict`` and ``--max-input-mb``; a :class:`RipError` becomes one
 line on stderr and exit 1, Ctrl-C or SIGTERM exit 130 with nothing written. Exit codes:
 ``docs/contract.md``.
@@ -162,7 +162,7 @@ class Output:
 
     def _flush(self) -> None:
         """Warnings the core noted so far come first, before anything else this command prints."""
-        from .artefacts import current_transaction
+        from .transaction import current_transaction
 
         run = current_transaction()
         if run is not None:
@@ -178,7 +178,7 @@ class Output:
     def warn(self, message: str) -> None:
         from rich.markup import escape
 
-        from .artefacts import current_transaction
+        from .transaction import current_transaction
 
         run = current_transaction()
         if run is not None:
@@ -195,7 +195,7 @@ class Output:
         self._flush()
         if not self.json_mode:
             return
-        from .artefacts import current_transaction
+        from .transaction import current_transaction
 
         run = current_transaction()
         if run is None:
@@ -289,7 +289,7 @@ def run(body: Callable) -> Callable:
         import signal
         import warnings
 
-        from .artefacts import Transaction
+        from .transaction import Transaction
         from .errors import RipError
 
         previous = {}
@@ -422,7 +422,7 @@ def finish_streams() -> None:
 
 def claim_outputs(*outputs: tuple[str, Any], inputs: tuple = ()) -> None:
     """Check every output of a command (option, path) before any computation."""
-    from .artefacts import current_transaction
+    from .transaction import current_transaction
 
     run = current_transaction()
     if run is None:

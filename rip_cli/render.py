@@ -548,7 +548,7 @@ COMMAND_CHARS = 1000
 
 def lineage_rows(meta: dict, depth: int = 0) -> list[list[Any]]:
     """Rows of the chain that made an artefact: each parent's command and its inputs, indented."""
-    from .artefacts import clip_path
+    from .messages import clip_path
 
     rows = []
     for parent in meta.get("lineage", [])[:16]:
@@ -562,7 +562,7 @@ def lineage_rows(meta: dict, depth: int = 0) -> list[list[Any]]:
 
 
 def input_text(entry: dict) -> str:
-    from .artefacts import clip_path
+    from .messages import clip_path
 
     role = f" ({entry['role']})" if entry.get("role") else ""
     return (f"{clip_path(entry.get('path'), 400)}{role}  {entry.get('schema', 'file')}  "
@@ -573,7 +573,7 @@ def show_tables(artefact, artefact_file: str) -> list:
     """The tables of ``rip show``: provenance, its lineage, scalars, and every small array as a matrix."""
     import numpy as np
 
-    from .artefacts import clip_path
+    from .messages import clip_path
 
     meta = artefact.meta
     rows = [

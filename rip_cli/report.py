@@ -627,7 +627,7 @@ def _rederived(report: dict, where: str) -> tuple[bool, list[str]]:
     rate disagree): such a file is NOT VERIFIED, whatever it claims (docs/contract.md,
     rip report).
     """
-    from .artefacts import clip
+    from .messages import clip
     from .verify import _COMPARE
 
     problems, verdicts = [], []
@@ -1235,7 +1235,8 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
     InputError
         Logs without ``model``, unreadable or malformed files.
     """
-    from .artefacts import load_artefact, load_gains, read_input_bytes
+    from .artefacts import load_artefact, load_gains
+    from .inputs import read_input_bytes
     from .rig import load_rig
     from .plants import IdentifiedModel
 
@@ -1285,7 +1286,7 @@ def _model_logs(model_path, meta: dict, paths: list, role: str | None, notes: li
 
     ``columns``: the controller columns to read instead of the model's (another controller's logs).
     """
-    from .artefacts import read_input_bytes, sha256_bytes
+    from .inputs import read_input_bytes, sha256_bytes
     from .logs import LogOptions, read_log
 
     what = "log" if role is None else "validation log"

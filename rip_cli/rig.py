@@ -21,7 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from .artefacts import clip, describe_content, note_warnings, read_input_bytes
+from .inputs import describe_content, read_input_bytes
+from .messages import clip
+from .transaction import note_warnings
 from .errors import InputError
 from .model import consistency_problems
 from .validation import MAX_SAMPLE_TIME
@@ -206,7 +208,7 @@ def load_rig(path: str | Path) -> Rig:
 
 def read_yaml_file(path: str | Path, what: str, kind: str, max_bytes: int | None = None) -> tuple[Any, bytes]:
     """The parsed YAML document of ``path`` and its bytes, for a ``what`` (``"rig file"``)
-    whose :func:`~rip_cli.artefacts.describe_content` is ``kind`` (``"a YAML rig file"``);
+    whose :func:`~rip_cli.inputs.describe_content` is ``kind`` (``"a YAML rig file"``);
     ``max_bytes`` is a size limit of its own, below the run's input limit.
 
     Raises
@@ -215,12 +217,12 @@ def read_yaml_file(path: str | Path, what: str, kind: str, max_bytes: int | None
         The file is missing, too large, not UTF-8 or not YAML, or it is another kind of
         file (an artefact, a log, a rig file for a controller file...), named as such.
     """
-    from .artefacts import _size_text
+    from .messages import size_text
 
     where = f"{what} {path}"
     data = read_input_bytes(path, what)
     if max_bytes is not None and len(data) > max_bytes:
-        raise InputError(f"{where}: is {_size_text(len(data))}, above the {_size_text(max_bytes)} a {what} may have")
+        raise InputError(f"{where}: is {size_text(len(data))}, above the {size_text(max_bytes)} a {what} may have")
     found = describe_content(data)
     if found is not None and found not in (kind, "CSV text (an encoder log?)"):
         raise InputError(f"{where}: is {found}, not {kind} (arguments swapped?)")

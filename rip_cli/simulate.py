@@ -500,7 +500,8 @@ def simulate_experiment(
     """
     from pathlib import Path
 
-    from .artefacts import load_gains, read_input_bytes
+    from .artefacts import load_gains
+    from .inputs import read_input_bytes
     from .loop import gains_timing
 
     sensors: Sensors = rig.require("sensors", "simulate")

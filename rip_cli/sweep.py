@@ -27,7 +27,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from . import defaults as D
-from .artefacts import atomic_write
+from .transaction import atomic_write
 from .design import DEFAULT_Q, DEFAULT_R, analyse, design_for
 from .errors import DesignError, InputError
 from .linearize import augment_delay, linearize
@@ -47,7 +47,7 @@ DESIGNS_HINT = "raise the limit with RIP_MAX_DESIGNS=N"
 
 def max_designs() -> int:
     """The design cap of this run: RIP_MAX_DESIGNS, else :data:`MAX_DESIGNS`."""
-    from .artefacts import env_limit
+    from .inputs import env_limit
 
     return int(min(env_limit("RIP_MAX_DESIGNS", MAX_DESIGNS, "designs"), 2**62))
 

@@ -15,7 +15,9 @@ from html import escape
 
 import numpy as np
 
-from .artefacts import atomic_write, load_artefact, provenance_mismatch, read_input_bytes, sha256_bytes
+from .artefacts import load_artefact, provenance_mismatch
+from .inputs import read_input_bytes, sha256_bytes
+from .transaction import atomic_write
 from .defaults import SPREAD
 from .errors import InputError, RipError
 from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, gains_timing

@@ -496,7 +496,8 @@ def lineage_warning(gains_artefact, rig_file, model: IdentifiedModel | None = No
     model : IdentifiedModel, optional
         The identified model checked against instead.
     """
-    from .artefacts import provenance_mismatch, read_input_bytes, sha256_bytes
+    from .artefacts import provenance_mismatch
+    from .inputs import read_input_bytes, sha256_bytes
 
     if model is not None:
         return provenance_mismatch(gains_artefact, model.sha256, model.source)
@@ -915,7 +916,7 @@ def plot_format(path: str | Path) -> str:
 
 def plot_nominal(result: Verification, path: str | Path) -> None:
     """Draw beta, alpha and v against time for the nominal runs, with the limits; atomic write."""
-    from .artefacts import atomic_write
+    from .transaction import atomic_write
 
     fmt = plot_format(path)
     fig = nominal_figure(result)

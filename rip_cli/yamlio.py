@@ -31,7 +31,7 @@ NODES_HINT = "RIP_MAX_YAML_NODES=N raises the limit"
 
 def max_nodes() -> int:
     """The node limit of this run: RIP_MAX_YAML_NODES, else :data:`MAX_NODES`."""
-    from .artefacts import env_limit
+    from .inputs import env_limit
 
     return int(min(env_limit("RIP_MAX_YAML_NODES", MAX_NODES, "YAML values"), 2**40))
 #: Deepest nesting of mappings and sequences.

@@ -9,16 +9,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from rip_cli.artefacts import (
-    Provenance,
-    Transaction,
-    atomic_write,
-    check_memory,
-    load_artefact,
-    read_input_bytes,
-    save_artefact,
-    sha256_bytes,
-)
+from rip_cli.artefacts import Provenance, load_artefact, save_artefact
+from rip_cli.inputs import check_memory, read_input_bytes, sha256_bytes
+from rip_cli.transaction import Transaction, atomic_write
 from rip_cli.errors import InputError
 
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)

@@ -13,7 +13,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from rip_cli.artefacts import atomic_write
+from rip_cli.transaction import atomic_write
 from rip_cli.errors import InputError
 from rip_cli.output import EXIT_CHECK_FAILED, Output, claim_outputs, json_default, run
 

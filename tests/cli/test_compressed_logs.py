@@ -14,7 +14,7 @@ import sys
 import pytest
 from hypothesis import assume, given, settings, strategies as st
 
-from rip_cli.artefacts import compression_of
+from rip_cli.inputs import compression_of
 from rip_cli.compressed import decompressed
 from rip_cli.errors import InputError
 

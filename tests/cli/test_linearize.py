@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from rip_cli import linearize as lin
-from rip_cli.artefacts import load_artefact, save_artefact, sha256_bytes
+from rip_cli.artefacts import load_artefact, save_artefact
+from rip_cli.inputs import sha256_bytes
 
 from ..conftest import QUBE, SRV02
 

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from rip_cli import artefacts
-from rip_cli.artefacts import Transaction, atomic_write
+from rip_cli import transaction
+from rip_cli.transaction import Transaction, atomic_write
 
 from ..conftest import QUBE, run_rip
 
@@ -126,7 +126,7 @@ def test_a_late_failure_replaces_nothing(tmp_path, chain, monkeypatch):
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         real_fsync(fd)
 
-    monkeypatch.setattr(artefacts.os, "fsync", fsync)
+    monkeypatch.setattr(transaction.os, "fsync", fsync)
     res = run_rip("design", chain / "linear.npz", "-o", gains, "--export-c", header, "--rig", QUBE)
     assert res.exit_code == 1 and "No space left on device" in res.stderr and "no output was replaced" in res.stderr
     assert gains.read_bytes() == PREVIOUS and header.read_bytes() == PREVIOUS
@@ -236,7 +236,7 @@ def _failing_second_replace(monkeypatch, exc: BaseException):
                 raise exc
         real(src, dst)
 
-    monkeypatch.setattr(artefacts.os, "replace", replace)
+    monkeypatch.setattr(transaction.os, "replace", replace)
     return calls
 
 
