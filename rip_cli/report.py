@@ -665,7 +665,7 @@ class SampledLoop:
     delay: int
     A: np.ndarray
     B: np.ndarray
-    analysis: object  # rip_cli.design.LoopAnalysis
+    analysis: object  # rip_cli.stability.LoopAnalysis
     step: dict
     pulse: dict
 
@@ -676,7 +676,7 @@ class SampledLoop:
 
 def sampled_loop(rho, K, dt: float, delay: int) -> SampledLoop:
     """Margins, poles and responses of ``u = -K x`` on (9-18) of ``rho`` sampled at ``dt``."""
-    from .design import analyse
+    from .stability import analyse
     from .linearize import discretize, state_matrices
 
     A, B = state_matrices(rho)
@@ -1024,7 +1024,7 @@ def _held_out(page: _Page, validation, validation_segments) -> None:
 
 def _compared(page: _Page, K, loop: SampledLoop, spec) -> dict:
     """The lab's controller (a controller file's law as ``u = -K_rip x``) on the design's sampled loop."""
-    from .design import analyse
+    from .stability import analyse
     from .linearize import discretize
 
     K_lab = np.asarray(spec.rip_gains(), dtype=float).reshape(1, 4)
@@ -1053,7 +1053,7 @@ def _compared(page: _Page, K, loop: SampledLoop, spec) -> dict:
 
 
 def _design(page: _Page, K, loop: SampledLoop) -> None:
-    from .design import pole_damping
+    from .stability import pole_damping
 
     page.section("design", "Design, margins and poles")
     page.add(_table(["", "alpha", "beta", "alpha_dot", "beta_dot"], [["K (u = −K x)", *map(float, K[0])]]))

@@ -28,7 +28,8 @@ import numpy as np
 
 from . import defaults as D
 from .transaction import atomic_write
-from .design import DEFAULT_Q, DEFAULT_R, analyse, design_for
+from .design import DEFAULT_Q, DEFAULT_R, design_for
+from .stability import analyse
 from .errors import DesignError, InputError
 from .linearize import augment_delay, linearize
 from .logs import numeric_column, read_csv_bytes

@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rip_cli import design as D
+from rip_cli.stability import pole_damping
 from rip_cli import linearize as lin
 from rip_cli.artefacts import load_gains, save_artefact
 from rip_cli.errors import DesignError, InputError
@@ -170,10 +171,10 @@ def test_delay_margin_predicts_the_delay_that_destabilises(plants):
 
 
 def test_pole_damping_continuous_and_discrete():
-    zeta, wn = D.pole_damping([-3 + 4j, -2])
+    zeta, wn = pole_damping([-3 + 4j, -2])
     np.testing.assert_allclose(zeta, [0.6, 1.0])
     np.testing.assert_allclose(wn, [5.0, 2.0])
-    zeta_d, wn_d = D.pole_damping(np.exp(np.array([-3 + 4j, -2]) * DT), DT)
+    zeta_d, wn_d = pole_damping(np.exp(np.array([-3 + 4j, -2]) * DT), DT)
     np.testing.assert_allclose(zeta_d, [0.6, 1.0], rtol=1e-12)
     np.testing.assert_allclose(wn_d, [5.0, 2.0], rtol=1e-12)
 

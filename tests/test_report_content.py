@@ -78,7 +78,7 @@ def test_summary_answers_the_labs_questions(lab):
     assert "Clopper-Pearson" in page and f"{mc['passed']} of 12 plants pass" in page
     assert s["verify"]["source"].startswith(f"from {lab / 'verify.json'}")
     # margins of the sampled loop, as design computes them
-    from rip_cli.design import analyse
+    from rip_cli.stability import analyse
     from rip_cli.linearize import discretize, state_matrices
     from rip_cli.artefacts import load_gains
     from rip_cli.plants import IdentifiedModel
