@@ -33,7 +33,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from rip_cli.identify import LeastSquaresIdentifier  # noqa: E402
-from rip_cli.logs import LogOptions, format_log, read_log  # noqa: E402
+from rip_cli.csvtable import format_log
+from rip_cli.logs import LogOptions, read_log
 from rip_cli.rig import load_rig  # noqa: E402
 from rip_cli.simulate import excitation, n_samples, simulate_rig  # noqa: E402
 from timing import median_cpu  # noqa: E402

@@ -185,7 +185,7 @@ def simulate(
     """
     from .inputs import SIMULATE_BYTES_PER_SAMPLE, check_memory
     from .transaction import atomic_write
-    from .logs import format_log
+    from .csvtable import format_log
     from .rig import load_rig
     from .simulate import EXCITATIONS, n_samples, simulate_experiment
 

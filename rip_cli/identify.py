@@ -1972,7 +1972,8 @@ def identify_logs(
     """
     from .artefacts import Provenance
     from .inputs import read_input_bytes
-    from .logs import LogOptions, expand_log_paths, read_log
+    from .csvtable import expand_log_paths
+    from .logs import LogOptions, read_log
 
     options = (log_options or LogOptions()).validate()
     law = spec = None
@@ -2194,7 +2195,8 @@ def read_identified_logs(model_path, paths: Sequence[str]):
     """
     from .artefacts import load_artefact
     from .inputs import read_input_bytes, sha256_bytes
-    from .logs import LogOptions, expand_log_paths, read_log
+    from .csvtable import expand_log_paths
+    from .logs import LogOptions, read_log
 
     meta = load_artefact(model_path, "rip.rho/1").meta
     known = {entry.get("sha256") for entry in meta.get("inputs", [])}

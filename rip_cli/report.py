@@ -1293,7 +1293,7 @@ def _model_logs(model_path, meta: dict, paths: list, role: str | None, notes: li
     recorded = [entry for entry in meta.get("inputs", []) if isinstance(entry, dict) and not entry.get("schema")]
     fitted = {entry.get("sha256") for entry in recorded if entry.get("role") is None}
     if paths:
-        from .logs import expand_log_paths
+        from .csvtable import expand_log_paths
 
         chosen = [(path, read_input_bytes(path, what))
                   for path in expand_log_paths(paths, "--log" if role is None else "--validate")]

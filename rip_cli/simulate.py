@@ -105,7 +105,7 @@ def replay(data: bytes, where: str, n: int | None, dt: float) -> np.ndarray:
 
     ``n`` is the number of samples wanted (``None``: as long as the file).
     """
-    from .logs import check_time, numeric_column, read_csv_bytes
+    from .csvtable import check_time, numeric_column, read_csv_bytes
 
     frame = read_csv_bytes(data, where)
     t = numeric_column(frame, "t", where)

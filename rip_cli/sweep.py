@@ -32,7 +32,7 @@ from .design import DEFAULT_Q, DEFAULT_R, design_for
 from .stability import analyse
 from .errors import DesignError, InputError
 from .linearize import augment_delay, linearize
-from .logs import numeric_column, read_csv_bytes
+from .csvtable import numeric_column, read_csv_bytes
 from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, StateFeedback
 from .montecarlo import DEFAULT_CHUNK, MonteCarloSpec, PlantDraws, check_chunk_size, check_plants, run as run_monte_carlo
 from .simulate import n_samples

@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from rip_cli.feedback import Feedback
-from rip_cli.logs import format_log
+from rip_cli.csvtable import format_log
 from rip_cli.simulate import excitation, plan_dropouts, random_state
 
 from .conftest import numerical_linearization

@@ -25,7 +25,8 @@ from rip_cli.identify import (
     identify_logs,
     read_identified_logs,
 )
-from rip_cli.logs import LogOptions, Segment, format_log, read_log
+from rip_cli.csvtable import format_log
+from rip_cli.logs import LogOptions, Segment, read_log
 from rip_cli.model import RHO_NAMES
 from rip_cli.integrate import quantize
 from rip_cli.simulate import excitation, n_samples, simulate_rig

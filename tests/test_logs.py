@@ -10,7 +10,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from rip_cli.errors import InputError
-from rip_cli.logs import LogOptions, Segment, format_log, read_log
+from rip_cli.csvtable import format_log
+from rip_cli.logs import LogOptions, Segment, read_log
 
 
 def _csv(frame: pd.DataFrame) -> bytes:

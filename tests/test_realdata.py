@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from rip_cli.controller import check_columns, check_sample_time, load_controller
-from rip_cli.logs import LogOptions, read_csv_bytes, read_log
+from rip_cli.csvtable import read_csv_bytes
+from rip_cli.logs import LogOptions, read_log
 
 from .conftest import ROOT
 

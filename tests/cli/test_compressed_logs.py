@@ -67,7 +67,7 @@ def test_standard_input_may_be_compressed(rip, plain):
 
 
 def test_a_folder_reads_its_compressed_logs_too(rip, plain, tmp_path):
-    from rip_cli.logs import expand_log_paths
+    from rip_cli.csvtable import expand_log_paths
 
     log, _ = plain
     text = log.read_text()

@@ -17,7 +17,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from rip_cli.artefacts import save_artefact
-from rip_cli.logs import format_log
+from rip_cli.csvtable import format_log
 from rip_cli.rig import load_rig
 from rip_cli.simulate import excitation, simulate_rig
 

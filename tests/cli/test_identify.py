@@ -11,7 +11,7 @@ from hypothesis import settings
 from rip_cli.artefacts import load_artefact
 from rip_cli.differentiate import ButterworthDifference, SavitzkyGolay
 from rip_cli.identify import LeastSquaresIdentifier, relative_difference, identifier_from_meta, read_identified_logs
-from rip_cli.logs import format_log
+from rip_cli.csvtable import format_log
 from rip_cli.model import RHO_NAMES
 
 from ..conftest import QUBE
