@@ -6,21 +6,27 @@ nothing (``--quiet``), warnings always to stderr, progress as a bar or as lines.
 (:class:`rip_cli.transaction.Transaction`: outputs committed together once the body
 succeeded) and adds ``--strict`` and ``--max-input-mb``; a :class:`RipError` becomes one
 line on stderr and exit 1, Ctrl-C or SIGTERM exit 130 with nothing written. Exit codes:
-``docs/contract.md``.
+``docs/contract.md``. ``cli.py`` imports this module at its top, so Rich and NumPy are
+imported inside the functions that use them: ``rip --help`` loads neither.
 """
 
 from __future__ import annotations
 
 import contextlib
 import functools
+import inspect
 import json
+import os
 import re
+import signal
 import sys
+import warnings
 from typing import Any, Callable, Optional
 
 import typer
 
-from .errors import RipError
+from .errors import InputError, RipError
+from .transaction import Transaction, current_transaction
 
 #: ``rip verify`` ran and a check failed (its JSON is still printed).
 EXIT_CHECK_FAILED = 3
@@ -133,7 +139,6 @@ class Output:
 
     def __init__(self, json_mode: bool, quiet: bool, data_on_stdout: bool = False):
         if json_mode and data_on_stdout:
-            from .errors import InputError
 
             raise InputError("--json and '-o -' both want standard output; choose one")
         self.json_mode = json_mode
@@ -162,7 +167,6 @@ class Output:
 
     def _flush(self) -> None:
         """Warnings the core noted so far come first, before anything else this command prints."""
-        from .transaction import current_transaction
 
         run = current_transaction()
         if run is not None:
@@ -178,7 +182,6 @@ class Output:
     def warn(self, message: str) -> None:
         from rich.markup import escape
 
-        from .transaction import current_transaction
 
         run = current_transaction()
         if run is not None:
@@ -195,7 +198,6 @@ class Output:
         self._flush()
         if not self.json_mode:
             return
-        from .transaction import current_transaction
 
         run = current_transaction()
         if run is None:
@@ -282,15 +284,10 @@ def run(body: Callable) -> Callable:
     when the body has returned (or ``verify`` exits 3): a failure, a warning under
     ``--strict``, Ctrl-C or SIGTERM (exit 130) writes nothing.
     """
-    import inspect
 
     @functools.wraps(body)
     def wrapper(*args, strict: bool = False, max_input_mb: Optional[float] = None, **kwargs):
-        import signal
-        import warnings
 
-        from .transaction import Transaction
-        from .errors import RipError
 
         previous = {}
         transaction = None
@@ -316,18 +313,15 @@ def run(body: Callable) -> Callable:
                         raise
                     code = exc.exit_code
                 except RecursionError:
-                    from .errors import InputError
 
                     raise InputError("an input is nested too deeply to be read") from None
                 except MemoryError:
-                    from .errors import InputError
 
                     advice = MEMORY_ADVICE.get(body.__name__, "give it smaller inputs")
                     raise InputError(f"the run needs more memory than this machine has; {advice}") from None
                 except OSError as exc:
                     # Every file rip reads or writes names its own failure; one that escapes
                     # still gets one line, never a traceback.
-                    from .errors import InputError
 
                     where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
                     raise InputError(f"{where}{exc.strerror or exc}") from None
@@ -408,7 +402,6 @@ def finish_streams() -> None:
     What a run printed was flushed and checked already (a failure is its exit 1); this
     only keeps Python's shutdown from printing "Exception ignored … BrokenPipeError".
     """
-    import os
 
     for stream in (sys.stdout, sys.stderr):
         if stream is None:
@@ -422,7 +415,6 @@ def finish_streams() -> None:
 
 def claim_outputs(*outputs: tuple[str, Any], inputs: tuple = ()) -> None:
     """Check every output of a command (option, path) before any computation."""
-    from .transaction import current_transaction
 
     run = current_transaction()
     if run is None:

@@ -2,7 +2,8 @@
 
 Each function takes what a command's core call returned (mostly its ``to_dict()``, the
 ``--json`` output) and returns rich renderables; nothing here computes a result or
-prints. Rich is imported inside the functions, so ``rip --help`` does not load it.
+prints. ``cli.py`` imports this module at its top, so Rich, NumPy and the core modules
+are imported inside the functions that use them: ``rip --help`` loads none of them.
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ import math
 from typing import Any
 
 from .defaults import VELOCITY_CUTOFF_HZ
+from .messages import clip_path
+from .validation import finite_or_none
 
 
 def table(title, columns: list, rows: list[list[Any]]):
@@ -306,7 +309,6 @@ def json_array(value):
 def nan_to_none(value):
     if isinstance(value, list):
         return [nan_to_none(v) for v in value]
-    from .validation import finite_or_none
 
     return finite_or_none(value)
 
@@ -548,7 +550,6 @@ COMMAND_CHARS = 1000
 
 def lineage_rows(meta: dict, depth: int = 0) -> list[list[Any]]:
     """Rows of the chain that made an artefact: each parent's command and its inputs, indented."""
-    from .messages import clip_path
 
     rows = []
     for parent in meta.get("lineage", [])[:16]:
@@ -562,7 +563,6 @@ def lineage_rows(meta: dict, depth: int = 0) -> list[list[Any]]:
 
 
 def input_text(entry: dict) -> str:
-    from .messages import clip_path
 
     role = f" ({entry['role']})" if entry.get("role") else ""
     return (f"{clip_path(entry.get('path'), 400)}{role}  {entry.get('schema', 'file')}  "
@@ -573,7 +573,6 @@ def show_tables(artefact, artefact_file: str) -> list:
     """The tables of ``rip show``: provenance, its lineage, scalars, and every small array as a matrix."""
     import numpy as np
 
-    from .messages import clip_path
 
     meta = artefact.meta
     rows = [

@@ -9,7 +9,7 @@ import subprocess
 
 import pytest
 
-from rip_cli.report import MARGIN_HEADER
+from rip_cli.report_checks import MARGIN_HEADER
 
 from .conftest import QUBE
 

@@ -104,7 +104,7 @@ def test_summary_answers_the_labs_questions(lab):
 
 def test_sampled_responses_known_answer():
     """x+ = Ad x + Bd (u + d), u = -K (x - r): the step reaches r, the pulse decays."""
-    from rip_cli.report import PULSE_S, STEP_RAD, sampled_responses
+    from rip_cli.report_loop import PULSE_S, STEP_RAD, sampled_responses
 
     # An arm alone (double integrator, ZOH at dt) under PD: linear and exactly computable.
     dt = 0.01
@@ -254,7 +254,7 @@ def test_screenshot_shows_the_verdict_and_the_pictures(lab, tmp_path):
 
 def test_a_loop_that_never_settles_stays_valid_json():
     """A marginal sampled loop: settling times are infinite, and the summary says null."""
-    from rip_cli.report import _scalars, sampled_responses
+    from rip_cli.report_loop import response_scalars, sampled_responses
 
     dt = 0.01
     Ad = np.eye(4)
@@ -263,7 +263,7 @@ def test_a_loop_that_never_settles_stays_valid_json():
     K = np.array([[0.0, 0.0, 0.0, 0.0]])  # no feedback: the arm never reaches the set point
     step, pulse = sampled_responses(Ad, Bd, K, dt)
     assert math.isinf(step["settling_time"])
-    merits = _scalars(step)
+    merits = response_scalars(step)
     assert merits["settling_time"] is None and "alpha" not in merits
     json.dumps(merits, allow_nan=False)
 

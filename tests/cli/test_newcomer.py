@@ -48,13 +48,13 @@ def test_a_monte_carlo_of_one_chunk_reports_progress_as_it_runs(chain):
     ({"name": "region", "value": 0.3, "limit": 0.2, "comparison": ">=", "unit": "rad"}, 0.5),
 ])
 def test_a_checks_margin_is_positive_when_it_passes_in_either_direction(check, expected):
-    from rip_cli.report import margin
+    from rip_cli.report_checks import margin
 
     assert margin(check) == pytest.approx(expected)
 
 
 def test_the_spectral_radius_has_no_margin_of_its_own():
-    from rip_cli.report import margin
+    from rip_cli.report_checks import margin
 
     assert margin({"name": "discrete_stability", "value": 0.992, "limit": 1.0, "comparison": "<", "unit": ""}) is None
 
