@@ -11,13 +11,21 @@ log's meaning gives them are :mod:`rip_cli.logs`'s.
 from __future__ import annotations
 
 import csv
+import glob
 import io
+import itertools
 import math
+import os
 import re
+import stat
 
 import numpy as np
+import pandas as pd
 
+from .compressed import decompressed
 from .errors import InputError
+from .inputs import describe_content, env_limit
+from .messages import size_text
 
 
 #: Field separators a logger may use, in the order preferred when several fit.
@@ -46,11 +54,6 @@ def read_csv_bytes(data: bytes, where: str):
     Raises :class:`InputError` for empty, binary or unparseable input, or another kind
     of file (an artefact, a rig file).
     """
-    import pandas as pd
-
-    from .inputs import describe_content
-    from .compressed import decompressed
-
     data = decompressed(data, where)
     if not data.strip():
         raise InputError(f"{where}: is empty")
@@ -170,8 +173,6 @@ def numeric_column(
     added to the message of a missing column (e.g. which option names it). A value
     whose magnitude exceeds ``limit`` (in the column's own units, ``unit``) is refused.
     """
-    import pandas as pd
-
     if column not in frame.columns:
         have = columns_text(frame)
         raise InputError(f"{where}: missing column '{column}' (columns present: {have}){hint}")
@@ -267,14 +268,6 @@ def expand_log_paths(paths, option: str = "log") -> list[str]:
         A folder without such files, a pattern that matches nothing, too many files
         or bytes (named with ``option``).
     """
-    import glob
-    import itertools
-    import os
-    import stat
-
-    from .inputs import env_limit
-    from .messages import size_text
-
     most = int(env_limit("RIP_MAX_LOG_FILES", DEFAULT_MAX_LOG_FILES, "log files"))
     limit = int(min(env_limit("RIP_MAX_LOGS_MB", DEFAULT_MAX_LOGS_MB, "megabytes"), 1e9) * 2**20)
     out: list[str] = []
@@ -321,8 +314,6 @@ def expand_log_paths(paths, option: str = "log") -> list[str]:
 
 def format_log(columns: dict[str, np.ndarray]) -> bytes:
     """CSV bytes of a log with the given columns (in order), full float precision."""
-    import pandas as pd
-
     # Adding 0.0 turns -0.0 (a quantized angle just below zero) into a plain 0.
     frame = pd.DataFrame({name: np.asarray(values) + 0.0 if np.asarray(values).dtype.kind == "f" else values
                           for name, values in columns.items()})

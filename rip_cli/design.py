@@ -19,10 +19,13 @@ call when Slycot is absent; crossover frequencies from polynomial roots, as
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
+from scipy.linalg import solve_continuous_are, solve_discrete_are
 
 from .artefacts import Provenance
+from .controller import load_controller
 from .defaults import LQR_Q, LQR_R
 from .errors import DesignError, InputError
 from .export import c_header, export_requirements
@@ -205,6 +208,7 @@ def _finish(K, method: str, A, B, dt, delay, settings, what: str, augmented=None
     ``augmented`` is the sampled model with its delay states, when the caller has it
     (a fractional delay needs the continuous model to sample: see :func:`delayed`).
     """
+
     K = _check_gain(K, N_STATES)
     if dt and delay:
         A, B = augmented if augmented is not None else augment_delay(A, B, delay)
@@ -266,8 +270,6 @@ def _riccati(A, B, Q, R, discrete: bool):
     InputError, DesignError
         Bad matrices or weights; an uncontrollable model; no stabilising solution.
     """
-    from scipy.linalg import solve_continuous_are, solve_discrete_are
-
     if discrete:
         label, names, what = "DLQR", ("Ad", "Bd"), "sampled linear model"
     else:
@@ -603,8 +605,6 @@ def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool 
     ------
     InputError, DesignError
     """
-    from pathlib import Path
-
     if lqr and poles is not None:
         raise InputError("--lqr and --poles ask for different designs; give one of them")
     if dt is not None:
@@ -625,8 +625,6 @@ def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool 
             export_requirements(rig)
     spec = None
     if compare is not None:
-        from .controller import load_controller
-
         spec = load_controller(compare)
     model, artefact = load_linear(linear_file)
     result = design_for(model, q=q, r=r, poles=poles, discrete=discrete, dt=dt)

@@ -28,6 +28,7 @@ from .csvtable import (
     row_label,
 )
 from .defaults import LOG_OPTIONS
+from .differentiate import encoder_step
 from .errors import InputError
 from .validation import check_sample_time
 
@@ -449,8 +450,6 @@ def find_dropouts(seg: Segment) -> list[Dropout]:
     list of Dropout
         In sample order; ``index`` is the first sample after the gap.
     """
-    from .differentiate import encoder_step
-
     n = len(seg)
     if n < 5:
         return []
@@ -504,6 +503,7 @@ def split_at_dropouts(segments) -> tuple[list[Segment], list[Dropout]]:
     dropouts : list of Dropout
         Every place found, in order.
     """
+
     pieces: list[Segment] = []
     dropouts: list[Dropout] = []
     for seg in segments:

@@ -15,6 +15,8 @@ import contextvars
 import errno
 import io
 import os
+import shutil
+import signal
 import stat
 import sys
 import tempfile
@@ -292,15 +294,11 @@ class Transaction:
             os.unlink(keep)
             os.link(final, keep)
         except OSError:
-            import shutil
-
             shutil.copy2(final, keep)
         return keep
 
     def _roll_back(self, replaced: list) -> list[str]:
         """Put back every file already replaced (signals held meanwhile); the ones that could not be."""
-        import signal
-
         failed = []
         held = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
         previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)

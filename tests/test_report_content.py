@@ -156,6 +156,25 @@ def test_verify_json_is_held_to_what_it_says(lab, tmp_path):
     assert any("check 'settled' was" in m and "re-run on these artefacts" in m for m in res.json()["mismatches"])
 
 
+def test_the_page_shows_what_the_verify_report_holds_and_says_what_it_recomputes(lab, tmp_path):
+    """The verification section describes the loop the file's checks ran on (its v_max here,
+    edited, so a mismatch), not the re-run's; the re-computed figures say so
+    (docs/contract.md, rip report)."""
+    saved = json.loads((lab / "verify.json").read_text())
+    saved["loop"]["v_max"] = 7.25
+    edited = tmp_path / "edited.json"
+    edited.write_text(json.dumps(saved))
+    res, out = report(lab, "--gains", lab / "gains.npz", "--model", lab / "rho.npz", "--verify", edited,
+                      name="edited.html")
+    assert res.exit_code == 0, res.stderr
+    assert any("ran with v_max = 7.25" in m for m in res.json()["mismatches"])
+    page = out.read_text()
+    assert "saturation at ±7.25 V" in page
+    for said in ("Computed here: the gains artefact stores K", "Re-computed here: the model artefact does not store",
+                 "The nominal runs are re-run here for this picture", f"held to those of <code>{edited}</code>"):
+        assert said in page, said
+
+
 @pytest.mark.parametrize("content, message", [
     (b"\xff\xfe", "not a JSON file"),
     (b"[1, 2]", "not a rip verify report"),
@@ -167,6 +186,7 @@ def test_verify_json_is_held_to_what_it_says(lab, tmp_path):
     ("K", "a rip verify report with missing or malformed entries"),
     ("value", "a rip verify report with missing or malformed entries"),
     ("worst", "a rip verify report with missing or malformed entries"),
+    ("v_max", "a rip verify report with missing or malformed entries"),
 ])
 def test_bad_verify_reports_are_named(lab, tmp_path, content, message):
     bad = tmp_path / "bad.json"
@@ -180,6 +200,8 @@ def test_bad_verify_reports_are_named(lab, tmp_path, content, message):
             saved["K"] = ["1", 2, 3, 4]
         elif content == "value":
             saved["checks"][0]["value"] = "big"
+        elif content == "v_max":  # the page shows the file's loop: its entries must be numbers
+            saved["loop"]["v_max"] = "12 V"
         else:
             saved["monte_carlo"]["worst"]["values"]["upright"] = [1]
         content = json.dumps(saved).encode()
