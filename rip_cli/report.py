@@ -112,7 +112,6 @@ def build_report(
     monte_carlo: int = REPORT_MONTE_CARLO,
     spread: float | None = None,
     seed: int = SEED,
-    filter_cutoff: float | None = None,
     identifier=None,
     notes: list[str] | None = None,
     progress=None,
@@ -137,14 +136,14 @@ def build_report(
     validation_segments : list of Segment, optional
         Held-out log(s) the model was not fitted to, for the prediction fit.
     verify_report : dict, optional
-        ``rip verify --report`` JSON: its checks and Monte Carlo are reported, its
-        nominal runs re-run for the pictures (and held to its numbers). Without it,
+        ``rip verify --report`` JSON: its checks, Monte Carlo, limits, loop and initial
+        states are reported, its nominal runs re-run for the pictures (and held to its
+        numbers). Without it,
         verify runs here with ``duration``, ``velocity_cutoff``, ``monte_carlo``,
         ``spread`` and ``seed``.
-    filter_cutoff : Hz, the identification's regressor filter (default: identify's).
     identifier : LeastSquaresIdentifier, optional
         The identifier ``rip identify`` used (:func:`rip_cli.identify.identifier_from_meta`);
-        it rebuilds the fit exactly. Default: one with ``filter_cutoff``.
+        it rebuilds the fit exactly. Default: identify's default identifier.
     notes : list of str
         Remarks of the CLI (e.g. logs found from the model's meta), shown in the summary.
     progress : callable, optional
@@ -178,10 +177,7 @@ def build_report(
     step()
     equations = []
     if model is not None and segments:
-        if identifier is None:
-            identifier = LeastSquaresIdentifier() if filter_cutoff is None else LeastSquaresIdentifier(
-                cutoff_hz=filter_cutoff)
-        equations = identifier.equations(segments, model.rho)
+        equations = (identifier or LeastSquaresIdentifier()).equations(segments, model.rho)
     swingup = report_section(K, gains_artefact, rig, model, seed=seed)
     step()
     # The loop as the rig runs it (the run's: the rig's sample time, its or the model's delay).
