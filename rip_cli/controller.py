@@ -32,9 +32,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from .defaults import VELOCITY_CUTOFF_HZ
-from .artefacts import describe_content, note_warnings, read_input_bytes
 from .errors import InputError
+from .inputs import describe_content, read_input_bytes
 from .rig import MAX_DELAY, MIN_SAMPLE_TIME, PLAUSIBLE, Problems, clipped, no_unknown_keys, read_number, read_yaml_file
+from .transaction import note_warnings
 from .validation import MAX_SAMPLE_TIME, parse_angle
 from .yamlio import load_yaml
 

@@ -1970,8 +1970,10 @@ def identify_logs(
     InputError
         Unreadable logs, the same data twice, stdin twice, bad options.
     """
-    from .artefacts import Provenance, read_input_bytes
-    from .logs import LogOptions, expand_log_paths, read_log
+    from .artefacts import Provenance
+    from .inputs import read_input_bytes
+    from .csvtable import expand_log_paths
+    from .logs import LogOptions, read_log
 
     options = (log_options or LogOptions()).validate()
     law = spec = None
@@ -2191,8 +2193,10 @@ def read_identified_logs(model_path, paths: Sequence[str]):
     warnings : list of str
         Logs that are not among the model's inputs (by sha256).
     """
-    from .artefacts import load_artefact, read_input_bytes, sha256_bytes
-    from .logs import LogOptions, expand_log_paths, read_log
+    from .artefacts import load_artefact
+    from .inputs import read_input_bytes, sha256_bytes
+    from .csvtable import expand_log_paths
+    from .logs import LogOptions, read_log
 
     meta = load_artefact(model_path, "rip.rho/1").meta
     known = {entry.get("sha256") for entry in meta.get("inputs", [])}

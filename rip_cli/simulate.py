@@ -19,10 +19,11 @@ from .defaults import (
     AMPLITUDE_V, BAND_HZ, EXCITATION, HANGING_REST, NOISE_STD, SEED, SIMULATE_DURATION_S, SQUARE_FREQUENCY_HZ,
     VELOCITY_CUTOFF_HZ,
 )
-from .artefacts import load_gains, load_rho, read_input_bytes
+from .artefacts import load_gains, load_rho
+from .csvtable import check_time, numeric_column, read_csv_bytes
 from .errors import InputError, SimulationDiverged
 from .feedback import Feedback, from_artefact, parse_feedback_gains
-from .logs import check_time, numeric_column, read_csv_bytes
+from .inputs import read_input_bytes
 from .loop import ClosedLoop
 from .registry import LoopController, feedback_controller, load_controller_source, replay_controller
 from .rig import Rig, Sensors

@@ -27,11 +27,12 @@ from typing import Callable, Sequence
 import numpy as np
 
 from . import defaults as D
-from .artefacts import atomic_write
-from .design import DEFAULT_Q, DEFAULT_R, analyse, design_for
+from .transaction import atomic_write
+from .design import DEFAULT_Q, DEFAULT_R, design_for
+from .stability import analyse
 from .errors import DesignError, InputError
 from .linearize import augment_delay, linearize
-from .logs import numeric_column, read_csv_bytes
+from .csvtable import numeric_column, read_csv_bytes
 from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, StateFeedback
 from .montecarlo import DEFAULT_CHUNK, MonteCarloSpec, PlantDraws, check_chunk_size, check_plants, run as run_monte_carlo
 from .simulate import n_samples
@@ -47,7 +48,7 @@ DESIGNS_HINT = "raise the limit with RIP_MAX_DESIGNS=N"
 
 def max_designs() -> int:
     """The design cap of this run: RIP_MAX_DESIGNS, else :data:`MAX_DESIGNS`."""
-    from .artefacts import env_limit
+    from .inputs import env_limit
 
     return int(min(env_limit("RIP_MAX_DESIGNS", MAX_DESIGNS, "designs"), 2**62))
 

@@ -78,7 +78,7 @@ def test_summary_answers_the_labs_questions(lab):
     assert "Clopper-Pearson" in page and f"{mc['passed']} of 12 plants pass" in page
     assert s["verify"]["source"].startswith(f"from {lab / 'verify.json'}")
     # margins of the sampled loop, as design computes them
-    from rip_cli.design import analyse
+    from rip_cli.stability import analyse
     from rip_cli.linearize import discretize, state_matrices
     from rip_cli.artefacts import load_gains
     from rip_cli.plants import IdentifiedModel
@@ -104,7 +104,7 @@ def test_summary_answers_the_labs_questions(lab):
 
 def test_sampled_responses_known_answer():
     """x+ = Ad x + Bd (u + d), u = -K (x - r): the step reaches r, the pulse decays."""
-    from rip_cli.report import PULSE_S, STEP_RAD, sampled_responses
+    from rip_cli.report_loop import PULSE_S, STEP_RAD, sampled_responses
 
     # An arm alone (double integrator, ZOH at dt) under PD: linear and exactly computable.
     dt = 0.01
@@ -156,6 +156,25 @@ def test_verify_json_is_held_to_what_it_says(lab, tmp_path):
     assert any("check 'settled' was" in m and "re-run on these artefacts" in m for m in res.json()["mismatches"])
 
 
+def test_the_page_shows_what_the_verify_report_holds_and_says_what_it_recomputes(lab, tmp_path):
+    """The verification section describes the loop the file's checks ran on (its v_max here,
+    edited, so a mismatch), not the re-run's; the re-computed figures say so
+    (docs/contract.md, rip report)."""
+    saved = json.loads((lab / "verify.json").read_text())
+    saved["loop"]["v_max"] = 7.25
+    edited = tmp_path / "edited.json"
+    edited.write_text(json.dumps(saved))
+    res, out = report(lab, "--gains", lab / "gains.npz", "--model", lab / "rho.npz", "--verify", edited,
+                      name="edited.html")
+    assert res.exit_code == 0, res.stderr
+    assert any("ran with v_max = 7.25" in m for m in res.json()["mismatches"])
+    page = out.read_text()
+    assert "saturation at ±7.25 V" in page
+    for said in ("Computed here: the gains artefact stores K", "Re-computed here: the model artefact does not store",
+                 "The nominal runs are re-run here for this picture", f"held to those of <code>{edited}</code>"):
+        assert said in page, said
+
+
 @pytest.mark.parametrize("content, message", [
     (b"\xff\xfe", "not a JSON file"),
     (b"[1, 2]", "not a rip verify report"),
@@ -167,6 +186,7 @@ def test_verify_json_is_held_to_what_it_says(lab, tmp_path):
     ("K", "a rip verify report with missing or malformed entries"),
     ("value", "a rip verify report with missing or malformed entries"),
     ("worst", "a rip verify report with missing or malformed entries"),
+    ("v_max", "a rip verify report with missing or malformed entries"),
 ])
 def test_bad_verify_reports_are_named(lab, tmp_path, content, message):
     bad = tmp_path / "bad.json"
@@ -180,6 +200,8 @@ def test_bad_verify_reports_are_named(lab, tmp_path, content, message):
             saved["K"] = ["1", 2, 3, 4]
         elif content == "value":
             saved["checks"][0]["value"] = "big"
+        elif content == "v_max":  # the page shows the file's loop: its entries must be numbers
+            saved["loop"]["v_max"] = "12 V"
         else:
             saved["monte_carlo"]["worst"]["values"]["upright"] = [1]
         content = json.dumps(saved).encode()
@@ -254,7 +276,7 @@ def test_screenshot_shows_the_verdict_and_the_pictures(lab, tmp_path):
 
 def test_a_loop_that_never_settles_stays_valid_json():
     """A marginal sampled loop: settling times are infinite, and the summary says null."""
-    from rip_cli.report import _scalars, sampled_responses
+    from rip_cli.report_loop import response_scalars, sampled_responses
 
     dt = 0.01
     Ad = np.eye(4)
@@ -263,7 +285,7 @@ def test_a_loop_that_never_settles_stays_valid_json():
     K = np.array([[0.0, 0.0, 0.0, 0.0]])  # no feedback: the arm never reaches the set point
     step, pulse = sampled_responses(Ad, Bd, K, dt)
     assert math.isinf(step["settling_time"])
-    merits = _scalars(step)
+    merits = response_scalars(step)
     assert merits["settling_time"] is None and "alpha" not in merits
     json.dumps(merits, allow_nan=False)
 
