@@ -32,8 +32,9 @@ import numpy as np
 
 from .defaults import VELOCITY_CUTOFF_HZ
 from .errors import InputError
-from .rig import MAX_DELAY, MIN_SAMPLE_TIME, PLAUSIBLE, _clip, _no_unknown, _number, _Problems
-from .validation import MAX_SAMPLE_TIME, parse_angle
+from .options import INPUT_DELAY, SAMPLE_TIME
+from .rig import PLAUSIBLE, _clip, _no_unknown, _number, _Problems
+from .validation import parse_angle
 
 LAWS = ("pd", "state-feedback")
 VELOCITY_FILTERS = ("backward-euler", "matched", "tustin")
@@ -271,8 +272,8 @@ def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerS
         problems.add("missing required key 'sample_time' [s]")
     else:
         dt = _number(data["sample_time"], problems, "sample_time")
-        if dt is not None and not MIN_SAMPLE_TIME <= dt <= MAX_SAMPLE_TIME:
-            problems.add(f"'sample_time' must be between {MIN_SAMPLE_TIME:g} and {MAX_SAMPLE_TIME:g} s, got {dt:g}")
+        if dt is not None and not SAMPLE_TIME.accepts(dt):
+            problems.add(SAMPLE_TIME.refusal(dt, "'sample_time'"))
             dt = None
 
     angles = _mapping(data, "angles", problems) or {}
@@ -325,10 +326,8 @@ def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerS
             problems.add(f"'v_max' must be a positive clamp in V (or null: none), got {v_max:g}")
             v_max = None
     delay = data.get("delay", 0)
-    if isinstance(delay, bool) or not isinstance(delay, (int, float)) or not (
-            math.isfinite(delay) and 0 <= delay <= MAX_DELAY):
-        problems.add(f"'delay' must be a number of samples from 0 to {MAX_DELAY} (fractional allowed), "
-                     f"got {_clip(delay)}")
+    if not INPUT_DELAY.accepts(delay):
+        problems.add(INPUT_DELAY.refusal(delay, "'delay'"))
         delay = None
     voltage = data.get("voltage", "applied")
     if voltage not in VOLTAGES:

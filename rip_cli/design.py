@@ -922,7 +922,7 @@ def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool 
     if lqr and poles is not None:
         raise InputError("--lqr and --poles ask for different designs; give one of them")
     if dt is not None:
-        dt = check_sample_time(dt, "--dt")
+        dt = check_sample_time(dt)
     rig = None
     if export_c is not None:
         export_c = Path(export_c)

@@ -13,6 +13,7 @@ python-control's ``ControlDimension(ValueError)`` does: bad input is a
 class                  builtin                        raised when
 =====================  =============================  ====================================
 InputError             ValueError                     a file, key, column or option is unusable
+OptionError            ValueError (Input)             an option's value is outside its bounds
 DesignError            ValueError                     the model and the requested design admit no controller
 EstimationError        ArithmeticError                an estimate exists but cannot be trusted
 NumericalError         ArithmeticError                a computation failed numerically
@@ -24,9 +25,40 @@ SimulationDiverged     ArithmeticError (Numerical)    a simulated state overflow
 class RipError(Exception):
     """Base class of every error rip reports to its user (exit code 1)."""
 
+    def command_line_message(self) -> str:
+        """The message as the command line prints it (after ``rip: error:``)."""
+        return str(self)
+
 
 class InputError(RipError, ValueError):
     """A file, key, column or option holds something rip cannot use."""
+
+
+class OptionError(InputError):
+    """An option's value is outside what it accepts (``rip_cli.options``).
+
+    The message names the option by its field for a Python caller (``str``:
+    ``"monte_carlo must be ..."``) and by its flag on the command line
+    (:meth:`command_line_message`: ``"--monte-carlo must be ..."``).
+
+    Attributes
+    ----------
+    field, flag : str
+        The option's keyword in the core and its command-line flag.
+    detail : str
+        What follows the name: ``"must be a whole number of plants >= 0, got -5"``.
+    """
+
+    def __init__(self, field: str, flag: str, detail: str):
+        super().__init__(f"{field} {detail}")
+        self.field, self.flag, self.detail = field, flag, detail
+
+    def command_line_message(self) -> str:
+        return f"{self.flag} {self.detail}"
+
+    def __reduce__(self):
+        # Rebuilt from its parts, not from its message (a Dask worker's error is pickled).
+        return type(self), (self.field, self.flag, self.detail)
 
 
 class DesignError(RipError, ValueError):

@@ -47,6 +47,7 @@ from .defaults import (CLOSED_LOOP_CUTOFF_HZ as _CLOSED_LOOP_CUTOFF_HZ, DIFFEREN
                        FILTER_ORDER as _FILTER_ORDER, REFINE_WINDOW_S, VALIDATE_WINDOW_S)
 from .differentiate import DIFFERENTIATORS, Differentiator, SavitzkyGolay, encoder_step, make_differentiator
 from .errors import EstimationError, InputError
+from .options import FEEDBACK_VELOCITY_CUTOFF
 from .feedback import REFERENCES, VELOCITY_CUTOFF_HZ, Feedback
 from .model import RHO_NAMES, UNIFORM_ROD_RHO3, consistency_problems
 from .params import Estimator, json_params
@@ -437,9 +438,7 @@ class LeastSquaresIdentifier(Estimator):
             raise InputError("--feedback gives a known feedback and --estimate-feedback estimates one; give one of them")
         if self.feedback_about not in REFERENCES:
             raise InputError(f"--feedback-about must be one of {', '.join(REFERENCES)}, got {self.feedback_about!r}")
-        if not (isinstance(self.velocity_cutoff, (int, float)) and math.isfinite(self.velocity_cutoff)
-                and self.velocity_cutoff > 0):
-            raise InputError(f"--feedback-velocity-cutoff must be a positive frequency in Hz, got {self.velocity_cutoff!r}")
+        FEEDBACK_VELOCITY_CUTOFF.check(self.velocity_cutoff)
         if self.v_max is not None and not (math.isfinite(self.v_max) and self.v_max > 0):
             raise InputError(f"--v-max must be a positive voltage, got {self.v_max:g}")
         segments = check_segments(segments, "identify")

@@ -20,9 +20,9 @@ import math
 
 import numpy as np
 
-from .errors import InputError, SimulationDiverged
+from . import options
+from .errors import SimulationDiverged
 from .model import rho_accelerations
-from .rig import MAX_DELAY
 
 #: Longest integration step the default substeps allow [s]; at 1 ms RK4 tracks
 #: DOP853 to ~1e-8 rad over 10 s of full swings of the QUBE pendulum.
@@ -34,25 +34,18 @@ def default_substeps(sample_time: float) -> int:
     return max(1, math.ceil(sample_time / MAX_DEFAULT_STEP - 1e-9))
 
 
-#: Most RK4 steps per sample: beyond it a run costs hours and gains no accuracy.
-MAX_SUBSTEPS = 1000
-
-
 def check_run_options(sample_time: float, substeps: int | None = None, velocity_cutoff: float | None = None,
                       noise_std: float = 0.0) -> int:
     """Validate the options of a simulated run once; return the substeps to use.
 
-    Raises :class:`InputError` naming the option (``--substeps``, ``--velocity-cutoff``,
-    ``--noise-std``).
+    Raises :class:`~rip_cli.errors.OptionError` naming the option (``substeps``,
+    ``velocity_cutoff``, ``noise_std``; their flags on the command line).
     """
     substeps = default_substeps(sample_time) if substeps is None else substeps
-    if isinstance(substeps, bool) or int(substeps) != substeps or not 1 <= substeps <= MAX_SUBSTEPS:
-        raise InputError(f"--substeps must be at least 1 and at most {MAX_SUBSTEPS}, got {substeps}")
-    if velocity_cutoff is not None and not (math.isfinite(velocity_cutoff) and velocity_cutoff > 0):
-        raise InputError(f"--velocity-cutoff must be a positive frequency (Hz), got {velocity_cutoff:g}")
-    if not (math.isfinite(noise_std) and noise_std >= 0):
-        raise InputError(f"--noise-std must be zero or positive, got {noise_std:g}")
-    return int(substeps)
+    if velocity_cutoff is not None:
+        options.VELOCITY_CUTOFF.check(velocity_cutoff)
+    options.NOISE_STD.check(noise_std)
+    return options.SUBSTEPS.check(substeps)
 
 
 #: Velocity over which the smoothed Coulomb friction ``tanh(alpha_dot / width)`` turns [rad/s]:
@@ -145,10 +138,8 @@ def split_delay(delay) -> tuple[np.ndarray, np.ndarray]:
 
 
 def check_input_delay(delay) -> tuple[int, float]:
-    """An input delay in samples (fractional, 0 … MAX_DELAY) as ``(whole, fraction)``, or an InputError."""
-    if isinstance(delay, bool) or not (isinstance(delay, (int, float)) and math.isfinite(delay)
-                                       and 0 <= delay <= MAX_DELAY):
-        raise InputError(f"--input-delay must be a number of samples from 0 to {MAX_DELAY}, got {delay!r}")
+    """An input delay in samples (``options.INPUT_DELAY``) as ``(whole, fraction)``, or an InputError."""
+    options.INPUT_DELAY.check(delay)
     whole, fraction = split_delay(delay)
     return int(whole), float(fraction)
 

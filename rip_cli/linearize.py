@@ -29,7 +29,8 @@ from .artefacts import Provenance, load_artefact, load_rho, read_input_bytes
 from .errors import InputError
 from .feedback import close_inner_loop, from_artefact
 from .model import RHO_NAMES, consistency_problems
-from .rig import MAX_DELAY, load_rig
+from .options import INPUT_DELAY
+from .rig import load_rig
 from .validation import check_sample_time, finite_or_none
 
 STATE_NAMES = ("alpha", "beta", "alpha_dot", "beta_dot")
@@ -98,13 +99,13 @@ def _check_delay(delay, fractional: bool = False):
         value = float(delay)
     except (TypeError, ValueError):
         value = math.nan
-    if isinstance(delay, bool) or not (math.isfinite(value) and 0 <= value <= MAX_DELAY):
+    if isinstance(delay, bool) or not INPUT_DELAY.accepts(value):
         kind = "a number" if fractional else "a whole number"
-        raise InputError(f"input delay must be {kind} of samples, 0 to {MAX_DELAY}, got {delay!r}")
+        raise InputError(f"input delay must be {kind} of samples, 0 to {INPUT_DELAY.high:g}, got {delay!r}")
     if value.is_integer():
         return int(value)
     if not fractional:
-        raise InputError(f"input delay must be a whole number of samples, 0 to {MAX_DELAY}, got {delay!r} "
+        raise InputError(f"input delay must be a whole number of samples, 0 to {INPUT_DELAY.high:g}, got {delay!r} "
                          "(a fractional delay is in the sampled model of rip linearize, not yet in design: "
                          "give linearize --delay N)")
     return value
@@ -463,8 +464,8 @@ class LinearModel:
         if not dt > 0:
             raise InputError(f"artefact {artefact.path}: 'dt' must be positive, got {dt:g}")
         delay = float(artefact.array("delay", ())) if "delay" in artefact.arrays else 0.0
-        if not (math.isfinite(delay) and 0 <= delay <= MAX_DELAY):
-            raise InputError(f"artefact {artefact.path}: 'delay' must be a number of samples, 0 to {MAX_DELAY}, "
+        if not INPUT_DELAY.accepts(delay):
+            raise InputError(f"artefact {artefact.path}: 'delay' must be a number of samples, 0 to {INPUT_DELAY.high:g}, "
                              f"got {delay:g}")
         Ad = artefact.array("Ad", (N_STATES, N_STATES))
         Bd = artefact.array("Bd", (N_STATES, 1))
@@ -551,7 +552,7 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
     if delay and dt is None:
         raise InputError(f"--delay {delay:g} needs a sample time to count samples in: give --dt")
     if dt is not None:
-        dt = check_sample_time(dt, "--dt")
+        dt = check_sample_time(dt)
     model = linearize(rho, dt=dt, delay=delay or 0, notes=notes)
     if inner is not None:
         model = close_inner_loop(model, inner)

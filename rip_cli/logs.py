@@ -461,7 +461,7 @@ class LogOptions:
     def validate(self) -> "LogOptions":
         """Check every option once; raise :class:`InputError` naming the option."""
         if self.dt is not None:
-            check_sample_time(self.dt, "--dt")
+            check_sample_time(self.dt)
         for name, cpr in (("--alpha-cpr", self.alpha_cpr), ("--beta-cpr", self.beta_cpr)):
             if cpr is not None and not (math.isfinite(cpr) and cpr > 0):
                 raise InputError(f"{name} must be a positive number of counts per revolution, got {cpr:g}")

@@ -355,7 +355,7 @@ def run(body: Callable) -> Callable:
                     _print_json(pending, transaction.warnings)
             # One line, whatever a user's value put in the message (newlines, form feeds,
             # escape sequences).
-            message = " ".join(str(exc).split())
+            message = " ".join(exc.command_line_message().split())
             echo(f"rip: error: {message}", err=True)
             raise typer.Exit(1) from None
         except KeyboardInterrupt:

@@ -24,7 +24,7 @@ import numpy as np
 from .artefacts import clip, describe_content, note_warnings, read_input_bytes
 from .errors import InputError
 from .model import consistency_problems
-from .validation import MAX_SAMPLE_TIME
+from .options import INPUT_DELAY, SAMPLE_TIME
 from .yamlio import load_yaml
 
 #: Plant parameters in the order of docs/contract.md, with their units.
@@ -47,10 +47,6 @@ PLANT_KEYS = tuple(PLANT_UNITS)
 # frictions and the rotor inertia may be zero; B_M takes the sign the notes give it.
 _POSITIVE = {"J0", "J1", "m1", "L0", "l1", "k", "R", "g"}
 _NON_NEGATIVE = {"C0", "C1", "J_M"}
-#: Longest input delay [samples] (and, in validation.py, longest sample time): beyond
-#: them a value is a typo (ms for s), not a rig.
-MIN_SAMPLE_TIME = 1e-6
-MAX_DELAY = 100
 MAX_CPR = 10**9
 #: Longest rig name [characters]: it titles tables, plots and the report.
 MAX_NAME = 200
@@ -332,9 +328,8 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
             problems.add("missing required key 'sensors.sample_time' [s]")
         else:
             dt = _number(sensors_doc["sample_time"], problems, "sensors.sample_time")
-            if dt is not None and not MIN_SAMPLE_TIME <= dt <= MAX_SAMPLE_TIME:
-                problems.add(f"'sensors.sample_time' must be between {MIN_SAMPLE_TIME:g} and {MAX_SAMPLE_TIME:g} s, "
-                             f"got {dt:g}")
+            if dt is not None and not SAMPLE_TIME.accepts(dt):
+                problems.add(SAMPLE_TIME.refusal(dt, "'sensors.sample_time'"))
                 dt = None
         cprs = [_cpr(sensors_doc.get(key), problems, f"sensors.{key}") for key in ("alpha_cpr", "beta_cpr")]
         if dt is not None:
@@ -353,8 +348,9 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
         elif v_max is not None and math.isfinite(v_max):
             checked["actuator.v_max"] = v_max
         delay = actuator_doc.get("delay", 0)
-        if isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= MAX_DELAY:
-            problems.add(f"'actuator.delay' must be a whole number of samples, 0 to {MAX_DELAY}, got {_clip(delay)}")
+        if isinstance(delay, bool) or not isinstance(delay, int) or not INPUT_DELAY.accepts(delay):
+            problems.add(f"'actuator.delay' must be a whole number of samples, 0 to {INPUT_DELAY.high:g}, "
+                         f"got {_clip(delay)}")
             delay = None
         arm_limit = actuator_doc.get("arm_limit")
         if arm_limit is not None:

@@ -17,6 +17,7 @@ from .defaults import (
     AMPLITUDE_V, BAND_HZ, EXCITATION, HANGING_REST, NOISE_STD, SEED, SIMULATE_DURATION_S, SQUARE_FREQUENCY_HZ,
     VELOCITY_CUTOFF_HZ,
 )
+from . import options
 from .errors import InputError, SimulationDiverged
 from .integrate import check_input_delay, check_run_options, integrate, quantize
 from .rig import Actuator, Rig, Sensors
@@ -259,8 +260,7 @@ def _mode_summary(mode: np.ndarray, dt: float) -> dict:
 
 def n_samples(duration: float, dt: float) -> int:
     """Samples in a run of ``duration`` seconds at ``dt``; at least two, or an error."""
-    if not (math.isfinite(duration) and duration > 0):
-        raise InputError(f"--duration must be a positive number of seconds, got {duration:g}")
+    options.DURATION.check(duration)
     if duration / dt > 10 * MAX_SAMPLES:  # before int(): 1e308 s is no integer count of samples
         raise InputError(
             f"--duration {duration:g} s at {dt:g} s per sample is {duration / dt:.3g} samples; rip runs at most "

@@ -26,7 +26,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from . import defaults as D
+from . import defaults as D, options
 from .artefacts import atomic_write
 from .design import DEFAULT_Q, DEFAULT_R, analyse, design_for
 from .errors import DesignError, InputError
@@ -233,8 +233,7 @@ def sweep(
     """
     if not points:
         raise InputError("rip sweep needs at least one design")
-    if isinstance(monte_carlo, bool) or int(monte_carlo) != monte_carlo or monte_carlo < 1:
-        raise InputError(f"--monte-carlo must be a whole number of plants >= 1, got {monte_carlo!r}")
+    monte_carlo = options.SWEEP_MONTE_CARLO.check(monte_carlo)
     check_plants(len(points) * int(monte_carlo), f"--monte-carlo {monte_carlo} for each of {len(points)} designs")
     chunk_size = check_chunk_size(chunk_size or DEFAULT_CHUNK)
     sensors = rig.require("sensors", "sweep")
@@ -248,8 +247,7 @@ def sweep(
                velocity_cutoff=velocity_cutoff)  # checks the settings before any design
     if model is None:
         spread = D.SPREAD if spread is None else float(spread)
-        if not (math.isfinite(spread) and 0 <= spread < 1):
-            raise InputError(f"--spread must be a fraction in [0, 1), got {spread:g}")
+        spread = options.SPREAD.check(spread)
         rho, draws = rig.plant.rho(), PlantDraws("physical", plant=rig.plant, spread=spread)
     else:
         rho, draws = np.asarray(model.rho, dtype=float), PlantDraws("rho_cov", model=model)

@@ -17,6 +17,7 @@ import numpy as np
 
 from .artefacts import atomic_write, load_artefact, provenance_mismatch, read_input_bytes, sha256_bytes
 from .defaults import SPREAD
+from . import options
 from .errors import InputError, RipError
 from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, gains_timing
 from .montecarlo import DEFAULT_CHUNK, ChunkFailed, IncompleteMonteCarlo, check_chunk_size, clopper_pearson
@@ -212,14 +213,11 @@ def verify_swingup(
     duration = limits.catch_time + BALANCE_TIME if duration is None else duration
     n = n_samples(duration, dt)
     limits.validate((n - 1) * dt)
-    if isinstance(monte_carlo, bool) or int(monte_carlo) != monte_carlo or monte_carlo < 0:
-        raise InputError(f"--monte-carlo must be a whole number of plants >= 0, got {monte_carlo!r}")
-    monte_carlo = int(monte_carlo)
+    monte_carlo = options.MONTE_CARLO.check(monte_carlo)
     warnings: list[str] = list(loop.warnings)
     if model is None:
         spread = SPREAD if spread is None else float(spread)
-        if not (math.isfinite(spread) and 0 <= spread < 1):
-            raise InputError(f"--spread must be a fraction in [0, 1), got {spread:g}")
+        spread = options.SPREAD.check(spread)
         rho = rig.plant.rho()
         plant_info = {"kind": "physical", "rig": rig.name, "rig_file": rig.source}
     else:

@@ -11,9 +11,7 @@ from __future__ import annotations
 import math
 
 from .errors import InputError
-
-#: Longest sample time rip accepts for a sampled model or a log's --dt [s].
-MAX_SAMPLE_TIME = 1.0
+from .options import SAMPLE_TIME
 
 
 # --------------------------------------------------------------------------------------
@@ -28,21 +26,36 @@ def finite_or_none(value) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def check_sample_time(dt, name: str = "sample time dt", max_dt: float = MAX_SAMPLE_TIME) -> float:
-    """``dt`` as a float in (0, ``max_dt``] s.
+def check_sample_time(dt, name: str | None = None, max_dt: float | None = None) -> float:
+    """``dt`` as a float within :data:`rip_cli.options.SAMPLE_TIME`'s bounds [s].
+
+    Parameters
+    ----------
+    dt : float
+        The sample time [s].
+    name : str, optional
+        What the message calls it; by default the option (``dt``, ``--dt`` on the command line).
+    max_dt : float, optional
+        ``math.inf`` for a step measured from a time column, which need only be positive.
 
     Raises
     ------
     InputError
-        ``"--dt must be a positive number of seconds up to 1, got -1"``.
+        ``"--dt must be between 1e-06 and 1 s, got -1"`` (an :class:`~rip_cli.errors.OptionError`
+        without ``name``).
     """
+    if max_dt is None:
+        if name is None:
+            return SAMPLE_TIME.check(dt)
+        if not SAMPLE_TIME.accepts(dt):
+            raise InputError(SAMPLE_TIME.refusal(dt, name))
+        return float(dt)
     try:
         dt = float(dt)
     except (TypeError, ValueError):
         raise InputError(f"{name} must be a number of seconds, got {dt!r}") from None
     if not (math.isfinite(dt) and 0 < dt <= max_dt):
-        bound = f" up to {max_dt:g}" if math.isfinite(max_dt) else ""
-        raise InputError(f"{name} must be a positive number of seconds{bound}, got {dt:g}")
+        raise InputError(f"{name} must be a positive number of seconds, got {dt:g}")
     return dt
 
 

@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from .defaults import LIMITS, MONTE_CARLO, NOISE_STD, REGION_MAX_RAD, SEED, SPREAD, VERIFY_DURATION_S
+from . import options
 from .errors import InputError
 from .model import RHO_NAMES
 from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, Controller
@@ -662,9 +663,7 @@ def verify(
     n = n_samples(duration, dt)
     limits = limits or Limits()
     limits.validate((n - 1) * dt)  # the time of the last sample: the band must see one
-    if isinstance(monte_carlo, bool) or int(monte_carlo) != monte_carlo or monte_carlo < 0:
-        raise InputError(f"--monte-carlo must be a whole number of plants >= 0, got {monte_carlo!r}")
-    monte_carlo = int(monte_carlo)
+    monte_carlo = options.MONTE_CARLO.check(monte_carlo)
     if not (0 < region_max < FALLEN):
         raise InputError(f"--region-max must be a tilt between 0 and pi/2 rad, got {region_max:g}")
     warnings: list[str] = list(closed.warnings)
@@ -752,8 +751,7 @@ def _nominal(rig: Rig, model: IdentifiedModel | None, monte_carlo: int, spread, 
         warnings.append("--spread only shapes the Monte Carlo draws; without --monte-carlo N it is ignored")
     if model is None:
         spread = SPREAD if spread is None else float(spread)
-        if not (math.isfinite(spread) and 0 <= spread < 1):
-            raise InputError(f"--spread must be a fraction in [0, 1), got {spread:g}")
+        spread = options.SPREAD.check(spread)
         return rig.plant.rho(), {"kind": "physical", "rig": rig.name, "rig_file": rig.source}, spread
     if spread is not None and monte_carlo:
         warnings.append(

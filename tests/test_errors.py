@@ -33,5 +33,5 @@ def test_a_diverged_simulation_is_numerical_not_bad_input():
 def test_a_library_user_catches_bad_input_as_value_error(qube_rig):
     from rip_cli.simulate import simulate_rig
 
-    with pytest.raises(ValueError, match="--duration"):
+    with pytest.raises(ValueError, match="^duration must be a positive number of seconds"):
         simulate_rig(qube_rig, duration=-1.0, v=np.zeros(10))

@@ -142,11 +142,11 @@ def test_from_rig_names_what_is_missing_or_wrong(qube_rig):
     assert ideal.actuator == Actuator() and ideal.delay == 0
     with pytest.raises(InputError, match=r"gain matrix K has shape \(1, 3\); expected"):
         ClosedLoop.from_rig(qube_rig, np.ones((1, 3)))
-    with pytest.raises(InputError, match="--velocity-cutoff"):
+    with pytest.raises(InputError, match="^velocity_cutoff must be a positive"):
         ClosedLoop.from_rig(qube_rig, K_QUBE, velocity_cutoff=-1.0)
-    with pytest.raises(InputError, match="--substeps"):
+    with pytest.raises(InputError, match="^substeps must be a whole number"):
         ClosedLoop.from_rig(qube_rig, K_QUBE, substeps=0)
-    with pytest.raises(InputError, match="--noise-std"):
+    with pytest.raises(InputError, match="^noise_std must be zero or positive"):
         ClosedLoop.from_rig(qube_rig, K_QUBE, noise_std=float("nan"))
     loop = ClosedLoop.from_rig(qube_rig, K_QUBE)
     assert loop.substeps == 2 and loop.settings()["v_max"] == 10.0

@@ -162,7 +162,7 @@ def test_noise_is_seeded(qube_rig):
 
 @pytest.mark.parametrize("duration", [0.0, -1.0, float("nan"), float("inf"), 0.001])
 def test_nonsense_durations(qube_rig, duration):
-    with pytest.raises(InputError, match="--duration"):
+    with pytest.raises(InputError, match="duration"):
         simulate_rig(qube_rig, duration, v=np.zeros(10))
 
 

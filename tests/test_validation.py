@@ -23,22 +23,19 @@ def test_finite_or_none():
 
 @pytest.mark.parametrize("dt", [0.0, -1.0, math.nan, math.inf, 1.5, "x"])
 def test_sample_time_names_the_input(dt):
-    with pytest.raises(InputError, match=r"^--dt must be a (positive )?number of seconds"):
+    with pytest.raises(InputError, match=r"^--dt must be between 1e-06 and 1 s"):
         V.check_sample_time(dt, "--dt")
 
 
 def test_every_sample_time_check_is_the_one():
     from rip_cli import linearize
     from rip_cli.logs import LogOptions
-    from rip_cli.rig import MAX_SAMPLE_TIME
-
-    assert MAX_SAMPLE_TIME == V.MAX_SAMPLE_TIME
     # linearize's and design's --dt are the one check: the same message as the logs'.
     for call in (lambda: linearize.linearize([2.0, 1.0, 0.3, 3.0, 0.01, 40.0, 300.0], dt=2.0), lambda: linearize.linearize_source(str(QUBE), dt=2.0)):
-        with pytest.raises(InputError, match=r"dt must be a positive number of seconds up to 1, got 2"):
+        with pytest.raises(InputError, match=r"^dt must be between 1e-06 and 1 s, got 2"):
             call()
     assert V.check_sample_time(0.002) == 0.002 and V.check_sample_time(1, max_dt=math.inf) == 1.0
-    with pytest.raises(InputError, match=r"--dt must be a positive number of seconds up to 1, got 2"):
+    with pytest.raises(InputError, match=r"^dt must be between 1e-06 and 1 s, got 2"):
         LogOptions(dt=2.0).validate()
 
 

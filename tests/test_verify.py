@@ -275,11 +275,11 @@ def test_core_rejects_bad_inputs(qube_rig, qube_K):
         verify(qube_K, qube_rig, x0=[[0, 0.4, 0, 0]])
     with pytest.raises(InputError, match="--settle-time"):
         verify(qube_K, qube_rig, duration=2.0)  # settles from 3 s by default
-    with pytest.raises(InputError, match="--spread"):
+    with pytest.raises(InputError, match="^spread must be a fraction"):
         verify(qube_K, qube_rig, monte_carlo=2, spread=1.5)
     with pytest.raises(InputError, match="--max-saturation"):
         verify(qube_K, qube_rig, limits=Limits(max_saturation=0.0))
-    with pytest.raises(InputError, match="--monte-carlo"):
+    with pytest.raises(InputError, match="^monte_carlo must be a whole number"):
         verify(qube_K, qube_rig, monte_carlo=-1)
     with pytest.raises(InputError, match="0,0.1,0,0: .* starts outside --max-beta 0.08"):
         verify(qube_K, qube_rig, limits=Limits(max_beta=0.08))  # the default tilts, too
