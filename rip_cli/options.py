@@ -37,6 +37,8 @@ from .errors import OptionError
 
 def _shown(value) -> str:
     """A refused value as the message shows it: a number by ``:g``, anything else by repr."""
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        return str(value)
     if isinstance(value, numbers.Real) and not isinstance(value, bool):
         return f"{value:g}"
     return repr(value)[:60]
@@ -121,8 +123,7 @@ DURATION = Option("duration", "--duration", D.SIMULATE_DURATION_S, "a positive n
                   low=0, low_open=True)
 VERIFY_DURATION = replace(DURATION, default=D.VERIFY_DURATION_S)
 #: Beyond 1000 steps a sample the step is far below what RK4 needs at any rig's rate.
-SUBSTEPS = Option("substeps", "--substeps", None, "a whole number of RK4 steps per sample from 1 to 1000",
-                  whole=True, low=1, high=1000)
+SUBSTEPS = Option("substeps", "--substeps", None, "at least 1 and at most 1000", whole=True, low=1, high=1000)
 VELOCITY_CUTOFF = Option("velocity_cutoff", "--velocity-cutoff", D.VELOCITY_CUTOFF_HZ,
                          "a positive frequency (Hz)", low=0, low_open=True)
 NOISE_STD = Option("noise_std", "--noise-std", D.NOISE_STD, "zero or positive (rad)", low=0)

@@ -144,7 +144,7 @@ def test_from_rig_names_what_is_missing_or_wrong(qube_rig):
         ClosedLoop.from_rig(qube_rig, np.ones((1, 3)))
     with pytest.raises(InputError, match="^velocity_cutoff must be a positive"):
         ClosedLoop.from_rig(qube_rig, K_QUBE, velocity_cutoff=-1.0)
-    with pytest.raises(InputError, match="^substeps must be a whole number"):
+    with pytest.raises(InputError, match="^substeps must be at least 1 and at most 1000"):
         ClosedLoop.from_rig(qube_rig, K_QUBE, substeps=0)
     with pytest.raises(InputError, match="^noise_std must be zero or positive"):
         ClosedLoop.from_rig(qube_rig, K_QUBE, noise_std=float("nan"))

@@ -10,10 +10,11 @@ from pathlib import Path
 import pytest
 import typer
 
-from rip_cli import cli, defaults as D
+from rip_cli import cli, cli_options, cli_verify, defaults as D
 from rip_cli.cli import app
 
-CLI_SOURCE = Path(cli.__file__).read_text()
+#: The command modules: the app with the model-building commands, the closed-loop ones, the shared options.
+CLI_SOURCES = {module.__name__: Path(module.__file__).read_text() for module in (cli, cli_verify, cli_options)}
 
 
 def _cli_defaults(command: str) -> dict:
@@ -113,22 +114,25 @@ def test_defaults_live_once():
     assert identify.CUTOFF_HZ == D.FILTER_CUTOFF_HZ and design.DEFAULT_Q == D.LQR_Q
     assert inspect.signature(refine.OutputErrorRefiner).parameters["window"].default == D.REFINE_WINDOW_S
     assert dataclasses.asdict(verify.Limits()) == D.LIMITS
-    # No literal 8.0, 0.5 s window or limit typed again in the command module.
-    tree = ast.parse(CLI_SOURCE)
-    numbers = {node.value for node in ast.walk(tree) if isinstance(node, ast.Constant)
-               and isinstance(node.value, float)}
-    assert not numbers & {8.0, 0.35, 0.02, 3.0, 0.95, 0.8, 20.0, 10.0, 0.05}, numbers
+    # No literal 8.0, 0.5 s window or limit typed again in the command modules.
+    for name, source in CLI_SOURCES.items():
+        numbers = {node.value for node in ast.walk(ast.parse(source)) if isinstance(node, ast.Constant)
+                   and isinstance(node.value, float)}
+        assert not numbers & {8.0, 0.35, 0.02, 3.0, 0.95, 0.8, 20.0, 10.0, 0.05}, (name, numbers)
 
 
 def test_commands_are_thin():
     """Each command parses, calls the core once, renders: no body over ~60 lines."""
-    tree = ast.parse(CLI_SOURCE)
     names = {c.callback.__name__ for c in app.registered_commands}
-    assert {"simulate", "identify", "linearize", "design", "show", "verify", "report"} <= names
-    for node in tree.body:
-        if isinstance(node, ast.FunctionDef) and node.name in names:
-            body = node.body[1:] if isinstance(node.body[0], ast.Expr) else node.body
-            assert body[-1].end_lineno - body[0].lineno + 1 <= 60, node.name
+    assert {"simulate", "identify", "linearize", "design", "show", "verify", "sweep", "report"} <= names
+    seen = set()
+    for source in CLI_SOURCES.values():
+        for node in ast.parse(source).body:
+            if isinstance(node, ast.FunctionDef) and node.name in names:
+                body = node.body[1:] if isinstance(node.body[0], ast.Expr) else node.body
+                assert body[-1].end_lineno - body[0].lineno + 1 <= 60, node.name
+                seen.add(node.name)
+    assert seen == names
 
 
 def test_differentiator_choices_and_help_come_from_the_registry(rip):
@@ -142,5 +146,5 @@ def test_differentiator_choices_and_help_come_from_the_registry(rip):
 
 
 def test_no_maths_in_the_cli():
-    source = CLI_SOURCE
-    assert "import math" not in source and "import numpy" not in source
+    for source in CLI_SOURCES.values():
+        assert "import math" not in source and "import numpy" not in source

@@ -94,7 +94,7 @@ def test_cli_refuses_a_digital_loop_that_the_delay_breaks(rip, tmp_path, linear)
         (("--poles", "-1,-2,-3,-4", "--q", "1,1,1,1"), "not both"),
         (("--poles", "-1,-2,-3,-4", "--lqr"), "--lqr and --poles"),
         (("--export-c", "gains.h"), "--export-c needs --rig"),
-        (("--dt", "-1"), "--dt must be a positive"),
+        (("--dt", "-1"), "--dt must be between 1e-06 and 1 s, got -1"),
     ],
 )
 def test_cli_option_errors(rip, tmp_path, linear, args, message):

@@ -71,7 +71,7 @@ def test_cli_errors(rip, tmp_path, qube_rig):
     res = rip("linearize", rho_path, "-o", tmp_path / "x.npz", "--delay", "2")
     assert res.exit_code == 1 and "--delay 2 needs a sample time" in res.stderr
     res = rip("linearize", QUBE, "-o", tmp_path / "x.npz", "--dt", "-0.1")
-    assert res.exit_code == 1 and "--dt must be a positive" in res.stderr
+    assert res.exit_code == 1 and "--dt must be between 1e-06 and 1 s" in res.stderr
     res = rip("linearize", tmp_path / "missing.npz", "-o", tmp_path / "x.npz")
     assert res.exit_code == 1 and "no such file" in res.stderr
     assert not (tmp_path / "x.npz").exists()
