@@ -358,7 +358,8 @@ def report(
     monte_carlo: int = spec_option(
         options.REPORT_MONTE_CARLO, "Without --verify: Monte Carlo plants of the verify run.", metavar="N",
     ),
-    spread: Optional[float] = spec_option(options.SPREAD, metavar="F", help="Without --verify: as rip verify --spread."),
+    spread: Optional[float] = spec_option(options.SPREAD, metavar="F",
+                                          help=f"Without --verify: as rip verify --spread (default {D.SPREAD:g})."),
     seed: int = SEED_OPTION,
     compare: Optional[Path] = typer.Option(
         None, "--compare", metavar="CTRL.yaml", help="Show a controller file's law (the lab's own) beside the design."
