@@ -34,6 +34,7 @@ from .cli_options import (
 )
 from .cli_verify import report, sweep, verify
 from .differentiate import DIFFERENTIATORS, differentiator_help
+from .errors import EstimationError
 from .output import Output, claim_outputs, echo, run
 from .validation import lookup_key, parse_angle, parse_floats, parse_state
 
@@ -328,7 +329,6 @@ def identify(
     Balancing logs under the lab's own controller:  rip identify data/qube2_decar_upright/ --alpha-col theta --beta-col alpha --v-col plant_input --controller configs/controllers/qube_decar_pd.yaml --refine -o rho.npz
     """
     from .artefacts import save_artefact
-    from .errors import EstimationError
     from .identify import identify_logs
     from .logs import LogOptions
 

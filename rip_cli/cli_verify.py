@@ -23,6 +23,7 @@ from .cli_options import (
     CHUNK_SIZE_OPTION, DASK_OPTION, JSON_OPTION, NO_QUANTIZE_OPTION, NOISE_STD_OPTION, QUIET_OPTION, SEED_OPTION,
     SUBSTEPS_OPTION, VELOCITY_CUTOFF_OPTION, VERIFY_DURATION_OPTION, given, spec_option,
 )
+from .errors import InputError
 from .output import EXIT_CHECK_FAILED, Output, claim_outputs, json_default, run
 from .validation import parse_state
 
@@ -115,8 +116,6 @@ def verify(
                                              ("--inner-loop", inner_loop),
                                              ("--velocity-cutoff", given(ctx, "velocity_cutoff"))) if wanted]
         if refused:
-            from .errors import InputError
-
             raise InputError(f"{', '.join(refused)} with a controller file ({gains}): the file describes the whole "
                              "controller (its filter in 'velocity'); these options are for gains artefacts")
     if any(part.lower() == "hanging" for part in parts):
@@ -235,7 +234,6 @@ def sweep(
 
     Example:  rip sweep --rig configs/qube_servo2.yaml --q1 0.5:50:5log --q2 10:500:10log --monte-carlo 1000 -o sweep.csv --plot pareto.png
     """
-    from .errors import InputError
     from .montecarlo import check_chunk_size
     from .rig import load_rig
     from .sweep import grid, parse_range, plot_pareto, read_designs, sweep as run_sweep, table_format, write_table
@@ -282,7 +280,6 @@ def _verify_hanging(ctx, out, parts, options: dict) -> None:
     Every option of verify acts here or is refused (docs/contract.md, rip verify).
     """
     from .artefacts import atomic_write
-    from .errors import InputError
     from .montecarlo import check_chunk_size
     from .swingup_checks import BALANCE_TIME, SwingUpLimits
     from .swingup_verify import plot_swingup, verify_hanging_files
@@ -378,7 +375,6 @@ def report(
     Example:  rip report --gains gains.npz --rig configs/qube_servo2.yaml --model rho.npz --verify verify.json -o report.html
     """
     from .artefacts import atomic_write
-    from .errors import InputError
     from .report import report_files
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))

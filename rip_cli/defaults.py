@@ -5,7 +5,11 @@ line builds its options from the same names, so ``rip identify --help`` shows th
 :func:`rip_cli.identify.identify` uses. Plain Python only: the CLI imports this module
 to build its options without loading NumPy (``rip --help`` stays fast).
 
-A test (``tests/cli/test_commands.py``) holds every CLI default to its core default.
+The bounds and messages of the options rip checks are in :mod:`rip_cli.options`, whose
+specs take their defaults from here: one place for each default, one for each check.
+Tests hold every CLI default to its core default (``tests/cli/test_commands.py``,
+``tests/test_options.py``) and to docs/contract.md's option tables
+(``tests/cli/test_contract_options.py``).
 """
 
 from __future__ import annotations

@@ -506,6 +506,7 @@ def simulate_experiment(
     sensors: Sensors = rig.require("sensors", "simulate")
     dt = sensors.sample_time
     n = n_samples(duration, dt)
+    seed = options.SEED.check(seed)
     if isinstance(x0, str):
         if x0.strip().lower() != "random":
             raise InputError(f"--x0 must be 4 numbers or 'random', got {x0!r}")

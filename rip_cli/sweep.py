@@ -234,6 +234,7 @@ def sweep(
     if not points:
         raise InputError("rip sweep needs at least one design")
     monte_carlo = options.SWEEP_MONTE_CARLO.check(monte_carlo)
+    seed = options.SEED.check(seed)
     check_plants(len(points) * int(monte_carlo), f"--monte-carlo {monte_carlo} for each of {len(points)} designs")
     chunk_size = check_chunk_size(chunk_size or DEFAULT_CHUNK)
     sensors = rig.require("sensors", "sweep")

@@ -214,6 +214,7 @@ def verify_swingup(
     n = n_samples(duration, dt)
     limits.validate((n - 1) * dt)
     monte_carlo = options.MONTE_CARLO.check(monte_carlo)
+    seed = options.SEED.check(seed)
     warnings: list[str] = list(loop.warnings)
     if model is None:
         spread = SPREAD if spread is None else float(spread)

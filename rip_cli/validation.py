@@ -2,7 +2,8 @@
 
 Every helper names the offending input the way python-control's helpers do ("matrix B
 has 3 rows; expected 4") and raises :class:`~rip_cli.errors.InputError`; the core and
-the command line call these instead of writing their own copy. Parsing of option text
+the command line call these instead of writing their own copy. An option's own bounds
+are its spec's, in :mod:`rip_cli.options` (the sample time's among them). Parsing of option text
 lives here too: nothing a user types is evaluated.
 """
 

@@ -664,6 +664,7 @@ def verify(
     limits = limits or Limits()
     limits.validate((n - 1) * dt)  # the time of the last sample: the band must see one
     monte_carlo = options.MONTE_CARLO.check(monte_carlo)
+    seed = options.SEED.check(seed)
     if not (0 < region_max < FALLEN):
         raise InputError(f"--region-max must be a tilt between 0 and pi/2 rad, got {region_max:g}")
     warnings: list[str] = list(closed.warnings)

@@ -117,3 +117,18 @@ def test_the_command_line_options_are_built_from_the_specs():
         assert params[spec.flag].default == spec.default, (command, spec.flag)
     seed = {p.name: p for p in commands["verify"].params}["seed"]
     assert seed.min == options.SEED.low
+
+
+def test_the_core_refuses_a_seed_by_its_field(qube_rig):
+    """A library caller's bad seed is an OptionError, not NumPy's ValueError or TypeError."""
+    from rip_cli.simulate import simulate_experiment
+    from rip_cli.sweep import sweep
+    from rip_cli.verify import verify
+
+    K = np.array([[-2.23606798, 49.12081648, -1.85403551, 4.29413132]])
+    for seed in (-1, 1.5, "0"):
+        for call in (lambda: simulate_experiment(qube_rig, duration=1.0, seed=seed),
+                     lambda: verify(K, qube_rig, seed=seed, monte_carlo=2),
+                     lambda: sweep([{"K": K[0]}], qube_rig, seed=seed, monte_carlo=2)):
+            with pytest.raises(OptionError, match="^seed must be a whole number >= 0"):
+                call()
