@@ -207,8 +207,8 @@ def test_bad_logs_name_file_column_and_row(data, options, message):
 @pytest.mark.parametrize(
     "options, message",
     [
-        ({"dt": 0.0}, r"--dt must be a positive number"),
-        ({"dt": float("nan")}, r"--dt must be a positive number"),
+        ({"dt": 0.0}, r"^dt must be between 1e-06 and 1 s, got 0"),
+        ({"dt": float("nan")}, r"^dt must be between 1e-06 and 1 s, got nan"),
         ({"alpha_cpr": -5.0}, r"--alpha-cpr must be a positive number of counts"),
         ({"beta_sign": 2}, r"--beta-sign must be 1 or -1"),
         ({"v_sign": 0}, r"--v-sign must be 1 or -1"),
