@@ -19,6 +19,7 @@ from .defaults import (
     AMPLITUDE_V, BAND_HZ, EXCITATION, HANGING_REST, NOISE_STD, SEED, SIMULATE_DURATION_S, SQUARE_FREQUENCY_HZ,
     VELOCITY_CUTOFF_HZ,
 )
+from . import options
 from .artefacts import load_gains, load_rho
 from .csvtable import check_time, numeric_column, read_csv_bytes
 from .errors import InputError, SimulationDiverged
@@ -262,8 +263,7 @@ def _mode_summary(mode: np.ndarray, dt: float) -> dict:
 
 def n_samples(duration: float, dt: float) -> int:
     """Samples in a run of ``duration`` seconds at ``dt``; at least two, or an error."""
-    if not (math.isfinite(duration) and duration > 0):
-        raise InputError(f"--duration must be a positive number of seconds, got {duration:g}")
+    options.DURATION.check(duration)
     if duration / dt > 10 * MAX_SAMPLES:  # before int(): 1e308 s is no integer count of samples
         raise InputError(
             f"--duration {duration:g} s at {dt:g} s per sample is {duration / dt:.3g} samples; rip runs at most "
@@ -444,6 +444,7 @@ def simulate_experiment(
     sensors: Sensors = rig.require("sensors", "simulate")
     dt = sensors.sample_time
     n = n_samples(duration, dt)
+    seed = options.SEED.check(seed)
     if isinstance(x0, str):
         if x0.strip().lower() != "random":
             raise InputError(f"--x0 must be 4 numbers or 'random', got {x0!r}")
