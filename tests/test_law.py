@@ -14,8 +14,7 @@ from hypothesis import given, settings, strategies as st
 from rip_cli.errors import InputError
 from rip_cli.law import LawController, LinearLaw, equivalent_cutoff, filter_rates
 from rip_cli.logs import Segment
-from rip_cli.loop import ClosedLoop, StateFeedback
-from rip_cli.loop import ClosedLoop, open_loop
+from rip_cli.loop import ClosedLoop, StateFeedback, open_loop
 
 DT = 0.002
 PD = dict(K=[-2.0, 35.0, -2.0, 3.0], pole=1.0 / (1.0 + 50.0 * DT), dt=DT)
