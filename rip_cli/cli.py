@@ -139,7 +139,7 @@ def simulate(
     x0: str = typer.Option(",".join(map(repr, D.HANGING_REST)), metavar="A,B,AD,BD|random",
                            help="Initial state; default hanging rest; 'random': mid-swing, from --seed."),
     substeps: Optional[int] = SUBSTEPS_OPTION,
-    gains: Optional[Path] = typer.Option(None, metavar="gains.npz", help="Close the loop u = -K x with these gains (gains from design --swing-up: the whole swing-up, catch and balance, with a mode column)."),
+    gains: Optional[Path] = typer.Option(None, metavar="gains.npz|CTRL.yaml", help="Close the loop u = -K x with these gains (gains from design --swing-up: the whole swing-up, catch and balance, with a mode column), or run a controller file (the lab's own, with its filter and clamp)."),
     velocity_cutoff: float = VELOCITY_CUTOFF_OPTION,
     no_quantize: bool = NO_QUANTIZE_OPTION,
     noise_std: float = NOISE_STD_OPTION,
