@@ -32,7 +32,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rip_cli.identify import LeastSquaresIdentifier  # noqa: E402
+from rip_cli.leastsquares import LeastSquaresIdentifier  # noqa: E402
 from rip_cli.logs import LogOptions, format_log, read_log  # noqa: E402
 from rip_cli.rig import load_rig  # noqa: E402
 from rip_cli.simulate import excitation, n_samples, simulate_rig  # noqa: E402

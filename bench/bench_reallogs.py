@@ -34,7 +34,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 from rip_cli.feedback import Feedback  # noqa: E402
-from rip_cli.identify import identify  # noqa: E402
+from rip_cli.identify import IdentifySettings, identify  # noqa: E402
 from rip_cli.logs import read_log  # noqa: E402
 from rip_cli.rig import load_rig  # noqa: E402
 from tests.reallogs import at_rate, experiments, hanging_lqr, log_bytes  # noqa: E402
@@ -52,13 +52,13 @@ def main(quick: bool = False) -> None:
     truth = rho.copy()
     truth[3] += rho[5] * hidden.K[2]
     cases = {
-        "plain (reference)": dict(),
-        "known feedback": dict(feedback=hidden, v_max=10.0),
-        "estimated feedback": dict(estimate_feedback=True, feedback_about="hanging", v_max=10.0),
+        "plain (reference)": (IdentifySettings(), None),
+        "known feedback": (IdentifySettings(v_max=10.0), hidden),
+        "estimated feedback": (IdentifySettings(estimate_feedback=True, feedback_about="hanging", v_max=10.0), None),
     }
     walls = {}
-    for name, options in cases.items():
-        found, _, wall = timed(lambda: identify(segs, **options), repeats)
+    for name, (settings, feedback) in cases.items():
+        found, _, wall = timed(lambda: identify(segs, settings, feedback=feedback), repeats)
         walls[name] = statistics.median(wall)
         if name == "known feedback":
             error = np.abs(found.rho - rho) / rho

@@ -8,7 +8,7 @@ about ±1.6 rad from hanging on both shipped rigs without saturating the amplifi
 
 1. Accuracy and time on four logs: QUBE at 1 kHz / 2048 cpr and 500 Hz / 4096 cpr, SRV02
    as shipped (500 Hz / 4096 cpr, one sample of input delay) and at 1 kHz / 2048 cpr.
-   rho0 is the true rho perturbed by 5-10 % (seeded) and, when ``rip_cli/identify.py``
+   rho0 is the true rho perturbed by 5-10 % (seeded) and, when ``rip_cli/leastsquares.py``
    is there, also the least-squares estimate. Target: every rho within 0.2 %,
    in at most 10 s. Time is the median of several runs (process time and wall time).
 2. The same fit with the initial angles held at their measured values (free_angles=False).
@@ -73,7 +73,7 @@ def perturbed(rho, seed=1):
 
 def least_squares_start(segment):
     try:
-        from rip_cli.identify import LeastSquaresIdentifier
+        from rip_cli.leastsquares import LeastSquaresIdentifier
     except ImportError:
         return None
     try:

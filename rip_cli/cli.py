@@ -343,7 +343,8 @@ def identify(
     """
     from .artefacts import save_artefact
     from .errors import EstimationError
-    from .identify import identify_logs
+    from .identify import IdentifySettings
+    from .identify_files import identify_logs
     from .logs import LogOptions
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
@@ -355,15 +356,15 @@ def identify(
         v_sign=v_sign, delay=delay, skip=skip, time_tolerance=time_tolerance, time_unit=time_unit,
     )
     claim_outputs(("-o", output), inputs=(*logs, *(validate or ()), compare, controller, validate_controller))
-    refine_options = dict(fit_delay=refine_delay, fit_beta_offset=refine_offset, loss=refine_loss,
-                          max_nfev=refine_max_nfev, progress=out.progress("refining"))
+    settings = IdentifySettings(
+        differentiator=differentiator, window=window, filter_cutoff=filter_cutoff, refine=refine,
+        refine_window=refine_window, refine_delay=refine_delay, refine_offset=refine_offset, refine_loss=refine_loss,
+        refine_max_nfev=refine_max_nfev, validate_window=validate_window, feedback_about=feedback_about,
+        estimate_feedback=estimate_feedback, feedback_velocity_cutoff=feedback_velocity_cutoff, v_max=v_max,
+    )
     found, provenance = identify_logs(
-        logs, options, validate=validate or (), compare=compare, differentiator=differentiator, window=window,
-        filter_cutoff=filter_cutoff, refine=refine, refine_window=refine_window, validate_window=validate_window,
-        refine_options=refine_options, starts=start or (),
-        feedback=feedback, feedback_about=feedback_about, estimate_feedback=estimate_feedback,
-        feedback_velocity_cutoff=feedback_velocity_cutoff, v_max=v_max, controller=controller,
-        validate_controller=validate_controller,
+        logs, options, settings, validate=validate or (), compare=compare, starts=start or (), feedback=feedback,
+        controller=controller, validate_controller=validate_controller, progress=out.progress("refining"),
     )
     result = found.to_dict()
     written = output is not None and (found.consistent or allow_inconsistent)

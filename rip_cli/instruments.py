@@ -85,7 +85,7 @@ def closed_loop_least_squares(make, segments, law, aux=None, window: float = IV_
     Parameters
     ----------
     make : callable
-        ``make()`` returns a fresh :class:`rip_cli.identify.LeastSquaresIdentifier`.
+        ``make()`` returns a fresh :class:`rip_cli.leastsquares.LeastSquaresIdentifier`.
     segments : list of Segment
         The logs, ``v`` the voltage the motor saw.
     law : rip_cli.law.LinearLaw

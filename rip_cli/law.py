@@ -117,7 +117,7 @@ class LinearLaw:
     voltage: str = "applied"
     source: str = "the controller"
     #: The file gave no ``velocity``: the pole is rip's default until ``rip identify``
-    #: estimates it from the logs (:func:`rip_cli.identify.estimate_law_pole`).
+    #: estimates it from the logs (:func:`rip_cli.advice.estimate_law_pole`).
     pole_estimated: bool = False
 
     def __post_init__(self):

@@ -783,7 +783,7 @@ def build_report(
         ``spread`` and ``seed``.
     filter_cutoff : Hz, the identification's regressor filter (default: identify's).
     identifier : LeastSquaresIdentifier, optional
-        The identifier ``rip identify`` used (:func:`rip_cli.identify.identifier_from_meta`);
+        The identifier ``rip identify`` used (:func:`rip_cli.identify_files.identifier_from_meta`);
         it rebuilds the fit exactly. Default: one with ``filter_cutoff``.
     notes : list of str
         Remarks of the CLI (e.g. logs found from the model's meta), shown in the summary.
@@ -803,7 +803,7 @@ def build_report(
                            "spread": spread, "seed": seed}, progress=verify_progress)
     validation = None
     if model is not None and validation_segments:
-        from .identify import validation_options
+        from .identify_files import validation_options
         from .refine import validate
 
         # With the delay, pendulum zero and inner loop the model was identified with, as
@@ -967,7 +967,7 @@ def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: Sample
 
 def _identification(page: _Page, rig, model, model_meta, gains_artefact, segments, filter_cutoff,
                     identifier=None) -> None:
-    from .identify import LeastSquaresIdentifier
+    from .leastsquares import LeastSquaresIdentifier
 
     page.section("identification", "Identification")
     rho, nominal = model.rho, rig.plant.rho()
@@ -1256,7 +1256,7 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
     meta, notes, warnings = {}, [], []
     segments, validation_segments, identifier, other = [], [], None, None
     if identified is not None:
-        from .identify import identifier_from_meta
+        from .identify_files import identifier_from_meta
 
         meta = load_artefact(model, "rip.rho/1").meta
         identifier = identifier_from_meta(meta)

@@ -23,7 +23,8 @@ from rip_cli.feedback import (
     controller_estimate,
     parse_feedback_gains,
 )
-from rip_cli.identify import LeastSquaresIdentifier, identify
+from rip_cli.identify import IdentifySettings, identify
+from rip_cli.leastsquares import LeastSquaresIdentifier
 from rip_cli.logs import LogOptions, read_log
 
 from .conftest import QUBE
@@ -61,7 +62,7 @@ def _truth_identifiable(rig, hidden):
 
 def test_known_feedback_recovers_rho_within_half_a_percent(stand_in, stand_in_segments):
     rig, hidden, _ = stand_in
-    found = identify(stand_in_segments, feedback=hidden, v_max=V_MAX)
+    found = identify(stand_in_segments, IdentifySettings(v_max=V_MAX), feedback=hidden)
     ls = found.least_squares
     true = rig.plant.rho()
     error = np.abs(ls.rho_ - true) / true
@@ -107,7 +108,7 @@ def test_feedback_in_the_arm_equation_is_the_voltage_the_motor_saw(stand_in):
 @pytest.mark.slow
 def test_estimated_feedback_recovers_the_identifiable_quantities_within_one_percent(stand_in, stand_in_segments):
     rig, hidden, _ = stand_in
-    found = identify(stand_in_segments, estimate_feedback=True, feedback_about="hanging", v_max=V_MAX)
+    found = identify(stand_in_segments, IdentifySettings(estimate_feedback=True, feedback_about="hanging", v_max=V_MAX))
     ls = found.least_squares
     true = _truth_identifiable(rig, hidden)
     error = np.abs(ls.rho_ - true) / true
@@ -126,7 +127,7 @@ def test_estimated_feedback_recovers_the_identifiable_quantities_within_one_perc
 
 @pytest.mark.slow
 def test_estimated_feedback_is_reported_as_the_identifiable_combination(stand_in, stand_in_segments):
-    found = identify(stand_in_segments, estimate_feedback=True, feedback_about="hanging", v_max=V_MAX)
+    found = identify(stand_in_segments, IdentifySettings(estimate_feedback=True, feedback_about="hanging", v_max=V_MAX))
     result = found.to_dict()
     fb = result["feedback"]
     assert fb["mode"] == "estimated" and fb["about"] == "hanging"
@@ -214,7 +215,7 @@ def test_a_residual_pendulum_offset_is_estimated_within_a_milliradian(qube_rig, 
 
 @pytest.mark.slow
 def test_no_offset_no_warning_and_a_small_standard_error(stand_in_segments):
-    found = identify(stand_in_segments, estimate_feedback=True, feedback_about="hanging", v_max=V_MAX)
+    found = identify(stand_in_segments, IdentifySettings(estimate_feedback=True, feedback_about="hanging", v_max=V_MAX))
     assert abs(found.beta_offset["value"]) < 1e-3 and found.beta_offset["std"] < 1e-3
     assert not any("pendulum's zero" in w for w in found.warnings)
 
@@ -229,7 +230,7 @@ def test_coulomb_friction_leaves_a_physical_model_and_sane_advice(qube_rig):
     hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")
     # 2 mN m: about a fifth of the motor's torque at 1 V.
     segs = read_log(log_bytes(experiments(rig, 6, hidden=hidden, coulomb=2e-3, seed0=60)), "log coulomb.csv")
-    found = identify(segs, estimate_feedback=True, feedback_about="hanging", v_max=V_MAX)
+    found = identify(segs, IdentifySettings(estimate_feedback=True, feedback_about="hanging", v_max=V_MAX))
     assert found.consistent, found.problems
     true = rig.plant.rho()
     # Friction is unmodelled: the pendulum side is untouched, the arm side moves a little.
@@ -283,7 +284,7 @@ def test_known_feedback_through_an_input_delay(srv02_rig):
     rig = at_rate(srv02_rig, 0.004, 4096)
     hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")
     segs = read_log(log_bytes(experiments(rig, 4, hidden=hidden, seed0=80)), "log srv02.csv", LogOptions(delay=1))
-    found = identify(segs, feedback=hidden, v_max=V_MAX, delay=1)
+    found = identify(segs, IdentifySettings(v_max=V_MAX), feedback=hidden, delay=1)
     true = rig.plant.rho()
     error = np.abs(found.rho - true) / true
     assert np.all(error < 0.01), error
@@ -293,7 +294,7 @@ def test_known_feedback_through_an_input_delay(srv02_rig):
     assert not any("--delay" in w for w in found.warnings)
     # Read without --delay, the delay is found and named, the feedback shifted with the command.
     undelayed = read_log(log_bytes(experiments(rig, 4, hidden=hidden, seed0=80)), "log srv02.csv")
-    advice = identify(undelayed, feedback=hidden, v_max=V_MAX).warnings
+    advice = identify(undelayed, IdentifySettings(v_max=V_MAX), feedback=hidden).warnings
     assert any("pass --delay 1" in w for w in advice), advice
 
 
@@ -303,11 +304,11 @@ def test_a_wrong_controller_velocity_filter_is_found_and_named(qube_rig):
     rig = at_rate(qube_rig)
     hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")
     segs = read_log(log_bytes(experiments(rig, 8, hidden=hidden, seed0=120, velocity_cutoff=16.0)), "log vc.csv")
-    wrong = identify(segs, feedback=hidden, v_max=V_MAX)
+    wrong = identify(segs, IdentifySettings(v_max=V_MAX), feedback=hidden)
     assert any("--feedback-velocity-cutoff 16" in w for w in wrong.warnings), wrong.warnings
     true = rig.plant.rho()
     assert np.max(np.abs(wrong.rho - true) / true) > 0.01
-    right = identify(segs, feedback=hidden, v_max=V_MAX, feedback_velocity_cutoff=16.0)
+    right = identify(segs, IdentifySettings(v_max=V_MAX, feedback_velocity_cutoff=16.0), feedback=hidden)
     assert np.all(np.abs(right.rho - true) / true < 0.005)
     assert not any("--feedback-velocity-cutoff" in w for w in right.warnings)
 
@@ -315,14 +316,14 @@ def test_a_wrong_controller_velocity_filter_is_found_and_named(qube_rig):
 def test_a_wrong_reference_for_known_gains_is_named(stand_in_segments, stand_in):
     _, hidden, _ = stand_in
     wrong = Feedback(hidden.K, about="upright", v0=hidden.v0)
-    found = identify(stand_in_segments, feedback=wrong, v_max=V_MAX)
+    found = identify(stand_in_segments, IdentifySettings(v_max=V_MAX), feedback=wrong)
     assert any("--feedback-about hanging?" in w for w in found.warnings), found.warnings
 
 
 def test_estimating_a_feedback_that_is_not_there_finds_none(qube_rig):
     rig = at_rate(qube_rig)
     segs = read_log(log_bytes(experiments(rig, 4, seed0=140)), "log open.csv")
-    found = identify(segs, estimate_feedback=True, feedback_about="hanging")
+    found = identify(segs, IdentifySettings(estimate_feedback=True, feedback_about="hanging"))
     fb = found.feedback
     std = np.sqrt(np.diag(fb.cov))
     assert np.all(np.abs(fb.K[[0, 1, 3]]) < 4 * std[[0, 1, 3]] + 1e-3), (fb.K, std)

@@ -103,9 +103,9 @@ def test_the_datasheet_score_is_the_free_run_of_its_model(rip, lab, qube_rig):
 def test_a_written_model_is_scored_as_identify_scored_it(rip, lab, tmp_path):
     """``rip report`` rebuilds what ``identify --validate`` ran the model with (its refined
     delay, pendulum zero and estimated inner loop) from the artefact alone
-    (``identify.validation_options``): the same held-out score, to rounding."""
+    (``identify_files.validation_options``): the same held-out score, to rounding."""
     from rip_cli.artefacts import load_artefact
-    from rip_cli.identify import validation_options
+    from rip_cli.identify_files import validation_options
     from rip_cli.plants import IdentifiedModel
 
     rho = tmp_path / "rho.npz"

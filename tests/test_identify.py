@@ -14,17 +14,10 @@ from hypothesis import given, settings, strategies as st
 from rip_cli.artefacts import load_artefact
 from rip_cli.differentiate import ButterworthDifference, SavitzkyGolay
 from rip_cli.errors import EstimationError, InputError
-from rip_cli.identify import (
-    LeastSquaresIdentifier,
-    _solve,
-    hac_covariance,
-    lowpass,
-    regressor_table,
-    relative_difference,
-    identifier_from_meta,
-    identify_logs,
-    read_identified_logs,
-)
+from rip_cli.identify import IdentifySettings, relative_difference
+from rip_cli.identify_files import identifier_from_meta, identify_logs, read_identified_logs
+from rip_cli.leastsquares import LeastSquaresIdentifier, lowpass, regressor_table
+from rip_cli.regression import hac_covariance, solve_regression
 from rip_cli.logs import LogOptions, Segment, format_log, read_log
 from rip_cli.model import RHO_NAMES
 from rip_cli.integrate import quantize
@@ -293,9 +286,9 @@ def test_collinear_regressors_are_named():
     X = np.random.default_rng(0).normal(size=(100, 3))
     X[:, 2] = 2.0 * X[:, 0]
     with pytest.raises(EstimationError, match=r"regressors a, c are \(nearly\) proportional .* r1 and r3"):
-        _solve(X, X[:, 1], ("a", "b", "c"), ("r1", "r2", "r3"))
+        solve_regression(X, X[:, 1], ("a", "b", "c"), ("r1", "r2", "r3"))
     with pytest.raises(EstimationError, match=r"the regressor b \(for r2\) is zero"):
-        _solve(np.stack([X[:, 0], 0 * X[:, 0], X[:, 1]], 1), X[:, 1], ("a", "b", "c"), ("r1", "r2", "r3"))
+        solve_regression(np.stack([X[:, 0], 0 * X[:, 0], X[:, 1]], 1), X[:, 1], ("a", "b", "c"), ("r1", "r2", "r3"))
 
 
 def test_small_swings_warn_that_rho3_needs_wider_swings(qube_rig):
@@ -376,7 +369,7 @@ def test_identification_orchestrates_the_stages(qube_log, qube_rig):
     assert d["validation"]["windows"] >= 1
     assert set(both.arrays()) >= {"rho", "rho_cov"} and both.arrays()["rho_cov"].shape == (7, 7)
     with pytest.raises(InputError, match="--refine-window"):
-        identify(segments, refine=True, refine_window=0.0)
+        identify(segments, IdentifySettings(refine=True, refine_window=0.0))
 
 
 @pytest.mark.parametrize("read_delay, advice", [(0, "pass --delay 1"), (1, None), (3, "pass --delay 1")])
@@ -395,7 +388,8 @@ def test_a_wrong_delay_is_found_and_named(srv02_log, read_delay, advice):
 
 
 def test_junk_at_the_start_is_found_and_named(qube_log):
-    from rip_cli.identify import identify, junk_advice
+    from rip_cli.advice import junk_advice
+    from rip_cli.identify import identify
 
     rig, sim = qube_log
     text = _csv(sim).decode().splitlines()
@@ -419,7 +413,7 @@ def test_refinement_skips_experiments_shorter_than_a_window(qube_log):
     rig, sim = qube_log
     long_one = _segments(rig, sim)[0]
     short = Segment(long_one.dt, long_one.alpha[:200], long_one.beta[:200], long_one.v[:200], "short one")
-    found = identify([long_one, short], refine=True, refine_window=0.5)
+    found = identify([long_one, short], IdentifySettings(refine=True, refine_window=0.5))
     assert any("short one" in w and "refined without it" in w for w in found.warnings)
     assert found.refiner is not None and found.refiner.windows_ >= 1
 
@@ -459,7 +453,7 @@ def test_orchestration_errors_name_the_input(logs):
     with pytest.raises(InputError, match="standard input"):
         identify_logs(["-"], validate=["-"])
     with pytest.raises(InputError, match="unknown 'spline'"):
-        identify_logs([str(logs / "fit.csv")], differentiator="spline")
+        identify_logs([str(logs / "fit.csv")], LogOptions(), IdentifySettings(differentiator="spline"))
 
 
 def test_old_artefacts_are_read_too():

@@ -191,12 +191,12 @@ def test_a_numeric_failure_is_one_error_line_and_writes_nothing(rip, closed_log,
 
 def test_non_finite_regressors_are_an_estimation_error():
     from rip_cli.errors import EstimationError
-    from rip_cli.identify import _solve
+    from rip_cli.regression import solve_regression
 
     X = np.ones((10, 2))
     X[3, 1] = np.inf
     with pytest.raises(EstimationError, match="not finite"):
-        _solve(X, np.ones(10), ["a", "b"], ["rho1", "rho4"])
+        solve_regression(X, np.ones(10), ["a", "b"], ["rho1", "rho4"])
 
 
 def test_simulate_an_identified_plant_with_its_inner_loop(rip, closed_log, tmp_path):

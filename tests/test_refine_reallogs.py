@@ -248,7 +248,7 @@ def test_known_lqr_through_the_controllers_velocity_filter_and_a_fractional_dela
     the voltage the controller computed from the logged readings, and recovers rho within
     0.5 % and the delay within 0.1 sample. (With the feedback on the simulated state, the
     filter's lag went missing: rho5 came out 20 % low and the delay 1.81.)"""
-    from rip_cli.identify import identify
+    from rip_cli.identify import IdentifySettings, identify
     from rip_cli.logs import read_log
 
     from .reallogs import at_rate, experiments, hanging_lqr, log_bytes
@@ -256,7 +256,7 @@ def test_known_lqr_through_the_controllers_velocity_filter_and_a_fractional_dela
     rig = at_rate(qube_rig)
     hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")
     segments = read_log(log_bytes(experiments(rig, 6, hidden=hidden, input_delay=1.5, seed0=90)), "log lqr.csv")
-    found = identify(segments, feedback=hidden, v_max=10.0, refine=True, refine_options={"fit_delay": True})
+    found = identify(segments, IdentifySettings(v_max=10.0, refine=True, refine_delay=True), feedback=hidden)
     assert found.refiner.converged_, found.refiner.verdict_
     error = found.rho / rig.plant.rho() - 1
     assert np.all(np.abs(error) < 0.005), error

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rip_cli.identify import identify_logs
+from rip_cli.identify_files import identify_logs
 from rip_cli.logs import LogOptions
 from rip_cli.rig import load_rig
 from tests.conftest import QUBE, ROOT, run_rip

@@ -85,7 +85,7 @@ def test_spans_window_is_the_refinement_s_own_count(n, dt, window):
 
 def test_an_experiment_exactly_one_window_long_is_skipped_not_an_error(qube_rig):
     """The one-window bug: 0.5 s of samples passed identify's check, then failed the refinement's."""
-    from rip_cli.identify import identify
+    from rip_cli.identify import IdentifySettings, identify
     from rip_cli.simulate import excitation, n_samples, simulate_rig
 
     dt = qube_rig.sensors.sample_time
@@ -99,10 +99,10 @@ def test_an_experiment_exactly_one_window_long_is_skipped_not_an_error(qube_rig)
 
     long_one = part(0, 3000, "long")
     # L samples make 0.5 s at n * dt but only L - 1 steps: one short of a window.
-    skipped = identify([long_one, part(3000, L, "one-window")], refine=True, refine_window=0.5)
+    skipped = identify([long_one, part(3000, L, "one-window")], IdentifySettings(refine=True, refine_window=0.5))
     assert any("one-window" in w and "refined without it" in w for w in skipped.warnings)
     # L + 1 samples hold a window: refined with it, one window more.
-    kept = identify([long_one, part(3000, L + 1, "just-enough")], refine=True, refine_window=0.5)
+    kept = identify([long_one, part(3000, L + 1, "just-enough")], IdentifySettings(refine=True, refine_window=0.5))
     assert not any("just-enough" in w for w in kept.warnings)
     assert kept.refiner.windows_ == skipped.refiner.windows_ + 1
 

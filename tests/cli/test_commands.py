@@ -29,7 +29,7 @@ def _signature_defaults(fn) -> dict:
 def _core_defaults() -> dict[str, dict]:
     """What each command's core call uses when an option is not given, by CLI option name."""
     from rip_cli.differentiate import DIFFERENTIATORS
-    from rip_cli.identify import identify, identify_logs
+    from rip_cli.identify import IdentifySettings
     from rip_cli.logs import LogOptions
     from rip_cli.loop import ClosedLoop
     from rip_cli.report import report_files
@@ -41,7 +41,7 @@ def _core_defaults() -> dict[str, dict]:
     sim = _signature_defaults(simulate_experiment)
     loop = {f.name: f.default for f in dataclasses.fields(ClosedLoop)}
     log = {f.name: f.default for f in dataclasses.fields(LogOptions)}
-    ident = _signature_defaults(identify) | _signature_defaults(identify_logs)
+    ident = {f.name: f.default for f in dataclasses.fields(IdentifySettings)}
     limits = {f.name: f.default for f in dataclasses.fields(Limits)}
     ver = _signature_defaults(verify)
     swept = _signature_defaults(sweep)
@@ -107,10 +107,11 @@ def test_design_help_shows_the_core_weights():
 
 def test_defaults_live_once():
     """Core modules take their defaults from rip_cli.defaults rather than retyping them."""
-    from rip_cli import design, identify, loop, refine, simulate, verify
+    from rip_cli import design, identify, leastsquares, loop, refine, simulate, verify
 
     assert loop.VELOCITY_CUTOFF_HZ == D.VELOCITY_CUTOFF_HZ and simulate.VELOCITY_CUTOFF_HZ == D.VELOCITY_CUTOFF_HZ
-    assert identify.CUTOFF_HZ == D.FILTER_CUTOFF_HZ and design.DEFAULT_Q == D.LQR_Q
+    assert inspect.signature(leastsquares.LeastSquaresIdentifier).parameters["cutoff_hz"].default == D.FILTER_CUTOFF_HZ
+    assert identify.IdentifySettings().refine_window == D.REFINE_WINDOW_S and design.DEFAULT_Q == D.LQR_Q
     assert inspect.signature(refine.OutputErrorRefiner).parameters["window"].default == D.REFINE_WINDOW_S
     assert dataclasses.asdict(verify.Limits()) == D.LIMITS
     # No literal 8.0, 0.5 s window or limit typed again in the command module.

@@ -10,7 +10,9 @@ from hypothesis import settings
 
 from rip_cli.artefacts import load_artefact
 from rip_cli.differentiate import ButterworthDifference, SavitzkyGolay
-from rip_cli.identify import LeastSquaresIdentifier, relative_difference, identifier_from_meta, read_identified_logs
+from rip_cli.identify import relative_difference
+from rip_cli.identify_files import identifier_from_meta, read_identified_logs
+from rip_cli.leastsquares import LeastSquaresIdentifier
 from rip_cli.logs import format_log
 from rip_cli.model import RHO_NAMES
 

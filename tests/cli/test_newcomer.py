@@ -261,7 +261,7 @@ def test_the_sweep_table_keeps_its_pareto_column_at_80_columns(tmp_path):
 
 
 @pytest.mark.parametrize("target, args, advice", [
-    ("rip_cli.identify.identify_logs", ["identify", "{log}"], "fewer or shorter logs"),
+    ("rip_cli.identify_files.identify_logs", ["identify", "{log}"], "fewer or shorter logs"),
     ("rip_cli.artefacts.load_artefact", ["show", "{gains}"], "--get KEY"),
     ("rip_cli.sweep.grid", ["sweep", "--rig", QUBE, "-o", "{out}.csv"], "sweep fewer designs"),
     ("rip_cli.simulate.simulate_experiment", ["simulate", QUBE, "-o", "{out}.csv"], "shorter --duration"),

@@ -11,7 +11,7 @@ import math
 
 import pytest
 
-from rip_cli.identify import fractional_shift
+from rip_cli.delays import fractional_shift
 
 from ..conftest import QUBE, run_rip
 
