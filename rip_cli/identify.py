@@ -533,7 +533,7 @@ def identify(
                 # Never off the top: rho3 is the auxiliary model's (a rig's), else a uniform rod's.
                 held = float(aux[2]) if aux is not None else UNIFORM_ROD_RHO3
                 if not settings.refine:  # (the refinement, holding it too, says so)
-                        advice.append(f"the pendulum stayed within {max_tilt(segments):.2g} rad of the top, where rho3 (a "
+                    advice.append(f"the pendulum stayed within {max_tilt(segments):.2g} rad of the top, where rho3 (a "
                                   f"sin(beta)^2 term) does not act: rho3 is held at {held:.4g} "
                                   f"({'the rig' if aux is not None else 'a uniform rod'}'s), not estimated (its "
                                   "standard error is 0); identify it from a log that swings the pendulum")

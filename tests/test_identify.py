@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -452,8 +453,40 @@ def test_orchestration_errors_name_the_input(logs):
         identify_logs([str(logs / "fit.csv"), str(logs / "fit.csv")])
     with pytest.raises(InputError, match="standard input"):
         identify_logs(["-"], validate=["-"])
-    with pytest.raises(InputError, match="unknown 'spline'"):
-        identify_logs([str(logs / "fit.csv")], LogOptions(), IdentifySettings(differentiator="spline"))
+    with pytest.raises(InputError, match="--start, --refine-delay and --refine-offset set up the refinement"):
+        identify_logs([str(logs / "fit.csv")], starts=[QUBE])
+
+
+@pytest.mark.parametrize("given, message", [
+    ({"refine_window": 0.0}, "--refine-window must be a positive number of seconds, got 0"),
+    ({"validate_window": -2.0}, "--validate-window must be a positive number of seconds, got -2"),
+    ({"differentiator": "spline"}, "--differentiator: unknown 'spline'"),
+    ({"differentiator": "butterworth", "window": 11}, "--window sets the Savitzky-Golay window"),
+    ({"filter_cutoff": -2.0}, "the filter cut-off must be a positive frequency in Hz, got -2.0"),
+    ({"feedback_about": "sideways"}, "--feedback-about must be one of upright, hanging, got 'sideways'"),
+    ({"feedback_velocity_cutoff": 0.0}, "--feedback-velocity-cutoff must be a positive frequency in Hz"),
+    ({"v_max": -1.0}, "--v-max must be a positive voltage, got -1"),
+    ({"refine_offset": True}, "--start, --refine-delay and --refine-offset set up the refinement: add --refine"),
+])
+def test_identify_settings_refuse_a_bad_option_when_made_naming_it(given, message):
+    with pytest.raises(InputError, match=re.escape(message)):
+        IdentifySettings(**given)
+
+
+def test_identify_settings_hold_the_commands_defaults(qube_log):
+    from rip_cli import defaults as D
+
+    settings = IdentifySettings()
+    assert (settings.differentiator, settings.refine_window, settings.validate_window) == (
+        D.DIFFERENTIATOR, D.REFINE_WINDOW_S, D.VALIDATE_WINDOW_S)
+    rig, sim = qube_log
+    # Swinging logs, no controller: the default cut-off; a given one is kept.
+    assert settings.cutoff(_segments(rig, sim)) == D.FILTER_CUTOFF_HZ
+    assert IdentifySettings(filter_cutoff=5.0).cutoff(_segments(rig, sim)) == 5.0
+    # Seconds as floats, as the refinement records them in the artefact.
+    assert repr(IdentifySettings(refine_window=1).refine_window) == "1.0"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        settings.refine = True
 
 
 def test_old_artefacts_are_read_too():

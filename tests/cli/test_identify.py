@@ -16,8 +16,11 @@ from rip_cli.leastsquares import LeastSquaresIdentifier
 from rip_cli.logs import format_log
 from rip_cli.model import RHO_NAMES
 
-from ..conftest import QUBE
+from ..conftest import QUBE, ROOT
 from ..test_identify import TARGET, _csv, _simulate, logs, qube_log  # noqa: F401  (helpers and fixtures shared with the core tests)
+
+
+CONTROLLER = ROOT / "configs" / "controllers" / "qube_decar_pd.yaml"
 
 
 @pytest.fixture(scope="module")
@@ -141,6 +144,8 @@ def test_cli_rank_deficient_data_exit_1(rip, qube_rig, tmp_path):
         (["--validate-window", "-2"], "--validate-window must be a positive"),
         (["--filter-cutoff", "400"], "well below the Nyquist"),
         (["--alpha-col", "nope"], "missing column 'nope'"),
+        # Refused in every mode, also where the option does not act (a controller file).
+        (["--controller", CONTROLLER, "--v-max", "-1"], "--v-max must be a positive voltage, got -1"),
     ],
 )
 def test_cli_bad_options_exit_1_with_one_message(rip, log_file, tmp_path, args, message):
