@@ -12,11 +12,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from rip_cli.artefacts import load_artefact
 from rip_cli.differentiate import ButterworthDifference, SavitzkyGolay
 from rip_cli.errors import EstimationError, InputError
 from rip_cli.identify import IdentifySettings, relative_difference
-from rip_cli.identify_files import identifier_from_meta, identify_logs, read_identified_logs
+from rip_cli.identify_files import identifier_from_meta, identify_logs
 from rip_cli.leastsquares import LeastSquaresIdentifier, lowpass, regressor_table
 from rip_cli.regression import hac_covariance, solve_regression
 from rip_cli.logs import LogOptions, Segment, format_log, read_log
@@ -40,36 +39,38 @@ def _rig(rig, dt=None, cpr=None):
     return dataclasses.replace(rig, sensors=sensors)
 
 
-def _simulate(rig, duration=6.0, kind=EXCITATION[0], amplitude=EXCITATION[1], band=EXCITATION[2], seed=0, x0=None):
+def simulate_log(rig, duration=6.0, kind=EXCITATION[0], amplitude=EXCITATION[1], band=EXCITATION[2], seed=0, x0=None):
+    """A seeded run of ``rig`` under the excitation (default: the bench's), as ``simulate_rig`` returns it."""
     dt = rig.sensors.sample_time
     v = excitation(kind, n_samples(duration, dt), dt, amplitude, seed, band)
     kwargs = {} if x0 is None else {"x0": x0}
     return simulate_rig(rig, duration, v=v, seed=seed, **kwargs)
 
 
-def _csv(sim) -> bytes:
+def log_csv(sim) -> bytes:
+    """The run as a log file's bytes (``rip simulate``'s CSV)."""
     return format_log(sim.columns())
 
 
 def _segments(rig, sim):
     delay = rig.actuator.delay if rig.actuator else 0
-    return read_log(_csv(sim), "log sim.csv", LogOptions(delay=delay))
+    return read_log(log_csv(sim), "log sim.csv", LogOptions(delay=delay))
 
 
 @pytest.fixture(scope="module")
 def qube_1khz(qube_rig):
     rig = _rig(qube_rig, 1e-3, 2048)
-    return rig, _simulate(rig)
+    return rig, simulate_log(rig)
 
 
 @pytest.fixture(scope="module")
 def srv02_log(srv02_rig):
-    return srv02_rig, _simulate(srv02_rig)
+    return srv02_rig, simulate_log(srv02_rig)
 
 
 @pytest.fixture(scope="module")
 def qube_log(qube_rig):
-    return qube_rig, _simulate(qube_rig, duration=4.0, seed=1)
+    return qube_rig, simulate_log(qube_rig, duration=4.0, seed=1)
 
 
 # --------------------------------------------------------------------------------------
@@ -132,7 +133,7 @@ def test_pooling_segments_and_logs(qube_1khz):
 def test_segments_at_different_sample_times_pool(qube_rig):
     a = _rig(qube_rig, 1e-3, 2048)
     b = _rig(qube_rig, 2e-3, 4096)
-    segs = _segments(a, _simulate(a, duration=3.0, seed=3)) + _segments(b, _simulate(b, duration=3.0, seed=4))
+    segs = _segments(a, simulate_log(a, duration=3.0, seed=3)) + _segments(b, simulate_log(b, duration=3.0, seed=4))
     fit = LeastSquaresIdentifier().fit(segs)
     error = np.abs(fit.rho_ - qube_rig.plant.rho()) / qube_rig.plant.rho()
     assert np.all(error <= TARGET), error
@@ -181,7 +182,7 @@ def test_the_common_filter_is_zero_phase(cutoff):
 def test_regressors_satisfy_the_notes_equations_on_exact_derivatives(qube_rig):
     """With noise-free angles the per-sample table holds (9-8) and (9-9) at the true rho."""
     rig = _rig(qube_rig, 1e-3, None)
-    sim = _simulate(rig, duration=2.0)
+    sim = simulate_log(rig, duration=2.0)
     seg = Segment(1e-3, sim.alpha, sim.beta, sim.v, "ideal")
     table = regressor_table(seg, SavitzkyGolay(window=9, polyorder=6))
     r = rig.plant.rho()
@@ -211,7 +212,7 @@ def test_hac_covariance_matches_its_definition():
 def test_standard_errors_match_the_scatter_over_noise_draws(qube_rig):
     """One trajectory, 12 draws of encoder noise: the reported std is the scatter (RMS z near 1)."""
     rig = _rig(qube_rig, 2e-3, 4096)
-    sim = _simulate(rig, duration=4.0, seed=5)
+    sim = simulate_log(rig, duration=4.0, seed=5)
     true = rig.plant.rho()
     rng = np.random.default_rng(0)
     q = 2 * np.pi / 4096
@@ -262,7 +263,7 @@ def test_covariance_is_the_delta_method_of_both_stages(qube_log):
 
 
 def test_motor_never_moved_is_an_estimation_error(qube_rig):
-    sim = _simulate(qube_rig, duration=2.0, kind="zero")
+    sim = simulate_log(qube_rig, duration=2.0, kind="zero")
     with pytest.raises(EstimationError, match=r"the arm never moved .* rho1, rho4 and rho6"):
         LeastSquaresIdentifier().fit(_segments(qube_rig, sim))
 
@@ -277,7 +278,7 @@ def test_pendulum_never_moved_is_an_estimation_error(qube_log):
 
 def test_zero_voltage_is_an_estimation_error(qube_rig):
     # Released from 1 rad: the pendulum swings and drags the arm, the motor is off.
-    sim = _simulate(qube_rig, duration=2.0, kind="zero", x0=(0.0, math.pi - 1.0, 0.0, 0.0))
+    sim = simulate_log(qube_rig, duration=2.0, kind="zero", x0=(0.0, math.pi - 1.0, 0.0, 0.0))
     assert np.ptp(sim.alpha) > 0.05
     with pytest.raises(EstimationError, match=r"the voltage is zero .* rho6"):
         LeastSquaresIdentifier().fit(_segments(qube_rig, sim))
@@ -293,7 +294,7 @@ def test_collinear_regressors_are_named():
 
 
 def test_small_swings_warn_that_rho3_needs_wider_swings(qube_rig):
-    sim = _simulate(qube_rig, duration=6.0, kind="multisine", amplitude=2.0, band=(0.1, 10.0))
+    sim = simulate_log(qube_rig, duration=6.0, kind="multisine", amplitude=2.0, band=(0.1, 10.0))
     fit = LeastSquaresIdentifier().fit(_segments(qube_rig, sim))
     (warning,) = [w for w in fit.warnings_ if w.startswith("rho3 is poorly determined")]
     assert "swing it wider" in warning and f"{fit.swing_:.2f} rad" in warning
@@ -379,7 +380,7 @@ def test_a_wrong_delay_is_found_and_named(srv02_log, read_delay, advice):
     from rip_cli.identify import identify
 
     rig, sim = srv02_log
-    segments = read_log(_csv(sim), "log sim.csv", LogOptions(delay=read_delay))
+    segments = read_log(log_csv(sim), "log sim.csv", LogOptions(delay=read_delay))
     found = identify(segments, delay=read_delay)
     delay_warnings = [w for w in found.warnings if "--delay" in w]
     if advice is None:
@@ -393,7 +394,7 @@ def test_junk_at_the_start_is_found_and_named(qube_log):
     from rip_cli.identify import identify
 
     rig, sim = qube_log
-    text = _csv(sim).decode().splitlines()
+    text = log_csv(sim).decode().splitlines()
     rng = np.random.default_rng(3)
     junk = [f"{-0.002 * (8 - i):.3f},{rng.uniform(-3, 3):.4f},{rng.uniform(0, 6):.4f},0" for i in range(8)]
     damaged = "\n".join([text[0], *junk, *text[1:]]).encode()

@@ -2,22 +2,18 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
-from hypothesis import settings
 
 from rip_cli.artefacts import load_artefact
 from rip_cli.differentiate import ButterworthDifference, SavitzkyGolay
-from rip_cli.identify import relative_difference
 from rip_cli.identify_files import identifier_from_meta, read_identified_logs
 from rip_cli.leastsquares import LeastSquaresIdentifier
 from rip_cli.logs import format_log
 from rip_cli.model import RHO_NAMES
 
 from ..conftest import QUBE, ROOT
-from ..test_identify import TARGET, _csv, _simulate, logs, qube_log  # noqa: F401  (helpers and fixtures shared with the core tests)
+from ..test_identify import TARGET, log_csv, logs, qube_log, simulate_log  # noqa: F401  (helpers and fixtures shared with the core tests)
 
 
 CONTROLLER = ROOT / "configs" / "controllers" / "qube_decar_pd.yaml"
@@ -27,7 +23,7 @@ CONTROLLER = ROOT / "configs" / "controllers" / "qube_decar_pd.yaml"
 def log_file(qube_log, tmp_path_factory):
     rig, sim = qube_log
     path = tmp_path_factory.mktemp("logs") / "log.csv"
-    path.write_bytes(_csv(sim))
+    path.write_bytes(log_csv(sim))
     return path
 
 
@@ -125,7 +121,7 @@ def test_cli_inconsistent_estimate_exits_1_and_writes_nothing(rip, qube_log, tmp
 
 def test_cli_rank_deficient_data_exit_1(rip, qube_rig, tmp_path):
     path = tmp_path / "still.csv"
-    path.write_bytes(_csv(_simulate(qube_rig, duration=2.0, kind="zero")))
+    path.write_bytes(log_csv(simulate_log(qube_rig, duration=2.0, kind="zero")))
     out = tmp_path / "rho.npz"
     res = rip("identify", path, "-o", out)
     assert res.exit_code == 1 and "the arm never moved" in res.stderr and not out.exists()
@@ -179,7 +175,7 @@ def test_cli_help_has_an_example(rip):
 def test_cli_refine_and_validate(rip, qube_rig, log_file, tmp_path):
     """--refine puts the refined rho in the artefact and the JSON; --validate scores it."""
     other = tmp_path / "other.csv"
-    other.write_bytes(_csv(_simulate(qube_rig, duration=3.0, seed=9)))
+    other.write_bytes(log_csv(simulate_log(qube_rig, duration=3.0, seed=9)))
     out = tmp_path / "rho.npz"
     res = rip("identify", log_file, "-o", out, "--refine", "--validate", other, "--validate-window", "0.5", "--json")
     assert res.exit_code == 0, res.stderr
@@ -200,9 +196,9 @@ def test_cli_refine_and_validate(rip, qube_rig, log_file, tmp_path):
 def test_the_same_log_twice_is_refused(rip, tmp_path, qube_log):
     rig, sim = qube_log
     log = tmp_path / "a.csv"
-    log.write_bytes(_csv(sim))
+    log.write_bytes(log_csv(sim))
     copy = tmp_path / "b.csv"
-    copy.write_bytes(_csv(sim))
+    copy.write_bytes(log_csv(sim))
     res = rip("identify", log, copy, "-o", tmp_path / "rho.npz")
     assert res.exit_code == 1 and "holds the same data as log" in res.stderr
     assert not (tmp_path / "rho.npz").exists()
