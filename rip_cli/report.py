@@ -39,7 +39,9 @@ from .controller import load_controller
 from .csvtable import expand_log_paths
 from .defaults import REPORT_MONTE_CARLO, SEED, VALIDATE_WINDOW_S, VERIFY_DURATION_S
 from .errors import InputError
-from .identify import LeastSquaresIdentifier, identifier_from_meta, split_logs, validation_options
+from .identify import split_logs
+from .identify_files import identifier_from_meta, validation_options
+from .leastsquares import LeastSquaresIdentifier
 from .inputs import read_input_bytes, sha256_bytes
 from .law import LinearLaw
 from .logs import LogOptions, read_log
@@ -142,7 +144,7 @@ def build_report(
         verify runs here with ``duration``, ``velocity_cutoff``, ``monte_carlo``,
         ``spread`` and ``seed``.
     identifier : LeastSquaresIdentifier, optional
-        The identifier ``rip identify`` used (:func:`rip_cli.identify.identifier_from_meta`);
+        The identifier ``rip identify`` used (:func:`rip_cli.identify_files.identifier_from_meta`);
         it rebuilds the fit exactly. Default: identify's default identifier.
     notes : list of str
         Remarks of the CLI (e.g. logs found from the model's meta), shown in the summary.

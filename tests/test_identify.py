@@ -6,26 +6,19 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from rip_cli.artefacts import load_artefact
 from rip_cli.differentiate import ButterworthDifference, SavitzkyGolay
 from rip_cli.errors import EstimationError, InputError
-from rip_cli.identify import (
-    LeastSquaresIdentifier,
-    _solve,
-    hac_covariance,
-    lowpass,
-    regressor_table,
-    relative_difference,
-    identifier_from_meta,
-    identify_logs,
-    read_identified_logs,
-)
 from rip_cli.csvtable import format_log
+from rip_cli.identify import IdentifySettings, relative_difference
+from rip_cli.identify_files import identifier_from_meta, identify_logs
+from rip_cli.leastsquares import LeastSquaresIdentifier, lowpass, regressor_table
+from rip_cli.regression import hac_covariance, solve_regression
 from rip_cli.logs import LogOptions, Segment, read_log
 from rip_cli.model import RHO_NAMES
 from rip_cli.integrate import quantize
@@ -47,36 +40,38 @@ def _rig(rig, dt=None, cpr=None):
     return dataclasses.replace(rig, sensors=sensors)
 
 
-def _simulate(rig, duration=6.0, kind=EXCITATION[0], amplitude=EXCITATION[1], band=EXCITATION[2], seed=0, x0=None):
+def simulate_log(rig, duration=6.0, kind=EXCITATION[0], amplitude=EXCITATION[1], band=EXCITATION[2], seed=0, x0=None):
+    """A seeded run of ``rig`` under the excitation (default: the bench's), as ``simulate_rig`` returns it."""
     dt = rig.sensors.sample_time
     v = excitation(kind, n_samples(duration, dt), dt, amplitude, seed, band)
     kwargs = {} if x0 is None else {"x0": x0}
     return simulate_rig(rig, duration, v=v, seed=seed, **kwargs)
 
 
-def _csv(sim) -> bytes:
+def log_csv(sim) -> bytes:
+    """The run as a log file's bytes (``rip simulate``'s CSV)."""
     return format_log(sim.columns())
 
 
 def _segments(rig, sim):
     delay = rig.actuator.delay if rig.actuator else 0
-    return read_log(_csv(sim), "log sim.csv", LogOptions(delay=delay))
+    return read_log(log_csv(sim), "log sim.csv", LogOptions(delay=delay))
 
 
 @pytest.fixture(scope="module")
 def qube_1khz(qube_rig):
     rig = _rig(qube_rig, 1e-3, 2048)
-    return rig, _simulate(rig)
+    return rig, simulate_log(rig)
 
 
 @pytest.fixture(scope="module")
 def srv02_log(srv02_rig):
-    return srv02_rig, _simulate(srv02_rig)
+    return srv02_rig, simulate_log(srv02_rig)
 
 
 @pytest.fixture(scope="module")
 def qube_log(qube_rig):
-    return qube_rig, _simulate(qube_rig, duration=4.0, seed=1)
+    return qube_rig, simulate_log(qube_rig, duration=4.0, seed=1)
 
 
 # --------------------------------------------------------------------------------------
@@ -139,7 +134,7 @@ def test_pooling_segments_and_logs(qube_1khz):
 def test_segments_at_different_sample_times_pool(qube_rig):
     a = _rig(qube_rig, 1e-3, 2048)
     b = _rig(qube_rig, 2e-3, 4096)
-    segs = _segments(a, _simulate(a, duration=3.0, seed=3)) + _segments(b, _simulate(b, duration=3.0, seed=4))
+    segs = _segments(a, simulate_log(a, duration=3.0, seed=3)) + _segments(b, simulate_log(b, duration=3.0, seed=4))
     fit = LeastSquaresIdentifier().fit(segs)
     error = np.abs(fit.rho_ - qube_rig.plant.rho()) / qube_rig.plant.rho()
     assert np.all(error <= TARGET), error
@@ -188,7 +183,7 @@ def test_the_common_filter_is_zero_phase(cutoff):
 def test_regressors_satisfy_the_notes_equations_on_exact_derivatives(qube_rig):
     """With noise-free angles the per-sample table holds (9-8) and (9-9) at the true rho."""
     rig = _rig(qube_rig, 1e-3, None)
-    sim = _simulate(rig, duration=2.0)
+    sim = simulate_log(rig, duration=2.0)
     seg = Segment(1e-3, sim.alpha, sim.beta, sim.v, "ideal")
     table = regressor_table(seg, SavitzkyGolay(window=9, polyorder=6))
     r = rig.plant.rho()
@@ -218,7 +213,7 @@ def test_hac_covariance_matches_its_definition():
 def test_standard_errors_match_the_scatter_over_noise_draws(qube_rig):
     """One trajectory, 12 draws of encoder noise: the reported std is the scatter (RMS z near 1)."""
     rig = _rig(qube_rig, 2e-3, 4096)
-    sim = _simulate(rig, duration=4.0, seed=5)
+    sim = simulate_log(rig, duration=4.0, seed=5)
     true = rig.plant.rho()
     rng = np.random.default_rng(0)
     q = 2 * np.pi / 4096
@@ -269,7 +264,7 @@ def test_covariance_is_the_delta_method_of_both_stages(qube_log):
 
 
 def test_motor_never_moved_is_an_estimation_error(qube_rig):
-    sim = _simulate(qube_rig, duration=2.0, kind="zero")
+    sim = simulate_log(qube_rig, duration=2.0, kind="zero")
     with pytest.raises(EstimationError, match=r"the arm never moved .* rho1, rho4 and rho6"):
         LeastSquaresIdentifier().fit(_segments(qube_rig, sim))
 
@@ -284,7 +279,7 @@ def test_pendulum_never_moved_is_an_estimation_error(qube_log):
 
 def test_zero_voltage_is_an_estimation_error(qube_rig):
     # Released from 1 rad: the pendulum swings and drags the arm, the motor is off.
-    sim = _simulate(qube_rig, duration=2.0, kind="zero", x0=(0.0, math.pi - 1.0, 0.0, 0.0))
+    sim = simulate_log(qube_rig, duration=2.0, kind="zero", x0=(0.0, math.pi - 1.0, 0.0, 0.0))
     assert np.ptp(sim.alpha) > 0.05
     with pytest.raises(EstimationError, match=r"the voltage is zero .* rho6"):
         LeastSquaresIdentifier().fit(_segments(qube_rig, sim))
@@ -294,13 +289,13 @@ def test_collinear_regressors_are_named():
     X = np.random.default_rng(0).normal(size=(100, 3))
     X[:, 2] = 2.0 * X[:, 0]
     with pytest.raises(EstimationError, match=r"regressors a, c are \(nearly\) proportional .* r1 and r3"):
-        _solve(X, X[:, 1], ("a", "b", "c"), ("r1", "r2", "r3"))
+        solve_regression(X, X[:, 1], ("a", "b", "c"), ("r1", "r2", "r3"))
     with pytest.raises(EstimationError, match=r"the regressor b \(for r2\) is zero"):
-        _solve(np.stack([X[:, 0], 0 * X[:, 0], X[:, 1]], 1), X[:, 1], ("a", "b", "c"), ("r1", "r2", "r3"))
+        solve_regression(np.stack([X[:, 0], 0 * X[:, 0], X[:, 1]], 1), X[:, 1], ("a", "b", "c"), ("r1", "r2", "r3"))
 
 
 def test_small_swings_warn_that_rho3_needs_wider_swings(qube_rig):
-    sim = _simulate(qube_rig, duration=6.0, kind="multisine", amplitude=2.0, band=(0.1, 10.0))
+    sim = simulate_log(qube_rig, duration=6.0, kind="multisine", amplitude=2.0, band=(0.1, 10.0))
     fit = LeastSquaresIdentifier().fit(_segments(qube_rig, sim))
     (warning,) = [w for w in fit.warnings_ if w.startswith("rho3 is poorly determined")]
     assert "swing it wider" in warning and f"{fit.swing_:.2f} rad" in warning
@@ -377,7 +372,7 @@ def test_identification_orchestrates_the_stages(qube_log, qube_rig):
     assert d["validation"]["windows"] >= 1
     assert set(both.arrays()) >= {"rho", "rho_cov"} and both.arrays()["rho_cov"].shape == (7, 7)
     with pytest.raises(InputError, match="--refine-window"):
-        identify(segments, refine=True, refine_window=0.0)
+        identify(segments, IdentifySettings(refine=True, refine_window=0.0))
 
 
 @pytest.mark.parametrize("read_delay, advice", [(0, "pass --delay 1"), (1, None), (3, "pass --delay 1")])
@@ -386,7 +381,7 @@ def test_a_wrong_delay_is_found_and_named(srv02_log, read_delay, advice):
     from rip_cli.identify import identify
 
     rig, sim = srv02_log
-    segments = read_log(_csv(sim), "log sim.csv", LogOptions(delay=read_delay))
+    segments = read_log(log_csv(sim), "log sim.csv", LogOptions(delay=read_delay))
     found = identify(segments, delay=read_delay)
     delay_warnings = [w for w in found.warnings if "--delay" in w]
     if advice is None:
@@ -396,10 +391,11 @@ def test_a_wrong_delay_is_found_and_named(srv02_log, read_delay, advice):
 
 
 def test_junk_at_the_start_is_found_and_named(qube_log):
-    from rip_cli.identify import identify, junk_advice
+    from rip_cli.advice import junk_advice
+    from rip_cli.identify import identify
 
     rig, sim = qube_log
-    text = _csv(sim).decode().splitlines()
+    text = log_csv(sim).decode().splitlines()
     rng = np.random.default_rng(3)
     junk = [f"{-0.002 * (8 - i):.3f},{rng.uniform(-3, 3):.4f},{rng.uniform(0, 6):.4f},0" for i in range(8)]
     damaged = "\n".join([text[0], *junk, *text[1:]]).encode()
@@ -420,7 +416,7 @@ def test_refinement_skips_experiments_shorter_than_a_window(qube_log):
     rig, sim = qube_log
     long_one = _segments(rig, sim)[0]
     short = Segment(long_one.dt, long_one.alpha[:200], long_one.beta[:200], long_one.v[:200], "short one")
-    found = identify([long_one, short], refine=True, refine_window=0.5)
+    found = identify([long_one, short], IdentifySettings(refine=True, refine_window=0.5))
     assert any("short one" in w and "refined without it" in w for w in found.warnings)
     assert found.refiner is not None and found.refiner.windows_ >= 1
 
@@ -459,8 +455,40 @@ def test_orchestration_errors_name_the_input(logs):
         identify_logs([str(logs / "fit.csv"), str(logs / "fit.csv")])
     with pytest.raises(InputError, match="standard input"):
         identify_logs(["-"], validate=["-"])
-    with pytest.raises(InputError, match="unknown 'spline'"):
-        identify_logs([str(logs / "fit.csv")], differentiator="spline")
+    with pytest.raises(InputError, match="--start, --refine-delay and --refine-offset set up the refinement"):
+        identify_logs([str(logs / "fit.csv")], starts=[QUBE])
+
+
+@pytest.mark.parametrize("given, message", [
+    ({"refine_window": 0.0}, "--refine-window must be a positive number of seconds, got 0"),
+    ({"validate_window": -2.0}, "--validate-window must be a positive number of seconds, got -2"),
+    ({"differentiator": "spline"}, "--differentiator: unknown 'spline'"),
+    ({"differentiator": "butterworth", "window": 11}, "--window sets the Savitzky-Golay window"),
+    ({"filter_cutoff": -2.0}, "the filter cut-off must be a positive frequency in Hz, got -2.0"),
+    ({"feedback_about": "sideways"}, "--feedback-about must be one of upright, hanging, got 'sideways'"),
+    ({"feedback_velocity_cutoff": 0.0}, "--feedback-velocity-cutoff must be a positive frequency in Hz"),
+    ({"v_max": -1.0}, "--v-max must be a positive voltage, got -1"),
+    ({"refine_offset": True}, "--start, --refine-delay and --refine-offset set up the refinement: add --refine"),
+])
+def test_identify_settings_refuse_a_bad_option_when_made_naming_it(given, message):
+    with pytest.raises(InputError, match=re.escape(message)):
+        IdentifySettings(**given)
+
+
+def test_identify_settings_hold_the_commands_defaults(qube_log):
+    from rip_cli import defaults as D
+
+    settings = IdentifySettings()
+    assert (settings.differentiator, settings.refine_window, settings.validate_window) == (
+        D.DIFFERENTIATOR, D.REFINE_WINDOW_S, D.VALIDATE_WINDOW_S)
+    rig, sim = qube_log
+    # Swinging logs, no controller: the default cut-off; a given one is kept.
+    assert settings.cutoff(_segments(rig, sim)) == D.FILTER_CUTOFF_HZ
+    assert IdentifySettings(filter_cutoff=5.0).cutoff(_segments(rig, sim)) == 5.0
+    # Seconds as floats, as the refinement records them in the artefact.
+    assert repr(IdentifySettings(refine_window=1).refine_window) == "1.0"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        settings.refine = True
 
 
 def test_old_artefacts_are_read_too():
