@@ -123,7 +123,7 @@ def rip_identify(folder: Path, extra: list[str], repeats: int):
 def truth_scores(folder: Path, rig, hidden):
     """Held-out beta error of the true plant without and with its controller (core ``validate``)."""
     from rip_cli.logs import LogOptions, read_log, split_at_dropouts
-    from rip_cli.refine import validate
+    from rip_cli.prediction import validate
 
     options = LogOptions(time_col="time", alpha_col="theta", beta_col="alpha", v_col="vm", alpha_cpr=2048,
                          beta_cpr=2048, beta_offset=np.pi).validate()

@@ -1839,7 +1839,7 @@ def identify(
             result.nominal_validation = replay_fit(nominal["rho"], list(validation_segments), law, validate_window,
                                                    delay=float(law.delay))
     elif validation_segments:
-        from .refine import validate
+        from .prediction import validate
 
         result.validation = validate(result.rho, list(validation_segments), validate_window,
                                      **result.model_options)
@@ -2166,7 +2166,7 @@ def validation_options(meta: dict, model) -> dict:
 
     Returns
     -------
-    dict of keyword arguments of :func:`rip_cli.refine.validate`.
+    dict of keyword arguments of :func:`rip_cli.prediction.validate`.
     """
     settings = meta.get("identifier") or {}
     refine = settings.get("refine")

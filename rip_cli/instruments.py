@@ -108,7 +108,7 @@ def closed_loop_least_squares(make, segments, law, aux=None, window: float = IV_
     EstimationError
         No ``aux`` and a plain least squares that is not a pendulum (nothing to replay on).
     """
-    from .refine import physical_start
+    from .physical import physical_start
 
     # The controller's filter starts unknown (from rest here): its first samples' voltage
     # is not what the motor saw, so they are not fitted.

@@ -1,4 +1,4 @@
-"""Output-error refinement of rho by multiple shooting, and validation by windowed prediction.
+"""Output-error refinement of rho by multiple shooting over short windows of the logs.
 
 The least squares of the notes, (9-8)…(9-13), regresses on estimated second derivatives of
 quantized angles, which biases it. The output-error fit here compares *simulated* angles
@@ -12,89 +12,60 @@ with the measured ones instead, so no derivative of the data enters the cost:
   the cost smooth even when the pendulum swings chaotically, and need no continuity
   constraints because each window carries its own initial state);
 * all windows — and, for the finite-difference Jacobian, every perturbed copy of them —
-  are stepped together as one batch by :func:`rip_cli.integrate.integrate_batch`;
-* ``scipy.optimize.least_squares`` minimises the angle errors (the measurement is the
-  quantized angle; no weighting) over ``theta`` (the physical reparametrisation
-  below) and the window states, with a sparse Jacobian: a window's initial state
-  touches only its own residuals.
+  are stepped together as one batch (:func:`rip_cli.windows.simulate_windows`);
+* the one Levenberg-Marquardt solver (:func:`rip_cli.levenberg_marquardt.levenberg_marquardt`)
+  minimises the angle errors (the measurement is the quantized angle; no weighting) over
+  ``theta`` (the physical reparametrisation, :mod:`rip_cli.physical`) and the window states, the window
+  states eliminated window by window: a window's initial state touches only its own
+  residuals. ``scipy.optimize.least_squares`` (``solver="scipy"``) is the reference it
+  is checked against.
 
-Physical reparametrisation (docs/contract.md: positive, ``rho1 > rho2^2``)::
-
-    rho2 = exp(theta2), rho1 = rho2^2 + exp(theta1), rho_k = exp(theta_k) (k = 3…7)
-
+The search runs over the physical reparametrisation ``theta`` of :mod:`rip_cli.physical`,
 so every iterate is a pendulum. Intervals come from the Jacobian at the optimum,
 ``s^2 (J^T J)^-1`` for ``theta`` (window states marginalised), mapped to rho by the
 delta method through ``d rho / d theta``. They treat the quantization errors as
 independent; on simulated logs the actual errors were within about 3 standard errors.
 
-:func:`validate` scores a model on data not used for fitting: it simulates every window of
-a log from its measured state and reports the NRMSE of each angle.
-
-Normalised error used throughout (NRMSE): RMSE of an angle divided by the RMS of that
-angle's motion *within* the windows, ``y(t) - y(t_window_start)``, pooled over all
-windows. 0 is a perfect fit; 1 is no better than predicting that nothing moves. Pooling
-the normaliser keeps a quiet window from dividing by zero and makes an arm that drifts
-over several turns no easier to "fit" than one that stays put.
+The windows and their NRMSE are :mod:`rip_cli.windows`'s; the validation of a model by
+prediction on held-out logs is :mod:`rip_cli.prediction`'s.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import csr_matrix
 
 from .defaults import REFINE_WINDOW_S, VELOCITY_CUTOFF_HZ
 from .errors import EstimationError, InputError
-from .integrate import default_substeps, integrate_batch
+from .levenberg_marquardt import (LOSSES, add_prior, levenberg_marquardt, loss_and_weights, normal_equations)
 from .logs import UPRIGHT_TILT, max_tilt
 from .model import RHO_NAMES, UNIFORM_ROD_RHO3, consistency_problems
-from .validation import check_segments, check_window, finite_or_none, spans_window, window_steps
+from .validation import finite_or_none
+from .physical import physical_start, rho_to_theta, theta_jacobian, theta_to_rho
+from .windows import (ANGLES, MAX_DELAY, Windows, common_sample_time, cut_windows, fit_stats, fit_window_states,
+                      refine_substeps, simulate_windows)
 
-#: Fewest samples a window may hold: below this the two free velocities of a window
-#: are fitted to almost nothing.
-MIN_WINDOW_SAMPLES = 10
-ANGLES = ("alpha", "beta")
-#: ``rho1 / rho2^2 = (J_M + J0 + m1 L0^2)(J1 + m1 l1^2) / (m1 L0 l1)^2`` is at least
-#: 4/3 for a uniform rod on a massless arm (J1 = m1 l1^2 / 3), and more for any real
-#: rig (3.1 QUBE, 2.6 SRV02): where an unphysical rho0 must be moved, rho1 goes
-#: there, not just above rho2^2, where the inertia matrix is nearly singular and the
-#: simulation stiff.
-RHO1_FLOOR = 4.0 / 3.0
-#: Largest angle error [rad] a residual may report (see ``_residuals``).
+#: Largest angle error [rad] a residual may report (see ``OutputErrorRefiner._window_residuals``).
 MAX_RESIDUAL = 1e3
 #: Ways to get the refinement's Jacobian and to solve it (see :class:`OutputErrorRefiner`).
 JACOBIANS = ("batch", "2-point-sparse", "2-point")
 SOLVERS = ("schur", "scipy")
-LOSSES = ("soft_l1", "linear")
 #: Knee of the soft-L1 loss in normal-consistent MADs of the residuals.
 ROBUST_SCALE = 5.0
 #: A window is trimmed when its RMS error exceeds TRIM_RATIO times the median window's
 #: and the median by TRIM_Z robust standard deviations.
 TRIM_RATIO = 4.0
 TRIM_Z = 8.0
-#: Largest input delay the refinement estimates [samples beyond the segments' shift],
-#: the commands before each window it keeps (one more), the forward-difference step of
-#: the delay [samples] and the windows its half-sample grid is scored on.
-MAX_DELAY = 4.0
-HISTORY = int(MAX_DELAY) + 1
+#: The forward-difference step of the delay [samples] and the windows its half-sample
+#: grid is scored on.
 DELAY_STEP = 1e-4
 DELAY_GRID_WINDOWS = 128
 #: A refined delay this close to 0 or MAX_DELAY [samples] is at its bound (warned).
 DELAY_AT_BOUND = 1e-3
-#: Longest RK4 step of the refinement [s] and its fewest substeps per sample (so the
-#: switch of a fractional delay's split hold falls inside a sample). Over its 0.5 s
-#: windows of QUBE logs at 125 Hz, 2 ms steps differ from 0.25 ms ones by 6e-5 rad RMS
-#: (1.7e-3 rad at worst), far below an encoder count (3.1e-3 rad), and move the refined
-#: rho by under 1 % of its standard error, at half the cost of 1 ms steps.
-REFINE_MAX_STEP = 2e-3
-REFINE_MIN_SUBSTEPS = 2
-#: A failed step whose cost rose only in a few windows (each to more than BROKEN_WINDOW
-#: times its cost, at most BROKEN_SHARE of the windows) while the rest improved damps
-#: those windows' states more instead of the whole step (see ``_levenberg_marquardt``).
-BROKEN_WINDOW = 2.0
-BROKEN_SHARE = 0.05
-MAX_WINDOW_DAMPING = 1e3
 #: Iterations of the window-state fit at each start (the joint fit finishes the job).
 START_ITERATIONS = 6
 #: Floor of the dampings rho4, rho5 in the refinement [1/s]: a time constant of 10^4 s,
@@ -104,406 +75,12 @@ LOG_DAMPING_FLOOR = math.log(DAMPING_FLOOR)
 DAMPINGS = [3, 4]
 
 
-# --------------------------------------------------------------------------------------
-# The physical reparametrisation
-
-
-def rho_to_theta(rho) -> np.ndarray:
-    """Unconstrained coordinates of a physical ``rho``.
-
-    Parameters
-    ----------
-    rho : array_like, shape (..., 7)
-        Must satisfy ``rho1 > rho2^2`` and ``rho2…rho7 > 0``.
-
-    Returns
-    -------
-    ndarray, shape (..., 7)
-        ``[log(rho1 - rho2^2), log rho2, …, log rho7]``.
-    """
-    rho = np.asarray(rho, dtype=float)
-    theta = np.empty_like(rho)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        theta[..., 0] = np.log(rho[..., 0] - rho[..., 1] ** 2)
-        theta[..., 1:] = np.log(rho[..., 1:])
-    return theta
-
-
-def theta_to_rho(theta) -> np.ndarray:
-    """Inverse of :func:`rho_to_theta`; any finite ``theta`` (..., 7) gives a physical rho."""
-    theta = np.asarray(theta, dtype=float)
-    with np.errstate(over="ignore"):
-        rho = np.exp(theta)
-        rho[..., 0] = rho[..., 1] ** 2 + rho[..., 0]
-    return rho
-
-
-def theta_jacobian(theta) -> np.ndarray:
-    """``d rho / d theta`` at ``theta`` (7,), shape (7, 7), for the delta method."""
-    theta = np.asarray(theta, dtype=float).reshape(7)
-    e = np.exp(theta)
-    G = np.diag(e)
-    G[0, 1] = 2.0 * e[1] ** 2
-    return G
-
-
-def physical_start(rho0) -> tuple[np.ndarray, list[str]]:
-    """A physical starting point near ``rho0`` and notes on what had to change.
-
-    The least squares can land outside the physical set (the bias this refinement is
-    there to remove); the fit then starts from the nearest sensible pendulum: entries
-    that are not positive are raised to 1 % of their magnitude (or of rho's scale), and
-    ``rho1`` to :data:`RHO1_FLOOR` ``* rho2^2``.
-
-    Raises
-    ------
-    InputError
-        ``rho0`` is not 7 finite numbers.
-    """
-    rho = np.asarray(rho0, dtype=float)
-    if rho.shape != (7,) or not np.all(np.isfinite(rho)):
-        raise InputError(f"the starting rho must be 7 finite numbers, got {np.array2string(np.asarray(rho0))}")
-    problems = consistency_problems(rho)
-    if not problems:
-        return rho.copy(), []
-    start = rho.copy()
-    scale = float(np.max(np.abs(rho))) or 1.0
-    for k in range(1, 7):
-        if not start[k] > 0:
-            start[k] = 0.01 * (abs(start[k]) or 0.01 * scale)
-    if not start[0] > start[1] ** 2:
-        start[0] = RHO1_FLOOR * start[1] ** 2
-    notes = [f"the starting rho was not physical ({p}); the fit started from a projected rho" for p in problems]
-    return start, notes
-
-
-# --------------------------------------------------------------------------------------
-# Windows of the logs
-
-
-@dataclass
-class _Windows:
-    """All windows of some segments, laid out for one batch.
-
-    ``x0`` (W, 4) initial states (angles measured, velocities estimated); ``v`` (L, W)
-    logged voltage over each window; ``history`` (H, W) the commands the motor saw in
-    the H samples before each window (what a delay reaches back to; with a feedback,
-    ``v - K (x - x_ref) - v0`` on the estimated states); ``y`` (W, L, 2) measured angles
-    at the L samples after each start; ``motion`` (2,) pooled RMS of ``y - y(start)``
-    per angle.
-    """
-
-    dt: float
-    length: int
-    substeps: int
-    x0: np.ndarray
-    v: np.ndarray
-    y: np.ndarray
-    motion: np.ndarray
-    names: list = field(default_factory=list)
-    starts: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
-    history: np.ndarray | None = None
-    feedback: object = None
-    v_max: float | None = None
-    skipped: list = field(default_factory=list)
-    law: object = None
-
-    @property
-    def count(self) -> int:
-        return self.x0.shape[0]
-
-    @property
-    def samples(self) -> int:
-        """Angle samples compared (per angle)."""
-        return self.count * self.length
-
-
-def _check_segments(segments, purpose: str) -> float:
-    """Validate the segments once; return their common sample time [s]."""
-    segments = check_segments(segments, purpose)
-    dts = [seg.dt for seg in segments]
-    dt = dts[0]
-    for seg, other in zip(segments, dts):
-        if abs(other - dt) > 1e-9 * dt:
-            raise InputError(
-                f"{seg.name}: sample time {other:g} s differs from {segments[0].name}'s {dt:g} s; "
-                f"{purpose} pools segments of one sample time (resample, or run them separately)"
-            )
-    return dt
-
-
-def refine_substeps(dt: float) -> int:
-    """RK4 substeps per sample of the refinement: steps of at most :data:`REFINE_MAX_STEP`,
-    at least :data:`REFINE_MIN_SUBSTEPS`."""
-    return max(REFINE_MIN_SUBSTEPS, math.ceil(dt / REFINE_MAX_STEP - 1e-9))
-
-
-def _window_samples(window: float, dt: float, purpose: str) -> int:
-    window = check_window(window, f"{purpose}: the window")
-    length = window_steps(window, dt)
-    if length < MIN_WINDOW_SAMPLES:
-        raise InputError(
-            f"{purpose}: a window of {window:g} s holds {length} samples of {dt:g} s; "
-            f"it needs at least {MIN_WINDOW_SAMPLES}"
-        )
-    return length
-
-
-def _cut_windows(segments, window: float, substeps, purpose: str, feedback=None, v_max=None,
-                 logged_feedback: float | None = None, law=None) -> _Windows:
-    """Cut every segment into consecutive windows of ``window`` seconds.
-
-    The windows cover every sample: ``ceil((n - 1) / L)`` windows of ``L`` steps, their
-    starts spread evenly from the first sample to the last start that fits, so
-    neighbours share a boundary sample or overlap by a few samples. Initial velocities
-    are a Savitzky–Golay estimate, only a starting point for the fits that follow.
-
-    With ``logged_feedback`` (the logging controller's velocity cut-off [Hz]) the
-    ``feedback`` acted on what that controller computed from the logged readings
-    (:func:`rip_cli.feedback.controller_estimate`): the voltage the motor saw is then
-    known from the log, ``v - K (x_hat - x_ref) - v0`` clamped to ``v_max``, and is the
-    windows' input (no feedback inside the simulation). The first
-    :func:`~rip_cli.feedback.settle_samples` of each segment, while the filter's unknown
-    start decays, are not windowed; a segment left shorter than a window is skipped
-    (named in ``skipped``). Without it, the feedback acts on the simulated state.
-
-    With ``law`` (a :class:`rip_cli.law.LinearLaw`, the controller that ran) each window
-    replays the closed loop: the law acts on the simulated angles with the logged
-    references and feedforward, its rates' filter started from the logged past
-    (:meth:`~rip_cli.law.LinearLaw.replay`); the logged voltage is only the history a
-    delay reaches back to. Windows start once that filter has settled from the log's start.
-    """
-    from .differentiate import SavitzkyGolay
-
-    segments = list(segments) if segments is not None else []
-    dt = _check_segments(segments, purpose)
-    length = _window_samples(window, dt, purpose)
-    if substeps is None:
-        substeps = default_substeps(dt)
-    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
-        raise InputError(f"{purpose}: substeps must be a whole number >= 1, got {substeps!r}")
-    diff = SavitzkyGolay.for_signal(dt)
-    logged = feedback is not None and logged_feedback is not None and law is None
-    first = 0
-    if law is not None:
-        first = law.settle_samples()
-    if logged:
-        from .feedback import controller_estimate, settle_samples
-
-        first = settle_samples(dt, logged_feedback)
-    x0, v, y, names, starts, history, skipped, used = [], [], [], [], [], [], [], []
-    for seg in segments:
-        n = len(seg.alpha)
-        if (logged or law is not None) and not spans_window(n - first, window, dt):
-            skipped.append(seg.name)
-            continue
-        if not spans_window(n, window, dt):
-            raise InputError(
-                f"{seg.name}: {n} samples ({n * dt:.4g} s) are shorter than one window of {window:g} s "
-                f"({length + 1} samples) for {purpose}; use a shorter window or a longer log"
-            )
-        angles = np.stack([seg.alpha, seg.beta], axis=-1)
-        # Enough windows to cover the whole segment, spread evenly: neighbours overlap
-        # by less than a window / count instead of a tail of up to a window being lost.
-        count = -(-(n - 1 - first) // length)
-        begin = first + (np.round(np.linspace(0, n - 1 - first - length, count)).astype(int) if count > 1
-                         else np.zeros(1, int))
-        if n >= 2 * diff.edge(dt) + 1:
-            rates = diff.d(angles, dt, 1)
-        else:
-            rates = np.concatenate([np.diff(angles, axis=0), np.diff(angles, axis=0)[-1:]]) / dt
-        states = np.concatenate([angles, rates], axis=1)
-        x0.append(states[begin])
-        volts = np.asarray(seg.v, dtype=float)
-        # What the motor saw: a delay reaches back before each window. Before the log
-        # began, its first command is taken to have been held.
-        if law is not None:
-            seen = volts if law.voltage == "applied" else law.commanded(seg)
-        elif logged:
-            seen = feedback.applied(volts, controller_estimate(seg.alpha, seg.beta, dt, logged_feedback))
-        else:
-            seen = volts if feedback is None else feedback.applied(volts, states)
-        if v_max is not None:
-            seen = np.clip(seen, -v_max, v_max)
-        idx = begin[:, None] + np.arange(length)[None, :]
-        v.append((seen if logged else volts)[idx].T)
-        y.append(angles[idx + 1])
-        back = np.clip(begin[:, None] + np.arange(-HISTORY, 0)[None, :], 0, None)
-        history.append(seen[back].T)
-        names += [seg.name] * count
-        starts.append(begin)
-        used.append((seg, begin))
-    if not x0:
-        raise InputError(f"{purpose}: no segment spans one window of {window:g} s after the first {first} samples "
-                         "(the controller's velocity filter settling); use a shorter window or longer logs")
-    x0 = np.concatenate(x0)
-    y = np.concatenate(y)
-    motion = np.sqrt(np.mean((y - x0[:, None, :2]) ** 2, axis=(0, 1)))
-    return _Windows(
-        dt=dt, length=length, substeps=int(substeps), x0=x0, v=np.concatenate(v, axis=1), y=y,
-        motion=motion, names=names, starts=np.concatenate(starts), history=np.concatenate(history, axis=1),
-        feedback=None if logged or law is not None else feedback, v_max=None if logged else v_max,
-        skipped=skipped, law=None if law is None else law.replay(used, length),
-    )
-
-
-def _angles(rho, x0, win: _Windows, steps: int | None = None, delay=None, idx=None) -> np.ndarray:
-    """Simulated angles (N, steps, 2) of a batch of N window copies.
-
-    Copy ``i`` is window ``idx[i]`` (default: the windows in order, repeated) started
-    from ``x0[i]`` with ``rho`` (N, 7) or (7,) and input delay ``delay`` (N,), a float
-    or None (none) [samples]; the window's feedback, if any, acts on the simulated state.
-    """
-    steps = win.length if steps is None else steps
-    x0 = np.atleast_2d(x0)
-    if idx is None:
-        idx = np.arange(x0.shape[0]) % win.count
-    plain = delay is None and win.feedback is None and win.v_max is None and win.law is None
-    law = None if win.law is None else win.law.take(idx, steps)
-    with np.errstate(all="ignore"):
-        out = integrate_batch(
-            rho, x0, win.v[:steps][:, idx], win.dt, win.substeps,
-            delay=delay, history=None if plain else win.history[:, idx], feedback=win.feedback, v_max=win.v_max,
-            law=law,
-        )
-    return np.transpose(out[1:, :, :2], (1, 0, 2))
-
-
-def _fit_initial(rho, win: _Windows, x0: np.ndarray, steps: int, free=(2, 3), iterations: int = 12,
-                 delay=None, idx=None) -> np.ndarray:
-    """Least-squares initial states of every window copy, the model held fixed.
-
-    A small Levenberg–Marquardt per window, all windows in one batch: each iteration
-    integrates the trial point and one perturbed copy per free state (``(1 + f) N``
-    plants) over the first ``steps`` samples, and the ``f × f`` normal equations of all
-    windows are solved at once.
-
-    Parameters
-    ----------
-    rho : ndarray (7,) or (N, 7)
-    win : _Windows
-    x0 : ndarray (N, 4)
-        Starting states.
-    steps : int
-        Samples of each window the states are fitted to.
-    free : tuple of int
-        Indices of the state entries fitted (2, 3 = the velocities).
-    delay : float or ndarray (N,), optional
-        Input delay of each copy [samples].
-    idx : ndarray (N,) of int, optional
-        Window of each copy (default: all windows, in order).
-
-    Returns
-    -------
-    ndarray, shape (N, 4)
-        ``x0`` with its free entries fitted.
-    """
-    N, f = x0.shape[0], len(free)
-    if f == 0:
-        return np.array(x0, dtype=float)
-    idx = np.arange(N) % win.count if idx is None else np.asarray(idx)
-    free = list(free)
-    copies = 1 + f
-    rho_all = np.tile(np.broadcast_to(np.asarray(rho, float), (N, 7)), (copies, 1))
-    delay_all = None if delay is None else np.tile(np.broadcast_to(np.asarray(delay, float), (N,)), copies)
-    idx_all = np.tile(idx, copies)
-    y = win.y[idx, :steps].reshape(N, -1)
-    x = x0.copy()
-    lam = np.full(N, 1e-3)
-    cost = np.full(N, np.inf)
-    J = np.zeros((N, steps * 2, f))
-    r = np.zeros((N, steps * 2))
-    trial = x.copy()
-    eye = np.eye(f)
-    for _ in range(iterations + 1):
-        h = 1e-6 * np.maximum(1.0, np.abs(trial[:, free]))
-        batch = np.tile(trial, (copies, 1))
-        for j, i in enumerate(free):
-            batch[(1 + j) * N:(2 + j) * N, i] += h[:, j]
-        sim = _angles(rho_all, batch, win, steps, delay_all, idx_all).reshape(copies, N, steps * 2)
-        with np.errstate(all="ignore"):
-            r_new = sim[0] - y
-            cost_new = np.sum(r_new**2, axis=1)
-        cost_new = np.where(np.isfinite(cost_new), cost_new, np.inf)
-        better = cost_new < cost
-        # Converged when no window gains more than a part in 1e8: finite-difference
-        # noise is all that is left to fit.
-        with np.errstate(all="ignore"):
-            gain = np.where(better, (cost - cost_new) / np.maximum(cost_new, 1e-300), 0.0)
-        done = bool(np.all(np.isfinite(cost)) and np.all(gain < 1e-8))
-        x[better] = trial[better]
-        cost[better] = cost_new[better]
-        r[better] = r_new[better]
-        with np.errstate(all="ignore"):
-            J_new = np.stack([(sim[1 + j] - sim[0]) / h[:, j:j + 1] for j in range(f)], axis=-1)
-        J[better] = J_new[better]
-        lam = np.where(better, lam / 3.0, lam * 8.0)
-        if done:
-            break
-        A = np.einsum("wki,wkj->wij", J, J)
-        g = np.einsum("wki,wk->wi", J, r)
-        A, g = np.nan_to_num(A, posinf=0.0, neginf=0.0), np.nan_to_num(g, posinf=0.0, neginf=0.0)
-        A_damped = A + lam[:, None, None] * (np.einsum("wii->wi", A)[:, :, None] * eye + 1e-12 * eye)
-        with np.errstate(all="ignore"):
-            step = -np.linalg.solve(A_damped, g[..., None])[..., 0]
-        step = np.where(np.isfinite(step), step, 0.0)
-        trial = x.copy()
-        trial[:, free] += step
-    return x
-
-
-def _window_rmse(residual: np.ndarray) -> np.ndarray:
-    """RMSE of each window and angle, shape (W, 2); inf where the simulation diverged."""
-    with np.errstate(all="ignore"):
-        rmse = np.sqrt(np.mean(residual**2, axis=1))
-    return np.where(np.isfinite(rmse), rmse, np.inf)
-
-
-def _nrmse(rmse: np.ndarray, win: _Windows) -> np.ndarray:
-    with np.errstate(all="ignore"):
-        return np.where(win.motion > 0, rmse / win.motion, np.inf)
-
-
-def _fit_stats(residual: np.ndarray, win: _Windows) -> dict:
-    """RMSE [rad] and NRMSE of each angle pooled over all windows; residual (W, L, 2)."""
-    rmse = np.sqrt(np.mean(_window_rmse(residual) ** 2, axis=0))
-    nrmse = _nrmse(rmse, win)
-    out = {}
-    for i, angle in enumerate(ANGLES):
-        out[f"{angle}_rmse"] = finite_or_none(rmse[i])
-        out[f"{angle}_nrmse"] = finite_or_none(nrmse[i])
-    return out
-
-
 def _robust_scale(residual: np.ndarray) -> float:
     """``ROBUST_SCALE`` normal-consistent MADs of the residuals [rad]: the soft-L1 knee."""
     r = np.abs(np.asarray(residual, float).ravel())
     r = r[np.isfinite(r)]
     mad = 1.4826 * float(np.median(r)) if r.size else 0.0
     return max(ROBUST_SCALE * mad, 1e-9)
-
-
-def _loss(r: np.ndarray, loss: str, f_scale: float, keep=None) -> tuple[float, np.ndarray]:
-    """Cost ``sum rho(r)`` and the IRLS weights ``rho'(r) / r`` (the same shape as ``r`` (W, 2L)).
-
-    ``keep`` (W,) of weights in [0, 1] scales each window's part (trimming).
-
-    ``linear``: ``r^2 / 2``. ``soft_l1`` (SciPy's): ``f^2 (sqrt(1 + (r/f)^2) - 1)``,
-    quadratic within ``f``, linear beyond: a window that a dropped sample ruins pulls on
-    the fit in proportion to its error, not to its square.
-    """
-    keep = np.ones(r.shape[0]) if keep is None else keep
-    if loss == "linear":
-        return float(np.sum(_window_loss(r, loss, f_scale, keep))), np.broadcast_to(keep[:, None], r.shape).copy()
-    return float(np.sum(_window_loss(r, loss, f_scale, keep))), keep[:, None] / np.sqrt(1.0 + (r / f_scale) ** 2)
-
-
-def _window_loss(r: np.ndarray, loss: str, f_scale: float, keep=None) -> np.ndarray:
-    """Each window's part (W,) of the cost of :func:`_loss`."""
-    keep = np.ones(r.shape[0]) if keep is None else keep
-    if loss == "linear":
-        return 0.5 * keep * np.sum(r * r, axis=1)
-    return f_scale**2 * keep * np.sum(np.sqrt(1.0 + (r / f_scale) ** 2) - 1.0, axis=1)
 
 
 def _outlying_windows(r: np.ndarray) -> np.ndarray:
@@ -704,22 +281,22 @@ class OutputErrorRefiner:
             q.append(float(self.beta_offset))
         return np.array(q)
 
-    def _split(self, p: np.ndarray, win: _Windows):
+    def _split(self, p: np.ndarray, win: Windows):
         P = self._n_global
         return p[:P], p[P:].reshape(win.count, len(self._free()))
 
     # -- the problem ------------------------------------------------------------------
 
-    def _states(self, q, s, win: _Windows) -> np.ndarray:
+    def _states(self, q, s, win: Windows) -> np.ndarray:
         """Initial states (W, 4) in the model's frame: measured (beta corrected by the offset), free entries ``s``."""
         x0 = win.x0.copy()
         x0[:, 1] += self._offset_of(q)
         x0[:, self._free()] = s
         return x0
 
-    def _window_residuals(self, q, s, win: _Windows) -> np.ndarray:
+    def _window_residuals(self, q, s, win: Windows) -> np.ndarray:
         """Angle errors (W, 2 L) of globals ``q`` and window states ``s`` (W, f)."""
-        sim = _angles(theta_to_rho(q[:7]), self._states(q, s, win), win, delay=self._delay_of(q))
+        sim = simulate_windows(theta_to_rho(q[:7]), self._states(q, s, win), win, delay=self._delay_of(q))
         # The model's beta is the true one; the log reads it less the offset.
         sim[..., 1] -= self._offset_of(q)
         r = (sim - win.y).reshape(win.count, -1)
@@ -727,12 +304,12 @@ class OutputErrorRefiner:
         # solver shrinks its step instead of overflowing.
         return np.clip(np.where(np.isfinite(r), r, MAX_RESIDUAL), -MAX_RESIDUAL, MAX_RESIDUAL)
 
-    def _residuals(self, p: np.ndarray, win: _Windows) -> np.ndarray:
+    def flat_residuals(self, p: np.ndarray, win: Windows) -> np.ndarray:
         """Flat residuals of the flat parameter vector ``p = [q, s.ravel()]`` (SciPy's view)."""
         q, s = self._split(p, win)
         return self._window_residuals(q, s, win).ravel()
 
-    def _blocks(self, q, s, win: _Windows, base: np.ndarray):
+    def _blocks(self, q, s, win: Windows, base: np.ndarray):
         """Jacobian blocks by forward differences, all perturbed copies in one batch.
 
         Copies ``0 … n_sim - 1`` perturb one simulated global each (all windows at
@@ -757,7 +334,7 @@ class OutputErrorRefiner:
         x0 = np.tile(self._states(q, s, win), (copies, 1))
         for j, i in enumerate(free):
             x0[(n_sim + j) * W:(n_sim + 1 + j) * W, i] += h_state[:, j]
-        sim = _angles(rho, x0, win, delay=delay).reshape(copies, W, 2 * L)
+        sim = simulate_windows(rho, x0, win, delay=delay).reshape(copies, W, 2 * L)
         sim[..., 1::2] -= self._offset_of(q)
         with np.errstate(all="ignore"):
             d = (sim - win.y.reshape(1, W, 2 * L)) - base[None]
@@ -768,10 +345,8 @@ class OutputErrorRefiner:
             Jq = np.concatenate([Jq, column], axis=-1)
         return np.where(np.isfinite(Jq), Jq, 0.0), np.where(np.isfinite(Js), Js, 0.0)
 
-    def _jacobian(self, p: np.ndarray, win: _Windows, base: np.ndarray):
+    def sparse_jacobian(self, p: np.ndarray, win: Windows, base: np.ndarray):
         """The batch Jacobian as SciPy's sparse matrix (rows: windows' residuals in order)."""
-        from scipy.sparse import csr_matrix
-
         q, s = self._split(p, win)
         Jq, Js = self._blocks(q, s, win, base.reshape(win.count, -1))
         pattern = self._sparsity(win)
@@ -779,10 +354,8 @@ class OutputErrorRefiner:
         data = np.concatenate([Jq, Js], axis=-1).ravel()
         return csr_matrix((data, pattern.indices, pattern.indptr), shape=pattern.shape)
 
-    def _sparsity(self, win: _Windows):
+    def _sparsity(self, win: Windows):
         """Non-zero pattern of the Jacobian: globals everywhere, a window's state on its own rows."""
-        from scipy.sparse import csr_matrix
-
         f, P = len(self._free()), self._n_global
         rows = win.count * win.length * 2
         window_of_row = np.arange(rows) // (win.length * 2)
@@ -793,40 +366,6 @@ class OutputErrorRefiner:
         return csr_matrix((np.ones(cols.size), cols, indptr), shape=(rows, P + f * win.count))
 
     # -- the solver ---------------------------------------------------------------------
-
-    @staticmethod
-    def _normal(Jq, Js, w, r):
-        """Weighted normal equations in blocks: ``Ass`` (W,f,f), ``Asq`` (W,f,P), ``Aqq``, ``gs``, ``gq``."""
-        wJs = Js * w[..., None]
-        wJq = Jq * w[..., None]
-        return (np.einsum("wki,wkj->wij", wJs, Js), np.einsum("wki,wkj->wij", wJs, Jq),
-                np.einsum("wki,wkj->ij", wJq, Jq), np.einsum("wki,wk->wi", wJs, r), np.einsum("wki,wk->i", wJq, r))
-
-    @staticmethod
-    def _schur(Ass, Asq, Aqq, gs, gq, lam: float, frozen=(), window_damping=None):
-        """Solve the damped block-arrow system ``(A + lam diag A) step = -g``: ``(dq, ds)``.
-
-        Globals in ``frozen`` (at a bound, pushed against it) keep a zero step; window
-        ``w``'s states are damped by ``lam * window_damping[w]`` (default 1).
-        """
-        f, P = Ass.shape[-1], Aqq.shape[0]
-        if len(frozen):
-            Asq, Aqq, gq = Asq.copy(), Aqq.copy(), gq.copy()
-            Asq[..., frozen] = 0.0
-            Aqq[frozen, :] = 0.0
-            Aqq[:, frozen] = 0.0
-            Aqq[frozen, frozen] = 1.0
-            gq[frozen] = 0.0
-        eye_f, eye_p = np.eye(f), np.eye(P)
-        lam_s = lam if window_damping is None else lam * window_damping[:, None, None]
-        Ass_d = Ass + (lam_s * np.einsum("wii->wi", Ass)[:, :, None] + 1e-12 * (1.0 + lam)) * eye_f
-        Aqq_d = Aqq + (lam * np.diag(Aqq) + 1e-12 * (1.0 + lam)) * eye_p
-        Y = np.linalg.solve(Ass_d, np.concatenate([Asq, gs[..., None]], axis=-1))
-        S = Aqq_d - np.einsum("wfi,wfj->ij", Asq, Y[..., :P])
-        b = -gq + np.einsum("wfi,wf->i", Asq, Y[..., P])
-        dq = np.linalg.solve(S, b)
-        ds = -(Y[..., P] + Y[..., :P] @ dq)
-        return dq, ds
 
     def _at_bound(self, q, gq) -> list[int]:
         """Globals held (:meth:`_held`) or at a bound the descent direction pushes further
@@ -844,24 +383,6 @@ class OutputErrorRefiner:
         # exp(-inf) (a vanishing column: no curvature, no standard error).
         q[DAMPINGS] = np.maximum(q[DAMPINGS], LOG_DAMPING_FLOOR)
         return q
-
-    def _prior_cost(self, q) -> float:
-        """``0.5 (theta - theta_p)' P (theta - theta_p)`` of the prior on theta (0 without one)."""
-        if self._prior is None:
-            return 0.0
-        mean, info = self._prior
-        d = q[:7] - mean
-        return 0.5 * float(d @ info @ d)
-
-    def _with_prior(self, q, Aqq, gq):
-        """The normal equations' global block and gradient with the prior added."""
-        if self._prior is None:
-            return Aqq, gq
-        mean, info = self._prior
-        Aqq, gq = Aqq.copy(), gq.copy()
-        Aqq[:7, :7] += info
-        gq[:7] += info @ (q[:7] - mean)
-        return Aqq, gq
 
     def _prior_in_theta(self, residual_variance: float):
         """The prior ``(rho, rho_cov)`` as ``(theta mean (7,), information (7, 7))``, scaled to the
@@ -884,92 +405,33 @@ class OutputErrorRefiner:
         """The dampings at their floor (:data:`DAMPING_FLOOR`)."""
         return [i for i in DAMPINGS if q[i] <= LOG_DAMPING_FLOOR + 1e-9]
 
-    def _levenberg_marquardt(self, q, s, win: _Windows, f_scale: float, budget: int, count: list, keep=None):
-        """Minimise the (robust) cost from ``(q, s)``; returns a dict of the outcome."""
-        r = self._window_residuals(q, s, win)
-        count[0] += 1
-        cost, w = _loss(r, self.loss, f_scale, keep)
-        cost += self._prior_cost(q)
-        nfev, njev, lam = 1, 0, 1e-3
-        # Extra damping of each window's states. A window whose trajectory flips (a swing
-        # over the top or not) under a long state step makes every trial at a small lam fail
-        # the same way, while the others' steps are good: that window's states alone are
-        # damped more, from then on, instead of the whole step.
-        window_damping = np.ones(win.count)
-        cost_w = _window_loss(r, self.loss, f_scale, keep)
-        verdict, converged = None, False
-        while verdict is None:
-            Jq, Js = self._blocks(q, s, win, r)
-            njev += 1
-            Ass, Asq, Aqq, gs, gq = self._normal(Jq, Js, w, r)
-            Aqq, gq = self._with_prior(q, Aqq, gq)
-            scale = np.sqrt(np.concatenate([np.diag(Aqq), np.einsum("wii->wi", Ass).ravel()]))
-            gradient = np.concatenate([gq, gs.ravel()])
-            with np.errstate(all="ignore"):
-                g_scaled = np.max(np.abs(np.where(scale > 0, gradient / scale, 0.0)))
-            if g_scaled <= self.gtol * math.sqrt(max(2.0 * cost, 1e-300)):
-                verdict, converged = "converged: gradient below gtol", True
-                break
-            while True:
-                if nfev >= budget:
-                    verdict = f"stopped at max evaluations ({budget}) before converging"
-                    break
-                if lam > 1e12:
-                    verdict, converged = "converged: no step lowers the cost (finite-difference precision)", True
-                    break
-                try:
-                    with np.errstate(all="ignore"):
-                        dq, ds = self._schur(Ass, Asq, Aqq, gs, gq, lam, self._at_bound(q, gq), window_damping)
-                except np.linalg.LinAlgError:
-                    dq = ds = None
-                if dq is None or not (np.all(np.isfinite(dq)) and np.all(np.isfinite(ds))):
-                    lam *= 10.0
-                    continue
-                q_new, s_new = self._clip(q + dq), s + ds
-                r_new = self._window_residuals(q_new, s_new, win)
-                nfev += 1
-                count[0] += 1
-                if self._progress is not None:
-                    self._progress(min(count[0], count[1]), count[1])
-                cost_new, w_new = _loss(r_new, self.loss, f_scale, keep)
-                cost_new += self._prior_cost(q_new)
-                cost_w_new = _window_loss(r_new, self.loss, f_scale, keep)
-                if cost_new < cost:
-                    drop = cost - cost_new
-                    small_step = (np.all(np.abs(q_new - q) <= self.xtol * (1.0 + np.abs(q)))
-                                  and np.all(np.abs(ds) <= self.xtol * (1.0 + np.abs(s))))
-                    q, s, r, w, cost_w = q_new, s_new, r_new, w_new, cost_w_new
-                    previous, cost = cost, cost_new
-                    lam = max(lam / 3.0, 1e-9)
-                    if drop <= self.ftol * previous:
-                        verdict, converged = "converged: cost decrease below ftol", True
-                    elif small_step:
-                        verdict, converged = "converged: step below xtol", True
-                    break
-                broke = cost_w_new > BROKEN_WINDOW * cost_w + 1e-12 * cost / win.count
-                # (Held back to the limit and still broken: the global step flips it; damp all.)
-                if (broke.any() and broke.sum() <= max(1, BROKEN_SHARE * win.count)
-                        and np.all(window_damping[broke] < MAX_WINDOW_DAMPING)
-                        and np.sum(cost_w_new[~broke]) < np.sum(cost_w[~broke])):
-                    window_damping[broke] *= 10.0  # the same lam, those windows held back
-                    continue
-                lam *= 4.0
-        return dict(q=q, s=s, r=r, cost=cost, nfev=nfev, njev=njev, verdict=verdict, converged=converged)
+    def _levenberg_marquardt(self, q, s, win: Windows, f_scale: float, budget: int, count: list, keep=None):
+        """Minimise the (robust) cost from ``(q, s)`` with the one solver; returns a dict of the outcome."""
 
-    def _scipy(self, q, s, win: _Windows, f_scale: float, budget: int):
-        from scipy.optimize import least_squares
+        def evaluated():
+            count[0] += 1
+            if self._progress is not None:
+                self._progress(min(count[0], count[1]), count[1])
 
+        solution = levenberg_marquardt(
+            lambda q, s: self._window_residuals(q, s, win), lambda q, s, r: self._blocks(q, s, win, r), q, s,
+            loss=self.loss, f_scale=f_scale, keep=keep, prior=self._prior, clip=self._clip, frozen=self._at_bound,
+            ftol=self.ftol, xtol=self.xtol, gtol=self.gtol, max_nfev=budget, on_evaluation=evaluated,
+        )
+        return vars(solution).copy()
+
+    def _scipy(self, q, s, win: Windows, f_scale: float, budget: int):
         p0 = np.concatenate([q, s.ravel()])
         cache: dict = {}
 
         def fun(p):
-            r = self._residuals(p, win)
+            r = self.flat_residuals(p, win)
             cache["p"], cache["r"] = p.copy(), r
             return r
 
         def jac(p):
             base = cache["r"] if "p" in cache and np.array_equal(cache["p"], p) else fun(p)
-            return self._jacobian(p, win, base)
+            return self.sparse_jacobian(p, win, base)
 
         if self.jacobian == "batch":
             options = dict(jac=jac)
@@ -991,18 +453,18 @@ class OutputErrorRefiner:
         verdicts = {-1: "stopped: improper input", 0: f"stopped at max evaluations ({budget}) before converging",
                     1: "converged: gradient below gtol", 2: "converged: cost decrease below ftol",
                     3: "converged: step below xtol", 4: "converged: cost decrease below ftol and step below xtol"}
-        return dict(q=q, s=s, r=r, cost=_loss(r, self.loss, f_scale)[0], nfev=int(result.nfev),
+        return dict(q=q, s=s, r=r, cost=loss_and_weights(r, self.loss, f_scale)[0], nfev=int(result.nfev),
                     njev=int(result.njev or 0), verdict=verdicts.get(result.status, result.message),
                     converged=result.status > 0)
 
-    def _delay_grid(self, rho, win: _Windows, x0: np.ndarray) -> float:
+    def _delay_grid(self, rho, win: Windows, x0: np.ndarray) -> float:
         """The delay on a grid of half samples whose window fits (velocities only) cost least."""
         grid = np.arange(0.0, MAX_DELAY + 1e-9, 0.5)
         chosen = np.unique(np.linspace(0, win.count - 1, min(win.count, DELAY_GRID_WINDOWS)).round().astype(int))
         idx = np.tile(chosen, grid.size)
         delay = np.repeat(grid, chosen.size)
-        x = _fit_initial(rho, win, x0[idx], win.length, (2, 3), iterations=4, delay=delay, idx=idx)
-        sim = _angles(rho, x, win, delay=delay, idx=idx)
+        x = fit_window_states(rho, win, x0[idx], win.length, (2, 3), iterations=4, delay=delay, idx=idx)
+        sim = simulate_windows(rho, x, win, delay=delay, idx=idx)
         with np.errstate(all="ignore"):
             cost = np.sum(((sim - win.y[idx]) ** 2).reshape(grid.size, -1), axis=1)
         cost = np.where(np.isfinite(cost), cost, np.inf)
@@ -1074,8 +536,8 @@ class OutputErrorRefiner:
         segments = list(segments) if segments is not None else []
         substeps = self.substeps
         if substeps is None and segments:
-            substeps = refine_substeps(_check_segments(segments, "the refinement"))
-        win = _cut_windows(segments, self.window, substeps, "the refinement", feedback=self.feedback,
+            substeps = refine_substeps(common_sample_time(segments, "the refinement"))
+        win = cut_windows(segments, self.window, substeps, "the refinement", feedback=self.feedback,
                            v_max=self.v_max, logged_feedback=self.velocity_cutoff, law=self.law)
         if win.skipped:
             warnings.append(f"{len(win.skipped)} experiment(s) or piece(s) shorter than one window once the "
@@ -1114,7 +576,7 @@ class OutputErrorRefiner:
             # need not waste evaluations on.
             shift = np.array([0.0, self._offset_of(q0)])
             in_model_frame = replace(win, y=win.y + shift, x0=win.x0 + np.concatenate([shift, [0.0, 0.0]]))
-            x_start = _fit_initial(start, in_model_frame, in_model_frame.x0, L, free, iterations=START_ITERATIONS,
+            x_start = fit_window_states(start, in_model_frame, in_model_frame.x0, L, free, iterations=START_ITERATIONS,
                                    delay=self._delay_of(q0))
             s0 = x_start[:, free]
             begun.append((name, start, q0, s0, self._window_residuals(q0, s0, win)))
@@ -1148,7 +610,7 @@ class OutputErrorRefiner:
                     second["njev"] += out["njev"]
                     out = second
             out.update(name=name, start=start, before=before, f_scale=f_scale, keep=keep,
-                       cost_before=_loss(before, self.loss, f_scale)[0])
+                       cost_before=loss_and_weights(before, self.loss, f_scale)[0])
             outcomes.append(out)
         if progress is not None:
             progress(count[1], count[1])
@@ -1163,10 +625,10 @@ class OutputErrorRefiner:
         self.start_ = best["name"]
         self.starts_ = [{"name": o["name"], "cost_before": finite_or_none(0.5 * np.sum(o["before"] ** 2)),
                          "cost": finite_or_none(0.5 * np.sum(o["r"] ** 2)), "verdict": o["verdict"]} for o in outcomes]
-        self.fit_before_ = _fit_stats(best["before"].reshape(W, L, 2), win)
+        self.fit_before_ = fit_stats(best["before"].reshape(W, L, 2), win)
         self.rho_ = theta_to_rho(q[:7])
         self.x0_ = self._states(q, s, win)
-        self.fit_after_ = _fit_stats(best["r"].reshape(W, L, 2), win)
+        self.fit_after_ = fit_stats(best["r"].reshape(W, L, 2), win)
         self.nfev_, self.njev_ = int(best["nfev"]), int(best["njev"])
         self.converged_ = bool(best["converged"])
         self.verdict_ = str(best["verdict"])
@@ -1219,12 +681,12 @@ class OutputErrorRefiner:
         self.warnings_ = warnings
         return self
 
-    def _covariance(self, q, s, r, win: _Windows, f_scale: float, keep=None) -> None:
+    def _covariance(self, q, s, r, win: Windows, f_scale: float, keep=None) -> None:
         """Covariance of the globals: ``s^2`` times the inverse Schur complement of ``J^T W J``."""
         Jq, Js = self._blocks(q, s, win, r)
-        _, w = _loss(r, self.loss, f_scale, keep)
-        Ass, Asq, Aqq, _, _ = self._normal(Jq, Js, w, r)
-        Aqq, _ = self._with_prior(q, Aqq, np.zeros(Aqq.shape[0]))
+        _, w = loss_and_weights(r, self.loss, f_scale, keep)
+        Ass, Asq, Aqq, _, _ = normal_equations(Jq, Js, w, r)
+        Aqq, _ = add_prior(self._prior, q, Aqq, np.zeros(Aqq.shape[0]))
         P = Aqq.shape[0]
         # Held globals are not estimated: no variance, and no part in the inversion.
         fixed = self._held() + self._floored(q)
@@ -1310,157 +772,3 @@ class OutputErrorRefiner:
             "consistent": not consistency_problems(self.rho_),
             "warnings": list(self.warnings_),
         }
-
-
-# --------------------------------------------------------------------------------------
-# Validation
-
-
-@dataclass
-class Validation:
-    """Prediction fit of a model on logs it was not fitted to.
-
-    Attributes
-    ----------
-    window_s : float
-        Window length [s].
-    head_s : float
-        Leading part of each window the initial velocities are fitted to [s].
-    windows, samples : int
-        Windows scored, and angle samples per angle.
-    rmse : ndarray (W, 2)
-        RMSE of alpha and beta in each window [rad] (inf: the simulation diverged).
-    nrmse : ndarray (W, 2)
-        ``rmse`` over the pooled motion of each angle (see the module notes).
-    pooled_rmse, pooled_nrmse : ndarray (2,)
-        The same over all windows together.
-    names : list of str
-        Segment of each window.
-    t_start : ndarray (W,)
-        Start of each window in its segment [s].
-    measured, predicted : ndarray (W, L, 2) or None
-        alpha and beta at the L samples after each window's start [rad]: logged, and
-        simulated by the model (for pictures of the fit).
-    """
-
-    window_s: float
-    head_s: float
-    windows: int
-    samples: int
-    rmse: np.ndarray
-    nrmse: np.ndarray
-    pooled_rmse: np.ndarray
-    pooled_nrmse: np.ndarray
-    names: list
-    t_start: np.ndarray
-    measured: np.ndarray | None = None
-    predicted: np.ndarray | None = None
-
-    @property
-    def diverged(self) -> int:
-        """Windows whose simulation left the finite numbers."""
-        return int(np.sum(~np.all(np.isfinite(self.rmse), axis=1)))
-
-    def to_dict(self) -> dict:
-        """JSON-ready summary (the ``validation`` object of ``identify --json``).
-
-        Per angle: ``<angle>_nrmse_mean``, ``<angle>_nrmse_worst`` over windows,
-        ``<angle>_nrmse`` and ``<angle>_rmse`` [rad] pooled, and where the worst window
-        starts. ``null`` stands for infinity (a diverged window, or an angle that never
-        moved).
-        """
-        out = {
-            "window_s": float(self.window_s),
-            "initial_velocity": f"fitted to the first {self.head_s:.4g} s of each window (angles measured)",
-            "head_s": float(self.head_s),
-            "windows": int(self.windows),
-            "samples": int(self.samples),
-            "diverged_windows": self.diverged,
-        }
-        for i, angle in enumerate(ANGLES):
-            worst = int(np.argmax(self.nrmse[:, i]))
-            out[f"{angle}_nrmse_mean"] = finite_or_none(np.mean(self.nrmse[:, i]))
-            out[f"{angle}_nrmse_worst"] = finite_or_none(self.nrmse[worst, i])
-            out[f"{angle}_nrmse"] = finite_or_none(self.pooled_nrmse[i])
-            out[f"{angle}_rmse"] = finite_or_none(self.pooled_rmse[i])
-            out[f"{angle}_worst_window"] = {"segment": self.names[worst], "t_start": float(self.t_start[worst])}
-        return out
-
-
-def validate(rho, segments, window: float, substeps: int | None = None, head: float = 0.2, *,
-             delay: float = 0.0, feedback=None, beta_offset: float = 0.0, v_max: float | None = None) -> Validation:
-    """Score ``rho`` by simulating every window of ``segments`` from its measured state.
-
-    Each segment is cut into consecutive windows of ``window`` seconds; the model runs
-    open loop through each window under the logged voltage, from the measured angles at
-    the window's start. The encoders give no velocities, and a smoothing differentiator's
-    estimate at a single instant is too coarse for a simulation (an error of 1 % of the
-    rate grows into the angles over the window), so the two initial velocities of each
-    window are fitted by least squares to the angles of the window's first
-    ``head`` fraction, ``rho`` held fixed — all windows in one batch, started from a
-    Savitzky–Golay estimate. The rest of the window is pure prediction; the error is
-    scored over the whole window.
-
-    Parameters
-    ----------
-    rho : array_like (7,)
-        The model to score (need not be physical; a diverging simulation scores inf).
-    segments : list of rip_cli.logs.Segment
-        Logs *not* used for fitting ``rho``.
-    window : float
-        Window length [s].
-    substeps : int, optional
-        RK4 steps per sample (default: steps of at most 1 ms).
-    head : float
-        Fraction of each window, in (0, 1], the initial velocities are fitted to.
-    delay : float
-        Input delay of the model [samples beyond the segments' own shift, fractional].
-    feedback : rip_cli.feedback.Feedback, optional
-        An inner loop the model runs with (it acts on the simulated state).
-    beta_offset : float
-        Pendulum zero offset of the logs [rad]: true beta = logged beta + offset.
-    v_max : float, optional
-        The amplifier's clamp [V] on what the motor sees.
-
-    Returns
-    -------
-    Validation
-
-    Raises
-    ------
-    InputError
-        Bad rho, window or head; no segments; a segment shorter than one window.
-    """
-    rho = np.asarray(rho, dtype=float)
-    if rho.shape != (7,) or not np.all(np.isfinite(rho)):
-        raise InputError(f"validation needs rho as 7 finite numbers, got {np.array2string(rho)}")
-    if not (isinstance(head, (int, float)) and 0 < head <= 1):
-        raise InputError(f"validation: the velocity-fit head must be a fraction in (0, 1], got {head!r}")
-    if not (isinstance(delay, (int, float)) and math.isfinite(delay) and 0 <= delay <= MAX_DELAY):
-        raise InputError(f"validation: the input delay must be 0 to {MAX_DELAY:g} samples, got {delay!r}")
-    if not (isinstance(beta_offset, (int, float)) and math.isfinite(beta_offset)):
-        raise InputError(f"validation: the pendulum offset must be a finite angle, got {beta_offset!r}")
-    win = _cut_windows(segments, window, substeps, "validation", feedback=feedback, v_max=v_max)
-    win.y = win.y + np.array([0.0, beta_offset])
-    win.x0 = win.x0 + np.array([0.0, beta_offset, 0.0, 0.0])
-    steps = max(MIN_WINDOW_SAMPLES // 2, min(win.length, int(round(head * win.length))))
-    delay = float(delay) or None
-    x0 = _fit_initial(rho, win, win.x0, steps, free=(2, 3), delay=delay)
-    predicted = _angles(rho, x0, win, delay=delay)
-    residual = predicted - win.y
-    rmse = _window_rmse(residual)
-    pooled = np.sqrt(np.mean(rmse**2, axis=0))
-    return Validation(
-        window_s=win.length * win.dt,
-        head_s=steps * win.dt,
-        windows=win.count,
-        samples=win.samples,
-        rmse=rmse,
-        nrmse=_nrmse(rmse, win),
-        pooled_rmse=pooled,
-        pooled_nrmse=_nrmse(pooled, win),
-        names=list(win.names),
-        t_start=win.starts * win.dt,
-        measured=win.y,
-        predicted=predicted,
-    )

@@ -804,7 +804,7 @@ def build_report(
     validation = None
     if model is not None and validation_segments:
         from .identify import validation_options
-        from .refine import validate
+        from .prediction import validate
 
         # With the delay, pendulum zero and inner loop the model was identified with, as
         # identify --validate scores it.

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from rip_cli import integrate, refine, simulate
+from rip_cli import integrate, prediction, refine, simulate
 from rip_cli.feedback import Feedback
 from rip_cli.logs import Segment
 from tests.conftest import QUBE, run_rip
@@ -126,8 +126,8 @@ def test_refinement_recovers_a_fractional_delay(qube_rig, delayed_log):
 
 def test_validation_with_the_delay_scores_the_delayed_log_better(qube_rig, delayed_log):
     true = _rho(qube_rig)
-    with_delay = refine.validate(true, delayed_log, 0.5, delay=1.3)
-    without = refine.validate(true, delayed_log, 0.5)
+    with_delay = prediction.validate(true, delayed_log, 0.5, delay=1.3)
+    without = prediction.validate(true, delayed_log, 0.5)
     assert with_delay.pooled_rmse[0] < 0.5 * without.pooled_rmse[0]
 
 

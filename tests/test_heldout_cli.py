@@ -13,7 +13,7 @@ import pytest
 
 from rip_cli.feedback import Feedback
 from rip_cli.logs import LogOptions, read_log, split_at_dropouts
-from rip_cli.refine import validate
+from rip_cli.prediction import validate
 
 from .conftest import QUBE
 from .reallogs import LAB_OPTIONS, at_rate, experiments, hanging_lqr, log_bytes, write_lab_logs

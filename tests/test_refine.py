@@ -1,4 +1,5 @@
-"""Output-error refinement (multiple shooting) and windowed validation: rip_cli/refine.py."""
+"""Output-error refinement (multiple shooting, rip_cli/refine.py) over the windows of rip_cli/windows.py,
+and validation by windowed prediction (rip_cli/prediction.py)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rip_cli import refine, simulate
+from rip_cli import physical, prediction, refine, simulate, windows
 from rip_cli.errors import EstimationError, InputError
 from rip_cli.logs import Segment
 from rip_cli.model import RHO_NAMES, consistency_problems
@@ -133,13 +134,13 @@ def test_batch_jacobian_matches_scipy_finite_differences(qube_rig, qube_log):
     from scipy.optimize._numdiff import approx_derivative
 
     short = [Segment(s.dt, s.alpha[:121], s.beta[:121], s.v[:121], s.name) for s in qube_log]
-    win = refine._cut_windows(short, 0.1, None, "test")
+    win = windows.cut_windows(short, 0.1, None, "test")
     assert win.count == 6
     ref = refine.OutputErrorRefiner()
-    p = np.concatenate([refine.rho_to_theta(qube_rig.plant.rho() * 1.03), win.x0.ravel()])
-    base = ref._residuals(p, win)
-    J = ref._jacobian(p, win, base).toarray()
-    J_ref = approx_derivative(lambda q: ref._residuals(q, win), p, method="3-point")
+    p = np.concatenate([physical.rho_to_theta(qube_rig.plant.rho() * 1.03), win.x0.ravel()])
+    base = ref.flat_residuals(p, win)
+    J = ref.sparse_jacobian(p, win, base).toarray()
+    J_ref = approx_derivative(lambda q: ref.flat_residuals(q, win), p, method="3-point")
     scale = np.max(np.abs(J_ref), axis=0)
     assert np.all(scale > 0)
     np.testing.assert_allclose(J / scale, J_ref / scale, atol=2e-4)
@@ -159,9 +160,9 @@ def test_initial_velocity_fit_recovers_true_velocities(qube_rig):
     n = simulate.n_samples(2.0, dt)
     v = simulate.excitation("chirp", n, dt, 3.0, band=(0.3, 3.0))
     sim = simulate.simulate_rig(rig, 2.0, v=v, quantized=False)
-    win = refine._cut_windows([Segment(dt, sim.alpha, sim.beta, sim.v, "ideal")], 0.25, None, "test")
+    win = windows.cut_windows([Segment(dt, sim.alpha, sim.beta, sim.v, "ideal")], 0.25, None, "test")
     starts = win.starts
-    x = refine._fit_initial(rig.plant.rho(), win, win.x0, win.length)
+    x = windows.fit_window_states(rig.plant.rho(), win, win.x0, win.length)
     np.testing.assert_allclose(x[:, 2:], sim.x[starts, 2:], rtol=0, atol=1e-6)
     # The Savitzky-Golay start it began from was much further off.
     assert np.max(np.abs(win.x0[:, 2:] - sim.x[starts, 2:])) > 1e-3
@@ -177,15 +178,15 @@ physical_rho = st.tuples(
 @settings(max_examples=60, deadline=None)
 @given(physical_rho)
 def test_reparametrisation_round_trip(rho):
-    theta = refine.rho_to_theta(rho)
+    theta = physical.rho_to_theta(rho)
     assert np.all(np.isfinite(theta))
-    np.testing.assert_allclose(refine.theta_to_rho(theta), rho, rtol=1e-9)
+    np.testing.assert_allclose(physical.theta_to_rho(theta), rho, rtol=1e-9)
 
 
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.floats(-8.0, 8.0), min_size=7, max_size=7))
 def test_every_theta_is_a_pendulum(theta):
-    rho = refine.theta_to_rho(np.array(theta))
+    rho = physical.theta_to_rho(np.array(theta))
     assert consistency_problems(rho) == []
     assert rho[0] > rho[1] ** 2
 
@@ -194,21 +195,21 @@ def test_every_theta_is_a_pendulum(theta):
 @given(st.lists(st.floats(-3.0, 3.0), min_size=7, max_size=7))
 def test_theta_jacobian_matches_differences(theta):
     theta = np.array(theta)
-    G = refine.theta_jacobian(theta)
+    G = physical.theta_jacobian(theta)
     h = 1e-6
-    G_fd = np.stack([(refine.theta_to_rho(theta + h * e) - refine.theta_to_rho(theta - h * e)) / (2 * h)
+    G_fd = np.stack([(physical.theta_to_rho(theta + h * e) - physical.theta_to_rho(theta - h * e)) / (2 * h)
                      for e in np.eye(7)], axis=1)
     np.testing.assert_allclose(G, G_fd, rtol=1e-6, atol=1e-9)
 
 
 def test_physical_start_leaves_a_pendulum_alone_and_moves_the_rest(qube_rig):
     rho = qube_rig.plant.rho()
-    start, notes = refine.physical_start(rho)
+    start, notes = physical.physical_start(rho)
     np.testing.assert_array_equal(start, rho)
     assert notes == []
     bad = rho.copy()
     bad[2], bad[3] = -0.5, 0.0
-    start, notes = refine.physical_start(bad)
+    start, notes = physical.physical_start(bad)
     assert not consistency_problems(start)
     assert start[2] == pytest.approx(0.005) and start[3] > 0
     np.testing.assert_array_equal(start[[0, 1, 4, 5, 6]], rho[[0, 1, 4, 5, 6]])
@@ -235,8 +236,8 @@ def held_out(qube_rig):
 def test_validate_true_model_predicts_better_than_a_wrong_one(qube_rig, held_out):
     true = qube_rig.plant.rho()
     wrong = true * np.array([1, 1, 1, 1, 1, 1, 1.03])  # gravity term 3 % off
-    good = refine.validate(true, held_out, 0.5)
-    bad = refine.validate(wrong, held_out, 0.5)
+    good = prediction.validate(true, held_out, 0.5)
+    bad = prediction.validate(wrong, held_out, 0.5)
     assert good.windows == bad.windows == 6
     assert good.head_s == pytest.approx(0.1)
     # Measured: beta 0.0012 (quantization) against 0.026.
@@ -246,15 +247,15 @@ def test_validate_true_model_predicts_better_than_a_wrong_one(qube_rig, held_out
 
 
 def test_validate_ranks_the_refined_model_above_its_start(qube_fit, held_out):
-    refined = refine.validate(qube_fit.rho_, held_out, 1.0).to_dict()
-    start = refine.validate(qube_fit.rho0_, held_out, 1.0).to_dict()
+    refined = prediction.validate(qube_fit.rho_, held_out, 1.0).to_dict()
+    start = prediction.validate(qube_fit.rho0_, held_out, 1.0).to_dict()
     for angle in ("alpha", "beta"):
         assert refined[f"{angle}_nrmse_worst"] < start[f"{angle}_nrmse_worst"]
         assert refined[f"{angle}_nrmse_mean"] <= refined[f"{angle}_nrmse_worst"]
 
 
 def test_validate_to_dict_is_json(qube_rig, held_out):
-    result = refine.validate(qube_rig.plant.rho(), held_out, 0.5)
+    result = prediction.validate(qube_rig.plant.rho(), held_out, 0.5)
     data = json.loads(json.dumps(result.to_dict(), allow_nan=False))
     assert data["windows"] == 6 and data["window_s"] == pytest.approx(0.5)
     assert data["diverged_windows"] == 0
@@ -266,7 +267,7 @@ def test_validate_to_dict_is_json(qube_rig, held_out):
 def test_validate_reports_a_diverging_model_without_crashing(qube_rig, held_out):
     runaway = qube_rig.plant.rho()
     runaway[3] = -1e4  # arm "damping" that feeds energy in: overflows within a window
-    data = json.loads(json.dumps(refine.validate(runaway, held_out, 0.5).to_dict(), allow_nan=False))
+    data = json.loads(json.dumps(prediction.validate(runaway, held_out, 0.5).to_dict(), allow_nan=False))
     assert data["diverged_windows"] == 6
     assert data["beta_nrmse_worst"] is None
 
@@ -281,7 +282,7 @@ def test_too_short_segment_is_an_error_naming_it(qube_log):
     with pytest.raises(InputError, match=r"run2\.csv segment 3: 100 samples .* shorter than one window of 0\.5 s"):
         refine.OutputErrorRefiner().fit([qube_log[0], short], np.ones(7))
     with pytest.raises(InputError, match=r"run2\.csv segment 3: .* for validation"):
-        refine.validate(np.ones(7), [short], 0.5)
+        prediction.validate(np.ones(7), [short], 0.5)
 
 
 def test_mixed_sample_times_are_an_error(qube_log):
@@ -295,9 +296,9 @@ def test_bad_segment_data_are_errors(qube_log):
     beta = seg.beta.copy()
     beta[7] = math.nan
     with pytest.raises(InputError, match=r"nan\.csv: column 'beta', sample 7 is not a finite number"):
-        refine.validate(np.ones(7), [Segment(seg.dt, seg.alpha, beta, seg.v, "nan.csv")], 0.5)
+        prediction.validate(np.ones(7), [Segment(seg.dt, seg.alpha, beta, seg.v, "nan.csv")], 0.5)
     with pytest.raises(InputError, match=r"cut\.csv: alpha, beta and v have"):
-        refine.validate(np.ones(7), [Segment(seg.dt, seg.alpha, seg.beta, seg.v[:-1], "cut.csv")], 0.5)
+        prediction.validate(np.ones(7), [Segment(seg.dt, seg.alpha, seg.beta, seg.v[:-1], "cut.csv")], 0.5)
     with pytest.raises(InputError, match="at least one log segment"):
         refine.OutputErrorRefiner().fit([], np.ones(7))
 
@@ -316,9 +317,9 @@ def test_bad_settings_are_errors(qube_log, qube_rig):
     with pytest.raises(InputError, match="substeps must be a whole number"):
         refine.OutputErrorRefiner(substeps=0).fit(qube_log, rho)
     with pytest.raises(InputError, match="head must be a fraction"):
-        refine.validate(rho, qube_log, 0.5, head=0.0)
+        prediction.validate(rho, qube_log, 0.5, head=0.0)
     with pytest.raises(InputError, match="7 finite numbers"):
-        refine.validate(rho[:6], qube_log, 0.5)
+        prediction.validate(rho[:6], qube_log, 0.5)
 
 
 def test_a_log_where_nothing_moves_is_an_estimation_error(qube_rig):
@@ -326,42 +327,3 @@ def test_a_log_where_nothing_moves_is_an_estimation_error(qube_rig):
     still = Segment(0.002, np.zeros(n), np.full(n, math.pi), np.zeros(n), "still.csv")
     with pytest.raises(EstimationError, match="rank deficient.*excite the rig"):
         refine.OutputErrorRefiner().fit([still], qube_rig.plant.rho())
-
-
-def test_schur_step_solves_the_damped_normal_equations_and_window_damping_holds_a_window_back():
-    """The block-arrow solve equals a dense solve of ``(A + lam D) p = -g`` with each
-    window's diagonal damped by its own factor; a window damped without bound keeps its
-    states (a zero step) while the rest solve as if its states were fixed."""
-    rng = np.random.default_rng(3)
-    W, f, P, m = 5, 2, 3, 12
-    Jq, Js, r = rng.normal(size=(W, m, P)), rng.normal(size=(W, m, f)), rng.normal(size=(W, m))
-    w = np.ones((W, m))
-    Ass, Asq, Aqq, gs, gq = refine.OutputErrorRefiner._normal(Jq, Js, w, r)
-    lam, damping = 0.3, np.array([1.0, 1.0, 7.0, 1.0, 1.0])
-    dq, ds = refine.OutputErrorRefiner._schur(Ass, Asq, Aqq, gs, gq, lam, (), damping)
-    J = np.zeros((W * m, P + W * f))
-    for i in range(W):
-        J[i * m:(i + 1) * m, :P] = Jq[i]
-        J[i * m:(i + 1) * m, P + i * f:P + (i + 1) * f] = Js[i]
-    A, g = J.T @ J, J.T @ r.ravel()
-    D = np.diag(A).copy()
-    D[P:] *= np.repeat(damping, f)
-    dense = np.linalg.solve(A + lam * np.diag(D) + 1e-12 * (1 + lam) * np.eye(A.shape[0]), -g)
-    np.testing.assert_allclose(np.concatenate([dq, ds.ravel()]), dense, rtol=1e-9, atol=1e-12)
-    damping[2] = 1e15
-    dq, ds = refine.OutputErrorRefiner._schur(Ass, Asq, Aqq, gs, gq, lam, (), damping)
-    assert np.max(np.abs(ds[2])) < 1e-12
-    keep = np.r_[0:P + 2 * f, P + 3 * f:P + W * f]  # window 2's states fixed
-    A2, g2 = A[np.ix_(keep, keep)], g[keep]
-    fixed = np.linalg.solve(A2 + lam * np.diag(D[keep]) + 1e-12 * (1 + lam) * np.eye(keep.size), -g2)
-    np.testing.assert_allclose(dq, fixed[:P], rtol=1e-6)
-
-
-def test_window_loss_is_each_windows_part_of_the_cost():
-    r = np.random.default_rng(4).normal(size=(6, 10))
-    keep = np.array([1, 1, 0.5, 1, 1e-8, 1])
-    for loss in refine.LOSSES:
-        total, _ = refine._loss(r, loss, 0.7, keep)
-        parts = refine._window_loss(r, loss, 0.7, keep)
-        assert parts.shape == (6,) and np.sum(parts) == pytest.approx(total, rel=1e-12)
-    np.testing.assert_allclose(refine._window_loss(r, "linear", 1.0), 0.5 * np.sum(r * r, axis=1))

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from rip_cli import integrate, refine, simulate
+from rip_cli import integrate, prediction, refine, simulate
 from rip_cli.errors import EstimationError
 from rip_cli.feedback import Feedback
 from rip_cli.logs import Segment
@@ -101,12 +101,12 @@ def test_refinement_reaches_the_output_error_optimum_of_an_inexact_model(unmodel
     true, train, held = unmodelled
     fit = refine.OutputErrorRefiner().fit(train, start_of(true))
     assert fit.converged_, fit.verdict_
-    ours = refine.validate(fit.rho_, held, 0.256).pooled_rmse[1]
+    ours = prediction.validate(fit.rho_, held, 0.256).pooled_rmse[1]
     # Brute force: SciPy's trust-region least squares with its own finite differences
     # (plain squared error), from the same start and from the rig's nominal rho; the best kept.
     brute = refine.OutputErrorRefiner(solver="scipy", jacobian="2-point-sparse", loss="linear", max_nfev=150)
     brute.fit(train, start_of(true), starts=[("nominal", true)])
-    reference = refine.validate(brute.rho_, held, 0.256).pooled_rmse[1]
+    reference = prediction.validate(brute.rho_, held, 0.256).pooled_rmse[1]
     assert ours <= 1.05 * reference, (ours, reference)
     # Our own starts' optimum is no worse either: the same (plain) cost on the training windows.
     assert brute.converged_, brute.verdict_
