@@ -1,4 +1,4 @@
-"""Refinement at the scale of the issue's real data set, and against SciPy's reference.
+"""Refinement at the scale of the lab's real data set, and against SciPy's reference.
 
 150 experiments × 4 s at 125 Hz (75 000 samples) of the QUBE (2048 cpr), each started
 mid-swing (``simulate.random_state``), under a ±3 V random-binary excitation, with what
@@ -10,7 +10,7 @@ Simulated in one batch through rip's closed loop (``tests/reallogs.py``).
 1. Scale: ``OutputErrorRefiner(feedback=K, fit_delay=True)`` on all 150 experiments, from
    the truth perturbed by ±5 %; median wall time of several runs [target ≤ 60 s on this
    2-core machine], accuracy, convergence verdict. The same without the feedback option
-   (the model then lacks the controller: the issue's "without a feedback option").
+   (the model then lacks the controller).
 2. Speed against the reference approach, in the same run, on the first 30 experiments:
    SciPy's ``least_squares`` (trf) with its 2-point finite differences told the sparsity
    pattern, against ours (batch Jacobian, Levenberg–Marquardt on the Schur complement).

@@ -46,11 +46,9 @@ from .logs import UPRIGHT_TILT, max_tilt
 from .model import RHO_NAMES, UNIFORM_ROD_RHO3, consistency_problems
 from .validation import finite_or_none
 from .physical import physical_start, rho_to_theta, theta_jacobian, theta_to_rho
-from .windows import (ANGLES, MAX_DELAY, Windows, common_sample_time, cut_windows, fit_stats, fit_window_states,
-                      refine_substeps, simulate_windows)
+from .windows import (ANGLES, MAX_DELAY, Windows, common_sample_time, cut_windows, finite_residuals, fit_stats,
+                      fit_window_states, refine_substeps, simulate_windows)
 
-#: Largest angle error [rad] a residual may report (see ``OutputErrorRefiner._window_residuals``).
-MAX_RESIDUAL = 1e3
 #: Ways to get the refinement's Jacobian and to solve it (see :class:`OutputErrorRefiner`).
 JACOBIANS = ("batch", "2-point-sparse", "2-point")
 SOLVERS = ("schur", "scipy")
@@ -118,10 +116,13 @@ class OutputErrorRefiner:
         residual evaluation per group of independent columns), ``"2-point"`` one per
         column; these are the references of the benchmarks.
     solver : {"schur", "scipy"}
-        ``"schur"`` (default): Levenberg–Marquardt on the block-arrow normal equations,
-        the window states eliminated window by window (Schur complement), so a step
-        costs a few small dense solves whatever the number of windows.
-        ``"scipy"``: ``scipy.optimize.least_squares`` (trf, sparse lsmr steps).
+        ``"schur"`` (default): rip's one Levenberg–Marquardt solver
+        (:func:`rip_cli.levenberg_marquardt.levenberg_marquardt`) on the block-arrow normal
+        equations, the window states eliminated window by window (Schur complement), so a
+        step costs a few small dense solves whatever the number of windows.
+        ``"scipy"``: ``scipy.optimize.least_squares`` (trf, sparse lsmr steps), the
+        reference of the benchmarks and tests (no prior, no trimming); not a command-line
+        option.
     free_angles : bool
         Fit each window's initial angles too (default), starting from the measured
         ones. With False they stay at the measured, quantized values: up to half a
@@ -299,10 +300,7 @@ class OutputErrorRefiner:
         sim = simulate_windows(theta_to_rho(q[:7]), self._states(q, s, win), win, delay=self._delay_of(q))
         # The model's beta is the true one; the log reads it less the offset.
         sim[..., 1] -= self._offset_of(q)
-        r = (sim - win.y).reshape(win.count, -1)
-        # A diverging trial (a wild step) must give a large but finite cost, so that the
-        # solver shrinks its step instead of overflowing.
-        return np.clip(np.where(np.isfinite(r), r, MAX_RESIDUAL), -MAX_RESIDUAL, MAX_RESIDUAL)
+        return finite_residuals((sim - win.y).reshape(win.count, -1))
 
     def flat_residuals(self, p: np.ndarray, win: Windows) -> np.ndarray:
         """Flat residuals of the flat parameter vector ``p = [q, s.ravel()]`` (SciPy's view)."""
@@ -405,7 +403,7 @@ class OutputErrorRefiner:
         """The dampings at their floor (:data:`DAMPING_FLOOR`)."""
         return [i for i in DAMPINGS if q[i] <= LOG_DAMPING_FLOOR + 1e-9]
 
-    def _levenberg_marquardt(self, q, s, win: Windows, f_scale: float, budget: int, count: list, keep=None):
+    def _solve_schur(self, q, s, win: Windows, f_scale: float, budget: int, count: list, keep=None):
         """Minimise the (robust) cost from ``(q, s)`` with the one solver; returns a dict of the outcome."""
 
         def evaluated():
@@ -590,7 +588,7 @@ class OutputErrorRefiner:
         self._prior = self._prior_in_theta(min(float(np.mean(b[4] ** 2)) for b in begun))
         for name, start, q0, s0, before in begun:
             f_scale = self.f_scale if self.f_scale is not None else _robust_scale(before)
-            solve = self._levenberg_marquardt if self.solver == "schur" else (
+            solve = self._solve_schur if self.solver == "schur" else (
                 lambda q, s, w, f, b, c, keep=None: self._scipy(q, s, w, f, b))
             out = solve(q0, s0, win, f_scale, budget, count)
             keep = None

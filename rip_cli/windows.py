@@ -29,6 +29,7 @@ import numpy as np
 
 from .errors import InputError
 from .integrate import default_substeps, integrate_batch
+from .levenberg_marquardt import levenberg_marquardt
 from .validation import check_segments, check_window, finite_or_none, spans_window, window_steps
 
 #: Fewest samples a window may hold: below this the two free velocities of a window
@@ -46,6 +47,8 @@ HISTORY = int(MAX_DELAY) + 1
 #: rho by under 1 % of its standard error, at half the cost of 1 ms steps.
 REFINE_MAX_STEP = 2e-3
 REFINE_MIN_SUBSTEPS = 2
+#: Largest angle error [rad] a residual may report (see :func:`finite_residuals`).
+MAX_RESIDUAL = 1e3
 
 
 @dataclass
@@ -236,14 +239,23 @@ def simulate_windows(rho, x0, win: Windows, steps: int | None = None, delay=None
     return np.transpose(out[1:, :, :2], (1, 0, 2))
 
 
+def finite_residuals(r: np.ndarray) -> np.ndarray:
+    """Angle errors ``r`` [rad] bounded by :data:`MAX_RESIDUAL`, non-finite ones at the bound.
+
+    A diverging trial (a wild step, a model that runs off) must give a large but finite
+    cost, so that the solver shrinks its step instead of overflowing.
+    """
+    return np.clip(np.where(np.isfinite(r), r, MAX_RESIDUAL), -MAX_RESIDUAL, MAX_RESIDUAL)
+
+
 def fit_window_states(rho, win: Windows, x0: np.ndarray, steps: int, free=(2, 3), iterations: int = 12,
-                 delay=None, idx=None) -> np.ndarray:
+                      delay=None, idx=None) -> np.ndarray:
     """Least-squares initial states of every window copy, the model held fixed.
 
-    A small Levenberg–Marquardt per window, all windows in one batch: each iteration
-    integrates the trial point and one perturbed copy per free state (``(1 + f) N``
-    plants) over the first ``steps`` samples, and the ``f × f`` normal equations of all
-    windows are solved at once.
+    The one Levenberg-Marquardt solver (:func:`rip_cli.levenberg_marquardt.levenberg_marquardt`)
+    on the windows' angle errors over the first ``steps`` samples, with no globals: the
+    windows' ``f × f`` problems are solved together, their Jacobian by forward differences
+    with one perturbed copy of every window per free state (``f N`` plants in one batch).
 
     Parameters
     ----------
@@ -255,6 +267,8 @@ def fit_window_states(rho, win: Windows, x0: np.ndarray, steps: int, free=(2, 3)
         Samples of each window the states are fitted to.
     free : tuple of int
         Indices of the state entries fitted (2, 3 = the velocities).
+    iterations : int
+        Most steps tried (each one batch simulation of the N copies).
     delay : float or ndarray (N,), optional
         Input delay of each copy [samples].
     idx : ndarray (N,) of int, optional
@@ -266,57 +280,39 @@ def fit_window_states(rho, win: Windows, x0: np.ndarray, steps: int, free=(2, 3)
         ``x0`` with its free entries fitted.
     """
     N, f = x0.shape[0], len(free)
+    x = np.array(x0, dtype=float)
     if f == 0:
-        return np.array(x0, dtype=float)
+        return x
     idx = np.arange(N) % win.count if idx is None else np.asarray(idx)
     free = list(free)
-    copies = 1 + f
-    rho_all = np.tile(np.broadcast_to(np.asarray(rho, float), (N, 7)), (copies, 1))
-    delay_all = None if delay is None else np.tile(np.broadcast_to(np.asarray(delay, float), (N,)), copies)
-    idx_all = np.tile(idx, copies)
+    rho = np.asarray(rho, dtype=float)
+    rho_f = rho if rho.ndim == 1 else np.tile(rho, (f, 1))
+    delay_f = delay if delay is None or np.ndim(delay) == 0 else np.tile(np.asarray(delay, float), f)
+    idx_f = np.tile(idx, f)
     y = win.y[idx, :steps].reshape(N, -1)
-    x = x0.copy()
-    lam = np.full(N, 1e-3)
-    cost = np.full(N, np.inf)
-    J = np.zeros((N, steps * 2, f))
-    r = np.zeros((N, steps * 2))
-    trial = x.copy()
-    eye = np.eye(f)
-    for _ in range(iterations + 1):
-        h = 1e-6 * np.maximum(1.0, np.abs(trial[:, free]))
-        batch = np.tile(trial, (copies, 1))
+
+    def states(s):
+        out = x.copy()
+        out[:, free] = s
+        return out
+
+    def residuals(q, s):
+        sim = simulate_windows(rho, states(s), win, steps, delay, idx).reshape(N, -1)
+        with np.errstate(all="ignore"):
+            return finite_residuals(sim - y)
+
+    def jacobian(q, s, r):
+        h = 1e-6 * np.maximum(1.0, np.abs(s))
+        batch = np.tile(states(s), (f, 1))
         for j, i in enumerate(free):
-            batch[(1 + j) * N:(2 + j) * N, i] += h[:, j]
-        sim = simulate_windows(rho_all, batch, win, steps, delay_all, idx_all).reshape(copies, N, steps * 2)
+            batch[j * N:(j + 1) * N, i] += h[:, j]
+        sim = simulate_windows(rho_f, batch, win, steps, delay_f, idx_f).reshape(f, N, -1)
         with np.errstate(all="ignore"):
-            r_new = sim[0] - y
-            cost_new = np.sum(r_new**2, axis=1)
-        cost_new = np.where(np.isfinite(cost_new), cost_new, np.inf)
-        better = cost_new < cost
-        # Converged when no window gains more than a part in 1e8: finite-difference
-        # noise is all that is left to fit.
-        with np.errstate(all="ignore"):
-            gain = np.where(better, (cost - cost_new) / np.maximum(cost_new, 1e-300), 0.0)
-        done = bool(np.all(np.isfinite(cost)) and np.all(gain < 1e-8))
-        x[better] = trial[better]
-        cost[better] = cost_new[better]
-        r[better] = r_new[better]
-        with np.errstate(all="ignore"):
-            J_new = np.stack([(sim[1 + j] - sim[0]) / h[:, j:j + 1] for j in range(f)], axis=-1)
-        J[better] = J_new[better]
-        lam = np.where(better, lam / 3.0, lam * 8.0)
-        if done:
-            break
-        A = np.einsum("wki,wkj->wij", J, J)
-        g = np.einsum("wki,wk->wi", J, r)
-        A, g = np.nan_to_num(A, posinf=0.0, neginf=0.0), np.nan_to_num(g, posinf=0.0, neginf=0.0)
-        A_damped = A + lam[:, None, None] * (np.einsum("wii->wi", A)[:, :, None] * eye + 1e-12 * eye)
-        with np.errstate(all="ignore"):
-            step = -np.linalg.solve(A_damped, g[..., None])[..., 0]
-        step = np.where(np.isfinite(step), step, 0.0)
-        trial = x.copy()
-        trial[:, free] += step
-    return x
+            Js = np.moveaxis((finite_residuals(sim - y[None]) - r[None]) / h.T[:, :, None], 0, -1)
+        return np.zeros((N, Js.shape[1], 0)), np.where(np.isfinite(Js), Js, 0.0)
+
+    solution = levenberg_marquardt(residuals, jacobian, np.zeros(0), x[:, free], max_nfev=iterations + 1)
+    return states(solution.s)
 
 
 def window_rmse(residual: np.ndarray) -> np.ndarray:

@@ -20,13 +20,13 @@ from tests.conftest import QUBE, run_rip
 #: Long (swing-ups, Monte Carlo, clusters, real-log refinements): left out of the fast subset.
 pytestmark = pytest.mark.slow
 
-#: An arm loop about the hanging rest, as in the issue's experiments (u = v - K (x - x_hang)).
+#: An arm loop about the hanging rest, as in the lab's experiments (u = v - K (x - x_hang)).
 K_HANG = [1.5, 0.0, 0.08, 0.0]
 STEP = 2 * math.pi / 2048
 
 
 def rig_125(qube_rig):
-    """The QUBE sampled at 125 Hz (the issue's data set)."""
+    """The QUBE sampled at 125 Hz, as in the lab's data set (tests/reallogs.py)."""
     return dataclasses.replace(qube_rig, sensors=Sensors(0.008, 2048, 2048))
 
 
@@ -108,8 +108,10 @@ def test_refinement_reaches_the_output_error_optimum_of_an_inexact_model(unmodel
     brute.fit(train, start_of(true), starts=[("nominal", true)])
     reference = prediction.validate(brute.rho_, held, 0.256).pooled_rmse[1]
     assert ours <= 1.05 * reference, (ours, reference)
-    # Our own starts' optimum is no worse either: the same (plain) cost on the training windows.
+    # Our optimum is no worse on the training windows either: the same (plain) cost as the best
+    # brute-force start's, to a part in a million (measured: 2e-10 above it).
     assert brute.converged_, brute.verdict_
+    assert fit.starts_[0]["cost"] <= (1 + 1e-6) * min(s["cost"] for s in brute.starts_)
     # The model is not exact: neither fit predicts as well as the truth simulated without
     # the controller would suggest; the point is that ours is no worse than brute force.
     assert reference > 0.01
@@ -183,8 +185,13 @@ def _log_file(path, seg: Segment):
     return str(path)
 
 
-@pytest.mark.parametrize("case", ["noise", "huge-jumps", "filter-cutoff-15", "absurd-start"])
-def test_pathological_refinements_end_in_one_error_line(tmp_path, qube_rig, case):
+#: What each pathological input ends in: refused (exit 1: one error line, nothing written) or a
+#: model written with the warnings that say what went wrong (exit 0).
+PATHOLOGICAL = [("noise", 1), ("huge-jumps", 1), ("filter-cutoff-15", 0), ("absurd-start", 0)]
+
+
+@pytest.mark.parametrize("case, exit_code", PATHOLOGICAL)
+def test_pathological_refinements_end_in_one_error_line_or_warnings(tmp_path, qube_rig, case, exit_code):
     rig = rig_125(qube_rig)
     seg = real_log(rig, 2.0, 1, K=K_HANG, coulomb=0.3)
     rng = np.random.default_rng(0)
@@ -206,11 +213,14 @@ def test_pathological_refinements_end_in_one_error_line(tmp_path, qube_rig, case
     out = tmp_path / "rho.npz"
     result = run_rip("identify", log, "--refine", "--refine-delay", "--refine-max-nfev", "12", "-o", str(out), *extra)
     assert "Traceback" not in result.stderr + result.stdout
-    assert result.exit_code in (0, 1), result.stderr
-    if result.exit_code == 1:
-        errors = [line for line in result.stderr.splitlines() if line.startswith("rip: error:")]
+    assert result.exit_code == exit_code, result.stderr
+    errors = [line for line in result.stderr.splitlines() if line.startswith("rip: error:")]
+    if exit_code == 1:
         assert len(errors) == 1, result.stderr
         assert not out.exists()
+    else:
+        assert errors == [] and out.exists()
+        assert "warning:" in result.stderr
 
 
 def test_refiner_numeric_failures_are_rip_errors(qube_rig):
@@ -243,7 +253,7 @@ def test_refine_options_on_the_command_line(tmp_path, qube_rig):
 
 
 def test_known_lqr_through_the_controllers_velocity_filter_and_a_fractional_delay(qube_rig):
-    """The issue's controller (a hanging LQR with velocity gains, velocities filtered at
+    """The lab's controller (a hanging LQR with velocity gains, velocities filtered at
     8 Hz by rip's own loop) and 1.5 samples of delay: the refinement drives the model with
     the voltage the controller computed from the logged readings, and recovers rho within
     0.5 % and the delay within 0.1 sample. (With the feedback on the simulated state, the
