@@ -2,7 +2,7 @@
 
 :func:`validate` cuts every segment into consecutive windows (:func:`rip_cli.windows.cut_windows`),
 simulates each from its measured state under the logged voltage and reports the NRMSE of
-each angle (defined in :mod:`rip_cli.windows`); docs/contract.md, "identify", describes the
+each angle (defined in :mod:`rip_cli.windows`); docs/contract.md, "rip identify", describes the
 ``validation`` object it gives.
 """
 
