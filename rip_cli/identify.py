@@ -28,7 +28,8 @@ from .leastsquares import R2_WARN, LeastSquaresIdentifier
 from .logs import UPRIGHT_TILT, dropout_warning, max_tilt, split_at_dropouts
 from .model import RHO_NAMES, UNIFORM_ROD_RHO3, consistency_problems
 from .params import json_params
-from .refine import OutputErrorRefiner, validate
+from .prediction import validate
+from .refine import OutputErrorRefiner
 from .replay import replay_fit
 from .validation import check_window, spans_window, window_steps
 

@@ -25,7 +25,7 @@ import numpy as np
 
 from .errors import EstimationError
 from .logs import Segment
-from .refine import physical_start
+from .physical import physical_start
 from .replay import replay_windows
 
 #: Length of the replayed pieces [s]: long enough to carry the closed loop's response,

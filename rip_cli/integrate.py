@@ -139,8 +139,15 @@ def check_input_delay(delay) -> tuple[int, float]:
 #: Rate beyond which a plant has left the physical range [rad/s]: it is frozen (held at
 #: rest where it was) rather than allowed to overflow and poison its batch.
 DIVERGED_RATE = 1e4
-#: Samples between two calls of a run's progress callback.
+#: Most samples between two calls of a run's progress callback (see :func:`progress_stride`).
 PROGRESS_EVERY = 250
+
+
+def progress_stride(n: int) -> int:
+    """Samples between two progress calls in a run of ``n``: at most :data:`PROGRESS_EVERY`,
+    and at least twenty calls a run, so the ~10 % progress lines of docs/contract.md
+    (Every command) all appear on a short run too."""
+    return max(1, min(PROGRESS_EVERY, n // 20))
 
 
 class Stepper:
@@ -239,7 +246,7 @@ class Stepper:
     def drive(self, issued: np.ndarray, progress=None) -> np.ndarray:
         """Advance through commands known in advance, ``issued`` (n, n_plants) [V].
 
-        ``progress(done, n)`` is called every :data:`PROGRESS_EVERY` samples and at the end.
+        ``progress(done, n)`` is called every :func:`progress_stride` samples and at the end.
 
         Returns
         -------
@@ -247,6 +254,7 @@ class Stepper:
             The states at each sample before its step, and the last one after.
         """
         n = issued.shape[0]
+        every = progress_stride(n)
         out = np.empty((n + 1, self.n_plants, 4))
         with np.errstate(all="ignore"):
             if self.scalar:
@@ -254,7 +262,7 @@ class Stepper:
                 for k, u in enumerate(issued[:, 0].tolist()):
                     self._advance(u)
                     rows.append(self.state)
-                    if progress is not None and k % PROGRESS_EVERY == 0:
+                    if progress is not None and k % every == 0:
                         progress(k + 1, n)
                 out[:, 0] = rows
             else:
@@ -262,7 +270,7 @@ class Stepper:
                 for k in range(n):
                     self._advance(issued[k])
                     out[k + 1] = self.x
-                    if progress is not None and k % PROGRESS_EVERY == 0:
+                    if progress is not None and k % every == 0:
                         progress(k + 1, n)
         if progress is not None:
             progress(n, n)

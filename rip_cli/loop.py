@@ -36,7 +36,7 @@ import numpy as np
 
 from .defaults import NOISE_STD, SEED, VELOCITY_CUTOFF_HZ as _VELOCITY_CUTOFF_HZ
 from .errors import InputError
-from .integrate import PROGRESS_EVERY, Stepper, check_input_delay, check_run_options, quantize
+from .integrate import Stepper, check_input_delay, check_run_options, progress_stride, quantize
 from .rig import Actuator, Rig, Sensors
 from .validation import check_gains
 
@@ -461,7 +461,7 @@ class ClosedLoop:
             whether it was clamped (n_plants,) and the controller's mode (n_plants,)
             int8, to reduce a run on the fly (e.g. peaks of |beta|).
         progress : callable, optional
-            Called as ``progress(done, total)`` every few hundred samples.
+            Called as ``progress(done, total)`` every :func:`~rip_cli.integrate.progress_stride` samples.
         delay : float or array_like (n_plants,), optional
             Input delay of this run [samples, fractional], per plant, replacing the
             loop's (the refinement fits it).
@@ -497,6 +497,7 @@ class ClosedLoop:
         velocity = np.zeros((n_plants, 2))
         mode = None
         x_now = plants.x
+        every = progress_stride(n)
         for k in range(n):
             reading = self._read(x_now[:, :2], rng)
             if estimate:
@@ -520,7 +521,7 @@ class ClosedLoop:
                 monitor(k, x_now, clipped, clamped, mode)
             plants.step(clipped)
             x_now = plants.x
-            if progress is not None and (k % PROGRESS_EVERY == 0 or k == n - 1):
+            if progress is not None and (k % every == 0 or k == n - 1):
                 progress(k + 1, n)
         return self._result(plants, n, xs, measured, v_log, saturated, mode_log, x_now)
 

@@ -129,7 +129,7 @@ VELOCITY_CUTOFF = Option("velocity_cutoff", "--velocity-cutoff", D.VELOCITY_CUTO
 NOISE_STD = Option("noise_std", "--noise-std", D.NOISE_STD, "zero or positive (rad)", low=0)
 #: A rig's, a controller file's or a run's input delay [samples], fractional; beyond 100
 #: samples it is a typo (ms for s), not a rig. Not the refinement's delay search, which
-#: spans only a few samples beyond ``--delay`` (``refine.MAX_DELAY``).
+#: spans only a few samples beyond ``--delay`` (``windows.REFINE_MAX_DELAY``).
 INPUT_DELAY = Option("input_delay", "--input-delay", None, "a number of samples from 0 to 100", low=0, high=100)
 #: A sample time [s]: a rig's ``sensors.sample_time``, a controller file's, ``--dt``;
 #: below 1 µs or above 1 s it is a typo (ms for s), not a rig.

@@ -47,7 +47,7 @@ from .law import LinearLaw
 from .logs import LogOptions, read_log
 from .loop import VELOCITY_CUTOFF_HZ
 from .plants import IdentifiedModel
-from .refine import validate
+from .prediction import validate
 from .replay import replay_fit
 from .report_checks import check_chain, load_verify_report
 from .report_loop import sampled_loop

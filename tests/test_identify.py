@@ -466,13 +466,17 @@ def test_orchestration_errors_name_the_input(logs):
     ({"differentiator": "butterworth", "window": 11}, "--window sets the Savitzky-Golay window"),
     ({"filter_cutoff": -2.0}, "the filter cut-off must be a positive frequency in Hz, got -2.0"),
     ({"feedback_about": "sideways"}, "--feedback-about must be one of upright, hanging, got 'sideways'"),
-    ({"feedback_velocity_cutoff": 0.0}, "--feedback-velocity-cutoff must be a positive frequency in Hz"),
+    ({"feedback_velocity_cutoff": 0.0}, "--feedback-velocity-cutoff must be a positive frequency (Hz), got 0"),
     ({"v_max": -1.0}, "--v-max must be a positive voltage, got -1"),
     ({"refine_offset": True}, "--start, --refine-delay and --refine-offset set up the refinement: add --refine"),
 ])
 def test_identify_settings_refuse_a_bad_option_when_made_naming_it(given, message):
-    with pytest.raises(InputError, match=re.escape(message)):
+    with pytest.raises(InputError) as refused:
         IdentifySettings(**given)
+    # An option's own spec (rip_cli.options) names the field in str() and the flag on the
+    # command line; the other checks name the flag either way.
+    shown = getattr(refused.value, "command_line_message", lambda: str(refused.value))()
+    assert message in shown
 
 
 def test_identify_settings_hold_the_commands_defaults(qube_log):
