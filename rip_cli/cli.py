@@ -673,7 +673,10 @@ def verify(
     """
     from .artefacts import atomic_write
     from .controller import is_controller_file
-    from .verify import Limits, plot_format, plot_nominal, verify_controller_file, verify_files
+    from .engine import guard_memory, refuse_options
+    from .rig import load_rig
+    from .verify import Limits, verify_controller_file, verify_files
+    from .verify_plot import plot_format, plot_nominal
 
     out = Output(json_out, quiet, data_on_stdout=(report == "-"))
     if plot is not None:
@@ -684,17 +687,11 @@ def verify(
     check_plants(monte_carlo, f"--monte-carlo {monte_carlo}")  # before any plant is drawn
     parts = [part.strip() for item in x0 for part in item.split(";") if part.strip()] if x0 else []
     lab_controller = is_controller_file(gains)
-    if lab_controller:
-        # The file says its own rates' filter; the options that describe gains do not apply.
-        refused = [flag for flag, given in (("--x0 hanging", any(p.lower() == "hanging" for p in parts)),
-                                            ("--inner-loop", inner_loop),
-                                            ("--velocity-cutoff", _given(ctx, "velocity_cutoff"))) if given]
-        if refused:
-            from .errors import InputError
-
-            raise InputError(f"{', '.join(refused)} with a controller file ({gains}): the file describes the whole "
-                             "controller (its filter in 'velocity'); these options are for gains artefacts")
-    if any(part.lower() == "hanging" for part in parts):
+    hanging = any(part.lower() == "hanging" for part in parts)
+    # Every option acts in the mode, or is refused here (docs/contract.md, rip verify).
+    given = {name for name in ctx.params if _given(ctx, name)} | ({"x0_hanging"} if hanging else set())
+    refuse_options("controller file" if lab_controller else "hanging" if hanging else "balance", given, str(gains))
+    if hanging:
         return _verify_hanging(ctx, out, parts, locals())
     states = [parse_state(part) for part in parts] if parts else None
     limits = Limits(
@@ -704,7 +701,7 @@ def verify(
     from .montecarlo import check_chunk_size
 
     check_chunk_size(chunk_size)  # before a cluster starts
-    _check_verify_memory(rig_file, duration, monte_carlo, len(states) if states else 4, chunk_size)
+    guard_memory(load_rig(rig_file), duration, monte_carlo, len(states) if states else 4, chunk_size)
     if dask is not None and not monte_carlo:
         out.warn("--dask runs the Monte Carlo plants; without --monte-carlo N it is ignored")
         dask = None
@@ -734,27 +731,6 @@ def verify(
 def _given(ctx, name: str) -> bool:
     """Whether option ``name`` was given (not left at its default)."""
     return getattr(ctx.get_parameter_source(name), "name", "DEFAULT") != "DEFAULT"
-
-
-def _check_verify_memory(rig_file, duration: float, monte_carlo: int, n_x0: int, chunk_size: int) -> None:
-    """Refuse a verification that cannot fit in memory before it starts (estimate: artefacts.py).
-
-    The Monte Carlo plants run a chunk at a time, so only one chunk's runs are in memory at once.
-    """
-    from .artefacts import VERIFY_BYTES_PER_RECORDED_SAMPLE, VERIFY_BYTES_PER_RUN, check_memory
-    from .errors import InputError
-    from .simulate import n_samples
-
-    if monte_carlo < 0:
-        raise InputError(f"--monte-carlo must be 0 or more plants, got {monte_carlo}")
-    from .rig import load_rig
-
-    sensors = load_rig(rig_file).require("sensors", "verify")
-    n = n_samples(duration, sensors.sample_time)
-    runs = (min(monte_carlo, chunk_size) + 1) * n_x0 + 64  # nominal, a Monte Carlo chunk, a region search's batch
-    check_memory(runs * VERIFY_BYTES_PER_RUN + n * n_x0 * VERIFY_BYTES_PER_RECORDED_SAMPLE,
-                 f"--monte-carlo {monte_carlo} with {n_x0} initial states ({runs} runs of {n} samples)",
-                 "give a smaller --chunk-size, or verify fewer plants per run")
 
 
 def _executor(address: Optional[str], out: Output):
@@ -822,7 +798,8 @@ def sweep(
     from .rig import load_rig
     from .sweep import grid, parse_range, plot_pareto, read_designs, sweep as run_sweep, table_format, write_table
     from .plants import IdentifiedModel
-    from .verify import Limits, plot_format
+    from .verify import Limits
+    from .verify_plot import plot_format
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
     table_format(output)
@@ -867,6 +844,8 @@ def _verify_hanging(ctx, out, parts, options: dict) -> None:
     from .errors import InputError
     from .montecarlo import check_chunk_size
     from .swingup_checks import BALANCE_TIME, SwingUpLimits
+    from .engine import guard_memory
+    from .rig import load_rig
     from .swingup_verify import plot_swingup, verify_hanging_files
 
     o = options
@@ -877,14 +856,9 @@ def _verify_hanging(ctx, out, parts, options: dict) -> None:
         # The source's name, not click's enum: click is typer's (vendored) business, not a dependency of ours.
         return getattr(ctx.get_parameter_source(name), "name", None) == "COMMANDLINE"
 
-    if o["region"] or o["min_region"] is not None or given("region_max"):
-        raise InputError("--region searches the tilts the balance loop catches; it does not apply to --x0 hanging")
-    if o["inner_loop"]:
-        raise InputError("--inner-loop does not apply to --x0 hanging: the swing-up is designed and run on the "
-                         "plant alone, without an identified inner loop")
     check_chunk_size(o["chunk_size"])  # before a cluster starts
     duration = o["duration"] if given("duration") else o["catch_time"] + BALANCE_TIME
-    _check_verify_memory(o["rig_file"], duration, o["monte_carlo"], 1, o["chunk_size"])
+    guard_memory(load_rig(o["rig_file"]), duration, o["monte_carlo"], 1, o["chunk_size"])
     # The swing-up's own defaults (defaults.SWINGUP_LIMITS) unless given on the command line.
     shared = {"max_beta": "max_beta", "settle_band": "settle_band", "settle_time": "settle_time",
               "arm_limit": "max_alpha", "max_saturation": "max_saturation"}

@@ -8,17 +8,22 @@ scheduler's ``distributed.scheduler.allowed-failures``. A chunk that still fails
 the run (every other future cancelled) and :func:`rip_cli.montecarlo.run` reports how
 many plants ran. Ctrl-C cancels the futures too.
 
-``dask.distributed`` is an optional extra (``pip install 'rip-cli[dask]'``); it is
-imported only here, only when ``--dask`` is given.
+``dask.distributed`` is an optional extra (``pip install 'rip-cli[dask]'``): it is
+imported only here, inside the functions that use it, so that this module (and
+``rip verify`` without ``--dask``) works on a base install without it.
 """
 
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import os
 import re
+import signal
+import threading
 from typing import Callable, Iterator, Sequence
 
+from .artefacts import check_memory, env_limit
 from .errors import InputError
 from .montecarlo import ChunkFailed
 
@@ -70,8 +75,6 @@ def check_local_workers(workers: int) -> None:
     :data:`WORKER_BYTES`. RIP_MAX_WORKERS raises the core bound, RIP_MAX_MEMORY_MB the
     memory figure.
     """
-    from .artefacts import check_memory, env_limit
-
     cores = usable_cores()
     cap = int(env_limit("RIP_MAX_WORKERS", cores, "worker processes"))
     if workers > cap:
@@ -84,9 +87,6 @@ def check_local_workers(workers: int) -> None:
 @contextlib.contextmanager
 def _deadline(seconds: float, what: str):
     """Raise an InputError if the block takes longer than ``seconds`` (main thread only; else no bound)."""
-    import signal
-    import threading
-
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -134,8 +134,6 @@ def connect(address: str) -> Iterator["DaskExecutor"]:
             local = True
         else:
             local = False
-            from .artefacts import env_limit
-
             where = f"--dask {address.strip()}"
             try:
                 with _deadline(env_limit("RIP_DASK_TIMEOUT", HANDSHAKE_TIMEOUT, "seconds"), where):
@@ -176,8 +174,6 @@ class DaskExecutor:
         The dashboard needs bokeh where the scheduler runs: in this process for a local
         cluster (without it the page only says to install bokeh, so no link is given).
         """
-        import importlib.util
-
         services = self.client.scheduler_info().get("services", {})
         if "dashboard" not in services or (self.local and importlib.util.find_spec("bokeh") is None):
             return None

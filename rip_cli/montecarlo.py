@@ -20,7 +20,6 @@ The core never prints; executors report progress by completed chunks.
 from __future__ import annotations
 
 import bisect
-import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
@@ -28,12 +27,13 @@ from typing import TYPE_CHECKING, Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
+from scipy.stats import beta as beta_distribution
+
 from . import defaults as D
+from .artefacts import env_limit
 from .errors import EstimationError, InputError, RipError
-from .model import RHO_NAMES
-from .rig import Plant
+from .plants import PlantDraws
 from .validation import finite_or_none
-from .plants import SPREAD_KEYS, IdentifiedModel, draw_physical, draw_rho
 
 if TYPE_CHECKING:  # annotations only: verify runs the Monte Carlo
     from .verify import Batches, RunMetrics
@@ -60,44 +60,6 @@ SETTLE_BINS = 50
 
 # --------------------------------------------------------------------------------------
 # The spec: everything a chunk needs, small and picklable
-
-
-@dataclass(frozen=True)
-class PlantDraws:
-    """Where the Monte Carlo plants come from: scaled physical parameters or ``rho_cov``.
-
-    Attributes
-    ----------
-    source : "physical" or "rho_cov"
-    plant : Plant, for ``physical``: each non-zero parameter scaled within ``±spread``.
-    spread : fraction, for ``physical``.
-    model : IdentifiedModel, for ``rho_cov``: ``rho ~ N(rho, rho_cov)``, unphysical draws redrawn.
-    """
-
-    source: str
-    plant: Plant | None = None
-    spread: float | None = None
-    model: IdentifiedModel | None = None
-
-    @property
-    def parameter_names(self) -> tuple[str, ...]:
-        if self.source == "physical":
-            return tuple(key for key in SPREAD_KEYS if getattr(self.plant, key) != 0)
-        return RHO_NAMES
-
-    def draw(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-        """``n`` plants: ``rho (n, 7)``, ``parameters``, ``deviations`` (n, n_params), rejected draws.
-
-        Physical: parameters are the scale factors, deviations ``factor - 1``;
-        covariance: parameters are rho, deviations the z-scores ``(rho - rho0) / std``.
-        """
-        if self.source == "physical":
-            rho, _, factors = draw_physical(self.plant, n, self.spread, rng)
-            return rho, factors, factors - 1.0, 0
-        rho, rejected = draw_rho(self.model, n, rng)
-        std = np.sqrt(np.diag(self.model.rho_cov))
-        z = np.divide(rho - self.model.rho, std, out=np.zeros_like(rho), where=std > 0)
-        return rho, rho, z, rejected
 
 
 @dataclass(frozen=True)
@@ -159,8 +121,6 @@ PLANTS_HINT = "raise the limit with RIP_MAX_PLANTS=N"
 
 def max_plants() -> int:
     """The plant cap of this run: RIP_MAX_PLANTS, else :data:`DEFAULT_MAX_PLANTS`."""
-    from .artefacts import env_limit
-
     return int(min(env_limit("RIP_MAX_PLANTS", DEFAULT_MAX_PLANTS, "plants"), 2**62))
 
 
@@ -240,13 +200,6 @@ class ChunkSummary:
         return self.stop - self.start
 
 
-def _concat(parts: Sequence[RunMetrics]) -> RunMetrics:
-    if len(parts) == 1:
-        return parts[0]
-    return type(parts[0])(**{f.name: np.concatenate([getattr(p, f.name) for p in parts])
-                             for f in dataclasses.fields(parts[0])})
-
-
 def run_chunk(spec: MonteCarloSpec, start: int, stop: int, progress=None) -> ChunkSummary:
     """Run plants ``start … stop - 1`` of the Monte Carlo, each from every initial state.
 
@@ -269,11 +222,12 @@ def run_chunk(spec: MonteCarloSpec, start: int, stop: int, progress=None) -> Chu
         rho.append(r), parameters.append(p), deviations.append(d), noise_seeds.append(noise_seed), sizes.append(size)
         rejected += rej
     if batches.loop.noise_std > 0:
-        metrics = _concat([
+        parts = [
             batches.run(np.repeat(r, n_x0, axis=0), np.tile(x0, (r.shape[0], 1)), seed,
                         progress=_share(progress, j, len(rho)))[0]
             for j, (r, seed) in enumerate(zip(rho, noise_seeds))
-        ])
+        ]
+        metrics = parts[0].concat(parts)
     else:
         everything = np.concatenate(rho)
         metrics, _ = batches.run(np.repeat(everything, n_x0, axis=0), np.tile(x0, (everything.shape[0], 1)), 0,
@@ -416,13 +370,11 @@ class IncompleteMonteCarlo(EstimationError):
 
 def clopper_pearson(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
     """Exact two-sided interval on a success probability from ``k`` successes in ``n`` trials."""
-    from scipy.stats import beta
-
     if n == 0:
         return 0.0, 1.0
     a = 1.0 - confidence
-    lo = 0.0 if k == 0 else float(beta.ppf(a / 2, k, n - k + 1))
-    hi = 1.0 if k == n else float(beta.ppf(1 - a / 2, k + 1, n - k))
+    lo = 0.0 if k == 0 else float(beta_distribution.ppf(a / 2, k, n - k + 1))
+    hi = 1.0 if k == n else float(beta_distribution.ppf(1 - a / 2, k + 1, n - k))
     return lo, hi
 
 
@@ -503,7 +455,8 @@ class MonteCarlo:
         kept = {}
         if red.kept:
             kept = {key: np.concatenate([k[key] for k in red.kept]) for key in ("rho", "parameters", "deviations")}
-            kept["metrics"] = _concat([k["metrics"] for k in red.kept])
+            parts = [k["metrics"] for k in red.kept]
+            kept["metrics"] = parts[0].concat(parts)
         return cls(
             source=spec.draws.source, spread=spec.draws.spread, seed=spec.seed, n_plants=spec.n_plants,
             parameter_names=spec.draws.parameter_names, x0=spec.x0, limits=spec.batches.limits,
@@ -552,7 +505,7 @@ class MonteCarlo:
         ``rank`` 1, 2, … the next ones (of :attr:`worst_cases`)."""
         w = self.worst_cases[rank]
         j, c = np.unravel_index(int(np.argmax(np.where(np.isnan(w.ratios), np.inf, w.ratios))), w.ratios.shape)
-        name, metric, bound, unit, _ = self.checks[c]
+        name, bound, unit = self.checks[c].name, self.checks[c].bound, self.checks[c].unit
         order = np.argsort(-np.abs(w.deviations), kind="stable")
         names = self.parameter_names
         if self.source == "physical":
@@ -652,7 +605,6 @@ def run(specs: Sequence[MonteCarloSpec], chunk_size: int = DEFAULT_CHUNK, execut
     """
     chunk_size = check_chunk_size(chunk_size)
     check_plants(sum(spec.n_plants for spec in specs), "the Monte Carlo")
-    executor = executor or InProcess()
     reductions = [Reduction(spec, chunk_size) for spec in specs]
     # Tasks are made as the executor takes them; task i belongs to the spec whose chunks
     # (counted cumulatively in ``firsts``) contain it.
@@ -668,29 +620,55 @@ def run(specs: Sequence[MonteCarloSpec], chunk_size: int = DEFAULT_CHUNK, execut
         start = (i - firsts[owner(i)]) * chunk_size
         return start, min(start + chunk_size, specs[owner(i)].n_plants)
 
+    def failed(task: int, exc: ChunkFailed) -> IncompleteMonteCarlo:
+        start, stop = plants_of(task)
+        ran = sum(r.plants_run for r in reductions)
+        return IncompleteMonteCarlo(total, ran, f"plants {start}…{stop - 1} of a {specs[owner(task)].n_plants}-plant "
+                                    f"run failed: {exc}")
+
+    def work(task: int) -> int:
+        start, stop = plants_of(task)
+        return stop - start
+
+    for i, summary in run_tasks(run_chunk, tasks, work, total, executor, progress, failed):
+        reductions[owner(i)].add(summary)
+    return [r.result() for r in reductions]
+
+
+def run_tasks(fn: Callable, tasks: Iterable[tuple], work: Callable[[int], int], total: int, executor=None,
+              progress: Callable[[int, int], None] | None = None,
+              failed: Callable[[int, "ChunkFailed"], Exception] | None = None) -> Iterator[tuple[int, object]]:
+    """Run ``fn(*task)`` for every task on ``executor`` (default :class:`InProcess`); yield ``(i, result)``
+    as they complete: the one driver of every Monte Carlo's chunks, here or on Dask.
+
+    Parameters
+    ----------
+    fn : a pure function of a task (picklable, for Dask), taking ``progress=`` too in this process.
+    tasks : argument tuples, made as the executor takes them.
+    work : ``work(i)``, the size of task ``i`` (plants, or runs) for the progress.
+    total : the work of every task.
+    progress : ``progress(done, total)`` after each task; in this process also while a task runs.
+    failed : ``failed(i, ChunkFailed) -> exception`` to raise when task ``i`` failed for good
+        with anything but a :class:`~rip_cli.errors.RipError` (which is raised as it is).
+    """
+    executor = executor or InProcess()
     done = 0
-    chunk = run_chunk
-    if progress is not None and isinstance(executor, InProcess):
+    count = itertools.count()
+
+    def reporting(*args):
         # A Monte Carlo of one chunk (fewer plants than --chunk-size) would say nothing
         # until it ends: in this process each chunk reports its samples as it runs.
-        def chunk(spec, start, stop):
-            size = stop - start
-            return run_chunk(spec, start, stop, progress=lambda d, t: progress(
-                done + min(size - 1, size * d // max(1, t)), total))
+        size = work(next(count))
+        return fn(*args, progress=lambda d, t: progress(done + min(size - 1, size * d // max(1, t)), total))
+
+    call = reporting if progress is not None and isinstance(executor, InProcess) else fn
     try:
-        for i, summary in executor.imap(chunk, tasks):
-            reductions[owner(i)].add(summary)
-            start, stop = plants_of(i)
-            done += stop - start
+        for i, result in executor.imap(call, tasks):
+            done += work(i)
             if progress is not None:
                 progress(done, total)
+            yield i, result
     except ChunkFailed as exc:
-        if isinstance(exc.cause, RipError):
+        if isinstance(exc.cause, RipError) or failed is None:
             raise exc.cause from None
-        spec = specs[owner(exc.task)]
-        ran = sum(r.plants_run for r in reductions)
-        wanted = sum(s.n_plants for s in specs)
-        start, stop = plants_of(exc.task)
-        raise IncompleteMonteCarlo(wanted, ran, f"plants {start}…{stop - 1} of a {spec.n_plants}-plant run "
-                                   f"failed: {exc}") from None
-    return [r.result() for r in reductions]
+        raise failed(exc.task, exc) from None

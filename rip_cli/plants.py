@@ -1,20 +1,25 @@
-"""The plants a verification runs: an identified model, and plants drawn around the nominal.
+"""The plants a verification runs: the nominal one, and Monte Carlo plants drawn around it.
 
-Shared by :mod:`rip_cli.verify` (balancing), :mod:`rip_cli.montecarlo` (its chunks draw
-their plants here), :mod:`rip_cli.sweep` and :mod:`rip_cli.swingup_verify`.
+:func:`plants_for` is the one place a verification's plants are set up (every use of the
+verification engine, :mod:`rip_cli.engine`, calls it): the nominal ``rho`` is the rig's
+plant or an identified model's, and the Monte Carlo plants (:class:`PlantDraws`) are the
+physical parameters scaled within ``±spread`` or ``rho`` drawn from the model's
+``rho_cov`` (docs/contract.md, rip verify).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .artefacts import load_rho
+from .defaults import SPREAD
 from .errors import EstimationError, InputError
 from .feedback import from_artefact
-from .model import consistency_problems, physical_mask
-from .rig import PLANT_KEYS, Plant
+from .model import RHO_NAMES, consistency_problems, physical_mask
+from .rig import PLANT_KEYS, Plant, Rig
 
 #: Physical parameters a Monte Carlo draw scales (those that are not zero); gravity is known.
 SPREAD_KEYS = tuple(key for key in PLANT_KEYS if key != "g")
@@ -102,3 +107,105 @@ def draw_rho(model: IdentifiedModel, n: int, rng: np.random.Generator) -> tuple[
         have += good.shape[0]
         rejected += chunk - good.shape[0]
     return np.concatenate(kept)[:n], rejected
+
+
+@dataclass(frozen=True)
+class PlantDraws:
+    """Where the Monte Carlo plants come from: scaled physical parameters or ``rho_cov``.
+
+    Attributes
+    ----------
+    source : "physical" or "rho_cov"
+    plant : Plant, for ``physical``: each non-zero parameter scaled within ``±spread``.
+    spread : fraction, for ``physical``.
+    model : IdentifiedModel, for ``rho_cov``: ``rho ~ N(rho, rho_cov)``, unphysical draws redrawn.
+    """
+
+    source: str
+    plant: Plant | None = None
+    spread: float | None = None
+    model: IdentifiedModel | None = None
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        if self.source == "physical":
+            return tuple(key for key in SPREAD_KEYS if getattr(self.plant, key) != 0)
+        return RHO_NAMES
+
+    def draw(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """``n`` plants: ``rho (n, 7)``, ``parameters``, ``deviations`` (n, n_params), rejected draws.
+
+        Physical: parameters are the scale factors, deviations ``factor - 1``;
+        covariance: parameters are rho, deviations the z-scores ``(rho - rho0) / std``.
+        """
+        if self.source == "physical":
+            rho, _, factors = draw_physical(self.plant, n, self.spread, rng)
+            return rho, factors, factors - 1.0, 0
+        rho, rejected = draw_rho(self.model, n, rng)
+        std = np.sqrt(np.diag(self.model.rho_cov))
+        z = np.divide(rho - self.model.rho, std, out=np.zeros_like(rho), where=std > 0)
+        return rho, rho, z, rejected
+
+    @property
+    def label(self) -> str:
+        """What the draws are, for a check's description."""
+        return f"±{self.spread:.0%} parameters" if self.source == "physical" else "rho from rho_cov"
+
+
+@dataclass(frozen=True)
+class Plants:
+    """A verification's plants: the nominal ``rho`` and where the Monte Carlo ones come from.
+
+    Attributes
+    ----------
+    rho : (7,) the nominal plant.
+    info : the JSON ``plant`` (``kind`` physical or identified, the rig, the model).
+    draws : PlantDraws, or None without a Monte Carlo.
+    spread : the physical spread used (None with a model).
+    warnings : what the set-up noticed (an option that shapes nothing run, a zero ``rho_cov``).
+    """
+
+    rho: np.ndarray
+    info: dict
+    draws: PlantDraws | None
+    spread: float | None
+    warnings: tuple[str, ...] = ()
+
+
+def check_spread(spread: float | None) -> float:
+    """``spread`` (default :data:`~rip_cli.defaults.SPREAD`) as a fraction in [0, 1), or an InputError."""
+    spread = SPREAD if spread is None else float(spread)
+    if not (math.isfinite(spread) and 0 <= spread < 1):
+        raise InputError(f"--spread must be a fraction in [0, 1), got {spread:g}")
+    return spread
+
+
+def plants_for(rig: Rig, model: IdentifiedModel | None, monte_carlo: int, spread: float | None = None) -> Plants:
+    """The nominal plant and the Monte Carlo draws of a verification on ``rig`` (or ``model``).
+
+    Parameters
+    ----------
+    rig : Rig; its plant is the nominal one unless ``model`` is given.
+    model : IdentifiedModel, optional; the Monte Carlo then draws from its ``rho_cov``.
+    monte_carlo : plants to draw (0: no draws).
+    spread : physical draws' ±fraction (default :data:`~rip_cli.defaults.SPREAD`);
+        with ``model`` it is ignored, with a warning.
+    """
+    warnings = []
+    if spread is not None and not monte_carlo:
+        warnings.append("--spread only shapes the Monte Carlo draws; without --monte-carlo N it is ignored")
+    if model is None:
+        spread = check_spread(spread)
+        info = {"kind": "physical", "rig": rig.name, "rig_file": rig.source}
+        draws = PlantDraws("physical", plant=rig.plant, spread=spread) if monte_carlo else None
+        return Plants(rig.plant.rho(), info, draws, spread, tuple(warnings))
+    if spread is not None and monte_carlo:
+        warnings.append(
+            f"--spread is ignored with --model: Monte Carlo plants are drawn from the "
+            f"identification's rho_cov ({model.source})"
+        )
+    if monte_carlo and not np.any(model.rho_cov):
+        warnings.append(f"rho_cov of {model.source} is zero: every Monte Carlo plant is the nominal model")
+    info = {"kind": "identified", "model": model.source, "rig": rig.name, "rig_file": rig.source}
+    draws = PlantDraws("rho_cov", model=model) if monte_carlo else None
+    return Plants(np.asarray(model.rho, dtype=float), info, draws, None, tuple(warnings))

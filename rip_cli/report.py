@@ -628,13 +628,13 @@ def _rederived(report: dict, where: str) -> tuple[bool, list[str]]:
     rip report).
     """
     from .artefacts import clip
-    from .verify import _COMPARE
+    from .engine import COMPARE
 
     problems, verdicts = [], []
     for check in report["checks"]:
         value, limit = check["value"], check["limit"]
         # No value (JSON's null for a non-finite one): nothing to pass on.
-        passes = value is not None and bool(_COMPARE[check["comparison"]](value, limit))
+        passes = value is not None and bool(COMPARE[check["comparison"]](value, limit))
         verdicts.append(passes)
         if check.get("passed") is not passes:
             problems.append(f"{where}: check '{check['name'][:40]}' says passed = {clip(check.get('passed'), 20)}, "
@@ -1097,7 +1097,8 @@ def _design(page: _Page, K, loop: SampledLoop) -> None:
 
 def _verification(page: _Page, K, checked: Checked) -> dict | None:
     """The verify section; returns the command's quantization ripple (or None)."""
-    from .verify import TRAJECTORY_CHECKS, nominal_figure, quantization_ripple
+    from .verify import TRAJECTORY_CHECKS
+    from .verify_plot import nominal_figure, quantization_ripple
 
     loop = checked.result.loop
     page.section("verify", "Closed loop as it runs on hardware (verify)")

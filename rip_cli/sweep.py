@@ -27,16 +27,16 @@ from typing import Callable, Sequence
 import numpy as np
 
 from . import defaults as D
-from .artefacts import atomic_write
+from .artefacts import atomic_write, env_limit
 from .design import DEFAULT_Q, DEFAULT_R, analyse, design_for
+from .engine import discrete_loop_poles, set_up
 from .errors import DesignError, InputError
 from .linearize import augment_delay, linearize
 from .logs import numeric_column, read_csv_bytes
-from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, StateFeedback
-from .montecarlo import DEFAULT_CHUNK, MonteCarloSpec, PlantDraws, check_chunk_size, check_plants, run as run_monte_carlo
-from .simulate import n_samples
+from .montecarlo import DEFAULT_CHUNK, MonteCarloSpec, check_chunk_size, check_plants, run as run_monte_carlo
 from .validation import check_gains, finite_or_none
-from .verify import TRAJECTORY_CHECKS, Batches, Limits, check_states, default_states, discrete_loop_poles, plot_format
+from .verify import TRAJECTORY_CHECKS, Batches, Limits, check_states, default_states
+from .verify_plot import plot_format
 
 WEIGHT_NAMES = ("q1", "q2", "q3", "q4", "r")
 GAIN_NAMES = ("k1", "k2", "k3", "k4")
@@ -47,8 +47,6 @@ DESIGNS_HINT = "raise the limit with RIP_MAX_DESIGNS=N"
 
 def max_designs() -> int:
     """The design cap of this run: RIP_MAX_DESIGNS, else :data:`MAX_DESIGNS`."""
-    from .artefacts import env_limit
-
     return int(min(env_limit("RIP_MAX_DESIGNS", MAX_DESIGNS, "designs"), 2**62))
 
 
@@ -159,7 +157,7 @@ class Sweep:
 
     def frame(self):
         """The table as a pandas DataFrame."""
-        import pandas as pd
+        import pandas as pd  # here, not at module top: only a table written needs it
 
         return pd.DataFrame(self.rows)
 
@@ -233,26 +231,16 @@ def sweep(
     """
     if not points:
         raise InputError("rip sweep needs at least one design")
-    if isinstance(monte_carlo, bool) or int(monte_carlo) != monte_carlo or monte_carlo < 1:
-        raise InputError(f"--monte-carlo must be a whole number of plants >= 1, got {monte_carlo!r}")
-    check_plants(len(points) * int(monte_carlo), f"--monte-carlo {monte_carlo} for each of {len(points)} designs")
+    # The settings are checked before any design: the loop is made with zero gains here,
+    # and again for each design (Setup.loop_for).
+    setup = set_up(rig, model, np.zeros((1, 4)), duration=duration, monte_carlo=monte_carlo, spread=spread,
+                   seed=seed, velocity_cutoff=velocity_cutoff, min_monte_carlo=1, purpose="sweep")
+    check_plants(len(points) * setup.monte_carlo, f"--monte-carlo {monte_carlo} for each of {len(points)} designs")
     chunk_size = check_chunk_size(chunk_size or DEFAULT_CHUNK)
-    sensors = rig.require("sensors", "sweep")
-    actuator = rig.require("actuator", "sweep")
-    dt = sensors.sample_time
-    n = n_samples(duration, dt)
+    n, dt, actuator, rho, draws = setup.n, setup.loop.dt, setup.loop.actuator, setup.rho, setup.plants.draws
+    spread = setup.plants.spread if model is None else spread  # the table's settings say what was given
     limits = limits or Limits()
     limits.validate((n - 1) * dt)
-    velocity_cutoff = VELOCITY_CUTOFF_HZ if velocity_cutoff is None else float(velocity_cutoff)
-    ClosedLoop(sensors=sensors, actuator=actuator, controller=StateFeedback(np.zeros((1, 4))),
-               velocity_cutoff=velocity_cutoff)  # checks the settings before any design
-    if model is None:
-        spread = D.SPREAD if spread is None else float(spread)
-        if not (math.isfinite(spread) and 0 <= spread < 1):
-            raise InputError(f"--spread must be a fraction in [0, 1), got {spread:g}")
-        rho, draws = rig.plant.rho(), PlantDraws("physical", plant=rig.plant, spread=spread)
-    else:
-        rho, draws = np.asarray(model.rho, dtype=float), PlantDraws("rho_cov", model=model)
     x0 = check_states(default_states() if x0 is None else x0, limits)
     linear = linearize(rho, dt=dt, delay=actuator.delay)
 
@@ -278,9 +266,7 @@ def sweep(
     designed = [row for row in rows if row["error"] is None]
 
     def batches(K) -> Batches:
-        loop = ClosedLoop(sensors=sensors, actuator=actuator, controller=StateFeedback(K),
-                          velocity_cutoff=velocity_cutoff)
-        return Batches(loop, n, limits)
+        return Batches(setup.loop_for(K), n, limits)
 
     if designed:
         # Nominal runs of every design from every x0: one batch, one gain per run.
@@ -292,7 +278,7 @@ def sweep(
             row["nominal_passed"] = bool(passed[j].all())
             row["settling_time"] = float(settling[j].max())
 
-        specs = [MonteCarloSpec(batches=batches(K), x0=x0, draws=draws, n_plants=int(monte_carlo), seed=seed)
+        specs = [MonteCarloSpec(batches=batches(K), x0=x0, draws=draws, n_plants=setup.monte_carlo, seed=seed)
                  for K in gains]
         specs[0].check_draws()
         results = run_monte_carlo(specs, chunk_size, executor, progress)
@@ -321,7 +307,7 @@ def sweep(
     rows = [{key: row.get(key) for key in columns} for row in rows]
     settings = {"duration": n * dt, "sample_time": dt, "delay": actuator.delay, "discrete": discrete,
                 "spread": spread, "x0": x0.tolist(), "source": draws.source, "chunk_size": chunk_size}
-    return Sweep(rows=rows, monte_carlo=int(monte_carlo), seed=seed, settings=settings)
+    return Sweep(rows=rows, monte_carlo=setup.monte_carlo, seed=seed, settings=settings)
 
 
 def _weights(point: DesignPoint) -> dict:
@@ -369,7 +355,7 @@ def table_format(path: str | Path) -> str:
         raise InputError(f"-o {path}: expected a .csv or .parquet file name")
     if suffix == "parquet":
         try:
-            import pyarrow  # noqa: F401
+            import pyarrow  # noqa: F401  (an optional extra: only Parquet needs it)
         except ImportError:
             raise InputError(f"-o {path}: writing Parquet needs pyarrow: pip install pyarrow") from None
     return suffix
@@ -387,7 +373,7 @@ def write_table(result: Sweep, path: str | Path) -> None:
 
 def pareto_figure(result: Sweep):
     """A matplotlib Figure: success rate (with its interval) against response time, front marked."""
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # here: only --plot pays matplotlib's import
 
     rows = [row for row in result.rows if row["error"] is None]
     fig = Figure(figsize=(7.5, 5.0), layout="constrained")

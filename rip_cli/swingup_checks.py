@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import defaults as D
+from .engine import CheckSpec, Metrics
 from .errors import InputError
-from .loop import ClosedLoop, StateFeedback
+from .loop import StateFeedback
 from .swingup import BALANCE, SwingUpParams, arm_prediction, option_flag, predicted_arm_peak
 from .validation import finite_or_none
 
@@ -30,12 +31,13 @@ CATCH_TIME = D.SWINGUP_CATCH_TIME_S
 BALANCE_TIME = D.SWINGUP_BALANCE_S
 #: Checks on a swing-up run: name, metric, limit field, comparison, unit, description.
 SWINGUP_CHECKS = (
-    ("caught", "catch_time", "catch_time", "<=", "s", "time of the last catch (inf: never balanced at the end)"),
-    ("balanced", "max_beta_after", "max_beta", "<=", "rad", "max |beta| from the last catch on"),
-    ("settled", "settled_beta", "settle_band", "<=", "rad", "max |beta| from settle_time after the last catch on"),
-    ("arm_travel", "max_abs_alpha", "arm_limit", "<=", "rad", "max |alpha| over the whole run"),
-    ("voltage", "saturation", "max_saturation", "<=", "fraction", "share of samples with the command clamped at ±v_max"),
-    ("catch_attempts", "attempts", "max_attempts", "<=", "", "switches from swing-up to balance"),
+    CheckSpec("caught", "catch_time", "catch_time", "<=", "s", "time of the last catch (inf: never balanced at the end)"),
+    CheckSpec("balanced", "max_beta_after", "max_beta", "<=", "rad", "max |beta| from the last catch on"),
+    CheckSpec("settled", "settled_beta", "settle_band", "<=", "rad", "max |beta| from settle_time after the last catch on"),
+    CheckSpec("arm_travel", "max_abs_alpha", "arm_limit", "<=", "rad", "max |alpha| over the whole run"),
+    CheckSpec("voltage", "saturation", "max_saturation", "<=", "fraction",
+              "share of samples with the command clamped at ±v_max"),
+    CheckSpec("catch_attempts", "attempts", "max_attempts", "<=", "", "switches from swing-up to balance"),
 )
 
 
@@ -90,8 +92,10 @@ class SwingUpLimits:
 
 
 @dataclass
-class SwingUpMetrics:
+class SwingUpMetrics(Metrics):
     """Per-run reductions of a swing-up batch, each ``(n_runs,)``."""
+
+    checks = SWINGUP_CHECKS
 
     catch_time: np.ndarray
     max_beta_after: np.ndarray
@@ -102,20 +106,10 @@ class SwingUpMetrics:
     peak_energy: np.ndarray
     diverged: np.ndarray
 
-    def values(self) -> np.ndarray:
-        return np.stack([getattr(self, metric).astype(float) for _, metric, *_ in SWINGUP_CHECKS], axis=-1)
-
     def ratios(self, limits: SwingUpLimits) -> np.ndarray:
-        bounds = np.array([float(getattr(limits, bound)) for _, _, bound, *_ in SWINGUP_CHECKS])
+        """``(n_runs, n_checks)`` value over limit, NaN counted as a failure (infinite)."""
         with np.errstate(invalid="ignore"):
-            return np.nan_to_num(self.values() / bounds, nan=np.inf)
-
-    def passed(self, limits: SwingUpLimits) -> np.ndarray:
-        """(n_runs, n_checks) bool."""
-        return self.ratios(limits) <= 1.0
-
-    def take(self, index) -> "SwingUpMetrics":
-        return SwingUpMetrics(**{f.name: getattr(self, f.name)[index] for f in dataclasses.fields(self)})
+            return np.nan_to_num(self.values() / self.bounds(limits), nan=np.inf)
 
     def run(self, i: int) -> dict:
         out = {metric: finite_or_none(getattr(self, metric)[i]) for _, metric, *_ in SWINGUP_CHECKS}
@@ -285,13 +279,13 @@ def hold_region(K, params_list, design_rho, rho, loop, settle_band: float = 0.05
     params_list : sequence of SwingUpParams
     design_rho : (7,) the model the regions' energy is measured in.
     rho : (7,) the plant run.
-    loop : ClosedLoop whose sensors, actuator and settings are used (not its controller).
+    loop : ClosedLoop (made by :meth:`~rip_cli.loop.ClosedLoop.from_rig`) whose sensors, actuator
+        and settings are used (not its controller).
     settle_band : rad
     arm_limit : rad, default each region's own.
     """
-    balance = ClosedLoop(sensors=loop.sensors, actuator=loop.actuator, controller=StateFeedback(K),
-                         velocity_cutoff=loop.velocity_cutoff, substeps=loop.substeps, quantized=loop.quantized,
-                         noise_std=loop.noise_std)
+    # The loop as checked by ClosedLoop.from_rig, with the balance gain for its controller.
+    balance = dataclasses.replace(loop, controller=StateFeedback(K))
     dt = loop.sensors.sample_time
     n = int(round(REGION_SECONDS / dt))
     settle = int(round(REGION_SETTLE / dt))

@@ -16,20 +16,19 @@ from html import escape
 import numpy as np
 
 from .artefacts import atomic_write, load_artefact, provenance_mismatch, read_input_bytes, sha256_bytes
-from .defaults import SPREAD
-from .errors import InputError, RipError
-from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, gains_timing
-from .montecarlo import DEFAULT_CHUNK, ChunkFailed, IncompleteMonteCarlo, check_chunk_size, clopper_pearson
+from .engine import Verdict, make_check, set_up, stability_check, success_check, table_checks
+from .errors import InputError
+from .loop import ClosedLoop, gains_timing
+from .montecarlo import DEFAULT_CHUNK, IncompleteMonteCarlo, check_chunk_size, clopper_pearson, run_tasks
+from .plants import IdentifiedModel
 from .rig import load_rig
-from .simulate import n_samples
 from .swingup import BALANCE, MODE_NAMES, SwingUpController, SwingUpParams, load_swingup
 from .swingup_checks import (
     BALANCE_TIME, HANGING, HANGING_SPREAD, SWINGUP_CHECKS, SwingPeaks, SwingUpLimits, SwingUpMetrics,
     hanging_states, hold_region,
 )
 from .validation import check_gains
-from .plants import IdentifiedModel, draw_physical, draw_rho
-from .verify import Verification, discrete_loop_poles, make_check, plot_format, stream_seeds
+from .verify_plot import plot_format
 
 @dataclass
 class SwingUpMonteCarlo:
@@ -102,7 +101,7 @@ class SwingUpMonteCarlo:
 
 
 @dataclass
-class SwingUpVerification:
+class SwingUpVerification(Verdict):
     """A verification from the hanging rest; :meth:`to_dict` is the ``--json`` output."""
 
     checks: list
@@ -122,11 +121,6 @@ class SwingUpVerification:
     monte_carlo: SwingUpMonteCarlo | None = None
     envelope: dict | None = None
     warnings: list[str] = field(default_factory=list)
-
-    # A verification's verdict, as verify's: every check passed; the names of those that did not.
-    passed = Verification.passed
-    failed = Verification.failed
-    verdict_dict = Verification.verdict_dict
 
     def to_dict(self) -> dict:
         passed_runs = self.nominal_metrics.passed(self.limits).all(axis=1)
@@ -200,73 +194,42 @@ def verify_swingup(
         mode, and the Monte Carlo envelope.
     """
     K = check_gains(K)
-    velocity_cutoff = VELOCITY_CUTOFF_HZ if velocity_cutoff is None else velocity_cutoff
-    loop = ClosedLoop.from_rig(
-        rig, SwingUpController(K, params, design_rho), gains_dt=gains_dt, gains_delay=gains_delay,
-        velocity_cutoff=velocity_cutoff, substeps=substeps, quantized=quantized, noise_std=noise_std,
-        purpose="verify",
-    )
-    sensors, actuator = loop.sensors, loop.actuator
-    dt = sensors.sample_time
     limits = (limits or SwingUpLimits()).resolved(params)
     duration = limits.catch_time + BALANCE_TIME if duration is None else duration
-    n = n_samples(duration, dt)
+    setup = set_up(rig, model, SwingUpController(K, params, design_rho), duration=duration,
+                   monte_carlo=monte_carlo, spread=spread, seed=seed, velocity_cutoff=velocity_cutoff,
+                   gains_dt=gains_dt, gains_delay=gains_delay, substeps=substeps, quantized=quantized,
+                   noise_std=noise_std)
+    loop, n, rho, warnings = setup.loop, setup.n, setup.rho, setup.warnings
+    dt, actuator = loop.dt, loop.actuator
     limits.validate((n - 1) * dt)
-    if isinstance(monte_carlo, bool) or int(monte_carlo) != monte_carlo or monte_carlo < 0:
-        raise InputError(f"--monte-carlo must be a whole number of plants >= 0, got {monte_carlo!r}")
-    monte_carlo = int(monte_carlo)
-    warnings: list[str] = list(loop.warnings)
-    if model is None:
-        spread = SPREAD if spread is None else float(spread)
-        if not (math.isfinite(spread) and 0 <= spread < 1):
-            raise InputError(f"--spread must be a fraction in [0, 1), got {spread:g}")
-        rho = rig.plant.rho()
-        plant_info = {"kind": "physical", "rig": rig.name, "rig_file": rig.source}
-    else:
-        if spread is not None and monte_carlo:
-            warnings.append(f"--spread is ignored with --model: Monte Carlo plants are drawn from {model.source}'s rho_cov")
-        spread = None
-        rho = np.asarray(model.rho, dtype=float)
-        plant_info = {"kind": "identified", "model": model.source, "rig": rig.name, "rig_file": rig.source}
     x0 = np.atleast_2d(np.asarray(HANGING if x0 is None else x0, dtype=float))
     if x0.shape[1] != 4 or not np.all(np.isfinite(x0)):
         raise InputError(f"--x0: expected states of 4 finite numbers, got shape {x0.shape}")
     if not math.isfinite(actuator.v_max):
         warnings.append("the rig's actuator has no v_max: the swing-up runs without a voltage limit")
 
-    draw_seed, batch_seed, state_seed = stream_seeds(seed)
-    draws = np.zeros((0, 7))
-    mc_x0 = np.zeros((0, 4))
-    names: tuple[str, ...] = ()
-    parameters = np.zeros((0, 0))
-    rejected = 0
-    source = "physical"
-    if monte_carlo:
-        rng = np.random.default_rng(draw_seed)
-        if model is None:
-            draws, names, parameters = draw_physical(rig.plant, monte_carlo, spread, rng)
-        else:
-            draws, rejected = draw_rho(model, monte_carlo, rng)
-            names, parameters, source = tuple(f"rho{k}" for k in range(1, 8)), draws, "rho_cov"
-        mc_x0 = hanging_states(monte_carlo, np.random.default_rng(state_seed))
+    # The swing-up's plants are drawn in one stream and start from their own states near
+    # hanging (a second stream); its chunks carry them (swingup_chunks).
+    draws = setup.plants.draws
+    mc_rho, mc_x0, parameters, rejected = np.zeros((0, 7)), np.zeros((0, 4)), np.zeros((0, 0)), 0
+    if draws is not None:
+        mc_rho, parameters, _, rejected = draws.draw(setup.monte_carlo, np.random.default_rng(setup.seeds.draws))
+        mc_x0 = hanging_states(setup.monte_carlo, np.random.default_rng(setup.seeds.aux))
     n_x0 = x0.shape[0]
     settle = int(math.ceil(limits.settle_time / dt - 1e-9))
-    chunks = swingup_chunks(loop, rho, x0, draws, mc_x0, n, settle, design_rho, batch_seed, check_chunk_size(chunk_size))
+    chunks = swingup_chunks(loop, rho, x0, mc_rho, mc_x0, n, settle, design_rho, setup.seeds.batch,
+                            check_chunk_size(chunk_size))
     first, everything = run_swingup_chunks(chunks, executor, progress)
     nominal = everything.take(slice(0, n_x0))
-    envelope = first.envelope
 
-    checks = []
-    values = nominal.values()
-    for c, (name, metric, bound, comparison, unit, description) in enumerate(SWINGUP_CHECKS):
-        worst = int(np.argmax(values[:, c]))
-        detail = {"worst_x0": x0[worst].tolist(), "runs": n_x0}
-        if name == "caught" and not np.isfinite(values[worst, c]):
-            detail["why"] = _why_not_caught(nominal, worst, params, design_rho, actuator.v_max)
-        if name == "settled":
-            description = f"max |beta| from {limits.settle_time:g} s after the last catch on"
-        checks.append(make_check(name, values[worst, c], getattr(limits, bound), comparison, unit, description, **detail))
+    def explain(name: str, worst: int) -> dict:
+        if name == "caught" and not np.isfinite(nominal.catch_time[worst]):
+            return {"why": _why_not_caught(nominal, worst, params, design_rho, actuator.v_max)}
+        return {}
 
+    checks = table_checks(nominal, x0, limits, explain=explain, describe={
+        "settled": f"max |beta| from {limits.settle_time:g} s after the last catch on"})
     hold = hold_region(K, [params], design_rho, rho, loop, limits.settle_band, limits.arm_limit)[0]
     region_info = {**hold.to_dict(), "catch_angle": params.catch_angle, "catch_energy": params.catch_energy,
                    "catch_energy_below": params.catch_energy_below, "catch_rate": params.catch_rate,
@@ -277,28 +240,23 @@ def verify_swingup(
         f"share of {hold.states.shape[0]} states on the catch region's edge the balance loop alone holds",
         **({"why": why} if why else {}),
     ))
-    poles = discrete_loop_poles(rho, K, dt, actuator.delay)
-    checks.append(make_check("discrete_stability", np.abs(poles).max(), 1.0, "<", "",
-                             f"max |z| of the sampled linear balance loop (dt {dt:g} s, delay {actuator.delay})"))
+    checks.append(stability_check(loop, rho, K, 1.0, "linear balance loop")[0])
     mc = None
-    if monte_carlo:
+    if draws is not None:
         mc = SwingUpMonteCarlo(
-            source=source, spread=spread, seed=seed, rho=draws, x0=mc_x0, parameter_names=names,
-            parameters=parameters, metrics=everything.take(slice(n_x0, n_x0 + monte_carlo)), limits=limits,
-            rejected=rejected,
+            source=draws.source, spread=setup.plants.spread, seed=seed, rho=mc_rho, x0=mc_x0,
+            parameter_names=draws.parameter_names, parameters=parameters,
+            metrics=everything.take(slice(n_x0, n_x0 + setup.monte_carlo)), limits=limits, rejected=rejected,
         )
-        low, high = clopper_pearson(int(mc.passed.sum()), monte_carlo)
-        checks.append(make_check(
-            "monte_carlo_success", mc.success_rate, limits.min_success, ">=", "fraction",
-            f"share of {monte_carlo} plants ({_mc_label(mc)}) swung up and balanced from near hanging",
-            plants=monte_carlo, ci95=[low, high], worst_plant=mc.worst(1)[0]["plant"],
-            worst_check=mc.worst(1)[0]["check"],
-        ))
-    settings = {**loop.settings(), "duration": n * dt, "samples": n, "seed": seed}
+        low, high = clopper_pearson(int(mc.passed.sum()), setup.monte_carlo)
+        worst = mc.worst(1)[0]
+        checks.append(success_check(mc.success_rate, limits.min_success, setup.monte_carlo, draws.label,
+                                    "swung up and balanced from near hanging", ci95=[low, high],
+                                    worst_plant=worst["plant"], worst_check=worst["check"]))
     return SwingUpVerification(
-        checks=checks, K=K, params=params, rho=rho, plant=plant_info, x0=x0, limits=limits, loop=settings,
-        t=np.arange(n) * dt, x=first.x, v=first.v, mode=first.mode, nominal_metrics=nominal, region=region_info,
-        monte_carlo=mc, envelope=envelope, warnings=warnings,
+        checks=checks, K=K, params=params, rho=rho, plant=setup.plants.info, x0=x0, limits=limits,
+        loop=setup.settings(), t=np.arange(n) * dt, x=first.x, v=first.v, mode=first.mode, nominal_metrics=nominal,
+        region=region_info, monte_carlo=mc, envelope=first.envelope, warnings=warnings,
     )
 
 
@@ -390,32 +348,19 @@ def run_swingup_chunks(chunks: list[SwingUpChunk], executor=None, progress=None)
     IncompleteMonteCarlo
         A chunk failed for good on the executor.
     """
+    plants = [chunk.x0.shape[0] - chunk.keep for chunk in chunks]
+    runs = [chunk.x0.shape[0] for chunk in chunks]
     done: dict[int, ChunkRuns] = {}
-    if executor is None:
-        for i, chunk in enumerate(chunks):
-            scaled = None if progress is None else (
-                lambda k, total, i=i: progress(i * total + k, len(chunks) * total))
-            done[i] = run_swingup_chunk(chunk, scaled)
-    else:
-        plants = [chunk.x0.shape[0] - chunk.keep for chunk in chunks]
-        try:
-            for i, runs in executor.imap(run_swingup_chunk, [(chunk,) for chunk in chunks]):
-                done[i] = runs
-                if progress is not None:
-                    progress(len(done), len(chunks))
-        except ChunkFailed as exc:
-            if isinstance(exc.cause, RipError):
-                raise exc.cause from None
-            ran = sum(plants[i] for i in done)
-            raise IncompleteMonteCarlo(sum(plants), ran, f"a chunk of {plants[exc.task]} plants failed: {exc}") from None
+
+    def failed(task: int, exc) -> IncompleteMonteCarlo:
+        ran = sum(plants[i] for i in done)
+        return IncompleteMonteCarlo(sum(plants), ran, f"a chunk of {plants[task]} plants failed: {exc}")
+
+    for i, result in run_tasks(run_swingup_chunk, [(chunk,) for chunk in chunks], runs.__getitem__, sum(runs),
+                               executor, progress, failed):
+        done[i] = result
     parts = [done[i].metrics for i in range(len(chunks))]
-    metrics = SwingUpMetrics(**{f.name: np.concatenate([getattr(m, f.name) for m in parts])
-                                for f in dataclasses.fields(SwingUpMetrics)})
-    return done[0], metrics
-
-
-def _mc_label(mc: SwingUpMonteCarlo) -> str:
-    return f"±{mc.spread:.0%} parameters" if mc.source == "physical" else "rho from rho_cov"
+    return done[0], parts[0].concat(parts)
 
 
 def _why_not_caught(metrics: SwingUpMetrics, i: int, params: SwingUpParams, rho, v_max: float) -> str:
@@ -476,7 +421,7 @@ def swingup_figure(result: SwingUpVerification):
     The nominal runs are lines; with a Monte Carlo the 5–95 % band over its plants is
     shaded behind them (and the share of plants balancing is drawn with the mode).
     """
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # here: only a figure drawn pays matplotlib's import
 
     t = result.t
     p = result.params

@@ -1,9 +1,11 @@
 """``rip verify``: the closed loop as it will run on the rig, checked against limits.
 
 A gain that balances the linear model can still drop the pendulum on the bench. This
-module runs ``u = -K x_hat`` through :class:`~rip_cli.loop.ClosedLoop` — the
-nonlinear model (9-6)/(9-7), quantized encoders, filtered-difference velocities, a
-sample-and-hold controller, saturation at ``v_max`` and the input delay — and checks:
+module is the balancing use of the verification engine (:mod:`rip_cli.engine`): it
+runs ``u = -K x_hat`` (or a lab's law, or the gains over an identified inner loop)
+through :class:`~rip_cli.loop.ClosedLoop` — the nonlinear model (9-6)/(9-7), quantized
+encoders, filtered-difference velocities, a sample-and-hold controller, saturation at
+``v_max`` and the input delay — from small tilts at rest, and checks:
 
 * ``upright``        max |beta| over the run stays below a bound;
 * ``settled``        |beta| stays inside a band after a settling time;
@@ -13,14 +15,14 @@ sample-and-hold controller, saturation at ``v_max`` and the input delay — and 
   sample time with its delay states, closed by ``[K, 0…0]``, has spectral radius < 1;
 * ``monte_carlo_success`` (with ``monte_carlo > 0``) the share of plants drawn around
   the nominal that pass every trajectory check from every initial state;
-* ``region`` (with ``limits.min_region``) the largest initial tilt caught.
+* ``region`` (with ``limits.min_region``) the largest initial tilt caught (:mod:`rip_cli.region`).
 
-The nominal plant from every initial state, every Monte Carlo plant from every initial
-state and the region search's coarse grid of tilts are one batch, one
-:meth:`ClosedLoop.run <rip_cli.loop.ClosedLoop.run>`: the plants are arrays stepped together, the checks' peaks are reduced
-on the fly (its ``monitor``), and only the nominal runs keep their traces, so thousands
-of long runs need memory for their states only. The region's fine grid is a second,
-small batch.
+The nominal plant from every initial state and the region search's coarse grid of tilts
+are one batch, one :meth:`ClosedLoop.run <rip_cli.loop.ClosedLoop.run>`: the checks'
+peaks are reduced on the fly (its ``monitor``), and only the nominal runs keep their
+traces. The Monte Carlo plants run in chunks (:mod:`rip_cli.montecarlo`), so thousands
+of long runs need memory for one chunk's states only. The region's fine grid is a
+second, small batch.
 
 The core never prints: :func:`verify` returns a :class:`Verification` whose
 :meth:`~Verification.to_dict` is the ``--json`` output.
@@ -31,39 +33,39 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
 
 import numpy as np
 
-from .defaults import LIMITS, MONTE_CARLO, NOISE_STD, REGION_MAX_RAD, SEED, SPREAD, VERIFY_DURATION_S
+from .artefacts import load_gains, provenance_mismatch, read_input_bytes, sha256_bytes
+from .controller import load_controller
+from .defaults import LIMITS, MONTE_CARLO, NOISE_STD, REGION_MAX_RAD, SEED, VERIFY_DURATION_S
+from .engine import CheckSpec, Metrics, Progress, Verdict, set_up, stability_check, success_check, table_checks
+from .engine import Check, make_check
 from .errors import InputError
-from .model import RHO_NAMES
-from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, Controller
+from .feedback import InnerLoop, inner_loop_notes
+from .law import LawController, LinearLaw, equivalent_cutoff
+from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, Controller, gains_timing
+from .montecarlo import DEFAULT_CHUNK, MonteCarlo, MonteCarloSpec, run as run_monte_carlo
 from .plants import IdentifiedModel
-from .rig import Rig
-from .simulate import n_samples
+from .region import FALLEN, REGION_FINE, Region, coarse_tilts, region_states, search_region
+from .rig import Rig, load_rig
 from .validation import check_gains, finite_or_none
 
 #: Default initial states: the pendulum at rest, tilted either way [rad].
 DEFAULT_TILTS = (0.05, -0.05, 0.1, -0.1)
-#: A pendulum past the horizontal has fallen (region search) [rad].
-FALLEN = math.pi / 2
-#: Tilts of the region search: a coarse grid, then a fine one inside the first miss.
-REGION_COARSE, REGION_FINE = 48, 24
-PLOT_FORMATS = ("png", "pdf", "svg")
 
-# The checks on a trajectory: name, metric, limit field, unit, what it means.
+#: The checks on a balancing run (:class:`~rip_cli.engine.CheckSpec` rows).
 TRAJECTORY_CHECKS = (
-    ("upright", "max_abs_beta", "max_beta", "rad", "max |beta| over the run"),
-    ("settled", "settled_beta", "settle_band", "rad", "max |beta| after the settling time"),
-    ("arm_excursion", "max_abs_alpha", "max_alpha", "rad", "max |alpha| over the run"),
-    ("saturation", "saturation", "max_saturation", "fraction", "share of samples clamped at ±v_max"),
+    CheckSpec("upright", "max_abs_beta", "max_beta", "<=", "rad", "max |beta| over the run"),
+    CheckSpec("settled", "settled_beta", "settle_band", "<=", "rad", "max |beta| after the settling time"),
+    CheckSpec("arm_excursion", "max_abs_alpha", "max_alpha", "<=", "rad", "max |alpha| over the run"),
+    CheckSpec("saturation", "saturation", "max_saturation", "<=", "fraction", "share of samples clamped at ±v_max"),
 )
 
 
 # --------------------------------------------------------------------------------------
-# Limits and checks
+# Limits and per-run metrics
 
 
 @dataclass(frozen=True)
@@ -104,7 +106,7 @@ class Limits:
         for name in ("max_beta", "settle_band", "max_alpha", "max_spectral_radius"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
-                raise InputError(f"--{_option(name)} must be a positive number, got {value:g}")
+                raise InputError(f"--{name.replace('_', '-')} must be a positive number, got {value:g}")
         if not (0 < self.max_saturation <= 1):
             raise InputError(f"--max-saturation must be a fraction in (0, 1], got {self.max_saturation:g}")
         if not (0 <= self.min_success <= 1):
@@ -118,58 +120,14 @@ class Limits:
             raise InputError(f"--min-region must be a positive tilt [rad], got {self.min_region:g}")
 
 
-def _option(name: str) -> str:
-    return name.replace("_", "-")
-
-
 @dataclass
-class Check:
-    """One check: ``passed`` is ``value <comparison> limit``."""
-
-    name: str
-    passed: bool
-    value: float
-    limit: float
-    comparison: str
-    unit: str
-    description: str
-    detail: dict = field(default_factory=dict)
-
-    def to_dict(self) -> dict:
-        """``name, passed, value, limit`` (docs/contract.md), then ``comparison, unit, description`` and details."""
-        out = {
-            "name": self.name,
-            "passed": bool(self.passed),
-            "value": finite_or_none(self.value),
-            "limit": finite_or_none(self.limit),
-            "comparison": self.comparison,
-            "unit": self.unit,
-            "description": self.description,
-        }
-        out.update(self.detail)
-        return out
-
-
-_COMPARE = {"<=": np.less_equal, "<": np.less, ">=": np.greater_equal}
-
-
-def make_check(name, value, limit, comparison, unit, description, **detail) -> Check:
-    """A :class:`Check` with ``passed`` computed (NaN never passes)."""
-    value = float(value)
-    return Check(name, bool(_COMPARE[comparison](value, limit)), value, float(limit), comparison, unit,
-                 description, detail)
-
-
-# --------------------------------------------------------------------------------------
-# Per-run reductions of a batch
-
-
-@dataclass
-class RunMetrics:
+class RunMetrics(Metrics):
     """What the checks look at, one entry per run of a batch, shape ``(n_runs,)``.
 
     A run that diverged (the loop froze it) gets infinite peaks, so it fails.
     """
+
+    checks = TRAJECTORY_CHECKS
 
     max_abs_beta: np.ndarray
     settled_beta: np.ndarray
@@ -178,26 +136,9 @@ class RunMetrics:
     settling_time: np.ndarray
     diverged: np.ndarray
 
-    def values(self) -> np.ndarray:
-        """``(n_runs, 4)``: the trajectory checks' values in :data:`TRAJECTORY_CHECKS` order."""
-        return np.stack([getattr(self, metric) for _, metric, *_ in TRAJECTORY_CHECKS], axis=-1)
-
-    def ratios(self, limits: Limits) -> np.ndarray:
-        """``(n_runs, 4)``: value over limit; a run passes a check where this is <= 1."""
-        bounds = np.array([getattr(limits, bound) for _, _, bound, *_ in TRAJECTORY_CHECKS])
-        return self.values() / bounds
-
-    def passed(self, limits: Limits) -> np.ndarray:
-        """``(n_runs, 4)`` bool: each trajectory check passed."""
-        return self.ratios(limits) <= 1.0
-
     def caught(self, limits: Limits) -> np.ndarray:
         """``(n_runs,)`` bool: never past the horizontal and settled inside the band."""
         return ~self.diverged & (self.max_abs_beta < FALLEN) & (self.settled_beta <= limits.settle_band)
-
-    def take(self, index) -> "RunMetrics":
-        """The runs selected by ``index`` (a slice or an index array)."""
-        return RunMetrics(**{f.name: getattr(self, f.name)[index] for f in dataclasses.fields(self)})
 
     def run(self, i: int) -> dict:
         return {
@@ -295,115 +236,8 @@ class Batches:
         return peaks.metrics(self.n, self.loop.dt, result.diverged), traces
 
 
-class _Progress:
-    """Spreads ``progress(done, total)`` over the batches of a verification.
-
-    Work is counted in run-samples; a batch of ``runs`` runs is announced with
-    :meth:`phase`. The bar reaches its end only at :meth:`finish`.
-    """
-
-    def __init__(self, callback: Callable[[int, int], None] | None, runs: int, n: int):
-        self.callback = callback
-        self.n = n
-        self.total = max(1, runs * n)
-        self.start = 0
-
-    def phase(self, runs: int):
-        """A ``progress(done, total)`` for a phase of ``runs`` runs: ``done`` of ``total``
-        samples of a batch, or of chunks of the Monte Carlo."""
-        if self.callback is None:
-            return None
-        start = self.start
-        self.start += runs * self.n
-
-        def update(done: int, total: int) -> None:
-            self.callback(min(self.total - 1, start + runs * self.n * done // max(1, total)), self.total)
-
-        return update
-
-    def finish(self) -> None:
-        if self.callback is not None:
-            self.callback(self.total, self.total)
-
-
-# --------------------------------------------------------------------------------------
-# The plants: nominal, and draws around it
-
-
-# --------------------------------------------------------------------------------------
-# Region results
-
-
 @dataclass
-class Region:
-    """The largest initial tilt (from rest, either side) the gains catch.
-
-    Caught: the pendulum never passes the horizontal and |beta| is inside the settling
-    band from the settling time on. ``max_tilt`` is the largest tested tilt such that
-    every smaller one was caught on both sides.
-    """
-
-    max_tilt: float
-    bounded: bool
-    resolution: float
-    grid_max: float
-    runs: int
-
-    def to_dict(self) -> dict:
-        return {
-            "max_tilt": self.max_tilt,
-            "max_tilt_deg": math.degrees(self.max_tilt),
-            "bounded": self.bounded,
-            "resolution": self.resolution,
-            "grid_max": self.grid_max,
-            "runs": self.runs,
-            "criterion": "never past the horizontal, and |beta| inside the settle band after the settle time",
-        }
-
-
-def region_states(tilts: np.ndarray) -> np.ndarray:
-    """At rest, the pendulum tilted by each of ``tilts`` and then by each of ``-tilts``."""
-    x0 = np.zeros((2 * tilts.size, 4))
-    x0[:, 1] = np.concatenate([tilts, -tilts])
-    return x0
-
-
-def _caught_both_sides(metrics: RunMetrics, limits: Limits) -> np.ndarray:
-    ok = metrics.caught(limits)
-    half = ok.size // 2
-    return ok[:half] & ok[half:]
-
-
-def _leading(ok: np.ndarray) -> int:
-    """How many leading tilts were all caught."""
-    return ok.size if ok.all() else int(np.argmin(ok))
-
-
-def coarse_tilts(grid_max: float) -> np.ndarray:
-    return grid_max * np.arange(1, REGION_COARSE + 1) / REGION_COARSE
-
-
-def _region(loop: Batches, rho, grid_max: float, coarse: RunMetrics, seed: int, progress) -> Region:
-    """Finish the region search from the coarse grid's runs with a fine grid inside the first miss."""
-    tilts = coarse_tilts(grid_max)
-    lead = _leading(_caught_both_sides(coarse, loop.limits))
-    if lead == tilts.size:
-        return Region(grid_max, False, grid_max / REGION_COARSE, grid_max, 2 * tilts.size)
-    lo = tilts[lead - 1] if lead else 0.0
-    hi = tilts[lead]
-    fine = lo + (hi - lo) * np.arange(1, REGION_FINE + 1) / (REGION_FINE + 1)
-    metrics, _ = loop.run(rho, region_states(fine), seed, progress=progress)
-    lead_fine = _leading(_caught_both_sides(metrics, loop.limits))
-    best = fine[lead_fine - 1] if lead_fine else lo
-    return Region(float(best), True, float((hi - lo) / (REGION_FINE + 1)), grid_max, 2 * (tilts.size + fine.size))
-
-
-# --------------------------------------------------------------------------------------
-# The verification
-
-
-@dataclass
-class Verification:
+class Verification(Verdict):
     """A verification: the checks, the runs behind them, and how they were set up.
 
     ``nominal`` holds the traces of the nominal runs (one per row of ``x0``);
@@ -433,31 +267,6 @@ class Verification:
         if message:
             self.warnings.append(message)
             self.mismatches.append(message)
-
-    @property
-    def passed(self) -> bool:
-        return all(check.passed for check in self.checks)
-
-    @property
-    def failed(self) -> list[str]:
-        return [check.name for check in self.checks if not check.passed]
-
-    def check(self, name: str) -> Check:
-        for check in self.checks:
-            if check.name == name:
-                return check
-        raise KeyError(name)
-
-    def verdict_dict(self) -> dict:
-        """The head of :meth:`to_dict` every verification shares: verdict, checks, plant, rho, K."""
-        return {
-            "passed": self.passed,
-            "checks": [check.to_dict() for check in self.checks],
-            "failed": self.failed,
-            "plant": self.plant,
-            "rho": dict(zip(RHO_NAMES, map(float, self.rho))),
-            "K": [float(v) for v in self.K.ravel()],
-        }
 
     def to_dict(self) -> dict:
         passed_runs = self.nominal_metrics.passed(self.limits).all(axis=1)
@@ -496,8 +305,6 @@ def lineage_warning(gains_artefact, rig_file, model: IdentifiedModel | None = No
     model : IdentifiedModel, optional
         The identified model checked against instead.
     """
-    from .artefacts import provenance_mismatch, read_input_bytes, sha256_bytes
-
     if model is not None:
         return provenance_mismatch(gains_artefact, model.sha256, model.source)
     digest = sha256_bytes(read_input_bytes(rig_file, "rig file"))
@@ -514,18 +321,18 @@ def check_states(x0, limits: Limits) -> np.ndarray:
     for row in x0:
         if abs(row[1]) >= limits.max_beta:
             raise InputError(
-                f"--x0 {_state_text(row)}: |beta| = {abs(row[1]):g} rad starts outside --max-beta "
+                f"--x0 {state_text(row)}: |beta| = {abs(row[1]):g} rad starts outside --max-beta "
                 f"{limits.max_beta:g}; raise --max-beta or use a smaller tilt"
             )
         if abs(row[0]) >= limits.max_alpha:
             raise InputError(
-                f"--x0 {_state_text(row)}: |alpha| = {abs(row[0]):g} rad starts outside --max-alpha "
+                f"--x0 {state_text(row)}: |alpha| = {abs(row[0]):g} rad starts outside --max-alpha "
                 f"{limits.max_alpha:g}"
             )
     return x0
 
 
-def _state_text(row) -> str:
+def state_text(row) -> str:
     return ",".join(f"{v:g}" for v in row)
 
 
@@ -534,27 +341,6 @@ def default_states() -> np.ndarray:
     x0 = np.zeros((len(DEFAULT_TILTS), 4))
     x0[:, 1] = DEFAULT_TILTS
     return x0
-
-
-def discrete_loop_poles(rho, K, dt: float, delay: int) -> np.ndarray:
-    """Eigenvalues of the sampled linear loop ``Ad_aug - Bd_aug [K, 0…0]``.
-
-    ``Ad_aug, Bd_aug``: (9-18) of ``rho``, zero-order hold at ``dt``, with ``delay``
-    states for the commands on their way to the motor (:func:`linearize.discretize`).
-    """
-    from .linearize import discretize, state_matrices
-
-    A, B = state_matrices(rho)
-    Ad, Bd = discretize(A, B, dt, delay=delay)
-    K_aug = np.zeros((1, Ad.shape[0]))
-    K_aug[0, :4] = np.asarray(K, dtype=float).ravel()
-    return np.linalg.eigvals(Ad - Bd @ K_aug)
-
-
-def stream_seeds(seed: int) -> tuple[int, int, int]:
-    """Independent seeds for the draws and the encoder noise of each batch."""
-    children = np.random.SeedSequence(seed).spawn(3)
-    return tuple(int(child.generate_state(1)[0]) for child in children)
 
 
 def verify(
@@ -653,73 +439,53 @@ def verify(
         :class:`~rip_cli.montecarlo.IncompleteMonteCarlo` when chunks never came back.
     """
     K = check_gains(K)
-    closed = ClosedLoop.from_rig(
-        rig, K if controller is None else controller, gains_dt=gains_dt, gains_delay=gains_delay,
-        velocity_cutoff=velocity_cutoff, substeps=substeps, quantized=quantized, noise_std=noise_std,
-        purpose="verify", input_delay=input_delay,
-    )
-    actuator, dt = closed.actuator, closed.dt
-    n = n_samples(duration, dt)
+    setup = set_up(rig, model, K if controller is None else controller, duration=duration, monte_carlo=monte_carlo,
+                   spread=spread, seed=seed, velocity_cutoff=velocity_cutoff, gains_dt=gains_dt,
+                   gains_delay=gains_delay, substeps=substeps, quantized=quantized, noise_std=noise_std,
+                   input_delay=input_delay)
+    closed, n, rho, warnings = setup.loop, setup.n, setup.rho, setup.warnings
     limits = limits or Limits()
-    limits.validate((n - 1) * dt)  # the time of the last sample: the band must see one
-    if isinstance(monte_carlo, bool) or int(monte_carlo) != monte_carlo or monte_carlo < 0:
-        raise InputError(f"--monte-carlo must be a whole number of plants >= 0, got {monte_carlo!r}")
-    monte_carlo = int(monte_carlo)
+    limits.validate((n - 1) * closed.dt)  # the time of the last sample: the band must see one
     if not (0 < region_max < FALLEN):
         raise InputError(f"--region-max must be a tilt between 0 and pi/2 rad, got {region_max:g}")
-    warnings: list[str] = list(closed.warnings)
-    rho, plant_info, spread = _nominal(rig, model, monte_carlo, spread, warnings)
     x0 = check_states(default_states() if x0 is None else x0, limits)
-    # Gains made for another loop than the rig's (ClosedLoop.from_rig found them): the report's "not verified".
-    mismatches = list(closed.warnings)
 
     loop = Batches(closed, n, limits)
-    _, batch_seed, region_seed = stream_seeds(seed)  # Monte Carlo blocks have streams of their own
     n_x0 = x0.shape[0]
     do_region = region or limits.min_region is not None
-
+    draws = setup.plants.draws
     mc_spec = None
-    draws = _draws(rig, model, monte_carlo, spread, warnings)
     if draws is not None:
-        from .montecarlo import MonteCarloSpec
-
-        mc_spec = MonteCarloSpec(batches=loop, x0=x0, draws=draws, n_plants=monte_carlo, seed=seed, keep=keep_plants)
+        mc_spec = MonteCarloSpec(batches=loop, x0=x0, draws=draws, n_plants=setup.monte_carlo, seed=seed,
+                                 keep=keep_plants)
         mc_spec.check_draws()
 
     # One batch: the nominal plant from every x0 (kept whole) and the region's coarse grid
     # of tilts on the nominal plant; the Monte Carlo plants run in chunks (montecarlo.run).
     region_x0 = region_states(coarse_tilts(region_max)) if do_region else np.zeros((0, 4))
     batch_x0 = np.concatenate([x0, region_x0])
-    n_mc = monte_carlo * n_x0
-    work = _Progress(progress, batch_x0.shape[0] + n_mc + (2 * REGION_FINE if do_region else 0), n)
-    everything, nominal = loop.run(np.tile(rho, (batch_x0.shape[0], 1)), batch_x0, batch_seed, keep=n_x0,
+    n_mc = setup.monte_carlo * n_x0
+    work = Progress(progress, batch_x0.shape[0] + n_mc + (2 * REGION_FINE if do_region else 0), n)
+    everything, nominal = loop.run(np.tile(rho, (batch_x0.shape[0], 1)), batch_x0, setup.seeds.batch, keep=n_x0,
                                    progress=work.phase(batch_x0.shape[0]))
     metrics = everything.take(slice(0, n_x0))
 
-    checks = trajectory_checks(metrics, x0, limits)
-    poles = discrete_loop_poles(rho, K, dt, closed.input_delay)
-    checks.append(make_check(
-        "discrete_stability", np.abs(poles).max(), limits.max_spectral_radius, "<", "",
-        f"max |z| of the sampled linear loop (dt {dt:g} s, delay {closed.input_delay:g})",
-    ))
+    checks = table_checks(metrics, x0, limits, describe={"settled": f"max |beta| from t = {limits.settle_time:g} s on"})
+    stability, poles = stability_check(closed, rho, K, limits.max_spectral_radius)
+    checks.append(stability)
 
     mc = None
-    if monte_carlo:
-        from .montecarlo import DEFAULT_CHUNK, run as run_monte_carlo
-
+    if mc_spec is not None:
         mc = run_monte_carlo([mc_spec], chunk_size or DEFAULT_CHUNK, executor, work.phase(n_mc))[0]
         worst = mc.worst()
-        checks.append(make_check(
-            "monte_carlo_success", mc.success_rate, limits.min_success, ">=", "fraction",
-            f"share of {monte_carlo} plants ({_mc_label(mc)}) passing",
-            plants=monte_carlo, worst_plant=worst["plant"], worst_check=worst["check"],
-            interval=list(mc.interval),
-        ))
+        checks.append(success_check(mc.success_rate, limits.min_success, setup.monte_carlo, draws.label, "passing",
+                                    worst_plant=worst["plant"], worst_check=worst["check"],
+                                    interval=list(mc.interval)))
 
     found = None
     if do_region:
         coarse = everything.take(slice(n_x0, None))
-        found = _region(loop, rho, region_max, coarse, region_seed, work.phase(2 * REGION_FINE))
+        found = search_region(loop, rho, region_max, coarse, setup.seeds.aux, work.phase(2 * REGION_FINE))
         if not found.bounded:
             warnings.append(
                 f"every tilt up to --region-max {region_max:g} rad was caught; the region is at least that"
@@ -730,66 +496,11 @@ def verify(
                 "largest tilt caught, from rest, either side",
             ))
     work.finish()
-
-    settings = {
-        "sample_time": dt,
-        "duration": n * dt,
-        "samples": n,
-        **{key: value for key, value in closed.settings().items() if key != "sample_time"},
-        "gains_dt": float(gains_dt),
-        "seed": seed,
-    }
     return Verification(
-        checks=checks, K=K, rho=rho, plant=plant_info, x0=x0, limits=limits, loop=settings, nominal=nominal,
-        nominal_metrics=metrics, poles=poles, monte_carlo=mc, region=found, warnings=warnings,
-        mismatches=mismatches,
+        checks=checks, K=K, rho=rho, plant=setup.plants.info, x0=x0, limits=limits,
+        loop=setup.settings(gains_dt=float(gains_dt)), nominal=nominal, nominal_metrics=metrics, poles=poles,
+        monte_carlo=mc, region=found, warnings=warnings, mismatches=setup.mismatches,
     )
-
-
-def _nominal(rig: Rig, model: IdentifiedModel | None, monte_carlo: int, spread, warnings: list[str]):
-    """The nominal plant's rho, its description, and the spread the draws use (None: rho_cov)."""
-    if spread is not None and not monte_carlo:
-        warnings.append("--spread only shapes the Monte Carlo draws; without --monte-carlo N it is ignored")
-    if model is None:
-        spread = SPREAD if spread is None else float(spread)
-        if not (math.isfinite(spread) and 0 <= spread < 1):
-            raise InputError(f"--spread must be a fraction in [0, 1), got {spread:g}")
-        return rig.plant.rho(), {"kind": "physical", "rig": rig.name, "rig_file": rig.source}, spread
-    if spread is not None and monte_carlo:
-        warnings.append(
-            f"--spread is ignored with --model: Monte Carlo plants are drawn from the "
-            f"identification's rho_cov ({model.source})"
-        )
-    info = {"kind": "identified", "model": model.source, "rig": rig.name, "rig_file": rig.source}
-    return np.asarray(model.rho, dtype=float), info, None
-
-
-def _draws(rig: Rig, model: IdentifiedModel | None, monte_carlo: int, spread, warnings: list[str]):
-    """Where the Monte Carlo plants come from (:class:`~rip_cli.montecarlo.PlantDraws`); None without any."""
-    if not monte_carlo:
-        return None
-    from .montecarlo import PlantDraws
-
-    if model is None:
-        return PlantDraws("physical", plant=rig.plant, spread=spread)
-    if not np.any(model.rho_cov):
-        warnings.append(f"rho_cov of {model.source} is zero: every Monte Carlo plant is the nominal model")
-    return PlantDraws("rho_cov", model=model)
-
-
-def trajectory_checks(metrics: RunMetrics, x0: np.ndarray, limits: Limits) -> list[Check]:
-    """The trajectory checks of the nominal runs (one per row of ``x0``), each at its worst run."""
-    checks = []
-    values = metrics.values()
-    for c, (name, metric, bound, unit, description) in enumerate(TRAJECTORY_CHECKS):
-        worst = int(np.argmax(values[:, c]))
-        if name == "settled":
-            description = f"max |beta| from t = {limits.settle_time:g} s on"
-        checks.append(make_check(
-            name, values[worst, c], getattr(limits, bound), "<=", unit, description,
-            worst_x0=x0[worst].tolist(), runs=x0.shape[0],
-        ))
-    return checks
 
 
 def verify_files(gains, rig_file, model=None, inner_loop: bool = False, **options) -> Verification:
@@ -817,9 +528,6 @@ def verify_files(gains, rig_file, model=None, inner_loop: bool = False, **option
     Verification
         Its warnings include gains designed from another model than the one checked.
     """
-    from .artefacts import load_gains
-    from .rig import load_rig
-
     rig = load_rig(rig_file)
     gains_loaded = load_gains(gains)
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
@@ -841,24 +549,18 @@ def verify_controller_file(path, rig_file, model=None, **options) -> Verificatio
     InputError
         A bad controller file, or ``velocity_cutoff`` given (the file says its filter).
     """
-    from .controller import load_controller
-    from .law import LawController, LinearLaw, equivalent_cutoff
-    from .rig import load_rig
-
     spec = load_controller(path)
     law = LinearLaw.from_spec(spec)
     rig = load_rig(rig_file)
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
     dt = rig.require("sensors", "verify").sample_time
-    if identified is not None and identified.delay is not None and options.get("input_delay") is None:
-        options["input_delay"] = identified.delay
+    delay_note = identified_delay(identified, options)
     result = verify(law.K.reshape(1, 4), rig, identified, gains_dt=spec.sample_time,
                     gains_delay=int(spec.delay) if float(spec.delay).is_integer() else spec.delay,
                     velocity_cutoff=equivalent_cutoff(law.pole, dt), controller=LawController(law), **options)
     result.controller = law.to_dict()
-    if identified is not None and identified.delay is not None:
-        result.warnings.append(f"the loop ran with the input delay identified in {identified.source}, "
-                               f"{identified.delay:.3g} samples, instead of the rig's actuator.delay")
+    if delay_note:
+        result.warnings.append(delay_note)
     return result
 
 
@@ -871,17 +573,11 @@ def verify_gains(gains, rig: Rig, model: IdentifiedModel | None = None, inner_lo
     against the model checked (:func:`lineage_warning`): both are warnings and
     ``mismatches`` of the result. ``inner_loop`` as in :func:`verify_files`.
     """
-    from .loop import gains_timing
-
     K, _, gains_artefact = gains
     gains_dt, gains_delay = gains_timing(gains_artefact)
-    if model is not None and model.delay is not None and options.get("input_delay") is None:
-        # The identified delay is the plant's: the loop runs with it instead of the rig's.
-        options["input_delay"] = model.delay
+    delay_note = identified_delay(model, options)
     notes: list[str] = []
     if inner_loop:
-        from .feedback import InnerLoop, inner_loop_notes
-
         if model is None or model.feedback is None:
             raise InputError("--inner-loop needs --model rho.npz holding an identified inner loop (identify with "
                              "--feedback or --estimate-feedback)")
@@ -890,151 +586,21 @@ def verify_gains(gains, rig: Rig, model: IdentifiedModel | None = None, inner_lo
         notes = inner_loop_notes(model.feedback)[1:]
     result = verify(K, rig, model, gains_dt=gains_dt, gains_delay=gains_delay, **options)
     result.warnings.extend(notes)
-    if model is not None and model.delay is not None:
-        result.warnings.append(f"the loop ran with the input delay identified in {model.source}, "
-                               f"{model.delay:.3g} samples, instead of the rig's actuator.delay")
+    if delay_note:
+        result.warnings.append(delay_note)
     result.add_mismatch(lineage_warning(gains_artefact, rig.source, model))
     return result
 
 
-def _mc_label(mc: MonteCarlo) -> str:
-    return f"±{mc.spread:.0%} parameters" if mc.source == "physical" else "rho from rho_cov"
+def identified_delay(model: IdentifiedModel | None, options: dict) -> str | None:
+    """Run the loop with the input delay ``model`` identified (set in ``options``), and the note saying so.
 
-
-# --------------------------------------------------------------------------------------
-# The plot
-
-
-def plot_format(path: str | Path) -> str:
-    """The image format of ``path`` from its suffix, or an InputError."""
-    suffix = Path(path).suffix.lower().lstrip(".")
-    if suffix not in PLOT_FORMATS:
-        raise InputError(f"--plot {path}: expected a .png, .pdf or .svg file name")
-    return suffix
-
-
-def plot_nominal(result: Verification, path: str | Path) -> None:
-    """Draw beta, alpha and v against time for the nominal runs, with the limits; atomic write."""
-    from .artefacts import atomic_write
-
-    fmt = plot_format(path)
-    fig = nominal_figure(result)
-    atomic_write(path, lambda handle: fig.savefig(handle, format=fmt, dpi=110))
-
-
-#: Window of the averaged command drawn over the raw one in the plot [s].
-RIPPLE_AVERAGE_S = 0.05
-
-
-def quantization_ripple(K, loop: dict) -> dict | None:
-    """How far one encoder count moves the command, through the angle and the velocity filter.
-
-    A count of ``step = 2 pi / cpr`` moves the filtered-difference velocity by
-    ``(1 - p) step / dt`` at once (``p`` the filter's pole), so ``u = -K x_hat`` jumps by
-    ``|K_angle| step + |K_rate| (1 - p) step / dt``: with fine sampling this is the
-    ±0.5 V chatter of a balanced pendulum's command, not noise in the plant.
-
-    Parameters
-    ----------
-    K : (1, 4)
-    loop : dict
-        ``Verification.loop`` (sample_time, velocity_cutoff, quantized, alpha_cpr, beta_cpr).
-
-    Returns
-    -------
-    dict or None
-        ``alpha_v``, ``beta_v`` [V per count], ``pole``; None for ideal encoders.
+    The identified delay is the plant's: the loop runs with it instead of the rig's
+    ``actuator.delay``, unless ``input_delay`` is given. None when the model has none.
     """
-    from .loop import velocity_filter_coefficient
-
-    if not loop.get("quantized") or not (loop.get("alpha_cpr") or loop.get("beta_cpr")):
+    if model is None or model.delay is None:
         return None
-    K = np.asarray(K, dtype=float).ravel()
-    dt = loop["sample_time"]
-    pole = velocity_filter_coefficient(loop["velocity_cutoff"], dt)
-    out = {"pole": pole}
-    for name, cpr, angle, rate in (("alpha", loop.get("alpha_cpr"), K[0], K[2]), ("beta", loop.get("beta_cpr"), K[1], K[3])):
-        step = 2 * math.pi / cpr if cpr else 0.0
-        out[f"{name}_v"] = abs(angle) * step + abs(rate) * (1 - pole) * step / dt
-    return out
-
-
-def _moving_average(values: np.ndarray, span: int) -> np.ndarray:
-    """Centred moving average over ``span`` samples (shorter at the ends)."""
-    kernel = np.ones(span)
-    total = np.convolve(values, kernel, mode="same")
-    count = np.convolve(np.ones_like(values), kernel, mode="same")
-    return total / count
-
-
-def nominal_figure(result: Verification):
-    """A matplotlib Figure (no pyplot state) of beta, alpha and v of the nominal runs.
-
-    With quantized encoders a fourth panel zooms on the command once settled: the
-    chatter there is the encoders' counts through the velocity filter
-    (:func:`quantization_ripple`), drawn with its average.
-    """
-    from matplotlib.figure import Figure
-
-    limits = result.limits
-    run = result.nominal
-    t = run.t
-    dt = result.loop["sample_time"]
-    ripple = quantization_ripple(result.K, result.loop)
-    settled = t >= limits.settle_time
-    zoom = ripple is not None and np.count_nonzero(settled) > 2
-    fig = Figure(figsize=(9.0, 10.0 if zoom else 8.0), layout="constrained")
-    axes = fig.subplots(4 if zoom else 3, 1, sharex=False, gridspec_kw={"height_ratios": [3, 2, 2, 2] if zoom else [3, 2, 2]})
-    ax_beta, ax_alpha, ax_v = axes[:3]
-    for ax in axes[1:3]:
-        ax.sharex(ax_beta)
-    span = max(1, int(round(RIPPLE_AVERAGE_S / dt)))
-    for j, state in enumerate(result.x0):
-        label = f"x0 = ({_state_text(state)})"
-        (line,) = ax_beta.plot(t, run.x[:, j, 1], lw=1.2, label=label)
-        ax_alpha.plot(t, run.x[:, j, 0], lw=1.2)
-        ax_v.step(t, run.v[:, j], where="post", lw=0.7, alpha=0.8)
-        if zoom and j == 0:  # one run: the others chatter alike
-            axes[3].step(t[settled], run.v[settled, j], where="post", lw=0.5, alpha=0.45, color=line.get_color())
-            axes[3].plot(t[settled], _moving_average(run.v[:, j], span)[settled], lw=1.6, color=line.get_color())
-    end = t[-1] if t.size else 0.0
-    ax_beta.fill_between(
-        [limits.settle_time, end], -limits.settle_band, limits.settle_band, color="tab:green", alpha=0.2,
-        label=f"settle band ±{limits.settle_band:g} rad from {limits.settle_time:g} s",
-    )
-    bounds = (
-        (ax_beta, limits.max_beta, f"max |beta| {limits.max_beta:g} rad"),
-        (ax_alpha, limits.max_alpha, f"max |alpha| {limits.max_alpha:g} rad"),
-        (ax_v, result.loop["v_max"], "v_max" if result.loop["v_max"] is None else f"±v_max {result.loop['v_max']:g} V"),
-    )
-    for ax, bound, label in bounds:
-        if bound is not None:
-            ax.axhline(bound, color="tab:red", ls="--", lw=1.0, label=label)
-            ax.axhline(-bound, color="tab:red", ls="--", lw=1.0)
-        ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
-    ax_beta.set_ylabel("beta [rad] (0 = upright)")
-    ax_alpha.set_ylabel("alpha (arm) [rad]")
-    ax_v.set_ylabel("v (command) [V]")
-    ax_v.set_xlabel("time [s]")
-    if zoom:
-        ax_q = axes[3]
-        ax_q.grid(alpha=0.3)
-        ax_q.set_ylabel("v once settled [V]")
-        ax_q.set_xlabel("time [s]")
-        ax_q.set_title(
-            f"The command once settled (first run). Thin: as sent; it jumps by {ripple['beta_v']:.2g} V at each "
-            f"count of the pendulum encoder ({ripple['alpha_v']:.2g} V of the arm's):\nthe encoders' counts "
-            f"through the {result.loop['velocity_cutoff']:g} Hz velocity filter, |K|·(1−p)·(2π/cpr)/dt, not "
-            f"noise in the plant.\nIt averages out: thick, the command averaged over {span * dt * 1e3:.0f} ms.",
-            fontsize=8, loc="left",
-        )
-    verdict = "PASSED" if result.passed else "FAILED: " + ", ".join(result.failed)
-    name = result.plant.get("model") or result.plant.get("rig")
-    fig.suptitle(
-        f"rip verify, {name}: {verdict}\n"
-        f"K = [{', '.join(f'{k:.4g}' for k in result.K.ravel())}], dt = {result.loop['sample_time']:g} s, "
-        f"delay = {result.loop['delay']}, velocity cutoff {result.loop['velocity_cutoff']:g} Hz",
-        fontsize=10,
-    )
-    return fig
+    if options.get("input_delay") is None:
+        options["input_delay"] = model.delay
+    return (f"the loop ran with the input delay identified in {model.source}, {model.delay:.3g} samples, "
+            "instead of the rig's actuator.delay")

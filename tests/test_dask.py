@@ -159,7 +159,7 @@ def _loop_of(rig, K):
 
 
 def _draws(rig):
-    from rip_cli.montecarlo import PlantDraws
+    from rip_cli.plants import PlantDraws
 
     return PlantDraws("physical", plant=rig.plant, spread=0.3)
 

@@ -19,7 +19,8 @@ def qube_K(qube_rig):
 
 
 def test_ripple_is_one_count_through_the_filter(qube_rig, qube_K):
-    from rip_cli.verify import quantization_ripple, verify
+    from rip_cli.verify import verify
+    from rip_cli.verify_plot import quantization_ripple
 
     result = verify(qube_K, qube_rig, duration=5.0)
     ripple = quantization_ripple(result.K, result.loop)
@@ -36,7 +37,8 @@ def test_ripple_is_one_count_through_the_filter(qube_rig, qube_K):
 
 
 def test_plot_zooms_on_the_settled_command_only_when_quantized(qube_rig, qube_K):
-    from rip_cli.verify import nominal_figure, verify
+    from rip_cli.verify import verify
+    from rip_cli.verify_plot import nominal_figure
 
     fig = nominal_figure(verify(qube_K, qube_rig, duration=5.0))
     assert len(fig.axes) == 4
