@@ -673,7 +673,7 @@ def verify(
     """
     from .artefacts import atomic_write
     from .controller import is_controller_file
-    from .engine import guard_memory, refuse_options
+    from .engine import guard_memory, refuse_options, unused_options
     from .rig import load_rig
     from .verify import Limits, verify_controller_file, verify_files
     from .verify_plot import plot_format, plot_nominal
@@ -702,8 +702,9 @@ def verify(
 
     check_chunk_size(chunk_size)  # before a cluster starts
     guard_memory(load_rig(rig_file), duration, monte_carlo, len(states) if states else 4, chunk_size)
-    if dask is not None and not monte_carlo:
-        out.warn("--dask runs the Monte Carlo plants; without --monte-carlo N it is ignored")
+    for message in unused_options(given, monte_carlo, region or min_region is not None):
+        out.warn(message)
+    if not monte_carlo:
         dask = None
     with _executor(dask, out) as executor:
         common = dict(x0=states, duration=duration, limits=limits, monte_carlo=monte_carlo, spread=spread, seed=seed,
@@ -844,7 +845,7 @@ def _verify_hanging(ctx, out, parts, options: dict) -> None:
     from .errors import InputError
     from .montecarlo import check_chunk_size
     from .swingup_checks import BALANCE_TIME, SwingUpLimits
-    from .engine import guard_memory
+    from .engine import guard_memory, unused_options
     from .rig import load_rig
     from .swingup_verify import plot_swingup, verify_hanging_files
 
@@ -864,10 +865,9 @@ def _verify_hanging(ctx, out, parts, options: dict) -> None:
               "arm_limit": "max_alpha", "max_saturation": "max_saturation"}
     limits = SwingUpLimits(catch_time=o["catch_time"], max_attempts=o["max_attempts"], min_success=o["min_success"],
                            **{key: o[option] for key, option in shared.items() if given(option)})
-    dask = o["dask"]
-    if dask is not None and not o["monte_carlo"]:
-        out.warn("--dask runs the Monte Carlo plants; without --monte-carlo N it is ignored")
-        dask = None
+    for message in unused_options(o["given"], o["monte_carlo"], False):
+        out.warn(message)
+    dask = o["dask"] if o["monte_carlo"] else None
     with _executor(dask, out) as executor:
         result = verify_hanging_files(
             o["gains"], o["rig_file"], o["model"], duration=o["duration"] if given("duration") else None,

@@ -428,3 +428,24 @@ def refuse_options(mode: str, given: set[str], where: str = "") -> None:
             verb = "does" if len(refused) == 1 else "do"
             what = f"{verb} not apply {'to' if mode == 'hanging' else 'without'} --x0 hanging"
         raise InputError(f"{', '.join(refused)} {what}: {why}")
+
+
+#: Options that shape a part of the run the other options do not ask for: given alone, the
+#: run goes on and stderr says so (docs/contract.md, rip verify): option, what it needs, message.
+UNUSED = (
+    ("dask", "monte_carlo", "--dask runs the Monte Carlo plants; without --monte-carlo N it is ignored"),
+    ("chunk_size", "monte_carlo", "--chunk-size cuts the Monte Carlo plants into chunks; without --monte-carlo N "
+                                  "it is ignored"),
+    ("min_success", "monte_carlo", "--min-success checks the Monte Carlo; without --monte-carlo N it is ignored"),
+    ("region_max", "region", "--region-max bounds the region search; without --region or --min-region it is "
+                             "ignored"),
+)
+
+
+def unused_options(given: set[str], monte_carlo: int, region: bool) -> list[str]:
+    """The warnings for the options in ``given`` that shape nothing this run does (:data:`UNUSED`).
+
+    ``--spread`` is :func:`rip_cli.plants.plants_for`'s (its warning is in the result).
+    """
+    runs = {"monte_carlo": bool(monte_carlo), "region": bool(region)}
+    return [message for name, needs, message in UNUSED if name in given and not runs[needs]]

@@ -11,7 +11,7 @@ from __future__ import annotations
 import pytest
 
 from ..conftest import QUBE, ROOT
-from .test_verify import write_gains
+from .test_verify import qube_K, write_gains  # noqa: F401  (a fixture)
 
 CONTROLLER = ROOT / "configs" / "controllers" / "qube_decar_pd.yaml"
 GAINS = [[-1.0, 30.0, -1.5, 2.5]]
@@ -51,3 +51,28 @@ def test_the_swing_up_options_act_from_hanging_only(rip, tmp_path):
     res = rip("verify", gains, "--rig", QUBE, "--x0", "hanging", "--catch-time", "3", "--max-attempts", "3")
     # Gains without a swing-up: refused for that, after the options were accepted.
     assert res.exit_code == 1 and "have no swing-up" in res.stderr and "does not apply" not in res.stderr
+
+
+@pytest.mark.parametrize("extra, message", [
+    (("--dask", "local:1"), "--dask runs the Monte Carlo plants; without --monte-carlo N it is ignored"),
+    (("--chunk-size", "500"), "--chunk-size cuts the Monte Carlo plants into chunks; without --monte-carlo N"),
+    (("--min-success", "0.5"), "--min-success checks the Monte Carlo; without --monte-carlo N it is ignored"),
+    (("--region-max", "0.5"), "--region-max bounds the region search; without --region or --min-region"),
+])
+def test_an_option_shaping_a_part_not_run_says_so(rip, tmp_path, qube_K, extra, message):
+    gains = write_gains(tmp_path / "gains.npz", qube_K)
+    res = rip("verify", gains, "--rig", QUBE, "--duration", "1", "--settle-time", "0.5", "--json", *extra)
+    assert res.exit_code in (0, 3), res.stderr
+    assert f"warning: {message}" in res.stderr
+    assert res.json()["monte_carlo"] is None and res.json()["region"] is None
+
+
+def test_the_options_act_when_their_part_runs(rip, tmp_path, qube_K):
+    gains = write_gains(tmp_path / "gains.npz", qube_K)
+    res = rip("verify", gains, "--rig", QUBE, "--duration", "1", "--settle-time", "0.5", "--json",
+              "--monte-carlo", "3", "--chunk-size", "500", "--min-success", "0.5", "--region", "--region-max", "0.3")
+    assert res.exit_code in (0, 3), res.stderr
+    assert "ignored" not in res.stderr
+    out = res.json()
+    assert out["monte_carlo"]["chunk_size"] == 500 and out["region"]["grid_max"] == 0.3
+    assert out["checks"][-1]["name"] == "monte_carlo_success" and out["checks"][-1]["limit"] == 0.5
