@@ -15,7 +15,7 @@ from html import escape
 
 import numpy as np
 
-from .artefacts import atomic_write, load_artefact, provenance_mismatch, read_input_bytes, sha256_bytes
+from .artefacts import atomic_write, load_artefact
 from .engine import Verdict, make_check, set_up, stability_check, success_check, table_checks
 from .errors import InputError
 from .loop import ClosedLoop, gains_timing
@@ -28,6 +28,7 @@ from .swingup_checks import (
     hanging_states, hold_region,
 )
 from .validation import check_gains
+from .verify import lineage_warning
 from .verify_plot import plot_format
 
 @dataclass
@@ -500,10 +501,7 @@ def verify_hanging_files(gains, rig_file, model=None, **options) -> SwingUpVerif
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
     result = verify_swingup(artefact.array("K", (1, 4)), params, design_rho, rig, identified, gains_dt=gains_dt,
                             gains_delay=gains_delay, **options)
-    if identified is not None:
-        mismatch = provenance_mismatch(artefact, identified.sha256, str(model))
-    else:
-        mismatch = provenance_mismatch(artefact, sha256_bytes(read_input_bytes(rig_file, "rig file")), str(rig_file))
+    mismatch = lineage_warning(artefact, rig_file, identified)
     if mismatch:
         result.warnings.append(mismatch)
     return result
