@@ -99,7 +99,10 @@ def verify(
     """
     from .transaction import atomic_write
     from .controller import is_controller_file
-    from .verify import Limits, plot_format, plot_nominal, verify_controller_file, verify_files
+    from .engine import guard_memory, refuse_options, unused_options
+    from .rig import load_rig
+    from .verify import Limits, verify_files
+    from .verify_plot import plot_format, plot_nominal
 
     out = Output(json_out, quiet, data_on_stdout=(report == "-"))
     if plot is not None:
@@ -110,15 +113,12 @@ def verify(
     check_plants(monte_carlo, f"--monte-carlo {monte_carlo}")  # before any plant is drawn
     parts = [part.strip() for item in x0 for part in item.split(";") if part.strip()] if x0 else []
     lab_controller = is_controller_file(gains)
-    if lab_controller:
-        # The file says its own rates' filter; the options that describe gains do not apply.
-        refused = [flag for flag, wanted in (("--x0 hanging", any(p.lower() == "hanging" for p in parts)),
-                                             ("--inner-loop", inner_loop),
-                                             ("--velocity-cutoff", given(ctx, "velocity_cutoff"))) if wanted]
-        if refused:
-            raise InputError(f"{', '.join(refused)} with a controller file ({gains}): the file describes the whole "
-                             "controller (its filter in 'velocity'); these options are for gains artefacts")
-    if any(part.lower() == "hanging" for part in parts):
+    hanging = any(part.lower() == "hanging" for part in parts)
+    # Every option acts in the mode, or is refused here (docs/contract.md, rip verify).
+    given_options = {name for name in ctx.params if given(ctx, name)} | ({"x0_hanging"} if hanging else set())
+    refuse_options("controller file" if lab_controller else "hanging" if hanging else "balance", given_options,
+                   str(gains))
+    if hanging:
         return _verify_hanging(ctx, out, parts, locals())
     states = [parse_state(part) for part in parts] if parts else None
     limits = Limits(
@@ -128,20 +128,17 @@ def verify(
     from .montecarlo import check_chunk_size
 
     check_chunk_size(chunk_size)  # before a cluster starts
-    _check_verify_memory(rig_file, duration, monte_carlo, len(states) if states else 4, chunk_size)
-    if dask is not None and not monte_carlo:
-        out.warn("--dask runs the Monte Carlo plants; without --monte-carlo N it is ignored")
+    guard_memory(load_rig(rig_file), duration, monte_carlo, len(states) if states else 4, chunk_size)
+    for message in unused_options(given_options, monte_carlo, region or min_region is not None):
+        out.warn(message)
+    if not monte_carlo:
         dask = None
     with _executor(dask, out) as executor:
         common = dict(x0=states, duration=duration, limits=limits, monte_carlo=monte_carlo, spread=spread, seed=seed,
                       region=region, region_max=region_max, substeps=substeps, quantized=not no_quantize,
                       noise_std=noise_std, progress=out.progress("verifying"), chunk_size=chunk_size,
                       executor=executor)
-        if lab_controller:
-            result = verify_controller_file(gains, rig_file, model, **common)
-        else:
-            result = verify_files(gains, rig_file, model, velocity_cutoff=velocity_cutoff, inner_loop=inner_loop,
-                                  **common)
+        result = verify_files(gains, rig_file, model, velocity_cutoff=velocity_cutoff, inner_loop=inner_loop, **common)
     summary = result.to_dict()
     for message in result.warnings:
         out.warn(message)
@@ -153,25 +150,6 @@ def verify(
     out.show(*render.verify_tables(summary))
     if not summary["passed"]:
         raise typer.Exit(EXIT_CHECK_FAILED)
-
-
-def _check_verify_memory(rig_file, duration: float, monte_carlo: int, n_x0: int, chunk_size: int) -> None:
-    """Refuse a verification that cannot fit in memory before it starts (estimate: inputs.py).
-
-    The Monte Carlo plants run a chunk at a time, so only one chunk's runs are in memory at once.
-    """
-    from .inputs import VERIFY_BYTES_PER_RECORDED_SAMPLE, VERIFY_BYTES_PER_RUN, check_memory
-    from .rig import load_rig
-    from .simulate import n_samples
-
-    monte_carlo = options.MONTE_CARLO.check(monte_carlo)
-
-    sensors = load_rig(rig_file).require("sensors", "verify")
-    n = n_samples(duration, sensors.sample_time)
-    runs = (min(monte_carlo, chunk_size) + 1) * n_x0 + 64  # nominal, a Monte Carlo chunk, a region search's batch
-    check_memory(runs * VERIFY_BYTES_PER_RUN + n * n_x0 * VERIFY_BYTES_PER_RECORDED_SAMPLE,
-                 f"--monte-carlo {monte_carlo} with {n_x0} initial states ({runs} runs of {n} samples)",
-                 "give a smaller --chunk-size, or verify fewer plants per run")
 
 
 def _executor(address: Optional[str], out: Output):
@@ -238,7 +216,8 @@ def sweep(
     from .rig import load_rig
     from .sweep import grid, parse_range, plot_pareto, read_designs, sweep as run_sweep, table_format, write_table
     from .plants import IdentifiedModel
-    from .verify import Limits, plot_format
+    from .verify import Limits
+    from .verify_plot import plot_format
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
     table_format(output)
@@ -282,29 +261,24 @@ def _verify_hanging(ctx, out, parts, options: dict) -> None:
     from .transaction import atomic_write
     from .montecarlo import check_chunk_size
     from .swingup_checks import BALANCE_TIME, SwingUpLimits
+    from .engine import guard_memory, unused_options
+    from .rig import load_rig
     from .swingup_verify import plot_swingup, verify_hanging_files
 
     o = options
     if any(part.lower() != "hanging" for part in parts):
         raise InputError("--x0 hanging swings up from the hanging rest; it cannot be mixed with other states")
-
-    if o["region"] or o["min_region"] is not None or given(ctx, "region_max"):
-        raise InputError("--region searches the tilts the balance loop catches; it does not apply to --x0 hanging")
-    if o["inner_loop"]:
-        raise InputError("--inner-loop does not apply to --x0 hanging: the swing-up is designed and run on the "
-                         "plant alone, without an identified inner loop")
     check_chunk_size(o["chunk_size"])  # before a cluster starts
     duration = o["duration"] if given(ctx, "duration") else o["catch_time"] + BALANCE_TIME
-    _check_verify_memory(o["rig_file"], duration, o["monte_carlo"], 1, o["chunk_size"])
+    guard_memory(load_rig(o["rig_file"]), duration, o["monte_carlo"], 1, o["chunk_size"])
     # The swing-up's own defaults (defaults.SWINGUP_LIMITS) unless given on the command line.
     shared = {"max_beta": "max_beta", "settle_band": "settle_band", "settle_time": "settle_time",
               "arm_limit": "max_alpha", "max_saturation": "max_saturation"}
     limits = SwingUpLimits(catch_time=o["catch_time"], max_attempts=o["max_attempts"], min_success=o["min_success"],
                            **{key: o[option] for key, option in shared.items() if given(ctx, option)})
-    dask = o["dask"]
-    if dask is not None and not o["monte_carlo"]:
-        out.warn("--dask runs the Monte Carlo plants; without --monte-carlo N it is ignored")
-        dask = None
+    for message in unused_options(o["given_options"], o["monte_carlo"], False):
+        out.warn(message)
+    dask = o["dask"] if o["monte_carlo"] else None
     with _executor(dask, out) as executor:
         result = verify_hanging_files(
             o["gains"], o["rig_file"], o["model"], duration=o["duration"] if given(ctx, "duration") else None,

@@ -28,7 +28,7 @@ designed for, its own velocity filter) travels in one :class:`LoopController`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -87,6 +87,12 @@ class LoopController:
         (the equivalent matched cut-off of its pole), else ``default`` (the option's)."""
         return default if self.law is None else equivalent_cutoff(self.law.pole, dt)
 
+    def balancing(self) -> "LoopController":
+        """What balances: a swing-up's balance gains as ``u = -K x_hat``; any other kind itself."""
+        if self.kind != "swing-up":
+            return self
+        return replace(self, kind="gains", controller=StateFeedback(self.K))
+
     @property
     def own_filter(self) -> bool:
         """Whether it brings its own rates' filter (options that set the loop's do not apply)."""
@@ -99,14 +105,14 @@ class LoopController:
 
 def from_gains_file(path, *, feedback: Feedback | None = None) -> LoopController:
     """A gains artefact's controller: its swing-up when it has one, else ``u = -K x_hat``;
-    with ``feedback`` (an identified inner loop) the gains act on top of it."""
+    with ``feedback`` (an identified inner loop) the gains act on top of it, a swing-up
+    artefact's balance gains too (the swing-up itself runs on the rig alone: ``rip verify
+    --x0 hanging`` refuses ``--inner-loop``)."""
     K, _, artefact = load_gains(path)
     gains_dt, gains_delay = gains_timing(artefact)
     swingup = load_swingup(artefact)
-    if swingup is None:
+    if swingup is None or feedback is not None:
         return gains_controller(K, gains_dt, gains_delay, feedback=feedback, source=str(path), artefact=artefact)
-    if feedback is not None:
-        raise InputError(f"--inner-loop with swing-up gains ({path}): the swing-up runs on the rig alone")
     return LoopController("swing-up", SwingUpController(K, *swingup), K=K, gains_dt=gains_dt,
                           gains_delay=gains_delay, source=str(path), artefact=artefact)
 

@@ -15,11 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .engine import make_check
 from .errors import InputError
 from .messages import clip
 from .model import RHO_NAMES
 from .montecarlo import clopper_pearson
-from .verify import Limits, make_check, verify_gains
+from .verify import Limits, verify_gains
 
 
 COMPARISON_SYMBOLS = {"<=": "≤", "<": "<", ">=": "≥"}

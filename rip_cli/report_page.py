@@ -25,7 +25,8 @@ from .report_figures import fit_figure, poles_figure, responses_figure, validati
 from .report_loop import PULSE_S, PULSE_V, STEP_RAD, SampledLoop, compared_loop, response_scalars
 from .stability import pole_damping
 from .validation import finite_or_none
-from .verify import TRAJECTORY_CHECKS, nominal_figure, quantization_ripple
+from .verify import TRAJECTORY_CHECKS
+from .verify_plot import nominal_figure, quantization_ripple
 
 #: Shown in the browser once every embedded picture has decoded; a test reads it.
 _RENDER_CHECK = """
