@@ -330,7 +330,6 @@ def identify(
     Balancing logs under the lab's own controller:  rip identify data/qube2_decar_upright/ --alpha-col theta --beta-col alpha --v-col plant_input --controller configs/controllers/qube_decar_pd.yaml --refine -o rho.npz
     """
     from .artefacts import save_artefact
-    from .errors import EstimationError
     from .identify import IdentifySettings
     from .identify_files import identify_logs
     from .logs import LogOptions

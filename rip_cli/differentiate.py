@@ -10,10 +10,14 @@ Data are time-first: ``x`` of shape ``(n_samples,)`` or ``(n_samples, n_features
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 from .errors import InputError
 from .params import get_params
 from .validation import check_sample_time
+
+if TYPE_CHECKING:  # NumPy is imported where the maths runs: rip --help reads the differentiators' names
+    import numpy as np
 
 # NumPy and SciPy are imported inside the methods: the command line reads the registry
 # (names and summaries for ``--differentiator``) without loading them.

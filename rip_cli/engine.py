@@ -32,10 +32,11 @@ from typing import Callable, ClassVar, NamedTuple, Sequence
 import numpy as np
 
 from . import options
+from .defaults import VELOCITY_CUTOFF_HZ
 from .errors import InputError
 from .inputs import VERIFY_BYTES_PER_RECORDED_SAMPLE, VERIFY_BYTES_PER_RUN, check_memory
 from .linearize import discretize, state_matrices
-from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, Controller
+from .loop import ClosedLoop, Controller
 from .model import RHO_NAMES
 from .options import Option
 from .plants import IdentifiedModel, Plants, plants_for

@@ -38,8 +38,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import __version__
+from .defaults import VELOCITY_CUTOFF_HZ
 from .errors import InputError
-from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, velocity_filter_coefficient
+from .loop import ClosedLoop, velocity_filter_coefficient
 
 #: The log options that say how the rig's encoders and amplifier map onto the model.
 SIGN_OPTIONS = ("alpha_sign", "beta_sign", "beta_offset", "v_sign")

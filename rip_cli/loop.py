@@ -34,14 +34,12 @@ from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
-from .defaults import NOISE_STD, SEED, VELOCITY_CUTOFF_HZ as _VELOCITY_CUTOFF_HZ
+from .defaults import NOISE_STD, SEED, VELOCITY_CUTOFF_HZ
 from .errors import InputError
 from .integrate import Stepper, check_input_delay, check_run_options, progress_stride, quantize
 from .rig import Actuator, Rig, Sensors
 from .validation import check_gains
 
-#: Default cut-off of a controller's velocity filter [Hz] (defined in defaults.py).
-VELOCITY_CUTOFF_HZ = _VELOCITY_CUTOFF_HZ
 #: Relative tolerance on the gains' sample time against the rig's, and absolute one on
 #: their input delay [samples].
 DT_RTOL = 1e-9

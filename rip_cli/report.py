@@ -37,7 +37,7 @@ from pathlib import Path
 from .artefacts import load_artefact, load_gains
 from .controller import load_controller
 from .csvtable import expand_log_paths
-from .defaults import REPORT_MONTE_CARLO, SEED, VALIDATE_WINDOW_S, VERIFY_DURATION_S
+from .defaults import REPORT_MONTE_CARLO, SEED, VALIDATE_WINDOW_S, VELOCITY_CUTOFF_HZ, VERIFY_DURATION_S
 from .errors import InputError
 from .identify import split_logs
 from .identify_files import identifier_from_meta, validation_options
@@ -45,7 +45,6 @@ from .leastsquares import LeastSquaresIdentifier
 from .inputs import read_input_bytes, sha256_bytes
 from .law import LinearLaw
 from .logs import LogOptions, read_log
-from .loop import VELOCITY_CUTOFF_HZ
 from .plants import IdentifiedModel
 from .prediction import validate
 from .replay import replay_fit

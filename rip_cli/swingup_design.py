@@ -21,7 +21,7 @@ from .artefacts import load_rho
 from .errors import DesignError, InputError
 from .export import CMode, balance_mode, c_double
 from .linearize import state_matrices
-from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, StateFeedback, velocity_lag
+from .loop import ClosedLoop, StateFeedback, velocity_lag
 from .model import consistency_problems
 from .swingup import (
     ARM_PD_DIVISOR, ARM_SHARE, ARM_SOFT, CATCH_ANGLE, CATCH_ARM, CATCH_HORIZON_MIN, CATCH_HORIZON_TAU,
@@ -317,7 +317,7 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
     rig_arm = arm_limit is None and actuator.arm_limit is not None
     if rig_arm:
         arm_limit = actuator.arm_limit
-    lag = velocity_lag(VELOCITY_CUTOFF_HZ, sensors.sample_time)
+    lag = velocity_lag(D.VELOCITY_CUTOFF_HZ, sensors.sample_time)
     designs = [design_swingup(rho, K, v_max=actuator.v_max, arm_limit=arm_limit, energy_gain=energy_gain,
                               catch_angle=catch_angle, voltage_share=share, pd_divisor=divisor, pd_fade=fade,
                               velocity_lag=lag)

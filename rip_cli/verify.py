@@ -38,12 +38,12 @@ from typing import Callable
 import numpy as np
 
 from .artefacts import provenance_mismatch
-from .defaults import LIMITS, MONTE_CARLO, NOISE_STD, REGION_MAX_RAD, SEED, VERIFY_DURATION_S
+from .defaults import LIMITS, MONTE_CARLO, NOISE_STD, REGION_MAX_RAD, SEED, VELOCITY_CUTOFF_HZ, VERIFY_DURATION_S
 from .engine import CheckSpec, Metrics, Progress, Verdict, set_up, stability_check, success_check, table_checks
 from .engine import Check, make_check
 from .errors import InputError
 from .inputs import read_input_bytes, sha256_bytes
-from .loop import VELOCITY_CUTOFF_HZ, ClosedLoop, Controller, gains_timing
+from .loop import ClosedLoop, Controller, gains_timing
 from .montecarlo import DEFAULT_CHUNK, MonteCarlo, MonteCarloSpec, run as run_monte_carlo
 from .plants import IdentifiedModel
 from .region import FALLEN, REGION_FINE, Region, coarse_tilts, region_states, search_region

@@ -4,8 +4,6 @@ eigenvalues they predict, delay states, the C header, and `rip design` / `rip sh
 from __future__ import annotations
 
 import math
-import shutil
-import subprocess
 
 import numpy as np
 import pytest
@@ -15,7 +13,6 @@ from hypothesis import strategies as st
 from rip_cli import design as D
 from rip_cli.stability import pole_damping
 from rip_cli import linearize as lin
-from rip_cli.artefacts import load_gains, save_artefact
 from rip_cli.errors import DesignError, InputError
 
 from .conftest import QUBE, SRV02

@@ -13,7 +13,6 @@ import math
 import numpy as np
 import pytest
 
-from rip_cli.artefacts import load_artefact
 from rip_cli.errors import EstimationError, InputError
 from rip_cli.feedback import (
     ExcitedFeedback,
@@ -27,7 +26,6 @@ from rip_cli.identify import IdentifySettings, identify
 from rip_cli.leastsquares import LeastSquaresIdentifier
 from rip_cli.logs import LogOptions, read_log
 
-from .conftest import QUBE
 from .reallogs import at_rate, experiments, hanging_lqr, log_bytes
 
 V_MAX = 10.0

@@ -10,8 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rip_cli import linearize as lin
-from rip_cli.artefacts import load_artefact, save_artefact
-from rip_cli.inputs import sha256_bytes
+from rip_cli.artefacts import save_artefact
 from rip_cli.errors import InputError
 from rip_cli.model import accelerations, physical_accelerations
 

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from rip_cli.artefacts import save_artefact
 from rip_cli.errors import EstimationError, InputError
 from rip_cli.linearize import state_matrices
 from rip_cli.loop import ClosedLoop, StateFeedback
@@ -20,7 +19,6 @@ from rip_cli.model import consistency_problems, physical_mask
 from rip_cli.plants import SPREAD_KEYS, IdentifiedModel, draw_rho
 from rip_cli.verify import Limits, verify
 
-from .conftest import QUBE, SRV02
 
 SHORT = dict(duration=3.0, limits=Limits(settle_time=1.5))
 BRIEF = dict(duration=2.0, limits=Limits(settle_time=1.0))
@@ -301,7 +299,7 @@ def test_cli_defaults_are_the_cores(qube_K):
     for field in dataclasses.fields(Limits):
         if field.name in defaults:
             assert defaults[field.name] == field.default, field.name
-    from rip_cli.loop import VELOCITY_CUTOFF_HZ
+    from rip_cli.defaults import VELOCITY_CUTOFF_HZ
 
     assert defaults["duration"] == 10.0 and defaults["velocity_cutoff"] == VELOCITY_CUTOFF_HZ
     for name in ("simulate", "report"):

@@ -110,7 +110,8 @@ def test_defaults_live_once():
     """Core modules take their defaults from rip_cli.defaults rather than retyping them."""
     from rip_cli import design, identify, leastsquares, loop, refine, simulate, verify
 
-    assert loop.VELOCITY_CUTOFF_HZ == D.VELOCITY_CUTOFF_HZ and simulate.VELOCITY_CUTOFF_HZ == D.VELOCITY_CUTOFF_HZ
+    assert inspect.signature(loop.ClosedLoop.from_rig).parameters["velocity_cutoff"].default == D.VELOCITY_CUTOFF_HZ
+    assert inspect.signature(simulate.simulate_rig).parameters["velocity_cutoff"].default == D.VELOCITY_CUTOFF_HZ
     assert inspect.signature(leastsquares.LeastSquaresIdentifier).parameters["cutoff_hz"].default == D.FILTER_CUTOFF_HZ
     assert identify.IdentifySettings().refine_window == D.REFINE_WINDOW_S and design.DEFAULT_Q == D.LQR_Q
     assert inspect.signature(refine.OutputErrorRefiner).parameters["window"].default == D.REFINE_WINDOW_S

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from rip_cli import design as D
-from rip_cli import linearize as lin
 from rip_cli.artefacts import load_gains, save_artefact
 
 from ..conftest import QUBE, SRV02

@@ -6,10 +6,8 @@ import json
 
 import numpy as np
 import pytest
-from hypothesis import given
 
 from rip_cli.artefacts import save_artefact
-from rip_cli.verify import verify
 
 from ..conftest import QUBE, SRV02
 from ..test_verify import qube_K  # noqa: F401  (helpers and fixtures shared with the core tests)
