@@ -265,10 +265,10 @@ def identify(
         False, "--refine-offset", help="Refinement: estimate the pendulum's zero offset with rho."
     ),
     refine_loss: str = typer.Option(
-        "linear", "--refine-loss", metavar="linear|soft_l1",
+        D.REFINE_LOSS, "--refine-loss", metavar="linear|soft_l1",
         help="Refinement loss: linear (squared errors; windows far off the rest are trimmed) or soft_l1.",
     ),
-    refine_max_nfev: int = typer.Option(100, "--refine-max-nfev", metavar="N", help="Refinement: most cost evaluations per start."),
+    refine_max_nfev: int = typer.Option(D.REFINE_MAX_NFEV, "--refine-max-nfev", metavar="N", help="Refinement: most cost evaluations per start."),
     start: Optional[List[Path]] = typer.Option(
         None, "--start", metavar="RIG.yaml",
         help="Refinement: also start from this rig's nominal rho (repeatable); the best fit is kept.",

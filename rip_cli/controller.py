@@ -462,7 +462,7 @@ def check_columns(spec: ControllerSpec, columns: Sequence[str], where: str) -> N
     raise InputError(f"controller file {spec.source}: {listed} (columns: {shown or 'none'})")
 
 
-def check_sample_time(spec: ControllerSpec, dt: float, where: str, rtol: float = 0.01) -> None:
+def check_log_timing(spec: ControllerSpec, dt: float, where: str, rtol: float = 0.01) -> None:
     """The log's sample time ``dt`` [s] agrees with the controller's within ``rtol``.
 
     Raises

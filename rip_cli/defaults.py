@@ -77,6 +77,10 @@ FILTER_ORDER = 4
 DIFFERENTIATOR = "savgol"
 #: Window of the output-error refinement [s].
 REFINE_WINDOW_S = 0.5
+#: The refinement's loss (``linear``: squared errors, outlying windows trimmed; or ``soft_l1``).
+REFINE_LOSS = "linear"
+#: Most cost evaluations of the refinement per start.
+REFINE_MAX_NFEV = 100
 #: Prediction window of ``--validate`` [s].
 VALIDATE_WINDOW_S = 1.0
 

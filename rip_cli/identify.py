@@ -17,8 +17,8 @@ import numpy as np
 
 from .advice import (POLE_SEARCH, counts_advice, drop_arm_side_warnings, estimate_law_pole, estimate_velocity_cutoff,
                      feedback_advice, junk_advice, velocity_advice)
-from .defaults import (CLOSED_LOOP_CUTOFF_HZ, DIFFERENTIATOR, FILTER_CUTOFF_HZ, REFINE_WINDOW_S, VALIDATE_WINDOW_S,
-                       VELOCITY_CUTOFF_HZ)
+from .defaults import (CLOSED_LOOP_CUTOFF_HZ, DIFFERENTIATOR, FILTER_CUTOFF_HZ, REFINE_LOSS, REFINE_MAX_NFEV,
+                       REFINE_WINDOW_S, VALIDATE_WINDOW_S, VELOCITY_CUTOFF_HZ)
 from .delays import delay_advice, delay_search, with_voltage
 from .differentiate import DIFFERENTIATORS, Differentiator, make_differentiator
 from .errors import EstimationError, InputError, RipError
@@ -95,8 +95,8 @@ class IdentifySettings:
     refine_window: float = REFINE_WINDOW_S
     refine_delay: bool = False
     refine_offset: bool = False
-    refine_loss: str = "linear"
-    refine_max_nfev: int = 100
+    refine_loss: str = REFINE_LOSS
+    refine_max_nfev: int = REFINE_MAX_NFEV
     validate_window: float = VALIDATE_WINDOW_S
     feedback_about: str = "upright"
     estimate_feedback: bool = False

@@ -16,7 +16,7 @@ from typing import Sequence
 from .advice import shell_glob_advice
 from .artefacts import Provenance, load_artefact, load_gains
 from .csvtable import expand_log_paths
-from .controller import check_sample_time, load_controller
+from .controller import check_log_timing, load_controller
 from .defaults import DIFFERENTIATOR, FILTER_CUTOFF_HZ, LOG_OPTIONS
 from .differentiate import DIFFERENTIATORS, make_differentiator
 from .errors import InputError
@@ -112,7 +112,7 @@ def identify_logs(
         found = read_log(data, f"log {path}", options)
         if spec is not None:
             for seg in found:
-                check_sample_time(spec, seg.dt, seg.name)
+                check_log_timing(spec, seg.dt, seg.name)
         segments += found
         inputs.append({"path": path, "sha256": entry["sha256"], "segments": len(found),
                        "samples": int(sum(len(s) for s in found))})
@@ -140,7 +140,7 @@ def identify_logs(
         found = read_log(data, f"validation log {path}", validation_options)
         if other is not None:
             for seg in found:
-                check_sample_time(other, seg.dt, seg.name)
+                check_log_timing(other, seg.dt, seg.name)
         validation_segments += found
     nominal = None
     if compare is not None:

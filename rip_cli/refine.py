@@ -39,7 +39,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import csr_matrix
 
-from .defaults import REFINE_WINDOW_S, VELOCITY_CUTOFF_HZ
+from .defaults import REFINE_LOSS, REFINE_MAX_NFEV, REFINE_WINDOW_S, VELOCITY_CUTOFF_HZ
 from .errors import EstimationError, InputError
 from .levenberg_marquardt import (LOSSES, add_prior, levenberg_marquardt, loss_and_weights, normal_equations)
 from .logs import UPRIGHT_TILT, max_tilt
@@ -211,11 +211,11 @@ class OutputErrorRefiner:
     warnings_ : list of str
     """
 
-    def __init__(self, window: float = REFINE_WINDOW_S, substeps: int | None = None, max_nfev: int = 100,
+    def __init__(self, window: float = REFINE_WINDOW_S, substeps: int | None = None, max_nfev: int = REFINE_MAX_NFEV,
                  ftol: float = 1e-8, xtol: float = 1e-8, gtol: float = 1e-8, jacobian: str = "batch",
                  free_angles: bool = True, solver: str = "schur", feedback=None, delay: float = 0.0,
                  fit_delay: bool = False, beta_offset: float = 0.0, fit_beta_offset: bool = False,
-                 loss: str = "linear",
+                 loss: str = REFINE_LOSS,
                  f_scale: float | None = None, trim: bool = True, v_max: float | None = None,
                  velocity_cutoff: float = VELOCITY_CUTOFF_HZ, law=None, prior=None):
         self.window = window

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from rip_cli.controller import (
-    ControllerSpec, check_columns, check_sample_time, controller_from_dict, is_controller_file, load_controller,
+    ControllerSpec, check_columns, check_log_timing, controller_from_dict, is_controller_file, load_controller,
 )
 from rip_cli.errors import InputError
 
@@ -157,11 +157,11 @@ def test_check_columns_names_every_missing_column_and_its_key():
 
 def test_check_sample_time_names_both():
     s = load_controller(LAB)
-    check_sample_time(s, 0.002 * 1.005, "log a.csv")
+    check_log_timing(s, 0.002 * 1.005, "log a.csv")
     with pytest.raises(InputError, match=r"log a.csv: its sample time 0.001 s .* sample_time 0.002 s"):
-        check_sample_time(s, 0.001, "log a.csv")
+        check_log_timing(s, 0.001, "log a.csv")
     with pytest.raises(InputError):
-        check_sample_time(s, 0.0021, "log a.csv", rtol=0.01)
+        check_log_timing(s, 0.0021, "log a.csv", rtol=0.01)
 
 
 BAD = {

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from rip_cli.controller import check_columns, check_sample_time, load_controller
+from rip_cli.controller import check_columns, check_log_timing, load_controller
 from rip_cli.csvtable import read_csv_bytes
 from rip_cli.logs import LogOptions, read_log
 
@@ -91,7 +91,7 @@ def test_the_controller_file_reproduces_the_logged_voltage_in_rips_frame(log):
     frame = read_csv_bytes(data, "log")
     check_columns(spec, list(frame.columns), f"log {log.name}")
     (seg,) = read_log(data, "log", READ_AS)
-    check_sample_time(spec, seg.dt, f"log {log.name}")
+    check_log_timing(spec, seg.dt, f"log {log.name}")
     p, T = spec.pole(seg.dt), seg.dt
     x_tilde = np.stack([seg.alpha, seg.beta - spec.beta_offset,
                         _filtered(seg.alpha, p, T), _filtered(seg.beta - spec.beta_offset, p, T)])
@@ -111,5 +111,5 @@ def test_the_controller_is_of_these_logs_and_not_of_others():
     with pytest.raises(InputError, match="reference.alpha: column 'target_theta' not in log sim.csv"):
         check_columns(spec, ["t", "alpha", "beta", "v"], "log sim.csv")
     with pytest.raises(InputError, match="sample_time 0.002 s"):
-        check_sample_time(spec, 0.001, "log sim.csv")
+        check_log_timing(spec, 0.001, "log sim.csv")
     assert math.isclose(spec.pole(), 1 / (1 + 50 * 0.002))
