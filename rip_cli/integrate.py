@@ -258,12 +258,18 @@ class Stepper:
         out = np.empty((n + 1, self.n_plants, 4))
         with np.errstate(all="ignore"):
             if self.scalar:
+                # The commands are known: the schedule reads them from one list (the
+                # past ones, then these) instead of a window shifted every sample.
+                past, whole = len(self._issued), self._whole
+                seen = self._issued + issued[:, 0].tolist()
                 rows = [self.state]
-                for k, u in enumerate(issued[:, 0].tolist()):
-                    self._advance(u)
+                for k in range(n):
+                    i = past + k - whole
+                    self._integrate(seen[i], seen[i - 1])
                     rows.append(self.state)
                     if progress is not None and k % every == 0:
                         progress(k + 1, n)
+                self._issued = seen[len(seen) - self._depth:]
                 out[:, 0] = rows
             else:
                 out[0] = self.x
@@ -277,6 +283,8 @@ class Stepper:
         return out
 
     def _advance(self, issued) -> None:
+        """One sample with ``issued`` the command issued now: the motor sees the one issued
+        ``whole`` samples ago (``new``), and for the fraction's share the one before (``old``)."""
         issued_list = self._issued
         issued_list.append(issued)
         if len(issued_list) > self._depth + 1:
@@ -287,6 +295,11 @@ class Stepper:
             stack = np.stack(issued_list)
             new = stack[-1 - self._whole, self._plants]
             old = stack[-2 - self._whole, self._plants]
+        self._integrate(new, old)
+
+    def _integrate(self, new, old) -> None:
+        """The RK4 substeps of one sample under the commands ``new`` and ``old`` (the
+        fractional delay's share, :func:`substep_weights`), then the divergence guard."""
         r, h, (sin, cos), coulomb = self.r, self.h, self._trig, self._coulomb
         before = state = self.state
         try:

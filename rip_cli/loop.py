@@ -153,7 +153,7 @@ class Replay:
     def commands(self, n: int, n_plants: int) -> np.ndarray:
         """The commands of ``n`` samples for ``n_plants`` plants, shape (n, n_plants) [V]."""
         v = self.v if self.v.shape[0] else np.zeros(1)
-        v = v[np.minimum(np.arange(n), v.shape[0] - 1)]
+        v = v[:n] if v.shape[0] >= n else v[np.minimum(np.arange(n), v.shape[0] - 1)]
         return np.broadcast_to(v.reshape(n, -1), (n, n_plants))
 
     def command(self, k: int, x_hat: np.ndarray, mode: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -233,6 +233,8 @@ class LoopResult:
     x_end : (n_plants, 4) true state one sample after the last
     diverged_at : (n_plants,) int, the sample from which each plant was frozen (``n``:
         never); the state there had left the physical range
+    trajectory : (n + 1, n_plants, 4) or None, ``x`` then ``x_end`` in one array, when the
+        run kept them so (an open-loop run: :meth:`states` then copies nothing)
     """
 
     t: np.ndarray
@@ -244,13 +246,17 @@ class LoopResult:
     mode: np.ndarray | None = None
     x_end: np.ndarray | None = None
     diverged_at: np.ndarray | None = None
+    trajectory: np.ndarray | None = field(default=None, repr=False)
 
     def states(self) -> np.ndarray:
         """The true states at the samples and one after, ``(n + 1, n_plants, 4)``: ``x``
         then ``x_end``, NaN from where a plant diverged (a recorded run)."""
-        out = np.concatenate([self.x, self.x_end[None]], axis=0)
         n = self.x.shape[0]
-        if self.diverged.any():
+        diverged = self.diverged.any()
+        if self.trajectory is not None and not diverged:
+            return self.trajectory
+        out = np.concatenate([self.x, self.x_end[None]], axis=0)
+        if diverged:
             out[(np.arange(n + 1)[:, None] >= self.diverged_at[None, :]) & self.diverged[None, :]] = np.nan
         return out
 
@@ -536,7 +542,11 @@ class ClosedLoop:
         """The amplifier: ``u`` clipped to ``±v_max``, and where it was clipped."""
         # An overflowing command saturates the amplifier (inf is clipped to ±v_max); only
         # an undefined one (NaN, from a frozen diverged plant) is taken as 0 V.
-        u = np.where(np.isnan(u), 0.0, u)
+        undefined = np.isnan(u)
+        if undefined.any():
+            u = np.where(undefined, 0.0, u)
+        if math.isinf(self.actuator.v_max):  # an ideal amplifier (open_loop): nothing to clip
+            return u, np.zeros(np.shape(u), dtype=bool)
         clipped = np.clip(u, -self.actuator.v_max, self.actuator.v_max)
         return clipped, clipped != u
 
@@ -553,12 +563,15 @@ class ClosedLoop:
                 monitor(k, x[k], clipped[k], clamped[k], mode)
         if not record:
             x, clipped, clamped = x[:0], clipped[:0], clamped[:0]
-        return self._result(plants, n, x, self._read(x[:, :, :2], rng), clipped, clamped, None, states[n])
+        return self._result(plants, n, x, self._read(x[:, :, :2], rng), clipped, clamped, None, states[n],
+                            states if record else None)
 
-    def _result(self, plants: Stepper, n: int, x, measured, v, saturated, mode, x_end) -> LoopResult:
+    def _result(self, plants: Stepper, n: int, x, measured, v, saturated, mode, x_end,
+                trajectory=None) -> LoopResult:
         diverged_at = np.where(plants.diverged_at < 0, n, plants.diverged_at)
         return LoopResult(t=np.arange(n) * self.dt, x=x, measured=measured, v=v, saturated=saturated,
-                          diverged=diverged_at < n, mode=mode, x_end=x_end, diverged_at=diverged_at)
+                          diverged=diverged_at < n, mode=mode, x_end=x_end, diverged_at=diverged_at,
+                          trajectory=trajectory)
 
 
 def open_loop(rho, x0, v, dt: float, substeps: int | None = None, *, delay=0.0, history=None,
