@@ -130,3 +130,25 @@ def test_cli_dask_without_monte_carlo_says_it_is_unused(rip, swing_gains):
     assert "--dask runs the Monte Carlo plants" in res.stderr
     assert "running on dask" not in res.stderr
     assert np.isfinite(res.json()["nominal"][0]["max_abs_alpha"])
+
+
+def test_swing_up_gains_balance_on_their_gains_without_x0_hanging(swing_gains, swing, tmp_path):
+    """Without --x0 hanging, a swing-up artefact is verified at the top: what balances is its
+    balance gains as u = -K x (registry: LoopController.balancing), the same checks as those
+    gains in an artefact of their own."""
+    from rip_cli.artefacts import save_artefact
+    from rip_cli.loop import StateFeedback
+    from rip_cli.registry import load_controller_source
+    from rip_cli.verify import Limits, verify_files
+
+    source = load_controller_source(swing_gains)
+    balancing = source.balancing()
+    assert source.kind == "swing-up" and balancing.kind == "gains"
+    assert isinstance(balancing.controller, StateFeedback) and balancing.artefact is source.artefact
+    K, _ = swing
+    plain = tmp_path / "plain.npz"
+    save_artefact(plain, "rip.gains/1", {"K": np.asarray(K, float), "dt": np.array(0.0)}, {"tool": "test"})
+    common = dict(duration=2.0, limits=Limits(settle_time=1.0))
+    swung, alone = verify_files(swing_gains, QUBE, **common), verify_files(plain, QUBE, **common)
+    assert swung.to_dict()["checks"] == alone.to_dict()["checks"]
+    assert swung.to_dict()["nominal"] == alone.to_dict()["nominal"]
