@@ -98,8 +98,8 @@ def verify(
     The lab's own controller on an identified model:  rip verify configs/controllers/qube_decar_pd.yaml --rig configs/qube_servo2.yaml --model rho.npz --monte-carlo 200
     """
     from .transaction import atomic_write
-    from .controller import is_controller_file
     from .engine import guard_memory, refuse_options, unused_options
+    from .registry import file_kind
     from .rig import load_rig
     from .verify import Limits, verify_files
     from .verify_plot import plot_format, plot_nominal
@@ -112,11 +112,11 @@ def verify(
 
     check_plants(monte_carlo, f"--monte-carlo {monte_carlo}")  # before any plant is drawn
     parts = [part.strip() for item in x0 for part in item.split(";") if part.strip()] if x0 else []
-    lab_controller = is_controller_file(gains)
+    kind = file_kind(gains)
     hanging = any(part.lower() == "hanging" for part in parts)
     # Every option acts in the mode, or is refused here (docs/contract.md, rip verify).
     given_options = {name for name in ctx.params if given(ctx, name)} | ({"x0_hanging"} if hanging else set())
-    refuse_options("controller file" if lab_controller else "hanging" if hanging else "balance", given_options,
+    refuse_options(kind if kind == "controller file" else "hanging" if hanging else "balance", given_options,
                    str(gains))
     if hanging:
         return _verify_hanging(ctx, out, parts, locals())

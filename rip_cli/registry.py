@@ -147,6 +147,12 @@ FILE_KINDS: tuple[tuple[str, Callable, Callable], ...] = (
 )
 
 
+def file_kind(path) -> str:
+    """The kind of controller a file holds (the first of :data:`FILE_KINDS` that holds it),
+    without loading it: what a command needs to know which of its modes applies."""
+    return next(kind for kind, holds, _ in FILE_KINDS if holds(path))
+
+
 def load_controller_source(path, *, feedback: Feedback | None = None) -> LoopController:
     """The controller a file holds: a controller file, or a gains artefact (with a swing-up).
 

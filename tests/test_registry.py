@@ -69,3 +69,10 @@ def test_a_file_of_neither_kind_is_named(tmp_path):
     bad.write_text("hello\n")
     with pytest.raises(InputError, match="notes.txt"):
         load_controller_source(bad)
+
+
+def test_a_files_kind_is_known_without_loading_it(tmp_path):
+    from rip_cli.registry import file_kind
+
+    assert file_kind(CONTROLLER_FILE) == "controller file"
+    assert file_kind(_gains(tmp_path)) == "gains"
