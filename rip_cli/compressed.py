@@ -10,7 +10,11 @@ decompressed ones.
 
 from __future__ import annotations
 
+import bz2
+import gzip
 import io
+import lzma
+import zlib
 
 from .inputs import compression_of, max_input_bytes, read_limited
 from .errors import InputError
@@ -36,11 +40,6 @@ def decompressed(data: bytes, where: str) -> bytes:
         the limit in memory); the archive is damaged or truncated; it holds another
         compressed file.
     """
-    import bz2
-    import gzip
-    import lzma
-    import zlib
-
     kind = compression_of(data)
     if kind is None:
         return data

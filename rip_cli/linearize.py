@@ -24,10 +24,11 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg import expm
 
 from .artefacts import Provenance, load_artefact, load_rho
-from .inputs import read_input_bytes
 from .errors import InputError
+from .inputs import read_input_bytes
 from .feedback import close_inner_loop, from_artefact
 from .model import RHO_NAMES, consistency_problems
 from .options import INPUT_DELAY
@@ -203,8 +204,6 @@ def zoh(A, B, dt: float) -> tuple[np.ndarray, np.ndarray]:
     ``expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]``, the same computation as
     python-control's ``c2d(sys, dt, 'zoh')``.
     """
-    from scipy.linalg import expm
-
     A, B = check_system(A, B)
     dt = check_sample_time(dt)
     n = A.shape[0]

@@ -137,7 +137,7 @@ def parse_angle(text: str, option: str) -> float:
 
 def parse_state(text: str, option: str = "--x0"):
     """Parse ``a,b,ad,bd`` into a state, shape (4,) (numbers only; nothing is evaluated)."""
-    import numpy as np
+    import numpy as np  # here, as below: the command line imports this module, rip --help loads no NumPy
 
     parts = [p.strip() for p in text.split(",")]
     if len(parts) != 4:

@@ -84,7 +84,7 @@ def nominal_figure(result: Verification):
     chatter there is the encoders' counts through the velocity filter
     (:func:`quantization_ripple`), drawn with its average.
     """
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # here: only a figure drawn pays matplotlib's import
 
     limits = result.limits
     run = result.nominal

@@ -28,7 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError
-from .feedback import ExcitedFeedback
+from .differentiate import SavitzkyGolay
+from .feedback import ExcitedFeedback, controller_estimate, settle_samples
 from .integrate import default_substeps
 from .levenberg_marquardt import levenberg_marquardt
 from .loop import ClosedLoop, Replay
@@ -145,8 +146,6 @@ def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, 
     (:meth:`~rip_cli.law.LinearLaw.replay`); the logged voltage is only the history a
     delay reaches back to. Windows start once that filter has settled from the log's start.
     """
-    from .differentiate import SavitzkyGolay
-
     segments = list(segments) if segments is not None else []
     dt = common_sample_time(segments, purpose)
     length = _window_samples(window, dt, purpose)
@@ -160,8 +159,6 @@ def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, 
     if law is not None:
         first = law.settle_samples()
     if logged:
-        from .feedback import controller_estimate, settle_samples
-
         first = settle_samples(dt, logged_feedback)
     x0, v, y, names, starts, history, skipped, used = [], [], [], [], [], [], [], []
     for seg in segments:

@@ -22,6 +22,7 @@ import re
 import yaml
 
 from .errors import InputError
+from .inputs import env_limit
 
 #: Most nodes a document may expand to by default (aliases counted each time they are
 #: used); RIP_MAX_YAML_NODES raises it.
@@ -31,8 +32,6 @@ NODES_HINT = "RIP_MAX_YAML_NODES=N raises the limit"
 
 def max_nodes() -> int:
     """The node limit of this run: RIP_MAX_YAML_NODES, else :data:`MAX_NODES`."""
-    from .inputs import env_limit
-
     return int(min(env_limit("RIP_MAX_YAML_NODES", MAX_NODES, "YAML values"), 2**40))
 #: Deepest nesting of mappings and sequences.
 MAX_DEPTH = 32
