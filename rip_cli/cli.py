@@ -129,12 +129,12 @@ def simulate(
         D.EXCITATION, metavar="KIND|FILE.csv",
         help="multisine, chirp, prbs, step, square, zero, or a CSV of t,v to replay.",
     ),
-    amplitude: float = typer.Option(D.AMPLITUDE_V, help="Peak excitation voltage (V)."),
+    amplitude: float = spec_option(options.AMPLITUDE, "Peak excitation voltage (V)."),
     band: str = typer.Option(
         _numbers(D.BAND_HZ), metavar="LO,HI",
         help="Frequency band of multisine/chirp/prbs (Hz). The default multisine swings both shipped pendulums ±1.4 rad or more.",
     ),
-    frequency: float = typer.Option(D.SQUARE_FREQUENCY_HZ, help="Square-wave frequency (Hz)."),
+    frequency: float = spec_option(options.SQUARE_FREQUENCY, "Square-wave frequency (Hz)."),
     seed: int = SEED_OPTION,
     x0: str = typer.Option(",".join(map(repr, D.HANGING_REST)), metavar="A,B,AD,BD|random",
                            help="Initial state; default hanging rest; 'random': mid-swing, from --seed."),
@@ -153,8 +153,9 @@ def simulate(
     ),
     hidden_about: str = typer.Option("hanging", "--hidden-about", metavar="upright|hanging", help="x_ref of --hidden-gains."),
     hidden_v0: float = typer.Option(0.0, "--hidden-v0", metavar="V", help="Voltage offset v0 of --hidden-gains."),
-    coulomb: float = typer.Option(0.0, "--coulomb", metavar="NM", help="Coulomb friction torque on the arm (N m), smoothed."),
-    dropouts: int = typer.Option(0, "--dropouts", metavar="N", help="Lose N runs of 5-12 samples; the time column stays regular."),
+    coulomb: float = spec_option(options.COULOMB, "Coulomb friction torque on the arm (N m), smoothed.", metavar="NM"),
+    dropouts: int = spec_option(options.DROPOUTS, "Lose N runs of 5-12 samples; the time column stays regular.",
+                                metavar="N"),
     model: Optional[str] = typer.Option(
         None, "--model", metavar="rho.npz", help="Simulate an identified plant (rip.rho/1) through the rig's sensors and actuator."
     ),

@@ -71,7 +71,7 @@ def verify(
     min_success: float = typer.Option(D.LIMITS["min_success"], help="Check 'monte_carlo_success': smallest share of plants passing."),
     seed: int = SEED_OPTION,
     region: bool = typer.Option(False, "--region", help="Estimate the largest initial tilt the gains catch."),
-    region_max: float = typer.Option(D.REGION_MAX_RAD, help="Largest tilt the region search tries (rad)."),
+    region_max: float = spec_option(options.REGION_MAX, "Largest tilt the region search tries (rad)."),
     min_region: Optional[float] = typer.Option(
         D.LIMITS["min_region"], metavar="RAD", help="Check 'region': smallest acceptable largest tilt caught (rad; implies --region).",
     ),

@@ -30,6 +30,9 @@ AMPLITUDE_V = 5.0
 BAND_HZ = (0.5, 3.0)
 #: Frequency of the ``square`` excitation [Hz].
 SQUARE_FREQUENCY_HZ = 0.5
+#: Coulomb friction on the arm [N m] and samples lost, in ``rip simulate``: none unless asked.
+COULOMB_NM = 0.0
+DROPOUTS = 0
 #: Initial state of ``rip simulate``: the hanging rest ``(alpha, beta, alpha_dot, beta_dot)``.
 HANGING_REST = (0.0, math.pi, 0.0, 0.0)
 #: Seed of every random choice (excitation phases, noise, Monte Carlo draws).

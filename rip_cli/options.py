@@ -135,6 +135,18 @@ INPUT_DELAY = Option("input_delay", "--input-delay", None, "a number of samples 
 #: below 1 µs or above 1 s it is a typo (ms for s), not a rig.
 SAMPLE_TIME = Option("dt", "--dt", None, "between 1e-06 and 1 s", low=1e-6, high=1.0)
 
+#: ``rip simulate``'s excitation: its peak voltage (beyond 1 kV a typo, not an amplifier) and
+#: the square wave's frequency.
+AMPLITUDE = Option("amplitude", "--amplitude", D.AMPLITUDE_V, "a voltage from 0 to 1000 V", low=0, high=1000)
+SQUARE_FREQUENCY = Option("frequency", "--frequency", D.SQUARE_FREQUENCY_HZ, "a positive frequency (Hz)",
+                          low=0, low_open=True)
+#: What ``rip simulate`` adds that the model lacks: Coulomb friction on the arm, lost samples.
+COULOMB = Option("coulomb", "--coulomb", D.COULOMB_NM, "a torque >= 0 (N m)", low=0)
+DROPOUTS = Option("dropouts", "--dropouts", D.DROPOUTS, "a whole number of runs >= 0", whole=True, low=0)
+#: ``verify --region``'s largest tilt tried: beyond pi/2 the pendulum is below the horizontal.
+REGION_MAX = Option("region_max", "--region-max", D.REGION_MAX_RAD, "a tilt between 0 and pi/2 rad",
+                    low=0, high=math.pi / 2, low_open=True, high_open=True)
+
 # --------------------------------------------------------------------------------------
 # Monte Carlo
 

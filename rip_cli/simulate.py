@@ -63,8 +63,7 @@ def excitation(
     band : (f_low, f_high) [Hz].
     frequency : square-wave frequency [Hz].
     """
-    if not (math.isfinite(amplitude) and 0 <= amplitude <= 1e3):
-        raise InputError(f"--amplitude must be a voltage from 0 to 1000 V, got {amplitude:g}")
+    amplitude = options.AMPLITUDE.check(amplitude)
     t = np.arange(n) * dt
     duration = n * dt
     f_lo, f_hi = band
@@ -76,8 +75,7 @@ def excitation(
     if kind == "step":
         return np.where(t >= min(1.0, 0.1 * duration), amplitude, 0.0)
     if kind == "square":
-        if not frequency > 0:
-            raise InputError(f"--frequency must be positive, got {frequency:g}")
+        frequency = options.SQUARE_FREQUENCY.check(frequency)
         return amplitude * np.where(np.floor(2 * frequency * t) % 2 == 0, 1.0, -1.0)
     if kind == "chirp":
         return amplitude * chirp(t, f0=f_lo, t1=max(duration, dt), f1=f_hi, method="logarithmic")
@@ -164,9 +162,7 @@ def plan_dropouts(n: int, count: int, seed: int = 0, lengths: tuple[int, int] = 
 
     Raises :class:`InputError` (``--dropouts``) when the log is too short for them.
     """
-    if isinstance(count, bool) or int(count) != count or count < 0:
-        raise InputError(f"--dropouts must be a whole number >= 0, got {count!r}")
-    count = int(count)
+    count = options.DROPOUTS.check(count)
     if count == 0:
         return DropoutPlan(np.zeros(0, int), np.zeros(0, int))
     margin = max(2, n // 20)
@@ -342,8 +338,7 @@ def simulate_rig(
     n = n_samples(duration, dt)
     rho = rig.plant.rho() if rho is None else np.asarray(rho, dtype=float)
     x0 = np.asarray(x0, dtype=float)
-    if not (math.isfinite(coulomb) and coulomb >= 0):
-        raise InputError(f"--coulomb must be a torque >= 0 in N m, got {coulomb:g}")
+    coulomb = options.COULOMB.check(coulomb)
     # A torque in (9-3) is a voltage k/R times smaller in (9-6): c = T_c R / k.
     coulomb_v = coulomb * rig.plant.R / rig.plant.k if coulomb else 0.0
     n_run = n + (dropouts.total if dropouts is not None else 0)

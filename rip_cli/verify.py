@@ -38,6 +38,7 @@ from typing import Callable
 import numpy as np
 
 from .artefacts import provenance_mismatch
+from . import options
 from .defaults import LIMITS, MONTE_CARLO, NOISE_STD, REGION_MAX_RAD, SEED, VELOCITY_CUTOFF_HZ, VERIFY_DURATION_S
 from .engine import CheckSpec, Metrics, Progress, Verdict, set_up, stability_check, success_check, table_checks
 from .engine import Check, make_check
@@ -445,8 +446,7 @@ def verify(
     closed, n, rho, warnings = setup.loop, setup.n, setup.rho, setup.warnings
     limits = limits or Limits()
     limits.validate((n - 1) * closed.dt)  # the time of the last sample: the band must see one
-    if not (0 < region_max < FALLEN):
-        raise InputError(f"--region-max must be a tilt between 0 and pi/2 rad, got {region_max:g}")
+    region_max = options.REGION_MAX.check(region_max)
     x0 = check_states(default_states() if x0 is None else x0, limits)
 
     loop = Batches(closed, n, limits)
@@ -502,7 +502,7 @@ def verify(
     )
 
 
-def verify_files(gains, rig_file, model=None, inner_loop: bool = False, **options) -> Verification:
+def verify_files(gains, rig_file, model=None, inner_loop: bool = False, **settings) -> Verification:
     """Load the controller, the rig and the model, and verify as ``rip verify`` does: its one core call.
 
     Parameters
@@ -521,7 +521,7 @@ def verify_files(gains, rig_file, model=None, inner_loop: bool = False, **option
         (:class:`~rip_cli.feedback.InnerLoop`): the gains were designed on
         ``A - B K_inner`` (``linearize --inner-loop``); the linear checks see
         ``K + K_inner``.
-    **options
+    **settings
         The other arguments of :func:`verify`.
 
     Returns
@@ -532,18 +532,18 @@ def verify_files(gains, rig_file, model=None, inner_loop: bool = False, **option
     rig = load_rig(rig_file)
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
     source = load_controller_source(gains, feedback=inner_feedback(identified) if inner_loop else None)
-    return verify_source(source, rig, identified, **options)
+    return verify_source(source, rig, identified, **settings)
 
 
 def verify_gains(gains, rig: Rig, model: IdentifiedModel | None = None, inner_loop: bool = False,
-                 **options) -> Verification:
+                 **settings) -> Verification:
     """Verify loaded gains (as :func:`rip_cli.artefacts.load_gains` returns them) on ``rig``;
     ``inner_loop`` as in :func:`verify_files`."""
     K, _, artefact = gains
     gains_dt, gains_delay = gains_timing(artefact)
     source = gains_controller(K, gains_dt, gains_delay, feedback=inner_feedback(model) if inner_loop else None,
                               source=str(artefact.path), artefact=artefact)
-    return verify_source(source, rig, model, **options)
+    return verify_source(source, rig, model, **settings)
 
 
 def inner_feedback(model: IdentifiedModel | None):
@@ -555,7 +555,7 @@ def inner_feedback(model: IdentifiedModel | None):
 
 
 def verify_source(source: LoopController, rig: Rig, model: IdentifiedModel | None = None,
-                  **options) -> Verification:
+                  **settings) -> Verification:
     """Verify the controller of the registry, ``source``, balancing on ``rig`` (or ``model``).
 
     A swing-up's balance gains are what balance (:meth:`LoopController.balancing`). A
@@ -567,11 +567,11 @@ def verify_source(source: LoopController, rig: Rig, model: IdentifiedModel | Non
     the loop (:func:`identified_delay`).
     """
     source = source.balancing()
-    delay_note = identified_delay(model, options)
+    delay_note = identified_delay(model, settings)
     if source.own_filter:
-        options["velocity_cutoff"] = source.velocity_cutoff(rig.require("sensors", "verify").sample_time, None)
+        settings["velocity_cutoff"] = source.velocity_cutoff(rig.require("sensors", "verify").sample_time, None)
     result = verify(source.K, rig, model, gains_dt=source.gains_dt or 0.0, gains_delay=source.gains_delay,
-                    controller=source.controller, **options)
+                    controller=source.controller, **settings)
     result.warnings.extend(source.notes)
     if source.law is not None:
         result.controller = source.law.to_dict()
@@ -582,15 +582,15 @@ def verify_source(source: LoopController, rig: Rig, model: IdentifiedModel | Non
     return result
 
 
-def identified_delay(model: IdentifiedModel | None, options: dict) -> str | None:
-    """Run the loop with the input delay ``model`` identified (set in ``options``), and the note saying so.
+def identified_delay(model: IdentifiedModel | None, settings: dict) -> str | None:
+    """Run the loop with the input delay ``model`` identified (set in ``settings``), and the note saying so.
 
     The identified delay is the plant's: the loop runs with it instead of the rig's
     ``actuator.delay``, unless ``input_delay`` is given. None when the model has none.
     """
     if model is None or model.delay is None:
         return None
-    if options.get("input_delay") is None:
-        options["input_delay"] = model.delay
+    if settings.get("input_delay") is None:
+        settings["input_delay"] = model.delay
     return (f"the loop ran with the input delay identified in {model.source}, {model.delay:.3g} samples, "
             "instead of the rig's actuator.delay")

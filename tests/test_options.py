@@ -38,6 +38,11 @@ def test_a_spec_is_frozen_and_names_its_flag():
     (options.SUBSTEPS, 100000000, "substeps must be at least 1 and at most 1000, got 100000000"),
     (options.VELOCITY_CUTOFF, 0.0, "velocity_cutoff must be a positive frequency (Hz), got 0"),
     (options.NOISE_STD, -math.inf, "noise_std must be zero or positive (rad), got -inf"),
+    (options.AMPLITUDE, 1000.5, "amplitude must be a voltage from 0 to 1000 V, got 1000.5"),
+    (options.DROPOUTS, 1.5, "dropouts must be a whole number of runs >= 0, got 1.5"),
+    (options.COULOMB, math.nan, "coulomb must be a torque >= 0 (N m), got nan"),
+    (options.REGION_MAX, math.pi / 2, "region_max must be a tilt between 0 and pi/2 rad, got 1.5708"),
+    (options.SQUARE_FREQUENCY, 0.0, "frequency must be a positive frequency (Hz), got 0"),
     (options.DURATION, "ten", "duration must be a positive number of seconds, got 'ten'"),
     (options.SEED, -3, "seed must be a whole number >= 0, got -3"),
 ])

@@ -281,7 +281,7 @@ def test_core_rejects_bad_inputs(qube_rig, qube_K):
         verify(qube_K, qube_rig, monte_carlo=-1)
     with pytest.raises(InputError, match="0,0.1,0,0: .* starts outside --max-beta 0.08"):
         verify(qube_K, qube_rig, limits=Limits(max_beta=0.08))  # the default tilts, too
-    with pytest.raises(InputError, match="--region-max"):
+    with pytest.raises(InputError, match="^region_max must be a tilt"):
         verify(qube_K, qube_rig, region=True, region_max=2.0)
 
 
