@@ -15,12 +15,12 @@ from html import escape
 
 import numpy as np
 
-from .artefacts import load_artefact
 from .engine import Verdict, make_check, set_up, stability_check, success_check, table_checks
 from .errors import InputError
-from .loop import ClosedLoop, gains_timing
+from .loop import ClosedLoop
 from .montecarlo import DEFAULT_CHUNK, IncompleteMonteCarlo, check_chunk_size, clopper_pearson, run_tasks
 from .plants import IdentifiedModel
+from .registry import load_controller_source
 from .rig import load_rig
 from .swingup import BALANCE, MODE_NAMES, SwingUpController, SwingUpParams, load_swingup
 from .swingup_checks import (
@@ -482,7 +482,8 @@ def swingup_figure(result: SwingUpVerification):
 
 
 def verify_hanging_files(gains, rig_file, model=None, **options) -> SwingUpVerification:
-    """Load the gains (with their swing-up), the rig and the model; :func:`verify_swingup`.
+    """Load the gains (with their swing-up, :func:`rip_cli.registry.load_controller_source`), the
+    rig and the model; :func:`verify_swingup`.
 
     Raises
     ------
@@ -490,19 +491,17 @@ def verify_hanging_files(gains, rig_file, model=None, **options) -> SwingUpVerif
         Gains without a swing-up (``design --swing-up`` makes one), or bad files.
     """
     rig = load_rig(rig_file)
-    artefact = load_artefact(gains, "rip.gains/1")
-    found = load_swingup(artefact)
-    if found is None:
+    source = load_controller_source(gains)
+    if source.kind != "swing-up":
         raise InputError(
             f"gains {gains} have no swing-up (no 'swingup_params'): design them with "
             "rip design linear.npz --swing-up --rig RIG.yaml"
         )
-    params, design_rho = found
-    gains_dt, gains_delay = gains_timing(artefact)
+    swing = source.controller
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
-    result = verify_swingup(artefact.array("K", (1, 4)), params, design_rho, rig, identified, gains_dt=gains_dt,
-                            gains_delay=gains_delay, **options)
-    mismatch = lineage_warning(artefact, rig_file, identified)
+    result = verify_swingup(source.K, swing.params, swing.rho, rig, identified, gains_dt=source.gains_dt,
+                            gains_delay=source.gains_delay, **options)
+    mismatch = lineage_warning(source.artefact, rig_file, identified)
     if mismatch:
         result.warnings.append(mismatch)
     return result
