@@ -47,14 +47,6 @@ def one_error(proc) -> str:
     return lines[-1]
 
 
-@pytest.fixture(scope="module")
-def chain(tmp_path_factory):
-    base = tmp_path_factory.mktemp("bounds")
-    assert run_rip("linearize", QUBE, "-o", base / "linear.npz", "-q").exit_code == 0
-    assert run_rip("design", base / "linear.npz", "-o", base / "gains.npz", "-q").exit_code == 0
-    return base
-
-
 def test_a_normal_run_fits_the_limit(chain):
     """The limit is meaningful: a small run passes under it."""
     proc = rip_limited("verify", chain / "gains.npz", "--rig", QUBE, "--duration", "1", "--settle-time", "0.5",

@@ -10,14 +10,6 @@ import pytest
 from tests.conftest import QUBE, run_rip
 
 
-@pytest.fixture(scope="module")
-def chain(tmp_path_factory):
-    base = tmp_path_factory.mktemp("newcomer")
-    assert run_rip("linearize", QUBE, "-o", base / "linear.npz", "-q").exit_code == 0
-    assert run_rip("design", base / "linear.npz", "-o", base / "gains.npz", "-q").exit_code == 0
-    return base
-
-
 def _percents(stderr: str, what: str) -> list[int]:
     return [int(line.split()[-4].rstrip("%")) for line in stderr.splitlines() if line.startswith(f"progress: {what} ")]
 

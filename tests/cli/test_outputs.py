@@ -30,14 +30,6 @@ def rip_process(*args, **kwargs) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "rip_cli.cli", *map(str, args)], **kwargs)
 
 
-@pytest.fixture(scope="module")
-def chain(tmp_path_factory):
-    base = tmp_path_factory.mktemp("chain")
-    assert run_rip("linearize", QUBE, "-o", base / "linear.npz", "-q").exit_code == 0
-    assert run_rip("design", base / "linear.npz", "-o", base / "gains.npz", "-q").exit_code == 0
-    return base
-
-
 def no_temporaries(directory: Path) -> bool:
     return not [p for p in directory.iterdir() if p.name.endswith(".tmp")]
 
