@@ -93,6 +93,13 @@ def identify_logs(
         if feedback is not None or settings.estimate_feedback:
             raise InputError("--controller says which controller ran; --feedback and --estimate-feedback describe "
                              "one too: give one of them")
+        described = [flag for flag, given in (("--v-max", settings.v_max is not None),
+                                              ("--feedback-velocity-cutoff", settings.feedback_velocity_cutoff is not None))
+                     if given]
+        if described:
+            raise InputError(f"{', '.join(described)} with --controller: the controller file says its clamp ('v_max') "
+                             "and its velocity filter ('velocity'); these options describe a --feedback or "
+                             "--estimate-feedback controller")
 
     paths = expand_log_paths(paths, "log")
     validate = expand_log_paths(validate or [], "--validate")

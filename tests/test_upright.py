@@ -95,6 +95,8 @@ def test_the_labs_controller_verifies_on_the_identified_model(refined):
     (["--alpha-sign", "-1"], "--alpha-sign -1 but angles.alpha_sign is 1"),
     (["--delay", "1"], "the controller's delay is its file's 'delay'"),
     (["--estimate-feedback"], "give one of them"),
+    (["--v-max", "10"], "--v-max with --controller: the controller file says its clamp ('v_max')"),
+    (["--feedback-velocity-cutoff", "5"], "--feedback-velocity-cutoff with --controller"),
 ])
 def test_log_options_that_contradict_the_controller_are_refused(extra, message):
     result = run_rip("identify", LOGS[0], *READ, "--controller", str(CONTROLLER), *extra)
