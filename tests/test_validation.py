@@ -80,6 +80,7 @@ def test_spans_window_is_the_refinement_s_own_count(n, dt, window):
     assert V.spans_window(n, window, dt) == (n >= length + 1)
 
 
+@pytest.mark.slow
 def test_an_experiment_exactly_one_window_long_is_skipped_not_an_error(qube_rig):
     """The one-window bug: 0.5 s of samples passed identify's check, then failed the refinement's."""
     from rip_cli.identify import IdentifySettings, identify

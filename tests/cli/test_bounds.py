@@ -86,6 +86,7 @@ def bomb(chain, tmp_path_factory):
     return path
 
 
+@pytest.mark.slow
 def test_an_npz_is_bounded_by_its_total_unpacked_size(bomb):
     message = one_error(rip_limited("show", bomb))
     assert "unpack to 1.17 GB in all" in message and "RIP_MAX_UNPACKED_MB" in message
@@ -166,6 +167,7 @@ def test_the_core_refuses_too_many_plants_too(monkeypatch):
         run([spec], 250)
 
 
+@pytest.mark.slow
 def test_a_sweep_grid_is_counted_before_any_value_is_made(tmp_path):
     message = one_error(rip_limited("sweep", "--rig", QUBE, "--q1", "1:10:1000000000", "--q2", "1:10:1000000000",
                                     "-o", tmp_path / "s.csv"))
@@ -276,6 +278,7 @@ class _Peer:
         self.thread.join(timeout=5)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("reply", [None, b"\xff" * 64 + b"not dask at all\n" * 8], ids=["silent", "garbage"])
 def test_a_peer_that_is_no_scheduler_is_one_error_in_bounded_time(chain, reply):
     with _Peer(reply) as peer:
@@ -297,6 +300,7 @@ def log(tmp_path_factory):
     return path
 
 
+@pytest.mark.slow
 def test_a_fifo_in_a_log_folder_is_skipped(tmp_path, log):
     folder = tmp_path / "logs"
     folder.mkdir()
@@ -308,6 +312,7 @@ def test_a_fifo_in_a_log_folder_is_skipped(tmp_path, log):
         assert str(folder / "b.csv") not in proc.stdout
 
 
+@pytest.mark.slow
 def test_log_folders_are_bounded_in_files_and_bytes(tmp_path, log):
     folder = tmp_path / "many"
     folder.mkdir()

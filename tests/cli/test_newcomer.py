@@ -219,6 +219,7 @@ def _column_text(text: str, title: str) -> str:
     return "".join(cells)
 
 
+@pytest.mark.slow
 def test_show_keeps_a_long_lineage_whole_at_80_columns(tmp_path):
     folder = tmp_path / "a_long_folder_name_for_the_lab" / "experiments_of_december_2026"
     folder.mkdir(parents=True)
@@ -234,6 +235,7 @@ def test_show_keeps_a_long_lineage_whole_at_80_columns(tmp_path):
     assert f"design{linear}-o{gains}--q1,2,3,4-q" in own.replace(" ", ""), text
 
 
+@pytest.mark.slow
 def test_the_sweep_table_keeps_its_pareto_column_at_80_columns(tmp_path):
     text = _at_80("sweep", "--rig", QUBE, "--q1", "1,5", "--r", "1", "--monte-carlo", "250", "--duration", "1",
                   "--settle-time", "0.5", "-o", tmp_path / "sweep.csv", "--quiet")

@@ -136,6 +136,7 @@ def test_an_honest_report_keeps_its_verdict(verified, tmp_path):
     assert result["verdict"] == "failed" and not result["mismatches"]
 
 
+@pytest.mark.slow
 def test_a_monte_carlo_whose_counts_disagree_is_not_verified(tmp_path):
     assert run_rip("linearize", QUBE, "-o", tmp_path / "linear.npz", "-q").exit_code == 0
     assert run_rip("design", tmp_path / "linear.npz", "-o", tmp_path / "gains.npz", "-q").exit_code == 0
