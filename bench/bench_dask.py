@@ -38,12 +38,12 @@ def case(kind: str, where: str, plants: int, designs: int) -> dict:
     """One measured case in this (fresh) process; returns its figures."""
     import numpy as np
 
-    from rip_cli.design import design_for
-    from rip_cli.distributed import connect
-    from rip_cli.linearize import linearize
-    from rip_cli.rig import load_rig
-    from rip_cli.sweep import DesignPoint, sweep
-    from rip_cli.verify import verify
+    from rip_cli.control.design import design_for
+    from rip_cli.plant.linearize import linearize
+    from rip_cli.plant.rig import load_rig
+    from rip_cli.verify.balance import verify
+    from rip_cli.verify.distributed import connect
+    from rip_cli.verify.sweep import DesignPoint, sweep
 
     rig = load_rig(ROOT / "configs/qube_servo2.yaml")
     x0 = np.array([[0.0, 0.1, 0.0, 0.0]])

@@ -48,7 +48,7 @@ print(K, poles, gm, pm, dm)
 
 def rip_command() -> list[str]:
     script = Path(sys.executable).with_name("rip")
-    return [str(script)] if script.exists() else [sys.executable, "-m", "rip_cli.cli"]
+    return [str(script)] if script.exists() else [sys.executable, "-m", "rip_cli"]
 
 
 def wall(command: list[str], runs: int) -> tuple[float, float]:

@@ -52,8 +52,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rip_cli.feedback import Feedback  # noqa: E402
-from rip_cli.rig import load_rig  # noqa: E402
+from rip_cli.loop.feedback import Feedback  # noqa: E402
+from rip_cli.plant.rig import load_rig  # noqa: E402
 from tests.reallogs import LAB_OPTIONS, at_rate, experiments, hanging_lqr, write_lab_logs  # noqa: E402
 
 RIG = ROOT / "configs" / "qube_servo2.yaml"
@@ -122,8 +122,8 @@ def rip_identify(folder: Path, extra: list[str], repeats: int):
 
 def truth_scores(folder: Path, rig, hidden):
     """Held-out beta error of the true plant without and with its controller (core ``validate``)."""
-    from rip_cli.logs import LogOptions, read_log, split_at_dropouts
-    from rip_cli.prediction import validate
+    from rip_cli.identify.logs import LogOptions, read_log, split_at_dropouts
+    from rip_cli.identify.prediction import validate
 
     options = LogOptions(time_col="time", alpha_col="theta", beta_col="alpha", v_col="vm", alpha_cpr=2048,
                          beta_cpr=2048, beta_offset=np.pi).validate()

@@ -1,7 +1,7 @@
 """Least-squares identification: accuracy against the true rho, speed against the naive method.
 
 Logs come from the simulator as ``rip simulate`` writes them (quantized encoders, the
-rig's actuator delay, written to CSV and read back through ``rip_cli.logs.read_log``),
+rig's actuator delay, written to CSV and read back through ``rip_cli.identify.logs.read_log``),
 20 s of open-loop excitation from the hanging rest.
 
 1. Speed: ``LeastSquaresIdentifier().fit`` on 20 s at 1 kHz (QUBE, 2048 counts/rev),
@@ -32,12 +32,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rip_cli.csvtable import format_log  # noqa: E402
-from rip_cli.leastsquares import LeastSquaresIdentifier  # noqa: E402
-from rip_cli.logs import LogOptions, read_log  # noqa: E402
-from rip_cli.rig import load_rig  # noqa: E402
-from rip_cli.simulate import excitation, n_samples, simulate_rig  # noqa: E402
 from timing import median_cpu  # noqa: E402
+
+from rip_cli.core.csvtable import format_log  # noqa: E402
+from rip_cli.identify.leastsquares import LeastSquaresIdentifier  # noqa: E402
+from rip_cli.identify.logs import LogOptions, read_log  # noqa: E402
+from rip_cli.loop.simulate import excitation, n_samples, simulate_rig  # noqa: E402
+from rip_cli.plant.rig import load_rig  # noqa: E402
 
 QUBE = ROOT / "configs/qube_servo2.yaml"
 SRV02 = ROOT / "configs/srv02_rotpen.yaml"

@@ -33,12 +33,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from rip_cli.feedback import Feedback  # noqa: E402
-from rip_cli.identify import IdentifySettings, identify  # noqa: E402
-from rip_cli.logs import read_log  # noqa: E402
-from rip_cli.rig import load_rig  # noqa: E402
-from tests.reallogs import at_rate, experiments, hanging_lqr, log_bytes  # noqa: E402
 from timing import timed  # noqa: E402
+
+from rip_cli.identify.logs import read_log  # noqa: E402
+from rip_cli.identify.pipeline import IdentifySettings, identify  # noqa: E402
+from rip_cli.loop.feedback import Feedback  # noqa: E402
+from rip_cli.plant.rig import load_rig  # noqa: E402
+from tests.reallogs import at_rate, experiments, hanging_lqr, log_bytes  # noqa: E402
 
 
 def main(quick: bool = False) -> None:

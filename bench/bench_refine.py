@@ -8,7 +8,7 @@ about ±1.6 rad from hanging on both shipped rigs without saturating the amplifi
 
 1. Accuracy and time on four logs: QUBE at 1 kHz / 2048 cpr and 500 Hz / 4096 cpr, SRV02
    as shipped (500 Hz / 4096 cpr, one sample of input delay) and at 1 kHz / 2048 cpr.
-   rho0 is the true rho perturbed by 5-10 % (seeded) and, when ``rip_cli/leastsquares.py``
+   rho0 is the true rho perturbed by 5-10 % (seeded) and, when ``rip_cli/identify/leastsquares.py``
    is there, also the least-squares estimate. Target: every rho within 0.2 %,
    in at most 10 s. Time is the median of several runs (process time and wall time).
 2. The same fit with the initial angles held at their measured values (free_angles=False).
@@ -34,12 +34,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rip_cli import simulate  # noqa: E402
-from rip_cli.logs import Segment  # noqa: E402
-from rip_cli.model import RHO_NAMES  # noqa: E402
-from rip_cli.refine import OutputErrorRefiner  # noqa: E402
-from rip_cli.rig import Sensors, load_rig  # noqa: E402
 from timing import timed as run_timed  # noqa: E402
+
+from rip_cli.identify.logs import Segment  # noqa: E402
+from rip_cli.identify.refine import OutputErrorRefiner  # noqa: E402
+from rip_cli.loop import simulate
+from rip_cli.plant.model import RHO_NAMES  # noqa: E402
+from rip_cli.plant.rig import Sensors, load_rig  # noqa: E402
 
 EXCITATION = dict(kind="chirp", amplitude=3.0, band=(0.2, 3.0))
 TARGET = 0.2e-2
@@ -73,7 +74,7 @@ def perturbed(rho, seed=1):
 
 def least_squares_start(segment):
     try:
-        from rip_cli.leastsquares import LeastSquaresIdentifier
+        from rip_cli.identify.leastsquares import LeastSquaresIdentifier
     except ImportError:
         return None
     try:

@@ -33,14 +33,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rip_cli import simulate  # noqa: E402
-from rip_cli.feedback import Feedback  # noqa: E402
-from rip_cli.logs import Segment  # noqa: E402
-from rip_cli.model import RHO_NAMES  # noqa: E402
-from rip_cli.refine import OutputErrorRefiner  # noqa: E402
-from rip_cli.rig import Sensors, load_rig  # noqa: E402
-from tests.reallogs import experiments  # noqa: E402
 from timing import timed  # noqa: E402
+
+from rip_cli.identify.logs import Segment  # noqa: E402
+from rip_cli.identify.refine import OutputErrorRefiner  # noqa: E402
+from rip_cli.loop import simulate
+from rip_cli.loop.feedback import Feedback  # noqa: E402
+from rip_cli.plant.model import RHO_NAMES  # noqa: E402
+from rip_cli.plant.rig import Sensors, load_rig  # noqa: E402
+from tests.reallogs import experiments  # noqa: E402
 
 EXPERIMENTS, DURATION, DT, DELAY, DROPOUTS = 150, 4.0, 0.008, 1.5, 20
 FEEDBACK = Feedback(K=[1.5, 0.0, 0.08, 0.0], about="hanging")

@@ -22,12 +22,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rip_cli.model import accelerations  # noqa: E402
-from rip_cli.rig import load_rig  # noqa: E402
-from rip_cli.integrate import default_substeps  # noqa: E402
-from rip_cli.loop import open_loop  # noqa: E402
-from rip_cli.simulate import excitation  # noqa: E402
 from timing import command_wall, median_cpu  # noqa: E402
+
+from rip_cli.loop.closed_loop import open_loop  # noqa: E402
+from rip_cli.loop.integrate import default_substeps  # noqa: E402
+from rip_cli.loop.simulate import excitation  # noqa: E402
+from rip_cli.plant.model import accelerations  # noqa: E402
+from rip_cli.plant.rig import load_rig  # noqa: E402
 
 
 def median_time(fn, repeats=5):
@@ -92,8 +93,8 @@ def batch(results):
 
 
 def cli_help(results):
-    rip = [sys.executable, "-m", "rip_cli.cli", "--help"]
-    eager = [sys.executable, "-c", "import scipy.integrate, scipy.signal, pandas, control, rip_cli.cli"]
+    rip = [sys.executable, "-m", "rip_cli", "--help"]
+    eager = [sys.executable, "-c", "import scipy.integrate, scipy.signal, pandas, control, rip_cli.cli.app"]
     t_help = median_wall(rip)
     t_eager = median_wall(eager)
     results.append(("rip --help [s wall]", t_help, "target <= 0.3 s"))

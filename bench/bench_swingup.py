@@ -27,26 +27,27 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rip_cli.design import design_for  # noqa: E402
-from rip_cli.linearize import linearize  # noqa: E402
-from rip_cli.loop import ClosedLoop  # noqa: E402
-from rip_cli.rig import load_rig  # noqa: E402
-from rip_cli.swingup import (  # noqa: E402
+from timing import wall_times as wall  # noqa: E402
+
+from rip_cli.control.design import design_for  # noqa: E402
+from rip_cli.loop.closed_loop import ClosedLoop  # noqa: E402
+from rip_cli.loop.swingup_law import (  # noqa: E402
     SwingUpController,
 )
-from rip_cli.swingup_checks import (  # noqa: E402
+from rip_cli.plant.linearize import linearize  # noqa: E402
+from rip_cli.plant.rig import load_rig  # noqa: E402
+from rip_cli.swingup.checks import (  # noqa: E402
     HANGING,
     SwingPeaks,
     hanging_states,
 )
-from rip_cli.swingup_design import (  # noqa: E402
+from rip_cli.swingup.design import (  # noqa: E402
     swingup_for,
 )
-from rip_cli.swingup_verify import (  # noqa: E402
+from rip_cli.swingup.verify import (  # noqa: E402
     verify_swingup,
 )
-from rip_cli.plants import draw_physical  # noqa: E402
-from timing import wall_times as wall  # noqa: E402
+from rip_cli.verify.plants import draw_physical  # noqa: E402
 
 RUNS = 1000
 DURATION = 10.0

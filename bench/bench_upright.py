@@ -40,7 +40,7 @@ READ = ["--alpha-col", "theta", "--beta-col", "alpha", "--v-col", "plant_input"]
 
 def rip(*args) -> tuple[float, subprocess.CompletedProcess]:
     start = time.perf_counter()
-    done = subprocess.run([sys.executable, "-m", "rip_cli.cli", *map(str, args)], capture_output=True, text=True,
+    done = subprocess.run([sys.executable, "-m", "rip_cli", *map(str, args)], capture_output=True, text=True,
                           cwd=ROOT)
     return time.perf_counter() - start, done
 

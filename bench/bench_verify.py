@@ -23,14 +23,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rip_cli.design import lqr  # noqa: E402
-from rip_cli.linearize import state_matrices  # noqa: E402
-from rip_cli.rig import load_rig  # noqa: E402
-from rip_cli.loop import ClosedLoop, StateFeedback  # noqa: E402
-from rip_cli.simulate import n_samples  # noqa: E402
-from rip_cli.plants import draw_physical  # noqa: E402
-from rip_cli.verify import verify  # noqa: E402
 from timing import wall_times as wall  # noqa: E402
+
+from rip_cli.control.design import lqr  # noqa: E402
+from rip_cli.loop.closed_loop import ClosedLoop, StateFeedback  # noqa: E402
+from rip_cli.loop.simulate import n_samples  # noqa: E402
+from rip_cli.plant.linearize import state_matrices  # noqa: E402
+from rip_cli.plant.rig import load_rig  # noqa: E402
+from rip_cli.verify.balance import verify  # noqa: E402
+from rip_cli.verify.plants import draw_physical  # noqa: E402
 
 RUNS = 1000
 DURATION = 10.0

@@ -48,7 +48,7 @@ def run_rip(*args, input: str | bytes | None = None) -> CliResult:
     """Run ``rip ARGS`` in-process; returns exit code, stdout and stderr."""
     from typer.testing import CliRunner
 
-    from rip_cli.cli import app
+    from rip_cli.cli.app import app
 
     result = CliRunner().invoke(app, [str(a) for a in args], input=input)
     if result.exception is not None and not isinstance(result.exception, SystemExit):
@@ -58,7 +58,7 @@ def run_rip(*args, input: str | bytes | None = None) -> CliResult:
 
 def numerical_linearization(rho, x, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """``A`` (4, 4), ``B`` (4, 1) of (9-6)/(9-7) at ``x`` by central differences (independent of rip's linearize)."""
-    from rip_cli.model import accelerations
+    from rip_cli.plant.model import accelerations
 
     x = np.asarray(x, dtype=float)
     A = np.zeros((4, 4))
@@ -80,14 +80,14 @@ def rip():
 
 @pytest.fixture(scope="session")
 def qube_rig():
-    from rip_cli.rig import load_rig
+    from rip_cli.plant.rig import load_rig
 
     return load_rig(QUBE)
 
 
 @pytest.fixture(scope="session")
 def srv02_rig():
-    from rip_cli.rig import load_rig
+    from rip_cli.plant.rig import load_rig
 
     return load_rig(SRV02)
 

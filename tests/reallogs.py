@@ -12,11 +12,10 @@ import math
 
 import numpy as np
 
-from rip_cli.feedback import Feedback
-from rip_cli.csvtable import format_log
-from rip_cli.simulate import excitation, plan_dropouts, random_state
-
-from .conftest import numerical_linearization
+from rip_cli.core.csvtable import format_log
+from rip_cli.loop.feedback import Feedback
+from rip_cli.loop.simulate import excitation, plan_dropouts, random_state
+from tests.conftest import numerical_linearization
 
 DT = 0.008
 DURATION = 4.0
@@ -59,13 +58,13 @@ def experiments(rig, count: int, hidden: Feedback | None = None, dropouts=0, cou
     """``count`` experiments simulated as one batch through the closed loop of ``rip simulate``.
 
     The hidden controller (or, without one, a zero feedback: open loop) runs as
-    :class:`~rip_cli.feedback.ExcitedFeedback` in :class:`rip_cli.loop.ClosedLoop`,
+    :class:`~rip_cli.loop.feedback.ExcitedFeedback` in :class:`rip_cli.loop.closed_loop.ClosedLoop`,
     exactly as ``rip simulate --hidden-gains`` runs it, all experiments stepped together.
     ``dropouts`` is the number of gaps in every experiment, or one number per experiment;
     ``input_delay`` [samples, fractional] replaces the rig's ``actuator.delay``.
     """
-    from rip_cli.feedback import ExcitedFeedback
-    from rip_cli.loop import ClosedLoop
+    from rip_cli.loop.closed_loop import ClosedLoop
+    from rip_cli.loop.feedback import ExcitedFeedback
 
     dt = rig.sensors.sample_time
     n = int(round(DURATION / dt))

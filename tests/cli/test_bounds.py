@@ -19,9 +19,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from rip_cli.artefacts import save_artefact
-
-from ..conftest import QUBE, run_rip
+from rip_cli.artefacts.store import save_artefact
+from tests.conftest import QUBE, run_rip
 
 #: Address space of a bounded run: several times what a normal run needs (~300 MB), far
 #: below what the unbounded inputs below would take.
@@ -34,7 +33,7 @@ def rip_limited(*args, env: dict | None = None, timeout: float = 120) -> subproc
         resource.setrlimit(resource.RLIMIT_AS, (LIMIT_MB * 2**20, LIMIT_MB * 2**20))
 
     full = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", **(env or {}))
-    return subprocess.run([sys.executable, "-m", "rip_cli.cli", *map(str, args)], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "rip_cli", *map(str, args)], capture_output=True, text=True,
                           timeout=timeout, preexec_fn=limit, env=full)
 
 
@@ -142,7 +141,7 @@ def test_chunks_are_made_lazily():
     """10^18 plants: the chunk ranges are a generator, never a list (under the limit, in a subprocess)."""
     code = (
         "import itertools\n"
-        "from rip_cli.montecarlo import MonteCarloSpec\n"
+        "from rip_cli.verify.montecarlo import MonteCarloSpec\n"
         "spec = MonteCarloSpec(batches=None, x0=None, draws=None, n_plants=10**18, seed=0)\n"
         "print(spec.n_chunks(2000), list(itertools.islice(spec.chunks(2000), 2)))\n"
     )
@@ -158,8 +157,8 @@ def test_chunks_are_made_lazily():
 
 
 def test_the_core_refuses_too_many_plants_too(monkeypatch):
-    from rip_cli.errors import InputError
-    from rip_cli.montecarlo import MonteCarloSpec, run
+    from rip_cli.core.errors import InputError
+    from rip_cli.verify.montecarlo import MonteCarloSpec, run
 
     monkeypatch.setenv("RIP_MAX_PLANTS", "1000")
     spec = MonteCarloSpec(batches=None, x0=None, draws=None, n_plants=1001, seed=0)
@@ -178,7 +177,7 @@ def test_a_sweep_grid_is_counted_before_any_value_is_made(tmp_path):
 
 
 def test_the_design_cap_has_its_override(monkeypatch):
-    from rip_cli.sweep import grid, parse_range
+    from rip_cli.verify.sweep import grid, parse_range
 
     monkeypatch.setenv("RIP_MAX_DESIGNS", "20000")
     assert len(grid({"q1": parse_range("1:10:150", "--q1"), "q2": parse_range("1:10:100", "--q2")})) == 15000
@@ -201,7 +200,7 @@ def test_a_long_yaml_list_is_refused_while_parsing(tmp_path):
 
 
 def test_the_yaml_node_limit_has_its_override(tmp_path, monkeypatch):
-    from rip_cli.yamlio import load_yaml
+    from rip_cli.core.yamlio import load_yaml
 
     text = "a: [" + ",".join(["1"] * 20_000) + "]\n"
     monkeypatch.setenv("RIP_MAX_YAML_NODES", "30000")

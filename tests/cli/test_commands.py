@@ -10,8 +10,11 @@ from pathlib import Path
 import pytest
 import typer
 
-from rip_cli import cli, cli_options, cli_verify, defaults as D
-from rip_cli.cli import app
+from rip_cli.cli import app as cli
+from rip_cli.cli import options as cli_options
+from rip_cli.cli import verify as cli_verify
+from rip_cli.cli.app import app
+from rip_cli.core import defaults as D
 
 #: The command modules: the app with the model-building commands, the closed-loop ones, the shared options.
 CLI_SOURCES = {module.__name__: Path(module.__file__).read_text() for module in (cli, cli_verify, cli_options)}
@@ -29,15 +32,16 @@ def _signature_defaults(fn) -> dict:
 
 def _core_defaults() -> dict[str, dict]:
     """What each command's core call uses when an option is not given, by CLI option name."""
-    from rip_cli.differentiate import DIFFERENTIATORS
-    from rip_cli.identify import IdentifySettings
-    from rip_cli.logs import LogOptions
-    from rip_cli.loop import ClosedLoop
-    from rip_cli.report import report_files
-    from rip_cli.simulate import excitation, simulate_experiment
-    from rip_cli.montecarlo import DEFAULT_CHUNK
-    from rip_cli.sweep import sweep
-    from rip_cli.verify import Limits, verify
+    from rip_cli.identify.differentiate import DIFFERENTIATORS
+    from rip_cli.identify.logs import LogOptions
+    from rip_cli.identify.pipeline import IdentifySettings
+    from rip_cli.loop.closed_loop import ClosedLoop
+    from rip_cli.loop.simulate import excitation, simulate_experiment
+    from rip_cli.report.build import report_files
+    from rip_cli.verify.balance import verify
+    from rip_cli.verify.batches import Limits
+    from rip_cli.verify.montecarlo import DEFAULT_CHUNK
+    from rip_cli.verify.sweep import sweep
 
     sim = _signature_defaults(simulate_experiment)
     loop = {f.name: f.default for f in dataclasses.fields(ClosedLoop)}
@@ -100,22 +104,27 @@ def test_every_cli_default_is_the_core_default(command):
 
 
 def test_design_help_shows_the_core_weights():
-    from rip_cli.design import DEFAULT_Q, DEFAULT_R
+    from rip_cli.control.design import DEFAULT_Q, DEFAULT_R
 
     params = {p.name: p for p in typer.main.get_command(app).commands["design"].params}
     assert ",".join(f"{v:g}" for v in DEFAULT_Q) in params["q"].help and f"{DEFAULT_R:g}" in params["r"].help
 
 
 def test_defaults_live_once():
-    """Core modules take their defaults from rip_cli.defaults rather than retyping them."""
-    from rip_cli import design, identify, leastsquares, loop, refine, simulate, verify
+    """Core modules take their defaults from rip_cli.core.defaults rather than retyping them."""
+    from rip_cli.control import design
+    from rip_cli.identify import leastsquares, refine
+    from rip_cli.identify import pipeline as identify
+    from rip_cli.loop import closed_loop as loop
+    from rip_cli.loop import simulate
+    from rip_cli.verify import batches
 
     assert inspect.signature(loop.ClosedLoop.from_rig).parameters["velocity_cutoff"].default == D.VELOCITY_CUTOFF_HZ
     assert inspect.signature(simulate.simulate_rig).parameters["velocity_cutoff"].default == D.VELOCITY_CUTOFF_HZ
     assert inspect.signature(leastsquares.LeastSquaresIdentifier).parameters["cutoff_hz"].default == D.FILTER_CUTOFF_HZ
     assert identify.IdentifySettings().refine_window == D.REFINE_WINDOW_S and design.DEFAULT_Q == D.LQR_Q
     assert inspect.signature(refine.OutputErrorRefiner).parameters["window"].default == D.REFINE_WINDOW_S
-    assert dataclasses.asdict(verify.Limits()) == D.LIMITS
+    assert dataclasses.asdict(batches.Limits()) == D.LIMITS
     # No literal 8.0, 0.5 s window or limit typed again in the command modules.
     for name, source in CLI_SOURCES.items():
         numbers = {node.value for node in ast.walk(ast.parse(source)) if isinstance(node, ast.Constant)
@@ -138,7 +147,7 @@ def test_commands_are_thin():
 
 
 def test_differentiator_choices_and_help_come_from_the_registry(rip):
-    from rip_cli.differentiate import DIFFERENTIATORS
+    from rip_cli.identify.differentiate import DIFFERENTIATORS
 
     params = {p.name: p for p in typer.main.get_command(app).commands["identify"].params}
     for name, cls in DIFFERENTIATORS.items():

@@ -12,13 +12,13 @@ import subprocess
 import sys
 
 import pytest
-from hypothesis import assume, given, settings, strategies as st
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
-from rip_cli.inputs import compression_of
-from rip_cli.compressed import decompressed
-from rip_cli.errors import InputError
-
-from ..conftest import QUBE, run_rip
+from rip_cli.core.compressed import decompressed
+from rip_cli.core.errors import InputError
+from rip_cli.core.inputs import compression_of
+from tests.conftest import QUBE, run_rip
 
 PACKERS = {"gz": gzip.compress, "bz2": bz2.compress, "xz": lzma.compress}
 FORMATS = {"gz": "gzip", "bz2": "bzip2", "xz": "xz"}
@@ -67,7 +67,7 @@ def test_standard_input_may_be_compressed(rip, plain):
 
 
 def test_a_folder_reads_its_compressed_logs_too(rip, plain, tmp_path):
-    from rip_cli.csvtable import expand_log_paths
+    from rip_cli.core.csvtable import expand_log_paths
 
     log, _ = plain
     text = log.read_text()
@@ -168,7 +168,7 @@ def test_a_decompression_bomb_is_refused_early_with_bounded_memory(tmp_path):
     def cap():
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
 
-    code = "import sys; from rip_cli.cli import app; sys.argv[0] = 'rip'; app()"
+    code = "import sys; from rip_cli.cli.app import app; sys.argv[0] = 'rip'; app()"
     res = subprocess.run([sys.executable, "-c", code, "identify", str(bomb), "-o", str(tmp_path / "rho.npz"),
                           "--max-input-mb", "4"], capture_output=True, text=True, preexec_fn=cap, timeout=300,
                          env={"OPENBLAS_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"})

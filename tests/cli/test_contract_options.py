@@ -26,7 +26,7 @@ from pathlib import Path
 import pytest
 import typer
 
-from rip_cli.cli import app
+from rip_cli.cli.app import app
 
 CONTRACT = Path(__file__).resolve().parents[2] / "docs" / "contract.md"
 TABLE_HEAD = "| option | default | meaning |"

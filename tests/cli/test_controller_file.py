@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..conftest import QUBE, ROOT
+from tests.conftest import QUBE, ROOT
 
 LAB = ROOT / "configs" / "controllers" / "qube_decar_pd.yaml"
 
@@ -70,8 +70,8 @@ def test_simulate_runs_the_lab_controller_with_its_own_filter(rip, tmp_path, qub
     the file's law on the logged readings, its rates through its own filter from rest."""
     import pandas as pd
 
-    from rip_cli.controller import load_controller
-    from rip_cli.law import LinearLaw, filter_rates
+    from rip_cli.loop.controller_file import load_controller
+    from rip_cli.loop.law import LinearLaw, filter_rates
 
     ctrl = "configs/controllers/qube_decar_pd.yaml"
     res = rip("simulate", "configs/qube_servo2.yaml", "-o", tmp_path / "lab.csv", "--gains", ctrl,

@@ -1,4 +1,4 @@
-"""`rip design` on the command line: options, tables, JSON, exit codes and messages (core: tests/test_design.py)."""
+"""`rip design` on the command line: options, tables, JSON, exit codes and messages (core: tests/control/test_design.py)."""
 
 from __future__ import annotations
 
@@ -9,11 +9,10 @@ import subprocess
 import numpy as np
 import pytest
 
-from rip_cli import design as D
-from rip_cli.artefacts import load_gains, save_artefact
-
-from ..conftest import QUBE, SRV02
-from ..test_design import Q, R, plants  # noqa: F401  (helpers and fixtures shared with the core tests)
+from rip_cli.artefacts.store import load_gains, save_artefact
+from rip_cli.control import design as D
+from tests.conftest import QUBE, SRV02
+from tests.control.test_design import Q, R, plants  # noqa: F401  (helpers and fixtures shared with the core tests)
 
 
 @pytest.fixture

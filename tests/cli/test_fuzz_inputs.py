@@ -12,9 +12,11 @@ import zipfile
 
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
-from ..conftest import QUBE, run_rip
+from tests.conftest import QUBE, run_rip
+
 from .test_hardening import FUZZ, SHORT_VERIFY, inputs, run_all  # noqa: F401 - the fixture is used by name
 
 pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")

@@ -14,14 +14,14 @@ import os
 import numpy as np
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-from rip_cli.artefacts import save_artefact
-from rip_cli.csvtable import format_log
-from rip_cli.rig import load_rig
-from rip_cli.simulate import excitation, simulate_rig
-
-from ..conftest import QUBE, run_rip
+from rip_cli.artefacts.store import save_artefact
+from rip_cli.core.csvtable import format_log
+from rip_cli.loop.simulate import excitation, simulate_rig
+from rip_cli.plant.rig import load_rig
+from tests.conftest import QUBE, run_rip
 
 # A numpy RuntimeWarning would reach the user's terminal as a second, unformatted line.
 pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")
@@ -74,7 +74,8 @@ def commands(kind: str, path, out, inputs) -> list[list]:
         ],
         "log": [["identify", path, "-o", out]],
         "replay": [["simulate", QUBE, "-o", out, "--excitation", path, "--duration", "0.2"]],
-        "rho": [["linearize", path, "-o", out], ["verify", gains, "--rig", QUBE, "--model", path, "--report", out, *SHORT_VERIFY]],
+        "rho": [["linearize", path, "-o", out],
+                ["verify", gains, "--rig", QUBE, "--model", path, "--report", out, *SHORT_VERIFY]],
         "linear": [["design", path, "-o", out]],
         "gains": [
             ["verify", path, "--rig", QUBE, "--report", out, *SHORT_VERIFY],

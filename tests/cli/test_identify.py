@@ -1,20 +1,18 @@
-"""`rip identify` on the command line: options, tables, JSON, exit codes and messages (core: tests/test_identify.py)."""
+"""`rip identify` on the command line: options, tables, JSON, exit codes and messages (core: tests/identify/test_identify.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from rip_cli.artefacts import load_artefact
-from rip_cli.differentiate import ButterworthDifference, SavitzkyGolay
-from rip_cli.csvtable import format_log
-from rip_cli.identify_files import identifier_from_meta, read_identified_logs
-from rip_cli.leastsquares import LeastSquaresIdentifier
-from rip_cli.model import RHO_NAMES
-
-from ..conftest import QUBE, ROOT
-from ..test_identify import TARGET, log_csv, logs, qube_log, simulate_log  # noqa: F401  (helpers and fixtures shared with the core tests)
-
+from rip_cli.artefacts.store import load_artefact
+from rip_cli.core.csvtable import format_log
+from rip_cli.identify.differentiate import ButterworthDifference, SavitzkyGolay
+from rip_cli.identify.files import identifier_from_meta, read_identified_logs
+from rip_cli.identify.leastsquares import LeastSquaresIdentifier
+from rip_cli.plant.model import RHO_NAMES
+from tests.conftest import QUBE, ROOT
+from tests.identify.test_identify import TARGET, log_csv, logs, qube_log, simulate_log  # noqa: F401  (helpers and fixtures shared with the core tests)
 
 CONTROLLER = ROOT / "configs" / "controllers" / "qube_decar_pd.yaml"
 

@@ -1,16 +1,14 @@
-"""`rip linearize` on the command line: options, tables, JSON, exit codes and messages (core: tests/test_linearize.py)."""
+"""`rip linearize` on the command line: options, tables, JSON, exit codes and messages (core: tests/plant/test_linearize.py)."""
 
 from __future__ import annotations
-
 
 import numpy as np
 import pytest
 
-from rip_cli import linearize as lin
-from rip_cli.artefacts import load_artefact, save_artefact
-from rip_cli.inputs import sha256_bytes
-
-from ..conftest import QUBE, SRV02
+from rip_cli.artefacts.store import load_artefact, save_artefact
+from rip_cli.core.inputs import sha256_bytes
+from rip_cli.plant import linearize as lin
+from tests.conftest import QUBE, SRV02
 
 
 def test_cli_from_rig_uses_its_sample_time_and_delay(rip, tmp_path):
@@ -26,7 +24,7 @@ def test_cli_from_rig_uses_its_sample_time_and_delay(rip, tmp_path):
     assert artefact["Ad"].shape == (4, 4) and artefact["Bd"].shape == (4, 1)
     assert float(artefact["dt"]) == 0.002 and artefact["Ad_aug"].shape == (5, 5)
     assert artefact.meta["inputs"][0]["sha256"] == sha256_bytes(SRV02.read_bytes())
-    from rip_cli.rig import load_rig
+    from rip_cli.plant.rig import load_rig
 
     A, _ = lin.state_matrices(load_rig(SRV02).plant.rho())
     np.testing.assert_allclose(artefact["A"], A)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from ..conftest import ROOT
+from tests.conftest import ROOT
 
 pytestmark = [pytest.mark.skipif(shutil.which("make") is None, reason="needs GNU make"), pytest.mark.slow]
 

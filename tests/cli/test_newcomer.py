@@ -6,6 +6,8 @@ docs/contract.md, Every command and Exit codes.
 from __future__ import annotations
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tests.conftest import QUBE, run_rip
 
@@ -40,21 +42,21 @@ def test_a_monte_carlo_of_one_chunk_reports_progress_as_it_runs(chain):
     ({"name": "region", "value": 0.3, "limit": 0.2, "comparison": ">=", "unit": "rad"}, 0.5),
 ])
 def test_a_checks_margin_is_positive_when_it_passes_in_either_direction(check, expected):
-    from rip_cli.report_checks import margin
+    from rip_cli.report.checks import margin
 
     assert margin(check) == pytest.approx(expected)
 
 
 def test_the_spectral_radius_has_no_margin_of_its_own():
-    from rip_cli.report_checks import margin
+    from rip_cli.report.checks import margin
 
     assert margin({"name": "discrete_stability", "value": 0.992, "limit": 1.0, "comparison": "<", "unit": ""}) is None
 
 
 @pytest.mark.parametrize("passed, plants, low_text", [(10000, 10000, "99.96%"), (9999, 10000, "99.9%"), (95, 100, "88.7%")])
 def test_a_success_interval_has_the_digits_that_tell_it_from_100(passed, plants, low_text):
-    from rip_cli.montecarlo import clopper_pearson
-    from rip_cli.render import interval, percent
+    from rip_cli.core.messages import interval, percent
+    from rip_cli.verify.montecarlo import clopper_pearson
 
     low, high = clopper_pearson(passed, plants)
     text = interval(low, high)
@@ -82,21 +84,20 @@ def _log_with_text(notes: list[str], sep: str = ",") -> bytes:
 
 
 def test_a_quoted_text_column_with_the_separator_in_it_is_read():
-    from rip_cli.logs import read_log
+    from rip_cli.identify.logs import read_log
 
     segments = read_log(_log_with_text(["ok, fine"] * 12), "log notes.csv")
     assert len(segments) == 1 and len(segments[0].alpha) == 12 and segments[0].dt == pytest.approx(0.002)
     assert segments[0].alpha[3] == pytest.approx(0.03) and segments[0].first_row == 2
 
 
-from hypothesis import given, settings, strategies as st  # noqa: E402
 
 
 @settings(max_examples=40, deadline=None)
 @given(notes=st.lists(st.text(alphabet=st.sampled_from(list('ab ,;"\t.1-')), max_size=12), min_size=4, max_size=12),
        sep=st.sampled_from([",", ";", "\t"]))
 def test_any_quoted_text_column_leaves_the_header_where_it_is(notes, sep):
-    from rip_cli.logs import read_log
+    from rip_cli.identify.logs import read_log
 
     segments = read_log(_log_with_text(notes, sep), "log notes.csv")
     assert len(segments[0].alpha) == len(notes)
@@ -104,8 +105,8 @@ def test_any_quoted_text_column_leaves_the_header_where_it_is(notes, sep):
 
 
 def test_every_missing_column_is_named_in_one_message():
-    from rip_cli.errors import InputError
-    from rip_cli.logs import LogOptions, read_log
+    from rip_cli.core.errors import InputError
+    from rip_cli.identify.logs import LogOptions, read_log
 
     with pytest.raises(InputError) as caught:
         read_log(b"time,theta\n0,1\n0.002,2\n", "log lab.csv", LogOptions(segment_col="run"))
@@ -172,7 +173,7 @@ def _at_80(*args, env_extra=None) -> str:
 
     env = {**os.environ, "COLUMNS": "80", **(env_extra or {})}
     env.pop("FORCE_COLOR", None)
-    out = subprocess.run([sys.executable, "-m", "rip_cli.cli", *map(str, args)], capture_output=True, text=True,
+    out = subprocess.run([sys.executable, "-m", "rip_cli", *map(str, args)], capture_output=True, text=True,
                          env=env, timeout=600)
     return out.stdout + out.stderr
 
@@ -186,7 +187,7 @@ def test_help_is_whole_at_80_columns():
 
     from typer.main import get_command
 
-    from rip_cli.cli import app
+    from rip_cli.cli.app import app
 
     group = get_command(app)
     texts = {"": _at_80("--help")}
@@ -255,10 +256,10 @@ def test_the_sweep_table_keeps_its_pareto_column_at_80_columns(tmp_path):
 
 
 @pytest.mark.parametrize("target, args, advice", [
-    ("rip_cli.identify_files.identify_logs", ["identify", "{log}"], "fewer or shorter logs"),
-    ("rip_cli.artefacts.load_artefact", ["show", "{gains}"], "--get KEY"),
-    ("rip_cli.sweep.grid", ["sweep", "--rig", QUBE, "-o", "{out}.csv"], "sweep fewer designs"),
-    ("rip_cli.simulate.simulate_experiment", ["simulate", QUBE, "-o", "{out}.csv"], "shorter --duration"),
+    ("rip_cli.identify.files.identify_logs", ["identify", "{log}"], "fewer or shorter logs"),
+    ("rip_cli.artefacts.store.load_artefact", ["show", "{gains}"], "--get KEY"),
+    ("rip_cli.verify.sweep.grid", ["sweep", "--rig", QUBE, "-o", "{out}.csv"], "sweep fewer designs"),
+    ("rip_cli.loop.simulate.simulate_experiment", ["simulate", QUBE, "-o", "{out}.csv"], "shorter --duration"),
 ])
 def test_out_of_memory_says_what_helps_this_command(chain, tmp_path, monkeypatch, target, args, advice):
     import importlib

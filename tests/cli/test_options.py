@@ -1,8 +1,8 @@
 """Each option's check, as the command line reports it: exit 1, one line naming the flag.
 
-The checks live once, in ``rip_cli.options``; the core runs them and the command line
+The checks live once, in ``rip_cli.core.options``; the core runs them and the command line
 prints the refusal with the option's flag (docs/contract.md, Exit codes). The core's side,
-naming the field, is tests/test_options.py.
+naming the field, is tests/core/test_options.py.
 """
 
 from __future__ import annotations
@@ -10,9 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rip_cli.artefacts import save_artefact
-
-from ..conftest import QUBE
+from rip_cli.artefacts.store import save_artefact
+from tests.conftest import QUBE
 
 #: Balancing gains for the QUBE (LQR with rip design's weights); only their options are refused here.
 K_QUBE = [[-2.23606798, 49.12081648, -1.85403551, 4.29413132]]

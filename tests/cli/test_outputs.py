@@ -18,16 +18,15 @@ from pathlib import Path
 
 import pytest
 
-from rip_cli import transaction
-from rip_cli.transaction import Transaction, atomic_write
-
-from ..conftest import QUBE, run_rip
+from rip_cli.core import transaction
+from rip_cli.core.transaction import Transaction, atomic_write
+from tests.conftest import QUBE, run_rip
 
 PREVIOUS = b"previous\n"
 
 
 def rip_process(*args, **kwargs) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "rip_cli.cli", *map(str, args)], **kwargs)
+    return subprocess.Popen([sys.executable, "-m", "rip_cli", *map(str, args)], **kwargs)
 
 
 def no_temporaries(directory: Path) -> bool:
@@ -177,7 +176,7 @@ def test_a_signal_while_writing_removes_temporaries_and_exits_130(tmp_path, chai
 
 
 def test_interrupt_during_a_run_writes_nothing(tmp_path, monkeypatch):
-    from rip_cli import linearize
+    from rip_cli.chain import linearize
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
@@ -191,7 +190,7 @@ def test_interrupt_during_a_run_writes_nothing(tmp_path, monkeypatch):
 
 def test_closed_stdout_is_one_message(tmp_path, chain):
     for args in (["show", chain / "gains.npz", "--json"], ["linearize", QUBE, "-o", "-", "-q"]):
-        proc = subprocess.run([sys.executable, "-m", "rip_cli.cli", *map(str, args)], stdout=subprocess.PIPE,
+        proc = subprocess.run([sys.executable, "-m", "rip_cli", *map(str, args)], stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, timeout=60,
                               preexec_fn=lambda: os.close(1))
         assert proc.returncode == 1, proc.stderr
@@ -271,7 +270,7 @@ def test_a_short_write_to_stdout_is_an_error(tmp_path, chain):
 
     target = tmp_path / "lin.npz"
     with open(target, "wb") as out:
-        proc = subprocess.run([sys.executable, "-m", "rip_cli.cli", "linearize", str(QUBE), "-o", "-", "-q"],
+        proc = subprocess.run([sys.executable, "-m", "rip_cli", "linearize", str(QUBE), "-o", "-", "-q"],
                               stdout=out, stderr=subprocess.PIPE, timeout=60, preexec_fn=small_files)
     assert proc.returncode == 1, proc.stderr
     assert b"output - (standard output): cannot be written (File too large)" in proc.stderr
@@ -291,7 +290,7 @@ def test_a_closed_pipe_is_an_error(tmp_path):
 @pytest.mark.parametrize("json_flag", [[], ["--json"]], ids=["tables", "json"])
 def test_a_full_stdout_is_one_message(chain, json_flag):
     with open("/dev/full", "w") as full:
-        proc = subprocess.run([sys.executable, "-m", "rip_cli.cli", "show", str(chain / "gains.npz"), *json_flag],
+        proc = subprocess.run([sys.executable, "-m", "rip_cli", "show", str(chain / "gains.npz"), *json_flag],
                               stdout=full, stderr=subprocess.PIPE, timeout=60)
     assert proc.returncode == 1
     lines = proc.stderr.decode().strip().splitlines()
@@ -301,7 +300,7 @@ def test_a_full_stdout_is_one_message(chain, json_flag):
 def test_a_closed_stderr_does_not_fail_a_run(tmp_path):
     """Progress and warnings have nowhere to go; the run itself still succeeds."""
     out = tmp_path / "log.csv"
-    proc = subprocess.run([sys.executable, "-m", "rip_cli.cli", "simulate", str(QUBE), "-o", str(out), "--duration", "1"],
+    proc = subprocess.run([sys.executable, "-m", "rip_cli", "simulate", str(QUBE), "-o", str(out), "--duration", "1"],
                           stdout=subprocess.DEVNULL, timeout=60, preexec_fn=lambda: os.close(2))
     assert proc.returncode == 0 and out.stat().st_size > 0
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from ..conftest import ROOT
+from tests.conftest import ROOT
 
 #: Blocks run, by the heading above them.
 RUN = ("The workflow, step by step", "Shell pipelines", "Your lab's balancing logs and controller",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from ..conftest import QUBE, SRV02
+from tests.conftest import QUBE, SRV02
 
 
 def test_show_prints_the_lineage_back_to_the_log(rip, tmp_path, monkeypatch):

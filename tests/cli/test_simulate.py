@@ -10,9 +10,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rip_cli.artefacts import save_artefact
-
-from ..conftest import QUBE, numerical_linearization
+from rip_cli.artefacts.store import save_artefact
+from tests.conftest import QUBE, numerical_linearization
 
 
 def test_writes_spec_log(rip, tmp_path):
@@ -182,7 +181,7 @@ def test_wrong_artefact_as_gains(rip, tmp_path):
 def test_help_has_example_and_imports_nothing_heavy():
     code = (
         "import sys\n"
-        "from rip_cli.cli import app\n"
+        "from rip_cli.cli.app import app\n"
         "try:\n"
         "    app(['--help'])\n"
         "except SystemExit:\n"
@@ -192,7 +191,7 @@ def test_help_has_example_and_imports_nothing_heavy():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert "HEAVY []" in out
-    sim_help = subprocess.run([sys.executable, "-m", "rip_cli.cli", "simulate", "--help"],
+    sim_help = subprocess.run([sys.executable, "-m", "rip_cli", "simulate", "--help"],
                               capture_output=True, text=True, check=True).stdout
     assert "Example:" in sim_help
 
@@ -207,9 +206,9 @@ def test_closed_loop_options_are_checked(rip, tmp_path, qube_rig):
 
 
 def test_gains_for_another_timing_warn(rip, tmp_path, qube_rig):
-    """simulate --gains shares the loop's one timing check (rip_cli.loop.timing_mismatches)."""
-    from rip_cli.registry import gains_controller
-    from rip_cli.simulate import simulate_rig
+    """simulate --gains shares the loop's one timing check (rip_cli.loop.closed_loop.timing_mismatches)."""
+    from rip_cli.loop.registry import gains_controller
+    from rip_cli.loop.simulate import simulate_rig
 
     K_QUBE = np.array([[-2.236, 49.121, -1.854, 4.294]])
 

@@ -8,7 +8,7 @@ import shlex
 
 import pytest
 
-from ..conftest import QUBE, run_rip
+from tests.conftest import QUBE, run_rip
 
 SHORT_VERIFY = ["--duration", "0.4", "--x0", "0,0.05,0,0", "--settle-time", "0.2"]
 
@@ -110,7 +110,7 @@ def test_simulate_reports_progress_and_the_log_is_the_same(tmp_path):
 
 
 def test_the_helps_typical_run_gives_no_warning(tmp_path, monkeypatch):
-    from rip_cli.cli import app
+    from rip_cli.cli.app import app
 
     typical = app.info.help.split("Typical run:")[1].strip()
     monkeypatch.chdir(tmp_path)

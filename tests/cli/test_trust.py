@@ -11,9 +11,8 @@ import math
 
 import pytest
 
-from rip_cli.delays import fractional_shift
-
-from ..conftest import QUBE, run_rip
+from rip_cli.identify.delays import fractional_shift
+from tests.conftest import QUBE, run_rip
 
 ESC = "\x1b"
 
@@ -81,7 +80,7 @@ def test_sexagesimal_is_text_and_refused_by_its_key(tmp_path):
 
 
 def test_yaml_integers_follow_1_2():
-    from rip_cli.yamlio import load_yaml
+    from rip_cli.core.yamlio import load_yaml
 
     doc = load_yaml("a: 010\nb: 0x1f\nc: -0o17\nd: 1_000\ne: 190:20:30\nf: +7\ng: 0\n", "t")
     assert doc == {"a": 10, "b": 31, "c": -15, "d": 1000, "e": "190:20:30", "f": 7, "g": 0}

@@ -1,4 +1,4 @@
-"""`rip verify` on the command line: options, tables, JSON, exit codes and messages (core: tests/test_verify.py)."""
+"""`rip verify` on the command line: options, tables, JSON, exit codes and messages (core: tests/verify/test_verify.py)."""
 
 from __future__ import annotations
 
@@ -7,10 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from rip_cli.artefacts import save_artefact
-
-from ..conftest import QUBE, SRV02
-from ..test_verify import qube_K  # noqa: F401  (helpers and fixtures shared with the core tests)
+from rip_cli.artefacts.store import save_artefact
+from tests.conftest import QUBE, SRV02
+from tests.verify.test_verify import qube_K  # noqa: F401  (helpers and fixtures shared with the core tests)
 
 
 def write_gains(path, K, dt=0.0):

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import pytest
 
-from ..conftest import QUBE, ROOT
+from tests.conftest import QUBE, ROOT
+
 from .test_verify import qube_K, write_gains  # noqa: F401  (a fixture)
 
 CONTROLLER = ROOT / "configs" / "controllers" / "qube_decar_pd.yaml"

@@ -1,0 +1,53 @@
+"""The typer options several ``rip`` commands share, each built from its spec.
+
+An option rip checks is described once, in :mod:`rip_cli.core.options` (field, flag, default,
+bounds); :func:`spec_option` turns a spec into the typer option, so ``--help`` shows the
+default the core uses and the flag the core's errors are printed with. The contract's
+option tables are held to these (``tests/cli/test_contract_options.py``).
+
+Plain Python and typer only: every command module imports this while ``rip --help`` runs.
+"""
+
+from __future__ import annotations
+
+import typer
+
+from rip_cli.core import defaults as D
+from rip_cli.core import options
+from rip_cli.core.options import Option
+
+
+def spec_option(spec: Option, help: str, **kwargs):
+    """The typer option of ``spec``: its flag and default; ``kwargs`` as for ``typer.Option``."""
+    return typer.Option(spec.default, spec.flag, help=help, **kwargs)
+
+
+def given(ctx: typer.Context, name: str) -> bool:
+    """Whether option ``name`` (its parameter name) was given rather than left at its default."""
+    # The source's name, not click's enum: click is typer's (vendored) business, not a dependency of ours.
+    return getattr(ctx.get_parameter_source(name), "name", "DEFAULT") != "DEFAULT"
+
+
+JSON_OPTION = typer.Option(False, "--json", help="Print one JSON object on stdout instead of tables.")
+QUIET_OPTION = typer.Option(False, "--quiet", "-q", help="Print nothing but warnings and errors (no tables, no progress).")
+# click refuses a negative seed while parsing (exit 1, docs/contract.md, Exit codes).
+SEED_OPTION = spec_option(options.SEED, "Random seed (excitation, encoder noise, Monte Carlo draws), >= 0.",
+                          min=options.SEED.low)
+# The closed loop as it runs on the rig: simulate --gains, verify, report.
+VELOCITY_CUTOFF_OPTION = spec_option(
+    options.VELOCITY_CUTOFF,
+    "Closed loop: cutoff of the controller's velocity filter (Hz); 8 Hz is the QUBE courseware's 50 rad/s.",
+)
+SUBSTEPS_OPTION = spec_option(options.SUBSTEPS, "RK4 steps per sample (default: steps of at most 1 ms).")
+NO_QUANTIZE_OPTION = typer.Option(False, "--no-quantize", help="Ideal encoders: no quantization.")
+NOISE_STD_OPTION = spec_option(options.NOISE_STD, "Gaussian angle noise before quantization (rad).")
+VERIFY_DURATION_OPTION = spec_option(options.VERIFY_DURATION, "Length of each closed-loop run (s).")
+DASK_OPTION = typer.Option(
+    None, "--dask", metavar="ADDRESS",
+    help="Run the Monte Carlo chunks on Dask: local, local:W (W worker processes) or tcp://HOST:PORT. "
+    "Same answer as in-process for the same --seed.",
+)
+CHUNK_SIZE_OPTION = typer.Option(
+    D.CHUNK_PLANTS, "--chunk-size", metavar="N",
+    help="Monte Carlo plants per chunk (a multiple of 250); does not change the answer.",
+)

@@ -1,0 +1,283 @@
+"""What ``rip identify`` and ``rip report`` read: logs, rig and controller files, and artefacts.
+
+:func:`identify_logs` reads the logs (and the files the options name) as the command
+does, records each file's sha256 and role in the provenance, and runs
+:func:`rip_cli.identify.pipeline.identify`; the rest rebuild, from a ``rip.rho/1`` artefact's meta,
+how its logs were read and fitted, so a report sees them as ``identify`` did.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Sequence
+
+from rip_cli.artefacts.store import Provenance, load_artefact, load_gains
+from rip_cli.core.csvtable import expand_log_paths
+from rip_cli.core.defaults import DIFFERENTIATOR, FILTER_CUTOFF_HZ, LOG_OPTIONS
+from rip_cli.core.errors import InputError
+from rip_cli.core.inputs import read_input_bytes, sha256_bytes
+from rip_cli.identify.advice import shell_glob_advice
+from rip_cli.identify.differentiate import DIFFERENTIATORS, make_differentiator
+from rip_cli.identify.leastsquares import LeastSquaresIdentifier
+from rip_cli.identify.logs import LogOptions, read_log
+from rip_cli.identify.pipeline import IdentifySettings, identify
+from rip_cli.loop.controller_file import check_log_timing, load_controller
+from rip_cli.loop.feedback import Feedback, parse_feedback_gains
+from rip_cli.loop.law import LinearLaw
+from rip_cli.plant.rig import load_rig
+
+
+def identify_logs(
+    paths: Sequence[str],
+    log_options: LogOptions | None = None,
+    settings: IdentifySettings | None = None,
+    *,
+    validate: Sequence[str] = (),
+    compare=None,
+    starts: Sequence = (),
+    feedback: str | None = None,
+    controller=None,
+    validate_controller=None,
+    progress=None,
+):
+    """Read the logs as ``rip identify`` does and identify: the command's one core call.
+
+    Parameters
+    ----------
+    paths : list of str
+        Logs to fit, pooled (``-`` = standard input, once).
+    log_options : logs.LogOptions, optional
+        How to read every log (validation logs too).
+    validate : list of str
+        Logs scored but not fitted (role ``validation`` in the provenance).
+    settings : IdentifySettings, optional
+        How to fit (default: the command's defaults).
+    compare : path, optional
+        A rig file whose nominal rho the result is compared with (role ``compare``).
+    starts : list of path
+        Rig files whose nominal rho the refinement also starts from (`--start`, role ``start``).
+    feedback : str, optional
+        A known controller on the motor: a ``rip.gains/1`` artefact (role ``feedback``)
+        or ``k1,k2,k3,k4``; about ``settings.feedback_about``.
+    controller : path, optional
+        The controller file of the controller that ran (role ``controller``): its
+        angles' signs and offset are the logs' (an option that contradicts them is
+        refused), its columns are read, its sample time must be the logs'.
+    validate_controller : path, optional
+        The controller file of the ``validate`` logs, when another controller ran them
+        (role ``validation-controller``): they are read with its columns and scored by
+        replaying it; its angles must be the fitted logs'.
+    progress : callable, optional
+        Given to the refinement's ``fit``.
+
+    Returns
+    -------
+    (Identification, Provenance)
+        The provenance holds every file read, by sha256 and role; the identification
+        its settings and how the logs were read (:meth:`Identification.meta`).
+
+    Raises
+    ------
+    InputError
+        Unreadable logs, the same data twice, stdin twice, bad options.
+    """
+    settings = IdentifySettings() if settings is None else settings
+    options = (log_options or LogOptions()).validate()
+    law = spec = None
+    if controller is not None:
+        spec = load_controller(controller)
+        options = controller_log_options(options, spec)
+        law = LinearLaw.from_spec(spec)
+        if feedback is not None or settings.estimate_feedback:
+            raise InputError("--controller says which controller ran; --feedback and --estimate-feedback describe "
+                             "one too: give one of them")
+        described = [flag for flag, given in (("--v-max", settings.v_max is not None),
+                                              ("--feedback-velocity-cutoff", settings.feedback_velocity_cutoff is not None))
+                     if given]
+        if described:
+            raise InputError(f"{', '.join(described)} with --controller: the controller file says its clamp ('v_max') "
+                             "and its velocity filter ('velocity'); these options describe a --feedback or "
+                             "--estimate-feedback controller")
+
+    paths = expand_log_paths(paths, "log")
+    validate = expand_log_paths(validate or [], "--validate")
+    shell_advice = shell_glob_advice(paths, validate)
+    if [*paths, *validate].count("-") > 1:
+        raise InputError("standard input ('-') can be read only once; give the other logs as files")
+    provenance = Provenance()
+    inputs, segments = [], []
+    seen: dict[str, str] = {}
+    for path in paths:
+        data = read_input_bytes(path, "log")
+        entry = provenance.add_file(path, data)
+        if entry["sha256"] in seen:
+            # Pooled twice, the same samples would halve the variance the fit reports.
+            raise InputError(f"log {path} holds the same data as log {seen[entry['sha256']]}; give each experiment once")
+        seen[entry["sha256"]] = path
+        found = read_log(data, f"log {path}", options)
+        if spec is not None:
+            for seg in found:
+                check_log_timing(spec, seg.dt, seg.name)
+        segments += found
+        inputs.append({"path": path, "sha256": entry["sha256"], "segments": len(found),
+                       "samples": int(sum(len(s) for s in found))})
+    validation_segments = []
+    validation_law, validation_options, other = None, options, None
+    if validate_controller is not None:
+        if law is None:
+            raise InputError("--validate-controller names the controller of the held-out logs; give the fitted "
+                             "logs' with --controller too")
+        if not validate:
+            raise InputError("--validate-controller is the controller of --validate logs: give them")
+        other = load_controller(validate_controller)
+        plain = {name: LOG_OPTIONS[name] for name in ("alpha_sign", "beta_sign", "beta_offset", "v_sign")}
+        validation_options = controller_log_options(dataclasses.replace(options, columns=(), **plain), other)
+        for name in plain:
+            if not math.isclose(getattr(validation_options, name), getattr(options, name), abs_tol=1e-12):
+                raise InputError(f"controller files {controller} and {validate_controller} read the angles "
+                                 f"differently (angles.{name}): the same rig's logs map to rip's angles one way")
+        validation_law = LinearLaw.from_spec(other)
+        provenance.add_file(validate_controller, read_input_bytes(validate_controller, "controller file"),
+                            role="validation-controller")
+    for path in validate:
+        data = read_input_bytes(path, "validation log")
+        provenance.add_file(path, data, role="validation")
+        found = read_log(data, f"validation log {path}", validation_options)
+        if other is not None:
+            for seg in found:
+                check_log_timing(other, seg.dt, seg.name)
+        validation_segments += found
+    nominal = None
+    if compare is not None:
+        rig = load_rig(compare)
+        provenance.add_file(compare, read_input_bytes(compare, "rig file"), role="compare")
+        nominal = {"rig": rig.name, "file": str(compare), "rho": rig.plant.rho()}
+    if controller is not None:
+        provenance.add_file(controller, read_input_bytes(controller, "controller file"), role="controller")
+    refine_starts = []
+    for path in starts:
+        start_rig = load_rig(path)
+        provenance.add_file(path, read_input_bytes(path, "rig file"), role="start")
+        refine_starts.append((f"{start_rig.name} ({path})", start_rig.plant.rho()))
+    known = None
+    if feedback is not None:
+        if feedback.lower().endswith(".npz") or Path(feedback).is_file():
+            K, _, gains_artefact = load_gains(feedback)
+            provenance.add_artefact(gains_artefact)
+            provenance.inputs[-1]["role"] = "feedback"
+            K = K.reshape(4)
+        else:
+            K = parse_feedback_gains(feedback)
+        known = Feedback(K, about=settings.feedback_about)
+    result = identify(
+        segments, settings, validation_segments=validation_segments, nominal=nominal, logs=inputs,
+        delay=options.delay, skip=options.skip, feedback=known, refine_starts=refine_starts,
+        law=law, validation_law=validation_law, progress=progress,
+    )
+    result.log_options = options
+    result.advice = shell_advice + result.advice
+    return result, provenance
+
+
+def controller_log_options(options, spec):
+    """``options`` with the controller file's angles and columns (docs/contract.md, Controller file).
+
+    The file's signs and offset say how the log's angles map to rip's, as
+    ``--alpha-sign``, ``--beta-sign``, ``--beta-offset`` and ``--v-sign`` do: an option
+    left at its default takes the file's value, one given otherwise must agree.
+
+    Raises
+    ------
+    InputError
+        An option contradicting the file (naming both), or ``--delay`` (the file's
+        ``delay`` is the controller's).
+    """
+    clash = []
+    for field_name, option, key in (("alpha_sign", "--alpha-sign", "angles.alpha_sign"),
+                                    ("beta_sign", "--beta-sign", "angles.beta_sign"),
+                                    ("beta_offset", "--beta-offset", "angles.beta_offset"),
+                                    ("v_sign", "--v-sign", "angles.v_sign")):
+        given, wanted = getattr(options, field_name), getattr(spec, field_name)
+        if given != LOG_OPTIONS[field_name] and not math.isclose(given, wanted, abs_tol=1e-12):
+            clash.append(f"{option} {given:g} but {key} is {wanted:g}")
+    if clash:
+        raise InputError(f"controller file {spec.source}: " + "; ".join(clash)
+                         + ": the log options contradict how the controller read the angles (drop the option, "
+                         "or correct the file)")
+    if options.delay:
+        raise InputError(f"--delay {options.delay} with --controller: the controller's delay is its file's "
+                         f"'delay' ({spec.delay:g} in {spec.source}); drop --delay")
+    return dataclasses.replace(options, alpha_sign=spec.alpha_sign, beta_sign=spec.beta_sign, beta_offset=spec.beta_offset,
+                   v_sign=spec.v_sign, columns=tuple(spec.columns())).validate()
+
+
+def identifier_from_meta(meta: dict) -> LeastSquaresIdentifier:
+    """The least-squares identifier a ``rip.rho/1`` artefact was made with (from its meta).
+
+    Artefacts written before the settings were recorded in full (``identifier`` holding
+    ``filter_cutoff``, ``differentiator`` and ``window``) are read too.
+    """
+    settings = meta.get("identifier") or {}
+    if isinstance(settings.get("least_squares"), dict):
+        return LeastSquaresIdentifier.from_params(settings["least_squares"])
+    cutoff = settings.get("filter_cutoff", FILTER_CUTOFF_HZ)
+    name = settings.get("differentiator") or DIFFERENTIATOR
+    if name not in DIFFERENTIATORS:
+        make_differentiator(name, option="the model's differentiator")
+    return LeastSquaresIdentifier(DIFFERENTIATORS[name].for_identification(cutoff, settings.get("window")), cutoff)
+
+
+def validation_options(meta: dict, model) -> dict:
+    """What ``identify --validate`` ran a written model with besides rho, rebuilt from its artefact.
+
+    The same as :attr:`Identification.model_options` of the identification that wrote it:
+    its inner loop and clamp; after a refinement, also the refined (or given) delay beyond
+    the logs' own ``--delay`` shift and the refined (or given) pendulum zero.
+
+    Parameters
+    ----------
+    meta : dict
+        The ``rip.rho/1`` artefact's meta (:meth:`Identification.meta`).
+    model : rip_cli.verify.plants.IdentifiedModel
+        The artefact as loaded (its total ``delay`` and ``feedback``).
+
+    Returns
+    -------
+    dict of keyword arguments of :func:`rip_cli.identify.refine.validate`.
+    """
+    settings = meta.get("identifier") or {}
+    refine = settings.get("refine")
+    if not isinstance(refine, dict):
+        return {"feedback": model.feedback, "v_max": (settings.get("least_squares") or {}).get("v_max")}
+    read = float((meta.get("log_options") or {}).get("delay") or 0)
+    delay = float(model.delay) - read if model.delay is not None else float(refine.get("delay") or 0.0)
+    offset = meta.get("beta_offset")
+    refined = isinstance(offset, dict) and offset.get("source") == "refine"
+    beta_offset = float(offset["value"]) if refined else float(refine.get("beta_offset") or 0.0)
+    return {"delay": delay, "beta_offset": beta_offset, "feedback": model.feedback, "v_max": refine.get("v_max")}
+
+
+def read_identified_logs(model_path, paths: Sequence[str]):
+    """Logs read exactly as ``rip identify`` read them for the model at ``model_path``.
+
+    Returns
+    -------
+    segments : list of Segment
+    identifier : LeastSquaresIdentifier
+        With the settings ``identify`` used (:func:`identifier_from_meta`).
+    warnings : list of str
+        Logs that are not among the model's inputs (by sha256).
+    """
+    meta = load_artefact(model_path, "rip.rho/1").meta
+    known = {entry.get("sha256") for entry in meta.get("inputs", [])}
+    stored = meta.get("log_options") or {}
+    options = LogOptions(**{k: v for k, v in stored.items() if k in LogOptions.__dataclass_fields__}).validate()
+    segments, warnings = [], []
+    for path in expand_log_paths(paths, "log"):
+        data = read_input_bytes(path, "log")
+        if known and sha256_bytes(data) not in known:
+            warnings.append(f"log {path} is not one {model_path} was identified from (its sha256 is not in the model's meta)")
+        segments += read_log(data, f"log {path}", options)
+    return segments, identifier_from_meta(meta), warnings

@@ -1,0 +1,746 @@
+"""Least-squares identification of rho from encoder logs: the notes' (9-8)…(9-13).
+
+The method of the notes, made to hold on quantized logs:
+
+1. **Derivatives.** Per segment, a smoothing differentiator (Savitzky–Golay by default,
+   its window chosen from the sample time and the encoder step, see
+   :meth:`~rip_cli.identify.differentiate.SavitzkyGolay.for_encoder`) estimates ``beta``,
+   ``alpha_dot``, ``beta_dot``, ``alpha_ddot``, ``beta_ddot``. The samples within its
+   edge, where the estimate is not valid, are dropped.
+2. **Regressors.** ``E`` and ``G`` of (9-8)/(9-10), ``H`` of (9-9)/(9-11), and ``F`` in
+   two parts (its ``rho2`` and its ``rho3`` terms) so it can be formed once regression
+   1 has given those two, all sample by sample. The voltage is held over
+   ``[t_k, t_k + dt)``, so the value that belongs to ``t_k`` is the half-sample shift
+   ``(v[k-1] + v[k]) / 2``.
+3. **One filter on every column.** Each regressor and target, the voltage included,
+   passes through the same zero-phase low-pass (Butterworth, 3 Hz by default). (9-8)
+   and (9-9) are linear in rho, so the filtered columns satisfy them exactly, at every
+   sample, the ends included (each pass starts from rest: one linear map, no padding).
+   What the filter removes is the encoder noise the differentiator lets through, which
+   would otherwise sit in the regressors and bias rho1, rho4 and rho6 towards zero
+   (errors in variables); a differentiator alone cannot do it without also distorting
+   the products of its estimates that the regressors are made of.
+4. **Regression 1** for ``(rho2, rho3, rho5, rho7)`` from (9-10), then ``F`` from (9-9)
+   with those estimates, then **regression 2** for ``(rho1, rho4, rho6)``. Segments and
+   logs are pooled.
+
+Uncertainty: the filtered residuals are correlated over about ``1 / cutoff``, so the
+covariance is a sandwich with a Newey–West (Bartlett) estimate of the score covariance,
+summed over segments. Regression 2's covariance includes, to first order, regression
+1's uncertainty entering ``F`` and the correlation of the two equations' residuals: with
+``a - a0 ≈ A1 G'e1`` and ``b - b0 ≈ A2 H'e2 + J (a - a0)``, ``J = A2 H' dF/da``, the
+joint covariance of ``(a, b)`` is ``T S T'`` with ``T = [[A1, 0], [J A1, A2]]`` and ``S``
+the HAC covariance of the stacked scores ``[G e1, H e2]``. Modelling errors (filter
+mismatch on the nonlinear products) are not in it.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+from scipy.signal import butter, sosfilt
+
+from rip_cli.core.defaults import FILTER_CUTOFF_HZ, FILTER_ORDER, VELOCITY_CUTOFF_HZ
+from rip_cli.core.errors import EstimationError, InputError
+from rip_cli.core.options import FEEDBACK_VELOCITY_CUTOFF
+from rip_cli.core.params import Estimator
+from rip_cli.core.validation import check_segments
+from rip_cli.identify.differentiate import Differentiator, SavitzkyGolay, encoder_step, make_differentiator
+from rip_cli.identify.regression import hac_covariance, name_list, r_squared, solve_regression
+from rip_cli.loop.feedback import REFERENCES, Feedback, controller_estimate, settle_samples
+from rip_cli.plant.model import RHO_NAMES, consistency_problems
+
+#: Newey–West lag in units of ``1 / cutoff``: the filtered residuals decorrelate within it.
+HAC_LAG_PERIODS = 2.0
+#: Rows a segment must keep after the differentiator's edges to be used.
+MIN_ROWS = 64
+#: Relative standard error above which a parameter is reported as poorly determined
+#: (rho5, the pendulum's small damping, is allowed more, as the known-answer tests allow it more error).
+REL_STD_WARN = {"rho5": 0.10}
+REL_STD_WARN_DEFAULT = 0.02
+#: Below this R² an equation is reported as not explaining the data.
+R2_WARN = 0.95
+#: Largest residual pendulum zero offset corrected [rad]; beyond it --beta-offset is wrong.
+MAX_BETA_OFFSET = 0.3
+Z95 = 1.959963984540054
+
+# Column layout of the per-sample table, shared by both regressions.
+_E = 0
+_G = slice(1, 5)  # g2, g3, g5, g7
+_F2, _F3 = 5, 6  # the rho2 and rho3 parts of F
+_H = slice(7, 10)  # h1, h4, h6
+_G8 = 10  # cos(beta): the pendulum zero's regressor (coefficient rho7 * beta_offset)
+_FB = slice(11, 15)  # e = x_hat - x_ref of a feedback, half-sample shifted like v
+_ONE = 15  # a constant (the feedback's voltage offset)
+_G_NAMES = ("cos(beta)*alpha_ddot", "alpha_dot^2*sin(beta)*cos(beta)", "-beta_dot", "sin(beta)", "cos(beta)")
+_H_NAMES = ("-alpha_ddot", "-alpha_dot", "v")
+_FB_NAMES = ("-(alpha - alpha_ref)", "-(beta - beta_ref)", "-alpha_dot (controller's)", "-beta_dot (controller's)",
+             "-1")
+_G_RHO = ("rho2", "rho3", "rho5", "rho7", "rho7*beta_offset")
+_H_RHO = ("rho1", "rho4", "rho6")
+_FB_RHO = ("rho6*k1", "rho6*k2", "rho6*k3", "rho6*k4", "rho6*v0")
+#: Most Gauss-Newton passes of the pendulum-zero estimate, and the step that ends them [rad].
+OFFSET_ITERATIONS = 6
+OFFSET_TOL = 1e-7
+
+
+def regressor_table(seg, differentiator: Differentiator, beta_shift: float = 0.0,
+                    feedback: "Feedback | str | None" = None,
+                    velocity_cutoff: float = VELOCITY_CUTOFF_HZ, v_max: float | None = None,
+                    guess: "Feedback | None" = None, feedback_delay: int = 0, derivatives=None) -> np.ndarray:
+    """Per-sample targets and regressors of (9-8) and (9-9) for one segment, unfiltered.
+
+    Parameters
+    ----------
+    seg : rip_cli.identify.logs.Segment
+    differentiator : Differentiator
+    beta_shift : float
+        Added to the logged beta before the model's terms are formed [rad] (the pendulum
+        zero's correction); the feedback error is formed from the logged beta, as the
+        controller saw it.
+    feedback : Feedback, "upright", "hanging" or None
+        A known feedback: ``h6`` becomes the voltage the motor saw,
+        ``v - K (x_hat - x_ref) - v0``. A reference name: the error columns
+        ``e = x_hat - x_ref`` (and a constant) are appended for an estimated feedback.
+        ``x_hat`` is :func:`rip_cli.loop.feedback.controller_estimate` (what the controller
+        computed from the same readings).
+    velocity_cutoff : float
+        Cut-off of that controller's velocity filter [Hz].
+    v_max : float, optional
+        The amplifier's clamp [V]: a known feedback's voltage is clamped to it; with an
+        estimated one and a current estimate ``guess``, the samples ``guess`` puts in
+        saturation get ``±v_max`` in ``h6`` and zeros in the error columns (their
+        feedback did not reach the motor).
+    feedback_delay : int
+        Samples the segment's voltage was shifted by (``--delay``): the feedback that
+        reached the motor with the command of sample ``k`` was computed from the state at
+        ``k - feedback_delay``. Its first ``feedback_delay`` rows are then not valid.
+    derivatives : tuple of 3 ndarray (n, 2), optional
+        ``differentiator``'s orders 0, 1, 2 of the angles, when already computed.
+
+    Returns
+    -------
+    ndarray, shape (n - 2 * edge, 11) or (n - 2 * edge, 16)
+        Columns ``E, g2, g3, g5, g7, F_rho2, F_rho3, h1, h4, h6, g8`` where
+        ``F = rho2 * F_rho2 + rho3 * F_rho3`` and ``g8 = cos(beta)``, then (estimated
+        feedback) ``e1…e4, 1``; the samples within the differentiator's edge are dropped.
+    """
+    dt = seg.dt
+    if derivatives is None:
+        derivatives = tuple(differentiator.d(seg.angles, dt, order) for order in range(3))
+    q, qd, qdd = derivatives
+    v = np.asarray(seg.v, dtype=float)
+    error = None
+    if feedback is not None:
+        x_hat = controller_estimate(seg.alpha, seg.beta, dt, velocity_cutoff)
+        if feedback_delay:
+            x_hat = np.concatenate([np.repeat(x_hat[:1], feedback_delay, axis=0), x_hat[:-feedback_delay]])
+        if isinstance(feedback, Feedback):
+            # The motor saw the excitation less the feedback: that is the input of (9-6).
+            v = feedback.applied(v, x_hat)
+            if v_max is not None:
+                v = np.clip(v, -v_max, v_max)
+        else:
+            error = Feedback(np.zeros(4), about=feedback).error(x_hat)
+            one = np.ones_like(v)
+            if v_max is not None and guess is not None:
+                u = guess.applied(v, x_hat)
+                clamped = np.abs(u) >= v_max
+                v = np.where(clamped, np.clip(u, -v_max, v_max), v)
+                error = np.where(clamped[:, None], 0.0, error)
+                one = np.where(clamped, 0.0, one)
+            error = np.concatenate([error, one[:, None]], axis=1)
+    # Zero-order hold: v[k] acts over [t_k, t_k + dt); centred on t_k is the mean of
+    # the samples either side.
+    v_mid = np.concatenate([v[:1], 0.5 * (v[1:] + v[:-1])])
+    edge = max(1, differentiator.edge(dt))
+    keep = slice(edge, len(seg) - edge)
+    beta = q[keep, 1] + beta_shift
+    ad, bd = qd[keep, 0], qd[keep, 1]
+    add, bdd = qdd[keep, 0], qdd[keep, 1]
+    s, c = np.sin(beta), np.cos(beta)
+    sc = s * c
+    columns = [
+        bdd,  # E
+        c * add,  # g2
+        ad * ad * sc,  # g3
+        -bd,  # g5
+        s,  # g7
+        bd * bd * s - c * bdd,  # F, rho2 part
+        s * s * add + 2.0 * ad * bd * sc,  # F, rho3 part
+        -add,  # h1
+        -ad,  # h4
+        v_mid[keep],  # h6
+        c,  # g8
+    ]
+    if error is not None:
+        e_mid = np.concatenate([error[:1], 0.5 * (error[1:] + error[:-1])])[keep]
+        columns += [e_mid[:, j] for j in range(5)]
+    return np.stack(columns, axis=-1)
+
+
+def lowpass(x: np.ndarray, dt: float, cutoff_hz: float, order: int = FILTER_ORDER) -> np.ndarray:
+    """Zero-phase Butterworth low-pass along time (axis 0), the same on every column.
+
+    Forward then backward, each pass started from rest (zero state, no padding), so the
+    filter is one linear map of the samples with no sample weighted more than the
+    filter's own gain. (``sosfiltfilt`` pads by reflecting about the end samples and
+    starts from their steady state, which doubles the weight of the first and last
+    sample: on noisy derivative estimates that made the filtered rows at the ends as
+    noisy as unfiltered ones, and biased the fit.)
+    """
+    sos = _butter_sos(order, cutoff_hz / (0.5 / dt)).copy()  # sosfilt wants a writable array
+    forward = sosfilt(sos, x, axis=0)
+    return sosfilt(sos, forward[::-1], axis=0)[::-1]
+
+
+@functools.lru_cache(maxsize=64)
+def _butter_sos(order: int, normalized_cutoff: float) -> np.ndarray:
+    """The Butterworth sections of :func:`lowpass` (designed once per setting)."""
+    return butter(order, normalized_cutoff, output="sos")
+
+
+class LeastSquaresIdentifier(Estimator):
+    """The notes' two-stage least squares (9-8)…(9-13) on pooled segments.
+
+    Parameters
+    ----------
+    differentiator : Differentiator, optional
+        Used on every segment. Default: a Savitzky–Golay filter per segment, its window
+        from the segment's sample time and encoder step
+        (:meth:`SavitzkyGolay.for_encoder`, passband twice ``cutoff_hz``).
+    cutoff_hz : float
+        Cut-off of the zero-phase Butterworth low-pass applied to every regressor and
+        target [Hz].
+    filter_order : int
+        Order of that low-pass.
+    hold_rho3 : float, optional
+        rho3 given, not estimated (logs that never leave the top cannot show its
+        ``sin(beta)^2`` term): (9-10) is solved for ``rho2, rho5, rho7`` alone.
+
+    Attributes
+    ----------
+    rho_ : ndarray, shape (7,)
+        rho1…rho7.
+    rho_cov_ : ndarray, shape (7, 7)
+        Their covariance (see the module docstring).
+    std_ : ndarray, shape (7,)
+        Standard errors.
+    ci95_ : ndarray, shape (7, 2)
+        95 % intervals (normal, ``rho ± 1.96 std``).
+    r2_ : dict
+        R² of each filtered regression: ``E`` (9-10), ``F`` (9-11).
+    cond_ : dict
+        Condition numbers of ``G`` and ``H`` with unit-RMS columns (a measure of
+        collinearity independent of units); ``cond_raw_`` the unscaled ones.
+    samples_ : int
+        Samples used (after the differentiator's edges).
+    segments_ : list of str
+        Names of the segments used.
+    consistent_ : bool
+        ``rho_`` is a physical pendulum (:func:`rip_cli.plant.model.consistency_problems`).
+    problems_ : list of str
+        What breaks physical consistency.
+    warnings_ : list of str
+        What a user should do about the data (each says what to change).
+    feedback_mode_ : None, "known" or "estimated"
+        The feedback of the arm equation.
+    """
+
+    def __init__(self, differentiator: Differentiator | None = None, cutoff_hz: float = FILTER_CUTOFF_HZ,
+                 filter_order: int = FILTER_ORDER, feedback: Feedback | None = None,
+                 estimate_feedback: bool = False, feedback_about: str = "upright",
+                 velocity_cutoff: float = VELOCITY_CUTOFF_HZ, fit_beta_offset: bool = True,
+                 v_max: float | None = None, feedback_delay: int = 0, hold_rho3: float | None = None):
+        self.differentiator = differentiator
+        self.cutoff_hz = cutoff_hz
+        self.filter_order = filter_order
+        self.feedback = feedback
+        self.estimate_feedback = estimate_feedback
+        self.feedback_about = feedback_about
+        self.velocity_cutoff = velocity_cutoff
+        self.fit_beta_offset = fit_beta_offset
+        self.v_max = v_max
+        self.feedback_delay = feedback_delay
+        self.hold_rho3 = hold_rho3
+
+    def _feedback_argument(self):
+        """What :func:`regressor_table` is given: the known Feedback, a reference name, or None."""
+        if self.estimate_feedback:
+            return self.feedback_about
+        return self.feedback
+
+    @classmethod
+    def from_params(cls, params: dict) -> "LeastSquaresIdentifier":
+        """The identifier whose :func:`~rip_cli.core.params.json_params` are ``params`` (an artefact's meta)."""
+        params = dict(params)
+        diff = params.pop("differentiator", None)
+        if isinstance(diff, dict):
+            settings = {k: v for k, v in diff.items() if k != "name"}
+            diff = make_differentiator(str(diff.get("name")), option="the model's differentiator", **settings)
+        known = {k: v for k, v in params.items() if k in (
+            "cutoff_hz", "filter_order", "estimate_feedback", "feedback_about", "velocity_cutoff", "fit_beta_offset",
+            "v_max", "feedback_delay", "hold_rho3")}
+        feedback = params.get("feedback")
+        if isinstance(feedback, dict):
+            feedback = Feedback(feedback["K"], about=feedback.get("about", "upright"), v0=feedback.get("v0", 0.0))
+        return cls(differentiator=diff, feedback=feedback if isinstance(feedback, Feedback) else None, **known)
+
+    # ----------------------------------------------------------------------------------
+
+    def _differentiator_for(self, seg) -> Differentiator:
+        if self.differentiator is not None:
+            return self.differentiator
+        steps = []
+        for known, signal in ((getattr(seg, "alpha_step", None), seg.alpha), (getattr(seg, "beta_step", None), seg.beta)):
+            steps.append(known if known else encoder_step(signal))
+        return SavitzkyGolay.for_encoder(seg.dt, max(steps), passband_hz=2.0 * self.cutoff_hz)
+
+    def check(self) -> "LeastSquaresIdentifier":
+        """Refuse settings the fit cannot use, naming the option (:class:`InputError`); ``self`` when fine."""
+        if not (isinstance(self.cutoff_hz, (int, float)) and math.isfinite(self.cutoff_hz) and self.cutoff_hz > 0):
+            raise InputError(f"the filter cut-off must be a positive frequency in Hz, got {self.cutoff_hz!r}")
+        if isinstance(self.filter_order, bool) or not isinstance(self.filter_order, int) or not 1 <= self.filter_order <= 12:
+            raise InputError(f"the filter order must be a whole number 1…12, got {self.filter_order!r}")
+        if self.differentiator is not None and not isinstance(self.differentiator, Differentiator):
+            raise InputError(f"differentiator must be a rip Differentiator, got {type(self.differentiator).__name__}")
+        if self.feedback is not None and not isinstance(self.feedback, Feedback):
+            raise InputError(f"feedback must be a rip Feedback, got {type(self.feedback).__name__}")
+        if self.feedback is not None and self.estimate_feedback:
+            raise InputError("--feedback gives a known feedback and --estimate-feedback estimates one; give one of them")
+        if self.feedback_about not in REFERENCES:
+            raise InputError(f"--feedback-about must be one of {', '.join(REFERENCES)}, got {self.feedback_about!r}")
+        FEEDBACK_VELOCITY_CUTOFF.check(self.velocity_cutoff)
+        if self.v_max is not None and not (math.isfinite(self.v_max) and self.v_max > 0):
+            raise InputError(f"--v-max must be a positive voltage, got {self.v_max:g}")
+        return self
+
+    def _check_settings(self, segments) -> list:
+        self.check()
+        segments = check_segments(segments, "identify")
+        for seg in segments:
+            nyquist = 0.5 / seg.dt
+            if not self.cutoff_hz < 0.8 * nyquist:
+                raise InputError(
+                    f"{seg.name}: the filter cut-off {self.cutoff_hz:g} Hz must lie well below the Nyquist "
+                    f"frequency {nyquist:g} Hz of its sample time {seg.dt:g} s; lower --filter-cutoff"
+                )
+        return segments
+
+    def fit(self, segments, instruments=None, cache: dict | None = None) -> "LeastSquaresIdentifier":
+        """Estimate rho from segments (``rip_cli.identify.logs.Segment``), pooled.
+
+        ``instruments`` (segments aligned one to one with ``segments``, the same lengths)
+        make both regressions instrumental-variable ones: the instruments' regressors,
+        formed the same way, stand in for the data's in the normal equations (see
+        :mod:`rip_cli.identify.instruments`). ``cache`` keeps the data's derivatives between fits.
+
+        Raises
+        ------
+        InputError
+            No segment long enough for the differentiator and the filter.
+        EstimationError
+            The data cannot determine rho: the arm or the pendulum never moved, the
+            voltage is zero, or the regressors are collinear.
+        """
+        segments = self._check_settings(segments)
+        fb = self._feedback_argument()
+        mode = "estimated" if self.estimate_feedback else ("known" if self.feedback is not None else None)
+        g_cols = [1, 2, 3, 4, _G8] if self.fit_beta_offset else [1, 2, 3, 4]
+        p1 = len(g_cols)
+        shift, step, offset_note = 0.0, 0.0, None
+        saturating = mode == "estimated" and self.v_max is not None
+        guess = None
+        # The pendulum zero: beta = logged + d, sin(beta) ~ sin + d cos, so cos(beta) with
+        # coefficient rho7 d joins (9-10). Gauss-Newton on d: refit with the corrected
+        # beta until the step vanishes (the other terms' O(d) changes then vanish too).
+        # An estimated feedback under a clamped amplifier: the samples the current
+        # estimate puts in saturation see +-v_max, not the feedback; refit until it settles.
+        passes = OFFSET_ITERATIONS if (self.fit_beta_offset or saturating) else 1
+        cache = {} if cache is None else cache
+        for iteration in range(passes):
+            blocks, used, settings, warnings, _ = self._filtered_tables(segments, shift, fb, guess, cache)
+            if iteration == 0:
+                self._check_motion(used)
+            X = np.concatenate(blocks)
+            G, E = X[:, g_cols], X[:, _E]
+            ZX = X if instruments is None else np.concatenate(
+                self._instrument_tables(segments, used, instruments, shift, cache))
+            ZG, ZH = ZX[:, g_cols], ZX[:, _H]
+            g_names = [_G_NAMES[i - 1] if i != _G8 else _G_NAMES[4] for i in g_cols]
+            if self.hold_rho3 is None:
+                a, A1, cond_G, cond_G_raw = solve_regression(G, E, g_names, _G_RHO[:p1], None if instruments is None else ZG)
+            else:
+                # rho3 given (a pendulum that never left the top cannot show it): its
+                # term moves to the target, and its coefficient has no variance.
+                rest = [j for j in range(p1) if j != 1]
+                a, A1, cond_G, cond_G_raw = solve_regression(G[:, rest], E - self.hold_rho3 * G[:, 1], [g_names[j] for j in rest],
+                                                   [_G_RHO[j] for j in rest], None if instruments is None else ZG[:, rest])
+                a = np.insert(a, 1, self.hold_rho3)
+                A1 = np.insert(np.insert(A1, 1, 0.0, axis=0), 1, 0.0, axis=1)
+            Phi = X[:, [_F2, _F3]]
+            F = Phi @ a[:2]
+            H = X[:, _H]
+            h_names, h_rho = list(_H_NAMES), list(_H_RHO)
+            if mode == "estimated":
+                H = np.concatenate([H, -X[:, _FB], -X[:, _ONE:_ONE + 1]], axis=1)
+                h_names += list(_FB_NAMES)
+                h_rho += list(_FB_RHO)
+            b, A2, cond_H, cond_H_raw = solve_regression(H, F, h_names, h_rho, None if instruments is None else ZH)
+            settled = True
+            if saturating:
+                new_guess = Feedback(b[3:7] / b[2], about=self.feedback_about, v0=float(b[7] / b[2]))
+                settled = guess is not None and np.allclose(
+                    np.append(new_guess.K, new_guess.v0), np.append(guess.K, guess.v0), rtol=1e-6, atol=1e-9)
+                guess = new_guess
+            if self.fit_beta_offset and offset_note is None:
+                step = a[4] / a[3] if a[3] != 0 else 0.0
+                if not (abs(shift + step) <= MAX_BETA_OFFSET):
+                    offset_note = (
+                        f"the pendulum equation puts beta's zero {shift + step:+.3g} rad off, beyond the "
+                        f"{MAX_BETA_OFFSET:g} rad a residual offset can be; not corrected (check --beta-offset)"
+                    )
+                elif abs(step) >= OFFSET_TOL:
+                    shift += step
+                    settled = False
+            if settled:
+                break
+        e1 = E - G @ a
+        e2 = F - H @ b
+        p2 = H.shape[1]
+
+        # The filtered residuals decorrelate over a few 1 / cutoff: the same time at any rate.
+        lags = [int(math.ceil(HAC_LAG_PERIODS / (self.cutoff_hz * seg.dt))) for seg in used]
+        bounds = np.cumsum([0] + [len(block) for block in blocks])
+        if instruments is None:
+            ZG, ZH = G, H
+        scores = [
+            np.concatenate([ZG[i:j] * e1[i:j, None], ZH[i:j] * e2[i:j, None]], axis=1)
+            for i, j in zip(bounds[:-1], bounds[1:])
+        ]
+        S = hac_covariance(scores, lags)
+        J = A2 @ (ZH.T @ Phi)  # d b / d (rho2, rho3)
+        T = np.zeros((p1 + p2, p1 + p2))
+        T[:p1, :p1] = A1
+        T[p1:, :p1] = J @ A1[:2, :]
+        T[p1:, p1:] = A2
+        cov_theta = T @ S @ T.T
+        theta = np.concatenate([a, b])
+
+        # rho (7,) as a linear map M of theta = (a, b); rho4 is the identifiable arm
+        # damping rho4 + rho6 k3 when the feedback is estimated.
+        M = np.zeros((7, p1 + p2))
+        for row, col in ((0, p1), (1, 0), (2, 1), (3, p1 + 1), (4, 2), (5, p1 + 2), (6, 3)):
+            M[row, col] = 1.0
+        if mode == "estimated":
+            M[3, p1 + 5] = 1.0
+        self.rho_ = M @ theta
+        self.rho_cov_ = M @ cov_theta @ M.T
+        self.std_ = np.sqrt(np.clip(np.diag(self.rho_cov_), 0.0, None))
+        self.ci95_ = np.stack([self.rho_ - Z95 * self.std_, self.rho_ + Z95 * self.std_], axis=-1)
+
+        if self.fit_beta_offset:
+            # The last pass's own step (below OFFSET_TOL when it converged) completes the estimate.
+            grad = np.zeros(p1 + p2)
+            grad[3], grad[4] = -a[4] / a[3] ** 2, 1.0 / a[3]
+            self.beta_offset_ = float(shift + a[4] / a[3]) if a[3] != 0 else float(shift)
+            self.beta_offset_std_ = float(np.sqrt(max(grad @ cov_theta @ grad, 0.0)))
+            self.beta_offset_applied_ = float(shift)
+            self.beta_offset_corrected_ = offset_note is None
+        else:
+            self.beta_offset_ = self.beta_offset_std_ = None
+            self.beta_offset_applied_ = 0.0
+            self.beta_offset_corrected_ = False
+        self.feedback_mode_ = mode
+        if mode == "estimated":
+            rho6 = b[2]
+            c = b[3:]
+            # [k1, k2, k3 := 0, k4, v0] = c / rho6, the alpha_dot gain folded into rho4.
+            values = np.array([c[0], c[1], 0.0, c[3], c[4]]) / rho6
+            D = np.zeros((5, p1 + p2))
+            for out_row, c_index in ((0, 0), (1, 1), (3, 3), (4, 4)):
+                D[out_row, p1 + 3 + c_index] = 1.0 / rho6
+                D[out_row, p1 + 2] = -c[c_index] / rho6**2
+            self.feedback_ = Feedback(values[:4], about=self.feedback_about, v0=float(values[4]),
+                                      cov=D @ cov_theta @ D.T)
+            # Cov(rho, [K, v0]) for the artefact's joint use (draws of plant and loop together).
+            self.feedback_rho_cov_ = D @ cov_theta @ M.T
+        else:
+            self.feedback_ = self.feedback
+            self.feedback_rho_cov_ = None
+        self.instruments_ = instruments is not None
+        self.r2_ = {"E": r_squared(E, e1), "F": r_squared(F, e2)}
+        self.rms_ = {"E": float(np.sqrt(np.mean(e1**2))), "F": float(np.sqrt(np.mean(e2**2)))}
+        self.cond_ = {"G": cond_G, "H": cond_H}
+        self.cond_raw_ = {"G": cond_G_raw, "H": cond_H_raw}
+        self.samples_ = int(X.shape[0])
+        self.segments_ = [seg.name for seg in used]
+        self.hac_lags_ = lags
+        self.hac_lag_s_ = HAC_LAG_PERIODS / self.cutoff_hz
+        self.differentiators_ = settings
+        self.problems_ = consistency_problems(self.rho_)
+        self.consistent_ = not self.problems_
+        self.swing_ = _swing(used)
+        self.warnings_ = warnings + ([offset_note] if offset_note else []) + self._advice()
+        return self
+
+    # ----------------------------------------------------------------------------------
+
+    def _filtered_tables(self, segments, beta_shift: float = 0.0, feedback=None, guess=None, cache=None):
+        """Filtered regressor tables of the segments long enough to use.
+
+        Returns ``(blocks, used, settings, warnings, times)``: one table per used segment
+        (see :func:`regressor_table`), the segments, their differentiators' settings,
+        warnings for the segments skipped, and each table's sample times [s from the
+        segment's start].
+        """
+        warnings: list[str] = []
+        blocks, used, settings, times = [], [], [], []
+        for seg in segments:
+            # The derivatives do not change between the passes of one fit: compute them once.
+            if cache is not None and id(seg) in cache:
+                diff, derivatives = cache[id(seg)]
+            else:
+                diff = self._differentiator_for(seg)
+                derivatives = None
+            edge = max(1, diff.edge(seg.dt))
+            # A controller's velocity filter starts unknown: wait for it to settle.
+            head = 0
+            if feedback is not None:
+                head = max(0, settle_samples(seg.dt, self.velocity_cutoff) + self.feedback_delay - edge)
+            rows = len(seg) - 2 * edge - head
+            if rows < MIN_ROWS:
+                warnings.append(
+                    f"{seg.name}: skipped, {len(seg)} samples leave {max(rows, 0)} after the differentiator's "
+                    f"edges ({edge} at each end){' and the feedback filter start' if head else ''}, fewer than "
+                    f"{MIN_ROWS}; log longer experiments"
+                )
+                continue
+            if derivatives is None:
+                derivatives = tuple(diff.d(seg.angles, seg.dt, order) for order in range(3))
+                if cache is not None:
+                    cache[id(seg)] = (diff, derivatives)
+            table = regressor_table(seg, diff, beta_shift, feedback, self.velocity_cutoff, self.v_max, guess,
+                                    self.feedback_delay, derivatives)[head:]
+            blocks.append(lowpass(table, seg.dt, self.cutoff_hz, self.filter_order))
+            used.append(seg)
+            settings.append(diff.to_dict())
+            times.append((edge + head + np.arange(rows)) * seg.dt)
+        if len(warnings) > 3:
+            # Many short pieces (an experiment split at dropped samples): one line, not a page.
+            shown = "; ".join(w.split(": skipped")[0] for w in warnings[:6])
+            more = f" and {len(warnings) - 6} more" if len(warnings) > 6 else ""
+            warnings = [f"{len(warnings)} experiments or pieces were skipped as too short for the differentiator's "
+                        f"edges{' and the feedback filter start' if feedback is not None else ''} (fewer than "
+                        f"{MIN_ROWS} rows left): {shown}{more}"]
+        if not blocks:
+            names = ", ".join(seg.name for seg in segments[:3]) + (
+                f" and {len(segments) - 3} more" if len(segments) > 3 else "")
+            raise InputError(
+                f"{names}: no experiment is long enough to identify from (each needs at least "
+                f"{MIN_ROWS} samples beyond the differentiator's edges)"
+            )
+        return blocks, used, settings, warnings, times
+
+    def _instrument_tables(self, segments, used, instruments, beta_shift: float, cache) -> list[np.ndarray]:
+        """Filtered regressor tables of the instruments of the ``used`` segments, each with
+        its segment's own differentiator, so that rows align."""
+        twin = {id(seg): inst for seg, inst in zip(segments, instruments)}
+        tables = []
+        for seg in used:
+            inst = twin[id(seg)]
+            diff = cache[id(seg)][0] if cache is not None and id(seg) in cache else self._differentiator_for(seg)
+            table = regressor_table(inst, diff, beta_shift)
+            tables.append(lowpass(table, seg.dt, self.cutoff_hz, self.filter_order))
+        return tables
+
+    def equations(self, segments, rho) -> list[dict]:
+        """Both sides of (9-8) and (9-9) on ``segments``, as the fit sees them, for ``rho``.
+
+        The filtered targets ``E`` (= beta'') and ``F`` against the model's
+        predictions ``G [rho2 rho3 rho5 rho7]`` and ``H [rho1 rho4 rho6]``: what a
+        report plots to show how well a model explains a log.
+
+        Returns
+        -------
+        list of dict, one per segment used
+            ``name``, ``t`` (n,) [s], ``E``, ``E_hat`` (n,) [rad/s^2], ``F``, ``F_hat`` (n,).
+        """
+        segments = self._check_settings(segments)
+        rho = np.asarray(rho, dtype=float).reshape(7)
+        fitted = getattr(self, "feedback_", self.feedback)
+        shift = getattr(self, "beta_offset_applied_", 0.0)
+        blocks, used, _, _, times = self._filtered_tables(segments, shift, fitted)
+        out = []
+        for X, seg, t in zip(blocks, used, times):
+            out.append({
+                "name": seg.name,
+                "t": t,
+                "E": X[:, _E],
+                "E_hat": X[:, _G] @ rho[[1, 2, 4, 6]],
+                "F": X[:, [_F2, _F3]] @ rho[[1, 2]],
+                "F_hat": X[:, _H] @ rho[[0, 3, 5]],
+            })
+        return out
+
+    @staticmethod
+    def _check_motion(segments) -> None:
+        def moved(signal_of, step_of) -> bool:
+            for seg in segments:
+                x = signal_of(seg)
+                step = step_of(seg) or encoder_step(x)
+                if np.ptp(x) > max(3.0 * step, 1e-6):
+                    return True
+            return False
+
+        if not moved(lambda s: s.alpha, lambda s: getattr(s, "alpha_step", None)):
+            raise EstimationError(
+                "the arm never moved (alpha stays within 3 encoder steps in every experiment), so rho1, rho4 "
+                "and rho6 (and rho2, rho3) cannot be estimated; log an experiment in which the motor turns the "
+                "arm, e.g. an open-loop multisine of a few volts"
+            )
+        if not moved(lambda s: s.beta, lambda s: getattr(s, "beta_step", None)):
+            raise EstimationError(
+                "the pendulum never moved (beta stays within 3 encoder steps in every experiment), so rho2, "
+                "rho3, rho5 and rho7 cannot be estimated; check the pendulum is attached and its column is "
+                "right (--beta-col), and excite the arm until the pendulum swings"
+            )
+        if all(not np.any(seg.v) for seg in segments):
+            raise EstimationError(
+                "the voltage is zero in every experiment, so rho6 (the motor gain) cannot be estimated; "
+                "check the voltage column (--v-col) and log a run driven by the motor"
+            )
+
+    def _advice(self) -> list[str]:
+        rho = dict(zip(RHO_NAMES, self.rho_))
+        rel = {name: (s / abs(r) if r != 0 else math.inf) for name, r, s in zip(RHO_NAMES, self.rho_, self.std_)}
+        out: list[str] = []
+        # Sign conventions: a pendulum zeroed hanging flips rho2 and rho7; one encoder
+        # counting the other way flips rho2; a reversed arm flips rho2 and rho6; a
+        # reversed voltage flips rho6 (substitute into (9-6)/(9-7) to see it).
+        if rho["rho7"] < 0:
+            out.append(
+                "rho7 < 0: gravity points the wrong way in this beta, so the pendulum angle is probably zeroed "
+                "hanging down; pass --beta-offset pi (beta must be 0 upright, pi hanging)"
+            )
+        elif rho["rho2"] < 0 and rho["rho6"] < 0:
+            out.append(
+                "rho2 < 0 and rho6 < 0: the arm angle probably counts the other way round; pass --alpha-sign -1"
+            )
+        elif rho["rho2"] < 0:
+            out.append(
+                "rho2 < 0: the pendulum angle probably counts the other way round relative to the arm; "
+                "pass --beta-sign -1"
+            )
+        elif rho["rho6"] < 0:
+            out.append("rho6 < 0: the voltage is probably logged with the opposite sign; pass --v-sign -1")
+        for eq, what in (("E", "pendulum equation (9-10)"), ("F", "arm equation (9-11)")):
+            if self.r2_[eq] < R2_WARN:
+                out.append(
+                    f"the {what} explains only {self.r2_[eq]:.1%} of its filtered target (R² {self.r2_[eq]:.3f}): "
+                    "check the column mapping, beta's zero and sign (beta = 0 upright), the voltage column and "
+                    "the input delay (--delay)"
+                )
+        poor = [name for name in RHO_NAMES if rel[name] > REL_STD_WARN.get(name, REL_STD_WARN_DEFAULT)]
+        # Small swings about hanging: beta'' = -rho7 (beta - pi), so f = sqrt(rho7) / 2 pi.
+        natural = f" (about {math.sqrt(rho['rho7']) / (2 * math.pi):.2g} Hz)" if rho["rho7"] > 0 else ""
+        if "rho3" in poor:
+            if self.swing_ < 1.0:
+                out.append(
+                    f"rho3 is poorly determined (std {_pct(rel['rho3'])} of its value): the pendulum stayed within "
+                    f"{self.swing_:.2f} rad of hanging or upright, and rho3 (the sin² beta term) only shows in wide "
+                    "swings; swing it wider (at least ±1 rad), e.g. a multisine of 5 V over 0.5–3 Hz, around the "
+                    f"pendulum's natural frequency{natural}"
+                )
+            else:
+                out.append(
+                    f"rho3 is poorly determined (std {_pct(rel['rho3'])} of its value) although the pendulum swung "
+                    f"{self.swing_:.2f} rad from rest; log a longer experiment, or several"
+                )
+        for group, what in (
+            (("rho1", "rho4", "rho6"), "the arm's motion does not separate its inertia, damping and motor gain; "
+             "excite the arm over a wider band of frequencies (0.5–5 Hz or more) and a larger amplitude"),
+            (("rho2", "rho5", "rho7"), f"the pendulum did not swing enough; excite it at its natural frequency{natural} "
+             "and include some free swinging (the voltage at 0 for a few seconds)"),
+        ):
+            names = [n for n in group if n in poor]
+            if names:
+                verb = "is" if len(names) == 1 else "are"
+                out.append(
+                    f"{name_list(names, [True] * len(names))} {verb} poorly determined (std "
+                    f"{', '.join(_pct(rel[n]) for n in names)} of the value{'s' if len(names) > 1 else ''}): {what}"
+                )
+        if not self.consistent_:
+            out.append(
+                "the estimate is not a physical pendulum (" + "; ".join(self.problems_) + "); do not design on it"
+            )
+        return out
+
+    # ----------------------------------------------------------------------------------
+
+    def to_dict(self) -> dict:
+        """The ``--json`` object of ``rip identify``.
+
+        Keys of docs/contract.md: ``rho`` and ``std`` (``rho1``…``rho7``), ``samples``, ``fit``,
+        ``consistent``, ``warnings``. Extras: ``method``, ``ci95`` (``[low, high]`` per
+        parameter), ``rho_cov`` (7 x 7), ``segments`` (names used), ``problems``
+        (what breaks consistency) and, in ``fit``: ``r2_E``/``r2_F`` (R² of (9-10) and
+        (9-11)), ``rms_E``/``rms_F`` (their residual RMS, rad/s^2 and the units of F),
+        ``cond_G``/``cond_H`` (unit-RMS columns) and ``*_raw``, ``swing`` (largest
+        distance of beta from hanging or upright [rad]), ``differentiator``,
+        ``filter``, ``hac_lag_s`` (Newey–West window [s]).
+        """
+        named = lambda values: {name: float(v) for name, v in zip(RHO_NAMES, values)}  # noqa: E731
+        return {
+            "method": "least-squares",
+            "rho": named(self.rho_),
+            "std": named(self.std_),
+            "ci95": {name: [float(lo), float(hi)] for name, (lo, hi) in zip(RHO_NAMES, self.ci95_)},
+            "rho_cov": self.rho_cov_.tolist(),
+            "samples": self.samples_,
+            "segments": list(self.segments_),
+            "fit": {
+                "r2_E": self.r2_["E"],
+                "r2_F": self.r2_["F"],
+                "rms_E": self.rms_["E"],
+                "rms_F": self.rms_["F"],
+                "cond_G": self.cond_["G"],
+                "cond_H": self.cond_["H"],
+                "cond_G_raw": self.cond_raw_["G"],
+                "cond_H_raw": self.cond_raw_["H"],
+                "swing": self.swing_,
+                "differentiator": _unique(self.differentiators_),
+                "filter": {"name": "butterworth-zero-phase", "cutoff_hz": float(self.cutoff_hz),
+                           "order": int(self.filter_order)},
+                "hac_lag_s": float(self.hac_lag_s_),
+            },
+            "consistent": bool(self.consistent_),
+            "problems": list(self.problems_),
+            "warnings": list(self.warnings_),
+            "beta_offset": None if self.beta_offset_ is None else {
+                "value": self.beta_offset_, "std": self.beta_offset_std_, "source": "least-squares",
+                "corrected": bool(self.beta_offset_corrected_)},
+        }
+
+
+def _unique(settings: list[dict]):
+    distinct = []
+    for item in settings:
+        if item not in distinct:
+            distinct.append(item)
+    return distinct[0] if len(distinct) == 1 else distinct
+
+
+def _pct(x: float) -> str:
+    return "inf" if not math.isfinite(x) else f"{100 * x:.2g}%"
+
+
+def _swing(segments) -> float:
+    """Largest distance of the pendulum from its nearest rest (hanging or upright) [rad]."""
+    worst = 0.0
+    for seg in segments:
+        b = np.remainder(seg.beta, math.pi)  # 0 and pi are the rests
+        worst = max(worst, float(np.max(np.minimum(b, math.pi - b))))
+    return worst

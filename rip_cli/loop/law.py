@@ -1,0 +1,354 @@
+"""The controller that ran while a log was recorded, as it acted: a linear law on errors.
+
+A lab's controller file (docs/contract.md, "Controller file") describes its law in the
+log's own angles; here it is held in rip's frame, so that one object serves every use:
+
+* rebuilding, from the logged readings, what the controller computed (its errors and
+  filtered rates, and the voltage it commanded);
+* replaying the closed loop on a model, the controller acting on the *simulated*
+  readings with the logged references and feedforward (the refinement's windows and
+  closed-loop validation, through :class:`rip_cli.loop.closed_loop.ClosedLoop`);
+* running in rip's realistic loop for ``rip verify`` (:class:`LawController`).
+
+In rip's frame (``x = [alpha, beta, alpha_dot, beta_dot]``), with ``r`` the references
+(angles, in rip's frame) and ``w`` the voltage added outside the law (feedforward, and
+the logged excitation of a log that holds only that)::
+
+    e_k = y_k - r_k                                  (beta's error wrapped to [-pi, pi))
+    d_k = p d_{k-1} + (1 - p) (e_k - e_{k-1}) / T    (the rates' filter, pole p)
+    u_k = clip(-K . [e_k, d_k] + w_k, -v_max, v_max)
+
+Backward-Euler, matched and Tustin first-order derivative filters are all of this form
+(they differ in ``p`` only; :meth:`rip_cli.loop.controller_file.ControllerSpec.pole`), and so is
+rip's own loop (matched, ``p = exp(-2 pi f_c T)``), so a ``--feedback K`` is one more law.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.signal import lfilter
+
+from rip_cli.core.errors import InputError
+
+TWO_PI = 2.0 * math.pi
+
+
+def wrap(angle):
+    """Angle wrapped to [-pi, pi)."""
+    return np.remainder(np.asarray(angle, dtype=float) + math.pi, TWO_PI) - math.pi
+
+
+def equivalent_cutoff(pole: float, dt: float) -> float:
+    """The cut-off [Hz] of rip's matched filter that has ``pole`` at sample time ``dt``."""
+    if not (0.0 < pole < 1.0):
+        raise InputError(f"a rates' filter pole must lie in (0, 1), got {pole:g}")
+    return -math.log(pole) / (TWO_PI * dt)
+
+
+def filter_rates(e: np.ndarray, pole: float, dt: float, d0=None, e_before=None) -> np.ndarray:
+    """``d_k = p d_{k-1} + (1 - p)(e_k - e_{k-1}) / T`` along axis 0.
+
+    Parameters
+    ----------
+    e : ndarray, shape (n, ...)
+        Errors (unwrapped: their differences are the rates).
+    d0, e_before : ndarray, shape (...), optional
+        The filter's state before sample 0: ``d_{-1}`` (default 0) and ``e_{-1}``
+        (default ``e_0``, a first difference of zero: a controller that starts here).
+
+    Returns
+    -------
+    ndarray, shape of ``e``
+    """
+    e = np.asarray(e, dtype=float)
+    before = e[:1] if e_before is None else np.asarray(e_before, dtype=float)[None]
+    diff = np.diff(np.concatenate([before, e]), axis=0) / dt
+    zi = pole * (np.zeros_like(e[0]) if d0 is None else np.asarray(d0, dtype=float))
+    d, _ = lfilter([1.0 - pole], [1.0, -pole], diff, axis=0, zi=zi[None])
+    return d
+
+
+@dataclass(frozen=True, eq=False)
+class LinearLaw:
+    """A linear law on errors and filtered rates, in rip's frame (see the module).
+
+    Attributes
+    ----------
+    K : ndarray, shape (4,)
+        Gains on ``[e_alpha, e_beta, d_alpha, d_beta]`` [V/rad, V s/rad], ``u = -K . [e, d] + w``.
+    pole : float
+        The rates' filter pole per sample, in (0, 1).
+    dt : float
+        The controller's sample time [s].
+    reference : tuple of 2 (str or float)
+        ``alpha``'s and ``beta``'s references in rip's frame: a number [rad], or a log
+        column, read as ``offset + sign * column`` with ``reference_map``.
+    reference_map : ndarray, shape (2, 2)
+        ``[[sign, offset] for alpha, beta]`` turning a logged reference column into
+        rip's frame (the angles' own mapping).
+    feedforward : str or float
+        Voltage added to the law's output [V, the log's sign]: a log column or a number.
+    v_sign : int
+        rip's voltage = ``v_sign`` * the controller's.
+    v_max : float
+        The amplifier's clamp [V] (``inf``: none).
+    delay : float
+        Samples from reading to voltage (fractional allowed).
+    voltage : str
+        ``"applied"``: the log's voltage column is what the motor saw; ``"excitation"``:
+        only what was added to the law's output (the law is rebuilt from the readings).
+    source : str
+        Where it came from, for messages.
+    """
+
+    K: np.ndarray
+    pole: float
+    dt: float
+    reference: tuple = (0.0, 0.0)
+    reference_map: np.ndarray = field(default_factory=lambda: np.array([[1.0, 0.0], [1.0, 0.0]]))
+    feedforward: object = 0.0
+    v_sign: int = 1
+    v_max: float = math.inf
+    delay: float = 0.0
+    voltage: str = "applied"
+    source: str = "the controller"
+    #: The file gave no ``velocity``: the pole is rip's default until ``rip identify``
+    #: estimates it from the logs (:func:`rip_cli.identify.advice.estimate_law_pole`).
+    pole_estimated: bool = False
+
+    def __post_init__(self):
+        K = np.asarray(self.K, dtype=float).reshape(-1)
+        if K.shape != (4,) or not np.all(np.isfinite(K)):
+            raise InputError(f"{self.source}: the law's gains must be 4 finite numbers, got {K}")
+        object.__setattr__(self, "K", K)
+        if not (0.0 < self.pole < 1.0):
+            raise InputError(f"{self.source}: the rates' filter pole must lie in (0, 1), got {self.pole:g}")
+        if self.voltage not in ("applied", "excitation"):
+            raise InputError(f"{self.source}: voltage must be 'applied' or 'excitation', got {self.voltage!r}")
+
+    # -- building ---------------------------------------------------------------------
+
+    @classmethod
+    def from_spec(cls, spec) -> "LinearLaw":
+        """The law of a :class:`rip_cli.loop.controller_file.ControllerSpec` (the controller file)."""
+        signs = np.array([spec.alpha_sign, spec.beta_sign])
+        reference = []
+        for i, key in enumerate(("alpha", "beta")):
+            value = spec.reference.get(key, 0.0) if isinstance(spec.reference, dict) else 0.0
+            if isinstance(value, str):
+                reference.append(value)
+            else:
+                # A number in the log's frame, mapped as the readings are.
+                reference.append(float(signs[i] * float(value) + (spec.beta_offset if i == 1 else 0.0)))
+        return cls(
+            K=np.asarray(spec.rip_gains(), dtype=float), pole=float(spec.pole(spec.sample_time)),
+            dt=float(spec.sample_time), reference=tuple(reference),
+            reference_map=np.array([[spec.alpha_sign, 0.0], [spec.beta_sign, spec.beta_offset]], dtype=float),
+            feedforward=spec.feedforward, v_sign=int(spec.v_sign), v_max=float(spec.v_max),
+            delay=float(spec.delay), voltage=spec.voltage, source=spec.source or "the controller file",
+            pole_estimated=not getattr(spec, "velocity_given", True),
+        )
+
+    @classmethod
+    def from_feedback(cls, feedback, dt: float, velocity_cutoff: float, v_max: float | None = None,
+                      voltage: str = "excitation") -> "LinearLaw":
+        """``--feedback K``: ``v - K (x_hat - x_ref) - v0`` with rip's filter (the short form)."""
+        x_ref = feedback.x_ref
+        return cls(K=feedback.K, pole=math.exp(-TWO_PI * velocity_cutoff * dt), dt=dt,
+                   reference=(float(x_ref[0]), float(x_ref[1])), feedforward=-float(feedback.v0),
+                   v_max=math.inf if v_max is None else float(v_max), voltage=voltage, source="--feedback")
+
+    def settle_samples(self, tolerance: float = 1e-3) -> int:
+        """Samples after which the rates' filter has forgotten how it was started."""
+        return int(math.ceil(math.log(tolerance) / math.log(self.pole)))
+
+    def columns(self) -> list[str]:
+        """The log columns the law reads (references, feedforward)."""
+        names = [r for r in self.reference if isinstance(r, str)]
+        if isinstance(self.feedforward, str):
+            names.append(self.feedforward)
+        return list(dict.fromkeys(names))
+
+    def to_dict(self) -> dict:
+        """Plain values (identify's JSON ``controller``, the model's meta); :meth:`from_dict` reads them back."""
+        return {"K": [float(k) for k in self.K], "pole": self.pole, "dt": self.dt,
+                "reference": list(self.reference), "reference_map": self.reference_map.tolist(),
+                "feedforward": self.feedforward, "v_sign": self.v_sign,
+                "v_max": self.v_max if math.isfinite(self.v_max) else None, "delay": self.delay,
+                "voltage": self.voltage, "source": self.source, "pole_estimated": self.pole_estimated}
+
+    @classmethod
+    def from_dict(cls, data: dict, where: str = "the model's meta") -> "LinearLaw":
+        """The law :meth:`to_dict` wrote (e.g. into a ``rip.rho/1`` artefact's meta)."""
+        try:
+            v_max = data.get("v_max")
+            return cls(K=data["K"], pole=float(data["pole"]), dt=float(data["dt"]),
+                       reference=tuple(data["reference"]),
+                       reference_map=np.asarray(data.get("reference_map", [[1.0, 0.0], [1.0, 0.0]]), dtype=float),
+                       feedforward=data.get("feedforward", 0.0), v_sign=int(data.get("v_sign", 1)),
+                       v_max=math.inf if v_max is None else float(v_max), delay=float(data.get("delay", 0.0)),
+                       voltage=str(data.get("voltage", "applied")), source=str(data.get("source", where)),
+                       pole_estimated=bool(data.get("pole_estimated", False)))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"{where}: the controller it records is malformed ({exc})") from None
+
+    # -- the signals of a log ---------------------------------------------------------
+
+    def signals(self, seg) -> tuple[np.ndarray, np.ndarray]:
+        """References ``r`` (n, 2) in rip's frame and the added voltage ``w`` (n,) of a segment.
+
+        ``w`` is the feedforward (in rip's sign) plus, for an ``excitation`` log, the
+        logged voltage column (already in rip's sign).
+        """
+        n = len(seg)
+        r = np.empty((n, 2))
+        for i, ref in enumerate(self.reference):
+            if isinstance(ref, str):
+                sign, offset = self.reference_map[i]
+                r[:, i] = offset + sign * _column(seg, ref)
+            else:
+                r[:, i] = ref
+        ff = _column(seg, self.feedforward) if isinstance(self.feedforward, str) else np.full(n, float(self.feedforward))
+        w = self.v_sign * ff
+        if self.voltage == "excitation":
+            w = w + np.asarray(seg.v, dtype=float)
+        return r, w
+
+    def errors(self, seg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What the controller computed from the logged readings: ``(e, d, w)``.
+
+        ``e`` (n, 2) with beta's wrapped, ``d`` (n, 2) the filtered rates (the filter
+        started at sample 0 from rest), ``w`` (n,) the added voltage.
+        """
+        r, w = self.signals(seg)
+        e = seg.angles - r
+        d = filter_rates(e, self.pole, self.dt)
+        e[:, 1] = wrap(e[:, 1])
+        return e, d, w
+
+    def command(self, e, d, w) -> np.ndarray:
+        """``clip(-K . [e, d] + w, ±v_max)``; shapes broadcast over leading axes."""
+        return np.clip(_unclamped(self, e, d) + w, -self.v_max, self.v_max)
+
+    def commanded(self, seg) -> np.ndarray:
+        """The voltage (n,) the controller commanded from the logged readings."""
+        return self.command(*self.errors(seg))
+
+    def replay(self, segments_starts, length: int) -> "LawReplay":
+        """The law's inputs over windows, to replay the closed loop from each start.
+
+        Parameters
+        ----------
+        segments_starts : sequence of (Segment, ndarray of int)
+            Each segment with the samples its windows start at.
+        length : int
+            Samples per window.
+        """
+        r_all, w_all, e_before, d_before = [], [], [], []
+        for seg, starts in segments_starts:
+            r, w = self.signals(seg)
+            e = seg.angles - r
+            d = filter_rates(e, self.pole, self.dt)
+            starts = np.asarray(starts, dtype=int)
+            idx = np.clip(starts[:, None] + np.arange(length)[None, :], 0, len(seg) - 1)
+            r_all.append(np.transpose(r[idx], (1, 0, 2)))
+            w_all.append(w[idx].T)
+            # The filter run over the logged past: its state just before each window.
+            before = np.maximum(starts - 1, 0)
+            e_before.append(e[before])
+            d_before.append(np.where((starts > 0)[:, None], d[before], 0.0))
+        return LawReplay(self, np.concatenate(r_all, axis=1), np.concatenate(w_all, axis=1),
+                         np.concatenate(e_before), np.concatenate(d_before))
+
+
+def _column(seg, name: str) -> np.ndarray:
+    columns = getattr(seg, "columns", None) or {}
+    if name not in columns:
+        raise InputError(f"{seg.name}: the controller reads column {name!r}, which was not read from the log")
+    return np.asarray(columns[name], dtype=float)
+
+
+@dataclass(eq=False)
+class LawReplay:
+    """A law replayed over a batch of windows, as a :class:`rip_cli.loop.closed_loop.Controller`.
+
+    Its inputs are ``r`` (L, W, 2), ``w`` (L, W) and the filter's start; :meth:`take`
+    picks (and repeats) windows for a batch of copies. In the loop it reads the true
+    simulated angles (``reads = "state"``) and runs its own rates' filter on them,
+    started from the logged past, with the logged references and feedforward: the
+    command the controller that ran would have issued.
+    """
+
+    law: LinearLaw
+    r: np.ndarray
+    w: np.ndarray
+    e_before: np.ndarray
+    d_before: np.ndarray
+    n_modes: int = field(default=1, init=False)
+    reads: str = field(default="state", init=False)
+    _filter: tuple | None = field(default=None, init=False, repr=False)
+
+    def take(self, idx, steps: int | None = None) -> "LawReplay":
+        steps = self.r.shape[0] if steps is None else steps
+        return LawReplay(self.law, self.r[:steps, idx], self.w[:steps, idx], self.e_before[idx], self.d_before[idx])
+
+    def initial_mode(self, x_hat):
+        self._filter = (self.e_before.copy(), self.d_before.copy())
+        return np.zeros(x_hat.shape[0], dtype=np.int8)
+
+    def command(self, k: int, x_hat, mode):
+        u, self._filter = _law_step(self.law, x_hat[:, :2] - self.r[k], self._filter, self.w[k])
+        return u, mode
+
+
+@dataclass(eq=False)
+class LawController:
+    """A law as a :class:`rip_cli.loop.closed_loop.Controller` for rip's realistic loop (``rip verify``).
+
+    The loop gives the readings (``x_hat``'s angles); the law runs its own rates'
+    filter on its errors, with references and feedforward zero (a balance test), and
+    returns the command before the amplifier's clamp.
+    """
+
+    law: LinearLaw
+    n_modes: int = field(default=1, init=False)
+    _filter: tuple | None = field(default=None, init=False, repr=False)
+
+    def initial_mode(self, x_hat):
+        self._filter = None
+        return np.zeros(x_hat.shape[0], dtype=np.int8)
+
+    def command(self, k: int, x_hat, mode):
+        law = self.law
+        r = np.array([law.reference[i] if not isinstance(law.reference[i], str)
+                      else law.reference_map[i][1] for i in range(2)])
+        e = x_hat[:, :2] - r
+        if self._filter is None or k == 0:
+            # The controller starts at the first sample: no rate yet.
+            self._filter = (e.copy(), np.zeros_like(e))
+        # References and feedforward are 0; the loop's amplifier clamps at the rig's v_max.
+        u, self._filter = _law_step(law, e, self._filter, 0.0)
+        return u, mode
+
+
+def _law_step(law: LinearLaw, e: np.ndarray, filt: tuple, w):
+    """One sample of ``law`` on the errors ``e`` (n, 2): its command and its filter's next state.
+
+    ``filt`` is ``(e_{k-1}, d_{k-1})``; the rates' filter runs on the unwrapped errors,
+    the law on beta's error wrapped to [-pi, pi).
+    """
+    e_last, d = filt
+    p = law.pole
+    d = p * d + (1.0 - p) * (e - e_last) / law.dt
+    wrapped = e.copy()
+    wrapped[:, 1] = wrap(wrapped[:, 1])
+    return law.command(wrapped, d, w), (e, d)
+
+
+def _unclamped(law: LinearLaw, e, d) -> np.ndarray:
+    K = law.K
+    with np.errstate(over="ignore", invalid="ignore"):
+        return -(K[0] * e[..., 0] + K[1] * e[..., 1] + K[2] * d[..., 0] + K[3] * d[..., 1])

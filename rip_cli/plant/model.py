@@ -1,0 +1,227 @@
+"""The nonlinear model of the notes: (9-1)…(9-7).
+
+Two forms of the same dynamics live here:
+
+* the physical form (9-1)/(9-3): inertia matrix ``M``, Coriolis/centrifugal matrix
+  ``B`` and gravity, from a :class:`~rip_cli.plant.rig.Plant`;
+* the normalized form (9-6)/(9-7) in ``rho``, which is (9-3) divided by ``J1 + phi3``.
+
+State ``x = [alpha, beta, alpha_dot, beta_dot]`` (rad, rad/s), ``beta = 0`` upright,
+input ``u = v_s`` (V). Arrays are laid out with the state last, ``(..., 4)``, so a
+single state, a trajectory ``(n_samples, 4)`` and a batch ``(n_samples, n_plants, 4)``
+all go through the same functions.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+
+
+class Plant(Protocol):
+    """The physical parameters (9-1)…(9-3) read, SI units: what a rig file's
+    :class:`rip_cli.plant.rig.Plant` holds (floats, or arrays of one shape for a batch)."""
+
+    J0: Any
+    J1: Any
+    m1: Any
+    L0: Any
+    l1: Any
+    C0: Any
+    C1: Any
+    k: Any
+    R: Any
+    J_M: Any
+    B_M: Any
+    g: Any
+
+RHO_NAMES = tuple(f"rho{k}" for k in range(1, 8))
+#: rho3 = m1 l1^2 / (J1 + m1 l1^2) of a uniform rod pivoted at its end (J1 = m1 l1^2 / 3):
+#: what rip holds for a rho3 the logs cannot show and nothing else gives.
+UNIFORM_ROD_RHO3 = 0.75
+
+
+def rho_accelerations(r, beta, alpha_dot, beta_dot, u, sin=np.sin, cos=np.cos):
+    """Solve (9-6)/(9-7) for ``(alpha_ddot, beta_ddot)``.
+
+    Written once for both scalars and arrays: pass ``math.sin``/``math.cos`` and
+    floats for the single-run integrator, NumPy arrays (any broadcastable shapes)
+    otherwise.
+
+    Parameters
+    ----------
+    r : sequence of 7
+        ``rho1…rho7``, each a float or an array broadcastable with the state.
+    beta, alpha_dot, beta_dot : float or ndarray
+        Pendulum angle [rad, 0 = upright] and the two rates [rad/s].
+    u : float or ndarray
+        Motor voltage [V].
+
+    Returns
+    -------
+    alpha_ddot, beta_ddot : float or ndarray
+        Accelerations [rad/s^2].
+    """
+    r1, r2, r3, r4, r5, r6, r7 = r
+    s = sin(beta)
+    c = cos(beta)
+    sc = s * c
+    # Normalized inertia matrix [[m11, -q], [-q, 1]] with q = rho2 cos(beta); its
+    # determinant rho1 + rho3 s^2 - rho2^2 c^2 is positive for any physical rho.
+    # Terms are grouped to keep the array operations few: this is the hot loop of
+    # every batch simulation.
+    m11 = r1 + r3 * s * s
+    q = r2 * c
+    f1 = r6 * u - alpha_dot * (r4 + 2.0 * r3 * sc * beta_dot) - r2 * s * beta_dot * beta_dot
+    f2 = (r3 * sc * alpha_dot) * alpha_dot - r5 * beta_dot + r7 * s
+    inv_det = 1.0 / (m11 - q * q)
+    return (f1 + q * f2) * inv_det, (m11 * f2 + q * f1) * inv_det
+
+
+def accelerations(rho, x, u) -> np.ndarray:
+    """Accelerations of the normalized model (9-6)/(9-7).
+
+    Parameters
+    ----------
+    rho : array_like, shape (..., 7)
+    x : array_like, shape (..., 4)
+        ``[alpha, beta, alpha_dot, beta_dot]``.
+    u : array_like, shape (...)
+        Voltage [V].
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+        ``[alpha_ddot, beta_ddot]`` [rad/s^2].
+    """
+    rho = np.asarray(rho, dtype=float)
+    x = np.asarray(x, dtype=float)
+    r = tuple(rho[..., k] for k in range(7))
+    return np.stack(rho_accelerations(r, x[..., 1], x[..., 2], x[..., 3], np.asarray(u, float)), axis=-1)
+
+
+def mass_matrix(plant: Plant, beta) -> np.ndarray:
+    """Inertia matrix ``M(beta)`` of (9-3) (rotor inertia included), shape ``(..., 2, 2)``."""
+    beta = np.asarray(beta, dtype=float)
+    s, c = np.sin(beta), np.cos(beta)
+    m11 = plant.J_M + plant.J0 + plant.m1 * plant.L0**2 + plant.m1 * plant.l1**2 * s**2
+    m12 = -plant.m1 * plant.L0 * plant.l1 * c
+    m22 = plant.J1 + plant.m1 * plant.l1**2 + 0.0 * s
+    m11, m12, m22 = np.broadcast_arrays(m11, m12, m22)
+    return np.stack([np.stack([m11, m12], -1), np.stack([m12, m22], -1)], -2)
+
+
+def coriolis_matrix(plant: Plant, beta, alpha_dot, beta_dot) -> np.ndarray:
+    """Centrifugal/Coriolis matrix ``B`` of (9-1) (no friction), shape ``(..., 2, 2)``.
+
+    With it, ``(1/2) dM/dt - B`` is skew-symmetric, the property the notes state.
+    """
+    beta, alpha_dot, beta_dot = np.broadcast_arrays(*(np.asarray(v, float) for v in (beta, alpha_dot, beta_dot)))
+    s, c = np.sin(beta), np.cos(beta)
+    ml2 = plant.m1 * plant.l1**2
+    mLl = plant.m1 * plant.L0 * plant.l1
+    b11 = ml2 * beta_dot * s * c
+    b12 = ml2 * alpha_dot * s * c + mLl * beta_dot * s
+    b21 = -ml2 * alpha_dot * s * c
+    b22 = 0.0 * s
+    b11, b12, b21, b22 = np.broadcast_arrays(b11, b12, b21, b22)
+    return np.stack([np.stack([b11, b12], -1), np.stack([b21, b22], -1)], -2)
+
+
+def physical_accelerations(plant: Plant, x, u) -> np.ndarray:
+    """Accelerations of (9-3) from the physical parameters, by solving ``M q'' = rhs``.
+
+    Independent of :func:`accelerations` on purpose: tests hold the two equal.
+
+    Parameters
+    ----------
+    plant : Plant
+        Floats, or arrays broadcastable with ``x[..., 0]``.
+    x : array_like, shape (..., 4)
+    u : array_like, shape (...)
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    beta, alpha_dot, beta_dot = x[..., 1], x[..., 2], x[..., 3]
+    qd = np.stack([alpha_dot, beta_dot], axis=-1)
+    M = mass_matrix(plant, beta)
+    Bc = coriolis_matrix(plant, beta, alpha_dot, beta_dot)
+    # (9-3): the motor (9-2) adds (C0 + k^2/R - B_M) to the arm's damping.
+    arm_damping = plant.C0 + plant.k**2 / plant.R - plant.B_M
+    friction = np.stack(np.broadcast_arrays(arm_damping * alpha_dot, plant.C1 * beta_dot), axis=-1)
+    gravity = np.stack(np.broadcast_arrays(0.0 * beta, -plant.m1 * plant.g * plant.l1 * np.sin(beta)), axis=-1)
+    drive = np.stack(np.broadcast_arrays(plant.k / plant.R * u, 0.0 * u), axis=-1)
+    rhs = drive - friction - gravity - np.einsum("...ij,...j->...i", Bc, qd)
+    M, rhs = np.broadcast_arrays(M, rhs[..., None])
+    return np.linalg.solve(M, rhs)[..., 0]
+
+
+def rho_mass_matrix(rho, beta) -> np.ndarray:
+    """Normalized inertia matrix of (9-6)/(9-7), ``[[rho1 + rho3 s^2, -rho2 c], [-rho2 c, 1]]``."""
+    rho = np.asarray(rho, dtype=float)
+    beta = np.asarray(beta, dtype=float)
+    s, c = np.sin(beta), np.cos(beta)
+    m11 = rho[..., 0] + rho[..., 2] * s**2
+    m12 = -rho[..., 1] * c
+    m11, m12 = np.broadcast_arrays(m11, m12)
+    return np.stack([np.stack([m11, m12], -1), np.stack([m12, np.ones_like(m11)], -1)], -2)
+
+
+def consistency_problems(rho) -> list[str]:
+    """What stops ``rho`` (shape (7,)) from being a pendulum; empty when it is one.
+
+    docs/contract.md: the inertia matrix is positive definite for every beta exactly when
+    ``rho1 > rho2^2`` (with ``rho3 >= 0``); damping ``rho4, rho5`` and gains
+    ``rho6, rho7`` are positive on any real rig. In the notes' sign convention
+    ``rho2 = m1 L0 l1 / (J1 + m1 l1^2)`` is positive too: a negative one is a
+    pendulum encoder counting the other way round.
+    """
+    r = np.asarray(rho, dtype=float).reshape(7)
+    problems = []
+    if not np.all(np.isfinite(r)):
+        return ["rho has non-finite entries"]
+    with np.errstate(over="ignore"):  # rho2^2 of an absurd rho2 is inf, not an error
+        r = [np.float64(v) for v in r]
+        r2_squared = r[1] ** 2
+    if not r[0] > r2_squared:
+        problems.append(
+            f"rho1 = {r[0]:.4g} is not above rho2^2 = {r2_squared:.4g}: the inertia matrix is not "
+            "positive definite"
+        )
+    if not r[1] > 0 and r[6] < 0:
+        # beta read pi off flips sin(beta) and cos(beta): rho2 and rho7 change sign together.
+        problems.append(f"rho2 = {r[1]:.4g} and rho7 = {r[6]:.4g} are both negative: the pendulum angle is "
+                        "zeroed hanging down, not upright (beta = 0 upright)")
+    elif not r[1] > 0:
+        problems.append(
+            f"rho2 = {r[1]:.4g} is not positive: the pendulum angle counts the other way round "
+            "relative to the arm (the notes' convention makes rho2 = m1 L0 l1 / (J1 + m1 l1^2) > 0)"
+        )
+    if r[2] < 0:
+        problems.append(f"rho3 = {r[2]:.4g} is negative: the arm inertia would shrink with the swing")
+    for k, what in ((3, "arm damping"), (4, "pendulum damping"), (5, "motor gain"), (6, "gravity term")):
+        if not r[k] > 0:
+            problems.append(f"rho{k + 1} = {r[k]:.4g} is not positive ({what})")
+    return problems
+
+
+def physical_mask(rho) -> np.ndarray:
+    """``(n,)`` bool: which rows of ``rho`` (n, 7) are a pendulum.
+
+    :func:`consistency_problems` for a whole batch (tests hold the two equal): finite,
+    ``rho1 > rho2^2``, ``rho2 > 0``, ``rho3 >= 0``, and ``rho4…rho7 > 0``.
+    """
+    rho = np.atleast_2d(np.asarray(rho, dtype=float))
+    with np.errstate(invalid="ignore", over="ignore"):
+        return (
+            np.all(np.isfinite(rho), axis=1)
+            & (rho[:, 0] > rho[:, 1] ** 2)
+            & (rho[:, 1] > 0)
+            & (rho[:, 2] >= 0)
+            & np.all(rho[:, 3:7] > 0, axis=1)
+        )

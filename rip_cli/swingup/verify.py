@@ -1,0 +1,559 @@
+"""``rip verify --x0 hanging``: the swing-up and catch from the hanging rest, checked on the realistic loop.
+
+:func:`verify_swingup` runs the nominal plant from the hanging rest and a Monte Carlo of
+plants near it, each from its own state near hanging, through the swing-up controller
+(:mod:`rip_cli.loop.swingup_law`) on :class:`~rip_cli.loop.closed_loop.ClosedLoop`, and checks every run
+(:mod:`rip_cli.swingup.checks`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from html import escape
+
+import numpy as np
+
+from rip_cli.core.errors import InputError
+from rip_cli.core.transaction import atomic_write
+from rip_cli.core.validation import check_gains
+from rip_cli.loop.closed_loop import ClosedLoop
+from rip_cli.loop.registry import load_controller_source
+from rip_cli.loop.swingup_law import BALANCE, MODE_NAMES, SwingUpController, SwingUpParams, load_swingup
+from rip_cli.plant.rig import load_rig
+from rip_cli.swingup.checks import (
+    BALANCE_TIME,
+    HANGING,
+    HANGING_SPREAD,
+    SWINGUP_CHECKS,
+    SwingPeaks,
+    SwingUpLimits,
+    SwingUpMetrics,
+    hanging_states,
+    hold_region,
+)
+from rip_cli.verify.balance import lineage_warning
+from rip_cli.verify.engine import Verdict, make_check, set_up, stability_check, success_check, table_checks
+from rip_cli.verify.montecarlo import DEFAULT_CHUNK, IncompleteMonteCarlo, check_chunk_size, clopper_pearson, run_tasks
+from rip_cli.verify.plants import IdentifiedModel
+from rip_cli.verify.plot import plot_format
+
+
+@dataclass
+class SwingUpMonteCarlo:
+    """Plants drawn around the nominal, each swung up from its own state near the hanging rest."""
+
+    source: str
+    spread: float | None
+    seed: int
+    rho: np.ndarray
+    x0: np.ndarray
+    parameter_names: tuple[str, ...]
+    parameters: np.ndarray
+    metrics: SwingUpMetrics
+    limits: SwingUpLimits
+    rejected: int = 0
+
+    @property
+    def passed(self) -> np.ndarray:
+        return self.metrics.passed(self.limits).all(axis=1)
+
+    @property
+    def success_rate(self) -> float:
+        return float(self.passed.mean())
+
+    def worst(self, count: int = 3) -> list[dict]:
+        """The ``count`` plants that failed worst, or came closest to failing."""
+        ratios = self.metrics.ratios(self.limits)
+        order = np.lexsort((-self.metrics.catch_time, -ratios.max(axis=1)))[:count]
+        out = []
+        for i in order:
+            c = int(np.argmax(ratios[i]))
+            entry = {
+                "plant": int(i), "passed": bool(self.passed[i]), "check": SWINGUP_CHECKS[c][0],
+                "x0": self.x0[i].tolist(), **self.metrics.run(int(i)),
+            }
+            if self.source == "physical":
+                entry["factors"] = {k: float(v) for k, v in zip(self.parameter_names, self.parameters[i])}
+            else:
+                entry["rho"] = {k: float(v) for k, v in zip(self.parameter_names, self.parameters[i])}
+            out.append(entry)
+        return out
+
+    def to_dict(self) -> dict:
+        passed = int(self.passed.sum())
+        low, high = clopper_pearson(passed, self.rho.shape[0])
+        caught = self.metrics.catch_time[np.isfinite(self.metrics.catch_time)]
+        failed = ~self.metrics.passed(self.limits)
+        return {
+            "plants": int(self.rho.shape[0]),
+            "source": self.source,
+            "spread": self.spread,
+            "seed": self.seed,
+            "initial_states": {"around": list(HANGING), "uniform_halfwidth": list(HANGING_SPREAD)},
+            "rejected_draws": int(self.rejected),
+            "success_rate": self.success_rate,
+            "success_interval": [low, high],
+            "passed_plants": passed,
+            "failures": {name: int(failed[:, c].sum()) for c, (name, *_) in enumerate(SWINGUP_CHECKS)},
+            "catch_time": {
+                "caught": int(caught.size),
+                "percentiles": {str(q): float(np.percentile(caught, q)) for q in (5, 50, 95)} if caught.size else {},
+                "max": float(caught.max()) if caught.size else None,
+                "histogram": np.histogram(caught, bins=10, range=(0.0, self.limits.catch_time))[0].tolist()
+                if caught.size else [],
+            },
+            "attempts": np.bincount(self.metrics.attempts, minlength=2).tolist(),
+            "diverged_runs": int(self.metrics.diverged.sum()),
+            "worst": self.worst(),
+        }
+
+
+@dataclass
+class SwingUpVerification(Verdict):
+    """A verification from the hanging rest; :meth:`to_dict` is the ``--json`` output."""
+
+    checks: list
+    K: np.ndarray
+    params: SwingUpParams
+    rho: np.ndarray
+    plant: dict
+    x0: np.ndarray
+    limits: SwingUpLimits
+    loop: dict
+    t: np.ndarray
+    x: np.ndarray
+    v: np.ndarray
+    mode: np.ndarray
+    nominal_metrics: SwingUpMetrics
+    region: dict
+    monte_carlo: SwingUpMonteCarlo | None = None
+    envelope: dict | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        passed_runs = self.nominal_metrics.passed(self.limits).all(axis=1)
+        return {
+            **self.verdict_dict(),
+            "mode": "swing-up",
+            "swingup": self.params.to_dict(),
+            "loop": self.loop,
+            "limits": dataclasses.asdict(self.limits),
+            "nominal": [
+                {"x0": self.x0[j].tolist(), "passed": bool(passed_runs[j]), **self.nominal_metrics.run(j)}
+                for j in range(self.x0.shape[0])
+            ],
+            "catch_region": self.region,
+            "monte_carlo": None if self.monte_carlo is None else self.monte_carlo.to_dict(),
+            "warnings": list(self.warnings),
+        }
+
+
+def verify_swingup(
+    K,
+    params: SwingUpParams,
+    design_rho,
+    rig,
+    model=None,
+    *,
+    x0=None,
+    duration: float | None = None,
+    velocity_cutoff: float | None = None,
+    limits: SwingUpLimits | None = None,
+    monte_carlo: int = 0,
+    spread: float | None = None,
+    seed: int = 0,
+    gains_dt: float | None = None,
+    gains_delay: int | None = None,
+    substeps: int | None = None,
+    quantized: bool = True,
+    noise_std: float = 0.0,
+    progress=None,
+    chunk_size: int = DEFAULT_CHUNK,
+    executor=None,
+) -> SwingUpVerification:
+    """Swing up from the hanging rest on the realistic loop, and check the whole experiment.
+
+    Parameters
+    ----------
+    K : (1, 4) balance gain.
+    params : SwingUpParams
+    design_rho : (7,) the model the controller was designed from (and inverts).
+    rig : Rig with sensors and actuator; its plant is the nominal one unless ``model``.
+    model : plants.IdentifiedModel, optional; Monte Carlo then draws from its ``rho_cov``.
+    x0 : (n, 4), optional; default the exact hanging rest.
+    duration : s; default ``limits.catch_time + BALANCE_TIME``.
+    limits : SwingUpLimits
+    monte_carlo : plants drawn around the nominal, each from its own state near hanging.
+    spread : ±fraction of each physical parameter (default :data:`~rip_cli.core.defaults.SPREAD`; ignored with ``model``).
+    seed : seeds the draws, the initial states and any noise.
+    gains_dt, gains_delay : what the gains were designed for (:func:`rip_cli.loop.closed_loop.gains_timing`).
+    substeps, quantized, noise_std, velocity_cutoff, progress : as in :class:`~rip_cli.loop.closed_loop.ClosedLoop`.
+    chunk_size : Monte Carlo plants per chunk, a multiple of :data:`~rip_cli.verify.montecarlo.BLOCK`
+        (the first chunk also runs the nominal states). Without encoder noise any chunk
+        size gives the same checks; the plot's envelope is over the first chunk's plants.
+    executor : runs the chunks (:func:`rip_cli.verify.montecarlo.run`'s executors: in this
+        process by default, or :class:`rip_cli.verify.distributed.DaskExecutor`).
+
+    Returns
+    -------
+    SwingUpVerification
+        Checks (SWINGUP_CHECKS on the nominal runs, ``catch_region``,
+        ``discrete_stability``, ``monte_carlo_success``), the nominal traces with their
+        mode, and the Monte Carlo envelope.
+    """
+    K = check_gains(K)
+    limits = (limits or SwingUpLimits()).resolved(params)
+    duration = limits.catch_time + BALANCE_TIME if duration is None else duration
+    setup = set_up(rig, model, SwingUpController(K, params, design_rho), duration=duration,
+                   monte_carlo=monte_carlo, spread=spread, seed=seed, velocity_cutoff=velocity_cutoff,
+                   gains_dt=gains_dt, gains_delay=gains_delay, substeps=substeps, quantized=quantized,
+                   noise_std=noise_std)
+    loop, n, rho, warnings = setup.loop, setup.n, setup.rho, setup.warnings
+    dt, actuator = loop.dt, loop.actuator
+    limits.validate((n - 1) * dt)
+    x0 = np.atleast_2d(np.asarray(HANGING if x0 is None else x0, dtype=float))
+    if x0.shape[1] != 4 or not np.all(np.isfinite(x0)):
+        raise InputError(f"--x0: expected states of 4 finite numbers, got shape {x0.shape}")
+    if not math.isfinite(actuator.v_max):
+        warnings.append("the rig's actuator has no v_max: the swing-up runs without a voltage limit")
+
+    # The swing-up's plants are drawn in one stream and start from their own states near
+    # hanging (a second stream); its chunks carry them (swingup_chunks).
+    draws = setup.plants.draws
+    mc_rho, mc_x0, parameters, rejected = np.zeros((0, 7)), np.zeros((0, 4)), np.zeros((0, 0)), 0
+    if draws is not None:
+        mc_rho, parameters, _, rejected = draws.draw(setup.monte_carlo, np.random.default_rng(setup.seeds.draws))
+        mc_x0 = hanging_states(setup.monte_carlo, np.random.default_rng(setup.seeds.aux))
+    n_x0 = x0.shape[0]
+    settle = int(math.ceil(limits.settle_time / dt - 1e-9))
+    chunks = swingup_chunks(loop, rho, x0, mc_rho, mc_x0, n, settle, design_rho, setup.seeds.batch,
+                            check_chunk_size(chunk_size))
+    first, everything = run_swingup_chunks(chunks, executor, progress)
+    nominal = everything.take(slice(0, n_x0))
+
+    def explain(name: str, worst: int) -> dict:
+        if name == "caught" and not np.isfinite(nominal.catch_time[worst]):
+            return {"why": _why_not_caught(nominal, worst, params, design_rho, actuator.v_max)}
+        return {}
+
+    checks = table_checks(nominal, x0, limits, explain=explain, describe={
+        "settled": f"max |beta| from {limits.settle_time:g} s after the last catch on"})
+    hold = hold_region(K, [params], design_rho, rho, loop, limits.settle_band, limits.arm_limit)[0]
+    region_info = {**hold.to_dict(), "catch_angle": params.catch_angle, "catch_energy": params.catch_energy,
+                   "catch_energy_below": params.catch_energy_below, "catch_rate": params.catch_rate,
+                   "catch_arm": params.catch_arm, "catch_horizon": params.catch_horizon}
+    why = hold.why(params, limits.arm_limit)
+    checks.append(make_check(
+        "catch_region", hold.held.mean(), 1.0, ">=", "fraction",
+        f"share of {hold.states.shape[0]} states on the catch region's edge the balance loop alone holds",
+        **({"why": why} if why else {}),
+    ))
+    checks.append(stability_check(loop, rho, K, 1.0, "linear balance loop")[0])
+    mc = None
+    if draws is not None:
+        mc = SwingUpMonteCarlo(
+            source=draws.source, spread=setup.plants.spread, seed=seed, rho=mc_rho, x0=mc_x0,
+            parameter_names=draws.parameter_names, parameters=parameters,
+            metrics=everything.take(slice(n_x0, n_x0 + setup.monte_carlo)), limits=limits, rejected=rejected,
+        )
+        low, high = clopper_pearson(int(mc.passed.sum()), setup.monte_carlo)
+        worst = mc.worst(1)[0]
+        checks.append(success_check(mc.success_rate, limits.min_success, setup.monte_carlo, draws.label,
+                                    "swung up and balanced from near hanging", ci95=[low, high],
+                                    worst_plant=worst["plant"], worst_check=worst["check"]))
+    return SwingUpVerification(
+        checks=checks, K=K, params=params, rho=rho, plant=setup.plants.info, x0=x0, limits=limits,
+        loop=setup.settings(), t=np.arange(n) * dt, x=first.x, v=first.v, mode=first.mode, nominal_metrics=nominal,
+        region=region_info, monte_carlo=mc, envelope=first.envelope, warnings=warnings,
+    )
+
+
+@dataclass(frozen=True)
+class SwingUpChunk:
+    """One batch of swing-up runs, small and picklable: what :func:`run_swingup_chunk` runs.
+
+    Attributes
+    ----------
+    loop : the closed loop (the swing-up controller on the rig's sensors and actuator).
+    rho : (runs, 7) the plants; x0 : (runs, 4) their initial states.
+    n : samples per run; settle : samples from a catch to the settle band.
+    keep : runs recorded whole (the nominal ones, first).
+    envelope : whether the Monte Carlo runs (those after ``keep``) are reduced to
+        quantiles at every sample, for the plot.
+    design_rho : (7,) the model the envelope's energy is measured in.
+    seed : the encoder noise of this batch.
+    """
+
+    loop: ClosedLoop
+    rho: np.ndarray
+    x0: np.ndarray
+    n: int
+    settle: int
+    keep: int
+    envelope: bool
+    design_rho: np.ndarray
+    seed: int
+
+
+@dataclass
+class ChunkRuns:
+    """What a chunk sends back: per-run metrics, the kept runs whole, its envelope."""
+
+    metrics: SwingUpMetrics
+    x: np.ndarray  # (n, keep, 4)
+    v: np.ndarray  # (n, keep)
+    mode: np.ndarray  # (n, keep)
+    envelope: dict | None
+
+
+def swingup_chunks(loop, rho, x0, draws, mc_x0, n: int, settle: int, design_rho, seed: int,
+                   chunk_size: int) -> list[SwingUpChunk]:
+    """The nominal runs and the Monte Carlo plants cut into chunks of ``chunk_size`` plants.
+
+    The first chunk runs the nominal states with the first plants (with the verification's
+    noise seed); chunk ``c`` after it has a noise stream of its own, spawned from it.
+    """
+    n_x0, n_mc = x0.shape[0], draws.shape[0]
+    chunks = []
+    for c, start in enumerate(range(0, max(n_mc, 1), chunk_size)):
+        stop = min(start + chunk_size, n_mc)
+        nominal = c == 0
+        chunk_rho = np.concatenate(([np.tile(rho, (n_x0, 1))] if nominal else []) + [draws[start:stop]])
+        chunk_x0 = np.concatenate(([x0] if nominal else []) + [mc_x0[start:stop]])
+        chunk_seed = seed if nominal else int(np.random.SeedSequence(seed, spawn_key=(c,)).generate_state(1)[0])
+        chunks.append(SwingUpChunk(loop=loop, rho=chunk_rho, x0=chunk_x0, n=n, settle=settle,
+                                   keep=n_x0 if nominal else 0, envelope=nominal and stop > start,
+                                   design_rho=np.asarray(design_rho, dtype=float), seed=chunk_seed))
+    return chunks
+
+
+def run_swingup_chunk(chunk: SwingUpChunk, progress=None) -> ChunkRuns:
+    """Run one chunk (pure: the same chunk gives the same runs anywhere)."""
+    runs = chunk.x0.shape[0]
+    peaks = SwingPeaks(chunk.rho, runs, chunk.n, chunk.settle, keep=chunk.keep)
+    # Every run is kept whole only for the nominal ones; the Monte Carlo envelope is
+    # reduced to quantiles over plants at every sample, on the fly.
+    envelope = _Envelope(chunk.n, slice(chunk.keep, runs), chunk.design_rho) if chunk.envelope else None
+
+    def monitor(k, x, v, saturated, mode):
+        peaks(k, x, v, saturated, mode)
+        if envelope is not None:
+            envelope(k, x, v, mode)
+
+    result = chunk.loop.run(chunk.rho, chunk.x0, chunk.n, seed=chunk.seed, record=False, monitor=monitor,
+                            progress=progress)
+    metrics = peaks.metrics(chunk.n, chunk.loop.dt, result.diverged)
+    return ChunkRuns(metrics=metrics, x=peaks.x, v=peaks.v, mode=peaks.mode,
+                     envelope=None if envelope is None else {**envelope.result(), "plants": runs - chunk.keep})
+
+
+def run_swingup_chunks(chunks: list[SwingUpChunk], executor=None, progress=None) -> tuple[ChunkRuns, SwingUpMetrics]:
+    """Run the chunks on ``executor`` (default: here, one after another); the first chunk's
+    runs and every run's metrics, in chunk order.
+
+    Raises
+    ------
+    IncompleteMonteCarlo
+        A chunk failed for good on the executor.
+    """
+    plants = [chunk.x0.shape[0] - chunk.keep for chunk in chunks]
+    runs = [chunk.x0.shape[0] for chunk in chunks]
+    done: dict[int, ChunkRuns] = {}
+
+    def failed(task: int, exc) -> IncompleteMonteCarlo:
+        ran = sum(plants[i] for i in done)
+        return IncompleteMonteCarlo(sum(plants), ran, f"a chunk of {plants[task]} plants failed: {exc}")
+
+    for i, result in run_tasks(run_swingup_chunk, [(chunk,) for chunk in chunks], runs.__getitem__, sum(runs),
+                               executor, progress, failed):
+        done[i] = result
+    parts = [done[i].metrics for i in range(len(chunks))]
+    return done[0], parts[0].concat(parts)
+
+
+def _why_not_caught(metrics: SwingUpMetrics, i: int, params: SwingUpParams, rho, v_max: float) -> str:
+    """One sentence on why run ``i`` was never caught."""
+    gap = 2.0 * float(rho[6])
+    reached = float(metrics.peak_energy[i]) + gap
+    share = reached / gap
+    if share < 0.9:
+        return (f"the swing reached only {share:.0%} of the energy of the upright; the pump is too weak: "
+                f"v_max {v_max:g} V or the arm limit {params.arm_limit:g} rad leaves too little arm acceleration")
+    return ("the swing reached the upright's energy but never entered the catch region "
+            f"(|beta| < {params.catch_angle:g} rad, |E| < {params.catch_energy:.3g}, |alpha_dot| < "
+            f"{params.catch_rate:g} rad/s, the arm predicted within {params.catch_arm:.3g} rad)")
+
+
+class _Envelope:
+    """Quantiles over the Monte Carlo runs at every sample: beta, alpha, v, energy, share balancing."""
+
+    QUANTILES = (0.05, 0.5, 0.95)
+
+    def __init__(self, n: int, runs: slice, rho):
+        self.runs = runs
+        self.r7 = float(np.asarray(rho)[6])
+        self.beta = np.empty((n, 3))
+        self.alpha = np.empty((n, 3))
+        self.v = np.empty((n, 3))
+        self.energy = np.empty((n, 3))
+        self.balancing = np.empty(n)
+
+    def __call__(self, k, x, v, mode):
+        self.balancing[k] = np.mean(mode[self.runs] == BALANCE)
+        x = x[self.runs]
+        beta = np.remainder(x[:, 1] + np.pi, 2 * np.pi) - np.pi
+        self.beta[k] = np.quantile(np.abs(beta), self.QUANTILES)
+        self.alpha[k] = np.quantile(x[:, 0], self.QUANTILES)
+        self.v[k] = np.quantile(v[self.runs], self.QUANTILES)
+        self.energy[k] = np.quantile(0.5 * x[:, 3] ** 2 + self.r7 * (np.cos(x[:, 1]) - 1.0), self.QUANTILES)
+
+    def result(self) -> dict:
+        return {"quantiles": self.QUANTILES, "abs_beta": self.beta, "alpha": self.alpha, "v": self.v,
+                "energy": self.energy, "balancing": self.balancing}
+
+
+# --------------------------------------------------------------------------------------
+# The plot
+
+
+def plot_swingup(result: SwingUpVerification, path) -> None:
+    """Write :func:`swingup_figure` to ``path`` (.png, .pdf or .svg), atomically."""
+    fmt = plot_format(path)
+    fig = swingup_figure(result)
+    atomic_write(path, lambda handle: fig.savefig(handle, format=fmt, dpi=110))
+
+
+def swingup_figure(result: SwingUpVerification):
+    """A matplotlib Figure (no pyplot state): |beta|, alpha, v, energy and mode against time.
+
+    The nominal runs are lines; with a Monte Carlo the 5–95 % band over its plants is
+    shaded behind them (and the share of plants balancing is drawn with the mode).
+    """
+    from matplotlib.figure import Figure  # here: only a figure drawn pays matplotlib's import
+
+    t = result.t
+    p = result.params
+    env = result.envelope
+    fig = Figure(figsize=(9.0, 10.0), layout="constrained")
+    ax_beta, ax_alpha, ax_v, ax_e, ax_mode = fig.subplots(5, 1, sharex=True)
+    r7 = float(result.rho[6])
+    if env is not None:
+        # The envelope is the first chunk's (verify_swingup): say so when that is not every plant.
+        some = result.monte_carlo is not None and env["plants"] < result.monte_carlo.rho.shape[0]
+        band = "Monte Carlo 5–95 %" + (f" (first {env['plants']} plants)" if some else "")
+        for ax, key in ((ax_beta, "abs_beta"), (ax_alpha, "alpha"), (ax_v, "v"), (ax_e, "energy")):
+            ax.fill_between(t, env[key][:, 0], env[key][:, 2], color="tab:gray", alpha=0.3, lw=0, label=band)
+        ax_mode.plot(t, env["balancing"], color="tab:gray", lw=1.0, label="share of MC plants balancing")
+    for j, state in enumerate(result.x0):
+        x = result.x[:, j]
+        beta = np.abs(np.remainder(x[:, 1] + np.pi, 2 * np.pi) - np.pi)
+        label = "nominal from " + ",".join(f"{v:.3g}" for v in state)
+        ax_beta.plot(t, beta, lw=1.0, label=label)
+        ax_alpha.plot(t, x[:, 0], lw=1.0)
+        ax_v.step(t, result.v[:, j], where="post", lw=0.6)
+        ax_e.plot(t, 0.5 * x[:, 3] ** 2 + r7 * (np.cos(x[:, 1]) - 1.0), lw=1.0)
+        ax_mode.step(t, result.mode[:, j], where="post", lw=1.2, label=f"mode ({', '.join(MODE_NAMES)})")
+    ax_beta.axhline(p.catch_angle, color="tab:green", ls="--", lw=1.0, label=f"catch angle {p.catch_angle:.3g} rad")
+    ax_beta.axhline(p.fall_angle, color="tab:red", ls=":", lw=1.0, label=f"fall angle {p.fall_angle:.3g} rad")
+    limit = result.limits.arm_limit
+    for sign in (1, -1):
+        ax_alpha.axhline(sign * limit, color="tab:red", ls="--", lw=1.0, label="arm limit" if sign > 0 else None)
+    v_max = result.loop.get("v_max")
+    if v_max is not None:
+        for sign in (1, -1):
+            ax_v.axhline(sign * v_max, color="tab:red", ls="--", lw=1.0, label="±v_max" if sign > 0 else None)
+    ax_e.axhline(0.0, color="tab:green", ls="--", lw=1.0, label="upright (E = 0)")
+    ax_e.axhline(p.energy_target, color="tab:olive", ls=":", lw=1.0, label="pump target")
+    ax_beta.set_ylabel("|beta| [rad] (0 = upright)")
+    ax_alpha.set_ylabel("alpha (arm) [rad]")
+    ax_v.set_ylabel("v [V]")
+    ax_e.set_ylabel("E [rad²/s²] (9-7)")
+    ax_mode.set_ylabel("mode")
+    ax_mode.set_yticks(range(len(MODE_NAMES)), MODE_NAMES)
+    ax_mode.set_xlabel("time [s]")
+    catch = result.limits.catch_time
+    for ax in (ax_beta, ax_alpha, ax_v, ax_e, ax_mode):
+        ax.axvline(catch, color="tab:purple", ls=":", lw=0.8)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=7)
+    verdict = "PASSED" if result.passed else "FAILED: " + ", ".join(result.failed)
+    name = result.plant.get("model") or result.plant.get("rig")
+    mc = result.monte_carlo
+    extra = f", Monte Carlo {mc.success_rate:.1%} of {mc.rho.shape[0]} plants" if mc is not None else ""
+    fig.suptitle(f"rip verify --x0 hanging, {name}: {verdict}{extra}\n"
+                 f"catch by {catch:g} s (dotted), dt = {result.loop['sample_time']:g} s, "
+                 f"delay {result.loop['delay']}", fontsize=10)
+    return fig
+
+
+
+def verify_hanging_files(gains, rig_file, model=None, **options) -> SwingUpVerification:
+    """Load the gains (with their swing-up, :func:`rip_cli.loop.registry.load_controller_source`), the
+    rig and the model; :func:`verify_swingup`.
+
+    Raises
+    ------
+    InputError
+        Gains without a swing-up (``design --swing-up`` makes one), or bad files.
+    """
+    rig = load_rig(rig_file)
+    source = load_controller_source(gains)
+    if source.kind != "swing-up":
+        raise InputError(
+            f"gains {gains} have no swing-up (no 'swingup_params'): design them with "
+            "rip design linear.npz --swing-up --rig RIG.yaml"
+        )
+    swing = source.controller
+    identified = IdentifiedModel.from_artefact(model) if model is not None else None
+    result = verify_swingup(source.K, swing.params, swing.rho, rig, identified, gains_dt=source.gains_dt,
+                            gains_delay=source.gains_delay, **options)
+    mismatch = lineage_warning(source.artefact, rig_file, identified)
+    if mismatch:
+        result.warnings.append(mismatch)
+    return result
+
+# --------------------------------------------------------------------------------------
+# The report's section (rip report)
+
+
+@dataclass
+class ReportSection:
+    """What ``rip report`` shows of a swing-up: an HTML table and the figure."""
+
+    html: str
+    figure: object
+    result: SwingUpVerification
+
+
+def report_section(K, gains_artefact, rig, model=None, *, monte_carlo: int = 20, seed: int = 0) -> ReportSection | None:
+    """The swing-up verified from hanging for the report, or None for gains without one.
+
+    Runs :func:`verify_swingup` (the nominal plant from the exact hanging rest and
+    ``monte_carlo`` plants near it) and returns its checks as an HTML table and
+    :func:`swingup_figure` (nominal and the Monte Carlo envelope).
+    """
+    found = load_swingup(gains_artefact)
+    if found is None:
+        return None
+    params, design_rho = found
+    result = verify_swingup(K, params, design_rho, rig, model, monte_carlo=monte_carlo, seed=seed)
+    rows = "".join(
+        f"<tr><td>{escape(c.name)}</td><td>{'' if not math.isfinite(c.value) else f'{c.value:.4g}'}</td>"
+        f"<td>{c.comparison} {c.limit:.4g}</td><td class='{'pass' if c.passed else 'fail'}'>"
+        f"{'pass' if c.passed else 'FAIL'}</td><td>{escape(c.detail.get('why', c.description))}</td></tr>"
+        for c in result.checks
+    )
+    mc = result.monte_carlo
+    extra = ""
+    if mc is not None:
+        low, high = clopper_pearson(int(mc.passed.sum()), mc.rho.shape[0])
+        extra = (f"<p>Monte Carlo: {mc.success_rate:.1%} of {mc.rho.shape[0]} plants swung up and balanced from near "
+                 f"the hanging rest (95 % interval {low:.1%} … {high:.1%}).</p>")
+    html = (f"<p>The whole controller from the hanging rest: swing-up, catch inside the catch region "
+            f"(|beta| &lt; {params.catch_angle:.3g} rad), then u = -K x; verdict "
+            f"<b>{'PASSED' if result.passed else 'FAILED'}</b>.</p>{extra}"
+            "<table><tr><th>check</th><th>value</th><th>limit</th><th>result</th><th>what / why</th></tr>"
+            f"{rows}</table>")
+    return ReportSection(html=html, figure=swingup_figure(result), result=result)

@@ -1,0 +1,128 @@
+"""The controller that ran, as one law (rip_cli.loop.law): its filter, its replay, its use in rip's loop.
+
+docs/contract.md, "Controller file" and "Identifying under the lab's controller".
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rip_cli.core.errors import InputError
+from rip_cli.identify.logs import Segment
+from rip_cli.loop.closed_loop import ClosedLoop, StateFeedback, open_loop
+from rip_cli.loop.law import LawController, LinearLaw, equivalent_cutoff, filter_rates
+
+DT = 0.002
+PD = dict(K=[-2.0, 35.0, -2.0, 3.0], pole=1.0 / (1.0 + 50.0 * DT), dt=DT)
+
+
+def recursion(e, pole, dt, d0=0.0, e_before=None):
+    """The textbook recursion, one sample at a time."""
+    d, last, out = d0, e[0] if e_before is None else e_before, []
+    for value in e:
+        d = pole * d + (1.0 - pole) * (value - last) / dt
+        last = value
+        out.append(d)
+    return np.array(out)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(0.05, 0.99), st.integers(0, 2**31 - 1))
+def test_filter_rates_is_the_recursion(pole, seed):
+    e = np.random.default_rng(seed).normal(size=(50, 2)).cumsum(axis=0)
+    for j in range(2):
+        assert np.allclose(filter_rates(e, pole, DT)[:, j], recursion(e[:, j], pole, DT), rtol=1e-12, atol=1e-9)
+    d0, before = np.array([0.3, -1.0]), np.array([0.1, 0.2])
+    got = filter_rates(e, pole, DT, d0=d0, e_before=before)
+    assert np.allclose(got[:, 1], recursion(e[:, 1], pole, DT, d0[1], before[1]), rtol=1e-12, atol=1e-9)
+
+
+def test_equivalent_cutoff_gives_the_pole_back():
+    pole = 1.0 / (1.0 + 50.0 * 0.008)  # backward Euler, 50 rad/s at 125 Hz
+    fc = equivalent_cutoff(pole, 0.008)
+    assert math.exp(-2 * math.pi * fc * 0.008) == pytest.approx(pole, rel=1e-12)
+    with pytest.raises(InputError, match="pole"):
+        equivalent_cutoff(1.0, DT)
+
+
+def test_law_refuses_bad_gains_and_pole():
+    with pytest.raises(InputError, match="4 finite numbers"):
+        LinearLaw(K=[1.0, 2.0], pole=0.5, dt=DT)
+    with pytest.raises(InputError, match=r"pole must lie in \(0, 1\)"):
+        LinearLaw(K=[1.0, 2.0, 3.0, 4.0], pole=1.5, dt=DT)
+    with pytest.raises(InputError, match="voltage"):
+        LinearLaw(K=[1.0, 2.0, 3.0, 4.0], pole=0.5, dt=DT, voltage="both")
+
+
+def synthetic(n=400, seed=1):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * DT
+    columns = {"ra": 0.2 * np.sin(3 * t), "rb": 0.01 * np.sign(np.sin(7 * t)), "ff": 0.5 * np.sin(11 * t)}
+    seg = Segment(DT, 0.05 * rng.normal(size=n).cumsum() * 0.1, 0.02 * np.sin(5 * t), np.zeros(n), "synthetic",
+                  columns=columns)
+    law = LinearLaw(**PD, reference=("ra", "rb"), reference_map=np.array([[1.0, 0.0], [-1.0, 0.0]]),
+                    feedforward="ff", v_max=10.0)
+    return seg, law
+
+
+def test_commanded_is_the_law_on_the_readings():
+    """u = clip(-K [e, d] + ff), e = y - r in rip's frame, from the log's own columns."""
+    seg, law = synthetic()
+    r = np.stack([seg.columns["ra"], -seg.columns["rb"]], axis=-1)
+    e = seg.angles - r
+    d = np.stack([recursion(e[:, j], law.pole, DT) for j in range(2)], axis=-1)
+    expected = np.clip(-(e @ law.K[:2] + d @ law.K[2:]) + seg.columns["ff"], -10, 10)
+    assert np.allclose(law.commanded(seg), expected, atol=1e-12)
+    assert law.columns() == ["ra", "rb", "ff"]
+
+
+def test_a_missing_column_is_named():
+    seg, law = synthetic()
+    seg.columns.pop("ff")
+    with pytest.raises(InputError, match="'ff'"):
+        law.commanded(seg)
+
+
+def test_replay_inside_the_integration_is_the_law_on_the_simulated_readings(qube_rig):
+    """The law replayed in the loop runs exactly the law: its commands, rebuilt from the simulated
+    angles as a log of them, drive the same trajectory open loop."""
+    seg, law = synthetic()
+    rho = qube_rig.plant.rho()
+    starts = np.array([0])
+    L = 300
+    replay = law.replay([(seg, starts)], L)
+    x0 = np.array([[seg.alpha[0], seg.beta[0], 0.0, 0.0]])
+    closed = ClosedLoop.ideal(DT, replay, substeps=2).run(rho, x0, L).states()
+    simulated = Segment(DT, closed[:L, 0, 0], closed[:L, 0, 1], np.zeros(L), "simulated",
+                        columns={k: v[:L] for k, v in seg.columns.items()})
+    u = law.commanded(simulated)
+    opened = open_loop(rho, x0, u[:, None], DT, 2)
+    assert np.max(np.abs(opened - closed)) < 1e-9
+
+
+def test_replay_starts_the_filter_from_the_logged_past():
+    seg, law = synthetic()
+    replay = law.replay([(seg, np.array([100]))], 50)
+    r = np.stack([seg.columns["ra"], -seg.columns["rb"]], axis=-1)
+    e = seg.angles - r
+    d = np.stack([recursion(e[:, j], law.pole, DT) for j in range(2)], axis=-1)
+    assert np.allclose(replay.e_before[0], e[99]) and np.allclose(replay.d_before[0], d[99])
+
+
+def test_law_controller_is_the_state_feedback_of_its_pole(qube_rig):
+    """In rip's loop, the law (references 0) is u = -K x_hat with the loop's filter at the law's pole."""
+    law = LinearLaw(**PD)
+    fc = equivalent_cutoff(law.pole, DT)
+    x0 = np.array([[0.0, 0.05, 0.0, 0.0], [0.1, -0.1, 0.0, 0.0]])
+    runs = [ClosedLoop.from_rig(qube_rig, controller, velocity_cutoff=fc).run(qube_rig.plant.rho(), x0, 1000)
+            for controller in (LawController(law), StateFeedback(law.K))]
+    # Equal up to rounding (another order of the same sums); another pole differs by volts.
+    assert np.max(np.abs(runs[0].v - runs[1].v)) < 1e-6
+    assert np.max(np.abs(runs[0].x - runs[1].x)) < 1e-3
+    other = ClosedLoop.from_rig(qube_rig, StateFeedback(law.K)).run(qube_rig.plant.rho(), x0, 1000)
+    assert np.max(np.abs(other.v - runs[1].v)) > 1e-2

@@ -1,0 +1,81 @@
+"""Every controller the loop runs comes from one registry (rip_cli/loop/registry.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rip_cli.artefacts.store import save_artefact
+from rip_cli.core.errors import InputError
+from rip_cli.loop.closed_loop import Replay, StateFeedback
+from rip_cli.loop.feedback import ExcitedFeedback, Feedback, InnerLoop
+from rip_cli.loop.law import LawController
+from rip_cli.loop.registry import (
+    KINDS,
+    feedback_controller,
+    gains_controller,
+    load_controller_source,
+    replay_controller,
+)
+from tests.conftest import ROOT
+
+K = np.array([[-2.236, 49.121, -1.854, 4.294]])
+CONTROLLER_FILE = ROOT / "configs/controllers/qube_decar_pd.yaml"
+
+
+def _gains(tmp_path, **extra):
+    path = tmp_path / "gains.npz"
+    save_artefact(path, "rip.gains/1", {"K": K, "dt": np.array(0.002), "delay": np.array(1), **extra}, {})
+    return path
+
+
+def test_a_gains_artefact_is_state_feedback_with_its_timing(tmp_path):
+    source = load_controller_source(_gains(tmp_path))
+    assert source.kind == "gains" and isinstance(source.controller, StateFeedback)
+    assert (source.gains_dt, source.gains_delay) == (0.002, 1)
+    np.testing.assert_array_equal(source.K, K)
+    assert source.velocity_cutoff(0.002, 8.0) == 8.0  # the option's filter
+
+
+def test_a_controller_file_is_its_law_with_its_own_filter():
+    from rip_cli.loop.law import equivalent_cutoff
+
+    source = load_controller_source(CONTROLLER_FILE)
+    assert source.kind == "controller file" and isinstance(source.controller, LawController)
+    assert source.own_filter and source.gains_dt == 0.002 and source.gains_delay == 0
+    assert source.velocity_cutoff(0.002, 8.0) == pytest.approx(equivalent_cutoff(source.law.pole, 0.002))
+    np.testing.assert_array_equal(source.K, source.law.K.reshape(1, 4))
+
+
+def test_an_inner_loop_under_gains_is_seen_by_the_linear_checks_as_their_sum(tmp_path):
+    inner = Feedback(K=[-1.0, 2.0, -0.1, 0.2], about="upright")
+    source = load_controller_source(_gains(tmp_path), feedback=inner)
+    assert source.kind == "inner loop" and isinstance(source.controller, InnerLoop)
+    np.testing.assert_allclose(source.K, K + inner.K[None, :])
+    assert source.feedback is inner
+    with pytest.raises(InputError, match="--inner-loop with a controller file"):
+        load_controller_source(CONTROLLER_FILE, feedback=inner)
+
+
+def test_the_kinds_made_in_memory():
+    fb = Feedback(K=[-1.0, 2.0, -0.1, 0.2])
+    assert isinstance(feedback_controller(fb, np.zeros(3)).controller, ExcitedFeedback)
+    assert isinstance(replay_controller(np.zeros(3)).controller, Replay)
+    assert gains_controller(K).kind == "gains"
+    made = {load.__name__ for load in (feedback_controller, replay_controller, gains_controller)}
+    assert len(made) == 3 and set(KINDS) >= {"gains", "swing-up", "controller file", "inner loop", "feedback",
+                                              "replay"}
+
+
+def test_a_file_of_neither_kind_is_named(tmp_path):
+    bad = tmp_path / "notes.txt"
+    bad.write_text("hello\n")
+    with pytest.raises(InputError, match="notes.txt"):
+        load_controller_source(bad)
+
+
+def test_a_files_kind_is_known_without_loading_it(tmp_path):
+    from rip_cli.loop.registry import file_kind
+
+    assert file_kind(CONTROLLER_FILE) == "controller file"
+    assert file_kind(_gains(tmp_path)) == "gains"
