@@ -1,0 +1,1 @@
+"""The golden scenario and its stored digest (test_golden.py)."""

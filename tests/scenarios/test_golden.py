@@ -1,0 +1,157 @@
+"""Behaviour kept: the README's chain and its balancing-log walk-through, run by this
+checkout's ``rip``, give every artefact and JSON of the previous main to the bit.
+
+``golden/golden.json`` holds the digest of the scenario (``golden/scenario.py``) as run by
+commit 4527697, the last main before the package was moved into layers (how it was made:
+``golden/make_golden.py``). The scenario runs here once per module (about 2 minutes on an
+idle 2-core machine, hence ``slow``), and each step is compared leaf by leaf: exit code,
+``--json`` object, each artefact's arrays (dtype, shape, SHA-256 of the bytes) and meta,
+each log's SHA-256.
+
+An intentional change of output is recorded in :data:`ALLOWED`, one row per change with the
+section of docs/contract.md that explains it, not by regenerating the golden file; a row
+that allows nothing any more (the golden file was regenerated, or the change undone) fails
+:func:`test_every_allowed_difference_is_used`, so the table stays the list of what changed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ROOT
+from tests.scenarios.golden import scenario
+
+GOLDEN = Path(__file__).resolve().parent / "golden" / "golden.json"
+
+
+@dataclass(frozen=True)
+class Allowed:
+    """Leaves of one step that may differ from the golden file, on purpose.
+
+    ``step``: a step of ``scenario.STEPS``; ``paths``: patterns of leaf paths as printed by a
+    failure (``json.checks[3].value``, ``files.out/upright/rho.npz.arrays.rho.sha256``), where
+    ``*`` matches anything (dots and brackets included) and nothing else is special;
+    ``contract``: the section of docs/contract.md that says what changed and why.
+    """
+
+    step: str
+    paths: tuple[str, ...]
+    contract: str
+
+    def allows(self, step: str, path: str) -> bool:
+        return step == self.step and any(_pattern(p).fullmatch(path) for p in self.paths)
+
+
+def _pattern(glob: str) -> re.Pattern:
+    return re.compile(".*".join(re.escape(part) for part in glob.split("*")))
+
+
+#: The outputs changed on purpose since the golden file's commit; empty while the output is
+#: the previous main's. Add one row per intentional change, e.g. when verify counts a
+#: controller file's clamp as saturation:
+#:     Allowed("up_verify_controller", ("json.checks[3].*", "json.monte_carlo.*"),
+#:             "docs/contract.md, rip verify"),
+ALLOWED: tuple[Allowed, ...] = ()
+
+
+def _golden() -> dict:
+    return json.loads(GOLDEN.read_text())["steps"]
+
+
+def _rip() -> list[str]:
+    """This checkout's ``rip``: the console script beside the running Python, else ``-m``."""
+    script = Path(sys.executable).with_name("rip")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "rip_cli"]
+
+
+def _unexplained(step: str, old: dict, new: dict, allowed=ALLOWED) -> list[str]:
+    return [f"{step}: {path}: previous main {a}, now {b}"
+            for path, a, b in scenario.differences(old, new)
+            if not any(row.allows(step, path) for row in allowed)]
+
+
+# --------------------------------------------------------------------------------------
+# The comparison itself (fast): it sees a changed bit, an added or missing key, and only
+# what a row allows.
+
+
+def test_golden_file_is_small_and_names_its_commit():
+    golden = json.loads(GOLDEN.read_text())
+    assert golden["commit"].startswith("4527697")
+    assert GOLDEN.stat().st_size < 200_000
+    assert list(golden["steps"]) == [s.name for s in scenario.STEPS]
+    # The stored commands are the scenario's: editing STEPS means regenerating the file.
+    assert [golden["steps"][s.name]["args"] for s in scenario.STEPS] == [list(s.args) for s in scenario.STEPS]
+
+
+def test_comparison_sees_one_bit_and_a_missing_key():
+    old = _golden()["up_verify_controller"]
+    new = json.loads(json.dumps(old))
+    assert _unexplained("up_verify_controller", old, new) == []
+    value = new["json"]["discrete_loop"]["spectral_radius"]
+    new["json"]["discrete_loop"]["spectral_radius"] = math.nextafter(value, 2.0)  # the last bit only
+    del new["json"]["limits"]["settle_time"]
+    new["json"]["extra"] = 1
+    found = _unexplained("up_verify_controller", old, new)
+    assert [line.split(": ")[1] for line in found] == [
+        "json.discrete_loop.spectral_radius", "json.extra", "json.limits.settle_time"]
+    assert f"{scenario.ABSENT}, now 1" in found[1] and f"{scenario.ABSENT}" in found[2]
+
+
+def test_an_allowed_row_covers_its_paths_only():
+    old = _golden()["up_verify_controller"]
+    new = json.loads(json.dumps(old))
+    new["json"]["checks"][3]["value"] = 0.9
+    new["json"]["checks"][3]["passed"] = False
+    new["json"]["failed"] = ["saturation"]
+    row = Allowed("up_verify_controller", ("json.checks[3].*",), "docs/contract.md, rip verify")
+    assert _unexplained("up_verify_controller", old, new, (row,)) == [
+        "up_verify_controller: json.failed: previous main [], now <absent>",
+        'up_verify_controller: json.failed[0]: previous main <absent>, now "saturation"']
+    assert not row.allows("up_verify", "json.checks[3].value")  # another step
+    assert not row.allows("up_verify_controller", "json.checks[13].value")  # brackets are literal
+
+
+def test_every_allowed_row_names_a_step_and_a_contract_section():
+    names = {s.name for s in scenario.STEPS}
+    contract = (ROOT / "docs" / "contract.md").read_text()
+    headings = {line.lstrip("#").strip() for line in contract.splitlines() if line.startswith("#")}
+    for row in ALLOWED:
+        assert row.step in names, row
+        section = row.contract.removeprefix("docs/contract.md, ")
+        assert section in headings, f"{row}: no section '{section}' in docs/contract.md"
+
+
+# --------------------------------------------------------------------------------------
+# The scenario on this checkout (slow).
+
+
+@pytest.fixture(scope="module")
+def current(tmp_path_factory):
+    return scenario.run(_rip(), tmp_path_factory.mktemp("golden"), ROOT)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("step", [s.name for s in scenario.STEPS])
+def test_step_gives_the_previous_mains_outputs(current, step):
+    old, new = _golden()[step], current[step]
+    assert new["exit_code"] == old["exit_code"], new.get("stderr", "")
+    unexplained = _unexplained(step, old, new)
+    assert not unexplained, "\n".join(unexplained[:40]) + (
+        f"\n... {len(unexplained)} leaves differ in all" if len(unexplained) > 40 else "")
+
+
+@pytest.mark.slow
+def test_every_allowed_difference_is_used(current):
+    golden = _golden()
+    for row in ALLOWED:
+        changed = [path for path, _, _ in scenario.differences(golden[row.step], current[row.step])]
+        assert any(row.allows(row.step, path) for path in changed), (
+            f"{row} allows what no longer differs: remove the row (or the golden file is stale)")
