@@ -3,7 +3,7 @@ checkout's ``rip``, give every artefact and JSON of the previous main to the bit
 
 ``golden/golden.json`` holds the digest of the scenario (``golden/scenario.py``) as run by
 commit 4527697, the last main before the package was moved into layers (how it was made:
-``golden/make_golden.py``). The scenario runs here once per module (about 2 minutes on an
+``golden/make_golden.py``). The scenario runs here once, in one test (about 2 minutes on an
 idle 2-core machine, hence ``slow``), and each step is compared leaf by leaf: exit code,
 ``--json`` object, each artefact's arrays (dtype, shape, SHA-256 of the bytes) and meta,
 each log's SHA-256.
@@ -11,7 +11,7 @@ each log's SHA-256.
 An intentional change of output is recorded in :data:`ALLOWED`, one row per change with the
 section of docs/contract.md that explains it, not by regenerating the golden file; a row
 that allows nothing any more (the golden file was regenerated, or the change undone) fails
-:func:`test_every_allowed_difference_is_used`, so the table stays the list of what changed.
+the slow test too, so the table stays the list of what changed.
 """
 
 from __future__ import annotations
@@ -133,25 +133,23 @@ def test_every_allowed_row_names_a_step_and_a_contract_section():
 # The scenario on this checkout (slow).
 
 
-@pytest.fixture(scope="module")
-def current(tmp_path_factory):
-    return scenario.run(_rip(), tmp_path_factory.mktemp("golden"), ROOT)
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("step", [s.name for s in scenario.STEPS])
-def test_step_gives_the_previous_mains_outputs(current, step):
-    old, new = _golden()[step], current[step]
-    assert new["exit_code"] == old["exit_code"], new.get("stderr", "")
-    unexplained = _unexplained(step, old, new)
-    assert not unexplained, "\n".join(unexplained[:40]) + (
-        f"\n... {len(unexplained)} leaves differ in all" if len(unexplained) > 40 else "")
-
-
-@pytest.mark.slow
-def test_every_allowed_difference_is_used(current):
+def test_scenario_gives_the_previous_mains_outputs(tmp_path):
+    """One test, so that one run serves every step under pytest-xdist too; a failure lists
+    every unexplained leaf, step by step, then any row of ALLOWED that allows nothing."""
     golden = _golden()
+    current = scenario.run(_rip(), tmp_path, ROOT)
+    problems = []
+    for step in golden:
+        old, new = golden[step], current[step]
+        if new["exit_code"] != old["exit_code"]:
+            problems.append(f"{step}: exit code {old['exit_code']} on the previous main, now {new['exit_code']}: "
+                            f"{new.get('stderr', '')}")
+        unexplained = _unexplained(step, old, new)
+        problems += unexplained[:20] + ([f"{step}: ... {len(unexplained)} leaves differ in all"]
+                                        if len(unexplained) > 20 else [])
     for row in ALLOWED:
         changed = [path for path, _, _ in scenario.differences(golden[row.step], current[row.step])]
-        assert any(row.allows(row.step, path) for path in changed), (
-            f"{row} allows what no longer differs: remove the row (or the golden file is stale)")
+        if not any(row.allows(row.step, path) for path in changed):
+            problems.append(f"{row} allows what no longer differs: remove the row (or the golden file is stale)")
+    assert not problems, "\n".join(problems)
