@@ -35,10 +35,12 @@ GOLDEN = Path(__file__).resolve().parent / "golden" / "golden.json"
 class Allowed:
     """Leaves of one step that may differ from the golden file, on purpose.
 
-    ``step``: a step of ``scenario.STEPS``; ``paths``: patterns of leaf paths as printed by a
-    failure (``json.checks[3].value``, ``files.out/upright/rho.npz.arrays.rho.sha256``), where
-    ``*`` matches anything (dots and brackets included) and nothing else is special;
-    ``contract``: the section of docs/contract.md that says what changed and why.
+    ``step``: the name of a step of ``scenario.STEPS`` or a pattern (``*`` for all: a new key
+    in a model's meta shows in every later artefact's lineage); ``paths``: patterns of leaf
+    paths as printed by a failure (``json.checks[3].value``,
+    ``files.out/upright/rho.npz.arrays.rho.sha256``), where ``*`` matches anything (dots and
+    brackets included) and nothing else is special; ``contract``: the section of
+    docs/contract.md that says what changed and why (its heading, or the heading's start).
     """
 
     step: str
@@ -46,7 +48,7 @@ class Allowed:
     contract: str
 
     def allows(self, step: str, path: str) -> bool:
-        return step == self.step and any(_pattern(p).fullmatch(path) for p in self.paths)
+        return bool(_pattern(self.step).fullmatch(step)) and any(_pattern(p).fullmatch(path) for p in self.paths)
 
 
 def _pattern(glob: str) -> re.Pattern:
@@ -54,10 +56,9 @@ def _pattern(glob: str) -> re.Pattern:
 
 
 #: The outputs changed on purpose since the golden file's commit; empty while the output is
-#: the previous main's. Add one row per intentional change, e.g. when verify counts a
-#: controller file's clamp as saturation:
-#:     Allowed("up_verify_controller", ("json.checks[3].*", "json.monte_carlo.*"),
-#:             "docs/contract.md, rip verify"),
+#: the previous main's. Add one row per intentional change, e.g. when identify records its
+#: held-out window in the model's meta (and so in every later artefact's lineage):
+#:     Allowed("*", ("*.validate_window",), "docs/contract.md, Artefacts"),
 ALLOWED: tuple[Allowed, ...] = ()
 
 
@@ -117,6 +118,9 @@ def test_an_allowed_row_covers_its_paths_only():
         'up_verify_controller: json.failed[0]: previous main <absent>, now "saturation"']
     assert not row.allows("up_verify", "json.checks[3].value")  # another step
     assert not row.allows("up_verify_controller", "json.checks[13].value")  # brackets are literal
+    every = Allowed("*", ("*meta.validate_window",), "docs/contract.md, Artefacts")
+    assert every.allows("up_design", "files.out/upright/gains.npz.meta.lineage[0].lineage[0].meta.validate_window")
+    assert not every.allows("up_design", "files.out/upright/gains.npz.meta.validate_window_s")
 
 
 def test_every_allowed_row_names_a_step_and_a_contract_section():
@@ -124,9 +128,9 @@ def test_every_allowed_row_names_a_step_and_a_contract_section():
     contract = (ROOT / "docs" / "contract.md").read_text()
     headings = {line.lstrip("#").strip() for line in contract.splitlines() if line.startswith("#")}
     for row in ALLOWED:
-        assert row.step in names, row
+        assert any(_pattern(row.step).fullmatch(name) for name in names), row
         section = row.contract.removeprefix("docs/contract.md, ")
-        assert section in headings, f"{row}: no section '{section}' in docs/contract.md"
+        assert any(h.startswith(section) for h in headings), f"{row}: no section '{section}' in docs/contract.md"
 
 
 # --------------------------------------------------------------------------------------
