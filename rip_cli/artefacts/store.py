@@ -35,7 +35,7 @@ from rip_cli.core.transaction import atomic_write
 
 SCHEMAS = ("rip.rho/1", "rip.linear/1", "rip.gains/1")
 #: The arrays each schema promises (docs/contract.md), with their shapes; checked on every load.
-REQUIRED_ARRAYS = {
+REQUIRED_ARRAYS: dict[str, dict[str, tuple[int, ...]]] = {
     "rip.rho/1": {"rho": (7,), "rho_cov": (7, 7)},
     "rip.linear/1": {"A": (4, 4), "B": (4, 1)},
     "rip.gains/1": {"K": (1, 4), "dt": ()},
@@ -136,14 +136,14 @@ def save_artefact(path: str | Path, schema: str, arrays: dict[str, np.ndarray], 
         # A reader loads only the arrays its schema names: one written beyond them would be lost.
         raise ValueError(f"array(s) {', '.join(unnamed)} are not named by {schema} (SCHEMA_ARRAYS, "
                          "docs/contract.md, Artefacts)")
-    payload = {"schema": np.array(schema), "meta": np.array(json.dumps(meta, sort_keys=True))}
+    payload: dict[str, np.ndarray] = {"schema": np.array(schema), "meta": np.array(json.dumps(meta, sort_keys=True))}
     for key, value in arrays.items():
         value = np.asarray(value)
         if value.dtype.kind not in "biufcU":
             raise ValueError(f"array {key!r} has dtype {value.dtype}; artefacts hold numbers and text only")
         payload[key] = value
     buffer = io.BytesIO()
-    np.savez(buffer, **payload)
+    np.savez(buffer, **payload)  # type: ignore[arg-type]  # the stubs type **kwds as allow_pickle's bool
     data = buffer.getvalue()
     atomic_write(path, data)
     return sha256_bytes(data)

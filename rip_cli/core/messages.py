@@ -18,7 +18,7 @@ def size_text(n: float) -> str:
     return f"{n:.3g} TB"
 
 
-def os_error_text(exc: OSError) -> str:
+def os_error_text(exc: BaseException) -> str:
     """Why the system refused, for a message: the OSError's own words, else its kind."""
     if isinstance(exc, OSError):
         return exc.strerror or type(exc).__name__

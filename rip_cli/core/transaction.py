@@ -22,7 +22,7 @@ import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, cast
 
 from rip_cli.core.errors import InputError
 from rip_cli.core.messages import clip_path, os_error_text
@@ -198,7 +198,7 @@ class Transaction:
         if path is None:
             return
         target = resolve_output(path, option)
-        key = ("stdout",) if target.how == "stdout" else _identity(target.path)
+        key = ("stdout",) if target.how == "stdout" else _identity(cast(Path, target.path))
         shown = clip_path(path)
         if key in self._claims and target.how != "in_place":
             raise InputError(f"{option} {shown}: is also the run's {self._claims[key]}; give each output its own file")
@@ -251,14 +251,14 @@ class Transaction:
             targets = [(path, resolve_output(path), data) for path, data in staged]
             for _current, target, data in targets:
                 if target.how == "replace":
-                    renames.append((self._write_temp(target.path, data), target.path))
+                    renames.append((self._write_temp(cast(Path, target.path), data), cast(Path, target.path)))
             for current, target, data in targets:
                 partly = target.how != "replace"
                 if target.how == "stdout":
                     write_stdout(data)
                     written.append("- (standard output)")
                 elif target.how == "in_place":
-                    with open(target.path, "wb") as handle:
+                    with open(cast(Path, target.path), "wb") as handle:
                         handle.write(data)
                     written.append(clip_path(current))
             partly = False

@@ -110,7 +110,7 @@ def parse_floats(text: str, option: str, count: int | None = None, complex_ok: b
         except ValueError:
             kind = "a number (complex as -3+2j)" if complex_ok else "a number"
             raise InputError(f"{option}: {part[:40]!r} is not {kind}") from None
-        if not (math.isfinite(value.real) and math.isfinite(value.imag) if complex_ok else math.isfinite(value)):
+        if not (math.isfinite(value.real) and math.isfinite(value.imag)):  # a float's imag is 0
             raise InputError(f"{option}: {part[:40]!r} is not finite")
         values.append(value)
     if not values:

@@ -317,7 +317,7 @@ def discretize(A, B, dt: float, delay: float = 0) -> tuple[np.ndarray, np.ndarra
     if not float(delay).is_integer():
         return fractional_delay(A, B, dt, delay)
     Ad, Bd = zoh(A, B, dt)
-    return augment_delay(Ad, Bd, delay)
+    return augment_delay(Ad, Bd, int(delay))
 
 
 # --------------------------------------------------------------------------------------
@@ -359,7 +359,7 @@ class LinearModel:
     B: np.ndarray
     rho: np.ndarray | None = None
     dt: float | None = None
-    delay: int = 0
+    delay: int | float = 0
     Ad: np.ndarray | None = None
     Bd: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
@@ -420,6 +420,7 @@ class LinearModel:
             "discrete": None,
         }
         if self.discrete:
+            assert self.Ad is not None and self.Bd is not None  # __post_init__ sets them with dt
             Ad_aug, Bd_aug = self.augmented
             d_rank, d_cond = controllability(self.Ad, self.Bd)
             out["discrete"] = {
@@ -440,8 +441,10 @@ class LinearModel:
         arrays: dict[str, np.ndarray] = {"A": self.A, "B": self.B}
         if self.rho is not None:
             arrays["rho"] = self.rho
-            arrays["sigma"] = np.array([self.sigma[name] for name in SIGMA_NAMES])
+            sigma = sigmas(self.rho)
+            arrays["sigma"] = np.array([sigma[name] for name in SIGMA_NAMES])
         if self.discrete:
+            assert self.Ad is not None and self.Bd is not None  # __post_init__ sets them with dt
             Ad_aug, Bd_aug = self.augmented
             arrays.update(
                 Ad=self.Ad, Bd=self.Bd, dt=np.array(self.dt), delay=np.array(self.delay),

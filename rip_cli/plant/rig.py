@@ -17,7 +17,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -329,7 +329,7 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
         else:
             dt = read_number(sensors_doc["sample_time"], problems, "sensors.sample_time")
             if dt is not None and not SAMPLE_TIME.accepts(dt):
-                problems.add(SAMPLE_TIME.refusal(dt, "'sensors.sample_time'"))
+                problems.add(cast(str, SAMPLE_TIME.refusal(dt, "'sensors.sample_time'")))
                 dt = None
         cprs = [_cpr(sensors_doc.get(key), problems, f"sensors.{key}") for key in ("alpha_cpr", "beta_cpr")]
         if dt is not None:
