@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Callable, Protocol, runtime_checkable
+from typing import Callable, Protocol, cast, runtime_checkable
 
 import numpy as np
 
@@ -83,7 +83,8 @@ class Controller(Protocol):
         and the controller gives them all at once with ``commands(n, n_plants)``.
     """
 
-    n_modes: int
+    @property
+    def n_modes(self) -> int: ...  # read-only: a frozen dataclass's field satisfies it
 
     def initial_mode(self, x_hat: np.ndarray) -> np.ndarray:
         """The mode of each plant at the first sample, shape ``(n_plants,)`` int8."""
@@ -255,6 +256,7 @@ class LoopResult:
         diverged = self.diverged.any()
         if self.trajectory is not None and not diverged:
             return self.trajectory
+        assert self.x_end is not None and self.diverged_at is not None  # a recorded run has both
         out = np.concatenate([self.x, self.x_end[None]], axis=0)
         if diverged:
             out[(np.arange(n + 1)[:, None] >= self.diverged_at[None, :]) & self.diverged[None, :]] = np.nan
@@ -343,7 +345,7 @@ class ClosedLoop:
         controller: Controller,
         *,
         gains_dt: float | None = None,
-        gains_delay: int | None = None,
+        gains_delay: int | float | None = None,
         velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
         substeps: int | None = None,
         quantized: bool = True,
@@ -481,7 +483,7 @@ class ClosedLoop:
         n_plants = x0.shape[0]
         controller = self.controller
         dt = self.dt
-        plants = Stepper(rho, x0, dt, self.substeps, delay=self.input_delay if delay is None else delay,
+        plants = Stepper(rho, x0, dt, cast(int, self.substeps), delay=self.input_delay if delay is None else delay,
                         history=history, coulomb_v=self.coulomb_v)
         rng = np.random.default_rng(seed)
         reads = getattr(controller, "reads", "estimate")
@@ -519,7 +521,7 @@ class ClosedLoop:
             clipped, clamped = self._clamp(u)
             if record:
                 xs[k], measured[k], v_log[k], saturated[k] = x_now, reading, clipped, clamped
-                if modes:
+                if mode_log is not None:  # a controller with modes
                     mode_log[k] = mode
             if monitor is not None:
                 monitor(k, x_now, clipped, clamped, mode)

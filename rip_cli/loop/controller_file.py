@@ -27,7 +27,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Sequence, cast
 
 import numpy as np
 
@@ -271,7 +271,7 @@ def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerS
     else:
         dt = read_number(data["sample_time"], problems, "sample_time")
         if dt is not None and not SAMPLE_TIME.accepts(dt):
-            problems.add(SAMPLE_TIME.refusal(dt, "'sample_time'"))
+            problems.add(cast(str, SAMPLE_TIME.refusal(dt, "'sample_time'")))
             dt = None
 
     angles = _mapping(data, "angles", problems) or {}
@@ -304,7 +304,7 @@ def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerS
     if velocity_filter not in VELOCITY_FILTERS:
         problems.add(f"'velocity.filter' must be one of {', '.join(VELOCITY_FILTERS)}, got {clipped(velocity_filter)}")
         velocity_filter = None
-    tau = DEFAULT_TAU
+    tau: float | None = DEFAULT_TAU
     if "tau" in velocity:
         tau = read_number(velocity["tau"], problems, "velocity.tau")
         if tau is not None and not tau > 0:
@@ -317,7 +317,7 @@ def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerS
                  for angle in ANGLES}
     feedforward = _signal(data.get("feedforward", 0.0), problems, "feedforward", "V")
 
-    v_max = math.inf
+    v_max: float | None = math.inf
     if data.get("v_max") is not None:
         v_max = read_number(data["v_max"], problems, "v_max")
         if v_max is not None and not v_max > 0:
@@ -325,7 +325,7 @@ def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerS
             v_max = None
     delay = data.get("delay", 0)
     if not INPUT_DELAY.accepts(delay):
-        problems.add(INPUT_DELAY.refusal(delay, "'delay'"))
+        problems.add(cast(str, INPUT_DELAY.refusal(delay, "'delay'")))
         delay = None
     voltage = data.get("voltage", "applied")
     if voltage not in VOLTAGES:
@@ -333,6 +333,7 @@ def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerS
                      f"got {clipped(voltage)}")
 
     problems.raise_any()
+    assert dt is not None and gains is not None and tau is not None and v_max is not None  # else a problem above
     spec = ControllerSpec(
         sample_time=dt, alpha_sign=signs["alpha_sign"], beta_sign=signs["beta_sign"], beta_offset=beta_offset,
         v_sign=signs["v_sign"], law=law, gains=gains, K=K, velocity_filter=velocity_filter, tau=tau,
@@ -400,14 +401,14 @@ def _pair(data: dict, key: str, problems: Problems) -> list[float] | None:
         problems.add(f"'{key}' must be a mapping {{alpha: ..., beta: ...}}, got {clipped(doc)}")
         return None
     no_unknown_keys(doc, set(ANGLES), problems, f"{key}.")
-    values = []
+    values: list[float | None] = []
     for angle in ANGLES:
         if angle not in doc:
             problems.add(f"missing required key '{key}.{angle}'")
             values.append(None)
         else:
             values.append(read_number(doc[angle], problems, f"{key}.{angle}"))
-    return None if None in values else values
+    return None if None in values else cast(list[float], values)
 
 
 def _four(data: dict, problems: Problems) -> np.ndarray | None:

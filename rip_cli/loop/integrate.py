@@ -203,6 +203,11 @@ class Stepper:
         self.substeps = int(substeps)
         self.k = 0
         self.diverged_at = np.full(n, -1)
+        # One plant runs on floats and math's functions, a batch on arrays and NumPy's.
+        self.r: tuple
+        self.state: tuple
+        self._trig: tuple
+        self._coulomb: tuple | None
         if self.scalar:
             self.r = tuple(float(value) for value in rho[0])
             self.state = tuple(float(value) for value in x0[0])
@@ -305,10 +310,10 @@ class Stepper:
         try:
             if self._weights is None:
                 for _ in range(self.substeps):
-                    state = rk4_step(r, *state, new, h, sin, cos, coulomb)
+                    state = rk4_step(r, *state, new, h, sin, cos, coulomb)  # type: ignore[call-arg]  # state holds a, b, ad, bd
             else:
                 for w in self._weights:
-                    state = rk4_step(r, *state, w * old + (1.0 - w) * new, h, sin, cos, coulomb)
+                    state = rk4_step(r, *state, w * old + (1.0 - w) * new, h, sin, cos, coulomb)  # type: ignore[call-arg]
         except (ValueError, OverflowError, ZeroDivisionError):
             # math.sin(inf) and float overflow raise where NumPy would return inf/nan.
             state = (math.nan,) * 4

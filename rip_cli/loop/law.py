@@ -109,7 +109,7 @@ class LinearLaw:
     dt: float
     reference: tuple = (0.0, 0.0)
     reference_map: np.ndarray = field(default_factory=lambda: np.array([[1.0, 0.0], [1.0, 0.0]]))
-    feedforward: object = 0.0
+    feedforward: str | float = 0.0
     v_sign: int = 1
     v_max: float = math.inf
     delay: float = 0.0
@@ -135,7 +135,7 @@ class LinearLaw:
     def from_spec(cls, spec) -> "LinearLaw":
         """The law of a :class:`rip_cli.loop.controller_file.ControllerSpec` (the controller file)."""
         signs = np.array([spec.alpha_sign, spec.beta_sign])
-        reference = []
+        reference: list[str | float] = []
         for i, key in enumerate(("alpha", "beta")):
             value = spec.reference.get(key, 0.0) if isinstance(spec.reference, dict) else 0.0
             if isinstance(value, str):
@@ -334,12 +334,13 @@ class LawController:
         return u, mode
 
 
-def _law_step(law: LinearLaw, e: np.ndarray, filt: tuple, w):
+def _law_step(law: LinearLaw, e: np.ndarray, filt: tuple | None, w):
     """One sample of ``law`` on the errors ``e`` (n, 2): its command and its filter's next state.
 
     ``filt`` is ``(e_{k-1}, d_{k-1})``; the rates' filter runs on the unwrapped errors,
     the law on beta's error wrapped to [-pi, pi).
     """
+    assert filt is not None, "initial_mode starts the filter"
     e_last, d = filt
     p = law.pole
     d = p * d + (1.0 - p) * (e - e_last) / law.dt

@@ -29,7 +29,7 @@ designed for, its own velocity filter) travels in one :class:`LoopController`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Callable
+from typing import Callable, cast
 
 import numpy as np
 
@@ -91,7 +91,7 @@ class LoopController:
         """What balances: a swing-up's balance gains as ``u = -K x_hat``; any other kind itself."""
         if self.kind != "swing-up":
             return self
-        return replace(self, kind="gains", controller=StateFeedback(self.K))
+        return replace(self, kind="gains", controller=StateFeedback(cast(np.ndarray, self.K)))  # a swing-up has K
 
     @property
     def own_filter(self) -> bool:

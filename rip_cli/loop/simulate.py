@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable, cast
 
 import numpy as np
 from scipy.signal import chirp, max_len_seq
@@ -215,7 +215,7 @@ class Simulation:
     closed_loop: bool
     dropouts: DropoutPlan | None = None
     #: The feedback acting on the motor (``--hidden-gains``, or a model's inner loop).
-    feedback: object = None
+    feedback: Feedback | None = None
     coulomb: float = 0.0
     #: What the run found worth saying (e.g. gains designed for another sample time).
     warnings: list[str] = field(default_factory=list)
@@ -360,9 +360,9 @@ def simulate_rig(
     )
     result = loop.run(rho, x0[None, :], n_run, seed=seed, progress=progress)
     if result.diverged[0]:
-        raise SimulationDiverged(float(result.diverged_at[0]) * dt)
+        raise SimulationDiverged(float(cast(np.ndarray, result.diverged_at)[0]) * dt)
     # A feedback adding an excitation logs the excitation only; every other run its commands.
-    logged_v = _held(controller.controller.v, n_run) if controller.kind == "feedback" else result.v[:, 0]
+    logged_v = _held(cast(Any, controller.controller).v, n_run) if controller.kind == "feedback" else result.v[:, 0]
     return Simulation(
         t=np.arange(n) * dt, alpha=result.measured[keep, 0, 0], beta=result.measured[keep, 0, 1],
         v=logged_v[keep], saturated=result.saturated[keep, 0], x=result.x[keep, 0], rig_name=rig.name,
@@ -458,7 +458,7 @@ def simulate_experiment(
     if gains is not None:
         controller = load_controller_source(gains, feedback=feedback)
     elif excitation_name in EXCITATIONS:
-        v = excitation(excitation_name, n_run, dt, amplitude, seed, tuple(band), frequency)
+        v = excitation(excitation_name, n_run, dt, amplitude, seed, cast(tuple[float, float], tuple(band)), frequency)
     elif excitation_name.lower().endswith((".csv", ".csv.gz", ".csv.bz2", ".csv.xz")) or Path(excitation_name).is_file():
         v = replay(read_input_bytes(excitation_name, "replay file"), f"replay file {excitation_name}", n_run, dt)
     else:
