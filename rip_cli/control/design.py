@@ -165,7 +165,7 @@ class Design:
         return self.loop.poles
 
     @property
-    def margins(self) -> Margins:
+    def margins(self) -> Margins | None:
         return self.loop.margins
 
     @property
@@ -501,7 +501,7 @@ def design_for(
                              names=("--q", "--r"))
         design = (dlqr(Ad, Bd, Q, R, dt=sample_dt, delay=delay, augmented=augmented) if discrete
                   else lqr(model.A, model.B, Q, R))
-    if not discrete and sample_dt is not None:
+    if not discrete and sample_dt is not None and augmented is not None:
         design.sampled = analyse(*augmented, design.K, sample_dt, delay)
         if not design.sampled.stable:
             raise DesignError(
@@ -567,7 +567,7 @@ class DesignRun:
 
     design: Design
     linear: object
-    provenance: object
+    provenance: Provenance
     rig: object = None
     velocity_cutoff: float | None = None
     #: ``design --compare CTRL.yaml``: the lab's controller on the same loop (:func:`compare_controller`).

@@ -361,7 +361,7 @@ def encoders_for(sensors, meta: dict, delay: int | None = None) -> tuple[Encoder
     warnings: list[str] = []
     if options is None:
         return Encoders(sensors.alpha_cpr, sensors.beta_cpr), warnings
-    values = {}
+    values: dict = {}  # the Encoders' alpha_sign, beta_sign, v_sign (int) and beta_offset (float)
     for key in SIGN_OPTIONS:
         value = options.get(key, 0.0 if key == "beta_offset" else 1)
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or (

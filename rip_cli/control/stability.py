@@ -166,7 +166,7 @@ def margins(A, B, K, dt: float | None = None) -> Margins:
     b = c - a
     b[0] = 0.0
     discrete = dt is not None and dt > 0
-    unit = dt if discrete else 1.0
+    unit = dt if discrete and dt is not None else 1.0
 
     if discrete:
         num, den = _bilinear(b, n), _bilinear(a, n)
@@ -185,7 +185,7 @@ def margins(A, B, K, dt: float | None = None) -> Margins:
     boundary_gains = []
     for nu in _real_roots(np.polymul(N, np.conj(D)).imag):
         den_value = np.polyval(D, nu)
-        if abs(den_value) < 1e-12 * max(1.0, abs(np.polyval(N, nu))):
+        if abs(den_value) < 1e-12 * max(1.0, float(abs(np.polyval(N, nu)))):
             continue  # a pole of L on the boundary (the arm's integrator): gain 0
         value = loop(nu)
         if np.isfinite(value) and value.real < 0:

@@ -15,6 +15,7 @@ Tests hold every CLI default to its core default (``tests/cli/test_commands.py``
 from __future__ import annotations
 
 import math
+from typing import Any
 
 # --------------------------------------------------------------------------------------
 # Runs: simulate, verify, report
@@ -47,7 +48,7 @@ VELOCITY_CUTOFF_HZ = 8.0
 # Reading logs (identify, report)
 
 #: How a log is read when no option says otherwise (fields of ``logs.LogOptions``).
-LOG_OPTIONS = {
+LOG_OPTIONS: dict[str, Any] = {
     "time_col": "t",
     "alpha_col": "alpha",
     "beta_col": "beta",

@@ -98,7 +98,7 @@ def feedback_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
     the reference and the fit it gives. With one and no ``--v-max``: the feedback's
     voltage peak is named, since an amplifier clamp it hits is outside the linear model.
     """
-    if ls.feedback_mode_ is not None:
+    if ls.feedback_mode_ is not None and ls.feedback_ is not None:  # a feedback mode sets feedback_
         if ls.r2_["E"] >= R2_WARN and ls.r2_["F"] < R2_WARN:
             other = "hanging" if ls.feedback_about == "upright" else "upright"
             return [
@@ -182,7 +182,7 @@ def velocity_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
               for cutoff in (factor * ls.velocity_cutoff for factor in VELOCITY_FACTORS) if cutoff < 0.9 * nyquist}
     if not trials:
         return []
-    best = min(trials, key=trials.get)
+    best = min(trials, key=trials.__getitem__)
     if trials[best] < DELAY_GAIN * base:
         return [
             f"the arm equation fits {base / max(trials[best], 1e-300):.0f} times better with the controller's velocity "

@@ -126,13 +126,13 @@ def delay_search(segments, ls: LeastSquaresIdentifier, delay: int = 0) -> DelayS
     subset = trial_segments(segments, ls)
     if not subset:
         return None
-    unexplained = {0: trial_unexplained(subset, ls)}
+    unexplained: dict[float, float] = {0: trial_unexplained(subset, ls)}  # by shift [samples]
     for shift in range(-min(delay, DELAY_SEARCH), DELAY_SEARCH + 1):
         if shift:
             unexplained[shift] = trial_unexplained([shifted(seg, shift) for seg in subset], ls,
                                                     feedback_delay=max(0, ls.feedback_delay + shift))
     base = unexplained[0]
-    best_shift = min(unexplained, key=lambda s: (unexplained[s], abs(s)))
+    best_shift: float = min(unexplained, key=lambda s: (unexplained[s], abs(s)))
     best = unexplained[best_shift]
     if best_shift == DELAY_SEARCH:  # at the search's edge: one more, to place a fraction below it
         unexplained[best_shift + 1] = trial_unexplained([shifted(seg, best_shift + 1) for seg in subset], ls,
@@ -172,7 +172,7 @@ def delay_advice(segments, ls: LeastSquaresIdentifier, delay: int = 0,
     ]
 
 
-def fractional_shift(unexplained: dict, best: int) -> float:
+def fractional_shift(unexplained: dict, best: float) -> float:
     """The vertex, to half a sample, of the parabola through the best whole shift and its neighbours.
 
     ``unexplained`` maps a shift [samples] to the arm equation's ``1 - R²``. Near its

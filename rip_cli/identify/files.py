@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Sequence
+from typing import Sequence, cast
 
 from rip_cli.artefacts.store import Provenance, load_artefact, load_gains
 from rip_cli.core.csvtable import expand_log_paths
@@ -255,7 +255,7 @@ def validation_options(meta: dict, model) -> dict:
     delay = float(model.delay) - read if model.delay is not None else float(refine.get("delay") or 0.0)
     offset = meta.get("beta_offset")
     refined = isinstance(offset, dict) and offset.get("source") == "refine"
-    beta_offset = float(offset["value"]) if refined else float(refine.get("beta_offset") or 0.0)
+    beta_offset = float(cast(dict, offset)["value"]) if refined else float(refine.get("beta_offset") or 0.0)
     return {"delay": delay, "beta_offset": beta_offset, "feedback": model.feedback, "v_max": refine.get("v_max")}
 
 

@@ -247,7 +247,11 @@ class LeastSquaresIdentifier(Estimator):
         What a user should do about the data (each says what to change).
     feedback_mode_ : None, "known" or "estimated"
         The feedback of the arm equation.
+    velocity_cutoff_estimated_ : bool
+        The velocity cut-off was estimated from the logs (set by identify's pipeline).
     """
+
+    velocity_cutoff_estimated_: bool = False
 
     def __init__(self, differentiator: Differentiator | None = None, cutoff_hz: float = FILTER_CUTOFF_HZ,
                  filter_order: int = FILTER_ORDER, feedback: Feedback | None = None,
@@ -445,8 +449,8 @@ class LeastSquaresIdentifier(Estimator):
             # The last pass's own step (below OFFSET_TOL when it converged) completes the estimate.
             grad = np.zeros(p1 + p2)
             grad[3], grad[4] = -a[4] / a[3] ** 2, 1.0 / a[3]
-            self.beta_offset_ = float(shift + a[4] / a[3]) if a[3] != 0 else float(shift)
-            self.beta_offset_std_ = float(np.sqrt(max(grad @ cov_theta @ grad, 0.0)))
+            self.beta_offset_: float | None = float(shift + a[4] / a[3]) if a[3] != 0 else float(shift)
+            self.beta_offset_std_: float | None = float(np.sqrt(max(grad @ cov_theta @ grad, 0.0)))
             self.beta_offset_applied_ = float(shift)
             self.beta_offset_corrected_ = offset_note is None
         else:
@@ -463,7 +467,7 @@ class LeastSquaresIdentifier(Estimator):
             for out_row, c_index in ((0, 0), (1, 1), (3, 3), (4, 4)):
                 D[out_row, p1 + 3 + c_index] = 1.0 / rho6
                 D[out_row, p1 + 2] = -c[c_index] / rho6**2
-            self.feedback_ = Feedback(values[:4], about=self.feedback_about, v0=float(values[4]),
+            self.feedback_: Feedback | None = Feedback(values[:4], about=self.feedback_about, v0=float(values[4]),
                                       cov=D @ cov_theta @ D.T)
             # Cov(rho, [K, v0]) for the artefact's joint use (draws of plant and loop together).
             self.feedback_rho_cov_ = D @ cov_theta @ M.T

@@ -220,11 +220,11 @@ def _experiments(frame, options: LogOptions, where: str) -> list[tuple[str | Non
         if i == len(keys) or keys[i] != keys[start]:
             runs.append((keys[start], start, i))
             start = i
-    seen: dict[str, int] = {}
+    seen: dict[str | None, int] = {}
     for key, first, _ in runs:
         if key in seen:
             raise InputError(
-                f"{where}: column '{column}', row {row_label(frame, first)}: experiment '{key[:40]}' continues after "
+                f"{where}: column '{column}', row {row_label(frame, first)}: experiment '{str(key)[:40]}' continues after "
                 f"other experiments (it began at row {row_label(frame, seen[key])}); rows of one experiment must be "
                 "contiguous"
             )
@@ -384,7 +384,7 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list
         b = numeric_column(frame, options.beta_col, name, rows, limit=MAX_ANGLE / scale_b,
                            unit=" counts" if options.beta_cpr else " rad")
         v = numeric_column(frame, options.v_col, name, rows, limit=MAX_VOLTAGE, unit=" V")
-        extra = {column: numeric_column(frame, column, name, rows, hint=" (read for the controller)")
+        extra_columns = {column: numeric_column(frame, column, name, rows, hint=" (read for the controller)")
                  for column in options.columns}
         if options.dt is None:
             _check_time_unit(dt, time_unit, explicit_unit, name, options.time_col)
@@ -402,7 +402,7 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list
                 alpha_step=scale_a if options.alpha_cpr else None,
                 beta_step=scale_b if options.beta_cpr else None,
                 first_row=row_label(frame, rows.start + d),
-                columns={column: values[: n - d] for column, values in extra.items()},
+                columns={column: values[: n - d] for column, values in extra_columns.items()},
             )
         )
     return segments

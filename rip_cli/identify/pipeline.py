@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from typing import cast
 
 import numpy as np
 
@@ -43,9 +44,9 @@ from rip_cli.identify.differentiate import DIFFERENTIATORS, Differentiator, make
 from rip_cli.identify.instruments import closed_loop_least_squares
 from rip_cli.identify.leastsquares import R2_WARN, LeastSquaresIdentifier
 from rip_cli.identify.logs import UPRIGHT_TILT, dropout_warning, max_tilt, split_at_dropouts
-from rip_cli.identify.prediction import validate
+from rip_cli.identify.prediction import Validation, validate
 from rip_cli.identify.refine import OutputErrorRefiner
-from rip_cli.identify.replay import replay_fit
+from rip_cli.identify.replay import ReplayFit, replay_fit
 from rip_cli.loop.feedback import Feedback
 from rip_cli.plant.model import RHO_NAMES, UNIFORM_ROD_RHO3, consistency_problems
 
@@ -189,7 +190,7 @@ class Identification:
         self.validation = validation
         self.nominal = nominal
         #: The nominal model's prediction fit on the validation logs (``--compare`` with ``--validate``).
-        self.nominal_validation = None
+        self.nominal_validation: ReplayFit | Validation | None = None
         self.logs = list(logs)
         #: How the logs were read (``logs.LogOptions``), when known; recorded in the meta.
         self.log_options = None
@@ -409,7 +410,7 @@ class Identification:
             "v_max": None if ls.v_max is None else float(ls.v_max),
         }
         if fb.estimated:
-            std = np.sqrt(np.clip(np.diag(fb.cov), 0.0, None))
+            std = np.sqrt(np.clip(np.diag(cast(np.ndarray, fb.cov)), 0.0, None))
             out["std"] = {"k1": float(std[0]), "k2": float(std[1]), "k4": float(std[3]), "v0": float(std[4])}
             out["identifiable"] = {
                 "rho4_eff": {"value": float(self.rho[3]), "std": float(self.std[3]),
@@ -636,7 +637,7 @@ def identify(
                 aux = np.asarray(aux, dtype=float)
                 options["prior"] = (aux, np.diag((PRIOR_SPREAD * aux) ** 2))
                 if not refine_starts:
-                    refine_starts = [(f"{nominal['rig']} (--compare)", aux)]
+                    refine_starts = [(f"{cast(dict, nominal)['rig']} (--compare)", aux)]
             # Along that valley the cost falls by parts in 1e8 per step for hundreds of
             # steps while the prediction no longer changes: a part in 1e6 is converged.
             options["ftol"] = CLOSED_LOOP_FTOL

@@ -155,9 +155,9 @@ def validate(rho, segments, window: float, substeps: int | None = None, head: fl
     win.y = win.y + np.array([0.0, beta_offset])
     win.x0 = win.x0 + np.array([0.0, beta_offset, 0.0, 0.0])
     steps = max(MIN_WINDOW_SAMPLES // 2, min(win.length, int(round(head * win.length))))
-    delay = float(delay) or None
-    x0 = fit_window_states(rho, win, win.x0, steps, free=(2, 3), delay=delay)
-    predicted = simulate_windows(rho, x0, win, delay=delay)
+    shift = float(delay) or None  # None: no delay, the plain replay
+    x0 = fit_window_states(rho, win, win.x0, steps, free=(2, 3), delay=shift)
+    predicted = simulate_windows(rho, x0, win, delay=shift)
     residual = predicted - win.y
     rmse = window_rmse(residual)
     pooled = np.sqrt(np.mean(rmse**2, axis=0))

@@ -442,7 +442,7 @@ class OutputErrorRefiner:
             return self.sparse_jacobian(p, win, base)
 
         if self.jacobian == "batch":
-            options = dict(jac=jac)
+            options: dict = dict(jac=jac)
         elif self.jacobian == "2-point-sparse":
             options = dict(jac="2-point", jac_sparsity=self._sparsity(win))
         else:
@@ -655,7 +655,8 @@ class OutputErrorRefiner:
             warnings.append(f"{len(self.trimmed_)} of {W} windows fit far worse than the rest and were left out "
                             f"(a dropped sample or a bump?): {places}{more}")
         self._covariance(q, s, best["r"], win, best["f_scale"], keep)
-        if self.fit_delay and (self.delay_ <= DELAY_AT_BOUND or self.delay_ >= REFINE_MAX_DELAY - DELAY_AT_BOUND):
+        if self.fit_delay and self.delay_ is not None and (
+                self.delay_ <= DELAY_AT_BOUND or self.delay_ >= REFINE_MAX_DELAY - DELAY_AT_BOUND):
             # A delay held at its bound is not an estimate: the misfit pushed it there (a model
             # lacking what acts on the motor uses the delay as a knob), and its standard error,
             # from the curvature at a constrained point, says nothing.

@@ -53,7 +53,7 @@ def solve_regression(X: np.ndarray, y: np.ndarray, names: Sequence[str], rho_nam
     scale = np.sqrt(np.mean(X * X, axis=0))
     zero = ~(scale > 0)
     if zero.any():
-        which = ", ".join(f"{names[i]} (for {rho_names[i]})" for i in np.flatnonzero(zero))
+        which = ", ".join(f"{names[i]} (for {rho_names[i]})" for i in np.flatnonzero(zero).tolist())
         raise EstimationError(f"the regressor {which} is zero in every log, so {name_list(rho_names, zero)} cannot be estimated")
     Xs = X / scale
     U, S, Vt = np.linalg.svd(Xs, full_matrices=False)
@@ -61,7 +61,7 @@ def solve_regression(X: np.ndarray, y: np.ndarray, names: Sequence[str], rho_nam
     if not cond < MAX_COND:
         null = np.abs(Vt[-1])
         involved = null > 0.2 * null.max()
-        which = ", ".join(names[i] for i in np.flatnonzero(involved))
+        which = ", ".join(names[i] for i in np.flatnonzero(involved).tolist())
         raise EstimationError(
             f"the regressors {which} are (nearly) proportional in every log (condition number {cond:.3g}), "
             f"so {name_list(rho_names, involved)} cannot be told apart; log an experiment that excites them "

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any, cast
 
 import numpy as np
 
@@ -31,9 +32,10 @@ from rip_cli.core.errors import InputError
 from rip_cli.core.validation import check_segments, check_window, finite_or_none, spans_window, window_steps
 from rip_cli.identify.differentiate import SavitzkyGolay
 from rip_cli.identify.levenberg_marquardt import levenberg_marquardt
-from rip_cli.loop.closed_loop import ClosedLoop, Replay
-from rip_cli.loop.feedback import ExcitedFeedback, controller_estimate, settle_samples
+from rip_cli.loop.closed_loop import ClosedLoop, Controller, Replay
+from rip_cli.loop.feedback import ExcitedFeedback, Feedback, controller_estimate, settle_samples
 from rip_cli.loop.integrate import default_substeps
+from rip_cli.loop.law import LawReplay
 
 #: Fewest samples a window may hold: below this the two free velocities of a window
 #: are fitted to almost nothing.
@@ -76,10 +78,10 @@ class Windows:
     names: list = field(default_factory=list)
     starts: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     history: np.ndarray | None = None
-    feedback: object = None
+    feedback: Feedback | None = None
     v_max: float | None = None
     skipped: list = field(default_factory=list)
-    law: object = None
+    law: LawReplay | None = None
 
     @property
     def count(self) -> int:
@@ -159,7 +161,9 @@ def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, 
     if law is not None:
         first = law.settle_samples()
     if logged:
-        first = settle_samples(dt, logged_feedback)
+        first = settle_samples(dt, cast(float, logged_feedback))
+    x0: Any  # the windows' starts and angles: lists, then arrays
+    y: Any
     x0, v, y, names, starts, history, skipped, used = [], [], [], [], [], [], [], []
     for seg in segments:
         n = len(seg.alpha)
@@ -189,7 +193,7 @@ def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, 
         if law is not None:
             seen = volts if law.voltage == "applied" else law.commanded(seg)
         elif logged:
-            seen = feedback.applied(volts, controller_estimate(seg.alpha, seg.beta, dt, logged_feedback))
+            seen = feedback.applied(volts, controller_estimate(seg.alpha, seg.beta, dt, cast(float, logged_feedback)))
         else:
             seen = volts if feedback is None else feedback.applied(volts, states)
         if v_max is not None:
@@ -228,6 +232,7 @@ def simulate_windows(rho, x0, win: Windows, steps: int | None = None, delay=None
     if idx is None:
         idx = np.arange(x0.shape[0]) % win.count
     v = win.v[:steps][:, idx]
+    controller: Controller
     if win.law is not None:
         controller = win.law.take(idx, steps)
     elif win.feedback is not None:
@@ -236,7 +241,7 @@ def simulate_windows(rho, x0, win: Windows, steps: int | None = None, delay=None
         controller = Replay(v)
     plain = delay is None and win.feedback is None and win.v_max is None and win.law is None
     loop = ClosedLoop.ideal(win.dt, controller, v_max=win.v_max, substeps=win.substeps)
-    out = loop.run(rho, x0, steps, delay=delay, history=None if plain else win.history[:, idx]).states()
+    out = loop.run(rho, x0, steps, delay=delay, history=None if plain else cast(np.ndarray, win.history)[:, idx]).states()
     return np.transpose(out[1:, :, :2], (1, 0, 2))
 
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import expm
 
-from rip_cli.artefacts.store import load_artefact
+from rip_cli.artefacts.store import Artefact, load_artefact
 from rip_cli.core.errors import InputError
 from rip_cli.core.options import INPUT_DELAY
 from rip_cli.core.validation import check_sample_time, finite_or_none
@@ -494,7 +494,7 @@ def linearize(rho, dt: float | None = None, delay: int = 0, notes: list[str] | N
     return LinearModel(A=A, B=B, rho=r, dt=dt, delay=delay, notes=list(notes or []))
 
 
-def load_linear(path) -> tuple[LinearModel, "object"]:
+def load_linear(path) -> tuple[LinearModel, Artefact]:
     """Load a ``rip.linear/1`` artefact: the model and the artefact (for provenance)."""
     artefact = load_artefact(path, "rip.linear/1")
     return LinearModel.from_artefact(artefact), artefact
