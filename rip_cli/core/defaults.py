@@ -99,7 +99,7 @@ LQR_R = 1.0
 # Verification
 
 #: Pass/fail limits of ``rip verify`` (fields of ``rip_cli.verify.batches.Limits``).
-LIMITS = {
+LIMITS: dict[str, Any] = {
     "max_beta": 0.35,
     "settle_band": 0.02,
     "settle_time": 3.0,
@@ -133,7 +133,7 @@ SWINGUP_MAX_ATTEMPTS = 2
 SWINGUP_BALANCE_S = 5.0
 #: The checks' other limits from hanging (the swing-up's own, not the balance loop's):
 #: None means the design's (its fall angle, its arm limit).
-SWINGUP_LIMITS = {
+SWINGUP_LIMITS: dict[str, Any] = {
     "catch_time": SWINGUP_CATCH_TIME_S,
     "max_beta": None,
     "settle_band": 0.05,

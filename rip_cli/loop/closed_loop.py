@@ -342,7 +342,7 @@ class ClosedLoop:
     def from_rig(
         cls,
         rig: Rig,
-        controller: Controller,
+        controller: Controller | np.ndarray,
         *,
         gains_dt: float | None = None,
         gains_delay: int | float | None = None,
@@ -386,7 +386,8 @@ class ClosedLoop:
             whole, fraction = check_input_delay(input_delay)
             actuator = replace(actuator, delay=whole)
         where = f"rig {rig.source}" if getattr(rig, "source", None) else "the rig"
-        return cls(sensors=sensors, actuator=actuator, controller=controller, velocity_cutoff=velocity_cutoff,
+        # Gains become a StateFeedback in __post_init__.
+        return cls(sensors=sensors, actuator=actuator, controller=cast(Controller, controller), velocity_cutoff=velocity_cutoff,
                    substeps=substeps, quantized=quantized, noise_std=noise_std, delay_fraction=fraction,
                    coulomb_v=coulomb_v, gains_dt=gains_dt, gains_delay=gains_delay, where=where)
 

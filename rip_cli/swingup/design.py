@@ -287,7 +287,7 @@ def screen_tunings(designs: list[SwingUpDesign], K, rig, *, seed: int = 0, progr
     x0 = np.vstack([HANGING, hanging_states(SCREEN_PLANTS, rng)])
     m, c = draws.shape[0], len(designs)
     stacked = {f.name: np.repeat([getattr(d.params, f.name) for d in designs], m) for f in dataclasses.fields(SwingUpParams)}
-    params = SwingUpParams(**stacked)  # arrays over the batch: not validated, never stored
+    params = SwingUpParams(**stacked)  # type: ignore[arg-type]  # arrays over the batch: not validated, never stored
     loop = ClosedLoop(sensors=rig.sensors, actuator=rig.actuator, controller=SwingUpController(K, params, rho))
     dt = rig.sensors.sample_time
     limits = SwingUpLimits().resolved(designs[0].params)  # the designs share their catch and arm limits

@@ -12,6 +12,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from html import escape
+from typing import cast
 
 import numpy as np
 
@@ -57,7 +58,7 @@ class SwingUpMonteCarlo:
 
     @property
     def passed(self) -> np.ndarray:
-        return self.metrics.passed(self.limits).all(axis=1)
+        return cast(np.ndarray, self.metrics.passed(self.limits).all(axis=1))
 
     @property
     def success_rate(self) -> float:
@@ -133,7 +134,7 @@ class SwingUpVerification(Verdict):
     warnings: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict:
-        passed_runs = self.nominal_metrics.passed(self.limits).all(axis=1)
+        passed_runs = cast(np.ndarray, self.nominal_metrics.passed(self.limits).all(axis=1))
         return {
             **self.verdict_dict(),
             "mode": "swing-up",
@@ -165,7 +166,7 @@ def verify_swingup(
     spread: float | None = None,
     seed: int = 0,
     gains_dt: float | None = None,
-    gains_delay: int | None = None,
+    gains_delay: int | float | None = None,
     substeps: int | None = None,
     quantized: bool = True,
     noise_std: float = 0.0,
@@ -244,7 +245,7 @@ def verify_swingup(
     region_info = {**hold.to_dict(), "catch_angle": params.catch_angle, "catch_energy": params.catch_energy,
                    "catch_energy_below": params.catch_energy_below, "catch_rate": params.catch_rate,
                    "catch_arm": params.catch_arm, "catch_horizon": params.catch_horizon}
-    why = hold.why(params, limits.arm_limit)
+    why = hold.why(params, cast(float, limits.arm_limit))  # resolved: the design's when not given
     checks.append(make_check(
         "catch_region", hold.held.mean(), 1.0, ">=", "fraction",
         f"share of {hold.states.shape[0]} states on the catch region's edge the balance loop alone holds",
@@ -457,7 +458,7 @@ def swingup_figure(result: SwingUpVerification):
         ax_mode.step(t, result.mode[:, j], where="post", lw=1.2, label=f"mode ({', '.join(MODE_NAMES)})")
     ax_beta.axhline(p.catch_angle, color="tab:green", ls="--", lw=1.0, label=f"catch angle {p.catch_angle:.3g} rad")
     ax_beta.axhline(p.fall_angle, color="tab:red", ls=":", lw=1.0, label=f"fall angle {p.fall_angle:.3g} rad")
-    limit = result.limits.arm_limit
+    limit = cast(float, result.limits.arm_limit)  # resolved
     for sign in (1, -1):
         ax_alpha.axhline(sign * limit, color="tab:red", ls="--", lw=1.0, label="arm limit" if sign > 0 else None)
     v_max = result.loop.get("v_max")
@@ -505,7 +506,7 @@ def verify_hanging_files(gains, rig_file, model=None, **options) -> SwingUpVerif
             f"gains {gains} have no swing-up (no 'swingup_params'): design them with "
             "rip design linear.npz --swing-up --rig RIG.yaml"
         )
-    swing = source.controller
+    swing = cast(SwingUpController, source.controller)  # a swing-up kind
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
     result = verify_swingup(source.K, swing.params, swing.rho, rig, identified, gains_dt=source.gains_dt,
                             gains_delay=source.gains_delay, **options)

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, cast
 
 import numpy as np
 
@@ -95,7 +95,7 @@ class Verification(Verdict):
             self.mismatches.append(message)
 
     def to_dict(self) -> dict:
-        passed_runs = self.nominal_metrics.passed(self.limits).all(axis=1)
+        passed_runs = cast(np.ndarray, self.nominal_metrics.passed(self.limits).all(axis=1))
         return {
             **self.verdict_dict(),
             "loop": self.loop,
@@ -184,7 +184,7 @@ def verify(
     region: bool = False,
     region_max: float = REGION_MAX_RAD,
     gains_dt: float = 0.0,
-    gains_delay: int | None = None,
+    gains_delay: int | float | None = None,
     substeps: int | None = None,
     quantized: bool = True,
     noise_std: float = NOISE_STD,
@@ -300,7 +300,7 @@ def verify(
     checks.append(stability)
 
     mc = None
-    if mc_spec is not None:
+    if mc_spec is not None and draws is not None:
         mc = run_monte_carlo([mc_spec], chunk_size or DEFAULT_CHUNK, executor, work.phase(n_mc))[0]
         worst = mc.worst()
         checks.append(success_check(mc.success_rate, limits.min_success, setup.monte_carlo, draws.label, "passing",
@@ -395,7 +395,8 @@ def verify_source(source: LoopController, rig: Rig, model: IdentifiedModel | Non
     source = source.balancing()
     delay_note = identified_delay(model, settings)
     if source.own_filter:
-        settings["velocity_cutoff"] = source.velocity_cutoff(rig.require("sensors", "verify").sample_time, None)
+        # The law's own filter: the default is never used.
+        settings["velocity_cutoff"] = source.velocity_cutoff(rig.require("sensors", "verify").sample_time, VELOCITY_CUTOFF_HZ)
     result = verify(source.K, rig, model, gains_dt=source.gains_dt or 0.0, gains_delay=source.gains_delay,
                     controller=source.controller, **settings)
     result.warnings.extend(source.notes)

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Callable, ClassVar, NamedTuple, Sequence
+from typing import Any, Callable, ClassVar, NamedTuple, Sequence, cast
 
 import numpy as np
 
@@ -126,14 +126,14 @@ class Metrics:
 
     def take(self, index):
         """The runs selected by ``index`` (a slice or an index array)."""
-        return type(self)(**{f.name: getattr(self, f.name)[index] for f in dataclasses.fields(self)})
+        return type(self)(**{f.name: getattr(self, f.name)[index] for f in dataclasses.fields(cast(Any, self))})
 
     @classmethod
     def concat(cls, parts: Sequence["Metrics"]):
         """The runs of ``parts``, in order."""
         if len(parts) == 1:
             return parts[0]
-        return cls(**{f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(cls)})
+        return cls(**{f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(cast(Any, cls))})
 
 
 def table_checks(metrics: Metrics, x0: np.ndarray, limits, describe: dict | None = None,
@@ -157,7 +157,7 @@ def table_checks(metrics: Metrics, x0: np.ndarray, limits, describe: dict | None
     return checks
 
 
-def discrete_loop_poles(rho, K, dt: float, delay: int) -> np.ndarray:
+def discrete_loop_poles(rho, K, dt: float, delay: float) -> np.ndarray:
     """Eigenvalues of the sampled linear loop ``Ad_aug - Bd_aug [K, 0…0]``.
 
     ``Ad_aug, Bd_aug``: (9-18) of ``rho``, zero-order hold at ``dt``, with ``delay``
@@ -185,6 +185,9 @@ class Verdict:
     """
 
     checks: list[Check]
+    plant: dict
+    rho: np.ndarray
+    K: np.ndarray
 
     @property
     def passed(self) -> bool:
@@ -294,7 +297,7 @@ class Setup:
 def set_up(
     rig: Rig,
     model: IdentifiedModel | None,
-    controller: Controller,
+    controller: Controller | np.ndarray,
     *,
     duration: float,
     monte_carlo: int,
@@ -302,7 +305,7 @@ def set_up(
     seed: int = 0,
     velocity_cutoff: float | None = None,
     gains_dt: float | None = None,
-    gains_delay: int | None = None,
+    gains_delay: int | float | None = None,
     substeps: int | None = None,
     quantized: bool = True,
     noise_std: float = 0.0,
@@ -326,7 +329,7 @@ def set_up(
     """
     monte_carlo = monte_carlo_option.check(monte_carlo)
     seed = options.SEED.check(seed)
-    loop_options = dict(gains_dt=gains_dt, gains_delay=gains_delay,
+    loop_options: dict[str, Any] = dict(gains_dt=gains_dt, gains_delay=gains_delay,
                    velocity_cutoff=VELOCITY_CUTOFF_HZ if velocity_cutoff is None else velocity_cutoff,
                    substeps=substeps, quantized=quantized, noise_std=noise_std, purpose=purpose,
                    input_delay=input_delay)
@@ -366,13 +369,14 @@ class Progress:
     def phase(self, runs: int):
         """A ``progress(done, total)`` for a phase of ``runs`` runs: ``done`` of ``total``
         samples of a batch, or of chunks of the Monte Carlo."""
-        if self.callback is None:
+        callback = self.callback
+        if callback is None:
             return None
         start = self.start
         self.start += runs * self.n
 
         def update(done: int, total: int) -> None:
-            self.callback(min(self.total - 1, start + runs * self.n * done // max(1, total)), self.total)
+            callback(min(self.total - 1, start + runs * self.n * done // max(1, total)), self.total)
 
         return update
 

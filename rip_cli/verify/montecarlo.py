@@ -23,7 +23,7 @@ import bisect
 import itertools
 import math
 from dataclasses import dataclass
-from typing import Callable, Iterable, Iterator, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence, cast
 
 import numpy as np
 from scipy.stats import beta as beta_distribution
@@ -216,7 +216,11 @@ def run_chunk(spec: MonteCarloSpec, start: int, stop: int, progress=None) -> Chu
         size = min(BLOCK, spec.n_plants - b * BLOCK)
         rng, noise_seed = spec.block_rngs(b)
         r, p, d, rej = spec.draws.draw(size, rng)
-        rho.append(r), parameters.append(p), deviations.append(d), noise_seeds.append(noise_seed), sizes.append(size)
+        rho.append(r)
+        parameters.append(p)
+        deviations.append(d)
+        noise_seeds.append(noise_seed)
+        sizes.append(size)
         rejected += rej
     if batches.loop.noise_std > 0:
         parts = [
@@ -229,8 +233,8 @@ def run_chunk(spec: MonteCarloSpec, start: int, stop: int, progress=None) -> Chu
         everything = np.concatenate(rho)
         metrics, _ = batches.run(np.repeat(everything, n_x0, axis=0), np.tile(x0, (everything.shape[0], 1)), 0,
                                  progress=progress)
-    parameters, deviations = np.concatenate(parameters), np.concatenate(deviations)
-    return summarise(spec, start, stop, metrics, parameters, deviations, sizes, rejected, np.concatenate(rho))
+    return summarise(spec, start, stop, metrics, np.concatenate(parameters), np.concatenate(deviations), sizes, rejected,
+                     np.concatenate(rho))
 
 
 def _share(progress, part: int, parts: int):
@@ -334,7 +338,7 @@ class Reduction:
             self.sums = row.copy() if self.sums is None else self.sums + row
         t = self.total
         if t is None:
-            self.total = ChunkSummary(**{**s.__dict__, "kept": None, "block_sums": np.zeros(0)})
+            self.total = ChunkSummary(**cast(dict, {**s.__dict__, "kept": None, "block_sums": np.zeros(0)}))
             return
         t.stop, t.runs, t.passed, t.rejected = s.stop, t.runs + s.runs, t.passed + s.passed, t.rejected + s.rejected
         t.failures = t.failures + s.failures
@@ -438,6 +442,7 @@ class MonteCarlo:
     @classmethod
     def from_reduction(cls, red: Reduction) -> "MonteCarlo":
         spec, t, sums = red.spec, red.total, red.sums
+        assert t is not None and sums is not None  # a reduction folds one chunk at least
         p = len(spec.draws.parameter_names)
         n, S, S2 = sums[0], sums[1], sums[2]
         X, X2, XS, T = sums[3:3 + p], sums[3 + p:3 + 2 * p], sums[3 + 2 * p:3 + 3 * p], sums[-1]
@@ -449,7 +454,7 @@ class MonteCarlo:
                 if var_x > 1e-12 * max(1.0, n * x2):
                     sensitivity[name] = float((n * xs - x * S) / math.sqrt(var_x * var_s))
         sensitivity = dict(sorted(sensitivity.items(), key=lambda item: -abs(item[1])))
-        kept = {}
+        kept: dict[str, Any] = {}
         if red.kept:
             kept = {key: np.concatenate([k[key] for k in red.kept]) for key in ("rho", "parameters", "deviations")}
             parts = [k["metrics"] for k in red.kept]
@@ -634,7 +639,7 @@ def run(specs: Sequence[MonteCarloSpec], chunk_size: int = DEFAULT_CHUNK, execut
 
 def run_tasks(fn: Callable, tasks: Iterable[tuple], work: Callable[[int], int], total: int, executor=None,
               progress: Callable[[int, int], None] | None = None,
-              failed: Callable[[int, "ChunkFailed"], Exception] | None = None) -> Iterator[tuple[int, object]]:
+              failed: Callable[[int, "ChunkFailed"], Exception] | None = None) -> Iterator[tuple[int, Any]]:
     """Run ``fn(*task)`` for every task on ``executor`` (default :class:`InProcess`); yield ``(i, result)``
     as they complete: the one driver of every Monte Carlo's chunks, here or on Dask.
 
@@ -656,6 +661,7 @@ def run_tasks(fn: Callable, tasks: Iterable[tuple], work: Callable[[int], int], 
         # A Monte Carlo of one chunk (fewer plants than --chunk-size) would say nothing
         # until it ends: in this process each chunk reports its samples as it runs.
         size = work(next(count))
+        assert progress is not None  # reporting runs only with a progress
         return fn(*args, progress=lambda d, t: progress(done + min(size - 1, size * d // max(1, t)), total))
 
     call = reporting if progress is not None and isinstance(executor, InProcess) else fn

@@ -139,8 +139,10 @@ class PlantDraws:
         covariance: parameters are rho, deviations the z-scores ``(rho - rho0) / std``.
         """
         if self.source == "physical":
+            assert self.plant is not None and self.spread is not None  # plants_for sets them with "physical"
             rho, _, factors = draw_physical(self.plant, n, self.spread, rng)
             return rho, factors, factors - 1.0, 0
+        assert self.model is not None  # the covariance source has its model
         rho, rejected = draw_rho(self.model, n, rng)
         std = np.sqrt(np.diag(self.model.rho_cov))
         z = np.divide(rho - self.model.rho, std, out=np.zeros_like(rho), where=std > 0)

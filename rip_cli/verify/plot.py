@@ -127,7 +127,7 @@ def nominal_figure(result: Verification):
     ax_alpha.set_ylabel("alpha (arm) [rad]")
     ax_v.set_ylabel("v (command) [V]")
     ax_v.set_xlabel("time [s]")
-    if zoom:
+    if zoom and ripple is not None:
         ax_q = axes[3]
         ax_q.grid(alpha=0.3)
         ax_q.set_ylabel("v once settled [V]")

@@ -22,7 +22,7 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence, cast
 
 import numpy as np
 
@@ -243,6 +243,7 @@ def sweep(
     check_plants(len(points) * setup.monte_carlo, f"--monte-carlo {monte_carlo} for each of {len(points)} designs")
     chunk_size = check_chunk_size(chunk_size or DEFAULT_CHUNK)
     n, dt, actuator, rho, draws = setup.n, setup.loop.dt, setup.loop.actuator, setup.rho, setup.plants.draws
+    assert draws is not None  # SWEEP_MONTE_CARLO: one plant at least
     spread = setup.plants.spread if model is None else spread  # the table's settings say what was given
     limits = limits or Limits()
     limits.validate((n - 1) * dt)
@@ -319,12 +320,12 @@ def sweep(
 def _weights(point: DesignPoint) -> dict:
     if point.K is not None:
         return {name: None for name in WEIGHT_NAMES}
-    return {**dict(zip(WEIGHT_NAMES[:4], point.q)), "r": point.r}
+    return {**dict(zip(WEIGHT_NAMES[:4], cast(tuple, point.q))), "r": point.r}  # weights, as K is None
 
 
 def _design_columns(K, loop, sampled_poles) -> dict:
     """K, poles of the loop as designed (complex as text), margins at the plant input."""
-    out = {name: float(v) for name, v in zip(GAIN_NAMES, np.ravel(K))}
+    out: dict[str, Any] = {name: float(v) for name, v in zip(GAIN_NAMES, np.ravel(K))}
     poles = np.asarray(loop.poles)
     out["poles"] = " ".join(f"{p.real:.6g}{p.imag:+.6g}j" for p in poles)
     out["spectral_radius"] = float(np.abs(sampled_poles).max())
