@@ -365,7 +365,7 @@ def identify(
     )
     result = found.to_dict()
     written = output is not None and (found.consistent or allow_inconsistent)
-    if written:
+    if written and output is not None:
         save_artefact(output, "rip.rho/1", found.arrays(), provenance.meta(**found.meta()))
     result["output"] = output if written else None
     out.emit(result)

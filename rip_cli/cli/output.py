@@ -124,7 +124,7 @@ def _console(to_stderr: bool, **kwargs):
             return super()._render_buffer(Segment(printable(text), style, control) if not control and text
                                           else Segment(text, style, control) for text, style, control in buffer)
 
-    return SafeConsole(file=STDERR if to_stderr else STDOUT, **kwargs)
+    return SafeConsole(file=STDERR if to_stderr else STDOUT, **kwargs)  # type: ignore[arg-type]  # file-like
 
 
 class Output:
@@ -344,7 +344,7 @@ def run(body: Callable) -> Callable:
             # A result computed before the failure (an estimate that is not a pendulum,
             # a warning under --strict) is still printed; no output file is written.
             pending = getattr(transaction, "result", None) if transaction is not None else None
-            if pending is not None and not isinstance(exc, OutputStreamError):
+            if pending is not None and transaction is not None and not isinstance(exc, OutputStreamError):
                 with contextlib.suppress(RipError):
                     _print_json(pending, transaction.warnings)
             # One line, whatever a user's value put in the message (newlines, form feeds,
@@ -370,7 +370,8 @@ def run(body: Callable) -> Callable:
                           default=typer.Option(None, "--max-input-mb", metavar="MB", envvar="RIP_MAX_INPUT_MB",
                                                help=MAX_INPUT_HELP)),
     ]
-    wrapper.__signature__ = signature.replace(parameters=[*signature.parameters.values(), *extra])
+    wrapper.__signature__ = signature.replace(  # type: ignore[attr-defined]  # typer reads it
+        parameters=[*signature.parameters.values(), *extra])
     return wrapper
 
 

@@ -9,7 +9,7 @@ are imported inside the functions that use them: ``rip --help`` loads none of th
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, cast
 
 from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ
 from rip_cli.core.messages import clip_path, interval, percent
@@ -143,7 +143,7 @@ def identify_tables(result: dict) -> list:
         ]
         columns = ["angle", "NRMSE", "mean", "worst window", "RMSE (rad)"]
         if nominal:
-            columns.append(f"RMSE {compare['rig']} (rad)")
+            columns.append(f"RMSE {cast(dict, compare)['rig']} (rad)")
         tables.append(table(f"validation ({val['windows']} windows of {val['window_s']:g} s)", columns, rows))
     return tables
 
@@ -241,7 +241,7 @@ def design_tables(summary: dict) -> list:
 
 def _stability_measure(loop: dict) -> float:
     """Largest |z| of a sampled loop's poles, or largest real part of a continuous one's."""
-    poles = loop.get("closed_loop_poles", loop.get("poles"))
+    poles: Any = loop.get("closed_loop_poles", loop.get("poles"))
     return max(math.hypot(re, im) for re, im in poles) if loop["dt"] else max(re for re, _ in poles)
 
 
@@ -255,7 +255,7 @@ def swingup_tables(swingup: dict) -> list:
 
 def poles_table(title: str, loop: dict):
     discrete = bool(loop["dt"])
-    poles = loop.get("closed_loop_poles", loop.get("poles"))
+    poles: Any = loop.get("closed_loop_poles", loop.get("poles"))
     rows = []
     for i, ((re, im), zeta, wn) in enumerate(zip(poles, loop["damping"], loop["natural_frequency"]), 1):
         row = [f"{i}", re, im]
@@ -349,7 +349,7 @@ def verify_tables(summary: dict) -> list:
     )
     for column, justify in (("check", "left"), ("value", "right"), ("limit", "right"), ("result", "center"),
                             ("what", "left")):
-        checks.add_column(column, justify=justify)
+        checks.add_column(column, justify=justify)  # type: ignore[arg-type]  # rich's JustifyMethod
     for row in rows:
         checks.add_row(*row)
     tables = [checks]
@@ -590,14 +590,14 @@ def rho_extras_tables(artefact) -> list:
                    "K": inner.K.tolist(), "v0": inner.v0,
                    "velocity_cutoff_hz": float(artefact.arrays.get("feedback_velocity_cutoff", np.array(VELOCITY_CUTOFF_HZ)))}
         if inner.estimated:
-            std = np.sqrt(np.clip(np.diag(inner.cov), 0.0, None))
+            std = np.sqrt(np.clip(np.diag(cast(np.ndarray, inner.cov)), 0.0, None))
             summary["std"] = {"k1": std[0], "k2": std[1], "k4": std[3], "v0": std[4]}
             summary["arbitrary"] = ("rho4 holds rho4_eff = rho4 + rho6 k3 (arm damping incl. the feedback's "
                                     "alpha_dot gain); how it splits is not identifiable, k3 = 0 by convention")
         out += feedback_tables(summary)
     if "beta_offset" in artefact.arrays:
-        std = float(artefact.arrays["beta_offset_std"]) if "beta_offset_std" in artefact.arrays else float("nan")
-        out.append(f"pendulum zero offset: {float(artefact.arrays['beta_offset']):+.4g} ± {std:.2g} rad "
+        offset_std = float(artefact.arrays["beta_offset_std"]) if "beta_offset_std" in artefact.arrays else float("nan")
+        out.append(f"pendulum zero offset: {float(artefact.arrays['beta_offset']):+.4g} ± {offset_std:.2g} rad "
                    "(true beta = logged + offset)")
     return out
 def sweep_tables(summary: dict, min_success: float) -> list:
@@ -650,14 +650,14 @@ def swingup_verify_tables(summary: dict) -> list:
     )
     for column, justify in (("check", "left"), ("value", "right"), ("limit", "right"), ("result", "center"),
                             ("what", "left")):
-        checks.add_column(column, justify=justify)
+        checks.add_column(column, justify=justify)  # type: ignore[arg-type]  # rich's JustifyMethod
     for check in summary["checks"]:
         checks.add_row(
             check["name"], num(check["value"], check["unit"]),
             f"{symbols[check['comparison']]} {num(check['limit'], check['unit'])}",
             "[green]pass[/]" if check["passed"] else "[red]FAIL[/]", escape(check["description"]),
         )
-    tables = [checks]
+    tables: list = [checks]
     tables += [f"why {check['name']} failed: {check['why']}" for check in summary["checks"]
                if not check["passed"] and check.get("why")]
     tables.append(table(

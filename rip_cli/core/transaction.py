@@ -171,6 +171,9 @@ class Transaction:
     ``commit``) removes the temporary files: a failed run replaces nothing.
     """
 
+    #: The run's JSON result, held by the CLI (rip_cli.cli.output) until the commit.
+    result: dict | None
+
     def __init__(self, strict: bool = False, max_input_mb: float | None = None):
         self.strict = strict
         self.max_input_mb = max_input_mb

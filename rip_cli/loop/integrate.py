@@ -313,7 +313,7 @@ class Stepper:
                     state = rk4_step(r, *state, new, h, sin, cos, coulomb)  # type: ignore[call-arg]  # state holds a, b, ad, bd
             else:
                 for w in self._weights:
-                    state = rk4_step(r, *state, w * old + (1.0 - w) * new, h, sin, cos, coulomb)  # type: ignore[call-arg]
+                    state = rk4_step(r, *state, w * old + (1.0 - w) * new, h, sin, cos, coulomb)  # type: ignore[call-arg]  # the same
         except (ValueError, OverflowError, ZeroDivisionError):
             # math.sin(inf) and float overflow raise where NumPy would return inf/nan.
             state = (math.nan,) * 4

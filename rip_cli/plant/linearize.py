@@ -472,7 +472,7 @@ class LinearModel:
         return cls(A=A, B=B, rho=rho, dt=dt, delay=int(delay) if delay.is_integer() else delay, Ad=Ad, Bd=Bd)
 
 
-def linearize(rho, dt: float | None = None, delay: int = 0, notes: list[str] | None = None) -> LinearModel:
+def linearize(rho, dt: float | None = None, delay: int | float = 0, notes: list[str] | None = None) -> LinearModel:
     """The linear model (9-18) of ``rho`` about the upright, sampled at ``dt`` if given.
 
     Parameters
@@ -480,8 +480,8 @@ def linearize(rho, dt: float | None = None, delay: int = 0, notes: list[str] | N
     rho : array_like, shape (7,)
     dt : float, optional
         Sample time of the zero-order-hold model [s].
-    delay : int
-        Input delay of the discrete model [samples]; needs ``dt``.
+    delay : int or float
+        Input delay of the discrete model [samples, fractional from an identified delay]; needs ``dt``.
     notes : list of str, optional
         Remarks carried to the output (where ``dt``/``delay`` came from).
 

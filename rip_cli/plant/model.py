@@ -186,7 +186,7 @@ def consistency_problems(rho) -> list[str]:
     if not np.all(np.isfinite(r)):
         return ["rho has non-finite entries"]
     with np.errstate(over="ignore"):  # rho2^2 of an absurd rho2 is inf, not an error
-        r = [np.float64(v) for v in r]  # type: ignore[assignment]
+        r = [np.float64(v) for v in r]  # type: ignore[assignment]  # numpy scalars
         r2_squared = r[1] ** 2
     if not r[0] > r2_squared:
         problems.append(

@@ -43,8 +43,8 @@ from rip_cli.identify.files import identifier_from_meta, validation_options
 from rip_cli.identify.leastsquares import LeastSquaresIdentifier
 from rip_cli.identify.logs import LogOptions, read_log
 from rip_cli.identify.pipeline import split_logs
-from rip_cli.identify.prediction import validate
-from rip_cli.identify.replay import replay_fit
+from rip_cli.identify.prediction import Validation, validate
+from rip_cli.identify.replay import ReplayFit, replay_fit
 from rip_cli.loop.controller_file import load_controller
 from rip_cli.loop.law import LinearLaw
 from rip_cli.plant.rig import load_rig
@@ -161,7 +161,7 @@ def build_report(
     checked = check_chain(gains, rig, model, verify_report, verify_report_path,
                           {"duration": duration, "velocity_cutoff": velocity_cutoff, "monte_carlo": monte_carlo,
                            "spread": spread, "seed": seed}, progress=verify_progress)
-    validation = None
+    validation: ReplayFit | Validation | None = None
     if model is not None and validation_segments:
         # With the delay, pendulum zero and inner loop the model was identified with, as
         # identify --validate scores it.
@@ -176,7 +176,7 @@ def build_report(
         else:
             validation = validate(rho, list(validation_segments), VALIDATE_WINDOW_S, **options)
     step()
-    equations = []
+    equations: list = []
     if model is not None and segments:
         equations = (identifier or LeastSquaresIdentifier()).equations(segments, model.rho)
     swingup = report_section(K, gains_artefact, rig, model, seed=seed)
@@ -244,6 +244,8 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
     verify_report = None
     if verify_file is not None:
         verify_report = load_verify_report(verify_file, read_input_bytes(verify_file, "verify report"))
+    notes: list[str]
+    warnings: list[str]
     meta, notes, warnings = {}, [], []
     segments, validation_segments, identifier, other = [], [], None, None
     if identified is not None:

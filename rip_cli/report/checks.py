@@ -12,13 +12,14 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
 from rip_cli.core.errors import InputError
 from rip_cli.core.messages import clip
 from rip_cli.plant.model import RHO_NAMES
-from rip_cli.verify.balance import verify_gains
+from rip_cli.verify.balance import Verification, verify_gains
 from rip_cli.verify.batches import Limits
 from rip_cli.verify.engine import make_check
 from rip_cli.verify.montecarlo import clopper_pearson
@@ -82,7 +83,7 @@ class Checked:
     ``Verification.to_dict`` form: the file's with ``--verify``, else the run's.
     """
 
-    result: object
+    result: Verification
     checks: list[dict]
     monte_carlo: dict | None
     limits: dict
@@ -119,7 +120,8 @@ class Checked:
         mc = self.monte_carlo
         if not mc:
             return None
-        return tuple(mc.get("success_interval") or clopper_pearson(int(mc["passed_plants"]), int(mc["plants"])))
+        return cast(tuple[float, float],
+                    tuple(mc.get("success_interval") or clopper_pearson(int(mc["passed_plants"]), int(mc["plants"]))))
 
     def closest(self) -> dict | None:
         """The trajectory check (or region) that came closest to its limit.
@@ -128,7 +130,7 @@ class Checked:
         more) and the Monte Carlo has its own interval: neither is a run's headroom.
         """
         runs = [c for c in self.checks if c["name"] not in ("monte_carlo_success", "discrete_stability")]
-        return min(runs, key=lambda c: math.inf if margin(c) is None else margin(c)) if runs else None
+        return min(runs, key=lambda c: cast(float, math.inf if margin(c) is None else margin(c))) if runs else None
 
 
 def check_chain(gains, rig, model, verify_report: dict | None, verify_report_path: str, settings: dict,

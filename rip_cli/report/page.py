@@ -14,6 +14,7 @@ import datetime as _dt
 import html
 import io
 import math
+from typing import cast
 
 import numpy as np
 
@@ -159,6 +160,7 @@ def render_page(*, K, rig, model, model_meta: dict, gains_artefact, checked: Che
 def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: SampledLoop,
              checked: Checked) -> tuple[list[str], dict]:
     """The summary's sentences (HTML) and the facts behind them (the ``--json`` ``summary``)."""
+    facts: dict
     items, facts = [], {}
     fitted_logs = _fitted_logs(model_meta)
     if model is not None:
@@ -227,7 +229,7 @@ def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: Sample
     text += "."
     mc, mc_facts = checked.monte_carlo, None
     if mc:
-        lo, hi = checked.success_interval
+        lo, hi = cast(tuple[float, float], checked.success_interval)  # a Monte Carlo has one
         need = float(checked.limits["min_success"])
         text += (f" Monte Carlo: {mc['passed_plants']} of {mc['plants']} plants pass ({percent(mc['success_rate'], space=' ')}, "
                  f"95 % interval {interval(lo, hi, space=' ')}, Clopper-Pearson), against the {_pct(need, 0)} required")
@@ -393,7 +395,7 @@ def _verification(page: _Page, K, checked: Checked) -> dict | None:
     mc = checked.monte_carlo
     if mc:
         page.section("monte_carlo")
-        lo, hi = checked.success_interval
+        lo, hi = cast(tuple[float, float], checked.success_interval)  # a Monte Carlo has one
         page.add(f"<h3>Monte Carlo</h3><p>{mc['passed_plants']} of {mc['plants']} plants ({_e(_mc_source(mc))}) pass "
                  f"every check from every initial state: <b>{percent(mc['success_rate'], space=' ')}</b>, 95 % interval "
                  f"{interval(lo, hi, space=' ')} (exact, Clopper-Pearson); required {_pct(checked.limits['min_success'], 0)}. "
