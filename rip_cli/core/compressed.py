@@ -19,9 +19,6 @@ import zlib
 from rip_cli.core.errors import InputError
 from rip_cli.core.inputs import compression_of, max_input_bytes, read_limited
 
-#: Name endings of the compressed logs a folder of logs is read for, beside ``.csv``.
-SUFFIXES = (".gz", ".bz2", ".xz")
-
 
 def decompressed(data: bytes, where: str) -> bytes:
     """``data`` decompressed when it is gzip, bzip2 or xz (by its magic bytes), else as it is.

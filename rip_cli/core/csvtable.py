@@ -121,9 +121,6 @@ def _fields(line: str, sep: str) -> list[str]:
         return line.split(sep)
 
 
-_NUMBER = re.compile(r"^[-+]?(\d+([.,]\d*)?|[.,]\d+)([eE][-+]?\d+)?$|^[-+]?(nan|inf|infinity)$", re.I)
-
-
 _UNITS = {"s", "sec", "ms", "us", "µs", "rad", "deg", "degree", "degrees", "°", "v", "mv", "a", "ma", "hz",
           "count", "counts", "cnt", "cnts", "ticks", "rad/s", "deg/s", "-", "1", "n m", "nm", "%"}
 

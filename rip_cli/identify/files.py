@@ -13,11 +13,11 @@ import math
 from pathlib import Path
 from typing import Sequence, cast
 
-from rip_cli.artefacts.store import Provenance, load_artefact, load_gains
+from rip_cli.artefacts.store import Provenance, load_gains
 from rip_cli.core.csvtable import expand_log_paths
 from rip_cli.core.defaults import DIFFERENTIATOR, FILTER_CUTOFF_HZ, LOG_OPTIONS
 from rip_cli.core.errors import InputError
-from rip_cli.core.inputs import read_input_bytes, sha256_bytes
+from rip_cli.core.inputs import read_input_bytes
 from rip_cli.identify.advice import shell_glob_advice
 from rip_cli.identify.differentiate import DIFFERENTIATORS, make_differentiator
 from rip_cli.identify.leastsquares import LeastSquaresIdentifier
@@ -258,26 +258,3 @@ def validation_options(meta: dict, model) -> dict:
     beta_offset = float(cast(dict, offset)["value"]) if refined else float(refine.get("beta_offset") or 0.0)
     return {"delay": delay, "beta_offset": beta_offset, "feedback": model.feedback, "v_max": refine.get("v_max")}
 
-
-def read_identified_logs(model_path, paths: Sequence[str]):
-    """Logs read exactly as ``rip identify`` read them for the model at ``model_path``.
-
-    Returns
-    -------
-    segments : list of Segment
-    identifier : LeastSquaresIdentifier
-        With the settings ``identify`` used (:func:`identifier_from_meta`).
-    warnings : list of str
-        Logs that are not among the model's inputs (by sha256).
-    """
-    meta = load_artefact(model_path, "rip.rho/1").meta
-    known = {entry.get("sha256") for entry in meta.get("inputs", [])}
-    stored = meta.get("log_options") or {}
-    options = LogOptions(**{k: v for k, v in stored.items() if k in LogOptions.__dataclass_fields__}).validate()
-    segments, warnings = [], []
-    for path in expand_log_paths(paths, "log"):
-        data = read_input_bytes(path, "log")
-        if known and sha256_bytes(data) not in known:
-            warnings.append(f"log {path} is not one {model_path} was identified from (its sha256 is not in the model's meta)")
-        segments += read_log(data, f"log {path}", options)
-    return segments, identifier_from_meta(meta), warnings

@@ -152,15 +152,6 @@ class LinearLaw:
             pole_estimated=not getattr(spec, "velocity_given", True),
         )
 
-    @classmethod
-    def from_feedback(cls, feedback, dt: float, velocity_cutoff: float, v_max: float | None = None,
-                      voltage: str = "excitation") -> "LinearLaw":
-        """``--feedback K``: ``v - K (x_hat - x_ref) - v0`` with rip's filter (the short form)."""
-        x_ref = feedback.x_ref
-        return cls(K=feedback.K, pole=math.exp(-TWO_PI * velocity_cutoff * dt), dt=dt,
-                   reference=(float(x_ref[0]), float(x_ref[1])), feedforward=-float(feedback.v0),
-                   v_max=math.inf if v_max is None else float(v_max), voltage=voltage, source="--feedback")
-
     def settle_samples(self, tolerance: float = 1e-3) -> int:
         """Samples after which the rates' filter has forgotten how it was started."""
         return int(math.ceil(math.log(tolerance) / math.log(self.pole)))

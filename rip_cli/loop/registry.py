@@ -41,8 +41,6 @@ from rip_cli.loop.feedback import ExcitedFeedback, Feedback, InnerLoop, inner_lo
 from rip_cli.loop.law import LawController, LinearLaw, equivalent_cutoff
 from rip_cli.loop.swingup_law import SwingUpController, load_swingup
 
-KINDS = ("gains", "swing-up", "controller file", "inner loop", "feedback", "replay")
-
 
 @dataclass(frozen=True, eq=False)
 class LoopController:
@@ -50,8 +48,7 @@ class LoopController:
 
     Attributes
     ----------
-    kind : str
-        One of :data:`KINDS`.
+    kind : {"gains", "swing-up", "controller file", "inner loop", "feedback", "replay"}
     controller : Controller
         What the loop runs.
     K : ndarray (1, 4) or None

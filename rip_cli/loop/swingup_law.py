@@ -230,28 +230,6 @@ def energy(rho, beta, beta_dot):
     return 0.5 * np.asarray(beta_dot) ** 2 + r7 * (np.cos(beta) - 1.0)
 
 
-def voltage_for_acceleration(r, beta, alpha_dot, beta_dot, accel):
-    """Voltage that gives the arm the acceleration ``accel`` by (9-6) with (9-7) substituted.
-
-    Parameters
-    ----------
-    r : sequence of 7 floats or arrays, rho1…rho7
-    beta, alpha_dot, beta_dot, accel : arrays (n_plants,) [rad, rad/s, rad/s, rad/s²]
-
-    Returns
-    -------
-    ndarray (n_plants,) [V], before any clamp.
-    """
-    r1, r2, r3, r4, r5, r6, r7 = r
-    s, c = np.sin(beta), np.cos(beta)
-    sc = s * c
-    # beta_ddot from (9-7) with alpha_ddot = accel; then (9-6) solved for v.
-    beta_ddot = r7 * s + r2 * c * accel + r3 * alpha_dot * alpha_dot * sc - r5 * beta_dot
-    return ((r1 + r3 * s * s) * accel - r2 * c * beta_ddot + r4 * alpha_dot
-            + 2.0 * r3 * alpha_dot * beta_dot * sc + r2 * beta_dot * beta_dot * s) / r6
-
-
-
 def arm_prediction(rho, K, horizon: float, points: int = PREDICTION_POINTS) -> np.ndarray:
     """Rows ``c e^{(A - B K) t_i}``, ``c = [1, 0, 0, 0]``: the arm angle of the linear balance loop.
 

@@ -288,11 +288,6 @@ def fractional_delay(A, B, dt: float, delay: float) -> tuple[np.ndarray, np.ndar
     return Ad_aug, Bd_aug
 
 
-def delay_states(delay) -> int:
-    """Extra states a (fractional) delay of ``delay`` samples adds: ``ceil(delay)``."""
-    return int(math.ceil(check_delay(delay, fractional=True)))
-
-
 def discretize(A, B, dt: float, delay: float = 0) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order hold at ``dt``, then ``delay`` samples of input delay as extra states.
 

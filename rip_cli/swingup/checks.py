@@ -26,8 +26,7 @@ HANGING = (0.0, math.pi, 0.0, 0.0)
 #: Monte Carlo initial states: uniform within these of the hanging rest (alpha, beta
 #: [rad], alpha_dot, beta_dot [rad/s]).
 HANGING_SPREAD = (0.05, 0.05, 0.1, 0.1)
-#: Default time limit to be caught [s], and how long the balance must then be seen.
-CATCH_TIME = D.SWINGUP_CATCH_TIME_S
+#: How long the balance must be seen once caught [s].
 BALANCE_TIME = D.SWINGUP_BALANCE_S
 #: Checks on a swing-up run: name, metric, limit field, comparison, unit, description.
 SWINGUP_CHECKS = (

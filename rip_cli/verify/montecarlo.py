@@ -83,10 +83,6 @@ class MonteCarloSpec:
     seed: int
     keep: bool = False
 
-    @property
-    def n_blocks(self) -> int:
-        return -(-self.n_plants // BLOCK)
-
     def chunks(self, chunk_size: int = DEFAULT_CHUNK) -> Iterator[tuple[int, int]]:
         """``(start, stop)`` plant ranges of whole blocks, ``chunk_size`` plants or fewer, lazily.
 
@@ -488,10 +484,6 @@ class MonteCarlo:
         if self.metrics is None:
             raise ValueError("per-plant results were not kept (verify(..., keep_plants=True))")
         return self.metrics.ratios(self.limits).reshape(self.n_plants, self.x0.shape[0], -1)
-
-    @property
-    def plant_passed(self) -> np.ndarray:
-        return np.all(self.ratios() <= 1.0, axis=(1, 2))
 
     def failures(self) -> dict[str, int]:
         return {name: int(self.failure_counts[c]) for c, (name, *_) in enumerate(self.checks)}

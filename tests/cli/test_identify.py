@@ -8,9 +8,10 @@ import pytest
 from rip_cli.artefacts.store import load_artefact
 from rip_cli.core.csvtable import format_log
 from rip_cli.identify.differentiate import ButterworthDifference, SavitzkyGolay
-from rip_cli.identify.files import identifier_from_meta, read_identified_logs
+from rip_cli.identify.files import identifier_from_meta
 from rip_cli.identify.leastsquares import LeastSquaresIdentifier
 from rip_cli.plant.model import RHO_NAMES
+from rip_cli.report.build import _model_logs
 from tests.conftest import QUBE, ROOT
 from tests.identify.test_identify import TARGET, log_csv, logs, qube_log, simulate_log  # noqa: F401  (helpers and fixtures shared with the core tests)
 
@@ -222,10 +223,11 @@ def test_the_artefact_records_the_identifier_and_report_rebuilds_it(rip, logs, t
     assert (meta["identifier"]["refine"] is not None) == ("--refine" in args)
     if "--refine" in args:
         assert meta["identifier"]["refine"]["window"] == 0.5
-    # Read back the way identify read it: the same fit, to the last digit.
-    segments, identifier, warnings = read_identified_logs(rho, [str(logs / "fit.csv")])
+    # The report reads the log back the way identify read it: the same fit, to the last digit.
+    notes, warnings = [], []
+    segments = _model_logs(rho, meta, [str(logs / "fit.csv")], None, notes, warnings)
     assert warnings == []
-    refit = identifier.fit(segments)
+    refit = rebuilt.fit(segments)
     ls = res.json().get("least_squares", res.json())
     np.testing.assert_array_equal(np.array(list(ls["rho"].values())), refit.rho_)
 
@@ -233,6 +235,7 @@ def test_the_artefact_records_the_identifier_and_report_rebuilds_it(rip, logs, t
 def test_report_warns_on_a_log_the_model_did_not_come_from(rip, logs, tmp_path):
     rho = tmp_path / "rho.npz"
     assert rip("identify", logs / "fit.csv", "-o", rho, "--quiet").exit_code == 0
-    _, _, warnings = read_identified_logs(rho, [str(logs / "val.csv")])
+    notes, warnings = [], []
+    _model_logs(rho, load_artefact(rho, "rip.rho/1").meta, [str(logs / "val.csv")], None, notes, warnings)
     assert len(warnings) == 1 and "is not one" in warnings[0] and "val.csv" in warnings[0]
 

@@ -150,7 +150,7 @@ def test_split_hold_sums_to_the_zero_order_hold_and_reduces_to_whole_delays(qube
                                       linearize.augment_delay(Ad, Bd, whole)[0])
     Ad_aug, Bd_aug = linearize.discretize(A, B, dt, delay=1.5)
     assert Ad_aug.shape == (6, 6) and Bd_aug.shape == (6, 1)
-    assert linearize.delay_states(1.5) == 2 and linearize.delay_states(2) == 2
+    assert linearize.discretize(A, B, dt, delay=2)[0].shape == (6, 6)  # ceil(delay) extra states, 1.5 or 2
     model = linearize.linearize(_rho(qube_rig), dt=dt, delay=1.5)
     assert model.delay == 1.5 and model.augmented[0].shape == (6, 6)
     assert model.arrays()["delay"] == 1.5

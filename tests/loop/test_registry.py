@@ -11,7 +11,6 @@ from rip_cli.loop.closed_loop import Replay, StateFeedback
 from rip_cli.loop.feedback import ExcitedFeedback, Feedback, InnerLoop
 from rip_cli.loop.law import LawController
 from rip_cli.loop.registry import (
-    KINDS,
     feedback_controller,
     gains_controller,
     load_controller_source,
@@ -59,12 +58,11 @@ def test_an_inner_loop_under_gains_is_seen_by_the_linear_checks_as_their_sum(tmp
 
 def test_the_kinds_made_in_memory():
     fb = Feedback(K=[-1.0, 2.0, -0.1, 0.2])
-    assert isinstance(feedback_controller(fb, np.zeros(3)).controller, ExcitedFeedback)
-    assert isinstance(replay_controller(np.zeros(3)).controller, Replay)
+    excited = feedback_controller(fb, np.zeros(3))
+    assert isinstance(excited.controller, ExcitedFeedback) and excited.kind == "feedback"
+    replay = replay_controller(np.zeros(3))
+    assert isinstance(replay.controller, Replay) and replay.kind == "replay"
     assert gains_controller(K).kind == "gains"
-    made = {load.__name__ for load in (feedback_controller, replay_controller, gains_controller)}
-    assert len(made) == 3 and set(KINDS) >= {"gains", "swing-up", "controller file", "inner loop", "feedback",
-                                              "replay"}
 
 
 def test_a_file_of_neither_kind_is_named(tmp_path):

@@ -26,7 +26,6 @@ from rip_cli.loop.swingup_law import (
     SwingUpParams,
     energy,
     load_swingup,
-    voltage_for_acceleration,
 )
 from rip_cli.plant.linearize import linearize
 from rip_cli.plant.model import accelerations
@@ -92,6 +91,29 @@ def test_energy_is_zero_upright_and_minus_two_rho7_hanging(qube_rig):
     traj = open_loop(r, np.array([[0.0, 2.0, 0.0, 1.0]]), np.zeros(2000), 1e-3, 2)
     e = energy(r, traj[:, 0, 1], traj[:, 0, 3])
     assert np.ptp(e) < 1e-6 * np.abs(e).max()
+
+
+def voltage_for_acceleration(r, beta, alpha_dot, beta_dot, accel):
+    """Voltage that gives the arm the acceleration ``accel`` by (9-6) with (9-7) substituted.
+
+    The oracle of the swing-up's pump, which writes the same voltage as ``v0 + gain a``.
+
+    Parameters
+    ----------
+    r : sequence of 7 floats or arrays, rho1…rho7
+    beta, alpha_dot, beta_dot, accel : arrays (n_plants,) [rad, rad/s, rad/s, rad/s²]
+
+    Returns
+    -------
+    ndarray (n_plants,) [V], before any clamp.
+    """
+    r1, r2, r3, r4, r5, r6, r7 = r
+    s, c = np.sin(beta), np.cos(beta)
+    sc = s * c
+    # beta_ddot from (9-7) with alpha_ddot = accel; then (9-6) solved for v.
+    beta_ddot = r7 * s + r2 * c * accel + r3 * alpha_dot * alpha_dot * sc - r5 * beta_dot
+    return ((r1 + r3 * s * s) * accel - r2 * c * beta_ddot + r4 * alpha_dot
+            + 2.0 * r3 * alpha_dot * beta_dot * sc + r2 * beta_dot * beta_dot * s) / r6
 
 
 @settings(max_examples=60, deadline=None)

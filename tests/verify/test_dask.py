@@ -84,8 +84,8 @@ def test_reference_is_a_mixed_sample(reference):
     lo, hi = mc.interval
     assert lo < mc.success_rate < hi
     # Reduced counts agree with the kept per-plant arrays.
-    assert mc.passed_plants == int(mc.plant_passed.sum())
     ratios = mc.ratios()
+    assert mc.passed_plants == int(np.all(ratios <= 1.0, axis=(1, 2)).sum())
     assert ratios[mc.worst()["plant"]].max() == ratios.max()
     # The five worst cases: the largest descending-sorted ratios, ties to the highest index,
     # as if every plant had been kept (the chunks keep only their own five).

@@ -43,8 +43,8 @@ def test_the_chunk_size_does_not_change_the_answer(qube_rig):
 def test_kept_plants_match_the_reduction(qube_rig):
     result = verify(K, qube_rig, monte_carlo=40, keep_plants=True, **SHORT)
     mc = result.monte_carlo
-    assert int(mc.plant_passed.sum()) == mc.passed_plants
     ratios = mc.ratios()
+    assert int(np.all(ratios <= 1.0, axis=(1, 2)).sum()) == mc.passed_plants  # a plant passes every run
     worst = int(np.argmax(np.nan_to_num(ratios, nan=np.inf).reshape(40, -1).max(axis=1)))
     assert mc.worst()["plant"] == worst
 
