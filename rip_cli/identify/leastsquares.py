@@ -468,13 +468,9 @@ class LeastSquaresIdentifier(Estimator):
                 D[out_row, p1 + 3 + c_index] = 1.0 / rho6
                 D[out_row, p1 + 2] = -c[c_index] / rho6**2
             self.feedback_: Feedback | None = Feedback(values[:4], about=self.feedback_about, v0=float(values[4]),
-                                      cov=D @ cov_theta @ D.T)
-            # Cov(rho, [K, v0]) for the artefact's joint use (draws of plant and loop together).
-            self.feedback_rho_cov_ = D @ cov_theta @ M.T
+                                                       cov=D @ cov_theta @ D.T)
         else:
             self.feedback_ = self.feedback
-            self.feedback_rho_cov_ = None
-        self.instruments_ = instruments is not None
         self.r2_ = {"E": r_squared(E, e1), "F": r_squared(F, e2)}
         self.rms_ = {"E": float(np.sqrt(np.mean(e1**2))), "F": float(np.sqrt(np.mean(e2**2)))}
         self.cond_ = {"G": cond_G, "H": cond_H}

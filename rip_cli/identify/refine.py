@@ -640,8 +640,6 @@ class OutputErrorRefiner:
         self.nfev_, self.njev_ = int(best["nfev"]), int(best["njev"])
         self.converged_ = bool(best["converged"])
         self.verdict_ = str(best["verdict"])
-        self.status_ = 1 if self.converged_ else 0
-        self.message_ = self.verdict_
         self.windows_ = W
         self.samples_ = win.samples
         self.window_s_ = L * win.dt

@@ -395,8 +395,7 @@ class MonteCarlo:
     passed_plants, runs, rejected, diverged_runs, caught_runs : counts
     failures : plants failing each trajectory check from at least one initial state
     worst_values : (4,) largest value of each check over every run
-    worst_cases : list of WorstPlant, worst first (at most :data:`WORST_KEPT`);
-        ``worst_plant`` is the first.
+    worst_cases : list of WorstPlant, worst first (at most :data:`WORST_KEPT`).
     sensitivity : dict
         Correlation of each parameter's deviation with the plant's stress score (mean
         value-over-limit, capped), strongest first.
@@ -465,10 +464,6 @@ class MonteCarlo:
             ratio_counts=t.ratio_counts, chunks=red.chunks, chunk_size=red.chunk_size, checks=spec.batches.checks,
             **kept,
         )
-
-    @property
-    def worst_plant(self) -> WorstPlant:
-        return self.worst_cases[0]
 
     @property
     def success_rate(self) -> float:
