@@ -425,10 +425,38 @@ def c_modes(K, params: SwingUpParams, rho):
     initial_mode : str, the C body of ``rip_initial_mode``.
     """
     p = params
-    r1, r2, r3, r4, r5, r6, r7 = (float(v) for v in np.asarray(rho, dtype=float).reshape(7))
     M = arm_prediction(rho, K, p.catch_horizon)
     if not np.all(np.isfinite(M)):
         raise InputError("--export-c: the balance loop's arm prediction is not finite")
+    constants = _c_constants(p, rho)
+    swing = "\n".join([
+        balance_mode(K).definitions,
+        "",
+        "/* Swing-up (rip_cli/loop/swingup_law.py): energy pumping in the units of (9-7), then u = -K x. */",
+        *[f"#define {name} {c_double(value)}" for name, value in constants],
+        "",
+        *_C_CLIP_AND_ENERGY,
+        "/* The arm angle of the linear balance loop (9-18) at RIP_SU_PREDICTION instants over",
+        f" * the next {c_double(p.catch_horizon)} s: alpha(t_i) = rip_su_arm[i] . x"
+        " (rip_cli.loop.swingup_law.arm_prediction). */",
+        f"#define RIP_SU_PREDICTION {M.shape[0]}",
+        "static const double rip_su_arm[RIP_SU_PREDICTION][RIP_N_STATES] = {",
+        *[f"    {{{', '.join(c_double(v) for v in row)}}}," for row in M],
+        "};",
+        "",
+        *_C_SWING,
+    ])
+    hold = "\n".join(_C_HOLD)
+    initial = "\n".join([
+        "    return rip_catchable(x) ? RIP_MODE_BALANCE : RIP_MODE_SWING;",
+    ])
+    return (CMode("SWING", "rip_command_swing", swing), CMode("BALANCE", "rip_command_hold", hold)), initial
+
+
+def _c_constants(p: SwingUpParams, rho) -> list[tuple[str, float]]:
+    """The swing-up's ``#define`` names and values: rho, the parameters, and the products the
+    Python controller forms from the same floats, formed the same way; each checked finite."""
+    r1, r2, r3, r4, r5, r6, r7 = (float(v) for v in np.asarray(rho, dtype=float).reshape(7))
     constants = [
         ("RIP_RHO1", r1), ("RIP_RHO2", r2), ("RIP_RHO3", r3), ("RIP_RHO4", r4), ("RIP_RHO5", r5), ("RIP_RHO6", r6),
         ("RIP_RHO7", r7),
@@ -447,107 +475,102 @@ def c_modes(K, params: SwingUpParams, rho):
     for name, value in constants:
         if not math.isfinite(value):
             raise InputError(f"--export-c: swing-up parameter {name} is not finite ({value!r})")
-    swing = "\n".join([
-        balance_mode(K).definitions,
-        "",
-        "/* Swing-up (rip_cli/loop/swingup_law.py): energy pumping in the units of (9-7), then u = -K x. */",
-        *[f"#define {name} {c_double(value)}" for name, value in constants],
-        "",
-        "static double rip_clip(double v, double lo, double hi)",
-        "{",
-        "    return v < lo ? lo : (v > hi ? hi : v);",
-        "}",
-        "",
-        "/* E = 1/2 beta_dot^2 + rho7 (cos beta - 1): 0 upright at rest, -2 rho7 hanging. */",
-        "static double rip_energy(const double x[RIP_N_STATES], double cos_b)",
-        "{",
-        "    return 0.5 * x[3] * x[3] + RIP_RHO7 * (cos_b - 1.0);",
-        "}",
-        "",
-        "/* The arm angle of the linear balance loop (9-18) at RIP_SU_PREDICTION instants over",
-        f" * the next {c_double(p.catch_horizon)} s: alpha(t_i) = rip_su_arm[i] . x"
-        " (rip_cli.loop.swingup_law.arm_prediction). */",
-        f"#define RIP_SU_PREDICTION {M.shape[0]}",
-        "static const double rip_su_arm[RIP_SU_PREDICTION][RIP_N_STATES] = {",
-        *[f"    {{{', '.join(c_double(v) for v in row)}}}," for row in M],
-        "};",
-        "",
-        "/* Inside the catch region, approaching the top, the arm predicted within its bound; the",
-        " * energy and the prediction of the state RIP_SU_VELOCITY_LAG back, the velocities' own. */",
-        "static int rip_catchable(const double x[RIP_N_STATES])",
-        "{",
-        "    int i;",
-        "    const double a = x[0] - RIP_SU_VELOCITY_LAG * x[2], b = x[1] - RIP_SU_VELOCITY_LAG * x[3];",
-        "    const double e = 0.5 * x[3] * x[3] + RIP_RHO7 * (cos(b) - 1.0);",
-        "    if (!(fabs(x[1]) < RIP_SU_CATCH_ANGLE && x[1] * x[3] <= 0.0 && fabs(b) < RIP_SU_CATCH_ANGLE",
-        "          && b * x[3] <= 0.0 && e < RIP_SU_CATCH_ENERGY && e > -RIP_SU_CATCH_ENERGY_BELOW",
-        "          && fabs(x[2]) < RIP_SU_CATCH_RATE)) {",
-        "        return 0;",
-        "    }",
-        "    for (i = 0; i < RIP_SU_PREDICTION; ++i) {",
-        "        const double *m = rip_su_arm[i];",
-        "        if (!(fabs(m[0] * a + m[1] * b + m[2] * x[2] + m[3] * x[3]) < RIP_SU_CATCH_ARM)) {",
-        "            return 0;",
-        "        }",
-        "    }",
-        "    return 1;",
-        "}",
-        "",
-        "/* The pump's command [V]: the desired arm acceleration through (9-6) with (9-7) substituted. */",
-        "static double rip_swing_voltage(const double x[RIP_N_STATES], double sin_b, double cos_b, double e)",
-        "{",
-        "    const double a = x[0], ad = x[2], bd = x[3];",
-        "    double error = RIP_SU_ENERGY_TARGET - e, outside, lever, direction, cap, pump, stop, accel, sc, v0, gain;",
-        "    if (error < -RIP_SU_REMOVE) {",
-        "        outside = error + RIP_SU_REMOVE;",
-        "    } else {",
-        "        outside = error + (cos_b < 0.0 ? RIP_SU_LOWER : 0.0);",
-        "        outside = outside > 0.0 ? outside : 0.0;",
-        "    }",
-        "    error = cos_b > RIP_SU_TRIM_COS ? error : outside;",
-        "    lever = bd * cos_b;",
-        "    direction = lever >= 0.0 ? 1.0 : -1.0; /* sign(0) = +1: the kick from rest */",
-        "    cap = RIP_SU_MAX_ACCEL * rip_clip((e + RIP_SU_TWO_RHO7) / RIP_SU_RAMP, RIP_SU_KICK, 1.0);",
-        "    pump = rip_clip(RIP_SU_ENERGY_GAIN * error * direction + (error >= 0.0 ? RIP_SU_FRICTION * lever : 0.0),",
-        "                    -cap, cap);",
-        "    stop = a + ad * fabs(ad) / RIP_SU_BRAKE;",
-        "    if (fabs(stop) > RIP_SU_SOFT) {",
-        "        pump = -(stop > 0.0 ? 1.0 : (stop < 0.0 ? -1.0 : 0.0)) * RIP_SU_MAX_ACCEL;",
-        "    }",
-        "    accel = pump - (RIP_SU_ARM_KP * a + RIP_SU_ARM_KD * ad) / (1.0 + RIP_SU_PD_FADE * fabs(RIP_RHO2 * lever));",
-        "    sc = sin_b * cos_b;",
-        "    v0 = (-RIP_RHO2 * cos_b * (RIP_RHO7 * sin_b + RIP_RHO3 * ad * ad * sc - RIP_RHO5 * bd) + RIP_RHO4 * ad",
-        "          + 2.0 * RIP_RHO3 * ad * bd * sc + RIP_RHO2 * bd * bd * sin_b) / RIP_RHO6;",
-        "    gain = (RIP_RHO1 + RIP_RHO3 * sin_b * sin_b - RIP_RHO2 * RIP_RHO2 * cos_b * cos_b) / RIP_RHO6;",
-        "    accel = rip_clip(accel, (-RIP_SU_V_MAX - v0) / gain, (RIP_SU_V_MAX - v0) / gain);",
-        "    return v0 + gain * accel;",
-        "}",
-        "",
-        "/* Swing mode: pump, or hand over to the balance loop inside the catch region. */",
-        "static double rip_command_swing(long k, const double x[RIP_N_STATES], int *mode)",
-        "{",
-        "    const double sin_b = sin(x[1]), cos_b = cos(x[1]);",
-        "    const double e = rip_energy(x, cos_b);",
-        "    if (rip_catchable(x)) {",
-        "        *mode = RIP_MODE_BALANCE;",
-        "        return rip_command_balance(k, x, mode);",
-        "    }",
-        "    return rip_swing_voltage(x, sin_b, cos_b, e);",
-        "}",
-    ])
-    hold = "\n".join([
-        "/* Balance mode of the swing-up: u = -K x until |beta| passes the fall angle. */",
-        "static double rip_command_hold(long k, const double x[RIP_N_STATES], int *mode)",
-        "{",
-        "    if (fabs(x[1]) > RIP_SU_FALL_ANGLE) {",
-        "        const double sin_b = sin(x[1]), cos_b = cos(x[1]);",
-        "        *mode = RIP_MODE_SWING;",
-        "        return rip_swing_voltage(x, sin_b, cos_b, rip_energy(x, cos_b));",
-        "    }",
-        "    return rip_command_balance(k, x, mode);",
-        "}",
-    ])
-    initial = "\n".join([
-        "    return rip_catchable(x) ? RIP_MODE_BALANCE : RIP_MODE_SWING;",
-    ])
-    return (CMode("SWING", "rip_command_swing", swing), CMode("BALANCE", "rip_command_hold", hold)), initial
+    return constants
+
+
+#: The C swing-up's clip and pendulum energy (rip_energy): the same text for every design.
+_C_CLIP_AND_ENERGY = (
+    "static double rip_clip(double v, double lo, double hi)",
+    "{",
+    "    return v < lo ? lo : (v > hi ? hi : v);",
+    "}",
+    "",
+    "/* E = 1/2 beta_dot^2 + rho7 (cos beta - 1): 0 upright at rest, -2 rho7 hanging. */",
+    "static double rip_energy(const double x[RIP_N_STATES], double cos_b)",
+    "{",
+    "    return 0.5 * x[3] * x[3] + RIP_RHO7 * (cos_b - 1.0);",
+    "}",
+    "",
+)
+
+
+#: The catch test, the pump's voltage and the swing mode, as SwingUpController evaluates them.
+_C_SWING = (
+    "/* Inside the catch region, approaching the top, the arm predicted within its bound; the",
+    " * energy and the prediction of the state RIP_SU_VELOCITY_LAG back, the velocities' own. */",
+    "static int rip_catchable(const double x[RIP_N_STATES])",
+    "{",
+    "    int i;",
+    "    const double a = x[0] - RIP_SU_VELOCITY_LAG * x[2], b = x[1] - RIP_SU_VELOCITY_LAG * x[3];",
+    "    const double e = 0.5 * x[3] * x[3] + RIP_RHO7 * (cos(b) - 1.0);",
+    "    if (!(fabs(x[1]) < RIP_SU_CATCH_ANGLE && x[1] * x[3] <= 0.0 && fabs(b) < RIP_SU_CATCH_ANGLE",
+    "          && b * x[3] <= 0.0 && e < RIP_SU_CATCH_ENERGY && e > -RIP_SU_CATCH_ENERGY_BELOW",
+    "          && fabs(x[2]) < RIP_SU_CATCH_RATE)) {",
+    "        return 0;",
+    "    }",
+    "    for (i = 0; i < RIP_SU_PREDICTION; ++i) {",
+    "        const double *m = rip_su_arm[i];",
+    "        if (!(fabs(m[0] * a + m[1] * b + m[2] * x[2] + m[3] * x[3]) < RIP_SU_CATCH_ARM)) {",
+    "            return 0;",
+    "        }",
+    "    }",
+    "    return 1;",
+    "}",
+    "",
+    "/* The pump's command [V]: the desired arm acceleration through (9-6) with (9-7) substituted. */",
+    "static double rip_swing_voltage(const double x[RIP_N_STATES], double sin_b, double cos_b, double e)",
+    "{",
+    "    const double a = x[0], ad = x[2], bd = x[3];",
+    "    double error = RIP_SU_ENERGY_TARGET - e, outside, lever, direction, cap, pump, stop, accel, sc, v0, gain;",
+    "    if (error < -RIP_SU_REMOVE) {",
+    "        outside = error + RIP_SU_REMOVE;",
+    "    } else {",
+    "        outside = error + (cos_b < 0.0 ? RIP_SU_LOWER : 0.0);",
+    "        outside = outside > 0.0 ? outside : 0.0;",
+    "    }",
+    "    error = cos_b > RIP_SU_TRIM_COS ? error : outside;",
+    "    lever = bd * cos_b;",
+    "    direction = lever >= 0.0 ? 1.0 : -1.0; /* sign(0) = +1: the kick from rest */",
+    "    cap = RIP_SU_MAX_ACCEL * rip_clip((e + RIP_SU_TWO_RHO7) / RIP_SU_RAMP, RIP_SU_KICK, 1.0);",
+    "    pump = rip_clip(RIP_SU_ENERGY_GAIN * error * direction + (error >= 0.0 ? RIP_SU_FRICTION * lever : 0.0),",
+    "                    -cap, cap);",
+    "    stop = a + ad * fabs(ad) / RIP_SU_BRAKE;",
+    "    if (fabs(stop) > RIP_SU_SOFT) {",
+    "        pump = -(stop > 0.0 ? 1.0 : (stop < 0.0 ? -1.0 : 0.0)) * RIP_SU_MAX_ACCEL;",
+    "    }",
+    "    accel = pump - (RIP_SU_ARM_KP * a + RIP_SU_ARM_KD * ad) / (1.0 + RIP_SU_PD_FADE * fabs(RIP_RHO2 * lever));",
+    "    sc = sin_b * cos_b;",
+    "    v0 = (-RIP_RHO2 * cos_b * (RIP_RHO7 * sin_b + RIP_RHO3 * ad * ad * sc - RIP_RHO5 * bd) + RIP_RHO4 * ad",
+    "          + 2.0 * RIP_RHO3 * ad * bd * sc + RIP_RHO2 * bd * bd * sin_b) / RIP_RHO6;",
+    "    gain = (RIP_RHO1 + RIP_RHO3 * sin_b * sin_b - RIP_RHO2 * RIP_RHO2 * cos_b * cos_b) / RIP_RHO6;",
+    "    accel = rip_clip(accel, (-RIP_SU_V_MAX - v0) / gain, (RIP_SU_V_MAX - v0) / gain);",
+    "    return v0 + gain * accel;",
+    "}",
+    "",
+    "/* Swing mode: pump, or hand over to the balance loop inside the catch region. */",
+    "static double rip_command_swing(long k, const double x[RIP_N_STATES], int *mode)",
+    "{",
+    "    const double sin_b = sin(x[1]), cos_b = cos(x[1]);",
+    "    const double e = rip_energy(x, cos_b);",
+    "    if (rip_catchable(x)) {",
+    "        *mode = RIP_MODE_BALANCE;",
+    "        return rip_command_balance(k, x, mode);",
+    "    }",
+    "    return rip_swing_voltage(x, sin_b, cos_b, e);",
+    "}",
+)
+
+
+#: The swing-up's balance mode: u = -K x until the pendulum falls past the fall angle.
+_C_HOLD = (
+    "/* Balance mode of the swing-up: u = -K x until |beta| passes the fall angle. */",
+    "static double rip_command_hold(long k, const double x[RIP_N_STATES], int *mode)",
+    "{",
+    "    if (fabs(x[1]) > RIP_SU_FALL_ANGLE) {",
+    "        const double sin_b = sin(x[1]), cos_b = cos(x[1]);",
+    "        *mode = RIP_MODE_SWING;",
+    "        return rip_swing_voltage(x, sin_b, cos_b, rip_energy(x, cos_b));",
+    "    }",
+    "    return rip_command_balance(k, x, mode);",
+    "}",
+)
