@@ -173,21 +173,35 @@ def margins(A, B, K, dt: float | None = None) -> Margins:
     else:
         num, den = b, a
     N, D = _on_axis(num), _on_axis(den)
+    gain_lower, gain_upper = _gain_margins(N, D, a, b, discrete)
+    phase, phase_frequency, delay = _phase_margins(N, D, discrete, unit)
+    alpha, g_min, g_max, disk_phase, disk_frequency = _disk_margin(A, B, K, a, c, discrete, unit)
+    return Margins(
+        gain_lower=float(gain_lower), gain_upper=float(gain_upper), phase=float(phase),
+        phase_frequency=phase_frequency, delay=float(delay), disk=float(alpha),
+        disk_gain=(float(max(g_min, 0.0)), float(g_max)), disk_phase=float(disk_phase),
+        disk_frequency=float(disk_frequency),
+    )
 
-    def loop(nu):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.polyval(N, nu) / np.polyval(D, nu)
 
-    def omega_of(nu):
-        return 2.0 * math.atan(nu) / unit if discrete else nu
+def _loop_value(N, D, nu):
+    """``L = N / D`` at ``nu`` on the boundary (inf where ``D`` vanishes)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.polyval(N, nu) / np.polyval(D, nu)
 
-    # Phase crossovers: Im(N conj(D)) = 0, L = N/D real there.
+
+def _gain_margins(N, D, a, b, discrete: bool) -> tuple[float, float]:
+    """The gain factors around 1 that bring the loop to the stability boundary: ``(lower, upper)``.
+
+    At the phase crossovers ``Im(N conj(D)) = 0`` ``L = N/D`` is real; each negative one
+    gives the factor ``-1/L``; a discrete loop's Nyquist frequency ``z = -1`` too.
+    """
     boundary_gains = []
     for nu in _real_roots(np.polymul(N, np.conj(D)).imag):
         den_value = np.polyval(D, nu)
         if abs(den_value) < 1e-12 * max(1.0, float(abs(np.polyval(N, nu)))):
             continue  # a pole of L on the boundary (the arm's integrator): gain 0
-        value = loop(nu)
+        value = _loop_value(N, D, nu)
         if np.isfinite(value) and value.real < 0:
             boundary_gains.append(-1.0 / value.real)
     if discrete:
@@ -196,26 +210,34 @@ def margins(A, B, K, dt: float | None = None) -> Margins:
             boundary_gains.append(-1.0 / value_at_nyquist)
     below = [g for g in boundary_gains if g < 1.0]
     above = [g for g in boundary_gains if g > 1.0]
-    gain_lower = max(below) if below else 0.0
-    gain_upper = min(above) if above else math.inf
+    return (max(below) if below else 0.0), (min(above) if above else math.inf)
 
-    # Gain crossovers |N| = |D|: phase and delay margins.
+
+def _phase_margins(N, D, discrete: bool, unit: float) -> tuple[float, float | None, float]:
+    """Phase margin [deg], its frequency [rad/s] and delay margin [s], at the gain crossovers ``|N| = |D|``."""
     phase, phase_frequency, delay = math.inf, None, math.inf
     crossover = np.polysub(np.polymul(N, np.conj(N)), np.polymul(D, np.conj(D))).real
     for nu in _real_roots(crossover):
-        value = loop(nu)
+        value = _loop_value(N, D, nu)
         if not np.isfinite(value):
             continue
         angle = cmath.phase(value) + math.pi  # rotation that takes L to -1
         wrapped = (angle + math.pi) % (2 * math.pi) - math.pi
-        omega = omega_of(nu)
+        omega = 2.0 * math.atan(nu) / unit if discrete else nu
         if abs(math.degrees(wrapped)) < phase:
             phase, phase_frequency = abs(math.degrees(wrapped)), float(omega)
         lag = angle % (2 * math.pi)
         if omega > 0:
             delay = min(delay, lag / omega)
+    return phase, phase_frequency, delay
 
-    # Disk margin: the peak of |S - 1/2| = |1/(1 + L) - 1/2| over frequency.
+
+def _disk_margin(A, B, K, a, c, discrete: bool, unit: float) -> tuple[float, float, float, float, float]:
+    """The disk margin ``alpha``, its gain interval ``(g_min, g_max)``, phase [deg] and frequency [rad/s].
+
+    ``alpha = 1 / max |S - 1/2|`` with ``S = 1/(1 + L) = a/c``: a grid over frequency, then
+    golden section about its peak.
+    """
     def distance(x):  # x = log10(omega) (continuous) or the angle theta (discrete)
         if discrete:
             z = cmath.exp(1j * x)
@@ -247,12 +269,7 @@ def margins(A, B, K, dt: float | None = None) -> Margins:
     g_max = (1.0 + half) / (1.0 - half) if half < 1.0 else math.inf
     disk_phase = 90.0 if not math.isfinite(g_max) else math.degrees(math.acos(min(1.0, (1 + g_min * g_max) / (g_min + g_max))))
     disk_frequency = x_best / unit if discrete else 10.0**x_best
-    return Margins(
-        gain_lower=float(gain_lower), gain_upper=float(gain_upper), phase=float(phase),
-        phase_frequency=phase_frequency, delay=float(delay), disk=float(alpha),
-        disk_gain=(float(max(g_min, 0.0)), float(g_max)), disk_phase=float(disk_phase),
-        disk_frequency=float(disk_frequency),
-    )
+    return alpha, g_min, g_max, disk_phase, disk_frequency
 
 
 # --------------------------------------------------------------------------------------
