@@ -202,6 +202,55 @@ def _butter_sos(order: int, normalized_cutoff: float) -> np.ndarray:
     return butter(order, normalized_cutoff, output="sos")
 
 
+def _two_stage_covariance(ZG, ZH, e1, e2, Phi, A1, A2, sizes: list[int], lags: list[int]) -> np.ndarray:
+    """Covariance of ``theta = (a, b)`` of the two regressions, the second's target made
+    from the first's estimate: a HAC sandwich over the segments (``sizes`` rows each,
+    ``lags`` samples of correlation each), with ``d b / d (rho2, rho3)`` carried through.
+
+    ``ZG``, ``ZH`` are the regressors (or their instruments), ``e1``, ``e2`` the residuals,
+    ``A1``, ``A2`` the two solutions' maps from scores to coefficients.
+    """
+    p1, p2 = A1.shape[0], A2.shape[0]
+    bounds = np.cumsum([0] + list(sizes))
+    scores = [
+        np.concatenate([ZG[i:j] * e1[i:j, None], ZH[i:j] * e2[i:j, None]], axis=1)
+        for i, j in zip(bounds[:-1], bounds[1:])
+    ]
+    S = hac_covariance(scores, lags)
+    J = A2 @ (ZH.T @ Phi)  # d b / d (rho2, rho3)
+    T = np.zeros((p1 + p2, p1 + p2))
+    T[:p1, :p1] = A1
+    T[p1:, :p1] = J @ A1[:2, :]
+    T[p1:, p1:] = A2
+    return T @ S @ T.T
+
+
+def _rho_map(p1: int, p2: int, estimated: bool) -> np.ndarray:
+    """``M`` (7, p1 + p2) with ``rho = M theta``, ``theta = (a, b)``; rho4 is the identifiable
+    arm damping rho4 + rho6 k3 when the feedback is estimated."""
+    M = np.zeros((7, p1 + p2))
+    for row, col in ((0, p1), (1, 0), (2, 1), (3, p1 + 1), (4, 2), (5, p1 + 2), (6, 3)):
+        M[row, col] = 1.0
+    if estimated:
+        M[3, p1 + 5] = 1.0
+    return M
+
+
+def _estimated_feedback(b, cov_theta, p1: int, about: str) -> Feedback:
+    """The hidden feedback the arm regression's extra coefficients ``b[3:]`` estimate, with its covariance.
+
+    ``[k1, k2, k3 := 0, k4, v0] = b[3:] / rho6`` (``rho6 = b[2]``), the alpha_dot gain folded into rho4.
+    """
+    rho6 = b[2]
+    c = b[3:]
+    values = np.array([c[0], c[1], 0.0, c[3], c[4]]) / rho6
+    D = np.zeros((5, cov_theta.shape[0]))
+    for out_row, c_index in ((0, 0), (1, 1), (3, 3), (4, 4)):
+        D[out_row, p1 + 3 + c_index] = 1.0 / rho6
+        D[out_row, p1 + 2] = -c[c_index] / rho6**2
+    return Feedback(values[:4], about=about, v0=float(values[4]), cov=D @ cov_theta @ D.T)
+
+
 class LeastSquaresIdentifier(Estimator):
     """The notes' two-stage least squares (9-8)…(9-13) on pooled segments.
 
@@ -374,16 +423,7 @@ class LeastSquaresIdentifier(Estimator):
                 self._instrument_tables(segments, used, instruments, shift, cache))
             ZG, ZH = ZX[:, g_cols], ZX[:, _H]
             g_names = [_G_NAMES[i - 1] if i != _G8 else _G_NAMES[4] for i in g_cols]
-            if self.hold_rho3 is None:
-                a, A1, cond_G, cond_G_raw = solve_regression(G, E, g_names, _G_RHO[:p1], None if instruments is None else ZG)
-            else:
-                # rho3 given (a pendulum that never left the top cannot show it): its
-                # term moves to the target, and its coefficient has no variance.
-                rest = [j for j in range(p1) if j != 1]
-                a, A1, cond_G, cond_G_raw = solve_regression(G[:, rest], E - self.hold_rho3 * G[:, 1], [g_names[j] for j in rest],
-                                                   [_G_RHO[j] for j in rest], None if instruments is None else ZG[:, rest])
-                a = np.insert(a, 1, self.hold_rho3)
-                A1 = np.insert(np.insert(A1, 1, 0.0, axis=0), 1, 0.0, axis=1)
+            a, A1, cond_G, cond_G_raw = self._pendulum_regression(G, E, g_names, None if instruments is None else ZG)
             Phi = X[:, [_F2, _F3]]
             F = Phi @ a[:2]
             H = X[:, _H]
@@ -414,32 +454,14 @@ class LeastSquaresIdentifier(Estimator):
         e1 = E - G @ a
         e2 = F - H @ b
         p2 = H.shape[1]
-
-        # The filtered residuals decorrelate over a few 1 / cutoff: the same time at any rate.
-        lags = [int(math.ceil(HAC_LAG_PERIODS / (self.cutoff_hz * seg.dt))) for seg in used]
-        bounds = np.cumsum([0] + [len(block) for block in blocks])
         if instruments is None:
             ZG, ZH = G, H
-        scores = [
-            np.concatenate([ZG[i:j] * e1[i:j, None], ZH[i:j] * e2[i:j, None]], axis=1)
-            for i, j in zip(bounds[:-1], bounds[1:])
-        ]
-        S = hac_covariance(scores, lags)
-        J = A2 @ (ZH.T @ Phi)  # d b / d (rho2, rho3)
-        T = np.zeros((p1 + p2, p1 + p2))
-        T[:p1, :p1] = A1
-        T[p1:, :p1] = J @ A1[:2, :]
-        T[p1:, p1:] = A2
-        cov_theta = T @ S @ T.T
+        # The filtered residuals decorrelate over a few 1 / cutoff: the same time at any rate.
+        lags = [int(math.ceil(HAC_LAG_PERIODS / (self.cutoff_hz * seg.dt))) for seg in used]
+        cov_theta = _two_stage_covariance(ZG, ZH, e1, e2, Phi, A1, A2, [len(block) for block in blocks], lags)
         theta = np.concatenate([a, b])
 
-        # rho (7,) as a linear map M of theta = (a, b); rho4 is the identifiable arm
-        # damping rho4 + rho6 k3 when the feedback is estimated.
-        M = np.zeros((7, p1 + p2))
-        for row, col in ((0, p1), (1, 0), (2, 1), (3, p1 + 1), (4, 2), (5, p1 + 2), (6, 3)):
-            M[row, col] = 1.0
-        if mode == "estimated":
-            M[3, p1 + 5] = 1.0
+        M = _rho_map(p1, p2, mode == "estimated")
         self.rho_ = M @ theta
         self.rho_cov_ = M @ cov_theta @ M.T
         self.std_ = np.sqrt(np.clip(np.diag(self.rho_cov_), 0.0, None))
@@ -458,19 +480,8 @@ class LeastSquaresIdentifier(Estimator):
             self.beta_offset_applied_ = 0.0
             self.beta_offset_corrected_ = False
         self.feedback_mode_ = mode
-        if mode == "estimated":
-            rho6 = b[2]
-            c = b[3:]
-            # [k1, k2, k3 := 0, k4, v0] = c / rho6, the alpha_dot gain folded into rho4.
-            values = np.array([c[0], c[1], 0.0, c[3], c[4]]) / rho6
-            D = np.zeros((5, p1 + p2))
-            for out_row, c_index in ((0, 0), (1, 1), (3, 3), (4, 4)):
-                D[out_row, p1 + 3 + c_index] = 1.0 / rho6
-                D[out_row, p1 + 2] = -c[c_index] / rho6**2
-            self.feedback_: Feedback | None = Feedback(values[:4], about=self.feedback_about, v0=float(values[4]),
-                                                       cov=D @ cov_theta @ D.T)
-        else:
-            self.feedback_ = self.feedback
+        self.feedback_: Feedback | None = (_estimated_feedback(b, cov_theta, p1, self.feedback_about)
+                                           if mode == "estimated" else self.feedback)
         self.r2_ = {"E": r_squared(E, e1), "F": r_squared(F, e2)}
         self.rms_ = {"E": float(np.sqrt(np.mean(e1**2))), "F": float(np.sqrt(np.mean(e2**2)))}
         self.cond_ = {"G": cond_G, "H": cond_H}
@@ -487,6 +498,22 @@ class LeastSquaresIdentifier(Estimator):
         return self
 
     # ----------------------------------------------------------------------------------
+
+    def _pendulum_regression(self, G, E, g_names: list[str], ZG=None):
+        """(9-10)'s regression: its coefficients ``a``, their map ``A1``, the condition numbers.
+
+        With ``hold_rho3`` (a pendulum that never left the top cannot show it) rho3's term
+        moves to the target, and its coefficient has no variance.
+        """
+        p1 = G.shape[1]
+        if self.hold_rho3 is None:
+            return solve_regression(G, E, g_names, _G_RHO[:p1], ZG)
+        rest = [j for j in range(p1) if j != 1]
+        a, A1, cond_G, cond_G_raw = solve_regression(G[:, rest], E - self.hold_rho3 * G[:, 1], [g_names[j] for j in rest],
+                                                     [_G_RHO[j] for j in rest], None if ZG is None else ZG[:, rest])
+        a = np.insert(a, 1, self.hold_rho3)
+        A1 = np.insert(np.insert(A1, 1, 0.0, axis=0), 1, 0.0, axis=1)
+        return a, A1, cond_G, cond_G_raw
 
     def _filtered_tables(self, segments, beta_shift: float = 0.0, feedback=None, guess=None, cache=None):
         """Filtered regressor tables of the segments long enough to use.
