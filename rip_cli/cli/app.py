@@ -490,7 +490,7 @@ def design(
     Beside the lab's controller:  rip design linear.npz -o gains.npz --discrete --compare configs/controllers/qube_decar_pd.yaml
     """
     from rip_cli.artefacts.store import save_artefact
-    from rip_cli.control.design import design_from_file
+    from rip_cli.chain.design import design_from_file
     from rip_cli.core.transaction import atomic_write
     from rip_cli.swingup.design import check_swingup_options, swingup_for_run
 

@@ -19,19 +19,14 @@ call when Slycot is absent; crossover frequencies from polynomial roots, as
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from scipy.linalg import solve_continuous_are, solve_discrete_are
 
-from rip_cli.artefacts.store import Provenance
-from rip_cli.control.export import c_header, export_requirements
 from rip_cli.control.stability import LoopAnalysis, Margins, analyse
 from rip_cli.core.defaults import LQR_Q, LQR_R
 from rip_cli.core.errors import DesignError, InputError
-from rip_cli.core.inputs import read_input_bytes
-from rip_cli.core.validation import check_gains, check_sample_time
-from rip_cli.loop.controller_file import load_controller
+from rip_cli.core.validation import check_gains
 from rip_cli.plant.linearize import (
     N_STATES,
     STATE_NAMES,
@@ -39,10 +34,8 @@ from rip_cli.plant.linearize import (
     check_system,
     controllability,
     discretize,
-    load_linear,
     zoh,
 )
-from rip_cli.plant.rig import load_rig
 
 #: Default LQR weights: diag(Q) on [alpha, beta, alpha_dot, beta_dot] and R on the voltage.
 DEFAULT_Q, DEFAULT_R = LQR_Q, LQR_R
@@ -545,108 +538,3 @@ def compare_controller(model, design: Design, spec) -> dict:
     A, B = delayed(model, run.dt) if run.dt else (model.A, model.B)
     loop = analyse(A, B, K, run.dt or None, run.delay if run.dt else 0)
     return {"source": spec.source, "K": [float(k) for k in K[0]], "sample_time": spec.sample_time, **loop.to_dict()}
-
-
-# --------------------------------------------------------------------------------------
-# From files: what ``rip design`` runs
-
-
-@dataclass
-class DesignRun:
-    """A design made from a linear artefact, with what it was made from.
-
-    Attributes
-    ----------
-    design : Design
-    linear : artefacts.Artefact
-        The ``rip.linear/1`` artefact designed on.
-    provenance : artefacts.Provenance
-    rig : Rig or None
-        The rig file given (``--rig``), for the C header.
-    """
-
-    design: Design
-    linear: object
-    provenance: Provenance
-    rig: object = None
-    velocity_cutoff: float | None = None
-    #: ``design --compare CTRL.yaml``: the lab's controller on the same loop (:func:`compare_controller`).
-    compare: dict | None = None
-
-    def meta(self) -> dict:
-        """The meta of the ``rip.gains/1`` artefact."""
-        d = self.design
-        return self.provenance.meta(method=d.method, settings=d.settings, dt=d.dt, delay=d.run_loop.delay)
-
-    def header(self, gains_sha256: str | None, modes=None, initial_mode: str = "") -> tuple[str, list[str]]:
-        """The C controller of the gains (see :func:`rip_cli.control.export.c_header`).
-
-        ``modes`` and ``initial_mode`` add controller modes (e.g. a swing-up) to the
-        balance mode; by default the controller is the balance mode alone.
-        """
-        return c_header(self.design, self.rig, gains_sha256, self.linear, velocity_cutoff=self.velocity_cutoff,
-                        modes=modes, initial_mode=initial_mode)
-
-
-def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool = False, dt: float | None = None,
-                     lqr: bool = False, rig_file=None, export_c=None,
-                     velocity_cutoff: float | None = None, compare=None) -> DesignRun:
-    """Load a linear artefact and design on it as ``rip design`` does: its one core call.
-
-    Parameters
-    ----------
-    linear_file : path
-        ``rip.linear/1`` artefact (``-`` = standard input).
-    q, r, poles, discrete, dt
-        As in :func:`design_for`.
-    lqr : bool
-        ``--lqr`` was given (it contradicts ``poles``).
-    rig_file : path, optional
-        Rig file for the header (recorded in the provenance).
-    export_c : path, optional
-        Where the header will go: checked before any work is done.
-    velocity_cutoff : Hz, optional
-        The controller's velocity filter for the header (default: verify's).
-    compare : path, optional
-        A controller file (the lab's controller) analysed beside the design (role ``compare``).
-
-    Raises
-    ------
-    InputError, DesignError
-    """
-    if lqr and poles is not None:
-        raise InputError("--lqr and --poles ask for different designs; give one of them")
-    if dt is not None:
-        dt = check_sample_time(dt)
-    rig = None
-    if export_c is not None:
-        export_c = Path(export_c)
-        if rig_file is None:
-            raise InputError(
-                "--export-c needs --rig RIG.yaml: the header carries the encoder counts-to-radian "
-                "scales and v_max of the rig"
-            )
-        if not export_c.parent.is_dir():
-            raise InputError(f"--export-c {export_c}: directory {export_c.parent} does not exist")
-    if rig_file is not None:
-        rig = load_rig(rig_file)
-        if export_c is not None:
-            export_requirements(rig)
-    spec = None
-    if compare is not None:
-        spec = load_controller(compare)
-    model, artefact = load_linear(linear_file)
-    result = design_for(model, q=q, r=r, poles=poles, discrete=discrete, dt=dt)
-    provenance = Provenance()
-    provenance.add_artefact(artefact)
-    if rig is not None:
-        provenance.add_file(rig_file, read_input_bytes(rig_file, "rig file"))
-    compared = None
-    if spec is not None:
-        provenance.add_file(compare, read_input_bytes(compare, "controller file"), role="compare")
-        compared = compare_controller(model, result, spec)
-        run_dt = result.run_loop.dt
-        if run_dt and abs(spec.sample_time - run_dt) > 1e-9 * run_dt:
-            result.notes.append(f"the compared controller runs at {spec.sample_time:g} s, the design at {run_dt:g} s: "
-                                "it is analysed at the design's")
-    return DesignRun(result, artefact, provenance, rig, velocity_cutoff, compared)

@@ -68,7 +68,7 @@ class SwingUpDesign:
         }
 
     def header_modes(self, K) -> dict:
-        """``modes`` and ``initial_mode`` for :meth:`rip_cli.control.design.DesignRun.header` (:func:`c_modes`)."""
+        """``modes`` and ``initial_mode`` for :meth:`rip_cli.chain.design.DesignRun.header` (:func:`c_modes`)."""
         modes, initial = c_modes(K, self.params, self.rho)
         return {"modes": modes, "initial_mode": initial}
 
@@ -387,7 +387,7 @@ def check_swingup_options(swing_up: bool, rig_file, **given) -> None:
 
 def swingup_for_run(job, *, arm_limit=None, energy_gain=None, catch_angle=None, model=None,
                     progress=None) -> SwingUpDesign:
-    """``--swing-up`` on a :class:`~rip_cli.control.design.DesignRun`: its balance gain, rho and rig.
+    """``--swing-up`` on a :class:`~rip_cli.chain.design.DesignRun`: its balance gain, rho and rig.
 
     ``rho`` is the linear artefact's (``rip linearize`` stores it), or that of ``model``
     (a ``rip.rho/1`` artefact, recorded in the provenance) when given.
