@@ -365,7 +365,7 @@ def identify(
     )
     result = found.to_dict()
     written = output is not None and (found.consistent or allow_inconsistent)
-    if written:
+    if written and output is not None:
         save_artefact(output, "rip.rho/1", found.arrays(), provenance.meta(**found.meta()))
     result["output"] = output if written else None
     out.emit(result)
@@ -490,7 +490,7 @@ def design(
     Beside the lab's controller:  rip design linear.npz -o gains.npz --discrete --compare configs/controllers/qube_decar_pd.yaml
     """
     from rip_cli.artefacts.store import save_artefact
-    from rip_cli.control.design import design_from_file
+    from rip_cli.chain.design import design_from_file
     from rip_cli.core.transaction import atomic_write
     from rip_cli.swingup.design import check_swingup_options, swingup_for_run
 

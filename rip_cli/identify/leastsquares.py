@@ -36,11 +36,9 @@ mismatch on the nonlinear products) are not in it.
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
-from scipy.signal import butter, sosfilt
 
 from rip_cli.core.defaults import FILTER_CUTOFF_HZ, FILTER_ORDER, VELOCITY_CUTOFF_HZ
 from rip_cli.core.errors import EstimationError, InputError
@@ -49,7 +47,8 @@ from rip_cli.core.params import Estimator
 from rip_cli.core.validation import check_segments
 from rip_cli.identify.differentiate import Differentiator, SavitzkyGolay, encoder_step, make_differentiator
 from rip_cli.identify.regression import hac_covariance, name_list, r_squared, solve_regression
-from rip_cli.loop.feedback import REFERENCES, Feedback, controller_estimate, settle_samples
+from rip_cli.identify.regressors import lowpass, regressor_table
+from rip_cli.loop.feedback import REFERENCES, Feedback, settle_samples
 from rip_cli.plant.model import RHO_NAMES, consistency_problems
 
 #: Newey–West lag in units of ``1 / cutoff``: the filtered residuals decorrelate within it.
@@ -86,120 +85,53 @@ OFFSET_ITERATIONS = 6
 OFFSET_TOL = 1e-7
 
 
-def regressor_table(seg, differentiator: Differentiator, beta_shift: float = 0.0,
-                    feedback: "Feedback | str | None" = None,
-                    velocity_cutoff: float = VELOCITY_CUTOFF_HZ, v_max: float | None = None,
-                    guess: "Feedback | None" = None, feedback_delay: int = 0, derivatives=None) -> np.ndarray:
-    """Per-sample targets and regressors of (9-8) and (9-9) for one segment, unfiltered.
+def _two_stage_covariance(ZG, ZH, e1, e2, Phi, A1, A2, sizes: list[int], lags: list[int]) -> np.ndarray:
+    """Covariance of ``theta = (a, b)`` of the two regressions, the second's target made
+    from the first's estimate: a HAC sandwich over the segments (``sizes`` rows each,
+    ``lags`` samples of correlation each), with ``d b / d (rho2, rho3)`` carried through.
 
-    Parameters
-    ----------
-    seg : rip_cli.identify.logs.Segment
-    differentiator : Differentiator
-    beta_shift : float
-        Added to the logged beta before the model's terms are formed [rad] (the pendulum
-        zero's correction); the feedback error is formed from the logged beta, as the
-        controller saw it.
-    feedback : Feedback, "upright", "hanging" or None
-        A known feedback: ``h6`` becomes the voltage the motor saw,
-        ``v - K (x_hat - x_ref) - v0``. A reference name: the error columns
-        ``e = x_hat - x_ref`` (and a constant) are appended for an estimated feedback.
-        ``x_hat`` is :func:`rip_cli.loop.feedback.controller_estimate` (what the controller
-        computed from the same readings).
-    velocity_cutoff : float
-        Cut-off of that controller's velocity filter [Hz].
-    v_max : float, optional
-        The amplifier's clamp [V]: a known feedback's voltage is clamped to it; with an
-        estimated one and a current estimate ``guess``, the samples ``guess`` puts in
-        saturation get ``±v_max`` in ``h6`` and zeros in the error columns (their
-        feedback did not reach the motor).
-    feedback_delay : int
-        Samples the segment's voltage was shifted by (``--delay``): the feedback that
-        reached the motor with the command of sample ``k`` was computed from the state at
-        ``k - feedback_delay``. Its first ``feedback_delay`` rows are then not valid.
-    derivatives : tuple of 3 ndarray (n, 2), optional
-        ``differentiator``'s orders 0, 1, 2 of the angles, when already computed.
-
-    Returns
-    -------
-    ndarray, shape (n - 2 * edge, 11) or (n - 2 * edge, 16)
-        Columns ``E, g2, g3, g5, g7, F_rho2, F_rho3, h1, h4, h6, g8`` where
-        ``F = rho2 * F_rho2 + rho3 * F_rho3`` and ``g8 = cos(beta)``, then (estimated
-        feedback) ``e1…e4, 1``; the samples within the differentiator's edge are dropped.
+    ``ZG``, ``ZH`` are the regressors (or their instruments), ``e1``, ``e2`` the residuals,
+    ``A1``, ``A2`` the two solutions' maps from scores to coefficients.
     """
-    dt = seg.dt
-    if derivatives is None:
-        derivatives = tuple(differentiator.d(seg.angles, dt, order) for order in range(3))
-    q, qd, qdd = derivatives
-    v = np.asarray(seg.v, dtype=float)
-    error = None
-    if feedback is not None:
-        x_hat = controller_estimate(seg.alpha, seg.beta, dt, velocity_cutoff)
-        if feedback_delay:
-            x_hat = np.concatenate([np.repeat(x_hat[:1], feedback_delay, axis=0), x_hat[:-feedback_delay]])
-        if isinstance(feedback, Feedback):
-            # The motor saw the excitation less the feedback: that is the input of (9-6).
-            v = feedback.applied(v, x_hat)
-            if v_max is not None:
-                v = np.clip(v, -v_max, v_max)
-        else:
-            error = Feedback(np.zeros(4), about=feedback).error(x_hat)
-            one = np.ones_like(v)
-            if v_max is not None and guess is not None:
-                u = guess.applied(v, x_hat)
-                clamped = np.abs(u) >= v_max
-                v = np.where(clamped, np.clip(u, -v_max, v_max), v)
-                error = np.where(clamped[:, None], 0.0, error)
-                one = np.where(clamped, 0.0, one)
-            error = np.concatenate([error, one[:, None]], axis=1)
-    # Zero-order hold: v[k] acts over [t_k, t_k + dt); centred on t_k is the mean of
-    # the samples either side.
-    v_mid = np.concatenate([v[:1], 0.5 * (v[1:] + v[:-1])])
-    edge = max(1, differentiator.edge(dt))
-    keep = slice(edge, len(seg) - edge)
-    beta = q[keep, 1] + beta_shift
-    ad, bd = qd[keep, 0], qd[keep, 1]
-    add, bdd = qdd[keep, 0], qdd[keep, 1]
-    s, c = np.sin(beta), np.cos(beta)
-    sc = s * c
-    columns = [
-        bdd,  # E
-        c * add,  # g2
-        ad * ad * sc,  # g3
-        -bd,  # g5
-        s,  # g7
-        bd * bd * s - c * bdd,  # F, rho2 part
-        s * s * add + 2.0 * ad * bd * sc,  # F, rho3 part
-        -add,  # h1
-        -ad,  # h4
-        v_mid[keep],  # h6
-        c,  # g8
+    p1, p2 = A1.shape[0], A2.shape[0]
+    bounds = np.cumsum([0] + list(sizes))
+    scores = [
+        np.concatenate([ZG[i:j] * e1[i:j, None], ZH[i:j] * e2[i:j, None]], axis=1)
+        for i, j in zip(bounds[:-1], bounds[1:])
     ]
-    if error is not None:
-        e_mid = np.concatenate([error[:1], 0.5 * (error[1:] + error[:-1])])[keep]
-        columns += [e_mid[:, j] for j in range(5)]
-    return np.stack(columns, axis=-1)
+    S = hac_covariance(scores, lags)
+    J = A2 @ (ZH.T @ Phi)  # d b / d (rho2, rho3)
+    T = np.zeros((p1 + p2, p1 + p2))
+    T[:p1, :p1] = A1
+    T[p1:, :p1] = J @ A1[:2, :]
+    T[p1:, p1:] = A2
+    return T @ S @ T.T
 
 
-def lowpass(x: np.ndarray, dt: float, cutoff_hz: float, order: int = FILTER_ORDER) -> np.ndarray:
-    """Zero-phase Butterworth low-pass along time (axis 0), the same on every column.
+def _rho_map(p1: int, p2: int, estimated: bool) -> np.ndarray:
+    """``M`` (7, p1 + p2) with ``rho = M theta``, ``theta = (a, b)``; rho4 is the identifiable
+    arm damping rho4 + rho6 k3 when the feedback is estimated."""
+    M = np.zeros((7, p1 + p2))
+    for row, col in ((0, p1), (1, 0), (2, 1), (3, p1 + 1), (4, 2), (5, p1 + 2), (6, 3)):
+        M[row, col] = 1.0
+    if estimated:
+        M[3, p1 + 5] = 1.0
+    return M
 
-    Forward then backward, each pass started from rest (zero state, no padding), so the
-    filter is one linear map of the samples with no sample weighted more than the
-    filter's own gain. (``sosfiltfilt`` pads by reflecting about the end samples and
-    starts from their steady state, which doubles the weight of the first and last
-    sample: on noisy derivative estimates that made the filtered rows at the ends as
-    noisy as unfiltered ones, and biased the fit.)
+
+def _estimated_feedback(b, cov_theta, p1: int, about: str) -> Feedback:
+    """The hidden feedback the arm regression's extra coefficients ``b[3:]`` estimate, with its covariance.
+
+    ``[k1, k2, k3 := 0, k4, v0] = b[3:] / rho6`` (``rho6 = b[2]``), the alpha_dot gain folded into rho4.
     """
-    sos = _butter_sos(order, cutoff_hz / (0.5 / dt)).copy()  # sosfilt wants a writable array
-    forward = sosfilt(sos, x, axis=0)
-    return sosfilt(sos, forward[::-1], axis=0)[::-1]
-
-
-@functools.lru_cache(maxsize=64)
-def _butter_sos(order: int, normalized_cutoff: float) -> np.ndarray:
-    """The Butterworth sections of :func:`lowpass` (designed once per setting)."""
-    return butter(order, normalized_cutoff, output="sos")
+    rho6 = b[2]
+    c = b[3:]
+    values = np.array([c[0], c[1], 0.0, c[3], c[4]]) / rho6
+    D = np.zeros((5, cov_theta.shape[0]))
+    for out_row, c_index in ((0, 0), (1, 1), (3, 3), (4, 4)):
+        D[out_row, p1 + 3 + c_index] = 1.0 / rho6
+        D[out_row, p1 + 2] = -c[c_index] / rho6**2
+    return Feedback(values[:4], about=about, v0=float(values[4]), cov=D @ cov_theta @ D.T)
 
 
 class LeastSquaresIdentifier(Estimator):
@@ -247,7 +179,11 @@ class LeastSquaresIdentifier(Estimator):
         What a user should do about the data (each says what to change).
     feedback_mode_ : None, "known" or "estimated"
         The feedback of the arm equation.
+    velocity_cutoff_estimated_ : bool
+        The velocity cut-off was estimated from the logs (set by identify's pipeline).
     """
+
+    velocity_cutoff_estimated_: bool = False
 
     def __init__(self, differentiator: Differentiator | None = None, cutoff_hz: float = FILTER_CUTOFF_HZ,
                  filter_order: int = FILTER_ORDER, feedback: Feedback | None = None,
@@ -370,16 +306,7 @@ class LeastSquaresIdentifier(Estimator):
                 self._instrument_tables(segments, used, instruments, shift, cache))
             ZG, ZH = ZX[:, g_cols], ZX[:, _H]
             g_names = [_G_NAMES[i - 1] if i != _G8 else _G_NAMES[4] for i in g_cols]
-            if self.hold_rho3 is None:
-                a, A1, cond_G, cond_G_raw = solve_regression(G, E, g_names, _G_RHO[:p1], None if instruments is None else ZG)
-            else:
-                # rho3 given (a pendulum that never left the top cannot show it): its
-                # term moves to the target, and its coefficient has no variance.
-                rest = [j for j in range(p1) if j != 1]
-                a, A1, cond_G, cond_G_raw = solve_regression(G[:, rest], E - self.hold_rho3 * G[:, 1], [g_names[j] for j in rest],
-                                                   [_G_RHO[j] for j in rest], None if instruments is None else ZG[:, rest])
-                a = np.insert(a, 1, self.hold_rho3)
-                A1 = np.insert(np.insert(A1, 1, 0.0, axis=0), 1, 0.0, axis=1)
+            a, A1, cond_G, cond_G_raw = self._pendulum_regression(G, E, g_names, None if instruments is None else ZG)
             Phi = X[:, [_F2, _F3]]
             F = Phi @ a[:2]
             H = X[:, _H]
@@ -410,32 +337,14 @@ class LeastSquaresIdentifier(Estimator):
         e1 = E - G @ a
         e2 = F - H @ b
         p2 = H.shape[1]
-
-        # The filtered residuals decorrelate over a few 1 / cutoff: the same time at any rate.
-        lags = [int(math.ceil(HAC_LAG_PERIODS / (self.cutoff_hz * seg.dt))) for seg in used]
-        bounds = np.cumsum([0] + [len(block) for block in blocks])
         if instruments is None:
             ZG, ZH = G, H
-        scores = [
-            np.concatenate([ZG[i:j] * e1[i:j, None], ZH[i:j] * e2[i:j, None]], axis=1)
-            for i, j in zip(bounds[:-1], bounds[1:])
-        ]
-        S = hac_covariance(scores, lags)
-        J = A2 @ (ZH.T @ Phi)  # d b / d (rho2, rho3)
-        T = np.zeros((p1 + p2, p1 + p2))
-        T[:p1, :p1] = A1
-        T[p1:, :p1] = J @ A1[:2, :]
-        T[p1:, p1:] = A2
-        cov_theta = T @ S @ T.T
+        # The filtered residuals decorrelate over a few 1 / cutoff: the same time at any rate.
+        lags = [int(math.ceil(HAC_LAG_PERIODS / (self.cutoff_hz * seg.dt))) for seg in used]
+        cov_theta = _two_stage_covariance(ZG, ZH, e1, e2, Phi, A1, A2, [len(block) for block in blocks], lags)
         theta = np.concatenate([a, b])
 
-        # rho (7,) as a linear map M of theta = (a, b); rho4 is the identifiable arm
-        # damping rho4 + rho6 k3 when the feedback is estimated.
-        M = np.zeros((7, p1 + p2))
-        for row, col in ((0, p1), (1, 0), (2, 1), (3, p1 + 1), (4, 2), (5, p1 + 2), (6, 3)):
-            M[row, col] = 1.0
-        if mode == "estimated":
-            M[3, p1 + 5] = 1.0
+        M = _rho_map(p1, p2, mode == "estimated")
         self.rho_ = M @ theta
         self.rho_cov_ = M @ cov_theta @ M.T
         self.std_ = np.sqrt(np.clip(np.diag(self.rho_cov_), 0.0, None))
@@ -445,8 +354,8 @@ class LeastSquaresIdentifier(Estimator):
             # The last pass's own step (below OFFSET_TOL when it converged) completes the estimate.
             grad = np.zeros(p1 + p2)
             grad[3], grad[4] = -a[4] / a[3] ** 2, 1.0 / a[3]
-            self.beta_offset_ = float(shift + a[4] / a[3]) if a[3] != 0 else float(shift)
-            self.beta_offset_std_ = float(np.sqrt(max(grad @ cov_theta @ grad, 0.0)))
+            self.beta_offset_: float | None = float(shift + a[4] / a[3]) if a[3] != 0 else float(shift)
+            self.beta_offset_std_: float | None = float(np.sqrt(max(grad @ cov_theta @ grad, 0.0)))
             self.beta_offset_applied_ = float(shift)
             self.beta_offset_corrected_ = offset_note is None
         else:
@@ -454,23 +363,8 @@ class LeastSquaresIdentifier(Estimator):
             self.beta_offset_applied_ = 0.0
             self.beta_offset_corrected_ = False
         self.feedback_mode_ = mode
-        if mode == "estimated":
-            rho6 = b[2]
-            c = b[3:]
-            # [k1, k2, k3 := 0, k4, v0] = c / rho6, the alpha_dot gain folded into rho4.
-            values = np.array([c[0], c[1], 0.0, c[3], c[4]]) / rho6
-            D = np.zeros((5, p1 + p2))
-            for out_row, c_index in ((0, 0), (1, 1), (3, 3), (4, 4)):
-                D[out_row, p1 + 3 + c_index] = 1.0 / rho6
-                D[out_row, p1 + 2] = -c[c_index] / rho6**2
-            self.feedback_ = Feedback(values[:4], about=self.feedback_about, v0=float(values[4]),
-                                      cov=D @ cov_theta @ D.T)
-            # Cov(rho, [K, v0]) for the artefact's joint use (draws of plant and loop together).
-            self.feedback_rho_cov_ = D @ cov_theta @ M.T
-        else:
-            self.feedback_ = self.feedback
-            self.feedback_rho_cov_ = None
-        self.instruments_ = instruments is not None
+        self.feedback_: Feedback | None = (_estimated_feedback(b, cov_theta, p1, self.feedback_about)
+                                           if mode == "estimated" else self.feedback)
         self.r2_ = {"E": r_squared(E, e1), "F": r_squared(F, e2)}
         self.rms_ = {"E": float(np.sqrt(np.mean(e1**2))), "F": float(np.sqrt(np.mean(e2**2)))}
         self.cond_ = {"G": cond_G, "H": cond_H}
@@ -487,6 +381,22 @@ class LeastSquaresIdentifier(Estimator):
         return self
 
     # ----------------------------------------------------------------------------------
+
+    def _pendulum_regression(self, G, E, g_names: list[str], ZG=None):
+        """(9-10)'s regression: its coefficients ``a``, their map ``A1``, the condition numbers.
+
+        With ``hold_rho3`` (a pendulum that never left the top cannot show it) rho3's term
+        moves to the target, and its coefficient has no variance.
+        """
+        p1 = G.shape[1]
+        if self.hold_rho3 is None:
+            return solve_regression(G, E, g_names, _G_RHO[:p1], ZG)
+        rest = [j for j in range(p1) if j != 1]
+        a, A1, cond_G, cond_G_raw = solve_regression(G[:, rest], E - self.hold_rho3 * G[:, 1], [g_names[j] for j in rest],
+                                                     [_G_RHO[j] for j in rest], None if ZG is None else ZG[:, rest])
+        a = np.insert(a, 1, self.hold_rho3)
+        A1 = np.insert(np.insert(A1, 1, 0.0, axis=0), 1, 0.0, axis=1)
+        return a, A1, cond_G, cond_G_raw
 
     def _filtered_tables(self, segments, beta_shift: float = 0.0, feedback=None, guess=None, cache=None):
         """Filtered regressor tables of the segments long enough to use.

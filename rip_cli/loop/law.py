@@ -109,7 +109,7 @@ class LinearLaw:
     dt: float
     reference: tuple = (0.0, 0.0)
     reference_map: np.ndarray = field(default_factory=lambda: np.array([[1.0, 0.0], [1.0, 0.0]]))
-    feedforward: object = 0.0
+    feedforward: str | float = 0.0
     v_sign: int = 1
     v_max: float = math.inf
     delay: float = 0.0
@@ -135,7 +135,7 @@ class LinearLaw:
     def from_spec(cls, spec) -> "LinearLaw":
         """The law of a :class:`rip_cli.loop.controller_file.ControllerSpec` (the controller file)."""
         signs = np.array([spec.alpha_sign, spec.beta_sign])
-        reference = []
+        reference: list[str | float] = []
         for i, key in enumerate(("alpha", "beta")):
             value = spec.reference.get(key, 0.0) if isinstance(spec.reference, dict) else 0.0
             if isinstance(value, str):
@@ -151,15 +151,6 @@ class LinearLaw:
             delay=float(spec.delay), voltage=spec.voltage, source=spec.source or "the controller file",
             pole_estimated=not getattr(spec, "velocity_given", True),
         )
-
-    @classmethod
-    def from_feedback(cls, feedback, dt: float, velocity_cutoff: float, v_max: float | None = None,
-                      voltage: str = "excitation") -> "LinearLaw":
-        """``--feedback K``: ``v - K (x_hat - x_ref) - v0`` with rip's filter (the short form)."""
-        x_ref = feedback.x_ref
-        return cls(K=feedback.K, pole=math.exp(-TWO_PI * velocity_cutoff * dt), dt=dt,
-                   reference=(float(x_ref[0]), float(x_ref[1])), feedforward=-float(feedback.v0),
-                   v_max=math.inf if v_max is None else float(v_max), voltage=voltage, source="--feedback")
 
     def settle_samples(self, tolerance: float = 1e-3) -> int:
         """Samples after which the rates' filter has forgotten how it was started."""
@@ -334,12 +325,13 @@ class LawController:
         return u, mode
 
 
-def _law_step(law: LinearLaw, e: np.ndarray, filt: tuple, w):
+def _law_step(law: LinearLaw, e: np.ndarray, filt: tuple | None, w):
     """One sample of ``law`` on the errors ``e`` (n, 2): its command and its filter's next state.
 
     ``filt`` is ``(e_{k-1}, d_{k-1})``; the rates' filter runs on the unwrapped errors,
     the law on beta's error wrapped to [-pi, pi).
     """
+    assert filt is not None, "initial_mode starts the filter"
     e_last, d = filt
     p = law.pole
     d = p * d + (1.0 - p) * (e - e_last) / law.dt

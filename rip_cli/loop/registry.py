@@ -29,7 +29,7 @@ designed for, its own velocity filter) travels in one :class:`LoopController`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Callable
+from typing import Callable, cast
 
 import numpy as np
 
@@ -41,8 +41,6 @@ from rip_cli.loop.feedback import ExcitedFeedback, Feedback, InnerLoop, inner_lo
 from rip_cli.loop.law import LawController, LinearLaw, equivalent_cutoff
 from rip_cli.loop.swingup_law import SwingUpController, load_swingup
 
-KINDS = ("gains", "swing-up", "controller file", "inner loop", "feedback", "replay")
-
 
 @dataclass(frozen=True, eq=False)
 class LoopController:
@@ -50,8 +48,7 @@ class LoopController:
 
     Attributes
     ----------
-    kind : str
-        One of :data:`KINDS`.
+    kind : {"gains", "swing-up", "controller file", "inner loop", "feedback", "replay"}
     controller : Controller
         What the loop runs.
     K : ndarray (1, 4) or None
@@ -91,7 +88,7 @@ class LoopController:
         """What balances: a swing-up's balance gains as ``u = -K x_hat``; any other kind itself."""
         if self.kind != "swing-up":
             return self
-        return replace(self, kind="gains", controller=StateFeedback(self.K))
+        return replace(self, kind="gains", controller=StateFeedback(cast(np.ndarray, self.K)))  # a swing-up has K
 
     @property
     def own_filter(self) -> bool:

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import expm
 
-from rip_cli.artefacts.store import load_artefact
+from rip_cli.artefacts.store import Artefact, load_artefact
 from rip_cli.core.errors import InputError
 from rip_cli.core.options import INPUT_DELAY
 from rip_cli.core.validation import check_sample_time, finite_or_none
@@ -288,11 +288,6 @@ def fractional_delay(A, B, dt: float, delay: float) -> tuple[np.ndarray, np.ndar
     return Ad_aug, Bd_aug
 
 
-def delay_states(delay) -> int:
-    """Extra states a (fractional) delay of ``delay`` samples adds: ``ceil(delay)``."""
-    return int(math.ceil(check_delay(delay, fractional=True)))
-
-
 def discretize(A, B, dt: float, delay: float = 0) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order hold at ``dt``, then ``delay`` samples of input delay as extra states.
 
@@ -317,7 +312,7 @@ def discretize(A, B, dt: float, delay: float = 0) -> tuple[np.ndarray, np.ndarra
     if not float(delay).is_integer():
         return fractional_delay(A, B, dt, delay)
     Ad, Bd = zoh(A, B, dt)
-    return augment_delay(Ad, Bd, delay)
+    return augment_delay(Ad, Bd, int(delay))
 
 
 # --------------------------------------------------------------------------------------
@@ -359,7 +354,7 @@ class LinearModel:
     B: np.ndarray
     rho: np.ndarray | None = None
     dt: float | None = None
-    delay: int = 0
+    delay: int | float = 0
     Ad: np.ndarray | None = None
     Bd: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
@@ -420,6 +415,7 @@ class LinearModel:
             "discrete": None,
         }
         if self.discrete:
+            assert self.Ad is not None and self.Bd is not None  # __post_init__ sets them with dt
             Ad_aug, Bd_aug = self.augmented
             d_rank, d_cond = controllability(self.Ad, self.Bd)
             out["discrete"] = {
@@ -440,8 +436,10 @@ class LinearModel:
         arrays: dict[str, np.ndarray] = {"A": self.A, "B": self.B}
         if self.rho is not None:
             arrays["rho"] = self.rho
-            arrays["sigma"] = np.array([self.sigma[name] for name in SIGMA_NAMES])
+            sigma = sigmas(self.rho)
+            arrays["sigma"] = np.array([sigma[name] for name in SIGMA_NAMES])
         if self.discrete:
+            assert self.Ad is not None and self.Bd is not None  # __post_init__ sets them with dt
             Ad_aug, Bd_aug = self.augmented
             arrays.update(
                 Ad=self.Ad, Bd=self.Bd, dt=np.array(self.dt), delay=np.array(self.delay),
@@ -469,7 +467,7 @@ class LinearModel:
         return cls(A=A, B=B, rho=rho, dt=dt, delay=int(delay) if delay.is_integer() else delay, Ad=Ad, Bd=Bd)
 
 
-def linearize(rho, dt: float | None = None, delay: int = 0, notes: list[str] | None = None) -> LinearModel:
+def linearize(rho, dt: float | None = None, delay: int | float = 0, notes: list[str] | None = None) -> LinearModel:
     """The linear model (9-18) of ``rho`` about the upright, sampled at ``dt`` if given.
 
     Parameters
@@ -477,8 +475,8 @@ def linearize(rho, dt: float | None = None, delay: int = 0, notes: list[str] | N
     rho : array_like, shape (7,)
     dt : float, optional
         Sample time of the zero-order-hold model [s].
-    delay : int
-        Input delay of the discrete model [samples]; needs ``dt``.
+    delay : int or float
+        Input delay of the discrete model [samples, fractional from an identified delay]; needs ``dt``.
     notes : list of str, optional
         Remarks carried to the output (where ``dt``/``delay`` came from).
 
@@ -491,7 +489,7 @@ def linearize(rho, dt: float | None = None, delay: int = 0, notes: list[str] | N
     return LinearModel(A=A, B=B, rho=r, dt=dt, delay=delay, notes=list(notes or []))
 
 
-def load_linear(path) -> tuple[LinearModel, "object"]:
+def load_linear(path) -> tuple[LinearModel, Artefact]:
     """Load a ``rip.linear/1`` artefact: the model and the artefact (for provenance)."""
     artefact = load_artefact(path, "rip.linear/1")
     return LinearModel.from_artefact(artefact), artefact
