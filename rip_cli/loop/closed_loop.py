@@ -22,6 +22,9 @@ The sample ``k`` of a run, for every plant at once:
 3. the controller sees ``x_hat = [alpha, beta wrapped to [-pi, pi), alpha_dot,
    beta_dot]`` and returns ``u`` and its next mode;
 4. the amplifier clamps ``u`` to ``±v_max`` (NaN, from a frozen diverged plant, is 0 V);
+   a sample is *saturated* where the voltage was clamped, by the amplifier or by the
+   controller's own clamp (its ``v_max``: a controller file's law, the swing-up's bound),
+   counted in one place (:meth:`ClosedLoop._clamp`);
 5. the motor sees the command ``delay`` samples later, held for one sample (RK4,
    ``substeps`` steps per sample).
 """
@@ -44,6 +47,8 @@ from rip_cli.plant.rig import Actuator, Rig, Sensors
 #: their input delay [samples].
 DT_RTOL = 1e-9
 DELAY_ATOL = 1e-9
+#: A command within this relative distance of its controller's own clamp was clamped by it.
+OWN_CLAMP_RTOL = 1e-9
 
 
 def velocity_filter_coefficient(cutoff_hz: float, dt: float) -> float:
@@ -81,6 +86,10 @@ class Controller(Protocol):
         feedback acting on the simulated state in the refinement's windows;
         ``"nothing"``: the commands are known in advance (open loop, :class:`Replay`),
         and the controller gives them all at once with ``commands(n, n_plants)``.
+    v_max : float or ndarray (n_plants,), optional
+        The controller's own clamp [V] (none when the attribute is absent): a command it
+        returns at ``±v_max`` was clamped by it, and counts as saturated as the
+        amplifier's clamps do (docs/contract.md, rip simulate and rip verify).
     """
 
     n_modes: int
@@ -488,6 +497,7 @@ class ClosedLoop:
         if reads == "nothing":
             return self._run_open(plants, controller, n, rng, record, monitor, progress)
         pole = velocity_filter_coefficient(self.velocity_cutoff, dt)
+        own = getattr(controller, "v_max", math.inf)
         modes = controller.n_modes > 1
         estimate = reads == "estimate"
 
@@ -516,7 +526,7 @@ class ClosedLoop:
                 mode = np.asarray(controller.initial_mode(x_hat), dtype=np.int8)
             with np.errstate(over="ignore", invalid="ignore"):
                 u, mode = controller.command(k, x_hat, mode)
-            clipped, clamped = self._clamp(u)
+            clipped, clamped = self._clamp(u, own)
             if record:
                 xs[k], measured[k], v_log[k], saturated[k] = x_now, reading, clipped, clamped
                 if modes:
@@ -538,17 +548,29 @@ class ClosedLoop:
         return np.stack([quantize(angles[..., 0], self.sensors.alpha_step),
                          quantize(angles[..., 1], self.sensors.beta_step)], axis=-1)
 
-    def _clamp(self, u) -> tuple[np.ndarray, np.ndarray]:
-        """The amplifier: ``u`` clipped to ``±v_max``, and where it was clipped."""
+    def _clamp(self, u, own=math.inf) -> tuple[np.ndarray, np.ndarray]:
+        """The amplifier: ``u`` clipped to ``±v_max``, and where the voltage was clamped.
+
+        ``own`` is the controller's own clamp [V] (:class:`Controller` ``v_max``): a command
+        at it was clamped before the amplifier, and is saturated too. The one place a
+        run's saturation is counted.
+        """
         # An overflowing command saturates the amplifier (inf is clipped to ±v_max); only
         # an undefined one (NaN, from a frozen diverged plant) is taken as 0 V.
         undefined = np.isnan(u)
         if undefined.any():
             u = np.where(undefined, 0.0, u)
         if math.isinf(self.actuator.v_max):  # an ideal amplifier (open_loop): nothing to clip
-            return u, np.zeros(np.shape(u), dtype=bool)
-        clipped = np.clip(u, -self.actuator.v_max, self.actuator.v_max)
-        return clipped, clipped != u
+            clipped, clamped = u, np.zeros(np.shape(u), dtype=bool)
+        else:
+            clipped = np.clip(u, -self.actuator.v_max, self.actuator.v_max)
+            clamped = clipped != u
+        own = np.asarray(own, dtype=float)
+        if np.any(np.isfinite(own)):
+            # The controller's clamp leaves |u| at its limit (to rounding, where it bounds a
+            # quantity the voltage is computed from, as the swing-up's acceleration).
+            clamped = clamped | (np.abs(u) >= own * (1.0 - OWN_CLAMP_RTOL))
+        return clipped, clamped
 
     def _run_open(self, plants: Stepper, controller, n: int, rng, record: bool, monitor, progress) -> LoopResult:
         """A controller that reads nothing (a :class:`Replay`): its commands are known in

@@ -291,6 +291,11 @@ class LawReplay:
     reads: str = field(default="state", init=False)
     _filter: tuple | None = field(default=None, init=False, repr=False)
 
+    @property
+    def v_max(self) -> float:
+        """The law's own clamp [V]: what it clamps is saturated (:meth:`ClosedLoop._clamp`)."""
+        return self.law.v_max
+
     def take(self, idx, steps: int | None = None) -> "LawReplay":
         steps = self.r.shape[0] if steps is None else steps
         return LawReplay(self.law, self.r[:steps, idx], self.w[:steps, idx], self.e_before[idx], self.d_before[idx])
@@ -316,6 +321,11 @@ class LawController:
     law: LinearLaw
     n_modes: int = field(default=1, init=False)
     _filter: tuple | None = field(default=None, init=False, repr=False)
+
+    @property
+    def v_max(self) -> float:
+        """The law's own clamp [V]: what it clamps is saturated (:meth:`ClosedLoop._clamp`)."""
+        return self.law.v_max
 
     def initial_mode(self, x_hat):
         self._filter = None

@@ -316,6 +316,12 @@ class SwingUpController:
 
     n_modes = 2
 
+    @property
+    def v_max(self):
+        """The swing's own bound on the voltage [V] (``params.v_max``): a swing command held
+        at it was clamped, and is saturated (:meth:`rip_cli.loop.closed_loop.ClosedLoop._clamp`)."""
+        return self.params.v_max
+
     def __init__(self, K, params: SwingUpParams, rho):
         self.K = np.asarray(K, dtype=float).reshape(1, 4)
         self.params = params
