@@ -348,29 +348,6 @@ def load_gains(path: str | Path) -> tuple[np.ndarray, float, Artefact]:
     return K, float(dt), artefact
 
 
-def load_rho(path: str | Path) -> tuple[np.ndarray, np.ndarray, Artefact]:
-    """Load a ``rip.rho/1`` artefact: ``rho`` (7,) and its covariance ``rho_cov`` (7, 7).
-
-    The covariance is checked to be one (symmetric, no negative eigenvalue) and returned
-    symmetrised; physical consistency of ``rho`` is the caller's to judge.
-    """
-    artefact = load_artefact(path, "rip.rho/1")
-    where = f"artefact {path}"
-    rho = artefact.array("rho", (7,))
-    cov = artefact.array("rho_cov", (7, 7))
-    scale = max(float(np.abs(cov).max()), 1e-300)
-    if np.abs(cov - cov.T).max() > 1e-8 * scale:
-        raise InputError(f"{where}: 'rho_cov' is not symmetric, so it is not a covariance")
-    cov = 0.5 * cov + 0.5 * cov.T  # halves first: no overflow for entries near the float limit
-    try:
-        lowest = float(np.linalg.eigvalsh(cov / scale).min()) * scale
-    except np.linalg.LinAlgError:
-        raise InputError(f"{where}: 'rho_cov' is not a usable covariance (its eigenvalues do not converge)") from None
-    if lowest < -1e-9 * scale:
-        raise InputError(f"{where}: 'rho_cov' has a negative eigenvalue ({lowest:.3g}), so it is not a covariance")
-    return rho, cov, artefact
-
-
 def design_source(gains_meta: dict) -> dict | None:
     """The model the gains were designed from, as recorded in their lineage.
 

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from rip_cli.artefacts.store import Provenance, load_rho
+from rip_cli.artefacts.rho import load_rho_artefact
+from rip_cli.artefacts.store import Provenance
 from rip_cli.core.errors import InputError
 from rip_cli.core.inputs import read_input_bytes
 from rip_cli.core.validation import check_sample_time
@@ -47,11 +48,12 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
             delay = rig.actuator.delay
             notes.append(f"delay = {delay} sample(s) is the rig's actuator.delay (override with --delay)")
     else:
-        rho, _, artefact = load_rho(source)
-        provenance.add_artefact(artefact)
+        artefact = load_rho_artefact(source)
+        rho = artefact.rho
+        provenance.add_artefact(artefact.artefact)
         origin = f"identified model {source}"
-        if delay is None and dt is not None and "delay" in artefact.arrays:
-            delay = check_delay(float(artefact.array("delay", ())), fractional=True)
+        if delay is None and dt is not None and artefact.delay is not None:
+            delay = check_delay(artefact.delay, fractional=True)
             notes.append(f"delay = {delay:.4g} sample(s) is the identified input delay in {source} (override with --delay)")
     inner = None
     if inner_loop:

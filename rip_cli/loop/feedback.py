@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import lfilter
 
+from rip_cli.artefacts.rho import RhoArtefact, inner_loop_record
 from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ  # a logging controller's filter: the loop's own default
 from rip_cli.core.errors import InputError
 
@@ -191,22 +192,20 @@ class ExcitedFeedback:
 
 
 def from_artefact(artefact) -> Feedback | None:
-    """The inner loop a ``rip.rho/1`` artefact holds (``feedback_*`` arrays), or None.
+    """The inner loop a ``rip.rho/1`` artefact holds, or None.
 
-    Raises :class:`InputError` naming the array when one is malformed.
+    ``artefact`` is a :class:`~rip_cli.artefacts.rho.RhoArtefact` (its checked
+    ``inner_loop``) or a loaded :class:`~rip_cli.artefacts.store.Artefact` (read through
+    :func:`~rip_cli.artefacts.rho.inner_loop_record`). Raises :class:`InputError` naming
+    the array when one is malformed.
     """
-    arrays = artefact.arrays
-    if "feedback_K" not in arrays:
+    record = artefact.inner_loop if isinstance(artefact, RhoArtefact) else inner_loop_record(artefact)
+    if record is None:
         return None
-    K = artefact.array("feedback_K", (4,))
-    about = str(arrays.get("feedback_about", np.array("upright")))
-    v0 = float(artefact.array("feedback_v0", ())) if "feedback_v0" in arrays else 0.0
-    estimated = bool(arrays["feedback_estimated"]) if "feedback_estimated" in arrays else False
-    cov = artefact.array("feedback_cov", (5, 5)) if estimated and "feedback_cov" in arrays else None
-    if about not in REFERENCES:
-        raise InputError(f"artefact {artefact.path}: 'feedback_about' must be one of {', '.join(REFERENCES)}, "
-                         f"got {about!r}")
-    return Feedback(K, about=about, v0=v0, cov=cov)
+    if record.about not in REFERENCES:
+        raise InputError(f"artefact {artefact.path if not isinstance(artefact, RhoArtefact) else artefact.source}: "
+                         f"'feedback_about' must be one of {', '.join(REFERENCES)}, got {record.about!r}")
+    return Feedback(record.K, about=record.about, v0=record.v0, cov=record.cov)
 
 
 def close_inner_loop(model, feedback: Feedback):

@@ -15,7 +15,8 @@ from typing import Callable
 import numpy as np
 from scipy.signal import chirp, max_len_seq
 
-from rip_cli.artefacts.store import load_gains, load_rho
+from rip_cli.artefacts.rho import load_rho_artefact, run_delay
+from rip_cli.artefacts.store import load_gains
 from rip_cli.core import options
 from rip_cli.core.csvtable import check_time, numeric_column, read_csv_bytes
 from rip_cli.core.defaults import (
@@ -434,8 +435,9 @@ def simulate_experiment(
         Runs of samples the logger loses (:func:`plan_dropouts`).
     model : path, optional
         A ``rip.rho/1`` artefact: simulate the identified plant through the rig's sensors
-        and actuator; with ``inner_loop`` its inner loop acts too (under ``gains``, or
-        adding the excitation).
+        and actuator, with the input delay it identified (unless ``input_delay`` is given;
+        :func:`rip_cli.artefacts.rho.run_delay`, said in the warnings); with ``inner_loop``
+        its inner loop acts too (under ``gains``, or adding the excitation).
 
     Raises
     ------
@@ -453,7 +455,9 @@ def simulate_experiment(
         x0 = random_state(seed)
     plan = plan_dropouts(n, dropouts, seed)
     n_run = n + plan.total
-    feedback, rho = _feedback_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, gains)
+    feedback, identified = _feedback_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, gains)
+    rho = None if identified is None else identified.rho
+    input_delay, delay_note = run_delay(identified, input_delay)
     v = controller = None
     if gains is not None:
         controller = load_controller_source(gains, feedback=feedback)
@@ -468,20 +472,24 @@ def simulate_experiment(
         )
     if controller is None and feedback is not None:
         controller = feedback_controller(feedback, _held(v, n_run))
-    return simulate_rig(
+    simulation = simulate_rig(
         rig, duration, v=v, excitation_name=excitation_name, x0=x0, substeps=substeps, quantized=quantized,
         noise_std=noise_std, seed=seed, controller=controller, velocity_cutoff=velocity_cutoff, progress=progress,
         input_delay=input_delay, coulomb=coulomb, dropouts=plan if dropouts else None, rho=rho,
     )
+    if delay_note:
+        simulation.warnings.append(delay_note)
+    return simulation
 
 
 def _feedback_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, gains):
-    """The feedback on the motor (hidden from the log) and the plant of ``simulate_experiment``."""
-    feedback = rho = None
+    """The feedback on the motor (hidden from the log) and the identified plant
+    (a :class:`~rip_cli.artefacts.rho.RhoArtefact`, or None for the rig's) of ``simulate_experiment``."""
+    feedback = identified = None
     if model is not None:
-        rho, _, artefact = load_rho(model)
+        identified = load_rho_artefact(model)
         if inner_loop:
-            feedback = from_artefact(artefact)
+            feedback = from_artefact(identified)
             if feedback is None:
                 raise InputError(f"--inner-loop: {model} holds no inner loop (identify with --feedback or "
                                  "--estimate-feedback to get one)")
@@ -498,4 +506,4 @@ def _feedback_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop
         else:
             K = parse_feedback_gains(str(hidden_gains)).copy()
         feedback = Feedback(K, about=hidden_about, v0=hidden_v0)
-    return feedback, rho
+    return feedback, identified

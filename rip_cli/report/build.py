@@ -181,8 +181,9 @@ def build_report(
         equations = (identifier or LeastSquaresIdentifier()).equations(segments, model.rho)
     swingup = report_section(K, gains_artefact, rig, model, seed=seed)
     step()
-    # The loop as the rig runs it (the run's: the rig's sample time, its or the model's delay).
-    loop = sampled_loop(rho, K, float(checked.result.loop["sample_time"]), int(checked.result.loop["delay"]))
+    # The loop as the rig runs it (the run's: the rig's sample time, its or the model's delay,
+    # fractional as verify checks it).
+    loop = sampled_loop(rho, K, float(checked.result.loop["sample_time"]), float(checked.result.loop["delay"]))
     text, sections, plots, facts = render_page(
         K=K, rig=rig, model=model, model_meta=model_meta, gains_artefact=gains_artefact, checked=checked, loop=loop,
         validation=validation, validation_segments=validation_segments, equations=equations, notes=list(notes or []),

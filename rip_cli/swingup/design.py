@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rip_cli.artefacts.store import load_rho
+from rip_cli.artefacts.rho import load_rho_artefact
 from rip_cli.control.export import CMode, balance_mode, c_double
 from rip_cli.core import defaults as D
 from rip_cli.core.errors import DesignError, InputError
@@ -394,8 +394,9 @@ def swingup_for_run(job, *, arm_limit=None, energy_gain=None, catch_angle=None, 
     """
     rho = job.linear.arrays.get("rho")
     if model is not None:
-        rho, _, rho_artefact = load_rho(model)
-        job.provenance.add_artefact(rho_artefact)
+        identified = load_rho_artefact(model)
+        rho = identified.rho
+        job.provenance.add_artefact(identified.artefact)
     elif rho is None:
         raise InputError(
             f"{job.linear.path} carries no rho (the nonlinear model the swing-up needs): give the identified "

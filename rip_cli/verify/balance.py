@@ -390,10 +390,9 @@ def verify_source(source: LoopController, rig: Rig, model: IdentifiedModel | Non
     the loop's figures describe the controller, and the result carries the law. The
     timing the controller was designed for is compared with the rig's, and gains' lineage
     with the model (both warnings and ``mismatches``); an identified input delay runs in
-    the loop (:func:`identified_delay`).
+    the loop (:func:`rip_cli.verify.engine.set_up`).
     """
     source = source.balancing()
-    delay_note = identified_delay(model, settings)
     if source.own_filter:
         settings["velocity_cutoff"] = source.velocity_cutoff(rig.require("sensors", "verify").sample_time, None)
     result = verify(source.K, rig, model, gains_dt=source.gains_dt or 0.0, gains_delay=source.gains_delay,
@@ -401,22 +400,6 @@ def verify_source(source: LoopController, rig: Rig, model: IdentifiedModel | Non
     result.warnings.extend(source.notes)
     if source.law is not None:
         result.controller = source.law.to_dict()
-    if delay_note:
-        result.warnings.append(delay_note)
     if source.artefact is not None:
         result.add_mismatch(lineage_warning(source.artefact, rig.source, model))
     return result
-
-
-def identified_delay(model: IdentifiedModel | None, settings: dict) -> str | None:
-    """Run the loop with the input delay ``model`` identified (set in ``settings``), and the note saying so.
-
-    The identified delay is the plant's: the loop runs with it instead of the rig's
-    ``actuator.delay``, unless ``input_delay`` is given. None when the model has none.
-    """
-    if model is None or model.delay is None:
-        return None
-    if settings.get("input_delay") is None:
-        settings["input_delay"] = model.delay
-    return (f"the loop ran with the input delay identified in {model.source}, {model.delay:.3g} samples, "
-            "instead of the rig's actuator.delay")

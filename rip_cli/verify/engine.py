@@ -31,6 +31,8 @@ from typing import Callable, ClassVar, NamedTuple, Sequence
 
 import numpy as np
 
+from rip_cli.artefacts.rho import run_delay
+from rip_cli.control.sampled_loop import loop_poles
 from rip_cli.core import options
 from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ
 from rip_cli.core.errors import InputError
@@ -39,7 +41,6 @@ from rip_cli.core.options import Option
 from rip_cli.core.validation import finite_or_none
 from rip_cli.loop.closed_loop import ClosedLoop, Controller
 from rip_cli.loop.simulate import n_samples
-from rip_cli.plant.linearize import discretize, state_matrices
 from rip_cli.plant.model import RHO_NAMES
 from rip_cli.plant.rig import Rig
 from rip_cli.verify.plants import IdentifiedModel, Plants, plants_for
@@ -157,17 +158,10 @@ def table_checks(metrics: Metrics, x0: np.ndarray, limits, describe: dict | None
     return checks
 
 
-def discrete_loop_poles(rho, K, dt: float, delay: int) -> np.ndarray:
-    """Eigenvalues of the sampled linear loop ``Ad_aug - Bd_aug [K, 0…0]``.
-
-    ``Ad_aug, Bd_aug``: (9-18) of ``rho``, zero-order hold at ``dt``, with ``delay``
-    states for the commands on their way to the motor (:func:`rip_cli.plant.linearize.discretize`).
-    """
-    A, B = state_matrices(rho)
-    Ad, Bd = discretize(A, B, dt, delay=delay)
-    K_aug = np.zeros((1, Ad.shape[0]))
-    K_aug[0, :4] = np.asarray(K, dtype=float).ravel()
-    return np.linalg.eigvals(Ad - Bd @ K_aug)
+def discrete_loop_poles(rho, K, dt: float, delay: float) -> np.ndarray:
+    """Eigenvalues of the sampled linear loop ``Ad_aug - Bd_aug [K, 0…0]`` at ``dt`` with
+    ``delay`` samples, fractional kept (:class:`rip_cli.control.sampled_loop.SampledPlant`)."""
+    return loop_poles(rho, K, dt, delay)
 
 
 def stability_check(loop: ClosedLoop, rho, K, limit: float, what: str = "linear loop") -> tuple[Check, np.ndarray]:
@@ -320,12 +314,17 @@ def set_up(
     monte_carlo : plants drawn around the nominal, checked by ``monte_carlo_option``
         (:data:`rip_cli.core.options.MONTE_CARLO`; a sweep needs one plant at least).
     spread, seed : as :func:`rip_cli.verify.plants.plants_for`; the seed's streams :func:`stream_seeds`.
-    velocity_cutoff, gains_dt, gains_delay, substeps, quantized, noise_std, input_delay
+    velocity_cutoff, gains_dt, gains_delay, substeps, quantized, noise_std
         As :meth:`ClosedLoop.from_rig <rip_cli.loop.closed_loop.ClosedLoop.from_rig>`.
+    input_delay : samples, optional
+        The loop's input delay; default ``model``'s identified delay when it has one
+        (:func:`rip_cli.artefacts.rho.run_delay`: every use runs the identified plant with
+        it, and says so in ``warnings``), else the rig's ``actuator.delay``.
     purpose : named when the rig lacks a section.
     """
     monte_carlo = monte_carlo_option.check(monte_carlo)
     seed = options.SEED.check(seed)
+    input_delay, delay_note = run_delay(model, input_delay)
     loop_options = dict(gains_dt=gains_dt, gains_delay=gains_delay,
                    velocity_cutoff=VELOCITY_CUTOFF_HZ if velocity_cutoff is None else velocity_cutoff,
                    substeps=substeps, quantized=quantized, noise_std=noise_std, purpose=purpose,
@@ -335,8 +334,9 @@ def set_up(
     plants = plants_for(rig, model, monte_carlo, spread)
     # Gains made for another loop than the rig's (ClosedLoop.from_rig found them): the report's "not verified".
     mismatches = list(loop.warnings)
+    warnings = [*loop.warnings, *plants.warnings, *([delay_note] if delay_note else [])]
     return Setup(rig=rig, loop=loop, n=n, plants=plants, seed=seed, seeds=stream_seeds(seed),
-                 monte_carlo=monte_carlo, warnings=[*loop.warnings, *plants.warnings], mismatches=mismatches,
+                 monte_carlo=monte_carlo, warnings=warnings, mismatches=mismatches,
                  loop_options=loop_options)
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rip_cli.artefacts.store import load_rho
+from rip_cli.artefacts.rho import RhoArtefact, load_rho_artefact, run_delay
 from rip_cli.core import options
 from rip_cli.core.defaults import SPREAD
 from rip_cli.core.errors import EstimationError, InputError
@@ -29,7 +29,13 @@ MAX_DRAWS_PER_PLANT = 50
 
 @dataclass(frozen=True)
 class IdentifiedModel:
-    """An identified ``rho`` (7,) and its covariance ``rho_cov`` (7, 7), from ``rip identify``."""
+    """An identified model as a verification's plant: ``rho`` (7,), its covariance
+    ``rho_cov`` (7, 7), the identified input delay and inner loop, from ``rip identify``.
+
+    Built from the one loader of ``rip.rho/1`` (:func:`rip_cli.artefacts.rho.load_rho_artefact`)
+    with the physical check a plant needs; the set-up (:func:`rip_cli.verify.engine.set_up`)
+    runs every loop on it with its delay (:meth:`run_delay`).
+    """
 
     rho: np.ndarray
     rho_cov: np.ndarray
@@ -42,13 +48,20 @@ class IdentifiedModel:
     @classmethod
     def from_artefact(cls, path) -> "IdentifiedModel":
         """Load a ``rip.rho/1`` artefact and check it: a physical rho and a real covariance."""
-        rho, cov, artefact = load_rho(path)
-        problems = consistency_problems(rho)
+        return cls.from_rho(load_rho_artefact(path))
+
+    @classmethod
+    def from_rho(cls, model: RhoArtefact) -> "IdentifiedModel":
+        """The plant of a loaded ``rip.rho/1`` artefact, refused when ``rho`` is not a pendulum's."""
+        problems = consistency_problems(model.rho)
         if problems:
-            raise InputError(f"model {path}: rho is not a model of a pendulum: {problems[0]}")
-        delay = float(artefact.array("delay", ())) if "delay" in artefact.arrays else None
-        return cls(rho=rho, rho_cov=cov, source=str(artefact.path), sha256=artefact.sha256, delay=delay,
-                   feedback=from_artefact(artefact))
+            raise InputError(f"model {model.source}: rho is not a model of a pendulum: {problems[0]}")
+        return cls(rho=model.rho, rho_cov=model.rho_cov, source=model.source, sha256=model.sha256,
+                   delay=model.delay, feedback=from_artefact(model))
+
+    def run_delay(self, input_delay: float | None) -> tuple[float | None, str | None]:
+        """The input delay a loop on this model runs with, and the note (:func:`rip_cli.artefacts.rho.run_delay`)."""
+        return run_delay(self, input_delay)
 
 
 def draw_physical(

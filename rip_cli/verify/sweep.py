@@ -1,7 +1,8 @@
 """``rip sweep``: a grid of LQR weights, each design verified under the same Monte Carlo.
 
 Each design is ``rip design``'s (:func:`~rip_cli.control.design.design_for`) on the model
-linearized at the rig's sample time and delay; each is then verified the way ``rip
+linearized at the rig's sample time and the loop's input delay (an identified model's own,
+fractional kept, as ``rip verify`` runs it; else the rig's ``actuator.delay``); each is then verified the way ``rip
 verify`` does: its nominal runs (all designs in one vectorised batch) and a Monte Carlo
 of the same plants for every design (the same seed: common random numbers, so designs
 are compared on the same sample), whose chunks share one executor (in-process or Dask,
@@ -27,7 +28,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from rip_cli.control.design import DEFAULT_Q, DEFAULT_R, design_for
-from rip_cli.control.stability import analyse
+from rip_cli.control.sampled_loop import SampledPlant
 from rip_cli.core import defaults as D
 from rip_cli.core import options
 from rip_cli.core.csvtable import numeric_column, read_csv_bytes
@@ -35,10 +36,10 @@ from rip_cli.core.errors import DesignError, InputError
 from rip_cli.core.inputs import env_limit
 from rip_cli.core.transaction import atomic_write
 from rip_cli.core.validation import check_gains, finite_or_none
-from rip_cli.plant.linearize import augment_delay, linearize
+from rip_cli.plant.linearize import linearize
 from rip_cli.verify.balance import check_states, default_states
 from rip_cli.verify.batches import TRAJECTORY_CHECKS, Batches, Limits
-from rip_cli.verify.engine import discrete_loop_poles, set_up
+from rip_cli.verify.engine import set_up
 from rip_cli.verify.montecarlo import DEFAULT_CHUNK, MonteCarloSpec, check_chunk_size, check_plants
 from rip_cli.verify.montecarlo import run as run_monte_carlo
 from rip_cli.verify.plot import plot_format
@@ -242,12 +243,15 @@ def sweep(
                    seed=seed, velocity_cutoff=velocity_cutoff, monte_carlo_option=options.SWEEP_MONTE_CARLO, purpose="sweep")
     check_plants(len(points) * setup.monte_carlo, f"--monte-carlo {monte_carlo} for each of {len(points)} designs")
     chunk_size = check_chunk_size(chunk_size or DEFAULT_CHUNK)
-    n, dt, actuator, rho, draws = setup.n, setup.loop.dt, setup.loop.actuator, setup.rho, setup.plants.draws
+    n, dt, rho, draws = setup.n, setup.loop.dt, setup.rho, setup.plants.draws
+    # The loop's delay: an identified model's (set_up), fractional kept, else the rig's.
+    delay = setup.loop.input_delay
     spread = setup.plants.spread if model is None else spread  # the table's settings say what was given
     limits = limits or Limits()
     limits.validate((n - 1) * dt)
     x0 = check_states(default_states() if x0 is None else x0, limits)
-    linear = linearize(rho, dt=dt, delay=actuator.delay)
+    linear = linearize(rho, dt=dt, delay=delay)
+    plant = SampledPlant.of_matrices(linear.A, linear.B, dt, delay, augmented=linear.augmented)
 
     # Design every point; a refused one keeps its row with the reason.
     rows: list[dict] = []
@@ -257,7 +261,7 @@ def sweep(
         try:
             if point.K is not None:
                 K = check_gains(point.K)
-                loop = analyse(*augment_delay(linear.Ad, linear.Bd, actuator.delay), K, dt, actuator.delay)
+                loop = plant.analyse(K)
             else:
                 design = design_for(linear, q=point.q, r=point.r, discrete=discrete)
                 K, loop = design.K, design.run_loop
@@ -265,7 +269,7 @@ def sweep(
             row["error"] = " ".join(str(exc).split())
             rows.append(row)
             continue
-        row.update(_design_columns(K, loop, discrete_loop_poles(rho, K, dt, actuator.delay)))
+        row.update(_design_columns(K, loop, plant.poles(K)))
         rows.append(row)
         gains.append(K)
     designed = [row for row in rows if row["error"] is None]
@@ -311,7 +315,7 @@ def sweep(
         row["rank"] = ranks.get(i)
     columns = _column_order(rows)
     rows = [{key: row.get(key) for key in columns} for row in rows]
-    settings = {"duration": n * dt, "sample_time": dt, "delay": actuator.delay, "discrete": discrete,
+    settings = {"duration": n * dt, "sample_time": dt, "delay": delay, "discrete": discrete,
                 "spread": spread, "x0": x0.tolist(), "source": draws.source, "chunk_size": chunk_size}
     return Sweep(rows=rows, monte_carlo=setup.monte_carlo, seed=seed, settings=settings)
 
