@@ -43,9 +43,8 @@ from rip_cli.identify.differentiate import DIFFERENTIATORS, Differentiator, make
 from rip_cli.identify.instruments import closed_loop_least_squares
 from rip_cli.identify.leastsquares import R2_WARN, LeastSquaresIdentifier
 from rip_cli.identify.logs import UPRIGHT_TILT, dropout_warning, max_tilt, split_at_dropouts
-from rip_cli.identify.prediction import validate
+from rip_cli.identify.prediction import judge_held_out
 from rip_cli.identify.refine import OutputErrorRefiner
-from rip_cli.identify.replay import replay_fit
 from rip_cli.loop.feedback import Feedback
 from rip_cli.plant.model import RHO_NAMES, UNIFORM_ROD_RHO3, consistency_problems
 
@@ -184,6 +183,8 @@ class Identification:
                  read_delay: int = 0):
         self.least_squares = least_squares
         self.read_delay = int(read_delay)
+        #: The held-out judgement's window [s] (``--validate-window``), recorded in the meta.
+        self.validate_window: float | None = None
         self.advice = list(advice)
         self.refiner = refiner
         self.validation = validation
@@ -218,6 +219,9 @@ class Identification:
         meta["feedback"] = result.get("feedback")
         meta["beta_offset"] = result.get("beta_offset")
         meta["controller"] = result.get("controller")
+        if self.validate_window is not None:
+            # The held-out judgement's window: rip report judges held-out logs with it.
+            meta["validate_window"] = float(self.validate_window)
         return meta
 
     def inconsistency(self, written: bool) -> str:
@@ -646,26 +650,20 @@ def identify(
     result.law = law
     result.plain_least_squares = plain
     validation_law = validation_law or law
-    if validation_segments and validation_law is not None:
-        law = validation_law
-
-        # Under a controller the model is judged in closed loop: the held-out logs' own
-        # controller replayed on it (docs/contract.md, "Closed-loop validation").
-        model = result.model_options
-        result.validation = replay_fit(result.rho, list(validation_segments), law, validate_window,
-                                       delay=model.get("delay", 0.0) or 0.0,
-                                       beta_offset=model.get("beta_offset", 0.0) or 0.0)
-        if nominal is not None:
-            result.nominal_validation = replay_fit(nominal["rho"], list(validation_segments), law, validate_window,
-                                                   delay=float(law.delay))
-    elif validation_segments:
-        result.validation = validate(result.rho, list(validation_segments), validate_window,
-                                     **result.model_options)
+    result.validate_window = validate_window
+    if validation_segments:
+        # The one judgement of held-out logs (judge_held_out): under a controller the model
+        # is judged in closed loop, the held-out logs' own controller replayed on it
+        # (docs/contract.md, "Closed-loop validation"); the report judges them the same way.
+        result.validation = judge_held_out(result.rho, validation_segments, validate_window, validation_law,
+                                           **result.model_options)
         if nominal is not None:
             # The rig file's model on the same windows, with what the user told (a known
             # controller and its clamp) and nothing estimated: the baseline to beat.
-            result.nominal_validation = validate(nominal["rho"], list(validation_segments), validate_window,
-                                                 **result.nominal_options)
+            nominal_options = ({"delay": float(validation_law.delay)} if validation_law is not None
+                               else result.nominal_options)
+            result.nominal_validation = judge_held_out(nominal["rho"], validation_segments, validate_window,
+                                                       validation_law, **nominal_options)
     return result
 
 

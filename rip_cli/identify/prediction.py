@@ -1,5 +1,10 @@
 """Validation of a model by windowed prediction on logs it was not fitted to (``identify --validate``).
 
+:func:`judge_held_out` is the one judgement of held-out logs, used by ``rip identify
+--validate`` and ``rip report`` with the same window: the closed-loop replay under the
+logs' controller (:func:`rip_cli.identify.replay.replay_fit`), else the open-loop windowed
+prediction below.
+
 :func:`validate` cuts every segment into consecutive windows (:func:`rip_cli.identify.windows.cut_windows`),
 simulates each from its measured state under the logged voltage and reports the NRMSE of
 each angle (defined in :mod:`rip_cli.identify.windows`); docs/contract.md, "rip identify", describes the
@@ -13,8 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rip_cli.core.defaults import VALIDATE_WINDOW_S
 from rip_cli.core.errors import InputError
 from rip_cli.core.validation import finite_or_none
+from rip_cli.identify.replay import ReplayFit, replay_fit
 from rip_cli.identify.windows import (
     ANGLES,
     MIN_WINDOW_SAMPLES,
@@ -175,3 +182,30 @@ def validate(rho, segments, window: float, substeps: int | None = None, head: fl
         measured=win.y,
         predicted=predicted,
     )
+
+
+def judge_held_out(rho, segments, window: float = VALIDATE_WINDOW_S, law=None, **model) -> "Validation | ReplayFit":
+    """Score ``rho`` on held-out ``segments``: the one judgement ``identify --validate`` and
+    ``rip report`` give (docs/contract.md, rip identify, "Closed-loop validation", rip report).
+
+    Parameters
+    ----------
+    rho : array_like (7,)
+    segments : list of rip_cli.identify.logs.Segment
+        Logs the model was not fitted to.
+    window : float
+        Window length [s]: the identification's ``--validate-window`` (its model's meta
+        ``validate_window``).
+    law : rip_cli.loop.law.LinearLaw, optional
+        The controller that ran while the logs were recorded: the model is then judged in
+        closed loop, by replaying it (:func:`rip_cli.identify.replay.replay_fit`, which
+        takes ``delay`` and ``beta_offset`` of ``model``); else open loop (:func:`validate`).
+    **model
+        What the model runs with besides ``rho`` (:attr:`Identification.model_options`:
+        ``delay``, ``beta_offset``, ``feedback``, ``v_max``).
+    """
+    segments = list(segments)
+    if law is not None:
+        return replay_fit(rho, segments, law, window, delay=model.get("delay") or 0.0,
+                          beta_offset=model.get("beta_offset") or 0.0)
+    return validate(rho, segments, window, **model)

@@ -28,8 +28,8 @@ from rip_cli.core.validation import finite_or_none
 from rip_cli.identify.differentiate import SavitzkyGolay
 from rip_cli.loop.closed_loop import ClosedLoop, LoopResult
 
-#: The measure's defaults: windows of 2 s from t = 4 s (after the start's transient).
-REPLAY_WINDOW_S = 2.0
+#: The measure's first window starts at t = 4 s (after the start's transient); its window
+#: is the held-out judgement's, ``--validate-window`` (:func:`rip_cli.identify.prediction.judge_held_out`).
 REPLAY_START_S = 4.0
 ANGLES = ("alpha", "beta")
 
@@ -125,7 +125,7 @@ def replay_windows(rho, cuts, law, length: int, substeps: int | None = None, *, 
     return loop.run(rho, np.concatenate(x0), length, history=np.concatenate(history, axis=1))
 
 
-def replay_fit(rho, segments, law, window: float = REPLAY_WINDOW_S, start: float = REPLAY_START_S,
+def replay_fit(rho, segments, law, window: float, start: float = REPLAY_START_S,
                substeps: int | None = None, delay: float = 0.0, beta_offset: float = 0.0) -> ReplayFit:
     """Score ``rho`` by replaying the closed loop of ``law`` over windows of ``segments``.
 

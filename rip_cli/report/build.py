@@ -43,8 +43,7 @@ from rip_cli.identify.files import identifier_from_meta, validation_options
 from rip_cli.identify.leastsquares import LeastSquaresIdentifier
 from rip_cli.identify.logs import LogOptions, read_log
 from rip_cli.identify.pipeline import split_logs
-from rip_cli.identify.prediction import validate
-from rip_cli.identify.replay import replay_fit
+from rip_cli.identify.prediction import judge_held_out
 from rip_cli.loop.controller_file import load_controller
 from rip_cli.loop.law import LinearLaw
 from rip_cli.plant.rig import load_rig
@@ -163,18 +162,16 @@ def build_report(
                            "spread": spread, "seed": seed}, progress=verify_progress)
     validation = None
     if model is not None and validation_segments:
-        # With the delay, pendulum zero and inner loop the model was identified with, as
-        # identify --validate scores it.
+        # With the delay, pendulum zero and inner loop the model was identified with, the
+        # controller the logs ran under and identify's window: identify --validate's judgement
+        # (judge_held_out; docs/contract.md, "Closed-loop validation").
         options = validation_options(model_meta, model)
-        if isinstance(model_meta.get("controller"), dict) or validation_controller is not None:
-            # Identified under a controller: judged as identify judged it, by replaying the
-            # held-out logs' controller (docs/contract.md, "Closed-loop validation").
-            law = (LinearLaw.from_spec(validation_controller) if validation_controller is not None
-                   else LinearLaw.from_dict(model_meta["controller"]))
-            validation = replay_fit(rho, list(validation_segments), law, delay=options.get("delay") or 0.0,
-                                    beta_offset=options.get("beta_offset") or 0.0)
-        else:
-            validation = validate(rho, list(validation_segments), VALIDATE_WINDOW_S, **options)
+        law = None
+        if validation_controller is not None:
+            law = LinearLaw.from_spec(validation_controller)
+        elif isinstance(model_meta.get("controller"), dict):
+            law = LinearLaw.from_dict(model_meta["controller"])
+        validation = judge_held_out(rho, validation_segments, held_out_window(model_meta), law, **options)
     step()
     equations = []
     if model is not None and segments:
@@ -190,6 +187,15 @@ def build_report(
         compare=compare, swingup=swingup, step=step)
     return Report(html=text, sections=sections, plots=plots, verify_passed=checked.verdict == "passed",
                   verdict=checked.verdict, summary=facts, warnings=checked.warnings, mismatches=checked.mismatches)
+
+
+def held_out_window(model_meta: dict) -> float:
+    """The window [s] identify judged held-out logs with: the model's meta ``validate_window``
+    (its ``--validate-window``), else identify's default."""
+    window = model_meta.get("validate_window")
+    if isinstance(window, (int, float)) and not isinstance(window, bool) and window > 0:
+        return float(window)
+    return VALIDATE_WINDOW_S
 
 
 # --------------------------------------------------------------------------------------
@@ -303,6 +309,6 @@ def _model_logs(model_path, meta: dict, paths: list, role: str | None, notes: li
         segments += read_log(data, f"{what} {path}", options)
     if segments:
         # Split where samples were dropped, as identify split them (a jump ruins a fit or a window).
-        segments, found = split_logs(segments, VALIDATE_WINDOW_S if role == "validation" else None)
+        segments, found = split_logs(segments, held_out_window(meta) if role == "validation" else None)
         warnings += found
     return segments
