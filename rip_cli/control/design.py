@@ -26,6 +26,7 @@ from scipy.linalg import solve_continuous_are, solve_discrete_are
 
 from rip_cli.artefacts.store import Provenance
 from rip_cli.control.export import c_header, export_requirements
+from rip_cli.control.sampled_loop import SampledPlant
 from rip_cli.control.stability import LoopAnalysis, Margins, analyse
 from rip_cli.core.defaults import LQR_Q, LQR_R
 from rip_cli.core.errors import DesignError, InputError
@@ -485,7 +486,10 @@ def design_for(
             "--discrete needs a sample time: the linear model has none; give --dt or run "
             "rip linearize with --dt"
         )
-    augmented = None if sample_dt is None else delayed(model, sample_dt)
+    # The loop as it will run: the one sampled loop (control.sampled_loop) every command analyses.
+    plant = None if sample_dt is None else SampledPlant.of_matrices(model.A, model.B, sample_dt, delay,
+                                                                   augmented=delayed(model, sample_dt))
+    augmented = None if plant is None else (plant.Ad, plant.Bd)
     if poles is not None:
         p = check_poles(poles, N_STATES)
         _require_stable_poles(p, discrete=False)  # in the s-plane, as the user gave them
@@ -502,7 +506,7 @@ def design_for(
         design = (dlqr(Ad, Bd, Q, R, dt=sample_dt, delay=delay, augmented=augmented) if discrete
                   else lqr(model.A, model.B, Q, R))
     if not discrete and sample_dt is not None:
-        design.sampled = analyse(*augmented, design.K, sample_dt, delay)
+        design.sampled = plant.analyse(design.K)
         if not design.sampled.stable:
             raise DesignError(
                 _unstable_message(f"the continuous {design.method} gain", design.sampled)

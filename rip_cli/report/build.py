@@ -34,7 +34,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rip_cli.artefacts.store import load_artefact, load_gains
+from rip_cli.artefacts.rho import load_rho_artefact
+from rip_cli.artefacts.store import load_gains
 from rip_cli.core.csvtable import expand_log_paths
 from rip_cli.core.defaults import REPORT_MONTE_CARLO, SEED, VALIDATE_WINDOW_S, VELOCITY_CUTOFF_HZ, VERIFY_DURATION_S
 from rip_cli.core.errors import InputError
@@ -244,7 +245,9 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
                          "give the model with --model")
     rig = load_rig(rig_file)
     gains_loaded = load_gains(gains)
-    identified = IdentifiedModel.from_artefact(model) if model is not None else None
+    # The model read once, through the one rho loader: its plant, delay and meta.
+    loaded = load_rho_artefact(model) if model is not None else None
+    identified = IdentifiedModel.from_rho(loaded) if loaded is not None else None
     spec = None
     if compare is not None:
         spec = load_controller(compare)
@@ -254,7 +257,7 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
     meta, notes, warnings = {}, [], []
     segments, validation_segments, identifier, other = [], [], None, None
     if identified is not None:
-        meta = load_artefact(model, "rip.rho/1").meta
+        meta = loaded.meta
         identifier = identifier_from_meta(meta)
         segments = _model_logs(model, meta, list(logs), None, notes, warnings)
         if validate_controller is not None:

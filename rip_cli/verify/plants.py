@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rip_cli.artefacts.rho import RhoArtefact, load_rho_artefact, run_delay
+from rip_cli.artefacts.rho import RhoArtefact, load_rho_artefact
 from rip_cli.core import options
 from rip_cli.core.defaults import SPREAD
 from rip_cli.core.errors import EstimationError, InputError
@@ -34,7 +34,7 @@ class IdentifiedModel:
 
     Built from the one loader of ``rip.rho/1`` (:func:`rip_cli.artefacts.rho.load_rho_artefact`)
     with the physical check a plant needs; the set-up (:func:`rip_cli.verify.engine.set_up`)
-    runs every loop on it with its delay (:meth:`run_delay`).
+    runs every loop on it with its delay (:func:`rip_cli.artefacts.rho.run_delay`).
     """
 
     rho: np.ndarray
@@ -58,10 +58,6 @@ class IdentifiedModel:
             raise InputError(f"model {model.source}: rho is not a model of a pendulum: {problems[0]}")
         return cls(rho=model.rho, rho_cov=model.rho_cov, source=model.source, sha256=model.sha256,
                    delay=model.delay, feedback=from_artefact(model))
-
-    def run_delay(self, input_delay: float | None) -> tuple[float | None, str | None]:
-        """The input delay a loop on this model runs with, and the note (:func:`rip_cli.artefacts.rho.run_delay`)."""
-        return run_delay(self, input_delay)
 
 
 def draw_physical(
