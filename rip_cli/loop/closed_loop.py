@@ -169,6 +169,12 @@ class Replay:
         return self.commands(k + 1, x_hat.shape[0])[k], mode
 
 
+def own_clamp(controller) -> np.ndarray | None:
+    """The controller's own clamp [V] (its ``v_max``: () or (n_plants,)), or None when it has none."""
+    own = np.asarray(getattr(controller, "v_max", math.inf), dtype=float)
+    return own if np.any(np.isfinite(own)) else None
+
+
 # --------------------------------------------------------------------------------------
 # The gains' timing against the rig's
 
@@ -497,7 +503,7 @@ class ClosedLoop:
         if reads == "nothing":
             return self._run_open(plants, controller, n, rng, record, monitor, progress)
         pole = velocity_filter_coefficient(self.velocity_cutoff, dt)
-        own = getattr(controller, "v_max", math.inf)
+        own = own_clamp(controller)
         modes = controller.n_modes > 1
         estimate = reads == "estimate"
 
@@ -548,12 +554,12 @@ class ClosedLoop:
         return np.stack([quantize(angles[..., 0], self.sensors.alpha_step),
                          quantize(angles[..., 1], self.sensors.beta_step)], axis=-1)
 
-    def _clamp(self, u, own=math.inf) -> tuple[np.ndarray, np.ndarray]:
+    def _clamp(self, u, own: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The amplifier: ``u`` clipped to ``±v_max``, and where the voltage was clamped.
 
-        ``own`` is the controller's own clamp [V] (:class:`Controller` ``v_max``): a command
-        at it was clamped before the amplifier, and is saturated too. The one place a
-        run's saturation is counted.
+        ``own`` is the controller's own clamp [V] (:func:`own_clamp`), None without one: a
+        command at it was clamped before the amplifier, and is saturated too. The one place
+        a run's saturation is counted.
         """
         # An overflowing command saturates the amplifier (inf is clipped to ±v_max); only
         # an undefined one (NaN, from a frozen diverged plant) is taken as 0 V.
@@ -565,8 +571,7 @@ class ClosedLoop:
         else:
             clipped = np.clip(u, -self.actuator.v_max, self.actuator.v_max)
             clamped = clipped != u
-        own = np.asarray(own, dtype=float)
-        if np.any(np.isfinite(own)):
+        if own is not None:
             # The controller's clamp leaves |u| at its limit (to rounding, where it bounds a
             # quantity the voltage is computed from, as the swing-up's acceleration).
             clamped = clamped | (np.abs(u) >= own * (1.0 - OWN_CLAMP_RTOL))
