@@ -34,7 +34,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rip_cli.artefacts.store import load_artefact, load_gains
+from rip_cli.artefacts.rho import load_rho_artefact
+from rip_cli.artefacts.store import load_gains
 from rip_cli.core.csvtable import expand_log_paths
 from rip_cli.core.defaults import REPORT_MONTE_CARLO, SEED, VALIDATE_WINDOW_S, VELOCITY_CUTOFF_HZ, VERIFY_DURATION_S
 from rip_cli.core.errors import InputError
@@ -43,8 +44,8 @@ from rip_cli.identify.files import identifier_from_meta, validation_options
 from rip_cli.identify.leastsquares import LeastSquaresIdentifier
 from rip_cli.identify.logs import LogOptions, read_log
 from rip_cli.identify.pipeline import split_logs
-from rip_cli.identify.prediction import Validation, validate
-from rip_cli.identify.replay import ReplayFit, replay_fit
+from rip_cli.identify.prediction import Validation, judge_held_out
+from rip_cli.identify.replay import ReplayFit
 from rip_cli.loop.controller_file import load_controller
 from rip_cli.loop.law import LinearLaw
 from rip_cli.plant.rig import load_rig
@@ -163,32 +164,40 @@ def build_report(
                            "spread": spread, "seed": seed}, progress=verify_progress)
     validation: ReplayFit | Validation | None = None
     if model is not None and validation_segments:
-        # With the delay, pendulum zero and inner loop the model was identified with, as
-        # identify --validate scores it.
+        # With the delay, pendulum zero and inner loop the model was identified with, the
+        # controller the logs ran under and identify's window: identify --validate's judgement
+        # (judge_held_out; docs/contract.md, "Closed-loop validation").
         options = validation_options(model_meta, model)
-        if isinstance(model_meta.get("controller"), dict) or validation_controller is not None:
-            # Identified under a controller: judged as identify judged it, by replaying the
-            # held-out logs' controller (docs/contract.md, "Closed-loop validation").
-            law = (LinearLaw.from_spec(validation_controller) if validation_controller is not None
-                   else LinearLaw.from_dict(model_meta["controller"]))
-            validation = replay_fit(rho, list(validation_segments), law, delay=options.get("delay") or 0.0,
-                                    beta_offset=options.get("beta_offset") or 0.0)
-        else:
-            validation = validate(rho, list(validation_segments), VALIDATE_WINDOW_S, **options)
+        law = None
+        if validation_controller is not None:
+            law = LinearLaw.from_spec(validation_controller)
+        elif isinstance(model_meta.get("controller"), dict):
+            law = LinearLaw.from_dict(model_meta["controller"])
+        validation = judge_held_out(rho, validation_segments, held_out_window(model_meta), law, **options)
     step()
     equations: list = []
     if model is not None and segments:
         equations = (identifier or LeastSquaresIdentifier()).equations(segments, model.rho)
     swingup = report_section(K, gains_artefact, rig, model, seed=seed)
     step()
-    # The loop as the rig runs it (the run's: the rig's sample time, its or the model's delay).
-    loop = sampled_loop(rho, K, float(checked.result.loop["sample_time"]), int(checked.result.loop["delay"]))
+    # The loop as the rig runs it (the run's: the rig's sample time, its or the model's delay,
+    # fractional as verify checks it).
+    loop = sampled_loop(rho, K, float(checked.result.loop["sample_time"]), float(checked.result.loop["delay"]))
     text, sections, plots, facts = render_page(
         K=K, rig=rig, model=model, model_meta=model_meta, gains_artefact=gains_artefact, checked=checked, loop=loop,
         validation=validation, validation_segments=validation_segments, equations=equations, notes=list(notes or []),
         compare=compare, swingup=swingup, step=step)
     return Report(html=text, sections=sections, plots=plots, verify_passed=checked.verdict == "passed",
                   verdict=checked.verdict, summary=facts, warnings=checked.warnings, mismatches=checked.mismatches)
+
+
+def held_out_window(model_meta: dict) -> float:
+    """The window [s] identify judged held-out logs with: the model's meta ``validate_window``
+    (its ``--validate-window``), else identify's default."""
+    window = model_meta.get("validate_window")
+    if isinstance(window, (int, float)) and not isinstance(window, bool) and window > 0:
+        return float(window)
+    return VALIDATE_WINDOW_S
 
 
 # --------------------------------------------------------------------------------------
@@ -237,19 +246,21 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
                          "give the model with --model")
     rig = load_rig(rig_file)
     gains_loaded = load_gains(gains)
-    identified = IdentifiedModel.from_artefact(model) if model is not None else None
+    # The model read once, through the one rho loader: its plant, delay and meta.
+    loaded = load_rho_artefact(model) if model is not None else None
+    identified = IdentifiedModel.from_rho(loaded) if loaded is not None else None
     spec = None
     if compare is not None:
         spec = load_controller(compare)
     verify_report = None
     if verify_file is not None:
         verify_report = load_verify_report(verify_file, read_input_bytes(verify_file, "verify report"))
-    notes: list[str]
-    warnings: list[str]
-    meta, notes, warnings = {}, [], []
+    meta: dict = {}
+    notes: list[str] = []
+    warnings: list[str] = []
     segments, validation_segments, identifier, other = [], [], None, None
-    if identified is not None:
-        meta = load_artefact(model, "rip.rho/1").meta
+    if loaded is not None and identified is not None:
+        meta = loaded.meta
         identifier = identifier_from_meta(meta)
         segments = _model_logs(model, meta, list(logs), None, notes, warnings)
         if validate_controller is not None:
@@ -304,6 +315,6 @@ def _model_logs(model_path, meta: dict, paths: list, role: str | None, notes: li
         segments += read_log(data, f"{what} {path}", options)
     if segments:
         # Split where samples were dropped, as identify split them (a jump ruins a fit or a window).
-        segments, found = split_logs(segments, VALIDATE_WINDOW_S if role == "validation" else None)
+        segments, found = split_logs(segments, held_out_window(meta) if role == "validation" else None)
         warnings += found
     return segments

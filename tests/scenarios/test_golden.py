@@ -55,11 +55,11 @@ def _pattern(glob: str) -> re.Pattern:
     return re.compile(".*".join(re.escape(part) for part in glob.split("*")))
 
 
-#: The outputs changed on purpose since the golden file's commit; empty while the output is
-#: the previous main's. Add one row per intentional change, e.g. when identify records its
-#: held-out window in the model's meta (and so in every later artefact's lineage):
-#:     Allowed("*", ("*.validate_window",), "docs/contract.md, Artefacts"),
-ALLOWED: tuple[Allowed, ...] = ()
+#: The outputs changed on purpose since the golden file's commit, one row per intentional change.
+ALLOWED: tuple[Allowed, ...] = (
+    # identify records the held-out window it judged with, so the report judges with the same one.
+    Allowed("*", ("*.validate_window",), "docs/contract.md, Artefacts"),
+)
 
 
 def _golden() -> dict:
