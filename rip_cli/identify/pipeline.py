@@ -41,6 +41,7 @@ from rip_cli.identify.advice import (
 from rip_cli.identify.delays import delay_advice, delay_search, with_voltage
 from rip_cli.identify.differentiate import DIFFERENTIATORS, Differentiator, make_differentiator
 from rip_cli.identify.instruments import closed_loop_least_squares
+from rip_cli.identify.findings import judge
 from rip_cli.identify.leastsquares import R2_WARN, LeastSquaresIdentifier
 from rip_cli.identify.logs import UPRIGHT_TILT, dropout_warning, max_tilt, split_at_dropouts
 from rip_cli.identify.prediction import validate
@@ -190,6 +191,8 @@ class Identification:
         self.nominal = nominal
         #: The nominal model's prediction fit on the validation logs (``--compare`` with ``--validate``).
         self.nominal_validation = None
+        #: The refinement's start on the validation logs (``--refine`` with held-out logs).
+        self.start_validation = None
         self.logs = list(logs)
         #: How the logs were read (``logs.LogOptions``), when known; recorded in the meta.
         self.log_options = None
@@ -298,7 +301,17 @@ class Identification:
             # The least squares' consistency notes are about a model the refinement replaced.
             warnings = [w for w in warnings if not w.startswith("the estimate is not a physical pendulum")]
             warnings += [f"refine: {w}" for w in self.refiner.warnings_]
-        return warnings
+        return warnings + self._judgement()[1]
+
+    def _judgement(self) -> tuple[dict, list[str]]:
+        return judge(self.validation, self.nominal_validation, self.start_validation, self.refiner,
+                     nominal_name=None if self.nominal is None else self.nominal["rig"],
+                     start_name=getattr(self.refiner, "start_", None))
+
+    @property
+    def findings(self) -> dict:
+        """What the validation decided (:func:`rip_cli.identify.findings.judge`): the ``findings`` of ``--json``."""
+        return self._judgement()[0]
 
     def to_dict(self) -> dict:
         """The identify keys of docs/contract.md (``rho``, ``std``, ``samples``, ``fit``, ``consistent``,
@@ -319,6 +332,7 @@ class Identification:
             problems=self.problems,
             consistent=self.consistent,
             warnings=self.warnings,
+            findings=self.findings,
         )
         if self.validation is not None:
             result["validation"] = self.validation.to_dict()
@@ -658,6 +672,11 @@ def identify(
         if nominal is not None:
             result.nominal_validation = replay_fit(nominal["rho"], list(validation_segments), law, validate_window,
                                                    delay=float(law.delay))
+        if refiner is not None:
+            # The refinement's start on the same windows: a refinement that predicts them
+            # worse than where it began says so (docs/contract.md, "rip identify").
+            result.start_validation = replay_fit(refiner.rho0_, list(validation_segments), law, validate_window,
+                                                 delay=float(refiner.delay), beta_offset=float(refiner.beta_offset))
     elif validation_segments:
         result.validation = validate(result.rho, list(validation_segments), validate_window,
                                      **result.model_options)
@@ -666,6 +685,9 @@ def identify(
             # controller and its clamp) and nothing estimated: the baseline to beat.
             result.nominal_validation = validate(nominal["rho"], list(validation_segments), validate_window,
                                                  **result.nominal_options)
+        if refiner is not None:
+            start = dict(result.model_options, delay=float(refiner.delay), beta_offset=float(refiner.beta_offset))
+            result.start_validation = validate(refiner.rho0_, list(validation_segments), validate_window, **start)
     return result
 
 

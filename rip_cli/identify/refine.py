@@ -676,7 +676,8 @@ class OutputErrorRefiner:
                 "no standard error")
         if not self.converged_:
             warnings.append(
-                f"the refinement {self.verdict_}; raise max_nfev or start from a better rho"
+                f"the refinement {self.verdict_}; raise --refine-max-nfev (now {self.max_nfev}) or start from a "
+                "better rho (--start RIG.yaml)"
             )
         worst = max((value if value is not None else math.inf) for key, value in self.fit_after_.items()
                     if key.endswith("_nrmse"))
