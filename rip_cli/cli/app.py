@@ -335,9 +335,9 @@ def identify(
 
     A logger's own layout:  rip identify raw.csv -o rho.npz --dt 0.002 --counts 2048 --beta-offset pi --delay 1 --skip 5
 
-    Logs taken under a controller (only the excitation logged):  rip identify log.csv -o rho.npz --estimate-feedback --feedback-about hanging --v-max 10
+    Logs taken under a controller (only the excitation logged):  rip identify hanging.csv -o rho.npz --estimate-feedback --feedback-about hanging --v-max 10
 
-    Balancing logs under the lab's own controller:  rip identify data/qube2_decar_upright/ --alpha-col theta --beta-col alpha --v-col plant_input --controller configs/controllers/qube_decar_pd.yaml --refine -o rho.npz
+    Balancing logs under the lab's own controller (its datasheet is the refinement's prior):  rip identify data/qube2_decar_upright/ --alpha-col theta --beta-col alpha --v-col plant_input --controller configs/controllers/qube_decar_pd.yaml --refine --compare configs/qube_servo2.yaml -o rho.npz
     """
     from rip_cli.artefacts.store import save_artefact
     from rip_cli.identify.files import identify_logs

@@ -102,7 +102,8 @@ def identify_tables(result: dict) -> list:
                 ["largest swing from rest (rad)", fit["swing"]],
                 ["differentiator", settings_text(fit["differentiator"])],
                 ["filter", f"{fit['filter']['name']}, {fit['filter']['cutoff_hz']:g} Hz, order {fit['filter']['order']}"],
-                ["consistent", result["consistent"]],
+                # The least squares' own (the final model's is the rho table's, after a refinement).
+                ["consistent", (result.get("least_squares") or result)["consistent"]],
             ]
             + ([["pendulum zero offset (rad)", f"{result['beta_offset']['value']:+.3g} ± "
                  f"{result['beta_offset']['std']:.2g} ({result['beta_offset']['source']}"

@@ -48,7 +48,8 @@ def junk_advice(segments, skip: int = 0, delay: int = 0) -> list[str]:
             continue
         elsewhere = float(steps[head:].max())
         jumps = np.nonzero(steps[:head] > max(JUNK_RATIO * elsewhere, JUNK_MIN_STEP))[0]
-        if jumps.size:
+        if jumps.size and not (jumps.size == 1 and jumps[0] == 0 and first_row_advice([seg])):
+            # (A jump at the first step alone is the first row's, advised once for all.)
             last = int(jumps[-1])
             row = f" (row {seg.first_row + last + 1})" if seg.first_row is not None else ""
             advice.append(
@@ -57,6 +58,42 @@ def junk_advice(segments, skip: int = 0, delay: int = 0) -> list[str]:
                 f"pass --skip {skip + delay + last + 1} (or a few more)"
             )
     return advice
+
+
+#: A first row whose step to the second beats the largest of the next FIRST_ROW_LOOK steps
+#: this many times (and FIRST_ROW_COUNTS encoder counts, or JUNK_MIN_STEP rad) is not a sample.
+FIRST_ROW_RATIO = 5.0
+FIRST_ROW_LOOK = 10
+FIRST_ROW_COUNTS = 6.0
+
+
+def first_row_advice(segments, skip: int = 0, delay: int = 0) -> list[str]:
+    """One advice when experiments begin with a row that is not a sample of their motion.
+
+    Loggers often write an initial row (all zeros, or the state before the run) at the
+    head of every trajectory: its step to the next row is a jump that no motion explains
+    (read as a dropped sample, it splits off a one-sample piece). The advice counts the
+    experiments whose first step beats :data:`FIRST_ROW_RATIO` times the largest of the
+    next :data:`FIRST_ROW_LOOK` steps, and names the ``--skip`` that drops the row (counted
+    as :func:`junk_advice` counts it, with ``--delay``).
+    """
+    odd, zero = [], 0
+    for seg in segments:
+        if len(seg) < FIRST_ROW_LOOK + 2:
+            continue
+        steps = np.abs(np.diff(seg.angles[: FIRST_ROW_LOOK + 2], axis=0))
+        floor = np.array([FIRST_ROW_COUNTS * (seg.alpha_step or JUNK_MIN_STEP / FIRST_ROW_COUNTS),
+                          FIRST_ROW_COUNTS * (seg.beta_step or JUNK_MIN_STEP / FIRST_ROW_COUNTS)])
+        if np.any((steps[0] > FIRST_ROW_RATIO * steps[1:].max(axis=0)) & (steps[0] > floor)):
+            odd.append(seg)
+            zero += bool(seg.alpha[0] == 0.0 and seg.v[0] == 0.0)
+    if not odd:
+        return []
+    names = ", ".join(seg.name for seg in odd[:3]) + (" …" if len(odd) > 3 else "")
+    kind = f" ({zero} of them an all-zero row: a logger's initial row)" if zero else ""
+    return [f"{len(odd)} of {len(segments)} experiments start with a row that jumps to the next far beyond the "
+            f"motion after it{kind}: {names}; it is no sample of the run (read as one, it is a dropped sample "
+            f"and a piece too short to fit): pass --skip {skip + delay + 1}"]
 
 
 #: Angles beyond this many turns in one experiment are probably not radians (a QUBE arm's

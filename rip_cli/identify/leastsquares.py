@@ -639,7 +639,9 @@ class LeastSquaresIdentifier(Estimator):
         for eq, what in (("E", "pendulum equation (9-10)"), ("F", "arm equation (9-11)")):
             if self.r2_[eq] < R2_WARN:
                 out.append(
-                    f"the {what} explains only {self.r2_[eq]:.1%} of its filtered target (R² {self.r2_[eq]:.3f}): "
+                    f"the {what} explains "
+                    + (f"only {self.r2_[eq]:.1%} of" if self.r2_[eq] >= 0 else "none of")
+                    + f" its filtered target (R² {self.r2_[eq]:.3f}): "
                     "check the column mapping, beta's zero and sign (beta = 0 upright), the voltage column and "
                     "the input delay (--delay)"
                 )
@@ -734,7 +736,8 @@ def _unique(settings: list[dict]):
 
 
 def _pct(x: float) -> str:
-    return "inf" if not math.isfinite(x) else f"{100 * x:.2g}%"
+    # As the rho table prints its "rel." column, so a warning quotes the figure beside it.
+    return "inf" if not math.isfinite(x) else f"{x:.2%}"
 
 
 def _swing(segments) -> float:

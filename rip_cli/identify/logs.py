@@ -375,8 +375,11 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list
         if options.dt is None:
             t = numeric_column(frame, options.time_col, name, rows, limit=MAX_TIME / time_scale,
                                unit=f" {time_unit}") * time_scale
-            dt = check_time(t, name, options.time_col, options.time_tolerance,
-                            first_row=row_label(frame, rows.start))
+            try:
+                dt = check_time(t, name, options.time_col, options.time_tolerance,
+                                first_row=row_label(frame, rows.start))
+            except InputError as exc:
+                raise InputError(str(exc) + _segment_hint(frame, options, t, rows.start)) from None
         else:
             dt = float(options.dt)
         a = numeric_column(frame, options.alpha_col, name, rows, limit=MAX_ANGLE / scale_a,
@@ -406,6 +409,33 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list
             )
         )
     return segments
+
+
+def _segment_hint(frame, options: LogOptions, t: np.ndarray, first: int) -> str:
+    """Where time restarts in a file of one experiment: the columns that change there, as
+    a ``--segment-col`` advice (a file of several trajectories keyed by a column).
+
+    A column is named when it changes value at every row where time steps back, and
+    holds fewer distinct values than a tenth of the rows (a key, not a signal).
+    """
+    if options.segment_col is not None or len(t) < 3:
+        return ""
+    back = np.flatnonzero(np.diff(t) < 0) + 1 + first
+    if back.size == 0:
+        return ""
+    taken = {options.time_col, options.alpha_col, options.beta_col, options.v_col, *options.columns}
+    keys = []
+    for column in frame.columns:
+        if column in taken:
+            continue
+        values = frame[column].astype(str).to_numpy()
+        if (np.all(values[back] != values[back - 1]) and len(set(values)) <= max(2, len(values) // 10)):
+            keys.append(column)
+    if not keys:
+        return "; if the file holds several experiments one after another, name the column that keys them " \
+               "with --segment-col NAME"
+    return (f"; the file holds several experiments, it seems: column '{keys[0]}' changes where time restarts: "
+            f"pass --segment-col {keys[0]}")
 
 
 # --------------------------------------------------------------------------------------

@@ -35,6 +35,7 @@ from rip_cli.identify.advice import (
     estimate_law_pole,
     estimate_velocity_cutoff,
     feedback_advice,
+    first_row_advice,
     junk_advice,
     velocity_advice,
 )
@@ -42,7 +43,7 @@ from rip_cli.identify.delays import delay_advice, delay_search, with_voltage
 from rip_cli.identify.differentiate import DIFFERENTIATORS, Differentiator, make_differentiator
 from rip_cli.identify.instruments import closed_loop_least_squares
 from rip_cli.identify.findings import judge
-from rip_cli.identify.leastsquares import R2_WARN, LeastSquaresIdentifier
+from rip_cli.identify.leastsquares import R2_WARN, REL_STD_WARN, REL_STD_WARN_DEFAULT, LeastSquaresIdentifier
 from rip_cli.identify.logs import UPRIGHT_TILT, dropout_warning, max_tilt, split_at_dropouts
 from rip_cli.identify.prediction import validate
 from rip_cli.identify.refine import OutputErrorRefiner
@@ -150,6 +151,32 @@ class IdentifySettings:
     def make_differentiator(self, cutoff: float) -> Differentiator | None:
         """The differentiator before a low-pass at ``cutoff`` [Hz]; None: each experiment's own."""
         return DIFFERENTIATORS[self.differentiator].for_identification(cutoff, self.window)
+
+
+#: The sign options and what stands for them under a controller file (docs/contract.md, Controller file).
+_CONTROLLER_ANGLES = {f"pass --{name.replace('_', '-')} ": f"correct the controller file's angles.{name} to "
+                      for name in ("alpha_sign", "beta_sign", "v_sign", "beta_offset")}
+
+
+def _to_controller_file(warning: str) -> str:
+    """``warning`` with a sign option it advises named as the controller file's key that sets it
+    (and the input delay as its ``delay``: ``--delay`` is refused with a controller file)."""
+    for option, key in _CONTROLLER_ANGLES.items():
+        warning = warning.replace(option, key)
+    return warning.replace("(--delay)", "(the controller file's delay)")
+
+
+def poorly_determined(rho, std, held=()) -> list[str]:
+    """Warnings for the parameters of the final model whose relative standard error is above
+    the least squares' limits, quoting it as the rho table's "rel." column does."""
+    rel = {name: (s / abs(r) if r != 0 else math.inf) for name, r, s in zip(RHO_NAMES, rho, std)}
+    poor = [name for i, name in enumerate(RHO_NAMES)
+            if i not in held and rel[name] > REL_STD_WARN.get(name, REL_STD_WARN_DEFAULT)]
+    if not poor:
+        return []
+    return [f"{', '.join(poor)} {'is' if len(poor) == 1 else 'are'} poorly determined by the refinement (std "
+            + ", ".join(f"{rel[n]:.2%}" for n in poor) + f" of the value{'s' if len(poor) > 1 else ''}): excite the rig "
+            "more (swing the pendulum wider, drive the arm over a wider band) or log more experiments"]
 
 
 def relative_difference(rho, nominal) -> np.ndarray:
@@ -292,16 +319,32 @@ class Identification:
         offset = self.beta_offset
         if offset is not None and offset["std"] is not None and abs(offset["value"]) > max(
                 BETA_OFFSET_NOTE, 3.0 * offset["std"]):
+            value = offset["value"]
+            where = ("the controller file's angles.beta_offset (rip reads the logs with it)" if self.law is not None
+                     else "--beta-offset")
             warnings.append(
-                f"the pendulum's zero is off by {offset['value']:+.4f} ± {offset['std']:.2g} rad (true beta = logged "
-                f"+ {offset['value']:+.4f}); {'this fit corrected it, ' if offset['corrected'] else ''}add it to "
-                "--beta-offset (and to the controller's zero) so every tool sees the right upright"
+                f"the pendulum's zero is off by {value:+.4f} ± {offset['std']:.2g} rad (true beta = logged "
+                f"{'+' if value >= 0 else '-'} {abs(value):.4f}); {'this fit corrected it, ' if offset['corrected'] else ''}"
+                f"add it to {where} so every tool sees the right upright"
             )
         if self.refiner is not None:
-            # The least squares' consistency notes are about a model the refinement replaced.
-            warnings = [w for w in warnings if not w.startswith("the estimate is not a physical pendulum")]
+            # The least squares' notes on its consistency, signs and standard errors are about a
+            # model the refinement replaced: kept only where the final model says the same, and
+            # the standard errors quoted are the final ones, the table's.
+            warnings = [w for w in warnings if not (w.startswith("the estimate is not a physical pendulum")
+                                                    or " poorly determined (std " in w or self._refuted(w))]
+            warnings += poorly_determined(self.rho, self.std, self.refiner.held_)
             warnings += [f"refine: {w}" for w in self.refiner.warnings_]
+        if self.law is not None:
+            # Under a controller file the angles are its (an option given otherwise is refused).
+            warnings = [_to_controller_file(w) for w in warnings]
         return warnings + self._judgement()[1]
+
+    def _refuted(self, warning: str) -> bool:
+        """A least-squares sign advice (``rho6 < 0: …``) that the final rho does not bear out."""
+        rho = dict(zip(RHO_NAMES, self.rho))
+        signs = [name for name in ("rho2", "rho6", "rho7") if f"{name} < 0" in warning.split(":", 1)[0]]
+        return bool(signs) and any(rho[name] >= 0 for name in signs)
 
     def _judgement(self) -> tuple[dict, list[str]]:
         return judge(self.validation, self.nominal_validation, self.start_validation, self.refiner,
@@ -540,7 +583,7 @@ def identify(
     filter_cutoff = settings.cutoff(segments, law)
     differentiator = settings.make_differentiator(filter_cutoff)
     counts = counts_advice(segments)
-    advice = junk_advice(segments, skip, delay)
+    advice = first_row_advice(segments, skip, delay) + junk_advice(segments, skip, delay)
     segments, notes = split_logs(segments)
     advice += notes
     if validation_segments:
@@ -589,8 +632,7 @@ def identify(
                         f"the hidden controller's velocity filter could not be estimated: the arm equation asks for a "
                         f"cut-off beyond {POLE_SEARCH:g} times {velocity_cutoff:g} Hz either way, which looks "
                         "like an input delay or friction the model lacks, not a filter; it was taken at "
-                        f"{velocity_cutoff:g} Hz (--feedback-velocity-cutoff HZ gives it; try --delay or "
-                        "--refine-delay)")
+                        f"{velocity_cutoff:g} Hz (--feedback-velocity-cutoff HZ gives it; {_delay_options(settings, delay)})")
                 else:
                     ls = make(found).fit(segments)
                     ls.velocity_cutoff_estimated_ = True
@@ -611,10 +653,12 @@ def identify(
         if late:
             drop_arm_side_warnings(ls)
         controller = [] if late else feedback_advice(segments, ls)
-        estimated_pole = getattr(ls, "velocity_cutoff_estimated_", False)
+        # A filter estimated, or searched for without success (which said so, and what it
+        # took), is not second-guessed by the coarse refits of velocity_advice.
+        estimated_pole = settings.estimate_feedback and settings.feedback_velocity_cutoff is None
         advice += controller + ([] if estimated_pole else velocity_advice(segments, ls))
         if not controller:
-            advice += delay_advice(segments, ls, delay, search)
+            advice += [_given_refine(a, settings) for a in delay_advice(segments, ls, delay, search)]
     refiner = None
     if settings.refine:
         # Refine on what the least squares used, less experiments shorter than a window
@@ -689,6 +733,26 @@ def identify(
             start = dict(result.model_options, delay=float(refiner.delay), beta_offset=float(refiner.beta_offset))
             result.start_validation = validate(refiner.rho0_, list(validation_segments), validate_window, **start)
     return result
+
+
+def _delay_options(settings: IdentifySettings, delay: int) -> str:
+    """How to try an input delay, with only the options not given yet."""
+    if settings.refine_delay:
+        return "the refined delay is the one to read" if delay else "try --delay 1, 2 with --refine-delay"
+    return ("try --delay N, or " if not delay else "") + (
+        "--refine-delay" if settings.refine else "--refine --refine-delay")
+
+
+def _given_refine(advice: str, settings: IdentifySettings) -> str:
+    """A delay advice that names ``--refine --refine-delay`` without those already given."""
+    wanted = " ".join(flag for flag, given in (("--refine", settings.refine), ("--refine-delay", settings.refine_delay))
+                      if not given)
+    if "--refine --refine-delay" not in advice:
+        return advice
+    if not wanted:
+        return advice.replace(" with --refine --refine-delay, which estimates the fraction",
+                              " (--refine-delay, given, estimates the fraction)")
+    return advice.replace("--refine --refine-delay", wanted)
 
 
 def split_logs(segments, validate_window: float | None = None) -> tuple[list, list[str]]:

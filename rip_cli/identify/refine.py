@@ -664,16 +664,19 @@ class OutputErrorRefiner:
                 f"the input delay stopped at its bound, {self.delay_:g} samples beyond --delay (the search spans 0 to "
                 f"{REFINE_MAX_DELAY:g}), where its standard error means nothing: "
                 + ("if the motor sees the command at once, drop --refine-delay; otherwise " if low else
-                   "raise --delay; or ")
-                + "the model lacks what acts on the motor (a controller: --estimate-feedback or --feedback) and the "
-                "delay is no estimate of the rig's"
+                   "raise the controller file's delay; or " if self.law is not None else "raise --delay; or ")
+                + ("the model lacks what acts on the motor (a controller: --estimate-feedback or --feedback) and the "
+                   if self.feedback is None and self.law is None else
+                   "the model lacks something that acts on the motor (friction, the amplifier) and the ")
+                + "delay is no estimate of the rig's"
             )
         for i in self._floored(q):
             warnings.append(
                 f"{RHO_NAMES[i]} ({'arm' if i == 3 else 'pendulum'} damping) fell to its floor {DAMPING_FLOOR:g}: the "
                 "logs prefer no damping there, so the model lacks something that acts like negative damping "
-                "(an input delay: --refine-delay; friction; a controller filter other than the one given); it has "
-                "no standard error")
+                + ("(an input delay: --refine-delay; friction; a controller filter other than the one given)"
+                   if not self.fit_delay else "(friction; a controller filter other than the one given)")
+                + "; it has no standard error")
         if not self.converged_:
             warnings.append(
                 f"the refinement {self.verdict_}; raise --refine-max-nfev (now {self.max_nfev}) or start from a "
@@ -684,8 +687,9 @@ class OutputErrorRefiner:
         if worst > 0.2:
             warnings.append(
                 "the refined model still misses the data (NRMSE alpha {:.3g}, beta {:.3g}): check the input "
-                "delay, the sign of the voltage and the angle conventions, a controller acting on the motor, "
-                "or use a shorter window".format(*(self.fit_after_[f"{a}_nrmse"] or math.inf for a in ANGLES))
+                "delay, the sign of the voltage and the angle conventions, {}or use a shorter window".format(
+                    *(self.fit_after_[f"{a}_nrmse"] or math.inf for a in ANGLES),
+                    "a controller acting on the motor, " if self.feedback is None and self.law is None else "")
             )
         self.warnings_ = warnings
         return self
