@@ -41,8 +41,8 @@ from rip_cli.identify.advice import (
 )
 from rip_cli.identify.delays import delay_advice, delay_search, with_voltage
 from rip_cli.identify.differentiate import DIFFERENTIATORS, Differentiator, make_differentiator
-from rip_cli.identify.instruments import closed_loop_least_squares
 from rip_cli.identify.findings import judge
+from rip_cli.identify.instruments import closed_loop_least_squares
 from rip_cli.identify.leastsquares import R2_WARN, REL_STD_WARN, REL_STD_WARN_DEFAULT, LeastSquaresIdentifier
 from rip_cli.identify.logs import UPRIGHT_TILT, dropout_warning, max_tilt, split_at_dropouts
 from rip_cli.identify.prediction import validate
