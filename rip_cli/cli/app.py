@@ -287,6 +287,11 @@ def identify(
         None, "--validate", metavar="LOG.csv|FOLDER",
         help="Score the model on this log (read with the same options, not fitted); repeatable; a folder or quoted pattern: its *.csv."
     ),
+    hold_out: Optional[str] = typer.Option(
+        None, "--hold-out", metavar="every:K|NAME,...",
+        help="Hold out every K-th experiment of the logs (or those named: a log, its file name, a --segment-col key), "
+             "fit the rest and score those as --validate does.",
+    ),
     validate_window: float = typer.Option(D.VALIDATE_WINDOW_S, "--validate-window", metavar="S",
                                           help="Prediction window of --validate (s)."),
     compare: Optional[Path] = typer.Option(None, "--compare", metavar="RIG.yaml", help="Show the difference from this rig's nominal rho."),
@@ -362,6 +367,7 @@ def identify(
     found, provenance = identify_logs(
         logs, options, settings, validate=validate or (), compare=compare, starts=start or (), feedback=feedback,
         controller=controller, validate_controller=validate_controller, progress=out.progress("refining"),
+        hold_out=hold_out,
     )
     result = found.to_dict()
     written = output is not None and (found.consistent or allow_inconsistent)

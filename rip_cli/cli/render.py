@@ -131,6 +131,12 @@ def identify_tables(result: dict) -> list:
             rows.append(["windows left out", "", len(refined["trimmed_windows"])])
         tables.append(table(f"refinement ({refined['windows']} windows of {refined['window_s']:g} s)",
                             ["simulation fit", "before", "after"], rows))
+    held = result.get("hold_out")
+    if held:
+        from rich.text import Text
+
+        tables.append(Text(f"held out (--hold-out {held['rule']}): {len(held['held_out'])} experiment(s) scored, "
+                           f"{held['fitted']} fitted"))
     if "validation" in result and result["validation"].get("method") == "closed-loop replay":
         tables.append(replay_table(result["validation"], (compare or {}).get("validation"),
                                    (compare or {}).get("rig")))

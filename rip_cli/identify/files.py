@@ -20,6 +20,7 @@ from rip_cli.core.errors import InputError
 from rip_cli.core.inputs import read_input_bytes, sha256_bytes
 from rip_cli.identify.advice import shell_glob_advice
 from rip_cli.identify.differentiate import DIFFERENTIATORS, make_differentiator
+from rip_cli.identify.holdout import HoldOut, split_held_out
 from rip_cli.identify.leastsquares import LeastSquaresIdentifier
 from rip_cli.identify.logs import LogOptions, read_log
 from rip_cli.identify.pipeline import IdentifySettings, identify
@@ -41,6 +42,7 @@ def identify_logs(
     controller=None,
     validate_controller=None,
     progress=None,
+    hold_out: str | None = None,
 ):
     """Read the logs as ``rip identify`` does and identify: the command's one core call.
 
@@ -71,6 +73,9 @@ def identify_logs(
         replaying it; its angles must be the fitted logs'.
     progress : callable, optional
         Given to the refinement's ``fit``.
+    hold_out : str, optional
+        ``every:K`` or ``NAME,…``: experiments of the fitted logs held out and scored as
+        ``validate`` logs are (:mod:`rip_cli.identify.holdout`); not with ``validate``.
 
     Returns
     -------
@@ -101,13 +106,21 @@ def identify_logs(
                              "and its velocity filter ('velocity'); these options describe a --feedback or "
                              "--estimate-feedback controller")
 
+    rule = None
+    if hold_out is not None:
+        rule = HoldOut.parse(hold_out)
+        if validate:
+            raise InputError("--hold-out and --validate both give held-out logs: give one of them")
+        if validate_controller is not None:
+            raise InputError("--validate-controller is the controller of --validate logs; --hold-out holds out "
+                             "logs of the fitted ones' controller (--controller)")
     paths = expand_log_paths(paths, "log")
     validate = expand_log_paths(validate or [], "--validate")
     shell_advice = shell_glob_advice(paths, validate)
     if [*paths, *validate].count("-") > 1:
         raise InputError("standard input ('-') can be read only once; give the other logs as files")
     provenance = Provenance()
-    inputs, segments = [], []
+    inputs, segments, experiments = [], [], []
     seen: dict[str, str] = {}
     for path in paths:
         data = read_input_bytes(path, "log")
@@ -121,9 +134,13 @@ def identify_logs(
             for seg in found:
                 check_log_timing(spec, seg.dt, seg.name)
         segments += found
+        prefix = f"log {path} segment "
+        experiments += [(path, seg.name[len(prefix):] if seg.name.startswith(prefix) else None, seg) for seg in found]
         inputs.append({"path": path, "sha256": entry["sha256"], "segments": len(found),
                        "samples": int(sum(len(s) for s in found))})
     validation_segments = []
+    if rule is not None:
+        segments, validation_segments = split_held_out(experiments, rule)
     validation_law, validation_options, other = None, options, None
     if validate_controller is not None:
         if law is None:
@@ -178,6 +195,9 @@ def identify_logs(
     )
     result.log_options = options
     result.advice = shell_advice + result.advice
+    if rule is not None:
+        result.hold_out = {"rule": rule.describe(), "held_out": [seg.name for seg in validation_segments],
+                           "fitted": len(segments)}
     return result, provenance
 
 

@@ -220,6 +220,8 @@ class Identification:
         self.nominal_validation = None
         #: The refinement's start on the validation logs (``--refine`` with held-out logs).
         self.start_validation = None
+        #: ``{"rule", "held_out", "fitted"}`` of ``--hold-out`` (experiments of the fitted logs held out).
+        self.hold_out = None
         self.logs = list(logs)
         #: How the logs were read (``logs.LogOptions``), when known; recorded in the meta.
         self.log_options = None
@@ -248,6 +250,8 @@ class Identification:
         meta["feedback"] = result.get("feedback")
         meta["beta_offset"] = result.get("beta_offset")
         meta["controller"] = result.get("controller")
+        if self.hold_out is not None:
+            meta["hold_out"] = dict(self.hold_out)
         return meta
 
     def inconsistency(self, written: bool) -> str:
@@ -379,6 +383,8 @@ class Identification:
         )
         if self.validation is not None:
             result["validation"] = self.validation.to_dict()
+        if self.hold_out is not None:
+            result["hold_out"] = dict(self.hold_out)
         if self.law is not None:
             result["controller"] = self.law.to_dict()
             plain = self.plain_least_squares
