@@ -253,7 +253,8 @@ class LeastSquaresIdentifier(Estimator):
                  filter_order: int = FILTER_ORDER, feedback: Feedback | None = None,
                  estimate_feedback: bool = False, feedback_about: str = "upright",
                  velocity_cutoff: float = VELOCITY_CUTOFF_HZ, fit_beta_offset: bool = True,
-                 v_max: float | None = None, feedback_delay: int = 0, hold_rho3: float | None = None):
+                 v_max: float | None = None, feedback_delay: int = 0, hold_rho3: float | None = None,
+                 rho3_prior: tuple | None = None):
         self.differentiator = differentiator
         self.cutoff_hz = cutoff_hz
         self.filter_order = filter_order
@@ -265,6 +266,7 @@ class LeastSquaresIdentifier(Estimator):
         self.v_max = v_max
         self.feedback_delay = feedback_delay
         self.hold_rho3 = hold_rho3
+        self.rho3_prior = None if rho3_prior is None else tuple(float(v) for v in rho3_prior)
 
     def _feedback_argument(self):
         """What :func:`regressor_table` is given: the known Feedback, a reference name, or None."""
@@ -282,7 +284,7 @@ class LeastSquaresIdentifier(Estimator):
             diff = make_differentiator(str(diff.get("name")), option="the model's differentiator", **settings)
         known = {k: v for k, v in params.items() if k in (
             "cutoff_hz", "filter_order", "estimate_feedback", "feedback_about", "velocity_cutoff", "fit_beta_offset",
-            "v_max", "feedback_delay", "hold_rho3")}
+            "v_max", "feedback_delay", "hold_rho3", "rho3_prior")}
         feedback = params.get("feedback")
         if isinstance(feedback, dict):
             feedback = Feedback(feedback["K"], about=feedback.get("about", "upright"), v0=feedback.get("v0", 0.0))
@@ -428,6 +430,8 @@ class LeastSquaresIdentifier(Estimator):
         T[p1:, p1:] = A2
         cov_theta = T @ S @ T.T
         theta = np.concatenate([a, b])
+        if self.rho3_prior is not None and self.hold_rho3 is None:
+            theta, cov_theta = with_prior(theta, cov_theta, 1, *self.rho3_prior)
 
         # rho (7,) as a linear map M of theta = (a, b); rho4 is the identifiable arm
         # damping rho4 + rho6 k3 when the feedback is estimated.
@@ -733,6 +737,24 @@ def _unique(settings: list[dict]):
         if item not in distinct:
             distinct.append(item)
     return distinct[0] if len(distinct) == 1 else distinct
+
+
+def with_prior(theta: np.ndarray, cov: np.ndarray, index: int, mean: float, std: float):
+    """``theta`` (p,) and its covariance (p, p) updated by a Gaussian prior on ``theta[index]``.
+
+    The estimate is read as a Gaussian measurement of theta and combined with the prior
+    ``N(mean, std^2)`` on one component (the Kalman update): where the logs determine that
+    component (its variance far below ``std^2``) the prior changes nothing; where they do
+    not, it is the prior's, and the rest of theta moves with it along their covariance (the
+    second stage of the seed's regression is linear in the first's coefficients, so the
+    update is exact for it). Continuous in the logs: no threshold decides between the two.
+    """
+    column = cov[:, index]
+    total = float(column[index]) + std**2
+    gain = column / total
+    theta = theta + gain * (mean - theta[index])
+    cov = cov - np.outer(gain, column)
+    return theta, 0.5 * (cov + cov.T)
 
 
 def _pct(x: float) -> str:

@@ -50,12 +50,20 @@ from rip_cli.identify.refine import OutputErrorRefiner
 from rip_cli.identify.replay import replay_fit
 from rip_cli.loop.feedback import Feedback
 from rip_cli.plant.model import RHO_NAMES, UNIFORM_ROD_RHO3, consistency_problems
+from rip_cli.plant.physical import physical_start
 
 #: The refinement's relative cost decrease that counts as converged under a controller file.
 CLOSED_LOOP_FTOL = 1e-6
 #: The datasheet prior of the refinement under a controller file: each rho's standard
 #: deviation relative to it (0.5: a factor of about 1.6, far wider than a datasheet's error).
 PRIOR_SPREAD = 0.5
+#: The prior on rho3 under a controller file, relative to its mean (rho3 = m1 l1^2 /
+#: (J1 + m1 l1^2) is geometry: 0.75 for a uniform rod, towards 1 for a mass at the tip).
+RHO3_PRIOR_SPREAD = 0.1
+#: A prior's relative spread that says nothing (the refinement's prior on rho3 alone).
+UNINFORMATIVE = 1e3
+#: rho3's standard error above this fraction of its prior's: the value is mostly the prior's.
+RHO3_PRIOR_NOTE = 0.5
 #: A pendulum zero further off than this (and than 3 standard errors) is worth a warning [rad].
 BETA_OFFSET_NOTE = 2e-3
 
@@ -140,13 +148,23 @@ class IdentifySettings:
             raise InputError(NEEDS_REFINE)
 
     def cutoff(self, segments, law=None) -> float:
-        """The filter cut-off [Hz] for ``segments``: ``filter_cutoff``, else ``FILTER_CUTOFF_HZ``,
-        or ``CLOSED_LOOP_CUTOFF_HZ`` under a controller (``law``) whose logs never leave the top."""
+        """The filter cut-off [Hz]: ``filter_cutoff``, else ``FILTER_CUTOFF_HZ``; under a controller
+        (``law``) ``CLOSED_LOOP_CUTOFF_HZ`` for logs that stay within 0.3 rad of the top, going
+        smoothly (:func:`smooth_step`) to ``FILTER_CUTOFF_HZ`` as their largest tilt reaches pi / 2."""
         if self.filter_cutoff is not None:
             return self.filter_cutoff
         # A balancing loop's motion lies above the 3 Hz that suits swinging logs: filtered
         # at 3 Hz, what tells the arm equation apart is gone (docs/contract.md, identify).
-        return CLOSED_LOOP_CUTOFF_HZ if law is not None and max_tilt(segments) < UPRIGHT_TILT else FILTER_CUTOFF_HZ
+        if law is None:
+            return FILTER_CUTOFF_HZ
+        # A balancing loop's motion lies above the 3 Hz that suits swinging logs. A threshold
+        # on the tilt was a cliff (one encoder count switched 10 to 3 Hz), and the
+        # instrumental-variable estimate moves with the cut-off even by parts in 1e5; so the
+        # cut-off goes from 10 Hz at the top to 3 Hz with the pendulum horizontal along a
+        # smooth step whose every derivative is 0 at both ends: a count past 0.3 rad moves it
+        # by less than a double's precision (docs/contract.md, identify).
+        reach = smooth_step((max_tilt(segments) - UPRIGHT_TILT) / (0.5 * math.pi - UPRIGHT_TILT))
+        return CLOSED_LOOP_CUTOFF_HZ * (FILTER_CUTOFF_HZ / CLOSED_LOOP_CUTOFF_HZ) ** reach
 
     def make_differentiator(self, cutoff: float) -> Differentiator | None:
         """The differentiator before a low-pass at ``cutoff`` [Hz]; None: each experiment's own."""
@@ -177,6 +195,33 @@ def poorly_determined(rho, std, held=()) -> list[str]:
     return [f"{', '.join(poor)} {'is' if len(poor) == 1 else 'are'} poorly determined by the refinement (std "
             + ", ".join(f"{rel[n]:.2%}" for n in poor) + f" of the value{'s' if len(poor) > 1 else ''}): excite the rig "
             "more (swing the pendulum wider, drive the arm over a wider band) or log more experiments"]
+
+
+def smooth_step(x: float) -> float:
+    """0 for ``x <= 0``, 1 for ``x >= 1``, between them ``f(x) / (f(x) + f(1 - x))`` with
+    ``f(x) = exp(-1 / x)``: infinitely differentiable, every derivative 0 at both ends."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    f, g = math.exp(-1.0 / x), math.exp(-1.0 / (1.0 - x))
+    return f / (f + g)
+
+
+def rho3_prior(aux) -> tuple[float, float]:
+    """``(mean, std)`` of rho3's prior under a controller file: the auxiliary rig's rho3 (else a
+    uniform rod's) within :data:`RHO3_PRIOR_SPREAD`."""
+    mean = float(aux[2]) if aux is not None and 0.0 < float(aux[2]) < 1.0 else UNIFORM_ROD_RHO3
+    return mean, RHO3_PRIOR_SPREAD * mean
+
+
+def rho3_prior_note(std: float, prior: tuple[float, float], rig: bool) -> list[str]:
+    """A warning when rho3 is mostly its prior's (its standard error near the prior's)."""
+    if not std > RHO3_PRIOR_NOTE * prior[1]:
+        return []
+    return [f"the logs hardly show rho3 (a sin(beta)^2 term, which a pendulum near the top does not move): it is "
+            f"mostly its prior's, {prior[0]:.4g} ± {prior[1]:.2g} ({'the rig' if rig else 'a uniform rod'}'s; "
+            f"standard error {std:.2g}); identify it from a log that swings the pendulum"]
 
 
 def relative_difference(rho, nominal) -> np.ndarray:
@@ -337,7 +382,8 @@ class Identification:
             # the standard errors quoted are the final ones, the table's.
             warnings = [w for w in warnings if not (w.startswith("the estimate is not a physical pendulum")
                                                     or " poorly determined (std " in w or self._refuted(w))]
-            warnings += poorly_determined(self.rho, self.std, self.refiner.held_)
+            # (rho3 under a controller file has its prior and its own note.)
+            warnings += poorly_determined(self.rho, self.std, self.refiner.held_ + ([2] if self.law is not None else []))
             warnings += [f"refine: {w}" for w in self.refiner.warnings_]
         if self.law is not None:
             # Under a controller file the angles are its (an option given otherwise is refused).
@@ -608,18 +654,16 @@ def identify(
     try:
         if law is not None:
             aux = refine_starts[0][1] if refine_starts else (nominal["rho"] if nominal is not None else None)
-            held = None
-            if max_tilt(segments) < UPRIGHT_TILT:
-                # Never off the top: rho3 is the auxiliary model's (a rig's), else a uniform rod's.
-                held = float(aux[2]) if aux is not None else UNIFORM_ROD_RHO3
-                if not settings.refine:  # (the refinement, holding it too, says so)
-                    advice.append(f"the pendulum stayed within {max_tilt(segments):.2g} rad of the top, where rho3 (a "
-                                  f"sin(beta)^2 term) does not act: rho3 is held at {held:.4g} "
-                                  f"({'the rig' if aux is not None else 'a uniform rod'}'s), not estimated (its "
-                                  "standard error is 0); identify it from a log that swings the pendulum")
+            # rho3 acts through sin(beta)^2 alone, which a balancing loop hardly moves: its prior
+            # (the rig's, else a uniform rod's) weighs against what the logs say, whatever
+            # they say; no threshold on the tilt decides (docs/contract.md, "At the top").
+            prior = rho3_prior(aux)
             ls, plain, notes = closed_loop_least_squares(
-                lambda: LeastSquaresIdentifier(differentiator, cutoff_hz=filter_cutoff, hold_rho3=held), segments, law, aux)
+                lambda: LeastSquaresIdentifier(differentiator, cutoff_hz=filter_cutoff, rho3_prior=prior),
+                segments, law, aux)
             advice += notes
+            if not settings.refine:  # (the refinement says it of its own)
+                advice += rho3_prior_note(ls.std_[2], prior, aux is not None)
         else:
             given = settings.feedback_velocity_cutoff
             estimate_pole = settings.estimate_feedback and given is None
@@ -698,14 +742,25 @@ def identify(
                 # the refinement's prior there; where the logs speak they outweigh it. The
                 # datasheet is a start too (the IV estimate can be far off on weak excitation).
                 aux = np.asarray(aux, dtype=float)
-                options["prior"] = (aux, np.diag((PRIOR_SPREAD * aux) ** 2))
+                spread = np.full(7, PRIOR_SPREAD)
+                spread[2] = RHO3_PRIOR_SPREAD
+                options["prior"] = (aux, np.diag((spread * aux) ** 2))
                 if not refine_starts:
                     refine_starts = [(f"{nominal['rig']} (--compare)", aux)]
+            else:
+                # No rig: the prior is on rho3 alone (a uniform rod's); the rest is the logs'.
+                mean = physical_start(np.concatenate([ls.rho_[:2], [UNIFORM_ROD_RHO3], ls.rho_[3:]]))[0]
+                variance = (UNINFORMATIVE * mean) ** 2
+                variance[2] = (RHO3_PRIOR_SPREAD * mean[2]) ** 2
+                options["prior"] = (mean, np.diag(variance))
             # Along that valley the cost falls by parts in 1e8 per step for hundreds of
             # steps while the prediction no longer changes: a part in 1e6 is converged.
             options["ftol"] = CLOSED_LOOP_FTOL
         refiner = OutputErrorRefiner(window=refine_window, **options).fit(
             long_enough, ls.rho_, starts=refine_starts, progress=progress)
+        if law is not None:
+            mean, variance = options["prior"][0][2], options["prior"][1][2, 2]
+            advice += rho3_prior_note(refiner.std_[2], (float(mean), math.sqrt(variance)), aux is not None)
     result = Identification(ls, refiner, nominal=nominal, logs=logs, advice=advice, read_delay=delay)
     result.law = law
     result.plain_least_squares = plain

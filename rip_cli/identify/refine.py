@@ -43,7 +43,6 @@ from rip_cli.core.defaults import REFINE_LOSS, REFINE_MAX_NFEV, REFINE_WINDOW_S,
 from rip_cli.core.errors import EstimationError, InputError
 from rip_cli.core.validation import finite_or_none
 from rip_cli.identify.levenberg_marquardt import LOSSES, add_prior, levenberg_marquardt, loss_and_weights, normal_equations
-from rip_cli.identify.logs import UPRIGHT_TILT, max_tilt
 from rip_cli.identify.windows import (
     ANGLES,
     REFINE_MAX_DELAY,
@@ -406,7 +405,10 @@ class OutputErrorRefiner:
         free = [i for i in range(7) if i not in self._held()]
         info = np.zeros((7, 7))
         sub = cov_theta[np.ix_(free, free)]
-        info[np.ix_(free, free)] = np.linalg.pinv(0.5 * (sub + sub.T), rcond=1e-10)
+        # Inverted scaled to unit diagonal: a prior that is tight on one parameter and says
+        # nothing of the others (variances 1e-2 and 1e6) keeps both.
+        d = np.sqrt(np.clip(np.diag(sub), 1e-300, None))
+        info[np.ix_(free, free)] = np.linalg.pinv(0.5 * (sub + sub.T) / np.outer(d, d), rcond=1e-10) / np.outer(d, d)
         return theta, residual_variance * info
 
     def _floored(self, q) -> list[int]:
@@ -555,21 +557,16 @@ class OutputErrorRefiner:
         free = self._free()
         self.held_ = []
         if self.law is not None:
-            tilt = max_tilt(segments)
-            if tilt < UPRIGHT_TILT:
-                # rho3 acts through sin(beta)^2 alone: a pendulum that never leaves the top
-                # cannot show it (its column is numerically zero), so it keeps its start.
-                self.held_ = [2]
-                warnings.append(f"the pendulum stayed within {tilt:.2g} rad of the top, where rho3 (a sin(beta)^2 "
-                                "term) does not act: rho3 is held at its start, not estimated (its standard error "
-                                "is 0); identify it from a log that swings the pendulum")
-                for i, (name, start) in enumerate(prepared):
-                    # rho3 = m1 l1^2 / (J1 + m1 l1^2) lies in (0, 1); a start outside (the least
-                    # squares cannot see it either) holds a uniform rod's 3/4 instead.
-                    if not 0.0 < start[2] < 1.0:
-                        prepared[i] = (name, np.concatenate([start[:2], [UNIFORM_ROD_RHO3], start[3:]]))
-                        warnings.append(f"{name}: rho3 = {start[2]:.3g} is outside (0, 1), which m1 l1^2 / "
-                                        f"(J1 + m1 l1^2) cannot leave; held at a uniform rod's {UNIFORM_ROD_RHO3:g}")
+            # rho3 acts through sin(beta)^2 alone, which a balancing loop hardly moves: the
+            # prior on it (the caller's, docs/contract.md "At the top") weighs against the
+            # logs, whatever their tilt; a start that no pendulum can have is moved.
+            for i, (name, start) in enumerate(prepared):
+                # rho3 = m1 l1^2 / (J1 + m1 l1^2) lies in (0, 1); a start outside (the least
+                # squares cannot see it either) holds a uniform rod's 3/4 instead.
+                if not 0.0 < start[2] < 1.0:
+                    prepared[i] = (name, np.concatenate([start[:2], [UNIFORM_ROD_RHO3], start[3:]]))
+                    warnings.append(f"{name}: rho3 = {start[2]:.3g} is outside (0, 1), which m1 l1^2 / "
+                                    f"(J1 + m1 l1^2) cannot leave; started at a uniform rod's {UNIFORM_ROD_RHO3:g}")
         budget = int(self.max_nfev)
         count = [0, budget * len(prepared)]
 

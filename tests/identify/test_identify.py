@@ -445,7 +445,7 @@ def test_provenance_roles_and_log_options(logs):
     assert meta["identifier"]["least_squares"] == {
         "differentiator": None, "cutoff_hz": 3.0, "filter_order": 4, "feedback": None, "estimate_feedback": False,
         "feedback_about": "upright", "velocity_cutoff": 8.0, "fit_beta_offset": True, "v_max": None,
-        "feedback_delay": 0, "hold_rho3": None}
+        "feedback_delay": 0, "hold_rho3": None, "rho3_prior": None}
     assert meta["identifier"]["refine"] is None
 
 
