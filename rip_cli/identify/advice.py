@@ -20,9 +20,10 @@ from scipy.optimize import minimize_scalar
 
 from rip_cli.core.errors import EstimationError, InputError
 from rip_cli.identify.delays import DELAY_GAIN, JUNK_HEAD, TRIAL_SEGMENTS, trial_segments, trial_unexplained, with_voltage
-from rip_cli.identify.leastsquares import R2_WARN, LeastSquaresIdentifier
+from rip_cli.identify.leastsquares import R2_WARN, REL_STD_WARN, REL_STD_WARN_DEFAULT, LeastSquaresIdentifier
 from rip_cli.loop.feedback import REFERENCES, controller_estimate
 from rip_cli.loop.law import LinearLaw, equivalent_cutoff
+from rip_cli.plant.model import RHO_NAMES, UNIFORM_ROD_RHO3
 
 #: Junk at an experiment's start: a step between samples this many times the largest
 #: elsewhere (and above JUNK_MIN_STEP rad), within its first 1 / JUNK_HEAD.
@@ -94,6 +95,13 @@ def first_row_advice(segments, skip: int = 0, delay: int = 0) -> list[str]:
     return [f"{len(odd)} of {len(segments)} experiments start with a row that jumps to the next far beyond the "
             f"motion after it{kind}: {names}; it is no sample of the run (read as one, it is a dropped sample "
             f"and a piece too short to fit): pass --skip {skip + delay + 1}"]
+
+
+#: The prior on rho3 under a controller file, relative to its mean (rho3 = m1 l1^2 /
+#: (J1 + m1 l1^2) is geometry: 0.75 for a uniform rod, towards 1 for a mass at the tip).
+RHO3_PRIOR_SPREAD = 0.1
+#: rho3's standard error above this fraction of its prior's: the value is mostly the prior's.
+RHO3_PRIOR_NOTE = 0.5
 
 
 #: Angles beyond this many turns in one experiment are probably not radians (a QUBE arm's
@@ -326,3 +334,76 @@ def shell_glob_advice(paths: Sequence[str], validate: Sequence[str]) -> list[str
                 f"{sum(p in fitted for p in others)} are fitted: if you wrote --validate {shown}, the shell gave "
                 f"--validate only its first file; quote the pattern (--validate '{shown}') or give the folder")
     return advice
+
+
+#: The sign options and what stands for them under a controller file (docs/contract.md, Controller file).
+_CONTROLLER_ANGLES = {f"pass --{name.replace('_', '-')} ": f"correct the controller file's angles.{name} to "
+                      for name in ("alpha_sign", "beta_sign", "v_sign", "beta_offset")}
+
+
+def to_controller_file(warning: str) -> str:
+    """``warning`` with a sign option it advises named as the controller file's key that sets it
+    (and the input delay as its ``delay``: ``--delay`` is refused with a controller file)."""
+    for option, key in _CONTROLLER_ANGLES.items():
+        warning = warning.replace(option, key)
+    return warning.replace("(--delay)", "(the controller file's delay)")
+
+
+def poorly_determined(rho, std, held=()) -> list[str]:
+    """Warnings for the parameters of the final model whose relative standard error is above
+    the least squares' limits, quoting it as the rho table's "rel." column does."""
+    rel = {name: (s / abs(r) if r != 0 else math.inf) for name, r, s in zip(RHO_NAMES, rho, std)}
+    poor = [name for i, name in enumerate(RHO_NAMES)
+            if i not in held and rel[name] > REL_STD_WARN.get(name, REL_STD_WARN_DEFAULT)]
+    if not poor:
+        return []
+    return [f"{', '.join(poor)} {'is' if len(poor) == 1 else 'are'} poorly determined by the refinement (std "
+            + ", ".join(f"{rel[n]:.2%}" for n in poor) + f" of the value{'s' if len(poor) > 1 else ''}): excite the rig "
+            "more (swing the pendulum wider, drive the arm over a wider band) or log more experiments"]
+
+
+def smooth_step(x: float) -> float:
+    """0 for ``x <= 0``, 1 for ``x >= 1``, between them ``f(x) / (f(x) + f(1 - x))`` with
+    ``f(x) = exp(-1 / x)``: infinitely differentiable, every derivative 0 at both ends."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    f, g = math.exp(-1.0 / x), math.exp(-1.0 / (1.0 - x))
+    return f / (f + g)
+
+
+def rho3_prior(aux) -> tuple[float, float]:
+    """``(mean, std)`` of rho3's prior under a controller file: the auxiliary rig's rho3 (else a
+    uniform rod's) within :data:`RHO3_PRIOR_SPREAD`."""
+    mean = float(aux[2]) if aux is not None and 0.0 < float(aux[2]) < 1.0 else UNIFORM_ROD_RHO3
+    return mean, RHO3_PRIOR_SPREAD * mean
+
+
+def rho3_prior_note(std: float, prior: tuple[float, float], rig: bool) -> list[str]:
+    """A warning when rho3 is mostly its prior's (its standard error near the prior's)."""
+    if not std > RHO3_PRIOR_NOTE * prior[1]:
+        return []
+    return [f"the logs hardly show rho3 (a sin(beta)^2 term, which a pendulum near the top does not move): it is "
+            f"mostly its prior's, {prior[0]:.4g} ± {prior[1]:.2g} ({'the rig' if rig else 'a uniform rod'}'s; "
+            f"standard error {std:.2g}); identify it from a log that swings the pendulum"]
+
+
+def delay_options(settings, delay: int) -> str:
+    """How to try an input delay, with only the options not given yet."""
+    if settings.refine_delay:
+        return "the refined delay is the one to read" if delay else "try --delay 1, 2 with --refine-delay"
+    return ("try --delay N, or " if not delay else "") + (
+        "--refine-delay" if settings.refine else "--refine --refine-delay")
+
+
+def given_refine(advice: str, settings) -> str:
+    """A delay advice that names ``--refine --refine-delay`` without those already given."""
+    wanted = " ".join(flag for flag, given in (("--refine", settings.refine), ("--refine-delay", settings.refine_delay))
+                      if not given)
+    if "--refine --refine-delay" not in advice:
+        return advice
+    if not wanted:
+        return advice.replace(" with --refine --refine-delay, which estimates the fraction",
+                              " (--refine-delay, given, estimates the fraction)")
+    return advice.replace("--refine --refine-delay", wanted)

@@ -30,20 +30,28 @@ from rip_cli.core.params import json_params
 from rip_cli.core.validation import check_window, spans_window, window_steps
 from rip_cli.identify.advice import (
     POLE_SEARCH,
+    RHO3_PRIOR_SPREAD,
     counts_advice,
+    delay_options,
     drop_arm_side_warnings,
     estimate_law_pole,
     estimate_velocity_cutoff,
     feedback_advice,
     first_row_advice,
+    given_refine,
     junk_advice,
+    poorly_determined,
+    rho3_prior,
+    rho3_prior_note,
+    smooth_step,
+    to_controller_file,
     velocity_advice,
 )
 from rip_cli.identify.delays import delay_advice, delay_search, with_voltage
 from rip_cli.identify.differentiate import DIFFERENTIATORS, Differentiator, make_differentiator
 from rip_cli.identify.findings import judge
 from rip_cli.identify.instruments import closed_loop_least_squares
-from rip_cli.identify.leastsquares import R2_WARN, REL_STD_WARN, REL_STD_WARN_DEFAULT, LeastSquaresIdentifier
+from rip_cli.identify.leastsquares import R2_WARN, LeastSquaresIdentifier
 from rip_cli.identify.logs import UPRIGHT_TILT, dropout_warning, max_tilt, split_at_dropouts
 from rip_cli.identify.prediction import validate
 from rip_cli.identify.refine import OutputErrorRefiner
@@ -57,13 +65,8 @@ CLOSED_LOOP_FTOL = 1e-6
 #: The datasheet prior of the refinement under a controller file: each rho's standard
 #: deviation relative to it (0.5: a factor of about 1.6, far wider than a datasheet's error).
 PRIOR_SPREAD = 0.5
-#: The prior on rho3 under a controller file, relative to its mean (rho3 = m1 l1^2 /
-#: (J1 + m1 l1^2) is geometry: 0.75 for a uniform rod, towards 1 for a mass at the tip).
-RHO3_PRIOR_SPREAD = 0.1
 #: A prior's relative spread that says nothing (the refinement's prior on rho3 alone).
 UNINFORMATIVE = 1e3
-#: rho3's standard error above this fraction of its prior's: the value is mostly the prior's.
-RHO3_PRIOR_NOTE = 0.5
 #: A pendulum zero further off than this (and than 3 standard errors) is worth a warning [rad].
 BETA_OFFSET_NOTE = 2e-3
 
@@ -169,59 +172,6 @@ class IdentifySettings:
     def make_differentiator(self, cutoff: float) -> Differentiator | None:
         """The differentiator before a low-pass at ``cutoff`` [Hz]; None: each experiment's own."""
         return DIFFERENTIATORS[self.differentiator].for_identification(cutoff, self.window)
-
-
-#: The sign options and what stands for them under a controller file (docs/contract.md, Controller file).
-_CONTROLLER_ANGLES = {f"pass --{name.replace('_', '-')} ": f"correct the controller file's angles.{name} to "
-                      for name in ("alpha_sign", "beta_sign", "v_sign", "beta_offset")}
-
-
-def _to_controller_file(warning: str) -> str:
-    """``warning`` with a sign option it advises named as the controller file's key that sets it
-    (and the input delay as its ``delay``: ``--delay`` is refused with a controller file)."""
-    for option, key in _CONTROLLER_ANGLES.items():
-        warning = warning.replace(option, key)
-    return warning.replace("(--delay)", "(the controller file's delay)")
-
-
-def poorly_determined(rho, std, held=()) -> list[str]:
-    """Warnings for the parameters of the final model whose relative standard error is above
-    the least squares' limits, quoting it as the rho table's "rel." column does."""
-    rel = {name: (s / abs(r) if r != 0 else math.inf) for name, r, s in zip(RHO_NAMES, rho, std)}
-    poor = [name for i, name in enumerate(RHO_NAMES)
-            if i not in held and rel[name] > REL_STD_WARN.get(name, REL_STD_WARN_DEFAULT)]
-    if not poor:
-        return []
-    return [f"{', '.join(poor)} {'is' if len(poor) == 1 else 'are'} poorly determined by the refinement (std "
-            + ", ".join(f"{rel[n]:.2%}" for n in poor) + f" of the value{'s' if len(poor) > 1 else ''}): excite the rig "
-            "more (swing the pendulum wider, drive the arm over a wider band) or log more experiments"]
-
-
-def smooth_step(x: float) -> float:
-    """0 for ``x <= 0``, 1 for ``x >= 1``, between them ``f(x) / (f(x) + f(1 - x))`` with
-    ``f(x) = exp(-1 / x)``: infinitely differentiable, every derivative 0 at both ends."""
-    if x <= 0.0:
-        return 0.0
-    if x >= 1.0:
-        return 1.0
-    f, g = math.exp(-1.0 / x), math.exp(-1.0 / (1.0 - x))
-    return f / (f + g)
-
-
-def rho3_prior(aux) -> tuple[float, float]:
-    """``(mean, std)`` of rho3's prior under a controller file: the auxiliary rig's rho3 (else a
-    uniform rod's) within :data:`RHO3_PRIOR_SPREAD`."""
-    mean = float(aux[2]) if aux is not None and 0.0 < float(aux[2]) < 1.0 else UNIFORM_ROD_RHO3
-    return mean, RHO3_PRIOR_SPREAD * mean
-
-
-def rho3_prior_note(std: float, prior: tuple[float, float], rig: bool) -> list[str]:
-    """A warning when rho3 is mostly its prior's (its standard error near the prior's)."""
-    if not std > RHO3_PRIOR_NOTE * prior[1]:
-        return []
-    return [f"the logs hardly show rho3 (a sin(beta)^2 term, which a pendulum near the top does not move): it is "
-            f"mostly its prior's, {prior[0]:.4g} ± {prior[1]:.2g} ({'the rig' if rig else 'a uniform rod'}'s; "
-            f"standard error {std:.2g}); identify it from a log that swings the pendulum"]
 
 
 def relative_difference(rho, nominal) -> np.ndarray:
@@ -387,7 +337,7 @@ class Identification:
             warnings += [f"refine: {w}" for w in self.refiner.warnings_]
         if self.law is not None:
             # Under a controller file the angles are its (an option given otherwise is refused).
-            warnings = [_to_controller_file(w) for w in warnings]
+            warnings = [to_controller_file(w) for w in warnings]
         return warnings + self._judgement()[1]
 
     def _refuted(self, warning: str) -> bool:
@@ -682,7 +632,7 @@ def identify(
                         f"the hidden controller's velocity filter could not be estimated: the arm equation asks for a "
                         f"cut-off beyond {POLE_SEARCH:g} times {velocity_cutoff:g} Hz either way, which looks "
                         "like an input delay or friction the model lacks, not a filter; it was taken at "
-                        f"{velocity_cutoff:g} Hz (--feedback-velocity-cutoff HZ gives it; {_delay_options(settings, delay)})")
+                        f"{velocity_cutoff:g} Hz (--feedback-velocity-cutoff HZ gives it; {delay_options(settings, delay)})")
                 else:
                     ls = make(found).fit(segments)
                     ls.velocity_cutoff_estimated_ = True
@@ -708,7 +658,7 @@ def identify(
         estimated_pole = settings.estimate_feedback and settings.feedback_velocity_cutoff is None
         advice += controller + ([] if estimated_pole else velocity_advice(segments, ls))
         if not controller:
-            advice += [_given_refine(a, settings) for a in delay_advice(segments, ls, delay, search)]
+            advice += [given_refine(a, settings) for a in delay_advice(segments, ls, delay, search)]
     refiner = None
     if settings.refine:
         # Refine on what the least squares used, less experiments shorter than a window
@@ -794,26 +744,6 @@ def identify(
             start = dict(result.model_options, delay=float(refiner.delay), beta_offset=float(refiner.beta_offset))
             result.start_validation = validate(refiner.rho0_, list(validation_segments), validate_window, **start)
     return result
-
-
-def _delay_options(settings: IdentifySettings, delay: int) -> str:
-    """How to try an input delay, with only the options not given yet."""
-    if settings.refine_delay:
-        return "the refined delay is the one to read" if delay else "try --delay 1, 2 with --refine-delay"
-    return ("try --delay N, or " if not delay else "") + (
-        "--refine-delay" if settings.refine else "--refine --refine-delay")
-
-
-def _given_refine(advice: str, settings: IdentifySettings) -> str:
-    """A delay advice that names ``--refine --refine-delay`` without those already given."""
-    wanted = " ".join(flag for flag, given in (("--refine", settings.refine), ("--refine-delay", settings.refine_delay))
-                      if not given)
-    if "--refine --refine-delay" not in advice:
-        return advice
-    if not wanted:
-        return advice.replace(" with --refine --refine-delay, which estimates the fraction",
-                              " (--refine-delay, given, estimates the fraction)")
-    return advice.replace("--refine --refine-delay", wanted)
 
 
 def split_logs(segments, validate_window: float | None = None) -> tuple[list, list[str]]:

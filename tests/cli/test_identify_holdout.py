@@ -86,11 +86,11 @@ def test_balancing_runs_held_out_are_scored_by_closed_loop_replay(tmp_path):
     """Under the lab's controller the held-out runs are replayed in closed loop, as --validate does."""
     out = tmp_path / "rho.npz"
     d = _validation(run_rip("identify", *UPRIGHT[:5], *READ, "--controller", CONTROLLER, "--compare", QUBE,
-                            "--hold-out", "every:5", "--json", "-o", out))
+                            "--hold-out", "every:5", "--json", "-o", out, "--allow-inconsistent"))
     assert d["validation"]["method"] == "closed-loop replay" and d["validation"]["windows"] > 0
     assert d["hold_out"]["fitted"] == 4 and d["hold_out"]["held_out"] == [f"log {UPRIGHT[4]}"]
     given = _validation(run_rip("identify", *UPRIGHT[:4], *READ, "--controller", CONTROLLER, "--compare", QUBE,
-                                "--validate", UPRIGHT[4], "--json"))
+                                "--validate", UPRIGHT[4], "--json", "--allow-inconsistent"))
     assert _same(d["validation"]) == _same(given["validation"])
     from rip_cli.artefacts.store import load_artefact
 
