@@ -61,8 +61,26 @@ def suggestions(warning: str) -> list[list[str]]:
     return found
 
 
+def check_consistent(warnings):
+    """No two messages of one run contradict: no option both advised and advised against,
+    no valued option advised with two values."""
+    added, dropped = {}, set()
+    for warning in warnings:
+        for match in re.finditer(r"\bdrop (--[a-z][a-z0-9-]*)", warning):
+            dropped.add(match.group(1))
+        for line in suggestions(warning):
+            for i, word in enumerate(line):
+                if word.startswith("--") and OPTIONS[word]:
+                    added.setdefault(word, set()).add(line[i + 1])
+                elif word.startswith("--"):
+                    added.setdefault(word, set()).add(None)
+    assert not dropped & set(added), (dropped, added)
+    assert all(len(values) == 1 for values in added.values()), added
+
+
 def check_advice(args, warnings):
     """Every option named exists; the lines suggested are not given already, and run without being refused."""
+    check_consistent(warnings)
     given = [str(a) for a in args]
     for warning in warnings:
         for option in re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", warning):
