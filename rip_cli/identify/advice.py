@@ -99,7 +99,10 @@ def first_row_advice(segments, skip: int = 0, delay: int = 0) -> list[str]:
 
 #: The prior on rho3 under a controller file, relative to its mean (rho3 = m1 l1^2 /
 #: (J1 + m1 l1^2) is geometry: 0.75 for a uniform rod, towards 1 for a mass at the tip).
-RHO3_PRIOR_SPREAD = 0.1
+#: Tight because the refinement weighs its residuals as independent, which the model's own
+#: misfit is not: at 10 % DECAR's 21 balancing runs drove rho3 to 2.5 (at 2 %: 0.81 ± 0.009,
+#: the same held-out fit); logs that swing the pendulum determine rho3 to far better than 2 %.
+RHO3_PRIOR_SPREAD = 0.02
 #: rho3's standard error above this fraction of its prior's: the value is mostly the prior's.
 RHO3_PRIOR_NOTE = 0.5
 
@@ -380,13 +383,14 @@ def rho3_prior(aux) -> tuple[float, float]:
     return mean, RHO3_PRIOR_SPREAD * mean
 
 
-def rho3_prior_note(std: float, prior: tuple[float, float], rig: bool) -> list[str]:
-    """A warning when rho3 is mostly its prior's (its standard error near the prior's)."""
+def rho3_prior_note(value: float, std: float, prior: tuple[float, float], rig: bool) -> list[str]:
+    """A warning when the logs hardly show rho3 (its standard error near its prior's), quoting
+    the estimate beside the prior it mostly comes from."""
     if not std > RHO3_PRIOR_NOTE * prior[1]:
         return []
-    return [f"the logs hardly show rho3 (a sin(beta)^2 term, which a pendulum near the top does not move): it is "
-            f"mostly its prior's, {prior[0]:.4g} ± {prior[1]:.2g} ({'the rig' if rig else 'a uniform rod'}'s; "
-            f"standard error {std:.2g}); identify it from a log that swings the pendulum"]
+    return [f"the logs hardly show rho3 (a sin(beta)^2 term, which a pendulum near the top does not move): "
+            f"rho3 = {value:.4g} ± {std:.2g} is mostly its prior's, {prior[0]:.4g} ± {prior[1]:.2g} "
+            f"({'the rig' if rig else 'a uniform rod'}'s); identify it from a log that swings the pendulum"]
 
 
 def delay_options(settings, delay: int) -> str:

@@ -613,7 +613,7 @@ def identify(
                 segments, law, aux)
             advice += notes
             if not settings.refine:  # (the refinement says it of its own)
-                advice += rho3_prior_note(ls.std_[2], prior, aux is not None)
+                advice += rho3_prior_note(ls.rho_[2], ls.std_[2], prior, aux is not None)
         else:
             given = settings.feedback_velocity_cutoff
             estimate_pole = settings.estimate_feedback and given is None
@@ -710,7 +710,8 @@ def identify(
             long_enough, ls.rho_, starts=refine_starts, progress=progress)
         if law is not None:
             mean, variance = options["prior"][0][2], options["prior"][1][2, 2]
-            advice += rho3_prior_note(refiner.std_[2], (float(mean), math.sqrt(variance)), aux is not None)
+            advice += rho3_prior_note(refiner.rho_[2], refiner.std_[2], (float(mean), math.sqrt(variance)),
+                                      aux is not None)
     result = Identification(ls, refiner, nominal=nominal, logs=logs, advice=advice, read_delay=delay)
     result.law = law
     result.plain_least_squares = plain

@@ -55,12 +55,12 @@ def test_poorly_determined_quotes_the_tables_rel_column_and_skips_held():
 
 
 def test_rho3s_prior_is_the_rigs_else_a_uniform_rods():
-    assert rho3_prior(np.array([3, 1, 0.8, 1, 1, 1, 1])) == (0.8, 0.1 * 0.8)
-    assert rho3_prior(None) == pytest.approx((0.75, 0.075))
+    assert rho3_prior(np.array([3, 1, 0.8, 1, 1, 1, 1])) == pytest.approx((0.8, 0.02 * 0.8))
+    assert rho3_prior(None) == pytest.approx((0.75, 0.015))
     assert rho3_prior(np.array([3, 1, 1.4, 1, 1, 1, 1]))[0] == 0.75  # no pendulum has rho3 >= 1
-    assert rho3_prior_note(0.01, (0.75, 0.075), True) == []
-    (note,) = rho3_prior_note(0.06, (0.75, 0.075), False)
-    assert "mostly its prior's, 0.75 ± 0.075 (a uniform rod's" in note
+    assert rho3_prior_note(0.74, 0.01, (0.75, 0.075), True) == []
+    (note,) = rho3_prior_note(0.74, 0.06, (0.75, 0.075), False)
+    assert "rho3 = 0.74 ± 0.06 is mostly its prior's, 0.75 ± 0.075 (a uniform rod's)" in note
 
 
 @given(st.floats(-1.0, 2.0), st.floats(-1.0, 2.0))
