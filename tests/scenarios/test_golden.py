@@ -59,7 +59,21 @@ def _pattern(glob: str) -> re.Pattern:
 #: the previous main's. Add one row per intentional change, e.g. when identify records its
 #: held-out window in the model's meta (and so in every later artefact's lineage):
 #:     Allowed("*", ("*.validate_window",), "docs/contract.md, Artefacts"),
-ALLOWED: tuple[Allowed, ...] = ()
+ALLOWED: tuple[Allowed, ...] = (
+    # identify's least squares records rho3's prior (null without a controller file), in every lineage.
+    *(Allowed(step, ("*.identifier.least_squares.rho3_prior*",), "docs/contract.md, Identifying under the lab's controller")
+      for step in ("identify", "pipe_identify", "pipe_linearize", "pipe_design", "linearize", "design", "show_rho",
+                   "show_gains")),
+    # The validation decides: findings in the JSON, and their warnings (in the model's meta and lineages).
+    Allowed("identify", ("json.findings*", "json.warnings*", "*.meta.warnings*"), "docs/contract.md, The validation decides"),
+    Allowed("pipe_identify", ("json.findings",), "docs/contract.md, The validation decides"),
+    *(Allowed(step, ("*.warnings*",), "docs/contract.md, The validation decides")
+      for step in ("linearize", "design", "show_rho", "show_gains")),
+    # At the top rho3 has a prior instead of a hold, and the cut-off no threshold: the balancing
+    # walk-through's model, and all that is made from it, change.
+    *(Allowed(step, ("*",), "docs/contract.md, Identifying under the lab's controller")
+      for step in ("up_identify", "up_linearize", "up_design", "up_verify", "up_verify_controller", "up_report")),
+)
 
 
 def _golden() -> dict:
@@ -95,12 +109,13 @@ def test_golden_file_is_small_and_names_its_commit():
 def test_comparison_sees_one_bit_and_a_missing_key():
     old = _golden()["up_verify_controller"]
     new = json.loads(json.dumps(old))
-    assert _unexplained("up_verify_controller", old, new) == []
+    # (Against no row: the comparison itself is under test, whatever ALLOWED holds.)
+    assert _unexplained("up_verify_controller", old, new, allowed=()) == []
     value = new["json"]["discrete_loop"]["spectral_radius"]
     new["json"]["discrete_loop"]["spectral_radius"] = math.nextafter(value, 2.0)  # the last bit only
     del new["json"]["limits"]["settle_time"]
     new["json"]["extra"] = 1
-    found = _unexplained("up_verify_controller", old, new)
+    found = _unexplained("up_verify_controller", old, new, allowed=())
     assert [line.split(": ")[1] for line in found] == [
         "json.discrete_loop.spectral_radius", "json.extra", "json.limits.settle_time"]
     assert f"{scenario.ABSENT}, now 1" in found[1] and f"{scenario.ABSENT}" in found[2]
