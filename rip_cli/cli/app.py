@@ -287,6 +287,11 @@ def identify(
         None, "--validate", metavar="LOG.csv|FOLDER",
         help="Score the model on this log (read with the same options, not fitted); repeatable; a folder or quoted pattern: its *.csv."
     ),
+    hold_out: Optional[str] = typer.Option(
+        None, "--hold-out", metavar="every:K|NAME,...",
+        help="Hold out every K-th experiment of the logs (or those named: a log, its file name, a --segment-col key), "
+             "fit the rest and score those as --validate does.",
+    ),
     validate_window: float = typer.Option(D.VALIDATE_WINDOW_S, "--validate-window", metavar="S",
                                           help="Prediction window of --validate (s)."),
     compare: Optional[Path] = typer.Option(None, "--compare", metavar="RIG.yaml", help="Show the difference from this rig's nominal rho."),
@@ -335,9 +340,9 @@ def identify(
 
     A logger's own layout:  rip identify raw.csv -o rho.npz --dt 0.002 --counts 2048 --beta-offset pi --delay 1 --skip 5
 
-    Logs taken under a controller (only the excitation logged):  rip identify log.csv -o rho.npz --estimate-feedback --feedback-about hanging --v-max 10
+    Logs taken under a controller (only the excitation logged):  rip identify hanging.csv -o rho.npz --estimate-feedback --feedback-about hanging --v-max 10
 
-    Balancing logs under the lab's own controller:  rip identify data/qube2_decar_upright/ --alpha-col theta --beta-col alpha --v-col plant_input --controller configs/controllers/qube_decar_pd.yaml --refine -o rho.npz
+    Balancing logs under the lab's own controller (its datasheet is the refinement's prior):  rip identify data/qube2_decar_upright/ --alpha-col theta --beta-col alpha --v-col plant_input --controller configs/controllers/qube_decar_pd.yaml --refine --compare configs/qube_servo2.yaml -o rho.npz
     """
     from rip_cli.artefacts.store import save_artefact
     from rip_cli.identify.files import identify_logs
@@ -362,6 +367,7 @@ def identify(
     found, provenance = identify_logs(
         logs, options, settings, validate=validate or (), compare=compare, starts=start or (), feedback=feedback,
         controller=controller, validate_controller=validate_controller, progress=out.progress("refining"),
+        hold_out=hold_out,
     )
     result = found.to_dict()
     written = output is not None and (found.consistent or allow_inconsistent)

@@ -189,7 +189,8 @@ class LeastSquaresIdentifier(Estimator):
                  filter_order: int = FILTER_ORDER, feedback: Feedback | None = None,
                  estimate_feedback: bool = False, feedback_about: str = "upright",
                  velocity_cutoff: float = VELOCITY_CUTOFF_HZ, fit_beta_offset: bool = True,
-                 v_max: float | None = None, feedback_delay: int = 0, hold_rho3: float | None = None):
+                 v_max: float | None = None, feedback_delay: int = 0, hold_rho3: float | None = None,
+                 rho3_prior: tuple | None = None):
         self.differentiator = differentiator
         self.cutoff_hz = cutoff_hz
         self.filter_order = filter_order
@@ -201,6 +202,7 @@ class LeastSquaresIdentifier(Estimator):
         self.v_max = v_max
         self.feedback_delay = feedback_delay
         self.hold_rho3 = hold_rho3
+        self.rho3_prior = None if rho3_prior is None else tuple(float(v) for v in rho3_prior)
 
     def _feedback_argument(self):
         """What :func:`regressor_table` is given: the known Feedback, a reference name, or None."""
@@ -218,7 +220,7 @@ class LeastSquaresIdentifier(Estimator):
             diff = make_differentiator(str(diff.get("name")), option="the model's differentiator", **settings)
         known = {k: v for k, v in params.items() if k in (
             "cutoff_hz", "filter_order", "estimate_feedback", "feedback_about", "velocity_cutoff", "fit_beta_offset",
-            "v_max", "feedback_delay", "hold_rho3")}
+            "v_max", "feedback_delay", "hold_rho3", "rho3_prior")}
         feedback = params.get("feedback")
         if isinstance(feedback, dict):
             feedback = Feedback(feedback["K"], about=feedback.get("about", "upright"), v0=feedback.get("v0", 0.0))
@@ -343,6 +345,8 @@ class LeastSquaresIdentifier(Estimator):
         lags = [int(math.ceil(HAC_LAG_PERIODS / (self.cutoff_hz * seg.dt))) for seg in used]
         cov_theta = _two_stage_covariance(ZG, ZH, e1, e2, Phi, A1, A2, [len(block) for block in blocks], lags)
         theta = np.concatenate([a, b])
+        if self.rho3_prior is not None and self.hold_rho3 is None:
+            theta, cov_theta = with_prior(theta, cov_theta, 1, *self.rho3_prior)
 
         M = _rho_map(p1, p2, mode == "estimated")
         self.rho_ = M @ theta
@@ -549,7 +553,9 @@ class LeastSquaresIdentifier(Estimator):
         for eq, what in (("E", "pendulum equation (9-10)"), ("F", "arm equation (9-11)")):
             if self.r2_[eq] < R2_WARN:
                 out.append(
-                    f"the {what} explains only {self.r2_[eq]:.1%} of its filtered target (R² {self.r2_[eq]:.3f}): "
+                    f"the {what} explains "
+                    + (f"only {self.r2_[eq]:.1%} of" if self.r2_[eq] >= 0 else "none of")
+                    + f" its filtered target (R² {self.r2_[eq]:.3f}): "
                     "check the column mapping, beta's zero and sign (beta = 0 upright), the voltage column and "
                     "the input delay (--delay)"
                 )
@@ -643,8 +649,27 @@ def _unique(settings: list[dict]):
     return distinct[0] if len(distinct) == 1 else distinct
 
 
+def with_prior(theta: np.ndarray, cov: np.ndarray, index: int, mean: float, std: float):
+    """``theta`` (p,) and its covariance (p, p) updated by a Gaussian prior on ``theta[index]``.
+
+    The estimate is read as a Gaussian measurement of theta and combined with the prior
+    ``N(mean, std^2)`` on one component (the Kalman update): where the logs determine that
+    component (its variance far below ``std^2``) the prior changes nothing; where they do
+    not, it is the prior's, and the rest of theta moves with it along their covariance (the
+    second stage of the seed's regression is linear in the first's coefficients, so the
+    update is exact for it). Continuous in the logs: no threshold decides between the two.
+    """
+    column = cov[:, index]
+    total = float(column[index]) + std**2
+    gain = column / total
+    theta = theta + gain * (mean - theta[index])
+    cov = cov - np.outer(gain, column)
+    return theta, 0.5 * (cov + cov.T)
+
+
 def _pct(x: float) -> str:
-    return "inf" if not math.isfinite(x) else f"{100 * x:.2g}%"
+    # As the rho table prints its "rel." column, so a warning quotes the figure beside it.
+    return "inf" if not math.isfinite(x) else f"{x:.2%}"
 
 
 def _swing(segments) -> float:

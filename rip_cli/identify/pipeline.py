@@ -31,16 +31,26 @@ from rip_cli.core.params import json_params
 from rip_cli.core.validation import check_window, spans_window, window_steps
 from rip_cli.identify.advice import (
     POLE_SEARCH,
+    RHO3_PRIOR_SPREAD,
     counts_advice,
+    delay_options,
     drop_arm_side_warnings,
     estimate_law_pole,
     estimate_velocity_cutoff,
     feedback_advice,
+    first_row_advice,
+    given_refine,
     junk_advice,
+    poorly_determined,
+    rho3_prior,
+    rho3_prior_note,
+    smooth_step,
+    to_controller_file,
     velocity_advice,
 )
 from rip_cli.identify.delays import delay_advice, delay_search, with_voltage
 from rip_cli.identify.differentiate import DIFFERENTIATORS, Differentiator, make_differentiator
+from rip_cli.identify.findings import judge
 from rip_cli.identify.instruments import closed_loop_least_squares
 from rip_cli.identify.leastsquares import R2_WARN, LeastSquaresIdentifier
 from rip_cli.identify.logs import UPRIGHT_TILT, dropout_warning, max_tilt, split_at_dropouts
@@ -49,12 +59,15 @@ from rip_cli.identify.refine import OutputErrorRefiner
 from rip_cli.identify.replay import ReplayFit
 from rip_cli.loop.feedback import Feedback
 from rip_cli.plant.model import RHO_NAMES, UNIFORM_ROD_RHO3, consistency_problems
+from rip_cli.plant.physical import physical_start
 
 #: The refinement's relative cost decrease that counts as converged under a controller file.
 CLOSED_LOOP_FTOL = 1e-6
 #: The datasheet prior of the refinement under a controller file: each rho's standard
 #: deviation relative to it (0.5: a factor of about 1.6, far wider than a datasheet's error).
 PRIOR_SPREAD = 0.5
+#: A prior's relative spread that says nothing (the refinement's prior on rho3 alone).
+UNINFORMATIVE = 1e3
 #: A pendulum zero further off than this (and than 3 standard errors) is worth a warning [rad].
 BETA_OFFSET_NOTE = 2e-3
 
@@ -139,13 +152,23 @@ class IdentifySettings:
             raise InputError(NEEDS_REFINE)
 
     def cutoff(self, segments, law=None) -> float:
-        """The filter cut-off [Hz] for ``segments``: ``filter_cutoff``, else ``FILTER_CUTOFF_HZ``,
-        or ``CLOSED_LOOP_CUTOFF_HZ`` under a controller (``law``) whose logs never leave the top."""
+        """The filter cut-off [Hz]: ``filter_cutoff``, else ``FILTER_CUTOFF_HZ``; under a controller
+        (``law``) ``CLOSED_LOOP_CUTOFF_HZ`` for logs that stay within 0.3 rad of the top, going
+        smoothly (:func:`smooth_step`) to ``FILTER_CUTOFF_HZ`` as their largest tilt reaches pi / 2."""
         if self.filter_cutoff is not None:
             return self.filter_cutoff
         # A balancing loop's motion lies above the 3 Hz that suits swinging logs: filtered
         # at 3 Hz, what tells the arm equation apart is gone (docs/contract.md, identify).
-        return CLOSED_LOOP_CUTOFF_HZ if law is not None and max_tilt(segments) < UPRIGHT_TILT else FILTER_CUTOFF_HZ
+        if law is None:
+            return FILTER_CUTOFF_HZ
+        # A balancing loop's motion lies above the 3 Hz that suits swinging logs. A threshold
+        # on the tilt was a cliff (one encoder count switched 10 to 3 Hz), and the
+        # instrumental-variable estimate moves with the cut-off even by parts in 1e5; so the
+        # cut-off goes from 10 Hz at the top to 3 Hz with the pendulum horizontal along a
+        # smooth step whose every derivative is 0 at both ends: a count past 0.3 rad moves it
+        # by less than a double's precision (docs/contract.md, identify).
+        reach = smooth_step((max_tilt(segments) - UPRIGHT_TILT) / (0.5 * math.pi - UPRIGHT_TILT))
+        return CLOSED_LOOP_CUTOFF_HZ * (FILTER_CUTOFF_HZ / CLOSED_LOOP_CUTOFF_HZ) ** reach
 
     def make_differentiator(self, cutoff: float) -> Differentiator | None:
         """The differentiator before a low-pass at ``cutoff`` [Hz]; None: each experiment's own."""
@@ -193,6 +216,10 @@ class Identification:
         self.nominal = nominal
         #: The nominal model's prediction fit on the validation logs (``--compare`` with ``--validate``).
         self.nominal_validation: ReplayFit | Validation | None = None
+        #: The refinement's start on the validation logs (``--refine`` with held-out logs).
+        self.start_validation: ReplayFit | Validation | None = None
+        #: ``{"rule", "held_out", "fitted"}`` of ``--hold-out`` (experiments of the fitted logs held out).
+        self.hold_out: dict | None = None
         self.logs = list(logs)
         #: How the logs were read (``logs.LogOptions``), when known; recorded in the meta.
         self.log_options = None
@@ -224,6 +251,8 @@ class Identification:
         if self.validate_window is not None:
             # The held-out judgement's window: rip report judges held-out logs with it.
             meta["validate_window"] = float(self.validate_window)
+        if self.hold_out is not None:
+            meta["hold_out"] = dict(self.hold_out)
         return meta
 
     def inconsistency(self, written: bool) -> str:
@@ -295,16 +324,43 @@ class Identification:
         offset = self.beta_offset
         if offset is not None and offset["std"] is not None and abs(offset["value"]) > max(
                 BETA_OFFSET_NOTE, 3.0 * offset["std"]):
+            value = offset["value"]
+            where = ("the controller file's angles.beta_offset (rip reads the logs with it)" if self.law is not None
+                     else "--beta-offset")
             warnings.append(
-                f"the pendulum's zero is off by {offset['value']:+.4f} ± {offset['std']:.2g} rad (true beta = logged "
-                f"+ {offset['value']:+.4f}); {'this fit corrected it, ' if offset['corrected'] else ''}add it to "
-                "--beta-offset (and to the controller's zero) so every tool sees the right upright"
+                f"the pendulum's zero is off by {value:+.4f} ± {offset['std']:.2g} rad (true beta = logged "
+                f"{'+' if value >= 0 else '-'} {abs(value):.4f}); {'this fit corrected it, ' if offset['corrected'] else ''}"
+                f"add it to {where} so every tool sees the right upright"
             )
         if self.refiner is not None:
-            # The least squares' consistency notes are about a model the refinement replaced.
-            warnings = [w for w in warnings if not w.startswith("the estimate is not a physical pendulum")]
+            # The least squares' notes on its consistency, signs and standard errors are about a
+            # model the refinement replaced: kept only where the final model says the same, and
+            # the standard errors quoted are the final ones, the table's.
+            warnings = [w for w in warnings if not (w.startswith("the estimate is not a physical pendulum")
+                                                    or " poorly determined (std " in w or self._refuted(w))]
+            # (rho3 under a controller file has its prior and its own note.)
+            warnings += poorly_determined(self.rho, self.std, self.refiner.held_ + ([2] if self.law is not None else []))
             warnings += [f"refine: {w}" for w in self.refiner.warnings_]
-        return warnings
+        if self.law is not None:
+            # Under a controller file the angles are its (an option given otherwise is refused).
+            warnings = [to_controller_file(w) for w in warnings]
+        return warnings + self._judgement()[1]
+
+    def _refuted(self, warning: str) -> bool:
+        """A least-squares sign advice (``rho6 < 0: …``) that the final rho does not bear out."""
+        rho = dict(zip(RHO_NAMES, self.rho))
+        signs = [name for name in ("rho2", "rho6", "rho7") if f"{name} < 0" in warning.split(":", 1)[0]]
+        return bool(signs) and any(rho[name] >= 0 for name in signs)
+
+    def _judgement(self) -> tuple[dict, list[str]]:
+        return judge(self.validation, self.nominal_validation, self.start_validation, self.refiner,
+                     nominal_name=None if self.nominal is None else self.nominal["rig"],
+                     start_name=getattr(self.refiner, "start_", None))
+
+    @property
+    def findings(self) -> dict:
+        """What the validation decided (:func:`rip_cli.identify.findings.judge`): the ``findings`` of ``--json``."""
+        return self._judgement()[0]
 
     def to_dict(self) -> dict:
         """The identify keys of docs/contract.md (``rho``, ``std``, ``samples``, ``fit``, ``consistent``,
@@ -325,9 +381,12 @@ class Identification:
             problems=self.problems,
             consistent=self.consistent,
             warnings=self.warnings,
+            findings=self.findings,
         )
         if self.validation is not None:
             result["validation"] = self.validation.to_dict()
+        if self.hold_out is not None:
+            result["hold_out"] = dict(self.hold_out)
         if self.law is not None:
             result["controller"] = self.law.to_dict()
             plain = self.plain_least_squares
@@ -532,7 +591,7 @@ def identify(
     filter_cutoff = settings.cutoff(segments, law)
     differentiator = settings.make_differentiator(filter_cutoff)
     counts = counts_advice(segments)
-    advice = junk_advice(segments, skip, delay)
+    advice = first_row_advice(segments, skip, delay) + junk_advice(segments, skip, delay)
     segments, notes = split_logs(segments)
     advice += notes
     if validation_segments:
@@ -551,18 +610,16 @@ def identify(
     try:
         if law is not None:
             aux = refine_starts[0][1] if refine_starts else (nominal["rho"] if nominal is not None else None)
-            held = None
-            if max_tilt(segments) < UPRIGHT_TILT:
-                # Never off the top: rho3 is the auxiliary model's (a rig's), else a uniform rod's.
-                held = float(aux[2]) if aux is not None else UNIFORM_ROD_RHO3
-                if not settings.refine:  # (the refinement, holding it too, says so)
-                    advice.append(f"the pendulum stayed within {max_tilt(segments):.2g} rad of the top, where rho3 (a "
-                                  f"sin(beta)^2 term) does not act: rho3 is held at {held:.4g} "
-                                  f"({'the rig' if aux is not None else 'a uniform rod'}'s), not estimated (its "
-                                  "standard error is 0); identify it from a log that swings the pendulum")
+            # rho3 acts through sin(beta)^2 alone, which a balancing loop hardly moves: its prior
+            # (the rig's, else a uniform rod's) weighs against what the logs say, whatever
+            # they say; no threshold on the tilt decides (docs/contract.md, "At the top").
+            prior = rho3_prior(aux)
             ls, plain, notes = closed_loop_least_squares(
-                lambda: LeastSquaresIdentifier(differentiator, cutoff_hz=filter_cutoff, hold_rho3=held), segments, law, aux)
+                lambda: LeastSquaresIdentifier(differentiator, cutoff_hz=filter_cutoff, rho3_prior=prior),
+                segments, law, aux)
             advice += notes
+            if not settings.refine:  # (the refinement says it of its own)
+                advice += rho3_prior_note(ls.rho_[2], ls.std_[2], prior, aux is not None)
         else:
             given = settings.feedback_velocity_cutoff
             estimate_pole = settings.estimate_feedback and given is None
@@ -581,8 +638,7 @@ def identify(
                         f"the hidden controller's velocity filter could not be estimated: the arm equation asks for a "
                         f"cut-off beyond {POLE_SEARCH:g} times {velocity_cutoff:g} Hz either way, which looks "
                         "like an input delay or friction the model lacks, not a filter; it was taken at "
-                        f"{velocity_cutoff:g} Hz (--feedback-velocity-cutoff HZ gives it; try --delay or "
-                        "--refine-delay)")
+                        f"{velocity_cutoff:g} Hz (--feedback-velocity-cutoff HZ gives it; {delay_options(settings, delay)})")
                 else:
                     ls = make(found).fit(segments)
                     ls.velocity_cutoff_estimated_ = True
@@ -603,10 +659,12 @@ def identify(
         if late:
             drop_arm_side_warnings(ls)
         controller = [] if late else feedback_advice(segments, ls)
-        estimated_pole = getattr(ls, "velocity_cutoff_estimated_", False)
+        # A filter estimated, or searched for without success (which said so, and what it
+        # took), is not second-guessed by the coarse refits of velocity_advice.
+        estimated_pole = settings.estimate_feedback and settings.feedback_velocity_cutoff is None
         advice += controller + ([] if estimated_pole else velocity_advice(segments, ls))
         if not controller:
-            advice += delay_advice(segments, ls, delay, search)
+            advice += [given_refine(a, settings) for a in delay_advice(segments, ls, delay, search)]
     refiner = None
     if settings.refine:
         # Refine on what the least squares used, less experiments shorter than a window
@@ -640,14 +698,26 @@ def identify(
                 # the refinement's prior there; where the logs speak they outweigh it. The
                 # datasheet is a start too (the IV estimate can be far off on weak excitation).
                 aux = np.asarray(aux, dtype=float)
-                options["prior"] = (aux, np.diag((PRIOR_SPREAD * aux) ** 2))
+                spread = np.full(7, PRIOR_SPREAD)
+                spread[2] = RHO3_PRIOR_SPREAD
+                options["prior"] = (aux, np.diag((spread * aux) ** 2))
                 if not refine_starts:
                     refine_starts = [(f"{cast(dict, nominal)['rig']} (--compare)", aux)]
+            else:
+                # No rig: the prior is on rho3 alone (a uniform rod's); the rest is the logs'.
+                mean = physical_start(np.concatenate([ls.rho_[:2], [UNIFORM_ROD_RHO3], ls.rho_[3:]]))[0]
+                variance = (UNINFORMATIVE * mean) ** 2
+                variance[2] = (RHO3_PRIOR_SPREAD * mean[2]) ** 2
+                options["prior"] = (mean, np.diag(variance))
             # Along that valley the cost falls by parts in 1e8 per step for hundreds of
             # steps while the prediction no longer changes: a part in 1e6 is converged.
             options["ftol"] = CLOSED_LOOP_FTOL
         refiner = OutputErrorRefiner(window=refine_window, **options).fit(
             long_enough, ls.rho_, starts=refine_starts, progress=progress)
+        if law is not None:
+            mean, variance = options["prior"][0][2], options["prior"][1][2, 2]
+            advice += rho3_prior_note(refiner.rho_[2], refiner.std_[2], (float(mean), math.sqrt(variance)),
+                                      aux is not None)
     result = Identification(ls, refiner, nominal=nominal, logs=logs, advice=advice, read_delay=delay)
     result.law = law
     result.plain_least_squares = plain
@@ -666,6 +736,12 @@ def identify(
                                else result.nominal_options)
             result.nominal_validation = judge_held_out(nominal["rho"], validation_segments, validate_window,
                                                        validation_law, **nominal_options)
+        if refiner is not None:
+            # The refinement's start on the same windows: a refinement that predicts them
+            # worse than where it began says so (docs/contract.md, "The validation decides").
+            start = dict(result.model_options, delay=float(refiner.delay), beta_offset=float(refiner.beta_offset))
+            result.start_validation = judge_held_out(refiner.rho0_, validation_segments, validate_window,
+                                                     validation_law, **start)
     return result
 
 
