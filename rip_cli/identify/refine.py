@@ -682,10 +682,11 @@ class OutputErrorRefiner:
                     if key.endswith("_nrmse"))
         if worst > 0.2:
             nrmse = [self.fit_after_[f"{a}_nrmse"] or math.inf for a in ANGLES]
+            hint = "a controller acting on the motor, " if self.feedback is None and self.law is None else ""
             warnings.append(
                 "the refined model still misses the data (NRMSE alpha {:.3g}, beta {:.3g}): check the input "
                 "delay, the sign of the voltage and the angle conventions, {}or use a shorter window".format(
-                    *nrmse, "a controller acting on the motor, " if self.feedback is None and self.law is None else "")
+                    nrmse[0], nrmse[1], hint)
             )
         self.warnings_ = warnings
         return self
