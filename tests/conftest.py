@@ -13,8 +13,13 @@ from hypothesis import settings
 
 # CI runs the property tests on a fixed sequence of examples, so a red build is
 # reproducible; locally each run explores new ones.
+# RIP_HYPOTHESIS_FRESH=1 draws new examples even under CI (one CI step runs the
+# detectors' properties that way, so a fixed sequence cannot hide a failing case).
 settings.register_profile("ci", derandomize=True)
-if os.environ.get("CI"):
+settings.register_profile("fresh", derandomize=False)
+if os.environ.get("RIP_HYPOTHESIS_FRESH"):
+    settings.load_profile("fresh")
+elif os.environ.get("CI"):
     settings.load_profile("ci")
 
 

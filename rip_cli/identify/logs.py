@@ -453,26 +453,36 @@ def find_dropouts(seg: Segment) -> list[Dropout]:
     if n < 5:
         return []
     candidates = np.zeros(n - 3)
+    evidence = np.zeros(n - 3)
     best_angle = np.zeros(n - 3, dtype=int)
     excesses = []
     for j, (values, known) in enumerate(((seg.alpha, seg.alpha_step), (seg.beta, seg.beta_step))):
         d = np.diff(np.asarray(values, dtype=float))
         excess = d[1:-1] - 0.5 * (d[:-2] + d[2:])  # step k + 1, k = 0 … n - 4
-        spread = 1.4826 * float(np.median(np.abs(excess - np.median(excess))))
+        # The spread is a clipped RMS, not the MAD itself: quantized excesses take a few
+        # values (0, 1/2, 1 count), so their median absolute deviation jumps in steps and can
+        # read 1.5 counts where the true spread is 0.9, hiding a 10-count jump.
+        deviation = np.abs(excess - np.median(excess))
+        mad = 1.4826 * float(np.median(deviation))
+        spread = float(np.sqrt(np.mean(np.minimum(deviation, 5.0 * mad) ** 2)))
         step = known or encoder_step(values)
         threshold = max(DROPOUT_SIGMAS * spread, DROPOUT_COUNTS * (step or 0.0), 1e-9)
         score = np.abs(excess) / threshold
         better = score > candidates
         candidates = np.where(better, score, candidates)
+        evidence += score
         best_angle = np.where(better, j, best_angle)
         excesses.append(excess)
     flagged = np.flatnonzero(candidates > 1.0)
     found: list[Dropout] = []
     # A jump also lifts its two neighbours' excess (by half, the other way): keep the
-    # peak of each run of flagged steps.
+    # peak of each run of flagged steps. Both angles witness the same gap, so the peak is
+    # where their scores add up most: an angle whose velocity reverses during the gap
+    # shows a kink, as large on the step after the gap as on the gap's own, and alone
+    # would place it one sample late; the other angle's spike decides.
     runs = np.split(flagged, np.flatnonzero(np.diff(flagged) > 2) + 1) if flagged.size else []
     for run in runs:
-        k = int(run[np.argmax(candidates[run])])
+        k = int(run[np.argmax(evidence[run])])
         angle = int(best_angle[k])
         index = k + 2  # the excess at k belongs to step k + 1, which ends at sample k + 2
         found.append(Dropout(

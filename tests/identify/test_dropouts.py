@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from rip_cli.identify.logs import Segment, find_dropouts, read_log, split_at_dropouts
@@ -122,6 +122,12 @@ def test_cli_warns_about_dropouts(rip, qube_rig, tmp_path):
     lost=st.integers(3, 15),
     dt=st.sampled_from([0.001, 0.002, 0.008]),
 )
+# The arm reverses during the gap (a kink, as large one step late) while the pendulum's
+# spike marks the gap's own step: found one sample late when only the larger score counted.
+@example(seed=256, at=109, lost=13, dt=0.008)
+# A 10-count jump at 1 kHz, where the MAD of quantized excesses reads 1.5 counts (8 of
+# them hide it) though their spread is 0.9.
+@example(seed=3843, at=401, lost=7, dt=0.001)
 def test_a_gap_in_smooth_quantized_motion_is_found_exactly_where_it_is(seed, at, lost, dt):
     """Random smooth motion (three sines of 0.2-1.5 Hz and up to 1 rad each: accelerations up
     to ~250 rad/s², as a swinging QUBE pendulum), 2048 counts: a gap whose jump beats 10
