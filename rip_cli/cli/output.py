@@ -141,6 +141,9 @@ class Output:
         if json_mode and data_on_stdout:
 
             raise InputError("--json and '-o -' both want standard output; choose one")
+        run = current_transaction()
+        if run is not None and json_mode:
+            run.stdout_owner = "--json"  # an output that is standard output is then refused
         self.json_mode = json_mode
         self.quiet = quiet
         self.data_on_stdout = data_on_stdout
@@ -326,15 +329,16 @@ def run(body: Callable) -> Callable:
                     where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
                     raise InputError(f"{where}{exc.strerror or exc}") from None
                 _print_pending(transaction)
-                transaction.commit()
                 if transaction.result is not None:
+                    # Printed before the commit (docs/contract.md, Outputs): a stdout that
+                    # cannot take it (> /dev/full, a closed pipe) fails the run with nothing
+                    # written, so exit 1 keeps meaning "no output file was replaced".
                     result, transaction.result = transaction.result, None
                     try:
                         _print_json(result, transaction.warnings)
                     except OutputStreamError as exc:
-                        done = transaction.written
-                        written = f" ({', '.join(done)} written all the same)" if done else ""
-                        raise RipError(f"{exc}: the JSON result could not be printed{written}") from None
+                        raise RipError(f"{exc}: the JSON result could not be printed; no output was written") from None
+                transaction.commit()
                 if code:
                     raise typer.Exit(code)
         except RipError as exc:

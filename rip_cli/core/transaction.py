@@ -145,6 +145,19 @@ def _is_symlink(path: Path, where: str) -> bool:
         raise InputError(f"{where}: cannot be written ({os_error_text(exc)})") from None
 
 
+def _is_stdout(path: Path) -> bool:
+    """Whether ``path`` is the file standard output (descriptor 1) writes to: same device and inode."""
+    try:
+        out = os.fstat(1)
+        st = os.stat(path)
+        null = os.stat(os.devnull)
+    except OSError:
+        return False
+    same = (st.st_dev, st.st_ino) == (out.st_dev, out.st_ino)
+    # /dev/null takes any number of writers: `--plot /dev/null --json > /dev/null` is fine.
+    return same and (st.st_dev, st.st_ino) != (null.st_dev, null.st_ino)
+
+
 def _name_max(directory: Path) -> int:
     try:
         return int(os.pathconf(directory if str(directory) else ".", "PC_NAME_MAX"))
@@ -182,6 +195,10 @@ class Transaction:
         #: Every output is in place (the last rename done), and their paths.
         self.committed = False
         self.written: list[str] = []
+        #: The option that prints to standard output (``--json``), if any: an output that
+        #: is standard output too (``-``, ``/dev/stdout``, the file stdout is redirected
+        #: to) is then refused, never two documents back to back.
+        self.stdout_owner: str | None = None
 
     # -- context --------------------------------------------------------------------
     def __enter__(self) -> "Transaction":
@@ -200,6 +217,9 @@ class Transaction:
         target = resolve_output(path, option)
         key = ("stdout",) if target.how == "stdout" else _identity(target.path)
         shown = clip_path(path)
+        if self.stdout_owner is not None and (target.how == "stdout" or _is_stdout(target.path)):
+            raise InputError(f"{option} {shown}: is standard output, which {self.stdout_owner} prints to; "
+                             f"give {option} a file, or drop {self.stdout_owner}")
         if key in self._claims and target.how != "in_place":
             raise InputError(f"{option} {shown}: is also the run's {self._claims[key]}; give each output its own file")
         for item in inputs:

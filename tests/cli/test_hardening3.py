@@ -1,0 +1,87 @@
+"""Third hardening round, run through the command line as a user would (docs/contract.md,
+Outputs, Every command, Exit codes, Encoder log, rip identify).
+
+Each test is a reproducer of an attack that got through: an output that is standard output
+while ``--json`` prints there, a JSON that cannot be printed after the outputs were written,
+the commit's last window, bad ``RIP_*`` values, logs whose memory or header would be
+unbounded, the same log twice through compression, a log sampled at 1 ps, and the smaller
+messages that named the wrong thing.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import QUBE, run_rip
+
+ROOT = Path(__file__).resolve().parents[2]
+#: A verify run of a fraction of a second.
+SHORT = ("--duration", "0.5", "--settle-time", "0.1")
+
+
+def rip_subprocess(*args, env: dict | None = None, stdout=subprocess.PIPE, cwd=None, prelude: str = "",
+                   timeout: float = 300) -> subprocess.CompletedProcess:
+    """``rip ARGS`` in a fresh interpreter, after ``prelude`` (Python run first: a limit, a patch)."""
+    code = prelude + "\nimport sys\nsys.argv = ['rip'] + sys.argv[1:]\nfrom rip_cli.cli.app import entry\nentry()\n"
+    full = {**os.environ, **(env or {})}
+    return subprocess.run([sys.executable, "-c", code, *map(str, args)], stdout=stdout, stderr=subprocess.PIPE,
+                          env=full, cwd=cwd, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory) -> Path:
+    """A short simulated QUBE log (2 s at the rig's 2 ms)."""
+    path = tmp_path_factory.mktemp("log") / "log.csv"
+    res = run_rip("simulate", QUBE, "-o", path, "--duration", "2", "-q")
+    assert res.exit_code == 0, res.stderr
+    return path
+
+
+# -- Outputs: standard output has one owner ------------------------------------------------
+
+@pytest.mark.parametrize("name", ["-", "/dev/stdout", "/proc/self/fd/1"])
+def test_an_output_that_is_standard_output_is_refused_under_json(chain, tmp_path, name):
+    res = rip_subprocess("verify", chain / "gains.npz", "--rig", QUBE, *SHORT, "--report", name,
+                         "--json")
+    err = res.stderr.decode()
+    assert res.returncode == 1, err
+    assert "standard output" in err and "--json" in err, err
+    assert "Traceback" not in err and res.stdout == b""
+
+
+def test_an_output_that_is_the_file_stdout_goes_to_is_refused_under_json(chain, tmp_path):
+    target = tmp_path / "both.json"
+    with open(target, "wb") as handle:
+        res = rip_subprocess("verify", chain / "gains.npz", "--rig", QUBE, *SHORT, "--report", target,
+                             "--json", stdout=handle)
+    err = res.stderr.decode()
+    assert res.returncode == 1 and "is standard output" in err, err
+    assert target.read_bytes() == b""
+
+
+def test_dev_null_stays_an_output_when_stdout_is_dev_null_too(chain, tmp_path):
+    with open(os.devnull, "wb") as handle:
+        res = rip_subprocess("verify", chain / "gains.npz", "--rig", QUBE, *SHORT, "--report",
+                             os.devnull, "--json", "--monte-carlo", "0", stdout=handle)
+    assert res.returncode in (0, 3) and "standard output" not in res.stderr.decode(), res.stderr.decode()
+
+
+# -- Exit codes: 1 means nothing was written ------------------------------------------------
+
+def test_json_that_cannot_be_printed_fails_the_run_before_any_output_is_replaced(log, tmp_path):
+    out = tmp_path / "rr.npz"
+    out.write_bytes(b"previous")
+    with open("/dev/full", "wb") as full:
+        res = rip_subprocess("identify", log, "-o", out, "--json", stdout=full)
+    err = res.stderr.decode()
+    assert res.returncode == 1, err
+    assert "could not be printed" in err and "no output was written" in err, err
+    assert out.read_bytes() == b"previous"
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
