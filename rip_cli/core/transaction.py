@@ -54,6 +54,35 @@ def _as_bytes(data) -> bytes:
 
 
 
+#: The signals a run turns into an interruption (cli.output.run), held while files are
+#: renamed and put back.
+_HELD = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """SIGINT, SIGTERM and SIGHUP noted, not acted on, inside the block; the first one is
+    raised again (to the handler it would have met) when the block ends.
+
+    A handler that records, not ``pthread_sigmask``: a signal sent to the process goes to
+    any thread that does not block it (NumPy's BLAS threads), whose C handler would still
+    run the main thread's Python handler mid-rename. Outside the main thread, where no
+    handler can be installed, the block runs unprotected.
+    """
+    caught: list[int] = []
+    previous = {}
+    for signum in _HELD:
+        try:
+            previous[signum] = signal.signal(signum, lambda number, frame: caught.append(number))
+        except (ValueError, OSError):  # not the main thread
+            break
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        if caught:
+            signal.raise_signal(caught[0])
 _CURRENT: contextvars.ContextVar["Transaction | None"] = contextvars.ContextVar("rip_transaction", default=None)
 #: Longest path the kernel takes, and longest file name (when the file system says nothing).
 PATH_MAX = 4096
@@ -261,12 +290,14 @@ class Transaction:
 
         Temporary files first, then the in-place outputs (devices, FIFOs, standard
         output), then the renames. Before each rename the previous file is kept (a hard
-        link, else a copy); a failure or a signal before the last rename puts every
-        file already replaced back, and the message says what happened.
+        link, else a copy) and the rename recorded; a failure before the last rename puts
+        every file already replaced back, and the message says what happened. SIGINT,
+        SIGTERM and SIGHUP are held during the renames: one that arrives then interrupts
+        the run once every output is new, so no signal at any point loses a file.
         """
         staged, self._staged = self._staged, []
         renames, replaced, written = [], [], []
-        current, partly = None, False
+        current, partly, done = None, False, False
         try:
             targets = [(path, resolve_output(path), data) for path, data in staged]
             for _current, target, data in targets:
@@ -282,15 +313,24 @@ class Transaction:
                         handle.write(data)
                     written.append(clip_path(current))
             partly = False
-            for tmp_name, final in renames:
-                current = final
-                backup = self._keep_previous(final)
-                os.replace(tmp_name, final)
-                self._temps.remove(tmp_name)
-                replaced.append((final, backup))
-            self.committed = True
-            self.written += [str(path) for path, _ in staged]
+            # Signals wait while the files are renamed: one that arrives meanwhile is taken
+            # once every output is new (exit 130, "after its outputs were written"). Each
+            # rename is also recorded *before* it is made, so any failure between the rename
+            # and the next line still finds the previous file to put back.
+            with _signals_held():
+                for tmp_name, final in renames:
+                    current = final
+                    backup = self._keep_previous(final)
+                    replaced.append((final, backup, tmp_name))
+                    os.replace(tmp_name, final)
+                    self._temps.remove(tmp_name)
+                self.committed = done = True
+                self.written += [str(path) for path, _ in staged]
         except BaseException as exc:
+            if done:
+                raise  # a signal held during the renames: every output is new, none to put back
+            # A rename recorded but not made left its temporary file where it was.
+            replaced = [entry for entry in replaced if not os.path.lexists(entry[2])]
             restored = self._roll_back(replaced)
             if isinstance(exc, InputError) or not isinstance(exc, (OSError, ValueError)):
                 raise  # a temporary file refused (nothing replaced yet), or Ctrl-C, SIGTERM, SIGHUP
@@ -320,10 +360,8 @@ class Transaction:
     def _roll_back(self, replaced: list) -> list[str]:
         """Put back every file already replaced (signals held meanwhile); the ones that could not be."""
         failed = []
-        held = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
-        previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
-        try:
-            for final, keep in reversed(replaced):
+        with _signals_held():
+            for final, keep, _tmp in reversed(replaced):
                 try:
                     if keep is None:
                         os.unlink(final)
@@ -332,8 +370,6 @@ class Transaction:
                         self._temps.remove(keep)
                 except OSError as exc:
                     failed.append(f"{clip_path(final)} ({os_error_text(exc)})")
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
         return failed
 
     def commit_one(self, path: str | Path, data: bytes) -> None:

@@ -85,3 +85,50 @@ def test_json_that_cannot_be_printed_fails_the_run_before_any_output_is_replaced
     assert "could not be printed" in err and "no output was written" in err, err
     assert out.read_bytes() == b"previous"
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
+# -- Outputs: the commit's last window -------------------------------------------------------
+
+#: Patches os.replace so that its K-th rename of an output (H1_AT=K) is met by SIGTERM just
+#: before or just after it (H1_WHEN=before|after), or by an interruption raised right after
+#: it (raise: a signal that is not held, landing between the rename and its record).
+INTERRUPT_RENAME = """
+import os, signal
+_real, _count = os.replace, [0]
+_at, _when = int(os.environ["H1_AT"]), os.environ["H1_WHEN"]
+def _replace(src, dst, *args, **kwargs):
+    if os.path.basename(str(src)).startswith(".rip-previous"):
+        return _real(src, dst, *args, **kwargs)  # putting a previous file back
+    _count[0] += 1
+    hit = _count[0] == _at
+    if hit and _when == "before":
+        os.kill(os.getpid(), signal.SIGTERM)
+    done = _real(src, dst, *args, **kwargs)
+    if hit and _when == "after":
+        os.kill(os.getpid(), signal.SIGTERM)
+    if hit and _when == "raise":
+        raise KeyboardInterrupt
+    return done
+os.replace = _replace
+"""
+
+
+@pytest.mark.parametrize("when", ["before", "after", "raise"])
+@pytest.mark.parametrize("at", [1, 2])
+def test_a_signal_at_any_rename_of_the_commit_loses_no_output(chain, tmp_path, at, when):
+    report, plot = tmp_path / "r.json", tmp_path / "p.png"
+    report.write_bytes(b"old report")
+    plot.write_bytes(b"old plot")
+    res = rip_subprocess("verify", chain / "gains.npz", "--rig", QUBE, *SHORT, "--monte-carlo", "0",
+                         "--report", report, "--plot", plot, "-q", prelude=INTERRUPT_RENAME,
+                         env={"H1_AT": str(at), "H1_WHEN": when})
+    err = res.stderr.decode()
+    assert res.returncode == 130, err
+    assert "Traceback" not in err
+    old = report.read_bytes() == b"old report" and plot.read_bytes() == b"old plot"
+    new = report.read_bytes().startswith(b"{") and plot.read_bytes().startswith(b"\x89PNG")
+    if when == "raise":  # not held: the renames made are put back
+        assert old and "no output written" in err, err
+    else:  # held until every output is new
+        assert new and "after its outputs were written" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.png", "r.json"]
