@@ -25,6 +25,7 @@ from typing import Any, Callable, Optional
 
 import typer
 
+from rip_cli.core.environment import check_environment, env_flag
 from rip_cli.core.errors import InputError, RipError
 from rip_cli.core.transaction import Transaction, current_transaction
 
@@ -276,8 +277,8 @@ MEMORY_ADVICE = {
               "--verify verify.json), and fewer or shorter --log/--validate logs",
 }
 
-STRICT_HELP = "Fail (exit 1, nothing written) on any warning."
-MAX_INPUT_HELP = "Largest input file rip reads (MB, default 512)."
+STRICT_HELP = "Fail (exit 1, nothing written) on any warning (or RIP_STRICT=1)."
+MAX_INPUT_HELP = "Largest input file rip reads (MB, default 512; or RIP_MAX_INPUT_MB=N)."
 
 
 def run(body: Callable) -> Callable:
@@ -300,6 +301,10 @@ def run(body: Callable) -> Callable:
             except ValueError:  # not the main thread: no handler to install
                 pass
         try:
+            # RIP_STRICT=1 is --strict, read by the one parser of RIP_* variables (a bad
+            # value is exit 1 naming it, not click's usage error).
+            check_environment()
+            strict = strict or env_flag("RIP_STRICT")
             transaction = Transaction(strict=strict, max_input_mb=max_input_mb)
             transaction.result = None
             with transaction:
@@ -369,10 +374,9 @@ def run(body: Callable) -> Callable:
     signature = inspect.signature(body)
     extra = [
         inspect.Parameter("strict", inspect.Parameter.KEYWORD_ONLY, annotation=bool,
-                          default=typer.Option(False, "--strict", envvar="RIP_STRICT", help=STRICT_HELP)),
+                          default=typer.Option(False, "--strict", help=STRICT_HELP)),
         inspect.Parameter("max_input_mb", inspect.Parameter.KEYWORD_ONLY, annotation=Optional[float],
-                          default=typer.Option(None, "--max-input-mb", metavar="MB", envvar="RIP_MAX_INPUT_MB",
-                                               help=MAX_INPUT_HELP)),
+                          default=typer.Option(None, "--max-input-mb", metavar="MB", help=MAX_INPUT_HELP)),
     ]
     wrapper.__signature__ = signature.replace(parameters=[*signature.parameters.values(), *extra])
     return wrapper

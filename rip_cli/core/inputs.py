@@ -22,8 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
+from rip_cli.core.environment import env_number
 from rip_cli.core.errors import InputError
-from rip_cli.core.messages import clip, os_error_text, size_text
+from rip_cli.core.messages import os_error_text, size_text
 from rip_cli.core.transaction import current_transaction
 
 
@@ -73,33 +74,21 @@ def max_input_bytes() -> int:
     run = current_transaction()
     if run is not None and run.max_input_mb is not None:
         megabytes = run.max_input_mb
+        if not (math.isfinite(megabytes) and megabytes > 0):
+            raise InputError(f"--max-input-mb must be a positive number of megabytes, got {megabytes:g}")
     else:
-        text = os.environ.get("RIP_MAX_INPUT_MB", "")
-        try:
-            megabytes = float(text) if text.strip() else DEFAULT_MAX_INPUT_MB
-        except ValueError:
-            raise InputError(f"RIP_MAX_INPUT_MB must be a number of megabytes, got {clip(text)}") from None
-    if not (math.isfinite(megabytes) and megabytes > 0):
-        raise InputError(f"the input size limit must be a positive number of megabytes, got {megabytes:g}")
+        megabytes = env_number("RIP_MAX_INPUT_MB", DEFAULT_MAX_INPUT_MB)
     return int(min(megabytes, 1e9) * 2**20)
 
 
-def env_limit(name: str, default: float, what: str) -> float:
-    """A bound of this run from the environment variable ``name`` (a positive number), else ``default``.
+def env_limit(name: str, default: float, what: str = "") -> float:
+    """A bound of this run from the environment variable ``name``, else ``default``.
 
-    One reader for every bound an environment variable overrides (docs/contract.md,
-    Every command), so each refuses a bad value the same way, naming the variable.
+    The one parser of :mod:`rip_cli.core.environment` (its table says what each variable
+    holds; ``what`` is kept for the callers and not needed), so each refuses a bad value
+    the same way, naming the variable (docs/contract.md, Every command).
     """
-    text = os.environ.get(name, "").strip()
-    if not text:
-        return default
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise InputError(f"{name} must be a positive number ({what}), got {clip(text)}")
-    return value
+    return env_number(name, default)
 
 
 
@@ -196,12 +185,9 @@ VERIFY_BYTES_PER_RECORDED_SAMPLE = 400
 
 def available_memory() -> int:
     """Memory this run may use [bytes]: RIP_MAX_MEMORY_MB if set, else the system's MemAvailable."""
-    text = os.environ.get("RIP_MAX_MEMORY_MB", "").strip()
-    if text:
-        try:
-            return int(float(text) * 2**20)
-        except ValueError:
-            raise InputError(f"RIP_MAX_MEMORY_MB must be a number of megabytes, got {clip(text)}") from None
+    megabytes = env_number("RIP_MAX_MEMORY_MB")
+    if megabytes is not None:
+        return int(megabytes * 2**20)
     try:
         with open("/proc/meminfo") as handle:
             for line in handle:

@@ -132,3 +132,42 @@ def test_a_signal_at_any_rename_of_the_commit_loses_no_output(chain, tmp_path, a
     else:  # held until every output is new
         assert new and "after its outputs were written" in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.png", "r.json"]
+
+
+# -- Every command: RIP_* variables through one parser ------------------------------------
+
+@pytest.mark.parametrize("name, value, expected", [
+    ("RIP_MAX_MEMORY_MB", "inf", "RIP_MAX_MEMORY_MB must be a positive number of megabytes"),
+    ("RIP_MAX_MEMORY_MB", "1e400", "RIP_MAX_MEMORY_MB must be a positive number of megabytes"),
+    ("RIP_MAX_MEMORY_MB", "-5", "RIP_MAX_MEMORY_MB must be a positive number of megabytes"),
+    ("RIP_MAX_MEMORY_MB", "nan", "RIP_MAX_MEMORY_MB must be"),
+    ("RIP_MAX_INPUT_MB", "abc", "RIP_MAX_INPUT_MB must be a positive number of megabytes"),
+    ("RIP_MAX_INPUT_MB", "0", "RIP_MAX_INPUT_MB must be"),
+    ("RIP_MAX_PLANTS", "1e-30", "RIP_MAX_PLANTS must be a positive whole number of plants"),
+    ("RIP_MAX_PLANTS", "2.5", "RIP_MAX_PLANTS must be a positive whole number"),
+    ("RIP_MAX_DESIGNS", "many", "RIP_MAX_DESIGNS must be"),
+    ("RIP_MAX_WORKERS", "0", "RIP_MAX_WORKERS must be"),
+    ("RIP_MAX_YAML_NODES", "-1", "RIP_MAX_YAML_NODES must be"),
+    ("RIP_MAX_LOG_FILES", "1.5", "RIP_MAX_LOG_FILES must be a positive whole number"),
+    ("RIP_MAX_LOGS_MB", "inf", "RIP_MAX_LOGS_MB must be"),
+    ("RIP_MAX_UNPACKED_MB", "1e300", "at most 1e+09"),
+    ("RIP_DASK_TIMEOUT", "99999999999", "RIP_DASK_TIMEOUT must be a positive number of seconds, at most"),
+    ("RIP_STRICT", "maybe", "RIP_STRICT must be 1 or 0"),
+])
+def test_a_bad_rip_variable_is_one_error_naming_it(chain, monkeypatch, name, value, expected):
+    monkeypatch.setenv(name, value)
+    for args in (("simulate", QUBE, "-o", "/dev/null", "--duration", "0.1"),
+                 ("verify", chain / "gains.npz", "--rig", QUBE, *SHORT, "--dask", "tcp://127.0.0.1:1")):
+        res = run_rip(*args)
+        assert res.exit_code == 1, (args, res.stderr)
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("rip: error: ") and expected in lines[0], (args, lines)
+        assert "--max-input-mb" not in lines[0] and "available" not in lines[0]
+
+
+def test_rip_memory_limit_inf_through_the_dask_bound_is_one_error(chain):
+    res = rip_subprocess("verify", chain / "gains.npz", "--rig", QUBE, *SHORT, "--dask", "local:1",
+                         env={"RIP_MAX_MEMORY_MB": "inf"})
+    err = res.stderr.decode()
+    assert res.returncode == 1 and "Traceback" not in err and "OverflowError" not in err, err
+    assert err.strip().splitlines() == [err.strip()] and "RIP_MAX_MEMORY_MB must be" in err
