@@ -388,6 +388,9 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list
                  for column in options.columns}
         if options.dt is None:
             _check_time_unit(dt, time_unit, explicit_unit, name, options.time_col)
+            # The contract's sample-time range holds for a time column as for --dt: a
+            # 1 ps step is no logger's, and would give a "consistent" rho7 of 1e20.
+            check_sample_time(dt, f"{name}: the sample time of column '{options.time_col}'")
         alpha = np.unwrap(options.alpha_sign * scale_a * a)
         beta = np.unwrap(options.beta_offset + options.beta_sign * scale_b * b)
         d = options.delay

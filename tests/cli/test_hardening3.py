@@ -171,3 +171,20 @@ def test_rip_memory_limit_inf_through_the_dask_bound_is_one_error(chain):
     err = res.stderr.decode()
     assert res.returncode == 1 and "Traceback" not in err and "OverflowError" not in err, err
     assert err.strip().splitlines() == [err.strip()] and "RIP_MAX_MEMORY_MB must be" in err
+
+
+# -- Encoder log: the sample-time range applies to a time column ----------------------------
+
+@pytest.mark.parametrize("step", [1e-12, 1e-7])
+def test_a_log_sampled_outside_the_sample_time_range_is_refused(tmp_path, step):
+    import numpy as np
+
+    k = np.arange(600)
+    rows = "\n".join(f"{float(i * step)!r},{0.001 * np.sin(i / 30):.6f},{np.pi + 0.01 * np.sin(i / 20):.6f},"
+                     f"{np.sin(i / 10):.4f}" for i in k)
+    log = tmp_path / "fast.csv"
+    log.write_text("t,alpha,beta,v\n" + rows + "\n")
+    res = run_rip("identify", log, "-o", tmp_path / "rho.npz")
+    assert res.exit_code == 1, res.stderr
+    assert "the sample time of column 't' must be between 1e-06 and 1 s" in res.stderr, res.stderr
+    assert not (tmp_path / "rho.npz").exists()
