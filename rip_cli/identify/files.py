@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Sequence
 
 from rip_cli.artefacts.store import Provenance, load_artefact, load_gains
+from rip_cli.core.compressed import decompressed
 from rip_cli.core.csvtable import expand_log_paths
 from rip_cli.core.defaults import DIFFERENTIATOR, FILTER_CUTOFF_HZ, LOG_OPTIONS
 from rip_cli.core.errors import InputError
@@ -108,15 +109,20 @@ def identify_logs(
         raise InputError("standard input ('-') can be read only once; give the other logs as files")
     provenance = Provenance()
     inputs, segments = [], []
-    seen: dict[str, str] = {}
+    seen: dict[str, tuple[str, bool]] = {}  # content sha256 -> (path, stored plain)
     for path in paths:
         data = read_input_bytes(path, "log")
         entry = provenance.add_file(path, data)
-        if entry["sha256"] in seen:
-            # Pooled twice, the same samples would halve the variance the fit reports.
-            raise InputError(f"log {path} holds the same data as log {seen[entry['sha256']]}; give each experiment once")
-        seen[entry["sha256"]] = path
-        found = read_log(data, f"log {path}", options)
+        # Pooled twice, the same samples would halve the variance the fit reports: the
+        # content compared is the CSV itself, so run.csv and run.csv.gz are one log.
+        plain = decompressed(data, f"log {path}")
+        content = entry["sha256"] if plain is data else sha256_bytes(plain)
+        if content in seen:
+            how = "" if plain is data and seen[content][1] else " once decompressed"
+            raise InputError(f"log {path} holds the same data as log {seen[content][0]}{how}; "
+                             "give each experiment once")
+        seen[content] = (path, plain is data)
+        found = read_log(plain, f"log {path}", options)
         if spec is not None:
             for seg in found:
                 check_log_timing(spec, seg.dt, seg.name)

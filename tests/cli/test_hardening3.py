@@ -188,3 +188,20 @@ def test_a_log_sampled_outside_the_sample_time_range_is_refused(tmp_path, step):
     assert res.exit_code == 1, res.stderr
     assert "the sample time of column 't' must be between 1e-06 and 1 s" in res.stderr, res.stderr
     assert not (tmp_path / "rho.npz").exists()
+
+
+# -- rip identify: the same log twice, one copy compressed -----------------------------------
+
+def test_a_log_and_its_compressed_copy_are_the_same_data(log, tmp_path):
+    import lzma
+
+    plain = tmp_path / "run.csv"
+    plain.write_bytes(log.read_bytes())
+    (tmp_path / "run.csv.gz").write_bytes(gzip.compress(log.read_bytes()))
+    (tmp_path / "copy.csv.xz").write_bytes(lzma.compress(log.read_bytes()))
+    for args in ((plain, tmp_path / "run.csv.gz"), (tmp_path / "run.csv.gz", tmp_path / "copy.csv.xz"), (tmp_path,)):
+        res = run_rip("identify", *args, "-o", tmp_path / "rho.npz")
+        assert res.exit_code == 1, (args, res.stderr)
+        assert "holds the same data as log" in res.stderr and "once decompressed" in res.stderr, res.stderr
+        assert "give each experiment once" in res.stderr
+    assert not (tmp_path / "rho.npz").exists()
