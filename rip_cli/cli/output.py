@@ -267,7 +267,7 @@ def json_default(value: Any):
 #: What makes each command need less memory, for its out-of-memory message.
 MEMORY_ADVICE = {
     "simulate": "simulate a shorter --duration (or several runs with different --seed)",
-    "identify": "fit fewer or shorter logs at once, or a shorter --refine-window",
+    "identify": "fit fewer or shorter logs at once (or split a long one)",
     "linearize": "the model file is too large to be a rip artefact",
     "design": "the linear model file is too large to be a rip artefact",
     "show": "print single values with --get KEY instead of the whole artefact",

@@ -24,8 +24,9 @@ import pandas as pd
 
 from rip_cli.core.compressed import decompressed
 from rip_cli.core.errors import InputError
-from rip_cli.core.inputs import describe_content, env_limit
+from rip_cli.core.inputs import check_memory, describe_content, env_limit
 from rip_cli.core.messages import size_text
+from rip_cli.core.transaction import current_transaction
 
 #: Field separators a logger may use, in the order preferred when several fit.
 DELIMITERS = ("\t", ";", ",")
@@ -56,6 +57,7 @@ def read_csv_bytes(data: bytes, where: str):
     data = decompressed(data, where)
     if not data.strip():
         raise InputError(f"{where}: is empty")
+    check_log_memory(data, where)
     kind = describe_content(data)
     if kind is not None and not kind.startswith("CSV"):
         raise InputError(f"{where}: is {kind}, not a CSV table (arguments swapped?)")
@@ -94,6 +96,34 @@ def read_csv_bytes(data: bytes, where: str):
     frame.attrs["delimiter"] = _DELIMITER_NAMES[sep]
     frame.attrs["header_line"] = content[start][0]
     return frame
+
+
+#: Peak memory of a run per line of CSV log it reads [bytes]: the parse (text, lines, the
+#: frame) and ``rip identify``'s arrays. Measured as peak RSS over a 190 MB start: about
+#: 680 B a line for 0.5 and 0.9 million lines, whether 23 or 45 bytes long, and 1100 B
+#: with ``--refine``; with a margin.
+LOG_BYTES_PER_ROW = 1500
+#: …plus per byte of CSV text: the bytes, the decoded text and the joined body held at once.
+LOG_BYTES_PER_BYTE = 4
+
+
+def check_log_memory(data: bytes, where: str) -> None:
+    """Refuse a log whose parse and fit would not fit in memory, before parsing it.
+
+    The estimate counts the log's rows (its newlines) and bytes, with every log the run
+    has read before it (a run pools its logs), against :func:`check_memory`'s figure;
+    ``RIP_MAX_MEMORY_MB`` overrides the figure (docs/contract.md, Every command).
+    """
+    rows = data.count(b"\n") + (not data.endswith(b"\n"))  # lines, the header too
+    run = current_transaction()
+    before_rows, before_bytes = (run.log_rows, run.log_bytes) if run is not None else (0, 0)
+    needed = LOG_BYTES_PER_ROW * (rows + before_rows) + LOG_BYTES_PER_BYTE * (len(data) + before_bytes)
+    pooled = f", with the {before_rows:,} lines of the logs read before it" if before_rows else ""
+    check_memory(needed, f"{where} ({rows:,} lines, {size_text(len(data))} of CSV{pooled})",
+                 "fit fewer or shorter logs at once, or split this one")
+    if run is not None:
+        run.log_rows += rows
+        run.log_bytes += len(data)
 
 
 def _delimiter(sample: list[str]) -> tuple[str, int]:

@@ -14,6 +14,7 @@ import hashlib
 import io
 import math
 import os
+import resource
 import stat
 import sys
 import zipfile
@@ -184,10 +185,32 @@ VERIFY_BYTES_PER_RECORDED_SAMPLE = 400
 
 
 def available_memory() -> int:
-    """Memory this run may use [bytes]: RIP_MAX_MEMORY_MB if set, else the system's MemAvailable."""
+    """Memory this run may use [bytes]: RIP_MAX_MEMORY_MB if set, else the system's MemAvailable
+    (or what an address-space limit, ``ulimit -v``, leaves this process, if less)."""
     megabytes = env_number("RIP_MAX_MEMORY_MB")
     if megabytes is not None:
         return int(megabytes * 2**20)
+    return min(_system_memory(), _address_space_left())
+
+
+def _address_space_left() -> float:
+    """What an address-space limit (``ulimit -v``, RLIMIT_AS) leaves this process [bytes], or inf."""
+    try:
+        soft, _hard = resource.getrlimit(resource.RLIMIT_AS)
+    except (OSError, ValueError):
+        return math.inf
+    if soft == resource.RLIM_INFINITY or soft <= 0:
+        return math.inf
+    try:
+        with open("/proc/self/status") as handle:
+            used = next(int(line.split()[1]) * 1024 for line in handle if line.startswith("VmSize:"))
+    except (OSError, ValueError, IndexError, StopIteration):
+        used = 0
+    return max(soft - used, 0)
+
+
+def _system_memory() -> int:
+    """The system's MemAvailable [bytes] (else free pages, else 8 GB)."""
     try:
         with open("/proc/meminfo") as handle:
             for line in handle:

@@ -228,6 +228,9 @@ class Transaction:
         #: is standard output too (``-``, ``/dev/stdout``, the file stdout is redirected
         #: to) is then refused, never two documents back to back.
         self.stdout_owner: str | None = None
+        #: Rows and bytes of the CSV logs this run has read, for their memory estimate.
+        self.log_rows = 0
+        self.log_bytes = 0
 
     # -- context --------------------------------------------------------------------
     def __enter__(self) -> "Transaction":

@@ -205,3 +205,39 @@ def test_a_log_and_its_compressed_copy_are_the_same_data(log, tmp_path):
         assert "holds the same data as log" in res.stderr and "once decompressed" in res.stderr, res.stderr
         assert "give each experiment once" in res.stderr
     assert not (tmp_path / "rho.npz").exists()
+
+
+# -- Every command: a log's memory estimated before it is parsed -----------------------------
+
+#: An address-space limit of what the interpreter holds once rip's libraries are loaded,
+#: plus 400 MB: the run has that much room, never the machine's.
+ADDRESS_LIMIT = """
+import os, resource
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import numpy, pandas, scipy.linalg, scipy.optimize  # noqa: F401  (loaded before the limit)
+import rip_cli.cli.app, rip_cli.identify.files  # noqa: F401
+with open("/proc/self/status") as handle:
+    size = next(int(line.split()[1]) * 1024 for line in handle if line.startswith("VmSize:"))
+resource.setrlimit(resource.RLIMIT_AS, (size + 400 * 2**20, resource.RLIM_INFINITY))
+"""
+
+
+def short_rows(n: int) -> bytes:
+    """A log of ``n`` short rows (20-odd bytes each, as a logger of few digits writes)."""
+    return ("t,alpha,beta,v\n" + "".join(f"{0.002 * i:.3f},0.01,3.14,0.5\n" for i in range(n))).encode()
+
+
+@pytest.mark.parametrize("packed", [False, True])
+def test_a_log_too_large_for_memory_is_refused_before_parsing(tmp_path, packed):
+    data = short_rows(1_500_000)
+    log = tmp_path / ("big.csv.gz" if packed else "big.csv")
+    log.write_bytes(gzip.compress(data, 1) if packed else data)
+    res = rip_subprocess("identify", log, "-o", tmp_path / "rho.npz", prelude=ADDRESS_LIMIT,
+                         env={"OPENBLAS_NUM_THREADS": "1"})
+    err = res.stderr.decode()
+    assert res.returncode == 1, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert f"log {log} (1,500,001 lines" in err and "needs about" in err and "RIP_MAX_MEMORY_MB" in err, err
+    assert "--refine-window" not in err
+    assert not (tmp_path / "rho.npz").exists()
