@@ -69,9 +69,14 @@ def read_csv_bytes(data: bytes, where: str):
                if line.strip() and not line.lstrip().startswith("#")]
     if not content:
         raise InputError(f"{where}: holds only comments and blank lines")
+    most = max_columns()
+    _check_line_lengths(content, where, most)
     sep, fields = _delimiter([line for _, line in content[-200:]])
     start = next((i for i, (_, line) in enumerate(content) if len(_fields(line, sep)) == fields), 0)
     header_line = content[start][1]
+    if fields > most:
+        raise InputError(f"{where}: the table has {fields:,} columns (header at line {content[start][0]}), above the "
+                         f"{most:,} a log may have; {COLUMNS_HINT}")
     rows = content[start + 1:]
     units = {}
     if len(rows) >= 2 and fields >= 2 and _is_units_row(rows[0][1], sep) and not _is_units_row(rows[1][1], sep):
@@ -96,6 +101,28 @@ def read_csv_bytes(data: bytes, where: str):
     frame.attrs["delimiter"] = _DELIMITER_NAMES[sep]
     frame.attrs["header_line"] = content[start][0]
     return frame
+
+
+#: Most columns a log may have, and most characters a line of it may hold per column:
+#: bounds checked before the table is split (a line of a million commas would take
+#: minutes and gigabytes to parse); RIP_MAX_COLUMNS raises both.
+DEFAULT_MAX_COLUMNS = 1000
+LINE_CHARS_PER_COLUMN = 100
+COLUMNS_HINT = "RIP_MAX_COLUMNS=N raises the limit"
+
+
+def max_columns() -> int:
+    """The most columns a log may have: RIP_MAX_COLUMNS, else :data:`DEFAULT_MAX_COLUMNS`."""
+    return int(env_limit("RIP_MAX_COLUMNS", DEFAULT_MAX_COLUMNS, "columns"))
+
+
+def _check_line_lengths(content: list[tuple[int, str]], where: str, most: int) -> None:
+    """Refuse a line longer than ``most`` columns can make, before any line is split."""
+    limit = most * LINE_CHARS_PER_COLUMN
+    number, line = max(content, key=lambda item: len(item[1]))
+    if len(line) > limit:
+        raise InputError(f"{where}: line {number} is {len(line):,} characters long, above the {limit:,} a line of "
+                         f"a log may hold ({most:,} columns of {LINE_CHARS_PER_COLUMN}); {COLUMNS_HINT}")
 
 
 #: Peak memory of a run per line of CSV log it reads [bytes]: the parse (text, lines, the

@@ -35,7 +35,6 @@ VARIABLES: dict[str, EnvNumber] = {
     "RIP_MAX_MEMORY_MB": EnvNumber("megabytes", False, 1e9),
     "RIP_MAX_UNPACKED_MB": EnvNumber("megabytes", False, 1e9),
     "RIP_MAX_LOGS_MB": EnvNumber("megabytes", False, 1e9),
-    "RIP_MAX_LOG_ROWS": EnvNumber("rows", True, 1e12),
     "RIP_MAX_COLUMNS": EnvNumber("columns", True, 1e7),
     "RIP_MAX_LOG_FILES": EnvNumber("log files", True, 1e9),
     "RIP_MAX_PLANTS": EnvNumber("plants", True, 2.0**62),

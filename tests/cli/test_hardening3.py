@@ -241,3 +241,36 @@ def test_a_log_too_large_for_memory_is_refused_before_parsing(tmp_path, packed):
     assert f"log {log} (1,500,001 lines" in err and "needs about" in err and "RIP_MAX_MEMORY_MB" in err, err
     assert "--refine-window" not in err
     assert not (tmp_path / "rho.npz").exists()
+
+
+# -- Encoder log: a wide header is bounded before it is parsed -------------------------------
+
+@pytest.mark.parametrize("make, expected", [
+    (lambda: b"t" + b"," * 1_000_000 + b"\n", "line 1 is 1,000,001 characters long"),
+    (lambda: b"," * 10_000_000 + b"\n", "line 1 is 10,000,000 characters long"),
+    (lambda: (",".join(f"c{i}" for i in range(2_000_000)) + "\n").encode(), "characters long"),
+    (lambda: (",".join(f"c{i}" for i in range(1500)) + "\n" + ",".join(["1"] * 1500) + "\n").encode(),
+     "the table has 1,500 columns"),
+])
+@pytest.mark.parametrize("packed", [False, True])
+def test_a_wide_header_is_refused_before_it_is_parsed(tmp_path, make, expected, packed):
+    import lzma
+
+    data = make()
+    log = tmp_path / ("wide.csv.xz" if packed else "wide.csv")
+    log.write_bytes(lzma.compress(data) if packed else data)
+    res = rip_subprocess("identify", log, "-o", tmp_path / "rho.npz", prelude=ADDRESS_LIMIT,
+                         env={"OPENBLAS_NUM_THREADS": "1"}, timeout=120)
+    err = res.stderr.decode()
+    assert res.returncode == 1, err
+    assert len(err.strip().splitlines()) == 1 and expected in err and "RIP_MAX_COLUMNS=N" in err, err
+
+
+def test_rip_max_columns_raises_the_column_bound(tmp_path, monkeypatch):
+    log = tmp_path / "wide.csv"
+    names = ["t", "alpha", "beta", "v"] + [f"extra{i}" for i in range(1200)]
+    log.write_text(",".join(names) + "\n" + ",".join(["1"] * len(names)) + "\n")
+    assert "the table has 1,204 columns" in run_rip("identify", log, "-o", tmp_path / "r.npz").stderr
+    monkeypatch.setenv("RIP_MAX_COLUMNS", "2000")
+    res = run_rip("identify", log, "-o", tmp_path / "r.npz")
+    assert res.exit_code == 1 and "has 1 sample" in res.stderr and "RIP_MAX_COLUMNS" not in res.stderr, res.stderr
