@@ -31,6 +31,7 @@ from rip_cli import __version__
 from rip_cli.core.errors import InputError
 from rip_cli.core.inputs import describe_content, env_limit, read_input_bytes, sha256_bytes
 from rip_cli.core.messages import clip_path, size_text
+from rip_cli.core.options import INPUT_DELAY, SAMPLE_TIME
 from rip_cli.core.transaction import atomic_write
 
 SCHEMAS = ("rip.rho/1", "rip.linear/1", "rip.gains/1")
@@ -213,7 +214,31 @@ def load_artefact(path: str | Path, expect: str | tuple[str, ...]) -> Artefact:
     artefact = Artefact(schema=schema, arrays=arrays, meta=meta, path=str(path), sha256=sha256_bytes(data))
     for key, shape in REQUIRED_ARRAYS[schema].items():
         artefact.array(key, shape)
+    _check_scalars(artefact, where)
     return artefact
+
+
+#: The scalars a later stage relies on, by schema, with the contract's range for each
+#: (docs/contract.md, Every command: a sample time, an input delay); ``True`` where 0
+#: is also taken (a gains artefact's dt = 0: a continuous design).
+_SCALAR_RANGES = {
+    "rip.rho/1": (("delay", INPUT_DELAY, False),),
+    "rip.linear/1": (("dt", SAMPLE_TIME, False), ("delay", INPUT_DELAY, False)),
+    "rip.gains/1": (("dt", SAMPLE_TIME, True), ("checked_dt", SAMPLE_TIME, True), ("delay", INPUT_DELAY, False)),
+}
+
+
+def _check_scalars(artefact: Artefact, where: str) -> None:
+    """Each scalar of :data:`_SCALAR_RANGES` the artefact holds is in its range, named as the
+    artefact's key (never as the command-line option of the same range)."""
+    for key, option, zero in _SCALAR_RANGES.get(artefact.schema, ()):
+        if key not in artefact.arrays:
+            continue
+        value = float(artefact.array(key, ()))
+        if not (option.accepts(value) or (zero and value == 0)):
+            expected = f"0 or {option.expected}" if zero else option.expected
+            raise InputError(f"{where}: '{key}' must be {expected}, got {value:g}; the file is damaged or was "
+                             "not written by rip")
 
 
 #: Largest array an artefact member may hold [bytes], and most members: rip's own

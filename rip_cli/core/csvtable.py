@@ -241,7 +241,13 @@ def numeric_column(
         shown = raw.iloc[row]
         empty = shown is None or (isinstance(shown, str) and not shown.strip()) or (
             isinstance(shown, float) and math.isnan(shown))
-        what = "is empty" if empty else f"holds {str(shown)[:40]!r}"
+        if empty:
+            what = "is empty"
+        elif isinstance(shown, float) and math.isinf(shown):
+            # The parser reads a number past the float range (1e400, a million digits) as inf.
+            what = "holds a number beyond the float range (±1.8e308), or an infinity"
+        else:
+            what = f"holds {str(shown)[:40]!r}"
         raise InputError(
             f"{where}: column '{column}', row {row_label(frame, (rows.start or 0) + row)} {what}; "
             "expected a finite number"

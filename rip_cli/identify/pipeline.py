@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import numbers
 
 import numpy as np
 
@@ -68,8 +69,8 @@ class IdentifySettings:
 
     Each field is the option of the same name (``refine_window`` is ``--refine-window``)
     and holds its default. The fields are checked once, when the settings are made: a bad
-    one raises :class:`~rip_cli.core.errors.InputError` naming its option. (``refine_loss``
-    and ``refine_max_nfev`` are the refinement's, checked when it runs.)
+    one raises :class:`~rip_cli.core.errors.InputError` naming its option. (``refine_loss`` is
+    the refinement's, checked when it runs.)
 
     Attributes
     ----------
@@ -123,6 +124,10 @@ class IdentifySettings:
         # Seconds as floats, as the refinement and the validation record them.
         object.__setattr__(self, "refine_window", check_window(self.refine_window, "--refine-window"))
         object.__setattr__(self, "validate_window", check_window(self.validate_window, "--validate-window"))
+        nfev = self.refine_max_nfev
+        if isinstance(nfev, bool) or not isinstance(nfev, numbers.Integral) or nfev < 1:
+            # Named here, as the option: the refinement itself would call it max_nfev.
+            raise InputError(f"--refine-max-nfev must be a whole number of evaluations >= 1, got {nfev!r}")
         if self.differentiator not in DIFFERENTIATORS:
             make_differentiator(self.differentiator)  # the error naming the choices
         # The identifier's own checks, on what it will be given.

@@ -197,6 +197,12 @@ def consistency_problems(rho) -> list[str]:
         # beta read pi off flips sin(beta) and cos(beta): rho2 and rho7 change sign together.
         problems.append(f"rho2 = {r[1]:.4g} and rho7 = {r[6]:.4g} are both negative: the pendulum angle is "
                         "zeroed hanging down, not upright (beta = 0 upright)")
+    elif abs(r[1]) < np.finfo(float).tiny:
+        # Zero (or below the normal floats) is no sign flip: the coupling vanished.
+        problems.append(
+            f"rho2 = {r[1]:.4g} is not positive: the pendulum does not couple to the arm (rho2 = m1 L0 l1 / "
+            "(J1 + m1 l1^2) is zero: a mass or a length of zero, or too small to compute with)"
+        )
     elif not r[1] > 0:
         problems.append(
             f"rho2 = {r[1]:.4g} is not positive: the pendulum angle counts the other way round "

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -313,6 +314,10 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
                 continue
             if key in _POSITIVE and not value > 0:
                 problems.add(f"'plant.{key}' must be positive, got {value:g}")
+            elif key in _POSITIVE and value < sys.float_info.min:
+                # A subnormal float: its products underflow to 0 in the model (9-8).
+                problems.add(f"'plant.{key}' = {value:g} [{PLANT_UNITS[key]}] is too small to compute with "
+                             f"(below {sys.float_info.min:.3g})")
             elif key in _NON_NEGATIVE and value < 0:
                 problems.add(f"'plant.{key}' must be zero or positive, got {value:g}")
             else:

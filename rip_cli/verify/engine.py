@@ -240,9 +240,14 @@ def guard_memory(rig: Rig, duration: float, monte_carlo: int, n_x0: int, chunk_s
     monte_carlo = options.MONTE_CARLO.check(monte_carlo)
     n = n_samples(duration, rig.require("sensors", "verify").sample_time)
     runs = (min(monte_carlo, chunk_size) + 1) * n_x0 + 64
-    check_memory(runs * VERIFY_BYTES_PER_RUN + n * n_x0 * VERIFY_BYTES_PER_RECORDED_SAMPLE,
-                f"--monte-carlo {monte_carlo} with {n_x0} initial states ({runs} runs of {n} samples)",
-                "give a smaller --chunk-size, or verify fewer plants per run")
+    if monte_carlo == 0:
+        # No plant is drawn: the initial states and the duration are what take the memory.
+        what, advice = (f"{n_x0} initial states (--x0) of {n} samples each",
+                        "give fewer --x0 states or a shorter --duration")
+    else:
+        what, advice = (f"--monte-carlo {monte_carlo} with {n_x0} initial states ({runs} runs of {n} samples)",
+                        "give a smaller --chunk-size, or verify fewer plants per run")
+    check_memory(runs * VERIFY_BYTES_PER_RUN + n * n_x0 * VERIFY_BYTES_PER_RECORDED_SAMPLE, what, advice)
 
 
 # --------------------------------------------------------------------------------------

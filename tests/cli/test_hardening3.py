@@ -274,3 +274,74 @@ def test_rip_max_columns_raises_the_column_bound(tmp_path, monkeypatch):
     monkeypatch.setenv("RIP_MAX_COLUMNS", "2000")
     res = run_rip("identify", log, "-o", tmp_path / "r.npz")
     assert res.exit_code == 1 and "has 1 sample" in res.stderr and "RIP_MAX_COLUMNS" not in res.stderr, res.stderr
+
+
+# -- The smaller ones: each message names what is wrong --------------------------------------
+
+def rewritten(source: Path, target: Path, **changes) -> Path:
+    """``source`` (an artefact) with arrays replaced: what a damaged or forged file holds."""
+    import numpy as np
+
+    with np.load(source, allow_pickle=False) as npz:
+        arrays = {key: npz[key] for key in npz.files}
+    arrays.update({key: np.array(value) for key, value in changes.items()})
+    with open(target, "wb") as handle:
+        np.savez(handle, **arrays)
+    return target
+
+
+def test_a_gains_artefact_with_a_negative_delay_is_refused(chain, tmp_path):
+    gains = rewritten(chain / "gains.npz", tmp_path / "g.npz", delay=-5.0)
+    res = run_rip("verify", gains, "--rig", QUBE, *SHORT, "--monte-carlo", "0")
+    assert res.exit_code == 1, res.stderr
+    assert f"artefact {gains}: 'delay' must be a number of samples from 0 to 100, got -5" in res.stderr
+
+
+def test_a_linear_artefact_sampled_at_1e300_s_names_its_dt_not_the_option(chain, tmp_path):
+    linear = rewritten(chain / "linear.npz", tmp_path / "l.npz", dt=1e300)
+    res = run_rip("design", linear, "-o", tmp_path / "g.npz")
+    assert res.exit_code == 1, res.stderr
+    assert f"artefact {linear}: 'dt' must be between 1e-06 and 1 s, got 1e+300" in res.stderr
+    assert "--dt" not in res.stderr
+
+
+def test_refine_max_nfev_zero_names_the_option(log, tmp_path):
+    res = run_rip("identify", log, "-o", tmp_path / "rho.npz", "--refine", "--refine-max-nfev", "0")
+    assert res.exit_code == 1 and "--refine-max-nfev must be a whole number" in res.stderr, res.stderr
+    assert "max_nfev must" not in res.stderr.replace("--refine-max-nfev must", "")
+
+
+def test_a_cell_beyond_the_float_range_is_not_reported_as_inf(tmp_path):
+    log = tmp_path / "huge.csv"
+    log.write_text("t,alpha,beta,v\n" + "".join(f"{0.002 * i:.3f},0.01,3.14,{'9' * 400 if i == 50 else '0.5'}\n"
+                                                 for i in range(100)))
+    res = run_rip("identify", log, "-o", tmp_path / "rho.npz")
+    assert res.exit_code == 1 and "column 'v', row 52 holds a number beyond the float range" in res.stderr, res.stderr
+    assert "'inf'" not in res.stderr
+
+
+def test_many_initial_states_without_monte_carlo_get_advice_about_the_states(chain, monkeypatch):
+    monkeypatch.setenv("RIP_MAX_MEMORY_MB", "20")
+    x0 = [arg for _ in range(10_000) for arg in ("--x0", "0,0.01,0,0")]
+    res = run_rip("verify", chain / "gains.npz", "--rig", QUBE, "--monte-carlo", "0", *x0)
+    assert res.exit_code == 1 and "10000 initial states (--x0)" in res.stderr, res.stderr
+    assert "fewer --x0 states" in res.stderr and "--chunk-size" not in res.stderr
+
+
+def test_a_subnormal_pendulum_mass_is_not_an_encoder_counting_the_other_way(tmp_path):
+    import re
+
+    rig = tmp_path / "tiny.yaml"
+    rig.write_text(re.sub(r"(?m)^(\s*)m1:.*$", r"\1m1: 5.0e-324", QUBE.read_text()))
+    res = run_rip("linearize", rig, "-o", tmp_path / "l.npz")
+    assert res.exit_code == 1, res.stderr
+    assert "'plant.m1' = 4.94066e-324 [kg] is too small to compute with" in res.stderr, res.stderr
+    assert "counts the other way" not in res.stderr
+
+
+def test_a_vanishing_rho2_is_named_as_such():
+    from rip_cli.plant.model import consistency_problems
+
+    problems = " ".join(consistency_problems([1.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0]))
+    assert "does not couple to the arm" in problems and "counts the other way" not in problems
+    assert "counts the other way" in " ".join(consistency_problems([1.0, -0.1, 0.0, 1.0, 1.0, 1.0, 1.0]))
