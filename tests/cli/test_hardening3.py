@@ -11,7 +11,6 @@ messages that named the wrong thing.
 from __future__ import annotations
 
 import gzip
-import json
 import os
 import subprocess
 import sys
