@@ -344,3 +344,39 @@ def test_a_vanishing_rho2_is_named_as_such():
     problems = " ".join(consistency_problems([1.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0]))
     assert "does not couple to the arm" in problems and "counts the other way" not in problems
     assert "counts the other way" in " ".join(consistency_problems([1.0, -0.1, 0.0, 1.0, 1.0, 1.0, 1.0]))
+
+
+#: SIGTERM just after the K-th call of os.H1_FUNC (fsync: a temporary file written; link:
+#: a previous file kept, inside the renames).
+INTERRUPT_CALL = """
+import os, signal
+_name, _at, _count = os.environ["H1_FUNC"], int(os.environ["H1_AT"]), [0]
+_real = getattr(os, _name)
+def _call(*args, **kwargs):
+    done = _real(*args, **kwargs)
+    _count[0] += 1
+    if _count[0] == _at:
+        os.kill(os.getpid(), signal.SIGTERM)
+    return done
+setattr(os, _name, _call)
+"""
+
+
+@pytest.mark.parametrize("func, at, outcome", [("fsync", 1, "old"), ("fsync", 2, "old"), ("link", 1, "new"),
+                                               ("link", 2, "new")])
+def test_a_signal_at_other_points_of_the_commit_loses_no_output(chain, tmp_path, func, at, outcome):
+    report, plot = tmp_path / "r.json", tmp_path / "p.png"
+    report.write_bytes(b"old report")
+    plot.write_bytes(b"old plot")
+    res = rip_subprocess("verify", chain / "gains.npz", "--rig", QUBE, *SHORT, "--monte-carlo", "0",
+                         "--report", report, "--plot", plot, "-q", prelude=INTERRUPT_CALL,
+                         env={"H1_FUNC": func, "H1_AT": str(at)})
+    err = res.stderr.decode()
+    assert res.returncode == 130 and "Traceback" not in err, err
+    if outcome == "old":
+        assert report.read_bytes() == b"old report" and plot.read_bytes() == b"old plot"
+        assert "no output written" in err
+    else:
+        assert report.read_bytes().startswith(b"{") and plot.read_bytes().startswith(b"\x89PNG")
+        assert "after its outputs were written" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.png", "r.json"]
