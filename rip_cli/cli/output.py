@@ -25,6 +25,7 @@ from typing import Any, Callable, Optional
 
 import typer
 
+from rip_cli.core.environment import check_environment, env_flag
 from rip_cli.core.errors import InputError, RipError
 from rip_cli.core.transaction import Transaction, current_transaction
 
@@ -141,6 +142,9 @@ class Output:
         if json_mode and data_on_stdout:
 
             raise InputError("--json and '-o -' both want standard output; choose one")
+        run = current_transaction()
+        if run is not None and json_mode:
+            run.stdout_owner = "--json"  # an output that is standard output is then refused
         self.json_mode = json_mode
         self.quiet = quiet
         self.data_on_stdout = data_on_stdout
@@ -263,7 +267,7 @@ def json_default(value: Any):
 #: What makes each command need less memory, for its out-of-memory message.
 MEMORY_ADVICE = {
     "simulate": "simulate a shorter --duration (or several runs with different --seed)",
-    "identify": "fit fewer or shorter logs at once, or a shorter --refine-window",
+    "identify": "fit fewer or shorter logs at once (or split a long one)",
     "linearize": "the model file is too large to be a rip artefact",
     "design": "the linear model file is too large to be a rip artefact",
     "show": "print single values with --get KEY instead of the whole artefact",
@@ -273,8 +277,8 @@ MEMORY_ADVICE = {
               "--verify verify.json), and fewer or shorter --log/--validate logs",
 }
 
-STRICT_HELP = "Fail (exit 1, nothing written) on any warning."
-MAX_INPUT_HELP = "Largest input file rip reads (MB, default 512)."
+STRICT_HELP = "Fail (exit 1, nothing written) on any warning (or RIP_STRICT=1)."
+MAX_INPUT_HELP = "Largest input file rip reads (MB, default 512; or RIP_MAX_INPUT_MB=N)."
 
 
 def run(body: Callable) -> Callable:
@@ -297,6 +301,10 @@ def run(body: Callable) -> Callable:
             except ValueError:  # not the main thread: no handler to install
                 pass
         try:
+            # RIP_STRICT=1 is --strict, read by the one parser of RIP_* variables (a bad
+            # value is exit 1 naming it, not click's usage error).
+            check_environment()
+            strict = strict or env_flag("RIP_STRICT")
             transaction = Transaction(strict=strict, max_input_mb=max_input_mb)
             transaction.result = None
             with transaction:
@@ -326,15 +334,16 @@ def run(body: Callable) -> Callable:
                     where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
                     raise InputError(f"{where}{exc.strerror or exc}") from None
                 _print_pending(transaction)
-                transaction.commit()
                 if transaction.result is not None:
+                    # Printed before the commit (docs/contract.md, Outputs): a stdout that
+                    # cannot take it (> /dev/full, a closed pipe) fails the run with nothing
+                    # written, so exit 1 keeps meaning "no output file was replaced".
                     result, transaction.result = transaction.result, None
                     try:
                         _print_json(result, transaction.warnings)
                     except OutputStreamError as exc:
-                        done = transaction.written
-                        written = f" ({', '.join(done)} written all the same)" if done else ""
-                        raise RipError(f"{exc}: the JSON result could not be printed{written}") from None
+                        raise RipError(f"{exc}: the JSON result could not be printed; no output was written") from None
+                transaction.commit()
                 if code:
                     raise typer.Exit(code)
         except RipError as exc:
@@ -365,10 +374,9 @@ def run(body: Callable) -> Callable:
     signature = inspect.signature(body)
     extra = [
         inspect.Parameter("strict", inspect.Parameter.KEYWORD_ONLY, annotation=bool,
-                          default=typer.Option(False, "--strict", envvar="RIP_STRICT", help=STRICT_HELP)),
+                          default=typer.Option(False, "--strict", help=STRICT_HELP)),
         inspect.Parameter("max_input_mb", inspect.Parameter.KEYWORD_ONLY, annotation=Optional[float],
-                          default=typer.Option(None, "--max-input-mb", metavar="MB", envvar="RIP_MAX_INPUT_MB",
-                                               help=MAX_INPUT_HELP)),
+                          default=typer.Option(None, "--max-input-mb", metavar="MB", help=MAX_INPUT_HELP)),
     ]
     wrapper.__signature__ = signature.replace(  # type: ignore[attr-defined]  # typer reads it
         parameters=[*signature.parameters.values(), *extra])

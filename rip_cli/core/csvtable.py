@@ -24,8 +24,9 @@ import pandas as pd
 
 from rip_cli.core.compressed import decompressed
 from rip_cli.core.errors import InputError
-from rip_cli.core.inputs import describe_content, env_limit
+from rip_cli.core.inputs import check_memory, describe_content, env_limit
 from rip_cli.core.messages import size_text
+from rip_cli.core.transaction import current_transaction
 
 #: Field separators a logger may use, in the order preferred when several fit.
 DELIMITERS = ("\t", ";", ",")
@@ -56,6 +57,7 @@ def read_csv_bytes(data: bytes, where: str):
     data = decompressed(data, where)
     if not data.strip():
         raise InputError(f"{where}: is empty")
+    check_log_memory(data, where)
     kind = describe_content(data)
     if kind is not None and not kind.startswith("CSV"):
         raise InputError(f"{where}: is {kind}, not a CSV table (arguments swapped?)")
@@ -67,9 +69,14 @@ def read_csv_bytes(data: bytes, where: str):
                if line.strip() and not line.lstrip().startswith("#")]
     if not content:
         raise InputError(f"{where}: holds only comments and blank lines")
+    most = max_columns()
+    _check_line_lengths(content, where, most)
     sep, fields = _delimiter([line for _, line in content[-200:]])
     start = next((i for i, (_, line) in enumerate(content) if len(_fields(line, sep)) == fields), 0)
     header_line = content[start][1]
+    if fields > most:
+        raise InputError(f"{where}: the table has {fields:,} columns (header at line {content[start][0]}), above the "
+                         f"{most:,} a log may have; {COLUMNS_HINT}")
     rows = content[start + 1:]
     units = {}
     if len(rows) >= 2 and fields >= 2 and _is_units_row(rows[0][1], sep) and not _is_units_row(rows[1][1], sep):
@@ -94,6 +101,56 @@ def read_csv_bytes(data: bytes, where: str):
     frame.attrs["delimiter"] = _DELIMITER_NAMES[sep]
     frame.attrs["header_line"] = content[start][0]
     return frame
+
+
+#: Most columns a log may have, and most characters a line of it may hold per column:
+#: bounds checked before the table is split (a line of a million commas would take
+#: minutes and gigabytes to parse); RIP_MAX_COLUMNS raises both.
+DEFAULT_MAX_COLUMNS = 1000
+LINE_CHARS_PER_COLUMN = 100
+COLUMNS_HINT = "RIP_MAX_COLUMNS=N raises the limit"
+
+
+def max_columns() -> int:
+    """The most columns a log may have: RIP_MAX_COLUMNS, else :data:`DEFAULT_MAX_COLUMNS`."""
+    return int(env_limit("RIP_MAX_COLUMNS", DEFAULT_MAX_COLUMNS, "columns"))
+
+
+def _check_line_lengths(content: list[tuple[int, str]], where: str, most: int) -> None:
+    """Refuse a line longer than ``most`` columns can make, before any line is split."""
+    limit = most * LINE_CHARS_PER_COLUMN
+    number, line = max(content, key=lambda item: len(item[1]))
+    if len(line) > limit:
+        raise InputError(f"{where}: line {number} is {len(line):,} characters long, above the {limit:,} a line of "
+                         f"a log may hold ({most:,} columns of {LINE_CHARS_PER_COLUMN}); {COLUMNS_HINT}")
+
+
+#: Peak memory of a run per line of CSV log it reads [bytes]: the parse (text, lines, the
+#: frame) and ``rip identify``'s arrays. Measured as peak RSS over a 190 MB start: about
+#: 680 B a line for 0.5 and 0.9 million lines, whether 23 or 45 bytes long, and 1100 B
+#: with ``--refine``; with a margin.
+LOG_BYTES_PER_ROW = 1500
+#: …plus per byte of CSV text: the bytes, the decoded text and the joined body held at once.
+LOG_BYTES_PER_BYTE = 4
+
+
+def check_log_memory(data: bytes, where: str) -> None:
+    """Refuse a log whose parse and fit would not fit in memory, before parsing it.
+
+    The estimate counts the log's rows (its newlines) and bytes, with every log the run
+    has read before it (a run pools its logs), against :func:`check_memory`'s figure;
+    ``RIP_MAX_MEMORY_MB`` overrides the figure (docs/contract.md, Every command).
+    """
+    rows = data.count(b"\n") + (not data.endswith(b"\n"))  # lines, the header too
+    run = current_transaction()
+    before_rows, before_bytes = (run.log_rows, run.log_bytes) if run is not None else (0, 0)
+    needed = LOG_BYTES_PER_ROW * (rows + before_rows) + LOG_BYTES_PER_BYTE * (len(data) + before_bytes)
+    pooled = f", with the {before_rows:,} lines of the logs read before it" if before_rows else ""
+    check_memory(needed, f"{where} ({rows:,} lines, {size_text(len(data))} of CSV{pooled})",
+                 "fit fewer or shorter logs at once, or split this one")
+    if run is not None:
+        run.log_rows += rows
+        run.log_bytes += len(data)
 
 
 def _delimiter(sample: list[str]) -> tuple[str, int]:
@@ -181,7 +238,13 @@ def numeric_column(
         shown = raw.iloc[row]
         empty = shown is None or (isinstance(shown, str) and not shown.strip()) or (
             isinstance(shown, float) and math.isnan(shown))
-        what = "is empty" if empty else f"holds {str(shown)[:40]!r}"
+        if empty:
+            what = "is empty"
+        elif isinstance(shown, float) and math.isinf(shown):
+            # The parser reads a number past the float range (1e400, a million digits) as inf.
+            what = "holds a number beyond the float range (±1.8e308), or an infinity"
+        else:
+            what = f"holds {str(shown)[:40]!r}"
         raise InputError(
             f"{where}: column '{column}', row {row_label(frame, (rows.start or 0) + row)} {what}; "
             "expected a finite number"

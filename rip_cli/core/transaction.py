@@ -54,6 +54,35 @@ def _as_bytes(data) -> bytes:
 
 
 
+#: The signals a run turns into an interruption (cli.output.run), held while files are
+#: renamed and put back.
+_HELD = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """SIGINT, SIGTERM and SIGHUP noted, not acted on, inside the block; the first one is
+    raised again (to the handler it would have met) when the block ends.
+
+    A handler that records, not ``pthread_sigmask``: a signal sent to the process goes to
+    any thread that does not block it (NumPy's BLAS threads), whose C handler would still
+    run the main thread's Python handler mid-rename. Outside the main thread, where no
+    handler can be installed, the block runs unprotected.
+    """
+    caught: list[int] = []
+    previous = {}
+    for signum in _HELD:
+        try:
+            previous[signum] = signal.signal(signum, lambda number, frame: caught.append(number))
+        except (ValueError, OSError):  # not the main thread
+            break
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        if caught:
+            signal.raise_signal(caught[0])
 _CURRENT: contextvars.ContextVar["Transaction | None"] = contextvars.ContextVar("rip_transaction", default=None)
 #: Longest path the kernel takes, and longest file name (when the file system says nothing).
 PATH_MAX = 4096
@@ -145,6 +174,19 @@ def _is_symlink(path: Path, where: str) -> bool:
         raise InputError(f"{where}: cannot be written ({os_error_text(exc)})") from None
 
 
+def _is_stdout(path: Path) -> bool:
+    """Whether ``path`` is the file standard output (descriptor 1) writes to: same device and inode."""
+    try:
+        out = os.fstat(1)
+        st = os.stat(path)
+        null = os.stat(os.devnull)
+    except OSError:
+        return False
+    same = (st.st_dev, st.st_ino) == (out.st_dev, out.st_ino)
+    # /dev/null takes any number of writers: `--plot /dev/null --json > /dev/null` is fine.
+    return same and (st.st_dev, st.st_ino) != (null.st_dev, null.st_ino)
+
+
 def _name_max(directory: Path) -> int:
     try:
         return int(os.pathconf(directory if str(directory) else ".", "PC_NAME_MAX"))
@@ -185,6 +227,13 @@ class Transaction:
         #: Every output is in place (the last rename done), and their paths.
         self.committed = False
         self.written: list[str] = []
+        #: The option that prints to standard output (``--json``), if any: an output that
+        #: is standard output too (``-``, ``/dev/stdout``, the file stdout is redirected
+        #: to) is then refused, never two documents back to back.
+        self.stdout_owner: str | None = None
+        #: Rows and bytes of the CSV logs this run has read, for their memory estimate.
+        self.log_rows = 0
+        self.log_bytes = 0
 
     # -- context --------------------------------------------------------------------
     def __enter__(self) -> "Transaction":
@@ -203,6 +252,9 @@ class Transaction:
         target = resolve_output(path, option)
         key = ("stdout",) if target.how == "stdout" else _identity(cast(Path, target.path))
         shown = clip_path(path)
+        if self.stdout_owner is not None and (target.how == "stdout" or _is_stdout(cast(Path, target.path))):
+            raise InputError(f"{option} {shown}: is standard output, which {self.stdout_owner} prints to; "
+                             f"give {option} a file, or drop {self.stdout_owner}")
         if key in self._claims and target.how != "in_place":
             raise InputError(f"{option} {shown}: is also the run's {self._claims[key]}; give each output its own file")
         for item in inputs:
@@ -244,12 +296,14 @@ class Transaction:
 
         Temporary files first, then the in-place outputs (devices, FIFOs, standard
         output), then the renames. Before each rename the previous file is kept (a hard
-        link, else a copy); a failure or a signal before the last rename puts every
-        file already replaced back, and the message says what happened.
+        link, else a copy) and the rename recorded; a failure before the last rename puts
+        every file already replaced back, and the message says what happened. SIGINT,
+        SIGTERM and SIGHUP are held during the renames: one that arrives then interrupts
+        the run once every output is new, so no signal at any point loses a file.
         """
         staged, self._staged = self._staged, []
         renames, replaced, written = [], [], []
-        current, partly = None, False
+        current, partly, done = None, False, False
         try:
             targets = [(path, resolve_output(path), data) for path, data in staged]
             for _current, target, data in targets:
@@ -265,15 +319,24 @@ class Transaction:
                         handle.write(data)
                     written.append(clip_path(current))
             partly = False
-            for tmp_name, final in renames:
-                current = final
-                backup = self._keep_previous(final)
-                os.replace(tmp_name, final)
-                self._temps.remove(tmp_name)
-                replaced.append((final, backup))
-            self.committed = True
-            self.written += [str(path) for path, _ in staged]
+            # Signals wait while the files are renamed: one that arrives meanwhile is taken
+            # once every output is new (exit 130, "after its outputs were written"). Each
+            # rename is also recorded *before* it is made, so any failure between the rename
+            # and the next line still finds the previous file to put back.
+            with _signals_held():
+                for tmp_name, final in renames:
+                    current = final
+                    backup = self._keep_previous(final)
+                    replaced.append((final, backup, tmp_name))
+                    os.replace(tmp_name, final)
+                    self._temps.remove(tmp_name)
+                self.committed = done = True
+                self.written += [str(path) for path, _ in staged]
         except BaseException as exc:
+            if done:
+                raise  # a signal held during the renames: every output is new, none to put back
+            # A rename recorded but not made left its temporary file where it was.
+            replaced = [entry for entry in replaced if not os.path.lexists(entry[2])]
             restored = self._roll_back(replaced)
             if isinstance(exc, InputError) or not isinstance(exc, (OSError, ValueError)):
                 raise  # a temporary file refused (nothing replaced yet), or Ctrl-C, SIGTERM, SIGHUP
@@ -303,10 +366,8 @@ class Transaction:
     def _roll_back(self, replaced: list) -> list[str]:
         """Put back every file already replaced (signals held meanwhile); the ones that could not be."""
         failed = []
-        held = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
-        previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
-        try:
-            for final, keep in reversed(replaced):
+        with _signals_held():
+            for final, keep, _tmp in reversed(replaced):
                 try:
                     if keep is None:
                         os.unlink(final)
@@ -315,8 +376,6 @@ class Transaction:
                         self._temps.remove(keep)
                 except OSError as exc:
                     failed.append(f"{clip_path(final)} ({os_error_text(exc)})")
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
         return failed
 
     def commit_one(self, path: str | Path, data: bytes) -> None:

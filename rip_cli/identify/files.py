@@ -14,10 +14,11 @@ from pathlib import Path
 from typing import Sequence, cast
 
 from rip_cli.artefacts.store import Provenance, load_gains
+from rip_cli.core.compressed import decompressed
 from rip_cli.core.csvtable import expand_log_paths
 from rip_cli.core.defaults import DIFFERENTIATOR, FILTER_CUTOFF_HZ, LOG_OPTIONS
 from rip_cli.core.errors import InputError
-from rip_cli.core.inputs import read_input_bytes
+from rip_cli.core.inputs import read_input_bytes, sha256_bytes
 from rip_cli.identify.advice import shell_glob_advice
 from rip_cli.identify.differentiate import DIFFERENTIATORS, make_differentiator
 from rip_cli.identify.holdout import HoldOut, split_held_out
@@ -121,15 +122,20 @@ def identify_logs(
         raise InputError("standard input ('-') can be read only once; give the other logs as files")
     provenance = Provenance()
     inputs, segments, experiments = [], [], []
-    seen: dict[str, str] = {}
+    seen: dict[str, tuple[str, bool]] = {}  # content sha256 -> (path, stored plain)
     for path in paths:
         data = read_input_bytes(path, "log")
         entry = provenance.add_file(path, data)
-        if entry["sha256"] in seen:
-            # Pooled twice, the same samples would halve the variance the fit reports.
-            raise InputError(f"log {path} holds the same data as log {seen[entry['sha256']]}; give each experiment once")
-        seen[entry["sha256"]] = path
-        found = read_log(data, f"log {path}", options)
+        # Pooled twice, the same samples would halve the variance the fit reports: the
+        # content compared is the CSV itself, so run.csv and run.csv.gz are one log.
+        plain = decompressed(data, f"log {path}")
+        content = entry["sha256"] if plain is data else sha256_bytes(plain)
+        if content in seen:
+            how = "" if plain is data and seen[content][1] else " once decompressed"
+            raise InputError(f"log {path} holds the same data as log {seen[content][0]}{how}; "
+                             "give each experiment once")
+        seen[content] = (path, plain is data)
+        found = read_log(plain, f"log {path}", options)
         if spec is not None:
             for seg in found:
                 check_log_timing(spec, seg.dt, seg.name)
@@ -149,9 +155,9 @@ def identify_logs(
         if not validate:
             raise InputError("--validate-controller is the controller of --validate logs: give them")
         other = load_controller(validate_controller)
-        plain = {name: LOG_OPTIONS[name] for name in ("alpha_sign", "beta_sign", "beta_offset", "v_sign")}
-        validation_options = controller_log_options(dataclasses.replace(options, columns=(), **plain), other)
-        for name in plain:
+        frame = {name: LOG_OPTIONS[name] for name in ("alpha_sign", "beta_sign", "beta_offset", "v_sign")}
+        validation_options = controller_log_options(dataclasses.replace(options, columns=(), **frame), other)
+        for name in frame:
             if not math.isclose(getattr(validation_options, name), getattr(options, name), abs_tol=1e-12):
                 raise InputError(f"controller files {controller} and {validate_controller} read the angles "
                                  f"differently (angles.{name}): the same rig's logs map to rip's angles one way")
