@@ -133,7 +133,7 @@ def feedback_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
     for about in REFERENCES:
         try:
             trial = LeastSquaresIdentifier(**{**ls.get_params(), "estimate_feedback": True, "feedback_about": about,
-                                              "fit_beta_offset": False}).fit(segments)
+                                              "fit_beta_offset": False}).fit(segments, covariance=False)
         except (InputError, EstimationError, np.linalg.LinAlgError, ValueError):
             continue
         if best is None or trial.r2_["F"] > best.r2_["F"]:
@@ -248,7 +248,7 @@ def estimate_law_pole(segments, law, make) -> LinearLaw:
                 total += float(np.sum((u - seg.v[head:])[free] ** 2))
             return total
         try:
-            fitted = make().fit([with_voltage(seg, trial.commanded(seg)) for seg in subset])
+            fitted = make().fit([with_voltage(seg, trial.commanded(seg)) for seg in subset], covariance=False)
         except (InputError, EstimationError):
             return math.inf
         return 1.0 - fitted.r2_["F"]

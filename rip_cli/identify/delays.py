@@ -69,7 +69,9 @@ TRIAL_SEGMENTS = 24
 def trial_unexplained(segments, ls: LeastSquaresIdentifier, **change) -> float:
     """``1 - R²`` of the arm equation refitted with ``ls``'s settings changed, one pass."""
     try:
-        trial = LeastSquaresIdentifier(**{**ls.get_params(), "fit_beta_offset": False, **change}).fit(segments)
+        # Only R² is read: no covariance (LeastSquaresIdentifier.fit's trial fit).
+        trial = LeastSquaresIdentifier(**{**ls.get_params(), "fit_beta_offset": False, **change}).fit(
+            segments, covariance=False)
     except (InputError, EstimationError):
         return math.inf
     return 1.0 - trial.r2_["F"]

@@ -329,13 +329,19 @@ class LeastSquaresIdentifier(Estimator):
                 )
         return segments
 
-    def fit(self, segments, instruments=None, cache: dict | None = None) -> "LeastSquaresIdentifier":
+    def fit(self, segments, instruments=None, cache: dict | None = None,
+            covariance: bool = True) -> "LeastSquaresIdentifier":
         """Estimate rho from segments (``rip_cli.identify.logs.Segment``), pooled.
 
         ``instruments`` (segments aligned one to one with ``segments``, the same lengths)
         make both regressions instrumental-variable ones: the instruments' regressors,
         formed the same way, stand in for the data's in the normal equations (see
         :mod:`rip_cli.identify.instruments`). ``cache`` keeps the data's derivatives between fits.
+        ``covariance=False`` makes a trial fit, for callers that read only the estimates and
+        the fit (``rho_``, ``r2_``, ``rms_``, ``cond_``, ``consistent_``, the feedback's gains):
+        no HAC covariance is computed, so ``rho_cov_``, ``std_``, ``ci95_``,
+        ``beta_offset_std_`` and the feedback's ``cov`` are None, and the warnings hold only
+        the data's and the offset's (the fit's own advice reads the standard errors).
 
         Raises
         ------
@@ -413,20 +419,22 @@ class LeastSquaresIdentifier(Estimator):
 
         # The filtered residuals decorrelate over a few 1 / cutoff: the same time at any rate.
         lags = [int(math.ceil(HAC_LAG_PERIODS / (self.cutoff_hz * seg.dt))) for seg in used]
-        bounds = np.cumsum([0] + [len(block) for block in blocks])
-        if instruments is None:
-            ZG, ZH = G, H
-        scores = [
-            np.concatenate([ZG[i:j] * e1[i:j, None], ZH[i:j] * e2[i:j, None]], axis=1)
-            for i, j in zip(bounds[:-1], bounds[1:])
-        ]
-        S = hac_covariance(scores, lags)
-        J = A2 @ (ZH.T @ Phi)  # d b / d (rho2, rho3)
-        T = np.zeros((p1 + p2, p1 + p2))
-        T[:p1, :p1] = A1
-        T[p1:, :p1] = J @ A1[:2, :]
-        T[p1:, p1:] = A2
-        cov_theta = T @ S @ T.T
+        cov_theta = None
+        if covariance:
+            bounds = np.cumsum([0] + [len(block) for block in blocks])
+            if instruments is None:
+                ZG, ZH = G, H
+            scores = [
+                np.concatenate([ZG[i:j] * e1[i:j, None], ZH[i:j] * e2[i:j, None]], axis=1)
+                for i, j in zip(bounds[:-1], bounds[1:])
+            ]
+            S = hac_covariance(scores, lags)
+            J = A2 @ (ZH.T @ Phi)  # d b / d (rho2, rho3)
+            T = np.zeros((p1 + p2, p1 + p2))
+            T[:p1, :p1] = A1
+            T[p1:, :p1] = J @ A1[:2, :]
+            T[p1:, p1:] = A2
+            cov_theta = T @ S @ T.T
         theta = np.concatenate([a, b])
 
         # rho (7,) as a linear map M of theta = (a, b); rho4 is the identifiable arm
@@ -437,16 +445,18 @@ class LeastSquaresIdentifier(Estimator):
         if mode == "estimated":
             M[3, p1 + 5] = 1.0
         self.rho_ = M @ theta
-        self.rho_cov_ = M @ cov_theta @ M.T
-        self.std_ = np.sqrt(np.clip(np.diag(self.rho_cov_), 0.0, None))
-        self.ci95_ = np.stack([self.rho_ - Z95 * self.std_, self.rho_ + Z95 * self.std_], axis=-1)
+        self.rho_cov_ = self.std_ = self.ci95_ = None
+        if covariance:
+            self.rho_cov_ = M @ cov_theta @ M.T
+            self.std_ = np.sqrt(np.clip(np.diag(self.rho_cov_), 0.0, None))
+            self.ci95_ = np.stack([self.rho_ - Z95 * self.std_, self.rho_ + Z95 * self.std_], axis=-1)
 
         if self.fit_beta_offset:
             # The last pass's own step (below OFFSET_TOL when it converged) completes the estimate.
             grad = np.zeros(p1 + p2)
             grad[3], grad[4] = -a[4] / a[3] ** 2, 1.0 / a[3]
             self.beta_offset_ = float(shift + a[4] / a[3]) if a[3] != 0 else float(shift)
-            self.beta_offset_std_ = float(np.sqrt(max(grad @ cov_theta @ grad, 0.0)))
+            self.beta_offset_std_ = float(np.sqrt(max(grad @ cov_theta @ grad, 0.0))) if covariance else None
             self.beta_offset_applied_ = float(shift)
             self.beta_offset_corrected_ = offset_note is None
         else:
@@ -464,9 +474,9 @@ class LeastSquaresIdentifier(Estimator):
                 D[out_row, p1 + 3 + c_index] = 1.0 / rho6
                 D[out_row, p1 + 2] = -c[c_index] / rho6**2
             self.feedback_ = Feedback(values[:4], about=self.feedback_about, v0=float(values[4]),
-                                      cov=D @ cov_theta @ D.T)
+                                      cov=D @ cov_theta @ D.T if covariance else None)
             # Cov(rho, [K, v0]) for the artefact's joint use (draws of plant and loop together).
-            self.feedback_rho_cov_ = D @ cov_theta @ M.T
+            self.feedback_rho_cov_ = D @ cov_theta @ M.T if covariance else None
         else:
             self.feedback_ = self.feedback
             self.feedback_rho_cov_ = None
@@ -483,7 +493,7 @@ class LeastSquaresIdentifier(Estimator):
         self.problems_ = consistency_problems(self.rho_)
         self.consistent_ = not self.problems_
         self.swing_ = _swing(used)
-        self.warnings_ = warnings + ([offset_note] if offset_note else []) + self._advice()
+        self.warnings_ = warnings + ([offset_note] if offset_note else []) + (self._advice() if covariance else [])
         return self
 
     # ----------------------------------------------------------------------------------

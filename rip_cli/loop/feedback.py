@@ -18,7 +18,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import lfilter
 
 from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ  # a logging controller's filter: the loop's own default
 from rip_cli.core.errors import InputError
@@ -122,6 +121,10 @@ def controller_estimate(alpha, beta, dt: float, velocity_cutoff: float = VELOCIT
     ndarray, shape (n, 4)
         ``[alpha, beta, alpha_dot, beta_dot]``.
     """
+    # Imported here: scipy.signal costs about a second of start-up and only the offline
+    # filtering of whole logs needs it, never a simulation (README, "Import policy").
+    from scipy.signal import lfilter
+
     angles = np.stack([np.asarray(alpha, float), np.asarray(beta, float)], axis=-1)
     n = angles.shape[0]
     out = np.empty((n, 4))

@@ -29,7 +29,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import lfilter
 
 from rip_cli.core.errors import InputError
 
@@ -63,6 +62,10 @@ def filter_rates(e: np.ndarray, pole: float, dt: float, d0=None, e_before=None) 
     -------
     ndarray, shape of ``e``
     """
+    # Imported here: scipy.signal costs about a second of start-up and only the offline
+    # filtering of whole logs needs it, never a simulation (README, "Import policy").
+    from scipy.signal import lfilter
+
     e = np.asarray(e, dtype=float)
     before = e[:1] if e_before is None else np.asarray(e_before, dtype=float)[None]
     diff = np.diff(np.concatenate([before, e]), axis=0) / dt

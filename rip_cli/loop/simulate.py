@@ -13,11 +13,9 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
-from scipy.signal import chirp, max_len_seq
 
 from rip_cli.artefacts.store import load_gains, load_rho
 from rip_cli.core import options
-from rip_cli.core.csvtable import check_time, numeric_column, read_csv_bytes
 from rip_cli.core.defaults import (
     AMPLITUDE_V,
     BAND_HZ,
@@ -84,7 +82,11 @@ def excitation(
     if kind == "square":
         frequency = options.SQUARE_FREQUENCY.check(frequency)
         return amplitude * np.where(np.floor(2 * frequency * t) % 2 == 0, 1.0, -1.0)
+    # scipy.signal is imported only by the two excitations that use it: it costs about a
+    # second and 50 MiB of start-up that every other simulate would pay (README, "Import policy").
     if kind == "chirp":
+        from scipy.signal import chirp
+
         return amplitude * chirp(t, f0=f_lo, t1=max(duration, dt), f1=f_hi, method="logarithmic")
     if kind == "multisine":
         f0 = 1.0 / duration
@@ -103,6 +105,8 @@ def excitation(
         nbits = max(4, min(20, math.ceil(math.log2(bits + 1))))
         state = rng.integers(0, 2, nbits)
         state[0] = 1  # an all-zero register would emit zeros forever
+        from scipy.signal import max_len_seq
+
         seq = max_len_seq(nbits, state=state)[0]
         seq = np.resize(seq, bits)
         return amplitude * (2.0 * np.repeat(seq, hold)[:n] - 1.0)
@@ -114,6 +118,9 @@ def replay(data: bytes, where: str, n: int | None, dt: float) -> np.ndarray:
 
     ``n`` is the number of samples wanted (``None``: as long as the file).
     """
+    # Imported here: the CSV reader brings pandas (half a second), which verify, importing
+    # this module for its sample counts, never needs (README, "Import policy").
+    from rip_cli.core.csvtable import check_time, numeric_column, read_csv_bytes
 
     frame = read_csv_bytes(data, where)
     t = numeric_column(frame, "t", where)

@@ -46,7 +46,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from rip_cli.core import defaults as D
 from rip_cli.core.errors import InputError
@@ -271,6 +270,9 @@ def arm_prediction(rho, K, horizon: float, points: int = PREDICTION_POINTS) -> n
     """
     if not horizon > 0:
         return np.array([[1.0, 0.0, 0.0, 0.0]])
+
+    # Imported here: loading the loop's registry must not cost scipy.linalg (README, "Import policy").
+    from scipy.linalg import expm
 
     A, B = state_matrices(np.asarray(rho, dtype=float))
     step = expm((A - B @ np.asarray(K, dtype=float).reshape(1, 4)) * (horizon / (points - 1)))

@@ -24,7 +24,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import expm
 
 from rip_cli.artefacts.store import load_artefact
 from rip_cli.core.errors import InputError
@@ -201,6 +200,10 @@ def zoh(A, B, dt: float) -> tuple[np.ndarray, np.ndarray]:
     ``expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]``, the same computation as
     python-control's ``c2d(sys, dt, 'zoh')``.
     """
+    # Imported here: scipy.linalg costs a third of a second of start-up that a simulation
+    # from a rig file never uses (README, "Import policy").
+    from scipy.linalg import expm
+
     A, B = check_system(A, B)
     dt = check_sample_time(dt)
     n = A.shape[0]

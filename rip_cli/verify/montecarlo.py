@@ -26,7 +26,6 @@ from dataclasses import dataclass
 from typing import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
-from scipy.stats import beta as beta_distribution
 
 from rip_cli.core import defaults as D
 from rip_cli.core.errors import EstimationError, InputError, RipError
@@ -367,11 +366,16 @@ class IncompleteMonteCarlo(EstimationError):
 
 def clopper_pearson(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
     """Exact two-sided interval on a success probability from ``k`` successes in ``n`` trials."""
+    # The beta quantiles as the inverse regularised incomplete beta function: the same
+    # boost routine scipy.stats.beta.ppf calls, without importing scipy.stats (about half a
+    # second of every verify's start-up; README, "Import policy").
+    from scipy.special import betaincinv
+
     if n == 0:
         return 0.0, 1.0
     a = 1.0 - confidence
-    lo = 0.0 if k == 0 else float(beta_distribution.ppf(a / 2, k, n - k + 1))
-    hi = 1.0 if k == n else float(beta_distribution.ppf(1 - a / 2, k + 1, n - k))
+    lo = 0.0 if k == 0 else float(betaincinv(k, n - k + 1, a / 2))
+    hi = 1.0 if k == n else float(betaincinv(k + 1, n - k, 1 - a / 2))
     return lo, hi
 
 
