@@ -3,9 +3,11 @@
 The reference (default 9627574, the code of the week before the layers) is checked out into
 a temporary git worktree and run from there by the same interpreter, so both sides see the
 same NumPy/SciPy and the same machine load. The runs alternate (reference, this tree,
-reference, ...) so a change in load hits both; each figure is the median wall time of
-``--repeats`` runs after one warm-up. A third column runs this tree with ``scipy.signal`` and
-``scipy.stats`` imported before the CLI: what the lazy imports save (README, "Import policy").
+reference, ...) so a change in load hits both; each figure is the median CPU time (user +
+system, the child's own) and wall time of ``--repeats`` runs after one warm-up. On a shared
+machine the wall time mostly measures the wait for a core; the CPU time is the comparison.
+A third column runs this tree with ``scipy.signal`` and ``scipy.stats`` imported before the
+CLI: what the lazy imports save (README, "Import policy").
 
 Each side writes its own linear model and gains with its own ``linearize``/``design``; the
 outputs of this tree are compared byte for byte with the eager-import run (which must agree)
@@ -19,6 +21,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -40,17 +43,20 @@ LAUNCH = {
 
 def launcher(tree: Path, kind: str):
     """A function running ``rip ARGS`` from ``tree`` (its stdout into a file if asked); returns
-    its wall time [s] and exit code."""
+    its CPU time (user + system) [s], wall time [s] and exit code."""
     env = dict(os.environ, PYTHONPATH=str(tree), MPLBACKEND="Agg")
 
-    def run(*args, stdout: Path | None = None) -> tuple[float, int]:
+    def run(*args, stdout: Path | None = None) -> tuple[float, float, int]:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
         proc = subprocess.run([sys.executable, "-c", LAUNCH[kind], *map(str, args)], cwd=tree, env=env,
                               capture_output=True)
         wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
         if stdout is not None:
             stdout.write_bytes(proc.stdout)
-        return wall, proc.returncode
+        return cpu, wall, proc.returncode
 
     return run
 
@@ -96,7 +102,7 @@ def main() -> int:
                 d.mkdir()
                 for cmd in (("linearize", RIG, "-o", d / "linear.npz", "-q"),
                             ("design", d / "linear.npz", "-o", d / "gains.npz", "-q")):
-                    if rip(*cmd)[1] != 0:
+                    if rip(*cmd)[2] != 0:
                         print(f"{name}: {cmd[0]} failed")
                         return 1
             commands = {
@@ -106,28 +112,32 @@ def main() -> int:
             }
             ratios = []
             for label, make in commands.items():
-                times = {name: [] for name in sides}
+                cpu = {name: [] for name in sides}
+                wall = {name: [] for name in sides}
                 for rep in range(args.repeats + 1):  # the first round is the warm-up
                     for name, rip in sides.items():
                         argv, stdout = make(tmp / name)
-                        wall, code = rip(*argv, stdout=stdout)
+                        c, w, code = rip(*argv, stdout=stdout)
                         if code not in (0, 3):
                             print(f"{name}: {label} exited {code}")
                             return 1
                         if rep:
-                            times[name].append(wall)
-                med = {name: statistics.median(t) for name, t in times.items()}
-                ratio = med["this"] / med["ref"]
-                ratios.append(ratio)
-                print(f"{label:38s} ref {med['ref']:6.3f} s   this {med['this']:6.3f} s   "
-                      f"this/ref {ratio:5.2f}   eager-import {med['eager']:6.3f} s (lazy saves "
-                      f"{med['eager'] - med['this']:+.3f} s)")
+                            cpu[name].append(c)
+                            wall[name].append(w)
+                print(label)
+                for what, times in (("cpu", cpu), ("wall", wall)):
+                    med = {name: statistics.median(t) for name, t in times.items()}
+                    ratio = med["this"] / med["ref"]
+                    if what == "cpu":
+                        ratios.append(ratio)
+                    print(f"  {what:4s} ref {med['ref']:6.3f} s   this {med['this']:6.3f} s   this/ref {ratio:5.2f}   "
+                          f"eager-import {med['eager']:6.3f} s (lazy saves {med['eager'] - med['this']:+.3f} s)")
             for out in ("log.csv", "verify.json"):
                 this, eager, ref = (digest(tmp / name / out) for name in ("this", "eager", "ref"))
                 print(f"{out:12s} this {this}  eager-import {eager} ({'identical' if this == eager else 'DIFFER'})  "
                       f"ref {ref} ({'identical' if this == ref else 'differs: the code changed since'})")
-            print(f"load average {os.getloadavg()[0]:.2f} at end; worst this/ref {max(ratios):.2f} "
-                  f"(target <= 1.0)")
+            print(f"load average {os.getloadavg()[0]:.2f} at end; worst CPU this/ref {max(ratios):.2f} "
+                  f"(target <= 1.0; wall times wait for a core at this load, CPU times do not)")
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(old_tree)], cwd=ROOT, capture_output=True)
     return 0

@@ -236,8 +236,24 @@ def simulate_windows(rho, x0, win: Windows, steps: int | None = None, delay=None
         controller = Replay(v)
     plain = delay is None and win.feedback is None and win.v_max is None and win.law is None
     loop = ClosedLoop.ideal(win.dt, controller, v_max=win.v_max, substeps=win.substeps)
-    out = loop.run(rho, x0, steps, delay=delay, history=None if plain else win.history[:, idx]).states()
-    return np.transpose(out[1:, :, :2], (1, 0, 2))
+    history = None if plain else win.history[:, idx]
+    if getattr(controller, "reads", None) == "nothing":
+        # Driven in one go: the run's trajectory is the states themselves, not a copy.
+        out = loop.run(rho, x0, steps, delay=delay, history=history).states()
+        return np.transpose(out[1:, :, :2], (1, 0, 2))
+    # A law in the loop: keep the two angles of every sample as it runs, not the states,
+    # readings, commands and saturation of every copy (all a recorded run keeps, then
+    # copies again into its states): a fifth of the memory for a Jacobian's batch.
+    angles = np.empty((steps + 1, x0.shape[0], 2))
+
+    def keep(k, x, *_):
+        angles[k] = x[:, :2]
+
+    run = loop.run(rho, x0, steps, delay=delay, history=history, record=False, monitor=keep)
+    angles[steps] = run.x_end[:, :2]
+    if run.diverged.any():  # as LoopResult.states: NaN from where a copy diverged
+        angles[(np.arange(steps + 1)[:, None] >= run.diverged_at[None, :]) & run.diverged[None, :]] = np.nan
+    return np.transpose(angles[1:], (1, 0, 2))
 
 
 def finite_residuals(r: np.ndarray) -> np.ndarray:

@@ -180,3 +180,46 @@ def test_identify_answers_as_with_the_dropped_work_done(logs, monkeypatch, case,
     # The trial refits (delay search, the feedback and filter advice) asked for no covariance.
     assert calls.count(False) >= 4 and calls.count(True) >= 1
     _assert_close(got, want, rel)
+
+
+def _recorded_windows(rho, x0, win, steps, delay, idx):
+    """The windows' angles as they were taken before: from a recorded run's states."""
+    from rip_cli.identify.windows import ExcitedFeedback
+    from rip_cli.loop.closed_loop import ClosedLoop
+
+    controller = ExcitedFeedback(win.v[:steps][:, idx], win.feedback, reads="state")
+    loop = ClosedLoop.ideal(win.dt, controller, v_max=win.v_max, substeps=win.substeps)
+    out = loop.run(rho, x0, steps, delay=delay, history=win.history[:, idx]).states()
+    return np.transpose(out[1:, :, :2], (1, 0, 2))
+
+
+@pytest.mark.parametrize("wild", [False, True])
+def test_windows_under_a_feedback_keep_only_their_angles(qube_rig, wild):
+    """Copies of windows under a feedback, some with their own rho and delay (and, wild,
+    some that diverge): the angles kept as the loop runs are the recorded run's, bit for bit."""
+    from rip_cli.identify import windows
+    from rip_cli.identify.logs import Segment
+    from rip_cli.loop import simulate
+    from rip_cli.loop.feedback import Feedback
+    from rip_cli.loop.registry import feedback_controller
+
+    rig = qube_rig
+    dt = rig.sensors.sample_time
+    feedback = Feedback(np.array([-1.0, 30.0, -1.5, 3.0]), about="upright")
+    v = simulate.excitation("multisine", simulate.n_samples(2.0, dt), dt, 1.0)
+    sim = simulate.simulate_rig(rig, 2.0, controller=feedback_controller(feedback, v), x0=(0.0, 0.05, 0.0, 0.0),
+                                quantized=False)
+    win = windows.cut_windows([Segment(dt, sim.alpha, sim.beta, sim.v, "loop")], 0.25, None, "test",
+                              feedback=feedback, v_max=rig.actuator.v_max)
+    rng = np.random.default_rng(3)
+    idx = np.tile(np.arange(win.count), 3)
+    rho = rig.plant.rho() * rng.uniform(0.9, 1.1, (idx.size, 7))
+    x0 = win.x0[idx] + rng.normal(0, 0.01, (idx.size, 4))
+    if wild:
+        x0[::4, 3] = 1e6  # far past what the integrator keeps finite
+    delay = rng.uniform(0, 2, idx.size)
+    got = windows.simulate_windows(rho, x0, win, delay=delay, idx=idx)
+    want = _recorded_windows(rho, x0, win, win.length, delay, idx)
+    assert got.shape == want.shape == (idx.size, win.length, 2)
+    np.testing.assert_array_equal(got, want)
+    assert np.isnan(got).any() == wild
