@@ -65,15 +65,15 @@ HEAVY = ("scipy.signal", "scipy.stats", "scipy.linalg", "pandas", "scipy.optimiz
 
 
 def import_costs(repeats: int) -> None:
-    """Print each heavy module's import time and resident-memory growth in a fresh interpreter
-    that has imported NumPy (medians): the figures of the README's import policy."""
+    """Print each heavy module's import CPU time and resident-memory growth in a fresh
+    interpreter that has imported NumPy (medians): the figures of the README's import policy."""
     for module in HEAVY:
         code = ("import resource, time, numpy; r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss; "
-                f"t = time.perf_counter(); import {module}; "
-                "print(time.perf_counter() - t, (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - r) / 1024)")
+                f"t = time.process_time(); import {module}; "
+                "print(time.process_time() - t, (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - r) / 1024)")
         runs = [[float(x) for x in subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                                                   check=True).stdout.split()] for _ in range(repeats)]
-        print(f"import {module:30s} {statistics.median(r[0] for r in runs):6.3f} s  "
+        print(f"import {module:30s} {statistics.median(r[0] for r in runs):6.3f} s cpu  "
               f"+{statistics.median(r[1] for r in runs):4.0f} MiB (after numpy)")
 
 
