@@ -121,7 +121,7 @@ def controller_estimate(alpha, beta, dt: float, velocity_cutoff: float = VELOCIT
     ndarray, shape (n, 4)
         ``[alpha, beta, alpha_dot, beta_dot]``.
     """
-    # Imported here: scipy.signal costs about a second of start-up and only the offline
+    # Imported here: scipy.signal costs 0.9 s of start-up and only the offline
     # filtering of whole logs needs it, never a simulation (README, "Import policy").
     from scipy.signal import lfilter
 

@@ -62,7 +62,7 @@ def filter_rates(e: np.ndarray, pole: float, dt: float, d0=None, e_before=None) 
     -------
     ndarray, shape of ``e``
     """
-    # Imported here: scipy.signal costs about a second of start-up and only the offline
+    # Imported here: scipy.signal costs 0.9 s of start-up and only the offline
     # filtering of whole logs needs it, never a simulation (README, "Import policy").
     from scipy.signal import lfilter
 

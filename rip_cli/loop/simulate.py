@@ -82,8 +82,8 @@ def excitation(
     if kind == "square":
         frequency = options.SQUARE_FREQUENCY.check(frequency)
         return amplitude * np.where(np.floor(2 * frequency * t) % 2 == 0, 1.0, -1.0)
-    # scipy.signal is imported only by the two excitations that use it: it costs about a
-    # second and 50 MiB of start-up that every other simulate would pay (README, "Import policy").
+    # scipy.signal is imported only by the two excitations that use it: it costs 0.9 s and
+    # 75 MiB of start-up that every other simulate would pay (README, "Import policy").
     if kind == "chirp":
         from scipy.signal import chirp
 
@@ -118,7 +118,7 @@ def replay(data: bytes, where: str, n: int | None, dt: float) -> np.ndarray:
 
     ``n`` is the number of samples wanted (``None``: as long as the file).
     """
-    # Imported here: the CSV reader brings pandas (half a second), which verify, importing
+    # Imported here: the CSV reader brings pandas (0.25 s), which verify, importing
     # this module for its sample counts, never needs (README, "Import policy").
     from rip_cli.core.csvtable import check_time, numeric_column, read_csv_bytes
 

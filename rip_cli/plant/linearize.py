@@ -200,7 +200,7 @@ def zoh(A, B, dt: float) -> tuple[np.ndarray, np.ndarray]:
     ``expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]``, the same computation as
     python-control's ``c2d(sys, dt, 'zoh')``.
     """
-    # Imported here: scipy.linalg costs a third of a second of start-up that a simulation
+    # Imported here: scipy.linalg costs 0.2 s of start-up that a simulation
     # from a rig file never uses (README, "Import policy").
     from scipy.linalg import expm
 

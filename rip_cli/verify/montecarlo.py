@@ -367,8 +367,8 @@ class IncompleteMonteCarlo(EstimationError):
 def clopper_pearson(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
     """Exact two-sided interval on a success probability from ``k`` successes in ``n`` trials."""
     # The beta quantiles as the inverse regularised incomplete beta function: the same
-    # boost routine scipy.stats.beta.ppf calls, without importing scipy.stats (about half a
-    # second of every verify's start-up; README, "Import policy").
+    # boost routine scipy.stats.beta.ppf calls, without importing scipy.stats (0.8 s
+    # of every verify's start-up; README, "Import policy").
     from scipy.special import betaincinv
 
     if n == 0:

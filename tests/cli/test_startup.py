@@ -1,10 +1,10 @@
 """What a command imports at start-up (README, "Import policy"), and that where an import
 sits changes no output byte.
 
-``scipy.signal`` (with ``scipy.stats``, which it pulls in) costs about a second and 50 MiB of
-start-up; ``scipy.stats`` alone half a second; ``pandas`` half a second. ``rip simulate`` from a
-rig file and a plain ``rip verify`` use none of them, so none may be imported by the time they
-finish. The same commands run after importing those modules eagerly (the start-up of before)
+``scipy.signal`` (with ``scipy.stats``, which it pulls in) costs 0.9 s and 75 MiB of start-up,
+``scipy.stats`` alone 0.8 s, ``pandas`` 0.25 s (README, "Import policy"). ``rip simulate`` from a
+rig file and a plain ``rip verify`` use neither SciPy module (and verify no pandas), so none
+may be imported by the time they finish. The same commands run after importing those modules eagerly (the start-up of before)
 must write the same bytes.
 """
 
