@@ -223,3 +223,21 @@ def test_windows_under_a_feedback_keep_only_their_angles(qube_rig, wild):
     assert got.shape == want.shape == (idx.size, win.length, 2)
     np.testing.assert_array_equal(got, want)
     assert np.isnan(got).any() == wild
+
+
+def test_a_trial_fit_is_the_fit_without_its_covariance(logs):
+    """``fit(covariance=False)``: the same estimates and fit, bit for bit, and no covariance."""
+    from rip_cli.identify.logs import LogOptions, read_log
+
+    plain, under = logs
+    for path, settings_ in ((plain, {}), (under, {"estimate_feedback": True, "feedback_about": "upright"})):
+        segments = read_log(path.read_bytes(), path.name, LogOptions())
+        full = LeastSquaresIdentifier(**settings_).fit(segments)
+        trial = LeastSquaresIdentifier(**settings_).fit(segments, covariance=False)
+        np.testing.assert_array_equal(trial.rho_, full.rho_)
+        assert trial.r2_ == full.r2_ and trial.rms_ == full.rms_ and trial.cond_ == full.cond_
+        assert trial.consistent_ == full.consistent_ and trial.beta_offset_ == full.beta_offset_
+        assert trial.rho_cov_ is None and trial.std_ is None and trial.ci95_ is None
+        if settings_:
+            np.testing.assert_array_equal(trial.feedback_.K, full.feedback_.K)
+            assert trial.feedback_.cov is None and full.feedback_.cov is not None
