@@ -13,7 +13,7 @@ import math
 from typing import Sequence
 
 import numpy as np
-from numpy.lib.stride_tricks import as_strided
+from scipy.fft import irfft, next_fast_len, rfft
 
 from rip_cli.core.errors import EstimationError
 
@@ -56,10 +56,7 @@ def solve_regression(X: np.ndarray, y: np.ndarray, names: Sequence[str], rho_nam
         which = ", ".join(f"{names[i]} (for {rho_names[i]})" for i in np.flatnonzero(zero))
         raise EstimationError(f"the regressor {which} is zero in every log, so {name_list(rho_names, zero)} cannot be estimated")
     Xs = X / scale
-    # One QR of the tall matrix, then SVDs of its small factor: Xs = Q R = (Q U_R) S Vt, and
-    # the columns as given, X = Q (R diag(scale)), share Q, so their singular values are R's.
-    Q, R = np.linalg.qr(Xs)
-    U_R, S, Vt = np.linalg.svd(R)
+    U, S, Vt = np.linalg.svd(Xs, full_matrices=False)
     cond = float(S[0] / S[-1]) if S[-1] > 0 else math.inf
     if not cond < MAX_COND:
         null = np.abs(Vt[-1])
@@ -70,10 +67,10 @@ def solve_regression(X: np.ndarray, y: np.ndarray, names: Sequence[str], rho_nam
             f"so {name_list(rho_names, involved)} cannot be told apart; log an experiment that excites them "
             "independently (a richer excitation)"
         )
-    raw = np.linalg.svd(R * scale, compute_uv=False)
+    raw = np.linalg.svd(X, compute_uv=False)
     if Z is not None:
         return _solve_iv(X, y, Z, scale, names, rho_names) + (cond, float(raw[0] / raw[-1]))
-    coef = (Vt.T @ ((U_R.T @ (Q.T @ y)) / S)) / scale
+    coef = (Vt.T @ ((U.T @ y) / S)) / scale
     inv = ((Vt.T / S**2) @ Vt) / np.outer(scale, scale)
     return coef, inv, cond, float(raw[0] / raw[-1])
 
@@ -129,48 +126,13 @@ def hac_covariance(scores: Sequence[np.ndarray], lag) -> np.ndarray:
     lags = [int(lag)] * len(scores) if np.ndim(lag) == 0 else [int(v) for v in lag]
     total = np.zeros((p, p))
     for z, block_lag in zip(scores, lags):
-        z = np.asarray(z, dtype=float)
-        m = min(block_lag, z.shape[0] - 1)
-        total += z.T @ z
-        if m > 0:
-            side = bartlett_side(z, m)
-            total += side + side.T
+        n = z.shape[0]
+        m = min(block_lag, n - 1)
+        nfft = next_fast_len(n + m + 1, real=True)
+        Z = rfft(z, nfft, axis=0)
+        # R[l] = sum_t z_{t+l} z_t' for l = 0..m (zero padding: no wrap-around).
+        R = irfft(Z[:, :, None] * np.conj(Z[:, None, :]), nfft, axis=0)[: m + 1]
+        w = 1.0 - np.arange(1, m + 1) / (m + 1.0)
+        side = np.tensordot(w, R[1:], axes=1)
+        total += R[0] + side + side.T
     return 0.5 * (total + total.T)
-
-
-def bartlett_side(z: np.ndarray, m: int) -> np.ndarray:
-    """``sum_{l=1..m} (1 - l/(m+1)) R_l`` with ``R_l = sum_t z_{t+l} z_t'``, by two running sums.
-
-    The Bartlett weights are a triangle, a box summed over boxes: with ``P`` the running
-    sum of ``z`` and ``Q`` that of ``P``, ``c_t = sum_l (m+1-l) z_{t+l}
-    = (Q_{t+m+1} - Q_{t+1}) - m P_t`` (local indices), and the sum is ``c' z / (m+1)``:
-    O(n p) and O(n p^2) work, against the FFT's ``(n, p, p)`` complex cross-spectrum
-    (700 MB for 310 k samples of 12 scores). The running sums restart every ``2 (m+1)``
-    samples (each chunk with the ``m`` that follow it) so they stay as small as the window
-    they difference, and the result agrees with the lag-by-lag sum to about 1e-14 of its
-    largest entry (measured against the lag-by-lag sum), as the FFT did.
-
-    Parameters
-    ----------
-    z : ndarray, shape (n, p)
-    m : int
-        Largest lag, ``1 <= m < n``.
-
-    Returns
-    -------
-    ndarray, shape (p, p)
-    """
-    n, p = z.shape
-    K = 2 * (m + 1)
-    chunks = -(-n // K)
-    padded = np.zeros((chunks * K + m + 1, p))  # zeros past the end: R_l sums only t + l < n
-    padded[:n] = z
-    s0, s1 = padded.strides
-    # Chunk k holds z_{kK+1} ... z_{kK+K+m}: what c_t needs for t in [kK, kK+K).
-    ahead = as_strided(padded[1:], shape=(chunks, K + m, p), strides=(K * s0, s0, s1), writeable=False)
-    P = np.zeros((chunks, K + m + 1, p))
-    np.cumsum(ahead, axis=1, out=P[:, 1:])
-    Q = np.zeros((chunks, K + m + 2, p))
-    np.cumsum(P, axis=1, out=Q[:, 1:])
-    c = (Q[:, m + 1:m + 1 + K] - Q[:, 1:1 + K]) - m * P[:, :K]
-    return (c.reshape(chunks * K, p)[:n].T @ z) / (m + 1.0)
