@@ -2,9 +2,9 @@
 
 ``rip identify RUNS --alpha-col theta --beta-col alpha --v-col plant_input --beta-sign -1
 --allow-inconsistent --json`` (no controller given: the delay search and the advice's trial
-refits run too) from this tree and from the reference (default 247060b: the HAC covariance
-by FFT, two SVDs per regression, every trial refit with its covariance), checked out into a
-temporary git worktree and run by the same interpreter, alternating. Prints the median CPU
+refits run too) from this tree and from the reference (default 247060b: every trial refit
+with its covariance), checked out into a temporary git worktree and run by the same
+interpreter, alternating. Prints the median CPU
 time (user + system) and wall time, the peak resident memory (``/usr/bin/time``), and the
 largest relative difference between the two JSON answers (``rho_cov`` entries relative to
 ``sqrt(C_ii C_jj)``). Run as ``python bench/bench_identify_real.py [--repeats N] [--ref COMMIT]``.
