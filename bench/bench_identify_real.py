@@ -93,7 +93,7 @@ def main() -> int:
             print(f"  this/ref: cpu {med['this'][0] / med['ref'][0]:.2f}, peak {med['this'][2] / med['ref'][2]:.2f}")
             diff, where = largest_difference(json.loads((tmp / "this.json").read_text()),
                                              json.loads((tmp / "ref.json").read_text()))
-            print(f"  largest relative difference of the JSON answers: {diff:.1e} (at {where or 'nowhere'})")
+            print(f"  largest relative difference of the JSON answers: {diff:.1e} (at {where if diff else 'nowhere'})")
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(ref_tree)], cwd=ROOT, capture_output=True)
     print(f"load average {os.getloadavg()[0]:.2f} at end")
