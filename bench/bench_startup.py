@@ -87,7 +87,7 @@ def main() -> int:
     parser.add_argument("--ref", default="9627574", help="reference commit")
     args = parser.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f} at start; reference {args.ref}; "
-          f"median wall of {args.repeats} alternating runs each")
+          f"median of {args.repeats} alternating runs each")
     import_costs(args.repeats)
     with tempfile.TemporaryDirectory(prefix="rip-bench-startup-") as tmp:
         tmp = Path(tmp)
