@@ -37,6 +37,7 @@ mismatch on the nonlinear products) are not in it.
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import numpy as np
 
@@ -119,7 +120,7 @@ def _rho_map(p1: int, p2: int, estimated: bool) -> np.ndarray:
     return M
 
 
-def _estimated_feedback(b, cov_theta, p1: int, about: str) -> Feedback:
+def _estimated_feedback(b, cov_theta: np.ndarray | None, p1: int, about: str) -> Feedback:
     """The hidden feedback the arm regression's extra coefficients ``b[3:]`` estimate, with its covariance.
 
     ``[k1, k2, k3 := 0, k4, v0] = b[3:] / rho6`` (``rho6 = b[2]``), the alpha_dot gain folded into rho4.
@@ -127,6 +128,8 @@ def _estimated_feedback(b, cov_theta, p1: int, about: str) -> Feedback:
     rho6 = b[2]
     c = b[3:]
     values = np.array([c[0], c[1], 0.0, c[3], c[4]]) / rho6
+    if cov_theta is None:  # a trial fit (covariance=False)
+        return Feedback(values[:4], about=about, v0=float(values[4]), cov=None)
     D = np.zeros((5, cov_theta.shape[0]))
     for out_row, c_index in ((0, 0), (1, 1), (3, 3), (4, 4)):
         D[out_row, p1 + 3 + c_index] = 1.0 / rho6
@@ -267,13 +270,19 @@ class LeastSquaresIdentifier(Estimator):
                 )
         return segments
 
-    def fit(self, segments, instruments=None, cache: dict | None = None) -> "LeastSquaresIdentifier":
+    def fit(self, segments, instruments=None, cache: dict | None = None,
+            covariance: bool = True) -> "LeastSquaresIdentifier":
         """Estimate rho from segments (``rip_cli.identify.logs.Segment``), pooled.
 
         ``instruments`` (segments aligned one to one with ``segments``, the same lengths)
         make both regressions instrumental-variable ones: the instruments' regressors,
         formed the same way, stand in for the data's in the normal equations (see
         :mod:`rip_cli.identify.instruments`). ``cache`` keeps the data's derivatives between fits.
+        ``covariance=False`` makes a trial fit, for callers that read only the estimates and
+        the fit (``rho_``, ``r2_``, ``rms_``, ``cond_``, ``consistent_``, the feedback's gains):
+        no HAC covariance is computed, so ``rho_cov_``, ``std_``, ``ci95_``,
+        ``beta_offset_std_`` and the feedback's ``cov`` are None, and the warnings hold only
+        the data's and the offset's (the fit's own advice reads the standard errors).
 
         Raises
         ------
@@ -339,27 +348,33 @@ class LeastSquaresIdentifier(Estimator):
         e1 = E - G @ a
         e2 = F - H @ b
         p2 = H.shape[1]
-        if instruments is None:
-            ZG, ZH = G, H
         # The filtered residuals decorrelate over a few 1 / cutoff: the same time at any rate.
         lags = [int(math.ceil(HAC_LAG_PERIODS / (self.cutoff_hz * seg.dt))) for seg in used]
-        cov_theta = _two_stage_covariance(ZG, ZH, e1, e2, Phi, A1, A2, [len(block) for block in blocks], lags)
+        prior = self.rho3_prior is not None and self.hold_rho3 is None
+        cov_theta = None
+        if covariance or prior:  # rho3's prior weighs itself against the logs' covariance
+            if instruments is None:
+                ZG, ZH = G, H
+            cov_theta = _two_stage_covariance(ZG, ZH, e1, e2, Phi, A1, A2, [len(block) for block in blocks], lags)
         theta = np.concatenate([a, b])
-        if self.rho3_prior is not None and self.hold_rho3 is None:
-            theta, cov_theta = with_prior(theta, cov_theta, 1, *self.rho3_prior)
+        if prior:
+            theta, cov_theta = with_prior(theta, cast(np.ndarray, cov_theta), 1, *cast(tuple, self.rho3_prior))
 
         M = _rho_map(p1, p2, mode == "estimated")
         self.rho_ = M @ theta
-        self.rho_cov_ = M @ cov_theta @ M.T
-        self.std_ = np.sqrt(np.clip(np.diag(self.rho_cov_), 0.0, None))
-        self.ci95_ = np.stack([self.rho_ - Z95 * self.std_, self.rho_ + Z95 * self.std_], axis=-1)
+        self.rho_cov_ = self.std_ = self.ci95_ = None
+        if covariance:
+            self.rho_cov_ = M @ cov_theta @ M.T
+            self.std_ = np.sqrt(np.clip(np.diag(self.rho_cov_), 0.0, None))
+            self.ci95_ = np.stack([self.rho_ - Z95 * self.std_, self.rho_ + Z95 * self.std_], axis=-1)
 
         if self.fit_beta_offset:
             # The last pass's own step (below OFFSET_TOL when it converged) completes the estimate.
             grad = np.zeros(p1 + p2)
             grad[3], grad[4] = -a[4] / a[3] ** 2, 1.0 / a[3]
             self.beta_offset_: float | None = float(shift + a[4] / a[3]) if a[3] != 0 else float(shift)
-            self.beta_offset_std_: float | None = float(np.sqrt(max(grad @ cov_theta @ grad, 0.0)))
+            self.beta_offset_std_: float | None = (float(np.sqrt(max(grad @ cov_theta @ grad, 0.0)))
+                                                   if covariance and cov_theta is not None else None)
             self.beta_offset_applied_ = float(shift)
             self.beta_offset_corrected_ = offset_note is None
         else:
@@ -367,7 +382,8 @@ class LeastSquaresIdentifier(Estimator):
             self.beta_offset_applied_ = 0.0
             self.beta_offset_corrected_ = False
         self.feedback_mode_ = mode
-        self.feedback_: Feedback | None = (_estimated_feedback(b, cov_theta, p1, self.feedback_about)
+        self.feedback_: Feedback | None = (_estimated_feedback(b, cov_theta if covariance else None, p1,
+                                                               self.feedback_about)
                                            if mode == "estimated" else self.feedback)
         self.r2_ = {"E": r_squared(E, e1), "F": r_squared(F, e2)}
         self.rms_ = {"E": float(np.sqrt(np.mean(e1**2))), "F": float(np.sqrt(np.mean(e2**2)))}
@@ -381,7 +397,7 @@ class LeastSquaresIdentifier(Estimator):
         self.problems_ = consistency_problems(self.rho_)
         self.consistent_ = not self.problems_
         self.swing_ = _swing(used)
-        self.warnings_ = warnings + ([offset_note] if offset_note else []) + self._advice()
+        self.warnings_ = warnings + ([offset_note] if offset_note else []) + (self._advice() if covariance else [])
         return self
 
     # ----------------------------------------------------------------------------------
@@ -528,6 +544,7 @@ class LeastSquaresIdentifier(Estimator):
             )
 
     def _advice(self) -> list[str]:
+        assert self.std_ is not None  # advice follows a fit with its covariance
         rho = dict(zip(RHO_NAMES, self.rho_))
         rel = {name: (s / abs(r) if r != 0 else math.inf) for name, r, s in zip(RHO_NAMES, self.rho_, self.std_)}
         out: list[str] = []
@@ -609,6 +626,8 @@ class LeastSquaresIdentifier(Estimator):
         ``filter``, ``hac_lag_s`` (Newey–West window [s]).
         """
         named = lambda values: {name: float(v) for name, v in zip(RHO_NAMES, values)}  # noqa: E731
+        if self.rho_cov_ is None or self.std_ is None or self.ci95_ is None:
+            raise EstimationError("a trial fit (covariance=False) has no covariance to report")
         return {
             "method": "least-squares",
             "rho": named(self.rho_),
