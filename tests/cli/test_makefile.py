@@ -103,3 +103,51 @@ def test_a_rig_path_with_spaces_works(clone):
     assert "--compare 'my rigs/q 2.yaml' --validate 'out/q 2/validate.csv'" in res.stdout
     assert (clone / "out" / "q 2").is_dir()
     assert "--dt 0.002 --delay 0" in res.stdout  # read from the rig through its quoted path
+
+
+PASSED = ["RIG", "OUT", "LOG", "VALIDATE_LOG", "RIP", "DT", "DELAY", "EXCITE", "VALIDATE_EXCITE", "Q", "R", "MC",
+          "VERIFY_OPTS", "IDENTIFY_OPTS"]
+
+
+@pytest.mark.parametrize("variable", PASSED)
+@pytest.mark.parametrize("sep, name", [("\n", "newline"), ("\t", "tab")])
+def test_a_newline_or_tab_in_any_variable_adds_no_command(clone, variable, sep, name):
+    """A value split into lines would be one command per line; refused, under -n and for real."""
+    value = f"--duration 2{sep}touch PWNED{sep}true"
+    for dry in (["-n"], []):
+        res = make(clone, *dry, "OUT=out/mk", "DT=0.002", "DELAY=0", f"{variable}={value}", "out/mk/log.csv")
+        assert res.returncode != 0, res.stdout
+        assert f"{variable}=" in res.stderr and f"holds {name}" in res.stderr, res.stderr
+        assert not (clone / "PWNED").exists()
+
+
+def test_every_value_reaches_the_shell_quoted_word_by_word(clone):
+    """Characters the refusal lets through (~, ^, %) still reach rip as literal words."""
+    res = make(clone, "-n", "OUT=out/mk", "DT=0.002", "DELAY=0", "EXCITE=--duration 2 ~x ^y",
+               "Q=5,50,0.1,0.5", "out/mk/gains.npz")
+    assert res.returncode == 0, res.stderr
+    assert "-o out/mk/log.csv --duration 2 '~x' '^y' --seed 1" in res.stdout
+    assert "--discrete --q 5,50,0.1,0.5 --r 1" in res.stdout
+
+
+@pytest.mark.parametrize("variable", ["IDENTIFY_ARGS", "VERIFY_ARGS", "q", "qs", "SHELL_CHARS", "unsafe", "RIPQ",
+                                      "VALIDATE", "SHELL"])
+def test_the_makefiles_own_helpers_cannot_be_replaced_from_the_command_line(clone, variable):
+    res = make(clone, "-n", "OUT=out/mk", "DT=0.002", "DELAY=0", f"{variable}=x; touch PWNED", "out/mk/verify.json")
+    assert res.returncode == 0, res.stderr
+    assert "touch PWNED" not in res.stdout
+    res = make(clone, "OUT=out/mk", "DT=0.002", "DELAY=0", f"{variable}=x; touch PWNED", "RIP=true",
+               "out/mk/rho.npz")
+    assert not (clone / "PWNED").exists(), res.stdout
+
+
+def test_held_out_logs_reach_identify_when_log_is_real(clone):
+    """README step 6: VALIDATE_LOG is identify's --validate for a real LOG, and a prerequisite."""
+    for name in ("bench.csv", "held_1.csv", "held_2.csv"):
+        (clone / name).write_text("t,alpha,beta,v\n")
+    res = make(clone, "-n", "demo", "LOG=bench.csv", "VALIDATE_LOG=held_1.csv held_2.csv", "DT=0.002", "DELAY=0")
+    assert res.returncode == 0, res.stderr
+    identify = next(line for line in res.stdout.splitlines() if " identify " in line)
+    assert identify.endswith("--validate held_1.csv held_2.csv"), identify
+    res = make(clone, "-n", "demo", "LOG=bench.csv", "VALIDATE_LOG=missing.csv", "DT=0.002", "DELAY=0")
+    assert res.returncode != 0 and "missing.csv" in res.stderr
