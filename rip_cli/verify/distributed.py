@@ -25,6 +25,7 @@ from typing import Callable, Iterator, Sequence
 
 from rip_cli.core.errors import InputError
 from rip_cli.core.inputs import check_memory, env_limit
+from rip_cli.core.messages import size_text
 from rip_cli.verify.montecarlo import ChunkFailed
 
 #: Times a chunk that raised is resubmitted before the run gives up.
@@ -42,8 +43,18 @@ INSTALL_HINT = "--dask needs dask.distributed, which is not installed: pip insta
 ADDRESS_HELP = "expected local, local:W (W worker processes) or a scheduler address such as tcp://host:8786"
 
 
+#: Largest message [bytes] rip reads from a Dask peer: a chunk's summary is kilobytes, a
+#: scheduler's handshake less; a peer announcing more is refused before it is allocated.
+MAX_MESSAGE_BYTES = 64 * 2**20
+_REMOTE = re.compile(r"(tcp|tls|ws|wss)://(\[[0-9A-Fa-f:.]*\]|[^\s/:\[\]]*)(?::(\d*))?/?")
+
+
 def parse_address(address: str) -> tuple[str, int | None]:
-    """``("local", W or None)`` or ``("remote", None)`` for an address; an InputError otherwise."""
+    """``("local", W or None)`` or ``("remote", None)`` for an address; an InputError otherwise.
+
+    A tcp/tls/ws/wss address needs a host and a port of 1 to 65535, checked here, before
+    any connection is tried.
+    """
     text = address.strip()
     match = re.fullmatch(r"local(?::(\d+))?", text)
     if match:
@@ -51,11 +62,18 @@ def parse_address(address: str) -> tuple[str, int | None]:
         if workers is not None and not 1 <= workers <= 1024:
             raise InputError(f"--dask {address}: the number of local workers must be 1 to 1024")
         return "local", workers
-    match = re.fullmatch(r"(tcp|tls|ws|wss|inproc|ucx)://([^\s/]+?)(:\d+)?/?", text)
+    match = _REMOTE.fullmatch(text)
     if match:
-        if match.group(1) in ("tcp", "tls", "ws", "wss") and match.group(3) is None:
-            raise InputError(f"--dask {address}: no port; give the scheduler's, e.g. {match.group(1)}://"
-                             f"{match.group(2)}:8786")
+        scheme, host, port = match.groups()
+        if host in ("", "[]"):
+            example = port if port and 1 <= int(port) <= 65535 else 8786
+            raise InputError(f"--dask {text}: no host; give the scheduler's, e.g. {scheme}://127.0.0.1:{example}")
+        if not port:
+            raise InputError(f"--dask {text}: no port; give the scheduler's, e.g. {scheme}://{host}:8786")
+        if not 1 <= int(port) <= 65535:
+            raise InputError(f"--dask {text}: bad port {port[:12]}; a port is 1 to 65535")
+        return "remote", None
+    if re.fullmatch(r"(inproc|ucx)://[^\s/]+/?", text):
         return "remote", None
     raise InputError(f"--dask {address!r}: {ADDRESS_HELP}")
 
@@ -112,6 +130,64 @@ def _import_distributed():
     return distributed
 
 
+class _Oversized(Exception):
+    """A Dask peer announced a message larger than :data:`MAX_MESSAGE_BYTES`."""
+
+
+@contextlib.contextmanager
+def _bounded_messages() -> Iterator[list[int]]:
+    """Refuse, before allocating it, any message over :data:`MAX_MESSAGE_BYTES` from a peer.
+
+    distributed has no setting for this: its TCP comm allocates whatever length the peer's
+    8-byte prelude says (3e9 -> 3 GB filled with the peer's zeros). Its module-level
+    ``read_bytes_rw`` (the prelude's frame) and ``unpack_frames`` (the buffers the frame
+    announces) are wrapped for the life of the connection; the sizes refused are yielded.
+    """
+    from distributed.comm import tcp
+
+    refused: list[int] = []
+    read, unpack = tcp.read_bytes_rw, tcp.unpack_frames
+
+    def check(n: int) -> None:
+        if n > MAX_MESSAGE_BYTES:
+            refused.append(n)
+            raise _Oversized(f"the peer announced a {size_text(n)} message")
+
+    async def bounded_read(stream, n):
+        check(n)
+        return await read(stream, n)
+
+    def bounded_unpack(b, **kwargs):
+        out = unpack(b, **kwargs)
+        if kwargs.get("partial"):
+            check(sum(out[1]))
+        return out
+
+    tcp.read_bytes_rw, tcp.unpack_frames = bounded_read, bounded_unpack
+    try:
+        yield refused
+    finally:
+        tcp.read_bytes_rw, tcp.unpack_frames = read, unpack
+
+
+@contextlib.contextmanager
+def _quiet_libraries() -> Iterator[None]:
+    """No log record of distributed, tornado or asyncio reaches stderr; rip says what failed, once."""
+    import logging
+
+    names = ["distributed", "tornado", "asyncio"]
+    names += [n for n in logging.root.manager.loggerDict if n.startswith(("distributed.", "tornado."))]
+    loggers = [logging.getLogger(n) for n in names]
+    levels = [logger.level for logger in loggers]
+    for logger in loggers:
+        logger.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        for logger, level in zip(loggers, levels):
+            logger.setLevel(level)
+
+
 @contextlib.contextmanager
 def connect(address: str) -> Iterator["DaskExecutor"]:
     """A :class:`DaskExecutor` on the cluster ``address`` names, closed on exit.
@@ -135,12 +211,18 @@ def connect(address: str) -> Iterator["DaskExecutor"]:
         else:
             local = False
             where = f"--dask {address.strip()}"
+            stack.enter_context(_quiet_libraries())
+            refused = stack.enter_context(_bounded_messages())
             try:
                 with _deadline(env_limit("RIP_DASK_TIMEOUT", HANDSHAKE_TIMEOUT, "seconds"), where):
                     client = distributed.Client(address.strip(), timeout=CONNECT_TIMEOUT)
             except InputError:
                 raise
             except Exception as exc:  # noqa: BLE001 - a peer that is no Dask scheduler fails anywhere in the protocol
+                if refused:
+                    raise InputError(f"{where}: the peer announced a {size_text(refused[0])} message, more than "
+                                     f"the {size_text(MAX_MESSAGE_BYTES)} rip reads (is it a Dask scheduler?)"
+                                     ) from None
                 raise InputError(f"{where}: no Dask scheduler answered ({type(exc).__name__}: "
                                  f"{str(exc)[:120]})") from None
             stack.enter_context(client)

@@ -11,6 +11,7 @@ import io
 import os
 import resource
 import socket
+import struct
 import subprocess
 import sys
 import threading
@@ -239,7 +240,8 @@ def test_a_tcp_address_needs_a_port(chain):
 class _Peer:
     """A TCP service on 127.0.0.1 that accepts and then says ``reply`` (or nothing); stops by itself."""
 
-    def __init__(self, reply: bytes | None, lifetime: float = 60.0):
+    def __init__(self, reply: bytes | None, lifetime: float = 60.0, then_zeros: bool = False):
+        self.then_zeros = then_zeros
         self.server = socket.create_server(("127.0.0.1", 0))
         self.server.settimeout(0.2)
         self.port = self.server.getsockname()[1]
@@ -264,10 +266,19 @@ class _Peer:
                 if self.reply is not None:
                     with __import__("contextlib").suppress(OSError):
                         conn.sendall(self.reply)
+                if self.then_zeros:
+                    threading.Thread(target=self._zeros, args=(conn,), daemon=True).start()
         finally:
             for conn in conns:
                 conn.close()
             self.server.close()
+
+    def _zeros(self, conn) -> None:
+        """Zeros for as long as the reader takes them (the body of a message it announced)."""
+        block = bytes(2**20)
+        with __import__("contextlib").suppress(OSError):
+            while not self.stop.is_set():
+                conn.sendall(block)
 
     def __enter__(self):
         return self
@@ -285,7 +296,32 @@ def test_a_peer_that_is_no_scheduler_is_one_error_in_bounded_time(chain, reply):
                            f"tcp://127.0.0.1:{peer.port}", env={"RIP_DASK_TIMEOUT": "3"}, timeout=50)
     message = one_error(proc)
     assert f"--dask tcp://127.0.0.1:{peer.port}:" in message
-    assert ("no Dask answer within 3 s" in message and "RIP_DASK_TIMEOUT" in message) or "no Dask scheduler answered" in message
+    assert (("no Dask answer within 3 s" in message and "RIP_DASK_TIMEOUT" in message)
+            or "no Dask scheduler answered" in message or "the peer announced a" in message)
+
+
+@pytest.mark.slow
+def test_a_peer_announcing_a_huge_message_is_refused_before_it_is_allocated(chain):
+    """An 8-byte frame length of 3e9, then zeros: one line of rip's, no library log, bounded memory."""
+    with _Peer(struct.pack("<Q", 3_000_000_000), then_zeros=True) as peer:
+        proc = rip_limited("verify", chain / "gains.npz", "--rig", QUBE, "--monte-carlo", "10", "--dask",
+                           f"tcp://127.0.0.1:{peer.port}", env={"RIP_DASK_TIMEOUT": "20"}, timeout=60)
+    message = one_error(proc)
+    assert proc.stderr.strip().splitlines() == [message], proc.stderr  # no CRITICAL log, no traceback
+    assert f"--dask tcp://127.0.0.1:{peer.port}: the peer announced a 2.79 GB message, more than the 64 MB rip reads" in message
+
+
+@pytest.mark.parametrize("address, message", [
+    ("tcp://127.0.0.1:99999", "--dask tcp://127.0.0.1:99999: bad port 99999; a port is 1 to 65535"),
+    ("tcp://127.0.0.1:0", "--dask tcp://127.0.0.1:0: bad port 0; a port is 1 to 65535"),
+    ("tcp://:0", "--dask tcp://:0: no host; give the scheduler's, e.g. tcp://127.0.0.1:8786"),
+    ("tls://:8786", "--dask tls://:8786: no host; give the scheduler's, e.g. tls://127.0.0.1:8786"),
+    ("tcp://[::1]", "--dask tcp://[::1]: no port; give the scheduler's, e.g. tcp://[::1]:8786"),
+])
+def test_a_bad_host_or_port_is_refused_before_any_connection(chain, address, message):
+    res = run_rip("verify", chain / "gains.npz", "--rig", QUBE, "--monte-carlo", "10", "--dask", address)
+    assert res.exit_code == 1
+    assert res.stderr.strip().splitlines() == [f"rip: error: {message}"]
 
 
 # --------------------------------------------------------------------------------------
