@@ -13,6 +13,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from rip_cli.report.loop import PULSE_S, PULSE_V, STEP_RAD
+from rip_cli.verify.plot import plain_text
 
 
 def fit_figure(equations: list[dict]):
@@ -36,7 +37,7 @@ def fit_figure(equations: list[dict]):
         ax.grid(alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[2].legend(loc="upper right", fontsize=8)
-    fig.suptitle(f"identification fit: {eq['name']}", fontsize=10)
+    fig.suptitle(f"identification fit: {plain_text(eq['name'])}", fontsize=10)
     return fig
 
 
@@ -59,7 +60,7 @@ def validation_figure(validation, dt: float, fit: np.ndarray, seconds: float = 1
         ax.set_title(f"{label}: fit {100 * fit[i]:.1f} % over all held-out windows", fontsize=9, loc="left")
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
-    axes[1].set_xlabel(f"time in {first} [s]")
+    axes[1].set_xlabel(f"time in {plain_text(first)} [s]")
     fig.suptitle("held-out prediction: the model under the logged voltage, not fitted to this log", fontsize=10)
     return fig
 

@@ -37,7 +37,7 @@ from rip_cli.verify.balance import lineage_warning
 from rip_cli.verify.engine import Verdict, make_check, set_up, stability_check, success_check, table_checks
 from rip_cli.verify.montecarlo import DEFAULT_CHUNK, IncompleteMonteCarlo, check_chunk_size, clopper_pearson, run_tasks
 from rip_cli.verify.plants import IdentifiedModel
-from rip_cli.verify.plot import plot_format
+from rip_cli.verify.plot import plain_text, plot_format
 
 
 @dataclass
@@ -482,7 +482,7 @@ def swingup_figure(result: SwingUpVerification):
     name = result.plant.get("model") or result.plant.get("rig")
     mc = result.monte_carlo
     extra = f", Monte Carlo {mc.success_rate:.1%} of {mc.rho.shape[0]} plants" if mc is not None else ""
-    fig.suptitle(f"rip verify --x0 hanging, {name}: {verdict}{extra}\n"
+    fig.suptitle(f"rip verify --x0 hanging, {plain_text(name)}: {verdict}{extra}\n"
                  f"catch by {catch:g} s (dotted), dt = {result.loop['sample_time']:g} s, "
                  f"delay {result.loop['delay']}", fontsize=10)
     return fig

@@ -19,6 +19,15 @@ from rip_cli.verify.balance import Verification, state_text
 PLOT_FORMATS = ("png", "pdf", "svg")
 
 
+def plain_text(text: object) -> str:
+    """``text`` as matplotlib draws it literally: every ``$`` escaped, so no math text is parsed.
+
+    A user's string (a rig's name, a log's file name) may hold ``$``; between two of them
+    matplotlib parses math text and fails on ``$\\frac{$``. Escaped, it draws the characters.
+    """
+    return str(text).replace("$", r"\$")
+
+
 def plot_format(path: str | Path) -> str:
     """The image format of ``path`` from its suffix, or an InputError."""
     suffix = Path(path).suffix.lower().lstrip(".")
@@ -142,7 +151,7 @@ def nominal_figure(result: Verification):
     verdict = "PASSED" if result.passed else "FAILED: " + ", ".join(result.failed)
     name = result.plant.get("model") or result.plant.get("rig")
     fig.suptitle(
-        f"rip verify, {name}: {verdict}\n"
+        f"rip verify, {plain_text(name)}: {verdict}\n"
         f"K = [{', '.join(f'{k:.4g}' for k in result.K.ravel())}], dt = {result.loop['sample_time']:g} s, "
         f"delay = {result.loop['delay']}, velocity cutoff {result.loop['velocity_cutoff']:g} Hz",
         fontsize=10,
