@@ -116,10 +116,7 @@ def identify_logs(
             # Pooled twice, the same samples would halve the variance the fit reports.
             raise InputError(f"log {path} holds the same data as log {seen[entry['sha256']]}; give each experiment once")
         seen[entry["sha256"]] = path
-        found = read_log(data, f"log {path}", options)
-        if spec is not None:
-            for seg in found:
-                check_log_timing(spec, seg.dt, seg.name)
+        found = read_controller_log(data, f"log {path}", options, spec)
         segments += found
         inputs.append({"path": path, "sha256": entry["sha256"], "segments": len(found),
                        "samples": int(sum(len(s) for s in found))})
@@ -132,23 +129,14 @@ def identify_logs(
         if not validate:
             raise InputError("--validate-controller is the controller of --validate logs: give them")
         other = load_controller(validate_controller)
-        plain = {name: LOG_OPTIONS[name] for name in ("alpha_sign", "beta_sign", "beta_offset", "v_sign")}
-        validation_options = controller_log_options(dataclasses.replace(options, columns=(), **plain), other)
-        for name in plain:
-            if not math.isclose(getattr(validation_options, name), getattr(options, name), abs_tol=1e-12):
-                raise InputError(f"controller files {controller} and {validate_controller} read the angles "
-                                 f"differently (angles.{name}): the same rig's logs map to rip's angles one way")
+        validation_options = other_controller_log_options(options, other, f"controller file {controller}")
         validation_law = LinearLaw.from_spec(other)
         provenance.add_file(validate_controller, read_input_bytes(validate_controller, "controller file"),
                             role="validation-controller")
     for path in validate:
         data = read_input_bytes(path, "validation log")
         provenance.add_file(path, data, role="validation")
-        found = read_log(data, f"validation log {path}", validation_options)
-        if other is not None:
-            for seg in found:
-                check_log_timing(other, seg.dt, seg.name)
-        validation_segments += found
+        validation_segments += read_controller_log(data, f"validation log {path}", validation_options, other)
     nominal = None
     if compare is not None:
         rig = load_rig(compare)
@@ -211,6 +199,45 @@ def controller_log_options(options, spec):
                          f"'delay' ({spec.delay:g} in {spec.source}); drop --delay")
     return dataclasses.replace(options, alpha_sign=spec.alpha_sign, beta_sign=spec.beta_sign, beta_offset=spec.beta_offset,
                    v_sign=spec.v_sign, columns=tuple(spec.columns())).validate()
+
+
+def other_controller_log_options(options, spec, fitted: str):
+    """How logs run under another controller ``spec`` are read, beside logs read with ``options``.
+
+    Its columns replace the fitted logs' (and ``delay`` is the file's, as for
+    :func:`controller_log_options`); its angles must map the logs as ``options`` do. One
+    check, for ``identify --validate-controller`` and ``report --validate-controller``.
+
+    Raises
+    ------
+    InputError
+        Naming ``fitted`` (what read the fitted logs), the file and the ``angles.*`` key that
+        differ: the same rig's logs map to rip's angles one way.
+    """
+    plain = {name: LOG_OPTIONS[name] for name in ("alpha_sign", "beta_sign", "beta_offset", "v_sign")}
+    other = controller_log_options(dataclasses.replace(options, columns=(), delay=0, **plain), spec)
+    for name in plain:
+        if not math.isclose(getattr(other, name), getattr(options, name), abs_tol=1e-12):
+            raise InputError(f"{fitted} and controller file {spec.source} read the angles differently "
+                             f"(angles.{name} {getattr(other, name):g}, not {getattr(options, name):g}): "
+                             "the same rig's logs map to rip's angles one way")
+    return other
+
+
+def read_controller_log(data: bytes, where: str, options, spec=None) -> list:
+    """:func:`read_log` of a log the controller ``spec`` ran (if any): its columns present, its sample time.
+
+    Raises
+    ------
+    InputError
+        Every controller column missing, with its key (``reference.alpha: column … not
+        in log …``); a segment whose sample time is not the file's ``sample_time``.
+    """
+    found = read_log(data, where, options, controller=spec)
+    if spec is not None:
+        for seg in found:
+            check_log_timing(spec, seg.dt, seg.name)
+    return found
 
 
 def identifier_from_meta(meta: dict) -> LeastSquaresIdentifier:

@@ -31,6 +31,7 @@ from rip_cli.core.defaults import LOG_OPTIONS
 from rip_cli.core.errors import InputError
 from rip_cli.core.validation import check_sample_time
 from rip_cli.identify.differentiate import encoder_step
+from rip_cli.loop.controller_file import check_columns
 
 
 class Segment:
@@ -316,7 +317,7 @@ def _check_columns(frame, options: LogOptions, where: str) -> None:
     raise InputError(f"{where}: missing {len(missing)} columns: {listed} (columns present: {have})")
 
 
-def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list[Segment]:
+def read_log(data: bytes, where: str, options: LogOptions | None = None, controller=None) -> list[Segment]:
     """Read an encoder log into one :class:`Segment` per experiment.
 
     Parameters
@@ -327,6 +328,9 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list
         How to name the file in messages (``"log log.csv"``).
     options : LogOptions
         Column names and conversions (default: rip's own layout).
+    controller : rip_cli.loop.controller_file.ControllerSpec, optional
+        The controller that ran: every column it reads must be in the log, all missing
+        ones named with their keys (:func:`~rip_cli.loop.controller_file.check_columns`).
 
     Returns
     -------
@@ -345,6 +349,8 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None) -> list
     if len(frame) == 0:
         raise InputError(f"{where}: has a header but no data rows")
     _check_columns(frame, options, where)
+    if controller is not None:
+        check_columns(controller, list(frame.columns), where)
     units = frame.attrs.get("units", {})
     time_unit, explicit_unit = _time_unit(options, units, where)
     time_scale = TIME_UNITS[time_unit]

@@ -39,9 +39,14 @@ from rip_cli.core.csvtable import expand_log_paths
 from rip_cli.core.defaults import REPORT_MONTE_CARLO, SEED, VALIDATE_WINDOW_S, VELOCITY_CUTOFF_HZ, VERIFY_DURATION_S
 from rip_cli.core.errors import InputError
 from rip_cli.core.inputs import read_input_bytes, sha256_bytes
-from rip_cli.identify.files import identifier_from_meta, validation_options
+from rip_cli.identify.files import (
+    identifier_from_meta,
+    other_controller_log_options,
+    read_controller_log,
+    validation_options,
+)
 from rip_cli.identify.leastsquares import LeastSquaresIdentifier
-from rip_cli.identify.logs import LogOptions, read_log
+from rip_cli.identify.logs import LogOptions
 from rip_cli.identify.pipeline import split_logs
 from rip_cli.identify.prediction import validate
 from rip_cli.identify.replay import replay_fit
@@ -255,7 +260,7 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
                 raise InputError("--validate-controller is the controller of --validate logs: give them")
             other = load_controller(validate_controller)
         validation_segments = _model_logs(model, meta, list(validate), "validation", notes, warnings,
-                                          columns=None if other is None else other.columns())
+                                          controller=other)
     result = build_report(
         gains_loaded, rig, identified, segments, model_meta=meta, validation_segments=validation_segments,
         verify_report=verify_report, verify_report_path=str(verify_file), duration=duration,
@@ -267,10 +272,12 @@ def report_files(gains, rig_file, model=None, logs=(), *, validate=(), verify_fi
 
 
 def _model_logs(model_path, meta: dict, paths: list, role: str | None, notes: list, warnings: list,
-                columns=None) -> list:
+                controller=None) -> list:
     """Segments of the logs given, or of the model's own (fitted, or ``role`` validation) ones.
 
-    ``columns``: the controller columns to read instead of the model's (another controller's logs).
+    ``controller``: the controller that ran them when not the model's, checked as identify
+    checks it (:func:`~rip_cli.identify.files.other_controller_log_options`,
+    :func:`~rip_cli.identify.files.read_controller_log`).
     """
     what = "log" if role is None else "validation log"
     recorded = [entry for entry in meta.get("inputs", []) if isinstance(entry, dict) and not entry.get("schema")]
@@ -290,8 +297,10 @@ def _model_logs(model_path, meta: dict, paths: list, role: str | None, notes: li
             notes.append(f"{what}(s) {', '.join(p for p, _ in chosen)} found from the model's meta")
     stored = meta.get("log_options") or {}
     fields = {k: v for k, v in stored.items() if k in LogOptions.__dataclass_fields__}
-    fields["columns"] = tuple(fields.get("columns") or ()) if columns is None else tuple(columns)
+    fields["columns"] = tuple(fields.get("columns") or ())
     options = LogOptions(**fields).validate()
+    if controller is not None:
+        options = other_controller_log_options(options, controller, f"the logs of {model_path}")
     segments = []
     for path, data in chosen:
         digest = sha256_bytes(data)
@@ -299,7 +308,7 @@ def _model_logs(model_path, meta: dict, paths: list, role: str | None, notes: li
             warnings.append(f"log {path} is not one {model_path} was identified from (its sha256 is not in the model's meta)")
         if role == "validation" and digest in fitted:
             warnings.append(f"validation log {path} is one {model_path} was fitted to: its fit % is not a held-out score")
-        segments += read_log(data, f"{what} {path}", options)
+        segments += read_controller_log(data, f"{what} {path}", options, controller)
     if segments:
         # Split where samples were dropped, as identify split them (a jump ruins a fit or a window).
         segments, found = split_logs(segments, VALIDATE_WINDOW_S if role == "validation" else None)

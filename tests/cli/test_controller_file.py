@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tests.conftest import QUBE, ROOT
+from tests.conftest import QUBE, ROOT, run_rip
 
 LAB = ROOT / "configs" / "controllers" / "qube_decar_pd.yaml"
 
@@ -86,3 +86,23 @@ def test_simulate_runs_the_lab_controller_with_its_own_filter(rip, tmp_path, qub
     u = np.clip(-(e @ law.K[:2] + d @ law.K[2:]), -law.v_max, law.v_max)
     np.testing.assert_allclose(log["v"].to_numpy(), u, rtol=1e-8, atol=1e-8)  # CSV: 10 digits
     assert np.abs(log["beta"].to_numpy()[-100:]).max() < 0.02  # it balances the datasheet rig
+
+
+def test_identify_names_every_missing_controller_column_with_its_key(tmp_path):
+    """The contract's message (docs/contract.md, Controller file): key, column, log, all at once."""
+    data = ROOT / "data" / "qube2_decar_upright"
+    log = str(sorted(data.glob("*.csv.gz"))[0])
+    controller = ROOT / "configs" / "controllers" / "qube_decar_pd.yaml"
+    text = controller.read_text()
+    old = "reference: {alpha: target_theta, beta: target_alpha}"
+    assert old in text
+    broken = tmp_path / "columns.yaml"
+    broken.write_text(text.replace(old, "reference: {alpha: nope, beta: target_alpha}").replace(
+        "feedforward: feedforward ", "feedforward: ff_volts "))
+    res = run_rip("identify", log, "--alpha-col", "theta", "--beta-col", "alpha", "--v-col", "plant_input",
+                  "--controller", broken, "--compare", QUBE, "-o", tmp_path / "rho.npz")
+    assert res.exit_code == 1 and not (tmp_path / "rho.npz").exists()
+    assert res.stderr.strip().splitlines() == [
+        f"rip: error: controller file {broken}: reference.alpha: column 'nope' not in log {log}; "
+        f"feedforward: column 'ff_volts' not in log {log} (columns: t, target_theta, target_alpha, theta, alpha, "
+        "control_output, feedforward, plant_input, saturation)"]
