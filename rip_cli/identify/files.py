@@ -120,6 +120,8 @@ def identify_logs(
         segments += found
         inputs.append({"path": path, "sha256": entry["sha256"], "segments": len(found),
                        "samples": int(sum(len(s) for s in found))})
+    if law is not None:
+        check_filter_start(law, spec, segments)
     validation_segments = []
     validation_law, validation_options, other = None, options, None
     if validate_controller is not None:
@@ -222,6 +224,27 @@ def other_controller_log_options(options, spec, fitted: str):
                              f"(angles.{name} {getattr(other, name):g}, not {getattr(options, name):g}): "
                              "the same rig's logs map to rip's angles one way")
     return other
+
+
+def check_filter_start(law, spec, segments) -> None:
+    """Refuse a controller whose rates' filter is still starting up at the end of every log.
+
+    The fit uses a log's samples only once the filter has forgotten how it started
+    (:meth:`~rip_cli.loop.law.LinearLaw.settle_samples`); a ``velocity.tau`` so small that
+    this outlasts every log leaves nothing to fit, said as that (docs/contract.md,
+    Controller file).
+    """
+    if not segments or spec is None or not spec.velocity_given:
+        return
+    head = law.settle_samples()
+    longest = max(len(seg) for seg in segments)
+    if head < longest:
+        return
+    raise InputError(
+        f"controller file {spec.source}: its {spec.velocity_filter} velocity filter ('velocity.tau' = {spec.tau:g} "
+        f"rad/s, pole {law.pole:.6g} at {spec.sample_time:g} s) takes {head} samples ({head * spec.sample_time:.4g} s) "
+        f"to forget its start, more than every log holds (the longest: {longest} samples): no sample is left to "
+        "fit; is 'velocity.tau' in rad/s?")
 
 
 def read_controller_log(data: bytes, where: str, options, spec=None) -> list:

@@ -139,13 +139,7 @@ class ControllerSpec:
         - ``matched``: ``p = exp(-tau T)`` (rip's own filter);
         - ``tustin``: ``p = (2 - tau T) / (2 + tau T)``.
         """
-        T = self.sample_time if dt is None else float(dt)
-        x = self.tau * T
-        if self.velocity_filter == "backward-euler":
-            return 1.0 / (1.0 + x)
-        if self.velocity_filter == "tustin":
-            return (2.0 - x) / (2.0 + x)
-        return math.exp(-x)
+        return filter_pole(self.velocity_filter, self.tau, self.sample_time if dt is None else float(dt))
 
     def columns(self) -> list[str]:
         """The log columns the controller reads (references, then feedforward), each once."""
@@ -254,6 +248,32 @@ def load_controller(path: str | Path, *, max_bytes: int | None = None) -> Contro
     return spec
 
 
+def filter_pole(velocity_filter: str, tau: float, dt: float) -> float:
+    """The pole ``p`` of ``tau s / (s + tau)`` [tau in rad/s] discretized at ``dt`` [s] (:meth:`ControllerSpec.pole`)."""
+    x = tau * dt
+    if velocity_filter == "backward-euler":
+        return 1.0 / (1.0 + x)
+    if velocity_filter == "tustin":
+        return (2.0 - x) / (2.0 + x)
+    return math.exp(-x)
+
+
+def pole_refusal(velocity_filter: str, tau: float, dt: float) -> str | None:
+    """Why ``velocity.tau`` makes no filter at ``dt``, or None (docs/contract.md, Controller file).
+
+    The one rule, at load time for every command: the pole must lie strictly between -1
+    and 1 as computed. A pole of 1 (``tau`` so small that ``tau dt`` vanishes beside 1)
+    passes no rate at all; -1 or below (tustin with a huge ``tau``) rings without decaying.
+    A pole in (-1, 0) rings but decays: kept, with a warning (:func:`_with_warnings`).
+    """
+    p = filter_pole(velocity_filter, tau, dt)
+    if -1.0 < p < 1.0:
+        return None
+    what = "passes no rate at all" if p >= 1.0 else "rings without decaying"
+    return (f"'velocity.tau' = {tau:g} rad/s gives the {velocity_filter} filter a pole of {p:.6g} at sample_time "
+            f"{dt:g} s: it {what} (the pole must lie strictly between -1 and 1)")
+
+
 def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerSpec:
     """Validate a parsed controller document (see :func:`load_controller`)."""
     where = f"controller file {source}"
@@ -310,6 +330,10 @@ def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerS
         if tau is not None and not tau > 0:
             problems.add(f"'velocity.tau' must be a positive corner in rad/s, got {tau:g}")
             tau = None
+    if tau is not None and dt is not None and velocity_filter is not None:
+        refusal = pole_refusal(velocity_filter, tau, dt)
+        if refusal:
+            problems.add(refusal)
 
     reference_doc = _mapping(data, "reference", problems) or {}
     no_unknown_keys(reference_doc, set(ANGLES), problems, "reference.")

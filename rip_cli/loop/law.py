@@ -43,9 +43,11 @@ def wrap(angle):
 
 def equivalent_cutoff(pole: float, dt: float) -> float:
     """The cut-off [Hz] of rip's matched filter that has ``pole`` at sample time ``dt``."""
-    if not (0.0 < pole < 1.0):
-        raise InputError(f"a rates' filter pole must lie in (0, 1), got {pole:g}")
-    return -math.log(pole) / (TWO_PI * dt)
+    if not (-1.0 < pole < 1.0):
+        raise InputError(f"a rates' filter pole must lie strictly between -1 and 1, got {pole:g}")
+    # A pole at or below 0 rings from sample to sample; it forgets its start at the rate |p|
+    # (0: at once, the fastest a matched filter of 1e-300 could match).
+    return -math.log(max(abs(pole), 1e-300)) / (TWO_PI * dt)
 
 
 def filter_rates(e: np.ndarray, pole: float, dt: float, d0=None, e_before=None) -> np.ndarray:
@@ -124,8 +126,10 @@ class LinearLaw:
         if K.shape != (4,) or not np.all(np.isfinite(K)):
             raise InputError(f"{self.source}: the law's gains must be 4 finite numbers, got {K}")
         object.__setattr__(self, "K", K)
-        if not (0.0 < self.pole < 1.0):
-            raise InputError(f"{self.source}: the rates' filter pole must lie in (0, 1), got {self.pole:g}")
+        if not (-1.0 < self.pole < 1.0):
+            # The controller file refuses such a velocity.tau first (controller_file.pole_refusal).
+            raise InputError(f"{self.source}: the rates' filter pole must lie strictly between -1 and 1, "
+                             f"got {self.pole:g}")
         if self.voltage not in ("applied", "excitation"):
             raise InputError(f"{self.source}: voltage must be 'applied' or 'excitation', got {self.voltage!r}")
 
@@ -163,7 +167,8 @@ class LinearLaw:
 
     def settle_samples(self, tolerance: float = 1e-3) -> int:
         """Samples after which the rates' filter has forgotten how it was started."""
-        return int(math.ceil(math.log(tolerance) / math.log(self.pole)))
+        magnitude = abs(self.pole)  # a negative pole rings, and decays as |p| ** k
+        return 1 if magnitude == 0.0 else int(math.ceil(math.log(tolerance) / math.log(magnitude)))
 
     def columns(self) -> list[str]:
         """The log columns the law reads (references, feedforward)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from tests.conftest import QUBE, ROOT, run_rip
 
@@ -106,3 +107,60 @@ def test_identify_names_every_missing_controller_column_with_its_key(tmp_path):
         f"rip: error: controller file {broken}: reference.alpha: column 'nope' not in log {log}; "
         f"feedforward: column 'ff_volts' not in log {log} (columns: t, target_theta, target_alpha, theta, alpha, "
         "control_output, feedforward, plant_input, saturation)"]
+
+
+def _with_tau(tmp_path, tau: str, velocity_filter: str = "tustin"):
+    path = tmp_path / f"tau_{tau}.yaml"
+    text = LAB.read_text()
+    old = "velocity: {filter: backward-euler, tau: 50.0}"
+    assert old in text
+    path.write_text(text.replace(old, f"velocity: {{filter: {velocity_filter}, tau: {tau}}}"))
+    return path
+
+
+def _every_command(tmp_path, controller, chain):
+    log = str(sorted((ROOT / "data" / "qube2_decar_upright").glob("*.csv.gz"))[0])
+    return {
+        "show": run_rip("show", controller),
+        "design --compare": run_rip("design", chain / "linear.npz", "-o", tmp_path / "g.npz", "--compare", controller),
+        "verify": run_rip("verify", controller, "--rig", QUBE, "--duration", "2", "--settle-time", "1"),
+        "simulate --gains": run_rip("simulate", QUBE, "--gains", controller, "-o", tmp_path / "s.csv",
+                                    "--duration", "0.5"),
+        "identify --controller": run_rip("identify", log, "--alpha-col", "theta", "--beta-col", "alpha", "--v-col",
+                                         "plant_input", "--controller", controller, "--compare", QUBE,
+                                         "-o", tmp_path / "rho.npz"),
+    }
+
+
+def test_a_negative_pole_is_kept_with_a_warning_by_every_command(tmp_path, chain):
+    """tustin, tau 1500 rad/s at 2 ms: pole -0.2, which rings but decays (docs/contract.md, Controller file)."""
+    runs = _every_command(tmp_path, _with_tau(tmp_path, "1500"), chain)
+    for command, res in runs.items():
+        assert "pole must lie" not in res.stderr and "Traceback" not in res.stderr, (command, res.stderr)
+    for command in ("show", "design --compare", "verify", "simulate --gains"):
+        assert runs[command].exit_code in (0, 3), (command, runs[command].stderr)  # 3: verify's FAILED checks
+    assert "negative pole (-0.2)" in runs["show"].stderr
+    assert "negative pole (-0.2)" in runs["design --compare"].stderr
+
+
+@pytest.mark.parametrize("tau, pole, what", [("1e-300", "1", "passes no rate at all"),
+                                             ("1e300", "-1", "rings without decaying")])
+def test_a_tau_that_makes_no_filter_is_refused_by_every_command_naming_velocity_tau(tmp_path, chain, tau, pole, what):
+    controller = _with_tau(tmp_path, tau)
+    message = (f"rip: error: controller file {controller}: 'velocity.tau' = {float(tau):g} rad/s gives the tustin "
+               f"filter a pole of {pole} at sample_time 0.002 s: it {what} (the pole must lie strictly between "
+               "-1 and 1)")
+    for command, res in _every_command(tmp_path, controller, chain).items():
+        assert res.exit_code == 1 and res.stderr.strip().splitlines() == [message], (command, res.stderr)
+
+
+def test_a_filter_whose_start_up_outlasts_every_log_is_said_as_that(tmp_path):
+    controller = _with_tau(tmp_path, "0.001")
+    log = str(sorted((ROOT / "data" / "qube2_decar_upright").glob("*.csv.gz"))[0])
+    res = run_rip("identify", log, "--alpha-col", "theta", "--beta-col", "alpha", "--v-col", "plant_input",
+                  "--controller", controller, "--compare", QUBE)
+    assert res.exit_code == 1
+    assert (f"controller file {controller}: its tustin velocity filter ('velocity.tau' = 0.001 rad/s, pole 0.999998 "
+            "at 0.002 s) takes 3453878 samples (6908 s) to forget its start, more than every log holds (the "
+            "longest: 10000 samples)") in res.stderr, res.stderr
+    assert "no experiments were given" not in res.stderr

@@ -53,8 +53,11 @@ def test_equivalent_cutoff_gives_the_pole_back():
 def test_law_refuses_bad_gains_and_pole():
     with pytest.raises(InputError, match="4 finite numbers"):
         LinearLaw(K=[1.0, 2.0], pole=0.5, dt=DT)
-    with pytest.raises(InputError, match=r"pole must lie in \(0, 1\)"):
-        LinearLaw(K=[1.0, 2.0, 3.0, 4.0], pole=1.5, dt=DT)
+    for pole in (1.5, 1.0, -1.0):
+        with pytest.raises(InputError, match="pole must lie strictly between -1 and 1"):
+            LinearLaw(K=[1.0, 2.0, 3.0, 4.0], pole=pole, dt=DT)
+    # A negative pole rings but decays: the controller file keeps it (docs/contract.md, Controller file).
+    assert LinearLaw(K=[1.0, 2.0, 3.0, 4.0], pole=-0.2, dt=DT).settle_samples() == 5
     with pytest.raises(InputError, match="voltage"):
         LinearLaw(K=[1.0, 2.0, 3.0, 4.0], pole=0.5, dt=DT, voltage="both")
 
