@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from rip_cli.artefacts.store import Provenance, load_rho
 from rip_cli.core.errors import InputError
 from rip_cli.core.inputs import read_input_bytes
@@ -35,6 +37,7 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
     """
     provenance = Provenance()
     notes: list[str] = []
+    warnings: list[str] = []
     if source.lower().endswith((".yaml", ".yml")):
         rig = load_rig(source)
         provenance.add_file(source, read_input_bytes(source, "rig file"))
@@ -50,9 +53,16 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
         rho, _, artefact = load_rho(source)
         provenance.add_artefact(artefact)
         origin = f"identified model {source}"
-        if delay is None and dt is not None and "delay" in artefact.arrays:
-            delay = check_delay(float(artefact.array("delay", ())), fractional=True)
-            notes.append(f"delay = {delay:.4g} sample(s) is the identified input delay in {source} (override with --delay)")
+        if dt is not None and "delay" in artefact.arrays:
+            identified = check_delay(float(artefact.array("delay", ())), fractional=True)
+            if delay is None:
+                delay = identified
+                notes.append(f"delay = {delay:.4g} sample(s) is the identified input delay in {source} "
+                             "(override with --delay)")
+            elif not math.isclose(delay, identified, abs_tol=1e-9):
+                # Said on stderr: the model then differs from the rig identify measured.
+                warnings.append(f"--delay {delay:g} replaces the identified input delay of {identified:.4g} "
+                                f"sample(s) in {source}: the linear model {'drops it' if not delay else 'differs'}")
     inner = None
     if inner_loop:
         inner = None if source.lower().endswith((".yaml", ".yml")) else from_artefact(artefact)
@@ -68,4 +78,5 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
     if inner is not None:
         model = close_inner_loop(model, inner)
         notes[:] = model.notes
+    model.source_warnings = warnings  # for the CLI's stderr and --json warnings
     return model, provenance, origin, notes

@@ -423,6 +423,9 @@ def linearize(
     result.update(source=source, output=output)
     for warning in result["warnings"]:
         out.warn(f"{source}: {warning}")
+    for warning in getattr(model, "source_warnings", ()):
+        out.warn(warning)
+    result["warnings"] += list(getattr(model, "source_warnings", ()))
     out.emit(result)
     if out.human:
         out.show(*render.linearize_tables(result, model, origin, notes, output))

@@ -146,7 +146,7 @@ def verify(
         out.warn(message)
     if not monte_carlo:
         dask = None
-    with _executor(dask, out) as executor:
+    with _executor(dask, out, monte_carlo, chunk_size) as executor:
         common = dict(x0=states, duration=duration, limits=limits, monte_carlo=monte_carlo, spread=spread, seed=seed,
                       region=region, region_max=region_max, substeps=substeps, quantized=not no_quantize,
                       noise_std=noise_std, progress=out.progress("verifying"), chunk_size=chunk_size,
@@ -160,13 +160,24 @@ def verify(
     if report is not None:
         atomic_write(report, json.dumps(summary, indent=2, allow_nan=False, default=json_default) + "\n")
     out.emit(summary)
-    out.show(*render.verify_tables(summary))
+    out.show(*render.verify_tables(summary), *_written(report, plot))
     if not summary["passed"]:
         raise typer.Exit(EXIT_CHECK_FAILED)
 
 
-def _executor(address: Optional[str], out: Output):
-    """A context giving the Monte Carlo executor: in-process (``None``) or the Dask cluster named."""
+def _written(*paths) -> list[str]:
+    """The ``written:`` line of the files a verify run writes (none: no line; '-' is stdout's own)."""
+    named = [str(p) for p in paths if p is not None and str(p) != "-"]
+    return [f"written: {', '.join(named)}"] if named else []
+
+
+def _executor(address: Optional[str], out: Output, plants: int = 0, chunk_size: int = 0):
+    """A context giving the Monte Carlo executor: in-process (``None``) or the Dask cluster named.
+
+    ``plants`` in chunks of ``chunk_size``: fewer chunks than workers leave workers idle,
+    said on stderr with the chunk size that would use them (docs/contract.md, Monte Carlo
+    in chunks, on Dask).
+    """
     import contextlib
 
     if address is None:
@@ -181,9 +192,29 @@ def _executor(address: Optional[str], out: Output):
                 link = executor.dashboard_link
                 out.err.print(f"running on {executor.description}" + (f"; dashboard: {link}" if link else ""),
                               markup=False, highlight=False)
+                idle = _idle_workers_note(plants, chunk_size, executor.workers)
+                if idle:
+                    out.err.print(f"note: {idle}", markup=False, highlight=False)
             yield executor
 
     return cluster()
+
+
+def _idle_workers_note(plants: int, chunk_size: int, workers: int) -> str | None:
+    """Why some workers will idle (fewer chunks than workers), or None."""
+    from rip_cli.verify.montecarlo import BLOCK
+
+    if not plants or not chunk_size or workers < 2:
+        return None
+    chunks = -(-plants // chunk_size)
+    if chunks >= workers:
+        return None
+    spread = max(BLOCK, -(-plants // workers // BLOCK) * BLOCK)
+    if spread >= chunk_size:  # already whole blocks of 250 plants: nothing smaller to give
+        return None
+    return (f"{plants} Monte Carlo plants are {chunks} chunk{'s' if chunks > 1 else ''} of --chunk-size {chunk_size}: "
+            f"{workers - chunks} of the {workers} workers will idle; --chunk-size {spread} spreads them over "
+            f"{min(workers, -(-plants // spread))}")
 
 
 # --------------------------------------------------------------------------------------
@@ -293,7 +324,7 @@ def _verify_hanging(ctx, out, parts, options: dict) -> None:
     for message in unused_options(o["given_options"], o["monte_carlo"], False):
         out.warn(message)
     dask = o["dask"] if o["monte_carlo"] else None
-    with _executor(dask, out) as executor:
+    with _executor(dask, out, o["monte_carlo"], o["chunk_size"]) as executor:
         result = verify_hanging_files(
             o["gains"], o["rig_file"], o["model"], duration=o["duration"] if given(ctx, "duration") else None,
             velocity_cutoff=o["velocity_cutoff"], limits=limits, monte_carlo=o["monte_carlo"], spread=o["spread"],
@@ -308,7 +339,7 @@ def _verify_hanging(ctx, out, parts, options: dict) -> None:
     if o["report"] is not None:
         atomic_write(o["report"], json.dumps(summary, indent=2, allow_nan=False, default=json_default) + "\n")
     out.emit(summary)
-    out.show(*render.swingup_verify_tables(summary))
+    out.show(*render.swingup_verify_tables(summary), *_written(o["report"], o["plot"]))
     if not summary["passed"]:
         raise typer.Exit(EXIT_CHECK_FAILED)
 

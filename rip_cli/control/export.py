@@ -360,6 +360,11 @@ def encoders_for(sensors, meta: dict, delay: int | None = None) -> tuple[Encoder
     options, where = log_options_of(meta)
     warnings: list[str] = []
     if options is None:
+        # Said on stderr, not only in the header: the firmware's mode switch depends on it.
+        warnings.append("--export-c: no identification in the gains' lineage, so the header assumes rip's "
+                        "encoder conventions: the pendulum encoder reads 0 upright (RIP_BETA_OFFSET_RAD 0, "
+                        "signs +1); a rig whose encoder reads 0 hanging needs RIP_BETA_OFFSET_RAD pi (or gains "
+                        "designed from an identification of its logs)")
         return Encoders(sensors.alpha_cpr, sensors.beta_cpr), warnings
     values = {}
     for key in SIGN_OPTIONS:

@@ -261,11 +261,13 @@ def estimate_law_pole(segments, law, make) -> LinearLaw:
 
 
 def shell_glob_advice(paths: Sequence[str], validate: Sequence[str]) -> list[str]:
-    """A warning when ``--validate held/*.csv`` was expanded by the shell.
+    """A warning when an unquoted ``--validate PATTERN`` was expanded by the shell.
 
-    The option then got the folder's first file and the rest were fitted. The
-    signature: a folder's one validation log sorts first among its files of that
-    extension, and at least two of the others are fitted.
+    The option then got the pattern's first match and the others were fitted. The
+    signature: for some prefix P of the validation log's name (empty: the whole folder,
+    ``held/*.csv``; longer: ``run_1*.csv``), the folder's files ``P*SUFFIX`` sort with the
+    validation log first and at least two others, every one of them fitted. The longest
+    such P is named.
     """
     fitted = {os.path.abspath(p) for p in paths if p != "-"}
     folders: dict[str, list[str]] = {}
@@ -276,16 +278,20 @@ def shell_glob_advice(paths: Sequence[str], validate: Sequence[str]) -> list[str
     for folder, held in folders.items():
         if len(held) != 1:
             continue
-        suffix = os.path.splitext(held[0])[1]
+        name = os.path.basename(held[0])
+        suffix = os.path.splitext(name)[1]
         try:
             names = sorted(n for n in os.listdir(folder) if n.endswith(suffix))
         except OSError:
             continue
-        others = [os.path.join(folder, n) for n in names if n != os.path.basename(held[0])]
-        if names and names[0] == os.path.basename(held[0]) and sum(p in fitted for p in others) >= 2:
-            shown = os.path.join(os.path.dirname(held[0]), f"*{suffix}")
-            advice.append(
-                f"--validate got one log of {os.path.dirname(held[0]) or '.'} ({held[0]}) and the folder's other "
-                f"{sum(p in fitted for p in others)} are fitted: if you wrote --validate {shown}, the shell gave "
-                f"--validate only its first file; quote the pattern (--validate '{shown}') or give the folder")
+        for k in range(len(name) - len(suffix), -1, -1):
+            matches = [n for n in names if n.startswith(name[:k])]
+            others = [os.path.join(folder, n) for n in matches[1:]]
+            if matches[0] == name and len(others) >= 2 and all(p in fitted for p in others):
+                shown = os.path.join(os.path.dirname(held[0]), f"{name[:k]}*{suffix}")
+                advice.append(
+                    f"--validate got one log of {os.path.dirname(held[0]) or '.'} ({held[0]}) and {len(others)} "
+                    f"others that {shown} matches are fitted: if you wrote --validate {shown}, the shell gave "
+                    f"--validate only its first file; quote the pattern (--validate '{shown}') or give the folder")
+                break
     return advice

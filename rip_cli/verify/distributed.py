@@ -246,8 +246,12 @@ class DaskExecutor:
 
     @property
     def description(self) -> str:
-        workers = len(self.client.scheduler_info().get("workers", {}))
-        return f"dask {self.address or self.client.scheduler.address} ({workers} workers)"
+        return f"dask {self.address or self.client.scheduler.address} ({self.workers} workers)"
+
+    @property
+    def workers(self) -> int:
+        """Workers the scheduler knows now."""
+        return len(self.client.scheduler_info().get("workers", {}))
 
     @property
     def dashboard_link(self) -> str | None:

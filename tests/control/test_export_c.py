@@ -230,8 +230,11 @@ def test_the_identifications_conventions_are_checked_against_the_rig(srv02_rig):
     assert len(warnings) == 2
     assert "counts of 2048 per revolution but the rig's sensors.alpha_cpr is 4096" in warnings[0]
     assert "command delay of 0 sample(s)" in warnings[1] and "actuator.delay is 1" in warnings[1]
-    # no identification up the lineage (a rig file's model): the plain conventions, no warning
-    assert encoders_for(srv02_rig.sensors, {"lineage": [{}]}) == (encoders_for(srv02_rig.sensors, {})[0], [])
+    # no identification up the lineage (a rig file's model): the plain conventions, said once on
+    # stderr (docs/contract.md, The C controller)
+    plain, said = encoders_for(srv02_rig.sensors, {"lineage": [{}]})
+    assert plain == encoders_for(srv02_rig.sensors, {})[0] and (plain.beta_offset, plain.beta_sign) == (0.0, 1)
+    assert len(said) == 1 and "the pendulum encoder reads 0 upright" in said[0]
     bad = {"log_options": {**FLIPPED, "beta_sign": 2}}
     with pytest.raises(InputError, match="log option 'beta_sign' is 2; expected 1 or -1"):
         encoders_for(srv02_rig.sensors, bad)
