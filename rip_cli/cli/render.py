@@ -12,15 +12,91 @@ import math
 from typing import Any
 
 from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ
-from rip_cli.core.messages import clip_path, interval, percent
+from rip_cli.core.messages import check_value, clip_path, interval, percent, value_and_limit
 from rip_cli.core.validation import finite_or_none
+
+
+class Fitted:
+    """A table that never splits a number: laid out to the screen, else printed vertically.
+
+    ``columns`` are ``(header, justify, number)``. A number column is exactly as wide as
+    its widest value (its header wraps at spaces above it); text columns share the rest
+    and fold. When the numbers alone leave text no room (at 80 columns when piped), each
+    row is printed as lines of ``column: value`` instead: no number is ever broken across
+    lines or cut (docs/contract.md, Every command). Cells are markup strings or Text.
+    """
+
+    #: Narrowest a text column is squeezed to before the table goes vertical.
+    TEXT_MIN = 12
+    #: Between two columns: a space, the rule, a space.
+    GAP = 3
+
+    def __init__(self, title, columns: list[tuple], rows: list[list]):
+        from rich.text import Text
+
+        self.title = title
+        self.columns = columns
+        self.rows = [[c if isinstance(c, Text) else Text.from_markup(str(c)) for c in row] for row in rows]
+        self.headers = [h if isinstance(h, Text) else Text.from_markup(str(h)) for h, _, _ in columns]
+
+    def widths(self, max_width: int) -> list[int] | None:
+        """Each column's width for a screen of ``max_width``, or None when the numbers do not fit."""
+        def longest_word(text) -> int:
+            return max((len(w) for w in text.plain.split()), default=0)
+
+        natural, minimum = [], []
+        for i, (_, _, number) in enumerate(self.columns):
+            cells = [row[i] for row in self.rows if i < len(row)]
+            widest = max((c.cell_len for c in cells), default=0)
+            if number:  # its header may wrap at spaces, its values never
+                natural.append(max(widest, self.headers[i].cell_len, 1))
+                minimum.append(max(widest, longest_word(self.headers[i]), 1))
+            else:
+                width = max(widest, self.headers[i].cell_len, 1)
+                natural.append(width)
+                minimum.append(min(width, self.TEXT_MIN))
+        gaps = self.GAP * (len(self.columns) - 1)
+        if sum(minimum) + gaps > max_width:
+            return None
+        if sum(natural) + gaps <= max_width:
+            return natural
+        numbers = [i for i, (_, _, number) in enumerate(self.columns) if number]
+        text = [i for i in range(len(self.columns)) if i not in numbers]
+        widths = list(natural)
+        # Wrap the number columns' headers first, then narrow the widest text; none below its minimum.
+        for group in (numbers, text):
+            while group and sum(widths) + gaps > max_width:
+                i = max(group, key=lambda j: widths[j] - minimum[j])
+                if widths[i] <= minimum[i]:
+                    break
+                widths[i] -= 1
+        return widths
+
+    def __rich_console__(self, console, options):
+        from rich.table import Table
+        from rich.text import Text
+
+        if self.title is not None:
+            yield self.title
+        widths = self.widths(options.max_width)
+        if widths is None:
+            heads = [h.plain for h in self.headers]
+            for row in self.rows:
+                yield Text.assemble(f"{heads[0]}: " if heads[0] else "", row[0], style="bold")
+                for head, cell in zip(heads[1:], row[1:]):
+                    yield Text.assemble("  ", f"{head}: " if head else "", cell)
+            return
+        grid = Table(show_edge=False, pad_edge=False)
+        for (_, justify, _number), header, width in zip(self.columns, self.headers, widths):
+            grid.add_column(header, justify=justify, width=width, overflow="fold", no_wrap=False)
+        for row in self.rows:
+            grid.add_row(*row)
+        yield grid
 
 
 def table(title, columns: list, rows: list[list[Any]]):
     """A titled table: the title on a line of its own, then the columns (first left-aligned)."""
-    from rich.console import Group
     from rich.markup import escape
-    from rich.table import Table
     from rich.text import Text
 
     def cell(value):
@@ -28,18 +104,15 @@ def table(title, columns: list, rows: list[list[Any]]):
         # Text (a coloured verdict) passes as it is.
         return value if isinstance(value, Text) else escape(fmt(value))
 
-    grid = Table(show_edge=False, pad_edge=False)
+    specs = []
     for i, column in enumerate(columns):
-        # Text (a command line, a path) reads left-aligned; numbers right. A cell wider
-        # than the screen leaves room for wraps onto the next line ("fold"), never cut
-        # with an ellipsis: at 80 columns every character is still there.
+        # Text (a command line, a path) reads left-aligned and folds onto the next line,
+        # never cut; a number is right-aligned and never wrapped (see Fitted).
         text = i == 0 or any(isinstance(row[i], str) and len(row[i]) > 24 for row in rows if i < len(row))
-        grid.add_column(cell(column), justify="left" if text else "right", overflow="fold")
-    for row in rows:
-        grid.add_row(*[cell(value) for value in row])
+        specs.append((cell(column), "left" if text else "right", not text))
     # The title on a line of its own: as a table title it would wrap to the columns' width.
     title_text = title if isinstance(title, Text) else Text(str(title), style="bold")
-    return Group(title_text, grid)
+    return Fitted(title_text, specs, [[cell(value) for value in row] for row in rows])
 
 
 def verdict(passed: bool, yes: str = "pass", no: str = "FAIL"):
@@ -99,7 +172,7 @@ def identify_tables(result: dict) -> list:
                 ["R² arm equation (9-11)", f"{fit['r2_F']:.6f}"],
                 ["cond(G), unit-RMS columns", fit["cond_G"]],
                 ["cond(H), unit-RMS columns", fit["cond_H"]],
-                ["largest swing from rest (rad)", fit["swing"]],
+                ["largest swing from rest (rad, at most π/2)", fit["swing"]],
                 ["differentiator", settings_text(fit["differentiator"])],
                 ["filter", f"{fit['filter']['name']}, {fit['filter']['cutoff_hz']:g} Hz, order {fit['filter']['order']}"],
                 ["consistent", result["consistent"]],
@@ -284,7 +357,7 @@ def margins_table(title: str, m: dict):
             ["gain margin (stable gain factors)", gain],
             ["phase margin", phase],
             ["delay margin", delay],
-            ["disk margin alpha", f"{m['disk']:.4g} at {m['disk_frequency']:.4g} rad/s"],
+            ["disk margin (disk size)", f"{m['disk']:.4g} at {m['disk_frequency']:.4g} rad/s"],
             ["disk gain margin", f"x{m['disk_gain'][0]:.4g} … x{disk_upper}" + disk_db],
             ["disk phase margin", f"{m['disk_phase_deg']:.4g} deg"],
         ],
@@ -313,46 +386,33 @@ def nan_to_none(value):
     return finite_or_none(value)
 
 
-def check_value(value, unit: str = "") -> str:
-    """A check's value for a table: 4 digits and its unit, a fraction as %, None as inf."""
-    if value is None:
-        return "inf"
-    if unit == "fraction":
-        return percent(value)
-    text = f"{value:.4g}"
-    return f"{text} {unit}" if unit else text
+def checks_table(title: str, rows: list[list[str]]):
+    """verify's checks (check, value, limit, result, what; markup strings): numbers never wrapped."""
+    from rich.text import Text
+
+    columns = [("check", "left", False), ("value", "right", True), ("limit", "right", True),
+               ("result", "center", True), ("what", "left", False)]
+    return Fitted(Text.from_markup(title), columns, rows)
 
 
 def verify_tables(summary: dict) -> list:
     """The tables of ``rip verify``, from its JSON summary."""
     num = check_value
     from rich.markup import escape
-    from rich.table import Table
 
     overall = "[green]PASSED[/]" if summary["passed"] else "[red]FAILED[/]"
     plant = summary["plant"]
     name = escape(plant.get("model") or plant["rig"])
     symbols = {"<=": "≤", "<": "<", ">=": "≥"}
-    rows = [
-        [
-            check["name"], num(check["value"], check["unit"]),
-            f"{symbols[check['comparison']]} {num(check['limit'], check['unit'])}",
-            "[green]pass[/]" if check["passed"] else "[red]FAIL[/]", check["description"],
-        ]
-        for check in summary["checks"]
-    ]
+    rows = []
+    for check in summary["checks"]:
+        value, limit = value_and_limit(check["value"], check["limit"], check["unit"])
+        rows.append([escape(check["name"]), value, f"{symbols[check['comparison']]} {limit}",
+                     "[green]pass[/]" if check["passed"] else "[red]FAIL[/]", escape(check["description"])])
     loop = summary["loop"]
-    checks = Table(
-        title=f"verify: {name} at {loop['sample_time']:g} s, delay {loop['delay']}, "
-        f"v_max {num(loop['v_max'], 'V')}, {loop['duration']:g} s runs: {overall}",
-        title_justify="left", show_edge=False, pad_edge=False,
-    )
-    for column, justify in (("check", "left"), ("value", "right"), ("limit", "right"), ("result", "center"),
-                            ("what", "left")):
-        checks.add_column(column, justify=justify)
-    for row in rows:
-        checks.add_row(*row)
-    tables = [checks]
+    tables = [checks_table(
+        f"verify: {name} at {loop['sample_time']:g} s, delay {loop['delay']}, "
+        f"v_max {num(loop['v_max'], 'V')}, {loop['duration']:g} s runs: {overall}", rows)]
     tables.append(table(
         "nominal runs (x0 = alpha, beta, rates)",
         ["x0", "max |beta| [rad]", "settled [rad]", "max |alpha| [rad]", "clamped", "t_settle [s]", "result"],
@@ -610,7 +670,7 @@ def sweep_tables(summary: dict, min_success: float) -> list:
     out = table(
         f"sweep: {summary['designs']} designs × {summary['monte_carlo']} plants (seed {summary['seed']}), "
         f"most robust first; * = Pareto front",
-        ["rank", "#", "q1", "q2", "q3", "q4", "r", "success", "95 % [%]", "t_s [s]", "Pareto"],
+        ["rank", "#", "q1", "q2", "q3", "q4", "r", "success", "95 % [%]", "t_settle [s]", "Pareto"],
         [
             [
                 row["rank"], row["design"], *(g(row[k]) for k in ("q1", "q2", "q3", "q4", "r")),
@@ -622,7 +682,8 @@ def sweep_tables(summary: dict, min_success: float) -> list:
             for row in rows[:20]
         ],
     )
-    tables = [out]
+    tables = [out, "#: the design's number (from 1, its row in the table written); t_settle: the nominal runs' "
+                   "largest settling time (lower is faster)"]
     failed = [row for row in summary["rows"] if row["error"] is not None]
     if failed:
         tables.append(f"{len(failed)} design(s) refused: " + "; ".join(f"#{row['design']}: {row['error']}" for row in failed[:3]))
@@ -635,29 +696,21 @@ def sweep_tables(summary: dict, min_success: float) -> list:
 def swingup_verify_tables(summary: dict) -> list:
     """The tables of ``rip verify --x0 hanging``, from its JSON summary."""
     from rich.markup import escape
-    from rich.table import Table
 
     num = check_value
     overall = "[green]PASSED[/]" if summary["passed"] else "[red]FAILED[/]"
     plant = summary["plant"]
     loop = summary["loop"]
     symbols = {"<=": "≤", "<": "<", ">=": "≥"}
-    checks = Table(
-        title=f"verify swing-up from hanging: {escape(plant.get('model') or plant['rig'])} at "
-        f"{loop['sample_time']:g} s, delay {loop['delay']}, v_max {num(loop['v_max'], 'V')}, "
-        f"{loop['duration']:g} s runs: {overall}",
-        title_justify="left", show_edge=False, pad_edge=False,
-    )
-    for column, justify in (("check", "left"), ("value", "right"), ("limit", "right"), ("result", "center"),
-                            ("what", "left")):
-        checks.add_column(column, justify=justify)
+    rows = []
     for check in summary["checks"]:
-        checks.add_row(
-            check["name"], num(check["value"], check["unit"]),
-            f"{symbols[check['comparison']]} {num(check['limit'], check['unit'])}",
-            "[green]pass[/]" if check["passed"] else "[red]FAIL[/]", escape(check["description"]),
-        )
-    tables = [checks]
+        value, limit = value_and_limit(check["value"], check["limit"], check["unit"])
+        rows.append([escape(check["name"]), value, f"{symbols[check['comparison']]} {limit}",
+                     "[green]pass[/]" if check["passed"] else "[red]FAIL[/]", escape(check["description"])])
+    tables = [checks_table(
+        f"verify swing-up from hanging: {escape(plant.get('model') or plant['rig'])} at "
+        f"{loop['sample_time']:g} s, delay {loop['delay']}, v_max {num(loop['v_max'], 'V')}, "
+        f"{loop['duration']:g} s runs: {overall}", rows)]
     tables += [f"why {check['name']} failed: {check['why']}" for check in summary["checks"]
                if not check["passed"] and check.get("why")]
     tables.append(table(

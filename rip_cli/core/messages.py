@@ -78,3 +78,23 @@ def interval(low: float, high: float, digits: int = 1, space: str = "") -> str:
         if lo != hi or low == high:
             break
     return f"{lo} … {hi}"
+
+
+def check_value(value, unit: str = "", digits: int = 4) -> str:
+    """A check's value for a table: ``digits`` digits and its unit, a fraction as %, None as inf."""
+    if value is None:
+        return "inf"
+    if unit == "fraction":
+        return percent(value) if digits <= 4 else f"{100 * value:.{digits - 2}g}%"
+    text = f"{value:.{digits}g}"
+    return f"{text} {unit}" if unit else text
+
+
+def value_and_limit(value, limit, unit: str = "") -> tuple[str, str]:
+    """A check's value and limit, with the digits that tell them apart (a failing 1.00031
+    against 1 prints as 1.0003, never as ``1 < 1``)."""
+    for digits in range(4, 13):
+        shown = check_value(value, unit, digits), check_value(limit, unit, digits)
+        if value is None or limit is None or value == limit or shown[0] != shown[1]:
+            return shown
+    return shown

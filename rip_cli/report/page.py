@@ -19,7 +19,7 @@ import numpy as np
 
 from rip_cli import __version__
 from rip_cli.control.stability import pole_damping
-from rip_cli.core.messages import interval, percent
+from rip_cli.core.messages import interval, percent, value_and_limit
 from rip_cli.core.validation import finite_or_none
 from rip_cli.plant.model import RHO_NAMES
 from rip_cli.report.checks import COMPARISON_SYMBOLS, MARGIN_HEADER, Checked, limit_used, margin, margin_text
@@ -386,8 +386,8 @@ def _verification(page: _Page, K, checked: Checked) -> dict | None:
              f"±{_g(loop['v_max'])} V, delay {loop['delay']}.</p>")
     page.add(_table(
         ["check", "value", "limit", MARGIN_HEADER, "result", "what"],
-        [[c["name"], c["value"], f"{COMPARISON_SYMBOLS[c['comparison']]} {c['limit']:g}", margin_text(c),
-          "pass" if c["passed"] else "FAIL", c["description"]] for c in checked.checks],
+        [[c["name"], *_value_and_limit(c), margin_text(c), "pass" if c["passed"] else "FAIL", c["description"]]
+         for c in checked.checks],
         ["" if c["passed"] else "fail" for c in checked.checks],
     ))
     mc = checked.monte_carlo
@@ -473,7 +473,7 @@ def gains_lineage_fit(meta: dict) -> str:
         if isinstance(fit, dict):
             r2 = {k: v for k, v in fit.items() if "r2" in k.lower() and isinstance(v, (int, float))}
             if r2:
-                return ", ".join(f"{k} = {v:.6f}" for k, v in r2.items())
+                return ", ".join(f"{R2_NAMES.get(k, k)} {v:.6f}" for k, v in r2.items())
         stack.extend(entry for entry in current.get("lineage", []) if isinstance(entry, dict))
     return ""
 
@@ -554,6 +554,16 @@ def _deviations(worst: dict) -> str:
         else:
             parts.append(f"{entry['name']} {entry['z']:+.2f}σ")
     return ", ".join(parts)
+
+
+#: The fit's R² as identify names them (not the JSON keys).
+R2_NAMES = {"r2_E": "R² pendulum equation (9-10)", "r2_F": "R² arm equation (9-11)"}
+
+
+def _value_and_limit(check: dict) -> list[str]:
+    """A check's value and limit as verify prints them: units, fractions as %, the digits that differ."""
+    value, limit = value_and_limit(check["value"], check["limit"], check.get("unit", ""))
+    return [value, f"{COMPARISON_SYMBOLS[check['comparison']]} {limit}"]
 
 
 def _g(value) -> str:

@@ -253,7 +253,7 @@ def sweep(
     rows: list[dict] = []
     gains: list[np.ndarray] = []
     for i, point in enumerate(points):
-        row = {"design": i, **_weights(point), "error": None}
+        row = {"design": i + 1, **_weights(point), "error": None}  # numbered from 1, as a person counts rows
         try:
             if point.K is not None:
                 K = check_gains(point.K)

@@ -58,8 +58,10 @@ def test_report_has_every_section_and_plot(rip, chain):
     assert "src=\"http" not in page and "<link" not in page  # self-contained
     # The checks' margin reads the same way for both directions: every one of the 8 plants
     # passing against >= 0.95 is all the room there is (docs/contract.md, rip report).
-    assert MARGIN_HEADER in page and "monte_carlo_success</td><td>1</td><td>≥ 0.95</td><td>+100 %</td>" in page
+    assert MARGIN_HEADER in page and "monte_carlo_success</td><td>100.0%</td><td>≥ 95.0%</td><td>+100 %</td>" in page
     assert "see the design&#x27;s margins" in page
+    # The fit's R² under identify's names, not its JSON keys.
+    assert "R² pendulum equation (9-10)" in page and "r2_E" not in page and "r2_F" not in page
     for needle in ("rho1", "95% low", "sampled-loop pole z", "margin at the plant input", "discrete_stability", "Provenance"):
         assert needle in page
     # The provenance chain names the log that gave rho, the rho that gave A, B, and the K.
