@@ -16,9 +16,26 @@ from rip_cli.core import defaults as D
 from rip_cli.core import options
 from rip_cli.core.options import Option
 
+#: A value's name in --help from the unit its help gives, e.g. ``--duration S`` for "(s)".
+UNIT_METAVARS = {"s": "S", "rad": "RAD", "Hz": "HZ", "V": "V", "samples": "N", "rad/s": "RAD/S"}
+
+
+def metavar_for(spec: Option, help: str) -> str:
+    """What ``--help`` calls the value: N for a count, else its unit (S, RAD, HZ, V), else X."""
+    if spec.whole:
+        return "N"
+    for unit, name in UNIT_METAVARS.items():
+        if f"({unit})" in help or f"({unit};" in help or f"({unit}," in help:
+            return name
+    return "X"
+
 
 def spec_option(spec: Option, help: str, **kwargs):
-    """The typer option of ``spec``: its flag and default; ``kwargs`` as for ``typer.Option``."""
+    """The typer option of ``spec``: its flag and default; ``kwargs`` as for ``typer.Option``.
+
+    Its metavar names the value (:func:`metavar_for`), never typer's ``<float>``.
+    """
+    kwargs.setdefault("metavar", metavar_for(spec, help))
     return typer.Option(spec.default, spec.flag, help=help, **kwargs)
 
 
@@ -33,6 +50,9 @@ QUIET_OPTION = typer.Option(False, "--quiet", "-q", help="Print nothing but warn
 # click refuses a negative seed while parsing (exit 1, docs/contract.md, Exit codes).
 SEED_OPTION = spec_option(options.SEED, "Random seed (excitation, encoder noise, Monte Carlo draws), >= 0.",
                           min=options.SEED.low)
+# verify, sweep and report excite nothing: their seed draws the noise and the plants.
+CHECK_SEED_OPTION = spec_option(options.SEED, "Random seed (encoder noise, Monte Carlo draws), >= 0.",
+                                min=options.SEED.low)
 # The closed loop as it runs on the rig: simulate --gains, verify, report.
 VELOCITY_CUTOFF_OPTION = spec_option(
     options.VELOCITY_CUTOFF,

@@ -20,13 +20,13 @@ import typer
 
 from rip_cli.cli import render
 from rip_cli.cli.options import (
+    CHECK_SEED_OPTION,
     CHUNK_SIZE_OPTION,
     DASK_OPTION,
     JSON_OPTION,
     NO_QUANTIZE_OPTION,
     NOISE_STD_OPTION,
     QUIET_OPTION,
-    SEED_OPTION,
     SUBSTEPS_OPTION,
     VELOCITY_CUTOFF_OPTION,
     VERIFY_DURATION_OPTION,
@@ -69,19 +69,19 @@ def verify(
     catch_time: float = typer.Option(D.SWINGUP_CATCH_TIME_S, "--catch-time", metavar="S", help="From hanging, check 'caught': caught for good within this time (s)."),
     max_attempts: int = typer.Option(D.SWINGUP_MAX_ATTEMPTS, "--max-attempts", metavar="N", help="From hanging, check 'catch_attempts': catches allowed."),
     velocity_cutoff: float = VELOCITY_CUTOFF_OPTION,
-    max_beta: float = typer.Option(D.LIMITS["max_beta"], help="Check 'upright': bound on |beta| (rad)."),
-    settle_band: float = typer.Option(D.LIMITS["settle_band"], help="Check 'settled': band for |beta| after --settle-time (rad)."),
-    settle_time: float = typer.Option(D.LIMITS["settle_time"], help="Check 'settled': when the band starts to apply (s)."),
-    max_alpha: float = typer.Option(D.LIMITS["max_alpha"], help="Check 'arm_excursion': bound on |alpha| (rad)."),
-    max_saturation: float = typer.Option(D.LIMITS["max_saturation"], help="Check 'saturation': largest share of samples at ±v_max."),
+    max_beta: float = typer.Option(D.LIMITS["max_beta"], metavar="RAD", help="Check 'upright': bound on |beta| (rad)."),
+    settle_band: float = typer.Option(D.LIMITS["settle_band"], metavar="RAD", help="Check 'settled': band for |beta| after --settle-time (rad)."),
+    settle_time: float = typer.Option(D.LIMITS["settle_time"], metavar="S", help="Check 'settled': when the band starts to apply (s)."),
+    max_alpha: float = typer.Option(D.LIMITS["max_alpha"], metavar="RAD", help="Check 'arm_excursion': bound on |alpha| (rad)."),
+    max_saturation: float = typer.Option(D.LIMITS["max_saturation"], metavar="SHARE", help="Check 'saturation': largest share of samples at ±v_max."),
     monte_carlo: int = spec_option(options.MONTE_CARLO, "Plants drawn around the nominal.", metavar="N"),
     spread: Optional[float] = spec_option(
         options.SPREAD, metavar="F",
         help=f"Monte Carlo on a rig: each physical parameter scaled within ±F (default {D.SPREAD:g}). "
         "With --model, plants are drawn from the identification's rho_cov instead.",
     ),
-    min_success: float = typer.Option(D.LIMITS["min_success"], help="Check 'monte_carlo_success': smallest share of plants passing."),
-    seed: int = SEED_OPTION,
+    min_success: float = typer.Option(D.LIMITS["min_success"], metavar="SHARE", help="Check 'monte_carlo_success': smallest share of plants passing."),
+    seed: int = CHECK_SEED_OPTION,
     region: bool = typer.Option(False, "--region", help="Estimate the largest initial tilt the gains catch."),
     region_max: float = spec_option(options.REGION_MAX, "Largest tilt the region search tries (rad)."),
     min_region: Optional[float] = typer.Option(
@@ -105,6 +105,7 @@ def verify(
     Example:  rip verify gains.npz --rig configs/qube_servo2.yaml --monte-carlo 500 --spread 0.1 --region
 
     On a cluster:  rip verify gains.npz --rig configs/qube_servo2.yaml --monte-carlo 100000 --dask local:2
+
     Swing-up from hanging:  rip verify gains.npz --rig configs/qube_servo2.yaml --x0 hanging --monte-carlo 200
 
     The lab's own controller on an identified model:  rip verify configs/controllers/qube_decar_pd.yaml --rig configs/qube_servo2.yaml --model rho.npz --monte-carlo 200
@@ -236,10 +237,10 @@ def sweep(
     monte_carlo: int = spec_option(options.SWEEP_MONTE_CARLO, "Plants per design (the same plants for every design).",
                                    metavar="N"),
     spread: Optional[float] = spec_option(options.SPREAD, metavar="F", help=f"Physical parameters scaled within ±F (default {D.SPREAD:g}); ignored with --model."),
-    seed: int = SEED_OPTION,
+    seed: int = CHECK_SEED_OPTION,
     duration: float = VERIFY_DURATION_OPTION,
-    settle_time: float = typer.Option(D.LIMITS["settle_time"], help="Check 'settled': when the band starts to apply (s)."),
-    min_success: float = typer.Option(D.LIMITS["min_success"], help="Smallest share of plants passing (marks designs in the table)."),
+    settle_time: float = typer.Option(D.LIMITS["settle_time"], metavar="S", help="Check 'settled': when the band starts to apply (s)."),
+    min_success: float = typer.Option(D.LIMITS["min_success"], metavar="SHARE", help="Smallest share of plants passing (marks designs in the table)."),
     x0: Optional[List[str]] = typer.Option(None, "--x0", metavar="A,B,AD,BD", help="Initial state(s), as for rip verify."),
     plot: Optional[Path] = typer.Option(None, metavar="PARETO.png", help="Plot success rate against response time, the Pareto front marked."),
     dask: Optional[str] = DASK_OPTION,
@@ -376,7 +377,7 @@ def report(
     ),
     spread: Optional[float] = spec_option(options.SPREAD, metavar="F",
                                           help=f"Without --verify: as rip verify --spread (default {D.SPREAD:g})."),
-    seed: int = SEED_OPTION,
+    seed: int = CHECK_SEED_OPTION,
     compare: Optional[Path] = typer.Option(
         None, "--compare", metavar="CTRL.yaml", help="Show a controller file's law (the lab's own) beside the design."
     ),
