@@ -34,8 +34,10 @@ def test_no_value_is_named_by_its_python_type(helps, command):
 
 @pytest.mark.parametrize("command", ["verify", "sweep", "report"])
 def test_seed_of_a_check_says_what_it_draws(helps, command):
-    seed = next(line for line in helps[command].splitlines() if line.strip().startswith("--seed"))
-    assert "excitation" not in seed and "Monte Carlo draws" in seed
+    lines = helps[command].splitlines()
+    i = next(i for i, line in enumerate(lines) if line.strip().startswith("--seed"))
+    seed = " ".join(" ".join(lines[i:i + 2]).split())  # its help may wrap once
+    assert "excitation" not in seed and "Random seed (encoder noise, Monte Carlo" in seed
 
 
 def test_simulate_x0_default_reads_as_the_hanging_rest(helps):
