@@ -73,3 +73,5 @@ def test_a_readme_block_runs_as_written_on_a_fresh_clone(tmp_path, heading):
                              text=True, timeout=900)
         assert res.returncode == 0, (command, res.returncode, res.stderr[-2000:])
         assert "Traceback" not in res.stderr, res.stderr
+    # Results land in out/ (git ignores it), never loose at the repository's root.
+    assert not [p.name for p in tmp_path.iterdir() if p.is_file()], heading
