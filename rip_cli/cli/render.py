@@ -222,13 +222,28 @@ def identify_tables(result: dict) -> list:
 
 
 def replay_table(val: dict, nominal: dict | None = None, nominal_name: str | None = None):
-    """Closed-loop replay fit (docs/contract.md, "Closed-loop validation"), the nominal's beside it."""
+    """Closed-loop replay fit (docs/contract.md, "Closed-loop validation"), the nominal's beside it.
+
+    Each model's diverged windows are counted in the title; a fit far below 0 % is noted.
+    """
+    from rich.console import Group
+
     columns = ["angle", "fit %", "RMSE (rad)"] + ([f"fit % {nominal_name}"] if nominal else [])
     rows = [[angle, _pct_text(val.get(f"{angle}_fit")), val.get(f"{angle}_rmse")]
             + ([_pct_text(nominal.get(f"{angle}_fit"))] if nominal else []) for angle in ("alpha", "beta")]
+    diverged = f"{val['diverged_windows']} diverged"
+    if nominal:
+        diverged = f"model: {diverged}; {nominal_name}: {nominal.get('diverged_windows', 0)} diverged"
     title = (f"closed-loop validation ({val['windows']} windows of {val['window_s']:g} s from t = "
-             f"{val['start_s']:g} s; {val['diverged_windows']} diverged)")
-    return table(title, columns, rows)
+             f"{val['start_s']:g} s; {diverged})")
+    out = [table(title, columns, rows)]
+    for name, scores in (("the model", val), (nominal_name, nominal or {})):
+        worst = min((v for v in (scores.get("alpha_fit"), scores.get("beta_fit")) if v is not None), default=None)
+        if worst is not None and worst < -100.0:
+            out.append(f"note: {name}'s replay fit {worst:.0f} % is far below 0 % (predicting the mean): its loop "
+                       "under this controller runs away from the logged motion within each window, without "
+                       "reaching the divergence bound; the closed loop on that model is likely unstable")
+    return Group(*out) if len(out) > 1 else out[0]
 
 
 def _pct_text(value) -> str:

@@ -41,8 +41,14 @@ def fit_figure(equations: list[dict]):
     return fig
 
 
-def validation_figure(validation, dt: float, fit: np.ndarray, seconds: float = 12.0):
-    """Measured angles and the model's predictions, window by window, on the first validation segment."""
+def validation_figure(validation, dt: float, fit: np.ndarray, seconds: float = 12.0, first_fit=None,
+                      first_name: str | None = None, closed_loop: bool = False):
+    """Measured angles and the model's predictions, window by window, on the first validation segment.
+
+    ``fit`` (2,) is pooled over every held-out window; ``first_fit`` (2,) the drawn log's
+    own, both shown so neither is taken for the other. ``closed_loop``: the windows are a
+    replay of the log's controller on the model (titled so), not the logged voltage.
+    """
     fig = Figure(figsize=(10, 5.8), layout="constrained")
     axes = fig.subplots(2, 1, sharex=True)
     first = validation.names[0]
@@ -57,11 +63,17 @@ def validation_figure(validation, dt: float, fit: np.ndarray, seconds: float = 1
                     label=f"simulated from each window's start ({validation.window_s:g} s windows)" if n == 0 else None)
             ax.axvline(validation.t_start[w], color="#bbb", lw=0.6)
         ax.set_ylabel(f"{label} [rad]")
-        ax.set_title(f"{label}: fit {100 * fit[i]:.1f} % over all held-out windows", fontsize=9, loc="left")
+        this = "" if first_fit is None else f"this log {100 * first_fit[i]:.1f} %, "
+        ax.set_title(f"{label}: fit {this}all held-out windows {100 * fit[i]:.1f} %", fontsize=9, loc="left")
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
-    axes[1].set_xlabel(f"time in {plain_text(first)} [s]")
-    fig.suptitle("held-out prediction: the model under the logged voltage, not fitted to this log", fontsize=10)
+    axes[1].set_xlabel(f"time in {plain_text(first_name or first)} [s]")
+    if closed_loop:
+        title = ("held-out closed-loop replay: the log's controller run on the model from each window's logged "
+                 "state, not fitted to this log")
+    else:
+        title = "held-out prediction: the model under the logged voltage, not fitted to this log"
+    fig.suptitle(title, fontsize=10)
     return fig
 
 

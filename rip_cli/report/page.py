@@ -258,9 +258,21 @@ def _identification(page: _Page, rig, model, model_meta, gains_artefact, equatio
     page.section("identification", "Identification")
     rho, nominal = model.rho, rig.plant.rho()
     std = np.sqrt(np.clip(np.diag(model.rho_cov), 0, None))
-    rows = [[name, float(r), float(s), float(r - 1.96 * s), float(r + 1.96 * s), float(n), f"{(r - n) / n:+.2%}"]
+    # A parameter with no variance at all was held, not estimated (rho3 at the top): said so,
+    # never shown as "± 0" with an interval of one point.
+    rows = [[name, float(r), "held" if s == 0 else float(s), "—" if s == 0 else float(r - 1.96 * s),
+             "—" if s == 0 else float(r + 1.96 * s), float(n), f"{(r - n) / n:+.2%}"]
             for name, r, s, n in zip(RHO_NAMES, rho, std, nominal)]
     page.add(_table(["", "estimate", "std", "95% low", "95% high", f"nominal ({rig.name})", "diff."], rows))
+    held = [name for name, s in zip(RHO_NAMES, std) if s == 0]
+    if held:
+        page.add(f"<p class='muted'>{', '.join(held)} held at {'its' if len(held) == 1 else 'their'} start, not "
+                 "estimated (the logs do not excite it; see identify's warnings below): no standard error, no "
+                 "interval.</p>")
+    said = [w for w in model_meta.get("warnings", []) if isinstance(w, str)]
+    if said:
+        page.add("<div class='warnings'><b>identify's warnings</b> (from the model's meta)"
+                 + "".join(f"<p class='warn'>warning: {_e(w)}</p>" for w in said) + "</div>")
     fit = gains_lineage_fit(gains_artefact.meta) or gains_lineage_fit(model_meta)
     if fit:
         page.add("<p class='muted'>least-squares fit: " + _e(fit) + "</p>")
@@ -292,7 +304,16 @@ def _held_out(page: _Page, validation, validation_segments) -> None:
     rows.append(["all", validation.windows, _pct(fit[0]), _pct(fit[1]), float(validation.pooled_rmse[0]),
                  float(validation.pooled_rmse[1])])
     page.add(_table(["log", "windows", "fit alpha", "fit beta", "RMSE alpha [rad]", "RMSE beta [rad]"], rows))
-    page.picture(validation_figure(validation, validation_segments[0].dt, fit), "held-out prediction")
+    first = validation.names[0]
+    of_first = [w for w, n in enumerate(validation.names) if n == first]
+    fit_first = 1.0 - np.sqrt(np.mean(validation.nrmse[of_first] ** 2, axis=0))
+    replay = getattr(validation, "method", None) == "closed-loop replay"
+    page.picture(validation_figure(validation, validation_segments[0].dt, fit, first_fit=fit_first,
+                                   first_name=_log_name(first), closed_loop=replay),
+                 "held-out closed-loop replay" if replay else "held-out prediction")
+    page.add(f"<p class='muted'>The figure draws one log, {_e(_log_name(first))} (fit alpha {_pct(fit_first[0])}, "
+             f"beta {_pct(fit_first[1])}); the row \"all\" and the headline pool every held-out window "
+             f"(alpha {_pct(fit[0])}, beta {_pct(fit[1])}).</p>")
     page.add("<p class='muted'>Re-computed here: the model artefact does not store a held-out prediction, so the "
              "model is run on these logs as <code>rip identify --validate</code> runs it.</p>")
     if getattr(validation, "method", None) == "closed-loop replay":

@@ -60,3 +60,52 @@ def test_report_refuses_a_validation_controller_identify_refuses(chain, tmp_path
     res = run_rip("identify", *LOGS[:1], *READ, "--controller", CONTROLLER, "--compare", QUBE,
                   "--validate", LOGS[4], "--validate-controller", path, "-o", tmp_path / "rho.npz")
     assert res.exit_code == 1 and message in res.stderr, res.stderr
+
+
+def test_the_report_of_balancing_logs_says_what_it_draws_holds_and_was_warned(chain, tmp_path):
+    """Held rho3 shown as held, identify's warnings shown, the drawn log told from the pooled figures."""
+    page = tmp_path / "report.html"
+    res = run_rip("report", "--gains", chain / "gains.npz", "--rig", QUBE, "--model", chain / "rho.npz",
+                  "--monte-carlo", "0", "--duration", "4", "--validate", LOGS[4], "--validate", LOGS[5], "-o", page)
+    assert res.exit_code == 0, res.stderr
+    text = page.read_text()
+    assert "rho3</td><td>0.75</td><td class='t'>held</td><td class='t'>—</td><td class='t'>—</td>" in text
+    assert "rho3 held at its start, not estimated" in text
+    assert "identify's warnings</b> (from the model's meta)" in text and "rho3 is held" in text
+    assert f"The figure draws one log, {LOGS[4]} (fit alpha" in text and "pool every held-out window" in text
+
+
+def test_the_held_out_figure_is_titled_as_what_it_shows():
+    import numpy as np
+
+    from rip_cli.report.figures import validation_figure
+
+    class Replay:  # the fields validation_figure reads
+        names = ["validation log a.csv"] * 2
+        t_start = np.array([4.0, 6.0])
+        measured = predicted = np.zeros((2, 10, 2))
+        window_s = 2.0
+
+    fig = validation_figure(Replay(), 0.002, np.array([0.855, 0.772]), first_fit=np.array([0.807, 0.784]),
+                            first_name="a.csv", closed_loop=True)
+    assert fig._suptitle.get_text().startswith("held-out closed-loop replay")
+    assert fig.axes[0].get_title(loc="left") == "alpha (arm): fit this log 80.7 %, all held-out windows 85.5 %"
+    assert validation_figure(Replay(), 0.002, np.array([0.5, 0.5]))._suptitle.get_text().startswith(
+        "held-out prediction: the model under the logged voltage")
+
+
+def test_identifys_replay_table_counts_both_models_and_notes_a_runaway_fit():
+    import io
+
+    from rich.console import Console
+
+    from rip_cli.cli.render import replay_table
+
+    val = {"alpha_fit": 85.5, "beta_fit": 77.2, "alpha_rmse": 0.1, "beta_rmse": 0.01, "windows": 14,
+           "window_s": 2.0, "start_s": 4.0, "diverged_windows": 0}
+    nominal = {"alpha_fit": 84.1, "beta_fit": -2807.0, "diverged_windows": 1}
+    console = Console(file=io.StringIO(), width=100, color_system=None)
+    console.print(replay_table(val, nominal, "qube-servo-2"))
+    out = " ".join(console.file.getvalue().split())
+    assert "model: 0 diverged; qube-servo-2: 1 diverged" in out
+    assert "note: qube-servo-2's replay fit -2807 % is far below 0 %" in out and "the model's replay" not in out
