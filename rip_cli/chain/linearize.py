@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from rip_cli.artefacts.rho import load_rho_artefact
 from rip_cli.artefacts.store import Provenance
 from rip_cli.core.errors import InputError
@@ -28,6 +30,8 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
         What the model was made from, for the table's title.
     notes : list of str
         The defaults taken from the rig file.
+    warnings : list of str
+        What the user should hear on stderr (an identified delay replaced by ``--delay``).
 
     Raises
     ------
@@ -36,6 +40,7 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
     """
     provenance = Provenance()
     notes: list[str] = []
+    warnings: list[str] = []
     if source.lower().endswith((".yaml", ".yml")):
         rig = load_rig(source)
         provenance.add_file(source, read_input_bytes(source, "rig file"))
@@ -52,9 +57,16 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
         rho = artefact.rho
         provenance.add_artefact(artefact.artefact)
         origin = f"identified model {source}"
-        if delay is None and dt is not None and artefact.delay is not None:
-            delay = check_delay(artefact.delay, fractional=True)
-            notes.append(f"delay = {delay:.4g} sample(s) is the identified input delay in {source} (override with --delay)")
+        if dt is not None and artefact.delay is not None:
+            identified = check_delay(artefact.delay, fractional=True)
+            if delay is None:
+                delay = identified
+                notes.append(f"delay = {delay:.4g} sample(s) is the identified input delay in {source} "
+                             "(override with --delay)")
+            elif not math.isclose(delay, identified, abs_tol=1e-9):
+                # Said on stderr: the model then differs from the rig identify measured.
+                warnings.append(f"--delay {delay:g} replaces the identified input delay of {identified:.4g} "
+                                f"sample(s) in {source}: the linear model {'drops it' if not delay else 'differs'}")
     inner = None
     if inner_loop:
         inner = None if source.lower().endswith((".yaml", ".yml")) else from_artefact(artefact)
@@ -70,4 +82,4 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
     if inner is not None:
         model = close_inner_loop(model, inner)
         notes[:] = model.notes
-    return model, provenance, origin, notes
+    return model, provenance, origin, notes, warnings

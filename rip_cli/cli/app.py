@@ -146,7 +146,8 @@ def simulate(
     frequency: float = spec_option(options.SQUARE_FREQUENCY, "Square-wave frequency (Hz)."),
     seed: int = SEED_OPTION,
     x0: str = typer.Option(",".join(map(repr, D.HANGING_REST)), metavar="A,B,AD,BD|random",
-                           help="Initial state; default hanging rest; 'random': mid-swing, from --seed."),
+                           show_default="the hanging rest 0,π,0,0",
+                           help="Initial state (rad, rad/s); 'random': mid-swing, from --seed."),
     substeps: Optional[int] = SUBSTEPS_OPTION,
     gains: Optional[Path] = typer.Option(None, metavar="gains.npz|CTRL.yaml", help="Close the loop u = -K x with these gains (gains from design --swing-up: the whole swing-up, catch and balance, with a mode column), or run a controller file (the lab's own, with its filter and clamp)."),
     velocity_cutoff: float = VELOCITY_CUTOFF_OPTION,
@@ -422,13 +423,17 @@ def linearize(
 
     out = Output(json_out, quiet, data_on_stdout=(output == "-"))
     claim_outputs(("-o", output), inputs=(source,))
-    model, provenance, origin, notes = linearize_source(source, dt=dt, delay=delay, inner_loop=inner_loop)
+    model, provenance, origin, notes, source_warnings = linearize_source(source, dt=dt, delay=delay,
+                                                                          inner_loop=inner_loop)
     save_artefact(output, "rip.linear/1", model.arrays(), provenance.meta(
         source=source, dt=model.dt, delay=model.delay, inner_loop=getattr(model, "inner_loop", None)))
     result = model.to_dict()
     result.update(source=source, output=output)
     for warning in result["warnings"]:
         out.warn(f"{source}: {warning}")
+    for warning in source_warnings:
+        out.warn(warning)
+    result["warnings"] += source_warnings
     out.emit(result)
     if out.human:
         out.show(*render.linearize_tables(result, model, origin, notes, output))

@@ -20,13 +20,13 @@ import typer
 
 from rip_cli.cli import render
 from rip_cli.cli.options import (
+    CHECK_SEED_OPTION,
     CHUNK_SIZE_OPTION,
     DASK_OPTION,
     JSON_OPTION,
     NO_QUANTIZE_OPTION,
     NOISE_STD_OPTION,
     QUIET_OPTION,
-    SEED_OPTION,
     SUBSTEPS_OPTION,
     VELOCITY_CUTOFF_OPTION,
     VERIFY_DURATION_OPTION,
@@ -69,19 +69,19 @@ def verify(
     catch_time: float = typer.Option(D.SWINGUP_CATCH_TIME_S, "--catch-time", metavar="S", help="From hanging, check 'caught': caught for good within this time (s)."),
     max_attempts: int = typer.Option(D.SWINGUP_MAX_ATTEMPTS, "--max-attempts", metavar="N", help="From hanging, check 'catch_attempts': catches allowed."),
     velocity_cutoff: float = VELOCITY_CUTOFF_OPTION,
-    max_beta: float = typer.Option(D.LIMITS["max_beta"], help="Check 'upright': bound on |beta| (rad)."),
-    settle_band: float = typer.Option(D.LIMITS["settle_band"], help="Check 'settled': band for |beta| after --settle-time (rad)."),
-    settle_time: float = typer.Option(D.LIMITS["settle_time"], help="Check 'settled': when the band starts to apply (s)."),
-    max_alpha: float = typer.Option(D.LIMITS["max_alpha"], help="Check 'arm_excursion': bound on |alpha| (rad)."),
-    max_saturation: float = typer.Option(D.LIMITS["max_saturation"], help="Check 'saturation': largest share of samples at ±v_max."),
+    max_beta: float = typer.Option(D.LIMITS["max_beta"], metavar="RAD", help="Check 'upright': bound on |beta| (rad)."),
+    settle_band: float = typer.Option(D.LIMITS["settle_band"], metavar="RAD", help="Check 'settled': band for |beta| after --settle-time (rad)."),
+    settle_time: float = typer.Option(D.LIMITS["settle_time"], metavar="S", help="Check 'settled': when the band starts to apply (s)."),
+    max_alpha: float = typer.Option(D.LIMITS["max_alpha"], metavar="RAD", help="Check 'arm_excursion': bound on |alpha| (rad)."),
+    max_saturation: float = typer.Option(D.LIMITS["max_saturation"], metavar="SHARE", help="Check 'saturation': largest share of samples at ±v_max."),
     monte_carlo: int = spec_option(options.MONTE_CARLO, "Plants drawn around the nominal.", metavar="N"),
     spread: Optional[float] = spec_option(
         options.SPREAD, metavar="F",
         help=f"Monte Carlo on a rig: each physical parameter scaled within ±F (default {D.SPREAD:g}). "
         "With --model, plants are drawn from the identification's rho_cov instead.",
     ),
-    min_success: float = typer.Option(D.LIMITS["min_success"], help="Check 'monte_carlo_success': smallest share of plants passing."),
-    seed: int = SEED_OPTION,
+    min_success: float = typer.Option(D.LIMITS["min_success"], metavar="SHARE", help="Check 'monte_carlo_success': smallest share of plants passing."),
+    seed: int = CHECK_SEED_OPTION,
     region: bool = typer.Option(False, "--region", help="Estimate the largest initial tilt the gains catch."),
     region_max: float = spec_option(options.REGION_MAX, "Largest tilt the region search tries (rad)."),
     min_region: Optional[float] = typer.Option(
@@ -105,6 +105,7 @@ def verify(
     Example:  rip verify gains.npz --rig configs/qube_servo2.yaml --monte-carlo 500 --spread 0.1 --region
 
     On a cluster:  rip verify gains.npz --rig configs/qube_servo2.yaml --monte-carlo 100000 --dask local:2
+
     Swing-up from hanging:  rip verify gains.npz --rig configs/qube_servo2.yaml --x0 hanging --monte-carlo 200
 
     The lab's own controller on an identified model:  rip verify configs/controllers/qube_decar_pd.yaml --rig configs/qube_servo2.yaml --model rho.npz --monte-carlo 200
@@ -146,7 +147,7 @@ def verify(
         out.warn(message)
     if not monte_carlo:
         dask = None
-    with _executor(dask, out) as executor:
+    with _executor(dask, out, monte_carlo, chunk_size) as executor:
         common = dict(x0=states, duration=duration, limits=limits, monte_carlo=monte_carlo, spread=spread, seed=seed,
                       region=region, region_max=region_max, substeps=substeps, quantized=not no_quantize,
                       noise_std=noise_std, progress=out.progress("verifying"), chunk_size=chunk_size,
@@ -160,13 +161,24 @@ def verify(
     if report is not None:
         atomic_write(report, json.dumps(summary, indent=2, allow_nan=False, default=json_default) + "\n")
     out.emit(summary)
-    out.show(*render.verify_tables(summary))
+    out.show(*render.verify_tables(summary), *_written(report, plot))
     if not summary["passed"]:
         raise typer.Exit(EXIT_CHECK_FAILED)
 
 
-def _executor(address: Optional[str], out: Output):
-    """A context giving the Monte Carlo executor: in-process (``None``) or the Dask cluster named."""
+def _written(*paths) -> list[str]:
+    """The ``written:`` line of the files a verify run writes (none: no line; '-' is stdout's own)."""
+    named = [str(p) for p in paths if p is not None and str(p) != "-"]
+    return [f"written: {', '.join(named)}"] if named else []
+
+
+def _executor(address: Optional[str], out: Output, plants: int = 0, chunk_size: int = 0):
+    """A context giving the Monte Carlo executor: in-process (``None``) or the Dask cluster named.
+
+    ``plants`` in chunks of ``chunk_size``: fewer chunks than workers leave workers idle,
+    said on stderr with the chunk size that would use them (docs/contract.md, Monte Carlo
+    in chunks, on Dask).
+    """
     import contextlib
 
     if address is None:
@@ -181,9 +193,29 @@ def _executor(address: Optional[str], out: Output):
                 link = executor.dashboard_link
                 out.err.print(f"running on {executor.description}" + (f"; dashboard: {link}" if link else ""),
                               markup=False, highlight=False)
+                idle = _idle_workers_note(plants, chunk_size, executor.workers)
+                if idle:
+                    out.err.print(f"note: {idle}", markup=False, highlight=False)
             yield executor
 
     return cluster()
+
+
+def _idle_workers_note(plants: int, chunk_size: int, workers: int) -> str | None:
+    """Why some workers will idle (fewer chunks than workers), or None."""
+    from rip_cli.verify.montecarlo import BLOCK
+
+    if not plants or not chunk_size or workers < 2:
+        return None
+    chunks = -(-plants // chunk_size)
+    if chunks >= workers:
+        return None
+    spread = max(BLOCK, -(-plants // workers // BLOCK) * BLOCK)
+    if spread >= chunk_size:  # already whole blocks of 250 plants: nothing smaller to give
+        return None
+    return (f"{plants} Monte Carlo plants are {chunks} chunk{'s' if chunks > 1 else ''} of --chunk-size {chunk_size}: "
+            f"{workers - chunks} of the {workers} workers will idle; --chunk-size {spread} spreads them over "
+            f"{min(workers, -(-plants // spread))}")
 
 
 # --------------------------------------------------------------------------------------
@@ -205,10 +237,10 @@ def sweep(
     monte_carlo: int = spec_option(options.SWEEP_MONTE_CARLO, "Plants per design (the same plants for every design).",
                                    metavar="N"),
     spread: Optional[float] = spec_option(options.SPREAD, metavar="F", help=f"Physical parameters scaled within ±F (default {D.SPREAD:g}); ignored with --model."),
-    seed: int = SEED_OPTION,
+    seed: int = CHECK_SEED_OPTION,
     duration: float = VERIFY_DURATION_OPTION,
-    settle_time: float = typer.Option(D.LIMITS["settle_time"], help="Check 'settled': when the band starts to apply (s)."),
-    min_success: float = typer.Option(D.LIMITS["min_success"], help="Smallest share of plants passing (marks designs in the table)."),
+    settle_time: float = typer.Option(D.LIMITS["settle_time"], metavar="S", help="Check 'settled': when the band starts to apply (s)."),
+    min_success: float = typer.Option(D.LIMITS["min_success"], metavar="SHARE", help="Smallest share of plants passing (marks designs in the table)."),
     x0: Optional[List[str]] = typer.Option(None, "--x0", metavar="A,B,AD,BD", help="Initial state(s), as for rip verify."),
     plot: Optional[Path] = typer.Option(None, metavar="PARETO.png", help="Plot success rate against response time, the Pareto front marked."),
     dask: Optional[str] = DASK_OPTION,
@@ -293,7 +325,7 @@ def _verify_hanging(ctx, out, parts, options: dict) -> None:
     for message in unused_options(o["given_options"], o["monte_carlo"], False):
         out.warn(message)
     dask = o["dask"] if o["monte_carlo"] else None
-    with _executor(dask, out) as executor:
+    with _executor(dask, out, o["monte_carlo"], o["chunk_size"]) as executor:
         result = verify_hanging_files(
             o["gains"], o["rig_file"], o["model"], duration=o["duration"] if given(ctx, "duration") else None,
             velocity_cutoff=o["velocity_cutoff"], limits=limits, monte_carlo=o["monte_carlo"], spread=o["spread"],
@@ -308,7 +340,7 @@ def _verify_hanging(ctx, out, parts, options: dict) -> None:
     if o["report"] is not None:
         atomic_write(o["report"], json.dumps(summary, indent=2, allow_nan=False, default=json_default) + "\n")
     out.emit(summary)
-    out.show(*render.swingup_verify_tables(summary))
+    out.show(*render.swingup_verify_tables(summary), *_written(o["report"], o["plot"]))
     if not summary["passed"]:
         raise typer.Exit(EXIT_CHECK_FAILED)
 
@@ -345,7 +377,7 @@ def report(
     ),
     spread: Optional[float] = spec_option(options.SPREAD, metavar="F",
                                           help=f"Without --verify: as rip verify --spread (default {D.SPREAD:g})."),
-    seed: int = SEED_OPTION,
+    seed: int = CHECK_SEED_OPTION,
     compare: Optional[Path] = typer.Option(
         None, "--compare", metavar="CTRL.yaml", help="Show a controller file's law (the lab's own) beside the design."
     ),

@@ -135,15 +135,14 @@ def identify_logs(
             raise InputError(f"log {path} holds the same data as log {seen[content][0]}{how}; "
                              "give each experiment once")
         seen[content] = (path, plain is data)
-        found = read_log(plain, f"log {path}", options)
-        if spec is not None:
-            for seg in found:
-                check_log_timing(spec, seg.dt, seg.name)
+        found = read_controller_log(plain, f"log {path}", options, spec)
         segments += found
         prefix = f"log {path} segment "
         experiments += [(path, seg.name[len(prefix):] if seg.name.startswith(prefix) else None, seg) for seg in found]
         inputs.append({"path": path, "sha256": entry["sha256"], "segments": len(found),
                        "samples": int(sum(len(s) for s in found))})
+    if law is not None:
+        check_filter_start(law, spec, segments)
     validation_segments: list = []
     if rule is not None:
         segments, validation_segments = split_held_out(experiments, rule)
@@ -155,23 +154,14 @@ def identify_logs(
         if not validate:
             raise InputError("--validate-controller is the controller of --validate logs: give them")
         other = load_controller(validate_controller)
-        frame = {name: LOG_OPTIONS[name] for name in ("alpha_sign", "beta_sign", "beta_offset", "v_sign")}
-        validation_options = controller_log_options(dataclasses.replace(options, columns=(), **frame), other)
-        for name in frame:
-            if not math.isclose(getattr(validation_options, name), getattr(options, name), abs_tol=1e-12):
-                raise InputError(f"controller files {controller} and {validate_controller} read the angles "
-                                 f"differently (angles.{name}): the same rig's logs map to rip's angles one way")
+        validation_options = other_controller_log_options(options, other, f"controller file {controller}")
         validation_law = LinearLaw.from_spec(other)
         provenance.add_file(validate_controller, read_input_bytes(validate_controller, "controller file"),
                             role="validation-controller")
     for path in validate:
         data = read_input_bytes(path, "validation log")
         provenance.add_file(path, data, role="validation")
-        found = read_log(data, f"validation log {path}", validation_options)
-        if other is not None:
-            for seg in found:
-                check_log_timing(other, seg.dt, seg.name)
-        validation_segments += found
+        validation_segments += read_controller_log(data, f"validation log {path}", validation_options, other)
     nominal = None
     if compare is not None:
         rig = load_rig(compare)
@@ -237,6 +227,66 @@ def controller_log_options(options, spec):
                          f"'delay' ({spec.delay:g} in {spec.source}); drop --delay")
     return dataclasses.replace(options, alpha_sign=spec.alpha_sign, beta_sign=spec.beta_sign, beta_offset=spec.beta_offset,
                    v_sign=spec.v_sign, columns=tuple(spec.columns())).validate()
+
+
+def other_controller_log_options(options, spec, fitted: str):
+    """How logs run under another controller ``spec`` are read, beside logs read with ``options``.
+
+    Its columns replace the fitted logs' (and ``delay`` is the file's, as for
+    :func:`controller_log_options`); its angles must map the logs as ``options`` do. One
+    check, for ``identify --validate-controller`` and ``report --validate-controller``.
+
+    Raises
+    ------
+    InputError
+        Naming ``fitted`` (what read the fitted logs), the file and the ``angles.*`` key that
+        differ: the same rig's logs map to rip's angles one way.
+    """
+    plain = {name: LOG_OPTIONS[name] for name in ("alpha_sign", "beta_sign", "beta_offset", "v_sign")}
+    other = controller_log_options(dataclasses.replace(options, columns=(), delay=0, **plain), spec)
+    for name in plain:
+        if not math.isclose(getattr(other, name), getattr(options, name), abs_tol=1e-12):
+            raise InputError(f"{fitted} and controller file {spec.source} read the angles differently "
+                             f"(angles.{name} {getattr(other, name):g}, not {getattr(options, name):g}): "
+                             "the same rig's logs map to rip's angles one way")
+    return other
+
+
+def check_filter_start(law, spec, segments) -> None:
+    """Refuse a controller whose rates' filter is still starting up at the end of every log.
+
+    The fit uses a log's samples only once the filter has forgotten how it started
+    (:meth:`~rip_cli.loop.law.LinearLaw.settle_samples`); a ``velocity.tau`` so small that
+    this outlasts every log leaves nothing to fit, said as that (docs/contract.md,
+    Controller file).
+    """
+    if not segments or spec is None or not spec.velocity_given:
+        return
+    head = law.settle_samples()
+    longest = max(len(seg) for seg in segments)
+    if head < longest:
+        return
+    raise InputError(
+        f"controller file {spec.source}: its {spec.velocity_filter} velocity filter ('velocity.tau' = {spec.tau:g} "
+        f"rad/s, pole {law.pole:.6g} at {spec.sample_time:g} s) takes {head} samples ({head * spec.sample_time:.4g} s) "
+        f"to forget its start, more than every log holds (the longest: {longest} samples): no sample is left to "
+        "fit; is 'velocity.tau' in rad/s?")
+
+
+def read_controller_log(data: bytes, where: str, options, spec=None) -> list:
+    """:func:`read_log` of a log the controller ``spec`` ran (if any): its columns present, its sample time.
+
+    Raises
+    ------
+    InputError
+        Every controller column missing, with its key (``reference.alpha: column … not
+        in log …``); a segment whose sample time is not the file's ``sample_time``.
+    """
+    found = read_log(data, where, options, controller=spec)
+    if spec is not None:
+        for seg in found:
+            check_log_timing(spec, seg.dt, seg.name)
+    return found
 
 
 def identifier_from_meta(meta: dict) -> LeastSquaresIdentifier:
