@@ -16,6 +16,11 @@ import math
 import numpy as np
 
 ANGLES = ("alpha", "beta")
+#: How far [points of fit %] a model may trail a baseline on the same held-out windows before
+#: it is a finding: what a log's noise moves a fit by (an encoder count moves none by more,
+#: docs/contract.md, "The validation decides"). A model fitted to logs of the compared rig
+#: itself trails that rig, the truth there, by less; a wrong model by tens of points.
+MARGIN = 1.0
 
 
 def fit_percent(validation) -> np.ndarray:
@@ -94,7 +99,7 @@ def judge(validation, nominal_validation=None, start_validation=None, refiner=No
             + " (a fit below 0 %); it is not to be trusted there")
     if nominal_validation is not None:
         nominal = fit_percent(nominal_validation)
-        worse = [a for a, f, g in zip(ANGLES, fit, nominal) if f < g]
+        worse = [a for a, f, g in zip(ANGLES, fit, nominal) if f < g - MARGIN]
         if worse:
             shown, theirs = _figures(validation, "rmse"), _figures(nominal_validation, "rmse")
             findings["validation_below_compare"] = {
@@ -106,7 +111,7 @@ def judge(validation, nominal_validation=None, start_validation=None, refiner=No
                 + "; the datasheet is the better model there")
     if start_validation is not None:
         start = fit_percent(start_validation)
-        worse = [a for a, f, g in zip(ANGLES, fit, start) if f < g]
+        worse = [a for a, f, g in zip(ANGLES, fit, start) if f < g - MARGIN]
         if worse:
             shown, theirs = _figures(validation, "rmse"), _figures(start_validation, "rmse")
             findings["refine_worse_than_start"] = {

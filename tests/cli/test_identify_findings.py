@@ -58,6 +58,39 @@ def test_a_model_that_predicts_its_own_rig_better_than_the_datasheet_has_no_find
     assert res.json()["findings"] == {} and out.exists()
 
 
+def test_a_model_fitted_to_the_compared_rigs_own_logs_has_no_finding(rip, tmp_path):
+    """The demo's case: fitted and scored on logs of the datasheet's rig itself, the datasheet is
+    the truth and the fit trails it by noise only, which is no finding (docs/contract.md, "The
+    validation decides": by more than 1 point)."""
+    from rip_cli.identify.findings import MARGIN
+    from tests.conftest import run_rip
+
+    for name, seed in (("fit.csv", 11), ("held.csv", 12)):
+        assert run_rip("simulate", QUBE, "-o", tmp_path / name, "--duration", 4, "--seed", seed, "-q").exit_code == 0
+    res = rip("identify", tmp_path / "fit.csv", "--validate", tmp_path / "held.csv", "--compare", QUBE, "--json",
+              "--strict", "-o", tmp_path / "rho.npz")
+    assert res.exit_code == 0, res.stderr
+    d = res.json()
+    assert "validation_below_compare" not in d["findings"]
+    # ... and the margin is what decides it: without it, the same figures would be a finding.
+    fits = [100 * (1 - d["validation"][f"{a}_nrmse"]) for a in ("alpha", "beta")]
+    nominal = [100 * (1 - d["compare"]["validation"][f"{a}_nrmse"]) for a in ("alpha", "beta")]
+    assert all(f > g - MARGIN for f, g in zip(fits, nominal))
+
+
+def test_the_margin_is_one_point(monkeypatch):
+    from types import SimpleNamespace
+
+    from rip_cli.identify import findings
+
+    def replay(a, b):
+        return SimpleNamespace(method="closed-loop replay", fit=[a, b])
+
+    assert findings.judge(replay(80.0, 70.0), replay(80.9, 70.5))[0] == {}
+    found = findings.judge(replay(80.0, 70.0), replay(81.1, 70.5))[0]["validation_below_compare"]
+    assert found["angles"] == ["alpha"]
+
+
 def test_a_fit_below_zero_is_a_warning(rip, logs, tmp_path):
     """Held-out logs whose voltage is logged negated: the model predicts them worse than standing still."""
     res = rip("identify", logs / "fit.csv", "--validate", logs / "held.csv", "--json")
