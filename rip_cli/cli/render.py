@@ -246,10 +246,17 @@ def replay_table(val: dict, nominal: dict | None = None, nominal_name: str | Non
     out = [table(title, columns, rows)]
     for name, scores in (("the model", val), (nominal_name, nominal or {})):
         worst = min((v for v in (scores.get("alpha_fit"), scores.get("beta_fit")) if v is not None), default=None)
-        if worst is not None and worst < -100.0:
-            out.append(f"note: {name}'s replay fit {worst:.0f} % is far below 0 % (predicting the mean): its loop "
-                       "under this controller runs away from the logged motion within each window, without "
-                       "reaching the divergence bound; the closed loop on that model is likely unstable")
+        radius = scores.get("loop_spectral_radius")
+        if radius is not None and radius >= 1.0:
+            out.append(f"note: the controller's loop on {name} is unstable: spectral radius {radius:.6g} of its "
+                       "sampled linear loop about the upright (the controller's filter and delay included), so "
+                       "its replay runs away from the logged motion")
+        elif worst is not None and worst < -100.0:
+            stable = ("" if radius is None else f" its loop is stable (spectral radius {radius:.6g} of the sampled "
+                      "linear loop about the upright), so the model drifts from the logged motion rather than "
+                      "running away;")
+            out.append(f"note: {name}'s replay fit {worst:.0f} % is far below 0 % (predicting the mean):{stable} "
+                       "it predicts these logs worse than their mean")
     return Group(*out) if len(out) > 1 else out[0]
 
 

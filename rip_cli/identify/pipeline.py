@@ -223,6 +223,10 @@ class Identification:
         self.nominal_validation: ReplayFit | Validation | None = None
         #: The refinement's start on the validation logs (``--refine`` with held-out logs).
         self.start_validation: ReplayFit | Validation | None = None
+        #: Under a controller: the spectral radius of its loop on the model's and on the
+        #: nominal model's sampled linear model about the upright (LinearLaw.spectral_radius).
+        self.loop_radius: float | None = None
+        self.nominal_loop_radius: float | None = None
         #: ``{"rule", "held_out", "fitted"}`` of ``--hold-out`` (experiments of the fitted logs held out).
         self.hold_out: dict | None = None
         self.logs = list(logs)
@@ -390,6 +394,8 @@ class Identification:
         )
         if self.validation is not None:
             result["validation"] = self.validation.to_dict()
+            if self.loop_radius is not None:
+                result["validation"]["loop_spectral_radius"] = self.loop_radius
         if self.hold_out is not None:
             result["hold_out"] = dict(self.hold_out)
         if self.law is not None:
@@ -418,6 +424,8 @@ class Identification:
             }
             if self.nominal_validation is not None:
                 result["compare"]["validation"] = self.nominal_validation.to_dict()
+                if self.nominal_loop_radius is not None:
+                    result["compare"]["validation"]["loop_spectral_radius"] = self.nominal_loop_radius
         return result
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -747,7 +755,22 @@ def identify(
             start = dict(result.model_options, delay=float(refiner.delay), beta_offset=float(refiner.beta_offset))
             result.start_validation = judge_held_out(refiner.rho0_, validation_segments, validate_window,
                                                      validation_law, **start)
+        if validation_law is not None and max_tilt(validation_segments) < 0.5 * math.pi:
+            # What a replay far below 0 % cannot tell: whether the loop itself is unstable on
+            # that model, or stable and drifting from the logged motion. The held-out logs stay
+            # above the horizontal, where the upright's linear model describes them.
+            result.loop_radius = _loop_radius(validation_law, result.rho, result.model_options.get("delay") or 0.0)
+            if nominal is not None:
+                result.nominal_loop_radius = _loop_radius(validation_law, nominal["rho"], float(validation_law.delay))
     return result
+
+
+def _loop_radius(law, rho, delay: float) -> float | None:
+    """:meth:`LinearLaw.spectral_radius`, or None for a model with no linear model (rho1 = rho2²)."""
+    try:
+        return law.spectral_radius(rho, delay=delay)
+    except InputError:
+        return None
 
 
 def split_logs(segments, validate_window: float | None = None) -> tuple[list, list[str]]:

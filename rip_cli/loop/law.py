@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rip_cli.core.errors import InputError
+from rip_cli.plant.linearize import discretize, state_matrices
 
 TWO_PI = 2.0 * math.pi
 
@@ -163,6 +164,53 @@ class LinearLaw:
         """Samples after which the rates' filter has forgotten how it was started."""
         magnitude = abs(self.pole)  # a negative pole rings, and decays as |p| ** k
         return 1 if magnitude == 0.0 else int(math.ceil(math.log(tolerance) / math.log(magnitude)))
+
+    def sampled_loop(self, rho, delay: float | None = None) -> np.ndarray:
+        """The closed-loop matrix of this law on the linear model (9-18) of ``rho`` about the upright.
+
+        The model is sampled at the law's ``dt`` (zero-order hold) with ``delay`` samples of
+        input delay (fractional kept; default the law's own), and the law acts on the angles
+        through its rates' filter, so the loop's state is ``[X_k, y_{k-1}, d_{k-1}]``: the
+        sampled model's states (4 + delay states), the previous angles and the previous
+        filtered rates. With ``c = (1 - p) / T``::
+
+            d_k     = p d_{k-1} + c (C X_k - y_{k-1})
+            u_k     = -K_e C X_k - K_d d_k          (references and feedforward: inputs)
+            X_{k+1} = Ad X_k + Bd u_k
+
+        Parameters
+        ----------
+        rho : array_like, shape (7,)
+        delay : float, optional
+            Samples from reading to voltage; the law's ``delay`` when not given.
+
+        Returns
+        -------
+        ndarray, shape (n + 4, n + 4)
+            ``n`` = 4 + the delay states. The loop is stable when every eigenvalue lies inside
+            the unit circle (:meth:`spectral_radius`). The clamp is left out: a loop unstable
+            here runs away from rest until the clamp holds it.
+        """
+        A, B = state_matrices(rho)
+        Ad, Bd = discretize(A, B, self.dt, delay=self.delay if delay is None else delay)
+        n = Ad.shape[0]
+        C = np.zeros((2, n))
+        C[0, 0] = C[1, 1] = 1.0
+        K_e, K_d = self.K[:2][None, :], self.K[2:][None, :]
+        p, c = self.pole, (1.0 - self.pole) / self.dt
+        M = np.zeros((n + 4, n + 4))
+        M[:n, :n] = Ad - Bd @ (K_e + c * K_d) @ C
+        M[:n, n:n + 2] = c * (Bd @ K_d)
+        M[:n, n + 2:] = -p * (Bd @ K_d)
+        M[n:n + 2, :n] = C
+        M[n + 2:, :n] = c * C
+        M[n + 2:, n:n + 2] = -c * np.eye(2)
+        M[n + 2:, n + 2:] = p * np.eye(2)
+        return M
+
+    def spectral_radius(self, rho, delay: float | None = None) -> float:
+        """The largest eigenvalue modulus of :meth:`sampled_loop`: below 1, the loop is stable."""
+        return float(np.max(np.abs(np.linalg.eigvals(self.sampled_loop(rho, delay)))))
 
     def columns(self) -> list[str]:
         """The log columns the law reads (references, feedforward)."""

@@ -70,6 +70,9 @@ def test_the_refined_model_replays_held_out_balancing_far_better_than_the_datash
     assert fit["alpha_fit"] >= 70 and fit["beta_fit"] >= 70, fit
     # The datasheet balances, but its pendulum's replay is poor: the model adds ~70 points.
     assert fit["beta_fit"] > datasheet["beta_fit"] + 40, (fit, datasheet)
+    # The PD's loop is stable on both models (its sampled linear loop about the upright): a poor
+    # replay is a model that drifts, not a loop that runs away, and the JSON says which.
+    assert 0.9 < fit["loop_spectral_radius"] < 1.0 and 0.9 < datasheet["loop_spectral_radius"] < 1.0
     # At the top rho3 is mostly its prior's (the datasheet's 0.75 ± 2 %), said so, not held.
     assert any("is mostly its prior's, 0.75 ± 0.015" in w for w in d["warnings"])
     assert abs(d["rho"]["rho3"] - 0.75) < 3 * 0.015 and 0.0 < d["std"]["rho3"] <= 0.015
