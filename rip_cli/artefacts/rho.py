@@ -99,11 +99,8 @@ def load_rho_artefact(path: str | Path) -> RhoArtefact:
     where = f"artefact {path}"
     rho = artefact.array("rho", (7,))
     cov = _covariance(artefact.array("rho_cov", (7, 7)), where)
-    delay = None
-    if "delay" in artefact.arrays:
-        delay = float(artefact.array("delay", ()))
-        if delay < 0:
-            raise InputError(f"{where}: 'delay' must be >= 0 samples, got {delay:g}")
+    # Its range (docs/contract.md, Every command) is checked by load_artefact, for every artefact.
+    delay = float(artefact.array("delay", ())) if "delay" in artefact.arrays else None
     return RhoArtefact(rho=rho, rho_cov=cov, delay=delay, inner_loop=inner_loop_record(artefact), artefact=artefact)
 
 

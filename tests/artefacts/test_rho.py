@@ -50,7 +50,7 @@ def test_the_delay_a_loop_runs_with(tmp_path):
 
 
 @pytest.mark.parametrize("arrays, message", [
-    ({"delay": np.array(-1.0)}, "'delay' must be >= 0"),
+    ({"delay": np.array(-1.0)}, "'delay' must be a number of samples from 0 to 100, got -1"),
     ({"delay": np.array([1.0, 2.0])}, "array 'delay' has shape (2,)"),
     ({"feedback_K": np.ones(3)}, "array 'feedback_K' has shape (3,)"),
     ({"rho_cov": np.triu(np.ones((7, 7)))}, "'rho_cov' is not symmetric"),
@@ -67,5 +67,6 @@ def test_the_cli_names_a_bad_delay(rip, tmp_path):
     path = _write(tmp_path, delay=np.array(-1.0))
     result = rip("simulate", QUBE, "--model", path, "--duration", "0.1", "-o", tmp_path / "log.csv")
     assert result.exit_code == 1
-    assert "'delay' must be >= 0" in result.stderr and "Traceback" not in result.stderr
+    assert "'delay' must be a number of samples from 0 to 100, got -1" in result.stderr
+    assert "Traceback" not in result.stderr
     assert not (tmp_path / "log.csv").exists()

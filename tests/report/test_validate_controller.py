@@ -4,6 +4,8 @@ validation"): its angles, its sample time and every column it reads."""
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from tests.conftest import QUBE, ROOT, run_rip
@@ -63,15 +65,17 @@ def test_report_refuses_a_validation_controller_identify_refuses(chain, tmp_path
 
 
 def test_the_report_of_balancing_logs_says_what_it_draws_holds_and_was_warned(chain, tmp_path):
-    """Held rho3 shown as held, identify's warnings shown, the drawn log told from the pooled figures."""
+    """rho3 mostly its prior's (not held: no "± 0"), identify's warnings shown, the drawn log told
+    from the pooled figures."""
     page = tmp_path / "report.html"
     res = run_rip("report", "--gains", chain / "gains.npz", "--rig", QUBE, "--model", chain / "rho.npz",
                   "--monte-carlo", "0", "--duration", "4", "--validate", LOGS[4], "--validate", LOGS[5], "-o", page)
     assert res.exit_code == 0, res.stderr
     text = page.read_text()
-    assert "rho3</td><td>0.75</td><td class='t'>held</td><td class='t'>—</td><td class='t'>—</td>" in text
-    assert "rho3 held at its start, not estimated" in text
-    assert "identify's warnings</b> (from the model's meta)" in text and "rho3 is held" in text
+    row = re.search(r"<td class='t'>rho3</td><td>[^<]*</td><td[^>]*>([^<]+)</td>", text)
+    assert row is not None and 0 < float(row.group(1)) <= 0.015, row  # its prior's spread, 2 % of 0.75
+    assert "held at its start" not in text
+    assert "identify's warnings</b> (from the model's meta)" in text and "is mostly its prior&#x27;s" in text
     assert f"The figure draws one log, {LOGS[4]} (fit alpha" in text and "pool every held-out window" in text
 
 
