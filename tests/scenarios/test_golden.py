@@ -63,11 +63,10 @@ ALLOWED: tuple[Allowed, ...] = (
     *(Allowed(step, ("*.identifier.least_squares.rho3_prior*",), "docs/contract.md, Identifying under the lab's controller")
       for step in ("identify", "pipe_identify", "pipe_linearize", "pipe_design", "linearize", "design", "show_rho",
                    "show_gains")),
-    # The validation decides: findings in the JSON, and their warnings (in the model's meta and lineages).
-    Allowed("identify", ("json.findings*", "json.warnings*", "*.meta.warnings*"), "docs/contract.md, The validation decides"),
+    # The validation decides: findings in the JSON (none in the chain: its model trails the rig
+    # its logs were simulated from by less than the 1 point that is a finding).
+    Allowed("identify", ("json.findings",), "docs/contract.md, The validation decides"),
     Allowed("pipe_identify", ("json.findings",), "docs/contract.md, The validation decides"),
-    *(Allowed(step, ("*.warnings*",), "docs/contract.md, The validation decides")
-      for step in ("linearize", "design", "show_rho", "show_gains")),
     # At the top rho3 has a prior instead of a hold, and the cut-off no threshold: the balancing
     # walk-through's model, and all that is made from it, change.
     *(Allowed(step, ("*",), "docs/contract.md, Identifying under the lab's controller")
