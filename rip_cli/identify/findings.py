@@ -97,28 +97,35 @@ def judge(validation, nominal_validation=None, start_validation=None, refiner=No
             f"the model predicts the held-out logs worse than {baseline}: "
             + ", ".join(f"{a} {shown[a]}" for a in below)
             + " (a fit below 0 %); it is not to be trusted there")
-    if nominal_validation is not None:
-        nominal = fit_percent(nominal_validation)
-        worse = [a for a, f, g in zip(ANGLES, fit, nominal) if f < g - MARGIN]
-        if worse:
-            shown, theirs = _figures(validation, "rmse"), _figures(nominal_validation, "rmse")
-            findings["validation_below_compare"] = {
-                "angles": worse, "fit": {a: _number(f) for a, f in zip(ANGLES, fit)},
-                "compare_fit": {a: _number(g) for a, g in zip(ANGLES, nominal)}}
-            warnings.append(
-                f"the model predicts the held-out logs worse than the nominal model of {nominal_name or '--compare'}: "
-                + ", ".join(f"{a} {shown[a]} against {theirs[a]}" for a in worse)
-                + "; the datasheet is the better model there")
-    if start_validation is not None:
-        start = fit_percent(start_validation)
-        worse = [a for a, f, g in zip(ANGLES, fit, start) if f < g - MARGIN]
-        if worse:
-            shown, theirs = _figures(validation, "rmse"), _figures(start_validation, "rmse")
-            findings["refine_worse_than_start"] = {
-                "start": start_name, "angles": worse, "fit": {a: _number(f) for a, f in zip(ANGLES, fit)},
-                "start_fit": {a: _number(g) for a, g in zip(ANGLES, start)}}
-            warnings.append(
-                f"the refinement predicts the held-out logs worse than its start ({start_name or 'the least squares'}): "
-                + ", ".join(f"{a} {shown[a]} against {theirs[a]}" for a in worse)
-                + "; the refined model fits the fitted logs at the cost of the others")
+    trailed = _trailing(validation, nominal_validation)
+    if trailed is not None:
+        worse, nominal, against = trailed
+        findings["validation_below_compare"] = {
+            "angles": worse, "fit": {a: _number(f) for a, f in zip(ANGLES, fit)},
+            "compare_fit": {a: _number(g) for a, g in zip(ANGLES, nominal)}}
+        warnings.append(
+            f"the model predicts the held-out logs worse than the nominal model of {nominal_name or '--compare'}: "
+            f"{against}; the datasheet is the better model there")
+    trailed = _trailing(validation, start_validation)
+    if trailed is not None:
+        worse, start, against = trailed
+        findings["refine_worse_than_start"] = {
+            "start": start_name, "angles": worse, "fit": {a: _number(f) for a, f in zip(ANGLES, fit)},
+            "start_fit": {a: _number(g) for a, g in zip(ANGLES, start)}}
+        warnings.append(
+            f"the refinement predicts the held-out logs worse than its start ({start_name or 'the least squares'}): "
+            f"{against}; the refined model fits the fitted logs at the cost of the others")
     return findings, warnings
+
+
+def _trailing(validation, baseline) -> tuple[list[str], np.ndarray, str] | None:
+    """The angles ``validation`` predicts more than :data:`MARGIN` points worse than ``baseline``
+    (on the same windows), the baseline's fits, and the figures the warning quotes; None if none."""
+    if baseline is None:
+        return None
+    fit, theirs = fit_percent(validation), fit_percent(baseline)
+    worse = [a for a, f, g in zip(ANGLES, fit, theirs) if f < g - MARGIN]
+    if not worse:
+        return None
+    shown, quoted = _figures(validation, "rmse"), _figures(baseline, "rmse")
+    return worse, theirs, ", ".join(f"{a} {shown[a]} against {quoted[a]}" for a in worse)

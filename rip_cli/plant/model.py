@@ -3,7 +3,7 @@
 Two forms of the same dynamics live here:
 
 * the physical form (9-1)/(9-3): inertia matrix ``M``, Coriolis/centrifugal matrix
-  ``B`` and gravity, from a :class:`~rip_cli.plant.rig.Plant`;
+  ``B`` and gravity, from a :class:`Plant`;
 * the normalized form (9-6)/(9-7) in ``rho``, which is (9-3) divided by ``J1 + phi3``.
 
 State ``x = [alpha, beta, alpha_dot, beta_dot]`` (rad, rad/s), ``beta = 0`` upright,
@@ -14,14 +14,39 @@ all go through the same functions.
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from rip_cli.core.errors import InputError
 
-class Plant(Protocol):
-    """The physical parameters (9-1)…(9-3) read, SI units: what a rig file's
-    :class:`rip_cli.plant.rig.Plant` holds (floats, or arrays of one shape for a batch)."""
+#: Plant parameters in the order of docs/contract.md, with their units.
+PLANT_UNITS = {
+    "J0": "kg m^2",
+    "J1": "kg m^2",
+    "m1": "kg",
+    "L0": "m",
+    "l1": "m",
+    "C0": "N m s/rad",
+    "C1": "N m s/rad",
+    "k": "N m/A",
+    "R": "ohm",
+    "J_M": "kg m^2",
+    "B_M": "N m s/rad",
+    "g": "m/s^2",
+}
+PLANT_KEYS = tuple(PLANT_UNITS)
+
+
+@dataclass(frozen=True)
+class Plant:
+    """Physical parameters of (9-1)…(9-3), SI units.
+
+    Fields may be floats (one plant) or arrays of a common shape (a batch of plants,
+    for Monte Carlo); :meth:`phi` and :meth:`rho` broadcast over them.
+    """
 
     J0: Any
     J1: Any
@@ -34,7 +59,49 @@ class Plant(Protocol):
     R: Any
     J_M: Any
     B_M: Any
-    g: Any
+    g: Any = 9.81
+
+    def phi(self) -> np.ndarray:
+        """Lumped parameters phi1…phi7 of (9-4), shape ``(..., 7)``."""
+        # As float64 arrays, so absurd values overflow to inf (and are then refused)
+        # instead of raising from Python float arithmetic.
+        J0, J1, m1, L0, l1, C0, C1, k, R, J_M, B_M, g = (
+            np.asarray(getattr(self, key), dtype=float) for key in PLANT_KEYS
+        )
+        with np.errstate(over="ignore", invalid="ignore"):
+            return np.stack(
+                np.broadcast_arrays(
+                    J_M + J0 + m1 * L0**2,
+                    m1 * L0 * l1,
+                    m1 * l1**2,
+                    C0 + k**2 / R - B_M,
+                    C1,
+                    k / R,
+                    m1 * g * l1,
+                ),
+                axis=-1,
+            )
+
+    def rho(self) -> np.ndarray:
+        """Normalized parameters ``rho_k = phi_k / (J1 + phi3)``, shape ``(..., 7)``."""
+        phi = self.phi()
+        with np.errstate(over="ignore", invalid="ignore"):
+            return phi / (np.asarray(self.J1, dtype=float) + phi[..., 2])[..., None]
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def scaled(self, factors: dict[str, np.ndarray]) -> "Plant":
+        """A plant (or batch) with some parameters multiplied by ``factors[key]``."""
+        unknown = set(factors) - set(PLANT_KEYS)
+        if unknown:
+            raise InputError(f"unknown plant parameter(s) {sorted(unknown)}")
+        values = self.as_dict()
+        for key, factor in factors.items():
+            values[key] = values[key] * np.asarray(factor, dtype=float)
+        return Plant(**values)
+
+
 
 RHO_NAMES = tuple(f"rho{k}" for k in range(1, 8))
 #: rho3 = m1 l1^2 / (J1 + m1 l1^2) of a uniform rod pivoted at its end (J1 = m1 l1^2 / 3):

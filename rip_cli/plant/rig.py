@@ -28,24 +28,8 @@ from rip_cli.core.messages import clip, size_text
 from rip_cli.core.options import INPUT_DELAY, SAMPLE_TIME
 from rip_cli.core.transaction import note_warnings
 from rip_cli.core.yamlio import load_yaml
-from rip_cli.plant.model import consistency_problems
+from rip_cli.plant.model import PLANT_KEYS, PLANT_UNITS, Plant, consistency_problems
 
-#: Plant parameters in the order of docs/contract.md, with their units.
-PLANT_UNITS = {
-    "J0": "kg m^2",
-    "J1": "kg m^2",
-    "m1": "kg",
-    "L0": "m",
-    "l1": "m",
-    "C0": "N m s/rad",
-    "C1": "N m s/rad",
-    "k": "N m/A",
-    "R": "ohm",
-    "J_M": "kg m^2",
-    "B_M": "N m s/rad",
-    "g": "m/s^2",
-}
-PLANT_KEYS = tuple(PLANT_UNITS)
 # Masses, lengths, inertias, resistance and the motor constant must be positive;
 # frictions and the rotor inertia may be zero; B_M takes the sign the notes give it.
 _POSITIVE = {"J0", "J1", "m1", "L0", "l1", "k", "R", "g"}
@@ -53,68 +37,6 @@ _NON_NEGATIVE = {"C0", "C1", "J_M"}
 MAX_CPR = 10**9
 #: Longest rig name [characters]: it titles tables, plots and the report.
 MAX_NAME = 200
-
-
-@dataclass(frozen=True)
-class Plant:
-    """Physical parameters of (9-1)…(9-3), SI units.
-
-    Fields may be floats (one plant) or arrays of a common shape (a batch of plants,
-    for Monte Carlo); :meth:`phi` and :meth:`rho` broadcast over them.
-    """
-
-    J0: Any
-    J1: Any
-    m1: Any
-    L0: Any
-    l1: Any
-    C0: Any
-    C1: Any
-    k: Any
-    R: Any
-    J_M: Any
-    B_M: Any
-    g: Any = 9.81
-
-    def phi(self) -> np.ndarray:
-        """Lumped parameters phi1…phi7 of (9-4), shape ``(..., 7)``."""
-        # As float64 arrays, so absurd values overflow to inf (and are then refused)
-        # instead of raising from Python float arithmetic.
-        J0, J1, m1, L0, l1, C0, C1, k, R, J_M, B_M, g = (
-            np.asarray(getattr(self, key), dtype=float) for key in PLANT_KEYS
-        )
-        with np.errstate(over="ignore", invalid="ignore"):
-            return np.stack(
-                np.broadcast_arrays(
-                    J_M + J0 + m1 * L0**2,
-                    m1 * L0 * l1,
-                    m1 * l1**2,
-                    C0 + k**2 / R - B_M,
-                    C1,
-                    k / R,
-                    m1 * g * l1,
-                ),
-                axis=-1,
-            )
-
-    def rho(self) -> np.ndarray:
-        """Normalized parameters ``rho_k = phi_k / (J1 + phi3)``, shape ``(..., 7)``."""
-        phi = self.phi()
-        with np.errstate(over="ignore", invalid="ignore"):
-            return phi / (np.asarray(self.J1, dtype=float) + phi[..., 2])[..., None]
-
-    def as_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    def scaled(self, factors: dict[str, np.ndarray]) -> "Plant":
-        """A plant (or batch) with some parameters multiplied by ``factors[key]``."""
-        unknown = set(factors) - set(PLANT_KEYS)
-        if unknown:
-            raise InputError(f"unknown plant parameter(s) {sorted(unknown)}")
-        values = self.as_dict()
-        for key, factor in factors.items():
-            values[key] = values[key] * np.asarray(factor, dtype=float)
-        return Plant(**values)
 
 
 @dataclass(frozen=True)

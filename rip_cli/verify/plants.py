@@ -18,8 +18,8 @@ from rip_cli.core import options
 from rip_cli.core.defaults import SPREAD
 from rip_cli.core.errors import EstimationError, InputError
 from rip_cli.loop.feedback import from_artefact
-from rip_cli.plant.model import RHO_NAMES, consistency_problems, physical_mask
-from rip_cli.plant.rig import PLANT_KEYS, Plant, Rig
+from rip_cli.plant.model import PLANT_KEYS, RHO_NAMES, Plant, consistency_problems, physical_mask
+from rip_cli.plant.rig import Rig
 
 #: Physical parameters a Monte Carlo draw scales (those that are not zero); gravity is known.
 SPREAD_KEYS = tuple(key for key in PLANT_KEYS if key != "g")

@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rip_cli.core.errors import InputError
-from rip_cli.plant.rig import PLANT_KEYS, Plant, load_rig, rig_from_dict
+from rip_cli.plant.model import PLANT_KEYS, Plant
+from rip_cli.plant.rig import load_rig, rig_from_dict
 from tests.conftest import QUBE, SRV02
 
 QUBE_DOC = yaml.safe_load(QUBE.read_text())
