@@ -138,10 +138,10 @@ class Output:
     fails the run.
     """
 
-    def __init__(self, json_mode: bool, quiet: bool, data_on_stdout: bool = False):
+    def __init__(self, json_mode: bool, quiet: bool, data_on_stdout: bool = False, option: str = "-o"):
         if json_mode and data_on_stdout:
-
-            raise InputError("--json and '-o -' both want standard output; choose one")
+            # ``option``: the flag whose value is ``-`` (``-o``, verify's ``--report``).
+            raise InputError(f"--json and '{option} -' both want standard output; choose one")
         run = current_transaction()
         if run is not None and json_mode:
             run.stdout_owner = "--json"  # an output that is standard output is then refused

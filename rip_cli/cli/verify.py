@@ -118,7 +118,7 @@ def verify(
     from rip_cli.verify.engine import guard_memory, refuse_options, unused_options
     from rip_cli.verify.plot import plot_format, plot_nominal
 
-    out = Output(json_out, quiet, data_on_stdout=(report == "-"))
+    out = Output(json_out, quiet, data_on_stdout=(report == "-"), option="--report")
     if plot is not None:
         plot_format(plot)
     claim_outputs(("--report", report), ("--plot", plot), inputs=(gains, rig_file, model))

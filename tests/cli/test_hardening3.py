@@ -53,6 +53,8 @@ def test_an_output_that_is_standard_output_is_refused_under_json(chain, tmp_path
     assert res.returncode == 1, err
     assert "standard output" in err and "--json" in err, err
     assert "Traceback" not in err and res.stdout == b""
+    if name == "-":  # the message names the flag given, not -o
+        assert "--json and '--report -' both want standard output" in err, err
 
 
 def test_an_output_that_is_the_file_stdout_goes_to_is_refused_under_json(chain, tmp_path):
