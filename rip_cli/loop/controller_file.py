@@ -34,11 +34,11 @@ import numpy as np
 from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ
 from rip_cli.core.errors import InputError
 from rip_cli.core.inputs import describe_content, read_input_bytes
-from rip_cli.core.options import INPUT_DELAY, SAMPLE_TIME
+from rip_cli.core.options import INPUT_DELAY
 from rip_cli.core.transaction import note_warnings
 from rip_cli.core.validation import parse_angle
 from rip_cli.core.yamlio import load_yaml
-from rip_cli.plant.rig import PLAUSIBLE, Problems, clipped, no_unknown_keys, read_number, read_yaml_file
+from rip_cli.plant.rig import PLAUSIBLE, Problems, clipped, no_unknown_keys, read_number, read_sample_time, read_yaml_file
 
 LAWS = ("pd", "state-feedback")
 VELOCITY_FILTERS = ("backward-euler", "matched", "tustin")
@@ -285,14 +285,7 @@ def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerS
     problems = Problems(where)
     no_unknown_keys(data, _TOP_KEYS, problems, "")
 
-    dt = None
-    if "sample_time" not in data:
-        problems.add("missing required key 'sample_time' [s]")
-    else:
-        dt = read_number(data["sample_time"], problems, "sample_time")
-        if dt is not None and not SAMPLE_TIME.accepts(dt):
-            problems.add(cast(str, SAMPLE_TIME.refusal(dt, "'sample_time'")))
-            dt = None
+    dt = read_sample_time(data, problems)
 
     angles = _mapping(data, "angles", problems) or {}
     no_unknown_keys(angles, _ANGLE_KEYS, problems, "angles.")

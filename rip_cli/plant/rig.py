@@ -250,14 +250,7 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
     sensors_doc = _section(data, "sensors", problems, required=False)
     if sensors_doc is not None:
         no_unknown_keys(sensors_doc, {"sample_time", "alpha_cpr", "beta_cpr"}, problems, "sensors.")
-        dt = None
-        if "sample_time" not in sensors_doc:
-            problems.add("missing required key 'sensors.sample_time' [s]")
-        else:
-            dt = read_number(sensors_doc["sample_time"], problems, "sensors.sample_time")
-            if dt is not None and not SAMPLE_TIME.accepts(dt):
-                problems.add(cast(str, SAMPLE_TIME.refusal(dt, "'sensors.sample_time'")))
-                dt = None
+        dt = read_sample_time(sensors_doc, problems, "sensors.")
         cprs = [_cpr(sensors_doc.get(key), problems, f"sensors.{key}") for key in ("alpha_cpr", "beta_cpr")]
         if dt is not None:
             checked["sensors.sample_time"] = dt
@@ -332,6 +325,20 @@ def no_unknown_keys(doc: dict, allowed: set[str], problems: Problems, prefix: st
         if key not in allowed:
             problems.add(f"unknown key '{prefix}{clipped(str(key)).strip(chr(39))}' (expected one of: "
                          f"{', '.join(sorted(allowed))})")
+
+
+def read_sample_time(doc: dict, problems: Problems, prefix: str = "") -> float | None:
+    """``doc["sample_time"]`` [s] within the contract's sample-time range (docs/contract.md,
+    Every command), or None with the problem added; ``prefix`` places the key (``sensors.``)."""
+    key = f"{prefix}sample_time"
+    if "sample_time" not in doc:
+        problems.add(f"missing required key '{key}' [s]")
+        return None
+    dt = read_number(doc["sample_time"], problems, key)
+    if dt is not None and not SAMPLE_TIME.accepts(dt):
+        problems.add(cast(str, SAMPLE_TIME.refusal(dt, f"'{key}'")))
+        return None
+    return dt
 
 
 def read_number(value: Any, problems: Problems, key: str) -> float | None:
