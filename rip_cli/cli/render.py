@@ -424,6 +424,20 @@ def checks_table(title: str, rows: list[list[str]]):
     return Fitted(Text.from_markup(title), columns, rows)
 
 
+def _check_rows(checks: list[dict]) -> list[list[str]]:
+    """The rows of a checks table (verify's and the swing-up's): name, value and limit with their
+    units and the digits that tell them apart, the verdict, what is checked."""
+    from rich.markup import escape
+
+    symbols = {"<=": "≤", "<": "<", ">=": "≥"}
+    rows = []
+    for check in checks:
+        value, limit = value_and_limit(check["value"], check["limit"], check["unit"])
+        rows.append([escape(check["name"]), value, f"{symbols[check['comparison']]} {limit}",
+                     "[green]pass[/]" if check["passed"] else "[red]FAIL[/]", escape(check["description"])])
+    return rows
+
+
 def verify_tables(summary: dict) -> list:
     """The tables of ``rip verify``, from its JSON summary."""
     num = check_value
@@ -432,12 +446,7 @@ def verify_tables(summary: dict) -> list:
     overall = "[green]PASSED[/]" if summary["passed"] else "[red]FAILED[/]"
     plant = summary["plant"]
     name = escape(plant.get("model") or plant["rig"])
-    symbols = {"<=": "≤", "<": "<", ">=": "≥"}
-    rows = []
-    for check in summary["checks"]:
-        value, limit = value_and_limit(check["value"], check["limit"], check["unit"])
-        rows.append([escape(check["name"]), value, f"{symbols[check['comparison']]} {limit}",
-                     "[green]pass[/]" if check["passed"] else "[red]FAIL[/]", escape(check["description"])])
+    rows = _check_rows(summary["checks"])
     loop = summary["loop"]
     tables = [checks_table(
         f"verify: {name} at {loop['sample_time']:g} s, delay {loop['delay']}, "
@@ -730,12 +739,7 @@ def swingup_verify_tables(summary: dict) -> list:
     overall = "[green]PASSED[/]" if summary["passed"] else "[red]FAILED[/]"
     plant = summary["plant"]
     loop = summary["loop"]
-    symbols = {"<=": "≤", "<": "<", ">=": "≥"}
-    rows = []
-    for check in summary["checks"]:
-        value, limit = value_and_limit(check["value"], check["limit"], check["unit"])
-        rows.append([escape(check["name"]), value, f"{symbols[check['comparison']]} {limit}",
-                     "[green]pass[/]" if check["passed"] else "[red]FAIL[/]", escape(check["description"])])
+    rows = _check_rows(summary["checks"])
     tables = [checks_table(
         f"verify swing-up from hanging: {escape(plant.get('model') or plant['rig'])} at "
         f"{loop['sample_time']:g} s, delay {loop['delay']}, v_max {num(loop['v_max'], 'V')}, "
