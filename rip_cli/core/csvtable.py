@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import glob
+import hashlib
 import io
 import itertools
 import math
@@ -137,12 +138,17 @@ LOG_BYTES_PER_BYTE = 4
 def check_log_memory(data: bytes, where: str) -> None:
     """Refuse a log whose parse and fit would not fit in memory, before parsing it.
 
-    The estimate counts the log's rows (its newlines) and bytes, with every log the run
-    has read before it (a run pools its logs), against :func:`check_memory`'s figure;
+    The estimate counts the log's rows (its newlines) and bytes, with every other log the
+    run has read before it (a run pools its logs; the same bytes read again count once), against :func:`check_memory`'s figure;
     ``RIP_MAX_MEMORY_MB`` overrides the figure (docs/contract.md, Every command).
     """
-    rows = data.count(b"\n") + (not data.endswith(b"\n"))  # lines, the header too
     run = current_transaction()
+    # A log read twice in one run (the report reads its logs for identify's replay and its
+    # own) is held once: its bytes are counted once, by content, not by how often it was read.
+    digest = hashlib.blake2b(data, digest_size=16).digest()
+    if run is not None and digest in run.logs_counted:
+        return
+    rows = data.count(b"\n") + (not data.endswith(b"\n"))  # lines, the header too
     before_rows, before_bytes = (run.log_rows, run.log_bytes) if run is not None else (0, 0)
     needed = LOG_BYTES_PER_ROW * (rows + before_rows) + LOG_BYTES_PER_BYTE * (len(data) + before_bytes)
     pooled = f", with the {before_rows:,} lines of the logs read before it" if before_rows else ""
@@ -151,6 +157,7 @@ def check_log_memory(data: bytes, where: str) -> None:
     if run is not None:
         run.log_rows += rows
         run.log_bytes += len(data)
+        run.logs_counted.add(digest)
 
 
 def _delimiter(sample: list[str]) -> tuple[str, int]:

@@ -234,6 +234,8 @@ class Transaction:
         #: Rows and bytes of the CSV logs this run has read, for their memory estimate.
         self.log_rows = 0
         self.log_bytes = 0
+        #: Digests of the logs counted in them: a log read again is not counted again.
+        self.logs_counted: set[bytes] = set()
 
     # -- context --------------------------------------------------------------------
     def __enter__(self) -> "Transaction":
