@@ -8,6 +8,11 @@ idle 2-core machine, hence ``slow``), and each step is compared leaf by leaf: ex
 ``--json`` object, each artefact's arrays (dtype, shape, SHA-256 of the bytes) and meta,
 each log's SHA-256.
 
+The comparison holds in the environment the golden file was made in (``environment`` in
+the file: the numerical libraries, the BLAS build, the processor; ``scenario.py`` says why
+bits differ elsewhere); in another one the slow test is skipped and says how to make the
+golden file there (``make_golden.py``'s docstring), never passed on looser terms.
+
 An intentional change of output is recorded in :data:`ALLOWED`, one row per change with the
 section of docs/contract.md that explains it, not by regenerating the golden file; a row
 that allows nothing any more (the golden file was regenerated, or the change undone) fails
@@ -104,6 +109,12 @@ def test_golden_file_is_small_and_names_its_commit():
     assert [golden["steps"][s.name]["args"] for s in scenario.STEPS] == [list(s.args) for s in scenario.STEPS]
 
 
+def test_golden_file_names_the_environment_it_holds_for():
+    made_in = json.loads(GOLDEN.read_text())["environment"]
+    assert made_in.keys() == scenario.environment().keys()
+    assert made_in["numpy"] and made_in["blas"] and made_in["cpu"]
+
+
 def test_comparison_sees_one_bit_and_a_missing_key():
     old = _golden()["up_verify_controller"]
     new = json.loads(json.dumps(old))
@@ -154,6 +165,13 @@ def test_every_allowed_row_names_a_step_and_a_contract_section():
 def test_scenario_gives_the_previous_mains_outputs(tmp_path):
     """One test, so that one run serves every step under pytest-xdist too; a failure lists
     every unexplained leaf, step by step, then any row of ALLOWED that allows nothing."""
+    made_in = json.loads(GOLDEN.read_text())["environment"]
+    here = scenario.environment()
+    if made_in != here:
+        changed = ", ".join(f"{k} {made_in.get(k)} there, {here.get(k)} here" for k in sorted(made_in.keys() | here.keys())
+                            if made_in.get(k) != here.get(k))
+        pytest.skip(f"golden.json was made in another environment ({changed}): its bits are not this one's; "
+                    "regenerate it here from its commit (tests/scenarios/golden/make_golden.py)")
     golden = _golden()
     current = scenario.run(_rip(), tmp_path, ROOT)
     problems = []

@@ -5,7 +5,10 @@ package was moved into layers, 247060b), with this script in a checkout of this 
 
     git worktree add /work/old 4527697
     cd /work/old && python3 -m venv .venv && . .venv/bin/activate && pip install -e '.[test]'
-    python tests/scenarios/golden/make_golden.py --rip /work/old/.venv/bin/rip --checkout /work/old --twice
+    /work/old/.venv/bin/python tests/scenarios/golden/make_golden.py --rip /work/old/.venv/bin/rip --checkout /work/old --twice
+
+(run by the old checkout's Python, so that the ``environment`` recorded is the one its
+``rip`` ran in; the file holds in that environment only: ``scenario.py`` says why).
 
 (``--twice`` runs the scenario a second time and refuses to write unless both runs agree
 to the bit: the check that normalisation leaves nothing that varies between runs.)
@@ -71,7 +74,8 @@ def main(argv: list[str] | None = None) -> int:
     if failed:
         print(f"steps failed: {', '.join(failed)}", file=sys.stderr)
         return 1
-    write(args.output, {"commit": commit, "made_by": "tests/scenarios/golden/make_golden.py", "steps": steps})
+    write(args.output, {"commit": commit, "made_by": "tests/scenarios/golden/make_golden.py",
+                        "environment": scenario.environment(), "steps": steps})
     print(f"{args.output}: {len(steps)} steps from {commit} ({args.output.stat().st_size} bytes)")
     return 0
 

@@ -15,6 +15,15 @@ the command's own, not the test runner's), from a scratch folder in which ``conf
   its bytes (C order), plus its ``meta`` JSON;
 - each CSV log it wrote (or piped): the SHA-256 of its bytes; each JSON report: its JSON.
 
+The digest records the :func:`environment` it was made in (the numerical libraries'
+versions, numpy's BLAS build, the processor and its vector extensions, by which OpenBLAS
+picks its kernels), because "to the bit" holds within one environment only: the
+refinement's iterations and the least squares' SVD round differently on another BLAS
+kernel, about 1e-9 of a result, and outputs that count encoder steps turn that into whole
+counts (measured between two machines: rho moved by 1.5e-9 relative, a verify's settled
+pendulum angle by 14 %). No tolerance separates that from a change of behaviour, so
+outputs are compared in the golden file's environment only.
+
 Normalised out, as they vary from run to run or from checkout to checkout (found by
 running the scenario twice in the previous main and once in this checkout, and diffing):
 the scratch folder and checkout paths, the ``rip`` executable in a recorded command line,
@@ -32,8 +41,10 @@ import hashlib
 import io
 import json
 import os
+import platform
 import subprocess
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -157,6 +168,35 @@ def _normaliser(work: Path, checkout: Path) -> Normaliser:
             pairs.append((form, name))
     pairs.sort(key=lambda p: -len(p[0]))  # the longest first: a path inside another
     return Normaliser(pairs)
+
+
+#: Vector extensions of the processor that decide which kernels OpenBLAS and numpy's loops run.
+SIMD_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512bw", "avx512_vnni")
+
+
+def environment() -> dict:
+    """What the bits of a numerical result depend on besides the code: the numerical
+    libraries' versions, numpy's BLAS build, Python, the processor and its vector extensions."""
+    found: dict = {}
+    for name in ("numpy", "scipy", "pandas", "control"):
+        try:
+            found[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            found[name] = None
+    try:
+        blas = np.show_config(mode="dicts")["Build Dependencies"]["blas"]
+        found["blas"] = f"{blas.get('name')} {blas.get('version')}"
+    except (TypeError, KeyError):  # a numpy without mode="dicts": its version above says it
+        found["blas"] = None
+    try:
+        cpuinfo = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        cpuinfo = ""
+    lines = cpuinfo.splitlines()
+    model = next((line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")), None)
+    flags = set(next((line.split(":", 1)[1].split() for line in lines if line.startswith("flags")), []))
+    return {**found, "python": platform.python_version(), "machine": platform.machine(), "cpu": model,
+            "simd": [f for f in SIMD_FLAGS if f in flags]}
 
 
 def sha256(data: bytes) -> str:
