@@ -40,10 +40,9 @@ import numpy as np
 from rip_cli import __version__
 from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ
 from rip_cli.core.errors import InputError
-from rip_cli.loop.closed_loop import ClosedLoop, velocity_filter_coefficient
-
-#: The log options that say how the rig's encoders and amplifier map onto the model.
-SIGN_OPTIONS = ("alpha_sign", "beta_sign", "beta_offset", "v_sign")
+from rip_cli.core.frame import AngleFrame
+from rip_cli.core.velocity_filter import VelocityFilter
+from rip_cli.loop.closed_loop import ClosedLoop
 
 
 @dataclass(frozen=True)
@@ -72,15 +71,13 @@ class Encoders:
 
     ``alpha = alpha_sign * 2 pi / alpha_cpr * counts``,
     ``beta = beta_offset + beta_sign * 2 pi / beta_cpr * counts``,
-    DAC voltage ``= v_sign * u`` (SPEC's log conventions, docs/contract.md).
+    DAC voltage ``= v_sign * u``: the log's :class:`~rip_cli.core.frame.AngleFrame`
+    (docs/contract.md, log options), on the rig's counts.
     """
 
     alpha_cpr: int
     beta_cpr: int
-    alpha_sign: int = 1
-    beta_sign: int = 1
-    beta_offset: float = 0.0
-    v_sign: int = 1
+    frame: AngleFrame = AngleFrame()
     source: str = "defaults (no identification in the gains' lineage)"
 
     @property
@@ -160,7 +157,7 @@ class CController:
 
     @property
     def velocity_pole(self) -> float:
-        return velocity_filter_coefficient(self.velocity_cutoff, self.sample_time)
+        return VelocityFilter.from_cutoff(self.velocity_cutoff, self.sample_time).pole
 
     def render(self, version: str) -> str:
         """The C99 file: its constants, the estimator, each mode's law, then the dispatch."""
@@ -174,6 +171,7 @@ class CController:
     def _constants(self, version: str) -> list[str]:
         """The file's head: what it is, the rig's and the loop's constants, the modes."""
         enc = self.encoders
+        frame = enc.frame
         pole = self.velocity_pole
         mode_enum = [f"#define RIP_MODE_{m.name} {i}" for i, m in enumerate(self.modes)]
         return [
@@ -205,10 +203,10 @@ class CController:
             f"#define RIP_BETA_COUNTS_PER_REV {int(enc.beta_cpr)}",
             f"#define RIP_ALPHA_RAD_PER_COUNT {c_double(enc.alpha_scale)}",
             f"#define RIP_BETA_RAD_PER_COUNT {c_double(enc.beta_scale)}",
-            f"#define RIP_ALPHA_SIGN {c_double(enc.alpha_sign)} /* alpha = sign * rad_per_count * counts */",
-            f"#define RIP_BETA_SIGN {c_double(enc.beta_sign)}",
-            f"#define RIP_BETA_OFFSET_RAD {c_double(enc.beta_offset)} /* beta = offset + sign * rad_per_count * counts */",
-            f"#define RIP_V_SIGN {c_double(enc.v_sign)} /* DAC voltage = sign * u */",
+            f"#define RIP_ALPHA_SIGN {c_double(frame.alpha_sign)} /* alpha = sign * rad_per_count * counts */",
+            f"#define RIP_BETA_SIGN {c_double(frame.beta_sign)}",
+            f"#define RIP_BETA_OFFSET_RAD {c_double(frame.beta_offset)} /* beta = offset + sign * rad_per_count * counts */",
+            f"#define RIP_V_SIGN {c_double(frame.v_sign)} /* DAC voltage = sign * u */",
             "",
             f"/* Velocity filter: v = p v + (1 - p) (angle - last) / dt, cutoff {self.velocity_cutoff:g} Hz at dt. */",
             f"#define RIP_VELOCITY_CUTOFF_HZ {c_double(self.velocity_cutoff)}",
@@ -378,15 +376,7 @@ def encoders_for(sensors, meta: dict, delay: int | None = None) -> tuple[Encoder
                         "signs +1); a rig whose encoder reads 0 hanging needs RIP_BETA_OFFSET_RAD pi (or gains "
                         "designed from an identification of its logs)")
         return Encoders(sensors.alpha_cpr, sensors.beta_cpr), warnings
-    values: dict = {}  # the Encoders' alpha_sign, beta_sign, v_sign (int) and beta_offset (float)
-    for key in SIGN_OPTIONS:
-        value = options.get(key, 0.0 if key == "beta_offset" else 1)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or (
-            key != "beta_offset" and value not in (1, -1)
-        ):
-            raise InputError(f"--export-c: the identification's log option '{key}' is {value!r}; expected "
-                             + ("a finite angle" if key == "beta_offset" else "1 or -1"))
-        values[key] = float(value) if key == "beta_offset" else int(value)
+    frame = AngleFrame.from_mapping(options, "--export-c: the identification's log option")
     for key, cpr in (("alpha_cpr", sensors.alpha_cpr), ("beta_cpr", sensors.beta_cpr)):
         logged = options.get(key)
         if isinstance(logged, (int, float)) and not isinstance(logged, bool) and logged != cpr:
@@ -400,7 +390,7 @@ def encoders_for(sensors, meta: dict, delay: int | None = None) -> tuple[Encoder
             f"the identification read the log with a command delay of {logged_delay} sample(s) (--delay) but the "
             f"rig's actuator.delay is {delay}; the controller was checked with the rig's {delay}"
         )
-    return Encoders(sensors.alpha_cpr, sensors.beta_cpr, source=f"signs and offset of {where}", **values), warnings
+    return Encoders(sensors.alpha_cpr, sensors.beta_cpr, frame, source=f"signs and offset of {where}"), warnings
 
 
 def export_requirements(rig):

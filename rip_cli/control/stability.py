@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rip_cli.core.frame import wrap
 from rip_cli.core.validation import check_gains, finite_or_none
 from rip_cli.plant.linearize import check_system
 
@@ -222,7 +223,7 @@ def _phase_margins(N, D, discrete: bool, unit: float) -> tuple[float, float | No
         if not np.isfinite(value):
             continue
         angle = cmath.phase(value) + math.pi  # rotation that takes L to -1
-        wrapped = (angle + math.pi) % (2 * math.pi) - math.pi
+        wrapped = float(wrap(angle))
         omega = 2.0 * math.atan(nu) / unit if discrete else nu
         if abs(math.degrees(wrapped)) < phase:
             phase, phase_frequency = abs(math.degrees(wrapped)), float(omega)

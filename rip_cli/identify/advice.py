@@ -19,10 +19,11 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from rip_cli.core.errors import EstimationError, InputError
+from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.identify.delays import DELAY_GAIN, JUNK_HEAD, TRIAL_SEGMENTS, trial_segments, trial_unexplained, with_voltage
 from rip_cli.identify.leastsquares import R2_WARN, REL_STD_WARN, REL_STD_WARN_DEFAULT, LeastSquaresIdentifier
 from rip_cli.loop.feedback import REFERENCES, controller_estimate
-from rip_cli.loop.law import LinearLaw, equivalent_cutoff
+from rip_cli.loop.law import LinearLaw
 from rip_cli.plant.model import RHO_NAMES, UNIFORM_ROD_RHO3
 
 #: Junk at an experiment's start: a step between samples this many times the largest
@@ -249,7 +250,7 @@ def estimate_velocity_cutoff(segments, ls: LeastSquaresIdentifier) -> float | No
     leaves unexplained variance in (9-11) (several times the right one's, see
     :func:`velocity_advice`). The cut-off of rip's matched filter stands for the pole
     (``p = exp(-2 pi f_c T)``; a backward-Euler or Tustin filter is the same recursion
-    with another pole, :func:`rip_cli.loop.law.equivalent_cutoff`): bounded Brent on its
+    with another pole, :attr:`rip_cli.core.velocity_filter.VelocityFilter.cutoff`): bounded Brent on its
     logarithm within :data:`POLE_SEARCH` of ``ls.velocity_cutoff`` either way (below 0.4
     of the Nyquist frequency), over the experiments the advice uses. ``None`` when the
     best lies at the search's edge (not a filter: see the comment).
@@ -282,7 +283,8 @@ def estimate_law_pole(segments, law, make) -> LinearLaw:
     dt = law.dt
 
     def with_cutoff(log_fc: float):
-        return dataclasses.replace(law, pole=math.exp(-2.0 * math.pi * math.exp(log_fc) * dt), pole_estimated=True)
+        pole = VelocityFilter.from_cutoff(math.exp(log_fc), dt).pole
+        return dataclasses.replace(law, pole=pole, pole_estimated=True)
 
     def misfit(log_fc: float) -> float:
         trial = with_cutoff(log_fc)
@@ -304,8 +306,7 @@ def estimate_law_pole(segments, law, make) -> LinearLaw:
     result = minimize_scalar(misfit, bounds=(math.log(0.25), math.log(0.2 / dt)), method="bounded",
                              options={"xatol": 2e-3})
     found = with_cutoff(float(result.x))
-    found_cutoff = equivalent_cutoff(found.pole, dt)
-    return found if found_cutoff > 0 else law
+    return found if found.velocity_filter.cutoff > 0 else law
 
 
 def shell_glob_advice(paths: Sequence[str], validate: Sequence[str]) -> list[str]:

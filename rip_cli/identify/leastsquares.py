@@ -46,10 +46,11 @@ from rip_cli.core.errors import EstimationError, InputError
 from rip_cli.core.options import FEEDBACK_VELOCITY_CUTOFF
 from rip_cli.core.params import Estimator
 from rip_cli.core.validation import check_segments
+from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.identify.differentiate import Differentiator, SavitzkyGolay, encoder_step, make_differentiator
 from rip_cli.identify.regression import hac_covariance, name_list, r_squared, solve_regression
 from rip_cli.identify.regressors import lowpass, regressor_table
-from rip_cli.loop.feedback import REFERENCES, Feedback, settle_samples
+from rip_cli.loop.feedback import REFERENCES, Feedback
 from rip_cli.plant.model import RHO_NAMES, consistency_problems
 
 #: Newey–West lag in units of ``1 / cutoff``: the filtered residuals decorrelate within it.
@@ -439,7 +440,8 @@ class LeastSquaresIdentifier(Estimator):
             # A controller's velocity filter starts unknown: wait for it to settle.
             head = 0
             if feedback is not None:
-                head = max(0, settle_samples(seg.dt, self.velocity_cutoff) + self.feedback_delay - edge)
+                settle = VelocityFilter.from_cutoff(self.velocity_cutoff, seg.dt).settle_samples()
+                head = max(0, settle + self.feedback_delay - edge)
             rows = len(seg) - 2 * edge - head
             if rows < MIN_ROWS:
                 warnings.append(

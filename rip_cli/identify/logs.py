@@ -29,6 +29,7 @@ from rip_cli.core.csvtable import (
 )
 from rip_cli.core.defaults import LOG_OPTIONS
 from rip_cli.core.errors import InputError
+from rip_cli.core.frame import AngleFrame, wrap
 from rip_cli.core.validation import check_sample_time
 from rip_cli.identify.differentiate import encoder_step
 from rip_cli.loop.controller_file import check_columns
@@ -161,6 +162,11 @@ class LogOptions:
     time_tolerance: float = LOG_OPTIONS["time_tolerance"]
     time_unit: str | None = LOG_OPTIONS["time_unit"]
     columns: tuple = ()
+
+    @property
+    def frame(self) -> AngleFrame:
+        """How the logged angles and voltage map onto rip's (the sign and offset options)."""
+        return AngleFrame(self.alpha_sign, self.beta_sign, self.beta_offset, self.v_sign)
 
     def validate(self) -> "LogOptions":
         """Check every option once; raise :class:`InputError` naming the option."""
@@ -359,6 +365,7 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None, control
     scale_a = 2 * math.pi / options.alpha_cpr if options.alpha_cpr else 1.0
     scale_b = 2 * math.pi / options.beta_cpr if options.beta_cpr else 1.0
     segments = []
+    log_frame = options.frame
     runs = _experiments(frame, options, where)
     for key, first, stop in runs:
         name = where if key is None else f"{where} segment {key}"
@@ -400,8 +407,7 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None, control
             # The contract's sample-time range holds for a time column as for --dt: a
             # 1 ps step is no logger's, and would give a "consistent" rho7 of 1e20.
             check_sample_time(dt, f"{name}: the sample time of column '{options.time_col}'")
-        alpha = np.unwrap(options.alpha_sign * scale_a * a)
-        beta = np.unwrap(options.beta_offset + options.beta_sign * scale_b * b)
+        alpha, beta = (np.unwrap(angle) for angle in log_frame.angles(scale_a * a, scale_b * b))
         d = options.delay
         # The motor sees the command of sample k at sample k + delay.
         segments.append(
@@ -409,7 +415,7 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None, control
                 dt,
                 alpha[d:],
                 beta[d:],
-                options.v_sign * v[: n - d],
+                log_frame.voltage(v[: n - d]),
                 name,
                 alpha_step=scale_a if options.alpha_cpr else None,
                 beta_step=scale_b if options.beta_cpr else None,
@@ -538,7 +544,7 @@ UPRIGHT_TILT = 0.3
 
 def max_tilt(segments) -> float:
     """The largest |beta| from the upright over ``segments`` [rad], beta wrapped to [-pi, pi)."""
-    return max(float(np.max(np.abs(np.remainder(seg.beta + math.pi, 2 * math.pi) - math.pi))) for seg in segments)
+    return max(float(np.max(np.abs(wrap(seg.beta)))) for seg in segments)
 
 
 def split_at_dropouts(segments) -> tuple[list[Segment], list[Dropout]]:

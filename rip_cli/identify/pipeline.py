@@ -614,7 +614,7 @@ def identify(
         # The controller file gave no rates' filter: its pole is estimated with its gains.
         law = estimate_law_pole(segments, law, lambda: LeastSquaresIdentifier(differentiator, cutoff_hz=filter_cutoff))
         advice.append(f"the controller's rates' filter was not given: its pole is estimated, {law.pole:.5g} per sample "
-                      f"(rip's matched filter at {-math.log(law.pole) / (2 * math.pi * law.dt):.4g} Hz)")
+                      f"(rip's matched filter at {law.velocity_filter.cutoff:.4g} Hz)")
     if law is not None:
         if law.voltage == "excitation":
             # The least squares needs the voltage the motor saw: the law rebuilds it.

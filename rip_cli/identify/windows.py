@@ -30,10 +30,11 @@ import numpy as np
 
 from rip_cli.core.errors import InputError
 from rip_cli.core.validation import check_segments, check_window, finite_or_none, spans_window, window_steps
+from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.identify.differentiate import SavitzkyGolay
 from rip_cli.identify.levenberg_marquardt import levenberg_marquardt
 from rip_cli.loop.closed_loop import ClosedLoop, Controller, Replay
-from rip_cli.loop.feedback import ExcitedFeedback, Feedback, controller_estimate, settle_samples
+from rip_cli.loop.feedback import ExcitedFeedback, Feedback, controller_estimate
 from rip_cli.loop.integrate import default_substeps
 from rip_cli.loop.law import LawReplay
 
@@ -138,7 +139,7 @@ def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, 
     (:func:`rip_cli.loop.feedback.controller_estimate`): the voltage the motor saw is then
     known from the log, ``v - K (x_hat - x_ref) - v0`` clamped to ``v_max``, and is the
     windows' input (no feedback inside the simulation). The first
-    :func:`~rip_cli.loop.feedback.settle_samples` of each segment, while the filter's unknown
+    :meth:`~rip_cli.core.velocity_filter.VelocityFilter.settle_samples` of each segment, while the filter's unknown
     start decays, are not windowed; a segment left shorter than a window is skipped
     (named in ``skipped``). Without it, the feedback acts on the simulated state.
 
@@ -161,7 +162,7 @@ def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, 
     if law is not None:
         first = law.settle_samples()
     if logged:
-        first = settle_samples(dt, cast(float, logged_feedback))
+        first = VelocityFilter.from_cutoff(cast(float, logged_feedback), dt).settle_samples()
     x0: Any  # the windows' starts and angles: lists, then arrays
     y: Any
     x0, v, y, names, starts, history, skipped, used = [], [], [], [], [], [], [], []

@@ -18,7 +18,7 @@ The sample ``k`` of a run, for every plant at once:
 1. the encoders read the true angles (plus optional Gaussian noise), quantized to
    whole counts;
 2. the velocities are the differences of successive readings through a first-order
-   low-pass at ``velocity_cutoff`` Hz (pole :func:`velocity_filter_coefficient`);
+   low-pass at ``velocity_cutoff`` Hz (:meth:`rip_cli.core.velocity_filter.VelocityFilter.from_cutoff`);
 3. the controller sees ``x_hat = [alpha, beta wrapped to [-pi, pi), alpha_dot,
    beta_dot]`` and returns ``u`` and its next mode;
 4. the amplifier clamps ``u`` to ``±v_max`` (NaN, from a frozen diverged plant, is 0 V);
@@ -39,7 +39,9 @@ import numpy as np
 
 from rip_cli.core.defaults import NOISE_STD, SEED, VELOCITY_CUTOFF_HZ
 from rip_cli.core.errors import InputError
+from rip_cli.core.frame import wrap
 from rip_cli.core.validation import check_gains
+from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.loop.integrate import Stepper, check_input_delay, check_run_options, progress_stride, quantize
 from rip_cli.plant.rig import Actuator, Rig, Sensors
 
@@ -49,21 +51,6 @@ DT_RTOL = 1e-9
 DELAY_ATOL = 1e-9
 #: A command within this relative distance of its controller's own clamp was clamped by it.
 OWN_CLAMP_RTOL = 1e-9
-
-
-def velocity_filter_coefficient(cutoff_hz: float, dt: float) -> float:
-    """Pole of the discrete first-order low-pass applied to the differences."""
-    return math.exp(-2.0 * math.pi * cutoff_hz * dt)
-
-
-def velocity_lag(cutoff_hz: float, dt: float) -> float:
-    """How far behind the true velocity the filtered difference is, at low frequency [s].
-
-    Half a sample for the difference, ``pole / (1 - pole)`` samples for the low-pass
-    (its group delay at zero frequency; none for an infinite ``cutoff_hz``).
-    """
-    pole = velocity_filter_coefficient(cutoff_hz, dt)
-    return dt * (0.5 + pole / (1.0 - pole))
 
 
 # --------------------------------------------------------------------------------------
@@ -505,7 +492,7 @@ class ClosedLoop:
         reads = getattr(controller, "reads", "estimate")
         if reads == "nothing":
             return self._run_open(plants, controller, n, rng, record, monitor, progress)
-        pole = velocity_filter_coefficient(self.velocity_cutoff, dt)
+        rates = VelocityFilter.from_cutoff(self.velocity_cutoff, dt)
         own = own_clamp(controller)
         modes = controller.n_modes > 1
         estimate = reads == "estimate"
@@ -525,9 +512,9 @@ class ClosedLoop:
             reading = self._read(x_now[:, :2], rng)
             if estimate:
                 if last is not None:
-                    velocity = pole * velocity + (1.0 - pole) * (reading - last) / dt
+                    velocity = rates.step(velocity, reading, last)
                 last = reading
-                beta_wrapped = np.remainder(reading[:, 1] + np.pi, 2 * np.pi) - np.pi
+                beta_wrapped = wrap(reading[:, 1])
                 x_hat = np.stack([reading[:, 0], beta_wrapped, velocity[:, 0], velocity[:, 1]], axis=-1)
             else:
                 x_hat = x_now

@@ -33,15 +33,16 @@ import numpy as np
 
 from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ
 from rip_cli.core.errors import InputError
+from rip_cli.core.frame import AngleFrame
 from rip_cli.core.inputs import describe_content, read_input_bytes
 from rip_cli.core.options import INPUT_DELAY
 from rip_cli.core.transaction import note_warnings
 from rip_cli.core.validation import parse_angle
+from rip_cli.core.velocity_filter import DISCRETISATIONS, VelocityFilter, tau_pole
 from rip_cli.core.yamlio import load_yaml
 from rip_cli.plant.rig import PLAUSIBLE, Problems, clipped, no_unknown_keys, read_number, read_sample_time, read_yaml_file
 
 LAWS = ("pd", "state-feedback")
-VELOCITY_FILTERS = ("backward-euler", "matched", "tustin")
 VOLTAGES = ("applied", "excitation")
 #: The two angles of the log, in the order of the gains' entries.
 ANGLES = ("alpha", "beta")
@@ -129,17 +130,19 @@ class ControllerSpec:
             K.setflags(write=False)
             object.__setattr__(self, "K", K)
 
+    @property
+    def frame(self) -> AngleFrame:
+        """How the log's angles and voltage map onto rip's (the file's ``angles``)."""
+        return AngleFrame(self.alpha_sign, self.beta_sign, self.beta_offset, self.v_sign)
+
+    def velocity(self, dt: float | None = None) -> VelocityFilter:
+        """The rates' filter ``tau s / (s + tau)`` discretized at ``T`` (``dt``, else ``sample_time``)
+        as the file says (:func:`rip_cli.core.velocity_filter.tau_pole`)."""
+        return VelocityFilter.from_tau(self.tau, self.sample_time if dt is None else float(dt), self.velocity_filter)
+
     def pole(self, dt: float | None = None) -> float:
-        """The pole ``p`` of the rates' filter at sample time ``T`` (``dt``, else ``sample_time``).
-
-        Each discretization of ``tau s / (s + tau)`` on the readings is the recursion
-        ``d_k = p d_{k-1} + (1 - p) (e_k - e_{k-1}) / T`` with
-
-        - ``backward-euler``: ``p = 1 / (1 + tau T)``;
-        - ``matched``: ``p = exp(-tau T)`` (rip's own filter);
-        - ``tustin``: ``p = (2 - tau T) / (2 + tau T)``.
-        """
-        return filter_pole(self.velocity_filter, self.tau, self.sample_time if dt is None else float(dt))
+        """The pole ``p`` of :meth:`velocity` at ``dt`` (else ``sample_time``)."""
+        return self.velocity(dt).pole
 
     def columns(self) -> list[str]:
         """The log columns the controller reads (references, then feedforward), each once."""
@@ -166,16 +169,14 @@ class ControllerSpec:
         where ``d`` is the velocity filter (linear, so the rates of ``y`` are the signed
         rates of rip's angles). Units: V/rad on the angles, V s/rad on the rates.
         """
-        signs = np.array([self.alpha_sign, self.beta_sign, self.alpha_sign, self.beta_sign], dtype=float)
-        return -self.v_sign * self.gains * signs
+        return -self.v_sign * self.gains * self.frame.state_signs
 
     def to_dict(self) -> dict:
         """Plain JSON values, as ``rip show CTRL.yaml --json`` prints them (docs/contract.md, rip show)."""
         named = dict(zip(ANGLES, self.gains[:2].tolist())), dict(zip(ANGLES, self.gains[2:].tolist()))
         return {
             "sample_time": self.sample_time,
-            "angles": {"alpha_sign": self.alpha_sign, "beta_sign": self.beta_sign,
-                       "beta_offset": self.beta_offset, "v_sign": self.v_sign},
+            "angles": self.frame.to_dict(),
             "law": self.law,
             "kp": named[0] if self.law == "pd" else None,
             "kd": named[1] if self.law == "pd" else None,
@@ -248,16 +249,6 @@ def load_controller(path: str | Path, *, max_bytes: int | None = None) -> Contro
     return spec
 
 
-def filter_pole(velocity_filter: str, tau: float, dt: float) -> float:
-    """The pole ``p`` of ``tau s / (s + tau)`` [tau in rad/s] discretized at ``dt`` [s] (:meth:`ControllerSpec.pole`)."""
-    x = tau * dt
-    if velocity_filter == "backward-euler":
-        return 1.0 / (1.0 + x)
-    if velocity_filter == "tustin":
-        return (2.0 - x) / (2.0 + x)
-    return math.exp(-x)
-
-
 def pole_refusal(velocity_filter: str, tau: float, dt: float) -> str | None:
     """Why ``velocity.tau`` makes no filter at ``dt``, or None (docs/contract.md, Controller file).
 
@@ -266,7 +257,7 @@ def pole_refusal(velocity_filter: str, tau: float, dt: float) -> str | None:
     passes no rate at all; -1 or below (tustin with a huge ``tau``) rings without decaying.
     A pole in (-1, 0) rings but decays: kept, with a warning (:func:`_with_warnings`).
     """
-    p = filter_pole(velocity_filter, tau, dt)
+    p = tau_pole(velocity_filter, tau, dt)
     if -1.0 < p < 1.0:
         return None
     what = "passes no rate at all" if p >= 1.0 else "rings without decaying"
@@ -314,8 +305,8 @@ def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerS
     velocity = _mapping(data, "velocity", problems) or {}
     no_unknown_keys(velocity, {"filter", "tau"}, problems, "velocity.")
     velocity_filter = velocity.get("filter", "matched")
-    if velocity_filter not in VELOCITY_FILTERS:
-        problems.add(f"'velocity.filter' must be one of {', '.join(VELOCITY_FILTERS)}, got {clipped(velocity_filter)}")
+    if velocity_filter not in DISCRETISATIONS:
+        problems.add(f"'velocity.filter' must be one of {', '.join(DISCRETISATIONS)}, got {clipped(velocity_filter)}")
         velocity_filter = None
     tau: float | None = DEFAULT_TAU
     if "tau" in velocity:

@@ -22,6 +22,8 @@ import numpy as np
 from rip_cli.artefacts.rho import RhoArtefact, inner_loop_record
 from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ  # a logging controller's filter: the loop's own default
 from rip_cli.core.errors import InputError
+from rip_cli.core.frame import wrap
+from rip_cli.core.velocity_filter import VelocityFilter
 
 #: Where the feedback's reference state sits, by name.
 REFERENCES = ("upright", "hanging")
@@ -77,7 +79,7 @@ class Feedback:
     def error(self, x) -> np.ndarray:
         """``x - x_ref`` with the pendulum difference wrapped to [-pi, pi); shape of ``x`` (..., 4)."""
         e = np.asarray(x, dtype=float) - self.x_ref
-        e[..., 1] = np.remainder(e[..., 1] + math.pi, 2 * math.pi) - math.pi
+        e[..., 1] = wrap(e[..., 1])
         return e
 
     def to_dict(self) -> dict:
@@ -97,16 +99,15 @@ class Feedback:
         return np.asarray(v, dtype=float) - self.error(x) @ self.K - self.v0
 
 
-
-
 def controller_estimate(alpha, beta, dt: float, velocity_cutoff: float = VELOCITY_CUTOFF_HZ) -> np.ndarray:
     """The state a digital controller computed from logged encoder readings.
 
     Angles as read; velocities by first differences through the first-order low-pass of
     the closed loop (pole ``exp(-2 pi cutoff dt)``), so for a log written by that loop the
     estimate is exactly what its controller saw. The filter starts from the first
-    difference (a log rarely starts with the controller); its transient decays within
-    :func:`settle_samples`.
+    difference (a log rarely starts with the controller; its transient decays within
+    :meth:`~rip_cli.core.velocity_filter.VelocityFilter.settle_samples`):
+    :meth:`~rip_cli.core.velocity_filter.VelocityFilter.run_from_difference`.
 
     Parameters
     ----------
@@ -122,31 +123,11 @@ def controller_estimate(alpha, beta, dt: float, velocity_cutoff: float = VELOCIT
     ndarray, shape (n, 4)
         ``[alpha, beta, alpha_dot, beta_dot]``.
     """
-    # Imported here: scipy.signal costs 0.9 s of start-up and only the offline
-    # filtering of whole logs needs it, never a simulation (README, "Import policy").
-    from scipy.signal import lfilter
-
     angles = np.stack([np.asarray(alpha, float), np.asarray(beta, float)], axis=-1)
-    n = angles.shape[0]
-    out = np.empty((n, 4))
+    out = np.empty((angles.shape[0], 4))
     out[:, :2] = angles
-    if n < 2:
-        out[:, 2:] = 0.0
-        return out
-    pole = math.exp(-2.0 * math.pi * velocity_cutoff * dt)
-    diff = np.diff(angles, axis=0) / dt
-    rates = np.empty((n, 2))
-    rates[0] = diff[0]
-    # v[k] = pole v[k-1] + (1 - pole) diff[k-1], started at v[0] = diff[0].
-    rates[1:], _ = lfilter([1.0 - pole], [1.0, -pole], diff, axis=0, zi=pole * diff[:1])
-    out[:, 2:] = rates
+    out[:, 2:] = VelocityFilter.from_cutoff(velocity_cutoff, dt).run_from_difference(angles)
     return out
-
-
-def settle_samples(dt: float, velocity_cutoff: float = VELOCITY_CUTOFF_HZ, tolerance: float = 1e-3) -> int:
-    """Samples after which the velocity filter's unknown start has decayed below ``tolerance``."""
-    pole = math.exp(-2.0 * math.pi * velocity_cutoff * dt)
-    return int(math.ceil(math.log(tolerance) / math.log(pole))) if pole > 0 else 1
 
 
 def parse_feedback_gains(text: str) -> np.ndarray:

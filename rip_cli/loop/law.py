@@ -19,7 +19,7 @@ the logged excitation of a log that holds only that)::
     u_k = clip(-K . [e_k, d_k] + w_k, -v_max, v_max)
 
 Backward-Euler, matched and Tustin first-order derivative filters are all of this form
-(they differ in ``p`` only; :meth:`rip_cli.loop.controller_file.ControllerSpec.pole`), and so is
+(they differ in ``p`` only: :class:`rip_cli.core.velocity_filter.VelocityFilter`), and so is
 rip's own loop (matched, ``p = exp(-2 pi f_c T)``), so a ``--feedback K`` is one more law.
 """
 
@@ -31,50 +31,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rip_cli.core.errors import InputError
+from rip_cli.core.frame import wrap
+from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.plant.linearize import discretize, state_matrices
-
-TWO_PI = 2.0 * math.pi
-
-
-def wrap(angle):
-    """Angle wrapped to [-pi, pi)."""
-    return np.remainder(np.asarray(angle, dtype=float) + math.pi, TWO_PI) - math.pi
-
-
-def equivalent_cutoff(pole: float, dt: float) -> float:
-    """The cut-off [Hz] of rip's matched filter that has ``pole`` at sample time ``dt``."""
-    if not (-1.0 < pole < 1.0):
-        raise InputError(f"a rates' filter pole must lie strictly between -1 and 1, got {pole:g}")
-    # A pole at or below 0 rings from sample to sample; it forgets its start at the rate |p|
-    # (0: at once, the fastest a matched filter of 1e-300 could match).
-    return -math.log(max(abs(pole), 1e-300)) / (TWO_PI * dt)
-
-
-def filter_rates(e: np.ndarray, pole: float, dt: float, d0=None, e_before=None) -> np.ndarray:
-    """``d_k = p d_{k-1} + (1 - p)(e_k - e_{k-1}) / T`` along axis 0.
-
-    Parameters
-    ----------
-    e : ndarray, shape (n, ...)
-        Errors (unwrapped: their differences are the rates).
-    d0, e_before : ndarray, shape (...), optional
-        The filter's state before sample 0: ``d_{-1}`` (default 0) and ``e_{-1}``
-        (default ``e_0``, a first difference of zero: a controller that starts here).
-
-    Returns
-    -------
-    ndarray, shape of ``e``
-    """
-    # Imported here: scipy.signal costs 0.9 s of start-up and only the offline
-    # filtering of whole logs needs it, never a simulation (README, "Import policy").
-    from scipy.signal import lfilter
-
-    e = np.asarray(e, dtype=float)
-    before = e[:1] if e_before is None else np.asarray(e_before, dtype=float)[None]
-    diff = np.diff(np.concatenate([before, e]), axis=0) / dt
-    zi = pole * (np.zeros_like(e[0]) if d0 is None else np.asarray(d0, dtype=float))
-    d, _ = lfilter([1.0 - pole], [1.0, -pole], diff, axis=0, zi=zi[None])
-    return d
 
 
 @dataclass(frozen=True, eq=False)
@@ -142,28 +101,28 @@ class LinearLaw:
     @classmethod
     def from_spec(cls, spec) -> "LinearLaw":
         """The law of a :class:`rip_cli.loop.controller_file.ControllerSpec` (the controller file)."""
-        signs = np.array([spec.alpha_sign, spec.beta_sign])
+        frame = spec.frame
         reference: list[str | float] = []
         for i, key in enumerate(("alpha", "beta")):
             value = spec.reference.get(key, 0.0) if isinstance(spec.reference, dict) else 0.0
-            if isinstance(value, str):
-                reference.append(value)
-            else:
-                # A number in the log's frame, mapped as the readings are.
-                reference.append(float(signs[i] * float(value) + (spec.beta_offset if i == 1 else 0.0)))
+            # A number is in the log's frame, mapped as the readings are.
+            reference.append(value if isinstance(value, str) else frame.angle(i, value))
         return cls(
             K=np.asarray(spec.rip_gains(), dtype=float), pole=float(spec.pole(spec.sample_time)),
-            dt=float(spec.sample_time), reference=tuple(reference),
-            reference_map=np.array([[spec.alpha_sign, 0.0], [spec.beta_sign, spec.beta_offset]], dtype=float),
+            dt=float(spec.sample_time), reference=tuple(reference), reference_map=frame.reference_map,
             feedforward=spec.feedforward, v_sign=int(spec.v_sign), v_max=float(spec.v_max),
             delay=float(spec.delay), voltage=spec.voltage, source=spec.source or "the controller file",
             pole_estimated=not getattr(spec, "velocity_given", True),
         )
 
-    def settle_samples(self, tolerance: float = 1e-3) -> int:
+    @property
+    def velocity_filter(self) -> VelocityFilter:
+        """The law's rates' filter (its pole at its sample time)."""
+        return VelocityFilter(self.pole, self.dt)
+
+    def settle_samples(self) -> int:
         """Samples after which the rates' filter has forgotten how it was started."""
-        magnitude = abs(self.pole)  # a negative pole rings, and decays as |p| ** k
-        return 1 if magnitude == 0.0 else int(math.ceil(math.log(tolerance) / math.log(magnitude)))
+        return self.velocity_filter.settle_samples()
 
     def sampled_loop(self, rho, delay: float | None = None) -> np.ndarray:
         """The closed-loop matrix of this law on the linear model (9-18) of ``rho`` about the upright.
@@ -272,7 +231,7 @@ class LinearLaw:
         """
         r, w = self.signals(seg)
         e = seg.angles - r
-        d = filter_rates(e, self.pole, self.dt)
+        d = self.velocity_filter.run(e)
         e[:, 1] = wrap(e[:, 1])
         return e, d, w
 
@@ -298,7 +257,7 @@ class LinearLaw:
         for seg, starts in segments_starts:
             r, w = self.signals(seg)
             e = seg.angles - r
-            d = filter_rates(e, self.pole, self.dt)
+            d = self.velocity_filter.run(e)
             starts = np.asarray(starts, dtype=int)
             idx = np.clip(starts[:, None] + np.arange(length)[None, :], 0, len(seg) - 1)
             r_all.append(np.transpose(r[idx], (1, 0, 2)))
@@ -399,8 +358,7 @@ def _law_step(law: LinearLaw, e: np.ndarray, filt: tuple | None, w):
     """
     assert filt is not None, "initial_mode starts the filter"
     e_last, d = filt
-    p = law.pole
-    d = p * d + (1.0 - p) * (e - e_last) / law.dt
+    d = law.velocity_filter.step(d, e, e_last)
     wrapped = e.copy()
     wrapped[:, 1] = wrap(wrapped[:, 1])
     return law.command(wrapped, d, w), (e, d)

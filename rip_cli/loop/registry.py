@@ -35,10 +35,11 @@ import numpy as np
 
 from rip_cli.artefacts.store import load_gains
 from rip_cli.core.errors import InputError
+from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.loop.closed_loop import Controller, Replay, StateFeedback, gains_timing
 from rip_cli.loop.controller_file import is_controller_file, load_controller
 from rip_cli.loop.feedback import ExcitedFeedback, Feedback, InnerLoop, inner_loop_notes
-from rip_cli.loop.law import LawController, LinearLaw, equivalent_cutoff
+from rip_cli.loop.law import LawController, LinearLaw
 from rip_cli.loop.swingup_law import SwingUpController, load_swingup
 
 
@@ -82,7 +83,7 @@ class LoopController:
     def velocity_cutoff(self, dt: float, default: float) -> float:
         """The loop's velocity filter [Hz] at sample time ``dt``: a controller file's own
         (the equivalent matched cut-off of its pole), else ``default`` (the option's)."""
-        return default if self.law is None else equivalent_cutoff(self.law.pole, dt)
+        return default if self.law is None else VelocityFilter.from_pole(self.law.pole, dt).cutoff
 
     def balancing(self) -> "LoopController":
         """What balances: a swing-up's balance gains as ``u = -K x_hat``; any other kind itself."""

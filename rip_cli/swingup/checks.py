@@ -16,6 +16,7 @@ import numpy as np
 
 from rip_cli.core import defaults as D
 from rip_cli.core.errors import InputError
+from rip_cli.core.frame import wrap
 from rip_cli.core.validation import finite_or_none
 from rip_cli.loop.closed_loop import StateFeedback
 from rip_cli.loop.swingup_law import BALANCE, SwingUpParams, arm_prediction, option_flag, predicted_arm_peak
@@ -140,7 +141,7 @@ class SwingPeaks:
     def __call__(self, k, x, v, saturated, mode):
         if self.keep:
             self.x[k], self.v[k], self.mode[k] = x[: self.keep], v[: self.keep], mode[: self.keep]
-        beta = np.abs(np.remainder(x[:, 1] + np.pi, 2 * np.pi) - np.pi)
+        beta = np.abs(wrap(x[:, 1]))
         np.maximum(self.max_alpha, np.abs(x[:, 0]), out=self.max_alpha)
         np.maximum(self.peak_energy, 0.5 * x[:, 3] ** 2 + self.r7 * (np.cos(x[:, 1]) - 1.0), out=self.peak_energy)
         self.clamped += saturated
@@ -295,7 +296,7 @@ def hold_region(K, params_list, design_rho, rho, loop, settle_band: float = 0.05
     settled = np.zeros(x0.shape[0])
 
     def monitor(k, x, v, saturated, mode):
-        beta = np.abs(np.remainder(x[:, 1] + np.pi, 2 * np.pi) - np.pi)
+        beta = np.abs(wrap(x[:, 1]))
         np.maximum(peak_alpha, np.abs(x[:, 0]), out=peak_alpha)
         np.maximum(peak_beta, beta, out=peak_beta)
         if k >= settle:

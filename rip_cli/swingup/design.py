@@ -20,7 +20,8 @@ from rip_cli.artefacts.rho import load_rho_artefact
 from rip_cli.control.export import CMode, balance_mode, c_double
 from rip_cli.core import defaults as D
 from rip_cli.core.errors import DesignError, InputError
-from rip_cli.loop.closed_loop import ClosedLoop, StateFeedback, velocity_lag
+from rip_cli.core.velocity_filter import VelocityFilter
+from rip_cli.loop.closed_loop import ClosedLoop, StateFeedback
 from rip_cli.loop.swingup_law import (
     ARM_PD_DIVISOR,
     ARM_SHARE,
@@ -122,7 +123,7 @@ def design_swingup(
         Overrides of the defaults below.
     voltage_share, pd_divisor, pd_fade : the tunings :func:`swingup_for` screens.
     velocity_lag : s
-        The delay of the loop's velocity estimate (:func:`rip_cli.loop.closed_loop.velocity_lag`).
+        The delay of the loop's velocity estimate (:attr:`rip_cli.core.velocity_filter.VelocityFilter.lag`).
 
     Notes
     -----
@@ -336,7 +337,7 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
     rig_arm = arm_limit is None and actuator.arm_limit is not None
     if rig_arm:
         arm_limit = actuator.arm_limit
-    lag = velocity_lag(D.VELOCITY_CUTOFF_HZ, sensors.sample_time)
+    lag = VelocityFilter.from_cutoff(D.VELOCITY_CUTOFF_HZ, sensors.sample_time).lag
     designs = [design_swingup(rho, K, v_max=actuator.v_max, arm_limit=arm_limit, energy_gain=energy_gain,
                               catch_angle=catch_angle, voltage_share=share, pd_divisor=divisor, pd_fade=fade,
                               velocity_lag=lag)

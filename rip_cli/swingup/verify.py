@@ -17,6 +17,7 @@ from typing import cast
 import numpy as np
 
 from rip_cli.core.errors import InputError
+from rip_cli.core.frame import wrap
 from rip_cli.core.transaction import atomic_write
 from rip_cli.core.validation import check_gains
 from rip_cli.loop.closed_loop import ClosedLoop
@@ -404,7 +405,7 @@ class _Envelope:
     def __call__(self, k, x, v, mode):
         self.balancing[k] = np.mean(mode[self.runs] == BALANCE)
         x = x[self.runs]
-        beta = np.remainder(x[:, 1] + np.pi, 2 * np.pi) - np.pi
+        beta = wrap(x[:, 1])
         self.beta[k] = np.quantile(np.abs(beta), self.QUANTILES)
         self.alpha[k] = np.quantile(x[:, 0], self.QUANTILES)
         self.v[k] = np.quantile(v[self.runs], self.QUANTILES)
@@ -449,7 +450,7 @@ def swingup_figure(result: SwingUpVerification):
         ax_mode.plot(t, env["balancing"], color="tab:gray", lw=1.0, label="share of MC plants balancing")
     for j, state in enumerate(result.x0):
         x = result.x[:, j]
-        beta = np.abs(np.remainder(x[:, 1] + np.pi, 2 * np.pi) - np.pi)
+        beta = np.abs(wrap(x[:, 1]))
         label = "nominal from " + ",".join(f"{v:.3g}" for v in state)
         ax_beta.plot(t, beta, lw=1.0, label=label)
         ax_alpha.plot(t, x[:, 0], lw=1.0)

@@ -13,7 +13,7 @@ import numpy as np
 
 from rip_cli.core.errors import InputError
 from rip_cli.core.transaction import atomic_write
-from rip_cli.loop.closed_loop import velocity_filter_coefficient
+from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.verify.balance import Verification, state_text
 
 PLOT_FORMATS = ("png", "pdf", "svg")
@@ -70,7 +70,7 @@ def quantization_ripple(K, loop: dict) -> dict | None:
         return None
     K = np.asarray(K, dtype=float).ravel()
     dt = loop["sample_time"]
-    pole = velocity_filter_coefficient(loop["velocity_cutoff"], dt)
+    pole = VelocityFilter.from_cutoff(loop["velocity_cutoff"], dt).pole
     out = {"pole": pole}
     for name, cpr, angle, rate in (("alpha", loop.get("alpha_cpr"), K[0], K[2]), ("beta", loop.get("beta_cpr"), K[1], K[3])):
         step = 2 * math.pi / cpr if cpr else 0.0

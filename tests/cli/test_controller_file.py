@@ -72,7 +72,7 @@ def test_simulate_runs_the_lab_controller_with_its_own_filter(rip, tmp_path, qub
     import pandas as pd
 
     from rip_cli.loop.controller_file import load_controller
-    from rip_cli.loop.law import LinearLaw, filter_rates
+    from rip_cli.loop.law import LinearLaw
 
     ctrl = "configs/controllers/qube_decar_pd.yaml"
     res = rip("simulate", "configs/qube_servo2.yaml", "-o", tmp_path / "lab.csv", "--gains", ctrl,
@@ -81,7 +81,7 @@ def test_simulate_runs_the_lab_controller_with_its_own_filter(rip, tmp_path, qub
     log = pd.read_csv(tmp_path / "lab.csv")
     law = LinearLaw.from_spec(load_controller(ctrl))
     y = log[["alpha", "beta"]].to_numpy()
-    d = filter_rates(y, law.pole, law.dt)
+    d = law.velocity_filter.run(y)
     e = y.copy()
     e[:, 1] = np.remainder(e[:, 1] + np.pi, 2 * np.pi) - np.pi
     u = np.clip(-(e @ law.K[:2] + d @ law.K[2:]), -law.v_max, law.v_max)

@@ -17,6 +17,7 @@ import subprocess
 import numpy as np
 import pytest
 
+from rip_cli.core.frame import AngleFrame
 from tests.conftest import QUBE, SRV02, run_rip
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="no system C compiler (cc)")
@@ -152,10 +153,10 @@ def test_compiled_controller_matches_the_python_loop(tmp_path, rig_path, cpr, co
 def test_estimate_wraps_beta_and_filters_like_the_loop(tmp_path):
     gains, header = chain(tmp_path, SRV02, 4096, FLIPPED, 1)
     c = compile_controller(header, tmp_path)
-    from rip_cli.loop.closed_loop import velocity_filter_coefficient
+    from rip_cli.core.velocity_filter import VelocityFilter
 
     scale = 2 * math.pi / 4096
-    pole = velocity_filter_coefficient(8.0, 0.002)
+    pole = VelocityFilter.from_cutoff(8.0, 0.002).pole
     s = State()
     c.rip_init(ctypes.byref(s))
     counts = [(0, 0), (10, -3000), (25, -3100), (-40, 1000)]
@@ -225,7 +226,7 @@ def test_the_identifications_conventions_are_checked_against_the_rig(srv02_rig):
     meta = {"lineage": [{"command": ["rip", "identify", "raw.csv"],
                          "log_options": {**FLIPPED, "alpha_cpr": 2048.0, "beta_cpr": 4096.0, "delay": 0}}]}
     encoders, warnings = encoders_for(srv02_rig.sensors, meta, srv02_rig.actuator.delay)
-    assert (encoders.alpha_sign, encoders.beta_sign, encoders.beta_offset, encoders.v_sign) == (-1, -1, math.pi, -1)
+    assert encoders.frame == AngleFrame(-1, -1, math.pi, -1)
     assert encoders.alpha_cpr == 4096 and "rip identify raw.csv" in encoders.source
     assert len(warnings) == 2
     assert "counts of 2048 per revolution but the rig's sensors.alpha_cpr is 4096" in warnings[0]
@@ -233,7 +234,7 @@ def test_the_identifications_conventions_are_checked_against_the_rig(srv02_rig):
     # no identification up the lineage (a rig file's model): the plain conventions, said once on
     # stderr (docs/contract.md, The C controller)
     plain, said = encoders_for(srv02_rig.sensors, {"lineage": [{}]})
-    assert plain == encoders_for(srv02_rig.sensors, {})[0] and (plain.beta_offset, plain.beta_sign) == (0.0, 1)
+    assert plain == encoders_for(srv02_rig.sensors, {})[0] and plain.frame == AngleFrame()
     assert len(said) == 1 and "the pendulum encoder reads 0 upright" in said[0]
     bad = {"log_options": {**FLIPPED, "beta_sign": 2}}
     with pytest.raises(InputError, match="log option 'beta_sign' is 2; expected 1 or -1"):

@@ -93,9 +93,9 @@ def test_each_filter_is_the_textbook_discretization(method, rng):
         num, den, _ = cont2discrete(([tau, 0.0], [1.0, tau]), T, method="bilinear")
         textbook = lfilter(np.ravel(num), den, e - e[0])
     else:
-        from rip_cli.loop.closed_loop import velocity_filter_coefficient
+        from rip_cli.core.velocity_filter import VelocityFilter
 
-        assert s.pole() == pytest.approx(velocity_filter_coefficient(tau / (2 * math.pi), T), rel=1e-14)
+        assert s.pole() == pytest.approx(VelocityFilter.from_cutoff(tau / (2 * math.pi), T).pole, rel=1e-14)
         textbook = lfilter([(1 - s.pole()) / T, -(1 - s.pole()) / T], [1.0, -s.pole()], e - e[0])
     np.testing.assert_allclose(ours, textbook, rtol=0, atol=1e-12 * np.abs(textbook).max())
     # backward_diff of scipy is the same backward Euler (s = (z - 1) / (T z)).

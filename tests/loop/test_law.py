@@ -5,49 +5,17 @@ docs/contract.md, "Controller file" and "Identifying under the lab's controller"
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from rip_cli.core.errors import InputError
 from rip_cli.identify.logs import Segment
 from rip_cli.loop.closed_loop import ClosedLoop, StateFeedback, open_loop
-from rip_cli.loop.law import LawController, LinearLaw, equivalent_cutoff, filter_rates
+from rip_cli.loop.law import LawController, LinearLaw
+from tests.core.test_velocity_filter import recursion
 
 DT = 0.002
 PD = dict(K=[-2.0, 35.0, -2.0, 3.0], pole=1.0 / (1.0 + 50.0 * DT), dt=DT)
-
-
-def recursion(e, pole, dt, d0=0.0, e_before=None):
-    """The textbook recursion, one sample at a time."""
-    d, last, out = d0, e[0] if e_before is None else e_before, []
-    for value in e:
-        d = pole * d + (1.0 - pole) * (value - last) / dt
-        last = value
-        out.append(d)
-    return np.array(out)
-
-
-@settings(max_examples=30, deadline=None)
-@given(st.floats(0.05, 0.99), st.integers(0, 2**31 - 1))
-def test_filter_rates_is_the_recursion(pole, seed):
-    e = np.random.default_rng(seed).normal(size=(50, 2)).cumsum(axis=0)
-    for j in range(2):
-        assert np.allclose(filter_rates(e, pole, DT)[:, j], recursion(e[:, j], pole, DT), rtol=1e-12, atol=1e-9)
-    d0, before = np.array([0.3, -1.0]), np.array([0.1, 0.2])
-    got = filter_rates(e, pole, DT, d0=d0, e_before=before)
-    assert np.allclose(got[:, 1], recursion(e[:, 1], pole, DT, d0[1], before[1]), rtol=1e-12, atol=1e-9)
-
-
-def test_equivalent_cutoff_gives_the_pole_back():
-    pole = 1.0 / (1.0 + 50.0 * 0.008)  # backward Euler, 50 rad/s at 125 Hz
-    fc = equivalent_cutoff(pole, 0.008)
-    assert math.exp(-2 * math.pi * fc * 0.008) == pytest.approx(pole, rel=1e-12)
-    with pytest.raises(InputError, match="pole"):
-        equivalent_cutoff(1.0, DT)
 
 
 def test_law_refuses_bad_gains_and_pole():
@@ -120,7 +88,7 @@ def test_replay_starts_the_filter_from_the_logged_past():
 def test_law_controller_is_the_state_feedback_of_its_pole(qube_rig):
     """In rip's loop, the law (references 0) is u = -K x_hat with the loop's filter at the law's pole."""
     law = LinearLaw(**PD)
-    fc = equivalent_cutoff(law.pole, DT)
+    fc = law.velocity_filter.cutoff
     x0 = np.array([[0.0, 0.05, 0.0, 0.0], [0.1, -0.1, 0.0, 0.0]])
     runs = [ClosedLoop.from_rig(qube_rig, controller, velocity_cutoff=fc).run(qube_rig.plant.rho(), x0, 1000)
             for controller in (LawController(law), StateFeedback(law.K))]

@@ -15,7 +15,6 @@ from rip_cli.loop.closed_loop import (
     StateFeedback,
     gains_timing,
     timing_mismatches,
-    velocity_filter_coefficient,
 )
 from rip_cli.plant.rig import Actuator, Sensors
 from tests.conftest import QUBE
@@ -35,7 +34,7 @@ def test_the_default_velocity_cutoff_is_the_one_in_defaults(qube_rig):
     for fn in (simulate_rig, controller_estimate):
         assert inspect.signature(fn).parameters["velocity_cutoff"].default == defaults.VELOCITY_CUTOFF_HZ
     # 8 Hz at 2 ms: the pole of the courseware's 50 rad/s filter.
-    assert velocity_filter_coefficient(8.0, 0.002) == pytest.approx(np.exp(-2 * np.pi * 8.0 * 0.002), rel=1e-15)
+    assert ClosedLoop.from_rig(qube_rig, StateFeedback(K_QUBE)).velocity_cutoff == 8.0
 
 
 def test_first_command_is_minus_K_x_on_ideal_sensors():

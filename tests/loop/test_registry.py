@@ -37,12 +37,10 @@ def test_a_gains_artefact_is_state_feedback_with_its_timing(tmp_path):
 
 
 def test_a_controller_file_is_its_law_with_its_own_filter():
-    from rip_cli.loop.law import equivalent_cutoff
-
     source = load_controller_source(CONTROLLER_FILE)
     assert source.kind == "controller file" and isinstance(source.controller, LawController)
     assert source.own_filter and source.gains_dt == 0.002 and source.gains_delay == 0
-    assert source.velocity_cutoff(0.002, 8.0) == pytest.approx(equivalent_cutoff(source.law.pole, 0.002))
+    assert source.velocity_cutoff(0.002, 8.0) == pytest.approx(source.law.velocity_filter.cutoff)
     np.testing.assert_array_equal(source.K, source.law.K.reshape(1, 4))
 
 

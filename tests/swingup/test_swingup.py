@@ -306,22 +306,6 @@ def test_the_catch_waits_until_the_balance_loop_keeps_the_arm_inside(qube_rig):
     assert c.catchable(states).any() and not c.catchable(states).all()
 
 
-def test_the_velocity_lag_is_the_filters_delay():
-    from rip_cli.loop.closed_loop import velocity_filter_coefficient, velocity_lag
-
-    dt, cutoff = 0.002, 8.0
-    pole = velocity_filter_coefficient(cutoff, dt)
-    # A ramp read through the filter: the estimate equals the slope of the reading
-    # velocity_lag seconds back, once the start has died out.
-    t = np.arange(4000) * dt
-    y = 0.5 * 3.0 * t**2  # acceleration 3 rad/s²: the true rate is 3 t
-    v = np.zeros_like(y)
-    for k in range(1, y.size):
-        v[k] = pole * v[k - 1] + (1.0 - pole) * (y[k] - y[k - 1]) / dt
-    assert v[-1] == pytest.approx(3.0 * (t[-1] - velocity_lag(cutoff, dt)), rel=1e-9)
-    assert velocity_lag(math.inf, dt) == pytest.approx(dt / 2)
-
-
 def test_a_catch_region_larger_than_the_balance_loop_holds_fails():
     """A catch region reaching far below the upright's energy: the arm cannot sweep under in time."""
     from rip_cli.plant.rig import load_rig
