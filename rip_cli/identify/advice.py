@@ -19,6 +19,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from rip_cli.core.errors import EstimationError, InputError
+from rip_cli.core.frame import FRAME_KEYS
 from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.identify.delays import DELAY_GAIN, JUNK_HEAD, TRIAL_SEGMENTS, trial_segments, trial_unexplained, with_voltage
 from rip_cli.identify.leastsquares import R2_WARN, REL_STD_WARN, REL_STD_WARN_DEFAULT, LeastSquaresIdentifier
@@ -348,7 +349,7 @@ def shell_glob_advice(paths: Sequence[str], validate: Sequence[str]) -> list[str
 
 #: The sign options and what stands for them under a controller file (docs/contract.md, Controller file).
 _CONTROLLER_ANGLES = {f"pass --{name.replace('_', '-')} ": f"correct the controller file's angles.{name} to "
-                      for name in ("alpha_sign", "beta_sign", "v_sign", "beta_offset")}
+                      for name in FRAME_KEYS}
 
 
 def to_controller_file(warning: str) -> str:

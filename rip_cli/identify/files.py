@@ -18,6 +18,7 @@ from rip_cli.core.compressed import decompressed
 from rip_cli.core.csvtable import expand_log_paths
 from rip_cli.core.defaults import DIFFERENTIATOR, FILTER_CUTOFF_HZ, LOG_OPTIONS
 from rip_cli.core.errors import InputError
+from rip_cli.core.frame import FRAME_KEYS
 from rip_cli.core.inputs import read_input_bytes, sha256_bytes
 from rip_cli.identify.advice import shell_glob_advice
 from rip_cli.identify.differentiate import DIFFERENTIATORS, make_differentiator
@@ -211,13 +212,11 @@ def controller_log_options(options, spec):
         ``delay`` is the controller's).
     """
     clash = []
-    for field_name, option, key in (("alpha_sign", "--alpha-sign", "angles.alpha_sign"),
-                                    ("beta_sign", "--beta-sign", "angles.beta_sign"),
-                                    ("beta_offset", "--beta-offset", "angles.beta_offset"),
-                                    ("v_sign", "--v-sign", "angles.v_sign")):
-        given, wanted = getattr(options, field_name), getattr(spec, field_name)
-        if given != LOG_OPTIONS[field_name] and not math.isclose(given, wanted, abs_tol=1e-12):
-            clash.append(f"{option} {given:g} but {key} is {wanted:g}")
+    given_frame, wanted_frame = options.frame, spec.frame
+    for name in FRAME_KEYS:  # the option --alpha-sign is the file's angles.alpha_sign, ...
+        given, wanted = getattr(given_frame, name), getattr(wanted_frame, name)
+        if given != LOG_OPTIONS[name] and not math.isclose(given, wanted, abs_tol=1e-12):
+            clash.append(f"--{name.replace('_', '-')} {given:g} but angles.{name} is {wanted:g}")
     if clash:
         raise InputError(f"controller file {spec.source}: " + "; ".join(clash)
                          + ": the log options contradict how the controller read the angles (drop the option, "
@@ -225,8 +224,7 @@ def controller_log_options(options, spec):
     if options.delay:
         raise InputError(f"--delay {options.delay} with --controller: the controller's delay is its file's "
                          f"'delay' ({spec.delay:g} in {spec.source}); drop --delay")
-    return dataclasses.replace(options, alpha_sign=spec.alpha_sign, beta_sign=spec.beta_sign, beta_offset=spec.beta_offset,
-                   v_sign=spec.v_sign, columns=tuple(spec.columns())).validate()
+    return dataclasses.replace(options, **spec.frame.to_dict(), columns=tuple(spec.columns())).validate()
 
 
 def other_controller_log_options(options, spec, fitted: str):
@@ -242,7 +240,7 @@ def other_controller_log_options(options, spec, fitted: str):
         Naming ``fitted`` (what read the fitted logs), the file and the ``angles.*`` key that
         differ: the same rig's logs map to rip's angles one way.
     """
-    plain = {name: LOG_OPTIONS[name] for name in ("alpha_sign", "beta_sign", "beta_offset", "v_sign")}
+    plain = {name: LOG_OPTIONS[name] for name in FRAME_KEYS}
     other = controller_log_options(dataclasses.replace(options, columns=(), delay=0, **plain), spec)
     for name in plain:
         if not math.isclose(getattr(other, name), getattr(options, name), abs_tol=1e-12):

@@ -33,7 +33,7 @@ import numpy as np
 
 from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ
 from rip_cli.core.errors import InputError
-from rip_cli.core.frame import AngleFrame
+from rip_cli.core.frame import FRAME_KEYS, AngleFrame
 from rip_cli.core.inputs import describe_content, read_input_bytes
 from rip_cli.core.options import INPUT_DELAY
 from rip_cli.core.transaction import note_warnings
@@ -50,7 +50,7 @@ ANGLES = ("alpha", "beta")
 DEFAULT_TAU = 2.0 * math.pi * VELOCITY_CUTOFF_HZ
 _TOP_KEYS = {"sample_time", "angles", "law", "kp", "kd", "K", "velocity", "reference", "feedforward", "v_max",
              "delay", "voltage"}
-_ANGLE_KEYS = {"alpha_sign", "beta_sign", "beta_offset", "v_sign"}
+_ANGLE_KEYS = set(FRAME_KEYS)
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
