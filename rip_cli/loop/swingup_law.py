@@ -135,7 +135,7 @@ class SwingUpParams:
         where it would disturb the swing's energy most (0: never faded).
     velocity_lag : s
         How far behind the controller's filtered-difference velocities are
-        (:func:`velocity_lag`). The catch test takes the angles that far back with them,
+        (:attr:`rip_cli.core.velocity_filter.VelocityFilter.lag`). The catch test takes the angles that far back with them,
         so its energy and arm prediction are of one consistent (if slightly old) state:
         a pendulum slowing on its way up reads faster than it is, and its energy high.
     """
