@@ -39,3 +39,17 @@ def test_a_frame_maps_the_logs_angles_and_voltage():
 def test_a_bad_recorded_frame_names_its_key(values, key):
     with pytest.raises(InputError, match=f"the log option '{key}'"):
         AngleFrame.from_mapping(values, "--export-c: the log option")
+
+
+def test_wrap_is_written_once():
+    """No module wraps an angle by hand (``remainder(x + pi, 2 pi) - pi`` or ``(x + pi) % (2 pi)``)."""
+    import re
+    from pathlib import Path
+
+    import rip_cli
+
+    inline = re.compile(r"\+ (np\.|math\.)pi, 2|\+ (np\.|math\.)pi\) % ")
+    package = Path(rip_cli.__file__).parent
+    copies = [f"{path.relative_to(package)}:{i}" for path in sorted(package.rglob("*.py")) if path.name != "frame.py"
+              for i, line in enumerate(path.read_text().splitlines(), 1) if inline.search(line)]
+    assert not copies, f"use rip_cli.core.frame.wrap: {copies}"

@@ -96,3 +96,18 @@ def test_the_lag_is_the_filters_delay():
     v = f.run(y)
     assert v[-1] == pytest.approx(3.0 * (t[-1] - f.lag), rel=1e-9)
     assert VelocityFilter.from_cutoff(math.inf, DT).lag == pytest.approx(DT / 2)
+
+
+def test_the_matched_pole_is_written_once():
+    """No module computes rip's filter pole ``exp(-2 pi f_c T)`` by hand: VelocityFilter.from_cutoff does."""
+    import re
+    from pathlib import Path
+
+    import rip_cli
+
+    inline = re.compile(r"exp\(-2(\.0)? \* (np|math)\.pi \*")
+    package = Path(rip_cli.__file__).parent
+    copies = [f"{path.relative_to(package)}:{i}" for path in sorted(package.rglob("*.py"))
+              if path.name != "velocity_filter.py"
+              for i, line in enumerate(path.read_text().splitlines(), 1) if inline.search(line)]
+    assert not copies, f"use rip_cli.core.velocity_filter.VelocityFilter: {copies}"
