@@ -6,14 +6,83 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rip_cli.artefacts.store import Artefact, Provenance
+from rip_cli.chain.checked import Checked, checked
 from rip_cli.control.design import Design, compare_controller, design_for
 from rip_cli.control.export import c_header, export_requirements
+from rip_cli.core import options
 from rip_cli.core.errors import InputError
 from rip_cli.core.inputs import read_input_bytes
-from rip_cli.core.validation import check_sample_time
 from rip_cli.loop.controller_file import load_controller
 from rip_cli.plant.linearize import load_linear
 from rip_cli.plant.rig import Rig, load_rig
+from rip_cli.swingup.design import SwingUpDesign, check_swingup_options, swingup_for_run
+
+
+@dataclass(frozen=True, kw_only=True)
+class DesignOptions(Checked):
+    """What ``rip design`` designs and what it writes beside the gains.
+
+    Attributes
+    ----------
+    q, r, poles, discrete
+        As in :func:`rip_cli.control.design.design_for`: LQR weights (4 floats, 1 float) or
+        4 closed-loop poles [1/s], and whether to design on the sampled model.
+    dt : float, optional
+        Sample time of the sampled model [s] (default: the linear artefact's).
+    lqr : bool
+        ``--lqr`` was given (it contradicts ``poles``).
+    rig_file : path, optional
+        Rig file for the header and the swing-up (recorded in the provenance).
+    export_c : path, optional
+        Where the header will go: checked before any work is done.
+    velocity_cutoff : float, optional
+        The controller's velocity filter for the header [Hz] (default: verify's).
+    compare : path, optional
+        A controller file (the lab's controller) analysed beside the design (role ``compare``).
+    """
+
+    q: tuple[float, ...] | None = None
+    r: float | None = None
+    poles: tuple[complex, ...] | None = None
+    discrete: bool = False
+    dt: float | None = checked(options.SAMPLE_TIME)
+    lqr: bool = False
+    rig_file: Path | None = None
+    export_c: Path | None = None
+    velocity_cutoff: float | None = None
+    compare: Path | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class SwingUpOptions:
+    """``rip design --swing-up``'s shape: each ``None`` is the design's own choice.
+
+    Attributes
+    ----------
+    arm_limit : float, optional
+        The arm's travel limit [rad] (default: the rig's, else pi/2).
+    energy_gain : float, optional
+        Arm acceleration per unit of energy error (default from rho).
+    catch_angle : float, optional
+        ``|beta|`` [rad] below which the balance loop takes over.
+    model : path, optional
+        A ``rip.rho/1`` artefact to take rho from when the linear artefact carries none.
+    """
+
+    arm_limit: float | None = None
+    energy_gain: float | None = None
+    catch_angle: float | None = None
+    model: Path | None = None
+
+    def check(self, swing_up: bool, rig_file) -> None:
+        """Refuse a swing-up option without ``--swing-up``, and ``--swing-up`` without a rig."""
+        check_swingup_options(swing_up, rig_file, arm_limit=self.arm_limit, energy_gain=self.energy_gain,
+                              catch_angle=self.catch_angle, model=self.model)
+
+    def design(self, job: DesignRun, progress=None) -> SwingUpDesign:
+        """The swing-up of ``job``'s balance gains (:func:`rip_cli.swingup.design.swingup_for_run`)."""
+        return swingup_for_run(job, arm_limit=self.arm_limit, energy_gain=self.energy_gain,
+                               catch_angle=self.catch_angle, model=self.model, progress=progress)
 
 
 @dataclass
@@ -53,36 +122,23 @@ class DesignRun:
                         modes=modes, initial_mode=initial_mode)
 
 
-def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool = False, dt: float | None = None,
-                     lqr: bool = False, rig_file=None, export_c=None,
-                     velocity_cutoff: float | None = None, compare=None) -> DesignRun:
+def design_from_file(linear_file, run: DesignOptions) -> DesignRun:
     """Load a linear artefact and design on it as ``rip design`` does: its one core call.
 
     Parameters
     ----------
     linear_file : path
         ``rip.linear/1`` artefact (``-`` = standard input).
-    q, r, poles, discrete, dt
-        As in :func:`rip_cli.control.design.design_for`.
-    lqr : bool
-        ``--lqr`` was given (it contradicts ``poles``).
-    rig_file : path, optional
-        Rig file for the header (recorded in the provenance).
-    export_c : path, optional
-        Where the header will go: checked before any work is done.
-    velocity_cutoff : Hz, optional
-        The controller's velocity filter for the header (default: verify's).
-    compare : path, optional
-        A controller file (the lab's controller) analysed beside the design (role ``compare``).
+    run : DesignOptions
+        What to design, checked when it was made.
 
     Raises
     ------
     InputError, DesignError
     """
-    if lqr and poles is not None:
+    q, r, poles, dt, rig_file, export_c, compare = run.q, run.r, run.poles, run.dt, run.rig_file, run.export_c, run.compare
+    if run.lqr and poles is not None:
         raise InputError("--lqr and --poles ask for different designs; give one of them")
-    if dt is not None:
-        dt = check_sample_time(dt)
     rig = None
     if export_c is not None:
         export_c = Path(export_c)
@@ -101,7 +157,7 @@ def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool 
     if compare is not None:
         spec = load_controller(compare)
     model, artefact = load_linear(linear_file)
-    result = design_for(model, q=q, r=r, poles=poles, discrete=discrete, dt=dt)
+    result = design_for(model, q=q, r=r, poles=poles, discrete=run.discrete, dt=dt)
     provenance = Provenance()
     provenance.add_artefact(artefact)
     if rig is not None:
@@ -114,4 +170,4 @@ def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool 
         if run_dt and abs(spec.sample_time - run_dt) > 1e-9 * run_dt:
             result.notes.append(f"the compared controller runs at {spec.sample_time:g} s, the design at {run_dt:g} s: "
                                 "it is analysed at the design's")
-    return DesignRun(result, artefact, provenance, rig, velocity_cutoff, compared)
+    return DesignRun(result, artefact, provenance, rig, run.velocity_cutoff, compared)

@@ -10,6 +10,11 @@ Plain Python and typer only: every command module imports this while ``rip --hel
 
 from __future__ import annotations
 
+import functools
+import inspect
+from dataclasses import dataclass, field, fields
+from typing import Any, Callable, get_type_hints
+
 import typer
 
 from rip_cli.core import defaults as D
@@ -71,3 +76,58 @@ CHUNK_SIZE_OPTION = typer.Option(
     D.CHUNK_PLANTS, "--chunk-size", metavar="N",
     help="Monte Carlo plants per chunk (a multiple of 250); does not change the answer.",
 )
+
+
+# --------------------------------------------------------------------------------------
+# A command's options as one typed bundle
+
+#: A command's flags that were given rather than left at their default (``ctx`` is click's).
+Given = frozenset
+
+
+def flag(info) -> Any:
+    """A field of a command's :class:`Flags`: its typer option or argument, as ``--help`` shows it."""
+    return field(metadata={"typer": info})
+
+
+@dataclass(frozen=True, kw_only=True)
+class Flags:
+    """A command's options as parsed, one frozen dataclass: each field declared by :func:`flag`.
+
+    ``given`` holds the names of the options given on the command line (not left at their
+    default): a mode refuses options it does not use, and the swing-up keeps its own limits
+    unless one is given (docs/contract.md, rip verify). The values are checked where the bundle
+    the core takes is built from them (each ``to_*`` method), once.
+    """
+
+    given: Given = field(default=frozenset())
+
+
+def command(flags: type[Flags]) -> Callable[[Callable[[Any], None]], Callable[..., None]]:
+    """Decorate a command body taking one ``flags`` bundle: typer sees the bundle's fields as its options.
+
+    The command's parameters are the fields of ``flags`` in their order (so ``--help`` lists
+    them as declared), each with the typer option :func:`flag` gave it; the body receives the
+    bundle, with ``given`` filled from click's context.
+    """
+    hints = get_type_hints(flags)
+    declared = [f for f in fields(flags) if "typer" in f.metadata]
+    parameters = [inspect.Parameter("ctx", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=typer.Context)]
+    parameters += [inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, annotation=hints[f.name],
+                                     default=f.metadata["typer"]) for f in declared]
+
+    def decorate(body: Callable[[Any], None]) -> Callable[..., None]:
+        @functools.wraps(body)
+        def parsed(ctx: typer.Context, **values) -> None:
+            return body(flags(given=frozenset(name for name in values if given(ctx, name)), **values))
+
+        parsed.__signature__ = inspect.Signature(parameters)  # type: ignore[attr-defined]  # typer reads it
+        parsed.__annotations__ = {p.name: p.annotation for p in parameters}
+        return parsed
+
+    return decorate
+
+
+def numbers(values) -> str:
+    """Numbers as an option's text default shows them: ``0.5,3``."""
+    return ",".join(f"{v:g}" for v in values)

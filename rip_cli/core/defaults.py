@@ -34,6 +34,10 @@ SQUARE_FREQUENCY_HZ = 0.5
 #: Coulomb friction on the arm [N m] and samples lost, in ``rip simulate``: none unless asked.
 COULOMB_NM = 0.0
 DROPOUTS = 0
+#: ``rip simulate --hidden-gains``: the hidden controller's reference (``--hidden-about``) and
+#: its voltage offset (``--hidden-v0``): a lab's logging controller about the hanging rest.
+HIDDEN_ABOUT = "hanging"
+HIDDEN_V0_V = 0.0
 #: Initial state of ``rip simulate``: the hanging rest ``(alpha, beta, alpha_dot, beta_dot)``.
 HANGING_REST = (0.0, math.pi, 0.0, 0.0)
 #: Seed of every random choice (excitation phases, noise, Monte Carlo draws).
@@ -87,6 +91,9 @@ REFINE_LOSS = "linear"
 REFINE_MAX_NFEV = 100
 #: Prediction window of ``--validate`` [s].
 VALIDATE_WINDOW_S = 1.0
+#: ``rip identify --feedback``: the known controller's reference state (``--feedback-about``);
+#: not simulate's ``HIDDEN_ABOUT``, which the command line has always defaulted to the hanging rest.
+FEEDBACK_ABOUT = "upright"
 
 # --------------------------------------------------------------------------------------
 # Design

@@ -11,13 +11,23 @@ import pytest
 import typer
 
 from rip_cli.cli import app as cli
+from rip_cli.cli import design as cli_design
+from rip_cli.cli import executor as cli_executor
+from rip_cli.cli import identify as cli_identify
+from rip_cli.cli import linearize as cli_linearize
 from rip_cli.cli import options as cli_options
+from rip_cli.cli import report as cli_report
+from rip_cli.cli import show as cli_show
+from rip_cli.cli import simulate as cli_simulate
+from rip_cli.cli import sweep as cli_sweep
 from rip_cli.cli import verify as cli_verify
 from rip_cli.cli.app import app
 from rip_cli.core import defaults as D
 
-#: The command modules: the app with the model-building commands, the closed-loop ones, the shared options.
-CLI_SOURCES = {module.__name__: Path(module.__file__).read_text() for module in (cli, cli_verify, cli_options)}
+#: The command modules (one per command), the app, the shared options and executor.
+CLI_MODULES = (cli, cli_options, cli_executor, cli_simulate, cli_identify, cli_linearize, cli_design, cli_show,
+               cli_verify, cli_sweep, cli_report)
+CLI_SOURCES = {module.__name__: Path(module.__file__).read_text() for module in CLI_MODULES}
 
 
 def _cli_defaults(command: str) -> dict:

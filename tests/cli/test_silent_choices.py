@@ -7,7 +7,7 @@ import shutil
 
 import pytest
 
-from rip_cli.cli.verify import _idle_workers_note
+from rip_cli.cli.executor import idle_workers_note as _idle_workers_note
 from tests.conftest import QUBE, run_rip
 
 
