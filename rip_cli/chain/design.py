@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,9 +42,9 @@ class DesignOptions(Checked):
         A controller file (the lab's controller) analysed beside the design (role ``compare``).
     """
 
-    q: tuple[float, ...] | None = None
+    q: Sequence[float] | None = None
     r: float | None = None
-    poles: tuple[complex, ...] | None = None
+    poles: Sequence[complex] | None = None
     discrete: bool = False
     dt: float | None = checked(options.SAMPLE_TIME)
     lqr: bool = False
@@ -160,10 +161,10 @@ def design_from_file(linear_file, run: DesignOptions) -> DesignRun:
     result = design_for(model, q=q, r=r, poles=poles, discrete=run.discrete, dt=dt)
     provenance = Provenance()
     provenance.add_artefact(artefact)
-    if rig is not None:
+    if rig is not None and rig_file is not None:
         provenance.add_file(rig_file, read_input_bytes(rig_file, "rig file"))
     compared = None
-    if spec is not None:
+    if spec is not None and compare is not None:
         provenance.add_file(compare, read_input_bytes(compare, "controller file"), role="compare")
         compared = compare_controller(model, result, spec)
         run_dt = result.run_loop.dt

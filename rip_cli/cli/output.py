@@ -291,8 +291,6 @@ def run(body: Callable) -> Callable:
 
     @functools.wraps(body)
     def wrapper(*args, strict: bool = False, max_input_mb: Optional[float] = None, **kwargs):
-
-
         previous = {}
         transaction = None
         for signum in (signal.SIGTERM, signal.SIGHUP):
@@ -308,31 +306,7 @@ def run(body: Callable) -> Callable:
             transaction = Transaction(strict=strict, max_input_mb=max_input_mb)
             transaction.result = None
             with transaction:
-                code = 0
-                try:
-                    with warnings.catch_warnings():
-                        # NumPy/SciPy overflow and invalid-value warnings are not for the user:
-                        # every result the core returns is checked (finite, physical, stable)
-                        # and a failure is reported as one rip error instead.
-                        warnings.simplefilter("ignore", RuntimeWarning)
-                        body(*args, **kwargs)
-                except typer.Exit as exc:
-                    if exc.exit_code != EXIT_CHECK_FAILED:
-                        raise
-                    code = exc.exit_code
-                except RecursionError:
-
-                    raise InputError("an input is nested too deeply to be read") from None
-                except MemoryError:
-
-                    advice = MEMORY_ADVICE.get(body.__name__, "give it smaller inputs")
-                    raise InputError(f"the run needs more memory than this machine has; {advice}") from None
-                except OSError as exc:
-                    # Every file rip reads or writes names its own failure; one that escapes
-                    # still gets one line, never a traceback.
-
-                    where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
-                    raise InputError(f"{where}{exc.strerror or exc}") from None
+                code = _run_body(body, args, kwargs)
                 _print_pending(transaction)
                 if transaction.result is not None:
                     # Printed before the commit (docs/contract.md, Outputs): a stdout that
@@ -347,20 +321,7 @@ def run(body: Callable) -> Callable:
                 if code:
                     raise typer.Exit(code)
         except RipError as exc:
-            if transaction is not None and not isinstance(exc, _StrictFailure):
-                with contextlib.suppress(RipError):
-                    _print_pending(transaction)
-            # A result computed before the failure (an estimate that is not a pendulum,
-            # a warning under --strict) is still printed; no output file is written.
-            pending = getattr(transaction, "result", None) if transaction is not None else None
-            if pending is not None and transaction is not None and not isinstance(exc, OutputStreamError):
-                with contextlib.suppress(RipError):
-                    _print_json(pending, transaction.warnings)
-            # One line, whatever a user's value put in the message (newlines, form feeds,
-            # escape sequences).
-            message = " ".join(exc.command_line_message().split())
-            echo(f"rip: error: {message}", err=True)
-            raise typer.Exit(1) from None
+            _fail(exc, transaction)
         except KeyboardInterrupt:
             if transaction is not None and transaction.committed:
                 echo("rip: interrupted after its outputs were written", err=True)
@@ -381,6 +342,50 @@ def run(body: Callable) -> Callable:
     wrapper.__signature__ = signature.replace(  # type: ignore[attr-defined]  # typer reads it
         parameters=[*signature.parameters.values(), *extra])
     return wrapper
+
+
+def _run_body(body: Callable, args, kwargs) -> int:
+    """Call the command body; its exit code (0, or 3 when verify's check failed), failures as rip errors."""
+    try:
+        with warnings.catch_warnings():
+            # NumPy/SciPy overflow and invalid-value warnings are not for the user:
+            # every result the core returns is checked (finite, physical, stable)
+            # and a failure is reported as one rip error instead.
+            warnings.simplefilter("ignore", RuntimeWarning)
+            body(*args, **kwargs)
+    except typer.Exit as exc:
+        if exc.exit_code != EXIT_CHECK_FAILED:
+            raise
+        return exc.exit_code
+    except RecursionError:
+        raise InputError("an input is nested too deeply to be read") from None
+    except MemoryError:
+        advice = MEMORY_ADVICE.get(body.__name__, "give it smaller inputs")
+        raise InputError(f"the run needs more memory than this machine has; {advice}") from None
+    except OSError as exc:
+        # Every file rip reads or writes names its own failure; one that escapes
+        # still gets one line, never a traceback.
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        raise InputError(f"{where}{exc.strerror or exc}") from None
+    return 0
+
+
+def _fail(exc: RipError, transaction) -> None:
+    """A rip error as one ``rip: error:`` line and exit 1, after what was computed before it."""
+    if transaction is not None and not isinstance(exc, _StrictFailure):
+        with contextlib.suppress(RipError):
+            _print_pending(transaction)
+    # A result computed before the failure (an estimate that is not a pendulum,
+    # a warning under --strict) is still printed; no output file is written.
+    pending = getattr(transaction, "result", None) if transaction is not None else None
+    if pending is not None and transaction is not None and not isinstance(exc, OutputStreamError):
+        with contextlib.suppress(RipError):
+            _print_json(pending, transaction.warnings)
+    # One line, whatever a user's value put in the message (newlines, form feeds,
+    # escape sequences).
+    message = " ".join(exc.command_line_message().split())
+    echo(f"rip: error: {message}", err=True)
+    raise typer.Exit(1) from None
 
 
 def _print_pending(transaction) -> None:

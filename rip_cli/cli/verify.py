@@ -203,7 +203,6 @@ def _verify_hanging(f: VerifyFlags, out: Output, parts: list[str], given_options
     """
     from rip_cli.chain.verify import verify_hanging
     from rip_cli.plant.rig import load_rig
-    from rip_cli.swingup.checks import BALANCE_TIME
     from rip_cli.swingup.verify import plot_swingup
     from rip_cli.verify.engine import guard_memory, unused_options
     from rip_cli.verify.montecarlo import check_chunk_size
@@ -211,7 +210,7 @@ def _verify_hanging(f: VerifyFlags, out: Output, parts: list[str], given_options
     if any(part.lower() != "hanging" for part in parts):
         raise InputError("--x0 hanging swings up from the hanging rest; it cannot be mixed with other states")
     check_chunk_size(f.chunk_size)  # before a cluster starts
-    duration = f.duration if "duration" in f.given else f.catch_time + BALANCE_TIME
+    duration = f.duration if "duration" in f.given else f.catch_time + D.SWINGUP_BALANCE_S
     guard_memory(load_rig(f.rig_file), duration, f.monte_carlo, 1, f.chunk_size)
     limits = f.swingup_limits()
     for message in unused_options(given_options, f.monte_carlo, False):

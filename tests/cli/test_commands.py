@@ -169,3 +169,35 @@ def test_differentiator_choices_and_help_come_from_the_registry(rip):
 def test_no_maths_in_the_cli():
     for source in CLI_SOURCES.values():
         assert "import math" not in source and "import numpy" not in source
+
+
+def test_a_commands_flags_are_its_options_in_order_and_given_names_what_was_typed():
+    from dataclasses import dataclass
+
+    from typer.testing import CliRunner
+
+    from rip_cli.cli.options import Flags, command, flag
+
+    @dataclass(frozen=True, kw_only=True)
+    class Tiny(Flags):
+        path: str = flag(typer.Argument(..., metavar="FILE"))
+        count: int = flag(typer.Option(3, "--count"))
+        loud: bool = flag(typer.Option(False, "--loud"))
+
+    seen = []
+    tiny = typer.Typer(add_completion=False)
+    tiny.command()(command(Tiny)(seen.append))
+    assert [p.name for p in typer.main.get_command(tiny).params] == ["path", "count", "loud"]
+    assert CliRunner().invoke(tiny, ["x.csv", "--count", "3"]).exit_code == 0
+    assert seen == [Tiny(path="x.csv", count=3, loud=False, given=frozenset({"path", "count"}))]
+
+
+def test_no_long_function_or_module_in_the_command_line_and_the_chain():
+    """docs: no function over ~80 lines, no module over ~600 (the house's rule), in cli/ and chain/."""
+    root = Path(cli.__file__).resolve().parents[1]
+    for path in sorted([*root.joinpath("cli").rglob("*.py"), *root.joinpath("chain").rglob("*.py")]):
+        source = path.read_text()
+        assert len(source.splitlines()) <= 600, path
+        for node in ast.walk(ast.parse(source)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                assert node.end_lineno - node.lineno + 1 <= 80, f"{path.name}: {node.name}"

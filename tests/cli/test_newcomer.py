@@ -259,7 +259,7 @@ def test_the_sweep_table_keeps_its_pareto_column_at_80_columns(tmp_path):
     ("rip_cli.identify.files.identify_logs", ["identify", "{log}"], "fewer or shorter logs"),
     ("rip_cli.artefacts.store.load_artefact", ["show", "{gains}"], "--get KEY"),
     ("rip_cli.verify.sweep.grid", ["sweep", "--rig", QUBE, "-o", "{out}.csv"], "sweep fewer designs"),
-    ("rip_cli.loop.simulate.simulate_experiment", ["simulate", QUBE, "-o", "{out}.csv"], "shorter --duration"),
+    ("rip_cli.chain.simulate.simulate_experiment", ["simulate", QUBE, "-o", "{out}.csv"], "shorter --duration"),
 ])
 def test_out_of_memory_says_what_helps_this_command(chain, tmp_path, monkeypatch, target, args, advice):
     import importlib
