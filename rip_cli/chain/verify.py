@@ -52,11 +52,12 @@ class LoopRun(Checked):
 
 
 @dataclass(frozen=True, kw_only=True)
-class BalanceRun(LoopRun):
+class BalanceRun(Checked):
     """``rip verify`` about the upright: the runs, the checks' limits, the region search.
 
     Attributes
     ----------
+    loop : LoopRun
     x0 : list of 4-tuples, optional
         Initial states ``(alpha, beta, alpha_dot, beta_dot)`` [rad, rad/s]; ``None``: verify's own.
     duration : float
@@ -68,6 +69,7 @@ class BalanceRun(LoopRun):
         Search the largest initial tilt caught, up to ``region_max`` [rad].
     """
 
+    loop: LoopRun = field(default_factory=LoopRun)
     x0: Sequence[tuple[float, ...]] | None = None
     duration: float = checked(options.VERIFY_DURATION)
     inner_loop: bool = False
@@ -77,17 +79,19 @@ class BalanceRun(LoopRun):
 
 
 @dataclass(frozen=True, kw_only=True)
-class HangingRun(LoopRun):
+class HangingRun(Checked):
     """``rip verify --x0 hanging``: the swing-up and catch from the hanging rest.
 
     Attributes
     ----------
+    loop : LoopRun
     duration : float, optional
         Length of each run [s]; ``None``: the catch time and
         :data:`rip_cli.core.defaults.SWINGUP_BALANCE_S` of balance.
     limits : SwingUpLimits
     """
 
+    loop: LoopRun = field(default_factory=LoopRun)
     duration: float | None = checked(options.VERIFY_DURATION, default=None)
     limits: SwingUpLimits = field(default_factory=SwingUpLimits)
 
@@ -95,20 +99,22 @@ class HangingRun(LoopRun):
 def verify_balance(gains, rig_file, model, run: BalanceRun, progress: Progress = None,
                    executor: Any = None) -> Verification:
     """``run`` on the controller ``gains`` and ``rig_file`` (or ``model``): :func:`rip_cli.verify.balance.verify_files`."""
+    loop = run.loop
     return verify_files(
-        gains, rig_file, model, velocity_cutoff=run.velocity_cutoff, inner_loop=run.inner_loop, x0=run.x0,
-        duration=run.duration, limits=run.limits, monte_carlo=run.monte_carlo, spread=run.spread, seed=run.seed,
-        region=run.region, region_max=run.region_max, substeps=run.substeps, quantized=run.quantized,
-        noise_std=run.noise_std, progress=progress, chunk_size=run.chunk_size, executor=executor,
+        gains, rig_file, model, velocity_cutoff=loop.velocity_cutoff, inner_loop=run.inner_loop, x0=run.x0,
+        duration=run.duration, limits=run.limits, monte_carlo=loop.monte_carlo, spread=loop.spread, seed=loop.seed,
+        region=run.region, region_max=run.region_max, substeps=loop.substeps, quantized=loop.quantized,
+        noise_std=loop.noise_std, progress=progress, chunk_size=loop.chunk_size, executor=executor,
     )
 
 
 def verify_hanging(gains, rig_file, model, run: HangingRun, progress: Progress = None,
                    executor: Any = None) -> SwingUpVerification:
     """``run`` from hanging: :func:`rip_cli.swingup.verify.verify_hanging_files`."""
+    loop = run.loop
     return verify_hanging_files(
-        gains, rig_file, model, duration=run.duration, velocity_cutoff=run.velocity_cutoff, limits=run.limits,
-        monte_carlo=run.monte_carlo, spread=run.spread, seed=run.seed, substeps=run.substeps,
-        quantized=run.quantized, noise_std=run.noise_std, progress=progress, chunk_size=run.chunk_size,
+        gains, rig_file, model, duration=run.duration, velocity_cutoff=loop.velocity_cutoff, limits=run.limits,
+        monte_carlo=loop.monte_carlo, spread=loop.spread, seed=loop.seed, substeps=loop.substeps,
+        quantized=loop.quantized, noise_std=loop.noise_std, progress=progress, chunk_size=loop.chunk_size,
         executor=executor,
     )

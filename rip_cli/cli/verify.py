@@ -105,11 +105,13 @@ class VerifyFlags(Flags):
         """The ``--x0`` states as typed: repeated, or separated by ';'."""
         return [part.strip() for item in self.x0 for part in item.split(";") if part.strip()] if self.x0 else []
 
-    def loop_run(self) -> dict:
-        """The fields of :class:`rip_cli.chain.verify.LoopRun` both modes take from the flags."""
-        return dict(velocity_cutoff=self.velocity_cutoff, monte_carlo=self.monte_carlo, spread=self.spread,
-                    seed=self.seed, substeps=self.substeps, quantized=not self.no_quantize,
-                    noise_std=self.noise_std, chunk_size=self.chunk_size)
+    def loop_run(self):
+        """The loop and its Monte Carlo, as both modes run them (:class:`rip_cli.chain.verify.LoopRun`)."""
+        from rip_cli.chain.verify import LoopRun
+
+        return LoopRun(velocity_cutoff=self.velocity_cutoff, monte_carlo=self.monte_carlo, spread=self.spread,
+                       seed=self.seed, substeps=self.substeps, quantized=not self.no_quantize,
+                       noise_std=self.noise_std, chunk_size=self.chunk_size)
 
     def limits(self):
         """The balance checks' limits (:class:`rip_cli.verify.batches.Limits`), checked when made."""
@@ -133,7 +135,7 @@ class VerifyFlags(Flags):
         from rip_cli.chain.verify import BalanceRun
 
         return BalanceRun(x0=states, duration=self.duration, inner_loop=self.inner_loop, limits=limits,
-                          region=self.region, region_max=self.region_max, **self.loop_run())
+                          region=self.region, region_max=self.region_max, loop=self.loop_run())
 
     def hanging_run(self, limits):
         """The run from hanging (:class:`rip_cli.chain.verify.HangingRun`), checked once.
@@ -143,7 +145,7 @@ class VerifyFlags(Flags):
         from rip_cli.chain.verify import HangingRun
 
         return HangingRun(duration=self.duration if "duration" in self.given else None, limits=limits,
-                          **self.loop_run())
+                          loop=self.loop_run())
 
 
 @run

@@ -12,7 +12,7 @@ from rip_cli.chain.design import DesignOptions
 from rip_cli.chain.report import ReportRun
 from rip_cli.chain.simulate import SimulateOptions
 from rip_cli.chain.sweep import SweepRun
-from rip_cli.chain.verify import BalanceRun, HangingRun
+from rip_cli.chain.verify import BalanceRun, HangingRun, LoopRun
 from rip_cli.core import defaults as D
 from rip_cli.core import options
 from rip_cli.core.errors import OptionError
@@ -43,8 +43,10 @@ def test_a_checked_field_takes_its_specs_default_and_refuses_what_the_spec_refus
     (SimulateOptions, "dropouts", 1.5, "--dropouts"),
     (SimulateOptions, "input_delay", 200.0, "--input-delay"),
     (BalanceRun, "region_max", 5.0, "--region-max"),
-    (BalanceRun, "spread", 2.0, "--spread"),
-    (HangingRun, "noise_std", -1.0, "--noise-std"),
+    (BalanceRun, "duration", 0.0, "--duration"),
+    (HangingRun, "duration", -1.0, "--duration"),
+    (LoopRun, "spread", 2.0, "--spread"),
+    (LoopRun, "noise_std", -1.0, "--noise-std"),
     (SweepRun, "monte_carlo", 0, "--monte-carlo"),
     (ReportRun, "velocity_cutoff", 0.0, "--velocity-cutoff"),
     (DesignOptions, "dt", 2.0, "--dt"),
@@ -71,7 +73,7 @@ def test_the_bundles_defaults_are_the_cores():
     for name, value in sim.items():
         assert value == core[name], name
     verified = {name: p.default for name, p in inspect.signature(verify).parameters.items()}
-    balance = _defaults(BalanceRun)
+    balance = {**_defaults(BalanceRun), **_defaults(LoopRun)}
     for name in ("duration", "velocity_cutoff", "monte_carlo", "seed", "region_max", "noise_std", "substeps"):
         assert balance[name] == verified[name], name
     assert dataclasses.asdict(balance["limits"]) == D.LIMITS
