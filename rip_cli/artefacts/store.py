@@ -70,7 +70,12 @@ class Provenance:
     def add_file(self, path: str | Path, data: bytes, schema: str | None = None, role: str | None = None) -> dict:
         """Record an input file by its sha256; ``role`` says what it was used for
         (e.g. ``"validation"``, ``"compare"``). Returns the entry."""
-        entry = {"path": str(path), "sha256": sha256_bytes(data)}
+        return self.add_digest(path, sha256_bytes(data), schema, role)
+
+    def add_digest(self, path: str | Path, sha256: str, schema: str | None = None, role: str | None = None) -> dict:
+        """Record an input file already read, by the sha256 of its bytes (a loaded rig's
+        :attr:`~rip_cli.plant.rig.Rig.sha256`): the file is not read again. Returns the entry."""
+        entry = {"path": str(path), "sha256": sha256}
         if schema:
             entry["schema"] = schema
         if role:
@@ -150,13 +155,16 @@ def save_artefact(path: str | Path, schema: str, arrays: dict[str, np.ndarray], 
     return sha256_bytes(data)
 
 
-def load_artefact(path: str | Path, expect: str | tuple[str, ...]) -> Artefact:
+def load_artefact(path: str | Path, expect: str | tuple[str, ...], data: bytes | None = None) -> Artefact:
     """Load and check an artefact.
 
     Parameters
     ----------
     path : path or ``-``
     expect : schema or tuple of schemas the caller accepts, e.g. ``"rip.rho/1"``.
+    data : bytes, optional
+        The file's bytes when the caller has read them already (each file is read once
+        per run); otherwise read from ``path`` within the input limits.
 
     Raises
     ------
@@ -165,7 +173,8 @@ def load_artefact(path: str | Path, expect: str | tuple[str, ...]) -> Artefact:
         schema than this rip reads.
     """
     expect = (expect,) if isinstance(expect, str) else tuple(expect)
-    data = read_input_bytes(path, "artefact")
+    if data is None:
+        data = read_input_bytes(path, "artefact")
     where = f"artefact {path}"
     # Checked first: np.load would take any other file for a pickle or a bare .npy.
     if not data.startswith(b"PK"):
@@ -356,44 +365,3 @@ def _check_meta(meta: dict, where: str, key: str, depth: int) -> None:
                 raise InputError(f"{where}: '{key}.inputs[].{field_name}' must be text")
     for parent in meta.get("lineage", []):
         _check_meta(parent, where, f"{key}.lineage[]", depth + 1)
-
-
-
-def load_gains(path: str | Path) -> tuple[np.ndarray, float, Artefact]:
-    """Load a ``rip.gains/1`` artefact: ``K`` of shape (1, 4) for ``u = -K x``, and ``dt``.
-
-    ``dt`` is the sample time the gains were designed for [s]; 0 for a
-    continuous-time design.
-    """
-    artefact = load_artefact(path, "rip.gains/1")
-    K = artefact.array("K", (1, 4))
-    dt = artefact.array("dt", ())
-    if dt < 0:
-        raise InputError(f"artefact {path}: 'dt' must be >= 0 (0 = continuous design), got {dt:g}")
-    return K, float(dt), artefact
-
-
-def design_source(gains_meta: dict) -> dict | None:
-    """The model the gains were designed from, as recorded in their lineage.
-
-    Follows ``gains -> linear -> model``: returns the linear artefact's first input
-    (``{"path", "sha256", "schema"?}``; a ``rip.rho/1`` artefact or a rig file), or
-    ``None`` when the gains carry no such record.
-    """
-    for linear_meta in gains_meta.get("lineage", []):
-        if not isinstance(linear_meta, dict):
-            continue
-        for entry in linear_meta.get("inputs", []):
-            if isinstance(entry, dict) and entry.get("sha256") and entry.get("role") is None:
-                return entry
-    return None
-
-
-def provenance_mismatch(gains: Artefact, checked_sha256: str, checked_path: str) -> str | None:
-    """A warning when ``gains`` were designed from another model than the one being checked."""
-    source = design_source(gains.meta)
-    if source is not None and source["sha256"] != checked_sha256:
-        return (f"gains {gains.path} were designed from {source['path']} (sha256 {source['sha256'][:12]}…), "
-                f"not from {checked_path} (sha256 {checked_sha256[:12]}…) that this run checks against")
-    return None
-

@@ -5,14 +5,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from rip_cli.artefacts.store import Artefact, Provenance
+from rip_cli.artefacts.linear import LinearArtefact, load_linear
+from rip_cli.artefacts.store import Provenance
 from rip_cli.control.design import Design, compare_controller, design_for
 from rip_cli.control.export import c_header, export_requirements
 from rip_cli.core.errors import InputError
 from rip_cli.core.inputs import read_input_bytes
 from rip_cli.core.validation import check_sample_time
 from rip_cli.loop.controller_file import load_controller
-from rip_cli.plant.linearize import load_linear
+from rip_cli.plant.linearize import LinearModel
 from rip_cli.plant.rig import Rig, load_rig
 
 
@@ -23,7 +24,7 @@ class DesignRun:
     Attributes
     ----------
     design : Design
-    linear : artefacts.Artefact
+    linear : LinearArtefact
         The ``rip.linear/1`` artefact designed on.
     provenance : artefacts.Provenance
     rig : Rig or None
@@ -31,7 +32,7 @@ class DesignRun:
     """
 
     design: Design
-    linear: Artefact
+    linear: LinearArtefact
     provenance: Provenance
     rig: Rig | None = None
     velocity_cutoff: float | None = None
@@ -97,21 +98,23 @@ def design_from_file(linear_file, *, q=None, r=None, poles=None, discrete: bool 
         rig = load_rig(rig_file)
         if export_c is not None:
             export_requirements(rig)
-    spec = None
+    spec = compared_data = None
     if compare is not None:
-        spec = load_controller(compare)
-    model, artefact = load_linear(linear_file)
+        compared_data = read_input_bytes(compare, "controller file")  # read once: its law and its sha256
+        spec = load_controller(compare, data=compared_data)
+    linear = load_linear(linear_file)
+    model = LinearModel.from_artefact(linear)
     result = design_for(model, q=q, r=r, poles=poles, discrete=discrete, dt=dt)
     provenance = Provenance()
-    provenance.add_artefact(artefact)
+    provenance.add_artefact(linear.artefact)
     if rig is not None:
-        provenance.add_file(rig_file, read_input_bytes(rig_file, "rig file"))
+        provenance.add_digest(rig_file, rig.sha256)
     compared = None
-    if spec is not None:
-        provenance.add_file(compare, read_input_bytes(compare, "controller file"), role="compare")
+    if spec is not None and compared_data is not None:
+        provenance.add_file(compare, compared_data, role="compare")
         compared = compare_controller(model, result, spec)
         run_dt = result.run_loop.dt
         if run_dt and abs(spec.sample_time - run_dt) > 1e-9 * run_dt:
             result.notes.append(f"the compared controller runs at {spec.sample_time:g} s, the design at {run_dt:g} s: "
                                 "it is analysed at the design's")
-    return DesignRun(result, artefact, provenance, rig, velocity_cutoff, compared)
+    return DesignRun(result, linear, provenance, rig, velocity_cutoff, compared)

@@ -7,7 +7,6 @@ import math
 from rip_cli.artefacts.rho import load_rho_artefact
 from rip_cli.artefacts.store import Provenance
 from rip_cli.core.errors import InputError
-from rip_cli.core.inputs import read_input_bytes
 from rip_cli.core.validation import check_sample_time
 from rip_cli.loop.feedback import close_inner_loop, from_artefact
 from rip_cli.plant.linearize import check_delay, linearize
@@ -43,7 +42,7 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
     warnings: list[str] = []
     if source.lower().endswith((".yaml", ".yml")):
         rig = load_rig(source)
-        provenance.add_file(source, read_input_bytes(source, "rig file"))
+        provenance.add_digest(source, rig.sha256)
         rho = rig.plant.rho()
         origin = f"rig {rig.name} ({source}), through phi and rho"
         if dt is None and rig.sensors is not None:

@@ -111,7 +111,7 @@ def verify(
     The lab's own controller on an identified model:  rip verify configs/controllers/qube_decar_pd.yaml --rig configs/qube_servo2.yaml --model rho.npz --monte-carlo 200
     """
     from rip_cli.core.transaction import atomic_write
-    from rip_cli.loop.registry import file_kind
+    from rip_cli.loop.registry import read_controller_input
     from rip_cli.plant.rig import load_rig
     from rip_cli.verify.balance import verify_files
     from rip_cli.verify.batches import Limits
@@ -126,7 +126,8 @@ def verify(
 
     check_plants(monte_carlo, f"--monte-carlo {monte_carlo}")  # before any plant is drawn
     parts = [part.strip() for item in x0 for part in item.split(";") if part.strip()] if x0 else []
-    kind = file_kind(gains)
+    source = read_controller_input(gains)  # the controller's file, read once: its kind picks the mode
+    kind = source.kind
     hanging = any(part.lower() == "hanging" for part in parts)
     # Every option acts in the mode, or is refused here (docs/contract.md, rip verify).
     given_options = {name for name in ctx.params if given(ctx, name)} | ({"x0_hanging"} if hanging else set())
@@ -142,7 +143,8 @@ def verify(
     from rip_cli.verify.montecarlo import check_chunk_size
 
     check_chunk_size(chunk_size)  # before a cluster starts
-    guard_memory(load_rig(rig_file), duration, monte_carlo, len(states) if states else 4, chunk_size)
+    rig = load_rig(rig_file)  # read once: the memory guard and the run
+    guard_memory(rig, duration, monte_carlo, len(states) if states else 4, chunk_size)
     for message in unused_options(given_options, monte_carlo, region or min_region is not None):
         out.warn(message)
     if not monte_carlo:
@@ -152,7 +154,7 @@ def verify(
                       region=region, region_max=region_max, substeps=substeps, quantized=not no_quantize,
                       noise_std=noise_std, progress=out.progress("verifying"), chunk_size=chunk_size,
                       executor=executor)
-        result = verify_files(gains, rig_file, model, velocity_cutoff=velocity_cutoff, inner_loop=inner_loop, **common)
+        result = verify_files(source, rig, model, velocity_cutoff=velocity_cutoff, inner_loop=inner_loop, **common)
     summary = result.to_dict()
     for message in result.warnings:
         out.warn(message)
@@ -316,7 +318,8 @@ def _verify_hanging(ctx, out, parts, options: dict) -> None:
         raise InputError("--x0 hanging swings up from the hanging rest; it cannot be mixed with other states")
     check_chunk_size(o["chunk_size"])  # before a cluster starts
     duration = o["duration"] if given(ctx, "duration") else o["catch_time"] + BALANCE_TIME
-    guard_memory(load_rig(o["rig_file"]), duration, o["monte_carlo"], 1, o["chunk_size"])
+    rig = load_rig(o["rig_file"])  # read once: the memory guard and the run
+    guard_memory(rig, duration, o["monte_carlo"], 1, o["chunk_size"])
     # The swing-up's own defaults (defaults.SWINGUP_LIMITS) unless given on the command line.
     shared = {"max_beta": "max_beta", "settle_band": "settle_band", "settle_time": "settle_time",
               "arm_limit": "max_alpha", "max_saturation": "max_saturation"}
@@ -327,7 +330,7 @@ def _verify_hanging(ctx, out, parts, options: dict) -> None:
     dask = o["dask"] if o["monte_carlo"] else None
     with _executor(dask, out, o["monte_carlo"], o["chunk_size"]) as executor:
         result = verify_hanging_files(
-            o["gains"], o["rig_file"], o["model"], duration=o["duration"] if given(ctx, "duration") else None,
+            o["source"], rig, o["model"], duration=o["duration"] if given(ctx, "duration") else None,
             velocity_cutoff=o["velocity_cutoff"], limits=limits, monte_carlo=o["monte_carlo"], spread=o["spread"],
             seed=o["seed"], substeps=o["substeps"], quantized=not o["no_quantize"], noise_std=o["noise_std"],
             progress=out.progress("swinging up"), chunk_size=o["chunk_size"], executor=executor,

@@ -38,6 +38,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rip_cli import __version__
+from rip_cli.artefacts.lineage import log_options_of
+from rip_cli.artefacts.linear import LinearArtefact
 from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ
 from rip_cli.core.errors import InputError
 from rip_cli.loop.closed_loop import ClosedLoop, velocity_filter_coefficient
@@ -337,31 +339,6 @@ _ESTIMATOR = (
 )
 
 
-def log_options_of(meta: dict) -> tuple[dict | None, str | None]:
-    """The identify log options found up an artefact's lineage, and the rho artefact's command.
-
-    Returns ``(options, where)``: ``options`` the dict ``rip identify`` recorded in the
-    ``rip.rho/1`` meta (``None`` when the lineage holds no identification).
-    """
-    stack = [meta]
-    seen = 0
-    while stack and seen < 64:
-        current = stack.pop(0)
-        seen += 1
-        if not isinstance(current, dict):
-            continue
-        options = current.get("log_options")
-        if isinstance(options, dict):
-            command = current.get("command")
-            # argv[0] is wherever rip was installed; the command as typed starts with rip.
-            where = " ".join(["rip", *map(str, command[1:])]) if isinstance(command, list) and command else "rip identify"
-            return options, where
-        lineage = current.get("lineage")
-        if isinstance(lineage, list):
-            stack.extend(lineage)
-    return None, None
-
-
 def encoders_for(sensors, meta: dict, delay: int | None = None) -> tuple[Encoders, list[str]]:
     """Encoder scales from the rig, signs and offset from the identification's log options.
 
@@ -424,7 +401,7 @@ def export_requirements(rig):
     return sensors, actuator
 
 
-def c_header(design, rig, gains_sha256: str | None, linear, velocity_cutoff: float | None = None,
+def c_header(design, rig, gains_sha256: str | None, linear: LinearArtefact, velocity_cutoff: float | None = None,
              modes: tuple[CMode, ...] | None = None, initial_mode: str = "") -> tuple[str, list[str]]:
     """The C99 controller file for a design, for the firmware that runs it.
 
@@ -435,7 +412,7 @@ def c_header(design, rig, gains_sha256: str | None, linear, velocity_cutoff: flo
         Encoder scales (counts per revolution), sample time and ``v_max``.
     gains_sha256 : str or None
         sha256 of the gains artefact written alongside.
-    linear : Artefact
+    linear : LinearArtefact
         The ``rip.linear/1`` artefact designed from: its sha256, and up its lineage the
         identification's log options (signs, pendulum offset, voltage sign).
     velocity_cutoff : Hz, optional

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 from typing import Sequence, cast
 
-from rip_cli.artefacts.store import Provenance, load_gains
+from rip_cli.artefacts.gains import gains_argument
+from rip_cli.artefacts.store import Provenance
 from rip_cli.core.compressed import decompressed
 from rip_cli.core.csvtable import expand_log_paths
 from rip_cli.core.defaults import DIFFERENTIATOR, FILTER_CUTOFF_HZ, LOG_OPTIONS
@@ -26,7 +26,7 @@ from rip_cli.identify.leastsquares import LeastSquaresIdentifier
 from rip_cli.identify.logs import LogOptions, read_log
 from rip_cli.identify.pipeline import IdentifySettings, identify
 from rip_cli.loop.controller_file import check_log_timing, load_controller
-from rip_cli.loop.feedback import Feedback, parse_feedback_gains
+from rip_cli.loop.feedback import Feedback
 from rip_cli.loop.law import LinearLaw
 from rip_cli.plant.rig import load_rig
 
@@ -93,7 +93,8 @@ def identify_logs(
     options = (log_options or LogOptions()).validate()
     law = spec = None
     if controller is not None:
-        spec = load_controller(controller)
+        controller_data = read_input_bytes(controller, "controller file")  # read once: its law and its sha256
+        spec = load_controller(controller, data=controller_data)
         options = controller_log_options(options, spec)
         law = LinearLaw.from_spec(spec)
         if feedback is not None or settings.estimate_feedback:
@@ -153,11 +154,11 @@ def identify_logs(
                              "logs' with --controller too")
         if not validate:
             raise InputError("--validate-controller is the controller of --validate logs: give them")
-        other = load_controller(validate_controller)
+        other_data = read_input_bytes(validate_controller, "controller file")
+        other = load_controller(validate_controller, data=other_data)
         validation_options = other_controller_log_options(options, other, f"controller file {controller}")
         validation_law = LinearLaw.from_spec(other)
-        provenance.add_file(validate_controller, read_input_bytes(validate_controller, "controller file"),
-                            role="validation-controller")
+        provenance.add_file(validate_controller, other_data, role="validation-controller")
     for path in validate:
         data = read_input_bytes(path, "validation log")
         provenance.add_file(path, data, role="validation")
@@ -165,24 +166,21 @@ def identify_logs(
     nominal = None
     if compare is not None:
         rig = load_rig(compare)
-        provenance.add_file(compare, read_input_bytes(compare, "rig file"), role="compare")
+        provenance.add_digest(compare, rig.sha256, role="compare")
         nominal = {"rig": rig.name, "file": str(compare), "rho": rig.plant.rho()}
     if controller is not None:
-        provenance.add_file(controller, read_input_bytes(controller, "controller file"), role="controller")
+        provenance.add_file(controller, controller_data, role="controller")
     refine_starts = []
     for path in starts:
         start_rig = load_rig(path)
-        provenance.add_file(path, read_input_bytes(path, "rig file"), role="start")
+        provenance.add_digest(path, start_rig.sha256, role="start")
         refine_starts.append((f"{start_rig.name} ({path})", start_rig.plant.rho()))
     known = None
     if feedback is not None:
-        if feedback.lower().endswith(".npz") or Path(feedback).is_file():
-            K, _, gains_artefact = load_gains(feedback)
-            provenance.add_artefact(gains_artefact)
+        K, gains = gains_argument(feedback, "--feedback")
+        if gains is not None:
+            provenance.add_artefact(gains.artefact)
             provenance.inputs[-1]["role"] = "feedback"
-            K = K.reshape(4)
-        else:
-            K = parse_feedback_gains(feedback)
         known = Feedback(K, about=settings.feedback_about)
     result = identify(
         segments, settings, validation_segments=validation_segments, nominal=nominal, logs=inputs,

@@ -212,22 +212,6 @@ def timing_mismatches(sample_time: float, delay: int | float, gains_dt: float | 
     return warnings
 
 
-def gains_timing(artefact) -> tuple[float, int | float | None]:
-    """``(dt, delay)`` a ``rip.gains/1`` artefact was designed for.
-
-    ``dt`` is 0 for a continuous design; ``delay`` [samples] is an int when whole, a
-    float when fractional (designed on an identified delay), ``None`` when the artefact
-    does not record a finite, non-negative one.
-    """
-    dt = float(artefact.array("dt", ())) if "dt" in artefact.arrays else 0.0
-    delay = None
-    if "delay" in artefact.arrays:
-        value = float(artefact.array("delay", ()))
-        if math.isfinite(value) and value >= 0:
-            delay = int(value) if value.is_integer() else value
-    return dt, delay
-
-
 # --------------------------------------------------------------------------------------
 # A run's samples
 
@@ -318,8 +302,9 @@ class ClosedLoop:
         each command takes over ``f dt`` into its sample, the previous one acting until
         then (per RK4 substep, :func:`rip_cli.loop.integrate.substep_weights`).
     gains_dt, gains_delay
-        What the controller's gains were designed for (see :func:`gains_timing`); a
-        mismatch with the loop's sample time or delay is a warning in :attr:`warnings`.
+        What the controller's gains were designed for (a
+        :class:`~rip_cli.artefacts.gains.GainsArtefact`'s ``dt`` and ``delay``); a mismatch with the
+        loop's sample time or delay is a warning in :attr:`warnings`.
     where : str
         How those warnings name the rig.
     warnings : tuple of str
@@ -379,8 +364,8 @@ class ClosedLoop:
             ``require_actuator`` is False (an ideal amplifier is then assumed).
         controller : Controller, or array_like gains K for :class:`StateFeedback`
         gains_dt, gains_delay
-            What the gains were designed for (see :func:`gains_timing`); a mismatch
-            is a warning in :attr:`warnings`, never printed here.
+            What the gains were designed for (a :class:`~rip_cli.artefacts.gains.GainsArtefact`'s
+            ``dt`` and ``delay``); a mismatch is a warning in :attr:`warnings`, never printed here.
         velocity_cutoff, substeps, quantized, noise_std
             As the attributes.
         purpose : str

@@ -208,12 +208,21 @@ def is_controller_file(path: str | Path) -> bool:
     """Whether ``path`` holds a controller file (not a rig file, an artefact or a log).
 
     Unreadable or unparseable files answer ``False``: the loader the caller then uses
-    names what is wrong with them.
+    names what is wrong with them. A caller that loads the file next reads it once and
+    asks :func:`holds_controller` of its bytes instead.
     """
     if str(path) == "-":
         return False  # standard input can be read once: by the loader
     try:
-        data = read_input_bytes(path, "file")
+        return holds_controller(read_input_bytes(path, "file"), path)
+    except InputError:
+        return False
+
+
+def holds_controller(data: bytes, path: str | Path = "<controller>") -> bool:
+    """Whether the bytes of a file hold a controller file (:func:`is_controller_file`);
+    bytes that are not YAML answer ``False``."""
+    try:
         kind = describe_content(data)
         if kind == "a YAML controller file":
             return True
@@ -224,7 +233,7 @@ def is_controller_file(path: str | Path) -> bool:
         return False
 
 
-def load_controller(path: str | Path, *, max_bytes: int | None = None) -> ControllerSpec:
+def load_controller(path: str | Path, *, max_bytes: int | None = None, data: bytes | None = None) -> ControllerSpec:
     """Read and validate a controller file.
 
     Parameters
@@ -234,6 +243,8 @@ def load_controller(path: str | Path, *, max_bytes: int | None = None) -> Contro
     max_bytes : int, optional
         A size limit of its own [bytes]; the run's input limit (``--max-input-mb``)
         applies in any case.
+    data : bytes, optional
+        The file's bytes when the caller has read them already (each file is read once).
 
     Raises
     ------
@@ -242,7 +253,7 @@ def load_controller(path: str | Path, *, max_bytes: int | None = None) -> Contro
         artefact, a log: named as such), or keys are unknown, missing or out of range
         (all of them in one message).
     """
-    doc, _ = read_yaml_file(path, "controller file", "a YAML controller file", max_bytes)
+    doc, _ = read_yaml_file(path, "controller file", "a YAML controller file", max_bytes, data)
     spec = controller_from_dict(doc, source=str(path))
     note_warnings(spec.warnings)
     return spec

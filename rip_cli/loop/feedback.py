@@ -149,18 +149,6 @@ def settle_samples(dt: float, velocity_cutoff: float = VELOCITY_CUTOFF_HZ, toler
     return int(math.ceil(math.log(tolerance) / math.log(pole))) if pole > 0 else 1
 
 
-def parse_feedback_gains(text: str) -> np.ndarray:
-    """``k1,k2,k3,k4`` as 4 finite floats (nothing is evaluated)."""
-    parts = [p.strip() for p in text.split(",")]
-    try:
-        K = np.array([float(p) for p in parts])
-    except ValueError:
-        raise InputError(f"--feedback: {text!r} is neither a gains artefact (.npz) nor 4 numbers k1,k2,k3,k4") from None
-    if K.shape != (4,) or not np.all(np.isfinite(K)):
-        raise InputError(f"--feedback needs 4 finite comma-separated gains k1,k2,k3,k4; got {text!r}")
-    return K
-
-
 class ExcitedFeedback:
     """A controller acting on the motor while only its excitation is logged.
 

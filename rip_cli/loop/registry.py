@@ -20,8 +20,10 @@ kind                made from
 ``replay``          open loop: the commands replayed (:class:`~rip_cli.loop.closed_loop.Replay`)
 ==================  ====================================================================
 
-:func:`load_controller_source` picks the kind of a file by what it holds (the
-:data:`FILE_KINDS` entries, tried in order); the commands never branch on it. What a
+:func:`read_controller_input` reads a file once and picks the kind it holds (the
+:data:`FILE_KINDS` entries, tried in order); :func:`load_controller_source` builds its
+controller from those bytes, so a command that must know the kind first (which of its
+modes applies) still reads the file once. The commands never branch on the kind. What a
 kind brings besides its controller (the gains the linear checks see, the timing it was
 designed for, its own velocity filter) travels in one :class:`LoopController`.
 """
@@ -33,10 +35,11 @@ from typing import Callable, cast
 
 import numpy as np
 
-from rip_cli.artefacts.store import load_gains
+from rip_cli.artefacts.gains import GainsArtefact, load_gains
 from rip_cli.core.errors import InputError
-from rip_cli.loop.closed_loop import Controller, Replay, StateFeedback, gains_timing
-from rip_cli.loop.controller_file import is_controller_file, load_controller
+from rip_cli.core.inputs import read_input_bytes
+from rip_cli.loop.closed_loop import Controller, Replay, StateFeedback
+from rip_cli.loop.controller_file import holds_controller, load_controller
 from rip_cli.loop.feedback import ExcitedFeedback, Feedback, InnerLoop, inner_loop_notes
 from rip_cli.loop.law import LawController, LinearLaw, equivalent_cutoff
 from rip_cli.loop.swingup_law import SwingUpController, load_swingup
@@ -60,7 +63,7 @@ class LoopController:
         The file it came from ("" for one made in memory).
     law : LinearLaw or None
         A controller file's law (it carries its own rates' filter).
-    artefact : object or None
+    artefact : GainsArtefact or None
         The gains artefact (its lineage, its swing-up).
     feedback : Feedback or None
         The feedback on the motor of an ``inner loop`` or a ``feedback``.
@@ -75,7 +78,7 @@ class LoopController:
     gains_delay: int | float | None = None
     source: str = ""
     law: LinearLaw | None = None
-    artefact: object | None = None
+    artefact: GainsArtefact | None = None
     feedback: Feedback | None = None
     notes: tuple[str, ...] = field(default=())
 
@@ -100,63 +103,103 @@ class LoopController:
 # The kinds
 
 
-def from_gains_file(path, *, feedback: Feedback | None = None) -> LoopController:
+def from_gains_file(file: "ControllerInput", *, feedback: Feedback | None = None) -> LoopController:
     """A gains artefact's controller: its swing-up when it has one, else ``u = -K x_hat``;
     with ``feedback`` (an identified inner loop) the gains act on top of it, a swing-up
     artefact's balance gains too (the swing-up itself runs on the rig alone: ``rip verify
     --x0 hanging`` refuses ``--inner-loop``)."""
-    K, _, artefact = load_gains(path)
-    gains_dt, gains_delay = gains_timing(artefact)
-    swingup = load_swingup(artefact)
+    gains = load_gains(file.path, data=file.data)
+    swingup = load_swingup(gains)
     if swingup is None or feedback is not None:
-        return gains_controller(K, gains_dt, gains_delay, feedback=feedback, source=str(path), artefact=artefact)
-    return LoopController("swing-up", SwingUpController(K, *swingup), K=K, gains_dt=gains_dt,
-                          gains_delay=gains_delay, source=str(path), artefact=artefact)
+        return from_gains(gains, feedback=feedback)
+    return LoopController("swing-up", SwingUpController(gains.K, *swingup), K=gains.K, gains_dt=gains.dt,
+                          gains_delay=gains.delay, source=gains.source, artefact=gains)
+
+
+def from_gains(gains: GainsArtefact, *, feedback: Feedback | None = None) -> LoopController:
+    """Loaded gains as ``u = -K x_hat`` (their swing-up not run), designed for their ``dt`` and
+    ``delay``; with ``feedback`` on top of that inner loop (:func:`gains_controller`)."""
+    return gains_controller(gains.K, gains.dt, gains.delay, feedback=feedback, source=gains.source, artefact=gains)
 
 
 def gains_controller(K, gains_dt: float | None = None, gains_delay: int | float | None = None, *,
-                     feedback: Feedback | None = None, source: str = "", artefact=None) -> LoopController:
+                     feedback: Feedback | None = None, source: str = "",
+                     artefact: GainsArtefact | None = None) -> LoopController:
     """Gains ``K`` (1, 4) as ``u = -K x_hat``, designed for ``gains_dt`` and ``gains_delay``;
     with ``feedback`` on top of that inner loop (the linear checks see ``K + K_inner``)."""
     K = np.asarray(K, dtype=float).reshape(1, 4)
-    common = dict(gains_dt=gains_dt, gains_delay=gains_delay, source=source, artefact=artefact)
     if feedback is None:
-        return LoopController("gains", StateFeedback(K), K=K, **common)
+        return LoopController("gains", StateFeedback(K), K=K, gains_dt=gains_dt, gains_delay=gains_delay,
+                              source=source, artefact=artefact)
     return LoopController("inner loop", InnerLoop(K, feedback), K=K + feedback.K[None, :], feedback=feedback,
-                          notes=tuple(inner_loop_notes(feedback)[1:]), **common)
+                          notes=tuple(inner_loop_notes(feedback)[1:]), gains_dt=gains_dt, gains_delay=gains_delay,
+                          source=source, artefact=artefact)
 
 
-def from_controller_file(path, *, feedback: Feedback | None = None) -> LoopController:
+def from_controller_file(file: "ControllerInput", *, feedback: Feedback | None = None) -> LoopController:
     """The lab's controller file: its law in rip's loop (references and feedforward 0)."""
     if feedback is not None:
-        raise InputError(f"--inner-loop with a controller file ({path}): the file describes the whole controller")
-    spec = load_controller(path)
+        raise InputError(f"--inner-loop with a controller file ({file.path}): the file describes the whole controller")
+    spec = load_controller(file.path, data=file.data)
     law = LinearLaw.from_spec(spec)
     delay = int(spec.delay) if float(spec.delay).is_integer() else spec.delay
     return LoopController("controller file", LawController(law), K=law.K.reshape(1, 4), gains_dt=spec.sample_time,
-                          gains_delay=delay, source=str(path), law=law)
+                          gains_delay=delay, source=file.path, law=law)
 
 
-#: The kinds a file can hold, tried in order: ``(kind, holds(path), load(path, feedback=))``.
+#: The kinds a file can hold, tried in order: ``(kind, holds(data, path), load(file, feedback=))``.
 FILE_KINDS: tuple[tuple[str, Callable, Callable], ...] = (
-    ("controller file", is_controller_file, from_controller_file),
-    ("gains", lambda path: True, from_gains_file),
+    ("controller file", holds_controller, from_controller_file),
+    ("gains", lambda data, path: True, from_gains_file),
 )
 
 
-def file_kind(path) -> str:
-    """The kind of controller a file holds (the first of :data:`FILE_KINDS` that holds it),
-    without loading it: what a command needs to know which of its modes applies."""
-    return next(kind for kind, holds, _ in FILE_KINDS if holds(path))
+@dataclass(frozen=True)
+class ControllerInput:
+    """A controller's file, read once: its path, its bytes and the kind they hold.
+
+    Attributes
+    ----------
+    path : str
+        As given (``-``: standard input).
+    data : bytes or None
+        The file's bytes, read within the run's input limits; None when it could not be
+        read (the loader reads it then, and names what is wrong, where the command loads it).
+    kind : str
+        The first of :data:`FILE_KINDS` that holds them (``gains`` for a file not read).
+    """
+
+    path: str
+    data: bytes | None
+    kind: str
 
 
-def load_controller_source(path, *, feedback: Feedback | None = None) -> LoopController:
+def read_controller_input(path) -> ControllerInput:
+    """Read a controller's file once and find the kind it holds (a controller file or a gains
+    artefact): what a command needs to know which of its modes applies, then what
+    :func:`load_controller_source` builds the controller from.
+
+    A file that cannot be read is not refused here: it is taken for gains, whose loader
+    refuses it, naming why, when the command loads it (after the checks of its other
+    options and files, as when the kind was found without reading it).
+    """
+    try:
+        data = read_input_bytes(path, "artefact")
+    except InputError:
+        if str(path) == "-":
+            raise  # standard input can be read once: its error now
+        return ControllerInput(str(path), None, "gains")
+    kind = next(kind for kind, holds, _ in FILE_KINDS if holds(data, path))
+    return ControllerInput(str(path), data, kind)
+
+
+def load_controller_source(source, *, feedback: Feedback | None = None) -> LoopController:
     """The controller a file holds: a controller file, or a gains artefact (with a swing-up).
 
     Parameters
     ----------
-    path : path
-        The file (its kind is found from what it holds, :data:`FILE_KINDS`).
+    source : ControllerInput or path
+        The file, read (:func:`read_controller_input`), or its path (read here, once).
     feedback : Feedback, optional
         An identified inner loop the controller acts on top of (``--inner-loop``).
 
@@ -165,10 +208,9 @@ def load_controller_source(path, *, feedback: Feedback | None = None) -> LoopCon
     InputError
         An unreadable or malformed file (named), or a kind that cannot take ``feedback``.
     """
-    for _, holds, load in FILE_KINDS:
-        if holds(path):
-            return load(path, feedback=feedback)
-    raise InputError(f"{path}: neither a controller file nor a gains artefact")  # pragma: no cover - gains last
+    file = source if isinstance(source, ControllerInput) else read_controller_input(source)
+    load = next(load for kind, _, load in FILE_KINDS if kind == file.kind)
+    return load(file, feedback=feedback)
 
 
 def feedback_controller(feedback: Feedback, v) -> LoopController:

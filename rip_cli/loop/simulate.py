@@ -14,8 +14,8 @@ from typing import Any, Callable, cast
 
 import numpy as np
 
+from rip_cli.artefacts.gains import gains_argument
 from rip_cli.artefacts.rho import load_rho_artefact, run_delay
-from rip_cli.artefacts.store import load_gains
 from rip_cli.core import options
 from rip_cli.core.defaults import (
     AMPLITUDE_V,
@@ -31,7 +31,7 @@ from rip_cli.core.defaults import (
 from rip_cli.core.errors import InputError, SimulationDiverged
 from rip_cli.core.inputs import read_input_bytes
 from rip_cli.loop.closed_loop import ClosedLoop
-from rip_cli.loop.feedback import Feedback, from_artefact, parse_feedback_gains
+from rip_cli.loop.feedback import Feedback, from_artefact
 from rip_cli.loop.registry import LoopController, feedback_controller, load_controller_source, replay_controller
 from rip_cli.plant.rig import Rig, Sensors
 
@@ -508,9 +508,6 @@ def _feedback_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop
                              "to a controller: give one of them")
         if feedback is not None:
             raise InputError("--hidden-gains and --inner-loop both put a controller on the motor: give one of them")
-        if str(hidden_gains).lower().endswith(".npz") or Path(str(hidden_gains)).is_file():
-            K = load_gains(hidden_gains)[0].reshape(4)
-        else:
-            K = parse_feedback_gains(str(hidden_gains)).copy()
+        K, _ = gains_argument(str(hidden_gains), "--hidden-gains")
         feedback = Feedback(K, about=hidden_about, v0=hidden_v0)
     return feedback, identified

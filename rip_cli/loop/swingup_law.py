@@ -47,6 +47,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rip_cli.artefacts.gains import GainsArtefact
 from rip_cli.core import defaults as D
 from rip_cli.core.errors import InputError
 from rip_cli.plant.linearize import state_matrices
@@ -413,16 +414,9 @@ class SwingUpController:
         return u, mode
 
 
-def load_swingup(artefact) -> tuple[SwingUpParams, np.ndarray] | None:
-    """The swing-up parameters and design rho of a loaded gains artefact, or None if it has none."""
-    if "swingup_params" not in artefact.arrays:
+def load_swingup(gains: GainsArtefact) -> tuple[SwingUpParams, np.ndarray] | None:
+    """The swing-up parameters and design rho of loaded gains, or None if they have none."""
+    if gains.swingup is None:
         return None
-    where = f"artefact {artefact.path}"
-    if "swingup_names" not in artefact.arrays or artefact.arrays["swingup_names"].dtype.kind != "U":
-        raise InputError(f"{where}: has 'swingup_params' but no 'swingup_names' naming them")
-    values = artefact.arrays["swingup_params"]
-    if values.dtype.kind not in "fiu" or values.ndim != 1:
-        raise InputError(f"{where}: 'swingup_params' must be a 1-D array of numbers, got shape {values.shape}")
-    params = SwingUpParams.from_arrays(artefact.arrays["swingup_names"], values, where)
-    rho = artefact.array("swingup_rho", (7,))
-    return params, rho
+    record = gains.swingup
+    return SwingUpParams.from_arrays(record.names, record.values, f"artefact {gains.path}"), record.rho

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rip_cli.artefacts.store import Artefact, load_artefact
+from rip_cli.artefacts.linear import LinearArtefact
 from rip_cli.core.errors import InputError
 from rip_cli.core.options import INPUT_DELAY
 from rip_cli.core.validation import check_sample_time, finite_or_none
@@ -451,23 +451,12 @@ class LinearModel:
         return arrays
 
     @classmethod
-    def from_artefact(cls, artefact) -> "LinearModel":
-        """Rebuild from a loaded ``rip.linear/1`` artefact, checking every array it uses."""
-        A = artefact.array("A", (N_STATES, N_STATES))
-        B = artefact.array("B", (N_STATES, 1))
-        rho = artefact.array("rho", (7,)) if "rho" in artefact.arrays else None
-        if "dt" not in artefact.arrays:
-            return cls(A=A, B=B, rho=rho)
-        dt = float(artefact.array("dt", ()))
-        if not dt > 0:
-            raise InputError(f"artefact {artefact.path}: 'dt' must be positive, got {dt:g}")
-        delay = float(artefact.array("delay", ())) if "delay" in artefact.arrays else 0.0
-        if not INPUT_DELAY.accepts(delay):
-            raise InputError(f"artefact {artefact.path}: 'delay' must be a number of samples, 0 to {INPUT_DELAY.high:g}, "
-                             f"got {delay:g}")
-        Ad = artefact.array("Ad", (N_STATES, N_STATES))
-        Bd = artefact.array("Bd", (N_STATES, 1))
-        return cls(A=A, B=B, rho=rho, dt=dt, delay=int(delay) if delay.is_integer() else delay, Ad=Ad, Bd=Bd)
+    def from_artefact(cls, linear: LinearArtefact) -> "LinearModel":
+        """Rebuild from a loaded ``rip.linear/1`` artefact (:func:`rip_cli.artefacts.linear.load_linear`)."""
+        if linear.dt is None:
+            return cls(A=linear.A, B=linear.B, rho=linear.rho)
+        return cls(A=linear.A, B=linear.B, rho=linear.rho, dt=linear.dt, delay=linear.delay, Ad=linear.Ad,
+                   Bd=linear.Bd)
 
 
 def linearize(rho, dt: float | None = None, delay: int | float = 0, notes: list[str] | None = None) -> LinearModel:
@@ -491,8 +480,3 @@ def linearize(rho, dt: float | None = None, delay: int | float = 0, notes: list[
     A, B = state_matrices(r)
     return LinearModel(A=A, B=B, rho=r, dt=dt, delay=delay, notes=list(notes or []))
 
-
-def load_linear(path) -> tuple[LinearModel, Artefact]:
-    """Load a ``rip.linear/1`` artefact: the model and the artefact (for provenance)."""
-    artefact = load_artefact(path, "rip.linear/1")
-    return LinearModel.from_artefact(artefact), artefact

@@ -23,7 +23,7 @@ from typing import Any, cast
 import numpy as np
 
 from rip_cli.core.errors import InputError
-from rip_cli.core.inputs import describe_content, read_input_bytes
+from rip_cli.core.inputs import describe_content, read_input_bytes, sha256_bytes
 from rip_cli.core.messages import clip, size_text
 from rip_cli.core.options import INPUT_DELAY, SAMPLE_TIME
 from rip_cli.core.transaction import note_warnings
@@ -83,6 +83,9 @@ class Rig:
     source: str = "<rig>"
     #: Values outside the range of lab pendulums (:data:`PLAUSIBLE`), one message each.
     warnings: tuple[str, ...] = ()
+    #: sha256 of the file's bytes as read ("" for a rig made in memory): provenance and the
+    #: gains' lineage compare it without reading the file again.
+    sha256: str = dataclasses.field(default="", compare=False)
 
     def to_dict(self) -> dict:
         """The rig as read: ``name``, ``plant``, ``sensors``, ``actuator`` (None if absent), ``warnings``."""
@@ -119,16 +122,18 @@ def load_rig(path: str | Path) -> Rig:
         The file is missing, not YAML (or another kind of file: an artefact, a log),
         or keys are unknown, missing or out of range (all of them in one message).
     """
-    doc, _ = read_yaml_file(path, "rig file", "a YAML rig file")
-    rig = rig_from_dict(doc, source=str(path))
+    doc, data = read_yaml_file(path, "rig file", "a YAML rig file")
+    rig = dataclasses.replace(rig_from_dict(doc, source=str(path)), sha256=sha256_bytes(data))
     note_warnings(rig.warnings)
     return rig
 
 
-def read_yaml_file(path: str | Path, what: str, kind: str, max_bytes: int | None = None) -> tuple[Any, bytes]:
+def read_yaml_file(path: str | Path, what: str, kind: str, max_bytes: int | None = None,
+                   data: bytes | None = None) -> tuple[Any, bytes]:
     """The parsed YAML document of ``path`` and its bytes, for a ``what`` (``"rig file"``)
     whose :func:`~rip_cli.core.inputs.describe_content` is ``kind`` (``"a YAML rig file"``);
-    ``max_bytes`` is a size limit of its own, below the run's input limit.
+    ``max_bytes`` is a size limit of its own, below the run's input limit; ``data`` the
+    file's bytes when the caller has read them already (each file is read once per run).
 
     Raises
     ------
@@ -137,7 +142,8 @@ def read_yaml_file(path: str | Path, what: str, kind: str, max_bytes: int | None
         file (an artefact, a log, a rig file for a controller file...), named as such.
     """
     where = f"{what} {path}"
-    data = read_input_bytes(path, what)
+    if data is None:
+        data = read_input_bytes(path, what)
     if max_bytes is not None and len(data) > max_bytes:
         raise InputError(f"{where}: is {size_text(len(data))}, above the {size_text(max_bytes)} a {what} may have")
     found = describe_content(data)

@@ -34,8 +34,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rip_cli.artefacts.gains import GainsArtefact, load_gains
 from rip_cli.artefacts.rho import load_rho_artefact
-from rip_cli.artefacts.store import load_gains
 from rip_cli.core.csvtable import expand_log_paths
 from rip_cli.core.defaults import REPORT_MONTE_CARLO, SEED, VALIDATE_WINDOW_S, VELOCITY_CUTOFF_HZ, VERIFY_DURATION_S
 from rip_cli.core.errors import InputError
@@ -105,7 +105,7 @@ def _report_progress(progress, steps: int):
 
 
 def build_report(
-    gains,
+    gains: GainsArtefact,
     rig,
     model=None,
     segments=None,
@@ -129,8 +129,8 @@ def build_report(
 
     Parameters
     ----------
-    gains : tuple (K (1, 4), dt, Artefact)
-        As returned by :func:`rip_cli.artefacts.store.load_gains`.
+    gains : GainsArtefact
+        As :func:`rip_cli.artefacts.gains.load_gains` returns them.
     rig : Rig
         The rig the gains are for (sensors and actuator used by ``verify``).
     model : IdentifiedModel, optional
@@ -160,7 +160,7 @@ def build_report(
     validation_controller : rip_cli.loop.controller_file.ControllerSpec, optional
         The controller of the validation logs, when not the model's (its meta's).
     """
-    K, _, gains_artefact = gains
+    K = gains.K
     verify_progress, step = _report_progress(progress, steps=5)
     model_meta = model_meta or {}
     rho = model.rho if model is not None else rig.plant.rho()
@@ -183,13 +183,13 @@ def build_report(
     equations: list = []
     if model is not None and segments:
         equations = (identifier or LeastSquaresIdentifier()).equations(segments, model.rho)
-    swingup = report_section(K, gains_artefact, rig, model, seed=seed)
+    swingup = report_section(K, gains, rig, model, seed=seed)
     step()
     # The loop as the rig runs it (the run's: the rig's sample time, its or the model's delay,
     # fractional as verify checks it).
     loop = sampled_loop(rho, K, float(checked.result.loop["sample_time"]), float(checked.result.loop["delay"]))
     text, sections, plots, facts = render_page(
-        K=K, rig=rig, model=model, model_meta=model_meta, gains_artefact=gains_artefact, checked=checked, loop=loop,
+        K=K, rig=rig, model=model, model_meta=model_meta, gains=gains, checked=checked, loop=loop,
         validation=validation, validation_segments=validation_segments, equations=equations, notes=list(notes or []),
         compare=compare, swingup=swingup, step=step)
     return Report(html=text, sections=sections, plots=plots, verify_passed=checked.verdict == "passed",

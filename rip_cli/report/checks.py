@@ -16,6 +16,7 @@ from typing import cast
 
 import numpy as np
 
+from rip_cli.artefacts.gains import GainsArtefact
 from rip_cli.core.errors import InputError
 from rip_cli.core.messages import clip
 from rip_cli.plant.model import RHO_NAMES
@@ -133,8 +134,8 @@ class Checked:
         return min(runs, key=lambda c: cast(float, math.inf if margin(c) is None else margin(c))) if runs else None
 
 
-def check_chain(gains, rig, model, verify_report: dict | None, verify_report_path: str, settings: dict,
-                progress=None) -> Checked:
+def check_chain(gains: GainsArtefact, rig, model, verify_report: dict | None, verify_report_path: str,
+                settings: dict, progress=None) -> Checked:
     """Take ``verify``'s JSON report (re-running its nominal runs, held to its numbers) or run verify.
 
     ``progress(done, total)``, optional, follows verify's runs.
@@ -155,7 +156,7 @@ def check_chain(gains, rig, model, verify_report: dict | None, verify_report_pat
                          "a rip verify report; write it again with rip verify --report") from None
     result = _run_verify(gains, rig, model, {**settings, "progress": progress})
     rerun = result.to_dict()
-    problems = _json_mismatches(verify_report, rerun, gains[0], verify_report_path)
+    problems = _json_mismatches(verify_report, rerun, gains.K, verify_report_path)
     derived, forged = _rederived(verify_report, verify_report_path)
     problems += forged
     return Checked(
@@ -168,7 +169,7 @@ def check_chain(gains, rig, model, verify_report: dict | None, verify_report_pat
     )
 
 
-def _run_verify(gains, rig, model, settings: dict):
+def _run_verify(gains: GainsArtefact, rig, model, settings: dict):
     return verify_gains(gains, rig, model, **settings)
 
 

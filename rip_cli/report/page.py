@@ -19,6 +19,8 @@ from typing import cast
 import numpy as np
 
 from rip_cli import __version__
+from rip_cli.artefacts.gains import GainsArtefact
+from rip_cli.artefacts.lineage import lineage_fit
 from rip_cli.control.stability import pole_damping
 from rip_cli.core.messages import interval, percent, value_and_limit
 from rip_cli.core.validation import finite_or_none
@@ -84,7 +86,7 @@ class _Page:
         self.plots += 1
 
 
-def render_page(*, K, rig, model, model_meta: dict, gains_artefact, checked: Checked, loop: SampledLoop,
+def render_page(*, K, rig, model, model_meta: dict, gains: GainsArtefact, checked: Checked, loop: SampledLoop,
                 validation, validation_segments, equations: list[dict], notes: list[str], compare=None,
                 swingup=None, step=lambda: None) -> tuple[str, list[str], int, dict]:
     """The page of the report, from what :func:`rip_cli.report.build.build_report` read and computed.
@@ -92,7 +94,7 @@ def render_page(*, K, rig, model, model_meta: dict, gains_artefact, checked: Che
     Parameters
     ----------
     K : ndarray (1, 4)
-        The gains, as their artefact (``gains_artefact``) holds them.
+        The gains, as their artefact (``gains``) holds them.
     rig, model, model_meta
         The rig, the identified model (or None) and its artefact's meta.
     checked : Checked
@@ -122,11 +124,11 @@ def render_page(*, K, rig, model, model_meta: dict, gains_artefact, checked: Che
     created = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     page.add(
         f"<h1>rip report: {_e(rig.name)}</h1><p class='muted'>rip {__version__}, {created}. "
-        f"Gains <code>{_e(gains_artefact.path)}</code> checked against "
+        f"Gains <code>{_e(gains.path)}</code> checked against "
         f"<code>{_e(model.source if model is not None else rig.name)}</code>. <span id='render-status'></span></p>"
         f"<div class='verdict {cls}' id='verdict'>verify: {word}</div>"
     )
-    items, facts = _summary(K, rig, model, model_meta, gains_artefact, validation, loop, checked)
+    items, facts = _summary(K, rig, model, model_meta, gains, validation, loop, checked)
     items += [f"<span class='muted'>{_e(note)}</span>" for note in notes]
     page.section("summary", "Summary")
     page.add("<ul class='summary'>" + "".join(f"<li>{item}</li>" for item in items) + "</ul>")
@@ -135,7 +137,7 @@ def render_page(*, K, rig, model, model_meta: dict, gains_artefact, checked: Che
         page.add("<div class='warnings' id='warnings'><b>Warnings</b>"
                  + "".join(f"<p class='warn'>warning: {_e(m)}</p>" for m in checked.warnings) + "</div>")
     if model is not None:
-        _identification(page, rig, model, model_meta, gains_artefact, equations)
+        _identification(page, rig, model, model_meta, gains, equations)
         _held_out(page, validation, validation_segments)
     step()
     _design(page, K, loop)
@@ -147,8 +149,7 @@ def render_page(*, K, rig, model, model_meta: dict, gains_artefact, checked: Che
     _swingup(page, swingup)
     page.section("provenance", "Provenance")
     page.add("<p class='muted'>Each artefact with the inputs it was made from (read from its meta).</p>",
-             "<ul class='chain'>" + _chain(gains_artefact.meta, gains_artefact.path, gains_artefact.sha256,
-                                           gains_artefact.schema) + "</ul>")
+             "<ul class='chain'>" + _chain(gains.meta, gains.path, gains.sha256, gains.schema) + "</ul>")
     text = (
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
         f"<title>rip report: {_e(rig.name)}</title><style>{_STYLE}</style></head>"
@@ -157,7 +158,7 @@ def render_page(*, K, rig, model, model_meta: dict, gains_artefact, checked: Che
     return text, page.sections, page.plots, facts
 
 
-def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: SampledLoop,
+def _summary(K, rig, model, model_meta, gains, validation, loop: SampledLoop,
              checked: Checked) -> tuple[list[str], dict]:
     """The summary's sentences (HTML) and the facts behind them (the ``--json`` ``summary``)."""
     facts: dict
@@ -195,7 +196,7 @@ def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: Sample
                      "it was not fitted to (give --validate LOG.csv).")
         facts["validation_fit"] = None
 
-    method = str(gains_artefact.meta.get("method", gains_artefact.arrays.get("method", "?")))
+    method = "?" if gains.method is None else gains.method
     margins, step = loop.margins, loop.step
     margins_sentence = (
         f"gain margin ×{margins['gain_lower']:.3g} … ×{_g(margins['gain_upper'])}, phase margin "
@@ -255,7 +256,7 @@ def _summary(K, rig, model, model_meta, gains_artefact, validation, loop: Sample
     return items, facts
 
 
-def _identification(page: _Page, rig, model, model_meta, gains_artefact, equations) -> None:
+def _identification(page: _Page, rig, model, model_meta, gains: GainsArtefact, equations) -> None:
     """rho as the model artefact holds it, the fit its lineage recorded, and the fit re-computed on the logs."""
     page.section("identification", "Identification")
     rho, nominal = model.rho, rig.plant.rho()
@@ -275,7 +276,7 @@ def _identification(page: _Page, rig, model, model_meta, gains_artefact, equatio
     if said:
         page.add("<div class='warnings'><b>identify's warnings</b> (from the model's meta)"
                  + "".join(f"<p class='warn'>warning: {_e(w)}</p>" for w in said) + "</div>")
-    fit = gains_lineage_fit(gains_artefact.meta) or gains_lineage_fit(model_meta)
+    fit = fit_text(gains.lineage_fit()) or fit_text(lineage_fit(model_meta))
     if fit:
         page.add("<p class='muted'>least-squares fit: " + _e(fit) + "</p>")
     if not equations:
@@ -487,18 +488,9 @@ def _chain(meta: dict, name: str, sha256: str, schema: str, depth: int = 0) -> s
     return "".join(parts)
 
 
-def gains_lineage_fit(meta: dict) -> str:
-    """The R² figures an identification recorded, found anywhere up the gains' lineage."""
-    stack = [meta]
-    while stack:
-        current = stack.pop()
-        fit = current.get("fit")
-        if isinstance(fit, dict):
-            r2 = {k: v for k, v in fit.items() if "r2" in k.lower() and isinstance(v, (int, float))}
-            if r2:
-                return ", ".join(f"{R2_NAMES.get(k, k)} {v:.6f}" for k, v in r2.items())
-        stack.extend(entry for entry in current.get("lineage", []) if isinstance(entry, dict))
-    return ""
+def fit_text(r2: dict[str, float]) -> str:
+    """The R² figures an identification recorded (:func:`rip_cli.artefacts.lineage.lineage_fit`), named."""
+    return ", ".join(f"{R2_NAMES.get(k, k)} {v:.6f}" for k, v in r2.items())
 
 
 def _fitted_logs(model_meta: dict) -> list[dict]:

@@ -392,7 +392,7 @@ def swingup_for_run(job, *, arm_limit=None, energy_gain=None, catch_angle=None, 
     ``rho`` is the linear artefact's (``rip linearize`` stores it), or that of ``model``
     (a ``rip.rho/1`` artefact, recorded in the provenance) when given.
     """
-    rho = job.linear.arrays.get("rho")
+    rho = job.linear.rho
     if model is not None:
         identified = load_rho_artefact(model)
         rho = identified.rho
@@ -402,8 +402,6 @@ def swingup_for_run(job, *, arm_limit=None, energy_gain=None, catch_angle=None, 
             f"{job.linear.path} carries no rho (the nonlinear model the swing-up needs): give the identified "
             "model with --model rho.npz"
         )
-    else:
-        rho = job.linear.array("rho", (7,))
     return swingup_for(job.design.K, rho, job.rig, arm_limit=arm_limit, energy_gain=energy_gain,
                        catch_angle=catch_angle, progress=progress)
 

@@ -16,13 +16,14 @@ from typing import cast
 
 import numpy as np
 
+from rip_cli.artefacts.gains import GainsArtefact
 from rip_cli.core.errors import InputError
 from rip_cli.core.transaction import atomic_write
 from rip_cli.core.validation import check_gains
 from rip_cli.loop.closed_loop import ClosedLoop
 from rip_cli.loop.registry import load_controller_source
 from rip_cli.loop.swingup_law import BALANCE, MODE_NAMES, SwingUpController, SwingUpParams, load_swingup
-from rip_cli.plant.rig import load_rig
+from rip_cli.plant.rig import Rig, load_rig
 from rip_cli.swingup.checks import (
     BALANCE_TIME,
     HANGING,
@@ -490,27 +491,27 @@ def swingup_figure(result: SwingUpVerification):
 
 
 
-def verify_hanging_files(gains, rig_file, model=None, **options) -> SwingUpVerification:
-    """Load the gains (with their swing-up, :func:`rip_cli.loop.registry.load_controller_source`), the
-    rig and the model; :func:`verify_swingup`.
+def verify_hanging_files(gains, rig, model=None, **options) -> SwingUpVerification:
+    """Load the gains (with their swing-up, :func:`rip_cli.loop.registry.load_controller_source`;
+    a path, or the file as read), the rig (unless given loaded) and the model; :func:`verify_swingup`.
 
     Raises
     ------
     InputError
         Gains without a swing-up (``design --swing-up`` makes one), or bad files.
     """
-    rig = load_rig(rig_file)
+    rig = rig if isinstance(rig, Rig) else load_rig(rig)
     source = load_controller_source(gains)
     if source.kind != "swing-up":
         raise InputError(
-            f"gains {gains} have no swing-up (no 'swingup_params'): design them with "
+            f"gains {source.source} have no swing-up (no 'swingup_params'): design them with "
             "rip design linear.npz --swing-up --rig RIG.yaml"
         )
     swing = cast(SwingUpController, source.controller)  # a swing-up kind
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
     result = verify_swingup(source.K, swing.params, swing.rho, rig, identified, gains_dt=source.gains_dt,
                             gains_delay=source.gains_delay, **options)
-    mismatch = lineage_warning(source.artefact, rig_file, identified)
+    mismatch = lineage_warning(cast(GainsArtefact, source.artefact), rig, identified)  # a swing-up's gains
     if mismatch:
         result.warnings.append(mismatch)
     return result

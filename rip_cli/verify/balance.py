@@ -36,14 +36,13 @@ from typing import Callable, cast
 
 import numpy as np
 
-from rip_cli.artefacts.store import provenance_mismatch
+from rip_cli.artefacts.gains import GainsArtefact
 from rip_cli.core import options
 from rip_cli.core.defaults import MONTE_CARLO, NOISE_STD, REGION_MAX_RAD, SEED, VELOCITY_CUTOFF_HZ, VERIFY_DURATION_S
 from rip_cli.core.errors import InputError
-from rip_cli.core.inputs import read_input_bytes, sha256_bytes
 from rip_cli.core.validation import check_gains
-from rip_cli.loop.closed_loop import Controller, gains_timing
-from rip_cli.loop.registry import LoopController, gains_controller, load_controller_source
+from rip_cli.loop.closed_loop import Controller
+from rip_cli.loop.registry import LoopController, from_gains, load_controller_source
 from rip_cli.plant.rig import Rig, load_rig
 from rip_cli.verify.batches import DEFAULT_TILTS, Batches, Limits, RunMetrics, Traces
 from rip_cli.verify.engine import (
@@ -118,23 +117,23 @@ class Verification(Verdict):
         }
 
 
-def lineage_warning(gains_artefact, rig_file, model: IdentifiedModel | None = None) -> str | None:
+def lineage_warning(gains: GainsArtefact, rig: Rig, model: IdentifiedModel | None = None) -> str | None:
     """The warning ``verify`` gives when the gains were designed from another model than
     the one checked (another rig's gains, another identification), or ``None``.
 
     Parameters
     ----------
-    gains_artefact : Artefact
-        The loaded ``rip.gains/1``.
-    rig_file : path
-        The rig file checked against (when ``model`` is None).
+    gains : GainsArtefact
+        The loaded ``rip.gains/1`` (its lineage names the model it was designed from).
+    rig : Rig
+        The rig checked against (when ``model`` is None), as loaded: its file's sha256.
     model : IdentifiedModel, optional
         The identified model checked against instead.
     """
     if model is not None:
-        return provenance_mismatch(gains_artefact, model.sha256, model.source)
-    digest = sha256_bytes(read_input_bytes(rig_file, "rig file"))
-    return provenance_mismatch(gains_artefact, digest, str(rig_file))
+        return gains.mismatch(model.sha256, model.source)
+    # A rig made in memory has no file to compare.
+    return gains.mismatch(rig.sha256, rig.source) if rig.sha256 else None
 
 
 def check_states(x0, limits: Limits) -> np.ndarray:
@@ -328,18 +327,21 @@ def verify(
     )
 
 
-def verify_files(gains, rig_file, model=None, inner_loop: bool = False, **settings) -> Verification:
-    """Load the controller, the rig and the model, and verify as ``rip verify`` does: its one core call.
+def verify_files(gains, rig, model=None, inner_loop: bool = False, **settings) -> Verification:
+    """Load the controller and the model, and verify as ``rip verify`` does: its one core call.
 
     Parameters
     ----------
-    gains : path
+    gains : ControllerInput or path
         A ``rip.gains/1`` artefact (the sample time and delay it was designed for are
         checked against the rig, :meth:`ClosedLoop.from_rig`), or a controller file
         (the lab's own, docs/contract.md "Controller file"): whichever it holds
-        (:func:`rip_cli.loop.registry.load_controller_source`).
-    rig_file : path
-        The rig: sensors and actuator, and the nominal plant unless ``model`` is given.
+        (:func:`rip_cli.loop.registry.load_controller_source`); read once, here or by the
+        caller that needed its kind first (:func:`rip_cli.loop.registry.read_controller_input`).
+    rig : Rig or path
+        The rig (loaded here from a path; a caller that loaded it already passes it, so
+        the file is read once): sensors and actuator, and the nominal plant unless
+        ``model`` is given.
     model : path, optional
         ``rip.rho/1`` artefact to check against instead of the rig's plant.
     inner_loop : bool
@@ -355,20 +357,17 @@ def verify_files(gains, rig_file, model=None, inner_loop: bool = False, **settin
     Verification
         Its warnings include gains designed from another model than the one checked.
     """
-    rig = load_rig(rig_file)
+    rig = rig if isinstance(rig, Rig) else load_rig(rig)
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
     source = load_controller_source(gains, feedback=inner_feedback(identified) if inner_loop else None)
     return verify_source(source, rig, identified, **settings)
 
 
-def verify_gains(gains, rig: Rig, model: IdentifiedModel | None = None, inner_loop: bool = False,
+def verify_gains(gains: GainsArtefact, rig: Rig, model: IdentifiedModel | None = None, inner_loop: bool = False,
                  **settings) -> Verification:
-    """Verify loaded gains (as :func:`rip_cli.artefacts.store.load_gains` returns them) on ``rig``;
+    """Verify loaded gains on ``rig`` (their balance gains: a swing-up is not run);
     ``inner_loop`` as in :func:`verify_files`."""
-    K, _, artefact = gains
-    gains_dt, gains_delay = gains_timing(artefact)
-    source = gains_controller(K, gains_dt, gains_delay, feedback=inner_feedback(model) if inner_loop else None,
-                              source=str(artefact.path), artefact=artefact)
+    source = from_gains(gains, feedback=inner_feedback(model) if inner_loop else None)
     return verify_source(source, rig, model, **settings)
 
 
@@ -402,5 +401,5 @@ def verify_source(source: LoopController, rig: Rig, model: IdentifiedModel | Non
     if source.law is not None:
         result.controller = source.law.to_dict()
     if source.artefact is not None:
-        result.add_mismatch(lineage_warning(source.artefact, rig.source, model))
+        result.add_mismatch(lineage_warning(source.artefact, rig, model))
     return result

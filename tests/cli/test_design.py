@@ -9,7 +9,8 @@ import subprocess
 import numpy as np
 import pytest
 
-from rip_cli.artefacts.store import load_gains, save_artefact
+from rip_cli.artefacts.gains import load_gains
+from rip_cli.artefacts.store import save_artefact
 from rip_cli.control import design as D
 from tests.conftest import QUBE, SRV02
 from tests.control.test_design import Q, R, plants  # noqa: F401  (helpers and fixtures shared with the core tests)
@@ -37,7 +38,8 @@ def test_cli_lqr_writes_gains_and_checks_the_sampled_loop(rip, tmp_path, linear,
     assert d["sampled"]["delay"] == 1 and len(d["sampled"]["poles"]) == 5 and d["sampled"]["stable"]
     assert {"gain_lower", "gain_upper", "phase_deg", "disk", "disk_phase_deg"} <= set(d["margins"])
     assert d["margins"]["gain_upper"] is None  # unbounded, as JSON null
-    K, dt, artefact = load_gains(gains)
+    loaded = load_gains(gains)
+    K, dt, artefact = loaded.K, loaded.dt, loaded.artefact
     np.testing.assert_array_equal(K[0], d["K"])
     assert dt == 0.0 and artefact.meta["inputs"][0]["schema"] == "rip.linear/1"
     assert artefact.meta["lineage"][0]["inputs"][0]["path"].endswith("srv02_rotpen.yaml")
@@ -60,7 +62,8 @@ def test_cli_discrete_includes_the_delay_states(rip, tmp_path, linear):
     d = res.json()
     assert d["method"] == "dlqr" and d["dt"] == 0.002 and d["delay"] == 1
     assert len(d["closed_loop_poles"]) == 5 and max(math.hypot(*p) for p in d["closed_loop_poles"]) < 1
-    K, dt, _ = load_gains(gains)
+    loaded = load_gains(gains)
+    K, dt = loaded.K, loaded.dt
     assert K.shape == (1, 4) and dt == 0.002
     res = rip("design", linear(), "-o", gains, "--discrete", "--poles", "-3+2j,-3-2j,-12,-12", "--json")
     assert res.exit_code == 0, res.stderr
@@ -138,7 +141,8 @@ def test_exported_header_compiles_and_carries_the_gains(rip, tmp_path, linear):
     gains, header = tmp_path / "gains.npz", tmp_path / "gains.h"
     res = rip("design", linear(), "-o", gains, "--discrete", "--export-c", header, "--rig", SRV02, "--json")
     assert res.exit_code == 0, res.stderr
-    K, dt, artefact = load_gains(gains)
+    loaded = load_gains(gains)
+    K, dt, artefact = loaded.K, loaded.dt, loaded.artefact
     main = tmp_path / "main.c"
     main.write_text(
         '#include <stdio.h>\n#include "gains.h"\n'
@@ -171,7 +175,8 @@ def test_cli_show_dumps_any_artefact(rip, tmp_path, linear):
     res = rip("show", gains, "--json")
     assert res.exit_code == 0, res.stderr
     d = res.json()
-    K, dt, artefact = load_gains(gains)
+    loaded = load_gains(gains)
+    K, dt, artefact = loaded.K, loaded.dt, loaded.artefact
     assert d["schema"] == "rip.gains/1" and d["sha256"] == artefact.sha256
     assert d["arrays"]["K"] == K.tolist() and d["arrays"]["dt"] == dt and d["shapes"]["K"] == [1, 4]
     assert d["meta"]["inputs"][0]["schema"] == "rip.linear/1"

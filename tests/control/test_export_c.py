@@ -121,7 +121,7 @@ def c_closed_loop(c, rho, x0, n, rig, conv):
                          ids=["qube-plain", "srv02-flipped-delayed"])
 @pytest.mark.slow
 def test_compiled_controller_matches_the_python_loop(tmp_path, rig_path, cpr, conv, delay, v_max):
-    from rip_cli.artefacts.store import load_gains
+    from rip_cli.artefacts.gains import load_gains
     from rip_cli.loop.closed_loop import ClosedLoop, StateFeedback
     from rip_cli.plant.rig import load_rig
 
@@ -134,7 +134,7 @@ def test_compiled_controller_matches_the_python_loop(tmp_path, rig_path, cpr, co
     assert f"#define RIP_V_SIGN {float(conv['v_sign'])!r}" in text
     c = compile_controller(header, tmp_path)
     rig = load_rig(rig_file)
-    K, _, _ = load_gains(gains)
+    K = load_gains(gains).K
     rho = rig.plant.rho()
     n = 1500
     # From a tilt that saturates the amplifier at first, so the clamp is exercised.

@@ -23,7 +23,6 @@ from rip_cli.loop.feedback import (
     InnerLoop,
     close_inner_loop,
     controller_estimate,
-    parse_feedback_gains,
 )
 from tests.reallogs import at_rate, experiments, hanging_lqr, log_bytes
 
@@ -266,13 +265,6 @@ def test_controllers_follow_the_loop_protocol():
     inner = InnerLoop([[1.0, 1.0, 0.0, 0.0]], fb)
     u, _ = inner.command(0, x_hat, inner.initial_mode(x_hat))
     np.testing.assert_allclose(u, -x_hat[:, :2].sum(axis=1) - fb.error(x_hat) @ fb.K - 0.1)
-
-
-def test_feedback_gains_parse_strictly():
-    np.testing.assert_allclose(parse_feedback_gains("1, -2, 0.5, 3e-1"), [1, -2, 0.5, 0.3])
-    for bad in ("1,2,3", "1,2,3,x", "1,2,3,nan", "__import__('os')"):
-        with pytest.raises(InputError, match="--feedback"):
-            parse_feedback_gains(bad)
 
 
 def test_known_feedback_through_an_input_delay(srv02_rig):

@@ -13,7 +13,6 @@ from rip_cli.loop.closed_loop import (
     ClosedLoop,
     Controller,
     StateFeedback,
-    gains_timing,
     timing_mismatches,
     velocity_filter_coefficient,
 )
@@ -151,16 +150,6 @@ def test_from_rig_names_what_is_missing_or_wrong(qube_rig):
     assert loop.substeps == 2 and loop.settings()["v_max"] == 10.0
     with pytest.raises(dataclasses.FrozenInstanceError):
         loop.substeps = 3
-
-
-def test_gains_timing_reads_the_artefact(tmp_path):
-    from rip_cli.artefacts.store import load_artefact, save_artefact
-
-    path = tmp_path / "g.npz"
-    save_artefact(path, "rip.gains/1", {"K": K_QUBE, "dt": np.array(0.002), "delay": np.array(1)}, {})
-    assert gains_timing(load_artefact(path, "rip.gains/1")) == (0.002, 1)
-    save_artefact(path, "rip.gains/1", {"K": K_QUBE, "dt": np.array(0.0)}, {})
-    assert gains_timing(load_artefact(path, "rip.gains/1")) == (0.0, None)
 
 
 # --------------------------------------------------------------------------------------

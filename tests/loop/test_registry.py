@@ -72,8 +72,36 @@ def test_a_file_of_neither_kind_is_named(tmp_path):
         load_controller_source(bad)
 
 
-def test_a_files_kind_is_known_without_loading_it(tmp_path):
-    from rip_cli.loop.registry import file_kind
+#: The modules that read the files a controller is built from.
+READERS = ("rip_cli.artefacts.store", "rip_cli.plant.rig", "rip_cli.loop.controller_file", "rip_cli.loop.registry")
 
-    assert file_kind(CONTROLLER_FILE) == "controller file"
-    assert file_kind(_gains(tmp_path)) == "gains"
+
+def _refuse(path, what="input"):
+    raise AssertionError(f"{what} {path} read again")
+
+
+def test_a_files_kind_is_known_from_one_read(tmp_path, monkeypatch):
+    """The kind comes from the bytes read once; building the controller reads nothing again."""
+    from rip_cli.loop import registry
+
+    reads = []
+    real = registry.read_input_bytes
+    monkeypatch.setattr(registry, "read_input_bytes", lambda path, what="input": reads.append(str(path)) or real(path, what))
+    for path, kind in ((CONTROLLER_FILE, "controller file"), (_gains(tmp_path), "gains")):
+        reads.clear()
+        file = registry.read_controller_input(path)
+        assert file.kind == kind and reads == [str(path)]
+        with monkeypatch.context() as m:
+            for module in READERS:
+                m.setattr(f"{module}.read_input_bytes", _refuse)
+            assert registry.load_controller_source(file).kind == kind
+
+
+def test_an_unreadable_file_is_refused_by_the_gains_loader(tmp_path):
+    """Its kind is not refused (the command's other checks come first): loading it names the file."""
+    from rip_cli.loop.registry import read_controller_input
+
+    file = read_controller_input(tmp_path / "missing.npz")
+    assert file.kind == "gains" and file.data is None
+    with pytest.raises(InputError, match=r"artefact .*missing\.npz: no such file"):
+        load_controller_source(file)

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from rip_cli.artefacts.linear import load_linear
 from rip_cli.artefacts.store import save_artefact
 from rip_cli.core.errors import InputError
 from rip_cli.plant import linearize as lin
@@ -160,11 +161,12 @@ def test_linear_model_dict_and_artefact_round_trip(tmp_path, srv02_rig):
     json.dumps(d, allow_nan=False)
     path = tmp_path / "lin.npz"
     save_artefact(path, "rip.linear/1", model.arrays(), {})
-    again, artefact = lin.load_linear(path)
+    artefact = load_linear(path)
+    again = lin.LinearModel.from_artefact(artefact)
     np.testing.assert_array_equal(again.A, model.A)
     np.testing.assert_array_equal(again.Ad, model.Ad)
     assert again.dt == 0.002 and again.delay == 1
-    np.testing.assert_array_equal(again.augmented[0], artefact["Ad_aug"])
+    np.testing.assert_array_equal(again.augmented[0], artefact.artefact["Ad_aug"])
 
 
 # --------------------------------------------------------------------------------------

@@ -79,12 +79,12 @@ def test_summary_answers_the_labs_questions(lab):
     assert "Clopper-Pearson" in page and f"{mc['passed']} of 12 plants pass" in page
     assert s["verify"]["source"].startswith(f"from {lab / 'verify.json'}")
     # margins of the sampled loop, as design computes them
-    from rip_cli.artefacts.store import load_gains
+    from rip_cli.artefacts.gains import load_gains
     from rip_cli.control.stability import analyse
     from rip_cli.plant.linearize import discretize, state_matrices
     from rip_cli.verify.plants import IdentifiedModel
 
-    K, _, _ = load_gains(lab / "gains.npz")
+    K = load_gains(lab / "gains.npz").K
     A, B = state_matrices(IdentifiedModel.from_artefact(lab / "rho.npz").rho)
     Ad, Bd = discretize(A, B, 0.002)
     expected = analyse(Ad, Bd, K, 0.002).margins.to_dict()

@@ -386,12 +386,11 @@ def swing_gains(tmp_path_factory):
 
 
 def test_design_swing_up_writes_the_parameters(swing_gains):
-    from rip_cli.artefacts.store import load_artefact
+    from rip_cli.artefacts.gains import load_gains
 
     d, summary = swing_gains
     assert set(summary["swingup"]["params"]) >= {"energy_gain", "catch_angle", "arm_limit", "max_accel"}
-    artefact = load_artefact(d / "gains.npz", "rip.gains/1")
-    params, rho = load_swingup(artefact)
+    params, rho = load_swingup(load_gains(d / "gains.npz"))
     assert params.to_dict() == pytest.approx(summary["swingup"]["params"])
     assert rho == pytest.approx(summary["swingup"]["rho"])
 

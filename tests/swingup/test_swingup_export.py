@@ -23,7 +23,7 @@ pytestmark = [pytest.mark.skipif(shutil.which("cc") is None, reason="no system C
 
 @pytest.mark.parametrize("rig_path", [QUBE, SRV02], ids=["qube", "srv02-delayed"])
 def test_compiled_swing_up_matches_the_python_loop(tmp_path, rig_path):
-    from rip_cli.artefacts.store import load_artefact
+    from rip_cli.artefacts.gains import load_gains
     from rip_cli.loop.closed_loop import ClosedLoop
     from rip_cli.loop.swingup_law import BALANCE, SWING, SwingUpController, load_swingup
     from rip_cli.plant.rig import load_rig
@@ -37,9 +37,9 @@ def test_compiled_swing_up_matches_the_python_loop(tmp_path, rig_path):
     assert "#define RIP_MODE_SWING 0" in text and "#define RIP_MODE_BALANCE 1" in text
     c = compile_controller(tmp_path / "gains.h", tmp_path)
     rig = load_rig(rig_path)
-    artefact = load_artefact(tmp_path / "gains.npz", "rip.gains/1")
-    K = artefact.array("K", (1, 4))
-    params, design_rho = load_swingup(artefact)
+    gains = load_gains(tmp_path / "gains.npz")
+    K = gains.K
+    params, design_rho = load_swingup(gains)
     rho = rig.plant.rho()
     n = int(round(8.0 / rig.sensors.sample_time))
     loop = ClosedLoop.from_rig(rig, SwingUpController(K, params, design_rho))

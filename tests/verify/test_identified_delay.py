@@ -110,7 +110,7 @@ def test_verify_hanging_with_a_model_runs_the_identified_delay(qube_rig, files):
 
 def test_the_report_and_verify_agree_on_a_fractional_delay(qube_rig, files):
     """The report's sampled loop is verify's: same delay (1.5, not truncated to 1), same spectral radius."""
-    from rip_cli.artefacts.store import load_gains
+    from rip_cli.artefacts.gains import load_gains
     from rip_cli.report.build import build_report
 
     gains, rho = files
