@@ -1,4 +1,4 @@
-"""Each input file is read once per run (docs/contract.md, Every command): a command that
+"""Each input file is read once per run (docs/contract.md, Artefacts): a command that
 needs a file's kind, its values and its sha256 gets all three from one read."""
 
 from __future__ import annotations

@@ -153,3 +153,18 @@ def test_swing_up_gains_balance_on_their_gains_without_x0_hanging(swing_gains, s
     swung, alone = verify_files(swing_gains, QUBE, **common), verify_files(plain, QUBE, **common)
     assert swung.to_dict()["checks"] == alone.to_dict()["checks"]
     assert swung.to_dict()["nominal"] == alone.to_dict()["nominal"]
+
+
+def test_cli_from_hanging_reads_the_gains_and_the_rig_once(rip, swing_gains, monkeypatch):
+    """Each input file is read once per run (docs/contract.md, Artefacts): the gains' kind,
+    swing-up and lineage, the rig's values and sha256."""
+    from rip_cli.core import inputs
+
+    seen: list[str] = []
+    real = inputs.read_limited
+    monkeypatch.setattr(inputs, "read_limited",
+                        lambda handle, limit, where: seen.append(where) or real(handle, limit, where))
+    res = rip("verify", swing_gains, "--rig", QUBE, *HANGING_ARGS)
+    assert res.exit_code in (0, 3), res.stderr
+    assert sum(w.endswith(f" {swing_gains}") for w in seen) == 1, seen
+    assert sum(w.endswith(f" {QUBE}") for w in seen) == 1, seen
