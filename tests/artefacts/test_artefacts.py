@@ -73,6 +73,16 @@ def test_provenance_records_inputs_by_hash(tmp_path):
     assert sha256_bytes(data) in json.dumps(meta)
 
 
+def test_a_file_read_already_is_recorded_by_its_digest(tmp_path):
+    """The same entry as from its bytes: a loaded rig's sha256 records it without a second read."""
+    data = b"name: rig\n"
+    by_bytes, by_digest = Provenance(), Provenance()
+    by_bytes.add_file(tmp_path / "rig.yaml", data, role="compare")
+    by_digest.add_digest(tmp_path / "rig.yaml", sha256_bytes(data), role="compare")
+    assert by_bytes.inputs == by_digest.inputs == [{"path": str(tmp_path / "rig.yaml"), "sha256": sha256_bytes(data),
+                                                    "role": "compare"}]
+
+
 def test_atomic_write_outside_a_run_replaces_whole(tmp_path):
     path = tmp_path / "out.txt"
     path.write_text("old")

@@ -63,6 +63,15 @@ def test_plant_broadcasts_over_batches(qube_rig):
     np.testing.assert_allclose(rho[1], qube_rig.plant.rho(), rtol=1e-14)
 
 
+def test_a_loaded_rig_carries_the_sha256_of_the_bytes_it_was_read_from():
+    """Provenance and the gains' lineage compare it: the file is not read again."""
+    import hashlib
+
+    assert load_rig(QUBE).sha256 == hashlib.sha256(QUBE.read_bytes()).hexdigest()
+    assert rig_from_dict(yaml.safe_load(QUBE.read_text())).sha256 == ""  # made in memory: no file
+    assert load_rig(QUBE) == load_rig(QUBE)
+
+
 def test_g_is_optional():
     doc = copy.deepcopy(QUBE_DOC)
     del doc["plant"]["g"]
