@@ -103,7 +103,7 @@ class LoopController:
 # The kinds
 
 
-def from_gains_file(file: "ControllerInput", *, feedback: Feedback | None = None) -> LoopController:
+def from_gains_file(file: ControllerInput, *, feedback: Feedback | None = None) -> LoopController:
     """A gains artefact's controller: its swing-up when it has one, else ``u = -K x_hat``;
     with ``feedback`` (an identified inner loop) the gains act on top of it, a swing-up
     artefact's balance gains too (the swing-up itself runs on the rig alone: ``rip verify
@@ -136,7 +136,7 @@ def gains_controller(K, gains_dt: float | None = None, gains_delay: int | float 
                           source=source, artefact=artefact)
 
 
-def from_controller_file(file: "ControllerInput", *, feedback: Feedback | None = None) -> LoopController:
+def from_controller_file(file: ControllerInput, *, feedback: Feedback | None = None) -> LoopController:
     """The lab's controller file: its law in rip's loop (references and feedforward 0)."""
     if feedback is not None:
         raise InputError(f"--inner-loop with a controller file ({file.path}): the file describes the whole controller")
