@@ -96,24 +96,28 @@ class HangingRun(Checked):
     limits: SwingUpLimits = field(default_factory=SwingUpLimits)
 
 
-def verify_balance(gains, rig_file, model, run: BalanceRun, progress: Progress = None,
+def verify_balance(gains, rig, model, run: BalanceRun, progress: Progress = None,
                    executor: Any = None) -> Verification:
-    """``run`` on the controller ``gains`` and ``rig_file`` (or ``model``): :func:`rip_cli.verify.balance.verify_files`."""
+    """``run`` on the controller ``gains`` and the ``rig`` (or ``model``): :func:`rip_cli.verify.balance.verify_files`.
+
+    ``gains`` and ``rig`` are paths, or the controller input and rig already read (each file read once)."""
     loop = run.loop
     return verify_files(
-        gains, rig_file, model, velocity_cutoff=loop.velocity_cutoff, inner_loop=run.inner_loop, x0=run.x0,
+        gains, rig, model, velocity_cutoff=loop.velocity_cutoff, inner_loop=run.inner_loop, x0=run.x0,
         duration=run.duration, limits=run.limits, monte_carlo=loop.monte_carlo, spread=loop.spread, seed=loop.seed,
         region=run.region, region_max=run.region_max, substeps=loop.substeps, quantized=loop.quantized,
         noise_std=loop.noise_std, progress=progress, chunk_size=loop.chunk_size, executor=executor,
     )
 
 
-def verify_hanging(gains, rig_file, model, run: HangingRun, progress: Progress = None,
+def verify_hanging(gains, rig, model, run: HangingRun, progress: Progress = None,
                    executor: Any = None) -> SwingUpVerification:
-    """``run`` from hanging: :func:`rip_cli.swingup.verify.verify_hanging_files`."""
+    """``run`` from hanging: :func:`rip_cli.swingup.verify.verify_hanging_files`.
+
+    ``gains``, ``rig``: as in :func:`verify_balance`."""
     loop = run.loop
     return verify_hanging_files(
-        gains, rig_file, model, duration=run.duration, velocity_cutoff=loop.velocity_cutoff, limits=run.limits,
+        gains, rig, model, duration=run.duration, velocity_cutoff=loop.velocity_cutoff, limits=run.limits,
         monte_carlo=loop.monte_carlo, spread=loop.spread, seed=loop.seed, substeps=loop.substeps,
         quantized=loop.quantized, noise_std=loop.noise_std, progress=progress, chunk_size=loop.chunk_size,
         executor=executor,

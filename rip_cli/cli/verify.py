@@ -165,7 +165,7 @@ def verify(flags: VerifyFlags) -> None:
     The lab's own controller on an identified model:  rip verify configs/controllers/qube_decar_pd.yaml --rig configs/qube_servo2.yaml --model rho.npz --monte-carlo 200
     """
     from rip_cli.chain.verify import verify_balance
-    from rip_cli.loop.registry import file_kind
+    from rip_cli.loop.registry import read_controller_input
     from rip_cli.plant.rig import load_rig
     from rip_cli.verify.engine import guard_memory, refuse_options, unused_options
     from rip_cli.verify.montecarlo import check_chunk_size, check_plants
@@ -178,27 +178,29 @@ def verify(flags: VerifyFlags) -> None:
     claim_outputs(("--report", f.report), ("--plot", f.plot), inputs=(f.gains, f.rig_file, f.model))
     check_plants(f.monte_carlo, f"--monte-carlo {f.monte_carlo}")  # before any plant is drawn
     parts = f.x0_parts()
-    kind = file_kind(f.gains)
+    source = read_controller_input(f.gains)  # the controller's file, read once: its kind picks the mode
+    kind = source.kind
     hanging = any(part.lower() == "hanging" for part in parts)
     # Every option acts in the mode, or is refused here (docs/contract.md, rip verify).
     given_options = set(f.given) | ({"x0_hanging"} if hanging else set())
     refuse_options(kind if kind == "controller file" else "hanging" if hanging else "balance", given_options,
                    str(f.gains))
     if hanging:
-        return _verify_hanging(f, out, parts, given_options)
+        return _verify_hanging(f, source, out, parts, given_options)
     states = [parse_state(part) for part in parts] if parts else None
     limits = f.limits()
     check_chunk_size(f.chunk_size)  # before a cluster starts
-    guard_memory(load_rig(f.rig_file), f.duration, f.monte_carlo, len(states) if states else 4, f.chunk_size)
+    rig = load_rig(f.rig_file)  # read once: the memory guard and the run
+    guard_memory(rig, f.duration, f.monte_carlo, len(states) if states else 4, f.chunk_size)
     for message in unused_options(given_options, f.monte_carlo, f.region or f.min_region is not None):
         out.warn(message)
     balance = f.balance_run(states, limits)
     with monte_carlo_executor(f.dask if f.monte_carlo else None, out, f.monte_carlo, f.chunk_size) as executor:
-        result = verify_balance(f.gains, f.rig_file, f.model, balance, out.progress("verifying"), executor)
+        result = verify_balance(source, rig, f.model, balance, out.progress("verifying"), executor)
     _conclude(f, out, result, render.verify_tables, plot_nominal)
 
 
-def _verify_hanging(f: VerifyFlags, out: Output, parts: list[str], given_options: set[str]) -> None:
+def _verify_hanging(f: VerifyFlags, source, out: Output, parts: list[str], given_options: set[str]) -> None:
     """``rip verify --x0 hanging``: the swing-up and catch from the hanging rest.
 
     Every option of verify acts here or is refused (docs/contract.md, rip verify).
@@ -213,13 +215,14 @@ def _verify_hanging(f: VerifyFlags, out: Output, parts: list[str], given_options
         raise InputError("--x0 hanging swings up from the hanging rest; it cannot be mixed with other states")
     check_chunk_size(f.chunk_size)  # before a cluster starts
     duration = f.duration if "duration" in f.given else f.catch_time + D.SWINGUP_BALANCE_S
-    guard_memory(load_rig(f.rig_file), duration, f.monte_carlo, 1, f.chunk_size)
+    rig = load_rig(f.rig_file)  # read once: the memory guard and the run
+    guard_memory(rig, duration, f.monte_carlo, 1, f.chunk_size)
     limits = f.swingup_limits()
     for message in unused_options(given_options, f.monte_carlo, False):
         out.warn(message)
     hanging = f.hanging_run(limits)
     with monte_carlo_executor(f.dask if f.monte_carlo else None, out, f.monte_carlo, f.chunk_size) as executor:
-        result = verify_hanging(f.gains, f.rig_file, f.model, hanging, out.progress("swinging up"), executor)
+        result = verify_hanging(source, rig, f.model, hanging, out.progress("swinging up"), executor)
     _conclude(f, out, result, render.swingup_verify_tables, plot_swingup)
 
 
