@@ -56,10 +56,11 @@ from rip_cli.verify.engine import (
     success_check,
     table_checks,
 )
-from rip_cli.verify.montecarlo import DEFAULT_CHUNK, MonteCarlo, MonteCarloSpec
+from rip_cli.verify.montecarlo import DEFAULT_CHUNK
 from rip_cli.verify.montecarlo import run as run_monte_carlo
 from rip_cli.verify.plants import IdentifiedModel
 from rip_cli.verify.region import REGION_FINE, Region, coarse_tilts, region_states, search_region
+from rip_cli.verify.robustness import MonteCarlo, balance_spec
 
 
 @dataclass
@@ -281,8 +282,7 @@ def verify(
     draws = setup.plants.draws
     mc_spec = None
     if draws is not None:
-        mc_spec = MonteCarloSpec(batches=loop, x0=x0, draws=draws, n_plants=setup.monte_carlo, seed=seed,
-                                 keep=keep_plants)
+        mc_spec = balance_spec(loop, x0, draws, setup.monte_carlo, seed, keep=keep_plants)
         mc_spec.check_draws()
 
     # One batch: the nominal plant from every x0 (kept whole) and the region's coarse grid

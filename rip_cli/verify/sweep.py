@@ -40,9 +40,10 @@ from rip_cli.plant.linearize import linearize
 from rip_cli.verify.balance import check_states, default_states
 from rip_cli.verify.batches import TRAJECTORY_CHECKS, Batches, Limits
 from rip_cli.verify.engine import set_up
-from rip_cli.verify.montecarlo import DEFAULT_CHUNK, MonteCarloSpec, check_chunk_size, check_plants
+from rip_cli.verify.montecarlo import DEFAULT_CHUNK, check_chunk_size, check_plants
 from rip_cli.verify.montecarlo import run as run_monte_carlo
 from rip_cli.verify.plot import plot_format
+from rip_cli.verify.robustness import balance_spec
 
 WEIGHT_NAMES = ("q1", "q2", "q3", "q4", "r")
 GAIN_NAMES = ("k1", "k2", "k3", "k4")
@@ -289,8 +290,7 @@ def sweep(
             row["nominal_passed"] = bool(passed[j].all())
             row["settling_time"] = float(settling[j].max())
 
-        specs = [MonteCarloSpec(batches=batches(K), x0=x0, draws=draws, n_plants=setup.monte_carlo, seed=seed)
-                 for K in gains]
+        specs = [balance_spec(batches(K), x0, draws, setup.monte_carlo, seed) for K in gains]
         specs[0].check_draws()
         results = run_monte_carlo(specs, chunk_size, executor, progress)
         for row, mc in zip(designed, results):

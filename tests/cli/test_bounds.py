@@ -143,7 +143,7 @@ def test_chunks_are_made_lazily():
     code = (
         "import itertools\n"
         "from rip_cli.verify.montecarlo import MonteCarloSpec\n"
-        "spec = MonteCarloSpec(batches=None, x0=None, draws=None, n_plants=10**18, seed=0)\n"
+        "spec = MonteCarloSpec(use=None, draws=None, n_plants=10**18, seed=0)\n"
         "print(spec.n_chunks(2000), list(itertools.islice(spec.chunks(2000), 2)))\n"
     )
 
@@ -162,7 +162,7 @@ def test_the_core_refuses_too_many_plants_too(monkeypatch):
     from rip_cli.verify.montecarlo import MonteCarloSpec, run
 
     monkeypatch.setenv("RIP_MAX_PLANTS", "1000")
-    spec = MonteCarloSpec(batches=None, x0=None, draws=None, n_plants=1001, seed=0)
+    spec = MonteCarloSpec(use=None, draws=None, n_plants=1001, seed=0)
     with pytest.raises(InputError, match="1001 plants.*RIP_MAX_PLANTS"):
         run([spec], 250)
 

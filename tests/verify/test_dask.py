@@ -22,7 +22,8 @@ from rip_cli.core.errors import InputError
 from rip_cli.plant.linearize import linearize
 from rip_cli.verify.balance import verify
 from rip_cli.verify.batches import Limits
-from rip_cli.verify.montecarlo import BLOCK, IncompleteMonteCarlo, MonteCarloSpec, Reduction, run_chunk
+from rip_cli.verify.montecarlo import BLOCK, IncompleteMonteCarlo, Reduction, run_chunk
+from rip_cli.verify.robustness import balance_spec
 from tests.conftest import QUBE
 
 #: Long (swing-ups, Monte Carlo, clusters, real-log refinements): left out of the fast subset.
@@ -100,7 +101,7 @@ def test_reference_is_a_mixed_sample(reference):
 
 def test_sensitivity_is_the_correlation_with_the_stress_score(reference):
     """The streamed sums give numpy's correlation of each deviation with the capped mean ratio."""
-    from rip_cli.verify.montecarlo import STRESS_CAP
+    from rip_cli.verify.robustness import STRESS_CAP
 
     mc = reference.monte_carlo
     stress = np.minimum(mc.ratios().reshape(mc.n_plants, -1), STRESS_CAP).mean(axis=1)
@@ -135,8 +136,7 @@ def test_noise_per_block_does_not_depend_on_chunking(qube_rig, gains):
 
 def test_reduction_folds_in_block_order_whatever_the_arrival(qube_rig, gains, reference):
     spec = reference.monte_carlo
-    mc_spec = MonteCarloSpec(batches=_loop_of(qube_rig, gains), x0=np.array([[0, 0.1, 0, 0.0]]),
-                             draws=_draws(qube_rig), n_plants=600, seed=3)
+    mc_spec = balance_spec(_loop_of(qube_rig, gains), np.array([[0, 0.1, 0, 0.0]]), _draws(qube_rig), 600, 3)
     chunks = [run_chunk(mc_spec, start, stop) for start, stop in mc_spec.chunks(BLOCK)]
     forward, backward = Reduction(mc_spec, BLOCK), Reduction(mc_spec, BLOCK)
     for c in chunks:
@@ -244,8 +244,7 @@ def test_ctrl_c_cancels_the_futures(client, qube_rig, gains):
 
     from rip_cli.verify.montecarlo import run
 
-    spec = MonteCarloSpec(batches=_loop_of(qube_rig, gains), x0=np.array([[0, 0.1, 0, 0.0]]), draws=_draws(qube_rig),
-                          n_plants=2000, seed=3)
+    spec = balance_spec(_loop_of(qube_rig, gains), np.array([[0, 0.1, 0, 0.0]]), _draws(qube_rig), 2000, 3)
     with pytest.raises(KeyboardInterrupt):
         run([spec], BLOCK, executor, progress=interrupt)
     deadline = time.monotonic() + 30
