@@ -110,12 +110,13 @@ def verify(
 
     The lab's own controller on an identified model:  rip verify configs/controllers/qube_decar_pd.yaml --rig configs/qube_servo2.yaml --model rho.npz --monte-carlo 200
     """
+    from rip_cli.cli.verify_flags import refuse_options, unused_options
     from rip_cli.core.transaction import atomic_write
     from rip_cli.loop.registry import file_kind
     from rip_cli.plant.rig import load_rig
     from rip_cli.verify.balance import verify_files
     from rip_cli.verify.batches import Limits
-    from rip_cli.verify.engine import guard_memory, refuse_options, unused_options
+    from rip_cli.verify.engine import guard_memory
     from rip_cli.verify.plot import plot_format, plot_nominal
 
     out = Output(json_out, quiet, data_on_stdout=(report == "-"), option="--report")
@@ -304,11 +305,12 @@ def _verify_hanging(ctx, out, parts, options: dict) -> None:
 
     Every option of verify acts here or is refused (docs/contract.md, rip verify).
     """
+    from rip_cli.cli.verify_flags import unused_options
     from rip_cli.core.transaction import atomic_write
     from rip_cli.plant.rig import load_rig
     from rip_cli.swingup.checks import BALANCE_TIME, SwingUpLimits
     from rip_cli.swingup.verify import plot_swingup, verify_hanging_files
-    from rip_cli.verify.engine import guard_memory, unused_options
+    from rip_cli.verify.engine import guard_memory
     from rip_cli.verify.montecarlo import check_chunk_size
 
     o = options

@@ -19,8 +19,8 @@ Its uses supply their controller(s), initial states, run length and checks
   the hanging rest, the swing-up checks;
 * sweep (:func:`rip_cli.verify.sweep.sweep`): one loop per design, the same plants for each.
 
-:func:`set_up` makes the parts every use starts from (:class:`Setup`); the options of
-``rip verify`` that a use does not act on are refused in one place (:func:`refuse_options`).
+:func:`set_up` makes the parts every use starts from (:class:`Setup`). Which options of
+``rip verify`` a use acts on is the command line's to judge (:mod:`rip_cli.cli.verify_flags`).
 """
 
 from __future__ import annotations
@@ -33,9 +33,9 @@ import numpy as np
 
 from rip_cli.artefacts.rho import run_delay
 from rip_cli.control.sampled_loop import loop_poles
+from rip_cli.core import defaults as D
 from rip_cli.core import options
 from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ
-from rip_cli.core.errors import InputError
 from rip_cli.core.inputs import VERIFY_BYTES_PER_RECORDED_SAMPLE, VERIFY_BYTES_PER_RUN, check_memory
 from rip_cli.core.options import Option
 from rip_cli.core.validation import finite_or_none
@@ -301,13 +301,13 @@ def set_up(
     duration: float,
     monte_carlo: int,
     spread: float | None = None,
-    seed: int = 0,
+    seed: int = D.SEED,
     velocity_cutoff: float | None = None,
     gains_dt: float | None = None,
     gains_delay: int | float | None = None,
     substeps: int | None = None,
     quantized: bool = True,
-    noise_std: float = 0.0,
+    noise_std: float = D.NOISE_STD,
     input_delay: float | None = None,
     monte_carlo_option: Option = options.MONTE_CARLO,
     purpose: str = "verify",
@@ -388,70 +388,3 @@ class Progress:
     def finish(self) -> None:
         if self.callback is not None:
             self.callback(self.total, self.total)
-
-
-# --------------------------------------------------------------------------------------
-# The options of rip verify, mode by mode
-
-#: The modes of ``rip verify`` and the options given that they do not act on, with why
-#: (docs/contract.md, rip verify): refused, exit 1, one message.
-REFUSED = {
-    "controller file": (
-        (("x0_hanging", "inner_loop", "velocity_cutoff"),
-         "the file describes the whole controller (its filter in 'velocity'); these options are for gains artefacts"),
-        (("catch_time", "max_attempts"), "they check the swing-up from hanging (--x0 hanging), which a controller "
-                                         "file has not"),
-    ),
-    "balance": (
-        (("catch_time", "max_attempts"), "they check the swing-up from hanging; give --x0 hanging with gains from "
-                                         "design --swing-up"),
-    ),
-    "hanging": (
-        (("region", "region_max", "min_region"), "the region search is the balance loop's; the swing-up checks "
-                                                 "its catch region instead"),
-        (("inner_loop",), "the swing-up is designed and run on the plant alone, without an identified inner loop"),
-    ),
-}
-FLAGS = {"x0_hanging": "--x0 hanging"}
-
-
-def refuse_options(mode: str, given: set[str], where: str = "") -> None:
-    """Refuse the options of ``rip verify`` given that ``mode`` does not act on (one InputError).
-
-    Parameters
-    ----------
-    mode : "balance", "hanging" or "controller file" (a key of :data:`REFUSED`).
-    given : names of the options given (``catch_time``, ``x0_hanging``, …).
-    where : the file named in the message (the controller file).
-    """
-    for names, why in REFUSED[mode]:
-        refused = [FLAGS.get(name, "--" + name.replace("_", "-")) for name in names if name in given]
-        if not refused:
-            continue
-        if mode == "controller file":
-            what = f"with a controller file ({where})"
-        else:
-            verb = "does" if len(refused) == 1 else "do"
-            what = f"{verb} not apply {'to' if mode == 'hanging' else 'without'} --x0 hanging"
-        raise InputError(f"{', '.join(refused)} {what}: {why}")
-
-
-#: Options that shape a part of the run the other options do not ask for: given alone, the
-#: run goes on and stderr says so (docs/contract.md, rip verify): option, what it needs, message.
-UNUSED = (
-    ("dask", "monte_carlo", "--dask runs the Monte Carlo plants; without --monte-carlo N it is ignored"),
-    ("chunk_size", "monte_carlo", "--chunk-size cuts the Monte Carlo plants into chunks; without --monte-carlo N "
-                                  "it is ignored"),
-    ("min_success", "monte_carlo", "--min-success checks the Monte Carlo; without --monte-carlo N it is ignored"),
-    ("region_max", "region", "--region-max bounds the region search; without --region or --min-region it is "
-                             "ignored"),
-)
-
-
-def unused_options(given: set[str], monte_carlo: int, region: bool) -> list[str]:
-    """The warnings for the options in ``given`` that shape nothing this run does (:data:`UNUSED`).
-
-    ``--spread`` is :func:`rip_cli.verify.plants.plants_for`'s (its warning is in the result).
-    """
-    runs = {"monte_carlo": bool(monte_carlo), "region": bool(region)}
-    return [message for name, needs, message in UNUSED if name in given and not runs[needs]]

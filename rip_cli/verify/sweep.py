@@ -280,10 +280,11 @@ def sweep(
         return Batches(setup.loop_for(K), n, limits)
 
     if designed:
-        # Nominal runs of every design from every x0: one batch, one gain per run.
+        # Nominal runs of every design from every x0: one batch, one gain per run, with the
+        # set-up's nominal stream as verify's nominal batch (set_up's seeds).
         n_x0 = x0.shape[0]
         metrics, _ = batches(np.repeat(np.concatenate(gains), n_x0, axis=0)).run(
-            np.tile(rho, (len(designed) * n_x0, 1)), np.tile(x0, (len(designed), 1)), 0)
+            np.tile(rho, (len(designed) * n_x0, 1)), np.tile(x0, (len(designed), 1)), setup.seeds.batch)
         passed = metrics.passed(limits).all(axis=1).reshape(len(designed), n_x0)
         settling = metrics.settling_time.reshape(len(designed), n_x0)
         for j, row in enumerate(designed):
