@@ -183,7 +183,7 @@ def build_report(
     equations: list = []
     if model is not None and segments:
         equations = (identifier or LeastSquaresIdentifier()).equations(segments, model.rho)
-    swingup = report_section(K, gains_artefact, rig, model, seed=seed)
+    swingup = report_section(K, gains_artefact, rig, model, monte_carlo=monte_carlo, seed=seed)
     step()
     # The loop as the rig runs it (the run's: the rig's sample time, its or the model's delay,
     # fractional as verify checks it).

@@ -16,99 +16,21 @@ from typing import cast
 
 import numpy as np
 
+from rip_cli.core import defaults as D
 from rip_cli.core.errors import InputError
 from rip_cli.core.transaction import atomic_write
 from rip_cli.core.validation import check_gains
-from rip_cli.loop.closed_loop import ClosedLoop
 from rip_cli.loop.registry import load_controller_source
-from rip_cli.loop.swingup_law import BALANCE, MODE_NAMES, SwingUpController, SwingUpParams, load_swingup
+from rip_cli.loop.swingup_law import MODE_NAMES, SwingUpController, SwingUpParams, load_swingup
 from rip_cli.plant.rig import load_rig
-from rip_cli.swingup.checks import (
-    BALANCE_TIME,
-    HANGING,
-    HANGING_SPREAD,
-    SWINGUP_CHECKS,
-    SwingPeaks,
-    SwingUpLimits,
-    SwingUpMetrics,
-    hanging_states,
-    hold_region,
-)
+from rip_cli.swingup.checks import BALANCE_TIME, HANGING, SwingPeaks, SwingUpLimits, SwingUpMetrics, hold_region
+from rip_cli.swingup.montecarlo import SwingUpMonteCarlo, SwingUpRuns
 from rip_cli.verify.balance import lineage_warning
-from rip_cli.verify.engine import Verdict, make_check, set_up, stability_check, success_check, table_checks
-from rip_cli.verify.montecarlo import DEFAULT_CHUNK, IncompleteMonteCarlo, check_chunk_size, clopper_pearson, run_tasks
+from rip_cli.verify.engine import Check, Progress, Verdict, make_check, set_up, stability_check, success_check, table_checks
+from rip_cli.verify.montecarlo import DEFAULT_CHUNK, MonteCarloSpec, check_chunk_size
+from rip_cli.verify.montecarlo import run as run_monte_carlo
 from rip_cli.verify.plants import IdentifiedModel
 from rip_cli.verify.plot import plain_text, plot_format
-
-
-@dataclass
-class SwingUpMonteCarlo:
-    """Plants drawn around the nominal, each swung up from its own state near the hanging rest."""
-
-    source: str
-    spread: float | None
-    seed: int
-    rho: np.ndarray
-    x0: np.ndarray
-    parameter_names: tuple[str, ...]
-    parameters: np.ndarray
-    metrics: SwingUpMetrics
-    limits: SwingUpLimits
-    rejected: int = 0
-
-    @property
-    def passed(self) -> np.ndarray:
-        return cast(np.ndarray, self.metrics.passed(self.limits).all(axis=1))
-
-    @property
-    def success_rate(self) -> float:
-        return float(self.passed.mean())
-
-    def worst(self, count: int = 3) -> list[dict]:
-        """The ``count`` plants that failed worst, or came closest to failing."""
-        ratios = self.metrics.ratios(self.limits)
-        order = np.lexsort((-self.metrics.catch_time, -ratios.max(axis=1)))[:count]
-        out = []
-        for i in order:
-            c = int(np.argmax(ratios[i]))
-            entry = {
-                "plant": int(i), "passed": bool(self.passed[i]), "check": SWINGUP_CHECKS[c][0],
-                "x0": self.x0[i].tolist(), **self.metrics.run(int(i)),
-            }
-            if self.source == "physical":
-                entry["factors"] = {k: float(v) for k, v in zip(self.parameter_names, self.parameters[i])}
-            else:
-                entry["rho"] = {k: float(v) for k, v in zip(self.parameter_names, self.parameters[i])}
-            out.append(entry)
-        return out
-
-    def to_dict(self) -> dict:
-        passed = int(self.passed.sum())
-        low, high = clopper_pearson(passed, self.rho.shape[0])
-        caught = self.metrics.catch_time[np.isfinite(self.metrics.catch_time)]
-        failed = ~self.metrics.passed(self.limits)
-        return {
-            "plants": int(self.rho.shape[0]),
-            "source": self.source,
-            "spread": self.spread,
-            "seed": self.seed,
-            "initial_states": {"around": list(HANGING), "uniform_halfwidth": list(HANGING_SPREAD)},
-            "rejected_draws": int(self.rejected),
-            "success_rate": self.success_rate,
-            "success_interval": [low, high],
-            "passed_plants": passed,
-            "failures": {name: int(failed[:, c].sum()) for c, (name, *_) in enumerate(SWINGUP_CHECKS)},
-            "catch_time": {
-                "caught": int(caught.size),
-                "percentiles": {str(q): float(np.percentile(caught, q)) for q in (5, 50, 95)} if caught.size else {},
-                "max": float(caught.max()) if caught.size else None,
-                "histogram": np.histogram(caught, bins=10, range=(0.0, self.limits.catch_time))[0].tolist()
-                if caught.size else [],
-            },
-            "attempts": np.bincount(self.metrics.attempts, minlength=2).tolist(),
-            "diverged_runs": int(self.metrics.diverged.sum()),
-            "worst": self.worst(),
-        }
 
 
 @dataclass
@@ -162,14 +84,14 @@ def verify_swingup(
     duration: float | None = None,
     velocity_cutoff: float | None = None,
     limits: SwingUpLimits | None = None,
-    monte_carlo: int = 0,
+    monte_carlo: int = D.MONTE_CARLO,
     spread: float | None = None,
-    seed: int = 0,
+    seed: int = D.SEED,
     gains_dt: float | None = None,
     gains_delay: int | float | None = None,
     substeps: int | None = None,
     quantized: bool = True,
-    noise_std: float = 0.0,
+    noise_std: float = D.NOISE_STD,
     progress=None,
     chunk_size: int = DEFAULT_CHUNK,
     executor=None,
@@ -191,9 +113,10 @@ def verify_swingup(
     seed : seeds the draws, the initial states and any noise.
     gains_dt, gains_delay : what the gains were designed for (:func:`rip_cli.loop.closed_loop.gains_timing`).
     substeps, quantized, noise_std, velocity_cutoff, progress : as in :class:`~rip_cli.loop.closed_loop.ClosedLoop`.
-    chunk_size : Monte Carlo plants per chunk, a multiple of :data:`~rip_cli.verify.montecarlo.BLOCK`
-        (the first chunk also runs the nominal states). Without encoder noise any chunk
-        size gives the same checks; the plot's envelope is over the first chunk's plants.
+    chunk_size : Monte Carlo plants per chunk, a multiple of :data:`~rip_cli.verify.montecarlo.BLOCK`.
+        Plant ``i``, its state near hanging and its noise come from block ``i // BLOCK``'s own
+        stream (:mod:`rip_cli.verify.montecarlo`): any chunk size, here or on Dask, gives the
+        same answer, with encoder noise too; the plot's envelope is over block 0's plants.
     executor : runs the chunks (:func:`rip_cli.verify.montecarlo.run`'s executors: in this
         process by default, or :class:`rip_cli.verify.distributed.DaskExecutor`).
 
@@ -220,19 +143,22 @@ def verify_swingup(
     if not math.isfinite(actuator.v_max):
         warnings.append("the rig's actuator has no v_max: the swing-up runs without a voltage limit")
 
-    # The swing-up's plants are drawn in one stream and start from their own states near
-    # hanging (a second stream); its chunks carry them (swingup_chunks).
-    draws = setup.plants.draws
-    mc_rho, mc_x0, parameters, rejected = np.zeros((0, 7)), np.zeros((0, 4)), np.zeros((0, 0)), 0
-    if draws is not None:
-        mc_rho, parameters, _, rejected = draws.draw(setup.monte_carlo, np.random.default_rng(setup.seeds.draws))
-        mc_x0 = hanging_states(setup.monte_carlo, np.random.default_rng(setup.seeds.aux))
+    # The nominal plant from every x0, kept whole; the Monte Carlo plants, each from its own
+    # state near hanging, in block-seeded chunks (rip_cli.swingup.montecarlo.SwingUpRuns).
     n_x0 = x0.shape[0]
     settle = int(math.ceil(limits.settle_time / dt - 1e-9))
-    chunks = swingup_chunks(loop, rho, x0, mc_rho, mc_x0, n, settle, design_rho, setup.seeds.batch,
-                            check_chunk_size(chunk_size))
-    first, everything = run_swingup_chunks(chunks, executor, progress)
-    nominal = everything.take(slice(0, n_x0))
+    work = Progress(progress, n_x0 + setup.monte_carlo, n)
+    peaks = SwingPeaks(rho, n_x0, n, settle, keep=n_x0)
+    ran = loop.run(np.tile(rho, (n_x0, 1)), x0, n, seed=setup.seeds.batch, record=False, monitor=peaks,
+                   progress=work.phase(n_x0))
+    nominal = peaks.metrics(n, dt, ran.diverged)
+    draws, mc = setup.plants.draws, None
+    if draws is not None:
+        spec = MonteCarloSpec(use=SwingUpRuns(loop, n, settle, np.asarray(design_rho, dtype=float), limits),
+                              draws=draws, n_plants=setup.monte_carlo, seed=setup.seed)
+        spec.check_draws()
+        mc = run_monte_carlo([spec], check_chunk_size(chunk_size), executor, work.phase(setup.monte_carlo))[0]
+    work.finish()
 
     def explain(name: str, worst: int) -> dict:
         if name == "caught" and not np.isfinite(nominal.catch_time[worst]):
@@ -241,137 +167,36 @@ def verify_swingup(
 
     checks = table_checks(nominal, x0, limits, explain=explain, describe={
         "settled": f"max |beta| from {limits.settle_time:g} s after the last catch on"})
-    hold = hold_region(K, [params], design_rho, rho, loop, limits.settle_band, limits.arm_limit)[0]
-    region_info = {**hold.to_dict(), "catch_angle": params.catch_angle, "catch_energy": params.catch_energy,
-                   "catch_energy_below": params.catch_energy_below, "catch_rate": params.catch_rate,
-                   "catch_arm": params.catch_arm, "catch_horizon": params.catch_horizon}
-    why = hold.why(params, cast(float, limits.arm_limit))  # resolved: the design's when not given
-    checks.append(make_check(
-        "catch_region", hold.held.mean(), 1.0, ">=", "fraction",
-        f"share of {hold.states.shape[0]} states on the catch region's edge the balance loop alone holds",
-        **({"why": why} if why else {}),
-    ))
+    region_check, region_info = catch_region_check(K, params, design_rho, rho, loop, limits)
+    checks.append(region_check)
     checks.append(stability_check(loop, rho, K, 1.0, "linear balance loop")[0])
-    mc = None
-    if draws is not None:
-        mc = SwingUpMonteCarlo(
-            source=draws.source, spread=setup.plants.spread, seed=seed, rho=mc_rho, x0=mc_x0,
-            parameter_names=draws.parameter_names, parameters=parameters,
-            metrics=everything.take(slice(n_x0, n_x0 + setup.monte_carlo)), limits=limits, rejected=rejected,
-        )
-        low, high = clopper_pearson(int(mc.passed.sum()), setup.monte_carlo)
+    if mc is not None and draws is not None:
+        low, high = mc.interval
         worst = mc.worst(1)[0]
         checks.append(success_check(mc.success_rate, limits.min_success, setup.monte_carlo, draws.label,
                                     "swung up and balanced from near hanging", ci95=[low, high],
                                     worst_plant=worst["plant"], worst_check=worst["check"]))
     return SwingUpVerification(
         checks=checks, K=K, params=params, rho=rho, plant=setup.plants.info, x0=x0, limits=limits,
-        loop=setup.settings(), t=np.arange(n) * dt, x=first.x, v=first.v, mode=first.mode, nominal_metrics=nominal,
-        region=region_info, monte_carlo=mc, envelope=first.envelope, warnings=warnings,
+        loop=setup.settings(), t=np.arange(n) * dt, x=peaks.x, v=peaks.v, mode=peaks.mode, nominal_metrics=nominal,
+        region=region_info, monte_carlo=mc, envelope=None if mc is None else mc.envelope, warnings=warnings,
     )
 
 
-@dataclass(frozen=True)
-class SwingUpChunk:
-    """One batch of swing-up runs, small and picklable: what :func:`run_swingup_chunk` runs.
-
-    Attributes
-    ----------
-    loop : the closed loop (the swing-up controller on the rig's sensors and actuator).
-    rho : (runs, 7) the plants; x0 : (runs, 4) their initial states.
-    n : samples per run; settle : samples from a catch to the settle band.
-    keep : runs recorded whole (the nominal ones, first).
-    envelope : whether the Monte Carlo runs (those after ``keep``) are reduced to
-        quantiles at every sample, for the plot.
-    design_rho : (7,) the model the envelope's energy is measured in.
-    seed : the encoder noise of this batch.
-    """
-
-    loop: ClosedLoop
-    rho: np.ndarray
-    x0: np.ndarray
-    n: int
-    settle: int
-    keep: int
-    envelope: bool
-    design_rho: np.ndarray
-    seed: int
-
-
-@dataclass
-class ChunkRuns:
-    """What a chunk sends back: per-run metrics, the kept runs whole, its envelope."""
-
-    metrics: SwingUpMetrics
-    x: np.ndarray  # (n, keep, 4)
-    v: np.ndarray  # (n, keep)
-    mode: np.ndarray  # (n, keep)
-    envelope: dict | None
-
-
-def swingup_chunks(loop, rho, x0, draws, mc_x0, n: int, settle: int, design_rho, seed: int,
-                   chunk_size: int) -> list[SwingUpChunk]:
-    """The nominal runs and the Monte Carlo plants cut into chunks of ``chunk_size`` plants.
-
-    The first chunk runs the nominal states with the first plants (with the verification's
-    noise seed); chunk ``c`` after it has a noise stream of its own, spawned from it.
-    """
-    n_x0, n_mc = x0.shape[0], draws.shape[0]
-    chunks = []
-    for c, start in enumerate(range(0, max(n_mc, 1), chunk_size)):
-        stop = min(start + chunk_size, n_mc)
-        nominal = c == 0
-        chunk_rho = np.concatenate(([np.tile(rho, (n_x0, 1))] if nominal else []) + [draws[start:stop]])
-        chunk_x0 = np.concatenate(([x0] if nominal else []) + [mc_x0[start:stop]])
-        chunk_seed = seed if nominal else int(np.random.SeedSequence(seed, spawn_key=(c,)).generate_state(1)[0])
-        chunks.append(SwingUpChunk(loop=loop, rho=chunk_rho, x0=chunk_x0, n=n, settle=settle,
-                                   keep=n_x0 if nominal else 0, envelope=nominal and stop > start,
-                                   design_rho=np.asarray(design_rho, dtype=float), seed=chunk_seed))
-    return chunks
-
-
-def run_swingup_chunk(chunk: SwingUpChunk, progress=None) -> ChunkRuns:
-    """Run one chunk (pure: the same chunk gives the same runs anywhere)."""
-    runs = chunk.x0.shape[0]
-    peaks = SwingPeaks(chunk.rho, runs, chunk.n, chunk.settle, keep=chunk.keep)
-    # Every run is kept whole only for the nominal ones; the Monte Carlo envelope is
-    # reduced to quantiles over plants at every sample, on the fly.
-    envelope = _Envelope(chunk.n, slice(chunk.keep, runs), chunk.design_rho) if chunk.envelope else None
-
-    def monitor(k, x, v, saturated, mode):
-        peaks(k, x, v, saturated, mode)
-        if envelope is not None:
-            envelope(k, x, v, mode)
-
-    result = chunk.loop.run(chunk.rho, chunk.x0, chunk.n, seed=chunk.seed, record=False, monitor=monitor,
-                            progress=progress)
-    metrics = peaks.metrics(chunk.n, chunk.loop.dt, result.diverged)
-    return ChunkRuns(metrics=metrics, x=peaks.x, v=peaks.v, mode=peaks.mode,
-                     envelope=None if envelope is None else {**envelope.result(), "plants": runs - chunk.keep})
-
-
-def run_swingup_chunks(chunks: list[SwingUpChunk], executor=None, progress=None) -> tuple[ChunkRuns, SwingUpMetrics]:
-    """Run the chunks on ``executor`` (default: here, one after another); the first chunk's
-    runs and every run's metrics, in chunk order.
-
-    Raises
-    ------
-    IncompleteMonteCarlo
-        A chunk failed for good on the executor.
-    """
-    plants = [chunk.x0.shape[0] - chunk.keep for chunk in chunks]
-    runs = [chunk.x0.shape[0] for chunk in chunks]
-    done: dict[int, ChunkRuns] = {}
-
-    def failed(task: int, exc) -> IncompleteMonteCarlo:
-        ran = sum(plants[i] for i in done)
-        return IncompleteMonteCarlo(sum(plants), ran, f"a chunk of {plants[task]} plants failed: {exc}")
-
-    for i, result in run_tasks(run_swingup_chunk, [(chunk,) for chunk in chunks], runs.__getitem__, sum(runs),
-                               executor, progress, failed):
-        done[i] = result
-    parts = [done[i].metrics for i in range(len(chunks))]
-    return done[0], parts[0].concat(parts)
+def catch_region_check(K, params: SwingUpParams, design_rho, rho, loop, limits: SwingUpLimits) -> tuple[Check, dict]:
+    """The ``catch_region`` check (the balance loop alone, on ``rho``, holds the catch region's
+    edge, :func:`rip_cli.swingup.checks.hold_region`) and the JSON's ``catch_region``."""
+    hold = hold_region(K, [params], design_rho, rho, loop, limits.settle_band, limits.arm_limit)[0]
+    info = {**hold.to_dict(), "catch_angle": params.catch_angle, "catch_energy": params.catch_energy,
+            "catch_energy_below": params.catch_energy_below, "catch_rate": params.catch_rate,
+            "catch_arm": params.catch_arm, "catch_horizon": params.catch_horizon}
+    why = hold.why(params, cast(float, limits.arm_limit))  # resolved: the design's when not given
+    check = make_check(
+        "catch_region", hold.held.mean(), 1.0, ">=", "fraction",
+        f"share of {hold.states.shape[0]} states on the catch region's edge the balance loop alone holds",
+        **({"why": why} if why else {}),
+    )
+    return check, info
 
 
 def _why_not_caught(metrics: SwingUpMetrics, i: int, params: SwingUpParams, rho, v_max: float) -> str:
@@ -385,34 +210,6 @@ def _why_not_caught(metrics: SwingUpMetrics, i: int, params: SwingUpParams, rho,
     return ("the swing reached the upright's energy but never entered the catch region "
             f"(|beta| < {params.catch_angle:g} rad, |E| < {params.catch_energy:.3g}, |alpha_dot| < "
             f"{params.catch_rate:g} rad/s, the arm predicted within {params.catch_arm:.3g} rad)")
-
-
-class _Envelope:
-    """Quantiles over the Monte Carlo runs at every sample: beta, alpha, v, energy, share balancing."""
-
-    QUANTILES = (0.05, 0.5, 0.95)
-
-    def __init__(self, n: int, runs: slice, rho):
-        self.runs = runs
-        self.r7 = float(np.asarray(rho)[6])
-        self.beta = np.empty((n, 3))
-        self.alpha = np.empty((n, 3))
-        self.v = np.empty((n, 3))
-        self.energy = np.empty((n, 3))
-        self.balancing = np.empty(n)
-
-    def __call__(self, k, x, v, mode):
-        self.balancing[k] = np.mean(mode[self.runs] == BALANCE)
-        x = x[self.runs]
-        beta = np.remainder(x[:, 1] + np.pi, 2 * np.pi) - np.pi
-        self.beta[k] = np.quantile(np.abs(beta), self.QUANTILES)
-        self.alpha[k] = np.quantile(x[:, 0], self.QUANTILES)
-        self.v[k] = np.quantile(v[self.runs], self.QUANTILES)
-        self.energy[k] = np.quantile(0.5 * x[:, 3] ** 2 + self.r7 * (np.cos(x[:, 1]) - 1.0), self.QUANTILES)
-
-    def result(self) -> dict:
-        return {"quantiles": self.QUANTILES, "abs_beta": self.beta, "alpha": self.alpha, "v": self.v,
-                "energy": self.energy, "balancing": self.balancing}
 
 
 # --------------------------------------------------------------------------------------
@@ -528,7 +325,8 @@ class ReportSection:
     result: SwingUpVerification
 
 
-def report_section(K, gains_artefact, rig, model=None, *, monte_carlo: int = 20, seed: int = 0) -> ReportSection | None:
+def report_section(K, gains_artefact, rig, model=None, *, monte_carlo: int = D.REPORT_MONTE_CARLO,
+                   seed: int = D.SEED) -> ReportSection | None:
     """The swing-up verified from hanging for the report, or None for gains without one.
 
     Runs :func:`verify_swingup` (the nominal plant from the exact hanging rest and
@@ -549,7 +347,7 @@ def report_section(K, gains_artefact, rig, model=None, *, monte_carlo: int = 20,
     mc = result.monte_carlo
     extra = ""
     if mc is not None:
-        low, high = clopper_pearson(int(mc.passed.sum()), mc.rho.shape[0])
+        low, high = mc.interval
         extra = (f"<p>Monte Carlo: {mc.success_rate:.1%} of {mc.rho.shape[0]} plants swung up and balanced from near "
                  f"the hanging rest (95 % interval {low:.1%} … {high:.1%}).</p>")
     html = (f"<p>The whole controller from the hanging rest: swing-up, catch inside the catch region "

@@ -217,15 +217,18 @@ class Seeds(NamedTuple):
     """The independent streams of a verification's seed (the Monte Carlo blocks have their own,
     :data:`rip_cli.verify.montecarlo.MC_STREAM`)."""
 
-    draws: int  #: the swing-up's plant draws
     batch: int  #: the encoder noise of the nominal batch
-    aux: int  #: a use's second stream: the region's fine grid, the swing-up's initial states
+    aux: int  #: a use's second stream: the region's fine grid
 
 
 def stream_seeds(seed: int) -> Seeds:
-    """Independent seeds for the draws and the encoder noise of each batch."""
+    """Independent seeds for the encoder noise of each batch.
+
+    Spawn keys 1 and 2 of ``seed`` (key 0 drew the swing-up's plants before they were
+    drawn by blocks; keeping the keys keeps every other stream as it was).
+    """
     children = np.random.SeedSequence(seed).spawn(3)
-    return Seeds(*(int(child.generate_state(1)[0]) for child in children))
+    return Seeds(*(int(child.generate_state(1)[0]) for child in children[1:]))
 
 
 def guard_memory(rig: Rig, duration: float, monte_carlo: int, n_x0: int, chunk_size: int) -> None:

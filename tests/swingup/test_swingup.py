@@ -492,11 +492,14 @@ def test_limits_validate(qube_rig):
 
 def test_report_shows_the_swing_up(rip, swing_gains, tmp_path):
     d, _ = swing_gains
-    res = rip("report", "--gains", d / "gains.npz", "--rig", QUBE, "-o", tmp_path / "r.html", "--json")
+    res = rip("report", "--gains", d / "gains.npz", "--rig", QUBE, "-o", tmp_path / "r.html", "--json",
+              "--monte-carlo", "7")
     assert res.exit_code == 0, res.stderr
     assert "swingup" in res.json()["sections"]
     html = (tmp_path / "r.html").read_text()
     assert "Swing-up from hanging" in html and "catch_region" in html
+    # The swing-up's Monte Carlo is --monte-carlo's (docs/contract.md, rip report), not a fixed 20.
+    assert "of 7 plants swung up and balanced" in html
     # Gains without a swing-up: no such section.
     assert rip("design", d / "linear.npz", "-o", tmp_path / "plain.npz").exit_code == 0
     res = rip("report", "--gains", tmp_path / "plain.npz", "--rig", QUBE, "-o", tmp_path / "p.html", "--json")

@@ -46,10 +46,32 @@ def test_chunking_does_not_change_the_answer(qube_rig, swing, reference):
     K, d = swing
     chunked = verify_swingup(K, d.params, d.rho, qube_rig, monte_carlo=BLOCK + 3, chunk_size=BLOCK, **SHORT)
     assert _mc(chunked) == _mc(reference)
-    # The plot's envelope is the first chunk's, and says so.
-    assert chunked.envelope["plants"] == BLOCK and reference.envelope["plants"] == BLOCK + 3
+    # The plot's envelope is block 0's, whatever the chunking, and says so.
+    assert chunked.envelope["plants"] == reference.envelope["plants"] == BLOCK
+    np.testing.assert_array_equal(chunked.envelope["abs_beta"], reference.envelope["abs_beta"])
     labels = {text.get_text() for ax in swingup_figure(chunked).axes for text in ax.get_legend().get_texts()}
     assert f"Monte Carlo 5–95 % (first {BLOCK} plants)" in labels
+
+
+def test_with_noise_the_chunk_size_does_not_change_the_answer(qube_rig, swing):
+    """Plant i, its state near hanging and its encoder noise come from block i // BLOCK's own
+    stream (rip_cli/verify/montecarlo.py): with noise too, two chunk sizes give one answer."""
+    K, d = swing
+    kw = dict(SHORT, monte_carlo=BLOCK + 3, noise_std=2e-3)
+    one = verify_swingup(K, d.params, d.rho, qube_rig, chunk_size=2 * BLOCK, **kw)
+    two = verify_swingup(K, d.params, d.rho, qube_rig, chunk_size=BLOCK, **kw)
+    assert _mc(one) == _mc(two)
+    quiet = verify_swingup(K, d.params, d.rho, qube_rig, chunk_size=BLOCK, **dict(kw, noise_std=0.0))
+    assert _mc(quiet)["monte_carlo"] != _mc(one)["monte_carlo"]  # the noise is there
+
+
+def test_plant_i_does_not_depend_on_the_run_size(qube_rig, swing, reference):
+    """The first 20 plants (and their states near hanging) of a 20-plant run are the reference's first 20."""
+    K, d = swing
+    small = verify_swingup(K, d.params, d.rho, qube_rig, monte_carlo=20, **SHORT).monte_carlo
+    np.testing.assert_array_equal(small.rho, reference.monte_carlo.rho[:20])
+    np.testing.assert_array_equal(small.x0, reference.monte_carlo.x0[:20])
+    np.testing.assert_array_equal(small.metrics.catch_time, reference.monte_carlo.metrics.catch_time[:20])
 
 
 def test_a_mixed_sample(reference):
@@ -72,7 +94,7 @@ def test_the_chunks_run_on_a_dask_cluster(qube_rig, swing, reference):
                 result = verify_swingup(K, d.params, d.rho, qube_rig, monte_carlo=BLOCK + 3, chunk_size=BLOCK,
                                         executor=DaskExecutor(client), **SHORT)
     assert _mc(result) == _mc(reference)
-    ran = [task["key"] for task in stream.data if "run_swingup_chunk" in str(task["key"])]
+    ran = [task["key"] for task in stream.data if "run_chunk" in str(task["key"])]
     assert len(ran) == 2  # the two chunks, on the cluster
 
 

@@ -70,3 +70,74 @@ def test_clopper_pearson_holds_the_rate(n, data):
     k = data.draw(st.integers(0, n))
     low, high = clopper_pearson(k, n)
     assert 0.0 <= low <= k / n <= high <= 1.0 and not math.isnan(low + high)
+
+
+# --------------------------------------------------------------------------------------
+# The machinery alone, with a use of its own (rip_cli/verify/montecarlo.py knows no use)
+
+
+class _Values:
+    """Per-run values of a toy batch (they concatenate, as every use's metrics)."""
+
+    def __init__(self, v):
+        self.v = v
+
+    @classmethod
+    def concat(cls, parts):
+        return cls(np.concatenate([p.v for p in parts]))
+
+
+class _ToyUse:
+    """Each plant's value: its first rho, its own state and a noise drawn for its batch."""
+
+    def __init__(self, noisy):
+        self.noisy = noisy
+
+    def states(self, n, rng):
+        return rng.uniform(-1.0, 1.0, (n, 4))
+
+    def run(self, drawn, seed, progress=None):
+        noise = np.random.default_rng(seed).normal(size=drawn.plants) if self.noisy else 0.0
+        return _Values(drawn.rho[:, 0] + drawn.states[:, 0] + noise)
+
+    def summarise(self, spec, drawn, metrics):
+        from rip_cli.verify.montecarlo import Summary
+
+        summary = Summary(drawn.start, drawn.start + drawn.plants)
+        summary.values = metrics.v
+        return summary
+
+    def fold(self, total, summary):
+        return [*(total or []), summary.values]
+
+    def result(self, spec, total, chunks, chunk_size):
+        return np.concatenate(total)
+
+
+def _toy(qube_rig, n, noisy, chunk_size, executor=None):
+    from rip_cli.verify.montecarlo import MonteCarloSpec, run
+    from rip_cli.verify.plants import PlantDraws
+
+    spec = MonteCarloSpec(use=_ToyUse(noisy), draws=PlantDraws("physical", plant=qube_rig.plant, spread=0.2),
+                          n_plants=n, seed=11)
+    return run([spec], chunk_size, executor)[0]
+
+
+class _Backwards:
+    """An executor that completes the tasks last first (as a cluster may)."""
+
+    def imap(self, fn, tasks):
+        return reversed([(i, fn(*args)) for i, args in enumerate(tasks)])
+
+
+@pytest.mark.parametrize("noisy", [False, True])
+def test_any_use_is_chunk_invariant_with_its_own_states_and_noise(qube_rig, noisy):
+    one = _toy(qube_rig, 3 * BLOCK + 5, noisy, 4 * BLOCK)
+    two = _toy(qube_rig, 3 * BLOCK + 5, noisy, BLOCK, executor=_Backwards())
+    np.testing.assert_array_equal(one, two)
+    assert one.shape == (3 * BLOCK + 5,)
+
+
+def test_a_plants_own_state_does_not_depend_on_the_run_size(qube_rig):
+    """Plant i's state comes from its block's own generator of states, not after the block's draws."""
+    np.testing.assert_array_equal(_toy(qube_rig, 20, False, BLOCK), _toy(qube_rig, BLOCK + 3, False, BLOCK)[:20])
