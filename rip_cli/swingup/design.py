@@ -18,6 +18,7 @@ import numpy as np
 
 from rip_cli.artefacts.rho import load_rho_artefact
 from rip_cli.control.export import CMode, balance_mode, c_double
+from rip_cli.control.sampled_loop import SampledPlant
 from rip_cli.core import defaults as D
 from rip_cli.core.errors import DesignError, InputError
 from rip_cli.loop.closed_loop import ClosedLoop, StateFeedback, velocity_lag
@@ -39,15 +40,14 @@ from rip_cli.loop.swingup_law import (
     REMOVE_MARGIN,
     TRIM_COS,
     VOLTAGE_SHARE,
-    SwingUpController,
     SwingUpParams,
     arm_prediction,
     option_flag,
 )
-from rip_cli.plant.linearize import state_matrices
 from rip_cli.plant.model import consistency_problems
-from rip_cli.swingup.checks import BALANCE_TIME, HANGING, SwingPeaks, SwingUpLimits, hanging_states, hold_region
-from rip_cli.verify.plants import draw_physical
+from rip_cli.swingup.checks import BALANCE_TIME, SwingUpLimits, hold_region
+from rip_cli.swingup.screen import SCREEN_PLANTS, SCREEN_SPREAD, screen_tunings
+from rip_cli.verify.engine import Setup, set_up
 
 
 @dataclass
@@ -103,6 +103,7 @@ def design_swingup(
     pd_divisor: float = ARM_PD_DIVISOR,
     pd_fade: float = 0.0,
     velocity_lag: float = 0.0,
+    sampled: SampledPlant | None = None,
 ) -> SwingUpDesign:
     """Swing-up parameters from the identified ``rho`` and the rig's limits.
 
@@ -112,8 +113,9 @@ def design_swingup(
         The model the balance gain was designed from.
     K : array_like (1, 4), optional
         The balance gain: the catch test predicts the arm's excursion under it for
-        ``catch_horizon`` (:data:`CATCH_HORIZON_TAU` time constants of its slowest mode on
-        (9-18), at least :data:`CATCH_HORIZON_MIN` s); without it only ``|alpha|`` counts.
+        ``catch_horizon`` (:data:`CATCH_HORIZON_TAU` time constants of the slowest mode of
+        the sampled loop ``sampled``, at least :data:`CATCH_HORIZON_MIN` s); without it only
+        ``|alpha|`` counts.
     v_max : V
         The amplifier's saturation voltage.
     arm_limit : rad, optional
@@ -123,6 +125,10 @@ def design_swingup(
     voltage_share, pd_divisor, pd_fade : the tunings :func:`swingup_for` screens.
     velocity_lag : s
         The delay of the loop's velocity estimate (:func:`rip_cli.loop.closed_loop.velocity_lag`).
+    sampled : SampledPlant
+        (9-18) of ``rho`` at the rig's sample time with its input delay
+        (:class:`rip_cli.control.sampled_loop.SampledPlant`): the loop the balance gain
+        runs in, whose slowest pole sets the catch horizon; required with ``K``.
 
     Notes
     -----
@@ -188,7 +194,7 @@ def design_swingup(
         fall_angle=float(min(2 * catch_angle, 1.0) if fall_angle is None else fall_angle),
         energy_target=float(0.06 * r7 if energy_target is None else energy_target),
         catch_arm=float(CATCH_ARM * arm_limit),
-        catch_horizon=_catch_horizon(rho, K),
+        catch_horizon=_catch_horizon(sampled, K),
         catch_energy_below=float(0.03 * r7),
         v_max=float(v_max),
         pd_fade=float(pd_fade),
@@ -199,16 +205,20 @@ def design_swingup(
     return SwingUpDesign(params=params, rho=rho, settings=settings, notes=notes)
 
 
-def _catch_horizon(rho, K) -> float:
-    """How far ahead the catch test predicts the arm [s]: :data:`CATCH_HORIZON_TAU` times
-    ``1 / min |Re p|`` over the poles of (9-18) closed by ``K``, at least
-    :data:`CATCH_HORIZON_MIN`; 0 without ``K`` (or with a loop that does not decay)."""
+def _catch_horizon(sampled: SampledPlant | None, K) -> float:
+    """How far ahead the catch test predicts the arm [s]: :data:`CATCH_HORIZON_TAU` times the
+    time constant of the slowest pole of the sampled loop closed by ``K`` (``-dt / ln |z|``,
+    the fractional delay's states included), at least :data:`CATCH_HORIZON_MIN`; 0 without
+    ``K`` (or with a loop that does not decay)."""
     if K is None:
         return 0.0
-    A, B = state_matrices(rho)
-    poles = np.linalg.eigvals(A - B @ np.asarray(K, dtype=float).reshape(1, 4))
-    slowest = float(np.min(-poles.real))
-    return max(CATCH_HORIZON_MIN, CATCH_HORIZON_TAU / slowest) if slowest > 0 else 0.0
+    if sampled is None:
+        raise InputError("swing-up: the catch horizon needs the sampled loop (the rig's sample time and delay)")
+    radius = float(np.abs(sampled.poles(K)).max())
+    if not 0.0 < radius < 1.0:
+        return 0.0 if radius >= 1.0 else CATCH_HORIZON_MIN
+    slowest = -math.log(radius) / sampled.dt
+    return max(CATCH_HORIZON_MIN, CATCH_HORIZON_TAU / slowest)
 
 #: holds its edge, largest first; at each, the arm bounds tried (shares of the arm limit
 #: the predicted excursion may reach), largest first.
@@ -216,7 +226,7 @@ REGION_SCALES = (1.0, 0.8, 0.64, 0.5, 0.4, 0.3)
 ARM_SHARES = (CATCH_ARM, 0.85, 0.75, 0.65)
 
 
-def fit_catch_region(design: SwingUpDesign, K, sensors, actuator) -> SwingUpDesign:
+def fit_catch_region(design: SwingUpDesign, K, loop: ClosedLoop) -> SwingUpDesign:
     """Shrink the catch region until the balance loop holds every state on its edge.
 
     The region's angle, energy band and arm rate are scaled by :data:`REGION_SCALES`,
@@ -227,9 +237,9 @@ def fit_catch_region(design: SwingUpDesign, K, sensors, actuator) -> SwingUpDesi
     verifies against (check ``catch_region``).
 
     When not even the smallest is held, that one is kept with a note saying so (``verify
-    --x0 hanging`` then fails its ``catch_region`` check and says why).
+    --x0 hanging`` then fails its ``catch_region`` check and says why). ``loop`` is the
+    design's (:func:`design_setup`): the rig's sensors, actuator and delay.
     """
-    loop = ClosedLoop(sensors=sensors, actuator=actuator, controller=StateFeedback(K))
     base = design.params
     for f in REGION_SCALES:
         trials = [dataclasses.replace(base, catch_angle=base.catch_angle * f, catch_energy=base.catch_energy * f,
@@ -258,50 +268,25 @@ def fit_catch_region(design: SwingUpDesign, K, sensors, actuator) -> SwingUpDesi
 #: The tunings :func:`swingup_for` screens, gentlest first: (share of v_max for the pump,
 #: arm PD at w0 / divisor, the PD's fade [s/rad]: halved where the lever is 1 / fade).
 TUNINGS = ((0.2, 4.0, 0.0), (0.35, 4.0, 0.5), (0.35, 8.0, 0.0), (0.2, 8.0, 0.5))
-#: The screen: SCREEN_PLANTS plants besides the design model, each with the rig's
-#: physical parameters scaled within ±SCREEN_SPREAD (verify's default uncertainty), from
-#: near the hanging rest; their own seed stream (SCREEN_STREAM under the seed).
-SCREEN_PLANTS = 150
-SCREEN_SPREAD = D.SPREAD
-SCREEN_STREAM = 7
 #: A tuning within this share of the best screen result counts as good as the best.
 SCREEN_TOLERANCE = 0.005
 
 
-def screen_tunings(designs: list[SwingUpDesign], K, rig, *, seed: int = 0, progress=None) -> np.ndarray:
-    """Share of a Monte Carlo each design swings up and holds, shape (len(designs),).
+def design_setup(rig, K, seed: int = D.SEED) -> Setup:
+    """The verification set-up every loop of the design runs in (:func:`rip_cli.verify.engine.set_up`).
 
-    Every design runs on the same plants from the same states, all in one batch (the
-    parameters are arrays over the batch): the design model from the hanging rest, then
-    ``SCREEN_PLANTS`` plants near it from states near the hanging rest. A plant is the
-    design model times the change of ``rho`` that scaling the rig's physical parameters
-    within ±:data:`SCREEN_SPREAD` makes (``verify --x0 hanging``'s default Monte Carlo,
-    around the model the swing-up was designed from). Success: verify's checks at their
-    default limits (:class:`SwingUpLimits`) over a run of verify's default length. Ties
-    are broken by the median catch time (returned as a small penalty).
+    The rig's sensors, actuator and input delay (the gains are designed for the rig's
+    loop: never a model's identified delay, even with ``design --swing-up --model``),
+    the balance gain for its controller, verify's default run from hanging, and the
+    screen's physical draws (:data:`SCREEN_PLANTS` within ±:data:`SCREEN_SPREAD`).
     """
-    rho = designs[0].rho
-    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(SCREEN_STREAM,)))
-    draws, _, _ = draw_physical(rig.plant, SCREEN_PLANTS, SCREEN_SPREAD, rng)
-    draws = np.vstack([rho, rho * draws / rig.plant.rho()])
-    x0 = np.vstack([HANGING, hanging_states(SCREEN_PLANTS, rng)])
-    m, c = draws.shape[0], len(designs)
-    stacked = {f.name: np.repeat([getattr(d.params, f.name) for d in designs], m) for f in dataclasses.fields(SwingUpParams)}
-    params = SwingUpParams(**stacked)  # type: ignore[arg-type]  # arrays over the batch: not validated, never stored
-    loop = ClosedLoop(sensors=rig.sensors, actuator=rig.actuator, controller=SwingUpController(K, params, rho))
-    dt = rig.sensors.sample_time
-    limits = SwingUpLimits().resolved(designs[0].params)  # the designs share their catch and arm limits
-    n = int(round((limits.catch_time + BALANCE_TIME) / dt))
-    peaks = SwingPeaks(rho, m * c, n, int(math.ceil(limits.settle_time / dt - 1e-9)))
-    result = loop.run(np.tile(draws, (c, 1)), np.tile(x0, (c, 1)), n, record=False, monitor=peaks, progress=progress)
-    metrics = peaks.metrics(n, dt, result.diverged)
-    ok = metrics.passed(limits).all(axis=1).reshape(c, m)
-    times = np.where(np.isfinite(metrics.catch_time), metrics.catch_time, 2 * limits.catch_time).reshape(c, m)
-    return ok.mean(axis=1) - 1e-3 * np.median(times, axis=1) / limits.catch_time
+    limits = SwingUpLimits()
+    return set_up(rig, None, StateFeedback(K), duration=limits.catch_time + BALANCE_TIME, monte_carlo=SCREEN_PLANTS,
+                  spread=SCREEN_SPREAD, seed=seed, purpose="--swing-up (the loop's sample time, encoders and v_max)")
 
 
 def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: float | None = None,
-                catch_angle: float | None = None, progress=None) -> SwingUpDesign:
+                catch_angle: float | None = None, progress=None, executor=None) -> SwingUpDesign:
     """What ``rip design --swing-up`` runs: parameters from ``rho`` and the rig, catch region fitted.
 
     The catch region is fitted to what the balance loop holds (:func:`fit_catch_region`);
@@ -319,6 +304,7 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
         the user is kept as it is (a note says when the balance loop does not hold the
         region's edge; ``verify --x0 hanging`` then fails its ``catch_region`` check).
     progress : ``progress(done, total)``, optional, over the screen's samples.
+    executor : where the screen's chunks run (:func:`rip_cli.verify.montecarlo.run`; here by default).
 
     Raises
     ------
@@ -336,27 +322,30 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
     rig_arm = arm_limit is None and actuator.arm_limit is not None
     if rig_arm:
         arm_limit = actuator.arm_limit
+    # One set-up for every loop of the design: the region's hold, the screen (the rig's delay).
+    setup = design_setup(rig, K)
     lag = velocity_lag(D.VELOCITY_CUTOFF_HZ, sensors.sample_time)
+    sampled = SampledPlant.of_rho(rho, setup.loop.dt, setup.loop.input_delay)
     designs = [design_swingup(rho, K, v_max=actuator.v_max, arm_limit=arm_limit, energy_gain=energy_gain,
                               catch_angle=catch_angle, voltage_share=share, pd_divisor=divisor, pd_fade=fade,
-                              velocity_lag=lag)
+                              velocity_lag=lag, sampled=sampled)
                for share, divisor, fade in TUNINGS]
     if rig_arm:
         for d in designs:
             d.notes.append(f"arm limit ±{arm_limit:.4g} rad (the rig file's actuator.arm_limit)")
     region = designs[0]
     if catch_angle is None:
-        region = fit_catch_region(region, K, sensors, actuator)
+        region = fit_catch_region(region, K, setup.loop)
     else:
-        hold = hold_region(K, [region.params], region.rho, region.rho,
-                           ClosedLoop(sensors=sensors, actuator=actuator, controller=StateFeedback(K)))[0]
+        hold = hold_region(K, [region.params], region.rho, region.rho, setup.loop)[0]
         why = hold.why(region.params, region.params.arm_limit)
         if why:
             region.notes.append(f"--catch-angle {catch_angle:g} rad: {why}")
     catch = {name: getattr(region.params, name) for name in
              ("catch_angle", "catch_energy", "catch_energy_below", "catch_rate", "catch_arm")}
     designs = [dataclasses.replace(d, params=dataclasses.replace(d.params, **catch)) for d in designs]
-    scores = screen_tunings(designs, K, rig, progress=progress)  # the long part: its samples are the progress
+    # The long part: its samples are the progress.
+    scores = screen_tunings(designs, K, setup, progress=progress, executor=executor)
     # The first (gentlest) tuning that does as well as the best, to within a plant or so.
     best = int(np.flatnonzero(scores >= scores.max() - SCREEN_TOLERANCE)[0])
     chosen = designs[best]
