@@ -165,9 +165,10 @@ def verify(flags: VerifyFlags) -> None:
     The lab's own controller on an identified model:  rip verify configs/controllers/qube_decar_pd.yaml --rig configs/qube_servo2.yaml --model rho.npz --monte-carlo 200
     """
     from rip_cli.chain.verify import verify_balance
+    from rip_cli.cli.verify_flags import refuse_options, unused_options
     from rip_cli.loop.registry import read_controller_input
     from rip_cli.plant.rig import load_rig
-    from rip_cli.verify.engine import guard_memory, refuse_options, unused_options
+    from rip_cli.verify.engine import guard_memory
     from rip_cli.verify.montecarlo import check_chunk_size, check_plants
     from rip_cli.verify.plot import plot_format, plot_nominal
 
@@ -206,9 +207,10 @@ def _verify_hanging(f: VerifyFlags, source, out: Output, parts: list[str], given
     Every option of verify acts here or is refused (docs/contract.md, rip verify).
     """
     from rip_cli.chain.verify import verify_hanging
+    from rip_cli.cli.verify_flags import unused_options
     from rip_cli.plant.rig import load_rig
     from rip_cli.swingup.verify import plot_swingup
-    from rip_cli.verify.engine import guard_memory, unused_options
+    from rip_cli.verify.engine import guard_memory
     from rip_cli.verify.montecarlo import check_chunk_size
 
     if any(part.lower() != "hanging" for part in parts):
