@@ -701,6 +701,10 @@ def identify(
             "beta_offset": (ls.beta_offset_ or 0.0) if ls.beta_offset_corrected_ else 0.0,
             "v_max": ls.v_max, "velocity_cutoff": ls.velocity_cutoff,
         }
+        if settings.estimate_feedback and law is None:
+            # The hidden controller whole, with rho and the delay: the least squares' start, its
+            # alpha-rate gain folded into rho4 (docs/contract.md, "closed-loop logs").
+            options["fit_feedback"] = True
         if law is not None:
             options.update(law=law, delay=float(law.delay))
             aux = refine_starts[0][1] if refine_starts else (nominal["rho"] if nominal is not None else None)

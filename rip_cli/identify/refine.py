@@ -42,6 +42,8 @@ from scipy.sparse import csr_matrix
 from rip_cli.core.defaults import REFINE_LOSS, REFINE_MAX_NFEV, REFINE_WINDOW_S, VELOCITY_CUTOFF_HZ
 from rip_cli.core.errors import EstimationError, InputError
 from rip_cli.core.validation import finite_or_none
+from rip_cli.identify.hidden import NAMES as HIDDEN_NAMES
+from rip_cli.identify.hidden import SETTLE_FRACTION, HiddenGlobals
 from rip_cli.identify.levenberg_marquardt import LOSSES, add_prior, levenberg_marquardt, loss_and_weights, normal_equations
 from rip_cli.identify.windows import (
     ANGLES,
@@ -170,6 +172,13 @@ class OutputErrorRefiner:
         squares' ``beta_offset_``); the start of the estimate when ``fit_beta_offset``.
     fit_beta_offset : bool
         Estimate that offset with rho.
+    fit_feedback : bool
+        Estimate the ``feedback`` (a hidden controller, acting on the logged readings through
+        its rates' filter at ``velocity_cutoff``) with rho: its gains including the alpha-rate
+        gain ``k3``, its offset ``v0`` and its filter's pole, started at the given ones
+        (:mod:`rip_cli.identify.hidden`; docs/contract.md, "closed-loop logs"). The filter's lag
+        tells ``rho6 k3`` on the filtered rate from ``rho4`` on the true one, which the least
+        squares folds together.
     loss : {"linear", "soft_l1"}
         ``linear`` (default): the squared angle errors, whose optimum is the
         output-error fit (with ``trim``, robust to the few windows a dropped sample
@@ -200,6 +209,11 @@ class OutputErrorRefiner:
     beta_offset_, beta_offset_std_ : float or None
         Pendulum zero offset [rad], true beta = logged beta + offset, and its standard
         error (None when not fitted).
+    feedback_ : Feedback or None
+        With ``fit_feedback`` the estimated controller, its ``cov`` (5, 5) that of
+        ``[k1, k2, k3, k4, v0]``; ``velocity_cutoff_``, ``velocity_cutoff_std_`` [Hz] and
+        ``pole_``, ``pole_std_`` its rates' filter; ``hidden_`` the JSON-ready record with
+        the joint covariance of the gains, offset, pole and delay. None otherwise.
     converged_ : bool
         The fit met a convergence test; ``verdict_`` (str) says which, or why it stopped.
     rho0_ : ndarray (7,)
@@ -224,7 +238,7 @@ class OutputErrorRefiner:
                  ftol: float = 1e-8, xtol: float = 1e-8, gtol: float = 1e-8, jacobian: str = "batch",
                  free_angles: bool = True, solver: str = "schur", feedback=None, delay: float = 0.0,
                  fit_delay: bool = False, beta_offset: float = 0.0, fit_beta_offset: bool = False,
-                 loss: str = REFINE_LOSS,
+                 loss: str = REFINE_LOSS, fit_feedback: bool = False,
                  f_scale: float | None = None, trim: bool = True, v_max: float | None = None,
                  velocity_cutoff: float = VELOCITY_CUTOFF_HZ, law=None, prior=None):
         self.window = window
@@ -241,6 +255,7 @@ class OutputErrorRefiner:
         self.fit_delay = fit_delay
         self.beta_offset = beta_offset
         self.fit_beta_offset = fit_beta_offset
+        self.fit_feedback = fit_feedback
         self.loss = loss
         self.f_scale = f_scale
         self.trim = trim
@@ -250,7 +265,8 @@ class OutputErrorRefiner:
         self.prior = prior
 
     # -- the parameters ---------------------------------------------------------------
-    # Globals q = [theta (7), delay (if fitted), eps (if fitted)]; window states s (W, f).
+    # Globals q = [theta (7), delay (if fitted), hidden controller (6, if fitted), eps (if fitted)];
+    # window states s (W, f).
 
     def _free(self) -> list[int]:
         # In a replayed closed loop an error in a window's start decays instead of
@@ -268,7 +284,7 @@ class OutputErrorRefiner:
     @property
     def _n_sim(self) -> int:
         """Globals that change the simulation (theta and the delay), by finite differences."""
-        return 7 + bool(self.fit_delay)
+        return 7 + bool(self.fit_delay) + (6 if self.fit_feedback else 0)
 
     @property
     def _n_global(self) -> int:
@@ -287,9 +303,18 @@ class OutputErrorRefiner:
         q = list(rho_to_theta(rho))
         if self.fit_delay:
             q.append(delay)
+        if self.fit_feedback:
+            q += list(self._hidden.start)
         if self.fit_beta_offset:
             q.append(float(self.beta_offset))
         return np.array(q)
+
+    def _win(self, q, win: Windows) -> Windows:
+        """The windows under the hidden controller of ``q`` (``win`` itself when it is not fitted)."""
+        if not self.fit_feedback:
+            return win
+        v, history = self._hidden.inputs(q, win.logged)
+        return replace(win, v=v, history=history)
 
     def _split(self, p: np.ndarray, win: Windows):
         P = self._n_global
@@ -306,7 +331,8 @@ class OutputErrorRefiner:
 
     def _window_residuals(self, q, s, win: Windows) -> np.ndarray:
         """Angle errors (W, 2 L) of globals ``q`` and window states ``s`` (W, f)."""
-        sim = simulate_windows(theta_to_rho(q[:7]), self._states(q, s, win), win, delay=self._delay_of(q))
+        sim = simulate_windows(theta_to_rho(q[:7]), self._states(q, s, win), self._win(q, win),
+                               delay=self._delay_of(q))
         # The model's beta is the true one; the log reads it less the offset.
         sim[..., 1] -= self._offset_of(q)
         return finite_residuals((sim - win.y).reshape(win.count, -1))
@@ -341,7 +367,11 @@ class OutputErrorRefiner:
         x0 = np.tile(self._states(q, s, win), (copies, 1))
         for j, i in enumerate(free):
             x0[(n_sim + j) * W:(n_sim + 1 + j) * W, i] += h_state[:, j]
-        sim = simulate_windows(rho, x0, win, delay=delay).reshape(copies, W, 2 * L)
+        if self.fit_feedback:
+            batch, delay, idx = self._batch(qs, win)
+            sim = simulate_windows(rho, x0, batch, delay=delay, idx=idx).reshape(copies, W, 2 * L)
+        else:
+            sim = simulate_windows(rho, x0, win, delay=delay).reshape(copies, W, 2 * L)
         sim[..., 1::2] -= self._offset_of(q)
         with np.errstate(all="ignore"):
             d = (sim - win.y.reshape(1, W, 2 * L)) - base[None]
@@ -351,6 +381,15 @@ class OutputErrorRefiner:
             column = np.broadcast_to(np.tile([0.0, -1.0], L), (W, 2 * L))[..., None]
             Jq = np.concatenate([Jq, column], axis=-1)
         return np.where(np.isfinite(Jq), Jq, 0.0), np.where(np.isfinite(Js), Js, 0.0)
+
+    def _batch(self, qs, win: Windows):
+        """``(windows, delay, idx)`` of :func:`simulate_windows` for the copies ``qs`` (C, P), each with
+        the input its own hidden controller rebuilds (copies that share it share the arrays)."""
+        inputs = [self._hidden.inputs(q, win.logged) for q in qs]
+        batch = replace(win, v=np.concatenate([v for v, _ in inputs], axis=1),
+                        history=np.concatenate([h for _, h in inputs], axis=1))
+        delay = np.repeat(qs[:, 7], win.count) if self.fit_delay else self._delay_of(qs[0])
+        return batch, delay, np.arange(qs.shape[0] * win.count)
 
     def sparse_jacobian(self, p: np.ndarray, win: Windows, base: np.ndarray):
         """The batch Jacobian as SciPy's sparse matrix (rows: windows' residuals in order)."""
@@ -389,7 +428,7 @@ class OutputErrorRefiner:
         # A damping the fit drives towards zero stops at its floor rather than running to
         # exp(-inf) (a vanishing column: no curvature, no standard error).
         q[DAMPINGS] = np.maximum(q[DAMPINGS], LOG_DAMPING_FLOOR)
-        return q
+        return self._hidden.clip(q) if self.fit_feedback else q
 
     def _prior_in_theta(self, residual_variance: float):
         """The prior ``(rho, rho_cov)`` as ``(theta mean (7,), information (7, 7))``, scaled to the
@@ -503,6 +542,10 @@ class OutputErrorRefiner:
             raise InputError("a prior on rho needs the refinement's own solver (solver='schur')")
         if self.f_scale is not None and not (math.isfinite(self.f_scale) and self.f_scale > 0):
             raise InputError(f"f_scale must be a positive angle in rad, got {self.f_scale!r}")
+        if self.fit_feedback and (self.feedback is None or self.law is not None or self.solver != "schur"
+                                  or not math.isfinite(self.velocity_cutoff)):
+            raise InputError("estimating the hidden controller in the refinement needs its start (a feedback with a "
+                             "finite velocity cut-off), no controller file, and the refinement's own solver")
 
     def fit(self, segments, rho0, starts=(), progress=None) -> "OutputErrorRefiner":
         """Refine ``rho0`` (and the other ``starts``) on ``segments``; keep the best fit.
@@ -548,7 +591,10 @@ class OutputErrorRefiner:
         if substeps is None and segments:
             substeps = refine_substeps(common_sample_time(segments, "the refinement"))
         win = cut_windows(segments, self.window, substeps, "the refinement", feedback=self.feedback,
-                           v_max=self.v_max, logged_feedback=self.velocity_cutoff, law=self.law)
+                           v_max=self.v_max, logged_feedback=self.velocity_cutoff, law=self.law,
+                           settle_cutoff=SETTLE_FRACTION * self.velocity_cutoff if self.fit_feedback else None)
+        if self.fit_feedback:
+            self._hidden = HiddenGlobals(self.feedback, self.velocity_cutoff, win.dt, 7 + bool(self.fit_delay))
         if win.skipped:
             warnings.append(f"{len(win.skipped)} experiment(s) or piece(s) shorter than one window once the "
                             "controller's velocity filter settled were not refined: " + ", ".join(win.skipped[:6])
@@ -574,13 +620,13 @@ class OutputErrorRefiner:
         begun = []
         for name, start in prepared:
             delay = float(self.delay)
-            if self.fit_delay:
-                delay = self._delay_grid(start, win, win.x0)
             q0 = self._globals(start, delay)
+            if self.fit_delay:
+                q0[7] = delay = self._delay_grid(start, self._win(q0, win), win.x0)
             # States that fit the start best: a fair "before", and a start the joint fit
             # need not waste evaluations on.
             shift = np.array([0.0, self._offset_of(q0)])
-            in_model_frame = replace(win, y=win.y + shift, x0=win.x0 + np.concatenate([shift, [0.0, 0.0]]))
+            in_model_frame = replace(self._win(q0, win), y=win.y + shift, x0=win.x0 + np.concatenate([shift, [0.0, 0.0]]))
             x_start = fit_window_states(start, in_model_frame, in_model_frame.x0, L, free, iterations=START_ITERATIONS,
                                    delay=self._delay_of(q0))
             s0 = x_start[:, free]
@@ -704,7 +750,9 @@ class OutputErrorRefiner:
         Aqq, Asq = Aqq[np.ix_(est, est)], Asq[..., est]
         d = np.sqrt(np.diag(Aqq))
         if not np.all(d > 0):
-            names = list(RHO_NAMES) + (["delay"] if self.fit_delay else []) + (["beta offset"] if self.fit_beta_offset else [])
+            names = (list(RHO_NAMES) + (["delay"] if self.fit_delay else [])
+                     + (["the hidden controller's " + n for n in HIDDEN_NAMES] if self.fit_feedback else [])
+                     + (["beta offset"] if self.fit_beta_offset else []))
             bad = [names[est[i]] for i in range(est.size) if not d[i] > 0]
             raise EstimationError(
                 "the refinement's Jacobian is rank deficient: the logs do not move " + ", ".join(bad)
@@ -747,6 +795,13 @@ class OutputErrorRefiner:
         self.delay_std_ = math.sqrt(max(cov_q[7, 7], 0.0)) if self.fit_delay else None
         self.beta_offset_ = self._offset_of(q) if self.fit_beta_offset else None
         self.beta_offset_std_ = math.sqrt(max(cov_q[-1, -1], 0.0)) if self.fit_beta_offset else None
+        self.feedback_ = self.velocity_cutoff_ = self.velocity_cutoff_std_ = self.pole_ = self.pole_std_ = None
+        self.hidden_ = None
+        if self.fit_feedback:
+            found = self._hidden.result(q, cov_q, 7 if self.fit_delay else None)
+            self.feedback_, self.hidden_ = found["feedback"], found["dict"]
+            self.velocity_cutoff_, self.velocity_cutoff_std_ = found["cutoff_hz"], found["cutoff_std_hz"]
+            self.pole_, self.pole_std_ = found["pole"], found["pole_std"]
 
     def to_dict(self) -> dict:
         """The refinement as JSON-ready data (the ``refine`` object of ``identify --json``)."""
@@ -775,7 +830,7 @@ class OutputErrorRefiner:
             "delay_fitted": bool(self.fit_delay),
             "beta_offset": finite_or_none(self.beta_offset_),
             "beta_offset_std": finite_or_none(self.beta_offset_std_),
-            "feedback": None if self.feedback is None else {
+            "feedback": None if self.feedback is None else self.hidden_ if self.fit_feedback else {
                 "K": [float(k) for k in self.feedback.K], "about": self.feedback.about, "v0": float(self.feedback.v0)},
             "trimmed_windows": list(self.trimmed_),
             "condition": finite_or_none(self.condition_),

@@ -82,6 +82,7 @@ class Windows:
     v_max: float | None = None
     skipped: list = field(default_factory=list)
     law: LawReplay | None = None
+    logged: LoggedInputs | None = None
 
     @property
     def count(self) -> int:
@@ -91,6 +92,60 @@ class Windows:
     def samples(self) -> int:
         """Angle samples compared (per angle)."""
         return self.count * self.length
+
+
+class LoggedInputs:
+    """What rebuilds the windows' input for any hidden controller (``cut_windows`` with ``logged_feedback``).
+
+    Under a controller that acted on its readings, the voltage the motor saw is a function
+    of the log and of the controller alone: ``v - K (x_hat - x_ref) - v0`` clamped to
+    ``v_max``, ``x_hat`` the readings with their rates filtered at the cut-off
+    (:func:`rip_cli.loop.feedback.controller_estimate`). The refinement that estimates that
+    controller (docs/contract.md, "closed-loop logs") rebuilds the windows' voltage and
+    history from here for each trial of its gains, offset and cut-off.
+
+    Parameters
+    ----------
+    used : list of (Segment, ndarray of int)
+        Each windowed segment and its windows' first samples.
+    length : int
+        Samples per window.
+    dt : float
+        Sample time [s].
+    about : str
+        The controller's reference (``upright`` or ``hanging``).
+    v_max : float, optional
+        The amplifier's clamp [V].
+    """
+
+    def __init__(self, used, length: int, dt: float, about: str, v_max: float | None):
+        self.used = list(used)
+        self.length = int(length)
+        self.dt = float(dt)
+        self.about = about
+        self.v_max = v_max
+        self._rates: dict = {}
+
+    def _estimates(self, cutoff: float) -> list:
+        # The filter is the costly part and a Jacobian asks for one cut-off many times.
+        if cutoff not in self._rates:
+            if len(self._rates) > 4:
+                self._rates.clear()
+            self._rates[cutoff] = [controller_estimate(seg.alpha, seg.beta, self.dt, cutoff) for seg, _ in self.used]
+        return self._rates[cutoff]
+
+    def inputs(self, K, v0: float, cutoff: float) -> tuple[np.ndarray, np.ndarray]:
+        """The windows' voltage ``v`` (L, W) and ``history`` (H, W) [V] under gains ``K`` (4,) [V/rad,
+        V s/rad], offset ``v0`` [V] and rates' cut-off ``cutoff`` [Hz]."""
+        feedback = Feedback(np.asarray(K, float), about=self.about, v0=float(v0))
+        v, history = [], []
+        for (seg, begin), x_hat in zip(self.used, self._estimates(float(cutoff))):
+            seen = feedback.applied(np.asarray(seg.v, dtype=float), x_hat)
+            if self.v_max is not None:
+                seen = np.clip(seen, -self.v_max, self.v_max)
+            v.append(seen[begin[:, None] + np.arange(self.length)[None, :]].T)
+            history.append(seen[np.clip(begin[:, None] + np.arange(-HISTORY, 0)[None, :], 0, None)].T)
+        return np.concatenate(v, axis=1), np.concatenate(history, axis=1)
 
 
 def common_sample_time(segments, purpose: str) -> float:
@@ -125,7 +180,7 @@ def _window_samples(window: float, dt: float, purpose: str) -> int:
 
 
 def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, v_max=None,
-                 logged_feedback: float | None = None, law=None) -> Windows:
+                 logged_feedback: float | None = None, law=None, settle_cutoff: float | None = None) -> Windows:
     """Cut every segment into consecutive windows of ``window`` seconds.
 
     The windows cover every sample: ``ceil((n - 1) / L)`` windows of ``L`` steps, their
@@ -147,6 +202,11 @@ def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, 
     references and feedforward, its rates' filter started from the logged past
     (:meth:`~rip_cli.loop.law.LinearLaw.replay`); the logged voltage is only the history a
     delay reaches back to. Windows start once that filter has settled from the log's start.
+
+    ``settle_cutoff`` [Hz] (default ``logged_feedback``) sets how long the filter is given to
+    settle: lower when that cut-off is only the start of its estimate. With
+    ``logged_feedback`` the windows keep what rebuilds their input for another controller
+    (``logged``, :class:`LoggedInputs`).
     """
     segments = list(segments) if segments is not None else []
     dt = common_sample_time(segments, purpose)
@@ -161,7 +221,7 @@ def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, 
     if law is not None:
         first = law.settle_samples()
     if logged:
-        first = settle_samples(dt, cast(float, logged_feedback))
+        first = settle_samples(dt, cast(float, logged_feedback if settle_cutoff is None else settle_cutoff))
     x0: Any  # the windows' starts and angles: lists, then arrays
     y: Any
     x0, v, y, names, starts, history, skipped, used = [], [], [], [], [], [], [], []
@@ -217,6 +277,7 @@ def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, 
         motion=motion, names=names, starts=np.concatenate(starts), history=np.concatenate(history, axis=1),
         feedback=None if logged or law is not None else feedback, v_max=None if logged else v_max,
         skipped=skipped, law=None if law is None else law.replay(used, length),
+        logged=LoggedInputs(used, length, dt, feedback.about, v_max) if logged else None,
     )
 
 
