@@ -144,7 +144,8 @@ def identify_tables(result: dict) -> list:
         columns += ["nominal", "diff."]
     rows = []
     feedback = result.get("feedback")
-    estimated = feedback is not None and feedback["mode"] == "estimated"
+    # rho4 is rho4_eff when the alpha-rate gain was folded into it (k3 null), not when estimated apart.
+    estimated = feedback is not None and feedback["mode"] == "estimated" and feedback["K"][2] is None
     for name in result["rho"]:
         rho, std = result["rho"][name], result["std"][name]
         low, high = result["ci95"][name]
@@ -269,17 +270,19 @@ def feedback_tables(feedback: dict, title: str | None = None) -> list:
     std = feedback.get("std", {})
     rows = []
     for j, name in enumerate(("k1", "k2", "k3", "k4")):
-        if feedback["mode"] == "estimated" and name == "k3":
+        if feedback["mode"] == "estimated" and feedback["K"][j] is None:
             rows.append([name, "0 (convention)", "not identifiable"])
         else:
             rows.append([name, f"{feedback['K'][j]:.6g}", f"± {std[name]:.2g}" if name in std else "known"])
     rows.append(["v0 (V)", f"{feedback['v0']:.4g}", f"± {std['v0']:.2g}" if "v0" in std else "known"])
     rows.append(["reference", feedback["about"], "v_applied = v - K (x - x_ref) - v0"])
-    rows.append(["velocity filter (Hz)", f"{feedback['velocity_cutoff_hz']:g}", "filtered differences"])
+    cutoff_std = feedback.get("velocity_cutoff_std_hz")
+    rows.append(["velocity filter (Hz)", f"{feedback['velocity_cutoff_hz']:g}",
+                 "filtered differences" if cutoff_std is None else f"± {cutoff_std:.2g} (pole {feedback['pole']:.6g})"])
     if feedback.get("v_max") is not None:
         rows.append(["amplifier clamp (V)", f"±{feedback['v_max']:g}", ""])
     out = [table(title or f"inner loop ({feedback['mode']} feedback on the motor)", ["", "value", "note"], rows)]
-    if feedback["mode"] == "estimated":
+    if feedback.get("arbitrary"):
         out.append(f"note: {feedback['arbitrary']}")
     return out
 
@@ -690,6 +693,11 @@ def rho_extras_tables(artefact) -> list:
         if inner.estimated:
             std = np.sqrt(np.clip(np.diag(cast(np.ndarray, inner.cov)), 0.0, None))
             summary["std"] = {"k1": std[0], "k2": std[1], "k4": std[3], "v0": std[4]}
+        if inner.estimated and inner.K[2] != 0:
+            # Estimated whole by the refinement (docs/contract.md, "closed-loop logs"): k3 too.
+            summary["std"]["k3"] = std[2]
+        elif inner.estimated:
+            summary["K"][2] = None
             summary["arbitrary"] = ("rho4 holds rho4_eff = rho4 + rho6 k3 (arm damping incl. the feedback's "
                                     "alpha_dot gain); how it splits is not identifiable, k3 = 0 by convention")
         out += feedback_tables(summary)

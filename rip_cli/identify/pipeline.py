@@ -311,7 +311,7 @@ class Identification:
         delay, offset = getattr(ref, "delay_", None), getattr(ref, "beta_offset_", None)
         return {"delay": float(ref.delay if delay is None else delay),
                 "beta_offset": float(ref.beta_offset if offset is None else offset),
-                "feedback": getattr(ref, "feedback", None), "v_max": getattr(ref, "v_max", None)}
+                "feedback": self.feedback, "v_max": getattr(ref, "v_max", None)}
 
     @property
     def nominal_options(self) -> dict:
@@ -453,7 +453,7 @@ class Identification:
                 feedback_v0=np.array(fb.v0),
                 feedback_estimated=np.array(fb.estimated),
                 feedback_cov=np.asarray(fb.cov if fb.cov is not None else np.zeros((5, 5)), float),
-                feedback_velocity_cutoff=np.array(float(self.least_squares.velocity_cutoff)),
+                feedback_velocity_cutoff=np.array(float(self.velocity_cutoff)),
             )
         offset = self.beta_offset
         if offset is not None:
@@ -464,9 +464,22 @@ class Identification:
         return arrays
 
     @property
+    def _whole(self) -> bool:
+        """The refinement estimated the hidden controller whole (gains, offset, filter) with rho."""
+        return getattr(self.refiner, "feedback_", None) is not None
+
+    @property
     def feedback(self) -> Feedback | None:
-        """The feedback the model's inner loop is: known, or estimated by the least squares."""
+        """The feedback the model's inner loop is: known, or estimated by the least squares, or by
+        the refinement with rho (then its ``k3`` is estimated too)."""
+        if self._whole:
+            return self.refiner.feedback_
         return getattr(self.least_squares, "feedback_", None)
+
+    @property
+    def velocity_cutoff(self) -> float:
+        """The inner loop's rates' cut-off [Hz]: the refinement's estimate, else the least squares'."""
+        return float(self.refiner.velocity_cutoff_ if self._whole else self.least_squares.velocity_cutoff)
 
     def feedback_dict(self) -> dict | None:
         """The ``feedback`` object of ``--json`` (None without a feedback option)."""
@@ -486,6 +499,8 @@ class Identification:
             "velocity_cutoff_estimated": bool(getattr(ls, "velocity_cutoff_estimated_", False)),
             "v_max": None if ls.v_max is None else float(ls.v_max),
         }
+        if self._whole:
+            return dict(out, **_whole_feedback(self.refiner.hidden_, self.rho[3], self.std[3]))
         if fb.estimated:
             std = np.sqrt(np.clip(np.diag(cast(np.ndarray, fb.cov)), 0.0, None))
             out["std"] = {"k1": float(std[0]), "k2": float(std[1]), "k4": float(std[3]), "v0": float(std[4])}
@@ -519,6 +534,23 @@ class Identification:
         if std is None:
             return None
         return {"value": float(self.read_delay + self.refiner.delay_), "std": float(std)}
+
+
+def _whole_feedback(hidden: dict, rho4: float, rho4_std: float) -> dict:
+    """The ``feedback`` keys of a hidden controller the refinement estimated with rho
+    (docs/contract.md, "closed-loop logs"): every gain a number, the pole, the joint covariance."""
+    std = dict(hidden["std"])
+    return {
+        "K": list(hidden["K"]), "K_loop": list(hidden["K"]), "v0": hidden["v0"], "source": "refine",
+        "velocity_cutoff_hz": hidden["velocity_cutoff_hz"], "velocity_cutoff_estimated": True,
+        "velocity_cutoff_std_hz": std.pop("velocity_cutoff_hz"), "pole": hidden["pole"], "std": std,
+        "cov_names": list(hidden["cov_names"]), "cov": [list(row) for row in hidden["cov"]],
+        "identifiable": {
+            "rho4": {"value": float(rho4), "std": float(rho4_std),
+                     "meaning": "arm damping alone: the alpha_dot gain k3 estimated apart, through the filter's lag"},
+            **{name: hidden["K"][j] for j, name in enumerate(("k1", "k2", "k3", "k4"))}, "v0": hidden["v0"],
+        },
+    }
 
 
 def _numeric_failures(function):
