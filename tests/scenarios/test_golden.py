@@ -67,6 +67,8 @@ ALLOWED: tuple[Allowed, ...] = (
     # its logs were simulated from by less than the 1 point that is a finding).
     Allowed("identify", ("json.findings",), "docs/contract.md, The validation decides"),
     Allowed("pipe_identify", ("json.findings",), "docs/contract.md, The validation decides"),
+    # The refinement records whether it estimated a hidden controller with rho (false in the chain).
+    Allowed("*", ("*.identifier.refine.fit_feedback",), "docs/contract.md, Closed-loop logs"),
     # At the top rho3 has a prior instead of a hold, and the cut-off no threshold: the balancing
     # walk-through's model, and all that is made from it, change.
     *(Allowed(step, ("*",), "docs/contract.md, Identifying under the lab's controller")
