@@ -41,7 +41,7 @@ from rip_cli.identify.pipeline import IdentifySettings, identify  # noqa: E402
 from rip_cli.identify.refine import OutputErrorRefiner  # noqa: E402
 from rip_cli.plant.model import RHO_NAMES  # noqa: E402
 from rip_cli.plant.rig import load_rig  # noqa: E402
-from tests.hidden_case import CUTOFF_HZ, DELAY, K, POLE, V_MAX, hidden_logs  # noqa: E402
+from tests.hidden_case import CUTOFF_HZ, DELAY, POLE, V_MAX, K, hidden_logs  # noqa: E402
 
 CONFIG = ROOT / "configs" / "qube_servo2.yaml"
 SETTINGS = dict(estimate_feedback=True, feedback_about="hanging", v_max=V_MAX)

@@ -19,7 +19,7 @@ import pytest
 
 from rip_cli.identify.logs import read_log
 from rip_cli.identify.pipeline import IdentifySettings, identify
-from tests.hidden_case import CUTOFF_HZ, DELAY, K, POLE, V_MAX, hidden_logs
+from tests.hidden_case import CUTOFF_HZ, DELAY, POLE, V_MAX, K, hidden_logs
 
 #: A refinement of a few seconds on 12 runs: left out of the fast subset.
 pytestmark = pytest.mark.slow
