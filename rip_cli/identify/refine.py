@@ -17,8 +17,8 @@ with the measured ones instead, so no derivative of the data enters the cost:
   minimises the angle errors (the measurement is the quantized angle; no weighting) over
   ``theta`` (the physical reparametrisation, :mod:`rip_cli.plant.physical`) and the window states, the window
   states eliminated window by window: a window's initial state touches only its own
-  residuals. ``scipy.optimize.least_squares`` (``solver="scipy"``) is the reference it
-  is checked against.
+  residuals. ``scipy.optimize.least_squares`` (``solver="scipy"``,
+  :mod:`rip_cli.identify.refine_scipy`) is the reference it is checked against.
 
 The search runs over the physical reparametrisation ``theta`` of :mod:`rip_cli.plant.physical`,
 so every iterate is a pendulum. Intervals come from the Jacobian at the optimum,
@@ -27,7 +27,9 @@ delta method through ``d rho / d theta``. They treat the quantization errors as
 independent; on simulated logs the actual errors were within about 3 standard errors.
 
 The windows and their NRMSE are :mod:`rip_cli.identify.windows`'s; the validation of a model by
-prediction on held-out logs is :mod:`rip_cli.identify.prediction`'s.
+prediction on held-out logs is :mod:`rip_cli.identify.prediction`'s. A hidden controller estimated
+with rho is :mod:`rip_cli.identify.hidden`; the prior and the covariance of the globals
+:mod:`rip_cli.identify.refine_information`; the warnings and the JSON :mod:`rip_cli.identify.refine_report`.
 """
 
 from __future__ import annotations
@@ -36,17 +38,17 @@ import math
 from dataclasses import replace
 
 import numpy as np
-from scipy.optimize import least_squares
-from scipy.sparse import csr_matrix
 
 from rip_cli.core.defaults import REFINE_LOSS, REFINE_MAX_NFEV, REFINE_WINDOW_S, VELOCITY_CUTOFF_HZ
 from rip_cli.core.errors import EstimationError, InputError
 from rip_cli.core.validation import finite_or_none
+from rip_cli.identify import refine_scipy
 from rip_cli.identify.hidden import NAMES as HIDDEN_NAMES
 from rip_cli.identify.hidden import SETTLE_FRACTION, HiddenGlobals
 from rip_cli.identify.levenberg_marquardt import LOSSES, add_prior, levenberg_marquardt, loss_and_weights, normal_equations
+from rip_cli.identify.refine_information import globals_covariance, prior_in_theta
+from rip_cli.identify.refine_report import fit_warnings, refinement_dict
 from rip_cli.identify.windows import (
-    ANGLES,
     REFINE_MAX_DELAY,
     Windows,
     common_sample_time,
@@ -57,7 +59,7 @@ from rip_cli.identify.windows import (
     refine_substeps,
     simulate_windows,
 )
-from rip_cli.plant.model import RHO_NAMES, UNIFORM_ROD_RHO3, consistency_problems
+from rip_cli.plant.model import RHO_NAMES, UNIFORM_ROD_RHO3
 from rip_cli.plant.physical import physical_start, rho_to_theta, theta_jacobian, theta_to_rho
 
 #: Ways to get the refinement's Jacobian and to solve it (see :class:`OutputErrorRefiner`).
@@ -73,8 +75,6 @@ TRIM_Z = 8.0
 #: grid is scored on.
 DELAY_STEP = 1e-4
 DELAY_GRID_WINDOWS = 128
-#: A refined delay this close to 0 or REFINE_MAX_DELAY [samples] is at its bound (warned).
-DELAY_AT_BOUND = 1e-3
 #: Iterations of the window-state fit at each start (the joint fit finishes the job).
 START_ITERATIONS = 6
 #: Floor of the dampings rho4, rho5 in the refinement [1/s]: a time constant of 10^4 s,
@@ -337,11 +337,6 @@ class OutputErrorRefiner:
         sim[..., 1] -= self._offset_of(q)
         return finite_residuals((sim - win.y).reshape(win.count, -1))
 
-    def flat_residuals(self, p: np.ndarray, win: Windows) -> np.ndarray:
-        """Flat residuals of the flat parameter vector ``p = [q, s.ravel()]`` (SciPy's view)."""
-        q, s = self._split(p, win)
-        return self._window_residuals(q, s, win).ravel()
-
     def _blocks(self, q, s, win: Windows, base: np.ndarray):
         """Jacobian blocks by forward differences, all perturbed copies in one batch.
 
@@ -391,26 +386,6 @@ class OutputErrorRefiner:
         delay = np.repeat(qs[:, 7], win.count) if self.fit_delay else self._delay_of(qs[0])
         return batch, delay, np.arange(qs.shape[0] * win.count)
 
-    def sparse_jacobian(self, p: np.ndarray, win: Windows, base: np.ndarray):
-        """The batch Jacobian as SciPy's sparse matrix (rows: windows' residuals in order)."""
-        q, s = self._split(p, win)
-        Jq, Js = self._blocks(q, s, win, base.reshape(win.count, -1))
-        pattern = self._sparsity(win)
-        # The pattern lists, row by row, the globals then the window's f states.
-        data = np.concatenate([Jq, Js], axis=-1).ravel()
-        return csr_matrix((data, pattern.indices, pattern.indptr), shape=pattern.shape)
-
-    def _sparsity(self, win: Windows):
-        """Non-zero pattern of the Jacobian: globals everywhere, a window's state on its own rows."""
-        f, P = len(self._free()), self._n_global
-        rows = win.count * win.length * 2
-        window_of_row = np.arange(rows) // (win.length * 2)
-        cols = np.concatenate(
-            [np.broadcast_to(np.arange(P), (rows, P)), (P + f * window_of_row)[:, None] + np.arange(f)], axis=1
-        ).ravel()
-        indptr = np.arange(0, rows * (P + f) + 1, P + f)
-        return csr_matrix((np.ones(cols.size), cols, indptr), shape=(rows, P + f * win.count))
-
     # -- the solver ---------------------------------------------------------------------
 
     def _at_bound(self, q, gq) -> list[int]:
@@ -430,26 +405,6 @@ class OutputErrorRefiner:
         q[DAMPINGS] = np.maximum(q[DAMPINGS], LOG_DAMPING_FLOOR)
         return self._hidden.clip(q) if self.fit_feedback else q
 
-    def _prior_in_theta(self, residual_variance: float):
-        """The prior ``(rho, rho_cov)`` as ``(theta mean (7,), information (7, 7))``, scaled to the
-        cost's units (the residual variance), over the globals not held; None without one."""
-        if self.prior is None:
-            return None
-        rho, cov = (np.asarray(v, dtype=float) for v in self.prior)
-        if consistency_problems(rho) or not np.all(np.isfinite(cov)):
-            return None
-        theta = rho_to_theta(rho)
-        J = np.linalg.inv(theta_jacobian(theta))  # d theta / d rho
-        cov_theta = J @ cov @ J.T
-        free = [i for i in range(7) if i not in self._held()]
-        info = np.zeros((7, 7))
-        sub = cov_theta[np.ix_(free, free)]
-        # Inverted scaled to unit diagonal: a prior that is tight on one parameter and says
-        # nothing of the others (variances 1e-2 and 1e6) keeps both.
-        d = np.sqrt(np.clip(np.diag(sub), 1e-300, None))
-        info[np.ix_(free, free)] = np.linalg.pinv(0.5 * (sub + sub.T) / np.outer(d, d), rcond=1e-10) / np.outer(d, d)
-        return theta, residual_variance * info
-
     def _floored(self, q) -> list[int]:
         """The dampings at their floor (:data:`DAMPING_FLOOR`)."""
         return [i for i in DAMPINGS if q[i] <= LOG_DAMPING_FLOOR + 1e-9]
@@ -468,43 +423,6 @@ class OutputErrorRefiner:
             ftol=self.ftol, xtol=self.xtol, gtol=self.gtol, max_nfev=budget, on_evaluation=evaluated,
         )
         return vars(solution).copy()
-
-    def _scipy(self, q, s, win: Windows, f_scale: float, budget: int):
-        p0 = np.concatenate([q, s.ravel()])
-        cache: dict = {}
-
-        def fun(p):
-            r = self.flat_residuals(p, win)
-            cache["p"], cache["r"] = p.copy(), r
-            return r
-
-        def jac(p):
-            base = cache["r"] if "p" in cache and np.array_equal(cache["p"], p) else fun(p)
-            return self.sparse_jacobian(p, win, base)
-
-        if self.jacobian == "batch":
-            options: dict = dict(jac=jac)
-        elif self.jacobian == "2-point-sparse":
-            options = dict(jac="2-point", jac_sparsity=self._sparsity(win))
-        else:
-            options = dict(jac="2-point")
-        lower = np.full(p0.size, -np.inf)
-        upper = np.full(p0.size, np.inf)
-        if self.fit_delay:
-            lower[7], upper[7] = 0.0, REFINE_MAX_DELAY
-            p0[7] = min(max(p0[7], 0.0), REFINE_MAX_DELAY)
-        result = least_squares(
-            fun, p0, method="trf", x_scale="jac", max_nfev=budget, ftol=self.ftol, xtol=self.xtol,
-            gtol=self.gtol, bounds=(lower, upper), loss=self.loss, f_scale=f_scale, **options,
-        )
-        q, s = self._split(result.x, win)
-        r = self._window_residuals(q, s, win)
-        verdicts = {-1: "stopped: improper input", 0: f"stopped at max evaluations ({budget}) before converging",
-                    1: "converged: gradient below gtol", 2: "converged: cost decrease below ftol",
-                    3: "converged: step below xtol", 4: "converged: cost decrease below ftol and step below xtol"}
-        return dict(q=q, s=s, r=r, cost=loss_and_weights(r, self.loss, f_scale)[0], nfev=int(result.nfev),
-                    njev=int(result.njev or 0), verdict=verdicts.get(result.status, result.message),
-                    converged=result.status > 0)
 
     def _delay_grid(self, rho, win: Windows, x0: np.ndarray) -> float:
         """The delay on a grid of half samples whose window fits (velocities only) cost least."""
@@ -586,6 +504,30 @@ class OutputErrorRefiner:
             start, notes = physical_start(rho)
             prepared.append((name, start))
             warnings += notes if name == "start" else [f"{name}: {note}" for note in notes]
+        win = self._cut(segments, warnings)
+        self.held_: list = []
+        self._law_starts(prepared, warnings)
+        budget = int(self.max_nfev)
+        count = [0, budget * len(prepared)]
+
+        begun = self._begin(prepared, win, budget, count)
+        outcomes = [self._solve_start(b, win, budget, count) for b in begun]
+        if progress is not None:
+            progress(count[1], count[1])
+        finite = [o for o in outcomes if math.isfinite(o["cost"])]
+        if not finite:
+            raise EstimationError("the refinement diverged from every start; check the logs and the starting rho")
+        # Compare starts on one scale: the plain squared error of their fits.
+        best = min(finite, key=lambda o: float(np.sum(o["r"] ** 2)))
+
+        q, s, keep = self._keep(best, outcomes, win, warnings)
+        self._covariance(q, s, best["r"], win, best["f_scale"], keep)
+        warnings += fit_warnings(self, q, DAMPING_FLOOR)
+        self.warnings_ = warnings
+        return self
+
+    def _cut(self, segments, warnings: list) -> Windows:
+        """The windows of ``segments`` (:func:`cut_windows`), the pieces too short named in ``warnings``."""
         segments = list(segments) if segments is not None else []
         substeps = self.substeps
         if substeps is None and segments:
@@ -599,9 +541,10 @@ class OutputErrorRefiner:
             warnings.append(f"{len(win.skipped)} experiment(s) or piece(s) shorter than one window once the "
                             "controller's velocity filter settled were not refined: " + ", ".join(win.skipped[:6])
                             + (" …" if len(win.skipped) > 6 else ""))
-        W, L = win.count, win.length
-        free = self._free()
-        self.held_: list = []
+        return win
+
+    def _law_starts(self, prepared: list, warnings: list) -> None:
+        """Under a controller file, starts whose rho3 no pendulum can have moved (in place)."""
         if self.law is not None:
             # rho3 acts through sin(beta)^2 alone, which a balancing loop hardly moves: the
             # prior on it (the caller's, docs/contract.md "At the top") weighs against the
@@ -613,10 +556,10 @@ class OutputErrorRefiner:
                     prepared[i] = (name, np.concatenate([start[:2], [UNIFORM_ROD_RHO3], start[3:]]))
                     warnings.append(f"{name}: rho3 = {start[2]:.3g} is outside (0, 1), which m1 l1^2 / "
                                     f"(J1 + m1 l1^2) cannot leave; started at a uniform rod's {UNIFORM_ROD_RHO3:g}")
-        budget = int(self.max_nfev)
-        count = [0, budget * len(prepared)]
 
-        outcomes = []
+    def _begin(self, prepared, win: Windows, budget: int, count: list) -> list:
+        """Each start's globals, window states fitted to it, and residuals: ``(name, start, q0, s0, before)``."""
+        free, L = self._free(), win.length
         begun = []
         for name, start in prepared:
             delay = float(self.delay)
@@ -638,40 +581,41 @@ class OutputErrorRefiner:
         count[1] = budget * len(begun)
         # The cost is in squared radians: the prior's information is scaled by the residual
         # variance of the best start's fit, as the data's own weight would be.
-        self._prior = self._prior_in_theta(min(float(np.mean(b[4] ** 2)) for b in begun))
-        for name, start, q0, s0, before in begun:
-            f_scale = self.f_scale if self.f_scale is not None else _robust_scale(before)
-            solve = self._solve_schur if self.solver == "schur" else (
-                lambda q, s, w, f, b, c, keep=None: self._scipy(q, s, w, f, b))
-            out = solve(q0, s0, win, f_scale, budget, count)
-            keep = None
-            if (self.trim or self.loss != "linear") and self.solver == "schur" and out["converged"]:
-                # Soft-L1 bounds a ruined window's pull but does not remove it: windows far
-                # beyond the rest are trimmed (kept at a token weight, so their states stay
-                # fitted), and the knee set from the start's errors, too wide once the
-                # model fits, is set again from the fitted ones; then finish from there.
-                outlying = _outlying_windows(out["r"]) if self.trim else np.zeros(W, bool)
-                tight = f_scale if self.f_scale is not None or self.loss == "linear" else _robust_scale(
-                    out["r"][~outlying])
-                if outlying.any() or tight < 0.5 * f_scale:
-                    f_scale = tight
-                    keep = np.where(outlying, 1e-8, 1.0)
-                    second = solve(out["q"], out["s"], win, f_scale, budget, count, keep)
-                    second["nfev"] += out["nfev"]
-                    second["njev"] += out["njev"]
-                    out = second
-            out.update(name=name, start=start, before=before, f_scale=f_scale, keep=keep,
-                       cost_before=loss_and_weights(before, self.loss, f_scale)[0])
-            outcomes.append(out)
-        if progress is not None:
-            progress(count[1], count[1])
-        finite = [o for o in outcomes if math.isfinite(o["cost"])]
-        if not finite:
-            raise EstimationError("the refinement diverged from every start; check the logs and the starting rho")
-        # Compare starts on one scale: the plain squared error of their fits.
-        best = min(finite, key=lambda o: float(np.sum(o["r"] ** 2)))
+        self._prior = prior_in_theta(self.prior, self._held(), min(float(np.mean(b[4] ** 2)) for b in begun))
+        return begun
 
+    def _solve_start(self, begun, win: Windows, budget: int, count: list) -> dict:
+        """The fit from one start, trimmed and finished again when windows are far off: its outcome."""
+        name, start, q0, s0, before = begun
+        W = win.count
+        f_scale = self.f_scale if self.f_scale is not None else _robust_scale(before)
+        solve = self._solve_schur if self.solver == "schur" else (
+            lambda q, s, w, f, b, c, keep=None: refine_scipy.solve(self, q, s, w, f, b))
+        out = solve(q0, s0, win, f_scale, budget, count)
+        keep = None
+        if (self.trim or self.loss != "linear") and self.solver == "schur" and out["converged"]:
+            # Soft-L1 bounds a ruined window's pull but does not remove it: windows far
+            # beyond the rest are trimmed (kept at a token weight, so their states stay
+            # fitted), and the knee set from the start's errors, too wide once the
+            # model fits, is set again from the fitted ones; then finish from there.
+            outlying = _outlying_windows(out["r"]) if self.trim else np.zeros(W, bool)
+            tight = f_scale if self.f_scale is not None or self.loss == "linear" else _robust_scale(
+                out["r"][~outlying])
+            if outlying.any() or tight < 0.5 * f_scale:
+                f_scale = tight
+                keep = np.where(outlying, 1e-8, 1.0)
+                second = solve(out["q"], out["s"], win, f_scale, budget, count, keep)
+                second["nfev"] += out["nfev"]
+                second["njev"] += out["njev"]
+                out = second
+        out.update(name=name, start=start, before=before, f_scale=f_scale, keep=keep,
+                   cost_before=loss_and_weights(before, self.loss, f_scale)[0])
+        return out
+
+    def _keep(self, best: dict, outcomes: list, win: Windows, warnings: list):
+        """Record the kept fit ``best`` (attributes of the class); returns its ``(q, s, keep)``."""
         q, s = best["q"], best["s"]
+        W, L = win.count, win.length
         self.rho0_ = best["start"]
         self.start_ = best["name"]
         self.starts_ = [{"name": o["name"], "cost_before": finite_or_none(0.5 * np.sum(o["before"] ** 2)),
@@ -695,47 +639,7 @@ class OutputErrorRefiner:
             more = f" and {len(self.trimmed_) - 5} more" if len(self.trimmed_) > 5 else ""
             warnings.append(f"{len(self.trimmed_)} of {W} windows fit far worse than the rest and were left out "
                             f"(a dropped sample or a bump?): {places}{more}")
-        self._covariance(q, s, best["r"], win, best["f_scale"], keep)
-        if self.fit_delay and self.delay_ is not None and (
-                self.delay_ <= DELAY_AT_BOUND or self.delay_ >= REFINE_MAX_DELAY - DELAY_AT_BOUND):
-            # A delay held at its bound is not an estimate: the misfit pushed it there (a model
-            # lacking what acts on the motor uses the delay as a knob), and its standard error,
-            # from the curvature at a constrained point, says nothing.
-            low = self.delay_ <= DELAY_AT_BOUND
-            warnings.append(
-                f"the input delay stopped at its bound, {self.delay_:g} samples beyond --delay (the search spans 0 to "
-                f"{REFINE_MAX_DELAY:g}), where its standard error means nothing: "
-                + ("if the motor sees the command at once, drop --refine-delay; otherwise " if low else
-                   "raise the controller file's delay; or " if self.law is not None else "raise --delay; or ")
-                + ("the model lacks what acts on the motor (a controller: --estimate-feedback or --feedback) and the "
-                   if self.feedback is None and self.law is None else
-                   "the model lacks something that acts on the motor (friction, the amplifier) and the ")
-                + "delay is no estimate of the rig's"
-            )
-        for i in self._floored(q):
-            warnings.append(
-                f"{RHO_NAMES[i]} ({'arm' if i == 3 else 'pendulum'} damping) fell to its floor {DAMPING_FLOOR:g}: the "
-                "logs prefer no damping there, so the model lacks something that acts like negative damping "
-                + ("(an input delay: --refine-delay; friction; a controller filter other than the one given)"
-                   if not self.fit_delay else "(friction; a controller filter other than the one given)")
-                + "; it has no standard error")
-        if not self.converged_:
-            warnings.append(
-                f"the refinement {self.verdict_}; raise --refine-max-nfev (now {self.max_nfev}) or start from a "
-                "better rho (--start RIG.yaml)"
-            )
-        worst = max((value if value is not None else math.inf) for key, value in self.fit_after_.items()
-                    if key.endswith("_nrmse"))
-        if worst > 0.2:
-            nrmse = [self.fit_after_[f"{a}_nrmse"] or math.inf for a in ANGLES]
-            hint = "a controller acting on the motor, " if self.feedback is None and self.law is None else ""
-            warnings.append(
-                "the refined model still misses the data (NRMSE alpha {:.3g}, beta {:.3g}): check the input "
-                "delay, the sign of the voltage and the angle conventions, {}or use a shorter window".format(
-                    nrmse[0], nrmse[1], hint)
-            )
-        self.warnings_ = warnings
-        return self
+        return q, s, keep
 
     def _covariance(self, q, s, r, win: Windows, f_scale: float, keep=None) -> None:
         """Covariance of the globals: ``s^2`` times the inverse Schur complement of ``J^T W J``."""
@@ -743,47 +647,11 @@ class OutputErrorRefiner:
         _, w = loss_and_weights(r, self.loss, f_scale, keep)
         Ass, Asq, Aqq, _, _ = normal_equations(Jq, Js, w, r)
         Aqq, _ = add_prior(self._prior, q, Aqq, np.zeros(Aqq.shape[0]))
-        P = Aqq.shape[0]
-        # Held globals are not estimated: no variance, and no part in the inversion.
-        fixed = self._held() + self._floored(q)
-        est = np.array([i for i in range(P) if i not in fixed])
-        Aqq, Asq = Aqq[np.ix_(est, est)], Asq[..., est]
-        d = np.sqrt(np.diag(Aqq))
-        if not np.all(d > 0):
-            names = (list(RHO_NAMES) + (["delay"] if self.fit_delay else [])
-                     + (["the hidden controller's " + n for n in HIDDEN_NAMES] if self.fit_feedback else [])
-                     + (["beta offset"] if self.fit_beta_offset else []))
-            bad = [names[est[i]] for i in range(est.size) if not d[i] > 0]
-            raise EstimationError(
-                "the refinement's Jacobian is rank deficient: the logs do not move " + ", ".join(bad)
-                + "; excite the rig more (swing the pendulum, drive the arm)"
-            )
-        try:
-            with np.errstate(all="ignore"):
-                eye = np.eye(Ass.shape[-1])
-                Y = np.linalg.solve(Ass + 1e-12 * np.einsum("wii->wi", Ass)[:, :, None] * eye, Asq)
-                S = Aqq - np.einsum("wfi,wfj->ij", Asq, Y)
-                scaled = S / np.outer(d, d)
-                if not np.all(np.isfinite(scaled)):
-                    raise np.linalg.LinAlgError("non-finite")
-                eig = np.linalg.eigvalsh(0.5 * (scaled + scaled.T))
-                cond = float(eig[-1] / eig[0]) if eig[0] > 0 else math.inf
-                inverse = np.linalg.inv(scaled) if math.isfinite(cond) and cond <= 1e14 else None
-        except np.linalg.LinAlgError:
-            cond, inverse = math.inf, None
-        if inverse is None:
-            raise EstimationError(
-                f"the refinement's Jacobian is rank deficient (condition number {cond:.3g}): the logs do "
-                "not determine rho; excite the rig more (swing the pendulum, drive the arm)"
-            )
-        kept = win.count if keep is None else int(np.sum(keep == 1))
-        m, n = kept * r.shape[1], est.size + s.shape[1] * kept
-        s2 = float(np.sum(w * r * r)) / max(m - n, 1)
-        cov_q = np.zeros((P, P))
-        cov_q[np.ix_(est, est)] = inverse / np.outer(d, d) * s2
-        # The inverse of an ill-conditioned matrix is symmetric only to its conditioning
-        # (1e-6 relative at scale), more than a covariance reader tolerates: symmetrise.
-        cov_q = 0.5 * (cov_q + cov_q.T)
+        names = (list(RHO_NAMES) + (["delay"] if self.fit_delay else [])
+                 + (["the hidden controller's " + n for n in HIDDEN_NAMES] if self.fit_feedback else [])
+                 + (["beta offset"] if self.fit_beta_offset else []))
+        cov_q, cond = globals_covariance(Ass, Asq, Aqq, w * r * r, self._held() + self._floored(q), names,
+                                         win.count if keep is None else int(np.sum(keep == 1)), s.shape[1])
         G = theta_jacobian(q[:7])
         self.rho_cov_ = G @ cov_q[:7, :7] @ G.T
         self.rho_cov_ = 0.5 * (self.rho_cov_ + self.rho_cov_.T)
@@ -805,35 +673,4 @@ class OutputErrorRefiner:
 
     def to_dict(self) -> dict:
         """The refinement as JSON-ready data (the ``refine`` object of ``identify --json``)."""
-        names = RHO_NAMES
-        return {
-            "method": "output-error, multiple shooting",
-            "rho": {k: float(v) for k, v in zip(names, self.rho_)},
-            "std": {k: finite_or_none(v) for k, v in zip(names, self.std_)},
-            "ci95": {k: [finite_or_none(lo), finite_or_none(hi)] for k, (lo, hi) in zip(names, self.ci95_)},
-            "rho0": {k: float(v) for k, v in zip(names, self.rho0_)},
-            "start": self.start_,
-            "starts": list(self.starts_),
-            "fit_before": dict(self.fit_before_),
-            "fit_after": dict(self.fit_after_),
-            "windows": int(self.windows_),
-            "window_s": float(self.window_s_),
-            "samples": int(self.samples_),
-            "nfev": int(self.nfev_),
-            "njev": int(self.njev_),
-            "converged": bool(self.converged_),
-            "verdict": self.verdict_,
-            "loss": self.loss,
-            "f_scale": self.f_scale_,
-            "delay": finite_or_none(self.delay_),
-            "delay_std": finite_or_none(self.delay_std_),
-            "delay_fitted": bool(self.fit_delay),
-            "beta_offset": finite_or_none(self.beta_offset_),
-            "beta_offset_std": finite_or_none(self.beta_offset_std_),
-            "feedback": None if self.feedback is None else self.hidden_ if self.fit_feedback else {
-                "K": [float(k) for k in self.feedback.K], "about": self.feedback.about, "v0": float(self.feedback.v0)},
-            "trimmed_windows": list(self.trimmed_),
-            "condition": finite_or_none(self.condition_),
-            "consistent": not consistency_problems(self.rho_),
-            "warnings": list(self.warnings_),
-        }
+        return refinement_dict(self)

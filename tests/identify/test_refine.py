@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rip_cli.core.errors import EstimationError, InputError
-from rip_cli.identify import prediction, refine, windows
+from rip_cli.identify import prediction, refine, refine_scipy, windows
 from rip_cli.identify.logs import Segment
 from rip_cli.loop import simulate
 from rip_cli.plant import physical
@@ -141,9 +141,9 @@ def test_batch_jacobian_matches_scipy_finite_differences(qube_rig, qube_log):
     assert win.count == 6
     ref = refine.OutputErrorRefiner()
     p = np.concatenate([physical.rho_to_theta(qube_rig.plant.rho() * 1.03), win.x0.ravel()])
-    base = ref.flat_residuals(p, win)
-    J = ref.sparse_jacobian(p, win, base).toarray()
-    J_ref = approx_derivative(lambda q: ref.flat_residuals(q, win), p, method="3-point")
+    base = refine_scipy.flat_residuals(ref, p, win)
+    J = refine_scipy.sparse_jacobian(ref, p, win, base).toarray()
+    J_ref = approx_derivative(lambda q: refine_scipy.flat_residuals(ref, q, win), p, method="3-point")
     scale = np.max(np.abs(J_ref), axis=0)
     assert np.all(scale > 0)
     np.testing.assert_allclose(J / scale, J_ref / scale, atol=2e-4)
