@@ -35,6 +35,8 @@ CUTOFF_NYQUIST = 0.4
 #: The filter is given this fraction of its starting cut-off to settle before the windows:
 #: the estimate may end below where it started.
 SETTLE_FRACTION = 0.5
+#: A cut-off's logarithm this close to a bound of its range is at the bound.
+BOUND_MARGIN = 0.02
 
 
 class HiddenGlobals:
@@ -73,6 +75,20 @@ class HiddenGlobals:
         i = self.first + 5
         q[i] = min(max(q[i], self.low), self.high)
         return q
+
+    def problem(self, q, converged: bool, held: bool) -> str | None:
+        """Why the estimate of ``q`` is not one of the controller (None when it is): the fit did not
+        converge, the pole had nothing to act on, or its cut-off ran to a bound of its range
+        (a filter no lag distinguishes: the alpha-rate gain and rho4 then trade freely)."""
+        cutoff = float(q[self.first + 5])
+        if not converged:
+            return "the joint fit did not converge"
+        if held:
+            return "its rate gains act on nothing, so its filter is not determined"
+        if cutoff <= self.low + BOUND_MARGIN or cutoff >= self.high - BOUND_MARGIN:
+            return (f"its filter's cut-off ran to {math.exp(cutoff):.4g} Hz, a bound of its range "
+                    f"({CUTOFF_FLOOR_HZ:g} Hz to {CUTOFF_NYQUIST:g} of the Nyquist frequency)")
+        return None
 
     def inputs(self, q, logged) -> tuple[np.ndarray, np.ndarray]:
         """The windows' ``(v, history)`` under the controller of ``q`` (:meth:`LoggedInputs.inputs`)."""

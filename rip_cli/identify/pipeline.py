@@ -386,6 +386,15 @@ def identify(
             options["ftol"] = CLOSED_LOOP_FTOL
         refiner = OutputErrorRefiner(window=refine_window, **options).fit(
             long_enough, ls.rho_, starts=refine_starts, progress=progress)
+        if options.get("fit_feedback") and refiner.hidden_problem_ is not None:
+            # Logs that do not show the controller's filter (no rate gains, or no lag that tells
+            # the alpha-rate gain from rho4) leave a valley: the least squares' controller is kept.
+            advice.append(f"the hidden controller could not be estimated whole with rho ({refiner.hidden_problem_}): "
+                          "the refinement kept the least squares' gains and filter, the alpha-rate gain folded into "
+                          "rho4 (docs/contract.md, closed-loop logs)")
+            options["fit_feedback"] = False
+            refiner = OutputErrorRefiner(window=refine_window, **options).fit(
+                long_enough, ls.rho_, starts=refine_starts, progress=progress)
         if law is not None:
             mean, variance = options["prior"][0][2], options["prior"][1][2, 2]
             advice += rho3_prior_note(refiner.rho_[2], refiner.std_[2], (float(mean), math.sqrt(variance)),

@@ -214,6 +214,9 @@ class OutputErrorRefiner:
         ``[k1, k2, k3, k4, v0]``; ``velocity_cutoff_``, ``velocity_cutoff_std_`` [Hz] and
         ``pole_``, ``pole_std_`` its rates' filter; ``hidden_`` the JSON-ready record with
         the joint covariance of the gains, offset, pole and delay. None otherwise.
+    hidden_problem_ : str or None
+        With ``fit_feedback``, why the estimate is no estimate of the controller (unconverged,
+        a pole with nothing to act on or at a bound of its range), else None.
     converged_ : bool
         The fit met a convergence test; ``verdict_`` (str) says which, or why it stopped.
     rho0_ : ndarray (7,)
@@ -521,6 +524,7 @@ class OutputErrorRefiner:
         best = min(finite, key=lambda o: float(np.sum(o["r"] ** 2)))
 
         q, s, keep = self._keep(best, outcomes, win, warnings)
+        self.hidden_problem_: str | None = None
         self._covariance(q, s, best["r"], win, best["f_scale"], keep)
         warnings += fit_warnings(self, q, DAMPING_FLOOR)
         self.warnings_ = warnings
@@ -650,7 +654,16 @@ class OutputErrorRefiner:
         names = (list(RHO_NAMES) + (["delay"] if self.fit_delay else [])
                  + (["the hidden controller's " + n for n in HIDDEN_NAMES] if self.fit_feedback else [])
                  + (["beta offset"] if self.fit_beta_offset else []))
-        cov_q, cond = globals_covariance(Ass, Asq, Aqq, w * r * r, self._held() + self._floored(q), names,
+        fixed = self._held() + self._floored(q)
+        if self.fit_feedback:
+            # A controller without rate gains leaves its filter's pole nothing to act on: no
+            # information, so no estimate (held where it started, said in the warnings).
+            pole = self._hidden.first + 5
+            held = not Aqq[pole, pole] > 1e-12 * float(np.max(np.diag(Aqq)))
+            if held:
+                fixed.append(pole)
+            self.hidden_problem_ = self._hidden.problem(q, self.converged_, held)
+        cov_q, cond = globals_covariance(Ass, Asq, Aqq, w * r * r, fixed, names,
                                          win.count if keep is None else int(np.sum(keep == 1)), s.shape[1])
         G = theta_jacobian(q[:7])
         self.rho_cov_ = G @ cov_q[:7, :7] @ G.T

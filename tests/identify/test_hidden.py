@@ -78,3 +78,14 @@ def test_the_cut_off_stays_in_its_range():
 def test_estimating_the_controller_needs_its_start_and_the_own_solver(options):
     with pytest.raises(InputError, match="hidden controller"):
         OutputErrorRefiner(window=0.2, fit_feedback=True, **options).fit(_segments(), np.ones(7))
+
+
+def test_an_estimate_says_why_it_is_none_of_the_controller():
+    g = HiddenGlobals(FEEDBACK, 7.25, DT, first=7)
+    q = np.zeros(13)
+    q[12] = math.log(7.25)
+    assert g.problem(q, converged=True, held=False) is None
+    assert "converge" in g.problem(q, converged=False, held=False)
+    assert "act on nothing" in g.problem(q, converged=True, held=True)
+    q[12] = g.high
+    assert "bound" in g.problem(q, converged=True, held=False)

@@ -88,3 +88,18 @@ def test_the_command_line_reports_the_controller_whole(case, tmp_path, rip):
     assert math.isclose(float(arrays["feedback_velocity_cutoff"]), feedback["velocity_cutoff_hz"])
     shown = rip("show", out)
     assert shown.exit_code == 0 and "not identifiable" not in shown.stdout
+
+
+def test_logs_without_a_controller_keep_the_least_squares_one(qube_rig):
+    """Open-loop logs under --estimate-feedback: no rate gains, so no filter to tell k3 from rho4 (the
+    joint fit drifts along that valley without converging); the refinement keeps the least squares'
+    controller, says so, and rho comes out as without the joint estimate."""
+    from tests.reallogs import at_rate, experiments, log_bytes
+
+    rig = at_rate(qube_rig)
+    segments = read_log(log_bytes(experiments(rig, 4, seed0=5)), "log open.csv")
+    found = identify(segments, IdentifySettings(estimate_feedback=True, feedback_about="hanging", refine=True))
+    assert found.refiner.converged_ and not found.refiner.fit_feedback and found.refiner.feedback_ is None
+    assert any("could not be estimated whole" in w for w in found.warnings), found.warnings
+    assert np.all(np.abs(found.rho / rig.plant.rho() - 1) < 0.01)
+    assert found.to_dict()["feedback"]["K"][2] is None  # k3 folded into rho4, as before
