@@ -37,7 +37,9 @@ sys.path.insert(0, str(ROOT))
 from timing import timed  # noqa: E402
 
 from rip_cli.identify.logs import read_log  # noqa: E402
-from rip_cli.identify.pipeline import IdentifySettings, identify  # noqa: E402
+from rip_cli.core.defaults import REFINE_WINDOW_S  # noqa: E402
+from rip_cli.core.validation import spans_window  # noqa: E402
+from rip_cli.identify.pipeline import IdentifySettings, identify, split_logs  # noqa: E402
 from rip_cli.identify.refine import OutputErrorRefiner  # noqa: E402
 from rip_cli.plant.model import RHO_NAMES  # noqa: E402
 from rip_cli.plant.rig import load_rig  # noqa: E402
@@ -53,7 +55,7 @@ def load() -> str:
 
 def refine(ls, segments, fit_feedback: bool) -> OutputErrorRefiner:
     """The pipeline's refinement of ``ls`` (its options), with or without the controller's globals."""
-    used = [seg for seg in segments if seg.name in set(ls.segments_) and len(seg) > 126]
+    used = [seg for seg in segments if seg.name in set(ls.segments_) and spans_window(len(seg), REFINE_WINDOW_S, seg.dt)]
     return OutputErrorRefiner(
         fit_delay=True, feedback=ls.feedback_, v_max=ls.v_max, velocity_cutoff=ls.velocity_cutoff,
         beta_offset=(ls.beta_offset_ or 0.0) if ls.beta_offset_corrected_ else 0.0, fit_feedback=fit_feedback,
@@ -83,10 +85,7 @@ def main(quick: bool = False) -> None:
     print(f"# hidden controller estimated whole: 12 runs x 4 s at 250 Hz, K {list(K)}, pole {POLE:.5f} "
           f"({CUTOFF_HZ:.3f} Hz matched), delay {DELAY} samples; {load()}")
     ls = identify(segments, IdentifySettings(**SETTINGS)).least_squares
-    pieces = [seg for seg in read_log(data, "hidden.csv")]
-    from rip_cli.identify.pipeline import split_logs
-
-    pieces = split_logs(pieces)[0]
+    pieces = split_logs(segments)[0]  # as identify reads them: split at the dropped samples
     print(f"least squares: cut-off {ls.velocity_cutoff:.3f} Hz (true {CUTOFF_HZ:.3f}), K "
           f"{np.round(ls.feedback_.K, 4).tolist()} (k3 folded into rho4 = {ls.rho_[3]:.3f}; true rho4 {true[3]:.3f})")
     held, _, wall_held = timed(lambda: refine(ls, pieces, False), repeats)
