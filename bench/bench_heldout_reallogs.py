@@ -151,6 +151,8 @@ def main(argv: list[str]) -> int:
             "a": ("no feedback option", []),
             "b": ("--estimate-feedback", ["--estimate-feedback", "--feedback-about", "hanging", "--v-max", f"{V_MAX:g}"]),
         }
+        if "--case" in argv:  # one case alone (e.g. ``--case b``)
+            cases = {key: cases[key] for key in argv[argv.index("--case") + 1].split(",")}
         found, ok = {}, True
         for key, (label, extra) in cases.items():
             result, walls = rip_identify(folder, extra, repeats)
@@ -167,6 +169,10 @@ def main(argv: list[str]) -> int:
             print(f"    held-out beta error {val['beta_rmse']:.4f} rad over {val['windows']} windows of "
                   f"{val['window_s']:g} s (alpha {val['alpha_rmse']:.4f}); datasheet {datasheet:.4f} rad; "
                   f"aimed at on the real logs {REAL_LOG_LIMITS[key]:g} rad")
+            feedback = result.get("feedback")
+            if feedback is not None:
+                print(f"    feedback ({feedback.get('source', 'least-squares')}): K {feedback['K']}, cut-off "
+                      f"{feedback['velocity_cutoff_hz']:.4g} Hz")
             ok &= wall <= TARGET_S and result["consistent"] and refine["converged"]
             if key == "a":
                 ok &= val["beta_rmse"] < datasheet
