@@ -40,6 +40,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -103,6 +104,10 @@ def load() -> str:
     return "load average {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
 
 
+#: CPU time [s] (user + system) of each ``rip identify`` run, in order.
+CPU: list[float] = []
+
+
 def rip_identify(folder: Path, extra: list[str], repeats: int):
     """Run ``rip identify`` on ``folder``'s logs; its JSON and the wall times [s]."""
     train = sorted(str(p) for p in (folder / "train").glob("*.csv"))
@@ -112,8 +117,12 @@ def rip_identify(folder: Path, extra: list[str], repeats: int):
     walls, result = [], None
     for _ in range(repeats):
         start = time.perf_counter()
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         done = subprocess.run(command, capture_output=True, text=True, cwd=ROOT)
         walls.append(time.perf_counter() - start)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        # On a shared machine the wall mostly measures the wait for a core: the child's own CPU too.
+        CPU.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
         if done.returncode != 0:
             raise SystemExit(f"rip identify failed ({done.returncode}): {done.stderr.strip()[-2000:]}")
         result = json.loads(done.stdout)
@@ -162,7 +171,7 @@ def main(argv: list[str]) -> int:
             found[key] = (result, wall)
             delay = result.get("delay") or {}
             print(f"\n({key}) {label}: wall {wall:.1f} s (median of {len(walls)}: "
-                  f"{', '.join(f'{w:.1f}' for w in walls)}); {load()}")
+                  f"{', '.join(f'{w:.1f}' for w in walls)}); CPU {statistics.median(CPU[-len(walls):]):.1f} s; {load()}")
             print(f"    refine: {refine['verdict']}, nfev {refine['nfev']}, {refine['windows']} windows, "
                   f"delay {delay.get('samples', float('nan')):.3f} ± {delay.get('std', float('nan')):.3f} samples "
                   f"(true {INPUT_DELAY}); physical: {result['consistent']}")
