@@ -121,6 +121,11 @@ def rho_extras_tables(artefact) -> list:
         if inner.estimated:
             std = np.sqrt(np.clip(np.diag(cast(np.ndarray, inner.cov)), 0.0, None))
             summary["std"] = {"k1": std[0], "k2": std[1], "k4": std[3], "v0": std[4]}
+        if inner.estimated and inner.K[2] != 0:
+            # Estimated whole by the refinement (docs/contract.md, "closed-loop logs"): k3 too.
+            summary["std"]["k3"] = std[2]
+        elif inner.estimated:
+            summary["K"][2] = None
             summary["arbitrary"] = ("rho4 holds rho4_eff = rho4 + rho6 k3 (arm damping incl. the feedback's "
                                     "alpha_dot gain); how it splits is not identifiable, k3 = 0 by convention")
         out += feedback_tables(summary)
