@@ -1,0 +1,198 @@
+"""What limits the closed-loop prediction on the real balancing logs: effects beyond the seed's seven rho.
+
+DECAR's 31 QUBE-Servo 2 runs (``shared/realdata/qube2_decar_upright/controller_20230915/``, a PD
+balancing the pendulum under an excitation) are split as ``rip identify --hold-out every:K`` splits
+them (the K-th, 2K-th, … run held out; K = 4: 24 fitted, 7 held out). The runs of the lab's *other*
+controller are not on this machine: every figure here is on the shipped runs' own held-out part,
+under the same controller as the fit.
+
+Rows, each fitted on the fitted runs' 2 s windows (from t = 4 s) by closed-loop replay, the lab's PD
+acting on the simulated angles with the logged references and feedforward
+(:mod:`rip_cli.identify.effects`), and scored on the held-out runs' windows by the same replay
+(``fit = 100 (1 - |y_sim - y| / |y - mean y|)``, :func:`rip_cli.identify.replay.replay_fit`):
+
+* ``datasheet``: the rig file's physical rho, nothing fitted;
+* ``rip identify --refine``: the command as shipped (``--controller --compare --refine --hold-out``),
+  its own held-out figures beside this bench's scoring of its model (they must agree);
+* ``seed, replay-fitted``: the seven rho refitted by this bench's replay (the same structure, the
+  same fit as every row below: what the structure itself reaches);
+* ``+ Coulomb``, ``+ lag``, ``+ delay``: one effect more (arm dry friction [V], a first-order lag
+  of the motor's voltage [ms], a fractional input delay [samples]);
+* ``+ quantized reading``: the law reads whole encoder counts of the simulated angles (no parameter);
+* ``+ all three``: Coulomb, lag and delay together;
+* ``free linear plant``: A's rows 3 and 4 and B's, ten numbers, started from the seed's linearization.
+
+Also printed: the ceiling the encoders put on the measure (a perfect model still misses the logged
+angles by their quantization, ``q / sqrt(12)``). Run as
+``nice -n 10 python bench/bench_fidelity.py [--every K] [--runs N] [--max-nfev N] [--data DIR]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rip_cli.identify.effects import ReplayWindows, fit_replay, simulate_effects, simulate_linear
+from rip_cli.identify.files import controller_log_options, read_controller_log
+from rip_cli.identify.logs import LogOptions
+from rip_cli.loop.controller_file import load_controller
+from rip_cli.loop.law import LinearLaw
+from rip_cli.plant.linearize import state_matrices
+from rip_cli.plant.rig import load_rig
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT.parent / "shared" / "realdata" / "qube2_decar_upright" / "controller_20230915"
+CONTROLLER = ROOT / "configs" / "controllers" / "qube_decar_pd.yaml"
+RIG = ROOT / "configs" / "qube_servo2.yaml"
+READ = ["--alpha-col", "theta", "--beta-col", "alpha", "--v-col", "plant_input"]
+WINDOW = 2.0
+
+#: Each effect: its start, typical size (the fit's scale) and bounds.
+OFFSET_SCALE, OFFSET_BOUND = 1e-3, 0.1
+EFFECT_START = {"coulomb_v": (0.1, 0.1, 0.0, 5.0), "lag_ms": (1.0, 1.0, 0.0, 50.0), "delay": (0.3, 0.3, 0.0, 2.9)}
+
+
+def load_average() -> str:
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def read_runs(paths, spec):
+    options = controller_log_options(LogOptions(alpha_col="theta", beta_col="alpha", v_col="plant_input"), spec)
+    segments = []
+    for path in paths:
+        segments += read_controller_log(gzip.decompress(path.read_bytes()), f"log {path}", options, spec)
+    return segments
+
+
+def identify_as_shipped(paths, every: int) -> tuple[dict, float]:
+    """``rip identify`` of the runs with ``--hold-out every:K``, as a lab runs it: its JSON and wall time."""
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        done = subprocess.run([sys.executable, "-m", "rip_cli", "identify", *map(str, paths), *READ, "--controller",
+                               str(CONTROLLER), "--refine", "--compare", str(RIG), "--hold-out", f"every:{every}",
+                               "--validate-window", str(WINDOW), "--json", "-o", str(Path(tmp) / "rho.npz")],
+                              capture_output=True, text=True, cwd=ROOT)
+        wall = time.perf_counter() - start
+    if done.returncode != 0:
+        raise SystemExit(f"rip identify exited {done.returncode}: {done.stderr[-2000:]}")
+    return json.loads(done.stdout), wall
+
+
+def effect_model(names, quantized: bool = False):
+    """``simulate(theta, win)`` of the seed's rho, the pendulum's offset, then the effects ``names``."""
+    def simulate(theta, win):
+        theta = np.atleast_2d(theta)
+        extra = {name: theta[:, 8 + i] for i, name in enumerate(names)}
+        return simulate_effects(theta[:, :7], win, beta_offset=theta[:, 7], quantized=quantized, **extra)
+    return simulate
+
+
+def fit_row(label, names, rho0, offset0, fitted, held, max_nfev, quantized=False):
+    """One model fitted by replay on ``fitted`` from rip's ``rho0`` and ``offset0``, scored on ``held``."""
+    start = [EFFECT_START[n] for n in names]
+    theta0 = np.concatenate([rho0, [offset0], [s[0] for s in start]])
+    scale = np.concatenate([np.abs(rho0), [OFFSET_SCALE], [s[1] for s in start]])
+    lower = np.concatenate([np.full(7, 1e-6), [-OFFSET_BOUND], [s[2] for s in start]])
+    upper = np.concatenate([np.full(7, np.inf), [OFFSET_BOUND], [s[3] for s in start]])
+    simulate = effect_model(names, quantized)
+    t0 = time.perf_counter()
+    result = fit_replay(simulate, theta0, fitted, lower=lower, upper=upper, scale=scale, max_nfev=max_nfev)
+    wall = time.perf_counter() - t0
+    score = held.score(simulate(result.theta[None], held)[0])
+    extra = ", ".join(f"{n} {v:.4g}" for n, v in zip(("beta_offset", *names), result.theta[7:], strict=True))
+    return (label, theta0.size, result.fit, score, result, wall, extra)
+
+
+def fit_linear(rho0, offset0, fitted, held, max_nfev):
+    """The free linear plant (ten numbers and the offset) fitted by replay from ``rho0``'s linearization."""
+    A, B = state_matrices(rho0)
+    theta0 = np.concatenate([A[2], A[3], B[2:, 0], [offset0]])
+    scale = np.where(np.abs(theta0) > 0, np.abs(theta0), 1.0)
+    scale[10] = OFFSET_SCALE
+
+    def simulate(theta, win):
+        theta = np.atleast_2d(theta)
+        return simulate_linear(theta[:, :10], win, beta_offset=theta[:, 10])
+
+    t0 = time.perf_counter()
+    result = fit_replay(simulate, theta0, fitted, scale=scale, max_nfev=max_nfev)
+    wall = time.perf_counter() - t0
+    score = held.score(simulate(result.theta[None], held)[0])
+    extra = "A3 " + np.array2string(result.theta[:4], precision=3) + ", A4 " + \
+        np.array2string(result.theta[4:8], precision=3) + f", b {result.theta[8]:.4g} {result.theta[9]:.4g}" + \
+        f", beta_offset {result.theta[10]:.4g}"
+    return ("free linear plant", theta0.size, result.fit, score, result, wall, extra)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--every", type=int, default=4, help="hold out every K-th run (rip identify --hold-out every:K)")
+    parser.add_argument("--runs", type=int, default=None, help="only the first N runs (default all)")
+    parser.add_argument("--max-nfev", type=int, default=20, help="most cost evaluations per replay fit")
+    parser.add_argument("--data", type=Path, default=DATA, help="folder of the 31 runs (*.csv.gz)")
+    args = parser.parse_args()
+    paths = sorted(args.data.glob("*.csv.gz"))[: args.runs]
+    if not paths:
+        print(f"no runs in {args.data}: give --data FOLDER", file=sys.stderr)
+        return 1
+    print(f"{len(paths)} runs in {args.data}; held out every {args.every}-th; load average {load_average()}")
+    spec = load_controller(CONTROLLER)
+    law = LinearLaw.from_spec(spec)
+    segments = read_runs(paths, spec)
+    fitted_runs = [s for i, s in enumerate(segments) if (i + 1) % args.every != 0]
+    held_runs = [s for i, s in enumerate(segments) if (i + 1) % args.every == 0]
+    fitted, held = ReplayWindows.cut(fitted_runs, law, WINDOW), ReplayWindows.cut(held_runs, law, WINDOW)
+    print(f"{len(fitted_runs)} runs fitted ({fitted.count} windows of {WINDOW:g} s), {len(held_runs)} held out "
+          f"({held.count} windows)")
+    ceiling = 100.0 * (1.0 - held.step / np.sqrt(12.0) / held.spread)
+    print(f"the encoders' ceiling on the held-out measure (q / sqrt 12 against |y - mean y|): "
+          f"alpha {ceiling[0]:.1f} %, beta {ceiling[1]:.1f} %")
+
+    shipped, wall = identify_as_shipped(paths, args.every)
+    rho_id = np.array(list(shipped["rho"].values()))
+    offset = float((shipped.get("beta_offset") or {}).get("value") or 0.0)
+    own = shipped["validation"]
+    sheet = load_rig(RIG).plant.rho()
+    rows = [("datasheet", 0, fitted.score(simulate_effects(sheet, fitted)[0]),
+             held.score(simulate_effects(sheet, held)[0]), None, 0.0, ""),
+            ("rip identify --refine", 8, fitted.score(simulate_effects(rho_id, fitted, beta_offset=offset)[0]),
+             held.score(simulate_effects(rho_id, held, beta_offset=offset)[0]), None, wall,
+             f"its own held-out: alpha {own['alpha_fit']:.1f} %, beta {own['beta_fit']:.1f} %; "
+             f"{shipped['refine']['verdict']}")]
+    print(f"rip identify --refine: {wall:.1f} s; rho " + ", ".join(f"{v:.4g}" for v in rho_id)
+          + f", beta_offset {offset:.4g}", flush=True)
+    for label, names, quantized in (("seed, replay-fitted", (), False), ("+ Coulomb", ("coulomb_v",), False),
+                                    ("+ lag", ("lag_ms",), False), ("+ delay", ("delay",), False),
+                                    ("+ quantized reading", (), True),
+                                    ("+ all three", ("coulomb_v", "lag_ms", "delay"), False)):
+        rows.append(fit_row(label, names, rho_id, offset, fitted, held, args.max_nfev, quantized))
+        print(f"  {label}: held out alpha {rows[-1][3][0]:.1f} %, beta {rows[-1][3][1]:.1f} % "
+              f"({rows[-1][5]:.0f} s; load average {load_average()})", flush=True)
+    rows.append(fit_linear(rho_id, offset, fitted, held, args.max_nfev))
+
+    print("\n| model | parameters | fitted alpha % | fitted beta % | held-out alpha % | held-out beta % | "
+          "evaluations | wall s | fitted values |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for label, count, fit_in, fit_out, result, wall, extra in rows:
+        evals = "" if result is None else f"{result.nfev}{'' if result.converged else ' (not converged)'}"
+        if result is None or label == "free linear plant":
+            values = extra
+        else:
+            values = "rho " + " ".join(f"{v:.4g}" for v in result.theta[:7]) + f"; {extra}"
+        print(f"| {label} | {count} | {fit_in[0]:.1f} | {fit_in[1]:.1f} | {fit_out[0]:.1f} | {fit_out[1]:.1f} | "
+              f"{evals} | {wall:.0f} | {values} |")
+    print(f"load average {load_average()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
