@@ -12,15 +12,21 @@ acting on the simulated angles with the logged references and feedforward
 (``fit = 100 (1 - |y_sim - y| / |y - mean y|)``, :func:`rip_cli.identify.replay.replay_fit`):
 
 * ``datasheet``: the rig file's physical rho, nothing fitted;
-* ``rip identify --refine``: the command as shipped (``--controller --compare --refine --hold-out``),
-  its own held-out figures beside this bench's scoring of its model (they must agree);
-* ``seed, replay-fitted``: the seven rho refitted by this bench's replay (the same structure, the
-  same fit as every row below: what the structure itself reaches);
-* ``+ Coulomb``, ``+ lag``, ``+ delay``: one effect more (arm dry friction [V], a first-order lag
-  of the motor's voltage [ms], a fractional input delay [samples]);
-* ``+ quantized reading``: the law reads whole encoder counts of the simulated angles (no parameter);
-* ``+ all three``: Coulomb, lag and delay together;
-* ``free linear plant``: A's rows 3 and 4 and B's, ten numbers, started from the seed's linearization.
+* ``rip identify --refine``: the command as shipped (``--controller --compare --refine --hold-out``:
+  seven rho and one pendulum offset for all runs), its own held-out figures beside this bench's
+  scoring of its model (they must agree);
+* ``rip identify's model, quantized reading``: the same model, the law reading whole encoder
+  counts of the simulated angles (no parameter, not refitted);
+* ``rip identify's model, each run's zero``: the same rho, each run's pendulum zero offset read
+  from its own first 4 s (balancing only, before the first scored window; ``run_zeros``) in place
+  of the one offset (not refitted);
+* ``seed, replay-fitted``: the seven rho and the offset refitted by this bench's replay (the same
+  structure, the same fit as every row below: what the structure itself reaches);
+* ``+ Coulomb``, ``+ lag``, ``+ delay``, ``+ all three``: effects more (arm dry friction [V], a
+  first-order lag of the motor's voltage [ms], a fractional input delay [samples]);
+* ``... + each run's zero``: the same fits with each run's zero (fitted and held-out runs alike);
+* ``free linear plant``: A's rows 3 and 4 and B's, ten numbers, and the offset, started from the
+  seed's linearization.
 
 Also printed: the ceiling the encoders put on the measure (a perfect model still misses the logged
 angles by their quantization, ``q / sqrt(12)``). Run as
@@ -41,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rip_cli.identify.effects import ReplayWindows, fit_replay, simulate_effects, simulate_linear
+from rip_cli.identify.effects import ReplayWindows, fit_replay, run_zeros, simulate_effects, simulate_linear
 from rip_cli.identify.files import controller_log_options, read_controller_log
 from rip_cli.identify.logs import LogOptions
 from rip_cli.loop.controller_file import load_controller
@@ -58,6 +64,8 @@ WINDOW = 2.0
 
 #: Each effect: its start, typical size (the fit's scale) and bounds.
 OFFSET_SCALE, OFFSET_BOUND = 1e-3, 0.1
+#: Parts of a window [s] over which the error's growth is shown.
+PARTS = ((0.0, 0.05), (0.05, 0.25), (0.25, 0.5), (0.5, 1.0), (1.0, 2.0))
 EFFECT_START = {"coulomb_v": (0.1, 0.1, 0.0, 5.0), "lag_ms": (1.0, 1.0, 0.0, 50.0), "delay": (0.3, 0.3, 0.0, 2.9)}
 
 
@@ -109,10 +117,11 @@ def fit_row(label, names, rho0, offset0, fitted, held, max_nfev, quantized=False
     wall = time.perf_counter() - t0
     score = held.score(simulate(result.theta[None], held)[0])
     extra = ", ".join(f"{n} {v:.4g}" for n, v in zip(("beta_offset", *names), result.theta[7:], strict=True))
-    return (label, theta0.size, result.fit, score, result, wall, extra)
+    count = theta0.size if not np.any(fitted.zero) else f"{theta0.size} + 1 a run"
+    return (label, count, result.fit, score, result, wall, extra)
 
 
-def fit_linear(rho0, offset0, fitted, held, max_nfev):
+def fit_linear(rho0, offset0, fitted, held, max_nfev, label="free linear plant"):
     """The free linear plant (ten numbers and the offset) fitted by replay from ``rho0``'s linearization."""
     A, B = state_matrices(rho0)
     theta0 = np.concatenate([A[2], A[3], B[2:, 0], [offset0]])
@@ -127,10 +136,14 @@ def fit_linear(rho0, offset0, fitted, held, max_nfev):
     result = fit_replay(simulate, theta0, fitted, scale=scale, max_nfev=max_nfev)
     wall = time.perf_counter() - t0
     score = held.score(simulate(result.theta[None], held)[0])
+    if np.any(fitted.zero):
+        label_count: int | str = f"{theta0.size} + 1 a run"
+    else:
+        label_count = theta0.size
     extra = "A3 " + np.array2string(result.theta[:4], precision=3) + ", A4 " + \
         np.array2string(result.theta[4:8], precision=3) + f", b {result.theta[8]:.4g} {result.theta[9]:.4g}" + \
         f", beta_offset {result.theta[10]:.4g}"
-    return ("free linear plant", theta0.size, result.fit, score, result, wall, extra)
+    return (label, label_count, result.fit, score, result, wall, extra)
 
 
 def main() -> int:
@@ -162,34 +175,58 @@ def main() -> int:
     offset = float((shipped.get("beta_offset") or {}).get("value") or 0.0)
     own = shipped["validation"]
     sheet = load_rig(RIG).plant.rho()
+    zeros = run_zeros(fitted_runs), run_zeros(held_runs)
+    fitted_z = ReplayWindows.cut(fitted_runs, law, WINDOW, zeros=zeros[0])
+    held_z = ReplayWindows.cut(held_runs, law, WINDOW, zeros=zeros[1])
+    print("each run's pendulum zero from its first 4 s [mrad]: held out "
+          + " ".join(f"{1e3 * z:.2f}" for z in zeros[1]) + f"; fitted runs {1e3 * zeros[0].min():.2f} to "
+          f"{1e3 * zeros[0].max():.2f} (one encoder count: {1e3 * held.step[1]:.2f})")
     rows = [("datasheet", 0, fitted.score(simulate_effects(sheet, fitted)[0]),
              held.score(simulate_effects(sheet, held)[0]), None, 0.0, ""),
             ("rip identify --refine", 8, fitted.score(simulate_effects(rho_id, fitted, beta_offset=offset)[0]),
              held.score(simulate_effects(rho_id, held, beta_offset=offset)[0]), None, wall,
              f"its own held-out: alpha {own['alpha_fit']:.1f} %, beta {own['beta_fit']:.1f} %; "
-             f"{shipped['refine']['verdict']}")]
+             f"{shipped['refine']['verdict']}"),
+            ("rip identify's model, quantized reading", 8,
+             fitted.score(simulate_effects(rho_id, fitted, beta_offset=offset, quantized=True)[0]),
+             held.score(simulate_effects(rho_id, held, beta_offset=offset, quantized=True)[0]), None, 0.0,
+             "not refitted"),
+            ("rip identify's model, each run's zero", "7 + 1 a run", fitted_z.score(simulate_effects(rho_id, fitted_z)[0]),
+             held_z.score(simulate_effects(rho_id, held_z)[0]), None, 0.0,
+             "not refitted; the zero from each run's first 4 s")]
     print(f"rip identify --refine: {wall:.1f} s; rho " + ", ".join(f"{v:.4g}" for v in rho_id)
           + f", beta_offset {offset:.4g}", flush=True)
-    for label, names, quantized in (("seed, replay-fitted", (), False), ("+ Coulomb", ("coulomb_v",), False),
-                                    ("+ lag", ("lag_ms",), False), ("+ delay", ("delay",), False),
-                                    ("+ quantized reading", (), True),
-                                    ("+ all three", ("coulomb_v", "lag_ms", "delay"), False)):
-        rows.append(fit_row(label, names, rho_id, offset, fitted, held, args.max_nfev, quantized))
+    for label, names, zeroed in (("seed, replay-fitted", (), False), ("+ Coulomb", ("coulomb_v",), False),
+                                 ("+ lag", ("lag_ms",), False), ("+ delay", ("delay",), False),
+                                 ("+ all three", ("coulomb_v", "lag_ms", "delay"), False),
+                                 ("seed + each run's zero, replay-fitted", (), True),
+                                 ("+ all three + each run's zero", ("coulomb_v", "lag_ms", "delay"), True)):
+        windows = (fitted_z, held_z) if zeroed else (fitted, held)
+        rows.append(fit_row(label, names, rho_id, 0.0 if zeroed else offset, *windows, args.max_nfev))
         print(f"  {label}: held out alpha {rows[-1][3][0]:.1f} %, beta {rows[-1][3][1]:.1f} % "
               f"({rows[-1][5]:.0f} s; load average {load_average()})", flush=True)
     rows.append(fit_linear(rho_id, offset, fitted, held, args.max_nfev))
+    rows.append(fit_linear(rho_id, 0.0, fitted_z, held_z, args.max_nfev, "free linear plant + each run's zero"))
 
     print("\n| model | parameters | fitted alpha % | fitted beta % | held-out alpha % | held-out beta % | "
           "evaluations | wall s | fitted values |")
     print("|---|---|---|---|---|---|---|---|---|")
     for label, count, fit_in, fit_out, result, wall, extra in rows:
         evals = "" if result is None else f"{result.nfev}{'' if result.converged else ' (not converged)'}"
-        if result is None or label == "free linear plant":
+        if result is None or label.startswith("free linear plant"):
             values = extra
         else:
             values = "rho " + " ".join(f"{v:.4g}" for v in result.theta[:7]) + f"; {extra}"
         print(f"| {label} | {count} | {fit_in[0]:.1f} | {fit_in[1]:.1f} | {fit_out[0]:.1f} | {fit_out[1]:.1f} | "
               f"{evals} | {wall:.0f} | {values} |")
+    predicted = simulate_effects(rho_id, held, beta_offset=offset)[0]
+    print("\nwhere rip identify's model misses the held-out windows, RMS error [mrad] by time into the window:")
+    for first, last in PARTS:
+        part = slice(int(round(first / held.dt)), int(round(last / held.dt)))
+        rms = 1e3 * np.sqrt(np.mean((predicted[:, part] - held.y[:, part]) ** 2, axis=(0, 1)))
+        print(f"  {first:g}-{last:g} s: alpha {rms[0]:.1f}, beta {rms[1]:.2f}")
+    print(f"  (spread |y - mean y|: alpha {1e3 * held.spread[0]:.1f}, beta {1e3 * held.spread[1]:.2f}; "
+          f"an encoder count {1e3 * held.step[0]:.2f})")
     print(f"load average {load_average()}")
     return 0
 

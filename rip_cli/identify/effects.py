@@ -14,6 +14,8 @@ that each can be fitted by the same replay and judged on held-out windows:
   over each RK4 substep, so any lag (0 included) is stable;
 * ``delay`` [samples]: a fractional input delay (the substep schedule of
   :func:`rip_cli.loop.integrate.substep_weights`);
+* ``bias_v`` [V]: a constant voltage added to the motor's (the amplifier's offset, or a
+  constant torque on the arm in volts: a cable's, a tilted base's);
 * ``quantized``: the controller reads the simulated angles in whole encoder counts, as the
   rig's did (no parameter);
 
@@ -40,7 +42,7 @@ from rip_cli.identify.replay import REPLAY_START_S
 from rip_cli.loop.integrate import DIVERGED_RATE, default_substeps, rk4_step, split_delay, substep_weights
 
 #: The effects a model may carry, in the order of their parameters after rho's seven.
-EFFECTS = ("coulomb_v", "lag_ms", "delay", "beta_offset")
+EFFECTS = ("coulomb_v", "lag_ms", "delay", "bias_v", "beta_offset")
 #: Commands before a window a delay may reach back to [samples].
 HISTORY = 4
 
@@ -67,6 +69,9 @@ class ReplayWindows:
         Log of each window.
     step : ndarray (2,)
         Encoder resolution of each angle [rad] (for ``quantized``).
+    zero : ndarray (W,)
+        Pendulum zero offset of each window's log [rad], added to a model's own
+        ``beta_offset`` (default 0; :func:`run_zeros` estimates one per log).
     """
 
     dt: float
@@ -77,6 +82,11 @@ class ReplayWindows:
     replay: object
     names: list
     step: np.ndarray
+    zero: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.zero is None:
+            self.zero = np.zeros(self.count)
 
     @property
     def count(self) -> int:
@@ -88,8 +98,11 @@ class ReplayWindows:
         return np.sqrt(np.mean((self.y - self.y.mean(axis=(0, 1))) ** 2, axis=(0, 1)))
 
     @classmethod
-    def cut(cls, segments, law, window: float, start: float = REPLAY_START_S, cpr: float = 2048.0) -> "ReplayWindows":
+    def cut(cls, segments, law, window: float, start: float = REPLAY_START_S, cpr: float = 2048.0,
+            zeros=None) -> "ReplayWindows":
         """Consecutive windows of ``window`` s from ``start`` in each segment, as :func:`replay_fit` cuts them.
+
+        ``zeros`` (one per segment, [rad]) are the logs' own pendulum zero offsets (:func:`run_zeros`).
 
         Raises
         ------
@@ -102,7 +115,12 @@ class ReplayWindows:
         dt = segments[0].dt
         length = int(round(window / dt))
         first = max(int(round(start / dt)), HISTORY)
-        cuts = [(seg, starts) for seg in segments if (starts := np.arange(first, len(seg) - length, length)).size]
+        zeros = np.zeros(len(segments)) if zeros is None else np.asarray(zeros, dtype=float)
+        cuts, zero = [], []
+        for seg, offset in zip(segments, zeros, strict=True):
+            if (starts := np.arange(first, len(seg) - length, length)).size:
+                cuts.append((seg, starts))
+                zero.append(np.full(starts.size, offset))
         if not cuts:
             raise InputError(f"closed-loop replay: no log holds a window of {window:g} s after {start:g} s")
         x0, y, history = [], [], []
@@ -116,7 +134,7 @@ class ReplayWindows:
         step = np.array([s if s else 2 * math.pi / cpr for s in steps])
         return cls(dt=dt, length=length, x0=np.concatenate(x0), y=np.concatenate(y),
                    history=np.concatenate(history, axis=1), replay=law.replay(cuts, length),
-                   names=[seg.name for seg, starts in cuts for _ in starts], step=step)
+                   names=[seg.name for seg, starts in cuts for _ in starts], step=step, zero=np.concatenate(zero))
 
     def score(self, predicted: np.ndarray) -> np.ndarray:
         """Fit [%] of each angle (2,) of ``predicted`` (W, L, 2), pooled over windows (as :func:`replay_fit`)."""
@@ -125,7 +143,7 @@ class ReplayWindows:
         return 100.0 * (1.0 - err / np.sqrt(np.sum((self.y - self.y.mean(axis=(0, 1))) ** 2, axis=(0, 1))))
 
 
-def simulate_effects(rho, win: ReplayWindows, *, coulomb_v=0.0, lag_ms=0.0, delay=0.0, beta_offset=0.0,
+def simulate_effects(rho, win: ReplayWindows, *, coulomb_v=0.0, lag_ms=0.0, delay=0.0, bias_v=0.0, beta_offset=0.0,
                      quantized: bool = False, substeps: int | None = None) -> np.ndarray:
     """Replay the closed loop on ``P`` models with effects over every window of ``win``.
 
@@ -134,8 +152,8 @@ def simulate_effects(rho, win: ReplayWindows, *, coulomb_v=0.0, lag_ms=0.0, dela
     rho : array_like (P, 7) or (7,)
         (P is the largest count of models any argument gives; the others broadcast.)
     win : ReplayWindows
-    coulomb_v, lag_ms, delay : float or array_like (P,)
-        The effects of each model (see the module) [V, ms, samples].
+    coulomb_v, lag_ms, delay, bias_v : float or array_like (P,)
+        The effects of each model (see the module) [V, ms, samples, V].
     beta_offset : float or array_like (P,)
         Pendulum zero offset of each model [rad]: true beta = logged beta + offset (the
         model's, as identify estimates it; :func:`rip_cli.identify.replay.replay_windows`).
@@ -152,7 +170,7 @@ def simulate_effects(rho, win: ReplayWindows, *, coulomb_v=0.0, lag_ms=0.0, dela
         :data:`~rip_cli.loop.integrate.DIVERGED_RATE` is frozen where it was.
     """
     rho = np.atleast_2d(np.asarray(rho, dtype=float))
-    n_models = max(rho.shape[0], *(np.size(p) for p in (coulomb_v, lag_ms, delay, beta_offset)))
+    n_models = max(rho.shape[0], *(np.size(p) for p in (coulomb_v, lag_ms, delay, bias_v, beta_offset)))
     rho = np.broadcast_to(rho, (n_models, 7))
     n_win, length = win.count, win.length
     n = n_models * n_win
@@ -164,6 +182,7 @@ def simulate_effects(rho, win: ReplayWindows, *, coulomb_v=0.0, lag_ms=0.0, dela
 
     r = tuple(per_plant(rho[:, k]) for k in range(7))
     coulomb = per_plant(coulomb_v)
+    bias = per_plant(bias_v)
     tau = np.maximum(per_plant(lag_ms) * 1e-3, 1e-12)
     decay = np.exp(-h / tau)
     share = tau / h * (1.0 - decay)  # the lagged voltage's mean over a substep, per unit of its gap
@@ -173,7 +192,7 @@ def simulate_effects(rho, win: ReplayWindows, *, coulomb_v=0.0, lag_ms=0.0, dela
     weights = substep_weights(fraction, substeps)  # (substeps, n)
     idx = np.tile(np.arange(n_win), n_models)
     law = win.replay.take(idx)  # type: ignore[attr-defined]  # a LawReplay
-    offset = per_plant(beta_offset)
+    offset = per_plant(beta_offset) + np.tile(win.zero, n_models)
     # The controller read the logged angle, true - offset: its error is the true angle's
     # against the reference moved by the offset.
     law.r = law.r + np.stack([np.zeros(n), offset], axis=-1)[None]
@@ -199,15 +218,42 @@ def simulate_effects(rho, win: ReplayWindows, *, coulomb_v=0.0, lag_ms=0.0, dela
             before = state
             for j in range(substeps):
                 drive = weights[j] * old + (1.0 - weights[j]) * new
-                applied = drive + (motor - drive) * share
+                applied = drive + (motor - drive) * share + bias
                 motor = drive + (motor - drive) * decay
-                state = rk4_step(r, *state, applied, h, np.sin, np.cos, friction)
+                a, b, ad, bd = state
+                state = rk4_step(r, a, b, ad, bd, applied, h, np.sin, np.cos, friction)
             bad = ~(np.maximum(np.abs(state[2]), np.abs(state[3])) <= DIVERGED_RATE)
             if bad.any():
                 state = (np.where(bad, before[0], state[0]), np.where(bad, before[1], state[1]),
                          np.where(bad, 0.0, state[2]), np.where(bad, 0.0, state[3]))
             out[k, :, 0], out[k, :, 1] = state[0], state[1] - offset
     return np.transpose(out.reshape(length, n_models, n_win, 2), (1, 2, 0, 3))
+
+
+def run_zeros(segments, head: tuple = (2.0, REPLAY_START_S)) -> np.ndarray:
+    """Each log's own pendulum zero offset [rad] (S,), from its balancing-only head.
+
+    An encoder's zero is read anew in every run (on the DECAR logs, the hanging rest at
+    start, plus half a turn), so it moves from run to run by counts. Over the head
+    ``head`` [s] (after the start's transient, before the closed-loop replay's first
+    window at :data:`~rip_cli.identify.replay.REPLAY_START_S`, so nothing scored is used)
+    the references and feedforward are zero and the loop balances about the true
+    upright: the logged pendulum angle's mean is minus the offset (true beta = logged +
+    offset).
+
+    Raises
+    ------
+    InputError
+        A log shorter than ``head``.
+    """
+    out = []
+    for seg in segments:
+        first, last = (int(round(t / seg.dt)) for t in head)
+        if len(seg) < last or last <= first:
+            raise InputError(f"{seg.name}: its pendulum zero is read from {head[0]:g} to {head[1]:g} s, "
+                             f"but it holds {len(seg) * seg.dt:g} s")
+        out.append(-float(np.mean(seg.beta[first:last])))
+    return np.array(out)
 
 
 def linear_matrices(theta) -> tuple[np.ndarray, np.ndarray]:
@@ -248,7 +294,7 @@ def simulate_linear(theta, win: ReplayWindows, beta_offset=0.0) -> np.ndarray:
     idx = np.tile(np.arange(n_win), n_models)
     Ad_plant, Bd_plant = np.repeat(Ad, n_win, axis=0), np.repeat(Bd, n_win, axis=0)
     law = win.replay.take(idx)  # type: ignore[attr-defined]  # a LawReplay
-    offset = np.repeat(np.broadcast_to(np.asarray(beta_offset, dtype=float), (n_models,)), n_win)
+    offset = np.repeat(np.broadcast_to(np.asarray(beta_offset, dtype=float), (n_models,)), n_win) + np.tile(win.zero, n_models)
     law.r = law.r + np.stack([np.zeros(offset.size), offset], axis=-1)[None]
     x = win.x0[idx].copy()
     x[:, 1] += offset
