@@ -24,6 +24,8 @@ acting on the simulated angles with the logged references and feedforward
   structure, the same fit as every row below: what the structure itself reaches);
 * ``+ Coulomb``, ``+ lag``, ``+ delay``, ``+ all three``: effects more (arm dry friction [V], a
   first-order lag of the motor's voltage [ms], a fractional input delay [samples]);
+* ``+ arm spring``: a torque restoring the arm to its start [V/rad] (the ``a31``, ``a41`` of the
+  free linear plant, which (9-18) holds at zero);
 * ``... + each run's zero``: the same fits with each run's zero (fitted and held-out runs alike);
 * ``free linear plant``: A's rows 3 and 4 and B's, ten numbers, and the offset, started from the
   seed's linearization.
@@ -66,7 +68,8 @@ WINDOW = 2.0
 OFFSET_SCALE, OFFSET_BOUND = 1e-3, 0.1
 #: Parts of a window [s] over which the error's growth is shown.
 PARTS = ((0.0, 0.05), (0.05, 0.25), (0.25, 0.5), (0.5, 1.0), (1.0, 2.0))
-EFFECT_START = {"coulomb_v": (0.1, 0.1, 0.0, 5.0), "lag_ms": (1.0, 1.0, 0.0, 50.0), "delay": (0.3, 0.3, 0.0, 2.9)}
+EFFECT_START = {"spring_v": (0.1, 0.1, -5.0, 5.0), "coulomb_v": (0.1, 0.1, 0.0, 5.0),
+                 "lag_ms": (1.0, 1.0, 0.0, 50.0), "delay": (0.3, 0.3, 0.0, 2.9)}
 
 
 def load_average() -> str:
@@ -146,6 +149,33 @@ def fit_linear(rho0, offset0, fitted, held, max_nfev, label="free linear plant")
     return (label, label_count, result.fit, score, result, wall, extra)
 
 
+def print_table(rows) -> None:
+    """The rows as a Markdown table."""
+    print("\n| model | parameters | fitted alpha % | fitted beta % | held-out alpha % | held-out beta % | "
+          "evaluations | wall s | fitted values |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for label, count, fit_in, fit_out, result, wall, extra in rows:
+        evals = "" if result is None else f"{result.nfev}{'' if result.converged else ' (not converged)'}"
+        if result is None or label.startswith("free linear plant"):
+            values = extra
+        else:
+            values = "rho " + " ".join(f"{v:.4g}" for v in result.theta[:7]) + f"; {extra}"
+        print(f"| {label} | {count} | {fit_in[0]:.1f} | {fit_in[1]:.1f} | {fit_out[0]:.1f} | {fit_out[1]:.1f} | "
+              f"{evals} | {wall:.0f} | {values} |")
+
+
+def print_growth(rho, offset, held) -> None:
+    """Where ``rho`` misses the held-out windows: the RMS error by time into the window."""
+    predicted = simulate_effects(rho, held, beta_offset=offset)[0]
+    print("\nwhere rip identify's model misses the held-out windows, RMS error [mrad] by time into the window:")
+    for first, last in PARTS:
+        part = slice(int(round(first / held.dt)), int(round(last / held.dt)))
+        rms = 1e3 * np.sqrt(np.mean((predicted[:, part] - held.y[:, part]) ** 2, axis=(0, 1)))
+        print(f"  {first:g}-{last:g} s: alpha {rms[0]:.1f}, beta {rms[1]:.2f}")
+    print(f"  (spread |y - mean y|: alpha {1e3 * held.spread[0]:.1f}, beta {1e3 * held.spread[1]:.2f}; "
+          f"an encoder count {1e3 * held.step[0]:.2f})")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--every", type=int, default=4, help="hold out every K-th run (rip identify --hold-out every:K)")
@@ -199,8 +229,10 @@ def main() -> int:
     for label, names, zeroed in (("seed, replay-fitted", (), False), ("+ Coulomb", ("coulomb_v",), False),
                                  ("+ lag", ("lag_ms",), False), ("+ delay", ("delay",), False),
                                  ("+ all three", ("coulomb_v", "lag_ms", "delay"), False),
+                                 ("+ arm spring", ("spring_v",), False),
                                  ("seed + each run's zero, replay-fitted", (), True),
-                                 ("+ all three + each run's zero", ("coulomb_v", "lag_ms", "delay"), True)):
+                                 ("+ all three + each run's zero", ("coulomb_v", "lag_ms", "delay"), True),
+                                 ("+ arm spring + each run's zero", ("spring_v",), True)):
         windows = (fitted_z, held_z) if zeroed else (fitted, held)
         rows.append(fit_row(label, names, rho_id, 0.0 if zeroed else offset, *windows, args.max_nfev))
         print(f"  {label}: held out alpha {rows[-1][3][0]:.1f} %, beta {rows[-1][3][1]:.1f} % "
@@ -208,25 +240,8 @@ def main() -> int:
     rows.append(fit_linear(rho_id, offset, fitted, held, args.max_nfev))
     rows.append(fit_linear(rho_id, 0.0, fitted_z, held_z, args.max_nfev, "free linear plant + each run's zero"))
 
-    print("\n| model | parameters | fitted alpha % | fitted beta % | held-out alpha % | held-out beta % | "
-          "evaluations | wall s | fitted values |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for label, count, fit_in, fit_out, result, wall, extra in rows:
-        evals = "" if result is None else f"{result.nfev}{'' if result.converged else ' (not converged)'}"
-        if result is None or label.startswith("free linear plant"):
-            values = extra
-        else:
-            values = "rho " + " ".join(f"{v:.4g}" for v in result.theta[:7]) + f"; {extra}"
-        print(f"| {label} | {count} | {fit_in[0]:.1f} | {fit_in[1]:.1f} | {fit_out[0]:.1f} | {fit_out[1]:.1f} | "
-              f"{evals} | {wall:.0f} | {values} |")
-    predicted = simulate_effects(rho_id, held, beta_offset=offset)[0]
-    print("\nwhere rip identify's model misses the held-out windows, RMS error [mrad] by time into the window:")
-    for first, last in PARTS:
-        part = slice(int(round(first / held.dt)), int(round(last / held.dt)))
-        rms = 1e3 * np.sqrt(np.mean((predicted[:, part] - held.y[:, part]) ** 2, axis=(0, 1)))
-        print(f"  {first:g}-{last:g} s: alpha {rms[0]:.1f}, beta {rms[1]:.2f}")
-    print(f"  (spread |y - mean y|: alpha {1e3 * held.spread[0]:.1f}, beta {1e3 * held.spread[1]:.2f}; "
-          f"an encoder count {1e3 * held.step[0]:.2f})")
+    print_table(rows)
+    print_growth(rho_id, offset, held)
     print(f"load average {load_average()}")
     return 0
 

@@ -16,6 +16,8 @@ that each can be fitted by the same replay and judged on held-out windows:
   :func:`rip_cli.loop.integrate.substep_weights`);
 * ``bias_v`` [V]: a constant voltage added to the motor's (the amplifier's offset, or a
   constant torque on the arm in volts: a cable's, a tilted base's);
+* ``spring_v`` [V/rad]: a torque on the arm restoring it to alpha = 0, in volts of motor
+  input per radian (a cable's stiffness: the ``a31``, ``a41`` that (9-18) holds at zero);
 * ``quantized``: the controller reads the simulated angles in whole encoder counts, as the
   rig's did (no parameter);
 
@@ -30,7 +32,7 @@ forward differences, every perturbed model stepped in the same batch as the othe
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import expm
@@ -42,7 +44,7 @@ from rip_cli.identify.replay import REPLAY_START_S
 from rip_cli.loop.integrate import DIVERGED_RATE, default_substeps, rk4_step, split_delay, substep_weights
 
 #: The effects a model may carry, in the order of their parameters after rho's seven.
-EFFECTS = ("coulomb_v", "lag_ms", "delay", "bias_v", "beta_offset")
+EFFECTS = ("coulomb_v", "lag_ms", "delay", "bias_v", "spring_v", "beta_offset")
 #: Commands before a window a delay may reach back to [samples].
 HISTORY = 4
 
@@ -82,10 +84,11 @@ class ReplayWindows:
     replay: object
     names: list
     step: np.ndarray
-    zero: np.ndarray | None = None
+    zero: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __post_init__(self):
-        if self.zero is None:
+        self.zero = np.asarray(self.zero, dtype=float)
+        if self.zero.size == 0:
             self.zero = np.zeros(self.count)
 
     @property
@@ -143,8 +146,8 @@ class ReplayWindows:
         return 100.0 * (1.0 - err / np.sqrt(np.sum((self.y - self.y.mean(axis=(0, 1))) ** 2, axis=(0, 1))))
 
 
-def simulate_effects(rho, win: ReplayWindows, *, coulomb_v=0.0, lag_ms=0.0, delay=0.0, bias_v=0.0, beta_offset=0.0,
-                     quantized: bool = False, substeps: int | None = None) -> np.ndarray:
+def simulate_effects(rho, win: ReplayWindows, *, coulomb_v=0.0, lag_ms=0.0, delay=0.0, bias_v=0.0, spring_v=0.0,
+                     beta_offset=0.0, quantized: bool = False, substeps: int | None = None) -> np.ndarray:
     """Replay the closed loop on ``P`` models with effects over every window of ``win``.
 
     Parameters
@@ -152,8 +155,8 @@ def simulate_effects(rho, win: ReplayWindows, *, coulomb_v=0.0, lag_ms=0.0, dela
     rho : array_like (P, 7) or (7,)
         (P is the largest count of models any argument gives; the others broadcast.)
     win : ReplayWindows
-    coulomb_v, lag_ms, delay, bias_v : float or array_like (P,)
-        The effects of each model (see the module) [V, ms, samples, V].
+    coulomb_v, lag_ms, delay, bias_v, spring_v : float or array_like (P,)
+        The effects of each model (see the module) [V, ms, samples, V, V/rad].
     beta_offset : float or array_like (P,)
         Pendulum zero offset of each model [rad]: true beta = logged beta + offset (the
         model's, as identify estimates it; :func:`rip_cli.identify.replay.replay_windows`).
@@ -170,7 +173,7 @@ def simulate_effects(rho, win: ReplayWindows, *, coulomb_v=0.0, lag_ms=0.0, dela
         :data:`~rip_cli.loop.integrate.DIVERGED_RATE` is frozen where it was.
     """
     rho = np.atleast_2d(np.asarray(rho, dtype=float))
-    n_models = max(rho.shape[0], *(np.size(p) for p in (coulomb_v, lag_ms, delay, bias_v, beta_offset)))
+    n_models = max(rho.shape[0], *(np.size(p) for p in (coulomb_v, lag_ms, delay, bias_v, spring_v, beta_offset)))
     rho = np.broadcast_to(rho, (n_models, 7))
     n_win, length = win.count, win.length
     n = n_models * n_win
@@ -183,6 +186,7 @@ def simulate_effects(rho, win: ReplayWindows, *, coulomb_v=0.0, lag_ms=0.0, dela
     r = tuple(per_plant(rho[:, k]) for k in range(7))
     coulomb = per_plant(coulomb_v)
     bias = per_plant(bias_v)
+    spring = per_plant(spring_v)
     tau = np.maximum(per_plant(lag_ms) * 1e-3, 1e-12)
     decay = np.exp(-h / tau)
     share = tau / h * (1.0 - decay)  # the lagged voltage's mean over a substep, per unit of its gap
@@ -218,7 +222,8 @@ def simulate_effects(rho, win: ReplayWindows, *, coulomb_v=0.0, lag_ms=0.0, dela
             before = state
             for j in range(substeps):
                 drive = weights[j] * old + (1.0 - weights[j]) * new
-                applied = drive + (motor - drive) * share + bias
+                # The spring's torque held at the substep's start (it moves by ~1e-4 of itself in 1 ms).
+                applied = drive + (motor - drive) * share + bias - spring * state[0]
                 motor = drive + (motor - drive) * decay
                 a, b, ad, bd = state
                 state = rk4_step(r, a, b, ad, bd, applied, h, np.sin, np.cos, friction)
