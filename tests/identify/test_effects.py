@@ -130,3 +130,18 @@ def test_each_logs_zero_is_read_from_its_head_and_acts_as_the_models_offset(run)
                                atol=1e-12)
     with pytest.raises(InputError, match="pendulum zero"):
         run_zeros([segments[0].piece(0, 1500, "short")])
+
+
+def test_an_arm_spring_is_the_linear_plants_a31_a41_along_the_input(run):
+    """A torque -k alpha on the arm in volts enters (9-18) as a31 = -k b3, a41 = -k b4."""
+    segments, law = run
+    win = ReplayWindows.cut(segments, law, 2.0)
+    A, B = state_matrices(RHO)
+    k = 0.4
+    theta = np.concatenate([A[2], A[3], B[2:, 0]])
+    theta[0], theta[4] = -k * B[2, 0], -k * B[3, 0]
+    linear = win.score(simulate_linear(theta, win, beta_offset=OFFSET)[0])
+    sprung = simulate_effects(RHO, win, spring_v=k, beta_offset=OFFSET)[0]
+    plain = simulate_effects(RHO, win, beta_offset=OFFSET)[0]
+    assert np.all(np.abs(linear - win.score(sprung)) < 1.0)
+    assert np.max(np.abs(sprung[..., 0] - plain[..., 0])) > 0.01  # it moves the arm by more than 3 counts
