@@ -180,7 +180,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--every", type=int, default=4, help="hold out every K-th run (rip identify --hold-out every:K)")
     parser.add_argument("--runs", type=int, default=None, help="only the first N runs (default all)")
-    parser.add_argument("--max-nfev", type=int, default=20, help="most cost evaluations per replay fit")
+    parser.add_argument("--max-nfev", type=int, default=15, help="most cost evaluations per replay fit")
     parser.add_argument("--data", type=Path, default=DATA, help="folder of the 31 runs (*.csv.gz)")
     args = parser.parse_args()
     paths = sorted(args.data.glob("*.csv.gz"))[: args.runs]
