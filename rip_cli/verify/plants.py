@@ -82,6 +82,27 @@ def draw_physical(
     return batch.rho().reshape(n, 7), names, factors
 
 
+def covariance_root(cov: np.ndarray) -> np.ndarray:
+    """The symmetric square root ``S`` of a covariance (``S @ S == cov``, singular ones too).
+
+    Unlike an eigenvector basis ``V sqrt(w)``, whose columns' signs and, for close
+    eigenvalues, directions are the LAPACK build's choice, ``S = V sqrt(w) V^T`` is unique
+    and continuous in ``cov``: the same model and seed draw the same plants on every machine
+    (docs/contract.md, Monte Carlo in chunks, on Dask).
+
+    Parameters
+    ----------
+    cov : ndarray, shape (p, p)
+        Symmetric positive semi-definite (negative eigenvalues of rounding are taken as 0).
+
+    Returns
+    -------
+    ndarray, shape (p, p)
+    """
+    w, V = np.linalg.eigh(cov)
+    return (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T
+
+
 def draw_rho(model: IdentifiedModel, n: int, rng: np.random.Generator) -> tuple[np.ndarray, int]:
     """``n`` draws of ``rho ~ N(rho, rho_cov)``, unphysical draws rejected and redrawn.
 
@@ -97,8 +118,7 @@ def draw_rho(model: IdentifiedModel, n: int, rng: np.random.Generator) -> tuple[
         Fewer than ``n`` physical draws among ``MAX_DRAWS_PER_PLANT * n``: the
         identification is too uncertain to say which plants the rig could be.
     """
-    w, V = np.linalg.eigh(model.rho_cov)
-    root = V * np.sqrt(np.clip(w, 0.0, None))  # root @ root.T == rho_cov, singular ones too
+    root = covariance_root(model.rho_cov)
     kept: list[np.ndarray] = []
     have = drawn = rejected = 0
     while have < n:
