@@ -51,10 +51,14 @@ def show(flags: ShowFlags) -> None:
     f = flags
     out = Output(f.json_out, f.quiet)
     is_rig = f.artefact_file.lower().endswith((".yaml", ".yml"))
-    from rip_cli.loop.controller_file import is_controller_file
+    data = None
+    if is_rig:
+        from rip_cli.core.inputs import read_input_bytes
+        from rip_cli.loop.controller_file import holds_controller
 
-    is_controller = is_rig and is_controller_file(f.artefact_file)
-    artefact, document = _document(f.artefact_file, is_rig, is_controller)
+        data = read_input_bytes(f.artefact_file, "rig file")  # read once: its kind, then its values
+    is_controller = data is not None and holds_controller(data, f.artefact_file)
+    artefact, document = _document(f.artefact_file, is_rig, is_controller, data)
     if f.get is not None:
         value = lookup_key(document, f.get, f"{f.artefact_file}")
         if f.json_out:
@@ -72,16 +76,17 @@ def show(flags: ShowFlags) -> None:
     out.show(*(render.rig_tables(document, f.artefact_file) if is_rig else render.show_tables(artefact, f.artefact_file)))
 
 
-def _document(path: str, is_rig: bool, is_controller: bool):
-    """``(artefact or None, document)``: what ``rip show --json`` prints of ``path``."""
+def _document(path: str, is_rig: bool, is_controller: bool, data: bytes | None = None):
+    """``(artefact or None, document)``: what ``rip show --json`` prints of ``path`` (``data``:
+    the YAML file's bytes, read once by the caller)."""
     if is_controller:
         from rip_cli.loop.controller_file import load_controller
 
-        return None, load_controller(path).to_dict()
+        return None, load_controller(path, data=data).to_dict()
     if is_rig:
         from rip_cli.plant.rig import load_rig
 
-        return None, load_rig(path).to_dict()
+        return None, load_rig(path, data=data).to_dict()
     from rip_cli.artefacts.store import SCHEMAS, load_artefact
 
     artefact = load_artefact(path, SCHEMAS)

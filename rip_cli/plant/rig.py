@@ -109,8 +109,8 @@ class Rig:
         return value
 
 
-def load_rig(path: str | Path) -> Rig:
-    """Read and validate a rig file.
+def load_rig(path: str | Path, data: bytes | None = None) -> Rig:
+    """Read and validate a rig file (``data``: its bytes, when the caller has read them already).
 
     Numbers are read as people type them (``5e-5``, ``1E3``, ``.5``, see
     :mod:`rip_cli.core.yamlio`); every bad key is reported at once; values outside the range
@@ -122,7 +122,7 @@ def load_rig(path: str | Path) -> Rig:
         The file is missing, not YAML (or another kind of file: an artefact, a log),
         or keys are unknown, missing or out of range (all of them in one message).
     """
-    doc, data = read_yaml_file(path, "rig file", "a YAML rig file")
+    doc, data = read_yaml_file(path, "rig file", "a YAML rig file", data=data)
     rig = dataclasses.replace(rig_from_dict(doc, source=str(path)), sha256=sha256_bytes(data))
     note_warnings(rig.warnings)
     return rig

@@ -69,3 +69,10 @@ def test_simulate_reads_the_controller_file_once(tmp_path, reads):
                   "--quiet")
     assert res.exit_code == 0, res.stderr
     assert _times(reads, CONTROLLER_FILE) == 1 and _times(reads, QUBE) == 1, reads
+
+
+@pytest.mark.parametrize("path", [QUBE, CONTROLLER_FILE], ids=["rig", "controller"])
+def test_show_reads_a_yaml_file_once(path, reads):
+    res = run_rip("show", path, "--json")
+    assert res.exit_code == 0, res.stderr
+    assert _times(reads, path) == 1, reads
