@@ -74,6 +74,9 @@ ALLOWED: tuple[Allowed, ...] = (
     Allowed("pipe_identify", ("json.findings",), "docs/contract.md, The validation decides"),
     # The refinement records whether it estimated a hidden controller with rho (false in the chain).
     Allowed("*", ("*.identifier.refine.fit_feedback",), "docs/contract.md, Closed-loop logs"),
+    # Plants from rho_cov through its symmetric square root (the same on every machine): the
+    # chain's Monte Carlo on its model draws other plants.
+    Allowed("verify", ("*.monte_carlo.*", "*.checks[*].worst_plant"), "docs/contract.md, Monte Carlo in chunks, on Dask"),
     # At the top rho3 has a prior instead of a hold, and the cut-off no threshold: the balancing
     # walk-through's model, and all that is made from it, change.
     *(Allowed(step, ("*",), "docs/contract.md, Identifying under the lab's controller")
