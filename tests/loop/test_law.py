@@ -97,3 +97,55 @@ def test_law_controller_is_the_state_feedback_of_its_pole(qube_rig):
     assert np.max(np.abs(runs[0].x - runs[1].x)) < 1e-3
     other = ClosedLoop.from_rig(qube_rig, StateFeedback(law.K)).run(qube_rig.plant.rho(), x0, 1000)
     assert np.max(np.abs(other.v - runs[1].v)) > 1e-2
+
+
+# -- a --feedback as a law (docs/contract.md, "closed-loop logs") -------------------------
+
+def feedback_log(n=1500, seed=3, about="hanging"):
+    rng = np.random.default_rng(seed)
+    beta0 = np.pi if about == "hanging" else 0.0
+    alpha = np.cumsum(rng.normal(0.0, 0.01, n))
+    beta = beta0 + np.cumsum(rng.normal(0.0, 0.01, n))
+    return Segment(DT, alpha, beta, rng.normal(0.0, 1.0, n), "feedback log")
+
+
+@pytest.mark.parametrize("about", ["upright", "hanging"])
+def test_a_feedback_as_a_law_commands_what_the_feedback_applied(about):
+    from rip_cli.loop.feedback import Feedback, controller_estimate
+
+    seg = feedback_log(about=about)
+    feedback = Feedback([1.2, -30.0, 0.8, -2.5], about=about, v0=0.3)
+    law = LinearLaw.from_feedback(feedback, DT, velocity_cutoff=50.0)
+    expected = feedback.applied(seg.v, controller_estimate(seg.alpha, seg.beta, DT, 50.0))
+    # Same controller, same filter start (the first difference); the sums run in another order.
+    np.testing.assert_allclose(law.commanded(seg), expected, rtol=0.0, atol=1e-9)
+    assert law.start == "difference" and law.voltage == "excitation" and law.about == about
+    back = law.as_feedback()
+    assert (back.K == feedback.K).all() and (back.about, back.v0) == (about, 0.3)
+
+
+def test_a_feedback_law_starts_its_rates_from_the_first_difference():
+    seg = feedback_log(about="upright")
+    law = LinearLaw(K=[0.0, 0.0, 1.0, 0.0], pole=0.9, dt=DT, voltage="excitation", start="difference")
+    _, d, _ = law.errors(seg)
+    assert d[0, 0] == pytest.approx((seg.alpha[1] - seg.alpha[0]) / DT)
+    # From rest the first rate is zero: the controller file's start, kept by default.
+    _, d_rest, _ = LinearLaw(K=[0.0, 0.0, 1.0, 0.0], pole=0.9, dt=DT).errors(seg)
+    assert d_rest[0, 0] == 0.0
+    with pytest.raises(InputError, match="starts from rest or difference"):
+        LinearLaw(K=[1.0, 2.0, 3.0, 4.0], pole=0.5, dt=DT, start="middle")
+
+
+def test_a_feedback_law_carries_the_estimate_and_round_trips():
+    from rip_cli.loop.feedback import Feedback
+
+    cov = np.diag([1.0, 2.0, 3.0, 4.0, 5.0])
+    law = LinearLaw.from_feedback(Feedback([1.0, 2.0, 3.0, 4.0], v0=-0.5, cov=cov), DT)
+    assert law.estimated and law.cov is cov
+    assert law.as_feedback().estimated and law.as_feedback().v0 == -0.5
+    back = LinearLaw.from_dict(law.to_dict())
+    assert back.start == "difference" and back.feedforward == 0.5 and back.about == "upright"
+    # A controller file's law keeps its JSON keys (no "start"), and is no feedback.
+    assert "start" not in LinearLaw(**PD).to_dict()
+    with pytest.raises(InputError, match="not a feedback"):
+        LinearLaw(**PD, v_max=10.0).as_feedback()
