@@ -271,6 +271,11 @@ class OutputErrorRefiner:
     # Globals q = [theta (7), delay (if fitted), hidden controller (6, if fitted), eps (if fitted)];
     # window states s (W, f).
 
+    @property
+    def controlled(self) -> bool:
+        """Whether a controller acted on the motor during the logs: a law or a feedback, known or estimated."""
+        return self.law is not None or self.feedback is not None
+
     def _free(self) -> list[int]:
         # In a replayed closed loop an error in a window's start decays instead of
         # growing, so the windows start at the logged state, as closed-loop validation

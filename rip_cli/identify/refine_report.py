@@ -30,7 +30,7 @@ def fit_warnings(refiner, q, damping_floor: float) -> list[str]:
             + ("if the motor sees the command at once, drop --refine-delay; otherwise " if low else
                "raise the controller file's delay; or " if refiner.law is not None else "raise --delay; or ")
             + ("the model lacks what acts on the motor (a controller: --estimate-feedback or --feedback) and the "
-               if refiner.feedback is None and refiner.law is None else
+               if not refiner.controlled else
                "the model lacks something that acts on the motor (friction, the amplifier) and the ")
             + "delay is no estimate of the rig's"
         )
@@ -51,7 +51,7 @@ def fit_warnings(refiner, q, damping_floor: float) -> list[str]:
                 if key.endswith("_nrmse"))
     if worst > 0.2:
         nrmse = [refiner.fit_after_[f"{a}_nrmse"] or math.inf for a in ANGLES]
-        hint = "a controller acting on the motor, " if refiner.feedback is None and refiner.law is None else ""
+        hint = "a controller acting on the motor, " if not refiner.controlled else ""
         out.append(
             "the refined model still misses the data (NRMSE alpha {:.3g}, beta {:.3g}): check the input "
             "delay, the sign of the voltage and the angle conventions, {}or use a shorter window".format(

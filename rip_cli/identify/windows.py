@@ -79,10 +79,15 @@ class Windows:
     names: list = field(default_factory=list)
     starts: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     history: np.ndarray | None = None
-    feedback: Feedback | None = None
+    #: The logged controller acting inside the simulated windows, one interface for both
+    #: kinds (``take(idx, steps)`` gives the batch's controller): a controller file's law
+    #: replayed (:class:`~rip_cli.loop.law.LawReplay`) or a feedback on the simulated state
+    #: (:class:`FeedbackWindows`); None: the logged voltage drives the windows open loop.
+    #: It holds its own inputs, as cut: only windows with none inside have their ``v``
+    #: rebuilt (the hidden controller's, :class:`LoggedInputs`).
+    inside: "LawReplay | FeedbackWindows | None" = None
     v_max: float | None = None
     skipped: list = field(default_factory=list)
-    law: LawReplay | None = None
     logged: LoggedInputs | None = None
 
     @property
@@ -93,6 +98,29 @@ class Windows:
     def samples(self) -> int:
         """Angle samples compared (per angle)."""
         return self.count * self.length
+
+
+@dataclass(frozen=True)
+class FeedbackWindows:
+    """A feedback acting on the simulated state of every window, the logged voltage its excitation.
+
+    As :meth:`rip_cli.loop.law.LawReplay.take`, :meth:`take` gives the controller of a
+    batch of window copies: ``v[k] - K (x - x_ref) - v0`` on the true state
+    (:class:`~rip_cli.loop.feedback.ExcitedFeedback`, ``reads = "state"``).
+
+    Attributes
+    ----------
+    feedback : Feedback
+    v : ndarray, shape (L, W)
+        The logged voltage over each window [V].
+    """
+
+    feedback: Feedback
+    v: np.ndarray
+
+    def take(self, idx, steps: int | None = None) -> ExcitedFeedback:
+        steps = self.v.shape[0] if steps is None else steps
+        return ExcitedFeedback(self.v[:steps][:, idx], self.feedback, reads="state")
 
 
 class LoggedInputs:
@@ -274,11 +302,16 @@ def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, 
     x0 = np.concatenate(x0)
     y = np.concatenate(y)
     motion = np.sqrt(np.mean((y - x0[:, None, :2]) ** 2, axis=(0, 1)))
+    volts_all = np.concatenate(v, axis=1)
+    inside: LawReplay | FeedbackWindows | None = None
+    if law is not None:
+        inside = law.replay(used, length)
+    elif feedback is not None and not logged:
+        inside = FeedbackWindows(feedback, volts_all)
     return Windows(
-        dt=dt, length=length, substeps=int(substeps), x0=x0, v=np.concatenate(v, axis=1), y=y,
+        dt=dt, length=length, substeps=int(substeps), x0=x0, v=volts_all, y=y,
         motion=motion, names=names, starts=np.concatenate(starts), history=np.concatenate(history, axis=1),
-        feedback=None if logged or law is not None else feedback, v_max=None if logged else v_max,
-        skipped=skipped, law=None if law is None else law.replay(used, length),
+        inside=inside, v_max=None if logged else v_max, skipped=skipped,
         logged=LoggedInputs(used, length, dt, feedback.about, v_max) if logged else None,
     )
 
@@ -294,15 +327,8 @@ def simulate_windows(rho, x0, win: Windows, steps: int | None = None, delay=None
     x0 = np.atleast_2d(x0)
     if idx is None:
         idx = np.arange(x0.shape[0]) % win.count
-    v = win.v[:steps][:, idx]
-    controller: Controller
-    if win.law is not None:
-        controller = win.law.take(idx, steps)
-    elif win.feedback is not None:
-        controller = ExcitedFeedback(v, win.feedback, reads="state")
-    else:
-        controller = Replay(v)
-    plain = delay is None and win.feedback is None and win.v_max is None and win.law is None
+    controller: Controller = Replay(win.v[:steps][:, idx]) if win.inside is None else win.inside.take(idx, steps)
+    plain = delay is None and win.inside is None and win.v_max is None
     loop = ClosedLoop.ideal(win.dt, controller, v_max=win.v_max, substeps=win.substeps)
     history = None if plain else cast(np.ndarray, win.history)[:, idx]
     if getattr(controller, "reads", None) == "nothing":

@@ -58,7 +58,7 @@ def _recorded_windows(rho, x0, win, steps, delay, idx):
     from rip_cli.identify.windows import ExcitedFeedback
     from rip_cli.loop.closed_loop import ClosedLoop
 
-    controller = ExcitedFeedback(win.v[:steps][:, idx], win.feedback, reads="state")
+    controller = ExcitedFeedback(win.v[:steps][:, idx], win.inside.feedback, reads="state")
     loop = ClosedLoop.ideal(win.dt, controller, v_max=win.v_max, substeps=win.substeps)
     out = loop.run(rho, x0, steps, delay=delay, history=win.history[:, idx]).states()
     return np.transpose(out[1:, :, :2], (1, 0, 2))
