@@ -87,7 +87,7 @@ def test_simulate_refuses_hidden_gains_with_gains_and_bad_values(rip, tmp_path):
     _, args = _simulate_args(tmp_path, "x.csv", "--hidden-gains", K_HANG, "--gains", gains)
     result = rip(*args)
     assert result.exit_code == 1 and "give one of them" in result.stderr
-    for extra, message in ((["--hidden-gains", "1,2"], "--feedback"), (["--coulomb", "-1"], "--coulomb"),
+    for extra, message in ((["--hidden-gains", "1,2"], "--hidden-gains"), (["--coulomb", "-1"], "--coulomb"),
                            (["--dropouts", "500"], "--dropouts"), (["--hidden-about", "sideways"], "--feedback-about")):
         if extra[0] != "--hidden-gains" and extra[0] != "--hidden-about":
             _, args = _simulate_args(tmp_path, "x.csv", *extra)
