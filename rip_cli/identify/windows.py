@@ -280,14 +280,7 @@ def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, 
         volts = np.asarray(seg.v, dtype=float)
         # What the motor saw: a delay reaches back before each window. Before the log
         # began, its first command is taken to have been held.
-        if law is not None:
-            seen = volts if law.voltage == "applied" else law.commanded(seg)
-        elif logged:
-            seen = feedback.applied(volts, controller_estimate(seg.alpha, seg.beta, dt, cast(float, logged_feedback)))
-        else:
-            seen = volts if feedback is None else feedback.applied(volts, states)
-        if v_max is not None:
-            seen = np.clip(seen, -v_max, v_max)
+        seen = _motor_voltage(seg, dt, states, feedback, law, logged_feedback if logged else None, v_max)
         idx = begin[:, None] + np.arange(length)[None, :]
         v.append((seen if logged else volts)[idx].T)
         y.append(angles[idx + 1])
@@ -314,6 +307,26 @@ def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, 
         inside=inside, v_max=None if logged else v_max, skipped=skipped,
         logged=LoggedInputs(used, length, dt, feedback.about, v_max) if logged else None,
     )
+
+
+def _motor_voltage(seg, dt: float, states, feedback, law, logged_cutoff: float | None,
+                   v_max: float | None) -> np.ndarray:
+    """The voltage (n,) [V] the motor saw during ``seg`` (sampled every ``dt`` s), clamped to ``v_max`` when given.
+
+    A controller file's ``law`` rebuilds it from the readings (or the log holds it);
+    a ``feedback`` acted on the controller's estimate at ``logged_cutoff`` [Hz]
+    (:func:`rip_cli.loop.feedback.controller_estimate`) when that is given, else on
+    ``states`` (n, 4); with neither, the log's voltage is what the motor saw.
+    """
+    volts = np.asarray(seg.v, dtype=float)
+    if law is not None:
+        seen = volts if law.voltage == "applied" else law.commanded(seg)
+    elif feedback is None:
+        seen = volts
+    else:
+        x = states if logged_cutoff is None else controller_estimate(seg.alpha, seg.beta, dt, logged_cutoff)
+        seen = feedback.applied(volts, x)
+    return seen if v_max is None else np.clip(seen, -v_max, v_max)
 
 
 def simulate_windows(rho, x0, win: Windows, steps: int | None = None, delay=None, idx=None) -> np.ndarray:
