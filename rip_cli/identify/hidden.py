@@ -23,6 +23,7 @@ import numpy as np
 
 from rip_cli.core.errors import InputError
 from rip_cli.core.validation import finite_or_none
+from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.loop.feedback import Feedback
 
 #: Names of the hidden controller's globals, in order.
@@ -109,7 +110,7 @@ class HiddenGlobals:
         """
         g = np.asarray(q[self.span], float)
         cutoff = math.exp(g[5])
-        pole = math.exp(-2.0 * math.pi * cutoff * self.dt)
+        pole = VelocityFilter.from_cutoff(cutoff, self.dt).pole
         index = list(range(self.first, self.first + COUNT)) + ([] if delay_index is None else [delay_index])
         sub = cov_q[np.ix_(index, index)]
         # d pole / d ln f_c = -2 pi T f_c p; d f_c / d ln f_c = f_c.
