@@ -259,7 +259,7 @@ def test_a_wide_header_is_refused_before_it_is_parsed(tmp_path, make, expected, 
 
     data = make()
     log = tmp_path / ("wide.csv.xz" if packed else "wide.csv")
-    log.write_bytes(lzma.compress(data) if packed else data)
+    log.write_bytes(lzma.compress(data, preset=0) if packed else data)  # preset 0: the bound, not the codec, is under test
     res = rip_subprocess("identify", log, "-o", tmp_path / "rho.npz", prelude=ADDRESS_LIMIT,
                          env={"OPENBLAS_NUM_THREADS": "1"}, timeout=120)
     err = res.stderr.decode()
