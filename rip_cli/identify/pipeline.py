@@ -253,7 +253,7 @@ def identify(
     settings = IdentifySettings() if settings is None else settings
     if refine_starts and not settings.refine:
         raise InputError(NEEDS_REFINE)
-    refine_window, validate_window = settings.refine_window, settings.validate_window
+    validate_window = settings.validate_window
     filter_cutoff = settings.cutoff(segments, law)
     differentiator = settings.make_differentiator(filter_cutoff)
     counts = counts_advice(segments)
@@ -272,6 +272,49 @@ def identify(
         if law.voltage == "excitation":
             # The least squares needs the voltage the motor saw: the law rebuilds it.
             segments = [with_voltage(seg, law.commanded(seg)) for seg in segments]
+    ls, plain = _least_squares(segments, law, settings, differentiator, filter_cutoff, feedback, delay,
+                               refine_starts, nominal, advice, counts)
+    advice = _advise(segments, ls, law, settings, delay, counts, advice)
+    refiner = _refine(segments, ls, law, settings, refine_starts, nominal, progress, advice) if settings.refine else None
+    result = Identification(ls, refiner, nominal=nominal, logs=logs, advice=advice, read_delay=delay)
+    result.law = law
+    result.plain_least_squares = plain
+    validation_law = validation_law or law
+    result.validate_window = validate_window
+    if validation_segments:
+        # The one judgement of held-out logs (judge_held_out): under a controller the model
+        # is judged in closed loop, the held-out logs' own controller replayed on it
+        # (docs/contract.md, "Closed-loop validation"); the report judges them the same way.
+        result.validation = judge_held_out(result.rho, validation_segments, validate_window, validation_law,
+                                           **result.model_options)
+        if nominal is not None:
+            # The rig file's model on the same windows, with what the user told (a known
+            # controller and its clamp) and nothing estimated: the baseline to beat.
+            nominal_options = ({"delay": float(validation_law.delay)} if validation_law is not None
+                               else result.nominal_options)
+            result.nominal_validation = judge_held_out(nominal["rho"], validation_segments, validate_window,
+                                                       validation_law, **nominal_options)
+        if refiner is not None:
+            # The refinement's start on the same windows: a refinement that predicts them
+            # worse than where it began says so (docs/contract.md, "The validation decides").
+            start = dict(result.model_options, delay=float(refiner.delay), beta_offset=float(refiner.beta_offset))
+            result.start_validation = judge_held_out(refiner.rho0_, validation_segments, validate_window,
+                                                     validation_law, **start)
+        if validation_law is not None and max_tilt(validation_segments) < 0.5 * math.pi:
+            # What a replay far below 0 % cannot tell: whether the loop itself is unstable on
+            # that model, or stable and drifting from the logged motion. The held-out logs stay
+            # above the horizontal, where the upright's linear model describes them.
+            result.loop_radius = _loop_radius(validation_law, result.rho, result.model_options.get("delay") or 0.0)
+            if nominal is not None:
+                result.nominal_loop_radius = _loop_radius(validation_law, nominal["rho"], float(validation_law.delay))
+    return result
+
+
+def _least_squares(segments, law, settings: IdentifySettings, differentiator, filter_cutoff, feedback, delay: int,
+                   refine_starts, nominal, advice: list[str], counts: list[str]):
+    """The least squares of :func:`identify`: in closed loop under a controller file's ``law``
+    (instruments, rho3's prior), else with the feedback options; ``(ls, plain)``, the advice
+    appended to ``advice``. A failure is raised with what is wrong with the logs in its message."""
     plain = None
     try:
         if law is not None:
@@ -315,6 +358,12 @@ def identify(
             # What is wrong with the logs explains the failure: say it in the one message.
             raise EstimationError(f"{exc}; note: " + "; ".join(counts + advice)) from None
         raise
+    return ls, plain
+
+
+def _advise(segments, ls, law, settings: IdentifySettings, delay: int, counts: list[str], advice: list[str]) -> list[str]:
+    """The advice after the least squares: counts read as radians first, then (without a
+    controller file) the delay, the hidden controller and the velocity filter."""
     if counts and (ls.r2_["E"] < R2_WARN or not ls.consistent_):
         # Counts read as radians: the cause of everything else, so first.
         advice = counts + advice
@@ -333,104 +382,80 @@ def identify(
         advice += controller + ([] if estimated_pole else velocity_advice(segments, ls))
         if not controller:
             advice += [given_refine(a, settings) for a in delay_advice(segments, ls, delay, search)]
-    refiner = None
-    if settings.refine:
-        # Refine on what the least squares used, less experiments shorter than a window
-        # (under a law the least squares used pieces of every log).
-        used = segments if law is not None else [seg for seg in segments if seg.name in set(ls.segments_)]
-        # Counted as the refinement counts them (validation.spans_window), so an experiment
-        # exactly one window long is refined and one a sample shorter is skipped, not refused.
-        long_enough = [seg for seg in used if spans_window(len(seg), refine_window, seg.dt)]
-        for seg in used:
-            if seg not in long_enough:
-                advice.append(f"{seg.name}: {len(seg)} samples ({(len(seg) - 1) * seg.dt:.3g} s) do not span one "
-                              f"refinement window of {refine_window:g} s "
-                              f"({window_steps(refine_window, seg.dt) + 1} samples); refined without it")
-        if not long_enough:
-            raise InputError(f"no experiment is as long as one refinement window of {refine_window:g} s; "
-                             "give a shorter --refine-window")
-        options = {
-            "fit_delay": settings.refine_delay, "fit_beta_offset": settings.refine_offset,
-            "loss": settings.refine_loss, "max_nfev": settings.refine_max_nfev, "feedback": ls.feedback_,
-            # The refinement starts from the zero the least squares corrected (true = logged + offset).
-            "beta_offset": (ls.beta_offset_ or 0.0) if ls.beta_offset_corrected_ else 0.0,
-            "v_max": ls.v_max, "velocity_cutoff": ls.velocity_cutoff,
-        }
-        if settings.estimate_feedback and law is None:
-            # The hidden controller whole, with rho and the delay: the least squares' start, its
-            # alpha-rate gain folded into rho4 (docs/contract.md, "closed-loop logs").
-            options["fit_feedback"] = True
-        if law is not None:
-            options.update(law=law, delay=float(law.delay))
-            aux = refine_starts[0][1] if refine_starts else (nominal["rho"] if nominal is not None else None)
-            if aux is not None:
-                # The replayed loop barely sees the arm's reaction to the pendulum: its inertia
-                # and motor gain can grow together along a valley, hundreds of times over. The
-                # rig's datasheet, within a factor of about 1.6 (PRIOR_SPREAD in log terms), is
-                # the refinement's prior there; where the logs speak they outweigh it. The
-                # datasheet is a start too (the IV estimate can be far off on weak excitation).
-                aux = np.asarray(aux, dtype=float)
-                spread = np.full(7, PRIOR_SPREAD)
-                spread[2] = RHO3_PRIOR_SPREAD
-                options["prior"] = (aux, np.diag((spread * aux) ** 2))
-                if not refine_starts:
-                    refine_starts = [(f"{cast(dict, nominal)['rig']} (--compare)", aux)]
-            else:
-                # No rig: the prior is on rho3 alone (a uniform rod's); the rest is the logs'.
-                mean = physical_start(np.concatenate([ls.rho_[:2], [UNIFORM_ROD_RHO3], ls.rho_[3:]]))[0]
-                variance = (UNINFORMATIVE * mean) ** 2
-                variance[2] = (RHO3_PRIOR_SPREAD * mean[2]) ** 2
-                options["prior"] = (mean, np.diag(variance))
-            # Along that valley the cost falls by parts in 1e8 per step for hundreds of
-            # steps while the prediction no longer changes: a part in 1e6 is converged.
-            options["ftol"] = CLOSED_LOOP_FTOL
+    return advice
+
+
+def _refine(segments, ls, law, settings: IdentifySettings, refine_starts, nominal, progress, advice: list[str]):
+    """The refinement of :func:`identify` (``--refine``) from the least squares ``ls``: the
+    closed-loop priors under a controller file, the hidden controller whole with
+    ``--estimate-feedback``; its notes appended to ``advice``. Returns the fitted
+    :class:`OutputErrorRefiner`."""
+    refine_window = settings.refine_window
+    # Refine on what the least squares used, less experiments shorter than a window
+    # (under a law the least squares used pieces of every log).
+    used = segments if law is not None else [seg for seg in segments if seg.name in set(ls.segments_)]
+    # Counted as the refinement counts them (validation.spans_window), so an experiment
+    # exactly one window long is refined and one a sample shorter is skipped, not refused.
+    long_enough = [seg for seg in used if spans_window(len(seg), refine_window, seg.dt)]
+    for seg in used:
+        if seg not in long_enough:
+            advice.append(f"{seg.name}: {len(seg)} samples ({(len(seg) - 1) * seg.dt:.3g} s) do not span one "
+                          f"refinement window of {refine_window:g} s "
+                          f"({window_steps(refine_window, seg.dt) + 1} samples); refined without it")
+    if not long_enough:
+        raise InputError(f"no experiment is as long as one refinement window of {refine_window:g} s; "
+                         "give a shorter --refine-window")
+    options = {
+        "fit_delay": settings.refine_delay, "fit_beta_offset": settings.refine_offset,
+        "loss": settings.refine_loss, "max_nfev": settings.refine_max_nfev, "feedback": ls.feedback_,
+        # The refinement starts from the zero the least squares corrected (true = logged + offset).
+        "beta_offset": (ls.beta_offset_ or 0.0) if ls.beta_offset_corrected_ else 0.0,
+        "v_max": ls.v_max, "velocity_cutoff": ls.velocity_cutoff,
+    }
+    if settings.estimate_feedback and law is None:
+        # The hidden controller whole, with rho and the delay: the least squares' start, its
+        # alpha-rate gain folded into rho4 (docs/contract.md, "closed-loop logs").
+        options["fit_feedback"] = True
+    if law is not None:
+        options.update(law=law, delay=float(law.delay))
+        aux = refine_starts[0][1] if refine_starts else (nominal["rho"] if nominal is not None else None)
+        if aux is not None:
+            # The replayed loop barely sees the arm's reaction to the pendulum: its inertia
+            # and motor gain can grow together along a valley, hundreds of times over. The
+            # rig's datasheet, within a factor of about 1.6 (PRIOR_SPREAD in log terms), is
+            # the refinement's prior there; where the logs speak they outweigh it. The
+            # datasheet is a start too (the IV estimate can be far off on weak excitation).
+            aux = np.asarray(aux, dtype=float)
+            spread = np.full(7, PRIOR_SPREAD)
+            spread[2] = RHO3_PRIOR_SPREAD
+            options["prior"] = (aux, np.diag((spread * aux) ** 2))
+            if not refine_starts:
+                refine_starts = [(f"{cast(dict, nominal)['rig']} (--compare)", aux)]
+        else:
+            # No rig: the prior is on rho3 alone (a uniform rod's); the rest is the logs'.
+            mean = physical_start(np.concatenate([ls.rho_[:2], [UNIFORM_ROD_RHO3], ls.rho_[3:]]))[0]
+            variance = (UNINFORMATIVE * mean) ** 2
+            variance[2] = (RHO3_PRIOR_SPREAD * mean[2]) ** 2
+            options["prior"] = (mean, np.diag(variance))
+        # Along that valley the cost falls by parts in 1e8 per step for hundreds of
+        # steps while the prediction no longer changes: a part in 1e6 is converged.
+        options["ftol"] = CLOSED_LOOP_FTOL
+    refiner = OutputErrorRefiner(window=refine_window, **options).fit(
+        long_enough, ls.rho_, starts=refine_starts, progress=progress)
+    if options.get("fit_feedback") and refiner.hidden_problem_ is not None:
+        # Logs that do not show the controller's filter (no rate gains, or no lag that tells
+        # the alpha-rate gain from rho4) leave a valley: the least squares' controller is kept.
+        advice.append(f"the hidden controller could not be estimated whole with rho ({refiner.hidden_problem_}): "
+                      "the refinement kept the least squares' gains and filter, the alpha-rate gain folded into "
+                      "rho4 (docs/contract.md, closed-loop logs)")
+        options["fit_feedback"] = False
         refiner = OutputErrorRefiner(window=refine_window, **options).fit(
             long_enough, ls.rho_, starts=refine_starts, progress=progress)
-        if options.get("fit_feedback") and refiner.hidden_problem_ is not None:
-            # Logs that do not show the controller's filter (no rate gains, or no lag that tells
-            # the alpha-rate gain from rho4) leave a valley: the least squares' controller is kept.
-            advice.append(f"the hidden controller could not be estimated whole with rho ({refiner.hidden_problem_}): "
-                          "the refinement kept the least squares' gains and filter, the alpha-rate gain folded into "
-                          "rho4 (docs/contract.md, closed-loop logs)")
-            options["fit_feedback"] = False
-            refiner = OutputErrorRefiner(window=refine_window, **options).fit(
-                long_enough, ls.rho_, starts=refine_starts, progress=progress)
-        if law is not None:
-            mean, variance = options["prior"][0][2], options["prior"][1][2, 2]
-            advice += rho3_prior_note(refiner.rho_[2], refiner.std_[2], (float(mean), math.sqrt(variance)),
-                                      aux is not None)
-    result = Identification(ls, refiner, nominal=nominal, logs=logs, advice=advice, read_delay=delay)
-    result.law = law
-    result.plain_least_squares = plain
-    validation_law = validation_law or law
-    result.validate_window = validate_window
-    if validation_segments:
-        # The one judgement of held-out logs (judge_held_out): under a controller the model
-        # is judged in closed loop, the held-out logs' own controller replayed on it
-        # (docs/contract.md, "Closed-loop validation"); the report judges them the same way.
-        result.validation = judge_held_out(result.rho, validation_segments, validate_window, validation_law,
-                                           **result.model_options)
-        if nominal is not None:
-            # The rig file's model on the same windows, with what the user told (a known
-            # controller and its clamp) and nothing estimated: the baseline to beat.
-            nominal_options = ({"delay": float(validation_law.delay)} if validation_law is not None
-                               else result.nominal_options)
-            result.nominal_validation = judge_held_out(nominal["rho"], validation_segments, validate_window,
-                                                       validation_law, **nominal_options)
-        if refiner is not None:
-            # The refinement's start on the same windows: a refinement that predicts them
-            # worse than where it began says so (docs/contract.md, "The validation decides").
-            start = dict(result.model_options, delay=float(refiner.delay), beta_offset=float(refiner.beta_offset))
-            result.start_validation = judge_held_out(refiner.rho0_, validation_segments, validate_window,
-                                                     validation_law, **start)
-        if validation_law is not None and max_tilt(validation_segments) < 0.5 * math.pi:
-            # What a replay far below 0 % cannot tell: whether the loop itself is unstable on
-            # that model, or stable and drifting from the logged motion. The held-out logs stay
-            # above the horizontal, where the upright's linear model describes them.
-            result.loop_radius = _loop_radius(validation_law, result.rho, result.model_options.get("delay") or 0.0)
-            if nominal is not None:
-                result.nominal_loop_radius = _loop_radius(validation_law, nominal["rho"], float(validation_law.delay))
-    return result
+    if law is not None:
+        mean, variance = options["prior"][0][2], options["prior"][1][2, 2]
+        advice += rho3_prior_note(refiner.rho_[2], refiner.std_[2], (float(mean), math.sqrt(variance)),
+                                  aux is not None)
+    return refiner
 
 
 def _loop_radius(law, rho, delay: float) -> float | None:
