@@ -22,7 +22,8 @@ from rip_cli.core.errors import EstimationError, InputError
 from rip_cli.core.frame import FRAME_KEYS
 from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.identify.delays import DELAY_GAIN, JUNK_HEAD, TRIAL_SEGMENTS, trial_segments, trial_unexplained, with_voltage
-from rip_cli.identify.leastsquares import R2_WARN, REL_STD_WARN, REL_STD_WARN_DEFAULT, LeastSquaresIdentifier
+from rip_cli.identify.leastsquares import LeastSquaresIdentifier
+from rip_cli.identify.leastsquares_report import R2_WARN, REL_STD_WARN, REL_STD_WARN_DEFAULT
 from rip_cli.loop.feedback import REFERENCES, controller_estimate
 from rip_cli.loop.law import LinearLaw
 from rip_cli.plant.model import RHO_NAMES, UNIFORM_ROD_RHO3

@@ -15,7 +15,8 @@ import math
 import numpy as np
 
 from rip_cli.core.errors import EstimationError, InputError
-from rip_cli.identify.leastsquares import R2_WARN, LeastSquaresIdentifier
+from rip_cli.identify.leastsquares import LeastSquaresIdentifier
+from rip_cli.identify.leastsquares_report import R2_WARN
 from rip_cli.identify.logs import Segment
 
 #: Input delays tried against the arm equation, in samples either side of the given one.

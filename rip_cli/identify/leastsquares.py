@@ -48,21 +48,16 @@ from rip_cli.core.params import Estimator
 from rip_cli.core.validation import check_segments
 from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.identify.differentiate import Differentiator, SavitzkyGolay, encoder_step, make_differentiator
-from rip_cli.identify.regression import hac_covariance, name_list, r_squared, solve_regression
+from rip_cli.identify.leastsquares_report import least_squares_advice, least_squares_dict
+from rip_cli.identify.regression import hac_covariance, r_squared, solve_regression
 from rip_cli.identify.regressors import lowpass, regressor_table
 from rip_cli.loop.feedback import REFERENCES, Feedback
-from rip_cli.plant.model import RHO_NAMES, consistency_problems
+from rip_cli.plant.model import consistency_problems
 
 #: Newey–West lag in units of ``1 / cutoff``: the filtered residuals decorrelate within it.
 HAC_LAG_PERIODS = 2.0
 #: Rows a segment must keep after the differentiator's edges to be used.
 MIN_ROWS = 64
-#: Relative standard error above which a parameter is reported as poorly determined
-#: (rho5, the pendulum's small damping, is allowed more, as the known-answer tests allow it more error).
-REL_STD_WARN = {"rho5": 0.10}
-REL_STD_WARN_DEFAULT = 0.02
-#: Below this R² an equation is reported as not explaining the data.
-R2_WARN = 0.95
 #: Largest residual pendulum zero offset corrected [rad]; beyond it --beta-offset is wrong.
 MAX_BETA_OFFSET = 0.3
 Z95 = 1.959963984540054
@@ -546,128 +541,11 @@ class LeastSquaresIdentifier(Estimator):
             )
 
     def _advice(self) -> list[str]:
-        assert self.std_ is not None  # advice follows a fit with its covariance
-        rho = dict(zip(RHO_NAMES, self.rho_))
-        rel = {name: (s / abs(r) if r != 0 else math.inf) for name, r, s in zip(RHO_NAMES, self.rho_, self.std_)}
-        out: list[str] = []
-        # Sign conventions: a pendulum zeroed hanging flips rho2 and rho7; one encoder
-        # counting the other way flips rho2; a reversed arm flips rho2 and rho6; a
-        # reversed voltage flips rho6 (substitute into (9-6)/(9-7) to see it).
-        if rho["rho7"] < 0:
-            out.append(
-                "rho7 < 0: gravity points the wrong way in this beta, so the pendulum angle is probably zeroed "
-                "hanging down; pass --beta-offset pi (beta must be 0 upright, pi hanging)"
-            )
-        elif rho["rho2"] < 0 and rho["rho6"] < 0:
-            out.append(
-                "rho2 < 0 and rho6 < 0: the arm angle probably counts the other way round; pass --alpha-sign -1"
-            )
-        elif rho["rho2"] < 0:
-            out.append(
-                "rho2 < 0: the pendulum angle probably counts the other way round relative to the arm; "
-                "pass --beta-sign -1"
-            )
-        elif rho["rho6"] < 0:
-            out.append("rho6 < 0: the voltage is probably logged with the opposite sign; pass --v-sign -1")
-        for eq, what in (("E", "pendulum equation (9-10)"), ("F", "arm equation (9-11)")):
-            if self.r2_[eq] < R2_WARN:
-                out.append(
-                    f"the {what} explains "
-                    + (f"only {self.r2_[eq]:.1%} of" if self.r2_[eq] >= 0 else "none of")
-                    + f" its filtered target (R² {self.r2_[eq]:.3f}): "
-                    "check the column mapping, beta's zero and sign (beta = 0 upright), the voltage column and "
-                    "the input delay (--delay)"
-                )
-        poor = [name for name in RHO_NAMES if rel[name] > REL_STD_WARN.get(name, REL_STD_WARN_DEFAULT)]
-        # Small swings about hanging: beta'' = -rho7 (beta - pi), so f = sqrt(rho7) / 2 pi.
-        natural = f" (about {math.sqrt(rho['rho7']) / (2 * math.pi):.2g} Hz)" if rho["rho7"] > 0 else ""
-        if "rho3" in poor:
-            if self.swing_ < 1.0:
-                out.append(
-                    f"rho3 is poorly determined (std {_pct(rel['rho3'])} of its value): the pendulum stayed within "
-                    f"{self.swing_:.2f} rad of hanging or upright, and rho3 (the sin² beta term) only shows in wide "
-                    "swings; swing it wider (at least ±1 rad), e.g. a multisine of 5 V over 0.5–3 Hz, around the "
-                    f"pendulum's natural frequency{natural}"
-                )
-            else:
-                out.append(
-                    f"rho3 is poorly determined (std {_pct(rel['rho3'])} of its value) although the pendulum swung "
-                    f"{self.swing_:.2f} rad from rest; log a longer experiment, or several"
-                )
-        for group, what in (
-            (("rho1", "rho4", "rho6"), "the arm's motion does not separate its inertia, damping and motor gain; "
-             "excite the arm over a wider band of frequencies (0.5–5 Hz or more) and a larger amplitude"),
-            (("rho2", "rho5", "rho7"), f"the pendulum did not swing enough; excite it at its natural frequency{natural} "
-             "and include some free swinging (the voltage at 0 for a few seconds)"),
-        ):
-            names = [n for n in group if n in poor]
-            if names:
-                verb = "is" if len(names) == 1 else "are"
-                out.append(
-                    f"{name_list(names, [True] * len(names))} {verb} poorly determined (std "
-                    f"{', '.join(_pct(rel[n]) for n in names)} of the value{'s' if len(names) > 1 else ''}): {what}"
-                )
-        if not self.consistent_:
-            out.append(
-                "the estimate is not a physical pendulum (" + "; ".join(self.problems_) + "); do not design on it"
-            )
-        return out
-
-    # ----------------------------------------------------------------------------------
+        return least_squares_advice(self)
 
     def to_dict(self) -> dict:
-        """The ``--json`` object of ``rip identify``.
-
-        Keys of docs/contract.md: ``rho`` and ``std`` (``rho1``…``rho7``), ``samples``, ``fit``,
-        ``consistent``, ``warnings``. Extras: ``method``, ``ci95`` (``[low, high]`` per
-        parameter), ``rho_cov`` (7 x 7), ``segments`` (names used), ``problems``
-        (what breaks consistency) and, in ``fit``: ``r2_E``/``r2_F`` (R² of (9-10) and
-        (9-11)), ``rms_E``/``rms_F`` (their residual RMS, rad/s^2 and the units of F),
-        ``cond_G``/``cond_H`` (unit-RMS columns) and ``*_raw``, ``swing`` (largest
-        distance of beta from hanging or upright [rad]), ``differentiator``,
-        ``filter``, ``hac_lag_s`` (Newey–West window [s]).
-        """
-        named = lambda values: {name: float(v) for name, v in zip(RHO_NAMES, values)}  # noqa: E731
-        if self.rho_cov_ is None or self.std_ is None or self.ci95_ is None:
-            raise EstimationError("a trial fit (covariance=False) has no covariance to report")
-        return {
-            "method": "least-squares",
-            "rho": named(self.rho_),
-            "std": named(self.std_),
-            "ci95": {name: [float(lo), float(hi)] for name, (lo, hi) in zip(RHO_NAMES, self.ci95_)},
-            "rho_cov": self.rho_cov_.tolist(),
-            "samples": self.samples_,
-            "segments": list(self.segments_),
-            "fit": {
-                "r2_E": self.r2_["E"],
-                "r2_F": self.r2_["F"],
-                "rms_E": self.rms_["E"],
-                "rms_F": self.rms_["F"],
-                "cond_G": self.cond_["G"],
-                "cond_H": self.cond_["H"],
-                "cond_G_raw": self.cond_raw_["G"],
-                "cond_H_raw": self.cond_raw_["H"],
-                "swing": self.swing_,
-                "differentiator": _unique(self.differentiators_),
-                "filter": {"name": "butterworth-zero-phase", "cutoff_hz": float(self.cutoff_hz),
-                           "order": int(self.filter_order)},
-                "hac_lag_s": float(self.hac_lag_s_),
-            },
-            "consistent": bool(self.consistent_),
-            "problems": list(self.problems_),
-            "warnings": list(self.warnings_),
-            "beta_offset": None if self.beta_offset_ is None else {
-                "value": self.beta_offset_, "std": self.beta_offset_std_, "source": "least-squares",
-                "corrected": bool(self.beta_offset_corrected_)},
-        }
-
-
-def _unique(settings: list[dict]):
-    distinct = []
-    for item in settings:
-        if item not in distinct:
-            distinct.append(item)
-    return distinct[0] if len(distinct) == 1 else distinct
+        """The ``--json`` object of ``rip identify`` (:func:`~rip_cli.identify.leastsquares_report.least_squares_dict`)."""
+        return least_squares_dict(self)
 
 
 def with_prior(theta: np.ndarray, cov: np.ndarray, index: int, mean: float, std: float):
@@ -686,11 +564,6 @@ def with_prior(theta: np.ndarray, cov: np.ndarray, index: int, mean: float, std:
     theta = theta + gain * (mean - theta[index])
     cov = cov - np.outer(gain, column)
     return theta, 0.5 * (cov + cov.T)
-
-
-def _pct(x: float) -> str:
-    # As the rho table prints its "rel." column, so a warning quotes the figure beside it.
-    return "inf" if not math.isfinite(x) else f"{x:.2%}"
 
 
 def _swing(segments) -> float:

@@ -50,7 +50,8 @@ from rip_cli.identify.delays import delay_advice, delay_search, with_voltage
 from rip_cli.identify.differentiate import DIFFERENTIATORS, Differentiator, make_differentiator
 from rip_cli.identify.identification import Identification, relative_difference  # noqa: F401 (re-exported)
 from rip_cli.identify.instruments import closed_loop_least_squares
-from rip_cli.identify.leastsquares import R2_WARN, LeastSquaresIdentifier
+from rip_cli.identify.leastsquares import LeastSquaresIdentifier
+from rip_cli.identify.leastsquares_report import R2_WARN
 from rip_cli.identify.logs import UPRIGHT_TILT, dropout_warning, max_tilt, split_at_dropouts
 from rip_cli.identify.prediction import judge_held_out
 from rip_cli.identify.refine import OutputErrorRefiner
