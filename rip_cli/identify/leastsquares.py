@@ -41,7 +41,7 @@ from typing import cast
 
 import numpy as np
 
-from rip_cli.core.defaults import FILTER_CUTOFF_HZ, FILTER_ORDER, VELOCITY_CUTOFF_HZ
+from rip_cli.core.defaults import FEEDBACK_ABOUT, FILTER_CUTOFF_HZ, FILTER_ORDER, VELOCITY_CUTOFF_HZ
 from rip_cli.core.errors import EstimationError, InputError
 from rip_cli.core.options import FEEDBACK_VELOCITY_CUTOFF
 from rip_cli.core.params import Estimator
@@ -186,7 +186,7 @@ class LeastSquaresIdentifier(Estimator):
 
     def __init__(self, differentiator: Differentiator | None = None, cutoff_hz: float = FILTER_CUTOFF_HZ,
                  filter_order: int = FILTER_ORDER, feedback: Feedback | None = None,
-                 estimate_feedback: bool = False, feedback_about: str = "upright",
+                 estimate_feedback: bool = False, feedback_about: str = FEEDBACK_ABOUT,
                  velocity_cutoff: float = VELOCITY_CUTOFF_HZ, fit_beta_offset: bool = True,
                  v_max: float | None = None, feedback_delay: int = 0, hold_rho3: float | None = None,
                  rho3_prior: tuple | None = None):

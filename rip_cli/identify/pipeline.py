@@ -20,6 +20,7 @@ import numpy as np
 from rip_cli.core.defaults import (
     CLOSED_LOOP_CUTOFF_HZ,
     DIFFERENTIATOR,
+    FEEDBACK_ABOUT,
     FILTER_CUTOFF_HZ,
     REFINE_LOSS,
     REFINE_MAX_NFEV,
@@ -124,7 +125,7 @@ class IdentifySettings:
     refine_loss: str = REFINE_LOSS
     refine_max_nfev: int = REFINE_MAX_NFEV
     validate_window: float = VALIDATE_WINDOW_S
-    feedback_about: str = "upright"
+    feedback_about: str = FEEDBACK_ABOUT
     estimate_feedback: bool = False
     feedback_velocity_cutoff: float | None = None
     v_max: float | None = None

@@ -20,8 +20,12 @@ from rip_cli.core import options
 from rip_cli.core.defaults import (
     AMPLITUDE_V,
     BAND_HZ,
+    COULOMB_NM,
+    DROPOUTS,
     EXCITATION,
     HANGING_REST,
+    HIDDEN_ABOUT,
+    HIDDEN_V0_V,
     NOISE_STD,
     SEED,
     SIMULATE_DURATION_S,
@@ -224,7 +228,7 @@ class Simulation:
     dropouts: DropoutPlan | None = None
     #: The feedback acting on the motor (``--hidden-gains``, or a model's inner loop).
     feedback: Feedback | None = None
-    coulomb: float = 0.0
+    coulomb: float = COULOMB_NM
     #: What the run found worth saying (e.g. gains designed for another sample time).
     warnings: list[str] = field(default_factory=list)
     #: (n,) int8: the controller's mode at each sample, for a controller with modes.
@@ -310,7 +314,7 @@ def simulate_rig(
     progress: Callable[[int, int], None] | None = None,
     *,
     input_delay: float | None = None,
-    coulomb: float = 0.0,
+    coulomb: float = COULOMB_NM,
     dropouts: DropoutPlan | None = None,
     rho=None,
 ) -> Simulation:
@@ -407,10 +411,10 @@ def simulate_experiment(
     progress: Callable[[int, int], None] | None = None,
     input_delay: float | None = None,
     hidden_gains: str | None = None,
-    hidden_about: str = "hanging",
-    hidden_v0: float = 0.0,
-    coulomb: float = 0.0,
-    dropouts: int = 0,
+    hidden_about: str = HIDDEN_ABOUT,
+    hidden_v0: float = HIDDEN_V0_V,
+    coulomb: float = COULOMB_NM,
+    dropouts: int = DROPOUTS,
     model=None,
     inner_loop: bool = False,
 ) -> Simulation:
