@@ -33,7 +33,8 @@ from rip_cli.core.validation import check_segments, check_window, finite_or_none
 from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.identify.differentiate import SavitzkyGolay
 from rip_cli.identify.levenberg_marquardt import levenberg_marquardt
-from rip_cli.loop.closed_loop import ClosedLoop, Controller, Replay
+from rip_cli.loop.closed_loop import ClosedLoop
+from rip_cli.loop.controllers import Controller, Replay
 from rip_cli.loop.feedback import ExcitedFeedback, Feedback, controller_estimate
 from rip_cli.loop.integrate import default_substeps
 from rip_cli.loop.law import LawReplay

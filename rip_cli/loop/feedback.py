@@ -147,7 +147,7 @@ class ExcitedFeedback:
     reads : str
         ``"estimate"``: the feedback acts on the controller's estimate, as on a rig;
         ``"state"``: on the true state (the refinement's windows; see
-        :class:`rip_cli.loop.closed_loop.Controller`).
+        :class:`rip_cli.loop.controllers.Controller`).
     """
 
     n_modes = 1

@@ -356,7 +356,7 @@ def _column(seg, name: str) -> np.ndarray:
 
 @dataclass(eq=False)
 class LawReplay:
-    """A law replayed over a batch of windows, as a :class:`rip_cli.loop.closed_loop.Controller`.
+    """A law replayed over a batch of windows, as a :class:`rip_cli.loop.controllers.Controller`.
 
     Its inputs are ``r`` (L, W, 2), ``w`` (L, W) and the filter's start; :meth:`take`
     picks (and repeats) windows for a batch of copies. In the loop it reads the true
@@ -394,7 +394,7 @@ class LawReplay:
 
 @dataclass(eq=False)
 class LawController:
-    """A law as a :class:`rip_cli.loop.closed_loop.Controller` for rip's realistic loop (``rip verify``).
+    """A law as a :class:`rip_cli.loop.controllers.Controller` for rip's realistic loop (``rip verify``).
 
     The loop gives the readings (``x_hat``'s angles); the law runs its own rates'
     filter on its errors, with references and feedforward zero (a balance test), and

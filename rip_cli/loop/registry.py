@@ -1,13 +1,13 @@
 """Where every controller the loop runs comes from: one registry.
 
-A run's controller (:class:`rip_cli.loop.closed_loop.Controller`) is one of a few kinds, each made
+A run's controller (:class:`rip_cli.loop.controllers.Controller`) is one of a few kinds, each made
 here and nowhere else:
 
 ==================  ====================================================================
 kind                made from
 ==================  ====================================================================
 ``gains``           a ``rip.gains/1`` artefact: ``u = -K x_hat``
-                    (:class:`~rip_cli.loop.closed_loop.StateFeedback`)
+                    (:class:`~rip_cli.loop.controllers.StateFeedback`)
 ``swing-up``        a gains artefact from ``design --swing-up``: swing, catch and
                     balance (:class:`~rip_cli.loop.swingup_law.SwingUpController`)
 ``controller file`` the lab's controller file (docs/contract.md, "Controller file"):
@@ -17,7 +17,7 @@ kind                made from
                     (:class:`~rip_cli.loop.feedback.InnerLoop`)
 ``feedback``        a known or estimated feedback adding an excitation
                     (:class:`~rip_cli.loop.feedback.ExcitedFeedback`)
-``replay``          open loop: the commands replayed (:class:`~rip_cli.loop.closed_loop.Replay`)
+``replay``          open loop: the commands replayed (:class:`~rip_cli.loop.controllers.Replay`)
 ==================  ====================================================================
 
 :func:`read_controller_input` reads a file once and picks the kind it holds (the
@@ -39,8 +39,8 @@ from rip_cli.artefacts.gains import GainsArtefact, load_gains
 from rip_cli.core.errors import InputError
 from rip_cli.core.inputs import read_input_bytes
 from rip_cli.core.velocity_filter import VelocityFilter
-from rip_cli.loop.closed_loop import Controller, Replay, StateFeedback
 from rip_cli.loop.controller_file import holds_controller, load_controller
+from rip_cli.loop.controllers import Controller, Replay, StateFeedback
 from rip_cli.loop.feedback import ExcitedFeedback, Feedback, InnerLoop, inner_loop_notes
 from rip_cli.loop.law import LawController, LinearLaw
 from rip_cli.loop.swingup_law import SwingUpController, load_swingup

@@ -18,7 +18,7 @@ from rip_cli.core import defaults as D
 from rip_cli.core.errors import InputError
 from rip_cli.core.frame import wrap
 from rip_cli.core.validation import finite_or_none
-from rip_cli.loop.closed_loop import StateFeedback
+from rip_cli.loop.controllers import StateFeedback
 from rip_cli.loop.swingup_law import BALANCE, SwingUpParams, arm_prediction, option_flag, predicted_arm_peak
 from rip_cli.verify.engine import CheckSpec, Metrics
 

@@ -22,7 +22,8 @@ from rip_cli.control.sampled_loop import SampledPlant
 from rip_cli.core import defaults as D
 from rip_cli.core.errors import DesignError, InputError
 from rip_cli.core.velocity_filter import VelocityFilter
-from rip_cli.loop.closed_loop import ClosedLoop, StateFeedback
+from rip_cli.loop.closed_loop import ClosedLoop
+from rip_cli.loop.controllers import StateFeedback
 from rip_cli.loop.swingup_law import (
     ARM_PD_DIVISOR,
     ARM_SHARE,

@@ -41,7 +41,7 @@ from rip_cli.core import options
 from rip_cli.core.defaults import MONTE_CARLO, NOISE_STD, REGION_MAX_RAD, SEED, VELOCITY_CUTOFF_HZ, VERIFY_DURATION_S
 from rip_cli.core.errors import InputError
 from rip_cli.core.validation import check_gains
-from rip_cli.loop.closed_loop import Controller
+from rip_cli.loop.controllers import Controller
 from rip_cli.loop.registry import LoopController, from_gains, load_controller_source
 from rip_cli.plant.rig import Rig, load_rig
 from rip_cli.verify.batches import DEFAULT_TILTS, Batches, Limits, RunMetrics, Traces
@@ -238,7 +238,7 @@ def verify(
         ``progress(done, total)`` while the batches run (the Monte Carlo advances it by
         completed chunks).
     controller : Controller, optional
-        The controller the loop runs (default: :class:`~rip_cli.loop.closed_loop.StateFeedback`
+        The controller the loop runs (default: :class:`~rip_cli.loop.controllers.StateFeedback`
         of ``K``); ``K`` is still the balance gain the linear check looks at.
     input_delay : float, optional
         Input delay [samples, fractional] replacing the rig's ``actuator.delay`` (an identified one).

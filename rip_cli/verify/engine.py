@@ -39,7 +39,8 @@ from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ
 from rip_cli.core.inputs import VERIFY_BYTES_PER_RECORDED_SAMPLE, VERIFY_BYTES_PER_RUN, check_memory
 from rip_cli.core.options import Option
 from rip_cli.core.validation import finite_or_none
-from rip_cli.loop.closed_loop import ClosedLoop, Controller
+from rip_cli.loop.closed_loop import ClosedLoop
+from rip_cli.loop.controllers import Controller
 from rip_cli.loop.simulate import n_samples
 from rip_cli.plant.model import RHO_NAMES
 from rip_cli.plant.rig import Rig
@@ -320,7 +321,7 @@ def set_up(
     Parameters
     ----------
     rig, model : the rig (sensors, actuator, plant) and an identified model to check against instead.
-    controller : what the loop runs (:class:`~rip_cli.loop.closed_loop.Controller`, or gains ``K``).
+    controller : what the loop runs (:class:`~rip_cli.loop.controllers.Controller`, or gains ``K``).
     duration : s, of each run.
     monte_carlo : plants drawn around the nominal, checked by ``monte_carlo_option``
         (:data:`rip_cli.core.options.MONTE_CARLO`; a sweep needs one plant at least).

@@ -4,7 +4,7 @@ The file from ``rip design --export-c`` is built into a shared library and calle
 ctypes once per sample on the simulator's plant: encoder counts in the logger's own
 convention (signs, pendulum offset, voltage sign from the identification) go in, the
 DAC voltage comes out. Its voltages must be those of the Python closed loop
-(:class:`rip_cli.loop.closed_loop.ClosedLoop` with :class:`~rip_cli.loop.closed_loop.StateFeedback`) to 1e-9 V.
+(:class:`rip_cli.loop.closed_loop.ClosedLoop` with :class:`~rip_cli.loop.controllers.StateFeedback`) to 1e-9 V.
 """
 
 from __future__ import annotations
@@ -123,7 +123,8 @@ def c_closed_loop(c, rho, x0, n, rig, conv):
 @pytest.mark.slow
 def test_compiled_controller_matches_the_python_loop(tmp_path, rig_path, cpr, conv, delay, v_max):
     from rip_cli.artefacts.gains import load_gains
-    from rip_cli.loop.closed_loop import ClosedLoop, StateFeedback
+    from rip_cli.loop.closed_loop import ClosedLoop
+    from rip_cli.loop.controllers import StateFeedback
     from rip_cli.plant.rig import load_rig
 
     # An amplifier limit the second start reaches, so the clamp is exercised.

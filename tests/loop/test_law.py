@@ -10,7 +10,8 @@ import pytest
 
 from rip_cli.core.errors import InputError
 from rip_cli.identify.logs import Segment
-from rip_cli.loop.closed_loop import ClosedLoop, StateFeedback, open_loop
+from rip_cli.loop.closed_loop import ClosedLoop, open_loop
+from rip_cli.loop.controllers import StateFeedback
 from rip_cli.loop.law import LawController, LinearLaw
 from tests.core.test_velocity_filter import recursion
 

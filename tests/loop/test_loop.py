@@ -8,13 +8,8 @@ import numpy as np
 import pytest
 
 from rip_cli.core.errors import InputError
-from rip_cli.loop.closed_loop import (
-    DT_RTOL,
-    ClosedLoop,
-    Controller,
-    StateFeedback,
-    timing_mismatches,
-)
+from rip_cli.loop.closed_loop import DT_RTOL, ClosedLoop, timing_mismatches
+from rip_cli.loop.controllers import Controller, StateFeedback
 from rip_cli.plant.rig import Actuator, Sensors
 from tests.conftest import QUBE
 
@@ -174,7 +169,7 @@ def test_a_replay_run_in_one_go_is_the_run_sample_by_sample(qube_rig, n_plants):
     """Open loop is driven in one go (commands known in advance) and read afterwards: the
     same states, readings (noise drawn in the same order), clamp and delay as the loop
     stepping sample by sample, to the last bit."""
-    from rip_cli.loop.closed_loop import Replay
+    from rip_cli.loop.controllers import Replay
 
     rng = np.random.default_rng(1)
     n = 400

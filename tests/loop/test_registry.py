@@ -7,7 +7,7 @@ import pytest
 
 from rip_cli.artefacts.store import save_artefact
 from rip_cli.core.errors import InputError
-from rip_cli.loop.closed_loop import Replay, StateFeedback
+from rip_cli.loop.controllers import Replay, StateFeedback
 from rip_cli.loop.feedback import ExcitedFeedback, Feedback, InnerLoop
 from rip_cli.loop.law import LawController
 from rip_cli.loop.registry import (

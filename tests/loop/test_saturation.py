@@ -11,7 +11,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rip_cli.loop.closed_loop import ClosedLoop, StateFeedback
+from rip_cli.loop.closed_loop import ClosedLoop
+from rip_cli.loop.controllers import StateFeedback
 from rip_cli.loop.registry import load_controller_source
 from tests.conftest import QUBE
 

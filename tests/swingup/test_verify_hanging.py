@@ -159,7 +159,7 @@ def test_swing_up_gains_balance_on_their_gains_without_x0_hanging(swing_gains, s
     balance gains as u = -K x (registry: LoopController.balancing), the same checks as those
     gains in an artefact of their own."""
     from rip_cli.artefacts.store import save_artefact
-    from rip_cli.loop.closed_loop import StateFeedback
+    from rip_cli.loop.controllers import StateFeedback
     from rip_cli.loop.registry import load_controller_source
     from rip_cli.verify.balance import verify_files
     from rip_cli.verify.batches import Limits

@@ -14,7 +14,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rip_cli.core.errors import EstimationError, InputError
-from rip_cli.loop.closed_loop import ClosedLoop, StateFeedback
+from rip_cli.loop.closed_loop import ClosedLoop
+from rip_cli.loop.controllers import StateFeedback
 from rip_cli.plant.linearize import state_matrices
 from rip_cli.plant.model import consistency_problems, physical_mask
 from rip_cli.verify.balance import verify
