@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from rip_cli.artefacts.lineage import designed_from, lineage_fit
-from rip_cli.artefacts.store import Artefact, load_artefact
+from rip_cli.artefacts.store import Artefact, LoadedArtefact, load_artefact
 from rip_cli.core.errors import InputError
 
 SCHEMA = "rip.gains/1"
@@ -44,7 +44,7 @@ class SwingUpRecord:
 
 
 @dataclass(frozen=True)
-class GainsArtefact:
+class GainsArtefact(LoadedArtefact):
     """A loaded ``rip.gains/1`` artefact, checked.
 
     Attributes
@@ -66,31 +66,6 @@ class GainsArtefact:
     delay: int | float | None
     swingup: SwingUpRecord | None
     artefact: Artefact
-
-    @property
-    def source(self) -> str:
-        return self.artefact.path
-
-    @property
-    def path(self) -> str:
-        return self.artefact.path
-
-    @property
-    def sha256(self) -> str:
-        return self.artefact.sha256
-
-    @property
-    def schema(self) -> str:
-        return self.artefact.schema
-
-    @property
-    def meta(self) -> dict:
-        return self.artefact.meta
-
-    @property
-    def lineage(self) -> list[dict]:
-        """The metas of the artefacts these gains were made from (the linear model first)."""
-        return list(self.meta.get("lineage", []))
 
     @property
     def method(self) -> str | None:

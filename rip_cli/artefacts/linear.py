@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from rip_cli.artefacts.lineage import log_options_of
-from rip_cli.artefacts.store import Artefact, load_artefact
+from rip_cli.artefacts.store import Artefact, LoadedArtefact, load_artefact
 
 SCHEMA = "rip.linear/1"
 #: States of the linear model: alpha, beta, alpha_dot, beta_dot.
@@ -24,7 +24,7 @@ N_STATES = 4
 
 
 @dataclass(frozen=True)
-class LinearArtefact:
+class LinearArtefact(LoadedArtefact):
     """A loaded ``rip.linear/1`` artefact, checked.
 
     Attributes
@@ -53,27 +53,6 @@ class LinearArtefact:
     Ad: np.ndarray | None
     Bd: np.ndarray | None
     artefact: Artefact
-
-    @property
-    def source(self) -> str:
-        return self.artefact.path
-
-    @property
-    def path(self) -> str:
-        return self.artefact.path
-
-    @property
-    def sha256(self) -> str:
-        return self.artefact.sha256
-
-    @property
-    def meta(self) -> dict:
-        return self.artefact.meta
-
-    @property
-    def lineage(self) -> list[dict]:
-        """The metas of the artefacts this model was made from (the identification's)."""
-        return list(self.meta.get("lineage", []))
 
     def log_options(self) -> tuple[dict | None, str | None]:
         """How the identification up the lineage read its logs, and its command

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rip_cli.artefacts.store import Artefact, load_artefact
+from rip_cli.artefacts.store import Artefact, LoadedArtefact, load_artefact
 from rip_cli.core.errors import InputError
 
 SCHEMA = "rip.rho/1"
@@ -44,7 +44,7 @@ class InnerLoopRecord:
 
 
 @dataclass(frozen=True)
-class RhoArtefact:
+class RhoArtefact(LoadedArtefact):
     """A loaded ``rip.rho/1`` artefact, checked.
 
     Attributes
@@ -63,23 +63,6 @@ class RhoArtefact:
     delay: float | None
     inner_loop: InnerLoopRecord | None
     artefact: Artefact
-
-    @property
-    def source(self) -> str:
-        return self.artefact.path
-
-    @property
-    def sha256(self) -> str:
-        return self.artefact.sha256
-
-    @property
-    def meta(self) -> dict:
-        return self.artefact.meta
-
-    @property
-    def lineage(self) -> list[dict]:
-        """The metas of the artefacts this one was made from."""
-        return list(self.meta.get("lineage", []))
 
 
 def load_rho_artefact(path: str | Path) -> RhoArtefact:

@@ -130,6 +130,38 @@ class Artefact:
         return value
 
 
+class LoadedArtefact:
+    """What a typed artefact (:class:`~rip_cli.artefacts.rho.RhoArtefact`, ``LinearArtefact``,
+    ``GainsArtefact``) tells of the file it was loaded from: its dataclass's ``artefact`` field."""
+
+    artefact: Artefact
+
+    @property
+    def source(self) -> str:
+        return self.artefact.path
+
+    @property
+    def path(self) -> str:
+        return self.artefact.path
+
+    @property
+    def sha256(self) -> str:
+        return self.artefact.sha256
+
+    @property
+    def schema(self) -> str:
+        return self.artefact.schema
+
+    @property
+    def meta(self) -> dict:
+        return self.artefact.meta
+
+    @property
+    def lineage(self) -> list[dict]:
+        """The metas of the artefacts this one was made from (the nearest first)."""
+        return list(self.meta.get("lineage", []))
+
+
 def save_artefact(path: str | Path, schema: str, arrays: dict[str, np.ndarray], meta: dict) -> str:
     """Write an artefact atomically; returns the sha256 of the bytes written.
 
