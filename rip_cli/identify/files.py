@@ -92,23 +92,9 @@ def identify_logs(
     """
     settings = IdentifySettings() if settings is None else settings
     options = (log_options or LogOptions()).validate()
-    law = spec = None
+    law = spec = controller_data = None
     if controller is not None:
-        controller_data = read_input_bytes(controller, "controller file")  # read once: its law and its sha256
-        spec = load_controller(controller, data=controller_data)
-        options = controller_log_options(options, spec)
-        law = LinearLaw.from_spec(spec)
-        if feedback is not None or settings.estimate_feedback:
-            raise InputError("--controller says which controller ran; --feedback and --estimate-feedback describe "
-                             "one too: give one of them")
-        described = [flag for flag, given in (("--v-max", settings.v_max is not None),
-                                              ("--feedback-velocity-cutoff", settings.feedback_velocity_cutoff is not None))
-                     if given]
-        if described:
-            raise InputError(f"{', '.join(described)} with --controller: the controller file says its clamp ('v_max') "
-                             "and its velocity filter ('velocity'); these options describe a --feedback or "
-                             "--estimate-feedback controller")
-
+        options, law, spec, controller_data = _fitted_controller(controller, options, settings, feedback)
     rule = None
     if hold_out is not None:
         rule = HoldOut.parse(hold_out)
@@ -123,26 +109,7 @@ def identify_logs(
     if [*paths, *validate].count("-") > 1:
         raise InputError("standard input ('-') can be read only once; give the other logs as files")
     provenance = Provenance()
-    inputs, segments, experiments = [], [], []
-    seen: dict[str, tuple[str, bool]] = {}  # content sha256 -> (path, stored plain)
-    for path in paths:
-        data = read_input_bytes(path, "log")
-        entry = provenance.add_file(path, data)
-        # Pooled twice, the same samples would halve the variance the fit reports: the
-        # content compared is the CSV itself, so run.csv and run.csv.gz are one log.
-        plain = decompressed(data, f"log {path}")
-        content = entry["sha256"] if plain is data else sha256_bytes(plain)
-        if content in seen:
-            how = "" if plain is data and seen[content][1] else " once decompressed"
-            raise InputError(f"log {path} holds the same data as log {seen[content][0]}{how}; "
-                             "give each experiment once")
-        seen[content] = (path, plain is data)
-        found = read_controller_log(plain, f"log {path}", options, spec)
-        segments += found
-        prefix = f"log {path} segment "
-        experiments += [(path, seg.name[len(prefix):] if seg.name.startswith(prefix) else None, seg) for seg in found]
-        inputs.append({"path": path, "sha256": entry["sha256"], "segments": len(found),
-                       "samples": int(sum(len(s) for s in found))})
+    inputs, segments, experiments = _read_fitted_logs(paths, options, spec, provenance)
     if law is not None:
         check_filter_start(law, spec, segments)
     validation_segments: list = []
@@ -169,7 +136,7 @@ def identify_logs(
         rig = load_rig(compare)
         provenance.add_digest(compare, rig.sha256, role="compare")
         nominal = {"rig": rig.name, "file": str(compare), "rho": rig.plant.rho()}
-    if controller is not None:
+    if controller is not None and controller_data is not None:
         provenance.add_file(controller, controller_data, role="controller")
     refine_starts = []
     for path in starts:
@@ -194,6 +161,56 @@ def identify_logs(
         result.hold_out = {"rule": rule.describe(), "held_out": [seg.name for seg in validation_segments],
                            "fitted": len(segments)}
     return result, provenance
+
+
+def _fitted_controller(controller, options: LogOptions, settings: IdentifySettings, feedback):
+    """The fitted logs' controller file (``--controller``), read once: ``(options, law, spec,
+    data)``, the log options its frame implies; refuses the options that describe another
+    controller (a ``--feedback``, an estimated one, their clamp and filter)."""
+    data = read_input_bytes(controller, "controller file")  # read once: its law and its sha256
+    spec = load_controller(controller, data=data)
+    options = controller_log_options(options, spec)
+    law = LinearLaw.from_spec(spec)
+    if feedback is not None or settings.estimate_feedback:
+        raise InputError("--controller says which controller ran; --feedback and --estimate-feedback describe "
+                         "one too: give one of them")
+    described = [flag for flag, given in (("--v-max", settings.v_max is not None),
+                                          ("--feedback-velocity-cutoff", settings.feedback_velocity_cutoff is not None))
+                 if given]
+    if described:
+        raise InputError(f"{', '.join(described)} with --controller: the controller file says its clamp ('v_max') "
+                         "and its velocity filter ('velocity'); these options describe a --feedback or "
+                         "--estimate-feedback controller")
+    return options, law, spec, data
+
+
+def _read_fitted_logs(paths, options: LogOptions, spec, provenance: Provenance):
+    """The fitted logs, each read once and recorded in ``provenance`` in order: ``(inputs,
+    segments, experiments)`` (the logs' summaries, their segments, and ``(path, segment
+    name or None, segment)`` for ``--hold-out``). The same data given twice is refused."""
+    inputs: list[dict] = []
+    segments: list = []
+    experiments: list = []
+    seen: dict[str, tuple[str, bool]] = {}  # content sha256 -> (path, stored plain)
+    for path in paths:
+        data = read_input_bytes(path, "log")
+        entry = provenance.add_file(path, data)
+        # Pooled twice, the same samples would halve the variance the fit reports: the
+        # content compared is the CSV itself, so run.csv and run.csv.gz are one log.
+        plain = decompressed(data, f"log {path}")
+        content = entry["sha256"] if plain is data else sha256_bytes(plain)
+        if content in seen:
+            how = "" if plain is data and seen[content][1] else " once decompressed"
+            raise InputError(f"log {path} holds the same data as log {seen[content][0]}{how}; "
+                             "give each experiment once")
+        seen[content] = (path, plain is data)
+        found = read_controller_log(plain, f"log {path}", options, spec)
+        segments += found
+        prefix = f"log {path} segment "
+        experiments += [(path, seg.name[len(prefix):] if seg.name.startswith(prefix) else None, seg) for seg in found]
+        inputs.append({"path": path, "sha256": entry["sha256"], "segments": len(found),
+                       "samples": int(sum(len(s) for s in found))})
+    return inputs, segments, experiments
 
 
 def controller_log_options(options, spec):
