@@ -34,7 +34,7 @@ import numpy as np
 from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ
 from rip_cli.core.errors import InputError
 from rip_cli.core.frame import FRAME_KEYS, AngleFrame
-from rip_cli.core.inputs import describe_content, read_input_bytes
+from rip_cli.core.inputs import describe_content
 from rip_cli.core.options import INPUT_DELAY
 from rip_cli.core.transaction import note_warnings
 from rip_cli.core.validation import parse_angle
@@ -205,24 +205,10 @@ def looks_like_controller(doc: Any) -> bool:
     return isinstance(doc, dict) and "plant" not in doc and ("law" in doc or "sample_time" in doc)
 
 
-def is_controller_file(path: str | Path) -> bool:
-    """Whether ``path`` holds a controller file (not a rig file, an artefact or a log).
-
-    Unreadable or unparseable files answer ``False``: the loader the caller then uses
-    names what is wrong with them. A caller that loads the file next reads it once and
-    asks :func:`holds_controller` of its bytes instead.
-    """
-    if str(path) == "-":
-        return False  # standard input can be read once: by the loader
-    try:
-        return holds_controller(read_input_bytes(path, "file"), path)
-    except InputError:
-        return False
-
-
 def holds_controller(data: bytes, path: str | Path = "<controller>") -> bool:
-    """Whether the bytes of a file hold a controller file (:func:`is_controller_file`);
-    bytes that are not YAML answer ``False``."""
+    """Whether the bytes of a file hold a controller file (not a rig file, an artefact or a
+    log); bytes that are not YAML answer ``False``, and the loader the caller then uses names
+    what is wrong with them."""
     try:
         kind = describe_content(data)
         if kind == "a YAML controller file":

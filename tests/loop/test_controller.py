@@ -16,7 +16,7 @@ from rip_cli.loop.controller_file import (
     check_columns,
     check_log_timing,
     controller_from_dict,
-    is_controller_file,
+    holds_controller,
     load_controller,
 )
 from tests.conftest import QUBE, ROOT
@@ -234,8 +234,8 @@ def test_a_rig_file_is_named_as_one(tmp_path):
     flow.write_text("{plant: {J0: 1}}\n")
     with pytest.raises(InputError, match=r"is a YAML rig file \(it has 'plant'\), not a YAML controller file"):
         load_controller(flow)
-    assert not is_controller_file(QUBE) and is_controller_file(LAB)
-    assert not is_controller_file(tmp_path / "missing.yaml") and not is_controller_file("-")
+    assert not holds_controller(QUBE.read_bytes()) and holds_controller(LAB.read_bytes())
+    assert not holds_controller(b"\x00\xff not yaml [") and not holds_controller(b"")
 
 
 def test_a_controller_file_is_named_when_a_rig_is_expected():
