@@ -30,15 +30,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ  # a logging controller's filter: the loop's own default
 from rip_cli.core.errors import InputError
 from rip_cli.core.frame import wrap
 from rip_cli.core.velocity_filter import VelocityFilter
-from rip_cli.loop.feedback import Feedback
 from rip_cli.plant.linearize import discretize, state_matrices
-
-#: How a law's rates' filter starts on a log (:attr:`LinearLaw.start`).
-STARTS = ("rest", "difference")
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,14 +67,6 @@ class LinearLaw:
         only what was added to the law's output (the law is rebuilt from the readings).
     source : str
         Where it came from, for messages.
-    start : str
-        How the rates' filter starts on a log: ``"rest"`` (``d_{-1} = 0``, the controller
-        starts with the log: a controller file's law) or ``"difference"`` (``d_0`` the first
-        difference: a log that rarely starts with its controller, as
-        :func:`rip_cli.loop.feedback.controller_estimate` reads a ``--feedback``'s rates).
-    cov : ndarray, shape (5, 5) or None
-        Covariance of ``[K, v0]`` when the law is an estimated feedback
-        (:meth:`from_feedback`), else None (known).
     """
 
     K: np.ndarray
@@ -96,8 +83,6 @@ class LinearLaw:
     #: The file gave no ``velocity``: the pole is rip's default until ``rip identify``
     #: estimates it from the logs (:func:`rip_cli.identify.advice.estimate_law_pole`).
     pole_estimated: bool = False
-    start: str = "rest"
-    cov: np.ndarray | None = None
 
     def __post_init__(self):
         K = np.asarray(self.K, dtype=float).reshape(-1)
@@ -110,8 +95,6 @@ class LinearLaw:
                              f"got {self.pole:g}")
         if self.voltage not in ("applied", "excitation"):
             raise InputError(f"{self.source}: voltage must be 'applied' or 'excitation', got {self.voltage!r}")
-        if self.start not in STARTS:
-            raise InputError(f"{self.source}: the rates' filter starts from {' or '.join(STARTS)}, got {self.start!r}")
 
     # -- building ---------------------------------------------------------------------
 
@@ -131,63 +114,6 @@ class LinearLaw:
             delay=float(spec.delay), voltage=spec.voltage, source=spec.source or "the controller file",
             pole_estimated=not getattr(spec, "velocity_given", True),
         )
-
-    @classmethod
-    def from_feedback(cls, feedback: Feedback, dt: float, velocity_cutoff: float = VELOCITY_CUTOFF_HZ,
-                      source: str = "--feedback") -> "LinearLaw":
-        """A :class:`rip_cli.loop.feedback.Feedback` ``v_applied = v - K (x - x_ref) - v0`` as a law.
-
-        The same controller on a log of its excitation: references ``x_ref``'s angles (0, 0
-        or pi), feedforward ``-v0``, no clamp, ``voltage = "excitation"``, the rates of
-        rip's matched low-pass at ``velocity_cutoff`` [Hz] started from the first
-        difference (:func:`rip_cli.loop.feedback.controller_estimate`), and the
-        feedback's covariance. Its :meth:`commanded` equals ``feedback.applied(v,
-        controller_estimate(...))`` to rounding (not to the bit: the sums run in another
-        order); :meth:`as_feedback` gives the feedback back.
-
-        Parameters
-        ----------
-        feedback : Feedback
-        dt : float
-            The logging controller's sample time [s].
-        velocity_cutoff : float
-            Its velocity filter's cut-off [Hz].
-        """
-        x_ref = feedback.x_ref
-        return cls(K=feedback.K, pole=VelocityFilter.from_cutoff(velocity_cutoff, dt).pole, dt=float(dt),
-                   reference=(float(x_ref[0]), float(x_ref[1])), feedforward=-float(feedback.v0),
-                   voltage="excitation", source=source, start="difference", cov=feedback.cov)
-
-    @property
-    def about(self) -> str | None:
-        """``"upright"`` or ``"hanging"`` for a law of constant references (0, 0) or (0, pi), else None."""
-        if self.reference == (0.0, 0.0):
-            return "upright"
-        if self.reference == (0.0, math.pi):
-            return "hanging"
-        return None
-
-    @property
-    def estimated(self) -> bool:
-        """Whether the gains were estimated (a covariance is held)."""
-        return self.cov is not None
-
-    def as_feedback(self) -> Feedback:
-        """The :class:`rip_cli.loop.feedback.Feedback` of a law :meth:`from_feedback` could build.
-
-        Raises :class:`InputError` for a law no feedback holds: references read from the
-        log or not about a rest, a feedforward column, a clamp, a delay, or a voltage
-        column that is what the motor saw.
-        """
-        if (self.about is None or isinstance(self.feedforward, str) or math.isfinite(self.v_max) or self.delay
-                or self.voltage != "excitation" or self.v_sign != 1):
-            raise InputError(f"{self.source}: this law is not a feedback v - K (x - x_ref) - v0 on a logged excitation")
-        return Feedback(self.K, about=self.about, v0=-float(self.feedforward), cov=self.cov)
-
-    def rates(self, e) -> np.ndarray:
-        """The rates' filter (n, ...) run over unwrapped errors ``e`` (n, ...), started as :attr:`start` says."""
-        f = self.velocity_filter
-        return f.run(e) if self.start == "rest" else f.run_from_difference(e)
 
     @property
     def velocity_filter(self) -> VelocityFilter:
@@ -258,9 +184,7 @@ class LinearLaw:
                 "reference": list(self.reference), "reference_map": self.reference_map.tolist(),
                 "feedforward": self.feedforward, "v_sign": self.v_sign,
                 "v_max": self.v_max if math.isfinite(self.v_max) else None, "delay": self.delay,
-                "voltage": self.voltage, "source": self.source, "pole_estimated": self.pole_estimated,
-                # Only a feedback's law starts from the first difference; a controller file's JSON keeps its keys.
-                **({} if self.start == "rest" else {"start": self.start})}
+                "voltage": self.voltage, "source": self.source, "pole_estimated": self.pole_estimated}
 
     @classmethod
     def from_dict(cls, data: dict, where: str = "the model's meta") -> "LinearLaw":
@@ -273,8 +197,7 @@ class LinearLaw:
                        feedforward=data.get("feedforward", 0.0), v_sign=int(data.get("v_sign", 1)),
                        v_max=math.inf if v_max is None else float(v_max), delay=float(data.get("delay", 0.0)),
                        voltage=str(data.get("voltage", "applied")), source=str(data.get("source", where)),
-                       pole_estimated=bool(data.get("pole_estimated", False)),
-                       start=str(data.get("start", "rest")))
+                       pole_estimated=bool(data.get("pole_estimated", False)))
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(f"{where}: the controller it records is malformed ({exc})") from None
 
@@ -304,11 +227,11 @@ class LinearLaw:
         """What the controller computed from the logged readings: ``(e, d, w)``.
 
         ``e`` (n, 2) with beta's wrapped, ``d`` (n, 2) the filtered rates (the filter
-        started at sample 0 as :attr:`start` says), ``w`` (n,) the added voltage.
+        started at sample 0 from rest), ``w`` (n,) the added voltage.
         """
         r, w = self.signals(seg)
         e = seg.angles - r
-        d = self.rates(e)
+        d = self.velocity_filter.run(e)
         e[:, 1] = wrap(e[:, 1])
         return e, d, w
 
@@ -334,7 +257,7 @@ class LinearLaw:
         for seg, starts in segments_starts:
             r, w = self.signals(seg)
             e = seg.angles - r
-            d = self.rates(e)
+            d = self.velocity_filter.run(e)
             starts = np.asarray(starts, dtype=int)
             idx = np.clip(starts[:, None] + np.arange(length)[None, :], 0, len(seg) - 1)
             r_all.append(np.transpose(r[idx], (1, 0, 2)))
