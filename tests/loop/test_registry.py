@@ -71,7 +71,8 @@ def test_a_file_of_neither_kind_is_named(tmp_path):
 
 
 #: The modules that read the files a controller is built from.
-READERS = ("rip_cli.artefacts.store", "rip_cli.plant.rig", "rip_cli.loop.controller_file", "rip_cli.loop.registry")
+#: The modules that read input files (controller files are read through plant.rig.read_yaml_file).
+READERS = ("rip_cli.artefacts.store", "rip_cli.plant.rig", "rip_cli.loop.registry")
 
 
 def _refuse(path, what="input"):
