@@ -53,7 +53,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rip_cli.loop.feedback import Feedback  # noqa: E402
+from rip_cli.loop.feedback import LinearLaw  # noqa: E402
 from rip_cli.plant.rig import load_rig  # noqa: E402
 from tests.reallogs import LAB_OPTIONS, at_rate, experiments, hanging_lqr, write_lab_logs  # noqa: E402
 
@@ -89,7 +89,7 @@ def dropout_counts(count=EXPERIMENTS, total=DROPOUTS, spread=DROPOUT_EXPERIMENTS
 def make_logs(folder: Path, count=EXPERIMENTS, held=HELD_OUT, seed0=0):
     """Write the stand-in logs into ``folder/train`` and ``folder/held``; return the truth."""
     rig = true_rig(at_rate(load_rig(RIG)))
-    hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")
+    hidden = LinearLaw.from_feedback(hanging_lqr(rig.plant.rho()), about="hanging")
     sims = experiments(rig, count, hidden=hidden, dropouts=dropout_counts(count), coulomb=COULOMB_NM,
                        input_delay=INPUT_DELAY, seed0=seed0)
     for name, part in (("train", sims[:count - held]), ("held", sims[count - held:])):

@@ -37,7 +37,7 @@ from timing import timed  # noqa: E402
 
 from rip_cli.identify.logs import read_log  # noqa: E402
 from rip_cli.identify.pipeline import IdentifySettings, identify  # noqa: E402
-from rip_cli.loop.feedback import Feedback  # noqa: E402
+from rip_cli.loop.feedback import LinearLaw  # noqa: E402
 from rip_cli.plant.rig import load_rig  # noqa: E402
 from tests.reallogs import at_rate, experiments, hanging_lqr, log_bytes  # noqa: E402
 
@@ -46,7 +46,7 @@ def main(quick: bool = False) -> None:
     count, repeats = (50, 1) if quick else (150, 3)
     rig = at_rate(load_rig(ROOT / "configs" / "qube_servo2.yaml"))
     rho = rig.plant.rho()
-    hidden = Feedback(hanging_lqr(rho), about="hanging", v0=0.3)
+    hidden = LinearLaw.from_feedback(hanging_lqr(rho), about="hanging", v0=0.3)
     segs = read_log(log_bytes(experiments(rig, count, hidden=hidden, dropouts=1)), "log stand-in.csv")
     samples = sum(len(s) for s in segs)
     print(f"stand-in: {count} experiments, {samples} samples, load average {os.getloadavg()[0]:.1f}")

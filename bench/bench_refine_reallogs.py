@@ -38,13 +38,13 @@ from timing import timed  # noqa: E402
 from rip_cli.identify.logs import Segment  # noqa: E402
 from rip_cli.identify.refine import OutputErrorRefiner  # noqa: E402
 from rip_cli.loop import simulate
-from rip_cli.loop.feedback import Feedback  # noqa: E402
+from rip_cli.loop.feedback import LinearLaw  # noqa: E402
 from rip_cli.plant.model import RHO_NAMES  # noqa: E402
 from rip_cli.plant.rig import Sensors, load_rig  # noqa: E402
 from tests.reallogs import experiments  # noqa: E402
 
 EXPERIMENTS, DURATION, DT, DELAY, DROPOUTS = 150, 4.0, 0.008, 1.5, 20
-FEEDBACK = Feedback(K=[1.5, 0.0, 0.08, 0.0], about="hanging")
+FEEDBACK = LinearLaw.from_feedback(K=[1.5, 0.0, 0.08, 0.0], about="hanging")
 TARGET_S = 60.0
 
 

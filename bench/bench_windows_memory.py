@@ -28,7 +28,7 @@ from rip_cli.identify import windows  # noqa: E402
 from rip_cli.identify.logs import Segment  # noqa: E402
 from rip_cli.loop import simulate  # noqa: E402
 from rip_cli.loop.closed_loop import ClosedLoop  # noqa: E402
-from rip_cli.loop.feedback import ExcitedFeedback, Feedback  # noqa: E402
+from rip_cli.loop.feedback import ExcitedFeedback, LinearLaw  # noqa: E402
 from rip_cli.loop.registry import feedback_controller  # noqa: E402
 from rip_cli.plant.rig import load_rig  # noqa: E402
 
@@ -65,11 +65,11 @@ def main() -> int:
     args = parser.parse_args()
     rig = load_rig(ROOT / "configs" / "qube_servo2.yaml")
     dt = rig.sensors.sample_time
-    feedback = Feedback(np.array([-1.0, 30.0, -1.5, 3.0]), about="upright")
+    feedback = LinearLaw.from_feedback(np.array([-1.0, 30.0, -1.5, 3.0]), about="upright")
     v = simulate.excitation("multisine", simulate.n_samples(20.0, dt), dt, 1.0)
     sim = simulate.simulate_rig(rig, 20.0, controller=feedback_controller(feedback, v), x0=(0.0, 0.05, 0.0, 0.0))
     win = windows.cut_windows([Segment(dt, sim.alpha, sim.beta, sim.v, "loop")], 0.5, None, "bench",
-                              feedback=feedback, v_max=rig.actuator.v_max)
+                              controller=feedback, v_max=rig.actuator.v_max)
     rng = np.random.default_rng(0)
     idx = np.arange(args.copies) % win.count
     rho = rig.plant.rho() * rng.uniform(0.95, 1.05, (args.copies, 7))

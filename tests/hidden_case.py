@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from rip_cli.loop.feedback import Feedback
+from rip_cli.loop.law import LinearLaw
 from tests.reallogs import at_rate, experiments, log_bytes
 
 DT = 0.004
@@ -29,8 +29,8 @@ DROPOUTS = 2  # bursts per run
 V_MAX = 10.0
 
 
-def hidden_feedback() -> Feedback:
-    return Feedback(np.array(K), about="hanging")
+def hidden_feedback() -> LinearLaw:
+    return LinearLaw.from_feedback(np.array(K), about="hanging")
 
 
 def hidden_logs(qube_rig, runs: int = RUNS, seed0: int = 240) -> tuple:

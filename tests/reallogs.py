@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from rip_cli.core.csvtable import format_log
-from rip_cli.loop.feedback import Feedback
+from rip_cli.loop.law import LinearLaw
 from rip_cli.loop.simulate import excitation, plan_dropouts, random_state
 from tests.conftest import numerical_linearization
 
@@ -52,7 +52,7 @@ class Experiment:
         return {"t": self.t, "alpha": self.alpha, "beta": self.beta, "v": self.v}
 
 
-def experiments(rig, count: int, hidden: Feedback | None = None, dropouts=0, coulomb: float = 0.0,
+def experiments(rig, count: int, hidden: LinearLaw | None = None, dropouts=0, coulomb: float = 0.0,
                 seed0: int = 0, kind: str = "prbs", x0="random", amplitude: float = AMPLITUDE,
                 velocity_cutoff: float = 8.0, input_delay: float | None = None) -> list[Experiment]:
     """``count`` experiments simulated as one batch through the closed loop of ``rip simulate``.
@@ -74,7 +74,7 @@ def experiments(rig, count: int, hidden: Feedback | None = None, dropouts=0, cou
     v = np.stack([excitation(kind, n_run, dt, amplitude, seed0 + i, BAND) for i in range(count)], axis=1)
     starts = np.stack([random_state(seed0 + i) if isinstance(x0, str) else np.asarray(x0, float)
                        for i in range(count)])
-    controller = ExcitedFeedback(v, hidden if hidden is not None else Feedback(np.zeros(4)))
+    controller = ExcitedFeedback(v, hidden if hidden is not None else LinearLaw.from_feedback(np.zeros(4)))
     coulomb_v = coulomb * rig.plant.R / rig.plant.k
     loop = ClosedLoop.from_rig(rig, controller, coulomb_v=coulomb_v, require_actuator=False,
                                velocity_cutoff=velocity_cutoff, input_delay=input_delay)

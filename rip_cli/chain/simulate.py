@@ -34,8 +34,8 @@ class SimulateOptions(Checked):
         input delay [samples] (``None``: the rig's).
     gains : path, optional
         Gains artefact or controller file closing the loop.
-    hidden_gains, hidden_about, hidden_v0
-        A controller hidden on the motor (``GAINS.npz`` or ``k1,k2,k3,k4``), its reference, its offset [V].
+    feedback, feedback_about, feedback_v0
+        A controller on the motor while the log is taken (``GAINS.npz`` or ``k1,k2,k3,k4``), its reference, its offset [V].
     coulomb, dropouts
         Coulomb friction on the arm [N m]; runs of lost samples.
     model : path, optional
@@ -55,9 +55,9 @@ class SimulateOptions(Checked):
     quantized: bool = True
     noise_std: float = checked(options.NOISE_STD)
     input_delay: float | None = checked(options.INPUT_DELAY)
-    hidden_gains: str | None = None
-    hidden_about: str = D.HIDDEN_ABOUT
-    hidden_v0: float = D.HIDDEN_V0_V
+    feedback: str | None = None
+    feedback_about: str = D.SIMULATED_FEEDBACK_ABOUT
+    feedback_v0: float = D.FEEDBACK_V0_V
     coulomb: float = checked(options.COULOMB)
     dropouts: int = checked(options.DROPOUTS)
     model: str | None = None
@@ -70,7 +70,7 @@ def simulate_run(rig: Rig, run: SimulateOptions, progress: Callable[[int, int], 
         rig, duration=run.duration, excitation_name=run.excitation, amplitude=run.amplitude, band=run.band,
         frequency=run.frequency, seed=run.seed, x0=run.x0, substeps=run.substeps, gains=run.gains,
         velocity_cutoff=run.velocity_cutoff, quantized=run.quantized, noise_std=run.noise_std, progress=progress,
-        input_delay=run.input_delay, hidden_gains=run.hidden_gains, hidden_about=run.hidden_about,
-        hidden_v0=run.hidden_v0, coulomb=run.coulomb, dropouts=run.dropouts, model=run.model,
+        input_delay=run.input_delay, feedback=run.feedback, feedback_about=run.feedback_about,
+        feedback_v0=run.feedback_v0, coulomb=run.coulomb, dropouts=run.dropouts, model=run.model,
         inner_loop=run.inner_loop,
     )

@@ -114,8 +114,9 @@ class IdentifyFlags(Flags):
         None, "--feedback", metavar="GAINS.npz|k1,k2,k3,k4",
         help="A known controller acted on the motor: it saw v - K (x - x_ref) (only v logged).",
     ))
-    feedback_about: str = flag(typer.Option(
-        D.FEEDBACK_ABOUT, "--feedback-about", metavar="upright|hanging", help="Reference state x_ref of the feedback."
+    feedback_about: Optional[str] = flag(typer.Option(
+        None, "--feedback-about", metavar="upright|hanging",
+        help="Reference state x_ref of the feedback (default: the side the logs sit on).",
     ))
     estimate_feedback: bool = flag(typer.Option(
         False, "--estimate-feedback", help="Estimate a hidden linear feedback (and a voltage offset) with rho."

@@ -62,12 +62,12 @@ class SimulateFlags(Flags):
         options.INPUT_DELAY, metavar="SAMPLES",
         help="Input delay in samples, fractional (e.g. 1.5); replaces the rig's actuator.delay.",
     ))
-    hidden_gains: Optional[str] = flag(typer.Option(
-        None, "--hidden-gains", metavar="GAINS.npz|k1,k2,k3,k4",
-        help="A controller on the motor adds the excitation: the motor sees v - K (x - x_ref) - v0; only v is logged.",
+    feedback: Optional[str] = flag(typer.Option(
+        None, "--feedback", "--hidden-gains", metavar="GAINS.npz|k1,k2,k3,k4",
+        help="A controller on the motor adds the excitation: the motor sees v - K (x - x_ref) - v0; only v is logged (as identify --feedback reads it).",
     ))
-    hidden_about: str = flag(typer.Option(D.HIDDEN_ABOUT, "--hidden-about", metavar="upright|hanging", help="x_ref of --hidden-gains."))
-    hidden_v0: float = flag(typer.Option(D.HIDDEN_V0_V, "--hidden-v0", metavar="V", help="Voltage offset v0 of --hidden-gains."))
+    feedback_about: str = flag(typer.Option(D.SIMULATED_FEEDBACK_ABOUT, "--feedback-about", "--hidden-about", metavar="upright|hanging", help="x_ref of --feedback."))
+    feedback_v0: float = flag(typer.Option(D.FEEDBACK_V0_V, "--feedback-v0", "--hidden-v0", metavar="V", help="Voltage offset v0 of --feedback."))
     coulomb: float = flag(spec_option(options.COULOMB, "Coulomb friction torque on the arm (N m), smoothed.", metavar="NM"))
     dropouts: int = flag(spec_option(options.DROPOUTS, "Lose N runs of 5-12 samples; the time column stays regular.",
                                      metavar="N"))
@@ -90,8 +90,8 @@ class SimulateFlags(Flags):
             duration=self.duration, excitation=self.excitation, amplitude=self.amplitude, band=(f_lo, f_hi),
             frequency=self.frequency, seed=self.seed, x0=state0, substeps=self.substeps, gains=self.gains,
             velocity_cutoff=self.velocity_cutoff, quantized=not self.no_quantize, noise_std=self.noise_std,
-            input_delay=self.input_delay, hidden_gains=self.hidden_gains, hidden_about=self.hidden_about,
-            hidden_v0=self.hidden_v0, coulomb=self.coulomb, dropouts=self.dropouts, model=self.model,
+            input_delay=self.input_delay, feedback=self.feedback, feedback_about=self.feedback_about,
+            feedback_v0=self.feedback_v0, coulomb=self.coulomb, dropouts=self.dropouts, model=self.model,
             inner_loop=self.inner_loop,
         )
 
@@ -103,7 +103,7 @@ def simulate(flags: SimulateFlags) -> None:
 
     Example:  rip simulate configs/qube_servo2.yaml -o log.csv --duration 20 --excitation multisine
 
-    A real lab log (hidden controller, dropped samples, start mid-swing):  rip simulate configs/qube_servo2.yaml -o log.csv --duration 4 --excitation prbs --amplitude 7 --hidden-gains 1,-1.2,0.34,-0.11 --dropouts 2 --x0 random
+    A real lab log (hidden controller, dropped samples, start mid-swing):  rip simulate configs/qube_servo2.yaml -o log.csv --duration 4 --excitation prbs --amplitude 7 --feedback 1,-1.2,0.34,-0.11 --dropouts 2 --x0 random
     """
     from rip_cli.chain.simulate import simulate_run
     from rip_cli.core.csvtable import format_log

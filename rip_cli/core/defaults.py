@@ -34,10 +34,11 @@ SQUARE_FREQUENCY_HZ = 0.5
 #: Coulomb friction on the arm [N m] and samples lost, in ``rip simulate``: none unless asked.
 COULOMB_NM = 0.0
 DROPOUTS = 0
-#: ``rip simulate --hidden-gains``: the hidden controller's reference (``--hidden-about``) and
-#: its voltage offset (``--hidden-v0``): a lab's logging controller about the hanging rest.
-HIDDEN_ABOUT = "hanging"
-HIDDEN_V0_V = 0.0
+#: ``rip simulate --feedback`` (alias ``--hidden-gains``): the simulated logging controller's
+#: reference (``--feedback-about``) and its voltage offset (``--feedback-v0``): a lab's logging
+#: controller about the hanging rest (docs/contract.md, rip simulate).
+SIMULATED_FEEDBACK_ABOUT = "hanging"
+FEEDBACK_V0_V = 0.0
 #: Initial state of ``rip simulate``: the hanging rest ``(alpha, beta, alpha_dot, beta_dot)``.
 HANGING_REST = (0.0, math.pi, 0.0, 0.0)
 #: Seed of every random choice (excitation phases, noise, Monte Carlo draws).
@@ -91,8 +92,8 @@ REFINE_LOSS = "linear"
 REFINE_MAX_NFEV = 100
 #: Prediction window of ``--validate`` [s].
 VALIDATE_WINDOW_S = 1.0
-#: ``rip identify --feedback``: the known controller's reference state (``--feedback-about``);
-#: not simulate's ``HIDDEN_ABOUT``, which the command line has always defaulted to the hanging rest.
+#: ``rip identify --feedback``: the known controller's reference state (``--feedback-about``) when
+#: no log says otherwise; identify takes the side its logs sit on (:func:`rip_cli.loop.law.side_of`).
 FEEDBACK_ABOUT = "upright"
 
 # --------------------------------------------------------------------------------------

@@ -24,8 +24,8 @@ from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.identify.delays import DELAY_GAIN, JUNK_HEAD, TRIAL_SEGMENTS, trial_segments, trial_unexplained, with_voltage
 from rip_cli.identify.leastsquares import LeastSquaresIdentifier
 from rip_cli.identify.leastsquares_report import R2_WARN, REL_STD_WARN, REL_STD_WARN_DEFAULT
-from rip_cli.loop.feedback import REFERENCES, controller_estimate
-from rip_cli.loop.law import LinearLaw
+from rip_cli.loop.feedback import controller_estimate
+from rip_cli.loop.law import REFERENCES, LinearLaw
 from rip_cli.plant.model import RHO_NAMES, UNIFORM_ROD_RHO3
 
 #: Junk at an experiment's start: a step between samples this many times the largest
@@ -151,7 +151,7 @@ def feedback_advice(segments, ls: LeastSquaresIdentifier) -> list[str]:
     """
     if ls.feedback_mode_ is not None and ls.feedback_ is not None:  # a feedback mode sets feedback_
         if ls.r2_["E"] >= R2_WARN and ls.r2_["F"] < R2_WARN:
-            other = "hanging" if ls.feedback_about == "upright" else "upright"
+            other = "hanging" if ls.feedback_.about == "upright" else "upright"
             return [
                 f"with the {ls.feedback_mode_} feedback the arm equation (9-11) still explains only "
                 f"{ls.r2_['F']:.1%} of its target while the pendulum equation fits (R² {ls.r2_['E']:.4f}): check "

@@ -27,7 +27,6 @@ from rip_cli.identify.leastsquares import LeastSquaresIdentifier
 from rip_cli.identify.logs import LogOptions, read_log
 from rip_cli.identify.pipeline import IdentifySettings, identify
 from rip_cli.loop.controller_file import check_log_timing, load_controller
-from rip_cli.loop.feedback import Feedback
 from rip_cli.loop.law import LinearLaw
 from rip_cli.plant.rig import load_rig
 
@@ -143,13 +142,14 @@ def identify_logs(
         start_rig = load_rig(path)
         provenance.add_digest(path, start_rig.sha256, role="start")
         refine_starts.append((f"{start_rig.name} ({path})", start_rig.plant.rho()))
+    settings = settings.resolved(segments, feedback is not None)
     known = None
     if feedback is not None:
         K, gains = gains_argument(feedback, "--feedback")
         if gains is not None:
             provenance.add_artefact(gains.artefact)
             provenance.inputs[-1]["role"] = "feedback"
-        known = Feedback(K, about=settings.feedback_about)
+        known = LinearLaw.from_feedback(K, about=cast(str, settings.feedback_about))
     result = identify(
         segments, settings, validation_segments=validation_segments, nominal=nominal, logs=inputs,
         delay=options.delay, skip=options.skip, feedback=known, refine_starts=refine_starts,

@@ -24,7 +24,7 @@ import numpy as np
 from rip_cli.core.errors import InputError
 from rip_cli.core.validation import finite_or_none
 from rip_cli.core.velocity_filter import VelocityFilter
-from rip_cli.loop.feedback import Feedback
+from rip_cli.loop.law import LinearLaw
 
 #: Names of the hidden controller's globals, in order.
 NAMES = ("k1", "k2", "k3", "k4", "v0", "ln_cutoff")
@@ -45,7 +45,7 @@ class HiddenGlobals:
 
     Parameters
     ----------
-    feedback : Feedback
+    feedback : LinearLaw
         The start: the least squares' estimate (its ``k3`` 0, folded into ``rho4``).
     cutoff : Hz
         The start of the rates' cut-off.
@@ -55,7 +55,7 @@ class HiddenGlobals:
         Index of ``k1`` in the refinement's globals.
     """
 
-    def __init__(self, feedback: Feedback, cutoff: float, dt: float, first: int):
+    def __init__(self, feedback: LinearLaw, cutoff: float, dt: float, first: int):
         if not (math.isfinite(cutoff) and cutoff > 0):
             raise InputError(f"estimating the hidden controller in the refinement needs a finite rates' cut-off, "
                              f"got {cutoff!r} Hz")
@@ -101,7 +101,7 @@ class HiddenGlobals:
         return out
 
     def result(self, q, cov_q: np.ndarray, delay_index: int | None) -> dict:
-        """The estimate with its covariance: ``feedback`` (a :class:`Feedback` whose ``cov`` (5, 5) is
+        """The estimate with its covariance: ``feedback`` (a :class:`LinearLaw` whose ``cov`` (5, 5) is
         that of ``[k1, k2, k3, k4, v0]``), ``cutoff_hz``, ``pole`` and the JSON-ready ``dict``.
 
         ``cov`` of the dict is the joint covariance of ``[k1, k2, k3, k4, v0, pole]`` (and the
@@ -123,7 +123,7 @@ class HiddenGlobals:
         std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
         cutoff_std = math.sqrt(max(float((D_cut @ sub @ D_cut.T)[5, 5]), 0.0))
         names = ["k1", "k2", "k3", "k4", "v0", "pole"] + ([] if delay_index is None else ["delay"])
-        feedback = Feedback(g[:4], about=self.about, v0=float(g[4]), cov=cov[:5, :5].copy())
+        feedback = LinearLaw.from_feedback(g[:4], about=self.about, v0=float(g[4]), cov=cov[:5, :5].copy())
         record = {
             "K": [float(k) for k in g[:4]], "about": self.about, "v0": float(g[4]), "estimated": True,
             "pole": pole, "velocity_cutoff_hz": cutoff,

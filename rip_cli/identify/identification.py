@@ -18,7 +18,7 @@ from rip_cli.identify.advice import poorly_determined, to_controller_file
 from rip_cli.identify.findings import judge
 from rip_cli.identify.prediction import Validation
 from rip_cli.identify.replay import ReplayFit
-from rip_cli.loop.feedback import Feedback
+from rip_cli.loop.law import LinearLaw
 from rip_cli.plant.model import RHO_NAMES, consistency_problems
 
 #: A pendulum zero further off than this (and than 3 standard errors) is worth a warning [rad].
@@ -314,7 +314,7 @@ class Identification:
         return getattr(self.refiner, "feedback_", None) is not None
 
     @property
-    def feedback(self) -> Feedback | None:
+    def feedback(self) -> LinearLaw | None:
         """The feedback the model's inner loop is: known, or estimated by the least squares, or by
         the refinement with rho (then its ``k3`` is estimated too)."""
         if self._whole:

@@ -51,7 +51,7 @@ from rip_cli.identify.differentiate import Differentiator, SavitzkyGolay, encode
 from rip_cli.identify.leastsquares_report import least_squares_advice, least_squares_dict
 from rip_cli.identify.regression import hac_covariance, r_squared, solve_regression
 from rip_cli.identify.regressors import lowpass, regressor_table
-from rip_cli.loop.feedback import REFERENCES, Feedback
+from rip_cli.loop.law import REFERENCES, LinearLaw
 from rip_cli.plant.model import consistency_problems
 
 #: Newey–West lag in units of ``1 / cutoff``: the filtered residuals decorrelate within it.
@@ -116,7 +116,7 @@ def _rho_map(p1: int, p2: int, estimated: bool) -> np.ndarray:
     return M
 
 
-def _estimated_feedback(b, cov_theta: np.ndarray | None, p1: int, about: str) -> Feedback:
+def _estimated_feedback(b, cov_theta: np.ndarray | None, p1: int, about: str) -> LinearLaw:
     """The hidden feedback the arm regression's extra coefficients ``b[3:]`` estimate, with its covariance.
 
     ``[k1, k2, k3 := 0, k4, v0] = b[3:] / rho6`` (``rho6 = b[2]``), the alpha_dot gain folded into rho4.
@@ -125,12 +125,12 @@ def _estimated_feedback(b, cov_theta: np.ndarray | None, p1: int, about: str) ->
     c = b[3:]
     values = np.array([c[0], c[1], 0.0, c[3], c[4]]) / rho6
     if cov_theta is None:  # a trial fit (covariance=False)
-        return Feedback(values[:4], about=about, v0=float(values[4]), cov=None)
+        return LinearLaw.from_feedback(values[:4], about=about, v0=float(values[4]), cov=None)
     D = np.zeros((5, cov_theta.shape[0]))
     for out_row, c_index in ((0, 0), (1, 1), (3, 3), (4, 4)):
         D[out_row, p1 + 3 + c_index] = 1.0 / rho6
         D[out_row, p1 + 2] = -c[c_index] / rho6**2
-    return Feedback(values[:4], about=about, v0=float(values[4]), cov=D @ cov_theta @ D.T)
+    return LinearLaw.from_feedback(values[:4], about=about, v0=float(values[4]), cov=D @ cov_theta @ D.T)
 
 
 class LeastSquaresIdentifier(Estimator):
@@ -185,7 +185,7 @@ class LeastSquaresIdentifier(Estimator):
     velocity_cutoff_estimated_: bool = False
 
     def __init__(self, differentiator: Differentiator | None = None, cutoff_hz: float = FILTER_CUTOFF_HZ,
-                 filter_order: int = FILTER_ORDER, feedback: Feedback | None = None,
+                 filter_order: int = FILTER_ORDER, feedback: LinearLaw | None = None,
                  estimate_feedback: bool = False, feedback_about: str = FEEDBACK_ABOUT,
                  velocity_cutoff: float = VELOCITY_CUTOFF_HZ, fit_beta_offset: bool = True,
                  v_max: float | None = None, feedback_delay: int = 0, hold_rho3: float | None = None,
@@ -204,7 +204,7 @@ class LeastSquaresIdentifier(Estimator):
         self.rho3_prior = None if rho3_prior is None else tuple(float(v) for v in rho3_prior)
 
     def _feedback_argument(self):
-        """What :func:`regressor_table` is given: the known Feedback, a reference name, or None."""
+        """What :func:`regressor_table` is given: the known LinearLaw, a reference name, or None."""
         if self.estimate_feedback:
             return self.feedback_about
         return self.feedback
@@ -222,8 +222,8 @@ class LeastSquaresIdentifier(Estimator):
             "v_max", "feedback_delay", "hold_rho3", "rho3_prior")}
         feedback = params.get("feedback")
         if isinstance(feedback, dict):
-            feedback = Feedback(feedback["K"], about=feedback.get("about", "upright"), v0=feedback.get("v0", 0.0))
-        return cls(differentiator=diff, feedback=feedback if isinstance(feedback, Feedback) else None, **known)
+            feedback = LinearLaw.from_feedback(feedback["K"], about=feedback.get("about", "upright"), v0=feedback.get("v0", 0.0))
+        return cls(differentiator=diff, feedback=feedback if isinstance(feedback, LinearLaw) else None, **known)
 
     # ----------------------------------------------------------------------------------
 
@@ -243,8 +243,8 @@ class LeastSquaresIdentifier(Estimator):
             raise InputError(f"the filter order must be a whole number 1…12, got {self.filter_order!r}")
         if self.differentiator is not None and not isinstance(self.differentiator, Differentiator):
             raise InputError(f"differentiator must be a rip Differentiator, got {type(self.differentiator).__name__}")
-        if self.feedback is not None and not isinstance(self.feedback, Feedback):
-            raise InputError(f"feedback must be a rip Feedback, got {type(self.feedback).__name__}")
+        if self.feedback is not None and not isinstance(self.feedback, LinearLaw):
+            raise InputError(f"feedback must be a rip LinearLaw, got {type(self.feedback).__name__}")
         if self.feedback is not None and self.estimate_feedback:
             raise InputError("--feedback gives a known feedback and --estimate-feedback estimates one; give one of them")
         if self.feedback_about not in REFERENCES:
@@ -325,7 +325,7 @@ class LeastSquaresIdentifier(Estimator):
             b, A2, cond_H, cond_H_raw = solve_regression(H, F, h_names, h_rho, None if instruments is None else ZH)
             settled = True
             if saturating:
-                new_guess = Feedback(b[3:7] / b[2], about=self.feedback_about, v0=float(b[7] / b[2]))
+                new_guess = LinearLaw.from_feedback(b[3:7] / b[2], about=self.feedback_about, v0=float(b[7] / b[2]))
                 settled = guess is not None and np.allclose(
                     np.append(new_guess.K, new_guess.v0), np.append(guess.K, guess.v0), rtol=1e-6, atol=1e-9)
                 guess = new_guess
@@ -378,7 +378,7 @@ class LeastSquaresIdentifier(Estimator):
             self.beta_offset_applied_ = 0.0
             self.beta_offset_corrected_ = False
         self.feedback_mode_ = mode
-        self.feedback_: Feedback | None = (_estimated_feedback(b, cov_theta if covariance else None, p1,
+        self.feedback_: LinearLaw | None = (_estimated_feedback(b, cov_theta if covariance else None, p1,
                                                                self.feedback_about)
                                            if mode == "estimated" else self.feedback)
         self.r2_ = {"E": r_squared(E, e1), "F": r_squared(F, e2)}

@@ -56,7 +56,7 @@ from rip_cli.identify.leastsquares_report import R2_WARN
 from rip_cli.identify.logs import UPRIGHT_TILT, dropout_warning, max_tilt, split_at_dropouts
 from rip_cli.identify.prediction import judge_held_out
 from rip_cli.identify.refine import OutputErrorRefiner
-from rip_cli.loop.feedback import Feedback
+from rip_cli.loop.law import LinearLaw, side_of
 from rip_cli.plant.model import UNIFORM_ROD_RHO3
 from rip_cli.plant.physical import physical_start
 
@@ -104,8 +104,9 @@ class IdentifySettings:
         The refinement's most cost evaluations per start.
     validate_window : float
         Prediction window of the validation [s].
-    feedback_about : str
-        Reference state of a known or estimated feedback (``upright`` or ``hanging``).
+    feedback_about : str, optional
+        Reference state of a known or estimated feedback (``upright`` or ``hanging``); None:
+        the side the fitted logs sit on (:meth:`resolved`, :func:`rip_cli.loop.law.side_of`).
     estimate_feedback : bool
         Estimate a hidden linear feedback (and a voltage offset) with rho.
     feedback_velocity_cutoff : float, optional
@@ -125,7 +126,7 @@ class IdentifySettings:
     refine_loss: str = REFINE_LOSS
     refine_max_nfev: int = REFINE_MAX_NFEV
     validate_window: float = VALIDATE_WINDOW_S
-    feedback_about: str = FEEDBACK_ABOUT
+    feedback_about: str | None = None
     estimate_feedback: bool = False
     feedback_velocity_cutoff: float | None = None
     v_max: float | None = None
@@ -143,7 +144,8 @@ class IdentifySettings:
         # The identifier's own checks, on what it will be given.
         LeastSquaresIdentifier(
             cutoff_hz=FILTER_CUTOFF_HZ if self.filter_cutoff is None else self.filter_cutoff,
-            estimate_feedback=self.estimate_feedback, feedback_about=self.feedback_about,
+            estimate_feedback=self.estimate_feedback,
+            feedback_about=FEEDBACK_ABOUT if self.feedback_about is None else self.feedback_about,
             velocity_cutoff=VELOCITY_CUTOFF_HZ if self.feedback_velocity_cutoff is None
             else self.feedback_velocity_cutoff,
             v_max=self.v_max,
@@ -151,6 +153,17 @@ class IdentifySettings:
         self.make_differentiator(FILTER_CUTOFF_HZ if self.filter_cutoff is None else self.filter_cutoff)
         if not self.refine and (self.refine_delay or self.refine_offset):
             raise InputError(NEEDS_REFINE)
+
+    def resolved(self, segments, known_feedback: bool) -> "IdentifySettings":
+        """These settings with the feedback's reference decided: as given; else, with a feedback
+        (``known_feedback``, or ``estimate_feedback``), the side the fitted ``segments`` sit on (a
+        feedback about the other rest would see beta's error wrap at ±pi on every sample);
+        else :data:`~rip_cli.core.defaults.FEEDBACK_ABOUT`, which then only names a default."""
+        if self.feedback_about is not None:
+            return self
+        sided = (known_feedback or self.estimate_feedback) and segments
+        about = side_of(np.concatenate([seg.beta for seg in segments])) if sided else FEEDBACK_ABOUT
+        return dataclasses.replace(self, feedback_about=about)
 
     def cutoff(self, segments, law=None) -> float:
         """The filter cut-off [Hz]: ``filter_cutoff``, else ``FILTER_CUTOFF_HZ``; under a controller
@@ -205,7 +218,7 @@ def identify(
     logs=(),
     delay: int = 0,
     skip: int = 0,
-    feedback: Feedback | None = None,
+    feedback: LinearLaw | None = None,
     refine_starts=(),
     law=None,
     validation_law=None,
@@ -230,7 +243,7 @@ def identify(
         The input delay and junk samples the logs were read with, so the advice on a
         wrong delay (:func:`~rip_cli.identify.delays.delay_advice`) or junk at the start
         (:func:`~rip_cli.identify.advice.junk_advice`) can name the option values to use instead.
-    feedback : Feedback, optional
+    feedback : LinearLaw, optional
         A known controller acting on the motor during the logs (see
         :class:`~rip_cli.identify.leastsquares.LeastSquaresIdentifier` and docs/contract.md,
         "closed-loop logs"); ``settings.estimate_feedback`` estimates one instead.
@@ -252,7 +265,7 @@ def identify(
     (:func:`split_logs`). Numeric failures anywhere are reported as
     :class:`EstimationError`, never as a NumPy or SciPy exception.
     """
-    settings = IdentifySettings() if settings is None else settings
+    settings = (IdentifySettings() if settings is None else settings).resolved(segments, feedback is not None)
     if refine_starts and not settings.refine:
         raise InputError(NEEDS_REFINE)
     validate_window = settings.validate_window
@@ -337,7 +350,7 @@ def _least_squares(segments, law, settings: IdentifySettings, differentiator, fi
             velocity_cutoff = VELOCITY_CUTOFF_HZ if given is None else given
             make = lambda cutoff: LeastSquaresIdentifier(  # noqa: E731
                 differentiator, cutoff_hz=filter_cutoff, feedback=feedback, estimate_feedback=settings.estimate_feedback,
-                feedback_about=settings.feedback_about, velocity_cutoff=cutoff, v_max=settings.v_max,
+                feedback_about=cast(str, settings.feedback_about), velocity_cutoff=cutoff, v_max=settings.v_max,
                 feedback_delay=delay,
             )
             ls = make(velocity_cutoff).fit(segments)

@@ -158,7 +158,7 @@ def validate(rho, segments, window: float, substeps: int | None = None, head: fl
         raise InputError(f"validation: the input delay must be 0 to {REFINE_MAX_DELAY:g} samples, got {delay!r}")
     if not (isinstance(beta_offset, (int, float)) and math.isfinite(beta_offset)):
         raise InputError(f"validation: the pendulum offset must be a finite angle, got {beta_offset!r}")
-    win = cut_windows(segments, window, substeps, "validation", feedback=feedback, v_max=v_max)
+    win = cut_windows(segments, window, substeps, "validation", controller=feedback, v_max=v_max)
     win.y = win.y + np.array([0.0, beta_offset])
     win.x0 = win.x0 + np.array([0.0, beta_offset, 0.0, 0.0])
     steps = max(MIN_WINDOW_SAMPLES // 2, min(win.length, int(round(head * win.length))))

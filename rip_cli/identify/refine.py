@@ -209,7 +209,7 @@ class OutputErrorRefiner:
     beta_offset_, beta_offset_std_ : float or None
         Pendulum zero offset [rad], true beta = logged beta + offset, and its standard
         error (None when not fitted).
-    feedback_ : Feedback or None
+    feedback_ : LinearLaw or None
         With ``fit_feedback`` the estimated controller, its ``cov`` (5, 5) that of
         ``[k1, k2, k3, k4, v0]``; ``velocity_cutoff_``, ``velocity_cutoff_std_`` [Hz] and
         ``pole_``, ``pole_std_`` its rates' filter; ``hidden_`` the JSON-ready record with
@@ -541,8 +541,8 @@ class OutputErrorRefiner:
         substeps = self.substeps
         if substeps is None and segments:
             substeps = refine_substeps(common_sample_time(segments, "the refinement"))
-        win = cut_windows(segments, self.window, substeps, "the refinement", feedback=self.feedback,
-                           v_max=self.v_max, logged_feedback=self.velocity_cutoff, law=self.law,
+        win = cut_windows(segments, self.window, substeps, "the refinement", controller=self.law or self.feedback,
+                           v_max=self.v_max, logged_feedback=self.velocity_cutoff,
                            settle_cutoff=SETTLE_FRACTION * self.velocity_cutoff if self.fit_feedback else None)
         if self.fit_feedback:
             self._hidden = HiddenGlobals(self.feedback, self.velocity_cutoff, win.dt, 7 + bool(self.fit_delay))

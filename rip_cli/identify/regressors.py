@@ -17,13 +17,14 @@ from scipy.signal import butter, sosfilt
 
 from rip_cli.core.defaults import FILTER_ORDER, VELOCITY_CUTOFF_HZ
 from rip_cli.identify.differentiate import Differentiator
-from rip_cli.loop.feedback import Feedback, controller_estimate
+from rip_cli.loop.feedback import controller_estimate
+from rip_cli.loop.law import LinearLaw
 
 
 def regressor_table(seg, differentiator: Differentiator, beta_shift: float = 0.0,
-                    feedback: "Feedback | str | None" = None,
+                    feedback: "LinearLaw | str | None" = None,
                     velocity_cutoff: float = VELOCITY_CUTOFF_HZ, v_max: float | None = None,
-                    guess: "Feedback | None" = None, feedback_delay: int = 0, derivatives=None) -> np.ndarray:
+                    guess: "LinearLaw | None" = None, feedback_delay: int = 0, derivatives=None) -> np.ndarray:
     """Per-sample targets and regressors of (9-8) and (9-9) for one segment, unfiltered.
 
     Parameters
@@ -34,7 +35,7 @@ def regressor_table(seg, differentiator: Differentiator, beta_shift: float = 0.0
         Added to the logged beta before the model's terms are formed [rad] (the pendulum
         zero's correction); the feedback error is formed from the logged beta, as the
         controller saw it.
-    feedback : Feedback, "upright", "hanging" or None
+    feedback : LinearLaw, "upright", "hanging" or None
         A known feedback: ``h6`` becomes the voltage the motor saw,
         ``v - K (x_hat - x_ref) - v0``. A reference name: the error columns
         ``e = x_hat - x_ref`` (and a constant) are appended for an estimated feedback.
@@ -71,13 +72,13 @@ def regressor_table(seg, differentiator: Differentiator, beta_shift: float = 0.0
         x_hat = controller_estimate(seg.alpha, seg.beta, dt, velocity_cutoff)
         if feedback_delay:
             x_hat = np.concatenate([np.repeat(x_hat[:1], feedback_delay, axis=0), x_hat[:-feedback_delay]])
-        if isinstance(feedback, Feedback):
+        if isinstance(feedback, LinearLaw):
             # The motor saw the excitation less the feedback: that is the input of (9-6).
             v = feedback.applied(v, x_hat)
             if v_max is not None:
                 v = np.clip(v, -v_max, v_max)
         else:
-            error = Feedback(np.zeros(4), about=feedback).error(x_hat)
+            error = LinearLaw.from_feedback(np.zeros(4), about=feedback).error(x_hat)
             one = np.ones_like(v)
             if v_max is not None and guess is not None:
                 u = guess.applied(v, x_hat)

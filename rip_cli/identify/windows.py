@@ -35,9 +35,9 @@ from rip_cli.identify.differentiate import SavitzkyGolay
 from rip_cli.identify.levenberg_marquardt import levenberg_marquardt
 from rip_cli.loop.closed_loop import ClosedLoop
 from rip_cli.loop.controllers import Controller, Replay
-from rip_cli.loop.feedback import ExcitedFeedback, Feedback, controller_estimate
+from rip_cli.loop.feedback import ExcitedFeedback, controller_estimate
 from rip_cli.loop.integrate import default_substeps
-from rip_cli.loop.law import LawReplay
+from rip_cli.loop.law import LawReplay, LinearLaw
 
 #: Fewest samples a window may hold: below this the two free velocities of a window
 #: are fitted to almost nothing.
@@ -111,12 +111,12 @@ class FeedbackWindows:
 
     Attributes
     ----------
-    feedback : Feedback
+    feedback : LinearLaw
     v : ndarray, shape (L, W)
         The logged voltage over each window [V].
     """
 
-    feedback: Feedback
+    feedback: LinearLaw
     v: np.ndarray
 
     def take(self, idx, steps: int | None = None) -> ExcitedFeedback:
@@ -167,7 +167,7 @@ class LoggedInputs:
     def inputs(self, K, v0: float, cutoff: float) -> tuple[np.ndarray, np.ndarray]:
         """The windows' voltage ``v`` (L, W) and ``history`` (H, W) [V] under gains ``K`` (4,) [V/rad,
         V s/rad], offset ``v0`` [V] and rates' cut-off ``cutoff`` [Hz]."""
-        feedback = Feedback(np.asarray(K, float), about=self.about, v0=float(v0))
+        feedback = LinearLaw.from_feedback(np.asarray(K, float), about=self.about, v0=float(v0))
         v, history = [], []
         for (seg, begin), x_hat in zip(self.used, self._estimates(float(cutoff))):
             seen = feedback.applied(np.asarray(seg.v, dtype=float), x_hat)
@@ -209,8 +209,8 @@ def _window_samples(window: float, dt: float, purpose: str) -> int:
     return length
 
 
-def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, v_max=None,
-                 logged_feedback: float | None = None, law=None, settle_cutoff: float | None = None) -> Windows:
+def cut_windows(segments, window: float, substeps, purpose: str, controller: LinearLaw | None = None, v_max=None,
+                 logged_feedback: float | None = None, settle_cutoff: float | None = None) -> Windows:
     """Cut every segment into consecutive windows of ``window`` seconds.
 
     The windows cover every sample: ``ceil((n - 1) / L)`` windows of ``L`` steps, their
@@ -218,8 +218,10 @@ def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, 
     neighbours share a boundary sample or overlap by a few samples. Initial velocities
     are a Savitzky–Golay estimate, only a starting point for the fits that follow.
 
-    With ``logged_feedback`` (the logging controller's velocity cut-off [Hz]) the
-    ``feedback`` acted on what that controller computed from the logged readings
+    ``controller`` is the controller that ran (one type for every kind,
+    :class:`rip_cli.loop.law.LinearLaw`). A feedback (no rates' filter of its own) acts on
+    a state. With ``logged_feedback`` (the logging controller's velocity cut-off [Hz]) it
+    acted on what that controller computed from the logged readings
     (:func:`rip_cli.loop.feedback.controller_estimate`): the voltage the motor saw is then
     known from the log, ``v - K (x_hat - x_ref) - v0`` clamped to ``v_max``, and is the
     windows' input (no feedback inside the simulation). The first
@@ -227,8 +229,8 @@ def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, 
     start decays, are not windowed; a segment left shorter than a window is skipped
     (named in ``skipped``). Without it, the feedback acts on the simulated state.
 
-    With ``law`` (a :class:`rip_cli.loop.law.LinearLaw`, the controller that ran) each window
-    replays the closed loop: the law acts on the simulated angles with the logged
+    A controller with its own rates' filter (a controller file's law) makes each window
+    replay the closed loop: the law acts on the simulated angles with the logged
     references and feedforward, its rates' filter started from the logged past
     (:meth:`~rip_cli.loop.law.LinearLaw.replay`); the logged voltage is only the history a
     delay reaches back to. Windows start once that filter has settled from the log's start.
@@ -246,7 +248,8 @@ def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, 
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
         raise InputError(f"{purpose}: substeps must be a whole number >= 1, got {substeps!r}")
     diff = SavitzkyGolay.for_signal(dt)
-    logged = feedback is not None and logged_feedback is not None and law is None
+    law = controller if controller is not None and controller.own_filter else None
+    logged = controller is not None and logged_feedback is not None and law is None
     first = 0
     if law is not None:
         first = law.settle_samples()
@@ -281,7 +284,7 @@ def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, 
         volts = np.asarray(seg.v, dtype=float)
         # What the motor saw: a delay reaches back before each window. Before the log
         # began, its first command is taken to have been held.
-        seen = _motor_voltage(seg, dt, states, feedback, law, logged_feedback if logged else None, v_max)
+        seen = _motor_voltage(seg, dt, states, controller, logged_feedback if logged else None, v_max)
         idx = begin[:, None] + np.arange(length)[None, :]
         v.append((seen if logged else volts)[idx].T)
         y.append(angles[idx + 1])
@@ -300,33 +303,33 @@ def cut_windows(segments, window: float, substeps, purpose: str, feedback=None, 
     inside: LawReplay | FeedbackWindows | None = None
     if law is not None:
         inside = law.replay(used, length)
-    elif feedback is not None and not logged:
-        inside = FeedbackWindows(feedback, volts_all)
+    elif controller is not None and not logged:
+        inside = FeedbackWindows(controller, volts_all)
     return Windows(
         dt=dt, length=length, substeps=int(substeps), x0=x0, v=volts_all, y=y,
         motion=motion, names=names, starts=np.concatenate(starts), history=np.concatenate(history, axis=1),
         inside=inside, v_max=None if logged else v_max, skipped=skipped,
-        logged=LoggedInputs(used, length, dt, feedback.about, v_max) if logged else None,
+        logged=LoggedInputs(used, length, dt, cast(LinearLaw, controller).about, v_max) if logged else None,
     )
 
 
-def _motor_voltage(seg, dt: float, states, feedback, law, logged_cutoff: float | None,
+def _motor_voltage(seg, dt: float, states, controller: LinearLaw | None, logged_cutoff: float | None,
                    v_max: float | None) -> np.ndarray:
     """The voltage (n,) [V] the motor saw during ``seg`` (sampled every ``dt`` s), clamped to ``v_max`` when given.
 
-    A controller file's ``law`` rebuilds it from the readings (or the log holds it);
-    a ``feedback`` acted on the controller's estimate at ``logged_cutoff`` [Hz]
-    (:func:`rip_cli.loop.feedback.controller_estimate`) when that is given, else on
-    ``states`` (n, 4); with neither, the log's voltage is what the motor saw.
+    A controller with its own rates' filter (a controller file's law) rebuilds it from the
+    readings (or the log holds it); a feedback acted on the controller's estimate at
+    ``logged_cutoff`` [Hz] (:func:`rip_cli.loop.feedback.controller_estimate`) when that is
+    given, else on ``states`` (n, 4); with no controller, the log's voltage is what the motor saw.
     """
     volts = np.asarray(seg.v, dtype=float)
-    if law is not None:
-        seen = volts if law.voltage == "applied" else law.commanded(seg)
-    elif feedback is None:
+    if controller is None:
         seen = volts
+    elif controller.own_filter:
+        seen = volts if controller.voltage == "applied" else controller.commanded(seg)
     else:
         x = states if logged_cutoff is None else controller_estimate(seg.alpha, seg.beta, dt, logged_cutoff)
-        seen = feedback.applied(volts, x)
+        seen = controller.applied(volts, x)
     return seen if v_max is None else np.clip(seen, -v_max, v_max)
 
 

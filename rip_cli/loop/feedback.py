@@ -1,4 +1,4 @@
-"""A linear state feedback acting on the motor while a log was recorded.
+"""A linear state feedback acting on the motor while a log was recorded: its uses in the loop.
 
 Real logs are often taken under a controller: a stabilising LQR on the arm about the
 hanging rest, a safety loop, a balance controller. The logger then records the
@@ -9,94 +9,21 @@ excitation ``v`` only, while the motor sees::
 with ``x = [alpha, beta, alpha_dot, beta_dot]``, ``x_ref`` the upright (``beta = 0``) or
 the hanging rest (``beta = pi``), and ``v0`` a constant voltage offset [V]. The
 identification and every simulation of an identified plant with its inner loop use this
-one definition (see docs/contract.md, "closed-loop logs").
+one definition (see docs/contract.md, "closed-loop logs"). Such a feedback is a
+:class:`~rip_cli.loop.law.LinearLaw` (:meth:`~rip_cli.loop.law.LinearLaw.from_feedback`),
+the one type of a controller that ran; here are the loop's controllers built on it, the
+estimate a logging controller computed, and the inner loop of a model.
 """
 
 from __future__ import annotations
-
-import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from rip_cli.artefacts.rho import RhoArtefact, inner_loop_record
 from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ  # a logging controller's filter: the loop's own default
 from rip_cli.core.errors import InputError
-from rip_cli.core.frame import wrap
 from rip_cli.core.velocity_filter import VelocityFilter
-
-#: Where the feedback's reference state sits, by name.
-REFERENCES = ("upright", "hanging")
-
-
-def reference_state(about: str) -> np.ndarray:
-    """``x_ref`` (4,) of a feedback about ``"upright"`` (beta = 0) or ``"hanging"`` (beta = pi)."""
-    if about not in REFERENCES:
-        raise InputError(f"--feedback-about must be one of {', '.join(REFERENCES)}, got {about!r}")
-    return np.array([0.0, 0.0 if about == "upright" else math.pi, 0.0, 0.0])
-
-
-@dataclass(frozen=True)
-class Feedback:
-    """``v_applied = v - K (x - x_ref) - v0``.
-
-    Attributes
-    ----------
-    K : ndarray, shape (4,)
-        Gains on ``alpha`` [V/rad], ``beta`` [V/rad], ``alpha_dot``, ``beta_dot`` [V s/rad].
-    about : str
-        ``"upright"`` or ``"hanging"``: the reference state ``x_ref``.
-    v0 : float
-        Constant voltage offset [V].
-    cov : ndarray, shape (5, 5) or None
-        Covariance of ``[K, v0]`` when the feedback was estimated, else None (known).
-    """
-
-    K: np.ndarray
-    about: str = "upright"
-    v0: float = 0.0
-    cov: np.ndarray | None = field(default=None, compare=False)
-
-    def __post_init__(self):
-        K = np.asarray(self.K, dtype=float).reshape(-1)
-        if K.shape != (4,):
-            raise InputError(f"feedback gains K have {K.size} entries; expected 4 (k1,k2,k3,k4)")
-        if not np.all(np.isfinite(K)) or not math.isfinite(self.v0):
-            raise InputError("feedback gains and offset must be finite numbers")
-        reference_state(self.about)
-        object.__setattr__(self, "K", K)
-        object.__setattr__(self, "v0", float(self.v0))
-
-    @property
-    def x_ref(self) -> np.ndarray:
-        """Reference state (4,)."""
-        return reference_state(self.about)
-
-    @property
-    def estimated(self) -> bool:
-        return self.cov is not None
-
-    def error(self, x) -> np.ndarray:
-        """``x - x_ref`` with the pendulum difference wrapped to [-pi, pi); shape of ``x`` (..., 4)."""
-        e = np.asarray(x, dtype=float) - self.x_ref
-        e[..., 1] = wrap(e[..., 1])
-        return e
-
-    def to_dict(self) -> dict:
-        """JSON-ready: ``K``, ``about``, ``v0`` and whether it was estimated."""
-        return {"K": [float(k) for k in self.K], "about": self.about, "v0": self.v0, "estimated": self.estimated}
-
-    def applied(self, v, x) -> np.ndarray:
-        """Voltage the motor saw: ``v - K (x - x_ref) - v0``.
-
-        Parameters
-        ----------
-        v : array_like, shape (...)
-            Logged excitation [V].
-        x : array_like, shape (..., 4)
-            State at the same samples.
-        """
-        return np.asarray(v, dtype=float) - self.error(x) @ self.K - self.v0
+from rip_cli.loop.law import REFERENCES, LinearLaw
 
 
 def controller_estimate(alpha, beta, dt: float, velocity_cutoff: float = VELOCITY_CUTOFF_HZ) -> np.ndarray:
@@ -143,7 +70,8 @@ class ExcitedFeedback:
     ----------
     v : array_like, shape (n,) or (n, n_plants)
         The excitation added to the feedback [V]; the last value holds beyond its end.
-    feedback : Feedback
+    feedback : LinearLaw
+        A feedback (:meth:`~rip_cli.loop.law.LinearLaw.from_feedback`).
     reads : str
         ``"estimate"``: the feedback acts on the controller's estimate, as on a rig;
         ``"state"``: on the true state (the refinement's windows; see
@@ -152,7 +80,7 @@ class ExcitedFeedback:
 
     n_modes = 1
 
-    def __init__(self, v, feedback: Feedback, reads: str = "estimate"):
+    def __init__(self, v, feedback: LinearLaw, reads: str = "estimate"):
         self.v = np.asarray(v, dtype=float)
         self.feedback = feedback
         self.reads = reads
@@ -165,7 +93,7 @@ class ExcitedFeedback:
         return self.feedback.applied(v, x_hat), mode
 
 
-def from_artefact(artefact) -> Feedback | None:
+def from_artefact(artefact) -> LinearLaw | None:
     """The inner loop a ``rip.rho/1`` artefact holds, or None.
 
     ``artefact`` is a :class:`~rip_cli.artefacts.rho.RhoArtefact` (its checked
@@ -179,10 +107,11 @@ def from_artefact(artefact) -> Feedback | None:
     if record.about not in REFERENCES:
         raise InputError(f"artefact {artefact.path if not isinstance(artefact, RhoArtefact) else artefact.source}: "
                          f"'feedback_about' must be one of {', '.join(REFERENCES)}, got {record.about!r}")
-    return Feedback(record.K, about=record.about, v0=record.v0, cov=record.cov)
+    return LinearLaw.from_feedback(record.K, about=record.about, v0=record.v0, cov=record.cov,
+                                   source="the model's inner loop")
 
 
-def close_inner_loop(model, feedback: Feedback):
+def close_inner_loop(model, feedback: LinearLaw):
     """The linear model with the inner loop closed: ``A - B K`` (and ``Ad - Bd K`` when sampled).
 
     The outer controller designed on it acts on top of the inner loop, as on the rig.
@@ -198,11 +127,11 @@ def close_inner_loop(model, feedback: Feedback):
     Ad = None if model.Ad is None else model.Ad - model.Bd @ K
     closed = type(model)(A=model.A - model.B @ K, B=model.B, rho=model.rho, dt=model.dt, delay=model.delay,
                          Ad=Ad, Bd=model.Bd, notes=list(model.notes) + inner_loop_notes(feedback))
-    closed.inner_loop = feedback.to_dict()  # recorded in the linear artefact's meta
+    closed.inner_loop = feedback.feedback_dict()  # recorded in the linear artefact's meta
     return closed
 
 
-def inner_loop_notes(feedback: Feedback) -> list[str]:
+def inner_loop_notes(feedback: LinearLaw) -> list[str]:
     """What a user must know about an inner loop closed around the upright model."""
     notes = [f"inner loop closed: A - B K_inner with K_inner = {np.array2string(feedback.K, precision=4)} "
              f"({'estimated' if feedback.estimated else 'known'}, about {feedback.about}); "
@@ -221,7 +150,7 @@ class InnerLoop:
 
     n_modes = 1
 
-    def __init__(self, K, feedback: Feedback):
+    def __init__(self, K, feedback: LinearLaw):
         self.K = np.asarray(K, dtype=float).reshape(-1, 4)
         self.feedback = feedback
 

@@ -21,6 +21,14 @@ the logged excitation of a log that holds only that)::
 Backward-Euler, matched and Tustin first-order derivative filters are all of this form
 (they differ in ``p`` only: :class:`rip_cli.core.velocity_filter.VelocityFilter`), and so is
 rip's own loop (matched, ``p = exp(-2 pi f_c T)``), so a ``--feedback K`` is one more law.
+
+**One type for every controller that ran** (docs/contract.md, "Words": *logged
+controller*). A controller file, ``identify --feedback``, ``--estimate-feedback``,
+``simulate --feedback`` and a model's inner loop (``--inner-loop``) all build a
+:class:`LinearLaw`. A feedback (:meth:`LinearLaw.from_feedback`) is the law with the
+references ``x_ref`` (the upright or the hanging rest), the feedforward ``-v0``, the
+logged voltage its excitation and no pole of its own: it acts on the rates the loop it
+runs in estimates (``pole`` None), and its voltage is :meth:`LinearLaw.applied`.
 """
 
 from __future__ import annotations
@@ -35,6 +43,9 @@ from rip_cli.core.frame import wrap
 from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.plant.linearize import discretize, state_matrices
 
+#: Where a feedback's reference state sits, by name.
+REFERENCES = ("upright", "hanging")
+
 
 @dataclass(frozen=True, eq=False)
 class LinearLaw:
@@ -44,10 +55,11 @@ class LinearLaw:
     ----------
     K : ndarray, shape (4,)
         Gains on ``[e_alpha, e_beta, d_alpha, d_beta]`` [V/rad, V s/rad], ``u = -K . [e, d] + w``.
-    pole : float
-        The rates' filter pole per sample, in (0, 1).
-    dt : float
-        The controller's sample time [s].
+    pole : float or None
+        The rates' filter pole per sample, in (-1, 1); None for a feedback, which acts on
+        the rates the loop it runs in estimates (its filter is that loop's).
+    dt : float or None
+        The controller's sample time [s] (None with ``pole`` None: the loop's).
     reference : tuple of 2 (str or float)
         ``alpha``'s and ``beta``'s references in rip's frame: a number [rad], or a log
         column, read as ``offset + sign * column`` with ``reference_map``.
@@ -67,11 +79,14 @@ class LinearLaw:
         only what was added to the law's output (the law is rebuilt from the readings).
     source : str
         Where it came from, for messages.
+    cov : ndarray, shape (5, 5) or None
+        Covariance of ``[k1, k2, k3, k4, v0]`` of a feedback that was estimated
+        (:meth:`from_feedback`); None when the controller is known.
     """
 
     K: np.ndarray
-    pole: float
-    dt: float
+    pole: float | None = None
+    dt: float | None = None
     reference: tuple = (0.0, 0.0)
     reference_map: np.ndarray = field(default_factory=lambda: np.array([[1.0, 0.0], [1.0, 0.0]]))
     feedforward: str | float = 0.0
@@ -83,13 +98,17 @@ class LinearLaw:
     #: The file gave no ``velocity``: the pole is rip's default until ``rip identify``
     #: estimates it from the logs (:func:`rip_cli.identify.advice.estimate_law_pole`).
     pole_estimated: bool = False
+    cov: np.ndarray | None = field(default=None, compare=False)
 
     def __post_init__(self):
         K = np.asarray(self.K, dtype=float).reshape(-1)
         if K.shape != (4,) or not np.all(np.isfinite(K)):
             raise InputError(f"{self.source}: the law's gains must be 4 finite numbers, got {K}")
         object.__setattr__(self, "K", K)
-        if not (-1.0 < self.pole < 1.0):
+        if (self.pole is None) != (self.dt is None):
+            raise InputError(f"{self.source}: a law's pole and sample time are given together (or neither, for a "
+                             "feedback on the loop's own estimate)")
+        if self.pole is not None and not (-1.0 < self.pole < 1.0):
             # The controller file refuses such a velocity.tau first (controller_file.pole_refusal).
             raise InputError(f"{self.source}: the rates' filter pole must lie strictly between -1 and 1, "
                              f"got {self.pole:g}")
@@ -97,6 +116,37 @@ class LinearLaw:
             raise InputError(f"{self.source}: voltage must be 'applied' or 'excitation', got {self.voltage!r}")
 
     # -- building ---------------------------------------------------------------------
+
+    @classmethod
+    def from_feedback(cls, K, about: str = "upright", v0: float = 0.0, cov=None,
+                      source: str = "the feedback") -> "LinearLaw":
+        """A linear state feedback on the motor that adds the logged excitation::
+
+            v_applied = v - K (x - x_ref) - v0
+
+        ``x = [alpha, beta, alpha_dot, beta_dot]`` as the loop it runs in estimates it, ``x_ref``
+        the upright (``beta = 0``) or the hanging rest (``beta = pi``), ``v0`` a constant
+        offset [V] (docs/contract.md, "closed-loop logs").
+
+        Parameters
+        ----------
+        K : array_like, shape (4,)
+            Gains on ``alpha`` [V/rad], ``beta`` [V/rad], ``alpha_dot``, ``beta_dot`` [V s/rad].
+        about : {"upright", "hanging"}
+        v0 : float
+            Constant voltage offset [V].
+        cov : ndarray, shape (5, 5), optional
+            Covariance of ``[K, v0]`` when the feedback was estimated.
+        """
+        K = np.asarray(K, dtype=float).reshape(-1)
+        if K.shape != (4,):
+            raise InputError(f"feedback gains K have {K.size} entries; expected 4 (k1,k2,k3,k4)")
+        if not np.all(np.isfinite(K)) or not math.isfinite(v0):
+            raise InputError("feedback gains and offset must be finite numbers")
+        x_ref = reference_state(about)
+        # The feedforward is -v0 (negation is exact: v0 reads back to the bit).
+        return cls(K=K, reference=(float(x_ref[0]), float(x_ref[1])), feedforward=-float(v0),
+                   voltage="excitation", source=source, cov=cov)
 
     @classmethod
     def from_spec(cls, spec) -> "LinearLaw":
@@ -118,7 +168,67 @@ class LinearLaw:
     @property
     def velocity_filter(self) -> VelocityFilter:
         """The law's rates' filter (its pole at its sample time)."""
+        if self.pole is None or self.dt is None:
+            raise InputError(f"{self.source}: a feedback has no rates' filter of its own (it acts on the loop's)")
         return VelocityFilter(self.pole, self.dt)
+
+    @property
+    def own_filter(self) -> bool:
+        """Whether it runs its own rates' filter (a controller file) rather than acting on the
+        rates of the loop it runs in (a feedback)."""
+        return self.pole is not None
+
+    # -- as a feedback on the loop's estimate ------------------------------------------
+
+    @property
+    def x_ref(self) -> np.ndarray:
+        """The reference state (4,): the references, at rest (numeric references only)."""
+        if any(isinstance(r, str) for r in self.reference):
+            raise InputError(f"{self.source}: its references are log columns, not one reference state")
+        return np.array([float(self.reference[0]), float(self.reference[1]), 0.0, 0.0])
+
+    @property
+    def about(self) -> str:
+        """``"upright"`` or ``"hanging"``: the rest its reference state sits at (a feedback's ``x_ref``)."""
+        x_ref = self.x_ref
+        for name in REFERENCES:
+            if np.array_equal(x_ref, reference_state(name)):
+                return name
+        raise InputError(f"{self.source}: its references {self.reference} are neither the upright nor the hanging rest")
+
+    @property
+    def v0(self) -> float:
+        """The constant voltage offset [V] of a feedback: ``-feedforward``."""
+        if isinstance(self.feedforward, str):
+            raise InputError(f"{self.source}: its feedforward is the log column {self.feedforward!r}, not an offset")
+        return -float(self.feedforward)
+
+    @property
+    def estimated(self) -> bool:
+        """Whether it was estimated (it carries the covariance of its gains and offset)."""
+        return self.cov is not None
+
+    def error(self, x) -> np.ndarray:
+        """``x - x_ref`` with the pendulum difference wrapped to [-pi, pi); shape of ``x`` (..., 4)."""
+        e = np.asarray(x, dtype=float) - self.x_ref
+        e[..., 1] = wrap(e[..., 1])
+        return e
+
+    def applied(self, v, x) -> np.ndarray:
+        """Voltage the motor saw under a feedback: ``v - K (x - x_ref) - v0`` (no clamp).
+
+        Parameters
+        ----------
+        v : array_like, shape (...)
+            Logged excitation [V].
+        x : array_like, shape (..., 4)
+            The state the feedback read at the same samples.
+        """
+        return np.asarray(v, dtype=float) - self.error(x) @ self.K - self.v0
+
+    def feedback_dict(self) -> dict:
+        """A feedback as JSON (docs/contract.md, "closed-loop logs"): ``K``, ``about``, ``v0``, ``estimated``."""
+        return {"K": [float(k) for k in self.K], "about": self.about, "v0": self.v0, "estimated": self.estimated}
 
     def settle_samples(self) -> int:
         """Samples after which the rates' filter has forgotten how it was started."""
@@ -150,13 +260,14 @@ class LinearLaw:
             the unit circle (:meth:`spectral_radius`). The clamp is left out: a loop unstable
             here runs away from rest until the clamp holds it.
         """
+        p, T = self.velocity_filter.pole, self.velocity_filter.dt
         A, B = state_matrices(rho)
-        Ad, Bd = discretize(A, B, self.dt, delay=self.delay if delay is None else delay)
+        Ad, Bd = discretize(A, B, T, delay=self.delay if delay is None else delay)
         n = Ad.shape[0]
         C = np.zeros((2, n))
         C[0, 0] = C[1, 1] = 1.0
         K_e, K_d = self.K[:2][None, :], self.K[2:][None, :]
-        p, c = self.pole, (1.0 - self.pole) / self.dt
+        c = (1.0 - p) / T
         M = np.zeros((n + 4, n + 4))
         M[:n, :n] = Ad - Bd @ (K_e + c * K_d) @ C
         M[:n, n:n + 2] = c * (Bd @ K_d)
@@ -268,6 +379,20 @@ class LinearLaw:
             d_before.append(np.where((starts > 0)[:, None], d[before], 0.0))
         return LawReplay(self, np.concatenate(r_all, axis=1), np.concatenate(w_all, axis=1),
                          np.concatenate(e_before), np.concatenate(d_before))
+
+
+def reference_state(about: str) -> np.ndarray:
+    """``x_ref`` (4,) of a feedback about ``"upright"`` (beta = 0) or ``"hanging"`` (beta = pi)."""
+    if about not in REFERENCES:
+        raise InputError(f"--feedback-about must be one of {', '.join(REFERENCES)}, got {about!r}")
+    return np.array([0.0, 0.0 if about == "upright" else math.pi, 0.0, 0.0])
+
+
+def side_of(beta) -> str:
+    """The rest a pendulum's angles ``beta`` (n,) [rad] sit nearer: ``"upright"`` when the mean of
+    ``cos(beta)`` is not negative, else ``"hanging"``: a feedback's reference when none is given
+    (docs/contract.md, rip identify, ``--feedback-about``)."""
+    return "upright" if float(np.mean(np.cos(np.asarray(beta, dtype=float)))) >= 0.0 else "hanging"
 
 
 def _column(seg, name: str) -> np.ndarray:

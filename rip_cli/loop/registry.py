@@ -41,7 +41,7 @@ from rip_cli.core.inputs import read_input_bytes
 from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.loop.controller_file import holds_controller, load_controller
 from rip_cli.loop.controllers import Controller, Replay, StateFeedback
-from rip_cli.loop.feedback import ExcitedFeedback, Feedback, InnerLoop, inner_loop_notes
+from rip_cli.loop.feedback import ExcitedFeedback, InnerLoop, inner_loop_notes
 from rip_cli.loop.law import LawController, LinearLaw
 from rip_cli.loop.swingup_law import SwingUpController, load_swingup
 
@@ -63,11 +63,11 @@ class LoopController:
     source : str
         The file it came from ("" for one made in memory).
     law : LinearLaw or None
-        A controller file's law (it carries its own rates' filter).
+        The controller that ran, as the loop runs it: a controller file's law (with its own
+        rates' filter, :attr:`~rip_cli.loop.law.LinearLaw.own_filter`), or the feedback on
+        the motor of an ``inner loop`` or a ``feedback`` (on the loop's estimate).
     artefact : GainsArtefact or None
         The gains artefact (its lineage, its swing-up).
-    feedback : Feedback or None
-        The feedback on the motor of an ``inner loop`` or a ``feedback``.
     notes : tuple of str
         What a user must know about it (e.g. an inner loop's constant offset).
     """
@@ -80,13 +80,14 @@ class LoopController:
     source: str = ""
     law: LinearLaw | None = None
     artefact: GainsArtefact | None = None
-    feedback: Feedback | None = None
     notes: tuple[str, ...] = field(default=())
 
     def velocity_cutoff(self, dt: float, default: float) -> float:
         """The loop's velocity filter [Hz] at sample time ``dt``: a controller file's own
         (the equivalent matched cut-off of its pole), else ``default`` (the option's)."""
-        return default if self.law is None else VelocityFilter.from_pole(self.law.pole, dt).cutoff
+        if self.law is None or not self.law.own_filter:
+            return default
+        return VelocityFilter.from_pole(self.law.velocity_filter.pole, dt).cutoff
 
     def balancing(self) -> "LoopController":
         """What balances: a swing-up's balance gains as ``u = -K x_hat``; any other kind itself."""
@@ -97,14 +98,20 @@ class LoopController:
     @property
     def own_filter(self) -> bool:
         """Whether it brings its own rates' filter (options that set the loop's do not apply)."""
-        return self.law is not None
+        return self.law is not None and self.law.own_filter
+
+    @property
+    def feedback(self) -> LinearLaw | None:
+        """The feedback acting on the motor beside the excitation or under the gains (an
+        ``inner loop`` or a ``feedback``): the law when it acts on the loop's estimate."""
+        return None if self.law is None or self.law.own_filter else self.law
 
 
 # --------------------------------------------------------------------------------------
 # The kinds
 
 
-def from_gains_file(file: ControllerInput, *, feedback: Feedback | None = None) -> LoopController:
+def from_gains_file(file: ControllerInput, *, feedback: LinearLaw | None = None) -> LoopController:
     """A gains artefact's controller: its swing-up when it has one, else ``u = -K x_hat``;
     with ``feedback`` (an identified inner loop) the gains act on top of it, a swing-up
     artefact's balance gains too (the swing-up itself runs on the rig alone: ``rip verify
@@ -117,14 +124,14 @@ def from_gains_file(file: ControllerInput, *, feedback: Feedback | None = None) 
                           gains_delay=gains.delay, source=gains.source, artefact=gains)
 
 
-def from_gains(gains: GainsArtefact, *, feedback: Feedback | None = None) -> LoopController:
+def from_gains(gains: GainsArtefact, *, feedback: LinearLaw | None = None) -> LoopController:
     """Loaded gains as ``u = -K x_hat`` (their swing-up not run), designed for their ``dt`` and
     ``delay``; with ``feedback`` on top of that inner loop (:func:`gains_controller`)."""
     return gains_controller(gains.K, gains.dt, gains.delay, feedback=feedback, source=gains.source, artefact=gains)
 
 
 def gains_controller(K, gains_dt: float | None = None, gains_delay: int | float | None = None, *,
-                     feedback: Feedback | None = None, source: str = "",
+                     feedback: LinearLaw | None = None, source: str = "",
                      artefact: GainsArtefact | None = None) -> LoopController:
     """Gains ``K`` (1, 4) as ``u = -K x_hat``, designed for ``gains_dt`` and ``gains_delay``;
     with ``feedback`` on top of that inner loop (the linear checks see ``K + K_inner``)."""
@@ -132,12 +139,12 @@ def gains_controller(K, gains_dt: float | None = None, gains_delay: int | float 
     if feedback is None:
         return LoopController("gains", StateFeedback(K), K=K, gains_dt=gains_dt, gains_delay=gains_delay,
                               source=source, artefact=artefact)
-    return LoopController("inner loop", InnerLoop(K, feedback), K=K + feedback.K[None, :], feedback=feedback,
+    return LoopController("inner loop", InnerLoop(K, feedback), K=K + feedback.K[None, :], law=feedback,
                           notes=tuple(inner_loop_notes(feedback)[1:]), gains_dt=gains_dt, gains_delay=gains_delay,
                           source=source, artefact=artefact)
 
 
-def from_controller_file(file: ControllerInput, *, feedback: Feedback | None = None) -> LoopController:
+def from_controller_file(file: ControllerInput, *, feedback: LinearLaw | None = None) -> LoopController:
     """The lab's controller file: its law in rip's loop (references and feedforward 0)."""
     if feedback is not None:
         raise InputError(f"--inner-loop with a controller file ({file.path}): the file describes the whole controller")
@@ -194,14 +201,14 @@ def read_controller_input(path) -> ControllerInput:
     return ControllerInput(str(path), data, kind)
 
 
-def load_controller_source(source, *, feedback: Feedback | None = None) -> LoopController:
+def load_controller_source(source, *, feedback: LinearLaw | None = None) -> LoopController:
     """The controller a file holds: a controller file, or a gains artefact (with a swing-up).
 
     Parameters
     ----------
     source : ControllerInput or path
         The file, read (:func:`read_controller_input`), or its path (read here, once).
-    feedback : Feedback, optional
+    feedback : LinearLaw, optional
         An identified inner loop the controller acts on top of (``--inner-loop``).
 
     Raises
@@ -214,10 +221,10 @@ def load_controller_source(source, *, feedback: Feedback | None = None) -> LoopC
     return load(file, feedback=feedback)
 
 
-def feedback_controller(feedback: Feedback, v) -> LoopController:
+def feedback_controller(feedback: LinearLaw, v) -> LoopController:
     """A known or estimated feedback on the motor adding the excitation ``v`` (n,) [V]
     (under outer gains it is an inner loop: :func:`gains_controller`)."""
-    return LoopController("feedback", ExcitedFeedback(v, feedback), feedback=feedback)
+    return LoopController("feedback", ExcitedFeedback(v, feedback), law=feedback)
 
 
 def replay_controller(v) -> LoopController:

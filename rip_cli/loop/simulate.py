@@ -23,19 +23,20 @@ from rip_cli.core.defaults import (
     COULOMB_NM,
     DROPOUTS,
     EXCITATION,
+    FEEDBACK_V0_V,
     HANGING_REST,
-    HIDDEN_ABOUT,
-    HIDDEN_V0_V,
     NOISE_STD,
     SEED,
     SIMULATE_DURATION_S,
+    SIMULATED_FEEDBACK_ABOUT,
     SQUARE_FREQUENCY_HZ,
     VELOCITY_CUTOFF_HZ,
 )
 from rip_cli.core.errors import InputError, SimulationDiverged
 from rip_cli.core.inputs import read_input_bytes
 from rip_cli.loop.closed_loop import ClosedLoop
-from rip_cli.loop.feedback import Feedback, from_artefact
+from rip_cli.loop.feedback import from_artefact
+from rip_cli.loop.law import LinearLaw
 from rip_cli.loop.registry import LoopController, feedback_controller, load_controller_source, replay_controller
 from rip_cli.plant.rig import Rig, Sensors
 
@@ -226,8 +227,8 @@ class Simulation:
     excitation: str
     closed_loop: bool
     dropouts: DropoutPlan | None = None
-    #: The feedback acting on the motor (``--hidden-gains``, or a model's inner loop).
-    feedback: Feedback | None = None
+    #: The feedback acting on the motor (``--feedback``, or a model's inner loop).
+    feedback: LinearLaw | None = None
     coulomb: float = COULOMB_NM
     #: What the run found worth saying (e.g. gains designed for another sample time).
     warnings: list[str] = field(default_factory=list)
@@ -410,9 +411,9 @@ def simulate_experiment(
     noise_std: float = NOISE_STD,
     progress: Callable[[int, int], None] | None = None,
     input_delay: float | None = None,
-    hidden_gains: str | None = None,
-    hidden_about: str = HIDDEN_ABOUT,
-    hidden_v0: float = HIDDEN_V0_V,
+    feedback: str | None = None,
+    feedback_about: str = SIMULATED_FEEDBACK_ABOUT,
+    feedback_v0: float = FEEDBACK_V0_V,
     coulomb: float = COULOMB_NM,
     dropouts: int = DROPOUTS,
     model=None,
@@ -436,9 +437,9 @@ def simulate_experiment(
         ``mode`` column.
     x0, substeps, velocity_cutoff, quantized, noise_std, progress, input_delay
         As in :func:`simulate_rig`; ``x0`` may be ``"random"`` (:func:`random_state` of ``seed``).
-    hidden_gains : str, optional
+    feedback : str, optional
         ``k1,k2,k3,k4`` or a gains artefact: a controller on the motor about
-        ``hidden_about`` with offset ``hidden_v0`` that adds the excitation (only the
+        ``feedback_about`` with offset ``feedback_v0`` that adds the excitation (only the
         excitation is logged).
     coulomb : float
         Coulomb friction on the arm [N m].
@@ -466,12 +467,12 @@ def simulate_experiment(
         x0 = random_state(seed)
     plan = plan_dropouts(n, dropouts, seed)
     n_run = n + plan.total
-    feedback, identified = _feedback_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, gains)
+    law, identified = _feedback_and_model(feedback, feedback_about, feedback_v0, model, inner_loop, gains)
     rho = None if identified is None else identified.rho
     input_delay, delay_note = run_delay(identified, input_delay)
     v = controller = None
     if gains is not None:
-        controller = load_controller_source(gains, feedback=feedback)
+        controller = load_controller_source(gains, feedback=law)
     elif excitation_name in EXCITATIONS:
         v = excitation(excitation_name, n_run, dt, amplitude, seed, cast(tuple[float, float], tuple(band)), frequency)
     elif excitation_name.lower().endswith((".csv", ".csv.gz", ".csv.bz2", ".csv.xz")) or Path(excitation_name).is_file():
@@ -481,8 +482,8 @@ def simulate_experiment(
             f"--excitation: unknown excitation '{excitation_name}' "
             f"(expected one of: {', '.join(EXCITATIONS)}, or a CSV file of t,v)"
         )
-    if controller is None and feedback is not None:
-        controller = feedback_controller(feedback, _held(v, n_run))
+    if controller is None and law is not None:
+        controller = feedback_controller(law, _held(v, n_run))
     simulation = simulate_rig(
         rig, duration, v=v, excitation_name=excitation_name, x0=x0, substeps=substeps, quantized=quantized,
         noise_std=noise_std, seed=seed, controller=controller, velocity_cutoff=velocity_cutoff, progress=progress,
@@ -493,7 +494,7 @@ def simulate_experiment(
     return simulation
 
 
-def _feedback_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop, gains):
+def _feedback_and_model(gains_text, about, v0, model, inner_loop, gains):
     """The feedback on the motor (hidden from the log) and the identified plant
     (a :class:`~rip_cli.artefacts.rho.RhoArtefact`, or None for the rig's) of ``simulate_experiment``."""
     feedback = identified = None
@@ -506,12 +507,12 @@ def _feedback_and_model(hidden_gains, hidden_about, hidden_v0, model, inner_loop
                                  "--estimate-feedback to get one)")
     elif inner_loop:
         raise InputError("--inner-loop needs --model rho.npz (an identified plant with its inner loop)")
-    if hidden_gains is not None:
+    if gains_text is not None:
         if gains is not None:
-            raise InputError("--gains closes the loop u = -K x with no excitation; --hidden-gains adds the excitation "
+            raise InputError("--gains closes the loop u = -K x with no excitation; --feedback adds the excitation "
                              "to a controller: give one of them")
         if feedback is not None:
-            raise InputError("--hidden-gains and --inner-loop both put a controller on the motor: give one of them")
-        K, _ = gains_argument(str(hidden_gains), "--hidden-gains")
-        feedback = Feedback(K, about=hidden_about, v0=hidden_v0)
+            raise InputError("--feedback and --inner-loop both put a controller on the motor: give one of them")
+        K, _ = gains_argument(str(gains_text), "--feedback")
+        feedback = LinearLaw.from_feedback(K, about=about, v0=v0)
     return feedback, identified

@@ -42,6 +42,7 @@ from rip_cli.core.defaults import MONTE_CARLO, NOISE_STD, REGION_MAX_RAD, SEED, 
 from rip_cli.core.errors import InputError
 from rip_cli.core.validation import check_gains
 from rip_cli.loop.controllers import Controller
+from rip_cli.loop.law import LinearLaw
 from rip_cli.loop.registry import LoopController, from_gains, load_controller_source
 from rip_cli.plant.rig import Rig, load_rig
 from rip_cli.verify.batches import DEFAULT_TILTS, Batches, Limits, RunMetrics, Traces
@@ -398,8 +399,8 @@ def verify_source(source: LoopController, rig: Rig, model: IdentifiedModel | Non
     result = verify(source.K, rig, model, gains_dt=source.gains_dt or 0.0, gains_delay=source.gains_delay,
                     controller=source.controller, **settings)
     result.warnings.extend(source.notes)
-    if source.law is not None:
-        result.controller = source.law.to_dict()
+    if source.own_filter:
+        result.controller = cast(LinearLaw, source.law).to_dict()
     if source.artefact is not None:
         result.add_mismatch(lineage_warning(source.artefact, rig, model))
     return result

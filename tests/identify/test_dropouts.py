@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from rip_cli.identify.logs import Segment, find_dropouts, read_log, split_at_dropouts
 from rip_cli.identify.pipeline import identify
-from rip_cli.loop.feedback import Feedback
+from rip_cli.loop.law import LinearLaw
 from rip_cli.loop.simulate import plan_dropouts
 from tests.reallogs import at_rate, experiments, hanging_lqr, log_bytes
 
@@ -35,7 +35,7 @@ def test_every_visible_dropout_is_found_where_it_is(qube_rig, dt):
     """Closed and open loop, starts mid-swing, PRBS of ±7 V: every gap whose jump exceeds
     0.05 rad is found at its sample, and nothing else is."""
     rig = at_rate(qube_rig, dt)
-    hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")
+    hidden = LinearLaw.from_feedback(hanging_lqr(rig.plant.rho()), about="hanging")
     sims = experiments(rig, 8, hidden=hidden, dropouts=3) + experiments(rig, 8, dropouts=3, seed0=100)
     found_total = 0
     for i, sim in enumerate(sims):

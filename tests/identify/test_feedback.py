@@ -17,13 +17,8 @@ from rip_cli.core.errors import EstimationError, InputError
 from rip_cli.identify.leastsquares import LeastSquaresIdentifier
 from rip_cli.identify.logs import LogOptions, read_log
 from rip_cli.identify.pipeline import IdentifySettings, identify
-from rip_cli.loop.feedback import (
-    ExcitedFeedback,
-    Feedback,
-    InnerLoop,
-    close_inner_loop,
-    controller_estimate,
-)
+from rip_cli.loop.feedback import ExcitedFeedback, InnerLoop, close_inner_loop, controller_estimate
+from rip_cli.loop.law import LinearLaw
 from tests.reallogs import at_rate, experiments, hanging_lqr, log_bytes
 
 V_MAX = 10.0
@@ -35,7 +30,7 @@ V0 = 0.3
 def stand_in(qube_rig):
     """10 closed-loop experiments: the rig, the hidden feedback, the log bytes."""
     rig = at_rate(qube_rig)
-    hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging", v0=V0)
+    hidden = LinearLaw.from_feedback(hanging_lqr(rig.plant.rho()), about="hanging", v0=V0)
     sims = experiments(rig, 10, hidden=hidden, dropouts=2)
     return rig, hidden, log_bytes(sims)
 
@@ -223,7 +218,7 @@ def test_no_offset_no_warning_and_a_small_standard_error(stand_in_segments):
 @pytest.mark.slow
 def test_coulomb_friction_leaves_a_physical_model_and_sane_advice(qube_rig):
     rig = at_rate(qube_rig)
-    hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")
+    hidden = LinearLaw.from_feedback(hanging_lqr(rig.plant.rho()), about="hanging")
     # 2 mN m: about a fifth of the motor's torque at 1 V.
     segs = read_log(log_bytes(experiments(rig, 6, hidden=hidden, coulomb=2e-3, seed0=60)), "log coulomb.csv")
     found = identify(segs, IdentifySettings(estimate_feedback=True, feedback_about="hanging", v_max=V_MAX))
@@ -256,7 +251,7 @@ def test_close_inner_loop_is_a_minus_b_k(stand_in):
 
 
 def test_controllers_follow_the_loop_protocol():
-    fb = Feedback([1.0, 2.0, 0.5, 0.25], about="hanging", v0=0.1)
+    fb = LinearLaw.from_feedback([1.0, 2.0, 0.5, 0.25], about="hanging", v0=0.1)
     x_hat = np.array([[0.1, math.pi + 0.2, 0.3, 0.4], [0.0, -math.pi + 0.1, 0.0, 0.0]])
     excited = ExcitedFeedback(np.array([[1.0, 2.0], [3.0, 4.0]]), fb)
     u, mode = excited.command(1, x_hat, excited.initial_mode(x_hat))
@@ -271,7 +266,7 @@ def test_known_feedback_through_an_input_delay(srv02_rig):
     """SRV02: one sample from command to motor. With --delay 1 the voltage is shifted and
     the feedback that reached the motor is the one computed a sample earlier."""
     rig = at_rate(srv02_rig, 0.004, 4096)
-    hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")
+    hidden = LinearLaw.from_feedback(hanging_lqr(rig.plant.rho()), about="hanging")
     segs = read_log(log_bytes(experiments(rig, 4, hidden=hidden, seed0=80)), "log srv02.csv", LogOptions(delay=1))
     found = identify(segs, IdentifySettings(v_max=V_MAX), feedback=hidden, delay=1)
     true = rig.plant.rho()
@@ -291,7 +286,7 @@ def test_a_wrong_controller_velocity_filter_is_found_and_named(qube_rig):
     """The controller filtered its velocities at 16 Hz, not 8: the fit is off by percents
     at 8 Hz, the advice names 16, and at 16 Hz rho comes back within 0.5 %."""
     rig = at_rate(qube_rig)
-    hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")
+    hidden = LinearLaw.from_feedback(hanging_lqr(rig.plant.rho()), about="hanging")
     segs = read_log(log_bytes(experiments(rig, 8, hidden=hidden, seed0=120, velocity_cutoff=16.0)), "log vc.csv")
     wrong = identify(segs, IdentifySettings(v_max=V_MAX), feedback=hidden)
     assert any("--feedback-velocity-cutoff 16" in w for w in wrong.warnings), wrong.warnings
@@ -304,7 +299,7 @@ def test_a_wrong_controller_velocity_filter_is_found_and_named(qube_rig):
 
 def test_a_wrong_reference_for_known_gains_is_named(stand_in_segments, stand_in):
     _, hidden, _ = stand_in
-    wrong = Feedback(hidden.K, about="upright", v0=hidden.v0)
+    wrong = LinearLaw.from_feedback(hidden.K, about="upright", v0=hidden.v0)
     found = identify(stand_in_segments, IdentifySettings(v_max=V_MAX), feedback=wrong)
     assert any("--feedback-about hanging?" in w for w in found.warnings), found.warnings
 

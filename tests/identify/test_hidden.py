@@ -13,10 +13,10 @@ from rip_cli.identify.hidden import HiddenGlobals
 from rip_cli.identify.logs import Segment
 from rip_cli.identify.refine import OutputErrorRefiner
 from rip_cli.identify.windows import cut_windows
-from rip_cli.loop.feedback import Feedback
+from rip_cli.loop.law import LinearLaw
 
 DT = 0.004
-FEEDBACK = Feedback(np.array([5.0, -1.0, 0.4, -0.2]), about="hanging", v0=0.1)
+FEEDBACK = LinearLaw.from_feedback(np.array([5.0, -1.0, 0.4, -0.2]), about="hanging", v0=0.1)
 
 
 def _segments():
@@ -33,7 +33,7 @@ def _segments():
 
 def test_rebuilt_input_is_the_windows_own_bit_for_bit():
     """At the controller the windows were cut with, LoggedInputs gives their voltage and history exactly."""
-    win = cut_windows(_segments(), 0.2, 2, "test", feedback=FEEDBACK, v_max=2.0, logged_feedback=7.0)
+    win = cut_windows(_segments(), 0.2, 2, "test", controller=FEEDBACK, v_max=2.0, logged_feedback=7.0)
     v, history = win.logged.inputs(FEEDBACK.K, FEEDBACK.v0, 7.0)
     assert np.array_equal(v, win.v) and np.array_equal(history, win.history)
     # Another controller gives another input, clamped to v_max.
@@ -43,8 +43,8 @@ def test_rebuilt_input_is_the_windows_own_bit_for_bit():
 
 def test_settling_follows_the_given_cut_off():
     """A lower settle cut-off leaves more of each segment's start unwindowed (the filter's start decays slower)."""
-    fast = cut_windows(_segments(), 0.2, 2, "test", feedback=FEEDBACK, logged_feedback=7.0)
-    slow = cut_windows(_segments(), 0.2, 2, "test", feedback=FEEDBACK, logged_feedback=7.0, settle_cutoff=3.5)
+    fast = cut_windows(_segments(), 0.2, 2, "test", controller=FEEDBACK, logged_feedback=7.0)
+    slow = cut_windows(_segments(), 0.2, 2, "test", controller=FEEDBACK, logged_feedback=7.0, settle_cutoff=3.5)
     assert slow.starts.min() > fast.starts.min()
 
 

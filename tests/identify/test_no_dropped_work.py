@@ -71,17 +71,17 @@ def test_windows_under_a_feedback_keep_only_their_angles(qube_rig, wild):
     from rip_cli.identify import windows
     from rip_cli.identify.logs import Segment
     from rip_cli.loop import simulate
-    from rip_cli.loop.feedback import Feedback
+    from rip_cli.loop.law import LinearLaw
     from rip_cli.loop.registry import feedback_controller
 
     rig = qube_rig
     dt = rig.sensors.sample_time
-    feedback = Feedback(np.array([-1.0, 30.0, -1.5, 3.0]), about="upright")
+    feedback = LinearLaw.from_feedback(np.array([-1.0, 30.0, -1.5, 3.0]), about="upright")
     v = simulate.excitation("multisine", simulate.n_samples(2.0, dt), dt, 1.0)
     sim = simulate.simulate_rig(rig, 2.0, controller=feedback_controller(feedback, v), x0=(0.0, 0.05, 0.0, 0.0),
                                 quantized=False)
     win = windows.cut_windows([Segment(dt, sim.alpha, sim.beta, sim.v, "loop")], 0.25, None, "test",
-                              feedback=feedback, v_max=rig.actuator.v_max)
+                              controller=feedback, v_max=rig.actuator.v_max)
     rng = np.random.default_rng(3)
     idx = np.tile(np.arange(win.count), 3)
     rho = rig.plant.rho() * rng.uniform(0.9, 1.1, (idx.size, 7))

@@ -13,7 +13,8 @@ from rip_cli.identify import prediction, refine
 from rip_cli.identify.logs import Segment
 from rip_cli.loop import integrate, simulate
 from rip_cli.loop.closed_loop import ClosedLoop, open_loop
-from rip_cli.loop.feedback import ExcitedFeedback, Feedback
+from rip_cli.loop.feedback import ExcitedFeedback
+from rip_cli.loop.law import LinearLaw
 from tests.conftest import QUBE, run_rip
 
 
@@ -69,7 +70,7 @@ def test_feedback_acts_on_the_simulated_state(qube_rig):
     rho = _rho(qube_rig)
     dt, n = 0.002, 250
     v = simulate.excitation("multisine", n, dt, 2.0, seed=3)
-    fb = Feedback(K=[-2.0, 1.0, -0.3, 0.1], about="hanging", v0=0.2)
+    fb = LinearLaw.from_feedback(K=[-2.0, 1.0, -0.3, 0.1], about="hanging", v0=0.2)
     x0 = np.array([0.05, math.pi + 0.4, 0.0, 0.0])
     batch = ClosedLoop.ideal(dt, ExcitedFeedback(v, fb, reads="state"), substeps=2).run(rho, x0[None], n).states()[:, 0]
     x = x0.copy()
@@ -248,7 +249,7 @@ def test_the_amplifier_clamps_what_the_inner_loop_adds(qube_rig):
     rho = _rho(qube_rig)
     dt, n = 0.002, 200
     v = np.full(n, 6.0)
-    fb = Feedback(K=[-20.0, 0.0, 0.0, 0.0], about="hanging")  # pushes the command far beyond 10 V
+    fb = LinearLaw.from_feedback(K=[-20.0, 0.0, 0.0, 0.0], about="hanging")  # pushes the command far beyond 10 V
     x0 = np.array([[0.5, math.pi, 0.0, 0.0]])
     clamped = ClosedLoop.ideal(dt, ExcitedFeedback(v, fb, reads="state"), v_max=10.0, substeps=2).run(
         rho, x0, n).states()[:, 0]

@@ -8,8 +8,8 @@ import pytest
 from rip_cli.artefacts.store import save_artefact
 from rip_cli.core.errors import InputError
 from rip_cli.loop.controllers import Replay, StateFeedback
-from rip_cli.loop.feedback import ExcitedFeedback, Feedback, InnerLoop
-from rip_cli.loop.law import LawController
+from rip_cli.loop.feedback import ExcitedFeedback, InnerLoop
+from rip_cli.loop.law import LawController, LinearLaw
 from rip_cli.loop.registry import (
     feedback_controller,
     gains_controller,
@@ -45,7 +45,7 @@ def test_a_controller_file_is_its_law_with_its_own_filter():
 
 
 def test_an_inner_loop_under_gains_is_seen_by_the_linear_checks_as_their_sum(tmp_path):
-    inner = Feedback(K=[-1.0, 2.0, -0.1, 0.2], about="upright")
+    inner = LinearLaw.from_feedback(K=[-1.0, 2.0, -0.1, 0.2], about="upright")
     source = load_controller_source(_gains(tmp_path), feedback=inner)
     assert source.kind == "inner loop" and isinstance(source.controller, InnerLoop)
     np.testing.assert_allclose(source.K, K + inner.K[None, :])
@@ -55,7 +55,7 @@ def test_an_inner_loop_under_gains_is_seen_by_the_linear_checks_as_their_sum(tmp
 
 
 def test_the_kinds_made_in_memory():
-    fb = Feedback(K=[-1.0, 2.0, -0.1, 0.2])
+    fb = LinearLaw.from_feedback(K=[-1.0, 2.0, -0.1, 0.2])
     excited = feedback_controller(fb, np.zeros(3))
     assert isinstance(excited.controller, ExcitedFeedback) and excited.kind == "feedback"
     replay = replay_controller(np.zeros(3))

@@ -13,7 +13,7 @@ import pytest
 
 from rip_cli.identify.logs import LogOptions, read_log, split_at_dropouts
 from rip_cli.identify.prediction import validate
-from rip_cli.loop.feedback import Feedback
+from rip_cli.loop.law import LinearLaw
 from tests.conftest import QUBE
 from tests.reallogs import LAB_OPTIONS, at_rate, experiments, hanging_lqr, log_bytes, write_lab_logs
 
@@ -34,7 +34,7 @@ def _not_the_datasheet(rig):
 def lab(tmp_path_factory, qube_rig):
     """8 fitted and 4 held-out experiments of the bench's stand-in, one lab-logger CSV each."""
     rig = _not_the_datasheet(at_rate(qube_rig))
-    hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")
+    hidden = LinearLaw.from_feedback(hanging_lqr(rig.plant.rho()), about="hanging")
     sims = experiments(rig, 12, hidden=hidden, dropouts=[1, 0, 0, 2, 0, 0, 0, 0, 0, 1, 0, 0], coulomb=2e-3,
                        input_delay=1.5, seed0=40)
     folder = tmp_path_factory.mktemp("lab")
@@ -195,7 +195,7 @@ def test_a_hidden_controller_is_still_named_with_a_delay_too(qube_rig):
     from rip_cli.identify.pipeline import identify
 
     rig = at_rate(qube_rig)
-    hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")
+    hidden = LinearLaw.from_feedback(hanging_lqr(rig.plant.rho()), about="hanging")
     sims = experiments(rig, 4, hidden=hidden, input_delay=1.5, seed0=30)
     warnings = identify(read_log(log_bytes(sims), "log d.csv", LogOptions())).warnings
     assert any("--estimate-feedback --feedback-about hanging" in w for w in warnings), warnings

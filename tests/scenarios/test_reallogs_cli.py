@@ -23,10 +23,10 @@ K_HANG = "1,-1.2269,0.34307,-0.11416"  # hanging_lqr of the QUBE, rounded
 
 @pytest.fixture(scope="module")
 def closed_log(tmp_path_factory, qube_rig):
-    from rip_cli.loop.feedback import Feedback
+    from rip_cli.loop.law import LinearLaw
 
     rig = at_rate(qube_rig)
-    hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")
+    hidden = LinearLaw.from_feedback(hanging_lqr(rig.plant.rho()), about="hanging")
     path = tmp_path_factory.mktemp("closed") / "closed.csv"
     path.write_bytes(log_bytes(experiments(rig, 6, hidden=hidden, dropouts=1, seed0=11)))
     return path, hidden
@@ -81,13 +81,28 @@ def test_coulomb_friction_is_integrated_accurately_and_brakes_the_arm(qube_rig):
     assert abs(coarse[-1, 0]) < abs(free[-1, 0]) - 0.05 and abs(coarse[-1, 2]) < 0.05
 
 
+def test_simulate_feedback_and_its_hidden_aliases_are_one_option(rip, tmp_path):
+    """``--feedback K --feedback-about R --feedback-v0 V`` is identify's vocabulary; the older
+    ``--hidden-gains``, ``--hidden-about`` and ``--hidden-v0`` are its documented aliases
+    (docs/contract.md, rip simulate): the same log, byte for byte."""
+    new, args = _simulate_args(tmp_path, "new.csv", "--feedback", K_HANG, "--feedback-about", "hanging",
+                               "--feedback-v0", "0.25")
+    assert rip(*args).exit_code == 0
+    old, args = _simulate_args(tmp_path, "old.csv", "--hidden-gains", K_HANG, "--hidden-about", "hanging",
+                               "--hidden-v0", "0.25")
+    assert rip(*args).exit_code == 0
+    plain, args = _simulate_args(tmp_path, "plain.csv")
+    assert rip(*args).exit_code == 0
+    assert new.read_bytes() == old.read_bytes() != plain.read_bytes()
+
+
 def test_simulate_refuses_hidden_gains_with_gains_and_bad_values(rip, tmp_path):
     gains = tmp_path / "gains.npz"
     save_artefact(gains, "rip.gains/1", {"K": np.ones((1, 4)), "dt": np.array(0.002)}, {})
     _, args = _simulate_args(tmp_path, "x.csv", "--hidden-gains", K_HANG, "--gains", gains)
     result = rip(*args)
     assert result.exit_code == 1 and "give one of them" in result.stderr
-    for extra, message in ((["--hidden-gains", "1,2"], "--hidden-gains"), (["--coulomb", "-1"], "--coulomb"),
+    for extra, message in ((["--hidden-gains", "1,2"], "--feedback"), (["--coulomb", "-1"], "--coulomb"),
                            (["--dropouts", "500"], "--dropouts"), (["--hidden-about", "sideways"], "--feedback-about")):
         if extra[0] != "--hidden-gains" and extra[0] != "--hidden-about":
             _, args = _simulate_args(tmp_path, "x.csv", *extra)
@@ -123,6 +138,11 @@ def test_identify_known_feedback_from_numbers_and_from_gains(rip, closed_log, tm
     again = rip("identify", log, "--feedback", gains, "--feedback-about", "hanging", "--v-max", "10", "--json")
     assert again.exit_code == 0, again.stderr
     assert again.json()["rho"] == found["rho"]
+    # No --feedback-about: the side the logs sit on, here the hanging rest (docs/contract.md,
+    # rip identify), not the upright, about which beta's error would wrap at ±pi on every sample.
+    sided = rip("identify", log, "--feedback", gains, "--v-max", "10", "--json")
+    assert sided.exit_code == 0, sided.stderr
+    assert sided.json()["rho"] == found["rho"] and sided.json()["feedback"]["about"] == "hanging"
 
 
 def test_identify_estimated_feedback_prints_the_identifiable_combination(rip, closed_log, tmp_path):
@@ -223,10 +243,10 @@ def test_simulate_an_identified_plant_with_its_inner_loop(rip, closed_log, tmp_p
 def test_design_on_the_inner_loop_and_verify_with_it(rip, qube_rig, tmp_path):
     """An arm-centring inner loop (a reference fed to an inner loop) identified from its
     logs, the balance gains designed on A - B K_inner, verified with the loop running."""
-    from rip_cli.loop.feedback import Feedback
+    from rip_cli.loop.law import LinearLaw
 
     rig = at_rate(qube_rig)
-    hidden = Feedback([1.5, 0.0, 0.05, 0.0], about="upright")
+    hidden = LinearLaw.from_feedback([1.5, 0.0, 0.05, 0.0], about="upright")
     log = tmp_path / "inner.csv"
     log.write_bytes(log_bytes(experiments(rig, 6, hidden=hidden, seed0=90)))
     rho_file, lin, gains = tmp_path / "rho.npz", tmp_path / "lin.npz", tmp_path / "gains.npz"

@@ -14,7 +14,7 @@ from rip_cli.core.errors import EstimationError
 from rip_cli.identify import prediction, refine
 from rip_cli.identify.logs import Segment
 from rip_cli.loop import integrate, simulate
-from rip_cli.loop.feedback import Feedback
+from rip_cli.loop.law import LinearLaw
 from rip_cli.plant.rig import Sensors
 from tests.conftest import QUBE, run_rip
 
@@ -49,7 +49,7 @@ def real_log(rig, duration, seed, K=None, coulomb=0.0, offset=0.0, name="log.csv
     r = tuple(rig.plant.rho())
     rng = np.random.default_rng(seed)
     x = (0.0, math.pi + rng.uniform(-1, 1), 0.0, rng.uniform(-3, 3))
-    fb = None if K is None else Feedback(K=K, about="hanging")
+    fb = None if K is None else LinearLaw.from_feedback(K=K, about="hanging")
     states = np.empty((n, 4))
     last, rate = None, np.zeros(2)
     for k in range(n):
@@ -74,7 +74,7 @@ def test_known_feedback_recovers_rho_within_half_a_percent(qube_rig):
     true = rig.plant.rho()
     logs = [real_log(rig, 4.0, seed, K=K_HANG, name=f"run{seed}.csv") for seed in range(3)]
     # The controller differenced its readings without a filter (an infinite cut-off).
-    fit = refine.OutputErrorRefiner(feedback=Feedback(K=K_HANG, about="hanging"),
+    fit = refine.OutputErrorRefiner(feedback=LinearLaw.from_feedback(K=K_HANG, about="hanging"),
                                     velocity_cutoff=math.inf).fit(logs, start_of(true))
     assert fit.converged_, fit.verdict_
     error = fit.rho_ / true - 1
@@ -264,7 +264,7 @@ def test_known_lqr_through_the_controllers_velocity_filter_and_a_fractional_dela
     from tests.reallogs import at_rate, experiments, hanging_lqr, log_bytes
 
     rig = at_rate(qube_rig)
-    hidden = Feedback(hanging_lqr(rig.plant.rho()), about="hanging")
+    hidden = LinearLaw.from_feedback(hanging_lqr(rig.plant.rho()), about="hanging")
     segments = read_log(log_bytes(experiments(rig, 6, hidden=hidden, input_delay=1.5, seed0=90)), "log lqr.csv")
     found = identify(segments, IdentifySettings(v_max=10.0, refine=True, refine_delay=True), feedback=hidden)
     assert found.refiner.converged_, found.refiner.verdict_
