@@ -34,10 +34,11 @@ from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.identify.differentiate import SavitzkyGolay
 from rip_cli.identify.levenberg_marquardt import levenberg_marquardt
 from rip_cli.loop.closed_loop import ClosedLoop
-from rip_cli.loop.controllers import Controller, Replay
+from rip_cli.loop.controllers import Controller
 from rip_cli.loop.feedback import ExcitedFeedback, controller_estimate
 from rip_cli.loop.integrate import default_substeps
 from rip_cli.loop.law import LawReplay, LinearLaw
+from rip_cli.loop.registry import feedback_controller, replay_controller
 
 #: Fewest samples a window may hold: below this the two free velocities of a window
 #: are fitted to almost nothing.
@@ -121,7 +122,7 @@ class FeedbackWindows:
 
     def take(self, idx, steps: int | None = None) -> ExcitedFeedback:
         steps = self.v.shape[0] if steps is None else steps
-        return ExcitedFeedback(self.v[:steps][:, idx], self.feedback, reads="state")
+        return cast(ExcitedFeedback, feedback_controller(self.feedback, self.v[:steps][:, idx], reads="state").controller)
 
 
 class LoggedInputs:
@@ -344,7 +345,8 @@ def simulate_windows(rho, x0, win: Windows, steps: int | None = None, delay=None
     x0 = np.atleast_2d(x0)
     if idx is None:
         idx = np.arange(x0.shape[0]) % win.count
-    controller: Controller = Replay(win.v[:steps][:, idx]) if win.inside is None else win.inside.take(idx, steps)
+    controller: Controller = (replay_controller(win.v[:steps][:, idx]).controller if win.inside is None
+                              else win.inside.take(idx, steps))
     plain = delay is None and win.inside is None and win.v_max is None
     loop = ClosedLoop.ideal(win.dt, controller, v_max=win.v_max, substeps=win.substeps)
     history = None if plain else cast(np.ndarray, win.history)[:, idx]

@@ -41,8 +41,9 @@ from rip_cli.core.defaults import NOISE_STD, SEED, VELOCITY_CUTOFF_HZ
 from rip_cli.core.errors import InputError
 from rip_cli.core.frame import wrap
 from rip_cli.core.velocity_filter import VelocityFilter
-from rip_cli.loop.controllers import OWN_CLAMP_RTOL, Controller, Replay, StateFeedback, own_clamp
+from rip_cli.loop.controllers import OWN_CLAMP_RTOL, Controller, own_clamp
 from rip_cli.loop.integrate import Stepper, check_input_delay, check_run_options, progress_stride, quantize
+from rip_cli.loop.registry import gains_controller, replay_controller
 from rip_cli.plant.rig import Actuator, Rig, Sensors
 
 #: Relative tolerance on the gains' sample time against the rig's, and absolute one on
@@ -148,7 +149,7 @@ Monitor = Callable[[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None]
 class ClosedLoop:
     """The digital closed loop: rig sections, controller and the controller's settings.
 
-    Every run rip makes goes through it (open loop is a :class:`Replay` controller).
+    Every run rip makes goes through it (open loop is a :class:`~rip_cli.loop.controllers.Replay` controller).
     The settings are checked when it is made, and so is the gains' timing against the
     loop's (:func:`timing_mismatches`, the one check): build it from a rig file with
     :meth:`from_rig`, or from its sections.
@@ -160,7 +161,7 @@ class ClosedLoop:
     actuator : Actuator
         ``v_max`` and the input delay [samples].
     controller : Controller
-        E.g. :class:`StateFeedback`.
+        E.g. :class:`~rip_cli.loop.controllers.StateFeedback`.
     velocity_cutoff : Hz
         Cut-off of the velocity filter.
     substeps : int or None
@@ -206,7 +207,7 @@ class ClosedLoop:
         object.__setattr__(self, "velocity_cutoff", float(self.velocity_cutoff))
         object.__setattr__(self, "noise_std", float(self.noise_std))
         if not isinstance(self.controller, Controller):
-            object.__setattr__(self, "controller", StateFeedback(self.controller))
+            object.__setattr__(self, "controller", gains_controller(self.controller).controller)
         if not (math.isfinite(self.delay_fraction) and 0 <= self.delay_fraction < 1):
             raise InputError(f"the fractional part of the input delay must be in [0, 1), got {self.delay_fraction!r}")
         object.__setattr__(self, "delay_fraction", float(self.delay_fraction))
@@ -237,7 +238,7 @@ class ClosedLoop:
         rig : Rig
             Its ``sensors`` are required; its ``actuator`` too unless
             ``require_actuator`` is False (an ideal amplifier is then assumed).
-        controller : Controller, or array_like gains K for :class:`StateFeedback`
+        controller : Controller, or array_like gains K for :class:`~rip_cli.loop.controllers.StateFeedback`
         gains_dt, gains_delay
             What the gains were designed for (a :class:`~rip_cli.artefacts.gains.GainsArtefact`'s
             ``dt`` and ``delay``); a mismatch is a warning in :attr:`warnings`, never printed here.
@@ -466,7 +467,7 @@ class ClosedLoop:
 
 def open_loop(rho, x0, v, dt: float, substeps: int | None = None, *, delay=0.0, history=None,
               coulomb_v: float = 0.0) -> np.ndarray:
-    """The true states of plants driven by a known input: the loop with a :class:`Replay`.
+    """The true states of plants driven by a known input: the loop with a :class:`~rip_cli.loop.controllers.Replay`.
 
     Parameters
     ----------
@@ -491,6 +492,6 @@ def open_loop(rho, x0, v, dt: float, substeps: int | None = None, *, delay=0.0, 
     """
     v = np.asarray(v, dtype=float)
     first = np.asarray(delay, dtype=float).reshape(-1)[0] if np.ndim(delay) else float(delay)
-    loop = ClosedLoop.ideal(dt, Replay(v), substeps=substeps, delay=float(first), coulomb_v=coulomb_v)
+    loop = ClosedLoop.ideal(dt, replay_controller(v).controller, substeps=substeps, delay=float(first), coulomb_v=coulomb_v)
     states = loop.run(rho, x0, v.shape[0], delay=delay, history=history).states()
     return states[:, 0] if np.ndim(x0) == 1 else states

@@ -38,6 +38,7 @@ import numpy as np
 from rip_cli.artefacts.gains import GainsArtefact, load_gains
 from rip_cli.core.errors import InputError
 from rip_cli.core.inputs import read_input_bytes
+from rip_cli.core.validation import check_gains
 from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.loop.controller_file import holds_controller, load_controller
 from rip_cli.loop.controllers import Controller, Replay, StateFeedback
@@ -133,9 +134,10 @@ def from_gains(gains: GainsArtefact, *, feedback: LinearLaw | None = None) -> Lo
 def gains_controller(K, gains_dt: float | None = None, gains_delay: int | float | None = None, *,
                      feedback: LinearLaw | None = None, source: str = "",
                      artefact: GainsArtefact | None = None) -> LoopController:
-    """Gains ``K`` (1, 4) as ``u = -K x_hat``, designed for ``gains_dt`` and ``gains_delay``;
-    with ``feedback`` on top of that inner loop (the linear checks see ``K + K_inner``)."""
-    K = np.asarray(K, dtype=float).reshape(1, 4)
+    """Gains ``K`` (1, 4), or (n_plants, 4) one row a plant, as ``u = -K x_hat``, designed for
+    ``gains_dt`` and ``gains_delay``; with ``feedback`` on top of that inner loop (the linear
+    checks see ``K + K_inner``)."""
+    K = check_gains(K, batch=True)
     if feedback is None:
         return LoopController("gains", StateFeedback(K), K=K, gains_dt=gains_dt, gains_delay=gains_delay,
                               source=source, artefact=artefact)
@@ -221,10 +223,11 @@ def load_controller_source(source, *, feedback: LinearLaw | None = None) -> Loop
     return load(file, feedback=feedback)
 
 
-def feedback_controller(feedback: LinearLaw, v) -> LoopController:
-    """A known or estimated feedback on the motor adding the excitation ``v`` (n,) [V]
-    (under outer gains it is an inner loop: :func:`gains_controller`)."""
-    return LoopController("feedback", ExcitedFeedback(v, feedback), law=feedback)
+def feedback_controller(feedback: LinearLaw, v, reads: str = "estimate") -> LoopController:
+    """A known or estimated feedback on the motor adding the excitation ``v`` (n,) or (n, n_plants) [V]
+    (under outer gains it is an inner loop: :func:`gains_controller`); ``reads`` as
+    :class:`~rip_cli.loop.feedback.ExcitedFeedback` (``"state"``: the refinement's windows)."""
+    return LoopController("feedback", ExcitedFeedback(v, feedback, reads=reads), law=feedback)
 
 
 def replay_controller(v) -> LoopController:
