@@ -28,8 +28,9 @@ independent; on simulated logs the actual errors were within about 3 standard er
 
 The windows and their NRMSE are :mod:`rip_cli.identify.windows`'s; the validation of a model by
 prediction on held-out logs is :mod:`rip_cli.identify.prediction`'s. A hidden controller estimated
-with rho is :mod:`rip_cli.identify.hidden`; the prior and the covariance of the globals
-:mod:`rip_cli.identify.refine_information`; the warnings and the JSON :mod:`rip_cli.identify.refine_report`.
+with rho is :mod:`rip_cli.identify.hidden`; the Jacobian :mod:`rip_cli.identify.refine_jacobian`; the prior
+and the covariance of the globals :mod:`rip_cli.identify.refine_information`; the warnings and the JSON
+:mod:`rip_cli.identify.refine_report`.
 """
 
 from __future__ import annotations
@@ -43,10 +44,10 @@ from rip_cli.core.defaults import REFINE_LOSS, REFINE_MAX_NFEV, REFINE_WINDOW_S,
 from rip_cli.core.errors import EstimationError, InputError
 from rip_cli.core.validation import finite_or_none
 from rip_cli.identify import refine_scipy
-from rip_cli.identify.hidden import NAMES as HIDDEN_NAMES
 from rip_cli.identify.hidden import SETTLE_FRACTION, HiddenGlobals
-from rip_cli.identify.levenberg_marquardt import LOSSES, add_prior, levenberg_marquardt, loss_and_weights, normal_equations
-from rip_cli.identify.refine_information import globals_covariance, prior_in_theta
+from rip_cli.identify.levenberg_marquardt import LOSSES, levenberg_marquardt, loss_and_weights
+from rip_cli.identify.refine_information import prior_in_theta, record_covariance
+from rip_cli.identify.refine_jacobian import jacobian_blocks
 from rip_cli.identify.refine_report import fit_warnings, refinement_dict
 from rip_cli.identify.windows import (
     REFINE_MAX_DELAY,
@@ -59,8 +60,8 @@ from rip_cli.identify.windows import (
     refine_substeps,
     simulate_windows,
 )
-from rip_cli.plant.model import RHO_NAMES, UNIFORM_ROD_RHO3
-from rip_cli.plant.physical import physical_start, rho_to_theta, theta_jacobian, theta_to_rho
+from rip_cli.plant.model import UNIFORM_ROD_RHO3
+from rip_cli.plant.physical import physical_start, rho_to_theta, theta_to_rho
 
 #: Ways to get the refinement's Jacobian and to solve it (see :class:`OutputErrorRefiner`).
 JACOBIANS = ("batch", "2-point-sparse", "2-point")
@@ -71,9 +72,7 @@ ROBUST_SCALE = 5.0
 #: and the median by TRIM_Z robust standard deviations.
 TRIM_RATIO = 4.0
 TRIM_Z = 8.0
-#: The forward-difference step of the delay [samples] and the windows its half-sample
-#: grid is scored on.
-DELAY_STEP = 1e-4
+#: The windows the delay's half-sample grid is scored on.
 DELAY_GRID_WINDOWS = 128
 #: Iterations of the window-state fit at each start (the joint fit finishes the job).
 START_ITERATIONS = 6
@@ -237,6 +236,8 @@ class OutputErrorRefiner:
     warnings_ : list of str
     """
 
+    std_: np.ndarray  # set with the covariance's other attributes by refine_information.record_covariance
+
     def __init__(self, window: float = REFINE_WINDOW_S, substeps: int | None = None, max_nfev: int = REFINE_MAX_NFEV,
                  ftol: float = 1e-8, xtol: float = 1e-8, gtol: float = 1e-8, jacobian: str = "batch",
                  free_angles: bool = True, solver: str = "schur", feedback=None, delay: float = 0.0,
@@ -294,10 +295,6 @@ class OutputErrorRefiner:
         """Globals that change the simulation (theta and the delay), by finite differences."""
         return 7 + bool(self.fit_delay) + (6 if self.fit_feedback else 0)
 
-    @property
-    def _n_global(self) -> int:
-        return self._n_sim + bool(self.fit_beta_offset)
-
     def _delay_of(self, q):
         """The simulation's delay argument: None for none at all (the fast path)."""
         if self.fit_delay:
@@ -324,10 +321,6 @@ class OutputErrorRefiner:
         v, history = self._hidden.inputs(q, win.logged)
         return replace(win, v=v, history=history)
 
-    def _split(self, p: np.ndarray, win: Windows):
-        P = self._n_global
-        return p[:P], p[P:].reshape(win.count, len(self._free()))
-
     # -- the problem ------------------------------------------------------------------
 
     def _states(self, q, s, win: Windows) -> np.ndarray:
@@ -344,55 +337,6 @@ class OutputErrorRefiner:
         # The model's beta is the true one; the log reads it less the offset.
         sim[..., 1] -= self._offset_of(q)
         return finite_residuals((sim - win.y).reshape(win.count, -1))
-
-    def _blocks(self, q, s, win: Windows, base: np.ndarray):
-        """Jacobian blocks by forward differences, all perturbed copies in one batch.
-
-        Copies ``0 … n_sim - 1`` perturb one simulated global each (all windows at
-        once); copy ``n_sim + j`` perturbs free state ``j`` of *every* window at once,
-        which is exact because a window's initial state affects only that window's
-        residuals. The offset's column is exact (1 on every beta residual).
-
-        Returns ``Jq`` (W, 2L, P) and ``Js`` (W, 2L, f).
-        """
-        free = self._free()
-        W, L, f = win.count, win.length, len(free)
-        n_sim = self._n_sim
-        copies = n_sim + f
-        h = np.full(n_sim, 1e-7)
-        if self.fit_delay:
-            h[7] = -DELAY_STEP if q[7] + DELAY_STEP > REFINE_MAX_DELAY else DELAY_STEP
-        qs = np.repeat(q[None, :], copies, axis=0)
-        qs[np.arange(n_sim), np.arange(n_sim)] += h
-        rho = np.repeat(theta_to_rho(qs[:, :7]), W, axis=0)
-        delay = np.repeat(qs[:, 7], W) if self.fit_delay else self._delay_of(q)
-        h_state = 1e-6 * np.maximum(1.0, np.abs(s))
-        x0 = np.tile(self._states(q, s, win), (copies, 1))
-        for j, i in enumerate(free):
-            x0[(n_sim + j) * W:(n_sim + 1 + j) * W, i] += h_state[:, j]
-        if self.fit_feedback:
-            batch, delay, idx = self._batch(qs, win)
-            sim = simulate_windows(rho, x0, batch, delay=delay, idx=idx).reshape(copies, W, 2 * L)
-        else:
-            sim = simulate_windows(rho, x0, win, delay=delay).reshape(copies, W, 2 * L)
-        sim[..., 1::2] -= self._offset_of(q)
-        with np.errstate(all="ignore"):
-            d = (sim - win.y.reshape(1, W, 2 * L)) - base[None]
-            Jq = np.moveaxis(d[:n_sim] / h[:, None, None], 0, -1)
-            Js = np.moveaxis(d[n_sim:] / h_state.T[:, :, None], 0, -1)
-        if self.fit_beta_offset:
-            column = np.broadcast_to(np.tile([0.0, -1.0], L), (W, 2 * L))[..., None]
-            Jq = np.concatenate([Jq, column], axis=-1)
-        return np.where(np.isfinite(Jq), Jq, 0.0), np.where(np.isfinite(Js), Js, 0.0)
-
-    def _batch(self, qs, win: Windows):
-        """``(windows, delay, idx)`` of :func:`simulate_windows` for the copies ``qs`` (C, P), each with
-        the input its own hidden controller rebuilds (copies that share it share the arrays)."""
-        inputs = [self._hidden.inputs(q, win.logged) for q in qs]
-        batch = replace(win, v=np.concatenate([v for v, _ in inputs], axis=1),
-                        history=np.concatenate([h for _, h in inputs], axis=1))
-        delay = np.repeat(qs[:, 7], win.count) if self.fit_delay else self._delay_of(qs[0])
-        return batch, delay, np.arange(qs.shape[0] * win.count)
 
     # -- the solver ---------------------------------------------------------------------
 
@@ -426,7 +370,7 @@ class OutputErrorRefiner:
                 self._progress(min(count[0], count[1]), count[1])
 
         solution = levenberg_marquardt(
-            lambda q, s: self._window_residuals(q, s, win), lambda q, s, r: self._blocks(q, s, win, r), q, s,
+            lambda q, s: self._window_residuals(q, s, win), lambda q, s, r: jacobian_blocks(self, q, s, win, r), q, s,
             loss=self.loss, f_scale=f_scale, keep=keep, prior=self._prior, clip=self._clip, frozen=self._at_bound,
             ftol=self.ftol, xtol=self.xtol, gtol=self.gtol, max_nfev=budget, on_evaluation=evaluated,
         )
@@ -530,7 +474,7 @@ class OutputErrorRefiner:
 
         q, s, keep = self._keep(best, outcomes, win, warnings)
         self.hidden_problem_: str | None = None
-        self._covariance(q, s, best["r"], win, best["f_scale"], keep)
+        record_covariance(self, q, s, best["r"], win, best["f_scale"], keep)
         warnings += fit_warnings(self, q, DAMPING_FLOOR)
         self.warnings_ = warnings
         return self
@@ -649,45 +593,6 @@ class OutputErrorRefiner:
             warnings.append(f"{len(self.trimmed_)} of {W} windows fit far worse than the rest and were left out "
                             f"(a dropped sample or a bump?): {places}{more}")
         return q, s, keep
-
-    def _covariance(self, q, s, r, win: Windows, f_scale: float, keep=None) -> None:
-        """Covariance of the globals: ``s^2`` times the inverse Schur complement of ``J^T W J``."""
-        Jq, Js = self._blocks(q, s, win, r)
-        _, w = loss_and_weights(r, self.loss, f_scale, keep)
-        Ass, Asq, Aqq, _, _ = normal_equations(Jq, Js, w, r)
-        Aqq, _ = add_prior(self._prior, q, Aqq, np.zeros(Aqq.shape[0]))
-        names = (list(RHO_NAMES) + (["delay"] if self.fit_delay else [])
-                 + (["the hidden controller's " + n for n in HIDDEN_NAMES] if self.fit_feedback else [])
-                 + (["beta offset"] if self.fit_beta_offset else []))
-        fixed = self._held() + self._floored(q)
-        if self.fit_feedback:
-            # A controller without rate gains leaves its filter's pole nothing to act on: no
-            # information, so no estimate (held where it started, said in the warnings).
-            pole = self._hidden.first + 5
-            held = not Aqq[pole, pole] > 1e-12 * float(np.max(np.diag(Aqq)))
-            if held:
-                fixed.append(pole)
-            self.hidden_problem_ = self._hidden.problem(q, self.converged_, held)
-        cov_q, cond = globals_covariance(Ass, Asq, Aqq, w * r * r, fixed, names,
-                                         win.count if keep is None else int(np.sum(keep == 1)), s.shape[1])
-        G = theta_jacobian(q[:7])
-        self.rho_cov_ = G @ cov_q[:7, :7] @ G.T
-        self.rho_cov_ = 0.5 * (self.rho_cov_ + self.rho_cov_.T)
-        self.std_ = np.sqrt(np.clip(np.diag(self.rho_cov_), 0.0, None))
-        self.ci95_ = np.stack([self.rho_ - 1.96 * self.std_, self.rho_ + 1.96 * self.std_], axis=1)
-        self.condition_ = cond
-        # None where the refinement neither estimated nor was given the quantity.
-        self.delay_ = float(q[7]) if self.fit_delay else (float(self.delay) if self.delay else None)
-        self.delay_std_ = math.sqrt(max(cov_q[7, 7], 0.0)) if self.fit_delay else None
-        self.beta_offset_ = self._offset_of(q) if self.fit_beta_offset else None
-        self.beta_offset_std_ = math.sqrt(max(cov_q[-1, -1], 0.0)) if self.fit_beta_offset else None
-        self.feedback_ = self.velocity_cutoff_ = self.velocity_cutoff_std_ = self.pole_ = self.pole_std_ = None
-        self.hidden_ = None
-        if self.fit_feedback:
-            found = self._hidden.result(q, cov_q, 7 if self.fit_delay else None)
-            self.feedback_, self.hidden_ = found["feedback"], found["dict"]
-            self.velocity_cutoff_, self.velocity_cutoff_std_ = found["cutoff_hz"], found["cutoff_std_hz"]
-            self.pole_, self.pole_std_ = found["pole"], found["pole_std"]
 
     def to_dict(self) -> dict:
         """The refinement as JSON-ready data (the ``refine`` object of ``identify --json``)."""

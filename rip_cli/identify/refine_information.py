@@ -3,7 +3,9 @@
 :func:`prior_in_theta` turns an estimate ``(rho, rho_cov)`` the refinement is regularised
 towards into the information it adds to the normal equations; :func:`globals_covariance`
 inverts the normal equations' Schur complement (window states eliminated) into the
-covariance of the globals, ``s^2 (J^T W J)^-1``.
+covariance of the globals, ``s^2 (J^T W J)^-1``; :func:`record_covariance` forms those
+normal equations at the kept fit and records the covariance and the estimates it gives
+(rho's intervals, the delay, the offset, the hidden controller) on the refiner.
 """
 
 from __future__ import annotations
@@ -13,7 +15,11 @@ import math
 import numpy as np
 
 from rip_cli.core.errors import EstimationError
-from rip_cli.plant.model import consistency_problems
+from rip_cli.identify.hidden import NAMES as HIDDEN_NAMES
+from rip_cli.identify.levenberg_marquardt import add_prior, loss_and_weights, normal_equations
+from rip_cli.identify.refine_jacobian import jacobian_blocks
+from rip_cli.identify.windows import Windows
+from rip_cli.plant.model import RHO_NAMES, consistency_problems
 from rip_cli.plant.physical import rho_to_theta, theta_jacobian
 
 
@@ -96,3 +102,62 @@ def prior_in_theta(prior, held, residual_variance: float):
     d = np.sqrt(np.clip(np.diag(sub), 1e-300, None))
     info[np.ix_(free, free)] = np.linalg.pinv(0.5 * (sub + sub.T) / np.outer(d, d), rcond=1e-10) / np.outer(d, d)
     return theta, residual_variance * info
+
+
+def record_covariance(refiner, q, s, r, win: Windows, f_scale: float, keep=None) -> None:
+    """Record on ``refiner`` (a fitted :class:`~rip_cli.identify.refine.OutputErrorRefiner`) the
+    covariance of its globals, ``s^2`` times the inverse Schur complement of ``J^T W J``, and
+    the estimates it gives: ``rho_cov_``, ``std_``, ``ci95_``, ``condition_``, the delay's, the
+    offset's and the hidden controller's (its attributes).
+
+    Parameters
+    ----------
+    q : ndarray (P,)
+        The kept fit's globals.
+    s : ndarray (W, f)
+        Its window states.
+    r : ndarray (W, 2 L)
+        Its angle errors [rad].
+    win : Windows
+        The windows fitted.
+    f_scale : float
+        The loss's knee [rad].
+    keep : ndarray (W,), optional
+        The windows' weights (1 kept, a token weight trimmed); None for all kept.
+    """
+    Jq, Js = jacobian_blocks(refiner, q, s, win, r)
+    _, w = loss_and_weights(r, refiner.loss, f_scale, keep)
+    Ass, Asq, Aqq, _, _ = normal_equations(Jq, Js, w, r)
+    Aqq, _ = add_prior(refiner._prior, q, Aqq, np.zeros(Aqq.shape[0]))
+    names = (list(RHO_NAMES) + (["delay"] if refiner.fit_delay else [])
+             + (["the hidden controller's " + n for n in HIDDEN_NAMES] if refiner.fit_feedback else [])
+             + (["beta offset"] if refiner.fit_beta_offset else []))
+    fixed = refiner._held() + refiner._floored(q)
+    if refiner.fit_feedback:
+        # A controller without rate gains leaves its filter's pole nothing to act on: no
+        # information, so no estimate (held where it started, said in the warnings).
+        pole = refiner._hidden.first + 5
+        held = not Aqq[pole, pole] > 1e-12 * float(np.max(np.diag(Aqq)))
+        if held:
+            fixed.append(pole)
+        refiner.hidden_problem_ = refiner._hidden.problem(q, refiner.converged_, held)
+    cov_q, cond = globals_covariance(Ass, Asq, Aqq, w * r * r, fixed, names,
+                                     win.count if keep is None else int(np.sum(keep == 1)), s.shape[1])
+    G = theta_jacobian(q[:7])
+    refiner.rho_cov_ = G @ cov_q[:7, :7] @ G.T
+    refiner.rho_cov_ = 0.5 * (refiner.rho_cov_ + refiner.rho_cov_.T)
+    refiner.std_ = np.sqrt(np.clip(np.diag(refiner.rho_cov_), 0.0, None))
+    refiner.ci95_ = np.stack([refiner.rho_ - 1.96 * refiner.std_, refiner.rho_ + 1.96 * refiner.std_], axis=1)
+    refiner.condition_ = cond
+    # None where the refinement neither estimated nor was given the quantity.
+    refiner.delay_ = float(q[7]) if refiner.fit_delay else (float(refiner.delay) if refiner.delay else None)
+    refiner.delay_std_ = math.sqrt(max(cov_q[7, 7], 0.0)) if refiner.fit_delay else None
+    refiner.beta_offset_ = refiner._offset_of(q) if refiner.fit_beta_offset else None
+    refiner.beta_offset_std_ = math.sqrt(max(cov_q[-1, -1], 0.0)) if refiner.fit_beta_offset else None
+    refiner.feedback_ = refiner.velocity_cutoff_ = refiner.velocity_cutoff_std_ = None
+    refiner.pole_ = refiner.pole_std_ = refiner.hidden_ = None
+    if refiner.fit_feedback:
+        found = refiner._hidden.result(q, cov_q, 7 if refiner.fit_delay else None)
+        refiner.feedback_, refiner.hidden_ = found["feedback"], found["dict"]
+        refiner.velocity_cutoff_, refiner.velocity_cutoff_std_ = found["cutoff_hz"], found["cutoff_std_hz"]
+        refiner.pole_, refiner.pole_std_ = found["pole"], found["pole_std"]

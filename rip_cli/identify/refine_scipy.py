@@ -13,19 +13,31 @@ from scipy.optimize import least_squares
 from scipy.sparse import csr_matrix
 
 from rip_cli.identify.levenberg_marquardt import loss_and_weights
+from rip_cli.identify.refine_jacobian import jacobian_blocks
 from rip_cli.identify.windows import REFINE_MAX_DELAY, Windows
+
+
+def n_global(refiner) -> int:
+    """The refiner's globals: the simulated ones and the offset (when fitted)."""
+    return refiner._n_sim + bool(refiner.fit_beta_offset)
+
+
+def split(refiner, p: np.ndarray, win: Windows):
+    """The flat parameter vector ``p = [q, s.ravel()]`` as the globals ``q`` (P,) and the window states ``s`` (W, f)."""
+    P = n_global(refiner)
+    return p[:P], p[P:].reshape(win.count, len(refiner._free()))
 
 
 def flat_residuals(refiner, p: np.ndarray, win: Windows) -> np.ndarray:
     """Flat residuals of the flat parameter vector ``p = [q, s.ravel()]`` (SciPy's view)."""
-    q, s = refiner._split(p, win)
+    q, s = split(refiner, p, win)
     return refiner._window_residuals(q, s, win).ravel()
 
 
 def sparse_jacobian(refiner, p: np.ndarray, win: Windows, base: np.ndarray):
     """The batch Jacobian as SciPy's sparse matrix (rows: windows' residuals in order)."""
-    q, s = refiner._split(p, win)
-    Jq, Js = refiner._blocks(q, s, win, base.reshape(win.count, -1))
+    q, s = split(refiner, p, win)
+    Jq, Js = jacobian_blocks(refiner, q, s, win, base.reshape(win.count, -1))
     pattern = sparsity(refiner, win)
     # The pattern lists, row by row, the globals then the window's f states.
     data = np.concatenate([Jq, Js], axis=-1).ravel()
@@ -34,7 +46,7 @@ def sparse_jacobian(refiner, p: np.ndarray, win: Windows, base: np.ndarray):
 
 def sparsity(refiner, win: Windows):
     """Non-zero pattern of the Jacobian: globals everywhere, a window's state on its own rows."""
-    f, P = len(refiner._free()), refiner._n_global
+    f, P = len(refiner._free()), n_global(refiner)
     rows = win.count * win.length * 2
     window_of_row = np.arange(rows) // (win.length * 2)
     cols = np.concatenate(
@@ -73,7 +85,7 @@ def solve(refiner, q, s, win: Windows, f_scale: float, budget: int) -> dict:
         fun, p0, method="trf", x_scale="jac", max_nfev=budget, ftol=refiner.ftol, xtol=refiner.xtol,
         gtol=refiner.gtol, bounds=(lower, upper), loss=refiner.loss, f_scale=f_scale, **options,
     )
-    q, s = refiner._split(result.x, win)
+    q, s = split(refiner, result.x, win)
     r = refiner._window_residuals(q, s, win)
     verdicts = {-1: "stopped: improper input", 0: f"stopped at max evaluations ({budget}) before converging",
                 1: "converged: gradient below gtol", 2: "converged: cost decrease below ftol",
