@@ -28,41 +28,9 @@ from rip_cli.plant.model import RHO_NAMES
 from rip_cli.report.checks import COMPARISON_SYMBOLS, MARGIN_HEADER, Checked, limit_used, margin, margin_text
 from rip_cli.report.figures import fit_figure, poles_figure, responses_figure, validation_figure
 from rip_cli.report.loop import PULSE_S, PULSE_V, STEP_RAD, SampledLoop, compared_loop, response_scalars
+from rip_cli.report.page_style import RENDER_CHECK, STYLE
 from rip_cli.verify.batches import TRAJECTORY_CHECKS
 from rip_cli.verify.plot import nominal_figure, quantization_ripple
-
-#: Shown in the browser once every embedded picture has decoded; a test reads it.
-_RENDER_CHECK = """
-<script>
-window.addEventListener("load", function () {
-  var imgs = Array.prototype.slice.call(document.querySelectorAll("img.plot"));
-  var ok = imgs.filter(function (im) { return im.complete && im.naturalWidth > 0; }).length;
-  document.body.setAttribute("data-plots", ok + "/" + imgs.length);
-  document.getElementById("render-status").textContent = ok + " of " + imgs.length + " plots rendered";
-});
-</script>
-"""
-
-
-_STYLE = """
-body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1100px; color: #222; line-height: 1.4; }
-h1 { font-size: 1.6em; margin-bottom: .2em; } h2 { border-bottom: 1px solid #ccc; padding-bottom: .2em; margin-top: 2em; }
-table { border-collapse: collapse; margin: .8em 0; font-variant-numeric: tabular-nums; }
-th, td { border: 1px solid #ddd; padding: .25em .6em; text-align: right; }
-th:first-child, td:first-child, td.t { text-align: left; }
-th { background: #f3f3f3; }
-.pass { color: #17702a; font-weight: 600; } .fail { color: #b00020; font-weight: 600; }
-.caution { color: #8a5a00; font-weight: 600; }
-.warn { color: #8a5a00; } code { background: #f4f4f4; padding: 0 .25em; }
-img.plot { max-width: 100%; border: 1px solid #eee; }
-.muted { color: #666; font-size: .9em; } ul.chain { list-style: none; padding-left: 1.2em; }
-ul.chain li { margin: .3em 0; }
-.summary { background: #f7f9fc; border: 1px solid #d8e0ea; border-radius: 6px; padding: .6em 1.2em; }
-.summary li { margin: .35em 0; }
-.verdict { font-size: 1.15em; padding: .3em .8em; border-radius: 4px; display: inline-block; margin: .3em 0; }
-.verdict.pass { background: #e6f4ea; } .verdict.fail { background: #fde8ec; } .verdict.caution { background: #fff4e0; }
-.warnings { border-left: 4px solid #e0a000; background: #fffaf0; padding: .4em 1em; }
-"""
 
 
 class _Page:
@@ -152,8 +120,8 @@ def render_page(*, K, rig, model, model_meta: dict, gains: GainsArtefact, checke
              "<ul class='chain'>" + _chain(gains.meta, gains.path, gains.sha256, gains.schema) + "</ul>")
     text = (
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
-        f"<title>rip report: {_e(rig.name)}</title><style>{_STYLE}</style></head>"
-        f"<body data-verdict='{checked.verdict}'>" + "".join(page.body) + _RENDER_CHECK + "</body></html>"
+        f"<title>rip report: {_e(rig.name)}</title><style>{STYLE}</style></head>"
+        f"<body data-verdict='{checked.verdict}'>" + "".join(page.body) + RENDER_CHECK + "</body></html>"
     )
     return text, page.sections, page.plots, facts
 
@@ -161,26 +129,38 @@ def render_page(*, K, rig, model, model_meta: dict, gains: GainsArtefact, checke
 def _summary(K, rig, model, model_meta, gains, validation, loop: SampledLoop,
              checked: Checked) -> tuple[list[str], dict]:
     """The summary's sentences (HTML) and the facts behind them (the ``--json`` ``summary``)."""
-    facts: dict
-    items, facts = [], {}
+    parts = [_model_summary(rig, model, model_meta), _validation_summary(model, validation),
+             _design_summary(K, gains, loop), _verify_summary(checked)]
+    items = [sentence for sentences, _ in parts for sentence in sentences]
+    facts = {key: value for _, part in parts for key, value in part.items()}
+    return items, facts
+
+
+def _model_summary(rig, model, model_meta) -> tuple[list[str], dict]:
+    """The summary's sentence on the model (identified from which logs, or the rig file's) and its facts."""
     fitted_logs = _fitted_logs(model_meta)
     if model is not None:
         logs_text = ", ".join(f"<code>{_e(entry.get('path'))}</code>" for entry in fitted_logs) or "logs not recorded"
         samples = model_meta.get("samples")
-        items.append(
+        sentence = (
             f"<b>Model.</b> rho was identified ({_e(model_meta.get('method', 'identification'))}) from {logs_text}"
             + (f", {int(samples)} samples" if isinstance(samples, (int, float)) else "")
             + f" (<code>{_e(model.source)}</code>); its parameters sit within "
             + f"{_worst_relative_std(model):.1%} (largest relative standard error)."
         )
     else:
-        items.append(f"<b>Model.</b> the physical parameters of the rig file <code>{_e(rig.source)}</code> "
-                     "(no identification given: --model).")
-    facts["identified_from"] = [entry.get("path") for entry in fitted_logs] if model is not None else []
+        sentence = (f"<b>Model.</b> the physical parameters of the rig file <code>{_e(rig.source)}</code> "
+                    "(no identification given: --model).")
+    return [sentence], {"identified_from": [entry.get("path") for entry in fitted_logs] if model is not None else []}
+
+
+def _validation_summary(model, validation) -> tuple[list[str], dict]:
+    """The summary's sentence on the held-out prediction (or its absence) and its facts; none without a model
+    or a validation."""
     if validation is not None:
         fit = 1.0 - validation.pooled_nrmse
         names = sorted({_log_name(n) for n in validation.names})
-        items.append(
+        sentence = (
             f"<b>Held-out data.</b> On {', '.join(f'<code>{_e(n)}</code>' for n in names)} (not used for fitting), "
             f"the model predicts the arm angle with a fit of <b>{_pct(fit[0])}</b> and the pendulum angle with "
             f"<b>{_pct(fit[1])}</b> ({validation.windows} windows of {validation.window_s:g} s, each started "
@@ -189,13 +169,16 @@ def _summary(K, rig, model, model_meta, gains, validation, loop: SampledLoop,
                else "from the measured state; 100 % is perfect, 0 % is no better than holding the window's first "
                     "value).")
         )
-        facts["validation_fit"] = {"alpha": float(fit[0]), "beta": float(fit[1]),
-                                   "windows": int(validation.windows), "logs": names}
-    elif model is not None:
-        items.append("<b>Held-out data.</b> <span class='warn'>none given</span>: the model was not scored on a log "
-                     "it was not fitted to (give --validate LOG.csv).")
-        facts["validation_fit"] = None
+        return [sentence], {"validation_fit": {"alpha": float(fit[0]), "beta": float(fit[1]),
+                                               "windows": int(validation.windows), "logs": names}}
+    if model is not None:
+        return ["<b>Held-out data.</b> <span class='warn'>none given</span>: the model was not scored on a log "
+                "it was not fitted to (give --validate LOG.csv)."], {"validation_fit": None}
+    return [], {}
 
+
+def _design_summary(K, gains, loop: SampledLoop) -> tuple[list[str], dict]:
+    """The summary's sentence on the design (its gains, the sampled loop's poles, margins and step) and its facts."""
     method = "?" if gains.method is None else gains.method
     margins, step = loop.margins, loop.step
     margins_sentence = (
@@ -204,16 +187,22 @@ def _summary(K, rig, model, model_meta, gains, validation, loop: SampledLoop,
         f"(±{_g(margins['disk_gain_db'])} dB with ±{margins['disk_phase_deg']:.3g}° at once)"
         if margins else "<span class='fail'>the sampled loop is not stable: no margins</span>"
     )
-    items.append(
+    sentence = (
         f"<b>Design.</b> {_e(method)} gains K = [{', '.join(f'{k:.4g}' for k in K.ravel())}] for u = −K x. "
         f"Run as the digital loop (dt = {loop.dt:g} s, delay {loop.delay}), the largest pole radius is "
         f"{loop.analysis.stability_measure:.4f}; {margins_sentence}. An arm step of {STEP_RAD:g} rad settles in "
         f"{_s(step['settling_time'])} with {_pct(step['overshoot'], 0)} overshoot and a peak of "
         f"{step['peak_u']:.2g} V."
     )
-    facts["design"] = {"method": method, "K": K.ravel().tolist(), "spectral_radius": loop.analysis.stability_measure,
-                       "margins": margins, "step": response_scalars(loop.step), "pulse": response_scalars(loop.pulse)}
+    return [sentence], {"design": {"method": method, "K": K.ravel().tolist(),
+                                   "spectral_radius": loop.analysis.stability_measure, "margins": margins,
+                                   "step": response_scalars(loop.step), "pulse": response_scalars(loop.pulse)}}
 
+
+def _verify_summary(checked: Checked) -> tuple[list[str], dict]:
+    """The summary's sentences on the verification (its verdict, the check closest to its limit, the Monte
+    Carlo, the warnings) and its facts."""
+    items = []
     cls, word = checked.headline
     closest = checked.closest()
     text = (f"<b>Verify</b>, {_e(checked.source)}: <span class='{cls}'>{_e(word)}</span>. "
@@ -248,12 +237,12 @@ def _summary(K, rig, model, model_meta, gains, validation, loop: SampledLoop,
         items.append(f"<b>{n} warning{'s' if n > 1 else ''}</b>, the same as <code>rip verify</code> gives — see below"
                      + ("; the gains were made for another rig or model, so this is <b>not</b> a verification "
                         "of them." if checked.mismatches else "."))
-    facts["verify"] = {"verdict": checked.verdict, "checks_passed": checked.checks_passed, "source": checked.source,
-                       "closest": None if closest is None else {"name": closest["name"],
-                                                                 "ratio": finite_or_none(limit_used(closest)),
-                                                                 "margin": finite_or_none(margin(closest))},
-                       "monte_carlo": mc_facts}
-    return items, facts
+    return items, {"verify": {"verdict": checked.verdict, "checks_passed": checked.checks_passed,
+                              "source": checked.source,
+                              "closest": None if closest is None else {"name": closest["name"],
+                                                                       "ratio": finite_or_none(limit_used(closest)),
+                                                                       "margin": finite_or_none(margin(closest))},
+                              "monte_carlo": mc_facts}}
 
 
 def _identification(page: _Page, rig, model, model_meta, gains: GainsArtefact, equations) -> None:
