@@ -254,8 +254,30 @@ def sweep(
     x0 = check_states(default_states() if x0 is None else x0, limits)
     linear = linearize(rho, dt=dt, delay=delay)
     plant = SampledPlant.of_matrices(linear.A, linear.B, dt, delay, augmented=linear.augmented)
+    rows, gains = _design_rows(points, linear, plant, discrete)
+    designed = [row for row in rows if row["error"] is None]
 
-    # Design every point; a refused one keeps its row with the reason.
+    def batches(K) -> Batches:
+        return Batches(setup.loop_for(K), n, limits)
+
+    if designed:
+        _nominal_columns(designed, batches(np.repeat(np.concatenate(gains), x0.shape[0], axis=0)), limits, rho, x0,
+                         setup.seeds.batch)
+        specs = [balance_spec(batches(K), x0, draws, setup.monte_carlo, seed) for K in gains]
+        specs[0].check_draws()
+        _monte_carlo_columns(designed, run_monte_carlo(specs, chunk_size, executor, progress))
+    _rank(rows)
+    columns = _column_order(rows)
+    rows = [{key: row.get(key) for key in columns} for row in rows]
+    settings = {"duration": n * dt, "sample_time": dt, "delay": delay, "discrete": discrete,
+                "spread": spread, "x0": x0.tolist(), "source": draws.source, "chunk_size": chunk_size}
+    return Sweep(rows=rows, monte_carlo=setup.monte_carlo, seed=seed, settings=settings)
+
+
+def _design_rows(points: Sequence[DesignPoint], linear, plant: SampledPlant,
+                 discrete: bool) -> tuple[list[dict], list[np.ndarray]]:
+    """Design every point: a row each (its weights, K, poles and margins), a refused one with the
+    reason in its ``error``; and the gains (1, 4) of the designed ones, in order."""
     rows: list[dict] = []
     gains: list[np.ndarray] = []
     for i, point in enumerate(points):
@@ -274,52 +296,51 @@ def sweep(
         row.update(_design_columns(K, loop, plant.poles(K)))
         rows.append(row)
         gains.append(K)
-    designed = [row for row in rows if row["error"] is None]
+    return rows, gains
 
-    def batches(K) -> Batches:
-        return Batches(setup.loop_for(K), n, limits)
 
-    if designed:
-        # Nominal runs of every design from every x0: one batch, one gain per run, with the
-        # set-up's nominal stream as verify's nominal batch (set_up's seeds).
-        n_x0 = x0.shape[0]
-        metrics, _ = batches(np.repeat(np.concatenate(gains), n_x0, axis=0)).run(
-            np.tile(rho, (len(designed) * n_x0, 1)), np.tile(x0, (len(designed), 1)), setup.seeds.batch)
-        passed = metrics.passed(limits).all(axis=1).reshape(len(designed), n_x0)
-        settling = metrics.settling_time.reshape(len(designed), n_x0)
-        for j, row in enumerate(designed):
-            row["nominal_passed"] = bool(passed[j].all())
-            row["settling_time"] = float(settling[j].max())
+def _nominal_columns(designed: list[dict], batches: Batches, limits: Limits, rho, x0: np.ndarray, seeds) -> None:
+    """Nominal runs of every design from every x0 (in place: ``nominal_passed``, ``settling_time``).
 
-        specs = [balance_spec(batches(K), x0, draws, setup.monte_carlo, seed) for K in gains]
-        specs[0].check_draws()
-        results = run_monte_carlo(specs, chunk_size, executor, progress)
-        for row, mc in zip(designed, results):
-            lo, hi = mc.interval
-            worst = mc.worst()
-            row.update({
-                "success_rate": mc.success_rate, "success_lo": lo, "success_hi": hi,
-                "passed_plants": mc.passed_plants, "plants": mc.n_plants,
-                "worst_plant": worst["plant"], "worst_check": worst["check"],
-                **{f"worst_{name}": finite_or_none(mc.worst_values[c]) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)},
-                "settling_p95": mc.settling_quantile(0.95),
-            })
+    One batch, one gain per run (``batches`` holds each design's gains repeated for every x0),
+    with the set-up's nominal stream ``seeds`` as verify's nominal batch.
+    """
+    n_x0 = x0.shape[0]
+    metrics, _ = batches.run(np.tile(rho, (len(designed) * n_x0, 1)), np.tile(x0, (len(designed), 1)), seeds)
+    passed = metrics.passed(limits).all(axis=1).reshape(len(designed), n_x0)
+    settling = metrics.settling_time.reshape(len(designed), n_x0)
+    for j, row in enumerate(designed):
+        row["nominal_passed"] = bool(passed[j].all())
+        row["settling_time"] = float(settling[j].max())
 
+
+def _monte_carlo_columns(designed: list[dict], results) -> None:
+    """Each design's Monte Carlo (``results``, in order): success rate and interval, worst plant and values
+    (in place)."""
+    for row, mc in zip(designed, results):
+        lo, hi = mc.interval
+        worst = mc.worst()
+        row.update({
+            "success_rate": mc.success_rate, "success_lo": lo, "success_hi": hi,
+            "passed_plants": mc.passed_plants, "plants": mc.n_plants,
+            "worst_plant": worst["plant"], "worst_check": worst["check"],
+            **{f"worst_{name}": finite_or_none(mc.worst_values[c]) for c, (name, *_) in enumerate(TRAJECTORY_CHECKS)},
+            "settling_p95": mc.settling_quantile(0.95),
+        })
+
+
+def _rank(rows: list[dict]) -> None:
+    """Each row's ``pareto`` and ``rank`` (in place): most robust first (lower end of the interval), then fastest;
+    a design without a Monte Carlo has no rank."""
     robustness = np.array([row.get("success_lo", np.nan) for row in rows], dtype=float)
     response = np.array([row.get("settling_time", np.nan) for row in rows], dtype=float)
     front = pareto_front(robustness, response)
-    # Rank: most robust first (lower end of the interval), then fastest.
     order = sorted((i for i in range(len(rows)) if np.isfinite(robustness[i])),
                    key=lambda i: (-robustness[i], response[i], i))
     ranks = {i: r + 1 for r, i in enumerate(order)}
     for i, row in enumerate(rows):
         row["pareto"] = bool(front[i])
         row["rank"] = ranks.get(i)
-    columns = _column_order(rows)
-    rows = [{key: row.get(key) for key in columns} for row in rows]
-    settings = {"duration": n * dt, "sample_time": dt, "delay": delay, "discrete": discrete,
-                "spread": spread, "x0": x0.tolist(), "source": draws.source, "chunk_size": chunk_size}
-    return Sweep(rows=rows, monte_carlo=setup.monte_carlo, seed=seed, settings=settings)
 
 
 def _weights(point: DesignPoint) -> dict:
