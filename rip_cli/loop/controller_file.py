@@ -280,41 +280,8 @@ def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerS
     signs = {key: _sign(angles.get(key, 1), problems, f"angles.{key}") for key in ("alpha_sign", "beta_sign", "v_sign")}
     beta_offset = _angle(angles.get("beta_offset", 0.0), problems, "angles.beta_offset")
 
-    law = data.get("law", "pd")
-    if law not in LAWS:
-        problems.add(f"'law' must be one of {', '.join(LAWS)}, got {clipped(law)}")
-        law = None
-    gains = K = None
-    if law == "pd":
-        if data.get("K") is not None:
-            problems.add("'K' is the gains of law state-feedback; law pd takes 'kp' and 'kd' ({alpha, beta})")
-        pair = [_pair(data, key, problems) for key in ("kp", "kd")]
-        if pair[0] is not None and pair[1] is not None:
-            gains = np.array(pair[0] + pair[1])
-    elif law == "state-feedback":
-        for key in ("kp", "kd"):
-            if data.get(key) is not None:
-                problems.add(f"'{key}' is a gain of law pd; law state-feedback takes 'K' (4 numbers)")
-        K = _four(data, problems)
-        if K is not None:
-            gains = -K
-
-    velocity = _mapping(data, "velocity", problems) or {}
-    no_unknown_keys(velocity, {"filter", "tau"}, problems, "velocity.")
-    velocity_filter = velocity.get("filter", "matched")
-    if velocity_filter not in DISCRETISATIONS:
-        problems.add(f"'velocity.filter' must be one of {', '.join(DISCRETISATIONS)}, got {clipped(velocity_filter)}")
-        velocity_filter = None
-    tau: float | None = DEFAULT_TAU
-    if "tau" in velocity:
-        tau = read_number(velocity["tau"], problems, "velocity.tau")
-        if tau is not None and not tau > 0:
-            problems.add(f"'velocity.tau' must be a positive corner in rad/s, got {tau:g}")
-            tau = None
-    if tau is not None and dt is not None and velocity_filter is not None:
-        refusal = pole_refusal(velocity_filter, tau, dt)
-        if refusal:
-            problems.add(refusal)
+    law, gains, K = _law(data, problems)
+    velocity_filter, tau = _velocity(data, dt, problems)
 
     reference_doc = _mapping(data, "reference", problems) or {}
     no_unknown_keys(reference_doc, set(ANGLES), problems, "reference.")
@@ -346,6 +313,52 @@ def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerS
         source=source, velocity_given="velocity" in data,
     )
     return _with_warnings(spec, where)
+
+
+def _law(data: dict, problems: Problems):
+    """The document's ``law`` and its gains: ``(law, gains (4,) of the PD form, K (4,) or None)``,
+    None for what is refused (named in ``problems``)."""
+    law = data.get("law", "pd")
+    if law not in LAWS:
+        problems.add(f"'law' must be one of {', '.join(LAWS)}, got {clipped(law)}")
+        law = None
+    gains = K = None
+    if law == "pd":
+        if data.get("K") is not None:
+            problems.add("'K' is the gains of law state-feedback; law pd takes 'kp' and 'kd' ({alpha, beta})")
+        pair = [_pair(data, key, problems) for key in ("kp", "kd")]
+        if pair[0] is not None and pair[1] is not None:
+            gains = np.array(pair[0] + pair[1])
+    elif law == "state-feedback":
+        for key in ("kp", "kd"):
+            if data.get(key) is not None:
+                problems.add(f"'{key}' is a gain of law pd; law state-feedback takes 'K' (4 numbers)")
+        K = _four(data, problems)
+        if K is not None:
+            gains = -K
+    return law, gains, K
+
+
+def _velocity(data: dict, dt: float | None, problems: Problems) -> tuple[Any, float | None]:
+    """The document's ``velocity`` section: ``(filter, tau [rad/s])``, None for what is refused (named in
+    ``problems``, with a pole the sample time ``dt`` [s] cannot hold)."""
+    velocity = _mapping(data, "velocity", problems) or {}
+    no_unknown_keys(velocity, {"filter", "tau"}, problems, "velocity.")
+    velocity_filter = velocity.get("filter", "matched")
+    if velocity_filter not in DISCRETISATIONS:
+        problems.add(f"'velocity.filter' must be one of {', '.join(DISCRETISATIONS)}, got {clipped(velocity_filter)}")
+        velocity_filter = None
+    tau: float | None = DEFAULT_TAU
+    if "tau" in velocity:
+        tau = read_number(velocity["tau"], problems, "velocity.tau")
+        if tau is not None and not tau > 0:
+            problems.add(f"'velocity.tau' must be a positive corner in rad/s, got {tau:g}")
+            tau = None
+    if tau is not None and dt is not None and velocity_filter is not None:
+        refusal = pole_refusal(velocity_filter, tau, dt)
+        if refusal:
+            problems.add(refusal)
+    return velocity_filter, tau
 
 
 def _with_warnings(spec: ControllerSpec, where: str) -> ControllerSpec:

@@ -219,6 +219,20 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
         raise InputError(f"{where}: expected a mapping with 'plant', 'sensors', 'actuator'")
     problems = Problems(where)
     no_unknown_keys(data, {"name", "plant", "sensors", "actuator"}, problems, "")
+    name = _name(data, source, problems)
+    checked: dict[str, float] = {}
+    values = _plant_values(data, problems, checked)
+    sensors = _sensors(data, problems, checked)
+    actuator = _actuator(data, problems, checked)
+    problems.raise_any()
+    plant = Plant(**values)
+    _check_model(plant, where)
+    return Rig(name=str(name), plant=plant, sensors=sensors, actuator=actuator, source=source,
+               warnings=tuple(_plausibility(checked, where)))
+
+
+def _name(data: dict, source: str, problems: Problems) -> str | int | float:
+    """The rig's ``name`` (the file's stem when it is missing or refused, named in ``problems``)."""
     name = data.get("name", Path(source).stem)
     if not isinstance(name, (str, int, float)) or isinstance(name, bool):
         problems.add("'name' must be text")
@@ -226,8 +240,12 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
     elif len(str(name)) > MAX_NAME:
         problems.add(f"'name' is {len(str(name))} characters long; at most {MAX_NAME}")
         name = Path(source).stem
-    checked: dict[str, float] = {}
+    return name
 
+
+def _plant_values(data: dict, problems: Problems, checked: dict[str, float]) -> dict[str, float]:
+    """The ``plant`` section's accepted values [SI] by key (also into ``checked``, for the plausibility
+    warnings); what is missing or refused is named in ``problems``."""
     plant_doc = _section(data, "plant", problems, required=True)
     values = {}
     if plant_doc is not None:
@@ -251,7 +269,11 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
             else:
                 values[key] = value
                 checked[f"plant.{key}"] = value
+    return values
 
+
+def _sensors(data: dict, problems: Problems, checked: dict[str, float]) -> Sensors | None:
+    """The ``sensors`` section (None without one, or when refused: named in ``problems``)."""
     sensors = None
     sensors_doc = _section(data, "sensors", problems, required=False)
     if sensors_doc is not None:
@@ -261,7 +283,11 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
         if dt is not None:
             checked["sensors.sample_time"] = dt
             sensors = Sensors(sample_time=dt, alpha_cpr=cprs[0], beta_cpr=cprs[1])
+    return sensors
 
+
+def _actuator(data: dict, problems: Problems, checked: dict[str, float]) -> Actuator | None:
+    """The ``actuator`` section (None without one, or when refused: named in ``problems``)."""
     actuator = None
     actuator_doc = _section(data, "actuator", problems, required=False)
     if actuator_doc is not None:
@@ -289,12 +315,7 @@ def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
             bad_arm = False
         if v_max is not None and delay is not None and not bad_arm:
             actuator = Actuator(v_max=v_max, delay=delay, arm_limit=arm_limit)
-
-    problems.raise_any()
-    plant = Plant(**values)
-    _check_model(plant, where)
-    return Rig(name=str(name), plant=plant, sensors=sensors, actuator=actuator, source=source,
-               warnings=tuple(_plausibility(checked, where)))
+    return actuator
 
 
 def _check_model(plant: Plant, where: str) -> None:
