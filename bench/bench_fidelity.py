@@ -8,7 +8,7 @@ under the same controller as the fit.
 
 Rows, each fitted on the fitted runs' 2 s windows (from t = 4 s) by closed-loop replay, the lab's PD
 acting on the simulated angles with the logged references and feedforward
-(:mod:`rip_cli.identify.effects`), and scored on the held-out runs' windows by the same replay
+(``bench/fidelity_effects.py``), and scored on the held-out runs' windows by the same replay
 (``fit = 100 (1 - |y_sim - y| / |y - mean y|)``, :func:`rip_cli.identify.replay.replay_fit`):
 
 * ``datasheet``: the rig file's physical rho, nothing fitted;
@@ -48,8 +48,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+from fidelity_effects import ReplayWindows, fit_replay, run_zeros, simulate_effects, simulate_linear
 
-from rip_cli.identify.effects import ReplayWindows, fit_replay, run_zeros, simulate_effects, simulate_linear
 from rip_cli.identify.files import controller_log_options, read_controller_log
 from rip_cli.identify.logs import LogOptions
 from rip_cli.loop.controller_file import load_controller

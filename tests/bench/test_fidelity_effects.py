@@ -1,6 +1,6 @@
-"""Effects beyond the seed's seven rho, replayed and fitted in closed loop (rip_cli/identify/effects.py),
-on a real QUBE-Servo 2 balancing run of data/qube2_decar_upright/ (docs/contract.md, "Closed-loop
-validation")."""
+"""Effects beyond the seed's seven rho, replayed and fitted in closed loop (bench/fidelity_effects.py,
+which bench/bench_fidelity.py measures with), on a real QUBE-Servo 2 balancing run of
+data/qube2_decar_upright/ (docs/contract.md, "Closed-loop validation")."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import gzip
 import numpy as np
 import pytest
 
+from bench.fidelity_effects import ReplayWindows, fit_replay, run_zeros, simulate_effects, simulate_linear
 from rip_cli.core.errors import InputError
-from rip_cli.identify.effects import ReplayWindows, fit_replay, run_zeros, simulate_effects, simulate_linear
 from rip_cli.identify.files import controller_log_options, read_controller_log
 from rip_cli.identify.logs import LogOptions
 from rip_cli.identify.replay import replay_fit

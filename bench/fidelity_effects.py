@@ -27,6 +27,9 @@ and a free linear plant: ``A``'s rows 3 and 4 and ``B``'s (the companion structu
 :func:`fit_replay` fits any of these by least squares on the replay's residuals
 (``(y_sim - y) / |y - mean y|`` per angle, every sample of every window), the Jacobian by
 forward differences, every perturbed model stepped in the same batch as the others.
+
+It lives beside :file:`bench_fidelity.py`, its one user: these effects are what the bench
+measures, not options of ``rip identify`` (tests/bench/test_fidelity_effects.py checks it).
 """
 
 from __future__ import annotations
