@@ -280,6 +280,11 @@ class LeastSquaresIdentifier(Estimator):
         ``beta_offset_std_`` and the feedback's ``cov`` are None, and the warnings hold only
         the data's and the offset's (the fit's own advice reads the standard errors).
 
+        Kept as one function of about 90 lines on purpose: it is the seed's two regressions
+        iterated to their fixed point (the pendulum zero, the clamp's samples) and their
+        covariance, over a dozen arrays of the last pass that pieces would only hand along;
+        what it records besides is in :meth:`_record_offset` and :meth:`_record_data`.
+
         Raises
         ------
         InputError
@@ -364,19 +369,7 @@ class LeastSquaresIdentifier(Estimator):
             self.std_ = np.sqrt(np.clip(np.diag(self.rho_cov_), 0.0, None))
             self.ci95_ = np.stack([self.rho_ - Z95 * self.std_, self.rho_ + Z95 * self.std_], axis=-1)
 
-        if self.fit_beta_offset:
-            # The last pass's own step (below OFFSET_TOL when it converged) completes the estimate.
-            grad = np.zeros(p1 + p2)
-            grad[3], grad[4] = -a[4] / a[3] ** 2, 1.0 / a[3]
-            self.beta_offset_: float | None = float(shift + a[4] / a[3]) if a[3] != 0 else float(shift)
-            self.beta_offset_std_: float | None = (float(np.sqrt(max(grad @ cov_theta @ grad, 0.0)))
-                                                   if covariance and cov_theta is not None else None)
-            self.beta_offset_applied_ = float(shift)
-            self.beta_offset_corrected_ = offset_note is None
-        else:
-            self.beta_offset_ = self.beta_offset_std_ = None
-            self.beta_offset_applied_ = 0.0
-            self.beta_offset_corrected_ = False
+        self._record_offset(a, shift, offset_note, cov_theta if covariance else None, p1 + p2)
         self.feedback_mode_ = mode
         self.feedback_: LinearLaw | None = (_estimated_feedback(b, cov_theta if covariance else None, p1,
                                                                self.feedback_about)
@@ -385,6 +378,31 @@ class LeastSquaresIdentifier(Estimator):
         self.rms_ = {"E": float(np.sqrt(np.mean(e1**2))), "F": float(np.sqrt(np.mean(e2**2)))}
         self.cond_ = {"G": cond_G, "H": cond_H}
         self.cond_raw_ = {"G": cond_G_raw, "H": cond_H_raw}
+        self._record_data(X, used, lags, settings)
+        self.warnings_ = warnings + ([offset_note] if offset_note else []) + (self._advice() if covariance else [])
+        return self
+
+    def _record_offset(self, a, shift: float, offset_note: str | None, cov_theta, p: int) -> None:
+        """The pendulum zero's fitted attributes, from (9-10)'s coefficients ``a`` of the last pass
+        (shifted by ``shift`` [rad]) and the covariance ``cov_theta`` (p, p) of all ``p`` coefficients
+        (None: a trial fit)."""
+        self.beta_offset_: float | None = None
+        self.beta_offset_std_: float | None = None
+        if not self.fit_beta_offset:
+            self.beta_offset_applied_ = 0.0
+            self.beta_offset_corrected_ = False
+            return
+        # The last pass's own step (below OFFSET_TOL when it converged) completes the estimate.
+        grad = np.zeros(p)
+        grad[3], grad[4] = -a[4] / a[3] ** 2, 1.0 / a[3]
+        self.beta_offset_ = float(shift + a[4] / a[3]) if a[3] != 0 else float(shift)
+        self.beta_offset_std_ = float(np.sqrt(max(grad @ cov_theta @ grad, 0.0))) if cov_theta is not None else None
+        self.beta_offset_applied_ = float(shift)
+        self.beta_offset_corrected_ = offset_note is None
+
+    def _record_data(self, X, used, lags: list[int], settings) -> None:
+        """What the fit was made of: samples, segments, HAC lags, differentiators, and what
+        the estimate says of itself (consistency, the pendulum's swing)."""
         self.samples_ = int(X.shape[0])
         self.segments_ = [seg.name for seg in used]
         self.hac_lags_ = lags
@@ -393,8 +411,6 @@ class LeastSquaresIdentifier(Estimator):
         self.problems_ = consistency_problems(self.rho_)
         self.consistent_ = not self.problems_
         self.swing_ = _swing(used)
-        self.warnings_ = warnings + ([offset_note] if offset_note else []) + (self._advice() if covariance else [])
-        return self
 
     # ----------------------------------------------------------------------------------
 
