@@ -8,16 +8,15 @@ from pathlib import Path
 
 from rip_cli.artefacts.linear import LinearArtefact, load_linear
 from rip_cli.artefacts.store import Provenance
-from rip_cli.chain.checked import Checked, checked
 from rip_cli.control.design import Design, compare_controller, design_for
 from rip_cli.control.export import c_header, export_requirements
 from rip_cli.core import options
+from rip_cli.core.bundles import Checked, checked
 from rip_cli.core.errors import InputError
 from rip_cli.core.inputs import read_input_bytes
 from rip_cli.loop.controller_file import load_controller
 from rip_cli.plant.linearize import LinearModel
 from rip_cli.plant.rig import Rig, load_rig
-from rip_cli.swingup.design import SwingUpDesign, check_swingup_options, swingup_for_run
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -53,38 +52,6 @@ class DesignOptions(Checked):
     export_c: Path | None = None
     velocity_cutoff: float | None = None
     compare: Path | None = None
-
-
-@dataclass(frozen=True, kw_only=True)
-class SwingUpOptions:
-    """``rip design --swing-up``'s shape: each ``None`` is the design's own choice.
-
-    Attributes
-    ----------
-    arm_limit : float, optional
-        The arm's travel limit [rad] (default: the rig's, else pi/2).
-    energy_gain : float, optional
-        Arm acceleration per unit of energy error (default from rho).
-    catch_angle : float, optional
-        ``|beta|`` [rad] below which the balance loop takes over.
-    model : path, optional
-        A ``rip.rho/1`` artefact to take rho from when the linear artefact carries none.
-    """
-
-    arm_limit: float | None = None
-    energy_gain: float | None = None
-    catch_angle: float | None = None
-    model: Path | None = None
-
-    def check(self, swing_up: bool, rig_file) -> None:
-        """Refuse a swing-up option without ``--swing-up``, and ``--swing-up`` without a rig."""
-        check_swingup_options(swing_up, rig_file, arm_limit=self.arm_limit, energy_gain=self.energy_gain,
-                              catch_angle=self.catch_angle, model=self.model)
-
-    def design(self, job: DesignRun, progress=None) -> SwingUpDesign:
-        """The swing-up of ``job``'s balance gains (:func:`rip_cli.swingup.design.swingup_for_run`)."""
-        return swingup_for_run(job, arm_limit=self.arm_limit, energy_gain=self.energy_gain,
-                               catch_angle=self.catch_angle, model=self.model, progress=progress)
 
 
 @dataclass

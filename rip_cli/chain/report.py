@@ -6,8 +6,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from rip_cli.chain.checked import Checked, checked
 from rip_cli.core import options
+from rip_cli.core.bundles import Checked, checked
 from rip_cli.report.build import Report, report_files
 
 

@@ -6,9 +6,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from rip_cli.chain.checked import Checked, checked
 from rip_cli.core import defaults as D
 from rip_cli.core import options
+from rip_cli.core.bundles import Checked, checked
 from rip_cli.loop.simulate import Simulation, simulate_experiment
 from rip_cli.plant.rig import Rig
 

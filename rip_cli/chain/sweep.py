@@ -6,9 +6,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from rip_cli.chain.checked import Checked, checked
 from rip_cli.core import defaults as D
 from rip_cli.core import options
+from rip_cli.core.bundles import Checked, checked
 from rip_cli.verify.batches import Limits
 from rip_cli.verify.sweep import DesignPoint, Sweep, sweep
 

@@ -1,7 +1,7 @@
 """``rip design``: state feedback on a linear model, written as a ``rip.gains/1`` artefact.
 
 The design reaches the core as one bundle (:class:`rip_cli.chain.design.DesignOptions`), the
-swing-up's shape as another (:class:`rip_cli.chain.design.SwingUpOptions`). The core is imported
+swing-up's shape as another (:class:`rip_cli.swingup.design.SwingUpOptions`). The core is imported
 inside the command, so ``rip --help`` stays fast.
 """
 
@@ -78,8 +78,8 @@ class DesignFlags(Flags):
 
 
     def swingup_options(self):
-        """The swing-up's shape (:class:`rip_cli.chain.design.SwingUpOptions`)."""
-        from rip_cli.chain.design import SwingUpOptions
+        """The swing-up's shape (:class:`rip_cli.swingup.design.SwingUpOptions`)."""
+        from rip_cli.swingup.design import SwingUpOptions
 
         return SwingUpOptions(arm_limit=self.arm_limit, energy_gain=self.energy_gain, catch_angle=self.catch_angle,
                               model=self.model)

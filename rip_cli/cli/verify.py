@@ -2,7 +2,7 @@
 
 From the upright (the balance checks, the region search) or, with ``--x0 hanging``, the
 swing-up and catch. The run reaches the core as one bundle
-(:class:`rip_cli.chain.verify.BalanceRun` or :class:`~rip_cli.chain.verify.HangingRun`),
+(:class:`rip_cli.verify.runs.BalanceRun` or :class:`rip_cli.swingup.verify.HangingRun`),
 checked once; every option acts in the mode, or is refused (docs/contract.md, rip verify).
 The core is imported inside the command, so ``rip --help`` stays fast.
 """
@@ -106,8 +106,8 @@ class VerifyFlags(Flags):
         return [part.strip() for item in self.x0 for part in item.split(";") if part.strip()] if self.x0 else []
 
     def loop_run(self):
-        """The loop and its Monte Carlo, as both modes run them (:class:`rip_cli.chain.verify.LoopRun`)."""
-        from rip_cli.chain.verify import LoopRun
+        """The loop and its Monte Carlo, as both modes run them (:class:`rip_cli.verify.runs.LoopRun`)."""
+        from rip_cli.verify.runs import LoopRun
 
         return LoopRun(velocity_cutoff=self.velocity_cutoff, monte_carlo=self.monte_carlo, spread=self.spread,
                        seed=self.seed, substeps=self.substeps, quantized=not self.no_quantize,
@@ -131,18 +131,18 @@ class VerifyFlags(Flags):
                              **{key: getattr(self, name) for key, name in SWINGUP_SHARED.items() if name in self.given})
 
     def balance_run(self, states, limits):
-        """The run from the upright (:class:`rip_cli.chain.verify.BalanceRun`), checked once."""
-        from rip_cli.chain.verify import BalanceRun
+        """The run from the upright (:class:`rip_cli.verify.runs.BalanceRun`), checked once."""
+        from rip_cli.verify.runs import BalanceRun
 
         return BalanceRun(x0=states, duration=self.duration, inner_loop=self.inner_loop, limits=limits,
                           region=self.region, region_max=self.region_max, loop=self.loop_run())
 
     def hanging_run(self, limits):
-        """The run from hanging (:class:`rip_cli.chain.verify.HangingRun`), checked once.
+        """The run from hanging (:class:`rip_cli.swingup.verify.HangingRun`), checked once.
 
         The swing-up keeps its own duration unless ``--duration`` is given.
         """
-        from rip_cli.chain.verify import HangingRun
+        from rip_cli.swingup.verify import HangingRun
 
         return HangingRun(duration=self.duration if "duration" in self.given else None, limits=limits,
                           loop=self.loop_run())
@@ -164,10 +164,10 @@ def verify(flags: VerifyFlags) -> None:
 
     The lab's own controller on an identified model:  rip verify configs/controllers/qube_decar_pd.yaml --rig configs/qube_servo2.yaml --model rho.npz --monte-carlo 200
     """
-    from rip_cli.chain.verify import verify_balance
     from rip_cli.cli.verify_flags import refuse_options, unused_options
     from rip_cli.loop.registry import read_controller_input
     from rip_cli.plant.rig import load_rig
+    from rip_cli.verify.balance import verify_files
     from rip_cli.verify.engine import guard_memory
     from rip_cli.verify.montecarlo import check_chunk_size, check_plants
     from rip_cli.verify.plot import plot_format, plot_nominal
@@ -197,7 +197,7 @@ def verify(flags: VerifyFlags) -> None:
         out.warn(message)
     balance = f.balance_run(states, limits)
     with monte_carlo_executor(f.dask if f.monte_carlo else None, out, f.monte_carlo, f.chunk_size) as executor:
-        result = verify_balance(source, rig, f.model, balance, out.progress("verifying"), executor)
+        result = verify_files(source, rig, f.model, balance, out.progress("verifying"), executor)
     _conclude(f, out, result, render.verify_tables, plot_nominal)
 
 
@@ -206,10 +206,9 @@ def _verify_hanging(f: VerifyFlags, source, out: Output, parts: list[str], given
 
     Every option of verify acts here or is refused (docs/contract.md, rip verify).
     """
-    from rip_cli.chain.verify import verify_hanging
     from rip_cli.cli.verify_flags import unused_options
     from rip_cli.plant.rig import load_rig
-    from rip_cli.swingup.verify import plot_swingup
+    from rip_cli.swingup.verify import plot_swingup, verify_hanging_files
     from rip_cli.verify.engine import guard_memory
     from rip_cli.verify.montecarlo import check_chunk_size
 
@@ -224,7 +223,7 @@ def _verify_hanging(f: VerifyFlags, source, out: Output, parts: list[str], given
         out.warn(message)
     hanging = f.hanging_run(limits)
     with monte_carlo_executor(f.dask if f.monte_carlo else None, out, f.monte_carlo, f.chunk_size) as executor:
-        result = verify_hanging(source, rig, f.model, hanging, out.progress("swinging up"), executor)
+        result = verify_hanging_files(source, rig, f.model, hanging, out.progress("swinging up"), executor)
     _conclude(f, out, result, render.swingup_verify_tables, plot_swingup)
 
 

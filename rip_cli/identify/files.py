@@ -26,6 +26,7 @@ from rip_cli.identify.holdout import HoldOut, split_held_out
 from rip_cli.identify.leastsquares import LeastSquaresIdentifier
 from rip_cli.identify.logs import LogOptions, read_log
 from rip_cli.identify.pipeline import IdentifySettings, identify
+from rip_cli.identify.prediction import HeldOutModel
 from rip_cli.loop.controller_file import check_log_timing, load_controller
 from rip_cli.loop.feedback import Feedback
 from rip_cli.loop.law import LinearLaw
@@ -318,7 +319,7 @@ def identifier_from_meta(meta: dict) -> LeastSquaresIdentifier:
     return LeastSquaresIdentifier(DIFFERENTIATORS[name].for_identification(cutoff, settings.get("window")), cutoff)
 
 
-def validation_options(meta: dict, model) -> dict:
+def validation_options(meta: dict, model) -> HeldOutModel:
     """What ``identify --validate`` ran a written model with besides rho, rebuilt from its artefact.
 
     The same as :attr:`Identification.model_options` of the identification that wrote it:
@@ -334,16 +335,17 @@ def validation_options(meta: dict, model) -> dict:
 
     Returns
     -------
-    dict of keyword arguments of :func:`rip_cli.identify.refine.validate`.
+    HeldOutModel
+        As :func:`rip_cli.identify.prediction.judge_held_out` takes it.
     """
     settings = meta.get("identifier") or {}
     refine = settings.get("refine")
     if not isinstance(refine, dict):
-        return {"feedback": model.feedback, "v_max": (settings.get("least_squares") or {}).get("v_max")}
+        return HeldOutModel(feedback=model.feedback, v_max=(settings.get("least_squares") or {}).get("v_max"))
     read = float((meta.get("log_options") or {}).get("delay") or 0)
     delay = float(model.delay) - read if model.delay is not None else float(refine.get("delay") or 0.0)
     offset = meta.get("beta_offset")
     refined = isinstance(offset, dict) and offset.get("source") == "refine"
     beta_offset = float(cast(dict, offset)["value"]) if refined else float(refine.get("beta_offset") or 0.0)
-    return {"delay": delay, "beta_offset": beta_offset, "feedback": model.feedback, "v_max": refine.get("v_max")}
+    return HeldOutModel(delay=delay, beta_offset=beta_offset, feedback=model.feedback, v_max=refine.get("v_max"))
 

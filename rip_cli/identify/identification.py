@@ -16,7 +16,7 @@ import numpy as np
 from rip_cli.core.params import json_params
 from rip_cli.identify.advice import poorly_determined, to_controller_file
 from rip_cli.identify.findings import judge
-from rip_cli.identify.prediction import Validation
+from rip_cli.identify.prediction import HeldOutModel, Validation
 from rip_cli.identify.replay import ReplayFit
 from rip_cli.loop.feedback import Feedback
 from rip_cli.plant.model import RHO_NAMES, consistency_problems
@@ -146,26 +146,26 @@ class Identification:
         return not self.problems
 
     @property
-    def model_options(self) -> dict:
-        """What the final model runs with besides rho (refined delay, pendulum offset), for :func:`validate`."""
+    def model_options(self) -> HeldOutModel:
+        """What the final model runs with besides rho (refined delay, pendulum offset), for :func:`judge_held_out`."""
         ref, ls = self.refiner, self.least_squares
         if ref is None:
             # The least squares' own inner loop and clamp still shape what the model predicts.
-            return {"feedback": self.feedback, "v_max": getattr(ls, "v_max", None)}
+            return HeldOutModel(feedback=self.feedback, v_max=getattr(ls, "v_max", None))
         # The refined delay and zero, or those the refinement was given and held.
         delay, offset = getattr(ref, "delay_", None), getattr(ref, "beta_offset_", None)
-        return {"delay": float(ref.delay if delay is None else delay),
-                "beta_offset": float(ref.beta_offset if offset is None else offset),
-                "feedback": self.feedback, "v_max": getattr(ref, "v_max", None)}
+        return HeldOutModel(delay=float(ref.delay if delay is None else delay),
+                            beta_offset=float(ref.beta_offset if offset is None else offset),
+                            feedback=self.feedback, v_max=getattr(ref, "v_max", None))
 
     @property
-    def nominal_options(self) -> dict:
-        """What a compared rig's nominal model runs with in :func:`validate`: a known feedback
+    def nominal_options(self) -> HeldOutModel:
+        """What a compared rig's nominal model runs with in :func:`judge_held_out`: a known feedback
         (and its clamp) as given; no estimated inner loop, delay or offset."""
         fb = self.feedback
         if fb is None or fb.estimated:
-            return {}
-        return {"feedback": fb, "v_max": getattr(self.least_squares, "v_max", None)}
+            return HeldOutModel()
+        return HeldOutModel(feedback=fb, v_max=getattr(self.least_squares, "v_max", None))
 
     @property
     def method(self) -> str:

@@ -54,7 +54,7 @@ from rip_cli.identify.instruments import closed_loop_least_squares
 from rip_cli.identify.leastsquares import LeastSquaresIdentifier
 from rip_cli.identify.leastsquares_report import R2_WARN
 from rip_cli.identify.logs import UPRIGHT_TILT, dropout_warning, max_tilt, split_at_dropouts
-from rip_cli.identify.prediction import judge_held_out
+from rip_cli.identify.prediction import HeldOutModel, judge_held_out
 from rip_cli.identify.refine import OutputErrorRefiner
 from rip_cli.loop.feedback import Feedback
 from rip_cli.plant.model import UNIFORM_ROD_RHO3
@@ -288,25 +288,26 @@ def identify(
         # is judged in closed loop, the held-out logs' own controller replayed on it
         # (docs/contract.md, "Closed-loop validation"); the report judges them the same way.
         result.validation = judge_held_out(result.rho, validation_segments, validate_window, validation_law,
-                                           **result.model_options)
+                                           result.model_options)
         if nominal is not None:
             # The rig file's model on the same windows, with what the user told (a known
             # controller and its clamp) and nothing estimated: the baseline to beat.
-            nominal_options = ({"delay": float(validation_law.delay)} if validation_law is not None
+            nominal_options = (HeldOutModel(delay=float(validation_law.delay)) if validation_law is not None
                                else result.nominal_options)
             result.nominal_validation = judge_held_out(nominal["rho"], validation_segments, validate_window,
-                                                       validation_law, **nominal_options)
+                                                       validation_law, nominal_options)
         if refiner is not None:
             # The refinement's start on the same windows: a refinement that predicts them
             # worse than where it began says so (docs/contract.md, "The validation decides").
-            start = dict(result.model_options, delay=float(refiner.delay), beta_offset=float(refiner.beta_offset))
+            start = dataclasses.replace(result.model_options, delay=float(refiner.delay),
+                                        beta_offset=float(refiner.beta_offset))
             result.start_validation = judge_held_out(refiner.rho0_, validation_segments, validate_window,
-                                                     validation_law, **start)
+                                                     validation_law, start)
         if validation_law is not None and max_tilt(validation_segments) < 0.5 * math.pi:
             # What a replay far below 0 % cannot tell: whether the loop itself is unstable on
             # that model, or stable and drifting from the logged motion. The held-out logs stay
             # above the horizontal, where the upright's linear model describes them.
-            result.loop_radius = _loop_radius(validation_law, result.rho, result.model_options.get("delay") or 0.0)
+            result.loop_radius = _loop_radius(validation_law, result.rho, result.model_options.delay or 0.0)
             if nominal is not None:
                 result.nominal_loop_radius = _loop_radius(validation_law, nominal["rho"], float(validation_law.delay))
     return result

@@ -32,6 +32,7 @@ from rip_cli.identify.windows import (
     simulate_windows,
     window_rmse,
 )
+from rip_cli.loop.feedback import Feedback
 
 
 @dataclass
@@ -184,7 +185,34 @@ def validate(rho, segments, window: float, substeps: int | None = None, head: fl
     )
 
 
-def judge_held_out(rho, segments, window: float = VALIDATE_WINDOW_S, law=None, **model) -> "Validation | ReplayFit":
+@dataclass(frozen=True)
+class HeldOutModel:
+    """What a model runs with besides ``rho`` when judged on held-out logs (:func:`judge_held_out`).
+
+    :attr:`Identification.model_options <rip_cli.identify.identification.Identification.model_options>`
+    of an identification, or :func:`rip_cli.identify.files.validation_options` rebuilt from the
+    artefact it wrote; the defaults are the bare model's.
+
+    Attributes
+    ----------
+    delay : float
+        Input delay [samples beyond the segments' own shift, fractional].
+    beta_offset : float
+        Pendulum zero offset of the logs [rad]: true beta = logged beta + offset.
+    feedback : rip_cli.loop.feedback.Feedback, optional
+        An inner loop the model runs with (open loop only: a replay runs the logs' controller).
+    v_max : float, optional
+        The amplifier's clamp [V] (open loop only).
+    """
+
+    delay: float = 0.0
+    beta_offset: float = 0.0
+    feedback: Feedback | None = None
+    v_max: float | None = None
+
+
+def judge_held_out(rho, segments, window: float = VALIDATE_WINDOW_S, law=None,
+                   model: HeldOutModel | None = None) -> "Validation | ReplayFit":
     """Score ``rho`` on held-out ``segments``: the one judgement ``identify --validate`` and
     ``rip report`` give (docs/contract.md, rip identify, "Closed-loop validation", rip report).
 
@@ -200,12 +228,12 @@ def judge_held_out(rho, segments, window: float = VALIDATE_WINDOW_S, law=None, *
         The controller that ran while the logs were recorded: the model is then judged in
         closed loop, by replaying it (:func:`rip_cli.identify.replay.replay_fit`, which
         takes ``delay`` and ``beta_offset`` of ``model``); else open loop (:func:`validate`).
-    **model
-        What the model runs with besides ``rho`` (:attr:`Identification.model_options`:
-        ``delay``, ``beta_offset``, ``feedback``, ``v_max``).
+    model : HeldOutModel, optional
+        What the model runs with besides ``rho`` (default: nothing).
     """
+    model = HeldOutModel() if model is None else model
     segments = list(segments)
     if law is not None:
-        return replay_fit(rho, segments, law, window, delay=model.get("delay") or 0.0,
-                          beta_offset=model.get("beta_offset") or 0.0)
-    return validate(rho, segments, window, **model)
+        return replay_fit(rho, segments, law, window, delay=model.delay or 0.0, beta_offset=model.beta_offset or 0.0)
+    return validate(rho, segments, window, delay=model.delay, feedback=model.feedback, beta_offset=model.beta_offset,
+                    v_max=model.v_max)

@@ -59,6 +59,7 @@ from rip_cli.report.loop import sampled_loop
 from rip_cli.report.page import render_page
 from rip_cli.swingup.verify import report_section
 from rip_cli.verify.plants import IdentifiedModel
+from rip_cli.verify.runs import BalanceRun, LoopRun
 
 
 @dataclass
@@ -164,21 +165,23 @@ def build_report(
     verify_progress, step = _report_progress(progress, steps=5)
     model_meta = model_meta or {}
     rho = model.rho if model is not None else rig.plant.rho()
-    checked = check_chain(gains, rig, model, verify_report, verify_report_path,
-                          {"duration": duration, "velocity_cutoff": velocity_cutoff, "monte_carlo": monte_carlo,
-                           "spread": spread, "seed": seed}, progress=verify_progress)
+    # Verify runs here only without a verify report (with one, the run is the report's).
+    run = None if verify_report is not None else BalanceRun(
+        duration=duration, loop=LoopRun(velocity_cutoff=velocity_cutoff, monte_carlo=monte_carlo, spread=spread,
+                                        seed=seed))
+    checked = check_chain(gains, rig, model, verify_report, verify_report_path, run, progress=verify_progress)
     validation: ReplayFit | Validation | None = None
     if model is not None and validation_segments:
         # With the delay, pendulum zero and inner loop the model was identified with, the
         # controller the logs ran under and identify's window: identify --validate's judgement
         # (judge_held_out; docs/contract.md, "Closed-loop validation").
-        options = validation_options(model_meta, model)
+        held_out = validation_options(model_meta, model)
         law = None
         if validation_controller is not None:
             law = LinearLaw.from_spec(validation_controller)
         elif isinstance(model_meta.get("controller"), dict):
             law = LinearLaw.from_dict(model_meta["controller"])
-        validation = judge_held_out(rho, validation_segments, held_out_window(model_meta), law, **options)
+        validation = judge_held_out(rho, validation_segments, held_out_window(model_meta), law, held_out)
     step()
     equations: list = []
     if model is not None and segments:

@@ -24,6 +24,7 @@ from rip_cli.verify.balance import Verification, verify_gains
 from rip_cli.verify.batches import Limits
 from rip_cli.verify.engine import make_check
 from rip_cli.verify.montecarlo import clopper_pearson
+from rip_cli.verify.runs import BalanceRun, LoopRun
 
 COMPARISON_SYMBOLS = {"<=": "≤", "<": "<", ">=": "≥"}
 
@@ -135,33 +136,32 @@ class Checked:
 
 
 def check_chain(gains: GainsArtefact, rig, model, verify_report: dict | None, verify_report_path: str,
-                settings: dict, progress=None) -> Checked:
+                run: BalanceRun | None = None, progress=None) -> Checked:
     """Take ``verify``'s JSON report (re-running its nominal runs, held to its numbers) or run verify.
 
-    ``progress(done, total)``, optional, follows verify's runs.
+    ``run``: verify's run here, without ``verify_report`` (default: verify's own); with one,
+    the run is the report's (:func:`_run_of`). ``progress(done, total)``, optional, follows
+    verify's runs.
     """
     if verify_report is None:
-        result = _run_verify(gains, rig, model, {**settings, "progress": progress})
-        run = result.to_dict()
-        plants = settings.get("monte_carlo", 0)
-        return Checked(result, run["checks"], run["monte_carlo"], run["limits"], run["loop"],
-                       np.array([r["x0"] for r in run["nominal"]], dtype=float), list(run["warnings"]),
-                       list(run["mismatches"]),
+        run = BalanceRun() if run is None else run
+        result = verify_gains(gains, rig, model, run, progress)
+        report = result.to_dict()
+        plants = run.loop.monte_carlo
+        return Checked(result, report["checks"], report["monte_carlo"], report["limits"], report["loop"],
+                       np.array([r["x0"] for r in report["nominal"]], dtype=float), list(report["warnings"]),
+                       list(report["mismatches"]),
                        f"run here with {plants} Monte Carlo plants" if plants else "run here, without Monte Carlo",
-                       bool(run["passed"]))
-    try:
-        settings = _settings_of(verify_report)
-    except (KeyError, TypeError, ValueError):
-        raise InputError(f"--verify {verify_report_path}: its loop, limits or initial states are not those of "
-                         "a rip verify report; write it again with rip verify --report") from None
-    result = _run_verify(gains, rig, model, {**settings, "progress": progress})
+                       bool(report["passed"]))
+    rerun_of = _run_of(verify_report, verify_report_path)
+    result = verify_gains(gains, rig, model, rerun_of, progress)
     rerun = result.to_dict()
     problems = _json_mismatches(verify_report, rerun, gains.K, verify_report_path)
     derived, forged = _rederived(verify_report, verify_report_path)
     problems += forged
     return Checked(
         result, verify_report["checks"], verify_report.get("monte_carlo"), verify_report["limits"],
-        {**rerun["loop"], **verify_report["loop"]}, settings["x0"],
+        {**rerun["loop"], **verify_report["loop"]}, np.asarray(rerun_of.x0, dtype=float),
         list(dict.fromkeys([*verify_report.get("warnings", []), *rerun["warnings"], *problems])),
         list(dict.fromkeys([*verify_report.get("mismatches", []), *rerun["mismatches"], *problems])),
         f"from {verify_report_path}, its nominal runs re-run here for the pictures",
@@ -169,23 +169,24 @@ def check_chain(gains: GainsArtefact, rig, model, verify_report: dict | None, ve
     )
 
 
-def _run_verify(gains: GainsArtefact, rig, model, settings: dict):
-    return verify_gains(gains, rig, model, **settings)
+def _run_of(summary: dict, where: str) -> BalanceRun:
+    """The run of a verify JSON report (its nominal runs, no Monte Carlo), as :func:`verify_gains` takes it.
 
-
-def _settings_of(summary: dict) -> dict:
-    """The settings of a verify JSON report, as :func:`rip_cli.verify.balance.verify` takes them."""
-    loop, limits = summary["loop"], dict(summary["limits"])
-    return {
-        "x0": np.array([run["x0"] for run in summary["nominal"]], dtype=float),
-        "duration": float(loop["duration"]),
-        "velocity_cutoff": float(loop["velocity_cutoff"]),
-        "limits": Limits(**limits),
-        "substeps": int(loop["substeps"]),
-        "quantized": bool(loop["quantized"]),
-        "noise_std": float(loop["noise_std"]),
-        "seed": int(loop.get("seed", 0)),
-    }
+    A loop, limits or initial states that are not a verify report's are refused naming the
+    file; the values are then checked by their option specs, as a run of verify checks them.
+    """
+    try:
+        loop, limits = summary["loop"], dict(summary["limits"])
+        x0 = np.array([run["x0"] for run in summary["nominal"]], dtype=float)
+        duration, velocity_cutoff = float(loop["duration"]), float(loop["velocity_cutoff"])
+        checked_limits = Limits(**limits)
+        substeps, quantized, noise_std = int(loop["substeps"]), bool(loop["quantized"]), float(loop["noise_std"])
+        seed = int(loop.get("seed", 0))
+    except (KeyError, TypeError, ValueError):
+        raise InputError(f"--verify {where}: its loop, limits or initial states are not those of "
+                         "a rip verify report; write it again with rip verify --report") from None
+    return BalanceRun(x0=x0, duration=duration, limits=checked_limits, loop=LoopRun(
+        velocity_cutoff=velocity_cutoff, substeps=substeps, quantized=quantized, noise_std=noise_std, seed=seed))
 
 
 def _json_mismatches(saved: dict, rerun: dict, K: np.ndarray, where: str) -> list[str]:

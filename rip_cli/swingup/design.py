@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -366,35 +367,54 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
 # From files: what ``rip design --swing-up`` and ``rip verify --x0 hanging`` run
 
 
-def check_swingup_options(swing_up: bool, rig_file, **given) -> None:
-    """The swing-up's options need ``--swing-up``, and ``--swing-up`` needs ``--rig``."""
-    if not swing_up:
-        for name, value in given.items():
-            if value is not None:
-                raise InputError(f"--{option_flag(name)} shapes the swing-up: give it with --swing-up")
-    elif rig_file is None:
-        raise InputError("--swing-up needs --rig RIG.yaml: the swing-up is tuned to the rig's v_max and sample time")
+@dataclass(frozen=True, kw_only=True)
+class SwingUpOptions:
+    """``rip design --swing-up``'s shape: each ``None`` is the design's own choice.
 
-
-def swingup_for_run(job, *, arm_limit=None, energy_gain=None, catch_angle=None, model=None,
-                    progress=None) -> SwingUpDesign:
-    """``--swing-up`` on a :class:`~rip_cli.chain.design.DesignRun`: its balance gain, rho and rig.
-
-    ``rho`` is the linear artefact's (``rip linearize`` stores it), or that of ``model``
-    (a ``rip.rho/1`` artefact, recorded in the provenance) when given.
+    Attributes
+    ----------
+    arm_limit : float, optional
+        The arm's travel limit [rad] (default: the rig's, else pi/2).
+    energy_gain : float, optional
+        Arm acceleration per unit of energy error (default from rho).
+    catch_angle : float, optional
+        ``|beta|`` [rad] below which the balance loop takes over.
+    model : path, optional
+        A ``rip.rho/1`` artefact to take rho from when the linear artefact carries none.
     """
-    rho = job.linear.rho
-    if model is not None:
-        identified = load_rho_artefact(model)
-        rho = identified.rho
-        job.provenance.add_artefact(identified.artefact)
-    elif rho is None:
-        raise InputError(
-            f"{job.linear.path} carries no rho (the nonlinear model the swing-up needs): give the identified "
-            "model with --model rho.npz"
-        )
-    return swingup_for(job.design.K, rho, job.rig, arm_limit=arm_limit, energy_gain=energy_gain,
-                       catch_angle=catch_angle, progress=progress)
+
+    arm_limit: float | None = None
+    energy_gain: float | None = None
+    catch_angle: float | None = None
+    model: Path | None = None
+
+    def check(self, swing_up: bool, rig_file) -> None:
+        """The swing-up's options need ``--swing-up``, and ``--swing-up`` needs ``--rig``."""
+        if not swing_up:
+            for f in dataclasses.fields(self):
+                if getattr(self, f.name) is not None:
+                    raise InputError(f"--{option_flag(f.name)} shapes the swing-up: give it with --swing-up")
+        elif rig_file is None:
+            raise InputError("--swing-up needs --rig RIG.yaml: the swing-up is tuned to the rig's v_max and sample time")
+
+    def design(self, job, progress=None) -> SwingUpDesign:
+        """``--swing-up`` on a :class:`~rip_cli.chain.design.DesignRun`: its balance gain, rho and rig.
+
+        ``rho`` is the linear artefact's (``rip linearize`` stores it), or that of ``model``
+        (a ``rip.rho/1`` artefact, recorded in the provenance) when given.
+        """
+        rho = job.linear.rho
+        if self.model is not None:
+            identified = load_rho_artefact(self.model)
+            rho = identified.rho
+            job.provenance.add_artefact(identified.artefact)
+        elif rho is None:
+            raise InputError(
+                f"{job.linear.path} carries no rho (the nonlinear model the swing-up needs): give the identified "
+                "model with --model rho.npz"
+            )
+        return swingup_for(job.design.K, rho, job.rig, arm_limit=self.arm_limit, energy_gain=self.energy_gain,
+                           catch_angle=self.catch_angle, progress=progress)
 
 # --------------------------------------------------------------------------------------
 # The firmware: the swing-up's modes in the exported C controller (rip_cli.control.export)

@@ -18,6 +18,8 @@ import numpy as np
 
 from rip_cli.artefacts.gains import GainsArtefact
 from rip_cli.core import defaults as D
+from rip_cli.core import options
+from rip_cli.core.bundles import Checked, checked
 from rip_cli.core.errors import InputError
 from rip_cli.core.frame import wrap
 from rip_cli.core.transaction import atomic_write
@@ -33,6 +35,7 @@ from rip_cli.verify.montecarlo import DEFAULT_CHUNK, MonteCarloSpec, check_chunk
 from rip_cli.verify.montecarlo import run as run_monte_carlo
 from rip_cli.verify.plants import IdentifiedModel
 from rip_cli.verify.plot import plain_text, plot_format
+from rip_cli.verify.runs import LoopRun
 
 
 @dataclass
@@ -289,15 +292,36 @@ def swingup_figure(result: SwingUpVerification):
 
 
 
-def verify_hanging_files(gains, rig, model=None, **options) -> SwingUpVerification:
+@dataclass(frozen=True, kw_only=True)
+class HangingRun(Checked):
+    """``rip verify --x0 hanging``: the swing-up and catch from the hanging rest.
+
+    Attributes
+    ----------
+    loop : LoopRun
+    duration : float, optional
+        Length of each run [s]; ``None``: the catch time and
+        :data:`rip_cli.core.defaults.SWINGUP_BALANCE_S` of balance.
+    limits : SwingUpLimits
+    """
+
+    loop: LoopRun = field(default_factory=LoopRun)
+    duration: float | None = checked(options.VERIFY_DURATION, default=None)
+    limits: SwingUpLimits = field(default_factory=SwingUpLimits)
+
+
+def verify_hanging_files(gains, rig, model=None, run: HangingRun | None = None, progress=None,
+                         executor=None) -> SwingUpVerification:
     """Load the gains (with their swing-up, :func:`rip_cli.loop.registry.load_controller_source`;
-    a path, or the file as read), the rig (unless given loaded) and the model; :func:`verify_swingup`.
+    a path, or the file as read), the rig (unless given loaded) and the model; :func:`verify_swingup`
+    with ``run`` (default: its own), ``progress`` and ``executor``.
 
     Raises
     ------
     InputError
         Gains without a swing-up (``design --swing-up`` makes one), or bad files.
     """
+    run = HangingRun() if run is None else run
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
     source = load_controller_source(gains)
     if source.kind != "swing-up":
@@ -307,8 +331,13 @@ def verify_hanging_files(gains, rig, model=None, **options) -> SwingUpVerificati
         )
     swing = cast(SwingUpController, source.controller)  # a swing-up kind
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
+    loop = run.loop
     result = verify_swingup(source.K, swing.params, swing.rho, rig, identified, gains_dt=source.gains_dt,
-                            gains_delay=source.gains_delay, **options)
+                            gains_delay=source.gains_delay, duration=run.duration,
+                            velocity_cutoff=loop.velocity_cutoff, limits=run.limits, monte_carlo=loop.monte_carlo,
+                            spread=loop.spread, seed=loop.seed, substeps=loop.substeps, quantized=loop.quantized,
+                            noise_std=loop.noise_std, progress=progress, chunk_size=loop.chunk_size,
+                            executor=executor)
     mismatch = lineage_warning(cast(GainsArtefact, source.artefact), rig, identified)  # a swing-up's gains
     if mismatch:
         result.warnings.append(mismatch)

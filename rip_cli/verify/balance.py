@@ -60,6 +60,7 @@ from rip_cli.verify.montecarlo import run as run_monte_carlo
 from rip_cli.verify.plants import IdentifiedModel
 from rip_cli.verify.region import REGION_FINE, Region, coarse_tilts, region_states, search_region
 from rip_cli.verify.robustness import MonteCarlo, balance_spec
+from rip_cli.verify.runs import BalanceRun
 
 
 @dataclass
@@ -327,7 +328,8 @@ def verify(
     )
 
 
-def verify_files(gains, rig, model=None, inner_loop: bool = False, **settings) -> Verification:
+def verify_files(gains, rig, model=None, run: BalanceRun | None = None, progress: Callable[[int, int], None] | None = None,
+                 executor=None) -> Verification:
     """Load the controller and the model, and verify as ``rip verify`` does: its one core call.
 
     Parameters
@@ -344,31 +346,34 @@ def verify_files(gains, rig, model=None, inner_loop: bool = False, **settings) -
         ``model`` is given.
     model : path, optional
         ``rip.rho/1`` artefact to check against instead of the rig's plant.
-    inner_loop : bool
-        The model's identified inner loop runs under the gains
+    run : BalanceRun, optional
+        The runs, limits, region search and Monte Carlo, checked when made (default: verify's own).
+        With ``run.inner_loop`` the model's identified inner loop runs under the gains
         (:class:`~rip_cli.loop.feedback.InnerLoop`): the gains were designed on
         ``A - B K_inner`` (``linearize --inner-loop``); the linear checks see
         ``K + K_inner``.
-    **settings
-        The other arguments of :func:`verify`.
+    progress, executor
+        As in :func:`verify`.
 
     Returns
     -------
     Verification
         Its warnings include gains designed from another model than the one checked.
     """
+    run = BalanceRun() if run is None else run
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
-    source = load_controller_source(gains, feedback=inner_feedback(identified) if inner_loop else None)
-    return verify_source(source, rig, identified, **settings)
+    source = load_controller_source(gains, feedback=inner_feedback(identified) if run.inner_loop else None)
+    return verify_source(source, rig, identified, run, progress, executor)
 
 
-def verify_gains(gains: GainsArtefact, rig: Rig, model: IdentifiedModel | None = None, inner_loop: bool = False,
-                 **settings) -> Verification:
+def verify_gains(gains: GainsArtefact, rig: Rig, model: IdentifiedModel | None = None, run: BalanceRun | None = None,
+                 progress: Callable[[int, int], None] | None = None, executor=None) -> Verification:
     """Verify loaded gains on ``rig`` (their balance gains: a swing-up is not run);
-    ``inner_loop`` as in :func:`verify_files`."""
-    source = from_gains(gains, feedback=inner_feedback(model) if inner_loop else None)
-    return verify_source(source, rig, model, **settings)
+    ``run`` as in :func:`verify_files`."""
+    run = BalanceRun() if run is None else run
+    source = from_gains(gains, feedback=inner_feedback(model) if run.inner_loop else None)
+    return verify_source(source, rig, model, run, progress, executor)
 
 
 def inner_feedback(model: IdentifiedModel | None):
@@ -380,23 +385,30 @@ def inner_feedback(model: IdentifiedModel | None):
 
 
 def verify_source(source: LoopController, rig: Rig, model: IdentifiedModel | None = None,
-                  **settings) -> Verification:
+                  run: BalanceRun | None = None, progress: Callable[[int, int], None] | None = None,
+                  executor=None) -> Verification:
     """Verify the controller of the registry, ``source``, balancing on ``rig`` (or ``model``).
 
     A swing-up's balance gains are what balance (:meth:`LoopController.balancing`). A
     controller file runs with its own rates' filter: the loop's velocity filter is set
-    to the law's pole (``velocity_cutoff`` becomes its equivalent matched cut-off), so
+    to the law's pole (``run.loop.velocity_cutoff`` gives way to its equivalent matched cut-off), so
     the loop's figures describe the controller, and the result carries the law. The
     timing the controller was designed for is compared with the rig's, and gains' lineage
     with the model (both warnings and ``mismatches``); an identified input delay runs in
     the loop (:func:`rip_cli.verify.engine.set_up`).
     """
+    run = BalanceRun() if run is None else run
+    loop = run.loop
     source = source.balancing()
+    velocity_cutoff = loop.velocity_cutoff
     if source.own_filter:
         # The law's own filter: the default is never used.
-        settings["velocity_cutoff"] = source.velocity_cutoff(rig.require("sensors", "verify").sample_time, VELOCITY_CUTOFF_HZ)
+        velocity_cutoff = source.velocity_cutoff(rig.require("sensors", "verify").sample_time, VELOCITY_CUTOFF_HZ)
     result = verify(source.K, rig, model, gains_dt=source.gains_dt or 0.0, gains_delay=source.gains_delay,
-                    controller=source.controller, **settings)
+                    controller=source.controller, x0=run.x0, duration=run.duration, velocity_cutoff=velocity_cutoff,
+                    limits=run.limits, monte_carlo=loop.monte_carlo, spread=loop.spread, seed=loop.seed,
+                    region=run.region, region_max=run.region_max, substeps=loop.substeps, quantized=loop.quantized,
+                    noise_std=loop.noise_std, progress=progress, chunk_size=loop.chunk_size, executor=executor)
     result.warnings.extend(source.notes)
     if source.law is not None:
         result.controller = source.law.to_dict()

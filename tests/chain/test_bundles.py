@@ -1,4 +1,5 @@
-"""The commands' option bundles (rip_cli/chain/): each field's spec checks it once, defaults are the core's."""
+"""The commands' option bundles (chain/, verify/runs.py, swingup/verify.py): each field's spec checks it once,
+defaults are the core's."""
 
 from __future__ import annotations
 
@@ -7,15 +8,16 @@ import inspect
 
 import pytest
 
-from rip_cli.chain.checked import Checked, checked
 from rip_cli.chain.design import DesignOptions
 from rip_cli.chain.report import ReportRun
 from rip_cli.chain.simulate import SimulateOptions
 from rip_cli.chain.sweep import SweepRun
-from rip_cli.chain.verify import BalanceRun, HangingRun, LoopRun
 from rip_cli.core import defaults as D
 from rip_cli.core import options
+from rip_cli.core.bundles import Checked, checked
 from rip_cli.core.errors import OptionError
+from rip_cli.swingup.verify import HangingRun
+from rip_cli.verify.runs import BalanceRun, LoopRun
 
 
 def _defaults(cls) -> dict:

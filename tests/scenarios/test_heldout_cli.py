@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from rip_cli.identify.logs import LogOptions, read_log, split_at_dropouts
-from rip_cli.identify.prediction import validate
+from rip_cli.identify.prediction import judge_held_out, validate
 from rip_cli.loop.feedback import Feedback
 from tests.conftest import QUBE
 from tests.reallogs import LAB_OPTIONS, at_rate, experiments, hanging_lqr, log_bytes, write_lab_logs
@@ -111,15 +111,15 @@ def test_a_written_model_is_scored_as_identify_scored_it(rip, lab, tmp_path):
     result = _identify(rip, lab, "--estimate-feedback", "--feedback-about", "hanging", "--v-max", "10", "-o", rho)
     model = IdentifiedModel.from_artefact(rho)
     options = validation_options(load_artefact(rho, "rip.rho/1").meta, model)
-    assert options["delay"] == pytest.approx(result["delay"]["samples"]) and options["v_max"] == 10  # read with no --delay
-    assert options["feedback"] is not None and options["feedback"].estimated
+    assert options.delay == pytest.approx(result["delay"]["samples"]) and options.v_max == 10  # read with no --delay
+    assert options.feedback is not None and options.feedback.estimated
     segments = []
     for path in sorted((lab / "held").glob("*.csv")):
         segments += read_log(path.read_bytes(), f"validation log {path}", LogOptions(
             time_col="time", alpha_col="theta", beta_col="alpha", v_col="vm", alpha_cpr=2048, beta_cpr=2048,
             beta_offset=math.pi).validate())
     pieces = [s for s in split_at_dropouts(segments)[0] if (len(s) - 1) * s.dt >= float(WINDOW)]
-    rebuilt = validate(model.rho, pieces, float(WINDOW), **options)
+    rebuilt = judge_held_out(model.rho, pieces, float(WINDOW), None, options)
     assert float(rebuilt.pooled_rmse[1]) == pytest.approx(result["validation"]["beta_rmse"], rel=1e-9)
     # Without them the score is another one: what report showed before.
     bare = validate(model.rho, pieces, float(WINDOW))

@@ -163,6 +163,7 @@ def test_swing_up_gains_balance_on_their_gains_without_x0_hanging(swing_gains, s
     from rip_cli.loop.registry import load_controller_source
     from rip_cli.verify.balance import verify_files
     from rip_cli.verify.batches import Limits
+    from rip_cli.verify.runs import BalanceRun
 
     source = load_controller_source(swing_gains)
     balancing = source.balancing()
@@ -171,8 +172,8 @@ def test_swing_up_gains_balance_on_their_gains_without_x0_hanging(swing_gains, s
     K, _ = swing
     plain = tmp_path / "plain.npz"
     save_artefact(plain, "rip.gains/1", {"K": np.asarray(K, float), "dt": np.array(0.0)}, {"tool": "test"})
-    common = dict(duration=2.0, limits=Limits(settle_time=1.0))
-    swung, alone = verify_files(swing_gains, QUBE, **common), verify_files(plain, QUBE, **common)
+    common = BalanceRun(duration=2.0, limits=Limits(settle_time=1.0))
+    swung, alone = verify_files(swing_gains, QUBE, run=common), verify_files(plain, QUBE, run=common)
     assert swung.to_dict()["checks"] == alone.to_dict()["checks"]
     assert swung.to_dict()["nominal"] == alone.to_dict()["nominal"]
 

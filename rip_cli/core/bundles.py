@@ -1,5 +1,9 @@
 """A command's options as one frozen dataclass whose fields declare their :class:`~rip_cli.core.options.Option`.
 
+In the core layer, so every layer's bundle derives from it: the chain's (``rip_cli/chain/``)
+and those the verify core takes whole (:class:`rip_cli.verify.runs.BalanceRun`,
+:class:`rip_cli.swingup.verify.HangingRun`).
+
 A field made by :func:`checked` carries its spec: its default is the spec's, and the bundle
 checks it once, when it is made (a refused value raises the spec's
 :class:`~rip_cli.core.errors.OptionError`, which the command line prints naming the flag).
