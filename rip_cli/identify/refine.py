@@ -138,7 +138,7 @@ class OutputErrorRefiner:
         ones. With False they stay at the measured, quantized values: up to half a
         count off, which biased rho by up to 0.6 % (20 standard errors) on a 20 s,
         2048-count SRV02 log where freeing them left < 0.02 % (bench_refine.py).
-    feedback : rip_cli.loop.feedback.Feedback, optional
+    feedback : rip_cli.loop.law.LinearLaw, optional
         A known inner loop that acted on the motor. It acted on what the logging
         controller computed from its readings, which the log holds: the motor saw
         ``v - K (x_hat - x_ref) - v0`` with ``x_hat`` the readings and their filtered
