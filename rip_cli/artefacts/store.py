@@ -6,7 +6,7 @@ An artefact is a ``.npz`` of numeric and string arrays only, always loaded with
 the sha256 of every input file and, for inputs that were artefacts themselves, their
 own meta (``lineage``), so any artefact tells the whole chain that produced it.
 
-:func:`save_artefact` writes through the run's output transaction
+:func:`save_artefact` writes through the command's output transaction
 (:mod:`rip_cli.core.transaction`); :func:`load_artefact` reads within the input limits
 (:mod:`rip_cli.core.inputs`) and checks the npz member headers and the ``meta`` JSON before
 anything is decompressed (docs/contract.md, Artefacts).
@@ -61,7 +61,7 @@ def max_unpacked_bytes() -> int:
 
 @dataclass
 class Provenance:
-    """Collects the inputs of one run for the ``meta`` of its outputs."""
+    """Collects the inputs of one command for the ``meta`` of its outputs."""
 
     command: list[str] = field(default_factory=lambda: list(sys.argv))
     inputs: list[dict] = field(default_factory=list)

@@ -28,9 +28,9 @@ class DesignOptions(Checked):
     ----------
     q, r, poles, discrete
         As in :func:`rip_cli.control.design.design_for`: LQR weights (4 floats, 1 float) or
-        4 closed-loop poles [1/s], and whether to design on the sampled model.
+        4 closed-loop poles [1/s], and whether to design on the sampled linear model.
     dt : float, optional
-        Sample time of the sampled model [s] (default: the linear artefact's).
+        Sample time of the sampled linear model [s] (default: the linear artefact's).
     lqr : bool
         ``--lqr`` was given (it contradicts ``poles``).
     rig_file : path, optional
@@ -160,8 +160,8 @@ def design_from_file(linear_file, run: DesignOptions) -> DesignRun:
         compared_data = read_input_bytes(compare, "controller file")  # read once: its law and its sha256
         spec = load_controller(compare, data=compared_data)
     linear = load_linear(linear_file)
-    model = LinearModel.from_artefact(linear)
-    result = design_for(model, q=q, r=r, poles=poles, discrete=run.discrete, dt=dt)
+    linear_model = LinearModel.from_artefact(linear)
+    result = design_for(linear_model, q=q, r=r, poles=poles, discrete=run.discrete, dt=dt)
     provenance = Provenance()
     provenance.add_artefact(linear.artefact)
     if rig is not None and rig_file is not None:
@@ -169,7 +169,7 @@ def design_from_file(linear_file, run: DesignOptions) -> DesignRun:
     compared = None
     if spec is not None and compared_data is not None and compare is not None:
         provenance.add_file(compare, compared_data, role="compare")
-        compared = compare_controller(model, result, spec)
+        compared = compare_controller(linear_model, result, spec)
         run_dt = result.run_loop.dt
         if run_dt and abs(spec.sample_time - run_dt) > 1e-9 * run_dt:
             result.notes.append(f"the compared controller runs at {spec.sample_time:g} s, the design at {run_dt:g} s: "

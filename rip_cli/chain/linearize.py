@@ -14,7 +14,7 @@ from rip_cli.plant.rig import load_rig
 
 
 def linearize_source(source: str, dt: float | None = None, delay: float | None = None, inner_loop: bool = False):
-    """The model ``rip linearize`` builds from a rho artefact or a rig file: its one core call.
+    """The linear model ``rip linearize`` builds from a rho artefact or a rig file: its one core call.
 
     A rig file gives its plant's rho and, unless overridden, its sample time and delay; a
     rho artefact with an identified (fractional) ``delay`` gives that delay when ``dt`` is given.
@@ -23,10 +23,10 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
 
     Returns
     -------
-    model : LinearModel
+    linear_model : LinearModel
     provenance : artefacts.Provenance
     origin : str
-        What the model was made from, for the table's title.
+        What the linear model was made from, for the table's title.
     notes : list of str
         The defaults taken from the rig file.
     warnings : list of str
@@ -63,7 +63,7 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
                 notes.append(f"delay = {delay:.4g} sample(s) is the identified input delay in {source} "
                              "(override with --delay)")
             elif not math.isclose(delay, identified, abs_tol=1e-9):
-                # Said on stderr: the model then differs from the rig identify measured.
+                # Said on stderr: the linear model then differs from the rig identify measured.
                 warnings.append(f"--delay {delay:g} replaces the identified input delay of {identified:.4g} "
                                 f"sample(s) in {source}: the linear model {'drops it' if not delay else 'differs'}")
     inner = None
@@ -77,8 +77,8 @@ def linearize_source(source: str, dt: float | None = None, delay: float | None =
         raise InputError(f"--delay {delay:g} needs a sample time to count samples in: give --dt")
     if dt is not None:
         dt = check_sample_time(dt)
-    model = linearize(rho, dt=dt, delay=delay or 0, notes=notes)
+    linear_model = linearize(rho, dt=dt, delay=delay or 0, notes=notes)
     if inner is not None:
-        model = close_inner_loop(model, inner)
-        notes[:] = model.notes
-    return model, provenance, origin, notes, warnings
+        linear_model = close_inner_loop(linear_model, inner)
+        notes[:] = linear_model.notes
+    return linear_model, provenance, origin, notes, warnings

@@ -1,4 +1,4 @@
-"""``rip report``'s one core call: the page from the chain's files, verify run here unless given."""
+"""``rip report``'s one core call: the page from the chain's files, verified here unless given."""
 
 from __future__ import annotations
 
@@ -40,8 +40,8 @@ class ReportFiles:
 
 
 @dataclass(frozen=True, kw_only=True)
-class ReportRun(Checked):
-    """The verify run a report makes without ``--verify``: as ``rip verify``'s, its Monte Carlo by default."""
+class ReportVerifyOptions(Checked):
+    """The verification a report makes without ``--verify``: as ``rip verify``'s, its Monte Carlo by default."""
 
     duration: float = checked(options.VERIFY_DURATION)
     velocity_cutoff: float = checked(options.VELOCITY_CUTOFF)
@@ -50,9 +50,9 @@ class ReportRun(Checked):
     seed: int = checked(options.SEED)
 
 
-def report_run(files: ReportFiles, run: ReportRun, progress: Callable[[int, int], None] | None = None) -> Report:
+def report_run(files: ReportFiles, opts: ReportVerifyOptions, progress: Callable[[int, int], None] | None = None) -> Report:
     """The report of ``files`` (:func:`rip_cli.report.build.report_files`)."""
     return report_files(files.gains, files.rig_file, files.model, files.logs, validate=files.validate,
-                        verify_file=files.verify_file, duration=run.duration, velocity_cutoff=run.velocity_cutoff,
-                        monte_carlo=run.monte_carlo, spread=run.spread, seed=run.seed, progress=progress,
+                        verify_file=files.verify_file, duration=opts.duration, velocity_cutoff=opts.velocity_cutoff,
+                        monte_carlo=opts.monte_carlo, spread=opts.spread, seed=opts.seed, progress=progress,
                         compare=files.compare, validate_controller=files.validate_controller)

@@ -20,9 +20,9 @@ class SimulateOptions(Checked):
     Attributes
     ----------
     duration : float
-        Length of the run [s].
+        Length of the simulation [s].
     excitation : str
-        A name in :data:`rip_cli.loop.simulate.EXCITATIONS`, or a CSV of ``t,v`` to replay.
+        A name in :data:`rip_cli.loop.simulate.EXCITATIONS`, or an excitation file: a CSV of ``t,v``, applied by zero-order hold.
     amplitude, band, frequency
         Peak voltage [V], band of multisine/chirp/prbs [Hz], square-wave frequency [Hz]
         (checked by the core for a square wave only).

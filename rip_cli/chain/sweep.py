@@ -14,7 +14,7 @@ from rip_cli.verify.sweep import DesignPoint, Sweep, sweep
 
 
 @dataclass(frozen=True, kw_only=True)
-class SweepRun(Checked):
+class SweepOptions(Checked):
     """How every design of a sweep is made and verified.
 
     Attributes
@@ -46,9 +46,9 @@ class SweepRun(Checked):
     chunk_size: int = D.CHUNK_PLANTS
 
 
-def sweep_run(points: Sequence[DesignPoint], rig, model, run: SweepRun, executor: Any = None,
+def sweep_run(points: Sequence[DesignPoint], rig, model, opts: SweepOptions, executor: Any = None,
               progress: Callable[[int, int], None] | None = None) -> Sweep:
-    """``run`` over ``points`` on ``rig`` (or ``model``): :func:`rip_cli.verify.sweep.sweep`."""
-    return sweep(points, rig, model, discrete=run.discrete, monte_carlo=run.monte_carlo, spread=run.spread,
-                 seed=run.seed, duration=run.duration, limits=run.limits, x0=run.x0, chunk_size=run.chunk_size,
+    """``opts`` over ``points`` on ``rig`` (or ``model``): :func:`rip_cli.verify.sweep.sweep`."""
+    return sweep(points, rig, model, discrete=opts.discrete, monte_carlo=opts.monte_carlo, spread=opts.spread,
+                 seed=opts.seed, duration=opts.duration, limits=opts.limits, x0=opts.x0, chunk_size=opts.chunk_size,
                  executor=executor, progress=progress)

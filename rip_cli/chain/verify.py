@@ -1,6 +1,6 @@
 """``rip verify``'s one core call, from the balance or from hanging: paths and one bundle in, the result out.
 
-The bundles say what a run is besides its files: the loop as it runs on the rig, the checks'
+The bundles say what a command is besides its files: the loop as it runs on the rig, the checks'
 limits, the Monte Carlo. Each field with an :class:`~rip_cli.core.options.Option` is checked
 once, when the bundle is made (:class:`~rip_cli.chain.checked.Checked`).
 """
@@ -23,8 +23,8 @@ Progress = Callable[[int, int], None] | None
 
 
 @dataclass(frozen=True, kw_only=True)
-class LoopRun(Checked):
-    """What every verify run shares: the loop as it runs on the rig, and the Monte Carlo around it.
+class LoopOptions(Checked):
+    """What every verification shares: the loop as it runs on the rig, and the Monte Carlo around it.
 
     Attributes
     ----------
@@ -52,12 +52,12 @@ class LoopRun(Checked):
 
 
 @dataclass(frozen=True, kw_only=True)
-class BalanceRun(Checked):
+class BalanceOptions(Checked):
     """``rip verify`` about the upright: the runs, the checks' limits, the region search.
 
     Attributes
     ----------
-    loop : LoopRun
+    loop : LoopOptions
     x0 : list of 4-tuples, optional
         Initial states ``(alpha, beta, alpha_dot, beta_dot)`` [rad, rad/s]; ``None``: verify's own.
     duration : float
@@ -69,7 +69,7 @@ class BalanceRun(Checked):
         Search the largest initial tilt caught, up to ``region_max`` [rad].
     """
 
-    loop: LoopRun = field(default_factory=LoopRun)
+    loop: LoopOptions = field(default_factory=LoopOptions)
     x0: Sequence[tuple[float, ...]] | None = None
     duration: float = checked(options.VERIFY_DURATION)
     inner_loop: bool = False
@@ -79,45 +79,45 @@ class BalanceRun(Checked):
 
 
 @dataclass(frozen=True, kw_only=True)
-class HangingRun(Checked):
+class HangingOptions(Checked):
     """``rip verify --x0 hanging``: the swing-up and catch from the hanging rest.
 
     Attributes
     ----------
-    loop : LoopRun
+    loop : LoopOptions
     duration : float, optional
         Length of each run [s]; ``None``: the catch time and
         :data:`rip_cli.core.defaults.SWINGUP_BALANCE_S` of balance.
     limits : SwingUpLimits
     """
 
-    loop: LoopRun = field(default_factory=LoopRun)
+    loop: LoopOptions = field(default_factory=LoopOptions)
     duration: float | None = checked(options.VERIFY_DURATION, default=None)
     limits: SwingUpLimits = field(default_factory=SwingUpLimits)
 
 
-def verify_balance(gains, rig, model, run: BalanceRun, progress: Progress = None,
+def verify_balance(gains, rig, model, opts: BalanceOptions, progress: Progress = None,
                    executor: Any = None) -> Verification:
-    """``run`` on the controller ``gains`` and the ``rig`` (or ``model``): :func:`rip_cli.verify.balance.verify_files`.
+    """``opts`` on the controller ``gains`` and the ``rig`` (or ``model``): :func:`rip_cli.verify.balance.verify_files`.
 
     ``gains`` and ``rig`` are paths, or the controller input and rig already read (each file read once)."""
-    loop = run.loop
+    loop = opts.loop
     return verify_files(
-        gains, rig, model, velocity_cutoff=loop.velocity_cutoff, inner_loop=run.inner_loop, x0=run.x0,
-        duration=run.duration, limits=run.limits, monte_carlo=loop.monte_carlo, spread=loop.spread, seed=loop.seed,
-        region=run.region, region_max=run.region_max, substeps=loop.substeps, quantized=loop.quantized,
+        gains, rig, model, velocity_cutoff=loop.velocity_cutoff, inner_loop=opts.inner_loop, x0=opts.x0,
+        duration=opts.duration, limits=opts.limits, monte_carlo=loop.monte_carlo, spread=loop.spread, seed=loop.seed,
+        region=opts.region, region_max=opts.region_max, substeps=loop.substeps, quantized=loop.quantized,
         noise_std=loop.noise_std, progress=progress, chunk_size=loop.chunk_size, executor=executor,
     )
 
 
-def verify_hanging(gains, rig, model, run: HangingRun, progress: Progress = None,
+def verify_hanging(gains, rig, model, opts: HangingOptions, progress: Progress = None,
                    executor: Any = None) -> SwingUpVerification:
-    """``run`` from hanging: :func:`rip_cli.swingup.verify.verify_hanging_files`.
+    """``opts`` from hanging: :func:`rip_cli.swingup.verify.verify_hanging_files`.
 
     ``gains``, ``rig``: as in :func:`verify_balance`."""
-    loop = run.loop
+    loop = opts.loop
     return verify_hanging_files(
-        gains, rig, model, duration=run.duration, velocity_cutoff=loop.velocity_cutoff, limits=run.limits,
+        gains, rig, model, duration=opts.duration, velocity_cutoff=loop.velocity_cutoff, limits=opts.limits,
         monte_carlo=loop.monte_carlo, spread=loop.spread, seed=loop.seed, substeps=loop.substeps,
         quantized=loop.quantized, noise_std=loop.noise_std, progress=progress, chunk_size=loop.chunk_size,
         executor=executor,

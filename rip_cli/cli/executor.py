@@ -11,7 +11,7 @@ from rip_cli.cli.output import Output
 
 
 def written_line(*paths) -> list[str]:
-    """The ``written:`` line of the files a verify run writes (none: no line; '-' is stdout's own)."""
+    """The ``written:`` line of the files a verification writes (none: no line; '-' is stdout's own)."""
     named = [str(p) for p in paths if p is not None and str(p) != "-"]
     return [f"written: {', '.join(named)}"] if named else []
 

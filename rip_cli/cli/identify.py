@@ -59,7 +59,7 @@ class IdentifyFlags(Flags):
         help="Added to the pendulum angle: 'pi' for an encoder reading 0 hanging.",
     ))
     v_sign: int = flag(typer.Option(LOG["v_sign"], "--v-sign", metavar="±1", help="-1: the voltage is logged with the opposite sign."))
-    delay: int = flag(typer.Option(LOG["delay"], "--delay", metavar="N", help="Samples from a logged command to the motor seeing it."))
+    delay: int = flag(typer.Option(LOG["delay"], "--delay", metavar="N", help="Input delay known beforehand: samples from a logged command to the motor seeing it."))
     skip: int = flag(typer.Option(LOG["skip"], "--skip", metavar="N", help="Junk samples to drop at the start of each experiment."))
     time_tolerance: float = flag(typer.Option(LOG["time_tolerance"], "--time-tolerance", metavar="F",
                                          help="Allowed relative jitter of the time step."))
@@ -169,7 +169,7 @@ class IdentifyFlags(Flags):
         )
 
     def inputs(self) -> tuple:
-        """Every file the run reads, for :func:`rip_cli.cli.output.claim_outputs`."""
+        """Every file the command reads, for :func:`rip_cli.cli.output.claim_outputs`."""
         return (*self.logs, *(self.validate or ()), self.compare, self.controller, self.validate_controller)
 
 

@@ -57,11 +57,11 @@ def linearize(flags: LinearizeFlags) -> None:
     f = flags
     out = Output(f.json_out, f.quiet, data_on_stdout=(f.output == "-"))
     claim_outputs(("-o", f.output), inputs=(f.source,))
-    model, provenance, origin, notes, source_warnings = linearize_source(f.source, dt=f.dt, delay=f.delay,
+    linear_model, provenance, origin, notes, source_warnings = linearize_source(f.source, dt=f.dt, delay=f.delay,
                                                                           inner_loop=f.inner_loop)
-    save_artefact(f.output, "rip.linear/1", model.arrays(), provenance.meta(
-        source=f.source, dt=model.dt, delay=model.delay, inner_loop=getattr(model, "inner_loop", None)))
-    result = model.to_dict()
+    save_artefact(f.output, "rip.linear/1", linear_model.arrays(), provenance.meta(
+        source=f.source, dt=linear_model.dt, delay=linear_model.delay, inner_loop=getattr(linear_model, "inner_loop", None)))
+    result = linear_model.to_dict()
     result.update(source=f.source, output=f.output)
     for warning in result["warnings"]:
         out.warn(f"{f.source}: {warning}")
@@ -70,4 +70,4 @@ def linearize(flags: LinearizeFlags) -> None:
     result["warnings"] += source_warnings
     out.emit(result)
     if out.human:
-        out.show(*render.linearize_tables(result, model, origin, notes, f.output))
+        out.show(*render.linearize_tables(result, linear_model, origin, notes, f.output))

@@ -51,7 +51,7 @@ def printable(text: str) -> str:
 
 
 class OutputStreamError(RipError):
-    """Standard output cannot take what the run prints (closed, full, a closed pipe)."""
+    """Standard output cannot take what the command prints (closed, full, a closed pipe)."""
 
     def __init__(self, exc: BaseException | None = None):
         if exc is None:
@@ -64,9 +64,9 @@ class OutputStreamError(RipError):
 class _Guarded:
     """``sys.stdout`` or ``sys.stderr`` as seen when written, with its failures decided once.
 
-    Standard output that is closed or fails (ENOSPC, EPIPE, EFBIG) fails the run with
+    Standard output that is closed or fails (ENOSPC, EPIPE, EFBIG) fails the command with
     :class:`OutputStreamError`. Standard error is best effort: a closed or failing stderr
-    drops the message (there is nowhere to report it) and never fails a run by itself.
+    drops the message (there is nowhere to report it) and never fails a command by itself.
     """
 
     def __init__(self, name: str):
@@ -135,7 +135,7 @@ class Output:
     ``--json`` they are replaced by one JSON object on stdout; ``--quiet`` drops them.
     Warnings always reach stderr (``--quiet`` included: a warning says whether a
     result can be trusted) and the JSON's ``warnings``; with ``--strict`` any warning
-    fails the run.
+    fails the command.
     """
 
     def __init__(self, json_mode: bool, quiet: bool, data_on_stdout: bool = False, option: str = "-o"):
@@ -198,7 +198,7 @@ class Output:
             raise _StrictFailure()
 
     def emit(self, result: dict) -> None:
-        """The JSON result, printed once the run's outputs are committed (with every warning)."""
+        """The JSON result, printed once the command's outputs are committed (with every warning)."""
         self._flush()
         if not self.json_mode:
             return
@@ -273,7 +273,7 @@ MEMORY_ADVICE = {
     "show": "print single values with --get KEY instead of the whole artefact",
     "verify": "use a shorter --duration, fewer --monte-carlo plants or a smaller --chunk-size",
     "sweep": "sweep fewer designs (shorter --q1 … --r ranges), fewer --monte-carlo plants or a smaller --chunk-size",
-    "report": "use a shorter --duration or fewer --monte-carlo plants (or report a verify run with "
+    "report": "use a shorter --duration or fewer --monte-carlo plants (or report a verification with "
               "--verify verify.json), and fewer or shorter --log/--validate logs",
 }
 
@@ -310,7 +310,7 @@ def run(body: Callable) -> Callable:
                 _print_pending(transaction)
                 if transaction.result is not None:
                     # Printed before the commit (docs/contract.md, Outputs): a stdout that
-                    # cannot take it (> /dev/full, a closed pipe) fails the run with nothing
+                    # cannot take it (> /dev/full, a closed pipe) fails the command with nothing
                     # written, so exit 1 keeps meaning "no output file was replaced".
                     result, transaction.result = transaction.result, None
                     try:
@@ -406,14 +406,14 @@ class _StrictFailure(RipError):
 
 
 def _interrupt(signum, frame) -> None:
-    """SIGTERM and SIGHUP are Ctrl-C: the run stops, temporary files are removed, exit 130."""
+    """SIGTERM and SIGHUP are Ctrl-C: the command stops, temporary files are removed, exit 130."""
     raise KeyboardInterrupt
 
 
 def finish_streams() -> None:
     """At exit: flush stdout once more, so a closed pipe is not reported by the interpreter.
 
-    What a run printed was flushed and checked already (a failure is its exit 1); this
+    What a command printed was flushed and checked already (a failure is its exit 1); this
     only keeps Python's shutdown from printing "Exception ignored … BrokenPipeError".
     """
 

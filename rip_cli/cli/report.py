@@ -1,7 +1,7 @@
-"""``rip report``: one self-contained HTML page of the chain's artefacts, verify run here unless given.
+"""``rip report``: one self-contained HTML page of the chain's artefacts, verified here unless given.
 
 What the page is made from reaches the core as one bundle (:class:`rip_cli.chain.report.ReportFiles`),
-the verify run it makes as another (:class:`rip_cli.chain.report.ReportRun`), checked once. The
+the verification it makes as another (:class:`rip_cli.chain.report.ReportVerifyOptions`), checked once. The
 core is imported inside the command, so ``rip --help`` stays fast.
 """
 
@@ -29,8 +29,8 @@ from rip_cli.core import defaults as D
 from rip_cli.core import options
 from rip_cli.core.errors import InputError
 
-#: The verify run's options: a report of ``--verify`` runs with that run's own.
-VERIFY_RUN_OPTIONS = ("duration", "velocity_cutoff", "monte_carlo", "spread", "seed")
+#: The options of the verification made here: refused with ``--verify``, which reports its file's own.
+VERIFY_OPTIONS = ("duration", "velocity_cutoff", "monte_carlo", "spread", "seed")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -58,7 +58,7 @@ class ReportFlags(Flags):
     duration: float = flag(VERIFY_DURATION_OPTION)
     velocity_cutoff: float = flag(VELOCITY_CUTOFF_OPTION)
     monte_carlo: int = flag(spec_option(
-        options.REPORT_MONTE_CARLO, "Without --verify: Monte Carlo plants of the verify run.", metavar="N",
+        options.REPORT_MONTE_CARLO, "Without --verify: Monte Carlo plants of the verification.", metavar="N",
     ))
     spread: Optional[float] = flag(spec_option(options.SPREAD, metavar="F",
                                           help=f"Without --verify: as rip verify --spread (default {D.SPREAD:g})."))
@@ -82,11 +82,11 @@ class ReportFlags(Flags):
                            validate=self.validate or (), verify_file=self.verify_file, compare=self.compare,
                            validate_controller=self.validate_controller)
 
-    def verify_run(self):
-        """The verify run made here (:class:`rip_cli.chain.report.ReportRun`), checked once."""
-        from rip_cli.chain.report import ReportRun
+    def verify_options(self):
+        """The verification made here (:class:`rip_cli.chain.report.ReportVerifyOptions`), checked once."""
+        from rip_cli.chain.report import ReportVerifyOptions
 
-        return ReportRun(duration=self.duration, velocity_cutoff=self.velocity_cutoff, monte_carlo=self.monte_carlo,
+        return ReportVerifyOptions(duration=self.duration, velocity_cutoff=self.velocity_cutoff, monte_carlo=self.monte_carlo,
                          spread=self.spread, seed=self.seed)
 
 
@@ -106,16 +106,16 @@ def report(flags: ReportFlags) -> None:
     out = Output(f.json_out, f.quiet, data_on_stdout=(f.output == "-"))
     claim_outputs(("-o", f.output), inputs=(f.gains, f.rig_file, f.model, f.verify_file, f.compare,
                                             f.validate_controller, *(f.logs or ()), *(f.validate or ())))
-    named = [f"--{name.replace('_', '-')}" for name in VERIFY_RUN_OPTIONS if name in f.given]
+    named = [f"--{name.replace('_', '-')}" for name in VERIFY_OPTIONS if name in f.given]
     if f.verify_file is not None and named:
-        raise InputError(f"--verify reports that run with its own settings; {', '.join(named)} would not apply "
+        raise InputError(f"--verify reports that verification with its own settings; {', '.join(named)} would not apply "
                          "(leave them out, or drop --verify to run verify here)")
     if f.verify_file is None:
         from rip_cli.verify.montecarlo import check_plants
 
         check_plants(f.monte_carlo, f"--monte-carlo {f.monte_carlo}")
     progress = out.progress("reporting")  # before the options' checks, as it always was
-    result = report_run(f.files(), f.verify_run(), progress)
+    result = report_run(f.files(), f.verify_options(), progress)
     atomic_write(f.output, result.html)
     summary = result.to_dict()
     summary["output"] = f.output

@@ -41,7 +41,7 @@ class SimulateFlags(Flags):
     duration: float = flag(spec_option(options.DURATION, "Length of the run (s)."))
     excitation: str = flag(typer.Option(
         D.EXCITATION, metavar="KIND|FILE.csv",
-        help="multisine, chirp, prbs, step, square, zero, or a CSV of t,v to replay.",
+        help="multisine, chirp, prbs, step, square, zero, or a CSV of t,v applied as the voltage.",
     ))
     amplitude: float = flag(spec_option(options.AMPLITUDE, "Peak excitation voltage (V)."))
     band: str = flag(typer.Option(
@@ -72,7 +72,7 @@ class SimulateFlags(Flags):
     dropouts: int = flag(spec_option(options.DROPOUTS, "Lose N runs of 5-12 samples; the time column stays regular.",
                                      metavar="N"))
     model: Optional[str] = flag(typer.Option(
-        None, "--model", metavar="rho.npz", help="Simulate an identified plant (rip.rho/1) through the rig's sensors and actuator."
+        None, "--model", metavar="rho.npz", help="Simulate an identified model (rip.rho/1) through the rig's sensors and actuator."
     ))
     inner_loop: bool = flag(typer.Option(
         False, "--inner-loop", help="With --model: its identified inner loop acts too (under --gains, or adding the excitation)."
@@ -114,8 +114,8 @@ def simulate(flags: SimulateFlags) -> None:
 
     f = flags
     out = Output(f.json_out, f.quiet, data_on_stdout=(f.output == "-"))
-    replay_file = f.excitation if f.excitation not in EXCITATIONS else None
-    claim_outputs(("-o", f.output), inputs=(f.rig_file, f.gains, replay_file))
+    excitation_file = f.excitation if f.excitation not in EXCITATIONS else None
+    claim_outputs(("-o", f.output), inputs=(f.rig_file, f.gains, excitation_file))
     rig = load_rig(f.rig_file)
     n = n_samples(f.duration, rig.require("sensors", "simulate").sample_time)
     check_memory(n * SIMULATE_BYTES_PER_SAMPLE, f"--duration {f.duration:g} s ({n} samples)",

@@ -1,6 +1,6 @@
 """``rip sweep``: LQR designs over a grid of weights, each verified under the same Monte Carlo, ranked.
 
-The run reaches the core as one bundle (:class:`rip_cli.chain.sweep.SweepRun`), checked once.
+The command reaches the core as one bundle (:class:`rip_cli.chain.sweep.SweepOptions`), checked once.
 The core is imported inside the command, so ``rip --help`` stays fast.
 """
 
@@ -37,7 +37,7 @@ from rip_cli.core.validation import parse_state
 class SweepFlags(Flags):
     """``rip sweep``'s options, as ``--help`` lists them."""
 
-    rig_file: Path = flag(typer.Option(..., "--rig", metavar="RIG.yaml", help="Rig file: the plant, sensors and actuator."))
+    rig_file: Path = flag(typer.Option(..., "--rig", metavar="RIG.yaml", help="Rig file: physical parameters, sensors and actuator."))
     output: str = flag(typer.Option(..., "-o", "--output", metavar="TABLE.csv", help="Table to write: .csv, or .parquet (needs pyarrow); '-' = stdout (CSV)."))
     model: Optional[Path] = flag(typer.Option(None, "--model", metavar="rho.npz", help="Design and verify on an identified model (rip.rho/1); Monte Carlo from its rho_cov."))
     q1: Optional[str] = flag(typer.Option(None, "--q1", metavar="RANGE", help="Q weight on alpha: V, a,b,c, START:STOP:N or START:STOP:Nlog (default: rip design's)."))
@@ -77,11 +77,11 @@ class SweepFlags(Flags):
             raise InputError("give either --designs FILE.csv or weight ranges (--q1 … --r), not both")
         return read_designs(read_input_bytes(self.designs, "designs file"), str(self.designs))
 
-    def sweep_run(self, states, limits):
-        """How each design is made and verified (:class:`rip_cli.chain.sweep.SweepRun`), checked once."""
-        from rip_cli.chain.sweep import SweepRun
+    def sweep_options(self, states, limits):
+        """How each design is made and verified (:class:`rip_cli.chain.sweep.SweepOptions`), checked once."""
+        from rip_cli.chain.sweep import SweepOptions
 
-        return SweepRun(discrete=self.discrete, monte_carlo=self.monte_carlo, spread=self.spread, seed=self.seed,
+        return SweepOptions(discrete=self.discrete, monte_carlo=self.monte_carlo, spread=self.spread, seed=self.seed,
                         duration=self.duration, limits=limits, x0=states, chunk_size=self.chunk_size)
 
 
@@ -116,7 +116,7 @@ def sweep(flags: SweepFlags) -> None:
     identified = IdentifiedModel.from_artefact(f.model) if f.model is not None else None
     states = [parse_state(part) for item in f.x0 for part in item.split(";") if part.strip()] if f.x0 else None
     limits = Limits(settle_time=f.settle_time, min_success=f.min_success)
-    swept = f.sweep_run(states, limits)
+    swept = f.sweep_options(states, limits)
     with monte_carlo_executor(f.dask, out) as executor:
         result = sweep_run(points, rig, identified, swept, executor, out.progress("sweeping"))
     write_table(result, f.output)

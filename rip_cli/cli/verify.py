@@ -1,8 +1,8 @@
 """``rip verify``: gains or a controller file on the closed loop as it runs on the rig; exit 3 when a check fails.
 
 From the upright (the balance checks, the region search) or, with ``--x0 hanging``, the
-swing-up and catch. The run reaches the core as one bundle
-(:class:`rip_cli.chain.verify.BalanceRun` or :class:`~rip_cli.chain.verify.HangingRun`),
+swing-up and catch. The command reaches the core as one bundle
+(:class:`rip_cli.chain.verify.BalanceOptions` or :class:`~rip_cli.chain.verify.HangingOptions`),
 checked once; every option acts in the mode, or is refused (docs/contract.md, rip verify).
 The core is imported inside the command, so ``rip --help`` stays fast.
 """
@@ -54,11 +54,11 @@ class VerifyFlags(Flags):
                                  "controller, run with its own filter, clamp and delay)."))
     rig_file: Path = flag(typer.Option(
         ..., "--rig", metavar="RIG.yaml",
-        help="Rig file: the plant, and the sensors and actuator the loop runs through.",
+        help="Rig file: the physical parameters, and the sensors and actuator the loop runs through.",
     ))
     model: Optional[Path] = flag(typer.Option(
         None, "--model", metavar="rho.npz",
-        help="Test against an identified model (rip.rho/1) instead of the rig's plant.",
+        help="Test against an identified model (rip.rho/1) instead of the rig's nominal model.",
     ))
     inner_loop: bool = flag(typer.Option(
         False, "--inner-loop", help="With --model: its identified inner loop runs under the gains (designed on A - B K_inner)."
@@ -106,10 +106,10 @@ class VerifyFlags(Flags):
         return [part.strip() for item in self.x0 for part in item.split(";") if part.strip()] if self.x0 else []
 
     def loop_run(self):
-        """The loop and its Monte Carlo, as both modes run them (:class:`rip_cli.chain.verify.LoopRun`)."""
-        from rip_cli.chain.verify import LoopRun
+        """The loop and its Monte Carlo, as both modes run them (:class:`rip_cli.chain.verify.LoopOptions`)."""
+        from rip_cli.chain.verify import LoopOptions
 
-        return LoopRun(velocity_cutoff=self.velocity_cutoff, monte_carlo=self.monte_carlo, spread=self.spread,
+        return LoopOptions(velocity_cutoff=self.velocity_cutoff, monte_carlo=self.monte_carlo, spread=self.spread,
                        seed=self.seed, substeps=self.substeps, quantized=not self.no_quantize,
                        noise_std=self.noise_std, chunk_size=self.chunk_size)
 
@@ -131,20 +131,20 @@ class VerifyFlags(Flags):
                              **{key: getattr(self, name) for key, name in SWINGUP_SHARED.items() if name in self.given})
 
     def balance_run(self, states, limits):
-        """The run from the upright (:class:`rip_cli.chain.verify.BalanceRun`), checked once."""
-        from rip_cli.chain.verify import BalanceRun
+        """The verification from the upright (:class:`rip_cli.chain.verify.BalanceOptions`), checked once."""
+        from rip_cli.chain.verify import BalanceOptions
 
-        return BalanceRun(x0=states, duration=self.duration, inner_loop=self.inner_loop, limits=limits,
+        return BalanceOptions(x0=states, duration=self.duration, inner_loop=self.inner_loop, limits=limits,
                           region=self.region, region_max=self.region_max, loop=self.loop_run())
 
     def hanging_run(self, limits):
-        """The run from hanging (:class:`rip_cli.chain.verify.HangingRun`), checked once.
+        """The verification from hanging (:class:`rip_cli.chain.verify.HangingOptions`), checked once.
 
         The swing-up keeps its own duration unless ``--duration`` is given.
         """
-        from rip_cli.chain.verify import HangingRun
+        from rip_cli.chain.verify import HangingOptions
 
-        return HangingRun(duration=self.duration if "duration" in self.given else None, limits=limits,
+        return HangingOptions(duration=self.duration if "duration" in self.given else None, limits=limits,
                           loop=self.loop_run())
 
 
@@ -191,7 +191,7 @@ def verify(flags: VerifyFlags) -> None:
     states = [parse_state(part) for part in parts] if parts else None
     limits = f.limits()
     check_chunk_size(f.chunk_size)  # before a cluster starts
-    rig = load_rig(f.rig_file)  # read once: the memory guard and the run
+    rig = load_rig(f.rig_file)  # read once: the memory guard and the command
     guard_memory(rig, f.duration, f.monte_carlo, len(states) if states else 4, f.chunk_size)
     for message in unused_options(given_options, f.monte_carlo, f.region or f.min_region is not None):
         out.warn(message)
@@ -217,7 +217,7 @@ def _verify_hanging(f: VerifyFlags, source, out: Output, parts: list[str], given
         raise InputError("--x0 hanging swings up from the hanging rest; it cannot be mixed with other states")
     check_chunk_size(f.chunk_size)  # before a cluster starts
     duration = f.duration if "duration" in f.given else f.catch_time + D.SWINGUP_BALANCE_S
-    rig = load_rig(f.rig_file)  # read once: the memory guard and the run
+    rig = load_rig(f.rig_file)  # read once: the memory guard and the command
     guard_memory(rig, duration, f.monte_carlo, 1, f.chunk_size)
     limits = f.swingup_limits()
     for message in unused_options(given_options, f.monte_carlo, False):
@@ -229,7 +229,7 @@ def _verify_hanging(f: VerifyFlags, source, out: Output, parts: list[str], given
 
 
 def _conclude(f: VerifyFlags, out: Output, result, tables, plot) -> None:
-    """What every verify run ends with: its warnings, the figure and the report, the tables, exit 3 on a failure."""
+    """What every verification ends with: its warnings, the figure and the report, the tables, exit 3 on a failure."""
     from rip_cli.core.transaction import atomic_write
 
     summary = result.to_dict()

@@ -3,7 +3,7 @@
 Judged here, where the flags are (docs/contract.md, rip verify): the verification engine
 (:mod:`rip_cli.verify.engine`) runs what it is given and knows no flag. A mode's options that
 it does not act on are refused before anything runs (exit 1, one message,
-:func:`refuse_options`); an option that shapes a part of the run the other options do not
+:func:`refuse_options`); an option that shapes a part of the command the other options do not
 ask for is a warning (:func:`unused_options`).
 """
 
@@ -54,7 +54,7 @@ def refuse_options(mode: str, given: set[str], where: str = "") -> None:
         raise InputError(f"{', '.join(refused)} {what}: {why}")
 
 
-#: Options that shape a part of the run the other options do not ask for: given alone, the
+#: Options that shape a part of the command the other options do not ask for: given alone, the
 #: run goes on and stderr says so (docs/contract.md, rip verify): option, what it needs, message.
 UNUSED = (
     ("dask", "monte_carlo", "--dask runs the Monte Carlo plants; without --monte-carlo N it is ignored"),
@@ -67,7 +67,7 @@ UNUSED = (
 
 
 def unused_options(given: set[str], monte_carlo: int, region: bool) -> list[str]:
-    """The warnings for the options in ``given`` that shape nothing this run does (:data:`UNUSED`).
+    """The warnings for the options in ``given`` that shape nothing this command does (:data:`UNUSED`).
 
     ``--spread`` is :func:`rip_cli.verify.plants.plants_for`'s (its warning is in the result).
     """

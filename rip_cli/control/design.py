@@ -42,7 +42,7 @@ from rip_cli.plant.linearize import (
 DEFAULT_Q, DEFAULT_R = LQR_Q, LQR_R
 
 # --------------------------------------------------------------------------------------
-# Validation
+# Checks
 
 
 def _check_gain(K, n: int) -> np.ndarray:

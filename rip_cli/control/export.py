@@ -426,9 +426,9 @@ def c_header(design, rig, gains_sha256: str | None, linear: LinearArtefact, velo
     sensors, actuator = export_requirements(rig)
     # The loop the firmware runs: the rig's sensors and amplifier; ClosedLoop checks the
     # gains' sample time and delay against them (the one place rip does) and the cutoff.
-    run_delay = design.run_loop.delay
+    loop_delay = design.run_loop.delay
     loop = ClosedLoop.from_rig(
-        rig, design.K, gains_dt=design.dt or (design.sampled.dt if design.sampled else 0.0), gains_delay=run_delay,
+        rig, design.K, gains_dt=design.dt or (design.sampled.dt if design.sampled else 0.0), gains_delay=loop_delay,
         velocity_cutoff=VELOCITY_CUTOFF_HZ if velocity_cutoff is None else velocity_cutoff, purpose="--export-c",
     )
     warnings = list(loop.warnings)
@@ -444,7 +444,7 @@ def c_header(design, rig, gains_sha256: str | None, linear: LinearArtefact, velo
         delay=actuator.delay,
         macros=(
             ("RIP_DESIGN_DT_S", c_double(design.dt)),
-            ("RIP_CHECKED_DELAY_SAMPLES", str(int(run_delay))),
+            ("RIP_CHECKED_DELAY_SAMPLES", str(int(loop_delay))),
             ("RIP_METHOD", f'"{c_string(design.method)}"'),
             ("RIP_GAINS_SHA256", f'"{c_string(gains_sha256 or "")}"'),
             ("RIP_LINEAR_SHA256", f'"{c_string(linear.sha256 or "")}"'),

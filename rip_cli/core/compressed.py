@@ -1,7 +1,7 @@
 """Compressed inputs: gzip, bzip2 and xz logs read like plain CSV (docs/contract.md, Encoder log).
 
 A file is recognised by its first bytes (its magic number), never by its name alone, and
-decompressed with the standard library in chunks against the run's input limit
+decompressed with the standard library in chunks against the command's input limit
 (:func:`rip_cli.core.inputs.max_input_bytes`), which applies to the *decompressed* bytes: a
 decompression bomb is refused as soon as it passes the limit, with bounded memory. The
 bytes as stored are what provenance records (their sha256); only the reader sees the

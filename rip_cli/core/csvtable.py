@@ -126,7 +126,7 @@ def _check_line_lengths(content: list[tuple[int, str]], where: str, most: int) -
                          f"a log may hold ({most:,} columns of {LINE_CHARS_PER_COLUMN}); {COLUMNS_HINT}")
 
 
-#: Peak memory of a run per line of CSV log it reads [bytes]: the parse (text, lines, the
+#: Peak memory of a command per line of CSV log it reads [bytes]: the parse (text, lines, the
 #: frame) and ``rip identify``'s arrays. Measured as peak RSS over a 190 MB start: about
 #: 680 B a line for 0.5 and 0.9 million lines, whether 23 or 45 bytes long, and 1100 B
 #: with ``--refine``; with a margin.
@@ -139,11 +139,12 @@ def check_log_memory(data: bytes, where: str) -> None:
     """Refuse a log whose parse and fit would not fit in memory, before parsing it.
 
     The estimate counts the log's rows (its newlines) and bytes, with every other log the
-    run has read before it (a run pools its logs; the same bytes read again count once), against :func:`check_memory`'s figure;
+    command has read before it (a command pools its logs; the same bytes read again count
+    once), against :func:`check_memory`'s figure;
     ``RIP_MAX_MEMORY_MB`` overrides the figure (docs/contract.md, Every command).
     """
     run = current_transaction()
-    # A log read twice in one run (the report reads its logs for identify's replay and its
+    # A log read twice in one command (the report reads its logs for identify's replay and its
     # own) is held once: its bytes are counted once, by content, not by how often it was read.
     digest = hashlib.blake2b(data, digest_size=16).digest()
     if run is not None and digest in run.logs_counted:

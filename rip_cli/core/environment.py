@@ -97,8 +97,8 @@ def env_flag(name: str) -> bool:
 
 
 def check_environment() -> None:
-    """Read every RIP_* variable of the tables once: a bad value is refused when the run
-    starts, naming it, even if this run would not have needed it (no run half done first)."""
+    """Read every RIP_* variable of the tables once: a bad value is refused when the command
+    starts, naming it, even if this command would not have needed it (no command half done first)."""
     for name in VARIABLES:
         env_number(name)
     for name in FLAGS:

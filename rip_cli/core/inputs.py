@@ -1,10 +1,10 @@
-"""Reading the user's input files within bounds, and the memory a run may take.
+"""Reading the user's input files within bounds, and the memory a command may take.
 
 :func:`read_input_bytes` reads a file (or standard input) up to the input size limit
 (``--max-input-mb``, ``RIP_MAX_INPUT_MB``; docs/contract.md, Every command) and refuses a
-path that is also an output of the run; :func:`env_limit` reads every other bound an
+path that is also an output of the command; :func:`env_limit` reads every other bound an
 environment variable sets; :func:`describe_content` names what a file holds when it is
-not what was expected; :func:`check_memory` refuses a run whose estimated peak memory
+not what was expected; :func:`check_memory` refuses a command whose estimated peak memory
 does not fit, before it starts.
 """
 
@@ -38,7 +38,7 @@ def read_input_bytes(path: str | Path, what: str = "input") -> bytes:
 
     Reads in chunks, so a device (``/dev/zero``) or a huge file is refused at the limit
     (:func:`max_input_bytes`) instead of filling memory. A path that is also one of
-    the run's outputs (:meth:`Transaction.claim`) is refused.
+    the command's outputs (:meth:`Transaction.claim`) is refused.
     """
     limit = max_input_bytes()
     where = f"{what} {path}"
@@ -71,7 +71,7 @@ LIMIT_HINT = "raise the limit with --max-input-mb N (or RIP_MAX_INPUT_MB=N)"
 
 
 def max_input_bytes() -> int:
-    """The input size limit of this run: --max-input-mb, else RIP_MAX_INPUT_MB, else 512 MB."""
+    """The input size limit of this command: --max-input-mb, else RIP_MAX_INPUT_MB, else 512 MB."""
     run = current_transaction()
     if run is not None and run.max_input_mb is not None:
         megabytes = run.max_input_mb
@@ -83,7 +83,7 @@ def max_input_bytes() -> int:
 
 
 def env_limit(name: str, default: float, what: str = "") -> float:
-    """A bound of this run from the environment variable ``name``, else ``default``.
+    """A bound of this command from the environment variable ``name``, else ``default``.
 
     The one parser of :mod:`rip_cli.core.environment` (its table says what each variable
     holds; ``what`` is kept for the callers and not needed), so each refuses a bad value
@@ -185,7 +185,7 @@ VERIFY_BYTES_PER_RECORDED_SAMPLE = 400
 
 
 def available_memory() -> int:
-    """Memory this run may use [bytes]: RIP_MAX_MEMORY_MB if set, else the system's MemAvailable
+    """Memory this command may use [bytes]: RIP_MAX_MEMORY_MB if set, else the system's MemAvailable
     (or what an address-space limit, ``ulimit -v``, leaves this process, if less)."""
     megabytes = env_number("RIP_MAX_MEMORY_MB")
     if megabytes is not None:
@@ -225,7 +225,7 @@ def _system_memory() -> int:
 
 
 def check_memory(needed: float, what: str, advice: str) -> None:
-    """Refuse a run whose estimated peak memory ``needed`` [bytes] exceeds 80 % of what is available."""
+    """Refuse a command whose estimated peak memory ``needed`` [bytes] exceeds 80 % of what is available."""
     available = available_memory()
     if needed > 0.8 * available:
         raise InputError(f"{what} needs about {size_text(needed)} of memory and {size_text(available)} is "

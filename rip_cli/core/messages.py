@@ -29,7 +29,7 @@ def clip(value, width: int = 60) -> str:
     """``repr``-like text of a user's value, never longer than ``width`` characters.
 
     Containers are described, not printed: formatting a YAML alias bomb or a huge list
-    would take longer than the run.
+    would take longer than the command.
     """
     if isinstance(value, (list, tuple, dict, set)):
         return f"a {type(value).__name__} of {len(value)} item{'s' if len(value) != 1 else ''}"

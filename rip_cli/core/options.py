@@ -1,7 +1,7 @@
 """The options rip checks, each described once: field, flag, default, bounds and message.
 
 An :class:`Option` is the one place an option's rules live. The core calls
-``OPTION.check(value)`` where it takes the value (``verify(monte_carlo=...)``, a run's
+``OPTION.check(value)`` where it takes the value (``verify(monte_carlo=...)``, a command's
 ``substeps``...), and the command line builds its typer option from the same spec: its
 default, and for whole numbers click parses (``--seed``) the minimum click enforces. A
 file key with the same rules (a rig's ``actuator.delay``, a controller file's

@@ -1,10 +1,10 @@
-"""Outputs of a run, written together once it has succeeded (docs/contract.md, Outputs).
+"""Outputs of a command, written together once it has succeeded (docs/contract.md, Outputs).
 
 Every output goes through :func:`atomic_write`. Inside a :class:`Transaction` (every
-CLI command runs in one) outputs are staged and committed together once the whole run
+CLI command runs in one) outputs are staged and committed together once the whole command
 has succeeded: a temporary file beside each regular-file target, renamed over it at the
 end; devices, FIFOs and standard output are written in place, never replaced; a symlink
-is written through. A failed or interrupted run never leaves a half-written file, a
+is written through. A failed or interrupted command never leaves a half-written file, a
 temporary file, or a destroyed previous output.
 """
 
@@ -54,7 +54,7 @@ def _as_bytes(data) -> bytes:
 
 
 
-#: The signals a run turns into an interruption (cli.output.run), held while files are
+#: The signals a command turns into an interruption (cli.output.run), held while files are
 #: renamed and put back.
 _HELD = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
@@ -204,7 +204,7 @@ def _identity(path: Path) -> tuple:
 
 
 class Transaction:
-    """The outputs of one run, written together once the run has succeeded.
+    """The outputs of one command, written together once the command has succeeded.
 
     ``claim`` checks an output before any computation; ``stage`` holds its bytes;
     ``commit`` writes temporary files beside every regular-file output, writes
@@ -213,7 +213,7 @@ class Transaction:
     ``commit``) removes the temporary files: a failed run replaces nothing.
     """
 
-    #: The run's JSON result, held by the CLI (rip_cli.cli.output) until the commit.
+    #: The command's JSON result, held by the CLI (rip_cli.cli.output) until the commit.
     result: dict | None
 
     def __init__(self, strict: bool = False, max_input_mb: float | None = None):
@@ -231,7 +231,7 @@ class Transaction:
         #: is standard output too (``-``, ``/dev/stdout``, the file stdout is redirected
         #: to) is then refused, never two documents back to back.
         self.stdout_owner: str | None = None
-        #: Rows and bytes of the CSV logs this run has read, for their memory estimate.
+        #: Rows and bytes of the CSV logs this command has read, for their memory estimate.
         self.log_rows = 0
         self.log_bytes = 0
         #: Digests of the logs counted in them: a log read again is not counted again.
@@ -246,9 +246,9 @@ class Transaction:
         _CURRENT.reset(self._token)
         self.abort()
 
-    # -- before the run -------------------------------------------------------------
+    # -- before the command -------------------------------------------------------------
     def claim(self, path: str | Path | None, option: str, inputs: tuple = ()) -> None:
-        """Check that ``path`` can be written, is no input and no other output of the run."""
+        """Check that ``path`` can be written, is no input and no other output of the command."""
         if path is None:
             return
         target = resolve_output(path, option)
@@ -283,16 +283,12 @@ class Transaction:
         self._noted = []
         return pending
 
-    # -- the run --------------------------------------------------------------------
+    # -- the command --------------------------------------------------------------------
     def stage(self, path: str | Path, data: bytes) -> None:
         resolve_output(path)  # an unclaimed output is still checked now, not at commit
         self._staged.append((path, data))
 
-    @property
-    def staged(self) -> list[str]:
-        return [str(path) for path, _ in self._staged]
-
-    # -- after the run --------------------------------------------------------------
+    # -- after the command --------------------------------------------------------------
     def commit(self) -> None:
         """Write every staged output, all or nothing (docs/contract.md, Outputs).
 
@@ -301,7 +297,7 @@ class Transaction:
         link, else a copy) and the rename recorded; a failure before the last rename puts
         every file already replaced back, and the message says what happened. SIGINT,
         SIGTERM and SIGHUP are held during the renames: one that arrives then interrupts
-        the run once every output is new, so no signal at any point loses a file.
+        the command once every output is new, so no signal at any point loses a file.
         """
         staged, self._staged = self._staged, []
         renames, replaced, written = [], [], []
@@ -429,7 +425,7 @@ def write_stdout(data: bytes) -> None:
     """Write ``data`` to standard output, every byte or an OSError (a short write is one).
 
     Written straight to the descriptor, each ``os.write`` checked: a file-size limit
-    (EFBIG under ``ulimit -f``), a full disk or a closed pipe fails the run.
+    (EFBIG under ``ulimit -f``), a full disk or a closed pipe fails the command.
     """
     if sys.stdout is None:  # started with standard output closed
         raise ValueError("standard output is closed")

@@ -31,7 +31,7 @@ NODES_HINT = "RIP_MAX_YAML_NODES=N raises the limit"
 
 
 def max_nodes() -> int:
-    """The node limit of this run: RIP_MAX_YAML_NODES, else :data:`MAX_NODES`."""
+    """The node limit of this command: RIP_MAX_YAML_NODES, else :data:`MAX_NODES`."""
     return int(min(env_limit("RIP_MAX_YAML_NODES", MAX_NODES, "YAML values"), 2**40))
 #: Deepest nesting of mappings and sequences.
 MAX_DEPTH = 32

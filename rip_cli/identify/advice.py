@@ -74,7 +74,7 @@ FIRST_ROW_COUNTS = 6.0
 def first_row_advice(segments, skip: int = 0, delay: int = 0) -> list[str]:
     """One advice when experiments begin with a row that is not a sample of their motion.
 
-    Loggers often write an initial row (all zeros, or the state before the run) at the
+    Loggers often write an initial row (all zeros, or the state before the experiment) at the
     head of every trajectory: its step to the next row is a jump that no motion explains
     (read as a dropped sample, it splits off a one-sample piece). The advice counts the
     experiments whose first step beats :data:`FIRST_ROW_RATIO` times the largest of the

@@ -55,7 +55,7 @@ def make_differentiator(name: str, option: str = "--differentiator", **params) -
 class Differentiator:
     """Interface of a differentiator; subclasses implement :meth:`_d` and :meth:`edge`.
 
-    The public :meth:`d` validates its arguments and the strategy's settings, then calls
+    The public :meth:`d` checks its arguments and the strategy's settings, then calls
     the strategy's own :meth:`_d` (the template PySINDy's differentiators use), so no
     strategy can skip the checks. Constructors only store settings (scikit-learn):
     :meth:`get_params` returns them, and ``type(d)(**d.get_params())`` rebuilds ``d``.

@@ -43,8 +43,6 @@ from rip_cli.identify.differentiate import SavitzkyGolay
 from rip_cli.identify.replay import REPLAY_START_S
 from rip_cli.loop.integrate import DIVERGED_RATE, default_substeps, rk4_step, split_delay, substep_weights
 
-#: The effects a model may carry, in the order of their parameters after rho's seven.
-EFFECTS = ("coulomb_v", "lag_ms", "delay", "bias_v", "spring_v", "beta_offset")
 #: Commands before a window a delay may reach back to [samples].
 HISTORY = 4
 
@@ -238,7 +236,7 @@ def simulate_effects(rho, win: ReplayWindows, *, coulomb_v=0.0, lag_ms=0.0, dela
 def run_zeros(segments, head: tuple = (2.0, REPLAY_START_S)) -> np.ndarray:
     """Each log's own pendulum zero offset [rad] (S,), from its balancing-only head.
 
-    An encoder's zero is read anew in every run (on the DECAR logs, the hanging rest at
+    An encoder's zero is read anew in every experiment (on the DECAR logs, the hanging rest at
     start, plus half a turn), so it moves from run to run by counts. Over the head
     ``head`` [s] (after the start's transient, before the closed-loop replay's first
     window at :data:`~rip_cli.identify.replay.REPLAY_START_S`, so nothing scored is used)

@@ -148,7 +148,8 @@ Monitor = Callable[[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None]
 class ClosedLoop:
     """The digital closed loop: rig sections, controller and the controller's settings.
 
-    Every run rip makes goes through it (open loop is a :class:`Replay` controller).
+    Every simulation rip makes goes through it (open loop is a :class:`Replay` controller: a
+    known input).
     The settings are checked when it is made, and so is the gains' timing against the
     loop's (:func:`timing_mismatches`, the one check): build it from a rig file with
     :meth:`from_rig`, or from its sections.

@@ -17,7 +17,7 @@ docs/contract.md ("Controller file")::
 
 The law is written in the log's own angles (the readings as that controller saw them);
 ``angles`` says how those map to rip's, as ``identify --alpha-sign`` etc. do. Every value
-is validated once, here, with one message naming the file and every bad key, as
+is checked once, here, with one message naming the file and every bad key, as
 :mod:`rip_cli.plant.rig` does for rig files (whose helpers it reuses).
 """
 
@@ -221,14 +221,14 @@ def holds_controller(data: bytes, path: str | Path = "<controller>") -> bool:
 
 
 def load_controller(path: str | Path, *, max_bytes: int | None = None, data: bytes | None = None) -> ControllerSpec:
-    """Read and validate a controller file.
+    """Read and check a controller file.
 
     Parameters
     ----------
     path : str or Path
         The YAML file.
     max_bytes : int, optional
-        A size limit of its own [bytes]; the run's input limit (``--max-input-mb``)
+        A size limit of its own [bytes]; the command's input limit (``--max-input-mb``)
         applies in any case.
     data : bytes, optional
         The file's bytes when the caller has read them already (each file is read once).
@@ -263,7 +263,7 @@ def pole_refusal(velocity_filter: str, tau: float, dt: float) -> str | None:
 
 
 def controller_from_dict(data: Any, source: str = "<controller>") -> ControllerSpec:
-    """Validate a parsed controller document (see :func:`load_controller`)."""
+    """Check a parsed controller document (see :func:`load_controller`)."""
     where = f"controller file {source}"
     if isinstance(data, dict) and "plant" in data and not looks_like_controller(data):
         raise InputError(f"{where}: is a YAML rig file (it has 'plant'), not a YAML controller file "

@@ -3,8 +3,8 @@
 Every simulated run steps the same RK4 (:func:`rk4_step`), written once for floats and
 for arrays, through one stepper (:class:`Stepper`: the substeps and the input-delay
 schedule, per substep with :func:`substep_weights`), below the one closed loop
-(:class:`rip_cli.loop.closed_loop.ClosedLoop`) through which every run goes: open-loop simulation
-(a replayed input), the refinement's windows, swing-up, sweep and verify.
+(:class:`rip_cli.loop.closed_loop.ClosedLoop`) through which every simulation goes: open loop
+(a known input), the refinement's windows, swing-up, sweep and verify.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ def default_substeps(sample_time: float) -> int:
 
 def check_run_options(sample_time: float, substeps: int | None = None, velocity_cutoff: float | None = None,
                       noise_std: float = 0.0) -> int:
-    """Validate the options of a simulated run once; return the substeps to use.
+    """Check the options of a simulation once; return the substeps to use.
 
     Raises :class:`~rip_cli.core.errors.OptionError` naming the option (``substeps``,
     ``velocity_cutoff``, ``noise_std``; their flags on the command line).

@@ -39,7 +39,7 @@ N_STATES = 4
 
 
 # --------------------------------------------------------------------------------------
-# Validation helpers (one place, messages naming the matrix)
+# Checks (one place, messages naming the matrix)
 
 
 def rho_vector(rho) -> np.ndarray:

@@ -8,7 +8,7 @@ A rig file is YAML (read with a safe loader) laid out as in docs/contract.md::
     sensors:  {sample_time: 0.002, alpha_cpr: 2048, beta_cpr: 2048}
     actuator: {v_max: 10.0, delay: 0}
 
-Every value is validated once, here, with a message that names the file and the key.
+Every value is checked once, here, with a message that names the file and the key.
 """
 
 from __future__ import annotations
@@ -110,7 +110,7 @@ class Rig:
 
 
 def load_rig(path: str | Path, data: bytes | None = None) -> Rig:
-    """Read and validate a rig file (``data``: its bytes, when the caller has read them already).
+    """Read and check a rig file (``data``: its bytes, when the caller has read them already).
 
     Numbers are read as people type them (``5e-5``, ``1E3``, ``.5``, see
     :mod:`rip_cli.core.yamlio`); every bad key is reported at once; values outside the range
@@ -132,7 +132,7 @@ def read_yaml_file(path: str | Path, what: str, kind: str, max_bytes: int | None
                    data: bytes | None = None) -> tuple[Any, bytes]:
     """The parsed YAML document of ``path`` and its bytes, for a ``what`` (``"rig file"``)
     whose :func:`~rip_cli.core.inputs.describe_content` is ``kind`` (``"a YAML rig file"``);
-    ``max_bytes`` is a size limit of its own, below the run's input limit; ``data`` the
+    ``max_bytes`` is a size limit of its own, below the command's input limit; ``data`` the
     file's bytes when the caller has read them already (each file is read once per run).
 
     Raises
@@ -213,7 +213,7 @@ def _plausibility(values: dict[str, float], where: str) -> list[str]:
 
 
 def rig_from_dict(data: Any, source: str = "<rig>") -> Rig:
-    """Validate a parsed rig document (see :func:`load_rig`)."""
+    """Check a parsed rig document (see :func:`load_rig`)."""
     where = f"rig file {source}"
     if not isinstance(data, dict):
         raise InputError(f"{where}: expected a mapping with 'plant', 'sensors', 'actuator'")

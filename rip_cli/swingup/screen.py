@@ -120,7 +120,7 @@ class ScreenRuns:
         m, c = rho.shape[0], len(self.params)
         stacked = {f.name: np.repeat([getattr(p, f.name) for p in self.params], m)
                    for f in dataclasses.fields(SwingUpParams)}
-        params = SwingUpParams(**stacked)  # type: ignore[arg-type]  # arrays over the batch: not validated, never stored
+        params = SwingUpParams(**stacked)  # type: ignore[arg-type]  # arrays over the batch: not checked, never stored
         loop = dataclasses.replace(self.loop, controller=SwingUpController(self.K, params, self.design_rho))
         dt, limits = loop.dt, self.limits
         peaks = SwingPeaks(self.design_rho, m * c, self.n, int(np.ceil(limits.settle_time / dt - 1e-9)))

@@ -5,7 +5,7 @@ yields their summaries as they complete; :func:`connect` opens the cluster an ad
 names. Dask does the scheduling and the fault handling: a task that raises is retried
 (``retries``), and the tasks of a worker that dies are rerun elsewhere, up to the
 scheduler's ``distributed.scheduler.allowed-failures``. A chunk that still fails ends
-the run (every other future cancelled) and :func:`rip_cli.verify.montecarlo.run` reports how
+the command (every other future cancelled) and :func:`rip_cli.verify.montecarlo.run` reports how
 many plants ran. Ctrl-C cancels the futures too.
 
 ``dask.distributed`` is an optional extra (``pip install 'rip-cli[dask]'``): it is
@@ -28,7 +28,7 @@ from rip_cli.core.inputs import check_memory, env_limit
 from rip_cli.core.messages import size_text
 from rip_cli.verify.montecarlo import ChunkFailed
 
-#: Times a chunk that raised is resubmitted before the run gives up.
+#: Times a chunk that raised is resubmitted before the command gives up.
 RETRIES = 3
 #: Seconds to wait for a remote scheduler to accept the connection.
 CONNECT_TIMEOUT = 10

@@ -47,19 +47,19 @@ MC_STREAM = 3
 CONFIDENCE = 0.95
 
 
-#: Most plants one run simulates by default (all its Monte Carlos together: a sweep's
+#: Most plants one command simulates by default (all its Monte Carlos together: a sweep's
 #: designs times its plants); RIP_MAX_PLANTS raises it.
 DEFAULT_MAX_PLANTS = 10_000_000
 PLANTS_HINT = "raise the limit with RIP_MAX_PLANTS=N"
 
 
 def max_plants() -> int:
-    """The plant cap of this run: RIP_MAX_PLANTS, else :data:`DEFAULT_MAX_PLANTS`."""
+    """The plant cap of this command: RIP_MAX_PLANTS, else :data:`DEFAULT_MAX_PLANTS`."""
     return int(min(env_limit("RIP_MAX_PLANTS", DEFAULT_MAX_PLANTS, "plants"), 2**62))
 
 
 def check_plants(plants: int, what: str) -> int:
-    """Refuse a run of more than :func:`max_plants` plants, before anything is allocated.
+    """Refuse a command of more than :func:`max_plants` plants, before anything is allocated.
 
     ``what`` names the options the figure comes from (``--monte-carlo 100000 × 20 designs``).
     """

@@ -9,10 +9,10 @@ import pytest
 
 from rip_cli.chain.checked import Checked, checked
 from rip_cli.chain.design import DesignOptions
-from rip_cli.chain.report import ReportRun
+from rip_cli.chain.report import ReportVerifyOptions
 from rip_cli.chain.simulate import SimulateOptions
-from rip_cli.chain.sweep import SweepRun
-from rip_cli.chain.verify import BalanceRun, HangingRun, LoopRun
+from rip_cli.chain.sweep import SweepOptions
+from rip_cli.chain.verify import BalanceOptions, HangingOptions, LoopOptions
 from rip_cli.core import defaults as D
 from rip_cli.core import options
 from rip_cli.core.errors import OptionError
@@ -42,13 +42,13 @@ def test_a_checked_field_takes_its_specs_default_and_refuses_what_the_spec_refus
     (SimulateOptions, "amplitude", 2000.0, "--amplitude"),
     (SimulateOptions, "dropouts", 1.5, "--dropouts"),
     (SimulateOptions, "input_delay", 200.0, "--input-delay"),
-    (BalanceRun, "region_max", 5.0, "--region-max"),
-    (BalanceRun, "duration", 0.0, "--duration"),
-    (HangingRun, "duration", -1.0, "--duration"),
-    (LoopRun, "spread", 2.0, "--spread"),
-    (LoopRun, "noise_std", -1.0, "--noise-std"),
-    (SweepRun, "monte_carlo", 0, "--monte-carlo"),
-    (ReportRun, "velocity_cutoff", 0.0, "--velocity-cutoff"),
+    (BalanceOptions, "region_max", 5.0, "--region-max"),
+    (BalanceOptions, "duration", 0.0, "--duration"),
+    (HangingOptions, "duration", -1.0, "--duration"),
+    (LoopOptions, "spread", 2.0, "--spread"),
+    (LoopOptions, "noise_std", -1.0, "--noise-std"),
+    (SweepOptions, "monte_carlo", 0, "--monte-carlo"),
+    (ReportVerifyOptions, "velocity_cutoff", 0.0, "--velocity-cutoff"),
     (DesignOptions, "dt", 2.0, "--dt"),
 ])
 def test_a_bad_value_is_refused_when_the_bundle_is_made_naming_its_flag(cls, field, value, flag):
@@ -60,7 +60,7 @@ def test_a_bad_value_is_refused_when_the_bundle_is_made_naming_its_flag(cls, fie
 def test_a_value_the_core_checks_only_where_it_applies_is_not_checked_by_the_bundle():
     # --frequency shapes only the square wave; --spread of a sweep is ignored with a model.
     assert SimulateOptions(frequency=-1.0).frequency == -1.0
-    assert SweepRun(spread=2.0).spread == 2.0
+    assert SweepOptions(spread=2.0).spread == 2.0
 
 
 def test_the_bundles_defaults_are_the_cores():
@@ -73,9 +73,9 @@ def test_the_bundles_defaults_are_the_cores():
     for name, value in sim.items():
         assert value == core[name], name
     verified = {name: p.default for name, p in inspect.signature(verify).parameters.items()}
-    balance = {**_defaults(BalanceRun), **_defaults(LoopRun)}
+    balance = {**_defaults(BalanceOptions), **_defaults(LoopOptions)}
     for name in ("duration", "velocity_cutoff", "monte_carlo", "seed", "region_max", "noise_std", "substeps"):
         assert balance[name] == verified[name], name
     assert dataclasses.asdict(balance["limits"]) == D.LIMITS
-    assert _defaults(HangingRun)["duration"] is None and _defaults(SweepRun)["monte_carlo"] == D.SWEEP_MONTE_CARLO
-    assert _defaults(ReportRun)["monte_carlo"] == D.REPORT_MONTE_CARLO
+    assert _defaults(HangingOptions)["duration"] is None and _defaults(SweepOptions)["monte_carlo"] == D.SWEEP_MONTE_CARLO
+    assert _defaults(ReportVerifyOptions)["monte_carlo"] == D.REPORT_MONTE_CARLO

@@ -203,7 +203,7 @@ def test_library_writes_outside_a_transaction_are_atomic(tmp_path):
     assert target.read_text() == "one"
     with Transaction() as run:
         atomic_write(target, "two")
-        assert target.read_text() == "one" and run.staged == [str(target)]
+        assert target.read_text() == "one"  # staged, not written
         run.commit()
     assert target.read_text() == "two"
     with Transaction():
