@@ -88,7 +88,7 @@ class GainsArtefact(LoadedArtefact):
         source = self.designed_from()
         if source is not None and source["sha256"] != checked_sha256:
             return (f"gains {self.path} were designed from {source['path']} (sha256 {source['sha256'][:12]}…), "
-                    f"not from {checked_path} (sha256 {checked_sha256[:12]}…) that this run checks against")
+                    f"not from {checked_path} (sha256 {checked_sha256[:12]}…) that this command checks against")
         return None
 
 

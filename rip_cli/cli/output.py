@@ -361,7 +361,7 @@ def _run_body(body: Callable, args, kwargs) -> int:
         raise InputError("an input is nested too deeply to be read") from None
     except MemoryError:
         advice = MEMORY_ADVICE.get(body.__name__, "give it smaller inputs")
-        raise InputError(f"the run needs more memory than this machine has; {advice}") from None
+        raise InputError(f"the command needs more memory than this machine has; {advice}") from None
     except OSError as exc:
         # Every file rip reads or writes names its own failure; one that escapes
         # still gets one line, never a traceback.
@@ -402,7 +402,7 @@ class _StrictFailure(RipError):
     """A warning under --strict: exit 1, nothing written."""
 
     def __init__(self):
-        super().__init__("--strict: a warning (above) fails the run; nothing was written")
+        super().__init__("--strict: a warning (above) fails the command; nothing was written")
 
 
 def _interrupt(signum, frame) -> None:

@@ -356,7 +356,7 @@ def expand_log_paths(paths, option: str = "log") -> list[str]:
             raise InputError(f"{option} {text}: more than {most} log files; RIP_MAX_LOG_FILES=N raises the limit")
         if total > limit:
             raise InputError(f"{option} {text}: the logs hold {size_text(total)}, above the {size_text(limit)} "
-                             "limit for one run; RIP_MAX_LOGS_MB=N raises it")
+                             "limit for one command; RIP_MAX_LOGS_MB=N raises it")
         return sorted(found)
 
     for path in paths:

@@ -258,19 +258,19 @@ class Transaction:
             raise InputError(f"{option} {shown}: is standard output, which {self.stdout_owner} prints to; "
                              f"give {option} a file, or drop {self.stdout_owner}")
         if key in self._claims and target.how != "in_place":
-            raise InputError(f"{option} {shown}: is also the run's {self._claims[key]}; give each output its own file")
+            raise InputError(f"{option} {shown}: is also the command's {self._claims[key]}; give each output its own file")
         for item in inputs:
             if item is None or str(item) == "-" or target.how == "stdout":
                 continue
             if _identity(Path(item)) == key and target.how != "in_place":
-                raise InputError(f"{option} {shown}: is also an input of this run ({clip_path(item)}); "
+                raise InputError(f"{option} {shown}: is also an input of this command ({clip_path(item)}); "
                                  "writing it would destroy the input")
         self._claims[key] = option
 
     def check_not_output(self, path: Path, what: str) -> None:
         key = _identity(path)
         if key in self._claims and key[0] == "inode" and stat.S_ISREG(os.stat(path).st_mode):
-            raise InputError(f"{what} {clip_path(path)}: is also this run's {self._claims[key]}; "
+            raise InputError(f"{what} {clip_path(path)}: is also this command's {self._claims[key]}; "
                              "writing it would destroy the input")
 
     def warn(self, message: str) -> None:

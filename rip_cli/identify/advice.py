@@ -96,7 +96,7 @@ def first_row_advice(segments, skip: int = 0, delay: int = 0) -> list[str]:
     names = ", ".join(seg.name for seg in odd[:3]) + (" …" if len(odd) > 3 else "")
     kind = f" ({zero} of them an all-zero row: a logger's initial row)" if zero else ""
     return [f"{len(odd)} of {len(segments)} experiments start with a row that jumps to the next far beyond the "
-            f"motion after it{kind}: {names}; it is no sample of the run (read as one, it is a dropped sample "
+            f"motion after it{kind}: {names}; it is no sample of the experiment (read as one, it is a dropped sample "
             f"and a piece too short to fit): pass --skip {skip + delay + 1}"]
 
 

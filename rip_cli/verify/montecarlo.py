@@ -65,7 +65,7 @@ def check_plants(plants: int, what: str) -> int:
     """
     cap = max_plants()
     if plants > cap:
-        raise InputError(f"{what} is {plants} plants to simulate; a run simulates at most {cap}; {PLANTS_HINT}")
+        raise InputError(f"{what} is {plants} plants to simulate; a command simulates at most {cap}; {PLANTS_HINT}")
     return plants
 
 

@@ -357,7 +357,7 @@ def test_log_folders_are_bounded_in_files_and_bytes(tmp_path, log):
     assert f"log {folder}: more than 5 log files" in message and "RIP_MAX_LOG_FILES" in message
     limit_mb = 3 * log.stat().st_size / 2**20  # room for three of the six
     message = one_error(rip_limited("identify", f"{folder}/*.csv", env={"RIP_MAX_LOGS_MB": f"{limit_mb:.6f}"}))
-    assert "limit for one run" in message and "RIP_MAX_LOGS_MB" in message
+    assert "limit for one command" in message and "RIP_MAX_LOGS_MB" in message
     # Raised, the bound lets the files through to be read (the copies are then named as such).
     proc = rip_limited("identify", folder, env={"RIP_MAX_LOG_FILES": "6"})
     assert "holds the same data as" in one_error(proc)

@@ -139,7 +139,7 @@ def test_an_output_that_is_an_input_is_refused(tmp_path, chain):
     res = run_rip("linearize", rig, "-o", alias)
     assert res.exit_code == 1 and "is also an input" in res.stderr and rig.read_bytes() == QUBE.read_bytes()
     res = run_rip("verify", chain / "gains.npz", "--rig", QUBE, "--report", tmp_path / "v.png", "--plot", tmp_path / "v.png")
-    assert res.exit_code == 1 and "is also the run's --report" in res.stderr
+    assert res.exit_code == 1 and "is also the command's --report" in res.stderr
     res = run_rip("simulate", QUBE, "-o", log, "--excitation", log)
     assert res.exit_code == 1 and "is also an input" in res.stderr
 
