@@ -18,7 +18,7 @@ acting on the simulated angles with the logged references and feedforward
 * ``rip identify's model, quantized reading``: the same model, the law reading whole encoder
   counts of the simulated angles (no parameter, not refitted);
 * ``rip identify's model, each run's zero``: the same rho, each run's pendulum zero offset read
-  from its own first 4 s (balancing only, before the first scored window; ``run_zeros``) in place
+  from its own first 4 s (balancing only, before the first scored window; ``log_zeros``) in place
   of the one offset (not refitted);
 * ``seed, replay-fitted``: the seven rho and the offset refitted by this bench's replay (the same
   structure, the same fit as every row below: what the structure itself reaches);
@@ -49,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rip_cli.identify.effects import ReplayWindows, fit_replay, run_zeros, simulate_effects, simulate_linear
+from rip_cli.identify.effects import ReplayWindows, fit_replay, log_zeros, simulate_effects, simulate_linear
 from rip_cli.identify.files import controller_log_options, read_controller_log
 from rip_cli.identify.logs import LogOptions
 from rip_cli.loop.controller_file import load_controller
@@ -205,7 +205,7 @@ def main() -> int:
     offset = float((shipped.get("beta_offset") or {}).get("value") or 0.0)
     own = shipped["validation"]
     sheet = load_rig(RIG).plant.rho()
-    zeros = run_zeros(fitted_runs), run_zeros(held_runs)
+    zeros = log_zeros(fitted_runs), log_zeros(held_runs)
     fitted_z = ReplayWindows.cut(fitted_runs, law, WINDOW, zeros=zeros[0])
     held_z = ReplayWindows.cut(held_runs, law, WINDOW, zeros=zeros[1])
     print("each run's pendulum zero from its first 4 s [mrad]: held out "

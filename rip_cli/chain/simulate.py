@@ -64,13 +64,13 @@ class SimulateOptions(Checked):
     inner_loop: bool = False
 
 
-def simulate_run(rig: Rig, run: SimulateOptions, progress: Callable[[int, int], None] | None = None) -> Simulation:
-    """The experiment ``run`` on ``rig`` (:func:`rip_cli.loop.simulate.simulate_experiment`)."""
+def simulate_run(rig: Rig, opts: SimulateOptions, progress: Callable[[int, int], None] | None = None) -> Simulation:
+    """The experiment ``opts`` describes, simulated on ``rig`` (:func:`rip_cli.loop.simulate.simulate_experiment`)."""
     return simulate_experiment(
-        rig, duration=run.duration, excitation_name=run.excitation, amplitude=run.amplitude, band=run.band,
-        frequency=run.frequency, seed=run.seed, x0=run.x0, substeps=run.substeps, gains=run.gains,
-        velocity_cutoff=run.velocity_cutoff, quantized=run.quantized, noise_std=run.noise_std, progress=progress,
-        input_delay=run.input_delay, hidden_gains=run.hidden_gains, hidden_about=run.hidden_about,
-        hidden_v0=run.hidden_v0, coulomb=run.coulomb, dropouts=run.dropouts, model=run.model,
-        inner_loop=run.inner_loop,
+        rig, duration=opts.duration, excitation_name=opts.excitation, amplitude=opts.amplitude, band=opts.band,
+        frequency=opts.frequency, seed=opts.seed, x0=opts.x0, substeps=opts.substeps, gains=opts.gains,
+        velocity_cutoff=opts.velocity_cutoff, quantized=opts.quantized, noise_std=opts.noise_std, progress=progress,
+        input_delay=opts.input_delay, hidden_gains=opts.hidden_gains, hidden_about=opts.hidden_about,
+        hidden_v0=opts.hidden_v0, coulomb=opts.coulomb, dropouts=opts.dropouts, model=opts.model,
+        inner_loop=opts.inner_loop,
     )

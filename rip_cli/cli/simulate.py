@@ -80,7 +80,7 @@ class SimulateFlags(Flags):
     json_out: bool = flag(JSON_OPTION)
     quiet: bool = flag(QUIET_OPTION)
 
-    def run_options(self):
+    def simulate_options(self):
         """The run as the core takes it (:class:`rip_cli.chain.simulate.SimulateOptions`), checked once."""
         from rip_cli.chain.simulate import SimulateOptions
 
@@ -121,7 +121,7 @@ def simulate(flags: SimulateFlags) -> None:
     check_memory(n * SIMULATE_BYTES_PER_SAMPLE, f"--duration {f.duration:g} s ({n} samples)",
                  "simulate a shorter run, or several runs with different --seed")
     progress = out.progress("simulating")  # before the options' checks, as it always was
-    result = simulate_run(rig, f.run_options(), progress)
+    result = simulate_run(rig, f.simulate_options(), progress)
     for message in result.warnings:
         out.warn(message)
     atomic_write(f.output, format_log(result.columns()))

@@ -105,7 +105,7 @@ class VerifyFlags(Flags):
         """The ``--x0`` states as typed: repeated, or separated by ';'."""
         return [part.strip() for item in self.x0 for part in item.split(";") if part.strip()] if self.x0 else []
 
-    def loop_run(self):
+    def loop_options(self):
         """The loop and its Monte Carlo, as both modes run them (:class:`rip_cli.chain.verify.LoopOptions`)."""
         from rip_cli.chain.verify import LoopOptions
 
@@ -130,14 +130,14 @@ class VerifyFlags(Flags):
         return SwingUpLimits(catch_time=self.catch_time, max_attempts=self.max_attempts, min_success=self.min_success,
                              **{key: getattr(self, name) for key, name in SWINGUP_SHARED.items() if name in self.given})
 
-    def balance_run(self, states, limits):
+    def balance_options(self, states, limits):
         """The verification from the upright (:class:`rip_cli.chain.verify.BalanceOptions`), checked once."""
         from rip_cli.chain.verify import BalanceOptions
 
         return BalanceOptions(x0=states, duration=self.duration, inner_loop=self.inner_loop, limits=limits,
-                          region=self.region, region_max=self.region_max, loop=self.loop_run())
+                          region=self.region, region_max=self.region_max, loop=self.loop_options())
 
-    def hanging_run(self, limits):
+    def hanging_options(self, limits):
         """The verification from hanging (:class:`rip_cli.chain.verify.HangingOptions`), checked once.
 
         The swing-up keeps its own duration unless ``--duration`` is given.
@@ -145,7 +145,7 @@ class VerifyFlags(Flags):
         from rip_cli.chain.verify import HangingOptions
 
         return HangingOptions(duration=self.duration if "duration" in self.given else None, limits=limits,
-                          loop=self.loop_run())
+                          loop=self.loop_options())
 
 
 @run
@@ -195,7 +195,7 @@ def verify(flags: VerifyFlags) -> None:
     guard_memory(rig, f.duration, f.monte_carlo, len(states) if states else 4, f.chunk_size)
     for message in unused_options(given_options, f.monte_carlo, f.region or f.min_region is not None):
         out.warn(message)
-    balance = f.balance_run(states, limits)
+    balance = f.balance_options(states, limits)
     with monte_carlo_executor(f.dask if f.monte_carlo else None, out, f.monte_carlo, f.chunk_size) as executor:
         result = verify_balance(source, rig, f.model, balance, out.progress("verifying"), executor)
     _conclude(f, out, result, render.verify_tables, plot_nominal)
@@ -222,7 +222,7 @@ def _verify_hanging(f: VerifyFlags, source, out: Output, parts: list[str], given
     limits = f.swingup_limits()
     for message in unused_options(given_options, f.monte_carlo, False):
         out.warn(message)
-    hanging = f.hanging_run(limits)
+    hanging = f.hanging_options(limits)
     with monte_carlo_executor(f.dask if f.monte_carlo else None, out, f.monte_carlo, f.chunk_size) as executor:
         result = verify_hanging(source, rig, f.model, hanging, out.progress("swinging up"), executor)
     _conclude(f, out, result, render.swingup_verify_tables, plot_swingup)

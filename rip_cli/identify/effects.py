@@ -71,7 +71,7 @@ class ReplayWindows:
         Encoder resolution of each angle [rad] (for ``quantized``).
     zero : ndarray (W,)
         Pendulum zero offset of each window's log [rad], added to a model's own
-        ``beta_offset`` (default 0; :func:`run_zeros` estimates one per log).
+        ``beta_offset`` (default 0; :func:`log_zeros` estimates one per log).
     """
 
     dt: float
@@ -103,7 +103,7 @@ class ReplayWindows:
             zeros=None) -> "ReplayWindows":
         """Consecutive windows of ``window`` s from ``start`` in each segment, as :func:`replay_fit` cuts them.
 
-        ``zeros`` (one per segment, [rad]) are the logs' own pendulum zero offsets (:func:`run_zeros`).
+        ``zeros`` (one per segment, [rad]) are the logs' own pendulum zero offsets (:func:`log_zeros`).
 
         Raises
         ------
@@ -233,11 +233,11 @@ def simulate_effects(rho, win: ReplayWindows, *, coulomb_v=0.0, lag_ms=0.0, dela
     return np.transpose(out.reshape(length, n_models, n_win, 2), (1, 2, 0, 3))
 
 
-def run_zeros(segments, head: tuple = (2.0, REPLAY_START_S)) -> np.ndarray:
+def log_zeros(segments, head: tuple = (2.0, REPLAY_START_S)) -> np.ndarray:
     """Each log's own pendulum zero offset [rad] (S,), from its balancing-only head.
 
     An encoder's zero is read anew in every experiment (on the DECAR logs, the hanging rest at
-    start, plus half a turn), so it moves from run to run by counts. Over the head
+    start, plus half a turn), so it moves from experiment to experiment by counts. Over the head
     ``head`` [s] (after the start's transient, before the closed-loop replay's first
     window at :data:`~rip_cli.identify.replay.REPLAY_START_S`, so nothing scored is used)
     the references and feedforward are zero and the loop balances about the true

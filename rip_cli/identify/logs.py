@@ -221,14 +221,14 @@ def _experiments(frame, options: LogOptions, where: str) -> list[tuple[str | Non
     keys = [str(value).strip() for value in raw.tolist()]
     # A float column reads 1 as "1.0": show keys as written by a logger of integers.
     keys = [key[:-2] if key.endswith(".0") and key[:-2].lstrip("-").isdigit() else key for key in keys]
-    runs: list[tuple[str | None, int, int]] = []
+    spans: list[tuple[str | None, int, int]] = []
     start = 0
     for i in range(1, len(keys) + 1):
         if i == len(keys) or keys[i] != keys[start]:
-            runs.append((keys[start], start, i))
+            spans.append((keys[start], start, i))
             start = i
     seen: dict[str | None, int] = {}
-    for key, first, _ in runs:
+    for key, first, _ in spans:
         if key in seen:
             raise InputError(
                 f"{where}: column '{column}', row {row_label(frame, first)}: experiment '{str(key)[:40]}' continues after "
@@ -236,7 +236,7 @@ def _experiments(frame, options: LogOptions, where: str) -> list[tuple[str | Non
                 "contiguous"
             )
         seen[key] = first
-    return runs
+    return spans
 
 
 _UNIT_WORDS = {"s": "s", "sec": "s", "second": "s", "seconds": "s", "ms": "ms", "msec": "ms",

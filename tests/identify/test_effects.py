@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from rip_cli.core.errors import InputError
-from rip_cli.identify.effects import ReplayWindows, fit_replay, run_zeros, simulate_effects, simulate_linear
+from rip_cli.identify.effects import ReplayWindows, fit_replay, log_zeros, simulate_effects, simulate_linear
 from rip_cli.identify.files import controller_log_options, read_controller_log
 from rip_cli.identify.logs import LogOptions
 from rip_cli.identify.replay import replay_fit
@@ -118,9 +118,9 @@ def test_the_replay_fit_recovers_a_known_coulomb_friction_and_lag(short):
 
 
 def test_each_logs_zero_is_read_from_its_head_and_acts_as_the_models_offset(run):
-    """run_zeros: minus the logged pendulum's mean over 2-4 s; a log's zero replays as the same model offset."""
+    """log_zeros: minus the logged pendulum's mean over 2-4 s; a log's zero replays as the same model offset."""
     segments, law = run
-    zeros = run_zeros(segments)
+    zeros = log_zeros(segments)
     assert zeros[0] == pytest.approx(-np.mean(segments[0].beta[1000:2000]), abs=1e-15)
     assert 0.0 < zeros[0] < 0.01  # a few encoder counts (3.07 mrad each) on this run
     own = ReplayWindows.cut(segments, law, 2.0, zeros=[OFFSET])
@@ -129,7 +129,7 @@ def test_each_logs_zero_is_read_from_its_head_and_acts_as_the_models_offset(run)
     np.testing.assert_allclose(simulate_effects(RHO, own)[0], simulate_effects(RHO, plain, beta_offset=OFFSET)[0],
                                atol=1e-12)
     with pytest.raises(InputError, match="pendulum zero"):
-        run_zeros([segments[0].piece(0, 1500, "short")])
+        log_zeros([segments[0].piece(0, 1500, "short")])
 
 
 def test_an_arm_spring_is_the_linear_plants_a31_a41_along_the_input(run):
