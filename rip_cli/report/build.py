@@ -59,7 +59,7 @@ from rip_cli.report.loop import sampled_loop
 from rip_cli.report.page import render_page
 from rip_cli.swingup.verify import report_section
 from rip_cli.verify.plants import IdentifiedModel
-from rip_cli.verify.runs import BalanceRun, LoopRun
+from rip_cli.verify.runs import BalanceOptions, LoopOptions
 
 
 @dataclass
@@ -166,8 +166,8 @@ def build_report(
     model_meta = model_meta or {}
     rho = model.rho if model is not None else rig.plant.rho()
     # Verify runs here only without a verify report (with one, the run is the report's).
-    run = None if verify_report is not None else BalanceRun(
-        duration=duration, loop=LoopRun(velocity_cutoff=velocity_cutoff, monte_carlo=monte_carlo, spread=spread,
+    run = None if verify_report is not None else BalanceOptions(
+        duration=duration, loop=LoopOptions(velocity_cutoff=velocity_cutoff, monte_carlo=monte_carlo, spread=spread,
                                         seed=seed))
     checked = check_chain(gains, rig, model, verify_report, verify_report_path, run, progress=verify_progress)
     validation: ReplayFit | Validation | None = None

@@ -24,7 +24,7 @@ from rip_cli.verify.balance import Verification, verify_gains
 from rip_cli.verify.batches import Limits
 from rip_cli.verify.engine import make_check
 from rip_cli.verify.montecarlo import clopper_pearson
-from rip_cli.verify.runs import BalanceRun, LoopRun
+from rip_cli.verify.runs import BalanceOptions, LoopOptions
 
 COMPARISON_SYMBOLS = {"<=": "≤", "<": "<", ">=": "≥"}
 
@@ -136,7 +136,7 @@ class Checked:
 
 
 def check_chain(gains: GainsArtefact, rig, model, verify_report: dict | None, verify_report_path: str,
-                run: BalanceRun | None = None, progress=None) -> Checked:
+                run: BalanceOptions | None = None, progress=None) -> Checked:
     """Take ``verify``'s JSON report (re-running its nominal runs, held to its numbers) or run verify.
 
     ``run``: verify's run here, without ``verify_report`` (default: verify's own); with one,
@@ -144,7 +144,7 @@ def check_chain(gains: GainsArtefact, rig, model, verify_report: dict | None, ve
     verify's runs.
     """
     if verify_report is None:
-        run = BalanceRun() if run is None else run
+        run = BalanceOptions() if run is None else run
         result = verify_gains(gains, rig, model, run, progress)
         report = result.to_dict()
         plants = run.loop.monte_carlo
@@ -169,7 +169,7 @@ def check_chain(gains: GainsArtefact, rig, model, verify_report: dict | None, ve
     )
 
 
-def _run_of(summary: dict, where: str) -> BalanceRun:
+def _run_of(summary: dict, where: str) -> BalanceOptions:
     """The run of a verify JSON report (its nominal runs, no Monte Carlo), as :func:`verify_gains` takes it.
 
     A loop, limits or initial states that are not a verify report's are refused naming the
@@ -185,7 +185,7 @@ def _run_of(summary: dict, where: str) -> BalanceRun:
     except (KeyError, TypeError, ValueError):
         raise InputError(f"--verify {where}: its loop, limits or initial states are not those of "
                          "a rip verify report; write it again with rip verify --report") from None
-    return BalanceRun(x0=x0, duration=duration, limits=checked_limits, loop=LoopRun(
+    return BalanceOptions(x0=x0, duration=duration, limits=checked_limits, loop=LoopOptions(
         velocity_cutoff=velocity_cutoff, substeps=substeps, quantized=quantized, noise_std=noise_std, seed=seed))
 
 

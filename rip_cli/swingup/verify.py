@@ -35,7 +35,7 @@ from rip_cli.verify.montecarlo import DEFAULT_CHUNK, MonteCarloSpec, check_chunk
 from rip_cli.verify.montecarlo import run as run_monte_carlo
 from rip_cli.verify.plants import IdentifiedModel
 from rip_cli.verify.plot import plain_text, plot_format
-from rip_cli.verify.runs import LoopRun
+from rip_cli.verify.runs import LoopOptions
 
 
 @dataclass
@@ -293,24 +293,24 @@ def swingup_figure(result: SwingUpVerification):
 
 
 @dataclass(frozen=True, kw_only=True)
-class HangingRun(Checked):
+class HangingOptions(Checked):
     """``rip verify --x0 hanging``: the swing-up and catch from the hanging rest.
 
     Attributes
     ----------
-    loop : LoopRun
+    loop : LoopOptions
     duration : float, optional
         Length of each run [s]; ``None``: the catch time and
         :data:`rip_cli.core.defaults.SWINGUP_BALANCE_S` of balance.
     limits : SwingUpLimits
     """
 
-    loop: LoopRun = field(default_factory=LoopRun)
+    loop: LoopOptions = field(default_factory=LoopOptions)
     duration: float | None = checked(options.VERIFY_DURATION, default=None)
     limits: SwingUpLimits = field(default_factory=SwingUpLimits)
 
 
-def verify_hanging_files(gains, rig, model=None, run: HangingRun | None = None, progress=None,
+def verify_hanging_files(gains, rig, model=None, run: HangingOptions | None = None, progress=None,
                          executor=None) -> SwingUpVerification:
     """Load the gains (with their swing-up, :func:`rip_cli.loop.registry.load_controller_source`;
     a path, or the file as read), the rig (unless given loaded) and the model; :func:`verify_swingup`
@@ -321,7 +321,7 @@ def verify_hanging_files(gains, rig, model=None, run: HangingRun | None = None, 
     InputError
         Gains without a swing-up (``design --swing-up`` makes one), or bad files.
     """
-    run = HangingRun() if run is None else run
+    run = HangingOptions() if run is None else run
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
     source = load_controller_source(gains)
     if source.kind != "swing-up":

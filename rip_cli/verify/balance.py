@@ -61,7 +61,7 @@ from rip_cli.verify.montecarlo import run as run_monte_carlo
 from rip_cli.verify.plants import IdentifiedModel
 from rip_cli.verify.region import REGION_FINE, Region, coarse_tilts, region_states, search_region
 from rip_cli.verify.robustness import MonteCarlo, balance_spec
-from rip_cli.verify.runs import BalanceRun
+from rip_cli.verify.runs import BalanceOptions
 
 
 @dataclass
@@ -329,7 +329,7 @@ def verify(
     )
 
 
-def verify_files(gains, rig, model=None, run: BalanceRun | None = None, progress: Callable[[int, int], None] | None = None,
+def verify_files(gains, rig, model=None, run: BalanceOptions | None = None, progress: Callable[[int, int], None] | None = None,
                  executor=None) -> Verification:
     """Load the controller and the model, and verify as ``rip verify`` does: its one core call.
 
@@ -347,7 +347,7 @@ def verify_files(gains, rig, model=None, run: BalanceRun | None = None, progress
         ``model`` is given.
     model : path, optional
         ``rip.rho/1`` artefact to check against instead of the rig's plant.
-    run : BalanceRun, optional
+    run : BalanceOptions, optional
         The runs, limits, region search and Monte Carlo, checked when made (default: verify's own).
         With ``run.inner_loop`` the model's identified inner loop runs under the gains
         (:class:`~rip_cli.loop.feedback.InnerLoop`): the gains were designed on
@@ -361,18 +361,18 @@ def verify_files(gains, rig, model=None, run: BalanceRun | None = None, progress
     Verification
         Its warnings include gains designed from another model than the one checked.
     """
-    run = BalanceRun() if run is None else run
+    run = BalanceOptions() if run is None else run
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
     source = load_controller_source(gains, feedback=inner_feedback(identified) if run.inner_loop else None)
     return verify_source(source, rig, identified, run, progress, executor)
 
 
-def verify_gains(gains: GainsArtefact, rig: Rig, model: IdentifiedModel | None = None, run: BalanceRun | None = None,
+def verify_gains(gains: GainsArtefact, rig: Rig, model: IdentifiedModel | None = None, run: BalanceOptions | None = None,
                  progress: Callable[[int, int], None] | None = None, executor=None) -> Verification:
     """Verify loaded gains on ``rig`` (their balance gains: a swing-up is not run);
     ``run`` as in :func:`verify_files`."""
-    run = BalanceRun() if run is None else run
+    run = BalanceOptions() if run is None else run
     source = from_gains(gains, feedback=inner_feedback(model) if run.inner_loop else None)
     return verify_source(source, rig, model, run, progress, executor)
 
@@ -386,7 +386,7 @@ def inner_feedback(model: IdentifiedModel | None):
 
 
 def verify_source(source: LoopController, rig: Rig, model: IdentifiedModel | None = None,
-                  run: BalanceRun | None = None, progress: Callable[[int, int], None] | None = None,
+                  run: BalanceOptions | None = None, progress: Callable[[int, int], None] | None = None,
                   executor=None) -> Verification:
     """Verify the controller of the registry, ``source``, balancing on ``rig`` (or ``model``).
 
@@ -398,7 +398,7 @@ def verify_source(source: LoopController, rig: Rig, model: IdentifiedModel | Non
     with the model (both warnings and ``mismatches``); an identified input delay runs in
     the loop (:func:`rip_cli.verify.engine.set_up`).
     """
-    run = BalanceRun() if run is None else run
+    run = BalanceOptions() if run is None else run
     loop = run.loop
     source = source.balancing()
     velocity_cutoff = loop.velocity_cutoff

@@ -1,8 +1,8 @@
 """What a verify run is besides its files, as the bundles the verify core takes.
 
-The loop as it runs on the rig and the Monte Carlo around it (:class:`LoopRun`, shared
-with the swing-up's run from hanging, :class:`rip_cli.swingup.verify.HangingRun`), and the
-run from the upright (:class:`BalanceRun`). Each field with an
+The loop as it runs on the rig and the Monte Carlo around it (:class:`LoopOptions`, shared
+with the swing-up's run from hanging, :class:`rip_cli.swingup.verify.HangingOptions`), and the
+run from the upright (:class:`BalanceOptions`). Each field with an
 :class:`~rip_cli.core.options.Option` is checked once, when the bundle is made
 (:class:`~rip_cli.core.bundles.Checked`); the command line, the chain and the report build
 them, and :func:`rip_cli.verify.balance.verify_files` takes one.
@@ -22,7 +22,7 @@ from rip_cli.verify.batches import Limits
 
 
 @dataclass(frozen=True, kw_only=True)
-class LoopRun(Checked):
+class LoopOptions(Checked):
     """What every verify run shares: the loop as it runs on the rig, and the Monte Carlo around it.
 
     Attributes
@@ -51,12 +51,12 @@ class LoopRun(Checked):
 
 
 @dataclass(frozen=True, kw_only=True)
-class BalanceRun(Checked):
+class BalanceOptions(Checked):
     """``rip verify`` about the upright: the runs, the checks' limits, the region search.
 
     Attributes
     ----------
-    loop : LoopRun
+    loop : LoopOptions
     x0 : (n, 4) states, optional
         Initial states ``(alpha, beta, alpha_dot, beta_dot)`` [rad, rad/s]; ``None``: verify's own.
     duration : float
@@ -68,7 +68,7 @@ class BalanceRun(Checked):
         Search the largest initial tilt caught, up to ``region_max`` [rad].
     """
 
-    loop: LoopRun = field(default_factory=LoopRun)
+    loop: LoopOptions = field(default_factory=LoopOptions)
     x0: Sequence[Sequence[float]] | np.ndarray | None = None
     duration: float = checked(options.VERIFY_DURATION)
     inner_loop: bool = False
