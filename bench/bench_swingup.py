@@ -59,7 +59,7 @@ def main() -> None:
     rho = rig.plant.rho()
     K = design_for(linearize(rho, dt=rig.sensors.sample_time, delay=rig.actuator.delay, notes=[])).K
     design = swingup_for(K, rho, rig)
-    controller = SwingUpController(K, design.params, design.rho)
+    controller = SwingUpController(K, design.params, design.rho, dt=design.dt, delay=design.delay)
     loop = ClosedLoop.from_rig(rig, controller)
     dt = rig.sensors.sample_time
     n = int(round(DURATION / dt))

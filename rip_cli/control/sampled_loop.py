@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rip_cli.control.stability import LoopAnalysis, analyse
-from rip_cli.plant.linearize import check_delay, discretize, state_matrices
+from rip_cli.plant.linearize import check_delay, delayed_gain, discretize, sampled_closed_loop, state_matrices
 
 #: Arm set-point step of the step response [rad], input pulse of the disturbance response.
 STEP_RAD = 0.1
@@ -64,14 +64,14 @@ class SampledPlant:
         return cls.of_matrices(*state_matrices(rho), dt, delay)
 
     def gain(self, K) -> np.ndarray:
-        """``[K, 0…0]`` (1, n): ``K`` (1, 4) on the plant's states, nothing on the delay states."""
-        K_aug = np.zeros((1, self.Ad.shape[0]))
-        K_aug[0, :4] = np.asarray(K, dtype=float).ravel()
-        return K_aug
+        """``[K, 0…0]`` (1, n): ``K`` (1, 4) on the plant's states, nothing on the delay states
+        (:func:`rip_cli.plant.linearize.delayed_gain`)."""
+        return delayed_gain(K, self.Ad.shape[0])
 
     def closed(self, K) -> np.ndarray:
-        """``Ad - Bd [K, 0…0]``, the closed loop's state matrix."""
-        return self.Ad - self.Bd @ self.gain(K)
+        """``Ad - Bd [K, 0…0]``, the closed loop's state matrix
+        (:func:`rip_cli.plant.linearize.sampled_closed_loop`)."""
+        return sampled_closed_loop(self.Ad, self.Bd, K)
 
     def poles(self, K) -> np.ndarray:
         """Eigenvalues of the closed loop (``4 + ceil(delay)``, unsorted)."""

@@ -31,7 +31,7 @@ designed for, its own velocity filter) travels in one :class:`LoopController`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Callable, cast
+from typing import TYPE_CHECKING, Callable, cast
 
 import numpy as np
 
@@ -43,7 +43,10 @@ from rip_cli.loop.controller_file import holds_controller, load_controller
 from rip_cli.loop.controllers import Controller, Replay, StateFeedback
 from rip_cli.loop.feedback import ExcitedFeedback, Feedback, InnerLoop, inner_loop_notes
 from rip_cli.loop.law import LawController, LinearLaw
-from rip_cli.loop.swingup_law import SwingUpController, load_swingup
+from rip_cli.loop.swingup_law import SwingUpController, catch_timing, load_swingup
+
+if TYPE_CHECKING:
+    from rip_cli.plant.rig import Rig
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,17 +107,22 @@ class LoopController:
 # The kinds
 
 
-def from_gains_file(file: ControllerInput, *, feedback: Feedback | None = None) -> LoopController:
+def from_gains_file(file: ControllerInput, *, feedback: Feedback | None = None, rig: Rig | None = None) -> LoopController:
     """A gains artefact's controller: its swing-up when it has one, else ``u = -K x_hat``;
     with ``feedback`` (an identified inner loop) the gains act on top of it, a swing-up
     artefact's balance gains too (the swing-up itself runs on the rig alone: ``rip verify
-    --x0 hanging`` refuses ``--inner-loop``)."""
+    --x0 hanging`` refuses ``--inner-loop``). A swing-up's catch test predicts the balance
+    loop sampled as on ``rig`` (:func:`rip_cli.loop.swingup_law.catch_timing`), so it needs it."""
     gains = load_gains(file.path, data=file.data)
     swingup = load_swingup(gains)
     if swingup is None or feedback is not None:
         return from_gains(gains, feedback=feedback)
-    return LoopController("swing-up", SwingUpController(gains.K, *swingup), K=gains.K, gains_dt=gains.dt,
-                          gains_delay=gains.delay, source=gains.source, artefact=gains)
+    if rig is None:
+        raise InputError(f"gains {gains.source} hold a swing-up: its catch test needs the rig "
+                         "(the loop's sample time and input delay)")
+    dt, delay = catch_timing(rig)
+    return LoopController("swing-up", SwingUpController(gains.K, *swingup, dt=dt, delay=delay), K=gains.K,
+                          gains_dt=gains.dt, gains_delay=gains.delay, source=gains.source, artefact=gains)
 
 
 def from_gains(gains: GainsArtefact, *, feedback: Feedback | None = None) -> LoopController:
@@ -137,8 +145,9 @@ def gains_controller(K, gains_dt: float | None = None, gains_delay: int | float 
                           source=source, artefact=artefact)
 
 
-def from_controller_file(file: ControllerInput, *, feedback: Feedback | None = None) -> LoopController:
-    """The lab's controller file: its law in rip's loop (references and feedforward 0)."""
+def from_controller_file(file: ControllerInput, *, feedback: Feedback | None = None, rig: Rig | None = None) -> LoopController:
+    """The lab's controller file: its law in rip's loop (references and feedforward 0;
+    ``rig`` is not needed: the file says its own timing)."""
     if feedback is not None:
         raise InputError(f"--inner-loop with a controller file ({file.path}): the file describes the whole controller")
     spec = load_controller(file.path, data=file.data)
@@ -194,7 +203,7 @@ def read_controller_input(path) -> ControllerInput:
     return ControllerInput(str(path), data, kind)
 
 
-def load_controller_source(source, *, feedback: Feedback | None = None) -> LoopController:
+def load_controller_source(source, *, feedback: Feedback | None = None, rig: Rig | None = None) -> LoopController:
     """The controller a file holds: a controller file, or a gains artefact (with a swing-up).
 
     Parameters
@@ -203,15 +212,19 @@ def load_controller_source(source, *, feedback: Feedback | None = None) -> LoopC
         The file, read (:func:`read_controller_input`), or its path (read here, once).
     feedback : Feedback, optional
         An identified inner loop the controller acts on top of (``--inner-loop``).
+    rig : Rig, optional
+        The rig it runs on: a swing-up's catch test needs its sample time and input delay
+        (:func:`rip_cli.loop.swingup_law.catch_timing`).
 
     Raises
     ------
     InputError
-        An unreadable or malformed file (named), or a kind that cannot take ``feedback``.
+        An unreadable or malformed file (named), a kind that cannot take ``feedback``, or a
+        swing-up without ``rig``.
     """
     file = source if isinstance(source, ControllerInput) else read_controller_input(source)
     load = next(load for kind, _, load in FILE_KINDS if kind == file.kind)
-    return load(file, feedback=feedback)
+    return load(file, feedback=feedback, rig=rig)
 
 
 def feedback_controller(feedback: Feedback, v) -> LoopController:

@@ -471,7 +471,7 @@ def simulate_experiment(
     input_delay, delay_note = run_delay(identified, input_delay)
     v = controller = None
     if gains is not None:
-        controller = load_controller_source(gains, feedback=feedback)
+        controller = load_controller_source(gains, feedback=feedback, rig=rig)
     elif excitation_name in EXCITATIONS:
         v = excitation(excitation_name, n_run, dt, amplitude, seed, cast(tuple[float, float], tuple(band)), frequency)
     elif excitation_name.lower().endswith((".csv", ".csv.gz", ".csv.bz2", ".csv.xz")) or Path(excitation_name).is_file():

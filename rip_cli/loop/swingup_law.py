@@ -21,11 +21,12 @@ The controller has two modes, switched per plant inside a vectorised batch:
 
 ``SWING`` hands over to ``BALANCE`` inside the catch region (``|beta| < catch_angle``,
 the energy within a band around ``E_up``, the arm slow, the pendulum approaching the
-top, and the balance loop predicted to keep the arm inside its travel: the linear
-closed loop (9-18) with ``K``, run from the catch state for ``catch_horizon`` seconds,
-keeps ``|alpha|`` below ``catch_arm``); ``BALANCE`` gives up and swings again once
-``|beta|`` exceeds ``fall_angle`` (> ``catch_angle``: hysteresis). ``rip verify --x0
-hanging`` checks that the balance loop holds the whole catch region.
+top, and the balance loop predicted to keep the arm inside its travel: the sampled
+linear loop (9-18) with ``K``, at the rig's sample time with its input delay
+(:func:`catch_timing`), run from the catch state for ``catch_horizon`` seconds, keeps
+``|alpha|`` below ``catch_arm``: :func:`arm_prediction`); ``BALANCE`` gives up and swings
+again once ``|beta|`` exceeds ``fall_angle`` (> ``catch_angle``: hysteresis). ``rip verify
+--x0 hanging`` checks that the balance loop holds the whole catch region.
 
 :class:`SwingUpController` implements the closed-loop controller protocol (``n_modes``,
 ``initial_mode``, ``command``) of :mod:`rip_cli.loop.closed_loop`; everything is arrays over plants.
@@ -50,7 +51,7 @@ import numpy as np
 from rip_cli.artefacts.gains import GainsArtefact
 from rip_cli.core import defaults as D
 from rip_cli.core.errors import InputError
-from rip_cli.plant.linearize import state_matrices
+from rip_cli.plant.linearize import discretize, sampled_closed_loop, state_matrices
 
 SWING, BALANCE = 0, 1
 MODE_NAMES = ("swing", "balance")
@@ -117,8 +118,9 @@ class SwingUpParams:
         that is off by a few per cent would otherwise leave the swing short of the top.
     catch_arm : rad
         Bound on the arm's excursion predicted for the balance loop from a catch state:
-        ``max |alpha(t)|`` over ``0 <= t <= catch_horizon`` of the linear closed loop
-        (9-18) with ``K`` (:func:`arm_prediction`), below which it may take over.
+        ``max |alpha(t_k)|`` over the sample instants ``0 <= t_k <= catch_horizon`` of the
+        sampled linear loop (9-18) with ``K`` and the input delay (:func:`arm_prediction`),
+        below which it may take over.
         Where the arm is and where it heads both count, each with the weight the
         balance loop gives it.
     catch_horizon : s
@@ -230,35 +232,77 @@ def energy(rho, beta, beta_dot):
     return 0.5 * np.asarray(beta_dot) ** 2 + r7 * (np.cos(beta) - 1.0)
 
 
-def arm_prediction(rho, K, horizon: float, points: int = PREDICTION_POINTS) -> np.ndarray:
-    """Rows ``c e^{(A - B K) t_i}``, ``c = [1, 0, 0, 0]``: the arm angle of the linear balance loop.
+def arm_prediction(rho, K, horizon: float, dt: float, delay: float = 0,
+                   points: int = PREDICTION_POINTS) -> np.ndarray:
+    """Rows ``M[i]`` with ``alpha(t_i) = M[i] @ x``: the arm angle of the sampled balance loop.
 
-    ``alpha(t_i) = M[i] @ x`` from the state ``x`` at ``t = 0``, for ``t_i`` evenly spaced
-    over ``[0, horizon]``, with ``A``, ``B`` of (9-18) at ``rho``.
+    The balance loop runs sampled, as every other analysis of it in rip
+    (docs/contract.md, "Swing-up and catch"): (9-18) at ``rho``, sampled with a zero-order
+    hold at ``dt`` with ``delay`` samples of input delay, whole or fractional
+    (:func:`rip_cli.plant.linearize.discretize`), closed by ``u = -K x``:
+    ``z[k+1] = (Ad - Bd [K, 0…0]) z[k]`` (:func:`rip_cli.plant.linearize.sampled_closed_loop`),
+    ``z = [x, the commands still on their way]``, from the state ``x`` at the catch (``k = 0``).
+
+    The commands on their way at the catch are taken to be the balance law's ``-K x``: as if
+    the balance loop had held the pendulum at ``x`` for the delay. The controller did issue
+    other (swing) commands, and could remember them, but neither the controller protocol
+    (:class:`SwingUpController` sees the state only) nor the exported C header's catch test
+    (``rip_catchable(x)``) carries a command history; with this choice the prediction stays a
+    function of the state alone (4 numbers a row, the same rows in Python and C), and it is
+    exact without delay (and with a delay, when the commands on their way were ``-K x``).
+
+    The instants are the sample instants ``t_k = k dt``, ``0 <= k <= floor(horizon / dt)``:
+    all of them when they are at most ``points``; else ``points`` of them evenly spread by
+    index (``k_j = round(j floor(horizon / dt) / (points - 1))``), the first (the arm where it
+    is) and the last among them.
 
     Parameters
     ----------
     rho : (7,)
     K : (1, 4) [V/rad, V/rad, V s/rad, V s/rad]
-    horizon : s; 0 gives the single row ``[1, 0, 0, 0]`` (the arm's position alone).
-    points : number of instants.
+    horizon : s; 0 (or below one sample) gives the single row ``[1, 0, 0, 0]`` (the arm's position alone).
+    dt : s, the balance loop's sample time.
+    delay : samples, its input delay (an int, or a float when fractional).
+    points : largest number of instants.
 
     Returns
     -------
-    ndarray (points, 4), or (1, 4) for a zero horizon [rad per unit of state].
+    ndarray (m, 4), ``m = min(points, floor(horizon / dt) + 1)``, or (1, 4) for a zero
+    horizon [rad per unit of state].
     """
     if not horizon > 0:
         return np.array([[1.0, 0.0, 0.0, 0.0]])
-
-    # Imported here: loading the loop's registry must not cost scipy.linalg (README, "Import policy").
-    from scipy.linalg import expm
-
     A, B = state_matrices(np.asarray(rho, dtype=float))
-    step = expm((A - B @ np.asarray(K, dtype=float).reshape(1, 4)) * (horizon / (points - 1)))
-    rows = [np.array([1.0, 0.0, 0.0, 0.0])]
-    for _ in range(points - 1):
-        rows.append(rows[-1] @ step)
-    return np.array(rows)
+    Ad, Bd = discretize(A, B, dt, delay=delay)
+    K = np.asarray(K, dtype=float).reshape(1, 4)
+    F = sampled_closed_loop(Ad, Bd, K)
+    n = F.shape[0]
+    # z[0] = start @ x: the plant's state, and -K x for each command on its way.
+    start = np.zeros((n, 4))
+    start[:4] = np.eye(4)
+    start[4:] = -K
+    last = int(math.floor(horizon / dt + 1e-9))  # the last sample inside the horizon
+    keep = np.arange(last + 1) if last + 1 <= points else np.round(np.linspace(0.0, last, points)).astype(int)
+    rows = np.empty((last + 1, n))
+    row = np.zeros(n)
+    row[0] = 1.0
+    for k in range(last + 1):
+        rows[k] = row
+        row = row @ F
+    return rows[keep] @ start
+
+
+def catch_timing(rig, purpose: str = "the swing-up's catch test (the loop's sample time)") -> tuple[float, int]:
+    """The sampled loop the catch test predicts on ``rig``: its sample time [s] and input delay [samples].
+
+    The rig's ``sensors.sample_time`` and its ``actuator.delay`` (0 without an actuator): the
+    loop the swing-up is designed for (:func:`rip_cli.swingup.design.design_setup`) and the
+    exported controller runs in. A model's identified delay, which a verification may run the
+    plant with, is the plant's, not the controller's: the firmware cannot know it.
+    """
+    sensors = rig.require("sensors", purpose)
+    actuator = rig.actuator
+    return float(sensors.sample_time), int(actuator.delay) if actuator is not None else 0
 
 
 def predicted_arm_peak(M: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -293,6 +337,11 @@ class SwingUpController:
     params : SwingUpParams
     rho : array_like (7,)
         The model the controller inverts (the one it was designed from, not the plant's).
+    dt : s
+        The balance loop's sample time, and
+    delay : samples
+        its input delay (whole or fractional): the sampled loop the catch test predicts the
+        arm on (:func:`arm_prediction`; from a rig, :func:`catch_timing`).
     """
 
     n_modes = 2
@@ -303,8 +352,10 @@ class SwingUpController:
         at it was clamped, and is saturated (:meth:`rip_cli.loop.closed_loop.ClosedLoop._clamp`)."""
         return self.params.v_max
 
-    def __init__(self, K, params: SwingUpParams, rho):
+    def __init__(self, K, params: SwingUpParams, rho, *, dt: float, delay: float):
         self.K = np.asarray(K, dtype=float).reshape(1, 4)
+        self.dt = float(dt)
+        self.delay = delay
         self.params = params
         self.rho = np.asarray(rho, dtype=float)
         if self.rho.shape[-1:] != (7,) or self.rho.ndim > 2:
@@ -318,7 +369,7 @@ class SwingUpController:
             raise InputError("swing-up: the catch test predicts the arm on one design model; "
                              "a batch of controllers must share rho")
         #: The balance loop's arm prediction the catch test uses (:func:`arm_prediction`).
-        self.prediction = arm_prediction(self.rho.reshape(-1, 7)[0], self.K, float(horizon[0]))
+        self.prediction = arm_prediction(self.rho.reshape(-1, 7)[0], self.K, float(horizon[0]), self.dt, delay)
 
     def catchable(self, x_hat: np.ndarray) -> np.ndarray:
         """(n_plants,) bool: ``x_hat`` is inside the catch region.

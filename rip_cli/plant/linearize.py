@@ -318,6 +318,26 @@ def discretize(A, B, dt: float, delay: float = 0) -> tuple[np.ndarray, np.ndarra
     return augment_delay(Ad, Bd, int(delay))
 
 
+def delayed_gain(K, n: int) -> np.ndarray:
+    """``[K, 0…0]`` (1, n): ``K`` (1, 4) on the plant's states, nothing on the delay states
+    that :func:`discretize` adds (``n = 4 + ceil(delay)``)."""
+    K_aug = np.zeros((1, n))
+    K_aug[0, :N_STATES] = np.asarray(K, dtype=float).ravel()
+    return K_aug
+
+
+def sampled_closed_loop(Ad, Bd, K) -> np.ndarray:
+    """``Ad - Bd [K, 0…0]`` (n, n): the state matrix of the sampled loop ``u = -K x``.
+
+    ``Ad``, ``Bd`` are :func:`discretize`'s (delay states included); the one assembly of
+    the sampled closed loop, used by :class:`rip_cli.control.sampled_loop.SampledPlant`
+    (design, verify, sweep, report) and the swing-up's catch test
+    (:func:`rip_cli.loop.swingup_law.arm_prediction`).
+    """
+    Ad, Bd = np.asarray(Ad, dtype=float), np.asarray(Bd, dtype=float)
+    return Ad - Bd @ delayed_gain(K, Ad.shape[0])
+
+
 # --------------------------------------------------------------------------------------
 # The result
 

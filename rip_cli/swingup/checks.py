@@ -183,7 +183,7 @@ def hanging_states(n: int, rng: np.random.Generator) -> np.ndarray:
 ARM_GRID = 9
 
 
-def catch_region_states(params: SwingUpParams, rho, K) -> np.ndarray:
+def catch_region_states(params: SwingUpParams, rho, K, dt: float, delay: float) -> np.ndarray:
     """States on the edge of the catch region, approaching the upright, shape (n, 4).
 
     Both sides and the energy at either end of its band; for each, the arm's position
@@ -198,6 +198,8 @@ def catch_region_states(params: SwingUpParams, rho, K) -> np.ndarray:
     params : SwingUpParams
     rho : (7,) the design model (the energy and the prediction are measured in it).
     K : (1, 4) the balance gain.
+    dt, delay : s, samples: the sampled loop the catch test predicts
+        (:func:`rip_cli.loop.swingup_law.catch_timing`).
     """
     rho = np.asarray(rho, dtype=float)
     edge = 0.98  # inside by more than an encoder count
@@ -209,7 +211,7 @@ def catch_region_states(params: SwingUpParams, rho, K) -> np.ndarray:
     arm = edge * min(params.catch_arm, params.arm_limit)
     a, ad = np.meshgrid(np.linspace(-arm, arm, ARM_GRID), np.linspace(-edge * params.catch_rate,
                                                                      edge * params.catch_rate, ARM_GRID), indexing="ij")
-    M = arm_prediction(rho, K, params.catch_horizon)
+    M = arm_prediction(rho, K, params.catch_horizon, dt, delay)
     rows = []
     for side in (1.0, -1.0):
         for speed in speeds:
@@ -266,7 +268,7 @@ class RegionHold:
 
 
 def hold_region(K, params_list, design_rho, rho, loop, settle_band: float = 0.05,
-                arm_limit: float | None = None) -> list[RegionHold]:
+                arm_limit: float | None = None, *, timing: tuple[float, float]) -> list[RegionHold]:
     """Run ``u = -K x`` alone from the edge of each catch region in ``params_list``, one batch.
 
     Held: |beta| never past the fall angle, |alpha| within the arm limit, |beta| inside
@@ -283,13 +285,17 @@ def hold_region(K, params_list, design_rho, rho, loop, settle_band: float = 0.05
         and settings are used (not its controller).
     settle_band : rad
     arm_limit : rad, default each region's own.
+    timing : (s, samples)
+        The sample time and input delay of the balance loop the controller's catch test
+        predicts (:func:`rip_cli.loop.swingup_law.catch_timing`): the region's edge is the
+        controller's. ``loop`` may run the plant with another delay (an identified one).
     """
     # The loop as checked by ClosedLoop.from_rig, with the balance gain for its controller.
     balance = dataclasses.replace(loop, controller=StateFeedback(K))
     dt = loop.sensors.sample_time
     n = int(round(REGION_SECONDS / dt))
     settle = int(round(REGION_SETTLE / dt))
-    states = [catch_region_states(p, design_rho, K) for p in params_list]
+    states = [catch_region_states(p, design_rho, K, *timing) for p in params_list]
     x0 = np.concatenate(states)
     peak_alpha = np.zeros(x0.shape[0])
     peak_beta = np.zeros(x0.shape[0])

@@ -44,6 +44,7 @@ from rip_cli.loop.swingup_law import (
     VOLTAGE_SHARE,
     SwingUpParams,
     arm_prediction,
+    catch_timing,
     option_flag,
 )
 from rip_cli.plant.model import consistency_problems
@@ -54,12 +55,24 @@ from rip_cli.verify.engine import Setup, set_up
 
 @dataclass
 class SwingUpDesign:
-    """What :func:`design_swingup` returns: the parameters and how they were chosen."""
+    """What :func:`design_swingup` returns: the parameters and how they were chosen.
+
+    ``dt`` [s] and ``delay`` [samples] are the sampled balance loop its catch test predicts
+    the arm on (the rig's: :func:`rip_cli.loop.swingup_law.catch_timing`; 0 without a
+    balance gain, when there is no prediction).
+    """
 
     params: SwingUpParams
     rho: np.ndarray
     settings: dict = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    dt: float = 0.0
+    delay: int | float = 0
+
+    @property
+    def timing(self) -> tuple[float, int | float]:
+        """``(dt, delay)``: the sampled loop of the catch test."""
+        return self.dt, self.delay
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The optional arrays it adds to ``rip.gains/1``."""
@@ -71,7 +84,7 @@ class SwingUpDesign:
 
     def header_modes(self, K) -> dict:
         """``modes`` and ``initial_mode`` for :meth:`rip_cli.chain.design.DesignRun.header` (:func:`c_modes`)."""
-        modes, initial = c_modes(K, self.params, self.rho)
+        modes, initial = c_modes(K, self.params, self.rho, *self.timing)
         return {"modes": modes, "initial_mode": initial}
 
     def to_dict(self) -> dict:
@@ -204,7 +217,8 @@ def design_swingup(
     ).validate()
     settings = {"v_max": float(v_max), "w0": w0, "accel_from_voltage": a_voltage, "accel_from_arm": a_arm,
                 "voltage_share": voltage_share, "pd_divisor": pd_divisor}
-    return SwingUpDesign(params=params, rho=rho, settings=settings, notes=notes)
+    return SwingUpDesign(params=params, rho=rho, settings=settings, notes=notes,
+                         dt=0.0 if sampled is None else sampled.dt, delay=0 if sampled is None else sampled.delay)
 
 
 def _catch_horizon(sampled: SampledPlant | None, K) -> float:
@@ -248,7 +262,8 @@ def fit_catch_region(design: SwingUpDesign, K, loop: ClosedLoop) -> SwingUpDesig
                                       catch_energy_below=base.catch_energy_below * f,
                                       catch_rate=base.catch_rate * f, catch_arm=share * base.arm_limit)
                   for share in ARM_SHARES]
-        for share, p, hold in zip(ARM_SHARES, trials, hold_region(K, trials, design.rho, design.rho, loop)):
+        held = hold_region(K, trials, design.rho, design.rho, loop, timing=design.timing)
+        for share, p, hold in zip(ARM_SHARES, trials, held):
             if hold.held.all():
                 notes = list(design.notes)
                 if f < 1.0 or share < ARM_SHARES[0]:
@@ -327,7 +342,8 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
     # One set-up for every loop of the design: the region's hold, the screen (the rig's delay).
     setup = design_setup(rig, K)
     lag = VelocityFilter.from_cutoff(D.VELOCITY_CUTOFF_HZ, sensors.sample_time).lag
-    sampled = SampledPlant.of_rho(rho, setup.loop.dt, setup.loop.input_delay)
+    # The loop the catch test predicts and its horizon is set by: the rig's (design_setup's).
+    sampled = SampledPlant.of_rho(rho, *catch_timing(rig))
     designs = [design_swingup(rho, K, v_max=actuator.v_max, arm_limit=arm_limit, energy_gain=energy_gain,
                               catch_angle=catch_angle, voltage_share=share, pd_divisor=divisor, pd_fade=fade,
                               velocity_lag=lag, sampled=sampled)
@@ -339,7 +355,7 @@ def swingup_for(K, rho, rig, *, arm_limit: float | None = None, energy_gain: flo
     if catch_angle is None:
         region = fit_catch_region(region, K, setup.loop)
     else:
-        hold = hold_region(K, [region.params], region.rho, region.rho, setup.loop)[0]
+        hold = hold_region(K, [region.params], region.rho, region.rho, setup.loop, timing=region.timing)[0]
         why = hold.why(region.params, region.params.arm_limit)
         if why:
             region.notes.append(f"--catch-angle {catch_angle:g} rad: {why}")
@@ -400,14 +416,16 @@ def swingup_for_run(job, *, arm_limit=None, energy_gain=None, catch_angle=None, 
 # The firmware: the swing-up's modes in the exported C controller (rip_cli.control.export)
 
 
-def c_modes(K, params: SwingUpParams, rho):
+def c_modes(K, params: SwingUpParams, rho, dt: float, delay: float):
     """The swing-up as modes of the exported C controller: ``(modes, initial_mode)``.
 
     Mode ``SWING`` (0) and ``BALANCE`` (1), numbered as :data:`SWING` and :data:`BALANCE`;
     every expression is written in the order :class:`SwingUpController` evaluates it,
     with its constants computed here exactly as the Python products are, so the C
     commands are the Python loop's to rounding of ``sin``/``cos``. ``rip_voltage()`` of
-    the file stays the balance law alone.
+    the file stays the balance law alone. The catch test's arm prediction is the sampled
+    balance loop at ``dt`` [s] with ``delay`` [samples] (:func:`arm_prediction`), the
+    same rows :class:`SwingUpController` tests with.
 
     Returns
     -------
@@ -415,7 +433,7 @@ def c_modes(K, params: SwingUpParams, rho):
     initial_mode : str, the C body of ``rip_initial_mode``.
     """
     p = params
-    M = arm_prediction(rho, K, p.catch_horizon)
+    M = arm_prediction(rho, K, p.catch_horizon, dt, delay)
     if not np.all(np.isfinite(M)):
         raise InputError("--export-c: the balance loop's arm prediction is not finite")
     constants = _c_constants(p, rho)
@@ -426,9 +444,10 @@ def c_modes(K, params: SwingUpParams, rho):
         *[f"#define {name} {c_double(value)}" for name, value in constants],
         "",
         *_C_CLIP_AND_ENERGY,
-        "/* The arm angle of the linear balance loop (9-18) at RIP_SU_PREDICTION instants over",
-        f" * the next {c_double(p.catch_horizon)} s: alpha(t_i) = rip_su_arm[i] . x"
-        " (rip_cli.loop.swingup_law.arm_prediction). */",
+        "/* The arm angle of the sampled balance loop (9-18) at RIP_SU_PREDICTION sample instants",
+        f" * over the next {c_double(p.catch_horizon)} s (dt {c_double(dt)} s, input delay {c_double(float(delay))}"
+        " samples, the commands on their way taken as -K x):",
+        " * alpha(t_i) = rip_su_arm[i] . x (rip_cli.loop.swingup_law.arm_prediction). */",
         f"#define RIP_SU_PREDICTION {M.shape[0]}",
         "static const double rip_su_arm[RIP_SU_PREDICTION][RIP_N_STATES] = {",
         *[f"    {{{', '.join(c_double(v) for v in row)}}}," for row in M],

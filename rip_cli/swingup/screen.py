@@ -89,6 +89,7 @@ class ScreenRuns:
     loop : the closed loop on the rig (its controller is replaced by the tunings').
     K : (1, 4) the balance gain; params : each tuning's parameters; design_rho : (7,) their model.
     n : samples per run; limits : the checks (verify's defaults, resolved for the designs).
+    timing : (s, samples) the sampled loop the tunings' catch test predicts (the designs').
     """
 
     loop: ClosedLoop
@@ -97,6 +98,7 @@ class ScreenRuns:
     design_rho: np.ndarray
     n: int
     limits: SwingUpLimits
+    timing: tuple[float, float]
 
     @property
     def noisy(self) -> bool:
@@ -121,7 +123,8 @@ class ScreenRuns:
         stacked = {f.name: np.repeat([getattr(p, f.name) for p in self.params], m)
                    for f in dataclasses.fields(SwingUpParams)}
         params = SwingUpParams(**stacked)  # type: ignore[arg-type]  # arrays over the batch: not validated, never stored
-        loop = dataclasses.replace(self.loop, controller=SwingUpController(self.K, params, self.design_rho))
+        loop = dataclasses.replace(self.loop, controller=SwingUpController(self.K, params, self.design_rho,
+                                                                              dt=self.timing[0], delay=self.timing[1]))
         dt, limits = loop.dt, self.limits
         peaks = SwingPeaks(self.design_rho, m * c, self.n, int(np.ceil(limits.settle_time / dt - 1e-9)))
         result = loop.run(np.tile(rho, (c, 1)), np.tile(x0, (c, 1)), self.n, seed=seed, record=False, monitor=peaks,
@@ -166,7 +169,8 @@ def screen_tunings(designs: list, K, setup: Setup, *, progress=None, executor=No
     """
     rho = np.asarray(designs[0].rho, dtype=float)
     limits = SwingUpLimits().resolved(designs[0].params)  # the designs share their catch and arm limits
-    runs = ScreenRuns(setup.loop, np.asarray(K, dtype=float), tuple(d.params for d in designs), rho, setup.n, limits)
+    runs = ScreenRuns(setup.loop, np.asarray(K, dtype=float), tuple(d.params for d in designs), rho, setup.n, limits,
+                      designs[0].timing)  # one model, one catch region: one loop
     draws = setup.plants.draws
     assert draws is not None  # the set-up draws SCREEN_PLANTS plants
     spec = MonteCarloSpec(use=runs, draws=AroundDraws(draws, rho), n_plants=SCREEN_PLANTS, seed=setup.seed,

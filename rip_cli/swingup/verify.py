@@ -23,7 +23,7 @@ from rip_cli.core.frame import wrap
 from rip_cli.core.transaction import atomic_write
 from rip_cli.core.validation import check_gains
 from rip_cli.loop.registry import load_controller_source
-from rip_cli.loop.swingup_law import MODE_NAMES, SwingUpController, SwingUpParams, load_swingup
+from rip_cli.loop.swingup_law import MODE_NAMES, SwingUpController, SwingUpParams, catch_timing, load_swingup
 from rip_cli.plant.rig import Rig, load_rig
 from rip_cli.swingup.checks import BALANCE_TIME, HANGING, SwingPeaks, SwingUpLimits, SwingUpMetrics, hold_region
 from rip_cli.swingup.montecarlo import SwingUpMonteCarlo, SwingUpRuns
@@ -132,7 +132,11 @@ def verify_swingup(
     K = check_gains(K)
     limits = (limits or SwingUpLimits()).resolved(params)
     duration = limits.catch_time + BALANCE_TIME if duration is None else duration
-    setup = set_up(rig, model, SwingUpController(K, params, design_rho), duration=duration,
+    # The controller as exported for this rig: its catch test predicts the balance loop
+    # sampled at the rig's sample time with the rig's delay, whatever delay the plant runs with.
+    timing = catch_timing(rig, "verify")
+    controller = SwingUpController(K, params, design_rho, dt=timing[0], delay=timing[1])
+    setup = set_up(rig, model, controller, duration=duration,
                    monte_carlo=monte_carlo, spread=spread, seed=seed, velocity_cutoff=velocity_cutoff,
                    gains_dt=gains_dt, gains_delay=gains_delay, substeps=substeps, quantized=quantized,
                    noise_std=noise_std)
@@ -169,7 +173,7 @@ def verify_swingup(
 
     checks = table_checks(nominal, x0, limits, explain=explain, describe={
         "settled": f"max |beta| from {limits.settle_time:g} s after the last catch on"})
-    region_check, region_info = catch_region_check(K, params, design_rho, rho, loop, limits)
+    region_check, region_info = catch_region_check(K, params, design_rho, rho, loop, limits, timing)
     checks.append(region_check)
     checks.append(stability_check(loop, rho, K, 1.0, "linear balance loop")[0])
     if mc is not None and draws is not None:
@@ -185,10 +189,12 @@ def verify_swingup(
     )
 
 
-def catch_region_check(K, params: SwingUpParams, design_rho, rho, loop, limits: SwingUpLimits) -> tuple[Check, dict]:
+def catch_region_check(K, params: SwingUpParams, design_rho, rho, loop, limits: SwingUpLimits,
+                       timing: tuple[float, float]) -> tuple[Check, dict]:
     """The ``catch_region`` check (the balance loop alone, on ``rho``, holds the catch region's
-    edge, :func:`rip_cli.swingup.checks.hold_region`) and the JSON's ``catch_region``."""
-    hold = hold_region(K, [params], design_rho, rho, loop, limits.settle_band, limits.arm_limit)[0]
+    edge, :func:`rip_cli.swingup.checks.hold_region`, with the controller's catch ``timing``)
+    and the JSON's ``catch_region``."""
+    hold = hold_region(K, [params], design_rho, rho, loop, limits.settle_band, limits.arm_limit, timing=timing)[0]
     info = {**hold.to_dict(), "catch_angle": params.catch_angle, "catch_energy": params.catch_energy,
             "catch_energy_below": params.catch_energy_below, "catch_rate": params.catch_rate,
             "catch_arm": params.catch_arm, "catch_horizon": params.catch_horizon}
@@ -299,7 +305,7 @@ def verify_hanging_files(gains, rig, model=None, **options) -> SwingUpVerificati
         Gains without a swing-up (``design --swing-up`` makes one), or bad files.
     """
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
-    source = load_controller_source(gains)
+    source = load_controller_source(gains, rig=rig)
     if source.kind != "swing-up":
         raise InputError(
             f"gains {source.source} have no swing-up (no 'swingup_params'): design them with "

@@ -359,7 +359,7 @@ def verify_files(gains, rig, model=None, inner_loop: bool = False, **settings) -
     """
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
-    source = load_controller_source(gains, feedback=inner_feedback(identified) if inner_loop else None)
+    source = load_controller_source(gains, feedback=inner_feedback(identified) if inner_loop else None, rig=rig)
     return verify_source(source, rig, identified, **settings)
 
 

@@ -11,7 +11,8 @@ from rip_cli.verify.plants import PlantDraws
 
 def _spec(rig, rho, stream=SCREEN_STREAM):
     draws = AroundDraws(PlantDraws("physical", plant=rig.plant, spread=0.1), np.asarray(rho, dtype=float))
-    use = ScreenRuns(loop=None, K=np.zeros((1, 4)), params=(), design_rho=np.asarray(rho), n=2, limits=None)
+    use = ScreenRuns(loop=None, K=np.zeros((1, 4)), params=(), design_rho=np.asarray(rho), n=2, limits=None,
+                     timing=(0.002, 0))
     return MonteCarloSpec(use=use, draws=draws, n_plants=SCREEN_PLANTS, seed=0, stream=stream)
 
 

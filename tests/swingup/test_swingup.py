@@ -142,7 +142,7 @@ def test_the_pump_compensates_friction_only_while_adding_energy(qube_rig):
     K, d = design(qube_rig)
     p = dataclasses.replace(d.params, arm_kp=0.0, arm_kd=0.0, max_accel=1e3, v_max=math.inf)
     rho = d.rho
-    c = SwingUpController(K, p, rho)
+    c = SwingUpController(K, p, rho, dt=d.dt, delay=d.delay)
     r1, r2, r3, r4, r5, r6, r7 = rho
     # Near the top (inside the trim region, where the energy is trusted), the arm still
     # and centred, the pendulum moving: once short of the target energy, once over it.
@@ -161,7 +161,7 @@ def test_the_pump_compensates_friction_only_while_adding_energy(qube_rig):
 
 def test_kick_from_exact_rest_and_modes_per_plant(qube_rig):
     K, d = design(qube_rig)
-    c = SwingUpController(K, d.params, d.rho)
+    c = SwingUpController(K, d.params, d.rho, dt=d.dt, delay=d.delay)
     p = d.params
     assert 0.1 < p.catch_angle
     x_hat = np.array([
@@ -185,7 +185,7 @@ def test_kick_from_exact_rest_and_modes_per_plant(qube_rig):
 def test_batch_equals_single_runs(qube_rig):
     """Mode switching per plant inside the batch: each plant runs as it would alone."""
     K, d = design(qube_rig)
-    loop = ClosedLoop.from_rig(qube_rig, SwingUpController(K, d.params, d.rho))
+    loop = ClosedLoop.from_rig(qube_rig, SwingUpController(K, d.params, d.rho, dt=d.dt, delay=d.delay))
     rho = np.array([qube_rig.plant.rho() * f for f in (1.0, 0.97, 1.03)])
     x0 = hanging_states(3, np.random.default_rng(3))
     batch = loop.run(rho, x0, 3000)
@@ -267,23 +267,76 @@ def test_the_rig_files_arm_limit_is_the_default_and_the_option_overrides_it():
     assert design(rig, arm_limit=0.9)[1].params.arm_limit == 0.9
 
 
-def test_the_arm_prediction_is_the_linear_balance_loop(qube_rig):
-    from scipy.integrate import solve_ivp
+def sampled_loop_arm(rho, K, dt, delay, x0, n):
+    """Known answer of the catch prediction: ``alpha`` at ``k = 0 … n - 1`` of the sampled linear
+    loop simulated directly, ``x[k+1] = Ad x[k] + Bd u[k - delay]``, ``u = -K x`` (docs/contract.md,
+    "Swing-up and catch"), the commands on their way at ``k = 0`` being ``-K x0``.
 
+    A fractional delay ``d = w + f`` acts through the split hold: over a sample the plant sees
+    ``u[k - w - 1]`` for ``f dt`` and ``u[k - w]`` for the rest (the modified z-transform).
+    Built from the zero-order hold alone, never from the augmented model under test.
+    """
+    from rip_cli.plant.linearize import split_hold, state_matrices, zoh
+
+    A, B = state_matrices(rho)
+    Ad, Bd = zoh(A, B, dt)
+    whole = int(math.floor(delay))
+    fraction = delay - whole
+    B_new, B_old = split_hold(A, B, dt, fraction) if fraction else (Bd, np.zeros_like(Bd))
+    x = np.array(x0, dtype=float)
+    history = {k: float(-(K @ x)[0]) for k in range(-whole - 1, 0)}  # u[k] for k < 0: -K x0
+    alpha = []
+    for k in range(n):
+        alpha.append(x[0])
+        history[k] = float(-(K @ x)[0])
+        x = Ad @ x + B_new[:, 0] * history[k - whole] + B_old[:, 0] * history[k - whole - 1]
+    return np.array(alpha)
+
+
+@pytest.mark.parametrize("delay", [0, 1, 1.5, 2.25])
+def test_the_arm_prediction_is_the_sampled_balance_loop(srv02_rig, delay):
+    """docs/contract.md, "Swing-up and catch": alpha(t_k) = M[k] @ x at the sample instants of
+    the sampled loop with its (whole or fractional) input delay, to 1e-12 rad."""
     from rip_cli.loop.swingup_law import arm_prediction, predicted_arm_peak
+
+    rho = srv02_rig.plant.rho()
+    dt = srv02_rig.sensors.sample_time
+    K = design_for(linearize(rho, dt=dt, delay=delay, notes=[])).K
+    x0 = np.array([0.3, 0.2, -1.0, -2.0])
+    # Few instants: every sample over the horizon (0 … 40 dt: 41 rows).
+    M = arm_prediction(rho, K, 40 * dt, dt, delay)
+    truth = sampled_loop_arm(rho, K, dt, delay, x0, 41)
+    assert M.shape == (41, 4)
+    np.testing.assert_allclose(M @ x0, truth, rtol=0, atol=1e-12)
+    # Many: 31 of the 1501 samples over 3 s, evenly spread by index, the first and last kept.
+    M = arm_prediction(rho, K, 1500 * dt, dt, delay, points=31)
+    truth = sampled_loop_arm(rho, K, dt, delay, x0, 1501)
+    assert M.shape == (31, 4)
+    np.testing.assert_allclose(M @ x0, truth[::50], rtol=0, atol=1e-12)
+    assert predicted_arm_peak(M, x0[None])[0] == pytest.approx(np.abs(truth[::50]).max(), abs=1e-12)
+    # No horizon: the arm's position alone.
+    assert predicted_arm_peak(arm_prediction(rho, K, 0.0, dt, delay), x0[None])[0] == 0.3
+
+
+def test_the_arm_prediction_of_a_delayed_rig_is_not_the_continuous_loops(srv02_rig):
+    """With srv02's one sample of delay, the sampled prediction differs from the continuous
+    loop's ``c expm((A - B K) t)`` (the catch test before docs/contract.md said "sampled")."""
+    from scipy.linalg import expm
+
+    from rip_cli.loop.swingup_law import arm_prediction
     from rip_cli.plant.linearize import state_matrices
 
-    rho = qube_rig.plant.rho()
-    K = balance_gain(qube_rig)
+    rho = srv02_rig.plant.rho()
+    dt, delay = srv02_rig.sensors.sample_time, srv02_rig.actuator.delay
+    assert delay == 1
+    K = balance_gain(srv02_rig)
     A, B = state_matrices(rho)
     x0 = np.array([0.3, 0.2, -1.0, -2.0])
-    t = np.linspace(0.0, 1.5, 31)
-    truth = solve_ivp(lambda _, x: (A - B @ K) @ x, (0.0, 1.5), x0, t_eval=t, rtol=1e-10, atol=1e-12).y[0]
-    M = arm_prediction(rho, K, 1.5, points=31)
-    assert M @ x0 == pytest.approx(truth, abs=1e-7)
-    assert predicted_arm_peak(M, x0[None])[0] == pytest.approx(np.abs(truth).max(), abs=1e-7)
-    # No horizon: the arm's position alone.
-    assert predicted_arm_peak(arm_prediction(rho, K, 0.0), x0[None])[0] == 0.3
+    n = 400
+    continuous = np.array([(expm((A - B @ K) * (k * dt)) @ x0)[0] for k in range(n + 1)])
+    sampled = arm_prediction(rho, K, n * dt, dt, delay, points=n + 1) @ x0
+    np.testing.assert_allclose(sampled, sampled_loop_arm(rho, K, dt, delay, x0, n + 1), rtol=0, atol=1e-12)
+    assert np.abs(sampled - continuous).max() > 5e-4  # 1.04e-3 rad at 0.47 s: 1e11 times the agreement above
 
 
 def test_the_catch_waits_until_the_balance_loop_keeps_the_arm_inside(qube_rig):
@@ -295,9 +348,9 @@ def test_the_catch_waits_until_the_balance_loop_keeps_the_arm_inside(qube_rig):
     beta = 0.5 * d.params.catch_angle
     speed = math.sqrt(2.0 * (0.5 * d.params.catch_energy - d.rho[6] * (math.cos(beta) - 1.0)))
     states = np.array([[a, beta, 0.0, -speed] for a in np.linspace(-1.5, 1.5, 61)])
-    unbounded = SwingUpController(K, dataclasses.replace(d.params, catch_arm=math.inf), d.rho)
+    unbounded = SwingUpController(K, dataclasses.replace(d.params, catch_arm=math.inf), d.rho, dt=d.dt, delay=d.delay)
     assert unbounded.catchable(states).all()
-    c = SwingUpController(K, d.params, d.rho)
+    c = SwingUpController(K, d.params, d.rho, dt=d.dt, delay=d.delay)
     # The prediction starts from the state the (lagging) velocities belong to.
     lagged = states - d.params.velocity_lag * np.column_stack([states[:, 2:], np.zeros((61, 2))])
     assert d.params.velocity_lag > 0 and not np.allclose(lagged, states)
@@ -323,11 +376,11 @@ def test_the_fitted_catch_region_is_held(qube_rig, srv02_rig):
     for rig in (qube_rig, srv02_rig):
         K, d = design(rig)
         loop = ClosedLoop.from_rig(rig, K)
-        assert hold_region(K, [d.params], d.rho, d.rho, loop)[0].held.all()
+        assert hold_region(K, [d.params], d.rho, d.rho, loop, timing=d.timing)[0].held.all()
         # Every edge state is inside the region the controller tests (it catches at once),
         # read as the state its lagging velocity estimates belong to.
-        c = SwingUpController(K, d.params, d.rho)
-        states = catch_region_states(d.params, d.rho, K)
+        c = SwingUpController(K, d.params, d.rho, dt=d.dt, delay=d.delay)
+        states = catch_region_states(d.params, d.rho, K, d.dt, d.delay)
         x_hat = states + d.params.velocity_lag * np.column_stack([states[:, 2:], np.zeros((len(states), 2))])
         assert c.catchable(x_hat).all()
 

@@ -42,7 +42,8 @@ def test_compiled_swing_up_matches_the_python_loop(tmp_path, rig_path):
     params, design_rho = load_swingup(gains)
     rho = rig.plant.rho()
     n = int(round(8.0 / rig.sensors.sample_time))
-    loop = ClosedLoop.from_rig(rig, SwingUpController(K, params, design_rho))
+    loop = ClosedLoop.from_rig(rig, SwingUpController(K, params, design_rho, dt=rig.sensors.sample_time,
+                                                        delay=rig.actuator.delay))
     for x0 in (HANGING, (0.02, math.pi - 0.03, 0.0, 0.05)):
         python = loop.run(rho, np.array([x0]), n)
         v, s = c_closed_loop(c, rho, x0, n, rig, PLAIN)

@@ -161,10 +161,11 @@ def test_swing_up_gains_balance_on_their_gains_without_x0_hanging(swing_gains, s
     from rip_cli.artefacts.store import save_artefact
     from rip_cli.loop.controllers import StateFeedback
     from rip_cli.loop.registry import load_controller_source
+    from rip_cli.plant.rig import load_rig
     from rip_cli.verify.balance import verify_files
     from rip_cli.verify.batches import Limits
 
-    source = load_controller_source(swing_gains)
+    source = load_controller_source(swing_gains, rig=load_rig(QUBE))
     balancing = source.balancing()
     assert source.kind == "swing-up" and balancing.kind == "gains"
     assert isinstance(balancing.controller, StateFeedback) and balancing.artefact is source.artefact
