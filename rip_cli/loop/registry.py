@@ -31,7 +31,7 @@ designed for, its own velocity filter) travels in one :class:`LoopController`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Callable, cast
+from typing import TYPE_CHECKING, Callable, cast
 
 import numpy as np
 
@@ -44,7 +44,10 @@ from rip_cli.loop.controller_file import holds_controller, load_controller
 from rip_cli.loop.controllers import Controller, Replay, StateFeedback
 from rip_cli.loop.feedback import ExcitedFeedback, InnerLoop, inner_loop_notes
 from rip_cli.loop.law import LawController, LinearLaw
-from rip_cli.loop.swingup_law import SwingUpController, load_swingup
+from rip_cli.loop.swingup_law import SwingUpController, catch_timing, load_swingup
+
+if TYPE_CHECKING:
+    from rip_cli.plant.rig import Rig
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,17 +115,33 @@ class LoopController:
 # The kinds
 
 
-def from_gains_file(file: ControllerInput, *, feedback: LinearLaw | None = None) -> LoopController:
+def from_gains_file(file: ControllerInput, *, feedback: LinearLaw | None = None, rig: Rig | None = None) -> LoopController:
     """A gains artefact's controller: its swing-up when it has one, else ``u = -K x_hat``;
     with ``feedback`` (an identified inner loop) the gains act on top of it, a swing-up
     artefact's balance gains too (the swing-up itself runs on the rig alone: ``rip verify
-    --x0 hanging`` refuses ``--inner-loop``)."""
+    --x0 hanging`` refuses ``--inner-loop``). A swing-up's catch test predicts the balance
+    loop sampled as on ``rig`` (:func:`rip_cli.loop.swingup_law.catch_timing`), so it needs it."""
     gains = load_gains(file.path, data=file.data)
     swingup = load_swingup(gains)
     if swingup is None or feedback is not None:
         return from_gains(gains, feedback=feedback)
-    return LoopController("swing-up", SwingUpController(gains.K, *swingup), K=gains.K, gains_dt=gains.dt,
-                          gains_delay=gains.delay, source=gains.source, artefact=gains)
+    if rig is None:
+        raise InputError(f"gains {gains.source} hold a swing-up: its catch test needs the rig "
+                         "(the loop's sample time and input delay)")
+    dt, delay = catch_timing(rig)
+    return swingup_controller(gains.K, *swingup, dt=dt, delay=delay, gains_dt=gains.dt, gains_delay=gains.delay,
+                              source=gains.source, artefact=gains)
+
+
+def swingup_controller(K, params, design_rho, *, dt: float, delay: float, gains_dt: float | None = None,
+                       gains_delay: int | float | None = None, source: str = "",
+                       artefact: GainsArtefact | None = None) -> LoopController:
+    """The swing-up, catch and balance controller of balance gains ``K`` (1, 4), its parameters
+    (:class:`~rip_cli.loop.swingup_law.SwingUpParams`, a batch of them for a screen) and the
+    model it inverts, ``design_rho`` (7,); its catch test predicts the balance loop sampled at
+    ``dt`` [s] with ``delay`` [samples] (:func:`~rip_cli.loop.swingup_law.arm_prediction`)."""
+    return LoopController("swing-up", SwingUpController(K, params, design_rho, dt=dt, delay=delay), K=K,
+                          gains_dt=gains_dt, gains_delay=gains_delay, source=source, artefact=artefact)
 
 
 def from_gains(gains: GainsArtefact, *, feedback: LinearLaw | None = None) -> LoopController:
@@ -146,8 +165,9 @@ def gains_controller(K, gains_dt: float | None = None, gains_delay: int | float 
                           source=source, artefact=artefact)
 
 
-def from_controller_file(file: ControllerInput, *, feedback: LinearLaw | None = None) -> LoopController:
-    """The lab's controller file: its law in rip's loop (references and feedforward 0)."""
+def from_controller_file(file: ControllerInput, *, feedback: LinearLaw | None = None, rig: Rig | None = None) -> LoopController:
+    """The lab's controller file: its law in rip's loop (references and feedforward 0;
+    ``rig`` is not needed: the file says its own timing)."""
     if feedback is not None:
         raise InputError(f"--inner-loop with a controller file ({file.path}): the file describes the whole controller")
     spec = load_controller(file.path, data=file.data)
@@ -203,7 +223,7 @@ def read_controller_input(path) -> ControllerInput:
     return ControllerInput(str(path), data, kind)
 
 
-def load_controller_source(source, *, feedback: LinearLaw | None = None) -> LoopController:
+def load_controller_source(source, *, feedback: LinearLaw | None = None, rig: Rig | None = None) -> LoopController:
     """The controller a file holds: a controller file, or a gains artefact (with a swing-up).
 
     Parameters
@@ -212,15 +232,19 @@ def load_controller_source(source, *, feedback: LinearLaw | None = None) -> Loop
         The file, read (:func:`read_controller_input`), or its path (read here, once).
     feedback : LinearLaw, optional
         An identified inner loop the controller acts on top of (``--inner-loop``).
+    rig : Rig, optional
+        The rig it runs on: a swing-up's catch test needs its sample time and input delay
+        (:func:`rip_cli.loop.swingup_law.catch_timing`).
 
     Raises
     ------
     InputError
-        An unreadable or malformed file (named), or a kind that cannot take ``feedback``.
+        An unreadable or malformed file (named), a kind that cannot take ``feedback``, or a
+        swing-up without ``rig``.
     """
     file = source if isinstance(source, ControllerInput) else read_controller_input(source)
     load = next(load for kind, _, load in FILE_KINDS if kind == file.kind)
-    return load(file, feedback=feedback)
+    return load(file, feedback=feedback, rig=rig)
 
 
 def feedback_controller(feedback: LinearLaw, v, reads: str = "estimate") -> LoopController:

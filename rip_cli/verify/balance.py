@@ -364,7 +364,7 @@ def verify_files(gains, rig, model=None, run: BalanceOptions | None = None, prog
     run = BalanceOptions() if run is None else run
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
     identified = IdentifiedModel.from_artefact(model) if model is not None else None
-    source = load_controller_source(gains, feedback=inner_feedback(identified) if run.inner_loop else None)
+    source = load_controller_source(gains, feedback=inner_feedback(identified) if run.inner_loop else None, rig=rig)
     return verify_source(source, rig, identified, run, progress, executor)
 
 
