@@ -135,7 +135,7 @@ def truth_scores(folder: Path, rig, hidden):
     from rip_cli.identify.prediction import validate
 
     options = LogOptions(time_col="time", alpha_col="theta", beta_col="alpha", v_col="vm", alpha_cpr=2048,
-                         beta_cpr=2048, beta_offset=np.pi).validate()
+                         beta_cpr=2048, beta_offset=np.pi).check()
     segments = []
     for path in sorted((folder / "held").glob("*.csv")):
         segments += read_log(path.read_bytes(), str(path), options)

@@ -36,8 +36,8 @@ sys.path.insert(0, str(ROOT))
 
 from timing import timed  # noqa: E402
 
+from rip_cli.core.checks import spans_window  # noqa: E402
 from rip_cli.core.defaults import REFINE_WINDOW_S  # noqa: E402
-from rip_cli.core.validation import spans_window  # noqa: E402
 from rip_cli.identify.logs import read_log  # noqa: E402
 from rip_cli.identify.pipeline import IdentifySettings, identify, split_logs  # noqa: E402
 from rip_cli.identify.refine import OutputErrorRefiner  # noqa: E402

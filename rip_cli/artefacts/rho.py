@@ -5,7 +5,7 @@ its covariance ``rho_cov`` (7, 7), the identified input delay, the identified in
 (``feedback_*``) and the lineage, checked once. Every command that runs an identified
 model (``linearize``, ``design --swing-up``, ``simulate --model``, ``verify``, ``sweep``,
 ``report``) gets them from the :class:`RhoArtefact` it returns, and the delay a loop on
-the model runs with from :func:`run_delay`, so no command runs the model without it.
+the model runs with from :func:`loop_input_delay`, so no command runs the model without it.
 """
 
 from __future__ import annotations
@@ -114,7 +114,7 @@ def inner_loop_record(artefact: Artefact) -> InnerLoopRecord | None:
     return InnerLoopRecord(K=K, about=str(about), v0=v0, cov=cov)
 
 
-def run_delay(model, input_delay: float | None) -> tuple[float | None, str | None]:
+def loop_input_delay(model, input_delay: float | None) -> tuple[float | None, str | None]:
     """The input delay a loop on ``model`` runs with, and the note that says so.
 
     The identified delay is the plant's: a loop on an identified model runs with it

@@ -55,7 +55,7 @@ class DesignOptions(Checked):
 
 
 @dataclass
-class DesignRun:
+class DesignMade:
     """A design made from a linear artefact, with what it was made from.
 
     Attributes
@@ -91,7 +91,7 @@ class DesignRun:
                         modes=modes, initial_mode=initial_mode)
 
 
-def design_from_file(linear_file, run: DesignOptions) -> DesignRun:
+def design_from_file(linear_file, run: DesignOptions) -> DesignMade:
     """Load a linear artefact and design on it as ``rip design`` does: its one core call.
 
     Parameters
@@ -141,4 +141,4 @@ def design_from_file(linear_file, run: DesignOptions) -> DesignRun:
         if run_dt and abs(spec.sample_time - run_dt) > 1e-9 * run_dt:
             result.notes.append(f"the compared controller runs at {spec.sample_time:g} s, the design at {run_dt:g} s: "
                                 "it is analysed at the design's")
-    return DesignRun(result, linear, provenance, rig, run.velocity_cutoff, compared)
+    return DesignMade(result, linear, provenance, rig, run.velocity_cutoff, compared)

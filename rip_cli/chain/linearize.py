@@ -6,8 +6,8 @@ import math
 
 from rip_cli.artefacts.rho import load_rho_artefact
 from rip_cli.artefacts.store import Provenance
+from rip_cli.core.checks import check_sample_time
 from rip_cli.core.errors import InputError
-from rip_cli.core.validation import check_sample_time
 from rip_cli.loop.feedback import close_inner_loop, from_artefact
 from rip_cli.plant.linearize import check_delay, linearize
 from rip_cli.plant.rig import load_rig

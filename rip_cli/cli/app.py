@@ -6,7 +6,7 @@ Each command lives in its own module under :mod:`rip_cli.cli` (:mod:`~rip_cli.cl
 :mod:`~rip_cli.cli.report`): its options as one typed bundle (:class:`rip_cli.cli.options.Flags`),
 one core call, what it wrote, its tables. Tables are built in :mod:`rip_cli.cli.render`, output
 and error plumbing is in :mod:`rip_cli.cli.output`, option text is parsed by
-:mod:`rip_cli.core.validation`, options shared by several commands are in
+:mod:`rip_cli.core.checks`, options shared by several commands are in
 :mod:`rip_cli.cli.options`, and every default and bound comes from :mod:`rip_cli.core.options`
 and :mod:`rip_cli.core.defaults`, the same values the core uses. Exit codes (``docs/contract.md``):
 0 success, 1 bad input or untrustworthy estimate (one message on stderr), 2 usage error, 3

@@ -19,8 +19,8 @@ from rip_cli.cli.options import JSON_OPTION, QUIET_OPTION, Flags, command, flag,
 from rip_cli.cli.output import Output, claim_outputs, run
 from rip_cli.core import defaults as D
 from rip_cli.core import options
+from rip_cli.core.checks import parse_angle
 from rip_cli.core.errors import EstimationError
-from rip_cli.core.validation import parse_angle
 from rip_cli.identify.differentiate import DIFFERENTIATORS, differentiator_help
 
 # How identify reads a log; report reads it again the same way, from the model's meta.

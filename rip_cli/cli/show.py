@@ -14,7 +14,7 @@ import typer
 from rip_cli.cli import render
 from rip_cli.cli.options import JSON_OPTION, QUIET_OPTION, Flags, command, flag
 from rip_cli.cli.output import Output, echo, run
-from rip_cli.core.validation import lookup_key
+from rip_cli.core.checks import lookup_key
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -29,7 +29,7 @@ from rip_cli.cli.options import (
 from rip_cli.cli.output import Output, claim_outputs, run
 from rip_cli.core import defaults as D
 from rip_cli.core import options
-from rip_cli.core.validation import parse_floats, parse_state
+from rip_cli.core.checks import parse_floats, parse_state
 
 
 @dataclass(frozen=True, kw_only=True)

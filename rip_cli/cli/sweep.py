@@ -29,8 +29,8 @@ from rip_cli.cli.options import (
 from rip_cli.cli.output import Output, run
 from rip_cli.core import defaults as D
 from rip_cli.core import options
+from rip_cli.core.checks import parse_state
 from rip_cli.core.errors import InputError
-from rip_cli.core.validation import parse_state
 
 
 @dataclass(frozen=True, kw_only=True)

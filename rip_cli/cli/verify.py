@@ -36,8 +36,8 @@ from rip_cli.cli.options import (
 from rip_cli.cli.output import EXIT_CHECK_FAILED, Output, claim_outputs, json_default, run
 from rip_cli.core import defaults as D
 from rip_cli.core import options
+from rip_cli.core.checks import parse_state
 from rip_cli.core.errors import InputError
-from rip_cli.core.validation import parse_state
 
 #: The swing-up's limits a balance flag sets when given (else the swing-up's own,
 #: :data:`rip_cli.core.defaults.SWINGUP_LIMITS`): limit name, flag's field.

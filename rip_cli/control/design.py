@@ -25,9 +25,9 @@ from scipy.linalg import solve_continuous_are, solve_discrete_are
 
 from rip_cli.control.sampled_loop import SampledPlant
 from rip_cli.control.stability import LoopAnalysis, Margins, analyse
+from rip_cli.core.checks import check_gains
 from rip_cli.core.defaults import LQR_Q, LQR_R
 from rip_cli.core.errors import DesignError, InputError
-from rip_cli.core.validation import check_gains
 from rip_cli.plant.linearize import (
     N_STATES,
     STATE_NAMES,

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rip_cli.core.checks import check_gains, finite_or_none
 from rip_cli.core.frame import wrap
-from rip_cli.core.validation import check_gains, finite_or_none
 from rip_cli.plant.linearize import check_system
 
 # --------------------------------------------------------------------------------------

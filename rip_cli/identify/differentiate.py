@@ -12,9 +12,9 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+from rip_cli.core.checks import check_sample_time
 from rip_cli.core.errors import InputError
 from rip_cli.core.params import get_params
-from rip_cli.core.validation import check_sample_time
 
 if TYPE_CHECKING:  # NumPy is imported where the maths runs: rip --help reads the differentiators' names
     import numpy as np

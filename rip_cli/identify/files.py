@@ -91,7 +91,7 @@ def identify_logs(
         Unreadable logs, the same data twice, stdin twice, bad options.
     """
     settings = IdentifySettings() if settings is None else settings
-    options = (log_options or LogOptions()).validate()
+    options = (log_options or LogOptions()).check()
     law = spec = controller_data = None
     if controller is not None:
         options, law, spec, controller_data = _fitted_controller(controller, options, settings, feedback)
@@ -240,7 +240,7 @@ def controller_log_options(options, spec):
     if options.delay:
         raise InputError(f"--delay {options.delay} with --controller: the controller's delay is its file's "
                          f"'delay' ({spec.delay:g} in {spec.source}); drop --delay")
-    return dataclasses.replace(options, **spec.frame.to_dict(), columns=tuple(spec.columns())).validate()
+    return dataclasses.replace(options, **spec.frame.to_dict(), columns=tuple(spec.columns())).check()
 
 
 def other_controller_log_options(options, spec, fitted: str):

@@ -21,8 +21,8 @@ import math
 
 import numpy as np
 
+from rip_cli.core.checks import finite_or_none
 from rip_cli.core.errors import InputError
-from rip_cli.core.validation import finite_or_none
 from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.loop.law import LinearLaw
 

@@ -55,9 +55,9 @@ class Identification:
     """
 
     def __init__(self, least_squares, refiner=None, validation=None, nominal=None, logs=(), advice=(),
-                 read_delay: int = 0):
+                 known_delay: int = 0):
         self.least_squares = least_squares
-        self.read_delay = int(read_delay)
+        self.known_delay = int(known_delay)
         #: The held-out judgement's window [s] (``--validate-window``), recorded in the meta.
         self.validate_window: float | None = None
         self.advice = list(advice)
@@ -259,7 +259,7 @@ class Identification:
         delay = self.delay
         if delay is not None:
             result["delay"] = {"samples": delay["value"], "std": delay["std"], "source": "refine",
-                               "read_delay": self.read_delay}
+                               "read_delay": self.known_delay}
         if self.nominal is not None:
             result["compare"] = {
                 "rig": self.nominal["rig"],
@@ -378,7 +378,7 @@ class Identification:
         std = getattr(self.refiner, "delay_std_", None)
         if std is None:
             return None
-        return {"value": float(self.read_delay + self.refiner.delay_), "std": float(std)}
+        return {"value": float(self.known_delay + self.refiner.delay_), "std": float(std)}
 
 
 def _whole_feedback(hidden: dict, rho4: float, rho4_std: float) -> dict:

@@ -41,11 +41,11 @@ from typing import cast
 
 import numpy as np
 
+from rip_cli.core.checks import check_segments
 from rip_cli.core.defaults import FEEDBACK_ABOUT, FILTER_CUTOFF_HZ, FILTER_ORDER, VELOCITY_CUTOFF_HZ
 from rip_cli.core.errors import EstimationError, InputError
 from rip_cli.core.options import FEEDBACK_VELOCITY_CUTOFF
 from rip_cli.core.params import Estimator
-from rip_cli.core.validation import check_segments
 from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.identify.differentiate import Differentiator, SavitzkyGolay, encoder_step, make_differentiator
 from rip_cli.identify.leastsquares_report import least_squares_advice, least_squares_dict

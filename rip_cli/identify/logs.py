@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rip_cli.core.checks import check_sample_time
 from rip_cli.core.csvtable import (
     MAX_ANGLE,
     MAX_TIME,
@@ -30,7 +31,6 @@ from rip_cli.core.csvtable import (
 from rip_cli.core.defaults import LOG_OPTIONS
 from rip_cli.core.errors import InputError
 from rip_cli.core.frame import AngleFrame, wrap
-from rip_cli.core.validation import check_sample_time
 from rip_cli.identify.differentiate import encoder_step
 from rip_cli.loop.controller_file import check_columns
 
@@ -168,7 +168,7 @@ class LogOptions:
         """How the logged angles and voltage map onto rip's (the sign and offset options)."""
         return AngleFrame(self.alpha_sign, self.beta_sign, self.beta_offset, self.v_sign)
 
-    def validate(self) -> "LogOptions":
+    def check(self) -> "LogOptions":
         """Check every option once; raise :class:`InputError` naming the option."""
         if self.dt is not None:
             check_sample_time(self.dt)
@@ -350,7 +350,7 @@ def read_log(data: bytes, where: str, options: LogOptions | None = None, control
         column, time that repeats, goes backwards or is unevenly sampled: the message
         names the file, column and row.
     """
-    options = (options or LogOptions()).validate()
+    options = (options or LogOptions()).check()
     frame = read_csv_bytes(data, where)
     if len(frame) == 0:
         raise InputError(f"{where}: has a header but no data rows")

@@ -17,6 +17,7 @@ from typing import cast
 
 import numpy as np
 
+from rip_cli.core.checks import check_window, spans_window, window_steps
 from rip_cli.core.defaults import (
     CLOSED_LOOP_CUTOFF_HZ,
     DIFFERENTIATOR,
@@ -29,7 +30,6 @@ from rip_cli.core.defaults import (
     VELOCITY_CUTOFF_HZ,
 )
 from rip_cli.core.errors import EstimationError, InputError, RipError
-from rip_cli.core.validation import check_window, spans_window, window_steps
 from rip_cli.identify.advice import (
     POLE_SEARCH,
     RHO3_PRIOR_SPREAD,
@@ -291,7 +291,7 @@ def identify(
                                refine_starts, nominal, advice, counts)
     advice = _advise(segments, ls, law, settings, delay, counts, advice)
     refiner = _refine(segments, ls, law, settings, refine_starts, nominal, progress, advice) if settings.refine else None
-    result = Identification(ls, refiner, nominal=nominal, logs=logs, advice=advice, read_delay=delay)
+    result = Identification(ls, refiner, nominal=nominal, logs=logs, advice=advice, known_delay=delay)
     result.law = law
     result.plain_least_squares = plain
     validation_law = validation_law or law
@@ -410,7 +410,7 @@ def _refine(segments, ls, law, settings: IdentifySettings, refine_starts, nomina
     # Refine on what the least squares used, less experiments shorter than a window
     # (under a law the least squares used pieces of every log).
     used = segments if law is not None else [seg for seg in segments if seg.name in set(ls.segments_)]
-    # Counted as the refinement counts them (validation.spans_window), so an experiment
+    # Counted as the refinement counts them (checks.spans_window), so an experiment
     # exactly one window long is refined and one a sample shorter is skipped, not refused.
     long_enough = [seg for seg in used if spans_window(len(seg), refine_window, seg.dt)]
     for seg in used:

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rip_cli.core.checks import finite_or_none
 from rip_cli.core.defaults import VALIDATE_WINDOW_S
 from rip_cli.core.errors import InputError
-from rip_cli.core.validation import finite_or_none
 from rip_cli.identify.replay import ReplayFit, replay_fit
 from rip_cli.identify.windows import (
     ANGLES,

@@ -40,9 +40,9 @@ from dataclasses import replace
 
 import numpy as np
 
+from rip_cli.core.checks import finite_or_none
 from rip_cli.core.defaults import REFINE_LOSS, REFINE_MAX_NFEV, REFINE_WINDOW_S, VELOCITY_CUTOFF_HZ
 from rip_cli.core.errors import EstimationError, InputError
-from rip_cli.core.validation import finite_or_none
 from rip_cli.identify import refine_scipy
 from rip_cli.identify.hidden import SETTLE_FRACTION, HiddenGlobals
 from rip_cli.identify.levenberg_marquardt import LOSSES, levenberg_marquardt, loss_and_weights

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 
-from rip_cli.core.validation import finite_or_none
+from rip_cli.core.checks import finite_or_none
 from rip_cli.identify.windows import ANGLES, REFINE_MAX_DELAY
 from rip_cli.plant.model import RHO_NAMES, consistency_problems
 

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rip_cli.core.checks import finite_or_none
 from rip_cli.core.errors import InputError
-from rip_cli.core.validation import finite_or_none
 from rip_cli.identify.differentiate import SavitzkyGolay
 from rip_cli.loop.closed_loop import ClosedLoop, LoopResult
 

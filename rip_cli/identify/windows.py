@@ -28,8 +28,8 @@ from typing import Any, cast
 
 import numpy as np
 
+from rip_cli.core.checks import check_segments, check_window, finite_or_none, spans_window, window_steps
 from rip_cli.core.errors import InputError
-from rip_cli.core.validation import check_segments, check_window, finite_or_none, spans_window, window_steps
 from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.identify.differentiate import SavitzkyGolay
 from rip_cli.identify.levenberg_marquardt import levenberg_marquardt
@@ -38,7 +38,7 @@ from rip_cli.loop.controllers import Controller
 from rip_cli.loop.feedback import ExcitedFeedback, controller_estimate
 from rip_cli.loop.integrate import default_substeps
 from rip_cli.loop.law import LawReplay, LinearLaw
-from rip_cli.loop.registry import feedback_controller, replay_controller
+from rip_cli.loop.registry import feedback_controller, known_input_controller
 
 #: Fewest samples a window may hold: below this the two free velocities of a window
 #: are fitted to almost nothing.
@@ -345,7 +345,7 @@ def simulate_windows(rho, x0, win: Windows, steps: int | None = None, delay=None
     x0 = np.atleast_2d(x0)
     if idx is None:
         idx = np.arange(x0.shape[0]) % win.count
-    controller: Controller = (replay_controller(win.v[:steps][:, idx]).controller if win.inside is None
+    controller: Controller = (known_input_controller(win.v[:steps][:, idx]).controller if win.inside is None
                               else win.inside.take(idx, steps))
     plain = delay is None and win.inside is None and win.v_max is None
     loop = ClosedLoop.ideal(win.dt, controller, v_max=win.v_max, substeps=win.substeps)

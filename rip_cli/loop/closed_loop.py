@@ -43,7 +43,7 @@ from rip_cli.core.frame import wrap
 from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.loop.controllers import OWN_CLAMP_RTOL, Controller, own_clamp
 from rip_cli.loop.integrate import Stepper, check_input_delay, check_run_options, progress_stride, quantize
-from rip_cli.loop.registry import gains_controller, replay_controller
+from rip_cli.loop.registry import gains_controller, known_input_controller
 from rip_cli.plant.rig import Actuator, Rig, Sensors
 
 #: Relative tolerance on the gains' sample time against the rig's, and absolute one on
@@ -149,7 +149,7 @@ Monitor = Callable[[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None]
 class ClosedLoop:
     """The digital closed loop: rig sections, controller and the controller's settings.
 
-    Every run rip makes goes through it (open loop is a :class:`~rip_cli.loop.controllers.Replay` controller).
+    Every run rip makes goes through it (open loop is a :class:`~rip_cli.loop.controllers.KnownInput` controller).
     The settings are checked when it is made, and so is the gains' timing against the
     loop's (:func:`timing_mismatches`, the one check): build it from a rig file with
     :meth:`from_rig`, or from its sections.
@@ -442,7 +442,7 @@ class ClosedLoop:
         return clipped, clamped
 
     def _run_open(self, plants: Stepper, controller, n: int, rng, record: bool, monitor, progress) -> LoopResult:
-        """A controller that reads nothing (a :class:`Replay`): its commands are known in
+        """A controller that reads nothing (a :class:`KnownInput`): its commands are known in
         advance, so the plants are driven through them in one go and read afterwards
         (the same numbers, noise included, as sample by sample)."""
         clipped, clamped = self._clamp(controller.commands(n, plants.n_plants))
@@ -467,7 +467,7 @@ class ClosedLoop:
 
 def open_loop(rho, x0, v, dt: float, substeps: int | None = None, *, delay=0.0, history=None,
               coulomb_v: float = 0.0) -> np.ndarray:
-    """The true states of plants driven by a known input: the loop with a :class:`~rip_cli.loop.controllers.Replay`.
+    """The true states of plants driven by a known input: the loop with a :class:`~rip_cli.loop.controllers.KnownInput`.
 
     Parameters
     ----------
@@ -492,6 +492,6 @@ def open_loop(rho, x0, v, dt: float, substeps: int | None = None, *, delay=0.0, 
     """
     v = np.asarray(v, dtype=float)
     first = np.asarray(delay, dtype=float).reshape(-1)[0] if np.ndim(delay) else float(delay)
-    loop = ClosedLoop.ideal(dt, replay_controller(v).controller, substeps=substeps, delay=float(first), coulomb_v=coulomb_v)
+    loop = ClosedLoop.ideal(dt, known_input_controller(v).controller, substeps=substeps, delay=float(first), coulomb_v=coulomb_v)
     states = loop.run(rho, x0, v.shape[0], delay=delay, history=history).states()
     return states[:, 0] if np.ndim(x0) == 1 else states

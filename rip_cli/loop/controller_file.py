@@ -31,13 +31,13 @@ from typing import Any, Sequence, cast
 
 import numpy as np
 
+from rip_cli.core.checks import parse_angle
 from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ
 from rip_cli.core.errors import InputError
 from rip_cli.core.frame import FRAME_KEYS, AngleFrame
 from rip_cli.core.inputs import describe_content
 from rip_cli.core.options import INPUT_DELAY
 from rip_cli.core.transaction import note_warnings
-from rip_cli.core.validation import parse_angle
 from rip_cli.core.velocity_filter import DISCRETISATIONS, VelocityFilter, tau_pole
 from rip_cli.core.yamlio import load_yaml
 from rip_cli.plant.rig import PLAUSIBLE, Problems, clipped, no_unknown_keys, read_number, read_sample_time, read_yaml_file

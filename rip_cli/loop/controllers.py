@@ -1,7 +1,7 @@
 """The controllers the one closed loop runs: the protocol it asks of them (:class:`Controller`),
-state feedback ``u = -K x_hat`` (:class:`StateFeedback`), commands replayed in open loop
-(:class:`Replay`), and a controller's own clamp (:func:`own_clamp`), counted as saturation
-wherever it acts (docs/contract.md, rip simulate and rip verify)."""
+state feedback ``u = -K x_hat`` (:class:`StateFeedback`), a known input in open loop
+(:class:`KnownInput`: the commands known in advance), and a controller's own clamp
+(:func:`own_clamp`), counted as saturation wherever it acts (docs/contract.md, rip simulate and rip verify)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from rip_cli.core.validation import check_gains
+from rip_cli.core.checks import check_gains
 
 #: A command within this relative distance of its controller's own clamp was clamped by it.
 OWN_CLAMP_RTOL = 1e-9
@@ -31,7 +31,7 @@ class Controller(Protocol):
         ``"state"`` is the true state (beta not wrapped), for a replay of a logged
         controller that rebuilds its own rates (:class:`rip_cli.loop.law.LawReplay`), or of a
         feedback acting on the simulated state in the refinement's windows;
-        ``"nothing"``: the commands are known in advance (open loop, :class:`Replay`),
+        ``"nothing"``: the commands are known in advance (open loop, :class:`KnownInput`),
         and the controller gives them all at once with ``commands(n, n_plants)``.
     v_max : float or ndarray (n_plants,), optional
         The controller's own clamp [V] (none when the attribute is absent): a command it
@@ -87,8 +87,8 @@ class StateFeedback:
 
 
 @dataclass(frozen=True, eq=False)
-class Replay:
-    """Open loop as a controller: the commands ``v`` replayed, whatever the loop reads.
+class KnownInput:
+    """Open loop as a controller: a known input, the commands ``v`` applied whatever the loop reads.
 
     Parameters
     ----------

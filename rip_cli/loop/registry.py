@@ -17,7 +17,7 @@ kind                made from
                     (:class:`~rip_cli.loop.feedback.InnerLoop`)
 ``feedback``        a known or estimated feedback adding an excitation
                     (:class:`~rip_cli.loop.feedback.ExcitedFeedback`)
-``replay``          open loop: the commands replayed (:class:`~rip_cli.loop.controllers.Replay`)
+``known input``     open loop: the commands known in advance (:class:`~rip_cli.loop.controllers.KnownInput`)
 ==================  ====================================================================
 
 :func:`read_controller_input` reads a file once and picks the kind it holds (the
@@ -36,12 +36,12 @@ from typing import TYPE_CHECKING, Callable, cast
 import numpy as np
 
 from rip_cli.artefacts.gains import GainsArtefact, load_gains
+from rip_cli.core.checks import check_gains
 from rip_cli.core.errors import InputError
 from rip_cli.core.inputs import read_input_bytes
-from rip_cli.core.validation import check_gains
 from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.loop.controller_file import holds_controller, load_controller
-from rip_cli.loop.controllers import Controller, Replay, StateFeedback
+from rip_cli.loop.controllers import Controller, KnownInput, StateFeedback
 from rip_cli.loop.feedback import ExcitedFeedback, InnerLoop, inner_loop_notes
 from rip_cli.loop.law import LawController, LinearLaw
 from rip_cli.loop.swingup_law import SwingUpController, catch_timing, load_swingup
@@ -56,7 +56,7 @@ class LoopController:
 
     Attributes
     ----------
-    kind : {"gains", "swing-up", "controller file", "inner loop", "feedback", "replay"}
+    kind : {"gains", "swing-up", "controller file", "inner loop", "feedback", "known input"}
     controller : Controller
         What the loop runs.
     K : ndarray (1, 4) or None
@@ -254,8 +254,8 @@ def feedback_controller(feedback: LinearLaw, v, reads: str = "estimate") -> Loop
     return LoopController("feedback", ExcitedFeedback(v, feedback, reads=reads), law=feedback)
 
 
-def replay_controller(v) -> LoopController:
+def known_input_controller(v) -> LoopController:
     """Open loop: the commands ``v`` (n,) or (n, n_plants) [V] replayed."""
-    return LoopController("replay", Replay(v))
+    return LoopController("known input", KnownInput(v))
 
 

@@ -15,7 +15,7 @@ from typing import Any, Callable, cast
 import numpy as np
 
 from rip_cli.artefacts.gains import gains_argument
-from rip_cli.artefacts.rho import load_rho_artefact, run_delay
+from rip_cli.artefacts.rho import load_rho_artefact, loop_input_delay
 from rip_cli.core import options
 from rip_cli.core.defaults import (
     AMPLITUDE_V,
@@ -37,7 +37,7 @@ from rip_cli.core.inputs import read_input_bytes
 from rip_cli.loop.closed_loop import ClosedLoop
 from rip_cli.loop.feedback import from_artefact
 from rip_cli.loop.law import LinearLaw
-from rip_cli.loop.registry import LoopController, feedback_controller, load_controller_source, replay_controller
+from rip_cli.loop.registry import LoopController, feedback_controller, known_input_controller, load_controller_source
 from rip_cli.plant.rig import Rig, Sensors
 
 EXCITATIONS = ("multisine", "chirp", "prbs", "step", "square", "zero")
@@ -119,8 +119,8 @@ def excitation(
     raise InputError(f"unknown excitation '{kind}' (expected one of: {', '.join(EXCITATIONS)}, or a CSV file of t,v)")
 
 
-def replay(data: bytes, where: str, n: int | None, dt: float) -> np.ndarray:
-    """Resample a ``t,v`` CSV onto the sample grid by zero-order hold.
+def read_excitation(data: bytes, where: str, n: int | None, dt: float) -> np.ndarray:
+    """An excitation file: resample a ``t,v`` CSV onto the sample grid by zero-order hold.
 
     ``n`` is the number of samples wanted (``None``: as long as the file).
     """
@@ -296,7 +296,7 @@ def n_samples(duration: float, dt: float) -> int:
 
 
 #: How a log is described by the kind of controller that ran (rip_cli.loop.registry).
-RUN_NAMES = {"replay": "{excitation}", "feedback": "{excitation} + hidden feedback",
+RUN_NAMES = {"known input": "{excitation}", "feedback": "{excitation} + hidden feedback",
              "inner loop": "closed-loop + inner loop"}
 
 
@@ -364,7 +364,7 @@ def simulate_rig(
     n_run = n + (dropouts.total if dropouts is not None else 0)
     keep = dropouts.keep(n_run) if dropouts is not None else slice(None)
     if controller is None:
-        controller = replay_controller(_held(v, n_run))
+        controller = known_input_controller(_held(v, n_run))
     loop = ClosedLoop.from_rig(
         rig, controller.controller, gains_dt=controller.gains_dt, gains_delay=controller.gains_delay,
         velocity_cutoff=controller.velocity_cutoff(dt, velocity_cutoff), substeps=substeps, quantized=quantized,
@@ -380,7 +380,7 @@ def simulate_rig(
         t=np.arange(n) * dt, alpha=result.measured[keep, 0, 0], beta=result.measured[keep, 0, 1],
         v=logged_v[keep], saturated=result.saturated[keep, 0], x=result.x[keep, 0], rig_name=rig.name,
         excitation=RUN_NAMES.get(controller.kind, "closed-loop").format(excitation=excitation_name),
-        closed_loop=controller.kind != "replay", warnings=list(loop.warnings),
+        closed_loop=controller.kind != "known input", warnings=list(loop.warnings),
         mode=None if result.mode is None else result.mode[keep, 0], dropouts=dropouts,
         feedback=controller.feedback, coulomb=coulomb,
     )
@@ -448,13 +448,13 @@ def simulate_experiment(
     model : path, optional
         A ``rip.rho/1`` artefact: simulate the identified plant through the rig's sensors
         and actuator, with the input delay it identified (unless ``input_delay`` is given;
-        :func:`rip_cli.artefacts.rho.run_delay`, said in the warnings); with ``inner_loop``
+        :func:`rip_cli.artefacts.rho.loop_input_delay`, said in the warnings); with ``inner_loop``
         its inner loop acts too (under ``gains``, or adding the excitation).
 
     Raises
     ------
     InputError
-        An unknown excitation, an unreadable replay file or gains artefact, options out of range.
+        An unknown excitation, an unreadable excitation file or gains artefact, options out of range.
     """
 
     sensors: Sensors = rig.require("sensors", "simulate")
@@ -469,14 +469,15 @@ def simulate_experiment(
     n_run = n + plan.total
     law, identified = _feedback_and_model(feedback, feedback_about, feedback_v0, model, inner_loop, gains)
     rho = None if identified is None else identified.rho
-    input_delay, delay_note = run_delay(identified, input_delay)
+    input_delay, delay_note = loop_input_delay(identified, input_delay)
     v = controller = None
     if gains is not None:
         controller = load_controller_source(gains, feedback=law, rig=rig)
     elif excitation_name in EXCITATIONS:
         v = excitation(excitation_name, n_run, dt, amplitude, seed, cast(tuple[float, float], tuple(band)), frequency)
     elif excitation_name.lower().endswith((".csv", ".csv.gz", ".csv.bz2", ".csv.xz")) or Path(excitation_name).is_file():
-        v = replay(read_input_bytes(excitation_name, "replay file"), f"replay file {excitation_name}", n_run, dt)
+        v = read_excitation(read_input_bytes(excitation_name, "excitation file"), f"excitation file {excitation_name}",
+                            n_run, dt)
     else:
         raise InputError(
             f"--excitation: unknown excitation '{excitation_name}' "

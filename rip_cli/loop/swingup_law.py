@@ -160,7 +160,7 @@ class SwingUpParams:
     pd_fade: float = 0.0
     velocity_lag: float = 0.0
 
-    def validate(self) -> "SwingUpParams":
+    def check(self) -> "SwingUpParams":
         """Raise InputError naming the first parameter out of range; return self."""
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
@@ -206,7 +206,7 @@ class SwingUpParams:
             raise InputError(f"{where}: swing-up parameter '{missing[0]}' is missing from 'swingup_names' "
                              "(a swing-up designed by an earlier rip? design it again with design --swing-up)")
         try:
-            return cls(**{name: float(given[name]) for name in PARAM_NAMES}).validate()
+            return cls(**{name: float(given[name]) for name in PARAM_NAMES}).check()
         except InputError as exc:
             raise InputError(f"{where}: {exc}") from None
 

@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rip_cli.artefacts.linear import LinearArtefact
+from rip_cli.core.checks import check_sample_time, finite_or_none
 from rip_cli.core.errors import InputError
 from rip_cli.core.options import INPUT_DELAY
-from rip_cli.core.validation import check_sample_time, finite_or_none
 from rip_cli.plant.model import RHO_NAMES, consistency_problems
 
 STATE_NAMES = ("alpha", "beta", "alpha_dot", "beta_dot")

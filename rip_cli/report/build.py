@@ -314,7 +314,7 @@ def _model_logs(model_path, meta: dict, paths: list, role: str | None, notes: li
     stored = meta.get("log_options") or {}
     fields = {k: v for k, v in stored.items() if k in LogOptions.__dataclass_fields__}
     fields["columns"] = tuple(fields.get("columns") or ())
-    options = LogOptions(**fields).validate()
+    options = LogOptions(**fields).check()
     if controller is not None:
         options = other_controller_log_options(options, controller, f"the logs of {model_path}")
     segments = []

@@ -15,7 +15,7 @@ import numpy as np
 
 from rip_cli.control.sampled_loop import PULSE_S, PULSE_V, STEP_RAD, SampledPlant
 from rip_cli.control.stability import LoopAnalysis
-from rip_cli.core.validation import finite_or_none
+from rip_cli.core.checks import finite_or_none
 
 __all__ = ["PULSE_S", "PULSE_V", "STEP_RAD", "SampledLoop", "compared_loop", "response_scalars",
            "sampled_loop", "sampled_responses"]

@@ -22,8 +22,8 @@ from rip_cli import __version__
 from rip_cli.artefacts.gains import GainsArtefact
 from rip_cli.artefacts.lineage import lineage_fit
 from rip_cli.control.stability import pole_damping
+from rip_cli.core.checks import finite_or_none
 from rip_cli.core.messages import interval, percent, value_and_limit
-from rip_cli.core.validation import finite_or_none
 from rip_cli.plant.model import RHO_NAMES
 from rip_cli.report.checks import COMPARISON_SYMBOLS, MARGIN_HEADER, Checked, limit_used, margin, margin_text
 from rip_cli.report.figures import fit_figure, poles_figure, responses_figure, validation_figure

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from rip_cli.core import defaults as D
+from rip_cli.core.checks import finite_or_none
 from rip_cli.core.errors import InputError
 from rip_cli.core.frame import wrap
-from rip_cli.core.validation import finite_or_none
 from rip_cli.loop.registry import gains_controller
 from rip_cli.loop.swingup_law import BALANCE, SwingUpParams, arm_prediction, option_flag, predicted_arm_peak
 from rip_cli.verify.engine import CheckSpec, Metrics
@@ -73,7 +73,7 @@ class SwingUpLimits:
             arm_limit=params.arm_limit if self.arm_limit is None else self.arm_limit,
         )
 
-    def validate(self, duration: float) -> None:
+    def check(self, duration: float) -> None:
         for name in ("catch_time", "settle_band", "settle_time", "max_beta", "arm_limit"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0):

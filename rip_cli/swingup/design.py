@@ -84,7 +84,7 @@ class SwingUpDesign:
         }
 
     def header_modes(self, K) -> dict:
-        """``modes`` and ``initial_mode`` for :meth:`rip_cli.chain.design.DesignRun.header` (:func:`c_modes`)."""
+        """``modes`` and ``initial_mode`` for :meth:`rip_cli.chain.design.DesignMade.header` (:func:`c_modes`)."""
         modes, initial = c_modes(K, self.params, self.rho, *self.timing)
         return {"modes": modes, "initial_mode": initial}
 
@@ -215,7 +215,7 @@ def design_swingup(
         v_max=float(v_max),
         pd_fade=float(pd_fade),
         velocity_lag=float(velocity_lag),
-    ).validate()
+    ).check()
     settings = {"v_max": float(v_max), "w0": w0, "accel_from_voltage": a_voltage, "accel_from_arm": a_arm,
                 "voltage_share": voltage_share, "pd_divisor": pd_divisor}
     return SwingUpDesign(params=params, rho=rho, settings=settings, notes=notes,
@@ -414,7 +414,7 @@ class SwingUpOptions:
             raise InputError("--swing-up needs --rig RIG.yaml: the swing-up is tuned to the rig's v_max and sample time")
 
     def design(self, job, progress=None) -> SwingUpDesign:
-        """``--swing-up`` on a :class:`~rip_cli.chain.design.DesignRun`: its balance gain, rho and rig.
+        """``--swing-up`` on a :class:`~rip_cli.chain.design.DesignMade`: its balance gain, rho and rig.
 
         ``rho`` is the linear artefact's (``rip linearize`` stores it), or that of ``model``
         (a ``rip.rho/1`` artefact, recorded in the provenance) when given.

@@ -20,10 +20,10 @@ from rip_cli.artefacts.gains import GainsArtefact
 from rip_cli.core import defaults as D
 from rip_cli.core import options
 from rip_cli.core.bundles import Checked, checked
+from rip_cli.core.checks import check_gains
 from rip_cli.core.errors import InputError
 from rip_cli.core.frame import wrap
 from rip_cli.core.transaction import atomic_write
-from rip_cli.core.validation import check_gains
 from rip_cli.loop.registry import load_controller_source, swingup_controller
 from rip_cli.loop.swingup_law import MODE_NAMES, SwingUpController, SwingUpParams, catch_timing, load_swingup
 from rip_cli.plant.rig import Rig, load_rig
@@ -145,7 +145,7 @@ def verify_swingup(
                    noise_std=noise_std)
     loop, n, rho, warnings = setup.loop, setup.n, setup.rho, setup.warnings
     dt, actuator = loop.dt, loop.actuator
-    limits.validate((n - 1) * dt)
+    limits.check((n - 1) * dt)
     x0 = np.atleast_2d(np.asarray(HANGING if x0 is None else x0, dtype=float))
     if x0.shape[1] != 4 or not np.all(np.isfinite(x0)):
         raise InputError(f"--x0: expected states of 4 finite numbers, got shape {x0.shape}")

@@ -38,9 +38,9 @@ import numpy as np
 
 from rip_cli.artefacts.gains import GainsArtefact
 from rip_cli.core import options
+from rip_cli.core.checks import check_gains
 from rip_cli.core.defaults import MONTE_CARLO, NOISE_STD, REGION_MAX_RAD, SEED, VELOCITY_CUTOFF_HZ, VERIFY_DURATION_S
 from rip_cli.core.errors import InputError
-from rip_cli.core.validation import check_gains
 from rip_cli.loop.controllers import Controller
 from rip_cli.loop.law import LinearLaw
 from rip_cli.loop.registry import LoopController, from_gains, load_controller_source
@@ -273,7 +273,7 @@ def verify(
                    input_delay=input_delay)
     closed, n, rho, warnings = setup.loop, setup.n, setup.rho, setup.warnings
     limits = limits or Limits()
-    limits.validate((n - 1) * closed.dt)  # the time of the last sample: the band must see one
+    limits.check((n - 1) * closed.dt)  # the time of the last sample: the band must see one
     region_max = options.REGION_MAX.check(region_max)
     x0 = check_states(default_states() if x0 is None else x0, limits)
 

@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rip_cli.core.checks import finite_or_none
 from rip_cli.core.defaults import LIMITS
 from rip_cli.core.errors import InputError
-from rip_cli.core.validation import finite_or_none
 from rip_cli.loop.closed_loop import ClosedLoop
 from rip_cli.verify.engine import CheckSpec, Metrics
 
@@ -69,7 +69,7 @@ class Limits:
     min_success: float = LIMITS["min_success"]
     min_region: float | None = LIMITS["min_region"]
 
-    def validate(self, duration: float) -> None:
+    def check(self, duration: float) -> None:
         """Raise InputError naming the option of the first limit out of range."""
         for name in ("max_beta", "settle_band", "max_alpha", "max_spectral_radius"):
             value = getattr(self, name)

@@ -31,14 +31,14 @@ from typing import Any, Callable, ClassVar, NamedTuple, Sequence, cast
 
 import numpy as np
 
-from rip_cli.artefacts.rho import run_delay
+from rip_cli.artefacts.rho import loop_input_delay
 from rip_cli.control.sampled_loop import loop_poles
 from rip_cli.core import defaults as D
 from rip_cli.core import options
+from rip_cli.core.checks import finite_or_none
 from rip_cli.core.defaults import VELOCITY_CUTOFF_HZ
 from rip_cli.core.inputs import VERIFY_BYTES_PER_RECORDED_SAMPLE, VERIFY_BYTES_PER_RUN, check_memory
 from rip_cli.core.options import Option
-from rip_cli.core.validation import finite_or_none
 from rip_cli.loop.closed_loop import ClosedLoop
 from rip_cli.loop.controllers import Controller
 from rip_cli.loop.simulate import n_samples
@@ -330,13 +330,13 @@ def set_up(
         As :meth:`ClosedLoop.from_rig <rip_cli.loop.closed_loop.ClosedLoop.from_rig>`.
     input_delay : samples, optional
         The loop's input delay; default ``model``'s identified delay when it has one
-        (:func:`rip_cli.artefacts.rho.run_delay`: every use runs the identified plant with
+        (:func:`rip_cli.artefacts.rho.loop_input_delay`: every use runs the identified plant with
         it, and says so in ``warnings``), else the rig's ``actuator.delay``.
     purpose : named when the rig lacks a section.
     """
     monte_carlo = monte_carlo_option.check(monte_carlo)
     seed = options.SEED.check(seed)
-    input_delay, delay_note = run_delay(model, input_delay)
+    input_delay, delay_note = loop_input_delay(model, input_delay)
     loop_options: dict[str, Any] = dict(gains_dt=gains_dt, gains_delay=gains_delay,
                    velocity_cutoff=VELOCITY_CUTOFF_HZ if velocity_cutoff is None else velocity_cutoff,
                    substeps=substeps, quantized=quantized, noise_std=noise_std, purpose=purpose,

@@ -34,7 +34,7 @@ class IdentifiedModel:
 
     Built from the one loader of ``rip.rho/1`` (:func:`rip_cli.artefacts.rho.load_rho_artefact`)
     with the physical check a plant needs; the set-up (:func:`rip_cli.verify.engine.set_up`)
-    runs every loop on it with its delay (:func:`rip_cli.artefacts.rho.run_delay`).
+    runs every loop on it with its delay (:func:`rip_cli.artefacts.rho.loop_input_delay`).
     """
 
     rho: np.ndarray

@@ -18,7 +18,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from rip_cli.core.validation import finite_or_none
+from rip_cli.core.checks import finite_or_none
 from rip_cli.verify.batches import Batches, Limits, RunMetrics
 from rip_cli.verify.montecarlo import BLOCK, CONFIDENCE, Drawn, MonteCarloSpec, Summary, clopper_pearson
 

@@ -31,11 +31,11 @@ from rip_cli.control.design import DEFAULT_Q, DEFAULT_R, design_for
 from rip_cli.control.sampled_loop import SampledPlant
 from rip_cli.core import defaults as D
 from rip_cli.core import options
+from rip_cli.core.checks import check_gains, finite_or_none
 from rip_cli.core.csvtable import numeric_column, read_csv_bytes
 from rip_cli.core.errors import DesignError, InputError
 from rip_cli.core.inputs import env_limit
 from rip_cli.core.transaction import atomic_write
-from rip_cli.core.validation import check_gains, finite_or_none
 from rip_cli.plant.linearize import linearize
 from rip_cli.verify.balance import check_states, default_states
 from rip_cli.verify.batches import TRAJECTORY_CHECKS, Batches, Limits
@@ -250,7 +250,7 @@ def sweep(
     assert draws is not None  # SWEEP_MONTE_CARLO: one plant at least
     spread = setup.plants.spread if model is None else spread  # the table's settings say what was given
     limits = limits or Limits()
-    limits.validate((n - 1) * dt)
+    limits.check((n - 1) * dt)
     x0 = check_states(default_states() if x0 is None else x0, limits)
     linear = linearize(rho, dt=dt, delay=delay)
     plant = SampledPlant.of_matrices(linear.A, linear.B, dt, delay, augmented=linear.augmented)

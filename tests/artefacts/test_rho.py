@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rip_cli.artefacts.rho import RhoArtefact, load_rho_artefact, run_delay
+from rip_cli.artefacts.rho import RhoArtefact, load_rho_artefact, loop_input_delay
 from rip_cli.artefacts.store import save_artefact
 from rip_cli.core.errors import InputError
 
@@ -42,11 +42,11 @@ def test_a_model_without_delay_or_inner_loop(tmp_path):
 
 def test_the_delay_a_loop_runs_with(tmp_path):
     model = load_rho_artefact(_write(tmp_path, delay=np.array(1.5)))
-    delay, note = run_delay(model, None)
+    delay, note = loop_input_delay(model, None)
     assert delay == 1.5 and "input delay identified" in note and model.source in note
-    assert run_delay(model, 0.0) == (0.0, None)  # a delay given wins
-    assert run_delay(load_rho_artefact(_write(tmp_path)), None) == (None, None)  # the rig's
-    assert run_delay(None, 2) == (2, None)
+    assert loop_input_delay(model, 0.0) == (0.0, None)  # a delay given wins
+    assert loop_input_delay(load_rho_artefact(_write(tmp_path)), None) == (None, None)  # the rig's
+    assert loop_input_delay(None, 2) == (2, None)
 
 
 @pytest.mark.parametrize("arrays, message", [

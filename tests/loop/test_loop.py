@@ -169,7 +169,7 @@ def test_a_replay_run_in_one_go_is_the_run_sample_by_sample(qube_rig, n_plants):
     """Open loop is driven in one go (commands known in advance) and read afterwards: the
     same states, readings (noise drawn in the same order), clamp and delay as the loop
     stepping sample by sample, to the last bit."""
-    from rip_cli.loop.controllers import Replay
+    from rip_cli.loop.controllers import KnownInput
 
     rng = np.random.default_rng(1)
     n = 400
@@ -177,7 +177,7 @@ def test_a_replay_run_in_one_go_is_the_run_sample_by_sample(qube_rig, n_plants):
     rho = qube_rig.plant.rho() * (1 + 0.05 * rng.normal(size=(n_plants, 7)))
     x0 = np.column_stack([np.zeros(n_plants), np.full(n_plants, np.pi - 0.3), np.zeros((n_plants, 2))])
     runs = []
-    for controller in (Replay(v), _SampleBySample(v)):
+    for controller in (KnownInput(v), _SampleBySample(v)):
         loop = ClosedLoop.from_rig(qube_rig, controller, noise_std=1e-3, input_delay=1.4, coulomb_v=0.2)
         runs.append(loop.run(rho, x0, n, seed=3))
     one_go, stepped = runs

@@ -7,14 +7,14 @@ import pytest
 
 from rip_cli.artefacts.store import save_artefact
 from rip_cli.core.errors import InputError
-from rip_cli.loop.controllers import Replay, StateFeedback
+from rip_cli.loop.controllers import KnownInput, StateFeedback
 from rip_cli.loop.feedback import ExcitedFeedback, InnerLoop
 from rip_cli.loop.law import LawController, LinearLaw
 from rip_cli.loop.registry import (
     feedback_controller,
     gains_controller,
+    known_input_controller,
     load_controller_source,
-    replay_controller,
 )
 from tests.conftest import ROOT
 
@@ -58,8 +58,8 @@ def test_the_kinds_made_in_memory():
     fb = LinearLaw.from_feedback(K=[-1.0, 2.0, -0.1, 0.2])
     excited = feedback_controller(fb, np.zeros(3))
     assert isinstance(excited.controller, ExcitedFeedback) and excited.kind == "feedback"
-    replay = replay_controller(np.zeros(3))
-    assert isinstance(replay.controller, Replay) and replay.kind == "replay"
+    replay = known_input_controller(np.zeros(3))
+    assert isinstance(replay.controller, KnownInput) and replay.kind == "known input"
     assert gains_controller(K).kind == "gains"
 
 

@@ -14,7 +14,7 @@ from rip_cli.loop.integrate import default_substeps, quantize
 from rip_cli.loop.simulate import (
     EXCITATIONS,
     excitation,
-    replay,
+    read_excitation,
     simulate_rig,
 )
 from rip_cli.plant.model import accelerations
@@ -164,7 +164,7 @@ def test_nonsense_durations(qube_rig, duration):
 
 def test_replay_is_zero_order_hold():
     data = b"t,v\n0,1\n0.01,2\n0.02,-3\n"
-    v = replay(data, "replay.csv", 15, 0.002)
+    v = read_excitation(data, "replay.csv", 15, 0.002)
     np.testing.assert_array_equal(v, [1] * 5 + [2] * 5 + [-3] * 5)
 
 
@@ -180,7 +180,7 @@ def test_replay_is_zero_order_hold():
 )
 def test_replay_errors(data, message):
     with pytest.raises(InputError, match=message):
-        replay(data, "replay.csv", 10, 0.002)
+        read_excitation(data, "replay.csv", 10, 0.002)
 
 
 @settings(max_examples=25, deadline=None)

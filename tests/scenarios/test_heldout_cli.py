@@ -80,7 +80,7 @@ def test_the_datasheet_score_is_the_free_run_of_its_model(rip, lab, qube_rig):
     clean logs of the datasheet rig itself (ideal encoders) it predicts to micro-radians."""
     result = _identify(rip, lab)
     options = LogOptions(time_col="time", alpha_col="theta", beta_col="alpha", v_col="vm", alpha_cpr=2048,
-                         beta_cpr=2048, beta_offset=math.pi).validate()
+                         beta_cpr=2048, beta_offset=math.pi).check()
     segments = []
     for path in sorted((lab / "held").glob("*.csv")):
         segments += read_log(path.read_bytes(), f"validation log {path}", options)
@@ -117,7 +117,7 @@ def test_a_written_model_is_scored_as_identify_scored_it(rip, lab, tmp_path):
     for path in sorted((lab / "held").glob("*.csv")):
         segments += read_log(path.read_bytes(), f"validation log {path}", LogOptions(
             time_col="time", alpha_col="theta", beta_col="alpha", v_col="vm", alpha_cpr=2048, beta_cpr=2048,
-            beta_offset=math.pi).validate())
+            beta_offset=math.pi).check())
     pieces = [s for s in split_at_dropouts(segments)[0] if (len(s) - 1) * s.dt >= float(WINDOW)]
     rebuilt = judge_held_out(model.rho, pieces, float(WINDOW), None, options)
     assert float(rebuilt.pooled_rmse[1]) == pytest.approx(result["validation"]["beta_rmse"], rel=1e-9)

@@ -397,11 +397,11 @@ def test_success_interval_is_verifys_exact_one():
 def test_parameters_validate():
     good = dict(energy_gain=1.0, max_accel=10.0, arm_kp=1.0, arm_kd=1.0, arm_limit=1.5, catch_angle=0.3,
                 catch_energy=5.0, catch_rate=2.0, fall_angle=0.6)
-    SwingUpParams(**good).validate()
+    SwingUpParams(**good).check()
     with pytest.raises(InputError, match="catch-angle"):
-        SwingUpParams(**{**good, "catch_angle": 0.7}).validate()
+        SwingUpParams(**{**good, "catch_angle": 0.7}).check()
     with pytest.raises(InputError, match="max-accel"):
-        SwingUpParams(**{**good, "max_accel": -1.0}).validate()
+        SwingUpParams(**{**good, "max_accel": -1.0}).check()
 
 
 # --------------------------------------------------------------------------------------

@@ -8,8 +8,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from rip_cli.core.checks import finite_or_none
 from rip_cli.core.messages import value_and_limit
-from rip_cli.core.validation import finite_or_none
 
 
 class Fitted:

@@ -1,4 +1,4 @@
-"""The checks written once (rip_cli/core/validation.py), and the call sites that use them."""
+"""The checks written once (rip_cli/core/checks.py), and the call sites that use them."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rip_cli.core import validation as V
+from rip_cli.core import checks as V
 from rip_cli.core.errors import InputError
 from rip_cli.identify.logs import Segment
 from tests.conftest import QUBE
@@ -38,7 +38,7 @@ def test_every_sample_time_check_is_the_one():
             call()
     assert V.check_sample_time(0.002) == 0.002 and V.check_sample_time(1, max_dt=math.inf) == 1.0
     with pytest.raises(InputError, match=r"^dt must be between 1e-06 and 1 s, got 2"):
-        LogOptions(dt=2.0).validate()
+        LogOptions(dt=2.0).check()
 
 
 def test_gains_name_their_shape():
