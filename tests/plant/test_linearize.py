@@ -13,8 +13,9 @@ from rip_cli.artefacts.linear import load_linear
 from rip_cli.artefacts.store import save_artefact
 from rip_cli.core.errors import InputError
 from rip_cli.plant import linearize as lin
-from rip_cli.plant.model import accelerations, physical_accelerations
+from rip_cli.plant.model import accelerations
 from tests.conftest import QUBE, SRV02
+from tests.plant.physical_form import physical_accelerations
 
 
 def numeric_jacobian(f, h=1e-6):

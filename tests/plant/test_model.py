@@ -10,15 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rip_cli.loop.closed_loop import open_loop
-from rip_cli.plant.model import (
-    accelerations,
-    consistency_problems,
-    coriolis_matrix,
-    mass_matrix,
-    physical_accelerations,
-    rho_accelerations,
-    rho_mass_matrix,
-)
+from rip_cli.plant.model import accelerations, consistency_problems, rho_accelerations
+from tests.plant.physical_form import coriolis_matrix, mass_matrix, physical_accelerations, rho_mass_matrix
 
 finite = dict(allow_nan=False, allow_infinity=False)
 
