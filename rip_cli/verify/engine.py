@@ -280,15 +280,15 @@ class Setup:
     monte_carlo: int
     warnings: list[str]
     mismatches: list[str]
-    loop_options: dict
 
     @property
     def rho(self) -> np.ndarray:
         return self.plants.rho
 
     def loop_for(self, controller) -> ClosedLoop:
-        """The same loop with another controller (a sweep's design), through :meth:`ClosedLoop.from_rig`."""
-        return ClosedLoop.from_rig(self.rig, controller, **self.loop_options)
+        """The same loop (sensors, actuator, delay, filter, the timing it was made for) with another
+        controller (a sweep's design); gains ``K`` become ``u = -K x_hat`` as in :class:`ClosedLoop`."""
+        return dataclasses.replace(self.loop, controller=controller)
 
     def settings(self, **extra) -> dict:
         """The JSON ``loop``: the loop's settings, the run's length and the seed."""
@@ -337,19 +337,17 @@ def set_up(
     monte_carlo = monte_carlo_option.check(monte_carlo)
     seed = options.SEED.check(seed)
     input_delay, delay_note = loop_input_delay(model, input_delay)
-    loop_options: dict[str, Any] = dict(gains_dt=gains_dt, gains_delay=gains_delay,
-                   velocity_cutoff=VELOCITY_CUTOFF_HZ if velocity_cutoff is None else velocity_cutoff,
-                   substeps=substeps, quantized=quantized, noise_std=noise_std, purpose=purpose,
-                   input_delay=input_delay)
-    loop = ClosedLoop.from_rig(rig, controller, **loop_options)
+    loop = ClosedLoop.from_rig(rig, controller, gains_dt=gains_dt, gains_delay=gains_delay,
+                               velocity_cutoff=VELOCITY_CUTOFF_HZ if velocity_cutoff is None else velocity_cutoff,
+                               substeps=substeps, quantized=quantized, noise_std=noise_std, purpose=purpose,
+                               input_delay=input_delay)
     n = n_samples(duration, loop.dt)
     plants = plants_for(rig, model, monte_carlo, spread)
     # Gains made for another loop than the rig's (ClosedLoop.from_rig found them): the report's "not verified".
     mismatches = list(loop.warnings)
     warnings = [*loop.warnings, *plants.warnings, *([delay_note] if delay_note else [])]
     return Setup(rig=rig, loop=loop, n=n, plants=plants, seed=seed, seeds=stream_seeds(seed),
-                 monte_carlo=monte_carlo, warnings=warnings, mismatches=mismatches,
-                 loop_options=loop_options)
+                 monte_carlo=monte_carlo, warnings=warnings, mismatches=mismatches)
 
 
 def success_check(rate: float, min_success: float, plants: int, label: str, what: str, **detail) -> Check:
