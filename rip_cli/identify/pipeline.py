@@ -423,7 +423,9 @@ def _refine(segments, ls, law, settings: IdentifySettings, refine_starts, nomina
                          "give a shorter --refine-window")
     options = {
         "fit_delay": settings.refine_delay, "fit_beta_offset": settings.refine_offset,
-        "loss": settings.refine_loss, "max_nfev": settings.refine_max_nfev, "feedback": ls.feedback_,
+        "loss": settings.refine_loss, "max_nfev": settings.refine_max_nfev,
+        # The controller that ran: a controller file's law, else the least squares' feedback (known or estimated).
+        "controller": law if law is not None else ls.feedback_,
         # The refinement starts from the zero the least squares corrected (true = logged + offset).
         "beta_offset": (ls.beta_offset_ or 0.0) if ls.beta_offset_corrected_ else 0.0,
         "v_max": ls.v_max, "velocity_cutoff": ls.velocity_cutoff,
@@ -433,7 +435,7 @@ def _refine(segments, ls, law, settings: IdentifySettings, refine_starts, nomina
         # alpha-rate gain folded into rho4 (docs/contract.md, "closed-loop logs").
         options["fit_feedback"] = True
     if law is not None:
-        options.update(law=law, delay=float(law.delay))
+        options.update(delay=float(law.delay))
         aux = refine_starts[0][1] if refine_starts else (nominal["rho"] if nominal is not None else None)
         if aux is not None:
             # The replayed loop barely sees the arm's reaction to the pendulum: its inertia

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import cast
 
 import numpy as np
 
@@ -49,6 +50,7 @@ from rip_cli.identify.levenberg_marquardt import LOSSES, levenberg_marquardt, lo
 from rip_cli.identify.refine_information import prior_in_theta, record_covariance
 from rip_cli.identify.refine_jacobian import jacobian_blocks
 from rip_cli.identify.refine_report import fit_warnings, refinement_dict
+from rip_cli.identify.refine_robust import outlying_windows, robust_scale
 from rip_cli.identify.windows import (
     REFINE_MAX_DELAY,
     Windows,
@@ -60,18 +62,13 @@ from rip_cli.identify.windows import (
     refine_substeps,
     simulate_windows,
 )
+from rip_cli.loop.law import LinearLaw
 from rip_cli.plant.model import UNIFORM_ROD_RHO3
 from rip_cli.plant.physical import physical_start, rho_to_theta, theta_to_rho
 
 #: Ways to get the refinement's Jacobian and to solve it (see :class:`OutputErrorRefiner`).
 JACOBIANS = ("batch", "2-point-sparse", "2-point")
 SOLVERS = ("schur", "scipy")
-#: Knee of the soft-L1 loss in normal-consistent MADs of the residuals.
-ROBUST_SCALE = 5.0
-#: A window is trimmed when its RMS error exceeds TRIM_RATIO times the median window's
-#: and the median by TRIM_Z robust standard deviations.
-TRIM_RATIO = 4.0
-TRIM_Z = 8.0
 #: The windows the delay's half-sample grid is scored on.
 DELAY_GRID_WINDOWS = 128
 #: Iterations of the window-state fit at each start (the joint fit finishes the job).
@@ -81,22 +78,6 @@ START_ITERATIONS = 6
 DAMPING_FLOOR = 1e-4
 LOG_DAMPING_FLOOR = math.log(DAMPING_FLOOR)
 DAMPINGS = [3, 4]
-
-
-def _robust_scale(residual: np.ndarray) -> float:
-    """``ROBUST_SCALE`` normal-consistent MADs of the residuals [rad]: the soft-L1 knee."""
-    r = np.abs(np.asarray(residual, float).ravel())
-    r = r[np.isfinite(r)]
-    mad = 1.4826 * float(np.median(r)) if r.size else 0.0
-    return max(ROBUST_SCALE * mad, 1e-9)
-
-
-def _outlying_windows(r: np.ndarray) -> np.ndarray:
-    """(W,) bool: windows whose RMS error is far beyond the others' (a dropped sample, a bump)."""
-    rmse = np.sqrt(np.mean(r * r, axis=1))
-    median = float(np.median(rmse))
-    spread = 1.4826 * float(np.median(np.abs(rmse - median)))
-    return rmse > max(TRIM_RATIO * median, median + TRIM_Z * spread)
 
 
 # --------------------------------------------------------------------------------------
@@ -138,8 +119,10 @@ class OutputErrorRefiner:
         ones. With False they stay at the measured, quantized values: up to half a
         count off, which biased rho by up to 0.6 % (20 standard errors) on a 20 s,
         2048-count SRV02 log where freeing them left < 0.02 % (bench_refine.py).
-    feedback : rip_cli.loop.law.LinearLaw, optional
-        A known inner loop that acted on the motor. It acted on what the logging
+    controller : rip_cli.loop.law.LinearLaw, optional
+        The controller that ran while the logs were recorded (one type for every kind).
+        A feedback (:meth:`~rip_cli.loop.law.LinearLaw.from_feedback`, known or the least
+        squares' estimate: :attr:`feedback`) acted on the motor. It acted on what the logging
         controller computed from its readings, which the log holds: the motor saw
         ``v - K (x_hat - x_ref) - v0`` with ``x_hat`` the readings and their filtered
         differences (``velocity_cutoff``), so that voltage drives each window. (Acting on
@@ -148,8 +131,8 @@ class OutputErrorRefiner:
     velocity_cutoff : Hz
         The logging controller's velocity filter (``identify --feedback-velocity-cutoff``);
         ``inf`` for plain first differences.
-    law : rip_cli.loop.law.LinearLaw, optional
-        The controller that ran (a controller file): each window replays the closed loop,
+        A controller file's law (its own rates' filter: :attr:`law`) makes each window
+        replay the closed loop,
         the law acting on the simulated angles; the windows start at the logged state and
         their states are not fitted (docs/contract.md, "Identifying under the lab's
         controller"); rho3 is held when the pendulum never left the top.
@@ -182,7 +165,7 @@ class OutputErrorRefiner:
         ``linear`` (default): the squared angle errors, whose optimum is the
         output-error fit (with ``trim``, robust to the few windows a dropped sample
         ruins). ``soft_l1``: SciPy's soft-L1, its knee ``f_scale`` ``ROBUST_SCALE`` MADs
-        of the residuals (set again after the first convergence): bounded pull of every
+        of the residuals (:mod:`rip_cli.identify.refine_robust`; set again after the first convergence): bounded pull of every
         large error, but on an inexact model its optimum predicts held-out logs worse
         (7 % on the beta error of tests/scenarios/test_refine_reallogs.py's unmodelled case).
     f_scale : float, optional
@@ -240,11 +223,11 @@ class OutputErrorRefiner:
 
     def __init__(self, window: float = REFINE_WINDOW_S, substeps: int | None = None, max_nfev: int = REFINE_MAX_NFEV,
                  ftol: float = 1e-8, xtol: float = 1e-8, gtol: float = 1e-8, jacobian: str = "batch",
-                 free_angles: bool = True, solver: str = "schur", feedback=None, delay: float = 0.0,
+                 free_angles: bool = True, solver: str = "schur", controller=None, delay: float = 0.0,
                  fit_delay: bool = False, beta_offset: float = 0.0, fit_beta_offset: bool = False,
                  loss: str = REFINE_LOSS, fit_feedback: bool = False,
                  f_scale: float | None = None, trim: bool = True, v_max: float | None = None,
-                 velocity_cutoff: float = VELOCITY_CUTOFF_HZ, law=None, prior=None):
+                 velocity_cutoff: float = VELOCITY_CUTOFF_HZ, prior=None):
         self.window = window
         self.free_angles = free_angles
         self.substeps = substeps
@@ -254,7 +237,7 @@ class OutputErrorRefiner:
         self.gtol = gtol
         self.jacobian = jacobian
         self.solver = solver
-        self.feedback = feedback
+        self.controller = controller
         self.delay = delay
         self.fit_delay = fit_delay
         self.beta_offset = beta_offset
@@ -265,7 +248,6 @@ class OutputErrorRefiner:
         self.trim = trim
         self.v_max = v_max
         self.velocity_cutoff = velocity_cutoff
-        self.law = law
         self.prior = prior
 
     # -- the parameters ---------------------------------------------------------------
@@ -275,7 +257,17 @@ class OutputErrorRefiner:
     @property
     def controlled(self) -> bool:
         """Whether a controller acted on the motor during the logs: a law or a feedback, known or estimated."""
-        return self.law is not None or self.feedback is not None
+        return self.controller is not None
+
+    @property
+    def law(self) -> LinearLaw | None:
+        """The controller when it runs its own rates' filter (a controller file): each window replays it."""
+        return self.controller if self.controller is not None and self.controller.own_filter else None
+
+    @property
+    def feedback(self) -> LinearLaw | None:
+        """The controller when it is a feedback on the logged readings (known, or the start of its estimate)."""
+        return self.controller if self.controller is not None and not self.controller.own_filter else None
 
     def _free(self) -> list[int]:
         # In a replayed closed loop an error in a window's start decays instead of
@@ -485,11 +477,11 @@ class OutputErrorRefiner:
         substeps = self.substeps
         if substeps is None and segments:
             substeps = refine_substeps(common_sample_time(segments, "the refinement"))
-        win = cut_windows(segments, self.window, substeps, "the refinement", controller=self.law or self.feedback,
+        win = cut_windows(segments, self.window, substeps, "the refinement", controller=self.controller,
                            v_max=self.v_max, logged_feedback=self.velocity_cutoff,
                            settle_cutoff=SETTLE_FRACTION * self.velocity_cutoff if self.fit_feedback else None)
         if self.fit_feedback:
-            self._hidden = HiddenGlobals(self.feedback, self.velocity_cutoff, win.dt, 7 + bool(self.fit_delay))
+            self._hidden = HiddenGlobals(cast(LinearLaw, self.feedback), self.velocity_cutoff, win.dt, 7 + bool(self.fit_delay))
         if win.skipped:
             warnings.append(f"{len(win.skipped)} experiment(s) or piece(s) shorter than one window once the "
                             "controller's velocity filter settled were not refined: " + ", ".join(win.skipped[:6])
@@ -541,7 +533,7 @@ class OutputErrorRefiner:
         """The fit from one start, trimmed and finished again when windows are far off: its outcome."""
         name, start, q0, s0, before = begun
         W = win.count
-        f_scale = self.f_scale if self.f_scale is not None else _robust_scale(before)
+        f_scale = self.f_scale if self.f_scale is not None else robust_scale(before)
         solve = self._solve_schur if self.solver == "schur" else (
             lambda q, s, w, f, b, c, keep=None: refine_scipy.solve(self, q, s, w, f, b))
         out = solve(q0, s0, win, f_scale, budget, count)
@@ -551,8 +543,8 @@ class OutputErrorRefiner:
             # beyond the rest are trimmed (kept at a token weight, so their states stay
             # fitted), and the knee set from the start's errors, too wide once the
             # model fits, is set again from the fitted ones; then finish from there.
-            outlying = _outlying_windows(out["r"]) if self.trim else np.zeros(W, bool)
-            tight = f_scale if self.f_scale is not None or self.loss == "linear" else _robust_scale(
+            outlying = outlying_windows(out["r"]) if self.trim else np.zeros(W, bool)
+            tight = f_scale if self.f_scale is not None or self.loss == "linear" else robust_scale(
                 out["r"][~outlying])
             if outlying.any() or tight < 0.5 * f_scale:
                 f_scale = tight

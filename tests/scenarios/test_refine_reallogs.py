@@ -74,7 +74,7 @@ def test_known_feedback_recovers_rho_within_half_a_percent(qube_rig):
     true = rig.plant.rho()
     logs = [real_log(rig, 4.0, seed, K=K_HANG, name=f"run{seed}.csv") for seed in range(3)]
     # The controller differenced its readings without a filter (an infinite cut-off).
-    fit = refine.OutputErrorRefiner(feedback=LinearLaw.from_feedback(K=K_HANG, about="hanging"),
+    fit = refine.OutputErrorRefiner(controller=LinearLaw.from_feedback(K=K_HANG, about="hanging"),
                                     velocity_cutoff=math.inf).fit(logs, start_of(true))
     assert fit.converged_, fit.verdict_
     error = fit.rho_ / true - 1
