@@ -57,7 +57,7 @@ def refine(ls, segments, fit_feedback: bool) -> OutputErrorRefiner:
     """The pipeline's refinement of ``ls`` (its options), with or without the controller's globals."""
     used = [seg for seg in segments if seg.name in set(ls.segments_) and spans_window(len(seg), REFINE_WINDOW_S, seg.dt)]
     return OutputErrorRefiner(
-        fit_delay=True, controller=ls.feedback_, v_max=ls.v_max, velocity_cutoff=ls.velocity_cutoff,
+        fit_delay=True, feedback=ls.feedback_, v_max=ls.v_max, velocity_cutoff=ls.velocity_cutoff,
         beta_offset=(ls.beta_offset_ or 0.0) if ls.beta_offset_corrected_ else 0.0, fit_feedback=fit_feedback,
     ).fit(used, ls.rho_)
 

@@ -59,7 +59,7 @@ def main(quick: bool = False) -> None:
     }
     walls = {}
     for name, (settings, feedback) in cases.items():
-        found, _, wall = timed(lambda: identify(segs, settings, feedback=feedback), repeats)
+        found, _, wall = timed(lambda: identify(segs, settings, controller=feedback), repeats)
         walls[name] = statistics.median(wall)
         if name == "known feedback":
             error = np.abs(found.rho - rho) / rho

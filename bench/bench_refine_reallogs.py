@@ -7,7 +7,7 @@ on its readings and 8 Hz filtered-difference velocities, only ``v`` logged), 1.5
 of input delay, and a few dropped samples (5–12 samples missing in 20 experiments).
 Simulated in one batch through rip's closed loop (``tests/reallogs.py``).
 
-1. Scale: ``OutputErrorRefiner(controller=K, fit_delay=True)`` on all 150 experiments, from
+1. Scale: ``OutputErrorRefiner(feedback=K, fit_delay=True)`` on all 150 experiments, from
    the truth perturbed by ±5 %; median wall time of several runs [target ≤ 60 s on this
    2-core machine], accuracy, convergence verdict. The same without the feedback option
    (the model then lacks the controller).
@@ -89,7 +89,7 @@ def main(quick=False):
           f"about hanging, input delay {DELAY} samples, {DROPOUTS} dropouts; {load()}")
 
     print("\n1. scale (window 0.5 s)")
-    known = lambda: OutputErrorRefiner(controller=FEEDBACK, fit_delay=True)  # noqa: E731
+    known = lambda: OutputErrorRefiner(feedback=FEEDBACK, fit_delay=True)  # noqa: E731
     fit, wall = run("known feedback, delay estimated", known, logs, rho0, true, repeats)
     ok = wall <= TARGET_S and fit.converged_ and abs(fit.delay_ - DELAY) < 0.1
     print(f"    [{'PASS' if ok else 'FAIL'} <= {TARGET_S:g} s, converged, delay within 0.1 sample]")
@@ -101,9 +101,9 @@ def main(quick=False):
     print("\n2. against SciPy's 2-point sparse Jacobian, first 30 experiments, known feedback, delay fixed")
     subset = logs[:30]
     ours_fit, ours = run("ours (batch Jacobian, Schur LM)",
-                         lambda: OutputErrorRefiner(controller=FEEDBACK, delay=DELAY), subset, rho0, true, repeats)
+                         lambda: OutputErrorRefiner(feedback=FEEDBACK, delay=DELAY), subset, rho0, true, repeats)
     ref_fit, ref = run("scipy trf, 2-point sparse",
-                       lambda: OutputErrorRefiner(controller=FEEDBACK, delay=DELAY, solver="scipy",
+                       lambda: OutputErrorRefiner(feedback=FEEDBACK, delay=DELAY, solver="scipy",
                                                   jacobian="2-point-sparse"), subset, rho0, true, 1)
     print(f"  ratio (scipy 2-point sparse / ours): {ref / ours:.1f}x; {load()}")
     print(f"\n{'ALL PASS' if ok else 'TARGET MISSED'}")

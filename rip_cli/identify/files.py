@@ -153,8 +153,8 @@ def identify_logs(
         known = LinearLaw.from_feedback(K, about=cast(str, settings.feedback_about))
     result = identify(
         segments, settings, validation_segments=validation_segments, nominal=nominal, logs=inputs,
-        delay=options.delay, skip=options.skip, feedback=known, refine_starts=refine_starts,
-        law=law, validation_law=validation_law, progress=progress,
+        delay=options.delay, skip=options.skip, controller=law if law is not None else known,
+        refine_starts=refine_starts, validation_law=validation_law, progress=progress,
     )
     result.log_options = options
     result.advice = shell_advice + result.advice

@@ -79,7 +79,7 @@ class Identification:
         self.log_options = None
         #: The controller that ran (``law.LinearLaw``, from ``--controller``) and the plain
         #: least squares its instruments replaced.
-        self.law = None
+        self.law: LinearLaw | None = None
         self.plain_least_squares = None
 
     def settings(self) -> dict:

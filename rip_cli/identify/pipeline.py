@@ -218,10 +218,9 @@ def identify(
     logs=(),
     delay: int = 0,
     skip: int = 0,
-    feedback: LinearLaw | None = None,
+    controller: LinearLaw | None = None,
     refine_starts=(),
-    law=None,
-    validation_law=None,
+    validation_law: LinearLaw | None = None,
     progress=None,
 ) -> Identification:
     """The whole identification of ``rip identify``: least squares, refinement, validation.
@@ -243,20 +242,19 @@ def identify(
         The input delay and junk samples the logs were read with, so the advice on a
         wrong delay (:func:`~rip_cli.identify.delays.delay_advice`) or junk at the start
         (:func:`~rip_cli.identify.advice.junk_advice`) can name the option values to use instead.
-    feedback : LinearLaw, optional
-        A known controller acting on the motor during the logs (see
-        :class:`~rip_cli.identify.leastsquares.LeastSquaresIdentifier` and docs/contract.md,
-        "closed-loop logs"); ``settings.estimate_feedback`` estimates one instead.
-    refine_starts : sequence of (name, rho)
-        Starts tried besides the least squares (e.g. ``--start RIG.yaml``); the best fit is kept.
-    law : rip_cli.loop.law.LinearLaw, optional
-        The controller that ran, from a controller file (docs/contract.md, "Identifying
-        under the lab's controller"): the least squares regresses on the voltage the
+    controller : LinearLaw, optional
+        The controller that ran while the logs were recorded, known (one type for every kind).
+        A feedback (``--feedback``, :meth:`~rip_cli.loop.law.LinearLaw.from_feedback`) acted on
+        the motor (see :class:`~rip_cli.identify.leastsquares.LeastSquaresIdentifier` and
+        docs/contract.md, "closed-loop logs"); ``settings.estimate_feedback`` estimates one
+        instead. A controller file's law (with its own rates' filter; docs/contract.md,
+        "Identifying under the lab's controller"): the least squares regresses on the voltage the
         motor saw, with instruments from the closed loop replayed on an auxiliary model
         (:mod:`rip_cli.identify.instruments`); the refinement replays the closed loop in each
         window; validation scores the closed-loop replay (:func:`rip_cli.identify.replay.replay_fit`).
     validation_law : rip_cli.loop.law.LinearLaw, optional
-        The controller of the validation logs when it is another one (default ``law``): a
+        The controller of the validation logs when it is another one (default the fitted logs'
+        controller file): a
         model identified under one controller scored on logs of another.
     progress : callable, optional
         Given to the refinement's ``fit``.
@@ -265,6 +263,10 @@ def identify(
     (:func:`split_logs`). Numeric failures anywhere are reported as
     :class:`EstimationError`, never as a NumPy or SciPy exception.
     """
+    # One slot, two ways a known controller acted: a controller file's law ran its own rates'
+    # filter (replayed), a feedback acted on the logged readings (regressed with rho).
+    law = controller if controller is not None and controller.own_filter else None
+    feedback = controller if law is None else None
     settings = (IdentifySettings() if settings is None else settings).resolved(segments, feedback is not None)
     if refine_starts and not settings.refine:
         raise InputError(NEEDS_REFINE)
@@ -423,9 +425,7 @@ def _refine(segments, ls, law, settings: IdentifySettings, refine_starts, nomina
                          "give a shorter --refine-window")
     options = {
         "fit_delay": settings.refine_delay, "fit_beta_offset": settings.refine_offset,
-        "loss": settings.refine_loss, "max_nfev": settings.refine_max_nfev,
-        # The controller that ran: a controller file's law, else the least squares' feedback (known or estimated).
-        "controller": law if law is not None else ls.feedback_,
+        "loss": settings.refine_loss, "max_nfev": settings.refine_max_nfev, "feedback": ls.feedback_,
         # The refinement starts from the zero the least squares corrected (true = logged + offset).
         "beta_offset": (ls.beta_offset_ or 0.0) if ls.beta_offset_corrected_ else 0.0,
         "v_max": ls.v_max, "velocity_cutoff": ls.velocity_cutoff,
@@ -435,7 +435,7 @@ def _refine(segments, ls, law, settings: IdentifySettings, refine_starts, nomina
         # alpha-rate gain folded into rho4 (docs/contract.md, "closed-loop logs").
         options["fit_feedback"] = True
     if law is not None:
-        options.update(delay=float(law.delay))
+        options.update(law=law, delay=float(law.delay))
         aux = refine_starts[0][1] if refine_starts else (nominal["rho"] if nominal is not None else None)
         if aux is not None:
             # The replayed loop barely sees the arm's reaction to the pendulum: its inertia

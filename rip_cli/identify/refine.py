@@ -119,10 +119,9 @@ class OutputErrorRefiner:
         ones. With False they stay at the measured, quantized values: up to half a
         count off, which biased rho by up to 0.6 % (20 standard errors) on a 20 s,
         2048-count SRV02 log where freeing them left < 0.02 % (bench_refine.py).
-    controller : rip_cli.loop.law.LinearLaw, optional
-        The controller that ran while the logs were recorded (one type for every kind).
+    feedback : rip_cli.loop.law.LinearLaw, optional
         A feedback (:meth:`~rip_cli.loop.law.LinearLaw.from_feedback`, known or the least
-        squares' estimate: :attr:`feedback`) acted on the motor. It acted on what the logging
+        squares' estimate) that acted on the motor. It acted on what the logging
         controller computed from its readings, which the log holds: the motor saw
         ``v - K (x_hat - x_ref) - v0`` with ``x_hat`` the readings and their filtered
         differences (``velocity_cutoff``), so that voltage drives each window. (Acting on
@@ -131,8 +130,10 @@ class OutputErrorRefiner:
     velocity_cutoff : Hz
         The logging controller's velocity filter (``identify --feedback-velocity-cutoff``);
         ``inf`` for plain first differences.
-        A controller file's law (its own rates' filter: :attr:`law`) makes each window
-        replay the closed loop,
+    law : rip_cli.loop.law.LinearLaw, optional
+        The controller that ran, a controller file's law (its own rates' filter; the same
+        type as ``feedback``, which it excludes; the two are kept apart as settings because
+        the model's meta records each under its name): each window replays the closed loop,
         the law acting on the simulated angles; the windows start at the logged state and
         their states are not fitted (docs/contract.md, "Identifying under the lab's
         controller"); rho3 is held when the pendulum never left the top.
@@ -223,11 +224,11 @@ class OutputErrorRefiner:
 
     def __init__(self, window: float = REFINE_WINDOW_S, substeps: int | None = None, max_nfev: int = REFINE_MAX_NFEV,
                  ftol: float = 1e-8, xtol: float = 1e-8, gtol: float = 1e-8, jacobian: str = "batch",
-                 free_angles: bool = True, solver: str = "schur", controller=None, delay: float = 0.0,
+                 free_angles: bool = True, solver: str = "schur", feedback=None, delay: float = 0.0,
                  fit_delay: bool = False, beta_offset: float = 0.0, fit_beta_offset: bool = False,
                  loss: str = REFINE_LOSS, fit_feedback: bool = False,
                  f_scale: float | None = None, trim: bool = True, v_max: float | None = None,
-                 velocity_cutoff: float = VELOCITY_CUTOFF_HZ, prior=None):
+                 velocity_cutoff: float = VELOCITY_CUTOFF_HZ, law=None, prior=None):
         self.window = window
         self.free_angles = free_angles
         self.substeps = substeps
@@ -237,7 +238,7 @@ class OutputErrorRefiner:
         self.gtol = gtol
         self.jacobian = jacobian
         self.solver = solver
-        self.controller = controller
+        self.feedback = feedback
         self.delay = delay
         self.fit_delay = fit_delay
         self.beta_offset = beta_offset
@@ -248,6 +249,7 @@ class OutputErrorRefiner:
         self.trim = trim
         self.v_max = v_max
         self.velocity_cutoff = velocity_cutoff
+        self.law = law
         self.prior = prior
 
     # -- the parameters ---------------------------------------------------------------
@@ -257,17 +259,7 @@ class OutputErrorRefiner:
     @property
     def controlled(self) -> bool:
         """Whether a controller acted on the motor during the logs: a law or a feedback, known or estimated."""
-        return self.controller is not None
-
-    @property
-    def law(self) -> LinearLaw | None:
-        """The controller when it runs its own rates' filter (a controller file): each window replays it."""
-        return self.controller if self.controller is not None and self.controller.own_filter else None
-
-    @property
-    def feedback(self) -> LinearLaw | None:
-        """The controller when it is a feedback on the logged readings (known, or the start of its estimate)."""
-        return self.controller if self.controller is not None and not self.controller.own_filter else None
+        return self.law is not None or self.feedback is not None
 
     def _free(self) -> list[int]:
         # In a replayed closed loop an error in a window's start decays instead of
@@ -477,7 +469,7 @@ class OutputErrorRefiner:
         substeps = self.substeps
         if substeps is None and segments:
             substeps = refine_substeps(common_sample_time(segments, "the refinement"))
-        win = cut_windows(segments, self.window, substeps, "the refinement", controller=self.controller,
+        win = cut_windows(segments, self.window, substeps, "the refinement", controller=self.law or self.feedback,
                            v_max=self.v_max, logged_feedback=self.velocity_cutoff,
                            settle_cutoff=SETTLE_FRACTION * self.velocity_cutoff if self.fit_feedback else None)
         if self.fit_feedback:

@@ -290,7 +290,14 @@ class LinearLaw:
         return list(dict.fromkeys(names))
 
     def to_dict(self) -> dict:
-        """Plain values (identify's JSON ``controller``, the model's meta); :meth:`from_dict` reads them back."""
+        """Plain values (identify's JSON ``controller``, the model's meta); :meth:`from_dict` reads them back.
+
+        A feedback (no rates' filter of its own) is written as a feedback is everywhere,
+        :meth:`feedback_dict` (``K``, ``about``, ``v0``, ``estimated``: the estimators'
+        settings in the meta, docs/contract.md "closed-loop logs"); :meth:`from_dict` reads both.
+        """
+        if not self.own_filter:
+            return self.feedback_dict()
         return {"K": [float(k) for k in self.K], "pole": self.pole, "dt": self.dt,
                 "reference": list(self.reference), "reference_map": self.reference_map.tolist(),
                 "feedforward": self.feedforward, "v_sign": self.v_sign,
@@ -301,6 +308,9 @@ class LinearLaw:
     def from_dict(cls, data: dict, where: str = "the model's meta") -> "LinearLaw":
         """The law :meth:`to_dict` wrote (e.g. into a ``rip.rho/1`` artefact's meta)."""
         try:
+            if "pole" not in data:  # a feedback (feedback_dict)
+                return cls.from_feedback(data["K"], about=str(data.get("about", "upright")),
+                                         v0=float(data.get("v0", 0.0)), source=where)
             v_max = data.get("v_max")
             return cls(K=data["K"], pole=float(data["pole"]), dt=float(data["dt"]),
                        reference=tuple(data["reference"]),

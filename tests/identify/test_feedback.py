@@ -53,7 +53,7 @@ def _truth_identifiable(rig, hidden):
 
 def test_known_feedback_recovers_rho_within_half_a_percent(stand_in, stand_in_segments):
     rig, hidden, _ = stand_in
-    found = identify(stand_in_segments, IdentifySettings(v_max=V_MAX), feedback=hidden)
+    found = identify(stand_in_segments, IdentifySettings(v_max=V_MAX), controller=hidden)
     ls = found.least_squares
     true = rig.plant.rho()
     error = np.abs(ls.rho_ - true) / true
@@ -67,7 +67,7 @@ def test_known_feedback_without_the_clamp_is_biased_and_says_so(stand_in, stand_
     """The amplifier clamps the feedback's voltage on ~10 % of the samples: without --v-max
     the fit is off by percents, and the advice names --v-max."""
     rig, hidden, _ = stand_in
-    found = identify(stand_in_segments, feedback=hidden)
+    found = identify(stand_in_segments, controller=hidden)
     error = np.abs(found.rho - rig.plant.rho()) / rig.plant.rho()
     assert error.max() > 0.02
     assert any("--v-max" in w for w in found.warnings)
@@ -268,7 +268,7 @@ def test_known_feedback_through_an_input_delay(srv02_rig):
     rig = at_rate(srv02_rig, 0.004, 4096)
     hidden = LinearLaw.from_feedback(hanging_lqr(rig.plant.rho()), about="hanging")
     segs = read_log(log_bytes(experiments(rig, 4, hidden=hidden, seed0=80)), "log srv02.csv", LogOptions(delay=1))
-    found = identify(segs, IdentifySettings(v_max=V_MAX), feedback=hidden, delay=1)
+    found = identify(segs, IdentifySettings(v_max=V_MAX), controller=hidden, delay=1)
     true = rig.plant.rho()
     error = np.abs(found.rho - true) / true
     assert np.all(error < 0.01), error
@@ -278,7 +278,7 @@ def test_known_feedback_through_an_input_delay(srv02_rig):
     assert not any("--delay" in w for w in found.warnings)
     # Read without --delay, the delay is found and named, the feedback shifted with the command.
     undelayed = read_log(log_bytes(experiments(rig, 4, hidden=hidden, seed0=80)), "log srv02.csv")
-    advice = identify(undelayed, IdentifySettings(v_max=V_MAX), feedback=hidden).warnings
+    advice = identify(undelayed, IdentifySettings(v_max=V_MAX), controller=hidden).warnings
     assert any("pass --delay 1" in w for w in advice), advice
 
 
@@ -288,11 +288,11 @@ def test_a_wrong_controller_velocity_filter_is_found_and_named(qube_rig):
     rig = at_rate(qube_rig)
     hidden = LinearLaw.from_feedback(hanging_lqr(rig.plant.rho()), about="hanging")
     segs = read_log(log_bytes(experiments(rig, 8, hidden=hidden, seed0=120, velocity_cutoff=16.0)), "log vc.csv")
-    wrong = identify(segs, IdentifySettings(v_max=V_MAX), feedback=hidden)
+    wrong = identify(segs, IdentifySettings(v_max=V_MAX), controller=hidden)
     assert any("--feedback-velocity-cutoff 16" in w for w in wrong.warnings), wrong.warnings
     true = rig.plant.rho()
     assert np.max(np.abs(wrong.rho - true) / true) > 0.01
-    right = identify(segs, IdentifySettings(v_max=V_MAX, feedback_velocity_cutoff=16.0), feedback=hidden)
+    right = identify(segs, IdentifySettings(v_max=V_MAX, feedback_velocity_cutoff=16.0), controller=hidden)
     assert np.all(np.abs(right.rho - true) / true < 0.005)
     assert not any("--feedback-velocity-cutoff" in w for w in right.warnings)
 
@@ -300,7 +300,7 @@ def test_a_wrong_controller_velocity_filter_is_found_and_named(qube_rig):
 def test_a_wrong_reference_for_known_gains_is_named(stand_in_segments, stand_in):
     _, hidden, _ = stand_in
     wrong = LinearLaw.from_feedback(hidden.K, about="upright", v0=hidden.v0)
-    found = identify(stand_in_segments, IdentifySettings(v_max=V_MAX), feedback=wrong)
+    found = identify(stand_in_segments, IdentifySettings(v_max=V_MAX), controller=wrong)
     assert any("--feedback-about hanging?" in w for w in found.warnings), found.warnings
 
 

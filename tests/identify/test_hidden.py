@@ -73,8 +73,8 @@ def test_the_cut_off_stays_in_its_range():
     assert math.exp(g.clip(q)[12]) == pytest.approx(0.25)
 
 
-@pytest.mark.parametrize("options", [dict(), dict(controller=FEEDBACK, velocity_cutoff=math.inf),
-                                     dict(controller=FEEDBACK, solver="scipy")])
+@pytest.mark.parametrize("options", [dict(), dict(feedback=FEEDBACK, velocity_cutoff=math.inf),
+                                     dict(feedback=FEEDBACK, solver="scipy")])
 def test_estimating_the_controller_needs_its_start_and_the_own_solver(options):
     with pytest.raises(InputError, match="hidden controller"):
         OutputErrorRefiner(window=0.2, fit_feedback=True, **options).fit(_segments(), np.ones(7))

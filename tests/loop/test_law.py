@@ -5,6 +5,8 @@ docs/contract.md, "Controller file" and "Identifying under the lab's controller"
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -98,3 +100,22 @@ def test_law_controller_is_the_state_feedback_of_its_pole(qube_rig):
     assert np.max(np.abs(runs[0].x - runs[1].x)) < 1e-3
     other = ClosedLoop.from_rig(qube_rig, StateFeedback(law.K)).run(qube_rig.plant.rho(), x0, 1000)
     assert np.max(np.abs(other.v - runs[1].v)) > 1e-2
+
+
+def test_a_feedback_is_written_and_read_as_a_feedback():
+    """A feedback is a law without a rates' filter of its own; it is written as every feedback
+    is (``K``, ``about``, ``v0``, ``estimated``: the estimators' settings in a model's meta,
+    docs/contract.md "closed-loop logs"), and read back to the same law."""
+    feedback = LinearLaw.from_feedback([1.0, -20.0, 0.5, -1.0], about="hanging", v0=0.25)
+    assert not feedback.own_filter and feedback.about == "hanging" and feedback.v0 == 0.25
+    assert feedback.to_dict() == {"K": [1.0, -20.0, 0.5, -1.0], "about": "hanging", "v0": 0.25, "estimated": False}
+    back = LinearLaw.from_dict(feedback.to_dict())
+    x = np.array([[0.1, math.pi - 0.2, 0.3, -0.4], [0.0, -math.pi + 0.1, 0.0, 0.0]])
+    np.testing.assert_array_equal(back.applied([1.0, -1.0], x), feedback.applied([1.0, -1.0], x))
+    # v - K (x - x_ref) - v0, beta's error wrapped: the definition of docs/contract.md, term by term.
+    e = x - np.array([0.0, math.pi, 0.0, 0.0])
+    e[:, 1] = (e[:, 1] + math.pi) % (2 * math.pi) - math.pi
+    np.testing.assert_allclose(feedback.applied([1.0, -1.0], x), np.array([1.0, -1.0]) - e @ feedback.K - 0.25,
+                               rtol=0, atol=1e-15)
+    with pytest.raises(InputError, match="no rates' filter of its own"):
+        feedback.settle_samples()

@@ -74,7 +74,7 @@ def test_known_feedback_recovers_rho_within_half_a_percent(qube_rig):
     true = rig.plant.rho()
     logs = [real_log(rig, 4.0, seed, K=K_HANG, name=f"run{seed}.csv") for seed in range(3)]
     # The controller differenced its readings without a filter (an infinite cut-off).
-    fit = refine.OutputErrorRefiner(controller=LinearLaw.from_feedback(K=K_HANG, about="hanging"),
+    fit = refine.OutputErrorRefiner(feedback=LinearLaw.from_feedback(K=K_HANG, about="hanging"),
                                     velocity_cutoff=math.inf).fit(logs, start_of(true))
     assert fit.converged_, fit.verdict_
     error = fit.rho_ / true - 1
@@ -266,7 +266,7 @@ def test_known_lqr_through_the_controllers_velocity_filter_and_a_fractional_dela
     rig = at_rate(qube_rig)
     hidden = LinearLaw.from_feedback(hanging_lqr(rig.plant.rho()), about="hanging")
     segments = read_log(log_bytes(experiments(rig, 6, hidden=hidden, input_delay=1.5, seed0=90)), "log lqr.csv")
-    found = identify(segments, IdentifySettings(v_max=10.0, refine=True, refine_delay=True), feedback=hidden)
+    found = identify(segments, IdentifySettings(v_max=10.0, refine=True, refine_delay=True), controller=hidden)
     assert found.refiner.converged_, found.refiner.verdict_
     error = found.rho / rig.plant.rho() - 1
     assert np.all(np.abs(error) < 0.005), error
