@@ -22,7 +22,7 @@ Backward-Euler, matched and Tustin first-order derivative filters are all of thi
 (they differ in ``p`` only: :class:`rip_cli.core.velocity_filter.VelocityFilter`), and so is
 rip's own loop (matched, ``p = exp(-2 pi f_c T)``), so a ``--feedback K`` is one more law.
 
-**One type for every controller that ran** (docs/contract.md, "Words": *logged
+**One type for every controller that ran** (docs/contract.md, "Words": *controller that ran*, *logged
 controller*). A controller file, ``identify --feedback``, ``--estimate-feedback``,
 ``simulate --feedback`` and a model's inner loop (``--inner-loop``) all build a
 :class:`LinearLaw`. A feedback (:meth:`LinearLaw.from_feedback`) is the law with the
