@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from rip_cli.artefacts.store import save_artefact
 from rip_cli.swingup.checks import SwingUpLimits
 from rip_cli.swingup.verify import swingup_figure, verify_swingup
 from rip_cli.verify.montecarlo import BLOCK
@@ -192,3 +193,16 @@ def test_cli_from_hanging_reads_the_gains_and_the_rig_once(rip, swing_gains, mon
     assert res.exit_code in (0, 3), res.stderr
     assert sum(w.endswith(f" {swing_gains}") for w in seen) == 1, seen
     assert sum(w.endswith(f" {QUBE}") for w in seen) == 1, seen
+
+
+def test_the_json_says_which_loop_the_catch_predicts(rip, swing_gains, tmp_path, qube_rig):
+    """The plant runs an identified model's delay; the catch test predicts the rig's loop, as the
+    exported controller does (docs/contract.md, verify from hanging: ``loop.catch_timing``)."""
+    rho = tmp_path / "rho.npz"
+    save_artefact(rho, "rip.rho/1", {"rho": qube_rig.plant.rho(), "rho_cov": np.eye(7) * 1e-12,
+                                     "delay": np.array(1.5), "delay_std": np.array(0.01)}, {})
+    result = rip("verify", swing_gains, "--rig", QUBE, "--model", rho, *HANGING_ARGS)
+    assert result.exit_code in (0, 3), result.stderr
+    loop = result.json()["loop"]
+    assert loop["delay"] == 1.5
+    assert loop["catch_timing"] == {"sample_time": qube_rig.sensors.sample_time, "delay": qube_rig.actuator.delay}
