@@ -189,7 +189,8 @@ def verify_swingup(
         checks=checks, K=K, params=params, rho=rho, plant=setup.plants.info, x0=x0, limits=limits,
         # The catch test predicts the rig's loop, which the firmware runs, whatever delay the
         # plant runs with (an identified model's): said, so a reader can tell the two apart.
-        loop=setup.settings(catch_timing={"sample_time": timing[0], "delay": timing[1]}), t=np.arange(n) * dt, x=peaks.x, v=peaks.v, mode=peaks.mode, nominal_metrics=nominal,
+        loop=setup.settings(catch_timing={"sample_time": timing[0], "delay": timing[1]}),
+        t=np.arange(n) * dt, x=peaks.x, v=peaks.v, mode=peaks.mode, nominal_metrics=nominal,
         region=region_info, monte_carlo=mc, envelope=None if mc is None else mc.envelope, warnings=warnings,
     )
 
