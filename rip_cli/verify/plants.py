@@ -42,7 +42,7 @@ class IdentifiedModel:
     source: str = "<model>"
     sha256: str = ""
     delay: float | None = None  # identified input delay [samples], when the artefact has one
-    #: The identified inner loop (a rip.feedback.Feedback), when the artefact holds one.
+    #: The identified inner loop (a feedback, :class:`rip_cli.loop.law.LinearLaw`), when the artefact holds one.
     feedback: object = None
 
     @classmethod
