@@ -222,7 +222,7 @@ class LeastSquaresIdentifier(Estimator):
             "v_max", "feedback_delay", "hold_rho3", "rho3_prior")}
         feedback = params.get("feedback")
         if isinstance(feedback, dict):
-            feedback = LinearLaw.from_feedback(feedback["K"], about=feedback.get("about", "upright"), v0=feedback.get("v0", 0.0))
+            feedback = LinearLaw.from_dict(feedback, where="the model's meta: identifier.least_squares.feedback")
         return cls(differentiator=diff, feedback=feedback if isinstance(feedback, LinearLaw) else None, **known)
 
     # ----------------------------------------------------------------------------------

@@ -119,3 +119,17 @@ def test_a_feedback_is_written_and_read_as_a_feedback():
                                rtol=0, atol=1e-15)
     with pytest.raises(InputError, match="no rates' filter of its own"):
         feedback.settle_samples()
+
+
+def test_an_identifiers_recorded_feedback_is_read_by_the_laws_reader():
+    """The least squares' settings in a model's meta hold its known feedback as a feedback dict;
+    rebuilding the identifier reads it through :meth:`LinearLaw.from_dict` (one reader), and a
+    malformed one is one clear error naming where it is."""
+    from rip_cli.core.params import json_params
+    from rip_cli.identify.leastsquares import LeastSquaresIdentifier
+
+    ls = LeastSquaresIdentifier(feedback=LinearLaw.from_feedback([1.0, -2.0, 0.3, -0.1], about="hanging", v0=0.2))
+    back = LeastSquaresIdentifier.from_params(json_params(ls))
+    assert json_params(back) == json_params(ls) and back.feedback.about == "hanging" and back.feedback.v0 == 0.2
+    with pytest.raises(InputError, match=r"identifier\.least_squares\.feedback: the controller it records is malformed"):
+        LeastSquaresIdentifier.from_params({"feedback": {"about": "hanging"}})
