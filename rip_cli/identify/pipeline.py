@@ -56,7 +56,7 @@ from rip_cli.identify.leastsquares_report import R2_WARN
 from rip_cli.identify.logs import UPRIGHT_TILT, dropout_warning, max_tilt, split_at_dropouts
 from rip_cli.identify.prediction import HeldOutModel, judge_held_out
 from rip_cli.identify.refine import OutputErrorRefiner
-from rip_cli.loop.law import LinearLaw, side_of
+from rip_cli.loop.law import LinearLaw, law_or_feedback, side_of
 from rip_cli.plant.model import UNIFORM_ROD_RHO3
 from rip_cli.plant.physical import physical_start
 
@@ -265,8 +265,7 @@ def identify(
     """
     # One slot, two ways a known controller acted: a controller file's law ran its own rates'
     # filter (replayed), a feedback acted on the logged readings (regressed with rho).
-    law = controller if controller is not None and controller.own_filter else None
-    feedback = controller if law is None else None
+    law, feedback = law_or_feedback(controller)
     settings = (IdentifySettings() if settings is None else settings).resolved(segments, feedback is not None)
     if refine_starts and not settings.refine:
         raise InputError(NEEDS_REFINE)

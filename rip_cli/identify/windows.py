@@ -37,7 +37,7 @@ from rip_cli.loop.closed_loop import ClosedLoop
 from rip_cli.loop.controllers import Controller
 from rip_cli.loop.feedback import ExcitedFeedback, controller_estimate
 from rip_cli.loop.integrate import default_substeps
-from rip_cli.loop.law import LawReplay, LinearLaw
+from rip_cli.loop.law import LawReplay, LinearLaw, law_or_feedback
 from rip_cli.loop.registry import feedback_controller, known_input_controller
 
 #: Fewest samples a window may hold: below this the two free velocities of a window
@@ -249,7 +249,7 @@ def cut_windows(segments, window: float, substeps, purpose: str, controller: Lin
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
         raise InputError(f"{purpose}: substeps must be a whole number >= 1, got {substeps!r}")
     diff = SavitzkyGolay.for_signal(dt)
-    law = controller if controller is not None and controller.own_filter else None
+    law, _ = law_or_feedback(controller)
     logged = controller is not None and logged_feedback is not None and law is None
     first = 0
     if law is not None:

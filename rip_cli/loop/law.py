@@ -398,6 +398,18 @@ def reference_state(about: str) -> np.ndarray:
     return np.array([0.0, 0.0 if about == "upright" else math.pi, 0.0, 0.0])
 
 
+def law_or_feedback(controller: LinearLaw | None) -> tuple[LinearLaw | None, LinearLaw | None]:
+    """``(law, feedback)``: a controller that ran, as the one of its two ways of acting it has.
+
+    A controller file's law runs its own rates' filter (replayed on the readings); a feedback
+    acts on the rates of the loop it runs in (:attr:`LinearLaw.own_filter`). The other is None,
+    and both are None for no controller.
+    """
+    if controller is None:
+        return None, None
+    return (controller, None) if controller.own_filter else (None, controller)
+
+
 def side_of(beta) -> str:
     """The rest a pendulum's angles ``beta`` (n,) [rad] sit nearer: ``"upright"`` when the mean of
     ``cos(beta)`` is not negative, else ``"hanging"``: a feedback's reference when none is given

@@ -43,7 +43,7 @@ from rip_cli.core.velocity_filter import VelocityFilter
 from rip_cli.loop.controller_file import holds_controller, load_controller
 from rip_cli.loop.controllers import Controller, KnownInput, StateFeedback
 from rip_cli.loop.feedback import ExcitedFeedback, InnerLoop, inner_loop_notes
-from rip_cli.loop.law import LawController, LinearLaw
+from rip_cli.loop.law import LawController, LinearLaw, law_or_feedback
 from rip_cli.loop.swingup_law import SwingUpController, catch_timing, load_swingup
 
 if TYPE_CHECKING:
@@ -89,9 +89,8 @@ class LoopController:
     def velocity_cutoff(self, dt: float, default: float) -> float:
         """The loop's velocity filter [Hz] at sample time ``dt``: a controller file's own
         (the equivalent matched cut-off of its pole), else ``default`` (the option's)."""
-        if self.law is None or not self.law.own_filter:
-            return default
-        return VelocityFilter.from_pole(self.law.velocity_filter.pole, dt).cutoff
+        law, _ = law_or_feedback(self.law)
+        return default if law is None else VelocityFilter.from_pole(law.velocity_filter.pole, dt).cutoff
 
     def balancing(self) -> "LoopController":
         """What balances: a swing-up's balance gains as ``u = -K x_hat``; any other kind itself."""
@@ -102,13 +101,13 @@ class LoopController:
     @property
     def own_filter(self) -> bool:
         """Whether it brings its own rates' filter (options that set the loop's do not apply)."""
-        return self.law is not None and self.law.own_filter
+        return law_or_feedback(self.law)[0] is not None
 
     @property
     def feedback(self) -> LinearLaw | None:
         """The feedback acting on the motor beside the excitation or under the gains (an
         ``inner loop`` or a ``feedback``): the law when it acts on the loop's estimate."""
-        return None if self.law is None or self.law.own_filter else self.law
+        return law_or_feedback(self.law)[1]
 
 
 # --------------------------------------------------------------------------------------

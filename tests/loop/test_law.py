@@ -133,3 +133,13 @@ def test_an_identifiers_recorded_feedback_is_read_by_the_laws_reader():
     assert json_params(back) == json_params(ls) and back.feedback.about == "hanging" and back.feedback.v0 == 0.2
     with pytest.raises(InputError, match=r"identifier\.least_squares\.feedback: the controller it records is malformed"):
         LeastSquaresIdentifier.from_params({"feedback": {"about": "hanging"}})
+
+
+def test_a_controller_that_ran_is_a_law_or_a_feedback():
+    from rip_cli.loop.law import law_or_feedback
+
+    file_law = LinearLaw(**PD)
+    feedback = LinearLaw.from_feedback([1.0, -20.0, 0.5, -1.0], about="hanging")
+    assert law_or_feedback(file_law) == (file_law, None)
+    assert law_or_feedback(feedback) == (None, feedback)
+    assert law_or_feedback(None) == (None, None)
